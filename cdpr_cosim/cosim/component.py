@@ -1,0 +1,226 @@
+"""One FMU instance in a co-simulation: loading, parameters, initialization and fast raw calls.
+
+FMPy reads the model description, extracts the archive and loads the shared library; the hot loop then
+calls the FMI functions of the library directly through ctypes with value-reference and value buffers that
+are prepared once (:class:`IOBlock`), so an exchange step allocates nothing.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+_c_double_p = ctypes.POINTER(ctypes.c_double)
+_c_uint_p = ctypes.POINTER(ctypes.c_uint)
+_c_int_p = ctypes.POINTER(ctypes.c_int)
+
+
+class ComponentError(RuntimeError):
+    """An FMU call failed; ``status`` is the FMI status, ``instance`` the component's name."""
+
+    def __init__(self, instance: str, function: str, status: int, detail: str = "") -> None:
+        label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
+        super().__init__(f"{instance}: {function} returned fmi2{label}" + (f": {detail}" if detail else ""))
+        self.instance = instance
+        self.function = function
+        self.status = status
+
+
+@dataclass
+class Variable:
+    """What the master needs to know of one FMU variable."""
+
+    name: str
+    vr: int
+    type: str
+    causality: str
+    variability: str
+    unit: str | None
+    start: str | None
+
+
+@dataclass
+class LogRecord:
+    instance: str
+    status: int
+    category: str
+    message: str
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class IOBlock:
+    """A fixed set of Real (or Boolean) variables of one component read or written in one call.
+
+    ``values`` is a NumPy array (float64, or int32 for Booleans) whose memory the FMI call uses directly.
+    """
+
+    def __init__(self, component: Component, names: list[str], type_name: str = "Real",
+                 values: np.ndarray | None = None) -> None:
+        self.component = component
+        self.names = list(names)
+        self.type = type_name
+        vrs = [component.variable(n).vr for n in names]
+        for n in names:
+            if component.variable(n).type != type_name:
+                raise ValueError(f"{component.name}.{n} is a {component.variable(n).type}, not a {type_name}")
+        self._vr = (ctypes.c_uint * max(len(vrs), 1))(*vrs)
+        dtype = np.float64 if type_name == "Real" else np.int32
+        if values is None:
+            values = np.zeros(len(vrs), dtype=dtype)
+        if values.dtype != dtype or values.shape != (len(vrs),) or not values.flags.c_contiguous:
+            raise ValueError("IOBlock values must be a contiguous array of the right type and length")
+        self.values = values
+        self._n = ctypes.c_size_t(len(vrs))
+        self._ptr = values.ctypes.data_as(_c_double_p if type_name == "Real" else _c_int_p)
+        suffix = "Real" if type_name == "Real" else "Boolean"
+        self._get = getattr(component.dll, f"fmi2Get{suffix}")
+        self._set = getattr(component.dll, f"fmi2Set{suffix}")
+
+    def get(self) -> int:
+        """Read the variables into ``values``; returns the FMI status."""
+        return self._get(self.component.handle, self._vr, self._n, self._ptr)
+
+    def set(self) -> int:
+        """Write ``values`` to the variables; returns the FMI status."""
+        return self._set(self.component.handle, self._vr, self._n, self._ptr)
+
+
+class Component:
+    """A named Co-Simulation instance of an FMU archive.
+
+    Usage: ``Component("plant", path)``, then :meth:`set_parameters`, :meth:`initialize`, and
+    :meth:`do_step` / :class:`IOBlock` in the loop; :meth:`close` at the end (also on failure).
+    """
+
+    def __init__(self, name: str, fmu_path: Path, logging: bool = False) -> None:
+        self.name = name
+        self.path = Path(fmu_path)
+        self.sha256 = file_sha256(self.path)
+        self.model_description = read_model_description(str(self.path))
+        self.unzip_dir = extract(str(self.path))
+        md = self.model_description
+        if md.coSimulation is None:
+            raise ValueError(f"{name}: {self.path} has no Co-Simulation interface")
+        self.variables: dict[str, Variable] = {
+            v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.unit, v.start)
+            for v in md.modelVariables
+        }
+        self.log: list[LogRecord] = []
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        try:  # FMPy's C proxy formats the logger's printf-style arguments before calling back into Python
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(self._callbacks))
+        except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted, which is still usable
+            pass
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
+        except Exception as exc:
+            raise ComponentError(name, "fmi2Instantiate", 3, self._last_error() or str(exc)) from None
+        self.dll = self._fmu.dll
+        self.handle = ctypes.c_void_p(self._fmu.component)
+        self._bind()
+        self.time = 0.0
+        self.closed = False
+
+    def _on_log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 (ctypes callback)
+        self.log.append(LogRecord(self.name, int(status), (category or b"").decode(errors="replace"),
+                                  (message or b"").decode(errors="replace")))
+
+    def _bind(self) -> None:
+        dll = self.dll
+        for fn in ("fmi2GetReal", "fmi2SetReal"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p]
+            getattr(dll, fn).restype = ctypes.c_int
+        for fn in ("fmi2GetBoolean", "fmi2SetBoolean"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_int_p]
+            getattr(dll, fn).restype = ctypes.c_int
+        dll.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        dll.fmi2DoStep.restype = ctypes.c_int
+        dll.fmi2SetupExperiment.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                            ctypes.c_int, ctypes.c_double]
+        for fn in ("fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
+                   "fmi2Terminate"):
+            getattr(dll, fn).restype = ctypes.c_int
+        for fn in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+                   "fmi2FreeInstance"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p]
+        self._do_step = dll.fmi2DoStep
+
+    def _last_error(self) -> str:
+        errors = [r.message for r in self.log if r.status > 1]
+        return errors[-1] if errors else ""
+
+    def variable(self, name: str) -> Variable:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"{self.name} ({self.path.name}) has no variable '{name}'") from None
+
+    def names(self, causality: str) -> list[str]:
+        """Variable names of one causality, in value-reference order of the model description."""
+        return [v.name for v in self.variables.values() if v.causality == causality]
+
+    def set_parameters(self, values: dict[str, float]) -> None:
+        """Set parameter or input start values (before :meth:`initialize`)."""
+        reals = {k: float(v) for k, v in values.items()}
+        for key, value in reals.items():
+            var = self.variable(key)
+            if var.causality not in ("parameter", "input"):
+                raise ValueError(f"{self.name}.{key} is a {var.causality}, not a parameter or input")
+            if not math.isfinite(value):
+                raise ValueError(f"{self.name}.{key} = {value} is not finite")
+        if reals:
+            block = IOBlock(self, list(reals), "Real", np.array(list(reals.values()), dtype=np.float64))
+            self.check(block.set(), "fmi2SetReal")
+
+    def initialize(self, start_time: float, stop_time: float | None) -> None:
+        dll = self.dll
+        self.check(dll.fmi2SetupExperiment(self.handle, 0, 0.0, start_time, 1 if stop_time is not None else 0,
+                                           stop_time or 0.0), "fmi2SetupExperiment")
+        self.check(dll.fmi2EnterInitializationMode(self.handle), "fmi2EnterInitializationMode")
+        self.check(dll.fmi2ExitInitializationMode(self.handle), "fmi2ExitInitializationMode")
+        self.time = start_time
+
+    def do_step(self, t: float, h: float) -> int:
+        return self._do_step(self.handle, t, h, 1)
+
+    def check(self, status: int, function: str) -> None:
+        """Raise :class:`ComponentError` (with the FMU's last log message) unless status is OK or Warning."""
+        if status > 1:
+            raise ComponentError(self.name, function, status, self._last_error())
+
+    def get_state(self) -> ctypes.c_void_p:
+        return self._fmu.getFMUstate()
+
+    def set_state(self, state: ctypes.c_void_p) -> None:
+        self._fmu.setFMUstate(state)
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        self._fmu.freeFMUstate(state)
+
+    def close(self) -> None:
+        """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""
+        if self.closed:
+            return
+        self.closed = True
+        self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
+        self.dll.fmi2FreeInstance(self.handle)
+        self._fmu.freeLibrary()

@@ -1,0 +1,72 @@
+"""Connections between components: output ``src.var`` feeds input ``dst.var``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from cdpr_cosim.cosim.component import Component
+
+
+class WiringError(ValueError):
+    """A connection names a variable that does not exist or has the wrong causality."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+
+    def __str__(self) -> str:
+        return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
+
+
+def parse_endpoint(text: str) -> tuple[str, str]:
+    """``"plant.tension[1]"`` -> ``("plant", "tension[1]")``."""
+    instance, sep, variable = text.partition(".")
+    if not sep or not instance or not variable:
+        raise WiringError(f"'{text}' is not of the form <instance>.<variable>")
+    return instance, variable
+
+
+def default_connections(components: dict[str, Component]) -> list[Connection]:
+    """Every input fed by the one output of the same name on another component (DESIGN.md's default wiring)."""
+    outputs: dict[str, list[str]] = {}
+    for name, comp in components.items():
+        for var in comp.names("output"):
+            outputs.setdefault(var, []).append(name)
+    connections = []
+    for name, comp in components.items():
+        for var in comp.names("input"):
+            sources = [s for s in outputs.get(var, []) if s != name]
+            if len(sources) > 1:
+                raise WiringError(f"{name}.{var}: several outputs of that name ({', '.join(sources)}); "
+                                       "connect it explicitly")
+            if sources:
+                connections.append(Connection(sources[0], var, name, var))
+    return connections
+
+
+def check_connections(components: dict[str, Component], connections: list[Connection]) -> None:
+    """Refuse a connection to an unknown instance or variable, between wrong causalities, or twice into one input."""
+    fed: dict[tuple[str, str], Connection] = {}
+    for conn in connections:
+        for inst, var, want in ((conn.src, conn.src_var, "output"), (conn.dst, conn.dst_var, "input")):
+            if inst not in components:
+                raise WiringError(f"connection {conn}: no instance '{inst}' (known: {', '.join(components)})")
+            if var not in components[inst].variables:
+                raise WiringError(f"connection {conn}: {inst} has no variable '{var}'")
+            causality = components[inst].variables[var].causality
+            if causality != want:
+                raise WiringError(f"connection {conn}: {inst}.{var} is a {causality}, not an {want}")
+        key = (conn.dst, conn.dst_var)
+        if key in fed:
+            raise WiringError(f"{conn.dst}.{conn.dst_var} is fed twice: by {fed[key]} and by {conn}")
+        fed[key] = conn
+
+
+def apply_overrides(defaults: list[Connection], overrides: list[Connection]) -> list[Connection]:
+    """The default wiring with every input that an override feeds taken from the override instead."""
+    replaced = {(c.dst, c.dst_var) for c in overrides}
+    return [c for c in defaults if (c.dst, c.dst_var) not in replaced] + list(overrides)

@@ -1,0 +1,59 @@
+"""Noise injection on connections: band-limited white noise with Simulink semantics.
+
+Simulink's *Band-Limited White Noise* block with noise power P (the height of the PSD) and sample time Ts
+outputs Gaussian samples of variance P / Ts, each held for Ts; here every channel has its own independent
+stream, seeded reproducibly from the run's seed. The noise is pre-generated for the whole run, so injecting
+it in the loop is one vector addition, and the recorder can store exactly what was injected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class NoiseSpecError(ValueError):
+    """A noise specification does not fit the exchange step."""
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Noise on a set of inputs: ``targets`` are ``(instance, variable)`` pairs fed by connections."""
+
+    targets: tuple[tuple[str, str], ...]
+    power: float
+    sample_time: float
+    seed: int = 0
+
+    @property
+    def sigma(self) -> float:
+        """Standard deviation of one sample: sqrt(power / sample_time)."""
+        return math.sqrt(self.power / self.sample_time)
+
+
+def samples_per_hold(sample_time: float, step: float, where: str = "noise") -> int:
+    """How many exchange steps one noise sample is held; refuses a sample time that is not a whole multiple."""
+    ratio = sample_time / step
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > 1e-9 * max(1.0, ratio):
+        raise NoiseSpecError(f"{where}: sample_time {sample_time:g} s must be a whole multiple (>= 1) of the "
+                             f"exchange step {step:g} s (it is {ratio:.6g} steps); noise is not resampled")
+    return m
+
+
+def generate(spec: NoiseSpec, step: float, n_steps: int, stream: int) -> np.ndarray:
+    """The noise applied over each exchange step, shape (n_steps, len(spec.targets)).
+
+    ``stream`` distinguishes several noise specs of one run; channel ``j`` draws from its own generator
+    spawned from ``SeedSequence([seed, stream])``.
+    """
+    m = samples_per_hold(spec.sample_time, step)
+    n_samples = -(-n_steps // m)
+    children = np.random.SeedSequence([spec.seed, stream]).spawn(len(spec.targets))
+    out = np.empty((n_steps, len(spec.targets)))
+    for j, child in enumerate(children):
+        held = np.random.default_rng(child).normal(0.0, spec.sigma, n_samples)
+        out[:, j] = np.repeat(held, m)[:n_steps]
+    return out

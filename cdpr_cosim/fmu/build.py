@@ -1,0 +1,210 @@
+"""Turn an FMU's variable table and C sources into an FMI 2.0 archive, with a content-addressed cache.
+
+``build_fmu(name, out)`` generates ``modelDescription.xml`` and ``model_vars.h`` from
+``fmus/<dir>/variables.toml``, compiles the shared wrapper, the model core and the model file with the
+machine's C compiler into ``binaries/<platform>/<model_identifier>.so``, and zips them together with
+``sources/`` (everything needed to rebuild the binary). ``fmu_path(name)`` does the same into a cache keyed
+by the hash of everything that goes into the archive, so callers never have to build by hand.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import fmpy
+
+from cdpr_cosim.fmu.c_header import c_header
+from cdpr_cosim.fmu.model_description import guid_for, model_description_xml
+from cdpr_cosim.fmu.variables import ModelSpec, load_table
+
+#: FMU name -> directory under fmus/
+FMUS: dict[str, str] = {"cdpr_plant": "plant", "cdpr_controller": "controller", "cdpr_trajectory": "trajectory"}
+COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "cdpr_model.h", "cdpr_params.h")
+COMMON_SOURCES = ("fmi2_wrapper.c",)
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
+          "-Wl,--no-undefined", "-static-libgcc")
+
+
+class BuildError(RuntimeError):
+    """Building an FMU failed; the message says which step and why."""
+
+
+def fmus_root() -> Path:
+    """The fmus/ source tree: beside the package in a checkout, or installed as package data."""
+    here = Path(__file__).resolve().parent.parent
+    for candidate in (here.parent / "fmus", here / "fmu_sources"):
+        if (candidate / "common" / "fmi2_wrapper.c").is_file():
+            return candidate
+    raise BuildError(f"cannot find the FMU sources (fmus/) next to {here}")
+
+
+def fmi_headers_dir() -> Path:
+    """The FMI 2.0 standard headers, as FMPy ships them."""
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def load_spec(name: str) -> ModelSpec:
+    if name not in FMUS:
+        raise BuildError(f"unknown FMU '{name}'; known: {', '.join(FMUS)}")
+    return load_table(fmus_root() / FMUS[name] / "variables.toml")
+
+
+def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """Every declared start value as a number: literal ones, ``"geometry"`` ones from the default preset,
+    ``"equilibrium"`` ones from the static equilibrium at ``spec.equilibrium_at``. ``overrides`` (name ->
+    value) replace start values; geometry overrides also move the equilibrium that is computed."""
+    from cdpr_cosim.model.equilibrium import require_equilibrium
+    from cdpr_cosim.model.geometry import DEFAULT_PRESET, preset
+
+    overrides = dict(overrides or {})
+    variables = spec.by_name()
+    for key in overrides:
+        if key not in variables:
+            raise BuildError(f"{spec.model_identifier}: no variable '{key}'")
+        if variables[key].causality not in ("parameter", "input"):
+            raise BuildError(f"{spec.model_identifier}: '{key}' is a {variables[key].causality}; "
+                             "only parameters and inputs have start values")
+    geometry = preset(DEFAULT_PRESET)
+    geometry_values = geometry.fmu_parameters()
+    geometry_overrides = {k: v for k, v in overrides.items() if k in geometry_values}
+    if geometry_overrides:
+        geometry = geometry.with_parameters(geometry_overrides)
+        geometry_values = geometry.fmu_parameters()
+    equilibrium_values: dict[str, float] = {}
+    if any(v.start == "equilibrium" for v in spec.variables):
+        x, y, z, gamma = spec.equilibrium_at
+        eq = require_equilibrium(geometry, x, y, z, gamma)
+        pose_names = ("x", "y", "z", "alpha", "beta", "gamma")
+        for name, value in zip(pose_names, eq.pose):
+            equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)
+        for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma)):
+            equilibrium_values[name] = float(value)
+        equilibrium_values.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
+    starts: dict[str, float] = {}
+    for var in spec.variables:
+        if var.start is None:
+            continue
+        if var.start == "geometry":
+            value = geometry_values.get(var.name)
+        elif var.start == "equilibrium":
+            value = equilibrium_values.get(var.name)
+        else:
+            value = float(var.start)
+        if value is None:
+            raise BuildError(f"{spec.model_identifier}: no {var.start} value for '{var.name}'")
+        starts[var.name] = float(overrides.get(var.name, value))
+    return starts
+
+
+def _source_files(spec: ModelSpec) -> list[tuple[str, Path]]:
+    root = fmus_root()
+    files = [(n, root / "common" / n) for n in COMMON_HEADERS + COMMON_SOURCES]
+    files += [(n, root / "common" / n) for n in spec.common_sources]
+    files += [(n, spec.directory / n) for n in spec.sources]
+    for name, path in files:
+        if not path.is_file():
+            raise BuildError(f"{spec.model_identifier}: source file {path} is missing")
+    return files
+
+
+def stage(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
+    """Write the unzipped FMU (without binaries) to ``directory``: modelDescription.xml and sources/."""
+    sources = directory / "sources"
+    sources.mkdir(parents=True)
+    files = _source_files(spec)
+    for name, path in files:
+        shutil.copyfile(path, sources / name)
+    guid = guid_for(spec, starts)
+    (sources / "model_vars.h").write_text(c_header(spec, starts, guid))
+    c_files = [n for n, _ in files if n.endswith(".c")]
+    (directory / "modelDescription.xml").write_text(model_description_xml(spec, starts, c_files))
+
+
+def compiler() -> str:
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler '{cc}' on PATH: install gcc (or set CC) to build the FMUs")
+    return cc
+
+
+def compile_binary(directory: Path, model_identifier: str) -> Path:
+    """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so``."""
+    sources = directory / "sources"
+    target = directory / "binaries" / fmpy.platform / f"{model_identifier}{fmpy.sharedLibraryExtension}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    c_files = sorted(str(p) for p in sources.glob("*.c"))
+    command = [compiler(), *CFLAGS, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o", str(target)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise BuildError(f"compiling {model_identifier} failed:\n{result.stderr.strip()}")
+    return target
+
+
+def _zip(directory: Path, out: Path) -> None:
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+        for path in sorted(directory.rglob("*")):
+            if path.is_file():
+                info = zipfile.ZipInfo(path.relative_to(directory).as_posix(), date_time=(2020, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                archive.writestr(info, path.read_bytes())
+    os.replace(tmp, out)
+
+
+def _content_hash(directory: Path) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(directory.rglob("*")):
+        if path.is_file():
+            digest.update(path.relative_to(directory).as_posix().encode())
+            digest.update(path.read_bytes())
+    digest.update(" ".join((compiler(), *CFLAGS)).encode())
+    return digest.hexdigest()
+
+
+def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None) -> Path:
+    """Build FMU ``name`` (``cdpr_plant`` ...) to the archive ``out``; ``overrides`` replace start values."""
+    spec = load_spec(name)
+    starts = resolve_starts(spec, overrides)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        unzipped = Path(tmp) / "fmu"
+        stage(spec, starts, unzipped)
+        compile_binary(unzipped, spec.model_identifier)
+        _zip(unzipped, out)
+    return out
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("CDPR_COSIM_CACHE", Path.home() / ".cache" / "cdpr-cosim"))
+
+
+def fmu_path(name: str, overrides: Mapping[str, float] | None = None) -> Path:
+    """The archive of FMU ``name``, built on first use and cached by the hash of its sources and tables."""
+    spec = load_spec(name)
+    starts = resolve_starts(spec, overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        unzipped = Path(tmp) / "fmu"
+        stage(spec, starts, unzipped)
+        key = _content_hash(unzipped)[:20]
+        cached = cache_dir() / f"{name}-{key}.fmu"
+        if cached.is_file():
+            return cached
+        compile_binary(unzipped, spec.model_identifier)
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        _zip(unzipped, cached)
+    return cached
+
+
+def build_all(out_dir: Path) -> list[Path]:
+    """Build every FMU the project has into ``out_dir``."""
+    return [build_fmu(name, Path(out_dir) / f"{name}.fmu") for name in FMUS if (fmus_root() / FMUS[name]).is_dir()
+            and (fmus_root() / FMUS[name] / "variables.toml").is_file()]

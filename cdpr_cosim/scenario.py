@@ -1,0 +1,327 @@
+"""Scenario files (TOML): the schema, its validation, and the :class:`Scenario` they become.
+
+This is the only module that reads user files. Every key is checked against :data:`SCHEMA` (type, range,
+allowed values); an unknown key, a wrong type or an impossible value raises :class:`ScenarioError` with a
+one-line message naming the file and the key, before anything runs.
+
+Sections and keys (units in brackets; defaults in parentheses):
+
+``[run]``: ``name``; ``description``; ``stop_time`` [s] (20); ``step`` [s], the exchange step H (0.001);
+``algorithm`` ("gauss-seidel" | "jacobi"); ``record_every`` (1); ``seed`` (0).
+``[geometry]``: ``preset`` ("crossed" | "radial"); ``parameters``, a table of FMU model parameters
+(``mass``, ``"anchor[1].x"``, ...) overriding the preset for plant and controller alike.
+``[plant]``: ``start`` = [x, y, z, gamma] [m, m, m, rad] ([1, 1, 1, 0]): alpha, beta and the start tensions
+come from the static equilibrium there; ``integrator_step`` [s] (0.001).
+``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10).
+``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
+z, gamma each [p1, p2]; ``tension_min``, ``tension_max`` [N] (1, 500); ``max_condition_number`` (1e6);
+``model``: a table of model parameters for the controller's own copy, where it differs from the plant.
+``[fmus]``: ``plant``, ``controller``, ``trajectory``: paths of FMU files to use instead of the built ones.
+``[[noise]]``: ``inputs``: input names ``"plant.tension[1]"``, or a family ``"plant.tension"`` for all of
+its elements; ``power`` (the PSD height); ``sample_time`` [s]; ``seed`` (the run's seed + index).
+``[[connection]]``: ``from = "instance.output"``, ``to = "instance.input"``, replacing the default wiring
+of that input (default: same name, output to input).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cdpr_cosim.model.geometry import PRESET_NAMES, FMU_PARAMETER_NAMES
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+INSTANCES = ("plant", "controller", "trajectory")
+ROOM_MARGIN = 0.0
+
+
+class ScenarioError(ValueError):
+    """A scenario file is invalid; the message is one line naming the file and the key."""
+
+
+@dataclass(frozen=True)
+class NoiseEntry:
+    inputs: tuple[str, ...]
+    power: float
+    sample_time: float
+    seed: int | None
+
+
+@dataclass
+class Scenario:
+    """A validated scenario. ``source`` is the file it came from (None when built in code)."""
+
+    name: str = "scenario"
+    description: str = ""
+    stop_time: float = 20.0
+    step: float = 0.001
+    algorithm: str = "gauss-seidel"
+    record_every: int = 1
+    seed: int = 0
+    preset: str = "crossed"
+    geometry_parameters: dict[str, float] = field(default_factory=dict)
+    start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
+    integrator_step: float = 0.001
+    end: tuple[float, float, float, float] = (2.0, 2.0, 1.5, 0.0)
+    t_start: float = 0.0
+    duration: float = 10.0
+    poles: dict[str, tuple[float, float]] = field(
+        default_factory=lambda: {k: (-10.0, -10.0) for k in ("x", "y", "z", "gamma")})
+    tension_min: float = 1.0
+    tension_max: float = 500.0
+    max_condition_number: float = 1e6
+    controller_model: dict[str, float] = field(default_factory=dict)
+    fmus: dict[str, Path] = field(default_factory=dict)
+    noise: list[NoiseEntry] = field(default_factory=list)
+    connections: list[tuple[str, str]] = field(default_factory=list)
+    source: Path | None = None
+    raw: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------- validation
+
+def _where(path: str, key: str) -> str:
+    return f"{path}: {key}"
+
+
+def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioError(f"{where}: {value} is not a finite number")
+    if positive and not value > 0:
+        raise ScenarioError(f"{where}: must be > 0, got {value:g}")
+    if nonneg and value < 0:
+        raise ScenarioError(f"{where}: must be >= 0, got {value:g}")
+    return value
+
+
+def _integer(value: Any, where: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ScenarioError(f"{where}: expected an integer, got {value!r}")
+    if value < minimum:
+        raise ScenarioError(f"{where}: must be >= {minimum}, got {value}")
+    return value
+
+
+def _string(value: Any, where: str, allowed: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(f"{where}: expected a string, got {value!r}")
+    if allowed is not None and value not in allowed:
+        raise ScenarioError(f"{where}: '{value}' is not one of {', '.join(allowed)}")
+    return value
+
+
+def _vector(value: Any, where: str, n: int) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise ScenarioError(f"{where}: expected a list of {n} numbers, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _table(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where}: expected a table, got {value!r}")
+    return value
+
+
+def _keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})" if where
+                                else f"{key}: unknown section (allowed: {', '.join(allowed)})")
+
+
+def _model_parameters(value: Any, where: str) -> dict[str, float]:
+    table = _table(value, where)
+    out = {}
+    for key, v in table.items():
+        if key not in FMU_PARAMETER_NAMES:
+            raise ScenarioError(f"{where}.{key}: unknown model parameter (allowed: {', '.join(FMU_PARAMETER_NAMES)})")
+        out[key] = _number(v, f"{where}.{key}")
+    if "mass" in out and not out["mass"] > 0:
+        raise ScenarioError(f"{where}.mass: must be > 0, got {out['mass']:g}")
+    return out
+
+
+def _endpoint(value: Any, where: str) -> str:
+    text = _string(value, where)
+    instance, sep, variable = text.partition(".")
+    if not sep or instance not in INSTANCES or not variable:
+        raise ScenarioError(f"{where}: '{text}' is not <instance>.<variable> with instance one of "
+                            f"{', '.join(INSTANCES)}")
+    return text
+
+
+SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "fmus", "noise", "connection")
+
+
+def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
+    """Validate a scenario given as a dict (as read from TOML); ``path`` names it in error messages."""
+    sc = Scenario(raw=data)
+    _keys(data, SECTIONS, "")
+    where = lambda key: _where(path, key)  # noqa: E731
+
+    run = _table(data.get("run", {}), where("run"))
+    _keys(run, ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed"), where("run"))
+    sc.name = _string(run.get("name", Path(path).stem), where("run.name"))
+    sc.description = _string(run.get("description", ""), where("run.description"))
+    sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True)
+    sc.step = _number(run.get("step", sc.step), where("run.step"), positive=True)
+    sc.algorithm = _string(run.get("algorithm", sc.algorithm), where("run.algorithm"), ALGORITHMS)
+    sc.record_every = _integer(run.get("record_every", 1), where("run.record_every"), 1)
+    sc.seed = _integer(run.get("seed", 0), where("run.seed"), 0)
+    check_step(sc.stop_time, sc.step, where("run.step"))
+
+    geo = _table(data.get("geometry", {}), where("geometry"))
+    _keys(geo, ("preset", "parameters"), where("geometry"))
+    sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
+    sc.geometry_parameters = _model_parameters(geo.get("parameters", {}), where("geometry.parameters"))
+
+    plant = _table(data.get("plant", {}), where("plant"))
+    _keys(plant, ("start", "integrator_step"), where("plant"))
+    sc.start = _vector(plant.get("start", list(sc.start)), where("plant.start"), 4)
+    sc.integrator_step = _number(plant.get("integrator_step", sc.integrator_step), where("plant.integrator_step"),
+                                 positive=True)
+
+    traj = _table(data.get("trajectory", {}), where("trajectory"))
+    _keys(traj, ("end", "t_start", "duration"), where("trajectory"))
+    sc.end = _vector(traj.get("end", list(sc.end)), where("trajectory.end"), 4)
+    sc.t_start = _number(traj.get("t_start", sc.t_start), where("trajectory.t_start"), nonneg=True)
+    sc.duration = _number(traj.get("duration", sc.duration), where("trajectory.duration"), positive=True)
+
+    ctrl = _table(data.get("controller", {}), where("controller"))
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model"), where("controller"))
+    sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
+    sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True)
+    sc.tension_max = _number(ctrl.get("tension_max", sc.tension_max), where("controller.tension_max"), positive=True)
+    if not sc.tension_min < sc.tension_max:
+        raise ScenarioError(f"{where('controller.tension_min')}: {sc.tension_min:g} N must be below "
+                            f"controller.tension_max = {sc.tension_max:g} N")
+    sc.max_condition_number = _number(ctrl.get("max_condition_number", sc.max_condition_number),
+                                      where("controller.max_condition_number"), positive=True)
+    if sc.max_condition_number < 1:
+        raise ScenarioError(f"{where('controller.max_condition_number')}: must be >= 1")
+    sc.controller_model = _model_parameters(ctrl.get("model", {}), where("controller.model"))
+
+    fmus = _table(data.get("fmus", {}), where("fmus"))
+    _keys(fmus, INSTANCES, where("fmus"))
+    for key, value in fmus.items():
+        fmu = Path(_string(value, where(f"fmus.{key}")))
+        if not fmu.is_absolute() and base_dir is not None:
+            fmu = base_dir / fmu
+        if not fmu.is_file():
+            raise ScenarioError(f"{where(f'fmus.{key}')}: FMU file {fmu} does not exist")
+        sc.fmus[key] = fmu
+
+    noise = data.get("noise", [])
+    if not isinstance(noise, list):
+        raise ScenarioError(f"{where('noise')}: expected [[noise]] entries")
+    for i, entry in enumerate(noise):
+        key = f"noise[{i}]"
+        entry = _table(entry, where(key))
+        _keys(entry, ("inputs", "power", "sample_time", "seed"), where(key))
+        for required in ("inputs", "power", "sample_time"):
+            if required not in entry:
+                raise ScenarioError(f"{where(f'{key}.{required}')}: required")
+        inputs = entry["inputs"]
+        inputs = [inputs] if isinstance(inputs, str) else inputs
+        if not isinstance(inputs, list) or not inputs:
+            raise ScenarioError(f"{where(f'{key}.inputs')}: expected a name or a non-empty list of names")
+        names = tuple(_endpoint(v, where(f"{key}.inputs[{j}]")) for j, v in enumerate(inputs))
+        sample_time = _number(entry["sample_time"], where(f"{key}.sample_time"), positive=True)
+        check_sample_time(sample_time, sc.step, where(f"{key}.sample_time"))
+        seed = entry.get("seed")
+        sc.noise.append(NoiseEntry(names, _number(entry["power"], where(f"{key}.power"), nonneg=True), sample_time,
+                                   None if seed is None else _integer(seed, where(f"{key}.seed"), 0)))
+
+    conns = data.get("connection", [])
+    if not isinstance(conns, list):
+        raise ScenarioError(f"{where('connection')}: expected [[connection]] entries")
+    for i, entry in enumerate(conns):
+        key = f"connection[{i}]"
+        entry = _table(entry, where(key))
+        _keys(entry, ("from", "to"), where(key))
+        for required in ("from", "to"):
+            if required not in entry:
+                raise ScenarioError(f"{where(f'{key}.{required}')}: required")
+        sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
+                               _endpoint(entry["to"], where(f"{key}.to"))))
+    _check_room(sc, path)
+    return sc
+
+
+def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
+    outputs = ("x", "y", "z", "gamma")
+    if isinstance(value, list):
+        pair = _vector(value, where, 2)
+        return {k: pair for k in outputs}
+    table = _table(value, where)
+    _keys(table, outputs, where)
+    missing = [k for k in outputs if k not in table]
+    if missing:
+        raise ScenarioError(f"{where}: missing output(s) {', '.join(missing)} (give all of x, y, z, gamma)")
+    return {k: _vector(table[k], f"{where}.{k}", 2) for k in outputs}
+
+
+def check_step(stop_time: float, step: float, where: str) -> None:
+    """The stop time must be a whole multiple of the exchange step."""
+    ratio = stop_time / step
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+        raise ScenarioError(f"{where}: the stop time {stop_time:g} s is not a whole multiple of the step {step:g} s")
+
+
+def check_sample_time(sample_time: float, step: float, where: str) -> None:
+    """A noise sample time must be a whole multiple (>= 1) of the exchange step."""
+    ratio = sample_time / step
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+        raise ScenarioError(f"{where}: {sample_time:g} s must be a whole multiple (>= 1) of the exchange step "
+                            f"{step:g} s; noise is never resampled silently")
+
+
+def _check_room(sc: Scenario, path: str) -> None:
+    from cdpr_cosim.model.geometry import preset
+
+    room = preset(sc.preset).room
+    for key, point in (("plant.start", sc.start), ("trajectory.end", sc.end)):
+        for axis, value, size in zip("xyz", point[:3], room):
+            if not (0.0 < value < size):
+                raise ScenarioError(f"{path}: {key}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    sc = parse_scenario(data, str(path), path.parent)
+    sc.source = path
+    return sc
+
+
+def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
+                   algorithm: str | None = None) -> Scenario:
+    """A copy of the scenario with the command line's overrides applied (and validated)."""
+    import copy
+
+    out = copy.deepcopy(sc)
+    where = str(sc.source or "<scenario>")
+    if step is not None:
+        out.step = _number(step, f"{where}: --step", positive=True)
+        check_step(out.stop_time, out.step, f"{where}: --step")
+        for i, entry in enumerate(out.noise):
+            check_sample_time(entry.sample_time, out.step, f"{where}: noise[{i}].sample_time (with --step)")
+    if seed is not None:
+        out.seed = _integer(seed, f"{where}: --seed", 0)
+    if algorithm is not None:
+        out.algorithm = _string(algorithm, f"{where}: --algorithm", ALGORITHMS)
+    return out

@@ -1,0 +1,122 @@
+"""Build the closed loop of a scenario: the three FMU instances, their parameters, wiring and noise.
+
+The plant starts at the static equilibrium of the scenario's start point (alpha, beta from the NumPy
+solver, rates zero); the trajectory runs from that point to the scenario's end point; the controller gets
+the same model parameters as the plant unless the scenario gives it its own (``[controller].model``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cdpr_cosim.cosim.algorithm import CoSimulation
+from cdpr_cosim.cosim.component import Component
+from cdpr_cosim.cosim.connections import (
+    Connection,
+    WiringError,
+    apply_overrides,
+    default_connections,
+    parse_endpoint,
+)
+from cdpr_cosim.cosim.noise import NoiseSpec
+from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
+from cdpr_cosim.model.geometry import Geometry, preset
+from cdpr_cosim.scenario import Scenario, ScenarioError
+
+#: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
+DEFAULT_ORDER = ["plant", "trajectory", "controller"]
+FMU_NAMES = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
+
+
+def plant_geometry(sc: Scenario) -> Geometry:
+    geometry = preset(sc.preset)
+    return geometry.with_parameters(sc.geometry_parameters) if sc.geometry_parameters else geometry
+
+
+def controller_geometry(sc: Scenario) -> Geometry:
+    geometry = plant_geometry(sc)
+    return geometry.with_parameters(sc.controller_model) if sc.controller_model else geometry
+
+
+def start_equilibrium(sc: Scenario) -> Equilibrium:
+    """The static equilibrium at the start point; raises ScenarioError when there is none within limits."""
+    x, y, z, gamma = sc.start
+    try:
+        return require_equilibrium(plant_geometry(sc), x, y, z, gamma)
+    except ValueError as exc:
+        raise ScenarioError(f"{sc.source or '<scenario>'}: plant.start: {exc}") from None
+
+
+def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, float]]:
+    """The start values every instance gets, by instance name."""
+    plant_geo = plant_geometry(sc).fmu_parameters()
+    pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose)))
+    plant = dict(plant_geo)
+    plant.update({f"{k}0": v for k, v in pose.items()})
+    plant.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
+    plant["integrator_step"] = sc.integrator_step
+    controller = dict(controller_geometry(sc).fmu_parameters())
+    controller.update(pose)
+    controller.update({"tension_min": sc.tension_min, "tension_max": sc.tension_max,
+                       "max_condition_number": sc.max_condition_number})
+    controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start)})
+    for out, (p1, p2) in sc.poles.items():
+        controller[f"pole1_{out}"], controller[f"pole2_{out}"] = p1, p2
+    trajectory = {}
+    for k, name in enumerate(("x", "y", "z", "gamma")):
+        trajectory[f"{name}_start"] = sc.start[k]
+        trajectory[f"{name}_end"] = sc.end[k]
+    trajectory.update({"t_start": sc.t_start, "duration": sc.duration})
+    return {"plant": plant, "controller": controller, "trajectory": trajectory}
+
+
+def _expand_inputs(names: tuple[str, ...], components: dict[str, Component], where: str) -> tuple:
+    targets = []
+    for text in names:
+        inst, var = parse_endpoint(text)
+        comp = components[inst]
+        if var in comp.variables:
+            targets.append((inst, var))
+            continue
+        family = [v for v in comp.names("input") if v.startswith(var + "[")]
+        if not family:
+            raise ScenarioError(f"{where}: {inst} has no input '{var}' (nor a family {var}[...])")
+        targets += [(inst, v) for v in family]
+    for inst, var in targets:
+        if components[inst].variables[var].causality != "input":
+            raise ScenarioError(f"{where}: {inst}.{var} is not an input")
+    return tuple(targets)
+
+
+def fmu_files(sc: Scenario) -> dict[str, Path]:
+    """The FMU archive of each instance: the scenario's own file, or the project's (built on demand)."""
+    return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
+
+
+def build(sc: Scenario) -> CoSimulation:
+    """Instantiate, parameterize and wire the scenario's co-simulation (not yet initialized)."""
+    where = str(sc.source or "<scenario>")
+    eq = start_equilibrium(sc)
+    files = fmu_files(sc)
+    components: dict[str, Component] = {}
+    try:
+        for inst in DEFAULT_ORDER:
+            components[inst] = Component(inst, files[inst])
+        for inst, values in component_parameters(sc, eq).items():
+            components[inst].set_parameters(values)
+        overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
+        connections = apply_overrides(default_connections(components), overrides)
+        noise = []
+        for i, entry in enumerate(sc.noise):
+            targets = _expand_inputs(entry.inputs, components, f"{where}: noise[{i}].inputs")
+            seed = entry.seed if entry.seed is not None else sc.seed + i
+            noise.append(NoiseSpec(targets, entry.power, entry.sample_time, seed))
+        return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
+                            sc.record_every)
+    except (WiringError, KeyError, ValueError) as exc:
+        for comp in components.values():
+            comp.close()
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"{where}: {exc}") from None

@@ -1,0 +1,623 @@
+/*
+ * cdpr_model.c - rigid-body model of the 4-cable CDPR (see cdpr_model.h and DESIGN.md).
+ *
+ * Strict C99, no global or static mutable state, no allocation, no I/O: every function is pure and
+ * thread-safe. Only <math.h> and <string.h> are used.
+ *
+ * Numerical notes
+ *   - Forward dynamics uses the block structure of M = blockdiag(m I3, I_P E):
+ *       translational block: divide by m;
+ *       rotational block:    (I_P E)^-1 v = E^-1 (R (I_body^-1 (R^T v))),
+ *     where I_body z = y is solved by Gaussian elimination with partial pivoting (cdpr_solve) and
+ *     E^-1 is applied in closed form (E = Rz(gamma) F(beta), F lower triangular, see apply_inv_E).
+ *     This never forms I_P E or an inverse; the error is governed by cond(I_body) and 1/|cos(beta)|
+ *     separately instead of by their product.
+ *   - Xdd = M^-1 (J^T tau - N) is evaluated literally: the right-hand side J^T tau - N is formed first
+ *     and M^-1 applied once. cdpr_decoupling applies the same M^-1 to each column of J^T and to N,
+ *     so that f + A tau equals the forward-dynamics result up to rounding in the linear combination.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "cdpr_model.h"
+
+/* Machine epsilon of IEEE double (DBL_EPSILON; <float.h> is deliberately not used). */
+#define CDPR_EPS 2.220446049250313e-16
+
+/* |cos(beta)| at or below this value is treated as the Euler-angle singularity: E^-1 would amplify by
+ * more than 1e12. (cos of the double nearest pi/2 is 6.1e-17, well below.) */
+#define CDPR_COS_BETA_MIN 1e-12
+
+/* A cable is degenerate when its length is not above this many ulps of the magnitude of the two
+ * points whose difference gives it (then the direction u_i is rounding noise). */
+#define CDPR_LENGTH_REL_TOL (16.0 * CDPR_EPS)
+
+/* ---------------------------------------------------------------------------------------------- */
+/* small 3-vector / 3x3 helpers                                                                   */
+
+/* 3x3 matrices are passed to the helpers as row-major `const double *` (&A[0][0]): ISO C before C2X
+ * does not convert `double (*)[3]` to `const double (*)[3]` implicitly. */
+
+/* out = A v */
+static void mat3_vec(const double *A, const double v[3], double out[3])
+{
+    int i;
+    for (i = 0; i < 3; ++i) {
+        out[i] = A[3 * i] * v[0] + A[3 * i + 1] * v[1] + A[3 * i + 2] * v[2];
+    }
+}
+
+/* out = A^T v */
+static void mat3T_vec(const double *A, const double v[3], double out[3])
+{
+    int i;
+    for (i = 0; i < 3; ++i) {
+        out[i] = A[i] * v[0] + A[3 + i] * v[1] + A[6 + i] * v[2];
+    }
+}
+
+static void cross3(const double a[3], const double b[3], double out[3])
+{
+    double c0 = a[1] * b[2] - a[2] * b[1];
+    double c1 = a[2] * b[0] - a[0] * b[2];
+    double c2 = a[0] * b[1] - a[1] * b[0];
+    out[0] = c0;
+    out[1] = c1;
+    out[2] = c2;
+}
+
+static double norm3(const double v[3])
+{
+    return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+}
+
+/* I_P = R I_body R^T (base frame). */
+static void inertia_base(const CdprParams *p, const double *R, double IP[3][3])
+{
+    double RI[3][3];
+    int i, j, k;
+    for (i = 0; i < 3; ++i) {
+        for (j = 0; j < 3; ++j) {
+            double s = 0.0;
+            for (k = 0; k < 3; ++k) {
+                s += R[3 * i + k] * p->inertia[k][j];
+            }
+            RI[i][j] = s;
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        for (j = 0; j < 3; ++j) {
+            double s = 0.0;
+            for (k = 0; k < 3; ++k) {
+                s += RI[i][k] * R[3 * j + k];
+            }
+            IP[i][j] = s;
+        }
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* kinematics                                                                                     */
+
+void cdpr_rotation(const double theta[3], double R[3][3])
+{
+    double ca = cos(theta[0]), sa = sin(theta[0]);
+    double cb = cos(theta[1]), sb = sin(theta[1]);
+    double cg = cos(theta[2]), sg = sin(theta[2]);
+
+    /* paper eq. 2 */
+    R[0][0] = cb * cg;
+    R[0][1] = cg * sa * sb - ca * sg;
+    R[0][2] = ca * cg * sb + sa * sg;
+    R[1][0] = cb * sg;
+    R[1][1] = ca * cg + sa * sb * sg;
+    R[1][2] = -cg * sa + ca * sb * sg;
+    R[2][0] = -sb;
+    R[2][1] = cb * sa;
+    R[2][2] = ca * cb;
+}
+
+void cdpr_euler_rate_matrix(const double theta[3], double E[3][3])
+{
+    double cb = cos(theta[1]), sb = sin(theta[1]);
+    double cg = cos(theta[2]), sg = sin(theta[2]);
+
+    /* paper eq. 5 (alpha does not enter) */
+    E[0][0] = cb * cg;
+    E[0][1] = -sg;
+    E[0][2] = 0.0;
+    E[1][0] = cb * sg;
+    E[1][1] = cg;
+    E[1][2] = 0.0;
+    E[2][0] = -sb;
+    E[2][1] = 0.0;
+    E[2][2] = 1.0;
+}
+
+void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3], double Edot[3][3])
+{
+    double cb = cos(theta[1]), sb = sin(theta[1]);
+    double cg = cos(theta[2]), sg = sin(theta[2]);
+    double bd = theta_dot[1], gd = theta_dot[2];
+
+    Edot[0][0] = -sb * cg * bd - cb * sg * gd;
+    Edot[0][1] = -cg * gd;
+    Edot[0][2] = 0.0;
+    Edot[1][0] = -sb * sg * bd + cb * cg * gd;
+    Edot[1][1] = -sg * gd;
+    Edot[1][2] = 0.0;
+    Edot[2][0] = -cb * bd;
+    Edot[2][1] = 0.0;
+    Edot[2][2] = 0.0;
+}
+
+/* Cable vector d_i = a_i - p - R b_i, with rb = R b_i, and the scale |a_i| + |p + R b_i| used to
+ * judge whether its length is meaningful. */
+static void cable_vector(const CdprParams *p, const double X[6], const double *R, int i,
+                         double rb[3], double d[3], double *scale)
+{
+    double q[3];
+    int k;
+    mat3_vec(R, p->attach[i], rb);
+    for (k = 0; k < 3; ++k) {
+        q[k] = X[k] + rb[k];
+        d[k] = p->anchor[i][k] - q[k];
+    }
+    *scale = norm3(p->anchor[i]) + norm3(q);
+}
+
+void cdpr_cable_lengths(const CdprParams *p, const double X[6], double lengths[CDPR_NCABLES])
+{
+    double R[3][3];
+    int i;
+    cdpr_rotation(X + 3, R);
+    for (i = 0; i < CDPR_NCABLES; ++i) {
+        double rb[3], d[3], scale;
+        cable_vector(p, X, &R[0][0], i, rb, d, &scale);
+        lengths[i] = norm3(d);
+    }
+}
+
+/* On failure (-1) the column of a degenerate cable is set to zero; the others are still valid. */
+int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
+                       double lengths[CDPR_NCABLES])
+{
+    double R[3][3];
+    int i, k, status = 0;
+    cdpr_rotation(X + 3, R);
+    for (i = 0; i < CDPR_NCABLES; ++i) {
+        double rb[3], d[3], u[3], m[3], scale, L;
+        cable_vector(p, X, &R[0][0], i, rb, d, &scale);
+        L = norm3(d);
+        if (lengths != NULL) {
+            lengths[i] = L;
+        }
+        /* NaN and inf fail too */
+        if (!isfinite(L) || !(L > 0.0) || !(L > CDPR_LENGTH_REL_TOL * scale)) {
+            for (k = 0; k < CDPR_NDOF; ++k) {
+                JT[k][i] = 0.0;
+            }
+            status = -1;
+            continue;
+        }
+        for (k = 0; k < 3; ++k) {
+            u[k] = d[k] / L;
+        }
+        cross3(rb, u, m);
+        for (k = 0; k < 3; ++k) {
+            JT[k][i] = u[k];
+            JT[k + 3][i] = m[k];
+        }
+    }
+    return status;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* dynamics                                                                                       */
+
+void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF][CDPR_NDOF])
+{
+    double R[3][3], E[3][3], IP[3][3];
+    int i, j, k;
+
+    cdpr_rotation(X + 3, R);
+    cdpr_euler_rate_matrix(X + 3, E);
+    inertia_base(p, &R[0][0], IP);
+
+    for (i = 0; i < CDPR_NDOF; ++i) {
+        for (j = 0; j < CDPR_NDOF; ++j) {
+            M[i][j] = 0.0;
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        M[i][i] = p->mass;
+    }
+    for (i = 0; i < 3; ++i) {
+        for (j = 0; j < 3; ++j) {
+            double s = 0.0;
+            for (k = 0; k < 3; ++k) {
+                s += IP[i][k] * E[k][j];
+            }
+            M[3 + i][3 + j] = s;
+        }
+    }
+}
+
+void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6], double N[CDPR_NDOF])
+{
+    double R[3][3], E[3][3], Edot[3][3], IP[3][3];
+    double w[3], Iw[3], wxIw[3], Ed_td[3], IEd_td[3];
+    int k;
+
+    cdpr_rotation(X + 3, R);
+    cdpr_euler_rate_matrix(X + 3, E);
+    cdpr_euler_rate_matrix_dot(X + 3, Xd + 3, Edot);
+    inertia_base(p, &R[0][0], IP);
+
+    mat3_vec(&E[0][0], Xd + 3, w);       /* omega = E theta_dot */
+    mat3_vec(&IP[0][0], w, Iw);          /* I_P omega */
+    cross3(w, Iw, wxIw);          /* omega x (I_P omega) */
+    mat3_vec(&Edot[0][0], Xd + 3, Ed_td); /* Edot theta_dot */
+    mat3_vec(&IP[0][0], Ed_td, IEd_td);  /* I_P Edot theta_dot */
+
+    N[0] = 0.0;
+    N[1] = 0.0;
+    N[2] = p->mass * p->g;
+    for (k = 0; k < 3; ++k) {
+        N[3 + k] = IEd_td[k] + wxIw[k];
+    }
+}
+
+/* out = E^-1 v. E = Rz(gamma) F with F = [[cb,0,0],[0,1,0],[-sb,0,1]], so
+ * E^-1 v = F^-1 (Rz^T v): forward substitution on the lower-triangular F. The caller has checked cb. */
+static void apply_inv_E(double cb, double sb, double cg, double sg, const double v[3], double out[3])
+{
+    double r0 = cg * v[0] + sg * v[1];
+    double r1 = -sg * v[0] + cg * v[1];
+    double r2 = v[2];
+    out[0] = r0 / cb;
+    out[1] = r1;
+    out[2] = r2 + sb * out[0];
+}
+
+/* Everything needed to apply M^-1 at one pose. */
+typedef struct {
+    double R[3][3];
+    double cb, sb, cg, sg;
+    double mass;
+    const double *inertia; /* I_body, row-major 3x3 */
+} MinvCtx;
+
+static int minv_init(const CdprParams *p, const double X[6], MinvCtx *c)
+{
+    cdpr_rotation(X + 3, c->R);
+    c->cb = cos(X[4]);
+    c->sb = sin(X[4]);
+    c->cg = cos(X[5]);
+    c->sg = sin(X[5]);
+    c->mass = p->mass;
+    c->inertia = &p->inertia[0][0];
+    if (!(fabs(c->cb) > CDPR_COS_BETA_MIN)) {
+        return -1; /* Euler-angle singularity (or NaN) */
+    }
+    if (!(c->mass > 0.0)) {
+        return -1; /* non-positive or NaN mass: the translational block is singular/invalid */
+    }
+    return 0;
+}
+
+/* out = M^-1 v (6-vectors). Returns -1 when I_body is singular. */
+static int minv_apply(const MinvCtx *c, const double v[6], double out[6])
+{
+    double y[3], z[3], wdot[3];
+    int k;
+    for (k = 0; k < 3; ++k) {
+        out[k] = v[k] / c->mass;
+    }
+    /* I_P^-1 v_rot = R I_body^-1 R^T v_rot */
+    mat3T_vec(&c->R[0][0], v + 3, y);
+    if (cdpr_solve(3, c->inertia, y, z) != 0) {
+        return -1;
+    }
+    mat3_vec(&c->R[0][0], z, wdot);
+    apply_inv_E(c->cb, c->sb, c->cg, c->sg, wdot, out + 3);
+    return 0;
+}
+
+int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
+                          const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF])
+{
+    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], rhs[CDPR_NDOF];
+    MinvCtx c;
+    int i, k;
+
+    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0 || minv_init(p, X, &c) != 0) {
+        memset(Xdd, 0, CDPR_NDOF * sizeof(double));
+        return -1;
+    }
+    cdpr_bias_vector(p, X, Xd, N);
+    for (k = 0; k < CDPR_NDOF; ++k) {
+        double s = 0.0;
+        for (i = 0; i < CDPR_NCABLES; ++i) {
+            s += JT[k][i] * tau[i];
+        }
+        rhs[k] = s - N[k];
+    }
+    if (minv_apply(&c, rhs, Xdd) != 0) {
+        memset(Xdd, 0, CDPR_NDOF * sizeof(double));
+        return -1;
+    }
+    return 0;
+}
+
+/* A column i = S M^-1 (J^T column i), f = -S M^-1 N: one block-structured M^-1 application per
+ * column (five in all); no inverse is formed. On failure A and f are set to zero. */
+int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
+                    double A[CDPR_NCABLES][CDPR_NCABLES], double f[CDPR_NCABLES])
+{
+    const int sel[CDPR_NCABLES] = {0, 1, 2, 5};
+    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], col[CDPR_NDOF], out[CDPR_NDOF];
+    MinvCtx c;
+    int i, k;
+
+    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0 || minv_init(p, X, &c) != 0) {
+        memset(A, 0, sizeof(double) * CDPR_NCABLES * CDPR_NCABLES);
+        memset(f, 0, sizeof(double) * CDPR_NCABLES);
+        return -1;
+    }
+    for (i = 0; i < CDPR_NCABLES; ++i) {
+        for (k = 0; k < CDPR_NDOF; ++k) {
+            col[k] = JT[k][i];
+        }
+        if (minv_apply(&c, col, out) != 0) {
+            memset(A, 0, sizeof(double) * CDPR_NCABLES * CDPR_NCABLES);
+            memset(f, 0, sizeof(double) * CDPR_NCABLES);
+            return -1;
+        }
+        for (k = 0; k < CDPR_NCABLES; ++k) {
+            A[k][i] = out[sel[k]];
+        }
+    }
+    cdpr_bias_vector(p, X, Xd, N);
+    if (minv_apply(&c, N, out) != 0) {
+        memset(A, 0, sizeof(double) * CDPR_NCABLES * CDPR_NCABLES);
+        memset(f, 0, sizeof(double) * CDPR_NCABLES);
+        return -1;
+    }
+    for (k = 0; k < CDPR_NCABLES; ++k) {
+        f[k] = -out[sel[k]];
+    }
+    return 0;
+}
+
+/* ---------------------------------------------------------------------------------------------- */
+/* linear algebra                                                                                 */
+
+#define CDPR_NMAX 6
+
+/* Cyclic Jacobi. The matrix is copied, symmetrized (S_ij/2 + S_ji/2, exact for a symmetric S) and
+ * scaled by a power of two (exact).
+ * Sweeps over all pairs (p < q) until the off-diagonal Frobenius norm is <= 1e-15 of the Frobenius
+ * norm of S, at most 50 sweeps (in practice at most 7 for n <= 6). Each rotation zeroes a_pq, using the
+ * stable smaller-angle formulas (t = tan of the rotation angle, |t| <= 1; Rutishauser / Numerical
+ * Recipes). An a_pq below 1e-18 of both |a_pp| and |a_qq| is simply set to zero.
+ * Eigenvalues are returned ascending; the eigenvector columns of V are permuted with them and each
+ * column's sign is fixed so that its largest-magnitude component (the first one on ties) is positive.
+ * For n < 1 or n > 6 nothing is written. */
+void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V)
+{
+    double a[CDPR_NMAX][CDPR_NMAX], v[CDPR_NMAX][CDPR_NMAX], d[CDPR_NMAX];
+    double frob2 = 0.0, tol2, amax = 0.0, scale = 1.0;
+    int i, j, k, sweep, pp, qq, e2 = 0;
+
+    if (n < 1 || n > CDPR_NMAX) {
+        return;
+    }
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j < n; ++j) {
+            a[i][j] = 0.5 * S[i * n + j] + 0.5 * S[j * n + i];
+            v[i][j] = (i == j) ? 1.0 : 0.0;
+            if (fabs(a[i][j]) > amax) {
+                amax = fabs(a[i][j]);
+            }
+        }
+    }
+    /* Scale by an exact power of two so that the largest entry is in [0.5, 1): the squared norms below
+     * can then neither overflow nor underflow. Undone on the eigenvalues at the end. */
+    if (amax > 0.0 && isfinite(amax)) {
+        (void)frexp(amax, &e2);
+        scale = ldexp(1.0, -e2);
+        for (i = 0; i < n; ++i) {
+            for (j = 0; j < n; ++j) {
+                a[i][j] *= scale;
+            }
+        }
+    } else {
+        e2 = 0;
+    }
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j < n; ++j) {
+            frob2 += a[i][j] * a[i][j];
+        }
+    }
+    tol2 = 1e-30 * frob2; /* (1e-15)^2 */
+
+    for (sweep = 0; sweep < 50; ++sweep) {
+        double off2 = 0.0;
+        for (i = 0; i < n; ++i) {
+            for (j = 0; j < n; ++j) {
+                if (i != j) {
+                    off2 += a[i][j] * a[i][j];
+                }
+            }
+        }
+        if (!(off2 > tol2)) { /* also stops on NaN */
+            break;
+        }
+        for (pp = 0; pp < n - 1; ++pp) {
+            for (qq = pp + 1; qq < n; ++qq) {
+                double apq = a[pp][qq];
+                double app = a[pp][pp], aqq = a[qq][qq];
+                double theta, t, cs, sn;
+                if (!(fabs(apq) > 0.0)) {
+                    continue; /* already zero (or NaN: nothing sensible to do) */
+                }
+                /* negligible against both diagonal entries: 100 |a_pq| below half an ulp of each */
+                if (fabs(apq) <= 1e-18 * fabs(app) && fabs(apq) <= 1e-18 * fabs(aqq)) {
+                    a[pp][qq] = 0.0;
+                    a[qq][pp] = 0.0;
+                    continue;
+                }
+                theta = (aqq - app) / (2.0 * apq);
+                if (fabs(theta) > 1e150) {
+                    t = 0.5 / theta;
+                } else {
+                    t = 1.0 / (fabs(theta) + sqrt(theta * theta + 1.0));
+                    if (theta < 0.0) {
+                        t = -t;
+                    }
+                }
+                cs = 1.0 / sqrt(t * t + 1.0);
+                sn = t * cs;
+                /* A <- J^T A J with J the rotation in the (p, q) plane: columns then rows */
+                for (k = 0; k < n; ++k) {
+                    double akp = a[k][pp], akq = a[k][qq];
+                    a[k][pp] = cs * akp - sn * akq;
+                    a[k][qq] = sn * akp + cs * akq;
+                }
+                for (k = 0; k < n; ++k) {
+                    double apk = a[pp][k], aqk = a[qq][k];
+                    a[pp][k] = cs * apk - sn * aqk;
+                    a[qq][k] = sn * apk + cs * aqk;
+                }
+                /* exact values on the pivot entries (standard Jacobi update) */
+                a[pp][pp] = app - t * apq;
+                a[qq][qq] = aqq + t * apq;
+                a[pp][qq] = 0.0;
+                a[qq][pp] = 0.0;
+                for (k = 0; k < n; ++k) {
+                    double vkp = v[k][pp], vkq = v[k][qq];
+                    v[k][pp] = cs * vkp - sn * vkq;
+                    v[k][qq] = sn * vkp + cs * vkq;
+                }
+            }
+        }
+    }
+
+    for (i = 0; i < n; ++i) {
+        d[i] = ldexp(a[i][i], e2);
+    }
+    /* selection sort, ascending, columns of v follow */
+    for (i = 0; i < n - 1; ++i) {
+        int imin = i;
+        for (j = i + 1; j < n; ++j) {
+            if (d[j] < d[imin]) {
+                imin = j;
+            }
+        }
+        if (imin != i) {
+            double tmp = d[i];
+            d[i] = d[imin];
+            d[imin] = tmp;
+            for (k = 0; k < n; ++k) {
+                tmp = v[k][i];
+                v[k][i] = v[k][imin];
+                v[k][imin] = tmp;
+            }
+        }
+    }
+    /* sign convention */
+    for (j = 0; j < n; ++j) {
+        int kmax = 0;
+        for (k = 1; k < n; ++k) {
+            if (fabs(v[k][j]) > fabs(v[kmax][j])) {
+                kmax = k;
+            }
+        }
+        if (v[kmax][j] < 0.0) {
+            for (k = 0; k < n; ++k) {
+                v[k][j] = -v[k][j];
+            }
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        w[i] = d[i];
+        for (j = 0; j < n; ++j) {
+            V[i * n + j] = v[i][j];
+        }
+    }
+}
+
+/* Gaussian elimination with partial pivoting on local copies of A and b (so x may alias b).
+ * Singular to working precision: a pivot (the largest remaining entry of its column) of magnitude
+ * <= n * eps * max|A_ij| (eps = 2.22e-16), or a zero / non-finite matrix. With partial pivoting such a
+ * pivot means cond(A) >~ 1 / (n eps), i.e. the solution would carry no correct digits.
+ * For n < 1 or n > 6, or when singular, returns -1 and x is left untouched. */
+int cdpr_solve(int n, const double *A, const double *b, double *x)
+{
+    double a[CDPR_NMAX][CDPR_NMAX], r[CDPR_NMAX];
+    double scale = 0.0, tol;
+    int i, j, k;
+
+    if (n < 1 || n > CDPR_NMAX) {
+        return -1;
+    }
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j < n; ++j) {
+            double aij = A[i * n + j];
+            a[i][j] = aij;
+            if (fabs(aij) > scale) {
+                scale = fabs(aij);
+            }
+        }
+        r[i] = b[i];
+    }
+    if (!(scale > 0.0) || !isfinite(scale)) {
+        return -1; /* zero matrix, or inf/NaN (a NaN entry is caught at its pivot below) */
+    }
+    tol = (double)n * CDPR_EPS * scale;
+
+    for (k = 0; k < n; ++k) {
+        int piv = k;
+        double pmax = fabs(a[k][k]);
+        for (i = k + 1; i < n; ++i) {
+            if (fabs(a[i][k]) > pmax) {
+                pmax = fabs(a[i][k]);
+                piv = i;
+            }
+        }
+        if (!(pmax > tol)) { /* also catches NaN */
+            return -1;
+        }
+        if (piv != k) {
+            double tmp;
+            for (j = k; j < n; ++j) {
+                tmp = a[k][j];
+                a[k][j] = a[piv][j];
+                a[piv][j] = tmp;
+            }
+            tmp = r[k];
+            r[k] = r[piv];
+            r[piv] = tmp;
+        }
+        for (i = k + 1; i < n; ++i) {
+            double l = a[i][k] / a[k][k];
+            for (j = k + 1; j < n; ++j) {
+                a[i][j] -= l * a[k][j];
+            }
+            r[i] -= l * r[k];
+            a[i][k] = 0.0;
+        }
+    }
+    for (i = n - 1; i >= 0; --i) {
+        double s = r[i];
+        for (j = i + 1; j < n; ++j) {
+            s -= a[i][j] * r[j];
+        }
+        r[i] = s / a[i][i];
+    }
+    for (i = 0; i < n; ++i) {
+        x[i] = r[i];
+    }
+    return 0;
+}

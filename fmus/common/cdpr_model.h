@@ -1,0 +1,73 @@
+/*
+ * cdpr_model.h - rigid-body model of the 4-cable CDPR, shared by every FMU that needs it.
+ *
+ * Conventions (see DESIGN.md):
+ *   pose X = [x, y, z, alpha, beta, gamma]   (m, m, m, rad, rad, rad), base frame, z up
+ *   R = Rz(gamma) Ry(beta) Rx(alpha)           (paper eq. 2)
+ *   omega = E(theta) theta_dot, base frame     (paper eq. 5)
+ *   M(X) Xdd + N(X, Xd) = J^T tau              (paper eqs. 1, 6, 8)
+ *   M = blockdiag(m I3, I_P E), I_P = R I_body R^T (inertia about the combined CoM, base frame)
+ *   N = [ m g e_z ; I_P Edot theta_dot + omega x (I_P omega) ]
+ *   J^T column i = [u_i ; (R b_i) x u_i], u_i the unit vector from attachment point i to anchor i.
+ * The reference point P is the combined centre of mass; b_i are body-frame attachment points relative
+ * to it. Tensions are used as given: clamping negative tensions to zero is the caller's job.
+ * Every function is pure (no global state) and thread-safe.
+ */
+#ifndef CDPR_MODEL_H
+#define CDPR_MODEL_H
+
+#define CDPR_NCABLES 4
+#define CDPR_NDOF 6
+
+typedef struct {
+    double anchor[CDPR_NCABLES][3]; /* a_i, base frame [m] */
+    double attach[CDPR_NCABLES][3]; /* b_i, body frame, relative to the combined CoM [m] */
+    double mass;                    /* total mass, platform + payload [kg] */
+    double inertia[3][3];           /* about the combined CoM, body frame, symmetric [kg m^2] */
+    double g;                       /* gravity magnitude, acting along -z [m/s^2] */
+} CdprParams;
+
+/* R = Rz(gamma) Ry(beta) Rx(alpha); theta = [alpha, beta, gamma]. */
+void cdpr_rotation(const double theta[3], double R[3][3]);
+
+/* E(theta) of paper eq. 5: omega = E theta_dot. */
+void cdpr_euler_rate_matrix(const double theta[3], double E[3][3]);
+
+/* dE/dt for the given theta and theta_dot. */
+void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3], double Edot[3][3]);
+
+/* Cable lengths L_i = |a_i - p - R b_i| [m] for the pose X (length 6). */
+void cdpr_cable_lengths(const CdprParams *p, const double X[6], double lengths[CDPR_NCABLES]);
+
+/* Wrench matrix J^T (6 x 4, row-major: JT[row][cable]) and the cable lengths (may be NULL).
+ * Returns 0, or -1 when a cable has (numerically) zero length and u_i is undefined. */
+int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
+                       double lengths[CDPR_NCABLES]);
+
+/* Generalized mass matrix M(X), 6 x 6. */
+void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF][CDPR_NDOF]);
+
+/* Bias vector N(X, Xd) (Coriolis, gyroscopic and gravity terms), length 6. */
+void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6], double N[CDPR_NDOF]);
+
+/* Forward dynamics: Xdd = M^-1 (J^T tau - N). Returns 0, or -1 when M is singular
+ * (cos(beta) = 0, the Euler-angle singularity) or the wrench matrix is undefined. */
+int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
+                          const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF]);
+
+/* Input-output decoupling for the outputs y = (x, y, z, gamma) (paper eqs. 13, 17):
+ *   y_ddot = f + A tau,  A = S M^-1 J^T (4 x 4),  f = -S M^-1 N (4),
+ * S selecting rows 0, 1, 2, 5 of X. Returns 0, or -1 as cdpr_forward_dynamics. */
+int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
+                    double A[CDPR_NCABLES][CDPR_NCABLES], double f[CDPR_NCABLES]);
+
+/* Eigen-decomposition of a symmetric n x n matrix S (row-major, n <= 6) by cyclic Jacobi rotations:
+ * eigenvalues in ascending order in w[n], the matching unit eigenvectors as the columns of V (row-major,
+ * n x n). S is not modified. */
+void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V);
+
+/* Solve the n x n system A x = b (row-major A, n <= 6) by Gaussian elimination with partial pivoting.
+ * A and b are not modified. Returns 0, or -1 when A is singular to working precision. */
+int cdpr_solve(int n, const double *A, const double *b, double *x);
+
+#endif

@@ -1,0 +1,53 @@
+/*
+ * cdpr_params.h - read the shared model parameters (fmus/common/model_parameters.toml) of an FMU into a
+ * CdprParams, and check them. Header-only because it uses the including FMU's generated value references.
+ */
+#ifndef CDPR_PARAMS_H
+#define CDPR_PARAMS_H
+
+#include <math.h>
+
+#include "cdpr_model.h"
+#include "fmu_instance.h"
+
+static inline void cdpr_params_load(const double *r, CdprParams *p) {
+    int i, k;
+    for (i = 0; i < CDPR_NCABLES; i++) {
+        for (k = 0; k < 3; k++) {
+            p->anchor[i][k] = r[VRA_ANCHOR[i][k]];
+            p->attach[i][k] = r[VRA_ATTACH[i][k]];
+        }
+    }
+    p->mass = r[VR_MASS];
+    p->inertia[0][0] = r[VR_INERTIA_XX];
+    p->inertia[1][1] = r[VR_INERTIA_YY];
+    p->inertia[2][2] = r[VR_INERTIA_ZZ];
+    p->inertia[0][1] = p->inertia[1][0] = r[VR_INERTIA_XY];
+    p->inertia[0][2] = p->inertia[2][0] = r[VR_INERTIA_XZ];
+    p->inertia[1][2] = p->inertia[2][1] = r[VR_INERTIA_YZ];
+    p->g = r[VR_G];
+}
+
+/* Load and check: mass > 0, inertia symmetric positive definite, g >= 0. Logs and returns fmi2Error
+ * naming the parameter when one is wrong. */
+static inline fmi2Status cdpr_params_check(const ModelInstance *inst, CdprParams *p) {
+    double w[3], V[9];
+    cdpr_params_load(inst->d.r, p);
+    if (!(p->mass > 0.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'mass' = %g must be > 0", p->mass);
+        return fmi2Error;
+    }
+    cdpr_symmetric_eigen(3, &p->inertia[0][0], w, V);
+    if (!(w[0] > 0.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError",
+                "parameters 'inertia.*': the inertia tensor must be positive definite (smallest eigenvalue %g)", w[0]);
+        return fmi2Error;
+    }
+    if (!(p->g >= 0.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'g' = %g must be >= 0", p->g);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+#endif

@@ -1,0 +1,150 @@
+/*
+ * cdpr_controller.c - input-output feedback linearization of the CDPR (paper eqs. 13-19).
+ *
+ * Outputs y = (x, y, z, gamma) have relative degree 2: y'' = f(X, Xd) + A(X) tau with A = S M^-1 J^T.
+ * The outer loop v_k = y''_des + kd_k (y'_des - y') + kp_k (y_des - y), kp = p1 p2, kd = -(p1 + p2),
+ * gives tau = A^-1 (v - f), clipped to [tension_min, tension_max]. When cond(A) > max_condition_number the
+ * solve uses a truncated pseudo-inverse instead, and `singular` and `saturated` are raised.
+ * The controller is stateless: its outputs follow its inputs at once (direct feedthrough).
+ */
+#include <math.h>
+
+#include "cdpr_model.h"
+#include "cdpr_params.h"
+#include "fmu_instance.h"
+
+#define COND_CAP 1e16
+
+static const unsigned int OUT_VRS[4] = {VR_X, VR_Y, VR_Z, VR_GAMMA};
+static const unsigned int RATE_VRS[4] = {VR_VX, VR_VY, VR_VZ, VR_DGAMMA};
+static const unsigned int DES_VRS[4] = {VR_X_DES, VR_Y_DES, VR_Z_DES, VR_GAMMA_DES};
+static const unsigned int DES_RATE_VRS[4] = {VR_VX_DES, VR_VY_DES, VR_VZ_DES, VR_DGAMMA_DES};
+static const unsigned int DES_ACC_VRS[4] = {VR_AX_DES, VR_AY_DES, VR_AZ_DES, VR_DDGAMMA_DES};
+static const unsigned int POLE_VRS[4][2] = {{VR_POLE1_X, VR_POLE2_X}, {VR_POLE1_Y, VR_POLE2_Y},
+                                            {VR_POLE1_Z, VR_POLE2_Z}, {VR_POLE1_GAMMA, VR_POLE2_GAMMA}};
+static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
+                                                 VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
+
+fmi2Status model_initialize(ModelInstance *inst) {
+    CdprParams p;
+    const double *r = inst->d.r;
+    int k, j;
+    if (cdpr_params_check(inst, &p) != fmi2OK) return fmi2Error;
+    if (!(r[VR_TENSION_MIN] < r[VR_TENSION_MAX])) {
+        fmu_log(inst, fmi2Error, "logStatusError", "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max",
+                r[VR_TENSION_MIN], r[VR_TENSION_MAX]);
+        return fmi2Error;
+    }
+    if (!(r[VR_MAX_CONDITION_NUMBER] >= 1.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
+                r[VR_MAX_CONDITION_NUMBER]);
+        return fmi2Error;
+    }
+    for (k = 0; k < 4; k++)
+        for (j = 0; j < 2; j++)
+            if (r[POLE_VRS[k][j]] >= 0.0)
+                fmu_log(inst, fmi2Warning, "logStatusWarning",
+                        "parameter '%s' = %g is not in the left half-plane: that output is not stable",
+                        REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
+    inst->d.outputs_stale = 1;
+    return fmi2OK;
+}
+
+/* tau = V diag(1/w) V^T A^T b over the eigenvalues w of A^T A kept above w_max / cond_max^2 */
+static void truncated_solve(const double A[4][4], const double b[4], double cond_max, double tau[4]) {
+    double AtA[4][4], Atb[4], w[4], V[4][4], coef;
+    int i, j, k;
+    for (i = 0; i < 4; i++) {
+        Atb[i] = 0.0;
+        for (k = 0; k < 4; k++) Atb[i] += A[k][i] * b[k];
+        for (j = 0; j < 4; j++) {
+            AtA[i][j] = 0.0;
+            for (k = 0; k < 4; k++) AtA[i][j] += A[k][i] * A[k][j];
+        }
+    }
+    cdpr_symmetric_eigen(4, &AtA[0][0], w, &V[0][0]);
+    for (i = 0; i < 4; i++) tau[i] = 0.0;
+    for (j = 0; j < 4; j++) {
+        if (!(w[j] > w[3] / (cond_max * cond_max))) continue;
+        coef = 0.0;
+        for (i = 0; i < 4; i++) coef += V[i][j] * Atb[i];
+        coef /= w[j];
+        for (i = 0; i < 4; i++) tau[i] += coef * V[i][j];
+    }
+}
+
+static double condition_number(const double A[4][4]) {
+    double AtA[4][4], w[4], V[4][4];
+    int i, j, k;
+    for (i = 0; i < 4; i++)
+        for (j = 0; j < 4; j++) {
+            AtA[i][j] = 0.0;
+            for (k = 0; k < 4; k++) AtA[i][j] += A[k][i] * A[k][j];
+        }
+    cdpr_symmetric_eigen(4, &AtA[0][0], w, &V[0][0]);
+    if (!(w[0] > 0.0) || w[3] / w[0] > COND_CAP * COND_CAP) return COND_CAP;
+    return sqrt(w[3] / w[0]);
+}
+
+fmi2Status model_update(ModelInstance *inst) {
+    CdprParams p;
+    double *r = inst->d.r;
+    double s[12], A[4][4], f[4], b[4], tau[4], cond;
+    double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
+    int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    cdpr_params_load(r, &p);
+    for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
+    if (cdpr_decoupling(&p, s, s + 6, A, f) != 0) {
+        fmu_log(inst, fmi2Error, "logStatusError",
+                "t = %g: the model is undefined at this pose (beta = %g at the Euler-angle singularity, or a "
+                "zero-length cable)", inst->d.time, s[4]);
+        return fmi2Error;
+    }
+    for (k = 0; k < 4; k++) {
+        double p1 = r[POLE_VRS[k][0]], p2 = r[POLE_VRS[k][1]];
+        double v = r[DES_ACC_VRS[k]] - (p1 + p2) * (r[DES_RATE_VRS[k]] - r[RATE_VRS[k]]) +
+                   p1 * p2 * (r[DES_VRS[k]] - r[OUT_VRS[k]]);
+        b[k] = v - f[k];
+    }
+    cond = condition_number(A);
+    singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]) || cdpr_solve(4, &A[0][0], b, tau) != 0;
+    if (singular) truncated_solve(A, b, r[VR_MAX_CONDITION_NUMBER], tau);
+    for (k = 0; k < 4; k++) {
+        if (!(tau[k] >= lo)) { /* also catches NaN */
+            tau[k] = lo;
+            clipped = 1;
+        } else if (tau[k] > hi) {
+            tau[k] = hi;
+            clipped = 1;
+        }
+        r[VRA_TENSION[k]] = tau[k];
+    }
+    r[VR_CONDITION_NUMBER] = cond;
+    inst->d.b[VR_SINGULAR] = singular;
+    inst->d.b[VR_SATURATED] = singular || clipped;
+    if (singular && !was_singular)
+        fmu_log(inst, fmi2Warning, "logStatusWarning",
+                "t = %g: decoupling matrix near-singular (condition number %.3g > %g): truncated pseudo-inverse used, "
+                "tensions saturated", inst->d.time, cond, r[VR_MAX_CONDITION_NUMBER]);
+    else if (!singular && was_singular)
+        fmu_log(inst, fmi2OK, "logEvents", "t = %g: decoupling matrix regular again (condition number %.3g)",
+                inst->d.time, cond);
+    if (inst->d.b[VR_SATURATED] && !was_saturated)
+        fmu_log(inst, fmi2Warning, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
+                inst->d.time, lo, hi);
+    else if (!inst->d.b[VR_SATURATED] && was_saturated)
+        fmu_log(inst, fmi2OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+    return fmi2OK;
+}
+
+fmi2Status model_do_step(ModelInstance *inst, double h) {
+    (void)inst;
+    (void)h;
+    return fmi2OK;
+}
+
+void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
+    (void)inst;
+    (void)vr;
+    (void)value;
+}

@@ -1,0 +1,144 @@
+/*
+ * cdpr_plant.c - the CDPR plant: 12 continuous states [X, Xd] (X = x, y, z, alpha, beta, gamma), four
+ * tension inputs applied as max(tension, 0) (a cable cannot push), cable lengths as further outputs.
+ * Co-Simulation integrates with fixed-step RK4, never longer than integrator_step, ending exactly at t + h.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "cdpr_model.h"
+#include "cdpr_params.h"
+#include "fmu_instance.h"
+
+#define NX 12
+#define MAX_SUBSTEPS 100000000.0
+
+static void load_state(const ModelData *d, double s[NX]) {
+    int k;
+    for (k = 0; k < NX; k++) s[k] = d->r[STATE_VRS[k]];
+}
+
+static void applied_tensions(const ModelData *d, double tau[CDPR_NCABLES]) {
+    int i;
+    for (i = 0; i < CDPR_NCABLES; i++) tau[i] = d->r[VRA_TENSION[i]] > 0.0 ? d->r[VRA_TENSION[i]] : 0.0;
+}
+
+/* ds/dt = [Xd ; Xdd(X, Xd, tau)] */
+static int rhs(const CdprParams *p, const double s[NX], const double tau[CDPR_NCABLES], double ds[NX]) {
+    int k;
+    for (k = 0; k < 6; k++) ds[k] = s[6 + k];
+    return cdpr_forward_dynamics(p, s, s + 6, tau, ds + 6);
+}
+
+fmi2Status model_initialize(ModelInstance *inst) {
+    CdprParams p;
+    ModelData *d = &inst->d;
+    static const unsigned int pose0[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
+    int k;
+    if (cdpr_params_check(inst, &p) != fmi2OK) return fmi2Error;
+    if (!(d->r[VR_INTEGRATOR_STEP] > 0.0)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'integrator_step' = %g must be > 0",
+                d->r[VR_INTEGRATOR_STEP]);
+        return fmi2Error;
+    }
+    if (fabs(cos(d->r[VR_BETA0])) < 1e-6) {
+        fmu_log(inst, fmi2Error, "logStatusError",
+                "parameter 'beta0' = %g: cos(beta) = 0 is the Euler-angle singularity", d->r[VR_BETA0]);
+        return fmi2Error;
+    }
+    for (k = 0; k < 6; k++) {
+        d->r[STATE_VRS[k]] = d->r[pose0[k]];
+        d->r[STATE_VRS[6 + k]] = 0.0;
+    }
+    d->outputs_stale = 1;
+    return fmi2OK;
+}
+
+fmi2Status model_update(ModelInstance *inst) {
+    CdprParams p;
+    double s[NX], ds[NX], tau[CDPR_NCABLES], lengths[CDPR_NCABLES];
+    int k, failed;
+    cdpr_params_load(inst->d.r, &p);
+    load_state(&inst->d, s);
+    applied_tensions(&inst->d, tau);
+    cdpr_cable_lengths(&p, s, lengths);
+    for (k = 0; k < CDPR_NCABLES; k++) inst->d.r[VRA_CABLE_LENGTH[k]] = lengths[k];
+    failed = rhs(&p, s, tau, ds) != 0;
+    for (k = 0; k < NX; k++) inst->d.r[DERIVATIVE_VRS[k]] = failed ? 0.0 : ds[k];
+    if (failed) {
+        fmu_log(inst, fmi2Warning, "logStatusWarning",
+                "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
+                inst->d.time, s[4]);
+        return fmi2Warning;
+    }
+    return fmi2OK;
+}
+
+fmi2Status model_derivatives(ModelInstance *inst) {
+    CdprParams p;
+    double s[NX], ds[NX], tau[CDPR_NCABLES];
+    int k;
+    cdpr_params_load(inst->d.r, &p);
+    load_state(&inst->d, s);
+    applied_tensions(&inst->d, tau);
+    if (rhs(&p, s, tau, ds) != 0) {
+        fmu_log(inst, fmi2Error, "logStatusError",
+                "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
+                inst->d.time, s[4]);
+        return fmi2Error;
+    }
+    for (k = 0; k < NX; k++) inst->d.r[DERIVATIVE_VRS[k]] = ds[k];
+    return fmi2OK;
+}
+
+fmi2Status model_do_step(ModelInstance *inst, double h) {
+    CdprParams p;
+    double s[NX], k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], tau[CDPR_NCABLES];
+    double substeps = ceil(h / inst->d.r[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
+    double dt;
+    long n, step;
+    int k;
+    if (substeps < 1.0) substeps = 1.0;
+    if (substeps > MAX_SUBSTEPS) {
+        fmu_log(inst, fmi2Discard, "logStatusWarning",
+                "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, MAX_SUBSTEPS,
+                inst->d.r[VR_INTEGRATOR_STEP]);
+        return fmi2Discard;
+    }
+    n = (long)substeps;
+    dt = h / (double)n;
+    cdpr_params_load(inst->d.r, &p);
+    load_state(&inst->d, s);
+    applied_tensions(&inst->d, tau);
+    for (step = 0; step < n; step++) {
+        int bad = rhs(&p, s, tau, k1);
+        for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k1[k];
+        bad |= rhs(&p, tmp, tau, k2);
+        for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k2[k];
+        bad |= rhs(&p, tmp, tau, k3);
+        for (k = 0; k < NX; k++) tmp[k] = s[k] + dt * k3[k];
+        bad |= rhs(&p, tmp, tau, k4);
+        for (k = 0; k < NX; k++) s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+        for (k = 0; k < NX; k++) bad |= !isfinite(s[k]);
+        if (bad) {
+            fmu_log(inst, fmi2Discard, "logStatusWarning",
+                    "fmi2DoStep: the step from t = %.17g cannot be taken (Euler-angle singularity, zero-length "
+                    "cable or non-finite state); the state is unchanged", inst->d.time);
+            return fmi2Discard;
+        }
+    }
+    for (k = 0; k < NX; k++) inst->d.r[STATE_VRS[k]] = s[k];
+    return fmi2OK;
+}
+
+void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
+    int i;
+    for (i = 0; i < CDPR_NCABLES; i++) {
+        if (vr == VRA_TENSION[i] && value < 0.0) {
+            if (inst->d.scratch_i[i]++ == 0)
+                fmu_log(inst, fmi2Warning, "logStatusWarning",
+                        "t = %g: tension[%d] = %g N is negative; a cable cannot push, it acts as 0 N "
+                        "(further negative values of this cable are not logged)", inst->d.time, i + 1, value);
+        }
+    }
+}
