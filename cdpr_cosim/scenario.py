@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.model.geometry import PRESET_NAMES, FMU_PARAMETER_NAMES
+from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 INSTANCES = ("plant", "controller", "trajectory")
@@ -131,8 +131,7 @@ def _table(value: Any, where: str) -> dict:
 def _keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
     for key in table:
         if key not in allowed:
-            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})" if where
-                                else f"{key}: unknown section (allowed: {', '.join(allowed)})")
+            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
 
 
 def _model_parameters(value: Any, where: str) -> dict[str, float]:
@@ -162,7 +161,9 @@ SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "fmus", "noi
 def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario given as a dict (as read from TOML); ``path`` names it in error messages."""
     sc = Scenario(raw=data)
-    _keys(data, SECTIONS, "")
+    for key in data:
+        if key not in SECTIONS:
+            raise ScenarioError(f"{path}: {key}: unknown section (allowed: {', '.join(SECTIONS)})")
     where = lambda key: _where(path, key)  # noqa: E731
 
     run = _table(data.get("run", {}), where("run"))
@@ -287,7 +288,7 @@ def _check_room(sc: Scenario, path: str) -> None:
 
     room = preset(sc.preset).room
     for key, point in (("plant.start", sc.start), ("trajectory.end", sc.end)):
-        for axis, value, size in zip("xyz", point[:3], room):
+        for axis, value, size in zip("xyz", point[:3], room, strict=True):
             if not (0.0 < value < size):
                 raise ScenarioError(f"{path}: {key}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
 
@@ -325,3 +326,22 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
     if algorithm is not None:
         out.algorithm = _string(algorithm, f"{where}: --algorithm", ALGORITHMS)
     return out
+
+
+def scenario_to_dict(sc: Scenario) -> dict:
+    """The scenario in the canonical form :func:`parse_scenario` reads back to an equal Scenario."""
+    data: dict[str, Any] = {
+        "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
+                "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed},
+        "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
+        "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step},
+        "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration},
+        "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
+                       "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
+                       "model": dict(sc.controller_model)},
+        "fmus": {k: str(v) for k, v in sc.fmus.items()},
+        "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,
+                   **({"seed": e.seed} if e.seed is not None else {})} for e in sc.noise],
+        "connection": [{"from": a, "to": b} for a, b in sc.connections],
+    }
+    return data

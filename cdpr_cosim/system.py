@@ -51,7 +51,7 @@ def start_equilibrium(sc: Scenario) -> Equilibrium:
 def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, float]]:
     """The start values every instance gets, by instance name."""
     plant_geo = plant_geometry(sc).fmu_parameters()
-    pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose)))
+    pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose), strict=True))
     plant = dict(plant_geo)
     plant.update({f"{k}0": v for k, v in pose.items()})
     plant.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
@@ -60,7 +60,7 @@ def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, f
     controller.update(pose)
     controller.update({"tension_min": sc.tension_min, "tension_max": sc.tension_max,
                        "max_condition_number": sc.max_condition_number})
-    controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start)})
+    controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start, strict=True)})
     for out, (p1, p2) in sc.poles.items():
         controller[f"pole1_{out}"], controller[f"pole2_{out}"] = p1, p2
     trajectory = {}

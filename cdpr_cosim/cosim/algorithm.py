@@ -119,6 +119,9 @@ class CoSimulation:
                               dtype=np.intp)
             self._wiring[c.name] = _Wiring(c, IOBlock(c, names, "Real", self.u[offset:offset + len(names)]), gather)
             offset += len(names)
+        self._gather_all = np.array([position[(source[key].src, source[key].src_var)] for key in in_names],
+                                    dtype=np.intp)
+        self._noise_all: np.ndarray | None = None
         self.noise_columns: dict[str, np.ndarray] = {}
         for stream, spec in enumerate(self.noise):
             for inst, var in spec.targets:
@@ -130,6 +133,9 @@ class CoSimulation:
                 if wiring.noise is None:
                     wiring.noise = np.zeros((self.n_steps + 1, len(wiring.inputs.names)))
                 wiring.noise[:, wiring.inputs.names.index(var)] += values[:, j]
+                if self._noise_all is None:
+                    self._noise_all = np.zeros((self.n_steps + 1, len(in_names)))
+                self._noise_all[:, in_names.index((inst, var))] += values[:, j]
                 self.noise_columns[f"noise.{inst}.{var}"] = values[:, j]
 
     # ------------------------------------------------------------------ loop pieces
@@ -160,6 +166,19 @@ class CoSimulation:
                 self._transfer(name, 0)
             self._read(self._outputs)
 
+    def _record(self, rec: Recorder, row: int, k: int) -> None:
+        """Row ``row``: outputs at t_k and, for every input, the value on its connection at t_k."""
+        y = self.y
+        rec.time[row] = self.start_time + k * self.step
+        rec.outputs[row, : len(y)] = y
+        if len(self.yb):
+            rec.outputs[row, len(y):] = self.yb
+        inputs = rec.inputs[row]
+        np.take(y, self._gather_all, out=inputs)
+        if self._noise_all is not None:
+            inputs += self._noise_all[k]
+        rec.rows = row + 1
+
     def run(self, progress: Callable[[int, int], None] | None = None, progress_every: int = 1000,
             should_stop: Callable[[], bool] | None = None) -> Results:
         """Run from start_time to stop_time; always returns the results recorded so far, with a status.
@@ -169,24 +188,22 @@ class CoSimulation:
         ``failed`` or ``interrupted`` instead of raising.
         """
         rec = Recorder(self.out_columns, self.in_columns, self.n_steps, self.record_every)
-        self.recorder = rec
         H, t0, n, every = self.step, self.start_time, self.n_steps, self.record_every
         status, reason, failure_time = "completed", "", None
-        out_blocks = {b.component.name: [x for x in self._outputs if x.component is b.component]
-                      for b in self._outputs}
         order = [self.components[name] for name in self.order]
-        seq = [(c, out_blocks[c.name]) for c in order]
-        y, yb, u = self.y, self.yb, self.u
-        nb = len(yb)
+        seq = [(c, [b for b in self._outputs if b.component is c]) for c in order]
+        y = self.y
         wall = _time.perf_counter()
         k = 0
         try:
-            rec.time[0] = t0
-            rec.outputs[0, : len(y)] = y
-            rec.outputs[0, len(y):] = yb
-            rec.rows = 1
             jacobi = self.algorithm == "jacobi"
             for k in range(n):
+                if k % every == 0:
+                    self._record(rec, k // every, k)
+                    if not np.isfinite(y).all():
+                        bad = [self.out_columns[i] for i in np.flatnonzero(~np.isfinite(y))]
+                        raise ComponentError(bad[0].split(".")[0], "output", 3,
+                                             f"non-finite output(s) {', '.join(bad)}")
                 t = t0 + k * H
                 if jacobi:
                     for c in order:
@@ -203,39 +220,22 @@ class CoSimulation:
                         if st > 1:
                             c.check(st, "fmi2DoStep")
                         self._read(blocks)
-                if (k % every) == 0:
-                    rec.inputs[k // every] = u
-                    rec.input_rows = k // every + 1
-                if ((k + 1) % every) == 0:
-                    row = (k + 1) // every
-                    rec.time[row] = t0 + (k + 1) * H
-                    rec.outputs[row, : len(y)] = y
-                    if nb:
-                        rec.outputs[row, len(y):] = yb
-                    rec.rows = row + 1
-                    if not np.isfinite(y).all():
-                        bad = [self.out_columns[i] for i in np.flatnonzero(~np.isfinite(y))]
-                        raise ComponentError(bad[0].split(".")[0], "output", 3,
-                                             f"non-finite output(s) {', '.join(bad)}")
                 if progress is not None and (k + 1) % progress_every == 0:
                     progress(k + 1, n)
                     if should_stop is not None and should_stop():
+                        k += 1
                         raise RunInterrupted("stop requested")
-            else:
-                k = n
-            if n % every == 0:  # inputs of the last row: what the connections would apply next
-                for name, w in self._wiring.items():
-                    np.take(y, w.gather, out=w.inputs.values)
-                    if w.noise is not None:
-                        w.inputs.values += w.noise[n]
-                rec.inputs[n // every] = u
-                rec.input_rows = n // every + 1
+            k = n
+            if n % every == 0:
+                self._record(rec, n // every, n)
         except ComponentError as exc:
             status, reason, failure_time = "failed", str(exc), t0 + k * H
-        except (KeyboardInterrupt, RunInterrupted):
-            status, reason, failure_time = "interrupted", "interrupted by the user", t0 + k * H
-        if rec.input_rows < rec.rows:  # the last recorded row lacks its inputs: keep only complete rows
-            rec.rows = rec.input_rows
+        except RunInterrupted:  # between two steps: the state at t_k is complete and worth its row
+            status, reason, failure_time = "interrupted", "stop requested (SIGTERM)", t0 + k * H
+            if k % every == 0:
+                self._record(rec, k // every, k)
+        except KeyboardInterrupt:  # anywhere, possibly mid-step: keep the rows completed before it
+            status, reason, failure_time = "interrupted", "interrupted by the user (Ctrl-C)", t0 + k * H
         self.wall_time = _time.perf_counter() - wall
         results = rec.results(self.noise_columns, status, reason, failure_time)
         results.info["wall_time"] = self.wall_time

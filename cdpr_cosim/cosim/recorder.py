@@ -18,7 +18,9 @@ class Results:
 
     ``time`` has shape (n,); ``data`` has shape (n, len(columns)), column names ``<instance>.<variable>``
     (``noise.<instance>.<variable>`` for the noise injected into that input). Row k holds the outputs at
-    ``time[k]`` and the inputs applied from ``time[k]`` to the next exchange point. ``status`` is
+    ``time[k]`` and, for every connected input, the value on its connection at ``time[k]`` (the source
+    output plus any injected noise): for the plant, the tension it applies from ``time[k]`` to the next
+    exchange point. ``status`` is
     ``completed``, ``failed`` or ``interrupted``; ``reason`` and ``failure_time`` say why and when.
     """
 
@@ -60,8 +62,7 @@ class Recorder:
         self.outputs = np.full((n_rows, len(out_columns)), np.nan)
         self.inputs = np.full((n_rows, len(in_columns)), np.nan)
         self.time = np.full(n_rows, np.nan)
-        self.rows = 0  # rows whose outputs are recorded
-        self.input_rows = 0  # rows whose inputs are recorded
+        self.rows = 0  # rows recorded so far
 
     def results(self, extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
                 failure_time: float | None = None) -> Results:

@@ -82,9 +82,9 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         x, y, z, gamma = spec.equilibrium_at
         eq = require_equilibrium(geometry, x, y, z, gamma)
         pose_names = ("x", "y", "z", "alpha", "beta", "gamma")
-        for name, value in zip(pose_names, eq.pose):
+        for name, value in zip(pose_names, eq.pose, strict=True):
             equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)
-        for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma)):
+        for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma), strict=True):
             equilibrium_values[name] = float(value)
         equilibrium_values.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
     starts: dict[str, float] = {}
@@ -108,7 +108,7 @@ def _source_files(spec: ModelSpec) -> list[tuple[str, Path]]:
     files = [(n, root / "common" / n) for n in COMMON_HEADERS + COMMON_SOURCES]
     files += [(n, root / "common" / n) for n in spec.common_sources]
     files += [(n, spec.directory / n) for n in spec.sources]
-    for name, path in files:
+    for _, path in files:
         if not path.is_file():
             raise BuildError(f"{spec.model_identifier}: source file {path} is missing")
     return files

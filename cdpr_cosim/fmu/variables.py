@@ -108,7 +108,7 @@ def _expand(entry: dict, where: str) -> list[dict]:
     keys = list(foreach)
     out = []
     for combo in itertools.product(*(foreach[k] for k in keys)):
-        subst = dict(zip(keys, (str(c) for c in combo)))
+        subst = dict(zip(keys, (str(c) for c in combo), strict=True))
         item = {k: v for k, v in entry.items() if k != "foreach"}
         try:
             item["name"] = entry["name"].format(**subst)

@@ -41,6 +41,7 @@ typedef struct {
     unsigned int magic;
     unsigned int size;
     char guid[64];
+    int type;          /* fmi2Type of the instance it was taken from */
     int machine_state;
     ModelData d;
 } SavedState;
@@ -366,6 +367,7 @@ static void save(const ModelInstance *inst, SavedState *s) {
     s->magic = STATE_MAGIC;
     s->size = (unsigned int)sizeof *s;
     strncpy(s->guid, MODEL_GUID, sizeof s->guid - 1);
+    s->type = (int)inst->type;
     s->machine_state = inst->machine_state;
     s->d = inst->d;
 }
@@ -373,6 +375,11 @@ static void save(const ModelInstance *inst, SavedState *s) {
 static int valid_saved(ModelInstance *inst, const char *fn, const SavedState *s) {
     if (s->magic != STATE_MAGIC || s->size != sizeof *s || strncmp(s->guid, MODEL_GUID, sizeof s->guid) != 0) {
         fmu_log(inst, fmi2Error, "logStatusError", "%s: the FMU state does not belong to this FMU", fn);
+        return 0;
+    }
+    if (s->type != (int)inst->type) {
+        fmu_log(inst, fmi2Error, "logStatusError", "%s: the FMU state was taken from a %s instance", fn,
+                s->type == (int)fmi2CoSimulation ? "Co-Simulation" : "Model Exchange");
         return 0;
     }
     return 1;

@@ -1,0 +1,250 @@
+"""Scalar metrics of one run: tracking, tensions, tilt, saturation, residual sway.
+
+:func:`summarize` turns a :class:`~cdpr_cosim.cosim.recorder.Results` into a flat ``dict`` of floats (and a
+few strings), :func:`format_summary` prints it as an aligned table. Both work on partial runs (``failed`` or
+``interrupted``, few rows, missing columns): a metric that cannot be computed is ``nan``, nothing raises.
+
+Conventions:
+
+- Units are SI and in the key names (``_m``, ``_rad``, ``_N``, ``_deg``, ``_s``); angles in degrees only where
+  the key says ``_deg``.
+- Position tracking error: the Euclidean norm of ``(plant.x, plant.y, plant.z) - (x_des, y_des, z_des)`` at
+  every recorded row (desired values from ``trajectory.*_des``, else from the controller's inputs).
+- Durations (``saturation_time_s``, ``time_at_tension_limit_s``): every row counts as one recording interval,
+  the time to the next row (the last row counts as long as the one before it), because row k holds the inputs
+  applied from ``time[k]`` to ``time[k + 1]``.
+- "Final" errors are taken at the last row of a ``completed`` run only; they are ``nan`` otherwise (a run that
+  stopped early never reached its final time).
+- ``nan`` samples (never recorded) are ignored; ``inf`` samples (a diverged run) propagate into max/min.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.scenario import Scenario
+
+CABLES = (1, 2, 3, 4)
+APPLIED_TENSIONS = tuple(f"plant.tension[{i}]" for i in CABLES)
+COMMANDED_TENSIONS = tuple(f"controller.tension[{i}]" for i in CABLES)
+NOISE_TENSIONS = tuple(f"noise.plant.tension[{i}]" for i in CABLES)
+POSITION = ("plant.x", "plant.y", "plant.z")
+#: Tolerance [N] for "a commanded tension is at a limit".
+LIMIT_TOLERANCE_N = 1e-9
+
+#: Every key of :func:`summarize`, in display order: (key, label, unit shown, scale from the stored unit).
+FIELDS: tuple[tuple[str, str, str, float], ...] = (
+    ("status", "status", "", 1.0),
+    ("reason", "reason", "", 1.0),
+    ("end_time_s", "last recorded time", "s", 1.0),
+    ("failure_time_s", "failure time", "s", 1.0),
+    ("final_position_error_m", "final position error", "mm", 1e3),
+    ("final_gamma_error_rad", "final gamma error", "deg", 180.0 / math.pi),
+    ("max_tracking_error_m", "max tracking error", "mm", 1e3),
+    ("rms_tracking_error_m", "rms tracking error", "mm", 1e3),
+    ("max_gamma_tracking_error_rad", "max gamma tracking error", "deg", 180.0 / math.pi),
+    ("tension_applied_min_N", "applied tension min", "N", 1.0),
+    ("tension_applied_max_N", "applied tension max", "N", 1.0),
+    ("tension_commanded_min_N", "commanded tension min", "N", 1.0),
+    ("tension_commanded_max_N", "commanded tension max", "N", 1.0),
+    ("alpha_min_deg", "alpha min", "deg", 1.0),
+    ("alpha_max_deg", "alpha max", "deg", 1.0),
+    ("beta_min_deg", "beta min", "deg", 1.0),
+    ("beta_max_deg", "beta max", "deg", 1.0),
+    ("max_tilt_deg", "max tilt |alpha|,|beta|", "deg", 1.0),
+    ("residual_sway_deg", "residual sway (after move)", "deg", 1.0),
+    ("max_condition_number", "max condition number", "", 1.0),
+    ("saturation_time_s", "time saturated", "s", 1.0),
+    ("time_at_tension_limit_s", "time at a tension limit", "s", 1.0),
+)
+
+NAN = float("nan")
+
+
+def _present(results: Results, columns) -> list[str]:
+    return [c for c in columns if c in results]
+
+
+def _nanmax(values) -> float:
+    """Max over non-nan samples; nan when there are none (no warning)."""
+    values = np.asarray(values, dtype=float)
+    values = values[~np.isnan(values)]
+    return float(values.max()) if values.size else NAN
+
+
+def _nanmin(values) -> float:
+    values = np.asarray(values, dtype=float)
+    values = values[~np.isnan(values)]
+    return float(values.min()) if values.size else NAN
+
+
+def desired_signal(results: Results, name: str) -> np.ndarray | None:
+    """Desired signal ``name`` (e.g. ``x_des``) from the trajectory, else from the controller's inputs."""
+    for column in (f"trajectory.{name}", f"controller.{name}"):
+        if column in results:
+            return results[column]
+    return None
+
+
+def position_error(results: Results) -> np.ndarray | None:
+    """Norm of the position tracking error per row [m], or None when a column is missing."""
+    desired = [desired_signal(results, f"{axis}_des") for axis in "xyz"]
+    if len(_present(results, POSITION)) < 3 or any(d is None for d in desired):
+        return None
+    return np.linalg.norm(results.stack(list(POSITION)) - np.column_stack(desired), axis=1)
+
+
+def row_intervals(time: np.ndarray, fallback: float) -> np.ndarray:
+    """Duration [s] each row stands for: the time to the next row; the last row repeats the previous interval
+    (``fallback`` when there is a single row)."""
+    time = np.asarray(time, dtype=float)
+    if time.size == 0:
+        return np.zeros(0)
+    if time.size == 1:
+        return np.array([fallback])
+    dt = np.diff(time)
+    return np.append(dt, dt[-1])
+
+
+def _sway(angle: np.ndarray) -> float:
+    angle = angle[~np.isnan(angle)]
+    return float(np.ptp(angle)) / 2.0 if angle.size >= 2 else NAN
+
+
+def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
+    """Scalar metrics of a run (see the module docstring for conventions).
+
+    Keys: ``status``, ``reason`` (str); ``end_time_s`` (last recorded time), ``failure_time_s`` (nan unless
+    the run failed); ``final_position_error_m`` = |p(t_end) - scenario.end[:3]|, ``final_gamma_error_rad`` =
+    |gamma(t_end) - scenario.end[3]| (not wrapped); ``max_tracking_error_m``, ``rms_tracking_error_m`` (norm of
+    the position error over all rows), ``max_gamma_tracking_error_rad``; ``tension_applied_min_N`` /
+    ``_max_N`` (``plant.tension[i]``, after noise, before the plant clips negatives to zero),
+    ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
+    ``alpha_max_deg``, ``beta_min_deg``, ``beta_max_deg``, ``max_tilt_deg`` = max(|alpha|, |beta|);
+    ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
+    ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after
+    ``t_start + duration`` (nan with fewer than two such rows); ``time_at_tension_limit_s`` (rows where any
+    commanded tension is within 1e-9 N of ``tension_min`` or ``tension_max``).
+    """
+    out: dict[str, float | str] = {key: NAN for key, *_ in FIELDS}
+    out["status"] = str(results.status)
+    out["reason"] = str(results.reason or "")
+    time = np.asarray(results.time, dtype=float)
+    n = time.size
+    out["end_time_s"] = float(time[-1]) if n else NAN
+    out["failure_time_s"] = float(results.failure_time) if results.failure_time is not None else NAN
+    if n == 0:
+        return out
+    intervals = row_intervals(time, scenario.step * scenario.record_every)
+
+    # final errors: only when the run got to its end
+    if results.status == "completed":
+        if len(_present(results, POSITION)) == 3:
+            p_end = results.stack(list(POSITION))[-1]
+            out["final_position_error_m"] = float(np.linalg.norm(p_end - np.asarray(scenario.end[:3], float)))
+        if "plant.gamma" in results:
+            out["final_gamma_error_rad"] = float(abs(results["plant.gamma"][-1] - scenario.end[3]))
+
+    # tracking
+    err = position_error(results)
+    if err is not None:
+        finite = err[~np.isnan(err)]
+        out["max_tracking_error_m"] = _nanmax(err)
+        out["rms_tracking_error_m"] = float(np.sqrt(np.mean(finite**2))) if finite.size else NAN
+    gamma_des = desired_signal(results, "gamma_des")
+    if "plant.gamma" in results and gamma_des is not None:
+        out["max_gamma_tracking_error_rad"] = _nanmax(np.abs(results["plant.gamma"] - gamma_des))
+
+    # tensions
+    applied = _present(results, APPLIED_TENSIONS)
+    if applied:
+        values = results.stack(applied)
+        out["tension_applied_min_N"], out["tension_applied_max_N"] = _nanmin(values), _nanmax(values)
+    commanded = _present(results, COMMANDED_TENSIONS)
+    if commanded:
+        values = results.stack(commanded)
+        out["tension_commanded_min_N"], out["tension_commanded_max_N"] = _nanmin(values), _nanmax(values)
+        at_limit = ((np.abs(values - scenario.tension_min) <= LIMIT_TOLERANCE_N)
+                    | (np.abs(values - scenario.tension_max) <= LIMIT_TOLERANCE_N)).any(axis=1)
+        out["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
+
+    # tilt
+    tilt = []
+    for name in ("alpha", "beta"):
+        column = f"plant.{name}"
+        if column not in results:
+            continue
+        deg = np.degrees(results[column])
+        out[f"{name}_min_deg"], out[f"{name}_max_deg"] = _nanmin(deg), _nanmax(deg)
+        tilt.append(_nanmax(np.abs(deg)))
+    if tilt:
+        out["max_tilt_deg"] = _nanmax(tilt)
+
+    # residual sway after the move
+    after = time > scenario.t_start + scenario.duration
+    sways = [_sway(np.degrees(results[f"plant.{name}"][after])) for name in ("alpha", "beta")
+             if f"plant.{name}" in results]
+    if sways:
+        out["residual_sway_deg"] = _nanmax(sways)
+
+    # controller diagnostics
+    if "controller.saturated" in results:
+        out["saturation_time_s"] = float(intervals[results["controller.saturated"] > 0.5].sum())
+    if "controller.condition_number" in results:
+        out["max_condition_number"] = _nanmax(results["controller.condition_number"])
+    return out
+
+
+def _format_value(value, scale: float) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None:
+        return "n/a"
+    try:
+        value = float(value) * scale
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(value):
+        return "n/a"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if value == 0 or 1e-3 <= abs(value) < 1e6:
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+    return f"{value:.3e}"
+
+
+def format_summary(summary: dict) -> str:
+    """An aligned, human-readable table of a :func:`summarize` dict (errors in mm, angles in deg, N, s).
+
+    Unknown keys are listed after the known ones, as given; missing keys are skipped; an empty ``reason`` or
+    an undefined failure time of a completed run is left out.
+    """
+    rows: list[tuple[str, str, str]] = []
+    known = set()
+    for key, label, unit, scale in FIELDS:
+        known.add(key)
+        if key not in summary:
+            continue
+        value = summary[key]
+        if key == "reason" and not value:
+            continue
+        if key == "failure_time_s" and _format_value(value, 1.0) == "n/a":
+            continue
+        rows.append((label, _format_value(value, scale), unit))
+    for key, value in summary.items():
+        if key not in known:
+            rows.append((key, _format_value(value, 1.0), ""))
+    if not rows:
+        return ""
+    label_width = max(len(r[0]) for r in rows)
+    value_width = max((len(r[1]) for r in rows if r[0] not in ("status", "reason")), default=0)
+    lines = []
+    for label, value, unit in rows:
+        if label in ("status", "reason"):
+            lines.append(f"{label:<{label_width}}  {value}")
+        else:
+            lines.append(f"{label:<{label_width}}  {value:>{value_width}} {unit}".rstrip())
+    return "\n".join(lines)

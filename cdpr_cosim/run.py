@@ -1,0 +1,161 @@
+"""Run one scenario end to end: build, initialize, step, and write results.csv, run.json, summary and plots.
+
+Whatever happens inside the loop (a component failure, Ctrl-C, SIGTERM), the rows recorded so far are
+written, and run.json says how the run ended. Files are written under a temporary name and renamed, so a
+results.csv that exists is always complete for the status run.json gives.
+"""
+
+from __future__ import annotations
+
+import platform
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from cdpr_cosim import __version__, system
+from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.recorder import Results, write_csv, write_json
+from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
+
+#: exit status of a run, by how it ended (2 is a refused input, before anything ran)
+EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
+
+
+@dataclass
+class RunOutcome:
+    results: Results
+    summary: dict
+    out_dir: Path | None
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.results.status]
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "cdpr-cosim": __version__}
+    for name in ("fmpy", "numpy", "scipy", "matplotlib"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def run_record(sc: Scenario, results: Results, files: dict[str, Path], hashes: dict[str, str]) -> dict:
+    """Everything needed to replay the run exactly (run.json)."""
+    return {
+        "status": results.status,
+        "reason": results.reason,
+        "failure_time": results.failure_time,
+        "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
+                     "effective": scenario_to_dict(sc)},
+        "fmus": {inst: {"path": str(path), "sha256": hashes[inst]} for inst, path in files.items()},
+        "seeds": {"run": sc.seed, "noise": [e.seed if e.seed is not None else sc.seed + i
+                                             for i, e in enumerate(sc.noise)]},
+        "versions": package_versions(),
+        "machine": {"platform": platform.platform(), "processor": platform.processor()},
+        "wall_time_s": results.info.get("wall_time"),
+        "steps_done": results.info.get("steps_done"),
+        "rows": len(results.time),
+        "command": sys.argv,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+class _StopFlag:
+    """SIGTERM sets the flag (Ctrl-C raises KeyboardInterrupt, which the master catches itself)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._previous = None
+
+    def __enter__(self) -> _StopFlag:
+        try:
+            self._previous = signal.signal(signal.SIGTERM, self._handler)
+        except ValueError:  # not the main thread: no signal handling
+            self._previous = None
+        return self
+
+    def _handler(self, signum, frame) -> None:  # noqa: ANN001
+        self.stop = True
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
+
+
+def simulate(sc: Scenario, progress: bool = False) -> tuple[Results, dict[str, Path], dict[str, str]]:
+    """Build, initialize and run the scenario; returns the results and the FMU files and hashes used."""
+    cosim = system.build(sc)
+    bar = None
+    try:
+        try:
+            cosim.initialize()
+        except ComponentError as exc:
+            rec = Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
+                          reason=f"initialization: {exc}", failure_time=0.0)
+            return rec, {n: c.path for n, c in cosim.components.items()}, \
+                {n: c.sha256 for n, c in cosim.components.items()}
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=cosim.n_steps, unit="step", delay=1.0, desc=sc.name, leave=False)
+
+        def report(k: int, n: int) -> None:
+            if bar is not None:
+                bar.n = k
+                bar.refresh()
+
+        with _StopFlag() as flag:
+            results = cosim.run(progress=report, progress_every=max(1, min(1000, cosim.n_steps // 100)),
+                                should_stop=lambda: flag.stop)
+        files = {n: c.path for n, c in cosim.components.items()}
+        hashes = {n: c.sha256 for n, c in cosim.components.items()}
+        results.info["log"] = [vars(r) for c in cosim.components.values() for r in c.log]
+        return results, files, hashes
+    finally:
+        if bar is not None:
+            bar.close()
+        cosim.close()
+
+
+def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True) -> RunOutcome:
+    """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots."""
+    from cdpr_cosim.metrics import format_summary, summarize
+
+    results, files, hashes = simulate(sc, progress)
+    summary = summarize(results, sc)
+    outcome = RunOutcome(results, summary, out_dir)
+    if out_dir is None:
+        return outcome
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(results, out_dir / "results.csv")
+    record = run_record(sc, results, files, hashes)
+    record["summary"] = summary
+    record["log"] = results.info.get("log", [])
+    write_json(record, out_dir / "run.json")
+    (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
+    outcome.files = [out_dir / "results.csv", out_dir / "run.json", out_dir / "summary.txt"]
+    if plots and len(results.time) > 1:
+        from cdpr_cosim.plots import plot_run
+
+        outcome.files += plot_run(results, out_dir, sc.name, sc)
+    return outcome
+
+
+def scenario_from_record(record: dict) -> Scenario:
+    """The scenario a run.json describes, exactly as it ran (command-line overrides included), with the FMU
+    files it ran with."""
+    sc_info = record["scenario"]
+    sc = parse_scenario(sc_info["effective"], sc_info.get("file") or "<run.json>")
+    sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items()}
+    sc.source = Path(sc_info["file"]) if sc_info.get("file") else None
+    return sc
