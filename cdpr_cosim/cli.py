@@ -51,7 +51,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from cdpr_cosim.run import run_scenario
     from cdpr_cosim.scenario import load_scenario, with_overrides
 
-    sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm)
+    sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
+                        engine=args.engine)
     out = Path(args.out) if args.out else _default_out(sc.name)
     outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots)
     _report(outcome, sc)
@@ -102,6 +103,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=float, help="exchange step H [s], overriding the scenario")
     r.add_argument("--seed", type=int, help="noise seed, overriding the scenario")
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="coupling order")
+    r.add_argument("--engine", choices=["auto", "native", "python"],
+                   help="who executes the exchange plan (identical results; native is the fast one)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)

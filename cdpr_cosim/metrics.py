@@ -198,7 +198,7 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     return out
 
 
-def _format_value(value, scale: float) -> str:
+def _format_value(value, scale: float, digits: int = 4) -> str:
     if isinstance(value, str):
         return value
     if value is None:
@@ -212,7 +212,7 @@ def _format_value(value, scale: float) -> str:
     if math.isinf(value):
         return "inf" if value > 0 else "-inf"
     if value == 0 or 1e-3 <= abs(value) < 1e6:
-        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+        return f"{value:.{digits}g}" if abs(value) < 10**digits else f"{value:.0f}"
     return f"{value:.3e}"
 
 
@@ -233,7 +233,8 @@ def format_summary(summary: dict) -> str:
             continue
         if key == "failure_time_s" and _format_value(value, 1.0) == "n/a":
             continue
-        rows.append((label, _format_value(value, scale), unit))
+        text = _format_value(value, scale, 6 if key in ("end_time_s", "failure_time_s") else 4)
+        rows.append((label, text, "" if text == "n/a" else unit))
     for key, value in summary.items():
         if key not in known:
             rows.append((key, _format_value(value, 1.0), ""))

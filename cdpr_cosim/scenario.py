@@ -7,12 +7,19 @@ one-line message naming the file and the key, before anything runs.
 Sections and keys (units in brackets; defaults in parentheses):
 
 ``[run]``: ``name``; ``description``; ``stop_time`` [s] (20); ``step`` [s], the exchange step H (0.001);
-``algorithm`` ("gauss-seidel" | "jacobi"); ``record_every`` (1); ``seed`` (0).
+``algorithm`` ("gauss-seidel" | "jacobi"); ``record_every`` (1); ``seed`` (0); ``engine``, who executes the
+exchange plan ("auto": native when a C compiler is there | "native" | "python"; all give identical results).
 ``[geometry]``: ``preset`` ("crossed" | "radial"); ``parameters``, a table of FMU model parameters
 (``mass``, ``"anchor[1].x"``, ...) overriding the preset for plant and controller alike.
 ``[plant]``: ``start`` = [x, y, z, gamma] [m, m, m, rad] ([1, 1, 1, 0]): alpha, beta and the start tensions
 come from the static equilibrium there; ``integrator_step`` [s] (0.001).
-``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10).
+``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10);
+``path`` ("quintic": point to point | "via": through ``via`` = [[x, y, z, gamma, t], ...], 1..8 points passed
+at t_start + t, t increasing in (0, duration) | "circle": about ``circle_center`` = [x, y] through the start
+point, ``circle_turns`` (1) turns, z and gamma moving to end's; end's x, y default to, and must be, the
+circle's end point); input shaping of the reference against the sway: ``shaper_frequency`` = [f1] or
+[f1, f2] [Hz] (one per sway mode; 0 or absent: off), ``shaper_damping`` (zeros), ``shaper_type`` "zv" |
+"zvd" | "zvdd" (one for all modes, or a list) ("zv").
 ``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
 z, gamma each [p1, p2]; ``tension_min``, ``tension_max`` [N] (1, 500); ``max_condition_number`` (1e6);
 ``model``: a table of model parameters for the controller's own copy, where it differs from the plant.
@@ -34,6 +41,7 @@ from typing import Any
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+ENGINES = ("auto", "native", "python")
 INSTANCES = ("plant", "controller", "trajectory")
 ROOM_MARGIN = 0.0
 
@@ -61,6 +69,7 @@ class Scenario:
     algorithm: str = "gauss-seidel"
     record_every: int = 1
     seed: int = 0
+    engine: str = "auto"
     preset: str = "crossed"
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
@@ -68,6 +77,13 @@ class Scenario:
     end: tuple[float, float, float, float] = (2.0, 2.0, 1.5, 0.0)
     t_start: float = 0.0
     duration: float = 10.0
+    path: str = "quintic"
+    via: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+    circle_center: tuple[float, float] = (2.5, 2.5)
+    circle_turns: float = 1.0
+    shaper_frequency: tuple[float, ...] = ()
+    shaper_damping: tuple[float, ...] = ()
+    shaper_type: tuple[str, ...] = ()
     poles: dict[str, tuple[float, float]] = field(
         default_factory=lambda: {k: (-10.0, -10.0) for k in ("x", "y", "z", "gamma")})
     tension_min: float = 1.0
@@ -167,7 +183,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     where = lambda key: _where(path, key)  # noqa: E731
 
     run = _table(data.get("run", {}), where("run"))
-    _keys(run, ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed"), where("run"))
+    _keys(run, ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine"),
+          where("run"))
     sc.name = _string(run.get("name", Path(path).stem), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True)
@@ -175,6 +192,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     sc.algorithm = _string(run.get("algorithm", sc.algorithm), where("run.algorithm"), ALGORITHMS)
     sc.record_every = _integer(run.get("record_every", 1), where("run.record_every"), 1)
     sc.seed = _integer(run.get("seed", 0), where("run.seed"), 0)
+    sc.engine = _string(run.get("engine", sc.engine), where("run.engine"), ENGINES)
     check_step(sc.stop_time, sc.step, where("run.step"))
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -189,10 +207,11 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
                                  positive=True)
 
     traj = _table(data.get("trajectory", {}), where("trajectory"))
-    _keys(traj, ("end", "t_start", "duration"), where("trajectory"))
+    _keys(traj, TRAJECTORY_KEYS, where("trajectory"))
     sc.end = _vector(traj.get("end", list(sc.end)), where("trajectory.end"), 4)
     sc.t_start = _number(traj.get("t_start", sc.t_start), where("trajectory.t_start"), nonneg=True)
     sc.duration = _number(traj.get("duration", sc.duration), where("trajectory.duration"), positive=True)
+    _trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
     _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model"), where("controller"))
@@ -255,6 +274,76 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     return sc
 
 
+TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_turns",
+                   "shaper_frequency", "shaper_damping", "shaper_type")
+PATH_KINDS = ("quintic", "via", "circle")
+SHAPER_TYPES = {"zv": 1, "zvd": 2, "zvdd": 3}
+MAX_VIA = 8
+
+
+def circle_end(start: tuple[float, ...], center: tuple[float, float], turns: float) -> tuple[float, float]:
+    """(x, y) [m] where the circle path about ``center`` through ``start`` ends after ``turns`` turns."""
+    rad = math.hypot(start[0] - center[0], start[1] - center[1])
+    theta = math.atan2(start[1] - center[1], start[0] - center[0]) + 2.0 * math.pi * turns
+    return center[0] + rad * math.cos(theta), center[1] + rad * math.sin(theta)
+
+
+def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
+    """The [trajectory] keys beyond the paper's move: path kinds and input shaping."""
+    sc.path = _string(traj.get("path", "quintic"), where("trajectory.path"), PATH_KINDS)
+    for key, kind in (("via", "via"), ("circle_center", "circle"), ("circle_turns", "circle")):
+        if key in traj and sc.path != kind:
+            raise ScenarioError(f"{where(f'trajectory.{key}')}: only used with path = \"{kind}\" (path is "
+                                f"\"{sc.path}\")")
+    if sc.path == "via":
+        rows = traj.get("via")
+        if not isinstance(rows, list) or not 1 <= len(rows) <= MAX_VIA:
+            raise ScenarioError(f"{where('trajectory.via')}: path = \"via\" needs a list of 1..{MAX_VIA} via points "
+                                "[x, y, z, gamma, t]")
+        sc.via = [_vector(row, where(f"trajectory.via[{i}]"), 5) for i, row in enumerate(rows)]  # type: ignore[misc]
+        previous = 0.0
+        for i, row in enumerate(sc.via):
+            if not previous < row[4] < sc.duration:
+                raise ScenarioError(f"{where(f'trajectory.via[{i}]')}: time t = {row[4]:g} s must be > {previous:g} s "
+                                    f"and < trajectory.duration = {sc.duration:g} s")
+            previous = row[4]
+    if sc.path == "circle":
+        sc.circle_center = _vector(traj.get("circle_center", list(sc.circle_center)),  # type: ignore[assignment]
+                                   where("trajectory.circle_center"), 2)
+        sc.circle_turns = _number(traj.get("circle_turns", 1.0), where("trajectory.circle_turns"))
+        if sc.circle_turns == 0.0:
+            raise ScenarioError(f"{where('trajectory.circle_turns')}: must not be 0")
+        if math.hypot(sc.start[0] - sc.circle_center[0], sc.start[1] - sc.circle_center[1]) < 1e-3:
+            raise ScenarioError(f"{where('trajectory.circle_center')}: the start point is the centre (radius 0)")
+        ex, ey = circle_end(sc.start, sc.circle_center, sc.circle_turns)
+        if "end" not in traj:
+            sc.end = (ex, ey, sc.start[2], sc.start[3])
+        elif math.hypot(sc.end[0] - ex, sc.end[1] - ey) > 1e-6:
+            raise ScenarioError(f"{where('trajectory.end')}: the circle ends at x, y = {ex:.9g}, {ey:.9g} m, not at "
+                                f"{sc.end[0]:g}, {sc.end[1]:g} m (give only z and gamma's end, or omit end)")
+    freqs = traj.get("shaper_frequency", [])
+    if not isinstance(freqs, list) or len(freqs) > 2:
+        raise ScenarioError(f"{where('trajectory.shaper_frequency')}: expected a list of 1 or 2 frequencies [Hz]")
+    sc.shaper_frequency = tuple(_number(f, where(f"trajectory.shaper_frequency[{i}]"), nonneg=True)
+                                for i, f in enumerate(freqs))
+    n = len(sc.shaper_frequency)
+    damp = traj.get("shaper_damping", [0.0] * n)
+    if not isinstance(damp, list) or len(damp) != n:
+        raise ScenarioError(f"{where('trajectory.shaper_damping')}: expected {n} damping ratio(s), one per "
+                            "shaper_frequency")
+    sc.shaper_damping = tuple(_number(z, where(f"trajectory.shaper_damping[{i}]"), nonneg=True)
+                              for i, z in enumerate(damp))
+    for i, z in enumerate(sc.shaper_damping):
+        if not z < 1.0:
+            raise ScenarioError(f"{where(f'trajectory.shaper_damping[{i}]')}: must be < 1, got {z:g}")
+    kinds = traj.get("shaper_type", "zv")
+    kinds = [kinds] * n if isinstance(kinds, str) else kinds
+    if not isinstance(kinds, list) or len(kinds) != n:
+        raise ScenarioError(f"{where('trajectory.shaper_type')}: expected one type, or one per shaper_frequency")
+    sc.shaper_type = tuple(_string(k, where(f"trajectory.shaper_type[{i}]"), tuple(SHAPER_TYPES))
+                           for i, k in enumerate(kinds))
+
+
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
     outputs = ("x", "y", "z", "gamma")
     if isinstance(value, list):
@@ -287,7 +376,15 @@ def _check_room(sc: Scenario, path: str) -> None:
     from cdpr_cosim.model.geometry import preset
 
     room = preset(sc.preset).room
-    for key, point in (("plant.start", sc.start), ("trajectory.end", sc.end)):
+    points = [("plant.start", sc.start), ("trajectory.end", sc.end)]
+    points += [(f"trajectory.via[{i}]", row) for i, row in enumerate(sc.via)]
+    if sc.path == "circle":
+        rad = math.hypot(sc.start[0] - sc.circle_center[0], sc.start[1] - sc.circle_center[1])
+        cx, cy = sc.circle_center
+        points += [("trajectory.circle_center (the circle's extent)", p)
+                   for p in ((cx - rad, cy, sc.start[2]), (cx + rad, cy, sc.start[2]), (cx, cy - rad, sc.start[2]),
+                             (cx, cy + rad, sc.start[2]))]
+    for key, point in points:
         for axis, value, size in zip("xyz", point[:3], room, strict=True):
             if not (0.0 < value < size):
                 raise ScenarioError(f"{path}: {key}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
@@ -310,7 +407,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
-                   algorithm: str | None = None) -> Scenario:
+                   algorithm: str | None = None, engine: str | None = None) -> Scenario:
     """A copy of the scenario with the command line's overrides applied (and validated)."""
     import copy
 
@@ -325,6 +422,8 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
         out.seed = _integer(seed, f"{where}: --seed", 0)
     if algorithm is not None:
         out.algorithm = _string(algorithm, f"{where}: --algorithm", ALGORITHMS)
+    if engine is not None:
+        out.engine = _string(engine, f"{where}: --engine", ENGINES)
     return out
 
 
@@ -332,10 +431,15 @@ def scenario_to_dict(sc: Scenario) -> dict:
     """The scenario in the canonical form :func:`parse_scenario` reads back to an equal Scenario."""
     data: dict[str, Any] = {
         "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
-                "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed},
+                "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine},
         "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
         "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step},
-        "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration},
+        "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration, "path": sc.path,
+                       **({"via": [list(row) for row in sc.via]} if sc.path == "via" else {}),
+                       **({"circle_center": list(sc.circle_center), "circle_turns": sc.circle_turns}
+                          if sc.path == "circle" else {}),
+                       "shaper_frequency": list(sc.shaper_frequency), "shaper_damping": list(sc.shaper_damping),
+                       "shaper_type": list(sc.shaper_type)},
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
                        "model": dict(sc.controller_model)},

@@ -68,7 +68,27 @@ def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, f
         trajectory[f"{name}_start"] = sc.start[k]
         trajectory[f"{name}_end"] = sc.end[k]
     trajectory.update({"t_start": sc.t_start, "duration": sc.duration})
+    trajectory.update(trajectory_extras(sc))
     return {"plant": plant, "controller": controller, "trajectory": trajectory}
+
+
+def trajectory_extras(sc: Scenario) -> dict[str, float]:
+    """The trajectory FMU's path-kind and input-shaper parameters of a scenario (none for the paper's move)."""
+    from cdpr_cosim.scenario import SHAPER_TYPES
+
+    out: dict[str, float] = {}
+    if sc.path == "via":
+        out.update({"path": 1.0, "n_via": float(len(sc.via))})
+        for k, row in enumerate(sc.via, start=1):
+            out.update({f"via[{k}].{c}": float(v) for c, v in zip(("x", "y", "z", "gamma", "t"), row, strict=True)})
+    elif sc.path == "circle":
+        out.update({"path": 2.0, "circle_x": sc.circle_center[0], "circle_y": sc.circle_center[1],
+                    "circle_turns": sc.circle_turns})
+    for k, (f, zeta, kind) in enumerate(zip(sc.shaper_frequency, sc.shaper_damping, sc.shaper_type, strict=True),
+                                        start=1):
+        out.update({f"shaper_frequency{k}": f, f"shaper_damping{k}": zeta,
+                    f"shaper_order{k}": float(SHAPER_TYPES[kind])})
+    return out
 
 
 def _expand_inputs(names: tuple[str, ...], components: dict[str, Component], where: str) -> tuple:
@@ -113,7 +133,7 @@ def build(sc: Scenario) -> CoSimulation:
             seed = entry.seed if entry.seed is not None else sc.seed + i
             noise.append(NoiseSpec(targets, entry.power, entry.sample_time, seed))
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
-                            sc.record_every)
+                            sc.record_every, engine=sc.engine)
     except (WiringError, KeyError, ValueError) as exc:
         for comp in components.values():
             comp.close()

@@ -187,3 +187,41 @@ def test_cli_refuses_a_bad_scenario_with_one_line_and_status_2(tmp_path: Path, c
     assert err == f"cdpr-cosim: error: {bad}: run.step: must be > 0, got -1"
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     assert "nope.toml: cannot read" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_native_and_python_engines_are_bit_identical(algorithm) -> None:
+    sc = Scenario(stop_time=1.0, algorithm=algorithm, noise=[NoiseEntry(("plant.tension",), 0.001, 0.002, 4)])
+    native = _run(replace(sc, engine="native"))
+    python = _run(replace(sc, engine="python"))
+    assert native.info["engine"] == "native" and python.info["engine"] == "python"
+    assert native.columns == python.columns
+    np.testing.assert_array_equal(native.data, python.data)
+
+
+def test_a_failing_component_stops_the_run_the_same_way_in_both_engines() -> None:
+    """Force noise of sigma 316 N flips the platform over; the plant refuses the step at the Euler-angle
+    singularity: the run ends 'failed' with the plant's own message, and keeps every row before it."""
+    sc = Scenario(stop_time=5.0, noise=[NoiseEntry(("plant.tension",), 100.0, 0.001, None)])
+    outcomes = {}
+    for engine in ("native", "python"):
+        res, _, _ = simulate(replace(sc, engine=engine))
+        outcomes[engine] = res
+        assert res.status == "failed"
+        assert res.reason.startswith("plant: fmi2DoStep returned fmi2Discard: fmi2DoStep: the step from t = ")
+        assert 0 < res.failure_time < 5.0 and res.time[-1] == pytest.approx(res.failure_time)
+        assert np.isfinite(res["plant.x"]).all()
+    np.testing.assert_array_equal(outcomes["native"].data, outcomes["python"].data)
+
+
+def test_log_messages_reach_the_component_that_wrote_them() -> None:
+    cosim = system.build(Scenario(stop_time=0.2, noise=[NoiseEntry(("plant.tension[3]",), 400.0, 0.001, 2)]))
+    try:
+        cosim.initialize()
+        cosim.run()
+        plant_log = [r.message for r in cosim.components["plant"].log]
+        controller_log = [r.message for r in cosim.components["controller"].log]
+    finally:
+        cosim.close()
+    assert any("tension[3]" in m and "cannot push" in m for m in plant_log)
+    assert not any("cannot push" in m for m in controller_log)

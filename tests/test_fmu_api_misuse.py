@@ -9,9 +9,12 @@ and corrupt or foreign FMU states.
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import pathlib
 import re
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -27,13 +30,9 @@ from fmpy.fmi2 import (
     fmi2Warning,
 )
 
-STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
 TENSIONS = tuple(f"tension[{i}]" for i in range(1, 5))
-LENGTHS = tuple(f"cable_length[{i}]" for i in range(1, 5))
-OUTPUTS = STATES + LENGTHS
 H = 1e-3
 N_WARMUP = 5
-T_WARM = N_WARMUP * H  # the FMU's time after the warm-up: 5 * 1e-3 accumulated as t = k * H + H
 
 
 def _inputs(plant, k: int) -> dict[str, float]:
@@ -86,10 +85,6 @@ def _expect_one_error(inst, n_before: int, pattern: str) -> None:
 
 def _vr(inst, *names):
     return inst.vrs(names)
-
-
-def _nan_arr(n):
-    return (ctypes.c_double * n)(*([math.nan] * n))
 
 
 @dataclass(frozen=True)
@@ -220,6 +215,18 @@ BEFORE_INIT_CASES = [
     Case("setReal-output-before-init", lambda i, t: i.set_real_status({"z": 0.0}),
          r"'z' cannot be set in state Instantiated"),
     Case("parameter-nan-before-init", lambda i, t: i.set_real_status({"mass": math.nan}), r"'mass'"),
+]
+
+
+BEFORE_INIT_CASES += [
+    Case("setupExperiment-stop-before-start", lambda i, t: i.raw("fmi2SetupExperiment", 0, 0.0, 0.0, 1, -1.0),
+         r"fmi2SetupExperiment: invalid start time"),
+    Case("setupExperiment-start-nan", lambda i, t: i.raw("fmi2SetupExperiment", 0, 0.0, math.nan, 0, 0.0),
+         r"fmi2SetupExperiment: invalid start time nan"),
+    Case("setDebugLogging-NULL-categories", lambda i, t: i.raw("fmi2SetDebugLogging", 1, 2, None),
+         r"fmi2SetDebugLogging: argument 'categories' is NULL"),
+    Case("getDerivatives-on-CS-instantiated", lambda i, t: i.raw("fmi2GetDerivatives", (ctypes.c_double * 12)(),
+                                                                 12), r"fmi2GetDerivatives"),
 ]
 
 
@@ -406,11 +413,11 @@ def test_terminate_then_step_is_refused(make_instance, plant):
 
 def test_reset_then_reuse_equals_fresh_instance(make_instance, plant):
     inst = make_instance(name="reused")
-    inst.fmu.setupExperiment(startTime=3.0)
+    inst.fmu.setupExperiment(startTime=0.0, stopTime=0.025)
     inst.set({"mass": 45.0, "x0": 1.5, "integrator_step": 1e-4, "tension[1]": -3.0})
     inst.fmu.enterInitializationMode()
     inst.fmu.exitInitializationMode()
-    _continue(inst, plant, 3.0)
+    _continue(inst, plant, 0.0)
     assert len(inst.warnings()) == 1  # the negative tension
     inst.fmu.reset()
     n_warn = len(inst.warnings())
@@ -419,6 +426,11 @@ def test_reset_then_reuse_equals_fresh_instance(make_instance, plant):
     assert inst.last_successful_time() == 0.0
     assert np.array_equal(_all_reals(inst), _all_reals(fresh))
     assert np.array_equal(_continue(inst, plant, 0.0), _continue(fresh, plant, 0.0))
+    # the old stop time (0.025) is gone with the reset
+    t = inst.last_successful_time()
+    assert inst.do_step_status(t, 0.05) == fmi2OK, inst.messages()
+    assert fresh.do_step_status(t, 0.05) == fmi2OK
+    assert np.array_equal(inst.outputs(), fresh.outputs())
     # the once-per-cable warning is armed again, as in a fresh instance
     inst.set({"tension[1]": -1.0})
     fresh.set({"tension[1]": -1.0})
@@ -503,7 +515,10 @@ def test_fmu_state_of_other_interface_type_is_refused(make_instance, plant, sour
     """A state carries its instance's machine state: set into the other interface type it would leave the
     instance in a state of the wrong state machine (an ME instance in StepComplete, stuck)."""
     donor = make_instance(source, name="donor")
-    _warm_up(donor, plant) if source == "CS" else donor.initialize()
+    if source == "CS":
+        _warm_up(donor, plant)
+    else:
+        donor.initialize()
     state = donor.fmu.getFMUstate()
     blob = donor.fmu.serializeFMUstate(state)
     victim = make_instance(target, name="victim").initialize()
@@ -608,3 +623,32 @@ def test_invalid_parameter_refused_at_exit_initialization(make_instance, plant, 
     assert inst.raw("fmi2ExitInitializationMode") == fmi2OK
     fresh = make_instance(name="fresh").initialize()
     assert np.array_equal(_continue(inst, plant, 0.0), _continue(fresh, plant, 0.0))
+
+
+_NULL_COMPONENT_SCRIPT = """
+import ctypes, json, sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+md = read_model_description(sys.argv[1])
+statuses = {}
+for cls in (FMU2Slave, FMU2Model):
+    fmu = cls(guid=md.guid, unzipDirectory=sys.argv[2], modelIdentifier="cdpr_plant", instanceName="null")
+    for name, f in fmu._functions.items():
+        if name in ("fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate", "fmi2FreeInstance"):
+            continue
+        args = [0.0 if t is ctypes.c_double else (0 if t in (ctypes.c_int, ctypes.c_uint, ctypes.c_size_t)
+                else None) for t in f.argtypes]
+        statuses[name] = f(*args)  # component NULL, every pointer NULL, every number 0
+    fmu.fmi2FreeInstance(None)
+print(json.dumps(statuses))
+"""
+
+
+def test_every_function_with_null_component_returns_error(plant):
+    """Run in a child process, so that a crash is a test failure rather than the end of the test run."""
+    result = subprocess.run([sys.executable, "-c", _NULL_COMPONENT_SCRIPT, str(plant.archive), str(plant.unzipdir)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, f"the process died ({result.returncode}): {result.stderr}"
+    statuses = json.loads(result.stdout)
+    assert len(statuses) == 40  # 44 functions minus the four without a component argument
+    assert {name: s for name, s in statuses.items() if s != fmi2Error} == {}

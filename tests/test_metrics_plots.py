@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib.image
@@ -114,7 +117,7 @@ def test_summary_known_values():
     assert set(m) == {key for key, *_ in FIELDS}
 
 
-def test_summary_units_follow_the_scenario_limits():
+def test_tension_limit_tolerance():
     """A tension within 1e-9 N of a limit counts; one 1e-6 N away does not."""
     r = synthetic()
     r.data[CABLE2_AT_MIN, r.columns.index("controller.tension[2]")] = 1.0 + 1e-6
@@ -220,20 +223,43 @@ def test_plot_run_partial_and_degenerate(tmp_path):
     diverged.data[-2:, diverged.columns.index("plant.beta")] = np.inf
     cases = {
         "failed": diverged,
-        "interrupted": partial(r, N // 2, "interrupted"),
         "empty": Results(np.zeros(0), list(r.columns), np.zeros((0, len(r.columns))), status="failed"),
         "few_columns": only(r, ["plant.x", "plant.alpha", "controller.tension[1]"]),
     }
     for name, results in cases.items():
-        paths = plot_run(results, tmp_path / name, name, SCENARIO if name != "interrupted" else None)
+        paths = plot_run(results, tmp_path / name, name, SCENARIO if name != "few_columns" else None)
         assert len(paths) == 4
         for path in paths:
             assert_png(path)
+    # the failure is marked by a pure red vertical line (nothing else in the force plot is pure red)
+    assert red_columns(tmp_path / "failed" / "forces.png") >= 1
+
+
+def red_columns(path: Path) -> int:
+    """How many pixel columns are pure red over at least half the image height."""
+    image = matplotlib.image.imread(path)
+    red = (image[..., 0] > 0.9) & (image[..., 1] < 0.35) & (image[..., 2] < 0.35)
+    return int((red.mean(axis=0) > 0.5).sum())
+
+
+def test_completed_run_has_no_failure_mark(tmp_path):
+    (forces, *_) = plot_run(synthetic(), tmp_path, "synthetic", SCENARIO)
+    assert red_columns(forces) == 0
+
+
+def test_plots_module_renders_off_screen():
+    """Importing the module selects Agg and does not import pyplot (even with an interactive MPLBACKEND)."""
+    code = ("import sys, matplotlib, cdpr_cosim.plots; "
+            "assert matplotlib.get_backend().lower() == 'agg', matplotlib.get_backend(); "
+            "assert 'matplotlib.pyplot' not in sys.modules")
+    env = {**os.environ, "MPLBACKEND": "TkAgg", "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=60)
 
 
 def test_plot_comparison(tmp_path):
     r = synthetic()
-    runs = {"nominal": synthetic(noise=False), "noise": r, "failed": partial(r, 120)}
+    runs = {"nominal": synthetic(noise=False), "noise": r, "failed": partial(r, 150),
+            "interrupted": partial(r, N // 2, "interrupted")}
     paths = plot_comparison(runs, tmp_path / "cmp", stem="cmp")
     assert [p.name for p in paths] == ["cmp_position_error.png", "cmp_tilt.png", "cmp_tensions.png"]
     for path in paths:

@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -85,6 +86,17 @@ def test_shared_library_exports_exactly_the_fmi2_api(plant):
     assert set(symbols) == expected, (
         f"missing: {sorted(expected - set(symbols))}, unexpected exports: {sorted(set(symbols) - expected)}")
     assert all(kind == "T" for kind in symbols.values()), symbols
+
+
+def test_shared_library_needs_only_libc_and_libm(plant):
+    """Exported to other tools, the binary must not drag in libgcc_s, libpython or the build machine's paths."""
+    readelf = shutil.which("readelf")
+    if readelf is None:
+        pytest.skip("readelf (binutils) is not installed")
+    out = subprocess.run([readelf, "-d", str(plant.library)], capture_output=True, text=True, check=True).stdout
+    needed = set(re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", out))
+    assert needed <= {"libc.so.6", "libm.so.6"}, needed
+    assert "RPATH" not in out and "RUNPATH" not in out
 
 
 def _source_file_lists(archive: Path) -> dict[str, list[str]]:
@@ -486,3 +498,47 @@ def test_communication_points_computed_as_k_times_h_are_accepted(make_instance):
         assert inst.do_step_status(t, h) == fmi2OK, inst.messages()
         assert inst.last_successful_time() == t + h
     assert mismatches > 0  # the case this test is about did occur
+
+
+def test_initial_values_readable_and_settable_in_initialization_mode(make_instance, plant):
+    inst = make_instance()
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    np.testing.assert_array_equal(inst.states(), np.r_[plant.start(POSE0), np.zeros(6)])
+    inst.set({"x0": 2.0, "gamma0": 0.25})
+    s = inst.states()  # the initial state follows the parameters while in initialization mode
+    assert s[0] == 2.0 and s[5] == 0.25
+    inst.fmu.exitInitializationMode()
+    s = inst.states()
+    assert s[0] == 2.0 and s[5] == 0.25
+
+
+def test_instances_in_parallel_threads_match_solo_runs(make_instance, plant):
+    """The C code has no shared mutable state: instances stepped concurrently (ctypes releases the GIL)
+    give bit for bit their solo results."""
+    tau0 = plant.start(TENSIONS)
+    n = 1500
+    scales = [1.0 + 0.01 * j for j in range(4)]
+
+    def run(inst, scale, out, j):
+        rows = np.empty((n, len(OUTPUTS)))
+        for k in range(n):
+            inst.set(dict(zip(TENSIONS, scale * _zoh_tensions(tau0, k), strict=True)))
+            inst.step(k * 1e-3, 1e-3)
+            rows[k] = inst.outputs()
+        out[j] = rows
+
+    solo: dict[int, np.ndarray] = {}
+    for j, scale in enumerate(scales):
+        run(make_instance(name=f"solo{j}").initialize(), scale, solo, j)
+    instances = [make_instance(name=f"thread{j}").initialize() for j in range(len(scales))]
+    parallel: dict[int, np.ndarray] = {}
+    threads = [threading.Thread(target=run, args=(inst, scale, parallel, j))
+               for j, (inst, scale) in enumerate(zip(instances, scales, strict=True))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert sorted(parallel) == list(range(len(scales)))
+    for j in range(len(scales)):
+        assert np.array_equal(parallel[j], solo[j]), j

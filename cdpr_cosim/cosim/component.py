@@ -124,12 +124,8 @@ class Component:
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        try:  # FMPy's C proxy formats the logger's printf-style arguments before calling back into Python
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(self._callbacks))
-        except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted, which is still usable
-            pass
+        # No FMPy logger proxy here: it routes every FMU's messages to the last logger registered in the
+        # process. Without it a message arrives as its printf format (ours are pre-formatted, '%' as '%%').
         try:
             self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
         except Exception as exc:
@@ -141,8 +137,8 @@ class Component:
         self.closed = False
 
     def _on_log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 (ctypes callback)
-        self.log.append(LogRecord(self.name, int(status), (category or b"").decode(errors="replace"),
-                                  (message or b"").decode(errors="replace")))
+        text = (message or b"").decode(errors="replace").replace("%%", "%")
+        self.log.append(LogRecord(self.name, int(status), (category or b"").decode(errors="replace"), text))
 
     def _bind(self) -> None:
         dll = self.dll

@@ -50,32 +50,46 @@ class Results:
 
 
 class Recorder:
-    """Preallocated storage for every ``every``-th exchange step of a run of ``n_steps`` steps."""
+    """Preallocated storage for the outputs at every ``every``-th exchange point of a run of ``n_steps`` steps.
 
-    def __init__(self, out_columns: list[str], in_columns: list[str], n_steps: int, every: int = 1) -> None:
+    ``real`` (rows x Real outputs) and ``boolean`` (rows x Boolean outputs, int32) are filled row by row by the
+    executor; the inputs are derived at the end (each is a copy of its source output plus the noise injected
+    on its connection), so recording costs one row copy per step.
+    """
+
+    def __init__(self, real_columns: list[str], boolean_columns: list[str], n_steps: int, every: int = 1) -> None:
         if every < 1:
             raise ValueError("record every must be >= 1")
         self.every = every
-        self.out_columns = out_columns
-        self.in_columns = in_columns
+        self.real_columns = real_columns
+        self.boolean_columns = boolean_columns
         n_rows = n_steps // every + 1
-        self.outputs = np.full((n_rows, len(out_columns)), np.nan)
-        self.inputs = np.full((n_rows, len(in_columns)), np.nan)
-        self.time = np.full(n_rows, np.nan)
+        self.real = np.full((n_rows, len(real_columns)), np.nan)
+        self.boolean = np.zeros((n_rows, max(len(boolean_columns), 1)), dtype=np.int32)
         self.rows = 0  # rows recorded so far
 
-    def results(self, extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
+    def results(self, t0: float, step: float, inputs: tuple[list[str], np.ndarray, np.ndarray | None],
+                extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
                 failure_time: float | None = None) -> Results:
-        """The recorded rows (only complete ones) as :class:`Results`; ``extra`` columns are full-length arrays
-        over exchange steps, subsampled like the rest."""
+        """The recorded rows as :class:`Results`.
+
+        ``inputs`` is (column names, indices of their source outputs, noise over exchange steps or None);
+        ``extra`` columns are arrays over exchange steps, subsampled like the rest.
+        """
         n = self.rows
-        columns = self.out_columns + self.in_columns
-        data = np.hstack([self.outputs[:n], self.inputs[:n]])
-        if extra:
-            for name, values in extra.items():
-                columns.append(name)
-                data = np.hstack([data, values[:: self.every][:n, None]])
-        return Results(self.time[:n].copy(), columns, data, status, reason, failure_time)
+        every = self.every
+        names, gather, noise = inputs
+        real = self.real[:n]
+        derived = real[:, gather]
+        if noise is not None:
+            derived = derived + noise[::every][:n]
+        blocks = [real, self.boolean[:n, : len(self.boolean_columns)].astype(float), derived]
+        columns = self.real_columns + self.boolean_columns + names
+        for name, values in (extra or {}).items():
+            columns.append(name)
+            blocks.append(values[::every][:n, None])
+        time = t0 + np.arange(n) * (every * step) if every == 1 else t0 + (np.arange(n) * every) * step
+        return Results(time, columns, np.hstack(blocks), status, reason, failure_time)
 
 
 def _atomic_write(path: Path, text: str) -> None:

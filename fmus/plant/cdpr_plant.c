@@ -135,10 +135,12 @@ void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
     int i;
     for (i = 0; i < CDPR_NCABLES; i++) {
         if (vr == VRA_TENSION[i] && value < 0.0) {
-            if (inst->d.scratch_i[i]++ == 0)
+            if (!inst->d.scratch_i[i]) {
+                inst->d.scratch_i[i] = 1;
                 fmu_log(inst, fmi2Warning, "logStatusWarning",
                         "t = %g: tension[%d] = %g N is negative; a cable cannot push, it acts as 0 N "
                         "(further negative values of this cable are not logged)", inst->d.time, i + 1, value);
+            }
         }
     }
 }

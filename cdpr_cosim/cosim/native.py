@@ -1,0 +1,134 @@
+"""The native executor of exchange plans: native/plan.c compiled on first use, called through ctypes.
+
+The C loop is built like the FMUs (the machine's C compiler, cached by source hash in the FMU cache
+directory). Without a compiler the master falls back to running the same plan in Python.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from cdpr_cosim.cosim.algorithm import CoSimulation
+    from cdpr_cosim.cosim.recorder import Recorder
+
+SOURCE = Path(__file__).resolve().parent / "native" / "plan.c"
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror")
+
+
+class _Component(ctypes.Structure):
+    _fields_ = [("handle", ctypes.c_void_p), ("get_real", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
+                ("get_boolean", ctypes.c_void_p), ("do_step", ctypes.c_void_p)]
+
+
+class _Block(ctypes.Structure):
+    _fields_ = [("component", ctypes.c_int), ("is_boolean", ctypes.c_int), ("vr", ctypes.c_void_p),
+                ("n", ctypes.c_size_t), ("values", ctypes.c_void_p)]
+
+
+class _Gather(ctypes.Structure):
+    _fields_ = [("dst", ctypes.c_void_p), ("src", ctypes.c_void_p), ("n", ctypes.c_size_t),
+                ("noise", ctypes.c_void_p)]
+
+
+class _Op(ctypes.Structure):
+    _fields_ = [("op", ctypes.c_int), ("arg", ctypes.c_int)]
+
+
+class _Plan(ctypes.Structure):
+    _fields_ = [("components", ctypes.c_void_p), ("blocks", ctypes.c_void_p), ("gathers", ctypes.c_void_p),
+                ("ops", ctypes.c_void_p), ("n_ops", ctypes.c_int), ("t0", ctypes.c_double), ("h", ctypes.c_double),
+                ("y", ctypes.c_void_p), ("n_y", ctypes.c_size_t), ("yb", ctypes.c_void_p), ("n_yb", ctypes.c_size_t),
+                ("rec_y", ctypes.c_void_p), ("rec_yb", ctypes.c_void_p), ("every", ctypes.c_long)]
+
+
+def _build() -> Path | None:
+    from cdpr_cosim.fmu.build import cache_dir
+
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        return None
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(source + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:20]
+    target = cache_dir() / f"plan-{key}.so"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "plan.so"
+        result = subprocess.run([cc, *CFLAGS, str(SOURCE), "-lm", "-o", str(out)], capture_output=True, text=True)
+        if result.returncode != 0:
+            return None
+        os.replace(out, target) if Path(tmp).stat().st_dev == target.parent.stat().st_dev else \
+            shutil.copyfile(out, target)
+    return target
+
+
+@functools.cache
+def _library() -> ctypes.CDLL | None:
+    path = _build()
+    if path is None:
+        return None
+    lib = ctypes.CDLL(str(path))
+    lib.cdpr_plan_run.argtypes = [ctypes.POINTER(_Plan), ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long),
+                                  ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    lib.cdpr_plan_run.restype = ctypes.c_int
+    return lib
+
+
+def native_available() -> bool:
+    return _library() is not None
+
+
+def _address(fn: object) -> int:
+    return ctypes.cast(fn, ctypes.c_void_p).value
+
+
+class NativePlan:
+    """A CoSimulation's plan in C structures, pointing at the master's own buffers (nothing is copied)."""
+
+    def __init__(self, cosim: CoSimulation, rec: Recorder) -> None:
+        self._lib = _library()
+        comps = [cosim.components[n] for n in cosim.order]
+        self._components = (_Component * len(comps))(*[
+            _Component(c.handle.value, _address(c.dll.fmi2GetReal), _address(c.dll.fmi2SetReal),
+                       _address(c.dll.fmi2GetBoolean), _address(c.dll.fmi2DoStep)) for c in comps])
+        index = {c.name: i for i, c in enumerate(comps)}
+        self._blocks = (_Block * max(len(cosim.blocks), 1))(*[
+            _Block(index[b.component.name], int(b.type == "Boolean"), ctypes.cast(b._vr, ctypes.c_void_p).value,
+                   len(b.names), b.values.ctypes.data) for b in cosim.blocks])
+        self._keep = []
+        gathers = []
+        for g in cosim.gathers:
+            src = np.ascontiguousarray(g.src, dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
+            self._keep.append(src)
+            gathers.append(_Gather(g.dst.ctypes.data, src.ctypes.data, len(g.dst),
+                                   g.noise.ctypes.data if g.noise is not None else None))
+        self._gathers = (_Gather * max(len(gathers), 1))(*gathers)
+        ops = cosim.plan()
+        self._ops = (_Op * len(ops))(*[_Op(op, arg) for op, arg in ops])
+        self._plan = _Plan(
+            ctypes.addressof(self._components), ctypes.addressof(self._blocks), ctypes.addressof(self._gathers),
+            ctypes.addressof(self._ops), len(ops), cosim.start_time, cosim.step, cosim.y.ctypes.data, len(cosim.y),
+            cosim.yb.ctypes.data, len(cosim.boolean_columns), rec.real.ctypes.data, rec.boolean.ctypes.data,
+            rec.every)
+        self._k = ctypes.c_long(0)
+        self._op = ctypes.c_int(0)
+        self._status = ctypes.c_int(0)
+
+    def run(self, k0: int, k1: int) -> tuple[int, int, int] | None:
+        """Steps k0 .. k1 - 1; None, or (step, operation index, FMI status) of the call that failed."""
+        if self._lib.cdpr_plan_run(ctypes.byref(self._plan), k0, k1, ctypes.byref(self._k), ctypes.byref(self._op),
+                                   ctypes.byref(self._status)):
+            return self._k.value, self._op.value, self._status.value
+        return None

@@ -1,0 +1,147 @@
+/*
+ * plan.c - executes the master's exchange plan in native code.
+ *
+ * The Python master (cdpr_cosim.cosim.algorithm) decides everything: which components, in which order,
+ * which variables are read and written, where noise is added and what is recorded. It compiles that into
+ * a plan: a short list of operations that is the same for every exchange step. This file only runs the
+ * list, step after step, calling the FMUs' own fmi2 functions through the pointers it is given, so that an
+ * exchange step costs what its FMU calls cost. cdpr_cosim.cosim.algorithm runs the very same plan in
+ * Python too (engine "python"), operation for operation; both give bit-identical results.
+ */
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#if defined(_WIN32)
+#define PLAN_EXPORT __declspec(dllexport)
+#else
+#define PLAN_EXPORT __attribute__((visibility("default")))
+#endif
+
+typedef int (*GetRealFn)(void *, const unsigned int *, size_t, double *);
+typedef int (*SetRealFn)(void *, const unsigned int *, size_t, const double *);
+typedef int (*GetBooleanFn)(void *, const unsigned int *, size_t, int *);
+typedef int (*DoStepFn)(void *, double, double, int);
+
+enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4 };
+
+typedef struct {
+    void *handle;
+    GetRealFn get_real;
+    SetRealFn set_real;
+    GetBooleanFn get_boolean;
+    DoStepFn do_step;
+} PlanComponent;
+
+typedef struct {
+    int component;
+    int is_boolean;
+    const unsigned int *vr;
+    size_t n;
+    void *values;
+} PlanBlock;
+
+typedef struct {
+    double *dst;          /* n values to fill */
+    const long *src;      /* n indices into the output vector y */
+    size_t n;
+    const double *noise;  /* (n_steps + 1) x n, or NULL */
+} PlanGather;
+
+typedef struct {
+    int op;
+    int arg; /* gather, block or component index */
+} PlanOp;
+
+typedef struct {
+    const PlanComponent *components;
+    const PlanBlock *blocks;
+    const PlanGather *gathers;
+    const PlanOp *ops;
+    int n_ops;
+    double t0;
+    double h;
+    const double *y; /* Real outputs, n_y */
+    size_t n_y;
+    const int *yb;   /* Boolean outputs, n_yb */
+    size_t n_yb;
+    double *rec_y;   /* recorded rows of y (n_rows x n_y) */
+    int *rec_yb;     /* recorded rows of yb (n_rows x n_yb) */
+    long every;
+} Plan;
+
+/* Record row k / every when k is a multiple of every; returns -1 if an output is not finite. */
+static int record(const Plan *p, long k) {
+    size_t i;
+    long row;
+    if (k % p->every != 0) return 0;
+    row = k / p->every;
+    memcpy(p->rec_y + (size_t)row * p->n_y, p->y, p->n_y * sizeof(double));
+    if (p->n_yb) memcpy(p->rec_yb + (size_t)row * p->n_yb, p->yb, p->n_yb * sizeof(int));
+    for (i = 0; i < p->n_y; i++)
+        if (!isfinite(p->y[i])) return -1;
+    return 0;
+}
+
+/*
+ * Run exchange steps k0 .. k1 - 1: record row k (outputs at t_k), then the plan's operations.
+ * Returns 0 when all steps completed; otherwise *k_failed is the step, *op_failed the operation index
+ * (-1: a non-finite output when recording) and *status the FMI status of the failed call.
+ */
+PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, int *op_failed, int *status) {
+    long k;
+    int j;
+    size_t i;
+    for (k = k0; k < k1; k++) {
+        double t = p->t0 + (double)k * p->h;
+        if (record(p, k) != 0) {
+            *k_failed = k;
+            *op_failed = -1;
+            *status = 3;
+            return 1;
+        }
+        for (j = 0; j < p->n_ops; j++) {
+            const PlanOp *op = &p->ops[j];
+            int st = 0;
+            switch (op->op) {
+            case OP_GATHER: {
+                const PlanGather *g = &p->gathers[op->arg];
+                if (g->noise) {
+                    const double *row = g->noise + (size_t)k * g->n;
+                    for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]] + row[i];
+                } else {
+                    for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]];
+                }
+                break;
+            }
+            case OP_SET: {
+                const PlanBlock *b = &p->blocks[op->arg];
+                st = p->components[b->component].set_real(p->components[b->component].handle, b->vr, b->n,
+                                                          (const double *)b->values);
+                break;
+            }
+            case OP_GET: {
+                const PlanBlock *b = &p->blocks[op->arg];
+                const PlanComponent *c = &p->components[b->component];
+                st = b->is_boolean ? c->get_boolean(c->handle, b->vr, b->n, (int *)b->values)
+                                   : c->get_real(c->handle, b->vr, b->n, (double *)b->values);
+                break;
+            }
+            case OP_DOSTEP: {
+                const PlanComponent *c = &p->components[op->arg];
+                st = c->do_step(c->handle, t, p->h, 1);
+                break;
+            }
+            default:
+                st = 4;
+            }
+            if (st > 1) {
+                *k_failed = k;
+                *op_failed = j;
+                *status = st;
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
