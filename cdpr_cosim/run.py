@@ -106,12 +106,12 @@ def simulate(sc: Scenario, progress: bool = False) -> tuple[Results, dict[str, P
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=cosim.n_steps, unit="step", delay=1.0, desc=sc.name, leave=False)
+            # shown only on a terminal, and only once a run has taken longer than a second
+            bar = tqdm(total=cosim.n_steps, unit="step", delay=1.0, desc=sc.name, leave=False, disable=None)
 
         def report(k: int, n: int) -> None:
             if bar is not None:
-                bar.n = k
-                bar.refresh()
+                bar.update(k - bar.n)
 
         with _StopFlag() as flag:
             results = cosim.run(progress=report, progress_every=max(1, min(1000, cosim.n_steps // 100)),

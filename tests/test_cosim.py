@@ -225,3 +225,23 @@ def test_log_messages_reach_the_component_that_wrote_them() -> None:
         cosim.close()
     assert any("tension[3]" in m and "cannot push" in m for m in plant_log)
     assert not any("cannot push" in m for m in controller_log)
+
+
+def test_recording_every_kth_step_keeps_exactly_those_rows(nominal) -> None:
+    sparse = _run(replace(load_scenario(SCENARIOS / "paper_nominal.toml"), record_every=10))
+    assert len(sparse.time) == 2001
+    assert sparse.columns == nominal.columns
+    np.testing.assert_array_equal(sparse.data, nominal.data[::10])
+    np.testing.assert_allclose(sparse.time, nominal.time[::10], rtol=0, atol=1e-12)
+
+
+def test_a_connection_override_replaces_the_default_wiring_of_that_input() -> None:
+    # the controller is told the platform's x is wherever the reference is: x is then uncontrolled
+    sc = Scenario(stop_time=0.5, connections=[("trajectory.x_des", "controller.x")])
+    res = _run(sc)
+    np.testing.assert_array_equal(res["controller.x"], res["trajectory.x_des"])
+    np.testing.assert_array_equal(res["controller.y"], res["plant.y"])  # the other inputs keep their wiring
+    with pytest.raises(ScenarioError, match="plant has no variable 'nope'"):
+        system.build(Scenario(stop_time=0.5, connections=[("plant.nope", "controller.x")]))
+    with pytest.raises(ScenarioError, match=r"controller.x is an input, not an output"):
+        system.build(Scenario(stop_time=0.5, connections=[("controller.x", "plant.tension[1]")]))

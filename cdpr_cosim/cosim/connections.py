@@ -59,7 +59,8 @@ def check_connections(components: dict[str, Component], connections: list[Connec
                 raise WiringError(f"connection {conn}: {inst} has no variable '{var}'")
             causality = components[inst].variables[var].causality
             if causality != want:
-                raise WiringError(f"connection {conn}: {inst}.{var} is a {causality}, not an {want}")
+                article = "an" if causality[0] in "aeiou" else "a"
+                raise WiringError(f"connection {conn}: {inst}.{var} is {article} {causality}, not an {want}")
         key = (conn.dst, conn.dst_var)
         if key in fed:
             raise WiringError(f"{conn.dst}.{conn.dst_var} is fed twice: by {fed[key]} and by {conn}")
