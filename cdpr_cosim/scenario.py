@@ -8,7 +8,16 @@ Sections and keys (units in brackets; defaults in parentheses):
 
 ``[run]``: ``name``; ``description``; ``stop_time`` [s] (20); ``step`` [s], the exchange step H (0.001);
 ``algorithm`` ("gauss-seidel" | "jacobi"); ``record_every`` (1); ``seed`` (0); ``engine``, who executes the
-exchange plan ("auto": native when a C compiler is there | "native" | "python"; all give identical results).
+exchange plan ("auto": native when a C compiler is there | "native" | "python"; all give identical results);
+``on_discard``, what an fmi2Discard of a doStep does ("stop": the run fails | "retry": every component goes back
+to its state saved at the start of the exchange step, which is redone as 2, 4, 8 ... substeps of H / k down to
+``min_step`` [s] (H / 16); only the Python engine can do that, so "retry" runs the Python engine).
+At most 1e7 exchange steps and 2e6 recorded rows (raise ``record_every`` for long runs).
+``[limits]``, monitors checked on the recorded rows (off by default); a violation ends the run as failed at the
+first violating row (exit status 4): ``tilt_max_deg`` [deg] (|alpha|, |beta| bound, 0 < .. <= 90);
+``room`` (true: the platform's centre of mass must stay inside the room); ``stop_on_singular`` (true: stop when
+the controller's decoupling matrix becomes singular); ``stop_on_saturation`` (true: stop when a commanded
+tension saturates).
 ``[geometry]``: ``preset`` ("crossed" | "radial"); ``parameters``, a table of FMU model parameters
 (``mass``, ``"anchor[1].x"``, ...) overriding the preset for plant and controller alike.
 ``[plant]``: ``start`` = [x, y, z, gamma] [m, m, m, rad] ([1, 1, 1, 0]): alpha, beta and the start tensions
@@ -39,11 +48,17 @@ from pathlib import Path
 from typing import Any
 
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
+from cdpr_cosim.timegrid import whole_multiple
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ENGINES = ("auto", "native", "python")
 INSTANCES = ("plant", "controller", "trajectory")
 ROOM_MARGIN = 0.0
+DISCARD_POLICIES = ("stop", "retry")
+LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
+MAX_STEPS = 10_000_000
+MAX_ROWS = 2_000_000
+MAX_SUBSTEPS_PER_STEP = 10_000
 
 
 class ScenarioError(ValueError):
@@ -70,6 +85,12 @@ class Scenario:
     record_every: int = 1
     seed: int = 0
     engine: str = "auto"
+    on_discard: str = "stop"
+    min_step: float | None = None
+    tilt_max_deg: float | None = None
+    room_limit: bool = False
+    stop_on_singular: bool = False
+    stop_on_saturation: bool = False
     preset: str = "crossed"
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
@@ -138,6 +159,12 @@ def _vector(value: Any, where: str, n: int) -> tuple[float, ...]:
     return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
+def _boolean(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where}: expected true or false, got {value!r}")
+    return value
+
+
 def _table(value: Any, where: str) -> dict:
     if not isinstance(value, dict):
         raise ScenarioError(f"{where}: expected a table, got {value!r}")
@@ -171,7 +198,9 @@ def _endpoint(value: Any, where: str) -> str:
     return text
 
 
-SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "fmus", "noise", "connection")
+SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
+RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
+            "min_step")
 
 
 def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
@@ -183,9 +212,10 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     where = lambda key: _where(path, key)  # noqa: E731
 
     run = _table(data.get("run", {}), where("run"))
-    _keys(run, ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine"),
-          where("run"))
+    _keys(run, RUN_KEYS, where("run"))
     sc.name = _string(run.get("name", Path(path).stem), where("run.name"))
+    if not sc.name.strip() or sc.name in (".", "..") or any(c in sc.name for c in "/\\\0"):
+        raise ScenarioError(f"{where('run.name')}: '{sc.name}' cannot name a results directory (non-empty, no / or \\)")
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True)
     sc.step = _number(run.get("step", sc.step), where("run.step"), positive=True)
@@ -194,6 +224,11 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     sc.seed = _integer(run.get("seed", 0), where("run.seed"), 0)
     sc.engine = _string(run.get("engine", sc.engine), where("run.engine"), ENGINES)
     check_step(sc.stop_time, sc.step, where("run.step"))
+    sc.on_discard = _string(run.get("on_discard", sc.on_discard), where("run.on_discard"), DISCARD_POLICIES)
+    if "min_step" in run:
+        sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True)
+    check_run_size(sc, path)
+    _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
     _keys(geo, ("preset", "parameters"), where("geometry"))
@@ -205,6 +240,10 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     sc.start = _vector(plant.get("start", list(sc.start)), where("plant.start"), 4)
     sc.integrator_step = _number(plant.get("integrator_step", sc.integrator_step), where("plant.integrator_step"),
                                  positive=True)
+    if sc.step / sc.integrator_step > MAX_SUBSTEPS_PER_STEP:
+        raise ScenarioError(f"{where('plant.integrator_step')}: {sc.integrator_step:g} s would take more than "
+                            f"{MAX_SUBSTEPS_PER_STEP} RK4 steps per exchange step of {sc.step:g} s (allowed: >= "
+                            f"{sc.step / MAX_SUBSTEPS_PER_STEP:g} s)")
 
     traj = _table(data.get("trajectory", {}), where("trajectory"))
     _keys(traj, TRAJECTORY_KEYS, where("trajectory"))
@@ -274,6 +313,35 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     return sc
 
 
+def check_run_size(sc: Scenario, path: str) -> None:
+    """Bounds that keep a run within memory, and a retry policy the engine can honour."""
+    n_steps = round(sc.stop_time / sc.step)
+    if n_steps > MAX_STEPS:
+        raise ScenarioError(f"{path}: run.stop_time: {n_steps} exchange steps of {sc.step:g} s; at most {MAX_STEPS} "
+                            "are allowed (shorten the run or raise run.step)")
+    if n_steps // sc.record_every + 1 > MAX_ROWS:
+        raise ScenarioError(f"{path}: run.record_every: {n_steps // sc.record_every + 1} recorded rows; at most "
+                            f"{MAX_ROWS} are allowed (record_every >= {-(-n_steps // (MAX_ROWS - 1))})")
+    if sc.min_step is not None and sc.min_step > sc.step:
+        raise ScenarioError(f"{path}: run.min_step: {sc.min_step:g} s must be <= run.step = {sc.step:g} s")
+    if sc.on_discard == "retry" and sc.engine == "native":
+        raise ScenarioError(f"{path}: run.engine: 'native' cannot retry a discarded step (on_discard = \"retry\" "
+                            "needs engine \"python\" or \"auto\")")
+
+
+def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
+    """The [limits] section: run monitors checked on the recorded rows."""
+    _keys(table, LIMIT_KEYS, where("limits"))
+    if "tilt_max_deg" in table:
+        sc.tilt_max_deg = _number(table["tilt_max_deg"], where("limits.tilt_max_deg"), positive=True)
+        if sc.tilt_max_deg > 90.0:
+            raise ScenarioError(f"{where('limits.tilt_max_deg')}: must be in (0, 90] deg, got {sc.tilt_max_deg:g}")
+    sc.room_limit = _boolean(table.get("room", sc.room_limit), where("limits.room"))
+    sc.stop_on_singular = _boolean(table.get("stop_on_singular", sc.stop_on_singular), where("limits.stop_on_singular"))
+    sc.stop_on_saturation = _boolean(table.get("stop_on_saturation", sc.stop_on_saturation),
+                                     where("limits.stop_on_saturation"))
+
+
 TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_turns",
                    "shaper_frequency", "shaper_damping", "shaper_type")
 PATH_KINDS = ("quintic", "via", "circle")
@@ -322,8 +390,11 @@ def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
             raise ScenarioError(f"{where('trajectory.end')}: the circle ends at x, y = {ex:.9g}, {ey:.9g} m, not at "
                                 f"{sc.end[0]:g}, {sc.end[1]:g} m (give only z and gamma's end, or omit end)")
     freqs = traj.get("shaper_frequency", [])
+    if freqs == "auto":
+        freqs = _sway_frequencies(sc, where("trajectory.shaper_frequency"))
     if not isinstance(freqs, list) or len(freqs) > 2:
-        raise ScenarioError(f"{where('trajectory.shaper_frequency')}: expected a list of 1 or 2 frequencies [Hz]")
+        raise ScenarioError(f"{where('trajectory.shaper_frequency')}: expected \"auto\" or a list of 1 or 2 "
+                            "frequencies [Hz]")
     sc.shaper_frequency = tuple(_number(f, where(f"trajectory.shaper_frequency[{i}]"), nonneg=True)
                                 for i, f in enumerate(freqs))
     n = len(sc.shaper_frequency)
@@ -344,6 +415,22 @@ def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
                            for i, k in enumerate(kinds))
 
 
+def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
+    """``shaper_frequency = "auto"``: the two sway frequencies [Hz] of the zero dynamics at the end point
+    (plant geometry), rounded to 1e-4 Hz."""
+    from cdpr_cosim.analysis.zero_dynamics import zero_dynamics
+    from cdpr_cosim.model.geometry import preset
+
+    geometry = preset(sc.preset)
+    if sc.geometry_parameters:
+        geometry = geometry.with_parameters(sc.geometry_parameters)
+    try:
+        zd = zero_dynamics(geometry, *sc.end)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: \"auto\" needs the sway modes at trajectory.end: {exc}") from None
+    return [round(float(f), 4) for f in zd.frequencies_hz]
+
+
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
     outputs = ("x", "y", "z", "gamma")
     if isinstance(value, list):
@@ -359,15 +446,13 @@ def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
 
 def check_step(stop_time: float, step: float, where: str) -> None:
     """The stop time must be a whole multiple of the exchange step."""
-    ratio = stop_time / step
-    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+    if whole_multiple(stop_time, step) is None:
         raise ScenarioError(f"{where}: the stop time {stop_time:g} s is not a whole multiple of the step {step:g} s")
 
 
 def check_sample_time(sample_time: float, step: float, where: str) -> None:
     """A noise sample time must be a whole multiple (>= 1) of the exchange step."""
-    ratio = sample_time / step
-    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+    if whole_multiple(sample_time, step) is None:
         raise ScenarioError(f"{where}: {sample_time:g} s must be a whole multiple (>= 1) of the exchange step "
                             f"{step:g} s; noise is never resampled silently")
 
@@ -418,12 +503,16 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
         check_step(out.stop_time, out.step, f"{where}: --step")
         for i, entry in enumerate(out.noise):
             check_sample_time(entry.sample_time, out.step, f"{where}: noise[{i}].sample_time (with --step)")
+        if out.step / out.integrator_step > MAX_SUBSTEPS_PER_STEP:
+            raise ScenarioError(f"{where}: --step: {out.step:g} s is more than {MAX_SUBSTEPS_PER_STEP} RK4 steps of "
+                                f"plant.integrator_step = {out.integrator_step:g} s")
     if seed is not None:
         out.seed = _integer(seed, f"{where}: --seed", 0)
     if algorithm is not None:
         out.algorithm = _string(algorithm, f"{where}: --algorithm", ALGORITHMS)
     if engine is not None:
         out.engine = _string(engine, f"{where}: --engine", ENGINES)
+    check_run_size(out, f"{where}: (with the command line's overrides)")
     return out
 
 
@@ -431,7 +520,10 @@ def scenario_to_dict(sc: Scenario) -> dict:
     """The scenario in the canonical form :func:`parse_scenario` reads back to an equal Scenario."""
     data: dict[str, Any] = {
         "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
-                "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine},
+                "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine,
+                "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {})},
+        "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
+                   "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
         "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
         "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step},
         "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration, "path": sc.path,

@@ -26,6 +26,7 @@ from cdpr_cosim.cosim.component import Component, ComponentError, IOBlock
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.recorder import Recorder, Results
+from cdpr_cosim.timegrid import whole_multiple
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 
@@ -38,9 +39,8 @@ def whole_steps(stop_time: float, step: float, where: str = "simulation") -> int
     """Number of exchange steps; refuses a stop time that is not a whole multiple of the step."""
     if not (step > 0 and math.isfinite(step)):
         raise ValueError(f"{where}: step must be a positive number of seconds, not {step}")
-    ratio = stop_time / step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+    n = whole_multiple(stop_time, step)
+    if n is None:
         raise ValueError(f"{where}: stop_time {stop_time:g} s is not a whole multiple of the step {step:g} s")
     return n
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdpr_cosim.timegrid import whole_multiple
+
 
 class NoiseSpecError(ValueError):
     """A noise specification does not fit the exchange step."""
@@ -35,11 +37,11 @@ class NoiseSpec:
 
 def samples_per_hold(sample_time: float, step: float, where: str = "noise") -> int:
     """How many exchange steps one noise sample is held; refuses a sample time that is not a whole multiple."""
-    ratio = sample_time / step
-    m = round(ratio)
-    if m < 1 or abs(ratio - m) > 1e-9 * max(1.0, ratio):
+    m = whole_multiple(sample_time, step)
+    if m is None:
         raise NoiseSpecError(f"{where}: sample_time {sample_time:g} s must be a whole multiple (>= 1) of the "
-                             f"exchange step {step:g} s (it is {ratio:.6g} steps); noise is not resampled")
+                             f"exchange step {step:g} s (it is {sample_time / step:.6g} steps); noise is not "
+                             "resampled")
     return m
 
 
