@@ -56,7 +56,7 @@ def _build() -> Path | None:
     from cdpr_cosim.fmu.build import cache_dir
 
     cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
+    if shutil.which(cc) is None or not SOURCE.is_file():
         return None
     source = SOURCE.read_bytes()
     key = hashlib.sha256(source + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:20]
