@@ -53,7 +53,11 @@ __all__ = [
     "control_law",
     "gains_from_poles",
     "initial_equilibrium_state",
+    "circle_frame",
+    "path_reference",
     "quintic_reference",
+    "shaped_reference",
+    "shaper_impulses",
     "simulate_continuous",
     "simulate_sampled",
 ]
@@ -69,6 +73,10 @@ CONDITION_NUMBER_CAP = 1e16
 
 _OUT = (0, 1, 2, 5)  # indices of y = (x, y, z, gamma) in X
 _MIN_CABLE_LENGTH = 1e-12  # as cdpr_cosim.model.dynamics: shorter cables have no direction
+
+
+#: A reference t -> (pos, vel, acc) of the outputs (x, y, z, gamma), as :func:`quintic_reference` returns.
+ReferenceFunction = Callable[[ArrayLike], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 class ClosedLoopError(RuntimeError):
@@ -132,6 +140,195 @@ def _quintic_scalar(
         [d * ds for d in dq],
         [d * dds for d in dq],
     )
+
+
+def shaper_impulses(
+    frequencies: Sequence[float], dampings: Sequence[float] | None = None, orders: Sequence[int] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Impulses (amplitudes, delays [s]) of an input shaper cancelling one or more lightly damped modes.
+
+    Mode k (natural frequency ``frequencies[k]`` [Hz], damping ratio ``dampings[k]`` in [0, 1), default 0)
+    gets a ZV shaper convolved ``orders[k]`` times with itself (1 ZV, 2 ZVD, 3 ZVDD; default 1): impulses
+    1 / (1 + K) at 0 and K / (1 + K) at half the damped period, K = exp(-zeta pi / sqrt(1 - zeta^2)). The
+    modes' shapers are convolved; impulses at coinciding delays are merged. A frequency of 0 means no shaper
+    for that mode. The amplitudes are positive and sum to 1. Same rule as the trajectory FMU's
+    ``shaper_frequency1/2``, ``shaper_damping1/2``, ``shaper_order1/2``.
+
+    Returns:
+        (amplitudes (n,), delays (n,) [s]) sorted by delay; ``([1.0], [0.0])`` without any shaper.
+    """
+    freqs = [float(f) for f in frequencies]
+    zetas = [0.0] * len(freqs) if dampings is None else [float(z) for z in dampings]
+    ords = [1] * len(freqs) if orders is None else [int(o) for o in orders]
+    if len(zetas) != len(freqs) or len(ords) != len(freqs):
+        raise ValueError("frequencies, dampings and orders must have the same length")
+    amp, delay = [1.0], [0.0]
+    for f, zeta, order in zip(freqs, zetas, ords, strict=True):
+        if not (math.isfinite(f) and f >= 0.0) or not (0.0 <= zeta < 1.0) or order not in (1, 2, 3):
+            raise ValueError(f"need frequency >= 0, 0 <= damping < 1 and order 1..3, got {f}, {zeta}, {order}")
+        if f == 0.0:
+            continue
+        root = math.sqrt(1.0 - zeta * zeta)
+        K = math.exp(-zeta * math.pi / root)
+        half = 1.0 / (2.0 * f * root)
+        a0, a1 = 1.0 / (1.0 + K), K / (1.0 + K)
+        for _ in range(order):
+            na: list[float] = []
+            nd: list[float] = []
+            for a, d in zip(amp, delay, strict=True):
+                for ca, cd in ((a * a0, d), (a * a1, d + half)):
+                    for q, dq in enumerate(nd):
+                        if abs(dq - cd) <= 1e-12 * (1.0 + cd):
+                            na[q] += ca
+                            break
+                    else:
+                        na.append(ca)
+                        nd.append(cd)
+            amp, delay = na, nd
+    order_idx = np.argsort(delay, kind="stable")
+    return np.asarray(amp)[order_idx], np.asarray(delay)[order_idx]
+
+
+def path_reference(
+    t: ArrayLike,
+    start4: ArrayLike,
+    end4: ArrayLike,
+    t_start: float,
+    duration: float,
+    *,
+    path: str = "quintic",
+    via: ArrayLike | None = None,
+    circle_center: Sequence[float] = (2.5, 2.5),
+    circle_turns: float = 1.0,
+    circle_axis: Sequence[float] = (0.0, 0.0, 1.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The trajectory FMU's unshaped path kinds for q = (x, y, z, gamma) and its first two derivatives.
+
+    ``path = "quintic"``: :func:`quintic_reference`. ``"via"``: through the via points ``via`` (m, 5) rows
+    [x, y, z, gamma, t] (t after t_start, increasing in (0, duration)): quintic Hermite segments between the
+    knots start, via..., end (reached at t_start + duration) with zero acceleration at every knot, zero
+    velocity at start and end, velocity (q[k+1] - q[k-1]) / (t[k+1] - t[k-1]) at a via point. ``"circle"``:
+    a circle through the start point in the plane normal to ``circle_axis`` (default vertical axis: a
+    horizontal circle) about the axis through ``circle_center`` ((x, y) or (x, y, z) [m]), angle 2 pi
+    ``circle_turns`` s(u) from the start point (s the quintic of :func:`quintic_reference`), plus
+    (z_end - z_start) s(u) along z; gamma from start to end with s(u) (end4's x, y are not used).
+
+    Returns:
+        (pos, vel, acc), each (4,) for a scalar t or (n, 4) for an array t.
+    """
+    if path == "quintic":
+        return quintic_reference(t, start4, end4, t_start, duration)
+    duration = _positive(duration, "duration")
+    q0 = _vec(start4, 4, "start4")
+    q1 = _vec(end4, 4, "end4")
+    t_arr = np.asarray(t, dtype=float)
+    scalar = t_arr.ndim == 0
+    tt = np.atleast_1d(t_arr)
+    pos, vel, acc = np.empty((tt.size, 4)), np.empty((tt.size, 4)), np.empty((tt.size, 4))
+    if path == "circle":
+        s, ds, dds = (a[:, 0] for a in quintic_reference(tt, np.zeros(4), np.ones(4), t_start, duration))
+        centre, u_vec, v_vec, rad = circle_frame(q0[:3], circle_center, circle_axis)
+        k = 2.0 * math.pi * float(circle_turns)
+        th, dth, ddth = k * s, k * ds, k * dds
+        ct, st = np.cos(th)[:, None], np.sin(th)[:, None]
+        radial, tangent = ct * u_vec + st * v_vec, -st * u_vec + ct * v_vec
+        pos[:, :3] = centre + rad * radial
+        vel[:, :3] = rad * dth[:, None] * tangent
+        acc[:, :3] = rad * (ddth[:, None] * tangent - (dth * dth)[:, None] * radial)
+        dz = q1[2] - q0[2]
+        pos[:, 2] += dz * s
+        vel[:, 2] += dz * ds
+        acc[:, 2] += dz * dds
+        d = q1[3] - q0[3]
+        pos[:, 3], vel[:, 3], acc[:, 3] = q0[3] + d * s, d * ds, d * dds
+    elif path == "via":
+        pts = np.zeros((0, 5)) if via is None else np.array(via, dtype=float).reshape(-1, 5)
+        times = np.concatenate(([0.0], pts[:, 4], [duration])) + float(t_start)
+        if np.any(np.diff(times) <= 0.0):
+            raise ValueError("via-point times must increase strictly within (0, duration)")
+        knots = np.vstack((q0, pts[:, :4], q1))
+        vk = np.zeros_like(knots)
+        vk[1:-1] = (knots[2:] - knots[:-2]) / (times[2:] - times[:-2])[:, None]
+        seg = np.clip(np.searchsorted(times, tt, side="right") - 1, 0, len(times) - 2)
+        T = (times[seg + 1] - times[seg])[:, None]
+        u = np.clip((tt - times[seg]) / T[:, 0], 0.0, 1.0)[:, None]
+        u2, u3 = u * u, u * u * u
+        h2 = u3 * (10.0 + u * (-15.0 + 6.0 * u))
+        dh2 = u2 * (30.0 + u * (-60.0 + 30.0 * u))
+        ddh2 = u * (60.0 + u * (-180.0 + 120.0 * u))
+        h1 = u + u3 * (-6.0 + u * (8.0 - 3.0 * u))
+        dh1 = 1.0 + u2 * (-18.0 + u * (32.0 - 15.0 * u))
+        ddh1 = u * (-36.0 + u * (96.0 - 60.0 * u))
+        h3 = u3 * (-4.0 + u * (7.0 - 3.0 * u))
+        dh3 = u2 * (-12.0 + u * (28.0 - 15.0 * u))
+        ddh3 = u * (-24.0 + u * (84.0 - 60.0 * u))
+        p0, p1, v0, v1 = knots[seg], knots[seg + 1], vk[seg], vk[seg + 1]
+        d = p1 - p0
+        pos[:] = p0 + d * h2 + T * (v0 * h1 + v1 * h3)
+        vel[:] = d * dh2 / T + v0 * dh1 + v1 * dh3
+        acc[:] = d * ddh2 / (T * T) + (v0 * ddh1 + v1 * ddh3) / T
+        before, after = tt <= times[0], tt >= times[-1]
+        pos[before], pos[after] = q0, q1
+        vel[before | after] = 0.0
+        acc[before | after] = 0.0
+    else:
+        raise ValueError(f"unknown path kind {path!r}; valid: quintic, via, circle")
+    if scalar:
+        return pos[0], vel[0], acc[0]
+    return pos, vel, acc
+
+
+def circle_frame(
+    start: Sequence[float], center: Sequence[float], axis: Sequence[float] = (0.0, 0.0, 1.0)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The frame of the circle path: (centre (3,) in the start point's plane, u (3,) unit vector centre ->
+    start, v = n x u (3,), radius [m]); ``center`` is (x, y) (z taken from ``start``) or (x, y, z) on the
+    circle's axis, ``axis`` its direction n. Raises ValueError for a zero axis or radius."""
+    p = np.asarray(start, dtype=float)[:3]
+    c = np.asarray(center, dtype=float)
+    c = np.array([c[0], c[1], p[2]]) if c.size == 2 else c[:3].copy()
+    n = np.asarray(axis, dtype=float)
+    if not np.linalg.norm(n) > 0.0:
+        raise ValueError("circle_axis must not be zero")
+    n = n / np.linalg.norm(n)
+    d = p - c
+    c = c + (d @ n) * n
+    d = p - c
+    rad = float(np.linalg.norm(d))
+    if not rad > 1e-12:
+        raise ValueError("the circle has radius 0: the start point lies on its axis")
+    u = d / rad
+    return c, u, np.cross(n, u), rad
+
+
+def shaped_reference(
+    t: ArrayLike,
+    start4: ArrayLike,
+    end4: ArrayLike,
+    t_start: float,
+    duration: float,
+    impulses: tuple[ArrayLike, ArrayLike],
+    **path_kwargs: object,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An input-shaped reference: sum_j A_j q(t - t_j) and its exact first two derivatives.
+
+    q is :func:`path_reference` (``path_kwargs`` select the path kind; default the quintic of
+    :func:`quintic_reference`), (A_j, t_j [s]) the ``impulses`` of :func:`shaper_impulses`. With amplitudes
+    summing to 1 the shaped path starts and ends where q does, the end delayed by the last t_j.
+
+    Returns:
+        (pos, vel, acc), each (4,) for a scalar t or (n, 4) for an array t.
+    """
+    amp, delay = (np.asarray(a, dtype=float).ravel() for a in impulses)
+    if amp.shape != delay.shape or amp.size == 0:
+        raise ValueError("impulses must be two equal-length, non-empty sequences (amplitudes, delays)")
+    t_arr = np.asarray(t, dtype=float)
+    pos = vel = acc = None
+    for a, d in zip(amp.tolist(), delay.tolist(), strict=True):
+        p, v, c = path_reference(t_arr - d, start4, end4, t_start, duration, **path_kwargs)  # type: ignore[arg-type]
+        pos, vel, acc = (a * p, a * v, a * c) if pos is None else (pos + a * p, vel + a * v, acc + a * c)
+    assert pos is not None and vel is not None and acc is not None
+    return pos, vel, acc
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -483,6 +680,7 @@ def simulate_sampled(
     delay_steps: int = 0,
     tension_noise: ArrayLike | None = None,
     initial_state: ArrayLike | None = None,
+    reference: ReferenceFunction | None = None,
 ) -> ClosedLoopResult:
     """The sampled closed loop, as a co-simulation with exchange step H = ``exchange_step`` runs it.
 
@@ -505,6 +703,8 @@ def simulate_sampled(
         tension_noise: optional (n, 4) [N] added to the applied tension over each interval.
         initial_state: optional (12,) initial [X, Xd]; default the static equilibrium at ``start`` (plant
             geometry) with zero rates.
+        reference: optional function t -> (pos, vel, acc) (t an (n,) array, results (n, 4)) replacing the
+            quintic, e.g. a :func:`shaped_reference` or :func:`path_reference` with its arguments bound.
 
     Returns:
         :class:`ClosedLoopResult` with ``mode = "sampled"``.
@@ -529,7 +729,10 @@ def simulate_sampled(
     rhs = _make_plant_rhs(geom)
 
     time = np.arange(n + 1) * H
-    ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
+    if reference is None:
+        ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
+    else:
+        ref_pos, ref_vel, ref_acc = (np.asarray(a, dtype=float) for a in reference(time))
     rp, rv, ra = ref_pos.tolist(), ref_vel.tolist(), ref_acc.tolist()
     noise_rows = noise.tolist() if noise is not None else None
 
@@ -598,6 +801,8 @@ def simulate_continuous(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     method: str = "DOP853",
+    reference: ReferenceFunction | None = None,
+    breakpoints: Sequence[float] = (),
 ) -> ClosedLoopResult:
     """The continuous closed loop: the control law evaluated inside the ODE right-hand side.
 
@@ -607,7 +812,9 @@ def simulate_continuous(
     kinks of the reference (t_start, t_start + duration) and, with ``tension_noise`` (n, 4) held over each
     output interval, at every output point (much slower). Grid values between restarts come from the
     solver's dense output. The diagnostics (tension_cmd, condition_number, ...) are the control law
-    evaluated at the grid points.
+    evaluated at the grid points. ``reference`` (as in :func:`simulate_sampled`, also called with a scalar
+    t, then returning (4,) arrays) replaces the quintic; ``breakpoints`` [s] are extra restart times (its
+    kinks, e.g. the shifted ends of a shaped reference).
 
     Returns:
         :class:`ClosedLoopResult` with ``mode = "continuous"``.
@@ -631,7 +838,10 @@ def simulate_continuous(
     def fun_for(w: Sequence[float] | None) -> Callable[[float, np.ndarray], np.ndarray]:
         def fun(t: float, y: np.ndarray) -> np.ndarray:
             s = y.tolist()
-            pos, vel, acc = _quintic_scalar(t, q0l, dq, t_start, duration)
+            if reference is None:
+                pos, vel, acc = _quintic_scalar(t, q0l, dq, t_start, duration)
+            else:
+                pos, vel, acc = (np.asarray(a, dtype=float).tolist() for a in reference(t))
             tau = ctrl(s, pos, vel, acc)[0].tolist()
             if w is not None:
                 tau = [a + b for a, b in zip(tau, w, strict=True)]
@@ -641,7 +851,8 @@ def simulate_continuous(
 
     # segments between restarts: (t_a, t_b, noise row)
     if noise is None:
-        cuts = sorted({0.0, t_end, *(c for c in (t_start, t_start + duration) if 0.0 < c < t_end)})
+        kinks = (t_start, t_start + duration, *(float(b) for b in breakpoints))
+        cuts = sorted({0.0, t_end, *(c for c in kinks if 0.0 < c < t_end)})
         segments = [(a, b, None) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
     else:
         segments = [(float(time[k]), float(time[k + 1]), noise[k].tolist()) for k in range(n)]
@@ -670,7 +881,10 @@ def simulate_continuous(
             j += 1
         k = j
 
-    ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
+    if reference is None:
+        ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
+    else:
+        ref_pos, ref_vel, ref_acc = (np.asarray(a, dtype=float) for a in reference(time))
     cmd = np.empty((n + 1, 4))
     cond = np.empty(n + 1)
     sat = np.empty(n + 1, dtype=bool)

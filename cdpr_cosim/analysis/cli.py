@@ -1,0 +1,178 @@
+"""The analysis verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
+
+    cdpr-cosim workspace [--preset NAME ...] [--compare] [--z Z] [--gamma G] [--spacing S] [--out DIR]
+    cdpr-cosim zero-dynamics X Y Z [GAMMA] [--preset NAME] [--no-check] [--amplitude DEG]
+    cdpr-cosim analyze RESULTS_DIR [--out DIR] [--clearance M]
+    cdpr-cosim robustness STUDY.toml [--out DIR]
+    cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S]
+
+Bad input raises :class:`cdpr_cosim.cli.UserError` or ScenarioError (one line, exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def _user_error(message: str) -> Exception:
+    from cdpr_cosim.cli import UserError
+
+    return UserError(message)
+
+
+def _preset(name: str):  # noqa: ANN202
+    from cdpr_cosim.model.geometry import PRESET_NAMES, preset
+
+    if name not in PRESET_NAMES:
+        raise _user_error(f"--preset: unknown geometry preset '{name}' (valid: {', '.join(PRESET_NAMES)})")
+    return preset(name)
+
+
+def _cmd_workspace(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.workspace import plot_workspace, workspace, write_csv
+
+    names = args.preset or (["radial", "crossed"] if args.compare else ["crossed"])
+    if args.compare and len(names) == 1:
+        names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
+    if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
+        raise _user_error(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    maps = []
+    for name in names:
+        ws = workspace(_preset(name), z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing)
+        maps.append(ws)
+        path = write_csv(ws, out / f"workspace_{name}_z{args.z:g}.csv")
+        diag = [ws.feasible[j, i] for j, y in enumerate(ws.ys) for i, x in enumerate(ws.xs) if abs(x - y) < 1e-9]
+        feas = ws.feasible
+        print(f"{name}, z = {args.z:g} m, gamma = {args.gamma:g} deg: {feas.sum()} of {feas.size} grid points "
+              f"feasible ({100 * ws.feasible_fraction:.1f}%); on x = y: {sum(diag)} of {len(diag)}; "
+              f"min tension margin {np.nanmin(np.where(feas, ws.tension_margin, np.nan), initial=np.nan):.1f} N, "
+              f"condition number {np.nanmin(np.where(feas, ws.condition_number, np.nan), initial=np.nan):.3g}"
+              f"..{np.nanmax(np.where(feas, ws.condition_number, np.nan), initial=np.nan):.3g} -> {path}")
+    png = plot_workspace(maps, out / f"workspace_{'_'.join(names)}_z{args.z:g}.png",
+                         np.array([[1.0, 1.0], [2.0, 2.0]]))
+    print(f"map: {png}")
+    return 0
+
+
+def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.zero_dynamics import free_sway, zero_dynamics
+    from cdpr_cosim.model.equilibrium import EquilibriumError
+
+    geom = _preset(args.preset)
+    try:
+        zd = zero_dynamics(geom, args.x, args.y, args.z, args.gamma)
+    except EquilibriumError as exc:
+        raise _user_error(str(exc)) from None
+    eq = zd.equilibrium
+    print(f"set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), geometry "
+          f"{geom.name}: equilibrium alpha = {math.degrees(eq.pose[3]):.4f} deg, beta = "
+          f"{math.degrees(eq.pose[4]):.4f} deg, tensions {', '.join(f'{t:.1f}' for t in eq.tensions)} N; "
+          f"decoupling condition number {zd.condition_number:.4g}")
+    print("eigenvalues of the zero dynamics (alpha, beta, dalpha, dbeta) [1/s]: " +
+          ", ".join(f"{w.real:+.3e}{w.imag:+.6f}j" for w in zd.eigenvalues))
+    for m in range(2):
+        line = (f"mode {m + 1}: {zd.frequencies_hz[m]:.4f} Hz, damping ratio {zd.damping_ratios[m]:.2e}, "
+                f"shape (alpha, beta) = ({zd.mode_shapes[m, 0]:+.3f}, {zd.mode_shapes[m, 1]:+.3f})")
+        if not args.no_check:
+            fs = free_sway(geom, zd, m, amplitude=math.radians(args.amplitude), duration=args.duration)
+            err = 100.0 * (fs.frequency_hz / zd.frequencies_hz[m] - 1.0)
+            line += (f"; simulated free sway ({args.amplitude:g} deg, {args.duration:g} s, closed loop): "
+                     f"{fs.frequency_hz:.4f} Hz ({err:+.2f}%), amplitude ratio end/start {fs.decay_ratio:.3f}")
+        print(line)
+    return 0
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.interference import analyze_dir
+
+    try:
+        analysis, files = analyze_dir(Path(args.results_dir), Path(args.out) if args.out else None,
+                                      clearance=args.clearance)
+    except ValueError as exc:
+        raise _user_error(str(exc)) from None
+    s = analysis.summary()
+    c = analysis.closest
+    print(f"max condition number {s['max_condition_number']:.4g}; min tension margin applied "
+          f"{s['min_margin_applied_N']:.2f} N, commanded {s['min_margin_commanded_N']:.2f} N; max tilt "
+          f"{s['max_tilt_deg']:.2f} deg")
+    if c:
+        print(f"min cable-cable distance {1000 * c['distance']:.3g} mm: cables {c['cables'][0]} and {c['cables'][1]} "
+              f"at t = {c['time']:.3f} s, {c['from_attachment_a']:.3f} m / {c['from_attachment_b']:.3f} m from "
+              f"their attachment points; per pair [mm]: " +
+              ", ".join(f"{k} {1000 * v:.3g}" for k, v in c["pair_min"].items()))
+    for w in analysis.warnings:
+        print(f"WARNING: {w}")
+    print("files: " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.robustness import load_study, run_study
+
+    study = load_study(args.study)
+    out = Path(args.out) if args.out else Path("results") / study.name
+    _, files = run_study(study, out)
+    print((out / "robustness.md").read_text())
+    print("files: " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def _cmd_sway(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.shaping import compare_sway
+    from cdpr_cosim.scenario import load_scenario
+
+    scenarios = [load_scenario(p) for p in args.scenarios]
+    out = Path(args.out) if args.out else Path("results") / ("sway_" + "_".join(s.name for s in scenarios))
+    _, files = compare_sway(scenarios, out, window=args.window)
+    print((out / "sway.md").read_text())
+    print("files: " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register the analysis verbs on the main parser's subcommands."""
+    from cdpr_cosim.model.geometry import PRESET_NAMES
+
+    w = sub.add_parser("workspace", help="static equilibrium workspace map at a height z (PNG + CSV)")
+    w.add_argument("--preset", action="append", choices=list(PRESET_NAMES),
+                   help="geometry preset (give twice to compare; default crossed)")
+    w.add_argument("--compare", action="store_true", help="radial and crossed side by side")
+    w.add_argument("--z", type=float, default=1.25, help="height of the combined CoM [m] (default 1.25)")
+    w.add_argument("--gamma", type=float, default=0.0, help="yaw [deg] (default 0)")
+    w.add_argument("--spacing", type=float, default=0.125, help="grid spacing [m] (default 0.125)")
+    w.add_argument("--out", default="results/workspace", help="output directory (default results/workspace)")
+    w.set_defaults(func=_cmd_workspace)
+
+    z = sub.add_parser("zero-dynamics", help="sway modes (zero dynamics) at a set point, checked by simulation")
+    z.add_argument("x", type=float)
+    z.add_argument("y", type=float)
+    z.add_argument("z", type=float)
+    z.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    z.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    z.add_argument("--no-check", action="store_true", help="skip the simulated free sway")
+    z.add_argument("--amplitude", type=float, default=0.05, help="free-sway amplitude [deg] (default 0.05)")
+    z.add_argument("--duration", type=float, default=6.0, help="free-sway duration [s] (default 6)")
+    z.set_defaults(func=_cmd_zero_dynamics)
+
+    a = sub.add_parser("analyze", help="condition number, tension margins and cable interference of a run")
+    a.add_argument("results_dir", help="a run's output directory (results.csv + run.json)")
+    a.add_argument("--out", help="output directory (default RESULTS_DIR)")
+    a.add_argument("--clearance", type=float, default=0.01, help="warn below this cable-cable distance [m]")
+    a.set_defaults(func=_cmd_analyze)
+
+    r = sub.add_parser("robustness", help="run a robustness study (controller model != plant)")
+    r.add_argument("study", help="study TOML (see scenarios/robustness.toml)")
+    r.add_argument("--out", help="output directory (default results/<study name>)")
+    r.set_defaults(func=_cmd_robustness)
+
+    s = sub.add_parser("sway", help="compare the residual sway of scenarios (e.g. with and without shaping)")
+    s.add_argument("scenarios", nargs="+", help="scenario TOML files")
+    s.add_argument("--out", help="output directory (default results/sway_<names>)")
+    s.add_argument("--window", type=float, default=1.0, help="comparison window after the moves [s] (default 1)")
+    s.set_defaults(func=_cmd_sway)

@@ -1,0 +1,256 @@
+"""Robustness study: the controller's model differs from the plant (payload mass, CoM depth, anchor errors).
+
+A study file (TOML) names a base scenario and a list of cases; each case perturbs the **controller's copy**
+of the model (``[controller].model`` of the scenario, FMU parameter names; the plant keeps the true model):
+
+    [study]
+    name = "robustness"
+    scenario = "paper_nominal.toml"     # the base scenario, relative to the study file
+    description = "..."
+
+    [[case]]
+    name = "payload +20%"
+    payload_mass_scale = 1.2            # the controller believes the payload is 1.2 x heavier
+    com_depth_scale = 1.0               # scales the depths below the attachment plane (platform CoM, payload)
+    anchor_offset = { "anchor[2].x" = 0.03 }   # [m] added to the controller's anchor coordinates
+    model = { }                         # further FMU parameters for the controller's model, verbatim
+
+Payload mass and CoM depth change the combined mass, the combined CoM (so the attach[i].z values) and the
+inertia: the controller's model is rebuilt with :func:`cdpr_cosim.model.geometry.build_geometry` from the
+preset's plate-and-payload description. Every case runs as a co-simulation (:func:`cdpr_cosim.run.simulate`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.model import geometry as geo
+from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
+
+__all__ = ["Case", "Study", "controller_model", "load_study", "run_study"]
+
+_CASE_KEYS = ("name", "payload_mass_scale", "com_depth_scale", "anchor_offset", "model")
+_STUDY_KEYS = ("name", "scenario", "description")
+_ANCHOR_NAMES = tuple(n for n in geo.FMU_PARAMETER_NAMES if n.startswith("anchor["))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One perturbation of the controller's model (see the module docstring)."""
+
+    name: str
+    payload_mass_scale: float = 1.0
+    com_depth_scale: float = 1.0
+    anchor_offset: dict[str, float] = field(default_factory=dict)
+    model: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Study:
+    name: str
+    description: str
+    scenario: Scenario
+    cases: list[Case]
+    source: Path | None = None
+
+
+def _num(value: object, where: str, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
+    if positive and not float(value) > 0.0:
+        raise ScenarioError(f"{where}: must be > 0, got {value!r}")
+    return float(value)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a robustness study file; errors are :class:`ScenarioError` naming file and key."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the study file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    for key in data:
+        if key not in ("study", "case"):
+            raise ScenarioError(f"{path}: {key}: unknown section (allowed: study, case)")
+    study = data.get("study", {})
+    if not isinstance(study, dict):
+        raise ScenarioError(f"{path}: study: expected a table")
+    for key in study:
+        if key not in _STUDY_KEYS:
+            raise ScenarioError(f"{path}: study.{key}: unknown key (allowed: {', '.join(_STUDY_KEYS)})")
+    if "scenario" not in study or not isinstance(study["scenario"], str):
+        raise ScenarioError(f"{path}: study.scenario: required, the base scenario file")
+    base = load_scenario(path.parent / study["scenario"])
+    if base.geometry_parameters:
+        raise ScenarioError(f"{path}: study.scenario: the base scenario overrides geometry parameters; the study "
+                            "rebuilds the controller's model from the preset and needs a plain preset plant")
+    cases = []
+    raw_cases = data.get("case", [])
+    if not isinstance(raw_cases, list) or not raw_cases:
+        raise ScenarioError(f"{path}: case: give at least one [[case]]")
+    for n, entry in enumerate(raw_cases):
+        where = f"{path}: case[{n}]"
+        if not isinstance(entry, dict):
+            raise ScenarioError(f"{where}: expected a table")
+        for key in entry:
+            if key not in _CASE_KEYS:
+                raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(_CASE_KEYS)})")
+        offsets = entry.get("anchor_offset", {})
+        model = entry.get("model", {})
+        for key, table, allowed in (("anchor_offset", offsets, _ANCHOR_NAMES), ("model", model,
+                                                                              geo.FMU_PARAMETER_NAMES)):
+            if not isinstance(table, dict):
+                raise ScenarioError(f"{where}.{key}: expected a table")
+            for name in table:
+                if name not in allowed:
+                    raise ScenarioError(f"{where}.{key}.{name}: unknown parameter (allowed: {', '.join(allowed)})")
+        cases.append(Case(
+            name=str(entry.get("name", f"case {n}")),
+            payload_mass_scale=_num(entry.get("payload_mass_scale", 1.0), f"{where}.payload_mass_scale", True),
+            com_depth_scale=_num(entry.get("com_depth_scale", 1.0), f"{where}.com_depth_scale", True),
+            anchor_offset={k: _num(v, f"{where}.anchor_offset.{k}") for k, v in offsets.items()},
+            model={k: _num(v, f"{where}.model.{k}") for k, v in model.items()},
+        ))
+    return Study(str(study.get("name", path.stem)), str(study.get("description", "")), base, cases, path)
+
+
+def controller_model(preset_name: str, case: Case) -> dict[str, float]:
+    """The controller's model parameters (FMU names) for a case: the preset rebuilt with the payload mass
+    and the depths (platform CoM, payload) scaled, anchors offset, then ``case.model`` applied."""
+    mapping = geo._PRESET_MAPPINGS[preset_name]
+    g = geo.build_geometry(
+        preset_name, anchors=geo._ANCHORS, corners=geo._CORNERS, cable_to_corner=mapping, platform_mass=10.0,
+        platform_com_depth=0.2 * case.com_depth_scale, plate_size=0.5,
+        payload_mass=20.0 * case.payload_mass_scale, payload_depth=0.4 * case.com_depth_scale, room=geo._ROOM)
+    params = g.fmu_parameters()
+    for name, delta in case.anchor_offset.items():
+        params[name] += delta
+    params.update(case.model)
+    return params
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """Metrics of one case (tracking errors [m], margins [N], tilt and sway [deg], saturation [s])."""
+
+    name: str
+    status: str
+    max_tracking_error_m: float
+    rms_tracking_error_m: float
+    final_position_error_m: float
+    min_tension_margin_N: float
+    max_tilt_deg: float
+    residual_sway_deg: float
+    saturation_time_s: float
+    failure_time_s: float = math.nan
+    results: Results | None = None
+
+
+_COLUMNS = ("case", "status", "failure_time_s", "max_tracking_error_m", "rms_tracking_error_m",
+            "final_position_error_m", "min_tension_margin_N", "max_tilt_deg", "residual_sway_deg", "saturation_time_s")
+
+
+def _metrics(name: str, results: Results, sc: Scenario) -> CaseResult:
+    from cdpr_cosim.metrics import summarize
+
+    m = summarize(results, sc)
+    T = results.stack([f"plant.tension[{i}]" for i in range(1, 5)])
+    margin = float(np.nanmin(np.minimum(T - sc.tension_min, sc.tension_max - T))) if T.size else math.nan
+    return CaseResult(name, results.status, float(m["max_tracking_error_m"]), float(m["rms_tracking_error_m"]),
+                      float(m["final_position_error_m"]), margin, float(m["max_tilt_deg"]),
+                      float(m["residual_sway_deg"]), float(m["saturation_time_s"]),
+                      float(results.failure_time) if results.failure_time is not None else math.nan, results)
+
+
+def run_study(study: Study, out_dir: Path | None = None) -> tuple[list[CaseResult], list[Path]]:
+    """Run every case (serially; each is one co-simulation of about a second) and write
+    ``robustness.csv``, ``robustness.md`` and ``robustness.png`` into ``out_dir`` when given."""
+    from cdpr_cosim.run import simulate
+
+    rows = []
+    for case in study.cases:
+        sc = replace(study.scenario, controller_model=controller_model(study.scenario.preset, case),
+                     name=f"{study.name}: {case.name}")
+        results, _, _ = simulate(sc)
+        rows.append(_metrics(case.name, results, sc))
+    files: list[Path] = []
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        files = [*_write_tables(study, rows, out_dir / "robustness"), _plot(study, rows, out_dir / "robustness.png")]
+    return rows, files
+
+
+def _values(r: CaseResult) -> list:
+    return [r.name, r.status, r.failure_time_s, r.max_tracking_error_m, r.rms_tracking_error_m,
+            r.final_position_error_m, r.min_tension_margin_N, r.max_tilt_deg, r.residual_sway_deg, r.saturation_time_s]
+
+
+def _write_tables(study: Study, rows: list[CaseResult], stem: Path) -> list[Path]:
+    with open(stem.with_suffix(".csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(_COLUMNS)
+        for r in rows:
+            w.writerow(_values(r))
+    lines = [f"# {study.name}", "", study.description, "",
+             "| case | status | max tracking error [mm] | RMS [mm] | final error [mm] | min tension margin [N] | "
+             "max tilt [deg] | residual sway [deg] | saturated [s] |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        status = r.status + (f" at {r.failure_time_s:.2f} s" if math.isfinite(r.failure_time_s) else "")
+        diverged = r.status != "completed"
+        tilt = ">90 (diverged)" if diverged and not r.max_tilt_deg < 90 else f"{r.max_tilt_deg:.2f}"
+        sway = "-" if diverged else f"{r.residual_sway_deg:.4f}"
+        lines.append(f"| {r.name} | {status} | {1e3 * r.max_tracking_error_m:.3f} | "
+                     f"{1e3 * r.rms_tracking_error_m:.3f} | {1e3 * r.final_position_error_m:.3f} | "
+                     f"{r.min_tension_margin_N:.1f} | {tilt} | {sway} | {r.saturation_time_s:.3f} |")
+    lines += ["", "Min tension margin: distance of the applied tensions to the nearest limit (0: saturated). "
+              "A failed run stopped when the plant reached an Euler-angle singularity or a non-finite state; "
+              "its metrics cover the rows up to then."]
+    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    return [stem.with_suffix(".csv"), stem.with_suffix(".md")]
+
+
+def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True,
+                             gridspec_kw={"width_ratios": [2.2, 1, 1]})
+    for r in rows:
+        res = r.results
+        if res is None:
+            continue
+        err = np.linalg.norm(res.stack([f"plant.{c}" for c in "xyz"]) - res.stack([f"trajectory.{c}_des"
+                                                                                   for c in "xyz"]), axis=1)
+        axes[0].semilogy(res.time, np.maximum(err, 1e-9) * 1e3, lw=0.9, label=r.name)
+    axes[0].set_xlabel("time [s]")
+    axes[0].set_ylabel("position tracking error [mm]")
+    axes[0].legend(fontsize=7)
+    axes[0].grid(alpha=0.3, which="both")
+    names = [r.name for r in rows]
+    ypos = np.arange(len(rows))
+    axes[1].barh(ypos, [1e3 * r.max_tracking_error_m for r in rows], color="C0")
+    axes[1].set_xlabel("max tracking error [mm]")
+    axes[2].barh(ypos, [r.min_tension_margin_N for r in rows], color=["C2" if r.min_tension_margin_N > 0 else "C3"
+                                                                      for r in rows])
+    axes[2].set_xlabel("min tension margin [N]")
+    for ax in axes[1:]:
+        ax.set_yticks(ypos, names, fontsize=7)
+        ax.invert_yaxis()
+        ax.grid(alpha=0.3, axis="x")
+    axes[2].set_yticklabels([])
+    fig.suptitle(f"{study.name}: the controller's model differs from the plant", fontsize=10)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
