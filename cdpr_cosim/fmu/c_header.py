@@ -85,3 +85,36 @@ def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
     lines.append(f"static const unsigned int DERIVATIVE_VRS[N_STATES_ALLOC] = {{{der_vrs}}};")
     lines += ["", f"#endif /* {guard} */", ""]
     return "\n".join(lines)
+
+
+_FMI3_TYPE = {"Float64": "FMI3_T_FLOAT64", "Int32": "FMI3_T_INT32", "Boolean": "FMI3_T_BOOLEAN"}
+
+
+def c_header3(spec: ModelSpec, starts: dict[str, float], token: str) -> str:
+    """The text of ``model_vars.h`` for the FMI 3.0 wrapper: the FMI 2.0 header (same storage layout, same
+    ``VR_*`` macros, so the model files compile unchanged; ``MODEL_GUID`` is the instantiation token) plus
+    ``FMI3_VARS``, the table from each FMI 3.0 value reference to its storage offset and element count
+    (arrays: ``count`` > 1, elements row-major from ``offset``; ``time`` is type ``FMI3_T_TIME``)."""
+    from cdpr_cosim.fmu.model_description3 import fmi3_variables
+
+    text = c_header(spec, starts, token)
+    guard = f"#endif /* {spec.model_identifier.upper()}_VARS_H */"
+    variables = fmi3_variables(spec)
+    lines = [
+        "/* ---- FMI 3.0 view: value reference -> storage (generated from the same variables.toml) */",
+        "typedef enum { FMI3_T_TIME, FMI3_T_FLOAT64, FMI3_T_INT32, FMI3_T_BOOLEAN } Fmi3TypeTag;",
+        "typedef struct {",
+        "    const char *name;",
+        "    Fmi3TypeTag type;",
+        "    int offset;         /* first element in ModelData.r / .i / .b (-1 for time) */",
+        "    unsigned int count; /* number of elements (1 for a scalar) */",
+        "} Fmi3VarInfo;",
+        f"#define FMI3_N_VARS {len(variables)}",
+        "static const Fmi3VarInfo FMI3_VARS[FMI3_N_VARS] = {",
+        "\n".join(f"    {{{_c_string(v.name)}, {'FMI3_T_TIME' if v.is_time else _FMI3_TYPE[v.type]}, {v.offset}, "
+                  f"{v.count}}}{',' if n + 1 < len(variables) else ''} /* vr {v.vr} */"
+                  for n, v in enumerate(variables)),
+        "};",
+        "",
+    ]
+    return text.replace(guard, "\n".join(lines) + guard)

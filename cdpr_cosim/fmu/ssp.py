@@ -1,0 +1,228 @@
+"""Export a scenario's whole closed loop as an SSP 1.0 package (System Structure and Parameterization).
+
+``export_ssp(scenario, "loop.ssp")`` writes a zip archive with
+
+- ``SystemStructure.ssd``: one system with the components ``plant``, ``controller`` and ``trajectory``
+  (``source="resources/<fmu>.fmu"``), a connector for every output and every connected input (with its type
+  and unit), the connections (the default same-name wiring with the scenario's ``[[connection]]``
+  overrides), the units, and a DefaultExperiment (start 0, the scenario's stop time) whose
+  ``com.opensimulationplatform`` annotation gives OSP libcosim the fixed exchange step;
+- ``resources/<instance>.ssv``: the parameter values the scenario gives each instance (the same values
+  :func:`cdpr_cosim.system.component_parameters` gives our own master), bound to the component by an
+  ``ssd:ParameterBinding``;
+- ``resources/<fmu>.fmu``: the three FMI 2.0 FMUs, **with the same values baked in as start values**, so an
+  importer that reads the package but does not apply parameter bindings still runs the scenario.
+
+What SSP 1.0 cannot express is left out and reported: noise on connections, the coupling algorithm
+(Jacobi or Gauss-Seidel), the recording. Importers differ in coupling: OSP libcosim's fixed-step algorithm
+is our Jacobi; FMPy's ``simulate_ssp`` is Jacobi too, but starts every connection at 0.0 (see the README).
+
+FMPy 0.3's ``fmpy.ssp`` reads parameter bindings (``source`` and inline) but ``simulate_ssp`` applies only
+the ``parameter_set`` it is given, with names prefixed by the component: :func:`fmpy_parameter_set` makes it
+from the package's bindings.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import fmpy
+
+from cdpr_cosim import __version__
+from cdpr_cosim.fmu.build import _zip
+from cdpr_cosim.fmu.export import ExportError, export_fmu
+from cdpr_cosim.fmu.model_description import UNITS
+
+NS = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+      'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+      'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+      'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"')
+SSV_NS = ('xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+          'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"')
+
+
+@dataclass
+class _Var:
+    name: str
+    type: str
+    causality: str
+    unit: str | None
+
+
+class _Declared:
+    """What :func:`default_connections` and :func:`check_connections` need of a component: its variables."""
+
+    def __init__(self, name: str, fmu: Path) -> None:
+        md = fmpy.read_model_description(str(fmu), validate=False)
+        if md.fmiVersion != "2.0":
+            raise ExportError(f"{fmu}: an SSP of this project holds FMI 2.0 FMUs, not FMI {md.fmiVersion}")
+        self.name = name
+        self.fmu = fmu
+        self.variables = {v.name: _Var(v.name, v.type, v.causality, v.unit) for v in md.modelVariables}
+
+    def names(self, causality: str) -> list[str]:
+        return [v.name for v in self.variables.values() if v.causality == causality]
+
+
+def _units_xml(units: set[str], prefix: str, indent: str) -> str:
+    lines = [f"{indent}<{prefix}:Units>"]
+    for unit in sorted(units):
+        exps = "".join(f' {k}="{e}"' for k, e in UNITS.get(unit, {}).items())
+        lines.append(f"{indent}  <ssc:Unit name={quoteattr(unit)}><ssc:BaseUnit{exps}/></ssc:Unit>")
+    lines.append(f"{indent}</{prefix}:Units>")
+    return "\n".join(lines)
+
+
+def parameter_set_xml(name: str, values: dict[str, float], comp: _Declared) -> str:
+    """An SSV parameter set (one Real per value, with the variable's unit)."""
+    rows, units = [], set()
+    for key, value in values.items():
+        var = comp.variables[key]
+        if var.type == "Boolean":
+            rows.append(f'    <ssv:Parameter name={quoteattr(key)}><ssv:Boolean value="{str(bool(value)).lower()}"/>'
+                        "</ssv:Parameter>")
+            continue
+        unit = f" unit={quoteattr(var.unit)}" if var.unit else ""
+        if var.unit:
+            units.add(var.unit)
+        rows.append(f'    <ssv:Parameter name={quoteattr(key)}><ssv:Real value="{float(value)!r}"{unit}/>'
+                    "</ssv:Parameter>")
+    unit_block = ("\n" + _units_xml(units, "ssv", "  ")) if units else ""
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<ssv:ParameterSet {SSV_NS} version="1.0" name={quoteattr(name)}>\n'
+            "  <ssv:Parameters>\n" + "\n".join(rows) + "\n  </ssv:Parameters>" + unit_block + "\n</ssv:ParameterSet>\n")
+
+
+def _connector(var: _Var) -> str:
+    if var.type == "Real":
+        unit = f" unit={quoteattr(var.unit)}" if var.unit else ""
+        typ = f"<ssc:Real{unit}/>"
+    else:
+        typ = f"<ssc:{var.type}/>"
+    return f"          <ssd:Connector name={quoteattr(var.name)} kind=\"{var.causality}\">{typ}</ssd:Connector>"
+
+
+def ssd_xml(sc_name: str, description: str, components: dict[str, _Declared], connections: list,
+            stop_time: float, step: float) -> str:
+    """The SystemStructure.ssd text (``connections``: :class:`~cdpr_cosim.cosim.connections.Connection`)."""
+    connected = {(c.dst, c.dst_var) for c in connections}
+    units: set[str] = set()
+    elements = []
+    for inst, comp in components.items():
+        conns = [v for v in comp.variables.values() if v.causality == "output"
+                 or (v.causality == "input" and (inst, v.name) in connected)]
+        units |= {v.unit for v in conns if v.type == "Real" and v.unit}
+        elements.append(
+            f'      <ssd:Component name="{inst}" type="application/x-fmu-sharedlibrary" '
+            f'source="resources/{comp.fmu.name}">\n'
+            "        <ssd:Connectors>\n" + "\n".join(_connector(v) for v in conns) + "\n        </ssd:Connectors>\n"
+            "        <ssd:ParameterBindings>\n"
+            f'          <ssd:ParameterBinding source="resources/{inst}.ssv"/>\n'
+            "        </ssd:ParameterBindings>\n"
+            "      </ssd:Component>")
+    rows = [f'      <ssd:Connection startElement="{c.src}" startConnector={quoteattr(c.src_var)} '
+            f'endElement="{c.dst}" endConnector={quoteattr(c.dst_var)}/>' for c in connections]
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription {NS} version="1.0" name={quoteattr(sc_name)} generationTool="cdpr-cosim {__version__}">
+  <ssd:System name="cdpr" description={quoteattr(description)}>
+    <ssd:Elements>
+{chr(10).join(elements)}
+    </ssd:Elements>
+    <ssd:Connections>
+{chr(10).join(rows)}
+    </ssd:Connections>
+  </ssd:System>
+{_units_xml(units, "ssd", "  ")}
+  <ssd:DefaultExperiment startTime="0" stopTime="{stop_time!r}">
+    <ssd:Annotations>
+      <ssc:Annotation type="com.opensimulationplatform">
+        <osp:Algorithm>
+          <osp:FixedStepAlgorithm baseStepSize="{step!r}"/>
+        </osp:Algorithm>
+      </ssc:Annotation>
+    </ssd:Annotations>
+  </ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+
+def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr_cosim.scenario.Scenario)
+    """Write the SSP package of scenario ``sc`` to ``out``; returns the path and the warnings (what the
+    package cannot carry)."""
+    from cdpr_cosim.cosim.connections import (
+        Connection,
+        WiringError,
+        apply_overrides,
+        check_connections,
+        default_connections,
+        parse_endpoint,
+    )
+    from cdpr_cosim.system import DEFAULT_ORDER, FMU_NAMES, component_parameters, start_equilibrium
+
+    out = Path(out)
+    if out.suffix != ".ssp":
+        raise ExportError(f"--out {out}: an SSP file name must end in .ssp")
+    where = str(sc.source or "<scenario>")
+    params = component_parameters(sc, start_equilibrium(sc))
+    warnings = []
+    if sc.noise:
+        warnings.append(f"{where}: the scenario's [[noise]] is not in the SSP (SSP 1.0 cannot express it)")
+    warnings.append(f"{where}: the coupling ({sc.algorithm}) is the importer's choice; OSP libcosim and FMPy "
+                    "couple like our 'jacobi'")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "ssp"
+        resources = root / "resources"
+        resources.mkdir(parents=True)
+        targets = {inst: resources / f"{FMU_NAMES[inst]}.fmu" for inst in DEFAULT_ORDER}
+        for inst in sc.fmus:
+            shutil.copyfile(sc.fmus[inst], targets[inst])
+        builds = [inst for inst in DEFAULT_ORDER if inst not in sc.fmus]
+        with ThreadPoolExecutor(max_workers=2) as pool:  # the compiler runs outside the GIL
+            list(pool.map(lambda inst: export_fmu(FMU_NAMES[inst], targets[inst], "2.0", params[inst]), builds))
+        components = {inst: _Declared(inst, targets[inst]) for inst in DEFAULT_ORDER}
+        try:
+            overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
+            connections = apply_overrides(default_connections(components), overrides)  # type: ignore[arg-type]
+            check_connections(components, connections)  # type: ignore[arg-type]
+        except WiringError as exc:
+            raise ExportError(f"{where}: {exc}") from None
+        for inst, comp in components.items():
+            unknown = [k for k in params[inst] if k not in comp.variables]
+            if unknown:
+                raise ExportError(f"{where}: fmus.{inst}: {comp.fmu.name} has no variable '{unknown[0]}'")
+            (resources / f"{inst}.ssv").write_text(parameter_set_xml(inst, params[inst], comp))
+        description = (f"{sc.name}: {sc.description} " if sc.description else f"{sc.name}: ") + \
+            f"closed loop of cdpr-cosim, exchange step {sc.step:g} s, {sc.stop_time:g} s"
+        (root / "SystemStructure.ssd").write_text(
+            ssd_xml(sc.name, description.strip(), components, connections, sc.stop_time, sc.step))
+        _zip(root, out)
+    return out, warnings
+
+
+def fmpy_parameter_set(ssp: Path):  # noqa: ANN201 (an fmpy.ssp.ssd.ParameterSet)
+    """The package's component parameter bindings as one FMPy ParameterSet with names ``<component>.<name>``,
+    what ``fmpy.ssp.simulation.simulate_ssp(..., parameter_set=...)`` applies (it ignores the bindings)."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
+
+    ssd = read_ssd(str(ssp))
+    out = ParameterSet(name="bindings")
+    for comp in find_components(ssd.system):
+        for binding in comp.parameterBindings:
+            for values in binding.parameterValues:
+                for p in values.parameters:
+                    out.parameters.append(Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=p.value,
+                                                    unit=p.unit))
+    return out
+
+
+def ssp_members(ssp: Path) -> list[str]:
+    """The file names inside an SSP package."""
+    with zipfile.ZipFile(ssp) as archive:
+        return archive.namelist()
