@@ -1,0 +1,109 @@
+"""Parallel efficiency of step-size sweeps on this machine: the same runs on 1 worker process and on 2.
+
+    PYTHONPATH=. python benchmarks/sweep_efficiency.py [--runs 16] [--step 0.002] [--scenario FILE]
+                                                      [--out FILE.json]
+
+Runs ``--runs`` identical sweep jobs (:func:`cdpr_cosim.studies.sweep.run_job`: the scenario at exchange step
+``--step``, Gauss-Seidel) through :class:`cdpr_cosim.studies.executors.LocalExecutor` with 1 and with 2
+workers. The workers are started and have imported the package before the clock starts (a warm-up job per
+worker), so the times are those of the runs and their fan-out, not of interpreter start-up. Identical jobs
+keep the load balanced, so the efficiency E = T1 / (2 T2) measures the machine and the executor, not the
+mix of step sizes. The machine is shared: the load average before and after is reported with the times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from cdpr_cosim.scenario import load_scenario  # noqa: E402
+from cdpr_cosim.studies.executors import LocalExecutor  # noqa: E402
+from cdpr_cosim.studies.study import parse_study  # noqa: E402
+from cdpr_cosim.studies.sweep import run_job, sweep_jobs  # noqa: E402
+
+
+def cpu_timed_run(job) -> tuple[str, str, float, float]:  # noqa: ANN001
+    """In a worker: run one job; (status, reason, wall time [s], CPU time of this process [s])."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = run_job(job)
+    return out.row["status"], out.row["reason"], time.perf_counter() - t0, time.process_time() - c0
+
+
+def timed(jobs: list, workers: int) -> tuple[float, list[float], list[float]]:
+    """Wall time [s] of all jobs on ``workers`` warm worker processes, and each run's own wall and CPU time [s]."""
+    ex = LocalExecutor(workers)
+    try:
+        for _ in range(workers):  # start every worker and import the package there
+            ex.submit(importlib.import_module, "cdpr_cosim.studies.sweep")
+        while ex.pending:
+            ex.next_done()
+        t0 = time.perf_counter()
+        for job in jobs:
+            ex.submit(cpu_timed_run, job)
+        wall, cpu = [], []
+        while ex.pending:
+            _, out, error = ex.next_done()
+            if error is not None or out[0] != "completed":
+                raise RuntimeError(f"a benchmark run failed: {error or out[1]}")
+            wall.append(out[2])
+            cpu.append(out[3])
+        return time.perf_counter() - t0, wall, cpu
+    finally:
+        ex.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=int, default=16)
+    p.add_argument("--step", type=float, default=0.002, help="exchange step of every run [s] (default 0.002)")
+    p.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper_nominal.toml"))
+    p.add_argument("--out", help="write the figures as JSON to this file")
+    args = p.parse_args(argv)
+
+    sc = load_scenario(args.scenario)
+    study = parse_study({"steps": {"values": [args.step], "algorithms": ["gauss-seidel"]}}, "<benchmark>",
+                        scenario=sc)
+    jobs = sweep_jobs(study) * args.runs
+    load_before = os.getloadavg()
+    t1, runs1, cpu1 = timed(jobs, 1)
+    t2, runs2, cpu2 = timed(jobs, 2)
+    load_after = os.getloadavg()
+    efficiency = t1 / (2.0 * t2)
+    record = {
+        "benchmark": "sweep_efficiency",
+        "scenario": str(args.scenario), "step_s": args.step, "runs": args.runs,
+        "t1_s": t1, "t2_s": t2, "speedup": t1 / t2, "efficiency": efficiency,
+        "mean_run_s_1_worker": sum(runs1) / len(runs1), "mean_run_s_2_workers": sum(runs2) / len(runs2),
+        "mean_run_cpu_s_1_worker": sum(cpu1) / len(cpu1), "mean_run_cpu_s_2_workers": sum(cpu2) / len(cpu2),
+        # the efficiency the runs' own CPU time allows (1 if the two workers do not slow each other down):
+        # on a shared machine the wall-clock efficiency also measures everybody else's load
+        "cpu_bound_efficiency": (sum(cpu1) / len(cpu1)) / (sum(cpu2) / len(cpu2)),
+        "cpu_count": os.cpu_count(), "load_average_before": load_before, "load_average_after": load_after,
+        "machine": platform.platform(), "python": platform.python_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    print(f"{args.runs} runs of {Path(args.scenario).name} at H = {args.step:g} s on {os.cpu_count()} cores "
+          f"(load average {load_before[0]:.2f} before, {load_after[0]:.2f} after)")
+    print(f"  1 worker : {t1:7.2f} s  (mean run {record['mean_run_s_1_worker']:.3f} s wall, "
+          f"{record['mean_run_cpu_s_1_worker']:.3f} s CPU)")
+    print(f"  2 workers: {t2:7.2f} s  (mean run {record['mean_run_s_2_workers']:.3f} s wall, "
+          f"{record['mean_run_cpu_s_2_workers']:.3f} s CPU)")
+    print(f"  speedup {t1 / t2:.3f}, parallel efficiency T1 / (2 T2) = {efficiency:.3f} "
+          f"(CPU time per run, 1 vs 2 workers: {record['cpu_bound_efficiency']:.3f})")
+    if args.out:
+        Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
+        print(f"  written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

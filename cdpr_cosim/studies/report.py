@@ -1,0 +1,166 @@
+"""The files of a finished study: sweep.csv (final), sweep.md, study.json and the PNG figures."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+from cdpr_cosim.studies.sweep import SweepResult, _atomic_write, write_rows
+
+
+def _f(value: float, scale: float = 1.0, digits: int = 4) -> str:
+    try:
+        value = float(value) * scale
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(value):
+        return "n/a"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if value != 0 and not 1e-3 <= abs(value) < 1e5:
+        return f"{value:.3g}"
+    return f"{value:.{digits}g}"
+
+
+def _ms(step: float) -> str:
+    return f"{step * 1e3:.6g}"
+
+
+def _escape(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def criteria_text(result: SweepResult) -> str:
+    c = result.study.criteria
+    text = ("completed without an FMU error, every recorded value finite, "
+            f"|alpha|, |beta| <= {c.tilt_limit_deg:g} deg, "
+            f"and settled: over the last {c.settle_window:g} s the position within {c.settle_tolerance * 1e3:g} mm "
+            f"of the end point {tuple(result.study.scenario.end[:3])} m, gamma within {c.gamma_tolerance:g} rad, "
+            "and no tension command saturated")
+    if c.max_sway_growth is not None:
+        text += f"; the residual sway may grow at most x{c.max_sway_growth:g} over the hold"
+    return text
+
+
+def markdown(result: SweepResult) -> str:
+    """sweep.md: what was run and how, the fitted orders, the boundaries, one table row per run."""
+    st, sc = result.study, result.study.scenario
+    multi_seed = len({r["seed"] for r in result.rows}) > 1
+    n_sweep = sum(r["phase"] == "sweep" for r in result.rows)
+    n_boundary = sum(r["phase"] == "boundary" for r in result.rows)
+    t = result.timings
+    lines = [f"# Step-size study: {st.name}", ""]
+    if st.description:
+        lines += [st.description, ""]
+    lines += [
+        f"- scenario: `{st.scenario_path}` ({sc.name}: stop time {sc.stop_time:g} s, move "
+        f"{tuple(sc.start)} -> {tuple(sc.end)} in {sc.duration:g} s from t = {sc.t_start:g} s)",
+        f"- steps: {st.steps_note}: {', '.join(_ms(h) for h in st.steps)} ms",
+        f"- coupling orders: {', '.join(st.algorithms)}"
+        + (f"; noise seeds: {', '.join(str(s) for s in sorted({r['seed'] for r in result.rows}))}" if multi_seed
+           else ""),
+        f"- reference: {result.reference.get('how', result.reference.get('kind'))}",
+        f"- stable means: {criteria_text(result)}",
+        f"- executor: {result.executor}; {n_sweep} sweep runs + {n_boundary} bisection runs; wall time "
+        f"{t.get('total_s', math.nan):.1f} s (sweep and reference {t.get('sweep_s', math.nan):.1f} s, "
+        f"bisection {t.get('boundary_s', math.nan):.1f} s, reruns for the trajectory plots "
+        f"{t.get('plots_runs_s', math.nan):.1f} s)",
+        "",
+        "## Convergence order",
+        "",
+        "Least squares on log(max deviation from the reference) vs log(step), stable runs in the fit range "
+        + ("(model e = C (H^p - h^p), h the reference step)" if st.reference == "finest" else "(model e = C H^p)")
+        + ".",
+        "",
+        "| coupling | seed | order p | C [m/s^p] | points | steps used [ms] | max log10 residual |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in result.fits:
+        used = f"{_ms(f['min_step'])} .. {_ms(f['max_step'])}" if math.isfinite(f["min_step"]) else "none"
+        lines.append(f"| {f['algorithm']} | {f['seed']} | {_f(f['order'])} | {_f(f['constant'])} | {f['points']} "
+                     f"| {used} | {_f(f['max_log10_residual'], digits=2)} |")
+    lines += ["", "## Stability boundary", "",
+              "Largest stable exchange step, bracketed by the sweep and refined by bisection on the integer number "
+              f"of steps n (H = T / n with T = {sc.stop_time:g} s, so that every step divides the stop time).", "",
+              "| coupling | seed | largest stable step [ms] | n | smallest unstable step [ms] | n | bisection runs "
+              "| note | why the step above is unstable |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for b in result.boundaries:
+        lines.append(f"| {b['algorithm']} | {b['seed']} | {_ms(b['largest_stable_step'])} | {b['n_stable'] or ''} "
+                     f"| {_ms(b['smallest_unstable_step'])} | {b['n_unstable'] or ''} | {b['runs']} "
+                     f"| {_escape(b['note'])} | {_escape(b['unstable_reason'])} |")
+    if not result.boundaries:
+        lines.append("| (not searched) | | | | | | | | |")
+    lines += ["", "## Runs", "",
+              "Errors: max over the run of |y - y_des| per output (x, y, z in mm, gamma in mrad), the RMS of the "
+              "position error norm, the max deviation of the position from the reference. Tilt: the range of "
+              "alpha and beta. Sway: residual sway after the move (half peak-to-peak) and its growth over the hold.",
+              "",
+              "| phase | coupling | " + ("seed | " if multi_seed else "") + "step [ms] | stable | max err x/y/z [mm] "
+              "| max err gamma [mrad] | rms err [mm] | max dev. from ref. [mm] | tension range [N] | at limit [s] "
+              "| alpha range [deg] | beta range [deg] | sway [deg] | sway growth | max cond. | wall [s] | reason |",
+              "|" + "---|" * (18 if multi_seed else 17)]
+    for r in result.rows:
+        cells = [r["phase"], r["algorithm"]] + ([str(r["seed"])] if multi_seed else []) + [
+            _ms(r["step"]), "yes" if r["stable"] else "**no**",
+            " / ".join(_f(r[f"max_err_{q}_m"], 1e3, 3) for q in "xyz"), _f(r["max_err_gamma_rad"], 1e3, 3),
+            _f(r["rms_tracking_error_m"], 1e3, 3), _f(r["max_reference_deviation_m"], 1e3, 3),
+            f"{_f(r['tension_applied_min_N'])} .. {_f(r['tension_applied_max_N'])}", _f(r["time_at_tension_limit_s"]),
+            f"{_f(r['alpha_min_deg'], digits=3)} .. {_f(r['alpha_max_deg'], digits=3)}",
+            f"{_f(r['beta_min_deg'], digits=3)} .. {_f(r['beta_max_deg'], digits=3)}",
+            _f(r["residual_sway_deg"], digits=3), _f(r["sway_growth"], digits=3),
+            _f(r["max_condition_number"], digits=3),
+            _f(r["wall_time_s"], digits=2), _escape(r["reason"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    if result.notes:
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in result.notes]
+    return "\n".join(lines) + "\n"
+
+
+def summary_record(result: SweepResult) -> dict:
+    """study.json: the study's settings, the reference, fits, boundaries, timings and notes."""
+    from cdpr_cosim.run import package_versions
+
+    st = result.study
+    return {
+        "study": {"name": st.name, "file": str(st.source) if st.source else None, "description": st.description,
+                  "scenario": str(st.scenario_path), "steps": st.steps, "steps_note": st.steps_note,
+                  "algorithms": st.algorithms, "seeds": sorted({r["seed"] for r in result.rows}),
+                  "criteria": vars(st.criteria), "boundary_tolerance": st.boundary_tolerance},
+        "reference": result.reference,
+        "fits": result.fits,
+        "boundaries": result.boundaries,
+        "runs": {"sweep": sum(r["phase"] == "sweep" for r in result.rows),
+                 "boundary": sum(r["phase"] == "boundary" for r in result.rows),
+                 "stable": sum(bool(r["stable"]) for r in result.rows),
+                 "errors": len(result.errors)},
+        "executor": result.executor,
+        "timings_s": result.timings,
+        "notes": result.notes,
+        "versions": package_versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
+    """Write sweep.csv, sweep.md, study.json and (with ``plots``) the figures into ``result.out_dir``."""
+    out = Path(result.out_dir)
+    files = [out / "sweep.csv", out / "sweep.md", out / "study.json"]
+    write_rows(result.rows, files[0])
+    _atomic_write(files[1], markdown(result))
+    _atomic_write(files[2], json.dumps(summary_record(result), indent=2, default=str, allow_nan=True) + "\n")
+    if plots and result.rows:
+        from cdpr_cosim.studies.plots import plot_error_vs_step, plot_margins_vs_step
+
+        sc = result.study.scenario
+        files.append(plot_error_vs_step(result.rows, result.fits, result.boundaries, out / "error_vs_step.png",
+                                        result.study.name))
+        files.append(plot_margins_vs_step(result.rows, out / "margins_vs_step.png", sc.tension_min, sc.tension_max,
+                                          result.study.criteria.tilt_limit_deg, result.study.name))
+        if result.trajectories:
+            from cdpr_cosim.plots import plot_comparison
+
+            files += plot_comparison(result.trajectories, out, stem="trajectories")
+    return files
