@@ -36,6 +36,10 @@ enum {
 
 #define STATE_MAGIC 0x43445052u /* "CDPR" */
 
+/* the states an FMU state may be taken in (never Error: fmi2GetFMUstate refuses there), per interface */
+#define MS_CS_STATES (MS_INSTANTIATED | MS_INIT | MS_STEP_COMPLETE | MS_STEP_FAILED | MS_TERMINATED)
+#define MS_ME_STATES (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_TERMINATED)
+
 /* A copy of an instance's data, as fmi2GetFMUstate keeps it and as serialization writes it. */
 typedef struct {
     unsigned int magic;
@@ -380,6 +384,14 @@ static int valid_saved(ModelInstance *inst, const char *fn, const SavedState *s)
     if (s->type != (int)inst->type) {
         fmu_log(inst, fmi2Error, "logStatusError", "%s: the FMU state was taken from a %s instance", fn,
                 s->type == (int)fmi2CoSimulation ? "Co-Simulation" : "Model Exchange");
+        return 0;
+    }
+    /* A header can be intact over corrupt contents: a machine state that is not exactly one state of this
+     * interface's state machine would leave the instance in none (every call refused, reset too) or in all. */
+    if (!(s->machine_state & (inst->type == fmi2CoSimulation ? MS_CS_STATES : MS_ME_STATES)) ||
+        (s->machine_state & (s->machine_state - 1)) != 0 || !isfinite(s->d.time)) {
+        fmu_log(inst, fmi2Error, "logStatusError", "%s: the FMU state is corrupt (machine state %d, time %g)", fn,
+                s->machine_state, s->d.time);
         return 0;
     }
     return 1;

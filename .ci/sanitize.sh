@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# FMI API misuse of every FMU under AddressSanitizer and UndefinedBehaviorSanitizer: each FMU's generated
+# sources (wrapper, model core, model file, model_vars.h: exactly what goes into its archive) are compiled
+# together with tests/c/misuse_driver.c into one sanitized program, which is run; any sanitizer report
+# (memory error, leak, undefined behaviour) or a wrong status fails the script. Takes well under a minute.
+#   usage: .ci/sanitize.sh [PYTHON]     (default: .venv/bin/python, else python3)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON="${1:-}"
+if [ -z "$PYTHON" ]; then
+    if [ -x .venv/bin/python ]; then PYTHON=.venv/bin/python; else PYTHON=python3; fi
+fi
+CC="${CC:-cc}"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+
+fmi_headers="$(PYTHONPATH=. "$PYTHON" -c 'from cdpr_cosim.fmu.build import fmi_headers_dir; print(fmi_headers_dir())')"
+export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86"
+export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
+status=0
+for name in cdpr_plant cdpr_controller cdpr_trajectory; do
+    dir="$work/$name"
+    PYTHONPATH=. "$PYTHON" - "$name" "$dir" <<'PY'
+import sys
+from pathlib import Path
+
+from cdpr_cosim.fmu.build import load_spec, resolve_starts, stage
+
+spec = load_spec(sys.argv[1])
+stage(spec, resolve_starts(spec), Path(sys.argv[2]))
+PY
+    "$CC" -std=c99 -g -O1 -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all \
+        -Wall -Wextra -Werror -I"$dir/sources" -I"$fmi_headers" "$dir"/sources/*.c tests/c/misuse_driver.c \
+        -lm -lpthread -o "$dir/misuse_driver"
+    if ! "$dir/misuse_driver" 2> "$dir/stderr.txt"; then
+        echo "sanitize: $name FAILED" >&2
+        cat "$dir/stderr.txt" >&2
+        status=1
+    elif grep -q "runtime error\|ERROR: AddressSanitizer\|ERROR: LeakSanitizer" "$dir/stderr.txt"; then
+        echo "sanitize: $name: sanitizer report" >&2
+        cat "$dir/stderr.txt" >&2
+        status=1
+    fi
+done
+exit "$status"

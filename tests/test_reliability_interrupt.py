@@ -1,0 +1,114 @@
+"""Interruptions: SIGTERM or Ctrl-C (SIGINT) during `cdpr-cosim run`, in a real child process.
+
+The run stops at the end of the current chunk of steps and writes complete, readable files: results.csv up to
+the last recorded step, run.json marked 'interrupted' with that step's time, the row count and the CSV's
+sha256, summary.txt; exit status 130; no temporary file left behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdpr_cosim.cosim.recorder import read_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+LONG = """[run]
+name = "long"
+stop_time = 600.0
+step = 0.001
+record_every = 10
+"""
+
+
+def _start(scenario: Path, out: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", "run", str(scenario), "--out", str(out),
+                             "--no-plots", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            cwd=ROOT)
+
+
+def _wait_until_running(proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Wait until the child has installed its SIGTERM handler (run_scenario has started: from then on both
+    signals are answered by a clean stop), read from the caught-signals mask in /proc (Linux)."""
+    deadline = time.monotonic() + timeout
+    status = Path(f"/proc/{proc.pid}/status")
+    while time.monotonic() < deadline and proc.poll() is None:
+        caught = next((line.split()[1] for line in status.read_text().splitlines() if line.startswith("SigCgt:")), "0")
+        if int(caught, 16) & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the run never started (exit status {proc.poll()})")
+
+
+def _check_interrupted(out: Path, code: int, stderr: str, cause: str) -> None:
+    assert code == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "interrupted"
+    assert cause in record["reason"], record["reason"]
+    csv = read_csv(out / "results.csv")  # parseable, and complete for the rows it claims
+    assert len(csv.time) == record["rows"] > 1
+    assert csv.time[-1] == pytest.approx(record["failure_time"], abs=1e-9)
+    assert 0.0 < record["failure_time"] < 600.0
+    np.testing.assert_allclose(np.diff(csv.time), 0.01, rtol=1e-9)
+    assert np.isfinite(csv.data).all()
+    assert hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
+    assert (out / "summary.txt").read_text().strip()
+    assert sorted(p.name for p in out.iterdir()) == ["results.csv", "run.json", "summary.txt"]  # no temporaries
+
+
+def test_sigterm_and_sigint_leave_complete_files_marked_interrupted(tmp_path: Path) -> None:
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(LONG)
+    runs = {sig: (_start(scenario, tmp_path / sig.name), tmp_path / sig.name)
+            for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        for proc, _ in runs.values():
+            _wait_until_running(proc)
+        time.sleep(1.0)  # building, initializing and a second of stepping
+        for sig, (proc, _) in runs.items():
+            proc.send_signal(sig)
+        for sig, (proc, out) in runs.items():
+            _, err = proc.communicate(timeout=120)
+            _check_interrupted(out, proc.returncode, err.decode(), "SIGTERM" if sig == signal.SIGTERM else "Ctrl-C")
+    finally:
+        for proc, _ in runs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def test_a_rerun_into_the_same_directory_never_pairs_new_results_with_an_old_run_json(tmp_path: Path) -> None:
+    """run.json is removed before the new results.csv is written and written last: a crash between the two
+    leaves a results.csv without run.json, never one described by the previous run's record."""
+    from cdpr_cosim.run import run_scenario
+    from cdpr_cosim.scenario import Scenario
+
+    out = tmp_path / "out"
+    run_scenario(Scenario(name="a", stop_time=0.1), out, plots=False)
+    first = json.loads((out / "run.json").read_text())
+    assert first["rows"] == 101
+    import cdpr_cosim.run as run_module
+
+    def crash(*args, **kwargs):  # noqa: ANN002, ANN003
+        raise OSError("disk full")
+
+    original = run_module.write_json
+    run_module.write_json = crash
+    try:
+        with pytest.raises(OSError, match="disk full"):
+            run_scenario(Scenario(name="a", stop_time=0.2), out, plots=False)
+    finally:
+        run_module.write_json = original
+    assert not (out / "run.json").exists()
+    assert len(read_csv(out / "results.csv").time) == 201
