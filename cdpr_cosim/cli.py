@@ -3,9 +3,14 @@
     cdpr-cosim build [--out DIR]                  compile every FMU (cdpr_cosim.fmu.build_all)
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
+    cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
+    cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
+    cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
+    cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
 
-Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed,
-130 a run that was interrupted; results recorded up to a failure or interruption are always written.
+Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed
+(a component error), 4 a run that a [limits] monitor stopped, 130 a run that was interrupted (Ctrl-C, SIGTERM);
+results recorded up to a failure or interruption are always written.
 """
 
 from __future__ import annotations
@@ -88,6 +93,69 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return outcome.exit_code
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    if args.target == "ssp":
+        from cdpr_cosim.fmu.ssp import export_ssp
+        from cdpr_cosim.scenario import load_scenario
+
+        if not args.scenario:
+            raise UserError("export ssp: --scenario SCENARIO is required")
+        if args.param or args.fmi != "2.0":
+            raise UserError("export ssp: --param and --fmi apply to FMU exports; the SSP holds FMI 2.0 FMUs "
+                            "parameterized by the scenario")
+        path, warnings = export_ssp(load_scenario(args.scenario), Path(args.out))
+        for warning in warnings:
+            print(f"cdpr-cosim: note: {warning}", file=sys.stderr)
+        print(path)
+        return 0
+    from cdpr_cosim.fmu.export import TARGETS, export_fmu, parse_params
+
+    if args.scenario:
+        raise UserError(f"export {args.target}: --scenario applies to 'export ssp' only; use --param NAME=VALUE")
+    name = TARGETS[args.target]
+    print(export_fmu(name, Path(args.out), args.fmi, parse_params(args.param, name)))
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from cdpr_cosim.studies import load_study, run_sweep
+    from cdpr_cosim.studies.executors import make_executor
+
+    study = load_study(args.study)
+    if args.workers is not None and args.workers < 0:
+        raise UserError(f"--workers: must be >= 0 (0 runs in this process), got {args.workers}")
+    scheduler = args.scheduler or study.scheduler
+    workers = args.workers if args.workers is not None else study.default_workers()
+    out = Path(args.out) if args.out else _default_out(study.name)
+    executor = make_executor(workers, scheduler)
+    try:
+        result = run_sweep(study, out, executor, progress=not args.quiet, plots=False if args.no_plots else None,
+                           keep_runs=True if args.keep_runs else None,
+                           boundary=False if args.no_boundary else None)
+    except KeyboardInterrupt:
+        executor.close(cancel=True)
+        print(f"cdpr-cosim: interrupted; the runs finished so far are in {out / 'sweep.csv'}", file=sys.stderr)
+        raise
+    executor.close()
+    print(f"study {study.name}: {len(result.rows)} runs on {result.executor} in {result.timings['total_s']:.1f} s")
+    for fit in result.fits:
+        print(f"  {fit['algorithm']} (seed {fit['seed']}): convergence order {fit['order']:.3f} "
+              f"({fit['points']} stable steps)")
+    for b in result.boundaries:
+        if b["found"]:
+            print(f"  {b['algorithm']} (seed {b['seed']}): largest stable step "
+                  f"{b['largest_stable_step'] * 1e3:.6g} ms (n = {b['n_stable']}), unstable at "
+                  f"{b['smallest_unstable_step'] * 1e3:.6g} ms (n = {b['n_unstable']})")
+        else:
+            print(f"  {b['algorithm']} (seed {b['seed']}): boundary not bracketed: {b['note']}")
+    for note in result.notes:
+        print(f"  note: {note}")
+    if result.errors:
+        print(f"  {len(result.errors)} run(s) produced no results (status error): see sweep.csv", file=sys.stderr)
+    print(f"results in {out}/ ({', '.join(p.name for p in result.files)})")
+    return 3 if result.errors else 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
                                 "robot under input-output feedback linearization")
@@ -114,6 +182,33 @@ def parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", help="output directory (default <run dir>/replay)")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
+
+    ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory) or a scenario's "
+                        "closed loop as an SSP package")
+    ex.add_argument("target", choices=["plant", "controller", "trajectory", "ssp"])
+    ex.add_argument("--out", required=True, help="the FMU file (.fmu) or SSP package (.ssp) to write")
+    ex.add_argument("--fmi", choices=["2.0", "3.0"], default="2.0", help="FMI version of an FMU (default 2.0)")
+    ex.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="bake a start value into the FMU (repeatable); geometry values also move the "
+                    "equilibrium start values")
+    ex.add_argument("--scenario", help="scenario TOML file (export ssp)")
+    ex.set_defaults(func=_cmd_export)
+
+    sw = sub.add_parser("sweep", help="step-size study: runs over exchange steps and coupling orders, in parallel")
+    sw.add_argument("study", help="study TOML file (see scenarios/step_sweep.toml)")
+    sw.add_argument("--out", help="output directory (default results/<study name>)")
+    sw.add_argument("--workers", type=int, help="local worker processes (default: the study's, else one per core; "
+                    "0 runs in this process)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="run on the dask.distributed cluster at ADDRESS")
+    sw.add_argument("--keep-runs", action="store_true", help="also write each run's results.csv under runs/")
+    sw.add_argument("--no-boundary", action="store_true", help="skip the bisection for the stability boundary")
+    sw.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
+
+    from cdpr_cosim.analysis.cli import add_parsers  # workspace, zero-dynamics, analyze, robustness, sway
+
+    add_parsers(sub)
     return p
 
 
@@ -123,8 +218,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from cdpr_cosim.fmu.build import BuildError
     from cdpr_cosim.model.equilibrium import EquilibriumError
     from cdpr_cosim.scenario import ScenarioError
+    from cdpr_cosim.studies.executors import ExecutorError
 
-    return (UserError, ScenarioError, WiringError, NoiseSpecError, EquilibriumError, BuildError)
+    return (UserError, ScenarioError, WiringError, NoiseSpecError, EquilibriumError, BuildError, ExecutorError)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,12 +1,17 @@
 """Run one scenario end to end: build, initialize, step, and write results.csv, run.json, summary and plots.
 
-Whatever happens inside the loop (a component failure, Ctrl-C, SIGTERM), the rows recorded so far are
-written, and run.json says how the run ended. Files are written under a temporary name and renamed, so a
-results.csv that exists is always complete for the status run.json gives.
+Whatever happens inside the loop (a component failure, a violated [limits] monitor, Ctrl-C, SIGTERM), the rows
+recorded so far are written, and run.json says how the run ended. Files are written under a temporary name and
+renamed, so a results.csv that exists is always complete; run.json is written last (a stale one is removed
+first) and gives the number of rows and the sha256 of the results.csv it belongs to. The first Ctrl-C or
+SIGTERM asks the master to stop at the end of the current chunk of steps and is held off while the files are
+written; a second Ctrl-C interrupts at once.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import platform
 import signal
 import sys
@@ -24,6 +29,8 @@ from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
 EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
+#: exit status of a run that a [limits] monitor stopped (its status is "failed")
+EXIT_MONITOR = 4
 
 
 @dataclass
@@ -35,6 +42,8 @@ class RunOutcome:
 
     @property
     def exit_code(self) -> int:
+        if self.results.status == "failed" and self.results.info.get("stopped_by") == "monitor":
+            return EXIT_MONITOR
         return EXIT_CODES[self.results.status]
 
 
@@ -61,6 +70,8 @@ def run_record(sc: Scenario, results: Results, files: dict[str, Path], hashes: d
                                              for i, e in enumerate(sc.noise)]},
         "versions": package_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
+        "stopped_by": results.info.get("stopped_by"),
+        "retries": [vars(r) for r in results.info.get("retries", [])],
         "wall_time_s": results.info.get("wall_time"),
         "steps_done": results.info.get("steps_done"),
         "rows": len(results.time),
@@ -70,29 +81,41 @@ def run_record(sc: Scenario, results: Results, files: dict[str, Path], hashes: d
 
 
 class _StopFlag:
-    """SIGTERM sets the flag (Ctrl-C raises KeyboardInterrupt, which the master catches itself)."""
+    """SIGTERM and the first Ctrl-C (SIGINT) set the flag, which the master polls between chunks of steps; a
+    second Ctrl-C raises KeyboardInterrupt at once (the master catches it and keeps the rows recorded)."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
     def __init__(self) -> None:
         self.stop = False
-        self._previous = None
+        self.signal_name: str | None = None
+        self._previous: dict = {}
 
     def __enter__(self) -> _StopFlag:
         try:
-            self._previous = signal.signal(signal.SIGTERM, self._handler)
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handler)
         except ValueError:  # not the main thread: no signal handling
-            self._previous = None
+            pass
         return self
 
     def _handler(self, signum, frame) -> None:  # noqa: ANN001
+        if signum == signal.SIGINT and self.stop:
+            raise KeyboardInterrupt
         self.stop = True
+        self.signal_name = self.signal_name or ("Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name)
 
     def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGTERM, self._previous)
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
+        self._previous = {}
 
 
-def simulate(sc: Scenario, progress: bool = False) -> tuple[Results, dict[str, Path], dict[str, str]]:
-    """Build, initialize and run the scenario; returns the results and the FMU files and hashes used."""
+def simulate(sc: Scenario, progress: bool = False,
+             stop_flag: _StopFlag | None = None) -> tuple[Results, dict[str, Path], dict[str, str]]:
+    """Build, initialize and run the scenario; returns the results and the FMU files and hashes used.
+
+    ``stop_flag``: an installed :class:`_StopFlag` to poll (default: one installed for the run)."""
     cosim = system.build(sc)
     bar = None
     try:
@@ -113,9 +136,11 @@ def simulate(sc: Scenario, progress: bool = False) -> tuple[Results, dict[str, P
             if bar is not None:
                 bar.update(k - bar.n)
 
-        with _StopFlag() as flag:
+        with (contextlib.nullcontext(stop_flag) if stop_flag is not None else _StopFlag()) as flag:
             results = cosim.run(progress=report, progress_every=max(1, min(1000, cosim.n_steps // 100)),
                                 should_stop=lambda: flag.stop)
+        if results.status == "interrupted" and flag.signal_name and results.reason.startswith("stop requested"):
+            results.reason = f"stop requested ({flag.signal_name})"
         files = {n: c.path for n, c in cosim.components.items()}
         hashes = {n: c.sha256 for n, c in cosim.components.items()}
         results.info["log"] = [vars(r) for c in cosim.components.values() for r in c.log]
@@ -130,19 +155,22 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots."""
     from cdpr_cosim.metrics import format_summary, summarize
 
-    results, files, hashes = simulate(sc, progress)
-    summary = summarize(results, sc)
-    outcome = RunOutcome(results, summary, out_dir)
-    if out_dir is None:
-        return outcome
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_csv(results, out_dir / "results.csv")
-    record = run_record(sc, results, files, hashes)
-    record["summary"] = summary
-    record["log"] = results.info.get("log", [])
-    write_json(record, out_dir / "run.json")
-    (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
+    with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
+        results, files, hashes = simulate(sc, progress, flag)
+        summary = summarize(results, sc)
+        outcome = RunOutcome(results, summary, out_dir)
+        if out_dir is None:
+            return outcome
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "run.json").unlink(missing_ok=True)  # never describe a results.csv it does not belong to
+        write_csv(results, out_dir / "results.csv")
+        (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
+        record = run_record(sc, results, files, hashes)
+        record["results_sha256"] = hashlib.sha256((out_dir / "results.csv").read_bytes()).hexdigest()
+        record["summary"] = summary
+        record["log"] = results.info.get("log", [])
+        write_json(record, out_dir / "run.json")
     outcome.files = [out_dir / "results.csv", out_dir / "run.json", out_dir / "summary.txt"]
     if plots and len(results.time) > 1:
         from cdpr_cosim.plots import plot_run

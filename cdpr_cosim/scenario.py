@@ -24,9 +24,10 @@ tension saturates).
 come from the static equilibrium there; ``integrator_step`` [s] (0.001).
 ``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10);
 ``path`` ("quintic": point to point | "via": through ``via`` = [[x, y, z, gamma, t], ...], 1..8 points passed
-at t_start + t, t increasing in (0, duration) | "circle": about ``circle_center`` = [x, y] through the start
-point, ``circle_turns`` (1) turns, z and gamma moving to end's; end's x, y default to, and must be, the
-circle's end point); input shaping of the reference against the sway: ``shaper_frequency`` = [f1] or
+at t_start + t, t increasing in (0, duration) | "circle": through the start point about the axis through
+``circle_center`` = [x, y] or [x, y, z] along ``circle_axis`` ([0, 0, 1]: a horizontal circle), ``circle_turns``
+(1) turns, z (a helix) and gamma moving to end's; end's x, y default to, and must be, the circle's end);
+input shaping of the reference against the sway: ``shaper_frequency`` = "auto" or [f1] or
 [f1, f2] [Hz] (one per sway mode; 0 or absent: off), ``shaper_damping`` (zeros), ``shaper_type`` "zv" |
 "zvd" | "zvdd" (one for all modes, or a list) ("zv").
 ``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
@@ -100,7 +101,8 @@ class Scenario:
     duration: float = 10.0
     path: str = "quintic"
     via: list[tuple[float, float, float, float, float]] = field(default_factory=list)
-    circle_center: tuple[float, float] = (2.5, 2.5)
+    circle_center: tuple[float, ...] = (2.5, 2.5, 1.0)
+    circle_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
     circle_turns: float = 1.0
     shaper_frequency: tuple[float, ...] = ()
     shaper_damping: tuple[float, ...] = ()
@@ -189,6 +191,26 @@ def _model_parameters(value: Any, where: str) -> dict[str, float]:
     return out
 
 
+def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
+    """The preset with ``parameters`` (over ``base``) must be a physical model: inertia positive definite, g >= 0."""
+    import numpy as np
+
+    from cdpr_cosim.model.geometry import preset
+
+    if not parameters:
+        return
+    try:
+        geometry = preset(sc.preset).with_parameters({**(base or {}), **parameters})
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    smallest = float(np.linalg.eigvalsh(geometry.inertia).min())
+    if not smallest > 0.0:
+        raise ScenarioError(f"{where}.inertia.*: the inertia tensor must be positive definite (smallest eigenvalue "
+                            f"{smallest:g} kg m^2)")
+    if not geometry.g >= 0.0:
+        raise ScenarioError(f"{where}.g: must be >= 0 (gravity acts along -z), got {geometry.g:g}")
+
+
 def _endpoint(value: Any, where: str) -> str:
     text = _string(value, where)
     instance, sep, variable = text.partition(".")
@@ -234,6 +256,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     _keys(geo, ("preset", "parameters"), where("geometry"))
     sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
     sc.geometry_parameters = _model_parameters(geo.get("parameters", {}), where("geometry.parameters"))
+    _check_model(sc, sc.geometry_parameters, where("geometry.parameters"))
 
     plant = _table(data.get("plant", {}), where("plant"))
     _keys(plant, ("start", "integrator_step"), where("plant"))
@@ -265,6 +288,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     if sc.max_condition_number < 1:
         raise ScenarioError(f"{where('controller.max_condition_number')}: must be >= 1")
     sc.controller_model = _model_parameters(ctrl.get("model", {}), where("controller.model"))
+    _check_model(sc, sc.controller_model, where("controller.model"), sc.geometry_parameters)
 
     fmus = _table(data.get("fmus", {}), where("fmus"))
     _keys(fmus, INSTANCES, where("fmus"))
@@ -342,24 +366,29 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
                                      where("limits.stop_on_saturation"))
 
 
-TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_turns",
+TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_axis", "circle_turns",
                    "shaper_frequency", "shaper_damping", "shaper_type")
 PATH_KINDS = ("quintic", "via", "circle")
 SHAPER_TYPES = {"zv": 1, "zvd": 2, "zvdd": 3}
 MAX_VIA = 8
 
 
-def circle_end(start: tuple[float, ...], center: tuple[float, float], turns: float) -> tuple[float, float]:
-    """(x, y) [m] where the circle path about ``center`` through ``start`` ends after ``turns`` turns."""
-    rad = math.hypot(start[0] - center[0], start[1] - center[1])
-    theta = math.atan2(start[1] - center[1], start[0] - center[0]) + 2.0 * math.pi * turns
-    return center[0] + rad * math.cos(theta), center[1] + rad * math.sin(theta)
+def circle_points(start: tuple[float, ...], center: tuple[float, ...], axis: tuple[float, ...], turns: float,
+                  n: int = 72) -> list[tuple[float, float, float]]:
+    """Points (x, y, z) [m] of the circle path (without the helix's z motion): n around the full circle, then
+    the end point after ``turns`` turns (the last entry)."""
+    from cdpr_cosim.model.closed_loop import circle_frame
+
+    c, u, v, rad = circle_frame(start, center, axis)
+    angles = [2.0 * math.pi * k / n for k in range(n)] + [2.0 * math.pi * turns]
+    return [tuple(float(q) for q in c + rad * (math.cos(a) * u + math.sin(a) * v)) for a in angles]
 
 
 def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
     """The [trajectory] keys beyond the paper's move: path kinds and input shaping."""
     sc.path = _string(traj.get("path", "quintic"), where("trajectory.path"), PATH_KINDS)
-    for key, kind in (("via", "via"), ("circle_center", "circle"), ("circle_turns", "circle")):
+    for key, kind in (("via", "via"), ("circle_center", "circle"), ("circle_turns", "circle"),
+                      ("circle_axis", "circle")):
         if key in traj and sc.path != kind:
             raise ScenarioError(f"{where(f'trajectory.{key}')}: only used with path = \"{kind}\" (path is "
                                 f"\"{sc.path}\")")
@@ -376,14 +405,18 @@ def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
                                     f"and < trajectory.duration = {sc.duration:g} s")
             previous = row[4]
     if sc.path == "circle":
-        sc.circle_center = _vector(traj.get("circle_center", list(sc.circle_center)),  # type: ignore[assignment]
-                                   where("trajectory.circle_center"), 2)
+        center = traj.get("circle_center", [*sc.circle_center, sc.start[2]])
+        if isinstance(center, list) and len(center) == 2:
+            center = [*center, sc.start[2]]
+        sc.circle_center = _vector(center, where("trajectory.circle_center"), 3)  # type: ignore[assignment]
+        sc.circle_axis = _vector(traj.get("circle_axis", [0.0, 0.0, 1.0]), where("trajectory.circle_axis"), 3)
         sc.circle_turns = _number(traj.get("circle_turns", 1.0), where("trajectory.circle_turns"))
         if sc.circle_turns == 0.0:
             raise ScenarioError(f"{where('trajectory.circle_turns')}: must not be 0")
-        if math.hypot(sc.start[0] - sc.circle_center[0], sc.start[1] - sc.circle_center[1]) < 1e-3:
-            raise ScenarioError(f"{where('trajectory.circle_center')}: the start point is the centre (radius 0)")
-        ex, ey = circle_end(sc.start, sc.circle_center, sc.circle_turns)
+        try:
+            *_, (ex, ey, _ez) = circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)
+        except ValueError as exc:
+            raise ScenarioError(f"{where('trajectory.circle_center')}: {exc}") from None
         if "end" not in traj:
             sc.end = (ex, ey, sc.start[2], sc.start[3])
         elif math.hypot(sc.end[0] - ex, sc.end[1] - ey) > 1e-6:
@@ -464,11 +497,8 @@ def _check_room(sc: Scenario, path: str) -> None:
     points = [("plant.start", sc.start), ("trajectory.end", sc.end)]
     points += [(f"trajectory.via[{i}]", row) for i, row in enumerate(sc.via)]
     if sc.path == "circle":
-        rad = math.hypot(sc.start[0] - sc.circle_center[0], sc.start[1] - sc.circle_center[1])
-        cx, cy = sc.circle_center
-        points += [("trajectory.circle_center (the circle's extent)", p)
-                   for p in ((cx - rad, cy, sc.start[2]), (cx + rad, cy, sc.start[2]), (cx, cy - rad, sc.start[2]),
-                             (cx, cy + rad, sc.start[2]))]
+        points += [("trajectory.circle_center (a point of the circle)", p)
+                   for p in circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)]
     for key, point in points:
         for axis, value, size in zip("xyz", point[:3], room, strict=True):
             if not (0.0 < value < size):
@@ -528,8 +558,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step},
         "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration, "path": sc.path,
                        **({"via": [list(row) for row in sc.via]} if sc.path == "via" else {}),
-                       **({"circle_center": list(sc.circle_center), "circle_turns": sc.circle_turns}
-                          if sc.path == "circle" else {}),
+                       **({"circle_center": list(sc.circle_center), "circle_axis": list(sc.circle_axis),
+                           "circle_turns": sc.circle_turns} if sc.path == "circle" else {}),
                        "shaper_frequency": list(sc.shaper_frequency), "shaper_damping": list(sc.shaper_damping),
                        "shaper_type": list(sc.shaper_type)},
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,

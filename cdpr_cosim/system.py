@@ -10,14 +10,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from cdpr_cosim.cosim.algorithm import CoSimulation
-from cdpr_cosim.cosim.component import Component
+from cdpr_cosim.cosim.component import Component, ComponentError
 from cdpr_cosim.cosim.connections import (
     Connection,
     WiringError,
     apply_overrides,
+    check_connections,
     default_connections,
     parse_endpoint,
 )
+from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
@@ -83,7 +85,9 @@ def trajectory_extras(sc: Scenario) -> dict[str, float]:
             out.update({f"via[{k}].{c}": float(v) for c, v in zip(("x", "y", "z", "gamma", "t"), row, strict=True)})
     elif sc.path == "circle":
         out.update({"path": 2.0, "circle_x": sc.circle_center[0], "circle_y": sc.circle_center[1],
-                    "circle_turns": sc.circle_turns})
+                    "circle_z": sc.circle_center[2], "circle_turns": sc.circle_turns,
+                    "circle_axis_x": sc.circle_axis[0], "circle_axis_y": sc.circle_axis[1],
+                    "circle_axis_z": sc.circle_axis[2]})
     for k, (f, zeta, kind) in enumerate(zip(sc.shaper_frequency, sc.shaper_damping, sc.shaper_type, strict=True),
                                         start=1):
         out.update({f"shaper_frequency{k}": f, f"shaper_damping{k}": zeta,
@@ -114,6 +118,17 @@ def fmu_files(sc: Scenario) -> dict[str, Path]:
     return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
 
 
+def _component(inst: str, path: Path, from_scenario: bool, where: str) -> Component:
+    """Load one instance; an FMU file the scenario named that cannot be used is a refused input."""
+    if not from_scenario:
+        return Component(inst, path)
+    try:
+        return Component(inst, path)
+    except Exception as exc:  # noqa: BLE001 (zip, XML, library loading and instantiation all fail differently)
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        raise ScenarioError(f"{where}: fmus.{inst}: {path} is not a usable FMU ({detail})") from None
+
+
 def build(sc: Scenario) -> CoSimulation:
     """Instantiate, parameterize and wire the scenario's co-simulation (not yet initialized)."""
     where = str(sc.source or "<scenario>")
@@ -122,21 +137,38 @@ def build(sc: Scenario) -> CoSimulation:
     components: dict[str, Component] = {}
     try:
         for inst in DEFAULT_ORDER:
-            components[inst] = Component(inst, files[inst])
+            components[inst] = _component(inst, files[inst], inst in sc.fmus, where)
         for inst, values in component_parameters(sc, eq).items():
-            components[inst].set_parameters(values)
+            try:
+                components[inst].set_parameters(values)
+            except (KeyError, ValueError, ComponentError) as exc:
+                if inst not in sc.fmus:
+                    raise
+                detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+                raise ScenarioError(f"{where}: fmus.{inst}: {detail}") from None
         overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
+        for i, conn in enumerate(overrides):
+            try:
+                check_connections(components, [conn])
+            except WiringError as exc:
+                raise ScenarioError(f"{where}: connection[{i}]: {exc}") from None
         connections = apply_overrides(default_connections(components), overrides)
         noise = []
         for i, entry in enumerate(sc.noise):
             targets = _expand_inputs(entry.inputs, components, f"{where}: noise[{i}].inputs")
             seed = entry.seed if entry.seed is not None else sc.seed + i
             noise.append(NoiseSpec(targets, entry.power, entry.sample_time, seed))
+        monitors = scenario_monitors(sc.tilt_max_deg, tuple(plant_geometry(sc).room) if sc.room_limit else None,
+                                     sc.stop_on_singular, sc.stop_on_saturation)
+        # a retry needs FMU states, which only the Python engine handles (see cosim.retry)
+        engine = "python" if sc.on_discard == "retry" else sc.engine
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
-                            sc.record_every, engine=sc.engine)
-    except (WiringError, KeyError, ValueError) as exc:
+                            sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
+                            min_step=sc.min_step)
+    except (WiringError, KeyError, ValueError, ComponentError) as exc:
         for comp in components.values():
             comp.close()
         if isinstance(exc, ScenarioError):
             raise
-        raise ScenarioError(f"{where}: {exc}") from None
+        detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise ScenarioError(f"{where}: {detail}") from None

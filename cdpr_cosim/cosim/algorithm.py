@@ -24,6 +24,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.component import Component, ComponentError, IOBlock
 from cdpr_cosim.cosim.connections import Connection, check_connections
+from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.recorder import Recorder, Results
 from cdpr_cosim.timegrid import whole_multiple
@@ -78,6 +79,11 @@ class CoSimulation:
     record_every: int = 1
     start_time: float = 0.0
     engine: str = "auto"
+    #: limits checked on the recorded rows after every chunk (cosim.monitors); a violation fails the run
+    monitors: list[Monitor] = field(default_factory=list)
+    #: "stop" (a discarded doStep fails the run) or "retry" (cosim.retry; runs the Python engine)
+    on_discard: str = "stop"
+    min_step: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -90,6 +96,9 @@ class CoSimulation:
         if sorted(self.order) != sorted(self.components):
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
         self._prepare()
+        for monitor in self.monitors:
+            monitor.bind(self.real_columns, self.boolean_columns)
+        self.retries: list = []
 
     # ------------------------------------------------------------------ setup
     def _prepare(self) -> None:
@@ -258,16 +267,27 @@ class CoSimulation:
         rec = Recorder(self.real_columns, self.boolean_columns, self.n_steps, self.record_every)
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
-        runner = self._native_runner(rec)
+        runner = self._native_runner(rec) if self.on_discard != "retry" else None
         self.engine_used = "native" if runner is not None else "python"
         execute = runner or (lambda a, b: self._run_python(rec, a, b))
+        if self.on_discard == "retry":
+            from cdpr_cosim.cosim.retry import run_with_retry
+
+            min_step = self.min_step if self.min_step is not None else self.step / 16
+            execute = lambda a, b: run_with_retry(self, rec, a, b, min_step)  # noqa: E731
+        if self.monitors:  # a violation is found at most one chunk late: keep chunks short
+            progress_every = max(1, min(progress_every, 100))
         wall = _time.perf_counter()
         k = 0
         self._k = 0
+        checked = 0  # recorded rows the monitors have seen
+        stopped_by = None
         try:
             while k < n:
                 k_next = min(n, k + progress_every)
                 execute(k, k_next)
+                check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
+                checked = rec.rows
                 k = k_next
                 self._k = k
                 if progress is not None:
@@ -275,20 +295,39 @@ class CoSimulation:
                 if should_stop is not None and k < n and should_stop():
                     raise RunInterrupted("stop requested")
             self._record(rec, n)
+            check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
+        except MonitorStop as stop:
+            status, reason, stopped_by = "failed", stop.reason, "monitor"
+            rec.rows = stop.row + 1
+            failure_time = self.start_time + stop.row * rec.every * self.step
+            k = stop.row * rec.every
         except ComponentError as exc:
             k = self._k
             status, reason, failure_time = "failed", str(exc), self.start_time + k * self.step
+            stopped_by = "component"
+            if exc.function.startswith("fmi2Set") and not np.isfinite(self.y).all():  # blame the source first
+                bad = [self.real_columns[i] for i in np.flatnonzero(~np.isfinite(self.y))]
+                reason = f"non-finite output(s) {', '.join(bad)}, refused downstream: {exc}"
+            try:  # a limit violated before the failure is the first cause
+                check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
+            except MonitorStop as stop:
+                status, reason, stopped_by = "failed", stop.reason, "monitor"
+                rec.rows = stop.row + 1
+                failure_time = self.start_time + stop.row * rec.every * self.step
+                k = stop.row * rec.every
         except RunInterrupted:  # between two chunks: the state at t_k is complete and worth its row
             status, reason, failure_time = "interrupted", "stop requested (SIGTERM)", self.start_time + k * self.step
             self._record(rec, k)
         except KeyboardInterrupt:
             k = self._k
             status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
-            failure_time = self.start_time + k * self.step  # no extra row: the state may be mid-step
+            # no extra row (the state may be mid-step): the failure time is that of the last recorded row
+            failure_time = self.start_time + max(rec.rows - 1, 0) * rec.every * self.step
         self.wall_time = _time.perf_counter() - wall
         results = rec.results(self.start_time, self.step, (self.in_columns, self._gather_all, self._noise_all),
                               self.noise_columns, status, reason, failure_time)
-        results.info.update(wall_time=self.wall_time, steps_done=k, engine=self.engine_used)
+        results.info.update(wall_time=self.wall_time, steps_done=k, engine=self.engine_used, stopped_by=stopped_by,
+                            retries=list(self.retries))
         return results
 
     def _native_runner(self, rec: Recorder) -> Callable[[int, int], None] | None:

@@ -20,14 +20,22 @@ from pathlib import Path
 
 import fmpy
 
-from cdpr_cosim.fmu.c_header import c_header
+from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.model_description import guid_for, model_description_xml
+from cdpr_cosim.fmu.model_description3 import (
+    FMI2_HEADERS,
+    build_description_xml,
+    instantiation_token,
+    model_description3_xml,
+)
 from cdpr_cosim.fmu.variables import ModelSpec, load_table
 
 #: FMU name -> directory under fmus/
 FMUS: dict[str, str] = {"cdpr_plant": "plant", "cdpr_controller": "controller", "cdpr_trajectory": "trajectory"}
 COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "cdpr_model.h", "cdpr_params.h")
 COMMON_SOURCES = ("fmi2_wrapper.c",)
+FMI3_SOURCES = ("fmi3_wrapper.c",)
+FMI_VERSIONS = ("2.0", "3.0")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
           "-Wl,--no-undefined", "-static-libgcc")
 
@@ -103,9 +111,9 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
     return starts
 
 
-def _source_files(spec: ModelSpec) -> list[tuple[str, Path]]:
+def _source_files(spec: ModelSpec, wrapper: tuple[str, ...] = COMMON_SOURCES) -> list[tuple[str, Path]]:
     root = fmus_root()
-    files = [(n, root / "common" / n) for n in COMMON_HEADERS + COMMON_SOURCES]
+    files = [(n, root / "common" / n) for n in COMMON_HEADERS + wrapper]
     files += [(n, root / "common" / n) for n in spec.common_sources]
     files += [(n, spec.directory / n) for n in spec.sources]
     for _, path in files:
@@ -127,6 +135,35 @@ def stage(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
     (directory / "modelDescription.xml").write_text(model_description_xml(spec, starts, c_files))
 
 
+def stage3(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
+    """Write the unzipped FMI 3.0 FMU (without binaries): modelDescription.xml, sources/ with
+    buildDescription.xml, the FMI 3.0 wrapper instead of the FMI 2.0 one, and the FMI 2.0 headers that the
+    shared fmu_instance.h includes (so that the sources build with an importer's FMI 3.0 headers alone)."""
+    sources = directory / "sources"
+    sources.mkdir(parents=True)
+    files = _source_files(spec, FMI3_SOURCES)
+    files += [(n, fmi_headers_dir() / n) for n in FMI2_HEADERS]
+    for name, path in files:
+        shutil.copyfile(path, sources / name)
+    token = instantiation_token(spec, starts)
+    (sources / "model_vars.h").write_text(c_header3(spec, starts, token))
+    c_files = [n for n, _ in files if n.endswith(".c")]
+    (sources / "buildDescription.xml").write_text(build_description_xml(spec.model_identifier, c_files))
+    (directory / "modelDescription.xml").write_text(model_description3_xml(spec, starts))
+
+
+def binary_platform(fmi_version: str = "2.0") -> str:
+    """The binaries/ folder name: ``linux64`` style for FMI 2.0, ``x86_64-linux`` style for FMI 3.0."""
+    return fmpy.platform_tuple if fmi_version == "3.0" else fmpy.platform
+
+
+def stage_version(spec: ModelSpec, starts: dict[str, float], directory: Path, fmi_version: str = "2.0") -> None:
+    """:func:`stage` (FMI 2.0) or :func:`stage3` (FMI 3.0)."""
+    if fmi_version not in FMI_VERSIONS:
+        raise BuildError(f"FMI version '{fmi_version}' is not one of {', '.join(FMI_VERSIONS)}")
+    (stage3 if fmi_version == "3.0" else stage)(spec, starts, directory)
+
+
 def compiler() -> str:
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
@@ -134,10 +171,10 @@ def compiler() -> str:
     return cc
 
 
-def compile_binary(directory: Path, model_identifier: str) -> Path:
+def compile_binary(directory: Path, model_identifier: str, platform: str | None = None) -> Path:
     """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so``."""
     sources = directory / "sources"
-    target = directory / "binaries" / fmpy.platform / f"{model_identifier}{fmpy.sharedLibraryExtension}"
+    target = directory / "binaries" / (platform or fmpy.platform) / f"{model_identifier}{fmpy.sharedLibraryExtension}"
     target.parent.mkdir(parents=True, exist_ok=True)
     c_files = sorted(str(p) for p in sources.glob("*.c"))
     command = [compiler(), *CFLAGS, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o", str(target)]
@@ -169,16 +206,17 @@ def _content_hash(directory: Path) -> str:
     return digest.hexdigest()
 
 
-def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None) -> Path:
-    """Build FMU ``name`` (``cdpr_plant`` ...) to the archive ``out``; ``overrides`` replace start values."""
+def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None, fmi_version: str = "2.0") -> Path:
+    """Build FMU ``name`` (``cdpr_plant`` ...) to the archive ``out``; ``overrides`` replace start values;
+    ``fmi_version`` "2.0" or "3.0"."""
     spec = load_spec(name)
     starts = resolve_starts(spec, overrides)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
-        stage(spec, starts, unzipped)
-        compile_binary(unzipped, spec.model_identifier)
+        stage_version(spec, starts, unzipped, fmi_version)
+        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
         _zip(unzipped, out)
     return out
 
@@ -187,18 +225,18 @@ def cache_dir() -> Path:
     return Path(os.environ.get("CDPR_COSIM_CACHE", Path.home() / ".cache" / "cdpr-cosim"))
 
 
-def fmu_path(name: str, overrides: Mapping[str, float] | None = None) -> Path:
+def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_version: str = "2.0") -> Path:
     """The archive of FMU ``name``, built on first use and cached by the hash of its sources and tables."""
     spec = load_spec(name)
     starts = resolve_starts(spec, overrides)
     with tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
-        stage(spec, starts, unzipped)
+        stage_version(spec, starts, unzipped, fmi_version)
         key = _content_hash(unzipped)[:20]
         cached = cache_dir() / f"{name}-{key}.fmu"
         if cached.is_file():
             return cached
-        compile_binary(unzipped, spec.model_identifier)
+        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
         cached.parent.mkdir(parents=True, exist_ok=True)
         _zip(unzipped, cached)
     return cached
@@ -208,3 +246,24 @@ def build_all(out_dir: Path) -> list[Path]:
     """Build every FMU the project has into ``out_dir``."""
     return [build_fmu(name, Path(out_dir) / f"{name}.fmu") for name in FMUS if (fmus_root() / FMUS[name]).is_dir()
             and (fmus_root() / FMUS[name] / "variables.toml").is_file()]
+
+
+def fmu_path_from(table: Path, overrides: Mapping[str, float] | None = None) -> Path:
+    """The FMI 2.0 archive of the FMU declared by an arbitrary ``variables.toml`` (a test double outside
+    fmus/, say), built with the project's wrapper and common headers and cached like :func:`fmu_path`."""
+    from cdpr_cosim.fmu.variables import VariableTableError
+
+    try:
+        spec = load_table(Path(table))
+    except (VariableTableError, KeyError) as exc:
+        raise BuildError(f"{table}: {exc}") from None
+    starts = resolve_starts(spec, overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        unzipped = Path(tmp) / "fmu"
+        stage(spec, starts, unzipped)
+        cached = cache_dir() / f"{spec.model_identifier}-{_content_hash(unzipped)[:20]}.fmu"
+        if not cached.is_file():
+            compile_binary(unzipped, spec.model_identifier)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            _zip(unzipped, cached)
+    return cached
