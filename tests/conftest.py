@@ -4,6 +4,13 @@ the status instead of raising, and passing NULL pointers)."""
 
 from __future__ import annotations
 
+import os
+import sys
+from pathlib import Path as _Path
+
+# the tools the test extra installs into the environment (cmake) come first, even without an activated venv
+os.environ["PATH"] = f"{_Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
+
 import ctypes
 import inspect
 import types
