@@ -99,11 +99,25 @@ static void inertia_base(const CdprParams *p, const double *R, double IP[3][3])
 /* ---------------------------------------------------------------------------------------------- */
 /* kinematics                                                                                     */
 
-void cdpr_rotation(const double theta[3], double R[3][3])
+/* Cosines and sines of the Euler angles theta = [alpha, beta, gamma], evaluated once per pose and shared by
+ * R, E and dE/dt (the values are those each of them would compute itself: results are unchanged). */
+typedef struct {
+    double ca, sa, cb, sb, cg, sg;
+} Trig;
+
+static void trig_of(const double theta[3], Trig *t)
 {
-    double ca = cos(theta[0]), sa = sin(theta[0]);
-    double cb = cos(theta[1]), sb = sin(theta[1]);
-    double cg = cos(theta[2]), sg = sin(theta[2]);
+    t->ca = cos(theta[0]);
+    t->sa = sin(theta[0]);
+    t->cb = cos(theta[1]);
+    t->sb = sin(theta[1]);
+    t->cg = cos(theta[2]);
+    t->sg = sin(theta[2]);
+}
+
+static void rotation_of(const Trig *t, double R[3][3])
+{
+    double ca = t->ca, sa = t->sa, cb = t->cb, sb = t->sb, cg = t->cg, sg = t->sg;
 
     /* paper eq. 2 */
     R[0][0] = cb * cg;
@@ -117,10 +131,16 @@ void cdpr_rotation(const double theta[3], double R[3][3])
     R[2][2] = ca * cb;
 }
 
-void cdpr_euler_rate_matrix(const double theta[3], double E[3][3])
+void cdpr_rotation(const double theta[3], double R[3][3])
 {
-    double cb = cos(theta[1]), sb = sin(theta[1]);
-    double cg = cos(theta[2]), sg = sin(theta[2]);
+    Trig t;
+    trig_of(theta, &t);
+    rotation_of(&t, R);
+}
+
+static void euler_rate_of(const Trig *t, double E[3][3])
+{
+    double cb = t->cb, sb = t->sb, cg = t->cg, sg = t->sg;
 
     /* paper eq. 5 (alpha does not enter) */
     E[0][0] = cb * cg;
@@ -134,10 +154,16 @@ void cdpr_euler_rate_matrix(const double theta[3], double E[3][3])
     E[2][2] = 1.0;
 }
 
-void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3], double Edot[3][3])
+void cdpr_euler_rate_matrix(const double theta[3], double E[3][3])
 {
-    double cb = cos(theta[1]), sb = sin(theta[1]);
-    double cg = cos(theta[2]), sg = sin(theta[2]);
+    Trig t;
+    trig_of(theta, &t);
+    euler_rate_of(&t, E);
+}
+
+static void euler_rate_dot_of(const Trig *t, const double theta_dot[3], double Edot[3][3])
+{
+    double cb = t->cb, sb = t->sb, cg = t->cg, sg = t->sg;
     double bd = theta_dot[1], gd = theta_dot[2];
 
     Edot[0][0] = -sb * cg * bd - cb * sg * gd;
@@ -149,6 +175,13 @@ void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3]
     Edot[2][0] = -cb * bd;
     Edot[2][1] = 0.0;
     Edot[2][2] = 0.0;
+}
+
+void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3], double Edot[3][3])
+{
+    Trig t;
+    trig_of(theta, &t);
+    euler_rate_dot_of(&t, theta_dot, Edot);
 }
 
 /* Cable vector d_i = a_i - p - R b_i, with rb = R b_i, and the scale |a_i| + |p + R b_i| used to
@@ -178,16 +211,14 @@ void cdpr_cable_lengths(const CdprParams *p, const double X[6], double lengths[C
     }
 }
 
-/* On failure (-1) the column of a degenerate cable is set to zero; the others are still valid. */
-int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
-                       double lengths[CDPR_NCABLES])
+/* J^T at pose X with R = R(X): see cdpr_wrench_matrix. */
+static int wrench_of(const CdprParams *p, const double X[6], const double *R, double JT[CDPR_NDOF][CDPR_NCABLES],
+                     double lengths[CDPR_NCABLES])
 {
-    double R[3][3];
     int i, k, status = 0;
-    cdpr_rotation(X + 3, R);
     for (i = 0; i < CDPR_NCABLES; ++i) {
         double rb[3], d[3], u[3], m[3], scale, L;
-        cable_vector(p, X, &R[0][0], i, rb, d, &scale);
+        cable_vector(p, X, R, i, rb, d, &scale);
         L = norm3(d);
         if (lengths != NULL) {
             lengths[i] = L;
@@ -210,6 +241,15 @@ int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_ND
         }
     }
     return status;
+}
+
+/* On failure (-1) the column of a degenerate cable is set to zero; the others are still valid. */
+int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
+                       double lengths[CDPR_NCABLES])
+{
+    double R[3][3];
+    cdpr_rotation(X + 3, R);
+    return wrench_of(p, X, &R[0][0], JT, lengths);
 }
 
 /* ---------------------------------------------------------------------------------------------- */
@@ -243,16 +283,16 @@ void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF
     }
 }
 
-void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6], double N[CDPR_NDOF])
+/* N with R = R(theta) and t = trig_of(theta) given: see cdpr_bias_vector. */
+static void bias_of(const CdprParams *p, const double *R, const Trig *t, const double Xd[6], double N[CDPR_NDOF])
 {
-    double R[3][3], E[3][3], Edot[3][3], IP[3][3];
+    double E[3][3], Edot[3][3], IP[3][3];
     double w[3], Iw[3], wxIw[3], Ed_td[3], IEd_td[3];
     int k;
 
-    cdpr_rotation(X + 3, R);
-    cdpr_euler_rate_matrix(X + 3, E);
-    cdpr_euler_rate_matrix_dot(X + 3, Xd + 3, Edot);
-    inertia_base(p, &R[0][0], IP);
+    euler_rate_of(t, E);
+    euler_rate_dot_of(t, Xd + 3, Edot);
+    inertia_base(p, R, IP);
 
     mat3_vec(&E[0][0], Xd + 3, w);       /* omega = E theta_dot */
     mat3_vec(&IP[0][0], w, Iw);          /* I_P omega */
@@ -266,6 +306,15 @@ void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6]
     for (k = 0; k < 3; ++k) {
         N[3 + k] = IEd_td[k] + wxIw[k];
     }
+}
+
+void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6], double N[CDPR_NDOF])
+{
+    double R[3][3];
+    Trig t;
+    trig_of(X + 3, &t);
+    rotation_of(&t, R);
+    bias_of(p, &R[0][0], &t, Xd, N);
 }
 
 /* out = E^-1 v. E = Rz(gamma) F with F = [[cb,0,0],[0,1,0],[-sb,0,1]], so
@@ -288,13 +337,13 @@ typedef struct {
     const double *inertia; /* I_body, row-major 3x3 */
 } MinvCtx;
 
-static int minv_init(const CdprParams *p, const double X[6], MinvCtx *c)
+static int minv_init(const CdprParams *p, const double *R, const Trig *t, MinvCtx *c)
 {
-    cdpr_rotation(X + 3, c->R);
-    c->cb = cos(X[4]);
-    c->sb = sin(X[4]);
-    c->cg = cos(X[5]);
-    c->sg = sin(X[5]);
+    memcpy(c->R, R, sizeof c->R);
+    c->cb = t->cb;
+    c->sb = t->sb;
+    c->cg = t->cg;
+    c->sg = t->sg;
     c->mass = p->mass;
     c->inertia = &p->inertia[0][0];
     if (!(fabs(c->cb) > CDPR_COS_BETA_MIN)) {
@@ -327,15 +376,18 @@ static int minv_apply(const MinvCtx *c, const double v[6], double out[6])
 int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
                           const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF])
 {
-    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], rhs[CDPR_NDOF];
+    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], rhs[CDPR_NDOF], R[3][3];
     MinvCtx c;
+    Trig t;
     int i, k;
 
-    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0 || minv_init(p, X, &c) != 0) {
+    trig_of(X + 3, &t); /* the Euler angles' sines and cosines once for J^T, M^-1 and N */
+    rotation_of(&t, R);
+    if (wrench_of(p, X, &R[0][0], JT, NULL) != 0 || minv_init(p, &R[0][0], &t, &c) != 0) {
         memset(Xdd, 0, CDPR_NDOF * sizeof(double));
         return -1;
     }
-    cdpr_bias_vector(p, X, Xd, N);
+    bias_of(p, &R[0][0], &t, Xd, N);
     for (k = 0; k < CDPR_NDOF; ++k) {
         double s = 0.0;
         for (i = 0; i < CDPR_NCABLES; ++i) {
@@ -356,11 +408,14 @@ int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
                     double A[CDPR_NCABLES][CDPR_NCABLES], double f[CDPR_NCABLES])
 {
     const int sel[CDPR_NCABLES] = {0, 1, 2, 5};
-    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], col[CDPR_NDOF], out[CDPR_NDOF];
+    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], col[CDPR_NDOF], out[CDPR_NDOF], R[3][3];
     MinvCtx c;
+    Trig t;
     int i, k;
 
-    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0 || minv_init(p, X, &c) != 0) {
+    trig_of(X + 3, &t);
+    rotation_of(&t, R);
+    if (wrench_of(p, X, &R[0][0], JT, NULL) != 0 || minv_init(p, &R[0][0], &t, &c) != 0) {
         memset(A, 0, sizeof(double) * CDPR_NCABLES * CDPR_NCABLES);
         memset(f, 0, sizeof(double) * CDPR_NCABLES);
         return -1;
@@ -378,7 +433,7 @@ int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
             A[k][i] = out[sel[k]];
         }
     }
-    cdpr_bias_vector(p, X, Xd, N);
+    bias_of(p, &R[0][0], &t, Xd, N);
     if (minv_apply(&c, N, out) != 0) {
         memset(A, 0, sizeof(double) * CDPR_NCABLES * CDPR_NCABLES);
         memset(f, 0, sizeof(double) * CDPR_NCABLES);
