@@ -21,6 +21,8 @@ Conventions:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -68,17 +70,21 @@ def _present(results: Results, columns) -> list[str]:
     return [c for c in columns if c in results]
 
 
-def _nanmax(values) -> float:
-    """Max over non-nan samples; nan when there are none (no warning)."""
+def _nan_reduce(values, reduce: Callable[[np.ndarray], float]) -> float:
+    """``reduce`` over the non-nan samples; nan when there are none (no warning)."""
     values = np.asarray(values, dtype=float)
     values = values[~np.isnan(values)]
-    return float(values.max()) if values.size else NAN
+    return float(reduce(values)) if values.size else NAN
+
+
+def _nanmax(values) -> float:
+    """Max over non-nan samples; nan when there are none (no warning)."""
+    return _nan_reduce(values, np.max)
 
 
 def _nanmin(values) -> float:
-    values = np.asarray(values, dtype=float)
-    values = values[~np.isnan(values)]
-    return float(values.min()) if values.size else NAN
+    """Min over non-nan samples; nan when there are none (no warning)."""
+    return _nan_reduce(values, np.min)
 
 
 def desired_signal(results: Results, name: str) -> np.ndarray | None:
@@ -198,19 +204,28 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     return out
 
 
+def scaled_or_text(value: Any, scale: float = 1.0) -> float | str:
+    """``float(value) * scale`` when that is a finite number, else the text shown in its place in a table:
+    ``str(value)`` when it is not a number, ``"n/a"`` for nan (never computed), ``"inf"`` or ``"-inf"``."""
+    try:
+        number = float(value) * scale
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(number):
+        return "n/a"
+    if math.isinf(number):
+        return "inf" if number > 0 else "-inf"
+    return number
+
+
 def _format_value(value, scale: float, digits: int = 4) -> str:
     if isinstance(value, str):
         return value
     if value is None:
         return "n/a"
-    try:
-        value = float(value) * scale
-    except (TypeError, ValueError):
-        return str(value)
-    if math.isnan(value):
-        return "n/a"
-    if math.isinf(value):
-        return "inf" if value > 0 else "-inf"
+    value = scaled_or_text(value, scale)
+    if isinstance(value, str):
+        return value
     if value == 0 or 1e-3 <= abs(value) < 1e6:
         return f"{value:.{digits}g}" if abs(value) < 10**digits else f"{value:.0f}"
     return f"{value:.3e}"

@@ -43,13 +43,21 @@ of that input (default: same name, output to input).
 from __future__ import annotations
 
 import math
-import tomllib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
 from cdpr_cosim.timegrid import whole_multiple
+from cdpr_cosim.validation import ScenarioError, read_toml
+from cdpr_cosim.validation import check_keys as _keys
+from cdpr_cosim.validation import expect_boolean as _boolean
+from cdpr_cosim.validation import expect_integer as _integer
+from cdpr_cosim.validation import expect_number as _number
+from cdpr_cosim.validation import expect_string as _string
+from cdpr_cosim.validation import expect_table as _table
+from cdpr_cosim.validation import expect_vector as _vector
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ENGINES = ("auto", "native", "python")
@@ -60,10 +68,6 @@ LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
 MAX_STEPS = 10_000_000
 MAX_ROWS = 2_000_000
 MAX_SUBSTEPS_PER_STEP = 10_000
-
-
-class ScenarioError(ValueError):
-    """A scenario file is invalid; the message is one line naming the file and the key."""
 
 
 @dataclass(frozen=True)
@@ -126,59 +130,6 @@ def _where(path: str, key: str) -> str:
     return f"{path}: {key}"
 
 
-def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ScenarioError(f"{where}: {value} is not a finite number")
-    if positive and not value > 0:
-        raise ScenarioError(f"{where}: must be > 0, got {value:g}")
-    if nonneg and value < 0:
-        raise ScenarioError(f"{where}: must be >= 0, got {value:g}")
-    return value
-
-
-def _integer(value: Any, where: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioError(f"{where}: expected an integer, got {value!r}")
-    if value < minimum:
-        raise ScenarioError(f"{where}: must be >= {minimum}, got {value}")
-    return value
-
-
-def _string(value: Any, where: str, allowed: tuple[str, ...] | None = None) -> str:
-    if not isinstance(value, str):
-        raise ScenarioError(f"{where}: expected a string, got {value!r}")
-    if allowed is not None and value not in allowed:
-        raise ScenarioError(f"{where}: '{value}' is not one of {', '.join(allowed)}")
-    return value
-
-
-def _vector(value: Any, where: str, n: int) -> tuple[float, ...]:
-    if not isinstance(value, list) or len(value) != n:
-        raise ScenarioError(f"{where}: expected a list of {n} numbers, got {value!r}")
-    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
-
-
-def _boolean(value: Any, where: str) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioError(f"{where}: expected true or false, got {value!r}")
-    return value
-
-
-def _table(value: Any, where: str) -> dict:
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{where}: expected a table, got {value!r}")
-    return value
-
-
-def _keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
-
-
 def _model_parameters(value: Any, where: str) -> dict[str, float]:
     table = _table(value, where)
     out = {}
@@ -209,6 +160,23 @@ def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: d
                             f"{smallest:g} kg m^2)")
     if not geometry.g >= 0.0:
         raise ScenarioError(f"{where}.g: must be >= 0 (gravity acts along -z), got {geometry.g:g}")
+
+
+def _entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
+             where: Callable[[str], str]) -> Iterator[tuple[str, dict]]:
+    """The entries of the array of tables ``[[section]]`` as (``"section[i]"``, table), each checked for
+    unknown and missing keys just before it is yielded (so that entry i is reported before entry i + 1)."""
+    entries = data.get(section, [])
+    if not isinstance(entries, list):
+        raise ScenarioError(f"{where(section)}: expected [[{section}]] entries")
+    for i, entry in enumerate(entries):
+        key = f"{section}[{i}]"
+        entry = _table(entry, where(key))
+        _keys(entry, allowed, where(key))
+        for name in required:
+            if name not in entry:
+                raise ScenarioError(f"{where(f'{key}.{name}')}: required")
+        yield key, entry
 
 
 def _endpoint(value: Any, where: str) -> str:
@@ -300,16 +268,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
             raise ScenarioError(f"{where(f'fmus.{key}')}: FMU file {fmu} does not exist")
         sc.fmus[key] = fmu
 
-    noise = data.get("noise", [])
-    if not isinstance(noise, list):
-        raise ScenarioError(f"{where('noise')}: expected [[noise]] entries")
-    for i, entry in enumerate(noise):
-        key = f"noise[{i}]"
-        entry = _table(entry, where(key))
-        _keys(entry, ("inputs", "power", "sample_time", "seed"), where(key))
-        for required in ("inputs", "power", "sample_time"):
-            if required not in entry:
-                raise ScenarioError(f"{where(f'{key}.{required}')}: required")
+    for key, entry in _entries(data, "noise", ("inputs", "power", "sample_time", "seed"),
+                               ("inputs", "power", "sample_time"), where):
         inputs = entry["inputs"]
         inputs = [inputs] if isinstance(inputs, str) else inputs
         if not isinstance(inputs, list) or not inputs:
@@ -321,16 +281,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
         sc.noise.append(NoiseEntry(names, _number(entry["power"], where(f"{key}.power"), nonneg=True), sample_time,
                                    None if seed is None else _integer(seed, where(f"{key}.seed"), 0)))
 
-    conns = data.get("connection", [])
-    if not isinstance(conns, list):
-        raise ScenarioError(f"{where('connection')}: expected [[connection]] entries")
-    for i, entry in enumerate(conns):
-        key = f"connection[{i}]"
-        entry = _table(entry, where(key))
-        _keys(entry, ("from", "to"), where(key))
-        for required in ("from", "to"):
-            if required not in entry:
-                raise ScenarioError(f"{where(f'{key}.{required}')}: required")
+    for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
     _check_room(sc, path)
@@ -508,15 +459,7 @@ def _check_room(sc: Scenario, path: str) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    sc = parse_scenario(data, str(path), path.parent)
+    sc = parse_scenario(read_toml(path, "scenario"), str(path), path.parent)
     sc.source = path
     return sc
 

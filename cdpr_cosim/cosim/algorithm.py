@@ -297,10 +297,8 @@ class CoSimulation:
             self._record(rec, n)
             check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
         except MonitorStop as stop:
-            status, reason, stopped_by = "failed", stop.reason, "monitor"
-            rec.rows = stop.row + 1
-            failure_time = self.start_time + stop.row * rec.every * self.step
-            k = stop.row * rec.every
+            status, stopped_by = "failed", "monitor"
+            reason, failure_time, k = self._monitor_stop(rec, stop)
         except ComponentError as exc:
             k = self._k
             status, reason, failure_time = "failed", str(exc), self.start_time + k * self.step
@@ -311,10 +309,8 @@ class CoSimulation:
             try:  # a limit violated before the failure is the first cause
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
             except MonitorStop as stop:
-                status, reason, stopped_by = "failed", stop.reason, "monitor"
-                rec.rows = stop.row + 1
-                failure_time = self.start_time + stop.row * rec.every * self.step
-                k = stop.row * rec.every
+                status, stopped_by = "failed", "monitor"
+                reason, failure_time, k = self._monitor_stop(rec, stop)
         except RunInterrupted:  # between two chunks: the state at t_k is complete and worth its row
             status, reason, failure_time = "interrupted", "stop requested (SIGTERM)", self.start_time + k * self.step
             self._record(rec, k)
@@ -329,6 +325,12 @@ class CoSimulation:
         results.info.update(wall_time=self.wall_time, steps_done=k, engine=self.engine_used, stopped_by=stopped_by,
                             retries=list(self.retries))
         return results
+
+    def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:
+        """A monitor stopped the run at recorded row ``stop.row``: keep the rows up to it (the violating row
+        included); returns (reason, failure time [s] of that row, exchange steps done up to it)."""
+        rec.rows = stop.row + 1
+        return stop.reason, self.start_time + stop.row * rec.every * self.step, stop.row * rec.every
 
     def _native_runner(self, rec: Recorder) -> Callable[[int, int], None] | None:
         if self.engine == "python":

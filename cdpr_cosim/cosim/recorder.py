@@ -92,7 +92,9 @@ class Recorder:
         return Results(time, columns, np.hstack(blocks), status, reason, failure_time)
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old file or the whole new one, never a part: into
+    ``.<name>.tmp<pid>`` beside it (newlines as given), flushed to disk, then renamed over ``path``."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     with open(tmp, "w", newline="") as fh:
         fh.write(text)
@@ -109,11 +111,11 @@ def write_csv(results: Results, path: Path) -> None:
     table = np.column_stack([results.time, results.data]) if len(results.time) else np.empty((0, 1))
     for row in table:
         writer.writerow([repr(float(v)) for v in row])
-    _atomic_write(Path(path), buf.getvalue())
+    atomic_write_text(Path(path), buf.getvalue())
 
 
 def write_json(data: dict, path: Path) -> None:
-    _atomic_write(Path(path), json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    atomic_write_text(Path(path), json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
 
 
 def read_csv(path: Path) -> Results:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import uuid
+from collections.abc import Iterable
 from xml.sax.saxutils import quoteattr
 
 from cdpr_cosim import __version__
@@ -23,19 +24,28 @@ LOG_CATEGORIES = {
 }
 
 
-def guid_for(spec: ModelSpec, starts: dict[str, float]) -> str:
-    """A GUID that changes whenever the interface or a start value changes."""
-    text = spec.model_identifier + "".join(
+def interface_uuid(spec: ModelSpec, starts: dict[str, float], prefix: str = "") -> str:
+    """``{uuid}`` hashed (SHA-256) from ``prefix``, the model identifier and every variable's name, type,
+    causality, variability, value reference and start value: it changes whenever any of them changes."""
+    text = prefix + spec.model_identifier + "".join(
         f"|{v.name}:{v.type}:{v.causality}:{v.variability}:{v.vr}:{starts.get(v.name)!r}" for v in spec.variables)
     return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
 
 
-def _fmt(value: float | int | bool, type_name: str) -> str:
+def guid_for(spec: ModelSpec, starts: dict[str, float]) -> str:
+    """A GUID that changes whenever the interface or a start value changes."""
+    return interface_uuid(spec, starts)
+
+
+def format_value(value: float | int | bool, type_name: str) -> str:
+    """An XML attribute value: ``true``/``false`` for Boolean, a decimal integer for Integer (FMI 2.0) or
+    Int32 (FMI 3.0), ``repr(float)`` (round-trips exactly) for Real/Float64."""
     if type_name == "Boolean":
         return "true" if value else "false"
-    if type_name == "Integer":
+    if type_name in ("Integer", "Int32"):
         return str(int(value))
     return repr(float(value))
+
 
 
 def _scalar_variable(var: Variable, spec: ModelSpec, starts: dict[str, float]) -> str:
@@ -51,26 +61,43 @@ def _scalar_variable(var: Variable, spec: ModelSpec, starts: dict[str, float]) -
         index = spec.variables.index(spec.by_name()[var.derivative_of]) + 1
         type_attrs.append(f'derivative="{index}"')
     if var.name in starts:
-        type_attrs.append(f'start="{_fmt(starts[var.name], var.type)}"')
+        type_attrs.append(f'start="{format_value(starts[var.name], var.type)}"')
     for key in ("min", "max"):
         if getattr(var, key) is not None:
-            type_attrs.append(f'{key}="{_fmt(getattr(var, key), var.type)}"')
+            type_attrs.append(f'{key}="{format_value(getattr(var, key), var.type)}"')
     return (f"    <ScalarVariable {' '.join(attrs)}>\n"
             f"      <{var.type} {' '.join(type_attrs)}/>\n"
             f"    </ScalarVariable>")
 
 
-def _unit_definitions(spec: ModelSpec) -> str:
-    used = sorted({v.unit for v in spec.variables if v.unit})
+def unit_definitions_xml(units: Iterable[str | None], context: str = "") -> str:
+    """The ``<UnitDefinitions>`` element (FMI 2.0 and 3.0 alike) of the distinct non-empty ``units``, sorted.
+
+    Raises:
+        ValueError: a unit is not in :data:`UNITS` (the message starts with ``context: `` when given).
+    """
+    used = sorted({u for u in units if u})
     unknown = [u for u in used if u not in UNITS]
     if unknown:
-        raise ValueError(f"{spec.model_identifier}: unit(s) {unknown} have no definition in UNITS")
+        where = f"{context}: " if context else ""
+        raise ValueError(f"{where}unit(s) {unknown} have no definition in UNITS")
     lines = ["  <UnitDefinitions>"]
     for unit in used:
         exps = "".join(f' {k}="{e}"' for k, e in UNITS[unit].items())
         lines.append(f"    <Unit name={quoteattr(unit)}><BaseUnit{exps}/></Unit>")
     lines.append("  </UnitDefinitions>")
     return "\n".join(lines)
+
+
+def log_categories_xml() -> str:
+    """The ``<LogCategories>`` element of :data:`LOG_CATEGORIES` (FMI 2.0 and 3.0 alike)."""
+    categories = "\n".join(f"    <Category name={quoteattr(n)} description={quoteattr(d)}/>"
+                           for n, d in LOG_CATEGORIES.items())
+    return f"  <LogCategories>\n{categories}\n  </LogCategories>"
+
+
+def _unit_definitions(spec: ModelSpec) -> str:
+    return unit_definitions_xml((v.unit for v in spec.variables), spec.model_identifier)
 
 
 def _model_structure(spec: ModelSpec) -> str:
@@ -118,8 +145,6 @@ def model_description_xml(spec: ModelSpec, starts: dict[str, float], source_file
                           'canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" '
                           'maxOutputDerivativeOrder="0" canRunAsynchronuously="false">'
                           f"\n    <SourceFiles>{sources}\n    </SourceFiles>\n  </CoSimulation>")
-    log_categories = "\n".join(f"    <Category name={quoteattr(n)} description={quoteattr(d)}/>"
-                               for n, d in LOG_CATEGORIES.items())
     variables = "\n".join(_scalar_variable(v, spec, starts) for v in spec.variables)
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription
@@ -132,9 +157,7 @@ def model_description_xml(spec: ModelSpec, starts: dict[str, float], source_file
   numberOfEventIndicators="0">
 {chr(10).join(interfaces)}
 {_unit_definitions(spec)}
-  <LogCategories>
-{log_categories}
-  </LogCategories>
+{log_categories_xml()}
   <DefaultExperiment startTime="0" stopTime="20" stepSize="0.001"/>
   <ModelVariables>
 {variables}

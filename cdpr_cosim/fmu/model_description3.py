@@ -20,17 +20,15 @@ model core and model files compile unchanged under both wrappers.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import math
 import re
 import tomllib
-import uuid
 from dataclasses import dataclass, field
 from xml.sax.saxutils import quoteattr
 
 from cdpr_cosim import __version__
-from cdpr_cosim.fmu.model_description import LOG_CATEGORIES, UNITS
+from cdpr_cosim.fmu.model_description import format_value, interface_uuid, log_categories_xml, unit_definitions_xml
 from cdpr_cosim.fmu.variables import ModelSpec, Variable
 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
@@ -161,17 +159,7 @@ def _as_array(base: str, group: list[Variable], names: set[str]) -> tuple[tuple[
 def instantiation_token(spec: ModelSpec, starts: dict[str, float]) -> str:
     """The FMI 3.0 instantiation token: changes with the interface or any start value, differs from the GUID
     of the FMI 2.0 build of the same table."""
-    text = "fmi3|" + spec.model_identifier + "".join(
-        f"|{v.name}:{v.type}:{v.causality}:{v.variability}:{v.vr}:{starts.get(v.name)!r}" for v in spec.variables)
-    return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
-
-
-def _fmt(value: float, type_name: str) -> str:
-    if type_name == "Boolean":
-        return "true" if value else "false"
-    if type_name == "Int32":
-        return str(int(value))
-    return repr(float(value))
+    return interface_uuid(spec, starts, "fmi3|")
 
 
 def _initial(var: Fmi3Variable) -> str | None:
@@ -193,10 +181,10 @@ def _variable_xml(var: Fmi3Variable, starts: dict[str, float], vr_of: dict[str, 
         if first.derivative_of is not None:
             attrs.append(f'derivative="{vr_of[first.derivative_of]}"')
         if all(m.name in starts for m in var.members):
-            attrs.append('start="' + " ".join(_fmt(starts[m.name], var.type) for m in var.members) + '"')
+            attrs.append('start="' + " ".join(format_value(starts[m.name], var.type) for m in var.members) + '"')
         for key in ("min", "max"):
             if getattr(first, key) is not None:
-                attrs.append(f'{key}="{_fmt(getattr(first, key), var.type)}"')
+                attrs.append(f'{key}="{format_value(getattr(first, key), var.type)}"')
     dims = "".join(f'\n      <Dimension start="{d}"/>' for d in var.dims)
     if dims:
         return f"    <{var.type} {' '.join(attrs)}>{dims}\n    </{var.type}>"
@@ -204,16 +192,7 @@ def _variable_xml(var: Fmi3Variable, starts: dict[str, float], vr_of: dict[str, 
 
 
 def _unit_definitions(variables: list[Fmi3Variable]) -> str:
-    used = sorted({v.unit for v in variables if v.unit})
-    unknown = [u for u in used if u not in UNITS]
-    if unknown:
-        raise ValueError(f"unit(s) {unknown} have no definition in UNITS")
-    lines = ["  <UnitDefinitions>"]
-    for unit in used:
-        exps = "".join(f' {k}="{e}"' for k, e in UNITS[unit].items())
-        lines.append(f"    <Unit name={quoteattr(unit)}><BaseUnit{exps}/></Unit>")
-    lines.append("  </UnitDefinitions>")
-    return "\n".join(lines)
+    return unit_definitions_xml(v.unit for v in variables)
 
 
 def _model_structure(spec: ModelSpec, variables: list[Fmi3Variable]) -> str:
@@ -255,8 +234,6 @@ def model_description3_xml(spec: ModelSpec, starts: dict[str, float]) -> str:
                           'canHandleVariableCommunicationStepSize="true" maxOutputDerivativeOrder="0" '
                           'providesIntermediateUpdate="false" mightReturnEarlyFromDoStep="false" '
                           'hasEventMode="false"/>')
-    log_categories = "\n".join(f"    <Category name={quoteattr(n)} description={quoteattr(d)}/>"
-                               for n, d in LOG_CATEGORIES.items())
     body = "\n".join(_variable_xml(v, starts, vr_of) for v in variables)
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription
@@ -268,9 +245,7 @@ def model_description3_xml(spec: ModelSpec, starts: dict[str, float]) -> str:
   variableNamingConvention="structured">
 {chr(10).join(interfaces)}
 {_unit_definitions(variables)}
-  <LogCategories>
-{log_categories}
-  </LogCategories>
+{log_categories_xml()}
   <DefaultExperiment startTime="0" stopTime="20" stepSize="0.001"/>
   <ModelVariables>
 {body}

@@ -713,8 +713,6 @@ def simulate_sampled(
         ValueError: bad arguments; EquilibriumError: no feasible equilibrium at the start;
         ClosedLoopError: the state becomes non-finite or undefined.
     """
-    geom = preset() if geom is None else geom
-    ctrl_geom = geom if controller_geometry is None else controller_geometry
     H = _positive(exchange_step, "exchange_step")
     hi = _positive(integrator_step, "integrator_step")
     n = _n_steps(stop_time, H)
@@ -722,26 +720,20 @@ def simulate_sampled(
     if delay != delay_steps or delay < 0:
         raise ValueError(f"delay_steps must be a non-negative integer, got {delay_steps}")
     noise = _noise(tension_noise, n)
-    s0 = initial_equilibrium_state(geom, start) if initial_state is None else _vec(initial_state, 12, "initial_state")
     substeps = max(1, math.ceil(H / hi * (1.0 - 1e-12)))  # the plant FMU's rule
     dt = H / substeps
-    ctrl = _Controller(ctrl_geom, poles, tension_min, tension_max, max_condition_number)
-    rhs = _make_plant_rhs(geom)
+    s0, ctrl, rhs = _setup_loop(
+        geom, controller_geometry, start, initial_state, poles, tension_min, tension_max, max_condition_number
+    )
 
     time = np.arange(n + 1) * H
-    if reference is None:
-        ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
-    else:
-        ref_pos, ref_vel, ref_acc = (np.asarray(a, dtype=float) for a in reference(time))
-    rp, rv, ra = ref_pos.tolist(), ref_vel.tolist(), ref_acc.tolist()
+    ref = _reference_on_grid(time, reference, start, end, t_start, duration)
+    rp, rv, ra = (r.tolist() for r in ref)
     noise_rows = noise.tolist() if noise is not None else None
 
     state = np.empty((n + 1, 12))
-    cmd = np.empty((n + 1, 4))
     applied = np.empty((n, 4))
-    cond = np.empty(n + 1)
-    sat = np.empty(n + 1, dtype=bool)
-    sing = np.empty(n + 1, dtype=bool)
+    cmd, cond, sat, sing = diag = _empty_diagnostics(n)
     cmd_rows: list[list[float]] = []
     s = s0.tolist()
     for k in range(n + 1):
@@ -766,20 +758,7 @@ def simulate_sampled(
             raise ClosedLoopError(f"the plant step from t = {time[k]:.9g} s failed: {exc}") from exc
         if not all(map(math.isfinite, s)):
             raise ClosedLoopError(f"the plant state became non-finite in the step from t = {time[k]:.9g} s")
-    return ClosedLoopResult(
-        time=time,
-        state=state,
-        reference_pos=ref_pos,
-        reference_vel=ref_vel,
-        reference_acc=ref_acc,
-        tension_cmd=cmd,
-        tension_applied=applied,
-        condition_number=cond,
-        saturated=sat,
-        singular=sing,
-        mode="sampled",
-        step=H,
-    )
+    return _result("sampled", H, time, state, ref, diag, applied)
 
 
 def simulate_continuous(
@@ -819,16 +798,14 @@ def simulate_continuous(
     Returns:
         :class:`ClosedLoopResult` with ``mode = "continuous"``.
     """
-    geom = preset() if geom is None else geom
-    ctrl_geom = geom if controller_geometry is None else controller_geometry
     H = _positive(output_step, "output_step")
     n = _n_steps(stop_time, H)
     noise = _noise(tension_noise, n)
     duration = _positive(duration, "duration")
     t_start = float(t_start)
-    s0 = initial_equilibrium_state(geom, start) if initial_state is None else _vec(initial_state, 12, "initial_state")
-    ctrl = _Controller(ctrl_geom, poles, tension_min, tension_max, max_condition_number)
-    rhs = _make_plant_rhs(geom)
+    s0, ctrl, rhs = _setup_loop(
+        geom, controller_geometry, start, initial_state, poles, tension_min, tension_max, max_condition_number
+    )
     q0 = _vec(start, 4, "start")
     dq = (_vec(end, 4, "end") - q0).tolist()
     q0l = q0.tolist()
@@ -881,32 +858,82 @@ def simulate_continuous(
             j += 1
         k = j
 
-    if reference is None:
-        ref_pos, ref_vel, ref_acc = quintic_reference(time, start, end, t_start, duration)
-    else:
-        ref_pos, ref_vel, ref_acc = (np.asarray(a, dtype=float) for a in reference(time))
-    cmd = np.empty((n + 1, 4))
-    cond = np.empty(n + 1)
-    sat = np.empty(n + 1, dtype=bool)
-    sing = np.empty(n + 1, dtype=bool)
-    rp, rv, ra = ref_pos.tolist(), ref_vel.tolist(), ref_acc.tolist()
+    ref = _reference_on_grid(time, reference, start, end, t_start, duration)
+    cmd, cond, sat, sing = diag = _empty_diagnostics(n)
+    rp, rv, ra = (r.tolist() for r in ref)
     for i, row in enumerate(state.tolist()):
         cmd[i], cond[i], sat[i], sing[i] = ctrl(row, rp[i], rv[i], ra[i])
     applied = cmd[:-1] + (noise if noise is not None else 0.0)
-    return ClosedLoopResult(
-        time=time,
-        state=state,
-        reference_pos=ref_pos,
-        reference_vel=ref_vel,
-        reference_acc=ref_acc,
-        tension_cmd=cmd,
-        tension_applied=applied,
-        condition_number=cond,
-        saturated=sat,
-        singular=sing,
-        mode="continuous",
-        step=H,
-    )
+    return _result("continuous", H, time, state, ref, diag, applied)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Pieces shared by the two simulations
+# --------------------------------------------------------------------------------------------------------------
+
+_Diagnostics = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _setup_loop(
+    geom: Geometry | None,
+    controller_geometry: Geometry | None,
+    start: ArrayLike,
+    initial_state: ArrayLike | None,
+    poles: ArrayLike,
+    tension_min: float,
+    tension_max: float,
+    max_condition_number: float,
+) -> tuple[np.ndarray, _Controller, _Rhs]:
+    """The initial state, the controller and the plant right-hand side of a closed-loop simulation.
+
+    ``geom`` defaults to ``preset()`` and ``controller_geometry`` to ``geom``. The initial state (12,) is
+    ``initial_state`` or, when it is None, the static equilibrium at ``start`` (plant geometry) with zero rates.
+
+    Raises:
+        ValueError: a bad initial state or controller setting; EquilibriumError: no feasible equilibrium.
+    """
+    geom = preset() if geom is None else geom
+    ctrl_geom = geom if controller_geometry is None else controller_geometry
+    s0 = initial_equilibrium_state(geom, start) if initial_state is None else _vec(initial_state, 12, "initial_state")
+    ctrl = _Controller(ctrl_geom, poles, tension_min, tension_max, max_condition_number)
+    return s0, ctrl, _make_plant_rhs(geom)
+
+
+def _reference_on_grid(
+    time: np.ndarray,
+    reference: ReferenceFunction | None,
+    start: ArrayLike,
+    end: ArrayLike,
+    t_start: float,
+    duration: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pos, vel, acc), each (n+1, 4), of ``reference`` (default: the quintic from start to end) at ``time``."""
+    if reference is None:
+        return quintic_reference(time, start, end, t_start, duration)
+    pos, vel, acc = (np.asarray(a, dtype=float) for a in reference(time))
+    return pos, vel, acc
+
+
+def _empty_diagnostics(n: int) -> _Diagnostics:
+    """Uninitialized (tension_cmd (n+1, 4), condition_number (n+1,), saturated, singular (n+1,) bool)."""
+    return np.empty((n + 1, 4)), np.empty(n + 1), np.empty(n + 1, dtype=bool), np.empty(n + 1, dtype=bool)
+
+
+def _result(
+    mode: str,
+    step: float,
+    time: np.ndarray,
+    state: np.ndarray,
+    ref: tuple[np.ndarray, np.ndarray, np.ndarray],
+    diag: _Diagnostics,
+    applied: np.ndarray,
+) -> ClosedLoopResult:
+    """Bundle a simulation's arrays: ``ref`` as from :func:`_reference_on_grid`, ``diag`` as from
+    :func:`_empty_diagnostics` (filled)."""
+    (pos, vel, acc), (cmd, cond, sat, sing) = ref, diag
+    return ClosedLoopResult(time=time, state=state, reference_pos=pos, reference_vel=vel, reference_acc=acc,
+                            tension_cmd=cmd, tension_applied=applied, condition_number=cond, saturated=sat,
+                            singular=sing, mode=mode, step=step)
 
 
 # --------------------------------------------------------------------------------------------------------------

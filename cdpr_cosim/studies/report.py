@@ -7,18 +7,15 @@ import math
 import time
 from pathlib import Path
 
-from cdpr_cosim.studies.sweep import SweepResult, _atomic_write, write_rows
+from cdpr_cosim.cosim.recorder import atomic_write_text
+from cdpr_cosim.metrics import scaled_or_text
+from cdpr_cosim.studies.sweep import SweepResult, write_rows
 
 
 def _f(value: float, scale: float = 1.0, digits: int = 4) -> str:
-    try:
-        value = float(value) * scale
-    except (TypeError, ValueError):
-        return str(value)
-    if math.isnan(value):
-        return "n/a"
-    if math.isinf(value):
-        return "inf" if value > 0 else "-inf"
+    value = scaled_or_text(value, scale)
+    if isinstance(value, str):
+        return value
     if value != 0 and not 1e-3 <= abs(value) < 1e5:
         return f"{value:.3g}"
     return f"{value:.{digits}g}"
@@ -149,8 +146,8 @@ def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
     out = Path(result.out_dir)
     files = [out / "sweep.csv", out / "sweep.md", out / "study.json"]
     write_rows(result.rows, files[0])
-    _atomic_write(files[1], markdown(result))
-    _atomic_write(files[2], json.dumps(summary_record(result), indent=2, default=str, allow_nan=True) + "\n")
+    atomic_write_text(files[1], markdown(result))
+    atomic_write_text(files[2], json.dumps(summary_record(result), indent=2, default=str, allow_nan=True) + "\n")
     if plots and result.rows:
         from cdpr_cosim.studies.plots import plot_error_vs_step, plot_margins_vs_step
 

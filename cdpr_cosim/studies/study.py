@@ -40,22 +40,19 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.scenario import (
-    ALGORITHMS,
-    Scenario,
-    ScenarioError,
-    _integer,
-    _keys,
-    _number,
-    _string,
-    _table,
-    load_scenario,
-)
+from cdpr_cosim.scenario import ALGORITHMS, Scenario, ScenarioError, load_scenario
+from cdpr_cosim.validation import check_keys as _keys
+from cdpr_cosim.validation import expect_boolean as _bool
+from cdpr_cosim.validation import expect_integer as _integer
+from cdpr_cosim.validation import expect_number as _number
+from cdpr_cosim.validation import expect_string as _string
+from cdpr_cosim.validation import expect_table as _table
+from cdpr_cosim.validation import read_toml
 
 REFERENCES = ("continuous", "finest")
 #: Steps of a log-range are chosen on a grid of 1 / QUANTA_PER_SECOND s: an integer number of microseconds.
@@ -189,12 +186,6 @@ def check_step_divides(stop_time: float, step: float, sample_times: list[float],
 SECTIONS = ("study", "steps", "stability", "fit", "plots")
 
 
-def _bool(value: Any, where: str) -> bool:
-    if not isinstance(value, bool):
-        raise StudyError(f"{where}: expected true or false, got {value!r}")
-    return value
-
-
 def _list(value: Any, where: str) -> list:
     if not isinstance(value, list) or not value:
         raise StudyError(f"{where}: expected a non-empty list, got {value!r}")
@@ -203,6 +194,18 @@ def _list(value: Any, where: str) -> list:
 
 def _opt_number(table: dict, key: str, where: str, **kw) -> float | None:
     return _number(table[key], f"{where}.{key}", **kw) if key in table else None
+
+
+def _dividing_steps(value: Any, key: str, stop_time: float, sample_times: list[float],
+                    w: Callable[[str], str]) -> list[float]:
+    """``key``'s non-empty list of steps [s], each > 0 and dividing the stop time and every noise sample time
+    (:func:`check_step_divides`), in the order given; ``w(key)`` names a key in the messages."""
+    steps = []
+    for i, v in enumerate(_list(value, w(key))):
+        h = _number(v, w(f"{key}[{i}]"), positive=True)
+        check_step_divides(stop_time, h, sample_times, w(f"{key}[{i}]"))
+        steps.append(h)
+    return steps
 
 
 def parse_study(data: dict, path: str = "<study>", base_dir: Path | None = None,
@@ -260,12 +263,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         for key in ("min", "max", "count"):
             if key in steps_t:
                 raise StudyError(f"{w(f'steps.{key}')}: give either steps.values or the log-range min/max/count")
-        values = _list(steps_t["values"], w("steps.values"))
-        steps = []
-        for i, v in enumerate(values):
-            h = _number(v, w(f"steps.values[{i}]"), positive=True)
-            check_step_divides(T, h, sample_times, w(f"steps.values[{i}]"))
-            steps.append(h)
+        steps = _dividing_steps(steps_t["values"], "steps.values", T, sample_times, w)
         if len(set(steps)) != len(steps):
             raise StudyError(f"{w('steps.values')}: a step is listed twice")
         steps.sort()
@@ -334,12 +332,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     plots = _bool(pl.get("enabled", True), w("plots.enabled"))
     traj = None
     if "trajectories" in pl:
-        raw = _list(pl["trajectories"], w("plots.trajectories"))
-        traj = []
-        for i, v in enumerate(raw):
-            h = _number(v, w(f"plots.trajectories[{i}]"), positive=True)
-            check_step_divides(T, h, sample_times, w(f"plots.trajectories[{i}]"))
-            traj.append(h)
+        traj = _dividing_steps(pl["trajectories"], "plots.trajectories", T, sample_times, w)
 
     return Study(name=name, scenario=scenario, scenario_path=Path(sc_path), steps=steps, steps_note=note,
                  algorithms=algorithms, seeds=seeds, description=_string(st.get("description", ""),
@@ -352,14 +345,6 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
 def load_study(path: str | Path) -> Study:
     """Read and validate a study file (and its base scenario)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise StudyError(f"{path}: cannot read the study file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from None
-    study = parse_study(data, str(path), path.parent)
+    study = parse_study(read_toml(path, "study", StudyError), str(path), path.parent)
     study.source = path
     return study

@@ -33,7 +33,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_cosim.cosim.recorder import Results, write_csv
+from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
 from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
 from cdpr_cosim.studies.metrics import reference_deviation, run_metrics
 from cdpr_cosim.studies.study import Criteria, Study, StudyError
@@ -280,15 +279,6 @@ def admissible_n(stop_time: float, sample_times: list[float]) -> Callable[[int],
 
 # ------------------------------------------------------------------------------------------------ output
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _cell(value: Any) -> str:
     if isinstance(value, bool):
         return "True" if value else "False"
@@ -312,7 +302,7 @@ def write_rows(rows: list[dict], path: Path) -> None:
     writer.writerow(COLUMNS)
     for row in rows:
         writer.writerow([_cell(row.get(c, math.nan)) for c in COLUMNS])
-    _atomic_write(Path(path), buf.getvalue())
+    atomic_write_text(Path(path), buf.getvalue())
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -447,7 +437,7 @@ class _Sweep:
         d = Path(self.out_dir) / "runs" / job.label
         d.mkdir(parents=True, exist_ok=True)
         write_csv(out.results, d / "results.csv")
-        _atomic_write(d / "row.json", json.dumps(out.row, indent=2, default=str) + "\n")
+        atomic_write_text(d / "row.json", json.dumps(out.row, indent=2, default=str) + "\n")
 
     # ---- reference
     def _reference_for(self, key: tuple) -> tuple[np.ndarray, np.ndarray] | None:
