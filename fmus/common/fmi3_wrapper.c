@@ -9,19 +9,19 @@
  * is `count` consecutive entries of ModelData.r, in row-major order.
  *
  * The instance is a ModelInstance (first member, so the model files' ModelInstance* is this Instance*)
- * plus the FMI 3.0 callback and environment. State machine, argument checks and the answer to a misuse
- * (fmi3Error, a log line naming the problem, the instance unchanged) follow fmi2_wrapper.c. Not provided:
- * event mode for Co-Simulation, intermediate update, clocks, directional and adjoint derivatives,
- * configuration mode (there are no structural parameters), scheduled execution.
+ * plus the FMI 3.0 callback and environment. This file holds what is FMI 3.0: its state machine (which
+ * function is allowed in which state), its logger, the value references and array variables, the functions
+ * it does not provide; the checks, the settable rules, FMU states and the step's bookkeeping are shared with
+ * fmi2_wrapper.c in fmu_core.c, so that the answer to a misuse (fmi3Error, a log line naming the problem,
+ * the instance unchanged) is the same. Not provided: event mode for Co-Simulation, intermediate update,
+ * clocks, directional and adjoint derivatives, configuration mode (there are no structural parameters),
+ * scheduled execution.
  */
-#include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "fmu_instance.h"
+#include "fmu_core.h"
 
 enum {
     MS_INSTANTIATED = 1 << 0,
@@ -38,113 +38,40 @@ enum {
 #define MS_WRITABLE (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP)
 #define ME_READ (MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_TERMINATED | MS_ERROR)
 
-#define STATE_MAGIC 0x43445033u /* "CDP3" */
 /* the states an FMU state may have been taken in (fmi3GetFMUState is refused in Error) */
 #define MS_CS_STATES (MS_INSTANTIATED | MS_INIT | MS_STEP | MS_TERMINATED)
 #define MS_ME_STATES (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_TERMINATED)
+
+static const char *const STATE_NAMES[] = {"Instantiated", "InitializationMode", "EventMode", "ContinuousTimeMode",
+                                          "StepMode", "Terminated", "Error"};
+
+/* what fmu_core.c needs to know of this state machine */
+static const FmuMachine FMI3 = {
+    .instantiated = MS_INSTANTIATED, .init = MS_INIT, .step = MS_STEP, .event = MS_EVENT,
+    .continuous = MS_CONTINUOUS, .error = MS_ERROR,
+    .step_discarded = 0, /* on Discard the state is unchanged: a shorter step may be tried */
+    .cs_states = MS_CS_STATES, .me_states = MS_ME_STATES,
+    .names = STATE_NAMES, .n_names = (int)(sizeof STATE_NAMES / sizeof STATE_NAMES[0]),
+    .state_magic = 0x43445033u, /* "CDP3" */
+    .state_arg = "FMUState",
+    .foreign_state = "not an FMU state of this FMU",
+};
 
 typedef struct {
     ModelInstance m; /* must stay first */
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback log_message;
-    int is_cs;
 } Instance;
 
-typedef struct {
-    unsigned int magic;
-    unsigned int size;
-    char token[64];
-    int is_cs;
-    int machine_state;
-    ModelData d;
-} SavedState;
-
-static const char *state_name(int s) {
-    switch (s) {
-    case MS_INSTANTIATED: return "Instantiated";
-    case MS_INIT: return "InitializationMode";
-    case MS_EVENT: return "EventMode";
-    case MS_CONTINUOUS: return "ContinuousTimeMode";
-    case MS_STEP: return "StepMode";
-    case MS_TERMINATED: return "Terminated";
-    case MS_ERROR: return "Error";
-    default: return "unknown";
-    }
-}
-
-/* the model files log through this (fmi2Status values are the fmi3Status values) */
-void fmu_log(const ModelInstance *mi, fmi2Status status, const char *category, const char *fmt, ...) {
+/* fmu_log's output (the model files log with fmi2Status values, which are the fmi3Status values) */
+void fmu_wrapper_emit(const ModelInstance *mi, fmi2Status status, const char *category, const char *message) {
     const Instance *inst = (const Instance *)mi;
-    char msg[1024];
-    va_list args;
-    if (!inst || !inst->log_message) return;
-    if (status == fmi2OK && !mi->logging_on) return;
-    va_start(args, fmt);
-    vsnprintf(msg, sizeof msg, fmt, args);
-    va_end(args);
-    inst->log_message(inst->env, (fmi3Status)status, category, msg);
+    if (inst->log_message) inst->log_message(inst->env, (fmi3Status)status, category, message);
 }
 
-#define LOG_ERROR(inst, ...) fmu_log(&(inst)->m, fmi2Error, "logStatusError", __VA_ARGS__)
+static int allowed(ModelInstance *inst, const char *fn, int mask) { return fmu_core_allowed(inst, &FMI3, fn, mask); }
 
-static int allowed(Instance *inst, const char *fn, int mask) {
-    if (!inst) return 0;
-    if (!(inst->m.machine_state & mask)) {
-        LOG_ERROR(inst, "%s: not allowed in state %s", fn, state_name(inst->m.machine_state));
-        return 0;
-    }
-    return 1;
-}
-
-static int not_null(Instance *inst, const char *fn, const void *ptr, size_t n, const char *arg) {
-    if (n > 0 && ptr == NULL) {
-        LOG_ERROR(inst, "%s: argument '%s' is NULL", fn, arg);
-        return 0;
-    }
-    return 1;
-}
-
-static int is_me(Instance *inst, const char *fn) {
-    if (inst->is_cs) {
-        LOG_ERROR(inst, "%s: not available for a Co-Simulation instance", fn);
-        return 0;
-    }
-    return 1;
-}
-
-static void set_start_values(ModelData *d) {
-    int k;
-    memset(d, 0, sizeof *d);
-    for (k = 0; k < N_REAL; k++) d->r[k] = REAL_VARS[k].start;
-    for (k = 0; k < N_INTEGER; k++) d->i[k] = (int)INTEGER_VARS[k].start;
-    for (k = 0; k < N_BOOLEAN; k++) d->b[k] = BOOLEAN_VARS[k].start != 0.0;
-    d->outputs_stale = 1;
-}
-
-static fmi3Status refresh(Instance *inst) {
-    fmi2Status status;
-    if (!inst->m.d.outputs_stale) return fmi3OK;
-    if (inst->m.machine_state == MS_INIT || inst->m.machine_state == MS_INSTANTIATED) {
-        status = model_initialize(&inst->m);
-        if (status > fmi2Warning) return (fmi3Status)status;
-    }
-    status = model_update(&inst->m);
-    if (status <= fmi2Warning) inst->m.d.outputs_stale = 0;
-    return (fmi3Status)status;
-}
-
-static int settable(const Instance *inst, const VarInfo *info) {
-    int is_input = info->causality == CAUS_INPUT;
-    int is_param = info->causality == CAUS_PARAMETER;
-    switch (inst->m.machine_state) {
-    case MS_INSTANTIATED:
-    case MS_INIT: return is_input || is_param;
-    case MS_STEP:
-    case MS_EVENT: return is_input || (is_param && info->variability == VAR_TUNABLE);
-    case MS_CONTINUOUS: return is_input && info->variability == VAR_CONTINUOUS;
-    default: return 0;
-    }
-}
+static int is_me(ModelInstance *inst, const char *fn) { return fmu_core_is_type(inst, fn, fmi2ModelExchange); }
 
 /* ---------------------------------------------------------------- common functions */
 
@@ -152,16 +79,16 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SetDebugLogging", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3SetDebugLogging", categories, nCategories, "categories")) return fmi3Error;
-    inst->m.logging_on = loggingOn ? 1 : 0;
+    if (!fmu_core_not_null(inst, "fmi3SetDebugLogging", categories, nCategories, "categories")) return fmi3Error;
+    inst->logging_on = loggingOn ? 1 : 0;
     return fmi3OK;
 }
 
 static Instance *instantiate(fmi3String name, fmi3String token, int is_cs, fmi3Boolean loggingOn,
                              fmi3InstanceEnvironment env, fmi3LogMessageCallback logger) {
-    Instance *inst;
+    Instance *instance;
     if (!name || !name[0]) {
         if (logger) logger(env, fmi3Error, "logStatusError", "fmi3Instantiate: empty instance name");
         return NULL;
@@ -176,22 +103,17 @@ static Instance *instantiate(fmi3String name, fmi3String token, int is_cs, fmi3B
         if (logger) logger(env, fmi3Error, "logStatusError", "fmi3Instantiate: interface type not supported");
         return NULL;
     }
-    inst = (Instance *)calloc(1, sizeof *inst);
-    if (!inst) {
+    instance = (Instance *)calloc(1, sizeof *instance);
+    if (!instance) {
         if (logger) logger(env, fmi3Error, "logStatusError", "fmi3Instantiate: out of memory");
         return NULL;
     }
-    strncpy(inst->m.name, name, sizeof inst->m.name - 1);
-    inst->m.type = is_cs ? fmi2CoSimulation : fmi2ModelExchange;
-    inst->m.logging_on = loggingOn ? 1 : 0;
-    inst->m.machine_state = MS_INSTANTIATED;
-    inst->env = env;
-    inst->log_message = logger;
-    inst->is_cs = is_cs;
-    set_start_values(&inst->m.d);
-    fmu_log(&inst->m, fmi2OK, "logEvents", "instantiated %s (FMI 3.0 %s)", MODEL_IDENTIFIER_STRING,
+    fmu_core_init(&instance->m, &FMI3, name, is_cs ? fmi2CoSimulation : fmi2ModelExchange, loggingOn);
+    instance->env = env;
+    instance->log_message = logger;
+    fmu_log(&instance->m, fmi2OK, "logEvents", "instantiated %s (FMI 3.0 %s)", MODEL_IDENTIFIER_STRING,
             is_cs ? "Co-Simulation" : "Model Exchange");
-    return inst;
+    return instance;
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -244,54 +166,42 @@ void fmi3FreeInstance(fmi3Instance instance) { free(instance); }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     (void)toleranceDefined;
     (void)tolerance;
     if (!allowed(inst, "fmi3EnterInitializationMode", MS_INSTANTIATED)) return fmi3Error;
-    if (!isfinite(startTime) || (stopTimeDefined && (!isfinite(stopTime) || stopTime < startTime))) {
-        LOG_ERROR(inst, "fmi3EnterInitializationMode: invalid start time %g or stop time %g", startTime, stopTime);
+    if (fmu_core_setup_experiment(inst, "fmi3EnterInitializationMode", startTime, stopTimeDefined, stopTime) != fmi2OK)
         return fmi3Error;
-    }
-    inst->m.d.time = startTime;
-    inst->m.stop_time = stopTime;
-    inst->m.stop_time_defined = stopTimeDefined ? 1 : 0;
-    inst->m.machine_state = MS_INIT;
-    inst->m.d.outputs_stale = 1;
+    inst->machine_state = MS_INIT;
+    inst->d.outputs_stale = 1;
     return fmi3OK;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    Instance *inst = (Instance *)instance;
-    fmi2Status status;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3ExitInitializationMode", MS_INIT)) return fmi3Error;
-    status = model_initialize(&inst->m);
-    if (status > fmi2Warning) return (fmi3Status)status; /* stays in InitializationMode */
-    inst->m.d.outputs_stale = 1;
-    inst->m.machine_state = inst->is_cs ? MS_STEP : MS_EVENT;
-    return (fmi3Status)status;
+    return (fmi3Status)fmu_core_exit_initialization(inst, &FMI3);
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3EnterEventMode", MS_EVENT | MS_CONTINUOUS) || !is_me(inst, "fmi3EnterEventMode"))
         return fmi3Error;
-    inst->m.machine_state = MS_EVENT;
+    inst->machine_state = MS_EVENT;
     return fmi3OK;
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3Terminate", MS_EVENT | MS_CONTINUOUS | MS_STEP)) return fmi3Error;
-    inst->m.machine_state = MS_TERMINATED;
+    inst->machine_state = MS_TERMINATED;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3Reset", MS_ANY)) return fmi3Error;
-    set_start_values(&inst->m.d);
-    inst->m.stop_time_defined = 0;
-    inst->m.machine_state = MS_INSTANTIATED;
+    fmu_core_reset(inst, &FMI3);
     return fmi3OK;
 }
 
@@ -308,25 +218,25 @@ static const char *type_name(Fmi3TypeTag t) {
 }
 
 /* every value reference known and of type `want`, and nValues the sum of their element counts? */
-static int check_vrs(Instance *inst, const char *fn, const fmi3ValueReference vr[], size_t nvr, Fmi3TypeTag want,
+static int check_vrs(ModelInstance *inst, const char *fn, const fmi3ValueReference vr[], size_t nvr, Fmi3TypeTag want,
                      size_t nValues) {
     size_t k, total = 0;
     for (k = 0; k < nvr; k++) {
         Fmi3TypeTag t;
         if (vr[k] >= FMI3_N_VARS) {
-            LOG_ERROR(inst, "%s: unknown value reference %u", fn, (unsigned int)vr[k]);
+            FMU_ERROR(inst, "%s: unknown value reference %u", fn, (unsigned int)vr[k]);
             return 0;
         }
         t = FMI3_VARS[vr[k]].type == FMI3_T_TIME ? FMI3_T_FLOAT64 : FMI3_VARS[vr[k]].type;
         if (t != want) {
-            LOG_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[k],
+            FMU_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[k],
                       FMI3_VARS[vr[k]].name, type_name(t));
             return 0;
         }
         total += FMI3_VARS[vr[k]].count;
     }
     if (total != nValues) {
-        LOG_ERROR(inst, "%s: nValues = %lu, but the value references have %lu values", fn, (unsigned long)nValues,
+        FMU_ERROR(inst, "%s: nValues = %lu, but the value references have %lu values", fn, (unsigned long)nValues,
                   (unsigned long)total);
         return 0;
     }
@@ -334,56 +244,52 @@ static int check_vrs(Instance *inst, const char *fn, const fmi3ValueReference vr
 }
 
 /* every element settable now (and every Float64 value finite)? checked before anything is set */
-static int check_set(Instance *inst, const char *fn, const VarInfo *table, const fmi3ValueReference vr[], size_t nvr,
-                     const fmi3Float64 *reals) {
+static int check_set(ModelInstance *inst, const char *fn, const VarInfo *table, const fmi3ValueReference vr[],
+                     size_t nvr, const fmi3Float64 *reals) {
     size_t k, n = 0;
     unsigned int e;
     for (k = 0; k < nvr; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[vr[k]];
         if (info->type == FMI3_T_TIME) {
-            LOG_ERROR(inst, "%s: 'time' is the independent variable and cannot be set", fn);
+            FMU_ERROR(inst, "%s: 'time' is the independent variable and cannot be set", fn);
             return 0;
         }
-        for (e = 0; e < info->count; e++, n++) {
-            const VarInfo *element = &table[info->offset + (int)e];
-            if (!settable(inst, element)) {
-                LOG_ERROR(inst, "%s: variable '%s' cannot be set in state %s", fn, element->name,
-                          state_name(inst->m.machine_state));
+        for (e = 0; e < info->count; e++, n++)
+            if (!fmu_core_check_set(inst, &FMI3, fn, &table[info->offset + (int)e], reals ? &reals[n] : NULL))
                 return 0;
-            }
-            if (reals && !isfinite(reals[n])) {
-                LOG_ERROR(inst, "%s: value %g for '%s' is not finite", fn, reals[n], element->name);
-                return 0;
-            }
-        }
     }
     return 1;
 }
 
-#define ACCESS(fn, mask)                                                                                 \
-    Instance *inst = (Instance *)instance;                                                               \
-    size_t k, n = 0;                                                                                     \
-    unsigned int e;                                                                                      \
-    if (!allowed(inst, fn, mask)) return fmi3Error;                                                      \
-    if (!not_null(inst, fn, valueReferences, nValueReferences, "valueReferences") ||                    \
-        !not_null(inst, fn, values, nValues, "values"))                                                  \
+#define ACCESS(fn, mask)                                                                      \
+    ModelInstance *inst = (ModelInstance *)instance;                                          \
+    size_t k, n = 0;                                                                          \
+    unsigned int e;                                                                           \
+    if (!allowed(inst, fn, mask)) return fmi3Error;                                           \
+    if (!fmu_core_not_null(inst, fn, valueReferences, nValueReferences, "valueReferences") || \
+        !fmu_core_not_null(inst, fn, values, nValues, "values"))                              \
         return fmi3Error
+
+/* before a get copies values: every value reference known and of the type, the outputs up to date */
+static fmi3Status prepare_get(ModelInstance *inst, const char *fn, const fmi3ValueReference vr[], size_t nvr,
+                              Fmi3TypeTag want, size_t nValues) {
+    if (!check_vrs(inst, fn, vr, nvr, want, nValues)) return fmi3Error;
+    return (fmi3Status)fmu_core_refresh(inst, &FMI3);
+}
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                           fmi3Float64 values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetFloat64", MS_READABLE);
-    if (!check_vrs(inst, "fmi3GetFloat64", valueReferences, nValueReferences, FMI3_T_FLOAT64, nValues))
-        return fmi3Error;
-    status = refresh(inst);
+    status = prepare_get(inst, "fmi3GetFloat64", valueReferences, nValueReferences, FMI3_T_FLOAT64, nValues);
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
         if (info->type == FMI3_T_TIME) {
-            values[n++] = inst->m.d.time;
+            values[n++] = inst->d.time;
             continue;
         }
-        for (e = 0; e < info->count; e++) values[n++] = inst->m.d.r[info->offset + (int)e];
+        for (e = 0; e < info->count; e++) values[n++] = inst->d.r[info->offset + (int)e];
     }
     return status;
 }
@@ -392,12 +298,11 @@ fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
                         fmi3Int32 values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetInt32", MS_READABLE);
-    if (!check_vrs(inst, "fmi3GetInt32", valueReferences, nValueReferences, FMI3_T_INT32, nValues)) return fmi3Error;
-    status = refresh(inst);
+    status = prepare_get(inst, "fmi3GetInt32", valueReferences, nValueReferences, FMI3_T_INT32, nValues);
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) values[n++] = inst->m.d.i[info->offset + (int)e];
+        for (e = 0; e < info->count; e++) values[n++] = inst->d.i[info->offset + (int)e];
     }
     return status;
 }
@@ -406,13 +311,11 @@ fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
                           fmi3Boolean values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetBoolean", MS_READABLE);
-    if (!check_vrs(inst, "fmi3GetBoolean", valueReferences, nValueReferences, FMI3_T_BOOLEAN, nValues))
-        return fmi3Error;
-    status = refresh(inst);
+    status = prepare_get(inst, "fmi3GetBoolean", valueReferences, nValueReferences, FMI3_T_BOOLEAN, nValues);
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) values[n++] = inst->m.d.b[info->offset + (int)e] ? fmi3True : fmi3False;
+        for (e = 0; e < info->count; e++) values[n++] = inst->d.b[info->offset + (int)e] ? fmi3True : fmi3False;
     }
     return status;
 }
@@ -425,13 +328,9 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         return fmi3Error;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++, n++) {
-            unsigned int index = (unsigned int)info->offset + e;
-            inst->m.d.r[index] = values[n];
-            if (REAL_VARS[index].causality == CAUS_INPUT) model_input_set(&inst->m, index, values[n]);
-        }
+        for (e = 0; e < info->count; e++, n++) fmu_core_set_real(inst, (unsigned int)info->offset + e, values[n]);
     }
-    if (nValueReferences > 0) inst->m.d.outputs_stale = 1;
+    if (nValueReferences > 0) inst->d.outputs_stale = 1;
     return fmi3OK;
 }
 
@@ -443,9 +342,9 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
         return fmi3Error;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) inst->m.d.i[info->offset + (int)e] = values[n++];
+        for (e = 0; e < info->count; e++) inst->d.i[info->offset + (int)e] = values[n++];
     }
-    if (nValueReferences > 0) inst->m.d.outputs_stale = 1;
+    if (nValueReferences > 0) inst->d.outputs_stale = 1;
     return fmi3OK;
 }
 
@@ -457,24 +356,24 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
         return fmi3Error;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) inst->m.d.b[info->offset + (int)e] = values[n++] ? 1 : 0;
+        for (e = 0; e < info->count; e++) inst->d.b[info->offset + (int)e] = values[n++] ? 1 : 0;
     }
-    if (nValueReferences > 0) inst->m.d.outputs_stale = 1;
+    if (nValueReferences > 0) inst->d.outputs_stale = 1;
     return fmi3OK;
 }
 
 /* the types this FMU has no variables of: any value reference is an error, an empty call is fine */
 static fmi3Status no_variables(fmi3Instance instance, const char *fn, int mask, const fmi3ValueReference vr[],
                                size_t nvr) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, fn, mask)) return fmi3Error;
-    if (!not_null(inst, fn, vr, nvr, "valueReferences")) return fmi3Error;
+    if (!fmu_core_not_null(inst, fn, vr, nvr, "valueReferences")) return fmi3Error;
     if (nvr > 0) {
         if (vr[0] < FMI3_N_VARS)
-            LOG_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[0],
+            FMU_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[0],
                       FMI3_VARS[vr[0]].name, type_name(FMI3_VARS[vr[0]].type));
         else
-            LOG_ERROR(inst, "%s: unknown value reference %u", fn, (unsigned int)vr[0]);
+            FMU_ERROR(inst, "%s: unknown value reference %u", fn, (unsigned int)vr[0]);
         return fmi3Error;
     }
     return fmi3OK;
@@ -541,9 +440,9 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 /* ---------------------------------------------------------------- not provided */
 
 static fmi3Status not_provided(fmi3Instance instance, const char *fn, const char *why) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, fn, MS_ANY)) return fmi3Error;
-    LOG_ERROR(inst, "%s: not provided by this FMU (%s)", fn, why);
+    FMU_ERROR(inst, "%s: not provided by this FMU (%s)", fn, why);
     return fmi3Error;
 }
 
@@ -655,126 +554,42 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
 
 /* ---------------------------------------------------------------- FMU state */
 
-static void save(const Instance *inst, SavedState *s) {
-    s->magic = STATE_MAGIC;
-    s->size = (unsigned int)sizeof *s;
-    memset(s->token, 0, sizeof s->token);
-    strncpy(s->token, MODEL_GUID, sizeof s->token - 1);
-    s->is_cs = inst->is_cs;
-    s->machine_state = inst->m.machine_state;
-    s->d = inst->m.d;
-}
-
-static int valid_saved(Instance *inst, const char *fn, const SavedState *s) {
-    if (s->magic != STATE_MAGIC || s->size != sizeof *s || strncmp(s->token, MODEL_GUID, sizeof s->token) != 0) {
-        LOG_ERROR(inst, "%s: not an FMU state of this FMU", fn);
-        return 0;
-    }
-    if (s->is_cs != inst->is_cs) {
-        LOG_ERROR(inst, "%s: the FMU state was taken from a %s instance", fn,
-                  s->is_cs ? "Co-Simulation" : "Model Exchange");
-        return 0;
-    }
-    /* an intact header over corrupt contents: the machine state must be exactly one state of this interface */
-    if (!(s->machine_state & (inst->is_cs ? MS_CS_STATES : MS_ME_STATES)) ||
-        (s->machine_state & (s->machine_state - 1)) != 0 || !isfinite(s->d.time)) {
-        LOG_ERROR(inst, "%s: the FMU state is corrupt (machine state %d, time %g)", fn, s->machine_state, s->d.time);
-        return 0;
-    }
-    return 1;
-}
-
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    Instance *inst = (Instance *)instance;
-    SavedState *s;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3GetFMUState", MS_ANY & ~MS_ERROR)) return fmi3Error;
-    if (!not_null(inst, "fmi3GetFMUState", FMUState, 1, "FMUState")) return fmi3Error;
-    s = (SavedState *)*FMUState;
-    if (!s) {
-        s = (SavedState *)malloc(sizeof *s);
-        if (!s) {
-            LOG_ERROR(inst, "fmi3GetFMUState: out of memory");
-            return fmi3Error;
-        }
-    } else if (!valid_saved(inst, "fmi3GetFMUState", s)) {
-        return fmi3Error;
-    }
-    save(inst, s);
-    *FMUState = s;
-    return fmi3OK;
+    return (fmi3Status)fmu_core_get_state(inst, &FMI3, "fmi3GetFMUState", FMUState);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    Instance *inst = (Instance *)instance;
-    const SavedState *s = (const SavedState *)FMUState;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SetFMUState", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3SetFMUState", FMUState, 1, "FMUState")) return fmi3Error;
-    if (!valid_saved(inst, "fmi3SetFMUState", s)) return fmi3Error;
-    inst->m.d = s->d;
-    inst->m.machine_state = s->machine_state;
-    return fmi3OK;
+    return (fmi3Status)fmu_core_set_state(inst, &FMI3, "fmi3SetFMUState", FMUState);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3FreeFMUState", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3FreeFMUState", FMUState, 1, "FMUState")) return fmi3Error;
-    free(*FMUState);
-    *FMUState = NULL;
-    return fmi3OK;
+    return (fmi3Status)fmu_core_free_state(inst, &FMI3, "fmi3FreeFMUState", FMUState);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SerializedFMUStateSize", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3SerializedFMUStateSize", FMUState, 1, "FMUState") ||
-        !not_null(inst, "fmi3SerializedFMUStateSize", size, 1, "size"))
-        return fmi3Error;
-    *size = sizeof(SavedState);
-    return fmi3OK;
+    return (fmi3Status)fmu_core_state_size(inst, &FMI3, "fmi3SerializedFMUStateSize", FMUState, size);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SerializeFMUState", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3SerializeFMUState", FMUState, 1, "FMUState") ||
-        !not_null(inst, "fmi3SerializeFMUState", serializedState, 1, "serializedState"))
-        return fmi3Error;
-    if (size < sizeof(SavedState)) {
-        LOG_ERROR(inst, "fmi3SerializeFMUState: buffer of %lu bytes, %lu needed", (unsigned long)size,
-                  (unsigned long)sizeof(SavedState));
-        return fmi3Error;
-    }
-    if (!valid_saved(inst, "fmi3SerializeFMUState", (const SavedState *)FMUState)) return fmi3Error;
-    memcpy(serializedState, FMUState, sizeof(SavedState));
-    return fmi3OK;
+    return (fmi3Status)fmu_core_serialize(inst, &FMI3, "fmi3SerializeFMUState", FMUState, serializedState, size);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
-    Instance *inst = (Instance *)instance;
-    SavedState tmp;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3DeserializeFMUState", MS_ANY)) return fmi3Error;
-    if (!not_null(inst, "fmi3DeserializeFMUState", serializedState, 1, "serializedState") ||
-        !not_null(inst, "fmi3DeserializeFMUState", FMUState, 1, "FMUState"))
-        return fmi3Error;
-    if (size != sizeof(SavedState)) {
-        LOG_ERROR(inst, "fmi3DeserializeFMUState: %lu bytes given, %lu expected", (unsigned long)size,
-                  (unsigned long)sizeof(SavedState));
-        return fmi3Error;
-    }
-    memcpy(&tmp, serializedState, sizeof tmp);
-    if (!valid_saved(inst, "fmi3DeserializeFMUState", &tmp)) return fmi3Error;
-    if (!*FMUState) {
-        *FMUState = malloc(sizeof(SavedState));
-        if (!*FMUState) {
-            LOG_ERROR(inst, "fmi3DeserializeFMUState: out of memory");
-            return fmi3Error;
-        }
-    }
-    memcpy(*FMUState, &tmp, sizeof tmp);
-    return fmi3OK;
+    return (fmi3Status)fmu_core_deserialize(inst, &FMI3, "fmi3DeserializeFMUState", serializedState, size, FMUState);
 }
 
 /* ---------------------------------------------------------------- discrete states (no events in these models) */
@@ -783,7 +598,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3UpdateDiscreteStates", MS_EVENT)) return fmi3Error;
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
@@ -797,64 +612,42 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 /* ---------------------------------------------------------------- Co-Simulation */
 
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    Instance *inst = (Instance *)instance;
+    ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3EnterStepMode", MS_EVENT)) return fmi3Error;
-    LOG_ERROR(inst, "fmi3EnterStepMode: this FMU has no event mode (hasEventMode is false)");
+    FMU_ERROR(inst, "fmi3EnterStepMode: this FMU has no event mode (hasEventMode is false)");
     return fmi3Error;
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    Instance *inst = (Instance *)instance;
-    fmi2Status status = fmi2Error;
-    double t = currentCommunicationPoint, h = communicationStepSize, tol;
+    ModelInstance *inst = (ModelInstance *)instance;
+    fmi2Status status;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(inst, "fmi3DoStep", MS_STEP)) return fmi3Error;
-    if (!not_null(inst, "fmi3DoStep", eventHandlingNeeded, 1, "eventHandlingNeeded") ||
-        !not_null(inst, "fmi3DoStep", terminateSimulation, 1, "terminateSimulation") ||
-        !not_null(inst, "fmi3DoStep", earlyReturn, 1, "earlyReturn") ||
-        !not_null(inst, "fmi3DoStep", lastSuccessfulTime, 1, "lastSuccessfulTime"))
+    if (!fmu_core_not_null(inst, "fmi3DoStep", eventHandlingNeeded, 1, "eventHandlingNeeded") ||
+        !fmu_core_not_null(inst, "fmi3DoStep", terminateSimulation, 1, "terminateSimulation") ||
+        !fmu_core_not_null(inst, "fmi3DoStep", earlyReturn, 1, "earlyReturn") ||
+        !fmu_core_not_null(inst, "fmi3DoStep", lastSuccessfulTime, 1, "lastSuccessfulTime"))
         return fmi3Error;
     *eventHandlingNeeded = fmi3False;
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
-    *lastSuccessfulTime = inst->m.d.time;
-    tol = 1e-9 * (1.0 + fabs(inst->m.d.time));
-    if (!isfinite(t) || fabs(t - inst->m.d.time) > tol) {
-        LOG_ERROR(inst, "fmi3DoStep: currentCommunicationPoint %.17g is not the FMU's time %.17g", t, inst->m.d.time);
-        return fmi3Error;
-    }
-    if (!isfinite(h) || !(h > 0.0)) {
-        LOG_ERROR(inst, "fmi3DoStep: communicationStepSize %g must be > 0", h);
-        return fmi3Error;
-    }
-    if (inst->m.stop_time_defined && t + h > inst->m.stop_time + tol) {
-        LOG_ERROR(inst, "fmi3DoStep: a step to %.17g passes the stop time %.17g", t + h, inst->m.stop_time);
-        return fmi3Error;
-    }
-#if MODEL_HAS_CS
-    status = model_do_step(&inst->m, h);
-#endif
-    if (status <= fmi2Warning) {
-        inst->m.d.time = t + h;
-        inst->m.d.outputs_stale = 1;
-    } else if (status != fmi2Discard) {
-        inst->m.machine_state = MS_ERROR; /* on Discard the state is unchanged: a shorter step may be tried */
-    }
-    *lastSuccessfulTime = inst->m.d.time;
+    /* a Discard leaves the instance in StepMode at the old time, an Error in Error */
+    status = fmu_core_do_step(inst, &FMI3, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
+    *lastSuccessfulTime = inst->d.time;
     return (fmi3Status)status;
 }
 
 /* ---------------------------------------------------------------- Model Exchange */
 
-#define ME_ENTRY(fn, mask)                         \
-    Instance *inst = (Instance *)instance;         \
+#define ME_ENTRY(fn, mask)                           \
+    ModelInstance *inst = (ModelInstance *)instance; \
     if (!allowed(inst, fn, mask) || !is_me(inst, fn)) return fmi3Error
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
     ME_ENTRY("fmi3EnterContinuousTimeMode", MS_EVENT);
-    inst->m.machine_state = MS_CONTINUOUS;
+    inst->machine_state = MS_CONTINUOUS;
     return fmi3OK;
 }
 
@@ -862,8 +655,8 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     ME_ENTRY("fmi3CompletedIntegratorStep", MS_CONTINUOUS);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!not_null(inst, "fmi3CompletedIntegratorStep", enterEventMode, 1, "enterEventMode") ||
-        !not_null(inst, "fmi3CompletedIntegratorStep", terminateSimulation, 1, "terminateSimulation"))
+    if (!fmu_core_not_null(inst, "fmi3CompletedIntegratorStep", enterEventMode, 1, "enterEventMode") ||
+        !fmu_core_not_null(inst, "fmi3CompletedIntegratorStep", terminateSimulation, 1, "terminateSimulation"))
         return fmi3Error;
     *enterEventMode = fmi3False;
     *terminateSimulation = fmi3False;
@@ -872,92 +665,57 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
     ME_ENTRY("fmi3SetTime", MS_EVENT | MS_CONTINUOUS);
-    if (!isfinite(time)) {
-        LOG_ERROR(inst, "fmi3SetTime: time %g is not finite", time);
-        return fmi3Error;
-    }
-    inst->m.d.time = time;
-    inst->m.d.outputs_stale = 1;
-    return fmi3OK;
-}
-
-static int check_nx(Instance *inst, const char *fn, const void *ptr, size_t n, size_t expected) {
-    if (!not_null(inst, fn, ptr, n, "array")) return 0;
-    if (n != expected) {
-        LOG_ERROR(inst, "%s: size %lu given, %lu expected", fn, (unsigned long)n, (unsigned long)expected);
-        return 0;
-    }
-    return 1;
+    return (fmi3Status)fmu_core_set_time(inst, "fmi3SetTime", time);
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                    size_t nContinuousStates) {
-    size_t k;
     ME_ENTRY("fmi3SetContinuousStates", MS_CONTINUOUS | MS_EVENT);
-    if (!check_nx(inst, "fmi3SetContinuousStates", continuousStates, nContinuousStates, N_STATES)) return fmi3Error;
-    for (k = 0; k < nContinuousStates; k++) {
-        if (!isfinite(continuousStates[k])) {
-            LOG_ERROR(inst, "fmi3SetContinuousStates: x[%lu] = %g is not finite", (unsigned long)k,
-                      continuousStates[k]);
-            return fmi3Error;
-        }
-    }
-    for (k = 0; k < nContinuousStates; k++) inst->m.d.r[STATE_VRS[k]] = continuousStates[k];
-    inst->m.d.outputs_stale = 1;
-    return fmi3OK;
+    if (!fmu_core_check_size(inst, "fmi3SetContinuousStates", continuousStates, nContinuousStates, N_STATES))
+        return fmi3Error;
+    return (fmi3Status)fmu_core_set_states(inst, "fmi3SetContinuousStates", continuousStates);
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates) {
-    size_t k;
-    fmi3Status status = fmi3Error;
     ME_ENTRY("fmi3GetContinuousStateDerivatives", ME_READ);
-    if (!check_nx(inst, "fmi3GetContinuousStateDerivatives", derivatives, nContinuousStates, N_STATES))
+    if (!fmu_core_check_size(inst, "fmi3GetContinuousStateDerivatives", derivatives, nContinuousStates, N_STATES))
         return fmi3Error;
-#if MODEL_HAS_ME
-    status = refresh(inst);
-    if (status <= fmi3Warning) status = (fmi3Status)model_derivatives(&inst->m);
-#endif
-    if (status > fmi3Warning) return status;
-    for (k = 0; k < nContinuousStates; k++) derivatives[k] = inst->m.d.r[DERIVATIVE_VRS[k]];
-    return status;
+    return (fmi3Status)fmu_core_get_derivatives(inst, &FMI3, derivatives);
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
     ME_ENTRY("fmi3GetEventIndicators", ME_READ);
-    return check_nx(inst, "fmi3GetEventIndicators", eventIndicators, nEventIndicators, 0) ? fmi3OK : fmi3Error;
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
-    size_t k;
-    fmi3Status status;
-    ME_ENTRY("fmi3GetContinuousStates", ME_READ);
-    if (!check_nx(inst, "fmi3GetContinuousStates", continuousStates, nContinuousStates, N_STATES)) return fmi3Error;
-    status = refresh(inst);
-    if (status > fmi3Warning) return status;
-    for (k = 0; k < nContinuousStates; k++) continuousStates[k] = inst->m.d.r[STATE_VRS[k]];
+    if (!fmu_core_check_size(inst, "fmi3GetEventIndicators", eventIndicators, nEventIndicators, 0)) return fmi3Error;
     return fmi3OK;
 }
 
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
-    size_t k;
-    ME_ENTRY("fmi3GetNominalsOfContinuousStates", MS_INSTANTIATED | ME_READ);
-    if (!check_nx(inst, "fmi3GetNominalsOfContinuousStates", nominals, nContinuousStates, N_STATES))
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    ME_ENTRY("fmi3GetContinuousStates", ME_READ);
+    if (!fmu_core_check_size(inst, "fmi3GetContinuousStates", continuousStates, nContinuousStates, N_STATES))
         return fmi3Error;
-    for (k = 0; k < nContinuousStates; k++) nominals[k] = 1.0;
+    return (fmi3Status)fmu_core_get_states(inst, &FMI3, continuousStates);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
+    ME_ENTRY("fmi3GetNominalsOfContinuousStates", MS_INSTANTIATED | ME_READ);
+    if (!fmu_core_check_size(inst, "fmi3GetNominalsOfContinuousStates", nominals, nContinuousStates, N_STATES))
+        return fmi3Error;
+    fmu_core_get_nominals(nominals);
     return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     ME_ENTRY("fmi3GetNumberOfEventIndicators", MS_ANY);
-    if (!not_null(inst, "fmi3GetNumberOfEventIndicators", nEventIndicators, 1, "nEventIndicators")) return fmi3Error;
+    if (!fmu_core_not_null(inst, "fmi3GetNumberOfEventIndicators", nEventIndicators, 1, "nEventIndicators"))
+        return fmi3Error;
     *nEventIndicators = 0;
     return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
     ME_ENTRY("fmi3GetNumberOfContinuousStates", MS_ANY);
-    if (!not_null(inst, "fmi3GetNumberOfContinuousStates", nContinuousStates, 1, "nContinuousStates"))
+    if (!fmu_core_not_null(inst, "fmi3GetNumberOfContinuousStates", nContinuousStates, 1, "nContinuousStates"))
         return fmi3Error;
     *nContinuousStates = N_STATES;
     return fmi3OK;

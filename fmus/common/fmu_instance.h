@@ -1,9 +1,10 @@
 /*
  * fmu_instance.h - the contract between the shared FMI 2.0 wrapper (fmi2_wrapper.c) and one model file.
  *
- * The wrapper owns the FMI state machine, argument checks, logging, FMU state and serialization, and the
- * generic get/set of every variable; a model file implements the few model_* functions below and reads
- * and writes its variables in inst->d.r / .i / .b through the generated VR_* macros.
+ * The wrapper (with fmu_core.c, the part it shares with the FMI 3.0 wrapper fmi3_wrapper.c) owns the FMI
+ * state machine, argument checks, logging, FMU state and serialization, and the generic get/set of every
+ * variable; a model file implements the few model_* functions below and reads and writes its variables in
+ * inst->d.r / .i / .b through the generated VR_* macros.
  * All persistent data of an instance lives in ModelData, a plain struct without pointers, so that
  * fmi2GetFMUstate is a copy and serialization is a byte copy.
  */
@@ -27,7 +28,7 @@ typedef struct {
 
 typedef struct {
     ModelData d;
-    int machine_state;            /* one of the MS_* bits of fmi2_wrapper.c */
+    int machine_state;            /* one of the MS_* bits of fmi2_wrapper.c (fmi3_wrapper.c) */
     fmi2Type type;
     char name[128];
     fmi2CallbackLogger logger;
@@ -37,7 +38,8 @@ typedef struct {
     int stop_time_defined;
 } ModelInstance;
 
-/* Log a message through the importer's logger (always for warnings and errors; info only if logging is on). */
+/* Log a message through the importer's logger (always for warnings and errors; info only if logging is on).
+ * Defined in fmu_core.c. */
 void fmu_log(const ModelInstance *inst, fmi2Status status, const char *category, const char *fmt, ...)
 #if defined(__GNUC__)
     __attribute__((format(printf, 4, 5)))
