@@ -8,14 +8,20 @@
  *   - Forward dynamics uses the block structure of M = blockdiag(m I3, I_P E):
  *       translational block: divide by m;
  *       rotational block:    (I_P E)^-1 v = E^-1 (R (I_body^-1 (R^T v))),
- *     where I_body z = y is solved by Gaussian elimination with partial pivoting (cdpr_solve) and
- *     E^-1 is applied in closed form (E = Rz(gamma) F(beta), F lower triangular, see apply_inv_E).
- *     This never forms I_P E or an inverse; the error is governed by cond(I_body) and 1/|cos(beta)|
- *     separately instead of by their product.
+ *     where I_body^-1 (constant) is computed once per parameter set by cdpr_params_prepare (Gaussian
+ *     elimination with partial pivoting on the identity, cdpr_solve's singularity criterion) and E^-1 is
+ *     applied in closed form (E = Rz(gamma) F(beta), F lower triangular, see apply_inv_E). I_P E is never
+ *     formed or inverted; the error is governed by cond(I_body) and 1/|cos(beta)| separately instead of by
+ *     their product.
+ *   - N's rotational part is evaluated in the body frame, R (I_body e_b + w_b x I_body w_b), so that I_P
+ *     is not formed either (see bias_body_of).
  *   - Xdd = M^-1 (J^T tau - N) is evaluated literally: the right-hand side J^T tau - N is formed first
  *     and M^-1 applied once. cdpr_decoupling applies the same M^-1 to each column of J^T and to N,
  *     so that f + A tau equals the forward-dynamics result up to rounding in the linear combination.
  */
+#if defined(__linux__) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* sincos (glibc), see trig_of */
+#endif
 #include <math.h>
 #include <string.h>
 
@@ -35,11 +41,19 @@
 /* ---------------------------------------------------------------------------------------------- */
 /* small 3-vector / 3x3 helpers                                                                   */
 
+/* The helpers below are called a dozen times per right-hand side; GCC's -O2 size heuristics would keep them
+ * out of line, and the calls cost more than the arithmetic. Forcing them inline does not change a result. */
+#if defined(__GNUC__)
+#define CDPR_INLINE inline __attribute__((always_inline))
+#else
+#define CDPR_INLINE inline
+#endif
+
 /* 3x3 matrices are passed to the helpers as row-major `const double *` (&A[0][0]): ISO C before C2X
  * does not convert `double (*)[3]` to `const double (*)[3]` implicitly. */
 
 /* out = A v */
-static void mat3_vec(const double *A, const double v[3], double out[3])
+static CDPR_INLINE void mat3_vec(const double *A, const double v[3], double out[3])
 {
     int i;
     for (i = 0; i < 3; ++i) {
@@ -48,7 +62,7 @@ static void mat3_vec(const double *A, const double v[3], double out[3])
 }
 
 /* out = A^T v */
-static void mat3T_vec(const double *A, const double v[3], double out[3])
+static CDPR_INLINE void mat3T_vec(const double *A, const double v[3], double out[3])
 {
     int i;
     for (i = 0; i < 3; ++i) {
@@ -56,7 +70,7 @@ static void mat3T_vec(const double *A, const double v[3], double out[3])
     }
 }
 
-static void cross3(const double a[3], const double b[3], double out[3])
+static CDPR_INLINE void cross3(const double a[3], const double b[3], double out[3])
 {
     double c0 = a[1] * b[2] - a[2] * b[1];
     double c1 = a[2] * b[0] - a[0] * b[2];
@@ -66,7 +80,7 @@ static void cross3(const double a[3], const double b[3], double out[3])
     out[2] = c2;
 }
 
-static double norm3(const double v[3])
+static CDPR_INLINE double norm3(const double v[3])
 {
     return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
 }
@@ -107,12 +121,19 @@ typedef struct {
 
 static void trig_of(const double theta[3], Trig *t)
 {
+#if defined(__GLIBC__)
+    /* glibc's sincos returns exactly its sin and cos, with one argument reduction */
+    sincos(theta[0], &t->sa, &t->ca);
+    sincos(theta[1], &t->sb, &t->cb);
+    sincos(theta[2], &t->sg, &t->cg);
+#else
     t->ca = cos(theta[0]);
     t->sa = sin(theta[0]);
     t->cb = cos(theta[1]);
     t->sb = sin(theta[1]);
     t->cg = cos(theta[2]);
     t->sg = sin(theta[2]);
+#endif
 }
 
 static void rotation_of(const Trig *t, double R[3][3])
@@ -217,22 +238,36 @@ static int wrench_of(const CdprParams *p, const double X[6], const double *R, do
 {
     int i, k, status = 0;
     for (i = 0; i < CDPR_NCABLES; ++i) {
-        double rb[3], d[3], u[3], m[3], scale, L;
-        cable_vector(p, X, R, i, rb, d, &scale);
-        L = norm3(d);
+        double rb[3], d[3], u[3], m[3], q[3], L2, s2, L, inv_L;
+        mat3_vec(R, p->attach[i], rb);
+        for (k = 0; k < 3; ++k) {
+            q[k] = X[k] + rb[k];
+            d[k] = p->anchor[i][k] - q[k];
+        }
+        L2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        L = sqrt(L2);
         if (lengths != NULL) {
             lengths[i] = L;
         }
-        /* NaN and inf fail too */
-        if (!isfinite(L) || !(L > 0.0) || !(L > CDPR_LENGTH_REL_TOL * scale)) {
-            for (k = 0; k < CDPR_NDOF; ++k) {
-                JT[k][i] = 0.0;
+        /* Fast acceptance without the two norms of the scale |a_i| + |q| <= sqrt(2 (|a_i|^2 + |q|^2)): with the
+         * factor 4 (not 2) the test implies L > sqrt(2) tol scale, far from any rounding of the exact test.
+         * Anything else (short, NaN, inf) takes the exact test of cable_vector's scale. */
+        s2 = p->anchor[i][0] * p->anchor[i][0] + p->anchor[i][1] * p->anchor[i][1] + p->anchor[i][2] * p->anchor[i][2]
+             + q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+        if (!(isfinite(L2) && L2 > 4.0 * CDPR_LENGTH_REL_TOL * CDPR_LENGTH_REL_TOL * s2)) {
+            double scale = norm3(p->anchor[i]) + norm3(q);
+            /* NaN and inf fail too */
+            if (!isfinite(L) || !(L > 0.0) || !(L > CDPR_LENGTH_REL_TOL * scale)) {
+                for (k = 0; k < CDPR_NDOF; ++k) {
+                    JT[k][i] = 0.0;
+                }
+                status = -1;
+                continue;
             }
-            status = -1;
-            continue;
         }
+        inv_L = 1.0 / L;
         for (k = 0; k < 3; ++k) {
-            u[k] = d[k] / L;
+            u[k] = d[k] * inv_L;
         }
         cross3(rb, u, m);
         for (k = 0; k < 3; ++k) {
@@ -254,6 +289,22 @@ int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_ND
 
 /* ---------------------------------------------------------------------------------------------- */
 /* dynamics                                                                                       */
+
+static int solve_multi(int n, const double *A, int m, const double *B, double *X);
+
+/* I_body^-1 by elimination with partial pivoting on the identity (so "singular" means what it means for
+ * cdpr_solve), once per parameter set instead of one solve per right-hand side. */
+int cdpr_params_prepare(CdprParams *p)
+{
+    static const double identity[3][3] = {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}, {0.0, 0.0, 1.0}};
+    if (solve_multi(3, &p->inertia[0][0], 3, &identity[0][0], &p->inertia_inv[0][0]) != 0) {
+        memset(p->inertia_inv, 0, sizeof p->inertia_inv);
+        p->inertia_singular = 1;
+        return -1;
+    }
+    p->inertia_singular = 0;
+    return 0;
+}
 
 void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF][CDPR_NDOF])
 {
@@ -283,29 +334,39 @@ void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF
     }
 }
 
-/* N with R = R(theta) and t = trig_of(theta) given: see cdpr_bias_vector. */
-static void bias_of(const CdprParams *p, const double *R, const Trig *t, const double Xd[6], double N[CDPR_NDOF])
+/* The rotational part of N in the body frame, R^T N[3..5], with R = R(theta) and t = trig_of(theta) given. */
+static CDPR_INLINE void bias_body_of(const CdprParams *p, const double *R, const Trig *t, const double Xd[6], double nb[3])
 {
-    double E[3][3], Edot[3][3], IP[3][3];
-    double w[3], Iw[3], wxIw[3], Ed_td[3], IEd_td[3];
+    double E[3][3], Edot[3][3];
+    double w[3], Ed_td[3], v[3], wb[3], Iwb[3], eb[3], Ieb[3];
     int k;
 
     euler_rate_of(t, E);
     euler_rate_dot_of(t, Xd + 3, Edot);
-    inertia_base(p, R, IP);
 
-    mat3_vec(&E[0][0], Xd + 3, w);       /* omega = E theta_dot */
-    mat3_vec(&IP[0][0], w, Iw);          /* I_P omega */
-    cross3(w, Iw, wxIw);          /* omega x (I_P omega) */
+    /* With I_P = R I_body R^T: I_P Edot theta_dot + omega x (I_P omega) = R (I_body e_b + w_b x (I_body w_b)),
+     * w_b = R^T omega and e_b = R^T Edot theta_dot (body frame; a rotation preserves the cross product). */
+    mat3_vec(&E[0][0], Xd + 3, w);        /* omega = E theta_dot */
     mat3_vec(&Edot[0][0], Xd + 3, Ed_td); /* Edot theta_dot */
-    mat3_vec(&IP[0][0], Ed_td, IEd_td);  /* I_P Edot theta_dot */
+    mat3T_vec(R, w, wb);
+    mat3T_vec(R, Ed_td, eb);
+    mat3_vec(&p->inertia[0][0], wb, Iwb);
+    mat3_vec(&p->inertia[0][0], eb, Ieb);
+    cross3(wb, Iwb, v);
+    for (k = 0; k < 3; ++k) {
+        nb[k] = Ieb[k] + v[k];
+    }
+}
 
+/* N with R = R(theta) and t = trig_of(theta) given: see cdpr_bias_vector. */
+static CDPR_INLINE void bias_of(const CdprParams *p, const double *R, const Trig *t, const double Xd[6], double N[CDPR_NDOF])
+{
+    double nb[3];
+    bias_body_of(p, R, t, Xd, nb);
     N[0] = 0.0;
     N[1] = 0.0;
     N[2] = p->mass * p->g;
-    for (k = 0; k < 3; ++k) {
-        N[3 + k] = IEd_td[k] + wxIw[k];
-    }
+    mat3_vec(R, nb, N + 3);
 }
 
 void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6], double N[CDPR_NDOF])
@@ -334,7 +395,7 @@ typedef struct {
     double R[3][3];
     double cb, sb, cg, sg;
     double mass;
-    const double *inertia; /* I_body, row-major 3x3 */
+    const double *inertia_inv; /* I_body^-1, row-major 3x3 */
 } MinvCtx;
 
 static int minv_init(const CdprParams *p, const double *R, const Trig *t, MinvCtx *c)
@@ -345,7 +406,10 @@ static int minv_init(const CdprParams *p, const double *R, const Trig *t, MinvCt
     c->cg = t->cg;
     c->sg = t->sg;
     c->mass = p->mass;
-    c->inertia = &p->inertia[0][0];
+    c->inertia_inv = &p->inertia_inv[0][0];
+    if (p->inertia_singular) {
+        return -1; /* I_body singular to working precision (cdpr_params_prepare) */
+    }
     if (!(fabs(c->cb) > CDPR_COS_BETA_MIN)) {
         return -1; /* Euler-angle singularity (or NaN) */
     }
@@ -355,8 +419,8 @@ static int minv_init(const CdprParams *p, const double *R, const Trig *t, MinvCt
     return 0;
 }
 
-/* out = M^-1 v (6-vectors). Returns -1 when I_body is singular. */
-static int minv_apply(const MinvCtx *c, const double v[6], double out[6])
+/* out = M^-1 v (6-vectors). */
+static CDPR_INLINE int minv_apply(const MinvCtx *c, const double v[6], double out[6])
 {
     double y[3], z[3], wdot[3];
     int k;
@@ -365,9 +429,7 @@ static int minv_apply(const MinvCtx *c, const double v[6], double out[6])
     }
     /* I_P^-1 v_rot = R I_body^-1 R^T v_rot */
     mat3T_vec(&c->R[0][0], v + 3, y);
-    if (cdpr_solve(3, c->inertia, y, z) != 0) {
-        return -1;
-    }
+    mat3_vec(c->inertia_inv, y, z);
     mat3_vec(&c->R[0][0], z, wdot);
     apply_inv_E(c->cb, c->sb, c->cg, c->sg, wdot, out + 3);
     return 0;
@@ -395,10 +457,7 @@ int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double X
         }
         rhs[k] = s - N[k];
     }
-    if (minv_apply(&c, rhs, Xdd) != 0) {
-        memset(Xdd, 0, CDPR_NDOF * sizeof(double));
-        return -1;
-    }
+    minv_apply(&c, rhs, Xdd);
     return 0;
 }
 
@@ -607,14 +666,16 @@ void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V)
  * Singular to working precision: a pivot (the largest remaining entry of its column) of magnitude
  * <= n * eps * max|A_ij| (eps = 2.22e-16), or a zero / non-finite matrix. With partial pivoting such a
  * pivot means cond(A) >~ 1 / (n eps), i.e. the solution would carry no correct digits.
- * For n < 1 or n > 6, or when singular, returns -1 and x is left untouched. */
-int cdpr_solve(int n, const double *A, const double *b, double *x)
+ * For n < 1 or n > 6, or when singular, returns -1 and x is left untouched.
+ * solve_multi does this for the m right-hand sides of B (n x m, row-major) at once into X (n x m); each
+ * column goes through exactly the operations of a single-right-hand-side solve. */
+static int solve_multi(int n, const double *A, int m, const double *B, double *X)
 {
-    double a[CDPR_NMAX][CDPR_NMAX], r[CDPR_NMAX];
+    double a[CDPR_NMAX][CDPR_NMAX], r[CDPR_NMAX][CDPR_NMAX];
     double scale = 0.0, tol;
-    int i, j, k;
+    int i, j, k, c;
 
-    if (n < 1 || n > CDPR_NMAX) {
+    if (n < 1 || n > CDPR_NMAX || m < 1 || m > CDPR_NMAX) {
         return -1;
     }
     for (i = 0; i < n; ++i) {
@@ -625,7 +686,9 @@ int cdpr_solve(int n, const double *A, const double *b, double *x)
                 scale = fabs(aij);
             }
         }
-        r[i] = b[i];
+        for (c = 0; c < m; ++c) {
+            r[i][c] = B[i * m + c];
+        }
     }
     if (!(scale > 0.0) || !isfinite(scale)) {
         return -1; /* zero matrix, or inf/NaN (a NaN entry is caught at its pivot below) */
@@ -651,28 +714,41 @@ int cdpr_solve(int n, const double *A, const double *b, double *x)
                 a[k][j] = a[piv][j];
                 a[piv][j] = tmp;
             }
-            tmp = r[k];
-            r[k] = r[piv];
-            r[piv] = tmp;
+            for (c = 0; c < m; ++c) {
+                tmp = r[k][c];
+                r[k][c] = r[piv][c];
+                r[piv][c] = tmp;
+            }
         }
         for (i = k + 1; i < n; ++i) {
             double l = a[i][k] / a[k][k];
             for (j = k + 1; j < n; ++j) {
                 a[i][j] -= l * a[k][j];
             }
-            r[i] -= l * r[k];
+            for (c = 0; c < m; ++c) {
+                r[i][c] -= l * r[k][c];
+            }
             a[i][k] = 0.0;
         }
     }
-    for (i = n - 1; i >= 0; --i) {
-        double s = r[i];
-        for (j = i + 1; j < n; ++j) {
-            s -= a[i][j] * r[j];
+    for (c = 0; c < m; ++c) {
+        for (i = n - 1; i >= 0; --i) {
+            double s = r[i][c];
+            for (j = i + 1; j < n; ++j) {
+                s -= a[i][j] * r[j][c];
+            }
+            r[i][c] = s / a[i][i];
         }
-        r[i] = s / a[i][i];
     }
     for (i = 0; i < n; ++i) {
-        x[i] = r[i];
+        for (c = 0; c < m; ++c) {
+            X[i * m + c] = r[i][c];
+        }
     }
     return 0;
+}
+
+int cdpr_solve(int n, const double *A, const double *b, double *x)
+{
+    return solve_multi(n, A, 1, b, x);
 }

@@ -25,7 +25,15 @@ typedef struct {
     double mass;                    /* total mass, platform + payload [kg] */
     double inertia[3][3];           /* about the combined CoM, body frame, symmetric [kg m^2] */
     double g;                       /* gravity magnitude, acting along -z [m/s^2] */
+    /* Derived from the fields above by cdpr_params_prepare (cdpr_params_load calls it); fill the fields
+     * above, then call cdpr_params_prepare before any other function of this header. */
+    double inertia_inv[3][3];       /* I_body^-1, body frame [1/(kg m^2)]; zero when inertia_singular */
+    int inertia_singular;           /* 1 when I_body is singular to working precision (as cdpr_solve judges) */
 } CdprParams;
+
+/* Fill the derived fields of p (inertia_inv, inertia_singular) from its inertia. Returns 0, or -1 when the
+ * inertia is singular to working precision (cdpr_solve's criterion); then the dynamics functions return -1. */
+int cdpr_params_prepare(CdprParams *p);
 
 /* R = Rz(gamma) Ry(beta) Rx(alpha); theta = [alpha, beta, gamma]. */
 void cdpr_rotation(const double theta[3], double R[3][3]);

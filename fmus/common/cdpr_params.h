@@ -26,6 +26,7 @@ static inline void cdpr_params_load(const double *r, CdprParams *p) {
     p->inertia[0][2] = p->inertia[2][0] = r[VR_INERTIA_XZ];
     p->inertia[1][2] = p->inertia[2][1] = r[VR_INERTIA_YZ];
     p->g = r[VR_G];
+    (void)cdpr_params_prepare(p); /* a singular inertia makes the dynamics fail (-1); checked below */
 }
 
 /* Load and check: mass > 0, inertia symmetric positive definite, g >= 0. Logs and returns fmi2Error
