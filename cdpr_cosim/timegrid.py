@@ -8,6 +8,16 @@ import math
 RELATIVE_TOLERANCE = 1e-9
 
 
+def whole_ratio(ratio: float) -> int | None:
+    """``round(ratio)`` when ``ratio`` is an integer >= 1 to within RELATIVE_TOLERANCE, else None."""
+    if not math.isfinite(ratio):
+        return None
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > RELATIVE_TOLERANCE * max(1.0, ratio):
+        return None
+    return n
+
+
 def whole_multiple(duration: float, step: float) -> int | None:
     """``round(duration / step)`` when that is an integer >= 1 to within RELATIVE_TOLERANCE, else None.
 
@@ -15,8 +25,4 @@ def whole_multiple(duration: float, step: float) -> int | None:
     """
     if not (step > 0 and math.isfinite(step) and math.isfinite(duration)):
         return None
-    ratio = duration / step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > RELATIVE_TOLERANCE * max(1.0, ratio):
-        return None
-    return n
+    return whole_ratio(duration / step)

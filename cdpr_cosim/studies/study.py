@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from cdpr_cosim.scenario import ALGORITHMS, Scenario, ScenarioError, load_scenario
+from cdpr_cosim.timegrid import whole_ratio
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _bool
 from cdpr_cosim.validation import expect_integer as _integer
@@ -168,14 +169,12 @@ def _nearest_divisors(stop_time: float, step: float) -> str:
 
 def check_step_divides(stop_time: float, step: float, sample_times: list[float], where: str) -> int:
     """Refuse a step that does not divide the stop time (or a noise sample time); returns T / H."""
-    ratio = stop_time / step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+    n = whole_ratio(stop_time / step)
+    if n is None:
         raise StudyError(f"{where}: the step {step:g} s does not divide the stop time {stop_time:g} s "
-                         f"({ratio:.6g} steps){_nearest_divisors(stop_time, step)}")
+                         f"({stop_time / step:.6g} steps){_nearest_divisors(stop_time, step)}")
     for s in sample_times:
-        r = s / step
-        if round(r) < 1 or abs(r - round(r)) > 1e-9 * max(1.0, r):
+        if whole_ratio(s / step) is None:
             raise StudyError(f"{where}: the step {step:g} s does not divide the noise sample time {s:g} s of the "
                              "scenario (noise is never resampled)")
     return n

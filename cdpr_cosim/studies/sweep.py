@@ -45,6 +45,7 @@ from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
 from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
 from cdpr_cosim.studies.metrics import reference_deviation, run_metrics
 from cdpr_cosim.studies.study import Criteria, Study, StudyError
+from cdpr_cosim.timegrid import whole_ratio
 
 PHASES = ("sweep", "boundary")
 #: Columns of sweep.csv, in order (units in the names; ``step`` in s).
@@ -268,11 +269,7 @@ def admissible_n(stop_time: float, sample_times: list[float]) -> Callable[[int],
     """n is admissible when H = T / n divides every noise sample time (s n / T is an integer)."""
 
     def ok(n: int) -> bool:
-        for s in sample_times:
-            r = s * n / stop_time
-            if round(r) < 1 or abs(r - round(r)) > 1e-9 * max(1.0, r):
-                return False
-        return True
+        return all(whole_ratio(s * n / stop_time) is not None for s in sample_times)
 
     return ok
 
