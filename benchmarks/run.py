@@ -11,9 +11,13 @@ scenario (``scenarios/paper_nominal.toml``: 20 s, H = 1 ms, every exchange step 
    output recorded at every step by libcosim's in-memory time-series observer;
 3. a straightforward FMPy ``FMU2Slave`` loop (getReal / setReal with Python lists, doStep), recording into a
    Python list;
-4. floors: three ctypes ``fmi2DoStep`` calls per step from Python; the same doSteps from the native plan
-   loop in C (``floor_c_dostep``, the floor the ratio uses); and doStep plus one GetReal of each FMU's
-   outputs from C (``floor_c_fmu_work``: the FMUs compute their outputs lazily in GetReal);
+4. floors, all with the plan loop in C: ``floor_c_fmu_work``, the floor the ratio uses: each FMU's doStep
+   and one GetReal of one of its outputs per step, no data exchanged, nothing recorded. That is the FMUs'
+   own work: the controller's law is evaluated when its outputs are read (an FMI output with direct
+   feedthrough), and so are the plant's cable lengths and the trajectory's reference; the single value read
+   is what makes each FMU compute them. Reported beside it: the doSteps alone (``floor_c_dostep``: the
+   controller then never computes its law), doStep plus GetReal of all the outputs the master reads
+   (``floor_c_get_outputs``), and three ctypes ``fmi2DoStep`` calls per step from Python (``floor_python``);
 5. the monolithic NumPy reference loop ``cdpr_cosim.model.closed_loop.simulate_sampled``,
 
 plus the plant alone (C loop over its doStep with constant tension vs ``rk4_step`` in a NumPy loop), the
@@ -349,10 +353,26 @@ def _dostep_ops(cs) -> list[tuple[int, int]]:
     return [(OP_DOSTEP, i) for i in range(len(cs.order))]
 
 
-def _fmu_work_ops(cs) -> list[tuple[int, int]]:
+def _get_outputs_ops(cs) -> list[tuple[int, int]]:
     from cdpr_cosim.cosim.algorithm import OP_DOSTEP, OP_GET
 
     return [op for i, name in enumerate(cs.order) for op in [(OP_DOSTEP, i)] + [(OP_GET, b) for b in cs._gets[name]]]
+
+
+def _fmu_work_ops(cs) -> list[tuple[int, int]]:
+    """doStep, then a GetReal of one output per FMU (a block of one variable added to the plan): the cheapest
+    call after which every FMU has computed its outputs for the step."""
+    from cdpr_cosim.cosim.algorithm import OP_DOSTEP, OP_GET
+    from cdpr_cosim.cosim.component import IOBlock
+
+    ops = []
+    for i, name in enumerate(cs.order):
+        first = cs.blocks[cs._gets[name][0]]
+        ops += [(OP_DOSTEP, i), (OP_GET, cs._add_block(IOBlock(cs.components[name], first.names[:1], "Real")))]
+    return ops
+
+
+FLOOR_OPS = {"dostep": _dostep_ops, "fmu_work": _fmu_work_ops, "get_outputs": _get_outputs_ops}
 
 
 def _run_plan(cs, plan) -> Measure:
@@ -364,8 +384,9 @@ def _run_plan(cs, plan) -> Measure:
 
 
 def case_floor_c(cfg: dict) -> dict:
-    """The FMUs' own cost from C: the native plan loop with only DOSTEP (or DOSTEP + GET) operations."""
-    cs, plan = _system_with_plan(cfg, _fmu_work_ops if cfg.get("with_get") else _dostep_ops)
+    """The FMUs' own cost from C: the native plan loop with only DOSTEP and GET operations (``cfg["ops"]``: a
+    key of FLOOR_OPS)."""
+    cs, plan = _system_with_plan(cfg, FLOOR_OPS[cfg["ops"]])
     try:
         m = _run_plan(cs, plan)
         return m.as_dict(cs.n_steps) | {"ops": len(cs.plan())}
@@ -640,9 +661,11 @@ def nominal_cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
         "libcosim": ("libcosim", base, "OSP libcosim (libcosimpy), fixed-step, time-series observer"),
         "fmpy_loop": ("fmpy_loop", base, "FMPy FMU2Slave loop, lists, Gauss-Seidel"),
         "floor_python": ("floor_python", base, "floor: 3 ctypes doSteps per step from Python"),
-        "floor_c_dostep": ("floor_c", base, "floor: 3 doSteps per step from the C plan loop"),
-        "floor_c_fmu_work": ("floor_c", {**base, "with_get": True},
-                             "FMU work: doStep + GetReal of outputs per FMU, from C"),
+        "floor_c_fmu_work": ("floor_c", {**base, "ops": "fmu_work"},
+                             "floor: FMU work, doStep + GetReal of 1 output per FMU, from C"),
+        "floor_c_dostep": ("floor_c", {**base, "ops": "dostep"}, "3 doSteps per step from C (no output computed)"),
+        "floor_c_get_outputs": ("floor_c", {**base, "ops": "get_outputs"},
+                                "doStep + GetReal of all outputs read, from C"),
         "numpy_closed_loop": ("numpy_closed_loop", base, "NumPy reference closed loop (simulate_sampled)"),
         "plant_fmu_c": ("plant_fmu", base, "plant FMU alone, constant tension, doSteps from C"),
         "plant_fmu_python": ("plant_fmu", {**base, "harness": "python"},
@@ -855,8 +878,10 @@ def main(argv: list[str] | None = None) -> int:
 
     robustness = {
         "ours/libcosim": paired(OURS, "libcosim"), "ours_jacobi/libcosim": paired("ours_jacobi_native", "libcosim"),
-        "ours/floor_c_dostep": paired(OURS, "floor_c_dostep"), "ours/floor_python": paired(OURS, "floor_python"),
-        "ours/floor_c_fmu_work": paired(OURS, "floor_c_fmu_work"), "ours/fmpy_loop": paired(OURS, "fmpy_loop"),
+        "ours/floor_c_fmu_work": paired(OURS, "floor_c_fmu_work"),
+        "ours/floor_c_dostep": paired(OURS, "floor_c_dostep"),
+        "ours/floor_c_get_outputs": paired(OURS, "floor_c_get_outputs"),
+        "ours/floor_python": paired(OURS, "floor_python"), "ours/fmpy_loop": paired(OURS, "fmpy_loop"),
         "numpy_plant/plant_fmu_c": paired("numpy_plant", "plant_fmu_c"),
         "numpy_closed_loop/ours": paired("numpy_closed_loop", OURS),
     }
@@ -881,12 +906,14 @@ def main(argv: list[str] | None = None) -> int:
         "conventions": {"us_per_step": "median wall microseconds per exchange step",
                         "real_time_factor": "simulated time / wall time (> 1: faster than real time)",
                         "ratio_vs_X": "our time per step (Gauss-Seidel, native) over X's (< 1: we are faster)",
-                        "floor": "ratio_vs_floor uses floor_c_dostep: the 3 doSteps per step called from C"},
+                        "floor": "ratio_vs_floor uses floor_c_fmu_work: per FMU and step, doStep and one GetReal of "
+                                 "one output (the FMUs compute their outputs when read), called from C"},
         "ratio_vs_libcosim": ratio_lib["gauss-seidel"],
         "ratio_vs_libcosim_by_algorithm": ratio_lib,
-        "ratio_vs_floor": us(OURS) / us("floor_c_dostep"),
+        "ratio_vs_floor": us(OURS) / us("floor_c_fmu_work"),
+        "ratio_vs_dostep_only_floor": us(OURS) / us("floor_c_dostep"),
+        "ratio_vs_get_outputs_floor": us(OURS) / us("floor_c_get_outputs"),
         "ratio_vs_floor_python": us(OURS) / us("floor_python"),
-        "ratio_vs_fmu_work_floor": us(OURS) / us("floor_c_fmu_work"),
         "ratio_vs_fmpy_loop": us(OURS) / us("fmpy_loop"),
         "speedup_vs_fmpy_loop": us("fmpy_loop") / us(OURS),
         "plant_vs_numpy_speedup": us("numpy_plant") / us("plant_fmu_c"),
@@ -919,8 +946,11 @@ def targets(r: dict, full: bool) -> list[dict]:
     out = [
         {"target": "time per exchange step <= libcosim's (ratio <= 1.0)", "figure": r["ratio_vs_libcosim"],
          "met": r["ratio_vs_libcosim"] <= 1.0},
-        {"target": "within 2x of the floor (C doStep-only floor)", "figure": r["ratio_vs_floor"],
-         "met": r["ratio_vs_floor"] <= 2.0},
+        {"target": "within 2x of the floor (the FMUs' own work: doStep + output evaluation, from C)",
+         "figure": r["ratio_vs_floor"], "met": r["ratio_vs_floor"] <= 2.0},
+        {"target": "within 2x of the doSteps alone (from C; the controller's law is then never evaluated)",
+         "figure": r["ratio_vs_dostep_only_floor"], "met": r["ratio_vs_dostep_only_floor"] <= 2.0,
+         "note": "not a floor of this system: the controller computes its law when its outputs are read"},
         {"target": "at least 3x faster than the FMPy loop", "figure": r["speedup_vs_fmpy_loop"],
          "met": r["speedup_vs_fmpy_loop"] >= 3.0},
         {"target": "plant FMU >= 200x faster than NumPy per simulated second (plant alone)",
@@ -989,8 +1019,10 @@ def print_report(r: dict) -> None:
           f"{fmt(lc['max_abs_diff_vs_ours_jacobi_m'], '.2e')} m")
     jacobi = r["ratio_vs_libcosim_by_algorithm"]["jacobi"]
     print(f"\nratio_vs_libcosim {r['ratio_vs_libcosim']:.3f} (Jacobi {jacobi:.3f}),"
-          f" ratio_vs_floor {r['ratio_vs_floor']:.3f} (Python floor {r['ratio_vs_floor_python']:.3f}, FMU-work floor "
-          f"{r['ratio_vs_fmu_work_floor']:.3f}), {r['speedup_vs_fmpy_loop']:.1f}x faster than the FMPy loop, plant "
+          f" ratio_vs_floor {r['ratio_vs_floor']:.3f} (doSteps alone {r['ratio_vs_dostep_only_floor']:.3f}, "
+          f"doStep + all outputs {r['ratio_vs_get_outputs_floor']:.3f}, "
+          f"Python doSteps {r['ratio_vs_floor_python']:.3f}), "
+          f"{r['speedup_vs_fmpy_loop']:.1f}x faster than the FMPy loop, plant "
           f"{r['plant_vs_numpy_speedup']:.1f}x NumPy, closed loop {r['closed_loop_vs_numpy_speedup']:.1f}x NumPy")
     print("robustness (median of per-round ratios | CPU-time ratio):",
           "; ".join(f"{k} {v['median_of_per_round_ratios']:.3f} | {v['cpu_ratio']:.3f}"

@@ -28,7 +28,8 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return json.loads(out.read_text())
 
 
-RATIOS = ("ratio_vs_libcosim", "ratio_vs_floor", "ratio_vs_floor_python", "ratio_vs_fmu_work_floor",
+RATIOS = ("ratio_vs_libcosim", "ratio_vs_floor", "ratio_vs_floor_python", "ratio_vs_dostep_only_floor",
+          "ratio_vs_get_outputs_floor",
           "ratio_vs_fmpy_loop", "plant_vs_numpy_speedup", "closed_loop_vs_numpy_speedup")
 
 
@@ -42,7 +43,9 @@ def test_quick_benchmark_reports_finite_ratios(report: dict) -> None:
     assert report["ratio_vs_libcosim"] == pytest.approx(
         cases["ours_gs_native"]["us_per_step"] / cases["libcosim"]["us_per_step"])
     assert report["ratio_vs_floor"] == pytest.approx(
-        cases["ours_gs_native"]["us_per_step"] / cases["floor_c_dostep"]["us_per_step"])
+        cases["ours_gs_native"]["us_per_step"] / cases["floor_c_fmu_work"]["us_per_step"])
+    # the floors order as their work does: doSteps alone <= doStep + 1 output <= doStep + all outputs
+    assert cases["floor_c_dostep"]["us_per_step"] < cases["floor_c_fmu_work"]["us_per_step"]
 
 
 def test_quick_benchmark_has_machine_versions_and_raw_timings(report: dict) -> None:

@@ -6,13 +6,47 @@ import csv
 import io
 import json
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 
-@dataclass
+class _Parts:
+    """The columns of a run's table as the recorder holds them, assembled into one array only on demand.
+
+    ``real`` (n, a) and ``boolean`` (n, b) are the recorded rows; the input columns are derived, each the
+    source output ``real[:, gather[i]]`` plus ``noise[:, i]`` (when there is noise); ``extra`` are further
+    (n,) columns. Column j of :meth:`table` and :meth:`column` ``(j)`` are the same numbers, bit for bit.
+    """
+
+    def __init__(self, real: np.ndarray, boolean: np.ndarray, gather: np.ndarray, noise: np.ndarray | None,
+                 extra: list[np.ndarray]) -> None:
+        self.real, self.boolean, self.gather, self.noise, self.extra = real, boolean, gather, noise, extra
+        self.n_real, self.n_bool, self.n_in = real.shape[1], boolean.shape[1], len(gather)
+
+    def column(self, j: int) -> np.ndarray:
+        if j < self.n_real:
+            return self.real[:, j]
+        j -= self.n_real
+        if j < self.n_bool:
+            return self.boolean[:, j].astype(float)
+        j -= self.n_bool
+        if j < self.n_in:
+            source = self.real[:, self.gather[j]]
+            return source + self.noise[:, j] if self.noise is not None else source.copy()
+        return self.extra[j - self.n_in]
+
+    def table(self) -> np.ndarray:
+        derived = self.real[:, self.gather]
+        if self.noise is not None:
+            derived = derived + self.noise
+        return np.hstack([self.real, self.boolean.astype(float), derived, *(e[:, None] for e in self.extra)])
+
+    def all_finite(self) -> bool:
+        return bool(np.isfinite(self.real).all() and (self.noise is None or np.isfinite(self.noise).all())
+                    and all(np.isfinite(e).all() for e in self.extra))
+
+
 class Results:
     """Recorded signals of one run.
 
@@ -22,31 +56,52 @@ class Results:
     output plus any injected noise): for the plant, the tension it applies from ``time[k]`` to the next
     exchange point. ``status`` is
     ``completed``, ``failed`` or ``interrupted``; ``reason`` and ``failure_time`` say why and when.
+
+    A run's results keep the recorded rows as they are and assemble ``data`` (a copy with the derived
+    input columns) only when it is first read; ``results[column]`` and :meth:`all_finite` never need it.
     """
 
-    time: np.ndarray
-    columns: list[str]
-    data: np.ndarray
-    status: str = "completed"
-    reason: str = ""
-    failure_time: float | None = None
-    info: dict = field(default_factory=dict)
+    def __init__(self, time: np.ndarray, columns: list[str], data: np.ndarray | None = None,
+                 status: str = "completed", reason: str = "", failure_time: float | None = None,
+                 info: dict | None = None, *, parts: _Parts | None = None) -> None:
+        if (data is None) == (parts is None):
+            raise ValueError("Results needs exactly one of data and parts")
+        self.time, self.columns = time, columns
+        self._data, self._parts = data, parts
+        self.status, self.reason, self.failure_time = status, reason, failure_time
+        self.info = {} if info is None else info
+        self._index = {c: i for i, c in enumerate(self.columns)}
+
+    @property
+    def data(self) -> np.ndarray:
+        if self._data is None:
+            self._data = self._parts.table()
+            self._parts = None
+        return self._data
 
     def __getitem__(self, column: str) -> np.ndarray:
         try:
-            return self.data[:, self._index[column]]
+            j = self._index[column]
         except KeyError:
             raise KeyError(f"no recorded column '{column}'") from None
-
-    def __post_init__(self) -> None:
-        self._index = {c: i for i, c in enumerate(self.columns)}
+        return self._data[:, j] if self._data is not None else self._parts.column(j)
 
     def __contains__(self, column: str) -> bool:
         return column in self._index
 
+    def __repr__(self) -> str:
+        return (f"Results({len(self.time)} rows x {len(self.columns)} columns, status={self.status!r}, "
+                f"reason={self.reason!r}, failure_time={self.failure_time!r})")
+
     def stack(self, columns: list[str]) -> np.ndarray:
         """Several columns as an (n, len(columns)) array."""
         return np.column_stack([self[c] for c in columns])
+
+    def all_finite(self) -> bool:
+        """Is every recorded value finite?"""
+        if self._data is None:
+            return self._parts.all_finite()
+        return bool(np.isfinite(self._data).all())
 
 
 class Recorder:
@@ -79,17 +134,15 @@ class Recorder:
         n = self.rows
         every = self.every
         names, gather, noise = inputs
-        real = self.real[:n]
-        derived = real[:, gather]
-        if noise is not None:
-            derived = derived + noise[::every][:n]
-        blocks = [real, self.boolean[:n, : len(self.boolean_columns)].astype(float), derived]
         columns = self.real_columns + self.boolean_columns + names
+        extras = []
         for name, values in (extra or {}).items():
             columns.append(name)
-            blocks.append(values[::every][:n, None])
+            extras.append(values[::every][:n])
+        parts = _Parts(self.real[:n], self.boolean[:n, : len(self.boolean_columns)], np.asarray(gather, dtype=int),
+                       None if noise is None else noise[::every][:n], extras)
         time = t0 + np.arange(n) * (every * step) if every == 1 else t0 + (np.arange(n) * every) * step
-        return Results(time, columns, np.hstack(blocks), status, reason, failure_time)
+        return Results(time, columns, status=status, reason=reason, failure_time=failure_time, parts=parts)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -47,6 +47,18 @@ def _families(spec: ModelSpec) -> list[str]:
     return lines
 
 
+def _derivative_vr_first(spec: ModelSpec) -> int:
+    """The first der(...) value reference; the wrapper relies on the derivatives being contiguous, in state
+    order (variables.py appends them so). Without states: N_REAL (no value reference is a derivative)."""
+    names = {v.name: v.vr for v in spec.of_type("Real")}
+    vrs = [names[f"der({v.name})"] for v in spec.states]
+    if not vrs:
+        return len(spec.of_type("Real"))
+    if vrs != list(range(vrs[0], vrs[0] + len(vrs))):
+        raise ValueError(f"{spec.model_identifier}: the der(...) value references {vrs} are not contiguous")
+    return vrs[0]
+
+
 def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
     """The text of ``<model_identifier>_vars.h``."""
     ident = spec.model_identifier
@@ -83,6 +95,8 @@ def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
     der_vrs = ", ".join(f"VR_DER_{v.c_name[3:]}" for v in states) or "0"
     lines.append(f"static const unsigned int STATE_VRS[N_STATES_ALLOC] = {{{state_vrs}}};")
     lines.append(f"static const unsigned int DERIVATIVE_VRS[N_STATES_ALLOC] = {{{der_vrs}}};")
+    lines.append("/* the der(...) variables are the Real value references DERIVATIVE_VR_FIRST .. + N_STATES - 1 */")
+    lines.append(f"#define DERIVATIVE_VR_FIRST {_derivative_vr_first(spec)}")
     lines += ["", f"#endif /* {guard} */", ""]
     return "\n".join(lines)
 

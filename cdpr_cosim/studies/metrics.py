@@ -143,8 +143,7 @@ def run_metrics(results: Results, scenario: Scenario, criteria: Criteria) -> dic
     pos, gam, sat = settle_errors(results, scenario, criteria.settle_window)
     row["settle_position_error_m"], row["settle_gamma_error_rad"], row["settle_saturated_rows"] = pos, gam, sat
     row["sway_growth"] = sway_growth(results, scenario)
-    data = np.asarray(results.data, dtype=float)
-    finite = bool(np.isfinite(data).all()) if data.size else results.status == "completed"
+    finite = results.all_finite() if len(results.time) and results.columns else results.status == "completed"
     row["stable"], row["reason"] = classify(row, criteria, finite)
     return row
 

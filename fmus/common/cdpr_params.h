@@ -6,6 +6,7 @@
 #define CDPR_PARAMS_H
 
 #include <math.h>
+#include <string.h>
 
 #include "cdpr_model.h"
 #include "fmu_instance.h"
@@ -27,6 +28,21 @@ static inline void cdpr_params_load(const double *r, CdprParams *p) {
     p->inertia[1][2] = p->inertia[2][1] = r[VR_INERTIA_YZ];
     p->g = r[VR_G];
     (void)cdpr_params_prepare(p); /* a singular inertia makes the dynamics fail (-1); checked below */
+}
+
+/* The instance's parameters as a CdprParams, derived fields included: from the instance's parameter cache
+ * (ModelData.cache), which is refilled from d->r first when the wrapper marked it invalid. */
+static inline void cdpr_params_cached(ModelData *d, CdprParams *p) {
+    /* a CdprParams must fit the cache (C99: a negative array size is a compile error) */
+    typedef char cdpr_params_fit_the_cache[sizeof(CdprParams) <= sizeof d->cache ? 1 : -1];
+    (void)sizeof(cdpr_params_fit_the_cache);
+    if (!d->cache_valid) {
+        cdpr_params_load(d->r, p);
+        memcpy(d->cache, p, sizeof *p);
+        d->cache_valid = 1;
+        return;
+    }
+    memcpy(p, d->cache, sizeof *p);
 }
 
 /* Load and check: mass > 0, inertia symmetric positive definite, g >= 0. Logs and returns fmi2Error

@@ -195,6 +195,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     CHECK_ACCESS("fmi2GetReal", MS_READABLE);
     status = prepare_get(inst, "fmi2GetReal", vr, nvr, N_REAL, "Real");
     if (status > fmi2Warning) return status;
+    for (k = 0; k < nvr; k++) {
+        if (fmu_core_is_derivative(vr[k])) { /* der(...) are evaluated only when read */
+            status = fmu_core_refresh_derivatives(inst, &FMI2);
+            if (status > fmi2Warning) return status;
+            break;
+        }
+    }
     for (k = 0; k < nvr; k++) value[k] = inst->d.r[vr[k]];
     return status;
 }
@@ -249,7 +256,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
     CHECK_ACCESS("fmi2SetInteger", MS_WRITABLE);
     if (!check_settable(inst, "fmi2SetInteger", INTEGER_VARS, N_INTEGER, vr, nvr, NULL)) return fmi2Error;
-    for (k = 0; k < nvr; k++) inst->d.i[vr[k]] = value[k];
+    for (k = 0; k < nvr; k++) {
+        inst->d.i[vr[k]] = value[k];
+        fmu_core_note_set(inst, &INTEGER_VARS[vr[k]]);
+    }
     if (nvr > 0) inst->d.outputs_stale = 1;
     return fmi2OK;
 }
@@ -257,7 +267,10 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
     CHECK_ACCESS("fmi2SetBoolean", MS_WRITABLE);
     if (!check_settable(inst, "fmi2SetBoolean", BOOLEAN_VARS, N_BOOLEAN, vr, nvr, NULL)) return fmi2Error;
-    for (k = 0; k < nvr; k++) inst->d.b[vr[k]] = value[k] ? 1 : 0;
+    for (k = 0; k < nvr; k++) {
+        inst->d.b[vr[k]] = value[k] ? 1 : 0;
+        fmu_core_note_set(inst, &BOOLEAN_VARS[vr[k]]);
+    }
     if (nvr > 0) inst->d.outputs_stale = 1;
     return fmi2OK;
 }

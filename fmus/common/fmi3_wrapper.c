@@ -285,6 +285,14 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
+        if (info->type != FMI3_T_TIME && fmu_core_is_derivative((unsigned int)info->offset)) {
+            status = (fmi3Status)fmu_core_refresh_derivatives(inst, &FMI3); /* der(...) only when read */
+            if (status > fmi3Warning) return status;
+            break;
+        }
+    }
+    for (k = 0; k < nValueReferences; k++) {
+        const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
         if (info->type == FMI3_T_TIME) {
             values[n++] = inst->d.time;
             continue;
@@ -342,7 +350,10 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
         return fmi3Error;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) inst->d.i[info->offset + (int)e] = values[n++];
+        for (e = 0; e < info->count; e++) {
+            inst->d.i[info->offset + (int)e] = values[n++];
+            fmu_core_note_set(inst, &INTEGER_VARS[info->offset + (int)e]);
+        }
     }
     if (nValueReferences > 0) inst->d.outputs_stale = 1;
     return fmi3OK;
@@ -356,7 +367,10 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
         return fmi3Error;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
-        for (e = 0; e < info->count; e++) inst->d.b[info->offset + (int)e] = values[n++] ? 1 : 0;
+        for (e = 0; e < info->count; e++) {
+            inst->d.b[info->offset + (int)e] = values[n++] ? 1 : 0;
+            fmu_core_note_set(inst, &BOOLEAN_VARS[info->offset + (int)e]);
+        }
     }
     if (nValueReferences > 0) inst->d.outputs_stale = 1;
     return fmi3OK;

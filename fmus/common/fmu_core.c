@@ -136,37 +136,32 @@ fmi2Status fmu_core_refresh(ModelInstance *inst, const FmuMachine *m) {
         if (status > fmi2Warning) return status;
     }
     status = model_update(inst);
+    inst->d.derivatives_fresh = 0;
     if (status <= fmi2Warning) inst->d.outputs_stale = 0;
     return status;
 }
 
-int fmu_core_settable(const ModelInstance *inst, const FmuMachine *m, const VarInfo *var) {
-    int is_input = var->causality == CAUS_INPUT;
-    int is_param = var->causality == CAUS_PARAMETER;
-    int s = inst->machine_state;
-    if (s == m->instantiated || s == m->init) return is_input || is_param;
-    if (s == m->step || s == m->event) return is_input || (is_param && var->variability == VAR_TUNABLE);
-    if (s == m->continuous) return is_input && var->variability == VAR_CONTINUOUS;
-    return 0;
+fmi2Status fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m) {
+    fmi2Status status = fmu_core_refresh(inst, m), derivatives;
+#if MODEL_HAS_ME
+    if (status > fmi2Warning || inst->d.derivatives_fresh) return status;
+    derivatives = model_derivatives(inst);
+    if (derivatives <= fmi2Warning) inst->d.derivatives_fresh = 1;
+    if (derivatives > status) status = derivatives;
+#else
+    (void)derivatives;
+#endif
+    return status;
 }
 
-int fmu_core_check_set(ModelInstance *inst, const FmuMachine *m, const char *fn, const VarInfo *var,
-                       const double *value) {
-    if (!fmu_core_settable(inst, m, var)) {
+int fmu_core_refuse_set(ModelInstance *inst, const FmuMachine *m, const char *fn, const VarInfo *var,
+                        const double *value) {
+    if (!fmu_core_settable(inst, m, var))
         FMU_ERROR(inst, "%s: variable '%s' cannot be set in state %s", fn, var->name,
                   fmu_core_state_name(m, inst->machine_state));
-        return 0;
-    }
-    if (value && !isfinite(*value)) {
-        FMU_ERROR(inst, "%s: value %g for '%s' is not finite", fn, *value, var->name);
-        return 0;
-    }
-    return 1;
-}
-
-void fmu_core_set_real(ModelInstance *inst, unsigned int index, double value) {
-    inst->d.r[index] = value;
-    if (REAL_VARS[index].causality == CAUS_INPUT) model_input_set(inst, index, value);
+    else
+        FMU_ERROR(inst, "%s: value %g for '%s' is not finite", fn, value ? *value : 0.0, var->name);
+    return 0;
 }
 
 /* ---------------------------------------------------------------- FMU state */
@@ -223,6 +218,8 @@ fmi2Status fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const ch
     const SavedState *s = (const SavedState *)state;
     if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) || !valid_saved(inst, m, fn, s)) return fmi2Error;
     inst->d = s->d;
+    inst->d.cache_valid = 0; /* rebuilt from the restored parameters, never trusted from outside */
+    inst->d.derivatives_fresh = 0;
     inst->machine_state = s->machine_state;
     return fmi2OK;
 }
@@ -349,8 +346,7 @@ fmi2Status fmu_core_get_derivatives(ModelInstance *inst, const FmuMachine *m, do
     int k;
     fmi2Status status = fmi2Error;
 #if MODEL_HAS_ME
-    status = fmu_core_refresh(inst, m);
-    if (status <= fmi2Warning) status = model_derivatives(inst);
+    status = fmu_core_refresh_derivatives(inst, m);
 #else
     (void)m;
 #endif

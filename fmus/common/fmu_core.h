@@ -16,6 +16,7 @@
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
 
+#include <math.h>
 #include <stddef.h>
 
 #include "fmu_instance.h"
@@ -76,13 +77,45 @@ FMU_CORE_HIDDEN fmi2Status fmu_core_exit_initialization(ModelInstance *inst, con
 /* ---- variables ---- */
 /* Bring the outputs up to date before they are read (model_initialize first in Instantiated / Init). */
 FMU_CORE_HIDDEN fmi2Status fmu_core_refresh(ModelInstance *inst, const FmuMachine *m);
+/* fmu_core_refresh, then the der(...) variables (model_derivatives) unless they are up to date; for a model
+ * without Model Exchange just fmu_core_refresh. */
+FMU_CORE_HIDDEN fmi2Status fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m);
+/* Is Real storage index `index` (= FMI 2.0 value reference) one of the der(...) variables? */
+static inline int fmu_core_is_derivative(unsigned int index) {
+    return N_STATES > 0 && index >= DERIVATIVE_VR_FIRST && index < DERIVATIVE_VR_FIRST + N_STATES;
+}
+
+/* The set functions run these per value, so they are inline; only a refusal leaves the header. */
+
 /* May this variable be set in the current state? (FMI 2.0 2.2.7 / FMI 3.0 2.2.5) */
-FMU_CORE_HIDDEN int fmu_core_settable(const ModelInstance *inst, const FmuMachine *m, const VarInfo *var);
+static inline int fmu_core_settable(const ModelInstance *inst, const FmuMachine *m, const VarInfo *var) {
+    int is_input = var->causality == CAUS_INPUT;
+    int is_param = var->causality == CAUS_PARAMETER;
+    int s = inst->machine_state;
+    if (s == m->step || s == m->event) return is_input || (is_param && var->variability == VAR_TUNABLE);
+    if (s == m->instantiated || s == m->init) return is_input || is_param;
+    if (s == m->continuous) return is_input && var->variability == VAR_CONTINUOUS;
+    return 0;
+}
+/* Log why `var` cannot be set now (to *value) and return 0. */
+FMU_CORE_HIDDEN int fmu_core_refuse_set(ModelInstance *inst, const FmuMachine *m, const char *fn, const VarInfo *var,
+                                        const double *value);
 /* May `var` be set now to *value (value NULL for a non-Real variable: no finite check)? */
-FMU_CORE_HIDDEN int fmu_core_check_set(ModelInstance *inst, const FmuMachine *m, const char *fn, const VarInfo *var,
-                                       const double *value);
+static inline int fmu_core_check_set(ModelInstance *inst, const FmuMachine *m, const char *fn, const VarInfo *var,
+                                     const double *value) {
+    if (fmu_core_settable(inst, m, var) && (!value || isfinite(*value))) return 1;
+    return fmu_core_refuse_set(inst, m, fn, var, value);
+}
+/* After a variable was set: a parameter invalidates the model's cache of derived values (ModelData.cache). */
+static inline void fmu_core_note_set(ModelInstance *inst, const VarInfo *var) {
+    if (var->causality != CAUS_INPUT) inst->d.cache_valid = 0;
+}
 /* Store Real variable `index` (after fmu_core_check_set); an input is also reported to model_input_set. */
-FMU_CORE_HIDDEN void fmu_core_set_real(ModelInstance *inst, unsigned int index, double value);
+static inline void fmu_core_set_real(ModelInstance *inst, unsigned int index, double value) {
+    inst->d.r[index] = value;
+    if (REAL_VARS[index].causality == CAUS_INPUT) model_input_set(inst, index, value);
+    else inst->d.cache_valid = 0;
+}
 
 /* ---- FMU state: a plain copy of ModelData with a header, never a pointer; `fn` as above ---- */
 FMU_CORE_HIDDEN fmi2Status fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn,

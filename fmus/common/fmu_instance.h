@@ -15,6 +15,7 @@
 #include "model_vars.h"
 
 #define MODEL_SCRATCH 16
+#define MODEL_CACHE_BYTES 512
 
 typedef struct {
     double r[N_REAL_ALLOC];       /* Real variables, indexed by value reference */
@@ -22,8 +23,17 @@ typedef struct {
     int b[N_BOOLEAN_ALLOC];       /* Boolean variables (0 / 1) */
     double time;                  /* current time [s] */
     int outputs_stale;            /* 1: model_update must run before outputs are read */
+    int derivatives_fresh;        /* 1: the der(...) variables are up to date (model_derivatives ran after the
+                                     last model_update); cleared by every model_update */
     int scratch_i[MODEL_SCRATCH]; /* model-private persistent integers (counters, flags) */
     double scratch_r[MODEL_SCRATCH];
+    /* Model-private values derived from the parameters alone (e.g. an inverse inertia), so that a model need
+     * not recompute them every step. The wrapper clears cache_valid whenever a parameter may have changed
+     * (start values, reset, any set of a non-input, an FMU state restored); the model refills the cache
+     * and sets cache_valid when it finds it clear. Bytes, not a typed member: models copy their own struct
+     * in and out with memcpy. */
+    int cache_valid;
+    double cache[MODEL_CACHE_BYTES / sizeof(double)];
 } ModelData;
 
 typedef struct {
@@ -52,8 +62,8 @@ void fmu_log(const ModelInstance *inst, fmi2Status status, const char *category,
  * Return fmi2OK, or fmi2Error after logging which parameter is wrong. */
 fmi2Status model_initialize(ModelInstance *inst);
 
-/* Recompute every output (and local) from the current state, inputs and time; called lazily by the
- * wrapper before outputs are read after an input, the state or the time changed. */
+/* Recompute every output (and local, except the der(...) variables) from the current state, inputs and
+ * time; called lazily by the wrapper before outputs are read after an input, the state or the time changed. */
 fmi2Status model_update(ModelInstance *inst);
 
 #if MODEL_HAS_CS
@@ -63,7 +73,9 @@ fmi2Status model_do_step(ModelInstance *inst, double h);
 #endif
 
 #if MODEL_HAS_ME
-/* Fill inst->d.r[DERIVATIVE_VRS[k]] from the current state (STATE_VRS), inputs and time. */
+/* Fill inst->d.r[DERIVATIVE_VRS[k]] from the current state (STATE_VRS), inputs and time. Called by the
+ * wrapper (after model_update) when the derivatives are read: fmi2GetDerivatives, or a get of a der(...)
+ * variable in either interface type. */
 fmi2Status model_derivatives(ModelInstance *inst);
 #endif
 

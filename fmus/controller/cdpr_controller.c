@@ -92,7 +92,7 @@ fmi2Status model_update(ModelInstance *inst) {
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
     int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
-    cdpr_params_load(r, &p);
+    cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (cdpr_decoupling(&p, s, s + 6, A, f) != 0) {
         fmu_log(inst, fmi2Error, "logStatusError",

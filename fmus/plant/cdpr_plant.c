@@ -54,23 +54,15 @@ fmi2Status model_initialize(ModelInstance *inst) {
     return fmi2OK;
 }
 
+/* The outputs: the cable lengths (the der(...) variables are model_derivatives', evaluated only when read). */
 fmi2Status model_update(ModelInstance *inst) {
     CdprParams p;
-    double s[NX], ds[NX], tau[CDPR_NCABLES], lengths[CDPR_NCABLES];
-    int k, failed;
-    cdpr_params_load(inst->d.r, &p);
+    double s[NX], lengths[CDPR_NCABLES];
+    int k;
+    cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);
-    applied_tensions(&inst->d, tau);
     cdpr_cable_lengths(&p, s, lengths);
     for (k = 0; k < CDPR_NCABLES; k++) inst->d.r[VRA_CABLE_LENGTH[k]] = lengths[k];
-    failed = rhs(&p, s, tau, ds) != 0;
-    for (k = 0; k < NX; k++) inst->d.r[DERIVATIVE_VRS[k]] = failed ? 0.0 : ds[k];
-    if (failed) {
-        fmu_log(inst, fmi2Warning, "logStatusWarning",
-                "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
-                inst->d.time, s[4]);
-        return fmi2Warning;
-    }
     return fmi2OK;
 }
 
@@ -78,7 +70,7 @@ fmi2Status model_derivatives(ModelInstance *inst) {
     CdprParams p;
     double s[NX], ds[NX], tau[CDPR_NCABLES];
     int k;
-    cdpr_params_load(inst->d.r, &p);
+    cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);
     applied_tensions(&inst->d, tau);
     if (rhs(&p, s, tau, ds) != 0) {
@@ -107,7 +99,7 @@ fmi2Status model_do_step(ModelInstance *inst, double h) {
     }
     n = (long)substeps;
     dt = h / (double)n;
-    cdpr_params_load(inst->d.r, &p);
+    cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);
     applied_tensions(&inst->d, tau);
     for (step = 0; step < n; step++) {
@@ -133,6 +125,7 @@ fmi2Status model_do_step(ModelInstance *inst, double h) {
 
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
     int i;
+    if (!(value < 0.0)) return;
     for (i = 0; i < CDPR_NCABLES; i++) {
         if (vr == VRA_TENSION[i] && value < 0.0) {
             if (!inst->d.scratch_i[i]) {
