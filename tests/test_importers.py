@@ -270,7 +270,7 @@ def test_rebuilt_from_sources_gives_the_same_closed_loop(exported: dict[str, Pat
         runs[label] = res
     a, b = runs["exported"], runs["rebuilt"]
     deviation = float(np.max(np.abs(a.data - b.data)))
-    print(f"rebuilt (CMake) vs exported (cc -O2) plant, closed loop 3 s: max deviation {deviation}")
+    print(f"rebuilt (CMake) vs exported (cc -O3) plant, closed loop 3 s: max deviation {deviation}")
     assert np.array_equal(a.data, b.data)  # bit-identical
     assert np.max(np.abs(a.data[:, a.columns.index("plant.x")] - 1.0)) > 1e-3
 
