@@ -7,7 +7,10 @@ the same model parameters as the plant unless the scenario gives it its own (``[
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+
+import numpy as np
 
 from cdpr_cosim.cosim.algorithm import CoSimulation
 from cdpr_cosim.cosim.component import Component, ComponentError
@@ -41,13 +44,34 @@ def controller_geometry(sc: Scenario) -> Geometry:
     return geometry.with_parameters(sc.controller_model) if sc.controller_model else geometry
 
 
+def _geometry_key(geometry: Geometry) -> tuple:
+    """Every field of a Geometry as hashable values (arrays by shape and bytes)."""
+    values = (getattr(geometry, f.name) for f in dataclasses.fields(geometry))
+    return tuple((v.shape, v.tobytes()) if isinstance(v, np.ndarray) else v for v in values)
+
+
+#: start equilibria solved in this process, by (geometry key, start point): a sweep's runs share their start
+_EQUILIBRIA: dict[tuple, Equilibrium] = {}
+
+
 def start_equilibrium(sc: Scenario) -> Equilibrium:
-    """The static equilibrium at the start point; raises ScenarioError when there is none within limits."""
-    x, y, z, gamma = sc.start
-    try:
-        return require_equilibrium(plant_geometry(sc), x, y, z, gamma)
-    except ValueError as exc:
-        raise ScenarioError(f"{sc.source or '<scenario>'}: plant.start: {exc}") from None
+    """The static equilibrium at the start point; raises ScenarioError when there is none within limits.
+
+    Solved once per geometry and start point in a process (the solver is deterministic), then reused; the
+    returned arrays are read-only."""
+    geometry = plant_geometry(sc)
+    key = (_geometry_key(geometry), tuple(float(v) for v in sc.start))
+    eq = _EQUILIBRIA.get(key)
+    if eq is None:
+        x, y, z, gamma = sc.start
+        try:
+            eq = require_equilibrium(geometry, x, y, z, gamma)
+        except ValueError as exc:
+            raise ScenarioError(f"{sc.source or '<scenario>'}: plant.start: {exc}") from None
+        for array in (eq.pose, eq.tensions):
+            array.setflags(write=False)
+        _EQUILIBRIA[key] = eq
+    return eq
 
 
 def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, float]]:

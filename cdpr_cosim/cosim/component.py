@@ -1,6 +1,7 @@
 """One FMU instance in a co-simulation: loading, parameters, initialization and fast raw calls.
 
-FMPy reads the model description, extracts the archive and loads the shared library; the hot loop then
+FMPy reads the model description, extracts the archive (once per archive content and process, see
+:func:`unpacked`) and loads the shared library; the hot loop then
 calls the FMI functions of the library directly through ctypes with value-reference and value buffers that
 are prepared once (:class:`IOBlock`), so an exchange step allocates nothing.
 """
@@ -10,12 +11,16 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import math
+import multiprocessing.util
+import shutil
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.model_description import ModelDescription
 
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _c_double_p = ctypes.POINTER(ctypes.c_double)
@@ -57,6 +62,39 @@ class LogRecord:
 
 def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class _Unpacked:
+    model_description: ModelDescription
+    unzip_dir: str
+
+
+#: FMU archives unpacked in this process, by the SHA-256 of the archive: the instances of a sweep's runs
+#: share one extraction and one parsed model description; the directories are removed when the process ends
+_UNPACKED: dict[str, _Unpacked] = {}
+_UNPACKED_LOCK = threading.Lock()
+
+
+def _remove_unpacked() -> None:
+    with _UNPACKED_LOCK:
+        for entry in _UNPACKED.values():
+            shutil.rmtree(entry.unzip_dir, ignore_errors=True)
+        _UNPACKED.clear()
+
+
+def unpacked(path: Path, sha256: str) -> _Unpacked:
+    """The parsed model description and extraction directory of the archive ``path`` (content ``sha256``)."""
+    with _UNPACKED_LOCK:
+        entry = _UNPACKED.get(sha256)
+        if entry is None or not Path(entry.unzip_dir).is_dir():
+            model_description = read_model_description(str(path))
+            entry = _Unpacked(model_description, extract(str(path)))
+            if not _UNPACKED:
+                # runs at the end of the main process and of multiprocessing workers (which skip atexit)
+                multiprocessing.util.Finalize(None, _remove_unpacked, exitpriority=0)
+            _UNPACKED[sha256] = entry
+        return entry
 
 
 class IOBlock:
@@ -107,8 +145,8 @@ class Component:
         self.name = name
         self.path = Path(fmu_path)
         self.sha256 = file_sha256(self.path)
-        self.model_description = read_model_description(str(self.path))
-        self.unzip_dir = extract(str(self.path))
+        archive = unpacked(self.path, self.sha256)
+        self.model_description, self.unzip_dir = archive.model_description, archive.unzip_dir
         md = self.model_description
         if md.coSimulation is None:
             raise ValueError(f"{name}: {self.path} has no Co-Simulation interface")

@@ -99,8 +99,10 @@ class LocalExecutor:
         return ticket
 
     def _fill(self) -> None:
-        """Keep at most ``workers`` jobs in flight, so that a broken pool takes only those with it."""
-        while self._backlog and len(self._futures) + len(self._isolated) < self.workers:
+        """Keep at most two jobs per worker in flight: one running and one queued behind it, so that a worker
+        starts its next run at once instead of waiting for this process to collect the last one and send
+        another; a broken pool takes only those with it."""
+        while self._backlog and len(self._futures) + len(self._isolated) < 2 * self.workers:
             ticket = self._backlog.popleft()
             fn, arg = self._jobs[ticket]
             try:
