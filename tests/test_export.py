@@ -21,6 +21,7 @@ from cdpr_cosim.fmu.export import ExportError, interface_problems
 from cdpr_cosim.fmu.model_description import guid_for
 from cdpr_cosim.fmu.model_description3 import fmi3_variables, model_description3_xml
 from cdpr_cosim.fmu.ssp import export_ssp
+from cdpr_cosim.model.dynamics import state_derivative
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.geometry import preset
 from cdpr_cosim.scenario import Scenario
@@ -283,6 +284,13 @@ def test_fmi3_api_arrays_refusals_and_fmu_state(exports: dict, tmp_path: Path) -
             fmu.doStep(k * 0.001, 0.001)
         after = fmu.getFloat64([vr["x"], vr["z"], vr["alpha"]])
         assert abs(after[1] - fmu.getFloat64([vr["z0"]])[0]) > 1e-6  # it moved
+        # der(...) are evaluated when read, also here: those of the current state under the applied tension
+        names = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
+        state_now = np.array(fmu.getFloat64([vr[n] for n in names]))
+        der = np.array(fmu.getFloat64([vr[f"der({n})"] for n in names]))
+        np.testing.assert_array_equal(der[:6], state_now[6:])
+        np.testing.assert_allclose(der[6:], state_derivative(preset("crossed"), state_now, np.array(pushed))[6:],
+                                   rtol=1e-9, atol=1e-9)
         blob = fmu.serializeFMUState(state)
         fmu.setFMUState(fmu.deserializeFMUState(blob))
         assert fmu.getFloat64([vr["time"]]) == [0.0]
