@@ -74,6 +74,12 @@ int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
  * n x n). S is not modified. */
 void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V);
 
+/* 2-norm condition number sigma_max / sigma_min of the 4 x 4 matrix A (row-major), without eigenvectors or
+ * A^T A: QR of A^T with column pivoting, then cyclic Jacobi on R R^T. Relative error O(eps cond(A)) like an
+ * SVD (at most 2.0 eps cond(A) measured). Returns 1e16 when the ratio exceeds 1e16 or A is singular, zero or
+ * not finite (inf, NaN). A is not modified. See cdpr_model.c for the method, its accuracy and its cost. */
+double cdpr_condition_number4(const double A[CDPR_NCABLES][CDPR_NCABLES]);
+
 /* Solve the n x n system A x = b (row-major A, n <= 6) by Gaussian elimination with partial pivoting.
  * A and b are not modified. Returns 0, or -1 when A is singular to working precision. */
 int cdpr_solve(int n, const double *A, const double *b, double *x);

@@ -73,17 +73,9 @@ static void truncated_solve(const double A[4][4], const double b[4], double cond
     }
 }
 
+/* sigma_max / sigma_min of A, COND_CAP when above it or A is singular or not finite (see cdpr_model.h) */
 static double condition_number(const double A[4][4]) {
-    double AtA[4][4], w[4], V[4][4];
-    int i, j, k;
-    for (i = 0; i < 4; i++)
-        for (j = 0; j < 4; j++) {
-            AtA[i][j] = 0.0;
-            for (k = 0; k < 4; k++) AtA[i][j] += A[k][i] * A[k][j];
-        }
-    cdpr_symmetric_eigen(4, &AtA[0][0], w, &V[0][0]);
-    if (!(w[0] > 0.0) || w[3] / w[0] > COND_CAP * COND_CAP) return COND_CAP;
-    return sqrt(w[3] / w[0]);
+    return cdpr_condition_number4(A);
 }
 
 fmi2Status model_update(ModelInstance *inst) {
