@@ -756,8 +756,6 @@ int cdpr_solve(int n, const double *A, const double *b, double *x)
 /* ---------------------------------------------------------------------------------------------- */
 /* 2-norm condition number of a 4 x 4 matrix                                                      */
 
-/* Reported instead of a condition number above it (a singular, zero or non-finite matrix). */
-#define CDPR_COND_CAP 1e16
 /* Largest finite double (DBL_MAX; <float.h> is deliberately not used). */
 #define CDPR_DBL_MAX 1.7976931348623157e308
 /* Cyclic Jacobi on H: a pair (p, q) is left alone when h_pq^2 <= CDPR_COND_TOL2 h_pp h_qq (|h_pq| below

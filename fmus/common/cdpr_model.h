@@ -74,10 +74,14 @@ int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
  * n x n). S is not modified. */
 void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V);
 
+/* Reported by cdpr_condition_number4 instead of a condition number above it (a singular, zero or
+ * non-finite matrix). */
+#define CDPR_COND_CAP 1e16
+
 /* 2-norm condition number sigma_max / sigma_min of the 4 x 4 matrix A (row-major), without eigenvectors or
  * A^T A: QR of A^T with column pivoting, then cyclic Jacobi on R R^T. Relative error O(eps cond(A)) like an
- * SVD (at most 2.0 eps cond(A) measured). Returns 1e16 when the ratio exceeds 1e16 or A is singular, zero or
- * not finite (inf, NaN). A is not modified. See cdpr_model.c for the method, its accuracy and its cost. */
+ * SVD (at most 2.0 eps cond(A) measured). Returns CDPR_COND_CAP when the ratio exceeds it or A is singular,
+ * zero or not finite (inf, NaN). A is not modified. See cdpr_model.c for the method, its accuracy and cost. */
 double cdpr_condition_number4(const double A[CDPR_NCABLES][CDPR_NCABLES]);
 
 /* Solve the n x n system A x = b (row-major A, n <= 6) by Gaussian elimination with partial pivoting.

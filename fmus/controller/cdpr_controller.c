@@ -13,8 +13,6 @@
 #include "cdpr_params.h"
 #include "fmu_instance.h"
 
-#define COND_CAP 1e16
-
 static const unsigned int OUT_VRS[4] = {VR_X, VR_Y, VR_Z, VR_GAMMA};
 static const unsigned int RATE_VRS[4] = {VR_VX, VR_VY, VR_VZ, VR_DGAMMA};
 static const unsigned int DES_VRS[4] = {VR_X_DES, VR_Y_DES, VR_Z_DES, VR_GAMMA_DES};
@@ -73,11 +71,6 @@ static void truncated_solve(const double A[4][4], const double b[4], double cond
     }
 }
 
-/* sigma_max / sigma_min of A, COND_CAP when above it or A is singular or not finite (see cdpr_model.h) */
-static double condition_number(const double A[4][4]) {
-    return cdpr_condition_number4(A);
-}
-
 fmi2Status model_update(ModelInstance *inst) {
     CdprParams p;
     double *r = inst->d.r;
@@ -98,7 +91,7 @@ fmi2Status model_update(ModelInstance *inst) {
                    p1 * p2 * (r[DES_VRS[k]] - r[OUT_VRS[k]]);
         b[k] = v - f[k];
     }
-    cond = condition_number(A);
+    cond = cdpr_condition_number4(A); /* CDPR_COND_CAP when singular */
     singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]) || cdpr_solve(4, &A[0][0], b, tau) != 0;
     if (singular) truncated_solve(A, b, r[VR_MAX_CONDITION_NUMBER], tau);
     for (k = 0; k < 4; k++) {
