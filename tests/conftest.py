@@ -244,3 +244,18 @@ def make_instance(plant: PlantFMU):
 def log_callbacks():
     """``make_callbacks(log)``: FMI 2.0 callbacks whose logger appends LogRecords to the list ``log``."""
     return make_callbacks
+
+
+@pytest.fixture(scope="session")
+def model_core(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    """fmus/common/cdpr_model.c alone as a shared library, built with the FMUs' flags (symbols visible), for
+    tests of the C model core's functions on inputs no FMU interface can reach."""
+    import subprocess
+
+    from cdpr_cosim.fmu.build import CFLAGS, compiler, fmus_root
+
+    out = tmp_path_factory.mktemp("model_core") / "libcdpr_model.so"
+    flags = [f for f in CFLAGS if f != "-fvisibility=hidden"]
+    subprocess.run([compiler(), *flags, str(fmus_root() / "common" / "cdpr_model.c"), "-lm", "-o", str(out)],
+                   check=True, capture_output=True, text=True)
+    return ctypes.CDLL(str(out))

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-import subprocess
 from decimal import Decimal, localcontext
 from pathlib import Path
 
@@ -28,7 +27,7 @@ from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 from scipy.stats import ortho_group
 
-from cdpr_cosim.fmu.build import CFLAGS, compiler, fmu_path, fmus_root
+from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model import decoupling, preset
 from cdpr_cosim.model.closed_loop import CONDITION_NUMBER_CAP, control_law
 from cdpr_cosim.model.geometry import Geometry
@@ -310,14 +309,9 @@ def test_singular_flips_exactly_at_max_condition_number(probe):
 
 
 @pytest.fixture(scope="module")
-def cond4(tmp_path_factory):
+def cond4(model_core):
     """cdpr_condition_number4 from fmus/common/cdpr_model.c, built with the FMUs' flags (symbols visible)."""
-    out = tmp_path_factory.mktemp("cond4") / "libcdpr_model.so"
-    flags = [f for f in CFLAGS if f != "-fvisibility=hidden"]
-    subprocess.run([compiler(), *flags, str(fmus_root() / "common" / "cdpr_model.c"), "-lm", "-o", str(out)],
-                   check=True, capture_output=True, text=True)
-    lib = ctypes.CDLL(str(out))
-    f = lib.cdpr_condition_number4
+    f = model_core.cdpr_condition_number4
     f.restype = ctypes.c_double
     f.argtypes = [ctypes.POINTER(ctypes.c_double)]
 

@@ -435,21 +435,20 @@ static CDPR_INLINE int minv_apply(const MinvCtx *c, const double v[6], double ou
     return 0;
 }
 
-int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
-                          const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF])
+/* Forward dynamics with the sines and cosines of X's Euler angles given (t = trig_of(X + 3) or as accurate). */
+static int forward_dynamics_at(const CdprParams *p, const double X[6], const double Xd[6],
+                               const double tau[CDPR_NCABLES], const Trig *t, double Xdd[CDPR_NDOF])
 {
     double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], rhs[CDPR_NDOF], R[3][3];
     MinvCtx c;
-    Trig t;
     int i, k;
 
-    trig_of(X + 3, &t); /* the Euler angles' sines and cosines once for J^T, M^-1 and N */
-    rotation_of(&t, R);
-    if (wrench_of(p, X, &R[0][0], JT, NULL) != 0 || minv_init(p, &R[0][0], &t, &c) != 0) {
+    rotation_of(t, R); /* the Euler angles' sines and cosines once for J^T, M^-1 and N */
+    if (wrench_of(p, X, &R[0][0], JT, NULL) != 0 || minv_init(p, &R[0][0], t, &c) != 0) {
         memset(Xdd, 0, CDPR_NDOF * sizeof(double));
         return -1;
     }
-    bias_of(p, &R[0][0], &t, Xd, N);
+    bias_of(p, &R[0][0], t, Xd, N);
     for (k = 0; k < CDPR_NDOF; ++k) {
         double s = 0.0;
         for (i = 0; i < CDPR_NCABLES; ++i) {
@@ -459,6 +458,104 @@ int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double X
     }
     minv_apply(&c, rhs, Xdd);
     return 0;
+}
+
+int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
+                          const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF])
+{
+    Trig t;
+    trig_of(X + 3, &t);
+    return forward_dynamics_at(p, X, Xd, tau, &t, Xdd);
+}
+
+/* |delta| up to which trig_shifted uses the series below: their first omitted terms, delta^9 / 9! and
+ * delta^10 / 10!, are below 1e-20 of the terms kept. Beyond it (fast spin or long steps) the library's sincos. */
+#define CDPR_TRIG_SHIFT_MAX 0.015625
+
+/* sin(theta1) and cos(theta1) from s0 = sin(theta0) and c0 = cos(theta0): with delta = theta1 - theta0
+ * (exact when the two angles are within a factor of 2 of each other, Sterbenz's lemma; else rounded by half
+ * an ulp of delta), sin(theta0 + delta) = s0 + (s0 (cos(delta) - 1) + c0 sin(delta)) and cos(theta0 + delta)
+ * = c0 + (c0 (cos(delta) - 1) - s0 sin(delta)), with sin(delta) and cos(delta) - 1 from their Taylor series
+ * (Horner in delta^2): within about an ulp of the library's values (tests/test_rk4_core.py), at a fraction
+ * of the cost. */
+static CDPR_INLINE void sincos_shifted(double s0, double c0, double theta0, double theta1, double *s1, double *c1)
+{
+    double d = theta1 - theta0;
+    if (!(fabs(d) <= CDPR_TRIG_SHIFT_MAX)) { /* also NaN */
+#if defined(__GLIBC__)
+        sincos(theta1, s1, c1);
+#else
+        *s1 = sin(theta1);
+        *c1 = cos(theta1);
+#endif
+        return;
+    }
+    {
+        double d2 = d * d;
+        double sd = d + d * d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0)));
+        double cm1 = d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0))));
+        *s1 = s0 + (s0 * cm1 + c0 * sd);
+        *c1 = c0 + (c0 * cm1 - s0 * sd);
+    }
+}
+
+/* The Trig of the angles theta1 from the Trig t0 of the nearby angles theta0 (see sincos_shifted). */
+static CDPR_INLINE void trig_shifted(const Trig *t0, const double theta0[3], const double theta1[3], Trig *t)
+{
+    sincos_shifted(t0->sa, t0->ca, theta0[0], theta1[0], &t->sa, &t->ca);
+    sincos_shifted(t0->sb, t0->cb, theta0[1], theta1[1], &t->sb, &t->cb);
+    sincos_shifted(t0->sg, t0->cg, theta0[2], theta1[2], &t->sg, &t->cg);
+}
+
+/* ds/dt = [Xd; Xdd] of the state s = [X; Xd] with its Euler angles' trig t. */
+static int state_rate_at(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], const Trig *t,
+                         double ds[12])
+{
+    int k;
+    for (k = 0; k < 6; ++k) {
+        ds[k] = s[6 + k];
+    }
+    return forward_dynamics_at(p, s, s + 6, tau, t, ds + 6);
+}
+
+int cdpr_state_rate(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double ds[12])
+{
+    Trig t;
+    trig_of(s + 3, &t);
+    return state_rate_at(p, s, tau, &t, ds);
+}
+
+int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double dt,
+                  double out[12])
+{
+    double k1[12], k2[12], k3[12], k4[12], tmp[12];
+    Trig t0, t;
+    int k, bad;
+
+    trig_of(s + 3, &t0);
+    bad = state_rate_at(p, s, tau, &t0, k1);
+    for (k = 0; k < 12; ++k) {
+        tmp[k] = s[k] + 0.5 * dt * k1[k];
+    }
+    trig_shifted(&t0, s + 3, tmp + 3, &t);
+    bad |= state_rate_at(p, tmp, tau, &t, k2);
+    for (k = 0; k < 12; ++k) {
+        tmp[k] = s[k] + 0.5 * dt * k2[k];
+    }
+    trig_shifted(&t0, s + 3, tmp + 3, &t);
+    bad |= state_rate_at(p, tmp, tau, &t, k3);
+    for (k = 0; k < 12; ++k) {
+        tmp[k] = s[k] + dt * k3[k];
+    }
+    trig_shifted(&t0, s + 3, tmp + 3, &t);
+    bad |= state_rate_at(p, tmp, tau, &t, k4);
+    for (k = 0; k < 12; ++k) {
+        out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+    }
+    for (k = 0; k < 12; ++k) {
+        bad |= !isfinite(out[k]);
+    }
+    return bad ? -1 : 0;
 }
 
 /* A column i = S M^-1 (J^T column i), f = -S M^-1 N: one block-structured M^-1 application per

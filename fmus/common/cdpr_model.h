@@ -63,6 +63,18 @@ void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6]
 int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
                           const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF]);
 
+/* The state's rate ds/dt = [Xd; Xdd] of s = [X; Xd] (12) under the tensions tau: Xdd by
+ * cdpr_forward_dynamics (and its return value); ds[6..11] are zero when it fails. */
+int cdpr_state_rate(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double ds[12]);
+
+/* One classical RK4 step of length dt [s] of the state s = [X; Xd] (12) under constant tensions tau (already
+ * clamped at 0 by the caller): out = s + dt/6 (k1 + 2 k2 + 2 k3 + k4). The stages' Euler-angle sines and
+ * cosines come from the first stage's by exact angle addition (within about 1 ulp of the library's; see
+ * cdpr_model.c), which saves three quarters of the sincos calls. Returns 0, or -1 when a stage's dynamics
+ * are undefined (as cdpr_forward_dynamics) or the result is not finite; out is then unusable. */
+int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double dt,
+                  double out[12]);
+
 /* Input-output decoupling for the outputs y = (x, y, z, gamma) (paper eqs. 13, 17):
  *   y_ddot = f + A tau,  A = S M^-1 J^T (4 x 4),  f = -S M^-1 N (4),
  * S selecting rows 0, 1, 2, 5 of X. Returns 0, or -1 as cdpr_forward_dynamics. */

@@ -23,13 +23,6 @@ static void applied_tensions(const ModelData *d, double tau[CDPR_NCABLES]) {
     for (i = 0; i < CDPR_NCABLES; i++) tau[i] = d->r[VRA_TENSION[i]] > 0.0 ? d->r[VRA_TENSION[i]] : 0.0;
 }
 
-/* ds/dt = [Xd ; Xdd(X, Xd, tau)] */
-static int rhs(const CdprParams *p, const double s[NX], const double tau[CDPR_NCABLES], double ds[NX]) {
-    int k;
-    for (k = 0; k < 6; k++) ds[k] = s[6 + k];
-    return cdpr_forward_dynamics(p, s, s + 6, tau, ds + 6);
-}
-
 fmi2Status model_initialize(ModelInstance *inst) {
     CdprParams p;
     ModelData *d = &inst->d;
@@ -73,7 +66,7 @@ fmi2Status model_derivatives(ModelInstance *inst) {
     cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);
     applied_tensions(&inst->d, tau);
-    if (rhs(&p, s, tau, ds) != 0) {
+    if (cdpr_state_rate(&p, s, tau, ds) != 0) {
         fmu_log(inst, fmi2Error, "logStatusError",
                 "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
                 inst->d.time, s[4]);
@@ -85,7 +78,7 @@ fmi2Status model_derivatives(ModelInstance *inst) {
 
 fmi2Status model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
-    double s[NX], k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], tau[CDPR_NCABLES];
+    double s[NX], next[NX], tau[CDPR_NCABLES];
     double substeps = ceil(h / inst->d.r[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
     double dt;
     long n, step;
@@ -103,21 +96,13 @@ fmi2Status model_do_step(ModelInstance *inst, double h) {
     load_state(&inst->d, s);
     applied_tensions(&inst->d, tau);
     for (step = 0; step < n; step++) {
-        int bad = rhs(&p, s, tau, k1);
-        for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k1[k];
-        bad |= rhs(&p, tmp, tau, k2);
-        for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k2[k];
-        bad |= rhs(&p, tmp, tau, k3);
-        for (k = 0; k < NX; k++) tmp[k] = s[k] + dt * k3[k];
-        bad |= rhs(&p, tmp, tau, k4);
-        for (k = 0; k < NX; k++) s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
-        for (k = 0; k < NX; k++) bad |= !isfinite(s[k]);
-        if (bad) {
+        if (cdpr_rk4_step(&p, s, tau, dt, next) != 0) {
             fmu_log(inst, fmi2Discard, "logStatusWarning",
                     "fmi2DoStep: the step from t = %.17g cannot be taken (Euler-angle singularity, zero-length "
                     "cable or non-finite state); the state is unchanged", inst->d.time);
             return fmi2Discard;
         }
+        memcpy(s, next, sizeof s);
     }
     for (k = 0; k < NX; k++) inst->d.r[STATE_VRS[k]] = s[k];
     return fmi2OK;
