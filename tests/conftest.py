@@ -136,6 +136,24 @@ class Instance:
         self.fmu.exitInitializationMode()
         return self
 
+    # ---- FMU state
+
+    def serialized_state(self) -> bytes:
+        """The instance's FMU state, serialized (fmi2GetFMUstate + fmi2SerializeFMUstate)."""
+        state = self.fmu.getFMUstate()
+        try:
+            return bytes(self.fmu.serializeFMUstate(state))
+        finally:
+            self.fmu.freeFMUstate(state)
+
+    def restore(self, blob: bytes) -> None:
+        """Continue from a serialized FMU state (fmi2DeSerializeFMUstate + fmi2SetFMUstate)."""
+        state = self.fmu.deSerializeFMUstate(blob)
+        try:
+            self.fmu.setFMUstate(state)
+        finally:
+            self.fmu.freeFMUstate(state)
+
     # ---- log
 
     def messages(self, min_status: int = FMI2_OK) -> list[str]:
@@ -259,3 +277,23 @@ def model_core(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     subprocess.run([compiler(), *flags, str(fmus_root() / "common" / "cdpr_model.c"), "-lm", "-o", str(out)],
                    check=True, capture_output=True, text=True)
     return ctypes.CDLL(str(out))
+
+
+def random_geometry_overrides(rng: np.random.Generator, geom) -> dict[str, float]:
+    """FMU parameter values of a random geometry near ``geom`` (a ``cdpr_cosim.model.geometry.Geometry``):
+    anchors +-0.4 m, attachment points +-0.1 m, mass 10..60 kg, a full random positive definite inertia,
+    g 1..12 m/s^2."""
+    from scipy.spatial.transform import Rotation
+
+    values = dict(geom.fmu_parameters())
+    for i in range(4):
+        for k, c in enumerate("xyz"):
+            values[f"anchor[{i + 1}].{c}"] = float(geom.anchors[i, k] + rng.uniform(-0.4, 0.4))
+            values[f"attach[{i + 1}].{c}"] = float(geom.attach[i, k] + rng.uniform(-0.1, 0.1))
+    values["mass"] = float(rng.uniform(10.0, 60.0))
+    q = Rotation.random(random_state=rng).as_matrix()
+    inertia = q @ np.diag(rng.uniform(0.2, 2.0, 3)) @ q.T  # symmetric positive definite, full
+    for c, r, k in (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2)):
+        values[f"inertia.{c}"] = float(inertia[r, k])
+    values["g"] = float(rng.uniform(1.0, 12.0))
+    return values

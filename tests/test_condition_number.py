@@ -22,9 +22,8 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
-from conftest import Instance, PlantFMU
+from conftest import Instance, PlantFMU, random_geometry_overrides
 from scipy.optimize import brentq
-from scipy.spatial.transform import Rotation
 from scipy.stats import ortho_group
 
 from cdpr_cosim.fmu.build import fmu_path
@@ -133,21 +132,6 @@ def _random_state(rng: np.random.Generator) -> np.ndarray:
     return np.r_[pos, angles, rng.uniform(-2.0, 2.0, 6)]
 
 
-def _random_geometry(rng: np.random.Generator, geom: Geometry) -> dict[str, float]:
-    values = dict(geom.fmu_parameters())
-    for i in range(4):
-        for k, c in enumerate("xyz"):
-            values[f"anchor[{i + 1}].{c}"] = float(geom.anchors[i, k] + rng.uniform(-0.4, 0.4))
-            values[f"attach[{i + 1}].{c}"] = float(geom.attach[i, k] + rng.uniform(-0.1, 0.1))
-    values["mass"] = float(rng.uniform(10.0, 60.0))
-    q = Rotation.random(random_state=rng).as_matrix()
-    inertia = q @ np.diag(rng.uniform(0.2, 2.0, 3)) @ q.T
-    for c, r, k in (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2)):
-        values[f"inertia.{c}"] = float(inertia[r, k])
-    values["g"] = float(rng.uniform(1.0, 12.0))
-    return values
-
-
 def _reference(geom: Geometry, state: np.ndarray) -> float:
     return numpy_cond(decoupling(geom, state[:6], state[6:])[0])
 
@@ -188,7 +172,7 @@ def test_random_geometries_random_states_match_numpy(probe):
     base = preset()
     worst = 0.0
     for _ in range(6):
-        values = _random_geometry(rng, base)
+        values = random_geometry_overrides(rng, base)
         geom = base.with_parameters(values)
         p = probe(values)
         for _ in range(40):

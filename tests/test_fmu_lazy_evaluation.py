@@ -82,17 +82,13 @@ def test_restored_state_brings_its_own_parameters(make_instance, plant):
     other = {"mass": 27.5, "anchor[3].y": 0.1}
     origin = make_instance(name="origin").initialize(other)
     _drive(origin, 0, 50, tau)
-    state = origin.fmu.getFMUstate()
-    blob = origin.fmu.serializeFMUstate(state)
-    origin.fmu.freeFMUstate(state)
+    blob = origin.serialized_state()
     expected = _drive(origin, 50, 120, tau)
 
     fresh = make_instance(name="fresh").initialize()
     default_run = _drive(fresh, 0, 50, tau)  # the fresh instance's cache now holds the default parameters
     assert not np.array_equal(default_run[-1], expected[0])
-    restored = fresh.fmu.deSerializeFMUstate(blob)
-    fresh.fmu.setFMUstate(restored)
-    fresh.fmu.freeFMUstate(restored)
+    fresh.restore(blob)
     np.testing.assert_array_equal(fresh.get(list(other)), list(other.values()))
     assert np.array_equal(_drive(fresh, 50, 120, tau), expected)
 
@@ -106,18 +102,14 @@ def test_restored_state_never_trusts_a_cache_from_outside(make_instance, plant):
     tau = plant.start(TENSIONS) * np.array([1.1, 0.9, 1.0, 1.05])
     origin = make_instance(name="origin").initialize({"mass": 27.5})
     _drive(origin, 0, 20, tau)  # the cache in origin's data is filled (with mass 27.5)
-    state = origin.fmu.getFMUstate()
-    blob = bytearray(origin.fmu.serializeFMUstate(state))
-    origin.fmu.freeFMUstate(state)
+    blob = bytearray(origin.serialized_state())
     packed = struct.pack("<d", 27.5)
     first = blob.find(packed)  # the parameter itself (ModelData.r comes first); the cache holds a copy later
     assert first >= 0 and blob.find(packed, first + 8) > first
     blob[first:first + 8] = struct.pack("<d", 40.0)
 
     fresh = make_instance(name="fresh").initialize()
-    restored = fresh.fmu.deSerializeFMUstate(bytes(blob))
-    fresh.fmu.setFMUstate(restored)
-    fresh.fmu.freeFMUstate(restored)
+    fresh.restore(bytes(blob))
     assert fresh.get(["mass"])[0] == 40.0
     fresh.set(dict(zip(TENSIONS, tau, strict=True)))
     s = fresh.get(STATES)

@@ -378,15 +378,11 @@ def test_serialized_state_continues_bit_identically_in_fresh_instance(make_insta
     tau0 = plant.start(TENSIONS)
     inst = make_instance(name="origin").initialize()
     _drive(inst, 0, 300, tau0)
-    state = inst.fmu.getFMUstate()
-    blob = inst.fmu.serializeFMUstate(state)
-    inst.fmu.freeFMUstate(state)
+    blob = inst.serialized_state()
     expected = _drive(inst, 300, 400, tau0)
 
     fresh = make_instance(name="fresh").initialize()
-    restored = fresh.fmu.deSerializeFMUstate(blob)
-    fresh.fmu.setFMUstate(restored)
-    fresh.fmu.freeFMUstate(restored)
+    fresh.restore(blob)
     assert fresh.last_successful_time() == pytest.approx(0.3)
     assert np.array_equal(_drive(fresh, 300, 400, tau0), expected)
 

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from conftest import random_geometry_overrides
 
 from cdpr_cosim.model.dynamics import cable_lengths, rk4_step, state_derivative, wrench_matrix
 from cdpr_cosim.model.equilibrium import static_equilibrium
@@ -52,21 +52,6 @@ def _random_tensions(rng: np.random.Generator) -> np.ndarray:
     flip = rng.random(4) < 0.15  # some negative (they act as 0 on both sides)
     tau[flip] = -rng.uniform(0.0, 100.0, int(flip.sum()))
     return tau
-
-
-def _random_geometry_overrides(rng: np.random.Generator, geom: Geometry) -> dict[str, float]:
-    values = dict(geom.fmu_parameters())
-    for i in range(4):
-        for k, c in enumerate("xyz"):
-            values[f"anchor[{i + 1}].{c}"] = float(geom.anchors[i, k] + rng.uniform(-0.4, 0.4))
-            values[f"attach[{i + 1}].{c}"] = float(geom.attach[i, k] + rng.uniform(-0.1, 0.1))
-    values["mass"] = float(rng.uniform(10.0, 60.0))
-    q = Rotation.random(random_state=rng).as_matrix()
-    inertia = q @ np.diag(rng.uniform(0.2, 2.0, 3)) @ q.T  # symmetric positive definite, full
-    for c, r, k in (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2)):
-        values[f"inertia.{c}"] = float(inertia[r, k])
-    values["g"] = float(rng.uniform(1.0, 12.0))
-    return values
 
 
 class _MEProbe:
@@ -112,7 +97,7 @@ def test_me_accelerations_match_numpy_random_geometries(make_instance, geom):
     worst = 0.0
     n = 0
     for _ in range(25):
-        overrides = _random_geometry_overrides(rng, geom)
+        overrides = random_geometry_overrides(rng, geom)
         g2 = geom.with_parameters(overrides)
         probe = _MEProbe(make_instance, overrides)
         np.testing.assert_array_equal(probe.inst.get(list(overrides)), list(overrides.values()))
@@ -178,7 +163,7 @@ def test_single_step_of_0_0025_equals_three_numpy_substeps(make_instance, plant,
 
 def test_cs_matches_numpy_rk4_with_random_geometry(make_instance, geom):
     rng = np.random.default_rng(77)
-    overrides = _random_geometry_overrides(rng, geom)
+    overrides = random_geometry_overrides(rng, geom)
     g2 = geom.with_parameters(overrides)
     start = {**overrides, "x0": 2.2, "y0": 2.6, "z0": 1.4, "alpha0": 0.1, "beta0": -0.15, "gamma0": 0.4,
              "integrator_step": 1e-3}
