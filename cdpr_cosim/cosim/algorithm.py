@@ -25,6 +25,7 @@ import numpy as np
 from cdpr_cosim.cosim.component import Component, ComponentError, IOBlock
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
+from cdpr_cosim.cosim.native import NativePlan, native_available
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.recorder import Recorder, Results
 from cdpr_cosim.timegrid import whole_multiple
@@ -233,6 +234,8 @@ class CoSimulation:
         for _ in range(len(self.order)):
             for op, arg in transfers + reads:
                 self._execute(op, arg, 0, self.start_time)
+        if self.engine != "python" and self.on_discard != "retry":
+            native_available()  # build (first use on a machine) and load the native executor now, not in run()
 
     def _record(self, rec: Recorder, k: int) -> None:
         if k % rec.every:
@@ -335,8 +338,6 @@ class CoSimulation:
     def _native_runner(self, rec: Recorder) -> Callable[[int, int], None] | None:
         if self.engine == "python":
             return None
-        from cdpr_cosim.cosim.native import NativePlan, native_available
-
         if not native_available():
             if self.engine == "native":
                 raise RuntimeError("engine 'native': the native plan executor could not be built (no C compiler?)")
