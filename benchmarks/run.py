@@ -769,7 +769,8 @@ def _sweep_efficiency(quick: bool) -> dict:
     return {"available": True, "exit_status": proc.returncode, "efficiency": record.get("efficiency"),
             "cpu_bound_efficiency": record.get("cpu_bound_efficiency"), "record": record,
             "stdout_tail": (proc.stdout or proc.stderr).strip().splitlines()[-10:],
-            "note": "python benchmarks/sweep_efficiency.py (defaults: 16 runs, H = 2 ms, 1 vs 2 workers)"}
+            "note": "python benchmarks/sweep_efficiency.py (defaults: 16 runs, H = 2 ms, 1 vs 2 workers, "
+                    "median of 5 rounds)"}
 
 
 def summarize(raw: dict[str, list[dict]], labels: dict[str, tuple[str, dict, str]], sim_time: float) -> dict:

@@ -37,10 +37,9 @@ class _Parts:
         return self.extra[j - self.n_in]
 
     def table(self) -> np.ndarray:
-        derived = self.real[:, self.gather]
-        if self.noise is not None:
-            derived = derived + self.noise
-        return np.hstack([self.real, self.boolean.astype(float), derived, *(e[:, None] for e in self.extra)])
+        n_columns = self.n_real + self.n_bool + self.n_in + len(self.extra)
+        return np.column_stack([self.column(j) for j in range(n_columns)]) if n_columns else \
+            np.empty((len(self.real), 0))
 
     def all_finite(self) -> bool:
         return bool(np.isfinite(self.real).all() and (self.noise is None or np.isfinite(self.noise).all())

@@ -119,21 +119,22 @@ typedef struct {
     double ca, sa, cb, sb, cg, sg;
 } Trig;
 
-static void trig_of(const double theta[3], Trig *t)
+/* sin(x) and cos(x); glibc's sincos returns exactly its sin and cos, with one argument reduction */
+static CDPR_INLINE void sincos_of(double x, double *s, double *c)
 {
 #if defined(__GLIBC__)
-    /* glibc's sincos returns exactly its sin and cos, with one argument reduction */
-    sincos(theta[0], &t->sa, &t->ca);
-    sincos(theta[1], &t->sb, &t->cb);
-    sincos(theta[2], &t->sg, &t->cg);
+    sincos(x, s, c);
 #else
-    t->ca = cos(theta[0]);
-    t->sa = sin(theta[0]);
-    t->cb = cos(theta[1]);
-    t->sb = sin(theta[1]);
-    t->cg = cos(theta[2]);
-    t->sg = sin(theta[2]);
+    *s = sin(x);
+    *c = cos(x);
 #endif
+}
+
+static void trig_of(const double theta[3], Trig *t)
+{
+    sincos_of(theta[0], &t->sa, &t->ca);
+    sincos_of(theta[1], &t->sb, &t->cb);
+    sincos_of(theta[2], &t->sg, &t->cg);
 }
 
 static void rotation_of(const Trig *t, double R[3][3])
@@ -482,12 +483,7 @@ static CDPR_INLINE void sincos_shifted(double s0, double c0, double theta0, doub
 {
     double d = theta1 - theta0;
     if (!(fabs(d) <= CDPR_TRIG_SHIFT_MAX)) { /* also NaN */
-#if defined(__GLIBC__)
-        sincos(theta1, s1, c1);
-#else
-        *s1 = sin(theta1);
-        *c1 = cos(theta1);
-#endif
+        sincos_of(theta1, s1, c1);
         return;
     }
     {

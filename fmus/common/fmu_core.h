@@ -114,7 +114,7 @@ static inline void fmu_core_note_set(ModelInstance *inst, const VarInfo *var) {
 static inline void fmu_core_set_real(ModelInstance *inst, unsigned int index, double value) {
     inst->d.r[index] = value;
     if (REAL_VARS[index].causality == CAUS_INPUT) model_input_set(inst, index, value);
-    else inst->d.cache_valid = 0;
+    fmu_core_note_set(inst, &REAL_VARS[index]);
 }
 
 /* ---- FMU state: a plain copy of ModelData with a header, never a pointer; `fn` as above ---- */
