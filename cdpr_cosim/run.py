@@ -11,6 +11,7 @@ written; a second Ctrl-C interrupts at once.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import platform
 import signal
@@ -24,7 +25,7 @@ import numpy as np
 
 from cdpr_cosim import __version__, system
 from cdpr_cosim.cosim.component import ComponentError
-from cdpr_cosim.cosim.recorder import Results, write_csv, write_json
+from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
 from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
@@ -42,7 +43,7 @@ class RunOutcome:
 
     @property
     def exit_code(self) -> int:
-        if self.results.status == "failed" and self.results.info.get("stopped_by") == "monitor":
+        if self.results.status == "failed" and self.results.info.stopped_by == "monitor":
             return EXIT_MONITOR
         return EXIT_CODES[self.results.status]
 
@@ -57,23 +58,24 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def run_record(sc: Scenario, results: Results, files: dict[str, Path], hashes: dict[str, str]) -> dict:
+def run_record(sc: Scenario, results: Results) -> dict:
     """Everything needed to replay the run exactly (run.json)."""
+    info = results.info
     return {
         "status": results.status,
         "reason": results.reason,
         "failure_time": results.failure_time,
         "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
                      "effective": scenario_to_dict(sc)},
-        "fmus": {inst: {"path": str(path), "sha256": hashes[inst]} for inst, path in files.items()},
+        "fmus": {inst: {"path": str(path), "sha256": info.fmu_sha256[inst]} for inst, path in info.fmu_files.items()},
         "seeds": {"run": sc.seed, "noise": [e.seed if e.seed is not None else sc.seed + i
                                              for i, e in enumerate(sc.noise)]},
         "versions": package_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
-        "stopped_by": results.info.get("stopped_by"),
-        "retries": [vars(r) for r in results.info.get("retries", [])],
-        "wall_time_s": results.info.get("wall_time"),
-        "steps_done": results.info.get("steps_done"),
+        "stopped_by": info.stopped_by,
+        "retries": [vars(r) for r in info.retries],
+        "wall_time_s": info.wall_time,
+        "steps_done": info.steps_done,
         "rows": len(results.time),
         "command": sys.argv,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -111,21 +113,20 @@ class _StopFlag:
         self._previous = {}
 
 
-def simulate(sc: Scenario, progress: bool = False,
-             stop_flag: _StopFlag | None = None) -> tuple[Results, dict[str, Path], dict[str, str]]:
-    """Build, initialize and run the scenario; returns the results and the FMU files and hashes used.
+def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None = None) -> Results:
+    """Build, initialize and run the scenario; the results' ``info`` names the FMU files and hashes used.
 
     ``stop_flag``: an installed :class:`_StopFlag` to poll (default: one installed for the run)."""
     cosim = system.build(sc)
     bar = None
     try:
+        fmus = {"fmu_files": {n: c.path for n, c in cosim.components.items()},
+                "fmu_sha256": {n: c.sha256 for n, c in cosim.components.items()}}
         try:
             cosim.initialize()
         except ComponentError as exc:
-            rec = Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
-                          reason=f"initialization: {exc}", failure_time=0.0)
-            return rec, {n: c.path for n, c in cosim.components.items()}, \
-                {n: c.sha256 for n, c in cosim.components.items()}
+            return Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
+                           reason=f"initialization: {exc}", failure_time=0.0, info=RunInfo(**fmus))
         if progress:
             from tqdm import tqdm
 
@@ -141,10 +142,9 @@ def simulate(sc: Scenario, progress: bool = False,
                                 should_stop=lambda: flag.stop)
         if results.status == "interrupted" and flag.signal_name and results.reason.startswith("stop requested"):
             results.reason = f"stop requested ({flag.signal_name})"
-        files = {n: c.path for n, c in cosim.components.items()}
-        hashes = {n: c.sha256 for n, c in cosim.components.items()}
-        results.info["log"] = [vars(r) for c in cosim.components.values() for r in c.log]
-        return results, files, hashes
+        results.info = dataclasses.replace(results.info, **fmus,
+                                           log=[vars(r) for c in cosim.components.values() for r in c.log])
+        return results
     finally:
         if bar is not None:
             bar.close()
@@ -156,7 +156,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     from cdpr_cosim.metrics import format_summary, summarize
 
     with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
-        results, files, hashes = simulate(sc, progress, flag)
+        results = simulate(sc, progress, flag)
         summary = summarize(results, sc)
         outcome = RunOutcome(results, summary, out_dir)
         if out_dir is None:
@@ -166,10 +166,10 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
         (out_dir / "run.json").unlink(missing_ok=True)  # never describe a results.csv it does not belong to
         write_csv(results, out_dir / "results.csv")
         (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
-        record = run_record(sc, results, files, hashes)
+        record = run_record(sc, results)
         record["results_sha256"] = hashlib.sha256((out_dir / "results.csv").read_bytes()).hexdigest()
         record["summary"] = summary
-        record["log"] = results.info.get("log", [])
+        record["log"] = results.info.log
         write_json(record, out_dir / "run.json")
     outcome.files = [out_dir / "results.csv", out_dir / "run.json", out_dir / "summary.txt"]
     if plots and len(results.time) > 1:

@@ -173,7 +173,7 @@ def run_failures() -> Row:
                           == record["results_sha256"])
                 if res.status != "completed":
                     intact = intact and abs(csv.time[-1] - record["failure_time"]) < 1e-9
-                    healthy, _, _ = simulate(replace(sc, fmus={}, room_limit=False, tilt_max_deg=None,
+                    healthy = simulate(replace(sc, fmus={}, room_limit=False, tilt_max_deg=None,
                                                      stop_on_singular=False, stop_on_saturation=False,
                                                      stop_time=max(0.5, res.failure_time + sc.step),
                                                      on_discard="stop"))

@@ -29,7 +29,7 @@ PAPER_NOISE = NoiseEntry(("plant.tension",), 0.001, 0.001, None)
 
 
 def _run(sc: Scenario):
-    results, _, _ = simulate(sc)
+    results = simulate(sc)
     assert results.status == "completed", results.reason
     return results
 
@@ -194,7 +194,7 @@ def test_native_and_python_engines_are_bit_identical(algorithm) -> None:
     sc = Scenario(stop_time=1.0, algorithm=algorithm, noise=[NoiseEntry(("plant.tension",), 0.001, 0.002, 4)])
     native = _run(replace(sc, engine="native"))
     python = _run(replace(sc, engine="python"))
-    assert native.info["engine"] == "native" and python.info["engine"] == "python"
+    assert native.info.engine == "native" and python.info.engine == "python"
     assert native.columns == python.columns
     np.testing.assert_array_equal(native.data, python.data)
 
@@ -205,7 +205,7 @@ def test_a_failing_component_stops_the_run_the_same_way_in_both_engines() -> Non
     sc = Scenario(stop_time=5.0, noise=[NoiseEntry(("plant.tension",), 100.0, 0.001, None)])
     outcomes = {}
     for engine in ("native", "python"):
-        res, _, _ = simulate(replace(sc, engine=engine))
+        res = simulate(replace(sc, engine=engine))
         outcomes[engine] = res
         assert res.status == "failed"
         assert res.reason.startswith("plant: fmi2DoStep returned fmi2Discard: fmi2DoStep: the step from t = ")

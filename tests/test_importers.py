@@ -124,7 +124,7 @@ def test_libcosim_closed_loop_reproduces_our_jacobi_master(exported: dict[str, P
     initial = system.component_parameters(sc, system.start_equilibrium(sc))
     fmus = {inst: exported[inst] for inst in ("plant", "trajectory", "controller")}
     theirs = run_libcosim(fmus, sc.stop_time, {"plant": POSE}, initial)
-    ours, _, _ = simulate(sc)
+    ours = simulate(sc)
     assert ours.status == "completed"
     deviation = {}
     for name in POSE:
@@ -162,7 +162,7 @@ def test_libcosim_runs_the_exported_ssp(ssp_case: tuple[Scenario, Path]) -> None
     for name in POSE:
         observer.start_time_series(plant, vrs[name], CosimVariableType.REAL)
     assert ex.simulate_until(target_time=round(sc.stop_time * 1e9))
-    ours, _, _ = simulate(sc)
+    ours = simulate(sc)
     for name in POSE:
         _, _, theirs = observer.time_series_real_samples(plant, vrs[name], from_step=1, sample_count=n)
         mine = ours.data[1:, ours.columns.index(f"plant.{name}")]
@@ -226,7 +226,7 @@ def test_fmpy_simulate_ssp_matches_our_master(ssp_case: tuple[Scenario, Path]) -
     sc, ssp = ssp_case
     theirs = simulate_ssp(str(ssp), stop_time=sc.stop_time, step_size=sc.step, parameter_set=fmpy_parameter_set(ssp))
     ours = _zero_start_jacobi(sc)
-    plain, _, _ = simulate(sc)
+    plain = simulate(sc)
     n = round(sc.stop_time / sc.step)
     # fmpy's loop runs while time < stop_time with time += step, so it takes one step more here; its row k is
     # the state after the step from t_k, our row k + 1
@@ -265,7 +265,7 @@ def test_rebuilt_from_sources_gives_the_same_closed_loop(exported: dict[str, Pat
     runs = {}
     for label, plant in (("exported", exported["plant"]), ("rebuilt", rebuilt)):
         sc = Scenario(algorithm="gauss-seidel", stop_time=3.0, fmus={"plant": plant})
-        res, _, _ = simulate(sc)
+        res = simulate(sc)
         assert res.status == "completed"
         runs[label] = res
     a, b = runs["exported"], runs["rebuilt"]

@@ -31,8 +31,8 @@ def _both_engines(sc: Scenario):
     """Results of the native and Python engines, which must agree bit for bit."""
     out = {}
     for engine in ("native", "python"):
-        res, _, _ = simulate(replace(sc, engine=engine))
-        assert res.info["engine"] == engine
+        res = simulate(replace(sc, engine=engine))
+        assert res.info.engine == engine
         out[engine] = res
     native, python = out["native"], out["python"]
     assert (native.status, native.reason, native.failure_time) == (python.status, python.reason, python.failure_time)
@@ -58,13 +58,13 @@ def _rows_end_at_failure(res) -> None:
 def test_a_failing_fmu_stops_the_run_with_reason_time_and_rows(mode: str, expected: str, t_fail: float) -> None:
     sc = Scenario(stop_time=0.5, fmus={"trajectory": faulty_fmu(mode, T_FAULT)})
     res = _both_engines(sc)
-    assert res.status == "failed" and res.info["stopped_by"] == "component"
+    assert res.status == "failed" and res.info.stopped_by == "component"
     assert res.reason.startswith(expected), res.reason
     assert res.failure_time == pytest.approx(t_fail, abs=1e-12)
     _rows_end_at_failure(res)
     assert len(res.time) == round(t_fail / H) + 1
     assert np.isfinite(res.data).all()  # the non-finite output itself is never recorded
-    healthy, _, _ = simulate(replace(sc, fmus={}))  # up to the fault the run is the undisturbed one
+    healthy = simulate(replace(sc, fmus={}))  # up to the fault the run is the undisturbed one
     np.testing.assert_array_equal(res.data, healthy.data[: len(res.time)])
 
 
@@ -87,7 +87,7 @@ def test_failed_run_writes_every_file_and_exits_3(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------------ monitors
 
 def _check_monitor_stop(res, key: str) -> None:
-    assert res.status == "failed" and res.info["stopped_by"] == "monitor"
+    assert res.status == "failed" and res.info.stopped_by == "monitor"
     assert res.reason.startswith(f"{key}: "), res.reason
     _rows_end_at_failure(res)
 
@@ -110,7 +110,7 @@ def test_room_monitor_stops_a_plant_that_leaves_the_room() -> None:
     x = res["plant.x"]
     assert x[-1] >= 5.0 and (x[:-1] < 5.0).all()
     assert "plant.x" in res.reason and "outside the room (0..5 m)" in res.reason
-    unmonitored, _, _ = simulate(replace(sc, room_limit=False))  # without the monitor it runs on, outside
+    unmonitored = simulate(replace(sc, room_limit=False))  # without the monitor it runs on, outside
     assert unmonitored.status == "completed" and unmonitored["plant.x"].max() > 5.0
     np.testing.assert_array_equal(res.data, unmonitored.data[: len(res.time)])
 
@@ -142,7 +142,7 @@ def test_saturation_monitor_and_the_cli_exit_status_4(tmp_path: Path) -> None:
 def test_monitors_that_never_fire_change_nothing() -> None:
     plain = Scenario(stop_time=1.0, noise=[NoiseEntry(("plant.tension",), 0.001, 0.001, None)])
     watched = replace(plain, tilt_max_deg=45.0, room_limit=True, stop_on_singular=True)
-    a, _, _ = simulate(plain)
+    a = simulate(plain)
     b = _both_engines(watched)
     assert b.status == "completed"
     np.testing.assert_array_equal(a.data, b.data)
@@ -155,15 +155,15 @@ def test_retry_redoes_discarded_steps_with_substeps_from_saved_states() -> None:
     saved states as 4 substeps of 0.25 ms (2 of 0.5 ms are discarded too), recorded on the exchange grid."""
     sc = Scenario(stop_time=0.5, on_discard="retry", min_step=1e-4,
                   fmus={"trajectory": faulty_fmu("discard_large", T_FAULT, max_step=3e-4)})
-    res, _, _ = simulate(sc)
+    res = simulate(sc)
     assert res.status == "completed", res.reason
-    assert res.info["engine"] == "python"  # retrying needs FMU states: the Python engine runs it
-    retries = res.info["retries"]
+    assert res.info.engine == "python"  # retrying needs FMU states: the Python engine runs it
+    retries = res.info.retries
     assert len(retries) == round((0.5 - T_FAULT) / H)
     assert {r.substeps for r in retries} == {4} and {r.instance for r in retries} == {"trajectory"}
     assert retries[0].time == pytest.approx(T_FAULT)
     np.testing.assert_allclose(res.time, np.arange(501) * H, rtol=0, atol=1e-12)
-    healthy, _, _ = simulate(Scenario(stop_time=0.5, engine="python"))
+    healthy = simulate(Scenario(stop_time=0.5, engine="python"))
     k = round(T_FAULT / H)
     np.testing.assert_array_equal(res.data[: k + 1], healthy.data[: k + 1])  # identical up to the first retry
     ref = [c for c in res.columns if c.startswith("trajectory.")]
@@ -177,18 +177,18 @@ def test_retry_redoes_discarded_steps_with_substeps_from_saved_states() -> None:
 def test_retry_gives_up_at_min_step_and_fails_like_stop() -> None:
     sc = Scenario(stop_time=0.5, on_discard="retry", min_step=2.5e-4,
                   fmus={"trajectory": faulty_fmu("discard", T_FAULT)})
-    res, _, _ = simulate(sc)
-    assert res.status == "failed" and res.info["stopped_by"] == "component"
+    res = simulate(sc)
+    assert res.status == "failed" and res.info.stopped_by == "component"
     assert "still discarded with substeps of 0.00025 s; run.min_step = 0.00025 s" in res.reason
     assert res.failure_time == pytest.approx(T_FAULT)
     _rows_end_at_failure(res)
-    stop, _, _ = simulate(replace(sc, on_discard="stop", engine="python"))
+    stop = simulate(replace(sc, on_discard="stop", engine="python"))
     np.testing.assert_array_equal(res.data, stop.data)
 
 
 def test_retry_policy_without_discards_is_bit_identical_to_the_plain_run() -> None:
     sc = Scenario(stop_time=0.3, algorithm="jacobi", noise=[NoiseEntry(("plant.tension",), 0.001, 0.002, 1)])
-    plain, _, _ = simulate(replace(sc, engine="native"))
-    retry, _, _ = simulate(replace(sc, on_discard="retry"))
-    assert retry.info["retries"] == [] and retry.status == "completed"
+    plain = simulate(replace(sc, engine="native"))
+    retry = simulate(replace(sc, on_discard="retry"))
+    assert retry.info.retries == [] and retry.status == "completed"
     np.testing.assert_array_equal(plain.data, retry.data)

@@ -55,7 +55,7 @@ def test_a_failing_and_an_interrupted_run_leave_the_other_results_of_a_sweep_int
         with run_module._StopFlag() as flag:
             os.kill(os.getpid(), signal.SIGTERM)
             out = real_simulate(sc, progress, flag)
-        interrupted.append(out[0])
+        interrupted.append(out)
         return out
 
     monkeypatch.setattr(run_module, "simulate", simulate)

@@ -380,7 +380,7 @@ def _settles(step: float, algorithm: str, scenario_path: Path = PAPER, tol: floa
     end point, held there by commands within the tension limits (a run whose cables slam between the limits
     is diverging, even while the platform's inertia still keeps it near the point)."""
     sc = with_overrides(load_scenario(scenario_path), step=step, algorithm=algorithm)
-    results, _, _ = simulate(sc)
+    results = simulate(sc)
     if results.status != "completed":
         return False
     last = results.time >= sc.stop_time - 1.0 - 1e-9

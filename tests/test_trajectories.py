@@ -29,7 +29,7 @@ TENSIONS = [f"plant.tension[{i}]" for i in range(1, 5)]
 
 
 def _run(sc):
-    results, _, _ = simulate(sc)
+    results = simulate(sc)
     return results
 
 

@@ -180,7 +180,7 @@ def run_study(study: Study, out_dir: Path | None = None) -> tuple[list[CaseResul
     for case in study.cases:
         sc = replace(study.scenario, controller_model=controller_model(study.scenario.preset, case),
                      name=f"{study.name}: {case.name}")
-        results, _, _ = simulate(sc)
+        results = simulate(sc)
         rows.append(_metrics(case.name, results, sc))
     files: list[Path] = []
     if out_dir is not None:

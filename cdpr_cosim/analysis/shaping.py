@@ -137,7 +137,7 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
     runs = {}
     out = []
     for sc in scenarios:
-        results, _, _ = simulate(sc)
+        results = simulate(sc)
         runs[sc.name] = results
         out.append(residual_sway(results, t_from, window, sc.name))
     files: list[Path] = []

@@ -112,7 +112,8 @@ class IOBlock:
         for n in names:
             if component.variable(n).type != type_name:
                 raise ValueError(f"{component.name}.{n} is a {component.variable(n).type}, not a {type_name}")
-        self._vr = (ctypes.c_uint * max(len(vrs), 1))(*vrs)
+        #: the value references, as the C array the FMI calls take
+        self.vr = (ctypes.c_uint * max(len(vrs), 1))(*vrs)
         dtype = np.float64 if type_name == "Real" else np.int32
         if values is None:
             values = np.zeros(len(vrs), dtype=dtype)
@@ -127,11 +128,11 @@ class IOBlock:
 
     def get(self) -> int:
         """Read the variables into ``values``; returns the FMI status."""
-        return self._get(self.component.handle, self._vr, self._n, self._ptr)
+        return self._get(self.component.handle, self.vr, self._n, self._ptr)
 
     def set(self) -> int:
         """Write ``values`` to the variables; returns the FMI status."""
-        return self._set(self.component.handle, self._vr, self._n, self._ptr)
+        return self._set(self.component.handle, self.vr, self._n, self._ptr)
 
 
 class Component:
@@ -167,7 +168,7 @@ class Component:
         try:
             self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
         except Exception as exc:
-            raise ComponentError(name, "fmi2Instantiate", 3, self._last_error() or str(exc)) from None
+            raise ComponentError(name, "fmi2Instantiate", 3, self.last_error() or str(exc)) from None
         self.dll = self._fmu.dll
         self.handle = ctypes.c_void_p(self._fmu.component)
         self._bind()
@@ -196,9 +197,14 @@ class Component:
         for fn in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
                    "fmi2FreeInstance"):
             getattr(dll, fn).argtypes = [ctypes.c_void_p]
+        for fn in ("fmi2GetFMUstate", "fmi2FreeFMUstate"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+            getattr(dll, fn).restype = ctypes.c_int
+        dll.fmi2SetFMUstate.argtypes, dll.fmi2SetFMUstate.restype = [ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int
         self._do_step = dll.fmi2DoStep
 
-    def _last_error(self) -> str:
+    def last_error(self) -> str:
+        """The message of the last Error or Fatal the FMU logged ('' when none)."""
         errors = [r.message for r in self.log if r.status > 1]
         return errors[-1] if errors else ""
 
@@ -239,16 +245,23 @@ class Component:
     def check(self, status: int, function: str) -> None:
         """Raise :class:`ComponentError` (with the FMU's last log message) unless status is OK or Warning."""
         if status > 1:
-            raise ComponentError(self.name, function, status, self._last_error())
+            raise ComponentError(self.name, function, status, self.last_error())
 
-    def get_state(self) -> ctypes.c_void_p:
-        return self._fmu.getFMUstate()
+    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
+        """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
+        component is reused without a new allocation). Raises :class:`ComponentError` when refused."""
+        state = ctypes.c_void_p() if state is None else state
+        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
+        return state
 
     def set_state(self, state: ctypes.c_void_p) -> None:
-        self._fmu.setFMUstate(state)
+        """fmi2SetFMUstate: the component goes back to ``state``."""
+        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
 
     def free_state(self, state: ctypes.c_void_p) -> None:
-        self._fmu.freeFMUstate(state)
+        """fmi2FreeFMUstate; nothing to do for an empty state or a closed component."""
+        if state.value is not None and not self.closed:
+            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
 
     def close(self) -> None:
         """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""

@@ -1,7 +1,8 @@
-"""The native executor of exchange plans: native/plan.c compiled on first use, called through ctypes.
+"""The native engine: native/plan.c compiled on first use and called through ctypes.
 
-The C loop is built like the FMUs (the machine's C compiler, cached by source hash in the FMU cache
-directory). Without a compiler the master falls back to running the same plan in Python.
+The C loop is built like the FMUs (the machine's C compiler, cached by source hash in the cache directory).
+Without a compiler the master falls back to running the same plan in Python (:mod:`.interpreter`). The engine
+points the C structures at the plan's own buffers: nothing is copied per step.
 """
 
 from __future__ import annotations
@@ -14,13 +15,13 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from cdpr_cosim.cosim.algorithm import CoSimulation
-    from cdpr_cosim.cosim.recorder import Recorder
+from cdpr_cosim.cache import cache_dir
+from cdpr_cosim.cosim.interpreter import record_row
+from cdpr_cosim.cosim.plan import ExchangePlan
+from cdpr_cosim.cosim.recorder import Recorder
 
 SOURCE = Path(__file__).resolve().parent / "native" / "plan.c"
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror")
@@ -53,8 +54,6 @@ class _Plan(ctypes.Structure):
 
 
 def _build() -> Path | None:
-    from cdpr_cosim.fmu.build import cache_dir
-
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None or not SOURCE.is_file():
         return None
@@ -87,6 +86,7 @@ def _library() -> ctypes.CDLL | None:
 
 
 def native_available() -> bool:
+    """Can the native executor be used (built on first call, then loaded once per process)?"""
     return _library() is not None
 
 
@@ -94,41 +94,62 @@ def _address(fn: object) -> int:
     return ctypes.cast(fn, ctypes.c_void_p).value
 
 
-class NativePlan:
-    """A CoSimulation's plan in C structures, pointing at the master's own buffers (nothing is copied)."""
+class NativeEngine:
+    """Runs a plan in C (see :mod:`.interpreter` for the engine interface)."""
 
-    def __init__(self, cosim: CoSimulation, rec: Recorder) -> None:
+    name = "native"
+
+    def __init__(self, plan: ExchangePlan, rec: Recorder) -> None:
+        self.plan, self.rec = plan, rec
+        self.k = 0
         self._lib = _library()
-        comps = [cosim.components[n] for n in cosim.order]
+        if self._lib is None:
+            raise RuntimeError("engine 'native': the native plan executor could not be built (no C compiler?)")
+        comps = plan.components
         self._components = (_Component * len(comps))(*[
             _Component(c.handle.value, _address(c.dll.fmi2GetReal), _address(c.dll.fmi2SetReal),
                        _address(c.dll.fmi2GetBoolean), _address(c.dll.fmi2DoStep)) for c in comps])
         index = {c.name: i for i, c in enumerate(comps)}
-        self._blocks = (_Block * max(len(cosim.blocks), 1))(*[
-            _Block(index[b.component.name], int(b.type == "Boolean"), ctypes.cast(b._vr, ctypes.c_void_p).value,
-                   len(b.names), b.values.ctypes.data) for b in cosim.blocks])
+        self._blocks = (_Block * max(len(plan.blocks), 1))(*[
+            _Block(index[b.component.name], int(b.type == "Boolean"), ctypes.cast(b.vr, ctypes.c_void_p).value,
+                   len(b.names), b.values.ctypes.data) for b in plan.blocks])
         self._keep = []
         gathers = []
-        for g in cosim.gathers:
+        for g in plan.gathers:
             src = np.ascontiguousarray(g.src, dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
             self._keep.append(src)
             gathers.append(_Gather(g.dst.ctypes.data, src.ctypes.data, len(g.dst),
-                                   g.noise.ctypes.data if g.noise is not None else None))
+                                   g.injected.ctypes.data if g.injected is not None else None))
         self._gathers = (_Gather * max(len(gathers), 1))(*gathers)
-        ops = cosim.plan()
-        self._ops = (_Op * len(ops))(*[_Op(op, arg) for op, arg in ops])
+        ops = plan.ops
+        self._ops = (_Op * max(len(ops), 1))(*[_Op(op, arg) for op, arg in ops])
         self._plan = _Plan(
             ctypes.addressof(self._components), ctypes.addressof(self._blocks), ctypes.addressof(self._gathers),
-            ctypes.addressof(self._ops), len(ops), cosim.start_time, cosim.step, cosim.y.ctypes.data, len(cosim.y),
-            cosim.yb.ctypes.data, len(cosim.boolean_columns), rec.real.ctypes.data, rec.boolean.ctypes.data,
+            ctypes.addressof(self._ops), len(ops), plan.start_time, plan.step, plan.y.ctypes.data, len(plan.y),
+            plan.yb.ctypes.data, len(plan.boolean_columns), rec.real.ctypes.data, rec.boolean.ctypes.data,
             rec.every)
         self._k = ctypes.c_long(0)
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)
 
-    def run(self, k0: int, k1: int) -> tuple[int, int, int] | None:
-        """Steps k0 .. k1 - 1; None, or (step, operation index, FMI status) of the call that failed."""
+    def run_raw(self, k0: int, k1: int) -> tuple[int, int, int] | None:
+        """Steps k0 .. k1 - 1 in C alone; None, or (step, operation index (-1: a non-finite output), FMI status)
+        of the call that failed. Leaves the recorder's row count to the caller (see :meth:`run`)."""
         if self._lib.cdpr_plan_run(ctypes.byref(self._plan), k0, k1, ctypes.byref(self._k), ctypes.byref(self._op),
                                    ctypes.byref(self._status)):
             return self._k.value, self._op.value, self._status.value
         return None
+
+    def run(self, k0: int, k1: int) -> None:
+        rec = self.rec
+        failure = self.run_raw(k0, k1)
+        if failure is not None:
+            k, op_index, status = failure
+            self.k = k
+            rec.rows = k // rec.every + 1 if k % rec.every == 0 else rec.rows
+            if op_index < 0:
+                record_row(self.plan, rec, k)  # raises with the names of the non-finite outputs
+            component, function = self.plan.call_of(op_index)
+            component.check(status, function)
+        self.k = k1
+        rec.rows = max(rec.rows, (k1 - 1) // rec.every + 1)

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,28 @@ class _Parts:
                     and all(np.isfinite(e).all() for e in self.extra))
 
 
+@dataclass
+class RunInfo:
+    """How a run went, beside its table: filled by the master (:class:`~cdpr_cosim.cosim.algorithm.CoSimulation`)
+    and the runner (:func:`cdpr_cosim.run.simulate`); a table read back from a file has the defaults."""
+
+    #: the engine that executed the plan: "native" or "python" ("" when nothing ran)
+    engine: str = ""
+    #: wall-clock time of the stepping loop [s]
+    wall_time: float | None = None
+    #: exchange steps done
+    steps_done: int | None = None
+    #: what ended a failed run: "component" (an FMU call or a non-finite output) or "monitor" ([limits])
+    stopped_by: str | None = None
+    #: steps redone in substeps (cosim.retry.Retry)
+    retries: list = field(default_factory=list)
+    #: the components' log messages, as dicts (instance, status, category, message)
+    log: list[dict] = field(default_factory=list)
+    #: the FMU archive and its SHA-256 of every component, by instance name
+    fmu_files: dict[str, Path] = field(default_factory=dict)
+    fmu_sha256: dict[str, str] = field(default_factory=dict)
+
+
 class Results:
     """Recorded signals of one run.
 
@@ -62,13 +85,13 @@ class Results:
 
     def __init__(self, time: np.ndarray, columns: list[str], data: np.ndarray | None = None,
                  status: str = "completed", reason: str = "", failure_time: float | None = None,
-                 info: dict | None = None, *, parts: _Parts | None = None) -> None:
+                 info: RunInfo | None = None, *, parts: _Parts | None = None) -> None:
         if (data is None) == (parts is None):
             raise ValueError("Results needs exactly one of data and parts")
         self.time, self.columns = time, columns
         self._data, self._parts = data, parts
         self.status, self.reason, self.failure_time = status, reason, failure_time
-        self.info = {} if info is None else info
+        self.info = RunInfo() if info is None else info
         self._index = {c: i for i, c in enumerate(self.columns)}
 
     @property
@@ -124,11 +147,11 @@ class Recorder:
 
     def results(self, t0: float, step: float, inputs: tuple[list[str], np.ndarray, np.ndarray | None],
                 extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
-                failure_time: float | None = None) -> Results:
+                failure_time: float | None = None, info: RunInfo | None = None) -> Results:
         """The recorded rows as :class:`Results`.
 
-        ``inputs`` is (column names, indices of their source outputs, noise over exchange steps or None);
-        ``extra`` columns are arrays over exchange steps, subsampled like the rest.
+        ``inputs`` is (column names, indices of their source outputs, values injected over exchange steps or
+        None); ``extra`` columns are arrays over exchange steps, subsampled like the rest.
         """
         n = self.rows
         every = self.every
@@ -141,7 +164,8 @@ class Recorder:
         parts = _Parts(self.real[:n], self.boolean[:n, : len(self.boolean_columns)], np.asarray(gather, dtype=int),
                        None if noise is None else noise[::every][:n], extras)
         time = t0 + np.arange(n) * (every * step) if every == 1 else t0 + (np.arange(n) * every) * step
-        return Results(time, columns, status=status, reason=reason, failure_time=failure_time, parts=parts)
+        return Results(time, columns, status=status, reason=reason, failure_time=failure_time, info=info,
+                       parts=parts)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -138,14 +138,14 @@ def run_job(job: Job) -> JobOutput:
         if not Path(sc.fmus[inst]).is_file():  # a worker on another machine: build the same FMU there
             sc.fmus[inst] = fmu_path(name)
     try:
-        results, _files, hashes = simulate(sc)
+        results = simulate(sc)
     except Exception as exc:  # noqa: BLE001 - a row, not a crash of the sweep
         return JobOutput(error_row(job, f"{type(exc).__name__}: {exc}"), np.empty(0), np.empty((0, 3)))
     row = _base_row(job)
     metrics = run_metrics(results, sc, job.criteria)
     metrics.pop("run_reason", None)
     row.update(metrics)
-    row["fmus_sha256"] = _fmus_digest(hashes)
+    row["fmus_sha256"] = _fmus_digest(results.info.fmu_sha256)
     row["wall_time_s"] = time.perf_counter() - t0
     if len(results.time) and all(c in results for c in ("plant.x", "plant.y", "plant.z")):
         position = results.stack(["plant.x", "plant.y", "plant.z"])

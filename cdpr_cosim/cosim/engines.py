@@ -1,0 +1,56 @@
+"""Who executes an exchange plan: the engines and the rule that picks one.
+
+Every engine has ``name``, ``k`` (the exchange step in progress, the failed one after an error) and
+``run(k0, k1)`` (steps k0 .. k1 - 1, recording row k before step k; raises ComponentError). ``native``
+(:class:`~.native.NativeEngine`, a C loop calling the FMUs' functions) and ``python``
+(:class:`~.interpreter.PythonEngine`) give bit-identical results; the retry engine (:class:`~.retry.RetryEngine`)
+is the Python one with discarded steps redone from saved FMU states.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from cdpr_cosim.cosim.interpreter import PythonEngine
+from cdpr_cosim.cosim.native import NativeEngine, native_available
+from cdpr_cosim.cosim.plan import ExchangePlan
+from cdpr_cosim.cosim.recorder import Recorder
+from cdpr_cosim.cosim.retry import RetryEngine
+
+#: engine choices of a scenario's ``[run] engine``; ``auto`` is native where a C compiler is there
+ENGINES = ("auto", "native", "python")
+#: what the master does when a component discards a step: fail the run, or redo it in substeps
+ON_DISCARD = ("stop", "retry")
+
+
+class Engine(Protocol):
+    name: str
+    k: int
+
+    def run(self, k0: int, k1: int) -> None: ...
+
+
+def check_engine(engine: str, on_discard: str) -> None:
+    """Refuse an unknown engine or discard policy (ValueError)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine '{engine}' is not one of {ENGINES}")
+    if on_discard not in ON_DISCARD:
+        raise ValueError(f"on_discard '{on_discard}' is not one of {ON_DISCARD}")
+
+
+def prepare(engine: str, on_discard: str) -> None:
+    """Build and load the native executor now (its first use on a machine compiles it) when it will be used."""
+    if engine != "python" and on_discard != "retry":
+        native_available()
+
+
+def make_engine(plan: ExchangePlan, rec: Recorder, engine: str = "auto", on_discard: str = "stop",
+                min_step: float | None = None) -> Engine:
+    """The engine for a run: retry (``on_discard = "retry"``, minimum substep ``min_step`` [s], default
+    H / 16), else native unless ``engine`` is ``python`` or (for ``auto``) no C compiler is there."""
+    check_engine(engine, on_discard)
+    if on_discard == "retry":
+        return RetryEngine(plan, rec, min_step if min_step is not None else plan.step / 16)
+    if engine == "python" or (engine == "auto" and not native_available()):
+        return PythonEngine(plan, rec)
+    return NativeEngine(plan, rec)

@@ -1,0 +1,75 @@
+"""The Python engine: executes an exchange plan operation by operation (the reference for native/plan.c).
+
+Every engine has the same small interface (see :mod:`cdpr_cosim.cosim.engines`): ``run(k0, k1)`` executes
+exchange steps k0 .. k1 - 1, recording row k (the outputs at t_k) before step k, and raises
+:class:`~cdpr_cosim.cosim.component.ComponentError` for a failed FMU call or a non-finite output; ``k`` is
+the step in progress (the failed one after an error).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GATHER, OP_SET, ExchangePlan
+from cdpr_cosim.cosim.recorder import Recorder
+
+
+def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | None = None) -> int:
+    """One operation of exchange step ``k`` at time ``t`` [s] (DOSTEP over ``h``, default the plan's step).
+
+    Returns the FMI status of a DOSTEP (OK or Warning, or Discard when ``h`` is given: the caller decides);
+    raises :class:`ComponentError` for any other failed call."""
+    if op == OP_GATHER:
+        g = plan.gathers[arg]
+        np.take(plan.y, g.src, out=g.dst)
+        if g.injected is not None:
+            g.dst += g.injected[k]
+        return 0
+    if op == OP_DOSTEP:
+        c = plan.components[arg]
+        status = c.do_step(t, plan.step if h is None else h)
+        if status > 1 and not (h is not None and status == 2):
+            c.check(status, "fmi2DoStep")
+        return status
+    block = plan.blocks[arg]
+    status = block.set() if op == OP_SET else block.get()
+    if status > 1:
+        block.component.check(status, f"fmi2{'Set' if op == OP_SET else 'Get'}{block.type}")
+    return status
+
+
+def record_row(plan: ExchangePlan, rec: Recorder, k: int) -> None:
+    """Record the outputs as row k // every when step k is a recorded one; a non-finite output fails the run
+    (after its row is kept, so the failure can be seen)."""
+    if k % rec.every:
+        return
+    row = k // rec.every
+    rec.real[row] = plan.y
+    if plan.boolean_columns:
+        rec.boolean[row] = plan.yb
+    rec.rows = row + 1
+    if not np.isfinite(plan.y).all():
+        bad = plan.nonfinite_outputs()
+        raise ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
+
+
+class PythonEngine:
+    """Runs a plan in Python, bit for bit what the native engine does."""
+
+    name = "python"
+
+    def __init__(self, plan: ExchangePlan, rec: Recorder) -> None:
+        self.plan, self.rec = plan, rec
+        self.k = 0
+
+    def run(self, k0: int, k1: int) -> None:
+        plan, rec = self.plan, self.rec
+        ops = plan.ops
+        H, t0 = plan.step, plan.start_time
+        for k in range(k0, k1):
+            self.k = k
+            record_row(plan, rec, k)
+            t = t0 + k * H
+            for op, arg in ops:
+                execute(plan, op, arg, k, t)

@@ -1,0 +1,236 @@
+"""The exchange plan: one exchange step of a co-simulation compiled into a few operations on fixed buffers.
+
+Conventions (row k of the results is the exchange point t_k = t0 + k H):
+- every component's outputs are read at t_k; its inputs are set from the outputs they are connected to;
+- **Jacobi**: all inputs are set from the outputs at t_k, then every component steps t_k -> t_k+1. A
+  direct-feedthrough component (the controller) therefore answers at t_k with the inputs it got at t_k-1:
+  the plant applies over [t_k, t_k+1) the command computed from the state at t_k-1 (a one-step delay H).
+- **Gauss-Seidel**: components step one after the other in ``order``; each takes its inputs from the latest
+  outputs, including those of components already stepped to t_k+1. With the order plant, trajectory,
+  controller the plant applies over [t_k, t_k+1) the command computed from the state at t_k: a sampled
+  controller with zero-order hold and no delay.
+
+A plan owns the master's buffers: ``y`` (every Real output, in component order), ``yb`` (every Boolean
+output), one buffer per gathered input set, and the :class:`~cdpr_cosim.cosim.component.IOBlock` of every
+FMU call. Its ``ops`` are (op code, argument) pairs over those: GATHER (copy connected outputs into an input
+buffer, adding the injected values of that step), SET and GET (one IOBlock), DOSTEP (one component). The
+engines (:mod:`~cdpr_cosim.cosim.interpreter`, :mod:`~cdpr_cosim.cosim.native`, :mod:`~cdpr_cosim.cosim.retry`)
+execute a plan; they never build one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from cdpr_cosim.cosim.component import Component, IOBlock
+from cdpr_cosim.cosim.connections import Connection, WiringError
+
+#: coupling orders; the first is the default
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+# operation codes of an exchange plan (the same numbers as native/plan.c)
+OP_GATHER, OP_SET, OP_GET, OP_DOSTEP = 1, 2, 3, 4
+
+Op = tuple[int, int]
+
+
+class InjectionError(WiringError):
+    """Values injected into an input that no connection feeds."""
+
+
+@dataclass(frozen=True)
+class Injection:
+    """Values added to connected inputs at every exchange step (noise, identification impulses).
+
+    ``targets`` are ``(instance, variable)`` inputs fed by a connection; ``values`` has shape
+    (n_steps + 1, len(targets)): row k is added to the connection's value over [t_k, t_k+1). ``label`` names
+    the recorded columns ``<label>.<instance>.<variable>``.
+    """
+
+    label: str
+    targets: tuple[tuple[str, str], ...]
+    values: np.ndarray
+
+
+@dataclass
+class Gather:
+    """Copy connected outputs (indices ``src`` into the output vector) into ``dst``, adding injected rows."""
+
+    dst: np.ndarray
+    src: np.ndarray
+    injected: np.ndarray | None  # (n_steps + 1, len(dst)) or None
+
+
+@dataclass(frozen=True)
+class InputColumns:
+    """The connected inputs as the recorder derives them: ``names`` (``<instance>.<variable>``), the index
+    of each one's source in the output vector, and the values injected over the exchange steps (or None)."""
+
+    names: list[str]
+    sources: np.ndarray
+    injected: np.ndarray | None
+
+
+@dataclass
+class ExchangePlan:
+    """A compiled exchange step (see the module docstring); build one with :func:`build_plan`."""
+
+    components: list[Component]
+    algorithm: str
+    step: float
+    start_time: float
+    n_steps: int
+    y: np.ndarray
+    yb: np.ndarray
+    real_columns: list[str]
+    boolean_columns: list[str]
+    blocks: list[IOBlock]
+    gathers: list[Gather]
+    #: block indices of each component's output reads, by component name
+    reads: dict[str, list[int]]
+    #: the operations that set each component's connected inputs, by component name
+    transfers: dict[str, list[Op]]
+    inputs: InputColumns
+    #: recorded injection columns: name -> values over exchange steps (n_steps + 1,)
+    injected_columns: dict[str, np.ndarray]
+    ops: list[Op] = dataclasses.field(default_factory=list)
+
+    @property
+    def order(self) -> list[str]:
+        return [c.name for c in self.components]
+
+    def add_block(self, block: IOBlock) -> int:
+        """Register an FMU call's block; returns its index for SET/GET operations."""
+        self.blocks.append(block)
+        return len(self.blocks) - 1
+
+    def read_ops(self) -> list[Op]:
+        """GET of every output, in component order."""
+        return [(OP_GET, b) for c in self.components for b in self.reads[c.name]]
+
+    def transfer_ops(self) -> list[Op]:
+        """Every connected input set from the output vector, in component order."""
+        return [op for c in self.components for op in self.transfers[c.name]]
+
+    def with_ops(self, ops: list[Op]) -> ExchangePlan:
+        """The same buffers and blocks with other operations per exchange step (e.g. a benchmark's reduced
+        step); the blocks list is shared, so :meth:`add_block` on either adds to both."""
+        return dataclasses.replace(self, ops=list(ops))
+
+    def call_of(self, op_index: int) -> tuple[Component, str]:
+        """The component and FMI function of operation ``op_index`` of :attr:`ops` (to name a failure)."""
+        op, arg = self.ops[op_index]
+        if op == OP_DOSTEP:
+            return self.components[arg], "fmi2DoStep"
+        block = self.blocks[arg]
+        return block.component, f"fmi2{'Set' if op == OP_SET else 'Get'}{block.type}"
+
+    def nonfinite_outputs(self) -> list[str]:
+        """The columns of the Real outputs that are not finite now."""
+        return [self.real_columns[i] for i in np.flatnonzero(~np.isfinite(self.y))]
+
+
+def build_plan(components: dict[str, Component], order: list[str], connections: list[Connection],
+               injections: list[Injection], step: float, start_time: float, n_steps: int,
+               algorithm: str) -> ExchangePlan:
+    """Compile one exchange step of the components (stepped in ``order``) joined by ``connections``.
+
+    ``injections`` add values to connected inputs (every target must be fed by a connection). Only Real
+    connections are supported. Raises ValueError (InjectionError) for what cannot be compiled.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm '{algorithm}' is not one of {ALGORITHMS}")
+    comps = [components[n] for n in order]
+    real_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Real"]
+    bool_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Boolean"]
+    y = np.zeros(len(real_out))
+    yb = np.zeros(max(len(bool_out), 1), dtype=np.int32)
+    plan = ExchangePlan(comps, algorithm, step, start_time, n_steps, y, yb, [f"{i}.{v}" for i, v in real_out],
+                        [f"{i}.{v}" for i, v in bool_out], [], [], {c.name: [] for c in comps},
+                        {c.name: [] for c in comps}, InputColumns([], np.zeros(0, dtype=np.intp), None), {})
+    offset = boffset = 0
+    for c in comps:
+        names = [v for i, v in real_out if i == c.name]
+        if names:
+            plan.reads[c.name].append(plan.add_block(IOBlock(c, names, "Real", y[offset:offset + len(names)])))
+            offset += len(names)
+        bnames = [v for i, v in bool_out if i == c.name]
+        if bnames:
+            plan.reads[c.name].append(plan.add_block(IOBlock(c, bnames, "Boolean", yb[boffset:boffset + len(bnames)])))
+            boffset += len(bnames)
+    position = {name: k for k, name in enumerate(real_out)}
+    source = {(k.dst, k.dst_var): k for k in connections}
+    in_names = [(c.name, v) for c in comps for v in c.names("input") if (c.name, v) in source]
+    for inst, var in in_names:
+        conn = source[(inst, var)]
+        if components[conn.src].variables[conn.src_var].type != "Real":
+            raise ValueError(f"connection {conn}: only Real connections are supported")
+    gather_all = np.array([position[(source[key].src, source[key].src_var)] for key in in_names], dtype=np.intp)
+    injected_all = _injected_matrix(plan, injections, in_names, source, n_steps)
+    plan.inputs = InputColumns([f"{i}.{v}" for i, v in in_names], gather_all, injected_all)
+    for c in comps:
+        cols = [j for j, (i, _) in enumerate(in_names) if i == c.name]
+        if cols:
+            plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
+                                                None if injected_all is None else injected_all[:, cols])
+    plan.ops = _step_ops(plan)
+    return plan
+
+
+def _injected_matrix(plan: ExchangePlan, injections: list[Injection], in_names: list[tuple[str, str]],
+                     source: dict, n_steps: int) -> np.ndarray | None:
+    """Sum of the injections over exchange steps for every connected input (None without any); fills the
+    plan's injected columns."""
+    total = None
+    for injection in injections:
+        for inst, var in injection.targets:
+            if (inst, var) not in source:
+                raise InjectionError(f"{injection.label} on {inst}.{var}: that input is not fed by a connection")
+        if total is None:
+            total = np.zeros((n_steps + 1, len(in_names)))
+        for j, (inst, var) in enumerate(injection.targets):
+            total[:, in_names.index((inst, var))] += injection.values[:, j]
+            plan.injected_columns[f"{injection.label}.{inst}.{var}"] = injection.values[:, j]
+    return total
+
+
+def _input_ops(plan: ExchangePlan, c: Component, names: list[str], src: np.ndarray,
+               injected: np.ndarray | None) -> list[Op]:
+    """The operations that set component ``c``'s connected inputs: SETs straight from the output vector
+    for up to three contiguous runs with nothing injected (no copy), else a GATHER into a buffer and one SET."""
+    if injected is not None and not injected.any():
+        injected = None
+    runs = np.split(np.arange(len(src)), np.flatnonzero(np.diff(src) != 1) + 1)
+    if injected is None and len(runs) <= 3:
+        ops = []
+        for run in runs:
+            lo = int(src[run[0]])
+            block = IOBlock(c, [names[j] for j in run], "Real", plan.y[lo:lo + len(run)])
+            ops.append((OP_SET, plan.add_block(block)))
+        return ops
+    buffer = np.zeros(len(src))
+    plan.gathers.append(Gather(buffer, np.ascontiguousarray(src, dtype=np.intp),
+                               None if injected is None else np.ascontiguousarray(injected)))
+    return [(OP_GATHER, len(plan.gathers) - 1), (OP_SET, plan.add_block(IOBlock(c, names, "Real", buffer)))]
+
+
+def _step_ops(plan: ExchangePlan) -> list[Op]:
+    """The operations of one exchange step, in order (see the module docstring for the semantics)."""
+    ops: list[Op] = []
+    index = {c.name: i for i, c in enumerate(plan.components)}
+    names = plan.order
+    if plan.algorithm == "jacobi":
+        for name in names:
+            ops += plan.transfers[name]
+        ops += [(OP_DOSTEP, index[name]) for name in names]
+        for name in names:
+            ops += [(OP_GET, b) for b in plan.reads[name]]
+    else:
+        for name in names:
+            ops += plan.transfers[name]
+            ops.append((OP_DOSTEP, index[name]))
+            ops += [(OP_GET, b) for b in plan.reads[name]]
+    return ops
