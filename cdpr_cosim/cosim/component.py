@@ -18,9 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import extract, read_model_description, sharedLibraryExtension
+from fmpy import platform as fmpy_platform
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.model_description import ModelDescription
+
+from cdpr_cosim.cosim.binary_check import BinaryError, check_shared_library
 
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _c_double_p = ctypes.POINTER(ctypes.c_double)
@@ -156,6 +159,13 @@ class Component:
             for v in md.modelVariables
         }
         self.log: list[LogRecord] = []
+        binary = Path(self.unzip_dir) / "binaries" / fmpy_platform / (md.coSimulation.modelIdentifier
+                                                                        + sharedLibraryExtension)
+        if binary.is_file():  # a missing one is FMPy's to report
+            try:
+                check_shared_library(binary)
+            except BinaryError as exc:
+                raise BinaryError(f"{name}: {self.path}: {exc}") from None
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cache import cache_dir
+from cdpr_cosim.cache import cache_dir, ensure_cache_dir, install, verified
 from cdpr_cosim.cosim.interpreter import record_row
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
@@ -54,23 +54,25 @@ class _Plan(ctypes.Structure):
 
 
 def _build() -> Path | None:
+    """The cached executor library, compiled first where no verified entry exists; None without a compiler."""
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None or not SOURCE.is_file():
         return None
     source = SOURCE.read_bytes()
     key = hashlib.sha256(source + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:20]
     target = cache_dir() / f"plan-{key}.so"
-    if target.is_file():
+    if verified(target):
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "plan.so"
         result = subprocess.run([cc, *CFLAGS, str(SOURCE), "-lm", "-o", str(out)], capture_output=True, text=True)
         if result.returncode != 0:
             return None
-        os.replace(out, target) if Path(tmp).stat().st_dev == target.parent.stat().st_dev else \
-            shutil.copyfile(out, target)
-    return target
+        try:
+            ensure_cache_dir()
+            return install(out.read_bytes(), target)
+        except OSError:  # an unusable cache: no native engine (auto falls back to Python)
+            return None
 
 
 @functools.cache
