@@ -12,7 +12,8 @@ keep the load balanced, so the efficiency E = T1 / (2 T2) measures the machine a
 mix of step sizes. The machine is shared: the load average before and after is reported with the times,
 and the two measurements alternate ``--rounds`` times (1 worker, 2 workers, 1 worker, ...): the efficiency
 reported is the median over the rounds of each round's T1 / (2 T2), so that a burst of load from elsewhere
-spoils one round, not the figure. Every round's figures are kept in the JSON.
+spoils one round, not the figure. Every round's figures are kept in the JSON. A run's wall and CPU time are
+measured, and the machine described, as ``benchmarks/run.py`` does (``benchmarks/harness.py``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -29,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.harness import SCENARIO, Measure, machine_info  # noqa: E402
 from cdpr_cosim.scenario import load_scenario  # noqa: E402
 from cdpr_cosim.studies.executors import LocalExecutor  # noqa: E402
 from cdpr_cosim.studies.study import parse_study  # noqa: E402
@@ -37,9 +38,9 @@ from cdpr_cosim.studies.sweep import run_job, sweep_jobs  # noqa: E402
 
 def cpu_timed_run(job) -> tuple[str, str, float, float]:  # noqa: ANN001
     """In a worker: run one job; (status, reason, wall time [s], CPU time of this process [s])."""
-    t0, c0 = time.perf_counter(), time.process_time()
-    out = run_job(job)
-    return out.row["status"], out.row["reason"], time.perf_counter() - t0, time.process_time() - c0
+    with Measure() as m:
+        out = run_job(job)
+    return out.row["status"], out.row["reason"], m.wall, m.cpu
 
 
 def warm_up(job) -> int:  # noqa: ANN001
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=16)
     p.add_argument("--step", type=float, default=0.002, help="exchange step of every run [s] (default 0.002)")
     p.add_argument("--rounds", type=int, default=5, help="alternations of the 1- and 2-worker measurement")
-    p.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper_nominal.toml"))
+    p.add_argument("--scenario", default=str(SCENARIO))
     p.add_argument("--out", help="write the figures as JSON to this file")
     args = p.parse_args(argv)
     if args.runs < 1 or args.rounds < 1 or not args.step > 0:
@@ -97,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     study = parse_study({"steps": {"values": [args.step], "algorithms": ["gauss-seidel"]}}, "<benchmark>",
                         scenario=sc)
     jobs = sweep_jobs(study) * args.runs
-    load_before = os.getloadavg()
+    machine = machine_info()  # before the rounds: its load average is the one before them
+    load_before = machine["load_average_at_start"]
     rounds = []
     for _ in range(args.rounds):
         t1, runs1, cpu1 = timed(jobs, 1)
@@ -121,11 +123,11 @@ def main(argv: list[str] | None = None) -> int:
         "efficiency": median,
         "cpu_bound_efficiency": statistics.median(r["cpu_bound_efficiency"] for r in rounds),
         "per_round": rounds,
-        "cpu_count": os.cpu_count(), "load_average_before": load_before, "load_average_after": load_after,
-        "machine": platform.platform(), "python": platform.python_version(),
+        "cpu_count": machine["cores"], "load_average_before": load_before, "load_average_after": load_after,
+        "machine": machine["system"], "python": machine["python"],
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    print(f"{args.runs} runs of {Path(args.scenario).name} at H = {args.step:g} s on {os.cpu_count()} cores, "
+    print(f"{args.runs} runs of {Path(args.scenario).name} at H = {args.step:g} s on {machine['cores']} cores, "
           f"{args.rounds} rounds (load average {load_before[0]:.2f} before, {load_after[0]:.2f} after)")
     for k, r in enumerate(rounds, start=1):
         print(f"  round {k}: 1 worker {r['t1_s']:6.2f} s (mean run {r['mean_run_s_1_worker']:.3f} s), 2 workers "
