@@ -33,7 +33,7 @@ def case_ours(cfg: dict) -> dict:
     if results.status != "completed":
         raise RuntimeError(f"our master: {results.status}: {results.reason}")
     out = m.as_dict(cs.n_steps)
-    out.update(build_init_s=build_init, engine_used=results.info["engine"], rows=len(results.time),
+    out.update(build_init_s=build_init, engine_used=results.info.engine, rows=len(results.time),
                recorded_columns=len(cs.real_columns) + len(cs.boolean_columns),
                final_xyz=[float(results[f"plant.{v}"][-1]) for v in "xyz"])
     out["final_error_m"] = final_error(out["final_xyz"])

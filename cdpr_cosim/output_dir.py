@@ -1,0 +1,103 @@
+"""A run's output directory, written beside the old one and swapped in only when complete.
+
+:class:`RunDirectory` checks the output path before anything runs (a file, a path under a file, a read-only
+parent, a symlink loop, a name too long: :class:`OutputError`, one line), takes a lock so that a second run into
+the same directory at the same time is refused, and gives a fresh staging directory ``.<name>.partial-*``
+beside the target, where every file of the run is written (a new directory: nothing in it can be a symlink to
+elsewhere). :meth:`RunDirectory.commit` swaps it in: the old directory is renamed aside, the new one renamed
+to the target, the old one removed. Until then the target holds the previous complete run untouched; a run
+that fails to write, or is killed, leaves it as it was (and at most a ``.partial-*`` directory, which names no
+run). A ``.previous-*`` directory left by a crash between the two renames holds the previous run.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+
+class OutputError(ValueError):
+    """An output path that cannot take a run's results."""
+
+
+def _describe(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+class RunDirectory:
+    """The output directory ``target`` of one run (see the module docstring); use as a context manager."""
+
+    def __init__(self, target: Path) -> None:
+        target = Path(target)
+        try:
+            self.target = target.parent.resolve(strict=False) / target.name if target.name else target.resolve()
+        except (OSError, RuntimeError) as exc:  # a symlink loop
+            raise OutputError(f"--out {target}: cannot resolve the path ({exc})") from None
+        if self.target.is_symlink() and not self.target.exists():
+            raise OutputError(f"--out {target}: a dangling symbolic link")
+        if self.target.is_symlink():
+            self.target = self.target.resolve()
+        if self.target.exists() and not self.target.is_dir():
+            raise OutputError(f"--out {target}: exists and is not a directory")
+        if (self.target / "results.csv").is_dir() or (self.target / "run.json").is_dir():
+            raise OutputError(f"--out {target}: its results.csv or run.json is a directory, not a file")
+        parent = self.target.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"--out {target}: cannot create {parent}: {_describe(exc)}") from None
+        name = self.target.name
+        self._lock_file = None
+        try:
+            self._lock_file = open(parent / f".{name}.lock", "a")  # noqa: SIM115 - held until close()
+            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock_file.close()
+            raise OutputError(f"--out {target}: another run is writing into it now") from None
+        except OSError as exc:
+            if self._lock_file is not None:
+                self._lock_file.close()
+            reason = "name too long" if exc.errno == errno.ENAMETOOLONG else _describe(exc)
+            raise OutputError(f"--out {target}: cannot write in {parent}: {reason}") from None
+        try:
+            self.path = Path(tempfile.mkdtemp(prefix=f".{name[:80]}.partial-", dir=parent))
+        except OSError as exc:
+            self._release()
+            raise OutputError(f"--out {target}: cannot write in {parent}: {_describe(exc)}") from None
+        self.committed = False
+
+    def __enter__(self) -> RunDirectory:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def final(self, path: Path) -> Path:
+        """Where a file written into the staging directory ends up after :meth:`commit`."""
+        return self.target / Path(path).relative_to(self.path)
+
+    def commit(self) -> None:
+        """Swap the staging directory in for the target (see the module docstring)."""
+        previous = None
+        if self.target.exists():
+            previous = Path(tempfile.mkdtemp(prefix=f".{self.target.name[:80]}.previous-", dir=self.target.parent))
+            os.replace(self.target, previous / "run")
+        os.replace(self.path, self.target)
+        self.committed = True
+        if previous is not None:
+            shutil.rmtree(previous, ignore_errors=True)
+
+    def _release(self) -> None:
+        if self._lock_file is not None:
+            self._lock_file.close()  # releases the lock; the lock file stays (removing it would race)
+            self._lock_file = None
+
+    def close(self) -> None:
+        """Remove an uncommitted staging directory and release the lock."""
+        if not self.committed:
+            shutil.rmtree(self.path, ignore_errors=True)
+        self._release()
