@@ -16,11 +16,8 @@ results recorded up to a failure or interruption are always written.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-
-import numpy as np
 
 EXIT_INPUT = 2
 
@@ -65,32 +62,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from cdpr_cosim.cosim.component import file_sha256
-    from cdpr_cosim.cosim.recorder import read_csv
-    from cdpr_cosim.run import run_scenario, scenario_from_record
+    from cdpr_cosim.replay import replay
 
-    path = Path(args.run_json)
-    try:
-        record = json.loads(path.read_text())
-        sc = scenario_from_record(record)
-    except (OSError, json.JSONDecodeError, KeyError) as exc:
-        raise UserError(f"{path}: not a run.json of cdpr-cosim ({exc})") from None
-    for inst, fmu in sc.fmus.items():
-        if not fmu.is_file() or file_sha256(fmu) != record["fmus"][inst]["sha256"]:
-            raise UserError(f"{path}: fmus.{inst}: the recorded FMU {fmu} is missing or has changed "
-                            "(its sha256 differs), so the run cannot be replayed exactly")
-    out = Path(args.out) if args.out else path.parent / "replay"
-    outcome = run_scenario(sc, out, progress=not args.quiet, plots=False)
-    _report(outcome, sc)
-    original = path.parent / "results.csv"
-    if original.is_file():
-        old, new = read_csv(original), read_csv(out / "results.csv")
-        same = old.columns == new.columns and np.array_equal(old.data, new.data, equal_nan=True) \
-            and np.array_equal(old.time, new.time)
-        print("replay identical to the recorded run: " + ("yes (bit for bit)" if same else "NO"))
-        if not same:
-            return 1
-    return outcome.exit_code
+    verdict = replay(Path(args.run_json), Path(args.out) if args.out else None, progress=not args.quiet)
+    _report(verdict.outcome, verdict.scenario)
+    for line in verdict.differences:
+        print(f"  differs: {line}")
+    print("replay identical to the recorded run: " + ("yes (byte for byte)" if verdict.identical else "NO"))
+    return verdict.outcome.exit_code if verdict.identical else 1
 
 
 def _cmd_export(args: argparse.Namespace) -> int:

@@ -32,43 +32,56 @@ class RunDirectory:
     """The output directory ``target`` of one run (see the module docstring); use as a context manager."""
 
     def __init__(self, target: Path) -> None:
-        target = Path(target)
-        try:
-            self.target = target.parent.resolve(strict=False) / target.name if target.name else target.resolve()
-        except (OSError, RuntimeError) as exc:  # a symlink loop
-            raise OutputError(f"--out {target}: cannot resolve the path ({exc})") from None
-        if self.target.is_symlink() and not self.target.exists():
-            raise OutputError(f"--out {target}: a dangling symbolic link")
-        if self.target.is_symlink():
-            self.target = self.target.resolve()
-        if self.target.exists() and not self.target.is_dir():
-            raise OutputError(f"--out {target}: exists and is not a directory")
-        if (self.target / "results.csv").is_dir() or (self.target / "run.json").is_dir():
-            raise OutputError(f"--out {target}: its results.csv or run.json is a directory, not a file")
-        parent = self.target.parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputError(f"--out {target}: cannot create {parent}: {_describe(exc)}") from None
-        name = self.target.name
+        self.committed = False
         self._lock_file = None
+        shown = Path(target)
         try:
-            self._lock_file = open(parent / f".{name}.lock", "a")  # noqa: SIM115 - held until close()
-            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock_file.close()
-            raise OutputError(f"--out {target}: another run is writing into it now") from None
-        except OSError as exc:
-            if self._lock_file is not None:
-                self._lock_file.close()
-            reason = "name too long" if exc.errno == errno.ENAMETOOLONG else _describe(exc)
-            raise OutputError(f"--out {target}: cannot write in {parent}: {reason}") from None
-        try:
-            self.path = Path(tempfile.mkdtemp(prefix=f".{name[:80]}.partial-", dir=parent))
+            self.target = self._check(shown)
+            self._lock(shown)
         except OSError as exc:
             self._release()
-            raise OutputError(f"--out {target}: cannot write in {parent}: {_describe(exc)}") from None
-        self.committed = False
+            reason = "name too long" if exc.errno == errno.ENAMETOOLONG else _describe(exc)
+            raise OutputError(f"--out {shown}: cannot write there: {reason}") from None
+        try:
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name[:80]}.partial-", dir=self.target.parent))
+            umask = os.umask(0)
+            os.umask(umask)
+            self.path.chmod(0o777 & ~umask)  # as a directory made by mkdir, not mkdtemp's private 0700
+        except OSError as exc:
+            self._release()
+            raise OutputError(f"--out {shown}: cannot write in {self.target.parent}: {_describe(exc)}") from None
+
+    @staticmethod
+    def _check(shown: Path) -> Path:
+        """The absolute target directory; OutputError for a path that cannot be one."""
+        try:
+            target = shown.parent.resolve(strict=False) / shown.name if shown.name else shown.resolve()
+        except RuntimeError as exc:  # a symlink loop on the way
+            raise OutputError(f"--out {shown}: cannot resolve the path ({exc})") from None
+        if target.is_symlink():
+            if not target.exists():
+                raise OutputError(f"--out {shown}: a symbolic link that leads nowhere (dangling, or a loop)")
+            target = target.resolve()
+        if target.exists() and not target.is_dir():
+            raise OutputError(f"--out {shown}: exists and is not a directory")
+        for name in ("results.csv", "run.json", "summary.txt"):
+            if (target / name).is_dir():
+                raise OutputError(f"--out {shown}: its {name} is a directory, not a file")
+        if target.parent.exists() and not target.parent.is_dir():
+            raise OutputError(f"--out {shown}: {target.parent} is not a directory")
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise OutputError(f"--out {shown}: a part of {target.parent} is a file, not a directory") from None
+        return target
+
+    def _lock(self, shown: Path) -> None:
+        self._lock_file = open(self.target.parent / f".{self.target.name}.lock", "a")  # noqa: SIM115 - until close
+        try:
+            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._release()
+            raise OutputError(f"--out {shown}: another run is writing into it now") from None
 
     def __enter__(self) -> RunDirectory:
         return self

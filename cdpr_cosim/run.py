@@ -1,9 +1,10 @@
 """Run one scenario end to end: build, initialize, step, and write results.csv, run.json, summary and plots.
 
 Whatever happens inside the loop (a component failure, a violated [limits] monitor, Ctrl-C, SIGTERM), the rows
-recorded so far are written, and run.json says how the run ended. Files are written under a temporary name and
-renamed, so a results.csv that exists is always complete; run.json is written last (a stale one is removed
-first) and gives the number of rows and the sha256 of the results.csv it belongs to. The first Ctrl-C or
+recorded so far are written, and run.json says how the run ended. The files are written into a staging
+directory beside the output directory and swapped in when results.csv, summary.txt and run.json (written last,
+with the number of rows and the sha256 of the results.csv it belongs to) are complete; a previous run in the
+same directory stays whole until then (:mod:`cdpr_cosim.output_dir`). The plots follow. The first Ctrl-C or
 SIGTERM asks the master to stop at the end of the current chunk of steps and is held off while the files are
 written; a second Ctrl-C interrupts at once.
 """
@@ -26,6 +27,7 @@ import numpy as np
 from cdpr_cosim import __version__, system
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
+from cdpr_cosim.output_dir import RunDirectory
 from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
@@ -152,31 +154,39 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None =
 
 
 def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True) -> RunOutcome:
-    """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots."""
+    """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots.
+
+    The output path is checked (and locked) before the run; the files are written into a staging directory
+    beside it and swapped in at the end (:class:`~cdpr_cosim.output_dir.RunDirectory`), so a previous run in
+    ``out_dir`` stays whole until the new one is. Raises OutputError for an unusable path."""
     from cdpr_cosim.metrics import format_summary, summarize
 
-    with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
-        results = simulate(sc, progress, flag)
-        summary = summarize(results, sc)
-        outcome = RunOutcome(results, summary, out_dir)
-        if out_dir is None:
-            return outcome
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "run.json").unlink(missing_ok=True)  # never describe a results.csv it does not belong to
-        write_csv(results, out_dir / "results.csv")
-        (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
-        record = run_record(sc, results)
-        record["results_sha256"] = hashlib.sha256((out_dir / "results.csv").read_bytes()).hexdigest()
-        record["summary"] = summary
-        record["log"] = results.info.log
-        write_json(record, out_dir / "run.json")
-    outcome.files = [out_dir / "results.csv", out_dir / "run.json", out_dir / "summary.txt"]
-    if plots and len(results.time) > 1:
-        from cdpr_cosim.plots import plot_run
+    staging = RunDirectory(out_dir) if out_dir is not None else None
+    try:
+        with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
+            results = simulate(sc, progress, flag)
+            summary = summarize(results, sc)
+            outcome = RunOutcome(results, summary, None if staging is None else staging.target)
+            if staging is None:
+                return outcome
+            stage = staging.path
+            write_csv(results, stage / "results.csv")
+            (stage / "summary.txt").write_text(format_summary(summary) + "\n")
+            record = run_record(sc, results)
+            record["results_sha256"] = hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest()
+            record["summary"] = summary
+            record["log"] = results.info.log
+            write_json(record, stage / "run.json")
+            staging.commit()  # the run is complete and safe from here; the plots follow in its directory
+        outcome.files = [staging.target / name for name in ("results.csv", "run.json", "summary.txt")]
+        if plots and len(results.time) > 1:
+            from cdpr_cosim.plots import plot_run
 
-        outcome.files += plot_run(results, out_dir, sc.name, sc)
-    return outcome
+            outcome.files += plot_run(results, staging.target, sc.name, sc)
+        return outcome
+    finally:
+        if staging is not None:
+            staging.close()
 
 
 def scenario_from_record(record: dict) -> Scenario:

@@ -88,9 +88,9 @@ def test_sigterm_and_sigint_leave_complete_files_marked_interrupted(tmp_path: Pa
                 proc.wait()
 
 
-def test_a_rerun_into_the_same_directory_never_pairs_new_results_with_an_old_run_json(tmp_path: Path) -> None:
-    """run.json is removed before the new results.csv is written and written last: a crash between the two
-    leaves a results.csv without run.json, never one described by the previous run's record."""
+def test_a_rerun_into_the_same_directory_that_fails_to_write_leaves_the_previous_run_whole(tmp_path: Path) -> None:
+    """The new run is written beside the old one and swapped in when complete: a write that fails (a full disk)
+    leaves the previous run, its results.csv and the run.json that describes it, as they were."""
     from cdpr_cosim.run import run_scenario
     from cdpr_cosim.scenario import Scenario
 
@@ -110,5 +110,6 @@ def test_a_rerun_into_the_same_directory_never_pairs_new_results_with_an_old_run
             run_scenario(Scenario(name="a", stop_time=0.2), out, plots=False)
     finally:
         run_module.write_json = original
-    assert not (out / "run.json").exists()
-    assert len(read_csv(out / "results.csv").time) == 201
+    assert json.loads((out / "run.json").read_text()) == first
+    assert len(read_csv(out / "results.csv").time) == 101
+    assert [p.name for p in tmp_path.iterdir() if ".partial-" in p.name] == []
