@@ -192,3 +192,28 @@ def test_retry_policy_without_discards_is_bit_identical_to_the_plain_run() -> No
     retry = simulate(replace(sc, on_discard="retry"))
     assert retry.info.retries == [] and retry.status == "completed"
     np.testing.assert_array_equal(plain.data, retry.data)
+
+
+def test_retry_depth_is_bounded_whatever_min_step_says() -> None:
+    """min_step = 1e-300 would halve forever: at most 2**20 substeps of an exchange step are tried."""
+    sc = Scenario(stop_time=0.3, on_discard="retry", min_step=1e-300,
+                  fmus={"trajectory": faulty_fmu("discard", 0.2)})
+    res = simulate(sc)
+    assert res.status == "failed" and "at most 2**20 substeps" in res.reason
+    assert res.failure_time == pytest.approx(0.2)
+
+
+def test_a_stop_request_is_honoured_while_a_step_is_redone() -> None:
+    from cdpr_cosim import system
+
+    sc = Scenario(stop_time=0.3, on_discard="retry", min_step=1e-300,
+                  fmus={"trajectory": faulty_fmu("discard", 0.2)})
+    cosim = system.build(sc)
+    polls = []
+    try:
+        cosim.initialize()
+        res = cosim.run(progress_every=1000, should_stop=lambda: polls.append(1) or len(polls) > 3)
+    finally:
+        cosim.close()
+    assert res.status == "interrupted" and "while redoing the step at t = 0.2" in res.reason
+    assert len(polls) == 4  # polled between substeps, not only between chunks

@@ -23,6 +23,7 @@ from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
+from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.timegrid import whole_multiple
 
 __all__ = ["ALGORITHMS", "ENGINES", "CoSimulation", "RunInterrupted", "whole_steps"]
@@ -135,7 +136,7 @@ class CoSimulation:
         rec = self.recorder()
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
-        engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step)
+        engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
         wall = _time.perf_counter()
@@ -172,9 +173,10 @@ class CoSimulation:
         except RunInterrupted:  # between two chunks: the state at t_k is complete and worth its row
             status, reason, failure_time = "interrupted", "stop requested (SIGTERM)", self.start_time + k * self.step
             record_row(self.plan, rec, k)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, StepInterrupted) as exc:
             k = engine.k
-            status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
+            status = "interrupted"
+            reason = "interrupted by the user (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else str(exc)
             # no extra row (the state may be mid-step): the failure time is that of the last recorded row
             failure_time = self.start_time + max(rec.rows - 1, 0) * rec.every * self.step
         wall_time = _time.perf_counter() - wall

@@ -9,6 +9,7 @@ is the Python one with discarded steps redone from saved FMU states.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 from cdpr_cosim.cosim.interpreter import PythonEngine
@@ -45,12 +46,13 @@ def prepare(engine: str, on_discard: str) -> None:
 
 
 def make_engine(plan: ExchangePlan, rec: Recorder, engine: str = "auto", on_discard: str = "stop",
-                min_step: float | None = None) -> Engine:
+                min_step: float | None = None, should_stop: Callable[[], bool] | None = None) -> Engine:
     """The engine for a run: retry (``on_discard = "retry"``, minimum substep ``min_step`` [s], default
-    H / 16), else native unless ``engine`` is ``python`` or (for ``auto``) no C compiler is there."""
+    H / 16; ``should_stop`` polled while a step is redone), else native unless ``engine`` is ``python`` or
+    (for ``auto``) no C compiler is there."""
     check_engine(engine, on_discard)
     if on_discard == "retry":
-        return RetryEngine(plan, rec, min_step if min_step is not None else plan.step / 16)
+        return RetryEngine(plan, rec, min_step if min_step is not None else plan.step / 16, should_stop)
     if engine == "python" or (engine == "auto" and not native_available()):
         return PythonEngine(plan, rec)
     return NativeEngine(plan, rec)

@@ -55,7 +55,8 @@ def generate(spec: NoiseSpec, step: float, n_steps: int, stream: int) -> np.ndar
     n_samples = -(-n_steps // m)
     children = np.random.SeedSequence([spec.seed, stream]).spawn(len(spec.targets))
     out = np.empty((n_steps, len(spec.targets)))
+    sample_of_step = np.arange(n_steps) // m  # memory follows the run, not the sample time
     for j, child in enumerate(children):
         held = np.random.default_rng(child).normal(0.0, spec.sigma, n_samples)
-        out[:, j] = np.repeat(held, m)[:n_steps]
+        out[:, j] = held[sample_of_step]
     return out

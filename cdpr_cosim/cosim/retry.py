@@ -3,9 +3,10 @@
 Before every exchange step t_k -> t_k + H the state of every component is saved (fmi2GetFMUstate into one
 reused buffer per component). When a component answers a doStep with fmi2Discard, every component goes back
 to that saved state, the master's output vector goes back to its values at t_k, and the step is redone as m
-substeps of H / m, m = 2, 4, 8, ... while H / m >= ``min_step``. Every substep runs the same exchange plan
-(Gauss-Seidel or Jacobi, same order) with the inputs held at their t_k injected values; only the exchange grid
-t_k is recorded. When even the smallest substep is discarded, the run fails with the component's message.
+substeps of H / m, m = 2, 4, 8, ... while H / m >= ``min_step`` and m <= 2**MAX_HALVINGS; a stop request is
+honoured between substeps. Every substep runs the same exchange plan (Gauss-Seidel or Jacobi, same order)
+with the inputs held at their t_k injected values; only the exchange grid t_k is recorded. When even the
+smallest substep is discarded, the run fails with the component's message.
 
 It executes the plan in Python (:mod:`.interpreter`): the native loop has no FMU-state calls.
 """
@@ -13,6 +14,7 @@ It executes the plan in Python (:mod:`.interpreter`): the native loop has no FMU
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from cdpr_cosim.cosim.component import ComponentError
@@ -21,6 +23,12 @@ from cdpr_cosim.cosim.plan import OP_DOSTEP, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
 
 FMI2_DISCARD = 2
+#: at most 2**20 substeps per exchange step, whatever min_step says
+MAX_HALVINGS = 20
+
+
+class StepInterrupted(Exception):
+    """A stop request arrived while a step was being redone; the components are between exchange points."""
 
 
 @dataclass(frozen=True)
@@ -38,8 +46,12 @@ class RetryEngine:
 
     name = "python"
 
-    def __init__(self, plan: ExchangePlan, rec: Recorder, min_step: float) -> None:
-        self.plan, self.rec, self.min_step = plan, rec, min_step
+    def __init__(self, plan: ExchangePlan, rec: Recorder, min_step: float,
+                 should_stop: Callable[[], bool] | None = None) -> None:
+        self.plan, self.rec = plan, rec
+        self.requested_min_step = min_step
+        self.min_step = max(min_step, plan.step / 2**MAX_HALVINGS)
+        self.should_stop = should_stop
         self.k = 0
         self.retries: list[Retry] = []
 
@@ -72,13 +84,17 @@ class RetryEngine:
                         c = next(c for c in plan.components if c.name == who)
                         raise ComponentError(who, "fmi2DoStep", FMI2_DISCARD,
                                              f"{c.last_error()} (still discarded with substeps of {2 * h:g} s; "
-                                             f"run.min_step = {self.min_step:g} s)")
+                                             f"run.min_step = {self.requested_min_step:g} s"
+                                             + ("" if self.min_step == self.requested_min_step else
+                                                f", at most 2**{MAX_HALVINGS} substeps") + ")")
                     for c, state in zip(plan.components, states, strict=True):
                         c.set_state(state)
                     plan.y[:], plan.yb[:] = y0, yb0
                     culprit = who
                     who = None
                     for j in range(m):
+                        if self.should_stop is not None and j % 64 == 0 and self.should_stop():
+                            raise StepInterrupted(f"stop requested while redoing the step at t = {t:g} s")
                         who = self._step(k, t + j * h, h)
                         if who is not None:
                             break
