@@ -328,7 +328,7 @@ def circle_points(start: tuple[float, ...], center: tuple[float, ...], axis: tup
                   n: int = 72) -> list[tuple[float, float, float]]:
     """Points (x, y, z) [m] of the circle path (without the helix's z motion): n around the full circle, then
     the end point after ``turns`` turns (the last entry)."""
-    from cdpr_cosim.model.closed_loop import circle_frame
+    from cdpr_cosim.model.references import circle_frame
 
     c, u, v, rad = circle_frame(start, center, axis)
     angles = [2.0 * math.pi * k / n for k in range(n)] + [2.0 * math.pi * turns]

@@ -16,21 +16,13 @@ from cdpr_cosim.model import (
     rk4_step,
     state_derivative,
 )
-from cdpr_cosim.model.closed_loop import (
-    CONDITION_NUMBER_CAP,
-    DEFAULT_END,
-    DEFAULT_START,
-    ClosedLoopResult,
-    _make_decoupling,
-    _make_plant_rhs,
-    _rk4,
-    control_law,
-    gains_from_poles,
-    initial_equilibrium_state,
-    quintic_reference,
-    simulate_continuous,
-    simulate_sampled,
-)
+from cdpr_cosim.model.closed_loop import initial_equilibrium_state, simulate_continuous, simulate_sampled
+from cdpr_cosim.model.closed_loop_result import ClosedLoopResult
+from cdpr_cosim.model.control_law import CONDITION_NUMBER_CAP, control_law, gains_from_poles
+from cdpr_cosim.model.fused_kernels import fused_rk4_step as _rk4
+from cdpr_cosim.model.fused_kernels import make_decoupling as _make_decoupling
+from cdpr_cosim.model.fused_kernels import make_plant_rhs as _make_plant_rhs
+from cdpr_cosim.model.references import DEFAULT_END, DEFAULT_START, quintic_reference
 
 OUT = [0, 1, 2, 5]
 GEOM = preset()

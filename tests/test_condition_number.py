@@ -28,7 +28,7 @@ from scipy.stats import ortho_group
 
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model import decoupling, preset
-from cdpr_cosim.model.closed_loop import CONDITION_NUMBER_CAP, control_law
+from cdpr_cosim.model.control_law import CONDITION_NUMBER_CAP, control_law
 from cdpr_cosim.model.geometry import Geometry
 
 CAP = 1e16

@@ -14,7 +14,8 @@ from cdpr_cosim import system
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.noise import NoiseSpecError
 from cdpr_cosim.cosim.recorder import read_csv
-from cdpr_cosim.model.closed_loop import control_law, simulate_sampled
+from cdpr_cosim.model.closed_loop import simulate_sampled
+from cdpr_cosim.model.control_law import control_law
 from cdpr_cosim.run import run_scenario, simulate
 from cdpr_cosim.scenario import NoiseEntry, Scenario, ScenarioError, load_scenario
 

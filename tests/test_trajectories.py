@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from cdpr_cosim.analysis.shaping import move_end_time, reference_function, residual_sway
-from cdpr_cosim.model.closed_loop import (
+from cdpr_cosim.model.closed_loop import simulate_sampled
+from cdpr_cosim.model.references import (
     path_reference,
     quintic_reference,
     shaped_reference,
     shaper_impulses,
-    simulate_sampled,
 )
 from cdpr_cosim.run import simulate
 from cdpr_cosim.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.model.closed_loop import ReferenceFunction, shaped_reference, shaper_impulses
+from cdpr_cosim.model.references import ReferenceFunction, shaped_reference, shaper_impulses
 from cdpr_cosim.scenario import SHAPER_TYPES, Scenario
 
 __all__ = ["SwayResult", "compare_sway", "impulses", "move_end_time", "reference_function", "residual_sway"]

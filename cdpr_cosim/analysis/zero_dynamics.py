@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cdpr_cosim.model.closed_loop import control_law, simulate_continuous
+from cdpr_cosim.model.closed_loop import simulate_continuous
+from cdpr_cosim.model.control_law import control_law
 from cdpr_cosim.model.dynamics import state_derivative
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry

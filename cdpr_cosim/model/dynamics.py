@@ -31,8 +31,12 @@ from numpy.typing import ArrayLike
 from .geometry import Geometry
 
 __all__ = [
+    "MIN_CABLE_LENGTH",
+    "OUTPUT_INDICES",
+    "ZERO_LENGTH_CABLE_ERROR",
     "bias_vector",
     "cable_lengths",
+    "cable_vectors",
     "decoupling",
     "euler_rate_matrix",
     "euler_rate_matrix_dot",
@@ -43,10 +47,17 @@ __all__ = [
     "rk4_step",
     "rotation",
     "state_derivative",
+    "wrench_from_cables",
     "wrench_matrix",
 ]
 
-_OUTPUT_ROWS = (0, 1, 2, 5)  # y = (x, y, z, gamma)
+#: Indices in X (and in Xd) of the controlled outputs y = (x, y, z, gamma): the rows S of :func:`decoupling`
+#: selects.
+OUTPUT_INDICES = (0, 1, 2, 5)
+#: A cable shorter than this [m] has no direction: the wrench matrix is undefined there (ValueError).
+MIN_CABLE_LENGTH = 1e-12
+#: The message of the ValueError raised for a cable not longer than :data:`MIN_CABLE_LENGTH`.
+ZERO_LENGTH_CABLE_ERROR = "a cable has zero length: its direction, and the wrench matrix, are undefined"
 
 
 def rotation(theta: ArrayLike) -> np.ndarray:
@@ -100,8 +111,9 @@ def euler_rate_matrix_dot(theta: ArrayLike, theta_dot: ArrayLike) -> np.ndarray:
     )
 
 
-def _cables(geom: Geometry, X: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rotated attachment vectors r_i = R b_i (4, 3), cable lengths L (4,) and unit vectors u_i (4, 3)."""
+def cable_vectors(geom: Geometry, X: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rotated attachment vectors r_i = R b_i (4, 3) [m], cable lengths L (4,) [m] and unit vectors u_i (4, 3)
+    from the attachment points to the anchors, for the pose X (6,) and its rotation R = ``rotation(X[3:])``."""
     r = geom.attach @ R.T
     d = geom.anchors - X[:3] - r
     L = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -112,13 +124,14 @@ def cable_lengths(geom: Geometry, X: ArrayLike) -> np.ndarray:
     """Cable lengths L_i = |a_i - p - R b_i| [m], shape (4,), for the pose X (6,)."""
     X = np.asarray(X, dtype=float)
     R = rotation(X[3:])
-    return _cables(geom, X, R)[1]
+    return cable_vectors(geom, X, R)[1]
 
 
-def _wrench(r: np.ndarray, L: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """J^T (6, 4) from r_i = R b_i, the lengths and the unit vectors (see :func:`wrench_matrix`)."""
-    if L.min() <= 1e-12:
-        raise ValueError("a cable has zero length: its direction, and the wrench matrix, are undefined")
+def wrench_from_cables(r: np.ndarray, L: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """J^T (6, 4) from r_i = R b_i, the lengths and the unit vectors of :func:`cable_vectors` (see
+    :func:`wrench_matrix`). Raises ``ValueError`` if a cable has zero length."""
+    if L.min() <= MIN_CABLE_LENGTH:
+        raise ValueError(ZERO_LENGTH_CABLE_ERROR)
     JT = np.empty((6, 4))
     JT[:3] = u.T
     rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
@@ -138,7 +151,7 @@ def wrench_matrix(geom: Geometry, X: ArrayLike) -> np.ndarray:
     """
     X = np.asarray(X, dtype=float)
     R = rotation(X[3:])
-    return _wrench(*_cables(geom, X, R))
+    return wrench_from_cables(*cable_vectors(geom, X, R))
 
 
 def mass_matrix(geom: Geometry, X: ArrayLike) -> np.ndarray:
@@ -202,8 +215,8 @@ def _forward(geom: Geometry, X: np.ndarray, Xd: np.ndarray, tau: np.ndarray) -> 
     r = geom.attach @ R.T
     d = geom.anchors - X[:3] - r
     L = np.sqrt(np.einsum("ij,ij->i", d, d))
-    if L.min() <= 1e-12:
-        raise ValueError("a cable has zero length: its direction, and the wrench matrix, are undefined")
+    if L.min() <= MIN_CABLE_LENGTH:
+        raise ValueError(ZERO_LENGTH_CABLE_ERROR)
     f = d * (tau / L)[:, None]  # cable force vectors (4, 3) [N]
     (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = (r.T @ f).tolist()  # sum_i r_i f_i^T
     ad, bd, cd = float(Xd[3]), float(Xd[4]), float(Xd[5])
@@ -258,7 +271,7 @@ def decoupling(geom: Geometry, X: ArrayLike, Xd: ArrayLike) -> tuple[np.ndarray,
     X = np.asarray(X, dtype=float)
     Xd = np.asarray(Xd, dtype=float)
     R = rotation(X[3:])
-    JT = _wrench(*_cables(geom, X, R))
+    JT = wrench_from_cables(*cable_vectors(geom, X, R))
     N, IE = _bias(geom, R, euler_rate_matrix(X[3:]), X, Xd)
     rot = np.linalg.solve(IE, np.column_stack((JT[3:], N[3:])))  # (3, 5): M_rot^-1 [J^T_rot, N_rot]
     A = np.empty((4, 4))

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from .dynamics import _cables, _wrench, rotation, wrench_matrix
+from .dynamics import cable_vectors, rotation, wrench_from_cables, wrench_matrix
 from .geometry import Geometry
 
 __all__ = ["Equilibrium", "EquilibriumError", "require_equilibrium", "static_equilibrium"]
@@ -106,8 +106,8 @@ def _residual_and_jacobian(
     """
     X = np.array([p[0], p[1], p[2], u[0], u[1], gamma])
     R = rotation(X[3:])
-    r, L, e = _cables(geom, X, R)
-    W = _wrench(r, L, e)
+    r, L, e = cable_vectors(geom, X, R)
+    W = wrench_from_cables(r, L, e)
     s = u[2:]
     F = W @ s
     F[2] -= 1.0
