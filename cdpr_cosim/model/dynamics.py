@@ -51,8 +51,8 @@ __all__ = [
     "wrench_matrix",
 ]
 
-#: Indices in X (and in Xd) of the controlled outputs y = (x, y, z, gamma): the rows S of :func:`decoupling`
-#: selects.
+#: Indices in X (and in Xd) of the controlled outputs y = (x, y, z, gamma): the rows that the selection S of
+#: :func:`decoupling` keeps.
 OUTPUT_INDICES = (0, 1, 2, 5)
 #: A cable shorter than this [m] has no direction: the wrench matrix is undefined there (ValueError).
 MIN_CABLE_LENGTH = 1e-12
