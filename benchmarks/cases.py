@@ -16,7 +16,8 @@ from collections.abc import Callable
 
 from benchmarks import plans
 from benchmarks.cases_closed_loop import case_fmpy_loop, case_libcosim, case_numpy_closed_loop, case_ours
-from benchmarks.cases_floor import case_floor_c, case_floor_python, case_numpy_plant, case_plant_fmu, rk4_substeps
+from benchmarks.cases_floor import case_floor_c, case_floor_python, case_numpy_plant, case_plant_fmu
+from cdpr_cosim.model.closed_loop import rk4_substeps
 
 #: the closed loop's components, in plan order (Gauss-Seidel)
 COMPONENTS = ["plant", "trajectory", "controller"]

@@ -7,16 +7,9 @@ fmi2DoStep loops are in ``benchmarks/plans.py`` (the only module that touches th
 
 from __future__ import annotations
 
-import math
-
 from benchmarks import plans
 from benchmarks.harness import Measure, scenario
-
-
-def rk4_substeps(step: float, integrator_step: float) -> int:
-    """RK4 substeps the plant FMU takes per doStep of ``step`` [s] with ``integrator_step`` [s] (the ceiling
-    of the quotient, blind to its last bits)."""
-    return math.ceil(step / integrator_step * (1 - 1e-12))
+from cdpr_cosim.model.closed_loop import rk4_substeps
 
 
 def case_floor_c(cfg: dict) -> dict:

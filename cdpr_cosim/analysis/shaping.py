@@ -2,7 +2,7 @@
 
 The zero dynamics (:mod:`cdpr_cosim.analysis.zero_dynamics`) are undamped: after a move the platform keeps
 swaying in two modes (alpha, beta coupled; at the paper's end point about 1.23 Hz and 2.76 Hz). Shaping the
-reference with a ZV/ZVD shaper per mode (convolved; :func:`~cdpr_cosim.model.closed_loop.shaper_impulses`)
+reference with a ZV/ZVD shaper per mode (convolved; :func:`~cdpr_cosim.model.references.shaper_impulses`)
 removes the excitation at those frequencies: the trajectory FMU outputs sum_j A_j q(t - t_j), switched on
 by the scenario keys ``[trajectory] shaper_frequency``, ``shaper_damping``, ``shaper_type`` (``"auto"``
 takes the frequencies from the zero dynamics at the end point).
@@ -42,7 +42,7 @@ def move_end_time(sc: Scenario) -> float:
 def reference_function(sc: Scenario) -> tuple[ReferenceFunction, list[float]]:
     """The NumPy reference equal to the scenario's trajectory FMU output, and its kinks [s].
 
-    Returns (f, breakpoints): f(t) -> (pos, vel, acc) as :func:`~cdpr_cosim.model.closed_loop.shaped_reference`
+    Returns (f, breakpoints): f(t) -> (pos, vel, acc) as :func:`~cdpr_cosim.model.references.shaped_reference`
     (t scalar or (n,)); breakpoints the times where the acceleration has a kink (start, via points and end of
     every shifted copy), for :func:`~cdpr_cosim.model.closed_loop.simulate_continuous`.
     """

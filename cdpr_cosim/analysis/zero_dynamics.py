@@ -2,7 +2,7 @@
 
 The controller linearizes and holds the outputs y = (x, y, z, gamma); what remains are the internal dynamics
 of the tilt: the 4 states zeta = (alpha, beta, dalpha, dbeta) [rad, rad/s]. With the outputs at a set point
-(y = y_des, dy = 0) the ideal linearizing control (:func:`~cdpr_cosim.model.closed_loop.control_law`, no
+(y = y_des, dy = 0) the ideal linearizing control (:func:`~cdpr_cosim.model.control_law.control_law`, no
 saturation) commands tensions that give y'' = 0 exactly, and the state derivative of the plant
 (:func:`~cdpr_cosim.model.dynamics.state_derivative`) restricted to zeta is the zero dynamics
 zeta' = F(zeta). :func:`zero_dynamics` linearizes F at the static equilibrium by central finite differences:

@@ -230,7 +230,7 @@ def _forward(geom: Geometry, X: np.ndarray, Xd: np.ndarray, tau: np.ndarray) -> 
             s01 - s10 - (w0 * Iw1 - w1 * Iw0),
         ]
     )
-    inv = geom._inertia_inv  # type: ignore[attr-defined]
+    inv = geom.inertia_inverse
     qb = R.T @ q
     qb = inv @ qb if inv is not None else np.linalg.solve(geom.inertia, qb)
     q0, q1, q2 = (R @ qb).tolist()  # I_P^-1 (moment - omega x I_P omega) = E theta_dd + Edot theta_dot

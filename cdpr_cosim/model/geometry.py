@@ -86,6 +86,11 @@ class Geometry:
     tilt_max: float = math.radians(30.0)
     room: np.ndarray = field(default_factory=lambda: np.array([5.0, 5.0, 3.0]))
 
+    @property
+    def inertia_inverse(self) -> np.ndarray | None:
+        """The inverse body inertia (3, 3) [1/(kg m^2)], read-only, computed once; None when singular."""
+        return self._inertia_inv
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "anchors", _frozen(self.anchors, (4, 3), "anchors"))
         object.__setattr__(self, "attach", _frozen(self.attach, (4, 3), "attach"))
