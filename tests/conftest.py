@@ -266,16 +266,17 @@ def log_callbacks():
 
 @pytest.fixture(scope="session")
 def model_core(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
-    """fmus/common/cdpr_model.c alone as a shared library, built with the FMUs' flags (symbols visible), for
-    tests of the C model core's functions on inputs no FMU interface can reach."""
+    """The C model core alone (fmus/common/cdpr_model.c and the other common sources the controller FMU
+    compiles: kinematics, linear algebra) as a shared library, built with the FMUs' flags (symbols visible),
+    for tests of its functions on inputs no FMU interface can reach."""
     import subprocess
 
-    from cdpr_cosim.fmu.build import CFLAGS, compiler, fmus_root
+    from cdpr_cosim.fmu.build import CFLAGS, compiler, fmus_root, load_spec
 
     out = tmp_path_factory.mktemp("model_core") / "libcdpr_model.so"
     flags = [f for f in CFLAGS if f != "-fvisibility=hidden"]
-    subprocess.run([compiler(), *flags, str(fmus_root() / "common" / "cdpr_model.c"), "-lm", "-o", str(out)],
-                   check=True, capture_output=True, text=True)
+    sources = [str(fmus_root() / "common" / name) for name in load_spec("cdpr_controller").common_sources]
+    subprocess.run([compiler(), *flags, *sources, "-lm", "-o", str(out)], check=True, capture_output=True, text=True)
     return ctypes.CDLL(str(out))
 
 

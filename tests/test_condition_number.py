@@ -7,7 +7,7 @@ two, and the bottom two), and `singular` flipping exactly at max_condition_numbe
 matrix is the C model's and differs from NumPy's by rounding, which moves the condition number by up to
 ~cond * |dA| / |A|; the tolerance below allows that, RTOL + K_FMU eps cond.
 
-Directly (ctypes on cdpr_model.c compiled with the project's flags): the same matrices as NumPy, so the
+Directly (ctypes on the model core compiled with the project's flags): the same matrices as NumPy, so the
 method's own accuracy shows: relative error <= 1e-12 for cond <= 1e4 and ~eps cond beyond, repeated and
 clustered singular values, exact scale invariance, NaN / inf / zero / rank-deficient matrices (the cap).
 """
@@ -294,7 +294,7 @@ def test_singular_flips_exactly_at_max_condition_number(probe):
 
 @pytest.fixture(scope="module")
 def cond4(model_core):
-    """cdpr_condition_number4 from fmus/common/cdpr_model.c, built with the FMUs' flags (symbols visible)."""
+    """cdpr_condition_number4 from fmus/common/cdpr_condition.c, built with the FMUs' flags (symbols visible)."""
     f = model_core.cdpr_condition_number4
     f.restype = ctypes.c_double
     f.argtypes = [ctypes.POINTER(ctypes.c_double)]

@@ -32,7 +32,8 @@ from cdpr_cosim.fmu.variables import ModelSpec, load_table
 
 #: FMU name -> directory under fmus/
 FMUS: dict[str, str] = {"cdpr_plant": "plant", "cdpr_controller": "controller", "cdpr_trajectory": "trajectory"}
-COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "fmu_core.h", "cdpr_model.h", "cdpr_params.h")
+COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "fmu_core.h", "cdpr_model.h", "cdpr_linalg.h", "cdpr_internal.h",
+                  "cdpr_params.h")
 COMMON_SOURCES = ("fmi2_wrapper.c", "fmu_core.c")
 FMI3_SOURCES = ("fmi3_wrapper.c", "fmu_core.c")
 FMI_VERSIONS = ("2.0", "3.0")

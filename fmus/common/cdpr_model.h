@@ -1,7 +1,9 @@
 /*
- * cdpr_model.h - rigid-body model of the 4-cable CDPR, shared by every FMU that needs it.
+ * cdpr_model.h - rigid-body model of the 4-cable CDPR, shared by every FMU that needs it: the kinematics
+ * (cdpr_kinematics.c) and the dynamics, the RK4 step and the decoupling (cdpr_model.c). The linear algebra
+ * they use is cdpr_linalg.h's.
  *
- * Conventions (see DESIGN.md):
+ * Conventions (see docs/model.md):
  *   pose X = [x, y, z, alpha, beta, gamma]   (m, m, m, rad, rad, rad), base frame, z up
  *   R = Rz(gamma) Ry(beta) Rx(alpha)           (paper eq. 2)
  *   omega = E(theta) theta_dot, base frame     (paper eq. 5)
@@ -32,7 +34,7 @@ typedef struct {
 } CdprParams;
 
 /* Fill the derived fields of p (inertia_inv, inertia_singular) from its inertia. Returns 0, or -1 when the
- * inertia is singular to working precision (cdpr_solve's criterion); then the dynamics functions return -1. */
+ * inertia is singular to working precision (cdpr_solve's criterion, cdpr_linalg.h); then the dynamics functions return -1. */
 int cdpr_params_prepare(CdprParams *p);
 
 /* R = Rz(gamma) Ry(beta) Rx(alpha); theta = [alpha, beta, gamma]. */
@@ -80,24 +82,5 @@ int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR
  * S selecting rows 0, 1, 2, 5 of X. Returns 0, or -1 as cdpr_forward_dynamics. */
 int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
                     double A[CDPR_NCABLES][CDPR_NCABLES], double f[CDPR_NCABLES]);
-
-/* Eigen-decomposition of a symmetric n x n matrix S (row-major, n <= 6) by cyclic Jacobi rotations:
- * eigenvalues in ascending order in w[n], the matching unit eigenvectors as the columns of V (row-major,
- * n x n). S is not modified. */
-void cdpr_symmetric_eigen(int n, const double *S, double *w, double *V);
-
-/* Reported by cdpr_condition_number4 instead of a condition number above it (a singular, zero or
- * non-finite matrix). */
-#define CDPR_COND_CAP 1e16
-
-/* 2-norm condition number sigma_max / sigma_min of the 4 x 4 matrix A (row-major), without eigenvectors or
- * A^T A: QR of A^T with column pivoting, then cyclic Jacobi on R R^T. Relative error O(eps cond(A)) like an
- * SVD (at most 2.0 eps cond(A) measured). Returns CDPR_COND_CAP when the ratio exceeds it or A is singular,
- * zero or not finite (inf, NaN). A is not modified. See cdpr_model.c for the method, its accuracy and cost. */
-double cdpr_condition_number4(const double A[CDPR_NCABLES][CDPR_NCABLES]);
-
-/* Solve the n x n system A x = b (row-major A, n <= 6) by Gaussian elimination with partial pivoting.
- * A and b are not modified. Returns 0, or -1 when A is singular to working precision. */
-int cdpr_solve(int n, const double *A, const double *b, double *x);
 
 #endif

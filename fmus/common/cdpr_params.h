@@ -8,6 +8,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "fmu_instance.h"
 

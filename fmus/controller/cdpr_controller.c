@@ -9,6 +9,7 @@
  */
 #include <math.h>
 
+#include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
 #include "fmu_instance.h"
@@ -48,29 +49,6 @@ fmi2Status model_initialize(ModelInstance *inst) {
     return fmi2OK;
 }
 
-/* tau = V diag(1/w) V^T A^T b over the eigenvalues w of A^T A kept above w_max / cond_max^2 */
-static void truncated_solve(const double A[4][4], const double b[4], double cond_max, double tau[4]) {
-    double AtA[4][4], Atb[4], w[4], V[4][4], coef;
-    int i, j, k;
-    for (i = 0; i < 4; i++) {
-        Atb[i] = 0.0;
-        for (k = 0; k < 4; k++) Atb[i] += A[k][i] * b[k];
-        for (j = 0; j < 4; j++) {
-            AtA[i][j] = 0.0;
-            for (k = 0; k < 4; k++) AtA[i][j] += A[k][i] * A[k][j];
-        }
-    }
-    cdpr_symmetric_eigen(4, &AtA[0][0], w, &V[0][0]);
-    for (i = 0; i < 4; i++) tau[i] = 0.0;
-    for (j = 0; j < 4; j++) {
-        if (!(w[j] > w[3] / (cond_max * cond_max))) continue;
-        coef = 0.0;
-        for (i = 0; i < 4; i++) coef += V[i][j] * Atb[i];
-        coef /= w[j];
-        for (i = 0; i < 4; i++) tau[i] += coef * V[i][j];
-    }
-}
-
 fmi2Status model_update(ModelInstance *inst) {
     CdprParams p;
     double *r = inst->d.r;
@@ -93,7 +71,7 @@ fmi2Status model_update(ModelInstance *inst) {
     }
     cond = cdpr_condition_number4(A); /* CDPR_COND_CAP when singular */
     singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]) || cdpr_solve(4, &A[0][0], b, tau) != 0;
-    if (singular) truncated_solve(A, b, r[VR_MAX_CONDITION_NUMBER], tau);
+    if (singular) cdpr_truncated_solve4(A, b, r[VR_MAX_CONDITION_NUMBER], tau);
     for (k = 0; k < 4; k++) {
         if (!(tau[k] >= lo)) { /* also catches NaN */
             tau[k] = lo;
