@@ -60,8 +60,14 @@ def test_exported_fmu_is_valid_and_complete(exports: dict, target: str, version:
     wrapper = "sources/fmi3_wrapper.c" if version == "3.0" else "sources/fmi2_wrapper.c"
     assert wrapper in names
     assert ("sources/buildDescription.xml" in names) == (version == "3.0")
+    # the model contract is version-free: only the wrapper includes its version's headers, none are shipped,
+    # and no shipped source includes the other version's
+    other = "fmi2" if version == "3.0" else "fmi3"
+    archive = zipfile.ZipFile(path)
+    sources = [n for n in names if n.startswith("sources/") and n.endswith((".c", ".h"))]
+    assert not [n for n in sources if n.startswith(("sources/fmi2", "sources/fmi3")) and n.endswith(".h")]
+    assert not [n for n in sources if f'#include "{other}' in archive.read(n).decode()]
     if version == "3.0":
-        assert "sources/fmi2Functions.h" in names  # fmu_instance.h includes it: shipped for FMI 3.0 importers
         files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
         assert sorted(files) == sorted(n[len("sources/"):] for n in names if n.startswith("sources/")
                                        and n.endswith(".c"))

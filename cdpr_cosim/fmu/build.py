@@ -22,12 +22,7 @@ import fmpy
 
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.model_description import guid_for, model_description_xml
-from cdpr_cosim.fmu.model_description3 import (
-    FMI2_HEADERS,
-    build_description_xml,
-    instantiation_token,
-    model_description3_xml,
-)
+from cdpr_cosim.fmu.model_description3 import build_description_xml, instantiation_token, model_description3_xml
 from cdpr_cosim.fmu.variables import ModelSpec, load_table
 
 #: FMU name -> directory under fmus/
@@ -57,7 +52,8 @@ def fmus_root() -> Path:
 
 
 def fmi_headers_dir() -> Path:
-    """The FMI 2.0 standard headers, as FMPy ships them."""
+    """The FMI 2.0 and 3.0 standard headers, as FMPy ships them (only the wrapper of each version includes
+    its own)."""
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
@@ -140,12 +136,11 @@ def stage(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
 
 def stage3(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
     """Write the unzipped FMI 3.0 FMU (without binaries): modelDescription.xml, sources/ with
-    buildDescription.xml, the FMI 3.0 wrapper instead of the FMI 2.0 one, and the FMI 2.0 headers that the
-    shared fmu_instance.h includes (so that the sources build with an importer's FMI 3.0 headers alone)."""
+    buildDescription.xml and the FMI 3.0 wrapper instead of the FMI 2.0 one. The model contract
+    (fmu_instance.h) is version-free, so the sources build with an importer's FMI 3.0 headers alone."""
     sources = directory / "sources"
     sources.mkdir(parents=True)
     files = _source_files(spec, FMI3_SOURCES)
-    files += [(n, fmi_headers_dir() / n) for n in FMI2_HEADERS]
     for name, path in files:
         shutil.copyfile(path, sources / name)
     token = instantiation_token(spec, starts)

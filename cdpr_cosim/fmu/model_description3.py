@@ -33,9 +33,6 @@ from cdpr_cosim.fmu.variables import ModelSpec, Variable
 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 _FAMILY = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
-#: header files of the FMI 2.0 standard the shared fmu_instance.h includes: shipped in an FMI 3.0 archive's
-#: sources/ so that it rebuilds with FMI 3.0 headers alone
-FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
 @dataclass
@@ -255,8 +252,7 @@ def model_description3_xml(spec: ModelSpec, starts: dict[str, float]) -> str:
 """
 
 
-_BUILD_NOTE = ("The FMI 3.0 wrapper, the model core and the model file; needs the FMI 3.0 headers (the FMI 2.0 "
-               "ones it also includes are in sources/)")
+_BUILD_NOTE = "The FMI 3.0 wrapper, the model core and the model file; needs the FMI 3.0 headers (no FMI 2.0 ones)"
 
 
 def build_description_xml(model_identifier: str, c_files: list[str]) -> str:

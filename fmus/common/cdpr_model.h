@@ -34,7 +34,8 @@ typedef struct {
 } CdprParams;
 
 /* Fill the derived fields of p (inertia_inv, inertia_singular) from its inertia. Returns 0, or -1 when the
- * inertia is singular to working precision (cdpr_solve's criterion, cdpr_linalg.h); then the dynamics functions return -1. */
+ * inertia is singular to working precision (cdpr_solve's criterion, cdpr_linalg.h); then the dynamics
+ * functions return -1. */
 int cdpr_params_prepare(CdprParams *p);
 
 /* R = Rz(gamma) Ry(beta) Rx(alpha); theta = [alpha, beta, gamma]. */

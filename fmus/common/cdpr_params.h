@@ -46,26 +46,26 @@ static inline void cdpr_params_cached(ModelData *d, CdprParams *p) {
     memcpy(p, d->cache, sizeof *p);
 }
 
-/* Load and check: mass > 0, inertia symmetric positive definite, g >= 0. Logs and returns fmi2Error
+/* Load and check: mass > 0, inertia symmetric positive definite, g >= 0. Logs and returns MODEL_ERROR
  * naming the parameter when one is wrong. */
-static inline fmi2Status cdpr_params_check(const ModelInstance *inst, CdprParams *p) {
+static inline ModelStatus cdpr_params_check(const ModelInstance *inst, CdprParams *p) {
     double w[3], V[9];
     cdpr_params_load(inst->d.r, p);
     if (!(p->mass > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'mass' = %g must be > 0", p->mass);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'mass' = %g must be > 0", p->mass);
+        return MODEL_ERROR;
     }
     cdpr_symmetric_eigen(3, &p->inertia[0][0], w, V);
     if (!(w[0] > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError",
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
                 "parameters 'inertia.*': the inertia tensor must be positive definite (smallest eigenvalue %g)", w[0]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (!(p->g >= 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'g' = %g must be >= 0", p->g);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'g' = %g must be >= 0", p->g);
+        return MODEL_ERROR;
     }
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 #endif

@@ -7,11 +7,15 @@
  * references (one scalar each) and the generic get/set; the checks, the per-variable causality and
  * variability rules, FMU state copies and serialization (plain bytes, no pointers) and the step's
  * bookkeeping are shared with the FMI 3.0 wrapper in fmu_core.c.
+ * The model files and fmu_core.c speak the version-free types of fmu_instance.h (ModelStatus,
+ * ModelInterface); this file maps them to and from FMI 2.0's fmi2Status and fmi2Type. The instance is a
+ * ModelInstance (first member) plus the FMI 2.0 logger and its environment.
  * A misuse is answered with fmi2Error and a log line naming the problem; the instance is left unchanged.
  */
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi2Functions.h"
 #include "fmu_core.h"
 
 /* the states of the FMI 2.0 state machine, as bits so that a function's allowed states are a mask */
@@ -52,8 +56,27 @@ static const FmuMachine FMI2 = {
     .foreign_state = "the FMU state does not belong to this FMU",
 };
 
+typedef struct {
+    ModelInstance m; /* must stay first */
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment env;
+} Instance;
+
+/* the FMI 2.0 status of a ModelStatus */
+static fmi2Status fmi2_status(ModelStatus status) {
+    switch (status) {
+    case MODEL_OK: return fmi2OK;
+    case MODEL_WARNING: return fmi2Warning;
+    case MODEL_DISCARD: return fmi2Discard;
+    case MODEL_ERROR: return fmi2Error;
+    case MODEL_FATAL: break;
+    }
+    return fmi2Fatal;
+}
+
 /* fmu_log's output: the FMI 2.0 logger takes the message as a printf format, so every % is escaped */
-void fmu_wrapper_emit(const ModelInstance *inst, fmi2Status status, const char *category, const char *message) {
+void fmu_wrapper_emit(const ModelInstance *mi, ModelStatus status, const char *category, const char *message) {
+    const Instance *inst = (const Instance *)mi;
     char escaped[2048];
     size_t k = 0;
     const char *c;
@@ -63,7 +86,7 @@ void fmu_wrapper_emit(const ModelInstance *inst, fmi2Status status, const char *
         if (*c == '%') escaped[k++] = '%';
     }
     escaped[k] = '\0';
-    inst->logger(inst->env, inst->name, status, category, escaped);
+    inst->logger(inst->env, mi->name, fmi2_status(status), category, escaped);
 }
 
 /* Is this call allowed now? Logs and returns 0 when it is not (or the instance is NULL). */
@@ -79,7 +102,7 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
-    ModelInstance *inst;
+    Instance *inst;
     fmi2CallbackLogger logger = functions ? functions->logger : NULL;
     fmi2ComponentEnvironment env = functions ? functions->componentEnvironment : NULL;
     const char *name = (instanceName && instanceName[0]) ? instanceName : "?";
@@ -100,15 +123,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         if (logger) logger(env, name, fmi2Error, "logStatusError", "fmi2Instantiate: interface type not supported");
         return NULL;
     }
-    inst = (ModelInstance *)calloc(1, sizeof *inst);
+    inst = (Instance *)calloc(1, sizeof *inst);
     if (!inst) {
         if (logger) logger(env, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
         return NULL;
     }
-    fmu_core_init(inst, &FMI2, instanceName, fmuType, loggingOn);
+    fmu_core_init(&inst->m, &FMI2, instanceName, fmuType == fmi2CoSimulation ? MODEL_CS : MODEL_ME, loggingOn);
     inst->logger = logger;
     inst->env = env;
-    fmu_log(inst, fmi2OK, "logEvents", "instantiated %s (%s)", MODEL_IDENTIFIER_STRING,
+    fmu_log(&inst->m, MODEL_OK, "logEvents", "instantiated %s (%s)", MODEL_IDENTIFIER_STRING,
             fmuType == fmi2CoSimulation ? "Co-Simulation" : "Model Exchange");
     return inst;
 }
@@ -130,7 +153,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     (void)toleranceDefined;
     (void)tolerance;
     if (!allowed(inst, "fmi2SetupExperiment", MS_INSTANTIATED)) return fmi2Error;
-    return fmu_core_setup_experiment(inst, "fmi2SetupExperiment", startTime, stopTimeDefined, stopTime);
+    return fmi2_status(fmu_core_setup_experiment(inst, "fmi2SetupExperiment", startTime, stopTimeDefined, stopTime));
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -144,7 +167,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2ExitInitializationMode", MS_INIT)) return fmi2Error;
-    return fmu_core_exit_initialization(inst, &FMI2);
+    return fmi2_status(fmu_core_exit_initialization(inst, &FMI2));
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
@@ -187,7 +210,7 @@ static int valid_vrs(ModelInstance *inst, const char *fn, const fmi2ValueReferen
 static fmi2Status prepare_get(ModelInstance *inst, const char *fn, const fmi2ValueReference vr[], size_t nvr,
                               size_t count, const char *type_name) {
     if (!valid_vrs(inst, fn, vr, nvr, count, type_name)) return fmi2Error;
-    return fmu_core_refresh(inst, &FMI2);
+    return fmi2_status(fmu_core_refresh(inst, &FMI2));
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
@@ -197,7 +220,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (status > fmi2Warning) return status;
     for (k = 0; k < nvr; k++) {
         if (fmu_core_is_derivative(vr[k])) { /* der(...) are evaluated only when read */
-            status = fmu_core_refresh_derivatives(inst, &FMI2);
+            status = fmi2_status(fmu_core_refresh_derivatives(inst, &FMI2));
             if (status > fmi2Warning) return status;
             break;
         }
@@ -287,38 +310,40 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2GetFMUstate", MS_ANY & ~MS_ERROR)) return fmi2Error;
-    return fmu_core_get_state(inst, &FMI2, "fmi2GetFMUstate", FMUstate);
+    return fmi2_status(fmu_core_get_state(inst, &FMI2, "fmi2GetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2SetFMUstate", MS_ANY)) return fmi2Error;
-    return fmu_core_set_state(inst, &FMI2, "fmi2SetFMUstate", FMUstate);
+    return fmi2_status(fmu_core_set_state(inst, &FMI2, "fmi2SetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2FreeFMUstate", MS_ANY)) return fmi2Error;
-    return fmu_core_free_state(inst, &FMI2, "fmi2FreeFMUstate", FMUstate);
+    return fmi2_status(fmu_core_free_state(inst, &FMI2, "fmi2FreeFMUstate", FMUstate));
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2SerializedFMUstateSize", MS_ANY)) return fmi2Error;
-    return fmu_core_state_size(inst, &FMI2, "fmi2SerializedFMUstateSize", FMUstate, size);
+    return fmi2_status(fmu_core_state_size(inst, &FMI2, "fmi2SerializedFMUstateSize", FMUstate, size));
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2SerializeFMUstate", MS_ANY)) return fmi2Error;
-    return fmu_core_serialize(inst, &FMI2, "fmi2SerializeFMUstate", FMUstate, serializedState, size);
+    return fmi2_status(
+        fmu_core_serialize(inst, &FMI2, "fmi2SerializeFMUstate", FMUstate, serializedState, size));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!allowed(inst, "fmi2DeSerializeFMUstate", MS_ANY)) return fmi2Error;
-    return fmu_core_deserialize(inst, &FMI2, "fmi2DeSerializeFMUstate", serializedState, size, FMUstate);
+    return fmi2_status(
+        fmu_core_deserialize(inst, &FMI2, "fmi2DeSerializeFMUstate", serializedState, size, FMUstate));
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
@@ -355,10 +380,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     ModelInstance *inst = (ModelInstance *)c;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!allowed(inst, "fmi2DoStep", MS_STEP_COMPLETE) || !fmu_core_is_type(inst, "fmi2DoStep", fmi2CoSimulation))
+    if (!allowed(inst, "fmi2DoStep", MS_STEP_COMPLETE) || !fmu_core_is_type(inst, "fmi2DoStep", MODEL_CS))
         return fmi2Error;
     /* a Discard leaves the instance in StepFailed, an Error in Error */
-    return fmu_core_do_step(inst, &FMI2, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
+    return fmi2_status(
+        fmu_core_do_step(inst, &FMI2, "fmi2DoStep", currentCommunicationPoint, communicationStepSize));
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
@@ -414,7 +440,7 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 
 #define ME_ENTRY(fn, mask) \
     ModelInstance *inst = (ModelInstance *)c; \
-    if (!allowed(inst, fn, mask) || !fmu_core_is_type(inst, fn, fmi2ModelExchange)) return fmi2Error
+    if (!allowed(inst, fn, mask) || !fmu_core_is_type(inst, fn, MODEL_ME)) return fmi2Error
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     ME_ENTRY("fmi2EnterEventMode", MS_EVENT | MS_CONTINUOUS);
@@ -454,7 +480,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     ME_ENTRY("fmi2SetTime", MS_INSTANTIATED | MS_EVENT | MS_CONTINUOUS);
-    return fmu_core_set_time(inst, "fmi2SetTime", time);
+    return fmi2_status(fmu_core_set_time(inst, "fmi2SetTime", time));
 }
 
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
@@ -464,7 +490,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
         FMU_ERROR(inst, "fmi2SetContinuousStates: nx = %lu, the FMU has %d states", (unsigned long)nx, N_STATES);
         return fmi2Error;
     }
-    return fmu_core_set_states(inst, "fmi2SetContinuousStates", x);
+    return fmi2_status(fmu_core_set_states(inst, "fmi2SetContinuousStates", x));
 }
 
 static fmi2Status check_nx(ModelInstance *inst, const char *fn, const void *ptr, size_t n, size_t expected) {
@@ -476,7 +502,7 @@ static fmi2Status check_nx(ModelInstance *inst, const char *fn, const void *ptr,
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
     ME_ENTRY("fmi2GetDerivatives", ME_READ);
     if (check_nx(inst, "fmi2GetDerivatives", derivatives, nx, N_STATES) != fmi2OK) return fmi2Error;
-    return fmu_core_get_derivatives(inst, &FMI2, derivatives);
+    return fmi2_status(fmu_core_get_derivatives(inst, &FMI2, derivatives));
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
@@ -487,7 +513,7 @@ fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], s
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
     ME_ENTRY("fmi2GetContinuousStates", ME_READ);
     if (check_nx(inst, "fmi2GetContinuousStates", x, nx, N_STATES) != fmi2OK) return fmi2Error;
-    return fmu_core_get_states(inst, &FMI2, x);
+    return fmi2_status(fmu_core_get_states(inst, &FMI2, x));
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {

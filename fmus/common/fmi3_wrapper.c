@@ -3,10 +3,10 @@
  *
  * It implements the whole FMI 3.0 API over the same model_* functions of fmu_instance.h and the same
  * ModelData as fmi2_wrapper.c, so each model file and the model core compile unchanged for both versions:
- * the model files keep working with fmi2Status values (numerically equal to fmi3Status) and with the
- * storage indices VR_* of the generated model_vars.h. The FMI 3.0 value references are translated by the
- * generated table FMI3_VARS: vr -> (storage offset, element count); an array variable (tension, 4 values)
- * is `count` consecutive entries of ModelData.r, in row-major order.
+ * the model files speak the version-free ModelStatus of fmu_instance.h (mapped to fmi3Status here) and the
+ * storage indices VR_* of the generated model_vars.h; no FMI 2.0 header is involved. The FMI 3.0 value
+ * references are translated by the generated table FMI3_VARS: vr -> (storage offset, element count); an
+ * array variable (tension, 4 values) is `count` consecutive entries of ModelData.r, in row-major order.
  *
  * The instance is a ModelInstance (first member, so the model files' ModelInstance* is this Instance*)
  * plus the FMI 3.0 callback and environment. This file holds what is FMI 3.0: its state machine (which
@@ -63,15 +63,27 @@ typedef struct {
     fmi3LogMessageCallback log_message;
 } Instance;
 
-/* fmu_log's output (the model files log with fmi2Status values, which are the fmi3Status values) */
-void fmu_wrapper_emit(const ModelInstance *mi, fmi2Status status, const char *category, const char *message) {
+/* the FMI 3.0 status of a ModelStatus */
+static fmi3Status fmi3_status(ModelStatus status) {
+    switch (status) {
+    case MODEL_OK: return fmi3OK;
+    case MODEL_WARNING: return fmi3Warning;
+    case MODEL_DISCARD: return fmi3Discard;
+    case MODEL_ERROR: return fmi3Error;
+    case MODEL_FATAL: break;
+    }
+    return fmi3Fatal;
+}
+
+/* fmu_log's output */
+void fmu_wrapper_emit(const ModelInstance *mi, ModelStatus status, const char *category, const char *message) {
     const Instance *inst = (const Instance *)mi;
-    if (inst->log_message) inst->log_message(inst->env, (fmi3Status)status, category, message);
+    if (inst->log_message) inst->log_message(inst->env, fmi3_status(status), category, message);
 }
 
 static int allowed(ModelInstance *inst, const char *fn, int mask) { return fmu_core_allowed(inst, &FMI3, fn, mask); }
 
-static int is_me(ModelInstance *inst, const char *fn) { return fmu_core_is_type(inst, fn, fmi2ModelExchange); }
+static int is_me(ModelInstance *inst, const char *fn) { return fmu_core_is_type(inst, fn, MODEL_ME); }
 
 /* ---------------------------------------------------------------- common functions */
 
@@ -108,10 +120,10 @@ static Instance *instantiate(fmi3String name, fmi3String token, int is_cs, fmi3B
         if (logger) logger(env, fmi3Error, "logStatusError", "fmi3Instantiate: out of memory");
         return NULL;
     }
-    fmu_core_init(&instance->m, &FMI3, name, is_cs ? fmi2CoSimulation : fmi2ModelExchange, loggingOn);
+    fmu_core_init(&instance->m, &FMI3, name, is_cs ? MODEL_CS : MODEL_ME, loggingOn);
     instance->env = env;
     instance->log_message = logger;
-    fmu_log(&instance->m, fmi2OK, "logEvents", "instantiated %s (FMI 3.0 %s)", MODEL_IDENTIFIER_STRING,
+    fmu_log(&instance->m, MODEL_OK, "logEvents", "instantiated %s (FMI 3.0 %s)", MODEL_IDENTIFIER_STRING,
             is_cs ? "Co-Simulation" : "Model Exchange");
     return instance;
 }
@@ -170,7 +182,8 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     (void)toleranceDefined;
     (void)tolerance;
     if (!allowed(inst, "fmi3EnterInitializationMode", MS_INSTANTIATED)) return fmi3Error;
-    if (fmu_core_setup_experiment(inst, "fmi3EnterInitializationMode", startTime, stopTimeDefined, stopTime) != fmi2OK)
+    if (fmu_core_setup_experiment(inst, "fmi3EnterInitializationMode", startTime, stopTimeDefined, stopTime) !=
+        MODEL_OK)
         return fmi3Error;
     inst->machine_state = MS_INIT;
     inst->d.outputs_stale = 1;
@@ -180,7 +193,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3ExitInitializationMode", MS_INIT)) return fmi3Error;
-    return (fmi3Status)fmu_core_exit_initialization(inst, &FMI3);
+    return fmi3_status(fmu_core_exit_initialization(inst, &FMI3));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
@@ -274,7 +287,7 @@ static int check_set(ModelInstance *inst, const char *fn, const VarInfo *table, 
 static fmi3Status prepare_get(ModelInstance *inst, const char *fn, const fmi3ValueReference vr[], size_t nvr,
                               Fmi3TypeTag want, size_t nValues) {
     if (!check_vrs(inst, fn, vr, nvr, want, nValues)) return fmi3Error;
-    return (fmi3Status)fmu_core_refresh(inst, &FMI3);
+    return fmi3_status(fmu_core_refresh(inst, &FMI3));
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -286,7 +299,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
         if (info->type != FMI3_T_TIME && fmu_core_is_derivative((unsigned int)info->offset)) {
-            status = (fmi3Status)fmu_core_refresh_derivatives(inst, &FMI3); /* der(...) only when read */
+            status = fmi3_status(fmu_core_refresh_derivatives(inst, &FMI3)); /* der(...) only when read */
             if (status > fmi3Warning) return status;
             break;
         }
@@ -571,39 +584,40 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3GetFMUState", MS_ANY & ~MS_ERROR)) return fmi3Error;
-    return (fmi3Status)fmu_core_get_state(inst, &FMI3, "fmi3GetFMUState", FMUState);
+    return fmi3_status(fmu_core_get_state(inst, &FMI3, "fmi3GetFMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SetFMUState", MS_ANY)) return fmi3Error;
-    return (fmi3Status)fmu_core_set_state(inst, &FMI3, "fmi3SetFMUState", FMUState);
+    return fmi3_status(fmu_core_set_state(inst, &FMI3, "fmi3SetFMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3FreeFMUState", MS_ANY)) return fmi3Error;
-    return (fmi3Status)fmu_core_free_state(inst, &FMI3, "fmi3FreeFMUState", FMUState);
+    return fmi3_status(fmu_core_free_state(inst, &FMI3, "fmi3FreeFMUState", FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SerializedFMUStateSize", MS_ANY)) return fmi3Error;
-    return (fmi3Status)fmu_core_state_size(inst, &FMI3, "fmi3SerializedFMUStateSize", FMUState, size);
+    return fmi3_status(fmu_core_state_size(inst, &FMI3, "fmi3SerializedFMUStateSize", FMUState, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3SerializeFMUState", MS_ANY)) return fmi3Error;
-    return (fmi3Status)fmu_core_serialize(inst, &FMI3, "fmi3SerializeFMUState", FMUState, serializedState, size);
+    return fmi3_status(fmu_core_serialize(inst, &FMI3, "fmi3SerializeFMUState", FMUState, serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
     if (!allowed(inst, "fmi3DeserializeFMUState", MS_ANY)) return fmi3Error;
-    return (fmi3Status)fmu_core_deserialize(inst, &FMI3, "fmi3DeserializeFMUState", serializedState, size, FMUState);
+    return fmi3_status(
+        fmu_core_deserialize(inst, &FMI3, "fmi3DeserializeFMUState", serializedState, size, FMUState));
 }
 
 /* ---------------------------------------------------------------- discrete states (no events in these models) */
@@ -636,7 +650,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     ModelInstance *inst = (ModelInstance *)instance;
-    fmi2Status status;
+    ModelStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(inst, "fmi3DoStep", MS_STEP)) return fmi3Error;
     if (!fmu_core_not_null(inst, "fmi3DoStep", eventHandlingNeeded, 1, "eventHandlingNeeded") ||
@@ -650,7 +664,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     /* a Discard leaves the instance in StepMode at the old time, an Error in Error */
     status = fmu_core_do_step(inst, &FMI3, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
     *lastSuccessfulTime = inst->d.time;
-    return (fmi3Status)status;
+    return fmi3_status(status);
 }
 
 /* ---------------------------------------------------------------- Model Exchange */
@@ -679,7 +693,7 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
     ME_ENTRY("fmi3SetTime", MS_EVENT | MS_CONTINUOUS);
-    return (fmi3Status)fmu_core_set_time(inst, "fmi3SetTime", time);
+    return fmi3_status(fmu_core_set_time(inst, "fmi3SetTime", time));
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
@@ -687,7 +701,7 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 cont
     ME_ENTRY("fmi3SetContinuousStates", MS_CONTINUOUS | MS_EVENT);
     if (!fmu_core_check_size(inst, "fmi3SetContinuousStates", continuousStates, nContinuousStates, N_STATES))
         return fmi3Error;
-    return (fmi3Status)fmu_core_set_states(inst, "fmi3SetContinuousStates", continuousStates);
+    return fmi3_status(fmu_core_set_states(inst, "fmi3SetContinuousStates", continuousStates));
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
@@ -695,7 +709,7 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
     ME_ENTRY("fmi3GetContinuousStateDerivatives", ME_READ);
     if (!fmu_core_check_size(inst, "fmi3GetContinuousStateDerivatives", derivatives, nContinuousStates, N_STATES))
         return fmi3Error;
-    return (fmi3Status)fmu_core_get_derivatives(inst, &FMI3, derivatives);
+    return fmi3_status(fmu_core_get_derivatives(inst, &FMI3, derivatives));
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
@@ -708,7 +722,7 @@ fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuous
     ME_ENTRY("fmi3GetContinuousStates", ME_READ);
     if (!fmu_core_check_size(inst, "fmi3GetContinuousStates", continuousStates, nContinuousStates, N_STATES))
         return fmi3Error;
-    return (fmi3Status)fmu_core_get_states(inst, &FMI3, continuousStates);
+    return fmi3_status(fmu_core_get_states(inst, &FMI3, continuousStates));
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {

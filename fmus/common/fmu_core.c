@@ -1,8 +1,9 @@
 /*
  * fmu_core.c - the FMI-version-independent part of the FMU wrappers (see fmu_core.h).
  *
- * A misuse is answered with fmi2Error (numerically fmi3Error) and one log line "<fn>: <problem>"; the
- * instance is left unchanged. No global mutable state: everything lives in the instance.
+ * A misuse is answered with MODEL_ERROR (each wrapper maps it to its fmi2Error / fmi3Error) and one log line
+ * "<fn>: <problem>"; the instance is left unchanged. No global mutable state: everything lives in the
+ * instance. Nothing here depends on the FMI version (no FMI header is included).
  */
 #include <math.h>
 #include <stdarg.h>
@@ -17,20 +18,20 @@ typedef struct {
     unsigned int magic;
     unsigned int size;
     char guid[64];     /* MODEL_GUID (FMI 2.0 guid, FMI 3.0 instantiationToken) */
-    int type;          /* fmi2Type of the instance it was taken from: 1 Co-Simulation, 0 Model Exchange */
+    int type;          /* ModelInterface of the instance it was taken from: 1 Co-Simulation, 0 Model Exchange */
     int machine_state;
     ModelData d;
 } SavedState;
 
-static const char *type_name(int type) { return type == (int)fmi2CoSimulation ? "Co-Simulation" : "Model Exchange"; }
+static const char *type_name(int type) { return type == (int)MODEL_CS ? "Co-Simulation" : "Model Exchange"; }
 
 /* ---------------------------------------------------------------- logging */
 
-void fmu_log(const ModelInstance *inst, fmi2Status status, const char *category, const char *fmt, ...) {
+void fmu_log(const ModelInstance *inst, ModelStatus status, const char *category, const char *fmt, ...) {
     char msg[1024];
     va_list args;
     if (!inst) return;
-    if (status == fmi2OK && !inst->logging_on) return;
+    if (status == MODEL_OK && !inst->logging_on) return;
     va_start(args, fmt);
     vsnprintf(msg, sizeof msg, fmt, args);
     va_end(args);
@@ -63,7 +64,7 @@ int fmu_core_not_null(ModelInstance *inst, const char *fn, const void *ptr, size
     return 1;
 }
 
-int fmu_core_is_type(ModelInstance *inst, const char *fn, fmi2Type type) {
+int fmu_core_is_type(ModelInstance *inst, const char *fn, ModelInterface type) {
     if (!inst) return 0;
     if (inst->type != type) {
         FMU_ERROR(inst, "%s: not available for a %s instance", fn, type_name((int)inst->type));
@@ -92,7 +93,7 @@ static void set_start_values(ModelData *d) {
     d->outputs_stale = 1;
 }
 
-void fmu_core_init(ModelInstance *inst, const FmuMachine *m, const char *name, fmi2Type type, int logging_on) {
+void fmu_core_init(ModelInstance *inst, const FmuMachine *m, const char *name, ModelInterface type, int logging_on) {
     strncpy(inst->name, name, sizeof inst->name - 1);
     inst->type = type;
     inst->logging_on = logging_on ? 1 : 0;
@@ -106,47 +107,47 @@ void fmu_core_reset(ModelInstance *inst, const FmuMachine *m) {
     inst->machine_state = m->instantiated;
 }
 
-fmi2Status fmu_core_setup_experiment(ModelInstance *inst, const char *fn, double start_time, int stop_time_defined,
+ModelStatus fmu_core_setup_experiment(ModelInstance *inst, const char *fn, double start_time, int stop_time_defined,
                                      double stop_time) {
     if (!isfinite(start_time) || (stop_time_defined && (!isfinite(stop_time) || stop_time < start_time))) {
         FMU_ERROR(inst, "%s: invalid start time %g or stop time %g", fn, start_time, stop_time);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     inst->d.time = start_time;
     inst->stop_time = stop_time;
     inst->stop_time_defined = stop_time_defined ? 1 : 0;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_exit_initialization(ModelInstance *inst, const FmuMachine *m) {
-    fmi2Status status = model_initialize(inst);
-    if (status > fmi2Warning) return status; /* stays in InitializationMode: parameters can be corrected */
+ModelStatus fmu_core_exit_initialization(ModelInstance *inst, const FmuMachine *m) {
+    ModelStatus status = model_initialize(inst);
+    if (status > MODEL_WARNING) return status; /* stays in InitializationMode: parameters can be corrected */
     inst->d.outputs_stale = 1;
-    inst->machine_state = inst->type == fmi2CoSimulation ? m->step : m->event;
+    inst->machine_state = inst->type == MODEL_CS ? m->step : m->event;
     return status;
 }
 
 /* ---------------------------------------------------------------- variables */
 
-fmi2Status fmu_core_refresh(ModelInstance *inst, const FmuMachine *m) {
-    fmi2Status status;
-    if (!inst->d.outputs_stale) return fmi2OK;
+ModelStatus fmu_core_refresh(ModelInstance *inst, const FmuMachine *m) {
+    ModelStatus status;
+    if (!inst->d.outputs_stale) return MODEL_OK;
     if (inst->machine_state == m->init || inst->machine_state == m->instantiated) {
         status = model_initialize(inst);
-        if (status > fmi2Warning) return status;
+        if (status > MODEL_WARNING) return status;
     }
     status = model_update(inst);
     inst->d.derivatives_fresh = 0;
-    if (status <= fmi2Warning) inst->d.outputs_stale = 0;
+    if (status <= MODEL_WARNING) inst->d.outputs_stale = 0;
     return status;
 }
 
-fmi2Status fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m) {
-    fmi2Status status = fmu_core_refresh(inst, m), derivatives;
+ModelStatus fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m) {
+    ModelStatus status = fmu_core_refresh(inst, m), derivatives;
 #if MODEL_HAS_ME
-    if (status > fmi2Warning || inst->d.derivatives_fresh) return status;
+    if (status > MODEL_WARNING || inst->d.derivatives_fresh) return status;
     derivatives = model_derivatives(inst);
-    if (derivatives <= fmi2Warning) inst->d.derivatives_fresh = 1;
+    if (derivatives <= MODEL_WARNING) inst->d.derivatives_fresh = 1;
     if (derivatives > status) status = derivatives;
 #else
     (void)derivatives;
@@ -188,7 +189,7 @@ static int valid_saved(ModelInstance *inst, const FmuMachine *m, const char *fn,
     }
     /* A header can be intact over corrupt contents: a machine state that is not exactly one state of this
      * interface's state machine would leave the instance in none (every call refused, reset too) or in all. */
-    if (!(s->machine_state & (inst->type == fmi2CoSimulation ? m->cs_states : m->me_states)) ||
+    if (!(s->machine_state & (inst->type == MODEL_CS ? m->cs_states : m->me_states)) ||
         (s->machine_state & (s->machine_state - 1)) != 0 || !isfinite(s->d.time)) {
         FMU_ERROR(inst, "%s: the FMU state is corrupt (machine state %d, time %g)", fn, s->machine_state, s->d.time);
         return 0;
@@ -196,112 +197,112 @@ static int valid_saved(ModelInstance *inst, const FmuMachine *m, const char *fn,
     return 1;
 }
 
-fmi2Status fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn, void **state) {
+ModelStatus fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn, void **state) {
     SavedState *s;
-    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg)) return fmi2Error;
+    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg)) return MODEL_ERROR;
     s = (SavedState *)*state;
     if (!s) {
         s = (SavedState *)malloc(sizeof *s);
         if (!s) {
             FMU_ERROR(inst, "%s: out of memory", fn);
-            return fmi2Error;
+            return MODEL_ERROR;
         }
     } else if (!valid_saved(inst, m, fn, s)) {
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     save(inst, m, s);
     *state = s;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state) {
+ModelStatus fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state) {
     const SavedState *s = (const SavedState *)state;
-    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) || !valid_saved(inst, m, fn, s)) return fmi2Error;
+    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) || !valid_saved(inst, m, fn, s)) return MODEL_ERROR;
     inst->d = s->d;
     inst->d.cache_valid = 0; /* rebuilt from the restored parameters, never trusted from outside */
     inst->d.derivatives_fresh = 0;
     inst->machine_state = s->machine_state;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_free_state(ModelInstance *inst, const FmuMachine *m, const char *fn, void **state) {
-    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg)) return fmi2Error;
+ModelStatus fmu_core_free_state(ModelInstance *inst, const FmuMachine *m, const char *fn, void **state) {
+    if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg)) return MODEL_ERROR;
     free(*state);
     *state = NULL;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_state_size(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state,
+ModelStatus fmu_core_state_size(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state,
                                size_t *size) {
     if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) || !fmu_core_not_null(inst, fn, size, 1, "size"))
-        return fmi2Error;
+        return MODEL_ERROR;
     *size = sizeof(SavedState);
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_serialize(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state,
+ModelStatus fmu_core_serialize(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state,
                               void *buffer, size_t size) {
     if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) ||
         !fmu_core_not_null(inst, fn, buffer, 1, "serializedState"))
-        return fmi2Error;
+        return MODEL_ERROR;
     if (size < sizeof(SavedState)) {
         FMU_ERROR(inst, "%s: buffer of %lu bytes, %lu needed", fn, (unsigned long)size,
                   (unsigned long)sizeof(SavedState));
-        return fmi2Error;
+        return MODEL_ERROR;
     }
-    if (!valid_saved(inst, m, fn, (const SavedState *)state)) return fmi2Error;
+    if (!valid_saved(inst, m, fn, (const SavedState *)state)) return MODEL_ERROR;
     memcpy(buffer, state, sizeof(SavedState));
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_deserialize(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *buffer,
+ModelStatus fmu_core_deserialize(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *buffer,
                                 size_t size, void **state) {
     SavedState tmp;
     if (!fmu_core_not_null(inst, fn, buffer, 1, "serializedState") ||
         !fmu_core_not_null(inst, fn, state, 1, m->state_arg))
-        return fmi2Error;
+        return MODEL_ERROR;
     if (size != sizeof(SavedState)) {
         FMU_ERROR(inst, "%s: %lu bytes given, %lu expected", fn, (unsigned long)size,
                   (unsigned long)sizeof(SavedState));
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     memcpy(&tmp, buffer, sizeof tmp);
-    if (!valid_saved(inst, m, fn, &tmp)) return fmi2Error;
+    if (!valid_saved(inst, m, fn, &tmp)) return MODEL_ERROR;
     if (!*state) {
         *state = malloc(sizeof(SavedState));
         if (!*state) {
             FMU_ERROR(inst, "%s: out of memory", fn);
-            return fmi2Error;
+            return MODEL_ERROR;
         }
     }
     memcpy(*state, &tmp, sizeof tmp);
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 /* ---------------------------------------------------------------- Co-Simulation */
 
-fmi2Status fmu_core_do_step(ModelInstance *inst, const FmuMachine *m, const char *fn, double t, double h) {
-    fmi2Status status = fmi2Error;
+ModelStatus fmu_core_do_step(ModelInstance *inst, const FmuMachine *m, const char *fn, double t, double h) {
+    ModelStatus status = MODEL_ERROR;
     double tol = 1e-9 * (1.0 + fabs(inst->d.time));
     if (!isfinite(t) || fabs(t - inst->d.time) > tol) {
         FMU_ERROR(inst, "%s: currentCommunicationPoint %.17g is not the FMU's time %.17g", fn, t, inst->d.time);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (!isfinite(h) || !(h > 0.0)) {
         FMU_ERROR(inst, "%s: communicationStepSize %g must be > 0", fn, h);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (inst->stop_time_defined && t + h > inst->stop_time + tol) {
         FMU_ERROR(inst, "%s: a step to %.17g passes the stop time %.17g", fn, t + h, inst->stop_time);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
 #if MODEL_HAS_CS
     status = model_do_step(inst, h);
 #endif
-    if (status <= fmi2Warning) {
+    if (status <= MODEL_WARNING) {
         inst->d.time = t + h;
         inst->d.outputs_stale = 1;
-    } else if (status == fmi2Discard) {
+    } else if (status == MODEL_DISCARD) {
         if (m->step_discarded) inst->machine_state = m->step_discarded; /* else a shorter step may be tried */
     } else {
         inst->machine_state = m->error;
@@ -311,46 +312,46 @@ fmi2Status fmu_core_do_step(ModelInstance *inst, const FmuMachine *m, const char
 
 /* ---------------------------------------------------------------- Model Exchange */
 
-fmi2Status fmu_core_set_time(ModelInstance *inst, const char *fn, double time) {
+ModelStatus fmu_core_set_time(ModelInstance *inst, const char *fn, double time) {
     if (!isfinite(time)) {
         FMU_ERROR(inst, "%s: time %g is not finite", fn, time);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     inst->d.time = time;
     inst->d.outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_set_states(ModelInstance *inst, const char *fn, const double x[]) {
+ModelStatus fmu_core_set_states(ModelInstance *inst, const char *fn, const double x[]) {
     int k;
     for (k = 0; k < N_STATES; k++) {
         if (!isfinite(x[k])) {
             FMU_ERROR(inst, "%s: x[%lu] = %g is not finite", fn, (unsigned long)k, x[k]);
-            return fmi2Error;
+            return MODEL_ERROR;
         }
     }
     for (k = 0; k < N_STATES; k++) inst->d.r[STATE_VRS[k]] = x[k];
     inst->d.outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_get_states(ModelInstance *inst, const FmuMachine *m, double out[]) {
+ModelStatus fmu_core_get_states(ModelInstance *inst, const FmuMachine *m, double out[]) {
     int k;
-    fmi2Status status = fmu_core_refresh(inst, m);
-    if (status > fmi2Warning) return status;
+    ModelStatus status = fmu_core_refresh(inst, m);
+    if (status > MODEL_WARNING) return status;
     for (k = 0; k < N_STATES; k++) out[k] = inst->d.r[STATE_VRS[k]];
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status fmu_core_get_derivatives(ModelInstance *inst, const FmuMachine *m, double out[]) {
+ModelStatus fmu_core_get_derivatives(ModelInstance *inst, const FmuMachine *m, double out[]) {
     int k;
-    fmi2Status status = fmi2Error;
+    ModelStatus status = MODEL_ERROR;
 #if MODEL_HAS_ME
     status = fmu_core_refresh_derivatives(inst, m);
 #else
     (void)m;
 #endif
-    if (status > fmi2Warning) return status;
+    if (status > MODEL_WARNING) return status;
     for (k = 0; k < N_STATES; k++) out[k] = inst->d.r[DERIVATIVE_VRS[k]];
     return status;
 }

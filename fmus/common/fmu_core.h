@@ -28,7 +28,7 @@
 #endif
 
 /* Log an error in the category the tests and importers look for. */
-#define FMU_ERROR(inst, ...) fmu_log((inst), fmi2Error, "logStatusError", __VA_ARGS__)
+#define FMU_ERROR(inst, ...) fmu_log((inst), MODEL_ERROR, "logStatusError", __VA_ARGS__)
 
 /* One FMI version's state machine, as far as the shared code needs it. The states are single bits (so that
  * a function's allowed states are a mask); machine states are stored in FMU states with these values. */
@@ -44,7 +44,7 @@ typedef struct {
 } FmuMachine;
 
 /* ---- implemented by each wrapper: hand one formatted message to the importer's logger (if any) ---- */
-FMU_CORE_HIDDEN void fmu_wrapper_emit(const ModelInstance *inst, fmi2Status status, const char *category,
+FMU_CORE_HIDDEN void fmu_wrapper_emit(const ModelInstance *inst, ModelStatus status, const char *category,
                                       const char *message);
 
 /* ---- state machine and argument checks ---- */
@@ -54,8 +54,8 @@ FMU_CORE_HIDDEN int fmu_core_allowed(ModelInstance *inst, const FmuMachine *m, c
 /* ptr must not be NULL when n > 0 elements are passed through it; arg is the parameter's name. */
 FMU_CORE_HIDDEN int fmu_core_not_null(ModelInstance *inst, const char *fn, const void *ptr, size_t n,
                                       const char *arg);
-/* Is the instance of interface type `type` (fmi2CoSimulation / fmi2ModelExchange)? */
-FMU_CORE_HIDDEN int fmu_core_is_type(ModelInstance *inst, const char *fn, fmi2Type type);
+/* Is the instance of interface type `type` (MODEL_CS / MODEL_ME)? */
+FMU_CORE_HIDDEN int fmu_core_is_type(ModelInstance *inst, const char *fn, ModelInterface type);
 /* An array argument: not NULL (when n > 0) and of exactly `expected` elements. */
 FMU_CORE_HIDDEN int fmu_core_check_size(ModelInstance *inst, const char *fn, const void *ptr, size_t n,
                                         size_t expected);
@@ -63,23 +63,23 @@ FMU_CORE_HIDDEN int fmu_core_check_size(ModelInstance *inst, const char *fn, con
 /* ---- life cycle ---- */
 /* A freshly allocated (zeroed) instance: its name, interface type, logging flag, state Instantiated and the
  * start values. The wrapper sets its logger afterwards. */
-FMU_CORE_HIDDEN void fmu_core_init(ModelInstance *inst, const FmuMachine *m, const char *name, fmi2Type type,
-                                   int logging_on);
+FMU_CORE_HIDDEN void fmu_core_init(ModelInstance *inst, const FmuMachine *m, const char *name,
+                                   ModelInterface type, int logging_on);
 /* Back to Instantiated with the start values (fmi2Reset / fmi3Reset). */
 FMU_CORE_HIDDEN void fmu_core_reset(ModelInstance *inst, const FmuMachine *m);
 /* Check and store the start time and the optional stop time. */
-FMU_CORE_HIDDEN fmi2Status fmu_core_setup_experiment(ModelInstance *inst, const char *fn, double start_time,
+FMU_CORE_HIDDEN ModelStatus fmu_core_setup_experiment(ModelInstance *inst, const char *fn, double start_time,
                                                      int stop_time_defined, double stop_time);
 /* model_initialize, then StepComplete / StepMode (CS) or EventMode (ME); on an error the instance stays in
  * InitializationMode, so that parameters can be corrected. */
-FMU_CORE_HIDDEN fmi2Status fmu_core_exit_initialization(ModelInstance *inst, const FmuMachine *m);
+FMU_CORE_HIDDEN ModelStatus fmu_core_exit_initialization(ModelInstance *inst, const FmuMachine *m);
 
 /* ---- variables ---- */
 /* Bring the outputs up to date before they are read (model_initialize first in Instantiated / Init). */
-FMU_CORE_HIDDEN fmi2Status fmu_core_refresh(ModelInstance *inst, const FmuMachine *m);
+FMU_CORE_HIDDEN ModelStatus fmu_core_refresh(ModelInstance *inst, const FmuMachine *m);
 /* fmu_core_refresh, then the der(...) variables (model_derivatives) unless they are up to date; for a model
  * without Model Exchange just fmu_core_refresh. */
-FMU_CORE_HIDDEN fmi2Status fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m);
+FMU_CORE_HIDDEN ModelStatus fmu_core_refresh_derivatives(ModelInstance *inst, const FmuMachine *m);
 /* Is Real storage index `index` (= FMI 2.0 value reference) one of the der(...) variables? */
 static inline int fmu_core_is_derivative(unsigned int index) {
     return N_STATES > 0 && index >= DERIVATIVE_VR_FIRST && index < DERIVATIVE_VR_FIRST + N_STATES;
@@ -118,32 +118,32 @@ static inline void fmu_core_set_real(ModelInstance *inst, unsigned int index, do
 }
 
 /* ---- FMU state: a plain copy of ModelData with a header, never a pointer; `fn` as above ---- */
-FMU_CORE_HIDDEN fmi2Status fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                               void **state);
-FMU_CORE_HIDDEN fmi2Status fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                               const void *state);
-FMU_CORE_HIDDEN fmi2Status fmu_core_free_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_free_state(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                                void **state);
-FMU_CORE_HIDDEN fmi2Status fmu_core_state_size(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_state_size(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                                const void *state, size_t *size);
-FMU_CORE_HIDDEN fmi2Status fmu_core_serialize(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_serialize(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                               const void *state, void *buffer, size_t size);
-FMU_CORE_HIDDEN fmi2Status fmu_core_deserialize(ModelInstance *inst, const FmuMachine *m, const char *fn,
+FMU_CORE_HIDDEN ModelStatus fmu_core_deserialize(ModelInstance *inst, const FmuMachine *m, const char *fn,
                                                 const void *buffer, size_t size, void **state);
 
 /* ---- Co-Simulation ---- */
 /* Check t (the FMU's time, within 1e-9 relative), h > 0 and the stop time, then model_do_step: on success
  * the time advances to t + h; on Discard the state becomes m->step_discarded (if set), on Error m->error. */
-FMU_CORE_HIDDEN fmi2Status fmu_core_do_step(ModelInstance *inst, const FmuMachine *m, const char *fn, double t,
+FMU_CORE_HIDDEN ModelStatus fmu_core_do_step(ModelInstance *inst, const FmuMachine *m, const char *fn, double t,
                                             double h);
 
 /* ---- Model Exchange ---- */
-FMU_CORE_HIDDEN fmi2Status fmu_core_set_time(ModelInstance *inst, const char *fn, double time);
+FMU_CORE_HIDDEN ModelStatus fmu_core_set_time(ModelInstance *inst, const char *fn, double time);
 /* x[0 .. N_STATES-1] (the caller has checked the size): every value finite, then all stored. */
-FMU_CORE_HIDDEN fmi2Status fmu_core_set_states(ModelInstance *inst, const char *fn, const double x[]);
+FMU_CORE_HIDDEN ModelStatus fmu_core_set_states(ModelInstance *inst, const char *fn, const double x[]);
 /* The state vector / its derivatives / its nominals into out[0 .. N_STATES-1] (size checked by the caller). */
-FMU_CORE_HIDDEN fmi2Status fmu_core_get_states(ModelInstance *inst, const FmuMachine *m, double out[]);
-FMU_CORE_HIDDEN fmi2Status fmu_core_get_derivatives(ModelInstance *inst, const FmuMachine *m, double out[]);
+FMU_CORE_HIDDEN ModelStatus fmu_core_get_states(ModelInstance *inst, const FmuMachine *m, double out[]);
+FMU_CORE_HIDDEN ModelStatus fmu_core_get_derivatives(ModelInstance *inst, const FmuMachine *m, double out[]);
 FMU_CORE_HIDDEN void fmu_core_get_nominals(double out[]);
 
 #endif

@@ -1,18 +1,29 @@
 /*
- * fmu_instance.h - the contract between the shared FMI 2.0 wrapper (fmi2_wrapper.c) and one model file.
+ * fmu_instance.h - the model contract: what one model file and the shared code between it and an FMI API
+ * (fmu_core.c, the FMI 2.0 wrapper fmi2_wrapper.c, the FMI 3.0 wrapper fmi3_wrapper.c) agree on.
  *
- * The wrapper (with fmu_core.c, the part it shares with the FMI 3.0 wrapper fmi3_wrapper.c) owns the FMI
- * state machine, argument checks, logging, FMU state and serialization, and the generic get/set of every
- * variable; a model file implements the few model_* functions below and reads and writes its variables in
- * inst->d.r / .i / .b through the generated VR_* macros.
- * All persistent data of an instance lives in ModelData, a plain struct without pointers, so that
- * fmi2GetFMUstate is a copy and serialization is a byte copy.
+ * It is independent of the FMI version: its own status (ModelStatus) and interface type (ModelInterface),
+ * plain double / int values, no FMI header. Each wrapper owns its API's state machine, argument checks and
+ * logger and maps its own types to and from these; fmu_core.c holds what the two wrappers share (logging,
+ * FMU state and serialization, the generic get/set rules of every variable). A model file implements the
+ * few model_* functions below and reads and writes its variables in inst->d.r / .i / .b through the
+ * generated VR_* macros (model_vars.h).
+ * All persistent data of an instance lives in ModelData, a plain struct without pointers, so that an FMU
+ * state is a copy and serialization is a byte copy.
  */
 #ifndef FMU_INSTANCE_H
 #define FMU_INSTANCE_H
 
-#include "fmi2Functions.h"
 #include "model_vars.h"
+
+/* The outcome of a model function or of the shared core, in increasing severity (the order of fmi2Status and
+ * fmi3Status, to which the wrappers map it): OK; Warning, the result is usable; Discard, a step was not
+ * taken and the state is as before; Error, this call failed (the instance may be used again after a
+ * correction, e.g. of a parameter); Fatal, the instance is unusable. */
+typedef enum { MODEL_OK, MODEL_WARNING, MODEL_DISCARD, MODEL_ERROR, MODEL_FATAL } ModelStatus;
+
+/* The interface an instance was created for. The values are stored in FMU states (and serializations). */
+typedef enum { MODEL_ME = 0, MODEL_CS = 1 } ModelInterface; /* Model Exchange, Co-Simulation */
 
 #define MODEL_SCRATCH 16
 #define MODEL_CACHE_BYTES 512
@@ -38,19 +49,18 @@ typedef struct {
 
 typedef struct {
     ModelData d;
-    int machine_state;            /* one of the MS_* bits of fmi2_wrapper.c (fmi3_wrapper.c) */
-    fmi2Type type;
+    int machine_state;            /* one of the MS_* bits of the wrapper's state machine (fmi2_wrapper.c or
+                                     fmi3_wrapper.c) */
+    ModelInterface type;
     char name[128];
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment env;
     int logging_on;
     double stop_time;
     int stop_time_defined;
-} ModelInstance;
+} ModelInstance; /* the first member of each wrapper's own instance struct, which adds its logger */
 
 /* Log a message through the importer's logger (always for warnings and errors; info only if logging is on).
  * Defined in fmu_core.c. */
-void fmu_log(const ModelInstance *inst, fmi2Status status, const char *category, const char *fmt, ...)
+void fmu_log(const ModelInstance *inst, ModelStatus status, const char *category, const char *fmt, ...)
 #if defined(__GNUC__)
     __attribute__((format(printf, 4, 5)))
 #endif
@@ -58,25 +68,25 @@ void fmu_log(const ModelInstance *inst, fmi2Status status, const char *category,
 
 /* ---- implemented by each model file ---- */
 
-/* Called at fmi2ExitInitializationMode: check parameters, set the initial state and outputs.
- * Return fmi2OK, or fmi2Error after logging which parameter is wrong. */
-fmi2Status model_initialize(ModelInstance *inst);
+/* Called when the instance leaves initialization mode (and before outputs are read in it): check parameters,
+ * set the initial state and outputs. Return MODEL_OK, or MODEL_ERROR after logging which parameter is wrong. */
+ModelStatus model_initialize(ModelInstance *inst);
 
 /* Recompute every output (and local, except the der(...) variables) from the current state, inputs and
  * time; called lazily by the wrapper before outputs are read after an input, the state or the time changed. */
-fmi2Status model_update(ModelInstance *inst);
+ModelStatus model_update(ModelInstance *inst);
 
 #if MODEL_HAS_CS
-/* Advance the model from inst->d.time by h > 0 (the wrapper sets the new time afterwards). On fmi2Discard
- * or fmi2Error the model must leave its state as it was before the call. */
-fmi2Status model_do_step(ModelInstance *inst, double h);
+/* Advance the model from inst->d.time by h > 0 (the wrapper sets the new time afterwards). On MODEL_DISCARD
+ * or MODEL_ERROR the model must leave its state as it was before the call. */
+ModelStatus model_do_step(ModelInstance *inst, double h);
 #endif
 
 #if MODEL_HAS_ME
 /* Fill inst->d.r[DERIVATIVE_VRS[k]] from the current state (STATE_VRS), inputs and time. Called by the
- * wrapper (after model_update) when the derivatives are read: fmi2GetDerivatives, or a get of a der(...)
- * variable in either interface type. */
-fmi2Status model_derivatives(ModelInstance *inst);
+ * wrapper (after model_update) when the derivatives are read: fmi2GetDerivatives /
+ * fmi3GetContinuousStateDerivatives, or a get of a der(...) variable in either interface type. */
+ModelStatus model_derivatives(ModelInstance *inst);
 #endif
 
 /* Called when a Real input is set (after the finite-value check): a model may log a value it will treat

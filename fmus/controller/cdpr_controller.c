@@ -24,32 +24,33 @@ static const unsigned int POLE_VRS[4][2] = {{VR_POLE1_X, VR_POLE2_X}, {VR_POLE1_
 static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
                                                  VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
 
-fmi2Status model_initialize(ModelInstance *inst) {
+ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     const double *r = inst->d.r;
     int k, j;
-    if (cdpr_params_check(inst, &p) != fmi2OK) return fmi2Error;
+    if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (!(r[VR_TENSION_MIN] < r[VR_TENSION_MAX])) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max",
-                r[VR_TENSION_MIN], r[VR_TENSION_MAX]);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max", r[VR_TENSION_MIN],
+                r[VR_TENSION_MAX]);
+        return MODEL_ERROR;
     }
     if (!(r[VR_MAX_CONDITION_NUMBER] >= 1.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
                 r[VR_MAX_CONDITION_NUMBER]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     for (k = 0; k < 4; k++)
         for (j = 0; j < 2; j++)
             if (r[POLE_VRS[k][j]] >= 0.0)
-                fmu_log(inst, fmi2Warning, "logStatusWarning",
+                fmu_log(inst, MODEL_WARNING, "logStatusWarning",
                         "parameter '%s' = %g is not in the left half-plane: that output is not stable",
                         REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
     inst->d.outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_update(ModelInstance *inst) {
+ModelStatus model_update(ModelInstance *inst) {
     CdprParams p;
     double *r = inst->d.r;
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
@@ -58,10 +59,10 @@ fmi2Status model_update(ModelInstance *inst) {
     cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (cdpr_decoupling(&p, s, s + 6, A, f) != 0) {
-        fmu_log(inst, fmi2Error, "logStatusError",
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
                 "t = %g: the model is undefined at this pose (beta = %g at the Euler-angle singularity, or a "
                 "zero-length cable)", inst->d.time, s[4]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     for (k = 0; k < 4; k++) {
         double p1 = r[POLE_VRS[k][0]], p2 = r[POLE_VRS[k][1]];
@@ -86,24 +87,24 @@ fmi2Status model_update(ModelInstance *inst) {
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
     if (singular && !was_singular)
-        fmu_log(inst, fmi2Warning, "logStatusWarning",
+        fmu_log(inst, MODEL_WARNING, "logStatusWarning",
                 "t = %g: decoupling matrix near-singular (condition number %.3g > %g): truncated pseudo-inverse used, "
                 "tensions saturated", inst->d.time, cond, r[VR_MAX_CONDITION_NUMBER]);
     else if (!singular && was_singular)
-        fmu_log(inst, fmi2OK, "logEvents", "t = %g: decoupling matrix regular again (condition number %.3g)",
+        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: decoupling matrix regular again (condition number %.3g)",
                 inst->d.time, cond);
     if (inst->d.b[VR_SATURATED] && !was_saturated)
-        fmu_log(inst, fmi2Warning, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
+        fmu_log(inst, MODEL_WARNING, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
                 inst->d.time, lo, hi);
     else if (!inst->d.b[VR_SATURATED] && was_saturated)
-        fmu_log(inst, fmi2OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
-    return fmi2OK;
+        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+    return MODEL_OK;
 }
 
-fmi2Status model_do_step(ModelInstance *inst, double h) {
+ModelStatus model_do_step(ModelInstance *inst, double h) {
     (void)inst;
     (void)h;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {

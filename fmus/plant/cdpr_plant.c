@@ -23,32 +23,32 @@ static void applied_tensions(const ModelData *d, double tau[CDPR_NCABLES]) {
     for (i = 0; i < CDPR_NCABLES; i++) tau[i] = d->r[VRA_TENSION[i]] > 0.0 ? d->r[VRA_TENSION[i]] : 0.0;
 }
 
-fmi2Status model_initialize(ModelInstance *inst) {
+ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     ModelData *d = &inst->d;
     static const unsigned int pose0[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
     int k;
-    if (cdpr_params_check(inst, &p) != fmi2OK) return fmi2Error;
+    if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (!(d->r[VR_INTEGRATOR_STEP] > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'integrator_step' = %g must be > 0",
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'integrator_step' = %g must be > 0",
                 d->r[VR_INTEGRATOR_STEP]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (fabs(cos(d->r[VR_BETA0])) < 1e-6) {
-        fmu_log(inst, fmi2Error, "logStatusError",
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
                 "parameter 'beta0' = %g: cos(beta) = 0 is the Euler-angle singularity", d->r[VR_BETA0]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     for (k = 0; k < 6; k++) {
         d->r[STATE_VRS[k]] = d->r[pose0[k]];
         d->r[STATE_VRS[6 + k]] = 0.0;
     }
     d->outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 /* The outputs: the cable lengths (the der(...) variables are model_derivatives', evaluated only when read). */
-fmi2Status model_update(ModelInstance *inst) {
+ModelStatus model_update(ModelInstance *inst) {
     CdprParams p;
     double s[NX], lengths[CDPR_NCABLES];
     int k;
@@ -56,10 +56,10 @@ fmi2Status model_update(ModelInstance *inst) {
     load_state(&inst->d, s);
     cdpr_cable_lengths(&p, s, lengths);
     for (k = 0; k < CDPR_NCABLES; k++) inst->d.r[VRA_CABLE_LENGTH[k]] = lengths[k];
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_derivatives(ModelInstance *inst) {
+ModelStatus model_derivatives(ModelInstance *inst) {
     CdprParams p;
     double s[NX], ds[NX], tau[CDPR_NCABLES];
     int k;
@@ -67,16 +67,16 @@ fmi2Status model_derivatives(ModelInstance *inst) {
     load_state(&inst->d, s);
     applied_tensions(&inst->d, tau);
     if (cdpr_state_rate(&p, s, tau, ds) != 0) {
-        fmu_log(inst, fmi2Error, "logStatusError",
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
                 "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
                 inst->d.time, s[4]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     for (k = 0; k < NX; k++) inst->d.r[DERIVATIVE_VRS[k]] = ds[k];
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_do_step(ModelInstance *inst, double h) {
+ModelStatus model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
     double s[NX], next[NX], tau[CDPR_NCABLES];
     double substeps = ceil(h / inst->d.r[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
@@ -85,10 +85,10 @@ fmi2Status model_do_step(ModelInstance *inst, double h) {
     int k;
     if (substeps < 1.0) substeps = 1.0;
     if (substeps > MAX_SUBSTEPS) {
-        fmu_log(inst, fmi2Discard, "logStatusWarning",
+        fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
                 "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, MAX_SUBSTEPS,
                 inst->d.r[VR_INTEGRATOR_STEP]);
-        return fmi2Discard;
+        return MODEL_DISCARD;
     }
     n = (long)substeps;
     dt = h / (double)n;
@@ -97,15 +97,15 @@ fmi2Status model_do_step(ModelInstance *inst, double h) {
     applied_tensions(&inst->d, tau);
     for (step = 0; step < n; step++) {
         if (cdpr_rk4_step(&p, s, tau, dt, next) != 0) {
-            fmu_log(inst, fmi2Discard, "logStatusWarning",
+            fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
                     "fmi2DoStep: the step from t = %.17g cannot be taken (Euler-angle singularity, zero-length "
                     "cable or non-finite state); the state is unchanged", inst->d.time);
-            return fmi2Discard;
+            return MODEL_DISCARD;
         }
         memcpy(s, next, sizeof s);
     }
     for (k = 0; k < NX; k++) inst->d.r[STATE_VRS[k]] = s[k];
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
@@ -115,7 +115,7 @@ void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
         if (vr == VRA_TENSION[i] && value < 0.0) {
             if (!inst->d.scratch_i[i]) {
                 inst->d.scratch_i[i] = 1;
-                fmu_log(inst, fmi2Warning, "logStatusWarning",
+                fmu_log(inst, MODEL_WARNING, "logStatusWarning",
                         "t = %g: tension[%d] = %g N is negative; a cable cannot push, it acts as 0 N "
                         "(further negative values of this cable are not logged)", inst->d.time, i + 1, value);
             }

@@ -234,31 +234,31 @@ static int shaper_impulses(const double *r, double amp[MAX_IMPULSES], double del
 
 static int is_whole(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
 
-fmi2Status model_initialize(ModelInstance *inst) {
+ModelStatus model_initialize(ModelInstance *inst) {
     const double *r = inst->d.r;
     int m, k;
     if (!(r[VR_DURATION] > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'duration' = %g must be > 0", r[VR_DURATION]);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'duration' = %g must be > 0", r[VR_DURATION]);
+        return MODEL_ERROR;
     }
     if (!is_whole(r[VR_PATH], 0.0, 2.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'path' = %g must be 0 (quintic), 1 (via points) or 2 "
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'path' = %g must be 0 (quintic), 1 (via points) or 2 "
                 "(circle)", r[VR_PATH]);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (!is_whole(r[VR_N_VIA], 0.0, (double)MAX_VIA)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'n_via' = %g must be a whole number 0..%d", r[VR_N_VIA],
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'n_via' = %g must be a whole number 0..%d", r[VR_N_VIA],
                 MAX_VIA);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if ((int)r[VR_PATH] == 1) {
         double previous = 0.0;
         for (k = 0; k < (int)r[VR_N_VIA]; k++) {
             double t = r[VRA_VIA[k][4]];
             if (!(t > previous && t < r[VR_DURATION])) {
-                fmu_log(inst, fmi2Error, "logStatusError", "parameter 'via[%d].t' = %g must be > %g and < duration = "
+                fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'via[%d].t' = %g must be > %g and < duration = "
                         "%g", k + 1, t, previous, r[VR_DURATION]);
-                return fmi2Error;
+                return MODEL_ERROR;
             }
             previous = t;
         }
@@ -266,25 +266,25 @@ fmi2Status model_initialize(ModelInstance *inst) {
     if ((int)r[VR_PATH] == 2) {
         double c[3], u[3], v[3];
         if (!(circle_frame(r, c, u, v) > 0.0)) {
-            fmu_log(inst, fmi2Error, "logStatusError", "the circle of path = 2 has radius 0 (the start point lies on "
+            fmu_log(inst, MODEL_ERROR, "logStatusError", "the circle of path = 2 has radius 0 (the start point lies on "
                     "its axis) or circle_axis is zero");
-            return fmi2Error;
+            return MODEL_ERROR;
         }
     }
     for (m = 0; m < 2; m++) {
         double f = r[SHAPER_VRS[m][0]], zeta = r[SHAPER_VRS[m][1]], order = r[SHAPER_VRS[m][2]];
         if (!(f >= 0.0) || !(zeta >= 0.0 && zeta < 1.0) || !is_whole(order, 1.0, 3.0)) {
-            fmu_log(inst, fmi2Error, "logStatusError", "shaper of mode %d: need shaper_frequency%d = %g >= 0, "
+            fmu_log(inst, MODEL_ERROR, "logStatusError", "shaper of mode %d: need shaper_frequency%d = %g >= 0, "
                     "0 <= shaper_damping%d = %g < 1 and shaper_order%d = %g in 1, 2, 3", m + 1, m + 1, f, m + 1, zeta,
                     m + 1, order);
-            return fmi2Error;
+            return MODEL_ERROR;
         }
     }
     inst->d.outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_update(ModelInstance *inst) {
+ModelStatus model_update(ModelInstance *inst) {
     double *r = inst->d.r;
     double amp[MAX_IMPULSES], delay[MAX_IMPULSES], pos[4], vel[4], acc[4];
     int n = shaper_impulses(r, amp, delay), j, k;
@@ -307,13 +307,13 @@ fmi2Status model_update(ModelInstance *inst) {
         r[VEL_VRS[k]] = vel[k];
         r[ACC_VRS[k]] = acc[k];
     }
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_do_step(ModelInstance *inst, double h) {
+ModelStatus model_do_step(ModelInstance *inst, double h) {
     (void)inst;
     (void)h;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {

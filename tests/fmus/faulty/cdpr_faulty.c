@@ -21,33 +21,34 @@ static int faulty_now(const ModelInstance *inst) {
     return mode(inst) != F_NONE && inst->d.time >= inst->d.r[VR_FAULT_TIME] - 1e-12;
 }
 
-fmi2Status model_initialize(ModelInstance *inst) {
+ModelStatus model_initialize(ModelInstance *inst) {
     const double *r = inst->d.r;
     double m = r[VR_FAULT_MODE];
     if (!(r[VR_DURATION] > 0.0)) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'duration' = %g must be > 0", r[VR_DURATION]);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'duration' = %g must be > 0", r[VR_DURATION]);
+        return MODEL_ERROR;
     }
     if (!(m >= 0.0 && m <= F_LAST && m == floor(m))) {
-        fmu_log(inst, fmi2Error, "logStatusError", "parameter 'fault_mode' = %g must be a whole number 0..%d", m,
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'fault_mode' = %g must be a whole number 0..%d", m,
                 F_LAST);
-        return fmi2Error;
+        return MODEL_ERROR;
     }
     if (r[VR_PATH] != 0.0 || r[VR_SHAPER_FREQUENCY1] != 0.0 || r[VR_SHAPER_FREQUENCY2] != 0.0) {
-        fmu_log(inst, fmi2Error, "logStatusError", "cdpr_faulty implements only path = 0 without input shaping");
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "cdpr_faulty implements only path = 0 without input shaping");
+        return MODEL_ERROR;
     }
     inst->d.outputs_stale = 1;
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_update(ModelInstance *inst) {
+ModelStatus model_update(ModelInstance *inst) {
     double *r = inst->d.r;
     double u = (inst->d.time - r[VR_T_START]) / r[VR_DURATION], T = r[VR_DURATION], s, ds, dds;
     int k;
     if (faulty_now(inst) && mode(inst) == F_GET_ERROR) {
-        fmu_log(inst, fmi2Error, "logStatusError", "t = %g: injected fault: outputs cannot be computed", inst->d.time);
-        return fmi2Error;
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: injected fault: outputs cannot be computed",
+                inst->d.time);
+        return MODEL_ERROR;
     }
     if (u <= 0.0) {
         s = ds = dds = 0.0;
@@ -70,23 +71,23 @@ fmi2Status model_update(ModelInstance *inst) {
         if (mode(inst) == F_INF) r[VR_X_DES] = INFINITY;
         if (mode(inst) == F_OFFSET) r[VR_X_DES] += r[VR_FAULT_VALUE];
     }
-    return fmi2OK;
+    return MODEL_OK;
 }
 
-fmi2Status model_do_step(ModelInstance *inst, double h) {
+ModelStatus model_do_step(ModelInstance *inst, double h) {
     int m = mode(inst);
-    if (!faulty_now(inst)) return fmi2OK;
+    if (!faulty_now(inst)) return MODEL_OK;
     if (m == F_DISCARD || (m == F_DISCARD_LARGE && h > inst->d.r[VR_FAULT_MAX_STEP] * (1.0 + 1e-12))) {
-        fmu_log(inst, fmi2Discard, "logStatusWarning", "t = %.17g: injected fault: step of %g s discarded",
+        fmu_log(inst, MODEL_DISCARD, "logStatusWarning", "t = %.17g: injected fault: step of %g s discarded",
                 inst->d.time, h);
-        return fmi2Discard;
+        return MODEL_DISCARD;
     }
     if (m == F_ERROR || m == F_FATAL) {
-        fmu_log(inst, m == F_ERROR ? fmi2Error : fmi2Fatal, "logStatusError", "t = %.17g: injected fault: %s",
+        fmu_log(inst, m == F_ERROR ? MODEL_ERROR : MODEL_FATAL, "logStatusError", "t = %.17g: injected fault: %s",
                 inst->d.time, m == F_ERROR ? "fmi2Error" : "fmi2Fatal");
-        return m == F_ERROR ? fmi2Error : fmi2Fatal;
+        return m == F_ERROR ? MODEL_ERROR : MODEL_FATAL;
     }
-    return fmi2OK;
+    return MODEL_OK;
 }
 
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
