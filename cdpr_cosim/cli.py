@@ -7,6 +7,7 @@
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
+    cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed
 (a component error), 4 a run that a [limits] monitor stopped, 130 a run that was interrupted (Ctrl-C, SIGTERM);
@@ -209,6 +210,10 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.analysis.cli import add_parsers  # workspace, zero-dynamics, analyze, robustness, sway
 
     add_parsers(sub)
+
+    from cdpr_cosim.analysis.stability import add_parsers as add_stability_parsers  # stability, equilibria
+
+    add_stability_parsers(sub)
     return p
 
 
@@ -237,4 +242,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the package's module, not this __main__ copy: the verbs raise cdpr_cosim.cli.UserError
+    from cdpr_cosim.cli import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,175 @@
+"""The ``stability`` and ``equilibria`` verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
+
+    cdpr-cosim stability SCENARIO [--step H ...] [--algorithm gauss-seidel|jacobi ...] [--at hold|TIME]
+                         [--method exact|identify] [--out DIR]
+    cdpr-cosim equilibria X Y Z [GAMMA] [--preset NAME] [--out DIR]
+
+``stability`` writes ``DIR/stability.json`` (default DIR results/stability_<scenario>): one entry per step
+and coupling order (both orders unless --algorithm is given; the scenario's step unless --step is) with
+``spectral_radius``, ``growth_per_second`` and ``modes`` (:mod:`cdpr_cosim.analysis.exact` or
+:mod:`cdpr_cosim.analysis.identify` on the NumPy reference loop), and prints a table. ``equilibria``
+prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
+writes ``DIR/equilibria.json``. Bad input (a non-positive step, a time outside the run, no fixed point
+there, a non-finite set point) raises :class:`cdpr_cosim.cli.UserError`: one line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parsers", "equilibria_main", "stability_main"]
+
+
+def _user_error(message: str) -> Exception:
+    from cdpr_cosim.cli import UserError
+
+    return UserError(message)
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with non-finite floats replaced by None (strict JSON)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def _write_json(path: Path, data: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(_finite(data), indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _parse_at(text: str) -> float | None:
+    if text == "hold":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise _user_error(f"--at: expected 'hold' or a time in seconds, got {text!r}") from None
+    if not math.isfinite(value):
+        raise _user_error(f"--at: the time must be finite, got {text!r}")
+    return value
+
+
+def _dominant(modes: list[dict]) -> str:
+    if not modes:
+        return "-"
+    m = modes[0]
+    f = m.get("frequency_hz")
+    kind = m.get("kind") or "mode"
+    if kind == "output":
+        kind = f"output {m.get('output')}"
+    return f"{kind}, {f:.4g} Hz" if f is not None else kind
+
+
+def stability_main(args: argparse.Namespace) -> int:
+    """``cdpr-cosim stability``: args.scenario, args.step (list or None), args.algorithm (list or None),
+    args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.out (dir or None)."""
+    from cdpr_cosim.analysis import exact, identify
+    from cdpr_cosim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    steps = list(args.step) if args.step else [sc.step]
+    algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
+    at = _parse_at(args.at)
+    try:
+        for step in steps:
+            exact.check_step(sc, step)
+        results = []
+        for step in steps:
+            for alg in algorithms:
+                if args.method == "exact":
+                    entry = exact.analyze(sc, step, alg, at).to_dict()
+                else:
+                    entry = identify.analyze(sc, step, alg, at).to_dict()
+                    entry.update(algorithm=alg, at="hold" if at is None else at)
+                results.append(entry)
+    except exact.StabilityError as exc:
+        raise _user_error(f"{args.scenario}: {exc}") from None
+    out = Path(args.out) if args.out else Path("results") / f"stability_{sc.name}"
+    path = _write_json(out / "stability.json", {"scenario": sc.name, "source": str(sc.source), "method": args.method,
+                                                "at": "hold" if at is None else at, "results": results})
+    where = "the hold point" if at is None else f"t = {at:g} s"
+    print(f"scenario {sc.name}: linearized loop at {where}, method {args.method}")
+    print(f"{'step [ms]':>10} {'coupling':>13} {'spectral radius':>17} {'growth/s':>10} {'error':>9}  dominant mode")
+    for r in results:
+        err = r.get("error", {}).get("growth_per_second")
+        err_text = f"{err:.1e}" if err is not None else "-"
+        print(f"{r['step'] * 1e3:>10.6g} {r['algorithm']:>13} {r['spectral_radius']:>17.10f} "
+              f"{r['growth_per_second']:>10.6g} {err_text:>9}  {_dominant(r['modes'])}")
+    print(f"results in {path}")
+    return 0
+
+
+def equilibria_main(args: argparse.Namespace) -> int:
+    """``cdpr-cosim equilibria``: args.x, args.y, args.z [m], args.gamma [rad], args.preset, args.out."""
+    from cdpr_cosim.analysis.equilibria import equilibria
+    from cdpr_cosim.model.geometry import preset
+
+    geom = preset(args.preset)
+    values = (args.x, args.y, args.z, args.gamma)
+    if not all(math.isfinite(v) for v in values):
+        raise _user_error(f"equilibria: the set point must be finite, got {values}")
+    res = equilibria(geom, *values)
+    print(f"set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), geometry {geom.name}: "
+          f"{len(res.points)} static equilibria")
+    print(f"{'#':>2} {'alpha [deg]':>12} {'beta [deg]':>11}  {'tensions [N]':<30} {'feasible':>8}  "
+          f"{'zero dynamics':<16} eigenvalues [1/s]")
+    for i, q in enumerate(res.points):
+        scale = max(abs(w) for w in q.eigenvalues) if all(map(math.isfinite, q.eigenvalues.real)) else 1.0
+        eig = ", ".join(f"{(w.real if abs(w.real) > 1e-9 * scale else 0.0):+.3g}{w.imag:+.4g}j" for w in q.eigenvalues)
+        mark = " (hold point)" if i == res.hold else ""
+        print(f"{i:>2} {math.degrees(q.alpha):>12.4f} {math.degrees(q.beta):>11.4f}  "
+              f"{', '.join(f'{t:.1f}' for t in q.tensions):<30} {('yes' if q.feasible else 'no'):>8}  "
+              f"{q.stability:<16} {eig}{mark}")
+    if res.hold is None:
+        print("no feasible equilibrium: no hold point")
+    elif res.nearest_unstable is None:
+        print("no unstable equilibrium found")
+    else:
+        q = res.points[res.nearest_unstable]
+        print(f"nearest unstable equilibrium to the hold point: #{res.nearest_unstable} ({q.stability}, "
+              f"{'feasible' if q.feasible else 'infeasible'}), {res.distance_deg:.4f} deg of tilt away")
+    if args.out:
+        print(f"results in {_write_json(Path(args.out) / 'equilibria.json', res.to_dict())}")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``stability`` and ``equilibria`` on the main parser's subcommands."""
+    from cdpr_cosim.model.geometry import PRESET_NAMES
+
+    s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
+                       "loop at exchange step H")
+    s.add_argument("scenario", help="scenario TOML file")
+    s.add_argument("--step", type=float, nargs="+", metavar="H", help="exchange step(s) [s] (default the scenario's)")
+    s.add_argument("--algorithm", action="append", choices=["gauss-seidel", "jacobi"],
+                   help="coupling order (repeatable; default both)")
+    s.add_argument("--at", default="hold", metavar="hold|TIME",
+                   help="linearize at the hold point at the end of the path (default) or at the fixed point near "
+                   "the loop's state at TIME [s]")
+    s.add_argument("--method", choices=["exact", "identify"], default="exact",
+                   help="exact: Jacobian of the exchange-step map; identify: ERA on impulse responses")
+    s.add_argument("--out", help="output directory (default results/stability_<scenario name>)")
+    s.set_defaults(func=stability_main)
+
+    e = sub.add_parser("equilibria", help="every static equilibrium at a set point, with the stability of the zero "
+                       "dynamics there")
+    e.add_argument("x", type=float)
+    e.add_argument("y", type=float)
+    e.add_argument("z", type=float)
+    e.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    e.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    e.add_argument("--out", help="also write DIR/equilibria.json")
+    e.set_defaults(func=equilibria_main)
