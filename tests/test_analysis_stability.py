@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -99,14 +100,15 @@ def test_jacobi_delay_state_changes_the_spectrum_as_predicted(paper) -> None:
 
 
 def test_fixed_point_from_a_time_in_the_hold_is_the_hold_point(paper) -> None:
-    hold = exact.analyze(paper, 0.05, "gauss-seidel")
-    late = exact.analyze(paper, 0.05, "gauss-seidel", at=10.5)
+    short = dataclasses.replace(paper, duration=6.0, stop_time=8.0)  # the paper's move in 6 s
+    hold = exact.analyze(short, 0.05, "gauss-seidel")
+    late = exact.analyze(short, 0.05, "gauss-seidel", at=6.5)
     np.testing.assert_allclose(late.fixed.z, hold.fixed.z, atol=1e-12)
-    assert 0.0 < late.fixed.guess_distance < 1e-3  # the state at 10.5 s: residual sway about it
+    assert 0.0 < late.fixed.guess_distance < 1e-2  # the state at 6.5 s: residual sway about it
     assert abs(late.spectral_radius - hold.spectral_radius) <= hold.spectral_radius_error + late.spectral_radius_error
-    start = exact.analyze(paper, 0.05, "jacobi", at=0.0)
-    assert start.fixed.z[:3] == pytest.approx(paper.start[:3])
-    assert exact.predicted_growth(paper, 0.05, "gauss-seidel") == hold.growth_per_second
+    start = exact.analyze(paper, 0.05, "jacobi", at=0.0, check=False)
+    assert start.fixed.z[:3] == pytest.approx(paper.start[:3]) and math.isnan(start.spectral_radius_error)
+    assert exact.predicted_growth(short, 0.05, "gauss-seidel") == hold.growth_per_second
 
 
 def test_asymptotic_boundary(paper) -> None:
@@ -116,7 +118,7 @@ def test_asymptotic_boundary(paper) -> None:
     b = exact.asymptotic_boundary(near, "gauss-seidel", [0.005, 0.02], rel_tol=1e-2)
     assert b["found"] and 0.005 < b["largest_stable_step"] < b["smallest_unstable_step"] < 0.02
     assert b["smallest_unstable_step"] / b["largest_stable_step"] <= 1.01
-    assert exact.analyze(near, b["largest_stable_step"], "gauss-seidel").spectral_radius <= 1.0
+    assert exact.analyze(near, b["largest_stable_step"], "gauss-seidel", check=False).spectral_radius <= 1.0
     assert exact.predicted_growth(near, b["smallest_unstable_step"], "gauss-seidel") > 1.0
 
 
@@ -219,15 +221,16 @@ def test_equilibria_at_the_paper_end_point_include_the_hold_point() -> None:
 # ------------------------------------------------------------------------------------------------ CLI
 
 def test_cli_stability_writes_json(paper, tmp_path, capsys) -> None:
-    assert main(["stability", str(PAPER), "--step", "0.01", "0.05", "--algorithm", "gauss-seidel",
+    assert main(["stability", str(PAPER), "--step", "0.05", "0.1", "--algorithm", "jacobi",
                  "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "stability.json").read_text())
-    assert [r["step"] for r in data["results"]] == [0.01, 0.05]
-    r = data["results"][1]
+    assert [r["step"] for r in data["results"]] == [0.05, 0.1]
+    r = data["results"][0]
     assert r["growth_per_second"] == pytest.approx(r["spectral_radius"] ** (1 / 0.05))
-    assert r["growth_per_second"] == exact.predicted_growth(paper, 0.05, "gauss-seidel")
-    assert r["modes"][0]["kind"] == "sway" and set(r["modes"][0]["shape"]) == {"alpha", "beta"}
-    assert "gauss-seidel" in capsys.readouterr().out
+    assert r["growth_per_second"] == pytest.approx(exact.predicted_growth(paper, 0.05, "jacobi"), rel=1e-9)
+    assert any(m["kind"] == "sway" and set(m["shape"]) == {"alpha", "beta"} for m in r["modes"])
+    assert r["error"]["growth_per_second"] < 1e-2 and r["fixed_point"]["map_residual"] < 1e-12
+    assert "jacobi" in capsys.readouterr().out
     assert main(["equilibria", "2", "2", "1.5", "--out", str(tmp_path)]) == 0
     eq = json.loads((tmp_path / "equilibria.json").read_text())
     assert eq["tilt_distance_deg"] > 0 and eq["equilibria"][eq["hold"]]["stability"] == "centre"

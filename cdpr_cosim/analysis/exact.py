@@ -244,16 +244,18 @@ def _central(emap: ExchangeMap, z: np.ndarray, h: np.ndarray) -> np.ndarray:
     return J
 
 
-def jacobian(emap: ExchangeMap, z: np.ndarray, delta: float = FD_STEP) -> tuple[np.ndarray, list[np.ndarray]]:
+def jacobian(emap: ExchangeMap, z: np.ndarray, delta: float = FD_STEP,
+             check: bool = True) -> tuple[np.ndarray, list[np.ndarray]]:
     """(J, [J_2, J_half]): central-difference Jacobians (dim, dim) of ``emap`` at z with the steps
-    delta * scale (scale 1 for the state, max(1, |u|) for a command), twice and half of that.
+    delta * scale (scale 1 for the state, max(1, |u|) for a command), twice and half of that (the list is
+    empty without ``check``).
 
     J's truncation error is O(delta^2): a third of |J - J_2|; its rounding error, about eps |Phi| / delta,
     is half of J_half's. The stated error of any quantity computed from J is the larger of its changes
     when J is replaced by J_2 or J_half (an upper estimate of both).
     """
     h = delta * _scales(emap, z)
-    return _central(emap, z, h), [_central(emap, z, 2.0 * h), _central(emap, z, 0.5 * h)]
+    return _central(emap, z, h), [_central(emap, z, 2.0 * h), _central(emap, z, 0.5 * h)] if check else []
 
 
 # ------------------------------------------------------------------------------------------------ analysis
@@ -357,12 +359,13 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
 
 
 def analyze(sc: Scenario, step: float, algorithm: str, at: float | None = None,
-            delta: float = FD_STEP) -> Stability:
+            delta: float = FD_STEP, check: bool = True) -> Stability:
     """Exact linearized stability of scenario ``sc`` at step H = ``step`` [s], coupling ``algorithm``, at the
-    hold point (``at`` None) or at the time ``at`` [s] (see :func:`operating_point`)."""
+    hold point (``at`` None) or at the time ``at`` [s] (see :func:`operating_point`). Without ``check`` the
+    Jacobian is taken once (a third of the cost) and the errors are NaN."""
     H = check_step(sc, step)
     emap, fp = operating_point(sc, H, algorithm, at)
-    J, others = jacobian(emap, fp.z, delta)
+    J, others = jacobian(emap, fp.z, delta, check)
     lam, V = np.linalg.eig(J)
     share = None
     if emap.dim == 16:  # |Phi_u u| / |Phi_s s| per eigenvector
@@ -377,9 +380,11 @@ def analyze(sc: Scenario, step: float, algorithm: str, at: float | None = None,
     if sc.noise:
         notes.append("the scenario's noise is left out: this is the deterministic loop")
     return Stability(step=H, algorithm=algorithm, time=at, fixed=fp, jacobian=J,
-                     jacobian_error=max(float(np.max(np.abs(J - Jo))) for Jo in others), spectral_radius=rho,
-                     spectral_radius_error=max(abs(rho - r) for r in rhos), growth_per_second=rho ** (1.0 / H),
-                     growth_per_second_error=max(abs(rho ** (1.0 / H) - r ** (1.0 / H)) for r in rhos),
+                     jacobian_error=max((float(np.max(np.abs(J - Jo))) for Jo in others), default=math.nan),
+                     spectral_radius=rho, spectral_radius_error=max((abs(rho - r) for r in rhos), default=math.nan),
+                     growth_per_second=rho ** (1.0 / H),
+                     growth_per_second_error=max((abs(rho ** (1.0 / H) - r ** (1.0 / H)) for r in rhos),
+                                                 default=math.nan),
                      modes=describe_modes(lam, V, H, share), fd_step=delta, notes=notes)
 
 
@@ -388,7 +393,7 @@ def predicted_growth(scenario: Scenario, step: float, algorithm: str) -> float:
 
     Raises StabilityError (a ValueError) when the loop has no fixed point there or the step is unusable.
     """
-    return analyze(scenario, step, algorithm).growth_per_second
+    return analyze(scenario, step, algorithm, check=False).growth_per_second
 
 
 def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[float], rel_tol: float = 1e-4) -> dict:
@@ -401,7 +406,7 @@ def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[floa
     step is already unstable (no step is asymptotically stable) or every step is stable.
     """
     grid = sorted(float(h) for h in steps)
-    rhos = [analyze(scenario, h, algorithm).spectral_radius for h in grid]
+    rhos = [analyze(scenario, h, algorithm, check=False).spectral_radius for h in grid]
     out: dict = {"found": False, "largest_stable_step": None, "smallest_unstable_step": None,
                  "spectral_radius": dict(zip(grid, rhos, strict=True)), "note": ""}
     bad = [i for i, r in enumerate(rhos) if r > 1.0]
@@ -417,6 +422,6 @@ def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[floa
     lo, hi = grid[bad[0] - 1], grid[bad[0]]
     while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if analyze(scenario, mid, algorithm).spectral_radius <= 1.0 else (lo, mid)
+        lo, hi = (mid, hi) if analyze(scenario, mid, algorithm, check=False).spectral_radius <= 1.0 else (lo, mid)
     out.update(found=True, largest_stable_step=lo, smallest_unstable_step=hi)
     return out
