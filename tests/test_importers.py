@@ -216,7 +216,7 @@ def _zero_start_jacobi(sc: Scenario):  # noqa: ANN202
     cosim = system.build(sc)
     try:
         cosim.initialize()
-        cosim.y[:] = 0.0  # the outputs the first step's inputs are taken from
+        cosim.plan.y[:] = 0.0  # the outputs the first step's inputs are taken from
         return cosim.run()
     finally:
         cosim.close()
