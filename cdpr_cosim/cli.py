@@ -7,6 +7,7 @@
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
+    cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed
 (a component error), 4 a run that a [limits] monitor stopped, 130 a run that was interrupted (Ctrl-C, SIGTERM);
@@ -59,14 +60,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
                         engine=args.engine)
     out = Path(args.out) if args.out else _default_out(sc.name)
-    outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots)
+    from cdpr_cosim.results_io import ResultsFormatError, check_format
+
+    try:
+        check_format(args.format)
+    except ResultsFormatError as exc:
+        raise UserError(str(exc)) from None
+    outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots, fmt=args.format,
+                           report=not args.no_report, animate=args.animate)
     _report(outcome, sc)
     return outcome.exit_code
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from cdpr_cosim.cosim.component import file_sha256
-    from cdpr_cosim.cosim.recorder import read_csv
+    from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, results_file
     from cdpr_cosim.run import run_scenario, scenario_from_record
 
     path = Path(args.run_json)
@@ -80,11 +88,16 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             raise UserError(f"{path}: fmus.{inst}: the recorded FMU {fmu} is missing or has changed "
                             "(its sha256 differs), so the run cannot be replayed exactly")
     out = Path(args.out) if args.out else path.parent / "replay"
-    outcome = run_scenario(sc, out, progress=not args.quiet, plots=False)
-    _report(outcome, sc)
-    original = path.parent / "results.csv"
-    if original.is_file():
-        old, new = read_csv(original), read_csv(out / "results.csv")
+    original = results_file(record, path.parent)  # results.csv, .mat or .parquet: replayed in the same format
+    try:
+        fmt = format_of(original)
+        outcome = run_scenario(sc, out, progress=not args.quiet, plots=False, fmt=fmt)
+        _report(outcome, sc)
+        old = read_results(original) if original.is_file() else None
+        new = read_results(outcome.files[0]) if old is not None else None
+    except ResultsFormatError as exc:
+        raise UserError(str(exc)) from None
+    if old is not None:
         same = old.columns == new.columns and np.array_equal(old.data, new.data, equal_nan=True) \
             and np.array_equal(old.time, new.time)
         print("replay identical to the recorded run: " + ("yes (bit for bit)" if same else "NO"))
@@ -174,6 +187,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", choices=["auto", "native", "python"],
                    help="who executes the exchange plan (identical results; native is the fast one)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--format", default="csv", metavar="csv|mat|parquet",
+                   help="results file: results.csv (default), results.mat (MATLAB) or results.parquet (pyarrow)")
+    r.add_argument("--no-report", action="store_true", help="skip report.html")
+    r.add_argument("--animate", action="store_true", help="also write animation.html (every frame at 25 fps: "
+                   "slower; otherwise the report shows the first frame)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
@@ -209,6 +227,9 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.analysis.cli import add_parsers  # workspace, zero-dynamics, analyze, robustness, sway
 
     add_parsers(sub)
+    from cdpr_cosim.viz.cli import add_parsers as add_viz_parsers  # animate, report
+
+    add_viz_parsers(sub)
     return p
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from cdpr_cosim import __version__, system
 from cdpr_cosim.cosim.component import ComponentError
-from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
+from cdpr_cosim.cosim.recorder import Results, RunInfo, write_json
 from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
@@ -151,10 +151,14 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None =
         cosim.close()
 
 
-def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True) -> RunOutcome:
-    """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots."""
+def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True,
+                 fmt: str = "csv", report: bool = False, animate: bool = False) -> RunOutcome:
+    """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.results_io),
+    run.json, summary.txt, the PNG plots and, with ``report`` / ``animate``, report.html / animation.html."""
     from cdpr_cosim.metrics import format_summary, summarize
+    from cdpr_cosim.results_io import check_format, write_results
 
+    check_format(fmt)  # refused before the run, not after it
     with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
         results = simulate(sc, progress, flag)
         summary = summarize(results, sc)
@@ -164,18 +168,23 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "run.json").unlink(missing_ok=True)  # never describe a results.csv it does not belong to
-        write_csv(results, out_dir / "results.csv")
+        results_path = write_results(results, out_dir, fmt)
         (out_dir / "summary.txt").write_text(format_summary(summary) + "\n")
         record = run_record(sc, results)
-        record["results_sha256"] = hashlib.sha256((out_dir / "results.csv").read_bytes()).hexdigest()
+        record["results_file"] = results_path.name
+        record["results_sha256"] = hashlib.sha256(results_path.read_bytes()).hexdigest()
         record["summary"] = summary
         record["log"] = results.info.log
         write_json(record, out_dir / "run.json")
-    outcome.files = [out_dir / "results.csv", out_dir / "run.json", out_dir / "summary.txt"]
+    outcome.files = [results_path, out_dir / "run.json", out_dir / "summary.txt"]
     if plots and len(results.time) > 1:
         from cdpr_cosim.plots import plot_run
 
         outcome.files += plot_run(results, out_dir, sc.name, sc)
+    if report or animate:
+        from cdpr_cosim.viz.report import report_run
+
+        outcome.files += report_run(out_dir, record, results, report=report, animate=animate, progress=progress)
     return outcome
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cosim.recorder import Results, read_csv
+from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.geometry import Geometry
 
 __all__ = ["PAIRS", "RunAnalysis", "analyze_dir", "analyze_run", "cable_segments", "segment_distance"]
@@ -204,22 +204,21 @@ def analyze_run(results: Results, geom: Geometry, tension_min: float, tension_ma
 
 
 def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> tuple[RunAnalysis, list[Path]]:
-    """Analyze ``run_dir/results.csv`` with the scenario of ``run_dir/run.json``; write ``analysis.csv``,
+    """Analyze the results (csv, mat or parquet) with the scenario of ``run_dir/run.json``; write ``analysis.csv``,
     ``analysis.json`` and ``analysis.png`` into ``out_dir`` (default ``run_dir``). Raises ``ValueError``
     (message naming the file) for a directory that is not a run of cdpr-cosim."""
     from cdpr_cosim import system
+    from cdpr_cosim.results_io import read_run, results_file
     from cdpr_cosim.run import scenario_from_record
 
     run_dir = Path(run_dir)
-    csv_path, json_path = run_dir / "results.csv", run_dir / "run.json"
+    record, results = read_run(run_dir)  # results.csv, .mat or .parquet; ResultsFormatError is a ValueError
     try:
-        record = json.loads(json_path.read_text())
         sc = scenario_from_record(record)
-        results = read_csv(csv_path)
-    except (OSError, json.JSONDecodeError, KeyError, ValueError, StopIteration) as exc:
-        raise ValueError(f"{run_dir}: not a run directory of cdpr-cosim (results.csv + run.json): {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{run_dir}: not a run directory of cdpr-cosim (run.json: {exc})") from None
     if "plant.x" not in results:
-        raise ValueError(f"{csv_path}: no plant pose columns (plant.x ...) recorded")
+        raise ValueError(f"{results_file(record, run_dir)}: no plant pose columns (plant.x ...) recorded")
     analysis = analyze_run(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, **kwargs)
     out_dir = Path(out_dir) if out_dir is not None else run_dir
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,108 @@
+"""The ``animate`` and ``report`` verbs of the command line (registered by :func:`add_parsers`):
+
+    cdpr-cosim animate RESULTS_DIR [--out FILE.gif|FILE.html|FILE.mp4] [--fps N] [--speed X]
+                       [--from T0] [--to T1] [--magnify K] [--quiet]
+    cdpr-cosim report RESULTS_DIR [--out FILE.html] [--no-frames]
+
+Bad input (not a run directory, a truncated results file, an unknown format, an unwritable output path)
+raises :class:`cdpr_cosim.cli.UserError`: one line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def _user_error(message: str) -> Exception:
+    from cdpr_cosim.cli import UserError
+
+    return UserError(message)
+
+
+def load(run_dir: Path):  # noqa: ANN201
+    """(run.json, results, scenario, RunData) of a run directory; a user error when it is not one or when the
+    pose was not recorded."""
+    from cdpr_cosim import system
+    from cdpr_cosim.results_io import ResultsFormatError, read_run
+    from cdpr_cosim.run import scenario_from_record
+    from cdpr_cosim.scenario import ScenarioError
+    from cdpr_cosim.viz.scene import RunData
+
+    try:
+        record, results = read_run(run_dir)
+        sc = scenario_from_record(record)
+        data = RunData.from_results(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, sc.name,
+                                    sc.stop_time)
+    except ResultsFormatError as exc:
+        raise _user_error(str(exc)) from None
+    except (ScenarioError, KeyError, TypeError) as exc:
+        raise _user_error(f"{run_dir}/run.json: not a run.json of cdpr-cosim ({exc})") from None
+    except ValueError as exc:
+        raise _user_error(f"{run_dir}: {exc}") from None
+    return record, results, sc, data
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from cdpr_cosim.viz.animate import AnimationError, animate, output_format
+
+    run_dir = Path(args.results_dir)
+    out = Path(args.out) if args.out else run_dir / "animation.gif"
+    try:
+        output_format(out)  # an unknown suffix is refused before the results are read
+    except AnimationError as exc:
+        raise _user_error(str(exc)) from None
+    record, results, sc, data = load(run_dir)
+    try:
+        result = animate(data, out, fps=args.fps, speed=args.speed, t_from=args.t_from, t_to=args.t_to,
+                         magnify=args.magnify, progress=not args.quiet)
+    except AnimationError as exc:
+        raise _user_error(str(exc)) from None
+    for note in result.notes:
+        print(f"cdpr-cosim: note: {note}")
+    print(result.describe())
+    if out.resolve().parent == run_dir.resolve() and (run_dir / "report.html").is_file():
+        from cdpr_cosim.viz.report import write_run_report
+
+        t = time.perf_counter()
+        write_run_report(run_dir, record, results)
+        print(f"{run_dir / 'report.html'} updated (links the animation) in {time.perf_counter() - t:.1f} s")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from cdpr_cosim.viz.report import write_run_report
+
+    run_dir = Path(args.results_dir)
+    record, results, _, _ = load(run_dir)
+    t = time.perf_counter()
+    try:
+        path = write_run_report(run_dir, record, results, frames=not args.no_frames,
+                                path=Path(args.out) if args.out else None)
+    except OSError as exc:
+        raise _user_error(f"{args.out or run_dir / 'report.html'}: cannot write ({exc.strerror or exc})") from None
+    print(f"{path} ({path.stat().st_size / 1e6:.2f} MB) in {time.perf_counter() - t:.1f} s")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``animate`` and ``report`` on the main parser's subcommands."""
+    a = sub.add_parser("animate", help="3D animation of a run (GIF, self-contained HTML player, MP4 with ffmpeg)")
+    a.add_argument("results_dir", help="a run's output directory (run.json + results)")
+    a.add_argument("--out", help="FILE.gif, FILE.html or FILE.mp4 (default RESULTS_DIR/animation.gif)")
+    a.add_argument("--fps", type=float, default=25.0, help="frames per second of video (default 25)")
+    a.add_argument("--speed", type=float, default=1.0,
+                   help="seconds of the run per second of video (default 1: real time)")
+    a.add_argument("--from", dest="t_from", type=float, metavar="T0", help="start time [s] (default the first row)")
+    a.add_argument("--to", dest="t_to", type=float, metavar="T1", help="end time [s] (default the last row)")
+    a.add_argument("--magnify", type=float, default=1.0, metavar="K",
+                   help="draw the sway (alpha, beta) K times larger, stated on every frame (default 1)")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=_cmd_animate)
+
+    r = sub.add_parser("report", help="(re)write a run's self-contained report.html")
+    r.add_argument("results_dir", help="a run's output directory (run.json + results)")
+    r.add_argument("--out", help="the HTML file (default RESULTS_DIR/report.html)")
+    r.add_argument("--no-frames", action="store_true", help="no frames of the robot (faster)")
+    r.set_defaults(func=_cmd_report)
