@@ -142,7 +142,8 @@ def summary_record(result: SweepResult) -> dict:
 
 
 def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
-    """Write sweep.csv, sweep.md, study.json and (with ``plots``) the figures into ``result.out_dir``."""
+    """Write sweep.csv, sweep.md, study.json, (with ``plots``) the figures, and report.html (all of it on one
+    self-contained page, :func:`cdpr_cosim.viz.report.write_sweep_report`) into ``result.out_dir``."""
     out = Path(result.out_dir)
     files = [out / "sweep.csv", out / "sweep.md", out / "study.json"]
     write_rows(result.rows, files[0])
@@ -160,4 +161,7 @@ def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
             from cdpr_cosim.plots import plot_comparison
 
             files += plot_comparison(result.trajectories, out, stem="trajectories")
+    from cdpr_cosim.viz.report import write_sweep_report
+
+    files.append(write_sweep_report(result, files))
     return files

@@ -96,7 +96,7 @@ def frame_rows(time_s: np.ndarray, t0: float, t1: float, fps: float, speed: floa
     left = np.clip(right - 1, 0, len(time_s) - 1)
     rows = np.where(np.abs(time_s[left] - times) <= np.abs(time_s[right] - times), left, right)
     if include_end:
-        last = int(np.searchsorted(time_s, t1, side="right")) - 1
+        last = int(np.searchsorted(time_s, t1 + 1e-9 * max(1.0, abs(t1)), side="right")) - 1
         if last > rows[-1]:
             rows, times = np.append(rows, last), np.append(times, time_s[last])
     return rows, times

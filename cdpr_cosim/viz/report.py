@@ -40,7 +40,7 @@ h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #dd
 table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
 td, th { border: 1px solid #ddd; padding: 0.2em 0.6em; text-align: left; vertical-align: top; }
 th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
-.wide { overflow-x: auto; }
+.wide { overflow-x: auto; } .wide table { font-size: 0.78em; } .wide td { max-width: 26em; }
 pre { background: #f6f8fa; padding: 0.8em; overflow-x: auto; font-size: 0.85em; border-radius: 0.3em; }
 code { background: #f6f8fa; padding: 0 0.2em; border-radius: 0.2em; }
 img { max-width: 100%; height: auto; border: 1px solid #e3e3e3; }
@@ -264,7 +264,7 @@ def markdown_html(md: str) -> str:
         if not line.strip():
             i += 1
         elif line.startswith("#"):
-            level = min(len(line) - len(line.lstrip("#")) + 1, 4)
+            level = min(len(line) - len(line.lstrip("#")), 4)
             out.append(f"<h{level}>{_inline(_e(line.lstrip('#').strip()))}</h{level}>")
             i += 1
         elif line.startswith("- "):
@@ -305,8 +305,9 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
 
     out = Path(result.out_dir)
     st, sc = result.study, result.study.scenario
-    body = [markdown_html((out / "sweep.md").read_text()) if (out / "sweep.md").is_file()
-            else f"<h1>Step-size study {_e(st.name)}</h1>"]
+    md = (out / "sweep.md").read_text() if (out / "sweep.md").is_file() else f"# Step-size study {st.name}\n"
+    head, sep, runs = md.partition("\n## Runs")  # the figures go before the long table of runs
+    body = [markdown_html(head)]
     figures = [p for p in files if p.suffix == ".png" and p.is_file()]
     body.append("<h2>Figures</h2>")
     if figures:
@@ -335,6 +336,8 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
             body.append("<div class=\"figures\">" + "".join(_img(png, c, c) for c, png in shown) + "</div>")
             body.append("<p class=\"muted\">animate a run of the sweep: <code>cdpr-cosim sweep ... --keep-runs"
                         "</code>, then <code>cdpr-cosim animate</code> on its directory under runs/</p>")
+    if sep:
+        body.append(markdown_html(sep + runs))
     body.append("<h2>Study file</h2>")
     if st.source:
         body.append(f"<p><code>{_e(st.source)}</code></p>")
@@ -362,12 +365,18 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
 def report_run(out_dir: Path, record: dict, results: Results, report: bool = True, animate: bool = False,
                progress: bool = False) -> list[Path]:
     """What ``cdpr-cosim run`` writes after the results: with ``animate`` the run's ``animation.html`` (every
-    frame at 25 fps), with ``report`` its ``report.html``. Returns the files written. Nothing here can lose the
-    results (already written): a failure is reported on stderr as a warning and the file is left out."""
+    frame at 25 fps), with ``report`` its ``report.html``; nothing for an interrupted run (a stop request means
+    stop now). Returns the files written. Nothing here can lose the results (already written): a failure is
+    reported on stderr as a warning and the file is left out."""
     import sys
 
     out_dir = Path(out_dir)
     files: list[Path] = []
+    if results.status == "interrupted":  # a stop request means stop now: `cdpr-cosim report DIR` writes it later
+        if progress:
+            print(f"cdpr-cosim: the run was interrupted: no report.html (cdpr-cosim report {out_dir} writes it)",
+                  file=sys.stderr)
+        return files
     if animate:
         from cdpr_cosim.viz.animate import AnimationError
         from cdpr_cosim.viz.animate import animate as make_animation
