@@ -345,7 +345,10 @@ class Scene:
                 bar.set_width(max(0.0, min(shown, d.tension_max * 1.08)))
                 bar.set_color({"slack": SLACK_COLOR, "max": MAX_COLOR}.get(states[i]) or
                               self.cmap(self.norm(shown)))
-                text.set_position((max(0.0, min(shown, d.tension_max * 0.78)) + 4.0, i))
+                inside = shown > 0.55 * d.tension_max  # a long bar carries its label inside, in white
+                text.set_position((min(shown, d.tension_max * 1.08) - 6.0 if inside else max(0.0, shown) + 6.0, i))
+                text.set_horizontalalignment("right" if inside else "left")
+                text.set_color("white" if inside else "black")
                 text.set_text(f"{value:.1f} N" + {"slack": " slack", "max": " max"}.get(states[i], ""))
         stop = d.stop_time if d.stop_time is not None else d.end_time
         self.clock.set_text(f"t = {d.time[k]:7.3f} s / {stop:g} s")
@@ -388,10 +391,11 @@ class Scene:
         return np.asarray(canvas.buffer_rgba()).copy()
 
     def png(self, k: int, failed_here: bool | None = None) -> bytes:
-        """Row ``k`` as PNG bytes."""
+        """Row ``k`` as PNG bytes (255 colours, which the frame has at most, give or take antialiasing)."""
         from PIL import Image
 
         self.draw(k, failed_here)
         buf = io.BytesIO()
-        Image.fromarray(self.rgba()).convert("RGB").save(buf, format="PNG", optimize=True)
+        image = Image.fromarray(self.rgba()[:, :, :3]).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+        image.save(buf, format="PNG")
         return buf.getvalue()
