@@ -241,6 +241,11 @@ def test_report_in_a_headless_browser(nominal: Path, tmp_path: Path) -> None:
     dom = subprocess.run([str(CHROMIUM), *flags, "--dump-dom", url], capture_output=True, timeout=120, check=True,
                          text=True).stdout
     assert "Provenance (run.json)" in dom and dom.count("<img") >= 1
+    _, _, _, data = load(nominal)
+    player = animate(data, tmp_path / "p.html", fps=10, t_to=0.2).path
+    dom = subprocess.run([str(CHROMIUM), *flags, "--dump-dom", player.resolve().as_uri()], capture_output=True,
+                         timeout=120, check=True, text=True).stdout
+    assert "frame 1 / 3, t = 0.000 s" in dom  # the player's script ran and showed the first frame
 
 
 def test_report_of_a_sweep(tmp_path: Path) -> None:
