@@ -65,7 +65,7 @@ class AnimationResult:
         per_frame = 1e3 * self.render_s / max(self.frames, 1)
         return (f"{self.path}: {self.frames} frames at {self.fps:g} fps ({self.frames / self.fps:.1f} s of video for "
                 f"t = {self.t0:g} .. {self.t1:g} s, speed x{self.speed:g}), {self.bytes / 1e6:.2f} MB, in "
-                f"{self.total_s:.1f} s ({per_frame:.0f} ms per frame drawn)")
+                f"{self.total_s:.1f} s ({per_frame:.0f} ms per frame)")
 
 
 def output_format(path: Path) -> str:

@@ -334,8 +334,9 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
                               Scene(data, dpi=70).png(len(data.time) - 1)))
         if shown:
             body.append("<div class=\"figures\">" + "".join(_img(png, c, c) for c, png in shown) + "</div>")
-            body.append("<p class=\"muted\">animate a run of the sweep: <code>cdpr-cosim sweep ... --keep-runs"
-                        "</code>, then <code>cdpr-cosim animate</code> on its directory under runs/</p>")
+            body.append(f"<p class=\"muted\">to watch one of them: <code>cdpr-cosim run {_e(st.scenario_path)} "
+                        "--step H --algorithm A [--seed N]</code> with its step, coupling order and seed, then "
+                        "<code>cdpr-cosim animate</code> on the run's directory</p>")
     if sep:
         body.append(markdown_html(sep + runs))
     body.append("<h2>Study file</h2>")

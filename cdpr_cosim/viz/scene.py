@@ -34,7 +34,7 @@ from matplotlib import colormaps  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402, F401 (registers 3d)
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
 from cdpr_cosim.cosim.recorder import Results  # noqa: E402
 from cdpr_cosim.metrics import APPLIED_TENSIONS, COMMANDED_TENSIONS, LIMIT_TOLERANCE_N, desired_signal  # noqa: E402
