@@ -8,6 +8,7 @@
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
+    cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed
 (a component error), 4 a run that a [limits] monitor stopped, 130 a run that was interrupted (Ctrl-C, SIGTERM);
@@ -57,7 +58,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
                         engine=args.engine)
     out = Path(args.out) if args.out else _default_out(sc.name)
-    outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots)
+    from cdpr_cosim.results_io import ResultsFormatError, check_format
+
+    try:
+        check_format(args.format)
+    except ResultsFormatError as exc:
+        raise UserError(str(exc)) from None
+    outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots, fmt=args.format,
+                           report=not args.no_report, animate=args.animate)
     _report(outcome, sc)
     return outcome.exit_code
 
@@ -69,7 +77,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     _report(verdict.outcome, verdict.scenario)
     for line in verdict.differences:
         print(f"  differs: {line}")
-    print("replay identical to the recorded run: " + ("yes (byte for byte)" if verdict.identical else "NO"))
+    print("replay identical to the recorded run: " + ("yes (bit for bit)" if verdict.identical else "NO"))
     return verdict.outcome.exit_code if verdict.identical else 1
 
 
@@ -154,6 +162,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", choices=["auto", "native", "python"],
                    help="who executes the exchange plan (identical results; native is the fast one)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--format", default="csv", metavar="csv|mat|parquet",
+                   help="results file: results.csv (default), results.mat (MATLAB) or results.parquet (pyarrow)")
+    r.add_argument("--no-report", action="store_true", help="skip report.html")
+    r.add_argument("--animate", action="store_true", help="also write animation.html (every frame at 25 fps: "
+                   "slower; otherwise the report shows the first frame)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
@@ -193,6 +206,9 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.analysis.stability import add_parsers as add_stability_parsers  # stability, equilibria
 
     add_stability_parsers(sub)
+    from cdpr_cosim.viz.cli import add_parsers as add_viz_parsers  # animate, report
+
+    add_viz_parsers(sub)
     return p
 
 

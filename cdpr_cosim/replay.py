@@ -1,10 +1,12 @@
 """Replay of a recorded run: check the record first, rerun it elsewhere, and compare byte for byte.
 
 A replay answers "does this directory hold what its run.json says, and does the same run give it again?".
-Before anything runs, the recorded results.csv must exist, have the SHA-256 and the row count run.json gives,
-and every recorded FMU must still be the same file; the replay is then written into another directory (never
-the recorded run's own) and its results.csv must be the same bytes (a text-only edit counts as a difference),
-with the same status and row count. Any difference is a NO, listed.
+Before anything runs, the recorded results file (results.csv, .mat or .parquet: :mod:`cdpr_cosim.results_io`)
+must exist, have the SHA-256 and the row count run.json gives, and every recorded FMU must still be the same
+file; the replay is then written in the same format into another directory (never the recorded run's own). A
+CSV must be the same bytes (a text-only edit counts as a difference); a MAT or Parquet file, whose container
+carries a creation time, must hold the same columns and the same numbers bit for bit. Status and row count must
+match. Any difference is a NO, listed.
 """
 
 from __future__ import annotations
@@ -14,7 +16,11 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from cdpr_cosim.cosim.component import file_sha256
+from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, results_file
 from cdpr_cosim.run import RunOutcome, run_scenario, scenario_from_record
 from cdpr_cosim.scenario import Scenario
 
@@ -40,9 +46,11 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _rows(path: Path) -> int:
-    with open(path, "rb") as fh:
-        return max(sum(1 for _ in fh) - 1, 0)
+def _same_numbers(a: Results, b: Results) -> bool:
+    """The same columns, times and values, bit for bit (NaN payloads and signed zeros included)."""
+    return a.columns == b.columns and a.data.shape == b.data.shape and \
+        np.array_equal(np.asarray(a.time).view(np.uint64), np.asarray(b.time).view(np.uint64)) and \
+        np.array_equal(np.ascontiguousarray(a.data).view(np.uint64), np.ascontiguousarray(b.data).view(np.uint64))
 
 
 def load_record(run_json: Path) -> dict:
@@ -59,17 +67,22 @@ def load_record(run_json: Path) -> dict:
     return record
 
 
-def recorded_differences(run_json: Path, record: dict) -> list[str]:
-    """What is wrong with the recorded run itself: its results.csv missing, or not what run.json describes."""
-    csv = Path(run_json).parent / "results.csv"
-    if not csv.is_file():
-        return [f"{csv}: missing (run.json describes a results.csv that is not there)"]
+def recorded_differences(run_json: Path, record: dict) -> tuple[list[str], Results | None]:
+    """What is wrong with the recorded run itself (its results file missing, unreadable, or not what run.json
+    describes), and its results when they could be read."""
+    path = results_file(record, Path(run_json).parent)
+    if not path.is_file():
+        return [f"{path}: missing (run.json describes a results file that is not there)"], None
     problems = []
-    if _sha256(csv) != record["results_sha256"]:
-        problems.append(f"{csv}: its sha256 is not the one run.json records (changed after the run)")
-    if _rows(csv) != record["rows"]:
-        problems.append(f"{csv}: {_rows(csv)} rows, run.json records {record['rows']}")
-    return problems
+    if _sha256(path) != record["results_sha256"]:
+        problems.append(f"{path}: its sha256 is not the one run.json records (changed after the run)")
+    try:
+        recorded = read_results(path)
+    except ResultsFormatError as exc:
+        return problems + [str(exc)], None
+    if len(recorded.time) != record["rows"]:
+        problems.append(f"{path}: {len(recorded.time)} rows, run.json records {record['rows']}")
+    return problems, recorded
 
 
 def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> ReplayVerdict:
@@ -91,14 +104,20 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
     if out.resolve() == run_dir:
         raise ReplayError(f"--out {out}: that is the recorded run's own directory; a replay never writes over "
                           "the run it checks")
-    verdict = ReplayVerdict(recorded_differences(run_json, record), scenario=sc)
-    outcome = run_scenario(sc, out, progress=progress, plots=False)
+    problems, recorded = recorded_differences(run_json, record)
+    verdict = ReplayVerdict(problems, scenario=sc)
+    original = results_file(record, run_json.parent)
+    fmt = format_of(original)
+    outcome = run_scenario(sc, out, progress=progress, plots=False, fmt=fmt)
     verdict.outcome = outcome
-    new_csv = outcome.out_dir / "results.csv"
+    new = outcome.files[0]
     if outcome.results.status != record["status"]:
         verdict.differences.append(f"status: {outcome.results.status}, recorded {record['status']}")
     if len(outcome.results.time) != record["rows"]:
         verdict.differences.append(f"rows: {len(outcome.results.time)}, recorded {record['rows']}")
-    if _sha256(new_csv) != record["results_sha256"]:
-        verdict.differences.append(f"{new_csv}: not the same bytes as the recorded results.csv (sha256 differs)")
+    if fmt == "csv":
+        if _sha256(new) != record["results_sha256"]:
+            verdict.differences.append(f"{new}: not the same bytes as the recorded {original.name} (sha256 differs)")
+    elif recorded is not None and not _same_numbers(recorded, read_results(new)):
+        verdict.differences.append(f"{new}: not the same numbers as the recorded {original.name}")
     return verdict

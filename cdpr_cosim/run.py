@@ -26,7 +26,7 @@ import numpy as np
 
 from cdpr_cosim import __version__, system
 from cdpr_cosim.cosim.component import ComponentError
-from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
+from cdpr_cosim.cosim.recorder import Results, RunInfo, write_json
 from cdpr_cosim.output_dir import RunDirectory
 from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
 
@@ -153,14 +153,19 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None =
         cosim.close()
 
 
-def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True) -> RunOutcome:
-    """Run and, when ``out_dir`` is given, write results.csv, run.json, summary.txt and the PNG plots.
+def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True,
+                 fmt: str = "csv", report: bool = False, animate: bool = False) -> RunOutcome:
+    """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.results_io),
+    run.json, summary.txt, the PNG plots and, with ``report`` / ``animate``, report.html / animation.html.
 
-    The output path is checked (and locked) before the run; the files are written into a staging directory
-    beside it and swapped in at the end (:class:`~cdpr_cosim.output_dir.RunDirectory`), so a previous run in
-    ``out_dir`` stays whole until the new one is. Raises OutputError for an unusable path."""
+    The output path is checked (and locked) before the run; the results, summary and run.json are written into
+    a staging directory beside it and swapped in together (:class:`~cdpr_cosim.output_dir.RunDirectory`), so a
+    previous run in ``out_dir`` stays whole until the new one is; the plots and the report follow. Raises
+    OutputError for an unusable path, ResultsFormatError for an unknown format."""
     from cdpr_cosim.metrics import format_summary, summarize
+    from cdpr_cosim.results_io import check_format, write_results
 
+    check_format(fmt)  # refused before the run, not after it
     staging = RunDirectory(out_dir) if out_dir is not None else None
     try:
         with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
@@ -170,19 +175,25 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             if staging is None:
                 return outcome
             stage = staging.path
-            write_csv(results, stage / "results.csv")
+            results_path = write_results(results, stage, fmt)
             (stage / "summary.txt").write_text(format_summary(summary) + "\n")
             record = run_record(sc, results)
-            record["results_sha256"] = hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest()
+            record["results_file"] = results_path.name
+            record["results_sha256"] = hashlib.sha256(results_path.read_bytes()).hexdigest()
             record["summary"] = summary
             record["log"] = results.info.log
             write_json(record, stage / "run.json")
-            staging.commit()  # the run is complete and safe from here; the plots follow in its directory
-        outcome.files = [staging.target / name for name in ("results.csv", "run.json", "summary.txt")]
+            staging.commit()  # the run is complete and safe from here; the plots and the report follow
+        out = staging.target
+        outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
         if plots and len(results.time) > 1:
             from cdpr_cosim.plots import plot_run
 
-            outcome.files += plot_run(results, staging.target, sc.name, sc)
+            outcome.files += plot_run(results, out, sc.name, sc)
+        if report or animate:
+            from cdpr_cosim.viz.report import report_run
+
+            outcome.files += report_run(out, record, results, report=report, animate=animate, progress=progress)
         return outcome
     finally:
         if staging is not None:
