@@ -20,11 +20,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from cdpr_cosim.errors import UserError
+
 EXIT_INPUT = 2
-
-
-class UserError(Exception):
-    """A mistake in what the user gave us: reported as one line, exit status 2."""
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -88,11 +86,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
             print(f"cdpr-cosim: note: {warning}", file=sys.stderr)
         print(path)
         return 0
-    from cdpr_cosim.fmu.export import TARGETS, export_fmu, parse_params
+    from cdpr_cosim.fmu.catalog import FMU_NAMES
+    from cdpr_cosim.fmu.export import export_fmu, parse_params
 
     if args.scenario:
         raise UserError(f"export {args.target}: --scenario applies to 'export ssp' only; use --param NAME=VALUE")
-    name = TARGETS[args.target]
+    name = FMU_NAMES[args.target]
     print(export_fmu(name, Path(args.out), args.fmi, parse_params(args.param, name)))
     return 0
 
@@ -137,6 +136,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
+    from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
+    from cdpr_cosim.fmu.catalog import INSTANCES
+
     p = argparse.ArgumentParser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
                                 "robot under input-output feedback linearization")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -150,8 +152,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output directory (default results/<scenario name>)")
     r.add_argument("--step", type=float, help="exchange step H [s], overriding the scenario")
     r.add_argument("--seed", type=int, help="noise seed, overriding the scenario")
-    r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="coupling order")
-    r.add_argument("--engine", choices=["auto", "native", "python"],
+    r.add_argument("--algorithm", choices=list(ALGORITHMS), help="coupling order")
+    r.add_argument("--engine", choices=list(ENGINES),
                    help="who executes the exchange plan (identical results; native is the fast one)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -165,7 +167,7 @@ def parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory) or a scenario's "
                         "closed loop as an SSP package")
-    ex.add_argument("target", choices=["plant", "controller", "trajectory", "ssp"])
+    ex.add_argument("target", choices=[*INSTANCES, "ssp"])
     ex.add_argument("--out", required=True, help="the FMU file (.fmu) or SSP package (.ssp) to write")
     ex.add_argument("--fmi", choices=["2.0", "3.0"], default="2.0", help="FMI version of an FMU (default 2.0)")
     ex.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -196,22 +198,20 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _user_errors() -> tuple[type[BaseException], ...]:
+def _user_errors_not_yet_derived() -> tuple[type[Exception], ...]:
+    """User-input errors of modules being rebuilt that do not derive from :class:`UserError` yet (remove an
+    entry, and then this function, once its class does)."""
     from cdpr_cosim.cosim.connections import WiringError
-    from cdpr_cosim.cosim.noise import NoiseSpecError
-    from cdpr_cosim.fmu.build import BuildError
     from cdpr_cosim.model.equilibrium import EquilibriumError
-    from cdpr_cosim.scenario import ScenarioError
-    from cdpr_cosim.studies.executors import ExecutorError
 
-    return (UserError, ScenarioError, WiringError, NoiseSpecError, EquilibriumError, BuildError, ExecutorError)
+    return (WiringError, EquilibriumError)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except _user_errors() as exc:
+    except (UserError, *_user_errors_not_yet_derived()) as exc:
         message = str(exc).strip()
         print(f"cdpr-cosim: error: {message}", file=sys.stderr)
         return EXIT_INPUT

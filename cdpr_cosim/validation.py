@@ -16,6 +16,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from cdpr_cosim.errors import UserError
+
 __all__ = [
     "ScenarioError",
     "check_keys",
@@ -29,8 +31,9 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
-    """A scenario file is invalid; the message is one line naming the file and the key."""
+class ScenarioError(UserError, ValueError):
+    """A scenario file (or a command-line override of one) is invalid; the message is one line naming the
+    file and the key."""
 
 
 def expect_number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:

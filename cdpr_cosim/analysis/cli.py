@@ -6,7 +6,7 @@
     cdpr-cosim robustness STUDY.toml [--out DIR]
     cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S]
 
-Bad input raises :class:`cdpr_cosim.cli.UserError` or ScenarioError (one line, exit status 2).
+Bad input raises a :class:`cdpr_cosim.errors.UserError` (one line, exit status 2).
 """
 
 from __future__ import annotations
@@ -17,18 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _user_error(message: str) -> Exception:
-    from cdpr_cosim.cli import UserError
-
-    return UserError(message)
+from cdpr_cosim.errors import UserError
 
 
 def _preset(name: str):  # noqa: ANN202
     from cdpr_cosim.model.geometry import PRESET_NAMES, preset
 
     if name not in PRESET_NAMES:
-        raise _user_error(f"--preset: unknown geometry preset '{name}' (valid: {', '.join(PRESET_NAMES)})")
+        raise UserError(f"--preset: unknown geometry preset '{name}' (valid: {', '.join(PRESET_NAMES)})")
     return preset(name)
 
 
@@ -39,7 +35,7 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
     if args.compare and len(names) == 1:
         names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
     if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
-        raise _user_error(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+        raise UserError(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     maps = []
@@ -68,7 +64,7 @@ def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
     try:
         zd = zero_dynamics(geom, args.x, args.y, args.z, args.gamma)
     except EquilibriumError as exc:
-        raise _user_error(str(exc)) from None
+        raise UserError(str(exc)) from None
     eq = zd.equilibrium
     print(f"set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), geometry "
           f"{geom.name}: equilibrium alpha = {math.degrees(eq.pose[3]):.4f} deg, beta = "
@@ -95,7 +91,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         analysis, files = analyze_dir(Path(args.results_dir), Path(args.out) if args.out else None,
                                       clearance=args.clearance)
     except ValueError as exc:
-        raise _user_error(str(exc)) from None
+        raise UserError(str(exc)) from None
     s = analysis.summary()
     c = analysis.closest
     print(f"max condition number {s['max_condition_number']:.4g}; min tension margin applied "

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.timegrid import whole_multiple
 
 
-class NoiseSpecError(ValueError):
+class NoiseSpecError(UserError, ValueError):
     """A noise specification does not fit the exchange step."""
 
 

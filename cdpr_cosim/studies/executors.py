@@ -25,6 +25,8 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from cdpr_cosim.errors import UserError
+
 Ticket = int
 
 
@@ -32,8 +34,8 @@ def _broken(future: cf.Future) -> bool:
     return future.done() and not future.cancelled() and isinstance(future.exception(), cf.process.BrokenProcessPool)
 
 
-class ExecutorError(RuntimeError):
-    """The executor itself cannot be used (e.g. no Dask scheduler at the address)."""
+class ExecutorError(UserError, RuntimeError):
+    """The executor itself cannot be used (e.g. no Dask scheduler at the address, dask not installed)."""
 
 
 class WorkerDied(RuntimeError):

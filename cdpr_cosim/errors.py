@@ -1,0 +1,22 @@
+"""The one base class of the errors that a user's input or request causes.
+
+:class:`UserError` is what the command line catches: it prints the message as one line
+(``cdpr-cosim: error: <message>``) and exits with status 2, never with a traceback. Every refused input
+derives from it: :class:`~cdpr_cosim.validation.ScenarioError` (scenario files, command-line overrides) and
+its :class:`~cdpr_cosim.studies.study.StudyError`, :class:`~cdpr_cosim.fmu.build.BuildError` (an FMU that
+cannot be built as asked: an unknown name or parameter, no C compiler) and its
+:class:`~cdpr_cosim.fmu.export.ExportError` (``cdpr-cosim export`` and its ``--param``),
+:class:`~cdpr_cosim.studies.executors.ExecutorError` (no scheduler at ``--scheduler``) and
+:class:`~cdpr_cosim.cosim.noise.NoiseSpecError`.
+
+This module imports nothing, so that every layer of the package can use it.
+"""
+
+from __future__ import annotations
+
+__all__ = ["UserError"]
+
+
+class UserError(Exception):
+    """A mistake in what the user gave (a file, a key, an option) or asked for; the message is one line that
+    names the file and the key or option where there is one."""
