@@ -61,7 +61,8 @@ def _figure(nrows: int = 1, ncols: int = 1, height_ratios=None, sharex: bool = T
     return fig, list(axes.flat)
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (PNG at :data:`DPI`); returns ``path``."""
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -233,7 +234,7 @@ def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Pa
             _style(ax2, "appl. - cmd. [N]")
     _mark_failure(axes, results)
     _title(fig, title, "cable forces" + (" (applied = commanded + noise)" if noise else ""), results)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_position(results: Results, path: Path, title: str, span) -> Path:
@@ -269,7 +270,7 @@ def _plot_position(results: Results, path: Path, title: str, span) -> Path:
         _legend(ax2, loc="upper left")
     _mark_failure(axes, results)
     _title(fig, title, "position of the end effector", results)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_orientation(results: Results, path: Path, title: str, span) -> Path:
@@ -300,7 +301,7 @@ def _plot_orientation(results: Results, path: Path, title: str, span) -> Path:
     _legend(ax, loc="upper right", ncol=5)
     _mark_failure(axes, results)
     _title(fig, title, "orientation of the end effector (\u03b1, \u03b2 not controlled)", results)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_diagnostics(results: Results, path: Path, title: str, scenario, span) -> Path:
@@ -337,7 +338,7 @@ def _plot_diagnostics(results: Results, path: Path, title: str, scenario, span) 
     _legend(ax2, loc="upper left", ncol=2)
     _mark_failure(axes, results)
     _title(fig, title, "controller diagnostics", results)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_run(results: Results, out_dir: Path, title: str, scenario=None) -> list[Path]:
@@ -407,7 +408,7 @@ def plot_comparison(runs: dict[str, Results], out_dir: Path, stem: str = "compar
     _legend(ax, loc="upper left", ncol=min(4, max(1, len(runs))))
     _mark_failures(axes, runs)
     fig.suptitle(f"{stem}: position tracking error")
-    paths.append(_save(fig, out_dir / f"{stem}_position_error.png"))
+    paths.append(save_figure(fig, out_dir / f"{stem}_position_error.png"))
 
     # tilt
     fig, axes = _figure(2)
@@ -425,7 +426,7 @@ def plot_comparison(runs: dict[str, Results], out_dir: Path, stem: str = "compar
     _legend(axes[0], loc="upper right", ncol=min(4, max(1, len(runs))))
     _mark_failures(axes, runs, note=False)
     fig.suptitle(f"{stem}: tilt \u03b1, \u03b2 (not controlled)")
-    paths.append(_save(fig, out_dir / f"{stem}_tilt.png"))
+    paths.append(save_figure(fig, out_dir / f"{stem}_tilt.png"))
 
     # tensions
     fig, axes = _figure(2, 2)
@@ -443,5 +444,5 @@ def plot_comparison(runs: dict[str, Results], out_dir: Path, stem: str = "compar
     _legend(axes[0], loc="upper left", ncol=1)
     _mark_failures(axes, runs, note=False)
     fig.suptitle(f"{stem}: applied cable forces")
-    paths.append(_save(fig, out_dir / f"{stem}_tensions.png"))
+    paths.append(save_figure(fig, out_dir / f"{stem}_tensions.png"))
     return paths

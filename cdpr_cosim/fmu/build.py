@@ -20,13 +20,14 @@ from pathlib import Path
 
 import fmpy
 
+from cdpr_cosim.cache import cache_dir
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.c_header import c_header, c_header3
+from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.model_description import guid_for, model_description_xml
 from cdpr_cosim.fmu.model_description3 import build_description_xml, instantiation_token, model_description3_xml
 from cdpr_cosim.fmu.variables import ModelSpec, load_table
 
-#: FMU name -> directory under fmus/
-FMUS: dict[str, str] = {"cdpr_plant": "plant", "cdpr_controller": "controller", "cdpr_trajectory": "trajectory"}
 COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "fmu_core.h", "cdpr_model.h", "cdpr_linalg.h", "cdpr_internal.h",
                   "cdpr_params.h")
 COMMON_SOURCES = ("fmi2_wrapper.c", "fmu_core.c")
@@ -38,8 +39,9 @@ CFLAGS = ("-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
           "-Wl,--no-undefined", "-static-libgcc")
 
 
-class BuildError(RuntimeError):
-    """Building an FMU failed; the message says which step and why."""
+class BuildError(UserError, RuntimeError):
+    """Building an FMU failed, or cannot be done as asked; the message says which step and why (the command
+    line reports it as a refused request, exit status 2)."""
 
 
 def fmus_root() -> Path:
@@ -58,9 +60,9 @@ def fmi_headers_dir() -> Path:
 
 
 def load_spec(name: str) -> ModelSpec:
-    if name not in FMUS:
-        raise BuildError(f"unknown FMU '{name}'; known: {', '.join(FMUS)}")
-    return load_table(fmus_root() / FMUS[name] / "variables.toml")
+    if name not in SOURCE_DIRS:
+        raise BuildError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
+    return load_table(fmus_root() / SOURCE_DIRS[name] / "variables.toml")
 
 
 def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -182,7 +184,8 @@ def compile_binary(directory: Path, model_identifier: str, platform: str | None 
     return target
 
 
-def _zip(directory: Path, out: Path) -> None:
+def zip_dir(directory: Path, out: Path) -> None:
+    """Zip the tree ``directory`` into ``out`` reproducibly (sorted, fixed dates and modes), atomically."""
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         for path in sorted(directory.rglob("*")):
@@ -215,12 +218,8 @@ def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None
         unzipped = Path(tmp) / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
-        _zip(unzipped, out)
+        zip_dir(unzipped, out)
     return out
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("CDPR_COSIM_CACHE", Path.home() / ".cache" / "cdpr-cosim"))
 
 
 def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_version: str = "2.0") -> Path:
@@ -236,14 +235,14 @@ def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_versio
             return cached
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
         cached.parent.mkdir(parents=True, exist_ok=True)
-        _zip(unzipped, cached)
+        zip_dir(unzipped, cached)
     return cached
 
 
 def build_all(out_dir: Path) -> list[Path]:
     """Build every FMU the project has into ``out_dir``."""
-    return [build_fmu(name, Path(out_dir) / f"{name}.fmu") for name in FMUS if (fmus_root() / FMUS[name]).is_dir()
-            and (fmus_root() / FMUS[name] / "variables.toml").is_file()]
+    return [build_fmu(name, Path(out_dir) / f"{name}.fmu") for name, directory in SOURCE_DIRS.items()
+            if (fmus_root() / directory / "variables.toml").is_file()]
 
 
 def fmu_path_from(table: Path, overrides: Mapping[str, float] | None = None) -> Path:
@@ -263,5 +262,5 @@ def fmu_path_from(table: Path, overrides: Mapping[str, float] | None = None) -> 
         if not cached.is_file():
             compile_binary(unzipped, spec.model_identifier)
             cached.parent.mkdir(parents=True, exist_ok=True)
-            _zip(unzipped, cached)
+            zip_dir(unzipped, cached)
     return cached

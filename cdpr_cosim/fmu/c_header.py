@@ -7,15 +7,13 @@ metadata table (name, causality, variability, start) that it checks every call a
 
 from __future__ import annotations
 
-import re
 from collections import defaultdict
 
-from cdpr_cosim.fmu.variables import ModelSpec
+from cdpr_cosim.fmu.variables import FAMILY_ELEMENT, ModelSpec
 
 _CAUSALITY = {"parameter": "CAUS_PARAMETER", "input": "CAUS_INPUT", "output": "CAUS_OUTPUT", "local": "CAUS_LOCAL"}
 _VARIABILITY = {"fixed": "VAR_FIXED", "tunable": "VAR_TUNABLE", "continuous": "VAR_CONTINUOUS",
                 "discrete": "VAR_DISCRETE"}
-_FAMILY = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 
 
 def _c_string(text: str) -> str:
@@ -26,7 +24,7 @@ def _families(spec: ModelSpec) -> list[str]:
     """``VRA_<BASE>[n]`` or ``VRA_<BASE>[n][k]`` for every complete indexed family of Real variables."""
     groups: dict[str, dict[int, dict[str | None, int]]] = defaultdict(lambda: defaultdict(dict))
     for var in spec.of_type("Real"):
-        match = _FAMILY.match(var.name)
+        match = FAMILY_ELEMENT.match(var.name)
         if match:
             base, idx, comp = match.group(1), int(match.group(2)), match.group(3)
             groups[base][idx][comp] = var.vr

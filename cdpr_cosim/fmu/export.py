@@ -22,24 +22,22 @@ from pathlib import Path
 
 from cdpr_cosim.fmu.build import (
     FMI_VERSIONS,
-    FMUS,
     BuildError,
-    _zip,
     binary_platform,
     compile_binary,
     load_spec,
     resolve_starts,
     stage_version,
+    zip_dir,
 )
+from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.docs import documentation_html
 from cdpr_cosim.fmu.variables import ModelSpec
 
-#: the ``cdpr-cosim export`` targets -> FMU names
-TARGETS = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
-
 
 class ExportError(BuildError):
-    """A refused export request (unknown parameter, not a number, an output ...): one line, exit status 2."""
+    """A refused export request (unknown parameter, not a number, an output ...): one line, exit status 2
+    (a :class:`~cdpr_cosim.errors.UserError`, through :class:`BuildError`)."""
 
 
 def interface_problems(spec: ModelSpec) -> list[str]:
@@ -93,8 +91,8 @@ def parse_params(items: Iterable[str], name: str) -> dict[str, float]:
 
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None) -> Path:
     """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``."""
-    if name not in FMUS:
-        raise ExportError(f"unknown FMU '{name}'; known: {', '.join(FMUS)}")
+    if name not in SOURCE_DIRS:
+        raise ExportError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if fmi_version not in FMI_VERSIONS:
         raise ExportError(f"--fmi {fmi_version}: not one of {', '.join(FMI_VERSIONS)}")
     out = Path(out)
@@ -119,5 +117,5 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
         docs.mkdir()
         (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
-        _zip(unzipped, out)
+        zip_dir(unzipped, out)
     return out

@@ -22,17 +22,15 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field
 from xml.sax.saxutils import quoteattr
 
 from cdpr_cosim import __version__
 from cdpr_cosim.fmu.model_description import format_value, interface_uuid, log_categories_xml, unit_definitions_xml
-from cdpr_cosim.fmu.variables import ModelSpec, Variable
+from cdpr_cosim.fmu.variables import FAMILY_ELEMENT, ModelSpec, Variable
 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
-_FAMILY = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 
 
 @dataclass
@@ -107,13 +105,13 @@ def fmi3_variables(spec: ModelSpec) -> list[Fmi3Variable]:
     names = set(spec.by_name())
     families: dict[str, list[Variable]] = {}
     for var in spec.variables:
-        match = _FAMILY.match(var.name)
+        match = FAMILY_ELEMENT.match(var.name)
         if match:
             families.setdefault(match.group(1), []).append(var)
     arrays = {base: shape for base, group in families.items() if (shape := _as_array(base, group, names))}
     out = [Fmi3Variable("time", 0, "Float64", "independent", "continuous", "Simulation time", unit="s")]
     for var in spec.variables:
-        match = _FAMILY.match(var.name)
+        match = FAMILY_ELEMENT.match(var.name)
         if match and match.group(1) in arrays:
             base = match.group(1)
             group = families[base]
@@ -140,7 +138,7 @@ def _as_array(base: str, group: list[Variable], names: set[str]) -> tuple[tuple[
         return None
     if any(v.vr != first.vr + n for n, v in enumerate(group)):  # contiguous storage, declaration order
         return None
-    parsed = [_FAMILY.match(v.name) for v in group]
+    parsed = [FAMILY_ELEMENT.match(v.name) for v in group]
     indices = [int(m.group(2)) for m in parsed]
     comps: list[str | None] = []
     for m in parsed:

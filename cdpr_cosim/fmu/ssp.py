@@ -35,7 +35,7 @@ from xml.sax.saxutils import quoteattr
 import fmpy
 
 from cdpr_cosim import __version__
-from cdpr_cosim.fmu.build import _zip
+from cdpr_cosim.fmu.build import zip_dir
 from cdpr_cosim.fmu.export import ExportError, export_fmu
 from cdpr_cosim.fmu.model_description import UNITS
 
@@ -163,7 +163,8 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
         default_connections,
         parse_endpoint,
     )
-    from cdpr_cosim.system import DEFAULT_ORDER, FMU_NAMES, component_parameters, start_equilibrium
+    from cdpr_cosim.fmu.catalog import FMU_NAMES
+    from cdpr_cosim.system import DEFAULT_ORDER, component_parameters, start_equilibrium
 
     out = Path(out)
     if out.suffix != ".ssp":
@@ -202,7 +203,7 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
             f"closed loop of cdpr-cosim, exchange step {sc.step:g} s, {sc.stop_time:g} s"
         (root / "SystemStructure.ssd").write_text(
             ssd_xml(sc.name, description.strip(), components, connections, sc.stop_time, sc.step))
-        _zip(root, out)
+        zip_dir(root, out)
     return out, warnings
 
 

@@ -26,6 +26,9 @@ CAUSALITIES = ("parameter", "input", "output", "local")
 VARIABILITIES = ("fixed", "tunable", "continuous", "discrete")
 START_SOURCES = ("geometry", "equilibrium")
 INTERFACES = ("CoSimulation", "ModelExchange")
+#: the name of one element of an indexed family, ``base[i]`` or ``base[i].component`` (``tension[1]``,
+#: ``anchor[2].z``); groups: base, index (1-based), component (None without one)
+FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
     "equilibrium_at", "variable",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.plots import COLORS, DPI, FIGSIZE, _save  # also selects the Agg backend
+from cdpr_cosim.plots import COLORS, DPI, FIGSIZE, save_figure  # also selects the Agg backend
 
 MARKERS = ("o", "s", "^", "D", "v")
 #: margins below this are drawn at the axis edge (a diverged run's tilt of hundreds of degrees)
@@ -88,7 +88,7 @@ def plot_error_vs_step(rows: list[dict], fits: list[dict], boundaries: list[dict
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.suptitle(f"{title}: error vs exchange step (fitted order p, black)" if title else "error vs exchange step")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_margins_vs_step(rows: list[dict], path: Path, tension_min: float, tension_max: float,
@@ -125,4 +125,4 @@ def plot_margins_vs_step(rows: list[dict], path: Path, tension_min: float, tensi
     axes[1].set_xlabel("exchange step H [s] (open markers: unstable; values below the axis clipped)")
     fig.suptitle(f"{title}: margins to the tension limits [{tension_min:g}, {tension_max:g}] N and the "
                  f"{tilt_limit_deg:g} deg tilt limit" if title else "margins vs exchange step", fontsize="medium")
-    return _save(fig, path)
+    return save_figure(fig, path)
