@@ -1,43 +1,13 @@
 """Scenario files (TOML): the schema, its validation, and the :class:`Scenario` they become.
 
-This is the only module that reads user files. Every key is checked against :data:`SCHEMA` (type, range,
-allowed values); an unknown key, a wrong type or an impossible value raises :class:`ScenarioError` with a
-one-line message naming the file and the key, before anything runs.
+This is the only module that reads user files. :func:`parse_scenario` checks every key (type, range, allowed
+values); an unknown key, a wrong type or an impossible value raises :class:`ScenarioError` with a one-line
+message naming the file and the key, before anything runs.
 
-Sections and keys (units in brackets; defaults in parentheses):
-
-``[run]``: ``name``; ``description``; ``stop_time`` [s] (20); ``step`` [s], the exchange step H (0.001);
-``algorithm`` ("gauss-seidel" | "jacobi"); ``record_every`` (1); ``seed`` (0); ``engine``, who executes the
-exchange plan ("auto": native when a C compiler is there | "native" | "python"; all give identical results);
-``on_discard``, what an fmi2Discard of a doStep does ("stop": the run fails | "retry": every component goes back
-to its state saved at the start of the exchange step, which is redone as 2, 4, 8 ... substeps of H / k down to
-``min_step`` [s] (H / 16); only the Python engine can do that, so "retry" runs the Python engine).
-At most 1e7 exchange steps and 2e6 recorded rows (raise ``record_every`` for long runs).
-``[limits]``, monitors checked on the recorded rows (off by default); a violation ends the run as failed at the
-first violating row (exit status 4): ``tilt_max_deg`` [deg] (|alpha|, |beta| bound, 0 < .. <= 90);
-``room`` (true: the platform's centre of mass must stay inside the room); ``stop_on_singular`` (true: stop when
-the controller's decoupling matrix becomes singular); ``stop_on_saturation`` (true: stop when a commanded
-tension saturates).
-``[geometry]``: ``preset`` ("crossed" | "radial"); ``parameters``, a table of FMU model parameters
-(``mass``, ``"anchor[1].x"``, ...) overriding the preset for plant and controller alike.
-``[plant]``: ``start`` = [x, y, z, gamma] [m, m, m, rad] ([1, 1, 1, 0]): alpha, beta and the start tensions
-come from the static equilibrium there; ``integrator_step`` [s] (0.001).
-``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10);
-``path`` ("quintic": point to point | "via": through ``via`` = [[x, y, z, gamma, t], ...], 1..8 points passed
-at t_start + t, t increasing in (0, duration) | "circle": through the start point about the axis through
-``circle_center`` = [x, y] or [x, y, z] along ``circle_axis`` ([0, 0, 1]: a horizontal circle), ``circle_turns``
-(1) turns, z (a helix) and gamma moving to end's; end's x, y default to, and must be, the circle's end);
-input shaping of the reference against the sway: ``shaper_frequency`` = "auto" or [f1] or
-[f1, f2] [Hz] (one per sway mode; 0 or absent: off), ``shaper_damping`` (zeros), ``shaper_type`` "zv" |
-"zvd" | "zvdd" (one for all modes, or a list) ("zv").
-``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
-z, gamma each [p1, p2]; ``tension_min``, ``tension_max`` [N] (1, 500); ``max_condition_number`` (1e6);
-``model``: a table of model parameters for the controller's own copy, where it differs from the plant.
-``[fmus]``: ``plant``, ``controller``, ``trajectory``: paths of FMU files to use instead of the built ones.
-``[[noise]]``: ``inputs``: input names ``"plant.tension[1]"``, or a family ``"plant.tension"`` for all of
-its elements; ``power`` (the PSD height); ``sample_time`` [s]; ``seed`` (the run's seed + index).
-``[[connection]]``: ``from = "instance.output"``, ``to = "instance.input"``, replacing the default wiring
-of that input (default: same name, output to input).
+The sections are :data:`SECTIONS`; their keys, with units, defaults and what each one means, are documented
+in ``docs/scenarios.md`` (the keys of each section: :data:`RUN_KEYS`, :data:`LIMIT_KEYS`,
+:data:`TRAJECTORY_KEYS`, and the literal tuples in :func:`parse_scenario`). :func:`with_overrides` applies the
+command line's ``--step``, ``--seed``, ``--algorithm`` and ``--engine`` through the same checks.
 """
 
 from __future__ import annotations
@@ -48,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
+from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -59,10 +31,6 @@ from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
 from cdpr_cosim.validation import expect_vector as _vector
 
-ALGORITHMS = ("gauss-seidel", "jacobi")
-ENGINES = ("auto", "native", "python")
-INSTANCES = ("plant", "controller", "trajectory")
-ROOM_MARGIN = 0.0
 DISCARD_POLICIES = ("stop", "retry")
 LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
 MAX_STEPS = 10_000_000
@@ -195,11 +163,15 @@ RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_eve
 
 def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario given as a dict (as read from TOML); ``path`` names it in error messages."""
+    return _parse(data, path, base_dir, lambda key: _where(path, key))
+
+
+def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], str]) -> Scenario:
+    """:func:`parse_scenario`, with ``where(key)`` the prefix of the message about a key (``"<path>: <key>"``)."""
     sc = Scenario(raw=data)
     for key in data:
         if key not in SECTIONS:
-            raise ScenarioError(f"{path}: {key}: unknown section (allowed: {', '.join(SECTIONS)})")
-    where = lambda key: _where(path, key)  # noqa: E731
+            raise ScenarioError(f"{where(key)}: unknown section (allowed: {', '.join(SECTIONS)})")
 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
@@ -217,7 +189,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     sc.on_discard = _string(run.get("on_discard", sc.on_discard), where("run.on_discard"), DISCARD_POLICIES)
     if "min_step" in run:
         sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True)
-    check_run_size(sc, path)
+    check_run_size(sc, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -284,24 +256,25 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
-    _check_room(sc, path)
+    _check_room(sc, where)
     return sc
 
 
-def check_run_size(sc: Scenario, path: str) -> None:
-    """Bounds that keep a run within memory, and a retry policy the engine can honour."""
+def check_run_size(sc: Scenario, where: Callable[[str], str]) -> None:
+    """Bounds that keep a run within memory, and a retry policy the engine can honour (``where``: as in
+    :func:`_parse`)."""
     n_steps = round(sc.stop_time / sc.step)
     if n_steps > MAX_STEPS:
-        raise ScenarioError(f"{path}: run.stop_time: {n_steps} exchange steps of {sc.step:g} s; at most {MAX_STEPS} "
-                            "are allowed (shorten the run or raise run.step)")
+        raise ScenarioError(f"{where('run.stop_time')}: {n_steps} exchange steps of {sc.step:g} s; at most "
+                            f"{MAX_STEPS} are allowed (shorten the run or raise run.step)")
     if n_steps // sc.record_every + 1 > MAX_ROWS:
-        raise ScenarioError(f"{path}: run.record_every: {n_steps // sc.record_every + 1} recorded rows; at most "
+        raise ScenarioError(f"{where('run.record_every')}: {n_steps // sc.record_every + 1} recorded rows; at most "
                             f"{MAX_ROWS} are allowed (record_every >= {-(-n_steps // (MAX_ROWS - 1))})")
     if sc.min_step is not None and sc.min_step > sc.step:
-        raise ScenarioError(f"{path}: run.min_step: {sc.min_step:g} s must be <= run.step = {sc.step:g} s")
+        raise ScenarioError(f"{where('run.min_step')}: {sc.min_step:g} s must be <= run.step = {sc.step:g} s")
     if sc.on_discard == "retry" and sc.engine == "native":
-        raise ScenarioError(f"{path}: run.engine: 'native' cannot retry a discarded step (on_discard = \"retry\" "
-                            "needs engine \"python\" or \"auto\")")
+        raise ScenarioError(f"{where('run.engine')}: 'native' cannot retry a discarded step (on_discard = "
+                            "\"retry\" needs engine \"python\" or \"auto\")")
 
 
 def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
@@ -402,8 +375,8 @@ def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
 def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
     """``shaper_frequency = "auto"``: the two sway frequencies [Hz] of the zero dynamics at the end point
     (plant geometry), rounded to 1e-4 Hz."""
-    from cdpr_cosim.analysis.zero_dynamics import zero_dynamics
     from cdpr_cosim.model.geometry import preset
+    from cdpr_cosim.model.zero_dynamics import zero_dynamics
 
     geometry = preset(sc.preset)
     if sc.geometry_parameters:
@@ -441,7 +414,7 @@ def check_sample_time(sample_time: float, step: float, where: str) -> None:
                             f"{step:g} s; noise is never resampled silently")
 
 
-def _check_room(sc: Scenario, path: str) -> None:
+def _check_room(sc: Scenario, where: Callable[[str], str]) -> None:
     from cdpr_cosim.model.geometry import preset
 
     room = preset(sc.preset).room
@@ -453,7 +426,7 @@ def _check_room(sc: Scenario, path: str) -> None:
     for key, point in points:
         for axis, value, size in zip("xyz", point[:3], room, strict=True):
             if not (0.0 < value < size):
-                raise ScenarioError(f"{path}: {key}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
+                raise ScenarioError(f"{where(key)}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -466,27 +439,31 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
                    algorithm: str | None = None, engine: str | None = None) -> Scenario:
-    """A copy of the scenario with the command line's overrides applied (and validated)."""
+    """A copy of the scenario with the command line's overrides of ``[run]`` applied, validated by
+    :func:`parse_scenario`'s own checks: a message names the option (``--step``), or the key that conflicts
+    with it (``noise[0].sample_time (with --step)``)."""
     import copy
 
-    out = copy.deepcopy(sc)
-    where = str(sc.source or "<scenario>")
-    if step is not None:
-        out.step = _number(step, f"{where}: --step", positive=True)
-        check_step(out.stop_time, out.step, f"{where}: --step")
-        for i, entry in enumerate(out.noise):
-            check_sample_time(entry.sample_time, out.step, f"{where}: noise[{i}].sample_time (with --step)")
-        if out.step / out.integrator_step > MAX_SUBSTEPS_PER_STEP:
-            raise ScenarioError(f"{where}: --step: {out.step:g} s is more than {MAX_SUBSTEPS_PER_STEP} RK4 steps of "
-                                f"plant.integrator_step = {out.integrator_step:g} s")
-    if seed is not None:
-        out.seed = _integer(seed, f"{where}: --seed", 0)
-    if algorithm is not None:
-        out.algorithm = _string(algorithm, f"{where}: --algorithm", ALGORITHMS)
-    if engine is not None:
-        out.engine = _string(engine, f"{where}: --engine", ENGINES)
-    check_run_size(out, f"{where}: (with the command line's overrides)")
+    given = {key: value for key, value in (("step", step), ("seed", seed), ("algorithm", algorithm),
+                                           ("engine", engine)) if value is not None}
+    path = str(sc.source or "<scenario>")
+    options = ", ".join(f"--{key}" for key in given)
+
+    def where(key: str) -> str:
+        if key.startswith("run.") and key[4:] in given:
+            return f"{path}: --{key[4:]}"
+        return f"{path}: {key} (with {options})" if given else f"{path}: {key}"
+
+    data = scenario_to_dict(sc)
+    data["run"].update(given)
+    out = _parse(data, path, None, where)
+    out.source, out.raw = sc.source, copy.deepcopy(sc.raw)
     return out
+
+
+def noise_seeds(sc: Scenario) -> list[int]:
+    """The seed of each ``[[noise]]`` entry, in order: its own ``seed``, else the run's seed + its index."""
+    return [e.seed if e.seed is not None else sc.seed + i for i, e in enumerate(sc.noise)]
 
 
 def scenario_to_dict(sc: Scenario) -> dict:

@@ -3,11 +3,13 @@
 The plant starts at the static equilibrium of the scenario's start point (alpha, beta from the NumPy
 solver, rates zero); the trajectory runs from that point to the scenario's end point; the controller gets
 the same model parameters as the plant unless the scenario gives it its own (``[controller].model``).
+:func:`resolve` derives all of that once (:class:`ResolvedSystem`); :func:`build` instantiates it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,23 +27,59 @@ from cdpr_cosim.cosim.connections import (
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.fmu.catalog import FMU_NAMES
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry, preset
-from cdpr_cosim.scenario import Scenario, ScenarioError
+from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
+
+__all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
+           "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
 
 #: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
 DEFAULT_ORDER = ["plant", "trajectory", "controller"]
-FMU_NAMES = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
+
+
+@dataclass(frozen=True, eq=False)
+class ResolvedSystem:
+    """What a scenario's closed loop is made of, derived once from the scenario by :func:`resolve`.
+
+    Attributes:
+        plant_geometry: the plant's model: the preset with ``[geometry].parameters``.
+        controller_geometry: the controller's copy: the plant's model with ``[controller].model``.
+        equilibrium: the static equilibrium at ``[plant].start`` (read-only arrays, see :func:`start_equilibrium`).
+        parameters: the start values of every instance, by instance name (see :func:`component_parameters`).
+        fmu_files: the FMU archive of every instance (see :func:`fmu_files`).
+    """
+
+    plant_geometry: Geometry
+    controller_geometry: Geometry
+    equilibrium: Equilibrium
+    parameters: dict[str, dict[str, float]]
+    fmu_files: dict[str, Path]
+
+
+def resolve(sc: Scenario) -> ResolvedSystem:
+    """Derive the scenario's models, start equilibrium, start values and FMU files (building the project's
+    FMUs on first use); raises ScenarioError when there is no static equilibrium at the start."""
+    plant = plant_geometry(sc)
+    controller = _controller_geometry(sc, plant)
+    eq = _start_equilibrium(sc, plant)
+    return ResolvedSystem(plant, controller, eq, _parameters(sc, plant, controller, eq), fmu_files(sc))
 
 
 def plant_geometry(sc: Scenario) -> Geometry:
+    """The plant's model: the scenario's preset with its ``[geometry].parameters``."""
     geometry = preset(sc.preset)
     return geometry.with_parameters(sc.geometry_parameters) if sc.geometry_parameters else geometry
 
 
+def _controller_geometry(sc: Scenario, plant: Geometry) -> Geometry:
+    return plant.with_parameters(sc.controller_model) if sc.controller_model else plant
+
+
 def controller_geometry(sc: Scenario) -> Geometry:
-    geometry = plant_geometry(sc)
-    return geometry.with_parameters(sc.controller_model) if sc.controller_model else geometry
+    """The controller's model: the plant's with the scenario's ``[controller].model``."""
+    return _controller_geometry(sc, plant_geometry(sc))
 
 
 def _geometry_key(geometry: Geometry) -> tuple:
@@ -59,7 +97,10 @@ def start_equilibrium(sc: Scenario) -> Equilibrium:
 
     Solved once per geometry and start point in a process (the solver is deterministic), then reused; the
     returned arrays are read-only."""
-    geometry = plant_geometry(sc)
+    return _start_equilibrium(sc, plant_geometry(sc))
+
+
+def _start_equilibrium(sc: Scenario, geometry: Geometry) -> Equilibrium:
     key = (_geometry_key(geometry), tuple(float(v) for v in sc.start))
     eq = _EQUILIBRIA.get(key)
     if eq is None:
@@ -75,14 +116,20 @@ def start_equilibrium(sc: Scenario) -> Equilibrium:
 
 
 def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, float]]:
-    """The start values every instance gets, by instance name."""
-    plant_geo = plant_geometry(sc).fmu_parameters()
+    """The start values every instance gets, by instance name, with the plant starting at ``eq``."""
+    plant = plant_geometry(sc)
+    return _parameters(sc, plant, _controller_geometry(sc, plant), eq)
+
+
+def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
+                eq: Equilibrium) -> dict[str, dict[str, float]]:
+    plant_geo = plant_model.fmu_parameters()
     pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose), strict=True))
     plant = dict(plant_geo)
     plant.update({f"{k}0": v for k, v in pose.items()})
     plant.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
     plant["integrator_step"] = sc.integrator_step
-    controller = dict(controller_geometry(sc).fmu_parameters())
+    controller = dict(controller_model.fmu_parameters())
     controller.update(pose)
     controller.update({"tension_min": sc.tension_min, "tension_max": sc.tension_max,
                        "max_condition_number": sc.max_condition_number})
@@ -155,14 +202,16 @@ def _component(inst: str, path: Path, from_scenario: bool, where: str) -> Compon
 
 def build(sc: Scenario) -> CoSimulation:
     """Instantiate, parameterize and wire the scenario's co-simulation (not yet initialized)."""
+    return _build(sc, resolve(sc))
+
+
+def _build(sc: Scenario, system: ResolvedSystem) -> CoSimulation:
     where = str(sc.source or "<scenario>")
-    eq = start_equilibrium(sc)
-    files = fmu_files(sc)
     components: dict[str, Component] = {}
     try:
         for inst in DEFAULT_ORDER:
-            components[inst] = _component(inst, files[inst], inst in sc.fmus, where)
-        for inst, values in component_parameters(sc, eq).items():
+            components[inst] = _component(inst, system.fmu_files[inst], inst in sc.fmus, where)
+        for inst, values in system.parameters.items():
             try:
                 components[inst].set_parameters(values)
             except (KeyError, ValueError, ComponentError) as exc:
@@ -178,12 +227,11 @@ def build(sc: Scenario) -> CoSimulation:
                 raise ScenarioError(f"{where}: connection[{i}]: {exc}") from None
         connections = apply_overrides(default_connections(components), overrides)
         noise = []
-        for i, entry in enumerate(sc.noise):
+        for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)):
             targets = _expand_inputs(entry.inputs, components, f"{where}: noise[{i}].inputs")
-            seed = entry.seed if entry.seed is not None else sc.seed + i
             noise.append(NoiseSpec(targets, entry.power, entry.sample_time, seed))
-        monitors = scenario_monitors(sc.tilt_max_deg, tuple(plant_geometry(sc).room) if sc.room_limit else None,
-                                     sc.stop_on_singular, sc.stop_on_saturation)
+        room = tuple(system.plant_geometry.room) if sc.room_limit else None
+        monitors = scenario_monitors(sc.tilt_max_deg, room, sc.stop_on_singular, sc.stop_on_saturation)
         # a retry needs FMU states, which only the Python engine handles (see cosim.retry)
         engine = "python" if sc.on_discard == "retry" else sc.engine
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,

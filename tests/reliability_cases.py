@@ -45,7 +45,8 @@ CASES += _c("types", [
     ("step-string", "[run]\nstep = 'fast'\n", ("run.step: expected a number",)),
     ("step-bool", "[run]\nstep = true\n", ("run.step: expected a number",)),
     ("seed-float", "[run]\nseed = 1.5\n", ("run.seed: expected an integer",)),
-    ("algorithm-unknown", "[run]\nalgorithm = 'newton'\n", ("run.algorithm", "gauss-seidel, jacobi")),
+    ("algorithm-unknown", "[run]\nalgorithm = 'newton'\n",
+     ("run.algorithm: 'newton' is not one of", "gauss-seidel", "jacobi")),
     ("engine-unknown", "[run]\nengine = 'gpu'\n", ("run.engine", "auto, native, python")),
     ("on-discard-unknown", "[run]\non_discard = 'ignore'\n", ("run.on_discard", "stop, retry")),
     ("preset-unknown", "[geometry]\npreset = 'triangle'\n", ("geometry.preset", "crossed")),
@@ -150,7 +151,8 @@ def fmu_dir_for_cases() -> Path:
     holds them under hashed names, so copies are made beside them once)."""
     import shutil
 
-    from cdpr_cosim.fmu.build import cache_dir, fmu_path
+    from cdpr_cosim.cache import cache_dir
+    from cdpr_cosim.fmu.build import fmu_path
 
     out = cache_dir() / "reliability-cases"
     out.mkdir(parents=True, exist_ok=True)

@@ -45,7 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.scenario import ALGORITHMS, Scenario, ScenarioError, load_scenario
+from cdpr_cosim.cosim.algorithm import ALGORITHMS
+from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
 from cdpr_cosim.timegrid import whole_ratio
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _bool
