@@ -15,8 +15,9 @@ from reliability_cases import faulty_fmu
 import cdpr_cosim.run as run_module
 from cdpr_cosim.scenario import Scenario
 from cdpr_cosim.studies.executors import SerialExecutor
+from cdpr_cosim.studies.rows import TIMING_COLUMNS, read_rows
 from cdpr_cosim.studies.study import Study
-from cdpr_cosim.studies.sweep import TIMING_COLUMNS, read_rows, run_sweep
+from cdpr_cosim.studies.sweep import run_sweep
 
 STEPS = [0.001, 0.002, 0.004, 0.005]
 FAILING, INTERRUPTED = 0.005, 0.002

@@ -17,16 +17,10 @@ from cdpr_cosim.cli import main
 from cdpr_cosim.run import simulate
 from cdpr_cosim.scenario import load_scenario, with_overrides
 from cdpr_cosim.studies import StudyError, load_study, run_sweep
+from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_order
 from cdpr_cosim.studies.executors import LocalExecutor, SerialExecutor, WorkerDied
+from cdpr_cosim.studies.rows import COLUMNS, TIMING_COLUMNS, read_rows
 from cdpr_cosim.studies.study import divisor_steps, log_range_steps
-from cdpr_cosim.studies.sweep import (
-    COLUMNS,
-    TIMING_COLUMNS,
-    Bisection,
-    admissible_n,
-    fit_order,
-    read_rows,
-)
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"

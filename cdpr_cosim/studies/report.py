@@ -9,7 +9,7 @@ from pathlib import Path
 
 from cdpr_cosim.cosim.recorder import atomic_write_text
 from cdpr_cosim.metrics import scaled_or_text
-from cdpr_cosim.studies.sweep import SweepResult, write_rows
+from cdpr_cosim.studies.rows import SweepResult, write_rows
 
 
 def _f(value: float, scale: float = 1.0, digits: int = 4) -> str:

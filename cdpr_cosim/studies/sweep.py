@@ -1,7 +1,9 @@
 """Step-size sweeps: independent runs of one scenario over exchange steps, coupling orders and noise seeds,
 their deviation from a reference solution, the fitted convergence order and the stability boundary.
 
-:func:`run_sweep` does it all; the pieces are public so that tests and other studies can reuse them:
+:func:`run_sweep` does it all; the pieces are public so that tests and other studies can reuse them (the jobs
+in :mod:`~cdpr_cosim.studies.jobs`, the rows in :mod:`~cdpr_cosim.studies.rows`, the fits and the bisection
+in :mod:`~cdpr_cosim.studies.convergence`):
 
 1. The FMUs are built (or found in the cache) once, here, and every job names those files, so workers
    never compile; a worker that cannot see them (another machine of a Dask cluster) builds its own.
@@ -17,7 +19,8 @@ their deviation from a reference solution, the fitted convergence order and the 
    their relative distance is below ``boundary_tolerance``). It assumes one transition: a stable step above
    the smallest unstable one is reported as a note.
 4. The convergence order: a least-squares line through log(max deviation from the reference) against
-   log(step) over the stable runs in the asymptotic range (:func:`fit_order`).
+   log(step) over the stable runs in the asymptotic range
+   (:func:`~cdpr_cosim.studies.convergence.fit_order`).
 5. ``sweep.md``, ``study.json`` and the plots (:mod:`cdpr_cosim.studies.plots`).
 
 Every number of a row except ``wall_time_s`` is deterministic: serial, local-parallel and Dask runs give
@@ -27,15 +30,11 @@ and rows are sorted before they are written).
 
 from __future__ import annotations
 
-import copy
-import csv
-import hashlib
-import io
 import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,115 +42,13 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
 from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
-from cdpr_cosim.studies.metrics import reference_deviation, run_metrics
-from cdpr_cosim.studies.study import Criteria, Study, StudyError
-from cdpr_cosim.timegrid import whole_ratio
+from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_orders
+from cdpr_cosim.studies.jobs import Job, JobOutput, error_row, run_job
+from cdpr_cosim.studies.metrics import reference_deviation
+from cdpr_cosim.studies.rows import PHASES, SweepResult, sort_rows, write_rows
+from cdpr_cosim.studies.study import Study, StudyError
 
-PHASES = ("sweep", "boundary")
-#: Columns of sweep.csv, in order (units in the names; ``step`` in s).
-COLUMNS = (
-    "phase", "algorithm", "seed", "step", "n_steps", "stable", "reason", "status", "failure_time_s", "end_time_s",
-    "max_err_x_m", "rms_err_x_m", "max_err_y_m", "rms_err_y_m", "max_err_z_m", "rms_err_z_m",
-    "max_err_gamma_rad", "rms_err_gamma_rad", "max_tracking_error_m", "rms_tracking_error_m",
-    "max_reference_deviation_m", "final_position_error_m", "final_gamma_error_rad", "settle_position_error_m",
-    "settle_gamma_error_rad", "settle_saturated_rows", "tension_applied_min_N", "tension_applied_max_N",
-    "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s", "saturation_time_s",
-    "alpha_min_deg", "alpha_max_deg", "beta_min_deg", "beta_max_deg", "max_tilt_deg", "residual_sway_deg",
-    "sway_growth", "max_condition_number", "fmus_sha256", "wall_time_s",
-)
-#: Columns that legitimately differ between two executions of the same sweep.
-TIMING_COLUMNS = ("wall_time_s",)
-
-
-# ------------------------------------------------------------------------------------------------ jobs
-
-@dataclass(frozen=True)
-class Job:
-    """One run: the scenario with its step, coupling order and seed applied, and the FMU files to use.
-
-    ``built`` maps the instances whose FMU the parent built to the FMU's name, so that a worker that does
-    not see the file can build the same one; ``keep`` returns the full :class:`Results`.
-    """
-
-    phase: str
-    algorithm: str
-    seed: int
-    step: float
-    n_steps: int
-    scenario: Scenario
-    criteria: Criteria
-    built: dict[str, str] = field(default_factory=dict)
-    keep: bool = False
-
-    @property
-    def key(self) -> tuple[str, str, int, int]:
-        return (self.phase, self.algorithm, self.seed, self.n_steps)
-
-    @property
-    def group(self) -> tuple[str, int]:
-        return (self.algorithm, self.seed)
-
-    @property
-    def label(self) -> str:
-        return f"{self.phase}_{self.algorithm}_n{self.n_steps}_seed{self.seed}"
-
-
-@dataclass
-class JobOutput:
-    """What a worker sends back: the row, the position track (n, 3) for the deviation, and optionally the
-    full results."""
-
-    row: dict
-    time: np.ndarray
-    position: np.ndarray
-    results: Results | None = None
-
-
-def _fmus_digest(hashes: dict[str, str]) -> str:
-    text = ",".join(f"{k}={hashes[k]}" for k in sorted(hashes))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _base_row(job: Job) -> dict:
-    row = {c: math.nan for c in COLUMNS}
-    row.update(phase=job.phase, algorithm=job.algorithm, seed=job.seed, step=job.step, n_steps=job.n_steps,
-               fmus_sha256="", reason="")
-    return row
-
-
-def error_row(job: Job, reason: str) -> dict:
-    """The row of a job that produced no results (a Python exception, a dead worker)."""
-    row = _base_row(job)
-    row.update(stable=False, status="error", reason=f"error: {reason}")
-    return row
-
-
-def run_job(job: Job) -> JobOutput:
-    """Run one job (in a worker): simulate, compute its metrics; never raises for a failed run."""
-    from cdpr_cosim.fmu.build import fmu_path
-    from cdpr_cosim.run import simulate
-
-    t0 = time.perf_counter()
-    sc = copy.copy(job.scenario)
-    sc.fmus = dict(sc.fmus)
-    for inst, name in job.built.items():
-        if not Path(sc.fmus[inst]).is_file():  # a worker on another machine: build the same FMU there
-            sc.fmus[inst] = fmu_path(name)
-    try:
-        results = simulate(sc)
-    except Exception as exc:  # noqa: BLE001 - a row, not a crash of the sweep
-        return JobOutput(error_row(job, f"{type(exc).__name__}: {exc}"), np.empty(0), np.empty((0, 3)))
-    row = _base_row(job)
-    metrics = run_metrics(results, sc, job.criteria)
-    metrics.pop("run_reason", None)
-    row.update(metrics)
-    row["fmus_sha256"] = _fmus_digest(results.info.fmu_sha256)
-    row["wall_time_s"] = time.perf_counter() - t0
-    if len(results.time) and all(c in results for c in ("plant.x", "plant.y", "plant.z")):
-        position = results.stack(["plant.x", "plant.y", "plant.z"])
-    else:
-        position = np.empty((0, 3))
-    return JobOutput(row, np.asarray(results.time, dtype=float).copy(), position, results if job.keep else None)
+__all__ = ["ReferenceSpec", "continuous_reference", "run_job", "run_sweep", "sweep_jobs"]
 
 
 @dataclass(frozen=True)
@@ -180,176 +77,12 @@ def continuous_reference(spec: ReferenceSpec) -> tuple[np.ndarray, np.ndarray]:
     return res.time, res.state[:, :3].copy()
 
 
-# ------------------------------------------------------------------------------------------------ fits
-
-def fit_order(steps: list[float], errors: list[float], reference_step: float = 0.0) -> dict:
-    """Convergence order p of errors e ~ C H^p (least squares in log-log).
-
-    With ``reference_step`` h > 0 (the reference is itself a run with step h, whose own error is in every
-    deviation) the model is e = C (H^p - h^p), fitted by nonlinear least squares on log e; with h = 0 a
-    straight line through (log H, log e). Only points with H > h and finite e > 0 count.
-
-    Returns ``{"order", "constant", "points", "min_step", "max_step", "max_log10_residual"}`` (order nan
-    with fewer than two points).
-    """
-    pts = sorted((h, e) for h, e in zip(steps, errors, strict=True)
-                 if h > reference_step * (1 + 1e-9) and math.isfinite(e) and e > 0)
-    out = {"order": math.nan, "constant": math.nan, "points": len(pts), "min_step": math.nan,
-           "max_step": math.nan, "max_log10_residual": math.nan}
-    if len(pts) < 2:
-        return out
-    H = np.array([p[0] for p in pts])
-    E = np.array([p[1] for p in pts])
-    slope, intercept = np.polyfit(np.log(H), np.log(E), 1)
-    p, logc = float(slope), float(intercept)
-    if reference_step > 0:
-        from scipy.optimize import least_squares
-
-        h = reference_step
-
-        def resid(theta: np.ndarray) -> np.ndarray:
-            q, lc = theta
-            gap = np.maximum(H**q - h**q, 1e-300)
-            return lc + np.log(gap) - np.log(E)
-
-        sol = least_squares(resid, x0=[p, logc], bounds=([0.05, -np.inf], [10.0, np.inf]))
-        p, logc = float(sol.x[0]), float(sol.x[1])
-        model = np.exp(logc) * (H**p - h**p)
-    else:
-        model = np.exp(logc) * H**p
-    out.update(order=p, constant=math.exp(logc), min_step=float(H[0]), max_step=float(H[-1]),
-               max_log10_residual=float(np.max(np.abs(np.log10(E) - np.log10(model)))))
-    return out
-
-
-# ------------------------------------------------------------------------------------------------ boundary
-
-class Bisection:
-    """Bisection for the largest stable step on the grid H = T / n (n integer, ``admissible(n)``).
-
-    Starts from a stable n_s and an unstable n_u < n_s (a larger step). Each probe is the admissible n in
-    the middle of the bracket; it stops when no admissible n lies strictly inside, or when the bracket's
-    relative width n_s / n_u - 1 is at most ``tolerance``.
-    """
-
-    def __init__(self, stop_time: float, n_stable: int, n_unstable: int, admissible: Callable[[int], bool],
-                 tolerance: float = 0.0) -> None:
-        if not n_unstable < n_stable:
-            raise ValueError("the unstable step must be larger than the stable one (fewer steps)")
-        self.T = stop_time
-        self.n_stable, self.n_unstable = n_stable, n_unstable
-        self.tolerance = tolerance
-        self._candidates = [n for n in range(n_unstable + 1, n_stable) if admissible(n)]
-        self.probes: list[tuple[int, bool]] = []
-
-    def next_n(self) -> int | None:
-        """The next n to try, or None when the bracket is final."""
-        if self.n_stable / self.n_unstable - 1.0 <= self.tolerance:
-            return None
-        inside = [n for n in self._candidates if self.n_unstable < n < self.n_stable]
-        return inside[len(inside) // 2] if inside else None
-
-    def record(self, n: int, stable: bool) -> None:
-        self.probes.append((n, stable))
-        if stable:
-            self.n_stable = min(self.n_stable, n)
-        else:
-            self.n_unstable = max(self.n_unstable, n)
-
-    @property
-    def largest_stable_step(self) -> float:
-        return self.T / self.n_stable
-
-    @property
-    def smallest_unstable_step(self) -> float:
-        return self.T / self.n_unstable
-
-
-def admissible_n(stop_time: float, sample_times: list[float]) -> Callable[[int], bool]:
-    """n is admissible when H = T / n divides every noise sample time (s n / T is an integer)."""
-
-    def ok(n: int) -> bool:
-        return all(whole_ratio(s * n / stop_time) is not None for s in sample_times)
-
-    return ok
-
-
-# ------------------------------------------------------------------------------------------------ output
-
-def _cell(value: Any) -> str:
-    if isinstance(value, bool):
-        return "True" if value else "False"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (np.floating, np.integer)):
-        return repr(value.item())
-    return str(value)
-
-
-def sort_rows(rows: list[dict], algorithms: list[str] | None = None) -> list[dict]:
-    order = {a: i for i, a in enumerate(algorithms or [])}
-    return sorted(rows, key=lambda r: (PHASES.index(r["phase"]) if r["phase"] in PHASES else 9,
-                                       order.get(r["algorithm"], 99), r["algorithm"], r["seed"], r["step"]))
-
-
-def write_rows(rows: list[dict], path: Path) -> None:
-    """sweep.csv: a header of :data:`COLUMNS`, one row per run, floats ``repr``-exact; written atomically."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(COLUMNS)
-    for row in rows:
-        writer.writerow([_cell(row.get(c, math.nan)) for c in COLUMNS])
-    atomic_write_text(Path(path), buf.getvalue())
-
-
-def read_rows(path: Path) -> list[dict]:
-    """Read sweep.csv back (numbers as float, ``stable`` as bool, n_steps and seed as int)."""
-    rows = []
-    with open(path, newline="") as fh:
-        for raw in csv.DictReader(fh):
-            row: dict = {}
-            for key, value in raw.items():
-                if key in ("phase", "algorithm", "reason", "status", "fmus_sha256"):
-                    row[key] = value
-                elif key == "stable":
-                    row[key] = value == "True"
-                elif key in ("n_steps", "seed"):
-                    row[key] = int(value)
-                else:
-                    row[key] = float(value)
-            rows.append(row)
-    return rows
-
-
-# ------------------------------------------------------------------------------------------------ the sweep
-
-@dataclass
-class SweepResult:
-    """Everything :func:`run_sweep` found; ``rows`` sorted as in sweep.csv."""
-
-    study: Study
-    rows: list[dict]
-    fits: list[dict]
-    boundaries: list[dict]
-    reference: dict
-    timings: dict
-    executor: str
-    out_dir: Path | None = None
-    files: list[Path] = field(default_factory=list)
-    trajectories: dict[str, Results] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def errors(self) -> list[dict]:
-        """Rows of jobs that produced no results (status ``error``)."""
-        return [r for r in self.rows if r["status"] == "error"]
-
-
 class _Sweep:
     """The state of one sweep while it runs (see :func:`run_sweep`)."""
 
     def __init__(self, study: Study, out_dir: Path | None, executor, progress: bool, keep_runs: bool) -> None:  # noqa: ANN001
-        from cdpr_cosim.system import FMU_NAMES, fmu_files, start_equilibrium
+        from cdpr_cosim.fmu.catalog import FMU_NAMES
+        from cdpr_cosim.system import fmu_files, start_equilibrium
 
         self.study = study
         self.sc = study.scenario
@@ -488,11 +221,6 @@ def sweep_jobs(study: Study) -> list[Job]:
             for alg in study.algorithms for seed in state.seeds for h in study.steps]
 
 
-def _default_fit_range(rows: list[dict]) -> tuple[float, float]:
-    unstable = [r["step"] for r in rows if not r["stable"] and r["status"] != "error"]
-    return 0.0, (min(unstable) / 4.0 if unstable else math.inf)
-
-
 def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress: bool = False,  # noqa: ANN001
               boundary: bool | None = None, plots: bool | None = None, keep_runs: bool | None = None) -> SweepResult:
     """Run the study (see the module docstring) and, with ``out_dir``, write sweep.csv (as runs finish),
@@ -553,7 +281,7 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
         timings["boundary_s"] = time.perf_counter() - t_b
 
         rows = state.sorted_rows()
-        fits = _fits(study, rows, h_ref)
+        fits = fit_orders(study, rows, h_ref)
 
         # the runs to overlay: rerun with their full results (deterministic, so the same runs)
         t_p = time.perf_counter()
@@ -665,26 +393,6 @@ def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:
                         f"relative width {width:.3g} <= tolerance {chain.tolerance:g}" if width <= chain.tolerance
                         else "the two steps are adjacent on the grid H = T / n"))
     return [out[(a, s)] for a in study.algorithms for s in state.seeds], notes
-
-
-def _fits(study: Study, rows: list[dict], h_ref: float) -> list[dict]:
-    fits = []
-    seeds = sorted({r["seed"] for r in rows})
-    for alg in study.algorithms:
-        for seed in seeds:
-            group = [r for r in rows if r["phase"] == "sweep" and r["algorithm"] == alg and r["seed"] == seed]
-            if not group:
-                continue
-            lo, hi = _default_fit_range(group)
-            lo = study.fit_min_step if study.fit_min_step is not None else lo
-            hi = study.fit_max_step if study.fit_max_step is not None else hi
-            use = [r for r in group if r["stable"] and lo * (1 - 1e-9) <= r["step"] <= hi * (1 + 1e-9)]
-            ref_step = h_ref if study.reference == "finest" else 0.0
-            fit = fit_order([r["step"] for r in use], [r["max_reference_deviation_m"] for r in use], ref_step)
-            fit.update(algorithm=alg, seed=seed, range=[lo, hi if math.isfinite(hi) else None],
-                       quantity="max_reference_deviation_m")
-            fits.append(fit)
-    return fits
 
 
 def _trajectory_jobs(state: _Sweep, boundaries: list[dict]) -> list[tuple[str, Job]]:
