@@ -43,7 +43,7 @@ def test_crossed_cables_2_and_4_are_reported_within_millimetres(short_run: Path,
     analysis, files = analyze_dir(short_run, tmp_path)
     c = analysis.closest
     assert c["cables"] == [2, 4]
-    assert 1e-3 < c["distance"] < 1e-2  # 5.2 mm at the start point (DESIGN.md: "within millimetres")
+    assert 1e-3 < c["distance"] < 1e-2  # 5.2 mm at the start point (docs/model.md: "within millimetres")
     assert 0.0 < c["from_attachment_a"] < 1.0  # in the lower part of the cables, above the plate
     others = [v for k, v in c["pair_min"].items() if k != "2-4"]
     assert min(others) > 0.25

@@ -1,4 +1,4 @@
-"""Static equilibrium workspace: DESIGN.md's finding (radial: nothing feasible on x = y; crossed: the paper's
+"""Static equilibrium workspace: docs/model.md's finding (radial: nothing feasible on x = y; crossed: the paper's
 path is feasible) and agreement of the vectorized grid solver with cdpr_cosim.model.equilibrium."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def test_crossed_paper_path_is_inside_the_feasible_region() -> None:
     pts = np.column_stack((1.0 + u, 1.0 + u, 1.0 + 0.5 * u))
     eq = equilibria(preset("crossed"), pts)
     assert eq.feasible.all()
-    assert eq.tension_margin.min() > 50.0  # DESIGN.md: tensions within roughly 55..340 N
+    assert eq.tension_margin.min() > 50.0  # docs/model.md: tensions within roughly 55..340 N
     assert np.degrees(np.abs(eq.pose[:, 3:5])).max() < 12.5
     assert np.all(eq.condition_number > 1.0) and np.all(np.isfinite(eq.condition_number))
 

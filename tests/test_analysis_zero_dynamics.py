@@ -17,7 +17,7 @@ def test_predicted_sway_frequencies_match_the_simulated_free_sway(point) -> None
     geom = preset()
     zd = zero_dynamics(geom, *point)
     assert zd.frequencies_hz[0] < zd.frequencies_hz[1]
-    assert np.all(np.abs(zd.damping_ratios) < 1e-6)  # undamped (DESIGN.md)
+    assert np.all(np.abs(zd.damping_ratios) < 1e-6)  # undamped (docs/model.md)
     for mode in (0, 1):
         fs = free_sway(geom, zd, mode, amplitude=math.radians(0.05), duration=4.0)
         assert fs.frequency_hz == pytest.approx(zd.frequencies_hz[mode], rel=0.02)

@@ -230,10 +230,10 @@ def paper_run() -> ClosedLoopResult:
 def test_paper_move_tracks_within_limits(paper_run: ClosedLoopResult) -> None:
     r = paper_run
     assert r.tension_cmd.min() >= 1.0 and r.tension_cmd.max() <= 500.0
-    assert 40.0 < r.tension_cmd.min() and r.tension_cmd.max() < 360.0  # DESIGN.md: roughly 55..340 N
+    assert 40.0 < r.tension_cmd.min() and r.tension_cmd.max() < 360.0  # docs/model.md: roughly 55..340 N
     assert not r.saturated.any() and not r.singular.any()
     assert np.abs(r.state[:, 3:5]).max() <= math.radians(30.0)
-    assert np.abs(r.state[:, 3:5]).max() <= math.radians(15.0)  # DESIGN.md: within about 12 deg
+    assert np.abs(r.state[:, 3:5]).max() <= math.radians(15.0)  # docs/model.md: within about 12 deg
     assert np.linalg.norm(r.tracking_error[-1, :3]) < 1e-3  # required: < 1 mm
     assert np.abs(r.tracking_error[-1]).max() < 1e-6  # measured ~3e-8
     assert np.abs(r.tracking_error).max() < 2e-5  # measured ~4.5e-6 m / rad over the whole run

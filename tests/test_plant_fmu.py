@@ -1,7 +1,7 @@
 """The plant FMU cdpr_plant as an FMI 2.0 component: archive and model description, exported symbols, and
 its physics and time semantics through the Co-Simulation and Model Exchange interfaces.
 
-The bare plant's equilibrium under constant tensions is unstable (DESIGN.md): runs that must stay at rest
+The bare plant's equilibrium under constant tensions is unstable (docs/model.md): runs that must stay at rest
 start exactly at the default (equilibrium) start values and stay short.
 """
 
@@ -258,7 +258,7 @@ def _run_cs(make_instance, start: dict, h: float, n: int) -> np.ndarray:
 
 
 def test_open_loop_equilibrium_is_unstable(make_instance, plant):
-    """A 1e-9 m offset of x0 grows (DESIGN.md: to about 1e-4 m in 10 s), linearly in the offset."""
+    """A 1e-9 m offset of x0 grows (docs/model.md: to about 1e-4 m in 10 s), linearly in the offset."""
     h, n = 1e-2, 1000
     x0 = plant.starts["x0"]
     base = _run_cs(make_instance, {"integrator_step": 1e-3}, h, n)
@@ -277,7 +277,7 @@ def test_open_loop_equilibrium_is_unstable(make_instance, plant):
           f"{np.abs(base[:, 3:6] - base[0, 3:6]).max():.2e} rad")
     assert base_drift < 1e-3 * dev1[-1]
     assert factor >= 10.0
-    assert 1e-5 < dev1[-1] < 1e-3  # DESIGN.md: "grows to about 1e-4 m in 10 s"
+    assert 1e-5 < dev1[-1] < 1e-3  # docs/model.md: "grows to about 1e-4 m in 10 s"
     # a genuine linear instability, not rounding noise: twice the offset, twice the deviation
     assert dev2[-1] / dev1[-1] == pytest.approx(2.0, rel=1e-3)
 

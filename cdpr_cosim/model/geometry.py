@@ -1,6 +1,6 @@
 """Geometry, masses and inertia of the 4-cable CDPR (NumPy reference).
 
-Conventions (see DESIGN.md):
+Conventions (see docs/model.md, which also describes the presets and why ``crossed`` is the default):
 
 * Base frame: origin at a floor corner of the room, z up, gravity ``g`` along -z. Lengths in m.
 * Body frame: fixed to the moving platform, its origin at the **combined centre of mass** (CoM) of
