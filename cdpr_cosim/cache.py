@@ -14,8 +14,10 @@ import hashlib
 import os
 from pathlib import Path
 
+from cdpr_cosim.errors import UserError
 
-class CacheError(OSError):
+
+class CacheError(UserError, OSError):
     """The cache directory cannot be used (it is a file, or not writable)."""
 
 

@@ -19,8 +19,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from cdpr_cosim.errors import UserError
 
-class OutputError(ValueError):
+
+class OutputError(UserError, ValueError):
     """An output path that cannot take a run's results."""
 
 

@@ -15,11 +15,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cdpr_cosim.cosim.component import file_sha256
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.run import RunOutcome, run_scenario, scenario_from_record
 from cdpr_cosim.scenario import Scenario
 
 
-class ReplayError(ValueError):
+class ReplayError(UserError, ValueError):
     """A run.json that cannot be replayed (unreadable, not ours, its FMUs gone, or an output path over it)."""
 
 
