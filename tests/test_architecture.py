@@ -20,10 +20,8 @@ MAX_LINES = 500
 # Known violations, all waiting for modules that are being rebuilt in parallel (the master core
 # cdpr_cosim/cosim/ and run.py; cdpr_cosim/model/, with the split of closed_loop.py). Remove an entry once
 # its module is fixed.
-#: import cycles tolerated: a strongly connected component within one of these sets
-KNOWN_CYCLES: list[frozenset[str]] = [
-    frozenset({"cdpr_cosim.cosim.algorithm", "cdpr_cosim.cosim.retry"}),  # the master core
-]
+#: import cycles tolerated: a strongly connected component within one of these sets (none left)
+KNOWN_CYCLES: list[frozenset[str]] = []
 #: modules tolerated over MAX_LINES lines
 KNOWN_LONG_MODULES: frozenset[str] = frozenset({"cdpr_cosim.model.closed_loop"})  # being split
 #: (importing module, private name it uses) tolerated
