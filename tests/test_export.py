@@ -17,6 +17,7 @@ from fmpy.validation import validate_fmu
 from cdpr_cosim import cli, system
 from cdpr_cosim.fmu.build import load_spec, resolve_starts
 from cdpr_cosim.fmu.c_header import c_header, c_header3
+from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.fmu.export import ExportError, interface_problems
 from cdpr_cosim.fmu.model_description import guid_for
 from cdpr_cosim.fmu.model_description3 import fmi3_variables, model_description3_xml
@@ -26,7 +27,7 @@ from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.geometry import preset
 from cdpr_cosim.scenario import Scenario
 
-TARGETS = ("plant", "controller", "trajectory")
+TARGETS = INSTANCES
 
 
 @pytest.fixture(scope="module")

@@ -23,8 +23,9 @@ import pytest
 from conftest import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance, PlantFMU
 
 from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.fmu.catalog import FMU_NAMES
 
-FMUS = ("cdpr_plant", "cdpr_controller", "cdpr_trajectory")
+FMUS = tuple(FMU_NAMES.values())
 H = 1e-3
 
 

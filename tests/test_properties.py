@@ -27,6 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.fmu.catalog import FMU_NAMES as _FMUS
 from cdpr_cosim.scenario import ScenarioError, parse_scenario, scenario_to_dict
 
 FAST = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -345,7 +346,7 @@ def _check_sequence(fmus: dict[str, PlantFMU], name: str, calls: list[tuple]) ->
         inst.free()
 
 
-FMU_NAMES = st.sampled_from(["cdpr_plant", "cdpr_controller", "cdpr_trajectory"])
+FMU_NAMES = st.sampled_from(list(_FMUS.values()))
 
 
 @FAST
