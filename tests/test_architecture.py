@@ -17,19 +17,15 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent / "cdpr_cosim"
 PACKAGE = PACKAGE_DIR.name
 MAX_LINES = 500
 
-# Known violations, all waiting for modules that are being rebuilt in parallel (the master core
-# cdpr_cosim/cosim/ and run.py; cdpr_cosim/model/, with the split of closed_loop.py). Remove an entry once
-# its module is fixed.
+# Known violations, each waiting for a module owned elsewhere (cdpr_cosim/model/). Remove an entry once its
+# module is fixed.
 #: import cycles tolerated: a strongly connected component within one of these sets (none left)
 KNOWN_CYCLES: list[frozenset[str]] = []
-#: modules tolerated over MAX_LINES lines
-KNOWN_LONG_MODULES: frozenset[str] = frozenset({"cdpr_cosim.model.closed_loop"})  # being split
-#: (importing module, private name it uses) tolerated
+#: modules tolerated over MAX_LINES lines (none left)
+KNOWN_LONG_MODULES: frozenset[str] = frozenset()
+#: (importing module, private name it uses) tolerated: the robustness study rebuilds a preset with other
+#: masses, which waits for model/geometry.py to make the presets' plate-and-payload description public
 KNOWN_PRIVATE_ACCESS: frozenset[tuple[str, str]] = frozenset({
-    ("cdpr_cosim.model.equilibrium", "cdpr_cosim.model.dynamics._cables"),
-    ("cdpr_cosim.model.equilibrium", "cdpr_cosim.model.dynamics._wrench"),
-    # the robustness study rebuilds a preset with other masses: waits for model/geometry.py to make the
-    # presets' plate-and-payload description public
     ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._ANCHORS"),
     ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._CORNERS"),
     ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._PRESET_MAPPINGS"),
