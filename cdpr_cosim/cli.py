@@ -221,7 +221,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # run the package's module, not this __main__ copy: the verbs raise cdpr_cosim.cli.UserError
-    from cdpr_cosim.cli import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

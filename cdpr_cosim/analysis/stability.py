@@ -10,7 +10,7 @@ and coupling order (both orders unless --algorithm is given; the scenario's step
 :mod:`cdpr_cosim.analysis.identify` on the NumPy reference loop), and prints a table. ``equilibria``
 prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
 writes ``DIR/equilibria.json``. Bad input (a non-positive step, a time outside the run, no fixed point
-there, a non-finite set point) raises :class:`cdpr_cosim.cli.UserError`: one line, exit status 2.
+there, a non-finite set point) raises :class:`cdpr_cosim.errors.UserError`: one line, exit status 2.
 """
 
 from __future__ import annotations
@@ -22,13 +22,9 @@ import os
 from pathlib import Path
 from typing import Any
 
+from cdpr_cosim.errors import UserError
+
 __all__ = ["add_parsers", "equilibria_main", "stability_main"]
-
-
-def _user_error(message: str) -> Exception:
-    from cdpr_cosim.cli import UserError
-
-    return UserError(message)
 
 
 def _finite(obj: Any) -> Any:
@@ -56,9 +52,9 @@ def _parse_at(text: str) -> float | None:
     try:
         value = float(text)
     except ValueError:
-        raise _user_error(f"--at: expected 'hold' or a time in seconds, got {text!r}") from None
+        raise UserError(f"--at: expected 'hold' or a time in seconds, got {text!r}") from None
     if not math.isfinite(value):
-        raise _user_error(f"--at: the time must be finite, got {text!r}")
+        raise UserError(f"--at: the time must be finite, got {text!r}")
     return value
 
 
@@ -96,7 +92,7 @@ def stability_main(args: argparse.Namespace) -> int:
                     entry.update(algorithm=alg, at="hold" if at is None else at)
                 results.append(entry)
     except exact.StabilityError as exc:
-        raise _user_error(f"{args.scenario}: {exc}") from None
+        raise UserError(f"{args.scenario}: {exc}") from None
     out = Path(args.out) if args.out else Path("results") / f"stability_{sc.name}"
     path = _write_json(out / "stability.json", {"scenario": sc.name, "source": str(sc.source), "method": args.method,
                                                 "at": "hold" if at is None else at, "results": results})
@@ -120,7 +116,7 @@ def equilibria_main(args: argparse.Namespace) -> int:
     geom = preset(args.preset)
     values = (args.x, args.y, args.z, args.gamma)
     if not all(math.isfinite(v) for v in values):
-        raise _user_error(f"equilibria: the set point must be finite, got {values}")
+        raise UserError(f"equilibria: the set point must be finite, got {values}")
     res = equilibria(geom, *values)
     print(f"set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), geometry {geom.name}: "
           f"{len(res.points)} static equilibria")
@@ -148,13 +144,14 @@ def equilibria_main(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``stability`` and ``equilibria`` on the main parser's subcommands."""
+    from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
     s.add_argument("scenario", help="scenario TOML file")
     s.add_argument("--step", type=float, nargs="+", metavar="H", help="exchange step(s) [s] (default the scenario's)")
-    s.add_argument("--algorithm", action="append", choices=["gauss-seidel", "jacobi"],
+    s.add_argument("--algorithm", action="append", choices=list(ALGORITHMS),
                    help="coupling order (repeatable; default both)")
     s.add_argument("--at", default="hold", metavar="hold|TIME",
                    help="linearize at the hold point at the end of the path (default) or at the fixed point near "
