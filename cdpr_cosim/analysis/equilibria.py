@@ -9,7 +9,7 @@ solutions. :func:`equilibria` finds those a solver reaches: the Levenberg-Marqua
 * feasibility: tensions within the geometry's [tension_min, tension_max] (so positive), tilt within
   tilt_max (:func:`cdpr_cosim.model.equilibrium.static_equilibrium`'s rule);
 * the linearized zero dynamics under the paper's law: the outputs (x, y, z, gamma) held at the set point by
-  the unsaturated linearizing control (:func:`~cdpr_cosim.model.closed_loop.control_law` without limits),
+  the unsaturated linearizing control (:func:`~cdpr_cosim.model.control_law.control_law` without limits),
   the plant's forward dynamics (tensions as commanded, also negative ones: at an infeasible equilibrium
   with a pushing cable this is the model's linearization, not the real robot's) restricted to
   zeta = (alpha, beta, dalpha, dbeta), central differences; its eigenvalues [1/s] and their type
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cdpr_cosim.model.closed_loop import control_law
+from cdpr_cosim.model.control_law import control_law
 from cdpr_cosim.model.dynamics import decoupling, forward_dynamics, wrench_matrix
 from cdpr_cosim.model.equilibrium import _NEAR_STARTS, _find_root, _tensions_unique, _violations
 from cdpr_cosim.model.geometry import Geometry

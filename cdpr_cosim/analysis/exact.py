@@ -7,7 +7,7 @@ as the FMUs compute it:
 * the plant is integrated over H with the tensions max(u, 0) held, classic RK4 in
   n = max(1, ceil(H / integrator_step)) equal substeps (the plant FMU's doStep rule), by the same fused
   kernel as :func:`~cdpr_cosim.model.closed_loop.simulate_sampled`;
-* the control law (:func:`~cdpr_cosim.model.closed_loop.control_law`, the controller's geometry, the
+* the control law (:func:`~cdpr_cosim.model.control_law.control_law`, the controller's geometry, the
   scenario's poles and limits) is evaluated at the exchange point with the reference there, and held.
 
 The map's state z (units m, rad, m/s, rad/s; N for commands):
@@ -36,20 +36,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
-from cdpr_cosim.model.closed_loop import (
-    ClosedLoopError,
-    _Controller,
-    _make_plant_rhs,
-    _rk4,
-    simulate_sampled,
-)
+from cdpr_cosim.cosim.algorithm import ALGORITHMS
+from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
+from cdpr_cosim.model.control_law import FusedController
 from cdpr_cosim.model.equilibrium import require_equilibrium
+from cdpr_cosim.model.fused_kernels import fused_rk4_step, make_plant_rhs
 from cdpr_cosim.scenario import Scenario
 
 __all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "Stability", "StabilityError", "analyze", "asymptotic_boundary",
            "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map", "operating_point", "predicted_growth"]
 
-ALGORITHMS = ("gauss-seidel", "jacobi")
 FD_STEP = 2e-6  # relative central-difference step of the Jacobian (checked against twice and half of it)
 FIXED_POINT_TOL = 1e-10  # largest accepted map residual |Phi(z*) - z*| (m, rad, m/s, rad/s, N)
 
@@ -90,7 +86,7 @@ class ExchangeMap:
         st = list(s)
         dt = self.step / self.substeps
         for _ in range(self.substeps):
-            st = _rk4(self.rhs, st, uu, dt)
+            st = fused_rk4_step(self.rhs, st, uu, dt)
         return st
 
     def __call__(self, z: Sequence[float]) -> np.ndarray:
@@ -129,8 +125,8 @@ def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], ve
     if algorithm not in ALGORITHMS:
         raise StabilityError(f"--algorithm: unknown coupling order {algorithm!r} (valid: {', '.join(ALGORITHMS)})")
     H = check_step(sc, step)
-    ctrl = _Controller(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max, sc.max_condition_number)
-    return ExchangeMap(algorithm, H, _substeps(H, sc.integrator_step), ctrl, _make_plant_rhs(plant_geometry(sc)),
+    ctrl = FusedController(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max, sc.max_condition_number)
+    return ExchangeMap(algorithm, H, _substeps(H, sc.integrator_step), ctrl, make_plant_rhs(plant_geometry(sc)),
                        tuple(map(float, pos)), tuple(map(float, vel)), tuple(map(float, acc)))
 
 
