@@ -20,12 +20,13 @@ import numpy as np
 
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, results_file
 from cdpr_cosim.run import RunOutcome, run_scenario, scenario_from_record
 from cdpr_cosim.scenario import Scenario
 
 
-class ReplayError(ValueError):
+class ReplayError(UserError, ValueError):
     """A run.json that cannot be replayed (unreadable, not ours, its FMUs gone, or an output path over it)."""
 
 
