@@ -214,20 +214,11 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _user_errors_not_yet_derived() -> tuple[type[Exception], ...]:
-    """User-input errors of modules being rebuilt that do not derive from :class:`UserError` yet (remove an
-    entry, and then this function, once its class does)."""
-    from cdpr_cosim.cosim.connections import WiringError
-    from cdpr_cosim.model.equilibrium import EquilibriumError
-
-    return (WiringError, EquilibriumError)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except (UserError, *_user_errors_not_yet_derived()) as exc:
+    except UserError as exc:
         message = str(exc).strip()
         print(f"cdpr-cosim: error: {message}", file=sys.stderr)
         return EXIT_INPUT

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, read_csv, write_csv
+from cdpr_cosim.errors import UserError
 
 #: format name -> file name in a run directory
 RESULTS_FILES: dict[str, str] = {"csv": "results.csv", "mat": "results.mat", "parquet": "results.parquet"}
@@ -45,7 +46,7 @@ MATLAB_NAME_MAX = 63
 MAT_INDEX_VARIABLES = ("column_names", "variable_names")
 
 
-class ResultsFormatError(ValueError):
+class ResultsFormatError(UserError, ValueError):
     """A results file or run directory that cannot be read or written as asked (one-line message)."""
 
 

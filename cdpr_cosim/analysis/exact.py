@@ -37,6 +37,7 @@ import numpy as np
 
 from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
 from cdpr_cosim.cosim.algorithm import ALGORITHMS
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
 from cdpr_cosim.model.control_law import FusedController
 from cdpr_cosim.model.equilibrium import require_equilibrium
@@ -50,7 +51,7 @@ FD_STEP = 2e-6  # relative central-difference step of the Jacobian (checked agai
 FIXED_POINT_TOL = 1e-10  # largest accepted map residual |Phi(z*) - z*| (m, rad, m/s, rad/s, N)
 
 
-class StabilityError(ValueError):
+class StabilityError(UserError, ValueError):
     """The analysis cannot be done as asked (bad step or time, no fixed point there); one-line message."""
 
 

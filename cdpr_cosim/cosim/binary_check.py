@@ -11,11 +11,13 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+from cdpr_cosim.errors import UserError
+
 ELF_MAGIC = b"\x7fELF"
 PT_LOAD = 1
 
 
-class BinaryError(ValueError):
+class BinaryError(UserError, ValueError):
     """A shared library that cannot be loaded safely."""
 
 

@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cdpr_cosim.cosim.component import Component
+from cdpr_cosim.errors import UserError
 
 
-class WiringError(ValueError):
+class WiringError(UserError, ValueError):
     """A connection names a variable that does not exist or has the wrong causality."""
 
 
@@ -31,7 +32,7 @@ def parse_endpoint(text: str) -> tuple[str, str]:
 
 
 def default_connections(components: dict[str, Component]) -> list[Connection]:
-    """Every input fed by the one output of the same name on another component (DESIGN.md's default wiring)."""
+    """Every input fed by the one output of the same name on another component (the default wiring of docs/model.md)."""
     outputs: dict[str, list[str]] = {}
     for name, comp in components.items():
         for var in comp.names("output"):

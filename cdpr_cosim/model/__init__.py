@@ -1,14 +1,15 @@
 """Independent NumPy reference of the CDPR physics: geometry presets, dynamics, static equilibrium.
 
 See :mod:`cdpr_cosim.model.geometry`, :mod:`cdpr_cosim.model.dynamics` and
-:mod:`cdpr_cosim.model.equilibrium` for units, shapes and conventions (those of DESIGN.md).
+:mod:`cdpr_cosim.model.equilibrium` for units, shapes and conventions (those of docs/model.md).
 
 The closed-loop reference lives in submodules that are imported from directly (not re-exported here):
 :mod:`~cdpr_cosim.model.references` (reference trajectories, input shapers),
 :mod:`~cdpr_cosim.model.control_law` (the feedback-linearizing controller),
 :mod:`~cdpr_cosim.model.fused_kernels` (fast pure-Python plant and decoupling),
 :mod:`~cdpr_cosim.model.closed_loop` (the sampled and continuous simulators),
-:mod:`~cdpr_cosim.model.closed_loop_result` (their result) and :mod:`~cdpr_cosim.model.validation`
+:mod:`~cdpr_cosim.model.closed_loop_result` (their result), :mod:`~cdpr_cosim.model.zero_dynamics` (the
+linearized sway under the ideal linearizing control) and :mod:`~cdpr_cosim.model.validation`
 (argument checks).
 """
 

@@ -1,6 +1,6 @@
 """Rigid-body dynamics of the 4-cable CDPR (NumPy reference of paper eqs. 1-8).
 
-Conventions (DESIGN.md), used by every function here:
+Conventions (docs/model.md), used by every function here:
 
 * Pose ``X = [x, y, z, alpha, beta, gamma]`` (m, m, m, rad, rad, rad), shape (6,): position p of the
   combined centre of mass (CoM) in the base frame (z up) and Euler angles theta = [alpha, beta, gamma].

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from cdpr_cosim.errors import UserError
+
 from .dynamics import cable_vectors, rotation, wrench_from_cables, wrench_matrix
 from .geometry import Geometry
 
@@ -47,7 +49,7 @@ _RANK_TOL = 1e-9  # W is rank-deficient if its smallest singular value is below 
 _SAME_ROOT = 1e-6  # roots closer than this (scaled unknowns) are the same root
 
 
-class EquilibriumError(ValueError):
+class EquilibriumError(UserError, ValueError):
     """No feasible static equilibrium at the requested pose; the message gives the reason."""
 
 

@@ -280,12 +280,12 @@ _PRESET_MAPPINGS = {
 
 #: Names accepted by :func:`preset`.
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESET_MAPPINGS)
-#: The default preset (DESIGN.md).
+#: The default preset (docs/model.md).
 DEFAULT_PRESET = "crossed"
 
 
 def preset(name: str = DEFAULT_PRESET) -> Geometry:
-    """A named geometry preset of DESIGN.md: ``crossed`` (default) or ``radial``.
+    """A named geometry preset (docs/model.md): ``crossed`` (default) or ``radial``.
 
     Both: room 5 x 5 x 3 m, anchors A1..A4 = (0,0,3), (5,0,3), (5,5,3), (0,5,3); 0.5 m x 0.5 m plate of
     10 kg with its CoM 0.2 m below the attachment plane; 20 kg point payload 0.4 m below the plate CoM

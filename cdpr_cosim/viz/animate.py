@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.viz.scene import FAIL_COLOR, MAX_COLOR, SLACK_COLOR, RunData, Scene
 
 FORMATS = {".gif": "gif", ".html": "html", ".htm": "html", ".mp4": "mp4"}
@@ -41,7 +42,7 @@ DEFAULT_FPS = 25
 MAX_FRAMES = 20_000
 
 
-class AnimationError(ValueError):
+class AnimationError(UserError, ValueError):
     """A request that cannot be animated as asked (one-line message)."""
 
 
