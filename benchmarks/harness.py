@@ -95,11 +95,17 @@ class Measure:
 
 def scenario(cfg: dict) -> Any:
     """The nominal scenario with the case's changes (``stop_time``, ``step``, ``integrator_step`` [s],
-    ``algorithm``, ``engine``: those of the keys that ``cfg`` has)."""
+    ``algorithm``, ``engine``: those of the keys that ``cfg`` has; ``fmi = "3.0"``: the FMI 3.0 builds of the
+    three FMUs)."""
     from cdpr_cosim.scenario import load_scenario
 
     sc = load_scenario(SCENARIO)
     changes = {k: cfg[k] for k in ("stop_time", "step", "integrator_step", "algorithm", "engine") if k in cfg}
+    if cfg.get("fmi", "2.0") != "2.0":
+        from cdpr_cosim.fmu.build import fmu_path
+        from cdpr_cosim.system import FMU_NAMES
+
+        changes["fmus"] = {inst: fmu_path(name, fmi_version=cfg["fmi"]) for inst, name in FMU_NAMES.items()}
     return replace(sc, **changes)
 
 

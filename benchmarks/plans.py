@@ -6,7 +6,8 @@ Python loops that call an FMU's fmi2DoStep directly; built only through the mast
   ``with_ops(ops)`` (the same buffers with other operations per exchange step), ``order``, ``components``;
 - ``cdpr_cosim.cosim.native.NativeEngine(plan, recorder)`` and its ``run_raw(k0, k1)`` (steps in C, the failure
   or None); ``CoSimulation.recorder(every)``;
-- ``cdpr_cosim.cosim.component``: ``Component``, ``IOBlock``, and a component's ``dll.fmi2DoStep`` and ``handle``.
+- ``cdpr_cosim.cosim.component``: ``Component``, ``IOBlock``, a component's ``io_block(names)`` (FMI 2.0 or
+  3.0), and an FMI 2.0 component's ``dll.fmi2DoStep`` and ``handle``.
 """
 
 from __future__ import annotations
@@ -56,14 +57,13 @@ def _get_outputs_ops(cs: Any) -> list[tuple[int, int]]:
 def _fmu_work_ops(cs: Any) -> list[tuple[int, int]]:
     """doStep, then a GetReal of one output per FMU (a block of one variable added to the plan): the cheapest
     call after which every FMU has computed its outputs for the step."""
-    from cdpr_cosim.cosim.component import IOBlock
     from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET
 
     ops = []
     plan = cs.plan
     for i, name in enumerate(plan.order):
         first = plan.blocks[plan.reads[name][0]]
-        ops += [(OP_DOSTEP, i), (OP_GET, plan.add_block(IOBlock(cs.components[name], first.names[:1], "Real")))]
+        ops += [(OP_DOSTEP, i), (OP_GET, plan.add_block(cs.components[name].io_block(first.names[:1], "Real")))]
     return ops
 
 

@@ -145,6 +145,7 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
     robustness = {
         "ours/libcosim": paired(OURS, "libcosim"), "ours_jacobi/libcosim": paired("ours_jacobi_native", "libcosim"),
         "ours/floor_c_fmu_work": paired(OURS, "floor_c_fmu_work"),
+        "ours_fmi3/floor_c_fmu_work_fmi3": paired("ours_gs_native_fmi3", "floor_c_fmu_work_fmi3"),
         "ours/floor_c_dostep": paired(OURS, "floor_c_dostep"),
         "ours/floor_c_get_outputs": paired(OURS, "floor_c_get_outputs"),
         "ours/floor_python": paired(OURS, "floor_python"), "ours/fmpy_loop": paired(OURS, "fmpy_loop"),
@@ -177,6 +178,8 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
         "ratio_vs_libcosim": ratio_lib["gauss-seidel"],
         "ratio_vs_libcosim_by_algorithm": ratio_lib,
         "ratio_vs_floor": us(OURS) / us("floor_c_fmu_work"),
+        "ratio_vs_floor_fmi3": us("ours_gs_native_fmi3") / us("floor_c_fmu_work_fmi3"),
+        "fmi3_over_fmi2": us("ours_gs_native_fmi3") / us(OURS),
         "ratio_vs_dostep_only_floor": us(OURS) / us("floor_c_dostep"),
         "ratio_vs_get_outputs_floor": us(OURS) / us("floor_c_get_outputs"),
         "ratio_vs_floor_python": us(OURS) / us("floor_python"),
@@ -209,6 +212,9 @@ def targets(r: dict, full: bool) -> list[dict]:
          "met": r["ratio_vs_libcosim"] <= 1.0},
         {"target": "within 2x of the floor (the FMUs' own work: doStep + output evaluation, from C)",
          "figure": r["ratio_vs_floor"], "met": r["ratio_vs_floor"] <= 2.0},
+        {"target": "FMI 3.0 system: within 2x of its floor (doStep + one GetFloat64 per FMU, from C)",
+         "figure": r.get("ratio_vs_floor_fmi3"), "met": None if r.get("ratio_vs_floor_fmi3") is None
+         else r["ratio_vs_floor_fmi3"] <= 2.0},
         {"target": "within 2x of the doSteps alone (from C; the controller's law is then never evaluated)",
          "figure": r["ratio_vs_dostep_only_floor"], "met": r["ratio_vs_dostep_only_floor"] <= 2.0,
          "note": "not a floor of this system: the controller computes its law when its outputs are read"},
@@ -285,6 +291,8 @@ def print_report(r: dict) -> None:
           f" ratio_vs_floor {r['ratio_vs_floor']:.3f} (doSteps alone {r['ratio_vs_dostep_only_floor']:.3f}, "
           f"doStep + all outputs {r['ratio_vs_get_outputs_floor']:.3f}, "
           f"Python doSteps {r['ratio_vs_floor_python']:.3f}), "
+          f"FMI 3.0 system: ratio_vs_floor {r.get('ratio_vs_floor_fmi3', float('nan')):.3f} "
+          f"({r.get('fmi3_over_fmi2', float('nan')):.3f}x the FMI 2.0 system's time), "
           f"{r['speedup_vs_fmpy_loop']:.1f}x faster than the FMPy loop, plant "
           f"{r['plant_vs_numpy_speedup']:.1f}x NumPy, closed loop {r['closed_loop_vs_numpy_speedup']:.1f}x NumPy")
     print("robustness (median of per-round ratios | CPU-time ratio):",

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.algorithm import CoSimulation
-from cdpr_cosim.cosim.component import Component, ComponentError
+from cdpr_cosim.cosim.component import Component, ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import (
     Connection,
     WiringError,
@@ -22,6 +22,7 @@ from cdpr_cosim.cosim.connections import (
     default_connections,
     parse_endpoint,
 )
+from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.fmu.build import fmu_path
@@ -119,7 +120,7 @@ def trajectory_extras(sc: Scenario) -> dict[str, float]:
     return out
 
 
-def _expand_inputs(names: tuple[str, ...], components: dict[str, Component], where: str) -> tuple:
+def _expand_inputs(names: tuple[str, ...], components: dict[str, FmuComponent], where: str) -> tuple:
     targets = []
     for text in names:
         inst, var = parse_endpoint(text)
@@ -142,12 +143,15 @@ def fmu_files(sc: Scenario) -> dict[str, Path]:
     return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
 
 
-def _component(inst: str, path: Path, from_scenario: bool, where: str) -> Component:
-    """Load one instance; an FMU file the scenario named that cannot be used is a refused input."""
+def _component(inst: str, path: Path, from_scenario: bool, where: str) -> FmuComponent:
+    """Load one instance (any FMI 2.0 or 3.0 Co-Simulation archive); an FMU file the scenario named that
+    cannot be used is a refused input."""
     if not from_scenario:
         return Component(inst, path)
     try:
-        return Component(inst, path)
+        return open_component(inst, path)
+    except FmuInterfaceError as exc:
+        raise ScenarioError(f"{where}: fmus.{inst}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 (zip, XML, library loading and instantiation all fail differently)
         detail = " ".join(str(exc).split()) or type(exc).__name__
         raise ScenarioError(f"{where}: fmus.{inst}: {path} is not a usable FMU ({detail})") from None
@@ -158,7 +162,7 @@ def build(sc: Scenario) -> CoSimulation:
     where = str(sc.source or "<scenario>")
     eq = start_equilibrium(sc)
     files = fmu_files(sc)
-    components: dict[str, Component] = {}
+    components: dict[str, FmuComponent] = {}
     try:
         for inst in DEFAULT_ORDER:
             components[inst] = _component(inst, files[inst], inst in sc.fmus, where)

@@ -15,7 +15,7 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from cdpr_cosim.cosim.component import Component, ComponentError
+from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
 from cdpr_cosim.cosim.interpreter import execute, record_row
@@ -67,7 +67,7 @@ class CoSimulation:
     After construction, :attr:`plan` is the compiled exchange step.
     """
 
-    components: dict[str, Component]
+    components: dict[str, FmuComponent]
     connections: list[Connection]
     step: float
     stop_time: float
@@ -96,6 +96,7 @@ class CoSimulation:
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm)
+        check_engine(self.engine, self.on_discard, self.plan)
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
 
@@ -163,7 +164,8 @@ class CoSimulation:
             k = engine.k
             status, reason, failure_time = "failed", str(exc), self.start_time + k * self.step
             stopped_by = "component"
-            if exc.function.startswith("fmi2Set") and self.plan.nonfinite_outputs():  # blame the source first
+            # blame the source first
+            if exc.function.startswith(("fmi2Set", "fmi3Set")) and self.plan.nonfinite_outputs():
                 reason = f"non-finite output(s) {', '.join(self.plan.nonfinite_outputs())}, refused downstream: {exc}"
             try:  # a limit violated before the failure is the first cause
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)

@@ -4,6 +4,14 @@ FMPy reads the model description, extracts the archive (once per archive content
 :func:`unpacked`) and loads the shared library; the hot loop then
 calls the FMI functions of the library directly through ctypes with value-reference and value buffers that
 are prepared once (:class:`IOBlock`), so an exchange step allocates nothing.
+
+Every component the master runs has the small interface of :class:`FmuComponent`: its ``variables`` (scalar
+names, FMI 2.0 style: ``tension[1]``), :meth:`~FmuComponent.io_block` (a prepared get/set of some of them),
+:meth:`~FmuComponent.set_parameters`, :meth:`~FmuComponent.initialize`, :meth:`~FmuComponent.do_step`, the
+FMU-state calls, :meth:`~FmuComponent.close`, and :meth:`~FmuComponent.native_calls` (the function table the
+native engine calls, or None when only the Python engine can run it). :class:`Component` is the FMI 2.0
+Co-Simulation one; :mod:`.component3` has the FMI 3.0 Co-Simulation one, :mod:`.model_exchange` the Model
+Exchange wrapper the master integrates itself; :func:`open_component` picks by the archive's FMI version.
 """
 
 from __future__ import annotations
@@ -36,7 +44,8 @@ class ComponentError(RuntimeError):
 
     def __init__(self, instance: str, function: str, status: int, detail: str = "") -> None:
         label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
-        super().__init__(f"{instance}: {function} returned fmi2{label}" + (f": {detail}" if detail else ""))
+        prefix = "fmi3" if function.startswith("fmi3") else "fmi2"
+        super().__init__(f"{instance}: {function} returned {prefix}{label}" + (f": {detail}" if detail else ""))
         self.instance = instance
         self.function = function
         self.status = status
@@ -53,6 +62,25 @@ class Variable:
     variability: str
     unit: str | None
     start: str | None
+
+
+@dataclass(frozen=True)
+class NativeCalls:
+    """What the native engine needs to call a component from C: its FMI version (2 or 3: which operation
+    variants of native/plan.c apply), the instance handle and the addresses of its get-Real (Float64),
+    set-Real, get-Boolean and doStep functions."""
+
+    version: int
+    handle: int
+    get_real: int
+    set_real: int
+    get_boolean: int
+    do_step: int
+
+
+def function_address(fn: object) -> int:
+    """The address of a ctypes function pointer."""
+    return ctypes.cast(fn, ctypes.c_void_p).value
 
 
 @dataclass
@@ -128,6 +156,13 @@ class IOBlock:
         suffix = "Real" if type_name == "Real" else "Boolean"
         self._get = getattr(component.dll, f"fmi2Get{suffix}")
         self._set = getattr(component.dll, f"fmi2Set{suffix}")
+        #: the FMI functions a get and a set call (named in failures)
+        self.get_function, self.set_function = f"fmi2Get{suffix}", f"fmi2Set{suffix}"
+        #: FMI 3.0 arrays (see component3.IOBlock3): the number of value references, and None here: the FMI
+        #: call reads or writes ``values`` itself
+        self.n_vr = len(vrs)
+        self.raw: np.ndarray | None = None
+        self.index: np.ndarray | None = None
 
     def get(self) -> int:
         """Read the variables into ``values``; returns the FMI status."""
@@ -138,19 +173,98 @@ class IOBlock:
         return self._set(self.component.handle, self.vr, self._n, self._ptr)
 
 
-class Component:
-    """A named Co-Simulation instance of an FMU archive.
+#: the interfaces a component can be run through (a scenario's ``[plant] interface`` / ``[fmus]`` entries)
+INTERFACES = ("co-simulation", "model-exchange")
+#: the FMI versions the master runs
+FMI_VERSIONS = ("2.0", "3.0")
+
+
+class FmuComponent:
+    """What every component offers the master (see the module docstring); subclasses open an FMU archive.
+
+    ``name`` is the instance name, ``path`` the archive, ``sha256`` its content hash, ``fmi_version`` "2.0" or
+    "3.0", ``interface`` "co-simulation" or "model-exchange", ``variables`` the scalar variables by name,
+    ``log`` the FMU's messages, ``step_function`` the FMI function a doStep failure names.
+    """
+
+    fmi_version = "2.0"
+    interface = "co-simulation"
+    step_function = "fmi2DoStep"
+
+    def _open(self, name: str, fmu_path: Path) -> None:
+        """The archive's parsed model description and extraction directory (shared per content, see unpacked)."""
+        self.name = name
+        self.path = Path(fmu_path)
+        self.sha256 = file_sha256(self.path)
+        archive = unpacked(self.path, self.sha256)
+        self.model_description, self.unzip_dir = archive.model_description, archive.unzip_dir
+        self.log: list[LogRecord] = []
+        self.time = 0.0
+        self.closed = False
+
+    def _check_binary(self, binary: Path) -> None:
+        if binary.is_file():  # a missing one is FMPy's to report
+            try:
+                check_shared_library(binary)
+            except BinaryError as exc:
+                raise BinaryError(f"{self.name}: {self.path}: {exc}") from None
+
+    def last_error(self) -> str:
+        """The message of the last Error or Fatal the FMU logged ('' when none)."""
+        errors = [r.message for r in self.log if r.status > 1]
+        return errors[-1] if errors else ""
+
+    def variable(self, name: str) -> Variable:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"{self.name} ({self.path.name}) has no variable '{name}'") from None
+
+    def names(self, causality: str) -> list[str]:
+        """Variable names of one causality, in value-reference order of the model description."""
+        return [v.name for v in self.variables.values() if v.causality == causality]
+
+    def io_block(self, names: list[str], type_name: str = "Real", values: np.ndarray | None = None) -> IOBlock:
+        """A prepared get/set of ``names`` (all of type ``type_name``) through ``values`` (see :class:`IOBlock`)."""
+        return IOBlock(self, names, type_name, values)
+
+    def settable_alone(self, names: list[str]) -> bool:
+        """Can these inputs be set by a call of their own, apart from the component's other inputs? (FMI 3.0
+        sets an array variable whole: only when the names are whole arrays.)"""
+        return True
+
+    def native_calls(self) -> NativeCalls | None:
+        """The function table the native engine calls; None: only the Python engine can run this component."""
+        return None
+
+    def set_parameters(self, values: dict[str, float]) -> None:
+        """Set parameter or input start values (before :meth:`initialize`)."""
+        reals = {k: float(v) for k, v in values.items()}
+        for key, value in reals.items():
+            var = self.variable(key)
+            if var.causality not in ("parameter", "input"):
+                raise ValueError(f"{self.name}.{key} is a {var.causality}, not a parameter or input")
+            if not math.isfinite(value):
+                raise ValueError(f"{self.name}.{key} = {value} is not finite")
+        if reals:
+            block = self.io_block(list(reals), "Real", np.array(list(reals.values()), dtype=np.float64))
+            self.check(block.set(), block.set_function)
+
+    def check(self, status: int, function: str) -> None:
+        """Raise :class:`ComponentError` (with the FMU's last log message) unless status is OK or Warning."""
+        if status > 1:
+            raise ComponentError(self.name, function, status, self.last_error())
+
+
+class Component(FmuComponent):
+    """A named FMI 2.0 Co-Simulation instance of an FMU archive.
 
     Usage: ``Component("plant", path)``, then :meth:`set_parameters`, :meth:`initialize`, and
     :meth:`do_step` / :class:`IOBlock` in the loop; :meth:`close` at the end (also on failure).
     """
 
     def __init__(self, name: str, fmu_path: Path, logging: bool = False) -> None:
-        self.name = name
-        self.path = Path(fmu_path)
-        self.sha256 = file_sha256(self.path)
-        archive = unpacked(self.path, self.sha256)
-        self.model_description, self.unzip_dir = archive.model_description, archive.unzip_dir
+        self._open(name, fmu_path)
         md = self.model_description
         if md.coSimulation is None:
             raise ValueError(f"{name}: {self.path} has no Co-Simulation interface")
@@ -158,14 +272,8 @@ class Component:
             v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.unit, v.start)
             for v in md.modelVariables
         }
-        self.log: list[LogRecord] = []
-        binary = Path(self.unzip_dir) / "binaries" / fmpy_platform / (md.coSimulation.modelIdentifier
-                                                                        + sharedLibraryExtension)
-        if binary.is_file():  # a missing one is FMPy's to report
-            try:
-                check_shared_library(binary)
-            except BinaryError as exc:
-                raise BinaryError(f"{name}: {self.path}: {exc}") from None
+        self._check_binary(Path(self.unzip_dir) / "binaries" / fmpy_platform / (md.coSimulation.modelIdentifier
+                                                                                 + sharedLibraryExtension))
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)
@@ -182,8 +290,6 @@ class Component:
         self.dll = self._fmu.dll
         self.handle = ctypes.c_void_p(self._fmu.component)
         self._bind()
-        self.time = 0.0
-        self.closed = False
 
     def _on_log(self, env, instance, status, category, message) -> None:  # noqa: ANN001 (ctypes callback)
         text = (message or b"").decode(errors="replace").replace("%%", "%")
@@ -213,33 +319,10 @@ class Component:
         dll.fmi2SetFMUstate.argtypes, dll.fmi2SetFMUstate.restype = [ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int
         self._do_step = dll.fmi2DoStep
 
-    def last_error(self) -> str:
-        """The message of the last Error or Fatal the FMU logged ('' when none)."""
-        errors = [r.message for r in self.log if r.status > 1]
-        return errors[-1] if errors else ""
-
-    def variable(self, name: str) -> Variable:
-        try:
-            return self.variables[name]
-        except KeyError:
-            raise KeyError(f"{self.name} ({self.path.name}) has no variable '{name}'") from None
-
-    def names(self, causality: str) -> list[str]:
-        """Variable names of one causality, in value-reference order of the model description."""
-        return [v.name for v in self.variables.values() if v.causality == causality]
-
-    def set_parameters(self, values: dict[str, float]) -> None:
-        """Set parameter or input start values (before :meth:`initialize`)."""
-        reals = {k: float(v) for k, v in values.items()}
-        for key, value in reals.items():
-            var = self.variable(key)
-            if var.causality not in ("parameter", "input"):
-                raise ValueError(f"{self.name}.{key} is a {var.causality}, not a parameter or input")
-            if not math.isfinite(value):
-                raise ValueError(f"{self.name}.{key} = {value} is not finite")
-        if reals:
-            block = IOBlock(self, list(reals), "Real", np.array(list(reals.values()), dtype=np.float64))
-            self.check(block.set(), "fmi2SetReal")
+    def native_calls(self) -> NativeCalls:
+        dll = self.dll
+        return NativeCalls(2, self.handle.value, function_address(dll.fmi2GetReal), function_address(dll.fmi2SetReal),
+                           function_address(dll.fmi2GetBoolean), function_address(dll.fmi2DoStep))
 
     def initialize(self, start_time: float, stop_time: float | None) -> None:
         dll = self.dll
@@ -251,11 +334,6 @@ class Component:
 
     def do_step(self, t: float, h: float) -> int:
         return self._do_step(self.handle, t, h, 1)
-
-    def check(self, status: int, function: str) -> None:
-        """Raise :class:`ComponentError` (with the FMU's last log message) unless status is OK or Warning."""
-        if status > 1:
-            raise ComponentError(self.name, function, status, self.last_error())
 
     def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
         """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
@@ -281,3 +359,7 @@ class Component:
         self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
         self.dll.fmi2FreeInstance(self.handle)
         self._fmu.freeLibrary()
+
+
+#: an FMI 2.0 Co-Simulation component by its version's name (the FMI 3.0 one is component3.Fmi3Slave)
+Fmi2Slave = Component

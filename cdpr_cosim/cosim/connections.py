@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cdpr_cosim.cosim.component import Component
+from cdpr_cosim.cosim.component import FmuComponent
 
 
 class WiringError(ValueError):
@@ -30,7 +30,7 @@ def parse_endpoint(text: str) -> tuple[str, str]:
     return instance, variable
 
 
-def default_connections(components: dict[str, Component]) -> list[Connection]:
+def default_connections(components: dict[str, FmuComponent]) -> list[Connection]:
     """Every input fed by the one output of the same name on another component (DESIGN.md's default wiring)."""
     outputs: dict[str, list[str]] = {}
     for name, comp in components.items():
@@ -48,7 +48,7 @@ def default_connections(components: dict[str, Component]) -> list[Connection]:
     return connections
 
 
-def check_connections(components: dict[str, Component], connections: list[Connection]) -> None:
+def check_connections(components: dict[str, FmuComponent], connections: list[Connection]) -> None:
     """Refuse a connection to an unknown instance or variable, between wrong causalities, or twice into one input."""
     fed: dict[tuple[str, str], Connection] = {}
     for conn in connections:

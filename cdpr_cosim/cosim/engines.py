@@ -13,7 +13,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from cdpr_cosim.cosim.interpreter import PythonEngine
-from cdpr_cosim.cosim.native import NativeEngine, native_available
+from cdpr_cosim.cosim.native import NativeEngine, NativeUnsupported, native_available, native_supported
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
 from cdpr_cosim.cosim.retry import RetryEngine
@@ -31,12 +31,17 @@ class Engine(Protocol):
     def run(self, k0: int, k1: int) -> None: ...
 
 
-def check_engine(engine: str, on_discard: str) -> None:
-    """Refuse an unknown engine or discard policy (ValueError)."""
+def check_engine(engine: str, on_discard: str, plan: ExchangePlan | None = None) -> None:
+    """Refuse an unknown engine or discard policy, and ``native`` for a plan with a component only the Python
+    engine can run (ValueError; NativeUnsupported)."""
     if engine not in ENGINES:
         raise ValueError(f"engine '{engine}' is not one of {ENGINES}")
     if on_discard not in ON_DISCARD:
         raise ValueError(f"on_discard '{on_discard}' is not one of {ON_DISCARD}")
+    if plan is not None and engine == "native" and not native_supported(plan):
+        names = [c.name for c in plan.components if c.native_calls() is None]
+        raise NativeUnsupported(f"engine 'native' cannot run {', '.join(names)} (Model Exchange, integrated by "
+                                "the master in Python): use engine \"auto\" or \"python\"")
 
 
 def prepare(engine: str, on_discard: str) -> None:
@@ -49,10 +54,10 @@ def make_engine(plan: ExchangePlan, rec: Recorder, engine: str = "auto", on_disc
                 min_step: float | None = None, should_stop: Callable[[], bool] | None = None) -> Engine:
     """The engine for a run: retry (``on_discard = "retry"``, minimum substep ``min_step`` [s], default
     H / 16; ``should_stop`` polled while a step is redone), else native unless ``engine`` is ``python`` or
-    (for ``auto``) no C compiler is there."""
-    check_engine(engine, on_discard)
+    (for ``auto``) no C compiler is there or a component can only run in Python (Model Exchange)."""
+    check_engine(engine, on_discard, plan)
     if on_discard == "retry":
         return RetryEngine(plan, rec, min_step if min_step is not None else plan.step / 16, should_stop)
-    if engine == "python" or (engine == "auto" and not native_available()):
+    if engine == "python" or (engine == "auto" and not (native_supported(plan) and native_available())):
         return PythonEngine(plan, rec)
     return NativeEngine(plan, rec)

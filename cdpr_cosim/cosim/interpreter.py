@@ -30,12 +30,12 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
         c = plan.components[arg]
         status = c.do_step(t, plan.step if h is None else h)
         if status > 1 and not (h is not None and status == 2):
-            c.check(status, "fmi2DoStep")
+            c.check(status, c.step_function)
         return status
     block = plan.blocks[arg]
     status = block.set() if op == OP_SET else block.get()
     if status > 1:
-        block.component.check(status, f"fmi2{'Set' if op == OP_SET else 'Get'}{block.type}")
+        block.component.check(status, block.set_function if op == OP_SET else block.get_function)
     return status
 
 

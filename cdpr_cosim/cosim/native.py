@@ -20,21 +20,26 @@ import numpy as np
 
 from cdpr_cosim.cache import cache_dir, ensure_cache_dir, install, verified
 from cdpr_cosim.cosim.interpreter import record_row
-from cdpr_cosim.cosim.plan import ExchangePlan
+from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET, OP_SET, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
 
 SOURCE = Path(__file__).resolve().parent / "native" / "plan.c"
+#: the operation codes of plan.c for an FMI 3.0 component's SET, GET and DOSTEP
+FMI3_OPS = {OP_SET: 5, OP_GET: 6, OP_DOSTEP: 7}
+_LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror")
 
 
 class _Component(ctypes.Structure):
     _fields_ = [("handle", ctypes.c_void_p), ("get_real", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
-                ("get_boolean", ctypes.c_void_p), ("do_step", ctypes.c_void_p)]
+                ("get_boolean", ctypes.c_void_p), ("do_step", ctypes.c_void_p), ("get_float64", ctypes.c_void_p),
+                ("set_float64", ctypes.c_void_p), ("get_boolean3", ctypes.c_void_p), ("do_step3", ctypes.c_void_p)]
 
 
 class _Block(ctypes.Structure):
     _fields_ = [("component", ctypes.c_int), ("is_boolean", ctypes.c_int), ("vr", ctypes.c_void_p),
-                ("n", ctypes.c_size_t), ("values", ctypes.c_void_p)]
+                ("n", ctypes.c_size_t), ("values", ctypes.c_void_p), ("n_vr", ctypes.c_size_t),
+                ("raw", ctypes.c_void_p), ("n_raw", ctypes.c_size_t), ("index", ctypes.c_void_p)]
 
 
 class _Gather(ctypes.Structure):
@@ -92,8 +97,14 @@ def native_available() -> bool:
     return _library() is not None
 
 
-def _address(fn: object) -> int:
-    return ctypes.cast(fn, ctypes.c_void_p).value
+class NativeUnsupported(ValueError):
+    """A plan with a component the native engine cannot call (a Model Exchange component the master
+    integrates in Python)."""
+
+
+def native_supported(plan: ExchangePlan) -> bool:
+    """Can the native engine run every component of the plan?"""
+    return all(c.native_calls() is not None for c in plan.components)
 
 
 class NativeEngine:
@@ -108,22 +119,39 @@ class NativeEngine:
         if self._lib is None:
             raise RuntimeError("engine 'native': the native plan executor could not be built (no C compiler?)")
         comps = plan.components
+        calls = [c.native_calls() for c in comps]
+        for c, table in zip(comps, calls, strict=True):
+            if table is None:
+                raise NativeUnsupported(f"engine 'native': component '{c.name}' ({c.interface}, integrated by the "
+                                        "master in Python) cannot run in the native engine; use engine \"python\" "
+                                        "or \"auto\"")
         self._components = (_Component * len(comps))(*[
-            _Component(c.handle.value, _address(c.dll.fmi2GetReal), _address(c.dll.fmi2SetReal),
-                       _address(c.dll.fmi2GetBoolean), _address(c.dll.fmi2DoStep)) for c in comps])
+            _Component(t.handle, t.get_real, t.set_real, t.get_boolean, t.do_step) if t.version == 2 else
+            _Component(t.handle, None, None, None, None, t.get_real, t.set_real, t.get_boolean, t.do_step)
+            for t in calls])
+        version = [t.version for t in calls]
         index = {c.name: i for i, c in enumerate(comps)}
-        self._blocks = (_Block * max(len(plan.blocks), 1))(*[
-            _Block(index[b.component.name], int(b.type == "Boolean"), ctypes.cast(b.vr, ctypes.c_void_p).value,
-                   len(b.names), b.values.ctypes.data) for b in plan.blocks])
         self._keep = []
+        blocks = []
+        for b in plan.blocks:
+            raw = index_array = None
+            if b.raw is not None:
+                index_array = np.ascontiguousarray(b.index, dtype=_LONG)
+                self._keep.append(index_array)
+                raw, index_array = b.raw.ctypes.data, index_array.ctypes.data
+            blocks.append(_Block(index[b.component.name], int(b.type == "Boolean"),
+                                 ctypes.cast(b.vr, ctypes.c_void_p).value, len(b.names), b.values.ctypes.data,
+                                 b.n_vr, raw, 0 if b.raw is None else len(b.raw), index_array))
+        self._blocks = (_Block * max(len(blocks), 1))(*blocks)
         gathers = []
         for g in plan.gathers:
-            src = np.ascontiguousarray(g.src, dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
+            src = np.ascontiguousarray(g.src, dtype=_LONG)
             self._keep.append(src)
             gathers.append(_Gather(g.dst.ctypes.data, src.ctypes.data, len(g.dst),
                                    g.injected.ctypes.data if g.injected is not None else None))
         self._gathers = (_Gather * max(len(gathers), 1))(*gathers)
-        ops = plan.ops
+        ops = [(FMI3_OPS[op] if op in FMI3_OPS and version[self._owner(plan, op, arg)] == 3 else op, arg)
+               for op, arg in plan.ops]
         self._ops = (_Op * max(len(ops), 1))(*[_Op(op, arg) for op, arg in ops])
         self._plan = _Plan(
             ctypes.addressof(self._components), ctypes.addressof(self._blocks), ctypes.addressof(self._gathers),
@@ -133,6 +161,13 @@ class NativeEngine:
         self._k = ctypes.c_long(0)
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)
+
+    @staticmethod
+    def _owner(plan: ExchangePlan, op: int, arg: int) -> int:
+        """The index of the component an operation calls."""
+        if op == OP_DOSTEP:
+            return arg
+        return plan.components.index(plan.blocks[arg].component)
 
     def run_raw(self, k0: int, k1: int) -> tuple[int, int, int] | None:
         """Steps k0 .. k1 - 1 in C alone; None, or (step, operation index (-1: a non-finite output), FMI status)

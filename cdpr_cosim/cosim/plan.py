@@ -11,10 +11,11 @@ Conventions (row k of the results is the exchange point t_k = t0 + k H):
   controller with zero-order hold and no delay.
 
 A plan owns the master's buffers: ``y`` (every Real output, in component order), ``yb`` (every Boolean
-output), one buffer per gathered input set, and the :class:`~cdpr_cosim.cosim.component.IOBlock` of every
-FMU call. Its ``ops`` are (op code, argument) pairs over those: GATHER (copy connected outputs into an input
-buffer, adding the injected values of that step), SET and GET (one IOBlock), DOSTEP (one component). The
-engines (:mod:`~cdpr_cosim.cosim.interpreter`, :mod:`~cdpr_cosim.cosim.native`, :mod:`~cdpr_cosim.cosim.retry`)
+output), one buffer per gathered input set, and the I/O block of every FMU call
+(:meth:`~cdpr_cosim.cosim.component.FmuComponent.io_block`: FMI 2.0 or 3.0, the plan does not care). Its
+``ops`` are (op code, argument) pairs over those: GATHER (copy connected outputs into an input buffer, adding
+the injected values of that step), SET and GET (one block), DOSTEP (one component). The engines
+(:mod:`~cdpr_cosim.cosim.interpreter`, :mod:`~cdpr_cosim.cosim.native`, :mod:`~cdpr_cosim.cosim.retry`)
 execute a plan; they never build one.
 """
 
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cdpr_cosim.cosim.component import Component, IOBlock
+from cdpr_cosim.cosim.component import FmuComponent, IOBlock
 from cdpr_cosim.cosim.connections import Connection, WiringError
 
 #: coupling orders; the first is the default
@@ -78,7 +79,7 @@ class InputColumns:
 class ExchangePlan:
     """A compiled exchange step (see the module docstring); build one with :func:`build_plan`."""
 
-    components: list[Component]
+    components: list[FmuComponent]
     algorithm: str
     step: float
     start_time: float
@@ -120,20 +121,20 @@ class ExchangePlan:
         step); the blocks list is shared, so :meth:`add_block` on either adds to both."""
         return dataclasses.replace(self, ops=list(ops))
 
-    def call_of(self, op_index: int) -> tuple[Component, str]:
+    def call_of(self, op_index: int) -> tuple[FmuComponent, str]:
         """The component and FMI function of operation ``op_index`` of :attr:`ops` (to name a failure)."""
         op, arg = self.ops[op_index]
         if op == OP_DOSTEP:
-            return self.components[arg], "fmi2DoStep"
+            return self.components[arg], self.components[arg].step_function
         block = self.blocks[arg]
-        return block.component, f"fmi2{'Set' if op == OP_SET else 'Get'}{block.type}"
+        return block.component, block.set_function if op == OP_SET else block.get_function
 
     def nonfinite_outputs(self) -> list[str]:
         """The columns of the Real outputs that are not finite now."""
         return [self.real_columns[i] for i in np.flatnonzero(~np.isfinite(self.y))]
 
 
-def build_plan(components: dict[str, Component], order: list[str], connections: list[Connection],
+def build_plan(components: dict[str, FmuComponent], order: list[str], connections: list[Connection],
                injections: list[Injection], step: float, start_time: float, n_steps: int,
                algorithm: str) -> ExchangePlan:
     """Compile one exchange step of the components (stepped in ``order``) joined by ``connections``.
@@ -155,11 +156,11 @@ def build_plan(components: dict[str, Component], order: list[str], connections: 
     for c in comps:
         names = [v for i, v in real_out if i == c.name]
         if names:
-            plan.reads[c.name].append(plan.add_block(IOBlock(c, names, "Real", y[offset:offset + len(names)])))
+            plan.reads[c.name].append(plan.add_block(c.io_block(names, "Real", y[offset:offset + len(names)])))
             offset += len(names)
         bnames = [v for i, v in bool_out if i == c.name]
         if bnames:
-            plan.reads[c.name].append(plan.add_block(IOBlock(c, bnames, "Boolean", yb[boffset:boffset + len(bnames)])))
+            plan.reads[c.name].append(plan.add_block(c.io_block(bnames, "Boolean", yb[boffset:boffset + len(bnames)])))
             boffset += len(bnames)
     position = {name: k for k, name in enumerate(real_out)}
     source = {(k.dst, k.dst_var): k for k in connections}
@@ -197,24 +198,26 @@ def _injected_matrix(plan: ExchangePlan, injections: list[Injection], in_names: 
     return total
 
 
-def _input_ops(plan: ExchangePlan, c: Component, names: list[str], src: np.ndarray,
+def _input_ops(plan: ExchangePlan, c: FmuComponent, names: list[str], src: np.ndarray,
                injected: np.ndarray | None) -> list[Op]:
     """The operations that set component ``c``'s connected inputs: SETs straight from the output vector
-    for up to three contiguous runs with nothing injected (no copy), else a GATHER into a buffer and one SET."""
+    for up to three contiguous runs with nothing injected (no copy) when each run can be set on its own (FMI
+    3.0 sets arrays whole), else a GATHER into a buffer and one SET."""
     if injected is not None and not injected.any():
         injected = None
     runs = np.split(np.arange(len(src)), np.flatnonzero(np.diff(src) != 1) + 1)
-    if injected is None and len(runs) <= 3:
+    if injected is None and len(runs) <= 3 and (len(runs) == 1 or all(
+            c.settable_alone([names[j] for j in run]) for run in runs)):
         ops = []
         for run in runs:
             lo = int(src[run[0]])
-            block = IOBlock(c, [names[j] for j in run], "Real", plan.y[lo:lo + len(run)])
+            block = c.io_block([names[j] for j in run], "Real", plan.y[lo:lo + len(run)])
             ops.append((OP_SET, plan.add_block(block)))
         return ops
     buffer = np.zeros(len(src))
     plan.gathers.append(Gather(buffer, np.ascontiguousarray(src, dtype=np.intp),
                                None if injected is None else np.ascontiguousarray(injected)))
-    return [(OP_GATHER, len(plan.gathers) - 1), (OP_SET, plan.add_block(IOBlock(c, names, "Real", buffer)))]
+    return [(OP_GATHER, len(plan.gathers) - 1), (OP_SET, plan.add_block(c.io_block(names, "Real", buffer)))]
 
 
 def _step_ops(plan: ExchangePlan) -> list[Op]:

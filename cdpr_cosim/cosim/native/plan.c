@@ -4,11 +4,14 @@
  * The Python master (cdpr_cosim.cosim.algorithm) decides everything: which components, in which order,
  * which variables are read and written, where noise is added and what is recorded. It compiles that into
  * a plan: a short list of operations that is the same for every exchange step. This file only runs the
- * list, step after step, calling the FMUs' own fmi2 functions through the pointers it is given, so that an
- * exchange step costs what its FMU calls cost. cdpr_cosim.cosim.algorithm runs the very same plan in
+ * list, step after step, calling the FMUs' own fmi2 (or fmi3) functions through the pointers it is given, so
+ * that an exchange step costs what its FMU calls cost. An FMI 3.0 component has its own operation variants
+ * (SET3, GET3, DOSTEP3): its getters and setters take the number of values, its Booleans are C bool, its
+ * doStep has out-arguments; the native engine picks the variant by the component's version. cdpr_cosim.cosim.algorithm runs the very same plan in
  * Python too (engine "python"), operation for operation; both give bit-identical results.
  */
 #include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -22,8 +25,13 @@ typedef int (*GetRealFn)(void *, const unsigned int *, size_t, double *);
 typedef int (*SetRealFn)(void *, const unsigned int *, size_t, const double *);
 typedef int (*GetBooleanFn)(void *, const unsigned int *, size_t, int *);
 typedef int (*DoStepFn)(void *, double, double, int);
+/* FMI 3.0: fmi3GetFloat64, fmi3SetFloat64, fmi3GetBoolean, fmi3DoStep */
+typedef int (*Get3Fn)(void *, const unsigned int *, size_t, double *, size_t);
+typedef int (*Set3Fn)(void *, const unsigned int *, size_t, const double *, size_t);
+typedef int (*GetBoolean3Fn)(void *, const unsigned int *, size_t, bool *, size_t);
+typedef int (*DoStep3Fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
-enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4 };
+enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4, OP_SET3 = 5, OP_GET3 = 6, OP_DOSTEP3 = 7 };
 
 typedef struct {
     void *handle;
@@ -31,14 +39,24 @@ typedef struct {
     SetRealFn set_real;
     GetBooleanFn get_boolean;
     DoStepFn do_step;
+    /* FMI 3.0 (NULL for an FMI 2.0 component) */
+    Get3Fn get_float64;
+    Set3Fn set_float64;
+    GetBoolean3Fn get_boolean3;
+    DoStep3Fn do_step3;
 } PlanComponent;
 
 typedef struct {
     int component;
     int is_boolean;
     const unsigned int *vr;
-    size_t n;
-    void *values;
+    size_t n;             /* values */
+    void *values;         /* n doubles, or n ints for Booleans */
+    /* FMI 3.0 */
+    size_t n_vr;          /* value references (an array counts once) */
+    void *raw;            /* NULL: the call uses values; else all values of the n_vr references (n_raw) */
+    size_t n_raw;
+    const long *index;    /* with raw: values[i] is raw[index[i]] */
 } PlanBlock;
 
 typedef struct {
@@ -130,6 +148,39 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
             case OP_DOSTEP: {
                 const PlanComponent *c = &p->components[op->arg];
                 st = c->do_step(c->handle, t, p->h, 1);
+                break;
+            }
+            case OP_SET3: {
+                const PlanBlock *b = &p->blocks[op->arg];
+                const PlanComponent *c = &p->components[b->component];
+                if (b->raw) {
+                    for (i = 0; i < b->n; i++) ((double *)b->raw)[b->index[i]] = ((const double *)b->values)[i];
+                    st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->raw, b->n_raw);
+                } else {
+                    st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->values, b->n);
+                }
+                break;
+            }
+            case OP_GET3: {
+                const PlanBlock *b = &p->blocks[op->arg];
+                const PlanComponent *c = &p->components[b->component];
+                if (b->is_boolean) {
+                    st = c->get_boolean3(c->handle, b->vr, b->n_vr, (bool *)b->raw, b->n_raw);
+                    for (i = 0; i < b->n; i++) ((int *)b->values)[i] = ((const bool *)b->raw)[b->index[i]];
+                } else if (b->raw) {
+                    st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->raw, b->n_raw);
+                    for (i = 0; i < b->n; i++) ((double *)b->values)[i] = ((const double *)b->raw)[b->index[i]];
+                } else {
+                    st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->values, b->n);
+                }
+                break;
+            }
+            case OP_DOSTEP3: {
+                const PlanComponent *c = &p->components[op->arg];
+                bool event = false, terminate = false, early = false;
+                double last = 0.0;
+                st = c->do_step3(c->handle, t, p->h, true, &event, &terminate, &early, &last);
+                if (terminate && st < 3) st = 3; /* the FMU asked to end the simulation */
                 break;
             }
             default:

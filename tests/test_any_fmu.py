@@ -1,0 +1,165 @@
+"""A master for any FMU: FMI 3.0 Co-Simulation components beside FMI 2.0 ones (arrays, getters and setters,
+doStep's out-arguments, FMU states), in both engines; refused archives (version, interface)."""
+
+from __future__ import annotations
+
+import shutil
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdpr_cosim import system
+from cdpr_cosim.cli import main
+from cdpr_cosim.cosim.component3 import Fmi3Slave
+from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
+from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.run import simulate
+from cdpr_cosim.scenario import NoiseEntry, Scenario, load_scenario
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+NAMES = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
+
+
+@pytest.fixture(scope="module")
+def fmi3() -> dict[str, Path]:
+    """The project's three FMUs as FMI 3.0 archives (what ``cdpr-cosim export ... --fmi 3.0`` builds)."""
+    return {inst: fmu_path(name, fmi_version="3.0") for inst, name in NAMES.items()}
+
+
+@pytest.fixture(scope="module")
+def short() -> Scenario:
+    """The paper's nominal move, cut to 2 s (the start of the move, where every signal changes)."""
+    return replace(load_scenario(SCENARIOS / "paper_nominal.toml"), stop_time=2.0)
+
+
+def _run(sc: Scenario):
+    results = simulate(sc)
+    assert results.status == "completed", results.reason
+    return results
+
+
+def _same(a, b) -> None:
+    assert a.columns == b.columns
+    assert a.data.shape == b.data.shape and a.data.tobytes() == b.data.tobytes()
+
+
+@pytest.mark.parametrize("engine", ["native", "python"])
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_fmi3_closed_loop_equals_fmi2_bit_for_bit(fmi3: dict, short: Scenario, engine: str, algorithm: str) -> None:
+    sc2 = replace(short, algorithm=algorithm, engine=engine)
+    ref = _run(sc2)
+    res = _run(replace(sc2, fmus=dict(fmi3)))
+    assert res.info.engine == engine
+    _same(ref, res)
+
+
+@pytest.mark.parametrize("engine", ["native", "python"])
+def test_mixed_versions_and_noise_on_an_fmi3_array_input(fmi3: dict, short: Scenario, engine: str) -> None:
+    """An FMI 3.0 plant between FMI 2.0 controller and trajectory, with noise on its tension array (a gathered
+    set of the whole array): the FMI 2.0 run, bit for bit."""
+    sc2 = replace(short, engine=engine, noise=[NoiseEntry(("plant.tension",), 0.001, 0.001, None)])
+    _same(_run(sc2), _run(replace(sc2, fmus={"plant": fmi3["plant"]})))
+    _same(_run(sc2), _run(replace(sc2, fmus={"controller": fmi3["controller"], "trajectory": fmi3["trajectory"]})))
+
+
+def test_fmi3_retry_uses_fmu_states(fmi3: dict, short: Scenario) -> None:
+    """on_discard = "retry" saves and restores FMI 3.0 FMU states every step: same results as FMI 2.0."""
+    sc2 = replace(short, stop_time=0.5, on_discard="retry", engine="python")
+    _same(_run(sc2), _run(replace(sc2, fmus=dict(fmi3))))
+
+
+def test_fmi3_array_elements_partial_get_and_set(fmi3: dict) -> None:
+    """A block of some elements of an array reads them; a set of some elements leaves the others as they were;
+    an N x 3 array's elements answer to their FMI 2.0 names too."""
+    plant = open_component("plant", fmi3["plant"])
+    try:
+        assert isinstance(plant, Fmi3Slave) and plant.fmi_version == "3.0"
+        assert plant.variable("anchor[2].z") is plant.variable("anchor[2][3]")
+        plant.set_parameters({"anchor[2].z": 3.1})
+        plant.initialize(0.0, None)
+        anchor = plant.io_block(["anchor[2][3]", "anchor[1][1]"])
+        assert anchor.get() == 0 and anchor.values[0] == 3.1
+        before = plant.io_block([f"tension[{i}]" for i in range(1, 5)])
+        assert before.get() == 0 and before.values.all()
+        one = plant.io_block(["tension[3]"], values=np.array([42.0]))
+        assert not plant.settable_alone(["tension[3]"]) and one.raw is not None
+        assert one.set() == 0
+        after = plant.io_block([f"tension[{i}]" for i in range(1, 5)])
+        assert after.raw is None  # a whole array: the call uses the values themselves
+        assert after.get() == 0
+        expected = before.values.copy()
+        expected[2] = 42.0
+        assert after.values.tolist() == expected.tolist()
+    finally:
+        plant.close()
+
+
+def _rewrite(src: Path, out: Path, replace_members: dict[str, bytes | None]) -> Path:
+    """A copy of the archive ``src`` with members replaced (None: removed)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            if item.filename in replace_members:
+                continue
+            zout.writestr(item, zin.read(item.filename))
+        for name, data in replace_members.items():
+            if data is not None:
+                zout.writestr(name, data)
+    return out
+
+
+def _scenario_with(tmp_path: Path, plant: Path) -> Path:
+    text = (SCENARIOS / "paper_nominal.toml").read_text().replace("stop_time = 20.0", "stop_time = 0.1")
+    path = tmp_path / "sc.toml"
+    path.write_text(text + f'\n[fmus]\nplant = "{plant}"\n')
+    return path
+
+
+def _refused(capsys: pytest.CaptureFixture, scenario: Path, tmp_path: Path, *match: str) -> None:
+    assert main(["run", str(scenario), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "fmus.plant" in err, err
+    for text in match:
+        assert text in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_fmu_of_another_version_than_it_claims(fmi3: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """An FMI 3.0 model description over an FMI 2.0 binary, and the other way round: one line, exit 2."""
+    fmi2 = fmu_path("cdpr_plant")
+    with zipfile.ZipFile(fmi2) as z2, zipfile.ZipFile(fmi3["plant"]) as z3:
+        bin2 = z2.read("binaries/linux64/cdpr_plant.so")
+        bin3 = z3.read("binaries/x86_64-linux/cdpr_plant.so")
+    lying3 = _rewrite(fmi3["plant"], tmp_path / "lying3.fmu", {"binaries/x86_64-linux/cdpr_plant.so": bin2})
+    _refused(capsys, _scenario_with(tmp_path, lying3), tmp_path, "claims FMI 3.0", "FMI 2.0 binary")
+    lying2 = _rewrite(fmi2, tmp_path / "lying2.fmu", {"binaries/linux64/cdpr_plant.so": bin3})
+    _refused(capsys, _scenario_with(tmp_path, lying2), tmp_path, "claims FMI 2.0", "FMI 3.0 binary")
+
+
+def test_a_model_exchange_only_fmu_asked_for_co_simulation(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    fmi2 = fmu_path("cdpr_plant")
+    with zipfile.ZipFile(fmi2) as z:
+        md = z.read("modelDescription.xml").decode()
+    start = md.index("<CoSimulation")
+    end = md.index(">", md.index("</CoSimulation>") if "</CoSimulation>" in md else start) + 1
+    me_only = _rewrite(fmi2, tmp_path / "me_only.fmu", {"modelDescription.xml": (md[:start] + md[end:]).encode()})
+    with pytest.raises(FmuInterfaceError, match="no Co-Simulation interface"):
+        open_component("plant", me_only)
+    _refused(capsys, _scenario_with(tmp_path, me_only), tmp_path, "no Co-Simulation interface",
+             'interface = "model-exchange"')
+
+
+def test_fmi3_fmu_in_a_scenario_records_its_files(fmi3: dict, tmp_path: Path) -> None:
+    """``[fmus]`` may name FMI 3.0 archives: run.json records them like FMI 2.0 ones."""
+    copy = tmp_path / "plant3.fmu"
+    shutil.copyfile(fmi3["plant"], copy)
+    scenario = _scenario_with(tmp_path, copy)
+    assert main(["run", str(scenario), "--out", str(tmp_path / "run"), "--quiet", "--no-plots"]) == 0
+    assert main(["replay", str(tmp_path / "run" / "run.json"), "--out", str(tmp_path / "replay"), "--quiet"]) == 0
+    cs = system.build(load_scenario(scenario))
+    try:
+        assert cs.components["plant"].fmi_version == "3.0" and cs.components["controller"].fmi_version == "2.0"
+    finally:
+        cs.close()
