@@ -21,7 +21,11 @@ tension saturates).
 ``[geometry]``: ``preset`` ("crossed" | "radial"); ``parameters``, a table of FMU model parameters
 (``mass``, ``"anchor[1].x"``, ...) overriding the preset for plant and controller alike.
 ``[plant]``: ``start`` = [x, y, z, gamma] [m, m, m, rad] ([1, 1, 1, 0]): alpha, beta and the start tensions
-come from the static equilibrium there; ``integrator_step`` [s] (0.001).
+come from the static equilibrium there; ``integrator_step`` [s] (0.001); ``interface`` ("co-simulation": the
+FMU integrates itself with RK4 of ``integrator_step`` | "model-exchange": the master integrates the FMU's Model
+Exchange interface, restarting at every exchange step); the master's method for Model Exchange components,
+``integrator`` ("rk4": fixed steps of at most ``integrator_step`` | "dop853", "rk45", "radau", "bdf", "lsoda":
+SciPy's adaptive solve_ivp with ``rtol`` (1e-8) and ``atol`` (1e-10)); only the Python engine runs Model Exchange.
 ``[trajectory]``: ``end`` = [x, y, z, gamma] ([2, 2, 1.5, 0]); ``t_start`` [s] (0); ``duration`` [s] (10);
 ``path`` ("quintic": point to point | "via": through ``via`` = [[x, y, z, gamma, t], ...], 1..8 points passed
 at t_start + t, t increasing in (0, duration) | "circle": through the start point about the axis through
@@ -33,7 +37,8 @@ input shaping of the reference against the sway: ``shaper_frequency`` = "auto" o
 ``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
 z, gamma each [p1, p2]; ``tension_min``, ``tension_max`` [N] (1, 500); ``max_condition_number`` (1e6);
 ``model``: a table of model parameters for the controller's own copy, where it differs from the plant.
-``[fmus]``: ``plant``, ``controller``, ``trajectory``: paths of FMU files to use instead of the built ones.
+``[fmus]``: ``plant``, ``controller``, ``trajectory``: paths of FMU files (FMI 2.0 or 3.0) to use instead of the
+built ones, or tables ``{ path = "...", interface = "model-exchange" }``.
 ``[[noise]]``: ``inputs``: input names ``"plant.tension[1]"``, or a family ``"plant.tension"`` for all of
 its elements; ``power`` (the PSD height); ``sample_time`` [s]; ``seed`` (the run's seed + index).
 ``[[connection]]``: ``from = "instance.output"``, ``to = "instance.input"``, replacing the default wiring
@@ -62,6 +67,8 @@ from cdpr_cosim.validation import expect_vector as _vector
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ENGINES = ("auto", "native", "python")
 INSTANCES = ("plant", "controller", "trajectory")
+INTERFACES = ("co-simulation", "model-exchange")
+ME_METHODS = ("rk4", "dop853", "rk45", "radau", "bdf", "lsoda")
 ROOM_MARGIN = 0.0
 DISCARD_POLICIES = ("stop", "retry")
 LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
@@ -100,6 +107,11 @@ class Scenario:
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
     integrator_step: float = 0.001
+    #: instances run through their Model Exchange interface (the others: Co-Simulation)
+    model_exchange: tuple[str, ...] = ()
+    me_integrator: str = "rk4"
+    me_rtol: float = 1e-8
+    me_atol: float = 1e-10
     end: tuple[float, float, float, float] = (2.0, 2.0, 1.5, 0.0)
     t_start: float = 0.0
     duration: float = 10.0
@@ -227,7 +239,7 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     _check_model(sc, sc.geometry_parameters, where("geometry.parameters"))
 
     plant = _table(data.get("plant", {}), where("plant"))
-    _keys(plant, ("start", "integrator_step"), where("plant"))
+    _keys(plant, ("start", "integrator_step", "interface", "integrator", "rtol", "atol"), where("plant"))
     sc.start = _vector(plant.get("start", list(sc.start)), where("plant.start"), 4)
     sc.integrator_step = _number(plant.get("integrator_step", sc.integrator_step), where("plant.integrator_step"),
                                  positive=True)
@@ -235,6 +247,11 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
         raise ScenarioError(f"{where('plant.integrator_step')}: {sc.integrator_step:g} s would take more than "
                             f"{MAX_SUBSTEPS_PER_STEP} RK4 steps per exchange step of {sc.step:g} s (allowed: >= "
                             f"{sc.step / MAX_SUBSTEPS_PER_STEP:g} s)")
+    if _string(plant.get("interface", "co-simulation"), where("plant.interface"), INTERFACES) == "model-exchange":
+        sc.model_exchange = ("plant",)
+    sc.me_integrator = _string(plant.get("integrator", sc.me_integrator), where("plant.integrator"), ME_METHODS)
+    sc.me_rtol = _number(plant.get("rtol", sc.me_rtol), where("plant.rtol"), positive=True)
+    sc.me_atol = _number(plant.get("atol", sc.me_atol), where("plant.atol"), positive=True)
 
     traj = _table(data.get("trajectory", {}), where("trajectory"))
     _keys(traj, TRAJECTORY_KEYS, where("trajectory"))
@@ -261,6 +278,17 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     fmus = _table(data.get("fmus", {}), where("fmus"))
     _keys(fmus, INSTANCES, where("fmus"))
     for key, value in fmus.items():
+        if isinstance(value, dict):
+            _keys(value, ("path", "interface"), where(f"fmus.{key}"))
+            if "path" not in value:
+                raise ScenarioError(f"{where(f'fmus.{key}.path')}: required")
+            interface = _string(value.get("interface", "co-simulation"), where(f"fmus.{key}.interface"), INTERFACES)
+            if interface == "model-exchange" and key not in sc.model_exchange:
+                sc.model_exchange = tuple(i for i in INSTANCES if i in (*sc.model_exchange, key))
+            elif interface == "co-simulation" and key in sc.model_exchange:
+                raise ScenarioError(f"{where(f'fmus.{key}.interface')}: \"co-simulation\", but plant.interface "
+                                    "says \"model-exchange\"")
+            value = value["path"]
         fmu = Path(_string(value, where(f"fmus.{key}")))
         if not fmu.is_absolute() and base_dir is not None:
             fmu = base_dir / fmu
@@ -284,6 +312,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
+    if sc.model_exchange:
+        check_run_size(sc, path)  # again, now that the interfaces are known
     _check_room(sc, path)
     return sc
 
@@ -299,6 +329,10 @@ def check_run_size(sc: Scenario, path: str) -> None:
                             f"{MAX_ROWS} are allowed (record_every >= {-(-n_steps // (MAX_ROWS - 1))})")
     if sc.min_step is not None and sc.min_step > sc.step:
         raise ScenarioError(f"{path}: run.min_step: {sc.min_step:g} s must be <= run.step = {sc.step:g} s")
+    if sc.model_exchange and sc.engine == "native":
+        raise ScenarioError(f"{path}: run.engine: 'native' cannot run Model Exchange components "
+                            f"({', '.join(sc.model_exchange)}, integrated by the master in Python): use \"auto\" or "
+                            "\"python\"")
     if sc.on_discard == "retry" and sc.engine == "native":
         raise ScenarioError(f"{path}: run.engine: 'native' cannot retry a discarded step (on_discard = \"retry\" "
                             "needs engine \"python\" or \"auto\")")
@@ -498,7 +532,10 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
                    "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
         "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
-        "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step},
+        "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step,
+                  **({"interface": "model-exchange"} if "plant" in sc.model_exchange else {}),
+                  **({"integrator": sc.me_integrator, "rtol": sc.me_rtol, "atol": sc.me_atol}
+                     if sc.model_exchange else {})},
         "trajectory": {"end": list(sc.end), "t_start": sc.t_start, "duration": sc.duration, "path": sc.path,
                        **({"via": [list(row) for row in sc.via]} if sc.path == "via" else {}),
                        **({"circle_center": list(sc.circle_center), "circle_axis": list(sc.circle_axis),
@@ -508,7 +545,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
                        "model": dict(sc.controller_model)},
-        "fmus": {k: str(v) for k, v in sc.fmus.items()},
+        "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
+                 else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,
                    **({"seed": e.seed} if e.seed is not None else {})} for e in sc.noise],
         "connection": [{"from": a, "to": b} for a, b in sc.connections],

@@ -23,6 +23,7 @@ from cdpr_cosim.cosim.connections import (
     parse_endpoint,
 )
 from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
+from cdpr_cosim.cosim.model_exchange import Integrator
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.fmu.build import fmu_path
@@ -143,18 +144,25 @@ def fmu_files(sc: Scenario) -> dict[str, Path]:
     return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
 
 
-def _component(inst: str, path: Path, from_scenario: bool, where: str) -> FmuComponent:
-    """Load one instance (any FMI 2.0 or 3.0 Co-Simulation archive); an FMU file the scenario named that
-    cannot be used is a refused input."""
-    if not from_scenario:
+def _component(inst: str, path: Path, from_scenario: bool, where: str, interface: str = "co-simulation",
+               integrator: Integrator | None = None) -> FmuComponent:
+    """Load one instance (any FMI 2.0 or 3.0 archive, Co-Simulation or, integrated by the master, Model
+    Exchange); an FMU file the scenario named that cannot be used is a refused input."""
+    if not from_scenario and interface == "co-simulation":
         return Component(inst, path)
     try:
-        return open_component(inst, path)
+        return open_component(inst, path, interface, integrator)
     except FmuInterfaceError as exc:
         raise ScenarioError(f"{where}: fmus.{inst}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 (zip, XML, library loading and instantiation all fail differently)
         detail = " ".join(str(exc).split()) or type(exc).__name__
         raise ScenarioError(f"{where}: fmus.{inst}: {path} is not a usable FMU ({detail})") from None
+
+
+def me_integrator(sc: Scenario) -> Integrator:
+    """How the master integrates the scenario's Model Exchange components (plant.integrator, .rtol, .atol; the
+    RK4 step is plant.integrator_step)."""
+    return Integrator(sc.me_integrator, sc.integrator_step, sc.me_rtol, sc.me_atol)
 
 
 def build(sc: Scenario) -> CoSimulation:
@@ -164,8 +172,10 @@ def build(sc: Scenario) -> CoSimulation:
     files = fmu_files(sc)
     components: dict[str, FmuComponent] = {}
     try:
+        integrator = me_integrator(sc)
         for inst in DEFAULT_ORDER:
-            components[inst] = _component(inst, files[inst], inst in sc.fmus, where)
+            interface = "model-exchange" if inst in sc.model_exchange else "co-simulation"
+            components[inst] = _component(inst, files[inst], inst in sc.fmus, where, interface, integrator)
         for inst, values in component_parameters(sc, eq).items():
             try:
                 components[inst].set_parameters(values)

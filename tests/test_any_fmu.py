@@ -163,3 +163,75 @@ def test_fmi3_fmu_in_a_scenario_records_its_files(fmi3: dict, tmp_path: Path) ->
         assert cs.components["plant"].fmi_version == "3.0" and cs.components["controller"].fmi_version == "2.0"
     finally:
         cs.close()
+
+
+# ------------------------------------------------------------------------------------------ Model Exchange
+
+
+def _me(sc: Scenario, **changes) -> Scenario:
+    return replace(sc, model_exchange=("plant",), **changes)
+
+
+def _max_diff(a, b, columns: list[str]) -> float:
+    return max(float(np.max(np.abs(a[c] - b[c]))) for c in columns)
+
+
+POSE = [f"plant.{v}" for v in ("x", "y", "z", "alpha", "beta", "gamma")]
+
+
+@pytest.mark.parametrize("version", ["2.0", "3.0"])
+def test_model_exchange_rk4_equals_the_co_simulation_plant(fmi3: dict, short: Scenario, version: str) -> None:
+    """The master's RK4 on the plant's Model Exchange interface, with the plant's own step rule and step,
+    against the plant's Co-Simulation RK4: the same to rounding (the FMU's RK4 takes the stages' sines and
+    cosines by angle addition, about an ulp from libm's)."""
+    ref = _run(short)
+    sc = _me(short, fmus={"plant": fmi3["plant"]} if version == "3.0" else {})
+    res = _run(sc)
+    assert res.info.engine == "python"  # auto: Model Exchange runs in the Python engine
+    assert res.columns == ref.columns
+    assert _max_diff(res, ref, POSE[:3]) < 1e-13 and _max_diff(res, ref, POSE[3:]) < 1e-12
+
+
+def test_model_exchange_adaptive_within_1e_6_m_of_a_fine_co_simulation(short: Scenario) -> None:
+    """DOP853 (rtol 1e-10, atol 1e-12) restarted at every exchange step against the Co-Simulation plant with
+    RK4 steps of 0.1 ms."""
+    fine = _run(replace(short, integrator_step=1e-4))
+    adaptive = _run(_me(short, me_integrator="dop853", me_rtol=1e-10, me_atol=1e-12))
+    assert adaptive.info.engine == "python" and adaptive.columns == fine.columns
+    assert _max_diff(adaptive, fine, POSE[:3]) < 1e-6 and _max_diff(adaptive, fine, POSE[3:]) < 1e-6
+
+
+def test_model_exchange_only_fmu_runs_through_fmus_table(tmp_path: Path, short: Scenario) -> None:
+    """A Model Exchange-only archive named in [fmus] with interface = "model-exchange" runs, and a run with it
+    replays bit for bit."""
+    fmi2 = fmu_path("cdpr_plant")
+    with zipfile.ZipFile(fmi2) as z:
+        md = z.read("modelDescription.xml").decode()
+    start = md.index("<CoSimulation")
+    end = md.index(">", md.index("</CoSimulation>") if "</CoSimulation>" in md else start) + 1
+    me_only = _rewrite(fmi2, tmp_path / "me_only.fmu", {"modelDescription.xml": (md[:start] + md[end:]).encode()})
+    text = (SCENARIOS / "paper_nominal.toml").read_text().replace("stop_time = 20.0", "stop_time = 0.3")
+    scenario = tmp_path / "me.toml"
+    scenario.write_text(text + f'\n[fmus]\nplant = {{ path = "{me_only}", interface = "model-exchange" }}\n')
+    assert load_scenario(scenario).model_exchange == ("plant",)
+    assert main(["run", str(scenario), "--out", str(tmp_path / "run"), "--quiet", "--no-plots"]) == 0
+    assert main(["replay", str(tmp_path / "run" / "run.json"), "--out", str(tmp_path / "replay"), "--quiet"]) == 0
+
+
+@pytest.mark.parametrize(("plant", "engine", "match"), [
+    ('interface = "model-exchange"', "native", "'native' cannot run Model Exchange"),
+    ('interface = "model exchange"', None, "plant.interface"),
+    ('interface = "model-exchange"\nintegrator = "euler"', None, "plant.integrator"),
+    ('interface = "model-exchange"\nrtol = -1', None, "plant.rtol"),
+])
+def test_model_exchange_refusals(tmp_path: Path, capsys: pytest.CaptureFixture, plant: str, engine: str | None,
+                                 match: str) -> None:
+    text = (SCENARIOS / "paper_nominal.toml").read_text().replace("integrator_step = 0.001",
+                                                                   f"integrator_step = 0.001\n{plant}")
+    scenario = tmp_path / "sc.toml"
+    scenario.write_text(text)
+    args = ["run", str(scenario), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]
+    assert main(args + (["--engine", engine] if engine else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err, err
+    assert not (tmp_path / "out").exists()

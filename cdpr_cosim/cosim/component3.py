@@ -66,7 +66,7 @@ class IOBlock3:
     """A fixed set of Float64 (or Boolean) scalars of an FMI 3.0 component read or written in one call (see the
     module docstring); ``values`` (float64, or int32 for Booleans, like the FMI 2.0 block) is the master's side."""
 
-    def __init__(self, component: Fmi3Slave, names: list[str], type_name: str = "Real",
+    def __init__(self, component: Fmi3Variables, names: list[str], type_name: str = "Real",
                  values: np.ndarray | None = None) -> None:
         self.component = component
         self.names = list(names)
@@ -126,32 +126,10 @@ class IOBlock3:
         return self._set(self.component.handle, self.vr, self._n_vr, self._ptr, self._n_values)
 
 
-class Fmi3Slave(FmuComponent):
-    """A named FMI 3.0 Co-Simulation instance of an FMU archive (the interface of :class:`.component.Component`).
-
-    ``variables`` has one entry per scalar element (see the module docstring); :meth:`element` says where it
-    lives."""
-
-    fmi_version = "3.0"
-    step_function = "fmi3DoStep"
-
-    def __init__(self, name: str, fmu_path: Path, logging: bool = False) -> None:
-        self._open(name, fmu_path)
-        md = self.model_description
-        if md.coSimulation is None:
-            raise ValueError(f"{name}: {self.path} has no Co-Simulation interface")
-        self._scalarize(md)
-        ident = md.coSimulation.modelIdentifier
-        self._check_binary(Path(self.unzip_dir) / "binaries" / platform_tuple / (ident + sharedLibraryExtension))
-        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
-                              instanceName=name)
-        try:
-            self._fmu.instantiate(loggingOn=logging, logMessage=self._on_log)
-        except Exception as exc:
-            raise ComponentError(name, "fmi3InstantiateCoSimulation", 3, self.last_error() or str(exc)) from None
-        self.dll = self._fmu.dll
-        self.handle = ctypes.c_void_p(self._fmu.component)
-        self._bind()
+class Fmi3Variables:
+    """The FMI 3.0 variable handling shared by the Co-Simulation and the Model Exchange component: one
+    :class:`~.component.Variable` per scalar element (see the module docstring), :meth:`element` says where
+    it lives; the get/set blocks are :class:`IOBlock3`."""
 
     def _scalarize(self, md) -> None:  # noqa: ANN001 (an fmpy ModelDescription)
         """One Variable per scalar element, the element table, the known values of every Float64 array."""
@@ -191,33 +169,6 @@ class Fmi3Slave(FmuComponent):
         text = (message or b"").decode(errors="replace")
         self.log.append(LogRecord(self.name, int(status), (category or b"").decode(errors="replace"), text))
 
-    def _bind(self) -> None:
-        dll = self.dll
-        for fn in ("fmi3GetFloat64", "fmi3SetFloat64"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p, ctypes.c_size_t]
-            getattr(dll, fn).restype = ctypes.c_int
-        for fn in ("fmi3GetBoolean", "fmi3SetBoolean"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_bool_p, ctypes.c_size_t]
-            getattr(dll, fn).restype = ctypes.c_int
-        dll.fmi3DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool, _c_bool_p,
-                                   _c_bool_p, _c_bool_p, _c_double_p]
-        dll.fmi3DoStep.restype = ctypes.c_int
-        dll.fmi3EnterInitializationMode.argtypes = [ctypes.c_void_p, ctypes.c_bool, ctypes.c_double, ctypes.c_double,
-                                                    ctypes.c_bool, ctypes.c_double]
-        for fn in ("fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3Terminate"):
-            getattr(dll, fn).restype = ctypes.c_int
-        for fn in ("fmi3ExitInitializationMode", "fmi3Terminate", "fmi3FreeInstance"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p]
-        for fn in ("fmi3GetFMUState", "fmi3FreeFMUState"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
-            getattr(dll, fn).restype = ctypes.c_int
-        dll.fmi3SetFMUState.argtypes, dll.fmi3SetFMUState.restype = [ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int
-        self._do_step = dll.fmi3DoStep
-        self._event, self._terminate, self._early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
-        self._last = ctypes.c_double()
-        self._out = (ctypes.byref(self._event), ctypes.byref(self._terminate), ctypes.byref(self._early),
-                     ctypes.byref(self._last))
-
     # ------------------------------------------------------------------------------------------ variables
 
     def variable(self, name: str) -> Variable:
@@ -253,27 +204,26 @@ class Fmi3Slave(FmuComponent):
             if e.vr in self._known:
                 self._known[e.vr][e.index] = float(value)
 
-    def native_calls(self) -> NativeCalls:
+
+    def _bind_io(self) -> None:
+        """Argument types of the get/set, life-cycle and FMU-state functions both interfaces share."""
         dll = self.dll
-        return NativeCalls(3, self.handle.value, function_address(dll.fmi3GetFloat64),
-                           function_address(dll.fmi3SetFloat64), function_address(dll.fmi3GetBoolean),
-                           function_address(dll.fmi3DoStep))
-
-    # ---------------------------------------------------------------------------------------- life cycle
-
-    def initialize(self, start_time: float, stop_time: float | None) -> None:
-        dll = self.dll
-        self.check(dll.fmi3EnterInitializationMode(self.handle, False, 0.0, start_time, stop_time is not None,
-                                                   stop_time or 0.0), "fmi3EnterInitializationMode")
-        self.check(dll.fmi3ExitInitializationMode(self.handle), "fmi3ExitInitializationMode")
-        self.time = start_time
-
-    def do_step(self, t: float, h: float) -> int:
-        status = self._do_step(self.handle, t, h, True, *self._out)
-        if self._terminate.value and status < 3:
-            self.log.append(LogRecord(self.name, 3, "logStatusError", "fmi3DoStep: the FMU requested termination"))
-            return 3
-        return status
+        for fn in ("fmi3GetFloat64", "fmi3SetFloat64"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p, ctypes.c_size_t]
+            getattr(dll, fn).restype = ctypes.c_int
+        for fn in ("fmi3GetBoolean", "fmi3SetBoolean"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_bool_p, ctypes.c_size_t]
+            getattr(dll, fn).restype = ctypes.c_int
+        dll.fmi3EnterInitializationMode.argtypes = [ctypes.c_void_p, ctypes.c_bool, ctypes.c_double, ctypes.c_double,
+                                                    ctypes.c_bool, ctypes.c_double]
+        for fn in ("fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3Terminate"):
+            getattr(dll, fn).restype = ctypes.c_int
+        for fn in ("fmi3ExitInitializationMode", "fmi3Terminate", "fmi3FreeInstance"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p]
+        for fn in ("fmi3GetFMUState", "fmi3FreeFMUState"):
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+            getattr(dll, fn).restype = ctypes.c_int
+        dll.fmi3SetFMUState.argtypes, dll.fmi3SetFMUState.restype = [ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int
 
     def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
         """fmi3GetFMUState: a new FMU state, or the given one overwritten."""
@@ -298,3 +248,65 @@ class Fmi3Slave(FmuComponent):
         self.dll.fmi3Terminate(self.handle)
         self.dll.fmi3FreeInstance(self.handle)
         self._fmu.freeLibrary()
+
+
+class Fmi3Slave(Fmi3Variables, FmuComponent):
+    """A named FMI 3.0 Co-Simulation instance of an FMU archive (the interface of :class:`.component.Component`).
+
+    ``variables`` has one entry per scalar element (see the module docstring); :meth:`element` says where it
+    lives."""
+
+    fmi_version = "3.0"
+    step_function = "fmi3DoStep"
+
+    def __init__(self, name: str, fmu_path: Path, logging: bool = False) -> None:
+        self._open(name, fmu_path)
+        md = self.model_description
+        if md.coSimulation is None:
+            raise ValueError(f"{name}: {self.path} has no Co-Simulation interface")
+        self._scalarize(md)
+        ident = md.coSimulation.modelIdentifier
+        self._check_binary(Path(self.unzip_dir) / "binaries" / platform_tuple / (ident + sharedLibraryExtension))
+        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
+                              instanceName=name)
+        try:
+            self._fmu.instantiate(loggingOn=logging, logMessage=self._on_log)
+        except Exception as exc:
+            raise ComponentError(name, "fmi3InstantiateCoSimulation", 3, self.last_error() or str(exc)) from None
+        self.dll = self._fmu.dll
+        self.handle = ctypes.c_void_p(self._fmu.component)
+        self._bind()
+
+    def _bind(self) -> None:
+        self._bind_io()
+        dll = self.dll
+        dll.fmi3DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool, _c_bool_p,
+                                   _c_bool_p, _c_bool_p, _c_double_p]
+        dll.fmi3DoStep.restype = ctypes.c_int
+        self._do_step = dll.fmi3DoStep
+        self._event, self._terminate, self._early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
+        self._last = ctypes.c_double()
+        self._out = (ctypes.byref(self._event), ctypes.byref(self._terminate), ctypes.byref(self._early),
+                     ctypes.byref(self._last))
+
+    def native_calls(self) -> NativeCalls:
+        dll = self.dll
+        return NativeCalls(3, self.handle.value, function_address(dll.fmi3GetFloat64),
+                           function_address(dll.fmi3SetFloat64), function_address(dll.fmi3GetBoolean),
+                           function_address(dll.fmi3DoStep))
+
+    # ---------------------------------------------------------------------------------------- life cycle
+
+    def initialize(self, start_time: float, stop_time: float | None) -> None:
+        dll = self.dll
+        self.check(dll.fmi3EnterInitializationMode(self.handle, False, 0.0, start_time, stop_time is not None,
+                                                   stop_time or 0.0), "fmi3EnterInitializationMode")
+        self.check(dll.fmi3ExitInitializationMode(self.handle), "fmi3ExitInitializationMode")
+        self.time = start_time
+
+    def do_step(self, t: float, h: float) -> int:
+        status = self._do_step(self.handle, t, h, True, *self._out)
+        if self._terminate.value and status < 3:
+            self.log.append(LogRecord(self.name, 3, "logStatusError", "fmi3DoStep: the FMU requested termination"))
+            return 3
+        return status

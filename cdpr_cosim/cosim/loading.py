@@ -80,9 +80,9 @@ def open_component(name: str, path: Path, interface: str = "co-simulation",
         part.modelIdentifier + sharedLibraryExtension)
     check_binary_version(name, path, binary, version)
     if interface == "model-exchange":
-        from cdpr_cosim.cosim.model_exchange import ModelExchangeComponent
+        from cdpr_cosim.cosim.model_exchange import Fmi2ModelExchange, Fmi3ModelExchange
 
-        return ModelExchangeComponent(name, path, integrator)
+        return (Fmi3ModelExchange if version == "3.0" else Fmi2ModelExchange)(name, path, integrator)
     if version == "3.0":
         from cdpr_cosim.cosim.component3 import Fmi3Slave
 
