@@ -2,6 +2,7 @@
 
     cdpr-cosim build [--out DIR]                  compile every FMU (cdpr_cosim.fmu.build_all)
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
+    cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp_import)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
     cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
@@ -53,6 +54,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from cdpr_cosim.run import run_scenario
     from cdpr_cosim.scenario import load_scenario, with_overrides
 
+    if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp_import)
+        from cdpr_cosim.ssp_import import run_ssp
+
+        if args.seed is not None:
+            raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
+        ssp_run = run_ssp(Path(args.scenario), Path(args.out) if args.out else _default_out(Path(args.scenario).stem),
+                          args.stop_time, args.step, args.algorithm, args.engine)
+        res = ssp_run.results
+        print(f"{args.scenario}: {res.status}" + (f" at t = {res.failure_time:g} s: {res.reason}"
+                                                 if res.status != "completed" else "")
+              + f"; {len(res.time)} rows, {ssp_run.settings['algorithm']}, H = {ssp_run.settings['step']:g} s")
+        print(f"results in {ssp_run.out_dir}/ ({', '.join(p.name for p in ssp_run.files)})")
+        return ssp_run.exit_code
+    if args.stop_time is not None:
+        raise UserError(f"{args.scenario}: --stop-time applies to SSP packages; a scenario sets run.stop_time")
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
                         engine=args.engine)
     out = Path(args.out) if args.out else _default_out(sc.name)
@@ -65,7 +81,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from cdpr_cosim.replay import replay
 
     verdict = replay(Path(args.run_json), Path(args.out) if args.out else None, progress=not args.quiet)
-    _report(verdict.outcome, verdict.scenario)
+    if verdict.scenario is not None:  # (an SSP run has no scenario nor summary)
+        _report(verdict.outcome, verdict.scenario)
     for line in verdict.differences:
         print(f"  differs: {line}")
     print("replay identical to the recorded run: " + ("yes (byte for byte)" if verdict.identical else "NO"))
@@ -145,7 +162,8 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_cmd_build)
 
     r = sub.add_parser("run", help="run a scenario file")
-    r.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    r.add_argument("scenario", help="scenario TOML file (see scenarios/), or an SSP package SYSTEM.ssp")
+    r.add_argument("--stop-time", type=float, help="stop time [s] of an SSP run (default: the package's)")
     r.add_argument("--out", help="output directory (default results/<scenario name>)")
     r.add_argument("--step", type=float, help="exchange step H [s], overriding the scenario")
     r.add_argument("--seed", type=int, help="noise seed, overriding the scenario")

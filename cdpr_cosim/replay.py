@@ -53,7 +53,7 @@ def load_record(run_json: Path) -> dict:
         raise ReplayError(f"{run_json}: not a readable run.json ({exc})") from None
     if not isinstance(record, dict):
         raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (not a JSON object)")
-    for key in ("scenario", "fmus", "status", "rows", "results_sha256"):
+    for key in ("ssp" if "ssp" in record else "scenario", "fmus", "status", "rows", "results_sha256"):
         if key not in record:
             raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (no '{key}')")
     return record
@@ -78,6 +78,8 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
     Raises ReplayError for a record that cannot be replayed at all."""
     run_json = Path(run_json)
     record = load_record(run_json)
+    if "ssp" in record:
+        return _replay_ssp(run_json, record, out)
     try:
         sc = scenario_from_record(record)
     except (KeyError, TypeError, AttributeError) as exc:
@@ -101,4 +103,36 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
         verdict.differences.append(f"rows: {len(outcome.results.time)}, recorded {record['rows']}")
     if _sha256(new_csv) != record["results_sha256"]:
         verdict.differences.append(f"{new_csv}: not the same bytes as the recorded results.csv (sha256 differs)")
+    return verdict
+
+
+def _out_dir(run_json: Path, out: Path | None) -> Path:
+    out = Path(out) if out is not None else run_json.parent / "replay"
+    if out.resolve() == run_json.parent.resolve():
+        raise ReplayError(f"--out {out}: that is the recorded run's own directory; a replay never writes over "
+                          "the run it checks")
+    return out
+
+
+def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict:
+    """The replay of an SSP run (cdpr_cosim.ssp_import): the same package (by SHA-256), the same settings."""
+    from cdpr_cosim.ssp_import import run_ssp
+
+    info = record["ssp"]
+    ssp = Path(info["file"])
+    if not ssp.is_file() or _sha256(ssp) != info["sha256"]:
+        raise ReplayError(f"{run_json}: ssp: the recorded package {ssp} is missing or has changed (its sha256 "
+                          "differs), so the run cannot be replayed exactly")
+    out = _out_dir(run_json, out)
+    verdict = ReplayVerdict(recorded_differences(run_json, record))
+    s = info["settings"]
+    outcome = run_ssp(ssp, out, s["stop_time"], s["step"], s["algorithm"], s["engine"])
+    verdict.outcome = outcome  # type: ignore[assignment]
+    if outcome.results.status != record["status"]:
+        verdict.differences.append(f"status: {outcome.results.status}, recorded {record['status']}")
+    if len(outcome.results.time) != record["rows"]:
+        verdict.differences.append(f"rows: {len(outcome.results.time)}, recorded {record['rows']}")
+    if _sha256(outcome.out_dir / "results.csv") != record["results_sha256"]:
+        verdict.differences.append(f"{outcome.out_dir / 'results.csv'}: not the same bytes as the recorded "
+                                   "results.csv (sha256 differs)")
     return verdict

@@ -235,3 +235,77 @@ def test_model_exchange_refusals(tmp_path: Path, capsys: pytest.CaptureFixture, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err, err
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------------------------------- SSP import
+
+
+@pytest.fixture(scope="module")
+def paper_ssp(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The SSP that ``cdpr-cosim export ssp`` writes for the nominal scenario cut to 2 s, and that scenario."""
+    tmp = tmp_path_factory.mktemp("ssp")
+    scenario = tmp / "paper2.toml"
+    scenario.write_text((SCENARIOS / "paper_nominal.toml").read_text().replace("stop_time = 20.0", "stop_time = 2.0"))
+    assert main(["export", "ssp", "--scenario", str(scenario), "--out", str(tmp / "paper.ssp")]) == 0
+    return tmp / "paper.ssp", scenario
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_ssp_run_agrees_with_the_scenario(paper_ssp: tuple, tmp_path: Path, algorithm: str) -> None:
+    """``cdpr-cosim run paper.ssp`` (Jacobi by default, as OSP libcosim and FMPy couple) against the scenario's
+    run with the same coupling: the same columns, within 1e-12 (in fact the same bytes: same binaries, same
+    values, same start-up); and its replay is identical."""
+    from cdpr_cosim.cosim.recorder import read_csv
+
+    ssp, scenario = paper_ssp
+    extra = [] if algorithm == "jacobi" else ["--algorithm", algorithm]
+    assert main(["run", str(ssp), "--out", str(tmp_path / "ssp"), *extra]) == 0
+    assert main(["run", str(scenario), "--out", str(tmp_path / "sc"), "--algorithm", algorithm, "--quiet",
+                 "--no-plots"]) == 0
+    a, b = read_csv(tmp_path / "ssp" / "results.csv"), read_csv(tmp_path / "sc" / "results.csv")
+    assert a.columns == b.columns and a.data.shape == b.data.shape
+    assert float(np.max(np.abs(a.data - b.data))) <= 1e-12
+    assert main(["replay", str(tmp_path / "ssp" / "run.json"), "--out", str(tmp_path / "replay")]) == 0
+
+
+def test_ssp_stop_time_and_step_from_the_command_line(paper_ssp: tuple, tmp_path: Path) -> None:
+    import json
+
+    ssp, _ = paper_ssp
+    assert main(["run", str(ssp), "--out", str(tmp_path / "o"), "--stop-time", "0.5", "--step", "0.002"]) == 0
+    record = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert record["rows"] == 251 and record["ssp"]["settings"]["step"] == 0.002
+
+
+def _ssp_members(ssp: Path) -> dict[str, bytes]:
+    with zipfile.ZipFile(ssp) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"resources/plant.ssv": None}, "resource 'resources/plant.ssv' is missing"),
+    ({"resources/cdpr_controller.fmu": None}, "resource 'resources/cdpr_controller.fmu' is missing"),
+    ("endConnector=\"tension[2]\"/>|endConnector=\"tension[9]\"/>", "unresolved connection"),
+    ('startElement="trajectory"|startElement="path_planner"', "unresolved: no component 'path_planner'"),
+    ('<ssd:DefaultExperiment startTime="0" stopTime="2.0">|<ssd:DefaultExperiment startTime="0">',
+     "no stop time"),
+])
+def test_ssp_refusals(paper_ssp: tuple, tmp_path: Path, capsys: pytest.CaptureFixture, change, match: str) -> None:
+    """A resource missing from the package, an unresolved connection, no stop time: one line, exit 2."""
+    ssp, _ = paper_ssp
+    if isinstance(change, str):
+        old, new = change.split("|")
+        ssd = _ssp_members(ssp)["SystemStructure.ssd"].decode()
+        assert old in ssd
+        change = {"SystemStructure.ssd": ssd.replace(old, new, 1).encode()}
+    bad = _rewrite(ssp, tmp_path / "bad.ssp", change)
+    assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err and "bad.ssp" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_model_exchange_plant_with_retry(short: Scenario) -> None:
+    """on_discard = "retry" saves and restores a Model Exchange component's FMU state: same results."""
+    sc = _me(short, stop_time=0.3, engine="python")
+    _same(_run(sc), _run(replace(sc, on_discard="retry")))

@@ -1,0 +1,352 @@
+"""SSP import: ``cdpr-cosim run SYSTEM.ssp`` runs an SSP 1.0 package with our master.
+
+:func:`read_ssp` reads the package's ``SystemStructure.ssd``: the system's FMU components (``source`` a file
+inside the package), their parameter bindings (an ``.ssv`` file inside the package, or inline parameter
+values; Real parameters), the connections between component connectors, the DefaultExperiment's start and
+stop time, and the fixed exchange step of the OSP annotation (``osp:FixedStepAlgorithm baseStepSize``) where
+present. That is everything ``cdpr-cosim export ssp`` writes. What the master cannot honour is refused with
+one line naming the package (:class:`SspError`, exit status 2): nested systems, connections to the system's
+own connectors, unresolved connections (an element or connector that does not exist), a resource missing
+from the package, parameter types other than Real, parameter mappings.
+
+:func:`run_ssp` runs it: every component opened as what its archive is (FMI 2.0 or 3.0 Co-Simulation), the
+bindings applied as parameters before initialization, the connections as given, Jacobi coupling by default
+(what OSP libcosim and FMPy's ``simulate_ssp`` do; ``--algorithm`` chooses), the components in the order of
+the SSD's elements; results.csv and run.json are written like a scenario's (run.json has an ``ssp`` entry:
+the package, its SHA-256 and the settings), and ``cdpr-cosim replay`` reproduces the run.
+
+The package is extracted once per content into the cache directory (``ssp-<sha256 prefix>/``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from cdpr_cosim.cache import cache_dir, ensure_cache_dir
+from cdpr_cosim.cosim.algorithm import ALGORITHMS, CoSimulation, whole_steps
+from cdpr_cosim.cosim.component import ComponentError, FmuComponent
+from cdpr_cosim.cosim.connections import Connection, WiringError, check_connections
+from cdpr_cosim.cosim.engines import ENGINES
+from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
+from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
+from cdpr_cosim.validation import ScenarioError
+
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+      "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+FMU_TYPES = (None, "application/x-fmu-sharedlibrary")
+
+
+class SspError(ScenarioError):
+    """An SSP package the master cannot run as it is: one line naming the package, exit status 2."""
+
+
+@dataclass
+class SspComponent:
+    """One FMU component of the system: its ``name``, the extracted archive ``fmu``, the ``source`` it has in
+    the package and the Real ``parameters`` its bindings give."""
+
+    name: str
+    fmu: Path
+    source: str
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class SspSystem:
+    """What :func:`read_ssp` reads: ``path`` and ``sha256`` of the package, the system ``name``, components in
+    SSD order, connections, start and stop time [s] (None where the package gives none) and the OSP step [s]."""
+
+    path: Path
+    sha256: str
+    name: str
+    components: list[SspComponent]
+    connections: list[Connection]
+    start_time: float
+    stop_time: float | None
+    step: float | None
+
+
+def _extract(path: Path, sha256: str) -> Path:
+    """The package extracted into the cache (once per content); SspError when it is not a zip archive."""
+    target = cache_dir() / f"ssp-{sha256[:20]}"
+    if (target / ".complete").is_file():
+        return target
+    ensure_cache_dir()
+    tmp = Path(tempfile.mkdtemp(prefix="ssp-", dir=cache_dir()))
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for member in archive.namelist():
+                if member.startswith("/") or ".." in PurePosixPath(member).parts:
+                    raise SspError(f"{path}: member '{member}' points outside the package")
+            archive.extractall(tmp)
+    except zipfile.BadZipFile:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SspError(f"{path}: not an SSP package (not a zip archive)") from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    (tmp / ".complete").write_text(sha256)
+    try:
+        os.replace(tmp, target)
+    except OSError:  # another process installed it first
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def _float(text: str | None, where: str) -> float | None:
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise SspError(f"{where}: '{text}' is not a number") from None
+    if not math.isfinite(value):
+        raise SspError(f"{where}: '{text}' is not a finite number")
+    return value
+
+
+def _resource(root: Path, source: str, where: str) -> Path:
+    """A file named by a ``source`` attribute, inside the package (relative to its root)."""
+    rel = source[len("file:"):] if source.startswith("file:") else source
+    rel = rel[2:] if rel.startswith("./") else rel
+    if "://" in rel or rel.startswith("/") or ".." in PurePosixPath(rel).parts:
+        raise SspError(f"{where}: source '{source}' is not a file inside the package")
+    path = root / rel
+    if not path.is_file():
+        raise SspError(f"{where}: resource '{source}' is missing from the package")
+    return path
+
+
+def _parameters(parameter_set: ET.Element, where: str, prefix: str) -> dict[str, float]:
+    out = {}
+    for p in parameter_set.findall("ssv:Parameters/ssv:Parameter", NS):
+        name = p.get("name", "")
+        if prefix and name.startswith(prefix):
+            name = name[len(prefix):]
+        real = p.find("ssv:Real", NS)
+        if real is None:
+            kind = next((child.tag.split("}")[-1] for child in p), "no value")
+            raise SspError(f"{where}: parameter '{name}' is a {kind}; only Real parameters are supported")
+        out[name] = _float(real.get("value"), f"{where}: parameter '{name}'")
+    return out
+
+
+def _bindings(comp: ET.Element, root: Path, where: str) -> dict[str, float]:
+    values: dict[str, float] = {}
+    for i, binding in enumerate(comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)):
+        here = f"{where}: ParameterBinding[{i}]"
+        if binding.find("ssd:ParameterMapping", NS) is not None:
+            raise SspError(f"{here}: parameter mappings are not supported")
+        prefix = binding.get("prefix", "")
+        source = binding.get("source")
+        if source is not None:
+            path = _resource(root, source, here)
+            try:
+                parameter_set = ET.parse(path).getroot()
+            except ET.ParseError as exc:
+                raise SspError(f"{here}: {source}: not a parameter set ({exc})") from None
+        else:
+            parameter_set = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            if parameter_set is None:
+                raise SspError(f"{here}: neither a source nor inline parameter values")
+        values.update(_parameters(parameter_set, here, prefix))
+    return values
+
+
+def read_ssp(path: Path) -> SspSystem:
+    """Read an SSP package (see the module docstring); SspError for what cannot be run."""
+    path = Path(path)
+    if not path.is_file():
+        raise SspError(f"{path}: SSP file does not exist")
+    sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+    root = _extract(path, sha256)
+    ssd_path = root / "SystemStructure.ssd"
+    if not ssd_path.is_file():
+        raise SspError(f"{path}: not an SSP package (no SystemStructure.ssd)")
+    try:
+        ssd = ET.parse(ssd_path).getroot()
+    except ET.ParseError as exc:
+        raise SspError(f"{path}: SystemStructure.ssd: not XML ({exc})") from None
+    system = ssd.find("ssd:System", NS)
+    if system is None:
+        raise SspError(f"{path}: SystemStructure.ssd has no System")
+    where = f"{path}: system '{system.get('name', '')}'"
+    components = []
+    for element in system.find("ssd:Elements", NS) if system.find("ssd:Elements", NS) is not None else []:
+        tag = element.tag.split("}")[-1]
+        name = element.get("name", "")
+        if tag == "System":
+            raise SspError(f"{where}: element '{name}' is a nested system; nested systems are not supported")
+        if tag != "Component":
+            raise SspError(f"{where}: element '{name}' is a {tag}; only FMU components are supported")
+        if element.get("type") not in FMU_TYPES:
+            raise SspError(f"{where}: component '{name}' has type {element.get('type')}; only FMUs are supported")
+        here = f"{where}: component '{name}'"
+        source = element.get("source")
+        if not source:
+            raise SspError(f"{here}: no source")
+        components.append(SspComponent(name, _resource(root, source, here), source, _bindings(element, root, here)))
+    if not components:
+        raise SspError(f"{where}: no components")
+    names = {c.name for c in components}
+    if len(names) != len(components):
+        raise SspError(f"{where}: two components have the same name")
+    connections = []
+    for i, conn in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
+        a, ca, b, cb = (conn.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
+        here = f"{where}: connection[{i}] {a}.{ca} -> {b}.{cb}"
+        if a is None or b is None:
+            raise SspError(f"{here}: connections to the system's own connectors are not supported")
+        for element in (a, b):
+            if element not in names:
+                raise SspError(f"{here}: unresolved: no component '{element}'")
+        connections.append(Connection(a, ca, b, cb))
+    experiment = ssd.find("ssd:DefaultExperiment", NS)
+    start = stop = step = None
+    if experiment is not None:
+        start = _float(experiment.get("startTime"), f"{path}: DefaultExperiment startTime")
+        stop = _float(experiment.get("stopTime"), f"{path}: DefaultExperiment stopTime")
+        fixed = experiment.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+        if fixed is not None:
+            step = _float(fixed.get("baseStepSize"), f"{path}: osp:FixedStepAlgorithm baseStepSize")
+    return SspSystem(path, sha256, ssd.get("name") or system.get("name", "ssp"), components, connections,
+                     start or 0.0, stop, step)
+
+
+def _open(ssp: SspSystem) -> dict[str, FmuComponent]:
+    """Every component opened and parameterized; the connections checked against their variables."""
+    opened: dict[str, FmuComponent] = {}
+    try:
+        for c in ssp.components:
+            where = f"{ssp.path}: component '{c.name}'"
+            try:
+                opened[c.name] = open_component(c.name, c.fmu)
+            except FmuInterfaceError as exc:
+                raise SspError(f"{where}: {exc}") from None
+            except Exception as exc:  # noqa: BLE001 (zip, XML, loading, instantiation all fail differently)
+                raise SspError(f"{where}: {c.source} is not a usable FMU ({' '.join(str(exc).split())})") from None
+            unknown = [k for k in c.parameters if k not in opened[c.name].variables]
+            try:
+                if unknown:
+                    opened[c.name].variable(unknown[0])
+                opened[c.name].set_parameters(c.parameters)
+            except (KeyError, ValueError, ComponentError) as exc:
+                detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+                raise SspError(f"{where}: parameter binding: {detail}") from None
+        try:
+            check_connections(opened, ssp.connections)
+        except WiringError as exc:
+            raise SspError(f"{ssp.path}: unresolved connection: {exc}") from None
+    except BaseException:
+        for comp in opened.values():
+            comp.close()
+        raise
+    return opened
+
+
+@dataclass
+class SspRun:
+    """The outcome of :func:`run_ssp`: results, the settings used, the files written."""
+
+    results: Results
+    settings: dict
+    out_dir: Path | None
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return {"completed": 0, "failed": 3, "interrupted": 130}[self.results.status]
+
+
+def settings_for(ssp: SspSystem, stop_time: float | None, step: float | None, algorithm: str | None,
+                 engine: str | None) -> dict:
+    """The run's settings: the command line's, else the package's (stop time, OSP step), else refused."""
+    where = str(ssp.path)
+    step = step if step is not None else ssp.step
+    if step is None:
+        raise SspError(f"{where}: the package gives no exchange step (no osp:FixedStepAlgorithm): use --step H")
+    stop = stop_time if stop_time is not None else ssp.stop_time
+    if stop is None:
+        raise SspError(f"{where}: the package gives no stop time (DefaultExperiment stopTime): use --stop-time T")
+    algorithm = algorithm or "jacobi"
+    engine = engine or "auto"
+    if algorithm not in ALGORITHMS or engine not in ENGINES:
+        raise SspError(f"{where}: algorithm must be one of {ALGORITHMS}, engine one of {ENGINES}")
+    try:
+        whole_steps(stop - ssp.start_time, step, where)
+    except ValueError as exc:
+        raise SspError(str(exc)) from None
+    return {"start_time": ssp.start_time, "stop_time": stop, "step": step, "algorithm": algorithm, "engine": engine}
+
+
+def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, step: float | None = None,
+            algorithm: str | None = None, engine: str | None = None) -> SspRun:
+    """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``."""
+    from cdpr_cosim.output_dir import RunDirectory
+    from cdpr_cosim.run import _StopFlag, package_versions
+
+    ssp = read_ssp(path)
+    settings = settings_for(ssp, stop_time, step, algorithm, engine)
+    staging = RunDirectory(out_dir) if out_dir is not None else None
+    try:
+        components = _open(ssp)
+        try:
+            cosim = CoSimulation(components, ssp.connections, settings["step"], settings["stop_time"],
+                                 settings["algorithm"], [c.name for c in ssp.components],
+                                 start_time=settings["start_time"], engine=settings["engine"])
+        except ValueError as exc:
+            for comp in components.values():
+                comp.close()
+            raise SspError(f"{ssp.path}: {exc}") from None
+        try:
+            with _StopFlag() as flag:
+                try:
+                    cosim.initialize()
+                    results = cosim.run(should_stop=lambda: flag.stop)
+                except ComponentError as exc:
+                    results = Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
+                                      reason=f"initialization: {exc}", failure_time=settings["start_time"],
+                                      info=RunInfo())
+        finally:
+            log = [vars(r) for c in cosim.components.values() for r in c.log]
+            fmus = {n: {"source": c.source, "sha256": cosim.components[n].sha256,
+                        "fmi_version": cosim.components[n].fmi_version} for n, c in
+                    ((c.name, c) for c in ssp.components)}
+            cosim.close()
+        outcome = SspRun(results, settings, None if staging is None else staging.target)
+        if staging is None:
+            return outcome
+        stage = staging.path
+        write_csv(results, stage / "results.csv")
+        record = {
+            "status": results.status, "reason": results.reason, "failure_time": results.failure_time,
+            "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings},
+            "fmus": fmus, "versions": package_versions(),
+            "machine": {"platform": platform.platform(), "processor": platform.processor()},
+            "engine": results.info.engine, "wall_time_s": results.info.wall_time,
+            "steps_done": results.info.steps_done, "rows": len(results.time), "command": sys.argv,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "results_sha256": hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest(), "log": log,
+        }
+        write_json(record, stage / "run.json")
+        staging.commit()
+        outcome.files = [staging.target / n for n in ("results.csv", "run.json")]
+        return outcome
+    finally:
+        if staging is not None:
+            staging.close()
