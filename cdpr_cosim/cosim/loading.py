@@ -16,6 +16,7 @@ from pathlib import Path
 
 from fmpy import platform, platform_tuple, sharedLibraryExtension
 
+from cdpr_cosim.cosim.binary_check import BinaryError, check_shared_library
 from cdpr_cosim.cosim.component import FMI_VERSIONS, INTERFACES, Component, FmuComponent, file_sha256, unpacked
 
 LABELS = {"co-simulation": "Co-Simulation", "model-exchange": "Model Exchange"}
@@ -38,6 +39,10 @@ def check_binary_version(name: str, path: Path, binary: Path, claimed: str) -> N
     """Refuse a binary whose FMI functions are not of the version the model description claims."""
     if not binary.is_file():
         return  # the FMU class reports a missing binary
+    try:
+        check_shared_library(binary)  # never load a damaged binary (a truncated one dies of SIGBUS)
+    except BinaryError:
+        return  # the FMU class reports it
     try:
         lib = ctypes.CDLL(str(binary))
     except OSError:
