@@ -22,7 +22,8 @@ from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, results_file
-from cdpr_cosim.run import RunOutcome, run_scenario, scenario_from_record
+from cdpr_cosim.run import RunOutcome, run_scenario
+from cdpr_cosim.run_record import scenario_from_record
 from cdpr_cosim.scenario import Scenario
 
 
@@ -144,7 +145,7 @@ def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict
         raise ReplayError(f"{run_json}: ssp: the recorded package {ssp} is missing or has changed (its sha256 "
                           "differs), so the run cannot be replayed exactly")
     out = _out_dir(run_json, out)
-    verdict = ReplayVerdict(recorded_differences(run_json, record))
+    verdict = ReplayVerdict(recorded_differences(run_json, record)[0])
     s = info["settings"]
     outcome = run_ssp(ssp, out, s["stop_time"], s["step"], s["algorithm"], s["engine"])
     verdict.outcome = outcome  # type: ignore[assignment]

@@ -14,21 +14,18 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
-import platform
 import signal
-import sys
-import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim import __version__, system
+from cdpr_cosim import system
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo, write_json
 from cdpr_cosim.output_dir import RunDirectory
-from cdpr_cosim.scenario import Scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.run_record import run_record
+from cdpr_cosim.scenario import Scenario
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
 EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
@@ -50,41 +47,7 @@ class RunOutcome:
         return EXIT_CODES[self.results.status]
 
 
-def package_versions() -> dict[str, str]:
-    versions = {"python": platform.python_version(), "cdpr-cosim": __version__}
-    for name in ("fmpy", "numpy", "scipy", "matplotlib"):
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
-
-
-def run_record(sc: Scenario, results: Results) -> dict:
-    """Everything needed to replay the run exactly (run.json)."""
-    info = results.info
-    return {
-        "status": results.status,
-        "reason": results.reason,
-        "failure_time": results.failure_time,
-        "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
-                     "effective": scenario_to_dict(sc)},
-        "fmus": {inst: {"path": str(path), "sha256": info.fmu_sha256[inst]} for inst, path in info.fmu_files.items()},
-        "seeds": {"run": sc.seed, "noise": [e.seed if e.seed is not None else sc.seed + i
-                                             for i, e in enumerate(sc.noise)]},
-        "versions": package_versions(),
-        "machine": {"platform": platform.platform(), "processor": platform.processor()},
-        "stopped_by": info.stopped_by,
-        "retries": [vars(r) for r in info.retries],
-        "wall_time_s": info.wall_time,
-        "steps_done": info.steps_done,
-        "rows": len(results.time),
-        "command": sys.argv,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-
-
-class _StopFlag:
+class StopFlag:
     """SIGTERM and the first Ctrl-C (SIGINT) set the flag, which the master polls between chunks of steps; a
     second Ctrl-C raises KeyboardInterrupt at once (the master catches it and keeps the rows recorded)."""
 
@@ -95,7 +58,7 @@ class _StopFlag:
         self.signal_name: str | None = None
         self._previous: dict = {}
 
-    def __enter__(self) -> _StopFlag:
+    def __enter__(self) -> StopFlag:
         try:
             for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handler)
@@ -115,10 +78,10 @@ class _StopFlag:
         self._previous = {}
 
 
-def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None = None) -> Results:
+def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = None) -> Results:
     """Build, initialize and run the scenario; the results' ``info`` names the FMU files and hashes used.
 
-    ``stop_flag``: an installed :class:`_StopFlag` to poll (default: one installed for the run)."""
+    ``stop_flag``: an installed :class:`StopFlag` to poll (default: one installed for the run)."""
     cosim = system.build(sc)
     bar = None
     try:
@@ -139,7 +102,7 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: _StopFlag | None =
             if bar is not None:
                 bar.update(k - bar.n)
 
-        with (contextlib.nullcontext(stop_flag) if stop_flag is not None else _StopFlag()) as flag:
+        with (contextlib.nullcontext(stop_flag) if stop_flag is not None else StopFlag()) as flag:
             results = cosim.run(progress=report, progress_every=max(1, min(1000, cosim.n_steps // 100)),
                                 should_stop=lambda: flag.stop)
         if results.status == "interrupted" and flag.signal_name and results.reason.startswith("stop requested"):
@@ -168,7 +131,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     check_format(fmt)  # refused before the run, not after it
     staging = RunDirectory(out_dir) if out_dir is not None else None
     try:
-        with _StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
+        with StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
             results = simulate(sc, progress, flag)
             summary = summarize(results, sc)
             outcome = RunOutcome(results, summary, None if staging is None else staging.target)
@@ -198,13 +161,3 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     finally:
         if staging is not None:
             staging.close()
-
-
-def scenario_from_record(record: dict) -> Scenario:
-    """The scenario a run.json describes, exactly as it ran (command-line overrides included), with the FMU
-    files it ran with."""
-    sc_info = record["scenario"]
-    sc = parse_scenario(sc_info["effective"], sc_info.get("file") or "<run.json>")
-    sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items()}
-    sc.source = Path(sc_info["file"]) if sc_info.get("file") else None
-    return sc

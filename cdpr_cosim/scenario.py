@@ -6,13 +6,13 @@ message naming the file and the key, before anything runs.
 
 The sections are :data:`SECTIONS`; their keys, with units, defaults and what each one means, are documented
 in ``docs/scenarios.md`` (the keys of each section: :data:`RUN_KEYS`, :data:`LIMIT_KEYS`,
-:data:`TRAJECTORY_KEYS`, and the literal tuples in :func:`parse_scenario`). :func:`with_overrides` applies the
-command line's ``--step``, ``--seed``, ``--algorithm`` and ``--engine`` through the same checks.
+:data:`~cdpr_cosim.scenario_trajectory.TRAJECTORY_KEYS`, and the literal tuples in :func:`parse_scenario`).
+:func:`with_overrides` applies the command line's ``--step``, ``--seed``, ``--algorithm`` and ``--engine``
+through the same checks.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +21,7 @@ from typing import Any
 from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
+from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
 from cdpr_cosim.validation import check_keys as _keys
@@ -226,7 +227,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     sc.end = _vector(traj.get("end", list(sc.end)), where("trajectory.end"), 4)
     sc.t_start = _number(traj.get("t_start", sc.t_start), where("trajectory.t_start"), nonneg=True)
     sc.duration = _number(traj.get("duration", sc.duration), where("trajectory.duration"), positive=True)
-    _trajectory_extras(sc, traj, where)
+    trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
     _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model"), where("controller"))
@@ -282,7 +283,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
                                _endpoint(entry["to"], where(f"{key}.to"))))
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
-    _check_room(sc, where)
+    check_room(sc, where)
     return sc
 
 
@@ -320,104 +321,6 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
                                      where("limits.stop_on_saturation"))
 
 
-TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_axis", "circle_turns",
-                   "shaper_frequency", "shaper_damping", "shaper_type")
-PATH_KINDS = ("quintic", "via", "circle")
-SHAPER_TYPES = {"zv": 1, "zvd": 2, "zvdd": 3}
-MAX_VIA = 8
-
-
-def circle_points(start: tuple[float, ...], center: tuple[float, ...], axis: tuple[float, ...], turns: float,
-                  n: int = 72) -> list[tuple[float, float, float]]:
-    """Points (x, y, z) [m] of the circle path (without the helix's z motion): n around the full circle, then
-    the end point after ``turns`` turns (the last entry)."""
-    from cdpr_cosim.model.references import circle_frame
-
-    c, u, v, rad = circle_frame(start, center, axis)
-    angles = [2.0 * math.pi * k / n for k in range(n)] + [2.0 * math.pi * turns]
-    return [tuple(float(q) for q in c + rad * (math.cos(a) * u + math.sin(a) * v)) for a in angles]
-
-
-def _trajectory_extras(sc: Scenario, traj: dict, where) -> None:  # noqa: ANN001
-    """The [trajectory] keys beyond the paper's move: path kinds and input shaping."""
-    sc.path = _string(traj.get("path", "quintic"), where("trajectory.path"), PATH_KINDS)
-    for key, kind in (("via", "via"), ("circle_center", "circle"), ("circle_turns", "circle"),
-                      ("circle_axis", "circle")):
-        if key in traj and sc.path != kind:
-            raise ScenarioError(f"{where(f'trajectory.{key}')}: only used with path = \"{kind}\" (path is "
-                                f"\"{sc.path}\")")
-    if sc.path == "via":
-        rows = traj.get("via")
-        if not isinstance(rows, list) or not 1 <= len(rows) <= MAX_VIA:
-            raise ScenarioError(f"{where('trajectory.via')}: path = \"via\" needs a list of 1..{MAX_VIA} via points "
-                                "[x, y, z, gamma, t]")
-        sc.via = [_vector(row, where(f"trajectory.via[{i}]"), 5) for i, row in enumerate(rows)]  # type: ignore[misc]
-        previous = 0.0
-        for i, row in enumerate(sc.via):
-            if not previous < row[4] < sc.duration:
-                raise ScenarioError(f"{where(f'trajectory.via[{i}]')}: time t = {row[4]:g} s must be > {previous:g} s "
-                                    f"and < trajectory.duration = {sc.duration:g} s")
-            previous = row[4]
-    if sc.path == "circle":
-        center = traj.get("circle_center", [*sc.circle_center, sc.start[2]])
-        if isinstance(center, list) and len(center) == 2:
-            center = [*center, sc.start[2]]
-        sc.circle_center = _vector(center, where("trajectory.circle_center"), 3)  # type: ignore[assignment]
-        sc.circle_axis = _vector(traj.get("circle_axis", [0.0, 0.0, 1.0]), where("trajectory.circle_axis"), 3)
-        sc.circle_turns = _number(traj.get("circle_turns", 1.0), where("trajectory.circle_turns"))
-        if sc.circle_turns == 0.0:
-            raise ScenarioError(f"{where('trajectory.circle_turns')}: must not be 0")
-        try:
-            *_, (ex, ey, _ez) = circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)
-        except ValueError as exc:
-            raise ScenarioError(f"{where('trajectory.circle_center')}: {exc}") from None
-        if "end" not in traj:
-            sc.end = (ex, ey, sc.start[2], sc.start[3])
-        elif math.hypot(sc.end[0] - ex, sc.end[1] - ey) > 1e-6:
-            raise ScenarioError(f"{where('trajectory.end')}: the circle ends at x, y = {ex:.9g}, {ey:.9g} m, not at "
-                                f"{sc.end[0]:g}, {sc.end[1]:g} m (give only z and gamma's end, or omit end)")
-    freqs = traj.get("shaper_frequency", [])
-    if freqs == "auto":
-        freqs = _sway_frequencies(sc, where("trajectory.shaper_frequency"))
-    if not isinstance(freqs, list) or len(freqs) > 2:
-        raise ScenarioError(f"{where('trajectory.shaper_frequency')}: expected \"auto\" or a list of 1 or 2 "
-                            "frequencies [Hz]")
-    sc.shaper_frequency = tuple(_number(f, where(f"trajectory.shaper_frequency[{i}]"), nonneg=True)
-                                for i, f in enumerate(freqs))
-    n = len(sc.shaper_frequency)
-    damp = traj.get("shaper_damping", [0.0] * n)
-    if not isinstance(damp, list) or len(damp) != n:
-        raise ScenarioError(f"{where('trajectory.shaper_damping')}: expected {n} damping ratio(s), one per "
-                            "shaper_frequency")
-    sc.shaper_damping = tuple(_number(z, where(f"trajectory.shaper_damping[{i}]"), nonneg=True)
-                              for i, z in enumerate(damp))
-    for i, z in enumerate(sc.shaper_damping):
-        if not z < 1.0:
-            raise ScenarioError(f"{where(f'trajectory.shaper_damping[{i}]')}: must be < 1, got {z:g}")
-    kinds = traj.get("shaper_type", "zv")
-    kinds = [kinds] * n if isinstance(kinds, str) else kinds
-    if not isinstance(kinds, list) or len(kinds) != n:
-        raise ScenarioError(f"{where('trajectory.shaper_type')}: expected one type, or one per shaper_frequency")
-    sc.shaper_type = tuple(_string(k, where(f"trajectory.shaper_type[{i}]"), tuple(SHAPER_TYPES))
-                           for i, k in enumerate(kinds))
-
-
-def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
-    """``shaper_frequency = "auto"``: the two sway frequencies [Hz] of the zero dynamics at the end point
-    (plant geometry), rounded to 1e-4 Hz."""
-    from cdpr_cosim.model.geometry import preset
-    from cdpr_cosim.model.zero_dynamics import zero_dynamics
-
-    geometry = preset(sc.preset)
-    if sc.geometry_parameters:
-        geometry = geometry.with_parameters(sc.geometry_parameters)
-    try:
-        zd = zero_dynamics(geometry, *sc.end)
-    except ValueError as exc:
-        raise ScenarioError(f"{where}: \"auto\" needs the sway modes at trajectory.end: {exc}") from None
-    return [round(float(f), 4) for f in zd.frequencies_hz]
-
-
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
     outputs = ("x", "y", "z", "gamma")
     if isinstance(value, list):
@@ -442,21 +345,6 @@ def check_sample_time(sample_time: float, step: float, where: str) -> None:
     if whole_multiple(sample_time, step) is None:
         raise ScenarioError(f"{where}: {sample_time:g} s must be a whole multiple (>= 1) of the exchange step "
                             f"{step:g} s; noise is never resampled silently")
-
-
-def _check_room(sc: Scenario, where: Callable[[str], str]) -> None:
-    from cdpr_cosim.model.geometry import preset
-
-    room = preset(sc.preset).room
-    points = [("plant.start", sc.start), ("trajectory.end", sc.end)]
-    points += [(f"trajectory.via[{i}]", row) for i, row in enumerate(sc.via)]
-    if sc.path == "circle":
-        points += [("trajectory.circle_center (a point of the circle)", p)
-                   for p in circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)]
-    for key, point in points:
-        for axis, value, size in zip("xyz", point[:3], room, strict=True):
-            if not (0.0 < value < size):
-                raise ScenarioError(f"{where(key)}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
 
 
 def load_scenario(path: str | Path) -> Scenario:

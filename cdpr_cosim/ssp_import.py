@@ -298,7 +298,8 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
             algorithm: str | None = None, engine: str | None = None) -> SspRun:
     """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``."""
     from cdpr_cosim.output_dir import RunDirectory
-    from cdpr_cosim.run import _StopFlag, package_versions
+    from cdpr_cosim.run import StopFlag
+    from cdpr_cosim.run_record import package_versions
 
     ssp = read_ssp(path)
     settings = settings_for(ssp, stop_time, step, algorithm, engine)
@@ -314,7 +315,7 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
                 comp.close()
             raise SspError(f"{ssp.path}: {exc}") from None
         try:
-            with _StopFlag() as flag:
+            with StopFlag() as flag:
                 try:
                     cosim.initialize()
                     results = cosim.run(should_stop=lambda: flag.stop)

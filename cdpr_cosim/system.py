@@ -149,7 +149,7 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
 
 def trajectory_extras(sc: Scenario) -> dict[str, float]:
     """The trajectory FMU's path-kind and input-shaper parameters of a scenario (none for the paper's move)."""
-    from cdpr_cosim.scenario import SHAPER_TYPES
+    from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
 
     out: dict[str, float] = {}
     if sc.path == "via":

@@ -248,7 +248,7 @@ def sweep() -> Row:
     def simulate(sc, progress=False, stop_flag=None):  # noqa: ANN001, ANN202
         if sc.step != INTERRUPTED:
             return real(sc, progress, stop_flag)
-        with run_module._StopFlag() as flag:
+        with run_module.StopFlag() as flag:
             os.kill(os.getpid(), signal.SIGTERM)
             return real(sc, progress, flag)
 

@@ -53,7 +53,7 @@ def test_a_failing_and_an_interrupted_run_leave_the_other_results_of_a_sweep_int
         """The interrupted run gets a real SIGTERM while it is set up: it stops after its first chunk."""
         if sc.step != INTERRUPTED:
             return real_simulate(sc, progress, stop_flag)
-        with run_module._StopFlag() as flag:
+        with run_module.StopFlag() as flag:
             os.kill(os.getpid(), signal.SIGTERM)
             out = real_simulate(sc, progress, flag)
         interrupted.append(out)

@@ -209,7 +209,7 @@ def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> 
     (message naming the file) for a directory that is not a run of cdpr-cosim."""
     from cdpr_cosim import system
     from cdpr_cosim.results_io import read_run, results_file
-    from cdpr_cosim.run import scenario_from_record
+    from cdpr_cosim.run_record import scenario_from_record
 
     run_dir = Path(run_dir)
     record, results = read_run(run_dir)  # results.csv, .mat or .parquet; ResultsFormatError is a ValueError

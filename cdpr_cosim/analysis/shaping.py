@@ -24,7 +24,8 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.references import ReferenceFunction, shaped_reference, shaper_impulses
-from cdpr_cosim.scenario import SHAPER_TYPES, Scenario
+from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
 
 __all__ = ["SwayResult", "compare_sway", "impulses", "move_end_time", "reference_function", "residual_sway"]
 

@@ -118,7 +118,7 @@ def markdown(result: SweepResult) -> str:
 
 def summary_record(result: SweepResult) -> dict:
     """study.json: the study's settings, the reference, fits, boundaries, timings and notes."""
-    from cdpr_cosim.run import package_versions
+    from cdpr_cosim.run_record import package_versions
 
     st = result.study
     return {

@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def _user_error(message: str) -> Exception:
-    from cdpr_cosim.cli import UserError
+    from cdpr_cosim.errors import UserError
 
     return UserError(message)
 
@@ -26,7 +26,7 @@ def load(run_dir: Path):  # noqa: ANN201
     pose was not recorded."""
     from cdpr_cosim import system
     from cdpr_cosim.results_io import ResultsFormatError, read_run
-    from cdpr_cosim.run import scenario_from_record
+    from cdpr_cosim.run_record import scenario_from_record
     from cdpr_cosim.scenario import ScenarioError
     from cdpr_cosim.viz.scene import RunData
 

@@ -199,7 +199,7 @@ def write_run_report(out_dir: Path, record: dict | None = None, results: Results
     """
     from cdpr_cosim import system
     from cdpr_cosim.results_io import read_run
-    from cdpr_cosim.run import scenario_from_record
+    from cdpr_cosim.run_record import scenario_from_record
 
     out_dir = Path(out_dir)
     if record is None or results is None:
@@ -404,7 +404,7 @@ def report_run(out_dir: Path, record: dict, results: Results, report: bool = Tru
 
 def _run_data(record: dict, results: Results):  # noqa: ANN202
     from cdpr_cosim import system
-    from cdpr_cosim.run import scenario_from_record
+    from cdpr_cosim.run_record import scenario_from_record
     from cdpr_cosim.viz.scene import RunData
 
     sc = scenario_from_record(record)

@@ -1,0 +1,56 @@
+"""run.json: the record of a run (everything needed to replay it exactly), and the scenario it describes."""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+from cdpr_cosim import __version__
+from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.scenario import Scenario, noise_seeds, parse_scenario, scenario_to_dict
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "cdpr-cosim": __version__}
+    for name in ("fmpy", "numpy", "scipy", "matplotlib"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def run_record(sc: Scenario, results: Results) -> dict:
+    """Everything needed to replay the run exactly (run.json)."""
+    info = results.info
+    return {
+        "status": results.status,
+        "reason": results.reason,
+        "failure_time": results.failure_time,
+        "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
+                     "effective": scenario_to_dict(sc)},
+        "fmus": {inst: {"path": str(path), "sha256": info.fmu_sha256[inst]} for inst, path in info.fmu_files.items()},
+        "seeds": {"run": sc.seed, "noise": noise_seeds(sc)},
+        "versions": package_versions(),
+        "machine": {"platform": platform.platform(), "processor": platform.processor()},
+        "stopped_by": info.stopped_by,
+        "retries": [vars(r) for r in info.retries],
+        "wall_time_s": info.wall_time,
+        "steps_done": info.steps_done,
+        "rows": len(results.time),
+        "command": sys.argv,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def scenario_from_record(record: dict) -> Scenario:
+    """The scenario a run.json describes, exactly as it ran (command-line overrides included), with the FMU
+    files it ran with."""
+    sc_info = record["scenario"]
+    sc = parse_scenario(sc_info["effective"], sc_info.get("file") or "<run.json>")
+    sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items()}
+    sc.source = Path(sc_info["file"]) if sc_info.get("file") else None
+    return sc
