@@ -17,25 +17,13 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent / "cdpr_cosim"
 PACKAGE = PACKAGE_DIR.name
 MAX_LINES = 500
 
-# Known violations, each waiting for a module owned elsewhere (cdpr_cosim/model/). Remove an entry once its
-# module is fixed.
+# Known violations (a place to list one while its fix is on the way; all empty now).
 #: import cycles tolerated: a strongly connected component within one of these sets (none left)
 KNOWN_CYCLES: list[frozenset[str]] = []
 #: modules tolerated over MAX_LINES lines (none left)
 KNOWN_LONG_MODULES: frozenset[str] = frozenset()
-#: (importing module, private name it uses) tolerated, each waiting for model/ to make what it needs public
-KNOWN_PRIVATE_ACCESS: frozenset[tuple[str, str]] = frozenset({
-    # the robustness study rebuilds a preset with other masses: the presets' plate-and-payload description
-    ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._ANCHORS"),
-    ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._CORNERS"),
-    ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._PRESET_MAPPINGS"),
-    ("cdpr_cosim.analysis.robustness", "cdpr_cosim.model.geometry._ROOM"),
-    # every static equilibrium: the static solver's root finder, start points and checks
-    ("cdpr_cosim.analysis.equilibria", "cdpr_cosim.model.equilibrium._NEAR_STARTS"),
-    ("cdpr_cosim.analysis.equilibria", "cdpr_cosim.model.equilibrium._find_root"),
-    ("cdpr_cosim.analysis.equilibria", "cdpr_cosim.model.equilibrium._tensions_unique"),
-    ("cdpr_cosim.analysis.equilibria", "cdpr_cosim.model.equilibrium._violations"),
-})
+#: (importing module, private name it uses) tolerated (none left)
+KNOWN_PRIVATE_ACCESS: frozenset[tuple[str, str]] = frozenset()
 
 
 @cache

@@ -29,7 +29,7 @@ import numpy as np
 
 from cdpr_cosim.model.control_law import control_law
 from cdpr_cosim.model.dynamics import decoupling, forward_dynamics, wrench_matrix
-from cdpr_cosim.model.equilibrium import _NEAR_STARTS, _find_root, _tensions_unique, _violations
+from cdpr_cosim.model.equilibrium import NEAR_STARTS, find_root, tensions_unique, violations
 from cdpr_cosim.model.geometry import Geometry
 
 __all__ = ["Equilibria", "EquilibriumPoint", "equilibria", "stability_type", "tilt_distance_deg",
@@ -174,7 +174,7 @@ def _point(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> Equili
     tensions = u[2:] * mg
     wrench = wrench_matrix(geom, pose) @ tensions
     wrench[2] -= mg
-    reasons = _violations(geom, u)
+    reasons = violations(geom, u)
     try:
         w = zero_dynamics_eigenvalues(geom, pose)
     except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
@@ -187,7 +187,7 @@ def _point(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> Equili
         cond = math.inf
     return EquilibriumPoint(alpha=float(u[0]), beta=float(u[1]), tensions=tensions,
                             residual=float(np.max(np.abs(wrench))), feasible=not reasons, reason="; ".join(reasons),
-                            unique=_tensions_unique(geom, p, gamma, u), eigenvalues=w, stability=kind,
+                            unique=tensions_unique(geom, p, gamma, u), eigenvalues=w, stability=kind,
                             stable=stable, condition_number=cond)
 
 
@@ -202,10 +202,10 @@ def equilibria(geom: Geometry, x: float, y: float, z: float, gamma: float = 0.0,
     if not (np.all(np.isfinite(p)) and math.isfinite(gamma)):
         raise ValueError(f"the set point must be finite, got ({x}, {y}, {z}, {gamma})")
     ticks = np.linspace(-math.pi, math.pi, int(grid), endpoint=False) + 0.01
-    starts = [*_NEAR_STARTS, *((float(a), float(b)) for a in ticks for b in ticks)]
+    starts = [*NEAR_STARTS, *((float(a), float(b)) for a in ticks for b in ticks)]
     roots: list[np.ndarray] = []
     for start in starts:
-        u = _find_root(geom, p, gamma, start)
+        u = find_root(geom, p, gamma, start)
         if u is None:
             continue
         if not any(max(abs(math.remainder(u[k] - v[k], 2.0 * math.pi)) for k in (0, 1)) < _SAME for v in roots):

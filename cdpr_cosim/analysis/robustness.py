@@ -126,11 +126,11 @@ def load_study(path: str | Path) -> Study:
 def controller_model(preset_name: str, case: Case) -> dict[str, float]:
     """The controller's model parameters (FMU names) for a case: the preset rebuilt with the payload mass
     and the depths (platform CoM, payload) scaled, anchors offset, then ``case.model`` applied."""
-    mapping = geo._PRESET_MAPPINGS[preset_name]
+    mapping = geo.PRESET_MAPPINGS[preset_name]
     g = geo.build_geometry(
-        preset_name, anchors=geo._ANCHORS, corners=geo._CORNERS, cable_to_corner=mapping, platform_mass=10.0,
-        platform_com_depth=0.2 * case.com_depth_scale, plate_size=0.5,
-        payload_mass=20.0 * case.payload_mass_scale, payload_depth=0.4 * case.com_depth_scale, room=geo._ROOM)
+        preset_name, anchors=geo.PRESET_ANCHORS, corners=geo.PRESET_CORNERS, cable_to_corner=mapping,
+        platform_mass=10.0, platform_com_depth=0.2 * case.com_depth_scale, plate_size=0.5,
+        payload_mass=20.0 * case.payload_mass_scale, payload_depth=0.4 * case.com_depth_scale, room=geo.DEFAULT_ROOM)
     params = g.fmu_parameters()
     for name, delta in case.anchor_offset.items():
         params[name] += delta

@@ -34,9 +34,9 @@ from fmpy.model_description import ModelDescription
 from cdpr_cosim.cosim.binary_check import BinaryError, check_shared_library
 
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_c_double_p = ctypes.POINTER(ctypes.c_double)
-_c_uint_p = ctypes.POINTER(ctypes.c_uint)
-_c_int_p = ctypes.POINTER(ctypes.c_int)
+C_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
+C_UINT_P = ctypes.POINTER(ctypes.c_uint)
+C_INT_P = ctypes.POINTER(ctypes.c_int)
 
 
 class ComponentError(RuntimeError):
@@ -152,7 +152,7 @@ class IOBlock:
             raise ValueError("IOBlock values must be a contiguous array of the right type and length")
         self.values = values
         self._n = ctypes.c_size_t(len(vrs))
-        self._ptr = values.ctypes.data_as(_c_double_p if type_name == "Real" else _c_int_p)
+        self._ptr = values.ctypes.data_as(C_DOUBLE_P if type_name == "Real" else C_INT_P)
         suffix = "Real" if type_name == "Real" else "Boolean"
         self._get = getattr(component.dll, f"fmi2Get{suffix}")
         self._set = getattr(component.dll, f"fmi2Set{suffix}")
@@ -298,10 +298,10 @@ class Component(FmuComponent):
     def _bind(self) -> None:
         dll = self.dll
         for fn in ("fmi2GetReal", "fmi2SetReal"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_DOUBLE_P]
             getattr(dll, fn).restype = ctypes.c_int
         for fn in ("fmi2GetBoolean", "fmi2SetBoolean"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_int_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_INT_P]
             getattr(dll, fn).restype = ctypes.c_int
         dll.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         dll.fmi2DoStep.restype = ctypes.c_int

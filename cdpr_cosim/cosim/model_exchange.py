@@ -32,13 +32,13 @@ from fmpy.fmi2 import FMU2Model, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from fmpy.fmi3 import FMU3Model
 
 from cdpr_cosim.cosim.component import (
+    C_DOUBLE_P,
+    C_INT_P,
+    C_UINT_P,
     ComponentError,
     FmuComponent,
     LogRecord,
     Variable,
-    _c_double_p,
-    _c_int_p,
-    _c_uint_p,
 )
 from cdpr_cosim.cosim.component3 import Fmi3Variables
 
@@ -90,8 +90,8 @@ class ModelExchangeComponent(FmuComponent):
         self.n_states = n
         self._x = np.zeros(n)
         self._dx = np.zeros(n)
-        self._x_ptr = self._x.ctypes.data_as(_c_double_p)
-        self._dx_ptr = self._dx.ctypes.data_as(_c_double_p)
+        self._x_ptr = self._x.ctypes.data_as(C_DOUBLE_P)
+        self._dx_ptr = self._dx.ctypes.data_as(C_DOUBLE_P)
         self._n = ctypes.c_size_t(n)
         #: exchange steps integrated, and derivative evaluations (for run.json)
         self.steps = self.evaluations = 0
@@ -232,13 +232,13 @@ class Fmi2ModelExchange(ModelExchangeComponent):
     def _bind(self) -> None:
         dll = self.dll
         for fn in ("fmi2GetReal", "fmi2SetReal"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_DOUBLE_P]
         for fn in ("fmi2GetBoolean", "fmi2SetBoolean"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_int_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_INT_P]
         for fn in ("fmi2SetContinuousStates", "fmi2GetContinuousStates", "fmi2GetDerivatives"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_double_p, ctypes.c_size_t]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_DOUBLE_P, ctypes.c_size_t]
         dll.fmi2SetTime.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        dll.fmi2CompletedIntegratorStep.argtypes = [ctypes.c_void_p, ctypes.c_int, _c_int_p, _c_int_p]
+        dll.fmi2CompletedIntegratorStep.argtypes = [ctypes.c_void_p, ctypes.c_int, C_INT_P, C_INT_P]
         for fn in ("fmi2GetFMUstate", "fmi2FreeFMUstate"):
             getattr(dll, fn).argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
         dll.fmi2SetFMUstate.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
@@ -329,7 +329,7 @@ class Fmi3ModelExchange(Fmi3Variables, ModelExchangeComponent):
         self._bind_io()
         dll = self.dll
         for fn in ("fmi3SetContinuousStates", "fmi3GetContinuousStates", "fmi3GetContinuousStateDerivatives"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_double_p, ctypes.c_size_t]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_DOUBLE_P, ctypes.c_size_t]
             getattr(dll, fn).restype = ctypes.c_int
         dll.fmi3SetTime.argtypes, dll.fmi3SetTime.restype = [ctypes.c_void_p, ctypes.c_double], ctypes.c_int
         _b = ctypes.POINTER(ctypes.c_bool)

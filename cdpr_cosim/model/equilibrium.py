@@ -37,7 +37,7 @@ __all__ = ["Equilibrium", "EquilibriumError", "require_equilibrium", "static_equ
 
 # Starting tilts (alpha, beta) [rad]: level and a ring around it first; a wider grid only when those give
 # no feasible root.
-_NEAR_STARTS = (
+NEAR_STARTS = (
     (0.0, 0.0),
     *((0.3 * math.cos(k * math.pi / 4), 0.3 * math.sin(k * math.pi / 4)) for k in range(8)),
 )
@@ -134,7 +134,7 @@ def _residual_and_jacobian(
     return F, Jac
 
 
-def _find_root(geom: Geometry, p: np.ndarray, gamma: float, start: tuple[float, float]) -> np.ndarray | None:
+def find_root(geom: Geometry, p: np.ndarray, gamma: float, start: tuple[float, float]) -> np.ndarray | None:
     """Levenberg-Marquardt from one start, then Newton polish; the scaled unknowns u of a root, or None."""
     u0 = np.array([start[0], start[1], 0.25, 0.25, 0.25, 0.25])
 
@@ -181,7 +181,7 @@ def _polish(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> tuple
             stalled += 1
             if stalled >= 2 or r > 4.0 * best_r:
                 break
-    if not _tensions_unique(geom, p, gamma, best_u):
+    if not tensions_unique(geom, p, gamma, best_u):
         W = wrench_matrix(geom, np.array([p[0], p[1], p[2], best_u[0], best_u[1], gamma]))
         best_u = best_u.copy()
         best_u[2:] = np.linalg.lstsq(W, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), rcond=None)[0]
@@ -189,14 +189,14 @@ def _polish(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> tuple
     return best_u, best_r
 
 
-def _tensions_unique(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> bool:
+def tensions_unique(geom: Geometry, p: np.ndarray, gamma: float, u: np.ndarray) -> bool:
     """Whether W(X) has full column rank 4, i.e. the tensions at this tilt are unique."""
     W = wrench_matrix(geom, np.array([p[0], p[1], p[2], u[0], u[1], gamma]))
     sv = np.linalg.svd(W, compute_uv=False)
     return bool(sv[-1] > _RANK_TOL * sv[0])
 
 
-def _violations(geom: Geometry, u: np.ndarray) -> list[str]:
+def violations(geom: Geometry, u: np.ndarray) -> list[str]:
     mg = geom.mass * geom.g
     out = []
     tmin, tmax, tilt_deg = geom.tension_min, geom.tension_max, math.degrees(geom.tilt_max)
@@ -246,13 +246,13 @@ def static_equilibrium(
 
     def search(starts: tuple[tuple[float, float], ...]) -> None:
         for start in starts:
-            u = _find_root(geom, p, gamma, start)
+            u = find_root(geom, p, gamma, start)
             if u is not None and not any(np.max(np.abs(u - v)) < _SAME_ROOT for v in roots):
                 roots.append(u)
 
     search(((float(guess[0]), float(guess[1])),) if guess is not None else ())
-    search(_NEAR_STARTS)
-    if not any(not _violations(geom, u) for u in roots):
+    search(NEAR_STARTS)
+    if not any(not violations(geom, u) for u in roots):
         search(tuple((a * geom.tilt_max, b * geom.tilt_max) for a, b in _WIDE_STARTS))
 
     if not roots:
@@ -266,21 +266,21 @@ def static_equilibrium(
         )
 
     def rank(u: np.ndarray) -> tuple[bool, float]:
-        return (bool(_violations(geom, u)), max(abs(u[0]), abs(u[1])))
+        return (bool(violations(geom, u)), max(abs(u[0]), abs(u[1])))
 
     best = min(roots, key=rank)
     pose = np.array([x, y, z, best[0], best[1], gamma])
     tensions = best[2:] * (geom.mass * geom.g)
     wrench = wrench_matrix(geom, pose) @ tensions
     wrench[2] -= geom.mass * geom.g
-    reasons.extend(_violations(geom, best))
+    reasons.extend(violations(geom, best))
     return Equilibrium(
         pose=pose,
         tensions=tensions,
         residual=float(np.max(np.abs(wrench))),
         feasible=not reasons,
         reason="; ".join(reasons),
-        unique=_tensions_unique(geom, p, gamma, best),
+        unique=tensions_unique(geom, p, gamma, best),
     )
 
 

@@ -270,16 +270,16 @@ def build_geometry(
     )
 
 
-_ROOM = (5.0, 5.0, 3.0)
-_ANCHORS = ((0.0, 0.0, 3.0), (5.0, 0.0, 3.0), (5.0, 5.0, 3.0), (0.0, 5.0, 3.0))
-_CORNERS = ((-0.25, -0.25, 0.0), (0.25, -0.25, 0.0), (0.25, 0.25, 0.0), (-0.25, 0.25, 0.0))
-_PRESET_MAPPINGS = {
+DEFAULT_ROOM = (5.0, 5.0, 3.0)
+PRESET_ANCHORS = ((0.0, 0.0, 3.0), (5.0, 0.0, 3.0), (5.0, 5.0, 3.0), (0.0, 5.0, 3.0))
+PRESET_CORNERS = ((-0.25, -0.25, 0.0), (0.25, -0.25, 0.0), (0.25, 0.25, 0.0), (-0.25, 0.25, 0.0))
+PRESET_MAPPINGS = {
     "crossed": (1, 4, 3, 2),  # cable 1 -> c1, 2 -> c4, 3 -> c3, 4 -> c2 (cables 2 and 4 cross)
     "radial": (1, 2, 3, 4),  # cable i -> ci (anchor and attachment squares homothetic)
 }
 
 #: Names accepted by :func:`preset`.
-PRESET_NAMES: tuple[str, ...] = tuple(_PRESET_MAPPINGS)
+PRESET_NAMES: tuple[str, ...] = tuple(PRESET_MAPPINGS)
 #: The default preset (docs/model.md).
 DEFAULT_PRESET = "crossed"
 
@@ -293,17 +293,17 @@ def preset(name: str = DEFAULT_PRESET) -> Geometry:
     tensions 1..500 N; tilt limit 30 deg. ``crossed`` attaches cables 1..4 to corners c1, c4, c3, c2;
     ``radial`` attaches cable i to corner ci. Unknown names raise ``ValueError``.
     """
-    if name not in _PRESET_MAPPINGS:
+    if name not in PRESET_MAPPINGS:
         raise ValueError(f"unknown geometry preset {name!r}; valid names: {', '.join(PRESET_NAMES)}")
     return build_geometry(
         name,
-        anchors=_ANCHORS,
-        corners=_CORNERS,
-        cable_to_corner=_PRESET_MAPPINGS[name],
+        anchors=PRESET_ANCHORS,
+        corners=PRESET_CORNERS,
+        cable_to_corner=PRESET_MAPPINGS[name],
         platform_mass=10.0,
         platform_com_depth=0.2,
         plate_size=0.5,
         payload_mass=20.0,
         payload_depth=0.4,
-        room=_ROOM,
+        room=DEFAULT_ROOM,
     )
