@@ -256,7 +256,37 @@ class FmuComponent:
             raise ComponentError(self.name, function, status, self.last_error())
 
 
-class Component(FmuComponent):
+class Fmi2Instance:
+    """What every FMI 2.0 instance (Co-Simulation, or Model Exchange integrated by the master) does the same
+    way: its FMU states and its end. Needs ``dll``, ``handle``, ``closed``, ``check`` and FMPy's ``_fmu``."""
+
+    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
+        """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
+        component is reused without a new allocation). Raises :class:`ComponentError` when refused."""
+        state = ctypes.c_void_p() if state is None else state
+        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
+        return state
+
+    def set_state(self, state: ctypes.c_void_p) -> None:
+        """fmi2SetFMUstate: the component goes back to ``state``."""
+        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        """fmi2FreeFMUstate; nothing to do for an empty state or a closed component."""
+        if state.value is not None and not self.closed:
+            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
+
+    def close(self) -> None:
+        """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""
+        if self.closed:
+            return
+        self.closed = True
+        self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
+        self.dll.fmi2FreeInstance(self.handle)
+        self._fmu.freeLibrary()
+
+
+class Component(Fmi2Instance, FmuComponent):
     """A named FMI 2.0 Co-Simulation instance of an FMU archive.
 
     Usage: ``Component("plant", path)``, then :meth:`set_parameters`, :meth:`initialize`, and
@@ -335,30 +365,6 @@ class Component(FmuComponent):
     def do_step(self, t: float, h: float) -> int:
         return self._do_step(self.handle, t, h, 1)
 
-    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
-        """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
-        component is reused without a new allocation). Raises :class:`ComponentError` when refused."""
-        state = ctypes.c_void_p() if state is None else state
-        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
-        return state
-
-    def set_state(self, state: ctypes.c_void_p) -> None:
-        """fmi2SetFMUstate: the component goes back to ``state``."""
-        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
-
-    def free_state(self, state: ctypes.c_void_p) -> None:
-        """fmi2FreeFMUstate; nothing to do for an empty state or a closed component."""
-        if state.value is not None and not self.closed:
-            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
-
-    def close(self) -> None:
-        """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""
-        if self.closed:
-            return
-        self.closed = True
-        self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
-        self.dll.fmi2FreeInstance(self.handle)
-        self._fmu.freeLibrary()
 
 
 #: an FMI 2.0 Co-Simulation component by its version's name (the FMI 3.0 one is component3.Fmi3Slave)

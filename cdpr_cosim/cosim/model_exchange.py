@@ -36,6 +36,7 @@ from cdpr_cosim.cosim.component import (
     C_INT_P,
     C_UINT_P,
     ComponentError,
+    Fmi2Instance,
     FmuComponent,
     LogRecord,
     Variable,
@@ -194,7 +195,7 @@ class ModelExchangeComponent(FmuComponent):
         return sol.y[:, -1]
 
 
-class Fmi2ModelExchange(ModelExchangeComponent):
+class Fmi2ModelExchange(Fmi2Instance, ModelExchangeComponent):
     """An FMI 2.0 Model Exchange FMU integrated by the master."""
 
     fmi_version = "2.0"
@@ -283,26 +284,6 @@ class Fmi2ModelExchange(ModelExchangeComponent):
                                       "terminate: events are not supported for Model Exchange components"))
             return 3
         return status
-
-    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
-        state = ctypes.c_void_p() if state is None else state
-        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
-        return state
-
-    def set_state(self, state: ctypes.c_void_p) -> None:
-        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
-
-    def free_state(self, state: ctypes.c_void_p) -> None:
-        if state.value is not None and not self.closed:
-            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
-        self.dll.fmi2Terminate(self.handle)
-        self.dll.fmi2FreeInstance(self.handle)
-        self._fmu.freeLibrary()
 
 
 class Fmi3ModelExchange(Fmi3Variables, ModelExchangeComponent):
