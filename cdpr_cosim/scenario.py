@@ -32,7 +32,9 @@ input shaping of the reference against the sway: ``shaper_frequency`` = "auto" o
 "zvd" | "zvdd" (one for all modes, or a list) ("zv").
 ``[controller]``: ``poles`` [1/s]: two real poles for every output ([-10, -10]), or a table with keys x, y,
 z, gamma each [p1, p2]; ``tension_min``, ``tension_max`` [N] (1, 500); ``max_condition_number`` (1e6);
-``model``: a table of model parameters for the controller's own copy, where it differs from the plant.
+``model``: a table of model parameters for the controller's own copy, where it differs from the plant;
+``law`` ("paper": the paper's input-output linearization | "sway-damping": a full-state LQR that also damps
+alpha and beta, see :mod:`cdpr_cosim.model.sway_damping`) ("paper").
 ``[fmus]``: ``plant``, ``controller``, ``trajectory``: paths of FMU files to use instead of the built ones.
 ``[[noise]]``: ``inputs``: input names ``"plant.tension[1]"``, or a family ``"plant.tension"`` for all of
 its elements; ``power`` (the PSD height); ``sample_time`` [s]; ``seed`` (the run's seed + index).
@@ -49,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
+from cdpr_cosim.model.sway_damping import LAWS
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
 from cdpr_cosim.validation import check_keys as _keys
@@ -117,6 +120,7 @@ class Scenario:
     tension_max: float = 500.0
     max_condition_number: float = 1e6
     controller_model: dict[str, float] = field(default_factory=dict)
+    law: str = "paper"
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)
     connections: list[tuple[str, str]] = field(default_factory=list)
@@ -244,7 +248,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     _trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
-    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model"), where("controller"))
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law"), where("controller"))
+    sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
     sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True)
     sc.tension_max = _number(ctrl.get("tension_max", sc.tension_max), where("controller.tension_max"), positive=True)
@@ -507,7 +512,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "shaper_type": list(sc.shaper_type)},
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
-                       "model": dict(sc.controller_model)},
+                       "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {})},
         "fmus": {k: str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,
                    **({"seed": e.seed} if e.seed is not None else {})} for e in sc.noise],

@@ -27,6 +27,7 @@ from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry, preset
+from cdpr_cosim.model.sway_damping import LAW_CODES
 from cdpr_cosim.scenario import Scenario, ScenarioError
 
 #: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
@@ -89,6 +90,8 @@ def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, f
     controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start, strict=True)})
     for out, (p1, p2) in sc.poles.items():
         controller[f"pole1_{out}"], controller[f"pole2_{out}"] = p1, p2
+    if sc.law != "paper":
+        controller["law"] = LAW_CODES[sc.law]
     trajectory = {}
     for k, name in enumerate(("x", "y", "z", "gamma")):
         trajectory[f"{name}_start"] = sc.start[k]

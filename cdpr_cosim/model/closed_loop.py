@@ -42,6 +42,7 @@ from scipy.integrate import solve_ivp
 from .dynamics import decoupling
 from .equilibrium import require_equilibrium
 from .geometry import Geometry, preset
+from .sway_damping import LAWS, SwayDampingLaw, SwayDampingSettings
 
 __all__ = [
     "CONDITION_NUMBER_CAP",
@@ -681,6 +682,8 @@ def simulate_sampled(
     tension_noise: ArrayLike | None = None,
     initial_state: ArrayLike | None = None,
     reference: ReferenceFunction | None = None,
+    law: str = "paper",
+    law_settings: SwayDampingSettings | None = None,
 ) -> ClosedLoopResult:
     """The sampled closed loop, as a co-simulation with exchange step H = ``exchange_step`` runs it.
 
@@ -705,6 +708,10 @@ def simulate_sampled(
             geometry) with zero rates.
         reference: optional function t -> (pos, vel, acc) (t an (n,) array, results (n, 4)) replacing the
             quintic, e.g. a :func:`shaped_reference` or :func:`path_reference` with its arguments bound.
+        law: ``"paper"`` (:func:`control_law`) or ``"sway-damping"``
+            (:class:`~cdpr_cosim.model.sway_damping.SwayDampingLaw` with ``law_settings``, default
+            :class:`~cdpr_cosim.model.sway_damping.SwayDampingSettings`; ``poles`` and
+            ``max_condition_number`` are not used by it): the controller FMU's ``law`` 0 or 1.
 
     Returns:
         :class:`ClosedLoopResult` with ``mode = "sampled"``.
@@ -725,6 +732,8 @@ def simulate_sampled(
     s0, ctrl, rhs = _setup_loop(
         geom, controller_geometry, start, initial_state, poles, tension_min, tension_max, max_condition_number
     )
+    if law != "paper":
+        ctrl = _sway_law(law, geom, controller_geometry, law_settings, tension_min, tension_max)
 
     time = np.arange(n + 1) * H
     ref = _reference_on_grid(time, reference, start, end, t_start, duration)
@@ -897,6 +906,16 @@ def _setup_loop(
     s0 = initial_equilibrium_state(geom, start) if initial_state is None else _vec(initial_state, 12, "initial_state")
     ctrl = _Controller(ctrl_geom, poles, tension_min, tension_max, max_condition_number)
     return s0, ctrl, _make_plant_rhs(geom)
+
+
+def _sway_law(law: str, geom: Geometry | None, controller_geometry: Geometry | None,
+              settings: SwayDampingSettings | None, tension_min: float, tension_max: float) -> SwayDampingLaw:
+    """The sway-damping law object for a sampled loop (``law`` must be one of the controller's laws)."""
+    if law not in LAWS:
+        raise ValueError(f"unknown control law {law!r}; valid: {', '.join(LAWS)}")
+    geom = preset() if geom is None else geom
+    return SwayDampingLaw(geom if controller_geometry is None else controller_geometry, settings, tension_min,
+                          tension_max)
 
 
 def _reference_on_grid(

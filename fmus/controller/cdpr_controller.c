@@ -6,12 +6,14 @@
  * gives tau = A^-1 (v - f), clipped to [tension_min, tension_max]. When cond(A) > max_condition_number the
  * solve uses a truncated pseudo-inverse instead, and `singular` and `saturated` are raised.
  * The controller is stateless: its outputs follow its inputs at once (direct feedthrough).
+ * Parameter law = 1 selects the sway-damping law instead (sway_controller.c, sway_damping.c).
  */
 #include <math.h>
 
 #include "cdpr_model.h"
 #include "cdpr_params.h"
 #include "fmu_instance.h"
+#include "sway_controller.h"
 
 static const unsigned int OUT_VRS[4] = {VR_X, VR_Y, VR_Z, VR_GAMMA};
 static const unsigned int RATE_VRS[4] = {VR_VX, VR_VY, VR_VZ, VR_DGAMMA};
@@ -44,6 +46,7 @@ fmi2Status model_initialize(ModelInstance *inst) {
                 fmu_log(inst, fmi2Warning, "logStatusWarning",
                         "parameter '%s' = %g is not in the left half-plane: that output is not stable",
                         REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
+    if (sway_law_initialize(inst) != 0) return fmi2Error;
     inst->d.outputs_stale = 1;
     return fmi2OK;
 }
@@ -77,6 +80,7 @@ fmi2Status model_update(ModelInstance *inst) {
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
     int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? fmi2OK : fmi2Error;
     cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (cdpr_decoupling(&p, s, s + 6, A, f) != 0) {
@@ -123,8 +127,8 @@ fmi2Status model_update(ModelInstance *inst) {
 }
 
 fmi2Status model_do_step(ModelInstance *inst, double h) {
-    (void)inst;
     (void)h;
+    if (sway_law_selected(inst)) sway_law_step(inst);
     return fmi2OK;
 }
 

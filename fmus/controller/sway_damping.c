@@ -1,0 +1,494 @@
+/*
+ * sway_damping.c - the sway-damping control law (see sway_damping.h; NumPy reference with the same algorithm
+ * and steps: cdpr_cosim/model/sway_damping.py).
+ *
+ * A schedule (computed at initialization and whenever the reference has moved, see sway_needs_update):
+ *   1. the static equilibrium at the set point: Newton on F(u) = J^T(X) tau - m g e_z = 0 for
+ *      u = (alpha, beta, tau_1..4), from the guess tilt with the least-squares tensions there; the tension
+ *      columns of dF/du are J^T itself, the tilt columns central differences (step 1e-6 rad);
+ *   2. the tilt gradient G = -[dF/du]^-1 dF/dpoint (rows alpha, beta), dF/dpoint by central differences;
+ *   3. the plant linearization at that rest state, A = d(ds/dt)/ds and B = d(ds/dt)/dtau, rows 6..11 by
+ *      central differences of cdpr_forward_dynamics (steps 1e-5 (1 + |value|)), rows 0..5 exact;
+ *   4. the LQR gain: with x = T x~ (T the state scales) and tau = tension_scale u~ the cost has unit weights;
+ *      the Riccati equation of (A~ + decay I, B~) is solved by the matrix sign function of its Hamiltonian
+ *      (Newton iteration with determinant scaling, 24 x 24), X~ from the stable invariant subspace by
+ *      Householder least squares; K = tension_scale B~^T X~ T^-1.
+ * Per exchange step: the feedforward tau_ff, the least-squares tensions for the reference state's accelerations
+ * (five forward-dynamics evaluations give Xdd = Phi tau + phi there), then tau_ff - K (s - s_ref).
+ * Cost: a schedule about 0.2 ms (mostly the sign iteration), an exchange step about 2 us.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "sway_damping.h"
+
+#define NEWTON_ITERATIONS 50
+#define NEWTON_TILT_STEP 0.1 /* largest Newton step of alpha, beta [rad] */
+#define NEWTON_TOL 1e-11     /* converged: max |F| <= NEWTON_TOL m g */
+#define ACCEPT_TOL 1e-9      /* accepted: final max |F| <= ACCEPT_TOL m g */
+#define FD_TILT 1e-6
+#define FD_POINT 1e-5
+#define FD_STATE 1e-5
+#define HALF_PI 1.5707963267948966
+
+#define N2 (2 * SWAY_NX) /* Hamiltonian size */
+#define SIGN_ITERATIONS 100
+#define SIGN_TOL 1e-12      /* stop when |Z_k+1 - Z_k|_1 <= SIGN_TOL |Z_k+1|_1 */
+#define SIGN_SCALE_UNTIL 1e-2 /* determinant scaling while the relative change is above this */
+#define RICCATI_TOL 1e-8    /* accepted when the scaled residual |A'X + XA - XGX + I|_F <= this (1 + |X|_F) */
+
+/* F = J^T(X) tau - m g e_z for u = (alpha, beta, tau) at point; 0, or -1 when J^T is undefined. */
+static int residual(const CdprParams *p, const double point[4], const double u[6], double F[6])
+{
+    double X[6] = {point[0], point[1], point[2], u[0], u[1], point[3]}, JT[6][4];
+    int i, j;
+    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0) return -1;
+    for (i = 0; i < 6; i++) {
+        F[i] = 0.0;
+        for (j = 0; j < 4; j++) F[i] += JT[i][j] * u[2 + j];
+    }
+    F[2] -= p->mass * p->g;
+    return 0;
+}
+
+/* dF/du (6 x 6, row-major) at u. */
+static int newton_jacobian(const CdprParams *p, const double point[4], const double u[6], double J[6][6])
+{
+    double X[6] = {point[0], point[1], point[2], u[0], u[1], point[3]}, JT[6][4], up[6], um[6], Fp[6], Fm[6];
+    int i, k;
+    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0) return -1;
+    for (i = 0; i < 6; i++)
+        for (k = 0; k < 4; k++) J[i][2 + k] = JT[i][k];
+    for (k = 0; k < 2; k++) {
+        memcpy(up, u, sizeof up);
+        memcpy(um, u, sizeof um);
+        up[k] += FD_TILT;
+        um[k] -= FD_TILT;
+        if (residual(p, point, up, Fp) != 0 || residual(p, point, um, Fm) != 0) return -1;
+        for (i = 0; i < 6; i++) J[i][k] = (Fp[i] - Fm[i]) / (2.0 * FD_TILT);
+    }
+    return 0;
+}
+
+static double max_abs(int n, const double *v)
+{
+    double m = 0.0;
+    int i;
+    for (i = 0; i < n; i++) {
+        double a = fabs(v[i]);
+        if (!(a <= m)) m = a; /* NaN propagates */
+    }
+    return m;
+}
+
+int sway_equilibrium(const CdprParams *p, const double point[4], const double guess[2], double tilt[2],
+                     double tension[4])
+{
+    double X[6] = {point[0], point[1], point[2], guess[0], guess[1], point[3]}, JT[6][4], WtW[4][4], Wtw[4];
+    double u[6], F[6], J[6][6], du[6], mg = p->mass * p->g;
+    int i, j, k, it;
+    if (cdpr_wrench_matrix(p, X, JT, NULL) != 0) return SWAY_NO_EQUILIBRIUM;
+    for (i = 0; i < 4; i++) {
+        Wtw[i] = JT[2][i] * mg;
+        for (j = 0; j < 4; j++) {
+            WtW[i][j] = 0.0;
+            for (k = 0; k < 6; k++) WtW[i][j] += JT[k][i] * JT[k][j];
+        }
+    }
+    u[0] = guess[0];
+    u[1] = guess[1];
+    if (cdpr_solve(4, &WtW[0][0], Wtw, u + 2) != 0) return SWAY_NO_EQUILIBRIUM;
+    for (it = 0; it < NEWTON_ITERATIONS; it++) {
+        if (residual(p, point, u, F) != 0) return SWAY_NO_EQUILIBRIUM;
+        if (!(max_abs(6, F) > NEWTON_TOL * mg)) break;
+        if (newton_jacobian(p, point, u, J) != 0 || cdpr_solve(6, &J[0][0], F, du) != 0) return SWAY_NO_EQUILIBRIUM;
+        for (k = 0; k < 2; k++) {
+            if (du[k] > NEWTON_TILT_STEP) du[k] = NEWTON_TILT_STEP;
+            else if (du[k] < -NEWTON_TILT_STEP) du[k] = -NEWTON_TILT_STEP;
+        }
+        for (k = 0; k < 6; k++) u[k] -= du[k];
+    }
+    if (residual(p, point, u, F) != 0) return SWAY_NO_EQUILIBRIUM;
+    if (!(max_abs(6, F) <= ACCEPT_TOL * mg) || !(fabs(u[0]) < HALF_PI) || !(fabs(u[1]) < HALF_PI))
+        return SWAY_NO_EQUILIBRIUM;
+    for (k = 0; k < 6; k++)
+        if (!isfinite(u[k])) return SWAY_NO_EQUILIBRIUM;
+    tilt[0] = u[0];
+    tilt[1] = u[1];
+    for (k = 0; k < 4; k++) tension[k] = u[2 + k];
+    return SWAY_OK;
+}
+
+/* G (2 x 4) = rows alpha, beta of -[dF/du]^-1 dF/dpoint at the root u. */
+static int tilt_gradient(const CdprParams *p, const double point[4], const double u[6], double G[2][4])
+{
+    double J[6][6], pp[4], pm[4], Fp[6], Fm[6], col[6], x[6];
+    int i, k;
+    if (newton_jacobian(p, point, u, J) != 0) return -1;
+    for (k = 0; k < 4; k++) {
+        memcpy(pp, point, sizeof pp);
+        memcpy(pm, point, sizeof pm);
+        pp[k] += FD_POINT;
+        pm[k] -= FD_POINT;
+        if (residual(p, pp, u, Fp) != 0 || residual(p, pm, u, Fm) != 0) return -1;
+        for (i = 0; i < 6; i++) col[i] = (Fp[i] - Fm[i]) / (2.0 * FD_POINT);
+        if (cdpr_solve(6, &J[0][0], col, x) != 0) return -1;
+        G[0][k] = -x[0];
+        G[1][k] = -x[1];
+    }
+    return 0;
+}
+
+/* A (12 x 12), B (12 x 4) of the plant at the pose X at rest under tau. */
+static int plant_linearization(const CdprParams *p, const double X[6], const double tau[4],
+                               double A[SWAY_NX][SWAY_NX], double B[SWAY_NX][SWAY_NU])
+{
+    double s0[12], sp[12], sm[12], tp[4], tm[4], ap[6], am[6], h;
+    int i, k;
+    memset(A, 0, sizeof(double) * SWAY_NX * SWAY_NX);
+    memset(B, 0, sizeof(double) * SWAY_NX * SWAY_NU);
+    for (i = 0; i < 6; i++) {
+        s0[i] = X[i];
+        s0[6 + i] = 0.0;
+        A[i][6 + i] = 1.0;
+    }
+    for (k = 0; k < 12; k++) {
+        h = FD_STATE * (1.0 + fabs(s0[k]));
+        memcpy(sp, s0, sizeof sp);
+        memcpy(sm, s0, sizeof sm);
+        sp[k] += h;
+        sm[k] -= h;
+        if (cdpr_forward_dynamics(p, sp, sp + 6, tau, ap) != 0 || cdpr_forward_dynamics(p, sm, sm + 6, tau, am) != 0)
+            return -1;
+        for (i = 0; i < 6; i++) A[6 + i][k] = (ap[i] - am[i]) / (2.0 * h);
+    }
+    for (k = 0; k < 4; k++) {
+        h = FD_STATE * (1.0 + fabs(tau[k]));
+        memcpy(tp, tau, sizeof tp);
+        memcpy(tm, tau, sizeof tm);
+        tp[k] += h;
+        tm[k] -= h;
+        if (cdpr_forward_dynamics(p, s0, s0 + 6, tp, ap) != 0 || cdpr_forward_dynamics(p, s0, s0 + 6, tm, am) != 0)
+            return -1;
+        for (i = 0; i < 6; i++) B[6 + i][k] = (ap[i] - am[i]) / (2.0 * h);
+    }
+    return 0;
+}
+
+/* Ainv = A^-1 (n x n, row-major, n <= N2) by Gauss-Jordan elimination with partial pivoting; *logdet =
+ * log |det A|. Returns 0, or -1 when A is singular or not finite. */
+static int invert(int n, const double *A, double *Ainv, double *logdet)
+{
+    double M[N2][2 * N2], t;
+    int i, j, k, piv;
+    *logdet = 0.0;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            M[i][j] = A[i * n + j];
+            M[i][n + j] = (i == j) ? 1.0 : 0.0;
+        }
+    for (k = 0; k < n; k++) {
+        piv = k;
+        for (i = k + 1; i < n; i++)
+            if (fabs(M[i][k]) > fabs(M[piv][k])) piv = i;
+        if (!(fabs(M[piv][k]) > 0.0) || !isfinite(M[piv][k])) return -1;
+        if (piv != k)
+            for (j = 0; j < 2 * n; j++) {
+                t = M[k][j];
+                M[k][j] = M[piv][j];
+                M[piv][j] = t;
+            }
+        *logdet += log(fabs(M[k][k]));
+        t = 1.0 / M[k][k];
+        for (j = 0; j < 2 * n; j++) M[k][j] *= t;
+        for (i = 0; i < n; i++) {
+            if (i == k || M[i][k] == 0.0) continue;
+            t = M[i][k];
+            for (j = 0; j < 2 * n; j++) M[i][j] -= t * M[k][j];
+        }
+    }
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) Ainv[i * n + j] = M[i][n + j];
+    return 0;
+}
+
+static double norm1(int n, const double *A)
+{
+    double best = 0.0, s;
+    int i, j;
+    for (j = 0; j < n; j++) {
+        s = 0.0;
+        for (i = 0; i < n; i++) s += fabs(A[i * n + j]);
+        if (!(s <= best)) best = s;
+    }
+    return best;
+}
+
+/* Least squares min |M X - R| for M (m x n, m >= n, full column rank) and R (m x n): Householder QR of M,
+ * then back substitution. M and R are overwritten. Returns 0, or -1 when M is rank-deficient. */
+static int least_squares(int m, int n, double M[N2][SWAY_NX], double R[N2][SWAY_NX], double X[SWAY_NX][SWAY_NX])
+{
+    double v[N2], vv, alpha, beta, dot;
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        vv = 0.0;
+        for (i = k; i < m; i++) vv += M[i][k] * M[i][k];
+        if (!(vv > 0.0)) return -1;
+        alpha = (M[k][k] > 0.0) ? -sqrt(vv) : sqrt(vv);
+        for (i = k; i < m; i++) v[i] = M[i][k];
+        v[k] -= alpha;
+        beta = 1.0 / (vv - alpha * M[k][k]);
+        for (j = k; j < n; j++) {
+            dot = 0.0;
+            for (i = k; i < m; i++) dot += v[i] * M[i][j];
+            dot *= beta;
+            for (i = k; i < m; i++) M[i][j] -= dot * v[i];
+        }
+        for (j = 0; j < n; j++) {
+            dot = 0.0;
+            for (i = k; i < m; i++) dot += v[i] * R[i][j];
+            dot *= beta;
+            for (i = k; i < m; i++) R[i][j] -= dot * v[i];
+        }
+    }
+    for (j = 0; j < n; j++)
+        for (k = n - 1; k >= 0; k--) {
+            dot = R[k][j];
+            for (i = k + 1; i < n; i++) dot -= M[k][i] * X[i][j];
+            if (!(fabs(M[k][k]) > 0.0)) return -1;
+            X[k][j] = dot / M[k][k];
+        }
+    return 0;
+}
+
+/* The stabilizing solution X (n x n) of A^T X + X A - X B B^T X + I = 0 (unit weights). Returns 0, or -1. */
+static int riccati_unit(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SWAY_NU], double X[SWAY_NX][SWAY_NX])
+{
+    static const int n = SWAY_NX;
+    double Z[N2][N2], Zi[N2][N2], G[SWAY_NX][SWAY_NX], M[N2][SWAY_NX], R[N2][SWAY_NX];
+    double logdet, c, diff, size, change = 1.0, res, xn, t;
+    int i, j, k, it, converged = 0;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            G[i][j] = 0.0;
+            for (k = 0; k < SWAY_NU; k++) G[i][j] += B[i][k] * B[j][k];
+        }
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            Z[i][j] = A[i][j];
+            Z[i][n + j] = -G[i][j];
+            Z[n + i][j] = (i == j) ? -1.0 : 0.0;
+            Z[n + i][n + j] = -A[j][i];
+        }
+    for (it = 0; it < SIGN_ITERATIONS && !converged; it++) {
+        if (invert(N2, &Z[0][0], &Zi[0][0], &logdet) != 0) return -1;
+        c = (change > SIGN_SCALE_UNTIL) ? exp(-logdet / N2) : 1.0;
+        for (i = 0; i < N2; i++)
+            for (j = 0; j < N2; j++) {
+                t = 0.5 * (c * Z[i][j] + Zi[i][j] / c);
+                Zi[i][j] = t - Z[i][j]; /* the change, reused as scratch */
+                Z[i][j] = t;
+            }
+        diff = norm1(N2, &Zi[0][0]);
+        size = norm1(N2, &Z[0][0]);
+        if (!isfinite(diff) || !isfinite(size)) return -1;
+        change = diff / size;
+        converged = change <= SIGN_TOL;
+    }
+    if (!converged) return -1;
+    /* sign(H) [I; X] = -[I; X]:  [W12; W22 + I] X = -[W11 + I; W21] */
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            M[i][j] = Z[i][n + j];
+            M[n + i][j] = Z[n + i][n + j] + (i == j ? 1.0 : 0.0);
+            R[i][j] = -(Z[i][j] + (i == j ? 1.0 : 0.0));
+            R[n + i][j] = -Z[n + i][j];
+        }
+    if (least_squares(N2, n, M, R, X) != 0) return -1;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < i; j++) X[i][j] = X[j][i] = 0.5 * (X[i][j] + X[j][i]);
+    /* residual check, and a positive diagonal (the stabilizing solution with Q = I is positive definite) */
+    for (i = 0; i < n; i++) {
+        if (!(X[i][i] > 0.0)) return -1;
+        for (j = 0; j < n; j++) {
+            M[i][j] = 0.0; /* G X, reusing M */
+            for (k = 0; k < n; k++) M[i][j] += G[i][k] * X[k][j];
+        }
+    }
+    res = xn = 0.0;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            t = (i == j) ? 1.0 : 0.0;
+            for (k = 0; k < n; k++) t += A[k][i] * X[k][j] + X[i][k] * A[k][j] - X[i][k] * M[k][j];
+            res += t * t;
+            xn += X[i][j] * X[i][j];
+        }
+    if (!(sqrt(res) <= RICCATI_TOL * (1.0 + sqrt(xn)))) return -1;
+    return 0;
+}
+
+/* K (4 x 12) for the plant (A, B) and the weights. The tension cost is |dtau|^2 / tension_scale^2 plus
+ * internal_penalty times the square of dtau's component along the weakest input direction v (the eigenvector of
+ * the smallest eigenvalue of B_r^T B_r, B_r rows 6..11 of B: the cables' internal force, which barely moves
+ * the platform): R = (I + kappa v v^T) / tension_scale^2 = L^-T L^-1 with L = V D^-1/2 (V the eigenvectors,
+ * D = diag(1 + kappa, 1, 1, 1)). With x = T x~ and dtau = tension_scale L u~ the cost has unit weights. */
+static int lqr_gain(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SWAY_NU], const SwayWeights *w,
+                    double K[SWAY_NU][SWAY_NX])
+{
+    double T[SWAY_NX], As[SWAY_NX][SWAY_NX], Bs[SWAY_NX][SWAY_NU], X[SWAY_NX][SWAY_NX], ts = w->tension_scale;
+    double BtB[SWAY_NU][SWAY_NU], ev[SWAY_NU], V[SWAY_NU][SWAY_NU], L[SWAY_NU][SWAY_NU], Kt[SWAY_NU][SWAY_NX];
+    int i, j, k;
+    T[0] = T[1] = T[2] = w->position_scale;
+    T[3] = T[4] = w->tilt_scale;
+    T[5] = w->yaw_scale;
+    T[6] = T[7] = T[8] = w->velocity_scale;
+    T[9] = T[10] = w->tilt_rate_scale;
+    T[11] = w->yaw_rate_scale;
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < SWAY_NU; j++) {
+            BtB[i][j] = 0.0;
+            for (k = 6; k < SWAY_NX; k++) BtB[i][j] += B[k][i] * B[k][j];
+        }
+    cdpr_symmetric_eigen(SWAY_NU, &BtB[0][0], ev, &V[0][0]); /* ascending: column 0 is the weakest direction */
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < SWAY_NU; j++) L[i][j] = V[i][j] / sqrt(j == 0 ? 1.0 + w->internal_penalty : 1.0);
+    for (i = 0; i < SWAY_NX; i++) {
+        for (j = 0; j < SWAY_NX; j++) As[i][j] = (A[i][j] + (i == j ? w->decay : 0.0)) * T[j] / T[i];
+        for (k = 0; k < SWAY_NU; k++) {
+            double s = 0.0;
+            for (j = 0; j < SWAY_NU; j++) s += B[i][j] * L[j][k];
+            Bs[i][k] = s * ts / T[i];
+        }
+    }
+    if (riccati_unit(As, Bs, X) != 0) return -1;
+    for (k = 0; k < SWAY_NU; k++)
+        for (j = 0; j < SWAY_NX; j++) {
+            double s = 0.0;
+            for (i = 0; i < SWAY_NX; i++) s += Bs[i][k] * X[i][j];
+            Kt[k][j] = s;
+        }
+    for (k = 0; k < SWAY_NU; k++)
+        for (j = 0; j < SWAY_NX; j++) {
+            double s = 0.0;
+            for (i = 0; i < SWAY_NU; i++) s += L[k][i] * Kt[i][j];
+            K[k][j] = ts * s / T[j];
+        }
+    return 0;
+}
+
+int sway_schedule(const CdprParams *p, const double point[4], const double guess[2], const SwayWeights *w,
+                  SwaySchedule *out)
+{
+    SwaySchedule sc;
+    double u[6], X[6], A[SWAY_NX][SWAY_NX], B[SWAY_NX][SWAY_NU];
+    int k;
+    if (sway_equilibrium(p, point, guess, sc.tilt, sc.tension) != SWAY_OK) return SWAY_NO_EQUILIBRIUM;
+    for (k = 0; k < 4; k++) sc.point[k] = point[k];
+    u[0] = sc.tilt[0];
+    u[1] = sc.tilt[1];
+    for (k = 0; k < 4; k++) u[2 + k] = sc.tension[k];
+    X[0] = point[0];
+    X[1] = point[1];
+    X[2] = point[2];
+    X[3] = sc.tilt[0];
+    X[4] = sc.tilt[1];
+    X[5] = point[3];
+    if (tilt_gradient(p, point, u, sc.gradient) != 0 || plant_linearization(p, X, sc.tension, A, B) != 0)
+        return SWAY_MODEL_UNDEFINED;
+    if (lqr_gain(A, B, w, sc.gain) != 0) return SWAY_NO_LQR;
+    *out = sc;
+    return SWAY_OK;
+}
+
+void sway_tilt_guess(const SwaySchedule *sc, const double pos[4], double guess[2])
+{
+    int i, k;
+    for (i = 0; i < 2; i++) {
+        guess[i] = sc->tilt[i];
+        for (k = 0; k < 4; k++) guess[i] += sc->gradient[i][k] * (pos[k] - sc->point[k]);
+    }
+}
+
+void sway_reference_state(const SwaySchedule *sc, const double pos[4], const double vel[4], double s_ref[12])
+{
+    double tilt[2], rate[2];
+    int i, k;
+    sway_tilt_guess(sc, pos, tilt);
+    for (i = 0; i < 2; i++) {
+        rate[i] = 0.0;
+        for (k = 0; k < 4; k++) rate[i] += sc->gradient[i][k] * vel[k];
+    }
+    s_ref[0] = pos[0];
+    s_ref[1] = pos[1];
+    s_ref[2] = pos[2];
+    s_ref[3] = tilt[0];
+    s_ref[4] = tilt[1];
+    s_ref[5] = pos[3];
+    s_ref[6] = vel[0];
+    s_ref[7] = vel[1];
+    s_ref[8] = vel[2];
+    s_ref[9] = rate[0];
+    s_ref[10] = rate[1];
+    s_ref[11] = vel[3];
+}
+
+int sway_tensions(const CdprParams *p, const SwaySchedule *sc, const double s[12], const double pos[4],
+                  const double vel[4], const double acc[4], double tau[4], double *cond, int *singular)
+{
+    double s_ref[12], xdd_ref[6], phi[6], col[6], Phi[6][4], PtP[4][4], rhs[4], A[4][4], e[12], unit[4];
+    static const int OUT[4] = {0, 1, 2, 5};
+    int i, j, k;
+    sway_reference_state(sc, pos, vel, s_ref);
+    for (k = 0; k < 3; k++) xdd_ref[k] = acc[k];
+    for (i = 0; i < 2; i++) {
+        xdd_ref[3 + i] = 0.0;
+        for (k = 0; k < 4; k++) xdd_ref[3 + i] += sc->gradient[i][k] * acc[k];
+    }
+    xdd_ref[5] = acc[3];
+    /* Xdd(tau) = Phi tau + phi at the reference state (affine in tau): phi = Xdd(0), Phi e_k = Xdd(e_k) - phi */
+    *singular = 1;
+    *cond = CDPR_COND_CAP;
+    for (k = 0; k < 4; k++) unit[k] = 0.0;
+    if (cdpr_forward_dynamics(p, s_ref, s_ref + 6, unit, phi) == 0) {
+        *singular = 0;
+        for (k = 0; k < 4 && !*singular; k++) {
+            unit[k] = 1.0;
+            *singular = cdpr_forward_dynamics(p, s_ref, s_ref + 6, unit, col) != 0;
+            unit[k] = 0.0;
+            for (i = 0; i < 6; i++) Phi[i][k] = col[i] - phi[i];
+        }
+    }
+    if (!*singular) {
+        /* least squares: Phi^T Phi tau = Phi^T (xdd_ref - phi) */
+        for (i = 0; i < 4; i++) {
+            rhs[i] = 0.0;
+            for (k = 0; k < 6; k++) rhs[i] += Phi[k][i] * (xdd_ref[k] - phi[k]);
+            for (j = 0; j < 4; j++) {
+                PtP[i][j] = 0.0;
+                for (k = 0; k < 6; k++) PtP[i][j] += Phi[k][i] * Phi[k][j];
+            }
+        }
+        *singular = cdpr_solve(4, &PtP[0][0], rhs, tau) != 0;
+        for (i = 0; i < 4; i++)
+            for (j = 0; j < 4; j++) A[i][j] = Phi[OUT[i]][j];
+        *cond = cdpr_condition_number4(A);
+    }
+    if (*singular)
+        for (k = 0; k < 4; k++) tau[k] = sc->tension[k];
+    for (i = 0; i < 12; i++) e[i] = s[i] - s_ref[i];
+    for (k = 0; k < 4; k++)
+        for (i = 0; i < 12; i++) tau[k] -= sc->gain[k][i] * e[i];
+    return 0;
+}
+
+int sway_needs_update(const SwaySchedule *sc, const double pos[4], const double vel[4], double distance,
+                      double angle)
+{
+    double d = 0.0, dg = fabs(pos[3] - sc->point[3]);
+    int k, at_rest = 1;
+    for (k = 0; k < 3; k++)
+        if (fabs(pos[k] - sc->point[k]) > d) d = fabs(pos[k] - sc->point[k]);
+    for (k = 0; k < 4; k++)
+        if (vel[k] != 0.0) at_rest = 0;
+    return d > distance || dg > angle || (at_rest && (d > 0.0 || dg > 0.0));
+}
