@@ -1,10 +1,12 @@
 """The analysis verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
 
     cdpr-cosim workspace [--preset NAME ...] [--compare] [--z Z] [--gamma G] [--spacing S] [--out DIR]
+    cdpr-cosim workspace ... --holdable      (adds the layer "where each law can hold the platform")
     cdpr-cosim zero-dynamics X Y Z [GAMMA] [--preset NAME] [--no-check] [--amplitude DEG]
+    cdpr-cosim closed-loop-modes X Y Z [GAMMA] [--preset NAME] [--law paper|sway-damping|both] [--step H]
     cdpr-cosim analyze RESULTS_DIR [--out DIR] [--clearance M]
-    cdpr-cosim robustness STUDY.toml [--out DIR]
-    cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S]
+    cdpr-cosim robustness STUDY.toml [--out DIR] [--law paper|sway-damping|both]
+    cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S] [--law paper|sway-damping|both]
 
 Bad input raises :class:`cdpr_cosim.cli.UserError` or ScenarioError (one line, exit status 2).
 """
@@ -57,6 +59,64 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
     png = plot_workspace(maps, out / f"workspace_{'_'.join(names)}_z{args.z:g}.png",
                          np.array([[1.0, 1.0], [2.0, 2.0]]))
     print(f"map: {png}")
+    if args.holdable:
+        _holdable(maps, names, out, args.z)
+    return 0
+
+
+def _holdable(maps: list, names: list[str], out: Path, z: float) -> None:
+    """The layer "where each law can hold the platform" of every map: print, CSV and PNG."""
+    import csv
+
+    from cdpr_cosim.analysis.closed_loop_modes import STABLE_TOL, holdable, plot_holdable
+
+    for name, ws in zip(names, maps, strict=True):
+        layers = holdable(_preset(name), ws)
+        n_feas = int(ws.feasible.sum())
+        for law, maxre in layers.items():
+            ok = ws.feasible & (maxre <= STABLE_TOL)
+            margin = ws.feasible & (maxre < -0.5)
+            print(f"{name}, z = {z:g} m, law {law}: linearized closed loop stable at {int(ok.sum())} of {n_feas} "
+                  f"feasible points ({100 * ok.sum() / max(n_feas, 1):.1f}%), every mode below -0.5 1/s at "
+                  f"{int(margin.sum())} ({100 * margin.sum() / max(n_feas, 1):.1f}%)")
+        path = out / f"holdable_{name}_z{z:g}.csv"
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["x", "y", "z", *(f"max_real_{law}" for law in layers)])
+            for j, y in enumerate(ws.ys):
+                for i, x in enumerate(ws.xs):
+                    if ws.feasible[j, i]:
+                        w.writerow([f"{x:.6g}", f"{y:.6g}", z, *(f"{m[j, i]:.6g}" for m in layers.values())])
+        png = plot_holdable(ws, layers, out / f"holdable_{name}_z{z:g}.png", np.array([[1.0, 1.0], [2.0, 2.0]]))
+        print(f"holdable layer: {png}, {path}")
+
+
+def _laws(choice: str) -> tuple[str, ...]:
+    from cdpr_cosim.model.sway_damping import LAWS
+
+    return LAWS if choice == "both" else (choice,)
+
+
+def _cmd_closed_loop_modes(args: argparse.Namespace) -> int:
+    from cdpr_cosim.analysis.closed_loop_modes import closed_loop_modes
+    from cdpr_cosim.model.sway_damping import ScheduleError
+
+    geom = _preset(args.preset)
+    if args.step is not None and not args.step > 0.0:
+        raise _user_error(f"--step must be > 0, got {args.step}")
+    for law in _laws(args.law):
+        try:
+            m = closed_loop_modes(geom, args.x, args.y, args.z, args.gamma, law, step=args.step)
+        except (ValueError, ScheduleError) as exc:
+            raise _user_error(str(exc)) from None
+        print(f"law {law}, set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), "
+              f"geometry {geom.name}: largest real part {m.max_real:+.4g} 1/s "
+              f"({'stable' if m.max_real < 0 else 'not asymptotically stable'})")
+        print("  continuous closed loop [1/s]: " + ", ".join(f"{w.real:+.4g}{w.imag:+.4g}j" for w in m.eigenvalues))
+        if m.sampled_eigenvalues is not None:
+            print(f"  sampled, H = {args.step:g} s (log(mu) / H) [1/s]: " +
+                  ", ".join(f"{w.real:+.4g}{w.imag:+.4g}j" for w in m.sampled_eigenvalues) +
+                  f"; largest real part {m.sampled_eigenvalues.real.max():+.4g}")
     return 0
 
 
@@ -117,8 +177,17 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     study = load_study(args.study)
     out = Path(args.out) if args.out else Path("results") / study.name
-    _, files = run_study(study, out)
-    print((out / "robustness.md").read_text())
+    if args.law is None:
+        _, files = run_study(study, out)
+        print((out / "robustness.md").read_text())
+    elif args.law != "both":
+        _, files = run_study(study, out, law=args.law)
+        print((out / "robustness.md").read_text())
+    else:
+        from cdpr_cosim.analysis.robustness import compare_laws
+
+        files = compare_laws(study, out)
+        print((out / "robustness_laws.md").read_text())
     print("files: " + ", ".join(str(f) for f in files))
     return 0
 
@@ -128,6 +197,11 @@ def _cmd_sway(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario import load_scenario
 
     scenarios = [load_scenario(p) for p in args.scenarios]
+    if args.law is not None:
+        import dataclasses
+
+        scenarios = [dataclasses.replace(sc, law=law, name=f"{sc.name} ({law})" if args.law == "both" else sc.name)
+                     for sc in scenarios for law in _laws(args.law)]
     out = Path(args.out) if args.out else Path("results") / ("sway_" + "_".join(s.name for s in scenarios))
     _, files = compare_sway(scenarios, out, window=args.window)
     print((out / "sway.md").read_text())
@@ -147,6 +221,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--gamma", type=float, default=0.0, help="yaw [deg] (default 0)")
     w.add_argument("--spacing", type=float, default=0.125, help="grid spacing [m] (default 0.125)")
     w.add_argument("--out", default="results/workspace", help="output directory (default results/workspace)")
+    w.add_argument("--holdable", action="store_true",
+                   help="add the layer where each control law holds the platform (linearized closed loop stable)")
     w.set_defaults(func=_cmd_workspace)
 
     z = sub.add_parser("zero-dynamics", help="sway modes (zero dynamics) at a set point, checked by simulation")
@@ -160,6 +236,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     z.add_argument("--duration", type=float, default=6.0, help="free-sway duration [s] (default 6)")
     z.set_defaults(func=_cmd_zero_dynamics)
 
+    law_choices = ["paper", "sway-damping", "both"]
+    c = sub.add_parser("closed-loop-modes", help="eigenvalues of the linearized closed loop at a set point, per law")
+    c.add_argument("x", type=float)
+    c.add_argument("y", type=float)
+    c.add_argument("z", type=float)
+    c.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    c.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    c.add_argument("--law", default="both", choices=law_choices, help="control law (default both)")
+    c.add_argument("--step", type=float, help="also the sampled loop with this exchange step [s] (zero-order hold)")
+    c.set_defaults(func=_cmd_closed_loop_modes)
+
     a = sub.add_parser("analyze", help="condition number, tension margins and cable interference of a run")
     a.add_argument("results_dir", help="a run's output directory (results.csv + run.json)")
     a.add_argument("--out", help="output directory (default RESULTS_DIR)")
@@ -169,10 +256,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("robustness", help="run a robustness study (controller model != plant)")
     r.add_argument("study", help="study TOML (see scenarios/robustness.toml)")
     r.add_argument("--out", help="output directory (default results/<study name>)")
+    r.add_argument("--law", choices=law_choices,
+                   help="control law of every case (default: the base scenario's); both: a side-by-side table")
     r.set_defaults(func=_cmd_robustness)
 
     s = sub.add_parser("sway", help="compare the residual sway of scenarios (e.g. with and without shaping)")
     s.add_argument("scenarios", nargs="+", help="scenario TOML files")
     s.add_argument("--out", help="output directory (default results/sway_<names>)")
     s.add_argument("--window", type=float, default=1.0, help="comparison window after the moves [s] (default 1)")
+    s.add_argument("--law", choices=law_choices,
+                   help="run every scenario with this control law (both: once with each, side by side)")
     s.set_defaults(func=_cmd_sway)

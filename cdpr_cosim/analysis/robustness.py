@@ -171,14 +171,17 @@ def _metrics(name: str, results: Results, sc: Scenario) -> CaseResult:
                       float(results.failure_time) if results.failure_time is not None else math.nan, results)
 
 
-def run_study(study: Study, out_dir: Path | None = None) -> tuple[list[CaseResult], list[Path]]:
+def run_study(study: Study, out_dir: Path | None = None, law: str | None = None) -> tuple[list[CaseResult],
+                                                                                         list[Path]]:
     """Run every case (serially; each is one co-simulation of about a second) and write
-    ``robustness.csv``, ``robustness.md`` and ``robustness.png`` into ``out_dir`` when given."""
+    ``robustness.csv``, ``robustness.md`` and ``robustness.png`` into ``out_dir`` when given. ``law``
+    (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control law."""
     from cdpr_cosim.run import simulate
 
     rows = []
+    base = study.scenario if law is None else replace(study.scenario, law=law)
     for case in study.cases:
-        sc = replace(study.scenario, controller_model=controller_model(study.scenario.preset, case),
+        sc = replace(base, controller_model=controller_model(study.scenario.preset, case),
                      name=f"{study.name}: {case.name}")
         results, _, _ = simulate(sc)
         rows.append(_metrics(case.name, results, sc))
@@ -254,3 +257,39 @@ def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
+
+
+def compare_laws(study: Study, out_dir: Path) -> list[Path]:
+    """The study with each control law (:data:`cdpr_cosim.model.sway_damping.LAWS`), each law's tables and plot
+    in ``out_dir/<law>/``, and a side-by-side table ``out_dir/robustness_laws.md`` (and ``.csv``)."""
+    from cdpr_cosim.model.sway_damping import LAWS
+
+    out_dir = Path(out_dir)
+    results, files = {}, []
+    for law in LAWS:
+        results[law], law_files = run_study(study, out_dir / law, law=law)
+        files += law_files
+
+    def cells(r: CaseResult) -> list[str]:
+        held = r.status == "completed" and r.max_tilt_deg < 90.0
+        status = r.status + (f" at {r.failure_time_s:.2f} s" if math.isfinite(r.failure_time_s) else "")
+        if r.status == "completed" and not held:
+            status += " (tumbled)"
+        return [status, f"{1e3 * r.final_position_error_m:.3f}" if held else "-",
+                f"{r.residual_sway_deg:.4f}" if held else "-", f"{r.max_tilt_deg:.2f}" if held else ">90"]
+
+    head = ["case"] + [f"{law}: {c}" for law in LAWS for c in ("status", "final error [mm]", "residual sway [deg]",
+                                                                 "max tilt [deg]")]
+    lines = [f"# {study.name}: the two control laws", "", study.description, "", "| " + " | ".join(head) + " |",
+             "|" + "---|" * len(head)]
+    with open(out_dir / "robustness_laws.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(head)
+        for k, case in enumerate(study.cases):
+            row = [case.name] + [c for law in LAWS for c in cells(results[law][k])]
+            w.writerow(row)
+            lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Residual sway: half the peak-to-peak of alpha, beta after the move; tumbled: completed with a tilt "
+              "beyond 90 deg. Per-law details in the subdirectories."]
+    (out_dir / "robustness_laws.md").write_text("\n".join(lines) + "\n")
+    return [*files, out_dir / "robustness_laws.md", out_dir / "robustness_laws.csv"]

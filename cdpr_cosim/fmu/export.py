@@ -54,11 +54,19 @@ def interface_problems(spec: ModelSpec) -> list[str]:
     return problems
 
 
+def _named_values() -> dict[tuple[str, str], dict[str, float]]:
+    """Parameters that also take a name: (FMU, variable) -> {name: value}."""
+    from cdpr_cosim.model.sway_damping import LAW_CODES
+
+    return {("cdpr_controller", "law"): dict(LAW_CODES)}
+
+
 def parse_params(items: Iterable[str], name: str) -> dict[str, float]:
     """``["mass=35", "anchor[1].z=3.2"]`` -> ``{"mass": 35.0, ...}``, checked against FMU ``name``'s table.
 
     Names are the FMI 2.0 scalar names (for FMI 3.0 the same names address array elements). Only parameters
-    and inputs take values; each value must be a finite number (Booleans: 0/1/true/false).
+    and inputs take values; each value must be a finite number (Booleans: 0/1/true/false), or for the
+    controller's ``law`` its name (``law=sway-damping``, ``law=paper``).
     """
     spec = load_spec(name)
     variables = spec.by_name()
@@ -77,10 +85,15 @@ def parse_params(items: Iterable[str], name: str) -> dict[str, float]:
         if var.type == "Boolean" and text.lower() in ("true", "false"):
             out[key] = 1.0 if text.lower() == "true" else 0.0
             continue
+        named = _named_values().get((name, key))
+        if named is not None and text in named:
+            out[key] = named[text]
+            continue
         try:
             value = float(text)
         except ValueError:
-            raise ExportError(f"--param {key}: '{text}' is not a number") from None
+            choices = f" (or one of {', '.join(named)})" if named is not None else ""
+            raise ExportError(f"--param {key}: '{text}' is not a number{choices}") from None
         if not math.isfinite(value):
             raise ExportError(f"--param {key}: {text} is not a finite number")
         if var.min is not None and value < var.min:
