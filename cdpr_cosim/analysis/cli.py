@@ -6,7 +6,7 @@
     cdpr-cosim closed-loop-modes X Y Z [GAMMA] [--preset NAME] [--law paper|sway-damping|both] [--step H]
     cdpr-cosim analyze RESULTS_DIR [--out DIR] [--clearance M]
     cdpr-cosim robustness STUDY.toml [--out DIR] [--law paper|sway-damping|both]
-    cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S] [--law paper|sway-damping|both]
+    cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S] [--law paper|sway-damping|both] [--seed N]
 
 Bad input raises :class:`cdpr_cosim.cli.UserError` or ScenarioError (one line, exit status 2).
 """
@@ -197,6 +197,10 @@ def _cmd_sway(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario import load_scenario
 
     scenarios = [load_scenario(p) for p in args.scenarios]
+    if args.seed is not None:
+        from cdpr_cosim.scenario import with_overrides
+
+        scenarios = [with_overrides(sc, seed=args.seed) for sc in scenarios]
     if args.law is not None:
         import dataclasses
 
@@ -266,4 +270,5 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--window", type=float, default=1.0, help="comparison window after the moves [s] (default 1)")
     s.add_argument("--law", choices=law_choices,
                    help="run every scenario with this control law (both: once with each, side by side)")
+    s.add_argument("--seed", type=int, help="noise seed of every scenario (default: each scenario's)")
     s.set_defaults(func=_cmd_sway)
