@@ -20,16 +20,20 @@ degree of tilt away), so any sway or noise is amplified into large tension swing
   on the set point it equals the equilibrium tensions.
 * ``K`` (4, 12): the LQR gain of the plant linearized at the static equilibrium of the set point, tensions as
   inputs: A_p = d(ds/dt)/ds, B_p = d(ds/dt)/dtau by central differences. Cost: the integral of
-  sum_i (e_i / scale_i)^2 + sum_j (dtau_j / tension_scale)^2, with e = s - s_ref and one scale per state
-  (position, yaw, tilt, their rates); ``decay`` sigma shifts the design to A_p + sigma I, so every closed-loop
-  eigenvalue of A_p - B_p K has a real part below -sigma. Solved on the scaled problem (unit weights).
+  sum_i (e_i / scale_i)^2 + (|dtau|^2 + kappa (v . dtau)^2) / tension_scale^2, with e = s - s_ref, one scale
+  per state (position, yaw, tilt, their rates) and v the weakest input direction (the cables' internal force,
+  ``internal_penalty`` kappa, see :func:`lqr_gain`); ``decay`` sigma shifts the design to A_p + sigma I, so
+  every closed-loop eigenvalue of A_p - B_p K has a real part below -sigma. Solved on the scaled problem (unit
+  weights).
 
 Scheduling (the FMU's doStep): the set point (point_s, tilt_s, tensions, G, K) is recomputed for the
-reference at the start of a step when it has moved by more than ``schedule_distance`` [m] in x, y or z or
+reference set before the step when it has moved by more than ``schedule_distance`` [m] in x, y or z or
 ``schedule_angle`` [rad] in gamma from point_s, or when the reference is at rest (all four reference
 velocities zero) anywhere other than point_s; the Newton solve for the equilibrium starts from the
-extrapolated tilt (the first one, at initialization, from the measured tilt). Between recomputations the
-law is a fixed linear state feedback around the extrapolated reference.
+extrapolated tilt (the first one, at initialization, from the measured tilt), and a root more than
+:data:`MAX_TILT_JUMP` from it is refused (another branch of equilibria). Between recomputations the law is a
+fixed linear state feedback around the extrapolated reference. The defaults of :class:`SwayDampingSettings`
+are the FMU parameters' (README, "A law that holds the platform", says how they were chosen).
 
 Units: SI (m, rad, s, N). States ``s = [X, Xd]`` (12,), X = [x, y, z, alpha, beta, gamma]; 4-vectors of the
 reference are (x, y, z, gamma).
@@ -50,6 +54,7 @@ from .geometry import Geometry
 __all__ = [
     "LAWS",
     "LAW_CODES",
+    "MAX_TILT_JUMP",
     "Schedule",
     "ScheduleError",
     "SwayDampingLaw",

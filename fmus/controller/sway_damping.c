@@ -35,7 +35,7 @@
 #define SIGN_ITERATIONS 100
 #define SIGN_TOL 1e-12      /* stop when |Z_k+1 - Z_k|_1 <= SIGN_TOL |Z_k+1|_1 */
 #define SIGN_SCALE_UNTIL 1e-2 /* determinant scaling while the relative change is above this */
-#define RICCATI_TOL 1e-8    /* accepted when the scaled residual |A'X + XA - XGX + I|_F <= this (1 + |X|_F) */
+#define RICCATI_TOL 1e-6    /* accepted when the scaled residual |A'X + XA - XGX + I|_F <= this (1 + |X|_F) */
 
 /* F = J^T(X) tau - m g e_z for u = (alpha, beta, tau) at point; 0, or -1 when J^T is undefined. */
 static int residual(const CdprParams *p, const double point[4], const double u[6], double F[6])

@@ -7,8 +7,9 @@
  * s_ref: the reference position, yaw and their rates; the tilt (alpha, beta) = tilt_s + G (pos - point_s)
  * (the equilibrium tilt to first order about the set point), its rate G vel. tau_ff: the least-squares
  * tensions for the reference state's accelerations (see sway_tensions). K: LQR of the plant
- * linearized with the tensions as inputs, weights 1 / scale^2 per state and per tension, designed on
- * A + decay I. NumPy reference: cdpr_cosim/model/sway_damping.py (same algorithm, same steps).
+ * linearized with the tensions as inputs, weights 1 / scale^2 per state and per tension (and an extra cost
+ * on the cables' internal force, see lqr_gain in sway_damping.c), designed on A + decay I. NumPy reference:
+ * cdpr_cosim/model/sway_damping.py (same algorithm and steps; SciPy's Riccati solver).
  *
  * Plain C99 on doubles and CdprParams: no FMI types, no global state, no allocation.
  */
