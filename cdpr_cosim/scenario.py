@@ -22,6 +22,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
+from cdpr_cosim.model.sway_damping import LAWS
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
 from cdpr_cosim.validation import check_keys as _keys
@@ -94,6 +95,7 @@ class Scenario:
     tension_max: float = 500.0
     max_condition_number: float = 1e6
     controller_model: dict[str, float] = field(default_factory=dict)
+    law: str = "paper"
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)
     connections: list[tuple[str, str]] = field(default_factory=list)
@@ -230,7 +232,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
-    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model"), where("controller"))
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law"), where("controller"))
+    sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
     sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True)
     sc.tension_max = _number(ctrl.get("tension_max", sc.tension_max), where("controller.tension_max"), positive=True)
@@ -405,7 +408,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "shaper_type": list(sc.shaper_type)},
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
-                       "model": dict(sc.controller_model)},
+                       "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {})},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,

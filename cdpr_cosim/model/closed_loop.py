@@ -59,6 +59,7 @@ from .references import (
     quintic_reference_at,
 )
 from .validation import finite_vector, positive_float, step_count, tension_noise_rows
+from .sway_damping import LAWS, SwayDampingLaw, SwayDampingSettings
 
 __all__ = [
     "DEFAULT_STOP_TIME",
@@ -112,6 +113,8 @@ def simulate_sampled(
     tension_noise: ArrayLike | None = None,
     initial_state: ArrayLike | None = None,
     reference: ReferenceFunction | None = None,
+    law: str = "paper",
+    law_settings: SwayDampingSettings | None = None,
 ) -> ClosedLoopResult:
     """The sampled closed loop, as a co-simulation with exchange step H = ``exchange_step`` runs it.
 
@@ -139,6 +142,10 @@ def simulate_sampled(
         reference: optional function t -> (pos, vel, acc) (t an (n,) array, results (n, 4)) replacing the
             quintic, e.g. a :func:`~cdpr_cosim.model.references.shaped_reference` or
             :func:`~cdpr_cosim.model.references.path_reference` with its arguments bound.
+        law: ``"paper"`` (:func:`control_law`) or ``"sway-damping"``
+            (:class:`~cdpr_cosim.model.sway_damping.SwayDampingLaw` with ``law_settings``, default
+            :class:`~cdpr_cosim.model.sway_damping.SwayDampingSettings`; ``poles`` and
+            ``max_condition_number`` are not used by it): the controller FMU's ``law`` 0 or 1.
 
     Returns:
         :class:`~cdpr_cosim.model.closed_loop_result.ClosedLoopResult` with ``mode = "sampled"``.
@@ -159,6 +166,8 @@ def simulate_sampled(
     s0, ctrl, rhs = _setup_loop(
         geom, controller_geometry, start, initial_state, poles, tension_min, tension_max, max_condition_number
     )
+    if law != "paper":
+        ctrl = _sway_law(law, geom, controller_geometry, law_settings, tension_min, tension_max)
 
     time = np.arange(n + 1) * H
     ref = _reference_on_grid(time, reference, start, end, t_start, duration)
@@ -334,6 +343,16 @@ def _setup_loop(
         s0 = finite_vector(initial_state, 12, "initial_state")
     ctrl = FusedController(ctrl_geom, poles, tension_min, tension_max, max_condition_number)
     return s0, ctrl, make_plant_rhs(geom)
+
+
+def _sway_law(law: str, geom: Geometry | None, controller_geometry: Geometry | None,
+              settings: SwayDampingSettings | None, tension_min: float, tension_max: float) -> SwayDampingLaw:
+    """The sway-damping law object for a sampled loop (``law`` must be one of the controller's laws)."""
+    if law not in LAWS:
+        raise ValueError(f"unknown control law {law!r}; valid: {', '.join(LAWS)}")
+    geom = preset() if geom is None else geom
+    return SwayDampingLaw(geom if controller_geometry is None else controller_geometry, settings, tension_min,
+                          tension_max)
 
 
 def _reference_on_grid(
