@@ -246,8 +246,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # run the main of the importable module, not of this __main__ copy: the analysis verbs raise
-    # cdpr_cosim.cli.UserError, which is not this copy's class
-    from cdpr_cosim.cli import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

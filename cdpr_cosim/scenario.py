@@ -21,8 +21,8 @@ from typing import Any
 from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
-from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
 from cdpr_cosim.validation import check_keys as _keys

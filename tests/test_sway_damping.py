@@ -95,7 +95,7 @@ def test_cosimulation_equals_the_numpy_sampled_loop() -> None:
     implementation, fed the trajectory FMU's own reference values: the same gains are recomputed at the same
     steps, and the runs agree to rounding amplified by the gains' finite differences."""
     sc = dataclasses.replace(load_scenario(SCENARIOS / "damped_fast.toml"), stop_time=2.0)
-    res, _, _ = simulate(sc)
+    res = simulate(sc)
     assert res.status == "completed"
     ref = [res.stack([f"trajectory.{c}" for c in cols]) for cols in (
         ("x_des", "y_des", "z_des", "gamma_des"), ("vx_des", "vy_des", "vz_des", "dgamma_des"),
@@ -185,7 +185,7 @@ def test_initial_sway_of_half_a_degree_is_damped_with_noise() -> None:
 
 
 def test_unshaped_fast_move_completes_within_the_limits() -> None:
-    res, _, _ = simulate(load_scenario(SCENARIOS / "damped_fast.toml"))
+    res = simulate(load_scenario(SCENARIOS / "damped_fast.toml"))
     assert res.status == "completed"
     T = res.stack([f"plant.tension[{i}]" for i in range(1, 5)])
     assert T.min() >= 1.0 and T.max() <= 500.0 and not res["controller.saturated"].any()

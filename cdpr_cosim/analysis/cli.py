@@ -99,12 +99,12 @@ def _cmd_closed_loop_modes(args: argparse.Namespace) -> int:
 
     geom = _preset(args.preset)
     if args.step is not None and not args.step > 0.0:
-        raise _user_error(f"--step must be > 0, got {args.step}")
+        raise UserError(f"--step must be > 0, got {args.step}")
     for law in _laws(args.law):
         try:
             m = closed_loop_modes(geom, args.x, args.y, args.z, args.gamma, law, step=args.step)
         except (ValueError, ScheduleError) as exc:
-            raise _user_error(str(exc)) from None
+            raise UserError(str(exc)) from None
         print(f"law {law}, set point (x, y, z, gamma) = ({args.x:g}, {args.y:g}, {args.z:g}, {args.gamma:g}), "
               f"geometry {geom.name}: largest real part {m.max_real:+.4g} 1/s "
               f"({'stable' if m.max_real < 0 else 'not asymptotically stable'})")

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.analysis.workspace import WorkspaceMap
-from cdpr_cosim.model.closed_loop import control_law
+from cdpr_cosim.model.control_law import control_law
 from cdpr_cosim.model.dynamics import forward_dynamics
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.geometry import Geometry

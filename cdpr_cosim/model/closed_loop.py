@@ -58,8 +58,8 @@ from .references import (
     quintic_reference,
     quintic_reference_at,
 )
-from .validation import finite_vector, positive_float, step_count, tension_noise_rows
 from .sway_damping import LAWS, SwayDampingLaw, SwayDampingSettings
+from .validation import finite_vector, positive_float, step_count, tension_noise_rows
 
 __all__ = [
     "DEFAULT_STOP_TIME",

@@ -48,7 +48,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
                 fmu_log(inst, MODEL_WARNING, "logStatusWarning",
                         "parameter '%s' = %g is not in the left half-plane: that output is not stable",
                         REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
-    if (sway_law_initialize(inst) != 0) return fmi2Error;
+    if (sway_law_initialize(inst) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -59,7 +59,7 @@ ModelStatus model_update(ModelInstance *inst) {
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
     int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
-    if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? fmi2OK : fmi2Error;
+    if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? MODEL_OK : MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (cdpr_decoupling(&p, s, s + 6, A, f) != 0) {

@@ -20,6 +20,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "cdpr_linalg.h"
 #include "sway_damping.h"
 
 #define NEWTON_ITERATIONS 50
