@@ -9,6 +9,7 @@ the same model parameters as the plant unless the scenario gives it its own (``[
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
 from cdpr_cosim.cosim.model_exchange import Integrator
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.noise import NoiseSpec
+from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
@@ -212,12 +214,20 @@ def me_integrator(sc: Scenario) -> Integrator:
     return Integrator(sc.me_integrator, sc.integrator_step, sc.me_rtol, sc.me_atol)
 
 
-def build(sc: Scenario) -> CoSimulation:
-    """Instantiate, parameterize and wire the scenario's co-simulation (not yet initialized)."""
-    return _build(sc, resolve(sc))
+def build(sc: Scenario, injections: Sequence[Injection] = (), start: Equilibrium | None = None) -> CoSimulation:
+    """Instantiate, parameterize and wire the scenario's co-simulation (not yet initialized).
+
+    ``injections`` add values to connected inputs over the exchange steps, beside the scenario's noise (e.g.
+    identification impulses, :class:`~cdpr_cosim.cosim.plan.Injection`); ``start`` starts the plant at that
+    pose, at rest, with those tensions as its inputs' start values, instead of the static equilibrium at
+    ``[plant].start`` (e.g. a fixed point of the sampled loop)."""
+    system = resolve(sc)
+    if start is not None:
+        system = dataclasses.replace(system, equilibrium=start, parameters=component_parameters(sc, start))
+    return _build(sc, system, list(injections))
 
 
-def _build(sc: Scenario, system: ResolvedSystem) -> CoSimulation:
+def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | None = None) -> CoSimulation:
     where = str(sc.source or "<scenario>")
     components: dict[str, FmuComponent] = {}
     try:
@@ -250,7 +260,7 @@ def _build(sc: Scenario, system: ResolvedSystem) -> CoSimulation:
         engine = "python" if sc.on_discard == "retry" else sc.engine
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
                             sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
-                            min_step=sc.min_step)
+                            min_step=sc.min_step, injections=injections or [])
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         for comp in components.values():
             comp.close()

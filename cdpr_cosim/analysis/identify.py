@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,9 +36,11 @@ from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
 from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
 from cdpr_cosim.scenario import Scenario
 
-__all__ = ["TENSION_CHANNELS", "Era", "Identification", "analyze", "era", "identify_modes", "reference_experiment",
-           "unit_responses"]
+__all__ = ["EXPERIMENTS", "TENSION_CHANNELS", "Era", "Identification", "analyze", "era", "identify_modes",
+           "reference_experiment", "unit_responses"]
 
+#: where the impulse responses come from: the scenario's FMUs through the master, or the NumPy reference loop
+EXPERIMENTS = ("master", "reference")
 #: the reference experiment's channels: the four tension connections controller -> plant
 TENSION_CHANNELS = ("tension[1]", "tension[2]", "tension[3]", "tension[4]")
 
@@ -121,6 +123,7 @@ class Identification:
         modes: :func:`~cdpr_cosim.analysis.modes.describe_modes` of the identified eigenvalues.
         era: the :class:`Era` result. channels, amplitudes: the impulses. n_steps: samples per response used.
         nonlinearity: the largest even/odd response ratio over the samples used (:func:`unit_responses`).
+        experiment: how the responses were obtained (the experiment's description; empty when given by a caller).
     """
 
     step: float
@@ -132,6 +135,7 @@ class Identification:
     amplitudes: list[float]
     n_steps: int
     nonlinearity: float
+    experiment: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (an entry of stability.json)."""
@@ -143,7 +147,8 @@ class Identification:
                                    "amplitudes": self.amplitudes, "samples": self.n_steps,
                                    "nonlinearity": self.nonlinearity, "order": e.order,
                                    "skip_steps": e.skip, "decimate": e.decimate, "hankel_blocks": e.rows,
-                                   "singular_values": e.singular_values[: e.order + 4].tolist()},
+                                   "singular_values": e.singular_values[: e.order + 4].tolist(),
+                                   "experiment": self.experiment},
                 "modes": self.modes}
 
 
@@ -157,7 +162,14 @@ def unit_responses(experiment: Callable[[str, float], np.ndarray], channels: Seq
     a value is not finite; experiments may also return fewer rows, e.g. when the loop diverged). Returns
     (responses, largest even/odd ratio over the rows kept).
     """
-    base = np.asarray(experiment(channels[0], 0.0), dtype=float)
+    odd, ratio, _ = _responses(experiment, channels, amplitudes, linearity_tol,
+                               np.asarray(experiment(channels[0], 0.0), dtype=float))
+    return odd, ratio
+
+
+def _responses(experiment: Callable[[str, float], np.ndarray], channels: Sequence[str], amplitudes: Sequence[float],
+               linearity_tol: float, base: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """:func:`unit_responses` with the unperturbed run ``base`` given; also returns its number of rows."""
     runs = [(np.asarray(experiment(ch, a), dtype=float), np.asarray(experiment(ch, -a), dtype=float))
             for ch, a in zip(channels, amplitudes, strict=True)]
     for ch, (plus, minus) in zip(channels, runs, strict=True):
@@ -165,9 +177,9 @@ def unit_responses(experiment: Callable[[str, float], np.ndarray], channels: Seq
             raise ValueError(f"experiment({ch!r}, ...) must return (n_steps, n_outputs) arrays with "
                              f"{base.shape[1]} outputs, got {plus.shape} and {minus.shape}")
     n = min(base.shape[0], *(min(p.shape[0], m.shape[0]) for p, m in runs))
-    base = base[:n]
+    b = base[:n]
     odd = np.stack([(p[:n] - m[:n]) / (2.0 * a) for (p, m), a in zip(runs, amplitudes, strict=True)], axis=2)
-    even = np.stack([(p[:n] + m[:n] - 2.0 * base) / (2.0 * a) for (p, m), a in zip(runs, amplitudes, strict=True)],
+    even = np.stack([(p[:n] + m[:n] - 2.0 * b) / (2.0 * a) for (p, m), a in zip(runs, amplitudes, strict=True)],
                     axis=2)
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.nanmax(np.where(np.isfinite(odd), np.abs(odd), np.nan), axis=0)  # (outputs, inputs)
@@ -175,13 +187,14 @@ def unit_responses(experiment: Callable[[str, float], np.ndarray], channels: Seq
     ratio = np.where(np.isfinite(odd) & np.isfinite(even), ratio, np.inf).max(axis=(1, 2))  # (n,)
     bad = np.nonzero(~(ratio <= linearity_tol))[0]
     keep = int(bad[0]) if bad.size else n
-    return odd[:keep], float(ratio[:keep].max()) if keep else math.inf
+    return odd[:keep], float(ratio[:keep].max()) if keep else math.inf, int(base.shape[0])
 
 
 def identify_modes(experiment: Callable[[str, float], np.ndarray], channels: Sequence[str],
                    amplitudes: float | Sequence[float], step: float, *, outputs: Sequence[str] = STATE_NAMES,
                    skip_time: float = 1.0, blocks: int = 40, max_decimated_step: float = 0.05,
-                   order: int | None = None, rtol: float = 1e-4, linearity_tol: float = 1e-2) -> Identification:
+                   order: int | None = None, rtol: float = 1e-4, linearity_tol: float = 1e-2, retries: int = 2,
+                   retry_factor: float = 1e-2) -> Identification:
     """Identify the loop's dominant modes at exchange step H = ``step`` [s] from impulse experiments.
 
     Args:
@@ -195,9 +208,22 @@ def identify_modes(experiment: Callable[[str, float], np.ndarray], channels: Seq
         blocks, order, rtol: ERA settings (:func:`era`); the decimation is chosen so that the Hankel matrix
             spans the data, with a decimated step of at most ``max_decimated_step`` [s] (its Nyquist limit).
         linearity_tol: the data are cut where the response stops being linear (:func:`unit_responses`).
+        retries: when that cut leaves less than 90% of the unperturbed run's rows (a fast-growing loop leaves
+            the linear range early), the impulses are repeated up to ``retries`` times, each time
+            ``retry_factor`` times smaller, as long as that keeps more rows (the even part scales with the
+            amplitude, the rounding floor stays far below: amplitudes here are 1e-8 of the operating point).
     """
     amps = [float(amplitudes)] * len(channels) if np.isscalar(amplitudes) else [float(a) for a in amplitudes]
-    Y, nonlinearity = unit_responses(experiment, channels, amps, linearity_tol)
+    base = np.asarray(experiment(channels[0], 0.0), dtype=float)
+    Y, nonlinearity, available = _responses(experiment, channels, amps, linearity_tol, base)
+    for _ in range(retries):
+        if Y.shape[0] >= 0.9 * available:
+            break
+        smaller = [a * retry_factor for a in amps]
+        Y2, nl2, _ = _responses(experiment, channels, smaller, linearity_tol, base)
+        if Y2.shape[0] <= Y.shape[0]:
+            break
+        Y, nonlinearity, amps = Y2, nl2, smaller
     n = Y.shape[0]
     k0 = max(1, min(int(round(skip_time / step)), n // 4))  # a diverging loop leaves less data: skip less
     d = max(1, min(int(max_decimated_step / step), (n - 1 - k0) // (2 * blocks)))
@@ -265,16 +291,34 @@ def reference_experiment(sc: Scenario, emap: ExchangeMap, fixed: np.ndarray,
 
 
 def analyze(sc: Scenario, step: float, algorithm: str, at: float | None = None, *, impulse: float = 1e-4,
-            channels: Sequence[str] = TENSION_CHANNELS[:2], skip_time: float = 1.0,
-            data_time: float = 2.5) -> Identification:
-    """Identify the modes of scenario ``sc``'s reference loop at step H = ``step`` [s], coupling
-    ``algorithm``, at the hold point (``at`` None) or the fixed point near the state at ``at`` [s]
-    (:func:`~cdpr_cosim.analysis.exact.operating_point`): impulses of ``impulse`` [N s] (amplitude
-    impulse / H [N]) into each of ``channels`` (default cables 1 and 2: each excites both sway modes, and
-    the NumPy loop is slow, 5 runs of skip_time + data_time [s]), ERA on the data after skip_time."""
+            channels: Sequence[str] | None = None, skip_time: float = 1.0, data_time: float = 2.5,
+            experiment: str = "master") -> Identification:
+    """Identify the modes of scenario ``sc``'s loop at step H = ``step`` [s], coupling ``algorithm``, at the
+    hold point (``at`` None) or the fixed point near the state at ``at`` [s]
+    (:func:`~cdpr_cosim.analysis.exact.operating_point`, which also gives the start): impulses of ``impulse``
+    [N s] (amplitude impulse / H) into each of ``channels``, ERA on the data after skip_time.
+
+    ``experiment``: ``master`` (default), the scenario's FMUs run by the co-simulation master
+    (:func:`~cdpr_cosim.analysis.experiment.master_experiment`; channels are connected inputs, default
+    ``plant.tension[1]``, ``plant.tension[2]``); ``reference``, the NumPy reference loop
+    (:func:`reference_experiment`; channels :data:`TENSION_CHANNELS`, default the first two). Each of them
+    excites both sway modes; 5 runs of skip_time + data_time [s] (one without impulse)."""
     from cdpr_cosim.analysis.exact import check_step, operating_point
 
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {', '.join(EXPERIMENTS)}, got {experiment!r}")
     H = check_step(sc, step)
     emap, fp = operating_point(sc, H, algorithm, at)
-    experiment = reference_experiment(sc, emap, fp.z, skip_time + data_time)
-    return identify_modes(experiment, channels, impulse / H, H, skip_time=skip_time)
+    if experiment == "reference":
+        run = reference_experiment(sc, emap, fp.z, skip_time + data_time)
+        chans, outputs, about = list(channels or TENSION_CHANNELS[:2]), STATE_NAMES, None
+    else:
+        from cdpr_cosim.analysis.experiment import DEFAULT_CHANNELS, master_experiment
+
+        run = master_experiment(sc, H, algorithm, emap.pos, fp.z, skip_time + data_time)
+        chans, outputs, about = list(channels or DEFAULT_CHANNELS), run.outputs, run
+    ident = identify_modes(run, chans, impulse / H, H, outputs=outputs, skip_time=skip_time)
+    ident.experiment = about.to_dict() if about is not None else {
+        "kind": "reference", "fmus": "none: the NumPy reference loop (cdpr_cosim.model.closed_loop.simulate_sampled)",
+        "window_s": skip_time + data_time, "outputs": list(STATE_NAMES)}
+    return ident

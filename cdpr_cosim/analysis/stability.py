@@ -1,13 +1,14 @@
 """The ``stability`` and ``equilibria`` verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
 
     cdpr-cosim stability SCENARIO [--step H ...] [--algorithm gauss-seidel|jacobi ...] [--at hold|TIME]
-                         [--method exact|identify] [--out DIR]
+                         [--method exact|identify] [--experiment master|reference] [--out DIR]
     cdpr-cosim equilibria X Y Z [GAMMA] [--preset NAME] [--out DIR]
 
 ``stability`` writes ``DIR/stability.json`` (default DIR results/stability_<scenario>): one entry per step
 and coupling order (both orders unless --algorithm is given; the scenario's step unless --step is) with
-``spectral_radius``, ``growth_per_second`` and ``modes`` (:mod:`cdpr_cosim.analysis.exact` or
-:mod:`cdpr_cosim.analysis.identify` on the NumPy reference loop), and prints a table. ``equilibria``
+``spectral_radius``, ``growth_per_second`` and ``modes`` (:mod:`cdpr_cosim.analysis.exact`, or
+:mod:`cdpr_cosim.analysis.identify` on impulse responses of the scenario's FMUs run by the master, by default,
+or of the NumPy reference loop with ``--experiment reference``), and prints a table. ``equilibria``
 prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
 writes ``DIR/equilibria.json``. Bad input (a non-positive step, a time outside the run, no fixed point
 there, a non-finite set point) raises :class:`cdpr_cosim.errors.UserError`: one line, exit status 2.
@@ -71,7 +72,8 @@ def _dominant(modes: list[dict]) -> str:
 
 def stability_main(args: argparse.Namespace) -> int:
     """``cdpr-cosim stability``: args.scenario, args.step (list or None), args.algorithm (list or None),
-    args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.out (dir or None)."""
+    args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.experiment ('master' or
+    'reference', for identify), args.out (dir or None)."""
     from cdpr_cosim.analysis import exact, identify
     from cdpr_cosim.scenario import load_scenario
 
@@ -88,16 +90,19 @@ def stability_main(args: argparse.Namespace) -> int:
                 if args.method == "exact":
                     entry = exact.analyze(sc, step, alg, at).to_dict()
                 else:
-                    entry = identify.analyze(sc, step, alg, at).to_dict()
+                    entry = identify.analyze(sc, step, alg, at, experiment=args.experiment).to_dict()
                     entry.update(algorithm=alg, at="hold" if at is None else at)
                 results.append(entry)
     except exact.StabilityError as exc:
         raise UserError(f"{args.scenario}: {exc}") from None
     out = Path(args.out) if args.out else Path("results") / f"stability_{sc.name}"
+    method = args.method if args.method == "exact" else f"identify ({args.experiment} experiment)"
     path = _write_json(out / "stability.json", {"scenario": sc.name, "source": str(sc.source), "method": args.method,
+                                                **({"experiment": args.experiment} if args.method == "identify"
+                                                   else {}),
                                                 "at": "hold" if at is None else at, "results": results})
     where = "the hold point" if at is None else f"t = {at:g} s"
-    print(f"scenario {sc.name}: linearized loop at {where}, method {args.method}")
+    print(f"scenario {sc.name}: linearized loop at {where}, method {method}")
     print(f"{'step [ms]':>10} {'coupling':>13} {'spectral radius':>17} {'growth/s':>10} {'error':>9}  dominant mode")
     for r in results:
         err = r.get("error", {}).get("growth_per_second")
@@ -144,6 +149,7 @@ def equilibria_main(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``stability`` and ``equilibria`` on the main parser's subcommands."""
+    from cdpr_cosim.analysis.identify import EXPERIMENTS
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
 
@@ -158,6 +164,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "the loop's state at TIME [s]")
     s.add_argument("--method", choices=["exact", "identify"], default="exact",
                    help="exact: Jacobian of the exchange-step map; identify: ERA on impulse responses")
+    s.add_argument("--experiment", choices=list(EXPERIMENTS), default="master",
+                   help="with --method identify: impulses into the connections of the scenario's FMUs run by the "
+                   "co-simulation master (default), or into the NumPy reference loop")
     s.add_argument("--out", help="output directory (default results/stability_<scenario name>)")
     s.set_defaults(func=stability_main)
 
