@@ -152,6 +152,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                   f"{b['smallest_unstable_step'] * 1e3:.6g} ms (n = {b['n_unstable']})")
         else:
             print(f"  {b['algorithm']} (seed {b['seed']}): boundary not bracketed: {b['note']}")
+    for a in result.asymptotic_boundaries:
+        print(f"  {a['algorithm']}: asymptotic boundary (linearized loop): {a['note']}")
     for note in result.notes:
         print(f"  note: {note}")
     if result.errors:

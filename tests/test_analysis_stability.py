@@ -179,7 +179,8 @@ def test_identify_driver_with_an_offset_experiment() -> None:
 @pytest.mark.parametrize("step", [1e-3, 1e-2])
 def test_identify_agrees_with_exact_on_the_reference_loop(paper, step) -> None:
     ex = exact.analyze(paper, step, "gauss-seidel")
-    idn = identify.analyze(paper, step, "gauss-seidel", channels=("tension[1]",), skip_time=1.0, data_time=1.5)
+    idn = identify.analyze(paper, step, "gauss-seidel", channels=("tension[1]",), skip_time=1.0, data_time=1.5,
+                           experiment="reference")
     sway_ex = [m for m in ex.modes if m["kind"] == "sway"][:2]
     sway_id = [m for m in idn.modes if m["kind"] == "sway"][:2]
     for a, b in zip(sway_ex, sway_id, strict=True):

@@ -393,17 +393,24 @@ def predicted_growth(scenario: Scenario, step: float, algorithm: str) -> float:
     return analyze(scenario, step, algorithm, check=False).growth_per_second
 
 
-def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[float], rel_tol: float = 1e-4) -> dict:
+def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[float], rel_tol: float = 1e-4,
+                        radius: Callable[[float], float] | None = None) -> dict:
     """The largest exchange step [s] whose linearized loop has spectral radius <= 1 (for the sweep).
 
     The spectral radius at the hold point is evaluated at ``steps``; between the largest stable one below
     the first unstable one and that unstable one, bisection (geometric) until their ratio is within
     1 + rel_tol. Assumes one transition. Returns {"found", "largest_stable_step", "smallest_unstable_step",
     "spectral_radius" (at the steps, ascending), "note"}; found is False, with a note, when the smallest
-    step is already unstable (no step is asymptotically stable) or every step is stable.
+    step is already unstable (no step is asymptotically stable) or every step is stable. ``radius(H)``
+    gives the spectral radius at step H (default :func:`analyze` without the error check; a caller with
+    a cache passes its own). Raises StabilityError where the loop has no fixed point.
     """
+    if radius is None:
+        def radius(h: float) -> float:
+            return analyze(scenario, h, algorithm, check=False).spectral_radius
+
     grid = sorted(float(h) for h in steps)
-    rhos = [analyze(scenario, h, algorithm, check=False).spectral_radius for h in grid]
+    rhos = [radius(h) for h in grid]
     out: dict = {"found": False, "largest_stable_step": None, "smallest_unstable_step": None,
                  "spectral_radius": dict(zip(grid, rhos, strict=True)), "note": ""}
     bad = [i for i, r in enumerate(rhos) if r > 1.0]
@@ -419,6 +426,6 @@ def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[floa
     lo, hi = grid[bad[0] - 1], grid[bad[0]]
     while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if analyze(scenario, mid, algorithm, check=False).spectral_radius <= 1.0 else (lo, mid)
+        lo, hi = (mid, hi) if radius(mid) <= 1.0 else (lo, mid)
     out.update(found=True, largest_stable_step=lo, smallest_unstable_step=hi)
     return out

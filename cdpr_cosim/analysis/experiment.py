@@ -83,9 +83,7 @@ class MasterExperiment:
     def __call__(self, channel: str, amplitude: float) -> np.ndarray:
         from cdpr_cosim.system import build
 
-        if channel not in self.channels:
-            raise ExperimentError(f"channel {channel!r} is not a connected input (valid: {', '.join(self.channels)})")
-        inst, var = channel.split(".", 1)
+        inst, var = self.channel(channel).split(".", 1)
         values = np.zeros((round(self.scenario.stop_time / self.scenario.step) + 1, 1))
         values[0, 0] = float(amplitude)
         cosim = build(self.scenario, [Injection("impulse", ((inst, var),), values)], start=self.start)
@@ -104,6 +102,16 @@ class MasterExperiment:
         if amplitude == 0.0:
             self.drift = np.abs(y - y[0]).max(axis=0)
         return y
+
+    def channel(self, name: str) -> str:
+        """The connected input ``name`` (``<instance>.<variable>``, or a variable name only one instance's
+        connected inputs have); ExperimentError for anything else."""
+        if name in self.channels:
+            return name
+        matches = [c for c in self.channels if c.split(".", 1)[1] == name]
+        if len(matches) == 1:
+            return matches[0]
+        raise ExperimentError(f"channel {name!r} is not a connected input (valid: {', '.join(self.channels)})")
 
     def to_dict(self) -> dict:
         """JSON-ready description (for stability.json)."""

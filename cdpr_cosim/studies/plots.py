@@ -126,3 +126,54 @@ def plot_margins_vs_step(rows: list[dict], path: Path, tension_min: float, tensi
     fig.suptitle(f"{title}: margins to the tension limits [{tension_min:g}, {tension_max:g}] N and the "
                  f"{tilt_limit_deg:g} deg tilt limit" if title else "margins vs exchange step", fontsize="medium")
     return save_figure(fig, path)
+
+
+def plot_growth_vs_step(rows: list[dict], boundaries: list[dict], asymptotic: list[dict], path: Path,
+                        hold_span: float, title: str = "") -> Path:
+    """The growth rate of the linearized loop, ln(predicted growth per second) [1/s], against the step [s],
+    log-log, per coupling order (a line: :mod:`cdpr_cosim.studies.linear`), and the runs' measured rate
+    ln(sway_growth) / ``hold_span`` (markers; ``hold_span`` [s]: the time between the centres of the first and
+    the last quarter of the hold, which ``sway_growth`` compares; rates <= 0, decaying sway, are left out);
+    the finite-horizon boundaries dotted, the asymptotic ones dashed."""
+    rows = [r for r in rows if r["phase"] == "sweep"]
+    groups = _groups(rows)
+    multi = len({g[1] for g in groups}) > 1
+    fig, axes = _figure(1, right=0.7)
+    ax = axes[0]
+    for k, algorithm in enumerate(dict.fromkeys(g[0] for g in groups)):
+        color = COLORS[k % len(COLORS)]
+        pred = sorted({(r["step"], r.get("predicted_growth_per_s", math.nan)) for r in rows
+                       if r["algorithm"] == algorithm})
+        h = np.array([p[0] for p in pred])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rate = _finite_positive(np.log(np.array([p[1] for p in pred], dtype=float)))
+        ax.plot(h, rate, color=color, lw=1.4, label=f"{algorithm}: linearized loop (predicted)")
+        for j, group in enumerate(g for g in groups if g[0] == algorithm):
+            g = sorted((r for r in rows if (r["algorithm"], r["seed"]) == group), key=lambda r: r["step"])
+            hs = np.array([r["step"] for r in g])
+            stable = np.array([bool(r["stable"]) for r in g])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                measured = _finite_positive(np.log(np.array([r["sway_growth"] for r in g], dtype=float)) / hold_span)
+            marker = MARKERS[j % len(MARKERS)]
+            ax.plot(hs[stable], measured[stable], marker, color=color, ms=5,
+                    label=f"{_label(group, multi)}: measured sway growth")
+            if (~stable).any():
+                ax.plot(hs[~stable], measured[~stable], marker, color=color, ms=6, mfc="none",
+                        label=f"{_label(group, multi)}: measured, unstable run")
+        for b in boundaries:
+            if b["algorithm"] == algorithm and b["found"] and b["seed"] == groups[0][1]:
+                ax.axvline(b["largest_stable_step"], color=color, ls=":", lw=1.2,
+                           label=f"{algorithm}: finite-horizon boundary {b['largest_stable_step'] * 1e3:.4g} ms")
+        for a in asymptotic:
+            if a["algorithm"] == algorithm and a["found"]:
+                ax.axvline(a["largest_stable_step"], color=color, ls="--", lw=1.2,
+                           label=f"{algorithm}: asymptotic boundary {a['largest_stable_step'] * 1e3:.4g} ms")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("exchange step H [s] (open markers: unstable runs)")
+    ax.set_ylabel("growth rate ln(growth per second) [1/s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    text = f"growth of a perturbation at the hold point vs exchange step (measured: ln(sway growth) / {hold_span:g} s)"
+    fig.suptitle(f"{title}: {text}" if title else text, fontsize="medium")
+    return save_figure(fig, path)

@@ -90,6 +90,7 @@ def markdown(result: SweepResult) -> str:
                      f"| {_escape(b['note'])} | {_escape(b['unstable_reason'])} |")
     if not result.boundaries:
         lines.append("| (not searched) | | | | | | | | |")
+    lines += asymptotic_lines(result)
     lines += ["", "## Runs", "",
               "Errors: max over the run of |y - y_des| per output (x, y, z in mm, gamma in mrad), the RMS of the "
               "position error norm, the max deviation of the position from the reference. Tilt: the range of "
@@ -97,8 +98,9 @@ def markdown(result: SweepResult) -> str:
               "",
               "| phase | coupling | " + ("seed | " if multi_seed else "") + "step [ms] | stable | max err x/y/z [mm] "
               "| max err gamma [mrad] | rms err [mm] | max dev. from ref. [mm] | tension range [N] | at limit [s] "
-              "| alpha range [deg] | beta range [deg] | sway [deg] | sway growth | max cond. | wall [s] | reason |",
-              "|" + "---|" * (18 if multi_seed else 17)]
+              "| alpha range [deg] | beta range [deg] | sway [deg] | sway growth | predicted growth/s | max cond. "
+              "| wall [s] | reason |",
+              "|" + "---|" * (19 if multi_seed else 18)]
     for r in result.rows:
         cells = [r["phase"], r["algorithm"]] + ([str(r["seed"])] if multi_seed else []) + [
             _ms(r["step"]), "yes" if r["stable"] else "**no**",
@@ -108,12 +110,35 @@ def markdown(result: SweepResult) -> str:
             f"{_f(r['alpha_min_deg'], digits=3)} .. {_f(r['alpha_max_deg'], digits=3)}",
             f"{_f(r['beta_min_deg'], digits=3)} .. {_f(r['beta_max_deg'], digits=3)}",
             _f(r["residual_sway_deg"], digits=3), _f(r["sway_growth"], digits=3),
+            _f(r.get("predicted_growth_per_s", math.nan), digits=6),
             _f(r["max_condition_number"], digits=3),
             _f(r["wall_time_s"], digits=2), _escape(r["reason"])]
         lines.append("| " + " | ".join(cells) + " |")
     if result.notes:
         lines += ["", "## Notes", ""] + [f"- {n}" for n in result.notes]
     return "\n".join(lines) + "\n"
+
+
+def asymptotic_lines(result: SweepResult) -> list[str]:
+    """sweep.md's comparison of the two boundaries per coupling order: the finite-horizon one of the runs and
+    the asymptotic one of the linearized loop (empty when the boundary was not searched)."""
+    if not result.asymptotic_boundaries:
+        return []
+    lines = ["", "Beside it the asymptotic boundary: the largest step whose loop, linearized at the hold point, has "
+             "spectral radius <= 1 (perturbations do not grow however long the hold), by bisection on the "
+             "linearization (`cdpr-cosim stability`); `predicted growth/s` in the table of runs is that loop's "
+             "growth per second at the run's step. The finite-horizon boundary is where a run still settles "
+             "within its horizon and tolerance: a step between the two settles although a perturbation of its hold "
+             "grows, too slowly for the criterion to see.",
+             "", "| coupling | finite-horizon: largest stable step [ms] | asymptotic: largest stable step [ms] "
+             "| asymptotic: smallest unstable step [ms] | note |", "|---|---|---|---|---|"]
+    for a in result.asymptotic_boundaries:
+        finite = [b for b in result.boundaries if b["algorithm"] == a["algorithm"]]
+        horizon = ", ".join(_ms(b["largest_stable_step"]) for b in finite) or "-"
+        stable = _ms(a["largest_stable_step"]) if a["found"] else "none" if a["smallest_unstable_step"] else "-"
+        unstable = _ms(a["smallest_unstable_step"]) if a["smallest_unstable_step"] else "-"
+        lines.append(f"| {a['algorithm']} | {horizon} | {stable} | {unstable} | {_escape(a['note'])} |")
+    return lines
 
 
 def summary_record(result: SweepResult) -> dict:
@@ -129,6 +154,8 @@ def summary_record(result: SweepResult) -> dict:
         "reference": result.reference,
         "fits": result.fits,
         "boundaries": result.boundaries,
+        "asymptotic_boundaries": result.asymptotic_boundaries,
+        "linearization": result.linearization,
         "runs": {"sweep": sum(r["phase"] == "sweep" for r in result.rows),
                  "boundary": sum(r["phase"] == "boundary" for r in result.rows),
                  "stable": sum(bool(r["stable"]) for r in result.rows),
@@ -157,6 +184,12 @@ def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
                                         result.study.name))
         files.append(plot_margins_vs_step(result.rows, out / "margins_vs_step.png", sc.tension_min, sc.tension_max,
                                           result.study.criteria.tilt_limit_deg, result.study.name))
+        hold = sc.stop_time - (sc.t_start + sc.duration)
+        if hold > 0 and any(math.isfinite(r.get("predicted_growth_per_s", math.nan)) for r in result.rows):
+            from cdpr_cosim.studies.plots import plot_growth_vs_step
+
+            files.append(plot_growth_vs_step(result.rows, result.boundaries, result.asymptotic_boundaries,
+                                             out / "growth_vs_step.png", 0.75 * hold, result.study.name))
         if result.trajectories:
             from cdpr_cosim.plots import plot_comparison
 

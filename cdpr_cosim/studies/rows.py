@@ -29,7 +29,8 @@ COLUMNS = (
     "settle_gamma_error_rad", "settle_saturated_rows", "tension_applied_min_N", "tension_applied_max_N",
     "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s", "saturation_time_s",
     "alpha_min_deg", "alpha_max_deg", "beta_min_deg", "beta_max_deg", "max_tilt_deg", "residual_sway_deg",
-    "sway_growth", "max_condition_number", "fmus_sha256", "wall_time_s",
+    "sway_growth", "predicted_growth_per_s", "predicted_growth_note", "max_condition_number", "fmus_sha256",
+    "wall_time_s",
 )
 #: Columns that legitimately differ between two executions of the same sweep.
 TIMING_COLUMNS = ("wall_time_s",)
@@ -68,7 +69,7 @@ def read_rows(path: Path) -> list[dict]:
         for raw in csv.DictReader(fh):
             row: dict = {}
             for key, value in raw.items():
-                if key in ("phase", "algorithm", "reason", "status", "fmus_sha256"):
+                if key in ("phase", "algorithm", "reason", "status", "fmus_sha256", "predicted_growth_note"):
                     row[key] = value
                 elif key == "stable":
                     row[key] = value == "True"
@@ -95,6 +96,11 @@ class SweepResult:
     files: list[Path] = field(default_factory=list)
     trajectories: dict[str, Results] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: per coupling order, the largest step whose linearized loop is asymptotically stable
+    #: (:meth:`~cdpr_cosim.studies.linear.LinearPredictions.boundary`; empty when the boundary was not searched)
+    asymptotic_boundaries: list[dict] = field(default_factory=list)
+    #: how ``predicted_growth_per_s`` was computed
+    linearization: dict = field(default_factory=dict)
 
     @property
     def errors(self) -> list[dict]:

@@ -18,10 +18,15 @@ in :mod:`~cdpr_cosim.studies.convergence`):
    horizon is never shortened). The bisection stops when the two steps are adjacent on that grid (or
    their relative distance is below ``boundary_tolerance``). It assumes one transition: a stable step above
    the smallest unstable one is reported as a note.
-4. The convergence order: a least-squares line through log(max deviation from the reference) against
+4. The linearized loop (:mod:`~cdpr_cosim.studies.linear`, in this process while the workers run): per
+   distinct (step, coupling order), not per seed, the growth per second of a perturbation at the hold point
+   (``predicted_growth_per_s``, NaN with ``predicted_growth_note`` where there is no fixed point), and per
+   coupling order the asymptotic boundary, the largest step with spectral radius <= 1 (bisection on the
+   linearization), reported beside the finite-horizon one of 3.
+5. The convergence order: a least-squares line through log(max deviation from the reference) against
    log(step) over the stable runs in the asymptotic range
    (:func:`~cdpr_cosim.studies.convergence.fit_order`).
-5. ``sweep.md``, ``study.json`` and the plots (:mod:`cdpr_cosim.studies.plots`).
+6. ``sweep.md``, ``study.json`` and the plots (:mod:`cdpr_cosim.studies.plots`).
 
 Every number of a row except ``wall_time_s`` is deterministic: serial, local-parallel and Dask runs give
 the same rows bit for bit (the runs are the same computations, only their order of completion differs,
@@ -44,6 +49,7 @@ from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
 from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
 from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_orders
 from cdpr_cosim.studies.jobs import Job, JobOutput, error_row, run_job
+from cdpr_cosim.studies.linear import LinearPredictions
 from cdpr_cosim.studies.metrics import reference_deviation
 from cdpr_cosim.studies.rows import PHASES, SweepResult, sort_rows, write_rows
 from cdpr_cosim.studies.study import Study, StudyError
@@ -104,6 +110,7 @@ class _Sweep:
         self.tickets: dict[int, Any] = {}
         self.progress = progress
         self.bar = None  # made at the first submission, so that a refused study prints no bar
+        self.linear = LinearPredictions(self.sc)  # the linearized loop's growth, per (step, coupling order)
 
     # ---- jobs
     def job(self, phase: str, algorithm: str, seed: int, n: int, keep: bool = False) -> Job:
@@ -156,6 +163,7 @@ class _Sweep:
         if value.row["status"] == "interrupted":  # stopped from outside (Ctrl-C, SIGTERM): not a result
             return what, value
         self.rows[what.key] = value.row
+        self.linear.fill(value.row)
         self.tracks[what.key] = (value.time, value.position)
         if value.results is not None and self.keep_runs and self.out_dir is not None:
             self._write_run(what, value)
@@ -269,6 +277,9 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
                 state.finest[job.group] = job.key
         for job in jobs:
             state.submit(job, run_job)
+        # while the workers run: the linearized loop's growth per (step, coupling order), its boundary
+        state.linear.compute((job.step, job.algorithm) for job in jobs)
+        asymptotic = [state.linear.boundary(alg, study.steps) for alg in study.algorithms] if boundary else []
         while executor.pending:
             state.collect()
         timings["sweep_s"] = time.perf_counter() - t_start
@@ -280,6 +291,11 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
             boundaries, notes = _boundaries(state)
         timings["boundary_s"] = time.perf_counter() - t_b
 
+        for row in state.rows.values():  # any row whose (step, coupling order) is not known yet
+            if not state.linear.fill(row):
+                state.linear.get(row["step"], row["algorithm"])
+                state.linear.fill(row)
+        timings["linear_s"] = state.linear.seconds
         rows = state.sorted_rows()
         fits = fit_orders(study, rows, h_ref)
 
@@ -310,7 +326,8 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
         executor.close()
     timings["total_s"] = time.perf_counter() - t_start
     result = SweepResult(study, rows, fits, boundaries, state.reference, timings, executor.name, out_dir,
-                         trajectories=trajectories, notes=notes)
+                         trajectories=trajectories, notes=notes, asymptotic_boundaries=asymptotic,
+                         linearization=_linearization(state))
     if "error" in state.reference:
         result.notes.append(f"the reference failed ({state.reference['error']}): no deviations")
     if study.reference == "finest":
@@ -379,6 +396,8 @@ def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:
             continue
         chains[job.group].record(job.n_steps, bool(output.row["stable"]))
         advance(job.group)
+        state.linear.get(job.step, job.algorithm)  # while the next probe runs
+        state.linear.fill(state.rows[job.key])
     for group, chain in chains.items():
         info = out[group]
         for phase in PHASES:
@@ -393,6 +412,20 @@ def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:
                         f"relative width {width:.3g} <= tolerance {chain.tolerance:g}" if width <= chain.tolerance
                         else "the two steps are adjacent on the grid H = T / n"))
     return [out[(a, s)] for a in study.algorithms for s in state.seeds], notes
+
+
+def _linearization(state: _Sweep) -> dict:
+    """study.json's description of the predicted growth (:mod:`cdpr_cosim.studies.linear`)."""
+    sc = state.sc
+    out = {"how": "cdpr_cosim.analysis.exact.analyze at the hold point at the end of the path: the Jacobian of one "
+                  "exchange step of the sampled loop (central differences, step 2e-6), growth per second "
+                  "rho**(1/H); once per distinct (step, coupling order), noise left out",
+           "columns": ["predicted_growth_per_s", "predicted_growth_note"], "evaluations": len(state.linear.entries),
+           "seconds": state.linear.seconds}
+    if sc.fmus:
+        out["model"] = ("the NumPy reference model of the project's FMUs, not the scenario's own FMU files: "
+                        "cdpr-cosim stability --method identify measures those")
+    return out
 
 
 def _trajectory_jobs(state: _Sweep, boundaries: list[dict]) -> list[tuple[str, Job]]:

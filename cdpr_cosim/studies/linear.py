@@ -1,0 +1,110 @@
+"""What the linearized loop predicts for a step-size sweep: the growth per second of each (step, coupling order)
+and the asymptotic stability boundary, beside the runs' finite-horizon verdicts.
+
+:class:`LinearPredictions` evaluates :func:`cdpr_cosim.analysis.exact.analyze` (the exchange-step map's
+Jacobian at the hold point at the end of the scenario's path, the reference model of the project's FMUs)
+once per distinct (step, coupling order) and keeps it: the prediction ignores the noise, so every seed of a
+step shares it. Each sweep row gets
+
+* ``predicted_growth_per_s``: rho**(1/H), the factor per second by which the slowest-decaying (or fastest-
+  growing) perturbation of the loop at the hold point changes [-]; > 1: no asymptotic stability;
+* ``predicted_growth_note``: empty, or why there is no prediction (NaN): no fixed point there, an unusable step.
+
+:meth:`LinearPredictions.boundary` is :func:`~cdpr_cosim.analysis.exact.asymptotic_boundary` on the sweep's
+steps (the largest H with spectral radius <= 1, refined by bisection on the linearization), from the same
+cache; where no step is asymptotically stable it says so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+from cdpr_cosim.scenario import Scenario
+
+__all__ = ["COLUMNS", "LinearPredictions"]
+
+#: the columns a sweep row gets from the linearization
+COLUMNS = ("predicted_growth_per_s", "predicted_growth_note")
+
+_FAILURES = (ValueError, ArithmeticError)  # StabilityError is a ValueError; the model raises these at a singularity
+
+
+def _key(step: float, algorithm: str) -> tuple[float, str]:
+    return (float(step), algorithm)
+
+
+class LinearPredictions:
+    """Spectral radius and growth per second at the hold point of ``scenario``, per (step, coupling order).
+
+    ``entries`` maps (step [s], algorithm) to {"spectral_radius", "growth_per_second", "note"}; ``seconds``
+    is the time spent computing them [s].
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.entries: dict[tuple[float, str], dict] = {}
+        self.seconds = 0.0
+
+    def get(self, step: float, algorithm: str) -> dict:
+        """The entry of (step, algorithm), computed on first use."""
+        import time
+
+        from cdpr_cosim.analysis.exact import analyze
+
+        key = _key(step, algorithm)
+        entry = self.entries.get(key)
+        if entry is None:
+            t0 = time.perf_counter()
+            try:
+                st = analyze(self.scenario, key[0], algorithm, check=False)
+                entry = {"spectral_radius": st.spectral_radius, "growth_per_second": st.growth_per_second, "note": ""}
+            except _FAILURES as exc:
+                entry = {"spectral_radius": math.nan, "growth_per_second": math.nan,
+                         "note": " ".join(str(exc).split()) or type(exc).__name__}
+            self.entries[key] = entry
+            self.seconds += time.perf_counter() - t0
+        return entry
+
+    def compute(self, pairs: Iterable[tuple[float, str]]) -> None:
+        """Compute the entries of every (step, algorithm) in ``pairs`` not yet known (in sorted order)."""
+        for step, algorithm in sorted({_key(h, a) for h, a in pairs}):
+            self.get(step, algorithm)
+
+    def fill(self, row: dict) -> bool:
+        """Set the row's :data:`COLUMNS` from a known entry; False (row untouched) when it is not known yet."""
+        entry = self.entries.get(_key(row["step"], row["algorithm"]))
+        if entry is None:
+            return False
+        row["predicted_growth_per_s"] = entry["growth_per_second"]
+        row["predicted_growth_note"] = entry["note"]
+        return True
+
+    def boundary(self, algorithm: str, steps: Iterable[float], rel_tol: float = 1e-4) -> dict:
+        """The asymptotic boundary of ``algorithm`` on ``steps`` (see the module docstring): the dict of
+        :func:`~cdpr_cosim.analysis.exact.asymptotic_boundary` with ``algorithm``, the bisection's
+        ``evaluations`` and, where it could not be found, ``found`` False and the reason as ``note``."""
+        from cdpr_cosim.analysis.exact import StabilityError, asymptotic_boundary
+
+        grid = sorted({float(h) for h in steps})
+        before = len(self.entries)
+
+        def radius(h: float) -> float:
+            entry = self.get(h, algorithm)
+            if entry["note"]:
+                raise StabilityError(f"at H = {h:g} s: {entry['note']}")
+            return entry["spectral_radius"]
+
+        try:
+            out = asymptotic_boundary(self.scenario, algorithm, grid, rel_tol, radius=radius)
+        except StabilityError as exc:
+            out = {"found": False, "largest_stable_step": None, "smallest_unstable_step": None,
+                   "spectral_radius": {}, "note": f"no linearization: {exc}"}
+        out = {"algorithm": algorithm, **out, "relative_tolerance": rel_tol,
+               "evaluations": len(self.entries) - before}
+        out["spectral_radius"] = [[h, r] for h, r in out["spectral_radius"].items()]
+        if out["found"]:
+            out["note"] = (f"spectral radius <= 1 up to {out['largest_stable_step'] * 1e3:.6g} ms, > 1 from "
+                           f"{out['smallest_unstable_step'] * 1e3:.6g} ms (bisection on the linearization, "
+                           f"relative width {rel_tol:g})")
+        return out
