@@ -216,3 +216,39 @@ def test_sweep_reports_an_asymptotic_boundary_beside_the_finite_horizon_one(tmp_
     md = (tmp_path / "out" / "sweep.md").read_text()
     line = next(x for x in md.splitlines() if x.startswith("| gauss-seidel |") and "on the linearization" in x)
     assert f"{a['largest_stable_step'] * 1e3:.6g}" in line
+
+
+# ------------------------------------------------------------------------------------------------ workspace layer
+
+def test_workspace_layer_is_the_equilibria_verdict_point_by_point(tmp_path) -> None:
+    from cdpr_cosim.analysis.equilibria import equilibria
+    from cdpr_cosim.analysis.workspace import unstable_distance, workspace, write_csv
+    from cdpr_cosim.model.geometry import preset
+
+    geom = preset("crossed")
+    points = np.array([[2.0, 2.0, 1.5], [1.0, 1.0, 1.0], [0.8, 0.8, 0.8], [3.0, 1.5, 1.25], [2.5, 2.5, 1.25]])
+    layer = unstable_distance(geom, points)
+    for p, d in zip(points, layer, strict=True):
+        ref = equilibria(geom, *p).distance_deg
+        assert (math.isnan(d) and ref is None) or d == pytest.approx(ref, abs=1e-9), (p, d, ref)
+    assert layer[0] == pytest.approx(0.6134, abs=1e-4)  # the paper's hold point: a saddle-centre 0.613 deg away
+    ws = workspace(geom, z=1.5, spacing=0.5, margin=0.5, stability_spacing=1.0)
+    assert ws.stability_stride == 2 and ws.stability_grid.sum() == ws.stability_grid[::2, ::2].size
+    assert np.all(np.isnan(ws.unstable_distance_deg[~ws.stability_grid]))
+    assert np.all(np.isnan(ws.unstable_distance_deg[ws.stability_grid & ~ws.feasible]))
+    j, i = int(np.argmin(np.abs(ws.ys - 2.5))), int(np.argmin(np.abs(ws.xs - 2.5)))
+    assert ws.stability_grid[j, i] and ws.feasible[j, i]
+    assert ws.unstable_distance_deg[j, i] == pytest.approx(unstable_distance(geom, np.array([[2.5, 2.5, 1.5]]))[0])
+    rows = (write_csv(ws, tmp_path / "ws.csv")).read_text().splitlines()
+    assert rows[0].endswith(",unstable_distance_deg")
+    assert sum(r.endswith(",") for r in rows[1:]) == (~ws.stability_grid).sum()  # not computed: empty
+
+
+def test_cli_workspace_layer(tmp_path, capsys) -> None:
+    assert main(["workspace", "--spacing", "0.5", "--stability-spacing", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "nearest unstable equilibrium" in out
+    assert (tmp_path / "workspace_crossed_z1.25.png").is_file()
+    assert main(["workspace", "--stability-spacing", "-1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--stability-spacing" in err and "\n" not in err

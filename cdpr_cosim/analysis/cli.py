@@ -1,6 +1,7 @@
 """The analysis verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
 
-    cdpr-cosim workspace [--preset NAME ...] [--compare] [--z Z] [--gamma G] [--spacing S] [--out DIR]
+    cdpr-cosim workspace [--preset NAME ...] [--compare] [--z Z] [--gamma G] [--spacing S]
+                         [--stability-spacing S] [--out DIR]
     cdpr-cosim zero-dynamics X Y Z [GAMMA] [--preset NAME] [--no-check] [--amplitude DEG]
     cdpr-cosim analyze RESULTS_DIR [--out DIR] [--clearance M]
     cdpr-cosim robustness STUDY.toml [--out DIR]
@@ -36,11 +37,15 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
         names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
     if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
         raise UserError(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+    if not (math.isfinite(args.stability_spacing) and args.stability_spacing >= 0.0):
+        raise UserError(f"--stability-spacing must be >= 0 m (0: no layer), got {args.stability_spacing}")
+    layer = args.stability_spacing or None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     maps = []
     for name in names:
-        ws = workspace(_preset(name), z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing)
+        ws = workspace(_preset(name), z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing,
+                       stability_spacing=layer)
         maps.append(ws)
         path = write_csv(ws, out / f"workspace_{name}_z{args.z:g}.csv")
         diag = [ws.feasible[j, i] for j, y in enumerate(ws.ys) for i, x in enumerate(ws.xs) if abs(x - y) < 1e-9]
@@ -50,6 +55,12 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
               f"min tension margin {np.nanmin(np.where(feas, ws.tension_margin, np.nan), initial=np.nan):.1f} N, "
               f"condition number {np.nanmin(np.where(feas, ws.condition_number, np.nan), initial=np.nan):.3g}"
               f"..{np.nanmax(np.where(feas, ws.condition_number, np.nan), initial=np.nan):.3g} -> {path}")
+        if ws.unstable_distance_deg is not None:
+            d = ws.unstable_distance_deg[ws.stability_grid & feas]
+            print(f"  tilt from the hold point to the nearest unstable equilibrium, {d.size} points every "
+                  f"{ws.stability_stride * args.spacing:g} m: {np.nanmin(d, initial=np.nan):.3g}.."
+                  f"{np.nanmax(d, initial=np.nan):.3g} deg; {int(np.sum(d == 0.0))} where the hold point itself is "
+                  f"unstable, {int(np.sum(np.isnan(d)))} without an unstable one found")
     png = plot_workspace(maps, out / f"workspace_{'_'.join(names)}_z{args.z:g}.png",
                          np.array([[1.0, 1.0], [2.0, 2.0]]))
     print(f"map: {png}")
@@ -142,6 +153,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--z", type=float, default=1.25, help="height of the combined CoM [m] (default 1.25)")
     w.add_argument("--gamma", type=float, default=0.0, help="yaw [deg] (default 0)")
     w.add_argument("--spacing", type=float, default=0.125, help="grid spacing [m] (default 0.125)")
+    w.add_argument("--stability-spacing", type=float, default=0.25, metavar="S",
+                   help="spacing [m] of the layer 'tilt distance from the hold point to the nearest unstable "
+                   "equilibrium' (every k-th grid point, the feasible ones; default 0.25; 0: no layer)")
     w.add_argument("--out", default="results/workspace", help="output directory (default results/workspace)")
     w.set_defaults(func=_cmd_workspace)
 
