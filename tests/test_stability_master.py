@@ -134,21 +134,50 @@ def test_cli_identify_writes_the_experiment(paper, tmp_path, capsys) -> None:
 # ------------------------------------------------------------------------------------------------ the sweep
 
 def test_linear_predictions_are_computed_once_per_step_and_coupling(paper, monkeypatch) -> None:
+    from cdpr_cosim.analysis.linearization import LoopDerivatives
+
     calls = []
-    real = exact.analyze
+    real = LoopDerivatives.jacobian
 
-    def counting(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        calls.append(args[1:3])
-        return real(*args, **kwargs)
+    def counting(self, step, algorithm):  # noqa: ANN001, ANN202
+        calls.append((step, algorithm))
+        return real(self, step, algorithm)
 
-    monkeypatch.setattr(exact, "analyze", counting)
+    monkeypatch.setattr(LoopDerivatives, "jacobian", counting)
     lin = LinearPredictions(paper)
-    rows = [{"step": 0.05, "algorithm": "jacobi", "seed": s} for s in range(3)]
+    rows = [{"step": h, "algorithm": a, "seed": s} for h in (0.01, 0.05) for a in exact.ALGORITHMS for s in range(3)]
     lin.compute((r["step"], r["algorithm"]) for r in rows)
-    assert all(lin.fill(r) for r in rows) and calls == [(0.05, "jacobi")]
-    assert rows[2]["predicted_growth_per_s"] == real(paper, 0.05, "jacobi", check=False).growth_per_second
-    assert rows[0]["predicted_growth_note"] == ""
-    assert not lin.fill({"step": 0.01, "algorithm": "jacobi"})  # not computed: left alone
+    assert all(lin.fill(r) for r in rows) and sorted(calls) == sorted({(r["step"], r["algorithm"]) for r in rows})
+    for r in rows[::3]:  # the whole-map central differences of analysis.exact (whose stated error is an estimate)
+        st = exact.analyze(paper, r["step"], r["algorithm"])
+        assert r["predicted_growth_per_s"] == pytest.approx(st.growth_per_second,
+                                                            abs=3.0 * st.growth_per_second_error + 1e-6)
+        assert r["predicted_growth_note"] == ""
+    assert not lin.fill({"step": 0.02, "algorithm": "jacobi"})  # not computed: left alone
+
+
+def test_composed_jacobian_follows_the_nonlinear_map(paper) -> None:
+    """The loop's own growth, from +-1e-6 along the dominant mode through the exchange-step map for 20 s."""
+    from cdpr_cosim.analysis.linearization import loop_derivatives
+
+    H = 0.01
+    emap, fp = exact.operating_point(paper, H, "gauss-seidel")
+    D = loop_derivatives(emap, fp.z)
+    J = D.jacobian(H, "gauss-seidel")
+    lam, V = np.linalg.eig(J)
+    i = int(np.argmax(np.abs(lam)))
+    w = np.linalg.inv(V)[i]
+    v = np.real(V[:, i]) / np.abs(V[:, i]).max()
+    zp, zm, t, c = fp.z + 1e-6 * v, fp.z - 1e-6 * v, [], []
+    for k in range(1, 2001):
+        zp, zm = emap(zp), emap(zm)
+        if k % 100 == 0:
+            t.append(k * H)
+            c.append(math.log(abs(w @ (zp - zm))))
+    measured = math.exp(np.polyfit(t, c, 1)[0])
+    assert abs(lam[i]) ** (1 / H) == pytest.approx(measured, abs=1e-6)
+    assert D.jacobian(H, "jacobi").shape == (16, 16)
+    np.testing.assert_allclose(D.jacobian(H, "jacobi")[12:, :12], D.K)  # the delay state: the law's command
 
 
 def test_linear_predictions_without_a_fixed_point(paper) -> None:
@@ -172,7 +201,9 @@ def test_sweep_rows_carry_the_predicted_growth_and_both_boundaries(tmp_path) -> 
     header = (tmp_path / "out" / "sweep.csv").read_text().splitlines()[0].split(",")
     assert header == list(COLUMNS) and {"predicted_growth_per_s", "predicted_growth_note"} <= set(header)
     for r in rows:
-        assert r["predicted_growth_per_s"] == exact.predicted_growth(study.scenario, r["step"], r["algorithm"])
+        st = exact.analyze(study.scenario, r["step"], r["algorithm"])
+        assert r["predicted_growth_per_s"] == pytest.approx(st.growth_per_second,
+                                                            abs=3.0 * st.growth_per_second_error + 1e-6)
         assert r["predicted_growth_note"] == ""
     assert [a["algorithm"] for a in result.asymptotic_boundaries] == ["gauss-seidel", "jacobi"]
     record = json.loads((tmp_path / "out" / "study.json").read_text())
@@ -209,8 +240,12 @@ def test_sweep_reports_an_asymptotic_boundary_beside_the_finite_horizon_one(tmp_
     assert a["found"] and 0.005 < a["largest_stable_step"] < a["smallest_unstable_step"] < 0.02
     assert a["smallest_unstable_step"] / a["largest_stable_step"] <= 1.0 + a["relative_tolerance"]
     sc = load_scenario(tmp_path / "near_boundary.toml")
-    assert exact.analyze(sc, a["largest_stable_step"], "gauss-seidel", check=False).spectral_radius <= 1.0
-    assert exact.analyze(sc, a["smallest_unstable_step"], "gauss-seidel", check=False).spectral_radius > 1.0
+    lin = LinearPredictions(sc)  # a fresh linearization: the bracket is real
+    assert lin.get(a["largest_stable_step"], "gauss-seidel")["spectral_radius"] <= 1.0
+    assert lin.get(a["smallest_unstable_step"], "gauss-seidel")["spectral_radius"] > 1.0
+    # exact.analyze's whole-map differences put it within 0.1% (their own error)
+    fd = exact.asymptotic_boundary(sc, "gauss-seidel", [0.005, 0.02], rel_tol=1e-3)
+    assert fd["largest_stable_step"] == pytest.approx(a["largest_stable_step"], rel=2e-3)
     rows = {r["step"]: r for r in read_rows(tmp_path / "out" / "sweep.csv") if r["phase"] == "sweep"}
     assert rows[0.005]["predicted_growth_per_s"] < 1.0 < rows[0.02]["predicted_growth_per_s"]
     md = (tmp_path / "out" / "sweep.md").read_text()

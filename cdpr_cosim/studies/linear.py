@@ -1,10 +1,13 @@
 """What the linearized loop predicts for a step-size sweep: the growth per second of each (step, coupling order)
 and the asymptotic stability boundary, beside the runs' finite-horizon verdicts.
 
-:class:`LinearPredictions` evaluates :func:`cdpr_cosim.analysis.exact.analyze` (the exchange-step map's
-Jacobian at the hold point at the end of the scenario's path, the reference model of the project's FMUs)
-once per distinct (step, coupling order) and keeps it: the prediction ignores the noise, so every seed of a
-step shares it. Each sweep row gets
+:class:`LinearPredictions` linearizes the loop at the hold point at the end of the scenario's path (the
+reference model of the project's FMUs, :mod:`cdpr_cosim.analysis.exact`): the fixed point and the plant's
+and the control law's derivatives there once (they do not depend on the step), then the exchange-step
+Jacobian at each distinct (step, coupling order) from them
+(:class:`~cdpr_cosim.analysis.linearization.LoopDerivatives`: the Jacobian
+:func:`cdpr_cosim.analysis.exact.analyze` differentiates from the whole map, without its cost), kept: the
+prediction ignores the noise, so every seed of a step shares it. Each sweep row gets
 
 * ``predicted_growth_per_s``: rho**(1/H), the factor per second by which the slowest-decaying (or fastest-
   growing) perturbation of the loop at the hold point changes [-]; > 1: no asymptotic stability;
@@ -38,27 +41,50 @@ class LinearPredictions:
     """Spectral radius and growth per second at the hold point of ``scenario``, per (step, coupling order).
 
     ``entries`` maps (step [s], algorithm) to {"spectral_radius", "growth_per_second", "note"}; ``seconds``
-    is the time spent computing them [s].
+    is the time spent computing them [s]; ``derivatives`` the loop's derivatives at the fixed point (None
+    before the first entry, or where there is no fixed point: ``failure`` says why).
     """
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self.entries: dict[tuple[float, str], dict] = {}
         self.seconds = 0.0
+        self.derivatives = None
+        self.failure = ""
+
+    def _derivatives(self, step: float):  # noqa: ANN202
+        from cdpr_cosim.analysis.exact import operating_point
+        from cdpr_cosim.analysis.linearization import loop_derivatives
+
+        if self.derivatives is None and not self.failure:
+            try:
+                emap, fp = operating_point(self.scenario, step, "gauss-seidel")
+                self.derivatives = loop_derivatives(emap, fp.z)
+            except _FAILURES as exc:
+                self.failure = " ".join(str(exc).split()) or type(exc).__name__
+        return self.derivatives
 
     def get(self, step: float, algorithm: str) -> dict:
         """The entry of (step, algorithm), computed on first use."""
         import time
 
-        from cdpr_cosim.analysis.exact import analyze
+        import numpy as np
+
+        from cdpr_cosim.analysis.exact import ALGORITHMS, check_step
 
         key = _key(step, algorithm)
         entry = self.entries.get(key)
         if entry is None:
             t0 = time.perf_counter()
             try:
-                st = analyze(self.scenario, key[0], algorithm, check=False)
-                entry = {"spectral_radius": st.spectral_radius, "growth_per_second": st.growth_per_second, "note": ""}
+                if algorithm not in ALGORITHMS:
+                    raise ValueError(f"unknown coupling order {algorithm!r}")
+                H = check_step(self.scenario, key[0])
+                derivatives = self._derivatives(H)
+                if derivatives is None:
+                    raise ValueError(self.failure)
+                rho = float(np.abs(np.linalg.eigvals(derivatives.jacobian(H, algorithm))).max())
+                entry = {"spectral_radius": rho, "growth_per_second": rho ** (1.0 / H), "note": ""}
             except _FAILURES as exc:
                 entry = {"spectral_radius": math.nan, "growth_per_second": math.nan,
                          "note": " ".join(str(exc).split()) or type(exc).__name__}

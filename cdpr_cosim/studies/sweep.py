@@ -417,9 +417,10 @@ def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:
 def _linearization(state: _Sweep) -> dict:
     """study.json's description of the predicted growth (:mod:`cdpr_cosim.studies.linear`)."""
     sc = state.sc
-    out = {"how": "cdpr_cosim.analysis.exact.analyze at the hold point at the end of the path: the Jacobian of one "
-                  "exchange step of the sampled loop (central differences, step 2e-6), growth per second "
-                  "rho**(1/H); once per distinct (step, coupling order), noise left out",
+    out = {"how": "the Jacobian of one exchange step of the sampled loop at its fixed point, the hold point at the "
+                  "end of the path (cdpr_cosim.analysis.exact), composed from the plant's and the control law's "
+                  "derivatives there (cdpr_cosim.analysis.linearization), growth per second rho**(1/H); once per "
+                  "distinct (step, coupling order), noise left out",
            "columns": ["predicted_growth_per_s", "predicted_growth_note"], "evaluations": len(state.linear.entries),
            "seconds": state.linear.seconds}
     if sc.fmus:

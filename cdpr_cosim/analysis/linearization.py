@@ -1,0 +1,91 @@
+"""The exchange-step Jacobian composed from the plant's and the control law's derivatives at a rest point.
+
+:mod:`cdpr_cosim.analysis.exact` differentiates the whole exchange-step map (the plant integrated over H,
+the law sampled and held) by central differences: the reference, with its error stated, but 2 x 12 or
+2 x 16 map evaluations of H / integrator_step RK4 substeps each, per step H. At the loop's fixed point the
+plant is at rest, so the same Jacobian follows from H-independent derivatives by the chain rule
+(:class:`LoopDerivatives`): computed once, it gives the Jacobian at every H for the price of a few small
+matrix products. The step-size sweep (:mod:`cdpr_cosim.studies.linear`) uses it for its predicted growth.
+
+It is also the more accurate of the two where the loop is nearly neutral: the growth per second
+rho**(1/H) magnifies an error of rho by 1/H. On the paper's hold point at H = 1 ms (Gauss-Seidel) the two
+differ by 8e-7 in growth per second (exact states 9e-8 for itself), and +-1e-6 along the dominant mode
+through the nonlinear map for 20 s grows at the composed value within 3e-7; on tests/data/short_move.toml at
+H = 10 ms by 1.3e-6 (exact states 1.2e-6), the nonlinear map within 1e-8 of the composed value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cdpr_cosim.analysis.exact import ExchangeMap
+from cdpr_cosim.model.closed_loop import rk4_substeps
+
+__all__ = ["LoopDerivatives", "loop_derivatives"]
+
+
+@dataclass(frozen=True, eq=False)
+class LoopDerivatives:
+    """The loop's derivatives at a rest point (s*, u*) of the plant, which do not depend on the step H.
+
+    Attributes:
+        A: (12, 12) df/ds and B: (12, 4) df/du of the plant's ODE ds/dt = f(s, u) at (s*, u*) [1/s, per N];
+        K: (4, 12) d kappa / ds of the control law at s* [N per state unit]; integrator_step: the plant's
+        RK4 step [s] (its substep rule, as :class:`ExchangeMap`).
+
+    At a rest point f(s*, u*) = 0 every RK4 stage is evaluated at s*, so the derivative of one RK4 substep of
+    length h is exactly RK4 applied to the linear system (A, B): P = I + Z + Z^2/2 + Z^3/6 + Z^4/24 with
+    Z = h A, and h (I + Z/2 + Z^2/6 + Z^3/24) B for the held command. :meth:`jacobian` composes n substeps
+    and the sampled law: the exchange-step map's Jacobian at z* for any H, without differencing the map
+    itself (central differences of f and kappa only, step 1e-6); it agrees with
+    :func:`~cdpr_cosim.analysis.exact.jacobian` within the latter's stated error (tested), at a fraction of
+    the cost (what the sweep uses).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    integrator_step: float
+
+    def jacobian(self, step: float, algorithm: str) -> np.ndarray:
+        """(12, 12) (Gauss-Seidel) or (16, 16) (Jacobi) Jacobian of the exchange step H = ``step`` [s]."""
+        n = rk4_substeps(step, self.integrator_step)
+        Z = (step / n) * self.A
+        eye = np.eye(12)
+        Z2 = Z @ Z
+        Z3 = Z2 @ Z
+        P = eye + Z + Z2 / 2.0 + Z3 / 6.0 + Z3 @ Z / 24.0
+        G1 = (step / n) * (eye + Z / 2.0 + Z2 / 6.0 + Z3 / 24.0) @ self.B
+        Phi, Gam = eye, np.zeros((12, 4))
+        for _ in range(n):  # s_j+1 = P s_j + G1 u
+            Phi, Gam = P @ Phi, P @ Gam + G1
+        if algorithm == "gauss-seidel":
+            return Phi + Gam @ self.K
+        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4))]])
+
+
+def loop_derivatives(emap: ExchangeMap, z: np.ndarray, delta: float = 1e-6) -> LoopDerivatives:
+    """:class:`LoopDerivatives` of ``emap``'s plant and control law at its fixed point z (12,) or (16,)
+    (:func:`~cdpr_cosim.analysis.exact.fixed_point`): central differences of step delta (states) and
+    delta * max(1, |u|) (commands)."""
+    s0 = np.asarray(z, dtype=float)[:12]
+    u0 = np.asarray(emap.command(s0.tolist())[0], dtype=float)
+    u0c = np.maximum(u0, 0.0)
+
+    def f(s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.array(emap.rhs(s.tolist(), np.maximum(u, 0.0).tolist()))
+
+    A, B, K = np.empty((12, 12)), np.empty((12, 4)), np.empty((4, 12))
+    for j in range(12):
+        e = np.zeros(12)
+        e[j] = delta
+        A[:, j] = (f(s0 + e, u0c) - f(s0 - e, u0c)) / (2.0 * delta)
+        K[:, j] = (emap.command((s0 + e).tolist())[0] - emap.command((s0 - e).tolist())[0]) / (2.0 * delta)
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = delta * max(1.0, abs(u0[j]))
+        B[:, j] = (f(s0, u0 + e) - f(s0, u0 - e)) / (2.0 * e[j])
+    integrator_step = emap.step / emap.substeps
+    return LoopDerivatives(A, B, K, integrator_step)
