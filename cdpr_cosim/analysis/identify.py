@@ -13,8 +13,9 @@ them from a block Hankel matrix of Y_k.
   n_outputs) recorded outputs (absolute values) after an impulse of ``amplitude`` into ``channel`` at t_0,
   once with +amplitude and once with -amplitude per channel; (r+ - r-) / (2 amplitude) is the unit
   response, free of the operating point's values and of even-order nonlinearity (one more run with
-  amplitude 0 measures that even part: the data are cut where it stops being small). A master that can
-  inject an impulse into a connection and record plugs in as ``experiment``.
+  amplitude 0 measures that even part: the data are cut where it stops being small, and the impulses are
+  repeated smaller when that leaves too little). :func:`cdpr_cosim.analysis.experiment.master_experiment` is
+  that experiment on the scenario's FMUs, run by the co-simulation master (the default of :func:`analyze`).
 * :func:`reference_experiment` - that experiment on the NumPy reference loop
   (:func:`~cdpr_cosim.model.closed_loop.simulate_sampled` from the fixed point, the impulse as its
   tension noise), to check the identification against :mod:`cdpr_cosim.analysis.exact`.
