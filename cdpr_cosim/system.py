@@ -34,6 +34,7 @@ from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry, preset
+from cdpr_cosim.model.sway_damping import LAW_CODES
 from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
@@ -140,6 +141,8 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
     controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start, strict=True)})
     for out, (p1, p2) in sc.poles.items():
         controller[f"pole1_{out}"], controller[f"pole2_{out}"] = p1, p2
+    if sc.law != "paper":
+        controller["law"] = LAW_CODES[sc.law]
     trajectory = {}
     for k, name in enumerate(("x", "y", "z", "gamma")):
         trajectory[f"{name}_start"] = sc.start[k]
@@ -151,7 +154,7 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
 
 def trajectory_extras(sc: Scenario) -> dict[str, float]:
     """The trajectory FMU's path-kind and input-shaper parameters of a scenario (none for the paper's move)."""
-    from cdpr_cosim.scenario import SHAPER_TYPES
+    from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
 
     out: dict[str, float] = {}
     if sc.path == "via":

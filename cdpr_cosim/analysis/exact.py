@@ -42,10 +42,12 @@ from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
 from cdpr_cosim.model.control_law import FusedController
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.fused_kernels import fused_rk4_step, make_plant_rhs
+from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.scenario import Scenario
 
-__all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "Stability", "StabilityError", "analyze", "asymptotic_boundary",
-           "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map", "operating_point", "predicted_growth"]
+__all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "HeldSwayDamping", "Stability", "StabilityError", "analyze",
+           "asymptotic_boundary", "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map",
+           "operating_point", "predicted_growth"]
 
 FD_STEP = 2e-6  # relative central-difference step of the Jacobian (checked against twice and half of it)
 FIXED_POINT_TOL = 1e-10  # largest accepted map residual |Phi(z*) - z*| (m, rad, m/s, rad/s, N)
@@ -117,16 +119,43 @@ def check_step(sc: Scenario, step: float) -> float:
     return H
 
 
+class HeldSwayDamping:
+    """The sway-damping law (``[controller] law = "sway-damping"``) while the reference holds at ``pos``: its
+    schedule (gains, set point) computed once at ``pos``, as the controller FMU computes it when the reference
+    comes to rest there (from the static equilibrium's tilt of the controller's model), then a fixed state
+    feedback. Called like :class:`~cdpr_cosim.model.control_law.FusedController`."""
+
+    def __init__(self, geometry: Geometry, pos: Sequence[float], tension_min: float, tension_max: float) -> None:
+        from cdpr_cosim.model.sway_damping import SwayDampingLaw
+
+        self.law = SwayDampingLaw(geometry, None, tension_min, tension_max)
+        eq = require_equilibrium(geometry, *[float(v) for v in pos])
+        self.law.start([*eq.pose.tolist(), *([0.0] * 6)], pos)
+
+    def __call__(self, s: Sequence[float], pos: Sequence[float], vel: Sequence[float],
+                 acc: Sequence[float]) -> tuple[np.ndarray, float, bool, bool]:
+        return self.law.output(s, pos, vel, acc)
+
+
 def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], vel: Sequence[float] = (0.0,) * 4,
              acc: Sequence[float] = (0.0,) * 4) -> ExchangeMap:
     """The :class:`ExchangeMap` of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm``,
-    the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits)."""
+    the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits,
+    control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`)."""
     from cdpr_cosim.system import controller_geometry, plant_geometry
 
     if algorithm not in ALGORITHMS:
         raise StabilityError(f"--algorithm: unknown coupling order {algorithm!r} (valid: {', '.join(ALGORITHMS)})")
     H = check_step(sc, step)
-    ctrl = FusedController(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max, sc.max_condition_number)
+    if sc.law == "paper":
+        ctrl = FusedController(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max,
+                               sc.max_condition_number)
+    else:
+        try:
+            ctrl = HeldSwayDamping(controller_geometry(sc), pos, sc.tension_min, sc.tension_max)
+        except ValueError as exc:  # ScheduleError, EquilibriumError
+            raise StabilityError(f"the {sc.law} law has no gains at the reference {_fmt(np.asarray(pos))}: "
+                                 f"{exc}") from None
     return ExchangeMap(algorithm, H, _substeps(H, sc.integrator_step), ctrl, make_plant_rhs(plant_geometry(sc)),
                        tuple(map(float, pos)), tuple(map(float, vel)), tuple(map(float, acc)))
 
@@ -348,7 +377,7 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
                                    integrator_step=sc.integrator_step, poles=_poles(sc), tension_min=sc.tension_min,
                                    tension_max=sc.tension_max, max_condition_number=sc.max_condition_number,
                                    controller_geometry=controller_geometry(sc),
-                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f)
+                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f, law=sc.law)
         except ClosedLoopError as exc:
             raise StabilityError(f"--at {at:g}: the reference loop fails before that time: {exc}") from None
         guess = res.state[-1]

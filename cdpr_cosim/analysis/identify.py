@@ -281,7 +281,7 @@ def reference_experiment(sc: Scenario, emap: ExchangeMap, fixed: np.ndarray,
                                        max_condition_number=sc.max_condition_number, controller_geometry=ctrl,
                                        delay_steps=0 if emap.algorithm == "gauss-seidel" else 1,
                                        tension_noise=noise, initial_state=np.asarray(fixed, dtype=float)[:12],
-                                       reference=hold)
+                                       reference=hold, law=sc.law)
                 return res.state[:m]
             except ClosedLoopError:
                 if m < 16:

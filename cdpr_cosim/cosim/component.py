@@ -34,9 +34,9 @@ from fmpy.model_description import ModelDescription
 from cdpr_cosim.cosim.binary_check import BinaryError, check_shared_library
 
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_c_double_p = ctypes.POINTER(ctypes.c_double)
-_c_uint_p = ctypes.POINTER(ctypes.c_uint)
-_c_int_p = ctypes.POINTER(ctypes.c_int)
+C_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
+C_UINT_P = ctypes.POINTER(ctypes.c_uint)
+C_INT_P = ctypes.POINTER(ctypes.c_int)
 
 
 class ComponentError(RuntimeError):
@@ -152,7 +152,7 @@ class IOBlock:
             raise ValueError("IOBlock values must be a contiguous array of the right type and length")
         self.values = values
         self._n = ctypes.c_size_t(len(vrs))
-        self._ptr = values.ctypes.data_as(_c_double_p if type_name == "Real" else _c_int_p)
+        self._ptr = values.ctypes.data_as(C_DOUBLE_P if type_name == "Real" else C_INT_P)
         suffix = "Real" if type_name == "Real" else "Boolean"
         self._get = getattr(component.dll, f"fmi2Get{suffix}")
         self._set = getattr(component.dll, f"fmi2Set{suffix}")
@@ -256,7 +256,37 @@ class FmuComponent:
             raise ComponentError(self.name, function, status, self.last_error())
 
 
-class Component(FmuComponent):
+class Fmi2Instance:
+    """What every FMI 2.0 instance (Co-Simulation, or Model Exchange integrated by the master) does the same
+    way: its FMU states and its end. Needs ``dll``, ``handle``, ``closed``, ``check`` and FMPy's ``_fmu``."""
+
+    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
+        """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
+        component is reused without a new allocation). Raises :class:`ComponentError` when refused."""
+        state = ctypes.c_void_p() if state is None else state
+        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
+        return state
+
+    def set_state(self, state: ctypes.c_void_p) -> None:
+        """fmi2SetFMUstate: the component goes back to ``state``."""
+        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        """fmi2FreeFMUstate; nothing to do for an empty state or a closed component."""
+        if state.value is not None and not self.closed:
+            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
+
+    def close(self) -> None:
+        """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""
+        if self.closed:
+            return
+        self.closed = True
+        self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
+        self.dll.fmi2FreeInstance(self.handle)
+        self._fmu.freeLibrary()
+
+
+class Component(Fmi2Instance, FmuComponent):
     """A named FMI 2.0 Co-Simulation instance of an FMU archive.
 
     Usage: ``Component("plant", path)``, then :meth:`set_parameters`, :meth:`initialize`, and
@@ -298,10 +328,10 @@ class Component(FmuComponent):
     def _bind(self) -> None:
         dll = self.dll
         for fn in ("fmi2GetReal", "fmi2SetReal"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_double_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_DOUBLE_P]
             getattr(dll, fn).restype = ctypes.c_int
         for fn in ("fmi2GetBoolean", "fmi2SetBoolean"):
-            getattr(dll, fn).argtypes = [ctypes.c_void_p, _c_uint_p, ctypes.c_size_t, _c_int_p]
+            getattr(dll, fn).argtypes = [ctypes.c_void_p, C_UINT_P, ctypes.c_size_t, C_INT_P]
             getattr(dll, fn).restype = ctypes.c_int
         dll.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         dll.fmi2DoStep.restype = ctypes.c_int
@@ -335,30 +365,6 @@ class Component(FmuComponent):
     def do_step(self, t: float, h: float) -> int:
         return self._do_step(self.handle, t, h, 1)
 
-    def get_state(self, state: ctypes.c_void_p | None = None) -> ctypes.c_void_p:
-        """fmi2GetFMUstate: a new FMU state, or the given one overwritten (a state from an earlier call of this
-        component is reused without a new allocation). Raises :class:`ComponentError` when refused."""
-        state = ctypes.c_void_p() if state is None else state
-        self.check(self.dll.fmi2GetFMUstate(self.handle, ctypes.byref(state)), "fmi2GetFMUstate")
-        return state
-
-    def set_state(self, state: ctypes.c_void_p) -> None:
-        """fmi2SetFMUstate: the component goes back to ``state``."""
-        self.check(self.dll.fmi2SetFMUstate(self.handle, state), "fmi2SetFMUstate")
-
-    def free_state(self, state: ctypes.c_void_p) -> None:
-        """fmi2FreeFMUstate; nothing to do for an empty state or a closed component."""
-        if state.value is not None and not self.closed:
-            self.dll.fmi2FreeFMUstate(self.handle, ctypes.byref(state))
-
-    def close(self) -> None:
-        """Terminate (where allowed) and free the instance; safe to call twice and after a failure."""
-        if self.closed:
-            return
-        self.closed = True
-        self.dll.fmi2Terminate(self.handle)  # may be refused after a failure; freeing must happen regardless
-        self.dll.fmi2FreeInstance(self.handle)
-        self._fmu.freeLibrary()
 
 
 #: an FMI 2.0 Co-Simulation component by its version's name (the FMI 3.0 one is component3.Fmi3Slave)

@@ -143,7 +143,7 @@ def asymptotic_lines(result: SweepResult) -> list[str]:
 
 def summary_record(result: SweepResult) -> dict:
     """study.json: the study's settings, the reference, fits, boundaries, timings and notes."""
-    from cdpr_cosim.run import package_versions
+    from cdpr_cosim.run_record import package_versions
 
     st = result.study
     return {
