@@ -287,3 +287,19 @@ def test_cli_workspace_layer(tmp_path, capsys) -> None:
     assert main(["workspace", "--stability-spacing", "-1", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "--stability-spacing" in err and "\n" not in err
+
+
+# ------------------------------------------------------------------------------------------------ sway-damping law
+
+def test_the_sway_damping_law_is_analyzed_as_the_fmu_runs_it() -> None:
+    """damped_nominal: the law held at the hold point is a fixed state feedback; exact and the FMUs agree."""
+    sc = load_scenario(ROOT / "scenarios" / "damped_nominal.toml")
+    ex = exact.analyze(sc, 0.002, "gauss-seidel")
+    assert ex.growth_per_second < 0.5  # damped: every perturbation decays (the law's design: Re < -0.3 1/s)
+    idn = identify.analyze(sc, 0.002, "gauss-seidel", data_time=1.5)
+    assert idn.experiment["kind"] == "master" and idn.experiment["fixed_point_drift"] < 1e-9
+    assert idn.growth_per_second == pytest.approx(ex.growth_per_second, abs=2e-4)
+    paper = exact.analyze(load_scenario(PAPER), 0.002, "gauss-seidel", check=False)
+    assert paper.growth_per_second > 1.0  # the same hold point under the paper's law
+    b = LinearPredictions(sc).boundary("gauss-seidel", [0.005, 0.01])
+    assert b["found"] and 0.005 < b["largest_stable_step"] < 0.01
