@@ -154,6 +154,15 @@ def test_linear_predictions_are_computed_once_per_step_and_coupling(paper, monke
                                                             abs=3.0 * st.growth_per_second_error + 1e-6)
         assert r["predicted_growth_note"] == ""
     assert not lin.fill({"step": 0.02, "algorithm": "jacobi"})  # not computed: left alone
+    # the same numbers whatever step comes first (0.0025 s: 3 substeps of 0.83 ms, the derivatives are not
+    # taken at it), and at such a step still those of the whole map
+    first = LinearPredictions(paper)
+    first.compute([(0.0025, "jacobi")])
+    first.compute([(0.05, "jacobi")])
+    assert first.get(0.05, "jacobi") == lin.get(0.05, "jacobi")
+    st = exact.analyze(paper, 0.0025, "jacobi")
+    assert first.get(0.0025, "jacobi")["growth_per_second"] == pytest.approx(
+        st.growth_per_second, abs=3.0 * st.growth_per_second_error + 1e-6)
 
 
 def test_composed_jacobian_follows_the_nonlinear_map(paper) -> None:
@@ -162,7 +171,7 @@ def test_composed_jacobian_follows_the_nonlinear_map(paper) -> None:
 
     H = 0.01
     emap, fp = exact.operating_point(paper, H, "gauss-seidel")
-    D = loop_derivatives(emap, fp.z)
+    D = loop_derivatives(emap, fp.z, paper.integrator_step)
     J = D.jacobian(H, "gauss-seidel")
     lam, V = np.linalg.eig(J)
     i = int(np.argmax(np.abs(lam)))

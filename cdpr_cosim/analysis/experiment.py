@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.analysis.modes import STATE_NAMES
+from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.model.equilibrium import Equilibrium
@@ -90,6 +91,8 @@ class MasterExperiment:
         try:
             cosim.initialize()
             res = cosim.run()
+        except ComponentError as exc:
+            raise ExperimentError(f"the FMUs cannot start at the fixed point: {exc}") from None
         finally:
             cosim.close()
         self.runs += 1

@@ -66,10 +66,12 @@ class LoopDerivatives:
         return np.block([[Phi, Gam], [self.K, np.zeros((4, 4))]])
 
 
-def loop_derivatives(emap: ExchangeMap, z: np.ndarray, delta: float = 1e-6) -> LoopDerivatives:
+def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
+                     delta: float = 1e-6) -> LoopDerivatives:
     """:class:`LoopDerivatives` of ``emap``'s plant and control law at its fixed point z (12,) or (16,)
-    (:func:`~cdpr_cosim.analysis.exact.fixed_point`): central differences of step delta (states) and
-    delta * max(1, |u|) (commands)."""
+    (:func:`~cdpr_cosim.analysis.exact.fixed_point`), the plant's RK4 step ``integrator_step`` [s] (the
+    scenario's ``[plant] integrator_step``: the substeps of every H follow from it): central differences of
+    step delta (states) and delta * max(1, |u|) (commands). Nothing here depends on ``emap``'s own step."""
     s0 = np.asarray(z, dtype=float)[:12]
     u0 = np.asarray(emap.command(s0.tolist())[0], dtype=float)
     u0c = np.maximum(u0, 0.0)
@@ -87,5 +89,4 @@ def loop_derivatives(emap: ExchangeMap, z: np.ndarray, delta: float = 1e-6) -> L
         e = np.zeros(4)
         e[j] = delta * max(1.0, abs(u0[j]))
         B[:, j] = (f(s0, u0 + e) - f(s0, u0 - e)) / (2.0 * e[j])
-    integrator_step = emap.step / emap.substeps
-    return LoopDerivatives(A, B, K, integrator_step)
+    return LoopDerivatives(A, B, K, float(integrator_step))

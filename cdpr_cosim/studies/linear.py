@@ -59,7 +59,7 @@ class LinearPredictions:
         if self.derivatives is None and not self.failure:
             try:
                 emap, fp = operating_point(self.scenario, step, "gauss-seidel")
-                self.derivatives = loop_derivatives(emap, fp.z)
+                self.derivatives = loop_derivatives(emap, fp.z, self.scenario.integrator_step)
             except _FAILURES as exc:
                 self.failure = " ".join(str(exc).split()) or type(exc).__name__
         return self.derivatives
