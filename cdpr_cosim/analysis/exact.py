@@ -42,10 +42,12 @@ from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
 from cdpr_cosim.model.control_law import FusedController
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.fused_kernels import fused_rk4_step, make_plant_rhs
+from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.scenario import Scenario
 
-__all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "Stability", "StabilityError", "analyze", "asymptotic_boundary",
-           "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map", "operating_point", "predicted_growth"]
+__all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "HeldSwayDamping", "Stability", "StabilityError", "analyze",
+           "asymptotic_boundary", "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map",
+           "operating_point", "predicted_growth"]
 
 FD_STEP = 2e-6  # relative central-difference step of the Jacobian (checked against twice and half of it)
 FIXED_POINT_TOL = 1e-10  # largest accepted map residual |Phi(z*) - z*| (m, rad, m/s, rad/s, N)
@@ -117,16 +119,43 @@ def check_step(sc: Scenario, step: float) -> float:
     return H
 
 
+class HeldSwayDamping:
+    """The sway-damping law (``[controller] law = "sway-damping"``) while the reference holds at ``pos``: its
+    schedule (gains, set point) computed once at ``pos``, as the controller FMU computes it when the reference
+    comes to rest there (from the static equilibrium's tilt of the controller's model), then a fixed state
+    feedback. Called like :class:`~cdpr_cosim.model.control_law.FusedController`."""
+
+    def __init__(self, geometry: Geometry, pos: Sequence[float], tension_min: float, tension_max: float) -> None:
+        from cdpr_cosim.model.sway_damping import SwayDampingLaw
+
+        self.law = SwayDampingLaw(geometry, None, tension_min, tension_max)
+        eq = require_equilibrium(geometry, *[float(v) for v in pos])
+        self.law.start([*eq.pose.tolist(), *([0.0] * 6)], pos)
+
+    def __call__(self, s: Sequence[float], pos: Sequence[float], vel: Sequence[float],
+                 acc: Sequence[float]) -> tuple[np.ndarray, float, bool, bool]:
+        return self.law.output(s, pos, vel, acc)
+
+
 def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], vel: Sequence[float] = (0.0,) * 4,
              acc: Sequence[float] = (0.0,) * 4) -> ExchangeMap:
     """The :class:`ExchangeMap` of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm``,
-    the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits)."""
+    the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits,
+    control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`)."""
     from cdpr_cosim.system import controller_geometry, plant_geometry
 
     if algorithm not in ALGORITHMS:
         raise StabilityError(f"--algorithm: unknown coupling order {algorithm!r} (valid: {', '.join(ALGORITHMS)})")
     H = check_step(sc, step)
-    ctrl = FusedController(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max, sc.max_condition_number)
+    if sc.law == "paper":
+        ctrl = FusedController(controller_geometry(sc), _poles(sc), sc.tension_min, sc.tension_max,
+                               sc.max_condition_number)
+    else:
+        try:
+            ctrl = HeldSwayDamping(controller_geometry(sc), pos, sc.tension_min, sc.tension_max)
+        except ValueError as exc:  # ScheduleError, EquilibriumError
+            raise StabilityError(f"the {sc.law} law has no gains at the reference {_fmt(np.asarray(pos))}: "
+                                 f"{exc}") from None
     return ExchangeMap(algorithm, H, _substeps(H, sc.integrator_step), ctrl, make_plant_rhs(plant_geometry(sc)),
                        tuple(map(float, pos)), tuple(map(float, vel)), tuple(map(float, acc)))
 
@@ -348,7 +377,7 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
                                    integrator_step=sc.integrator_step, poles=_poles(sc), tension_min=sc.tension_min,
                                    tension_max=sc.tension_max, max_condition_number=sc.max_condition_number,
                                    controller_geometry=controller_geometry(sc),
-                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f)
+                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f, law=sc.law)
         except ClosedLoopError as exc:
             raise StabilityError(f"--at {at:g}: the reference loop fails before that time: {exc}") from None
         guess = res.state[-1]
@@ -393,17 +422,24 @@ def predicted_growth(scenario: Scenario, step: float, algorithm: str) -> float:
     return analyze(scenario, step, algorithm, check=False).growth_per_second
 
 
-def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[float], rel_tol: float = 1e-4) -> dict:
+def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[float], rel_tol: float = 1e-4,
+                        radius: Callable[[float], float] | None = None) -> dict:
     """The largest exchange step [s] whose linearized loop has spectral radius <= 1 (for the sweep).
 
     The spectral radius at the hold point is evaluated at ``steps``; between the largest stable one below
     the first unstable one and that unstable one, bisection (geometric) until their ratio is within
     1 + rel_tol. Assumes one transition. Returns {"found", "largest_stable_step", "smallest_unstable_step",
     "spectral_radius" (at the steps, ascending), "note"}; found is False, with a note, when the smallest
-    step is already unstable (no step is asymptotically stable) or every step is stable.
+    step is already unstable (no step is asymptotically stable) or every step is stable. ``radius(H)``
+    gives the spectral radius at step H (default :func:`analyze` without the error check; a caller with
+    a cache passes its own). Raises StabilityError where the loop has no fixed point.
     """
+    if radius is None:
+        def radius(h: float) -> float:
+            return analyze(scenario, h, algorithm, check=False).spectral_radius
+
     grid = sorted(float(h) for h in steps)
-    rhos = [analyze(scenario, h, algorithm, check=False).spectral_radius for h in grid]
+    rhos = [radius(h) for h in grid]
     out: dict = {"found": False, "largest_stable_step": None, "smallest_unstable_step": None,
                  "spectral_radius": dict(zip(grid, rhos, strict=True)), "note": ""}
     bad = [i for i, r in enumerate(rhos) if r > 1.0]
@@ -419,6 +455,6 @@ def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[floa
     lo, hi = grid[bad[0] - 1], grid[bad[0]]
     while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if analyze(scenario, mid, algorithm, check=False).spectral_radius <= 1.0 else (lo, mid)
+        lo, hi = (mid, hi) if radius(mid) <= 1.0 else (lo, mid)
     out.update(found=True, largest_stable_step=lo, smallest_unstable_step=hi)
     return out
