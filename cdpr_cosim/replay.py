@@ -25,6 +25,7 @@ from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, r
 from cdpr_cosim.run import RunOutcome, run_scenario
 from cdpr_cosim.run_record import scenario_from_record
 from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.validation import ScenarioError, expect_number, read_text_file, shown
 
 
 class ReplayError(UserError, ValueError):
@@ -55,17 +56,36 @@ def _same_numbers(a: Results, b: Results) -> bool:
         np.array_equal(np.ascontiguousarray(a.data).view(np.uint64), np.ascontiguousarray(b.data).view(np.uint64))
 
 
+#: the type of each entry replay relies on
+_RECORD_TYPES = {"scenario": dict, "ssp": dict, "fmus": dict, "status": str, "rows": int, "results_sha256": str}
+
+
 def load_record(run_json: Path) -> dict:
-    """run.json as a dict; ReplayError (one line, naming the file) when it is not one of ours."""
+    """run.json as a dict; ReplayError (one line, naming the file) when it is not one of ours: unreadable, not
+    a regular UTF-8 file, not JSON (or nested beyond reason), or an entry missing or of the wrong type."""
+    text = read_text_file(Path(run_json), "run.json", ReplayError)
     try:
-        record = json.loads(Path(run_json).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        record = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise ReplayError(f"{run_json}: not a readable run.json ({exc})") from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        raise ReplayError(f"{run_json}: not a readable run.json ({' '.join(str(exc).split()[:8])} ...)") from None
+    except RecursionError:
+        raise ReplayError(f"{run_json}: not a readable run.json (nested too deeply)") from None
     if not isinstance(record, dict):
         raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (not a JSON object)")
     for key in ("ssp" if "ssp" in record else "scenario", "fmus", "status", "rows", "results_sha256"):
         if key not in record:
             raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (no '{key}')")
+        if not isinstance(record[key], _RECORD_TYPES[key]) or isinstance(record[key], bool):
+            raise ReplayError(f"{run_json}: {key}: expected a {_RECORD_TYPES[key].__name__}, got "
+                              f"{shown(record[key])}")
+    if not all(isinstance(v, dict) and isinstance(v.get("path", v.get("source", "")), str)
+               for v in record["fmus"].values()):
+        raise ReplayError(f"{run_json}: fmus: expected a table of {{path, sha256}} entries, got "
+                          f"{shown(record['fmus'])}")
+    if "results_file" in record and not isinstance(record["results_file"], str):
+        raise ReplayError(f"{run_json}: results_file: expected a file name, got {shown(record['results_file'])}")
     return record
 
 
@@ -96,9 +116,9 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
     if "ssp" in record:
         return _replay_ssp(run_json, record, out)
     try:
-        sc = scenario_from_record(record)
+        sc = scenario_from_record(record, f"{run_json}: scenario.effective")
     except (KeyError, TypeError, AttributeError) as exc:
-        raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (bad entry {exc})") from None
+        raise ReplayError(f"{run_json}: not a run.json of cdpr-cosim (bad entry {shown(exc)})") from None
     for inst, fmu in sc.fmus.items():
         if not fmu.is_file() or file_sha256(fmu) != record["fmus"][inst].get("sha256"):
             raise ReplayError(f"{run_json}: fmus.{inst}: the recorded FMU {fmu} is missing or has changed "
@@ -140,14 +160,23 @@ def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict
     from cdpr_cosim.ssp_import import run_ssp
 
     info = record["ssp"]
+    s = info.get("settings")
+    if not (isinstance(info.get("file"), str) and isinstance(info.get("sha256"), str) and isinstance(s, dict)
+            and all(isinstance(s.get(k), str) for k in ("algorithm", "engine"))):
+        raise ReplayError(f"{run_json}: ssp: expected file, sha256 and settings (stop_time, step, algorithm, "
+                          f"engine), got {shown(info)}")
+    try:
+        stop_time = expect_number(s.get("stop_time"), f"{run_json}: ssp.settings.stop_time")
+        step = expect_number(s.get("step"), f"{run_json}: ssp.settings.step", positive=True)
+    except ScenarioError as exc:
+        raise ReplayError(str(exc)) from None
     ssp = Path(info["file"])
     if not ssp.is_file() or _sha256(ssp) != info["sha256"]:
         raise ReplayError(f"{run_json}: ssp: the recorded package {ssp} is missing or has changed (its sha256 "
                           "differs), so the run cannot be replayed exactly")
     out = _out_dir(run_json, out)
     verdict = ReplayVerdict(recorded_differences(run_json, record)[0])
-    s = info["settings"]
-    outcome = run_ssp(ssp, out, s["stop_time"], s["step"], s["algorithm"], s["engine"])
+    outcome = run_ssp(ssp, out, stop_time, step, s["algorithm"], s["engine"])
     verdict.outcome = outcome  # type: ignore[assignment]
     if outcome.results.status != record["status"]:
         verdict.differences.append(f"status: {outcome.results.status}, recorded {record['status']}")

@@ -46,11 +46,12 @@ def run_record(sc: Scenario, results: Results) -> dict:
     }
 
 
-def scenario_from_record(record: dict) -> Scenario:
+def scenario_from_record(record: dict, origin: str | None = None) -> Scenario:
     """The scenario a run.json describes, exactly as it ran (command-line overrides included), with the FMU
-    files it ran with."""
+    files it ran with. The effective scenario goes through :func:`parse_scenario`'s checks like a file;
+    ``origin`` names it in their messages (default: the scenario file it came from)."""
     sc_info = record["scenario"]
-    sc = parse_scenario(sc_info["effective"], sc_info.get("file") or "<run.json>")
+    sc = parse_scenario(sc_info["effective"], origin or sc_info.get("file") or "<run.json>")
     sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items()}
     sc.source = Path(sc_info["file"]) if sc_info.get("file") else None
     return sc

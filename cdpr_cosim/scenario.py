@@ -18,10 +18,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
+from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
-from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, PRESET_NAMES
+from cdpr_cosim.model.geometry import PRESET_NAMES
 from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.scenario_bounds import (
+    ATOL_RANGE,
+    MAX_CONDITION,
+    MAX_NOISE_POWER,
+    MAX_SEED,
+    MAX_TENSION,
+    MAX_TIME,
+    MIN_INERTIA_EIGENVALUE,
+    MIN_TIME,
+    RTOL_RANGE,
+    check_model_parameter,
+    pole_pair,
+    pose,
+)
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -31,18 +45,13 @@ from cdpr_cosim.validation import expect_integer as _integer
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
-from cdpr_cosim.validation import expect_vector as _vector
 
 INTERFACES = ("co-simulation", "model-exchange")
 ME_METHODS = ("rk4", "dop853", "rk45", "radau", "bdf", "lsoda")
 ROOM_MARGIN = 0.0
 DISCARD_POLICIES = ("stop", "retry")
 LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
-MAX_STEPS = 10_000_000
-MAX_ROWS = 2_000_000
 MAX_SUBSTEPS_PER_STEP = 10_000
-
-
 @dataclass(frozen=True)
 class NoiseEntry:
     inputs: tuple[str, ...]
@@ -111,14 +120,7 @@ def _where(path: str, key: str) -> str:
 
 def _model_parameters(value: Any, where: str) -> dict[str, float]:
     table = _table(value, where)
-    out = {}
-    for key, v in table.items():
-        if key not in FMU_PARAMETER_NAMES:
-            raise ScenarioError(f"{where}.{key}: unknown model parameter (allowed: {', '.join(FMU_PARAMETER_NAMES)})")
-        out[key] = _number(v, f"{where}.{key}")
-    if "mass" in out and not out["mass"] > 0:
-        raise ScenarioError(f"{where}.mass: must be > 0, got {out['mass']:g}")
-    return out
+    return {key: check_model_parameter(key, v, f"{where}.{key}") for key, v in table.items()}
 
 
 def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
@@ -134,9 +136,9 @@ def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: d
     except ValueError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     smallest = float(np.linalg.eigvalsh(geometry.inertia).min())
-    if not smallest > 0.0:
-        raise ScenarioError(f"{where}.inertia.*: the inertia tensor must be positive definite (smallest eigenvalue "
-                            f"{smallest:g} kg m^2)")
+    if not smallest >= MIN_INERTIA_EIGENVALUE:
+        raise ScenarioError(f"{where}.inertia.*: the inertia tensor must be positive definite, its smallest "
+                            f"eigenvalue >= {MIN_INERTIA_EIGENVALUE:g} kg m^2 (got {smallest:g} kg m^2)")
     if not geometry.g >= 0.0:
         raise ScenarioError(f"{where}.g: must be >= 0 (gravity acts along -z), got {geometry.g:g}")
 
@@ -190,16 +192,17 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if not sc.name.strip() or sc.name in (".", "..") or any(c in sc.name for c in "/\\\0"):
         raise ScenarioError(f"{where('run.name')}: '{sc.name}' cannot name a results directory (non-empty, no / or \\)")
     sc.description = _string(run.get("description", ""), where("run.description"))
-    sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True)
-    sc.step = _number(run.get("step", sc.step), where("run.step"), positive=True)
+    sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
+                           low=MIN_TIME, high=MAX_TIME)
+    sc.step = _number(run.get("step", sc.step), where("run.step"), positive=True, low=MIN_TIME, high=MAX_TIME)
     sc.algorithm = _string(run.get("algorithm", sc.algorithm), where("run.algorithm"), ALGORITHMS)
-    sc.record_every = _integer(run.get("record_every", 1), where("run.record_every"), 1)
-    sc.seed = _integer(run.get("seed", 0), where("run.seed"), 0)
+    sc.record_every = _integer(run.get("record_every", 1), where("run.record_every"), 1, MAX_STEPS)
+    sc.seed = _integer(run.get("seed", 0), where("run.seed"), 0, MAX_SEED)
     sc.engine = _string(run.get("engine", sc.engine), where("run.engine"), ENGINES)
     check_step(sc.stop_time, sc.step, where("run.step"))
     sc.on_discard = _string(run.get("on_discard", sc.on_discard), where("run.on_discard"), DISCARD_POLICIES)
     if "min_step" in run:
-        sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True)
+        sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True, low=MIN_TIME)
     check_run_size(sc, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
@@ -211,9 +214,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
 
     plant = _table(data.get("plant", {}), where("plant"))
     _keys(plant, ("start", "integrator_step", "interface", "integrator", "rtol", "atol"), where("plant"))
-    sc.start = _vector(plant.get("start", list(sc.start)), where("plant.start"), 4)
+    sc.start = pose(plant.get("start", list(sc.start)), where("plant.start"))
     sc.integrator_step = _number(plant.get("integrator_step", sc.integrator_step), where("plant.integrator_step"),
-                                 positive=True)
+                                 positive=True, low=MIN_TIME, high=MAX_TIME)
     if sc.step / sc.integrator_step > MAX_SUBSTEPS_PER_STEP:
         raise ScenarioError(f"{where('plant.integrator_step')}: {sc.integrator_step:g} s would take more than "
                             f"{MAX_SUBSTEPS_PER_STEP} RK4 steps per exchange step of {sc.step:g} s (allowed: >= "
@@ -221,29 +224,30 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if _string(plant.get("interface", "co-simulation"), where("plant.interface"), INTERFACES) == "model-exchange":
         sc.model_exchange = ("plant",)
     sc.me_integrator = _string(plant.get("integrator", sc.me_integrator), where("plant.integrator"), ME_METHODS)
-    sc.me_rtol = _number(plant.get("rtol", sc.me_rtol), where("plant.rtol"), positive=True)
-    sc.me_atol = _number(plant.get("atol", sc.me_atol), where("plant.atol"), positive=True)
+    sc.me_rtol = _number(plant.get("rtol", sc.me_rtol), where("plant.rtol"), low=RTOL_RANGE[0], high=RTOL_RANGE[1])
+    sc.me_atol = _number(plant.get("atol", sc.me_atol), where("plant.atol"), low=ATOL_RANGE[0], high=ATOL_RANGE[1])
 
     traj = _table(data.get("trajectory", {}), where("trajectory"))
     _keys(traj, TRAJECTORY_KEYS, where("trajectory"))
-    sc.end = _vector(traj.get("end", list(sc.end)), where("trajectory.end"), 4)
-    sc.t_start = _number(traj.get("t_start", sc.t_start), where("trajectory.t_start"), nonneg=True)
-    sc.duration = _number(traj.get("duration", sc.duration), where("trajectory.duration"), positive=True)
+    sc.end = pose(traj.get("end", list(sc.end)), where("trajectory.end"))
+    sc.t_start = _number(traj.get("t_start", sc.t_start), where("trajectory.t_start"), nonneg=True, high=MAX_TIME)
+    sc.duration = _number(traj.get("duration", sc.duration), where("trajectory.duration"), positive=True, low=MIN_TIME,
+                          high=MAX_TIME)
     trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
     _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law"), where("controller"))
     sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
-    sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True)
-    sc.tension_max = _number(ctrl.get("tension_max", sc.tension_max), where("controller.tension_max"), positive=True)
+    sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True,
+                             high=MAX_TENSION)
+    sc.tension_max = _number(ctrl.get("tension_max", sc.tension_max), where("controller.tension_max"), positive=True,
+                             high=MAX_TENSION)
     if not sc.tension_min < sc.tension_max:
         raise ScenarioError(f"{where('controller.tension_min')}: {sc.tension_min:g} N must be below "
                             f"controller.tension_max = {sc.tension_max:g} N")
     sc.max_condition_number = _number(ctrl.get("max_condition_number", sc.max_condition_number),
-                                      where("controller.max_condition_number"), positive=True)
-    if sc.max_condition_number < 1:
-        raise ScenarioError(f"{where('controller.max_condition_number')}: must be >= 1")
+                                      where("controller.max_condition_number"), low=1.0, high=MAX_CONDITION)
     sc.controller_model = _model_parameters(ctrl.get("model", {}), where("controller.model"))
     _check_model(sc, sc.controller_model, where("controller.model"), sc.geometry_parameters)
 
@@ -275,11 +279,15 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         if not isinstance(inputs, list) or not inputs:
             raise ScenarioError(f"{where(f'{key}.inputs')}: expected a name or a non-empty list of names")
         names = tuple(_endpoint(v, where(f"{key}.inputs[{j}]")) for j, v in enumerate(inputs))
-        sample_time = _number(entry["sample_time"], where(f"{key}.sample_time"), positive=True)
+        sample_time = _number(entry["sample_time"], where(f"{key}.sample_time"), positive=True, high=MAX_TIME)
         check_sample_time(sample_time, sc.step, where(f"{key}.sample_time"))
         seed = entry.get("seed")
-        sc.noise.append(NoiseEntry(names, _number(entry["power"], where(f"{key}.power"), nonneg=True), sample_time,
-                                   None if seed is None else _integer(seed, where(f"{key}.seed"), 0)))
+        if seed is None and sc.seed + len(sc.noise) > MAX_SEED:
+            raise ScenarioError(f"{where(f'{key}.seed')}: the derived seed run.seed + {len(sc.noise)} exceeds "
+                                f"{MAX_SEED}; give the entry its own seed")
+        power = _number(entry["power"], where(f"{key}.power"), nonneg=True, high=MAX_NOISE_POWER)
+        sc.noise.append(NoiseEntry(names, power, sample_time,
+                                   None if seed is None else _integer(seed, where(f"{key}.seed"), 0, MAX_SEED)))
 
     for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
@@ -327,14 +335,14 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
     outputs = ("x", "y", "z", "gamma")
     if isinstance(value, list):
-        pair = _vector(value, where, 2)
+        pair = pole_pair(value, where)
         return {k: pair for k in outputs}
     table = _table(value, where)
     _keys(table, outputs, where)
     missing = [k for k in outputs if k not in table]
     if missing:
         raise ScenarioError(f"{where}: missing output(s) {', '.join(missing)} (give all of x, y, z, gamma)")
-    return {k: _vector(table[k], f"{where}.{k}", 2) for k in outputs}
+    return {k: pole_pair(table[k], f"{where}.{k}") for k in outputs}
 
 
 def check_step(stop_time: float, step: float, where: str) -> None:

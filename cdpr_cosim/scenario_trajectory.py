@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from cdpr_cosim.scenario_bounds import MAX_LENGTH, MAX_TURNS, MIN_AXIS_NORM, frequency, via_point
 from cdpr_cosim.validation import ScenarioError
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
@@ -49,7 +50,7 @@ def trajectory_extras(sc: Scenario, traj: dict, where: Callable[[str], str]) -> 
         if not isinstance(rows, list) or not 1 <= len(rows) <= MAX_VIA:
             raise ScenarioError(f"{where('trajectory.via')}: path = \"via\" needs a list of 1..{MAX_VIA} via points "
                                 "[x, y, z, gamma, t]")
-        sc.via = [_vector(row, where(f"trajectory.via[{i}]"), 5) for i, row in enumerate(rows)]  # type: ignore[misc]
+        sc.via = [via_point(row, where(f"trajectory.via[{i}]")) for i, row in enumerate(rows)]  # type: ignore[misc]
         previous = 0.0
         for i, row in enumerate(sc.via):
             if not previous < row[4] < sc.duration:
@@ -60,11 +61,16 @@ def trajectory_extras(sc: Scenario, traj: dict, where: Callable[[str], str]) -> 
         center = traj.get("circle_center", [*sc.circle_center, sc.start[2]])
         if isinstance(center, list) and len(center) == 2:
             center = [*center, sc.start[2]]
-        sc.circle_center = _vector(center, where("trajectory.circle_center"), 3)  # type: ignore[assignment]
-        sc.circle_axis = _vector(traj.get("circle_axis", [0.0, 0.0, 1.0]), where("trajectory.circle_axis"), 3)
-        sc.circle_turns = _number(traj.get("circle_turns", 1.0), where("trajectory.circle_turns"))
-        if sc.circle_turns == 0.0:
-            raise ScenarioError(f"{where('trajectory.circle_turns')}: must not be 0")
+        sc.circle_center = _vector(center, where("trajectory.circle_center"), 3, low=-MAX_LENGTH,
+                                   high=MAX_LENGTH)  # type: ignore[assignment]
+        sc.circle_axis = _vector(traj.get("circle_axis", [0.0, 0.0, 1.0]), where("trajectory.circle_axis"), 3,
+                                 low=-MAX_LENGTH, high=MAX_LENGTH)  # type: ignore[assignment]
+        if not math.hypot(*sc.circle_axis) >= MIN_AXIS_NORM:
+            raise ScenarioError(f"{where('trajectory.circle_axis')}: its length must be >= {MIN_AXIS_NORM:g}")
+        sc.circle_turns = _number(traj.get("circle_turns", 1.0), where("trajectory.circle_turns"), low=-MAX_TURNS,
+                                  high=MAX_TURNS)
+        if abs(sc.circle_turns) < 1e-6:
+            raise ScenarioError(f"{where('trajectory.circle_turns')}: must not be 0 (|turns| >= 1e-06)")
         try:
             *_, (ex, ey, _ez) = circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)
         except ValueError as exc:
@@ -80,8 +86,7 @@ def trajectory_extras(sc: Scenario, traj: dict, where: Callable[[str], str]) -> 
     if not isinstance(freqs, list) or len(freqs) > 2:
         raise ScenarioError(f"{where('trajectory.shaper_frequency')}: expected \"auto\" or a list of 1 or 2 "
                             "frequencies [Hz]")
-    sc.shaper_frequency = tuple(_number(f, where(f"trajectory.shaper_frequency[{i}]"), nonneg=True)
-                                for i, f in enumerate(freqs))
+    sc.shaper_frequency = tuple(frequency(f, where(f"trajectory.shaper_frequency[{i}]")) for i, f in enumerate(freqs))
     n = len(sc.shaper_frequency)
     damp = traj.get("shaper_damping", [0.0] * n)
     if not isinstance(damp, list) or len(damp) != n:

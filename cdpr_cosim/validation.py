@@ -12,6 +12,8 @@ by :mod:`cdpr_cosim.scenario`, where callers import it from.
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -27,8 +29,17 @@ __all__ = [
     "expect_string",
     "expect_table",
     "expect_vector",
+    "read_text_file",
     "read_toml",
+    "shown",
 ]
+
+#: the largest integer any key takes (a signed 64-bit integer: what C and NumPy hold without wrapping)
+INT64_MAX = 2**63 - 1
+#: user files (scenarios, studies, run.json) larger than this are refused unread [bytes]
+MAX_FILE_BYTES = 16 * 2**20
+#: the longest shown excerpt of a refused value in a message [characters]
+SHOWN_CHARS = 60
 
 
 class ScenarioError(UserError, ValueError):
@@ -36,56 +47,78 @@ class ScenarioError(UserError, ValueError):
     file and the key."""
 
 
-def expect_number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    """A finite number (an integer or a float, not a boolean) as float; ``positive``: > 0, ``nonneg``: >= 0."""
+def shown(value: Any) -> str:
+    """``repr(value)`` for a message, cut to SHOWN_CHARS characters (a huge string, table or integer stays one
+    short line)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"{'-' if value < 0 else ''}<an integer of {value.bit_length()} bits>"
+    text = repr(value)
+    return text if len(text) <= SHOWN_CHARS else text[:SHOWN_CHARS - 3] + "..."
+
+
+def expect_number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False,
+                  low: float | None = None, high: float | None = None) -> float:
+    """A finite number (an integer or a float, not a boolean) as float; ``positive``: > 0, ``nonneg``: >= 0,
+    ``low`` / ``high``: within [low, high] (in the key's unit)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ScenarioError(f"{where}: {value} is not a finite number")
-    if positive and not value > 0:
-        raise ScenarioError(f"{where}: must be > 0, got {value:g}")
-    if nonneg and value < 0:
-        raise ScenarioError(f"{where}: must be >= 0, got {value:g}")
-    return value
+        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{where}: {shown(value)} is out of range for a number") from None
+    if not math.isfinite(number):
+        raise ScenarioError(f"{where}: {number} is not a finite number")
+    if positive and not number > 0:
+        raise ScenarioError(f"{where}: must be > 0, got {number:g}")
+    if nonneg and number < 0:
+        raise ScenarioError(f"{where}: must be >= 0, got {number:g}")
+    if low is not None and number < low:
+        raise ScenarioError(f"{where}: must be >= {low:g}, got {number:g}")
+    if high is not None and number > high:
+        raise ScenarioError(f"{where}: must be <= {high:g}, got {number:g}")
+    return number
 
 
-def expect_integer(value: Any, where: str, minimum: int) -> int:
-    """An integer (not a boolean) >= ``minimum``."""
+def expect_integer(value: Any, where: str, minimum: int, maximum: int = INT64_MAX) -> int:
+    """An integer (not a boolean) in [``minimum``, ``maximum``] (default: at most a signed 64-bit integer)."""
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioError(f"{where}: expected an integer, got {value!r}")
+        raise ScenarioError(f"{where}: expected an integer, got {shown(value)}")
     if value < minimum:
-        raise ScenarioError(f"{where}: must be >= {minimum}, got {value}")
+        raise ScenarioError(f"{where}: must be >= {minimum}, got {shown(value)}")
+    if value > maximum:
+        raise ScenarioError(f"{where}: must be <= {maximum}, got {shown(value)}")
     return value
 
 
 def expect_string(value: Any, where: str, allowed: tuple[str, ...] | None = None) -> str:
     """A string, one of ``allowed`` when given."""
     if not isinstance(value, str):
-        raise ScenarioError(f"{where}: expected a string, got {value!r}")
+        raise ScenarioError(f"{where}: expected a string, got {shown(value)}")
     if allowed is not None and value not in allowed:
-        raise ScenarioError(f"{where}: '{value}' is not one of {', '.join(allowed)}")
+        raise ScenarioError(f"{where}: {shown(value)} is not one of {', '.join(allowed)}")
     return value
 
 
-def expect_vector(value: Any, where: str, n: int) -> tuple[float, ...]:
-    """A list of exactly ``n`` finite numbers, as a tuple of floats (elements named ``<where>[i]``)."""
+def expect_vector(value: Any, where: str, n: int, *, low: float | None = None,
+                  high: float | None = None) -> tuple[float, ...]:
+    """A list of exactly ``n`` finite numbers (each within [``low``, ``high``] when given), as a tuple of floats
+    (elements named ``<where>[i]``)."""
     if not isinstance(value, list) or len(value) != n:
-        raise ScenarioError(f"{where}: expected a list of {n} numbers, got {value!r}")
-    return tuple(expect_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+        raise ScenarioError(f"{where}: expected a list of {n} numbers, got {shown(value)}")
+    return tuple(expect_number(v, f"{where}[{i}]", low=low, high=high) for i, v in enumerate(value))
 
 
 def expect_boolean(value: Any, where: str) -> bool:
     """``true`` or ``false``."""
     if not isinstance(value, bool):
-        raise ScenarioError(f"{where}: expected true or false, got {value!r}")
+        raise ScenarioError(f"{where}: expected true or false, got {shown(value)}")
     return value
 
 
 def expect_table(value: Any, where: str) -> dict:
     """A TOML table (a dict), returned as it is."""
     if not isinstance(value, dict):
-        raise ScenarioError(f"{where}: expected a table, got {value!r}")
+        raise ScenarioError(f"{where}: expected a table, got {shown(value)}")
     return value
 
 
@@ -96,14 +129,53 @@ def check_keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
             raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
 
 
-def read_toml(path: Path, what: str, error: type[ScenarioError] = ScenarioError) -> dict:
-    """The TOML document in the file ``path``; ``what`` names the kind of file (``"scenario"``) in the message
-    of the ``error`` raised when it cannot be read or is not valid TOML."""
+def read_text_file(path: Path, what: str, error: type[ScenarioError] = ScenarioError,
+                   limit: int = MAX_FILE_BYTES) -> str:
+    """The UTF-8 text of the user's file ``path`` (``what`` names the kind of file in messages).
+
+    Only a regular file is read (a FIFO, a device such as /dev/zero or a directory is refused unread), at most
+    ``limit`` bytes of it; a file that is not UTF-8 (UTF-16, Latin-1, binary) is refused with the byte offset.
+    Every refusal is ``error`` with one line naming the file."""
     try:
-        text = path.read_text()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
-        raise error(f"{path}: cannot read the {what} file ({exc.strerror})") from None
+        raise error(f"{path}: cannot read the {what} file ({exc.strerror or exc})") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = ("a directory" if stat.S_ISDIR(info.st_mode) else "a FIFO" if stat.S_ISFIFO(info.st_mode)
+                    else "a device" if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode) else "not a file")
+            raise error(f"{path}: the {what} file is {kind}, not a regular file")
+        if info.st_size > limit:
+            raise error(f"{path}: the {what} file has {info.st_size} bytes; at most {limit} are read")
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} file ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise error(f"{path}: the {what} file has more than {limit} bytes")
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise error(f"{path}: the {what} file is UTF-16 text; save it as UTF-8")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: the {what} file is not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r})"
+                    ) from None
+    return text.removeprefix("\ufeff")
+
+
+def read_toml(path: Path, what: str, error: type[ScenarioError] = ScenarioError) -> dict:
+    """The TOML document in the file ``path`` (read by :func:`read_text_file`); ``what`` names the kind of file
+    (``"scenario"``) in the message of the ``error`` raised when it cannot be read or is not valid TOML (a
+    syntax error, an integer of thousands of digits, tables nested too deeply to parse)."""
+    text = read_text_file(path, what, error)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML ({exc})") from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        raise error(f"{path}: not valid TOML ({' '.join(str(exc).split()[:8])} ...)") from None
+    except RecursionError:
+        raise error(f"{path}: not valid TOML (arrays or tables nested too deeply)") from None

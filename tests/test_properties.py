@@ -72,7 +72,7 @@ def scenarios(draw) -> dict:
         times = sorted(draw(st.sets(_inside(0.01, 0.99), min_size=1, max_size=4)))
         traj.update(path="via", via=[draw(pose) + [t * duration] for t in times])
     if draw(st.booleans()):
-        freqs = draw(st.lists(_inside(0.0, 3.0), min_size=1, max_size=2))
+        freqs = draw(st.lists(st.one_of(st.just(0.0), _inside(1e-3, 3.0)), min_size=1, max_size=2))
         traj.update(shaper_frequency=freqs, shaper_damping=[draw(_inside(0.0, 0.9)) for _ in freqs],
                     shaper_type=draw(st.sampled_from(["zv", "zvd", "zvdd"])))
     data["trajectory"] = traj

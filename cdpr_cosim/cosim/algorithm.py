@@ -43,6 +43,23 @@ def whole_steps(stop_time: float, step: float, where: str = "simulation") -> int
     return n
 
 
+#: at most this many exchange steps in a run, and this many recorded rows (the recorder's arrays are allocated
+#: for the whole run: about 1 GB for the closed loop's columns at MAX_ROWS)
+MAX_STEPS = 10_000_000
+MAX_ROWS = 2_000_000
+
+
+def check_size(n_steps: int, record_every: int) -> None:
+    """Refuse (ValueError) a run longer than MAX_STEPS exchange steps, a ``record_every`` that is not an integer
+    in 1..MAX_STEPS (it reaches the native loop as a C long), or more than MAX_ROWS recorded rows."""
+    if n_steps > MAX_STEPS:
+        raise ValueError(f"{n_steps} exchange steps; at most {MAX_STEPS} are allowed")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or not 1 <= record_every <= MAX_STEPS:
+        raise ValueError(f"record_every must be an integer in 1..{MAX_STEPS}, got {record_every!r:.40}")
+    if n_steps // record_every + 1 > MAX_ROWS:
+        raise ValueError(f"{n_steps // record_every + 1} recorded rows; at most {MAX_ROWS} are allowed")
+
+
 def noise_injections(noise: list[NoiseSpec], connections: list[Connection], step: float,
                      n_steps: int) -> list[Injection]:
     """The noise of a run as injections over its n_steps + 1 exchange points (stream i for noise spec i)."""
@@ -89,6 +106,7 @@ class CoSimulation:
             raise ValueError(f"algorithm '{self.algorithm}' is not one of {ALGORITHMS}")
         check_engine(self.engine, self.on_discard)
         self.n_steps = whole_steps(self.stop_time - self.start_time, self.step)
+        check_size(self.n_steps, self.record_every)
         check_connections(self.components, self.connections)
         self.order = list(self.order or self.components)
         if sorted(self.order) != sorted(self.components):
