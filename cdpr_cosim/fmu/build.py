@@ -4,23 +4,26 @@
 ``fmus/<dir>/variables.toml``, compiles the shared wrapper, the model core and the model file with the
 machine's C compiler into ``binaries/<platform>/<model_identifier>.so``, and zips them together with
 ``sources/`` (everything needed to rebuild the binary). ``fmu_path(name)`` does the same into a cache keyed
-by the hash of everything that goes into the archive, so callers never have to build by hand.
+by the hash of everything that goes into the archive, so callers never have to build by hand. A cache entry is
+installed atomically and sealed with its SHA-256 (:func:`cdpr_cosim.cache.install`) and used only while its
+seal matches (:func:`cdpr_cosim.cache.verified`): a truncated or damaged archive is rebuilt, never loaded.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import fmpy
 
-from cdpr_cosim.cache import cache_dir
+from cdpr_cosim.cache import cache_dir, ensure_cache_dir, install, verified
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
@@ -180,21 +183,67 @@ def compile_binary(directory: Path, model_identifier: str, platform: str | None 
     command = [compiler(), *CFLAGS, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o", str(target)]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        raise BuildError(f"compiling {model_identifier} failed:\n{result.stderr.strip()}")
+        lines = result.stderr.strip().splitlines()
+        first = next((ln for ln in lines if "error" in ln.lower()),
+                     lines[0] if lines else f"status {result.returncode}")
+        raise BuildError(f"compiling {model_identifier} failed: {first.strip()}"
+                         + (f" (and {len(lines) - 1} more lines)" if len(lines) > 1 else ""))
     return target
 
 
 def zip_dir(directory: Path, out: Path) -> None:
-    """Zip the tree ``directory`` into ``out`` reproducibly (sorted, fixed dates and modes), atomically."""
-    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-        for path in sorted(directory.rglob("*")):
-            if path.is_file():
-                info = zipfile.ZipInfo(path.relative_to(directory).as_posix(), date_time=(2020, 1, 1, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                archive.writestr(info, path.read_bytes())
-    os.replace(tmp, out)
+    """Zip the tree ``directory`` into ``out`` reproducibly (sorted, fixed dates and modes), atomically: into a
+    temporary file beside ``out``, flushed to disk, then renamed over it; the temporary file never outlives a
+    failure (a full disk, say), and ``out`` is either the old file or the complete new one. A failure to write
+    raises BuildError naming ``out``."""
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as archive:
+                for path in sorted(directory.rglob("*")):
+                    if path.is_file():
+                        info = zipfile.ZipInfo(path.relative_to(directory).as_posix(),
+                                               date_time=(2020, 1, 1, 0, 0, 0))
+                        info.compress_type = zipfile.ZIP_DEFLATED
+                        info.external_attr = 0o644 << 16
+                        archive.writestr(info, path.read_bytes())
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise BuildError(f"{out}: cannot write the archive ({exc.strerror or exc})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _disk_errors(what: str) -> Iterator[None]:
+    """An OSError while staging, compiling or zipping (a full disk, an unwritable temporary directory) as a
+    one-line BuildError naming ``what``; the temporary directories are removed by their context managers."""
+    try:
+        yield
+    except UserError:
+        raise
+    except OSError as exc:
+        raise BuildError(f"{what}: cannot build ({exc.strerror or exc}{f': {exc.filename}' if exc.filename else ''})"
+                         ) from None
+
+
+def _cached_build(unzipped: Path, target: Path, model_identifier: str, platform: str | None = None) -> Path:
+    """The cache entry ``target``: used as it is when its seal matches; otherwise the staged FMU ``unzipped``
+    is compiled and zipped in a temporary directory and installed (atomically, sealed) over whatever was there."""
+    if verified(target):
+        return target
+    ensure_cache_dir()
+    compile_binary(unzipped, model_identifier, platform)
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = Path(tmp) / target.name
+        zip_dir(unzipped, archive)
+        try:
+            install(archive.read_bytes(), target)
+        except OSError as exc:
+            raise BuildError(f"{target}: cannot install the FMU in the cache ({exc.strerror or exc})") from None
+    return target
 
 
 def _content_hash(directory: Path) -> str:
@@ -213,8 +262,13 @@ def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None
     spec = load_spec(name)
     starts = resolve_starts(spec, overrides)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BuildError(f"{out}: cannot create its directory ({exc.strerror or exc})") from None
+    if out.is_dir():
+        raise BuildError(f"{out}: is a directory; give the archive's file name")
+    with _disk_errors(str(out)), tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
@@ -223,20 +277,16 @@ def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None
 
 
 def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_version: str = "2.0") -> Path:
-    """The archive of FMU ``name``, built on first use and cached by the hash of its sources and tables."""
+    """The archive of FMU ``name``, built on first use and cached by the hash of its sources and tables (a
+    sealed cache entry, rebuilt when it is missing, truncated or damaged)."""
     spec = load_spec(name)
     starts = resolve_starts(spec, overrides)
-    with tempfile.TemporaryDirectory() as tmp:
+    with _disk_errors(name), tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
         key = _content_hash(unzipped)[:20]
-        cached = cache_dir() / f"{name}-{key}.fmu"
-        if cached.is_file():
-            return cached
-        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        zip_dir(unzipped, cached)
-    return cached
+        return _cached_build(unzipped, cache_dir() / f"{name}-{key}.fmu", spec.model_identifier,
+                             binary_platform(fmi_version))
 
 
 def build_all(out_dir: Path) -> list[Path]:
@@ -255,12 +305,8 @@ def fmu_path_from(table: Path, overrides: Mapping[str, float] | None = None) -> 
     except (VariableTableError, KeyError) as exc:
         raise BuildError(f"{table}: {exc}") from None
     starts = resolve_starts(spec, overrides)
-    with tempfile.TemporaryDirectory() as tmp:
+    with _disk_errors(spec.model_identifier), tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
         stage(spec, starts, unzipped)
-        cached = cache_dir() / f"{spec.model_identifier}-{_content_hash(unzipped)[:20]}.fmu"
-        if not cached.is_file():
-            compile_binary(unzipped, spec.model_identifier)
-            cached.parent.mkdir(parents=True, exist_ok=True)
-            zip_dir(unzipped, cached)
-    return cached
+        return _cached_build(unzipped, cache_dir() / f"{spec.model_identifier}-{_content_hash(unzipped)[:20]}.fmu",
+                             spec.model_identifier)
