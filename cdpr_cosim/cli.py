@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from cdpr_cosim.errors import UserError
 
@@ -160,11 +161,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 3 if result.errors else 0
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, with a refused option or argument as the one line every refused input gets (exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        verb = self.prog.removeprefix("cdpr-cosim").strip()
+        self.exit(EXIT_INPUT, f"cdpr-cosim: error: {verb + ': ' if verb else ''}{' '.join(message.split())} "
+                  f"(see {self.prog} --help)\n")
+
+
 def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
     from cdpr_cosim.fmu.catalog import INSTANCES
+    from cdpr_cosim.scenario import MAX_TIME
+    from cdpr_cosim.studies.executors import MAX_WORKERS
+    from cdpr_cosim.validation import argument
 
-    p = argparse.ArgumentParser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
+    p = Parser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
                                 "robot under input-output feedback linearization")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -174,10 +187,11 @@ def parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run a scenario file")
     r.add_argument("scenario", help="scenario TOML file (see scenarios/), or an SSP package SYSTEM.ssp")
-    r.add_argument("--stop-time", type=float, help="stop time [s] of an SSP run (default: the package's)")
+    r.add_argument("--stop-time", type=argument(positive=True, high=MAX_TIME),
+                   help="stop time [s] of an SSP run (default: the package's)")
     r.add_argument("--out", help="output directory (default results/<scenario name>)")
-    r.add_argument("--step", type=float, help="exchange step H [s], overriding the scenario")
-    r.add_argument("--seed", type=int, help="noise seed, overriding the scenario")
+    r.add_argument("--step", type=argument(positive=True), help="exchange step H [s], overriding the scenario")
+    r.add_argument("--seed", type=argument(int, nonneg=True), help="noise seed, overriding the scenario")
     r.add_argument("--algorithm", choices=list(ALGORITHMS), help="coupling order")
     r.add_argument("--engine", choices=list(ENGINES),
                    help="who executes the exchange plan (identical results; native is the fast one)")
@@ -210,8 +224,8 @@ def parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="step-size study: runs over exchange steps and coupling orders, in parallel")
     sw.add_argument("study", help="study TOML file (see scenarios/step_sweep.toml)")
     sw.add_argument("--out", help="output directory (default results/<study name>)")
-    sw.add_argument("--workers", type=int, help="local worker processes (default: the study's, else one per core; "
-                    "0 runs in this process)")
+    sw.add_argument("--workers", type=argument(int, nonneg=True, high=MAX_WORKERS),
+                    help="local worker processes (default: the study's, else one per core; 0 runs in this process)")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="run on the dask.distributed cluster at ADDRESS")
     sw.add_argument("--keep-runs", action="store_true", help="also write each run's results.csv under runs/")
     sw.add_argument("--no-boundary", action="store_true", help="skip the bisection for the stability boundary")

@@ -42,6 +42,7 @@ from cdpr_cosim.validation import ScenarioError, read_toml
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _boolean
 from cdpr_cosim.validation import expect_integer as _integer
+from cdpr_cosim.validation import expect_name as _name
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
@@ -118,6 +119,13 @@ def _where(path: str, key: str) -> str:
     return f"{path}: {key}"
 
 
+def _stem(path: str) -> str:
+    """The default name: the file's stem, made a valid name (path separators and control characters as _)."""
+    stem = Path(path).stem.strip() or "scenario"
+    stem = "".join("_" if ord(c) < 32 or ord(c) == 127 or c == "\\" else c for c in stem)
+    return stem.encode("utf-8", "replace")[:150].decode("utf-8", "ignore").strip() or "scenario"
+
+
 def _model_parameters(value: Any, where: str) -> dict[str, float]:
     table = _table(value, where)
     return {key: check_model_parameter(key, v, f"{where}.{key}") for key, v in table.items()}
@@ -188,9 +196,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
-    sc.name = _string(run.get("name", Path(path).stem), where("run.name"))
-    if not sc.name.strip() or sc.name in (".", "..") or any(c in sc.name for c in "/\\\0"):
-        raise ScenarioError(f"{where('run.name')}: '{sc.name}' cannot name a results directory (non-empty, no / or \\)")
+    sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
                            low=MIN_TIME, high=MAX_TIME)

@@ -15,6 +15,7 @@ import math
 import os
 import stat
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +23,11 @@ from cdpr_cosim.errors import UserError
 
 __all__ = [
     "ScenarioError",
+    "argument",
     "check_keys",
     "expect_boolean",
     "expect_integer",
+    "expect_name",
     "expect_number",
     "expect_string",
     "expect_table",
@@ -40,6 +43,8 @@ INT64_MAX = 2**63 - 1
 MAX_FILE_BYTES = 16 * 2**20
 #: the longest shown excerpt of a refused value in a message [characters]
 SHOWN_CHARS = 60
+#: the longest name that becomes a directory (run, study and robustness names) [bytes of UTF-8]
+MAX_NAME_BYTES = 200
 
 
 class ScenarioError(UserError, ValueError):
@@ -90,6 +95,26 @@ def expect_integer(value: Any, where: str, minimum: int, maximum: int = INT64_MA
     return value
 
 
+def expect_name(value: Any, where: str) -> str:
+    """A name that becomes one directory under ``results/`` (a run's, a study's): the one rule for every name
+    that becomes a path. Non-empty, not ``.`` or ``..``, no ``/``, ``\\``, NUL or other control character, no
+    leading or trailing space, at most MAX_NAME_BYTES bytes of UTF-8 (``"../../x"`` is refused, never a path
+    outside ``results/``)."""
+    name = expect_string(value, where)
+    problem = None
+    if not name.strip() or name in (".", ".."):
+        problem = "it is empty or a relative directory"
+    elif any(c in name for c in "/\\") or any(ord(c) < 32 or ord(c) == 127 for c in name):
+        problem = "no /, \\ or control characters"
+    elif name != name.strip():
+        problem = "no leading or trailing space"
+    elif len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        problem = f"at most {MAX_NAME_BYTES} bytes"
+    if problem:
+        raise ScenarioError(f"{where}: {shown(name)} cannot name a results directory ({problem})")
+    return name
+
+
 def expect_string(value: Any, where: str, allowed: tuple[str, ...] | None = None) -> str:
     """A string, one of ``allowed`` when given."""
     if not isinstance(value, str):
@@ -127,6 +152,35 @@ def check_keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
     for key in table:
         if key not in allowed:
             raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def argument(kind: type = float, *, positive: bool = False, nonneg: bool = False, low: float | None = None,
+             high: float | None = None) -> Callable[[str], Any]:
+    """An argparse ``type=`` for a command-line number: ``kind`` int or float (finite: "nan" and "inf" are
+    refused), > 0 with ``positive``, >= 0 with ``nonneg``, within [``low``, ``high``] when given. A bad value is
+    an :class:`argparse.ArgumentTypeError` (argparse names the option)."""
+    import argparse
+
+    def convert(text: str) -> Any:
+        try:
+            value = int(text) if kind is int else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got "
+                                             f"{shown(text)}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        if positive and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+        if nonneg and value < 0:
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {value:g}")
+        if low is not None and value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low:g}, got {value:g}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high:g}, got {value:g}")
+        return value
+
+    convert.__name__ = kind.__name__  # argparse's "invalid <name> value" messages
+    return convert
 
 
 def read_text_file(path: Path, what: str, error: type[ScenarioError] = ScenarioError,

@@ -20,6 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.validation import argument
+
+#: at most this many grid points in a workspace map (each one an equilibrium solve)
+MAX_WORKSPACE_POINTS = 250_000
+#: [s] the longest simulated free sway of zero-dynamics (its output grid is 1 ms)
+MAX_FREE_SWAY = 600.0
 
 
 def _preset(name: str):  # noqa: ANN202
@@ -38,6 +44,13 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
         names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
     if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
         raise UserError(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+    for name in names:
+        room = _preset(name).room
+        points = math.prod(math.floor(size / args.spacing) + 1 for size in room[:2])
+        if points > MAX_WORKSPACE_POINTS:
+            raise UserError(f"--spacing {args.spacing:g} m: {points} grid points in the {room[0]:g} m x {room[1]:g} m "
+                            f"room; at most {MAX_WORKSPACE_POINTS} (--spacing >= "
+                            f"{max(room[:2]) / (math.sqrt(MAX_WORKSPACE_POINTS) - 1):.3g} m)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     maps = []
@@ -217,40 +230,45 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--preset", action="append", choices=list(PRESET_NAMES),
                    help="geometry preset (give twice to compare; default crossed)")
     w.add_argument("--compare", action="store_true", help="radial and crossed side by side")
-    w.add_argument("--z", type=float, default=1.25, help="height of the combined CoM [m] (default 1.25)")
-    w.add_argument("--gamma", type=float, default=0.0, help="yaw [deg] (default 0)")
-    w.add_argument("--spacing", type=float, default=0.125, help="grid spacing [m] (default 0.125)")
+    w.add_argument("--z", type=argument(), default=1.25, help="height of the combined CoM [m] (default 1.25)")
+    w.add_argument("--gamma", type=argument(low=-360.0, high=360.0), default=0.0, help="yaw [deg] (default 0)")
+    w.add_argument("--spacing", type=argument(positive=True), default=0.125, help="grid spacing [m] (default 0.125)")
     w.add_argument("--out", default="results/workspace", help="output directory (default results/workspace)")
     w.add_argument("--holdable", action="store_true",
                    help="add the layer where each control law holds the platform (linearized closed loop stable)")
     w.set_defaults(func=_cmd_workspace)
 
     z = sub.add_parser("zero-dynamics", help="sway modes (zero dynamics) at a set point, checked by simulation")
-    z.add_argument("x", type=float)
-    z.add_argument("y", type=float)
-    z.add_argument("z", type=float)
-    z.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    coordinate, yaw = argument(low=-1e3, high=1e3), argument(low=-2 * math.pi, high=2 * math.pi)
+    z.add_argument("x", type=coordinate)
+    z.add_argument("y", type=coordinate)
+    z.add_argument("z", type=coordinate)
+    z.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
     z.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     z.add_argument("--no-check", action="store_true", help="skip the simulated free sway")
-    z.add_argument("--amplitude", type=float, default=0.05, help="free-sway amplitude [deg] (default 0.05)")
-    z.add_argument("--duration", type=float, default=6.0, help="free-sway duration [s] (default 6)")
+    z.add_argument("--amplitude", type=argument(positive=True, high=45.0), default=0.05,
+                   help="free-sway amplitude [deg] (default 0.05)")
+    z.add_argument("--duration", type=argument(positive=True, high=MAX_FREE_SWAY), default=6.0,
+                   help=f"free-sway duration [s] (default 6, at most {MAX_FREE_SWAY:g})")
     z.set_defaults(func=_cmd_zero_dynamics)
 
     law_choices = ["paper", "sway-damping", "both"]
     c = sub.add_parser("closed-loop-modes", help="eigenvalues of the linearized closed loop at a set point, per law")
-    c.add_argument("x", type=float)
-    c.add_argument("y", type=float)
-    c.add_argument("z", type=float)
-    c.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    c.add_argument("x", type=coordinate)
+    c.add_argument("y", type=coordinate)
+    c.add_argument("z", type=coordinate)
+    c.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
     c.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     c.add_argument("--law", default="both", choices=law_choices, help="control law (default both)")
-    c.add_argument("--step", type=float, help="also the sampled loop with this exchange step [s] (zero-order hold)")
+    c.add_argument("--step", type=argument(positive=True, high=1e6),
+                   help="also the sampled loop with this exchange step [s] (zero-order hold)")
     c.set_defaults(func=_cmd_closed_loop_modes)
 
     a = sub.add_parser("analyze", help="condition number, tension margins and cable interference of a run")
     a.add_argument("results_dir", help="a run's output directory (results.csv + run.json)")
     a.add_argument("--out", help="output directory (default RESULTS_DIR)")
-    a.add_argument("--clearance", type=float, default=0.01, help="warn below this cable-cable distance [m]")
+    a.add_argument("--clearance", type=argument(positive=True, high=10.0), default=0.01,
+                   help="warn below this cable-cable distance [m]")
     a.set_defaults(func=_cmd_analyze)
 
     r = sub.add_parser("robustness", help="run a robustness study (controller model != plant)")
@@ -263,8 +281,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("sway", help="compare the residual sway of scenarios (e.g. with and without shaping)")
     s.add_argument("scenarios", nargs="+", help="scenario TOML files")
     s.add_argument("--out", help="output directory (default results/sway_<names>)")
-    s.add_argument("--window", type=float, default=1.0, help="comparison window after the moves [s] (default 1)")
+    s.add_argument("--window", type=argument(positive=True, high=1e6), default=1.0,
+                   help="comparison window after the moves [s] (default 1)")
     s.add_argument("--law", choices=law_choices,
                    help="run every scenario with this control law (both: once with each, side by side)")
-    s.add_argument("--seed", type=int, help="noise seed of every scenario (default: each scenario's)")
+    s.add_argument("--seed", type=argument(int, nonneg=True),
+                   help="noise seed of every scenario (default: each scenario's)")
     s.set_defaults(func=_cmd_sway)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -32,7 +31,9 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
-from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
+from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
+from cdpr_cosim.validation import expect_name, expect_number, expect_string, read_toml
 
 __all__ = ["Case", "Study", "controller_model", "load_study", "run_study"]
 
@@ -61,23 +62,23 @@ class Study:
     source: Path | None = None
 
 
+#: at most this many cases in a study, and a scale of the payload mass or the depths within (0, MAX_SCALE]
+MAX_CASES = 1000
+MAX_SCALE = 1e3
+
+
 def _num(value: object, where: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
-    if positive and not float(value) > 0.0:
-        raise ScenarioError(f"{where}: must be > 0, got {value!r}")
-    return float(value)
+    if positive:
+        return expect_number(value, where, positive=True, high=MAX_SCALE)
+    return expect_number(value, where, low=-MAX_LENGTH, high=MAX_LENGTH)
 
 
 def load_study(path: str | Path) -> Study:
-    """Read and validate a robustness study file; errors are :class:`ScenarioError` naming file and key."""
+    """Read and validate a robustness study file; errors are :class:`ScenarioError` naming file and key. Each
+    case's controller model goes through the scenario's checks of ``[controller].model`` (ranges, a positive
+    definite inertia)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the study file ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "study")
     for key in data:
         if key not in ("study", "case"):
             raise ScenarioError(f"{path}: {key}: unknown section (allowed: study, case)")
@@ -97,6 +98,8 @@ def load_study(path: str | Path) -> Study:
     raw_cases = data.get("case", [])
     if not isinstance(raw_cases, list) or not raw_cases:
         raise ScenarioError(f"{path}: case: give at least one [[case]]")
+    if len(raw_cases) > MAX_CASES:
+        raise ScenarioError(f"{path}: case: {len(raw_cases)} cases; at most {MAX_CASES}")
     for n, entry in enumerate(raw_cases):
         where = f"{path}: case[{n}]"
         if not isinstance(entry, dict):
@@ -113,14 +116,19 @@ def load_study(path: str | Path) -> Study:
             for name in table:
                 if name not in allowed:
                     raise ScenarioError(f"{where}.{key}.{name}: unknown parameter (allowed: {', '.join(allowed)})")
-        cases.append(Case(
-            name=str(entry.get("name", f"case {n}")),
+        case = Case(
+            name=expect_string(entry.get("name", f"case {n}"), f"{where}.name"),
             payload_mass_scale=_num(entry.get("payload_mass_scale", 1.0), f"{where}.payload_mass_scale", True),
             com_depth_scale=_num(entry.get("com_depth_scale", 1.0), f"{where}.com_depth_scale", True),
             anchor_offset={k: _num(v, f"{where}.anchor_offset.{k}") for k, v in offsets.items()},
-            model={k: _num(v, f"{where}.model.{k}") for k, v in model.items()},
-        ))
-    return Study(str(study.get("name", path.stem)), str(study.get("description", "")), base, cases, path)
+            model={k: check_model_parameter(k, v, f"{where}.model.{k}") for k, v in model.items()},
+        )
+        checked = scenario_to_dict(base)
+        checked["controller"]["model"] = controller_model(base.preset, case)
+        parse_scenario(checked, f"{where} (the controller's model it gives)")
+        cases.append(case)
+    return Study(expect_name(study.get("name", path.stem), f"{path}: study.name"),
+                 expect_string(study.get("description", ""), f"{path}: study.description"), base, cases, path)
 
 
 def controller_model(preset_name: str, case: Case) -> dict[str, float]:

@@ -146,11 +146,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``stability`` and ``equilibria`` on the main parser's subcommands."""
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
+    from cdpr_cosim.validation import argument
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
     s.add_argument("scenario", help="scenario TOML file")
-    s.add_argument("--step", type=float, nargs="+", metavar="H", help="exchange step(s) [s] (default the scenario's)")
+    s.add_argument("--step", type=argument(positive=True), nargs="+", metavar="H",
+                   help="exchange step(s) [s] (default the scenario's)")
     s.add_argument("--algorithm", action="append", choices=list(ALGORITHMS),
                    help="coupling order (repeatable; default both)")
     s.add_argument("--at", default="hold", metavar="hold|TIME",
@@ -163,10 +165,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("equilibria", help="every static equilibrium at a set point, with the stability of the zero "
                        "dynamics there")
-    e.add_argument("x", type=float)
-    e.add_argument("y", type=float)
-    e.add_argument("z", type=float)
-    e.add_argument("gamma", type=float, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    e.add_argument("x", type=argument(low=-1e3, high=1e3))
+    e.add_argument("y", type=argument(low=-1e3, high=1e3))
+    e.add_argument("z", type=argument(low=-1e3, high=1e3))
+    e.add_argument("gamma", type=argument(low=-7.0, high=7.0), nargs="?", default=0.0, help="yaw [rad] (default 0)")
     e.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     e.add_argument("--out", help="also write DIR/equilibria.json")
     e.set_defaults(func=equilibria_main)

@@ -9,11 +9,17 @@ into the caller's loop, so one bad run cannot stop a sweep.
   takes the caller with it; for tests and debugging).
 - :class:`LocalExecutor`: a :class:`concurrent.futures.ProcessPoolExecutor` with the ``forkserver`` start
   method (``spawn`` where there is none): workers start from a clean interpreter, not a fork of a parent
-  that may hold loaded FMU libraries. When a worker process dies (a segfault in an FMU), the pool breaks
-  and every job in flight fails with it: those jobs are rerun each in a fresh single-worker pool of its
-  own, so only the job that really kills its process is reported failed.
-- :class:`DaskExecutor`: ``dask.distributed.Client(address)``; the scheduler retries jobs of a worker that
-  died, and reports them failed after its own retry limit.
+  that may hold loaded FMU libraries. When a worker process dies (a segfault in an FMU, a SIGTERM or
+  SIGKILL sent to it), the pool breaks and every job in flight fails with it: those jobs are rerun each in a
+  fresh single-worker pool of its own, so only the job that really kills its process is reported failed.
+  A worker ignores SIGINT (Ctrl-C reaches the whole process group: this process decides) and dies of
+  SIGTERM (:func:`in_worker`: its runs install no handler of their own), so that a signalled worker is a dead
+  worker, never one that returns a half run. :meth:`LocalExecutor.close` with ``cancel`` kills the workers
+  of every pool and waits for them, so that an interrupted sweep leaves no process behind (the forkserver
+  and the resource tracker end with this process).
+- :class:`DaskExecutor`: ``dask.distributed.Client(address)``, given up after CONNECT_TIMEOUT seconds (a
+  scheduler that accepts the connection and never replies included); the scheduler retries jobs of a
+  worker that died, and reports them failed after its own retry limit.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import signal
+import threading
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -28,6 +36,49 @@ from typing import Any
 from cdpr_cosim.errors import UserError
 
 Ticket = int
+#: [s] the longest wait for a Dask scheduler's answer when connecting
+CONNECT_TIMEOUT = 10.0
+#: [s] how long a worker killed by close(cancel=True) gets to go before SIGKILL
+KILL_GRACE = 2.0
+#: the most local worker processes a sweep may ask for
+MAX_WORKERS = 256
+
+_IN_WORKER = False
+
+
+def _worker_init() -> None:
+    """The initializer of every local worker process: Ctrl-C is this (the parent) process's business; SIGTERM
+    ends the worker at once (see :func:`in_worker`)."""
+    global _IN_WORKER
+    _IN_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def in_worker() -> bool:
+    """Is this process a local worker of a :class:`LocalExecutor`? Its jobs then run without a signal handler
+    of their own (a SIGTERM kills the worker, and the job is rerun elsewhere)."""
+    return _IN_WORKER
+
+
+def _new_pool(workers: int) -> cf.ProcessPoolExecutor:
+    return cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init)
+
+
+def _kill(pool: cf.ProcessPoolExecutor) -> None:
+    """Shut ``pool`` down without waiting for its jobs: SIGTERM to each worker, SIGKILL to those still there
+    after KILL_GRACE seconds, every one of them reaped. (``_processes`` is the pool's own table of its worker
+    processes: the standard library offers no public way to stop a running job.)"""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    for p in processes:
+        p.join(KILL_GRACE)
+        if p.is_alive():
+            p.kill()
+            p.join(KILL_GRACE)
 
 
 def _broken(future: cf.Future) -> bool:
@@ -83,9 +134,11 @@ class LocalExecutor:
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, workers or os.cpu_count() or 1)
+        if self.workers > MAX_WORKERS:
+            raise ExecutorError(f"--workers: at most {MAX_WORKERS} local worker processes, got {self.workers}")
         self.name = f"local processes ({self.workers} worker{'s' if self.workers > 1 else ''}, " \
                     f"{_context().get_start_method()})"
-        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=_context())
+        self._pool = _new_pool(self.workers)
         self._futures: dict[cf.Future, Ticket] = {}
         self._jobs: dict[Ticket, tuple[Callable, Any]] = {}
         self._isolated: dict[cf.Future, tuple[Ticket, cf.ProcessPoolExecutor]] = {}
@@ -114,12 +167,12 @@ class LocalExecutor:
                 self._futures[self._pool.submit(fn, arg)] = ticket
 
     def _restart(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=_context())
+        _kill(self._pool)  # a broken pool's survivors would block on a result pipe that nobody reads
+        self._pool = _new_pool(self.workers)
 
     def _isolate(self, ticket: Ticket) -> None:
         fn, arg = self._jobs[ticket]
-        pool = cf.ProcessPoolExecutor(1, mp_context=_context())
+        pool = _new_pool(1)
         self._isolated[pool.submit(fn, arg)] = (ticket, pool)
 
     @property
@@ -170,9 +223,12 @@ class LocalExecutor:
             return None, exc
 
     def close(self, cancel: bool = False) -> None:
-        self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
-        for _, pool in self._isolated.values():
-            pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        """Wait for the workers to finish and stop; with ``cancel``, kill them (see :func:`_kill`) instead."""
+        for pool in [self._pool, *(pool for _, pool in self._isolated.values())]:
+            if cancel:
+                _kill(pool)
+            else:
+                pool.shutdown(wait=True)
         self._isolated.clear()
         self._futures.clear()
         self._backlog.clear()
@@ -186,10 +242,7 @@ class DaskExecutor:
             from dask.distributed import Client, as_completed
         except ImportError:
             raise ExecutorError("a Dask scheduler needs dask.distributed: pip install 'cdpr-cosim[dask]'") from None
-        try:
-            self._client = Client(address, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ExecutorError(f"cannot connect to the Dask scheduler at {address} ({exc})") from None
+        self._client = _connect(Client, address)
         self.address = address
         info = self._client.scheduler_info()
         self.workers = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()) or 1
@@ -223,6 +276,29 @@ class DaskExecutor:
     def close(self, cancel: bool = False) -> None:
         self._futures.clear()
         self._client.close()
+
+
+def _connect(client_class: type, address: str, timeout: float = CONNECT_TIMEOUT):  # noqa: ANN202
+    """``client_class(address)`` within ``timeout`` seconds, else ExecutorError: the connection is made in a
+    daemon thread, so that a scheduler that accepts and never answers cannot hold this process."""
+    outcome: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            outcome["client"] = client_class(address, timeout=f"{timeout}s")
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)
+    if "client" in outcome:
+        return outcome["client"]
+    if thread.is_alive():
+        raise ExecutorError(f"cannot connect to the Dask scheduler at {address} (no answer within {timeout:g} s)")
+    exc = outcome.get("error")
+    detail = " ".join(str(exc).split())[:200] or type(exc).__name__
+    raise ExecutorError(f"cannot connect to the Dask scheduler at {address} ({detail})")
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None):  # noqa: ANN201

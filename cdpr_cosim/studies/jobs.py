@@ -84,10 +84,19 @@ def error_row(job: Job, reason: str) -> dict:
     return row
 
 
+class _NoStop:
+    """The stop flag of a run in a local worker: never set, installs no signal handler (a SIGTERM kills the
+    worker, and the executor reruns the job: :mod:`cdpr_cosim.studies.executors`)."""
+
+    stop = False
+    signal_name = None
+
+
 def run_job(job: Job) -> JobOutput:
     """Run one job (in a worker): simulate, compute its metrics; never raises for a failed run."""
     from cdpr_cosim.fmu.build import fmu_path
     from cdpr_cosim.run import simulate
+    from cdpr_cosim.studies.executors import in_worker
 
     t0 = time.perf_counter()
     sc = copy.copy(job.scenario)
@@ -96,7 +105,7 @@ def run_job(job: Job) -> JobOutput:
         if not Path(sc.fmus[inst]).is_file():  # a worker on another machine: build the same FMU there
             sc.fmus[inst] = fmu_path(name)
     try:
-        results = simulate(sc)
+        results = simulate(sc, False, _NoStop()) if in_worker() else simulate(sc)
     except Exception as exc:  # noqa: BLE001 - a row, not a crash of the sweep
         return JobOutput(error_row(job, f"{type(exc).__name__}: {exc}"), np.empty(0), np.empty((0, 3)))
     row = _base_row(job)

@@ -47,14 +47,16 @@ from typing import Any
 
 from cdpr_cosim.cosim.algorithm import ALGORITHMS
 from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
+from cdpr_cosim.scenario_bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
 from cdpr_cosim.timegrid import whole_ratio
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _bool
 from cdpr_cosim.validation import expect_integer as _integer
+from cdpr_cosim.validation import expect_name as _name
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
-from cdpr_cosim.validation import read_toml
+from cdpr_cosim.validation import read_toml, shown
 
 REFERENCES = ("continuous", "finest")
 #: Steps of a log-range are chosen on a grid of 1 / QUANTA_PER_SECOND s: an integer number of microseconds.
@@ -62,6 +64,13 @@ QUANTA_PER_SECOND = 1_000_000
 DEFAULT_MIN_STEP = 0.0005
 DEFAULT_MAX_STEP = 0.2
 DEFAULT_COUNT = 14
+#: bounds that keep a study finite: steps of a sweep (listed or log-spaced), seeds, runs of the whole sweep
+#: (every step x coupling order x seed), local worker processes, overlaid trajectories
+MAX_SWEEP_STEPS = 1000
+MAX_SEEDS = 100
+MAX_SWEEP_RUNS = 10_000
+MAX_WORKERS = 256
+MAX_TRAJECTORIES = 20
 
 
 class StudyError(ScenarioError):
@@ -186,9 +195,11 @@ def check_step_divides(stop_time: float, step: float, sample_times: list[float],
 SECTIONS = ("study", "steps", "stability", "fit", "plots")
 
 
-def _list(value: Any, where: str) -> list:
+def _list(value: Any, where: str, limit: int = MAX_SWEEP_STEPS) -> list:
     if not isinstance(value, list) or not value:
-        raise StudyError(f"{where}: expected a non-empty list, got {value!r}")
+        raise StudyError(f"{where}: expected a non-empty list, got {shown(value)}")
+    if len(value) > limit:
+        raise StudyError(f"{where}: {len(value)} entries; at most {limit}")
     return value
 
 
@@ -197,11 +208,11 @@ def _opt_number(table: dict, key: str, where: str, **kw) -> float | None:
 
 
 def _dividing_steps(value: Any, key: str, stop_time: float, sample_times: list[float],
-                    w: Callable[[str], str]) -> list[float]:
-    """``key``'s non-empty list of steps [s], each > 0 and dividing the stop time and every noise sample time
-    (:func:`check_step_divides`), in the order given; ``w(key)`` names a key in the messages."""
+                    w: Callable[[str], str], limit: int = MAX_SWEEP_STEPS) -> list[float]:
+    """``key``'s non-empty list of at most ``limit`` steps [s], each > 0 and dividing the stop time and every
+    noise sample time (:func:`check_step_divides`), in the order given; ``w(key)`` names a key in the messages."""
     steps = []
-    for i, v in enumerate(_list(value, w(key))):
+    for i, v in enumerate(_list(value, w(key), limit)):
         h = _number(v, w(f"{key}[{i}]"), positive=True)
         check_step_divides(stop_time, h, sample_times, w(f"{key}[{i}]"))
         steps.append(h)
@@ -240,12 +251,14 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         scenario = load_scenario(sc_path)
     else:
         sc_path = scenario.source or Path("<scenario>")
-    name = _string(st.get("name", Path(path).stem), w("study.name"))
+    name = _name(st.get("name", Path(path).stem), w("study.name"))
     reference = _string(st.get("reference", "continuous"), w("study.reference"), REFERENCES)
-    rtol = _number(st.get("reference_rtol", 1e-10), w("study.reference_rtol"), positive=True)
-    atol = _number(st.get("reference_atol", 1e-12), w("study.reference_atol"), positive=True)
+    rtol = _number(st.get("reference_rtol", 1e-10), w("study.reference_rtol"), positive=True, low=RTOL_RANGE[0],
+                   high=RTOL_RANGE[1])
+    atol = _number(st.get("reference_atol", 1e-12), w("study.reference_atol"), positive=True, low=ATOL_RANGE[0],
+                   high=ATOL_RANGE[1])
     scheduler = _string(st["scheduler"], w("study.scheduler")) if "scheduler" in st else None
-    workers = _integer(st["workers"], w("study.workers"), 0) if "workers" in st else None
+    workers = _integer(st["workers"], w("study.workers"), 0, MAX_WORKERS) if "workers" in st else None
     keep_runs = _bool(st.get("keep_runs", False), w("study.keep_runs"))
     if reference == "continuous":
         if scenario.noise:
@@ -271,7 +284,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     else:
         lo = _number(steps_t.get("min", DEFAULT_MIN_STEP), w("steps.min"), positive=True)
         hi = _number(steps_t.get("max", DEFAULT_MAX_STEP), w("steps.max"), positive=True)
-        count = _integer(steps_t.get("count", DEFAULT_COUNT), w("steps.count"), 1)
+        count = _integer(steps_t.get("count", DEFAULT_COUNT), w("steps.count"), 1, MAX_SWEEP_STEPS)
         if not lo <= hi:
             raise StudyError(f"{w('steps.min')}: {lo:g} s must not exceed steps.max = {hi:g} s")
         if hi > T:
@@ -288,8 +301,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
             raise StudyError(f"{w('steps.algorithms')}: a coupling order is listed twice")
     seeds: list[int | None] = [None]
     if "seeds" in steps_t:
-        raw = _list(steps_t["seeds"], w("steps.seeds"))
-        seeds = [_integer(s, w(f"steps.seeds[{i}]"), 0) for i, s in enumerate(raw)]
+        raw = _list(steps_t["seeds"], w("steps.seeds"), MAX_SEEDS)
+        seeds = [_integer(s, w(f"steps.seeds[{i}]"), 0, MAX_SEED) for i, s in enumerate(raw)]
         if len(set(seeds)) != len(seeds):
             raise StudyError(f"{w('steps.seeds')}: a seed is listed twice")
         if not scenario.noise:
@@ -298,6 +311,11 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         if len(fixed) == len(scenario.noise):
             raise StudyError(f"{w('steps.seeds')}: every [[noise]] entry of {sc_path} has its own seed "
                              f"(noise[{fixed[0]}].seed), so the run's seed changes nothing")
+
+    runs = len(steps) * len(algorithms) * len(seeds)
+    if runs > MAX_SWEEP_RUNS:
+        raise StudyError(f"{w('steps')}: {len(steps)} steps x {len(algorithms)} coupling order(s) x {len(seeds)} "
+                         f"seed(s) = {runs} runs; at most {MAX_SWEEP_RUNS}")
 
     stab = _table(data.get("stability", {}), w("stability"))
     _keys(stab, ("settle_tolerance", "gamma_tolerance", "settle_window", "tilt_limit_deg", "max_sway_growth",
@@ -313,7 +331,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         raise StudyError(f"{w('stability.settle_window')}: {crit.settle_window:g} s must be shorter than the stop "
                          f"time {T:g} s")
     crit.tilt_limit_deg = _number(stab.get("tilt_limit_deg", crit.tilt_limit_deg), w("stability.tilt_limit_deg"),
-                                  positive=True)
+                                  positive=True, high=90.0)
     crit.max_sway_growth = _opt_number(stab, "max_sway_growth", w("stability"), positive=True)
     boundary = _bool(stab.get("boundary", True), w("stability.boundary"))
     btol = _number(stab.get("boundary_tolerance", 0.0), w("stability.boundary_tolerance"), nonneg=True)
@@ -332,7 +350,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     plots = _bool(pl.get("enabled", True), w("plots.enabled"))
     traj = None
     if "trajectories" in pl:
-        traj = _dividing_steps(pl["trajectories"], "plots.trajectories", T, sample_times, w)
+        traj = _dividing_steps(pl["trajectories"], "plots.trajectories", T, sample_times, w, MAX_TRAJECTORIES)
 
     return Study(name=name, scenario=scenario, scenario_path=Path(sc_path), steps=steps, steps_note=note,
                  algorithms=algorithms, seeds=seeds, description=_string(st.get("description", ""),

@@ -23,6 +23,13 @@ in :mod:`~cdpr_cosim.studies.convergence`):
    (:func:`~cdpr_cosim.studies.convergence.fit_order`).
 5. ``sweep.md``, ``study.json`` and the plots (:mod:`cdpr_cosim.studies.plots`).
 
+Failures: a run that gives no result (a dead worker after its rerun, an exception) is an error row; a run
+stopped from outside (status interrupted) is no result and is named in the notes. A SIGTERM to this process
+is a Ctrl-C: the workers are killed and waited for, and sweep.csv keeps the runs finished so far. The
+summaries of a previous sweep in the output directory (sweep.md, study.json, report.html, the plots) are
+removed just before the first row of the new one is written, so that they never sit beside a sweep.csv they do
+not describe (a sweep interrupted before its first row leaves the previous one whole).
+
 Every number of a row except ``wall_time_s`` is deterministic: serial, local-parallel and Dask runs give
 the same rows bit for bit (the runs are the same computations, only their order of completion differs,
 and rows are sorted before they are written).
@@ -32,6 +39,8 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -104,6 +113,8 @@ class _Sweep:
         self.tickets: dict[int, Any] = {}
         self.progress = progress
         self.bar = None  # made at the first submission, so that a refused study prints no bar
+        self.interrupted: list[str] = []  # labels of the runs stopped from outside
+        self.stale_removed = False
 
     # ---- jobs
     def job(self, phase: str, algorithm: str, seed: int, n: int, keep: bool = False) -> Job:
@@ -154,6 +165,7 @@ class _Sweep:
         if what.phase == "plot":
             return what, value
         if value.row["status"] == "interrupted":  # stopped from outside (Ctrl-C, SIGTERM): not a result
+            self.interrupted.append(what.label)
             return what, value
         self.rows[what.key] = value.row
         self.tracks[what.key] = (value.time, value.position)
@@ -207,6 +219,9 @@ class _Sweep:
 
     def write(self) -> None:
         if self.out_dir is not None:
+            if not self.stale_removed:  # the previous sweep stays whole until this one has a row to write
+                _remove_stale_summaries(Path(self.out_dir))
+                self.stale_removed = True
             write_rows(self.sorted_rows(), Path(self.out_dir) / "sweep.csv")
 
     def close(self) -> None:
@@ -248,6 +263,7 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
     state.executor = executor
     timings: dict[str, float] = {}
     notes: list[str] = []
+    previous_handler = _sigterm_as_interrupt()
     try:
         # the reference and the sweep runs, all at once
         h_ref = min(study.steps)
@@ -299,13 +315,15 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
                     done[labels[ticket]] = value.results
             trajectories = {label: done[label] for label in labels.values() if label in done}
         timings["plots_runs_s"] = time.perf_counter() - t_p
-    except BaseException:  # Ctrl-C or a bug: stop the workers made here; sweep.csv has what finished
+    except BaseException:  # Ctrl-C, SIGTERM or a bug: stop the workers made here; sweep.csv has what finished
         state.close()
         if own:
             executor.close(cancel=True)
         raise
     finally:
         state.close()
+        if previous_handler is not None:
+            signal.signal(signal.SIGTERM, previous_handler)
     if own:
         executor.close()
     timings["total_s"] = time.perf_counter() - t_start
@@ -315,13 +333,43 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
         result.notes.append(f"the reference failed ({state.reference['error']}): no deviations")
     if study.reference == "finest":
         for (alg, seed), key in state.finest.items():
-            if not state.rows[key]["stable"]:
+            if key not in state.rows:
+                result.notes.append(f"{alg}, seed {seed}: the finest step gave no result, so there is no reference")
+            elif not state.rows[key]["stable"]:
                 result.notes.append(f"{alg}, seed {seed}: the finest step is unstable, so there is no reference")
+    result.notes += [f"the run {label} was stopped from outside (SIGTERM or Ctrl-C): not a result"
+                     for label in state.interrupted]
     if out_dir is not None:
         from cdpr_cosim.studies.report import write_outputs
 
         result.files = write_outputs(result, plots)
     return result
+
+
+#: what a previous sweep wrote beside sweep.csv (report.write_outputs), removed before a new sweep writes it
+STALE_SUMMARIES = ("sweep.md", "study.json", "report.html", "error_vs_step.png", "margins_vs_step.png",
+                   "trajectories*.png")
+
+
+def _remove_stale_summaries(out_dir: Path) -> None:
+    for pattern in STALE_SUMMARIES:
+        for path in out_dir.glob(pattern):
+            if path.is_file() or path.is_symlink():
+                path.unlink()
+
+
+def _interrupt(signum, frame) -> None:  # noqa: ANN001
+    raise KeyboardInterrupt
+
+
+def _sigterm_as_interrupt():  # noqa: ANN202
+    """From now on SIGTERM raises KeyboardInterrupt in the main thread, so that the sweep stops its workers and
+    waits for them instead of leaving them behind; returns the previous handler to restore (None when this is
+    not the main thread: nothing installed)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    return previous if previous is not None else signal.SIG_DFL
 
 
 def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:

@@ -88,15 +88,19 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``animate`` and ``report`` on the main parser's subcommands."""
+    from cdpr_cosim.validation import argument
+
     a = sub.add_parser("animate", help="3D animation of a run (GIF, self-contained HTML player, MP4 with ffmpeg)")
     a.add_argument("results_dir", help="a run's output directory (run.json + results)")
     a.add_argument("--out", help="FILE.gif, FILE.html or FILE.mp4 (default RESULTS_DIR/animation.gif)")
-    a.add_argument("--fps", type=float, default=25.0, help="frames per second of video (default 25)")
-    a.add_argument("--speed", type=float, default=1.0,
+    a.add_argument("--fps", type=argument(positive=True, high=1000.0), default=25.0,
+                   help="frames per second of video (default 25)")
+    a.add_argument("--speed", type=argument(positive=True, high=1e6), default=1.0,
                    help="seconds of the run per second of video (default 1: real time)")
-    a.add_argument("--from", dest="t_from", type=float, metavar="T0", help="start time [s] (default the first row)")
-    a.add_argument("--to", dest="t_to", type=float, metavar="T1", help="end time [s] (default the last row)")
-    a.add_argument("--magnify", type=float, default=1.0, metavar="K",
+    a.add_argument("--from", dest="t_from", type=argument(), metavar="T0",
+                   help="start time [s] (default the first row)")
+    a.add_argument("--to", dest="t_to", type=argument(), metavar="T1", help="end time [s] (default the last row)")
+    a.add_argument("--magnify", type=argument(positive=True, high=1e6), default=1.0, metavar="K",
                    help="draw the sway (alpha, beta) K times larger, stated on every frame (default 1)")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=_cmd_animate)
