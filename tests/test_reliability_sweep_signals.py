@@ -164,7 +164,7 @@ def test_an_interrupted_finest_run_is_a_note_not_a_key_error(tmp_path: Path, mon
     def simulate(sc, progress=False, stop_flag=None):  # noqa: ANN001, ANN202
         if sc.step != 0.0005:
             return real(sc, progress, stop_flag)
-        with run_module._StopFlag() as flag:
+        with run_module.StopFlag() as flag:
             os.kill(os.getpid(), signal.SIGTERM)
             return real(sc, progress, flag)
 
