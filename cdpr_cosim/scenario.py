@@ -29,9 +29,9 @@ from cdpr_cosim.scenario_bounds import (
     MAX_SEED,
     MAX_TENSION,
     MAX_TIME,
-    MIN_INERTIA_EIGENVALUE,
     MIN_TIME,
     RTOL_RANGE,
+    check_model,
     check_model_parameter,
     pole_pair,
     pose,
@@ -132,23 +132,9 @@ def _model_parameters(value: Any, where: str) -> dict[str, float]:
 
 
 def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
-    """The preset with ``parameters`` (over ``base``) must be a physical model: inertia positive definite, g >= 0."""
-    import numpy as np
-
-    from cdpr_cosim.model.geometry import preset
-
-    if not parameters:
-        return
-    try:
-        geometry = preset(sc.preset).with_parameters({**(base or {}), **parameters})
-    except ValueError as exc:
-        raise ScenarioError(f"{where}: {exc}") from None
-    smallest = float(np.linalg.eigvalsh(geometry.inertia).min())
-    if not smallest >= MIN_INERTIA_EIGENVALUE:
-        raise ScenarioError(f"{where}.inertia.*: the inertia tensor must be positive definite, its smallest "
-                            f"eigenvalue >= {MIN_INERTIA_EIGENVALUE:g} kg m^2 (got {smallest:g} kg m^2)")
-    if not geometry.g >= 0.0:
-        raise ScenarioError(f"{where}.g: must be >= 0 (gravity acts along -z), got {geometry.g:g}")
+    """The preset with ``parameters`` (over ``base``) must be a physical model (:func:`check_model`)."""
+    if parameters:
+        check_model(sc.preset, {**(base or {}), **parameters}, where)
 
 
 def _entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],

@@ -17,8 +17,8 @@ from cdpr_cosim.validation import ScenarioError, expect_number, expect_vector, s
 __all__ = [
     "ATOL_RANGE", "FREQUENCY_RANGE", "MASS_RANGE", "MAX_ANGLE", "MAX_CONDITION", "MAX_GRAVITY", "MAX_INERTIA",
     "MAX_LENGTH", "MAX_NOISE_POWER", "MAX_POLE", "MAX_RATE", "MAX_SEED", "MAX_TENSION", "MAX_TIME", "MAX_TURNS",
-    "MIN_AXIS_NORM", "MIN_INERTIA_EIGENVALUE", "MIN_TIME", "RTOL_RANGE", "check_model_parameter", "frequency",
-    "parameter_bounds", "pole_pair", "pose", "via_point",
+    "MIN_AXIS_NORM", "MIN_INERTIA_EIGENVALUE", "MIN_TIME", "RTOL_RANGE", "check_model", "check_model_parameter",
+    "frequency", "parameter_bounds", "pole_pair", "pose", "via_point",
 ]
 
 #: [s] the shortest exchange step, retry substep, RK4 step, noise sample time or move; the longest run
@@ -71,6 +71,25 @@ def check_model_parameter(name: str, value: Any, where: str) -> float:
         raise ScenarioError(f"{where}: unknown model parameter (allowed: {', '.join(FMU_PARAMETER_NAMES)})")
     low, high = parameter_bounds(name)
     return expect_number(value, where, positive=name == "mass", low=low, high=high)
+
+
+def check_model(preset_name: str, parameters: dict[str, float], where: str) -> None:
+    """The preset ``preset_name`` with ``parameters`` (FMU names) must be a physical model: the inertia tensor
+    positive definite with its smallest eigenvalue >= MIN_INERTIA_EIGENVALUE, g >= 0."""
+    import numpy as np
+
+    from cdpr_cosim.model.geometry import preset
+
+    try:
+        geometry = preset(preset_name).with_parameters(parameters)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    smallest = float(np.linalg.eigvalsh(geometry.inertia).min())
+    if not smallest >= MIN_INERTIA_EIGENVALUE:
+        raise ScenarioError(f"{where}.inertia.*: the inertia tensor must be positive definite, its smallest "
+                            f"eigenvalue >= {MIN_INERTIA_EIGENVALUE:g} kg m^2 (got {smallest:g} kg m^2)")
+    if not geometry.g >= 0.0:
+        raise ScenarioError(f"{where}.g: must be >= 0 (gravity acts along -z), got {geometry.g:g}")
 
 
 def pole_pair(value: Any, where: str) -> tuple[float, float]:

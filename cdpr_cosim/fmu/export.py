@@ -10,7 +10,11 @@ tensions), and adds what an importing tool's user needs to read it:
   along -z) and the geometry baked in.
 
 Before anything is built the variable table is checked: every variable has a description and every Real a
-unit (dimensionless ones use ``"1"``; Booleans have none, as FMI has no unit for them).
+unit (dimensionless ones use ``"1"``; Booleans have none, as FMI has no unit for them). Every ``--param`` goes
+through the checks a scenario's value for the same quantity gets (:func:`check_value`: the model parameters,
+poles, tension limits, steps and times by :mod:`cdpr_cosim.scenario_bounds`, the rest by its unit), the model
+they give must be physical (a positive definite inertia), and the built FMU is instantiated and initialized
+once before the archive is written: an FMU that would fail ``ExitInitializationMode`` is never exported.
 """
 
 from __future__ import annotations
@@ -98,8 +102,92 @@ def parse_params(items: Iterable[str], name: str) -> dict[str, float]:
             raise ExportError(f"--param {key}: {value:g} is below the minimum {var.min:g}")
         if var.max is not None and value > var.max:
             raise ExportError(f"--param {key}: {value:g} is above the maximum {var.max:g}")
-        out[key] = value
+        out[key] = check_value(key, var.unit, value)
     return out
+
+
+#: [unit] -> the largest |value| of an FMU input or parameter of that unit (bounds.MAX_*), for the variables
+#: that no scenario key describes; any other unit: MAX_MAGNITUDE
+def _unit_bounds() -> dict[str, tuple[float, float]]:
+    from cdpr_cosim import scenario_bounds as b
+
+    rate = (-b.MAX_RATE, b.MAX_RATE)
+    return {"m": (-b.MAX_LENGTH, b.MAX_LENGTH), "rad": (-b.MAX_ANGLE, b.MAX_ANGLE),
+            "N": (-b.MAX_TENSION, b.MAX_TENSION), "s": (0.0, b.MAX_TIME), "m/s": rate, "rad/s": rate,
+            "m/s2": rate, "rad/s2": rate, "1/s": (-b.MAX_POLE, b.MAX_POLE)}
+
+
+MAX_MAGNITUDE = 1e9
+
+
+def check_value(key: str, unit: str | None, value: float) -> float:
+    """The value of FMU variable ``key`` (of ``unit``) checked as a scenario checks the same quantity: a model
+    parameter as ``[geometry].parameters``, a pole as ``[controller].poles``, ``tension_min`` / ``tension_max`` /
+    ``max_condition_number`` / ``integrator_step`` / ``duration`` / a shaper's frequency and damping as their
+    scenario keys; any other value within the bounds of its unit (:func:`_unit_bounds`). ExportError otherwise."""
+    from cdpr_cosim import scenario_bounds as b
+    from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES
+    from cdpr_cosim.validation import ScenarioError, expect_number
+
+    where = f"--param {key}"
+    try:
+        if key in FMU_PARAMETER_NAMES:
+            return b.check_model_parameter(key, value, where)
+        if key.startswith(("pole1_", "pole2_")):
+            if not expect_number(value, where, low=-b.MAX_POLE) < 0.0:
+                raise ScenarioError(f"{where}: a pole must be < 0 (a stable error dynamics), got {value:g}")
+            return value
+        if key.startswith("shaper_frequency"):
+            return b.frequency(value, where)
+        if key.startswith("shaper_damping") and not value < 1.0:
+            raise ScenarioError(f"{where}: must be < 1, got {value:g}")
+        named = {"tension_min": (0.0, b.MAX_TENSION), "tension_max": (0.0, b.MAX_TENSION),
+                 "max_condition_number": (1.0, b.MAX_CONDITION), "integrator_step": (b.MIN_TIME, b.MAX_TIME),
+                 "duration": (b.MIN_TIME, b.MAX_TIME), "circle_turns": (-b.MAX_TURNS, b.MAX_TURNS)}
+        low, high = named.get(key) or _unit_bounds().get(unit or "", (-MAX_MAGNITUDE, MAX_MAGNITUDE))
+        return expect_number(value, where, low=low, high=high)
+    except ScenarioError as exc:
+        raise ExportError(str(exc)) from None
+
+
+def _check_starts(name: str, spec: ModelSpec, starts: Mapping[str, float], overrides: Mapping[str, float]) -> None:
+    """The start values together, as a scenario's: the model they describe physical, the tension limits in order."""
+    from cdpr_cosim.model.geometry import DEFAULT_PRESET, FMU_PARAMETER_NAMES
+    from cdpr_cosim.scenario_bounds import check_model
+    from cdpr_cosim.validation import ScenarioError
+
+    model = {k: v for k, v in starts.items() if k in FMU_PARAMETER_NAMES}
+    given = [k for k in overrides if k in FMU_PARAMETER_NAMES]
+    if given:
+        try:
+            check_model(DEFAULT_PRESET, model, "@")
+        except ScenarioError as exc:
+            raise ExportError(f"--param {', '.join(given)}: {str(exc).removeprefix('@: ').removeprefix('@.')}"
+                              ) from None
+    if "tension_min" in starts and "tension_max" in starts and not starts["tension_min"] < starts["tension_max"]:
+        raise ExportError(f"--param tension_min: {starts['tension_min']:g} N must be below tension_max = "
+                          f"{starts['tension_max']:g} N")
+
+
+def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> None:
+    """Instantiate the built archive and run it through initialization once (and one step); ExportError with the
+    FMU's own message when it refuses (the export is then not written)."""
+    from cdpr_cosim.cosim.component import ComponentError
+    from cdpr_cosim.cosim.loading import open_component
+
+    what = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "its defaults"
+    try:
+        component = open_component(name, archive)
+    except Exception as exc:  # noqa: BLE001 - loading fails in many ways; all of them refuse the export
+        raise ExportError(f"{name}: the built FMU cannot be loaded ({' '.join(str(exc).split())[:200]})") from None
+    try:
+        component.initialize(0.0, None)
+        component.check(component.do_step(0.0, 1e-3), "doStep")
+    except ComponentError as exc:
+        raise ExportError(f"{name} with {what}: the FMU refuses to initialize ({' '.join(str(exc).split())[:300]}); "
+                          "nothing was written") from None
+    finally:
+        component.close()
 
 
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None) -> Path:
@@ -122,13 +210,25 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
         raise
     except ValueError as exc:  # an impossible geometry, or no static equilibrium with it
         raise ExportError(f"{name}: {', '.join(overrides) or 'defaults'}: {exc}") from None
-    out.parent.mkdir(parents=True, exist_ok=True)
+    _check_starts(name, spec, starts, overrides)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"--out {out}: cannot create its directory ({exc.strerror or exc})") from None
+    if out.is_dir():
+        raise ExportError(f"--out {out}: is a directory")
     with tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
-        stage_version(spec, starts, unzipped, fmi_version)
-        docs = unzipped / "documentation"
-        docs.mkdir()
-        (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
+        try:
+            stage_version(spec, starts, unzipped, fmi_version)
+            docs = unzipped / "documentation"
+            docs.mkdir()
+            (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
+        except OSError as exc:
+            raise ExportError(f"{name}: cannot stage the FMU in {tmp} ({exc.strerror or exc})") from None
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
+        trial = Path(tmp) / "trial.fmu"
+        zip_dir(unzipped, trial)
+        _initializes(name, trial, overrides)
         zip_dir(unzipped, out)
     return out

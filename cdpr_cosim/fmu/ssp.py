@@ -70,6 +70,18 @@ class _Declared:
         return [v.name for v in self.variables.values() if v.causality == causality]
 
 
+def _check_user_fmu(inst: str, fmu: Path, where: str) -> None:
+    """A scenario's own FMU must be usable (a zip with a model description, an intact binary of its FMI version:
+    loaded and freed once, as a run would) before it goes into a package; ExportError naming it otherwise."""
+    from cdpr_cosim.cosim.loading import open_component
+
+    try:
+        open_component(inst, fmu).close()
+    except Exception as exc:  # noqa: BLE001 (zip, XML, ELF and library loading all fail differently)
+        detail = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise ExportError(f"{where}: fmus.{inst}: {fmu} is not a usable FMU ({detail})") from None
+
+
 def _units_xml(units: set[str], prefix: str, indent: str) -> str:
     lines = [f"{indent}<{prefix}:Units>"]
     for unit in sorted(units):
@@ -183,6 +195,7 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
         resources.mkdir(parents=True)
         targets = {inst: resources / f"{FMU_NAMES[inst]}.fmu" for inst in DEFAULT_ORDER}
         for inst in sc.fmus:
+            _check_user_fmu(inst, sc.fmus[inst], where)
             shutil.copyfile(sc.fmus[inst], targets[inst])
         builds = [inst for inst in DEFAULT_ORDER if inst not in sc.fmus]
         with ThreadPoolExecutor(max_workers=2) as pool:  # the compiler runs outside the GIL
