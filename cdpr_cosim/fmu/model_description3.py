@@ -90,8 +90,13 @@ def _array_description(members: list[Variable], templates: dict, dims: tuple[int
     template, foreach = templates.get(members[0].name, (None, None))
     if template is None:
         text = members[0].description
-    else:
-        text = template.format(**{k: k for k in foreach})
+    else:  # the element index reads i, a component (x, y, z) of a 2-D array "coordinate j (x, y, z)"
+        names = ", ".join(str(c) for c in comps)
+        components = [k for k, values in foreach.items()
+                      if len(dims) == 2 and [str(v) for v in values] == [str(c) for c in comps]]
+        for k in components:
+            template = template.replace(f"{{{k}}} coordinate", f"coordinate {{{k}}}")
+        text = template.format(**{k: f"j ({names})" if k in components else "i" for k in foreach})
     index = "i = 1.." + str(dims[0])
     if len(dims) == 2:
         index += ", j = 1.." + str(dims[1]) + " for " + ", ".join(str(c) for c in comps)

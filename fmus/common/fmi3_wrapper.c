@@ -34,7 +34,8 @@ enum {
 };
 
 #define MS_ANY (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP | MS_TERMINATED | MS_ERROR)
-#define MS_READABLE (MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP | MS_TERMINATED | MS_ERROR)
+/* getting values: in Instantiated only the start values (parameters, inputs, time: FMI 3.0 state table) */
+#define MS_READABLE (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP | MS_TERMINATED | MS_ERROR)
 #define MS_WRITABLE (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP)
 #define ME_READ (MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_TERMINATED | MS_ERROR)
 
@@ -283,10 +284,33 @@ static int check_set(ModelInstance *inst, const char *fn, const VarInfo *table, 
         !fmu_core_not_null(inst, fn, values, nValues, "values"))                              \
         return fmi3Error
 
-/* before a get copies values: every value reference known and of the type, the outputs up to date */
-static fmi3Status prepare_get(ModelInstance *inst, const char *fn, const fmi3ValueReference vr[], size_t nvr,
-                              Fmi3TypeTag want, size_t nValues) {
+/* In Instantiated a get reads start values: only parameters, inputs and time have one (an output or a local is
+   calculated, so it has no value before initialization); nothing is computed. */
+static int start_values_only(ModelInstance *inst, const char *fn, const VarInfo *table, const fmi3ValueReference vr[],
+                             size_t nvr) {
+    size_t k;
+    unsigned int e;
+    for (k = 0; k < nvr; k++) {
+        const Fmi3VarInfo *info = &FMI3_VARS[vr[k]];
+        if (info->type == FMI3_T_TIME) continue;
+        for (e = 0; e < info->count; e++) {
+            const VarInfo *var = &table[info->offset + (int)e];
+            if (var->causality != CAUS_PARAMETER && var->causality != CAUS_INPUT) {
+                FMU_ERROR(inst, "%s: '%s' is calculated and has no value in state Instantiated (only start values "
+                          "of parameters and inputs can be read before fmi3EnterInitializationMode)", fn, var->name);
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+/* before a get copies values: every value reference known and of the type, the outputs up to date (in
+   Instantiated: only start values asked for) */
+static fmi3Status prepare_get(ModelInstance *inst, const char *fn, const VarInfo *table, const fmi3ValueReference vr[],
+                              size_t nvr, Fmi3TypeTag want, size_t nValues) {
     if (!check_vrs(inst, fn, vr, nvr, want, nValues)) return fmi3Error;
+    if (inst->machine_state == MS_INSTANTIATED) return start_values_only(inst, fn, table, vr, nvr) ? fmi3OK : fmi3Error;
     return fmi3_status(fmu_core_refresh(inst, &FMI3));
 }
 
@@ -294,9 +318,10 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
                           fmi3Float64 values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetFloat64", MS_READABLE);
-    status = prepare_get(inst, "fmi3GetFloat64", valueReferences, nValueReferences, FMI3_T_FLOAT64, nValues);
+    status = prepare_get(inst, "fmi3GetFloat64", REAL_VARS, valueReferences, nValueReferences, FMI3_T_FLOAT64,
+                         nValues);
     if (status > fmi3Warning) return status;
-    for (k = 0; k < nValueReferences; k++) {
+    for (k = 0; k < nValueReferences && inst->machine_state != MS_INSTANTIATED; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
         if (info->type != FMI3_T_TIME && fmu_core_is_derivative((unsigned int)info->offset)) {
             status = fmi3_status(fmu_core_refresh_derivatives(inst, &FMI3)); /* der(...) only when read */
@@ -319,7 +344,7 @@ fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
                         fmi3Int32 values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetInt32", MS_READABLE);
-    status = prepare_get(inst, "fmi3GetInt32", valueReferences, nValueReferences, FMI3_T_INT32, nValues);
+    status = prepare_get(inst, "fmi3GetInt32", INTEGER_VARS, valueReferences, nValueReferences, FMI3_T_INT32, nValues);
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
@@ -332,7 +357,8 @@ fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
                           fmi3Boolean values[], size_t nValues) {
     fmi3Status status;
     ACCESS("fmi3GetBoolean", MS_READABLE);
-    status = prepare_get(inst, "fmi3GetBoolean", valueReferences, nValueReferences, FMI3_T_BOOLEAN, nValues);
+    status = prepare_get(inst, "fmi3GetBoolean", BOOLEAN_VARS, valueReferences, nValueReferences, FMI3_T_BOOLEAN,
+                         nValues);
     if (status > fmi3Warning) return status;
     for (k = 0; k < nValueReferences; k++) {
         const Fmi3VarInfo *info = &FMI3_VARS[valueReferences[k]];
