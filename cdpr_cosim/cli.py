@@ -249,7 +249,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    """The command line; returns the exit status (a refused argument, one line from argparse: 2)."""
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as exc:  # argparse's own exit: --help (0) or a refused argument (2, its line printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_INPUT
     try:
         return args.func(args)
     except UserError as exc:

@@ -238,8 +238,8 @@ def test_cli_stability_writes_json(paper, tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize("args, text", [
-    (["--step", "0"], "must be finite and > 0"),
-    (["--step", "-0.001"], "must be finite and > 0"),
+    (["--step", "0"], "must be > 0"),
+    (["--step", "-0.001"], "must be > 0"),
     (["--at", "30"], "outside the run"),
     (["--at", "5"], "still moving"),
     (["--at", "soon"], "expected 'hold' or a time"),

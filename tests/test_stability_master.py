@@ -102,7 +102,7 @@ def test_master_experiment_refuses_unknown_channels_and_outputs(paper) -> None:
 
 
 @pytest.mark.parametrize("args, text", [
-    (["--step", "0"], "must be finite and > 0"),
+    (["--step", "0"], "must be > 0"),
     (["--at", "30"], "outside the run"),
     (["--at", "5"], "still moving"),
 ])
