@@ -19,7 +19,9 @@ results recorded up to a failure or interruption are always written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import warnings
 from pathlib import Path
 from typing import NoReturn
 
@@ -44,6 +46,9 @@ def _report(outcome, sc) -> None:  # noqa: ANN001
     from cdpr_cosim.metrics import format_summary
 
     res = outcome.results
+    for entry in res.info.log:  # what the wiring left to the master (an algebraic self-loop)
+        if entry.get("category") == "wiring":
+            print(f"cdpr-cosim: warning: {entry['message']}", file=sys.stderr)
     print(f"scenario {sc.name}: {res.status}" + (f" at t = {res.failure_time:g} s: {res.reason}"
                                                  if res.status != "completed" else ""))
     print(format_summary(outcome.summary))
@@ -246,17 +251,39 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+#: exit status when stdout was closed early (``cdpr-cosim ... | head``): 128 + SIGPIPE, as a killed pipe writer
+EXIT_BROKEN_PIPE = 141
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (see the module docstring). NumPy's floating-point
+    RuntimeWarnings are not printed (a run reports its non-finite values itself, and a refusal stays one line);
+    a stdout closed by its reader ends the command quietly (status 141)."""
     args = parser().parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return args.func(args)
     except UserError as exc:
-        message = str(exc).strip()
+        message = " ".join(str(exc).split())
         print(f"cdpr-cosim: error: {message}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("cdpr-cosim: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print("cdpr-cosim: interrupted" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _discard_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _discard_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush on exit does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.results_io import ResultsFormatError, format_of, read_results, results_file
+from cdpr_cosim.results_io import ResultsFormatError, check_record, format_of, read_results, results_file
 from cdpr_cosim.run import RunOutcome, run_scenario
 from cdpr_cosim.run_record import scenario_from_record
 from cdpr_cosim.scenario import Scenario
@@ -80,12 +80,10 @@ def load_record(run_json: Path) -> dict:
         if not isinstance(record[key], _RECORD_TYPES[key]) or isinstance(record[key], bool):
             raise ReplayError(f"{run_json}: {key}: expected a {_RECORD_TYPES[key].__name__}, got "
                               f"{shown(record[key])}")
-    if not all(isinstance(v, dict) and isinstance(v.get("path", v.get("source", "")), str)
-               for v in record["fmus"].values()):
-        raise ReplayError(f"{run_json}: fmus: expected a table of {{path, sha256}} entries, got "
-                          f"{shown(record['fmus'])}")
-    if "results_file" in record and not isinstance(record["results_file"], str):
-        raise ReplayError(f"{run_json}: results_file: expected a file name, got {shown(record['results_file'])}")
+    try:
+        check_record(record, run_json)
+    except ResultsFormatError as exc:
+        raise ReplayError(str(exc)) from None
     return record
 
 

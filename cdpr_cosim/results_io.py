@@ -36,6 +36,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, read_csv, write_csv
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.validation import ScenarioError, read_text_file, shown
 
 #: format name -> file name in a run directory
 RESULTS_FILES: dict[str, str] = {"csv": "results.csv", "mat": "results.mat", "parquet": "results.parquet"}
@@ -249,15 +250,48 @@ def read_record(run_dir: Path) -> dict:
     path = run_dir / "run.json"
     if not run_dir.is_dir():
         raise ResultsFormatError(f"{run_dir}: not a run directory of cdpr-cosim (no such directory)")
+    if not path.exists():
+        raise ResultsFormatError(f"{run_dir}: not a run directory of cdpr-cosim (no run.json)")
     try:
-        record = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ResultsFormatError(f"{run_dir}: not a run directory of cdpr-cosim (no run.json)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultsFormatError(f"{path}: not a run.json of cdpr-cosim ({exc})") from None
+        record = json.loads(read_text_file(path, "run.json"))
+    except ScenarioError as exc:  # not a regular UTF-8 file, or too large
+        raise ResultsFormatError(str(exc)) from None
+    except (json.JSONDecodeError, RecursionError, ValueError) as exc:  # not JSON, nested or numbered beyond reason
+        detail = " ".join(str(exc).split())[:160] or type(exc).__name__
+        raise ResultsFormatError(f"{path}: not a run.json of cdpr-cosim ({detail})") from None
     if not isinstance(record, dict) or "scenario" not in record or "status" not in record:
         raise ResultsFormatError(f"{path}: not a run.json of cdpr-cosim (no scenario or status)")
+    check_record(record, path)
     return record
+
+
+_NUMBER = (int, float)
+#: the type(s) of every entry of run.json that a reader relies on (an entry may be absent; a boolean is no number)
+RECORD_TYPES: dict[str, tuple[type, ...]] = {
+    "status": (str,), "reason": (str, type(None)), "failure_time": (*_NUMBER, type(None)), "scenario": (dict,),
+    "ssp": (dict,), "fmus": (dict,), "seeds": (dict,), "versions": (dict,), "machine": (dict,),
+    "stopped_by": (str, type(None)), "retries": (list,), "wall_time_s": (*_NUMBER, type(None)),
+    "steps_done": (int, type(None)), "rows": (int,), "command": (list,), "created": (str,), "results_file": (str,),
+    "results_sha256": (str,), "summary": (dict,), "log": (list,),
+}
+
+
+def check_record(record: dict, path: Path) -> None:
+    """Refuse (ResultsFormatError, one line naming ``path`` and the entry) a run.json entry of the wrong type:
+    the readers (replay, analyze, report, animate) can then use every entry present as what it says it is."""
+    for key, types in RECORD_TYPES.items():
+        if key in record:
+            value = record[key]
+            if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+                names = " or ".join("null" if t is type(None) else t.__name__ for t in types)
+                raise ResultsFormatError(f"{path}: {key}: expected {names}, got {shown(value)}")
+    fmus = record.get("fmus", {})
+    if not all(isinstance(v, dict) and isinstance(v.get("path", v.get("source", "")), str) for v in fmus.values()):
+        raise ResultsFormatError(f"{path}: fmus: expected a table of {{path, sha256}} entries, got {shown(fmus)}")
+    scenario = record.get("scenario")
+    if scenario is not None and not (isinstance(scenario.get("effective", {}), dict)
+                                     and isinstance(scenario.get("file") or "", str)):
+        raise ResultsFormatError(f"{path}: scenario: expected file and effective (a table), got {shown(scenario)}")
 
 
 def read_run(run_dir: Path, verify: bool = True) -> tuple[dict, Results]:

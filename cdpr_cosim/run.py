@@ -6,7 +6,8 @@ directory beside the output directory and swapped in when results.csv, summary.t
 with the number of rows and the sha256 of the results.csv it belongs to) are complete; a previous run in the
 same directory stays whole until then (:mod:`cdpr_cosim.output_dir`). The plots follow. The first Ctrl-C or
 SIGTERM asks the master to stop at the end of the current chunk of steps and is held off while the files are
-written; a second Ctrl-C interrupts at once.
+written; a second Ctrl-C interrupts at once. A Ctrl-C or SIGTERM while the plots are drawn ends them with a
+KeyboardInterrupt that says the results are complete.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import contextlib
 import dataclasses
 import hashlib
 import signal
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,6 +118,28 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = 
         cosim.close()
 
 
+@contextlib.contextmanager
+def _interrupted_after_commit(out: Path) -> Iterator[None]:
+    """While the plots and the report are drawn (the run's files are complete already), SIGTERM is a Ctrl-C,
+    and either ends them with KeyboardInterrupt saying so (not a silent death by signal)."""
+
+    def handler(signum, frame) -> None:  # noqa: ANN001
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        previous = None
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"while drawing the plots and the report; the run's results in {out} are complete"
+                                ) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True,
                  fmt: str = "csv", report: bool = False, animate: bool = False) -> RunOutcome:
     """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.results_io),
@@ -149,14 +173,16 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             staging.commit()  # the run is complete and safe from here; the plots and the report follow
         out = staging.target
         outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
-        if plots and len(results.time) > 1:
-            from cdpr_cosim.plots import plot_run
+        with _interrupted_after_commit(out):
+            if plots and len(results.time) > 1:
+                from cdpr_cosim.plots import plot_run
 
-            outcome.files += plot_run(results, out, sc.name, sc)
-        if report or animate:
-            from cdpr_cosim.viz.report import report_run
+                outcome.files += plot_run(results, out, sc.name, sc)
+            if report or animate:
+                from cdpr_cosim.viz.report import report_run
 
-            outcome.files += report_run(out, record, results, report=report, animate=animate, progress=progress)
+                outcome.files += report_run(out, record, results, report=report, animate=animate,
+                                            progress=progress)
         return outcome
     finally:
         if staging is not None:

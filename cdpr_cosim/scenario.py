@@ -175,6 +175,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
 
 def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], str]) -> Scenario:
     """:func:`parse_scenario`, with ``where(key)`` the prefix of the message about a key (``"<path>: <key>"``)."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where('(the whole scenario)')}: expected a table of sections, got {type(data).__name__}")
     sc = Scenario(raw=data)
     for key in data:
         if key not in SECTIONS:

@@ -94,13 +94,16 @@ def _extract(path: Path, sha256: str) -> Path:
                 if member.startswith("/") or ".." in PurePosixPath(member).parts:
                     raise SspError(f"{path}: member '{member}' points outside the package")
             archive.extractall(tmp)
+        (tmp / ".complete").write_text(sha256)
     except zipfile.BadZipFile:
         shutil.rmtree(tmp, ignore_errors=True)
         raise SspError(f"{path}: not an SSP package (not a zip archive)") from None
+    except OSError as exc:  # a full disk, say: nothing half-extracted stays in the cache
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SspError(f"{path}: cannot extract the package into {cache_dir()} ({exc.strerror or exc})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    (tmp / ".complete").write_text(sha256)
     try:
         os.replace(tmp, target)
     except OSError:  # another process installed it first

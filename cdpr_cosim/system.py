@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.algorithm import CoSimulation
-from cdpr_cosim.cosim.component import Component, ComponentError, FmuComponent
+from cdpr_cosim.cosim.component import Component, ComponentError, FmuComponent, LogRecord
 from cdpr_cosim.cosim.connections import (
     Connection,
     WiringError,
+    algebraic_self_loops,
     apply_overrides,
     check_connections,
     default_connections,
@@ -243,6 +244,8 @@ def _build(sc: Scenario, system: ResolvedSystem) -> CoSimulation:
             except WiringError as exc:
                 raise ScenarioError(f"{where}: connection[{i}]: {exc}") from None
         connections = apply_overrides(default_connections(components), overrides)
+        for conn, text in algebraic_self_loops(components, overrides):  # a warning, in run.json's log
+            components[conn.src].log.append(LogRecord(conn.src, 1, "wiring", f"{where}: {text}"))
         noise = []
         for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)):
             targets = _expand_inputs(entry.inputs, components, f"{where}: noise[{i}].inputs")

@@ -68,6 +68,34 @@ def check_connections(components: dict[str, FmuComponent], connections: list[Con
         fed[key] = conn
 
 
+def depends_directly(component: FmuComponent, output: str, input_: str) -> bool:
+    """Does ``output`` of ``component`` depend on its ``input_`` within a step (direct feedthrough), as its
+    modelDescription.xml's ModelStructure says? An output without a dependencies list depends on every input
+    (FMI 2.0 and 3.0); an FMU without a model description counts as feedthrough."""
+    md = getattr(component, "model_description", None)
+    if md is None:
+        return True
+    for unknown in getattr(md, "outputs", []) or []:
+        if unknown.variable.name == output or unknown.variable.name == output.split("[")[0]:
+            if unknown.dependencies is None:
+                return True
+            names = {d.name for d in unknown.dependencies}
+            return input_ in names or input_.split("[")[0] in names
+    return True
+
+
+def algebraic_self_loops(components: dict[str, FmuComponent],
+                         connections: list[Connection]) -> list[tuple[Connection, str]]:
+    """(connection, warning) for every connection that feeds an output back into an input of the same instance
+    on which that output depends directly: an algebraic loop, which the master does not iterate (the input
+    takes the output's last exchanged value)."""
+    return [(conn, f"connection {conn}: an algebraic self-loop ({conn.src}.{conn.src_var} depends directly on "
+                   f"{conn.dst}.{conn.dst_var}); the master does not iterate it: the input takes the output's "
+                   "last exchanged value")
+            for conn in connections
+            if conn.src == conn.dst and depends_directly(components[conn.src], conn.src_var, conn.dst_var)]
+
+
 def apply_overrides(defaults: list[Connection], overrides: list[Connection]) -> list[Connection]:
     """The default wiring with every input that an override feeds taken from the override instead."""
     replaced = {(c.dst, c.dst_var) for c in overrides}
