@@ -259,8 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring). NumPy's floating-point
     RuntimeWarnings are not printed (a run reports its non-finite values itself, and a refusal stays one line);
     a stdout closed by its reader ends the command quietly (status 141)."""
-    args = parser().parse_args(argv)
     try:
+        args = parser().parse_args(argv)  # --help and usage errors write too: a closed stdout is handled below
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             return args.func(args)

@@ -43,6 +43,9 @@ INT64_MAX = 2**63 - 1
 MAX_FILE_BYTES = 16 * 2**20
 #: the longest shown excerpt of a refused value in a message [characters]
 SHOWN_CHARS = 60
+#: the deepest nesting of arrays / tables, or the most parts of a dotted key, that a user file may have (the
+#: TOML parser recurses on the one and takes quadratic time on the other)
+MAX_NESTING = 200
 #: the longest name that becomes a directory (run, study and robustness names) [bytes of UTF-8]
 MAX_NAME_BYTES = 200
 
@@ -220,11 +223,48 @@ def read_text_file(path: Path, what: str, error: type[ScenarioError] = ScenarioE
     return text.removeprefix("\ufeff")
 
 
+def nesting_depth(text: str) -> int:
+    """The deepest nesting of brackets and braces, or the most dots in one line, outside quoted strings and
+    comments: a cheap bound checked before the TOML parser sees a hostile file."""
+    deepest = depth = dots = 0
+    quote = None
+    escaped = False
+    for ch in text:
+        if quote is not None:
+            if escaped:
+                escaped = False
+            elif ch == "\\" and quote == '"':
+                escaped = True
+            elif ch == quote:
+                quote = None
+            elif ch == "\n" and quote == "#":
+                quote, dots = None, 0
+            continue
+        if ch in "\"'":
+            quote = ch
+        elif ch == "#":
+            quote = "#"
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+        elif ch == ".":
+            dots += 1
+            deepest = max(deepest, dots)
+        elif ch == "\n":
+            dots = 0
+    return deepest
+
+
 def read_toml(path: Path, what: str, error: type[ScenarioError] = ScenarioError) -> dict:
     """The TOML document in the file ``path`` (read by :func:`read_text_file`); ``what`` names the kind of file
     (``"scenario"``) in the message of the ``error`` raised when it cannot be read or is not valid TOML (a
     syntax error, an integer of thousands of digits, tables nested too deeply to parse)."""
     text = read_text_file(path, what, error)
+    if nesting_depth(text) > MAX_NESTING:
+        raise error(f"{path}: not valid TOML here (arrays, tables or dotted keys nested more than {MAX_NESTING} "
+                    "deep)")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

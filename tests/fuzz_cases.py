@@ -180,9 +180,10 @@ def classify(base: str, path: tuple, value: Any) -> tuple[str, str]:
     return ("silent", problem) if problem else ("accepted", "")
 
 
-def run_in_child(argv: list[str], timeout: float = 120.0) -> tuple[int, str]:
-    """``cdpr_cosim.cli.main(argv)`` in a forked child: (exit status, or minus the signal that ended it;
-    its stderr). An exception escaping main is a traceback on stderr and status 99."""
+def run_in_child(argv: list[str], timeout: float = 120.0, cwd: Path | None = None) -> tuple[int, str]:
+    """``cdpr_cosim.cli.main(argv)`` in a forked child (in directory ``cwd``, default this one): (exit status,
+    or minus the signal that ended it, SIGALRM after ``timeout`` s; its stderr). An exception escaping main is a
+    traceback on stderr and status 99."""
     import signal
 
     from cdpr_cosim.cli import main
@@ -195,6 +196,8 @@ def run_in_child(argv: list[str], timeout: float = 120.0) -> tuple[int, str]:
             code = 99
             try:
                 signal.alarm(int(timeout))
+                if cwd is not None:
+                    os.chdir(cwd)
                 sys.stderr = err
                 with contextlib.redirect_stdout(io.StringIO()):
                     code = main(argv)

@@ -18,6 +18,20 @@ Categories:
   from the undisturbed sweep.
 - FMU API misuse, Python (pytest: test_misuse_all_fmus.py, test_fmu_api_misuse.py, the call-sequence
   properties) and C under AddressSanitizer + UBSan (.ci/sanitize.sh): clean = the expected status and log line.
+
+The families of issue #18 (a category each, every member generated):
+- every scenario key x integers near 2**31, 2**63, 2**64, huge, tiny, subnormal floats, NaN, infinities,
+  booleans, strings, nested tables (tests/fuzz_cases.py): parsed (clean = a one-line refusal naming the key,
+  or accepted within the documented bounds; silent = accepted out of bounds), every accepted one run in both
+  engines (clean = no signal, no traceback), and set in an edited run.json given to replay;
+- a damaged FMU cache (truncated, garbage, unsealed entries): rebuilt, the run completes bit for bit;
+- sweeps under signals (SIGTERM to a worker, to the sweep), a silent scheduler, studies that would run away;
+- export --param values a scenario refuses, export ssp with a broken FMU; FMI 3.0 start values in state
+  Instantiated;
+- the low families of tests/reliability_families.py: user files in other encodings, nested deeply, FIFOs
+  and devices; malformed run.json and results files; bad numbers and huge requests on the command line; a
+  broken stdout pipe; SIGTERM while plotting; a full disk; algebraic self-loops; names that become paths.
+A sixth column counts silent acceptances (nonsense accepted without a word); "-" where none is possible.
 """
 
 from __future__ import annotations
@@ -48,7 +62,8 @@ sys.path.insert(0, str(ROOT))
 from reliability_cases import CASES, faulty_fmu, fmu_dir_for_cases, materialize  # noqa: E402
 
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
-Row = tuple[str, int, int, int, int | None]  # category, tried, clean, crashed, lost (None: not applicable)
+#: category, tried, clean, crashed, lost, silently accepted (None: not applicable)
+Row = tuple[str, int, int, int, int | None, int | None]
 
 
 def _bad_file(case, tmp: Path, fmu_dir: Path, quick: bool) -> tuple[bool, bool]:
@@ -87,8 +102,8 @@ def bad_files(quick: bool) -> Row:
         by_category.setdefault(case.category, []).append(outcome)
         if not outcome[0]:
             print(f"  not clean: {case.id}", file=sys.stderr)
-    return [(f"scenario files: {cat}", len(v), sum(c for c, _ in v), sum(x for _, x in v), None)
-            for cat, v in by_category.items()]
+    return [(f"scenario files: {cat}", len(v), sum(c for c, _ in v), sum(x for _, x in v), None,
+             sum(not c and not x for c, x in v)) for cat, v in by_category.items()]
 
 
 def mutations(n: int) -> Row:
@@ -97,7 +112,7 @@ def mutations(n: int) -> Row:
 
     from cdpr_cosim.scenario import ScenarioError, parse_scenario
 
-    counts = {"tried": 0, "clean": 0, "crashed": 0}
+    counts = {"tried": 0, "clean": 0, "crashed": 0, "silent": 0}
 
     @settings(max_examples=n, deadline=None, database=None, suppress_health_check=list(HealthCheck))
     @given(strategy())
@@ -107,6 +122,7 @@ def mutations(n: int) -> Row:
         try:
             parse_scenario(data, "gen.toml")
             counts["clean"] += not certainly
+            counts["silent"] += certainly
         except ScenarioError as exc:
             msg = str(exc)
             counts["clean"] += msg.startswith("gen.toml: ") and "\n" not in msg and str(path[0]) in msg
@@ -114,7 +130,8 @@ def mutations(n: int) -> Row:
             counts["crashed"] += 1
 
     probe()
-    return ("generated scenario mutations (hypothesis)", counts["tried"], counts["clean"], counts["crashed"], None)
+    return ("generated scenario mutations (hypothesis)", counts["tried"], counts["clean"], counts["crashed"], None,
+            counts["silent"])
 
 
 def _failure_cases() -> list[tuple[str, object, str, int, float | None]]:
@@ -187,7 +204,7 @@ def run_failures() -> Row:
             except Exception as exc:  # noqa: BLE001 (counted)
                 crashed += 1
                 print(f"  crashed: {cid}: {type(exc).__name__}: {exc}", file=sys.stderr)
-    return ("component failures during a run", tried, clean, crashed, lost)
+    return ("component failures during a run", tried, clean, crashed, lost, None)
 
 
 LONG = '[run]\nname = "long"\nstop_time = 600.0\nstep = 0.001\nrecord_every = 10\n'
@@ -233,7 +250,7 @@ def interruptions() -> Row:
         with cf.ThreadPoolExecutor(2) as pool:
             outcomes = list(pool.map(lambda j: _interrupt(j[0], j[1], Path(tmp)), jobs))
     return ("interruptions (SIGTERM, SIGINT) of cdpr-cosim run", len(jobs), sum(o[0] for o in outcomes),
-            sum(o[1] for o in outcomes), sum(o[2] for o in outcomes))
+            sum(o[1] for o in outcomes), sum(o[2] for o in outcomes), None)
 
 
 def sweep() -> Row:
@@ -263,11 +280,11 @@ def sweep() -> Row:
                 run_module.simulate = real
     except Exception as exc:  # noqa: BLE001 (counted)
         print(f"  sweep crashed: {exc}", file=sys.stderr)
-        return ("sweep with a failing and an interrupted run", len(STEPS), 0, 1, len(STEPS) - 2)
+        return ("sweep with a failing and an interrupted run", len(STEPS), 0, 1, len(STEPS) - 2, None)
     clean = int(rows.get(FAILING, {}).get("status") == "failed") + int(INTERRUPTED not in rows)
     others = [h for h in STEPS if h not in (FAILING, INTERRUPTED)]
     lost = sum(not (h in rows and _equal(_comparable(rows[h]), _comparable(undisturbed[h]))) for h in others)
-    return ("sweep with a failing and an interrupted run", len(STEPS), clean + len(others) - lost, 0, lost)
+    return ("sweep with a failing and an interrupted run", len(STEPS), clean + len(others) - lost, 0, lost, None)
 
 
 def misuse_python() -> Row:
@@ -279,7 +296,7 @@ def misuse_python() -> Row:
     counts = {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|error|skipped)", tail)}
     tried = sum(counts.get(k, 0) for k in ("passed", "failed", "error"))
     return ("FMU API misuse, Python (pytest cases, 3 FMUs)", tried, counts.get("passed", 0), int(proc.returncode < 0),
-            None)
+            None, None)
 
 
 def misuse_c() -> Row:
@@ -289,12 +306,13 @@ def misuse_c() -> Row:
     tried = sum(int(n) for _, n, _ in found)
     failed = sum(int(f) for _, _, f in found)
     crashed = 0 if proc.returncode == 0 else max(1, 3 - len(found))
-    return ("FMU API misuse, C under ASan + UBSan (calls, 3 FMUs)", tried, tried - failed, crashed, None)
+    return ("FMU API misuse, C under ASan + UBSan (calls, 3 FMUs)", tried, tried - failed, crashed, None, None)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="bad scenario files in this process, not via the CLI")
+    parser.add_argument("--quick", action="store_true", help="bad scenario files in this process, not via the CLI; "
+                        "the families of issue #18 sampled")
     parser.add_argument("--mutations", type=int, default=500, help="generated scenario mutations (default 500)")
     args = parser.parse_args()
     rows: list[Row] = []
@@ -306,15 +324,21 @@ def main() -> None:
     rows.append(sweep())
     rows.append(misuse_python())
     rows.append(misuse_c())
+    from reliability_issue18 import issue18_rows  # the families of issue #18
+
+    rows += issue18_rows(args.quick)
     width = max(len(r[0]) for r in rows)
-    header = f"| {'category':<{width}} | tried | refused / handled cleanly | crashed | lost results |"
+    header = (f"| {'category':<{width}} | tried | refused / handled cleanly | crashed | lost results | "
+              "accepted silently |")
     print(header)
-    print("|" + "-" * (width + 2) + "|------:|--------------------------:|--------:|-------------:|")
-    for cat, tried, clean, crashed, lost in rows:
-        print(f"| {cat:<{width}} | {tried:5d} | {clean:25d} | {crashed:7d} | {'-' if lost is None else lost:>12} |")
+    print("|" + "-" * (width + 2) + "|------:|--------------------------:|--------:|-------------:|"
+          "------------------:|")
+    for cat, tried, clean, crashed, lost, silent in rows:
+        print(f"| {cat:<{width}} | {tried:5d} | {clean:25d} | {crashed:7d} | {'-' if lost is None else lost:>12} | "
+              f"{'-' if silent is None else silent:>17} |")
     total = [sum(r[i] for r in rows) for i in (1, 2, 3)]
     print(f"| {'total':<{width}} | {total[0]:5d} | {total[1]:25d} | {total[2]:7d} | "
-          f"{sum(r[4] or 0 for r in rows):>12} |")
+          f"{sum(r[4] or 0 for r in rows):>12} | {sum(r[5] or 0 for r in rows):>17} |")
     print(f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
 
 

@@ -14,6 +14,7 @@ Bad input raises a :class:`cdpr_cosim.errors.UserError` (one line, exit status 2
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 from pathlib import Path
 
@@ -44,9 +45,14 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
         names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
     if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
         raise UserError(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+    margin = inspect.signature(workspace).parameters["margin"].default  # the map's grid: workspace()'s own
     for name in names:
         room = _preset(name).room
-        points = math.prod(math.floor(size / args.spacing) + 1 for size in room[:2])
+        per_axis = [math.floor((size - 2 * margin + 1e-9) / args.spacing) + 1 for size in room[:2]]
+        if min(per_axis) < 2:
+            raise UserError(f"--spacing {args.spacing:g} m: fewer than 2 grid points across the {room[0]:g} m x "
+                            f"{room[1]:g} m room (--spacing <= {min(room[:2]) - 2 * margin:g} m)")
+        points = math.prod(per_axis)
         if points > MAX_WORKSPACE_POINTS:
             raise UserError(f"--spacing {args.spacing:g} m: {points} grid points in the {room[0]:g} m x {room[1]:g} m "
                             f"room; at most {MAX_WORKSPACE_POINTS} (--spacing >= "

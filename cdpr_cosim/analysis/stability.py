@@ -79,6 +79,12 @@ def stability_main(args: argparse.Namespace) -> int:
     steps = list(args.step) if args.step else [sc.step]
     algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
     at = _parse_at(args.at)
+    from cdpr_cosim.scenario import MAX_SUBSTEPS_PER_STEP
+
+    for step in steps:  # the scenario's own bound on the plant's RK4 steps per exchange step
+        if step / sc.integrator_step > MAX_SUBSTEPS_PER_STEP:
+            raise UserError(f"{args.scenario}: --step {step:g} s: more than {MAX_SUBSTEPS_PER_STEP} RK4 steps of "
+                            f"plant.integrator_step = {sc.integrator_step:g} s per exchange step")
     try:
         for step in steps:
             exact.check_step(sc, step)
@@ -151,7 +157,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
     s.add_argument("scenario", help="scenario TOML file")
-    s.add_argument("--step", type=argument(positive=True), nargs="+", metavar="H",
+    s.add_argument("--step", type=argument(positive=True, high=1e6), nargs="+", metavar="H",
                    help="exchange step(s) [s] (default the scenario's)")
     s.add_argument("--algorithm", action="append", choices=list(ALGORITHMS),
                    help="coupling order (repeatable; default both)")
