@@ -11,8 +11,9 @@
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
     cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
 
-Exit status: 0 success, 2 refused input (one-line message naming the file and key), 3 a run that failed
-(a component error), 4 a run that a [limits] monitor stopped, 130 a run that was interrupted (Ctrl-C, SIGTERM);
+Exit status: 0 success, 2 refused input (one-line message naming the file and key, or the option), 3 a run
+that failed (a component error), 4 a run that a [limits] monitor stopped, 130 a run or sweep that was
+interrupted (Ctrl-C, SIGTERM; a sweep's workers are killed and reaped), 141 stdout closed by its reader;
 results recorded up to a failure or interruption are always written.
 """
 

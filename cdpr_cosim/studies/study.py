@@ -34,6 +34,11 @@ this (0: bisect until the two steps are adjacent on the grid H = T / n).
 when none is unstable).
 ``[plots]``: ``enabled`` (true); ``trajectories``: steps [s] whose runs are overlaid (default: the finest
 step and, per coupling order, the two steps that bracket the stability boundary).
+
+Limits that keep a study finite: at most MAX_SWEEP_STEPS steps (listed, or ``count``), MAX_SEEDS seeds,
+MAX_SWEEP_RUNS runs in all (steps x coupling orders x seeds), MAX_WORKERS local workers, MAX_TRAJECTORIES
+overlaid steps; ``name`` follows the rule of every name that becomes a directory
+(:func:`cdpr_cosim.validation.expect_name`); the tolerances the ranges of the scenario's.
 """
 
 from __future__ import annotations
