@@ -337,7 +337,8 @@ def resources(tmp: Path, quick: bool) -> list[Verdict]:
 
 
 def broken_pipe(tmp: Path, quick: bool) -> list[Verdict]:
-    """stdout closed by its reader before the command writes (``cdpr-cosim ... | head -c 0``)."""
+    """stdout closed by its reader before the command writes (``cdpr-cosim ... | head -c 0``): a quiet end,
+    141 (or 0 where argparse itself drops the output of --help), no traceback."""
     (tmp / "base.toml").write_text("[run]\nstop_time = 0.05\n")
     members = [("run", ["run", str(tmp / "base.toml"), "--out", str(tmp / "r"), "--quiet", "--no-plots"]),
                ("zero-dynamics", ["zero-dynamics", "1", "1", "1", "--no-check"]),
@@ -351,7 +352,7 @@ def broken_pipe(tmp: Path, quick: bool) -> list[Verdict]:
         proc = subprocess.run([sys.executable, "-m", "cdpr_cosim.cli", *argv], stdout=write, stderr=subprocess.PIPE,
                               text=True, env=ENV, cwd=ROOT, timeout=300)
         os.close(write)
-        ok = proc.returncode == 141 and "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
+        ok = proc.returncode in (0, 141) and "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
         out.append(Verdict(name, "clean" if ok else "crashed", f"status {proc.returncode}: {proc.stderr[-300:]}"))
     return out
 

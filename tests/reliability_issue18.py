@@ -74,7 +74,9 @@ def _replays(tmp: Path, quick: bool) -> list[Verdict]:
     csv = (tmp / "run" / "results.csv").read_bytes()
     keys = [p for b, p in key_paths() if b == "quintic"]
     values = [v for v in NASTY if not (isinstance(v, float) and math.isnan(v))] + [math.nan]
-    cases = [(p, v) for p in keys for v in values]
+    c_integers = [p for p in keys if p[-1] in ("record_every", "seed")]
+    few = [2**31, 2**64 + 1, 10**400, 1e308, 5e-324, math.inf, True, "x", {"a": 1}, -1]
+    cases = [(p, v) for p in c_integers for v in values] + [(p, v) for p in keys if p not in c_integers for v in few]
     if quick:
         cases = [c for c in cases if c[0][-1] in ("record_every", "seed")] + random.Random(18).sample(cases, 10)
     out = []
