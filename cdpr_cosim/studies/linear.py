@@ -53,12 +53,14 @@ class LinearPredictions:
         self.failure = ""
 
     def _derivatives(self, step: float):  # noqa: ANN202
+        """The loop's derivatives at the fixed point, taken once at the scenario's own step (not at whichever
+        step is asked first: the fixed point's last bits would then depend on the order of the runs)."""
         from cdpr_cosim.analysis.exact import operating_point
         from cdpr_cosim.analysis.linearization import loop_derivatives
 
         if self.derivatives is None and not self.failure:
             try:
-                emap, fp = operating_point(self.scenario, step, "gauss-seidel")
+                emap, fp = operating_point(self.scenario, self.scenario.step, "gauss-seidel")
                 self.derivatives = loop_derivatives(emap, fp.z, self.scenario.integrator_step)
             except _FAILURES as exc:
                 self.failure = " ".join(str(exc).split()) or type(exc).__name__
