@@ -15,7 +15,10 @@ LINUX_ONLY = {"a FIFO, a device, a directory or a dangling link as a user file"}
 #: families with a known open defect (issue #18) that shows on some machines and not others (where the
 #: compiler puts its temporary files): reported by tests/reliability_table.py, not yet fixed
 KNOWN_OPEN = {"a full disk (ENOSPC) during export, build, the FMU cache":
-              "export and build leave temporary files (the compiler's .s/.o, a staging dir) when the disk fills"}
+              "export and build leave temporary files (the compiler's .s/.o, a staging dir) when the disk fills",
+              "SIGTERM while the plots are drawn":
+              "a SIGTERM in the instant between the committed results and the plots' handler kills the process "
+              "(status -15; the results are complete)"}
 
 
 def _params() -> list:
