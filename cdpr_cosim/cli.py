@@ -7,6 +7,7 @@
     cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
+    cdpr-cosim census SCENARIO ... --seeds N [--first S] [--workers N]   noise census (studies.census)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
     cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
@@ -241,6 +242,9 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
 
+    from cdpr_cosim.studies.census_cli import add_parsers as add_census_parsers  # census
+
+    add_census_parsers(sub)
     from cdpr_cosim.analysis.cli import add_parsers  # workspace, zero-dynamics, analyze, robustness, sway
 
     add_parsers(sub)

@@ -1,0 +1,235 @@
+"""The worker side of a noise census: one scenario's co-simulation set up once per process, run for seed after seed.
+
+A census run differs from ``cdpr-cosim run SCENARIO --seed S`` only in what is done around the stepping, never
+in the stepping itself, so that each census row is what that run's metrics are, bit for bit:
+
+- A :class:`CensusSession` builds the scenario's co-simulation once (FMUs loaded, instantiated and given their
+  start values, the native executor loaded) and saves every component's FMU state right then, before
+  initialization. For each seed it restores those states (``fmi2SetFMUstate`` / ``fmi3SetFMUstate``: every
+  persistent value of the project's FMUs lives in the saved state, so a restored instance is the instance
+  that :func:`cdpr_cosim.system.build` returns), restores the components' log as it was, compiles the
+  exchange plan again with the new seed's noise (:class:`~cdpr_cosim.cosim.algorithm.CoSimulation`'s own
+  construction, so the noise and the plan are those of a fresh run), initializes and runs. What is saved per
+  run: loading and instantiating three FMUs, solving the start equilibrium, building the native executor.
+- Nothing is written per run, and the full results table is never assembled: the metrics
+  (:func:`cdpr_cosim.metrics.summarize`, the same function a run uses, plus the hold window's sway) read
+  the recorder's columns directly (every exchange point, as in the run: no strided record, so no rule is
+  needed for when a subsampled record would classify a run the same way). The recorder of a run is freed
+  with it: a worker's memory does not grow with the number of runs.
+- Where the FMU states cannot be saved and restored (an FMU without that capability, a Model Exchange
+  component whose state the master integrates in Python), each seed is a fresh
+  :func:`cdpr_cosim.run.simulate` (slower, the same rows).
+
+:func:`run_chunk` is what an executor runs: a few seeds of one scenario, with the session kept per process
+and thread (a Dask worker may run several threads) in a small cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cdpr_cosim.cosim.algorithm import CoSimulation
+from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.recorder import Results, RunInfo
+from cdpr_cosim.metrics import summarize
+from cdpr_cosim.scenario import Scenario, noise_seeds, scenario_to_dict
+
+#: the keys of :func:`cdpr_cosim.metrics.summarize` a census row keeps (the same numbers as a run's summary)
+SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
+                "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
+                "tension_commanded_min_N", "tension_commanded_max_N", "max_tilt_deg", "residual_sway_deg",
+                "saturation_time_s", "time_at_tension_limit_s", "max_condition_number")
+#: outcome classes of a census run, in report order
+OUTCOMES = ("ends well", "completes badly", "fails")
+#: sessions a worker keeps (one per scenario of a census with several)
+MAX_SESSIONS = 4
+
+
+@dataclass(frozen=True)
+class CensusCriteria:
+    """What "ends well" means. A run *fails* when it does not complete (an FMU error, a non-finite value, a
+    [limits] monitor); a completed run *ends well* when its final position error is at most
+    ``position_tolerance_m`` [m], its residual sway over the last ``sway_window_s`` [s] of the run (half the
+    peak-to-peak of alpha and of beta, the larger) is below ``sway_tolerance_deg`` [deg], and its tilt never
+    exceeded ``tilt_limit_deg`` [deg] (a platform that tumbled and came back is no success); otherwise it
+    *completes badly*."""
+
+    position_tolerance_m: float = 1e-3
+    sway_tolerance_deg: float = 0.05
+    sway_window_s: float = 5.0
+    tilt_limit_deg: float = 90.0
+
+    def describe(self) -> str:
+        """The criteria in one sentence (for reports)."""
+        return (f"ends well: completed, final position error <= {self.position_tolerance_m * 1e3:g} mm, residual "
+                f"sway over the last {self.sway_window_s:g} s < {self.sway_tolerance_deg:g} deg and tilt never "
+                f"beyond {self.tilt_limit_deg:g} deg; completes badly: completed otherwise; fails: did not "
+                "complete (an FMU error, a non-finite value, a [limits] monitor)")
+
+
+def hold_sway_deg(results: Results, window: float) -> float:
+    """Residual sway [deg] over the last ``window`` seconds of a completed run: max over alpha and beta of
+    (peak-to-peak) / 2 over the rows with t > t_end - window; nan for a run that did not complete or has
+    fewer than two rows in the window."""
+    time = np.asarray(results.time, dtype=float)
+    if results.status != "completed" or not time.size:
+        return math.nan
+    rows = time > time[-1] - window
+    sways = [float(np.ptp(np.degrees(results[f"plant.{a}"][rows]))) / 2.0 for a in ("alpha", "beta")
+             if f"plant.{a}" in results and rows.sum() >= 2]
+    return max(sways) if sways else math.nan
+
+
+def outcome(row: dict, criteria: CensusCriteria) -> str:
+    """The outcome class (one of :data:`OUTCOMES`) of a row's metrics under ``criteria``."""
+    if row["status"] != "completed":
+        return "fails"
+    good = (row["final_position_error_m"] <= criteria.position_tolerance_m
+            and row["hold_sway_deg"] < criteria.sway_tolerance_deg and row["max_tilt_deg"] <= criteria.tilt_limit_deg)
+    return "ends well" if good else "completes badly"
+
+
+def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict:
+    """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.metrics.summarize`,
+    ``hold_sway_deg`` (:func:`hold_sway_deg`) and ``outcome``."""
+    summary = summarize(results, sc)
+    row = {key: summary[key] for key in SUMMARY_KEYS}
+    row["hold_sway_deg"] = hold_sway_deg(results, criteria.sway_window_s)
+    row["outcome"] = outcome(row, criteria)
+    return row
+
+
+def scenario_digest(sc: Scenario) -> str:
+    """SHA-256 (16 hex digits) of everything a scenario's runs depend on except its seed (the census varies it)."""
+    data = scenario_to_dict(sc)
+    data["run"].pop("seed", None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class _UnpausedFlag:
+    """A stop flag that is never set and installs no signal handler (the census decides about signals)."""
+
+    stop = False
+    signal_name = None
+
+
+class CensusSession:
+    """One scenario's co-simulation, built once and run for one seed after another (see the module docstring).
+
+    ``fast`` says whether the FMU states are restored (False: every seed is a fresh run)."""
+
+    def __init__(self, sc: Scenario) -> None:
+        from cdpr_cosim import system
+
+        self.sc = sc
+        self.cosim: CoSimulation | None = None
+        self.fast = not sc.model_exchange
+        if not self.fast:
+            return
+        cosim = system.build(sc)
+        try:
+            self.states = [c.get_state() for c in cosim.components.values()]
+        except (ComponentError, AttributeError, OSError):
+            cosim.close()
+            self.fast = False
+            return
+        self.logs = [list(c.log) for c in cosim.components.values()]
+        self.cosim = cosim
+
+    def run(self, seed: int) -> Results:
+        """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed)."""
+        sc = dataclasses.replace(self.sc, seed=seed)
+        if not self.fast:
+            from cdpr_cosim.run import simulate
+
+            return simulate(sc, False, _UnpausedFlag())
+        base = self.cosim
+        noise = [dataclasses.replace(spec, seed=s) for spec, s in zip(base.noise, noise_seeds(sc), strict=True)]
+        cosim = dataclasses.replace(base, noise=noise)
+        for comp, state, log in zip(cosim.components.values(), self.states, self.logs, strict=True):
+            comp.set_state(state)
+            comp.log[:] = log
+        try:
+            cosim.initialize()
+        except ComponentError as exc:  # as cdpr_cosim.run.simulate reports it
+            return Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
+                           reason=f"initialization: {exc}", failure_time=0.0, info=RunInfo())
+        return cosim.run()
+
+    def close(self) -> None:
+        if self.cosim is not None:
+            for comp, state in zip(self.cosim.components.values(), self.states, strict=True):
+                comp.free_state(state)
+            self.cosim.close()
+            self.cosim = None
+
+
+@dataclass(frozen=True)
+class CensusJob:
+    """A few seeds of one scenario of a census (what a worker receives; picklable).
+
+    ``index`` is the scenario's place in the census; ``scenario`` names the FMU files to use and ``built``
+    the project FMUs among them by name, so that a worker that cannot see a file builds the same one."""
+
+    index: int
+    scenario: Scenario
+    seeds: tuple[int, ...]
+    criteria: CensusCriteria
+    built: dict[str, str] = field(default_factory=dict)
+
+
+_LOCAL = threading.local()
+
+
+def _session(job: CensusJob) -> CensusSession:
+    sessions: OrderedDict = getattr(_LOCAL, "sessions", None) or OrderedDict()
+    _LOCAL.sessions = sessions
+    key = scenario_digest(job.scenario)
+    if key not in sessions:
+        sc = dataclasses.replace(job.scenario, fmus=dict(job.scenario.fmus))
+        for inst, name in job.built.items():
+            if not Path(sc.fmus[inst]).is_file():  # a worker on another machine: build the same FMU there
+                from cdpr_cosim.fmu.build import fmu_path
+
+                sc.fmus[inst] = fmu_path(name)
+        sessions[key] = CensusSession(sc)
+        while len(sessions) > MAX_SESSIONS:
+            sessions.popitem(last=False)[1].close()
+    sessions.move_to_end(key)
+    return sessions[key]
+
+
+def drop_sessions() -> None:
+    """Close this thread's sessions (their FMU instances)."""
+    for session in getattr(_LOCAL, "sessions", {}).values():
+        session.close()
+    _LOCAL.sessions = OrderedDict()
+
+
+def run_chunk(job: CensusJob) -> list[dict]:
+    """Run the job's seeds; one row per seed (``seed`` and ``index`` added to :func:`census_row`'s keys).
+
+    A run stopped from outside (status ``interrupted``: a Ctrl-C in this process) is no result: it raises
+    KeyboardInterrupt. A session whose FMUs cannot be restored is built again once."""
+    rows = []
+    for seed in job.seeds:
+        session = _session(job)
+        try:
+            results = session.run(seed)
+        except ComponentError:  # an instance that refuses its saved state: start from new instances
+            drop_sessions()
+            results = _session(job).run(seed)
+        if results.status == "interrupted":
+            raise KeyboardInterrupt(f"seed {seed}: {results.reason}")
+        row = census_row(results, session.sc, job.criteria)
+        rows.append({"index": job.index, "seed": seed, **row})
+    return rows
