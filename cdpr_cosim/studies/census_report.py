@@ -123,7 +123,8 @@ def plot_census(summaries: dict[str, dict], rows: list[dict], criteria: CensusCr
         lo = np.array([c[o]["interval95"][0] for o in OUTCOMES])
         hi = np.array([c[o]["interval95"][1] for o in OUTCOMES])
         yerr = [np.maximum(p - lo, 0.0), np.maximum(hi - p, 0.0)]
-        ax.bar(x + (i - (len(names) - 1) / 2) * width, p, width, yerr=yerr, capsize=4, color=COLORS[i % len(COLORS)], label=f"{name} (n = {summaries[name]['runs']})")
+        ax.bar(x + (i - (len(names) - 1) / 2) * width, p, width, yerr=yerr, capsize=4,
+               color=COLORS[i % len(COLORS)], label=f"{name} (n = {summaries[name]['runs']})")
     ax.set_xticks(x, OUTCOMES)
     ax.set_ylim(0, 1)
     ax.set_ylabel("fraction of the runs")
