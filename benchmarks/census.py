@@ -1,0 +1,164 @@
+"""The cost of a noise census on this machine, against the sweep path it replaces, and its memory in N.
+
+    PYTHONPATH=. python benchmarks/census.py [--seeds 1000] [--small 200] [--old-runs 100] [--workers 2]
+                                             [--scenario scenarios/paper_noise.toml] [--out FILE.json]
+
+1. Per-run cost in one process (:class:`~cdpr_cosim.studies.census_runner.CensusSession`, 50 seeds): the
+   whole run (FMU states restored, plan compiled with the seed's noise, initialization, stepping) and its
+   stepping alone (the engine's own clock), and the metrics; wall and CPU time.
+2. ``cdpr-cosim census SCENARIO --seeds N --workers W`` for N = ``--small`` and N = ``--seeds``, each in a
+   fresh process: wall time (worker start-up included), seeds per second, and the peak RSS (VmHWM) of the
+   parent and of each worker, to show that memory does not grow with N.
+3. The sweep path a census used to be (:func:`cdpr_cosim.studies.jobs.run_job`, one fresh run per seed, as
+   ``cdpr-cosim sweep`` with a ``seeds`` axis runs them) for ``--old-runs`` seeds on the same W workers: its
+   time per run, and the ratio to the census's.
+
+The machine may be shared: the load average before and after is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.harness import Measure, machine_info  # noqa: E402
+from cdpr_cosim.scenario import load_scenario  # noqa: E402
+
+PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
+
+
+def _hwm_kb() -> int:
+    """This process's peak RSS (VmHWM) [kB]."""
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+
+
+def worker_hwm(_: object) -> tuple[int, int]:
+    """In a worker: (pid, peak RSS [kB]), after a pause that keeps this worker busy so that the next probe goes
+    to another."""
+    time.sleep(0.3)
+    return os.getpid(), _hwm_kb()
+
+
+def child(scenario: str, seeds: int, workers: int) -> dict:
+    """One census in this (fresh) process: wall time, and the peak RSS of this process and of each worker."""
+    from cdpr_cosim.studies.census import run_census
+    from cdpr_cosim.studies.executors import LocalExecutor
+
+    executor = LocalExecutor(workers)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        result = run_census([load_scenario(scenario)], seeds, Path(tmp), executor=executor, plots=False)
+        wall = time.perf_counter() - t0
+        for _ in range(workers):
+            executor.submit(worker_hwm, None)
+        peaks = {}
+        while executor.pending:
+            _, (pid, kb), error = executor.next_done()
+            peaks[pid] = kb
+        executor.close()
+    counts = {o: c["count"] for o, c in next(iter(result.summaries.values()))["classes"].items()}
+    return {"seeds": seeds, "wall_s": wall, "census_wall_s": result.wall_time_s, "outcomes": counts,
+            "parent_peak_rss_mb": _hwm_kb() / 1024, "worker_peak_rss_mb": sorted(v / 1024 for v in peaks.values())}
+
+
+def per_run(scenario: str, seeds: int = 50) -> dict:
+    """Per-run cost in this process: whole run, stepping alone, metrics [ms] (wall) and CPU per run [ms]."""
+    from cdpr_cosim.studies.census_runner import CensusCriteria, CensusSession, census_row
+
+    sc = load_scenario(scenario)
+    session = CensusSession(sc)
+    session.run(0)  # warm-up: the native executor loaded
+    run_s = step_s = metrics_s = 0.0
+    with Measure() as m:
+        for seed in range(seeds):
+            t0 = time.perf_counter()
+            res = session.run(seed)
+            t1 = time.perf_counter()
+            census_row(res, sc, CensusCriteria())
+            metrics_s += time.perf_counter() - t1
+            run_s += t1 - t0
+            step_s += res.info.wall_time or 0.0
+    session.close()
+    return {"runs": seeds, "run_ms": 1e3 * run_s / seeds, "stepping_ms": 1e3 * step_s / seeds,
+            "metrics_ms": 1e3 * metrics_s / seeds, "wall_ms": 1e3 * m.wall / seeds, "cpu_ms": 1e3 * m.cpu / seeds}
+
+
+def old_path(scenario: str, runs: int, workers: int) -> dict:
+    """The sweep path: one fresh run per seed (run_job) on ``workers`` local processes, pool start included."""
+    from cdpr_cosim.studies.executors import LocalExecutor
+    from cdpr_cosim.studies.study import parse_study
+    from cdpr_cosim.studies.sweep import run_job, sweep_jobs
+
+    sc = load_scenario(scenario)
+    study = parse_study({"study": {"reference": "finest"},
+                         "steps": {"values": [sc.step], "algorithms": [sc.algorithm], "seeds": list(range(runs))}},
+                        "<benchmark>", scenario=sc)
+    jobs = sweep_jobs(study)
+    t0 = time.perf_counter()
+    executor = LocalExecutor(workers)
+    for job in jobs:
+        executor.submit(run_job, job)
+    while executor.pending:
+        executor.next_done()
+    executor.close()
+    wall = time.perf_counter() - t0
+    return {"runs": len(jobs), "wall_s": wall, "per_run_s": wall / len(jobs)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=1000)
+    p.add_argument("--small", type=int, default=200, help="the smaller N of the memory comparison")
+    p.add_argument("--old-runs", type=int, default=100, help="seeds run through the sweep path (at most 100)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--scenario", default=str(PAPER_NOISE))
+    p.add_argument("--out", help="write the figures as JSON to this file")
+    p.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.scenario, args.child, args.workers)))
+        return 0
+    machine = machine_info()
+    load_before = os.getloadavg()
+    single = per_run(args.scenario)
+    print(f"per run in one process ({single['runs']} seeds of {Path(args.scenario).name}): {single['run_ms']:.1f} ms "
+          f"(stepping {single['stepping_ms']:.1f} ms), metrics {single['metrics_ms']:.1f} ms; CPU "
+          f"{single['cpu_ms']:.1f} ms per run")
+    censuses = []
+    for n in (args.small, args.seeds):
+        out = subprocess.run([sys.executable, __file__, "--child", str(n), "--workers", str(args.workers),
+                              "--scenario", args.scenario], capture_output=True, text=True, check=True, cwd=ROOT)
+        record = json.loads(out.stdout.strip().splitlines()[-1])
+        censuses.append(record)
+        print(f"census of {n} seeds on {args.workers} workers: {record['wall_s']:.1f} s, "
+              f"{n / record['wall_s']:.1f} seeds/s, {1e3 * record['wall_s'] / n:.1f} ms per run; peak RSS "
+              f"parent {record['parent_peak_rss_mb']:.0f} MB, workers "
+              f"{', '.join(f'{v:.0f}' for v in record['worker_peak_rss_mb'])} MB; {record['outcomes']}")
+    old = old_path(args.scenario, args.old_runs, args.workers)
+    big = censuses[-1]
+    ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])
+    print(f"sweep path ({old['runs']} seeds, fresh run each, {args.workers} workers): {old['per_run_s'] * 1e3:.1f} ms "
+          f"per run, {old['per_run_s'] * args.seeds:.0f} s for {args.seeds} seeds: the census is {ratio:.1f}x faster")
+    load_after = os.getloadavg()
+    print(f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after, on {machine['cores']} cores")
+    if args.out:
+        record = {"benchmark": "census", "scenario": args.scenario, "workers": args.workers, "per_run": single,
+                  "censuses": censuses, "sweep_path": old, "speedup": ratio, "load_average_before": load_before,
+                  "load_average_after": load_after, "machine": machine["system"], "cores": machine["cores"],
+                  "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
