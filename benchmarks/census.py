@@ -7,11 +7,13 @@
    whole run (FMU states restored, plan compiled with the seed's noise, initialization, stepping) and its
    stepping alone (the engine's own clock), and the metrics; wall and CPU time.
 2. ``cdpr-cosim census SCENARIO --seeds N --workers W`` for N = ``--small`` and N = ``--seeds``, each in a
-   fresh process: wall time (worker start-up included), seeds per second, and the peak RSS (VmHWM) of the
-   parent and of each worker, to show that memory does not grow with N.
+   fresh process: wall time (worker start-up included), seeds per second, the workers' CPU time (what the
+   census costs on idle cores, whatever else the machine runs), and the peak RSS (VmHWM) of the parent and
+   of each worker, to show that memory does not grow with N.
 3. The sweep path a census used to be (:func:`cdpr_cosim.studies.jobs.run_job`, one fresh run per seed, as
    ``cdpr-cosim sweep`` with a ``seeds`` axis runs them) for ``--old-runs`` seeds on the same W workers: its
-   time per run, and the ratio to the census's.
+   time per run, and the ratio to the census's; and the ``cdpr-cosim sweep`` command itself with such a
+   study (one step, ``--old-runs`` seeds, no boundary search, no plots), process start included.
 
 The machine may be shared: the load average before and after is printed with the figures.
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -42,11 +45,12 @@ def _hwm_kb() -> int:
         return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
 
 
-def worker_hwm(_: object) -> tuple[int, int]:
-    """In a worker: (pid, peak RSS [kB]), after a pause that keeps this worker busy so that the next probe goes
-    to another."""
+def worker_hwm(_: object) -> tuple[int, int, float]:
+    """In a worker: (pid, peak RSS [kB], CPU time of the process so far [s]), after a pause that keeps this
+    worker busy so that the next probe goes to another."""
     time.sleep(0.3)
-    return os.getpid(), _hwm_kb()
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return os.getpid(), _hwm_kb(), ru.ru_utime + ru.ru_stime
 
 
 def child(scenario: str, seeds: int, workers: int) -> dict:
@@ -61,14 +65,15 @@ def child(scenario: str, seeds: int, workers: int) -> dict:
         wall = time.perf_counter() - t0
         for _ in range(workers):
             executor.submit(worker_hwm, None)
-        peaks = {}
+        peaks, cpu = {}, {}
         while executor.pending:
-            _, (pid, kb), error = executor.next_done()
-            peaks[pid] = kb
+            _, (pid, kb, seconds), error = executor.next_done()
+            peaks[pid], cpu[pid] = kb, seconds
         executor.close()
     counts = {o: c["count"] for o, c in next(iter(result.summaries.values()))["classes"].items()}
     return {"seeds": seeds, "wall_s": wall, "census_wall_s": result.wall_time_s, "outcomes": counts,
-            "parent_peak_rss_mb": _hwm_kb() / 1024, "worker_peak_rss_mb": sorted(v / 1024 for v in peaks.values())}
+            "workers_cpu_s": sum(cpu.values()), "parent_peak_rss_mb": _hwm_kb() / 1024,
+            "worker_peak_rss_mb": sorted(v / 1024 for v in peaks.values())}
 
 
 def per_run(scenario: str, seeds: int = 50) -> dict:
@@ -115,6 +120,22 @@ def old_path(scenario: str, runs: int, workers: int) -> dict:
     return {"runs": len(jobs), "wall_s": wall, "per_run_s": wall / len(jobs)}
 
 
+def sweep_command(scenario: str, runs: int, workers: int) -> dict:
+    """``cdpr-cosim sweep`` of a study with one step and a ``seeds`` axis of ``runs`` seeds (no boundary search,
+    no plots), in a fresh process: the command a census used to be."""
+    sc = load_scenario(scenario)
+    with tempfile.TemporaryDirectory() as tmp:
+        study = Path(tmp) / "seeds.toml"
+        study.write_text(f'[study]\nname = "seeds"\nscenario = "{Path(scenario).resolve()}"\nreference = "finest"\n'
+                         f'[steps]\nvalues = [{sc.step!r}]\nseeds = {list(range(runs))}\n')
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "cdpr_cosim.cli", "sweep", str(study), "--out", str(Path(tmp) / "out"),
+                        "--workers", str(workers), "--no-boundary", "--no-plots", "--quiet"], check=True, cwd=ROOT,
+                       capture_output=True)
+        wall = time.perf_counter() - t0
+    return {"runs": runs, "wall_s": wall, "per_run_s": wall / runs}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=1000)
@@ -143,17 +164,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"census of {n} seeds on {args.workers} workers: {record['wall_s']:.1f} s, "
               f"{n / record['wall_s']:.1f} seeds/s, {1e3 * record['wall_s'] / n:.1f} ms per run; peak RSS "
               f"parent {record['parent_peak_rss_mb']:.0f} MB, workers "
-              f"{', '.join(f'{v:.0f}' for v in record['worker_peak_rss_mb'])} MB; {record['outcomes']}")
+              f"{', '.join(f'{v:.0f}' for v in record['worker_peak_rss_mb'])} MB; workers' CPU "
+              f"{record['workers_cpu_s']:.1f} s ({1e3 * record['workers_cpu_s'] / n:.1f} ms per run, start-up "
+              f"included: {record['workers_cpu_s'] / args.workers:.1f} s on {args.workers} idle cores); "
+              f"{record['outcomes']}")
     old = old_path(args.scenario, args.old_runs, args.workers)
     big = censuses[-1]
     ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])
     print(f"sweep path ({old['runs']} seeds, fresh run each, {args.workers} workers): {old['per_run_s'] * 1e3:.1f} ms "
           f"per run, {old['per_run_s'] * args.seeds:.0f} s for {args.seeds} seeds: the census is {ratio:.1f}x faster")
+    command = sweep_command(args.scenario, args.old_runs, args.workers)
+    command_ratio = command["per_run_s"] / (big["wall_s"] / big["seeds"])
+    print(f"cdpr-cosim sweep with a seeds axis ({command['runs']} seeds, {args.workers} workers, process start "
+          f"included): {command['wall_s']:.1f} s, {command['per_run_s'] * 1e3:.1f} ms per run, "
+          f"{command['per_run_s'] * args.seeds:.0f} s for {args.seeds} seeds: the census is "
+          f"{command_ratio:.1f}x faster")
     load_after = os.getloadavg()
     print(f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after, on {machine['cores']} cores")
     if args.out:
         record = {"benchmark": "census", "scenario": args.scenario, "workers": args.workers, "per_run": single,
-                  "censuses": censuses, "sweep_path": old, "speedup": ratio, "load_average_before": load_before,
+                  "censuses": censuses, "sweep_path": old, "speedup": ratio,
+                  "sweep_command": command, "speedup_over_sweep_command": command_ratio,
+                  "load_average_before": load_before,
                   "load_average_after": load_after, "machine": machine["system"], "cores": machine["cores"],
                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         Path(args.out).write_text(json.dumps(record, indent=2) + "\n")

@@ -33,8 +33,8 @@ from cdpr_cosim.studies.census_report import markdown, plot_census, scenario_sum
 from cdpr_cosim.studies.census_rows import CensusError, Journal
 from cdpr_cosim.studies.census_runner import CensusCriteria, CensusJob, run_chunk, scenario_digest
 
-#: the most seeds of one census (per scenario)
-MAX_CENSUS_SEEDS = 10_000_000
+#: the most seeds of one census (per scenario; the parent keeps one line of text, about 0.3 kB, per run)
+MAX_CENSUS_SEEDS = 1_000_000
 #: the most seeds a job carries (fewer when there are few seeds per worker, so that all workers get some)
 MAX_CHUNK = 8
 

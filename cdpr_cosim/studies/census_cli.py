@@ -35,6 +35,9 @@ def _cmd_census(args: argparse.Namespace) -> int:
         print(f"cdpr-cosim: interrupted; the runs finished so far are in {out / 'census_rows.csv'} (the same "
               "command resumes)", file=sys.stderr)
         raise
+    except BaseException:  # a refused input (another census in --out, an infeasible start): no worker left behind
+        executor.close(cancel=True)
+        raise
     executor.close()
     print(f"census of seeds {args.first}..{args.first + args.seeds - 1}: {result.ran} runs on {result.executor} in "
           f"{result.wall_time_s:.1f} s ({len(result.rows) - result.ran} from the journal)")

@@ -138,7 +138,7 @@ class CensusSession:
         cosim = system.build(sc)
         try:
             self.states = [c.get_state() for c in cosim.components.values()]
-        except (ComponentError, AttributeError, OSError):
+        except Exception:  # noqa: BLE001 - no FMU state (capability, interface): a fresh run per seed
             cosim.close()
             self.fast = False
             return
