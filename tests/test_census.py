@@ -217,3 +217,13 @@ def test_bad_scenarios_are_one_line_with_exit_status_2(serial, short, tmp_path, 
     assert main(["census", *map(str, files), "--seeds", "3", "--out", str(out), "--quiet", "--workers", "0"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_the_damping_law_ends_well_for_the_first_40_seeds(tmp_path):
+    """The census of damped_noise.toml over seeds 0..39 at the default criteria: every run ends well, as the
+    sway-damping law's own acceptance test (tests/test_sway_damping.py) finds run by run."""
+    result = run_census([load_scenario(ROOT / "scenarios" / "damped_noise.toml")], 40, tmp_path, plots=False)
+    classes = result.summaries["damped_noise"]["classes"]
+    assert classes["ends well"]["seeds"] == list(range(40))
+    assert classes["ends well"]["interval95"] == [pytest.approx(40 / (40 + Z95**2), rel=1e-12), 1.0]
