@@ -115,9 +115,16 @@ def old_path(scenario: str, runs: int, workers: int) -> dict:
         executor.submit(run_job, job)
     while executor.pending:
         executor.next_done()
-    executor.close()
     wall = time.perf_counter() - t0
-    return {"runs": len(jobs), "wall_s": wall, "per_run_s": wall / len(jobs)}
+    for _ in range(workers):
+        executor.submit(worker_hwm, None)
+    cpu = {}
+    while executor.pending:
+        _, (pid, _, seconds), _ = executor.next_done()
+        cpu[pid] = seconds
+    executor.close()
+    return {"runs": len(jobs), "wall_s": wall, "per_run_s": wall / len(jobs), "workers_cpu_s": sum(cpu.values()),
+            "cpu_per_run_s": sum(cpu.values()) / len(jobs)}
 
 
 def sweep_command(scenario: str, runs: int, workers: int) -> dict:
@@ -171,8 +178,10 @@ def main(argv: list[str] | None = None) -> int:
     old = old_path(args.scenario, args.old_runs, args.workers)
     big = censuses[-1]
     ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])
+    cpu_ratio = old["cpu_per_run_s"] / (big["workers_cpu_s"] / big["seeds"])
     print(f"sweep path ({old['runs']} seeds, fresh run each, {args.workers} workers): {old['per_run_s'] * 1e3:.1f} ms "
-          f"per run, {old['per_run_s'] * args.seeds:.0f} s for {args.seeds} seeds: the census is {ratio:.1f}x faster")
+          f"per run, {old['per_run_s'] * args.seeds:.0f} s for {args.seeds} seeds: the census is {ratio:.1f}x faster; "
+          f"workers' CPU {old['cpu_per_run_s'] * 1e3:.1f} ms per run, {cpu_ratio:.1f}x the census's")
     command = sweep_command(args.scenario, args.old_runs, args.workers)
     command_ratio = command["per_run_s"] / (big["wall_s"] / big["seeds"])
     print(f"cdpr-cosim sweep with a seeds axis ({command['runs']} seeds, {args.workers} workers, process start "
@@ -183,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after, on {machine['cores']} cores")
     if args.out:
         record = {"benchmark": "census", "scenario": args.scenario, "workers": args.workers, "per_run": single,
-                  "censuses": censuses, "sweep_path": old, "speedup": ratio,
+                  "censuses": censuses, "sweep_path": old, "speedup": ratio, "cpu_speedup": cpu_ratio,
                   "sweep_command": command, "speedup_over_sweep_command": command_ratio,
                   "load_average_before": load_before,
                   "load_average_after": load_after, "machine": machine["system"], "cores": machine["cores"],
