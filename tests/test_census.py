@@ -227,3 +227,36 @@ def test_the_damping_law_ends_well_for_the_first_40_seeds(tmp_path):
     classes = result.summaries["damped_noise"]["classes"]
     assert classes["ends well"]["seeds"] == list(range(40))
     assert classes["ends well"]["interval95"] == [pytest.approx(40 / (40 + Z95**2), rel=1e-12), 1.0]
+
+
+def test_a_census_stopped_by_sigterm_keeps_its_runs_and_resumes_to_the_same_rows(short, tmp_path):
+    """SIGTERM to `cdpr-cosim census` with 2 workers: exit status 130, the finished runs in the journal; the same
+    command then runs only the others, and census.csv is that of a census never interrupted."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    n = 300
+    out = tmp_path / "stopped"
+    command = [sys.executable, "-m", "cdpr_cosim.cli", "census", str(short), "--seeds", str(n), "--out", str(out),
+               "--workers", "2", "--quiet", "--no-plots"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    journal = out / JOURNAL
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.is_file() and journal.read_text().count("\n") >= 2 + 10:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    kept = journal.read_text().count("\n") - 2
+    assert 10 <= kept < n
+    resumed = run_census([load_scenario(short)], n, out, executor=SerialExecutor(), plots=False)
+    assert resumed.ran == n - kept
+    run_census([load_scenario(short)], n, tmp_path / "whole", executor=SerialExecutor(), plots=False)
+    assert (out / TABLE).read_bytes() == (tmp_path / "whole" / TABLE).read_bytes()

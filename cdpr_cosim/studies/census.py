@@ -13,15 +13,18 @@ well*, *completes badly* or *fails* (:class:`~cdpr_cosim.studies.census_runner.C
 The jobs (a few seeds of one scenario each) go to the executors of a sweep (:mod:`.executors`: this process,
 local worker processes, a Dask cluster). Rows do not depend on which worker ran a seed nor in which order: a
 run depends on its scenario and seed alone. Ctrl-C stops the workers; the journal keeps every finished run,
-and the same command resumes the census.
+and the same command resumes the census. A SIGTERM is a Ctrl-C.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import signal
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -94,6 +97,24 @@ def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
     return out, built, {inst: file_sha256(p) for inst, p in files.items()}
 
 
+@contextlib.contextmanager
+def _sigterm_is_ctrl_c() -> Iterator[None]:
+    """Within the block a SIGTERM raises KeyboardInterrupt (in the main thread), so that the census kills and
+    reaps its workers and keeps its journal, as for Ctrl-C."""
+
+    def interrupt(signum, frame) -> None:  # noqa: ANN001
+        raise KeyboardInterrupt
+
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread: nothing to install
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def census_arguments(scenarios: list[Scenario], n_seeds: int, first: int, criteria: CensusCriteria,
                      hashes: list[dict[str, str]]) -> dict:
     """What the rows of a census depend on (the journal's first line): scenarios, seeds, criteria, FMUs."""
@@ -131,6 +152,8 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     bar = None
     errors: dict[tuple[str, int], str] = {}
     ran = 0
+    signals = contextlib.ExitStack()
+    signals.enter_context(_sigterm_is_ctrl_c())
     try:
         todo = [(i, s) for i in range(len(scenarios)) for s in range(first, first + n_seeds)
                 if not journal.done(names[i], s)]
@@ -164,6 +187,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
             executor.close(cancel=True)
         raise
     finally:
+        signals.close()
         if bar is not None:
             bar.close()
         journal.close()
