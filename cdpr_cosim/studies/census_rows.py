@@ -92,6 +92,9 @@ class Journal:
             differ = sorted(k for k in set(theirs) | set(self.arguments) if theirs.get(k) != self.arguments.get(k))
             raise CensusError(f"{self.path} holds a census with other arguments ({', '.join(differ)} differ); "
                               "use another --out, or the same arguments to resume it")
+        if len(lines) < 2 or lines[1] != header:
+            raise CensusError(f"{self.path}: its columns are not those of this version's census rows; use another "
+                              "--out or remove the file")
         kept = [head, header]
         for line in lines[2:]:
             if not line.endswith("\n"):
