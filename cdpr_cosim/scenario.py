@@ -36,6 +36,7 @@ from cdpr_cosim.scenario_bounds import (
     pole_pair,
     pose,
 )
+from cdpr_cosim.scenario_coupling import COUPLING_RUN_KEYS, coupling_to_dict, parse_component_steps
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -75,6 +76,8 @@ class Scenario:
     engine: str = "auto"
     on_discard: str = "stop"
     min_step: float | None = None
+    #: a component's own step [s] (multi-rate: a whole multiple of ``step``), by instance; only those > step
+    component_steps: dict[str, float] = field(default_factory=dict)
     tilt_max_deg: float | None = None
     room_limit: bool = False
     stop_on_singular: bool = False
@@ -165,7 +168,7 @@ def _endpoint(value: Any, where: str) -> str:
 
 SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
-            "min_step")
+            "min_step", *COUPLING_RUN_KEYS)
 
 
 def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
@@ -198,6 +201,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if "min_step" in run:
         sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True, low=MIN_TIME)
     check_run_size(sc, where)
+    parse_component_steps(sc, run, INSTANCES, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -394,7 +398,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     data: dict[str, Any] = {
         "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
                 "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine,
-                "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {})},
+                "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {}),
+                **coupling_to_dict(sc)},
         "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
                    "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
         "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},

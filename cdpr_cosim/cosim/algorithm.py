@@ -100,6 +100,8 @@ class CoSimulation:
     on_discard: str = "stop"
     min_step: float | None = None
     injections: list[Injection] = field(default_factory=list)
+    #: a component's own step as a whole number of exchange steps (multi-rate, see :mod:`.plan`), by name
+    rates: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -113,7 +115,7 @@ class CoSimulation:
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
-                                             self.start_time, self.n_steps, self.algorithm)
+                                             self.start_time, self.n_steps, self.algorithm, self.rates)
         check_engine(self.engine, self.on_discard, self.plan)
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)

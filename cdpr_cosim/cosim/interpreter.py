@@ -15,9 +15,11 @@ from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GATHER, OP_SET, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
 
 
-def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | None = None) -> int:
+def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | None = None, span: int = 1) -> int:
     """One operation of exchange step ``k`` at time ``t`` [s] (DOSTEP over ``h``, default the plan's step).
 
+    ``span`` > 1: a DOSTEP of a component with its own step of ``span`` exchange steps, run in the last of
+    them (:mod:`.plan`): it steps from t0 + (k + 1 - span) H over span H, whatever ``t`` is.
     Returns the FMI status of a DOSTEP (OK or Warning, or Discard when ``h`` is given: the caller decides);
     raises :class:`ComponentError` for any other failed call."""
     if op == OP_GATHER:
@@ -28,7 +30,10 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
         return 0
     if op == OP_DOSTEP:
         c = plan.components[arg]
-        status = c.do_step(t, plan.step if h is None else h)
+        if span > 1:
+            status = c.do_step(plan.start_time + (k + 1 - span) * plan.step, plan.step * span)
+        else:
+            status = c.do_step(t, plan.step if h is None else h)
         if status > 1 and not (h is not None and status == 2):
             c.check(status, c.step_function)
         return status
@@ -67,9 +72,26 @@ class PythonEngine:
         plan, rec = self.plan, self.rec
         ops = plan.ops
         H, t0 = plan.step, plan.start_time
+        if plan.schedule is not None:
+            self._run_scheduled(k0, k1)
+            return
         for k in range(k0, k1):
             self.k = k
             record_row(plan, rec, k)
             t = t0 + k * H
             for op, arg in ops:
                 execute(plan, op, arg, k, t)
+
+    def _run_scheduled(self, k0: int, k1: int) -> None:
+        """:meth:`run` for a multi-rate plan: an operation runs in step k when k % period == phase."""
+        plan, rec = self.plan, self.rec
+        H, t0 = plan.step, plan.start_time
+        scheduled = [(op, arg, period, phase) for (op, arg), (period, phase) in
+                     zip(plan.ops, plan.schedule, strict=True)]
+        for k in range(k0, k1):
+            self.k = k
+            record_row(plan, rec, k)
+            t = t0 + k * H
+            for op, arg, period, phase in scheduled:
+                if period == 1 or k % period == phase:
+                    execute(plan, op, arg, k, t, span=period)

@@ -48,7 +48,7 @@ class _Gather(ctypes.Structure):
 
 
 class _Op(ctypes.Structure):
-    _fields_ = [("op", ctypes.c_int), ("arg", ctypes.c_int)]
+    _fields_ = [("op", ctypes.c_int), ("arg", ctypes.c_int), ("every", ctypes.c_int), ("phase", ctypes.c_int)]
 
 
 class _Plan(ctypes.Structure):
@@ -152,7 +152,9 @@ class NativeEngine:
         self._gathers = (_Gather * max(len(gathers), 1))(*gathers)
         ops = [(FMI3_OPS[op] if op in FMI3_OPS and version[self._owner(plan, op, arg)] == 3 else op, arg)
                for op, arg in plan.ops]
-        self._ops = (_Op * max(len(ops), 1))(*[_Op(op, arg) for op, arg in ops])
+        schedule = plan.schedule or [(1, 0)] * len(ops)
+        self._ops = (_Op * max(len(ops), 1))(*[_Op(op, arg, every, phase)
+                                               for (op, arg), (every, phase) in zip(ops, schedule, strict=True)])
         self._plan = _Plan(
             ctypes.addressof(self._components), ctypes.addressof(self._blocks), ctypes.addressof(self._gathers),
             ctypes.addressof(self._ops), len(ops), plan.start_time, plan.step, plan.y.ctypes.data, len(plan.y),

@@ -14,7 +14,15 @@ A plan owns the master's buffers: ``y`` (every Real output, in component order),
 output), one buffer per gathered input set, and the I/O block of every FMU call
 (:meth:`~cdpr_cosim.cosim.component.FmuComponent.io_block`: FMI 2.0 or 3.0, the plan does not care). Its
 ``ops`` are (op code, argument) pairs over those: GATHER (copy connected outputs into an input buffer, adding
-the injected values of that step), SET and GET (one block), DOSTEP (one component). The engines
+the injected values of that step), SET and GET (one block), DOSTEP (one component).
+
+**Multi-rate** (a component's own step ``m H``, ``rates[name] = m`` > 1): the plan's ``schedule`` gives every
+operation a (period, phase); the engines execute it in exchange step k only when ``k % period == phase``.
+A slow component's DOSTEP and GETs run in the last base step of its own step (phase m - 1), stepping
+t_k+1-m -> t_k+1 over m H; its input operations run at phase m - 1 too with Gauss-Seidel (it reads the latest
+outputs at its place in the order, like a fast one), at phase 0 with Jacobi (the outputs at the start of its
+step t_jm). Its outputs therefore change only at the exchange points t_jm and are held in between. With
+every rate 1 there is no schedule: the plan is the single-rate one, operation for operation. The engines
 (:mod:`~cdpr_cosim.cosim.interpreter`, :mod:`~cdpr_cosim.cosim.native`, :mod:`~cdpr_cosim.cosim.retry`)
 execute a plan; they never build one.
 """
@@ -98,6 +106,11 @@ class ExchangePlan:
     #: recorded injection columns: name -> values over exchange steps (n_steps + 1,)
     injected_columns: dict[str, np.ndarray]
     ops: list[Op] = dataclasses.field(default_factory=list)
+    #: each component's step as a whole number of exchange steps, by name (absent: 1, the base step)
+    rates: dict[str, int] = dataclasses.field(default_factory=dict)
+    #: per operation of :attr:`ops`, (period, phase): run in exchange step k only when k % period == phase;
+    #: None (every rate 1): every operation in every step
+    schedule: list[tuple[int, int]] | None = None
 
     @property
     def order(self) -> list[str]:
@@ -118,8 +131,14 @@ class ExchangePlan:
 
     def with_ops(self, ops: list[Op]) -> ExchangePlan:
         """The same buffers and blocks with other operations per exchange step (e.g. a benchmark's reduced
-        step); the blocks list is shared, so :meth:`add_block` on either adds to both."""
-        return dataclasses.replace(self, ops=list(ops))
+        step), every one of them run in every step (no schedule); the blocks list is shared, so
+        :meth:`add_block` on either adds to both."""
+        return dataclasses.replace(self, ops=list(ops), schedule=None)
+
+    def span(self, op_index: int) -> int:
+        """The number of base steps a DOSTEP at ``op_index`` covers (its component's rate; 1 without a
+        schedule)."""
+        return 1 if self.schedule is None else self.schedule[op_index][0]
 
     def call_of(self, op_index: int) -> tuple[FmuComponent, str]:
         """The component and FMI function of operation ``op_index`` of :attr:`ops` (to name a failure)."""
@@ -136,14 +155,16 @@ class ExchangePlan:
 
 def build_plan(components: dict[str, FmuComponent], order: list[str], connections: list[Connection],
                injections: list[Injection], step: float, start_time: float, n_steps: int,
-               algorithm: str) -> ExchangePlan:
+               algorithm: str, rates: dict[str, int] | None = None) -> ExchangePlan:
     """Compile one exchange step of the components (stepped in ``order``) joined by ``connections``.
 
-    ``injections`` add values to connected inputs (every target must be fed by a connection). Only Real
+    ``injections`` add values to connected inputs (every target must be fed by a connection). ``rates``
+    gives a component its own step, a whole number of exchange steps (see the module docstring). Only Real
     connections are supported. Raises ValueError (InjectionError) for what cannot be compiled.
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm '{algorithm}' is not one of {ALGORITHMS}")
+    rates = check_rates(rates or {}, order, n_steps)
     comps = [components[n] for n in order]
     real_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Real"]
     bool_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Boolean"]
@@ -151,7 +172,8 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
     yb = np.zeros(max(len(bool_out), 1), dtype=np.int32)
     plan = ExchangePlan(comps, algorithm, step, start_time, n_steps, y, yb, [f"{i}.{v}" for i, v in real_out],
                         [f"{i}.{v}" for i, v in bool_out], [], [], {c.name: [] for c in comps},
-                        {c.name: [] for c in comps}, InputColumns([], np.zeros(0, dtype=np.intp), None), {})
+                        {c.name: [] for c in comps}, InputColumns([], np.zeros(0, dtype=np.intp), None), {},
+                        rates=rates)
     offset = boffset = 0
     for c in comps:
         names = [v for i, v in real_out if i == c.name]
@@ -177,8 +199,28 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
         if cols:
             plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
                                                 None if injected_all is None else injected_all[:, cols])
-    plan.ops = _step_ops(plan)
+    plan.ops, plan.schedule = _step_ops(plan)
     return plan
+
+
+#: the largest component rate (base steps per component step)
+MAX_RATE = 1_000_000
+
+
+def check_rates(rates: dict[str, int], order: list[str], n_steps: int) -> dict[str, int]:
+    """The rates > 1 of known components, each an integer in 1..MAX_RATE dividing ``n_steps`` (ValueError)."""
+    out = {}
+    for name, m in rates.items():
+        if name not in order:
+            raise ValueError(f"a step for '{name}', which is not a component (known: {', '.join(order)})")
+        if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= MAX_RATE:
+            raise ValueError(f"component '{name}': its rate must be an integer in 1..{MAX_RATE}, got {m!r:.40}")
+        if n_steps % m:
+            raise ValueError(f"component '{name}': its step of {m} exchange steps does not divide the run's "
+                             f"{n_steps} exchange steps")
+        if m > 1:
+            out[name] = m
+    return out
 
 
 def _injected_matrix(plan: ExchangePlan, injections: list[Injection], in_names: list[tuple[str, str]],
@@ -220,20 +262,28 @@ def _input_ops(plan: ExchangePlan, c: FmuComponent, names: list[str], src: np.nd
     return [(OP_GATHER, len(plan.gathers) - 1), (OP_SET, plan.add_block(c.io_block(names, "Real", buffer)))]
 
 
-def _step_ops(plan: ExchangePlan) -> list[Op]:
-    """The operations of one exchange step, in order (see the module docstring for the semantics)."""
-    ops: list[Op] = []
+def _step_ops(plan: ExchangePlan) -> tuple[list[Op], list[tuple[int, int]] | None]:
+    """The operations of one exchange step, in order, and their schedule (None when every rate is 1; see
+    the module docstring for the semantics)."""
+    tagged: list[tuple[Op, str, bool]] = []  # (operation, component, is an input operation)
     index = {c.name: i for i, c in enumerate(plan.components)}
     names = plan.order
     if plan.algorithm == "jacobi":
         for name in names:
-            ops += plan.transfers[name]
-        ops += [(OP_DOSTEP, index[name]) for name in names]
+            tagged += [(op, name, True) for op in plan.transfers[name]]
+        tagged += [((OP_DOSTEP, index[name]), name, False) for name in names]
         for name in names:
-            ops += [(OP_GET, b) for b in plan.reads[name]]
+            tagged += [((OP_GET, b), name, False) for b in plan.reads[name]]
     else:
         for name in names:
-            ops += plan.transfers[name]
-            ops.append((OP_DOSTEP, index[name]))
-            ops += [(OP_GET, b) for b in plan.reads[name]]
-    return ops
+            tagged += [(op, name, True) for op in plan.transfers[name]]
+            tagged.append(((OP_DOSTEP, index[name]), name, False))
+            tagged += [((OP_GET, b), name, False) for b in plan.reads[name]]
+    ops = [op for op, _, _ in tagged]
+    if not plan.rates:
+        return ops, None
+    schedule = []
+    for _, name, is_input in tagged:
+        m = plan.rates.get(name, 1)
+        schedule.append((m, 0 if m == 1 or (is_input and plan.algorithm == "jacobi") else m - 1))
+    return ops, schedule

@@ -4,7 +4,8 @@
  * The Python master (cdpr_cosim.cosim.algorithm) decides everything: which components, in which order,
  * which variables are read and written, where noise is added and what is recorded. It compiles that into
  * a plan: a short list of operations that is the same for every exchange step. This file only runs the
- * list, step after step, calling the FMUs' own fmi2 (or fmi3) functions through the pointers it is given, so
+ * list, step after step (an operation of a component with its own, longer step only in the steps its
+ * period and phase name), calling the FMUs' own fmi2 (or fmi3) functions through the pointers it is given, so
  * that an exchange step costs what its FMU calls cost. An FMI 3.0 component has its own operation variants
  * (SET3, GET3, DOSTEP3): its getters and setters take the number of values, its Booleans are C bool, its
  * doStep has out-arguments; the native engine picks the variant by the component's version. cdpr_cosim.cosim.algorithm runs the very same plan in
@@ -68,7 +69,9 @@ typedef struct {
 
 typedef struct {
     int op;
-    int arg; /* gather, block or component index */
+    int arg;    /* gather, block or component index */
+    int every;  /* run in exchange step k only when k % every == phase (1: every step) */
+    int phase;
 } PlanOp;
 
 typedef struct {
@@ -121,6 +124,13 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
         for (j = 0; j < p->n_ops; j++) {
             const PlanOp *op = &p->ops[j];
             int st = 0;
+            /* a component with its own step of every base steps: DOSTEP from t_(k+1-every) over every h */
+            double tc = t, hc = p->h;
+            if (op->every > 1) {
+                if (k % op->every != op->phase) continue;
+                tc = p->t0 + (double)(k + 1 - op->every) * p->h;
+                hc = p->h * (double)op->every;
+            }
             switch (op->op) {
             case OP_GATHER: {
                 const PlanGather *g = &p->gathers[op->arg];
@@ -147,7 +157,7 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
             }
             case OP_DOSTEP: {
                 const PlanComponent *c = &p->components[op->arg];
-                st = c->do_step(c->handle, t, p->h, 1);
+                st = c->do_step(c->handle, tc, hc, 1);
                 break;
             }
             case OP_SET3: {
@@ -179,7 +189,7 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
                 const PlanComponent *c = &p->components[op->arg];
                 bool event = false, terminate = false, early = false;
                 double last = 0.0;
-                st = c->do_step3(c->handle, t, p->h, true, &event, &terminate, &early, &last);
+                st = c->do_step3(c->handle, tc, hc, true, &event, &terminate, &early, &last);
                 if (terminate && st < 3) st = 3; /* the FMU asked to end the simulation */
                 break;
             }

@@ -1,0 +1,63 @@
+"""The coupling keys of a scenario's ``[run]``: component steps (multi-rate), input extrapolation and real-time
+pacing; parsed here so that :mod:`cdpr_cosim.scenario` stays short. The semantics are in docs/scenarios.md
+("Multi-rate, extrapolation, real time") and :mod:`cdpr_cosim.cosim.plan`.
+
+Each check raises :class:`~cdpr_cosim.validation.ScenarioError` with a one-line message naming the file and
+the key, like the rest of the schema.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from cdpr_cosim.cosim.plan import MAX_RATE
+from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
+from cdpr_cosim.timegrid import whole_multiple
+from cdpr_cosim.validation import ScenarioError
+from cdpr_cosim.validation import expect_number as _number
+from cdpr_cosim.validation import expect_table as _table
+
+if TYPE_CHECKING:
+    from cdpr_cosim.scenario import Scenario
+
+#: the keys of [run] parsed here
+COUPLING_RUN_KEYS = ("component_steps",)
+
+
+def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], where: Callable[[str], str]) -> None:
+    """``[run] component_steps = { controller = 0.01 }``: a component's own step [s], a whole multiple (>= 1)
+    of ``run.step`` that divides ``run.stop_time``; sets ``sc.component_steps`` (only the steps > run.step).
+    Needs sc.step, sc.stop_time and sc.on_discard."""
+    table = _table(run.get("component_steps", {}), where("run.component_steps"))
+    steps: dict[str, float] = {}
+    for name, value in table.items():
+        key = where(f"run.component_steps.{name}")
+        if name not in instances:
+            raise ScenarioError(f"{key}: no component '{name}' (known: {', '.join(instances)})")
+        h = _number(value, key, positive=True, low=MIN_TIME, high=MAX_TIME)
+        m = whole_multiple(h, sc.step)
+        if m is None:
+            raise ScenarioError(f"{key}: {h:g} s is not a whole multiple (>= 1) of the exchange step run.step = "
+                                f"{sc.step:g} s")
+        if m > MAX_RATE:
+            raise ScenarioError(f"{key}: {h:g} s is {m} exchange steps; at most {MAX_RATE} are allowed")
+        if whole_multiple(sc.stop_time, h) is None:
+            raise ScenarioError(f"{key}: the stop time {sc.stop_time:g} s is not a whole multiple of {h:g} s")
+        if m > 1:
+            steps[name] = h
+    if steps and sc.on_discard == "retry":
+        raise ScenarioError(f"{where('run.component_steps')}: on_discard = \"retry\" cannot redo the steps of "
+                            "components with their own step: use on_discard = \"stop\"")
+    sc.component_steps = steps
+
+
+def component_rates(sc: Scenario) -> dict[str, int]:
+    """Each component's own step as a whole number of exchange steps (only those > 1)."""
+    rates = {name: whole_multiple(h, sc.step) for name, h in sc.component_steps.items()}
+    return {name: m for name, m in rates.items() if m is not None and m > 1}
+
+
+def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
+    """The coupling keys of ``[run]`` in canonical form (only those that differ from the defaults)."""
+    return {"component_steps": dict(sc.component_steps)} if sc.component_steps else {}
