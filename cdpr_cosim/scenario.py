@@ -36,7 +36,14 @@ from cdpr_cosim.scenario_bounds import (
     pole_pair,
     pose,
 )
-from cdpr_cosim.scenario_coupling import COUPLING_RUN_KEYS, coupling_to_dict, parse_component_steps
+from cdpr_cosim.scenario_coupling import (
+    COUPLING_RUN_KEYS,
+    check_extrapolation,
+    coupling_to_dict,
+    extrapolation_name,
+    parse_component_steps,
+    parse_extrapolation,
+)
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -78,6 +85,10 @@ class Scenario:
     min_step: float | None = None
     #: a component's own step [s] (multi-rate: a whole multiple of ``step``), by instance; only those > step
     component_steps: dict[str, float] = field(default_factory=dict)
+    #: the default input extrapolation of every connection ("hold", "linear", "quadratic")
+    extrapolation: str = "hold"
+    #: a ``[[connection]]`` entry's own extrapolation, by its ``to`` endpoint
+    connection_extrapolation: dict[str, str] = field(default_factory=dict)
     tilt_max_deg: float | None = None
     room_limit: bool = False
     stop_on_singular: bool = False
@@ -202,6 +213,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True, low=MIN_TIME)
     check_run_size(sc, where)
     parse_component_steps(sc, run, INSTANCES, where)
+    parse_extrapolation(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -287,9 +299,13 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         sc.noise.append(NoiseEntry(names, power, sample_time,
                                    None if seed is None else _integer(seed, where(f"{key}.seed"), 0, MAX_SEED)))
 
-    for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
+    for key, entry in _entries(data, "connection", ("from", "to", "extrapolation"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
+        if "extrapolation" in entry:
+            name = extrapolation_name(entry["extrapolation"], where(f"{key}.extrapolation"))
+            check_extrapolation(sc, name, where(f"{key}.extrapolation"))
+            sc.connection_extrapolation[sc.connections[-1][1]] = name
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
     check_room(sc, where)
@@ -365,14 +381,16 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
-                   algorithm: str | None = None, engine: str | None = None) -> Scenario:
+                   algorithm: str | None = None, engine: str | None = None,
+                   extrapolation: str | None = None) -> Scenario:
     """A copy of the scenario with the command line's overrides of ``[run]`` applied, validated by
     :func:`parse_scenario`'s own checks: a message names the option (``--step``), or the key that conflicts
     with it (``noise[0].sample_time (with --step)``)."""
     import copy
 
     given = {key: value for key, value in (("step", step), ("seed", seed), ("algorithm", algorithm),
-                                           ("engine", engine)) if value is not None}
+                                           ("engine", engine), ("extrapolation", extrapolation))
+             if value is not None}
     path = str(sc.source or "<scenario>")
     options = ", ".join(f"--{key}" for key in given)
 
@@ -420,6 +438,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,
                    **({"seed": e.seed} if e.seed is not None else {})} for e in sc.noise],
-        "connection": [{"from": a, "to": b} for a, b in sc.connections],
+        "connection": [{"from": a, "to": b, **({"extrapolation": sc.connection_extrapolation[b]}
+                                                if b in sc.connection_extrapolation else {})}
+                       for a, b in sc.connections],
     }
     return data

@@ -11,18 +11,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from cdpr_cosim.cosim.plan import MAX_RATE
+from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
 from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError
 from cdpr_cosim.validation import expect_number as _number
+from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
 
 if TYPE_CHECKING:
     from cdpr_cosim.scenario import Scenario
 
 #: the keys of [run] parsed here
-COUPLING_RUN_KEYS = ("component_steps",)
+COUPLING_RUN_KEYS = ("component_steps", "extrapolation")
 
 
 def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], where: Callable[[str], str]) -> None:
@@ -52,6 +53,41 @@ def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], w
     sc.component_steps = steps
 
 
+def extrapolation_name(value: Any, where: str) -> str:
+    """An extrapolation: ``"hold"``, ``"linear"`` or ``"quadratic"``."""
+    return _string(value, where, tuple(EXTRAPOLATIONS))
+
+
+def parse_extrapolation(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] extrapolation``: the default of every connection (hold); sets ``sc.extrapolation``. Needs
+    sc.on_discard and sc.component_steps."""
+    sc.extrapolation = extrapolation_name(run.get("extrapolation", "hold"), where("run.extrapolation"))
+    check_extrapolation(sc, sc.extrapolation, where("run.extrapolation"))
+
+
+def check_extrapolation(sc: Scenario, name: str, where: str) -> None:
+    """An extrapolation other than hold needs on_discard = "stop" and no component step of its own."""
+    if name == "hold":
+        return
+    if sc.on_discard == "retry":
+        raise ScenarioError(f"{where}: on_discard = \"retry\" cannot redo steps with extrapolated inputs: use "
+                            "on_discard = \"stop\"")
+    if sc.component_steps:
+        raise ScenarioError(f"{where}: \"{name}\" is not combined with run.component_steps (multi-rate): the "
+                            "components with their own step exchange by hold")
+
+
+def extrapolation_orders(sc: Scenario, connections: list) -> dict[tuple[str, str], int]:  # noqa: ANN001
+    """The extrapolation order of every input the ``connections`` (:class:`~cdpr_cosim.cosim.connections.
+    Connection`) feed that does not hold: its ``[[connection]]`` entry's, else ``[run] extrapolation``."""
+    orders = {}
+    for conn in connections:
+        name = sc.connection_extrapolation.get(f"{conn.dst}.{conn.dst_var}", sc.extrapolation)
+        if EXTRAPOLATIONS[name]:
+            orders[(conn.dst, conn.dst_var)] = EXTRAPOLATIONS[name]
+    return orders
+
+
 def component_rates(sc: Scenario) -> dict[str, int]:
     """Each component's own step as a whole number of exchange steps (only those > 1)."""
     rates = {name: whole_multiple(h, sc.step) for name, h in sc.component_steps.items()}
@@ -60,4 +96,7 @@ def component_rates(sc: Scenario) -> dict[str, int]:
 
 def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
     """The coupling keys of ``[run]`` in canonical form (only those that differ from the defaults)."""
-    return {"component_steps": dict(sc.component_steps)} if sc.component_steps else {}
+    out: dict[str, Any] = {"component_steps": dict(sc.component_steps)} if sc.component_steps else {}
+    if sc.extrapolation != "hold":
+        out["extrapolation"] = sc.extrapolation
+    return out

@@ -37,7 +37,7 @@ from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry, preset
 from cdpr_cosim.model.sway_damping import LAW_CODES
 from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
-from cdpr_cosim.scenario_coupling import component_rates
+from cdpr_cosim.scenario_coupling import component_rates, extrapolation_orders
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
            "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
@@ -267,7 +267,8 @@ def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | N
         engine = "python" if sc.on_discard == "retry" else sc.engine
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
                             sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
-                            min_step=sc.min_step, injections=injections or [], rates=component_rates(sc))
+                            min_step=sc.min_step, injections=injections or [], rates=component_rates(sc),
+                            extrapolation=extrapolation_orders(sc, connections))
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         for comp in components.values():
             comp.close()

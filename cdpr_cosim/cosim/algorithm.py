@@ -102,6 +102,8 @@ class CoSimulation:
     injections: list[Injection] = field(default_factory=list)
     #: a component's own step as a whole number of exchange steps (multi-rate, see :mod:`.plan`), by name
     rates: dict[str, int] = field(default_factory=dict)
+    #: an input's (instance, variable) extrapolation order: 0 hold (default), 1 linear, 2 quadratic (:mod:`.plan`)
+    extrapolation: dict[tuple[str, str], int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -115,7 +117,8 @@ class CoSimulation:
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
-                                             self.start_time, self.n_steps, self.algorithm, self.rates)
+                                             self.start_time, self.n_steps, self.algorithm, self.rates,
+                                             self.extrapolation)
         check_engine(self.engine, self.on_discard, self.plan)
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
@@ -139,6 +142,7 @@ class CoSimulation:
         for _ in range(len(self.order)):
             for op, arg in transfers + reads:
                 execute(plan, op, arg, 0, self.start_time)
+        plan.reset_history()  # the propagation is not an exchange: extrapolation starts from the first step
         prepare(self.engine, self.on_discard)  # build and load the native executor now, not inside run()
 
     def recorder(self, every: int | None = None) -> Recorder:

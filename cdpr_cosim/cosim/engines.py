@@ -32,8 +32,8 @@ class Engine(Protocol):
 
 
 def check_engine(engine: str, on_discard: str, plan: ExchangePlan | None = None) -> None:
-    """Refuse an unknown engine or discard policy, a retry of a multi-rate plan, and ``native`` for a plan with a
-    component only the Python engine can run (ValueError; NativeUnsupported)."""
+    """Refuse an unknown engine or discard policy, a retry of a multi-rate or extrapolating plan, and ``native``
+    for a plan with a component only the Python engine can run (ValueError; NativeUnsupported)."""
     if engine not in ENGINES:
         raise ValueError(f"engine '{engine}' is not one of {ENGINES}")
     if on_discard not in ON_DISCARD:
@@ -41,6 +41,8 @@ def check_engine(engine: str, on_discard: str, plan: ExchangePlan | None = None)
     if plan is not None and on_discard == "retry" and plan.schedule is not None:
         raise ValueError("on_discard \"retry\" cannot redo the steps of components with their own step "
                          "(multi-rate): use on_discard \"stop\"")
+    if plan is not None and on_discard == "retry" and plan.extrapolators:
+        raise ValueError("on_discard \"retry\" cannot redo steps with extrapolated inputs: use on_discard \"stop\"")
     if plan is not None and engine == "native" and not native_supported(plan):
         names = [c.name for c in plan.components if c.native_calls() is None]
         raise NativeUnsupported(f"engine 'native' cannot run {', '.join(names)} (Model Exchange, integrated by "

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdpr_cosim.cosim.component import ComponentError
-from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GATHER, OP_SET, ExchangePlan
+from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_EXTRAP, OP_GATHER, OP_SET, ExchangePlan, Extrapolator
 from cdpr_cosim.cosim.recorder import Recorder
 
 
@@ -28,6 +28,9 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
         if g.injected is not None:
             g.dst += g.injected[k]
         return 0
+    if op == OP_EXTRAP:
+        extrapolate(plan, plan.extrapolators[arg], k)
+        return 0
     if op == OP_DOSTEP:
         c = plan.components[arg]
         if span > 1:
@@ -42,6 +45,25 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
     if status > 1:
         block.component.check(status, block.set_function if op == OP_SET else block.get_function)
     return status
+
+
+def extrapolate(plan: ExchangePlan, e: Extrapolator, k: int) -> None:
+    """The EXTRAP operation (plan.c does the same arithmetic in the same order): push the gathered values into
+    the history, then the weighted sum of the history plus the injected row of step k."""
+    hist = e.history
+    if e.count[0] == 0:
+        hist[:] = np.take(plan.y, e.src)
+    else:
+        hist[2] = hist[1]
+        hist[1] = hist[0]
+        np.take(plan.y, e.src, out=hist[0])
+    e.count[0] = min(int(e.count[0]) + 1, 3)
+    w = e.weights[e.count[0] - 1]
+    np.multiply(w[:, 0], hist[0], out=e.dst)
+    e.dst += w[:, 1] * hist[1]
+    e.dst += w[:, 2] * hist[2]
+    if e.injected is not None:
+        e.dst += e.injected[k]
 
 
 def record_row(plan: ExchangePlan, rec: Recorder, k: int) -> None:

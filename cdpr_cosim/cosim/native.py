@@ -47,6 +47,11 @@ class _Gather(ctypes.Structure):
                 ("noise", ctypes.c_void_p)]
 
 
+class _Extrap(ctypes.Structure):
+    _fields_ = [("dst", ctypes.c_void_p), ("src", ctypes.c_void_p), ("n", ctypes.c_size_t), ("noise", ctypes.c_void_p),
+                ("history", ctypes.c_void_p), ("weights", ctypes.c_void_p), ("count", ctypes.c_void_p)]
+
+
 class _Op(ctypes.Structure):
     _fields_ = [("op", ctypes.c_int), ("arg", ctypes.c_int), ("every", ctypes.c_int), ("phase", ctypes.c_int)]
 
@@ -55,7 +60,8 @@ class _Plan(ctypes.Structure):
     _fields_ = [("components", ctypes.c_void_p), ("blocks", ctypes.c_void_p), ("gathers", ctypes.c_void_p),
                 ("ops", ctypes.c_void_p), ("n_ops", ctypes.c_int), ("t0", ctypes.c_double), ("h", ctypes.c_double),
                 ("y", ctypes.c_void_p), ("n_y", ctypes.c_size_t), ("yb", ctypes.c_void_p), ("n_yb", ctypes.c_size_t),
-                ("rec_y", ctypes.c_void_p), ("rec_yb", ctypes.c_void_p), ("every", ctypes.c_long)]
+                ("rec_y", ctypes.c_void_p), ("rec_yb", ctypes.c_void_p), ("every", ctypes.c_long),
+                ("extraps", ctypes.c_void_p)]
 
 
 def _build() -> Path | None:
@@ -150,6 +156,16 @@ class NativeEngine:
             gathers.append(_Gather(g.dst.ctypes.data, src.ctypes.data, len(g.dst),
                                    g.injected.ctypes.data if g.injected is not None else None))
         self._gathers = (_Gather * max(len(gathers), 1))(*gathers)
+        extraps = []
+        for e in plan.extrapolators:
+            src = np.ascontiguousarray(e.src, dtype=_LONG)
+            if e.count.dtype != _LONG or not (e.history.flags.c_contiguous and e.weights.flags.c_contiguous):
+                raise RuntimeError("engine 'native': an extrapolator's buffers do not match C's long or layout")
+            self._keep.append(src)
+            extraps.append(_Extrap(e.dst.ctypes.data, src.ctypes.data, len(e.dst),
+                                   e.injected.ctypes.data if e.injected is not None else None, e.history.ctypes.data,
+                                   e.weights.ctypes.data, e.count.ctypes.data))
+        self._extraps = (_Extrap * max(len(extraps), 1))(*extraps)
         ops = [(FMI3_OPS[op] if op in FMI3_OPS and version[self._owner(plan, op, arg)] == 3 else op, arg)
                for op, arg in plan.ops]
         schedule = plan.schedule or [(1, 0)] * len(ops)
@@ -159,7 +175,7 @@ class NativeEngine:
             ctypes.addressof(self._components), ctypes.addressof(self._blocks), ctypes.addressof(self._gathers),
             ctypes.addressof(self._ops), len(ops), plan.start_time, plan.step, plan.y.ctypes.data, len(plan.y),
             plan.yb.ctypes.data, len(plan.boolean_columns), rec.real.ctypes.data, rec.boolean.ctypes.data,
-            rec.every)
+            rec.every, ctypes.addressof(self._extraps))
         self._k = ctypes.c_long(0)
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)

@@ -16,6 +16,11 @@ output), one buffer per gathered input set, and the I/O block of every FMU call
 ``ops`` are (op code, argument) pairs over those: GATHER (copy connected outputs into an input buffer, adding
 the injected values of that step), SET and GET (one block), DOSTEP (one component).
 
+**Extrapolation** (``extrapolation``: an input's order 1 or 2): an EXTRAP operation instead of GATHER sets
+the input over [t_k, t_k+1) to the polynomial through its source's values at the last 2 or 3 exchange points,
+evaluated at t_k + H/2 (:func:`_extrapolating_ops`); the first steps of a run use the values there are (hold,
+then linear). A component whose inputs all hold keeps the single-rate operations.
+
 **Multi-rate** (a component's own step ``m H``, ``rates[name] = m`` > 1): the plan's ``schedule`` gives every
 operation a (period, phase); the engines execute it in exchange step k only when ``k % period == phase``.
 A slow component's DOSTEP and GETs run in the last base step of its own step (phase m - 1), stepping
@@ -42,6 +47,10 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 
 # operation codes of an exchange plan (the same numbers as native/plan.c)
 OP_GATHER, OP_SET, OP_GET, OP_DOSTEP = 1, 2, 3, 4
+#: a GATHER through an :class:`Extrapolator` (plan.c: 8; 5..7 are the FMI 3.0 variants of SET, GET, DOSTEP)
+OP_EXTRAP = 8
+#: input extrapolation orders by name: the value set over [t_k, t_k+1) from the last 1, 2 or 3 exchanged values
+EXTRAPOLATIONS = {"hold": 0, "linear": 1, "quadratic": 2}
 
 Op = tuple[int, int]
 
@@ -71,6 +80,36 @@ class Gather:
     dst: np.ndarray
     src: np.ndarray
     injected: np.ndarray | None  # (n_steps + 1, len(dst)) or None
+
+
+@dataclass
+class Extrapolator:
+    """A GATHER that sets each input to a polynomial through its source's last exchanged values.
+
+    ``history`` (3, n) holds the gathered values of the last three executions (row 0 the latest); ``count``
+    (one C long) how many there were (at most 3; 0 after :meth:`ExchangePlan.reset_history`: the next
+    execution fills every row with its value). ``weights`` (3, n, 3): with c values known, input j is
+    ``w[c-1, j, 0] h0 + w[c-1, j, 1] h1 + w[c-1, j, 2] h2`` (in that order), then the injected row is added.
+    """
+
+    dst: np.ndarray
+    src: np.ndarray
+    injected: np.ndarray | None
+    history: np.ndarray
+    weights: np.ndarray
+    count: np.ndarray
+
+
+def lagrange_weights(order: int, s: float) -> list[float]:
+    """Weights of the values at nodes 0, -1, .., -order (in exchange steps) of the polynomial of that order
+    through them, evaluated at ``s`` (exact binary fractions for s = 1/2), padded to 3."""
+    if order == 0:
+        w = [1.0]
+    elif order == 1:
+        w = [1.0 + s, -s]
+    else:
+        w = [(s + 1.0) * (s + 2.0) / 2.0, -s * (s + 2.0), s * (s + 1.0) / 2.0]
+    return w + [0.0] * (3 - len(w))
 
 
 @dataclass(frozen=True)
@@ -111,6 +150,8 @@ class ExchangePlan:
     #: per operation of :attr:`ops`, (period, phase): run in exchange step k only when k % period == phase;
     #: None (every rate 1): every operation in every step
     schedule: list[tuple[int, int]] | None = None
+    #: the extrapolating gathers (OP_EXTRAP arguments); none when every connection holds
+    extrapolators: list[Extrapolator] = dataclasses.field(default_factory=list)
 
     @property
     def order(self) -> list[str]:
@@ -135,6 +176,11 @@ class ExchangePlan:
         :meth:`add_block` on either adds to both."""
         return dataclasses.replace(self, ops=list(ops), schedule=None)
 
+    def reset_history(self) -> None:
+        """Forget the exchanged values of every extrapolator (after initialization: the first step holds)."""
+        for e in self.extrapolators:
+            e.count[0] = 0
+
     def span(self, op_index: int) -> int:
         """The number of base steps a DOSTEP at ``op_index`` covers (its component's rate; 1 without a
         schedule)."""
@@ -155,11 +201,14 @@ class ExchangePlan:
 
 def build_plan(components: dict[str, FmuComponent], order: list[str], connections: list[Connection],
                injections: list[Injection], step: float, start_time: float, n_steps: int,
-               algorithm: str, rates: dict[str, int] | None = None) -> ExchangePlan:
+               algorithm: str, rates: dict[str, int] | None = None,
+               extrapolation: dict[tuple[str, str], int] | None = None) -> ExchangePlan:
     """Compile one exchange step of the components (stepped in ``order``) joined by ``connections``.
 
     ``injections`` add values to connected inputs (every target must be fed by a connection). ``rates``
-    gives a component its own step, a whole number of exchange steps (see the module docstring). Only Real
+    gives a component its own step, a whole number of exchange steps (see the module docstring);
+    ``extrapolation`` an input (instance, variable) its extrapolation order (0 hold, the default; 1 linear; 2
+    quadratic; not with a component that has its own step). Only Real
     connections are supported. Raises ValueError (InjectionError) for what cannot be compiled.
     """
     if algorithm not in ALGORITHMS:
@@ -194,11 +243,19 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
     gather_all = np.array([position[(source[key].src, source[key].src_var)] for key in in_names], dtype=np.intp)
     injected_all = _injected_matrix(plan, injections, in_names, source, n_steps)
     plan.inputs = InputColumns([f"{i}.{v}" for i, v in in_names], gather_all, injected_all)
+    orders = _orders(extrapolation or {}, in_names, source, rates)
+    index = {c.name: k for k, c in enumerate(comps)}
     for c in comps:
         cols = [j for j, (i, _) in enumerate(in_names) if i == c.name]
-        if cols:
-            plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
-                                                None if injected_all is None else injected_all[:, cols])
+        if not cols:
+            continue
+        injected = None if injected_all is None else injected_all[:, cols]
+        fresh = [algorithm == "gauss-seidel" and index[source[in_names[j]].src] < index[c.name] for j in cols]
+        if any(orders[j] and not f for j, f in zip(cols, fresh, strict=True)):
+            plan.transfers[c.name] = _extrapolating_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
+                                                        injected, [orders[j] for j in cols], fresh)
+        else:
+            plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols], injected)
     plan.ops, plan.schedule = _step_ops(plan)
     return plan
 
@@ -221,6 +278,45 @@ def check_rates(rates: dict[str, int], order: list[str], n_steps: int) -> dict[s
         if m > 1:
             out[name] = m
     return out
+
+
+def _orders(extrapolation: dict[tuple[str, str], int], in_names: list[tuple[str, str]], source: dict,
+            rates: dict[str, int]) -> list[int]:
+    """The extrapolation order of every connected input (ValueError for an unknown input or order, or an
+    extrapolation touching a component with its own step)."""
+    for key, order in extrapolation.items():
+        if key not in source:
+            raise ValueError(f"extrapolation on {key[0]}.{key[1]}: that input is not fed by a connection")
+        if order not in EXTRAPOLATIONS.values():
+            raise ValueError(f"extrapolation order {order!r} on {key[0]}.{key[1]}: not one of 0, 1, 2")
+        conn = source[key]
+        if order and (conn.src in rates or conn.dst in rates):
+            raise ValueError(f"extrapolation on {conn}: not with a component that has its own step (multi-rate)")
+    return [extrapolation.get(key, 0) for key in in_names]
+
+
+def _extrapolating_ops(plan: ExchangePlan, c: FmuComponent, names: list[str], src: np.ndarray,
+                       injected: np.ndarray | None, orders: list[int], fresh: list[bool]) -> list[Op]:
+    """An EXTRAP into a buffer and one SET: every connected input of ``c`` through one :class:`Extrapolator`.
+
+    The value set over [t_k, t_k+1) is the polynomial through the source's values at t_k, t_k-1 (linear) and
+    t_k-2 (quadratic), evaluated at the middle of the step, t_k + H/2 (for a linear signal: its exact mean
+    over the step). An input that holds, and one whose source has already stepped to t_k+1 (``fresh``:
+    Gauss-Seidel, the source before ``c`` in the order), takes the latest value as it is (weights 1, 0, 0).
+    """
+    n = len(src)
+    weights = np.zeros((3, n, 3))
+    for r in range(3):
+        for j in range(n):
+            weights[r, j] = lagrange_weights(0 if fresh[j] else min(r, orders[j]), 0.5)
+    if injected is not None and not injected.any():
+        injected = None
+    buffer = np.zeros(n)
+    plan.extrapolators.append(Extrapolator(buffer, np.ascontiguousarray(src, dtype=np.intp),
+                                           None if injected is None else np.ascontiguousarray(injected),
+                                           np.zeros((3, n)), np.ascontiguousarray(weights),
+                                           np.zeros(1, dtype=np.int64)))
+    return [(OP_EXTRAP, len(plan.extrapolators) - 1), (OP_SET, plan.add_block(c.io_block(names, "Real", buffer)))]
 
 
 def _injected_matrix(plan: ExchangePlan, injections: list[Injection], in_names: list[tuple[str, str]],

@@ -79,6 +79,8 @@ class LinearPredictions:
         if entry is None:
             t0 = time.perf_counter()
             try:
+                if "+" in algorithm:
+                    raise ValueError("the linearized loop models held inputs only, not extrapolation")
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")
                 H = check_step(self.scenario, key[0])
@@ -135,4 +137,18 @@ class LinearPredictions:
             out["note"] = (f"spectral radius <= 1 up to {out['largest_stable_step'] * 1e3:.6g} ms, > 1 from "
                            f"{out['smallest_unstable_step'] * 1e3:.6g} ms (bisection on the linearization, "
                            f"relative width {rel_tol:g})")
+        return out
+
+    def describe(self) -> dict:
+        """study.json's description of the predicted growth (the sweep's ``linearization``)."""
+        out = {"how": "the Jacobian of one exchange step of the sampled loop at its fixed point, the hold point at "
+                      "the end of the path (cdpr_cosim.analysis.exact), composed from the plant's and the control "
+                      "law's derivatives there (cdpr_cosim.analysis.linearization), growth per second rho**(1/H); "
+                      "once per distinct (step, coupling order), noise left out; held inputs only (a coupling "
+                      "variant with extrapolation has no prediction)",
+               "columns": ["predicted_growth_per_s", "predicted_growth_note"], "evaluations": len(self.entries),
+               "seconds": self.seconds}
+        if self.scenario.fmus:
+            out["model"] = ("the NumPy reference model of the project's FMUs, not the scenario's own FMU files: "
+                            "cdpr-cosim stability --method identify measures those")
         return out

@@ -17,7 +17,8 @@ results.csv under ``runs/``.
 noise sample time) exactly; or a log-range ``min`` [s] (0.0005), ``max`` [s] (0.2), ``count`` (14): ``count``
 log-spaced targets, each rounded to the nearest step that divides the stop time (and the noise sample
 times) exactly on a 1 microsecond grid (see :func:`divisor_steps`), duplicates dropped;
-``algorithms``: coupling orders to sweep (the scenario's); ``seeds``: noise seeds, a further axis (only
+``algorithms``: coupling orders to sweep (the scenario's), each optionally with an input extrapolation
+(``"jacobi+linear"``: :mod:`~cdpr_cosim.studies.variants`); ``seeds``: noise seeds, a further axis (only
 with ``[[noise]]`` whose seeds follow the run's seed).
 ``[stability]``: a run is *stable* when it completed (no FMU error), every recorded value is finite, the
 tilt stayed within ``tilt_limit_deg`` (30), and it *settled* on the end point: over the last
@@ -50,9 +51,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.cosim.algorithm import ALGORITHMS
 from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
 from cdpr_cosim.scenario_bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
+from cdpr_cosim.studies.variants import VARIANTS
 from cdpr_cosim.timegrid import whole_ratio
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _bool
@@ -301,7 +302,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     algorithms = [scenario.algorithm]
     if "algorithms" in steps_t:
         raw = _list(steps_t["algorithms"], w("steps.algorithms"))
-        algorithms = [_string(a, w(f"steps.algorithms[{i}]"), ALGORITHMS) for i, a in enumerate(raw)]
+        algorithms = [_string(a, w(f"steps.algorithms[{i}]"), VARIANTS) for i, a in enumerate(raw)]
         if len(set(algorithms)) != len(algorithms):
             raise StudyError(f"{w('steps.algorithms')}: a coupling order is listed twice")
     seeds: list[int | None] = [None]

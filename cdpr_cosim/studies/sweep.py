@@ -55,13 +55,14 @@ from typing import Any
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
-from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
+from cdpr_cosim.scenario import Scenario, ScenarioError
 from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_orders
 from cdpr_cosim.studies.jobs import Job, JobOutput, error_row, run_job
 from cdpr_cosim.studies.linear import LinearPredictions
 from cdpr_cosim.studies.metrics import reference_deviation
 from cdpr_cosim.studies.rows import PHASES, SweepResult, sort_rows, write_rows
 from cdpr_cosim.studies.study import Study, StudyError
+from cdpr_cosim.studies.variants import variant_scenario
 
 __all__ = ["ReferenceSpec", "continuous_reference", "run_job", "run_sweep", "sweep_jobs"]
 
@@ -128,7 +129,7 @@ class _Sweep:
         step = self._step(n)
         where = f"{self.study.source or '<study>'}: step {step:g} s, {algorithm}, seed {seed}"
         try:
-            sc = with_overrides(self.sc, step=step, seed=seed, algorithm=algorithm)
+            sc = variant_scenario(self.sc, step, seed, algorithm)
         except ScenarioError as exc:
             raise StudyError(f"{where}: {exc}") from None
         sc.fmus = dict(self.files)
@@ -345,7 +346,7 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
     timings["total_s"] = time.perf_counter() - t_start
     result = SweepResult(study, rows, fits, boundaries, state.reference, timings, executor.name, out_dir,
                          trajectories=trajectories, notes=notes, asymptotic_boundaries=asymptotic,
-                         linearization=_linearization(state))
+                         linearization=state.linear.describe())
     if "error" in state.reference:
         result.notes.append(f"the reference failed ({state.reference['error']}): no deviations")
     if study.reference == "finest":
@@ -460,21 +461,6 @@ def _boundaries(state: _Sweep) -> tuple[list[dict], list[str]]:
                         f"relative width {width:.3g} <= tolerance {chain.tolerance:g}" if width <= chain.tolerance
                         else "the two steps are adjacent on the grid H = T / n"))
     return [out[(a, s)] for a in study.algorithms for s in state.seeds], notes
-
-
-def _linearization(state: _Sweep) -> dict:
-    """study.json's description of the predicted growth (:mod:`cdpr_cosim.studies.linear`)."""
-    sc = state.sc
-    out = {"how": "the Jacobian of one exchange step of the sampled loop at its fixed point, the hold point at the "
-                  "end of the path (cdpr_cosim.analysis.exact), composed from the plant's and the control law's "
-                  "derivatives there (cdpr_cosim.analysis.linearization), growth per second rho**(1/H); once per "
-                  "distinct (step, coupling order), noise left out",
-           "columns": ["predicted_growth_per_s", "predicted_growth_note"], "evaluations": len(state.linear.entries),
-           "seconds": state.linear.seconds}
-    if sc.fmus:
-        out["model"] = ("the NumPy reference model of the project's FMUs, not the scenario's own FMU files: "
-                        "cdpr-cosim stability --method identify measures those")
-    return out
 
 
 def _trajectory_jobs(state: _Sweep, boundaries: list[dict]) -> list[tuple[str, Job]]:

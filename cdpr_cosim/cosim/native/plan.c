@@ -32,7 +32,7 @@ typedef int (*Set3Fn)(void *, const unsigned int *, size_t, const double *, size
 typedef int (*GetBoolean3Fn)(void *, const unsigned int *, size_t, bool *, size_t);
 typedef int (*DoStep3Fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
-enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4, OP_SET3 = 5, OP_GET3 = 6, OP_DOSTEP3 = 7 };
+enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4, OP_SET3 = 5, OP_GET3 = 6, OP_DOSTEP3 = 7, OP_EXTRAP = 8 };
 
 typedef struct {
     void *handle;
@@ -67,6 +67,17 @@ typedef struct {
     const double *noise;  /* (n_steps + 1) x n, or NULL */
 } PlanGather;
 
+/* a gather through the polynomial of the last exchanged values (cdpr_cosim.cosim.plan.Extrapolator) */
+typedef struct {
+    double *dst;           /* n values to fill */
+    const long *src;       /* n indices into y */
+    size_t n;
+    const double *noise;   /* (n_steps + 1) x n, or NULL */
+    double *history;       /* 3 x n: the last three gathered values, row 0 the latest */
+    const double *weights; /* 3 x n x 3: with c values known, row c - 1 */
+    long *count;           /* values known (0..3) */
+} PlanExtrap;
+
 typedef struct {
     int op;
     int arg;    /* gather, block or component index */
@@ -89,6 +100,7 @@ typedef struct {
     double *rec_y;   /* recorded rows of y (n_rows x n_y) */
     int *rec_yb;     /* recorded rows of yb (n_rows x n_yb) */
     long every;
+    const PlanExtrap *extraps;
 } Plan;
 
 /* Record row k / every when k is a multiple of every; returns -1 if an output is not finite. */
@@ -139,6 +151,29 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
                     for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]] + row[i];
                 } else {
                     for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]];
+                }
+                break;
+            }
+            case OP_EXTRAP: {
+                const PlanExtrap *e = &p->extraps[op->arg];
+                size_t n = e->n;
+                double *h0 = e->history, *h1 = e->history + n, *h2 = e->history + 2 * n;
+                const double *w;
+                if (*e->count == 0) {
+                    for (i = 0; i < n; i++) h0[i] = h1[i] = h2[i] = p->y[e->src[i]];
+                } else {
+                    for (i = 0; i < n; i++) {
+                        h2[i] = h1[i];
+                        h1[i] = h0[i];
+                        h0[i] = p->y[e->src[i]];
+                    }
+                }
+                if (*e->count < 3) (*e->count)++;
+                w = e->weights + (size_t)(*e->count - 1) * n * 3;
+                for (i = 0; i < n; i++) {
+                    double v = w[3 * i] * h0[i] + w[3 * i + 1] * h1[i] + w[3 * i + 2] * h2[i];
+                    if (e->noise) v += e->noise[(size_t)k * n + i];
+                    e->dst[i] = v;
                 }
                 break;
             }
