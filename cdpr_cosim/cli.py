@@ -66,6 +66,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         if args.seed is not None:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
+        if args.real_time is not None:
+            raise UserError(f"{args.scenario}: --real-time: not for an SSP package run directly; pace a scenario "
+                            "that names it ([system] ssp)")
         ssp_run = run_ssp(Path(args.scenario), Path(args.out) if args.out else _default_out(Path(args.scenario).stem),
                           args.stop_time, args.step, args.algorithm, args.engine)
         res = ssp_run.results
@@ -77,7 +80,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.stop_time is not None:
         raise UserError(f"{args.scenario}: --stop-time applies to SSP packages; a scenario sets run.stop_time")
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
-                        engine=args.engine)
+                        engine=args.engine, real_time_factor=args.real_time)
     out = Path(args.out) if args.out else _default_out(sc.name)
     from cdpr_cosim.results_io import ResultsFormatError, check_format
 
@@ -203,6 +206,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--algorithm", choices=list(ALGORITHMS), help="coupling order")
     r.add_argument("--engine", choices=list(ENGINES),
                    help="who executes the exchange plan (identical results; native is the fast one)")
+    r.add_argument("--real-time", type=argument(positive=True), metavar="F",
+                   help="pace the run at F simulated seconds per wall second (overrides [run] real_time_factor)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--format", default="csv", metavar="csv|mat|parquet",
                    help="results file: results.csv (default), results.mat (MATLAB) or results.parquet (pyarrow)")

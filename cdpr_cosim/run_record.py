@@ -38,6 +38,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
         "stopped_by": info.stopped_by,
         "retries": [vars(r) for r in info.retries],
+        "real_time": info.real_time,
         "wall_time_s": info.wall_time,
         "steps_done": info.steps_done,
         "rows": len(results.time),

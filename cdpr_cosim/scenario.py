@@ -43,6 +43,7 @@ from cdpr_cosim.scenario_coupling import (
     extrapolation_name,
     parse_component_steps,
     parse_extrapolation,
+    parse_real_time,
 )
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
@@ -89,6 +90,8 @@ class Scenario:
     extrapolation: str = "hold"
     #: a ``[[connection]]`` entry's own extrapolation, by its ``to`` endpoint
     connection_extrapolation: dict[str, str] = field(default_factory=dict)
+    #: real-time pacing: simulated seconds per wall second (None: off)
+    real_time_factor: float | None = None
     tilt_max_deg: float | None = None
     room_limit: bool = False
     stop_on_singular: bool = False
@@ -214,6 +217,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     check_run_size(sc, where)
     parse_component_steps(sc, run, INSTANCES, where)
     parse_extrapolation(sc, run, where)
+    parse_real_time(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -382,21 +386,22 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
                    algorithm: str | None = None, engine: str | None = None,
-                   extrapolation: str | None = None) -> Scenario:
+                   extrapolation: str | None = None, real_time_factor: float | None = None) -> Scenario:
     """A copy of the scenario with the command line's overrides of ``[run]`` applied, validated by
     :func:`parse_scenario`'s own checks: a message names the option (``--step``), or the key that conflicts
     with it (``noise[0].sample_time (with --step)``)."""
     import copy
 
     given = {key: value for key, value in (("step", step), ("seed", seed), ("algorithm", algorithm),
-                                           ("engine", engine), ("extrapolation", extrapolation))
-             if value is not None}
+                                           ("engine", engine), ("extrapolation", extrapolation),
+                                           ("real_time_factor", real_time_factor)) if value is not None}
     path = str(sc.source or "<scenario>")
-    options = ", ".join(f"--{key}" for key in given)
+    option = {"real_time_factor": "real-time"}
+    options = ", ".join(f"--{option.get(key, key)}" for key in given)
 
     def where(key: str) -> str:
         if key.startswith("run.") and key[4:] in given:
-            return f"{path}: --{key[4:]}"
+            return f"{path}: --{option.get(key[4:], key[4:])}"
         return f"{path}: {key} (with {options})" if given else f"{path}: {key}"
 
     data = scenario_to_dict(sc)

@@ -23,7 +23,9 @@ if TYPE_CHECKING:
     from cdpr_cosim.scenario import Scenario
 
 #: the keys of [run] parsed here
-COUPLING_RUN_KEYS = ("component_steps", "extrapolation")
+COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor")
+#: the range of a real-time factor (simulated seconds per wall second)
+REAL_TIME_RANGE = (1e-3, 1e6)
 
 
 def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], where: Callable[[str], str]) -> None:
@@ -88,6 +90,14 @@ def extrapolation_orders(sc: Scenario, connections: list) -> dict[tuple[str, str
     return orders
 
 
+def parse_real_time(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] real_time_factor``: pace the run at that many simulated seconds per wall second (off by
+    default); sets ``sc.real_time_factor``."""
+    if "real_time_factor" in run:
+        sc.real_time_factor = _number(run["real_time_factor"], where("run.real_time_factor"), positive=True,
+                                      low=REAL_TIME_RANGE[0], high=REAL_TIME_RANGE[1])
+
+
 def component_rates(sc: Scenario) -> dict[str, int]:
     """Each component's own step as a whole number of exchange steps (only those > 1)."""
     rates = {name: whole_multiple(h, sc.step) for name, h in sc.component_steps.items()}
@@ -99,4 +109,6 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
     out: dict[str, Any] = {"component_steps": dict(sc.component_steps)} if sc.component_steps else {}
     if sc.extrapolation != "hold":
         out["extrapolation"] = sc.extrapolation
+    if sc.real_time_factor is not None:
+        out["real_time_factor"] = sc.real_time_factor
     return out

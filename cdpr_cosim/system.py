@@ -268,7 +268,8 @@ def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | N
         return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
                             sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
                             min_step=sc.min_step, injections=injections or [], rates=component_rates(sc),
-                            extrapolation=extrapolation_orders(sc, connections))
+                            extrapolation=extrapolation_orders(sc, connections),
+                            real_time_factor=sc.real_time_factor)
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         for comp in components.values():
             comp.close()

@@ -21,6 +21,7 @@ from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine,
 from cdpr_cosim.cosim.interpreter import execute, record_row
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
+from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
@@ -104,6 +105,8 @@ class CoSimulation:
     rates: dict[str, int] = field(default_factory=dict)
     #: an input's (instance, variable) extrapolation order: 0 hold (default), 1 linear, 2 quadratic (:mod:`.plan`)
     extrapolation: dict[tuple[str, str], int] = field(default_factory=dict)
+    #: simulated seconds per wall second (real-time pacing, :mod:`.pacing`); None: as fast as possible
+    real_time_factor: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -164,7 +167,12 @@ class CoSimulation:
         engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
+        pacer = None
+        if self.real_time_factor is not None:
+            progress_every = max(1, min(progress_every, chunk_steps(self.step, self.real_time_factor)))
         wall = _time.perf_counter()
+        if self.real_time_factor is not None:
+            pacer = Pacer(self.real_time_factor, self.step, wall, progress_every)
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None
@@ -175,6 +183,8 @@ class CoSimulation:
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
                 checked = rec.rows
                 k = engine.k = k_next
+                if pacer is not None:
+                    pacer.after(k)
                 if progress is not None:
                     progress(k, n)
                 if should_stop is not None and k < n and should_stop():
@@ -207,7 +217,8 @@ class CoSimulation:
             failure_time = self.start_time + max(rec.rows - 1, 0) * rec.every * self.step
         wall_time = _time.perf_counter() - wall
         info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
-                       retries=list(getattr(engine, "retries", [])))
+                       retries=list(getattr(engine, "retries", [])),
+                       real_time=None if pacer is None else pacer.record(k, wall_time))
         inputs = self.plan.inputs
         return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
                            self.plan.injected_columns, status, reason, failure_time, info)

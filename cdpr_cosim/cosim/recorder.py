@@ -62,6 +62,8 @@ class RunInfo:
     stopped_by: str | None = None
     #: steps redone in substeps (cosim.retry.Retry)
     retries: list = field(default_factory=list)
+    #: real-time pacing (cosim.pacing.Pacer.record), None when the run was not paced
+    real_time: dict | None = None
     #: the components' log messages, as dicts (instance, status, category, message)
     log: list[dict] = field(default_factory=list)
     #: the FMU archive and its SHA-256 of every component, by instance name
