@@ -57,30 +57,40 @@ def _report(outcome, sc) -> None:  # noqa: ANN001
         print(f"results in {outcome.out_dir}/ ({', '.join(p.name for p in outcome.files)})")
 
 
+def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step: float | None,
+             algorithm: str | None, engine: str | None, extras: dict | None = None, scenario: Path | None = None,
+             name: str | None = None) -> int:
+    """Run an SSP package (cdpr_cosim.ssp_import), directly or as a scenario's [system]; prints the outcome."""
+    from cdpr_cosim.ssp_import import run_ssp
+
+    ssp_run = run_ssp(path, Path(args.out) if args.out else _default_out(name or path.stem), stop_time, step,
+                      algorithm, engine, extras, scenario)
+    res = ssp_run.results
+    print(f"{scenario or path}: {res.status}" + (f" at t = {res.failure_time:g} s: {res.reason}"
+                                                 if res.status != "completed" else "")
+          + f"; {len(res.time)} rows, {ssp_run.settings['algorithm']}, H = {ssp_run.settings['step']:g} s")
+    print(f"results in {ssp_run.out_dir}/ ({', '.join(p.name for p in ssp_run.files)})")
+    return ssp_run.exit_code
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from cdpr_cosim.run import run_scenario
     from cdpr_cosim.scenario import load_scenario, with_overrides
 
     if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp_import)
-        from cdpr_cosim.ssp_import import run_ssp
-
         if args.seed is not None:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
-        if args.real_time is not None:
-            raise UserError(f"{args.scenario}: --real-time: not for an SSP package run directly; pace a scenario "
-                            "that names it ([system] ssp)")
-        ssp_run = run_ssp(Path(args.scenario), Path(args.out) if args.out else _default_out(Path(args.scenario).stem),
-                          args.stop_time, args.step, args.algorithm, args.engine)
-        res = ssp_run.results
-        print(f"{args.scenario}: {res.status}" + (f" at t = {res.failure_time:g} s: {res.reason}"
-                                                 if res.status != "completed" else "")
-              + f"; {len(res.time)} rows, {ssp_run.settings['algorithm']}, H = {ssp_run.settings['step']:g} s")
-        print(f"results in {ssp_run.out_dir}/ ({', '.join(p.name for p in ssp_run.files)})")
-        return ssp_run.exit_code
+        extras = {"real_time_factor": args.real_time} if args.real_time is not None else {}
+        return _run_ssp(args, Path(args.scenario), args.stop_time, args.step, args.algorithm, args.engine, extras)
     if args.stop_time is not None:
         raise UserError(f"{args.scenario}: --stop-time applies to SSP packages; a scenario sets run.stop_time")
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
                         engine=args.engine, real_time_factor=args.real_time)
+    if sc.system_ssp is not None:  # [system] ssp: an SSP run with the scenario's [run]
+        from cdpr_cosim.scenario_coupling import ssp_coupling
+
+        return _run_ssp(args, sc.system_ssp, sc.stop_time, sc.step, sc.algorithm, sc.engine, ssp_coupling(sc),
+                        sc.source, sc.name)
     out = Path(args.out) if args.out else _default_out(sc.name)
     from cdpr_cosim.results_io import ResultsFormatError, check_format
 

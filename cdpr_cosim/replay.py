@@ -174,7 +174,8 @@ def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict
                           "differs), so the run cannot be replayed exactly")
     out = _out_dir(run_json, out)
     verdict = ReplayVerdict(recorded_differences(run_json, record)[0])
-    outcome = run_ssp(ssp, out, stop_time, step, s["algorithm"], s["engine"])
+    extras = {k: s[k] for k in ("component_steps", "extrapolation", "real_time_factor") if k in s}
+    outcome = run_ssp(ssp, out, stop_time, step, s["algorithm"], s["engine"], extras)
     verdict.outcome = outcome  # type: ignore[assignment]
     if outcome.results.status != record["status"]:
         verdict.differences.append(f"status: {outcome.results.status}, recorded {record['status']}")

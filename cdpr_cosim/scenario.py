@@ -45,6 +45,7 @@ from cdpr_cosim.scenario_coupling import (
     parse_extrapolation,
     parse_real_time,
 )
+from cdpr_cosim.scenario_ssp import parse_system
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -92,6 +93,8 @@ class Scenario:
     connection_extrapolation: dict[str, str] = field(default_factory=dict)
     #: real-time pacing: simulated seconds per wall second (None: off)
     real_time_factor: float | None = None
+    #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
+    system_ssp: Path | None = None
     tilt_max_deg: float | None = None
     room_limit: bool = False
     stop_on_singular: bool = False
@@ -180,7 +183,7 @@ def _endpoint(value: Any, where: str) -> str:
     return text
 
 
-SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
+SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection", "system")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -201,6 +204,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
+    ssp = parse_system(sc, data, base_dir, where)  # the run's defaults from the package
+    instances = INSTANCES if ssp is None else tuple(c.name for c in ssp.components)
     sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
@@ -215,7 +220,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if "min_step" in run:
         sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True, low=MIN_TIME)
     check_run_size(sc, where)
-    parse_component_steps(sc, run, INSTANCES, where)
+    parse_component_steps(sc, run, instances, where)
     parse_extrapolation(sc, run, where)
     parse_real_time(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
@@ -418,6 +423,10 @@ def noise_seeds(sc: Scenario) -> list[int]:
 
 def scenario_to_dict(sc: Scenario) -> dict:
     """The scenario in the canonical form :func:`parse_scenario` reads back to an equal Scenario."""
+    run = {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
+           "algorithm": sc.algorithm, "seed": sc.seed, "engine": sc.engine, **coupling_to_dict(sc)}
+    if sc.system_ssp is not None:
+        return {"run": run, "system": {"ssp": str(sc.system_ssp)}}
     data: dict[str, Any] = {
         "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
                 "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine,

@@ -11,10 +11,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
 from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError
+from cdpr_cosim.validation import ScenarioError, check_keys
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
@@ -112,3 +113,44 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
     if sc.real_time_factor is not None:
         out["real_time_factor"] = sc.real_time_factor
     return out
+
+
+def ssp_coupling(sc: Scenario) -> dict[str, Any]:
+    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp_import.run_ssp` (its ``extras``, recorded
+    in run.json's settings); only those that differ from the defaults."""
+    out: dict[str, Any] = {}
+    if sc.component_steps:
+        out["component_steps"] = dict(sc.component_steps)
+    if sc.extrapolation != "hold":
+        out["extrapolation"] = sc.extrapolation
+    if sc.real_time_factor is not None:
+        out["real_time_factor"] = sc.real_time_factor
+    return out
+
+
+def coupling_arguments(extras: dict, step: float, n_steps: int, names: list[str], connections: list[Connection],
+                       where: str) -> dict[str, Any]:
+    """The CoSimulation keywords (rates, extrapolation, real_time_factor) of an SSP run's ``extras``, checked
+    (an edited run.json too): ScenarioError naming ``where`` and the key."""
+    check_keys(extras, ("component_steps", "extrapolation", "real_time_factor"), where)
+    rates = {}
+    for name, h in _table(extras.get("component_steps", {}), f"{where}.component_steps").items():
+        key = f"{where}.component_steps.{name}"
+        if name not in names:
+            raise ScenarioError(f"{key}: no component '{name}' (known: {', '.join(names)})")
+        m = whole_multiple(_number(h, key, positive=True), step)
+        if m is None or m > MAX_RATE or n_steps % m:
+            raise ScenarioError(f"{key}: {h:g} s must be a whole multiple of the step {step:g} s (at most "
+                                f"{MAX_RATE}) that divides the run's {n_steps} exchange steps")
+        if m > 1:
+            rates[name] = m
+    extrapolation = _string(extras.get("extrapolation", "hold"), f"{where}.extrapolation",
+                                  tuple(EXTRAPOLATIONS))
+    if rates and extrapolation != "hold":
+        raise ScenarioError(f"{where}.extrapolation: \"{extrapolation}\" is not combined with component_steps")
+    order = EXTRAPOLATIONS[extrapolation]
+    factor = extras.get("real_time_factor")
+    if factor is not None:
+        factor = _number(factor, f"{where}.real_time_factor", low=REAL_TIME_RANGE[0], high=REAL_TIME_RANGE[1])
+    return {"rates": rates, "extrapolation": {(c.dst, c.dst_var): order for c in connections} if order else {},
+            "real_time_factor": factor}

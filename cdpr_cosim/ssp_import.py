@@ -298,21 +298,32 @@ def settings_for(ssp: SspSystem, stop_time: float | None, step: float | None, al
 
 
 def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, step: float | None = None,
-            algorithm: str | None = None, engine: str | None = None) -> SspRun:
-    """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``."""
+            algorithm: str | None = None, engine: str | None = None, extras: dict | None = None,
+            scenario: Path | None = None) -> SspRun:
+    """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``.
+
+    ``extras``: the coupling keys of a scenario naming the package (:mod:`cdpr_cosim.scenario_ssp`):
+    ``component_steps``, ``extrapolation``, ``real_time_factor``, recorded in the settings; ``scenario`` that
+    scenario's file (recorded)."""
     from cdpr_cosim.output_dir import RunDirectory
     from cdpr_cosim.run import StopFlag
     from cdpr_cosim.run_record import package_versions
+    from cdpr_cosim.scenario_coupling import coupling_arguments
 
     ssp = read_ssp(path)
     settings = settings_for(ssp, stop_time, step, algorithm, engine)
+    extras = dict(extras or {})
+    n_steps = whole_steps(settings["stop_time"] - settings["start_time"], settings["step"], str(path))
+    coupling = coupling_arguments(extras, settings["step"], n_steps, [c.name for c in ssp.components],
+                                  ssp.connections, f"{path}: settings")
+    settings.update(extras)
     staging = RunDirectory(out_dir) if out_dir is not None else None
     try:
         components = _open(ssp)
         try:
             cosim = CoSimulation(components, ssp.connections, settings["step"], settings["stop_time"],
                                  settings["algorithm"], [c.name for c in ssp.components],
-                                 start_time=settings["start_time"], engine=settings["engine"])
+                                 start_time=settings["start_time"], engine=settings["engine"], **coupling)
         except ValueError as exc:
             for comp in components.values():
                 comp.close()
@@ -339,7 +350,9 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
         write_csv(results, stage / "results.csv")
         record = {
             "status": results.status, "reason": results.reason, "failure_time": results.failure_time,
-            "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings},
+            "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings,
+                    **({"scenario": str(scenario)} if scenario is not None else {})},
+            "real_time": results.info.real_time,
             "fmus": fmus, "versions": package_versions(),
             "machine": {"platform": platform.platform(), "processor": platform.processor()},
             "engine": results.info.engine, "wall_time_s": results.info.wall_time,
