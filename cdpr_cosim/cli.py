@@ -61,7 +61,7 @@ def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step
              algorithm: str | None, engine: str | None, extras: dict | None = None, scenario: Path | None = None,
              name: str | None = None) -> int:
     """Run an SSP package (cdpr_cosim.ssp_import), directly or as a scenario's [system]; prints the outcome."""
-    from cdpr_cosim.ssp_import import run_ssp
+    from cdpr_cosim.ssp_run import run_ssp
 
     ssp_run = run_ssp(path, Path(args.out) if args.out else _default_out(name or path.stem), stop_time, step,
                       algorithm, engine, extras, scenario)

@@ -155,7 +155,7 @@ def _out_dir(run_json: Path, out: Path | None) -> Path:
 
 def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict:
     """The replay of an SSP run (cdpr_cosim.ssp_import): the same package (by SHA-256), the same settings."""
-    from cdpr_cosim.ssp_import import run_ssp
+    from cdpr_cosim.ssp_run import run_ssp
 
     info = record["ssp"]
     s = info.get("settings")

@@ -15,7 +15,7 @@ from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
 from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, check_keys
+from cdpr_cosim.validation import ScenarioError, check_keys, shown
 from cdpr_cosim.validation import expect_number as _number
 from cdpr_cosim.validation import expect_string as _string
 from cdpr_cosim.validation import expect_table as _table
@@ -57,7 +57,13 @@ def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], w
 
 
 def extrapolation_name(value: Any, where: str) -> str:
-    """An extrapolation: ``"hold"``, ``"linear"`` or ``"quadratic"``."""
+    """An extrapolation: ``"hold"``, ``"linear"`` or ``"quadratic"``, or its order 0, 1 or 2."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        names = {order: name for name, order in EXTRAPOLATIONS.items()}
+        if value not in names:
+            raise ScenarioError(f"{where}: extrapolation order {shown(value)} is out of range (0 hold, 1 linear, "
+                                "2 quadratic)")
+        return names[value]
     return _string(value, where, tuple(EXTRAPOLATIONS))
 
 
@@ -116,7 +122,7 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
 
 
 def ssp_coupling(sc: Scenario) -> dict[str, Any]:
-    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp_import.run_ssp` (its ``extras``, recorded
+    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp_run.run_ssp` (its ``extras``, recorded
     in run.json's settings); only those that differ from the defaults."""
     out: dict[str, Any] = {}
     if sc.component_steps:

@@ -9,8 +9,9 @@ one line naming the package (:class:`SspError`, exit status 2): nested systems, 
 own connectors, unresolved connections (an element or connector that does not exist), a resource missing
 from the package, parameter types other than Real, parameter mappings.
 
-:func:`run_ssp` runs it: every component opened as what its archive is (FMI 2.0 or 3.0 Co-Simulation), the
-bindings applied as parameters before initialization, the connections as given, Jacobi coupling by default
+:func:`~cdpr_cosim.ssp_run.run_ssp` runs it: every component opened as what its archive is (FMI 2.0 or 3.0
+Co-Simulation, :func:`open_components`), the bindings applied as parameters before initialization, the
+connections as given, Jacobi coupling by default
 (what OSP libcosim and FMPy's ``simulate_ssp`` do; ``--algorithm`` chooses), the components in the order of
 the SSD's elements; results.csv and run.json are written like a scenario's (run.json has an ``ssp`` entry:
 the package, its SHA-256 and the settings), and ``cdpr-cosim replay`` reproduces the run.
@@ -23,25 +24,17 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import platform
 import shutil
-import sys
 import tempfile
-import time
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-import numpy as np
-
 from cdpr_cosim.cache import cache_dir, ensure_cache_dir
-from cdpr_cosim.cosim.algorithm import ALGORITHMS, CoSimulation, whole_steps
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, WiringError, check_connections
-from cdpr_cosim.cosim.engines import ENGINES
 from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
-from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
 from cdpr_cosim.validation import ScenarioError
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -231,7 +224,7 @@ def read_ssp(path: Path) -> SspSystem:
                      start or 0.0, stop, step)
 
 
-def _open(ssp: SspSystem) -> dict[str, FmuComponent]:
+def open_components(ssp: SspSystem) -> dict[str, FmuComponent]:
     """Every component opened and parameterized; the connections checked against their variables."""
     opened: dict[str, FmuComponent] = {}
     try:
@@ -260,110 +253,3 @@ def _open(ssp: SspSystem) -> dict[str, FmuComponent]:
             comp.close()
         raise
     return opened
-
-
-@dataclass
-class SspRun:
-    """The outcome of :func:`run_ssp`: results, the settings used, the files written."""
-
-    results: Results
-    settings: dict
-    out_dir: Path | None
-    files: list[Path] = field(default_factory=list)
-
-    @property
-    def exit_code(self) -> int:
-        return {"completed": 0, "failed": 3, "interrupted": 130}[self.results.status]
-
-
-def settings_for(ssp: SspSystem, stop_time: float | None, step: float | None, algorithm: str | None,
-                 engine: str | None) -> dict:
-    """The run's settings: the command line's, else the package's (stop time, OSP step), else refused."""
-    where = str(ssp.path)
-    step = step if step is not None else ssp.step
-    if step is None:
-        raise SspError(f"{where}: the package gives no exchange step (no osp:FixedStepAlgorithm): use --step H")
-    stop = stop_time if stop_time is not None else ssp.stop_time
-    if stop is None:
-        raise SspError(f"{where}: the package gives no stop time (DefaultExperiment stopTime): use --stop-time T")
-    algorithm = algorithm or "jacobi"
-    engine = engine or "auto"
-    if algorithm not in ALGORITHMS or engine not in ENGINES:
-        raise SspError(f"{where}: algorithm must be one of {ALGORITHMS}, engine one of {ENGINES}")
-    try:
-        whole_steps(stop - ssp.start_time, step, where)
-    except ValueError as exc:
-        raise SspError(str(exc)) from None
-    return {"start_time": ssp.start_time, "stop_time": stop, "step": step, "algorithm": algorithm, "engine": engine}
-
-
-def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, step: float | None = None,
-            algorithm: str | None = None, engine: str | None = None, extras: dict | None = None,
-            scenario: Path | None = None) -> SspRun:
-    """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``.
-
-    ``extras``: the coupling keys of a scenario naming the package (:mod:`cdpr_cosim.scenario_ssp`):
-    ``component_steps``, ``extrapolation``, ``real_time_factor``, recorded in the settings; ``scenario`` that
-    scenario's file (recorded)."""
-    from cdpr_cosim.output_dir import RunDirectory
-    from cdpr_cosim.run import StopFlag
-    from cdpr_cosim.run_record import package_versions
-    from cdpr_cosim.scenario_coupling import coupling_arguments
-
-    ssp = read_ssp(path)
-    settings = settings_for(ssp, stop_time, step, algorithm, engine)
-    extras = dict(extras or {})
-    n_steps = whole_steps(settings["stop_time"] - settings["start_time"], settings["step"], str(path))
-    coupling = coupling_arguments(extras, settings["step"], n_steps, [c.name for c in ssp.components],
-                                  ssp.connections, f"{path}: settings")
-    settings.update(extras)
-    staging = RunDirectory(out_dir) if out_dir is not None else None
-    try:
-        components = _open(ssp)
-        try:
-            cosim = CoSimulation(components, ssp.connections, settings["step"], settings["stop_time"],
-                                 settings["algorithm"], [c.name for c in ssp.components],
-                                 start_time=settings["start_time"], engine=settings["engine"], **coupling)
-        except ValueError as exc:
-            for comp in components.values():
-                comp.close()
-            raise SspError(f"{ssp.path}: {exc}") from None
-        try:
-            with StopFlag() as flag:
-                try:
-                    cosim.initialize()
-                    results = cosim.run(should_stop=lambda: flag.stop)
-                except ComponentError as exc:
-                    results = Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
-                                      reason=f"initialization: {exc}", failure_time=settings["start_time"],
-                                      info=RunInfo())
-        finally:
-            log = [vars(r) for c in cosim.components.values() for r in c.log]
-            fmus = {n: {"source": c.source, "sha256": cosim.components[n].sha256,
-                        "fmi_version": cosim.components[n].fmi_version} for n, c in
-                    ((c.name, c) for c in ssp.components)}
-            cosim.close()
-        outcome = SspRun(results, settings, None if staging is None else staging.target)
-        if staging is None:
-            return outcome
-        stage = staging.path
-        write_csv(results, stage / "results.csv")
-        record = {
-            "status": results.status, "reason": results.reason, "failure_time": results.failure_time,
-            "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings,
-                    **({"scenario": str(scenario)} if scenario is not None else {})},
-            "real_time": results.info.real_time,
-            "fmus": fmus, "versions": package_versions(),
-            "machine": {"platform": platform.platform(), "processor": platform.processor()},
-            "engine": results.info.engine, "wall_time_s": results.info.wall_time,
-            "steps_done": results.info.steps_done, "rows": len(results.time), "command": sys.argv,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "results_sha256": hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest(), "log": log,
-        }
-        write_json(record, stage / "run.json")
-        staging.commit()
-        outcome.files = [staging.target / n for n in ("results.csv", "run.json")]
-        return outcome
-    finally:
-        if staging is not None:
-            staging.close()

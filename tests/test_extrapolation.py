@@ -95,6 +95,10 @@ def test_the_plant_applies_the_linear_extrapolation_of_the_commands() -> None:
     assert np.array_equal(applied[1:], 1.5 * u[1:-1] + -0.5 * u[:-2] + 0.0 * u[:-2])
 
 
+def test_an_order_names_its_extrapolation() -> None:
+    assert parse_scenario({"run": {"stop_time": 0.2, "extrapolation": 2}}).extrapolation == "quadratic"
+
+
 def test_a_connection_entry_extrapolates_that_input_only() -> None:
     data = {"run": {"stop_time": 0.2, "step": H, "algorithm": "jacobi"},
             "connection": [{"from": "controller.tension[1]", "to": "plant.tension[1]", "extrapolation": "linear"}]}
@@ -111,7 +115,8 @@ def test_a_connection_entry_extrapolates_that_input_only() -> None:
 
 @pytest.mark.parametrize(("data", "message"), [
     ({"run": {"extrapolation": "cubic"}}, r"run.extrapolation: .*cubic"),
-    ({"run": {"extrapolation": 1}}, r"run.extrapolation: expected a string"),
+    ({"run": {"extrapolation": 3}}, r"run.extrapolation: extrapolation order 3 is out of range"),
+    ({"run": {"extrapolation": 1.5}}, r"run.extrapolation: expected a string"),
     ({"run": {"extrapolation": "linear", "on_discard": "retry"}}, r"run.extrapolation: on_discard = \"retry\""),
     ({"run": {"extrapolation": "linear", "step": H, "component_steps": {"controller": 0.01}}},
      r"run.extrapolation: \"linear\" is not combined with run.component_steps"),
