@@ -36,6 +36,16 @@ from cdpr_cosim.scenario_bounds import (
     pole_pair,
     pose,
 )
+from cdpr_cosim.scenario_coupling import (
+    COUPLING_RUN_KEYS,
+    check_extrapolation,
+    coupling_to_dict,
+    extrapolation_name,
+    parse_component_steps,
+    parse_extrapolation,
+    parse_real_time,
+)
+from cdpr_cosim.scenario_ssp import parse_system
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
 from cdpr_cosim.validation import ScenarioError, read_toml
@@ -75,6 +85,16 @@ class Scenario:
     engine: str = "auto"
     on_discard: str = "stop"
     min_step: float | None = None
+    #: a component's own step [s] (multi-rate: a whole multiple of ``step``), by instance; only those > step
+    component_steps: dict[str, float] = field(default_factory=dict)
+    #: the default input extrapolation of every connection ("hold", "linear", "quadratic")
+    extrapolation: str = "hold"
+    #: a ``[[connection]]`` entry's own extrapolation, by its ``to`` endpoint
+    connection_extrapolation: dict[str, str] = field(default_factory=dict)
+    #: real-time pacing: simulated seconds per wall second (None: off)
+    real_time_factor: float | None = None
+    #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
+    system_ssp: Path | None = None
     tilt_max_deg: float | None = None
     room_limit: bool = False
     stop_on_singular: bool = False
@@ -163,9 +183,9 @@ def _endpoint(value: Any, where: str) -> str:
     return text
 
 
-SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
+SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection", "system")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
-            "min_step")
+            "min_step", *COUPLING_RUN_KEYS)
 
 
 def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
@@ -184,6 +204,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
+    ssp = parse_system(sc, data, base_dir, where)  # the run's defaults from the package
+    instances = INSTANCES if ssp is None else tuple(c.name for c in ssp.components)
     sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
@@ -198,6 +220,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if "min_step" in run:
         sc.min_step = _number(run["min_step"], where("run.min_step"), positive=True, low=MIN_TIME)
     check_run_size(sc, where)
+    parse_component_steps(sc, run, instances, where)
+    parse_extrapolation(sc, run, where)
+    parse_real_time(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     geo = _table(data.get("geometry", {}), where("geometry"))
@@ -283,9 +308,13 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         sc.noise.append(NoiseEntry(names, power, sample_time,
                                    None if seed is None else _integer(seed, where(f"{key}.seed"), 0, MAX_SEED)))
 
-    for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
+    for key, entry in _entries(data, "connection", ("from", "to", "extrapolation"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
+        if "extrapolation" in entry:
+            name = extrapolation_name(entry["extrapolation"], where(f"{key}.extrapolation"))
+            check_extrapolation(sc, name, where(f"{key}.extrapolation"))
+            sc.connection_extrapolation[sc.connections[-1][1]] = name
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
     check_room(sc, where)
@@ -361,20 +390,23 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
-                   algorithm: str | None = None, engine: str | None = None) -> Scenario:
+                   algorithm: str | None = None, engine: str | None = None,
+                   extrapolation: str | None = None, real_time_factor: float | None = None) -> Scenario:
     """A copy of the scenario with the command line's overrides of ``[run]`` applied, validated by
     :func:`parse_scenario`'s own checks: a message names the option (``--step``), or the key that conflicts
     with it (``noise[0].sample_time (with --step)``)."""
     import copy
 
     given = {key: value for key, value in (("step", step), ("seed", seed), ("algorithm", algorithm),
-                                           ("engine", engine)) if value is not None}
+                                           ("engine", engine), ("extrapolation", extrapolation),
+                                           ("real_time_factor", real_time_factor)) if value is not None}
     path = str(sc.source or "<scenario>")
-    options = ", ".join(f"--{key}" for key in given)
+    option = {"real_time_factor": "real-time"}
+    options = ", ".join(f"--{option.get(key, key)}" for key in given)
 
     def where(key: str) -> str:
         if key.startswith("run.") and key[4:] in given:
-            return f"{path}: --{key[4:]}"
+            return f"{path}: --{option.get(key[4:], key[4:])}"
         return f"{path}: {key} (with {options})" if given else f"{path}: {key}"
 
     data = scenario_to_dict(sc)
@@ -391,10 +423,15 @@ def noise_seeds(sc: Scenario) -> list[int]:
 
 def scenario_to_dict(sc: Scenario) -> dict:
     """The scenario in the canonical form :func:`parse_scenario` reads back to an equal Scenario."""
+    run = {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
+           "algorithm": sc.algorithm, "seed": sc.seed, "engine": sc.engine, **coupling_to_dict(sc)}
+    if sc.system_ssp is not None:
+        return {"run": run, "system": {"ssp": str(sc.system_ssp)}}
     data: dict[str, Any] = {
         "run": {"name": sc.name, "description": sc.description, "stop_time": sc.stop_time, "step": sc.step,
                 "algorithm": sc.algorithm, "record_every": sc.record_every, "seed": sc.seed, "engine": sc.engine,
-                "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {})},
+                "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {}),
+                **coupling_to_dict(sc)},
         "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
                    "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
         "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
@@ -415,6 +452,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,
                    **({"seed": e.seed} if e.seed is not None else {})} for e in sc.noise],
-        "connection": [{"from": a, "to": b} for a, b in sc.connections],
+        "connection": [{"from": a, "to": b, **({"extrapolation": sc.connection_extrapolation[b]}
+                                                if b in sc.connection_extrapolation else {})}
+                       for a, b in sc.connections],
     }
     return data

@@ -21,6 +21,7 @@ from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine,
 from cdpr_cosim.cosim.interpreter import execute, record_row
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
+from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
@@ -100,6 +101,12 @@ class CoSimulation:
     on_discard: str = "stop"
     min_step: float | None = None
     injections: list[Injection] = field(default_factory=list)
+    #: a component's own step as a whole number of exchange steps (multi-rate, see :mod:`.plan`), by name
+    rates: dict[str, int] = field(default_factory=dict)
+    #: an input's (instance, variable) extrapolation order: 0 hold (default), 1 linear, 2 quadratic (:mod:`.plan`)
+    extrapolation: dict[tuple[str, str], int] = field(default_factory=dict)
+    #: simulated seconds per wall second (real-time pacing, :mod:`.pacing`); None: as fast as possible
+    real_time_factor: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -113,7 +120,8 @@ class CoSimulation:
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
-                                             self.start_time, self.n_steps, self.algorithm)
+                                             self.start_time, self.n_steps, self.algorithm, self.rates,
+                                             self.extrapolation)
         check_engine(self.engine, self.on_discard, self.plan)
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
@@ -137,6 +145,7 @@ class CoSimulation:
         for _ in range(len(self.order)):
             for op, arg in transfers + reads:
                 execute(plan, op, arg, 0, self.start_time)
+        plan.reset_history()  # the propagation is not an exchange: extrapolation starts from the first step
         prepare(self.engine, self.on_discard)  # build and load the native executor now, not inside run()
 
     def recorder(self, every: int | None = None) -> Recorder:
@@ -158,7 +167,12 @@ class CoSimulation:
         engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
+        pacer = None
+        if self.real_time_factor is not None:
+            progress_every = max(1, min(progress_every, chunk_steps(self.step, self.real_time_factor)))
         wall = _time.perf_counter()
+        if self.real_time_factor is not None:
+            pacer = Pacer(self.real_time_factor, self.step, wall, progress_every)
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None
@@ -169,6 +183,8 @@ class CoSimulation:
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
                 checked = rec.rows
                 k = engine.k = k_next
+                if pacer is not None:
+                    pacer.after(k)
                 if progress is not None:
                     progress(k, n)
                 if should_stop is not None and k < n and should_stop():
@@ -201,7 +217,8 @@ class CoSimulation:
             failure_time = self.start_time + max(rec.rows - 1, 0) * rec.every * self.step
         wall_time = _time.perf_counter() - wall
         info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
-                       retries=list(getattr(engine, "retries", [])))
+                       retries=list(getattr(engine, "retries", [])),
+                       real_time=None if pacer is None else pacer.record(k, wall_time))
         inputs = self.plan.inputs
         return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
                            self.plan.injected_columns, status, reason, failure_time, info)

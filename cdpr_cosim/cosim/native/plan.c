@@ -4,7 +4,8 @@
  * The Python master (cdpr_cosim.cosim.algorithm) decides everything: which components, in which order,
  * which variables are read and written, where noise is added and what is recorded. It compiles that into
  * a plan: a short list of operations that is the same for every exchange step. This file only runs the
- * list, step after step, calling the FMUs' own fmi2 (or fmi3) functions through the pointers it is given, so
+ * list, step after step (an operation of a component with its own, longer step only in the steps its
+ * period and phase name), calling the FMUs' own fmi2 (or fmi3) functions through the pointers it is given, so
  * that an exchange step costs what its FMU calls cost. An FMI 3.0 component has its own operation variants
  * (SET3, GET3, DOSTEP3): its getters and setters take the number of values, its Booleans are C bool, its
  * doStep has out-arguments; the native engine picks the variant by the component's version. cdpr_cosim.cosim.algorithm runs the very same plan in
@@ -31,7 +32,7 @@ typedef int (*Set3Fn)(void *, const unsigned int *, size_t, const double *, size
 typedef int (*GetBoolean3Fn)(void *, const unsigned int *, size_t, bool *, size_t);
 typedef int (*DoStep3Fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
-enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4, OP_SET3 = 5, OP_GET3 = 6, OP_DOSTEP3 = 7 };
+enum { OP_GATHER = 1, OP_SET = 2, OP_GET = 3, OP_DOSTEP = 4, OP_SET3 = 5, OP_GET3 = 6, OP_DOSTEP3 = 7, OP_EXTRAP = 8 };
 
 typedef struct {
     void *handle;
@@ -66,9 +67,22 @@ typedef struct {
     const double *noise;  /* (n_steps + 1) x n, or NULL */
 } PlanGather;
 
+/* a gather through the polynomial of the last exchanged values (cdpr_cosim.cosim.plan.Extrapolator) */
+typedef struct {
+    double *dst;           /* n values to fill */
+    const long *src;       /* n indices into y */
+    size_t n;
+    const double *noise;   /* (n_steps + 1) x n, or NULL */
+    double *history;       /* 3 x n: the last three gathered values, row 0 the latest */
+    const double *weights; /* 3 x n x 3: with c values known, row c - 1 */
+    long *count;           /* values known (0..3) */
+} PlanExtrap;
+
 typedef struct {
     int op;
-    int arg; /* gather, block or component index */
+    int arg;    /* gather, block or component index */
+    int every;  /* run in exchange step k only when k % every == phase (1: every step) */
+    int phase;
 } PlanOp;
 
 typedef struct {
@@ -86,6 +100,7 @@ typedef struct {
     double *rec_y;   /* recorded rows of y (n_rows x n_y) */
     int *rec_yb;     /* recorded rows of yb (n_rows x n_yb) */
     long every;
+    const PlanExtrap *extraps;
 } Plan;
 
 /* Record row k / every when k is a multiple of every; returns -1 if an output is not finite. */
@@ -121,6 +136,13 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
         for (j = 0; j < p->n_ops; j++) {
             const PlanOp *op = &p->ops[j];
             int st = 0;
+            /* a component with its own step of every base steps: DOSTEP from t_(k+1-every) over every h */
+            double tc = t, hc = p->h;
+            if (op->every > 1) {
+                if (k % op->every != op->phase) continue;
+                tc = p->t0 + (double)(k + 1 - op->every) * p->h;
+                hc = p->h * (double)op->every;
+            }
             switch (op->op) {
             case OP_GATHER: {
                 const PlanGather *g = &p->gathers[op->arg];
@@ -129,6 +151,29 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
                     for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]] + row[i];
                 } else {
                     for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]];
+                }
+                break;
+            }
+            case OP_EXTRAP: {
+                const PlanExtrap *e = &p->extraps[op->arg];
+                size_t n = e->n;
+                double *h0 = e->history, *h1 = e->history + n, *h2 = e->history + 2 * n;
+                const double *w;
+                if (*e->count == 0) {
+                    for (i = 0; i < n; i++) h0[i] = h1[i] = h2[i] = p->y[e->src[i]];
+                } else {
+                    for (i = 0; i < n; i++) {
+                        h2[i] = h1[i];
+                        h1[i] = h0[i];
+                        h0[i] = p->y[e->src[i]];
+                    }
+                }
+                if (*e->count < 3) (*e->count)++;
+                w = e->weights + (size_t)(*e->count - 1) * n * 3;
+                for (i = 0; i < n; i++) {
+                    double v = w[3 * i] * h0[i] + w[3 * i + 1] * h1[i] + w[3 * i + 2] * h2[i];
+                    if (e->noise) v += e->noise[(size_t)k * n + i];
+                    e->dst[i] = v;
                 }
                 break;
             }
@@ -147,7 +192,7 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
             }
             case OP_DOSTEP: {
                 const PlanComponent *c = &p->components[op->arg];
-                st = c->do_step(c->handle, t, p->h, 1);
+                st = c->do_step(c->handle, tc, hc, 1);
                 break;
             }
             case OP_SET3: {
@@ -179,7 +224,7 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
                 const PlanComponent *c = &p->components[op->arg];
                 bool event = false, terminate = false, early = false;
                 double last = 0.0;
-                st = c->do_step3(c->handle, t, p->h, true, &event, &terminate, &early, &last);
+                st = c->do_step3(c->handle, tc, hc, true, &event, &terminate, &early, &last);
                 if (terminate && st < 3) st = 3; /* the FMU asked to end the simulation */
                 break;
             }

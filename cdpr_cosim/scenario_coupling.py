@@ -1,0 +1,162 @@
+"""The coupling keys of a scenario's ``[run]``: component steps (multi-rate), input extrapolation and real-time
+pacing; parsed here so that :mod:`cdpr_cosim.scenario` stays short. The semantics are in docs/scenarios.md
+("Multi-rate, extrapolation, real time") and :mod:`cdpr_cosim.cosim.plan`.
+
+Each check raises :class:`~cdpr_cosim.validation.ScenarioError` with a one-line message naming the file and
+the key, like the rest of the schema.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from cdpr_cosim.cosim.connections import Connection
+from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
+from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
+from cdpr_cosim.timegrid import whole_multiple
+from cdpr_cosim.validation import ScenarioError, check_keys, shown
+from cdpr_cosim.validation import expect_number as _number
+from cdpr_cosim.validation import expect_string as _string
+from cdpr_cosim.validation import expect_table as _table
+
+if TYPE_CHECKING:
+    from cdpr_cosim.scenario import Scenario
+
+#: the keys of [run] parsed here
+COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor")
+#: the range of a real-time factor (simulated seconds per wall second)
+REAL_TIME_RANGE = (1e-3, 1e6)
+
+
+def parse_component_steps(sc: Scenario, run: dict, instances: tuple[str, ...], where: Callable[[str], str]) -> None:
+    """``[run] component_steps = { controller = 0.01 }``: a component's own step [s], a whole multiple (>= 1)
+    of ``run.step`` that divides ``run.stop_time``; sets ``sc.component_steps`` (only the steps > run.step).
+    Needs sc.step, sc.stop_time and sc.on_discard."""
+    table = _table(run.get("component_steps", {}), where("run.component_steps"))
+    steps: dict[str, float] = {}
+    for name, value in table.items():
+        key = where(f"run.component_steps.{name}")
+        if name not in instances:
+            raise ScenarioError(f"{key}: no component '{name}' (known: {', '.join(instances)})")
+        h = _number(value, key, positive=True, low=MIN_TIME, high=MAX_TIME)
+        m = whole_multiple(h, sc.step)
+        if m is None:
+            raise ScenarioError(f"{key}: {h:g} s is not a whole multiple (>= 1) of the exchange step run.step = "
+                                f"{sc.step:g} s")
+        if m > MAX_RATE:
+            raise ScenarioError(f"{key}: {h:g} s is {m} exchange steps; at most {MAX_RATE} are allowed")
+        if whole_multiple(sc.stop_time, h) is None:
+            raise ScenarioError(f"{key}: the stop time {sc.stop_time:g} s is not a whole multiple of {h:g} s")
+        if m > 1:
+            steps[name] = h
+    if steps and sc.on_discard == "retry":
+        raise ScenarioError(f"{where('run.component_steps')}: on_discard = \"retry\" cannot redo the steps of "
+                            "components with their own step: use on_discard = \"stop\"")
+    sc.component_steps = steps
+
+
+def extrapolation_name(value: Any, where: str) -> str:
+    """An extrapolation: ``"hold"``, ``"linear"`` or ``"quadratic"``, or its order 0, 1 or 2."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        names = {order: name for name, order in EXTRAPOLATIONS.items()}
+        if value not in names:
+            raise ScenarioError(f"{where}: extrapolation order {shown(value)} is out of range (0 hold, 1 linear, "
+                                "2 quadratic)")
+        return names[value]
+    return _string(value, where, tuple(EXTRAPOLATIONS))
+
+
+def parse_extrapolation(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] extrapolation``: the default of every connection (hold); sets ``sc.extrapolation``. Needs
+    sc.on_discard and sc.component_steps."""
+    sc.extrapolation = extrapolation_name(run.get("extrapolation", "hold"), where("run.extrapolation"))
+    check_extrapolation(sc, sc.extrapolation, where("run.extrapolation"))
+
+
+def check_extrapolation(sc: Scenario, name: str, where: str) -> None:
+    """An extrapolation other than hold needs on_discard = "stop" and no component step of its own."""
+    if name == "hold":
+        return
+    if sc.on_discard == "retry":
+        raise ScenarioError(f"{where}: on_discard = \"retry\" cannot redo steps with extrapolated inputs: use "
+                            "on_discard = \"stop\"")
+    if sc.component_steps:
+        raise ScenarioError(f"{where}: \"{name}\" is not combined with run.component_steps (multi-rate): the "
+                            "components with their own step exchange by hold")
+
+
+def extrapolation_orders(sc: Scenario, connections: list) -> dict[tuple[str, str], int]:  # noqa: ANN001
+    """The extrapolation order of every input the ``connections`` (:class:`~cdpr_cosim.cosim.connections.
+    Connection`) feed that does not hold: its ``[[connection]]`` entry's, else ``[run] extrapolation``."""
+    orders = {}
+    for conn in connections:
+        name = sc.connection_extrapolation.get(f"{conn.dst}.{conn.dst_var}", sc.extrapolation)
+        if EXTRAPOLATIONS[name]:
+            orders[(conn.dst, conn.dst_var)] = EXTRAPOLATIONS[name]
+    return orders
+
+
+def parse_real_time(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] real_time_factor``: pace the run at that many simulated seconds per wall second (off by
+    default); sets ``sc.real_time_factor``."""
+    if "real_time_factor" in run:
+        sc.real_time_factor = _number(run["real_time_factor"], where("run.real_time_factor"), positive=True,
+                                      low=REAL_TIME_RANGE[0], high=REAL_TIME_RANGE[1])
+
+
+def component_rates(sc: Scenario) -> dict[str, int]:
+    """Each component's own step as a whole number of exchange steps (only those > 1)."""
+    rates = {name: whole_multiple(h, sc.step) for name, h in sc.component_steps.items()}
+    return {name: m for name, m in rates.items() if m is not None and m > 1}
+
+
+def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
+    """The coupling keys of ``[run]`` in canonical form (only those that differ from the defaults)."""
+    out: dict[str, Any] = {"component_steps": dict(sc.component_steps)} if sc.component_steps else {}
+    if sc.extrapolation != "hold":
+        out["extrapolation"] = sc.extrapolation
+    if sc.real_time_factor is not None:
+        out["real_time_factor"] = sc.real_time_factor
+    return out
+
+
+def ssp_coupling(sc: Scenario) -> dict[str, Any]:
+    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp_run.run_ssp` (its ``extras``, recorded
+    in run.json's settings); only those that differ from the defaults."""
+    out: dict[str, Any] = {}
+    if sc.component_steps:
+        out["component_steps"] = dict(sc.component_steps)
+    if sc.extrapolation != "hold":
+        out["extrapolation"] = sc.extrapolation
+    if sc.real_time_factor is not None:
+        out["real_time_factor"] = sc.real_time_factor
+    return out
+
+
+def coupling_arguments(extras: dict, step: float, n_steps: int, names: list[str], connections: list[Connection],
+                       where: str) -> dict[str, Any]:
+    """The CoSimulation keywords (rates, extrapolation, real_time_factor) of an SSP run's ``extras``, checked
+    (an edited run.json too): ScenarioError naming ``where`` and the key."""
+    check_keys(extras, ("component_steps", "extrapolation", "real_time_factor"), where)
+    rates = {}
+    for name, h in _table(extras.get("component_steps", {}), f"{where}.component_steps").items():
+        key = f"{where}.component_steps.{name}"
+        if name not in names:
+            raise ScenarioError(f"{key}: no component '{name}' (known: {', '.join(names)})")
+        m = whole_multiple(_number(h, key, positive=True), step)
+        if m is None or m > MAX_RATE or n_steps % m:
+            raise ScenarioError(f"{key}: {h:g} s must be a whole multiple of the step {step:g} s (at most "
+                                f"{MAX_RATE}) that divides the run's {n_steps} exchange steps")
+        if m > 1:
+            rates[name] = m
+    extrapolation = _string(extras.get("extrapolation", "hold"), f"{where}.extrapolation",
+                                  tuple(EXTRAPOLATIONS))
+    if rates and extrapolation != "hold":
+        raise ScenarioError(f"{where}.extrapolation: \"{extrapolation}\" is not combined with component_steps")
+    order = EXTRAPOLATIONS[extrapolation]
+    factor = extras.get("real_time_factor")
+    if factor is not None:
+        factor = _number(factor, f"{where}.real_time_factor", low=REAL_TIME_RANGE[0], high=REAL_TIME_RANGE[1])
+    return {"rates": rates, "extrapolation": {(c.dst, c.dst_var): order for c in connections} if order else {},
+            "real_time_factor": factor}
