@@ -30,16 +30,85 @@ def _describe(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+def check_output_path(shown: Path) -> Path:
+    """The absolute directory that ``--out shown`` names, its parent created; :class:`OutputError` (one line) for
+    a path that cannot be a run's or a study's output directory."""
+    try:
+        target = shown.parent.resolve(strict=False) / shown.name if shown.name else shown.resolve()
+    except RuntimeError as exc:  # a symlink loop on the way
+        raise OutputError(f"--out {shown}: cannot resolve the path ({exc})") from None
+    if target.is_symlink():
+        if not target.exists():
+            raise OutputError(f"--out {shown}: a symbolic link that leads nowhere (dangling, or a loop)")
+        target = target.resolve()
+    if target.exists() and not target.is_dir():
+        raise OutputError(f"--out {shown}: exists and is not a directory")
+    for name in ("results.csv", "run.json", "summary.txt"):
+        if (target / name).is_dir():
+            raise OutputError(f"--out {shown}: its {name} is a directory, not a file")
+    if target.parent.exists() and not target.parent.is_dir():
+        raise OutputError(f"--out {shown}: {target.parent} is not a directory")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputError(f"--out {shown}: a part of {target.parent} is a file, not a directory") from None
+    return target
+
+
+def prepare_directory(shown: Path) -> Path:
+    """A study's output directory (``--out``), checked by :func:`check_output_path`, created, and writable;
+    :class:`OutputError` otherwise. Studies write their files into it in place (a census's journal resumes)."""
+    try:
+        target = check_output_path(Path(shown))
+    except OSError as exc:
+        reason = "name too long" if exc.errno == errno.ENAMETOOLONG else _describe(exc)
+        raise OutputError(f"--out {shown}: cannot write there: {reason}") from None
+    try:
+        target.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {shown}: cannot create the directory: {_describe(exc)}") from None
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {shown}: cannot write there: permission denied or a read-only file system")
+    return target
+
+
+class DirectoryLock:
+    """An exclusive lock on the output directory ``target`` (a ``.<name>.lock`` file beside it, flock'ed), so
+    that a second run or study into the same directory at the same time is refused (:class:`OutputError`)."""
+
+    def __init__(self, target: Path, shown: Path | str | None = None) -> None:
+        target = Path(target)
+        self._file = open(target.parent / f".{target.name}.lock", "a")  # noqa: SIM115 - held until release
+        try:
+            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.release()
+            raise OutputError(f"--out {shown if shown is not None else target}: another run is writing into it "
+                              "now") from None
+
+    def __enter__(self) -> DirectoryLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def release(self) -> None:
+        """Release the lock (the lock file stays: removing it would race)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
 class RunDirectory:
     """The output directory ``target`` of one run (see the module docstring); use as a context manager."""
 
     def __init__(self, target: Path) -> None:
         self.committed = False
-        self._lock_file = None
+        self._lock: DirectoryLock | None = None
         shown = Path(target)
         try:
-            self.target = self._check(shown)
-            self._lock(shown)
+            self.target = check_output_path(shown)
+            self._lock = DirectoryLock(self.target, shown)
         except OSError as exc:
             self._release()
             reason = "name too long" if exc.errno == errno.ENAMETOOLONG else _describe(exc)
@@ -52,38 +121,6 @@ class RunDirectory:
         except OSError as exc:
             self._release()
             raise OutputError(f"--out {shown}: cannot write in {self.target.parent}: {_describe(exc)}") from None
-
-    @staticmethod
-    def _check(shown: Path) -> Path:
-        """The absolute target directory; OutputError for a path that cannot be one."""
-        try:
-            target = shown.parent.resolve(strict=False) / shown.name if shown.name else shown.resolve()
-        except RuntimeError as exc:  # a symlink loop on the way
-            raise OutputError(f"--out {shown}: cannot resolve the path ({exc})") from None
-        if target.is_symlink():
-            if not target.exists():
-                raise OutputError(f"--out {shown}: a symbolic link that leads nowhere (dangling, or a loop)")
-            target = target.resolve()
-        if target.exists() and not target.is_dir():
-            raise OutputError(f"--out {shown}: exists and is not a directory")
-        for name in ("results.csv", "run.json", "summary.txt"):
-            if (target / name).is_dir():
-                raise OutputError(f"--out {shown}: its {name} is a directory, not a file")
-        if target.parent.exists() and not target.parent.is_dir():
-            raise OutputError(f"--out {shown}: {target.parent} is not a directory")
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-        except (FileExistsError, NotADirectoryError):
-            raise OutputError(f"--out {shown}: a part of {target.parent} is a file, not a directory") from None
-        return target
-
-    def _lock(self, shown: Path) -> None:
-        self._lock_file = open(self.target.parent / f".{self.target.name}.lock", "a")  # noqa: SIM115 - until close
-        try:
-            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._release()
-            raise OutputError(f"--out {shown}: another run is writing into it now") from None
 
     def __enter__(self) -> RunDirectory:
         return self
@@ -107,9 +144,9 @@ class RunDirectory:
             shutil.rmtree(previous, ignore_errors=True)
 
     def _release(self) -> None:
-        if self._lock_file is not None:
-            self._lock_file.close()  # releases the lock; the lock file stays (removing it would race)
-            self._lock_file = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def close(self) -> None:
         """Remove an uncommitted staging directory and release the lock."""

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.output_dir import prepare_directory
 from cdpr_cosim.validation import argument
 
 #: at most this many grid points in a workspace map (each one an equilibrium solve)
@@ -61,8 +62,7 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
             raise UserError(f"--spacing {args.spacing:g} m: {points} grid points in the {room[0]:g} m x {room[1]:g} m "
                             f"room; at most {MAX_WORKSPACE_POINTS} (--spacing >= "
                             f"{max(room[:2]) / (math.sqrt(MAX_WORKSPACE_POINTS) - 1):.3g} m)")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_directory(Path(args.out))
     maps = []
     for name in names:
         ws = workspace(_preset(name), z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing,

@@ -23,6 +23,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.geometry import Geometry
+from cdpr_cosim.output_dir import prepare_directory
 
 __all__ = ["PAIRS", "RunAnalysis", "analyze_dir", "analyze_run", "cable_segments", "segment_distance"]
 
@@ -220,8 +221,7 @@ def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> 
     if "plant.x" not in results:
         raise ValueError(f"{results_file(record, run_dir)}: no plant pose columns (plant.x ...) recorded")
     analysis = analyze_run(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, **kwargs)
-    out_dir = Path(out_dir) if out_dir is not None else run_dir
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_directory(Path(out_dir) if out_dir is not None else run_dir)
     files = [_write_csv(analysis, out_dir / "analysis.csv"), out_dir / "analysis.json",
              _plot(analysis, out_dir / "analysis.png", sc.name, sc.tension_min, sc.tension_max)]
     (out_dir / "analysis.json").write_text(json.dumps(analysis.summary(), indent=2) + "\n")

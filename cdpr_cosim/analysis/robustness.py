@@ -31,6 +31,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
+from cdpr_cosim.output_dir import prepare_directory
 from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario, parse_scenario, scenario_to_dict
 from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
 from cdpr_cosim.validation import expect_name, expect_number, expect_string, read_toml
@@ -186,6 +187,8 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
     (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control law."""
     from cdpr_cosim.run import simulate
 
+    if out_dir is not None:
+        out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
     rows = []
     base = study.scenario if law is None else replace(study.scenario, law=law)
     for case in study.cases:
@@ -195,8 +198,6 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
         rows.append(_metrics(case.name, results, sc))
     files: list[Path] = []
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
         files = [*_write_tables(study, rows, out_dir / "robustness"), _plot(study, rows, out_dir / "robustness.png")]
     return rows, files
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.references import ReferenceFunction, shaped_reference, shaper_impulses
+from cdpr_cosim.output_dir import prepare_directory
 from cdpr_cosim.scenario import Scenario
 from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
 
@@ -134,6 +135,8 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
     """
     from cdpr_cosim.run import simulate
 
+    if out_dir is not None:
+        out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
     t_from = max(move_end_time(sc) for sc in scenarios)
     runs = {}
     out = []
@@ -143,8 +146,6 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
         out.append(residual_sway(results, t_from, window, sc.name))
     files: list[Path] = []
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
         files += _write_table(out, out_dir / "sway")
         files.append(_plot_sway(runs, t_from, window, out_dir / "sway.png"))
     return out, files

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import atomic_write_text
+from cdpr_cosim.output_dir import DirectoryLock, prepare_directory
 from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
 from cdpr_cosim.scenario_bounds import MAX_SEED
 from cdpr_cosim.studies.census_report import markdown, plot_census, scenario_summary
@@ -144,15 +145,21 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     prepared = [_prepared(sc) for sc in scenarios]
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    journal = Journal(out_dir, arguments)
+    shown = out_dir
+    out_dir = prepare_directory(Path(out_dir))
+    lock = DirectoryLock(out_dir, shown)  # a second census into the same journal at once is refused
+    try:
+        journal = Journal(out_dir, arguments)
+    except BaseException:
+        lock.release()
+        raise
     t0 = time.perf_counter()
     own = executor is None
     bar = None
     errors: dict[tuple[str, int], str] = {}
     ran = 0
     signals = contextlib.ExitStack()
+    signals.callback(lock.release)
     signals.enter_context(_sigterm_is_ctrl_c())
     try:
         todo = [(i, s) for i in range(len(scenarios)) for s in range(first, first + n_seeds)

@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
+from cdpr_cosim.output_dir import prepare_directory
 from cdpr_cosim.scenario import Scenario, ScenarioError
 from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_orders
 from cdpr_cosim.studies.jobs import Job, JobOutput, error_row, run_job
@@ -261,8 +262,7 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
     plots = study.plots if plots is None else plots
     keep_runs = study.keep_runs if keep_runs is None else keep_runs
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        out_dir = prepare_directory(Path(out_dir))
     own = executor is None
     state = _Sweep(study, out_dir, None, progress, keep_runs)  # validates and builds before any worker starts
     jobs = [state.job("sweep", alg, seed, round(study.stop_time / h))
