@@ -74,7 +74,7 @@ def trajectory_extras(sc: Scenario, traj: dict, where: Callable[[str], str]) -> 
         try:
             *_, (ex, ey, _ez) = circle_points(sc.start, sc.circle_center, sc.circle_axis, sc.circle_turns)
         except ValueError as exc:
-            raise ScenarioError(f"{where('trajectory.circle_center')}: {exc}") from None
+            raise ScenarioError(f"{where('trajectory.circle_center')} and trajectory.circle_axis: {exc}") from None
         if "end" not in traj:
             sc.end = (ex, ey, sc.start[2], sc.start[3])
         elif math.hypot(sc.end[0] - ex, sc.end[1] - ey) > 1e-6:

@@ -108,7 +108,10 @@ def key_name(path: tuple) -> str:
 #: keys whose value is checked together with another's, so that a refusal may name either
 RELATED = {"run.stop_time": ("run.step",), "controller.tension_max": ("controller.tension_min",),
            "plant.start": ("trajectory.end", "trajectory.circle_center"),
-           "trajectory.shaper_frequency": ("trajectory.shaper_damping", "trajectory.shaper_type")}
+           "trajectory.shaper_frequency": ("trajectory.shaper_damping", "trajectory.shaper_type"),
+           # the circle is its center, axis and turns together: its checks (radius, points in the room) name the center
+           "trajectory.circle_axis": ("trajectory.circle_center",),
+           "trajectory.circle_turns": ("trajectory.circle_center",)}
 
 
 def names_key(message: str, path: tuple) -> bool:
