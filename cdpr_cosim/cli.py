@@ -5,6 +5,7 @@
     cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp_import)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
     cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
+    cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
@@ -124,7 +125,17 @@ def _cmd_export(args: argparse.Namespace) -> int:
     if args.scenario:
         raise UserError(f"export {args.target}: --scenario applies to 'export ssp' only; use --param NAME=VALUE")
     name = FMU_NAMES[args.target]
-    print(export_fmu(name, Path(args.out), args.fmi, parse_params(args.param, name)))
+    robot = spec = None
+    if args.robot:
+        from cdpr_cosim.fmu.robot_plant import plant_spec
+        from cdpr_cosim.robot import load_robot
+
+        if args.target != "plant":
+            raise UserError(f"export {args.target}: --robot applies to 'export plant' only")
+        robot = load_robot(args.robot)
+        spec = plant_spec(robot)
+    params = parse_params(args.param, name, spec)
+    print(export_fmu(name, Path(args.out), args.fmi, params, robot))
     return 0
 
 
@@ -227,6 +238,8 @@ def parser() -> argparse.ArgumentParser:
                     help="bake a start value into the FMU (repeatable); geometry values also move the "
                     "equilibrium start values")
     ex.add_argument("--scenario", help="scenario TOML file (export ssp)")
+    ex.add_argument("--robot", metavar="FILE", help="robot file (robots/*.toml, docs/robots.md): the plant "
+                    "generated for that robot's cables and values (export plant)")
     ex.set_defaults(func=_cmd_export)
 
     sw = sub.add_parser("sweep", help="step-size study: runs over exchange steps and coupling orders, in parallel")

@@ -22,6 +22,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
 from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.robot import load_robot, robot_geometry
 from cdpr_cosim.scenario_bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
@@ -80,6 +81,8 @@ class Scenario:
     stop_on_singular: bool = False
     stop_on_saturation: bool = False
     preset: str = "crossed"
+    #: the robot file of ``[robot] file`` (absolute), which replaces the preset; None: the preset
+    robot_file: Path | None = None
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
     integrator_step: float = 0.001
@@ -134,7 +137,8 @@ def _model_parameters(value: Any, where: str) -> dict[str, float]:
 def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
     """The preset with ``parameters`` (over ``base``) must be a physical model (:func:`check_model`)."""
     if parameters:
-        check_model(sc.preset, {**(base or {}), **parameters}, where)
+        check_model(sc.preset if sc.robot_file is None else robot_geometry(sc.robot_file),
+                    {**(base or {}), **parameters}, where)
 
 
 def _entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
@@ -163,7 +167,7 @@ def _endpoint(value: Any, where: str) -> str:
     return text
 
 
-SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
+SECTIONS = ("run", "robot", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step")
 
@@ -203,6 +207,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     geo = _table(data.get("geometry", {}), where("geometry"))
     _keys(geo, ("preset", "parameters"), where("geometry"))
     sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
+    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where)
     sc.geometry_parameters = _model_parameters(geo.get("parameters", {}), where("geometry.parameters"))
     _check_model(sc, sc.geometry_parameters, where("geometry.parameters"))
 
@@ -326,6 +331,27 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
                                      where("limits.stop_on_saturation"))
 
 
+def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, where: Callable[[str], str]) -> None:
+    """The [robot] section: ``file``, a robot file (relative to the scenario's directory) replacing the preset."""
+    _keys(table, ("file",), where("robot"))
+    if "file" not in table:
+        return
+    if has_preset:
+        raise ScenarioError(f"{where('robot.file')}: a scenario names a robot file or a geometry.preset, not both")
+    path = Path(_string(table["file"], where("robot.file")))
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        robot = load_robot(path)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where('robot.file')}: {exc}") from None
+    if robot.ncables != 4:
+        raise ScenarioError(f"{where('robot.file')}: {path} has {robot.ncables} cables; the closed loop (the "
+                            "paper's controller of x, y, z, gamma by 4 tensions) needs 4 cables, the generalized "
+                            "controller is not implemented yet (the plant alone: cdpr-cosim export plant --robot)")
+    sc.robot_file = path.resolve()
+
+
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
     outputs = ("x", "y", "z", "gamma")
     if isinstance(value, list):
@@ -397,7 +423,9 @@ def scenario_to_dict(sc: Scenario) -> dict:
                 "on_discard": sc.on_discard, **({"min_step": sc.min_step} if sc.min_step is not None else {})},
         "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
                    "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
-        "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
+        **({"robot": {"file": str(sc.robot_file)}} if sc.robot_file is not None else {}),
+        "geometry": {**({"preset": sc.preset} if sc.robot_file is None else {}),
+                     "parameters": dict(sc.geometry_parameters)},
         "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step,
                   **({"interface": "model-exchange"} if "plant" in sc.model_exchange else {}),
                   **({"integrator": sc.me_integrator, "rtol": sc.me_rtol, "atol": sc.me_atol}

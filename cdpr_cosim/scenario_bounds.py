@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES
+from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, Geometry
 from cdpr_cosim.validation import ScenarioError, expect_number, expect_vector, shown
 
 __all__ = [
@@ -73,15 +73,16 @@ def check_model_parameter(name: str, value: Any, where: str) -> float:
     return expect_number(value, where, positive=name == "mass", low=low, high=high)
 
 
-def check_model(preset_name: str, parameters: dict[str, float], where: str) -> None:
-    """The preset ``preset_name`` with ``parameters`` (FMU names) must be a physical model: the inertia tensor
-    positive definite with its smallest eigenvalue >= MIN_INERTIA_EIGENVALUE, g >= 0."""
+def check_model(base: str | Geometry, parameters: dict[str, float], where: str) -> None:
+    """The preset named ``base`` (or the geometry ``base``, e.g. a robot file's) with ``parameters`` (FMU names)
+    must be a physical model: the inertia tensor positive definite with its smallest eigenvalue >=
+    MIN_INERTIA_EIGENVALUE, g >= 0."""
     import numpy as np
 
     from cdpr_cosim.model.geometry import preset
 
     try:
-        geometry = preset(preset_name).with_parameters(parameters)
+        geometry = (preset(base) if isinstance(base, str) else base).with_parameters(parameters)
     except ValueError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     smallest = float(np.linalg.eigvalsh(geometry.inertia).min())

@@ -108,10 +108,10 @@ def trajectory_extras(sc: Scenario, traj: dict, where: Callable[[str], str]) -> 
 def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
     """``shaper_frequency = "auto"``: the two sway frequencies [Hz] of the zero dynamics at the end point
     (plant geometry), rounded to 1e-4 Hz."""
-    from cdpr_cosim.model.geometry import preset
     from cdpr_cosim.model.zero_dynamics import zero_dynamics
+    from cdpr_cosim.robot import base_geometry
 
-    geometry = preset(sc.preset)
+    geometry = base_geometry(sc.preset, sc.robot_file)
     if sc.geometry_parameters:
         geometry = geometry.with_parameters(sc.geometry_parameters)
     try:
@@ -123,9 +123,9 @@ def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
 
 def check_room(sc: Scenario, where: Callable[[str], str]) -> None:
     """Every point of the path (start, end, via points, the circle) must lie strictly inside the room."""
-    from cdpr_cosim.model.geometry import preset
+    from cdpr_cosim.robot import base_geometry
 
-    room = preset(sc.preset).room
+    room = base_geometry(sc.preset, sc.robot_file).room
     points = [("plant.start", sc.start), ("trajectory.end", sc.end)]
     points += [(f"trajectory.via[{i}]", row) for i, row in enumerate(sc.via)]
     if sc.path == "circle":

@@ -34,8 +34,9 @@ from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
-from cdpr_cosim.model.geometry import Geometry, preset
+from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.model.sway_damping import LAW_CODES
+from cdpr_cosim.robot import base_geometry
 from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
@@ -50,7 +51,7 @@ class ResolvedSystem:
     """What a scenario's closed loop is made of, derived once from the scenario by :func:`resolve`.
 
     Attributes:
-        plant_geometry: the plant's model: the preset with ``[geometry].parameters``.
+        plant_geometry: the plant's model: the robot file or preset with ``[geometry].parameters``.
         controller_geometry: the controller's copy: the plant's model with ``[controller].model``.
         equilibrium: the static equilibrium at ``[plant].start`` (read-only arrays, see :func:`start_equilibrium`).
         parameters: the start values of every instance, by instance name (see :func:`component_parameters`).
@@ -74,8 +75,8 @@ def resolve(sc: Scenario) -> ResolvedSystem:
 
 
 def plant_geometry(sc: Scenario) -> Geometry:
-    """The plant's model: the scenario's preset with its ``[geometry].parameters``."""
-    geometry = preset(sc.preset)
+    """The plant's model: the scenario's robot file or preset with its ``[geometry].parameters``."""
+    geometry = base_geometry(sc.preset, sc.robot_file)
     return geometry.with_parameters(sc.geometry_parameters) if sc.geometry_parameters else geometry
 
 

@@ -91,6 +91,9 @@ def load_study(path: str | Path) -> Study:
     if "scenario" not in study or not isinstance(study["scenario"], str):
         raise ScenarioError(f"{path}: study.scenario: required, the base scenario file")
     base = load_scenario(path.parent / study["scenario"])
+    if base.robot_file is not None:
+        raise ScenarioError(f"{path}: study.scenario: its cases rebuild the paper's presets; a scenario with a "
+                            "[robot] file is not supported by robustness studies yet")
     if base.geometry_parameters:
         raise ScenarioError(f"{path}: study.scenario: the base scenario overrides geometry parameters; the study "
                             "rebuilds the controller's model from the preset and needs a plain preset plant")

@@ -20,6 +20,7 @@ import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import fmpy
 
@@ -30,6 +31,10 @@ from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.model_description import guid_for, model_description_xml
 from cdpr_cosim.fmu.model_description3 import build_description_xml, instantiation_token, model_description3_xml
 from cdpr_cosim.fmu.variables import ModelSpec, load_table
+
+if TYPE_CHECKING:
+    from cdpr_cosim.model.equilibrium import Equilibrium
+    from cdpr_cosim.model.geometry import Geometry
 
 COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "fmu_core.h", "cdpr_model.h", "cdpr_linalg.h", "cdpr_internal.h",
                   "cdpr_params.h")
@@ -62,16 +67,30 @@ def fmi_headers_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def load_spec(name: str) -> ModelSpec:
+#: the one FMU generated per number of cables (the others have the paper's 4)
+PER_ROBOT = "cdpr_plant"
+
+
+def load_spec(name: str, ncables: int = 4) -> ModelSpec:
+    """The variable table of FMU ``name``, expanded for ``ncables`` cables (other than 4: the plant only)."""
     if name not in SOURCE_DIRS:
         raise BuildError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
-    return load_table(fmus_root() / SOURCE_DIRS[name] / "variables.toml")
+    if ncables != 4 and name != PER_ROBOT:
+        raise BuildError(f"{name}: only {PER_ROBOT} is generated for {ncables} cables (the others have 4)")
+    return load_table(fmus_root() / SOURCE_DIRS[name] / "variables.toml", ncables)
 
 
-def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """Every declared start value as a number: literal ones, ``"geometry"`` ones from the default preset,
-    ``"equilibrium"`` ones from the static equilibrium at ``spec.equilibrium_at``. ``overrides`` (name ->
-    value) replace start values; geometry overrides also move the equilibrium that is computed."""
+def cable_defines(spec: ModelSpec) -> tuple[str, ...]:
+    """The compiler's definitions of a spec: ``-DCDPR_NCABLES=n`` for n other than the sources' default 4."""
+    return () if spec.ncables == 4 else (f"-DCDPR_NCABLES={spec.ncables}",)
+
+
+def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None, geometry: Geometry | None = None,
+                   equilibrium: Equilibrium | None = None) -> dict[str, float]:
+    """Every declared start value as a number: literal ones, ``"geometry"`` ones from ``geometry`` (default: the
+    default preset), ``"equilibrium"`` ones from ``equilibrium`` (default: the static equilibrium at
+    ``spec.equilibrium_at``). ``overrides`` (name -> value) replace start values; geometry overrides also move
+    the equilibrium that is computed."""
     from cdpr_cosim.model.equilibrium import require_equilibrium
     from cdpr_cosim.model.geometry import DEFAULT_PRESET, preset
 
@@ -83,7 +102,7 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         if variables[key].causality not in ("parameter", "input"):
             raise BuildError(f"{spec.model_identifier}: '{key}' is a {variables[key].causality}; "
                              "only parameters and inputs have start values")
-    geometry = preset(DEFAULT_PRESET)
+    geometry = preset(DEFAULT_PRESET) if geometry is None else geometry
     geometry_values = geometry.fmu_parameters()
     geometry_overrides = {k: v for k, v in overrides.items() if k in geometry_values}
     if geometry_overrides:
@@ -91,13 +110,15 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         geometry_values = geometry.fmu_parameters()
     equilibrium_values: dict[str, float] = {}
     if any(v.start == "equilibrium" for v in spec.variables):
-        x, y, z, gamma = spec.equilibrium_at
-        eq = require_equilibrium(geometry, x, y, z, gamma)
+        eq = equilibrium
+        if eq is None:
+            x, y, z, gamma = spec.equilibrium_at
+            eq = require_equilibrium(geometry, x, y, z, gamma)
+            for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma), strict=True):
+                equilibrium_values[name] = float(value)
         pose_names = ("x", "y", "z", "alpha", "beta", "gamma")
         for name, value in zip(pose_names, eq.pose, strict=True):
             equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)
-        for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma), strict=True):
-            equilibrium_values[name] = float(value)
         equilibrium_values.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
     starts: dict[str, float] = {}
     for var in spec.variables:
@@ -151,7 +172,8 @@ def stage3(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
     token = instantiation_token(spec, starts)
     (sources / "model_vars.h").write_text(c_header3(spec, starts, token))
     c_files = [n for n, _ in files if n.endswith(".c")]
-    (sources / "buildDescription.xml").write_text(build_description_xml(spec.model_identifier, c_files))
+    (sources / "buildDescription.xml").write_text(build_description_xml(spec.model_identifier, c_files,
+                                                                        cable_defines(spec)))
     (directory / "modelDescription.xml").write_text(model_description3_xml(spec, starts))
 
 
@@ -174,13 +196,16 @@ def compiler() -> str:
     return cc
 
 
-def compile_binary(directory: Path, model_identifier: str, platform: str | None = None) -> Path:
-    """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so``."""
+def compile_binary(directory: Path, model_identifier: str, platform: str | None = None,
+                   defines: tuple[str, ...] = ()) -> Path:
+    """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so`` (``defines``: further
+    ``-D`` flags, :func:`cable_defines`)."""
     sources = directory / "sources"
     target = directory / "binaries" / (platform or fmpy.platform) / f"{model_identifier}{fmpy.sharedLibraryExtension}"
     target.parent.mkdir(parents=True, exist_ok=True)
     c_files = sorted(str(p) for p in sources.glob("*.c"))
-    command = [compiler(), *CFLAGS, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o", str(target)]
+    command = [compiler(), *CFLAGS, *defines, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o",
+               str(target)]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
         lines = result.stderr.strip().splitlines()
@@ -229,13 +254,14 @@ def _disk_errors(what: str) -> Iterator[None]:
                          ) from None
 
 
-def _cached_build(unzipped: Path, target: Path, model_identifier: str, platform: str | None = None) -> Path:
+def _cached_build(unzipped: Path, target: Path, model_identifier: str, platform: str | None = None,
+                  defines: tuple[str, ...] = ()) -> Path:
     """The cache entry ``target``: used as it is when its seal matches; otherwise the staged FMU ``unzipped``
     is compiled and zipped in a temporary directory and installed (atomically, sealed) over whatever was there."""
     if verified(target):
         return target
     ensure_cache_dir()
-    compile_binary(unzipped, model_identifier, platform)
+    compile_binary(unzipped, model_identifier, platform, defines)
     with tempfile.TemporaryDirectory() as tmp:
         archive = Path(tmp) / target.name
         zip_dir(unzipped, archive)
@@ -246,13 +272,13 @@ def _cached_build(unzipped: Path, target: Path, model_identifier: str, platform:
     return target
 
 
-def _content_hash(directory: Path) -> str:
+def _content_hash(directory: Path, defines: tuple[str, ...] = ()) -> str:
     digest = hashlib.sha256()
     for path in sorted(directory.rglob("*")):
         if path.is_file():
             digest.update(path.relative_to(directory).as_posix().encode())
             digest.update(path.read_bytes())
-    digest.update(" ".join((compiler(), *CFLAGS)).encode())
+    digest.update(" ".join((compiler(), *CFLAGS, *defines)).encode())
     return digest.hexdigest()
 
 
@@ -271,7 +297,7 @@ def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None
     with _disk_errors(str(out)), tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
-        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
+        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version), cable_defines(spec))
         zip_dir(unzipped, out)
     return out
 
@@ -280,13 +306,18 @@ def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_versio
     """The archive of FMU ``name``, built on first use and cached by the hash of its sources and tables (a
     sealed cache entry, rebuilt when it is missing, truncated or damaged)."""
     spec = load_spec(name)
-    starts = resolve_starts(spec, overrides)
+    return cached_fmu(name, spec, resolve_starts(spec, overrides), fmi_version)
+
+
+def cached_fmu(name: str, spec: ModelSpec, starts: dict[str, float], fmi_version: str = "2.0") -> Path:
+    """The cached archive of ``spec`` with ``starts`` (:func:`fmu_path`'s cache; ``name`` begins the file name)."""
+    defines = cable_defines(spec)
     with _disk_errors(name), tempfile.TemporaryDirectory() as tmp:
         unzipped = Path(tmp) / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
-        key = _content_hash(unzipped)[:20]
+        key = _content_hash(unzipped, defines)[:20]
         return _cached_build(unzipped, cache_dir() / f"{name}-{key}.fmu", spec.model_identifier,
-                             binary_platform(fmi_version))
+                             binary_platform(fmi_version), defines)
 
 
 def build_all(out_dir: Path) -> list[Path]:

@@ -32,9 +32,9 @@ def _fmt(value: float | None) -> str:
     return f"{value:.10g}"
 
 
-def _geometry_rows(starts: dict[str, float]) -> list[str]:
+def _geometry_rows(starts: dict[str, float], ncables: int = 4) -> list[str]:
     rows = []
-    for i in range(1, 5):
+    for i in range(1, ncables + 1):
         anchor = [starts.get(f"anchor[{i}].{c}") for c in "xyz"]
         attach = [starts.get(f"attach[{i}].{c}") for c in "xyz"]
         if None in anchor or None in attach:
@@ -45,11 +45,13 @@ def _geometry_rows(starts: dict[str, float]) -> list[str]:
 
 
 def documentation_html(spec: ModelSpec, starts: dict[str, float], fmi_version: str = "2.0",
-                       overrides: dict[str, float] | None = None) -> str:
+                       overrides: dict[str, float] | None = None, robot_note: str | None = None) -> str:
     """The text of documentation/index.html for ``spec`` with the resolved start values ``starts``.
 
     ``overrides`` (name -> value) are the values given at export time; they are listed separately.
+    ``robot_note`` (HTML) says which robot file the values come from, instead of the default preset's text.
     """
+    n = spec.ncables
     ident = escape(spec.model_identifier)
     rows = []
     for var in spec.variables:
@@ -59,7 +61,7 @@ def documentation_html(spec: ModelSpec, starts: dict[str, float], fmi_version: s
             f"<td><code>{escape(var.name)}</code></td><td>{var.type}</td><td>{var.causality}</td>"
             f"<td>{var.variability}</td><td>{escape(unit or '')}</td><td>{_fmt(starts.get(var.name))}</td>"
             f"<td>{escape(var.description)}</td></tr>")
-    geometry = _geometry_rows(starts)
+    geometry = _geometry_rows(starts, n)
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -77,9 +79,9 @@ def documentation_html(spec: ModelSpec, starts: dict[str, float], fmi_version: s
     ]
     if fmi_version == "3.0":
         parts.append(
-            "<p>FMI 3.0: each complete indexed family below (<code>tension[1]</code> .. <code>tension[4]</code>, "
-            "<code>anchor[1].x</code> .. <code>anchor[4].z</code>, ...) is <b>one array variable</b> in "
-            "modelDescription.xml (<code>tension</code>, dimension 4; <code>anchor</code>, 4 x 3 row-major, so "
+            f"<p>FMI 3.0: each complete indexed family below (<code>tension[1]</code> .. <code>tension[{n}]</code>, "
+            f"<code>anchor[1].x</code> .. <code>anchor[{n}].z</code>, ...) is <b>one array variable</b> in "
+            f"modelDescription.xml (<code>tension</code>, dimension {n}; <code>anchor</code>, {n} x 3 row-major, so "
             "<code>anchor[1].y</code> is element [1][2]); <code>time</code> is the independent variable.</p>")
     if geometry:
         parts += [
@@ -89,15 +91,15 @@ def documentation_html(spec: ModelSpec, starts: dict[str, float], fmi_version: s
             f"{_fmt(starts.get('inertia.zz'))}) kg m^2 (off-diagonal {_fmt(starts.get('inertia.xy'))}, "
             f"{_fmt(starts.get('inertia.xz'))}, {_fmt(starts.get('inertia.yz'))}); g = {_fmt(starts.get('g'))} "
             "m/s^2.</p>",
-            "<p>The defaults, before any value given at export, are the preset <code>crossed</code>: room "
-            "5 m x 5 m x 3 m, anchors at the four top corners, a "
+            robot_note or "<p>The defaults, before any value given at export, are the preset <code>crossed</code>: "
+            "room 5 m x 5 m x 3 m, anchors at the four top corners, a "
             "0.5 m x 0.5 m plate whose cables 2 and 4 cross (cable 1 -> corner c1, 2 -> c4, 3 -> c3, 4 -> c2), "
             "platform 10 kg and payload 20 kg.</p>",
             "<table><tr><th>cable</th><th>anchor [m], base frame</th>"
             "<th>attachment point [m], body frame, from the combined CoM</th></tr>",
             *geometry, "</table>",
         ]
-    if spec.equilibrium_at:
+    if spec.equilibrium_at and not robot_note:
         x, y, z, gamma = spec.equilibrium_at
         parts.append(f"<p>Start values marked as equilibrium values are the static equilibrium at (x, y, z) = "
                      f"({_fmt(x)}, {_fmt(y)}, {_fmt(z)}) m, gamma = {_fmt(gamma)} rad for this geometry.</p>")

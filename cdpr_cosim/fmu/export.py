@@ -26,8 +26,10 @@ from pathlib import Path
 
 from cdpr_cosim.fmu.build import (
     FMI_VERSIONS,
+    PER_ROBOT,
     BuildError,
     binary_platform,
+    cable_defines,
     compile_binary,
     load_spec,
     resolve_starts,
@@ -36,7 +38,9 @@ from cdpr_cosim.fmu.build import (
 )
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.docs import documentation_html
+from cdpr_cosim.fmu.robot_plant import plant_spec, plant_starts, robot_note
 from cdpr_cosim.fmu.variables import ModelSpec
+from cdpr_cosim.robot import Robot, RobotError
 
 
 class ExportError(BuildError):
@@ -63,14 +67,14 @@ def _named_values() -> dict[tuple[str, str], dict[str, float]]:
     return {("cdpr_controller", "law"): dict(LAW_CODES)}
 
 
-def parse_params(items: Iterable[str], name: str) -> dict[str, float]:
+def parse_params(items: Iterable[str], name: str, spec: ModelSpec | None = None) -> dict[str, float]:
     """``["mass=35", "anchor[1].z=3.2"]`` -> ``{"mass": 35.0, ...}``, checked against FMU ``name``'s table.
 
     Names are the FMI 2.0 scalar names (for FMI 3.0 the same names address array elements). Only parameters
     and inputs take values; each value must be a finite number (Booleans: 0/1/true/false), or for the
     controller's ``law`` its name (``law=sway-damping``, ``law=paper``).
     """
-    spec = load_spec(name)
+    spec = load_spec(name) if spec is None else spec
     variables = spec.by_name()
     out: dict[str, float] = {}
     for item in items:
@@ -190,8 +194,10 @@ def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> No
         component.close()
 
 
-def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None) -> Path:
-    """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``."""
+def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None,
+               robot: Robot | None = None) -> Path:
+    """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``. With
+    ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`)."""
     if name not in SOURCE_DIRS:
         raise ExportError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if fmi_version not in FMI_VERSIONS:
@@ -199,18 +205,21 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
     out = Path(out)
     if out.suffix != ".fmu":
         raise ExportError(f"--out {out}: an FMU file name must end in .fmu")
-    spec = load_spec(name)
+    if robot is not None and name != PER_ROBOT:
+        raise ExportError(f"--robot: applies to the plant only (the {name} FMU has the paper's 4 cables)")
+    spec = load_spec(name) if robot is None else plant_spec(robot)
     problems = interface_problems(spec)
     if problems:
         raise ExportError(problems[0])
     overrides = dict(overrides or {})
     try:
-        starts = resolve_starts(spec, overrides)
-    except BuildError:
+        starts = resolve_starts(spec, overrides) if robot is None else plant_starts(robot, spec, overrides)
+    except (BuildError, RobotError):
         raise
     except ValueError as exc:  # an impossible geometry, or no static equilibrium with it
         raise ExportError(f"{name}: {', '.join(overrides) or 'defaults'}: {exc}") from None
-    _check_starts(name, spec, starts, overrides)
+    if robot is None:
+        _check_starts(name, spec, starts, overrides)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -223,10 +232,11 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
             stage_version(spec, starts, unzipped, fmi_version)
             docs = unzipped / "documentation"
             docs.mkdir()
-            (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
+            (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides,
+                                                                None if robot is None else robot_note(robot)))
         except OSError as exc:
             raise ExportError(f"{name}: cannot stage the FMU in {tmp} ({exc.strerror or exc})") from None
-        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
+        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version), cable_defines(spec))
         trial = Path(tmp) / "trial.fmu"
         zip_dir(unzipped, trial)
         _initializes(name, trial, overrides)

@@ -258,9 +258,14 @@ def model_description3_xml(spec: ModelSpec, starts: dict[str, float]) -> str:
 _BUILD_NOTE = "The FMI 3.0 wrapper, the model core and the model file; needs the FMI 3.0 headers (no FMI 2.0 ones)"
 
 
-def build_description_xml(model_identifier: str, c_files: list[str]) -> str:
-    """sources/buildDescription.xml: one C99 source file set, includes from sources/, linked with libm."""
+def build_description_xml(model_identifier: str, c_files: list[str], defines: tuple[str, ...] = ()) -> str:
+    """sources/buildDescription.xml: one C99 source file set, includes from sources/, linked with libm;
+    ``defines`` (``-DNAME=VALUE`` flags) become its preprocessor definitions."""
     files = "".join(f'\n        <SourceFile name="{name}"/>' for name in c_files)
+    for flag in defines:
+        key, _, value = flag.removeprefix("-D").partition("=")
+        files += f'\n        <PreprocessorDefinition name="{key}" value="{value}"/>'
+
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiBuildDescription fmiVersion="3.0">
   <BuildConfiguration modelIdentifier="{model_identifier}" description="{_BUILD_NOTE}">

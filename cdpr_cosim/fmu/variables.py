@@ -3,7 +3,9 @@
 Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the model (``model_identifier``,
 ``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``); each
 ``[[variable]]`` entry declares one variable, or a family of them with ``foreach`` (the cartesian product of
-the listed values, substituted into ``{key}`` placeholders of ``name`` and ``description``).
+the listed values, substituted into ``{key}`` placeholders of ``name`` and ``description``; the value
+``"cables"`` instead of a list stands for 1..n, the number of cables the table is expanded for: 4, or the n of
+a plant generated for a robot file, see :func:`load_table`).
 
 Variable keys: ``name``, ``type`` (Real | Integer | Boolean; default Real), ``causality`` (parameter |
 input | output | local), ``variability`` (fixed | tunable | continuous | discrete), ``unit``, ``start``
@@ -26,6 +28,8 @@ CAUSALITIES = ("parameter", "input", "output", "local")
 VARIABILITIES = ("fixed", "tunable", "continuous", "discrete")
 START_SOURCES = ("geometry", "equilibrium")
 INTERFACES = ("CoSimulation", "ModelExchange")
+#: the ``foreach`` value that stands for the cable numbers 1..n
+CABLES = "cables"
 #: the name of one element of an indexed family, ``base[i]`` or ``base[i].component`` (``tension[1]``,
 #: ``anchor[2].z``); groups: base, index (1-based), component (None without one)
 FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
@@ -88,6 +92,8 @@ class ModelSpec:
     directory: Path
     equilibrium_at: list[float] | None
     variables: list[Variable] = field(default_factory=list)
+    #: the number of cables n the table was expanded for (``foreach`` value ``"cables"``)
+    ncables: int = 4
 
     def by_name(self) -> dict[str, Variable]:
         return {v.name: v for v in self.variables}
@@ -104,10 +110,13 @@ class ModelSpec:
         return "ModelExchange" in self.interfaces
 
 
-def _expand(entry: dict, where: str) -> list[dict]:
+def _expand(entry: dict, where: str, ncables: int = 4) -> list[dict]:
     foreach = entry.get("foreach", {})
+    if isinstance(foreach, dict):
+        foreach = {k: list(range(1, ncables + 1)) if v == CABLES else v for k, v in foreach.items()}
     if not isinstance(foreach, dict) or not all(isinstance(v, list) and v for v in foreach.values()):
-        raise VariableTableError(f"{where}: 'foreach' must map placeholder names to non-empty lists")
+        raise VariableTableError(f"{where}: 'foreach' must map placeholder names to non-empty lists "
+                                 f"(or \"{CABLES}\")")
     keys = list(foreach)
     out = []
     for combo in itertools.product(*(foreach[k] for k in keys)):
@@ -153,8 +162,8 @@ def _check_entry(item: dict, where: str) -> Variable:
     return var
 
 
-def load_table(path: Path) -> ModelSpec:
-    """Read and expand ``variables.toml`` (with its includes) and assign value references.
+def load_table(path: Path, ncables: int = 4) -> ModelSpec:
+    """Read and expand ``variables.toml`` (with its includes) for ``ncables`` cables and assign value references.
 
     Raises :class:`VariableTableError` naming the file and entry on any inconsistency.
     """
@@ -172,7 +181,7 @@ def load_table(path: Path) -> ModelSpec:
     spec = ModelSpec(
         model_identifier=data["model_identifier"], description=data["description"], interfaces=interfaces,
         sources=data.get("sources", []), common_sources=data.get("common_sources", []),
-        directory=path.parent, equilibrium_at=data.get("equilibrium_at"),
+        directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
     )
     entries = [(e, f"{path}: variable #{n + 1}") for n, e in enumerate(data.get("variable", []))]
     for inc in data.get("include", []):
@@ -183,7 +192,7 @@ def load_table(path: Path) -> ModelSpec:
             raise VariableTableError(f"{path}: include '{inc}': {exc}") from None
         entries += [(e, f"{inc_path}: variable #{n + 1}") for n, e in enumerate(inc_data.get("variable", []))]
     for entry, where in entries:
-        for item in _expand(entry, where):
+        for item in _expand(entry, where, ncables):
             spec.variables.append(_check_entry(item, where))
     for var in list(spec.states):
         spec.variables.append(Variable(

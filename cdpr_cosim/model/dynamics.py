@@ -1,4 +1,4 @@
-"""Rigid-body dynamics of the 4-cable CDPR (NumPy reference of paper eqs. 1-8).
+"""Rigid-body dynamics of the CDPR with n cables (NumPy reference of paper eqs. 1-8; the paper has n = 4).
 
 Conventions (docs/model.md), used by every function here:
 
@@ -10,11 +10,12 @@ Conventions (docs/model.md), used by every function here:
   second derivative.
 * Equations of motion ``M(X) Xdd + N(X, Xd) = J^T tau`` (paper eqs. 1, 6, 8) with
   ``M = blockdiag(m I3, I_P E)``, ``I_P = R I_body R^T`` the inertia about the combined CoM in the base
-  frame, ``N = [m g e_z ; I_P Edot theta_dot + omega x (I_P omega)]`` and the wrench matrix ``J^T`` (6, 4)
+  frame, ``N = [m g e_z ; I_P Edot theta_dot + omega x (I_P omega)]`` and the wrench matrix ``J^T`` (6, n)
   whose column i is ``[u_i ; (R b_i) x u_i]``, u_i the unit vector from the attachment point p + R b_i to
   the anchor a_i.
-* ``tau`` (4,) cable tensions [N]. They are used as given (negative values push) everywhere except in
-  :func:`state_derivative` and :func:`rk4_step`, which clamp negative tensions to zero (cables only pull).
+* ``tau`` (n,) cable tensions [N], n = ``geom.ncables``. They are used as given (negative values push)
+  everywhere except in :func:`state_derivative` and :func:`rk4_step`, which clamp negative tensions to zero
+  (cables only pull).
 * ``state = [X, Xd]``, shape (12,).
 
 M is singular at cos(beta) = 0 (the Euler-angle singularity); functions that solve with M raise
@@ -112,7 +113,7 @@ def euler_rate_matrix_dot(theta: ArrayLike, theta_dot: ArrayLike) -> np.ndarray:
 
 
 def cable_vectors(geom: Geometry, X: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rotated attachment vectors r_i = R b_i (4, 3) [m], cable lengths L (4,) [m] and unit vectors u_i (4, 3)
+    """Rotated attachment vectors r_i = R b_i (n, 3) [m], cable lengths L (n,) [m] and unit vectors u_i (n, 3)
     from the attachment points to the anchors, for the pose X (6,) and its rotation R = ``rotation(X[3:])``."""
     r = geom.attach @ R.T
     d = geom.anchors - X[:3] - r
@@ -121,18 +122,18 @@ def cable_vectors(geom: Geometry, X: np.ndarray, R: np.ndarray) -> tuple[np.ndar
 
 
 def cable_lengths(geom: Geometry, X: ArrayLike) -> np.ndarray:
-    """Cable lengths L_i = |a_i - p - R b_i| [m], shape (4,), for the pose X (6,)."""
+    """Cable lengths L_i = |a_i - p - R b_i| [m], shape (n,), for the pose X (6,)."""
     X = np.asarray(X, dtype=float)
     R = rotation(X[3:])
     return cable_vectors(geom, X, R)[1]
 
 
 def wrench_from_cables(r: np.ndarray, L: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """J^T (6, 4) from r_i = R b_i, the lengths and the unit vectors of :func:`cable_vectors` (see
+    """J^T (6, n) from r_i = R b_i, the lengths and the unit vectors of :func:`cable_vectors` (see
     :func:`wrench_matrix`). Raises ``ValueError`` if a cable has zero length."""
     if L.min() <= MIN_CABLE_LENGTH:
         raise ValueError(ZERO_LENGTH_CABLE_ERROR)
-    JT = np.empty((6, 4))
+    JT = np.empty((6, L.shape[0]))
     JT[:3] = u.T
     rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
     ux, uy, uz = u[:, 0], u[:, 1], u[:, 2]
@@ -143,7 +144,7 @@ def wrench_from_cables(r: np.ndarray, L: np.ndarray, u: np.ndarray) -> np.ndarra
 
 
 def wrench_matrix(geom: Geometry, X: ArrayLike) -> np.ndarray:
-    """Wrench matrix J^T(X), shape (6, 4).
+    """Wrench matrix J^T(X), shape (6, n).
 
     Column i is [u_i ; (R b_i) x u_i]: the force [N] and the moment about the combined CoM [N m], both in
     the base frame, of a unit tension in cable i. u_i is the unit vector from the attachment point
@@ -217,7 +218,7 @@ def _forward(geom: Geometry, X: np.ndarray, Xd: np.ndarray, tau: np.ndarray) -> 
     L = np.sqrt(np.einsum("ij,ij->i", d, d))
     if L.min() <= MIN_CABLE_LENGTH:
         raise ValueError(ZERO_LENGTH_CABLE_ERROR)
-    f = d * (tau / L)[:, None]  # cable force vectors (4, 3) [N]
+    f = d * (tau / L)[:, None]  # cable force vectors (n, 3) [N]
     (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = (r.T @ f).tolist()  # sum_i r_i f_i^T
     ad, bd, cd = float(Xd[3]), float(Xd[4]), float(Xd[5])
     w0, w1, w2 = cb * cc * ad - sc * bd, cb * sc * ad + cc * bd, cd - sb * ad  # omega = E theta_dot
@@ -255,7 +256,7 @@ def forward_dynamics(geom: Geometry, X: ArrayLike, Xd: ArrayLike, tau: ArrayLike
 
     Args:
         geom: the geometry.
-        X: pose (6,). Xd: its rate (6,). tau: cable tensions (4,) [N], used as given (no clamping).
+        X: pose (6,). Xd: its rate (6,). tau: cable tensions (n,) [N], used as given (no clamping).
     """
     return _forward(
         geom, np.asarray(X, dtype=float), np.asarray(Xd, dtype=float), np.asarray(tau, dtype=float)
@@ -266,8 +267,11 @@ def decoupling(geom: Geometry, X: ArrayLike, Xd: ArrayLike) -> tuple[np.ndarray,
     """Input-output decoupling of the outputs y = (x, y, z, gamma) (paper eqs. 13, 17).
 
     Returns ``(A, f)`` with y_ddot = f + A tau: A = S M^-1 J^T, shape (4, 4) [m/s^2/N, rad/s^2/N], and
-    f = -S M^-1 N, shape (4,) [m/s^2, rad/s^2]; S selects rows 0, 1, 2, 5 of X.
+    f = -S M^-1 N, shape (4,) [m/s^2, rad/s^2]; S selects rows 0, 1, 2, 5 of X. The paper's 4-cable robot
+    only (ValueError for another number of cables).
     """
+    if geom.ncables != 4:
+        raise ValueError(f"the (x, y, z, gamma) decoupling needs 4 cables; {geom.name} has {geom.ncables}")
     X = np.asarray(X, dtype=float)
     Xd = np.asarray(Xd, dtype=float)
     R = rotation(X[3:])
@@ -286,7 +290,7 @@ def decoupling(geom: Geometry, X: ArrayLike, Xd: ArrayLike) -> tuple[np.ndarray,
 def state_derivative(geom: Geometry, state: ArrayLike, tau: ArrayLike) -> np.ndarray:
     """Time derivative of state = [X, Xd] (12,): returns [Xd, Xdd] (12,).
 
-    Negative tensions are clamped to zero (cables only pull); tau (4,) [N].
+    Negative tensions are clamped to zero (cables only pull); tau (n,) [N].
     """
     state = np.asarray(state, dtype=float)
     tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
@@ -297,7 +301,7 @@ def state_derivative(geom: Geometry, state: ArrayLike, tau: ArrayLike) -> np.nda
 
 
 def rk4_step(geom: Geometry, state: ArrayLike, tau: ArrayLike, h: float) -> np.ndarray:
-    """One classic fourth-order Runge-Kutta step of length h [s] with tau (4,) [N] held constant.
+    """One classic fourth-order Runge-Kutta step of length h [s] with tau (n,) [N] held constant.
 
     Same right-hand side as :func:`state_derivative` (negative tensions clamped to zero). Returns the new
     state (12,).

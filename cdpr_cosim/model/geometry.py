@@ -1,4 +1,4 @@
-"""Geometry, masses and inertia of the 4-cable CDPR (NumPy reference).
+"""Geometry, masses and inertia of the CDPR (NumPy reference): the paper's 4 cables, or any n in 3..12.
 
 Conventions (see docs/model.md, which also describes the presets and why ``crossed`` is the default):
 
@@ -9,8 +9,9 @@ Conventions (see docs/model.md, which also describes the presets and why ``cross
 * Cable ``i`` (1-based in names, 0-based in arrays) runs from anchor ``anchors[i]`` (base frame) to the
   attachment point ``attach[i]`` (body frame, relative to the combined CoM).
 
-The FMU parameter names (``anchor[i].x`` ... ``g``, see :data:`FMU_PARAMETER_NAMES`) are a public contract
-shared with the plant and controller FMUs.
+The FMU parameter names (``anchor[i].x`` ... ``g``, see :data:`FMU_PARAMETER_NAMES` for 4 cables and
+:func:`fmu_parameter_names` for n) are a public contract shared with the plant and controller FMUs. A robot
+with another number of cables comes from a robot file (:mod:`cdpr_cosim.robot`).
 """
 
 from __future__ import annotations
@@ -25,23 +26,36 @@ from numpy.typing import ArrayLike
 __all__ = [
     "DEFAULT_PRESET",
     "FMU_PARAMETER_NAMES",
+    "MAX_CABLES",
+    "MIN_CABLES",
     "PRESET_NAMES",
     "Geometry",
     "build_geometry",
+    "fmu_parameter_names",
     "preset",
 ]
 
 _AXES = ("x", "y", "z")
 _INERTIA_COMPONENTS = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
 
-#: FMU parameter names, in the order of :meth:`Geometry.fmu_parameters`.
-FMU_PARAMETER_NAMES: tuple[str, ...] = (
-    tuple(f"anchor[{i}].{c}" for i in range(1, 5) for c in _AXES)
-    + tuple(f"attach[{i}].{c}" for i in range(1, 5) for c in _AXES)
-    + ("mass",)
-    + tuple(f"inertia.{c}" for c, _, _ in _INERTIA_COMPONENTS)
-    + ("g",)
-)
+#: the fewest and the most cables a geometry may have
+MIN_CABLES = 3
+MAX_CABLES = 12
+
+
+def fmu_parameter_names(n: int = 4) -> tuple[str, ...]:
+    """The FMU parameter names of an n-cable geometry, in the order of :meth:`Geometry.fmu_parameters`."""
+    return (
+        tuple(f"anchor[{i}].{c}" for i in range(1, n + 1) for c in _AXES)
+        + tuple(f"attach[{i}].{c}" for i in range(1, n + 1) for c in _AXES)
+        + ("mass",)
+        + tuple(f"inertia.{c}" for c, _, _ in _INERTIA_COMPONENTS)
+        + ("g",)
+    )
+
+
+#: FMU parameter names of the paper's 4-cable robot, in the order of :meth:`Geometry.fmu_parameters`.
+FMU_PARAMETER_NAMES: tuple[str, ...] = fmu_parameter_names(4)
 
 
 def _frozen(a: ArrayLike, shape: tuple[int, ...], what: str) -> np.ndarray:
@@ -61,8 +75,9 @@ class Geometry:
 
     Attributes:
         name: preset or user name.
-        anchors: (4, 3) anchor points a_i of the cables, base frame [m].
-        attach: (4, 3) attachment points b_i, body frame, relative to the combined CoM [m].
+        anchors: (n, 3) anchor points a_i of the n cables (MIN_CABLES <= n <= MAX_CABLES; 4 for the paper's
+            robot), base frame [m].
+        attach: (n, 3) attachment points b_i, body frame, relative to the combined CoM [m].
         mass: total moving mass m, platform + payload [kg].
         inertia: (3, 3) symmetric inertia tensor about the combined CoM, body frame [kg m^2].
         g: gravitational acceleration magnitude, acting along -z [m/s^2].
@@ -92,8 +107,12 @@ class Geometry:
         return self._inertia_inv
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "anchors", _frozen(self.anchors, (4, 3), "anchors"))
-        object.__setattr__(self, "attach", _frozen(self.attach, (4, 3), "attach"))
+        n = int(np.shape(self.anchors)[0]) if np.ndim(self.anchors) == 2 else -1
+        if not MIN_CABLES <= n <= MAX_CABLES:
+            raise ValueError(f"anchors must have shape (n, 3) with {MIN_CABLES} <= n <= {MAX_CABLES}, got "
+                             f"{np.shape(self.anchors)}")
+        object.__setattr__(self, "anchors", _frozen(self.anchors, (n, 3), "anchors"))
+        object.__setattr__(self, "attach", _frozen(self.attach, (n, 3), "attach"))
         inertia = _frozen(self.inertia, (3, 3), "inertia")
         if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.abs(inertia).max()))):
             raise ValueError("inertia must be symmetric")
@@ -135,19 +154,29 @@ class Geometry:
             parts.append(v.tobytes() if isinstance(v, np.ndarray) else v)
         return hash(tuple(parts))
 
+    @property
+    def ncables(self) -> int:
+        """The number of cables n."""
+        return int(self.anchors.shape[0])
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The FMU parameter names of this geometry (:func:`fmu_parameter_names` of its n)."""
+        return FMU_PARAMETER_NAMES if self.ncables == 4 else fmu_parameter_names(self.ncables)
+
     def fmu_parameters(self) -> dict[str, float]:
-        """The model parameters under their FMU names, in the order of :data:`FMU_PARAMETER_NAMES`.
+        """The model parameters under their FMU names, in the order of :attr:`parameter_names`.
 
         ``anchor[i].x/y/z`` (base frame [m]), ``attach[i].x/y/z`` (body frame, relative to the combined
-        CoM [m]) for i = 1..4, ``mass`` [kg], ``inertia.xx/yy/zz/xy/xz/yz`` (about the combined CoM, body
+        CoM [m]) for i = 1..n, ``mass`` [kg], ``inertia.xx/yy/zz/xy/xz/yz`` (about the combined CoM, body
         frame [kg m^2]; ``xy`` is the matrix element [0, 1], i.e. the tensor component, not its negative
         product of inertia) and ``g`` [m/s^2].
         """
         out: dict[str, float] = {}
-        for i in range(4):
+        for i in range(self.ncables):
             for k, c in enumerate(_AXES):
                 out[f"anchor[{i + 1}].{c}"] = float(self.anchors[i, k])
-        for i in range(4):
+        for i in range(self.ncables):
             for k, c in enumerate(_AXES):
                 out[f"attach[{i + 1}].{c}"] = float(self.attach[i, k])
         out["mass"] = self.mass
@@ -157,22 +186,23 @@ class Geometry:
         return out
 
     def with_parameters(self, values: Mapping[str, float]) -> Geometry:
-        """A copy with some FMU parameters (names of :data:`FMU_PARAMETER_NAMES`) overridden.
+        """A copy with some FMU parameters (names of :attr:`parameter_names`) overridden.
 
         Off-diagonal inertia components set both symmetric elements. Unknown names raise ``ValueError``
         naming them. Fields that are not FMU parameters (name, limits, room) are kept.
         """
-        unknown = [k for k in values if k not in FMU_PARAMETER_NAMES]
+        names = self.parameter_names
+        unknown = [k for k in values if k not in names]
         if unknown:
             raise ValueError(
                 f"unknown geometry parameter(s): {', '.join(unknown)}; "
-                f"valid names: {', '.join(FMU_PARAMETER_NAMES)}"
+                f"valid names: {', '.join(names)}"
             )
         anchors = np.array(self.anchors)
         attach = np.array(self.attach)
         inertia = np.array(self.inertia)
         mass, g = self.mass, self.g
-        for i in range(4):
+        for i in range(self.ncables):
             for k, c in enumerate(_AXES):
                 anchors[i, k] = values.get(f"anchor[{i + 1}].{c}", anchors[i, k])
                 attach[i, k] = values.get(f"attach[{i + 1}].{c}", attach[i, k])

@@ -1,5 +1,5 @@
 /*
- * cdpr_kinematics.c - the kinematics of the 4-cable CDPR: rotation R, the Euler-rate matrix E and its
+ * cdpr_kinematics.c - the kinematics of the n-cable CDPR: rotation R, the Euler-rate matrix E and its
  * derivative, cable lengths and the wrench matrix J^T (declared in cdpr_model.h; conventions there and in
  * docs/model.md).
  *

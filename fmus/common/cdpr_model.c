@@ -320,6 +320,7 @@ int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR
     return bad ? -1 : 0;
 }
 
+#if CDPR_NCABLES == 4
 /* A column i = S M^-1 (J^T column i), f = -S M^-1 N: one block-structured M^-1 application per
  * column (five in all); no inverse is formed. On failure A and f are set to zero. */
 int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
@@ -362,3 +363,4 @@ int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
     }
     return 0;
 }
+#endif

@@ -1,5 +1,5 @@
 /*
- * cdpr_model.h - rigid-body model of the 4-cable CDPR, shared by every FMU that needs it: the kinematics
+ * cdpr_model.h - rigid-body model of the n-cable CDPR, shared by every FMU that needs it: the kinematics
  * (cdpr_kinematics.c) and the dynamics, the RK4 step and the decoupling (cdpr_model.c). The linear algebra
  * they use is cdpr_linalg.h's.
  *
@@ -18,7 +18,14 @@
 #ifndef CDPR_MODEL_H
 #define CDPR_MODEL_H
 
+/* The number of cables n: 4 (the paper's robot) unless the build defines it (-DCDPR_NCABLES=n, 3 <= n <= 12:
+ * a plant generated for a robot file, whose variable tables then have n tensions, anchors, ...). */
+#ifndef CDPR_NCABLES
 #define CDPR_NCABLES 4
+#endif
+#if CDPR_NCABLES < 3 || CDPR_NCABLES > 12
+#error "CDPR_NCABLES must be within 3..12"
+#endif
 #define CDPR_NDOF 6
 
 typedef struct {
@@ -50,7 +57,7 @@ void cdpr_euler_rate_matrix_dot(const double theta[3], const double theta_dot[3]
 /* Cable lengths L_i = |a_i - p - R b_i| [m] for the pose X (length 6). */
 void cdpr_cable_lengths(const CdprParams *p, const double X[6], double lengths[CDPR_NCABLES]);
 
-/* Wrench matrix J^T (6 x 4, row-major: JT[row][cable]) and the cable lengths (may be NULL).
+/* Wrench matrix J^T (6 x n, row-major: JT[row][cable]) and the cable lengths (may be NULL).
  * Returns 0, or -1 when a cable has (numerically) zero length and u_i is undefined. */
 int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
                        double lengths[CDPR_NCABLES]);
@@ -78,10 +85,12 @@ int cdpr_state_rate(const CdprParams *p, const double s[12], const double tau[CD
 int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double dt,
                   double out[12]);
 
+#if CDPR_NCABLES == 4
 /* Input-output decoupling for the outputs y = (x, y, z, gamma) (paper eqs. 13, 17):
  *   y_ddot = f + A tau,  A = S M^-1 J^T (4 x 4),  f = -S M^-1 N (4),
- * S selecting rows 0, 1, 2, 5 of X. Returns 0, or -1 as cdpr_forward_dynamics. */
+ * S selecting rows 0, 1, 2, 5 of X. Returns 0, or -1 as cdpr_forward_dynamics. The 4-cable robot only. */
 int cdpr_decoupling(const CdprParams *p, const double X[6], const double Xd[6],
                     double A[CDPR_NCABLES][CDPR_NCABLES], double f[CDPR_NCABLES]);
+#endif
 
 #endif

@@ -13,7 +13,11 @@
 #include "fmu_instance.h"
 
 static inline void cdpr_params_load(const double *r, CdprParams *p) {
+    /* the generated variable table and the compiled model agree on n (a plant generated for an n-cable robot
+     * is compiled with -DCDPR_NCABLES=n; C99: a negative array size is a compile error) */
+    typedef char cdpr_cables_match_the_table[sizeof VRA_ANCHOR / sizeof VRA_ANCHOR[0] == CDPR_NCABLES ? 1 : -1];
     int i, k;
+    (void)sizeof(cdpr_cables_match_the_table);
     for (i = 0; i < CDPR_NCABLES; i++) {
         for (k = 0; k < 3; k++) {
             p->anchor[i][k] = r[VRA_ANCHOR[i][k]];

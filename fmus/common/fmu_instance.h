@@ -26,7 +26,12 @@ typedef enum { MODEL_OK, MODEL_WARNING, MODEL_DISCARD, MODEL_ERROR, MODEL_FATAL 
 typedef enum { MODEL_ME = 0, MODEL_CS = 1 } ModelInterface; /* Model Exchange, Co-Simulation */
 
 #define MODEL_SCRATCH 16
+/* room for a model's parameter cache: an n-cable CDPR model (CDPR_NCABLES > 4, from the build) needs more */
+#if defined(CDPR_NCABLES) && CDPR_NCABLES > 4
+#define MODEL_CACHE_BYTES (512 + 48 * (CDPR_NCABLES - 4))
+#else
 #define MODEL_CACHE_BYTES 512
+#endif
 
 typedef struct {
     double r[N_REAL_ALLOC];       /* Real variables, indexed by value reference */

@@ -1,6 +1,7 @@
 /*
- * cdpr_plant.c - the CDPR plant: 12 continuous states [X, Xd] (X = x, y, z, alpha, beta, gamma), four
- * tension inputs applied as max(tension, 0) (a cable cannot push), cable lengths as further outputs.
+ * cdpr_plant.c - the CDPR plant: 12 continuous states [X, Xd] (X = x, y, z, alpha, beta, gamma), one
+ * tension input per cable (CDPR_NCABLES: 4, or n for a plant generated for an n-cable robot file) applied as
+ * max(tension, 0) (a cable cannot push), cable lengths as further outputs.
  * Co-Simulation integrates with fixed-step RK4, never longer than integrator_step, ending exactly at t + h.
  */
 #include <math.h>

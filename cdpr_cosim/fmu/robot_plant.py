@@ -1,0 +1,79 @@
+"""The plant FMU generated for a robot file (:mod:`cdpr_cosim.robot`): n cables, the robot's values baked in.
+
+The plant's variable table is expanded for the robot's n cables (``tension[1..n]``, ``cable_length[1..n]``,
+``anchor[i].*``, ``attach[i].*``), compiled with ``-DCDPR_NCABLES=n`` (no flag for 4: the paper's sources as
+they are), and its start values are the robot's geometry and the static equilibrium at its start set point
+(``setpoints.start``, else the first set point): the FMU rests there until its tensions change.
+The archive is cached like the project's own FMUs, by the hash of its contents (so per n and per robot).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from html import escape
+from pathlib import Path
+
+from cdpr_cosim.fmu.build import PER_ROBOT, cached_fmu, load_spec, resolve_starts
+from cdpr_cosim.fmu.variables import ModelSpec
+from cdpr_cosim.model.equilibrium import Equilibrium
+from cdpr_cosim.robot import Robot, RobotError
+
+__all__ = ["plant_equilibrium", "plant_setpoint", "plant_spec", "plant_starts", "robot_note", "robot_plant_path"]
+
+
+def plant_spec(robot: Robot) -> ModelSpec:
+    """The plant's variable table expanded for the robot's cables."""
+    spec = load_spec(PER_ROBOT, robot.ncables)
+    if robot.ncables != 4:
+        spec.description = (f"Spatial {robot.ncables}-cable cable-driven parallel robot '{robot.name}': rigid "
+                            "platform on massless rigid cables that can only pull (Newton-Euler with Euler-angle "
+                            "rates)")
+    return spec
+
+
+def plant_setpoint(robot: Robot) -> tuple[str, tuple[float, ...]]:
+    """The set point the plant starts at: ``start``, else the robot's first; RobotError when it has none."""
+    if "start" in robot.setpoints:
+        return "start", robot.setpoints["start"]
+    if robot.setpoints:
+        return next(iter(robot.setpoints.items()))
+    raise RobotError(f"{robot.path or robot.name}: setpoints: the plant needs a set point to start at (give "
+                     f"setpoints.start = [{', '.join(robot.coordinates)}])")
+
+
+def plant_equilibrium(robot: Robot) -> Equilibrium:
+    """The static equilibrium at :func:`plant_setpoint`; RobotError (file and set point named) when infeasible."""
+    from cdpr_cosim.model.equilibrium_n import equilibrium_at
+
+    name, point = plant_setpoint(robot)
+    eq = equilibrium_at(robot.geometry, point)
+    if not eq.feasible:
+        raise RobotError(f"{robot.path or robot.name}: setpoints.{name}: no feasible static equilibrium there "
+                         f"({eq.reason})")
+    return eq
+
+
+def plant_starts(robot: Robot, spec: ModelSpec, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """Every start value of the robot's plant: its geometry, the equilibrium at its start, ``overrides``
+    (values of non-geometry variables only: the geometry is the robot file's)."""
+    given = [k for k in (overrides or {}) if k in robot.geometry.parameter_names]
+    if given:
+        raise RobotError(f"{robot.path or robot.name}: {', '.join(given)}: the geometry comes from the robot file "
+                         "(edit it instead of giving --param)")
+    return resolve_starts(spec, overrides, robot.geometry, plant_equilibrium(robot))
+
+
+def robot_note(robot: Robot) -> str:
+    """The documentation's paragraph (HTML) on where the baked-in values come from."""
+    name, point = plant_setpoint(robot)
+    where = ", ".join(f"{c} = {v:g}" for c, v in zip(robot.coordinates, point, strict=True))
+    return (f"<p>The values are those of the robot file <code>{escape(str(robot.path or robot.name))}</code> "
+            f"({robot.ncables} cables{': ' + escape(robot.description) if robot.description else ''}; source: "
+            f"{escape(robot.source or 'not given')}). The start values of the pose and the tensions are the "
+            f"static equilibrium at its set point <code>{escape(name)}</code> ({escape(where)}).</p>")
+
+
+def robot_plant_path(robot: Robot, fmi_version: str = "2.0") -> Path:
+    """The cached plant archive of the robot (built on first use)."""
+    spec = plant_spec(robot)
+    return cached_fmu(f"{PER_ROBOT}{robot.ncables}", spec, plant_starts(robot, spec), fmi_version)
