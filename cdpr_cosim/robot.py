@@ -34,8 +34,10 @@ from cdpr_cosim.validation import expect_vector as _vector
 __all__ = ["LIBRARY", "MIN_CABLE_LENGTH", "SETPOINT_COORDINATES", "Body", "Robot", "RobotError", "base_geometry",
            "library_robots", "load_robot", "parse_robot", "robot_geometry", "setpoint_pose"]
 
-#: the project's robot library (robots/ beside the package in a checkout)
-LIBRARY = Path(__file__).resolve().parent.parent / "robots"
+#: the project's robot library: robots/ beside the package in a checkout, or installed as package data
+LIBRARY = next((d for d in (Path(__file__).resolve().parent.parent / "robots",
+                            Path(__file__).resolve().parent / "robot_library") if d.is_dir()),
+               Path(__file__).resolve().parent.parent / "robots")
 #: a cable shorter than this at a set point is refused [m]
 MIN_CABLE_LENGTH = 1e-6
 TOP_KEYS = ("name", "description", "source", "gravity", "room", "tilt_max_deg", "tension_min", "tension_max",

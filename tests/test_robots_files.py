@@ -189,3 +189,14 @@ def test_export_plant_for_a_robot_file_validates(tmp_path: Path, fmi: str) -> No
     result = fmpy.simulate_fmu(str(out), stop_time=0.5, output=["x", "z", "gamma"])
     robot = load_robot(ROOT / "robots" / "robocrane_6.toml")
     np.testing.assert_allclose(result["z"], robot.setpoints["start"][2], atol=1e-9)  # at rest
+
+
+def test_the_robot_command_prints_the_set_points_and_draws_the_robot(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "crane.png"
+    assert cli.main(["robot", str(ROOT / "robots" / "robocrane_6.toml"), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "6 cables" in text and "set point start" in text and "equilibrium" in text
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli.main(["robot", str(CROSSED), "--setpoint", "nowhere", "--out", str(out)]) == 2
+    assert "nowhere" in capsys.readouterr().err

@@ -1,8 +1,9 @@
-"""The ``animate`` and ``report`` verbs of the command line (registered by :func:`add_parsers`):
+"""The ``animate``, ``report`` and ``robot`` verbs of the command line (registered by :func:`add_parsers`):
 
     cdpr-cosim animate RESULTS_DIR [--out FILE.gif|FILE.html|FILE.mp4] [--fps N] [--speed X]
                        [--from T0] [--to T1] [--magnify K] [--quiet]
     cdpr-cosim report RESULTS_DIR [--out FILE.html] [--no-frames]
+    cdpr-cosim robot ROBOT.toml [--out FILE.png] [--setpoint NAME]   a robot file: summary and 3D picture
 
 Bad input (not a run directory, a truncated results file, an unknown format, an unwritable output path)
 raises :class:`cdpr_cosim.cli.UserError`: one line, exit status 2.
@@ -13,6 +14,8 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+
+import numpy as np
 
 
 def _user_error(message: str) -> Exception:
@@ -86,8 +89,36 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from cdpr_cosim.model.equilibrium_n import equilibrium_at
+    from cdpr_cosim.robot import load_robot
+    from cdpr_cosim.viz.robot_figure import robot_figure
+
+    robot = load_robot(args.robot)
+    if args.setpoint is not None and args.setpoint not in robot.setpoints:
+        raise _user_error(f"--setpoint {args.setpoint}: {args.robot} has the set points "
+                          f"{', '.join(robot.setpoints) or '(none)'}")
+    geom = robot.geometry
+    print(f"{robot.name}: {robot.ncables} cables, moving mass {geom.mass:g} kg, inertia about the combined CoM "
+          f"diag({', '.join(f'{v:.4g}' for v in np.diag(geom.inertia))}) kg m^2, g = {geom.g:g} m/s^2, room "
+          f"{' x '.join(f'{v:g}' for v in geom.room)} m, tensions {geom.tension_min:g}..{geom.tension_max:g} N")
+    print(f"  source: {robot.source or '(not given)'}")
+    for name, point in robot.setpoints.items():
+        eq = equilibrium_at(geom, point)
+        shown = ", ".join(f"{c} = {v:g}" for c, v in zip(robot.coordinates, point, strict=True))
+        state = (f"equilibrium, pose ({', '.join(f'{v:.4g}' for v in eq.pose)}), tensions "
+                 f"{', '.join(f'{t:.1f}' for t in eq.tensions)} N" if eq.feasible else f"infeasible: {eq.reason}")
+        print(f"  set point {name} ({shown}): {state}")
+    out = Path(args.out) if args.out else Path("results") / "robots" / f"{robot.name}.png"
+    try:
+        print(f"picture: {robot_figure(robot, out, args.setpoint)}")
+    except OSError as exc:
+        raise _user_error(f"{out}: cannot write ({exc.strerror or exc})") from None
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    """Register ``animate`` and ``report`` on the main parser's subcommands."""
+    """Register ``animate``, ``report`` and ``robot`` on the main parser's subcommands."""
     from cdpr_cosim.validation import argument
 
     a = sub.add_parser("animate", help="3D animation of a run (GIF, self-contained HTML player, MP4 with ffmpeg)")
@@ -110,3 +141,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", help="the HTML file (default RESULTS_DIR/report.html)")
     r.add_argument("--no-frames", action="store_true", help="no frames of the robot (faster)")
     r.set_defaults(func=_cmd_report)
+
+    rb = sub.add_parser("robot", help="a robot file (docs/robots.md): its summary, set points, and a 3D picture")
+    rb.add_argument("robot", help="the robot file (robots/*.toml)")
+    rb.add_argument("--out", help="the PNG (default results/robots/<name>.png)")
+    rb.add_argument("--setpoint", help="the set point drawn (default start, else the first)")
+    rb.set_defaults(func=_cmd_robot)
