@@ -32,7 +32,7 @@ from cdpr_cosim.validation import ScenarioError, check_keys, expect_number, expe
 from cdpr_cosim.validation import expect_vector as _vector
 
 __all__ = ["LIBRARY", "MIN_CABLE_LENGTH", "SETPOINT_COORDINATES", "Body", "Robot", "RobotError", "base_geometry",
-           "library_robots", "load_robot", "parse_robot", "robot_geometry", "setpoint_pose"]
+           "four_cable_geometry", "library_robots", "load_robot", "parse_robot", "robot_geometry", "setpoint_pose"]
 
 #: the project's robot library: robots/ beside the package in a checkout, or installed as package data
 LIBRARY = next((d for d in (Path(__file__).resolve().parent.parent / "robots",
@@ -305,6 +305,16 @@ def base_geometry(preset_name: str, robot_file: Path | None) -> Geometry:
     from cdpr_cosim.model.geometry import preset
 
     return preset(preset_name)
+
+
+def four_cable_geometry(path: str | Path, what: str) -> Geometry:
+    """The geometry of a 4-cable robot file for ``what`` (an analysis of the paper's 4-cable model: outputs x, y,
+    z, gamma); RobotError naming the file when the robot has another number of cables."""
+    robot = load_robot(path)
+    if robot.ncables != 4:
+        raise RobotError(f"{path}: {robot.ncables} cables; {what} analyses the paper's 4-cable model (outputs x, y, "
+                         "z, gamma): for any robot, cdpr-cosim robot FILE gives its set points' equilibria")
+    return robot.geometry
 
 
 def library_robots() -> list[Path]:

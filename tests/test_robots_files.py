@@ -200,3 +200,14 @@ def test_the_robot_command_prints_the_set_points_and_draws_the_robot(tmp_path: P
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert cli.main(["robot", str(CROSSED), "--setpoint", "nowhere", "--out", str(out)]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+def test_the_analyses_take_a_four_cable_robot_file_and_refuse_others(capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["equilibria", "1", "1", "1", "--robot", str(CROSSED)]) == 0
+    by_file = capsys.readouterr().out
+    assert cli.main(["equilibria", "1", "1", "1"]) == 0
+    by_preset = capsys.readouterr().out
+    assert by_file.replace("paper_crossed", "crossed") == by_preset  # the same model, the same table
+    assert cli.main(["zero-dynamics", "1", "1", "1", "--robot", str(ROOT / "robots" / "cogiro_8.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "8 cables" in err and "zero-dynamics" in err

@@ -1,10 +1,12 @@
 """The analysis verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
 
-    cdpr-cosim workspace [--preset NAME ...] [--compare] [--z Z] [--gamma G] [--spacing S]
+    cdpr-cosim workspace [--preset NAME ... | --robot FILE] [--compare] [--z Z] [--gamma G] [--spacing S]
                          [--stability-spacing S] [--out DIR]
     cdpr-cosim workspace ... --holdable      (adds the layer "where each law can hold the platform")
-    cdpr-cosim zero-dynamics X Y Z [GAMMA] [--preset NAME] [--no-check] [--amplitude DEG]
-    cdpr-cosim closed-loop-modes X Y Z [GAMMA] [--preset NAME] [--law paper|sway-damping|both] [--step H]
+    cdpr-cosim zero-dynamics X Y Z [GAMMA] [--preset NAME | --robot FILE] [--no-check] [--amplitude DEG]
+    cdpr-cosim closed-loop-modes X Y Z [GAMMA] [--preset NAME | --robot FILE] [--law paper|sway-damping|both]
+                                 [--step H]
+(``--robot``: a 4-cable robot file, docs/robots.md, instead of a preset.)
     cdpr-cosim analyze RESULTS_DIR [--out DIR] [--clearance M]
     cdpr-cosim robustness STUDY.toml [--out DIR] [--law paper|sway-damping|both]
     cdpr-cosim sway SCENARIO [SCENARIO ...] [--out DIR] [--window S] [--law paper|sway-damping|both] [--seed N]
@@ -38,20 +40,37 @@ def _preset(name: str):  # noqa: ANN202
     return preset(name)
 
 
+def _geometry(args: argparse.Namespace, what: str):  # noqa: ANN202
+    """The geometry of ``--robot`` (a 4-cable robot file) or of ``--preset``."""
+    if getattr(args, "robot", None):
+        from cdpr_cosim.robot import four_cable_geometry
+
+        return four_cable_geometry(args.robot, what)
+    return _preset(args.preset)
+
+
 def _cmd_workspace(args: argparse.Namespace) -> int:
     from cdpr_cosim.analysis.workspace import plot_workspace, workspace, write_csv
 
+    if args.robot and (args.preset or args.compare):
+        raise UserError("workspace: --robot replaces --preset and --compare")
     names = args.preset or (["radial", "crossed"] if args.compare else ["crossed"])
     if args.compare and len(names) == 1:
         names = ["radial", "crossed"] if names[0] == "crossed" else [names[0], "crossed"]
-    if not 0.0 < args.z < 3.0 or not args.spacing > 0.0:
-        raise UserError(f"--z must be inside the room (0..3 m) and --spacing > 0, got {args.z}, {args.spacing}")
+    geoms = {name: _preset(name) for name in names}
+    if args.robot:
+        robot = _geometry(args, "workspace")
+        names, geoms = [robot.name], {robot.name: robot}
+    height = max(float(g.room[2]) for g in geoms.values())
+    if not 0.0 < args.z < height or not args.spacing > 0.0:
+        raise UserError(f"--z must be inside the room (0..{height:g} m) and --spacing > 0, got {args.z}, "
+                        f"{args.spacing}")
     if not (math.isfinite(args.stability_spacing) and args.stability_spacing >= 0.0):
         raise UserError(f"--stability-spacing must be >= 0 m (0: no layer), got {args.stability_spacing}")
     layer = args.stability_spacing or None
     margin = inspect.signature(workspace).parameters["margin"].default  # the map's grid: workspace()'s own
     for name in names:
-        room = _preset(name).room
+        room = geoms[name].room
         per_axis = [math.floor((size - 2 * margin + 1e-9) / args.spacing) + 1 for size in room[:2]]
         if min(per_axis) < 2:
             raise UserError(f"--spacing {args.spacing:g} m: fewer than 2 grid points across the {room[0]:g} m x "
@@ -65,7 +84,7 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     maps = []
     for name in names:
-        ws = workspace(_preset(name), z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing,
+        ws = workspace(geoms[name], z=args.z, gamma=math.radians(args.gamma), spacing=args.spacing,
                        stability_spacing=layer)
         maps.append(ws)
         path = write_csv(ws, out / f"workspace_{name}_z{args.z:g}.csv")
@@ -86,18 +105,18 @@ def _cmd_workspace(args: argparse.Namespace) -> int:
                          np.array([[1.0, 1.0], [2.0, 2.0]]))
     print(f"map: {png}")
     if args.holdable:
-        _holdable(maps, names, out, args.z)
+        _holdable(maps, [geoms[name] for name in names], names, out, args.z)
     return 0
 
 
-def _holdable(maps: list, names: list[str], out: Path, z: float) -> None:
+def _holdable(maps: list, geometries: list, names: list[str], out: Path, z: float) -> None:
     """The layer "where each law can hold the platform" of every map: print, CSV and PNG."""
     import csv
 
     from cdpr_cosim.analysis.closed_loop_modes import STABLE_TOL, holdable, plot_holdable
 
-    for name, ws in zip(names, maps, strict=True):
-        layers = holdable(_preset(name), ws)
+    for name, geom, ws in zip(names, geometries, maps, strict=True):
+        layers = holdable(geom, ws)
         n_feas = int(ws.feasible.sum())
         for law, maxre in layers.items():
             ok = ws.feasible & (maxre <= STABLE_TOL)
@@ -127,7 +146,7 @@ def _cmd_closed_loop_modes(args: argparse.Namespace) -> int:
     from cdpr_cosim.analysis.closed_loop_modes import closed_loop_modes
     from cdpr_cosim.model.sway_damping import ScheduleError
 
-    geom = _preset(args.preset)
+    geom = _geometry(args, "closed-loop-modes")
     if args.step is not None and not args.step > 0.0:
         raise UserError(f"--step must be > 0, got {args.step}")
     for law in _laws(args.law):
@@ -150,7 +169,7 @@ def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
     from cdpr_cosim.analysis.zero_dynamics import free_sway, zero_dynamics
     from cdpr_cosim.model.equilibrium import EquilibriumError
 
-    geom = _preset(args.preset)
+    geom = _geometry(args, "zero-dynamics")
     try:
         zd = zero_dynamics(geom, args.x, args.y, args.z, args.gamma)
     except EquilibriumError as exc:
@@ -247,6 +266,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--preset", action="append", choices=list(PRESET_NAMES),
                    help="geometry preset (give twice to compare; default crossed)")
     w.add_argument("--compare", action="store_true", help="radial and crossed side by side")
+    w.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     w.add_argument("--z", type=argument(), default=1.25, help="height of the combined CoM [m] (default 1.25)")
     w.add_argument("--gamma", type=argument(low=-360.0, high=360.0), default=0.0, help="yaw [deg] (default 0)")
     w.add_argument("--spacing", type=argument(positive=True), default=0.125, help="grid spacing [m] (default 0.125)")
@@ -265,6 +285,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     z.add_argument("z", type=coordinate)
     z.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
     z.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    z.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     z.add_argument("--no-check", action="store_true", help="skip the simulated free sway")
     z.add_argument("--amplitude", type=argument(positive=True, high=45.0), default=0.05,
                    help="free-sway amplitude [deg] (default 0.05)")
@@ -279,6 +300,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c.add_argument("z", type=coordinate)
     c.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
     c.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    c.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     c.add_argument("--law", default="both", choices=law_choices, help="control law (default both)")
     c.add_argument("--step", type=argument(positive=True, high=1e6),
                    help="also the sampled loop with this exchange step [s] (zero-order hold)")

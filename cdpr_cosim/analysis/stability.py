@@ -2,7 +2,7 @@
 
     cdpr-cosim stability SCENARIO [--step H ...] [--algorithm gauss-seidel|jacobi ...] [--at hold|TIME]
                          [--method exact|identify] [--experiment master|reference] [--out DIR]
-    cdpr-cosim equilibria X Y Z [GAMMA] [--preset NAME] [--out DIR]
+    cdpr-cosim equilibria X Y Z [GAMMA] [--preset NAME | --robot FILE] [--out DIR]
 
 ``stability`` writes ``DIR/stability.json`` (default DIR results/stability_<scenario>): one entry per step
 and coupling order (both orders unless --algorithm is given; the scenario's step unless --step is) with
@@ -123,8 +123,9 @@ def equilibria_main(args: argparse.Namespace) -> int:
     """``cdpr-cosim equilibria``: args.x, args.y, args.z [m], args.gamma [rad], args.preset, args.out."""
     from cdpr_cosim.analysis.equilibria import equilibria
     from cdpr_cosim.model.geometry import preset
+    from cdpr_cosim.robot import four_cable_geometry
 
-    geom = preset(args.preset)
+    geom = four_cable_geometry(args.robot, "equilibria") if args.robot else preset(args.preset)
     values = (args.x, args.y, args.z, args.gamma)
     if not all(math.isfinite(v) for v in values):
         raise UserError(f"equilibria: the set point must be finite, got {values}")
@@ -185,5 +186,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("z", type=argument(low=-1e3, high=1e3))
     e.add_argument("gamma", type=argument(low=-7.0, high=7.0), nargs="?", default=0.0, help="yaw [rad] (default 0)")
     e.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
+    e.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     e.add_argument("--out", help="also write DIR/equilibria.json")
     e.set_defaults(func=equilibria_main)
