@@ -28,7 +28,7 @@ from xml.sax.saxutils import quoteattr
 
 from cdpr_cosim import __version__
 from cdpr_cosim.fmu.model_description import format_value, interface_uuid, log_categories_xml, unit_definitions_xml
-from cdpr_cosim.fmu.variables import FAMILY_ELEMENT, ModelSpec, Variable
+from cdpr_cosim.fmu.variables import CABLES, FAMILY_ELEMENT, ModelSpec, Variable
 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
@@ -78,6 +78,7 @@ def _templates(spec: ModelSpec) -> dict[str, tuple[str, dict[str, list]]]:
         foreach = entry.get("foreach")
         if not foreach:
             continue
+        foreach = {k: list(range(1, spec.ncables + 1)) if v == CABLES else v for k, v in foreach.items()}
         keys = list(foreach)
         for combo in itertools.product(*(foreach[k] for k in keys)):
             name = entry["name"].format(**dict(zip(keys, (str(c) for c in combo), strict=True)))
