@@ -160,3 +160,17 @@ def test_energy_balance_under_held_tensions(cs):
         moved = max(moved, kin)
         assert abs(e - e0) <= 1e-8 * max(1.0, abs(e0)), (t, e - e0)
     assert moved > 1e-3  # the test is not vacuous: energy was exchanged
+
+
+@pytest.mark.parametrize("name", [n for n in ROBOTS if n != "paper_crossed"])
+def test_libcosim_holds_each_robots_plant_at_its_equilibrium(name: str) -> None:
+    """The generated n-cable plant in OSP libcosim (another importer): 0.5 s at rest at its start equilibrium."""
+    from test_importers import run_libcosim
+
+    robot = load_robot(f"robots/{name}.toml")
+    values = run_libcosim({"plant": robot_plant_path(robot)}, 0.5, {"plant": STATES}, connect=False)
+    eq = plant_equilibrium(robot)
+    for k, state in enumerate(STATES):
+        target = eq.pose[k] if k < 6 else 0.0
+        assert len(values[f"plant.{state}"]) == 501
+        assert np.max(np.abs(values[f"plant.{state}"] - target)) < 1e-9, state
