@@ -70,6 +70,21 @@ def _present(results: Results, columns) -> list[str]:
     return [c for c in columns if c in results]
 
 
+def tension_columns(results: Results, columns: tuple[str, ...]) -> tuple[str, ...]:
+    """A family of tension columns (``columns``: the paper's 4, e.g. :data:`APPLIED_TENSIONS`) as the run has
+    them: those 4 names, or cables 1..n when an n-cable robot recorded more."""
+    prefix = columns[0].removesuffix("[1]")
+    n = len(columns)
+    while f"{prefix}[{n + 1}]" in results:
+        n += 1
+    return columns if n == len(columns) else tuple(f"{prefix}[{i}]" for i in range(1, n + 1))
+
+
+def _cables(results: Results, columns: tuple[str, ...]) -> list[str]:
+    """The recorded tension columns of a family, cables 1..n of any robot."""
+    return _present(results, tension_columns(results, columns))
+
+
 def _nan_reduce(values, reduce: Callable[[np.ndarray], float]) -> float:
     """``reduce`` over the non-nan samples; nan when there are none (no warning)."""
     values = np.asarray(values, dtype=float)
@@ -165,11 +180,11 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
         out["max_gamma_tracking_error_rad"] = _nanmax(np.abs(results["plant.gamma"] - gamma_des))
 
     # tensions
-    applied = _present(results, APPLIED_TENSIONS)
+    applied = _cables(results, APPLIED_TENSIONS)
     if applied:
         values = results.stack(applied)
         out["tension_applied_min_N"], out["tension_applied_max_N"] = _nanmin(values), _nanmax(values)
-    commanded = _present(results, COMMANDED_TENSIONS)
+    commanded = _cables(results, COMMANDED_TENSIONS)
     if commanded:
         values = results.stack(commanded)
         out["tension_commanded_min_N"], out["tension_commanded_max_N"] = _nanmin(values), _nanmax(values)

@@ -34,6 +34,7 @@ from cdpr_cosim.metrics import (  # noqa: E402
     NOISE_TENSIONS,
     desired_signal,
     position_error,
+    tension_columns,
 )
 
 FIGSIZE = (8.0, 4.5)  # [in]
@@ -45,7 +46,7 @@ LINE_WIDTH = 0.9
 #: On the paper's diagonal path x = y and cables 2 and 4 carry the same tension: x and cable 2 are drawn as a
 #: wide, pale band under y and cable 4, so that both curves stay visible.
 HALO = {"x": 3.2, "cable 2": 3.2}
-COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9")
+COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "black", "0.55")  # up to 12 cables
 
 
 # ------------------------------------------------------------------------------------------------- helpers
@@ -170,7 +171,7 @@ def _zoom_inset(ax, results: Results, applied: list[str], commanded: dict[str, s
     if window.sum() < 4:
         return
     inset = ax.inset_axes([0.07, 0.56, 0.32, 0.34])
-    index = CABLES[list(APPLIED_TENSIONS).index(column)] - 1
+    index = int(column.rsplit("[", 1)[1].rstrip("]")) - 1  # cable i of plant.tension[i]
     inset.plot(t[window], _finite(results[column][window]), color=COLORS[index], lw=0.8)
     inset.plot(t[window], _finite(results[commanded[key]][window]), color="black", lw=1.0)
     inset.set_title(f"zoom: cable {index + 1}, applied and commanded, {t0:.3g}-{t0 + 0.5:.3g} s",
@@ -182,9 +183,11 @@ def _zoom_inset(ax, results: Results, applied: list[str], commanded: dict[str, s
 
 def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Path:
     t = results.time
-    applied = [c for c in APPLIED_TENSIONS if c in results]
-    commanded = {c.split(".", 1)[1]: c for c in COMMANDED_TENSIONS if c in results}
-    noise = [c for c in NOISE_TENSIONS if c in results]
+    applied_all, commanded_all, noise_all = (tension_columns(results, family) for family in
+                                             (APPLIED_TENSIONS, COMMANDED_TENSIONS, NOISE_TENSIONS))  # 4 or n
+    applied = [c for c in applied_all if c in results]
+    commanded = {c.split(".", 1)[1]: c for c in commanded_all if c in results}
+    noise = [c for c in noise_all if c in results]
     differs = False
     if applied and commanded and len(t):
         pairs = [(results[a], results[commanded[a.split(".", 1)[1]]]) for a in applied
@@ -196,19 +199,19 @@ def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Pa
     ax = axes[0]
     ax.set_xlim(*span)
     if applied and len(t):
-        for i, column in zip(CABLES, APPLIED_TENSIONS, strict=True):
+        for i, column in enumerate(applied_all, start=1):
             if column in results:
                 halo = HALO.get(f"cable {i}")
                 ax.plot(t, _finite(results[column]), color=COLORS[i - 1], lw=halo or LINE_WIDTH,
                         alpha=0.45 if halo else 1.0, label=f"cable {i}" + (" applied" if differs else ""))
         if differs:
-            for k, column in enumerate(COMMANDED_TENSIONS):
+            for k, column in enumerate(commanded_all):
                 if column in results:
                     ax.plot(t, _finite(results[column]), color="black", lw=0.4, alpha=0.7,
                             label="commanded" if k == 0 else None)
             _zoom_inset(ax, results, applied, commanded)
     elif commanded and len(t):  # no applied tensions recorded: show what the controller asked for
-        for i, column in zip(CABLES, COMMANDED_TENSIONS, strict=True):
+        for i, column in enumerate(commanded_all, start=1):
             if column in results:
                 ax.plot(t, _finite(results[column]), color=COLORS[i - 1], lw=LINE_WIDTH, label=f"cable {i} (commanded)")
     else:
@@ -222,12 +225,12 @@ def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Pa
     if lower:
         ax2 = axes[1]
         if noise:
-            for i, column in zip(CABLES, NOISE_TENSIONS, strict=True):
+            for i, column in enumerate(noise_all, start=1):
                 if column in results:
                     ax2.plot(t, _finite(results[column]), color=COLORS[i - 1], lw=0.4, alpha=0.7)
             _style(ax2, "noise [N]")
         else:
-            for i, column in zip(CABLES, APPLIED_TENSIONS, strict=True):
+            for i, column in enumerate(applied_all, start=1):
                 key = column.split(".", 1)[1]
                 if column in results and key in commanded:
                     ax2.plot(t, _finite(results[column] - results[commanded[key]]), color=COLORS[i - 1], lw=0.6)

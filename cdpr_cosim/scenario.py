@@ -291,6 +291,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     for key, entry in _entries(data, "connection", ("from", "to"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
+    if sc.robot_file is not None and sc.law != "paper" and load_robot(sc.robot_file).ncables != 4:
+        raise ScenarioError(f"{where('controller.law')}: \"{sc.law}\" is a law of the paper's 4-cable robot; "
+                            f"{sc.robot_file.name} has {load_robot(sc.robot_file).ncables} cables (law \"paper\")")
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
     check_room(sc, where)
@@ -345,11 +348,8 @@ def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, w
         robot = load_robot(path)
     except ScenarioError as exc:
         raise ScenarioError(f"{where('robot.file')}: {exc}") from None
-    if robot.ncables != 4:
-        raise ScenarioError(f"{where('robot.file')}: {path} has {robot.ncables} cables; the closed loop (the "
-                            "paper's controller of x, y, z, gamma by 4 tensions) needs 4 cables, the generalized "
-                            "controller is not implemented yet (the plant alone: cdpr-cosim export plant --robot)")
     sc.robot_file = path.resolve()
+    sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults
 
 
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:

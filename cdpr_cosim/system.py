@@ -34,9 +34,10 @@ from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
+from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
 from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.model.sway_damping import LAW_CODES
-from cdpr_cosim.robot import base_geometry
+from cdpr_cosim.robot import base_geometry, load_robot
 from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
@@ -71,7 +72,7 @@ def resolve(sc: Scenario) -> ResolvedSystem:
     plant = plant_geometry(sc)
     controller = _controller_geometry(sc, plant)
     eq = _start_equilibrium(sc, plant)
-    return ResolvedSystem(plant, controller, eq, _parameters(sc, plant, controller, eq), fmu_files(sc))
+    return ResolvedSystem(plant, controller, eq, _parameters(sc, plant, controller, eq), fmu_files(sc, eq))
 
 
 def plant_geometry(sc: Scenario) -> Geometry:
@@ -113,7 +114,10 @@ def _start_equilibrium(sc: Scenario, geometry: Geometry) -> Equilibrium:
     if eq is None:
         x, y, z, gamma = sc.start
         try:
-            eq = require_equilibrium(geometry, x, y, z, gamma)
+            if geometry.ncables == 4:
+                eq = require_equilibrium(geometry, x, y, z, gamma)
+            else:
+                eq = require_equilibrium_at(geometry, robot_setpoint(geometry.ncables, sc.start))
         except ValueError as exc:
             raise ScenarioError(f"{sc.source or '<scenario>'}: plant.start: {exc}") from None
         for array in (eq.pose, eq.tensions):
@@ -126,6 +130,13 @@ def component_parameters(sc: Scenario, eq: Equilibrium) -> dict[str, dict[str, f
     """The start values every instance gets, by instance name, with the plant starting at ``eq``."""
     plant = plant_geometry(sc)
     return _parameters(sc, plant, _controller_geometry(sc, plant), eq)
+
+
+def robot_setpoint(n: int, start: tuple[float, ...]) -> tuple[float, ...]:
+    """The set point of an n-cable robot (cdpr_cosim.model.equilibrium_n.setpoint_indices) for a scenario's
+    (x, y, z, gamma): the platform held level (alpha = beta = 0) where the robot controls its tilt."""
+    x, y, z, gamma = start
+    return {3: (x, y, z), 4: (x, y, z, gamma), 5: (x, y, z, 0.0, gamma)}.get(n, (x, y, z, 0.0, 0.0, gamma))
 
 
 def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
@@ -143,6 +154,10 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
     controller.update({f"{n}_des": v for n, v in zip(("x", "y", "z", "gamma"), sc.start, strict=True)})
     for out, (p1, p2) in sc.poles.items():
         controller[f"pole1_{out}"], controller[f"pole2_{out}"] = p1, p2
+    if plant_model.ncables != 4:  # the generated controller: the tilt held level with gamma's poles
+        controller.update({"alpha_des": 0.0, "beta_des": 0.0})
+        for out in ("alpha", "beta"):
+            controller[f"pole1_{out}"], controller[f"pole2_{out}"] = sc.poles["gamma"]
     if sc.law != "paper":
         controller["law"] = LAW_CODES[sc.law]
     trajectory = {}
@@ -193,9 +208,21 @@ def _expand_inputs(names: tuple[str, ...], components: dict[str, FmuComponent], 
     return tuple(targets)
 
 
-def fmu_files(sc: Scenario) -> dict[str, Path]:
-    """The FMU archive of each instance: the scenario's own file, or the project's (built on demand)."""
-    return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
+def fmu_files(sc: Scenario, eq: Equilibrium | None = None) -> dict[str, Path]:
+    """The FMU archive of each instance: the scenario's own file, or the project's (built on demand): for a
+    robot file with n != 4 cables the plant and controller generated for it (their start values at ``eq``,
+    default the scenario's start equilibrium)."""
+    robot = load_robot(sc.robot_file) if sc.robot_file is not None else None
+    if robot is None or robot.ncables == 4:
+        return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
+    from cdpr_cosim.fmu.robot_controller import robot_controller_path
+    from cdpr_cosim.fmu.robot_plant import robot_plant_path
+
+    eq = eq if eq is not None else start_equilibrium(sc)
+    built = {"plant": lambda: robot_plant_path(robot, equilibrium=eq),
+             "controller": lambda: robot_controller_path(robot, eq),
+             "trajectory": lambda: fmu_path(FMU_NAMES["trajectory"])}
+    return {inst: sc.fmus.get(inst) or built[inst]() for inst in DEFAULT_ORDER}
 
 
 def _component(inst: str, path: Path, from_scenario: bool, where: str, interface: str = "co-simulation",

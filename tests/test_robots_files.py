@@ -150,14 +150,11 @@ def test_a_scenario_names_a_robot_file_relative_to_itself(tmp_path: Path) -> Non
         parse_scenario({"robot": {"file": str(CROSSED)}, "geometry": {"preset": "crossed"}}, "s.toml")
 
 
-def test_a_closed_loop_on_a_robot_without_four_cables_is_refused(tmp_path: Path,
-                                                                capsys: pytest.CaptureFixture) -> None:
-    scenario = tmp_path / "s.toml"
-    scenario.write_text(f'[robot]\nfile = "{ROOT / "robots" / "robocrane_6.toml"}"\n')
-    assert cli.main(["run", str(scenario), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "6 cables" in err and "needs 4 cables" in err
-    assert not (tmp_path / "out" / "results.csv").exists()  # never a fake result
+def test_the_paper_laws_other_than_the_generalized_one_are_refused_for_other_robots(tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="controller.law") as info:
+        parse_scenario({"robot": {"file": str(ROOT / "robots" / "robocrane_6.toml")},
+                        "controller": {"law": "sway-damping"}}, "s.toml")
+    assert "\n" not in str(info.value) and "6 cables" in str(info.value)
 
 
 def test_a_scenario_naming_the_crossed_robot_gives_the_default_results_bit_for_bit(tmp_path: Path) -> None:

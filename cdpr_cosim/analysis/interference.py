@@ -76,7 +76,8 @@ class RunAnalysis:
 
     Arrays (n,): ``time`` [s], ``condition_number``, ``margin_applied`` / ``margin_commanded`` [N] (min over
     the cables of the distance to the nearest tension limit), ``tilt_deg`` (max |alpha|, |beta|),
-    ``min_distance`` [m] (over all cable pairs), ``pair_distance`` (n, 6) [m] in the order of :data:`PAIRS`.
+    ``min_distance`` [m] (over all cable pairs), ``pair_distance`` (n, p) [m] in the order of :data:`PAIRS`
+    (4 cables; for n cables all p = n (n - 1) / 2 pairs in the order of itertools.combinations).
     ``closest``: the row, time, pair (1-based cable numbers), distance, closest points [m] and their
     distances from the platform's attachment points [m] at the overall minimum. ``warnings``: sentences.
     """
@@ -124,11 +125,14 @@ def analyze_run(results: Results, geom: Geometry, tension_min: float, tension_ma
     pose = results.stack([f"plant.{v}" for v in ("x", "y", "z", "alpha", "beta", "gamma")])
     ok = np.all(np.isfinite(pose), axis=1) & (np.abs(pose[:, 3:5]) < 1.5).all(axis=1)
     anchors, attach = cable_segments(geom, np.where(ok[:, None], pose, 0.0))
-    pair_d = np.full((t.size, len(PAIRS)), np.nan)
-    pair_s = np.full((t.size, len(PAIRS)), np.nan)
-    pair_t = np.full((t.size, len(PAIRS)), np.nan)
+    pairs = PAIRS if geom.ncables == 4 else tuple(itertools.combinations(range(geom.ncables), 2))  # n cables
+    pair_d = np.full((t.size, len(pairs)), np.nan)
+    pair_s = np.full((t.size, len(pairs)), np.nan)
+    pair_t = np.full((t.size, len(pairs)), np.nan)
     crossings: list[tuple[int, int]] = []  # (row, pair): the two cables passed through each other
-    for k, (i, j) in enumerate(PAIRS):
+    for k, (i, j) in enumerate(pairs):
+        if np.array_equal(geom.anchors[i], geom.anchors[j]) or np.array_equal(geom.attach[i], geom.attach[j]):
+            continue  # two cables from one winch point, or to one attachment point: they meet there by design
         d, s, u = segment_distance(anchors[i][None], attach[:, i], anchors[j][None], attach[:, j])
         pair_d[:, k], pair_s[:, k], pair_t[:, k] = np.where(ok, d, np.nan), s, u
         # side of cable j relative to cable i: sign of (d_i x d_j) . (a_i - a_j); it flips when they cross
@@ -141,7 +145,7 @@ def analyze_run(results: Results, geom: Geometry, tension_min: float, tension_ma
     min_d[~ok] = np.nan
 
     def margin(prefix: str) -> np.ndarray:
-        cols = [f"{prefix}.tension[{i}]" for i in range(1, 5)]
+        cols = [f"{prefix}.tension[{i}]" for i in range(1, geom.ncables + 1)]
         if not all(c in results for c in cols):
             return np.full(t.size, np.nan)
         T = results.stack(cols)
@@ -163,7 +167,7 @@ def analyze_run(results: Results, geom: Geometry, tension_min: float, tension_ma
     closest: dict = {}
     if np.isfinite(pair_d).any():
         n, k = np.unravel_index(np.nanargmin(pair_d), pair_d.shape)
-        i, j = PAIRS[k]
+        i, j = pairs[k]
         s, u = pair_s[n, k], pair_t[n, k]
         pi = anchors[i] + s * (attach[n, i] - anchors[i])
         pj = anchors[j] + u * (attach[n, j] - anchors[j])
@@ -171,16 +175,16 @@ def analyze_run(results: Results, geom: Geometry, tension_min: float, tension_ma
                    "point_on_cable_a": pi.tolist(), "point_on_cable_b": pj.tolist(),
                    "from_attachment_a": float(np.linalg.norm(attach[n, i] - pi)),
                    "from_attachment_b": float(np.linalg.norm(attach[n, j] - pj)),
-                   "pair_min": {f"{a + 1}-{b + 1}": float(np.nanmin(pair_d[:, q])) for q, (a, b) in enumerate(PAIRS)}}
+                   "pair_min": {f"{a + 1}-{b + 1}": float(np.nanmin(pair_d[:, q])) for q, (a, b) in enumerate(pairs)}}
     warnings = []
     for n, k in crossings:
-        i, j = PAIRS[k]
+        i, j = pairs[k]
         warnings.append(f"cables {i + 1} and {j + 1} pass through each other between t = {t[n - 1]:.3f} s and "
                         f"{t[n]:.3f} s (real cables would collide there; ideal cables in the model do not)")
     if closest:
-        closest["crossings"] = [{"time": float(t[n]), "cables": [PAIRS[k][0] + 1, PAIRS[k][1] + 1]}
+        closest["crossings"] = [{"time": float(t[n]), "cables": [pairs[k][0] + 1, pairs[k][1] + 1]}
                                 for n, k in crossings]
-        closest["start_distance"] = {f"{a + 1}-{b + 1}": float(pair_d[0, q]) for q, (a, b) in enumerate(PAIRS)}
+        closest["start_distance"] = {f"{a + 1}-{b + 1}": float(pair_d[0, q]) for q, (a, b) in enumerate(pairs)}
     for what, m in (("applied", m_app), ("commanded", m_cmd)):
         if np.nanmin(m, initial=np.inf) < 0.0:
             warnings.append(f"{what} tensions leave [{tension_min:g}, {tension_max:g}] N (first at "
@@ -228,11 +232,18 @@ def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> 
     return analysis, files
 
 
+def _pairs(a: RunAnalysis) -> tuple[tuple[int, int], ...]:
+    """The cable pairs of ``a.pair_distance``'s columns: :data:`PAIRS` for 4 cables, in general all pairs of n."""
+    count = a.pair_distance.shape[1]
+    n = round((1 + math.sqrt(1 + 8 * count)) / 2)
+    return PAIRS if n == 4 else tuple(itertools.combinations(range(n), 2))
+
+
 def _write_csv(a: RunAnalysis, path: Path) -> Path:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time", "condition_number", "margin_applied_N", "margin_commanded_N", "tilt_deg",
-                    "min_cable_distance_m", *(f"distance_{i + 1}_{j + 1}_m" for i, j in PAIRS)])
+                    "min_cable_distance_m", *(f"distance_{i + 1}_{j + 1}_m" for i, j in _pairs(a))])
         for n in range(a.time.size):
             w.writerow([repr(float(a.time[n])), f"{a.condition_number[n]:.9g}", f"{a.margin_applied[n]:.9g}",
                         f"{a.margin_commanded[n]:.9g}", f"{a.tilt_deg[n]:.9g}", f"{a.min_distance[n]:.9g}",
@@ -254,7 +265,7 @@ def _plot(a: RunAnalysis, path: Path, title: str, tmin: float, tmax: float) -> P
     axes[1].axhline(0.0, color="r", lw=0.8)
     axes[1].set_ylabel(f"tension margin [N]\n(to {tmin:g} / {tmax:g} N)")
     axes[1].legend(fontsize=8)
-    for k, (i, j) in enumerate(PAIRS):
+    for k, (i, j) in enumerate(_pairs(a)):
         axes[2].semilogy(a.time, np.maximum(a.pair_distance[:, k], 1e-6), lw=1.0, label=f"cables {i + 1}-{j + 1}")
     if a.closest:
         axes[2].plot([a.closest["time"]], [max(a.closest["distance"], 1e-6)], "rv")

@@ -114,8 +114,10 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         if eq is None:
             x, y, z, gamma = spec.equilibrium_at
             eq = require_equilibrium(geometry, x, y, z, gamma)
-            for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma), strict=True):
-                equilibrium_values[name] = float(value)
+        else:
+            x, y, z, gamma = (float(eq.pose[k]) for k in (0, 1, 2, 5))
+        for name, value in zip(("x_des", "y_des", "z_des", "gamma_des"), (x, y, z, gamma), strict=True):
+            equilibrium_values[name] = float(value)
         pose_names = ("x", "y", "z", "alpha", "beta", "gamma")
         for name, value in zip(pose_names, eq.pose, strict=True):
             equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)

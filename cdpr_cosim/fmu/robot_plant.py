@@ -53,14 +53,15 @@ def plant_equilibrium(robot: Robot) -> Equilibrium:
     return eq
 
 
-def plant_starts(robot: Robot, spec: ModelSpec, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """Every start value of the robot's plant: its geometry, the equilibrium at its start, ``overrides``
-    (values of non-geometry variables only: the geometry is the robot file's)."""
+def plant_starts(robot: Robot, spec: ModelSpec, overrides: Mapping[str, float] | None = None,
+                 equilibrium: Equilibrium | None = None) -> dict[str, float]:
+    """Every start value of the robot's plant: its geometry, the equilibrium at its start (or ``equilibrium``),
+    ``overrides`` (values of non-geometry variables only: the geometry is the robot file's)."""
     given = [k for k in (overrides or {}) if k in robot.geometry.parameter_names]
     if given:
         raise RobotError(f"{robot.path or robot.name}: {', '.join(given)}: the geometry comes from the robot file "
                          "(edit it instead of giving --param)")
-    return resolve_starts(spec, overrides, robot.geometry, plant_equilibrium(robot))
+    return resolve_starts(spec, overrides, robot.geometry, equilibrium or plant_equilibrium(robot))
 
 
 def robot_note(robot: Robot) -> str:
@@ -73,7 +74,8 @@ def robot_note(robot: Robot) -> str:
             f"static equilibrium at its set point <code>{escape(name)}</code> ({escape(where)}).</p>")
 
 
-def robot_plant_path(robot: Robot, fmi_version: str = "2.0") -> Path:
-    """The cached plant archive of the robot (built on first use)."""
+def robot_plant_path(robot: Robot, fmi_version: str = "2.0", equilibrium: Equilibrium | None = None) -> Path:
+    """The cached plant archive of the robot (built on first use), starting at ``equilibrium`` (default: at its
+    start set point)."""
     spec = plant_spec(robot)
-    return cached_fmu(f"{PER_ROBOT}{robot.ncables}", spec, plant_starts(robot, spec), fmi_version)
+    return cached_fmu(f"{PER_ROBOT}{robot.ncables}", spec, plant_starts(robot, spec, None, equilibrium), fmi_version)

@@ -113,8 +113,13 @@ class RunData:
 
         desired = [desired_signal(results, f"{q}_des") for q in "xyz"]
         failure = results.failure_time if results.status != "completed" else None
+        n = geometry.ncables  # the paper's 4 columns, or those of an n-cable robot
+
+        def cables(columns: tuple[str, ...]) -> tuple[str, ...]:
+            return columns if n == 4 else tuple(f"{columns[0].removesuffix('[1]')}[{i}]" for i in range(1, n + 1))
+
         return cls(name=name, time=np.asarray(results.time, dtype=float), pose=results.stack(list(POSE_COLUMNS)),
-                   applied=stack(APPLIED_TENSIONS), commanded=stack(COMMANDED_TENSIONS),
+                   applied=stack(cables(APPLIED_TENSIONS)), commanded=stack(cables(COMMANDED_TENSIONS)),
                    desired=None if any(d is None for d in desired) else np.column_stack(desired),
                    geometry=geometry, tension_min=float(tension_min), tension_max=float(tension_max),
                    status=results.status, reason=results.reason or "",
@@ -161,7 +166,7 @@ class RunData:
         tension_max) or ``"taut"``."""
         out = []
         tol = LIMIT_TOLERANCE_N
-        for i in range(4):
+        for i in range(self.geometry.ncables):
             values = [a[k, i] for a in (self.applied, self.commanded) if a is not None]
             if any(v <= self.tension_min + tol for v in values):
                 out.append("slack")
@@ -232,8 +237,9 @@ class Scene:
         self.trail, = ax.plot([], [], [], lw=1.4, color="C1", label="path (CoM)")
         self.ref_point, = ax.plot([], [], [], marker="x", ms=6, color="black", lw=0, label="reference point")
         self.com, = ax.plot([], [], [], marker="o", ms=3, color="C1", lw=0)
-        self.cables = [ax.plot([], [], [], lw=2.0)[0] for _ in range(4)]
-        self.cable_labels = [ax.text(0, 0, 0, "", fontsize=7, color=MAX_COLOR) for _ in range(4)]
+        n = g.ncables
+        self.cables = [ax.plot([], [], [], lw=2.0)[0] for _ in range(n)]
+        self.cable_labels = [ax.text(0, 0, 0, "", fontsize=7, color=MAX_COLOR) for _ in range(n)]
         plate, plate_faces, box, box_faces = _body_points(g)
         self.body_local = np.vstack([plate, box, [[0.0, 0.0, float(np.mean(plate[:, 2]))]]])
         self.n_plate = len(plate)
@@ -268,17 +274,17 @@ class Scene:
         # tension bars
         self.bar_ax = bx = fig.add_axes((0.80, 0.30, 0.175, 0.33))
         bx.set_xlim(0, data.tension_max * 1.08)
-        bx.set_ylim(-0.6, 3.6)
+        bx.set_ylim(-0.6, n - 0.4)
         bx.invert_yaxis()
-        bx.set_yticks(range(4), [str(i + 1) for i in range(4)], fontsize=7)
+        bx.set_yticks(range(n), [str(i + 1) for i in range(n)], fontsize=7)
         bx.set_ylabel("cable", fontsize=7.5, labelpad=1)
         bx.tick_params(axis="x", labelsize=7)
         bx.set_xlabel("tension [N]", fontsize=7.5)
         for limit in (data.tension_min, data.tension_max):
             bx.axvline(limit, color="0.3", ls="--", lw=0.8)
         bx.set_title(f"limits {data.tension_min:g} / {data.tension_max:g} N", fontsize=7.5)
-        self.bars = bx.barh(range(4), [0.0] * 4, height=0.6, color="0.7")
-        self.bar_text = [bx.text(0, i, "", fontsize=7, va="center") for i in range(4)]
+        self.bars = bx.barh(range(n), [0.0] * n, height=0.6, color="0.7")
+        self.bar_text = [bx.text(0, i, "", fontsize=7, va="center") for i in range(n)]
         if data.tensions(0) is None:
             bx.text(0.5, 0.5, "no tensions recorded", transform=bx.transAxes, ha="center", fontsize=7)
         self._stride = max(1, len(data.time) // TRAIL_POINTS)
@@ -301,7 +307,7 @@ class Scene:
             attach = p + np.asarray(d.geometry.attach, dtype=float) @ R.T
         else:  # a diverged last row: draw nothing of the platform
             world = np.full_like(self.body_local, np.nan)
-            attach = np.full((4, 3), np.nan)
+            attach = np.full((d.geometry.ncables, 3), np.nan)
         plate = world[: self.n_plate]
         box = world[self.n_plate: self.n_plate + 8]
         self.plate.set_verts([plate])
@@ -315,7 +321,7 @@ class Scene:
         if d.desired is not None:
             self.ref_point.set_data_3d([d.desired[k, 0]], [d.desired[k, 1]], [d.desired[k, 2]])
         tensions = d.tensions(k)
-        states = d.cable_states(k) if tensions is not None else ["taut"] * 4
+        states = d.cable_states(k) if tensions is not None else ["taut"] * d.geometry.ncables
         anchors = np.asarray(d.geometry.anchors, dtype=float)
         for i, (line, label) in enumerate(zip(self.cables, self.cable_labels, strict=True)):
             a, b = anchors[i], attach[i]
