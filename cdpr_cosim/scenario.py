@@ -39,7 +39,7 @@ from cdpr_cosim.scenario_bounds import (
 )
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, read_toml
+from cdpr_cosim.validation import ScenarioError, read_toml, shown
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _boolean
 from cdpr_cosim.validation import expect_integer as _integer
@@ -162,7 +162,7 @@ def _endpoint(value: Any, where: str) -> str:
     text = _string(value, where)
     instance, sep, variable = text.partition(".")
     if not sep or instance not in INSTANCES or not variable:
-        raise ScenarioError(f"{where}: '{text}' is not <instance>.<variable> with instance one of "
+        raise ScenarioError(f"{where}: {shown(text)} is not <instance>.<variable> with instance one of "
                             f"{', '.join(INSTANCES)}")
     return text
 
