@@ -167,7 +167,7 @@ def _endpoint(value: Any, where: str) -> str:
     return text
 
 
-SECTIONS = ("run", "robot", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
+SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step")
 
