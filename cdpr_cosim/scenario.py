@@ -22,6 +22,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
 from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.robot import load_robot, robot_geometry
 from cdpr_cosim.scenario_bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
@@ -48,7 +49,7 @@ from cdpr_cosim.scenario_coupling import (
 from cdpr_cosim.scenario_ssp import parse_system
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, read_toml
+from cdpr_cosim.validation import ScenarioError, read_toml, shown
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _boolean
 from cdpr_cosim.validation import expect_integer as _integer
@@ -100,6 +101,8 @@ class Scenario:
     stop_on_singular: bool = False
     stop_on_saturation: bool = False
     preset: str = "crossed"
+    #: the robot file of ``[robot] file`` (absolute), which replaces the preset; None: the preset
+    robot_file: Path | None = None
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
     integrator_step: float = 0.001
@@ -154,7 +157,8 @@ def _model_parameters(value: Any, where: str) -> dict[str, float]:
 def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
     """The preset with ``parameters`` (over ``base``) must be a physical model (:func:`check_model`)."""
     if parameters:
-        check_model(sc.preset, {**(base or {}), **parameters}, where)
+        check_model(sc.preset if sc.robot_file is None else robot_geometry(sc.robot_file),
+                    {**(base or {}), **parameters}, where)
 
 
 def _entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
@@ -178,12 +182,13 @@ def _endpoint(value: Any, where: str) -> str:
     text = _string(value, where)
     instance, sep, variable = text.partition(".")
     if not sep or instance not in INSTANCES or not variable:
-        raise ScenarioError(f"{where}: '{text}' is not <instance>.<variable> with instance one of "
+        raise ScenarioError(f"{where}: {shown(text)} is not <instance>.<variable> with instance one of "
                             f"{', '.join(INSTANCES)}")
     return text
 
 
-SECTIONS = ("run", "geometry", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection", "system")
+SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection",
+            "system")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -228,6 +233,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     geo = _table(data.get("geometry", {}), where("geometry"))
     _keys(geo, ("preset", "parameters"), where("geometry"))
     sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
+    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where)
     sc.geometry_parameters = _model_parameters(geo.get("parameters", {}), where("geometry.parameters"))
     _check_model(sc, sc.geometry_parameters, where("geometry.parameters"))
 
@@ -315,6 +321,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
             name = extrapolation_name(entry["extrapolation"], where(f"{key}.extrapolation"))
             check_extrapolation(sc, name, where(f"{key}.extrapolation"))
             sc.connection_extrapolation[sc.connections[-1][1]] = name
+    if sc.robot_file is not None and sc.law != "paper" and load_robot(sc.robot_file).ncables != 4:
+        raise ScenarioError(f"{where('controller.law')}: \"{sc.law}\" is a law of the paper's 4-cable robot; "
+                            f"{sc.robot_file.name} has {load_robot(sc.robot_file).ncables} cables (law \"paper\")")
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
     check_room(sc, where)
@@ -353,6 +362,24 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
     sc.stop_on_singular = _boolean(table.get("stop_on_singular", sc.stop_on_singular), where("limits.stop_on_singular"))
     sc.stop_on_saturation = _boolean(table.get("stop_on_saturation", sc.stop_on_saturation),
                                      where("limits.stop_on_saturation"))
+
+
+def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, where: Callable[[str], str]) -> None:
+    """The [robot] section: ``file``, a robot file (relative to the scenario's directory) replacing the preset."""
+    _keys(table, ("file",), where("robot"))
+    if "file" not in table:
+        return
+    if has_preset:
+        raise ScenarioError(f"{where('robot.file')}: a scenario names a robot file or a geometry.preset, not both")
+    path = Path(_string(table["file"], where("robot.file")))
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        robot = load_robot(path)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where('robot.file')}: {exc}") from None
+    sc.robot_file = path.resolve()
+    sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults
 
 
 def _poles(value: Any, where: str) -> dict[str, tuple[float, float]]:
@@ -434,7 +461,9 @@ def scenario_to_dict(sc: Scenario) -> dict:
                 **coupling_to_dict(sc)},
         "limits": {**({"tilt_max_deg": sc.tilt_max_deg} if sc.tilt_max_deg is not None else {}), "room": sc.room_limit,
                    "stop_on_singular": sc.stop_on_singular, "stop_on_saturation": sc.stop_on_saturation},
-        "geometry": {"preset": sc.preset, "parameters": dict(sc.geometry_parameters)},
+        **({"robot": {"file": str(sc.robot_file)}} if sc.robot_file is not None else {}),
+        "geometry": {**({"preset": sc.preset} if sc.robot_file is None else {}),
+                     "parameters": dict(sc.geometry_parameters)},
         "plant": {"start": list(sc.start), "integrator_step": sc.integrator_step,
                   **({"interface": "model-exchange"} if "plant" in sc.model_exchange else {}),
                   **({"integrator": sc.me_integrator, "rtol": sc.me_rtol, "atol": sc.me_atol}

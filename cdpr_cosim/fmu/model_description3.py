@@ -28,7 +28,7 @@ from xml.sax.saxutils import quoteattr
 
 from cdpr_cosim import __version__
 from cdpr_cosim.fmu.model_description import format_value, interface_uuid, log_categories_xml, unit_definitions_xml
-from cdpr_cosim.fmu.variables import FAMILY_ELEMENT, ModelSpec, Variable
+from cdpr_cosim.fmu.variables import CABLES, FAMILY_ELEMENT, ModelSpec, Variable
 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
@@ -78,6 +78,7 @@ def _templates(spec: ModelSpec) -> dict[str, tuple[str, dict[str, list]]]:
         foreach = entry.get("foreach")
         if not foreach:
             continue
+        foreach = {k: list(range(1, spec.ncables + 1)) if v == CABLES else v for k, v in foreach.items()}
         keys = list(foreach)
         for combo in itertools.product(*(foreach[k] for k in keys)):
             name = entry["name"].format(**dict(zip(keys, (str(c) for c in combo), strict=True)))
@@ -258,9 +259,14 @@ def model_description3_xml(spec: ModelSpec, starts: dict[str, float]) -> str:
 _BUILD_NOTE = "The FMI 3.0 wrapper, the model core and the model file; needs the FMI 3.0 headers (no FMI 2.0 ones)"
 
 
-def build_description_xml(model_identifier: str, c_files: list[str]) -> str:
-    """sources/buildDescription.xml: one C99 source file set, includes from sources/, linked with libm."""
+def build_description_xml(model_identifier: str, c_files: list[str], defines: tuple[str, ...] = ()) -> str:
+    """sources/buildDescription.xml: one C99 source file set, includes from sources/, linked with libm;
+    ``defines`` (``-DNAME=VALUE`` flags) become its preprocessor definitions."""
     files = "".join(f'\n        <SourceFile name="{name}"/>' for name in c_files)
+    for flag in defines:
+        key, _, value = flag.removeprefix("-D").partition("=")
+        files += f'\n        <PreprocessorDefinition name="{key}" value="{value}"/>'
+
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiBuildDescription fmiVersion="3.0">
   <BuildConfiguration modelIdentifier="{model_identifier}" description="{_BUILD_NOTE}">
