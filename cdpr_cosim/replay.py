@@ -113,6 +113,14 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
     record = load_record(run_json)
     if "ssp" in record:
         return _replay_ssp(run_json, record, out)
+    robot = record.get("robot")
+    if robot is not None:
+        if not (isinstance(robot, dict) and isinstance(robot.get("file"), str)
+                and isinstance(robot.get("sha256"), str)):
+            raise ReplayError(f"{run_json}: robot: expected its file and sha256")
+        if not Path(robot["file"]).is_file() or file_sha256(Path(robot["file"])) != robot["sha256"]:
+            raise ReplayError(f"{run_json}: robot: the robot file {robot['file']} is missing or has changed since the "
+                              "run (its sha256 differs), so the run cannot be replayed exactly")
     try:
         sc = scenario_from_record(record, f"{run_json}: scenario.effective")
     except (KeyError, TypeError, AttributeError) as exc:

@@ -9,6 +9,7 @@ from importlib import metadata
 from pathlib import Path
 
 from cdpr_cosim import __version__
+from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.scenario import Scenario, noise_seeds, parse_scenario, scenario_to_dict
 
@@ -33,6 +34,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
                      "effective": scenario_to_dict(sc)},
         "fmus": {inst: {"path": str(path), "sha256": info.fmu_sha256[inst]} for inst, path in info.fmu_files.items()},
+        **({"robot": {"file": str(sc.robot_file), "sha256": file_sha256(sc.robot_file)}} if sc.robot_file else {}),
         "seeds": {"run": sc.seed, "noise": noise_seeds(sc)},
         "versions": package_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},

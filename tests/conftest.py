@@ -298,3 +298,14 @@ def random_geometry_overrides(rng: np.random.Generator, geom) -> dict[str, float
         values[f"inertia.{c}"] = float(inertia[r, k])
     values["g"] = float(rng.uniform(1.0, 12.0))
     return values
+
+
+@pytest.fixture(autouse=True)
+def _working_directory_unchanged():
+    """No test may leave the process in another working directory (later tests name files relative to it)."""
+    before = os.getcwd()
+    yield
+    after = os.getcwd()
+    if after != before:
+        os.chdir(before)
+        pytest.fail(f"the test changed the working directory to {after}", pytrace=False)

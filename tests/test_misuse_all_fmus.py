@@ -351,9 +351,12 @@ def test_instances_used_from_several_threads_match_a_serial_run(target) -> None:
     finally:
         serial.free()
     outcomes: dict[int, np.ndarray | BaseException] = {}
+    # loaded here, one after the other: FMPy's loader changes the process's working directory while it loads a
+    # binary (not thread-safe); the FMU calls below are what runs concurrently
+    loaded = [Instance(target, name=f"thread{k}") for k in range(8)]
 
     def work(k: int) -> None:
-        inst = Instance(target, name=f"thread{k}")
+        inst = loaded[k]
         try:
             inst.initialize()
             outcomes[k] = _run(inst, target, 0.0, 200)[1]

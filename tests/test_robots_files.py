@@ -4,6 +4,7 @@ one line naming the file and the key (exit status 2), ``[robot] file`` in scenar
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -208,3 +209,20 @@ def test_the_analyses_take_a_four_cable_robot_file_and_refuse_others(capsys: pyt
     assert cli.main(["zero-dynamics", "1", "1", "1", "--robot", str(ROOT / "robots" / "cogiro_8.toml")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "8 cables" in err and "zero-dynamics" in err
+
+
+def test_replay_refuses_a_run_whose_robot_file_changed(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    robot = tmp_path / "mine.toml"
+    robot.write_text((ROOT / "robots" / "paper_crossed.toml").read_text())
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[robot]\nfile = "mine.toml"\n[run]\nstop_time = 0.05\n')
+    out = tmp_path / "run"
+    assert cli.main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--no-report"]) == 0
+    record = json.loads((out / "run.json").read_text())
+    assert record["robot"]["file"] == str(robot.resolve()) and len(record["robot"]["sha256"]) == 64
+    assert cli.main(["replay", str(out / "run.json"), "--out", str(tmp_path / "again")]) == 0
+    robot.write_text(robot.read_text().replace("gravity = 9.81", "gravity = 9.80"))
+    capsys.readouterr()
+    assert cli.main(["replay", str(out / "run.json"), "--out", str(tmp_path / "third")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "robot file" in err and "changed since the run" in err, err

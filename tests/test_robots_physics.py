@@ -8,6 +8,7 @@ import ctypes
 import math
 import shutil
 import tempfile
+from pathlib import Path
 
 import fmpy
 import numpy as np
@@ -18,6 +19,7 @@ from cdpr_cosim.fmu.robot_plant import plant_equilibrium, robot_plant_path
 from cdpr_cosim.model.dynamics import cable_lengths, kinetic_energy, potential_energy, state_derivative
 from cdpr_cosim.robot import library_robots, load_robot
 
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
 ROBOTS = [p.stem for p in library_robots() if p.stem != "paper_radial"]  # radial: the same code as crossed
 STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
 #: largest relative difference of the C and NumPy accelerations (measured: at most 3e-15 over the library)
@@ -28,7 +30,7 @@ class _Plant:
     """One instance of a robot's plant FMU (FMI 2.0), Model Exchange or Co-Simulation."""
 
     def __init__(self, name: str, kind: str) -> None:
-        self.robot = load_robot(f"robots/{name}.toml")
+        self.robot = load_robot(ROBOTS_DIR / f"{name}.toml")
         self.n = self.robot.ncables
         archive = robot_plant_path(self.robot)
         self.dir = tempfile.mkdtemp()
@@ -167,7 +169,7 @@ def test_libcosim_holds_each_robots_plant_at_its_equilibrium(name: str) -> None:
     """The generated n-cable plant in OSP libcosim (another importer): 0.5 s at rest at its start equilibrium."""
     from test_importers import run_libcosim
 
-    robot = load_robot(f"robots/{name}.toml")
+    robot = load_robot(ROBOTS_DIR / f"{name}.toml")
     values = run_libcosim({"plant": robot_plant_path(robot)}, 0.5, {"plant": STATES}, connect=False)
     eq = plant_equilibrium(robot)
     for k, state in enumerate(STATES):
