@@ -81,3 +81,33 @@ def test_an_infeasible_start_is_refused_every_time() -> None:
     for _ in range(2):
         with pytest.raises(ScenarioError, match="plant.start"):
             system.start_equilibrium(sc)
+
+
+def test_components_opened_from_several_threads_leave_the_working_directory_alone() -> None:
+    """FMPy's loaders change the working directory while they load a binary; the master's components load one
+    at a time and put it back, so threads (a Dask worker's) opening FMUs at once cannot leave it elsewhere."""
+    import os
+    import threading
+
+    before = os.getcwd()
+    opened: list[Component] = []
+    errors: list[BaseException] = []
+    names = ["cdpr_plant", "cdpr_controller", "cdpr_trajectory"] * 4
+
+    def work(k: int) -> None:
+        try:
+            opened.append(Component(f"t{k}", fmu_path(names[k])))
+        except BaseException as exc:  # noqa: BLE001 (reported below)
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(len(names))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=60)
+    try:
+        assert not errors and len(opened) == len(names)
+        assert os.getcwd() == before
+    finally:
+        for c in opened:
+            c.close()

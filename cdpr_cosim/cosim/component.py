@@ -20,10 +20,13 @@ import ctypes
 import hashlib
 import math
 import multiprocessing.util
+import os
 import shutil
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from fmpy import extract, read_model_description, sharedLibraryExtension
@@ -89,6 +92,24 @@ class LogRecord:
     status: int
     category: str
     message: str
+
+
+_LOADED = TypeVar("_LOADED")
+#: FMPy's FMU classes change the process's working directory while they load a binary: one load at a time
+_LOAD_LOCK = threading.Lock()
+
+
+def load_binary(factory: Callable[[], _LOADED]) -> _LOADED:
+    """``factory()`` (an FMPy FMU class's constructor, which loads the binary) one at a time in this process,
+    and the working directory as it was afterwards: FMPy changes it while loading, which is not thread-safe
+    (two threads loading at once could leave the process in an FMU's binaries directory)."""
+    with _LOAD_LOCK:
+        cwd = os.getcwd()
+        try:
+            return factory()
+        finally:
+            if os.getcwd() != cwd:
+                os.chdir(cwd)
 
 
 def file_sha256(path: Path) -> str:
@@ -304,8 +325,8 @@ class Component(Fmi2Instance, FmuComponent):
         }
         self._check_binary(Path(self.unzip_dir) / "binaries" / fmpy_platform / (md.coSimulation.modelIdentifier
                                                                                  + sharedLibraryExtension))
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._fmu = load_binary(lambda: FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
+                                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name))
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = self._logger

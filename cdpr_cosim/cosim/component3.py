@@ -39,6 +39,7 @@ from cdpr_cosim.cosim.component import (
     NativeCalls,
     Variable,
     function_address,
+    load_binary,
 )
 
 _c_double_p = ctypes.POINTER(ctypes.c_double)
@@ -267,8 +268,8 @@ class Fmi3Slave(Fmi3Variables, FmuComponent):
         self._scalarize(md)
         ident = md.coSimulation.modelIdentifier
         self._check_binary(Path(self.unzip_dir) / "binaries" / platform_tuple / (ident + sharedLibraryExtension))
-        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
-                              instanceName=name)
+        self._fmu = load_binary(lambda: FMU3Slave(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
+                                                  instanceName=name))
         try:
             self._fmu.instantiate(loggingOn=logging, logMessage=self._on_log)
         except Exception as exc:

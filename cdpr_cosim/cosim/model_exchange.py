@@ -40,6 +40,7 @@ from cdpr_cosim.cosim.component import (
     FmuComponent,
     LogRecord,
     Variable,
+    load_binary,
 )
 from cdpr_cosim.cosim.component3 import Fmi3Variables
 
@@ -210,8 +211,8 @@ class Fmi2ModelExchange(Fmi2Instance, ModelExchangeComponent):
             for v in md.modelVariables}
         ident = md.modelExchange.modelIdentifier
         self._check_binary(Path(self.unzip_dir) / "binaries" / platform / (ident + sharedLibraryExtension))
-        self._fmu = FMU2Model(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
-                              instanceName=name)
+        self._fmu = load_binary(lambda: FMU2Model(guid=md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
+                                                  instanceName=name))
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = self._logger
