@@ -4,6 +4,7 @@ tensions stay inside their limits and it tracks the full pose; an infeasible ten
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -74,3 +75,22 @@ def test_an_infeasible_tension_distribution_is_reported(tmp_path: Path) -> None:
     assert tensions.max() <= 420.0 and np.all(np.asarray(results["controller.saturated"])[infeasible])
     log = " ".join(str(entry) for entry in info["record"].get("log", []))
     assert "no tension distribution" in log
+
+
+def test_a_step_sweep_runs_for_a_robot_file_and_refuses_the_four_cable_reference(tmp_path: Path) -> None:
+    from cdpr_cosim.studies.study import StudyError, load_study
+    from cdpr_cosim.studies.sweep import run_sweep
+
+    study = tmp_path / "sweep.toml"
+    body = (f'[study]\nname = "robot_sweep"\nscenario = "{ROOT}/scenarios/robot_robocrane_6.toml"\n'
+            'reference = "{ref}"\n[steps]\nvalues = [0.001, 0.005]\nalgorithms = ["gauss-seidel"]\n'
+            '[stability]\nboundary = false\n[plots]\nenabled = false\n')
+    study.write_text(body.replace("{ref}", "continuous"))
+    with pytest.raises(StudyError, match="4-cable robot"):
+        load_study(study)
+    study.write_text(body.replace("{ref}", "finest"))
+    run_sweep(load_study(study), tmp_path / "out", progress=False)
+    with open(tmp_path / "out" / "sweep.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(float(r["step"]) for r in rows) == [0.001, 0.005]
+    assert all(r["status"] == "completed" for r in rows), rows

@@ -73,6 +73,7 @@ class LinearPredictions:
         import numpy as np
 
         from cdpr_cosim.analysis.exact import ALGORITHMS, check_step
+        from cdpr_cosim.robot import load_robot
 
         key = _key(step, algorithm)
         entry = self.entries.get(key)
@@ -81,6 +82,8 @@ class LinearPredictions:
             try:
                 if "+" in algorithm:
                     raise ValueError("the linearized loop models held inputs only, not extrapolation")
+                if self.scenario.robot_file is not None and load_robot(self.scenario.robot_file).ncables != 4:
+                    raise ValueError("the linearized loop models the paper's 4-cable robot and controller only")
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")
                 H = check_step(self.scenario, key[0])

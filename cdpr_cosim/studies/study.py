@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cdpr_cosim.robot import load_robot
 from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
 from cdpr_cosim.scenario_bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
 from cdpr_cosim.studies.variants import VARIANTS
@@ -273,6 +274,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         if scenario.connections:
             raise StudyError(f"{w('study.reference')}: 'continuous' models the default wiring only, and {sc_path} "
                              "rewires inputs with [[connection]]; use reference = \"finest\"")
+        if scenario.robot_file is not None and load_robot(scenario.robot_file).ncables != 4:
+            raise StudyError(f"{w('study.reference')}: 'continuous' models the paper's 4-cable robot and controller "
+                             f"only, and {sc_path} runs {scenario.robot_file.name}; use reference = \"finest\"")
 
     sample_times = [e.sample_time for e in scenario.noise]
     T = scenario.stop_time
