@@ -96,10 +96,10 @@ class Measure:
 def scenario(cfg: dict) -> Any:
     """The nominal scenario with the case's changes (``stop_time``, ``step``, ``integrator_step`` [s],
     ``algorithm``, ``engine``: those of the keys that ``cfg`` has; ``fmi = "3.0"``: the FMI 3.0 builds of the
-    three FMUs)."""
+    three FMUs; ``scenario_file``: another scenario instead of the nominal one, e.g. a robot file's)."""
     from cdpr_cosim.scenario import load_scenario
 
-    sc = load_scenario(SCENARIO)
+    sc = load_scenario(cfg.get("scenario_file", SCENARIO))
     changes = {k: cfg[k] for k in ("stop_time", "step", "integrator_step", "algorithm", "engine") if k in cfg}
     if cfg.get("fmi", "2.0") != "2.0":
         from cdpr_cosim.fmu.build import fmu_path
