@@ -17,6 +17,8 @@ from cdpr_cosim.cosim.recorder import read_csv
 from cdpr_cosim.run import run_scenario, simulate
 from cdpr_cosim.scenario import Scenario, ScenarioError, parse_scenario
 
+ROOT = Path(__file__).resolve().parents[1]
+
 M = 5  # the controller's step in exchange steps
 H = 0.002
 
@@ -123,3 +125,18 @@ def test_replay_of_a_multi_rate_run_is_bit_identical(tmp_path: Path) -> None:
     assert main(["replay", str(tmp_path / "run" / "run.json"), "--out", str(tmp_path / "again"), "--quiet"]) == 0
     np.testing.assert_array_equal(read_csv(tmp_path / "again" / "results.csv").data,
                                   read_csv(tmp_path / "run" / "results.csv").data)
+
+
+def test_the_multirate_verb_tabulates_and_refuses_bad_steps(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text((ROOT / "scenarios" / "paper_nominal.toml").read_text().replace("stop_time = 20.0",
+                                                                                        "stop_time = 0.5"))
+    assert main(["multirate", str(scenario), "--steps", "5", "--out", str(tmp_path / "mr")]) == 0
+    table = (tmp_path / "mr" / "multirate.md").read_text()
+    rows = [line for line in table.splitlines() if line.startswith("| gauss-seidel") or line.startswith("| jacobi")]
+    assert len(rows) == 6 and all("completed" in r for r in rows), table  # base, multi, single per coupling
+    for bad in ("nan", "0", "-2", "x", "3.3"):
+        capsys.readouterr()
+        assert main(["multirate", str(scenario), "--steps", bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err, err

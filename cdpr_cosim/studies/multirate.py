@@ -1,7 +1,8 @@
 """Multi-rate against single rate: the controller sampled at m H while the plant and the trajectory exchange at
 H, against the single-rate runs at H and at m H, both couplings; prints a Markdown table.
 
-    python -m cdpr_cosim.studies.multirate [SCENARIO] [--steps 2,5,10] [--engine auto]
+    cdpr-cosim multirate [SCENARIO] [--steps 2,5,10] [--engine auto] [--out DIR]
+    (or python -m cdpr_cosim.studies.multirate with the same arguments)
 
 The scenario (default ``scenarios/paper_nominal.toml``) gives the base step H (its ``[run] step``); the
 controller steps are in milliseconds. Every row is one run of :func:`cdpr_cosim.run.simulate`.
@@ -13,11 +14,12 @@ import argparse
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.metrics import summarize
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import Scenario, load_scenario, with_overrides
+
+if TYPE_CHECKING:
+    from cdpr_cosim.scenario import Scenario
 
 #: the columns of the table: (summary key, header, scale)
 COLUMNS = (("max_tracking_error_m", "max tracking error [mm]", 1e3),
@@ -30,6 +32,10 @@ def multirate_rows(sc: Scenario, controller_steps_ms: list[float], algorithms: t
                    "jacobi")) -> list[dict]:
     """One row per (coupling, controller step, kind): ``kind`` "multi-rate" (controller at that step, the rest
     at the scenario's step) or "single-rate" (everything at that step); the base single-rate run first."""
+    from cdpr_cosim.metrics import summarize
+    from cdpr_cosim.run import simulate
+    from cdpr_cosim.scenario import with_overrides
+
     rows = []
     for algorithm in algorithms:
         base = with_overrides(sc, algorithm=algorithm)
@@ -61,21 +67,63 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+MAX_CONTROLLER_STEPS = 20
+
+
+def _steps_ms(text: str) -> list[float]:
+    """``--steps``: comma-separated controller steps [ms], each finite and > 0, at most 20 of them."""
+    import math
+
+    try:
+        steps = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers of ms, got {text!r}") from None
+    if not steps or len(steps) > MAX_CONTROLLER_STEPS or not all(math.isfinite(v) and v > 0.0 for v in steps):
+        raise argparse.ArgumentTypeError(f"expected 1..{MAX_CONTROLLER_STEPS} finite steps > 0 ms, got {text!r}")
+    return steps
+
+
+def _cmd_multirate(args: argparse.Namespace) -> int:
+    from cdpr_cosim.output_dir import prepare_directory
+    from cdpr_cosim.scenario import load_scenario, with_overrides
+
+    sc = with_overrides(load_scenario(args.scenario), engine=args.engine)
+    out = prepare_directory(Path(args.out)) if args.out else None
+    table = markdown(multirate_rows(sc, args.steps))
+    print(table)
+    if out is not None:
+        (out / "multirate.md").write_text(f"# Multi-rate against single rate: {sc.name}\n\n{table}\n")
+        print(f"results in {out}/ (multirate.md)")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``multirate`` on the command line's subparsers."""
+    m = sub.add_parser("multirate", help="the controller sampled at m H, the plant at H, against single-rate runs")
+    _arguments(m)
+
+
+def _arguments(m: argparse.ArgumentParser) -> None:
+    m.add_argument("scenario", nargs="?", default=str(Path(__file__).resolve().parents[2] / "scenarios" /
+                                                       "paper_nominal.toml"),
+                   help="scenario TOML (default scenarios/paper_nominal.toml); its [run] step is the plant's")
+    m.add_argument("--steps", type=_steps_ms, default=[2.0, 5.0, 10.0], metavar="MS,MS,...",
+                   help="controller steps [ms], whole multiples of the scenario's step (default 2,5,10)")
+    m.add_argument("--engine", default=None, choices=("auto", "native", "python"), help="engine override")
+    m.add_argument("--out", help="also write multirate.md into this directory")
+    m.set_defaults(func=_cmd_multirate)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``python -m cdpr_cosim.studies.multirate``: the ``cdpr-cosim multirate`` verb's arguments and output."""
     parser = argparse.ArgumentParser(prog="python -m cdpr_cosim.studies.multirate", description=__doc__.split("\n")[0])
-    parser.add_argument("scenario", nargs="?", default=str(Path(__file__).resolve().parents[2] / "scenarios" /
-                                                            "paper_nominal.toml"))
-    parser.add_argument("--steps", default="2,5,10", help="controller steps [ms], comma-separated")
-    parser.add_argument("--engine", default=None, help="engine override")
+    _arguments(parser)
     args = parser.parse_args(argv)
     try:
-        steps = [float(s) for s in args.steps.split(",")]
-        sc = with_overrides(load_scenario(args.scenario), engine=args.engine)
-        print(markdown(multirate_rows(sc, steps)))
-    except (UserError, ValueError) as exc:
+        return args.func(args)
+    except UserError as exc:
         print(f"multirate: error: {exc}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":
