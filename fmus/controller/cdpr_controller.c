@@ -13,6 +13,7 @@
 #include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
+#include "controller_common.h"
 #include "fmu_instance.h"
 #include "sway_controller.h"
 
@@ -28,26 +29,8 @@ static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA, 
 
 ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
-    const double *r = inst->d.r;
-    int k, j;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
-    if (!(r[VR_TENSION_MIN] < r[VR_TENSION_MAX])) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError",
-                "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max", r[VR_TENSION_MIN],
-                r[VR_TENSION_MAX]);
-        return MODEL_ERROR;
-    }
-    if (!(r[VR_MAX_CONDITION_NUMBER] >= 1.0)) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
-                r[VR_MAX_CONDITION_NUMBER]);
-        return MODEL_ERROR;
-    }
-    for (k = 0; k < 4; k++)
-        for (j = 0; j < 2; j++)
-            if (r[POLE_VRS[k][j]] >= 0.0)
-                fmu_log(inst, MODEL_WARNING, "logStatusWarning",
-                        "parameter '%s' = %g is not in the left half-plane: that output is not stable",
-                        REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
+    if (controller_check_settings(inst, POLE_VRS, 4) != 0) return MODEL_ERROR;
     if (sway_law_initialize(inst) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
@@ -58,7 +41,7 @@ ModelStatus model_update(ModelInstance *inst) {
     double *r = inst->d.r;
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
-    int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    int k, singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
     if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? MODEL_OK : MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
@@ -77,16 +60,7 @@ ModelStatus model_update(ModelInstance *inst) {
     cond = cdpr_condition_number4(A); /* CDPR_COND_CAP when singular */
     singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]) || cdpr_solve(4, &A[0][0], b, tau) != 0;
     if (singular) cdpr_truncated_solve4(A, b, r[VR_MAX_CONDITION_NUMBER], tau);
-    for (k = 0; k < 4; k++) {
-        if (!(tau[k] >= lo)) { /* also catches NaN */
-            tau[k] = lo;
-            clipped = 1;
-        } else if (tau[k] > hi) {
-            tau[k] = hi;
-            clipped = 1;
-        }
-        r[VRA_TENSION[k]] = tau[k];
-    }
+    clipped = controller_clip_tensions(inst, tau, 4, lo, hi);
     r[VR_CONDITION_NUMBER] = cond;
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
@@ -97,11 +71,7 @@ ModelStatus model_update(ModelInstance *inst) {
     else if (!singular && was_singular)
         fmu_log(inst, MODEL_OK, "logEvents", "t = %g: decoupling matrix regular again (condition number %.3g)",
                 inst->d.time, cond);
-    if (inst->d.b[VR_SATURATED] && !was_saturated)
-        fmu_log(inst, MODEL_WARNING, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
-                inst->d.time, lo, hi);
-    else if (!inst->d.b[VR_SATURATED] && was_saturated)
-        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+    controller_log_saturation(inst, was_saturated, lo, hi);
     return MODEL_OK;
 }
 

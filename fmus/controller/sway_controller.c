@@ -12,6 +12,7 @@
 #include <math.h>
 
 #include "cdpr_params.h"
+#include "controller_common.h"
 #include "fmu_instance.h"
 #include "sway_controller.h"
 #include "sway_damping.h"
@@ -143,7 +144,7 @@ int sway_law_update(ModelInstance *inst)
     SwaySchedule sc;
     double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], tau[4], cond, lo = r[VR_TENSION_MIN],
            hi = r[VR_TENSION_MAX];
-    int k, singular, clipped = 0, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    int singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
     cdpr_params_cached(&inst->d, &p);
     inputs_of(r, s, pos, vel, acc);
     if (r[VR_SCHEDULE_COUNT] > 0.0) {
@@ -160,16 +161,7 @@ int sway_law_update(ModelInstance *inst)
         }
     }
     sway_tensions(&p, &sc, s, pos, vel, acc, tau, &cond, &singular);
-    for (k = 0; k < 4; k++) {
-        if (!(tau[k] >= lo)) { /* also catches NaN */
-            tau[k] = lo;
-            clipped = 1;
-        } else if (tau[k] > hi) {
-            tau[k] = hi;
-            clipped = 1;
-        }
-        r[VRA_TENSION[k]] = tau[k];
-    }
+    clipped = controller_clip_tensions(inst, tau, 4, lo, hi);
     r[VR_CONDITION_NUMBER] = cond;
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
@@ -179,11 +171,7 @@ int sway_law_update(ModelInstance *inst)
                 inst->d.time);
     else if (!singular && was_singular)
         fmu_log(inst, MODEL_OK, "logEvents", "t = %g: feedforward from the reference state again", inst->d.time);
-    if (inst->d.b[VR_SATURATED] && !was_saturated)
-        fmu_log(inst, MODEL_WARNING, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
-                inst->d.time, lo, hi);
-    else if (!inst->d.b[VR_SATURATED] && was_saturated)
-        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+    controller_log_saturation(inst, was_saturated, lo, hi);
     return 0;
 }
 

@@ -23,6 +23,7 @@
 #include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
+#include "controller_common.h"
 #include "fmu_instance.h"
 
 #if CDPR_NCABLES == 4
@@ -166,26 +167,8 @@ static int distribute(const double A[NOUT][NC], const double b[NOUT], double lo,
 
 ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
-    const double *r = inst->d.r;
-    int k, j;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
-    if (!(r[VR_TENSION_MIN] < r[VR_TENSION_MAX])) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError",
-                "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max", r[VR_TENSION_MIN],
-                r[VR_TENSION_MAX]);
-        return MODEL_ERROR;
-    }
-    if (!(r[VR_MAX_CONDITION_NUMBER] >= 1.0)) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
-                r[VR_MAX_CONDITION_NUMBER]);
-        return MODEL_ERROR;
-    }
-    for (k = 0; k < 6; k++)
-        for (j = 0; j < 2; j++)
-            if (r[POLE_VRS[k][j]] >= 0.0)
-                fmu_log(inst, MODEL_WARNING, "logStatusWarning",
-                        "parameter '%s' = %g is not in the left half-plane: that output is not stable",
-                        REAL_VARS[POLE_VRS[k][j]].name, r[POLE_VRS[k][j]]);
+    if (controller_check_settings(inst, POLE_VRS, 6) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -214,16 +197,7 @@ ModelStatus model_update(ModelInstance *inst) {
     cond = condition(A);
     singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]);
     feasible = distribute(A, b, lo, hi, r[VR_MAX_CONDITION_NUMBER], singular, tau);
-    for (k = 0; k < NC; k++) {
-        if (!(tau[k] >= lo)) { /* also catches NaN */
-            tau[k] = lo;
-            clipped = 1;
-        } else if (tau[k] > hi) {
-            tau[k] = hi;
-            clipped = 1;
-        }
-        r[VRA_TENSION[k]] = tau[k];
-    }
+    clipped = controller_clip_tensions(inst, tau, NC, lo, hi);
     r[VR_CONDITION_NUMBER] = cond;
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
@@ -238,11 +212,7 @@ ModelStatus model_update(ModelInstance *inst) {
                 inst->d.time, lo, hi);
     else if (!inst->d.b[VR_INFEASIBLE] && was_infeasible)
         fmu_log(inst, MODEL_OK, "logEvents", "t = %g: a feasible tension distribution exists again", inst->d.time);
-    if (inst->d.b[VR_SATURATED] && !was_saturated)
-        fmu_log(inst, MODEL_WARNING, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
-                inst->d.time, lo, hi);
-    else if (!inst->d.b[VR_SATURATED] && was_saturated)
-        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+    controller_log_saturation(inst, was_saturated, lo, hi);
     return MODEL_OK;
 }
 

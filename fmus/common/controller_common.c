@@ -1,0 +1,54 @@
+/*
+ * controller_common.c - the settings checks and the tension clipping shared by the controllers
+ * (controller_common.h).
+ */
+#include "controller_common.h"
+
+int controller_check_settings(ModelInstance *inst, const unsigned int (*pole_vrs)[2], int n_outputs)
+{
+    const double *r = inst->d.r;
+    int k, j;
+    if (!(r[VR_TENSION_MIN] < r[VR_TENSION_MAX])) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameters 'tension_min' = %g and 'tension_max' = %g: need min < max", r[VR_TENSION_MIN],
+                r[VR_TENSION_MAX]);
+        return -1;
+    }
+    if (!(r[VR_MAX_CONDITION_NUMBER] >= 1.0)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'max_condition_number' = %g must be >= 1",
+                r[VR_MAX_CONDITION_NUMBER]);
+        return -1;
+    }
+    for (k = 0; k < n_outputs; k++)
+        for (j = 0; j < 2; j++)
+            if (r[pole_vrs[k][j]] >= 0.0)
+                fmu_log(inst, MODEL_WARNING, "logStatusWarning",
+                        "parameter '%s' = %g is not in the left half-plane: that output is not stable",
+                        REAL_VARS[pole_vrs[k][j]].name, r[pole_vrs[k][j]]);
+    return 0;
+}
+
+int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo, double hi)
+{
+    int k, clipped = 0;
+    for (k = 0; k < n; k++) {
+        if (!(tau[k] >= lo)) { /* also catches NaN */
+            tau[k] = lo;
+            clipped = 1;
+        } else if (tau[k] > hi) {
+            tau[k] = hi;
+            clipped = 1;
+        }
+        inst->d.r[VRA_TENSION[k]] = tau[k];
+    }
+    return clipped;
+}
+
+void controller_log_saturation(ModelInstance *inst, int was_saturated, double lo, double hi)
+{
+    if (inst->d.b[VR_SATURATED] && !was_saturated)
+        fmu_log(inst, MODEL_WARNING, "logStatusWarning", "t = %g: commanded tensions saturated at [%g, %g] N",
+                inst->d.time, lo, hi);
+    else if (!inst->d.b[VR_SATURATED] && was_saturated)
+        fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+}

@@ -1,0 +1,23 @@
+/*
+ * controller_common.h - what the paper's controller (fmus/controller) and the generalized robot controller
+ * (fmus/robot_controller) share: the checks of their settings at initialization, and the clipping of the
+ * commanded tensions to [tension_min, tension_max] with the saturation's log. Compiled with each controller's
+ * own model_vars.h (the value references VR_TENSION_MIN, VR_TENSION_MAX, VR_MAX_CONDITION_NUMBER, VRA_TENSION,
+ * VR_SATURATED are each FMU's).
+ */
+#ifndef CONTROLLER_COMMON_H
+#define CONTROLLER_COMMON_H
+
+#include "fmu_instance.h"
+
+/* tension_min < tension_max and max_condition_number >= 1 (else an error is logged and -1 returned); a warning
+ * for every pole of the n_outputs (pole1, pole2) pairs that is not in the left half-plane. 0 when accepted. */
+int controller_check_settings(ModelInstance *inst, const unsigned int (*pole_vrs)[2], int n_outputs);
+
+/* tau[0..n-1] clipped to [lo, hi] (NaN to lo) and written to the tension outputs; 1 when any was clipped. */
+int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo, double hi);
+
+/* The log of a change of the saturated output: a warning when it is raised, an event when it clears. */
+void controller_log_saturation(ModelInstance *inst, int was_saturated, double lo, double hi);
+
+#endif
