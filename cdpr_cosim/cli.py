@@ -86,7 +86,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except ResultsFormatError as exc:
         raise UserError(str(exc)) from None
     outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots, fmt=args.format,
-                           report=not args.no_report, animate=args.animate)
+                           report=not args.no_report, animate=args.animate, exiting=args.exiting)
     _report(outcome, sc)
     return outcome.exit_code
 
@@ -262,12 +262,14 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring; a refused argument, one line
     from argparse: 2). NumPy's floating-point RuntimeWarnings are not printed (a run reports its non-finite
     values itself, and a refusal stays one line); a stdout closed by its reader ends the command quietly
-    (status 141)."""
+    (status 141). Without ``argv`` (the process's command line), a ``run`` leaves SIGTERM and Ctrl-C ignored once
+    its plots are done, so that the process exits with the run's status and never dies of a late signal."""
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
             args = parser().parse_args(argv)
         except SystemExit as exc:  # argparse's own exit: --help (0) or a refused argument (2, its line printed)
             return exc.code if isinstance(exc.code, int) else EXIT_INPUT
+        args.exiting = argv is None  # the process's own command line: it ends when this returns
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             return args.func(args)

@@ -6,8 +6,10 @@ directory beside the output directory and swapped in when results.csv, summary.t
 with the number of rows and the sha256 of the results.csv it belongs to) are complete; a previous run in the
 same directory stays whole until then (:mod:`cdpr_cosim.output_dir`). The plots follow. The first Ctrl-C or
 SIGTERM asks the master to stop at the end of the current chunk of steps and is held off while the files are
-written; a second Ctrl-C interrupts at once. A Ctrl-C or SIGTERM while the plots are drawn ends them with a
-KeyboardInterrupt that says the results are complete.
+written; a second Ctrl-C interrupts at once. A Ctrl-C or SIGTERM while the plots are drawn (or one held off
+while the files were written) ends them with a KeyboardInterrupt that says the results are complete. One
+handler (:class:`StopFlag`) covers the whole run, from the loop to the last plot, and only changes what it does
+at each stage: there is no instant between two handlers where a signal would find the default action.
 """
 
 from __future__ import annotations
@@ -51,13 +53,22 @@ class RunOutcome:
 
 class StopFlag:
     """SIGTERM and the first Ctrl-C (SIGINT) set the flag, which the master polls between chunks of steps; a
-    second Ctrl-C raises KeyboardInterrupt at once (the master catches it and keeps the rows recorded)."""
+    second Ctrl-C raises KeyboardInterrupt at once (the master catches it and keeps the rows recorded).
+
+    After :meth:`interrupt_from_now` the next SIGTERM or Ctrl-C raises KeyboardInterrupt at once (and the ones
+    after it are ignored); after :meth:`ignore_from_now` they are counted and nothing else. ``count`` is the
+    number of signals received. On exit the previous handlers are restored, or, with ``on_exit``
+    (``signal.SIG_IGN`` say, for a process that ends right after), that one is installed instead."""
 
     SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
-    def __init__(self) -> None:
+    def __init__(self, on_exit: object | None = None) -> None:
         self.stop = False
         self.signal_name: str | None = None
+        self.count = 0
+        self._interrupting = False
+        self._ignoring = False
+        self._on_exit = on_exit
         self._previous: dict = {}
 
     def __enter__(self) -> StopFlag:
@@ -69,14 +80,31 @@ class StopFlag:
         return self
 
     def _handler(self, signum, frame) -> None:  # noqa: ANN001
+        self.count += 1
+        if self._ignoring:
+            return
+        if self._interrupting:
+            self._ignoring = True  # one interrupt: the signals that follow cannot cut its handling short
+            raise KeyboardInterrupt
         if signum == signal.SIGINT and self.stop:
             raise KeyboardInterrupt
         self.stop = True
         self.signal_name = self.signal_name or ("Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name)
 
+    def interrupt_from_now(self) -> None:
+        """From now on a SIGTERM or a Ctrl-C raises KeyboardInterrupt at once (once)."""
+        self._interrupting = True
+
+    def ignore_from_now(self) -> None:
+        """From now on a SIGTERM or a Ctrl-C is counted and does nothing else (nothing is left to stop)."""
+        self._ignoring = True
+
     def __exit__(self, *exc) -> None:
         for sig, previous in self._previous.items():
-            signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
+            if self._on_exit is not None:
+                signal.signal(sig, self._on_exit)
+            else:
+                signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
         self._previous = {}
 
 
@@ -119,44 +147,48 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = 
 
 
 @contextlib.contextmanager
-def _interrupted_after_commit(out: Path) -> Iterator[None]:
-    """While the plots and the report are drawn (the run's files are complete already), SIGTERM is a Ctrl-C,
-    and either ends them with KeyboardInterrupt saying so (not a silent death by signal)."""
-
-    def handler(signum, frame) -> None:  # noqa: ANN001
-        raise KeyboardInterrupt
-
+def _interrupted_after_commit(out: Path, flag: StopFlag, seen: int) -> Iterator[None]:
+    """While the plots and the report are drawn (the run's files are complete already), a SIGTERM or a Ctrl-C
+    ends them with a KeyboardInterrupt that says so (not a silent death by signal); so does one that was held
+    off while the files were written (``flag`` has counted more than the ``seen`` signals of the run itself).
+    The same handler as during the run (``flag``) raises it: no handler is swapped at the commit, so no signal
+    can fall between two of them (one that comes before the switch is counted, and checked after it)."""
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        previous = None
-    try:
+        flag.interrupt_from_now()
+        if flag.count > seen:
+            flag.ignore_from_now()
+            raise KeyboardInterrupt
         yield
+        flag.ignore_from_now()  # the plots are done: nothing is left to interrupt
     except KeyboardInterrupt:
+        flag.ignore_from_now()
         raise KeyboardInterrupt(f"while drawing the plots and the report; the run's results in {out} are complete"
                                 ) from None
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
 def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True,
-                 fmt: str = "csv", report: bool = False, animate: bool = False) -> RunOutcome:
+                 fmt: str = "csv", report: bool = False, animate: bool = False, exiting: bool = False) -> RunOutcome:
     """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.results_io),
     run.json, summary.txt, the PNG plots and, with ``report`` / ``animate``, report.html / animation.html.
 
     The output path is checked (and locked) before the run; the results, summary and run.json are written into
     a staging directory beside it and swapped in together (:class:`~cdpr_cosim.output_dir.RunDirectory`), so a
     previous run in ``out_dir`` stays whole until the new one is; the plots and the report follow. Raises
-    OutputError for an unusable path, ResultsFormatError for an unknown format."""
+    OutputError for an unusable path, ResultsFormatError for an unknown format.
+
+    ``exiting``: the caller ends the process once this returns (the command line). SIGTERM and Ctrl-C are then
+    left ignored instead of restored to what they were, so that a signal after the work is done cannot kill
+    the process on its way out: it exits with the run's own status."""
     from cdpr_cosim.metrics import format_summary, summarize
     from cdpr_cosim.results_io import check_format, write_results
 
     check_format(fmt)  # refused before the run, not after it
     staging = RunDirectory(out_dir) if out_dir is not None else None
     try:
-        with StopFlag() as flag:  # from here a stop request ends the run and waits until the files are complete
+        with StopFlag(on_exit=signal.SIG_IGN if exiting else None) as flag:
+            # from here a stop request ends the run and waits until the files are complete
             results = simulate(sc, progress, flag)
+            seen = flag.count  # the signals that stopped the run (or came during it); later ones are held off
             summary = summarize(results, sc)
             outcome = RunOutcome(results, summary, None if staging is None else staging.target)
             if staging is None:
@@ -171,18 +203,18 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             record["log"] = results.info.log
             write_json(record, stage / "run.json")
             staging.commit()  # the run is complete and safe from here; the plots and the report follow
-        out = staging.target
-        outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
-        with _interrupted_after_commit(out):
-            if plots and len(results.time) > 1:
-                from cdpr_cosim.plots import plot_run
+            out = staging.target
+            outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
+            with _interrupted_after_commit(out, flag, seen):
+                if plots and len(results.time) > 1:
+                    from cdpr_cosim.plots import plot_run
 
-                outcome.files += plot_run(results, out, sc.name, sc)
-            if report or animate:
-                from cdpr_cosim.viz.report import report_run
+                    outcome.files += plot_run(results, out, sc.name, sc)
+                if report or animate:
+                    from cdpr_cosim.viz.report import report_run
 
-                outcome.files += report_run(out, record, results, report=report, animate=animate,
-                                            progress=progress)
+                    outcome.files += report_run(out, record, results, report=report, animate=animate,
+                                                progress=progress)
         return outcome
     finally:
         if staging is not None:

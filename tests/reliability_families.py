@@ -11,6 +11,7 @@ crash of native code, a hang (an alarm ends the child) or a leaked traceback is 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import errno
 import hashlib
@@ -357,20 +358,34 @@ def broken_pipe(tmp: Path, quick: bool) -> list[Verdict]:
     return out
 
 
+#: when a plotting member sends its SIGTERM: seconds after the commit (run.json in place), or a burst of them
+PLOT_SIGNALS: list[float | str] = [0.0, 0.002, "burst", 0.01, 0.05, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0]
+
+
 def plotting_sigterm(tmp: Path, quick: bool) -> list[Verdict]:
-    """SIGTERM while the plots of a complete run are drawn: exit 130 with a message; the run's files intact."""
+    """SIGTERM right after the commit, while the plots of a complete run are drawn, after them (as the process
+    ends), or every 5 ms from the commit on: exit 130 with a message, or 0 when the plots were done first; never
+    death by the signal; the run's files intact."""
     (tmp / "plot.toml").write_text("[run]\nstop_time = 2.0\n")
     out = []
-    for delay in _sample([0.0, 0.05, 0.2, 0.5], quick, 2):
-        d = tmp / f"plots-{delay}"
+    for when in _sample(PLOT_SIGNALS, quick, 4):
+        member = f"SIGTERM {when} s after the commit" if when != "burst" else "SIGTERM every 5 ms from the commit on"
+        d = tmp / f"plots-{when}"
         proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", "run", str(tmp / "plot.toml"), "--out",
                                  str(d), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=ENV, cwd=ROOT)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not (d / "run.json").is_file() and proc.poll() is None:
-            time.sleep(0.005)
-        time.sleep(delay)
-        proc.send_signal(signal.SIGTERM)
+            time.sleep(0.001)
+        if when == "burst":
+            while proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGTERM)
+                time.sleep(0.005)
+        else:
+            time.sleep(when)
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
         try:
             record = json.loads((d / "run.json").read_text())
@@ -378,13 +393,12 @@ def plotting_sigterm(tmp: Path, quick: bool) -> list[Verdict]:
         except (OSError, ValueError, KeyError):
             intact = False
         if not intact:
-            out.append(Verdict(f"SIGTERM {delay} s after the commit", "lost", err[-300:]))
+            out.append(Verdict(member, "lost", err[-300:]))
         elif proc.returncode == 0:  # the plots were done before the signal came: nothing to interrupt
-            out.append(Verdict(f"SIGTERM {delay} s after the commit", "clean", "finished first"))
+            out.append(Verdict(member, "clean", "finished first"))
         else:
             ok = proc.returncode == 130 and "results in" in err and "are complete" in err and "Traceback" not in err
-            out.append(Verdict(f"SIGTERM {delay} s after the commit", "clean" if ok else "crashed",
-                               f"status {proc.returncode}: {err[-300:]}"))
+            out.append(Verdict(member, "clean" if ok else "crashed", f"status {proc.returncode}: {err[-300:]}"))
     return out
 
 

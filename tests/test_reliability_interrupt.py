@@ -113,3 +113,62 @@ def test_a_rerun_into_the_same_directory_that_fails_to_write_leaves_the_previous
     assert json.loads((out / "run.json").read_text()) == first
     assert len(read_csv(out / "results.csv").time) == 101
     assert [p.name for p in tmp_path.iterdir() if ".partial-" in p.name] == []
+
+
+def _signal_self_at(monkeypatch: pytest.MonkeyPatch, owner: object, name: str, after: bool) -> None:
+    """Make ``owner.name`` send this process a SIGTERM just before (or just after) it does its work."""
+    real = getattr(owner, name)
+
+    def wrapped(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        if not after:
+            os.kill(os.getpid(), signal.SIGTERM)
+        out = real(*args, **kwargs)
+        if after:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return out
+
+    monkeypatch.setattr(owner, name, wrapped)
+
+
+@pytest.mark.parametrize("where", ["right after the commit", "while run.json is written", "while plotting"])
+def test_a_sigterm_at_the_commit_ends_the_plots_with_a_message_and_keeps_the_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, where: str) -> None:
+    """The instant between the committed results and the plots (issue #18): the signal is never met by the
+    default action (the process would die of it); it ends the plots with a KeyboardInterrupt saying the results
+    are complete, the run's files are whole, and the previous SIGTERM handler is back afterwards."""
+    import cdpr_cosim.plots as plots_module
+    import cdpr_cosim.run as run_module
+    from cdpr_cosim.output_dir import RunDirectory
+    from cdpr_cosim.scenario import Scenario
+
+    if where == "right after the commit":
+        _signal_self_at(monkeypatch, RunDirectory, "commit", after=True)
+    elif where == "while run.json is written":
+        _signal_self_at(monkeypatch, run_module, "write_json", after=False)
+    else:
+        _signal_self_at(monkeypatch, plots_module, "plot_run", after=False)
+    out = tmp_path / "run"
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt, match=f"results in {out} are complete"):
+        run_module.run_scenario(Scenario(name="a", stop_time=0.1), out, plots=True)
+    assert signal.getsignal(signal.SIGTERM) is before
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "completed"
+    assert hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
+
+
+def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(tmp_path: Path) -> None:
+    """As the process's own command (exiting=True) a run leaves SIGTERM ignored when it returns, so that a
+    signal on the way out cannot end the process with status -15 after its work is complete."""
+    import cdpr_cosim.run as run_module
+    from cdpr_cosim.scenario import Scenario
+
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        outcome = run_module.run_scenario(Scenario(name="a", stop_time=0.05), tmp_path / "run", plots=False,
+                                          exiting=True)
+        assert outcome.exit_code == 0
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGTERM)  # ignored: this test goes on
+    finally:
+        signal.signal(signal.SIGTERM, before)
