@@ -200,8 +200,9 @@ def sweeps(quick: bool) -> list[Row]:
                                  "--quiet", "--workers", "0"], capture_output=True, text=True, env=ENV, cwd=ROOT,
                                 timeout=900)
         reference = {r["step"]: r for r in read_rows(t / "ref" / "sweep.csv")} if serial.returncode == 0 else {}
-        for target in ("worker", "sweep"):
-            for delay in ([1.0] if quick else [0.5, 1.5, 3.0]):
+        for target in ("worker", "every worker", "a worker twice", "sweep"):
+            quick_delays = {"worker": [1.0], "every worker": [0.0], "sweep": [1.0]}
+            for delay in (quick_delays.get(target, []) if quick else [0.0, 0.5, 1.5, 3.0]):
                 out.append(_signal_sweep(t, study, target, delay, reference))
         _, port = _silent(t)
         t0 = time.monotonic()
@@ -248,35 +249,59 @@ def _silent(tmp: Path) -> tuple[object, int]:
     return server, server.getsockname()[1]
 
 
-def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: dict) -> Verdict:
-    from cdpr_cosim.studies.rows import TIMING_COLUMNS, read_rows
+def _same_row(a: dict, b: dict) -> bool:
+    """Two sweep rows equal but for their timings and FMU hashes (NaN equal to NaN: a completed run's
+    failure_time_s is NaN, and NaN != NaN would call every such row different)."""
+    from cdpr_cosim.studies.rows import TIMING_COLUMNS
 
-    out = t / f"{target}-{delay}"
+    def key(row: dict) -> dict:
+        return {k: repr(v) for k, v in row.items() if k not in (*TIMING_COLUMNS, "fmus_sha256")}
+
+    return key(a) == key(b)
+
+
+def _workers(pid: int) -> list[int]:
+    """The pool workers of a sweep ``pid`` (children of its forkserver: never the forkserver itself)."""
+    family = _children(pid)
+    servers = [p for p in family if "forkserver" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
+    return sorted(p for p in servers if any(p in _children(s) for s in servers))
+
+
+def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: dict) -> Verdict:
+    """SIGTERM ``delay`` s after the sweep's workers started: to one worker, to every worker at once, to a
+    worker and 1 s later to a worker again (the rerun, say), or to the sweep itself."""
+    from cdpr_cosim.studies.rows import read_rows
+
+    out = t / f"{target}-{delay}".replace(" ", "-")
     proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", "sweep", str(study), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(_children(proc.pid)) < 4:
-        time.sleep(0.05)
+    while time.monotonic() < deadline and len(_workers(proc.pid)) < 2 and proc.poll() is None:
+        time.sleep(0.02)
     time.sleep(delay)
     family = _children(proc.pid)
-    workers = [p for p in family if "forkserver" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
-    member = f"SIGTERM to the {target} {delay} s after the workers started"
-    if target == "worker" and len(workers) >= 2:
-        os.kill(max(workers), signal.SIGTERM)
-    else:
+    member = f"SIGTERM to {'the ' if target in ('worker', 'sweep') else ''}{target} {delay} s after the workers started"
+    if target == "sweep":
         proc.send_signal(signal.SIGTERM)
+    else:
+        for round_ in range(2 if target == "a worker twice" else 1):
+            if round_:
+                time.sleep(1.0)
+                family += [p for p in _children(proc.pid) if p not in family]
+            workers = _workers(proc.pid)
+            for pid in (workers if target == "every worker" else workers[-1:]):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=600)
     time.sleep(2)
     left = [p for p in family if _alive(p)]
     if proc.returncode < 0 or "Traceback" in err or left:
         return Verdict(member, "crashed", f"status {proc.returncode}, left {left}: {err[-200:]}")
     rows = {r["step"]: r for r in read_rows(out / "sweep.csv")} if (out / "sweep.csv").is_file() else {}
-    same = all({k: v for k, v in rows[h].items() if k not in (*TIMING_COLUMNS, "fmus_sha256")} ==
-               {k: v for k, v in reference[h].items() if k not in (*TIMING_COLUMNS, "fmus_sha256")}
-               for h in rows if h in reference)
-    if target == "worker":
+    same = all(_same_row(rows[h], reference[h]) for h in rows if h in reference)
+    if target != "sweep":
         ok = proc.returncode == 0 and sorted(rows) == sorted(reference) and same and (out / "study.json").is_file()
-        return Verdict(member, "clean" if ok else "lost", err[-200:])
+        return Verdict(member, "clean" if ok else "lost", f"status {proc.returncode}: {err[-200:]}")
     ok = proc.returncode == 130 and same and not (out / "study.json").exists()
     return Verdict(member, "clean" if ok else "lost", f"status {proc.returncode}: {err[-200:]}")
 

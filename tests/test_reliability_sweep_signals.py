@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from sweep_jobs_for_tests import slow_square
+from sweep_jobs_for_tests import die_first, slow_square
 
 import cdpr_cosim.run as run_module
 from cdpr_cosim.scenario import NoiseEntry, Scenario
@@ -74,6 +74,31 @@ def test_a_worker_killed_by_sigterm_mid_job_loses_no_result() -> None:
         assert results == {x: x * x for x in range(4)}
     finally:
         executor.close(cancel=True)
+
+
+@pytest.mark.parametrize("deaths", [1, executors.MAX_ATTEMPTS - 1, executors.MAX_ATTEMPTS, 10])
+def test_a_job_whose_worker_is_killed_again_and_again_is_rerun_a_bounded_number_of_times(
+        tmp_path: Path, deaths: int) -> None:
+    """A dead worker means "run that job again" (alone, in a fresh process), up to MAX_ATTEMPTS runs in all;
+    then the job comes back as WorkerDied saying how often it died (the sweep's failed row), never lost."""
+    executor = LocalExecutor(2)
+    try:
+        tickets = {executor.submit(die_first, (str(tmp_path / "dying"), deaths)): "dying"}
+        tickets.update({executor.submit(slow_square, x): x for x in range(3)})
+        results = {}
+        while executor.pending:
+            ticket, value, error = executor.next_done()
+            results[tickets[ticket]] = (value, error)
+    finally:
+        executor.close(cancel=True)
+    assert {x: results[x] for x in range(3)} == {x: ((x * x, results[x][0][1]), None) for x in range(3)}
+    value, error = results["dying"]
+    if deaths < executors.MAX_ATTEMPTS:
+        assert error is None and value == deaths + 1
+    else:
+        assert value is None and isinstance(error, executors.WorkerDied), error
+        assert f"each of the {executors.MAX_ATTEMPTS} times" in str(error)
+        assert int((tmp_path / "dying").read_text()) == executors.MAX_ATTEMPTS
 
 
 @LINUX

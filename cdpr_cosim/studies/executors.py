@@ -11,7 +11,9 @@ into the caller's loop, so one bad run cannot stop a sweep.
   method (``spawn`` where there is none): workers start from a clean interpreter, not a fork of a parent
   that may hold loaded FMU libraries. When a worker process dies (a segfault in an FMU, a SIGTERM or
   SIGKILL sent to it), the pool breaks and every job in flight fails with it: those jobs are rerun each in a
-  fresh single-worker pool of its own, so only the job that really kills its process is reported failed.
+  fresh single-worker pool of its own, so only the job that really kills its process is reported failed. A
+  job is tried at most MAX_ATTEMPTS times in all (a worker killed from outside twice over is survived too);
+  then it comes back as a :class:`WorkerDied` error that says so, which the sweep records as a failed row.
   A worker ignores SIGINT (Ctrl-C reaches the whole process group: this process decides) and dies of
   SIGTERM (:func:`in_worker`: its runs install no handler of their own), so that a signalled worker is a dead
   worker, never one that returns a half run. :meth:`LocalExecutor.close` with ``cancel`` kills the workers
@@ -43,6 +45,8 @@ CONNECT_TIMEOUT = 10.0
 KILL_GRACE = 2.0
 #: the most local worker processes a sweep may ask for
 MAX_WORKERS = 256
+#: the most times a local job is started when the process running it dies (the first run included)
+MAX_ATTEMPTS = 3
 
 _IN_WORKER = False
 
@@ -145,12 +149,14 @@ class LocalExecutor:
         self._jobs: dict[Ticket, tuple[Callable, Any]] = {}
         self._isolated: dict[cf.Future, tuple[Ticket, cf.ProcessPoolExecutor]] = {}
         self._backlog: deque[Ticket] = deque()
+        self._attempts: dict[Ticket, int] = {}
         self._next = 0
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> Ticket:
         ticket = self._next
         self._next += 1
         self._jobs[ticket] = (fn, arg)
+        self._attempts[ticket] = 1
         self._backlog.append(ticket)
         self._fill()
         return ticket
@@ -173,7 +179,9 @@ class LocalExecutor:
         self._pool = _new_pool(self.workers)
 
     def _isolate(self, ticket: Ticket) -> None:
+        """Run job ``ticket`` again, alone in a new single-worker pool (its next attempt)."""
         fn, arg = self._jobs[ticket]
+        self._attempts[ticket] += 1
         pool = _new_pool(1)
         self._isolated[pool.submit(fn, arg)] = (ticket, pool)
 
@@ -196,13 +204,17 @@ class LocalExecutor:
             for future in done:
                 if future in self._isolated:
                     ticket, pool = self._isolated.pop(future)
-                    pool.shutdown(wait=False)
-                    self._jobs.pop(ticket, None)
-                    return ticket, *self._outcome(future)
+                    if _broken(future):
+                        _kill(pool)
+                        if self._attempts[ticket] < MAX_ATTEMPTS:  # killed from outside, say: once more
+                            self._isolate(ticket)
+                            continue
+                    else:
+                        pool.shutdown(wait=False)
+                    return ticket, *self._finish(ticket, future)
                 ticket = self._futures.pop(future)
                 if not _broken(future):
-                    self._jobs.pop(ticket, None)
-                    return ticket, *self._outcome(future)
+                    return ticket, *self._finish(ticket, future)
                 # the pool broke: every job in flight in it fails with it (those that finished before keep
                 # their results); rerun each of the others in a pool of its own
                 broken = [ticket]
@@ -215,12 +227,15 @@ class LocalExecutor:
                     self._isolate(t)
                 break
 
-    @staticmethod
-    def _outcome(future: cf.Future) -> tuple[Any, BaseException | None]:
+    def _finish(self, ticket: Ticket, future: cf.Future) -> tuple[Any, BaseException | None]:
+        """(value, error) of job ``ticket``'s last attempt ``future``; the job is forgotten."""
+        self._jobs.pop(ticket, None)
+        attempts = self._attempts.pop(ticket, 1)
         try:
             return future.result(), None
         except cf.process.BrokenProcessPool:
-            return None, WorkerDied("the worker process died while running this job (e.g. a crash inside an FMU)")
+            return None, WorkerDied(f"the worker process died while running this job, each of the {attempts} "
+                                    "times it was run (e.g. a crash inside an FMU)")
         except Exception as exc:  # noqa: BLE001
             return None, exc
 
@@ -234,6 +249,7 @@ class LocalExecutor:
         self._isolated.clear()
         self._futures.clear()
         self._backlog.clear()
+        self._attempts.clear()
 
 
 class DaskExecutor:
