@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 from typing import NoReturn
@@ -32,9 +34,12 @@ EXIT_INPUT = 2
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    from cdpr_cosim.cache import sigterm_as_interrupt
     from cdpr_cosim.fmu.build import build_all
 
-    for path in build_all(Path(args.out)):
+    with sigterm_as_interrupt():  # a SIGTERM is a Ctrl-C: the build's temporary files are removed first
+        paths = build_all(Path(args.out))
+    for path in paths:
         print(path)
     return 0
 
@@ -104,6 +109,13 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from cdpr_cosim.cache import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():  # a SIGTERM is a Ctrl-C: the export's temporary files are removed first
+        return _export(args)
+
+
+def _export(args: argparse.Namespace) -> int:
     if args.target == "ssp":
         from cdpr_cosim.fmu.ssp import export_ssp
         from cdpr_cosim.scenario import load_scenario
@@ -128,6 +140,17 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupt(signum, frame) -> NoReturn:  # noqa: ANN001
+    raise KeyboardInterrupt
+
+
+def _sigterm(handler):  # noqa: ANN001, ANN202
+    """Install ``handler`` for SIGTERM (main thread only; None: leave it); returns the previous one."""
+    if handler is None or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from cdpr_cosim.studies import load_study, run_sweep
     from cdpr_cosim.studies.executors import make_executor
@@ -139,14 +162,22 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else study.default_workers()
     out = Path(args.out) if args.out else _default_out(study.name)
     executor = make_executor(workers, scheduler)
+    # SIGTERM is a Ctrl-C for the whole sweep (run_sweep's own handler gives this one back, not the default
+    # action); once the sweep is over, or while an interrupted one stops its workers, the process's own command
+    # ignores it: nothing is left to stop, and the cleanup must run to its end
+    previous = _sigterm(_interrupt)
+    after = signal.SIG_IGN if args.exiting else previous
     try:
         result = run_sweep(study, out, executor, progress=not args.quiet, plots=False if args.no_plots else None,
                            keep_runs=True if args.keep_runs else None,
                            boundary=False if args.no_boundary else None)
     except KeyboardInterrupt:
+        _sigterm(after)
         executor.close(cancel=True)
         print(f"cdpr-cosim: interrupted; the runs finished so far are in {out / 'sweep.csv'}", file=sys.stderr)
         raise
+    finally:
+        _sigterm(after)
     executor.close()
     print(f"study {study.name}: {len(result.rows)} runs on {result.executor} in {result.timings['total_s']:.1f} s")
     for fit in result.fits:
@@ -263,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     from argparse: 2). NumPy's floating-point RuntimeWarnings are not printed (a run reports its non-finite
     values itself, and a refusal stays one line); a stdout closed by its reader ends the command quietly
     (status 141). Without ``argv`` (the process's command line), a ``run`` leaves SIGTERM and Ctrl-C ignored once
-    its plots are done, so that the process exits with the run's status and never dies of a late signal."""
+    its plots are done, and a ``sweep`` SIGTERM once it is over, so that the process exits with the command's
+    status and never dies of a late signal."""
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
             args = parser().parse_args(argv)

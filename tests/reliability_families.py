@@ -404,54 +404,159 @@ def plotting_sigterm(tmp: Path, quick: bool) -> list[Verdict]:
 
 # ------------------------------------------------------------------------------------------ in this process
 
+#: stand-in compilers (sh scripts) for the full-disk family: each writes its temporary files where gcc does
+#: ($TMPDIR), then fails as a compiler on a full disk does, dies outright, or (slow) waits to be interrupted
+FAKE_COMPILERS = {
+    "the compiler, its disk full": 'echo "cc1: fatal error: cannot write: No space left on device" >&2\nexit 1\n',
+    "the compiler, killed": "kill -9 $$\n",
+    "slow": 'touch "$CDPR_TEST_MARK"\nsleep 60 &\nwait\n',
+}
+
+
+def _fake_compiler(tmp: Path, kind: str) -> Path:
+    path = tmp / f"fake-cc-{kind.split()[-1]}"
+    path.write_text('#!/bin/sh\nt="${TMPDIR:-/tmp}"\necho partial > "$t/ccFAKE$$.s"\necho partial > "$t/ccFAKE$$.o"\n'
+                    + FAKE_COMPILERS[kind])
+    path.chmod(0o755)
+    return path
+
+
+def _leftovers(*dirs: Path) -> list[str]:
+    """Every entry under ``dirs`` that a build may not leave: anything at all but sealed cache entries."""
+    left = []
+    for d in dirs:
+        for p in sorted(d.rglob("*")) if d.is_dir() else []:
+            sealed = p.suffix in (".fmu", ".so") and p.with_name(p.name + ".sha256").is_file()
+            if not sealed and not (p.name.endswith(".sha256") and p.with_name(p.name[:-7]).is_file()):
+                left.append(str(p.relative_to(d.parent)))
+    return left
+
+
 def full_disk(tmp: Path, quick: bool) -> list[Verdict]:
-    """ENOSPC at every write of an export, a build, the FMU cache and an SSP export: a one-line error, no
-    file where the output goes, no temporary file left anywhere."""
+    """ENOSPC at every kind of write of an export (FMU and SSP), a build, the FMU cache and the native loop's
+    build: zip writes, flushes, copies, text files, renames, the private build directory itself, and the
+    compiler (failing for a full disk, or killed, with its .s and .o files written). Then a SIGTERM to
+    ``build`` and ``export`` while the compiler runs. Every one: a one-line error (the native loop: no library,
+    the Python engine is used), nothing where the output goes, nothing left in the cache, in the temporary
+    directory (a private one, so that other processes' files in /tmp cannot be taken for ours) or anywhere."""
     import tempfile
     import zipfile
+    from pathlib import Path as _Path
     from unittest import mock
 
+    from cdpr_cosim.cosim import native
     from cdpr_cosim.errors import UserError
     from cdpr_cosim.fmu.build import build_fmu, fmu_path
     from cdpr_cosim.fmu.export import export_fmu
+    from cdpr_cosim.fmu.ssp import export_ssp
+    from cdpr_cosim.scenario import Scenario
+
+    calls = []
 
     def enospc(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        calls.append(1)
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    cache = tmp / "cache"
-    targets = {
+    targets: dict[str, tuple[object, str] | str] = {
         "zip write": (zipfile.ZipFile, "writestr"),
         "fsync": (os, "fsync"),
         "copy of a source": (shutil, "copyfile"),
+        "a text file": (_Path, "write_text"),
+        "the rename into place": (os, "replace"),
+        "the build directory": (tempfile, "mkdtemp"),
+        "the compiler, its disk full": "cc",
+        "the compiler, killed": "cc",
     }
-    actions = {
+    actions: dict[str, Callable[[Path], object]] = {
         "export": lambda out: export_fmu("cdpr_trajectory", out / "t.fmu"),
+        "export 3.0": lambda out: export_fmu("cdpr_controller", out / "c.fmu", "3.0"),
         "build": lambda out: build_fmu("cdpr_trajectory", out / "t.fmu"),
         "cache": lambda out: fmu_path("cdpr_trajectory"),
+        "native loop": lambda out: native._build(),
+        "export ssp": lambda out: export_ssp(Scenario(stop_time=1.0), out / "s.ssp"),
     }
     out = []
-    scratch = Path(tempfile.gettempdir())
-    for (tname, (owner, attr)), (aname, action) in _sample([(t, a) for t in targets.items() for a in actions.items()],
-                                                           quick, 4):
-        d = tmp / f"disk-{aname}-{attr}"
-        d.mkdir(exist_ok=True)
-        before = set(scratch.iterdir())
-        with mock.patch.dict(os.environ, {"CDPR_COSIM_CACHE": str(cache)}), mock.patch.object(owner, attr, enospc):
+    members = [(t, a) for t in targets for a in actions if a != "export ssp" or isinstance(targets[t], str)]
+    for n, (tname, aname) in enumerate(_sample(members, quick, 6)):
+        d, cache, scratch = tmp / f"disk-{n}", tmp / f"cache-{n}", tmp / f"scratch-{n}"
+        for x in (d, scratch):
+            x.mkdir()
+        member = f"{aname}, ENOSPC at {tname}"
+        target = targets[tname]
+        calls.clear()
+        env = {"CDPR_COSIM_CACHE": str(cache), "TMPDIR": str(scratch)}
+        with contextlib.ExitStack() as stack:
+            if isinstance(target, str):
+                env["CC"] = str(_fake_compiler(tmp, tname))
+            stack.enter_context(mock.patch.dict(os.environ, env))
+            stack.enter_context(mock.patch.object(tempfile, "tempdir", str(scratch)))
+            if not isinstance(target, str):
+                stack.enter_context(mock.patch.object(*target, enospc))
             try:
-                action(d)
-                verdict = Verdict(f"{aname}, ENOSPC at {tname}", "silent", "no error")
+                value = actions[aname](d)
+                if aname == "native loop" and value is None:
+                    verdict = Verdict(member, "clean", "no native loop (the Python engine)")
+                elif not calls and not isinstance(target, str):  # that write is not part of this action
+                    verdict = Verdict(member, "clean", f"not reached: {value}")
+                else:
+                    verdict = Verdict(member, "silent", f"no error: {value}")
             except UserError as exc:
-                verdict = Verdict(f"{aname}, ENOSPC at {tname}", "clean" if "\n" not in str(exc) else "crashed",
-                                  str(exc))
+                verdict = Verdict(member, "clean" if "\n" not in str(exc) else "crashed", str(exc))
             except Exception as exc:  # noqa: BLE001 (counted)
-                verdict = Verdict(f"{aname}, ENOSPC at {tname}", "crashed", f"{type(exc).__name__}: {exc}")
-        left = [p.name for p in d.iterdir()] + [p.name for p in (cache.iterdir() if cache.is_dir() else [])
-                                               if ".tmp" in p.name or p.suffix == ".fmu"]
-        left += [p.name for p in set(scratch.iterdir()) - before]
+                verdict = Verdict(member, "crashed", f"{type(exc).__name__}: {exc}")
+        left = _leftovers(d, cache, scratch)
         if left and verdict.outcome == "clean":
-            verdict = Verdict(verdict.member, "crashed", f"left behind: {left}")
+            verdict = Verdict(member, "crashed", f"left behind: {left}")
         out.append(verdict)
+    for n, verb in enumerate(_sample(["build", "export", "export 3.0", "export ssp"], quick, 2)):
+        out.append(_sigterm_mid_build(tmp / f"term-{n}", verb))
     return out
+
+
+def _sigterm_mid_build(tmp: Path, verb: str) -> Verdict:
+    """SIGTERM to ``cdpr-cosim build`` / ``export`` while its compiler runs (a stand-in that has written its
+    temporary files and waits, in a child of its own): exit 130 with one line, nothing left anywhere, no
+    compiler process left running."""
+    tmp.mkdir()
+    d, cache, scratch = tmp / "out", tmp / "cache", tmp / "scratch"
+    scratch.mkdir()
+    mark = tmp / "compiler-started"
+    argv = {"build": ["build", "--out", str(d)],
+            "export": ["export", "trajectory", "--out", str(d / "t.fmu")],
+            "export 3.0": ["export", "controller", "--fmi", "3.0", "--out", str(d / "c.fmu")],
+            "export ssp": ["export", "ssp", "--scenario", str(tmp / "s.toml"), "--out", str(d / "s.ssp")]}[verb]
+    (tmp / "s.toml").write_text("[run]\nstop_time = 1.0\n")
+    env = {**ENV, "CC": str(_fake_compiler(tmp, "slow")), "CDPR_COSIM_CACHE": str(cache), "TMPDIR": str(scratch),
+           "CDPR_TEST_MARK": str(mark)}
+    proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not mark.exists() and proc.poll() is None:
+        time.sleep(0.01)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return Verdict(f"SIGTERM to {verb} mid-compile", "crashed", "still running 60 s after the SIGTERM")
+    member = f"SIGTERM to {verb} mid-compile"
+    lines = err.strip().splitlines()
+    if proc.returncode != 130 or "Traceback" in err or len(lines) != 1 or "interrupted" not in lines[0]:
+        return Verdict(member, "crashed", f"status {proc.returncode}: {err[-300:]}")
+    time.sleep(0.5)
+    running = [p for p in Path("/proc").iterdir() if p.name.isdigit() and _environ_has(p, str(mark))]
+    left = _leftovers(d, cache, scratch)
+    if left or running:
+        return Verdict(member, "crashed", f"left behind: {left}, processes {[p.name for p in running]}")
+    return Verdict(member, "clean")
+
+
+def _environ_has(proc_dir: Path, text: str) -> bool:
+    try:
+        return text.encode() in (proc_dir / "environ").read_bytes()
+    except OSError:
+        return False
 
 
 def self_loops(tmp: Path, quick: bool) -> list[Verdict]:

@@ -302,6 +302,9 @@ def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: di
     if target != "sweep":
         ok = proc.returncode == 0 and sorted(rows) == sorted(reference) and same and (out / "study.json").is_file()
         return Verdict(member, "clean" if ok else "lost", f"status {proc.returncode}: {err[-200:]}")
+    if proc.returncode == 0:  # the sweep was done before the signal came: it must be whole
+        ok = sorted(rows) == sorted(reference) and same and (out / "study.json").is_file()
+        return Verdict(member, "clean" if ok else "lost", f"finished first: {err[-200:]}")
     ok = proc.returncode == 130 and same and not (out / "study.json").exists()
     return Verdict(member, "clean" if ok else "lost", f"status {proc.returncode}: {err[-200:]}")
 

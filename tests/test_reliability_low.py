@@ -12,18 +12,6 @@ from fuzz_cases import prepare_parent
 from reliability_families import FAMILIES, counts
 
 LINUX_ONLY = {"a FIFO, a device, a directory or a dangling link as a user file"}
-#: families with a known open defect (issue #18) that shows on some machines and not others (where the
-#: compiler puts its temporary files): reported by tests/reliability_table.py, not yet fixed
-KNOWN_OPEN = {"a full disk (ENOSPC) during export, build, the FMU cache":
-              "export and build leave temporary files (the compiler's .s/.o, a staging dir) when the disk fills",
-              "SIGTERM while the plots are drawn":
-              "a SIGTERM in the instant between the committed results and the plots' handler kills the process "
-              "(status -15; the results are complete)"}
-
-
-def _params() -> list:
-    return [pytest.param(name, marks=pytest.mark.xfail(reason=KNOWN_OPEN[name], strict=False))
-            if name in KNOWN_OPEN else name for name in FAMILIES]
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +29,12 @@ def _check(name: str, tmp: Path, quick: bool) -> None:
     assert clean == tried
 
 
-@pytest.mark.parametrize("name", _params())
+@pytest.mark.parametrize("name", list(FAMILIES))
 def test_a_sample_of_every_family_is_handled_cleanly(parent, tmp_path: Path, name: str) -> None:
     _check(name, tmp_path, quick=True)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", _params())
+@pytest.mark.parametrize("name", list(FAMILIES))
 def test_every_member_of_every_family_is_handled_cleanly(parent, tmp_path: Path, name: str) -> None:
     _check(name, tmp_path, quick=False)

@@ -128,6 +128,15 @@ def unpacked(path: Path, sha256: str) -> _Unpacked:
         return entry
 
 
+def release_unpacked(sha256: str) -> None:
+    """Remove the extraction of the archive of content ``sha256`` now (its instances closed) rather than when
+    the process ends: for an archive opened once, such as an export's trial build."""
+    with _UNPACKED_LOCK:
+        entry = _UNPACKED.pop(sha256, None)
+    if entry is not None:
+        shutil.rmtree(entry.unzip_dir, ignore_errors=True)
+
+
 class IOBlock:
     """A fixed set of Real (or Boolean) variables of one component read or written in one call.
 

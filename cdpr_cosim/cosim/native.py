@@ -12,13 +12,11 @@ import functools
 import hashlib
 import os
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cache import cache_dir, ensure_cache_dir, install, verified
+from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
 from cdpr_cosim.cosim.interpreter import record_row
 from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET, OP_SET, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
@@ -68,16 +66,15 @@ def _build() -> Path | None:
     target = cache_dir() / f"plan-{key}.so"
     if verified(target):
         return target
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "plan.so"
-        result = subprocess.run([cc, *CFLAGS, str(SOURCE), "-lm", "-o", str(out)], capture_output=True, text=True)
-        if result.returncode != 0:
-            return None
-        try:
-            ensure_cache_dir()
+    try:  # compiled in a private directory in the cache (the compiler's temporary files too), removed after
+        with build_dir(ensure_cache_dir()) as tmp:
+            out = tmp / "plan.so"
+            result = run_compiler([cc, *CFLAGS, str(SOURCE), "-lm", "-o", str(out)], tmp)
+            if result.returncode != 0:
+                return None
             return install(out.read_bytes(), target)
-        except OSError:  # an unusable cache: no native engine (auto falls back to Python)
-            return None
+    except OSError:  # an unusable cache, a full disk: no native engine (auto falls back to Python)
+        return None
 
 
 @functools.cache

@@ -7,6 +7,9 @@ machine's C compiler into ``binaries/<platform>/<model_identifier>.so``, and zip
 by the hash of everything that goes into the archive, so callers never have to build by hand. A cache entry is
 installed atomically and sealed with its SHA-256 (:func:`cdpr_cosim.cache.install`) and used only while its
 seal matches (:func:`cdpr_cosim.cache.verified`): a truncated or damaged archive is rebuilt, never loaded.
+Everything is staged, compiled and zipped in a private directory (:func:`cdpr_cosim.cache.build_dir`) beside
+where the archive goes (the cache, or ``out``'s directory), the compiler's temporary files included; it is
+removed whatever happens (a full disk, Ctrl-C), and an archive is written to a temporary name and renamed.
 """
 
 from __future__ import annotations
@@ -15,15 +18,13 @@ import contextlib
 import hashlib
 import os
 import shutil
-import subprocess
-import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import fmpy
 
-from cdpr_cosim.cache import cache_dir, ensure_cache_dir, install, verified
+from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
@@ -175,13 +176,15 @@ def compiler() -> str:
 
 
 def compile_binary(directory: Path, model_identifier: str, platform: str | None = None) -> Path:
-    """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so``."""
+    """Compile ``directory/sources/*.c`` into ``directory/binaries/<platform>/<id>.so``; the compiler's
+    temporary files go to a private directory beside ``directory``, removed afterwards."""
     sources = directory / "sources"
     target = directory / "binaries" / (platform or fmpy.platform) / f"{model_identifier}{fmpy.sharedLibraryExtension}"
     target.parent.mkdir(parents=True, exist_ok=True)
     c_files = sorted(str(p) for p in sources.glob("*.c"))
     command = [compiler(), *CFLAGS, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o", str(target)]
-    result = subprocess.run(command, capture_output=True, text=True)
+    with build_dir(directory.parent) as scratch:
+        result = run_compiler(command, scratch)
     if result.returncode != 0:
         lines = result.stderr.strip().splitlines()
         first = next((ln for ln in lines if "error" in ln.lower()),
@@ -236,14 +239,20 @@ def _cached_build(unzipped: Path, target: Path, model_identifier: str, platform:
         return target
     ensure_cache_dir()
     compile_binary(unzipped, model_identifier, platform)
-    with tempfile.TemporaryDirectory() as tmp:
-        archive = Path(tmp) / target.name
-        zip_dir(unzipped, archive)
-        try:
-            install(archive.read_bytes(), target)
-        except OSError as exc:
-            raise BuildError(f"{target}: cannot install the FMU in the cache ({exc.strerror or exc})") from None
+    archive = unzipped.parent / target.name
+    zip_dir(unzipped, archive)
+    try:
+        install(archive.read_bytes(), target)
+    except OSError as exc:
+        raise BuildError(f"{target}: cannot install the FMU in the cache ({exc.strerror or exc})") from None
     return target
+
+
+def _cache_build_dir() -> contextlib.AbstractContextManager[Path]:
+    """A private build directory in the cache directory (created if needed; CacheError when it cannot be), or,
+    when the cache is read-only (its verified entries still usable), in the system's temporary directory."""
+    place = ensure_cache_dir()
+    return build_dir(place if os.access(place, os.W_OK | os.X_OK) else None)
 
 
 def _content_hash(directory: Path) -> str:
@@ -268,8 +277,8 @@ def build_fmu(name: str, out: Path, overrides: Mapping[str, float] | None = None
         raise BuildError(f"{out}: cannot create its directory ({exc.strerror or exc})") from None
     if out.is_dir():
         raise BuildError(f"{out}: is a directory; give the archive's file name")
-    with _disk_errors(str(out)), tempfile.TemporaryDirectory() as tmp:
-        unzipped = Path(tmp) / "fmu"
+    with _disk_errors(str(out)), build_dir(out.parent) as tmp:
+        unzipped = tmp / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
         compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
         zip_dir(unzipped, out)
@@ -281,8 +290,8 @@ def fmu_path(name: str, overrides: Mapping[str, float] | None = None, fmi_versio
     sealed cache entry, rebuilt when it is missing, truncated or damaged)."""
     spec = load_spec(name)
     starts = resolve_starts(spec, overrides)
-    with _disk_errors(name), tempfile.TemporaryDirectory() as tmp:
-        unzipped = Path(tmp) / "fmu"
+    with _disk_errors(name), _cache_build_dir() as tmp:
+        unzipped = tmp / "fmu"
         stage_version(spec, starts, unzipped, fmi_version)
         key = _content_hash(unzipped)[:20]
         return _cached_build(unzipped, cache_dir() / f"{name}-{key}.fmu", spec.model_identifier,
@@ -305,8 +314,8 @@ def fmu_path_from(table: Path, overrides: Mapping[str, float] | None = None) -> 
     except (VariableTableError, KeyError) as exc:
         raise BuildError(f"{table}: {exc}") from None
     starts = resolve_starts(spec, overrides)
-    with _disk_errors(spec.model_identifier), tempfile.TemporaryDirectory() as tmp:
-        unzipped = Path(tmp) / "fmu"
+    with _disk_errors(spec.model_identifier), _cache_build_dir() as tmp:
+        unzipped = tmp / "fmu"
         stage(spec, starts, unzipped)
         return _cached_build(unzipped, cache_dir() / f"{spec.model_identifier}-{_content_hash(unzipped)[:20]}.fmu",
                              spec.model_identifier)

@@ -20,10 +20,11 @@ once before the archive is written: an FMU that would fail ``ExitInitializationM
 from __future__ import annotations
 
 import math
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+from cdpr_cosim.cache import build_dir
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.build import (
     FMI_VERSIONS,
     BuildError,
@@ -172,22 +173,27 @@ def _check_starts(name: str, spec: ModelSpec, starts: Mapping[str, float], overr
 def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> None:
     """Instantiate the built archive and run it through initialization once (and one step); ExportError with the
     FMU's own message when it refuses (the export is then not written)."""
-    from cdpr_cosim.cosim.component import ComponentError
+    from cdpr_cosim.cosim.component import ComponentError, file_sha256, release_unpacked
     from cdpr_cosim.cosim.loading import open_component
 
     what = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "its defaults"
+    sha256 = file_sha256(archive)
     try:
-        component = open_component(name, archive)
-    except Exception as exc:  # noqa: BLE001 - loading fails in many ways; all of them refuse the export
-        raise ExportError(f"{name}: the built FMU cannot be loaded ({' '.join(str(exc).split())[:200]})") from None
-    try:
-        component.initialize(0.0, None)
-        component.check(component.do_step(0.0, 1e-3), "doStep")
-    except ComponentError as exc:
-        raise ExportError(f"{name} with {what}: the FMU refuses to initialize ({' '.join(str(exc).split())[:300]}); "
-                          "nothing was written") from None
+        try:
+            component = open_component(name, archive)
+        except Exception as exc:  # noqa: BLE001 - loading fails in many ways; all of them refuse the export
+            raise ExportError(f"{name}: the built FMU cannot be loaded ({' '.join(str(exc).split())[:200]})"
+                              ) from None
+        try:
+            component.initialize(0.0, None)
+            component.check(component.do_step(0.0, 1e-3), "doStep")
+        except ComponentError as exc:
+            raise ExportError(f"{name} with {what}: the FMU refuses to initialize "
+                              f"({' '.join(str(exc).split())[:300]}); nothing was written") from None
+        finally:
+            component.close()
     finally:
-        component.close()
+        release_unpacked(sha256)  # the trial's extraction (in the system's temporary directory) goes now
 
 
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None) -> Path:
@@ -217,18 +223,23 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
         raise ExportError(f"--out {out}: cannot create its directory ({exc.strerror or exc})") from None
     if out.is_dir():
         raise ExportError(f"--out {out}: is a directory")
-    with tempfile.TemporaryDirectory() as tmp:
-        unzipped = Path(tmp) / "fmu"
-        try:
-            stage_version(spec, starts, unzipped, fmi_version)
-            docs = unzipped / "documentation"
-            docs.mkdir()
-            (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
-        except OSError as exc:
-            raise ExportError(f"{name}: cannot stage the FMU in {tmp} ({exc.strerror or exc})") from None
-        compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
-        trial = Path(tmp) / "trial.fmu"
-        zip_dir(unzipped, trial)
-        _initializes(name, trial, overrides)
-        zip_dir(unzipped, out)
+    try:
+        with build_dir(out.parent) as tmp:  # beside out: on its file system, nothing in the system's /tmp
+            unzipped = tmp / "fmu"
+            try:
+                stage_version(spec, starts, unzipped, fmi_version)
+                docs = unzipped / "documentation"
+                docs.mkdir()
+                (docs / "index.html").write_text(documentation_html(spec, starts, fmi_version, overrides))
+            except OSError as exc:
+                raise ExportError(f"{name}: cannot stage the FMU in {tmp} ({exc.strerror or exc})") from None
+            compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version))
+            trial = tmp / "trial.fmu"
+            zip_dir(unzipped, trial)
+            _initializes(name, trial, overrides)
+            zip_dir(unzipped, out)
+    except UserError:
+        raise
+    except OSError as exc:  # the build directory itself (a full disk, no permission), or compiling
+        raise ExportError(f"--out {out}: cannot build the FMU there ({exc.strerror or exc})") from None
     return out

@@ -25,7 +25,6 @@ from the package's bindings.
 from __future__ import annotations
 
 import shutil
-import tempfile
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -35,6 +34,8 @@ from xml.sax.saxutils import quoteattr
 import fmpy
 
 from cdpr_cosim import __version__
+from cdpr_cosim.cache import build_dir, kill_compilers
+from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.build import zip_dir
 from cdpr_cosim.fmu.export import ExportError, export_fmu
 from cdpr_cosim.fmu.model_description import UNITS
@@ -167,16 +168,7 @@ def ssd_xml(sc_name: str, description: str, components: dict[str, _Declared], co
 def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr_cosim.scenario.Scenario)
     """Write the SSP package of scenario ``sc`` to ``out``; returns the path and the warnings (what the
     package cannot carry)."""
-    from cdpr_cosim.cosim.connections import (
-        Connection,
-        WiringError,
-        apply_overrides,
-        check_connections,
-        default_connections,
-        parse_endpoint,
-    )
-    from cdpr_cosim.fmu.catalog import FMU_NAMES
-    from cdpr_cosim.system import DEFAULT_ORDER, component_parameters, start_equilibrium
+    from cdpr_cosim.system import component_parameters, start_equilibrium
 
     out = Path(out)
     if out.suffix != ".ssp":
@@ -188,36 +180,64 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
         warnings.append(f"{where}: the scenario's [[noise]] is not in the SSP (SSP 1.0 cannot express it)")
     warnings.append(f"{where}: the coupling ({sc.algorithm}) is the importer's choice; OSP libcosim and FMPy "
                     "couple like our 'jacobi'")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp) / "ssp"
-        resources = root / "resources"
-        resources.mkdir(parents=True)
-        targets = {inst: resources / f"{FMU_NAMES[inst]}.fmu" for inst in DEFAULT_ORDER}
-        for inst in sc.fmus:
-            _check_user_fmu(inst, sc.fmus[inst], where)
-            shutil.copyfile(sc.fmus[inst], targets[inst])
-        builds = [inst for inst in DEFAULT_ORDER if inst not in sc.fmus]
-        with ThreadPoolExecutor(max_workers=2) as pool:  # the compiler runs outside the GIL
-            list(pool.map(lambda inst: export_fmu(FMU_NAMES[inst], targets[inst], "2.0", params[inst]), builds))
-        components = {inst: _Declared(inst, targets[inst]) for inst in DEFAULT_ORDER}
-        try:
-            overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
-            connections = apply_overrides(default_connections(components), overrides)  # type: ignore[arg-type]
-            check_connections(components, connections)  # type: ignore[arg-type]
-        except WiringError as exc:
-            raise ExportError(f"{where}: {exc}") from None
-        for inst, comp in components.items():
-            unknown = [k for k in params[inst] if k not in comp.variables]
-            if unknown:
-                raise ExportError(f"{where}: fmus.{inst}: {comp.fmu.name} has no variable '{unknown[0]}'")
-            (resources / f"{inst}.ssv").write_text(parameter_set_xml(inst, params[inst], comp))
-        description = (f"{sc.name}: {sc.description} " if sc.description else f"{sc.name}: ") + \
-            f"closed loop of cdpr-cosim, exchange step {sc.step:g} s, {sc.stop_time:g} s"
-        (root / "SystemStructure.ssd").write_text(
-            ssd_xml(sc.name, description.strip(), components, connections, sc.stop_time, sc.step))
-        zip_dir(root, out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with build_dir(out.parent) as tmp:  # beside out: on its file system, removed whatever happens
+            _package(sc, out, tmp / "ssp", params, where)
+    except UserError:
+        raise
+    except OSError as exc:  # a full disk, no permission
+        raise ExportError(f"--out {out}: cannot write the SSP package there ({exc.strerror or exc}"
+                          f"{f': {exc.filename}' if exc.filename else ''})") from None
     return out, warnings
+
+
+def _package(sc, out: Path, root: Path, params: dict, where: str) -> None:  # noqa: ANN001 (a Scenario)
+    """Write the SSP package of ``sc`` staged in ``root`` (a new directory) and zip it to ``out``."""
+    from cdpr_cosim.cosim.connections import (
+        Connection,
+        WiringError,
+        apply_overrides,
+        check_connections,
+        default_connections,
+        parse_endpoint,
+    )
+    from cdpr_cosim.fmu.catalog import FMU_NAMES
+    from cdpr_cosim.system import DEFAULT_ORDER
+
+    resources = root / "resources"
+    resources.mkdir(parents=True)
+    targets = {inst: resources / f"{FMU_NAMES[inst]}.fmu" for inst in DEFAULT_ORDER}
+    for inst in sc.fmus:
+        _check_user_fmu(inst, sc.fmus[inst], where)
+        shutil.copyfile(sc.fmus[inst], targets[inst])
+    builds = [inst for inst in DEFAULT_ORDER if inst not in sc.fmus]
+    pool = ThreadPoolExecutor(max_workers=2)  # the compiler runs outside the GIL
+    try:
+        list(pool.map(lambda inst: export_fmu(FMU_NAMES[inst], targets[inst], "2.0", params[inst]), builds))
+    except BaseException:  # Ctrl-C or SIGTERM here: the builds in the threads stop now, not when they are done
+        pool.shutdown(wait=False, cancel_futures=True)  # no next build starts ...
+        kill_compilers()  # ... and the running ones fail at once (and clean up)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    components = {inst: _Declared(inst, targets[inst]) for inst in DEFAULT_ORDER}
+    try:
+        overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
+        connections = apply_overrides(default_connections(components), overrides)  # type: ignore[arg-type]
+        check_connections(components, connections)  # type: ignore[arg-type]
+    except WiringError as exc:
+        raise ExportError(f"{where}: {exc}") from None
+    for inst, comp in components.items():
+        unknown = [k for k in params[inst] if k not in comp.variables]
+        if unknown:
+            raise ExportError(f"{where}: fmus.{inst}: {comp.fmu.name} has no variable '{unknown[0]}'")
+        (resources / f"{inst}.ssv").write_text(parameter_set_xml(inst, params[inst], comp))
+    description = (f"{sc.name}: {sc.description} " if sc.description else f"{sc.name}: ") + \
+        f"closed loop of cdpr-cosim, exchange step {sc.step:g} s, {sc.stop_time:g} s"
+    (root / "SystemStructure.ssd").write_text(
+        ssd_xml(sc.name, description.strip(), components, connections, sc.stop_time, sc.step))
+    zip_dir(root, out)
 
 
 def fmpy_parameter_set(ssp: Path):  # noqa: ANN201 (an fmpy.ssp.ssd.ParameterSet)
