@@ -25,12 +25,15 @@ The families of issue #18 (a category each, every member generated):
   or accepted within the documented bounds; silent = accepted out of bounds), every accepted one run in both
   engines (clean = no signal, no traceback), and set in an edited run.json given to replay;
 - a damaged FMU cache (truncated, garbage, unsealed entries): rebuilt, the run completes bit for bit;
-- sweeps under signals (SIGTERM to a worker, to the sweep), a silent scheduler, studies that would run away;
+- sweeps under signals (SIGTERM to a worker, to every worker, to a worker twice, to the sweep), a silent
+  scheduler, studies that would run away;
 - export --param values a scenario refuses, export ssp with a broken FMU; FMI 3.0 start values in state
   Instantiated;
 - the low families of tests/reliability_families.py: user files in other encodings, nested deeply, FIFOs
   and devices; malformed run.json and results files; bad numbers and huge requests on the command line; a
-  broken stdout pipe; SIGTERM while plotting; a full disk; algebraic self-loops; names that become paths.
+  broken stdout pipe; SIGTERM at the commit, while plotting, after it, in bursts; a full disk at every kind of
+  write, a compiler that fails or is killed, SIGTERM mid-compile (nothing may be left anywhere, the
+  temporary directory a private one); algebraic self-loops; names that become paths.
 A sixth column counts silent acceptances (nonsense accepted without a word); "-" where none is possible.
 """
 
