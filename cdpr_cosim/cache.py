@@ -183,11 +183,12 @@ def _interrupt(signum, frame) -> None:  # noqa: ANN001
 
 
 @contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt(after: object | None = None) -> Iterator[None]:
     """While the block runs, SIGTERM raises KeyboardInterrupt (in the main thread, when nothing else handles
     SIGTERM), so that the ``finally`` clauses of a build remove what it wrote before the process ends; the
-    previous handling is back afterwards. For the command line (``build``, ``export``): a library's caller,
-    or a sweep's worker (which must die of SIGTERM), keeps its own."""
+    previous handling is back afterwards, or ``after`` (``signal.SIG_IGN`` for a process that ends next, so
+    that a late signal cannot kill it once the work is done). For the command line (``build``, ``export``): a
+    library's caller, or a sweep's worker (which must die of SIGTERM), keeps its own."""
     installed = False
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _interrupt)
@@ -196,4 +197,4 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         if installed:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if after is None else after)

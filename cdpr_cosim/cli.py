@@ -37,7 +37,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from cdpr_cosim.cache import sigterm_as_interrupt
     from cdpr_cosim.fmu.build import build_all
 
-    with sigterm_as_interrupt():  # a SIGTERM is a Ctrl-C: the build's temporary files are removed first
+    with sigterm_as_interrupt(signal.SIG_IGN if args.exiting else None):  # a SIGTERM is a Ctrl-C: the build's
+        # temporary files are removed first; once it is done, the process's own command ignores it
         paths = build_all(Path(args.out))
     for path in paths:
         print(path)
@@ -111,7 +112,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from cdpr_cosim.cache import sigterm_as_interrupt
 
-    with sigterm_as_interrupt():  # a SIGTERM is a Ctrl-C: the export's temporary files are removed first
+    with sigterm_as_interrupt(signal.SIG_IGN if args.exiting else None):  # as for build
         return _export(args)
 
 
@@ -294,8 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     from argparse: 2). NumPy's floating-point RuntimeWarnings are not printed (a run reports its non-finite
     values itself, and a refusal stays one line); a stdout closed by its reader ends the command quietly
     (status 141). Without ``argv`` (the process's command line), a ``run`` leaves SIGTERM and Ctrl-C ignored once
-    its plots are done, and a ``sweep`` SIGTERM once it is over, so that the process exits with the command's
-    status and never dies of a late signal."""
+    its plots are done, and a ``sweep``, ``build`` or ``export`` SIGTERM once it is over, so that the process
+    exits with the command's status and never dies of a late signal."""
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
             args = parser().parse_args(argv)
