@@ -230,3 +230,24 @@ def test_too_many_runs_in_all_are_refused(tmp_path: Path) -> None:
     sc = Scenario(stop_time=720.0, step=0.001, noise=[NoiseEntry(("plant.tension",), 1e-6, 720.0, None)])
     with pytest.raises(StudyError, match="runs; at most 10000"):
         parse_study(study, "s.toml", scenario=sc)
+
+
+def test_an_interrupt_while_the_summaries_are_written_leaves_none_beside_the_complete_sweep_csv(
+        tmp_path: Path, monkeypatch) -> None:
+    """A SIGTERM (as KeyboardInterrupt) after the last run, while sweep.md / study.json / the report are written:
+    sweep.csv keeps every row, and no summary (a half set, or study.json alone) claims the sweep was summarized."""
+    from cdpr_cosim.studies import report
+    from cdpr_cosim.studies.study import load_study
+
+    study = load_study(_study_text(tmp_path))
+    real = report.write_outputs
+
+    def interrupted(result, plots=True):  # noqa: ANN001, ANN202
+        real(result, plots)  # every file written ...
+        raise KeyboardInterrupt  # ... and the signal comes before run_sweep returns
+
+    monkeypatch.setattr(report, "write_outputs", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(study, tmp_path / "out", executor=SerialExecutor())
+    assert len(read_rows(tmp_path / "out" / "sweep.csv")) == 4
+    assert not (tmp_path / "out" / "study.json").exists() and not (tmp_path / "out" / "sweep.md").exists()

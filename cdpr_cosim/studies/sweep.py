@@ -359,7 +359,11 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
     if out_dir is not None:
         from cdpr_cosim.studies.report import write_outputs
 
-        result.files = write_outputs(result, plots)
+        try:
+            result.files = write_outputs(result, plots)
+        except BaseException:  # Ctrl-C or SIGTERM while they are written: no summary is left beside sweep.csv
+            _remove_stale_summaries(Path(out_dir))
+            raise
     return result
 
 
