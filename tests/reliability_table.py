@@ -210,7 +210,8 @@ def run_failures() -> Row:
     return ("component failures during a run", tried, clean, crashed, lost, None)
 
 
-LONG = '[run]\nname = "long"\nstop_time = 600.0\nstep = 0.001\nrecord_every = 10\n'
+#: long enough that the signal always finds the loop running (the native engine does 600 s in about a second)
+LONG = '[run]\nname = "long"\nstop_time = 6000.0\nstep = 0.001\nrecord_every = 100\n'
 
 
 def _interrupt(sig: int, delay: float, tmp: Path) -> tuple[bool, bool, bool]:
@@ -238,7 +239,8 @@ def _interrupt(sig: int, delay: float, tmp: Path) -> tuple[bool, bool, bool]:
     try:
         record = json.loads((out / "run.json").read_text())
         csv = read_csv(out / "results.csv")
-        intact = (record["rows"] == len(csv.time) and abs(csv.time[-1] - record["failure_time"]) < 1e-9
+        intact = (record["rows"] == len(csv.time) and record["failure_time"] is not None
+                  and abs(csv.time[-1] - record["failure_time"]) < 1e-9
                   and hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
                   and sorted(p.name for p in out.iterdir()) == ["results.csv", "run.json", "summary.txt"])
         clean = proc.returncode == 130 and record["status"] == "interrupted" and intact
