@@ -22,11 +22,12 @@ import pytest
 from cdpr_cosim.cosim.recorder import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
+#: long enough that the signal always finds the loop running (the native engine steps 600 s in about a second)
 LONG = """[run]
 name = "long"
-stop_time = 600.0
+stop_time = 6000.0
 step = 0.001
-record_every = 10
+record_every = 100
 """
 
 
@@ -59,8 +60,8 @@ def _check_interrupted(out: Path, code: int, stderr: str, cause: str) -> None:
     csv = read_csv(out / "results.csv")  # parseable, and complete for the rows it claims
     assert len(csv.time) == record["rows"] > 1
     assert csv.time[-1] == pytest.approx(record["failure_time"], abs=1e-9)
-    assert 0.0 < record["failure_time"] < 600.0
-    np.testing.assert_allclose(np.diff(csv.time), 0.01, rtol=1e-9)
+    assert 0.0 < record["failure_time"] < 6000.0
+    np.testing.assert_allclose(np.diff(csv.time), 0.1, rtol=1e-9)
     assert np.isfinite(csv.data).all()
     assert hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
     assert (out / "summary.txt").read_text().strip()
