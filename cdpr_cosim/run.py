@@ -147,16 +147,15 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = 
 
 
 @contextlib.contextmanager
-def _interrupted_after_commit(out: Path, flag: StopFlag, seen: int | None) -> Iterator[None]:
+def _interrupted_after_commit(out: Path, flag: StopFlag, seen: int) -> Iterator[None]:
     """While the plots and the report are drawn (the run's files are complete already), a SIGTERM or a Ctrl-C
     ends them with a KeyboardInterrupt that says so (not a silent death by signal); so does one that was held
-    off while the files were written (``flag`` has counted more than the ``seen`` signals of the run itself;
-    ``seen`` None: nothing follows the files, so a held signal has nothing left to stop).
+    off while the files were written (``flag`` has counted more than the ``seen`` signals of the run itself).
     The same handler as during the run (``flag``) raises it: no handler is swapped at the commit, so no signal
     can fall between two of them (one that comes before the switch is counted, and checked after it)."""
     try:
         flag.interrupt_from_now()
-        if seen is not None and flag.count > seen:
+        if flag.count > seen:
             flag.ignore_from_now()
             raise KeyboardInterrupt
         yield
@@ -206,8 +205,10 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             staging.commit()  # the run is complete and safe from here; the plots and the report follow
             out = staging.target
             outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
-            drawing = (plots and len(results.time) > 1) or report or animate
-            with _interrupted_after_commit(out, flag, seen if drawing else None):
+            if not ((plots and len(results.time) > 1) or report or animate):
+                flag.ignore_from_now()  # nothing follows the files: a signal now has nothing left to stop
+                return outcome
+            with _interrupted_after_commit(out, flag, seen):
                 if plots and len(results.time) > 1:
                     from cdpr_cosim.plots import plot_run
 
