@@ -25,12 +25,15 @@ The families of issue #18 (a category each, every member generated):
   or accepted within the documented bounds; silent = accepted out of bounds), every accepted one run in both
   engines (clean = no signal, no traceback), and set in an edited run.json given to replay;
 - a damaged FMU cache (truncated, garbage, unsealed entries): rebuilt, the run completes bit for bit;
-- sweeps under signals (SIGTERM to a worker, to the sweep), a silent scheduler, studies that would run away;
+- sweeps under signals (SIGTERM to a worker, to every worker, to a worker twice, to the sweep), a silent
+  scheduler, studies that would run away;
 - export --param values a scenario refuses, export ssp with a broken FMU; FMI 3.0 start values in state
   Instantiated;
 - the low families of tests/reliability_families.py: user files in other encodings, nested deeply, FIFOs
   and devices; malformed run.json and results files; bad numbers and huge requests on the command line; a
-  broken stdout pipe; SIGTERM while plotting; a full disk; algebraic self-loops; names that become paths.
+  broken stdout pipe; SIGTERM at the commit, while plotting, after it, in bursts; a full disk at every kind of
+  write, a compiler that fails or is killed, SIGTERM mid-compile (nothing may be left anywhere, the
+  temporary directory a private one); algebraic self-loops; names that become paths.
 A sixth column counts silent acceptances (nonsense accepted without a word); "-" where none is possible.
 """
 
@@ -207,7 +210,8 @@ def run_failures() -> Row:
     return ("component failures during a run", tried, clean, crashed, lost, None)
 
 
-LONG = '[run]\nname = "long"\nstop_time = 600.0\nstep = 0.001\nrecord_every = 10\n'
+#: long enough that the signal always finds the loop running (the native engine does 600 s in about a second)
+LONG = '[run]\nname = "long"\nstop_time = 6000.0\nstep = 0.001\nrecord_every = 100\n'
 
 
 def _interrupt(sig: int, delay: float, tmp: Path) -> tuple[bool, bool, bool]:
@@ -235,7 +239,8 @@ def _interrupt(sig: int, delay: float, tmp: Path) -> tuple[bool, bool, bool]:
     try:
         record = json.loads((out / "run.json").read_text())
         csv = read_csv(out / "results.csv")
-        intact = (record["rows"] == len(csv.time) and abs(csv.time[-1] - record["failure_time"]) < 1e-9
+        intact = (record["rows"] == len(csv.time) and record["failure_time"] is not None
+                  and abs(csv.time[-1] - record["failure_time"]) < 1e-9
                   and hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
                   and sorted(p.name for p in out.iterdir()) == ["results.csv", "run.json", "summary.txt"])
         clean = proc.returncode == 130 and record["status"] == "interrupted" and intact

@@ -22,11 +22,12 @@ import pytest
 from cdpr_cosim.cosim.recorder import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
+#: long enough that the signal always finds the loop running (the native engine steps 600 s in about a second)
 LONG = """[run]
 name = "long"
-stop_time = 600.0
+stop_time = 6000.0
 step = 0.001
-record_every = 10
+record_every = 100
 """
 
 
@@ -59,8 +60,8 @@ def _check_interrupted(out: Path, code: int, stderr: str, cause: str) -> None:
     csv = read_csv(out / "results.csv")  # parseable, and complete for the rows it claims
     assert len(csv.time) == record["rows"] > 1
     assert csv.time[-1] == pytest.approx(record["failure_time"], abs=1e-9)
-    assert 0.0 < record["failure_time"] < 600.0
-    np.testing.assert_allclose(np.diff(csv.time), 0.01, rtol=1e-9)
+    assert 0.0 < record["failure_time"] < 6000.0
+    np.testing.assert_allclose(np.diff(csv.time), 0.1, rtol=1e-9)
     assert np.isfinite(csv.data).all()
     assert hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
     assert (out / "summary.txt").read_text().strip()
@@ -113,3 +114,62 @@ def test_a_rerun_into_the_same_directory_that_fails_to_write_leaves_the_previous
     assert json.loads((out / "run.json").read_text()) == first
     assert len(read_csv(out / "results.csv").time) == 101
     assert [p.name for p in tmp_path.iterdir() if ".partial-" in p.name] == []
+
+
+def _signal_self_at(monkeypatch: pytest.MonkeyPatch, owner: object, name: str, after: bool) -> None:
+    """Make ``owner.name`` send this process a SIGTERM just before (or just after) it does its work."""
+    real = getattr(owner, name)
+
+    def wrapped(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        if not after:
+            os.kill(os.getpid(), signal.SIGTERM)
+        out = real(*args, **kwargs)
+        if after:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return out
+
+    monkeypatch.setattr(owner, name, wrapped)
+
+
+@pytest.mark.parametrize("where", ["right after the commit", "while run.json is written", "while plotting"])
+def test_a_sigterm_at_the_commit_ends_the_plots_with_a_message_and_keeps_the_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, where: str) -> None:
+    """The instant between the committed results and the plots (issue #18): the signal is never met by the
+    default action (the process would die of it); it ends the plots with a KeyboardInterrupt saying the results
+    are complete, the run's files are whole, and the previous SIGTERM handler is back afterwards."""
+    import cdpr_cosim.plots as plots_module
+    import cdpr_cosim.run as run_module
+    from cdpr_cosim.output_dir import RunDirectory
+    from cdpr_cosim.scenario import Scenario
+
+    if where == "right after the commit":
+        _signal_self_at(monkeypatch, RunDirectory, "commit", after=True)
+    elif where == "while run.json is written":
+        _signal_self_at(monkeypatch, run_module, "write_json", after=False)
+    else:
+        _signal_self_at(monkeypatch, plots_module, "plot_run", after=False)
+    out = tmp_path / "run"
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt, match=f"results in {out} are complete"):
+        run_module.run_scenario(Scenario(name="a", stop_time=0.1), out, plots=True)
+    assert signal.getsignal(signal.SIGTERM) is before
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "completed"
+    assert hashlib.sha256((out / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
+
+
+def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(tmp_path: Path) -> None:
+    """As the process's own command (exiting=True) a run leaves SIGTERM ignored when it returns, so that a
+    signal on the way out cannot end the process with status -15 after its work is complete."""
+    import cdpr_cosim.run as run_module
+    from cdpr_cosim.scenario import Scenario
+
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        outcome = run_module.run_scenario(Scenario(name="a", stop_time=0.05), tmp_path / "run", plots=False,
+                                          exiting=True)
+        assert outcome.exit_code == 0
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGTERM)  # ignored: this test goes on
+    finally:
+        signal.signal(signal.SIGTERM, before)
