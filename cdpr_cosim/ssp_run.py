@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import platform
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -60,8 +61,11 @@ def settings_for(ssp: SspSystem, stop_time: float | None, step: float | None, al
 
 def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, step: float | None = None,
             algorithm: str | None = None, engine: str | None = None, extras: dict | None = None,
-            scenario: Path | None = None) -> SspRun:
+            scenario: Path | None = None, exiting: bool = False) -> SspRun:
     """Read, check and run the SSP package ``path``; write results.csv and run.json into ``out_dir``.
+
+    A SIGTERM or Ctrl-C stops the run and is held off while the files are written (as for a scenario's run);
+    ``exiting``: the caller ends the process once this returns, and the signals are left ignored then.
 
     ``extras``: the coupling keys of a scenario naming the package (:mod:`cdpr_cosim.scenario_ssp`):
     ``component_steps``, ``extrapolation``, ``real_time_factor``, recorded in the settings; ``scenario`` that
@@ -89,8 +93,9 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
             for comp in components.values():
                 comp.close()
             raise SspError(f"{ssp.path}: {exc}") from None
-        try:
-            with StopFlag() as flag:
+        with StopFlag(on_exit=signal.SIG_IGN if exiting else None) as flag:
+            # from here a stop request ends the run and waits until the files are complete
+            try:
                 try:
                     cosim.initialize()
                     results = cosim.run(should_stop=lambda: flag.stop)
@@ -98,33 +103,34 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
                     results = Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
                                       reason=f"initialization: {exc}", failure_time=settings["start_time"],
                                       info=RunInfo())
-        finally:
-            log = [vars(r) for c in cosim.components.values() for r in c.log]
-            fmus = {n: {"source": c.source, "sha256": cosim.components[n].sha256,
-                        "fmi_version": cosim.components[n].fmi_version} for n, c in
-                    ((c.name, c) for c in ssp.components)}
-            cosim.close()
-        outcome = SspRun(results, settings, None if staging is None else staging.target)
-        if staging is None:
+            finally:
+                log = [vars(r) for c in cosim.components.values() for r in c.log]
+                fmus = {n: {"source": c.source, "sha256": cosim.components[n].sha256,
+                            "fmi_version": cosim.components[n].fmi_version} for n, c in
+                        ((c.name, c) for c in ssp.components)}
+                cosim.close()
+            outcome = SspRun(results, settings, None if staging is None else staging.target)
+            if staging is None:
+                return outcome
+            stage = staging.path
+            write_csv(results, stage / "results.csv")
+            record = {
+                "status": results.status, "reason": results.reason, "failure_time": results.failure_time,
+                "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings,
+                        **({"scenario": str(scenario)} if scenario is not None else {})},
+                "real_time": results.info.real_time,
+                "fmus": fmus, "versions": package_versions(),
+                "machine": {"platform": platform.platform(), "processor": platform.processor()},
+                "engine": results.info.engine, "wall_time_s": results.info.wall_time,
+                "steps_done": results.info.steps_done, "rows": len(results.time), "command": sys.argv,
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "results_sha256": hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest(), "log": log,
+            }
+            write_json(record, stage / "run.json")
+            staging.commit()
+            flag.ignore_from_now()  # nothing follows the files: a signal now has nothing left to stop
+            outcome.files = [staging.target / n for n in ("results.csv", "run.json")]
             return outcome
-        stage = staging.path
-        write_csv(results, stage / "results.csv")
-        record = {
-            "status": results.status, "reason": results.reason, "failure_time": results.failure_time,
-            "ssp": {"file": str(ssp.path), "sha256": ssp.sha256, "name": ssp.name, "settings": settings,
-                    **({"scenario": str(scenario)} if scenario is not None else {})},
-            "real_time": results.info.real_time,
-            "fmus": fmus, "versions": package_versions(),
-            "machine": {"platform": platform.platform(), "processor": platform.processor()},
-            "engine": results.info.engine, "wall_time_s": results.info.wall_time,
-            "steps_done": results.info.steps_done, "rows": len(results.time), "command": sys.argv,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "results_sha256": hashlib.sha256((stage / "results.csv").read_bytes()).hexdigest(), "log": log,
-        }
-        write_json(record, stage / "run.json")
-        staging.commit()
-        outcome.files = [staging.target / n for n in ("results.csv", "run.json")]
-        return outcome
     finally:
         if staging is not None:
             staging.close()

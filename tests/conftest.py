@@ -275,7 +275,8 @@ def model_core(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
 
     out = tmp_path_factory.mktemp("model_core") / "libcdpr_model.so"
     flags = [f for f in CFLAGS if f != "-fvisibility=hidden"]
-    sources = [str(fmus_root() / "common" / name) for name in load_spec("cdpr_controller").common_sources]
+    sources = [str(fmus_root() / "common" / name) for name in load_spec("cdpr_controller").common_sources
+               if name.startswith("cdpr_") and name.endswith(".c")]  # the model core (no FMU glue)
     subprocess.run([compiler(), *flags, *sources, "-lm", "-o", str(out)], check=True, capture_output=True, text=True)
     return ctypes.CDLL(str(out))
 

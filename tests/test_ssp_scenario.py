@@ -89,3 +89,33 @@ def test_bad_ssp_scenarios_are_refused_in_one_line(paper_ssp: tuple, tmp_path: P
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "s.toml" in err and not (tmp_path / "o").exists()
+
+
+def test_a_sigterm_while_the_ssp_run_writes_its_files_is_held_off(paper_ssp: tuple, tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGTERM that arrives while results.csv and run.json are written waits for them (the run is complete and
+    committed), and as the process's own command the run then leaves the signals ignored (no death by -15)."""
+    import hashlib
+    import json
+    import os
+    import signal
+
+    import cdpr_cosim.ssp_run as ssp_run
+
+    ssp, _ = paper_ssp
+    real = ssp_run.write_json
+
+    def signalled(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ssp_run, "write_json", signalled)
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        outcome = ssp_run.run_ssp(ssp, tmp_path / "run", exiting=True)
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    record = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert record["status"] == outcome.results.status == "completed"
+    assert hashlib.sha256((tmp_path / "run" / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
