@@ -73,7 +73,7 @@ def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step
     from cdpr_cosim.ssp_run import run_ssp
 
     ssp_run = run_ssp(path, Path(args.out) if args.out else _default_out(name or path.stem), stop_time, step,
-                      algorithm, engine, extras, scenario, exiting=True)
+                      algorithm, engine, extras, scenario, exiting=args.exiting)
     res = ssp_run.results
     print(f"{scenario or path}: {res.status}" + (f" at t = {res.failure_time:g} s: {res.reason}"
                                                  if res.status != "completed" else "")

@@ -310,3 +310,18 @@ def _working_directory_unchanged():
     if after != before:
         os.chdir(before)
         pytest.fail(f"the test changed the working directory to {after}", pytrace=False)
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_unchanged():
+    """No test may leave SIGTERM or SIGINT handled otherwise than it found them: a SIGTERM left ignored is
+    inherited by every subprocess that later tests start (which then cannot be stopped by it)."""
+    import signal
+
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    yield
+    changed = [sig.name for sig, handler in before.items() if signal.getsignal(sig) != handler]
+    for sig, handler in before.items():
+        signal.signal(sig, handler)
+    if changed:
+        pytest.fail(f"the test left the handler of {', '.join(changed)} changed", pytrace=False)

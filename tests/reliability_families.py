@@ -513,6 +513,10 @@ def full_disk(tmp: Path, quick: bool) -> list[Verdict]:
     return out
 
 
+def _default_sigterm() -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _sigterm_mid_build(tmp: Path, verb: str) -> Verdict:
     """SIGTERM to ``cdpr-cosim build`` / ``export`` while its compiler runs (a stand-in that has written its
     temporary files and waits, in a child of its own): exit 130 with one line, nothing left anywhere, no
@@ -529,7 +533,8 @@ def _sigterm_mid_build(tmp: Path, verb: str) -> Verdict:
     env = {**ENV, "CC": str(_fake_compiler(tmp, "slow")), "CDPR_COSIM_CACHE": str(cache), "TMPDIR": str(scratch),
            "CDPR_TEST_MARK": str(mark)}
     proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+                            preexec_fn=_default_sigterm)  # whatever this process's own disposition is
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not mark.exists() and proc.poll() is None:
         time.sleep(0.01)

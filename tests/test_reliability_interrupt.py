@@ -164,7 +164,7 @@ def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(t
     import cdpr_cosim.run as run_module
     from cdpr_cosim.scenario import Scenario
 
-    before = signal.getsignal(signal.SIGTERM)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         outcome = run_module.run_scenario(Scenario(name="a", stop_time=0.05), tmp_path / "run", plots=False,
                                           exiting=True)
@@ -172,4 +172,5 @@ def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(t
         assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
         os.kill(os.getpid(), signal.SIGTERM)  # ignored: this test goes on
     finally:
-        signal.signal(signal.SIGTERM, before)
+        for sig, handler in before.items():
+            signal.signal(sig, handler)

@@ -110,12 +110,13 @@ def test_a_sigterm_while_the_ssp_run_writes_its_files_is_held_off(paper_ssp: tup
         return real(*args, **kwargs)
 
     monkeypatch.setattr(ssp_run, "write_json", signalled)
-    before = signal.getsignal(signal.SIGTERM)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         outcome = ssp_run.run_ssp(ssp, tmp_path / "run", exiting=True)
         assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
     finally:
-        signal.signal(signal.SIGTERM, before)
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
     record = json.loads((tmp_path / "run" / "run.json").read_text())
     assert record["status"] == outcome.results.status == "completed"
     assert hashlib.sha256((tmp_path / "run" / "results.csv").read_bytes()).hexdigest() == record["results_sha256"]
