@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from fuzz_cases import NASTY, classify, key_name, key_paths, mutate, prepare_parent, run_in_child, write_toml
+from proc_tree import alive, descendants
 from reliability_families import ENV, FAMILIES, ROOT, Verdict, counts
 
 Row = tuple[str, int, int, int, int | None, int | None]
@@ -159,30 +160,6 @@ def fmu_cache(quick: bool) -> list[Row]:
 
 # ------------------------------------------------------------------------------------------ medium 7
 
-def _children(pid: int) -> list[int]:
-    parents: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            parents.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for child in parents.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
-
-
 def sweeps(quick: bool) -> list[Row]:
     """SIGTERM to a worker and to the sweep at several moments; a silent scheduler; studies that run away."""
     from cdpr_cosim.studies.rows import read_rows
@@ -262,9 +239,9 @@ def _same_row(a: dict, b: dict) -> bool:
 
 def _workers(pid: int) -> list[int]:
     """The pool workers of a sweep ``pid`` (children of its forkserver: never the forkserver itself)."""
-    family = _children(pid)
+    family = descendants(pid)
     servers = [p for p in family if "forkserver" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
-    return sorted(p for p in servers if any(p in _children(s) for s in servers))
+    return sorted(p for p in servers if any(p in descendants(s) for s in servers))
 
 
 def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: dict) -> Verdict:
@@ -279,7 +256,7 @@ def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: di
     while time.monotonic() < deadline and len(_workers(proc.pid)) < 2 and proc.poll() is None:
         time.sleep(0.02)
     time.sleep(delay)
-    family = _children(proc.pid)
+    family = descendants(proc.pid)
     member = f"SIGTERM to {'the ' if target in ('worker', 'sweep') else ''}{target} {delay} s after the workers started"
     if target == "sweep":
         proc.send_signal(signal.SIGTERM)
@@ -287,14 +264,14 @@ def _signal_sweep(t: Path, study: Path, target: str, delay: float, reference: di
         for round_ in range(2 if target == "a worker twice" else 1):
             if round_:
                 time.sleep(1.0)
-                family += [p for p in _children(proc.pid) if p not in family]
+                family += [p for p in descendants(proc.pid) if p not in family]
             workers = _workers(proc.pid)
             for pid in (workers if target == "every worker" else workers[-1:]):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=600)
     time.sleep(2)
-    left = [p for p in family if _alive(p)]
+    left = [p for p in family if alive(p)]
     if proc.returncode < 0 or "Traceback" in err or left:
         return Verdict(member, "crashed", f"status {proc.returncode}, left {left}: {err[-200:]}")
     rows = {r["step"]: r for r in read_rows(out / "sweep.csv")} if (out / "sweep.csv").is_file() else {}

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_tree import alive, descendants
 from sweep_jobs_for_tests import die_first, slow_square
 
 import cdpr_cosim.run as run_module
@@ -29,39 +30,13 @@ ROOT = Path(__file__).resolve().parent.parent
 LINUX = pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
 
 
-def _children(pid: int) -> list[int]:
-    """Every descendant process of ``pid`` (from /proc)."""
-    parents: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            parents.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for child in parents.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
-
-
 @LINUX
 def test_a_worker_killed_by_sigterm_mid_job_loses_no_result() -> None:
     executor = LocalExecutor(2)
     try:
         tickets = {executor.submit(slow_square, x): x for x in range(4)}
         time.sleep(0.8)  # the first two jobs are running
-        workers = [pid for pid in _children(os.getpid()) if _alive(pid)]
+        workers = [pid for pid in descendants(os.getpid()) if alive(pid)]
         victims = [pid for pid in workers if any("forkserver" in part for part in
                                                  Path(f"/proc/{pid}/cmdline").read_text().split("\0"))]
         target = max(victims)  # a worker (the forkserver itself is the oldest, the smallest pid)
@@ -111,7 +86,7 @@ def test_closing_with_cancel_kills_running_workers_at_once() -> None:
     t0 = time.monotonic()
     executor.close(cancel=True)
     assert time.monotonic() - t0 < 1.4  # not waiting for the running jobs to finish
-    assert workers and not any(_alive(pid) for pid in workers)
+    assert workers and not any(alive(pid) for pid in workers)
 
 
 def _silent_server() -> tuple[socket.socket, int]:
@@ -168,14 +143,14 @@ def test_sigterm_to_the_sweep_stops_every_process_and_leaves_no_stale_summary(tm
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and (out / "sweep.csv").stat().st_mtime_ns == before:  # a first new row
         time.sleep(0.05)
-    family = _children(proc.pid)
+    family = descendants(proc.pid)
     assert len(family) >= 4, family
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err  # before: 143, the forkserver, workers and resource tracker left behind
     assert "Traceback" not in err and "interrupted" in err
     time.sleep(3)
-    assert [pid for pid in family if _alive(pid)] == []
+    assert [pid for pid in family if alive(pid)] == []
     assert not (out / "study.json").exists() and not (out / "sweep.md").exists()  # not beside a new sweep.csv
     assert 1 <= len(read_rows(out / "sweep.csv")) < 4
 
