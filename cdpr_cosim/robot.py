@@ -28,7 +28,14 @@ from cdpr_cosim.model.equilibrium_n import setpoint_indices
 from cdpr_cosim.model.geometry import MAX_CABLES, MIN_CABLES, Geometry
 from cdpr_cosim.scenario_bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION
 from cdpr_cosim.scenario_bounds import MIN_INERTIA_EIGENVALUE as _MIN_EIG
-from cdpr_cosim.validation import ScenarioError, check_keys, expect_number, expect_string, expect_table, read_toml
+from cdpr_cosim.validation import (
+    ScenarioError,
+    expect_number,
+    expect_string,
+    expect_table,
+    read_toml,
+    table_entries,
+)
 from cdpr_cosim.validation import expect_vector as _vector
 
 __all__ = ["LIBRARY", "MIN_CABLE_LENGTH", "SETPOINT_COORDINATES", "Body", "Robot", "RobotError", "base_geometry",
@@ -204,12 +211,7 @@ def _parse(data: dict, path: str) -> Robot:
     if not MIN_CABLES <= len(cables) <= MAX_CABLES:
         raise RobotError(f"{where('cable')}: {len(cables)} cables; a robot has {MIN_CABLES} to {MAX_CABLES}")
     anchors, attach, lows, highs = [], [], [], []
-    for i, cable in enumerate(cables, start=1):
-        key = f"cable[{i}]"
-        check_keys(cable, CABLE_KEYS, where(key))
-        for field in ("anchor", "attach"):
-            if field not in cable:
-                raise RobotError(f"{where(f'{key}.{field}')}: required")
+    for key, cable in table_entries(data, "cable", CABLE_KEYS, ("anchor", "attach"), where, 1, RobotError):
         anchors.append(_vector(cable["anchor"], where(f"{key}.anchor"), 3, low=-MAX_LENGTH, high=MAX_LENGTH))
         attach.append(_vector(cable["attach"], where(f"{key}.attach"), 3, low=-MAX_LENGTH, high=MAX_LENGTH))
         lo = expect_number(cable.get("tension_min", t_min), where(f"{key}.tension_min"), nonneg=True,
@@ -225,12 +227,8 @@ def _parse(data: dict, path: str) -> Robot:
     if not isinstance(entries, list) or not entries or not all(isinstance(b, dict) for b in entries):
         raise RobotError(f"{where('body')}: expected [[body]] entries (at least one: the platform)")
     bodies = []
-    for i, entry in enumerate(entries, start=1):
-        key = f"body[{i}]"
-        check_keys(entry, BODY_KEYS, where(key))
-        for field in ("mass", "com"):
-            if field not in entry:
-                raise RobotError(f"{where(f'{key}.{field}')}: required")
+    for i, (key, entry) in enumerate(table_entries(data, "body", BODY_KEYS, ("mass", "com"), where, 1, RobotError),
+                                     start=1):
         mass = expect_number(entry["mass"], where(f"{key}.mass"), nonneg=True, high=MASS_RANGE[1])
         com = _vector(entry["com"], where(f"{key}.com"), 3, low=-MAX_LENGTH, high=MAX_LENGTH)
         inertia = _inertia(entry.get("inertia", [0.0] * 6), where(f"{key}.inertia"))

@@ -13,7 +13,7 @@ through the same checks.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ from cdpr_cosim.scenario_coupling import (
 from cdpr_cosim.scenario_ssp import parse_system
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, read_toml, shown
+from cdpr_cosim.validation import ScenarioError, read_toml, shown, table_entries
 from cdpr_cosim.validation import check_keys as _keys
 from cdpr_cosim.validation import expect_boolean as _boolean
 from cdpr_cosim.validation import expect_integer as _integer
@@ -159,23 +159,6 @@ def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: d
     if parameters:
         check_model(sc.preset if sc.robot_file is None else robot_geometry(sc.robot_file),
                     {**(base or {}), **parameters}, where)
-
-
-def _entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
-             where: Callable[[str], str]) -> Iterator[tuple[str, dict]]:
-    """The entries of the array of tables ``[[section]]`` as (``"section[i]"``, table), each checked for
-    unknown and missing keys just before it is yielded (so that entry i is reported before entry i + 1)."""
-    entries = data.get(section, [])
-    if not isinstance(entries, list):
-        raise ScenarioError(f"{where(section)}: expected [[{section}]] entries")
-    for i, entry in enumerate(entries):
-        key = f"{section}[{i}]"
-        entry = _table(entry, where(key))
-        _keys(entry, allowed, where(key))
-        for name in required:
-            if name not in entry:
-                raise ScenarioError(f"{where(f'{key}.{name}')}: required")
-        yield key, entry
 
 
 def _endpoint(value: Any, where: str) -> str:
@@ -297,7 +280,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
             raise ScenarioError(f"{where(f'fmus.{key}')}: FMU file {fmu} does not exist")
         sc.fmus[key] = fmu
 
-    for key, entry in _entries(data, "noise", ("inputs", "power", "sample_time", "seed"),
+    for key, entry in table_entries(data, "noise", ("inputs", "power", "sample_time", "seed"),
                                ("inputs", "power", "sample_time"), where):
         inputs = entry["inputs"]
         inputs = [inputs] if isinstance(inputs, str) else inputs
@@ -314,7 +297,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         sc.noise.append(NoiseEntry(names, power, sample_time,
                                    None if seed is None else _integer(seed, where(f"{key}.seed"), 0, MAX_SEED)))
 
-    for key, entry in _entries(data, "connection", ("from", "to", "extrapolation"), ("from", "to"), where):
+    for key, entry in table_entries(data, "connection", ("from", "to", "extrapolation"), ("from", "to"), where):
         sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
                                _endpoint(entry["to"], where(f"{key}.to"))))
         if "extrapolation" in entry:

@@ -21,6 +21,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, CoSimulation, whole_steps
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.engines import ENGINES
 from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
+from cdpr_cosim.run import EXIT_CODES, StopFlag
 from cdpr_cosim.ssp_import import SspError, SspSystem, open_components, read_ssp
 
 
@@ -35,7 +36,7 @@ class SspRun:
 
     @property
     def exit_code(self) -> int:
-        return {"completed": 0, "failed": 3, "interrupted": 130}[self.results.status]
+        return EXIT_CODES[self.results.status]
 
 
 def settings_for(ssp: SspSystem, stop_time: float | None, step: float | None, algorithm: str | None,
@@ -71,7 +72,6 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
     ``component_steps``, ``extrapolation``, ``real_time_factor``, recorded in the settings; ``scenario`` that
     scenario's file (recorded)."""
     from cdpr_cosim.output_dir import RunDirectory
-    from cdpr_cosim.run import StopFlag
     from cdpr_cosim.run_record import package_versions
     from cdpr_cosim.scenario_coupling import coupling_arguments
 

@@ -15,7 +15,7 @@ import math
 import os
 import stat
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -154,7 +154,27 @@ def check_keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
     """Refuse the first key of ``table`` that is not in ``allowed`` (named ``<where>.<key>``)."""
     for key in table:
         if key not in allowed:
-            raise ScenarioError(f"{where}.{key}: unknown key (allowed: {', '.join(allowed)})")
+            name = key if key.isprintable() else shown(key)  # a newline or control character: escaped, one line
+            raise ScenarioError(f"{where}.{name}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def table_entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
+                  where: Callable[[str], str], first: int = 0,
+                  error: type[ScenarioError] = ScenarioError) -> Iterator[tuple[str, dict]]:
+    """The entries of the array of tables ``[[section]]`` of ``data`` as (``"section[i]"``, table), i counted
+    from ``first``, each checked for unknown and missing keys just before it is yielded (so that entry i is
+    reported before entry i + 1); ``error``: the class of the refusals of a missing section list or key."""
+    entries = data.get(section, [])
+    if not isinstance(entries, list):
+        raise error(f"{where(section)}: expected [[{section}]] entries")
+    for i, entry in enumerate(entries, start=first):
+        key = f"{section}[{i}]"
+        entry = expect_table(entry, where(key))
+        check_keys(entry, allowed, where(key))
+        for name in required:
+            if name not in entry:
+                raise error(f"{where(f'{key}.{name}')}: required")
+        yield key, entry
 
 
 def argument(kind: type = float, *, positive: bool = False, nonneg: bool = False, low: float | None = None,

@@ -72,15 +72,13 @@ MAX_CONTROLLER_STEPS = 20
 
 def _steps_ms(text: str) -> list[float]:
     """``--steps``: comma-separated controller steps [ms], each finite and > 0, at most 20 of them."""
-    import math
+    from cdpr_cosim.validation import argument
 
-    try:
-        steps = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers of ms, got {text!r}") from None
-    if not steps or len(steps) > MAX_CONTROLLER_STEPS or not all(math.isfinite(v) and v > 0.0 for v in steps):
-        raise argparse.ArgumentTypeError(f"expected 1..{MAX_CONTROLLER_STEPS} finite steps > 0 ms, got {text!r}")
-    return steps
+    items = text.split(",")
+    if len(items) > MAX_CONTROLLER_STEPS:
+        raise argparse.ArgumentTypeError(f"at most {MAX_CONTROLLER_STEPS} steps, got {len(items)}")
+    step = argument(positive=True)
+    return [step(item) for item in items]
 
 
 def _cmd_multirate(args: argparse.Namespace) -> int:
