@@ -106,7 +106,8 @@ def key_name(path: tuple) -> str:
 
 
 #: keys whose value is checked together with another's, so that a refusal may name either
-RELATED = {"run.stop_time": ("run.step",), "controller.tension_max": ("controller.tension_min",),
+RELATED = {"run.stop_time": ("run.step", "run.record_every"), "run.step": ("run.record_every",),  # the row bound
+           "controller.tension_max": ("controller.tension_min",), "trajectory.duration": ("trajectory.via",),
            "plant.start": ("trajectory.end", "trajectory.circle_center"),
            "trajectory.shaper_frequency": ("trajectory.shaper_damping", "trajectory.shaper_type"),
            # the circle is its center, axis and turns together: its checks (radius, points in the room) name the center
