@@ -15,20 +15,32 @@ of the model (``[controller].model`` of the scenario, FMU parameter names; the p
     anchor_offset = { "anchor[2].x" = 0.03 }   # [m] added to the controller's anchor coordinates
     model = { }                         # further FMU parameters for the controller's model, verbatim
 
+    [random]                            # optional: cases drawn at random (cdpr_cosim.analysis.robustness_random)
+    draws = 200
+    seed = 1
+    payload_mass_scale = [0.8, 1.2]
+    com_depth_scale = [0.8, 1.2]
+    anchor_offset = 0.02                # [m] bound of each anchor coordinate's error
+
 Payload mass and CoM depth change the combined mass, the combined CoM (so the attach[i].z values) and the
 inertia: the controller's model is rebuilt with :func:`cdpr_cosim.model.geometry.build_geometry` from the
 preset's plate-and-payload description. Every case runs as a co-simulation (:func:`cdpr_cosim.run.simulate`).
+A study with drawn cases also writes ``robustness_draws.csv`` (each case's errors) and a census of the outcomes
+(holds / tumbles / fails with 95 % intervals) in its tables; its figure then shows the outcomes over the drawn
+errors instead of one time series per case.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.analysis.robustness_random import RandomSpec, census_lines, draw_cases, outcome, parse_random
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
 from cdpr_cosim.output_dir import prepare_directory
@@ -61,11 +73,15 @@ class Study:
     scenario: Scenario
     cases: list[Case]
     source: Path | None = None
+    #: the ``[random]`` table when the study draws cases (they follow the fixed ones in ``cases``)
+    random: RandomSpec | None = None
 
 
 #: at most this many cases in a study, and a scale of the payload mass or the depths within (0, MAX_SCALE]
 MAX_CASES = 1000
 MAX_SCALE = 1e3
+#: a study with more cases keeps no per-case time series (memory) and plots the outcomes instead
+MAX_PLOTTED_CASES = 20
 
 
 def _num(value: object, where: str, positive: bool = False) -> float:
@@ -81,8 +97,8 @@ def load_study(path: str | Path) -> Study:
     path = Path(path)
     data = read_toml(path, "study")
     for key in data:
-        if key not in ("study", "case"):
-            raise ScenarioError(f"{path}: {key}: unknown section (allowed: study, case)")
+        if key not in ("study", "case", "random"):
+            raise ScenarioError(f"{path}: {key}: unknown section (allowed: study, case, random)")
     study = data.get("study", {})
     if not isinstance(study, dict):
         raise ScenarioError(f"{path}: study: expected a table")
@@ -100,10 +116,13 @@ def load_study(path: str | Path) -> Study:
                             "rebuilds the controller's model from the preset and needs a plain preset plant")
     cases = []
     raw_cases = data.get("case", [])
-    if not isinstance(raw_cases, list) or not raw_cases:
-        raise ScenarioError(f"{path}: case: give at least one [[case]]")
+    if not isinstance(raw_cases, list) or not (raw_cases or "random" in data):
+        raise ScenarioError(f"{path}: case: give at least one [[case]] or a [random] table")
     if len(raw_cases) > MAX_CASES:
         raise ScenarioError(f"{path}: case: {len(raw_cases)} cases; at most {MAX_CASES}")
+    spec = None
+    if "random" in data:
+        spec = parse_random(data["random"], f"{path}: random", MAX_CASES - len(raw_cases), MAX_SCALE)
     for n, entry in enumerate(raw_cases):
         where = f"{path}: case[{n}]"
         if not isinstance(entry, dict):
@@ -127,12 +146,23 @@ def load_study(path: str | Path) -> Study:
             anchor_offset={k: _num(v, f"{where}.anchor_offset.{k}") for k, v in offsets.items()},
             model={k: check_model_parameter(k, v, f"{where}.model.{k}") for k, v in model.items()},
         )
-        checked = scenario_to_dict(base)
-        checked["controller"]["model"] = controller_model(base.preset, case)
-        parse_scenario(checked, f"{where} (the controller's model it gives)")
+        _check_model(base, case, f"{where} (the controller's model it gives)")
         cases.append(case)
+    if spec is not None:
+        for drawn in draw_cases(spec, _ANCHOR_NAMES):
+            case = Case(**drawn)
+            _check_model(base, case, f"{path}: random, {case.name} (the controller's model it gives)")
+            cases.append(case)
     return Study(expect_name(study.get("name", path.stem), f"{path}: study.name"),
-                 expect_string(study.get("description", ""), f"{path}: study.description"), base, cases, path)
+                 expect_string(study.get("description", ""), f"{path}: study.description"), base, cases, path,
+                 spec)
+
+
+def _check_model(base: Scenario, case: Case, where: str) -> None:
+    """Refuse a case whose controller model the scenario's checks of ``[controller].model`` refuse."""
+    checked = scenario_to_dict(base)
+    checked["controller"]["model"] = controller_model(base.preset, case)
+    parse_scenario(checked, where)
 
 
 def controller_model(preset_name: str, case: Case) -> dict[str, float]:
@@ -175,8 +205,11 @@ def _metrics(name: str, results: Results, sc: Scenario) -> CaseResult:
     from cdpr_cosim.metrics import summarize
 
     m = summarize(results, sc)
-    T = results.stack([f"plant.tension[{i}]" for i in range(1, 5)])
-    margin = float(np.nanmin(np.minimum(T - sc.tension_min, sc.tension_max - T))) if T.size else math.nan
+    columns = [f"plant.tension[{i}]" for i in range(1, 5)]
+    margin = math.nan  # a run that failed in its initialization has no rows
+    if len(results.time) and all(c in results for c in columns):
+        T = results.stack(columns)
+        margin = float(np.nanmin(np.minimum(T - sc.tension_min, sc.tension_max - T)))
     return CaseResult(name, results.status, float(m["max_tracking_error_m"]), float(m["rms_tracking_error_m"]),
                       float(m["final_position_error_m"]), margin, float(m["max_tilt_deg"]),
                       float(m["residual_sway_deg"]), float(m["saturation_time_s"]),
@@ -185,24 +218,67 @@ def _metrics(name: str, results: Results, sc: Scenario) -> CaseResult:
 
 def run_study(study: Study, out_dir: Path | None = None, law: str | None = None) -> tuple[list[CaseResult],
                                                                                          list[Path]]:
-    """Run every case (serially; each is one co-simulation of about a second) and write
-    ``robustness.csv``, ``robustness.md`` and ``robustness.png`` into ``out_dir`` when given. ``law``
-    (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control law."""
-    from cdpr_cosim.run import simulate
+    """Run every case (serially; each is one co-simulation of a fraction of a second) and write
+    ``robustness.csv``, ``robustness.md`` and ``robustness.png`` (and ``robustness_draws.csv`` for drawn cases)
+    into ``out_dir`` when given. ``law`` (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control
+    law. A SIGTERM or Ctrl-C ends the study after the case it arrives in (that case is not counted): the tables
+    of the cases done are written, saying so, and KeyboardInterrupt is raised (the command exits with 130)."""
+    from cdpr_cosim.run import StopFlag, simulate
 
     if out_dir is not None:
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
     rows = []
     base = study.scenario if law is None else replace(study.scenario, law=law)
-    for case in study.cases:
-        sc = replace(base, controller_model=controller_model(study.scenario.preset, case),
-                     name=f"{study.name}: {case.name}")
-        results = simulate(sc)
-        rows.append(_metrics(case.name, results, sc))
-    files: list[Path] = []
-    if out_dir is not None:
-        files = [*_write_tables(study, rows, out_dir / "robustness"), _plot(study, rows, out_dir / "robustness.png")]
+    keep = len(study.cases) <= MAX_PLOTTED_CASES
+    total = len(study.cases)
+    with StopFlag() as flag:  # one for the whole study: a signal ends it after the case it arrives in
+        for k, case in enumerate(study.cases):
+            sc = replace(base, controller_model=controller_model(study.scenario.preset, case),
+                         name=f"{study.name}: {case.name}")
+            results = simulate(sc, stop_flag=flag)
+            if flag.stop or results.status == "interrupted":
+                break  # the case it cut short is not counted
+            row = _metrics(case.name, results, sc)
+            rows.append(row if keep else replace(row, results=None))
+            if not keep and (k + 1) % max(1, total // 10) == 0:
+                print(f"robustness{f' ({law})' if law else ''}: {k + 1} of {total} cases", file=sys.stderr,
+                      flush=True)
+        stopped = len(rows) < total
+        if stopped:
+            study = _first_cases(study, len(rows))
+        files: list[Path] = []
+        if out_dir is not None and rows:  # a signal now is held off until the files are written
+            files = _write_tables(study, rows, out_dir / "robustness",
+                                  f"Interrupted ({flag.signal_name}) after {len(rows)} of {total} cases: these "
+                                  "tables cover those." if stopped else None)
+            files.append((_plot if keep else _plot_draws)(study, rows, out_dir / "robustness.png"))
+            if study.random is not None:
+                files.append(_write_draws(study, out_dir / "robustness_draws.csv"))
+    if stopped:
+        where = f"; the tables in {out_dir} cover those" if files else ""
+        raise KeyboardInterrupt(f"({flag.signal_name or 'stop requested'}) after {len(rows)} of {total} "
+                                f"cases{where}")
     return rows, files
+
+
+def _first_cases(study: Study, n: int) -> Study:
+    """The study cut to its first ``n`` cases (an interrupted study's tables); its draws, if any, counted anew."""
+    fixed = len(study.cases) - (study.random.draws if study.random is not None else 0)
+    spec = study.random
+    if spec is not None:
+        spec = replace(spec, draws=n - fixed) if n > fixed else None
+    return replace(study, cases=study.cases[:n], random=spec)
+
+
+def _write_draws(study: Study, path: Path) -> Path:
+    """Each case's model errors: the two scales and the 12 anchor offsets [m] (0 where the case has none)."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["case", "payload_mass_scale", "com_depth_scale", *_ANCHOR_NAMES])
+        for c in study.cases:
+            w.writerow([c.name, c.payload_mass_scale, c.com_depth_scale,
+                        *(c.anchor_offset.get(n, 0.0) for n in _ANCHOR_NAMES)])
+    return path
 
 
 def _values(r: CaseResult) -> list:
@@ -210,7 +286,7 @@ def _values(r: CaseResult) -> list:
             r.final_position_error_m, r.min_tension_margin_N, r.max_tilt_deg, r.residual_sway_deg, r.saturation_time_s]
 
 
-def _write_tables(study: Study, rows: list[CaseResult], stem: Path) -> list[Path]:
+def _write_tables(study: Study, rows: list[CaseResult], stem: Path, note: str | None = None) -> list[Path]:
     with open(stem.with_suffix(".csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(_COLUMNS)
@@ -222,7 +298,11 @@ def _write_tables(study: Study, rows: list[CaseResult], stem: Path) -> list[Path
     for r in rows:
         status = r.status + (f" at {r.failure_time_s:.2f} s" if math.isfinite(r.failure_time_s) else "")
         diverged = r.status != "completed"
-        tilt = ">90 (diverged)" if diverged and not r.max_tilt_deg < 90 else f"{r.max_tilt_deg:.2f}"
+        tilt = f"{r.max_tilt_deg:.2f}"
+        if not math.isfinite(r.max_tilt_deg):
+            tilt = "-"  # no rows: it failed in its initialization
+        elif diverged and not r.max_tilt_deg < 90:
+            tilt = ">90 (diverged)"
         sway = "-" if diverged else f"{r.residual_sway_deg:.4f}"
         lines.append(f"| {r.name} | {status} | {1e3 * r.max_tracking_error_m:.3f} | "
                      f"{1e3 * r.rms_tracking_error_m:.3f} | {1e3 * r.final_position_error_m:.3f} | "
@@ -230,8 +310,70 @@ def _write_tables(study: Study, rows: list[CaseResult], stem: Path) -> list[Path
     lines += ["", "Min tension margin: distance of the applied tensions to the nearest limit (0: saturated). "
               "A failed run stopped when the plant reached an Euler-angle singularity or a non-finite state; "
               "its metrics cover the rows up to then."]
+    if study.random is not None:
+        lines = lines[:4] + _census(study, rows) + [""] + lines[4:]
+    if note:
+        lines = lines[:2] + [f"**{note}**", ""] + lines[2:]
     stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
     return [stem.with_suffix(".csv"), stem.with_suffix(".md")]
+
+
+def _census(study: Study, rows: list[CaseResult]) -> list[str]:
+    """The census lines of the drawn cases (and of the fixed ones when there are any)."""
+    spec = study.random
+    assert spec is not None
+    drawn = rows[len(rows) - spec.draws:]
+    lines = [f"Drawn model errors (seed {spec.seed}): payload mass x U{list(spec.payload_mass_scale)}, CoM depth x "
+             f"U{list(spec.com_depth_scale)}, each anchor coordinate + U[-{spec.anchor_offset:g}, "
+             f"{spec.anchor_offset:g}] m.", "", *census_lines(drawn, "drawn cases")]
+    if len(drawn) < len(rows):
+        lines += ["", *census_lines(rows[:len(rows) - spec.draws], "fixed cases")]
+    return lines
+
+
+def _plot_draws(study: Study, rows: list[CaseResult], path: Path) -> Path:
+    """The outcomes over the model errors: payload scale against depth scale, and the largest anchor error
+    against the final position error, one marker per case."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"holds": "C2", "tumbles": "C1", "fails": "C3"}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    scales_vary = len({(c.payload_mass_scale, c.com_depth_scale) for c in study.cases}) > 1
+    largest = {c.name: 1e3 * max((abs(v) for v in c.anchor_offset.values()), default=0.0) for c in study.cases}
+    groups = {}
+    for name in colors:
+        pick = [(c, r) for c, r in zip(study.cases, rows, strict=True) if outcome(r) == name]
+        groups[name] = [largest[c.name] for c, _ in pick]
+        if not pick:
+            continue
+        label = f"{name} ({len(pick)})"
+        if scales_vary:
+            axes[0].scatter([c.payload_mass_scale for c, _ in pick], [c.com_depth_scale for c, _ in pick], s=12,
+                            color=colors[name], label=label)
+        anchor = [largest[c.name] for c, _ in pick]
+        err = [1e3 * r.final_position_error_m if name == "holds" else 1e3 for _, r in pick]
+        axes[1].scatter(anchor, np.maximum(np.nan_to_num(err, nan=1e3), 1e-6), s=12, color=colors[name], label=label)
+    if scales_vary:
+        axes[0].set_xlabel("payload mass scale of the controller's model")
+        axes[0].set_ylabel("CoM depth scale")
+    else:  # the payload is the same in every case: the outcomes over the anchor errors
+        axes[0].hist([groups[n] for n in colors], bins=12, stacked=True, color=list(colors.values()),
+                     label=[f"{n} ({len(groups[n])})" for n in colors])
+        axes[0].set_xlabel("largest anchor coordinate error [mm]")
+        axes[0].set_ylabel("cases")
+    axes[1].set_xlabel("largest anchor coordinate error [mm]")
+    axes[1].set_ylabel("final position error [mm] (not holding: 1000)")
+    axes[1].set_yscale("log")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{study.name}: outcome per case ({len(rows)} cases)", fontsize=10)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
 
 
 def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
@@ -244,14 +386,15 @@ def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
                              gridspec_kw={"width_ratios": [2.2, 1, 1]})
     for r in rows:
         res = r.results
-        if res is None:
+        if res is None or not len(res.time):  # none kept, or failed in its initialization
             continue
         err = np.linalg.norm(res.stack([f"plant.{c}" for c in "xyz"]) - res.stack([f"trajectory.{c}_des"
                                                                                    for c in "xyz"]), axis=1)
         axes[0].semilogy(res.time, np.maximum(err, 1e-9) * 1e3, lw=0.9, label=r.name)
     axes[0].set_xlabel("time [s]")
     axes[0].set_ylabel("position tracking error [mm]")
-    axes[0].legend(fontsize=7)
+    if axes[0].get_lines():
+        axes[0].legend(fontsize=7)
     axes[0].grid(alpha=0.3, which="both")
     names = [r.name for r in rows]
     ypos = np.arange(len(rows))
@@ -283,17 +426,22 @@ def compare_laws(study: Study, out_dir: Path) -> list[Path]:
         files += law_files
 
     def cells(r: CaseResult) -> list[str]:
-        held = r.status == "completed" and r.max_tilt_deg < 90.0
+        held = outcome(r) == "holds"
         status = r.status + (f" at {r.failure_time_s:.2f} s" if math.isfinite(r.failure_time_s) else "")
-        if r.status == "completed" and not held:
+        if outcome(r) == "tumbles":
             status += " (tumbled)"
+        tilt = f"{r.max_tilt_deg:.2f}" if held else (">90" if math.isfinite(r.max_tilt_deg) else "-")
         return [status, f"{1e3 * r.final_position_error_m:.3f}" if held else "-",
-                f"{r.residual_sway_deg:.4f}" if held else "-", f"{r.max_tilt_deg:.2f}" if held else ">90"]
+                f"{r.residual_sway_deg:.4f}" if held else "-", tilt]
 
     head = ["case"] + [f"{law}: {c}" for law in LAWS for c in ("status", "final error [mm]", "residual sway [deg]",
                                                                  "max tilt [deg]")]
-    lines = [f"# {study.name}: the two control laws", "", study.description, "", "| " + " | ".join(head) + " |",
-             "|" + "---|" * len(head)]
+    lines = [f"# {study.name}: the two control laws", "", study.description, ""]
+    if study.random is not None:
+        for law in LAWS:
+            lines += [f"## {law}", "", *_census(study, results[law]), ""]
+        lines += _cross_table(study, results) + [""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     with open(out_dir / "robustness_laws.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(head)
@@ -305,3 +453,16 @@ def compare_laws(study: Study, out_dir: Path) -> list[Path]:
               "beyond 90 deg. Per-law details in the subdirectories."]
     (out_dir / "robustness_laws.md").write_text("\n".join(lines) + "\n")
     return [*files, out_dir / "robustness_laws.md", out_dir / "robustness_laws.csv"]
+
+
+def _cross_table(study: Study, results: dict[str, list[CaseResult]]) -> list[str]:
+    """How many drawn cases each pair of laws holds (both, only one, neither); two laws."""
+    spec = study.random
+    assert spec is not None
+    first, second = results
+    pairs = [(outcome(a) == "holds", outcome(b) == "holds")
+             for a, b in zip(results[first][-spec.draws:], results[second][-spec.draws:], strict=True)]
+    cells = [("both hold", (True, True)), (f"only {first} holds", (True, False)),
+             (f"only {second} holds", (False, True)), ("neither holds", (False, False))]
+    return [f"### the drawn cases, law by law: {spec.draws} cases", "", "| | cases |", "|---|---|",
+            *(f"| {name} | {pairs.count(key)} |" for name, key in cells)]
