@@ -31,22 +31,27 @@ COLUMNS = (("max_tracking_error_m", "max tracking error [mm]", 1e3),
 def multirate_rows(sc: Scenario, controller_steps_ms: list[float], algorithms: tuple[str, ...] = ("gauss-seidel",
                    "jacobi")) -> list[dict]:
     """One row per (coupling, controller step, kind): ``kind`` "multi-rate" (controller at that step, the rest
-    at the scenario's step) or "single-rate" (everything at that step); the base single-rate run first."""
+    at the scenario's step) or "single-rate" (everything at that step); the base single-rate run first. A
+    SIGTERM or Ctrl-C ends the whole study (KeyboardInterrupt), not only the run it arrives in."""
     from cdpr_cosim.metrics import summarize
-    from cdpr_cosim.run import simulate
+    from cdpr_cosim.run import StopFlag, simulate
     from cdpr_cosim.scenario import with_overrides
 
-    rows = []
+    cases = []
     for algorithm in algorithms:
         base = with_overrides(sc, algorithm=algorithm)
-        cases = [("single-rate", base.step, base)]
+        cases.append((algorithm, "single-rate", base.step, base))
         for ms in controller_steps_ms:
             h = ms * 1e-3
             multi = replace(base, component_steps={"controller": h})
             multi = with_overrides(multi)  # the same checks as a file (whole multiples)
-            cases += [("multi-rate", h, multi), ("single-rate", h, with_overrides(base, step=h))]
-        for kind, h, case in cases:
-            results = simulate(case)
+            cases += [(algorithm, "multi-rate", h, multi), (algorithm, "single-rate", h, with_overrides(base, step=h))]
+    rows = []
+    with StopFlag() as flag:  # one for all the runs
+        for k, (algorithm, kind, h, case) in enumerate(cases):
+            results = simulate(case, stop_flag=flag)
+            if flag.stop:
+                raise KeyboardInterrupt(f"({flag.signal_name}) in run {k + 1} of {len(cases)}; nothing written")
             summary = summarize(results, case)
             rows.append({"algorithm": algorithm, "controller_step_ms": h * 1e3, "plant_step_ms": case.step * 1e3,
                          "kind": kind, "status": results.status,
