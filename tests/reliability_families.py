@@ -402,6 +402,50 @@ def plotting_sigterm(tmp: Path, quick: bool) -> list[Verdict]:
     return out
 
 
+#: (verb, signal) of the multi-run family: commands that run several co-simulations in turn
+STUDY_SIGNALS = [(verb, sig) for verb in ("robustness", "sway", "multirate") for sig in ("SIGTERM", "SIGINT")]
+
+
+def study_signals(tmp: Path, quick: bool) -> list[Verdict]:
+    """SIGTERM or Ctrl-C 4 s into a command that runs several co-simulations in turn: it ends (exit 130, one line,
+    no traceback), never goes on with the next run; a robustness study writes the tables of the cases done,
+    saying so."""
+    (tmp / "sig-long.toml").write_text("[run]\nstop_time = 9000.0\nrecord_every = 100\n[trajectory]\n"
+                                       "duration = 2.0\nend = [1.2, 1.2, 1.1, 0.0]\n")
+    (tmp / "sig-short.toml").write_text("[run]\nstop_time = 2.0\n[trajectory]\nduration = 2.0\n"
+                                        "end = [1.2, 1.2, 1.1, 0.0]\n")
+    (tmp / "sig-study.toml").write_text("[study]\nname = 'sig'\nscenario = 'sig-short.toml'\n[random]\n"
+                                        "draws = 300\nseed = 1\npayload_mass_scale = [0.9, 1.1]\n")
+    out = []
+    for verb, name in _sample(STUDY_SIGNALS, quick, 4):
+        d = tmp / f"sig-{verb}-{name}"
+        args = {"robustness": [str(tmp / "sig-study.toml")], "sway": [str(tmp / "sig-long.toml")] * 2,
+                "multirate": [str(tmp / "sig-long.toml"), "--steps", "2"]}[verb]
+        proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", verb, *args, "--out", str(d)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+        time.sleep(4.0)
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(getattr(signal, name))
+        try:
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+            out.append(Verdict(f"{name} to {verb}", "silent", "went on for 2 minutes after the signal"))
+            continue
+        lines = err.strip().splitlines()
+        ok = proc.returncode == 130 and "Traceback" not in err and lines and lines[-1].startswith(
+            "cdpr-cosim: interrupted")
+        member = f"{name} to {verb}"
+        if verb == "robustness" and ok and "the tables in" in err:
+            md = d / "robustness.md"
+            if not (md.is_file() and "**Interrupted (" in md.read_text()):
+                out.append(Verdict(member, "lost", "the tables of the cases done are missing"))
+                continue
+        out.append(Verdict(member, "clean" if ok else "crashed", f"status {proc.returncode}: {err[-300:]}"))
+    return out
+
+
 # ------------------------------------------------------------------------------------------ in this process
 
 #: stand-in compilers (sh scripts) for the full-disk family: each writes its temporary files where gcc does
@@ -622,6 +666,7 @@ FAMILIES: dict[str, Callable[[Path, bool], list[Verdict]]] = {
     "requests of gigabytes or hours (workspace, zero-dynamics, sweeps)": resources,
     "a broken stdout pipe": broken_pipe,
     "SIGTERM while the plots are drawn": plotting_sigterm,
+    "SIGTERM or Ctrl-C to a command of several runs (robustness, sway, multirate)": study_signals,
     "a full disk (ENOSPC) during export, build, the FMU cache": full_disk,
     "algebraic self-loops in [[connection]]": self_loops,
     "names that become paths (run, study, robustness)": names,

@@ -44,8 +44,8 @@ from cdpr_cosim.analysis.robustness_random import RandomSpec, census_lines, draw
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
 from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario, parse_scenario, scenario_to_dict
-from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
+from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
+from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model, check_model_parameter
 from cdpr_cosim.validation import expect_name, expect_number, expect_string, read_toml
 
 __all__ = ["Case", "Study", "controller_model", "load_study", "run_study"]
@@ -159,10 +159,13 @@ def load_study(path: str | Path) -> Study:
 
 
 def _check_model(base: Scenario, case: Case, where: str) -> None:
-    """Refuse a case whose controller model the scenario's checks of ``[controller].model`` refuse."""
-    checked = scenario_to_dict(base)
-    checked["controller"]["model"] = controller_model(base.preset, case)
-    parse_scenario(checked, where)
+    """Refuse a case whose controller model the scenario's checks of ``[controller].model`` refuse: each
+    parameter within its bounds, and a physical model (the checks of :func:`cdpr_cosim.scenario.parse_scenario`
+    for that table, without parsing the base scenario again for every case)."""
+    params = controller_model(base.preset, case)
+    for name, value in params.items():
+        check_model_parameter(name, value, f"{where}: controller.model.{name}")
+    check_model(base.preset, params, f"{where}: controller.model")
 
 
 def controller_model(preset_name: str, case: Case) -> dict[str, float]:
