@@ -178,7 +178,8 @@ def _kill_group(proc: subprocess.Popen) -> None:
         time.sleep(0.01)
 
 
-def _interrupt(signum, frame) -> None:  # noqa: ANN001
+def interrupt_handler(signum, frame) -> None:  # noqa: ANN001
+    """A signal handler that raises KeyboardInterrupt (SIGTERM as a Ctrl-C)."""
     raise KeyboardInterrupt
 
 
@@ -191,7 +192,7 @@ def sigterm_as_interrupt(after: object | None = None) -> Iterator[None]:
     library's caller, or a sweep's worker (which must die of SIGTERM), keeps its own."""
     installed = False
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-        signal.signal(signal.SIGTERM, _interrupt)
+        signal.signal(signal.SIGTERM, interrupt_handler)
         installed = True
     try:
         yield

@@ -167,10 +167,6 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _interrupt(signum, frame) -> NoReturn:  # noqa: ANN001
-    raise KeyboardInterrupt
-
-
 def _sigterm(handler):  # noqa: ANN001, ANN202
     """Install ``handler`` for SIGTERM (main thread only; None: leave it); returns the previous one."""
     if handler is None or threading.current_thread() is not threading.main_thread():
@@ -179,6 +175,7 @@ def _sigterm(handler):  # noqa: ANN001, ANN202
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from cdpr_cosim.cache import interrupt_handler
     from cdpr_cosim.studies import load_study, run_sweep
     from cdpr_cosim.studies.executors import make_executor
 
@@ -192,7 +189,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     # SIGTERM is a Ctrl-C for the whole sweep (run_sweep's own handler gives this one back, not the default
     # action); once the sweep is over, or while an interrupted one stops its workers, the process's own command
     # ignores it: nothing is left to stop, and the cleanup must run to its end
-    previous = _sigterm(_interrupt)
+    previous = _sigterm(interrupt_handler)
     after = signal.SIG_IGN if args.exiting else previous
     try:
         result = run_sweep(study, out, executor, progress=not args.quiet, plots=False if args.no_plots else None,

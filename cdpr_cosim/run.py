@@ -18,7 +18,7 @@ import contextlib
 import dataclasses
 import hashlib
 import signal
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,6 +106,17 @@ class StopFlag:
             else:
                 signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
         self._previous = {}
+
+
+def simulate_series(scenarios: Iterable[Scenario], flag: StopFlag) -> Iterator[Results]:
+    """:func:`simulate` each scenario in turn, all under the installed ``flag`` (a study's: one handler for all
+    its runs, so that a signal ends the study and not only the run it arrives in). Once a SIGTERM or Ctrl-C has
+    set the flag the series ends, without the run it cut short."""
+    for sc in scenarios:
+        results = simulate(sc, stop_flag=flag)
+        if flag.stop:
+            return
+        yield results
 
 
 def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = None) -> Results:

@@ -161,6 +161,15 @@ def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: d
                     {**(base or {}), **parameters}, where)
 
 
+def checked_model(sc: Scenario, value: Any, where: str, base: dict[str, float] | None = None) -> dict[str, float]:
+    """A model table (FMU parameter names, ``where`` names it) as the scenario checks ``[geometry].parameters``
+    and ``[controller].model``: each parameter within its bounds, and the scenario's preset or robot with them
+    (over ``base``) a physical model. Returns the parameters as floats."""
+    parameters = _model_parameters(value, where)
+    _check_model(sc, parameters, where, base)
+    return parameters
+
+
 def _endpoint(value: Any, where: str) -> str:
     text = _string(value, where)
     instance, sep, variable = text.partition(".")
@@ -217,8 +226,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     _keys(geo, ("preset", "parameters"), where("geometry"))
     sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
     _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where)
-    sc.geometry_parameters = _model_parameters(geo.get("parameters", {}), where("geometry.parameters"))
-    _check_model(sc, sc.geometry_parameters, where("geometry.parameters"))
+    sc.geometry_parameters = checked_model(sc, geo.get("parameters", {}), where("geometry.parameters"))
 
     plant = _table(data.get("plant", {}), where("plant"))
     _keys(plant, ("start", "integrator_step", "interface", "integrator", "rtol", "atol"), where("plant"))
@@ -256,8 +264,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
                             f"controller.tension_max = {sc.tension_max:g} N")
     sc.max_condition_number = _number(ctrl.get("max_condition_number", sc.max_condition_number),
                                       where("controller.max_condition_number"), low=1.0, high=MAX_CONDITION)
-    sc.controller_model = _model_parameters(ctrl.get("model", {}), where("controller.model"))
-    _check_model(sc, sc.controller_model, where("controller.model"), sc.geometry_parameters)
+    sc.controller_model = checked_model(sc, ctrl.get("model", {}), where("controller.model"), sc.geometry_parameters)
 
     fmus = _table(data.get("fmus", {}), where("fmus"))
     _keys(fmus, INSTANCES, where("fmus"))

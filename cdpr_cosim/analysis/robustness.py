@@ -44,8 +44,8 @@ from cdpr_cosim.analysis.robustness_random import RandomSpec, census_lines, draw
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
 from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
-from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model, check_model_parameter
+from cdpr_cosim.scenario import Scenario, ScenarioError, checked_model, load_scenario
+from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
 from cdpr_cosim.validation import expect_name, expect_number, expect_string, read_toml
 
 __all__ = ["Case", "Study", "controller_model", "load_study", "run_study"]
@@ -159,13 +159,9 @@ def load_study(path: str | Path) -> Study:
 
 
 def _check_model(base: Scenario, case: Case, where: str) -> None:
-    """Refuse a case whose controller model the scenario's checks of ``[controller].model`` refuse: each
-    parameter within its bounds, and a physical model (the checks of :func:`cdpr_cosim.scenario.parse_scenario`
-    for that table, without parsing the base scenario again for every case)."""
-    params = controller_model(base.preset, case)
-    for name, value in params.items():
-        check_model_parameter(name, value, f"{where}: controller.model.{name}")
-    check_model(base.preset, params, f"{where}: controller.model")
+    """Refuse a case whose controller model the scenario's checks of ``[controller].model`` refuse (without
+    parsing the base scenario again for every case)."""
+    checked_model(base, controller_model(base.preset, case), f"{where}: controller.model")
 
 
 def controller_model(preset_name: str, case: Case) -> dict[str, float]:
@@ -226,7 +222,7 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
     into ``out_dir`` when given. ``law`` (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control
     law. A SIGTERM or Ctrl-C ends the study after the case it arrives in (that case is not counted): the tables
     of the cases done are written, saying so, and KeyboardInterrupt is raised (the command exits with 130)."""
-    from cdpr_cosim.run import StopFlag, simulate
+    from cdpr_cosim.run import StopFlag, simulate_series
 
     if out_dir is not None:
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
@@ -234,13 +230,11 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
     base = study.scenario if law is None else replace(study.scenario, law=law)
     keep = len(study.cases) <= MAX_PLOTTED_CASES
     total = len(study.cases)
+    scenarios = [replace(base, controller_model=controller_model(study.scenario.preset, case),
+                         name=f"{study.name}: {case.name}") for case in study.cases]
     with StopFlag() as flag:  # one for the whole study: a signal ends it after the case it arrives in
-        for k, case in enumerate(study.cases):
-            sc = replace(base, controller_model=controller_model(study.scenario.preset, case),
-                         name=f"{study.name}: {case.name}")
-            results = simulate(sc, stop_flag=flag)
-            if flag.stop or results.status == "interrupted":
-                break  # the case it cut short is not counted
+        series = zip(study.cases, scenarios, simulate_series(scenarios, flag), strict=False)  # stops with the runs
+        for k, (case, sc, results) in enumerate(series):
             row = _metrics(case.name, results, sc)
             rows.append(row if keep else replace(row, results=None))
             if not keep and (k + 1) % max(1, total // 10) == 0:
@@ -345,20 +339,19 @@ def _plot_draws(study: Study, rows: list[CaseResult], path: Path) -> Path:
     colors = {"holds": "C2", "tumbles": "C1", "fails": "C3"}
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     scales_vary = len({(c.payload_mass_scale, c.com_depth_scale) for c in study.cases}) > 1
-    largest = {c.name: 1e3 * max((abs(v) for v in c.anchor_offset.values()), default=0.0) for c in study.cases}
-    groups = {}
+    groups = {}  # outcome -> the largest anchor coordinate error [mm] of each of its cases
     for name in colors:
         pick = [(c, r) for c, r in zip(study.cases, rows, strict=True) if outcome(r) == name]
-        groups[name] = [largest[c.name] for c, _ in pick]
+        groups[name] = [1e3 * max((abs(v) for v in c.anchor_offset.values()), default=0.0) for c, _ in pick]
         if not pick:
             continue
         label = f"{name} ({len(pick)})"
         if scales_vary:
             axes[0].scatter([c.payload_mass_scale for c, _ in pick], [c.com_depth_scale for c, _ in pick], s=12,
                             color=colors[name], label=label)
-        anchor = [largest[c.name] for c, _ in pick]
         err = [1e3 * r.final_position_error_m if name == "holds" else 1e3 for _, r in pick]
-        axes[1].scatter(anchor, np.maximum(np.nan_to_num(err, nan=1e3), 1e-6), s=12, color=colors[name], label=label)
+        axes[1].scatter(groups[name], np.maximum(np.nan_to_num(err, nan=1e3), 1e-6), s=12, color=colors[name],
+                        label=label)
     if scales_vary:
         axes[0].set_xlabel("payload mass scale of the controller's model")
         axes[0].set_ylabel("CoM depth scale")

@@ -31,6 +31,8 @@ from cdpr_cosim.scenario import ScenarioError
 from cdpr_cosim.studies.census_report import wilson_interval
 from cdpr_cosim.validation import check_keys, expect_integer, expect_number, expect_table
 
+__all__ = ["OUTCOMES", "RandomSpec", "census_lines", "draw_cases", "outcome", "parse_random", "settles"]
+
 
 class CaseResult(Protocol):
     """What the census reads of a case's result (:class:`cdpr_cosim.analysis.robustness.CaseResult`)."""
@@ -40,7 +42,6 @@ class CaseResult(Protocol):
     final_position_error_m: float
     residual_sway_deg: float
 
-__all__ = ["OUTCOMES", "RandomSpec", "census_lines", "draw_cases", "outcome", "parse_random", "settles"]
 
 _KEYS = ("draws", "seed", "payload_mass_scale", "com_depth_scale", "anchor_offset")
 #: the largest anchor_offset bound [m]: beyond a metre the "model error" is another robot

@@ -133,7 +133,7 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
     Writes ``sway.csv``, ``sway.md`` and ``sway.png`` (alpha, beta over time) into ``out_dir`` if given.
     Returns the :class:`SwayResult` per scenario and the files written.
     """
-    from cdpr_cosim.run import StopFlag, simulate
+    from cdpr_cosim.run import StopFlag, simulate_series
 
     if out_dir is not None:
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
@@ -141,12 +141,11 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
     runs = {}
     out = []
     with StopFlag() as flag:  # one for all the runs: a signal ends the comparison, not only the run it hits
-        for k, sc in enumerate(scenarios):
-            results = simulate(sc, stop_flag=flag)
-            if flag.stop:
-                raise KeyboardInterrupt(f"({flag.signal_name}) in run {k + 1} of {len(scenarios)}; nothing written")
+        for sc, results in zip(scenarios, simulate_series(scenarios, flag), strict=False):  # stops with the runs
             runs[sc.name] = results
             out.append(residual_sway(results, t_from, window, sc.name))
+    if len(out) < len(scenarios):
+        raise KeyboardInterrupt(f"({flag.signal_name}) in run {len(out) + 1} of {len(scenarios)}; nothing written")
     files: list[Path] = []
     if out_dir is not None:
         files += _write_table(out, out_dir / "sway")

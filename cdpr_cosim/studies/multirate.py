@@ -34,7 +34,7 @@ def multirate_rows(sc: Scenario, controller_steps_ms: list[float], algorithms: t
     at the scenario's step) or "single-rate" (everything at that step); the base single-rate run first. A
     SIGTERM or Ctrl-C ends the whole study (KeyboardInterrupt), not only the run it arrives in."""
     from cdpr_cosim.metrics import summarize
-    from cdpr_cosim.run import StopFlag, simulate
+    from cdpr_cosim.run import StopFlag, simulate_series
     from cdpr_cosim.scenario import with_overrides
 
     cases = []
@@ -48,14 +48,14 @@ def multirate_rows(sc: Scenario, controller_steps_ms: list[float], algorithms: t
             cases += [(algorithm, "multi-rate", h, multi), (algorithm, "single-rate", h, with_overrides(base, step=h))]
     rows = []
     with StopFlag() as flag:  # one for all the runs
-        for k, (algorithm, kind, h, case) in enumerate(cases):
-            results = simulate(case, stop_flag=flag)
-            if flag.stop:
-                raise KeyboardInterrupt(f"({flag.signal_name}) in run {k + 1} of {len(cases)}; nothing written")
+        series = zip(cases, simulate_series([c[3] for c in cases], flag), strict=False)  # stops with the runs
+        for (algorithm, kind, h, case), results in series:
             summary = summarize(results, case)
             rows.append({"algorithm": algorithm, "controller_step_ms": h * 1e3, "plant_step_ms": case.step * 1e3,
                          "kind": kind, "status": results.status,
                          **{key: summary.get(key, float("nan")) for key, _, _ in COLUMNS}})
+    if len(rows) < len(cases):
+        raise KeyboardInterrupt(f"({flag.signal_name}) in run {len(rows) + 1} of {len(cases)}; nothing written")
     return rows
 
 
