@@ -276,6 +276,7 @@ def test_workspace_layer_is_the_equilibria_verdict_point_by_point(tmp_path) -> N
         ref = equilibria(geom, *p).distance_deg
         assert (math.isnan(d) and ref is None) or d == pytest.approx(ref, abs=1e-9), (p, d, ref)
     assert layer[0] == pytest.approx(0.6134, abs=1e-4)  # the paper's hold point: a saddle-centre 0.613 deg away
+    assert layer[4] == 0.0  # the frame's centre: the level hold point's decoupling is singular, undefined
     ws = workspace(geom, z=1.5, spacing=0.5, margin=0.5, stability_spacing=1.0)
     assert ws.stability_stride == 2 and ws.stability_grid.sum() == ws.stability_grid[::2, ::2].size
     assert np.all(np.isnan(ws.unstable_distance_deg[~ws.stability_grid]))
@@ -312,3 +313,32 @@ def test_the_sway_damping_law_is_analyzed_as_the_fmu_runs_it() -> None:
     assert paper.growth_per_second > 1.0  # the same hold point under the paper's law
     b = LinearPredictions(sc).boundary("gauss-seidel", [0.005, 0.01])
     assert b["found"] and 0.005 < b["largest_stable_step"] < 0.01
+
+
+def test_the_singular_centre_is_undefined_not_rounding_noise() -> None:
+    """At the frame's centre (2.5, 2.5) the level hold point's decoupling matrix is singular (condition number
+    ~1e27..1e31): the paper's law differentiates across the singularity there and its 'eigenvalues' were
+    rounding noise (a saddle +-575 1/s on one machine, a centre on another). Every analysis says undefined."""
+    from cdpr_cosim.analysis.closed_loop_modes import closed_loop_modes
+    from cdpr_cosim.analysis.equilibria import equilibria, stability_type, zero_dynamics_eigenvalues
+    from cdpr_cosim.model.control_law import SingularDecouplingError, require_regular_decoupling
+    from cdpr_cosim.model.geometry import preset
+    from cdpr_cosim.model.zero_dynamics import zero_dynamics
+
+    geom = preset("crossed")
+    for z in (1.5, 1.25, 0.5):
+        res = equilibria(geom, 2.5, 2.5, z)
+        hold = res.points[res.hold]
+        assert hold.stability == "undefined" and not hold.stable and np.all(np.isnan(hold.eigenvalues))
+        assert res.nearest_unstable == res.hold and res.distance_deg == 0.0
+        with pytest.raises(SingularDecouplingError, match="singular at the pose"):
+            zero_dynamics(geom, 2.5, 2.5, z)
+        with pytest.raises(SingularDecouplingError):
+            closed_loop_modes(geom, 2.5, 2.5, z, law="paper")
+    # a regular point keeps its analysis, and its condition number is the zero dynamics' own
+    zd = zero_dynamics(geom, 2.0, 2.0, 1.5)
+    assert zd.condition_number == pytest.approx(905.0, rel=1e-3)
+    assert zd.condition_number == require_regular_decoupling(geom, zd.equilibrium.pose)
+    assert stability_type(zero_dynamics_eigenvalues(geom, np.array(zd.equilibrium.pose)))[0] == "centre"
+    with pytest.raises(SingularDecouplingError, match="905"):
+        require_regular_decoupling(geom, zd.equilibrium.pose, max_condition_number=900.0)

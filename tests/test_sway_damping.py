@@ -288,3 +288,8 @@ def test_closed_loop_modes_command(tmp_path: Path) -> None:
     assert "law paper" in proc.stdout and "law sway-damping" in proc.stdout and "sampled, H = 0.001 s" in proc.stdout
     proc = cli("closed-loop-modes", "4.5", "0.5", "1.5", "--law", "sway-damping")
     assert proc.returncode == 2 and "no feasible static equilibrium" in proc.stderr and "Traceback" not in proc.stderr
+    for args in (("closed-loop-modes", "2.5", "2.5", "1.5", "--law", "paper"),
+                 ("zero-dynamics", "2.5", "2.5", "1.5", "--no-check")):
+        proc = cli(*args)  # the frame's centre: a singular decoupling, no rounding-noise eigenvalues
+        assert proc.returncode == 2 and "decoupling matrix is singular" in proc.stderr, proc
+        assert len(proc.stderr.strip().splitlines()) == 1 and not proc.stdout

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.analysis.workspace import WorkspaceMap
-from cdpr_cosim.model.control_law import control_law
+from cdpr_cosim.model.control_law import SingularDecouplingError, control_law, require_regular_decoupling
 from cdpr_cosim.model.dynamics import forward_dynamics
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.geometry import Geometry
@@ -77,13 +77,15 @@ def law_field(geom: Geometry, law: str, pose: np.ndarray, settings: SwayDampingS
               controller_geometry: Geometry | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """tau(s) (4,) [N] of the law held at the set point of the equilibrium ``pose`` (6,) (reference at rest
     there), tension limits off. ``controller_geometry`` is the controller's model (default ``geom``).
-    Raises ValueError for an unknown law, ScheduleError when the sway-damping law has no gains there."""
+    Raises ValueError for an unknown law, ScheduleError when the sway-damping law has no gains there,
+    SingularDecouplingError when the paper's law is undefined there (its decoupling matrix singular)."""
     if law not in LAWS:
         raise ValueError(f"unknown control law {law!r}; valid: {', '.join(LAWS)}")
     cg = geom if controller_geometry is None else controller_geometry
     ref = np.asarray(pose, dtype=float)[[0, 1, 2, 5]]
     zero = np.zeros(4)
     if law == "paper":
+        require_regular_decoupling(cg, pose)
         return lambda s: control_law(cg, s[:6], s[6:], ref, zero, zero, tension_min=-_NO_LIMIT,
                                      tension_max=_NO_LIMIT, max_condition_number=1e15)[0]
     sway = SwayDampingLaw(cg, settings, -_NO_LIMIT, _NO_LIMIT)
@@ -100,7 +102,8 @@ def closed_loop_modes(geom: Geometry, x: float, y: float, z: float, gamma: float
     int_0^H exp(A_p t) dt B_p of the plant's own linearization (A_p, B_p) under the equilibrium tensions.
 
     Raises:
-        EquilibriumError: no feasible equilibrium there; ScheduleError: no sway-damping gains there.
+        EquilibriumError: no feasible equilibrium there; ScheduleError: no sway-damping gains there;
+        SingularDecouplingError: the paper's law is undefined there (singular decoupling matrix).
     """
     eq = require_equilibrium(geom, x, y, z, gamma)
     pose = np.array(eq.pose, dtype=float)
@@ -141,7 +144,8 @@ def holdable(geom: Geometry, ws: WorkspaceMap, laws: Sequence[str] = LAWS,
              settings: SwayDampingSettings | None = None) -> dict[str, np.ndarray]:
     """Per law, the largest real part [1/s] of the linearized closed loop at every feasible point of ``ws``
     (its equilibrium, computed there), shape (ny, nx); NaN where the point is infeasible, +inf where the
-    sway-damping law has no gains. A point is holdable where the value is <= :data:`STABLE_TOL`."""
+    sway-damping law has no gains or the paper's decoupling matrix is singular. A point is holdable where the
+    value is <= :data:`STABLE_TOL`."""
     out = {law: np.full(ws.feasible.shape, np.nan) for law in laws}
     for j, yv in enumerate(ws.ys):
         for i, xv in enumerate(ws.xs):
@@ -152,7 +156,7 @@ def holdable(geom: Geometry, ws: WorkspaceMap, laws: Sequence[str] = LAWS,
             for law in laws:
                 try:
                     tau_of = law_field(geom, law, pose, settings)
-                except ScheduleError:
+                except (ScheduleError, SingularDecouplingError):
                     out[law][j, i] = math.inf
                     continue
 

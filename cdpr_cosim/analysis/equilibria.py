@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cdpr_cosim.model.control_law import control_law
+from cdpr_cosim.model.control_law import control_law, require_regular_decoupling
 from cdpr_cosim.model.dynamics import decoupling, forward_dynamics, wrench_matrix
 from cdpr_cosim.model.equilibrium import NEAR_STARTS, find_root, tensions_unique, violations
 from cdpr_cosim.model.geometry import Geometry
@@ -145,8 +145,10 @@ def zero_dynamics_eigenvalues(geom: Geometry, pose: np.ndarray, step: float = 1e
 
     zeta = (alpha, beta, dalpha, dbeta); the outputs held at the pose's x, y, z, gamma by the unsaturated
     control law of ``geom``, tensions applied as commanded; central differences of step ``step``.
-    Raises ValueError or numpy.linalg.LinAlgError where the law or the dynamics are undefined.
+    Raises ValueError or numpy.linalg.LinAlgError where the law or the dynamics are undefined (among them
+    :class:`~cdpr_cosim.model.control_law.SingularDecouplingError` where the decoupling matrix is singular).
     """
+    require_regular_decoupling(geom, pose)
     base = np.concatenate((np.asarray(pose, dtype=float), np.zeros(6)))
     ref = base[[0, 1, 2, 5]]
     zero4 = np.zeros(4)

@@ -135,8 +135,12 @@ def equilibria_main(args: argparse.Namespace) -> int:
     print(f"{'#':>2} {'alpha [deg]':>12} {'beta [deg]':>11}  {'tensions [N]':<30} {'feasible':>8}  "
           f"{'zero dynamics':<16} eigenvalues [1/s]")
     for i, q in enumerate(res.points):
-        scale = max(abs(w) for w in q.eigenvalues) if all(map(math.isfinite, q.eigenvalues.real)) else 1.0
-        eig = ", ".join(f"{(w.real if abs(w.real) > 1e-9 * scale else 0.0):+.3g}{w.imag:+.4g}j" for w in q.eigenvalues)
+        if all(map(math.isfinite, q.eigenvalues.real)):
+            scale = max(abs(w) for w in q.eigenvalues)
+            eig = ", ".join(f"{(w.real if abs(w.real) > 1e-9 * scale else 0.0):+.3g}{w.imag:+.4g}j"
+                            for w in q.eigenvalues)
+        else:
+            eig = "-"
         mark = " (hold point)" if i == res.hold else ""
         print(f"{i:>2} {math.degrees(q.alpha):>12.4f} {math.degrees(q.beta):>11.4f}  "
               f"{', '.join(f'{t:.1f}' for t in q.tensions):<30} {('yes' if q.feasible else 'no'):>8}  "

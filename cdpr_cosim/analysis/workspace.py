@@ -175,7 +175,8 @@ def equilibria(geom: Geometry, points: np.ndarray, gamma: float = 0.0,
 def unstable_distance(geom: Geometry, points: np.ndarray, gamma: float = 0.0, grid: int = 8) -> np.ndarray:
     """(N,) tilt distance [deg] at each position of ``points`` (N, 3) [m], yaw ``gamma`` [rad], from the hold
     point (the least tilted feasible static equilibrium) to the nearest equilibrium whose zero dynamics under
-    the paper's law are unstable; NaN where there is no feasible equilibrium or no unstable one was found.
+    the paper's law are unstable or undefined (a singular decoupling matrix there, as at a symmetric centre: 0
+    when it is the hold point); NaN where there is no feasible equilibrium or no such one was found.
 
     The layer of :func:`workspace` (what :func:`cdpr_cosim.analysis.equilibria.equilibria` computes at one
     set point, for many at once): the vectorized Newton iteration of this module from the near-level starts
@@ -216,7 +217,7 @@ def unstable_distance(geom: Geometry, points: np.ndarray, gamma: float = 0.0, gr
             try:
                 w = zero_dynamics_eigenvalues(geom, pose)
             except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
-                continue
+                w = np.full(4, np.nan + 0j)  # undefined there (e.g. a singular decoupling): not stable, as equilibria
             if not stability_type(w)[1]:
                 out[i] = distance(r)
                 break

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from cdpr_cosim.errors import UserError
+
 from .dynamics import OUTPUT_INDICES, decoupling
 from .fused_kernels import make_decoupling
 from .geometry import Geometry
@@ -38,6 +40,8 @@ __all__ = [
     "control_law",
     "gains_from_poles",
     "solve_tensions",
+    "SingularDecouplingError",
+    "require_regular_decoupling",
 ]
 
 #: Two real closed-loop poles per output (x, y, z, gamma) [1/s]: a double pole at -10 (kp = 100, kd = 20).
@@ -50,6 +54,30 @@ DEFAULT_MAX_CONDITION_NUMBER = 1e6
 #: Reported condition numbers are capped at this value (a singular matrix reports it instead of inf). The
 #: controller FMU's C core caps at the same value (``CDPR_COND_CAP`` in ``fmus/common/cdpr_model.h``).
 CONDITION_NUMBER_CAP = 1e16
+
+
+class SingularDecouplingError(UserError, ValueError):
+    """The decoupling matrix is singular at a pose: the linearizing law (A^-1) and its linearization are
+    undefined there; the message names the pose and the condition number."""
+
+
+def require_regular_decoupling(geom: Geometry, pose: ArrayLike,
+                               max_condition_number: float = DEFAULT_MAX_CONDITION_NUMBER) -> float:
+    """The 2-norm condition number of the decoupling matrix A at ``pose`` (6,) [m, rad] at rest; raises
+    :class:`SingularDecouplingError` above ``max_condition_number`` (the law's default: where the controller
+    stops inverting A). A linearization of the law there differentiates across the singularity (the
+    perturbed states invert A, the base state does not) and its eigenvalues are rounding noise."""
+    X = np.asarray(pose, dtype=float)
+    sv = np.linalg.svd(decoupling(geom, X, np.zeros(6))[0], compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0.0 else math.inf
+    if not cond <= max_condition_number:
+        where = ", ".join(f"{v:.6g}" for v in X)
+        raise SingularDecouplingError(
+            f"the decoupling matrix is singular at the pose (x, y, z, alpha, beta, gamma) = ({where}) "
+            f"(condition number {'>= ' if not cond < CONDITION_NUMBER_CAP else ''}"
+            f"{min(cond, CONDITION_NUMBER_CAP):.3g} > {max_condition_number:.3g}): the "
+            f"linearizing law and its zero dynamics are undefined there")
+    return cond
 
 
 def gains_from_poles(poles: ArrayLike = DEFAULT_POLES) -> tuple[np.ndarray, np.ndarray]:

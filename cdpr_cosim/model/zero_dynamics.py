@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cdpr_cosim.model.control_law import control_law
+from cdpr_cosim.model.control_law import control_law, require_regular_decoupling
 from cdpr_cosim.model.dynamics import state_derivative
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.geometry import Geometry
@@ -88,11 +88,11 @@ def zero_dynamics(geom: Geometry, x: float, y: float, z: float, gamma: float = 0
     """Linearize the zero dynamics at the static equilibrium of (x, y, z, gamma) [m, rad].
 
     Central differences of :func:`zero_dynamics_rhs` with the step ``step`` (rad, rad/s). Raises
-    :class:`~cdpr_cosim.model.equilibrium.EquilibriumError` where no feasible equilibrium exists.
+    :class:`~cdpr_cosim.model.equilibrium.EquilibriumError` where no feasible equilibrium exists and
+    :class:`~cdpr_cosim.model.control_law.SingularDecouplingError` where the decoupling matrix is singular at it.
     """
-    from cdpr_cosim.model.dynamics import decoupling
-
     eq = require_equilibrium(geom, x, y, z, gamma)
+    cond = require_regular_decoupling(geom, eq.pose)
     rhs = zero_dynamics_rhs(geom, eq)
     z0 = np.array([eq.pose[3], eq.pose[4], 0.0, 0.0])
     J = np.empty((4, 4))
@@ -110,8 +110,6 @@ def zero_dynamics(geom: Geometry, x: float, y: float, z: float, gamma: float = 0
         v = V[:2, 2 * m]
         v = v / v[int(np.argmax(np.abs(v)))]
         shapes[m] = v.real / np.linalg.norm(v.real)
-    A, _ = decoupling(geom, eq.pose, np.zeros(6))
-    sv = np.linalg.svd(A, compute_uv=False)
     return ZeroDynamics(
         point=np.array([x, y, z, gamma], dtype=float),
         equilibrium=eq,
@@ -122,5 +120,5 @@ def zero_dynamics(geom: Geometry, x: float, y: float, z: float, gamma: float = 0
         damped_frequencies_hz=np.abs(pairs.imag) / (2.0 * math.pi),
         damping_ratios=np.where(wn > 0.0, -pairs.real / np.where(wn > 0.0, wn, 1.0), 0.0),
         mode_shapes=shapes,
-        condition_number=float(sv[0] / sv[-1]) if sv[-1] > 0.0 else math.inf,
+        condition_number=cond,
     )
