@@ -87,6 +87,14 @@ class ModelExchangeComponent(FmuComponent):
     interface = "model-exchange"
 
     def _setup(self, integrator: Integrator | None) -> None:
+        """After the version's ``__init__`` bound ``self.dll`` (argument types set): the raw calls, the state
+        and derivative buffers."""
+        prefix, dll = f"fmi{self.fmi_version[0]}", self.dll
+        self._c_set_time = getattr(dll, prefix + "SetTime")
+        self._c_set_states = getattr(dll, prefix + "SetContinuousStates")
+        self._c_get_states = getattr(dll, prefix + "GetContinuousStates")
+        self._c_derivatives = getattr(dll, prefix + self.derivatives_function)
+        self._c_completed = getattr(dll, prefix + "CompletedIntegratorStep")
         self.integrator = integrator or Integrator()
         n = self.model_description.numberOfContinuousStates
         self.n_states = n
@@ -104,19 +112,26 @@ class ModelExchangeComponent(FmuComponent):
     # ------------------------------------------------------------------------ the version's raw calls
 
     def _set_time(self, t: float) -> int:
-        raise NotImplementedError
+        return self._c_set_time(self.handle, t)
 
     def _set_states(self) -> int:
-        raise NotImplementedError
+        return self._c_set_states(self.handle, self._x_ptr, self._n)
 
     def _get_states(self) -> int:
-        raise NotImplementedError
+        return self._c_get_states(self.handle, self._x_ptr, self._n)
 
     def _get_derivatives(self) -> int:
-        raise NotImplementedError
+        return self._c_derivatives(self.handle, self._dx_ptr, self._n)
 
     def _completed(self) -> int:
-        raise NotImplementedError
+        """CompletedIntegratorStep (noSetFMUStatePriorToCurrentPoint true); an event or terminate request is
+        an error: Model Exchange components with events are not supported."""
+        status = self._c_completed(self.handle, True, ctypes.byref(self._enter_event), ctypes.byref(self._terminate))
+        if status <= 1 and (self._enter_event.value or self._terminate.value):
+            self.log.append(LogRecord(self.name, 3, "logStatusError", "the FMU asked for event mode or to "
+                                      "terminate: events are not supported for Model Exchange components"))
+            return 3
+        return status
 
     # ------------------------------------------------------------------------------------ integration
 
@@ -265,26 +280,6 @@ class Fmi2ModelExchange(Fmi2Instance, ModelExchangeComponent):
             raise ComponentError(self.name, "fmi2 initialization", 3, self.last_error() or str(exc)) from None
         self.time = start_time
 
-    def _set_time(self, t: float) -> int:
-        return self.dll.fmi2SetTime(self.handle, t)
-
-    def _set_states(self) -> int:
-        return self.dll.fmi2SetContinuousStates(self.handle, self._x_ptr, self._n)
-
-    def _get_states(self) -> int:
-        return self.dll.fmi2GetContinuousStates(self.handle, self._x_ptr, self._n)
-
-    def _get_derivatives(self) -> int:
-        return self.dll.fmi2GetDerivatives(self.handle, self._dx_ptr, self._n)
-
-    def _completed(self) -> int:
-        status = self.dll.fmi2CompletedIntegratorStep(self.handle, 1, ctypes.byref(self._enter_event),
-                                                      ctypes.byref(self._terminate))
-        if status <= 1 and (self._enter_event.value or self._terminate.value):
-            self.log.append(LogRecord(self.name, 3, "logStatusError", "the FMU asked for event mode or to "
-                                      "terminate: events are not supported for Model Exchange components"))
-            return 3
-        return status
 
 
 class Fmi3ModelExchange(Fmi3Variables, ModelExchangeComponent):
@@ -334,23 +329,3 @@ class Fmi3ModelExchange(Fmi3Variables, ModelExchangeComponent):
             raise ComponentError(self.name, "fmi3 event mode", 3, self.last_error() or str(exc)) from None
         self.time = start_time
 
-    def _set_time(self, t: float) -> int:
-        return self.dll.fmi3SetTime(self.handle, t)
-
-    def _set_states(self) -> int:
-        return self.dll.fmi3SetContinuousStates(self.handle, self._x_ptr, self._n)
-
-    def _get_states(self) -> int:
-        return self.dll.fmi3GetContinuousStates(self.handle, self._x_ptr, self._n)
-
-    def _get_derivatives(self) -> int:
-        return self.dll.fmi3GetContinuousStateDerivatives(self.handle, self._dx_ptr, self._n)
-
-    def _completed(self) -> int:
-        status = self.dll.fmi3CompletedIntegratorStep(self.handle, True, ctypes.byref(self._enter_event),
-                                                      ctypes.byref(self._terminate))
-        if status <= 1 and (self._enter_event.value or self._terminate.value):
-            self.log.append(LogRecord(self.name, 3, "logStatusError", "the FMU asked for event mode or to "
-                                      "terminate: events are not supported for Model Exchange components"))
-            return 3
-        return status
