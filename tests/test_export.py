@@ -15,7 +15,7 @@ from fmpy.ssp.ssd import read_ssd, read_ssv
 from fmpy.validation import validate_fmu
 
 from cdpr_cosim import cli, system
-from cdpr_cosim.fmu.build import load_spec, resolve_starts
+from cdpr_cosim.fmu.build import fmi_headers_dir, load_spec, resolve_starts
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.fmu.export import ExportError, interface_problems
@@ -58,15 +58,20 @@ def test_exported_fmu_is_valid_and_complete(exports: dict, target: str, version:
     assert "documentation/index.html" in names
     for source in ("sources/cdpr_model.h", "sources/fmu_instance.h", "sources/model_vars.h", f"sources/{ident}.c"):
         assert source in names
-    wrapper = "sources/fmi3_wrapper.c" if version == "3.0" else "sources/fmi2_wrapper.c"
-    assert wrapper in names
+    wrapper = (("sources/fmi3_wrapper.c", "sources/fmi3_unsupported.c", "sources/fmi3_internal.h") if version == "3.0"
+               else ("sources/fmi2_wrapper.c",))
+    assert set(wrapper) <= set(names)
+    if version == "2.0":
+        assert not [n for n in names if n.startswith("sources/fmi3")]
     assert ("sources/buildDescription.xml" in names) == (version == "3.0")
     # the model contract is version-free: only the wrapper includes its version's headers, none are shipped,
     # and no shipped source includes the other version's
     other = "fmi2" if version == "3.0" else "fmi3"
     archive = zipfile.ZipFile(path)
     sources = [n for n in names if n.startswith("sources/") and n.endswith((".c", ".h"))]
-    assert not [n for n in sources if n.startswith(("sources/fmi2", "sources/fmi3")) and n.endswith(".h")]
+    standard = {p.name for p in fmi_headers_dir().glob("fmi*.h")}
+    assert {"fmi2Functions.h", "fmi3Functions.h"} <= standard
+    assert not [n for n in sources if n[len("sources/"):] in standard]
     assert not [n for n in sources if f'#include "{other}' in archive.read(n).decode()]
     if version == "3.0":
         files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles

@@ -40,7 +40,10 @@ if TYPE_CHECKING:
 COMMON_HEADERS = ("fmi_vars.h", "fmu_instance.h", "fmu_core.h", "cdpr_model.h", "cdpr_linalg.h", "cdpr_internal.h",
                   "cdpr_params.h")
 COMMON_SOURCES = ("fmi2_wrapper.c", "fmu_core.c")
-FMI3_SOURCES = ("fmi3_wrapper.c", "fmu_core.c")
+#: the FMI 3.0 wrapper: the API these FMUs provide, the functions they do not (each only refuses the call), and
+#: the internal header the two share (state bits, the allowed-state check)
+FMI3_HEADERS = ("fmi3_internal.h",)
+FMI3_SOURCES = ("fmi3_wrapper.c", "fmi3_unsupported.c", "fmu_core.c")
 FMI_VERSIONS = ("2.0", "3.0")
 #: -O3: the model code's fixed-size loops are unrolled and vectorized (a quarter fewer instructions per plant
 #: doStep than -O2, same results bit for bit: ISO C99 keeps every floating-point operation as written)
@@ -169,7 +172,7 @@ def stage3(spec: ModelSpec, starts: dict[str, float], directory: Path) -> None:
     (fmu_instance.h) is version-free, so the sources build with an importer's FMI 3.0 headers alone."""
     sources = directory / "sources"
     sources.mkdir(parents=True)
-    files = _source_files(spec, FMI3_SOURCES)
+    files = _source_files(spec, FMI3_HEADERS + FMI3_SOURCES)
     for name, path in files:
         shutil.copyfile(path, sources / name)
     token = instantiation_token(spec, starts)

@@ -1,8 +1,8 @@
 /*
  * fmi3_wrapper.c - the FMI 3.0 wrapper shared by every FMU of cdpr-cosim (Co-Simulation and Model Exchange).
  *
- * It implements the whole FMI 3.0 API over the same model_* functions of fmu_instance.h and the same
- * ModelData as fmi2_wrapper.c, so each model file and the model core compile unchanged for both versions:
+ * It implements the FMI 3.0 API these FMUs provide over the same model_* functions of fmu_instance.h and the
+ * same ModelData as fmi2_wrapper.c, so each model file and the model core compile unchanged for both versions:
  * the model files speak the version-free ModelStatus of fmu_instance.h (mapped to fmi3Status here) and the
  * storage indices VR_* of the generated model_vars.h; no FMI 2.0 header is involved. The FMI 3.0 value
  * references are translated by the generated table FMI3_VARS: vr -> (storage offset, element count); an
@@ -10,33 +10,19 @@
  *
  * The instance is a ModelInstance (first member, so the model files' ModelInstance* is this Instance*)
  * plus the FMI 3.0 callback and environment. This file holds what is FMI 3.0: its state machine (which
- * function is allowed in which state), its logger, the value references and array variables, the functions
- * it does not provide; the checks, the settable rules, FMU states and the step's bookkeeping are shared with
- * fmi2_wrapper.c in fmu_core.c, so that the answer to a misuse (fmi3Error, a log line naming the problem,
- * the instance unchanged) is the same. Not provided: event mode for Co-Simulation, intermediate update,
- * clocks, directional and adjoint derivatives, configuration mode (there are no structural parameters),
- * scheduled execution.
+ * function is allowed in which state), its logger, the value references and array variables; the checks,
+ * the settable rules, FMU states and the step's bookkeeping are shared with fmi2_wrapper.c in fmu_core.c, so
+ * that the answer to a misuse (fmi3Error, a log line naming the problem, the instance unchanged) is the same.
+ * The FMI 3.0 functions these FMUs do not provide (Scheduled Execution, event mode for Co-Simulation, the
+ * variable types they have none of, clocks, directional and adjoint derivatives, configuration mode, ...)
+ * are in fmi3_unsupported.c; the state bits and the allowed-state check both files use are in
+ * fmi3_internal.h.
  */
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi3Functions.h"
-#include "fmu_core.h"
+#include "fmi3_internal.h"
 
-enum {
-    MS_INSTANTIATED = 1 << 0,
-    MS_INIT = 1 << 1,
-    MS_EVENT = 1 << 2,
-    MS_CONTINUOUS = 1 << 3,
-    MS_STEP = 1 << 4,
-    MS_TERMINATED = 1 << 5,
-    MS_ERROR = 1 << 6
-};
-
-#define MS_ANY (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP | MS_TERMINATED | MS_ERROR)
-/* getting values: in Instantiated only the start values (parameters, inputs, time: FMI 3.0 state table) */
-#define MS_READABLE (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP | MS_TERMINATED | MS_ERROR)
-#define MS_WRITABLE (MS_INSTANTIATED | MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_STEP)
 #define ME_READ (MS_INIT | MS_EVENT | MS_CONTINUOUS | MS_TERMINATED | MS_ERROR)
 
 /* the states an FMU state may have been taken in (fmi3GetFMUState is refused in Error) */
@@ -82,7 +68,8 @@ void fmu_wrapper_emit(const ModelInstance *mi, ModelStatus status, const char *c
     if (inst->log_message) inst->log_message(inst->env, fmi3_status(status), category, message);
 }
 
-static int allowed(ModelInstance *inst, const char *fn, int mask) { return fmu_core_allowed(inst, &FMI3, fn, mask); }
+/* fmi3_internal.h: fmu_core_allowed with this state machine */
+int fmi3_allowed(ModelInstance *inst, const char *fn, int mask) { return fmu_core_allowed(inst, &FMI3, fn, mask); }
 
 static int is_me(ModelInstance *inst, const char *fn) { return fmu_core_is_type(inst, fn, MODEL_ME); }
 
@@ -93,7 +80,7 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3SetDebugLogging", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3SetDebugLogging", MS_ANY)) return fmi3Error;
     if (!fmu_core_not_null(inst, "fmi3SetDebugLogging", categories, nCategories, "categories")) return fmi3Error;
     inst->logging_on = loggingOn ? 1 : 0;
     return fmi3OK;
@@ -161,20 +148,6 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     return instantiate(instanceName, instantiationToken, 1, loggingOn, instanceEnvironment, logMessage);
 }
 
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
-                                               fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
-                                               fmi3InstanceEnvironment instanceEnvironment,
-                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
-                                               fmi3LockPreemptionCallback lockPreemption,
-                                               fmi3UnlockPreemptionCallback unlockPreemption) {
-    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
-    (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateScheduledExecution: this FMU does not support Scheduled Execution");
-    return NULL;
-}
-
 void fmi3FreeInstance(fmi3Instance instance) { free(instance); }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
@@ -182,7 +155,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     ModelInstance *inst = (ModelInstance *)instance;
     (void)toleranceDefined;
     (void)tolerance;
-    if (!allowed(inst, "fmi3EnterInitializationMode", MS_INSTANTIATED)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3EnterInitializationMode", MS_INSTANTIATED)) return fmi3Error;
     if (fmu_core_setup_experiment(inst, "fmi3EnterInitializationMode", startTime, stopTimeDefined, stopTime) !=
         MODEL_OK)
         return fmi3Error;
@@ -193,13 +166,13 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3ExitInitializationMode", MS_INIT)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3ExitInitializationMode", MS_INIT)) return fmi3Error;
     return fmi3_status(fmu_core_exit_initialization(inst, &FMI3));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3EnterEventMode", MS_EVENT | MS_CONTINUOUS) || !is_me(inst, "fmi3EnterEventMode"))
+    if (!fmi3_allowed(inst, "fmi3EnterEventMode", MS_EVENT | MS_CONTINUOUS) || !is_me(inst, "fmi3EnterEventMode"))
         return fmi3Error;
     inst->machine_state = MS_EVENT;
     return fmi3OK;
@@ -207,21 +180,22 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3Terminate", MS_EVENT | MS_CONTINUOUS | MS_STEP)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3Terminate", MS_EVENT | MS_CONTINUOUS | MS_STEP)) return fmi3Error;
     inst->machine_state = MS_TERMINATED;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3Reset", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3Reset", MS_ANY)) return fmi3Error;
     fmu_core_reset(inst, &FMI3);
     return fmi3OK;
 }
 
 /* ---------------------------------------------------------------- get / set */
 
-static const char *type_name(Fmi3TypeTag t) {
+/* fmi3_internal.h: a variable type's FMI 3.0 name, for log lines */
+const char *fmi3_type_name(Fmi3TypeTag t) {
     switch (t) {
     case FMI3_T_TIME:
     case FMI3_T_FLOAT64: return "Float64";
@@ -244,7 +218,7 @@ static int check_vrs(ModelInstance *inst, const char *fn, const fmi3ValueReferen
         t = FMI3_VARS[vr[k]].type == FMI3_T_TIME ? FMI3_T_FLOAT64 : FMI3_VARS[vr[k]].type;
         if (t != want) {
             FMU_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[k],
-                      FMI3_VARS[vr[k]].name, type_name(t));
+                      FMI3_VARS[vr[k]].name, fmi3_type_name(t));
             return 0;
         }
         total += FMI3_VARS[vr[k]].count;
@@ -279,7 +253,7 @@ static int check_set(ModelInstance *inst, const char *fn, const VarInfo *table, 
     ModelInstance *inst = (ModelInstance *)instance;                                          \
     size_t k, n = 0;                                                                          \
     unsigned int e;                                                                           \
-    if (!allowed(inst, fn, mask)) return fmi3Error;                                           \
+    if (!fmi3_allowed(inst, fn, mask)) return fmi3Error;                                      \
     if (!fmu_core_not_null(inst, fn, valueReferences, nValueReferences, "valueReferences") || \
         !fmu_core_not_null(inst, fn, values, nValues, "values"))                              \
         return fmi3Error
@@ -415,233 +389,43 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
     return fmi3OK;
 }
 
-/* the types this FMU has no variables of: any value reference is an error, an empty call is fine */
-static fmi3Status no_variables(fmi3Instance instance, const char *fn, int mask, const fmi3ValueReference vr[],
-                               size_t nvr) {
-    ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, fn, mask)) return fmi3Error;
-    if (!fmu_core_not_null(inst, fn, vr, nvr, "valueReferences")) return fmi3Error;
-    if (nvr > 0) {
-        if (vr[0] < FMI3_N_VARS)
-            FMU_ERROR(inst, "%s: value reference %u is '%s', a %s variable", fn, (unsigned int)vr[0],
-                      FMI3_VARS[vr[0]].name, type_name(FMI3_VARS[vr[0]].type));
-        else
-            FMU_ERROR(inst, "%s: unknown value reference %u", fn, (unsigned int)vr[0]);
-        return fmi3Error;
-    }
-    return fmi3OK;
-}
-
-#define NO_GET(T, CT)                                                                                           \
-    fmi3Status fmi3Get##T(fmi3Instance instance, const fmi3ValueReference valueReferences[],                    \
-                          size_t nValueReferences, CT values[], size_t nValues) {                              \
-        (void)values;                                                                                           \
-        (void)nValues;                                                                                          \
-        return no_variables(instance, "fmi3Get" #T, MS_READABLE, valueReferences, nValueReferences);            \
-    }
-#define NO_SET(T, CT)                                                                                           \
-    fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference valueReferences[],                    \
-                          size_t nValueReferences, const CT values[], size_t nValues) {                        \
-        (void)values;                                                                                           \
-        (void)nValues;                                                                                          \
-        return no_variables(instance, "fmi3Set" #T, MS_WRITABLE, valueReferences, nValueReferences);            \
-    }
-
-NO_GET(Float32, fmi3Float32)
-NO_GET(Int8, fmi3Int8)
-NO_GET(UInt8, fmi3UInt8)
-NO_GET(Int16, fmi3Int16)
-NO_GET(UInt16, fmi3UInt16)
-NO_GET(UInt32, fmi3UInt32)
-NO_GET(Int64, fmi3Int64)
-NO_GET(UInt64, fmi3UInt64)
-NO_GET(String, fmi3String)
-NO_SET(Float32, fmi3Float32)
-NO_SET(Int8, fmi3Int8)
-NO_SET(UInt8, fmi3UInt8)
-NO_SET(Int16, fmi3Int16)
-NO_SET(UInt16, fmi3UInt16)
-NO_SET(UInt32, fmi3UInt32)
-NO_SET(Int64, fmi3Int64)
-NO_SET(UInt64, fmi3UInt64)
-NO_SET(String, fmi3String)
-
-fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                         size_t valueSizes[], fmi3Binary values[], size_t nValues) {
-    (void)valueSizes; (void)values; (void)nValues;
-    return no_variables(instance, "fmi3GetBinary", MS_READABLE, valueReferences, nValueReferences);
-}
-
-fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
-    (void)valueSizes; (void)values; (void)nValues;
-    return no_variables(instance, "fmi3SetBinary", MS_WRITABLE, valueReferences, nValueReferences);
-}
-
-fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        fmi3Clock values[]) {
-    (void)values;
-    return no_variables(instance, "fmi3GetClock", MS_ANY, valueReferences, nValueReferences);
-}
-
-fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        const fmi3Clock values[]) {
-    (void)values;
-    return no_variables(instance, "fmi3SetClock", MS_ANY, valueReferences, nValueReferences);
-}
-
-/* ---------------------------------------------------------------- not provided */
-
-static fmi3Status not_provided(fmi3Instance instance, const char *fn, const char *why) {
-    ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, fn, MS_ANY)) return fmi3Error;
-    FMU_ERROR(inst, "%s: not provided by this FMU (%s)", fn, why);
-    return fmi3Error;
-}
-
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
-                                               size_t *nDependencies) {
-    (void)valueReference; (void)nDependencies;
-    return not_provided(instance, "fmi3GetNumberOfVariableDependencies", "providesPerElementDependencies is false");
-}
-
-fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
-                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
-                                       size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
-                                       size_t nDependencies) {
-    (void)dependent; (void)elementIndicesOfDependent; (void)independents; (void)elementIndicesOfIndependents;
-    (void)dependencyKinds; (void)nDependencies;
-    return not_provided(instance, "fmi3GetVariableDependencies", "providesPerElementDependencies is false");
-}
-
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
-                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
-                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity;
-    (void)nSensitivity;
-    return not_provided(instance, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false");
-}
-
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
-                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
-                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity;
-    (void)nSensitivity;
-    return not_provided(instance, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false");
-}
-
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
-    return not_provided(instance, "fmi3EnterConfigurationMode", "there are no structural parameters");
-}
-
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
-    return not_provided(instance, "fmi3ExitConfigurationMode", "there are no structural parameters");
-}
-
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
-    return not_provided(instance, "fmi3GetIntervalDecimal", "there are no clocks");
-}
-
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-                                   fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; (void)qualifiers;
-    return not_provided(instance, "fmi3GetIntervalFraction", "there are no clocks");
-}
-
-fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    return not_provided(instance, "fmi3GetShiftDecimal", "there are no clocks");
-}
-
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    return not_provided(instance, "fmi3GetShiftFraction", "there are no clocks");
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals;
-    return not_provided(instance, "fmi3SetIntervalDecimal", "there are no clocks");
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, const fmi3UInt64 counters[],
-                                   const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    return not_provided(instance, "fmi3SetIntervalFraction", "there are no clocks");
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, const fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    return not_provided(instance, "fmi3SetShiftDecimal", "there are no clocks");
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    return not_provided(instance, "fmi3SetShiftFraction", "there are no clocks");
-}
-
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
-    return not_provided(instance, "fmi3EvaluateDiscreteStates", "providesEvaluateDiscreteStates is false");
-}
-
-fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                    size_t nValueReferences, const fmi3Int32 orders[], fmi3Float64 values[],
-                                    size_t nValues) {
-    (void)valueReferences; (void)nValueReferences; (void)orders; (void)values; (void)nValues;
-    return not_provided(instance, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0");
-}
-
-fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
-                                      fmi3Float64 activationTime) {
-    (void)clockReference; (void)activationTime;
-    return not_provided(instance, "fmi3ActivateModelPartition", "no Scheduled Execution");
-}
-
 /* ---------------------------------------------------------------- FMU state */
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3GetFMUState", MS_ANY & ~MS_ERROR)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3GetFMUState", MS_ANY & ~MS_ERROR)) return fmi3Error;
     return fmi3_status(fmu_core_get_state(inst, &FMI3, "fmi3GetFMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3SetFMUState", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3SetFMUState", MS_ANY)) return fmi3Error;
     return fmi3_status(fmu_core_set_state(inst, &FMI3, "fmi3SetFMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3FreeFMUState", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3FreeFMUState", MS_ANY)) return fmi3Error;
     return fmi3_status(fmu_core_free_state(inst, &FMI3, "fmi3FreeFMUState", FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3SerializedFMUStateSize", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3SerializedFMUStateSize", MS_ANY)) return fmi3Error;
     return fmi3_status(fmu_core_state_size(inst, &FMI3, "fmi3SerializedFMUStateSize", FMUState, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3SerializeFMUState", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3SerializeFMUState", MS_ANY)) return fmi3Error;
     return fmi3_status(fmu_core_serialize(inst, &FMI3, "fmi3SerializeFMUState", FMUState, serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3DeserializeFMUState", MS_ANY)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3DeserializeFMUState", MS_ANY)) return fmi3Error;
     return fmi3_status(
         fmu_core_deserialize(inst, &FMI3, "fmi3DeserializeFMUState", serializedState, size, FMUState));
 }
@@ -653,7 +437,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
     ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3UpdateDiscreteStates", MS_EVENT)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3UpdateDiscreteStates", MS_EVENT)) return fmi3Error;
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
@@ -665,20 +449,13 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 
 /* ---------------------------------------------------------------- Co-Simulation */
 
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    ModelInstance *inst = (ModelInstance *)instance;
-    if (!allowed(inst, "fmi3EnterStepMode", MS_EVENT)) return fmi3Error;
-    FMU_ERROR(inst, "fmi3EnterStepMode: this FMU has no event mode (hasEventMode is false)");
-    return fmi3Error;
-}
-
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     ModelInstance *inst = (ModelInstance *)instance;
     ModelStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!allowed(inst, "fmi3DoStep", MS_STEP)) return fmi3Error;
+    if (!fmi3_allowed(inst, "fmi3DoStep", MS_STEP)) return fmi3Error;
     if (!fmu_core_not_null(inst, "fmi3DoStep", eventHandlingNeeded, 1, "eventHandlingNeeded") ||
         !fmu_core_not_null(inst, "fmi3DoStep", terminateSimulation, 1, "terminateSimulation") ||
         !fmu_core_not_null(inst, "fmi3DoStep", earlyReturn, 1, "earlyReturn") ||
@@ -697,7 +474,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 #define ME_ENTRY(fn, mask)                           \
     ModelInstance *inst = (ModelInstance *)instance; \
-    if (!allowed(inst, fn, mask) || !is_me(inst, fn)) return fmi3Error
+    if (!fmi3_allowed(inst, fn, mask) || !is_me(inst, fn)) return fmi3Error
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
     ME_ENTRY("fmi3EnterContinuousTimeMode", MS_EVENT);

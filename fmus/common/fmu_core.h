@@ -1,5 +1,6 @@
 /*
- * fmu_core.h - what the FMI 2.0 wrapper (fmi2_wrapper.c) and the FMI 3.0 wrapper (fmi3_wrapper.c) share.
+ * fmu_core.h - what the FMI 2.0 wrapper (fmi2_wrapper.c) and the FMI 3.0 wrapper (fmi3_wrapper.c with
+ * fmi3_unsupported.c) share.
  *
  * Everything here is independent of the FMI version: logging, the allowed-state check, NULL and size checks,
  * start values, reset, the lazy refresh of outputs, which variable may be set in which state, FMU state

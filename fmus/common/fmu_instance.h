@@ -55,7 +55,7 @@ typedef struct {
 typedef struct {
     ModelData d;
     int machine_state;            /* one of the MS_* bits of the wrapper's state machine (fmi2_wrapper.c or
-                                     fmi3_wrapper.c) */
+                                     fmi3_internal.h) */
     ModelInterface type;
     char name[128];
     int logging_on;
