@@ -13,6 +13,7 @@ through the same checks.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
 from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.model.sway_identify import IdentifySettings
 from cdpr_cosim.robot import load_robot, robot_geometry
 from cdpr_cosim.scenario_bounds import (
     ATOL_RANGE,
@@ -46,6 +48,7 @@ from cdpr_cosim.scenario_coupling import (
     parse_extrapolation,
     parse_real_time,
 )
+from cdpr_cosim.scenario_identify import parse_identify
 from cdpr_cosim.scenario_ssp import parse_system
 from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.timegrid import whole_multiple
@@ -129,6 +132,7 @@ class Scenario:
     max_condition_number: float = 1e6
     controller_model: dict[str, float] = field(default_factory=dict)
     law: str = "paper"
+    identify: IdentifySettings = field(default_factory=IdentifySettings)
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)
     connections: list[tuple[str, str]] = field(default_factory=list)
@@ -137,6 +141,7 @@ class Scenario:
 
 
 # ---------------------------------------------------------------------------------------------- validation
+
 
 def _where(path: str, key: str) -> str:
     return f"{path}: {key}"
@@ -252,8 +257,14 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
-    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law"), where("controller"))
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify"),
+          where("controller"))
     sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
+    if "identify" in ctrl:
+        sc.identify = parse_identify(ctrl["identify"], where("controller.identify"))
+        if sc.identify.enabled and sc.law != "sway-damping":
+            raise ScenarioError(f"{where('controller.identify')}: identification is a setting of law = "
+                                f"\"sway-damping\", not of \"{sc.law}\"")
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
     sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True,
                              high=MAX_TENSION)
@@ -466,7 +477,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "shaper_type": list(sc.shaper_type)},
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
-                       "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {})},
+                       "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {}),
+                       **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {})},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,

@@ -161,6 +161,9 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
             controller[f"pole1_{out}"], controller[f"pole2_{out}"] = sc.poles["gamma"]
     if sc.law != "paper":
         controller["law"] = LAW_CODES[sc.law]
+    if sc.identify.enabled:
+        controller.update({"identify_count": float(sc.identify.count), "identify_start": sc.identify.start,
+                           "identify_interval": sc.identify.interval, "identify_every": float(sc.identify.every)})
     trajectory = {}
     for k, name in enumerate(("x", "y", "z", "gamma")):
         trajectory[f"{name}_start"] = sc.start[k]

@@ -222,6 +222,15 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     study = load_study(args.study)
     out = Path(args.out) if args.out else Path("results") / study.name
+    if args.identify:
+        from dataclasses import replace
+
+        from cdpr_cosim.model.sway_identify import IdentifySettings
+
+        if (args.law or study.scenario.law) == "paper":
+            raise UserError("--identify: identification is a setting of the sway-damping law; add --law sway-damping "
+                            "or --law both")
+        study = replace(study, scenario=replace(study.scenario, identify=IdentifySettings(count=2)))
     if args.law is None:
         _, files = run_study(study, out)
         print((out / "robustness.md").read_text())
@@ -318,6 +327,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", help="output directory (default results/<study name>)")
     r.add_argument("--law", choices=law_choices,
                    help="control law of every case (default: the base scenario's); both: a side-by-side table")
+    r.add_argument("--identify", action="store_true",
+                   help="the sway-damping law identifies its model on line (fits at 2 s and 4 s; docs/sway_damping.md)")
     r.set_defaults(func=_cmd_robustness)
 
     s = sub.add_parser("sway", help="compare the residual sway of scenarios (e.g. with and without shaping)")

@@ -43,6 +43,7 @@ import numpy as np
 from cdpr_cosim.analysis.robustness_random import RandomSpec, census_lines, draw_cases, outcome, parse_random
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
+from cdpr_cosim.model.sway_identify import IdentifySettings
 from cdpr_cosim.output_dir import prepare_directory
 from cdpr_cosim.scenario import Scenario, ScenarioError, checked_model, load_scenario
 from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
@@ -228,6 +229,8 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once
     rows = []
     base = study.scenario if law is None else replace(study.scenario, law=law)
+    if base.law == "paper":  # identification is the sway-damping law's
+        base = replace(base, identify=IdentifySettings())
     keep = len(study.cases) <= MAX_PLOTTED_CASES
     total = len(study.cases)
     scenarios = [replace(base, controller_model=controller_model(study.scenario.preset, case),
@@ -247,7 +250,8 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
         if out_dir is not None and rows:  # a signal now is held off until the files are written
             files = _write_tables(study, rows, out_dir / "robustness",
                                   f"Interrupted ({flag.signal_name}) after {len(rows)} of {total} cases: these "
-                                  "tables cover those." if stopped else None)
+                                  "tables cover those." if stopped else None,
+                                  law_label(base) if base.identify.enabled else None)
             files.append((_plot if keep else _plot_draws)(study, rows, out_dir / "robustness.png"))
             if study.random is not None:
                 files.append(_write_draws(study, out_dir / "robustness_draws.csv"))
@@ -283,13 +287,22 @@ def _values(r: CaseResult) -> list:
             r.final_position_error_m, r.min_tension_margin_N, r.max_tilt_deg, r.residual_sway_deg, r.saturation_time_s]
 
 
-def _write_tables(study: Study, rows: list[CaseResult], stem: Path, note: str | None = None) -> list[Path]:
+def law_label(sc: Scenario) -> str:
+    """The scenario's control law as the tables name it: ``paper``, ``sway-damping`` or ``sway-damping +
+    identification``."""
+    return sc.law + (" + identification" if sc.identify.enabled else "")
+
+
+def _write_tables(study: Study, rows: list[CaseResult], stem: Path, note: str | None = None,
+                  law: str | None = None) -> list[Path]:
     with open(stem.with_suffix(".csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(_COLUMNS)
         for r in rows:
             w.writerow(_values(r))
-    lines = [f"# {study.name}", "", study.description, "",
+    described = study.description + (f"{'' if study.description.endswith('.') else '.'} Control law: {law}."
+                                      if law else "")
+    lines = [f"# {study.name}", "", described, "",
              "| case | status | max tracking error [mm] | RMS [mm] | final error [mm] | min tension margin [N] | "
              "max tilt [deg] | residual sway [deg] | saturated [s] |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -421,6 +434,8 @@ def compare_laws(study: Study, out_dir: Path) -> list[Path]:
         results[law], law_files = run_study(study, out_dir / law, law=law)
         files += law_files
 
+    names = {law: law_label(replace(study.scenario, law=law)) if law != "paper" else law for law in LAWS}
+
     def cells(r: CaseResult) -> list[str]:
         held = outcome(r) == "holds"
         status = r.status + (f" at {r.failure_time_s:.2f} s" if math.isfinite(r.failure_time_s) else "")
@@ -430,12 +445,12 @@ def compare_laws(study: Study, out_dir: Path) -> list[Path]:
         return [status, f"{1e3 * r.final_position_error_m:.3f}" if held else "-",
                 f"{r.residual_sway_deg:.4f}" if held else "-", tilt]
 
-    head = ["case"] + [f"{law}: {c}" for law in LAWS for c in ("status", "final error [mm]", "residual sway [deg]",
-                                                                 "max tilt [deg]")]
+    head = ["case"] + [f"{names[law]}: {c}" for law in LAWS
+                       for c in ("status", "final error [mm]", "residual sway [deg]", "max tilt [deg]")]
     lines = [f"# {study.name}: the two control laws", "", study.description, ""]
     if study.random is not None:
         for law in LAWS:
-            lines += [f"## {law}", "", *_census(study, results[law]), ""]
+            lines += [f"## {names[law]}", "", *_census(study, results[law]), ""]
         lines += _cross_table(study, results) + [""]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     with open(out_dir / "robustness_laws.csv", "w", newline="") as fh:
@@ -456,9 +471,10 @@ def _cross_table(study: Study, results: dict[str, list[CaseResult]]) -> list[str
     spec = study.random
     assert spec is not None
     first, second = results
+    label = {law: law_label(replace(study.scenario, law=law)) if law != "paper" else law for law in results}
     pairs = [(outcome(a) == "holds", outcome(b) == "holds")
              for a, b in zip(results[first][-spec.draws:], results[second][-spec.draws:], strict=True)]
-    cells = [("both hold", (True, True)), (f"only {first} holds", (True, False)),
-             (f"only {second} holds", (False, True)), ("neither holds", (False, False))]
+    cells = [("both hold", (True, True)), (f"only {label[first]} holds", (True, False)),
+             (f"only {label[second]} holds", (False, True)), ("neither holds", (False, False))]
     return [f"### the drawn cases, law by law: {spec.draws} cases", "", "| | cases |", "|---|---|",
             *(f"| {name} | {pairs.count(key)} |" for name, key in cells)]

@@ -75,6 +75,7 @@ def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
         lines.append(f"#define N_{short}_ALLOC {max(count, 1)}")
     lines.append(f"#define N_STATES {len(spec.states)}")
     lines.append(f"#define N_STATES_ALLOC {max(len(spec.states), 1)}")
+    lines.append(f"#define N_PRIVATE_REAL_ALLOC {max(spec.private_reals, 1)}")
     lines.append("")
     for var in spec.variables:
         lines.append(f"#define {var.c_name} {var.vr}  /* {var.type} {var.name} */")

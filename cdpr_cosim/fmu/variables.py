@@ -1,7 +1,9 @@
 """The variable table of an FMU: the one declaration its modelDescription.xml and C header come from.
 
 Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the model (``model_identifier``,
-``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``); each
+``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``,
+``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
+controller's identification samples; default 0); each
 ``[[variable]]`` entry declares one variable, or a family of them with ``foreach`` (the cartesian product of
 the listed values, substituted into ``{key}`` placeholders of ``name`` and ``description``; the value
 ``"cables"`` instead of a list stands for 1..n, the number of cables the table is expanded for: 4, or the n of
@@ -35,7 +37,7 @@ CABLES = "cables"
 FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
-    "equilibrium_at", "variable",
+    "equilibrium_at", "variable", "private_reals",
 }
 VARIABLE_KEYS = {
     "name", "foreach", "type", "causality", "variability", "unit", "start", "min", "max",
@@ -80,6 +82,12 @@ class Variable:
         return None
 
 
+def _private_reals(value: object, path: Path) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1_000_000:
+        raise VariableTableError(f"{path}: 'private_reals' must be an integer in 0..1000000, got {value!r}")
+    return value
+
+
 @dataclass
 class ModelSpec:
     """A whole variable table, expanded: what the generators need."""
@@ -94,6 +102,8 @@ class ModelSpec:
     variables: list[Variable] = field(default_factory=list)
     #: the number of cables n the table was expanded for (``foreach`` value ``"cables"``)
     ncables: int = 4
+    #: model-private doubles of the instance's state (ModelData.private_r), no variables
+    private_reals: int = 0
 
     def by_name(self) -> dict[str, Variable]:
         return {v.name: v for v in self.variables}
@@ -182,6 +192,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         model_identifier=data["model_identifier"], description=data["description"], interfaces=interfaces,
         sources=data.get("sources", []), common_sources=data.get("common_sources", []),
         directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
+        private_reals=_private_reals(data.get("private_reals", 0), path),
     )
     entries = [(e, f"{path}: variable #{n + 1}") for n, e in enumerate(data.get("variable", []))]
     for inc in data.get("include", []):

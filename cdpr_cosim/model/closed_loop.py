@@ -59,6 +59,7 @@ from .references import (
     quintic_reference_at,
 )
 from .sway_damping import LAWS, SwayDampingLaw, SwayDampingSettings
+from .sway_identify import IdentifySettings
 from .validation import finite_vector, positive_float, step_count, tension_noise_rows
 
 __all__ = [
@@ -115,6 +116,7 @@ def simulate_sampled(
     reference: ReferenceFunction | None = None,
     law: str = "paper",
     law_settings: SwayDampingSettings | None = None,
+    identify: IdentifySettings | None = None,
 ) -> ClosedLoopResult:
     """The sampled closed loop, as a co-simulation with exchange step H = ``exchange_step`` runs it.
 
@@ -146,6 +148,8 @@ def simulate_sampled(
             (:class:`~cdpr_cosim.model.sway_damping.SwayDampingLaw` with ``law_settings``, default
             :class:`~cdpr_cosim.model.sway_damping.SwayDampingSettings`; ``poles`` and
             ``max_condition_number`` are not used by it): the controller FMU's ``law`` 0 or 1.
+        identify: the sway-damping law's on-line identification of its model
+            (:class:`~cdpr_cosim.model.sway_identify.IdentifySettings`; default off).
 
     Returns:
         :class:`~cdpr_cosim.model.closed_loop_result.ClosedLoopResult` with ``mode = "sampled"``.
@@ -167,7 +171,9 @@ def simulate_sampled(
         geom, controller_geometry, start, initial_state, poles, tension_min, tension_max, max_condition_number
     )
     if law != "paper":
-        ctrl = _sway_law(law, geom, controller_geometry, law_settings, tension_min, tension_max)
+        ctrl = _sway_law(law, geom, controller_geometry, law_settings, tension_min, tension_max, identify, H)
+    elif identify is not None and identify.enabled:
+        raise ValueError("identification is a setting of the sway-damping law, not of the paper's law")
 
     time = np.arange(n + 1) * H
     ref = _reference_on_grid(time, reference, start, end, t_start, duration)
@@ -346,13 +352,15 @@ def _setup_loop(
 
 
 def _sway_law(law: str, geom: Geometry | None, controller_geometry: Geometry | None,
-              settings: SwayDampingSettings | None, tension_min: float, tension_max: float) -> SwayDampingLaw:
-    """The sway-damping law object for a sampled loop (``law`` must be one of the controller's laws)."""
+              settings: SwayDampingSettings | None, tension_min: float, tension_max: float,
+              identify: IdentifySettings | None = None, step: float | None = None) -> SwayDampingLaw:
+    """The sway-damping law object for a sampled loop of exchange step ``step`` [s] (``law`` must be one of
+    the controller's laws)."""
     if law not in LAWS:
         raise ValueError(f"unknown control law {law!r}; valid: {', '.join(LAWS)}")
     geom = preset() if geom is None else geom
     return SwayDampingLaw(geom if controller_geometry is None else controller_geometry, settings, tension_min,
-                          tension_max)
+                          tension_max, identify=identify, step=step)
 
 
 def _reference_on_grid(

@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike
 
 from .dynamics import forward_dynamics, wrench_matrix
 from .geometry import Geometry
+from .sway_identify import IdentifySettings, ModelIdentifier, corrected_geometry
 
 __all__ = [
     "LAWS",
@@ -355,7 +356,8 @@ class SwayDampingLaw:
     """
 
     def __init__(self, geom: Geometry, settings: SwayDampingSettings | None = None, tension_min: float = 1.0,
-                 tension_max: float = 500.0) -> None:
+                 tension_max: float = 500.0, *, identify: IdentifySettings | None = None,
+                 step: float | None = None) -> None:
         if not (math.isfinite(tension_min) and math.isfinite(tension_max) and tension_min < tension_max):
             raise ValueError(f"need finite tension_min < tension_max, got {tension_min}, {tension_max}")
         self.geom = geom
@@ -364,6 +366,14 @@ class SwayDampingLaw:
         self.schedule: Schedule | None = None
         #: number of schedules computed so far
         self.count = 0
+        #: the on-line identification of the model (None: off), see :mod:`cdpr_cosim.model.sway_identify`
+        self.identifier: ModelIdentifier | None = None
+        if identify is not None and identify.enabled:
+            if step is None or not (math.isfinite(step) and step > 0.0):
+                raise ValueError(f"identification needs the exchange step (> 0 s), got {step!r}")
+            self.identifier = ModelIdentifier(geom, identify)
+        self.step = step
+        self._calls = 0
 
     def start(self, s: ArrayLike, pos: ArrayLike) -> None:
         """Initialization: the schedule at the reference ``pos`` from the measured tilt s[3:5]."""
@@ -412,10 +422,37 @@ class SwayDampingLaw:
         tau = np.where(tau >= self.tension_min, np.minimum(tau, self.tension_max), self.tension_min)
         return tau, cond, singular or clipped, singular
 
+    def refit(self, t: float, pos: ArrayLike) -> None:
+        """Identification due at t [s]: fit the model to the samples so far and, when the fit is admissible and
+        the corrected model has gains at the reference ``pos``, use both (else keep model and gains)."""
+        assert self.identifier is not None and self.schedule is not None
+        theta = self.identifier.identify(t)
+        if theta is None:
+            return
+        geom = corrected_geometry(self.identifier.geom, theta)
+        try:
+            schedule = compute_schedule(geom, pos, self.schedule.tilt, self.settings)
+        except ScheduleError:
+            return
+        self.geom, self.schedule = geom, schedule
+        self.count += 1
+        self.identifier.accept(theta)
+
     def __call__(self, s: Sequence[float], pos: Sequence[float], vel: Sequence[float],
                  acc: Sequence[float]) -> tuple[np.ndarray, float, bool, bool]:
+        ident = self.identifier
+        if ident is not None and self.schedule is not None:
+            assert self.step is not None
+            ident.record(np.asarray(s, dtype=float), self.step)
+            t = self._calls * self.step
+            if ident.due(t):
+                self.refit(t, pos)
+        self._calls += 1
         if self.schedule is None:
             self.start(s, pos)
         else:
             self.advance(pos, vel)
-        return self.output(s, pos, vel, acc)
+        out = self.output(s, pos, vel, acc)
+        if ident is not None:
+            ident.commanded(np.asarray(s, dtype=float), out[0])
+        return out

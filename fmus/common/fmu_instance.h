@@ -43,6 +43,9 @@ typedef struct {
                                      last model_update); cleared by every model_update */
     int scratch_i[MODEL_SCRATCH]; /* model-private persistent integers (counters, flags) */
     double scratch_r[MODEL_SCRATCH];
+    /* model-private persistent doubles that are no variable (variables.toml's private_reals; e.g. the
+     * controller's identification samples) */
+    double private_r[N_PRIVATE_REAL_ALLOC];
     /* Model-private values derived from the parameters alone (e.g. an inverse inertia), so that a model need
      * not recompute them every step. The wrapper clears cache_valid whenever a parameter may have changed
      * (start values, reset, any set of a non-input, an FMU state restored); the model refills the cache

@@ -76,8 +76,7 @@ ModelStatus model_update(ModelInstance *inst) {
 }
 
 ModelStatus model_do_step(ModelInstance *inst, double h) {
-    (void)h;
-    if (sway_law_selected(inst)) sway_law_step(inst);
+    if (sway_law_selected(inst)) sway_law_step(inst, h);
     return MODEL_OK;
 }
 

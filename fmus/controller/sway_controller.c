@@ -16,6 +16,7 @@
 #include "fmu_instance.h"
 #include "sway_controller.h"
 #include "sway_damping.h"
+#include "sway_identify.h"
 
 static const unsigned int MEASURED_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
                                            VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
@@ -29,10 +30,40 @@ static const unsigned int WEIGHT_VRS[9] = {VR_LQR_POSITION_SCALE, VR_LQR_YAW_SCA
                                            VR_LQR_VELOCITY_SCALE, VR_LQR_YAW_RATE_SCALE, VR_LQR_TILT_RATE_SCALE,
                                            VR_LQR_TENSION_SCALE,  VR_LQR_INTERNAL_PENALTY, VR_LQR_DECAY};
 
-/* scratch_i[SCRATCH_FAILING]: 1 while the schedule could not be updated (logged once per streak) */
+/* scratch_i[SCRATCH_FAILING]: 1 while the schedule could not be updated (logged once per streak);
+ * scratch_i[SCRATCH_STEPS]: the communication points whose command the identification has seen */
 #define SCRATCH_FAILING 0
+#define SCRATCH_STEPS 1
+
+/* the identified correction theta, in the order of sway_identify.h */
+static const unsigned int THETA_VRS[SWAY_ID_NTHETA] = {
+    VR_IDENTIFIED_ANCHOR_OFFSET_1_X, VR_IDENTIFIED_ANCHOR_OFFSET_1_Y, VR_IDENTIFIED_ANCHOR_OFFSET_1_Z,
+    VR_IDENTIFIED_ANCHOR_OFFSET_2_X, VR_IDENTIFIED_ANCHOR_OFFSET_2_Y, VR_IDENTIFIED_ANCHOR_OFFSET_2_Z,
+    VR_IDENTIFIED_ANCHOR_OFFSET_3_X, VR_IDENTIFIED_ANCHOR_OFFSET_3_Y, VR_IDENTIFIED_ANCHOR_OFFSET_3_Z,
+    VR_IDENTIFIED_ANCHOR_OFFSET_4_X, VR_IDENTIFIED_ANCHOR_OFFSET_4_Y, VR_IDENTIFIED_ANCHOR_OFFSET_4_Z,
+    VR_IDENTIFIED_MASS_CHANGE,        VR_IDENTIFIED_COM_SHIFT_X,        VR_IDENTIFIED_COM_SHIFT_Y,
+    VR_IDENTIFIED_COM_SHIFT_Z,        VR_IDENTIFIED_INERTIA_CHANGE_XX,  VR_IDENTIFIED_INERTIA_CHANGE_YY,
+    VR_IDENTIFIED_INERTIA_CHANGE_ZZ,  VR_IDENTIFIED_INERTIA_CHANGE_XY,  VR_IDENTIFIED_INERTIA_CHANGE_XZ,
+    VR_IDENTIFIED_INERTIA_CHANGE_YZ};
 
 int sway_law_selected(const ModelInstance *inst) { return inst->d.r[VR_LAW] == 1.0; }
+
+static int identifying(const ModelInstance *inst) { return inst->d.r[VR_IDENTIFY_COUNT] > 0.0; }
+
+/* The controller's model: the parameters, corrected by the identified theta once a fit has been used. */
+static void model_of(ModelInstance *inst, CdprParams *p)
+{
+    CdprParams base;
+    double theta[SWAY_ID_NTHETA];
+    int j;
+    cdpr_params_cached(&inst->d, &base);
+    if (!(inst->d.r[VR_IDENTIFY_ACCEPTED] > 0.0)) {
+        *p = base;
+        return;
+    }
+    for (j = 0; j < SWAY_ID_NTHETA; j++) theta[j] = inst->d.r[THETA_VRS[j]];
+    if (sway_id_corrected(&base, theta, p) != 0) *p = base; /* cannot happen: admissible when used */
+}
 
 static void weights_of(const double *r, SwayWeights *w)
 {
@@ -95,6 +126,79 @@ static const char *failure_text(int code)
     }
 }
 
+/* tau clipped to [lo, hi] (NaN to lo), as the outputs are: the command the plant receives. */
+static void clipped(double tau[4], double lo, double hi)
+{
+    int k;
+    for (k = 0; k < 4; k++) tau[k] = tau[k] >= lo ? (tau[k] > hi ? hi : tau[k]) : lo;
+}
+
+/* The identification's previous step (measured state, command) in the private state: the command the
+ * outputs give at this communication point for the current inputs and gains. */
+static void remember_command(ModelInstance *inst, const CdprParams *p, const SwaySchedule *sc, const double s[12],
+                             const double pos[4], const double vel[4], const double acc[4])
+{
+    double *prev = inst->d.private_r + SWAY_ID_MAX_SAMPLES * SWAY_ID_ROW, tau[4], cond;
+    int singular, k;
+    sway_tensions(p, sc, s, pos, vel, acc, tau, &cond, &singular);
+    clipped(tau, inst->d.r[VR_TENSION_MIN], inst->d.r[VR_TENSION_MAX]);
+    for (k = 0; k < 12; k++) prev[k] = s[k];
+    for (k = 0; k < 4; k++) prev[12 + k] = tau[k];
+    inst->d.scratch_i[SCRATCH_STEPS] += 1;
+}
+
+/* The sample of the step of length h that ended with the measured state s, when one is due. */
+static void record_sample(ModelInstance *inst, const double s[12], double h)
+{
+    double *r = inst->d.r, *prev = inst->d.private_r + SWAY_ID_MAX_SAMPLES * SWAY_ID_ROW, *row;
+    int n = (int)r[VR_IDENTIFY_SAMPLES], every = (int)r[VR_IDENTIFY_EVERY], k;
+    if (inst->d.scratch_i[SCRATCH_STEPS] < 1 || (inst->d.scratch_i[SCRATCH_STEPS] - 1) % every != 0 ||
+        n >= SWAY_ID_MAX_SAMPLES)
+        return;
+    row = inst->d.private_r + (long)n * SWAY_ID_ROW;
+    for (k = 0; k < 12; k++) row[k] = 0.5 * (prev[k] + s[k]);
+    for (k = 0; k < 6; k++) row[12 + k] = (s[6 + k] - prev[6 + k]) / h;
+    for (k = 0; k < 4; k++) row[18 + k] = prev[12 + k];
+    r[VR_IDENTIFY_SAMPLES] = n + 1;
+}
+
+/* A fit due at t: fit, and use the corrected model and its gains at pos when the fit is admissible and the law
+ * has gains there (guess: the current schedule's tilt); otherwise keep both. */
+static void refit(ModelInstance *inst, double t, const double pos[4], SwaySchedule *sc)
+{
+    CdprParams base, corrected;
+    SwayWeights w;
+    SwaySchedule next;
+    double *r = inst->d.r, theta[SWAY_ID_NTHETA], before, after, variance;
+    int j, n = (int)r[VR_IDENTIFY_SAMPLES], ok;
+    cdpr_params_cached(&inst->d, &base);
+    for (j = 0; j < SWAY_ID_NTHETA; j++) theta[j] = r[THETA_VRS[j]];
+    r[VR_IDENTIFY_FITS] += 1.0;
+    ok = sway_id_identify(&base, theta, inst->d.private_r, n, &before, &after, &variance) &&
+         sway_id_corrected(&base, theta, &corrected) == 0;
+    if (ok) {
+        weights_of(r, &w);
+        ok = sway_schedule(&corrected, pos, sc->tilt, &w, &next) == SWAY_OK;
+    }
+    if (!ok) {
+        fmu_log(inst, MODEL_OK, "logEvents",
+                "t = %g: sway-damping law: the fit of the model to %d samples is not used (misfit %g -> %g with a "
+                "noise variance of %g: not significant, or outside the bounds, or no gains on the corrected model); "
+                "model and gains kept", t, n, before, after, variance);
+        return;
+    }
+    for (j = 0; j < SWAY_ID_NTHETA; j++) r[THETA_VRS[j]] = theta[j];
+    r[VR_IDENTIFY_ACCEPTED] += 1.0;
+    store(&inst->d, &next);
+    *sc = next;
+    inst->d.outputs_stale = 1;
+    fmu_log(inst, MODEL_OK, "logEvents",
+            "t = %g: sway-damping law: model fitted to %d samples (misfit %g -> %g), gains redesigned on it", t, n,
+            before, after);
+}
+
+static int whole_number(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
+
 int sway_law_initialize(ModelInstance *inst)
 {
     CdprParams p;
@@ -121,11 +225,23 @@ int sway_law_initialize(ModelInstance *inst)
                 r[VR_SCHEDULE_ANGLE]);
         return -1;
     }
+    if (!whole_number(r[VR_IDENTIFY_COUNT], 0.0, 100.0) || !whole_number(r[VR_IDENTIFY_EVERY], 1.0, 1e9) ||
+        !(r[VR_IDENTIFY_START] > 0.0 && isfinite(r[VR_IDENTIFY_START])) ||
+        !(r[VR_IDENTIFY_INTERVAL] > 0.0 && isfinite(r[VR_IDENTIFY_INTERVAL]))) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameters 'identify_count' = %g (an integer 0..100), 'identify_every' = %g (an integer >= 1), "
+                "'identify_start' = %g and 'identify_interval' = %g (> 0 s)", r[VR_IDENTIFY_COUNT],
+                r[VR_IDENTIFY_EVERY], r[VR_IDENTIFY_START], r[VR_IDENTIFY_INTERVAL]);
+        return -1;
+    }
     cdpr_params_cached(&inst->d, &p);
     weights_of(r, &w);
     inputs_of(r, s, pos, vel, acc);
     r[VR_SCHEDULE_COUNT] = 0.0;
     inst->d.scratch_i[SCRATCH_FAILING] = 0;
+    inst->d.scratch_i[SCRATCH_STEPS] = 0;
+    for (k = 0; k < SWAY_ID_NTHETA; k++) r[THETA_VRS[k]] = 0.0;
+    r[VR_IDENTIFY_FITS] = r[VR_IDENTIFY_ACCEPTED] = r[VR_IDENTIFY_SAMPLES] = 0.0;
     code = sway_schedule(&p, pos, s + 3, &w, &sc);
     if (code != SWAY_OK) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "sway-damping law: no gains at the reference (%g, %g, %g, %g): %s",
@@ -133,6 +249,7 @@ int sway_law_initialize(ModelInstance *inst)
         return -1;
     }
     store(&inst->d, &sc);
+    if (identifying(inst)) remember_command(inst, &p, &sc, s, pos, vel, acc);
     fmu_log(inst, MODEL_OK, "logEvents", "sway-damping law: gains at (%g, %g, %g, %g), equilibrium tilt (%g, %g) rad",
             pos[0], pos[1], pos[2], pos[3], sc.tilt[0], sc.tilt[1]);
     return 0;
@@ -145,7 +262,7 @@ int sway_law_update(ModelInstance *inst)
     double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], tau[4], cond, lo = r[VR_TENSION_MIN],
            hi = r[VR_TENSION_MAX];
     int singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
-    cdpr_params_cached(&inst->d, &p);
+    model_of(inst, &p);
     inputs_of(r, s, pos, vel, acc);
     if (r[VR_SCHEDULE_COUNT] > 0.0) {
         load(&inst->d, &sc);
@@ -175,35 +292,45 @@ int sway_law_update(ModelInstance *inst)
     return 0;
 }
 
-void sway_law_step(ModelInstance *inst)
+void sway_law_step(ModelInstance *inst, double h)
 {
     CdprParams p;
     SwayWeights w;
     SwaySchedule sc, next;
-    double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], guess[2];
-    int code;
+    double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], guess[2], t = inst->d.time + h;
+    int code, ident = identifying(inst);
     if (!(r[VR_SCHEDULE_COUNT] > 0.0)) return;
     inputs_of(r, s, pos, vel, acc);
     load(&inst->d, &sc);
-    if (!sway_needs_update(&sc, pos, vel, r[VR_SCHEDULE_DISTANCE], r[VR_SCHEDULE_ANGLE])) return;
-    cdpr_params_cached(&inst->d, &p);
-    weights_of(r, &w);
-    sway_tilt_guess(&sc, pos, guess);
-    code = sway_schedule(&p, pos, guess, &w, &next);
-    /* a root far from the extrapolated tilt is another equilibrium branch (the model's branch folds or ends):
-     * keep the gains of the branch the platform is on rather than jump */
-    if (code == SWAY_OK && (fabs(next.tilt[0] - guess[0]) > SWAY_MAX_TILT_JUMP || fabs(next.tilt[1] - guess[1]) > SWAY_MAX_TILT_JUMP))
-        code = SWAY_OTHER_BRANCH;
-    if (code == SWAY_OK) {
-        store(&inst->d, &next);
-        inst->d.outputs_stale = 1;
-        if (inst->d.scratch_i[SCRATCH_FAILING])
-            fmu_log(inst, MODEL_OK, "logEvents", "t = %g: sway-damping gains updated again", inst->d.time);
-        inst->d.scratch_i[SCRATCH_FAILING] = 0;
-    } else if (!inst->d.scratch_i[SCRATCH_FAILING]) {
-        fmu_log(inst, MODEL_WARNING, "logStatusWarning",
-                "t = %g: sway-damping gains not updated at the reference (%g, %g, %g, %g), the previous ones are kept: %s",
-                inst->d.time, pos[0], pos[1], pos[2], pos[3], failure_text(code));
-        inst->d.scratch_i[SCRATCH_FAILING] = 1;
+    if (ident) {
+        record_sample(inst, s, h);
+        if (r[VR_IDENTIFY_FITS] < r[VR_IDENTIFY_COUNT] &&
+            t >= r[VR_IDENTIFY_START] + r[VR_IDENTIFY_FITS] * r[VR_IDENTIFY_INTERVAL] - 1e-9)
+            refit(inst, t, pos, &sc);
     }
+    model_of(inst, &p);
+    if (sway_needs_update(&sc, pos, vel, r[VR_SCHEDULE_DISTANCE], r[VR_SCHEDULE_ANGLE])) {
+        weights_of(r, &w);
+        sway_tilt_guess(&sc, pos, guess);
+        code = sway_schedule(&p, pos, guess, &w, &next);
+        /* a root far from the extrapolated tilt is another equilibrium branch (the model's branch folds or
+         * ends): keep the gains of the branch the platform is on rather than jump */
+        if (code == SWAY_OK && (fabs(next.tilt[0] - guess[0]) > SWAY_MAX_TILT_JUMP ||
+                                fabs(next.tilt[1] - guess[1]) > SWAY_MAX_TILT_JUMP))
+            code = SWAY_OTHER_BRANCH;
+        if (code == SWAY_OK) {
+            store(&inst->d, &next);
+            sc = next;
+            inst->d.outputs_stale = 1;
+            if (inst->d.scratch_i[SCRATCH_FAILING])
+                fmu_log(inst, MODEL_OK, "logEvents", "t = %g: sway-damping gains updated again", inst->d.time);
+            inst->d.scratch_i[SCRATCH_FAILING] = 0;
+        } else if (!inst->d.scratch_i[SCRATCH_FAILING]) {
+            fmu_log(inst, MODEL_WARNING, "logStatusWarning",
+                    "t = %g: sway-damping gains not updated at the reference (%g, %g, %g, %g), the previous ones are "
+                    "kept: %s", inst->d.time, pos[0], pos[1], pos[2], pos[3], failure_text(code));
+            inst->d.scratch_i[SCRATCH_FAILING] = 1;
+        }
+    }
+    if (ident) remember_command(inst, &p, &sc, s, pos, vel, acc);
 }

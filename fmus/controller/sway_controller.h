@@ -13,7 +13,9 @@ int sway_law_selected(const ModelInstance *inst);
 int sway_law_initialize(ModelInstance *inst);
 /* The outputs (tensions, condition number, saturated, singular) from the inputs and the current gains. */
 int sway_law_update(ModelInstance *inst);
-/* doStep: recompute the gains when the reference has moved (see sway_needs_update in sway_damping.h). */
-void sway_law_step(ModelInstance *inst);
+/* doStep of length h: with identify_count > 0 keep a sample and, when one is due, fit the model and redesign
+ * the gains on it (sway_identify.h); recompute the gains when the reference has moved (see sway_needs_update
+ * in sway_damping.h). */
+void sway_law_step(ModelInstance *inst, double h);
 
 #endif

@@ -1,0 +1,27 @@
+"""The scenario key ``[controller] identify``: the sway-damping law's on-line identification of its model
+(:class:`~cdpr_cosim.model.sway_identify.IdentifySettings`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from cdpr_cosim.model.sway_identify import IdentifySettings
+from cdpr_cosim.scenario_bounds import MAX_TIME
+from cdpr_cosim.validation import check_keys, expect_integer, expect_number, expect_table
+
+__all__ = ["parse_identify"]
+
+
+def parse_identify(value: Any, where: str) -> IdentifySettings:
+    """``true`` (fits at 2 s and 4 s), ``false``, or a table of ``count`` (default 2), ``start``, ``interval``
+    [s] and ``every``; ScenarioError naming ``where`` and the key otherwise."""
+    if isinstance(value, bool):
+        return IdentifySettings(count=2) if value else IdentifySettings()
+    table = expect_table(value, where)
+    check_keys(table, ("count", "start", "interval", "every"), where)
+    d = IdentifySettings()
+    return IdentifySettings(
+        count=expect_integer(table.get("count", 2), f"{where}.count", 0, 100),
+        start=expect_number(table.get("start", d.start), f"{where}.start", positive=True, high=MAX_TIME),
+        interval=expect_number(table.get("interval", d.interval), f"{where}.interval", positive=True, high=MAX_TIME),
+        every=expect_integer(table.get("every", d.every), f"{where}.every", 1, 1_000_000_000))
