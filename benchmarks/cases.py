@@ -17,6 +17,7 @@ from collections.abc import Callable
 from benchmarks import plans
 from benchmarks.cases_closed_loop import case_fmpy_loop, case_libcosim, case_numpy_closed_loop, case_ours
 from benchmarks.cases_floor import case_floor_c, case_floor_python, case_numpy_plant, case_plant_fmu
+from benchmarks.harness import ROOT
 from cdpr_cosim.model.closed_loop import rk4_substeps
 
 #: the closed loop's components, in plan order (Gauss-Seidel)
@@ -91,6 +92,9 @@ def child(spec: dict) -> dict:
     return result
 
 
+SCENARIOS = ROOT / "scenarios"
+
+
 def nominal_cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
     """The timed cases of the nominal scenario over ``stop_time`` [s]: label -> (case, cfg, description)."""
     base = {"stop_time": stop_time}
@@ -105,6 +109,11 @@ def nominal_cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
                                "our master, Jacobi, engine python"),
         "ours_gs_native_fmi3": ("ours", {**base, "algorithm": "gauss-seidel", "engine": "native", "fmi": "3.0"},
                                 "our master, Gauss-Seidel, engine native, the three FMUs as FMI 3.0"),
+        "ours_gs_native_sway": ("ours", {**base, "scenario_file": str(SCENARIOS / "damped_nominal.toml")},
+                                "our master, Gauss-Seidel, native, the sway-damping law (damped_nominal.toml)"),
+        "ours_gs_native_identify": ("ours", {**base, "scenario_file": str(SCENARIOS / "identify_wrong_model.toml")},
+                                    "our master, Gauss-Seidel, native, the sway-damping law with a wrong model "
+                                    "that it identifies at 2 s and 4 s (identify_wrong_model.toml)"),
         "libcosim": ("libcosim", base, "OSP libcosim (libcosimpy), fixed-step, time-series observer"),
         "fmpy_loop": ("fmpy_loop", base, "FMPy FMU2Slave loop, lists, Gauss-Seidel"),
         "floor_python": ("floor_python", base, "floor: 3 ctypes doSteps per step from Python"),

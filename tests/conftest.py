@@ -301,6 +301,21 @@ def random_geometry_overrides(rng: np.random.Generator, geom) -> dict[str, float
     return values
 
 
+def trajectory_reference(res, step: float):  # noqa: ANN001, ANN201
+    """The trajectory FMU's recorded outputs of a co-simulation as a reference function t -> (pos, vel, acc)
+    for :func:`cdpr_cosim.model.closed_loop.simulate_sampled` (t on the grid of exchange step ``step`` [s]): the
+    NumPy loop then follows exactly the values the controller FMU was given."""
+    ref = [res.stack([f"trajectory.{c}" for c in cols]) for cols in (
+        ("x_des", "y_des", "z_des", "gamma_des"), ("vx_des", "vy_des", "vz_des", "dgamma_des"),
+        ("ax_des", "ay_des", "az_des", "ddgamma_des"))]
+
+    def reference(t):  # noqa: ANN001, ANN202
+        k = np.rint(np.asarray(t) / step).astype(int)
+        return ref[0][k], ref[1][k], ref[2][k]
+
+    return reference
+
+
 @pytest.fixture(autouse=True)
 def _working_directory_unchanged():
     """No test may leave the process in another working directory (later tests name files relative to it)."""

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import trajectory_reference
 
 from cdpr_cosim import system
 from cdpr_cosim.analysis.closed_loop_modes import closed_loop_modes
@@ -97,13 +98,7 @@ def test_cosimulation_equals_the_numpy_sampled_loop() -> None:
     sc = dataclasses.replace(load_scenario(SCENARIOS / "damped_fast.toml"), stop_time=2.0)
     res = simulate(sc)
     assert res.status == "completed"
-    ref = [res.stack([f"trajectory.{c}" for c in cols]) for cols in (
-        ("x_des", "y_des", "z_des", "gamma_des"), ("vx_des", "vy_des", "vz_des", "dgamma_des"),
-        ("ax_des", "ay_des", "az_des", "ddgamma_des"))]
-
-    def reference(t):  # noqa: ANN001, ANN202
-        k = np.rint(np.asarray(t) / sc.step).astype(int)
-        return ref[0][k], ref[1][k], ref[2][k]
+    reference = trajectory_reference(res, sc.step)
 
     loop = simulate_sampled(start=sc.start, end=sc.end, duration=sc.duration, stop_time=sc.stop_time,
                             law="sway-damping", reference=reference)

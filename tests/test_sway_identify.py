@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import trajectory_reference
 
 from cdpr_cosim import system
 from cdpr_cosim.analysis.robustness import controller_model, load_study
@@ -78,13 +79,7 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_accepted", "identify_samples"])
     assert res.status == "completed"
     assert theta[N_THETA:].tolist() == [2.0, 2.0, 500.0]  # 600 steps of 10 ms, the first 500 kept
-    ref = [res.stack([f"trajectory.{c}" for c in cols]) for cols in (
-        ("x_des", "y_des", "z_des", "gamma_des"), ("vx_des", "vy_des", "vz_des", "dgamma_des"),
-        ("ax_des", "ay_des", "az_des", "ddgamma_des"))]
-
-    def reference(t):  # noqa: ANN001, ANN202
-        k = np.rint(np.asarray(t) / sc.step).astype(int)
-        return ref[0][k], ref[1][k], ref[2][k]
+    reference = trajectory_reference(res, sc.step)
 
     laws = []
     make = closed_loop._sway_law
