@@ -265,6 +265,10 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         if sc.identify.enabled and sc.law != "sway-damping":
             raise ScenarioError(f"{where('controller.identify')}: identification is a setting of law = "
                                 f"\"sway-damping\", not of \"{sc.law}\"")
+        if sc.identify.enabled and sc.algorithm != "gauss-seidel":
+            raise ScenarioError(f"{where('controller.identify')}: identification needs algorithm = "
+                                f"\"gauss-seidel\" (it takes the command it computes for a state to act over the "
+                                f"step from it; {sc.algorithm}'s one-step delay breaks that)")
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
     sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True,
                              high=MAX_TENSION)

@@ -22,7 +22,8 @@ from cdpr_cosim.model.closed_loop import simulate_sampled
 from cdpr_cosim.model.equilibrium import static_equilibrium
 from cdpr_cosim.model.geometry import preset
 from cdpr_cosim.model.sway_identify import N_THETA, IdentifySettings, corrected_geometry
-from cdpr_cosim.scenario import ScenarioError, load_scenario
+from cdpr_cosim.scenario import ScenarioError, load_scenario, with_overrides
+from cdpr_cosim.scenario_identify import DEFAULT_COUNT
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -37,9 +38,9 @@ COMBINED = "payload +20%, depth +20%, anchors off"
 
 
 def _case(name: str, **changes: object):  # noqa: ANN202
-    """The robustness study's base scenario with the sway-damping law, identification (fits at 2 s and 4 s)
+    """The robustness study's base scenario with the sway-damping law, identification (fits at 2, 4, 6, 8 s)
     and the controller model of case ``name``."""
-    return dataclasses.replace(STUDY.scenario, law="sway-damping", identify=IdentifySettings(count=2),
+    return dataclasses.replace(STUDY.scenario, law="sway-damping", identify=IdentifySettings(count=DEFAULT_COUNT),
                                controller_model=controller_model(STUDY.scenario.preset, CASES[name]), **changes)
 
 
@@ -71,14 +72,14 @@ def _hold(res) -> tuple[float, float, float]:  # noqa: ANN001
 
 def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     """The combined row (payload +20 %, CoM depth +20 %, anchors 1 x and 3 y off 2 cm in the controller's model)
-    for 6 s, past both fits: the FMU and the NumPy reference take the same samples, fit the same corrections
-    and redesign the same gains (states agree to 1e-9); and the corrections are the model's errors: the mass,
-    the CoM depth, I_xx and I_yy to 0.1 % and anchor 1's x error to 0.1 mm (anchor 3's y error, along which the
-    move excites the dynamics less, to 3 mm)."""
-    sc = _case(COMBINED, stop_time=6.0)
+    for 5 s, past the fits at 2 s and 4 s: the FMU and the NumPy reference take the same samples, fit the same
+    corrections and redesign the same gains (states agree to 1e-9); and the corrections are the model's errors:
+    the mass, the CoM depth, I_xx and I_yy to 0.1 % and anchor 1's x error to 0.1 mm (anchor 3's y error, along
+    which the first 40 % of the move excites the dynamics less, to 5 mm after these two fits)."""
+    sc = _case(COMBINED, stop_time=5.0)
     res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_accepted", "identify_samples"])
     assert res.status == "completed"
-    assert theta[N_THETA:].tolist() == [2.0, 2.0, 500.0]  # 600 steps of 10 ms, the first 500 kept
+    assert theta[N_THETA:].tolist() == [2.0, 2.0, 250.0]  # a sample from every 20th of the 5000 steps
     reference = trajectory_reference(res, sc.step)
 
     laws = []
@@ -96,7 +97,7 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     finally:
         closed_loop._sway_law = make
     ident = laws[0].identifier
-    assert [(t, ok) for t, ok, *_ in ident.log] == [(2.0, True), (4.0, True)] and ident.n_samples == 500
+    assert [(t, ok) for t, ok, *_ in ident.log] == [(2.0, True), (4.0, True)] and ident.n_samples == 250
     np.testing.assert_allclose(theta[:N_THETA], ident.theta, rtol=0, atol=1e-8)
     X = res.stack([f"plant.{n}" for n in STATE_NAMES])
     assert np.abs(X - loop.state[:, :6]).max() < 1e-9
@@ -107,14 +108,14 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     np.testing.assert_allclose(fitted.attach[:, 2], plant.attach[:, 2], rtol=0, atol=1e-3)
     np.testing.assert_allclose(np.diag(fitted.inertia), np.diag(plant.inertia), rtol=1e-3)
     assert abs(fitted.anchors[0, 0] - plant.anchors[0, 0]) < 1e-4
-    assert abs(fitted.anchors[2, 1] - plant.anchors[2, 1]) < 3e-3 < abs(model.anchors[2, 1] - plant.anchors[2, 1])
+    assert abs(fitted.anchors[2, 1] - plant.anchors[2, 1]) < 5e-3 < abs(model.anchors[2, 1] - plant.anchors[2, 1])
 
 
 def test_exact_model_stays_exact() -> None:
     """With the right model the fit finds nothing to correct (noise-free run): every anchor within 0.1 mm,
     mass and inertia within 1e-4, and the run is the law's run without identification to 1e-6 m."""
-    res, theta = _run(_case("exact model", stop_time=6.0), THETA_NAMES)
-    plain, _ = _run(dataclasses.replace(_case("exact model", stop_time=6.0), identify=IdentifySettings()))
+    res, theta = _run(_case("exact model", stop_time=10.0), THETA_NAMES)
+    plain, _ = _run(dataclasses.replace(_case("exact model", stop_time=10.0), identify=IdentifySettings()))
     assert np.abs(theta[:12]).max() < 1e-4 and np.abs(theta[12:13]).max() < 1e-4
     assert np.abs(theta[16:]).max() < 1e-3
     X, Y = (r.stack([f"plant.{n}" for n in "xyz"]) for r in (res, plain))
@@ -210,7 +211,7 @@ def test_scenario_key(tmp_path: Path) -> None:
         path.write_text(base.replace("[controller]", "[controller]\n" + extra, 1))
         return load_scenario(path)
 
-    assert parsed("identify = true").identify == IdentifySettings(count=2)
+    assert parsed("identify = true").identify == IdentifySettings(count=4)
     assert parsed("identify = false").identify == IdentifySettings()
     assert parsed("identify = { count = 3, start = 1.5, interval = 1.0, every = 5 }").identify == IdentifySettings(
         count=3, start=1.5, interval=1.0, every=5)
@@ -228,12 +229,23 @@ def test_scenario_key(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "cdpr_cosim.cli", "run", str(path), "--quiet", "--no-plots"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    # Jacobi's one-step delay breaks the samples' premise: refused in the file and as --algorithm
+    path.write_text(base.replace("[controller]", "[controller]\nidentify = true", 1).replace(
+        'algorithm = "gauss-seidel"', 'algorithm = "jacobi"', 1))
+    with pytest.raises(ScenarioError, match="gauss-seidel"):
+        load_scenario(path)
+    with pytest.raises(ScenarioError, match="--algorithm"):
+        with_overrides(load_scenario(SCENARIOS / "identify_wrong_model.toml"), algorithm="jacobi")
+    proc = subprocess.run([sys.executable, "-m", "cdpr_cosim.cli", "run", str(SCENARIOS / "identify_wrong_model.toml"),
+                           "--algorithm", "jacobi", "--quiet", "--no-plots", "--out", str(tmp_path / "j")],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and "gauss-seidel" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
 def test_identify_wrong_model_scenario() -> None:
     """scenarios/identify_wrong_model.toml (the combined row as a scenario) holds; without identify it tumbles."""
     sc = load_scenario(SCENARIOS / "identify_wrong_model.toml")
-    assert sc.identify == IdentifySettings(count=2) and sc.controller_model["mass"] == 34.0
+    assert sc.identify == IdentifySettings(count=4) and sc.controller_model["mass"] == 34.0
     res, _ = _run(sc)
     err, sway, tilt = _hold(res)
     assert res.status == "completed" and err < 1e-4 and sway < 0.05 and tilt < 30.0

@@ -226,11 +226,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         from cdpr_cosim.model.sway_identify import IdentifySettings
+        from cdpr_cosim.scenario_identify import DEFAULT_COUNT
 
         if (args.law or study.scenario.law) == "paper":
             raise UserError("--identify: identification is a setting of the sway-damping law; add --law sway-damping "
                             "or --law both")
-        study = replace(study, scenario=replace(study.scenario, identify=IdentifySettings(count=2)))
+        study = replace(study, scenario=replace(study.scenario, identify=IdentifySettings(count=DEFAULT_COUNT)))
     if args.law is None:
         _, files = run_study(study, out)
         print((out / "robustness.md").read_text())
@@ -328,7 +329,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--law", choices=law_choices,
                    help="control law of every case (default: the base scenario's); both: a side-by-side table")
     r.add_argument("--identify", action="store_true",
-                   help="the sway-damping law identifies its model on line (fits at 2 s and 4 s; docs/sway_damping.md)")
+                   help="the sway-damping law identifies its model on line (fits at 2, 4, 6, 8 s; "
+                        "docs/sway_damping.md)")
     r.set_defaults(func=_cmd_robustness)
 
     s = sub.add_parser("sway", help="compare the residual sway of scenarios (e.g. with and without shaping)")

@@ -17,16 +17,21 @@ model the controller was given (anchors a0, attachment points b0, mass m0, inert
 
 the ten inertial parameters of the rigid body and the twelve anchor coordinates. The fit minimizes
 
-    sum_k |(Xdd_model(theta; X_k, Xd_k, tau_k) - (Xd_k+1 - Xd_k) / H) / SCALE|^2 + |PRIOR_WEIGHT theta / SIGMA|^2
+    sum_k |(Xd_model(theta; s_k, tau_k, h) - Xd_k+1) / (h SCALE)|^2 + |w theta / SIGMA|^2
 
-with X_k, Xd_k the midpoints of the two measured states, tau_k the command over the step (the controller does
-not see the noise on the cables), SCALE = (1, 1, 1, 0.3, 0.3, 0.3) [m/s^2, rad/s^2] and a weak prior toward
-the given model (SIGMA: 2 cm per anchor coordinate, 20 % of the mass, 5 cm of CoM shift, 30 % of the inertia).
-Levenberg-Marquardt: forward-difference Jacobian (step 1e-6), damping lambda diag(J^T J) starting at 1e-3,
-divided by 10 after an accepted step (not below 1e-9) and multiplied by 10 after a rejected one (8 tries per
-iteration), at most 8 iterations. A fit is used when it lowered the cost, stays within BOUNDS of the given model
-(anchors 0.1 m, mass 50 %, CoM 0.2 m), leaves the inertia positive definite and the law finds gains on the
-corrected model at the current reference; otherwise the controller keeps the model and gains it has.
+with s_k the measured state at the start of a step of length h, Xd_model its velocities after one RK4 step
+of the model under tau_k, the command over the step (the controller does not see the noise on the cables), and
+Xd_k+1 the measured velocities at the step's end (one RK4 step of h, not a finite difference: exact for the
+exact model at any exchange step), SCALE = (1, 1, 1, 0.3, 0.3, 0.3) [m/s^2, rad/s^2] and a prior toward the
+given model (SIGMA: 2 cm per anchor coordinate, 20 % of the mass, 5 cm of CoM shift, 30 % of the inertia) of
+weight w. Levenberg-Marquardt: forward-difference Jacobian (step 1e-6), damping lambda diag(J^T J) starting at
+1e-3, divided by 10 after an accepted step (not below 1e-9) and multiplied by 10 after a rejected one (8 tries
+per iteration), at most 8 iterations. Two passes (:meth:`ModelIdentifier.identify`): w = PRIOR_WEIGHT, then w =
+the noise of a residual estimated from the first. A fit is used when it is significant, stays within BOUNDS of
+the given model (anchors 0.1 m, mass 50 %, CoM 0.2 m), leaves the inertia positive definite and the law finds
+gains on the corrected model at the current reference; otherwise the controller keeps the model and gains it
+has. It assumes that the command computed for a measured state acts over the step that starts from it (the
+Gauss-Seidel coupling; the scenario refuses identification with Jacobi, whose one-step delay breaks that).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import forward_dynamics
+from .dynamics import rk4_step
 from .geometry import Geometry
 
 __all__ = ["IdentifySettings", "ModelIdentifier", "N_THETA", "corrected_geometry", "fit"]
@@ -51,6 +56,9 @@ SIGMA = np.concatenate((np.full(12, 0.02), [0.2], np.full(3, 0.05), np.full(6, 0
 PRIOR_WEIGHT = 0.01
 #: largest samples kept (the first ones)
 MAX_SAMPLES = 500
+#: numbers per sample: the state at the step's start (12), the measured velocities at its end (6), the command
+#: over it (4), its length h [s]
+ROW = 23
 #: a fit is used when it lowers the misfit by more than this times N_THETA noise variances
 SIGNIFICANCE = 10.0
 _JACOBIAN_STEP = 1e-6
@@ -70,7 +78,7 @@ class IdentifySettings:
     count: int = 0
     start: float = 2.0
     interval: float = 2.0
-    every: int = 10
+    every: int = 20
 
     def __post_init__(self) -> None:
         if not (isinstance(self.count, int) and 0 <= self.count <= 100):
@@ -111,7 +119,8 @@ def _residual(geom: Geometry, theta: np.ndarray, samples: np.ndarray, weight: fl
     g = corrected_geometry(geom, theta)
     out = np.empty((samples.shape[0], 6))
     for k, row in enumerate(samples):
-        out[k] = forward_dynamics(g, row[0:6], row[6:12], row[18:22]) - row[12:18]
+        h = row[22]
+        out[k] = (rk4_step(g, row[0:12], row[18:22], h)[6:12] - row[12:18]) / h
     return np.concatenate(((out / SCALE).ravel(), weight * theta / SIGMA))
 
 
@@ -127,9 +136,10 @@ def _cost(geom: Geometry, theta: np.ndarray, samples: np.ndarray, weight: float)
 
 def fit(geom: Geometry, theta: np.ndarray, samples: np.ndarray, weight: float = PRIOR_WEIGHT
         ) -> tuple[np.ndarray, float, float]:
-    """Levenberg-Marquardt from ``theta`` (22,) on ``samples`` (k, 22): rows [X (6), Xd (6), the measured
-    Xdd (6), tau (4)]. Returns (theta, cost before, cost after), cost = the sum of squared residuals (inf
-    where the model is undefined at a sample; then theta is returned unchanged)."""
+    """Levenberg-Marquardt from ``theta`` (22,) on ``samples`` (k, :data:`ROW`): rows [the state at a step's
+    start (12), the measured velocities at its end (6), the command over it (4), its length h], with the prior's
+    ``weight``. Returns (theta, cost before, cost after), cost = the sum of squared residuals (inf where the model
+    is undefined at a sample; then theta is returned unchanged)."""
     th = np.array(theta, dtype=float)
     r, cost = _cost(geom, th, samples, weight)
     cost0 = cost
@@ -192,7 +202,7 @@ class ModelIdentifier:
         self.geom = geom
         self.settings = settings
         self.theta = np.zeros(N_THETA)
-        self.samples = np.empty((MAX_SAMPLES, 22))
+        self.samples = np.empty((MAX_SAMPLES, ROW))
         self.n_samples = 0
         self.fits = 0  # fits attempted
         self.accepted = 0
@@ -209,9 +219,10 @@ class ModelIdentifier:
         if self._prev is not None and (self._steps - 1) % self.settings.every == 0 and self.n_samples < MAX_SAMPLES:
             p = self._prev
             row = self.samples[self.n_samples]
-            row[0:12] = 0.5 * (p[0:12] + s)
-            row[12:18] = (s[6:12] - p[6:12]) / h
+            row[0:12] = p[0:12]
+            row[12:18] = s[6:12]
             row[18:22] = p[12:16]
+            row[22] = h
             self.n_samples += 1
 
     def due(self, t: float) -> bool:

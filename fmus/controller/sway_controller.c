@@ -48,7 +48,15 @@ static const unsigned int THETA_VRS[SWAY_ID_NTHETA] = {
 
 int sway_law_selected(const ModelInstance *inst) { return inst->d.r[VR_LAW] == 1.0; }
 
-static int identifying(const ModelInstance *inst) { return inst->d.r[VR_IDENTIFY_COUNT] > 0.0; }
+/* the samples fit the instance's private state (variables.toml's private_reals; C99: a negative array size is a
+ * compile error) */
+typedef char sway_id_samples_fit_the_private_state[N_PRIVATE_REAL_ALLOC >= SWAY_ID_PRIVATE ? 1 : -1];
+
+static int identifying(const ModelInstance *inst)
+{
+    (void)sizeof(sway_id_samples_fit_the_private_state);
+    return inst->d.r[VR_IDENTIFY_COUNT] > 0.0;
+}
 
 /* The controller's model: the parameters, corrected by the identified theta once a fit has been used. */
 static void model_of(ModelInstance *inst, CdprParams *p)
@@ -156,9 +164,10 @@ static void record_sample(ModelInstance *inst, const double s[12], double h)
         n >= SWAY_ID_MAX_SAMPLES)
         return;
     row = inst->d.private_r + (long)n * SWAY_ID_ROW;
-    for (k = 0; k < 12; k++) row[k] = 0.5 * (prev[k] + s[k]);
-    for (k = 0; k < 6; k++) row[12 + k] = (s[6 + k] - prev[6 + k]) / h;
+    for (k = 0; k < 12; k++) row[k] = prev[k];
+    for (k = 0; k < 6; k++) row[12 + k] = s[6 + k];
     for (k = 0; k < 4; k++) row[18 + k] = prev[12 + k];
+    row[22] = h;
     r[VR_IDENTIFY_SAMPLES] = n + 1;
 }
 

@@ -70,13 +70,14 @@ int sway_id_admissible(const CdprParams *base, const double theta[N])
     return w[0] > 0.0;
 }
 
-/* The scaled residual (6) of one sample under the model p; 0, or -1 when the dynamics are undefined. */
+/* The scaled residual (6) of one sample under the model p: the velocities after one RK4 step of the model
+ * against the measured ones, over h; 0, or -1 when the dynamics are undefined. */
 static int sample_residual(const CdprParams *p, const double *row, double r[6])
 {
-    double Xdd[6];
+    double next[12], h = row[22];
     int k;
-    if (cdpr_forward_dynamics(p, row, row + 6, row + 18, Xdd) != 0) return -1;
-    for (k = 0; k < 6; k++) r[k] = (Xdd[k] - row[12 + k]) / SCALE[k];
+    if (cdpr_rk4_step(p, row, row + 18, h, next) != 0) return -1;
+    for (k = 0; k < 6; k++) r[k] = (next[6 + k] - row[12 + k]) / h / SCALE[k];
     return 0;
 }
 

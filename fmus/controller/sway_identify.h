@@ -5,8 +5,9 @@
  *
  * theta (22) corrects the model the controller was given: anchor offsets (12) [m], relative mass (1), CoM
  * shift in the body frame (3) [m], relative change of I_xx, I_yy, I_zz (3), change of I_xy, I_xz, I_yz in
- * units of trace(I0) / 3 (3). A sample row (22): the midpoint X (6) and Xd (6) of two measured states one
- * communication step h apart, the measured Xdd = (Xd_1 - Xd_0) / h (6), the command over the step (4).
+ * units of trace(I0) / 3 (3). A sample row (23): the measured state at the start of a communication step (12),
+ * the measured velocities at its end (6), the command over it (4), its length h [s]; its residual compares the
+ * velocities with one RK4 step of the model (cdpr_rk4_step).
  *
  * Plain C99 on doubles and CdprParams: no FMI types, no global state, no allocation.
  */
@@ -16,7 +17,7 @@
 #include "cdpr_model.h"
 
 #define SWAY_ID_NTHETA 22
-#define SWAY_ID_ROW 22           /* doubles per sample */
+#define SWAY_ID_ROW 23           /* doubles per sample */
 #define SWAY_ID_MAX_SAMPLES 500  /* the first samples are kept */
 #define SWAY_ID_PREVIOUS 16      /* the previous step: measured state (12) and command (4) */
 /* doubles of the instance's private state: the samples, then the previous step */
