@@ -9,6 +9,7 @@
  * measured tilt) and updated in doStep for the inputs of the step (see sway_needs_update). Before
  * initialization (outputs read in initialization mode) a schedule is computed for the call and not kept.
  */
+#include <limits.h>
 #include <math.h>
 
 #include "cdpr_params.h"
@@ -152,7 +153,8 @@ static void remember_command(ModelInstance *inst, const CdprParams *p, const Swa
     clipped(tau, inst->d.r[VR_TENSION_MIN], inst->d.r[VR_TENSION_MAX]);
     for (k = 0; k < 12; k++) prev[k] = s[k];
     for (k = 0; k < 4; k++) prev[12 + k] = tau[k];
-    inst->d.scratch_i[SCRATCH_STEPS] += 1;
+    if (inst->d.scratch_i[SCRATCH_STEPS] < INT_MAX) /* no overflow on a run of 2^31 steps */
+        inst->d.scratch_i[SCRATCH_STEPS] += 1;
 }
 
 /* The sample of the step of length h that ended with the measured state s, when one is due. */
