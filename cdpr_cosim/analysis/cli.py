@@ -225,13 +225,13 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     if args.identify:
         from dataclasses import replace
 
-        from cdpr_cosim.model.sway_identify import IdentifySettings
-        from cdpr_cosim.scenario_identify import DEFAULT_COUNT
+        from cdpr_cosim.scenario_identify import parse_identify
 
         if (args.law or study.scenario.law) == "paper":
             raise UserError("--identify: identification is a setting of the sway-damping law; add --law sway-damping "
                             "or --law both")
-        study = replace(study, scenario=replace(study.scenario, identify=IdentifySettings(count=DEFAULT_COUNT)))
+        identify = parse_identify(True, "--identify")  # what the scenario key identify = true means
+        study = replace(study, scenario=replace(study.scenario, identify=identify))
     if args.law is None:
         _, files = run_study(study, out)
         print((out / "robustness.md").read_text())

@@ -287,10 +287,12 @@ def _values(r: CaseResult) -> list:
             r.final_position_error_m, r.min_tension_margin_N, r.max_tilt_deg, r.residual_sway_deg, r.saturation_time_s]
 
 
-def law_label(sc: Scenario) -> str:
-    """The scenario's control law as the tables name it: ``paper``, ``sway-damping`` or ``sway-damping +
-    identification``."""
-    return sc.law + (" + identification" if sc.identify.enabled else "")
+def law_label(sc: Scenario, law: str | None = None) -> str:
+    """The control law ``law`` (default the scenario's) of a run of ``sc`` as the tables name it: ``paper``,
+    ``sway-damping`` or ``sway-damping + identification`` (the scenario's identification applies to the
+    sway-damping law only; :func:`run_study` drops it for the paper's)."""
+    law = sc.law if law is None else law
+    return law + (" + identification" if law != "paper" and sc.identify.enabled else "")
 
 
 def _write_tables(study: Study, rows: list[CaseResult], stem: Path, note: str | None = None,
@@ -434,7 +436,7 @@ def compare_laws(study: Study, out_dir: Path) -> list[Path]:
         results[law], law_files = run_study(study, out_dir / law, law=law)
         files += law_files
 
-    names = {law: law_label(replace(study.scenario, law=law)) if law != "paper" else law for law in LAWS}
+    names = {law: law_label(study.scenario, law) for law in LAWS}
 
     def cells(r: CaseResult) -> list[str]:
         held = outcome(r) == "holds"
@@ -471,7 +473,7 @@ def _cross_table(study: Study, results: dict[str, list[CaseResult]]) -> list[str
     spec = study.random
     assert spec is not None
     first, second = results
-    label = {law: law_label(replace(study.scenario, law=law)) if law != "paper" else law for law in results}
+    label = {law: law_label(study.scenario, law) for law in results}
     pairs = [(outcome(a) == "holds", outcome(b) == "holds")
              for a, b in zip(results[first][-spec.draws:], results[second][-spec.draws:], strict=True)]
     cells = [("both hold", (True, True)), (f"only {label[first]} holds", (True, False)),

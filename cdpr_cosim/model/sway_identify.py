@@ -187,7 +187,7 @@ def admissible(geom: Geometry, theta: np.ndarray) -> bool:
 
 
 def data_cost(geom: Geometry, theta: np.ndarray, samples: np.ndarray) -> float:
-    """The sum of the squared (scaled) acceleration residuals alone (no prior); inf where undefined."""
+    """The misfit: the sum of the squared scaled residuals of the samples alone (no prior); inf where undefined."""
     return _cost(geom, theta, samples, 0.0)[1]
 
 
@@ -196,7 +196,7 @@ class ModelIdentifier:
 
     Per exchange step: :meth:`record` with the measured state that ended the step, then (when :meth:`due`)
     :meth:`identify`, and :meth:`commanded` with the command given for that state. Every ``every``-th step is a
-    sample: the midpoint of the states at its ends, their velocity difference over its length, its command."""
+    sample (a row of :data:`ROW`): the state at its start, the velocities at its end, its command, its length."""
 
     def __init__(self, geom: Geometry, settings: IdentifySettings) -> None:
         self.geom = geom

@@ -28,7 +28,7 @@ int controller_check_settings(ModelInstance *inst, const unsigned int (*pole_vrs
     return 0;
 }
 
-int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo, double hi)
+int controller_clip(double *tau, int n, double lo, double hi)
 {
     int k, clipped = 0;
     for (k = 0; k < n; k++) {
@@ -39,8 +39,14 @@ int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo,
             tau[k] = hi;
             clipped = 1;
         }
-        inst->d.r[VRA_TENSION[k]] = tau[k];
     }
+    return clipped;
+}
+
+int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo, double hi)
+{
+    int k, clipped = controller_clip(tau, n, lo, hi);
+    for (k = 0; k < n; k++) inst->d.r[VRA_TENSION[k]] = tau[k];
     return clipped;
 }
 

@@ -14,7 +14,10 @@
  * for every pole of the n_outputs (pole1, pole2) pairs that is not in the left half-plane. 0 when accepted. */
 int controller_check_settings(ModelInstance *inst, const unsigned int (*pole_vrs)[2], int n_outputs);
 
-/* tau[0..n-1] clipped to [lo, hi] (NaN to lo) and written to the tension outputs; 1 when any was clipped. */
+/* tau[0..n-1] clipped to [lo, hi] (NaN to lo); 1 when any was clipped. */
+int controller_clip(double *tau, int n, double lo, double hi);
+
+/* controller_clip, and tau written to the tension outputs. */
 int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo, double hi);
 
 /* The log of a change of the saturated output: a warning when it is raised, an event when it clears. */

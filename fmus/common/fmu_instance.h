@@ -14,6 +14,8 @@
 #ifndef FMU_INSTANCE_H
 #define FMU_INSTANCE_H
 
+#include <math.h>
+
 #include "model_vars.h"
 
 /* The outcome of a model function or of the shared core, in increasing severity (the order of fmi2Status and
@@ -73,6 +75,9 @@ void fmu_log(const ModelInstance *inst, ModelStatus status, const char *category
     __attribute__((format(printf, 4, 5)))
 #endif
     ;
+
+/* 1 when v is a whole number in [lo, hi]: the check of a Real parameter that counts or selects (NaN: 0). */
+static inline int fmu_whole_number(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
 
 /* ---- implemented by each model file ---- */
 

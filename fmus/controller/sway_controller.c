@@ -135,13 +135,6 @@ static const char *failure_text(int code)
     }
 }
 
-/* tau clipped to [lo, hi] (NaN to lo), as the outputs are: the command the plant receives. */
-static void clipped(double tau[4], double lo, double hi)
-{
-    int k;
-    for (k = 0; k < 4; k++) tau[k] = tau[k] >= lo ? (tau[k] > hi ? hi : tau[k]) : lo;
-}
-
 /* The identification's previous step (measured state, command) in the private state: the command the
  * outputs give at this communication point for the current inputs and gains. */
 static void remember_command(ModelInstance *inst, const CdprParams *p, const SwaySchedule *sc, const double s[12],
@@ -150,7 +143,7 @@ static void remember_command(ModelInstance *inst, const CdprParams *p, const Swa
     double *prev = inst->d.private_r + SWAY_ID_MAX_SAMPLES * SWAY_ID_ROW, tau[4], cond;
     int singular, k;
     sway_tensions(p, sc, s, pos, vel, acc, tau, &cond, &singular);
-    clipped(tau, inst->d.r[VR_TENSION_MIN], inst->d.r[VR_TENSION_MAX]);
+    (void)controller_clip(tau, 4, inst->d.r[VR_TENSION_MIN], inst->d.r[VR_TENSION_MAX]); /* as the outputs are */
     for (k = 0; k < 12; k++) prev[k] = s[k];
     for (k = 0; k < 4; k++) prev[12 + k] = tau[k];
     if (inst->d.scratch_i[SCRATCH_STEPS] < INT_MAX) /* no overflow on a run of 2^31 steps */
@@ -208,8 +201,6 @@ static void refit(ModelInstance *inst, double t, const double pos[4], SwaySchedu
             before, after);
 }
 
-static int whole_number(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
-
 int sway_law_initialize(ModelInstance *inst)
 {
     CdprParams p;
@@ -236,7 +227,7 @@ int sway_law_initialize(ModelInstance *inst)
                 r[VR_SCHEDULE_ANGLE]);
         return -1;
     }
-    if (!whole_number(r[VR_IDENTIFY_COUNT], 0.0, 100.0) || !whole_number(r[VR_IDENTIFY_EVERY], 1.0, 1e9) ||
+    if (!fmu_whole_number(r[VR_IDENTIFY_COUNT], 0.0, 100.0) || !fmu_whole_number(r[VR_IDENTIFY_EVERY], 1.0, 1e9) ||
         !(r[VR_IDENTIFY_START] > 0.0 && isfinite(r[VR_IDENTIFY_START])) ||
         !(r[VR_IDENTIFY_INTERVAL] > 0.0 && isfinite(r[VR_IDENTIFY_INTERVAL]))) {
         fmu_log(inst, MODEL_ERROR, "logStatusError",
@@ -319,8 +310,8 @@ void sway_law_step(ModelInstance *inst, double h)
             t >= r[VR_IDENTIFY_START] + r[VR_IDENTIFY_FITS] * r[VR_IDENTIFY_INTERVAL] - 1e-9)
             refit(inst, t, pos, &sc);
     }
-    model_of(inst, &p);
     if (sway_needs_update(&sc, pos, vel, r[VR_SCHEDULE_DISTANCE], r[VR_SCHEDULE_ANGLE])) {
+        model_of(inst, &p);
         weights_of(r, &w);
         sway_tilt_guess(&sc, pos, guess);
         code = sway_schedule(&p, pos, guess, &w, &next);
@@ -343,5 +334,8 @@ void sway_law_step(ModelInstance *inst, double h)
             inst->d.scratch_i[SCRATCH_FAILING] = 1;
         }
     }
-    if (ident) remember_command(inst, &p, &sc, s, pos, vel, acc);
+    if (ident) {
+        model_of(inst, &p);
+        remember_command(inst, &p, &sc, s, pos, vel, acc);
+    }
 }

@@ -4,7 +4,7 @@
  * Levenberg-Marquardt steps). The Jacobian is never stored: J^T J and J^T r are accumulated sample by sample
  * from the residuals at theta and at its 22 forward-difference neighbours (23 corrected models, prepared once
  * per iteration). The damped normal equations (22 x 22, positive definite thanks to the prior) are solved by
- * Cholesky. Cost of a fit on 400 samples: about 8 x 23 x 400 forward-dynamics evaluations.
+ * Cholesky. Cost of a fit on n samples: at most 2 passes x 8 iterations x 23 x n RK4 steps of the model.
  */
 #include <math.h>
 #include <string.h>

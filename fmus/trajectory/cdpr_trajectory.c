@@ -232,7 +232,6 @@ static int shaper_impulses(const double *r, double amp[MAX_IMPULSES], double del
     return n;
 }
 
-static int is_whole(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
 
 ModelStatus model_initialize(ModelInstance *inst) {
     const double *r = inst->d.r;
@@ -241,12 +240,12 @@ ModelStatus model_initialize(ModelInstance *inst) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'duration' = %g must be > 0", r[VR_DURATION]);
         return MODEL_ERROR;
     }
-    if (!is_whole(r[VR_PATH], 0.0, 2.0)) {
+    if (!fmu_whole_number(r[VR_PATH], 0.0, 2.0)) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'path' = %g must be 0 (quintic), 1 (via points) or 2 "
                 "(circle)", r[VR_PATH]);
         return MODEL_ERROR;
     }
-    if (!is_whole(r[VR_N_VIA], 0.0, (double)MAX_VIA)) {
+    if (!fmu_whole_number(r[VR_N_VIA], 0.0, (double)MAX_VIA)) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'n_via' = %g must be a whole number 0..%d", r[VR_N_VIA],
                 MAX_VIA);
         return MODEL_ERROR;
@@ -273,7 +272,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
     }
     for (m = 0; m < 2; m++) {
         double f = r[SHAPER_VRS[m][0]], zeta = r[SHAPER_VRS[m][1]], order = r[SHAPER_VRS[m][2]];
-        if (!(f >= 0.0) || !(zeta >= 0.0 && zeta < 1.0) || !is_whole(order, 1.0, 3.0)) {
+        if (!(f >= 0.0) || !(zeta >= 0.0 && zeta < 1.0) || !fmu_whole_number(order, 1.0, 3.0)) {
             fmu_log(inst, MODEL_ERROR, "logStatusError", "shaper of mode %d: need shaper_frequency%d = %g >= 0, "
                     "0 <= shaper_damping%d = %g < 1 and shaper_order%d = %g in 1, 2, 3", m + 1, m + 1, f, m + 1, zeta,
                     m + 1, order);
