@@ -18,11 +18,11 @@ from benchmarks.harness import Measure, final_error, libcosim_version, scenario
 
 def case_ours(cfg: dict) -> dict:
     """Our master: build + initialize (timed apart), then run() with every step recorded."""
-    from cdpr_cosim import system
+    from cdpr_cosim.system import robot_loop
 
     sc = scenario(cfg)
     t0 = time.perf_counter()
-    cs = system.build(sc)
+    cs = robot_loop.build(sc)
     cs.initialize()
     build_init = time.perf_counter() - t0
     try:
@@ -49,19 +49,19 @@ def case_libcosim(cfg: dict) -> dict:
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    from cdpr_cosim import system
     from cdpr_cosim.fmu.build import fmu_path
+    from cdpr_cosim.system import robot_loop
 
     log_output_level(CosimLogLevel.ERROR)
     sc = scenario(cfg)
     ns = round(sc.step * 1e9)
     n = round(sc.stop_time / sc.step)
     t0 = time.perf_counter()
-    params = system.component_parameters(sc, system.start_equilibrium(sc))
+    params = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))
     ex = CosimExecution.from_step_size(ns)
     index, slaves, variables = {}, [], {}
-    for inst in system.DEFAULT_ORDER:
-        slave = CosimLocalSlave(fmu_path=str(fmu_path(system.FMU_NAMES[inst])), instance_name=inst)
+    for inst in robot_loop.DEFAULT_ORDER:
+        slave = CosimLocalSlave(fmu_path=str(fmu_path(robot_loop.FMU_NAMES[inst])), instance_name=inst)
         slaves.append(slave)
         index[inst] = ex.add_local_slave(slave)
         variables[inst] = {v.name.decode(): (v.reference, v.type, v.causality) for v in ex.slave_variables(index[inst])}
@@ -72,11 +72,12 @@ def case_libcosim(cfg: dict) -> dict:
                 raise RuntimeError(f"libcosim: cannot set {inst}.{name}")
     output, real = CosimVariableCausality.OUTPUT.value, CosimVariableType.REAL.value
     n_connections = 0
-    for dst in system.DEFAULT_ORDER:  # the default wiring: every input from the output of the same name
+    for dst in robot_loop.DEFAULT_ORDER:  # the default wiring: every input from the output of the same name
         for name, (ref, _, causality) in variables[dst].items():
             if causality != CosimVariableCausality.INPUT.value:
                 continue
-            sources = [s for s in system.DEFAULT_ORDER if s != dst and variables[s].get(name, (0, 0, -1))[2] == output]
+            sources = [s for s in robot_loop.DEFAULT_ORDER
+                       if s != dst and variables[s].get(name, (0, 0, -1))[2] == output]
             if len(sources) == 1:
                 src = sources[0]
                 if ex.connect_real_variables(index[src], variables[src][name][0], index[dst], ref) != 0:
@@ -84,7 +85,7 @@ def case_libcosim(cfg: dict) -> dict:
                 n_connections += 1
     observer = CosimObserver.create_time_series(buffer_size=n + 1)
     ex.add_observer(observer)
-    observed = [(inst, name, ref) for inst in system.DEFAULT_ORDER
+    observed = [(inst, name, ref) for inst in robot_loop.DEFAULT_ORDER
                 for name, (ref, vtype, causality) in variables[inst].items() if causality == output and vtype == real]
     for inst, _, ref in observed:
         if not observer.start_time_series(index[inst], ref, CosimVariableType.REAL):
@@ -114,7 +115,7 @@ def case_libcosim(cfg: dict) -> dict:
                libcosim=libcosim_version(), threads_in_process=threads)
     out["final_error_m"] = final_error(out["final_xyz"])
     if cfg.get("verify"):  # libcosim's fixed-step algorithm is Jacobi coupling: compare with ours, untimed
-        from cdpr_cosim import system as s
+        from cdpr_cosim.system import robot_loop as s
 
         cs = s.build(replace(sc, algorithm="jacobi", engine="native"))
         cs.initialize()
@@ -130,15 +131,15 @@ def case_fmpy_loop(cfg: dict) -> dict:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from cdpr_cosim import system
     from cdpr_cosim.fmu.build import fmu_path
+    from cdpr_cosim.system import robot_loop
 
     sc = scenario(cfg)
     t0 = time.perf_counter()
-    params = system.component_parameters(sc, system.start_equilibrium(sc))
+    params = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))
     fmus, vr, outs, bool_outs, ins = {}, {}, {}, {}, {}
-    for inst in system.DEFAULT_ORDER:
-        path = str(fmu_path(system.FMU_NAMES[inst]))
+    for inst in robot_loop.DEFAULT_ORDER:
+        path = str(fmu_path(robot_loop.FMU_NAMES[inst]))
         md = read_model_description(path)
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
                         instanceName=inst)

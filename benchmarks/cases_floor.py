@@ -25,9 +25,9 @@ def case_floor_c(cfg: dict) -> dict:
 
 def case_floor_python(cfg: dict) -> dict:
     """Three ctypes fmi2DoStep calls per step from a Python loop, no get/set, nothing recorded."""
-    from cdpr_cosim import system
+    from cdpr_cosim.system import robot_loop
 
-    cs = system.build(scenario(cfg))
+    cs = robot_loop.build(scenario(cfg))
     cs.initialize()
     try:
         return plans.python_dostep_loop(cs).as_dict(cs.n_steps)
@@ -52,12 +52,12 @@ def case_numpy_plant(cfg: dict) -> dict:
     """cdpr_cosim.model.dynamics.rk4_step in a Python loop, constant tension, from the same equilibrium."""
     import numpy as np
 
-    from cdpr_cosim import system
     from cdpr_cosim.model.dynamics import rk4_step
+    from cdpr_cosim.system import robot_loop
 
     sc = scenario(cfg)
-    eq = system.start_equilibrium(sc)
-    geometry = system.plant_geometry(sc)
+    eq = robot_loop.start_equilibrium(sc)
+    geometry = robot_loop.plant_geometry(sc)
     state = np.concatenate([np.asarray(eq.pose, dtype=float), np.zeros(6)])
     tau = np.asarray(eq.tensions, dtype=float)
     n = round(sc.stop_time / sc.step)

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.harness import Measure, machine_info  # noqa: E402
-from cdpr_cosim.scenario import load_scenario  # noqa: E402
+from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
 

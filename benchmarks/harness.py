@@ -97,13 +97,13 @@ def scenario(cfg: dict) -> Any:
     """The nominal scenario with the case's changes (``stop_time``, ``step``, ``integrator_step`` [s],
     ``algorithm``, ``engine``: those of the keys that ``cfg`` has; ``fmi = "3.0"``: the FMI 3.0 builds of the
     three FMUs; ``scenario_file``: another scenario instead of the nominal one, e.g. a robot file's)."""
-    from cdpr_cosim.scenario import load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
 
     sc = load_scenario(cfg.get("scenario_file", SCENARIO))
     changes = {k: cfg[k] for k in ("stop_time", "step", "integrator_step", "algorithm", "engine") if k in cfg}
     if cfg.get("fmi", "2.0") != "2.0":
         from cdpr_cosim.fmu.build import fmu_path
-        from cdpr_cosim.system import FMU_NAMES
+        from cdpr_cosim.system.robot_loop import FMU_NAMES
 
         changes["fmus"] = {inst: fmu_path(name, fmi_version=cfg["fmi"]) for inst, name in FMU_NAMES.items()}
     return replace(sc, **changes)
@@ -256,8 +256,8 @@ def versions() -> dict:
 
 def fmu_hashes() -> dict:
     """The first 16 hex digits of the SHA-256 of each FMU archive measured, by instance name."""
-    from cdpr_cosim import system
     from cdpr_cosim.fmu.build import fmu_path
+    from cdpr_cosim.system import robot_loop
 
     return {inst: hashlib.sha256(Path(fmu_path(name)).read_bytes()).hexdigest()[:16]
-            for inst, name in system.FMU_NAMES.items()}
+            for inst, name in robot_loop.FMU_NAMES.items()}

@@ -27,10 +27,10 @@ PLANT_STATES = ["x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalp
 def system_with_plan(cfg: dict, plan_of: PlanOf) -> tuple[Any, Any]:
     """A built and initialized closed loop and a native engine for the reduced plan ``plan_of(cosim)``;
     returns (cosim, engine) with recording reduced to the first and last rows (the floors record nothing)."""
-    from cdpr_cosim import system
     from cdpr_cosim.cosim.native import NativeEngine
+    from cdpr_cosim.system import robot_loop
 
-    cs = system.build(scenario(cfg))
+    cs = robot_loop.build(scenario(cfg))
     cs.initialize()
     cs.plan = cs.plan.with_ops(plan_of(cs))
     return cs, NativeEngine(cs.plan, cs.recorder(every=cs.n_steps))
@@ -111,13 +111,13 @@ def python_dostep_loop(cs: Any) -> Measure:
 def plant_alone(cfg: dict) -> Any:
     """The plant FMU alone at its start equilibrium, constant equilibrium tensions, initialized; a
     CoSimulation of one component (no connections) to run it through the native plan."""
-    from cdpr_cosim import system
     from cdpr_cosim.cosim.algorithm import CoSimulation
     from cdpr_cosim.cosim.component import Component
     from cdpr_cosim.fmu.build import fmu_path
+    from cdpr_cosim.system import robot_loop
 
     sc = scenario(cfg)
-    params = system.component_parameters(sc, system.start_equilibrium(sc))["plant"]
+    params = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))["plant"]
     plant = Component("plant", fmu_path("cdpr_plant"))
     plant.set_parameters(params)
     cs = CoSimulation({"plant": plant}, [], sc.step, sc.stop_time, engine="native")

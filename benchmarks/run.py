@@ -5,7 +5,7 @@
 Measures, in one run and on the same three FMUs (``cdpr_cosim.fmu.build.fmu_path``), the paper's nominal
 scenario (``scenarios/paper_nominal.toml``: 20 s, H = 1 ms, every exchange step recorded) run by
 
-1. our master (``cdpr_cosim.system.build`` + ``initialize`` + ``run``; Gauss-Seidel and Jacobi, engine
+1. our master (``cdpr_cosim.system.robot_loop.build`` + ``initialize`` + ``run``; Gauss-Seidel and Jacobi, engine
    ``native`` and engine ``python``): only ``run()`` is timed, build + initialize is reported separately;
 2. OSP libcosim through libcosimpy: the same FMUs, connections and start values, fixed step 1 ms, every Real
    output recorded at every step by libcosim's in-memory time-series observer;

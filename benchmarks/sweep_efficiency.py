@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.harness import SCENARIO, Measure, machine_info  # noqa: E402
-from cdpr_cosim.scenario import load_scenario  # noqa: E402
+from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 from cdpr_cosim.studies.executors import LocalExecutor  # noqa: E402
 from cdpr_cosim.studies.study import parse_study  # noqa: E402
 from cdpr_cosim.studies.sweep import run_job, sweep_jobs  # noqa: E402

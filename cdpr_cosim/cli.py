@@ -2,7 +2,7 @@
 
     cdpr-cosim build [--out DIR]                  compile every FMU (cdpr_cosim.fmu.build_all)
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
-    cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp_import)
+    cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp.read)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
     cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
     cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
@@ -53,7 +53,7 @@ def _default_out(sc_name: str) -> Path:
 
 
 def _report(outcome, sc) -> None:  # noqa: ANN001
-    from cdpr_cosim.metrics import format_summary
+    from cdpr_cosim.runs.metrics import format_summary
 
     res = outcome.results
     for entry in res.info.log:  # what the wiring left to the master (an algebraic self-loop)
@@ -69,8 +69,8 @@ def _report(outcome, sc) -> None:  # noqa: ANN001
 def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step: float | None,
              algorithm: str | None, engine: str | None, extras: dict | None = None, scenario: Path | None = None,
              name: str | None = None) -> int:
-    """Run an SSP package (cdpr_cosim.ssp_import), directly or as a scenario's [system]; prints the outcome."""
-    from cdpr_cosim.ssp_run import run_ssp
+    """Run an SSP package (cdpr_cosim.ssp.read), directly or as a scenario's [system]; prints the outcome."""
+    from cdpr_cosim.ssp.run import run_ssp
 
     ssp_run = run_ssp(path, Path(args.out) if args.out else _default_out(name or path.stem), stop_time, step,
                       algorithm, engine, extras, scenario, exiting=args.exiting)
@@ -83,10 +83,10 @@ def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cdpr_cosim.run import run_scenario
-    from cdpr_cosim.scenario import load_scenario, with_overrides
+    from cdpr_cosim.runs.run import run_scenario
+    from cdpr_cosim.scenario.parse import load_scenario, with_overrides
 
-    if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp_import)
+    if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp.read)
         if args.seed is not None:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
         extras = {"real_time_factor": args.real_time} if args.real_time is not None else {}
@@ -96,12 +96,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
                         engine=args.engine, real_time_factor=args.real_time)
     if sc.system_ssp is not None:  # [system] ssp: an SSP run with the scenario's [run]
-        from cdpr_cosim.scenario_coupling import ssp_coupling
+        from cdpr_cosim.scenario.coupling import ssp_coupling
 
         return _run_ssp(args, sc.system_ssp, sc.stop_time, sc.step, sc.algorithm, sc.engine, ssp_coupling(sc),
                         sc.source, sc.name)
     out = Path(args.out) if args.out else _default_out(sc.name)
-    from cdpr_cosim.results_io import ResultsFormatError, check_format
+    from cdpr_cosim.runs.results_io import ResultsFormatError, check_format
 
     try:
         check_format(args.format)
@@ -114,7 +114,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from cdpr_cosim.replay import replay
+    from cdpr_cosim.runs.replay import replay
 
     verdict = replay(Path(args.run_json), Path(args.out) if args.out else None, progress=not args.quiet)
     if verdict.scenario is not None:  # (an SSP run has no scenario nor summary)
@@ -134,8 +134,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     if args.target == "ssp":
-        from cdpr_cosim.fmu.ssp import export_ssp
-        from cdpr_cosim.scenario import load_scenario
+        from cdpr_cosim.scenario.parse import load_scenario
+        from cdpr_cosim.ssp.write import export_ssp
 
         if not args.scenario:
             raise UserError("export ssp: --scenario SCENARIO is required")
@@ -156,7 +156,7 @@ def _export(args: argparse.Namespace) -> int:
     robot = spec = None
     if args.robot:
         from cdpr_cosim.fmu.robot_plant import plant_spec
-        from cdpr_cosim.robot import load_robot
+        from cdpr_cosim.scenario.robot import load_robot
 
         if args.target != "plant":
             raise UserError(f"export {args.target}: --robot applies to 'export plant' only")
@@ -236,9 +236,9 @@ class Parser(argparse.ArgumentParser):
 def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
     from cdpr_cosim.fmu.catalog import INSTANCES
-    from cdpr_cosim.scenario import MAX_TIME
+    from cdpr_cosim.scenario.bounds import MAX_TIME
+    from cdpr_cosim.scenario.validation import argument
     from cdpr_cosim.studies.executors import MAX_WORKERS
-    from cdpr_cosim.validation import argument
 
     p = Parser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
                                 "robot under input-output feedback linearization")

@@ -2,13 +2,13 @@
 
 :class:`UserError` is what the command line catches: it prints the message as one line
 (``cdpr-cosim: error: <message>``) and exits with status 2, never with a traceback. Every refused input
-derives from it: :class:`~cdpr_cosim.validation.ScenarioError` (scenario files, command-line overrides) and
+derives from it: :class:`~cdpr_cosim.scenario.validation.ScenarioError` (scenario files, command-line overrides) and
 its :class:`~cdpr_cosim.studies.study.StudyError`, :class:`~cdpr_cosim.fmu.build.BuildError` (an FMU that
 cannot be built as asked: an unknown name or parameter, no C compiler) and its
 :class:`~cdpr_cosim.fmu.export.ExportError` (``cdpr-cosim export`` and its ``--param``),
 :class:`~cdpr_cosim.studies.executors.ExecutorError` (no scheduler at ``--scheduler``),
-:class:`~cdpr_cosim.output_dir.OutputError` (an ``--out`` that cannot take a run),
-:class:`~cdpr_cosim.replay.ReplayError` (a run.json that cannot be replayed),
+:class:`~cdpr_cosim.runs.output_dir.OutputError` (an ``--out`` that cannot take a run),
+:class:`~cdpr_cosim.runs.replay.ReplayError` (a run.json that cannot be replayed),
 :class:`~cdpr_cosim.cache.CacheError` (an unusable ``$CDPR_COSIM_CACHE``) and
 :class:`~cdpr_cosim.cosim.noise.NoiseSpecError`.
 

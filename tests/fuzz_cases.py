@@ -4,7 +4,7 @@ Every leaf key of three base scenarios (the paper's quintic move with noise, sha
 path; a circle), every model parameter of ``[geometry.parameters]`` and ``[controller.model]`` included, is
 set in turn to each value of :data:`NASTY`: integers near 2**31, 2**63 and 2**64 (and one beyond any float),
 huge, tiny and subnormal floats, NaN, infinities, booleans, strings, nested tables and lists.
-:func:`classify` says what :func:`cdpr_cosim.scenario.parse_scenario` did with it: refused cleanly (a
+:func:`classify` says what :func:`cdpr_cosim.scenario.parse.parse_scenario` did with it: refused cleanly (a
 one-line ScenarioError naming the file and the key), accepted within the documented bounds, or neither
 (a crash or a silent acceptance of an out-of-range value). :func:`run_in_child` runs an accepted one through
 the command line in a forked child, so that a signal (SIGSEGV, SIGFPE, SIGABRT) is seen, not suffered.
@@ -128,9 +128,9 @@ def names_key(message: str, path: tuple) -> bool:
 def out_of_bounds(sc: Any) -> str | None:
     """What an accepted scenario holds out of the documented bounds (None: nothing): every number finite and
     within them, every integer a signed 64-bit one, record_every within MAX_STEPS."""
-    from cdpr_cosim import scenario_bounds as s
     from cdpr_cosim.cosim.algorithm import MAX_STEPS
-    from cdpr_cosim.scenario import scenario_to_dict
+    from cdpr_cosim.scenario import bounds as s
+    from cdpr_cosim.scenario.parse import scenario_to_dict
 
     def walk(value: Any, where: str) -> Iterator[str]:
         if isinstance(value, bool) or value is None or isinstance(value, str):
@@ -171,7 +171,8 @@ def classify(base: str, path: tuple, value: Any) -> tuple[str, str]:
     """("refused" | "accepted" | "crashed" | "unclear" | "silent", detail) of one mutation through
     parse_scenario: refused = a one-line ScenarioError naming the file and the key; unclear = a refusal that
     does not; silent = accepted out of bounds."""
-    from cdpr_cosim.scenario import ScenarioError, parse_scenario
+    from cdpr_cosim.scenario.parse import parse_scenario
+    from cdpr_cosim.scenario.validation import ScenarioError
 
     data = mutate(base, path, value)
     try:
@@ -222,8 +223,8 @@ def run_in_child(argv: list[str], timeout: float = 120.0, cwd: Path | None = Non
 def prepare_parent() -> None:
     """Build the project's FMUs and the native loop once, here, so that every forked child finds them."""
     from cdpr_cosim.cosim.native import native_available
-    from cdpr_cosim.scenario import Scenario
-    from cdpr_cosim.system import fmu_files
+    from cdpr_cosim.scenario.schema import Scenario
+    from cdpr_cosim.system.robot_loop import fmu_files
 
     fmu_files(Scenario())
     native_available()

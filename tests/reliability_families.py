@@ -492,8 +492,8 @@ def full_disk(tmp: Path, quick: bool) -> list[Verdict]:
     from cdpr_cosim.errors import UserError
     from cdpr_cosim.fmu.build import build_fmu, fmu_path
     from cdpr_cosim.fmu.export import export_fmu
-    from cdpr_cosim.fmu.ssp import export_ssp
-    from cdpr_cosim.scenario import Scenario
+    from cdpr_cosim.scenario.schema import Scenario
+    from cdpr_cosim.ssp.write import export_ssp
 
     calls = []
 

@@ -113,7 +113,8 @@ def mutations(n: int) -> Row:
     from hypothesis import HealthCheck, given, settings
     from test_properties import mutations as strategy
 
-    from cdpr_cosim.scenario import ScenarioError, parse_scenario
+    from cdpr_cosim.scenario.parse import parse_scenario
+    from cdpr_cosim.scenario.validation import ScenarioError
 
     counts = {"tried": 0, "clean": 0, "crashed": 0, "silent": 0}
 
@@ -139,7 +140,8 @@ def mutations(n: int) -> Row:
 
 def _failure_cases() -> list[tuple[str, object, str, int, float | None]]:
     """(id, scenario, expected status, expected exit code, expected failure time) of the run failures."""
-    from cdpr_cosim.scenario import NoiseEntry, Scenario, load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
+    from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 
     t = 0.25
     cases = []
@@ -172,7 +174,7 @@ def _failure_cases() -> list[tuple[str, object, str, int, float | None]]:
 
 def run_failures() -> Row:
     from cdpr_cosim.cosim.recorder import read_csv
-    from cdpr_cosim.run import run_scenario, simulate
+    from cdpr_cosim.runs.run import run_scenario, simulate
 
     tried = clean = crashed = lost = 0
     with tempfile.TemporaryDirectory() as tmp:
@@ -261,7 +263,7 @@ def interruptions() -> Row:
 def sweep() -> Row:
     from test_reliability_sweep import FAILING, INTERRUPTED, STEPS, _comparable, _equal, _study
 
-    import cdpr_cosim.run as run_module
+    import cdpr_cosim.runs.run as run_module
     from cdpr_cosim.studies.executors import SerialExecutor
     from cdpr_cosim.studies.sweep import run_sweep
 

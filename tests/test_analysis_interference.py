@@ -10,8 +10,8 @@ import pytest
 
 from cdpr_cosim.analysis.interference import analyze_dir, segment_distance
 from cdpr_cosim.cli import main
-from cdpr_cosim.run import run_scenario
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.runs.run import run_scenario
+from cdpr_cosim.scenario.parse import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -14,7 +14,7 @@ import pytest
 from cdpr_cosim.analysis.robustness import Case, controller_model, load_study, run_study
 from cdpr_cosim.analysis.robustness_random import settles
 from cdpr_cosim.model.geometry import preset
-from cdpr_cosim.scenario import ScenarioError
+from cdpr_cosim.scenario.validation import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

@@ -17,7 +17,7 @@ from cdpr_cosim.analysis.zero_dynamics import zero_dynamics
 from cdpr_cosim.cli import main
 from cdpr_cosim.model.equilibrium import static_equilibrium
 from cdpr_cosim.model.geometry import preset
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.scenario.parse import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_nominal.toml"

@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_cosim import system
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.component3 import Fmi3Slave
 from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import NoiseEntry, Scenario, load_scenario
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
+from cdpr_cosim.system import robot_loop
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 NAMES = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
@@ -158,7 +159,7 @@ def test_fmi3_fmu_in_a_scenario_records_its_files(fmi3: dict, tmp_path: Path) ->
     scenario = _scenario_with(tmp_path, copy)
     assert main(["run", str(scenario), "--out", str(tmp_path / "run"), "--quiet", "--no-plots"]) == 0
     assert main(["replay", str(tmp_path / "run" / "run.json"), "--out", str(tmp_path / "replay"), "--quiet"]) == 0
-    cs = system.build(load_scenario(scenario))
+    cs = robot_loop.build(load_scenario(scenario))
     try:
         assert cs.components["plant"].fmi_version == "3.0" and cs.components["controller"].fmi_version == "2.0"
     finally:

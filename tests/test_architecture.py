@@ -1,10 +1,11 @@
-"""The package's shape: no import cycle among its modules, no module over MAX_LINES lines, and no module
-reaching into another module's private (underscore) names.
+"""The package's shape: no import cycle among its modules, no module over MAX_LINES lines, no module
+reaching into another module's private (underscore) names, and a top level of a few modules beside its
+sub-packages.
 
 The import graph has an edge for every ``import`` or ``from ... import`` of a cdpr_cosim module, at module
-level or inside a function (a function-level import is still a dependency), except those under
-``if TYPE_CHECKING:`` (annotations only, never executed). ``from package import name`` is an edge to the
-submodule ``package.name`` when there is one, else to the package.
+level, inside a function (a function-level import is still a dependency) or under ``if TYPE_CHECKING:`` (an
+annotation is a dependency too: a cycle through one is a cycle in the design). ``from package import name``
+is an edge to the submodule ``package.name`` when there is one, else to the package.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parent.parent / "cdpr_cosim"
 PACKAGE = PACKAGE_DIR.name
 MAX_LINES = 500
+#: the most modules the package's top level may have beside its sub-packages (``__init__`` not counted)
+MAX_TOP_LEVEL_MODULES = 8
 
 # Known violations (a place to list one while its fix is on the way; all empty now).
 #: import cycles tolerated: a strongly connected component within one of these sets (none left)
@@ -66,12 +69,17 @@ def _runtime_nodes(module: ast.Module):  # noqa: ANN202
             stack.append(child)
 
 
+def _all_nodes(module: ast.Module):  # noqa: ANN202
+    """Every node of the module, ``if TYPE_CHECKING:`` blocks included."""
+    return ast.walk(module)
+
+
 def imports(name: str) -> dict[str, set[str]]:
     """The package modules that module ``name`` imports -> the names it takes from each (``*`` for the
     module itself)."""
     known = modules()
     out: dict[str, set[str]] = {}
-    for node in _runtime_nodes(tree(name)):
+    for node in _all_nodes(tree(name)):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name in known:
@@ -154,9 +162,15 @@ def private_access(name: str) -> set[str]:
     return found
 
 
-def test_the_import_graph_sees_function_level_imports() -> None:
-    assert "cdpr_cosim.scenario" in imports("cdpr_cosim.system")
+def test_the_import_graph_sees_function_level_and_type_checking_imports() -> None:
+    assert "cdpr_cosim.scenario.trajectory" in imports("cdpr_cosim.system.robot_loop")  # inside trajectory_extras
     assert "cdpr_cosim.studies.report" in imports("cdpr_cosim.studies.sweep")  # inside run_sweep
+    assert "cdpr_cosim.scenario.schema" in imports("cdpr_cosim.studies.multirate")  # under TYPE_CHECKING
+
+
+def test_the_top_level_is_a_few_modules_beside_sub_packages() -> None:
+    top = sorted(p.stem for p in PACKAGE_DIR.glob("*.py") if p.stem != "__init__")
+    assert len(top) <= MAX_TOP_LEVEL_MODULES, top
 
 
 def test_no_import_cycle() -> None:

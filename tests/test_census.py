@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from cdpr_cosim.cli import main
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import load_scenario, with_overrides
-from cdpr_cosim.scenario_bounds import MAX_SEED
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.bounds import MAX_SEED
+from cdpr_cosim.scenario.parse import load_scenario, with_overrides
 from cdpr_cosim.studies.census import run_census
 from cdpr_cosim.studies.census_report import Z95, wilson_interval
 from cdpr_cosim.studies.census_rows import JOURNAL, TABLE, CensusError, parse_line

@@ -10,14 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_cosim import system
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.noise import NoiseSpecError
 from cdpr_cosim.cosim.recorder import read_csv
 from cdpr_cosim.model.closed_loop import simulate_sampled
 from cdpr_cosim.model.control_law import control_law
-from cdpr_cosim.run import run_scenario, simulate
-from cdpr_cosim.scenario import NoiseEntry, Scenario, ScenarioError, load_scenario
+from cdpr_cosim.runs.run import run_scenario, simulate
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 POSE = ["x", "y", "z", "alpha", "beta", "gamma"]
@@ -73,7 +75,7 @@ def test_cosimulation_agrees_with_the_monolithic_numpy_loop(algorithm, delay, no
 
 
 def _law(results, row_state: int, row_ref: int) -> np.ndarray:
-    geom = system.plant_geometry(Scenario())
+    geom = robot_loop.plant_geometry(Scenario())
     X = [results[f"plant.{v}"][row_state] for v in POSE]
     Xd = [results[f"plant.{v}"][row_state] for v in RATES]
     pos, vel, acc = ([results[f"trajectory.{v}"][row_ref] for v in names] for names in (DES, DES_RATES, DES_ACC))
@@ -138,7 +140,7 @@ def test_noise_on_the_measurement_of_the_plant_outputs() -> None:
 
 def test_a_noise_sample_time_that_does_not_fit_the_step_is_refused() -> None:
     with pytest.raises((ScenarioError, NoiseSpecError), match="whole multiple"):
-        system.build(Scenario(stop_time=0.1, noise=[NoiseEntry(("plant.tension",), 0.001, 0.0015, None)]))
+        robot_loop.build(Scenario(stop_time=0.1, noise=[NoiseEntry(("plant.tension",), 0.001, 0.0015, None)]))
 
 
 def test_results_files_and_bit_identical_replay(tmp_path: Path) -> None:
@@ -158,7 +160,7 @@ def test_results_files_and_bit_identical_replay(tmp_path: Path) -> None:
 
 
 def test_an_interrupted_run_keeps_what_it_recorded() -> None:
-    cosim = system.build(Scenario(stop_time=2.0))
+    cosim = robot_loop.build(Scenario(stop_time=2.0))
     try:
         cosim.initialize()
         calls = []
@@ -216,7 +218,7 @@ def test_a_failing_component_stops_the_run_the_same_way_in_both_engines() -> Non
 
 
 def test_log_messages_reach_the_component_that_wrote_them() -> None:
-    cosim = system.build(Scenario(stop_time=0.2, noise=[NoiseEntry(("plant.tension[3]",), 400.0, 0.001, 2)]))
+    cosim = robot_loop.build(Scenario(stop_time=0.2, noise=[NoiseEntry(("plant.tension[3]",), 400.0, 0.001, 2)]))
     try:
         cosim.initialize()
         cosim.run()
@@ -243,6 +245,6 @@ def test_a_connection_override_replaces_the_default_wiring_of_that_input() -> No
     np.testing.assert_array_equal(res["controller.x"], res["trajectory.x_des"])
     np.testing.assert_array_equal(res["controller.y"], res["plant.y"])  # the other inputs keep their wiring
     with pytest.raises(ScenarioError, match="plant has no variable 'nope'"):
-        system.build(Scenario(stop_time=0.5, connections=[("plant.nope", "controller.x")]))
+        robot_loop.build(Scenario(stop_time=0.5, connections=[("plant.nope", "controller.x")]))
     with pytest.raises(ScenarioError, match=r"controller.x is an input, not an output"):
-        system.build(Scenario(stop_time=0.5, connections=[("controller.x", "plant.tension[1]")]))
+        robot_loop.build(Scenario(stop_time=0.5, connections=[("controller.x", "plant.tension[1]")]))

@@ -14,18 +14,19 @@ from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd, read_ssv
 from fmpy.validation import validate_fmu
 
-from cdpr_cosim import cli, system
+from cdpr_cosim import cli
 from cdpr_cosim.fmu.build import fmi_headers_dir, load_spec, resolve_starts
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.fmu.export import ExportError, interface_problems
 from cdpr_cosim.fmu.model_description import guid_for
 from cdpr_cosim.fmu.model_description3 import fmi3_variables, model_description3_xml
-from cdpr_cosim.fmu.ssp import export_ssp
 from cdpr_cosim.model.dynamics import state_derivative
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.geometry import preset
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.ssp.write import export_ssp
+from cdpr_cosim.system import robot_loop
 
 TARGETS = INSTANCES
 
@@ -213,10 +214,10 @@ def test_export_ssp_of_a_scenario(tmp_path: Path, capsys: pytest.CaptureFixture)
     assert ("controller", "tension[3]", "plant", "tension[3]") in connections
     assert ("trajectory", "ax_des", "controller", "ax_des") in connections
     assert ("plant", "dgamma", "controller", "dgamma") in connections
-    from cdpr_cosim.scenario import load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
 
     sc = load_scenario(scenario)
-    expected = system.component_parameters(sc, system.start_equilibrium(sc))
+    expected = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))
     for inst in components:
         values = {p.name: float(p.value) for p in read_ssv(str(out), f"resources/{inst}.ssv").parameters}
         assert values == expected[inst]  # written with repr(): exact

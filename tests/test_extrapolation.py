@@ -11,14 +11,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cdpr_cosim import system
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.interpreter import extrapolate
 from cdpr_cosim.cosim.plan import Extrapolator, lagrange_weights
 from cdpr_cosim.cosim.recorder import read_csv
-from cdpr_cosim.metrics import summarize
-from cdpr_cosim.run import run_scenario, simulate
-from cdpr_cosim.scenario import Scenario, ScenarioError, parse_scenario, with_overrides
+from cdpr_cosim.runs.metrics import summarize
+from cdpr_cosim.runs.run import run_scenario, simulate
+from cdpr_cosim.scenario.parse import parse_scenario, with_overrides
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 H = 0.002
 TENSIONS = [f"tension[{i}]" for i in range(1, 5)]
@@ -62,7 +64,7 @@ def test_engines_agree_bit_for_bit(algorithm: str, extrapolation: str) -> None:
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_hold_is_the_plan_without_extrapolation(algorithm: str) -> None:
     explicit = parse_scenario({"run": {"stop_time": 0.2, "step": H, "algorithm": algorithm, "extrapolation": "hold"}})
-    cosim = system.build(explicit)
+    cosim = robot_loop.build(explicit)
     try:
         assert cosim.plan.extrapolators == []
     finally:
@@ -73,7 +75,7 @@ def test_hold_is_the_plan_without_extrapolation(algorithm: str) -> None:
 def test_the_plant_applies_the_linear_extrapolation_of_the_commands() -> None:
     """Jacobi, linear: over [t_k, t_k+1) the plant gets 1.5 u(t_k) - 0.5 u(t_k-1) of the controller's recorded
     outputs (u(t_0) alone at k = 0), read from the set buffer when the plant steps (Python engine)."""
-    cosim = system.build(_sc("jacobi", "linear", "python"))
+    cosim = robot_loop.build(_sc("jacobi", "linear", "python"))
     plant = cosim.components["plant"]
     (e,) = [e for e in cosim.plan.extrapolators if len(e.dst) == 4]
     applied = []
@@ -104,7 +106,7 @@ def test_a_connection_entry_extrapolates_that_input_only() -> None:
             "connection": [{"from": "controller.tension[1]", "to": "plant.tension[1]", "extrapolation": "linear"}]}
     sc = parse_scenario(data)
     assert sc.connection_extrapolation == {"plant.tension[1]": "linear"}
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     try:
         (e,) = cosim.plan.extrapolators
         rows = e.weights[2]  # with three values known: linear for tension[1], hold for the others

@@ -34,11 +34,11 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
-from cdpr_cosim import system
 from cdpr_cosim.fmu.export import export_fmu
-from cdpr_cosim.fmu.ssp import export_ssp, fmpy_parameter_set
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.ssp.write import export_ssp, fmpy_parameter_set
+from cdpr_cosim.system import robot_loop
 
 STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
 POSE = STATES[:6]
@@ -49,7 +49,7 @@ H = 0.001
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The three FMUs exported with their defaults (FMI 2.0), and the plant as FMI 3.0 too."""
     out = tmp_path_factory.mktemp("exported")
-    jobs = {inst: (name, out / f"{name}.fmu", "2.0") for inst, name in system.FMU_NAMES.items()}
+    jobs = {inst: (name, out / f"{name}.fmu", "2.0") for inst, name in robot_loop.FMU_NAMES.items()}
     jobs["plant3"] = ("cdpr_plant", out / "cdpr_plant3.fmu", "3.0")
     with ThreadPoolExecutor(max_workers=2) as pool:  # the compiler runs outside the GIL
         paths = list(pool.map(lambda job: export_fmu(*job), jobs.values()))
@@ -121,7 +121,7 @@ def test_libcosim_holds_the_plant_at_its_static_equilibrium(exported: dict[str, 
 def test_libcosim_closed_loop_reproduces_our_jacobi_master(exported: dict[str, Path]) -> None:
     """The paper's closed loop, 20 s at H = 1 ms, three exported FMUs connected in libcosim."""
     sc = Scenario(algorithm="jacobi")
-    initial = system.component_parameters(sc, system.start_equilibrium(sc))
+    initial = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))
     fmus = {inst: exported[inst] for inst in ("plant", "trajectory", "controller")}
     theirs = run_libcosim(fmus, sc.stop_time, {"plant": POSE}, initial)
     ours = simulate(sc)
@@ -143,7 +143,7 @@ def ssp_case(exported: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
     """A scenario whose end point differs from the FMUs' defaults, and its exported SSP. The package holds
     the default FMUs (given as files), so the end point reaches the importer only through the parameter
     bindings (resources/trajectory.ssv)."""
-    fmus = {inst: exported[inst] for inst in system.FMU_NAMES}
+    fmus = {inst: exported[inst] for inst in robot_loop.FMU_NAMES}
     sc = Scenario(algorithm="jacobi", stop_time=5.0, end=(1.5, 1.5, 1.2, 0.0), fmus=fmus)
     ssp, _ = export_ssp(sc, tmp_path_factory.mktemp("ssp") / "loop.ssp")
     return sc, ssp
@@ -213,7 +213,7 @@ def test_fmi3_plant_gives_the_fmi2_trajectories(exported: dict[str, Path], fmi_t
 
 def _zero_start_jacobi(sc: Scenario):  # noqa: ANN202
     """Our jacobi master with every connection at 0.0 for the first step, as fmpy.ssp starts."""
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     try:
         cosim.initialize()
         cosim.plan.y[:] = 0.0  # the outputs the first step's inputs are taken from
@@ -290,7 +290,7 @@ def test_fmi3_plant_rebuilt_from_its_build_description(exported: dict[str, Path]
 @pytest.mark.slow
 def test_fmpy_simulate_ssp_matches_our_master_over_20_s(exported: dict[str, Path], tmp_path: Path) -> None:
     """The paper's scenario over its whole horizon (about 10 s of FMPy's Python loop)."""
-    sc = Scenario(algorithm="jacobi", fmus={inst: exported[inst] for inst in system.FMU_NAMES})
+    sc = Scenario(algorithm="jacobi", fmus={inst: exported[inst] for inst in robot_loop.FMU_NAMES})
     ssp, _ = export_ssp(sc, tmp_path / "paper.ssp")
     theirs = simulate_ssp(str(ssp), stop_time=sc.stop_time, step_size=sc.step, parameter_set=fmpy_parameter_set(ssp))
     ours = _zero_start_jacobi(sc)

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.metrics import FIELDS, format_summary, row_intervals, summarize
-from cdpr_cosim.plots import plot_comparison, plot_run
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.runs.metrics import FIELDS, format_summary, row_intervals, summarize
+from cdpr_cosim.runs.plots import plot_comparison, plot_run
+from cdpr_cosim.scenario.schema import Scenario
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DT = 0.01
@@ -249,7 +249,7 @@ def test_completed_run_has_no_failure_mark(tmp_path):
 
 def test_plots_module_renders_off_screen():
     """Importing the module selects Agg and does not import pyplot (even with an interactive MPLBACKEND)."""
-    code = ("import sys, matplotlib, cdpr_cosim.plots; "
+    code = ("import sys, matplotlib, cdpr_cosim.runs.plots; "
             "assert matplotlib.get_backend().lower() == 'agg', matplotlib.get_backend(); "
             "assert 'matplotlib.pyplot' not in sys.modules")
     env = {**os.environ, "MPLBACKEND": "TkAgg", "PYTHONPATH": str(Path(__file__).resolve().parents[1])}

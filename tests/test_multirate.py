@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_cosim import system
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.recorder import read_csv
-from cdpr_cosim.run import run_scenario, simulate
-from cdpr_cosim.scenario import Scenario, ScenarioError, parse_scenario
+from cdpr_cosim.runs.run import run_scenario, simulate
+from cdpr_cosim.scenario.parse import parse_scenario
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +53,7 @@ def test_slow_outputs_change_only_at_its_own_exchange_points(algorithm: str) -> 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_the_slow_component_steps_its_own_intervals(algorithm: str) -> None:
     """doStep(t_jm, m H) for j = 0, 1, ...: recorded from the component's own calls (Python engine)."""
-    cosim = system.build(_sc(algorithm, "python"))
+    cosim = robot_loop.build(_sc(algorithm, "python"))
     calls = []
     controller = cosim.components["controller"]
     do_step = controller.do_step
@@ -84,12 +86,12 @@ def test_slow_controller_samples_like_the_single_rate_run_at_its_step(algorithm:
 def test_a_step_equal_to_the_exchange_step_is_the_single_rate_plan() -> None:
     sc = parse_scenario({"run": {"stop_time": 0.2, "step": H, "component_steps": {"controller": H}}})
     assert sc.component_steps == {}
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     try:
         assert cosim.plan.schedule is None
     finally:
         cosim.close()
-    multi = system.build(_sc("gauss-seidel"))
+    multi = robot_loop.build(_sc("gauss-seidel"))
     try:
         assert multi.plan.schedule is not None and multi.plan.rates == {"controller": M}
     finally:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from cdpr_cosim.cli import main
-from cdpr_cosim.output_dir import DirectoryLock, OutputError, prepare_directory
+from cdpr_cosim.runs.output_dir import DirectoryLock, OutputError, prepare_directory
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"

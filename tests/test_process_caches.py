@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_cosim import system
 from cdpr_cosim.cosim.component import Component
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model.equilibrium import require_equilibrium
-from cdpr_cosim.scenario import Scenario, ScenarioError
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 
 def test_instances_of_one_archive_share_one_extraction(tmp_path: Path) -> None:
@@ -63,16 +64,16 @@ def test_extractions_are_removed_when_the_process_ends(tmp_path: Path) -> None:
 
 def test_start_equilibrium_is_solved_once_and_equals_a_fresh_solve() -> None:
     sc = Scenario()
-    eq = system.start_equilibrium(sc)
-    assert system.start_equilibrium(replace(sc, step=0.005)) is eq  # another step, same start: reused
-    fresh = require_equilibrium(system.plant_geometry(sc), *sc.start)
+    eq = robot_loop.start_equilibrium(sc)
+    assert robot_loop.start_equilibrium(replace(sc, step=0.005)) is eq  # another step, same start: reused
+    fresh = require_equilibrium(robot_loop.plant_geometry(sc), *sc.start)
     np.testing.assert_array_equal(eq.pose, fresh.pose)
     np.testing.assert_array_equal(eq.tensions, fresh.tensions)
     with pytest.raises(ValueError):
         eq.pose[0] = 0.0  # shared between runs: read-only
-    moved = system.start_equilibrium(replace(sc, start=(1.5, 1.5, 1.2, 0.0)))
+    moved = robot_loop.start_equilibrium(replace(sc, start=(1.5, 1.5, 1.2, 0.0)))
     assert moved is not eq and moved.pose[0] == pytest.approx(1.5)
-    heavier = system.start_equilibrium(replace(sc, geometry_parameters={"mass": 36.0}))
+    heavier = robot_loop.start_equilibrium(replace(sc, geometry_parameters={"mass": 36.0}))
     assert heavier is not eq and not np.array_equal(heavier.tensions, eq.tensions)
 
 
@@ -80,7 +81,7 @@ def test_an_infeasible_start_is_refused_every_time() -> None:
     sc = replace(Scenario(), preset="radial", start=(2.0, 2.0, 1.5, 0.0))
     for _ in range(2):
         with pytest.raises(ScenarioError, match="plant.start"):
-            system.start_equilibrium(sc)
+            robot_loop.start_equilibrium(sc)
 
 
 def test_components_opened_from_several_threads_leave_the_working_directory_alone() -> None:

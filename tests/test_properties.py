@@ -28,7 +28,8 @@ from hypothesis import strategies as st
 
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES as _FMUS
-from cdpr_cosim.scenario import ScenarioError, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.parse import parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.validation import ScenarioError
 
 FAST = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SLOW = settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -10,8 +10,10 @@ import pytest
 
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.pacing import chunk_steps
-from cdpr_cosim.run import run_scenario, simulate
-from cdpr_cosim.scenario import Scenario, ScenarioError, parse_scenario
+from cdpr_cosim.runs.run import run_scenario, simulate
+from cdpr_cosim.scenario.parse import parse_scenario
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 
 
 @pytest.mark.parametrize("engine", ["native", "python"])

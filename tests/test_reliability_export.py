@@ -13,7 +13,8 @@ import pytest
 from cdpr_cosim.cli import main
 from cdpr_cosim.fmu.build import fmu_path, load_spec, resolve_starts
 from cdpr_cosim.fmu.export import ExportError, check_value, export_fmu, parse_params
-from cdpr_cosim.scenario import ScenarioError, parse_scenario
+from cdpr_cosim.scenario.parse import parse_scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 
 #: (FMU, --param, fragment of the refusal): values the scenario refuses for the same quantity, and values
 #: only the FMU itself refuses at initialization

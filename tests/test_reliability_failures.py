@@ -18,8 +18,9 @@ from reliability_cases import faulty_fmu
 
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.recorder import read_csv
-from cdpr_cosim.run import run_scenario, simulate
-from cdpr_cosim.scenario import NoiseEntry, Scenario, load_scenario
+from cdpr_cosim.runs.run import run_scenario, simulate
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 
 H = 1e-3
 T_FAULT = 0.25
@@ -204,11 +205,11 @@ def test_retry_depth_is_bounded_whatever_min_step_says() -> None:
 
 
 def test_a_stop_request_is_honoured_while_a_step_is_redone() -> None:
-    from cdpr_cosim import system
+    from cdpr_cosim.system import robot_loop
 
     sc = Scenario(stop_time=0.3, on_discard="retry", min_step=1e-300,
                   fmus={"trajectory": faulty_fmu("discard", 0.2)})
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     polls = []
     try:
         cosim.initialize()

@@ -92,14 +92,14 @@ def test_sigterm_and_sigint_leave_complete_files_marked_interrupted(tmp_path: Pa
 def test_a_rerun_into_the_same_directory_that_fails_to_write_leaves_the_previous_run_whole(tmp_path: Path) -> None:
     """The new run is written beside the old one and swapped in when complete: a write that fails (a full disk)
     leaves the previous run, its results.csv and the run.json that describes it, as they were."""
-    from cdpr_cosim.run import run_scenario
-    from cdpr_cosim.scenario import Scenario
+    from cdpr_cosim.runs.run import run_scenario
+    from cdpr_cosim.scenario.schema import Scenario
 
     out = tmp_path / "out"
     run_scenario(Scenario(name="a", stop_time=0.1), out, plots=False)
     first = json.loads((out / "run.json").read_text())
     assert first["rows"] == 101
-    import cdpr_cosim.run as run_module
+    import cdpr_cosim.runs.run as run_module
 
     def crash(*args, **kwargs):  # noqa: ANN002, ANN003
         raise OSError("disk full")
@@ -137,10 +137,10 @@ def test_a_sigterm_at_the_commit_ends_the_plots_with_a_message_and_keeps_the_run
     """The instant between the committed results and the plots (issue #18): the signal is never met by the
     default action (the process would die of it); it ends the plots with a KeyboardInterrupt saying the results
     are complete, the run's files are whole, and the previous SIGTERM handler is back afterwards."""
-    import cdpr_cosim.plots as plots_module
-    import cdpr_cosim.run as run_module
-    from cdpr_cosim.output_dir import RunDirectory
-    from cdpr_cosim.scenario import Scenario
+    import cdpr_cosim.runs.plots as plots_module
+    import cdpr_cosim.runs.run as run_module
+    from cdpr_cosim.runs.output_dir import RunDirectory
+    from cdpr_cosim.scenario.schema import Scenario
 
     if where == "right after the commit":
         _signal_self_at(monkeypatch, RunDirectory, "commit", after=True)
@@ -161,8 +161,8 @@ def test_a_sigterm_at_the_commit_ends_the_plots_with_a_message_and_keeps_the_run
 def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(tmp_path: Path) -> None:
     """As the process's own command (exiting=True) a run leaves SIGTERM ignored when it returns, so that a
     signal on the way out cannot end the process with status -15 after its work is complete."""
-    import cdpr_cosim.run as run_module
-    from cdpr_cosim.scenario import Scenario
+    import cdpr_cosim.runs.run as run_module
+    from cdpr_cosim.scenario.schema import Scenario
 
     before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from cdpr_cosim.output_dir import OutputError, RunDirectory
-from cdpr_cosim.replay import ReplayError, replay
-from cdpr_cosim.run import run_scenario
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.runs.output_dir import OutputError, RunDirectory
+from cdpr_cosim.runs.replay import ReplayError, replay
+from cdpr_cosim.runs.run import run_scenario
+from cdpr_cosim.scenario.parse import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT = REPO / "tests" / "data" / "short_move.toml"
@@ -59,7 +59,7 @@ def test_a_rerun_that_dies_while_writing_leaves_the_previous_run_whole(tmp_path,
     out = tmp_path / "run"
     run_scenario(load_scenario(SHORT), out, plots=False)
     before = _snapshot(out)
-    code = ("import os, signal, cdpr_cosim.run as r\n"
+    code = ("import os, signal, cdpr_cosim.runs.run as r\n"
             "from cdpr_cosim.scenario import load_scenario\n"
             "def die(*a, **k): os.kill(os.getpid(), signal.SIGKILL)\n"
             "r.write_json = die\n"  # killed -9 after results.csv, before run.json

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from reliability_cases import faulty_fmu
 
-import cdpr_cosim.run as run_module
-from cdpr_cosim.scenario import Scenario
+import cdpr_cosim.runs.run as run_module
+from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.studies.executors import SerialExecutor
 from cdpr_cosim.studies.rows import TIMING_COLUMNS, read_rows
 from cdpr_cosim.studies.study import Study

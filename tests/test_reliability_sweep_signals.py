@@ -18,8 +18,8 @@ import pytest
 from proc_tree import alive, descendants
 from sweep_jobs_for_tests import die_first, slow_square
 
-import cdpr_cosim.run as run_module
-from cdpr_cosim.scenario import NoiseEntry, Scenario
+import cdpr_cosim.runs.run as run_module
+from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 from cdpr_cosim.studies import executors
 from cdpr_cosim.studies.executors import ExecutorError, LocalExecutor, SerialExecutor
 from cdpr_cosim.studies.rows import read_rows

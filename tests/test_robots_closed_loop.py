@@ -12,9 +12,9 @@ import pytest
 
 from cdpr_cosim import cli
 from cdpr_cosim.fmu.robot_controller import controller_outputs
-from cdpr_cosim.results_io import read_run
-from cdpr_cosim.robot import load_robot
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.runs.results_io import read_run
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.robot import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["robot_suspended_3", "robot_robocrane_6", "robot_cogiro_8"]

@@ -18,9 +18,9 @@ from cdpr_cosim import cli
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.model.equilibrium_n import equilibrium_at
 from cdpr_cosim.model.geometry import preset
-from cdpr_cosim.robot import RobotError, library_robots, load_robot, parse_robot
-from cdpr_cosim.scenario import load_scenario, parse_scenario
-from cdpr_cosim.system import plant_geometry
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario
+from cdpr_cosim.scenario.robot import RobotError, library_robots, load_robot, parse_robot
+from cdpr_cosim.system.robot_loop import plant_geometry
 
 ROOT = Path(__file__).resolve().parent.parent
 CROSSED = ROOT / "robots" / "paper_crossed.toml"

@@ -17,7 +17,7 @@ from fmpy.fmi2 import FMU2Model, FMU2Slave
 
 from cdpr_cosim.fmu.robot_plant import plant_equilibrium, robot_plant_path
 from cdpr_cosim.model.dynamics import cable_lengths, kinetic_energy, potential_energy, state_derivative
-from cdpr_cosim.robot import library_robots, load_robot
+from cdpr_cosim.scenario.robot import library_robots, load_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
 ROBOTS = [p.stem for p in library_robots() if p.stem != "paper_radial"]  # radial: the same code as crossed

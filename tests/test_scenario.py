@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from cdpr_cosim.scenario import ScenarioError, load_scenario, parse_scenario, with_overrides
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, with_overrides
+from cdpr_cosim.scenario.validation import ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

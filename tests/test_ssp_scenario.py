@@ -12,7 +12,8 @@ import pytest
 
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.recorder import read_csv
-from cdpr_cosim.scenario import ScenarioError, load_scenario
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -100,7 +101,7 @@ def test_a_sigterm_while_the_ssp_run_writes_its_files_is_held_off(paper_ssp: tup
     import os
     import signal
 
-    import cdpr_cosim.ssp_run as ssp_run
+    import cdpr_cosim.ssp.run as ssp_run
 
     ssp, _ = paper_ssp
     real = ssp_run.write_json

@@ -16,12 +16,12 @@ from cdpr_cosim.analysis import exact, identify
 from cdpr_cosim.analysis.experiment import ExperimentError, master_experiment
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.plan import Injection
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.scenario.parse import load_scenario
 from cdpr_cosim.studies import load_study, run_sweep
 from cdpr_cosim.studies.executors import SerialExecutor
 from cdpr_cosim.studies.linear import LinearPredictions
 from cdpr_cosim.studies.rows import COLUMNS, read_rows
-from cdpr_cosim.system import build
+from cdpr_cosim.system.robot_loop import build
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_nominal.toml"

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from conftest import trajectory_reference
 
-from cdpr_cosim import system
 from cdpr_cosim.analysis.closed_loop_modes import closed_loop_modes
 from cdpr_cosim.analysis.robustness import controller_model, load_study
 from cdpr_cosim.analysis.zero_dynamics import zero_dynamics
@@ -23,8 +22,10 @@ from cdpr_cosim.model import sway_damping as sd
 from cdpr_cosim.model.closed_loop import simulate_sampled
 from cdpr_cosim.model.equilibrium import static_equilibrium
 from cdpr_cosim.model.geometry import preset
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import ScenarioError, load_scenario, parse_scenario, with_overrides
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, with_overrides
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -37,7 +38,7 @@ GAIN_NAMES = [f"gain[{i}].{c}" for i in range(1, 5) for c in ("x", "y", "z", "al
 
 def _run(sc, plant_start: dict | None = None):  # noqa: ANN001, ANN202
     """Run a scenario in co-simulation; ``plant_start`` overrides plant start values (e.g. alpha0)."""
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     try:
         if plant_start:
             cosim.components["plant"].set_parameters(plant_start)

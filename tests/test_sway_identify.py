@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from conftest import trajectory_reference
 
-from cdpr_cosim import system
 from cdpr_cosim.analysis.robustness import controller_model, load_study
 from cdpr_cosim.cosim.component import Component, ComponentError, IOBlock
 from cdpr_cosim.fmu.build import fmu_path
@@ -22,8 +21,10 @@ from cdpr_cosim.model.closed_loop import simulate_sampled
 from cdpr_cosim.model.equilibrium import static_equilibrium
 from cdpr_cosim.model.geometry import preset
 from cdpr_cosim.model.sway_identify import N_THETA, IdentifySettings, corrected_geometry
-from cdpr_cosim.scenario import ScenarioError, load_scenario, with_overrides
-from cdpr_cosim.scenario_identify import DEFAULT_COUNT
+from cdpr_cosim.scenario.identify import DEFAULT_COUNT
+from cdpr_cosim.scenario.parse import load_scenario, with_overrides
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system import robot_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -46,7 +47,7 @@ def _case(name: str, **changes: object):  # noqa: ANN202
 
 def _run(sc, locals_: list[str] = ()):  # noqa: ANN001, ANN202
     """Co-simulate; (results, the controller's ``locals_`` at the end)."""
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     try:
         cosim.initialize()
         res = cosim.run()
@@ -91,7 +92,7 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
 
     closed_loop._sway_law = keep
     try:
-        loop = simulate_sampled(system.plant_geometry(sc), controller_geometry=system.controller_geometry(sc),
+        loop = simulate_sampled(robot_loop.plant_geometry(sc), controller_geometry=robot_loop.controller_geometry(sc),
                                 start=sc.start, end=sc.end, duration=sc.duration, stop_time=sc.stop_time,
                                 law="sway-damping", reference=reference, identify=sc.identify)
     finally:
@@ -102,7 +103,7 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     X = res.stack([f"plant.{n}" for n in STATE_NAMES])
     assert np.abs(X - loop.state[:, :6]).max() < 1e-9
     # the corrected model against the plant's
-    model, plant = system.controller_geometry(sc), system.plant_geometry(sc)
+    model, plant = robot_loop.controller_geometry(sc), robot_loop.plant_geometry(sc)
     fitted = corrected_geometry(model, ident.theta)
     assert fitted.mass == pytest.approx(plant.mass, rel=1e-3)
     np.testing.assert_allclose(fitted.attach[:, 2], plant.attach[:, 2], rtol=0, atol=1e-3)

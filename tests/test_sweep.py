@@ -14,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cdpr_cosim.cli import main
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import load_scenario, with_overrides
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario, with_overrides
 from cdpr_cosim.studies import StudyError, load_study, run_sweep
 from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_order
 from cdpr_cosim.studies.executors import LocalExecutor, SerialExecutor, WorkerDied

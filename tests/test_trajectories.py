@@ -18,8 +18,9 @@ from cdpr_cosim.model.references import (
     shaped_reference,
     shaper_impulses,
 )
-from cdpr_cosim.run import simulate
-from cdpr_cosim.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.validation import ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 DES = [f"trajectory.{n}" for n in ("x_des", "y_des", "z_des", "gamma_des")]

@@ -20,15 +20,15 @@ from PIL import Image
 
 from cdpr_cosim.cli import main
 from cdpr_cosim.cosim.recorder import Results, read_csv
-from cdpr_cosim.results_io import (
+from cdpr_cosim.runs.results_io import (
     ResultsFormatError,
     matlab_names,
     read_results,
     read_run,
     write_results,
 )
-from cdpr_cosim.run import run_scenario
-from cdpr_cosim.scenario import load_scenario
+from cdpr_cosim.runs.run import run_scenario
+from cdpr_cosim.scenario.parse import load_scenario
 from cdpr_cosim.viz import animate as anim
 from cdpr_cosim.viz.animate import animate, frame_rows
 from cdpr_cosim.viz.cli import load

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.validation import argument
+from cdpr_cosim.runs.output_dir import prepare_directory
+from cdpr_cosim.scenario.validation import argument
 
 #: at most this many grid points in a workspace map (each one an equilibrium solve)
 MAX_WORKSPACE_POINTS = 250_000
@@ -44,7 +44,7 @@ def _preset(name: str):  # noqa: ANN202
 def _geometry(args: argparse.Namespace, what: str):  # noqa: ANN202
     """The geometry of ``--robot`` (a 4-cable robot file) or of ``--preset``."""
     if getattr(args, "robot", None):
-        from cdpr_cosim.robot import four_cable_geometry
+        from cdpr_cosim.scenario.robot import four_cable_geometry
 
         return four_cable_geometry(args.robot, what)
     return _preset(args.preset)
@@ -225,7 +225,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     if args.identify:
         from dataclasses import replace
 
-        from cdpr_cosim.scenario_identify import parse_identify
+        from cdpr_cosim.scenario.identify import parse_identify
 
         if (args.law or study.scenario.law) == "paper":
             raise UserError("--identify: identification is a setting of the sway-damping law; add --law sway-damping "
@@ -249,11 +249,11 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
 def _cmd_sway(args: argparse.Namespace) -> int:
     from cdpr_cosim.analysis.shaping import compare_sway
-    from cdpr_cosim.scenario import load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
 
     scenarios = [load_scenario(p) for p in args.scenarios]
     if args.seed is not None:
-        from cdpr_cosim.scenario import with_overrides
+        from cdpr_cosim.scenario.parse import with_overrides
 
         scenarios = [with_overrides(sc, seed=args.seed) for sc in scenarios]
     if args.law is not None:

@@ -43,7 +43,7 @@ from cdpr_cosim.model.control_law import FusedController
 from cdpr_cosim.model.equilibrium import require_equilibrium
 from cdpr_cosim.model.fused_kernels import fused_rk4_step, make_plant_rhs
 from cdpr_cosim.model.geometry import Geometry
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["ALGORITHMS", "ExchangeMap", "FixedPoint", "HeldSwayDamping", "Stability", "StabilityError", "analyze",
            "asymptotic_boundary", "check_step", "fixed_point", "hold_reference", "jacobian", "loop_map",
@@ -142,7 +142,7 @@ def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], ve
     """The :class:`ExchangeMap` of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm``,
     the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits,
     control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`)."""
-    from cdpr_cosim.system import controller_geometry, plant_geometry
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
 
     if algorithm not in ALGORITHMS:
         raise StabilityError(f"--algorithm: unknown coupling order {algorithm!r} (valid: {', '.join(ALGORITHMS)})")
@@ -349,7 +349,7 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
     point at or before ``at`` [s]. StabilityError for a time outside the run, a reference still moving
     there, or no fixed point."""
     from cdpr_cosim.analysis.shaping import reference_function
-    from cdpr_cosim.system import controller_geometry, plant_geometry
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
 
     if at is None:
         pos = hold_reference(sc)

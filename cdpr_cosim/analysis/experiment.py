@@ -6,10 +6,10 @@ The master owns the connections, so it can perturb any of them without knowing w
 hook that injects the noise. :func:`master_experiment` returns experiment(channel, amplitude) -> responses:
 
 * the co-simulation is the scenario's own (its FMU files, Co-Simulation or Model Exchange interfaces,
-  connection overrides, engine, limits; :func:`cdpr_cosim.system.build`) at exchange step H and coupling order
-  C, without noise, holding: the trajectory starts and ends at the hold reference;
+  connection overrides, engine, limits; :func:`cdpr_cosim.system.robot_loop.build`) at exchange step H and
+  coupling order C, without noise, holding: the trajectory starts and ends at the hold reference;
 * the plant starts at the fixed point z* of the loop (its pose at rest, the held command as its tension
-  inputs' start values, through the same start values every run sets; :func:`cdpr_cosim.system.build`'s
+  inputs' start values, through the same start values every run sets; :func:`cdpr_cosim.system.robot_loop.build`'s
   ``start``). The loop does not settle there from the scenario's move (at the paper's hold point no H > 0 is
   asymptotically stable), so the experiment starts from it; the unperturbed run checks it (its drift is
   :attr:`MasterExperiment.drift`);
@@ -34,7 +34,7 @@ from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.model.equilibrium import Equilibrium
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["DEFAULT_CHANNELS", "MasterExperiment", "ExperimentError", "hold_scenario", "master_experiment"]
 
@@ -82,7 +82,7 @@ class MasterExperiment:
     failures: list[str] = dataclasses.field(default_factory=list)
 
     def __call__(self, channel: str, amplitude: float) -> np.ndarray:
-        from cdpr_cosim.system import build
+        from cdpr_cosim.system.robot_loop import build
 
         inst, var = self.channel(channel).split(".", 1)
         values = np.zeros((round(self.scenario.stop_time / self.scenario.step) + 1, 1))
@@ -139,7 +139,7 @@ def master_experiment(sc: Scenario, step: float, algorithm: str, pos: Sequence[f
     ``outputs``: recorded columns (default the plant's 12 state outputs ``plant.<name>``, :data:`STATE_NAMES`,
     when it has them, else every Real output). Raises ExperimentError for an unknown output.
     """
-    from cdpr_cosim.system import build, fmu_files
+    from cdpr_cosim.system.robot_loop import build, fmu_files
 
     z = np.asarray(fixed, dtype=float)
     hold = hold_scenario(sc, step, algorithm, pos, duration)

@@ -35,7 +35,7 @@ import numpy as np
 from cdpr_cosim.analysis.exact import ExchangeMap
 from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
 from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["EXPERIMENTS", "TENSION_CHANNELS", "Era", "Identification", "analyze", "era", "identify_modes",
            "reference_experiment", "unit_responses"]
@@ -255,7 +255,7 @@ def reference_experiment(sc: Scenario, emap: ExchangeMap, fixed: np.ndarray,
     outputs (:data:`STATE_NAMES`) at t_k, k = 0..n_steps-1, after ``amplitude`` [N] is added to the tension
     of ``channel`` (:data:`TENSION_CHANNELS`) over [t_0, t_1).
     """
-    from cdpr_cosim.system import controller_geometry, plant_geometry
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
 
     H = emap.step
     n = max(2, int(math.ceil(duration / H - 1e-9)))

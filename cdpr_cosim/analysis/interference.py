@@ -23,7 +23,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.geometry import Geometry
-from cdpr_cosim.output_dir import prepare_directory
+from cdpr_cosim.runs.output_dir import prepare_directory
 
 __all__ = ["PAIRS", "RunAnalysis", "analyze_dir", "analyze_run", "cable_segments", "segment_distance"]
 
@@ -212,9 +212,9 @@ def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> 
     """Analyze the results (csv, mat or parquet) with the scenario of ``run_dir/run.json``; write ``analysis.csv``,
     ``analysis.json`` and ``analysis.png`` into ``out_dir`` (default ``run_dir``). Raises ``ValueError``
     (message naming the file) for a directory that is not a run of cdpr-cosim."""
-    from cdpr_cosim import system
-    from cdpr_cosim.results_io import read_run, results_file
-    from cdpr_cosim.run_record import scenario_from_record
+    from cdpr_cosim.runs.record import scenario_from_record
+    from cdpr_cosim.runs.results_io import read_run, results_file
+    from cdpr_cosim.system import robot_loop
 
     run_dir = Path(run_dir)
     record, results = read_run(run_dir)  # results.csv, .mat or .parquet; ResultsFormatError is a ValueError
@@ -224,7 +224,7 @@ def analyze_dir(run_dir: Path, out_dir: Path | None = None, **kwargs: float) -> 
         raise ValueError(f"{run_dir}: not a run directory of cdpr-cosim (run.json: {exc})") from None
     if "plant.x" not in results:
         raise ValueError(f"{results_file(record, run_dir)}: no plant pose columns (plant.x ...) recorded")
-    analysis = analyze_run(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, **kwargs)
+    analysis = analyze_run(results, robot_loop.plant_geometry(sc), sc.tension_min, sc.tension_max, **kwargs)
     out_dir = prepare_directory(Path(out_dir) if out_dir is not None else run_dir)
     files = [_write_csv(analysis, out_dir / "analysis.csv"), out_dir / "analysis.json",
              _plot(analysis, out_dir / "analysis.png", sc.name, sc.tension_min, sc.tension_max)]

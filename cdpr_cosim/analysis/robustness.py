@@ -24,7 +24,7 @@ of the model (``[controller].model`` of the scenario, FMU parameter names; the p
 
 Payload mass and CoM depth change the combined mass, the combined CoM (so the attach[i].z values) and the
 inertia: the controller's model is rebuilt with :func:`cdpr_cosim.model.geometry.build_geometry` from the
-preset's plate-and-payload description. Every case runs as a co-simulation (:func:`cdpr_cosim.run.simulate`).
+preset's plate-and-payload description. Every case runs as a co-simulation (:func:`cdpr_cosim.runs.run.simulate`).
 A study with drawn cases also writes ``robustness_draws.csv`` (each case's errors) and a census of the outcomes
 (holds / tumbles / fails with 95 % intervals) in its tables; its figure then shows the outcomes over the drawn
 errors instead of one time series per case.
@@ -44,10 +44,11 @@ from cdpr_cosim.analysis.robustness_random import RandomSpec, census_lines, draw
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model import geometry as geo
 from cdpr_cosim.model.sway_identify import IdentifySettings
-from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.scenario import Scenario, ScenarioError, checked_model, load_scenario
-from cdpr_cosim.scenario_bounds import MAX_LENGTH, check_model_parameter
-from cdpr_cosim.validation import expect_name, expect_number, expect_string, read_toml
+from cdpr_cosim.runs.output_dir import prepare_directory
+from cdpr_cosim.scenario.bounds import MAX_LENGTH, check_model_parameter
+from cdpr_cosim.scenario.parse import checked_model, load_scenario
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError, expect_name, expect_number, expect_string, read_toml
 
 __all__ = ["Case", "Study", "controller_model", "load_study", "run_study"]
 
@@ -202,7 +203,7 @@ _COLUMNS = ("case", "status", "failure_time_s", "max_tracking_error_m", "rms_tra
 
 
 def _metrics(name: str, results: Results, sc: Scenario) -> CaseResult:
-    from cdpr_cosim.metrics import summarize
+    from cdpr_cosim.runs.metrics import summarize
 
     m = summarize(results, sc)
     columns = [f"plant.tension[{i}]" for i in range(1, 5)]
@@ -223,7 +224,7 @@ def run_study(study: Study, out_dir: Path | None = None, law: str | None = None)
     into ``out_dir`` when given. ``law`` (``"paper"`` | ``"sway-damping"``) replaces the base scenario's control
     law. A SIGTERM or Ctrl-C ends the study after the case it arrives in (that case is not counted): the tables
     of the cases done are written, saying so, and KeyboardInterrupt is raised (the command exits with 130)."""
-    from cdpr_cosim.run import StopFlag, simulate_series
+    from cdpr_cosim.runs.run import StopFlag, simulate_series
 
     if out_dir is not None:
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once

@@ -27,9 +27,8 @@ from typing import Protocol
 
 import numpy as np
 
-from cdpr_cosim.scenario import ScenarioError
+from cdpr_cosim.scenario.validation import ScenarioError, check_keys, expect_integer, expect_number, expect_table
 from cdpr_cosim.studies.census_report import wilson_interval
-from cdpr_cosim.validation import check_keys, expect_integer, expect_number, expect_table
 
 __all__ = ["OUTCOMES", "RandomSpec", "census_lines", "draw_cases", "outcome", "parse_random", "settles"]
 

@@ -24,9 +24,9 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.model.references import ReferenceFunction, shaped_reference, shaper_impulses
-from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.scenario import Scenario
-from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
+from cdpr_cosim.runs.output_dir import prepare_directory
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.trajectory import SHAPER_TYPES
 
 __all__ = ["SwayResult", "compare_sway", "impulses", "move_end_time", "reference_function", "residual_sway"]
 
@@ -133,7 +133,7 @@ def compare_sway(scenarios: Sequence[Scenario], out_dir: Path | None = None, win
     Writes ``sway.csv``, ``sway.md`` and ``sway.png`` (alpha, beta over time) into ``out_dir`` if given.
     Returns the :class:`SwayResult` per scenario and the files written.
     """
-    from cdpr_cosim.run import StopFlag, simulate_series
+    from cdpr_cosim.runs.run import StopFlag, simulate_series
 
     if out_dir is not None:
         out_dir = prepare_directory(Path(out_dir))  # before the runs: a bad --out is refused at once

@@ -75,13 +75,13 @@ def stability_main(args: argparse.Namespace) -> int:
     args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.experiment ('master' or
     'reference', for identify), args.out (dir or None)."""
     from cdpr_cosim.analysis import exact, identify
-    from cdpr_cosim.scenario import load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
 
     sc = load_scenario(args.scenario)
     steps = list(args.step) if args.step else [sc.step]
     algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
     at = _parse_at(args.at)
-    from cdpr_cosim.scenario import MAX_SUBSTEPS_PER_STEP
+    from cdpr_cosim.scenario.parse import MAX_SUBSTEPS_PER_STEP
 
     for step in steps:  # the scenario's own bound on the plant's RK4 steps per exchange step
         if step / sc.integrator_step > MAX_SUBSTEPS_PER_STEP:
@@ -123,7 +123,7 @@ def equilibria_main(args: argparse.Namespace) -> int:
     """``cdpr-cosim equilibria``: args.x, args.y, args.z [m], args.gamma [rad], args.preset, args.out."""
     from cdpr_cosim.analysis.equilibria import equilibria
     from cdpr_cosim.model.geometry import preset
-    from cdpr_cosim.robot import four_cable_geometry
+    from cdpr_cosim.scenario.robot import four_cable_geometry
 
     geom = four_cable_geometry(args.robot, "equilibria") if args.robot else preset(args.preset)
     values = (args.x, args.y, args.z, args.gamma)
@@ -163,7 +163,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     from cdpr_cosim.analysis.identify import EXPERIMENTS
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
-    from cdpr_cosim.validation import argument
+    from cdpr_cosim.scenario.validation import argument
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")

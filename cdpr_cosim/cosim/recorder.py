@@ -50,7 +50,7 @@ class _Parts:
 @dataclass
 class RunInfo:
     """How a run went, beside its table: filled by the master (:class:`~cdpr_cosim.cosim.algorithm.CoSimulation`)
-    and the runner (:func:`cdpr_cosim.run.simulate`); a table read back from a file has the defaults."""
+    and the runner (:func:`cdpr_cosim.runs.run.simulate`); a table read back from a file has the defaults."""
 
     #: the engine that executed the plan: "native" or "python" ("" when nothing ran)
     engine: str = ""

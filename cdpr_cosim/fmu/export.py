@@ -12,7 +12,7 @@ tensions), and adds what an importing tool's user needs to read it:
 Before anything is built the variable table is checked: every variable has a description and every Real a
 unit (dimensionless ones use ``"1"``; Booleans have none, as FMI has no unit for them). Every ``--param`` goes
 through the checks a scenario's value for the same quantity gets (:func:`check_value`: the model parameters,
-poles, tension limits, steps and times by :mod:`cdpr_cosim.scenario_bounds`, the rest by its unit), the model
+poles, tension limits, steps and times by :mod:`cdpr_cosim.scenario.bounds`, the rest by its unit), the model
 they give must be physical (a positive definite inertia), and the built FMU is instantiated and initialized
 once before the archive is written: an FMU that would fail ``ExitInitializationMode`` is never exported.
 """
@@ -41,7 +41,7 @@ from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.docs import documentation_html
 from cdpr_cosim.fmu.robot_plant import plant_spec, plant_starts, robot_note
 from cdpr_cosim.fmu.variables import ModelSpec
-from cdpr_cosim.robot import Robot, RobotError
+from cdpr_cosim.scenario.robot import Robot, RobotError
 
 
 class ExportError(BuildError):
@@ -114,7 +114,7 @@ def parse_params(items: Iterable[str], name: str, spec: ModelSpec | None = None)
 #: [unit] -> the largest |value| of an FMU input or parameter of that unit (bounds.MAX_*), for the variables
 #: that no scenario key describes; any other unit: MAX_MAGNITUDE
 def _unit_bounds() -> dict[str, tuple[float, float]]:
-    from cdpr_cosim import scenario_bounds as b
+    from cdpr_cosim.scenario import bounds as b
 
     rate = (-b.MAX_RATE, b.MAX_RATE)
     return {"m": (-b.MAX_LENGTH, b.MAX_LENGTH), "rad": (-b.MAX_ANGLE, b.MAX_ANGLE),
@@ -130,9 +130,9 @@ def check_value(key: str, unit: str | None, value: float) -> float:
     parameter as ``[geometry].parameters``, a pole as ``[controller].poles``, ``tension_min`` / ``tension_max`` /
     ``max_condition_number`` / ``integrator_step`` / ``duration`` / a shaper's frequency and damping as their
     scenario keys; any other value within the bounds of its unit (:func:`_unit_bounds`). ExportError otherwise."""
-    from cdpr_cosim import scenario_bounds as b
     from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES
-    from cdpr_cosim.validation import ScenarioError, expect_number
+    from cdpr_cosim.scenario import bounds as b
+    from cdpr_cosim.scenario.validation import ScenarioError, expect_number
 
     where = f"--param {key}"
     try:
@@ -158,8 +158,8 @@ def check_value(key: str, unit: str | None, value: float) -> float:
 def _check_starts(name: str, spec: ModelSpec, starts: Mapping[str, float], overrides: Mapping[str, float]) -> None:
     """The start values together, as a scenario's: the model they describe physical, the tension limits in order."""
     from cdpr_cosim.model.geometry import DEFAULT_PRESET, FMU_PARAMETER_NAMES
-    from cdpr_cosim.scenario_bounds import check_model
-    from cdpr_cosim.validation import ScenarioError
+    from cdpr_cosim.scenario.bounds import check_model
+    from cdpr_cosim.scenario.validation import ScenarioError
 
     model = {k: v for k, v in starts.items() if k in FMU_PARAMETER_NAMES}
     given = [k for k in overrides if k in FMU_PARAMETER_NAMES]

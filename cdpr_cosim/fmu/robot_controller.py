@@ -15,7 +15,7 @@ from pathlib import Path
 from cdpr_cosim.fmu.build import cached_fmu, fmus_root, resolve_starts
 from cdpr_cosim.fmu.variables import ModelSpec, load_table
 from cdpr_cosim.model.equilibrium import Equilibrium
-from cdpr_cosim.robot import Robot, RobotError
+from cdpr_cosim.scenario.robot import Robot, RobotError
 
 __all__ = ["ROBOT_CONTROLLER", "controller_outputs", "controller_spec", "controller_starts", "robot_controller_path"]
 

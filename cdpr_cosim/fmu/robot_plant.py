@@ -1,4 +1,4 @@
-"""The plant FMU generated for a robot file (:mod:`cdpr_cosim.robot`): n cables, the robot's values baked in.
+"""The plant FMU generated for a robot file (:mod:`cdpr_cosim.scenario.robot`): n cables, the robot's values baked in.
 
 The plant's variable table is expanded for the robot's n cables (``tension[1..n]``, ``cable_length[1..n]``,
 ``anchor[i].*``, ``attach[i].*``), compiled with ``-DCDPR_NCABLES=n`` (no flag for 4: the paper's sources as
@@ -16,7 +16,7 @@ from pathlib import Path
 from cdpr_cosim.fmu.build import PER_ROBOT, cached_fmu, load_spec, resolve_starts
 from cdpr_cosim.fmu.variables import ModelSpec
 from cdpr_cosim.model.equilibrium import Equilibrium
-from cdpr_cosim.robot import Robot, RobotError
+from cdpr_cosim.scenario.robot import Robot, RobotError
 
 __all__ = ["plant_equilibrium", "plant_setpoint", "plant_spec", "plant_starts", "robot_note", "robot_plant_path"]
 

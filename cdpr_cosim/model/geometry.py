@@ -11,7 +11,7 @@ Conventions (see docs/model.md, which also describes the presets and why ``cross
 
 The FMU parameter names (``anchor[i].x`` ... ``g``, see :data:`FMU_PARAMETER_NAMES` for 4 cables and
 :func:`fmu_parameter_names` for n) are a public contract shared with the plant and controller FMUs. A robot
-with another number of cables comes from a robot file (:mod:`cdpr_cosim.robot`).
+with another number of cables comes from a robot file (:mod:`cdpr_cosim.scenario.robot`).
 """
 
 from __future__ import annotations

@@ -30,9 +30,11 @@ from pathlib import Path
 
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import atomic_write_text
-from cdpr_cosim.output_dir import DirectoryLock, prepare_directory
-from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
-from cdpr_cosim.scenario_bounds import MAX_SEED
+from cdpr_cosim.runs.output_dir import DirectoryLock, prepare_directory
+from cdpr_cosim.scenario.bounds import MAX_SEED
+from cdpr_cosim.scenario.parse import with_overrides
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.studies.census_report import markdown, plot_census, scenario_summary
 from cdpr_cosim.studies.census_rows import CensusError, Journal
 from cdpr_cosim.studies.census_runner import CensusCriteria, CensusJob, run_chunk, scenario_digest
@@ -89,7 +91,7 @@ def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
     """The scenario with its FMU files named (built once here), the project FMUs among them by name, and every
     file's SHA-256; refuses an infeasible start before anything runs."""
     from cdpr_cosim.fmu.catalog import FMU_NAMES
-    from cdpr_cosim.system import fmu_files, start_equilibrium
+    from cdpr_cosim.system.robot_loop import fmu_files, start_equilibrium
 
     start_equilibrium(sc)
     files = {inst: Path(p) for inst, p in fmu_files(sc).items()}

@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def _cmd_census(args: argparse.Namespace) -> int:
-    from cdpr_cosim.scenario import load_scenario
+    from cdpr_cosim.scenario.parse import load_scenario
     from cdpr_cosim.studies.census import run_census
     from cdpr_cosim.studies.census_runner import OUTCOMES, CensusCriteria
     from cdpr_cosim.studies.executors import make_executor
@@ -56,9 +56,9 @@ def _cmd_census(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``census`` on the command line's subparsers."""
+    from cdpr_cosim.scenario.validation import argument
     from cdpr_cosim.studies.census import MAX_CENSUS_SEEDS
     from cdpr_cosim.studies.executors import MAX_WORKERS
-    from cdpr_cosim.validation import argument
 
     c = sub.add_parser("census", help="run scenarios over N noise seeds: the probability of each outcome with "
                        "its 95 %% interval")

@@ -107,7 +107,7 @@ def plot_census(summaries: dict[str, dict], rows: list[dict], criteria: CensusCr
     """census_outcomes.png, census_failure_times.png, census_sway.png in ``out_dir``."""
     from matplotlib.figure import Figure
 
-    from cdpr_cosim.plots import COLORS, DPI, FIGSIZE, save_figure  # also selects the Agg backend
+    from cdpr_cosim.runs.plots import COLORS, DPI, FIGSIZE, save_figure  # also selects the Agg backend
 
     names = list(summaries)
     out_dir = Path(out_dir)

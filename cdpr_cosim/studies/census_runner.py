@@ -7,18 +7,18 @@ in the stepping itself, so that each census row is what that run's metrics are, 
   start values, the native executor loaded) and saves every component's FMU state right then, before
   initialization. For each seed it restores those states (``fmi2SetFMUstate`` / ``fmi3SetFMUstate``: every
   persistent value of the project's FMUs lives in the saved state, so a restored instance is the instance
-  that :func:`cdpr_cosim.system.build` returns), restores the components' log as it was, compiles the
+  that :func:`cdpr_cosim.system.robot_loop.build` returns), restores the components' log as it was, compiles the
   exchange plan again with the new seed's noise (:class:`~cdpr_cosim.cosim.algorithm.CoSimulation`'s own
   construction, so the noise and the plan are those of a fresh run), initializes and runs. What is saved per
   run: loading and instantiating three FMUs, solving the start equilibrium, building the native executor.
 - Nothing is written per run, and the full results table is never assembled: the metrics
-  (:func:`cdpr_cosim.metrics.summarize`, the same function a run uses, plus the hold window's sway) read
+  (:func:`cdpr_cosim.runs.metrics.summarize`, the same function a run uses, plus the hold window's sway) read
   the recorder's columns directly (every exchange point, as in the run: no strided record, so no rule is
   needed for when a subsampled record would classify a run the same way). The recorder of a run is freed
   with it: a worker's memory does not grow with the number of runs.
 - Where the FMU states cannot be saved and restored (an FMU without that capability, a Model Exchange
   component whose state the master integrates in Python), each seed is a fresh
-  :func:`cdpr_cosim.run.simulate` (slower, the same rows).
+  :func:`cdpr_cosim.runs.run.simulate` (slower, the same rows).
 
 :func:`run_chunk` is what an executor runs: a few seeds of one scenario, with the session kept per process
 and thread (a Dask worker may run several threads) in a small cache.
@@ -40,10 +40,11 @@ import numpy as np
 from cdpr_cosim.cosim.algorithm import CoSimulation
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo
-from cdpr_cosim.metrics import summarize
-from cdpr_cosim.scenario import Scenario, noise_seeds, scenario_to_dict
+from cdpr_cosim.runs.metrics import summarize
+from cdpr_cosim.scenario.parse import noise_seeds, scenario_to_dict
+from cdpr_cosim.scenario.schema import Scenario
 
-#: the keys of :func:`cdpr_cosim.metrics.summarize` a census row keeps (the same numbers as a run's summary)
+#: the keys of :func:`cdpr_cosim.runs.metrics.summarize` a census row keeps (the same numbers as a run's summary)
 SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
                 "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
                 "tension_commanded_min_N", "tension_commanded_max_N", "max_tilt_deg", "residual_sway_deg",
@@ -99,7 +100,7 @@ def outcome(row: dict, criteria: CensusCriteria) -> str:
 
 
 def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict:
-    """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.metrics.summarize`,
+    """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.runs.metrics.summarize`,
     ``hold_sway_deg`` (:func:`hold_sway_deg`) and ``outcome``."""
     summary = summarize(results, sc)
     row = {key: summary[key] for key in SUMMARY_KEYS}
@@ -128,14 +129,14 @@ class CensusSession:
     ``fast`` says whether the FMU states are restored (False: every seed is a fresh run)."""
 
     def __init__(self, sc: Scenario) -> None:
-        from cdpr_cosim import system
+        from cdpr_cosim.system import robot_loop
 
         self.sc = sc
         self.cosim: CoSimulation | None = None
         self.fast = not sc.model_exchange
         if not self.fast:
             return
-        cosim = system.build(sc)
+        cosim = robot_loop.build(sc)
         try:
             self.states = [c.get_state() for c in cosim.components.values()]
         except Exception:  # noqa: BLE001 - no FMU state (capability, interface): a fresh run per seed
@@ -149,7 +150,7 @@ class CensusSession:
         """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed)."""
         sc = dataclasses.replace(self.sc, seed=seed)
         if not self.fast:
-            from cdpr_cosim.run import simulate
+            from cdpr_cosim.runs.run import simulate
 
             return simulate(sc, False, _UnpausedFlag())
         base = self.cosim
@@ -160,7 +161,7 @@ class CensusSession:
             comp.log[:] = log
         try:
             cosim.initialize()
-        except ComponentError as exc:  # as cdpr_cosim.run.simulate reports it
+        except ComponentError as exc:  # as cdpr_cosim.runs.run.simulate reports it
             return Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
                            reason=f"initialization: {exc}", failure_time=0.0, info=RunInfo())
         return cosim.run()

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.studies.metrics import run_metrics
 from cdpr_cosim.studies.rows import COLUMNS
 from cdpr_cosim.studies.study import Criteria
@@ -95,7 +95,7 @@ class _NoStop:
 def run_job(job: Job) -> JobOutput:
     """Run one job (in a worker): simulate, compute its metrics; never raises for a failed run."""
     from cdpr_cosim.fmu.build import fmu_path
-    from cdpr_cosim.run import simulate
+    from cdpr_cosim.runs.run import simulate
     from cdpr_cosim.studies.executors import in_worker
 
     t0 = time.perf_counter()

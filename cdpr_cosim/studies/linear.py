@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["COLUMNS", "LinearPredictions"]
 
@@ -73,7 +73,7 @@ class LinearPredictions:
         import numpy as np
 
         from cdpr_cosim.analysis.exact import ALGORITHMS, check_step
-        from cdpr_cosim.robot import load_robot
+        from cdpr_cosim.scenario.robot import load_robot
 
         key = _key(step, algorithm)
         entry = self.entries.get(key)

@@ -1,8 +1,8 @@
-"""Per-run metrics of a step-size study, on top of :func:`cdpr_cosim.metrics.summarize`.
+"""Per-run metrics of a step-size study, on top of :func:`cdpr_cosim.runs.metrics.summarize`.
 
 What this module adds: the tracking error of each output (x, y, z, gamma) separately, the settle check on
 the end point, the growth of the residual sway over the hold, the stability verdict with its reason, and
-the deviation of a run from a reference solution. Conventions as in :mod:`cdpr_cosim.metrics`: SI units,
+the deviation of a run from a reference solution. Conventions as in :mod:`cdpr_cosim.runs.metrics`: SI units,
 unit in the key name, ``nan`` where a metric cannot be computed (``inf`` samples of a diverged run
 propagate into maxima). Tracking errors are ``plant.<q> - trajectory.<q>_des`` at every recorded row.
 """
@@ -14,8 +14,8 @@ import math
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.metrics import POSITION, desired_signal, summarize
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.runs.metrics import POSITION, desired_signal, summarize
+from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.studies.study import Criteria
 
 NAN = math.nan

@@ -5,7 +5,7 @@ H, against the single-rate runs at H and at m H, both couplings; prints a Markdo
     (or python -m cdpr_cosim.studies.multirate with the same arguments)
 
 The scenario (default ``scenarios/paper_nominal.toml``) gives the base step H (its ``[run] step``); the
-controller steps are in milliseconds. Every row is one run of :func:`cdpr_cosim.run.simulate`.
+controller steps are in milliseconds. Every row is one run of :func:`cdpr_cosim.runs.run.simulate`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from cdpr_cosim.errors import UserError
 
 if TYPE_CHECKING:
-    from cdpr_cosim.scenario import Scenario
+    from cdpr_cosim.scenario.schema import Scenario
 
 #: the columns of the table: (summary key, header, scale)
 COLUMNS = (("max_tracking_error_m", "max tracking error [mm]", 1e3),
@@ -33,9 +33,9 @@ def multirate_rows(sc: Scenario, controller_steps_ms: list[float], algorithms: t
     """One row per (coupling, controller step, kind): ``kind`` "multi-rate" (controller at that step, the rest
     at the scenario's step) or "single-rate" (everything at that step); the base single-rate run first. A
     SIGTERM or Ctrl-C ends the whole study (KeyboardInterrupt), not only the run it arrives in."""
-    from cdpr_cosim.metrics import summarize
-    from cdpr_cosim.run import StopFlag, simulate_series
-    from cdpr_cosim.scenario import with_overrides
+    from cdpr_cosim.runs.metrics import summarize
+    from cdpr_cosim.runs.run import StopFlag, simulate_series
+    from cdpr_cosim.scenario.parse import with_overrides
 
     cases = []
     for algorithm in algorithms:
@@ -77,7 +77,7 @@ MAX_CONTROLLER_STEPS = 20
 
 def _steps_ms(text: str) -> list[float]:
     """``--steps``: comma-separated controller steps [ms], each finite and > 0, at most 20 of them."""
-    from cdpr_cosim.validation import argument
+    from cdpr_cosim.scenario.validation import argument
 
     items = text.split(",")
     if len(items) > MAX_CONTROLLER_STEPS:
@@ -87,8 +87,8 @@ def _steps_ms(text: str) -> list[float]:
 
 
 def _cmd_multirate(args: argparse.Namespace) -> int:
-    from cdpr_cosim.output_dir import prepare_directory
-    from cdpr_cosim.scenario import load_scenario, with_overrides
+    from cdpr_cosim.runs.output_dir import prepare_directory
+    from cdpr_cosim.scenario.parse import load_scenario, with_overrides
 
     sc = with_overrides(load_scenario(args.scenario), engine=args.engine)
     out = prepare_directory(Path(args.out)) if args.out else None

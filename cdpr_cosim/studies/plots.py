@@ -3,7 +3,7 @@
 Both take the rows of :func:`cdpr_cosim.studies.sweep.run_sweep` (one dict per run, sweep.csv's columns).
 Stable runs are filled markers, unstable ones open markers; every coupling order (and seed) has its colour;
 the stability boundary found by bisection is a dotted vertical line. Rendering is off-screen (Agg), like
-:mod:`cdpr_cosim.plots`.
+:mod:`cdpr_cosim.runs.plots`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.plots import COLORS, DPI, FIGSIZE, save_figure  # also selects the Agg backend
+from cdpr_cosim.runs.plots import COLORS, DPI, FIGSIZE, save_figure  # also selects the Agg backend
 
 MARKERS = ("o", "s", "^", "D", "v")
 #: margins below this are drawn at the axis edge (a diverged run's tilt of hundreds of degrees)
@@ -21,7 +21,7 @@ MARGIN_FLOOR = {"tension": -100.0, "tilt": -30.0}
 
 
 def _figure(nrows: int, right: float):
-    """A figure like :func:`cdpr_cosim.plots._figure`, with room for a legend right of the axes."""
+    """A figure like :func:`cdpr_cosim.runs.plots._figure`, with room for a legend right of the axes."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(FIGSIZE[0] * 1.25, FIGSIZE[1]), dpi=DPI)

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from cdpr_cosim.cosim.recorder import atomic_write_text
-from cdpr_cosim.metrics import scaled_or_text
+from cdpr_cosim.runs.metrics import scaled_or_text
 from cdpr_cosim.studies.rows import SweepResult, write_rows
 
 
@@ -143,7 +143,7 @@ def asymptotic_lines(result: SweepResult) -> list[str]:
 
 def summary_record(result: SweepResult) -> dict:
     """study.json: the study's settings, the reference, fits, boundaries, timings and notes."""
-    from cdpr_cosim.run_record import package_versions
+    from cdpr_cosim.runs.record import package_versions
 
     st = result.study
     return {
@@ -191,7 +191,7 @@ def write_outputs(result: SweepResult, plots: bool = True) -> list[Path]:
             files.append(plot_growth_vs_step(result.rows, result.boundaries, result.asymptotic_boundaries,
                                              out / "growth_vs_step.png", 0.75 * hold, result.study.name))
         if result.trajectories:
-            from cdpr_cosim.plots import plot_comparison
+            from cdpr_cosim.runs.plots import plot_comparison
 
             files += plot_comparison(result.trajectories, out, stem="trajectories")
     from cdpr_cosim.viz.report import write_sweep_report

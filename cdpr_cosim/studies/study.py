@@ -39,7 +39,7 @@ step and, per coupling order, the two steps that bracket the stability boundary)
 Limits that keep a study finite: at most MAX_SWEEP_STEPS steps (listed, or ``count``), MAX_SEEDS seeds,
 MAX_SWEEP_RUNS runs in all (steps x coupling orders x seeds), MAX_WORKERS local workers, MAX_TRAJECTORIES
 overlaid steps; ``name`` follows the rule of every name that becomes a directory
-(:func:`cdpr_cosim.validation.expect_name`); the tolerances the ranges of the scenario's.
+(:func:`cdpr_cosim.scenario.validation.expect_name`); the tolerances the ranges of the scenario's.
 """
 
 from __future__ import annotations
@@ -51,19 +51,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cdpr_cosim.robot import load_robot
-from cdpr_cosim.scenario import Scenario, ScenarioError, load_scenario
-from cdpr_cosim.scenario_bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
+from cdpr_cosim.scenario.bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
+from cdpr_cosim.scenario.parse import load_scenario
+from cdpr_cosim.scenario.robot import load_robot
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError, read_toml, shown
+from cdpr_cosim.scenario.validation import check_keys as _keys
+from cdpr_cosim.scenario.validation import expect_boolean as _bool
+from cdpr_cosim.scenario.validation import expect_integer as _integer
+from cdpr_cosim.scenario.validation import expect_name as _name
+from cdpr_cosim.scenario.validation import expect_number as _number
+from cdpr_cosim.scenario.validation import expect_string as _string
+from cdpr_cosim.scenario.validation import expect_table as _table
 from cdpr_cosim.studies.variants import VARIANTS
 from cdpr_cosim.timegrid import whole_ratio
-from cdpr_cosim.validation import check_keys as _keys
-from cdpr_cosim.validation import expect_boolean as _bool
-from cdpr_cosim.validation import expect_integer as _integer
-from cdpr_cosim.validation import expect_name as _name
-from cdpr_cosim.validation import expect_number as _number
-from cdpr_cosim.validation import expect_string as _string
-from cdpr_cosim.validation import expect_table as _table
-from cdpr_cosim.validation import read_toml, shown
 
 REFERENCES = ("continuous", "finest")
 #: Steps of a log-range are chosen on a grid of 1 / QUANTA_PER_SECOND s: an integer number of microseconds.

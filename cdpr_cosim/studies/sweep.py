@@ -55,8 +55,9 @@ from typing import Any
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, atomic_write_text, write_csv
-from cdpr_cosim.output_dir import prepare_directory
-from cdpr_cosim.scenario import Scenario, ScenarioError
+from cdpr_cosim.runs.output_dir import prepare_directory
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.studies.convergence import Bisection, admissible_n, fit_orders
 from cdpr_cosim.studies.jobs import Job, JobOutput, error_row, run_job
 from cdpr_cosim.studies.linear import LinearPredictions
@@ -82,7 +83,7 @@ def continuous_reference(spec: ReferenceSpec) -> tuple[np.ndarray, np.ndarray]:
     """(time (m,), position (m, 3)) of :func:`simulate_continuous` on the scenario (plant and controller
     geometry, start equilibrium, path, poles, limits as the co-simulation uses them)."""
     from cdpr_cosim.model.closed_loop import simulate_continuous
-    from cdpr_cosim.system import controller_geometry, plant_geometry
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
 
     sc = spec.scenario
     poles = [sc.poles[q] for q in ("x", "y", "z", "gamma")]
@@ -99,7 +100,7 @@ class _Sweep:
 
     def __init__(self, study: Study, out_dir: Path | None, executor, progress: bool, keep_runs: bool) -> None:  # noqa: ANN001
         from cdpr_cosim.fmu.catalog import FMU_NAMES
-        from cdpr_cosim.system import fmu_files, start_equilibrium
+        from cdpr_cosim.system.robot_loop import fmu_files, start_equilibrium
 
         self.study = study
         self.sc = study.scenario

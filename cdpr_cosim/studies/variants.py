@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from cdpr_cosim.cosim.algorithm import ALGORITHMS
 from cdpr_cosim.cosim.plan import EXTRAPOLATIONS
-from cdpr_cosim.scenario import Scenario, ScenarioError, with_overrides
+from cdpr_cosim.scenario.parse import with_overrides
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 
 #: every variant a sweep accepts, in a stable order
 VARIANTS = (*ALGORITHMS, *(f"{a}+{x}" for a in ALGORITHMS for x in EXTRAPOLATIONS))
@@ -24,7 +26,7 @@ def split_variant(variant: str) -> tuple[str, str | None]:
 
 def variant_scenario(sc: Scenario, step: float, seed: int | None, variant: str) -> Scenario:
     """The scenario at ``step`` with ``seed`` and the variant's coupling order and extrapolation, through the
-    scenario's own checks (:func:`~cdpr_cosim.scenario.with_overrides`; ScenarioError)."""
+    scenario's own checks (:func:`~cdpr_cosim.scenario.parse.with_overrides`; ScenarioError)."""
     algorithm, extrapolation = split_variant(variant)
     try:
         return with_overrides(sc, step=step, seed=seed, algorithm=algorithm, extrapolation=extrapolation)

@@ -27,16 +27,16 @@ def _user_error(message: str) -> Exception:
 def load(run_dir: Path):  # noqa: ANN201
     """(run.json, results, scenario, RunData) of a run directory; a user error when it is not one or when the
     pose was not recorded."""
-    from cdpr_cosim import system
-    from cdpr_cosim.results_io import ResultsFormatError, read_run
-    from cdpr_cosim.run_record import scenario_from_record
-    from cdpr_cosim.scenario import ScenarioError
+    from cdpr_cosim.runs.record import scenario_from_record
+    from cdpr_cosim.runs.results_io import ResultsFormatError, read_run
+    from cdpr_cosim.scenario.validation import ScenarioError
+    from cdpr_cosim.system import robot_loop
     from cdpr_cosim.viz.scene import RunData
 
     try:
         record, results = read_run(run_dir)
         sc = scenario_from_record(record)
-        data = RunData.from_results(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, sc.name,
+        data = RunData.from_results(results, robot_loop.plant_geometry(sc), sc.tension_min, sc.tension_max, sc.name,
                                     sc.stop_time)
     except ResultsFormatError as exc:
         raise _user_error(str(exc)) from None
@@ -91,7 +91,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_robot(args: argparse.Namespace) -> int:
     from cdpr_cosim.model.equilibrium_n import equilibrium_at
-    from cdpr_cosim.robot import load_robot
+    from cdpr_cosim.scenario.robot import load_robot
     from cdpr_cosim.viz.robot_figure import robot_figure
 
     robot = load_robot(args.robot)
@@ -119,7 +119,7 @@ def _cmd_robot(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``animate``, ``report`` and ``robot`` on the main parser's subcommands."""
-    from cdpr_cosim.validation import argument
+    from cdpr_cosim.scenario.validation import argument
 
     a = sub.add_parser("animate", help="3D animation of a run (GIF, self-contained HTML player, MP4 with ffmpeg)")
     a.add_argument("results_dir", help="a run's output directory (run.json + results)")

@@ -84,7 +84,7 @@ class _Raw(str):
 
 
 def _summary_table(summary: dict) -> str:
-    from cdpr_cosim.metrics import FIELDS, scaled_or_text
+    from cdpr_cosim.runs.metrics import FIELDS, scaled_or_text
 
     rows = []
     for key, label, unit, scale in FIELDS:
@@ -195,11 +195,11 @@ def write_run_report(out_dir: Path, record: dict | None = None, results: Results
     ``record`` (run.json) and ``results`` are read from ``out_dir`` when not given; ``warnings`` are those of
     ``analyze`` (computed here with ``analyze`` when not given); ``frames``: draw the robot (first frame, and the
     last one of a partial run). A missing piece (no pose recorded, no figures) is said on the page, never an
-    error; a directory that is not a run raises :class:`cdpr_cosim.results_io.ResultsFormatError`.
+    error; a directory that is not a run raises :class:`cdpr_cosim.runs.results_io.ResultsFormatError`.
     """
-    from cdpr_cosim import system
-    from cdpr_cosim.results_io import read_run
-    from cdpr_cosim.run_record import scenario_from_record
+    from cdpr_cosim.runs.record import scenario_from_record
+    from cdpr_cosim.runs.results_io import read_run
+    from cdpr_cosim.system import robot_loop
 
     out_dir = Path(out_dir)
     if record is None or results is None:
@@ -212,7 +212,7 @@ def write_run_report(out_dir: Path, record: dict | None = None, results: Results
     body.append(_status_line(status, str(record.get("reason") or ""), record.get("failure_time")))
     summary = record.get("summary")
     if summary is None:
-        from cdpr_cosim.metrics import summarize
+        from cdpr_cosim.runs.metrics import summarize
 
         summary = summarize(results, sc)
     body += ["<h2>Summary</h2>", _summary_table(summary)]
@@ -225,7 +225,7 @@ def write_run_report(out_dir: Path, record: dict | None = None, results: Results
     if warnings is None and analyze and data is not None:
         from cdpr_cosim.analysis.interference import analyze_run
 
-        warnings = analyze_run(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max).warnings
+        warnings = analyze_run(results, robot_loop.plant_geometry(sc), sc.tension_min, sc.tension_max).warnings
     body += ["<h2>Warnings (analyze)</h2>", _warnings(warnings, note or "run `cdpr-cosim analyze` on it")]
     if data is not None:
         body += _frames_section(data, out_dir, run_frames(data) if frames else [])
@@ -299,8 +299,8 @@ def markdown_html(md: str) -> str:
 def write_sweep_report(result, files: list[Path], frames: bool = True, max_frames: int = 4) -> Path:  # noqa: ANN001
     """Write ``report.html`` into the sweep's directory (``result``: a
     :class:`cdpr_cosim.studies.sweep.SweepResult` whose sweep.md, study.json and figures are written)."""
-    from cdpr_cosim import system
     from cdpr_cosim.analysis.interference import analyze_run
+    from cdpr_cosim.system import robot_loop
     from cdpr_cosim.viz.scene import RunData, Scene
 
     out = Path(result.out_dir)
@@ -317,7 +317,7 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
         body.append("<p class=\"muted\">no figures (plots disabled)</p>")
     if result.trajectories:
         body.append("<h2>The runs overlaid in the trajectory plots</h2>")
-        geometry = system.plant_geometry(sc)
+        geometry = robot_loop.plant_geometry(sc)
         shown = []
         for label, res in result.trajectories.items():
             try:
@@ -403,10 +403,10 @@ def report_run(out_dir: Path, record: dict, results: Results, report: bool = Tru
 
 
 def _run_data(record: dict, results: Results):  # noqa: ANN202
-    from cdpr_cosim import system
-    from cdpr_cosim.run_record import scenario_from_record
+    from cdpr_cosim.runs.record import scenario_from_record
+    from cdpr_cosim.system import robot_loop
     from cdpr_cosim.viz.scene import RunData
 
     sc = scenario_from_record(record)
-    return RunData.from_results(results, system.plant_geometry(sc), sc.tension_min, sc.tension_max, sc.name,
+    return RunData.from_results(results, robot_loop.plant_geometry(sc), sc.tension_min, sc.tension_max, sc.name,
                                 sc.stop_time)

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from cdpr_cosim.model.dynamics import rotation  # noqa: E402
-from cdpr_cosim.robot import Robot, setpoint_pose  # noqa: E402
+from cdpr_cosim.scenario.robot import Robot, setpoint_pose  # noqa: E402
 
 __all__ = ["robot_figure", "robot_pose"]
 

@@ -37,8 +37,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
 from cdpr_cosim.cosim.recorder import Results  # noqa: E402
-from cdpr_cosim.metrics import APPLIED_TENSIONS, COMMANDED_TENSIONS, LIMIT_TOLERANCE_N, desired_signal  # noqa: E402
 from cdpr_cosim.model.geometry import Geometry  # noqa: E402
+from cdpr_cosim.runs.metrics import APPLIED_TENSIONS, COMMANDED_TENSIONS, LIMIT_TOLERANCE_N, desired_signal  # noqa: E402
 
 POSE_COLUMNS = tuple(f"plant.{q}" for q in ("x", "y", "z", "alpha", "beta", "gamma"))
 #: depth of the payload below the attachment plane in the geometry presets: plate CoM 0.2 m + payload 0.4 m

@@ -11,7 +11,8 @@ from pathlib import Path
 from cdpr_cosim import __version__
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.scenario import Scenario, noise_seeds, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.parse import noise_seeds, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.schema import Scenario
 
 
 def package_versions() -> dict[str, str]:

@@ -9,7 +9,7 @@ one line naming the package (:class:`SspError`, exit status 2): nested systems, 
 own connectors, unresolved connections (an element or connector that does not exist), a resource missing
 from the package, parameter types other than Real, parameter mappings.
 
-:func:`~cdpr_cosim.ssp_run.run_ssp` runs it: every component opened as what its archive is (FMI 2.0 or 3.0
+:func:`~cdpr_cosim.ssp.run.run_ssp` runs it: every component opened as what its archive is (FMI 2.0 or 3.0
 Co-Simulation, :func:`open_components`), the bindings applied as parameters before initialization, the
 connections as given, Jacobi coupling by default
 (what OSP libcosim and FMPy's ``simulate_ssp`` do; ``--algorithm`` chooses), the components in the order of
@@ -35,7 +35,7 @@ from cdpr_cosim.cache import cache_dir, ensure_cache_dir
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, WiringError, check_connections
 from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
-from cdpr_cosim.validation import ScenarioError
+from cdpr_cosim.scenario.validation import ScenarioError
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from cdpr_cosim.cosim.recorder import Results  # noqa: E402
-from cdpr_cosim.metrics import (  # noqa: E402
+from cdpr_cosim.runs.metrics import (  # noqa: E402
     APPLIED_TENSIONS,
     CABLES,
     COMMANDED_TENSIONS,

@@ -1,6 +1,6 @@
 """A scenario whose system is an SSP package: ``[system] ssp = "paper.ssp"``.
 
-The package gives the components, their parameter bindings and the wiring (:mod:`cdpr_cosim.ssp_import`); the
+The package gives the components, their parameter bindings and the wiring (:mod:`cdpr_cosim.ssp.read`); the
 scenario gives the run: ``[run]``'s ``stop_time`` and ``step`` (default: the package's DefaultExperiment stop
 time and OSP step), ``algorithm`` (default ``"jacobi"``, as for ``cdpr-cosim run SYSTEM.ssp``), ``engine``,
 ``component_steps`` (by the package's component names), ``extrapolation`` and ``real_time_factor``. The
@@ -16,11 +16,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cdpr_cosim.validation import ScenarioError, check_keys, expect_string, expect_table
+from cdpr_cosim.scenario.validation import ScenarioError, check_keys, expect_string, expect_table
 
 if TYPE_CHECKING:
-    from cdpr_cosim.scenario import Scenario
-    from cdpr_cosim.ssp_import import SspSystem
+    from cdpr_cosim.scenario.schema import Scenario
+    from cdpr_cosim.ssp.read import SspSystem
 
 #: the sections a scenario with [system] ssp may have
 SSP_SECTIONS = ("run", "system")
@@ -30,7 +30,7 @@ def parse_system(sc: Scenario, data: dict, base_dir: Path | None, where: Callabl
     """The ``[system]`` section: None without one; else the package read (SspError for one that cannot run),
     ``sc.system_ssp`` set to its absolute path and the run's defaults taken from it (stop time, step,
     coupling). Refuses the sections that do not apply."""
-    from cdpr_cosim.ssp_import import read_ssp
+    from cdpr_cosim.ssp.read import read_ssp
 
     if "system" not in data:
         return None

@@ -1,7 +1,7 @@
 """Replay of a recorded run: check the record first, rerun it elsewhere, and compare byte for byte.
 
 A replay answers "does this directory hold what its run.json says, and does the same run give it again?".
-Before anything runs, the recorded results file (results.csv, .mat or .parquet: :mod:`cdpr_cosim.results_io`)
+Before anything runs, the recorded results file (results.csv, .mat or .parquet: :mod:`cdpr_cosim.runs.results_io`)
 must exist, have the SHA-256 and the row count run.json gives, and every recorded FMU must still be the same
 file; the replay is then written in the same format into another directory (never the recorded run's own). A
 CSV must be the same bytes (a text-only edit counts as a difference); a MAT or Parquet file, whose container
@@ -21,11 +21,11 @@ import numpy as np
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.results_io import ResultsFormatError, check_record, format_of, read_results, results_file
-from cdpr_cosim.run import RunOutcome, run_scenario
-from cdpr_cosim.run_record import scenario_from_record
-from cdpr_cosim.scenario import Scenario
-from cdpr_cosim.validation import ScenarioError, expect_number, read_text_file, shown
+from cdpr_cosim.runs.record import scenario_from_record
+from cdpr_cosim.runs.results_io import ResultsFormatError, check_record, format_of, read_results, results_file
+from cdpr_cosim.runs.run import RunOutcome, run_scenario
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError, expect_number, read_text_file, shown
 
 
 class ReplayError(UserError, ValueError):
@@ -162,8 +162,8 @@ def _out_dir(run_json: Path, out: Path | None) -> Path:
 
 
 def _replay_ssp(run_json: Path, record: dict, out: Path | None) -> ReplayVerdict:
-    """The replay of an SSP run (cdpr_cosim.ssp_import): the same package (by SHA-256), the same settings."""
-    from cdpr_cosim.ssp_run import run_ssp
+    """The replay of an SSP run (cdpr_cosim.ssp.read): the same package (by SHA-256), the same settings."""
+    from cdpr_cosim.ssp.run import run_ssp
 
     info = record["ssp"]
     s = info.get("settings")

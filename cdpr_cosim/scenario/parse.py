@@ -6,7 +6,7 @@ message naming the file and the key, before anything runs.
 
 The sections are :data:`SECTIONS`; their keys, with units, defaults and what each one means, are documented
 in ``docs/scenarios.md`` (the keys of each section: :data:`RUN_KEYS`, :data:`LIMIT_KEYS`,
-:data:`~cdpr_cosim.scenario_trajectory.TRAJECTORY_KEYS`, and the literal tuples in :func:`parse_scenario`).
+:data:`~cdpr_cosim.scenario.trajectory.TRAJECTORY_KEYS`, and the literal tuples in :func:`parse_scenario`).
 :func:`with_overrides` applies the command line's ``--step``, ``--seed``, ``--algorithm`` and ``--engine``
 through the same checks.
 """
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +22,7 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
 from cdpr_cosim.model.sway_damping import LAWS
-from cdpr_cosim.model.sway_identify import IdentifySettings
-from cdpr_cosim.robot import load_robot, robot_geometry
-from cdpr_cosim.scenario_bounds import (
+from cdpr_cosim.scenario.bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
     MAX_NOISE_POWER,
@@ -39,7 +36,7 @@ from cdpr_cosim.scenario_bounds import (
     pole_pair,
     pose,
 )
-from cdpr_cosim.scenario_coupling import (
+from cdpr_cosim.scenario.coupling import (
     COUPLING_RUN_KEYS,
     check_extrapolation,
     coupling_to_dict,
@@ -48,18 +45,20 @@ from cdpr_cosim.scenario_coupling import (
     parse_extrapolation,
     parse_real_time,
 )
-from cdpr_cosim.scenario_identify import parse_identify
-from cdpr_cosim.scenario_ssp import parse_system
-from cdpr_cosim.scenario_trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
+from cdpr_cosim.scenario.identify import parse_identify
+from cdpr_cosim.scenario.robot import load_robot, robot_geometry
+from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
+from cdpr_cosim.scenario.ssp_section import parse_system
+from cdpr_cosim.scenario.trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
+from cdpr_cosim.scenario.validation import ScenarioError, read_toml, shown, table_entries
+from cdpr_cosim.scenario.validation import check_keys as _keys
+from cdpr_cosim.scenario.validation import expect_boolean as _boolean
+from cdpr_cosim.scenario.validation import expect_integer as _integer
+from cdpr_cosim.scenario.validation import expect_name as _name
+from cdpr_cosim.scenario.validation import expect_number as _number
+from cdpr_cosim.scenario.validation import expect_string as _string
+from cdpr_cosim.scenario.validation import expect_table as _table
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, read_toml, shown, table_entries
-from cdpr_cosim.validation import check_keys as _keys
-from cdpr_cosim.validation import expect_boolean as _boolean
-from cdpr_cosim.validation import expect_integer as _integer
-from cdpr_cosim.validation import expect_name as _name
-from cdpr_cosim.validation import expect_number as _number
-from cdpr_cosim.validation import expect_string as _string
-from cdpr_cosim.validation import expect_table as _table
 
 INTERFACES = ("co-simulation", "model-exchange")
 ME_METHODS = ("rk4", "dop853", "rk45", "radau", "bdf", "lsoda")
@@ -67,79 +66,6 @@ ROOM_MARGIN = 0.0
 DISCARD_POLICIES = ("stop", "retry")
 LIMIT_KEYS = ("tilt_max_deg", "room", "stop_on_singular", "stop_on_saturation")
 MAX_SUBSTEPS_PER_STEP = 10_000
-@dataclass(frozen=True)
-class NoiseEntry:
-    inputs: tuple[str, ...]
-    power: float
-    sample_time: float
-    seed: int | None
-
-
-@dataclass
-class Scenario:
-    """A validated scenario. ``source`` is the file it came from (None when built in code)."""
-
-    name: str = "scenario"
-    description: str = ""
-    stop_time: float = 20.0
-    step: float = 0.001
-    algorithm: str = "gauss-seidel"
-    record_every: int = 1
-    seed: int = 0
-    engine: str = "auto"
-    on_discard: str = "stop"
-    min_step: float | None = None
-    #: a component's own step [s] (multi-rate: a whole multiple of ``step``), by instance; only those > step
-    component_steps: dict[str, float] = field(default_factory=dict)
-    #: the default input extrapolation of every connection ("hold", "linear", "quadratic")
-    extrapolation: str = "hold"
-    #: a ``[[connection]]`` entry's own extrapolation, by its ``to`` endpoint
-    connection_extrapolation: dict[str, str] = field(default_factory=dict)
-    #: real-time pacing: simulated seconds per wall second (None: off)
-    real_time_factor: float | None = None
-    #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
-    system_ssp: Path | None = None
-    tilt_max_deg: float | None = None
-    room_limit: bool = False
-    stop_on_singular: bool = False
-    stop_on_saturation: bool = False
-    preset: str = "crossed"
-    #: the robot file of ``[robot] file`` (absolute), which replaces the preset; None: the preset
-    robot_file: Path | None = None
-    geometry_parameters: dict[str, float] = field(default_factory=dict)
-    start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
-    integrator_step: float = 0.001
-    #: instances run through their Model Exchange interface (the others: Co-Simulation)
-    model_exchange: tuple[str, ...] = ()
-    me_integrator: str = "rk4"
-    me_rtol: float = 1e-8
-    me_atol: float = 1e-10
-    end: tuple[float, float, float, float] = (2.0, 2.0, 1.5, 0.0)
-    t_start: float = 0.0
-    duration: float = 10.0
-    path: str = "quintic"
-    via: list[tuple[float, float, float, float, float]] = field(default_factory=list)
-    circle_center: tuple[float, ...] = (2.5, 2.5, 1.0)
-    circle_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    circle_turns: float = 1.0
-    shaper_frequency: tuple[float, ...] = ()
-    shaper_damping: tuple[float, ...] = ()
-    shaper_type: tuple[str, ...] = ()
-    poles: dict[str, tuple[float, float]] = field(
-        default_factory=lambda: {k: (-10.0, -10.0) for k in ("x", "y", "z", "gamma")})
-    tension_min: float = 1.0
-    tension_max: float = 500.0
-    max_condition_number: float = 1e6
-    controller_model: dict[str, float] = field(default_factory=dict)
-    law: str = "paper"
-    identify: IdentifySettings = field(default_factory=IdentifySettings)
-    fmus: dict[str, Path] = field(default_factory=dict)
-    noise: list[NoiseEntry] = field(default_factory=list)
-    connections: list[tuple[str, str]] = field(default_factory=list)
-    source: Path | None = None
-    raw: dict = field(default_factory=dict)
-
-
 # ---------------------------------------------------------------------------------------------- validation
 
 

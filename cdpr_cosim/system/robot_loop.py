@@ -37,9 +37,11 @@ from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
 from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.model.sway_damping import LAW_CODES
-from cdpr_cosim.robot import base_geometry, load_robot
-from cdpr_cosim.scenario import Scenario, ScenarioError, noise_seeds
-from cdpr_cosim.scenario_coupling import component_rates, extrapolation_orders
+from cdpr_cosim.scenario.coupling import component_rates, extrapolation_orders
+from cdpr_cosim.scenario.parse import noise_seeds
+from cdpr_cosim.scenario.robot import base_geometry, load_robot
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.validation import ScenarioError
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
            "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
@@ -175,7 +177,7 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
 
 def trajectory_extras(sc: Scenario) -> dict[str, float]:
     """The trajectory FMU's path-kind and input-shaper parameters of a scenario (none for the paper's move)."""
-    from cdpr_cosim.scenario_trajectory import SHAPER_TYPES
+    from cdpr_cosim.scenario.trajectory import SHAPER_TYPES
 
     out: dict[str, float] = {}
     if sc.path == "via":

@@ -4,7 +4,7 @@ Whatever happens inside the loop (a component failure, a violated [limits] monit
 recorded so far are written, and run.json says how the run ended. The files are written into a staging
 directory beside the output directory and swapped in when results.csv, summary.txt and run.json (written last,
 with the number of rows and the sha256 of the results.csv it belongs to) are complete; a previous run in the
-same directory stays whole until then (:mod:`cdpr_cosim.output_dir`). The plots follow. The first Ctrl-C or
+same directory stays whole until then (:mod:`cdpr_cosim.runs.output_dir`). The plots follow. The first Ctrl-C or
 SIGTERM asks the master to stop at the end of the current chunk of steps and is held off while the files are
 written; a second Ctrl-C interrupts at once. A Ctrl-C or SIGTERM while the plots are drawn (or one held off
 while the files were written) ends them with a KeyboardInterrupt that says the results are complete. One
@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim import system
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo, write_json
-from cdpr_cosim.output_dir import RunDirectory
-from cdpr_cosim.run_record import run_record
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.runs.output_dir import RunDirectory
+from cdpr_cosim.runs.record import run_record
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.system import robot_loop
 
 #: exit status of a run, by how it ended (2 is a refused input, before anything ran)
 EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
@@ -123,7 +123,7 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = 
     """Build, initialize and run the scenario; the results' ``info`` names the FMU files and hashes used.
 
     ``stop_flag``: an installed :class:`StopFlag` to poll (default: one installed for the run)."""
-    cosim = system.build(sc)
+    cosim = robot_loop.build(sc)
     bar = None
     try:
         fmus = {"fmu_files": {n: c.path for n, c in cosim.components.items()},
@@ -179,19 +179,19 @@ def _interrupted_after_commit(out: Path, flag: StopFlag, seen: int) -> Iterator[
 
 def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plots: bool = True,
                  fmt: str = "csv", report: bool = False, animate: bool = False, exiting: bool = False) -> RunOutcome:
-    """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.results_io),
+    """Run and, when ``out_dir`` is given, write results.<fmt> (csv, mat or parquet: cdpr_cosim.runs.results_io),
     run.json, summary.txt, the PNG plots and, with ``report`` / ``animate``, report.html / animation.html.
 
     The output path is checked (and locked) before the run; the results, summary and run.json are written into
-    a staging directory beside it and swapped in together (:class:`~cdpr_cosim.output_dir.RunDirectory`), so a
+    a staging directory beside it and swapped in together (:class:`~cdpr_cosim.runs.output_dir.RunDirectory`), so a
     previous run in ``out_dir`` stays whole until the new one is; the plots and the report follow. Raises
     OutputError for an unusable path, ResultsFormatError for an unknown format.
 
     ``exiting``: the caller ends the process once this returns (the command line). SIGTERM and Ctrl-C are then
     left ignored instead of restored to what they were, so that a signal after the work is done cannot kill
     the process on its way out: it exits with the run's own status."""
-    from cdpr_cosim.metrics import format_summary, summarize
-    from cdpr_cosim.results_io import check_format, write_results
+    from cdpr_cosim.runs.metrics import format_summary, summarize
+    from cdpr_cosim.runs.results_io import check_format, write_results
 
     check_format(fmt)  # refused before the run, not after it
     staging = RunDirectory(out_dir) if out_dir is not None else None
@@ -221,7 +221,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
                 return outcome
             with _interrupted_after_commit(out, flag, seen):
                 if plots and len(results.time) > 1:
-                    from cdpr_cosim.plots import plot_run
+                    from cdpr_cosim.runs.plots import plot_run
 
                     outcome.files += plot_run(results, out, sc.name, sc)
                 if report or animate:

@@ -36,7 +36,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results, read_csv, write_csv
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.validation import ScenarioError, read_text_file, shown
+from cdpr_cosim.scenario.validation import ScenarioError, read_text_file, shown
 
 #: format name -> file name in a run directory
 RESULTS_FILES: dict[str, str] = {"csv": "results.csv", "mat": "results.mat", "parquet": "results.parquet"}

@@ -1,6 +1,6 @@
 """Running an SSP package (:func:`run_ssp`): ``cdpr-cosim run SYSTEM.ssp``, or a scenario with ``[system] ssp``.
 
-The package is read by :mod:`cdpr_cosim.ssp_import` (what it accepts, how it is checked, how it is coupled);
+The package is read by :mod:`cdpr_cosim.ssp.read` (what it accepts, how it is checked, how it is coupled);
 this module runs it and writes results.csv and run.json. It is apart from the reader so that the scenario
 schema can read a package without importing the runner.
 """
@@ -21,8 +21,8 @@ from cdpr_cosim.cosim.algorithm import ALGORITHMS, CoSimulation, whole_steps
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.engines import ENGINES
 from cdpr_cosim.cosim.recorder import Results, RunInfo, write_csv, write_json
-from cdpr_cosim.run import EXIT_CODES, StopFlag
-from cdpr_cosim.ssp_import import SspError, SspSystem, open_components, read_ssp
+from cdpr_cosim.runs.run import EXIT_CODES, StopFlag
+from cdpr_cosim.ssp.read import SspError, SspSystem, open_components, read_ssp
 
 
 @dataclass
@@ -68,12 +68,12 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
     A SIGTERM or Ctrl-C stops the run and is held off while the files are written (as for a scenario's run);
     ``exiting``: the caller ends the process once this returns, and the signals are left ignored then.
 
-    ``extras``: the coupling keys of a scenario naming the package (:mod:`cdpr_cosim.scenario_ssp`):
+    ``extras``: the coupling keys of a scenario naming the package (:mod:`cdpr_cosim.scenario.ssp_section`):
     ``component_steps``, ``extrapolation``, ``real_time_factor``, recorded in the settings; ``scenario`` that
     scenario's file (recorded)."""
-    from cdpr_cosim.output_dir import RunDirectory
-    from cdpr_cosim.run_record import package_versions
-    from cdpr_cosim.scenario_coupling import coupling_arguments
+    from cdpr_cosim.runs.output_dir import RunDirectory
+    from cdpr_cosim.runs.record import package_versions
+    from cdpr_cosim.scenario.coupling import coupling_arguments
 
     ssp = read_ssp(path)
     settings = settings_for(ssp, stop_time, step, algorithm, engine)

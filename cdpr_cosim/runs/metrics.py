@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.scenario import Scenario
+from cdpr_cosim.scenario.schema import Scenario
 
 CABLES = (1, 2, 3, 4)
 APPLIED_TENSIONS = tuple(f"plant.tension[{i}]" for i in CABLES)

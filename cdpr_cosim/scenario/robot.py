@@ -26,9 +26,9 @@ import numpy as np
 
 from cdpr_cosim.model.equilibrium_n import setpoint_indices
 from cdpr_cosim.model.geometry import MAX_CABLES, MIN_CABLES, Geometry
-from cdpr_cosim.scenario_bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION
-from cdpr_cosim.scenario_bounds import MIN_INERTIA_EIGENVALUE as _MIN_EIG
-from cdpr_cosim.validation import (
+from cdpr_cosim.scenario.bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION
+from cdpr_cosim.scenario.bounds import MIN_INERTIA_EIGENVALUE as _MIN_EIG
+from cdpr_cosim.scenario.validation import (
     ScenarioError,
     expect_number,
     expect_string,
@@ -36,7 +36,7 @@ from cdpr_cosim.validation import (
     read_toml,
     table_entries,
 )
-from cdpr_cosim.validation import expect_vector as _vector
+from cdpr_cosim.scenario.validation import expect_vector as _vector
 
 __all__ = ["LIBRARY", "MIN_CABLE_LENGTH", "SETPOINT_COORDINATES", "Body", "Robot", "RobotError", "base_geometry",
            "four_cable_geometry", "library_robots", "load_robot", "parse_robot", "robot_geometry", "setpoint_pose"]

@@ -10,14 +10,14 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from cdpr_cosim.scenario_bounds import MAX_LENGTH, MAX_TURNS, MIN_AXIS_NORM, frequency, via_point
-from cdpr_cosim.validation import ScenarioError
-from cdpr_cosim.validation import expect_number as _number
-from cdpr_cosim.validation import expect_string as _string
-from cdpr_cosim.validation import expect_vector as _vector
+from cdpr_cosim.scenario.bounds import MAX_LENGTH, MAX_TURNS, MIN_AXIS_NORM, frequency, via_point
+from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.scenario.validation import expect_number as _number
+from cdpr_cosim.scenario.validation import expect_string as _string
+from cdpr_cosim.scenario.validation import expect_vector as _vector
 
 if TYPE_CHECKING:
-    from cdpr_cosim.scenario import Scenario
+    from cdpr_cosim.scenario.schema import Scenario
 
 TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_axis", "circle_turns",
                    "shaper_frequency", "shaper_damping", "shaper_type")
@@ -109,7 +109,7 @@ def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
     """``shaper_frequency = "auto"``: the two sway frequencies [Hz] of the zero dynamics at the end point
     (plant geometry), rounded to 1e-4 Hz."""
     from cdpr_cosim.model.zero_dynamics import zero_dynamics
-    from cdpr_cosim.robot import base_geometry
+    from cdpr_cosim.scenario.robot import base_geometry
 
     geometry = base_geometry(sc.preset, sc.robot_file)
     if sc.geometry_parameters:
@@ -123,7 +123,7 @@ def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
 
 def check_room(sc: Scenario, where: Callable[[str], str]) -> None:
     """Every point of the path (start, end, via points, the circle) must lie strictly inside the room."""
-    from cdpr_cosim.robot import base_geometry
+    from cdpr_cosim.scenario.robot import base_geometry
 
     room = base_geometry(sc.preset, sc.robot_file).room
     points = [("plant.start", sc.start), ("trajectory.end", sc.end)]

@@ -8,7 +8,7 @@
   overrides), the units, and a DefaultExperiment (start 0, the scenario's stop time) whose
   ``com.opensimulationplatform`` annotation gives OSP libcosim the fixed exchange step;
 - ``resources/<instance>.ssv``: the parameter values the scenario gives each instance (the same values
-  :func:`cdpr_cosim.system.component_parameters` gives our own master), bound to the component by an
+  :func:`cdpr_cosim.system.robot_loop.component_parameters` gives our own master), bound to the component by an
   ``ssd:ParameterBinding``;
 - ``resources/<fmu>.fmu``: the three FMI 2.0 FMUs, **with the same values baked in as start values**, so an
   importer that reads the package but does not apply parameter bindings still runs the scenario.
@@ -165,10 +165,10 @@ def ssd_xml(sc_name: str, description: str, components: dict[str, _Declared], co
 """
 
 
-def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr_cosim.scenario.Scenario)
+def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr_cosim.scenario.schema.Scenario)
     """Write the SSP package of scenario ``sc`` to ``out``; returns the path and the warnings (what the
     package cannot carry)."""
-    from cdpr_cosim.system import component_parameters, start_equilibrium
+    from cdpr_cosim.system.robot_loop import component_parameters, start_equilibrium
 
     out = Path(out)
     if out.suffix != ".ssp":
@@ -203,7 +203,7 @@ def _package(sc, out: Path, root: Path, params: dict, where: str) -> None:  # no
         parse_endpoint,
     )
     from cdpr_cosim.fmu.catalog import FMU_NAMES
-    from cdpr_cosim.system import DEFAULT_ORDER
+    from cdpr_cosim.system.robot_loop import DEFAULT_ORDER
 
     resources = root / "resources"
     resources.mkdir(parents=True)

@@ -3,7 +3,7 @@
 Every number a scenario (or an edited run.json, or ``export --param``) gives is checked against these bounds
 when it is parsed, so that no value overflows, wraps or allocates without bound in C or NumPy: times [s],
 lengths [m], angles [rad], masses [kg], inertias [kg m^2], forces [N], poles [1/s], frequencies [Hz]. The
-checks raise :class:`~cdpr_cosim.validation.ScenarioError` with ``where`` (the file and the key) first.
+checks raise :class:`~cdpr_cosim.scenario.validation.ScenarioError` with ``where`` (the file and the key) first.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES, Geometry
-from cdpr_cosim.validation import ScenarioError, expect_number, expect_vector, shown
+from cdpr_cosim.scenario.validation import ScenarioError, expect_number, expect_vector, shown
 
 __all__ = [
     "ATOL_RANGE", "FREQUENCY_RANGE", "MASS_RANGE", "MAX_ANGLE", "MAX_CONDITION", "MAX_GRAVITY", "MAX_INERTIA",

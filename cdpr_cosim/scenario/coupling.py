@@ -2,7 +2,7 @@
 pacing; parsed here so that :mod:`cdpr_cosim.scenario` stays short. The semantics are in docs/scenarios.md
 ("Multi-rate, extrapolation, real time") and :mod:`cdpr_cosim.cosim.plan`.
 
-Each check raises :class:`~cdpr_cosim.validation.ScenarioError` with a one-line message naming the file and
+Each check raises :class:`~cdpr_cosim.scenario.validation.ScenarioError` with a one-line message naming the file and
 the key, like the rest of the schema.
 """
 
@@ -13,15 +13,15 @@ from typing import TYPE_CHECKING, Any
 
 from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
-from cdpr_cosim.scenario_bounds import MAX_TIME, MIN_TIME
+from cdpr_cosim.scenario.bounds import MAX_TIME, MIN_TIME
+from cdpr_cosim.scenario.validation import ScenarioError, check_keys, shown
+from cdpr_cosim.scenario.validation import expect_number as _number
+from cdpr_cosim.scenario.validation import expect_string as _string
+from cdpr_cosim.scenario.validation import expect_table as _table
 from cdpr_cosim.timegrid import whole_multiple
-from cdpr_cosim.validation import ScenarioError, check_keys, shown
-from cdpr_cosim.validation import expect_number as _number
-from cdpr_cosim.validation import expect_string as _string
-from cdpr_cosim.validation import expect_table as _table
 
 if TYPE_CHECKING:
-    from cdpr_cosim.scenario import Scenario
+    from cdpr_cosim.scenario.schema import Scenario
 
 #: the keys of [run] parsed here
 COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor")
@@ -122,7 +122,7 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
 
 
 def ssp_coupling(sc: Scenario) -> dict[str, Any]:
-    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp_run.run_ssp` (its ``extras``, recorded
+    """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp.run.run_ssp` (its ``extras``, recorded
     in run.json's settings); only those that differ from the defaults."""
     out: dict[str, Any] = {}
     if sc.component_steps:

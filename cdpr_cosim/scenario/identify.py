@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from cdpr_cosim.model.sway_identify import IdentifySettings
-from cdpr_cosim.scenario_bounds import MAX_TIME
-from cdpr_cosim.validation import check_keys, expect_integer, expect_number, expect_table
+from cdpr_cosim.scenario.bounds import MAX_TIME
+from cdpr_cosim.scenario.validation import check_keys, expect_integer, expect_number, expect_table
 
 __all__ = ["DEFAULT_COUNT", "parse_identify"]
 
