@@ -60,7 +60,7 @@ def test_a_rerun_that_dies_while_writing_leaves_the_previous_run_whole(tmp_path,
     run_scenario(load_scenario(SHORT), out, plots=False)
     before = _snapshot(out)
     code = ("import os, signal, cdpr_cosim.runs.run as r\n"
-            "from cdpr_cosim.scenario import load_scenario\n"
+            "from cdpr_cosim.scenario.parse import load_scenario\n"
             "def die(*a, **k): os.kill(os.getpid(), signal.SIGKILL)\n"
             "r.write_json = die\n"  # killed -9 after results.csv, before run.json
             f"r.run_scenario(load_scenario({str(SHORT)!r}), {str(out)!r}, plots=False)\n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 from cdpr_cosim.cosim.component import FmuComponent
@@ -31,8 +32,10 @@ def parse_endpoint(text: str) -> tuple[str, str]:
     return instance, variable
 
 
-def default_connections(components: dict[str, FmuComponent]) -> list[Connection]:
-    """Every input fed by the one output of the same name on another component (the default wiring of docs/model.md)."""
+def default_connections(components: dict[str, FmuComponent],
+                        skip: Collection[tuple[str, str]] = ()) -> list[Connection]:
+    """Every input fed by the one output of the same name on another component (the default wiring of
+    docs/model.md), except the ``skip`` inputs ``(instance, variable)`` (those fed by an explicit connection)."""
     outputs: dict[str, list[str]] = {}
     for name, comp in components.items():
         for var in comp.names("output"):
@@ -40,6 +43,8 @@ def default_connections(components: dict[str, FmuComponent]) -> list[Connection]
     connections = []
     for name, comp in components.items():
         for var in comp.names("input"):
+            if (name, var) in skip:
+                continue
             sources = [s for s in outputs.get(var, []) if s != name]
             if len(sources) > 1:
                 raise WiringError(f"{name}.{var}: several outputs of that name ({', '.join(sources)}); "

@@ -46,7 +46,13 @@ from cdpr_cosim.scenario.coupling import (
     parse_real_time,
 )
 from cdpr_cosim.scenario.identify import parse_identify
-from cdpr_cosim.scenario.robot import load_robot, robot_geometry
+from cdpr_cosim.scenario.instances import (
+    InstanceEntry,
+    expand_template,
+    instance_names,
+    parse_instances,
+)
+from cdpr_cosim.scenario.robot import Robot, load_robot
 from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 from cdpr_cosim.scenario.ssp_section import parse_system
 from cdpr_cosim.scenario.trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
@@ -88,8 +94,7 @@ def _model_parameters(value: Any, where: str) -> dict[str, float]:
 def _check_model(sc: Scenario, parameters: dict[str, float], where: str, base: dict[str, float] | None = None) -> None:
     """The preset with ``parameters`` (over ``base``) must be a physical model (:func:`check_model`)."""
     if parameters:
-        check_model(sc.preset if sc.robot_file is None else robot_geometry(sc.robot_file),
-                    {**(base or {}), **parameters}, where)
+        check_model(sc.preset if sc.robot is None else sc.robot.geometry, {**(base or {}), **parameters}, where)
 
 
 def checked_model(sc: Scenario, value: Any, where: str, base: dict[str, float] | None = None) -> dict[str, float]:
@@ -101,17 +106,17 @@ def checked_model(sc: Scenario, value: Any, where: str, base: dict[str, float] |
     return parameters
 
 
-def _endpoint(value: Any, where: str) -> str:
-    text = _string(value, where)
+def _endpoint(text: str, where: str, names: tuple[str, ...] = INSTANCES) -> str:
+    """``<instance>.<variable>`` with the instance one of ``names``."""
     instance, sep, variable = text.partition(".")
-    if not sep or instance not in INSTANCES or not variable:
+    if not sep or instance not in names or not variable:
         raise ScenarioError(f"{where}: {shown(text)} is not <instance>.<variable> with instance one of "
-                            f"{', '.join(INSTANCES)}")
+                            f"{', '.join(names)}")
     return text
 
 
 SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection",
-            "system")
+            "system", "instance")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -121,8 +126,10 @@ def parse_scenario(data: dict, path: str = "<scenario>", base_dir: Path | None =
     return _parse(data, path, base_dir, lambda key: _where(path, key))
 
 
-def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], str]) -> Scenario:
-    """:func:`parse_scenario`, with ``where(key)`` the prefix of the message about a key (``"<path>: <key>"``)."""
+def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], str],
+           robot: Robot | None = None) -> Scenario:
+    """:func:`parse_scenario`, with ``where(key)`` the prefix of the message about a key (``"<path>: <key>"``);
+    ``robot``: the robot file as read already (its path's file is not read again)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where('(the whole scenario)')}: expected a table of sections, got {type(data).__name__}")
     sc = Scenario(raw=data)
@@ -133,7 +140,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
     ssp = parse_system(sc, data, base_dir, where)  # the run's defaults from the package
-    instances = INSTANCES if ssp is None else tuple(c.name for c in ssp.components)
+    sc.instances = parse_instances(data, base_dir, INTERFACES, where)
+    instances = instance_names(sc.instances) if ssp is None else tuple(c.name for c in ssp.components)
     sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
@@ -156,7 +164,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     geo = _table(data.get("geometry", {}), where("geometry"))
     _keys(geo, ("preset", "parameters"), where("geometry"))
     sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
-    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where)
+    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where, robot)
     sc.geometry_parameters = checked_model(sc, geo.get("parameters", {}), where("geometry.parameters"))
 
     plant = _table(data.get("plant", {}), where("plant"))
@@ -234,7 +242,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
         inputs = [inputs] if isinstance(inputs, str) else inputs
         if not isinstance(inputs, list) or not inputs:
             raise ScenarioError(f"{where(f'{key}.inputs')}: expected a name or a non-empty list of names")
-        names = tuple(_endpoint(v, where(f"{key}.inputs[{j}]")) for j, v in enumerate(inputs))
+        names = tuple(_endpoint(_string(v, where(f"{key}.inputs[{j}]")), where(f"{key}.inputs[{j}]"), instances)
+                      for j, v in enumerate(inputs))
         sample_time = _number(entry["sample_time"], where(f"{key}.sample_time"), positive=True, high=MAX_TIME)
         check_sample_time(sample_time, sc.step, where(f"{key}.sample_time"))
         seed = entry.get("seed")
@@ -246,19 +255,36 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
                                    None if seed is None else _integer(seed, where(f"{key}.seed"), 0, MAX_SEED)))
 
     for key, entry in table_entries(data, "connection", ("from", "to", "extrapolation"), ("from", "to"), where):
-        sc.connections.append((_endpoint(entry["from"], where(f"{key}.from")),
-                               _endpoint(entry["to"], where(f"{key}.to"))))
-        if "extrapolation" in entry:
-            name = extrapolation_name(entry["extrapolation"], where(f"{key}.extrapolation"))
-            check_extrapolation(sc, name, where(f"{key}.extrapolation"))
-            sc.connection_extrapolation[sc.connections[-1][1]] = name
-    if sc.robot_file is not None and sc.law != "paper" and load_robot(sc.robot_file).ncables != 4:
+        _connection(sc, key, entry, instances, where)
+    if sc.robot is not None and sc.law != "paper" and sc.robot.ncables != 4:
         raise ScenarioError(f"{where('controller.law')}: \"{sc.law}\" is a law of the paper's 4-cable robot; "
-                            f"{sc.robot_file.name} has {load_robot(sc.robot_file).ncables} cables (law \"paper\")")
+                            f"{sc.robot_file.name} has {sc.robot.ncables} cables (law \"paper\")")
+    sc.model_exchange += tuple(n for e in sc.instances if e.interface == "model-exchange" for n in e.names)
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
     check_room(sc, where)
     return sc
+
+
+def _connection(sc: Scenario, key: str, entry: dict, names: tuple[str, ...], where: Callable[[str], str]) -> None:
+    """One ``[[connection]]`` entry: its endpoints (``{i}`` templates expanded, ``src.*`` to ``dst.*`` a rule)
+    appended to ``sc.connections``, its extrapolation to ``sc.connection_extrapolation``."""
+    src, dst = (_string(entry[k], where(f"{key}.{k}")) for k in ("from", "to"))
+    if (src.endswith(".*")) != (dst.endswith(".*")):
+        raise ScenarioError(f"{where(key)}: a rule connects \"<instance>.*\" to \"<instance>.*\" (every output "
+                            "named like an input); give both sides as .* or neither")
+    ncables = sc.robot.ncables if sc.robot is not None else 4
+    pairs = expand_template(src, dst, sc.instances, ncables, where(key))
+    for a, b in pairs:
+        sc.connections.append((_endpoint(a, where(f"{key}.from"), names), _endpoint(b, where(f"{key}.to"), names)))
+    if "extrapolation" in entry:
+        if src.endswith(".*"):
+            raise ScenarioError(f"{where(f'{key}.extrapolation')}: not on a rule (.*) connection: give run."
+                                "extrapolation, or connect the inputs one by one")
+        name = extrapolation_name(entry["extrapolation"], where(f"{key}.extrapolation"))
+        check_extrapolation(sc, name, where(f"{key}.extrapolation"))
+        for _, b in pairs:
+            sc.connection_extrapolation[b] = name
 
 
 def check_run_size(sc: Scenario, where: Callable[[str], str]) -> None:
@@ -295,8 +321,10 @@ def _limits(sc: Scenario, table: dict, where) -> None:  # noqa: ANN001
                                      where("limits.stop_on_saturation"))
 
 
-def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, where: Callable[[str], str]) -> None:
-    """The [robot] section: ``file``, a robot file (relative to the scenario's directory) replacing the preset."""
+def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, where: Callable[[str], str],
+           known: Robot | None = None) -> None:
+    """The [robot] section: ``file``, a robot file (relative to the scenario's directory) replacing the preset,
+    read once: ``known`` is the robot already read from that file (by the scenario this one is a copy of)."""
     _keys(table, ("file",), where("robot"))
     if "file" not in table:
         return
@@ -305,10 +333,14 @@ def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, w
     path = Path(_string(table["file"], where("robot.file")))
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
-    try:
-        robot = load_robot(path)
-    except ScenarioError as exc:
-        raise ScenarioError(f"{where('robot.file')}: {exc}") from None
+    if known is not None and known.path is not None and Path(known.path).resolve() == path.resolve():
+        robot = known
+    else:
+        try:
+            robot = load_robot(path)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where('robot.file')}: {exc}") from None
+    sc.robot = robot
     sc.robot_file = path.resolve()
     sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults
 
@@ -369,7 +401,7 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
 
     data = scenario_to_dict(sc)
     data["run"].update(given)
-    out = _parse(data, path, None, where)
+    out = _parse(data, path, None, where, sc.robot)
     out.source, out.raw = sc.source, copy.deepcopy(sc.raw)
     return out
 
@@ -417,4 +449,16 @@ def scenario_to_dict(sc: Scenario) -> dict:
                                                 if b in sc.connection_extrapolation else {})}
                        for a, b in sc.connections],
     }
+    if sc.instances:
+        data["instance"] = [_instance_to_dict(e) for e in sc.instances]
     return data
+
+
+def _instance_to_dict(entry: InstanceEntry) -> dict[str, Any]:
+    """An ``[[instance]]`` entry in the form :func:`parse_instances` reads back to an equal one."""
+    out: dict[str, Any] = {"name": entry.name, "count": entry.count, "interface": entry.interface,
+                           "parameters": {k: list(v) if entry.count > 1 else v[0] for k, v in entry.parameters.items()}}
+    out.update({"kind": entry.kind} if entry.kind is not None else {"fmu": str(entry.fmu)})
+    if entry.after is not None:
+        out["after"] = entry.after
+    return out

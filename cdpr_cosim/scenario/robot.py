@@ -39,12 +39,12 @@ from cdpr_cosim.scenario.validation import (
 from cdpr_cosim.scenario.validation import expect_vector as _vector
 
 __all__ = ["LIBRARY", "MIN_CABLE_LENGTH", "SETPOINT_COORDINATES", "Body", "Robot", "RobotError", "base_geometry",
-           "four_cable_geometry", "library_robots", "load_robot", "parse_robot", "robot_geometry", "setpoint_pose"]
+           "four_cable_geometry", "library_robots", "load_robot", "parse_robot", "setpoint_pose"]
 
 #: the project's robot library: robots/ beside the package in a checkout, or installed as package data
-LIBRARY = next((d for d in (Path(__file__).resolve().parent.parent / "robots",
-                            Path(__file__).resolve().parent / "robot_library") if d.is_dir()),
-               Path(__file__).resolve().parent.parent / "robots")
+LIBRARY = next((d for d in (Path(__file__).resolve().parents[2] / "robots",
+                            Path(__file__).resolve().parents[1] / "robot_library") if d.is_dir()),
+               Path(__file__).resolve().parents[2] / "robots")
 #: a cable shorter than this at a set point is refused [m]
 MIN_CABLE_LENGTH = 1e-6
 TOP_KEYS = ("name", "description", "source", "gravity", "room", "tilt_max_deg", "tension_min", "tension_max",
@@ -291,15 +291,11 @@ def load_robot(path: str | Path) -> Robot:
     return robot
 
 
-def robot_geometry(path: Path) -> Geometry:
-    """The geometry of the robot file ``path`` (:func:`load_robot`)."""
-    return load_robot(path).geometry
-
-
-def base_geometry(preset_name: str, robot_file: Path | None) -> Geometry:
-    """A scenario's model before its ``[geometry].parameters``: its robot file's geometry, else the preset's."""
-    if robot_file is not None:
-        return robot_geometry(robot_file)
+def base_geometry(preset_name: str, robot: Robot | None) -> Geometry:
+    """A scenario's model before its ``[geometry].parameters``: its robot's geometry (the robot file as the
+    scenario read it), else the preset's."""
+    if robot is not None:
+        return robot.geometry
     from cdpr_cosim.model.geometry import preset
 
     return preset(preset_name)

@@ -9,8 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cdpr_cosim.model.sway_identify import IdentifySettings
+
+if TYPE_CHECKING:
+    from cdpr_cosim.scenario.instances import InstanceEntry
+    from cdpr_cosim.scenario.robot import Robot
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,8 @@ class Scenario:
     preset: str = "crossed"
     #: the robot file of ``[robot] file`` (absolute), which replaces the preset; None: the preset
     robot_file: Path | None = None
+    #: the robot file as read when the scenario was (None: the preset); what every later step uses
+    robot: Robot | None = field(default=None, compare=False, repr=False)
     geometry_parameters: dict[str, float] = field(default_factory=dict)
     start: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.0)
     integrator_step: float = 0.001
@@ -82,5 +89,7 @@ class Scenario:
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)
     connections: list[tuple[str, str]] = field(default_factory=list)
+    #: the further instances of ``[[instance]]`` entries (cdpr_cosim.scenario.instances), in file order
+    instances: list[InstanceEntry] = field(default_factory=list)
     source: Path | None = None
     raw: dict = field(default_factory=dict)

@@ -111,7 +111,7 @@ def _sway_frequencies(sc: Scenario, where: str) -> list[float]:
     from cdpr_cosim.model.zero_dynamics import zero_dynamics
     from cdpr_cosim.scenario.robot import base_geometry
 
-    geometry = base_geometry(sc.preset, sc.robot_file)
+    geometry = base_geometry(sc.preset, sc.robot)
     if sc.geometry_parameters:
         geometry = geometry.with_parameters(sc.geometry_parameters)
     try:
@@ -125,7 +125,7 @@ def check_room(sc: Scenario, where: Callable[[str], str]) -> None:
     """Every point of the path (start, end, via points, the circle) must lie strictly inside the room."""
     from cdpr_cosim.scenario.robot import base_geometry
 
-    room = base_geometry(sc.preset, sc.robot_file).room
+    room = base_geometry(sc.preset, sc.robot).room
     points = [("plant.start", sc.start), ("trajectory.end", sc.end)]
     points += [(f"trajectory.via[{i}]", row) for i, row in enumerate(sc.via)]
     if sc.path == "circle":

@@ -174,6 +174,9 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
     if out.suffix != ".ssp":
         raise ExportError(f"--out {out}: an SSP file name must end in .ssp")
     where = str(sc.source or "<scenario>")
+    if sc.instances:
+        raise ExportError(f"{where}: {sc.instances[0].key}: an SSP package of this project holds the closed loop's "
+                          "plant, trajectory and controller; further instances are not exported yet")
     params = component_parameters(sc, start_equilibrium(sc))
     warnings = []
     if sc.noise:

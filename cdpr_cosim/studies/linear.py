@@ -73,7 +73,6 @@ class LinearPredictions:
         import numpy as np
 
         from cdpr_cosim.analysis.exact import ALGORITHMS, check_step
-        from cdpr_cosim.scenario.robot import load_robot
 
         key = _key(step, algorithm)
         entry = self.entries.get(key)
@@ -82,7 +81,7 @@ class LinearPredictions:
             try:
                 if "+" in algorithm:
                     raise ValueError("the linearized loop models held inputs only, not extrapolation")
-                if self.scenario.robot_file is not None and load_robot(self.scenario.robot_file).ncables != 4:
+                if self.scenario.robot is not None and self.scenario.robot.ncables != 4:
                     raise ValueError("the linearized loop models the paper's 4-cable robot and controller only")
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")

@@ -53,7 +53,6 @@ from typing import Any
 
 from cdpr_cosim.scenario.bounds import ATOL_RANGE, MAX_SEED, RTOL_RANGE
 from cdpr_cosim.scenario.parse import load_scenario
-from cdpr_cosim.scenario.robot import load_robot
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.validation import ScenarioError, read_toml, shown
 from cdpr_cosim.scenario.validation import check_keys as _keys
@@ -275,7 +274,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         if scenario.connections:
             raise StudyError(f"{w('study.reference')}: 'continuous' models the default wiring only, and {sc_path} "
                              "rewires inputs with [[connection]]; use reference = \"finest\"")
-        if scenario.robot_file is not None and load_robot(scenario.robot_file).ncables != 4:
+        if scenario.robot is not None and scenario.robot.ncables != 4:
             raise StudyError(f"{w('study.reference')}: 'continuous' models the paper's 4-cable robot and controller "
                              f"only, and {sc_path} runs {scenario.robot_file.name}; use reference = \"finest\"")
 

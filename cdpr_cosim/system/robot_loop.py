@@ -1,9 +1,13 @@
-"""Build the closed loop of a scenario: the three FMU instances, their parameters, wiring and noise.
+"""The closed loop of a scenario as a system description, and its co-simulation.
 
-The plant starts at the static equilibrium of the scenario's start point (alpha, beta from the NumPy
-solver, rates zero); the trajectory runs from that point to the scenario's end point; the controller gets
-the same model parameters as the plant unless the scenario gives it its own (``[controller].model``).
-:func:`resolve` derives all of that once (:class:`ResolvedSystem`); :func:`build` instantiates it.
+The loop is the plant, trajectory and controller with the start values derived here, and any further
+instances the scenario declares (``[[instance]]``, :mod:`cdpr_cosim.scenario.instances`). The plant starts at
+the static equilibrium of the scenario's start point (alpha, beta from the NumPy solver, rates zero); the
+trajectory runs from that point to the scenario's end point; the controller gets the same model parameters as
+the plant unless the scenario gives it its own (``[controller].model``). :func:`resolve` derives all of that
+once (:class:`ResolvedSystem`); :func:`describe` makes it a
+:class:`~cdpr_cosim.system.description.SystemDescription`; :func:`build` instantiates that
+(:func:`~cdpr_cosim.system.description.instantiate`) and couples it as the scenario's ``[run]`` says.
 """
 
 from __future__ import annotations
@@ -16,35 +20,26 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.algorithm import CoSimulation
-from cdpr_cosim.cosim.component import Component, ComponentError, FmuComponent, LogRecord
-from cdpr_cosim.cosim.connections import (
-    Connection,
-    WiringError,
-    algebraic_self_loops,
-    apply_overrides,
-    check_connections,
-    default_connections,
-    parse_endpoint,
-)
-from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
+from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.connections import WiringError, parse_endpoint
 from cdpr_cosim.cosim.model_exchange import Integrator
 from cdpr_cosim.cosim.monitors import scenario_monitors
-from cdpr_cosim.cosim.noise import NoiseSpec
 from cdpr_cosim.cosim.plan import Injection
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.fmu.catalog import FMU_NAMES
+from cdpr_cosim.fmu.catalog import FMU_NAMES, SOURCE_DIRS
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
 from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.model.sway_damping import LAW_CODES
 from cdpr_cosim.scenario.coupling import component_rates, extrapolation_orders
 from cdpr_cosim.scenario.parse import noise_seeds
-from cdpr_cosim.scenario.robot import base_geometry, load_robot
+from cdpr_cosim.scenario.robot import base_geometry
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system.description import Instance, Link, NoiseSource, SystemDescription, instantiate
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
-           "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
+           "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
 
 #: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
 DEFAULT_ORDER = ["plant", "trajectory", "controller"]
@@ -80,7 +75,7 @@ def resolve(sc: Scenario) -> ResolvedSystem:
 
 def plant_geometry(sc: Scenario) -> Geometry:
     """The plant's model: the scenario's robot file or preset with its ``[geometry].parameters``."""
-    geometry = base_geometry(sc.preset, sc.robot_file)
+    geometry = base_geometry(sc.preset, sc.robot)
     return geometry.with_parameters(sc.geometry_parameters) if sc.geometry_parameters else geometry
 
 
@@ -196,29 +191,11 @@ def trajectory_extras(sc: Scenario) -> dict[str, float]:
     return out
 
 
-def _expand_inputs(names: tuple[str, ...], components: dict[str, FmuComponent], where: str) -> tuple:
-    targets = []
-    for text in names:
-        inst, var = parse_endpoint(text)
-        comp = components[inst]
-        if var in comp.variables:
-            targets.append((inst, var))
-            continue
-        family = [v for v in comp.names("input") if v.startswith(var + "[")]
-        if not family:
-            raise ScenarioError(f"{where}: {inst} has no input '{var}' (nor a family {var}[...])")
-        targets += [(inst, v) for v in family]
-    for inst, var in targets:
-        if components[inst].variables[var].causality != "input":
-            raise ScenarioError(f"{where}: {inst}.{var} is not an input")
-    return tuple(targets)
-
-
 def fmu_files(sc: Scenario, eq: Equilibrium | None = None) -> dict[str, Path]:
     """The FMU archive of each instance: the scenario's own file, or the project's (built on demand): for a
     robot file with n != 4 cables the plant and controller generated for it (their start values at ``eq``,
     default the scenario's start equilibrium)."""
-    robot = load_robot(sc.robot_file) if sc.robot_file is not None else None
+    robot = sc.robot
     if robot is None or robot.ncables == 4:
         return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
     from cdpr_cosim.fmu.robot_controller import robot_controller_path
@@ -229,21 +206,6 @@ def fmu_files(sc: Scenario, eq: Equilibrium | None = None) -> dict[str, Path]:
              "controller": lambda: robot_controller_path(robot, eq),
              "trajectory": lambda: fmu_path(FMU_NAMES["trajectory"])}
     return {inst: sc.fmus.get(inst) or built[inst]() for inst in DEFAULT_ORDER}
-
-
-def _component(inst: str, path: Path, from_scenario: bool, where: str, interface: str = "co-simulation",
-               integrator: Integrator | None = None) -> FmuComponent:
-    """Load one instance (any FMI 2.0 or 3.0 archive, Co-Simulation or, integrated by the master, Model
-    Exchange); an FMU file the scenario named that cannot be used is a refused input."""
-    if not from_scenario and interface == "co-simulation":
-        return Component(inst, path)
-    try:
-        return open_component(inst, path, interface, integrator)
-    except FmuInterfaceError as exc:
-        raise ScenarioError(f"{where}: fmus.{inst}: {exc}") from None
-    except Exception as exc:  # noqa: BLE001 (zip, XML, library loading and instantiation all fail differently)
-        detail = " ".join(str(exc).split()) or type(exc).__name__
-        raise ScenarioError(f"{where}: fmus.{inst}: {path} is not a usable FMU ({detail})") from None
 
 
 def me_integrator(sc: Scenario) -> Integrator:
@@ -265,48 +227,47 @@ def build(sc: Scenario, injections: Sequence[Injection] = (), start: Equilibrium
     return _build(sc, system, list(injections))
 
 
+def describe(sc: Scenario, system: ResolvedSystem | None = None) -> SystemDescription:
+    """The scenario's system as data: the plant, trajectory and controller of ``system`` (default:
+    :func:`resolve`) with the further instances of its ``[[instance]]`` entries in their places of the
+    Gauss-Seidel order, its ``[[connection]]`` entries as links, the same-name wiring of every other input,
+    and its noise."""
+    system = system if system is not None else resolve(sc)
+    interface = {True: "model-exchange", False: "co-simulation"}
+    instances = [Instance(inst, system.fmu_files[inst], system.parameters.get(inst, {}),
+                          interface[inst in sc.model_exchange], f"fmus.{inst}" if inst in sc.fmus else None)
+                 for inst in DEFAULT_ORDER]
+    kind_fmus = {kind: name for name, kind in SOURCE_DIRS.items()}
+    for entry in sc.instances:
+        fmu = entry.fmu if entry.fmu is not None else fmu_path(kind_fmus[entry.kind])
+        family = [Instance(name, fmu, entry.parameters_of(k), entry.interface, f"{entry.key} ({name})")
+                  for k, name in enumerate(entry.names)]
+        at = len(instances) if entry.after is None else [i.name for i in instances].index(entry.after) + 1
+        instances[at:at] = family
+    links = []
+    for i, (a, b) in enumerate(sc.connections):
+        links.append(Link(*parse_endpoint(a), *parse_endpoint(b), label=f"connection[{i}]"))
+    noise = tuple(NoiseSource(entry.inputs, entry.power, entry.sample_time, seed, f"noise[{i}]")
+                  for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)))
+    return SystemDescription(tuple(instances), tuple(links), True, noise, str(sc.source or "<scenario>"))
+
+
 def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | None = None) -> CoSimulation:
-    where = str(sc.source or "<scenario>")
-    components: dict[str, FmuComponent] = {}
+    desc = describe(sc, system)
+    wired = instantiate(desc, me_integrator(sc))
     try:
-        integrator = me_integrator(sc)
-        for inst in DEFAULT_ORDER:
-            interface = "model-exchange" if inst in sc.model_exchange else "co-simulation"
-            components[inst] = _component(inst, system.fmu_files[inst], inst in sc.fmus, where, interface, integrator)
-        for inst, values in system.parameters.items():
-            try:
-                components[inst].set_parameters(values)
-            except (KeyError, ValueError, ComponentError) as exc:
-                if inst not in sc.fmus:
-                    raise
-                detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-                raise ScenarioError(f"{where}: fmus.{inst}: {detail}") from None
-        overrides = [Connection(*parse_endpoint(a), *parse_endpoint(b)) for a, b in sc.connections]
-        for i, conn in enumerate(overrides):
-            try:
-                check_connections(components, [conn])
-            except WiringError as exc:
-                raise ScenarioError(f"{where}: connection[{i}]: {exc}") from None
-        connections = apply_overrides(default_connections(components), overrides)
-        for conn, text in algebraic_self_loops(components, overrides):  # a warning, in run.json's log
-            components[conn.src].log.append(LogRecord(conn.src, 1, "wiring", f"{where}: {text}"))
-        noise = []
-        for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)):
-            targets = _expand_inputs(entry.inputs, components, f"{where}: noise[{i}].inputs")
-            noise.append(NoiseSpec(targets, entry.power, entry.sample_time, seed))
         room = tuple(system.plant_geometry.room) if sc.room_limit else None
         monitors = scenario_monitors(sc.tilt_max_deg, room, sc.stop_on_singular, sc.stop_on_saturation)
         # a retry needs FMU states, which only the Python engine handles (see cosim.retry)
         engine = "python" if sc.on_discard == "retry" else sc.engine
-        return CoSimulation(components, connections, sc.step, sc.stop_time, sc.algorithm, DEFAULT_ORDER, noise,
-                            sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
+        return CoSimulation(wired.components, wired.connections, sc.step, sc.stop_time, sc.algorithm, desc.order,
+                            wired.noise, sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
                             min_step=sc.min_step, injections=injections or [], rates=component_rates(sc),
-                            extrapolation=extrapolation_orders(sc, connections),
+                            extrapolation=extrapolation_orders(sc, wired.connections),
                             real_time_factor=sc.real_time_factor)
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
-        for comp in components.values():
-            comp.close()
+        wired.close()
         if isinstance(exc, ScenarioError):
             raise
         detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        raise ScenarioError(f"{where}: {detail}") from None
+        raise ScenarioError(f"{desc.source}: {detail}") from None
