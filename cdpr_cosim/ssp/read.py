@@ -32,10 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from cdpr_cosim.cache import cache_dir, ensure_cache_dir
-from cdpr_cosim.cosim.component import ComponentError, FmuComponent
-from cdpr_cosim.cosim.connections import Connection, WiringError, check_connections
-from cdpr_cosim.cosim.loading import FmuInterfaceError, open_component
+from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.scenario.validation import ScenarioError
+from cdpr_cosim.system.description import Instance, Link, SystemDescription, WiredSystem, instantiate
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -224,32 +223,21 @@ def read_ssp(path: Path) -> SspSystem:
                      start or 0.0, stop, step)
 
 
-def open_components(ssp: SspSystem) -> dict[str, FmuComponent]:
-    """Every component opened and parameterized; the connections checked against their variables."""
-    opened: dict[str, FmuComponent] = {}
+def ssp_description(ssp: SspSystem) -> SystemDescription:
+    """The package as a system description: its components with their bindings as start values (each a user
+    file, checked when opened), its connections as links, and no same-name wiring (SSP wires explicitly)."""
+    instances = tuple(Instance(c.name, c.fmu, dict(c.parameters), label=f"component '{c.name}'", shown=c.source)
+                      for c in ssp.components)
+    links = tuple(Link(c.src, c.src_var, c.dst, c.dst_var, label="unresolved connection") for c in ssp.connections)
+    return SystemDescription(instances, links, wire_by_name=False, source=str(ssp.path))
+
+
+def open_components(ssp: SspSystem) -> WiredSystem:
+    """Every component opened and parameterized, the connections checked against their variables
+    (:func:`~cdpr_cosim.system.description.instantiate` of :func:`ssp_description`); SspError when refused."""
     try:
-        for c in ssp.components:
-            where = f"{ssp.path}: component '{c.name}'"
-            try:
-                opened[c.name] = open_component(c.name, c.fmu)
-            except FmuInterfaceError as exc:
-                raise SspError(f"{where}: {exc}") from None
-            except Exception as exc:  # noqa: BLE001 (zip, XML, loading, instantiation all fail differently)
-                raise SspError(f"{where}: {c.source} is not a usable FMU ({' '.join(str(exc).split())})") from None
-            unknown = [k for k in c.parameters if k not in opened[c.name].variables]
-            try:
-                if unknown:
-                    opened[c.name].variable(unknown[0])
-                opened[c.name].set_parameters(c.parameters)
-            except (KeyError, ValueError, ComponentError) as exc:
-                detail = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-                raise SspError(f"{where}: parameter binding: {detail}") from None
-        try:
-            check_connections(opened, ssp.connections)
-        except WiringError as exc:
-            raise SspError(f"{ssp.path}: unresolved connection: {exc}") from None
-    except BaseException:
-        for comp in opened.values():
-            comp.close()
+        return instantiate(ssp_description(ssp))
+    except SspError:
         raise
-    return opened
+    except ScenarioError as exc:
+        raise SspError(str(exc)) from None

@@ -84,14 +84,13 @@ def run_ssp(path: Path, out_dir: Path | None, stop_time: float | None = None, st
     settings.update(extras)
     staging = RunDirectory(out_dir) if out_dir is not None else None
     try:
-        components = open_components(ssp)
+        wired = open_components(ssp)
         try:
-            cosim = CoSimulation(components, ssp.connections, settings["step"], settings["stop_time"],
+            cosim = CoSimulation(wired.components, wired.connections, settings["step"], settings["stop_time"],
                                  settings["algorithm"], [c.name for c in ssp.components],
                                  start_time=settings["start_time"], engine=settings["engine"], **coupling)
         except ValueError as exc:
-            for comp in components.values():
-                comp.close()
+            wired.close()
             raise SspError(f"{ssp.path}: {exc}") from None
         with StopFlag(on_exit=signal.SIG_IGN if exiting else None) as flag:
             # from here a stop request ends the run and waits until the files are complete

@@ -49,8 +49,9 @@ class Instance:
         fmu: the FMU archive (FMI 2.0 or 3.0).
         parameters: start values set before initialization, by variable name.
         interface: ``"co-simulation"`` or ``"model-exchange"`` (integrated by the master).
-        label: how a refusal names where the user gave this instance (``"fmus.plant"``, ``"instance.probe"``);
-            None for the project's own FMUs, which are loaded without the interface checks.
+        label: how a refusal names where the user gave this instance (``"fmus.plant"``, ``"instance[0]
+            (probe)"``); None for the project's own FMUs, which are loaded without the interface checks.
+        shown: how a refusal names the FMU file (default: ``fmu``; an SSP package's resource name, say).
     """
 
     name: str
@@ -58,6 +59,7 @@ class Instance:
     parameters: Mapping[str, float] = field(default_factory=dict)
     interface: str = "co-simulation"
     label: str | None = None
+    shown: str | None = None
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,7 @@ def _open(inst: Instance, where: str, integrator: Integrator | None) -> FmuCompo
         raise ScenarioError(f"{where}: {label}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 (zip, XML, library loading and instantiation all fail differently)
         detail = " ".join(str(exc).split()) or type(exc).__name__
-        raise ScenarioError(f"{where}: {label}: {inst.fmu} is not a usable FMU ({detail})") from None
+        raise ScenarioError(f"{where}: {label}: {inst.shown or inst.fmu} is not a usable FMU ({detail})") from None
 
 
 def _connections(link: Link, components: dict[str, FmuComponent], where: str) -> list[Connection]:
