@@ -13,6 +13,7 @@
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
     cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
+    cdpr-cosim catenary --span DX DZ --rest-length L0 ...   one cable's static catenary (analysis.catenary_cli)
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key, or the option), 3 a run
 that failed (a component error), 4 a run that a [limits] monitor stopped, 130 a run or sweep that was
@@ -316,6 +317,9 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.viz.cli import add_parsers as add_viz_parsers  # animate, report
 
     add_viz_parsers(sub)
+    from cdpr_cosim.analysis.catenary_cli import add_parsers as add_catenary_parsers  # catenary
+
+    add_catenary_parsers(sub)
     return p
 
 

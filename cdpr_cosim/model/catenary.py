@@ -60,8 +60,8 @@ from dataclasses import dataclass
 
 from cdpr_cosim.errors import UserError
 
-__all__ = ["MAX_ITERATIONS", "TOLERANCE", "CatenaryError", "CatenaryResult", "closure", "rest_length_for_tension",
-           "solve_catenary"]
+__all__ = ["MAX_ITERATIONS", "TOLERANCE", "CatenaryError", "CatenaryResult", "closure", "closure_jacobian",
+           "rest_length_for_tension", "solve_catenary"]
 
 #: the most Newton iterations before "no convergence"
 MAX_ITERATIONS = 100
@@ -95,18 +95,23 @@ class CatenaryResult:
     iterations: int  #: Newton iterations (0 for a closed-form case)
 
 
+def _hyp(a: float, b: float) -> float:
+    """sqrt(a^2 + b^2), the operations of the C twin (math.hypot rounds differently from C's hypot)."""
+    return math.sqrt(a * a + b * b)
+
+
 def _pieces(H: float, Va: float, w: float, s: float) -> tuple[float, ...]:
     """The catenary parts of x(s), z(s) (without the elastic terms) and their derivatives in H and V_lower:
     (Xc, Zc, dXc/dH, dXc/dV, dZc/dV, int_0^s T) for H > 0. dZc/dH = dXc/dV."""
     Vb = Va + w * s
-    Ta, Tb = math.hypot(H, Va), math.hypot(H, Vb)
+    Ta, Tb = _hyp(H, Va), _hyp(H, Vb)
     ws = w * s
     if ws == 0.0:  # the straight limit: constant V
-        Xc, G, Zc, integral = s * H / Ta, s * H * H / Ta ** 3, s * Va / Ta, s * Ta
+        Xc, G, Zc, integral = s * H / Ta, s * H * H / (Ta * Ta * Ta), s * Va / Ta, s * Ta
     elif Va * Vb > 0.0:  # same sign: differences rewritten without cancellation
         P = Vb * Ta + Va * Tb
         d = ws * (Va + Vb) / P  # asinh(Vb/H) - asinh(Va/H) = asinh(d)
-        ratio = 1.0 - d * d / 6.0 + 0.075 * d ** 4 if abs(d) < _SMALL_D else math.asinh(d) / d
+        ratio = 1.0 - d * d / 6.0 + 0.075 * (d * d * d * d) if abs(d) < _SMALL_D else math.asinh(d) / d
         Xc = s * H * (Va + Vb) / P * ratio
         G = H * H * s * (Va + Vb) / (Ta * Tb * P)
         Zc = s * (Va + Vb) / (Ta + Tb)
@@ -116,7 +121,7 @@ def _pieces(H: float, Va: float, w: float, s: float) -> tuple[float, ...]:
         G = (Vb / Tb - Va / Ta) / w
         Zc = s * (Va + Vb) / (Ta + Tb)
         integral = 0.5 * ((Vb * Tb - Va * Ta) / w + H * Xc)
-    dXV = -H * s * (Va + Vb) / ((Ta + Tb) * Ta * Tb) if ws != 0.0 else -s * H * Va / Ta ** 3
+    dXV = -H * s * (Va + Vb) / ((Ta + Tb) * Ta * Tb) if ws != 0.0 else -s * H * Va / (Ta * Ta * Ta)
     return Xc, Zc, Xc / H - G, dXV, G, integral
 
 
@@ -125,10 +130,20 @@ def closure(H: float, V_lower: float, rest_length: float, stiffness: float, w: f
     """Irvine's closure: the point (x(s), z(s)) [m] of the elastic catenary with forces H > 0, V_lower [N],
     rest length L0 [m], stiffness EA [N] (math.inf: inextensible) and weight w [N/m], at the unstretched arc
     length s from the lower end (default L0: the upper end)."""
-    s = rest_length if s is None else s
-    c = 1.0 / stiffness
-    Xc, Zc = _pieces(H, V_lower, w, s)[:2]
-    return H * s * c + Xc, (V_lower * s + 0.5 * w * s * s) * c + Zc
+    return _point(H, V_lower, 1.0 / stiffness, w, rest_length if s is None else s)
+
+
+def closure_jacobian(H: float, V_lower: float, rest_length: float, stiffness: float,
+                     w: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The Jacobian of :func:`closure` at s = L0 that Newton uses: ((dx/dH, dx/dV), (dz/dH, dz/dV)) [m/N],
+    symmetric (dx/dV = dz/dH)."""
+    f = _residual(H, V_lower, 0.0, 0.0, rest_length, 1.0 / stiffness, w)
+    return (f[2], f[3]), (f[3], f[4])
+
+
+def _point(H: float, Va: float, c: float, w: float, s: float) -> tuple[float, float]:
+    Xc, Zc = _pieces(H, Va, w, s)[:2]
+    return H * s * c + Xc, (Va * s + 0.5 * w * s * s) * c + Zc
 
 
 def _residual(H: float, Va: float, DX: float, DZ: float, L0: float, c: float, w: float) -> tuple[float, ...]:
@@ -137,17 +152,25 @@ def _residual(H: float, Va: float, DX: float, DZ: float, L0: float, c: float, w:
 
 
 def _norm(f: tuple[float, ...]) -> float:
-    return math.hypot(f[0], f[1])
+    return _hyp(f[0], f[1])
+
+
+def _divide(a: float, b: float) -> float:
+    """a / b as IEEE 754 (and C) divide: a signed infinity or NaN for b = 0 (DX^2 underflows for DX < 1e-162)."""
+    if b != 0.0:
+        return a / b
+    return math.nan if a == 0.0 or math.isnan(a) else math.copysign(math.inf, a) * math.copysign(1.0, b)
 
 
 def _guess(DX: float, DZ: float, L0: float, c: float, w: float) -> tuple[float, float]:
     """Kozak et al. (2006)'s initial guess, plus the straight elastic cable's forces when taut."""
-    C = math.hypot(DX, DZ)
-    lam = math.sqrt(3.0 * ((L0 * L0 - DZ * DZ) / (DX * DX) - 1.0)) if L0 > C else 0.2
+    C = _hyp(DX, DZ)
+    q = 3.0 * (_divide(L0 * L0 - DZ * DZ, DX * DX) - 1.0)  # lambda0^2 of a slack cable
+    lam = math.sqrt(q) if L0 > C and q > 0.04 else 0.2  # at least the taut cable's 0.2
     H = w * DX / (2.0 * lam)
     Va = 0.5 * w * (DZ / math.tanh(lam) + L0) - w * L0
     if C > L0 and c > 0.0:
-        T = (C - L0) / (L0 * c)
+        T = (C - L0) / L0 / c
         H, Va = H + T * DX / C, Va + T * DZ / C
     return H, Va
 
@@ -161,12 +184,12 @@ def _newton(DX: float, DZ: float, L0: float, c: float, w: float,
         fw = _residual(float(warm[0]), float(warm[1]), DX, DZ, L0, c, w)
         if _norm(fw) < _norm(f):
             H, Va, f = float(warm[0]), float(warm[1]), fw
-    if not all(math.isfinite(v) for v in (H, Va, *f)):
+    if not (all(math.isfinite(v) for v in (H, Va, *f)) and H > 0.0):
         raise CatenaryError("solver", "the catenary's forces overflow (inputs out of range)")
     it = 0
     while True:
         tol = TOLERANCE * (L0 + DX + abs(DZ) + L0 * c * (H + abs(Va) + w * L0))  # the terms' size
-        small = max(abs(f[0]), abs(f[1])) <= tol
+        small = abs(f[0]) <= tol and abs(f[1]) <= tol
         if it == MAX_ITERATIONS:
             return _done(H, Va, it, small, f)
         det = f[2] * f[4] - f[3] * f[3]
@@ -199,22 +222,24 @@ def _vertical(DZ: float, L0: float, c: float, w: float) -> tuple[float, float, f
     """DX = 0, w > 0: (V_lower, sag, int T ds). The three branches of the piecewise linear height z(L0)."""
     g0 = L0 + 0.5 * c * w * L0 * L0
     if DZ >= g0:  # taut upwards
-        Va = (DZ - L0) / (L0 * c) - 0.5 * w * L0 if c > 0.0 else math.inf
+        Va = (DZ - L0) / L0 / c - 0.5 * w * L0 if c > 0.0 else math.inf
         return Va, 0.0, L0 * (Va + 0.5 * w * L0)
     if DZ <= -g0:  # taut downwards: B hangs below A
-        Va = (DZ + L0) / (L0 * c) - 0.5 * w * L0 if c > 0.0 else -math.inf
+        Va = (DZ + L0) / L0 / c - 0.5 * w * L0 if c > 0.0 else -math.inf
         return Va, 0.0, -L0 * (Va + 0.5 * w * L0)
     Va = DZ / (2.0 / w + c * L0) - 0.5 * w * L0  # a loop: the lowest point at s* = -V_lower / w
     s_low = -Va / w
     z_low = -s_low - 0.5 * c * w * s_low * s_low
     Vb = Va + w * L0
-    return Va, min(0.0, DZ) - z_low, (Va * Va + Vb * Vb) / (2.0 * w)
+    return Va, (DZ if DZ < 0.0 else 0.0) - z_low, (Va * Va + Vb * Vb) / (2.0 * w)
 
 
 def _sag(H: float, Va: float, DX: float, DZ: float, L0: float, c: float, w: float) -> tuple[float, float]:
-    s = min(max((H * DZ / DX - Va) / w, 0.0), L0)
-    x, z = closure(H, Va, L0, 1.0 / c if c > 0.0 else math.inf, w, s)
-    return max(DZ / DX * x - z, 0.0), x
+    s = (H * DZ / DX - Va) / w  # where the tangent is parallel to the chord
+    s = L0 if s > L0 else (s if s > 0.0 else 0.0)  # (NaN: 0)
+    x, z = _point(H, Va, c, w, s)
+    sag = (DZ * x - DX * z) / DX
+    return (sag if sag > 0.0 else 0.0), x
 
 
 def _check(name: str, value: float, low: float, strict: bool) -> float:
@@ -253,11 +278,18 @@ def solve_catenary(span: float, height: float, rest_length: float, stiffness: fl
     w, c = rho * g, 1.0 / EA
     if not (math.isfinite(w) and math.isfinite(w * L0) and c > 0.0):
         raise CatenaryError("linear_density", "linear_density: the cable's weight rho g L0 overflows")
-    C = math.hypot(DX, DZ)
+    try:
+        return _solve(DX, DZ, L0, c, w, warm)
+    except (ZeroDivisionError, OverflowError) as exc:  # C's inf / NaN: out of range
+        raise CatenaryError("solver", f"the catenary's forces overflow (inputs out of range: {exc})") from None
+
+
+def _solve(DX: float, DZ: float, L0: float, c: float, w: float, warm: Sequence[float] | None) -> CatenaryResult:
+    C = _hyp(DX, DZ)
     iterations = 0
     if w == 0.0:
         if C >= L0:  # the straight elastic cable
-            T = (C - L0) / (L0 * c)
+            T = (C - L0) / L0 / c
             H, Va, Vb, sag, sag_x, stretched = T * DX / C, T * DZ / C, T * DZ / C, 0.0, 0.0, C
             if not math.isfinite(T):
                 raise CatenaryError("stiffness", "stiffness: the cable's tension overflows")
@@ -276,7 +308,7 @@ def solve_catenary(span: float, height: float, rest_length: float, stiffness: fl
         integral = _pieces(H, Va, w, L0)[5]
         sag, sag_x = _sag(H, Va, DX, DZ, L0, c, w)
     Vb = Va + w * L0
-    result = CatenaryResult(H, Va, Vb, math.hypot(H, Va), math.hypot(H, Vb), L0 + c * integral, sag, sag_x,
+    result = CatenaryResult(H, Va, Vb, _hyp(H, Va), _hyp(H, Vb), L0 + c * integral, sag, sag_x,
                             iterations)
     if not all(math.isfinite(v) for v in (H, Va, Vb, result.T_lower, result.T_upper, result.stretched_length,
                                           sag)):
@@ -290,7 +322,7 @@ def rest_length_for_tension(span: float, height: float, tension: float, stiffnes
     (T_lower decreases as L0 grows); bisection to rounding. Raises CatenaryError when no L0 in (0, 100 C]
     gives it (DX > 0 required)."""
     T = _check("tension", tension, 0.0, True)
-    C = math.hypot(_check("span", span, 0.0, True), float(height))
+    C = _hyp(_check("span", span, 0.0, True), float(height))
 
     def excess(L0: float) -> float:
         return solve_catenary(span, height, L0, stiffness, linear_density, gravity).T_lower - T
