@@ -49,6 +49,8 @@ def _cmd_catenary(args: argparse.Namespace) -> int:
           f"rho = {args.linear_density:g} kg/m, g = {args.gravity:g} m/s^2 ({result.iterations} Newton iterations)")
     width = max(len(label) for _, label, _ in FIELDS)
     for name, label, unit in FIELDS:
+        if name == "sag" and span == 0.0:  # a vertical chord: the depth of the lowest point (docs/catenary.md)
+            label = "sag (depth of the lowest point below the lower end)"
         print(f"  {label:<{width}}  {values[name]:.10g} {unit}")
     return 0
 
