@@ -170,6 +170,30 @@ def test_jacobian(H: float, V: float, L0: float, EA: float, w: float) -> None:
             assert J[i][k] == pytest.approx(fd, rel=1e-6, abs=1e-9 * L0 / max(H, abs(V))), (i, k)
 
 
+@pytest.mark.parametrize("L0, DX0, DZ0, gain", [(12.0, 10.0, 4.0, 0.75), (9.653, 9.0, 3.5, None)])
+def test_warm_start_along_a_path(clib: ctypes.CDLL, L0: float, DX0: float, DZ0: float, gain: float | None) -> None:
+    """A cable whose end moves in 1 mm steps (as the plant will call it), warm-started from the previous step's
+    solution: the same cable as from the initial guess, in C and Python alike. A sagging cable converges in
+    fewer iterations; a taut steel one (EA 1e6 N) does not gain: 1 mm changes its tension by EA 1e-3 / L0 ~ 100 N,
+    which the guess's straight elastic term already predicts. A garbage warm start is ignored."""
+    warm, cold_its, warm_its = None, 0, 0
+    for k in range(50):
+        DX, DZ = DX0 + 1e-3 * k, DZ0 - 5e-4 * k
+        cold = solve_catenary(DX, DZ, L0, 1e6, 0.07)
+        hot = solve_catenary(DX, DZ, L0, 1e6, 0.07, warm=warm)
+        status, c_hot = c_solve(clib, DX, DZ, L0, 1e6, 0.07, 9.81, warm=warm)
+        assert status == 0 and c_hot.iterations == hot.iterations and c_hot.H == hot.H
+        assert hot.H == pytest.approx(cold.H, rel=1e-9) and hot.V_lower == pytest.approx(cold.V_lower, rel=1e-9)
+        cold_its, warm_its = cold_its + cold.iterations, warm_its + hot.iterations
+        warm = (hot.H, hot.V_lower)
+    print(f"\nL0 {L0} m, 50 steps of 1 mm: {cold_its} iterations cold, {warm_its} warm")
+    if gain is not None:
+        assert warm_its < gain * cold_its
+    assert warm_its <= cold_its
+    garbage = solve_catenary(DX0, DZ0, L0, 1e6, 0.07, warm=(1e-6, 1e6))
+    assert garbage.iterations == solve_catenary(DX0, DZ0, L0, 1e6, 0.07).iterations
+
+
 def _inextensible(DX: float, DZ: float, L: float, w: float) -> tuple[float, float, float]:
     """The inextensible catenary z = a cosh(x / a) + const through (0, 0) and (DX, DZ) of length L: (H, V_lower,
     sag). sqrt(L^2 - DZ^2) = 2 a sinh(DX / 2a); sinh(m) = DZ / (2 a sinh(DX / 2a)), the ends at x / a = m -+

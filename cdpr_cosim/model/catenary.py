@@ -32,16 +32,16 @@ the chord is vertical; there the sag is the depth of the cable's lowest point be
 points (nonzero only for a slack vertical cable, which hangs as a loop of zero width; this is not the limit
 DX -> 0+ of the first definition).
 
-Solver: Newton on (H, V_lower) with the analytic (symmetric) Jacobian, from the initial guess of Kozak,
-Zhou and Wang (Static analysis of cable-driven manipulators with non-negligible cable mass, IEEE Trans.
-Robotics 22(3), 2006), lambda0 = sqrt(3 ((L0^2 - DZ^2) / DX^2 - 1)) for a cable longer than its chord, 0.2
-otherwise, H0 = w DX / (2 lambda0), V_upper0 = (w / 2) (DZ coth(lambda0) + L0); for a cable shorter than its
-chord the straight elastic cable's forces, EA (C - L0) / L0 along the chord C, are added. A warm start
-(H, V_lower) of a previous solution is used instead when its residual is smaller. Each step is limited so
-that H keeps at least a tenth of its value and is halved until the residual norm decreases (Armijo).
-Converged: both closure residuals <= TOLERANCE * (L0 + DX + |DZ| + L0 (H + |V_lower| + w L0) / EA), the
-size of the terms summed; then one more step is taken when it
-reduces the residual. The C twin, fmus/common/cdpr_catenary.c, performs the same operations.
+Solver: Newton on (H, V_lower) with the analytic (symmetric) Jacobian, from the initial values of Peyrot and
+Goulois (1979) as used by Kozak, Zhou and Wang (Static analysis of cable-driven manipulators with
+non-negligible cable mass, IEEE Trans. Robotics 22(3), 2006): lambda0 = sqrt(3 ((L0^2 - DZ^2) / DX^2 - 1)) for
+a cable longer than its chord, 0.2 otherwise (here: at least 0.2), H0 = w DX / (2 lambda0), V_upper0 = (w / 2)
+(DZ coth(lambda0) + L0); for a cable shorter than its chord the straight elastic cable's forces, EA (C - L0) / L0
+along the chord C, are added. A warm start (H, V_lower) of a previous solution is used instead when its
+residual is smaller. Each step is limited so that H keeps at least a tenth of its value and is halved until
+the residual norm decreases (Armijo). Converged: both closure residuals <= TOLERANCE * (L0 + DX + |DZ| + L0 (H +
+|V_lower| + w L0) / EA), the size of the terms summed; then one more step when it reduces the residual. The
+C twin, fmus/common/cdpr_catenary.c, performs the same floating-point operations (bit-identical results).
 
 Special cases (closed form, no iteration): DX = 0 (H = 0, the vertical cable: piecewise linear in V_lower);
 w = 0 (the weightless cable): taut (chord C >= L0) the straight elastic cable, tension EA (C - L0) / L0 along
