@@ -326,7 +326,7 @@ def test_cogiro_static_sag() -> None:
     catenary's tension at the platform (lower) end equals the rigid model's tension there."""
     from cdpr_cosim.model.dynamics import cable_vectors, rotation
     from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
-    from cdpr_cosim.robot import load_robot
+    from cdpr_cosim.scenario.robot import load_robot
 
     robot = load_robot(ROOT / "robots" / "cogiro_8.toml")
     geom = robot.geometry

@@ -14,7 +14,7 @@ import json
 from dataclasses import asdict
 
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.validation import argument
+from cdpr_cosim.scenario.validation import argument
 
 #: the option of each parameter of solve_catenary, for its errors
 OPTIONS = {"span": "--span", "height": "--span", "rest_length": "--rest-length", "stiffness": "--stiffness",
