@@ -222,3 +222,17 @@ def test_an_ssp_export_of_a_scenario_with_further_instances_is_refused(tmp_path:
     err = capsys.readouterr().err.strip()
     assert "instance[0]" in err and "not exported yet" in err and "\n" not in err
     assert not (tmp_path / "s.ssp").exists()
+
+
+def test_the_summary_measures_against_the_reference_the_controller_followed() -> None:
+    from cdpr_cosim.runs.metrics import summarize
+
+    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "extra_reference.toml")
+    results = _completed(sc)
+    assert results.info.sources["controller.x_des"] == "reference.x_des"
+    assert results.info.sources["plant.tension[1]"] == "controller.tension[1]"
+    summary = summarize(results, sc)
+    # the robot ends at the reference's (1.2, 1.2, 1.1), not at [trajectory] end = (2, 2, 1.5)
+    assert summary["final_position_error_m"] < 1e-6 and summary["max_tracking_error_m"] < 1e-5
+    x, y, z = _columns(results, ["plant.x", "plant.y", "plant.z"])[-1]
+    assert np.allclose((x, y, z), (1.2, 1.2, 1.1), atol=1e-6)

@@ -218,7 +218,8 @@ class CoSimulation:
         wall_time = _time.perf_counter() - wall
         info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
                        retries=list(getattr(engine, "retries", [])),
-                       real_time=None if pacer is None else pacer.record(k, wall_time))
+                       real_time=None if pacer is None else pacer.record(k, wall_time),
+                       sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections})
         inputs = self.plan.inputs
         return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
                            self.plan.injected_columns, status, reason, failure_time, info)

@@ -273,7 +273,8 @@ class FmuComponent:
         for key, value in reals.items():
             var = self.variable(key)
             if var.causality not in ("parameter", "input"):
-                raise ValueError(f"{self.name}.{key} is a {var.causality}, not a parameter or input")
+                article = "an" if var.causality[0] in "aeiou" else "a"
+                raise ValueError(f"{self.name}.{key} is {article} {var.causality}, not a parameter or input")
             if not math.isfinite(value):
                 raise ValueError(f"{self.name}.{key} = {value} is not finite")
         if reals:

@@ -69,6 +69,8 @@ class RunInfo:
     #: the FMU archive and its SHA-256 of every component, by instance name
     fmu_files: dict[str, Path] = field(default_factory=dict)
     fmu_sha256: dict[str, str] = field(default_factory=dict)
+    #: the output column that feeds each connected input column (``"controller.x_des"`` -> ``"trajectory.x_des"``)
+    sources: dict[str, str] = field(default_factory=dict)
 
 
 class Results:

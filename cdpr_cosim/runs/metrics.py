@@ -103,11 +103,25 @@ def _nanmin(values) -> float:
 
 
 def desired_signal(results: Results, name: str) -> np.ndarray | None:
-    """Desired signal ``name`` (e.g. ``x_des``) from the trajectory, else from the controller's inputs."""
-    for column in (f"trajectory.{name}", f"controller.{name}"):
-        if column in results:
+    """Desired signal ``name`` (e.g. ``x_des``): the output that fed the controller's input of that name
+    (``results.info.sources``: the loop's trajectory, or a further instance the scenario wired in its place),
+    else the trajectory's output, else the controller's input."""
+    source = results.info.sources.get(f"controller.{name}")
+    for column in (source, f"trajectory.{name}", f"controller.{name}"):
+        if column is not None and column in results:
             return results[column]
     return None
+
+
+def _end_point(results: Results, scenario: Scenario) -> np.ndarray:
+    """Where the run was to end (x, y, z, gamma): ``[trajectory] end``, unless the controller's reference came
+    from another instance than the loop's trajectory; then that reference's last values."""
+    names = ("x_des", "y_des", "z_des", "gamma_des")
+    sources = [results.info.sources.get(f"controller.{n}") for n in names]
+    if all(s is not None and s in results for s in sources) and \
+            any(s != f"trajectory.{n}" for s, n in zip(sources, names, strict=True)):
+        return np.array([results[s][-1] for s in sources], dtype=float)
+    return np.asarray(scenario.end, dtype=float)
 
 
 def position_error(results: Results) -> np.ndarray | None:
@@ -139,11 +153,12 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     """Scalar metrics of a run (see the module docstring for conventions).
 
     Keys: ``status``, ``reason`` (str); ``end_time_s`` (last recorded time), ``failure_time_s`` (nan unless
-    the run failed); ``final_position_error_m`` = |p(t_end) - scenario.end[:3]|, ``final_gamma_error_rad`` =
-    |gamma(t_end) - scenario.end[3]| (not wrapped); ``max_tracking_error_m``, ``rms_tracking_error_m`` (norm of
-    the position error over all rows), ``max_gamma_tracking_error_rad``; ``tension_applied_min_N`` /
-    ``_max_N`` (``plant.tension[i]``, after noise, before the plant clips negatives to zero),
-    ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
+    the run failed); ``final_position_error_m`` = |p(t_end) - end[:3]|, ``final_gamma_error_rad`` =
+    |gamma(t_end) - end[3]| (not wrapped), with end ``scenario.end`` or, where a further instance fed the
+    controller's reference (``results.info.sources``), that reference's last values; ``max_tracking_error_m``,
+    ``rms_tracking_error_m`` (norm of the position error over all rows), ``max_gamma_tracking_error_rad``;
+    ``tension_applied_min_N`` / ``_max_N`` (``plant.tension[i]``, after noise, before the plant clips
+    negatives to zero), ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
     ``alpha_max_deg``, ``beta_min_deg``, ``beta_max_deg``, ``max_tilt_deg`` = max(|alpha|, |beta|);
     ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
     ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after
@@ -163,11 +178,12 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
 
     # final errors: only when the run got to its end
     if results.status == "completed":
+        end = _end_point(results, scenario)
         if len(_present(results, POSITION)) == 3:
             p_end = results.stack(list(POSITION))[-1]
-            out["final_position_error_m"] = float(np.linalg.norm(p_end - np.asarray(scenario.end[:3], float)))
+            out["final_position_error_m"] = float(np.linalg.norm(p_end - end[:3]))
         if "plant.gamma" in results:
-            out["final_gamma_error_rad"] = float(abs(results["plant.gamma"][-1] - scenario.end[3]))
+            out["final_gamma_error_rad"] = float(abs(results["plant.gamma"][-1] - end[3]))
 
     # tracking
     err = position_error(results)

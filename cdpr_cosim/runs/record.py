@@ -11,6 +11,7 @@ from pathlib import Path
 from cdpr_cosim import __version__
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.scenario.parse import noise_seeds, parse_scenario, scenario_to_dict
 from cdpr_cosim.scenario.schema import Scenario
 
@@ -56,6 +57,6 @@ def scenario_from_record(record: dict, origin: str | None = None) -> Scenario:
     ``origin`` names it in their messages (default: the scenario file it came from)."""
     sc_info = record["scenario"]
     sc = parse_scenario(sc_info["effective"], origin or sc_info.get("file") or "<run.json>")
-    sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items()}
+    sc.fmus = {inst: Path(info["path"]) for inst, info in record["fmus"].items() if inst in INSTANCES}
     sc.source = Path(sc_info["file"]) if sc_info.get("file") else None
     return sc

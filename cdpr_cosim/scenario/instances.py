@@ -120,7 +120,8 @@ def parse_instances(data: dict, base_dir: Path | None, interfaces: tuple[str, ..
             if not fmu.is_absolute() and base_dir is not None:
                 fmu = base_dir / fmu
             if not fmu.is_file():
-                raise ScenarioError(f"{where(f'{key}.fmu')}: FMU file {fmu} does not exist")
+                problem = "is not a file" if fmu.exists() else "does not exist"
+                raise ScenarioError(f"{where(f'{key}.fmu')}: FMU file {fmu} {problem}")
             fmu = fmu.resolve()
         after = None
         if "after" in entry:
