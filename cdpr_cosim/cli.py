@@ -4,7 +4,7 @@
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
     cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp_import)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
-    cdpr-cosim export plant|controller|trajectory --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
+    cdpr-cosim export plant|controller|trajectory|winch --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
     cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
@@ -147,12 +147,12 @@ def _export(args: argparse.Namespace) -> int:
             print(f"cdpr-cosim: note: {warning}", file=sys.stderr)
         print(path)
         return 0
-    from cdpr_cosim.fmu.catalog import FMU_NAMES
+    from cdpr_cosim.fmu.catalog import EXPORT_TARGETS
     from cdpr_cosim.fmu.export import export_fmu, parse_params
 
     if args.scenario:
         raise UserError(f"export {args.target}: --scenario applies to 'export ssp' only; use --param NAME=VALUE")
-    name = FMU_NAMES[args.target]
+    name = EXPORT_TARGETS[args.target]
     robot = spec = None
     if args.robot:
         from cdpr_cosim.fmu.robot_plant import plant_spec
@@ -235,7 +235,7 @@ class Parser(argparse.ArgumentParser):
 
 def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
-    from cdpr_cosim.fmu.catalog import INSTANCES
+    from cdpr_cosim.fmu.catalog import EXPORT_TARGETS
     from cdpr_cosim.scenario import MAX_TIME
     from cdpr_cosim.studies.executors import MAX_WORKERS
     from cdpr_cosim.validation import argument
@@ -275,9 +275,9 @@ def parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
 
-    ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory) or a scenario's "
-                        "closed loop as an SSP package")
-    ex.add_argument("target", choices=[*INSTANCES, "ssp"])
+    ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory, winch) or a "
+                        "scenario's closed loop as an SSP package")
+    ex.add_argument("target", choices=[*EXPORT_TARGETS, "ssp"])
     ex.add_argument("--out", required=True, help="the FMU file (.fmu) or SSP package (.ssp) to write")
     ex.add_argument("--fmi", choices=["2.0", "3.0"], default="2.0", help="FMI version of an FMU (default 2.0)")
     ex.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",

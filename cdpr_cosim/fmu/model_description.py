@@ -17,7 +17,8 @@ UNITS: dict[str, dict[str, int]] = {
     "rad/s2": {"rad": 1, "s": -2}, "kg.m2": {"kg": 1, "m": 2}, "1/s": {"s": -1}, "1/s2": {"s": -2},
     "1": {}, "Hz": {"s": -1}, "rad/m": {"rad": 1, "m": -1}, "N/m": {"kg": 1, "s": -2},
     "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
-    "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1},
+    "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
 }
 LOG_CATEGORIES = {
     "logEvents": "Informational messages: initialization, parameter summary",
