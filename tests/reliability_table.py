@@ -300,7 +300,7 @@ def misuse_python() -> Row:
     tail = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
     counts = {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|error|skipped)", tail)}
     tried = sum(counts.get(k, 0) for k in ("passed", "failed", "error"))
-    return ("FMU API misuse, Python (pytest cases, 3 FMUs)", tried, counts.get("passed", 0), int(proc.returncode < 0),
+    return ("FMU API misuse, Python (pytest cases, 4 FMUs)", tried, counts.get("passed", 0), int(proc.returncode < 0),
             None, None)
 
 
@@ -311,7 +311,7 @@ def misuse_c() -> Row:
     tried = sum(int(n) for _, n, _ in found)
     failed = sum(int(f) for _, _, f in found)
     crashed = 0 if proc.returncode == 0 else max(1, 3 - len(found))
-    return ("FMU API misuse, C under ASan + UBSan (calls, 3 FMUs)", tried, tried - failed, crashed, None, None)
+    return ("FMU API misuse, C under ASan + UBSan (calls, 4 FMUs)", tried, tried - failed, crashed, None, None)
 
 
 def main() -> None:

@@ -5,9 +5,9 @@ fixed point; random mutations of them (unknown keys, wrong types, non-finite or 
 sections) either still load or raise ScenarioError whose one-line message names the file and the mutated key
 — never another exception.
 
-FMU call sequences: random sequences of FMI 2.0 calls on the plant, controller and trajectory, checked
-against a model of the FMI state machine: every call's status is the one the state machine allows, and the
-FMU never crashes.
+FMU call sequences: random sequences of FMI 2.0 calls on the plant, controller, trajectory and winch,
+checked against a model of the FMI state machine: every call's status is the one the state machine allows,
+and the FMU never crashes.
 
 The default suite runs 50 examples per property; the same properties run with 1000 under ``-m slow``.
 """
@@ -27,7 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.fmu.catalog import FMU_NAMES as _FMUS
+from cdpr_cosim.fmu.catalog import SOURCE_DIRS as _FMUS
 from cdpr_cosim.scenario import ScenarioError, parse_scenario, scenario_to_dict
 
 FAST = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -206,7 +206,7 @@ def _target(name: str, tmp: Path) -> PlantFMU:
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory) -> dict[str, PlantFMU]:
     tmp = tmp_path_factory.mktemp("property-fmus")
-    return {name: _target(name, tmp) for name in ("cdpr_plant", "cdpr_controller", "cdpr_trajectory")}
+    return {name: _target(name, tmp) for name in _FMUS}
 
 
 INSTANTIATED, INIT, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR = range(6)
@@ -346,7 +346,7 @@ def _check_sequence(fmus: dict[str, PlantFMU], name: str, calls: list[tuple]) ->
         inst.free()
 
 
-FMU_NAMES = st.sampled_from(list(_FMUS.values()))
+FMU_NAMES = st.sampled_from(list(_FMUS))
 
 
 @FAST

@@ -223,6 +223,14 @@ def test_zero_inertia_and_non_finite_values_are_refused(make) -> None:
         assert "'drum_radius'" in inst.errors()[-1].message
 
 
+def test_the_defaults_hold_the_cable_at_rest(make) -> None:
+    """The default inputs balance: gear_ratio * motor_torque = drum_radius * tension (10 * 0.375 = 0.05 * 75)."""
+    inst = make().initialize()
+    for k in range(100):
+        inst.step(k * H, H)
+    assert inst.get(STATE).tolist() == [0.0, 0.0, 0.0, 0.0] and inst.get(["rest_length"])[0] == 2.0
+
+
 def test_a_step_too_long_for_the_friction_smoothing_is_warned_about(make) -> None:
     inst = make().initialize({"coulomb_speed": 1e-4, "integrator_step": 1e-3})  # (0.02 + 3000) / 0.011 * 1e-3
     assert any("RK4 may be unstable" in w.message for w in inst.warnings()), inst.messages()
@@ -300,7 +308,8 @@ def test_export_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
         md = read_model_description(str(out))
         assert md.fmiVersion == version
         assert {v.name: v.start for v in md.modelVariables}["drum_radius"] in ("0.06", 0.06)
-        assert "documentation/index.html" in zipfile.ZipFile(out).namelist()
+        page = zipfile.ZipFile(out).read("documentation/index.html").decode()
+        assert "paying cable out" in page and "anchor" not in page  # the winch's conventions, not the CDPR's
     capsys.readouterr()
     bad = tmp_path / "bad.fmu"
     assert cli.main(["export", "winch", "--out", str(bad), "--param", "drum_radius=-1"]) == 2
