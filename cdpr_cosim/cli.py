@@ -4,7 +4,7 @@
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
     cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp.read)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
-    cdpr-cosim export plant|controller|trajectory|winch --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
+    cdpr-cosim export plant|controller|trajectory|winch|drive --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
     cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)

@@ -276,8 +276,10 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
         if target.name in ("cdpr_plant", "cdpr_winch"):
             # 1e300 N on a 30 kg platform, or on a winch drum (its friction power overflows): not taken
             assert statuses[0] == FMI2_DISCARD
-        else:  # the stateless controller recovers with sane inputs
-            assert statuses == [FMI2_OK]
+        else:  # the controller and the drive recover with sane inputs
+            # the controller refuses to define its outputs for such a state; the drive's law stays finite for
+            # every finite input (and its integral of tension_command - tension stays 0: both inputs are equal)
+            assert statuses == ([FMI2_OK] * 4 if target.name == "cdpr_drive" else [FMI2_OK])
             inst.set({n: target.starts[n] for n in target.inputs})
             fresh = make("fresh").initialize()
             np.testing.assert_array_equal(inst.get(target.outputs), fresh.get(target.outputs))

@@ -7,8 +7,9 @@ under ``fmus/``; the FMU name is the model identifier (the binary's and the arch
 
 Further FMUs that are no instance of the default closed loop (:data:`FMU_NAMES` and :data:`INSTANCES` stay the
 loop's three) are in :data:`FURTHER_FMUS`, by export target name: ``winch`` is ``cdpr_winch`` (one cable's
-winch drive, docs/winch.md), in ``fmus/winch/``. They are built, cached and exported like the three
-(:data:`SOURCE_DIRS`, :data:`EXPORT_TARGETS`), but a scenario cannot name them.
+winch, docs/winch.md) in ``fmus/winch/``, ``drive`` is ``cdpr_drive`` (one cable's tension loop, docs/drive.md)
+in ``fmus/drive/``. They are built, cached and exported like the three (:data:`SOURCE_DIRS`,
+:data:`EXPORT_TARGETS`); a scenario declares instances of any of them as ``[[instance]]`` entries' ``kind``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ FMU_NAMES: dict[str, str] = {"plant": "cdpr_plant", "controller": "cdpr_controll
 #: the instance names, in the order of :data:`FMU_NAMES`
 INSTANCES: tuple[str, ...] = tuple(FMU_NAMES)
 #: FMUs outside the default closed loop: export target (= source directory) -> FMU name
-FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch"}
+FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive"}
 #: every ``cdpr-cosim export`` target naming an FMU -> FMU name: the loop's instances, then the further FMUs
 EXPORT_TARGETS: dict[str, str] = {**FMU_NAMES, **FURTHER_FMUS}
 #: FMU name -> its source directory under fmus/ (the instance's or export target's name)

@@ -19,6 +19,7 @@ UNITS: dict[str, dict[str, int]] = {
     "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
     "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.s": {"kg": 1, "m": 1, "s": -1},
 }
 LOG_CATEGORIES = {
     "logEvents": "Informational messages: initialization, parameter summary",
