@@ -112,11 +112,11 @@ def coupled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step:
 
 def coupled_loop_matrix(drive: DriveParams, winch: WinchParams, stiffness: float, step: float) -> np.ndarray:
     """The loop's state map per communication step, ``x_k+1 = Phi x_k`` with ``x = [e, w, I]`` (N, rad/s,
-    N s), as co-simulation closes it between a drive, a winch and a cable in another component (the plant): over each step the drive's torque *and* the cable's
-    tension are held at their values at the step's start (the winch FMU sees its tension input held), the winch
-    integrates its drum exactly, and the cable's tension at the next exchange follows the rest length paid out,
-    ``e_k+1 = e_k - k r (theta_k+1 - theta_k)``. The same linearization as :func:`sampled_loop`; state
-    ``[e, w, I]``."""
+    N s), as co-simulation closes it between a drive, a winch and a cable in another component (the plant):
+    over each step the drive's torque *and* the cable's tension are held at their values at the step's start
+    (the winch FMU sees its tension input held), the winch integrates its drum exactly, and the cable's tension
+    at the next exchange follows the rest length paid out, ``e_k+1 = e_k - k r (theta_k+1 - theta_k)``. The
+    same linearization as :func:`sampled_loop`."""
     r, J = winch.drum_radius, winch.inertia
     slope = _friction_slope(winch.viscous_friction, winch.coulomb_friction, winch.coulomb_speed)
     # [theta, w]' = [[0, 1], [0, -slope/J]] [theta, w] + [0, 1/J] F, F = r e_k - u_k held
