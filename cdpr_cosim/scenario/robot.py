@@ -28,6 +28,7 @@ from cdpr_cosim.model.equilibrium_n import setpoint_indices
 from cdpr_cosim.model.geometry import MAX_CABLES, MIN_CABLES, Geometry
 from cdpr_cosim.scenario.bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION
 from cdpr_cosim.scenario.bounds import MIN_INERTIA_EIGENVALUE as _MIN_EIG
+from cdpr_cosim.scenario.drivetrain import CABLE_OVERRIDES, DRIVETRAIN_KEYS, Drivetrain, parse_drivetrain
 from cdpr_cosim.scenario.validation import (
     ScenarioError,
     expect_number,
@@ -48,8 +49,8 @@ LIBRARY = next((d for d in (Path(__file__).resolve().parents[2] / "robots",
 #: a cable shorter than this at a set point is refused [m]
 MIN_CABLE_LENGTH = 1e-6
 TOP_KEYS = ("name", "description", "source", "gravity", "room", "tilt_max_deg", "tension_min", "tension_max",
-            "cable", "body", "setpoints")
-CABLE_KEYS = ("anchor", "attach", "tension_min", "tension_max")
+            "cable", "body", "setpoints", *DRIVETRAIN_KEYS)
+CABLE_KEYS = ("anchor", "attach", "tension_min", "tension_max", *CABLE_OVERRIDES)
 BODY_KEYS = ("name", "mass", "com", "inertia")
 _INERTIA = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
 
@@ -95,6 +96,8 @@ class Robot:
         tension_min, tension_max: (n,) each cable's own limits [N].
         bodies: the bodies the geometry was derived from.
         setpoints: name -> coordinates (:data:`SETPOINT_COORDINATES` of n) [m, rad], in file order.
+        drivetrain: the cables' model, winches and drives (:mod:`cdpr_cosim.scenario.drivetrain`; rigid cables
+            without them by default).
     """
 
     name: str
@@ -106,6 +109,12 @@ class Robot:
     tension_max: np.ndarray
     bodies: tuple[Body, ...]
     setpoints: dict[str, tuple[float, ...]]
+    drivetrain: Drivetrain | None = None
+
+    @property
+    def elastic(self) -> bool:
+        """Are the cables elastic (driven by winches through drives), not the paper's ideal tension sources?"""
+        return self.drivetrain is not None and self.drivetrain.elastic
 
     @property
     def ncables(self) -> int:
@@ -242,7 +251,9 @@ def _parse(data: dict, path: str) -> Robot:
     if not geometry.tension_min < geometry.tension_max:
         raise RobotError(f"{where('cable')}: no tension lies within every cable's limits (largest minimum "
                          f"{geometry.tension_min:g} N, smallest maximum {geometry.tension_max:g} N)")
-    robot = Robot(name, description, source, None, geometry, np.array(lows), np.array(highs), tuple(bodies), {})
+    drivetrain = parse_drivetrain(data, cables, where)
+    robot = Robot(name, description, source, None, geometry, np.array(lows), np.array(highs), tuple(bodies), {},
+                  drivetrain)
     table = expect_table(data.get("setpoints", {}), where("setpoints"))
     coords = robot.coordinates
     for key, value in table.items():
@@ -284,7 +295,7 @@ def load_robot(path: str | Path) -> Robot:
     if robot is None:
         parsed = parse_robot(data, str(path))
         robot = Robot(parsed.name, parsed.description, parsed.source, path, parsed.geometry, parsed.tension_min,
-                      parsed.tension_max, parsed.bodies, parsed.setpoints)
+                      parsed.tension_max, parsed.bodies, parsed.setpoints, parsed.drivetrain)
         for arr in (robot.tension_min, robot.tension_max):
             arr.setflags(write=False)
         _LOADED[key] = robot
