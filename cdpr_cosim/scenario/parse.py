@@ -340,6 +340,9 @@ def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, w
             robot = load_robot(path)
         except ScenarioError as exc:
             raise ScenarioError(f"{where('robot.file')}: {exc}") from None
+    if robot.elastic:
+        raise ScenarioError(f"{where('robot.file')}: {path.name} has elastic cables ([cables] model = \"elastic\"); "
+                            "a scenario cannot run them yet (the elastic plant is on its way)")
     sc.robot = robot
     sc.robot_file = path.resolve()
     sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults
