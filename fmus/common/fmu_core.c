@@ -47,6 +47,13 @@ const char *fmu_core_state_name(const FmuMachine *m, int state) {
     return "unknown";
 }
 
+int fmu_check_parameter(const ModelInstance *inst, const char *name, double v, double lo, int strict) {
+    if (isfinite(v) && (strict ? v > lo : v >= lo)) return 1;
+    fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter '%s' = %g must be finite and %s %g", name, v,
+            strict ? ">" : ">=", lo);
+    return 0;
+}
+
 int fmu_core_allowed(ModelInstance *inst, const FmuMachine *m, const char *fn, int mask) {
     if (!inst) return 0;
     if (!(inst->machine_state & mask)) {

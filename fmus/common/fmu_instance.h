@@ -76,6 +76,10 @@ void fmu_log(const ModelInstance *inst, ModelStatus status, const char *category
 #endif
     ;
 
+/* 1 when the parameter value v is finite and > lo (strict) or >= lo (not strict); otherwise logs an error naming
+ * the parameter and returns 0. Defined in fmu_core.c. */
+int fmu_check_parameter(const ModelInstance *inst, const char *name, double v, double lo, int strict);
+
 /* 1 when v is a whole number in [lo, hi]: the check of a Real parameter that counts or selects (NaN: 0). */
 static inline int fmu_whole_number(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
 

@@ -23,24 +23,16 @@ static double drum_torque(const double *v) {
            - v[VR_VISCOUS_FRICTION] * w - v[VR_COULOMB_FRICTION] * tanh(w / v[VR_COULOMB_SPEED]);
 }
 
-/* 1 when v is finite and > lo (strict) or >= lo (not strict); otherwise logs the error naming the parameter. */
-static int check_param(ModelInstance *inst, const char *name, double v, double lo, int strict) {
-    if (isfinite(v) && (strict ? v > lo : v >= lo)) return 1;
-    fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter '%s' = %g must be finite and %s %g", name, v,
-            strict ? ">" : ">=", lo);
-    return 0;
-}
-
 ModelStatus model_initialize(ModelInstance *inst) {
     double *v = inst->d.r;
-    if (!check_param(inst, "drum_radius", v[VR_DRUM_RADIUS], 0.0, 1) ||
-        !check_param(inst, "gear_ratio", v[VR_GEAR_RATIO], 0.0, 1) ||
-        !check_param(inst, "viscous_friction", v[VR_VISCOUS_FRICTION], 0.0, 0) ||
-        !check_param(inst, "coulomb_friction", v[VR_COULOMB_FRICTION], 0.0, 0) ||
-        !check_param(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
-        !check_param(inst, "tension_gain", v[VR_TENSION_GAIN], 0.0, 0) ||
-        !check_param(inst, "integral_gain", v[VR_INTEGRAL_GAIN], 0.0, 0) ||
-        !check_param(inst, "stretch_damping", v[VR_STRETCH_DAMPING], 0.0, 0))
+    if (!fmu_check_parameter(inst, "drum_radius", v[VR_DRUM_RADIUS], 0.0, 1) ||
+        !fmu_check_parameter(inst, "gear_ratio", v[VR_GEAR_RATIO], 0.0, 1) ||
+        !fmu_check_parameter(inst, "viscous_friction", v[VR_VISCOUS_FRICTION], 0.0, 0) ||
+        !fmu_check_parameter(inst, "coulomb_friction", v[VR_COULOMB_FRICTION], 0.0, 0) ||
+        !fmu_check_parameter(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
+        !fmu_check_parameter(inst, "tension_gain", v[VR_TENSION_GAIN], 0.0, 0) ||
+        !fmu_check_parameter(inst, "integral_gain", v[VR_INTEGRAL_GAIN], 0.0, 0) ||
+        !fmu_check_parameter(inst, "stretch_damping", v[VR_STRETCH_DAMPING], 0.0, 0))
         return MODEL_ERROR;
     v[VR_TENSION_ERROR_INTEGRAL] = 0.0;
     inst->d.outputs_stale = 1;

@@ -69,29 +69,21 @@ static void rk4_step(const WinchParams *p, double T, double tau, const double s[
     for (k = 0; k < NX; k++) out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
 }
 
-/* 1 when v is finite and > lo (strict) or >= lo (not strict); otherwise logs the error naming the parameter. */
-static int check_param(ModelInstance *inst, const char *name, double v, double lo, int strict) {
-    if (isfinite(v) && (strict ? v > lo : v >= lo)) return 1;
-    fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter '%s' = %g must be finite and %s %g", name, v,
-            strict ? ">" : ">=", lo);
-    return 0;
-}
-
 ModelStatus model_initialize(ModelInstance *inst) {
     double *v = inst->d.r;
     WinchParams p;
     double stiffness;
     int k;
-    if (!check_param(inst, "drum_radius", v[VR_DRUM_RADIUS], 0.0, 1) ||
-        !check_param(inst, "gear_ratio", v[VR_GEAR_RATIO], 0.0, 1) ||
-        !check_param(inst, "motor_inertia", v[VR_MOTOR_INERTIA], 0.0, 0) ||
-        !check_param(inst, "drum_inertia", v[VR_DRUM_INERTIA], 0.0, 0) ||
-        !check_param(inst, "viscous_friction", v[VR_VISCOUS_FRICTION], 0.0, 0) ||
-        !check_param(inst, "coulomb_friction", v[VR_COULOMB_FRICTION], 0.0, 0) ||
-        !check_param(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
-        !check_param(inst, "torque_max", v[VR_TORQUE_MAX], 0.0, 1) ||
-        !check_param(inst, "rest_length_start", v[VR_REST_LENGTH_START], 0.0, 1) ||
-        !check_param(inst, "integrator_step", v[VR_INTEGRATOR_STEP], 0.0, 1))
+    if (!fmu_check_parameter(inst, "drum_radius", v[VR_DRUM_RADIUS], 0.0, 1) ||
+        !fmu_check_parameter(inst, "gear_ratio", v[VR_GEAR_RATIO], 0.0, 1) ||
+        !fmu_check_parameter(inst, "motor_inertia", v[VR_MOTOR_INERTIA], 0.0, 0) ||
+        !fmu_check_parameter(inst, "drum_inertia", v[VR_DRUM_INERTIA], 0.0, 0) ||
+        !fmu_check_parameter(inst, "viscous_friction", v[VR_VISCOUS_FRICTION], 0.0, 0) ||
+        !fmu_check_parameter(inst, "coulomb_friction", v[VR_COULOMB_FRICTION], 0.0, 0) ||
+        !fmu_check_parameter(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
+        !fmu_check_parameter(inst, "torque_max", v[VR_TORQUE_MAX], 0.0, 1) ||
+        !fmu_check_parameter(inst, "rest_length_start", v[VR_REST_LENGTH_START], 0.0, 1) ||
+        !fmu_check_parameter(inst, "integrator_step", v[VR_INTEGRATOR_STEP], 0.0, 1))
         return MODEL_ERROR;
     load_params(v, &p);
     if (!(p.J > 0.0) || !isfinite(p.J)) {
