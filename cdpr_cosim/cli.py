@@ -148,12 +148,12 @@ def _export(args: argparse.Namespace) -> int:
             print(f"cdpr-cosim: note: {warning}", file=sys.stderr)
         print(path)
         return 0
-    from cdpr_cosim.fmu.catalog import FMU_NAMES
+    from cdpr_cosim.fmu.catalog import EXPORT_TARGETS
     from cdpr_cosim.fmu.export import export_fmu, parse_params
 
     if args.scenario:
         raise UserError(f"export {args.target}: --scenario applies to 'export ssp' only; use --param NAME=VALUE")
-    name = FMU_NAMES[args.target]
+    name = EXPORT_TARGETS[args.target]
     robot = spec = None
     if args.robot:
         from cdpr_cosim.fmu.robot_plant import plant_spec
@@ -236,7 +236,7 @@ class Parser(argparse.ArgumentParser):
 
 def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES
-    from cdpr_cosim.fmu.catalog import INSTANCES
+    from cdpr_cosim.fmu.catalog import EXPORT_TARGETS
     from cdpr_cosim.scenario.bounds import MAX_TIME
     from cdpr_cosim.scenario.validation import argument
     from cdpr_cosim.studies.executors import MAX_WORKERS
@@ -278,7 +278,7 @@ def parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory) or a scenario's "
                         "closed loop as an SSP package")
-    ex.add_argument("target", choices=[*INSTANCES, "ssp"])
+    ex.add_argument("target", choices=[*EXPORT_TARGETS, "ssp"])
     ex.add_argument("--out", required=True, help="the FMU file (.fmu) or SSP package (.ssp) to write")
     ex.add_argument("--fmi", choices=["2.0", "3.0"], default="2.0", help="FMI version of an FMU (default 2.0)")
     ex.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",

@@ -113,7 +113,7 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         geometry = geometry.with_parameters(geometry_overrides)
         geometry_values = geometry.fmu_parameters()
     equilibrium_values: dict[str, float] = {}
-    if any(v.start == "equilibrium" for v in spec.variables):
+    if any(v.start in ("equilibrium", "equilibrium_rest_length") for v in spec.variables):
         eq = equilibrium
         if eq is None:
             x, y, z, gamma = spec.equilibrium_at
@@ -126,9 +126,10 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         for name, value in zip(pose_names, eq.pose, strict=True):
             equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)
         equilibrium_values.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
+        equilibrium_values.update(_equilibrium_chords(geometry, eq))
     starts: dict[str, float] = {}
     for var in spec.variables:
-        if var.start is None:
+        if var.start is None or var.start == "equilibrium_rest_length":
             continue
         if var.start == "geometry":
             value = geometry_values.get(var.name)
@@ -139,7 +140,32 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         if value is None:
             raise BuildError(f"{spec.model_identifier}: no {var.start} value for '{var.name}'")
         starts[var.name] = float(overrides.get(var.name, value))
-    return starts
+    for var in spec.variables:  # after the stiffnesses they depend on (overrides included)
+        if var.start == "equilibrium_rest_length":
+            starts[var.name] = float(overrides.get(var.name, _rest_length(spec, var.name, starts, equilibrium_values)))
+    return {var.name: starts[var.name] for var in spec.variables if var.name in starts}
+
+
+def _equilibrium_chords(geometry: Geometry, eq: Equilibrium) -> dict[str, float]:
+    """``"chord[i]"`` -> the cable lengths L_i [m] at the equilibrium pose (for ``"equilibrium_rest_length"``)."""
+    from cdpr_cosim.model.dynamics import cable_lengths
+
+    return {f"chord[{i + 1}]": float(L) for i, L in enumerate(cable_lengths(geometry, eq.pose))}
+
+
+def _rest_length(spec: ModelSpec, name: str, starts: Mapping[str, float], eq: Mapping[str, float]) -> float:
+    """The ``"equilibrium_rest_length"`` start value of ``rest_length[i]``: EA_i L_i / (EA_i + T_i) [m], the rest
+    length at which cable i of stiffness EA_i = ``stiffness[i]`` [N] pulls the rigid static-equilibrium tension
+    T_i [N] at the equilibrium chord length L_i [m], so that the start pose is an elastic equilibrium too."""
+    index = name[name.index("[") + 1:name.index("]")] if name.startswith("rest_length[") else None
+    stiffness = starts.get(f"stiffness[{index}]")
+    if index is None or stiffness is None or f"tension[{index}]" not in eq:
+        raise BuildError(f"{spec.model_identifier}: '{name}': an 'equilibrium_rest_length' start needs a "
+                         "rest_length[i] with a stiffness[i] of cable i")
+    if not stiffness > 0.0:
+        raise BuildError(f"{spec.model_identifier}: stiffness[{index}] = {stiffness:g} N must be > 0")
+    tension = eq[f"tension[{index}]"]
+    return stiffness * eq[f"chord[{index}]"] / (stiffness + tension)
 
 
 def _source_files(spec: ModelSpec, wrapper: tuple[str, ...] = COMMON_SOURCES) -> list[tuple[str, Path]]:

@@ -4,15 +4,25 @@ One instance per FMU: ``plant`` is ``cdpr_plant``, ``controller`` is ``cdpr_cont
 ``cdpr_trajectory``. The instance names are those of a scenario (``[fmus]``, ``"plant.tension[1]"``), the
 prefixes of the results' columns, the targets of ``cdpr-cosim export``, and the FMUs' source directories
 under ``fmus/``; the FMU name is the model identifier (the binary's and the archive's name).
+
+Further FMUs that are no instance of the default closed loop (:data:`FMU_NAMES` and :data:`INSTANCES` stay the
+loop's three) are in :data:`FURTHER_FMUS`, by export target name: ``plant_elastic`` is ``cdpr_plant_elastic``
+(the platform on elastic cables whose rest lengths are inputs, docs/elastic_cables.md), in
+``fmus/plant_elastic/``. They are built, cached and exported like the three (:data:`SOURCE_DIRS`,
+:data:`EXPORT_TARGETS`).
 """
 
 from __future__ import annotations
 
-__all__ = ["FMU_NAMES", "INSTANCES", "SOURCE_DIRS"]
+__all__ = ["EXPORT_TARGETS", "FMU_NAMES", "FURTHER_FMUS", "INSTANCES", "SOURCE_DIRS"]
 
 #: instance -> FMU name (model identifier)
 FMU_NAMES: dict[str, str] = {"plant": "cdpr_plant", "controller": "cdpr_controller", "trajectory": "cdpr_trajectory"}
 #: the instance names, in the order of :data:`FMU_NAMES`
 INSTANCES: tuple[str, ...] = tuple(FMU_NAMES)
-#: FMU name -> its source directory under fmus/ (the instance's name)
-SOURCE_DIRS: dict[str, str] = {name: instance for instance, name in FMU_NAMES.items()}
+#: FMUs outside the default closed loop: export target (= source directory) -> FMU name
+FURTHER_FMUS: dict[str, str] = {"plant_elastic": "cdpr_plant_elastic"}
+#: every ``cdpr-cosim export`` target naming an FMU -> FMU name: the loop's instances, then the further FMUs
+EXPORT_TARGETS: dict[str, str] = {**FMU_NAMES, **FURTHER_FMUS}
+#: FMU name -> its source directory under fmus/ (the instance's or export target's name)
+SOURCE_DIRS: dict[str, str] = {name: target for target, name in EXPORT_TARGETS.items()}

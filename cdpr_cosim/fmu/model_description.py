@@ -13,6 +13,7 @@ from cdpr_cosim.fmu.variables import ModelSpec, Variable
 #: SI base-unit exponents of every unit the tables may use (FMI 2.0 <BaseUnit>).
 UNITS: dict[str, dict[str, int]] = {
     "m": {"m": 1}, "rad": {"rad": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s": {"kg": 1, "m": 1, "s": -1},
     "m/s": {"m": 1, "s": -1}, "rad/s": {"rad": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
     "rad/s2": {"rad": 1, "s": -2}, "kg.m2": {"kg": 1, "m": 2}, "1/s": {"s": -1}, "1/s2": {"s": -2},
     "1": {}, "Hz": {"s": -1}, "rad/m": {"rad": 1, "m": -1}, "N/m": {"kg": 1, "s": -2},

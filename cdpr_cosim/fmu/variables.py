@@ -11,8 +11,10 @@ a plant generated for a robot file, see :func:`load_table`).
 
 Variable keys: ``name``, ``type`` (Real | Integer | Boolean; default Real), ``causality`` (parameter |
 input | output | local), ``variability`` (fixed | tunable | continuous | discrete), ``unit``, ``start``
-(a number, ``"geometry"`` for the default geometry preset's value, or ``"equilibrium"`` for the static
-equilibrium at ``equilibrium_at``), ``min``, ``max``, ``description``, ``state`` (true: a continuous state,
+(a number, ``"geometry"`` for the default geometry preset's value, ``"equilibrium"`` for the static
+equilibrium at ``equilibrium_at``, or ``"equilibrium_rest_length"`` for an elastic cable's rest length
+``rest_length[i]`` at which that equilibrium pose holds still: EA_i L_i / (EA_i + T_i), EA_i the start value
+of ``stiffness[i]``, docs/elastic_cables.md), ``min``, ``max``, ``description``, ``state`` (true: a continuous state,
 its derivative ``der(name)`` is added), ``depends`` (the outputs' dependencies, by name; state outputs
 depend on themselves only).
 """
@@ -28,7 +30,7 @@ from pathlib import Path
 TYPES = ("Real", "Integer", "Boolean")
 CAUSALITIES = ("parameter", "input", "output", "local")
 VARIABILITIES = ("fixed", "tunable", "continuous", "discrete")
-START_SOURCES = ("geometry", "equilibrium")
+START_SOURCES = ("geometry", "equilibrium", "equilibrium_rest_length")
 INTERFACES = ("CoSimulation", "ModelExchange")
 #: the ``foreach`` value that stands for the cable numbers 1..n
 CABLES = "cables"
@@ -223,7 +225,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         for dep in var.depends or []:
             if dep not in known:
                 raise VariableTableError(f"{path}: {var.name} depends on unknown variable '{dep}'")
-    if any(v.start == "equilibrium" for v in spec.variables) and not spec.equilibrium_at:
+    if any(v.start in START_SOURCES[1:] for v in spec.variables) and not spec.equilibrium_at:
         raise VariableTableError(f"{path}: start = 'equilibrium' needs 'equilibrium_at' = [x, y, z, gamma]")
     for type_name in TYPES:
         for vr, var in enumerate(spec.of_type(type_name)):

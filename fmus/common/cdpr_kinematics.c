@@ -116,3 +116,29 @@ int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_ND
     cdpr_rotation(X + 3, R);
     return cdpr_wrench_at(p, X, &R[0][0], JT, lengths);
 }
+
+/* The elastic-cable plant's length rates (cdpr_model.h): J^T's columns and omega = E theta_dot, from one
+ * evaluation of the Euler angles' trig. */
+int cdpr_cable_length_rates(const CdprParams *p, const double X[6], const double Xd[6],
+                            double lengths[CDPR_NCABLES], double rates[CDPR_NCABLES])
+{
+    double R[3][3], E[3][3], JT[CDPR_NDOF][CDPR_NCABLES], twist[CDPR_NDOF];
+    Trig t;
+    int i, k, status;
+    trig_of(X + 3, &t);
+    rotation_of(&t, R);
+    euler_rate_of(&t, E);
+    for (k = 0; k < 3; ++k) {
+        twist[k] = Xd[k];
+        twist[3 + k] = E[k][0] * Xd[3] + E[k][1] * Xd[4] + E[k][2] * Xd[5];
+    }
+    status = cdpr_wrench_at(p, X, &R[0][0], JT, lengths);
+    for (i = 0; i < CDPR_NCABLES; ++i) {
+        double s = 0.0;
+        for (k = 0; k < CDPR_NDOF; ++k) {
+            s += JT[k][i] * twist[k];
+        }
+        rates[i] = -s;
+    }
+    return status;
+}

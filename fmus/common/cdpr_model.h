@@ -62,6 +62,15 @@ void cdpr_cable_lengths(const CdprParams *p, const double X[6], double lengths[C
 int cdpr_wrench_matrix(const CdprParams *p, const double X[6], double JT[CDPR_NDOF][CDPR_NCABLES],
                        double lengths[CDPR_NCABLES]);
 
+/* Cable lengths L_i [m] and their rates dL_i/dt [m/s] for the pose X (6) and its rate Xd (6, Euler-angle
+ * rates): dL_i/dt = -(J^T column i) . [v ; omega] = -u_i . (v + omega x R b_i), omega = E(theta) theta_dot,
+ * u_i from attachment point i towards anchor i (a cable lengthens when its attachment point moves away from
+ * the anchor). Added for the elastic-cable plant (fmus/plant_elastic); it only calls the functions above,
+ * whose arithmetic it leaves untouched. Returns 0, or -1 when a cable is degenerate (as cdpr_wrench_matrix
+ * judges; its rate is 0 then). */
+int cdpr_cable_length_rates(const CdprParams *p, const double X[6], const double Xd[6],
+                            double lengths[CDPR_NCABLES], double rates[CDPR_NCABLES]);
+
 /* Generalized mass matrix M(X), 6 x 6. */
 void cdpr_mass_matrix(const CdprParams *p, const double X[6], double M[CDPR_NDOF][CDPR_NDOF]);
 
