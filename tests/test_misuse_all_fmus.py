@@ -1,5 +1,5 @@
-"""FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory; the plant's own deeper
-suite is test_fmu_api_misuse.py): wrong call order, NULL component and arrays, n = 0, unknown value
+"""FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory, plant_elastic; the plant's
+own deeper suite is test_fmu_api_misuse.py): wrong call order, NULL component and arrays, n = 0, unknown value
 references, a parameter set after initialization, NaN and huge inputs, doStep with h <= 0 or a wrong time,
 reset and reuse, free without terminate, 200 instances, instances used from several threads.
 
@@ -23,9 +23,9 @@ import pytest
 from conftest import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance, PlantFMU
 
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.fmu.catalog import FMU_NAMES
+from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 
-FMUS = tuple(FMU_NAMES.values())
+FMUS = tuple(SOURCE_DIRS)
 H = 1e-3
 
 
@@ -275,6 +275,8 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
             assert status <= FMI2_WARNING and np.isfinite(out).all(), (status, out, inst.messages())
         if target.name == "cdpr_plant":
             assert statuses[0] == FMI2_DISCARD  # 1e300 N on a 30 kg platform: the step cannot be taken
+        elif target.name == "cdpr_plant_elastic":  # 1e300 m rest lengths: slack cables, a free fall; then
+            assert statuses == [FMI2_OK, FMI2_DISCARD]  # -1e300 m: no rest length > 0, the step is not taken
         else:  # the stateless controller recovers with sane inputs
             assert statuses == [FMI2_OK]
             inst.set({n: target.starts[n] for n in target.inputs})

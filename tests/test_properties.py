@@ -27,7 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.fmu.catalog import FMU_NAMES as _FMUS
+from cdpr_cosim.fmu.catalog import SOURCE_DIRS as _FMUS
 from cdpr_cosim.scenario.parse import parse_scenario, scenario_to_dict
 from cdpr_cosim.scenario.validation import ScenarioError
 
@@ -207,7 +207,7 @@ def _target(name: str, tmp: Path) -> PlantFMU:
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory) -> dict[str, PlantFMU]:
     tmp = tmp_path_factory.mktemp("property-fmus")
-    return {name: _target(name, tmp) for name in ("cdpr_plant", "cdpr_controller", "cdpr_trajectory")}
+    return {name: _target(name, tmp) for name in _FMUS}
 
 
 INSTANTIATED, INIT, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR = range(6)
@@ -347,7 +347,7 @@ def _check_sequence(fmus: dict[str, PlantFMU], name: str, calls: list[tuple]) ->
         inst.free()
 
 
-FMU_NAMES = st.sampled_from(list(_FMUS.values()))
+FMU_NAMES = st.sampled_from(list(_FMUS))
 
 
 @FAST
