@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import zipfile
 from pathlib import Path
 
 import fmpy
@@ -381,6 +382,8 @@ def test_export_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
         assert cli.main(["export", "plant_elastic", "--out", str(out), "--fmi", version, "--param",
                          "stiffness[1]=2e6"]) == 0
         assert validate_fmu(str(out)) == []
+        page = zipfile.ZipFile(out).read("documentation/index.html").decode()
+        assert "Kelvin-Voigt" in page and "straight and rigid" not in page  # its own cable convention
         starts = {v.name: v.start for v in read_model_description(str(out)).modelVariables}
         if version == "2.0":  # the rest length follows the baked-in stiffness: EA L / (EA + T)
             assert float(starts["stiffness[1]"]) == 2e6
