@@ -238,6 +238,7 @@ def test_a_slack_robot_falls_freely_until_a_cable_is_taut(make, elastic: PlantFM
         pulled |= bool(tension.max() > 0.0)
         inst.step(t, h)
         t = (k + 1) * h
+    print(f"\nfree fall: cable 1 taut at t = {taut_at} s")
     assert taut_at is not None and 0.3 < taut_at < 0.7 and pulled, taut_at
 
 
