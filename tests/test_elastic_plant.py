@@ -353,6 +353,13 @@ def test_bad_parameter_is_refused_naming_it(make, elastic: PlantFMU, name: str, 
     inst.step(0.0, 1e-3)
 
 
+def test_a_step_too_long_for_the_stiffness_is_warned_about(make) -> None:
+    inst = make().initialize({**dict.fromkeys(STIFF, 1e9)})  # fastest mode ~ 1.3e4 rad/s, RK4 step 1 ms
+    assert any("RK4 may be unstable" in w.message for w in inst.warnings()), inst.messages()
+    fine = make(name="fine").initialize({**dict.fromkeys(STIFF, 1e9), "integrator_step": 1e-4})
+    assert not fine.warnings() and not make(name="defaults").initialize().warnings()
+
+
 def test_non_finite_values_are_refused(make) -> None:
     inst = make()
     for name in ("stiffness[1]", "damping[2]", "rest_length[3]", "rest_length_rate[4]"):

@@ -108,6 +108,26 @@ static int rk4_step(const ModelData *d, const CdprParams *p, const Cables *c, co
     return bad ? -1 : 0;
 }
 
+/* An upper bound of the largest |eigenvalue| of the cables' linearized dynamics at the pose X: omega^2 <= trace(M^-1 K)
+ * = sum_i EA_i / l0_i (1 / m + (R^T m_i) . I_body^-1 (R^T m_i)), m_i = (R b_i) x u_i (the geometric stiffness T / L
+ * is neglected), and an overdamped mode's fast root <= 2 zeta omega = omega^2 D / EA. 0 when a cable is degenerate. */
+static double stiffest_rate(const CdprParams *p, const ModelData *d, const double X[6]) {
+    double JT[CDPR_NDOF][NC], L[NC], R[3][3], trace = 0.0, ratio = 0.0, w;
+    int i, j, k;
+    if (cdpr_wrench_matrix(p, X, JT, L) != 0) return 0.0;
+    cdpr_rotation(X + 3, R);
+    for (i = 0; i < NC; i++) {
+        double mb[3], q = 0.0, EA = d->r[VRA_STIFFNESS[i]];
+        for (j = 0; j < 3; j++) mb[j] = R[0][j] * JT[3][i] + R[1][j] * JT[4][i] + R[2][j] * JT[5][i];
+        for (j = 0; j < 3; j++)
+            for (k = 0; k < 3; k++) q += mb[j] * p->inertia_inv[j][k] * mb[k];
+        trace += EA / d->r[VRA_REST_LENGTH[i]] * (1.0 / p->mass + q);
+        if (d->r[VRA_DAMPING[i]] / EA > ratio) ratio = d->r[VRA_DAMPING[i]] / EA;
+    }
+    w = sqrt(trace);
+    return w * (w * ratio > 1.0 ? w * ratio : 1.0);
+}
+
 ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     ModelData *d = &inst->d;
@@ -147,6 +167,16 @@ ModelStatus model_initialize(ModelInstance *inst) {
     for (k = 0; k < 6; k++) {
         d->r[STATE_VRS[k]] = d->r[pose0[k]];
         d->r[STATE_VRS[6 + k]] = 0.0;
+    }
+    {   /* beyond |lambda dt| of about 2.78 RK4 is unstable (docs/elastic_cables.md, "Step size") */
+        double X[6], lambda;
+        for (k = 0; k < 6; k++) X[k] = d->r[pose0[k]];
+        lambda = stiffest_rate(&p, d, X);
+        if (lambda * d->r[VR_INTEGRATOR_STEP] > 2.5)
+            fmu_log(inst, MODEL_WARNING, "logStatusWarning",
+                    "the cables' fastest mode at the start pose is up to %g rad/s: integrator_step = %g s gives "
+                    "|lambda dt| up to %g > 2.5, RK4 may be unstable; reduce integrator_step (below %g s)", lambda,
+                    d->r[VR_INTEGRATOR_STEP], lambda * d->r[VR_INTEGRATOR_STEP], 2.5 / lambda);
     }
     d->outputs_stale = 1;
     return MODEL_OK;
