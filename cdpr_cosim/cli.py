@@ -4,7 +4,8 @@
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
     cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp.read)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
-    cdpr-cosim export plant|controller|trajectory|winch|drive --out FILE.fmu [--fmi 2.0|3.0] [--param NAME=VALUE ...]
+    cdpr-cosim export plant|controller|trajectory|winch|drive|plant_elastic --out FILE.fmu [--fmi 2.0|3.0]
+                                                  [--param NAME=VALUE ...]
     cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
@@ -276,8 +277,8 @@ def parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
 
-    ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory, winch) or a "
-                        "scenario's closed loop as an SSP package")
+    ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory, winch, drive, "
+                        "plant_elastic) or a scenario's closed loop as an SSP package")
     ex.add_argument("target", choices=[*EXPORT_TARGETS, "ssp"])
     ex.add_argument("--out", required=True, help="the FMU file (.fmu) or SSP package (.ssp) to write")
     ex.add_argument("--fmi", choices=["2.0", "3.0"], default="2.0", help="FMI version of an FMU (default 2.0)")

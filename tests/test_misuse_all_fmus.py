@@ -1,7 +1,8 @@
-"""FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory, winch; the plant's own
-deeper suite is test_fmu_api_misuse.py): wrong call order, NULL component and arrays, n = 0, unknown value
-references, a parameter set after initialization, NaN and huge inputs, doStep with h <= 0 or a wrong time,
-reset and reuse, free without terminate, 200 instances, instances used from several threads.
+"""FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory, winch, drive,
+plant_elastic; the plant's own deeper suite is test_fmu_api_misuse.py): wrong call order, NULL component and
+arrays, n = 0, unknown value references, a parameter set after initialization, NaN and huge inputs, doStep with
+h <= 0 or a wrong time, reset and reuse, free without terminate, 200 instances, instances used from several
+threads.
 
 Every misuse is answered with fmi2Error and one error log line naming the function, never a crash; the
 instance keeps working and continues bit-identically to a twin that never saw the misuse.
@@ -276,6 +277,8 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
         if target.name in ("cdpr_plant", "cdpr_winch"):
             # 1e300 N on a 30 kg platform, or on a winch drum (its friction power overflows): not taken
             assert statuses[0] == FMI2_DISCARD
+        elif target.name == "cdpr_plant_elastic":  # 1e300 m rest lengths: slack cables, a free fall; then
+            assert statuses == [FMI2_OK, FMI2_DISCARD]  # -1e300 m: no rest length > 0, the step is not taken
         else:  # the controller and the drive recover with sane inputs
             # the controller refuses to define its outputs for such a state; the drive's law stays finite for
             # every finite input (and its integral of tension_command - tension stays 0: both inputs are equal)

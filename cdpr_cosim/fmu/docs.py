@@ -24,7 +24,7 @@ _CONVENTIONS = [
     "Cables are massless, straight and rigid and can only pull: a negative tension acts as 0 N.",
     "Cable i runs from anchor[i] (base frame) to attach[i] (body frame).",
 ]
-#: the conventions of an FMU that is no part of the CDPR's rigid-body model (model identifier -> list)
+#: the conventions of an FMU that differ from the rigid plant's (model identifier -> list)
 _OWN_CONVENTIONS = {
     "cdpr_winch": [
         "One cable's winch: drum, gearbox (gear_ratio = motor speed / drum speed) and motor on one rigid shaft.",
@@ -33,6 +33,22 @@ _OWN_CONVENTIONS = {
         "Friction torques are drum-side; the Coulomb term is smoothed as coulomb_friction * tanh(drum_speed / "
         "coulomb_speed).",
         "Inputs are held constant over a communication step (zero-order hold).",
+    ],
+    "cdpr_drive": [
+        "One cable's tension loop: motor_torque = ((1 + tension_gain) r tension_command - tension_gain r tension "
+        "+ integral_gain r tension_error_integral + stretch_damping (r drum_speed - cable_length_rate) - "
+        "viscous_friction drum_speed - coulomb_friction tanh(drum_speed / coulomb_speed)) / gear_ratio, with r the "
+        "drum_radius.",
+        "drum_speed is positive <b>paying cable out</b>; a positive motor_torque <b>reels cable in</b>.",
+        "motor_torque is direct feedthrough of the inputs; tension_error_integral sums tension_command - tension "
+        "over the communication steps (the inputs at each step's start).",
+    ],
+    "cdpr_plant_elastic": [c for c in _CONVENTIONS if not c.startswith("Cables are")] + [
+        "Cables are massless, straight and elastic (Kelvin-Voigt) and can only pull: tension[i] = max(0, "
+        "(stiffness[i] (L - l0) + damping[i] (dL/dt - dl0/dt)) / l0), 0 when slack (L &lt;= l0), L the chord "
+        "cable_length[i], l0 the rest length.",
+        "rest_length[i] is the rest length at the instant it is set and rest_length_rate[i] its rate from then "
+        "on: the FMU extrapolates linearly until they are set again.",
     ],
 }
 

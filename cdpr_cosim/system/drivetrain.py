@@ -1,0 +1,97 @@
+"""The robot as it is built, as part of a system description: with elastic cables (a robot file's
+``[cables] model = "elastic"``, :mod:`cdpr_cosim.scenario.drivetrain`) the plant is the elastic-cable plant
+``cdpr_plant_elastic``, and every cable i gets a winch ``winch<i>`` (``cdpr_winch``) and a tension loop
+``drive<i>`` (``cdpr_drive``) between the controller's tension command and the winch's motor:
+
+    controller.tension[i] -> drive<i>.tension_command      plant.tension[i] -> drive<i>.tension, winch<i>.tension
+    winch<i>.drum_speed -> drive<i>.drum_speed             plant.cable_length_rate[i] -> drive<i>.cable_length_rate
+    drive<i>.motor_torque -> winch<i>.motor_torque         winch<i>.rest_length(_rate) -> plant.rest_length(_rate)[i]
+
+The Gauss-Seidel order is plant, trajectory, controller, drive1..n, winch1..n. Every start value follows from
+the start equilibrium of the rigid model (tensions T_i, chord lengths L_i): the cables' rest lengths
+l0_i = EA_i L_i / (EA_i + T_i) (the elastic cable then pulls T_i), the winches paid out to them and holding
+them (motor torque r T_i / n), the drives commanding T_i. The drive's friction compensation and drum geometry
+are the winch's values unless the robot file's [drive] says otherwise (nominal copies of the winch's model).
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+
+from cdpr_cosim.fmu.build import fmu_path, load_spec
+from cdpr_cosim.model.dynamics import cable_lengths
+from cdpr_cosim.model.equilibrium import Equilibrium
+from cdpr_cosim.model.geometry import Geometry
+from cdpr_cosim.scenario.drivetrain import Drivetrain
+from cdpr_cosim.system.description import Instance, Link
+
+__all__ = ["DRIVE_COPIES", "ELASTIC_PLANT", "drivetrain_instances", "drivetrain_names", "elastic_plant_parameters",
+           "rest_lengths"]
+
+ELASTIC_PLANT = "cdpr_plant_elastic"
+#: the drive parameters that copy the winch's (its nominal model of the winch)
+DRIVE_COPIES = ("drum_radius", "gear_ratio", "viscous_friction", "coulomb_friction", "coulomb_speed")
+
+
+def drivetrain_names(ncables: int) -> tuple[str, ...]:
+    """The instances a drivetrain adds to an n-cable robot's loop, in run order."""
+    return tuple(f"drive{i}" for i in range(1, ncables + 1)) + tuple(f"winch{i}" for i in range(1, ncables + 1))
+
+
+@cache
+def _defaults(fmu_name: str) -> dict[str, float]:
+    return {v.name: float(v.start) for v in load_spec(fmu_name).variables
+            if v.causality == "parameter" and isinstance(v.start, (int, float))}
+
+
+def rest_lengths(geometry: Geometry, drivetrain: Drivetrain, eq: Equilibrium) -> np.ndarray:
+    """The rest lengths [m] at which the elastic cables pull the equilibrium's tensions at its pose:
+    l0_i = EA_i L_i / (EA_i + T_i), with L_i the chord lengths there."""
+    lengths = cable_lengths(geometry, np.asarray(eq.pose, dtype=float))
+    ea = np.asarray(drivetrain.stiffness, dtype=float)
+    return ea * lengths / (ea + np.asarray(eq.tensions, dtype=float))
+
+
+def elastic_plant_parameters(geometry: Geometry, drivetrain: Drivetrain, eq: Equilibrium,
+                             integrator_step: float) -> dict[str, float]:
+    """The start values of the elastic plant resting at ``eq``: geometry, pose, EA, D, and the rest lengths as
+    its inputs' start values (held still)."""
+    pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose), strict=True))
+    out = dict(geometry.fmu_parameters())
+    out.update({f"{k}0": v for k, v in pose.items()})
+    out["integrator_step"] = integrator_step
+    for i, (ea, d, l0) in enumerate(zip(drivetrain.stiffness, drivetrain.damping,
+                                        rest_lengths(geometry, drivetrain, eq), strict=True), start=1):
+        out.update({f"stiffness[{i}]": float(ea), f"damping[{i}]": float(d), f"rest_length[{i}]": float(l0),
+                    f"rest_length_rate[{i}]": 0.0})
+    return out
+
+
+def drivetrain_instances(geometry: Geometry, drivetrain: Drivetrain, eq: Equilibrium) -> tuple[list[Instance],
+                                                                                            list[Link]]:
+    """The drive and winch instances of every cable, with their start values at ``eq``, and their links."""
+    n = geometry.ncables
+    l0 = rest_lengths(geometry, drivetrain, eq)
+    drives, winches, links = [], [], []
+    for i in range(1, n + 1):
+        tension = float(eq.tensions[i - 1])
+        winch = {**_defaults("cdpr_winch"), **drivetrain.winch[i - 1], "rest_length_start": float(l0[i - 1])}
+        winch["tension"] = tension
+        winch["motor_torque"] = winch["drum_radius"] * tension / winch["gear_ratio"]
+        drive = {**{k: winch[k] for k in DRIVE_COPIES}, **drivetrain.drive[i - 1]}
+        drive.update({"tension_command": tension, "tension": tension})
+        drives.append(Instance(f"drive{i}", fmu_path("cdpr_drive"), drive))
+        winches.append(Instance(f"winch{i}", fmu_path("cdpr_winch"), winch))
+        for src, src_var, dst, dst_var in (
+                ("controller", f"tension[{i}]", f"drive{i}", "tension_command"),
+                ("plant", f"tension[{i}]", f"drive{i}", "tension"),
+                (f"winch{i}", "drum_speed", f"drive{i}", "drum_speed"),
+                ("plant", f"cable_length_rate[{i}]", f"drive{i}", "cable_length_rate"),
+                (f"drive{i}", "motor_torque", f"winch{i}", "motor_torque"),
+                ("plant", f"tension[{i}]", f"winch{i}", "tension"),
+                (f"winch{i}", "rest_length", "plant", f"rest_length[{i}]"),
+                (f"winch{i}", "rest_length_rate", "plant", f"rest_length_rate[{i}]")):
+            links.append(Link(src, src_var, dst, dst_var, label=f"drivetrain of cable {i}"))
+    return drives + winches, links
