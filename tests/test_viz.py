@@ -412,3 +412,17 @@ def test_bad_input_is_a_one_line_error(nominal: Path, tmp_path: Path, capsys) ->
         _one_line_error(capsys, fragment)
     assert not (tmp_path / "b.gif").exists()
     assert not [p for p in os.listdir(tmp_path) if ".tmp" in p or ".probe" in p]
+
+
+@pytest.mark.parametrize("value", [1e47, math.nan])
+def test_a_run_that_diverged_far_out_of_the_room_is_reported(failed: Path, tmp_path: Path, value: float) -> None:
+    """The last recorded row of a diverged run may be finite and astronomically far (a tumbling platform at
+    1e47 m) or not finite: its frame shows no platform instead of crashing the rasterizer."""
+    from cdpr_cosim.viz.report import write_run_report
+
+    record, results, _, _ = load(failed)
+    for j, name in enumerate(results.columns):
+        if name.startswith("plant."):
+            results.data[-1, j] = value
+    path = write_run_report(failed, record, results, path=tmp_path / "r.html")
+    assert path.read_text().count("data:image/png") == 2

@@ -190,6 +190,9 @@ def _body_points(geometry: Geometry) -> tuple[np.ndarray, list[list[int]], np.nd
     return plate, [list(range(len(plate)))], box, faces
 
 
+#: a platform farther from the origin than FAR room sizes is a diverged state, not drawn
+FAR = 10.0
+
 class Scene:
     """One matplotlib figure of the run, its artists updated by :meth:`draw` for each frame.
 
@@ -299,7 +302,10 @@ class Scene:
             failed_here = d.status != "completed" and k == len(d.time) - 1
         x, y, z, alpha, beta, gamma = (float(v) for v in d.pose[k])
         drawn = d.drawn_pose(k, self.magnify)
-        finite = bool(np.all(np.isfinite(drawn)))
+        # a diverged row (non-finite, or the platform thousands of metres away: drawing its labels there
+        # overflows the rasterizer) shows no platform
+        room_size = float(np.max(np.asarray(d.geometry.room, dtype=float)))
+        finite = bool(np.all(np.isfinite(drawn)) and np.all(np.abs(drawn[:3]) <= FAR * room_size))
         p = np.array([x, y, z])
         if finite:
             R = rotation(*drawn[3:])
@@ -313,11 +319,14 @@ class Scene:
         self.plate.set_verts([plate])
         self.box.set_verts([box[f] for f in self.box_faces])
         top = world[-1]
-        self.rod.set_data_3d([top[0], box[:4, 0].mean()], [top[1], box[:4, 1].mean()], [top[2], box[4:, 2].mean()])
+        self.rod.set_data_3d(np.array([top[0], box[:4, 0].mean()]), np.array([top[1], box[:4, 1].mean()]),
+                             np.array([top[2], box[4:, 2].mean()]))
         rows = np.r_[np.arange(0, k, self._stride), k]
-        trail = d.pose[rows, :3]
+        trail = np.array(d.pose[rows, :3], dtype=float)
+        trail[np.abs(trail) > FAR * room_size] = np.nan  # the diverged part of the path is not drawn
         self.trail.set_data_3d(trail[:, 0], trail[:, 1], trail[:, 2])
-        self.com.set_data_3d([x], [y], [z])
+        cx, cy, cz = (float(v) for v in (p if finite else np.full(3, np.nan)))
+        self.com.set_data_3d(np.array([cx]), np.array([cy]), np.array([cz]))
         if d.desired is not None:
             self.ref_point.set_data_3d([d.desired[k, 0]], [d.desired[k, 1]], [d.desired[k, 2]])
         tensions = d.tensions(k)
@@ -325,7 +334,7 @@ class Scene:
         anchors = np.asarray(d.geometry.anchors, dtype=float)
         for i, (line, label) in enumerate(zip(self.cables, self.cable_labels, strict=True)):
             a, b = anchors[i], attach[i]
-            line.set_data_3d([a[0], b[0]], [a[1], b[1]], [a[2], b[2]])
+            line.set_data_3d(np.array([a[0], b[0]]), np.array([a[1], b[1]]), np.array([a[2], b[2]]))
             state = states[i]
             if state == "slack":
                 line.set_color(SLACK_COLOR)
