@@ -59,6 +59,18 @@ def test_the_law_matches_the_numpy_reference(make) -> None:
         assert drive.get(["motor_torque"])[0] == pytest.approx(expected, rel=1e-14, abs=1e-14)
 
 
+def test_the_inertia_feed_forward_follows_the_chords_acceleration(make) -> None:
+    drive = make("cdpr_drive").initialize()
+    p = DriveParams()
+    drive.set({"cable_length_rate": 0.10})
+    drive.step(0.0, 1e-3)
+    drive.set({"cable_length_rate": 0.11})  # 10 m/s^2 over the step
+    expected = motor_torque(p, 75.0, 75.0, 0.0, 0.11, integral=0.0, chord_acceleration=10.0)
+    assert drive.get(["chord_acceleration"])[0] == pytest.approx(10.0, rel=1e-12)
+    assert drive.get(["motor_torque"])[0] == pytest.approx(expected, rel=1e-13)
+    assert expected < motor_torque(p, 75.0, 75.0, 0.0, 0.11, integral=0.0)  # pays out: less reel-in torque
+
+
 def test_at_rest_it_is_the_winchs_static_balance(make) -> None:
     drive = make("cdpr_drive").initialize({"tension_command": 120.0, "tension": 120.0})
     w = WinchParams()
@@ -128,7 +140,8 @@ def test_a_tension_command_settles_with_coulomb_friction(make) -> None:
 
 
 BAD = [("drum_radius", 0.0), ("gear_ratio", -1.0), ("viscous_friction", -0.1), ("coulomb_friction", -1.0),
-       ("coulomb_speed", 0.0), ("tension_gain", -0.5), ("integral_gain", -1.0), ("stretch_damping", -1.0)]
+       ("coulomb_speed", 0.0), ("tension_gain", -0.5), ("integral_gain", -1.0), ("stretch_damping", -1.0),
+       ("inertia", -0.01)]
 
 
 @pytest.mark.parametrize(("name", "value"), BAD)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from cdpr_cosim.fmu.build import load_spec
-from cdpr_cosim.scenario.drivetrain import DEFAULT_DAMPING, DEFAULT_STIFFNESS
+from cdpr_cosim.scenario.drivetrain import cable_defaults
 from cdpr_cosim.scenario.robot import RobotError, load_robot, parse_robot
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,6 +33,8 @@ def test_elastic_cables_with_winch_and_drive_values_and_per_cable_overrides() ->
                    drive={"stretch_damping": 120.0},
                    cable_overrides={2: {"stiffness": 1.5e6, "damping": 10.0, "winch": {"gear_ratio": 20.0}}})
     d = robot.drivetrain
+    DEFAULT_STIFFNESS, DEFAULT_DAMPING = cable_defaults()  # noqa: N806
+    assert (DEFAULT_STIFFNESS, DEFAULT_DAMPING) == (1.0e6, 2000.0)
     assert robot.elastic and d.stiffness == (2e6, 2e6, 1.5e6, 2e6)
     assert d.damping == (DEFAULT_DAMPING, DEFAULT_DAMPING, 10.0, DEFAULT_DAMPING)
     assert d.winch[0] == {"drum_radius": 0.04} and d.winch[2] == {"drum_radius": 0.04, "gear_ratio": 20.0}

@@ -5,7 +5,10 @@ The law (docs/drive.md), with r drum radius, n gear ratio, T_c the commanded and
 w the drum speed [rad/s] (positive paying out), Ldot the chord's rate [m/s] and I the tension error's integral
 [N s], summed over communication steps of length H by the rectangle rule::
 
-    n tau = (1 + Kp) r T_c - Kp r T + Ki r I + Kd (r w - Ldot) - c w - Cf tanh(w / w_eps)
+    n tau = (1 + Kp) r T_c - Kp r T + Ki r I + Kd (r w - Ldot) - J Lddot / r - c w - Cf tanh(w / w_eps)
+
+with J the winch's inertia (drum side) and Lddot the chord's acceleration (the backward difference of Ldot over
+the previous step: with the chord held, as in the analyses below, it is 0).
 
 The loop analysis linearizes winch and cable about a tension T0 held at rest: the drum's speed dynamics
 ``J w' = r T - n tau - c w - Cf tanh(w / w_eps)`` (friction linearized at w = 0: slope c + Cf / w_eps), the
@@ -41,14 +44,16 @@ class DriveParams:
     tension_gain: float = 1.0  #: Kp [1]
     integral_gain: float = 5.0  #: Ki [1/s]
     stretch_damping: float = 150.0  #: Kd [N s]
+    inertia: float = 0.011  #: the winch's inertia, drum side [kg m^2] (0: no inertia feed-forward)
 
 
 def motor_torque(p: DriveParams, tension_command: float, tension: float, drum_speed: float,
-                 cable_length_rate: float, integral: float) -> float:
-    """The motor torque [N m, motor side, positive reeling in] of the law above."""
+                 cable_length_rate: float, integral: float, chord_acceleration: float = 0.0) -> float:
+    """The motor torque [N m, motor side, positive reeling in] of the law above (``chord_acceleration``
+    [m/s^2]: the FMU's backward difference of ``cable_length_rate``)."""
     r, w, kp = p.drum_radius, drum_speed, p.tension_gain
     drum = (1.0 + kp) * r * tension_command - kp * r * tension + p.integral_gain * r * integral \
-        + p.stretch_damping * (r * w - cable_length_rate) \
+        + p.stretch_damping * (r * w - cable_length_rate) - p.inertia * chord_acceleration / r \
         - p.viscous_friction * w - p.coulomb_friction * math.tanh(w / p.coulomb_speed)
     return drum / p.gear_ratio
 
@@ -58,79 +63,99 @@ def _friction_slope(viscous: float, coulomb: float, speed: float) -> float:
     return viscous + coulomb / speed
 
 
-def _continuous_matrices(winch: WinchParams, stiffness: float) -> tuple[np.ndarray, np.ndarray]:
-    """Winch and cable about rest, state [e = T - T_c, w] (N, rad/s): ``x' = A x + B u`` with the drum torque
-    ``u = n tau - r T_c`` beyond the static balance; the winch's friction linearized at w = 0."""
-    r, J = winch.drum_radius, winch.inertia
-    slope = _friction_slope(winch.viscous_friction, winch.coulomb_friction, winch.coulomb_speed)
-    A = np.array([[0.0, -stiffness * r], [r / J, -slope / J]])  # e' = -k r w ; J w' = r e - u - f'(0) w
-    B = np.array([[0.0], [-1.0 / J]])
-    return A, B
-
-
 def _feedback(drive: DriveParams) -> np.ndarray:
     """``u = K [e, w, I]`` of the law, the chord held (Ldot = 0), its friction compensation linearized; the
     integral ``I' = -e``."""
     r = drive.drum_radius
     slope = _friction_slope(drive.viscous_friction, drive.coulomb_friction, drive.coulomb_speed)
-    return np.array([[-drive.tension_gain * r, drive.stretch_damping * r - slope, drive.integral_gain * r]])
+    return np.array([-drive.tension_gain * r, drive.stretch_damping * r - slope, drive.integral_gain * r])
 
 
-def continuous_loop(drive: DriveParams, winch: WinchParams, stiffness: float) -> np.ndarray:
-    """The eigenvalues [1/s] of the unsampled loop (state e, w, I), for a cable of axial stiffness
-    ``stiffness`` = EA / l0 [N/m] held at both ends (the chord fixed)."""
-    A, B = _continuous_matrices(winch, stiffness)
+def _to_tension(winch: WinchParams, stiffness: float, damping: float) -> np.ndarray:
+    """The map from the state [s, w, I] (drum angle from rest [rad], drum speed, integral) to [e, w, I]: the
+    cable's tension error ``e = -k r s - c r w`` (k = EA / l0 [N/m], c = D / l0 [N s/m]; the chord held)."""
+    r = winch.drum_radius
+    return np.array([[-stiffness * r, -damping * r, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _winch_rate(winch: WinchParams) -> np.ndarray:
+    """``[s, w]' = A [s, w] + b F`` of the drum alone under a drum torque F [N m] (friction linearized)."""
+    J = winch.inertia
+    slope = _friction_slope(winch.viscous_friction, winch.coulomb_friction, winch.coulomb_speed)
+    return np.array([[0.0, 1.0, 0.0], [0.0, -slope / J, 1.0 / J], [0.0, 0.0, 0.0]])
+
+
+def continuous_loop(drive: DriveParams, winch: WinchParams, stiffness: float, damping: float = 0.0) -> np.ndarray:
+    """The eigenvalues [1/s] of the unsampled loop (state s, w, I), for a cable of axial stiffness
+    ``stiffness`` = EA / l0 [N/m] and damping ``damping`` = D / l0 [N s/m] held at both ends (the chord
+    fixed)."""
+    r = winch.drum_radius
+    T = _to_tension(winch, stiffness, damping)
+    A = _winch_rate(winch)
     K = _feedback(drive)
+    F = (np.array([r, 0.0, 0.0]) - K) @ T  # the drum torque beyond the balance, in terms of [s, w, I]
     closed = np.zeros((3, 3))
-    closed[:2, :2] = A + B @ K[:, :2]
-    closed[:2, 2:] = B @ K[:, 2:]
-    closed[2, 0] = -1.0
+    closed[0, 1] = 1.0
+    closed[1] = F / winch.inertia
+    closed[1, 1] += A[1, 1]
+    closed[2] = -T[0]
     return np.linalg.eigvals(closed)
 
 
-def sampled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step: float) -> np.ndarray:
+def _step_maps(winch: WinchParams, step: float) -> tuple[float, float, float, float]:
+    """Over one step with the drum torque F held: ``s_k+1 - s_k = a w_k + b F``, ``w_k+1 = c w_k + d F``."""
+    E = expm(_winch_rate(winch) * step)
+    return E[0, 1], E[0, 2], E[1, 1], E[1, 2]
+
+
+def sampled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
+                 damping: float = 0.0) -> np.ndarray:
     """The eigenvalues (per communication step) of the loop with the law sampled and held over ``step`` [s]:
-    the winch and cable integrated exactly over the step (zero-order hold of u), the integral summed by the
-    rectangle rule. Their largest modulus below 1 means a tension error decays by that factor per step."""
-    A, B = _continuous_matrices(winch, stiffness)
-    M = np.zeros((3, 3))
-    M[:2, :2], M[:2, 2:] = A, B
-    E = expm(M * step)
-    Ad, Bd = E[:2, :2], E[:2, 2:]
+    the winch and the cable integrated together exactly over the step (zero-order hold of the drive's torque),
+    the integral summed by the rectangle rule. Their largest modulus below 1 means a tension error decays by
+    that factor per step."""
+    r, J = winch.drum_radius, winch.inertia
+    T = _to_tension(winch, stiffness, damping)
     K = _feedback(drive)
+    # continuous [s, w]: J w' = r e - u - f'(0) w with e = -k r s - c r w inside the plant; u held
+    A = _winch_rate(winch)
+    M = np.zeros((3, 3))
+    M[0, 1] = 1.0
+    M[1, :2] = [-stiffness * r * r / J, A[1, 1] - damping * r * r / J]
+    M[1, 2] = -1.0 / J
+    E = expm(M * step)
+    u = K @ T  # u_k in terms of [s, w, I]
     closed = np.zeros((3, 3))
-    closed[:2, :2] = Ad + Bd @ K[:, :2]
-    closed[:2, 2:] = Bd @ K[:, 2:]
-    closed[2, :] = [-step, 0.0, 1.0]
+    closed[:2, :] = np.column_stack([E[:2, :2], np.zeros(2)]) + np.outer(E[:2, 2], u)
+    closed[2] = -step * T[0]
+    closed[2, 2] += 1.0
     return np.linalg.eigvals(closed)
 
 
-def coupled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step: float) -> np.ndarray:
+def coupled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
+                 damping: float = 0.0) -> np.ndarray:
     """The eigenvalues (per communication step) of :func:`coupled_loop_matrix`."""
-    return np.linalg.eigvals(coupled_loop_matrix(drive, winch, stiffness, step))
+    return np.linalg.eigvals(coupled_loop_matrix(drive, winch, stiffness, step, damping))
 
 
-def coupled_loop_matrix(drive: DriveParams, winch: WinchParams, stiffness: float, step: float) -> np.ndarray:
+def coupled_loop_matrix(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
+                        damping: float = 0.0) -> np.ndarray:
     """The loop's state map per communication step, ``x_k+1 = Phi x_k`` with ``x = [e, w, I]`` (N, rad/s,
     N s), as co-simulation closes it between a drive, a winch and a cable in another component (the plant):
     over each step the drive's torque *and* the cable's tension are held at their values at the step's start
     (the winch FMU sees its tension input held), the winch integrates its drum exactly, and the cable's tension
-    at the next exchange follows the rest length paid out, ``e_k+1 = e_k - k r (theta_k+1 - theta_k)``. The
-    same linearization as :func:`sampled_loop`."""
-    r, J = winch.drum_radius, winch.inertia
-    slope = _friction_slope(winch.viscous_friction, winch.coulomb_friction, winch.coulomb_speed)
-    # [theta, w]' = [[0, 1], [0, -slope/J]] [theta, w] + [0, 1/J] F, F = r e_k - u_k held
-    M = np.array([[0.0, 1.0, 0.0], [0.0, -slope / J, 1.0 / J], [0.0, 0.0, 0.0]])
-    E = expm(M * step)
-    dtheta_w, dtheta_f = E[0, 1], E[0, 2]  # theta_k+1 - theta_k = dtheta_w w_k + dtheta_f F
-    w_w, w_f = E[1, 1], E[1, 2]
-    K = _feedback(drive)[0]
-    F = np.array([r, 0.0, 0.0]) - K  # F = r e - K [e, w, I]
-    closed = np.zeros((3, 3))
-    closed[1] = w_f * F
-    closed[1, 1] += w_w
-    closed[0] = -stiffness * r * dtheta_f * F
+    at the next exchange follows the drum's angle and speed there, ``e = -k r s - c r w`` (k = ``stiffness``
+    = EA / l0, c = ``damping`` = D / l0). The same linearization as :func:`sampled_loop`."""
+    r = winch.drum_radius
+    T = _to_tension(winch, stiffness, damping)
+    a, b, c, d = _step_maps(winch, step)
+    F = (np.array([r, 0.0, 0.0]) - _feedback(drive)) @ T  # the held drum torque, in terms of [s, w, I]
+    closed = np.zeros((3, 3))  # in [s, w, I]
+    closed[0] = b * F
     closed[0, 0] += 1.0
-    closed[0, 1] += -stiffness * r * dtheta_w
-    closed[2] = [-step, 0.0, 1.0]
-    return closed
+    closed[0, 1] += a
+    closed[1] = d * F
+    closed[1, 1] += c
+    closed[2] = -step * T[0]
+    closed[2, 2] += 1.0
+    return T @ closed @ np.linalg.inv(T)

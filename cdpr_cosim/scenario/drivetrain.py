@@ -32,17 +32,14 @@ from functools import cache
 
 from cdpr_cosim.scenario.validation import ScenarioError, check_keys, expect_number, expect_string, expect_table
 
-__all__ = ["CABLE_MODELS", "CABLE_OVERRIDES", "Drivetrain", "DRIVETRAIN_KEYS", "parse_drivetrain",
-           "settable_parameters"]
+__all__ = ["CABLE_MODELS", "CABLE_OVERRIDES", "DRIVETRAIN_KEYS", "Drivetrain", "cable_defaults", "drivetrain_names",
+           "parse_drivetrain", "settable_parameters"]
 
 CABLE_MODELS = ("rigid", "elastic")
 #: the top-level tables of a robot file read here
 DRIVETRAIN_KEYS = ("cables", "winch", "drive")
 #: the keys a [[cable]] entry may give to override them
 CABLE_OVERRIDES = ("stiffness", "damping", "winch", "drive")
-#: default EA [N] and D [N s] of an elastic cable: a 4 mm Dyneema-class rope (docs/elastic_cables.md)
-DEFAULT_STIFFNESS = 1.0e6
-DEFAULT_DAMPING = 50.0
 #: the FMU parameters the system derives from the start pose (not settable in a robot file)
 DERIVED = {"cdpr_winch": ("rest_length_start",), "cdpr_drive": ()}
 MAX_STIFFNESS = 1e12
@@ -73,6 +70,22 @@ class Drivetrain:
     @property
     def elastic(self) -> bool:
         return self.model == "elastic"
+
+
+def drivetrain_names(ncables: int) -> tuple[str, ...]:
+    """The instances the drivetrain of an n-cable robot adds to its loop, in run order: ``drive1`` ..
+    ``drive<n>``, then ``winch1`` .. ``winch<n>``."""
+    return tuple(f"drive{i}" for i in range(1, ncables + 1)) + tuple(f"winch{i}" for i in range(1, ncables + 1))
+
+
+@cache
+def cable_defaults() -> tuple[float, float]:
+    """The default EA [N] and D [N s] of an elastic cable: the elastic plant's (fmus/plant_elastic/variables.toml,
+    docs/elastic_cables.md: a 4 mm Dyneema-class rope, about 2 % of critical damping of the first axial mode)."""
+    from cdpr_cosim.fmu.build import load_spec
+
+    starts = {v.name: v.start for v in load_spec("cdpr_plant_elastic").variables}
+    return float(starts["stiffness[1]"]), float(starts["damping[1]"])
 
 
 @cache
@@ -130,8 +143,9 @@ def parse_drivetrain(data: dict, cables: list[dict], where: Callable[[str], str]
     def damping(value: object, key: str) -> float:
         return expect_number(value, where(key), nonneg=True, high=MAX_STIFFNESS)
 
-    ea = stiffness(table.get("stiffness", DEFAULT_STIFFNESS), "cables.stiffness")
-    d = damping(table.get("damping", DEFAULT_DAMPING), "cables.damping")
+    default_ea, default_d = cable_defaults()
+    ea = stiffness(table.get("stiffness", default_ea), "cables.stiffness")
+    d = damping(table.get("damping", default_d), "cables.damping")
     winch = _fmu_values(data.get("winch", {}), "cdpr_winch", where("winch"))
     drive = _fmu_values(data.get("drive", {}), "cdpr_drive", where("drive"))
     eas, ds, winches, drives = [], [], [], []

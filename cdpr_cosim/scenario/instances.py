@@ -87,12 +87,12 @@ def _parameters(value: Any, count: int, where: str) -> dict[str, tuple[float, ..
     return out
 
 
-def parse_instances(data: dict, base_dir: Path | None, interfaces: tuple[str, ...],
-                    where: Callable[[str], str]) -> list[InstanceEntry]:
-    """The ``[[instance]]`` entries of a scenario, checked (names unique and not the loop's, ``kind`` xor
-    ``fmu``, the file present, ``after`` a known instance, counts and parameters)."""
+def parse_instances(data: dict, base_dir: Path | None, interfaces: tuple[str, ...], where: Callable[[str], str],
+                    loop: tuple[str, ...] = INSTANCES) -> list[InstanceEntry]:
+    """The ``[[instance]]`` entries of a scenario, checked (names unique and not the loop's ``loop``, ``kind``
+    xor ``fmu``, the file present, ``after`` a known instance, counts and parameters)."""
     entries: list[InstanceEntry] = []
-    taken = set(INSTANCES)
+    taken = set(loop)
     reserved = {"noise", "time"}  # a column's prefix (noise.<instance>.<input>) and the time column
     for key, entry in table_entries(data, "instance", INSTANCE_KEYS, ("name",), where):
         name = _string(entry["name"], where(f"{key}.name"))
@@ -108,7 +108,7 @@ def parse_instances(data: dict, base_dir: Path | None, interfaces: tuple[str, ..
             if n in taken:
                 raise ScenarioError(f"{where(f'{key}.name')}: the instance name '{n}' is taken (by the closed loop "
                                     "or another entry)")
-        if len(taken) + count > MAX_INSTANCES + len(INSTANCES):
+        if len(taken) + count > MAX_INSTANCES + len(loop):
             raise ScenarioError(f"{where(f'{key}.count')}: more than {MAX_INSTANCES} further instances in all")
         if ("kind" in entry) == ("fmu" in entry):
             raise ScenarioError(f"{where(key)}: give either kind (one of {', '.join(kinds())}) or fmu (a file)")
@@ -136,9 +136,9 @@ def parse_instances(data: dict, base_dir: Path | None, interfaces: tuple[str, ..
     return entries
 
 
-def instance_names(entries: list[InstanceEntry]) -> tuple[str, ...]:
-    """Every instance of a scenario: the closed loop's and those of its entries (not in run order)."""
-    return INSTANCES + tuple(n for e in entries for n in e.names)
+def instance_names(entries: list[InstanceEntry], loop: tuple[str, ...] = INSTANCES) -> tuple[str, ...]:
+    """Every instance of a scenario: the closed loop's ``loop`` and those of its entries (not in run order)."""
+    return loop + tuple(n for e in entries for n in e.names)
 
 
 def expand_template(src: str, dst: str, entries: list[InstanceEntry], ncables: int,

@@ -45,6 +45,7 @@ from cdpr_cosim.scenario.coupling import (
     parse_extrapolation,
     parse_real_time,
 )
+from cdpr_cosim.scenario.drivetrain import drivetrain_names
 from cdpr_cosim.scenario.identify import parse_identify
 from cdpr_cosim.scenario.instances import (
     InstanceEntry,
@@ -140,8 +141,13 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     run = _table(data.get("run", {}), where("run"))
     _keys(run, RUN_KEYS, where("run"))
     ssp = parse_system(sc, data, base_dir, where)  # the run's defaults from the package
-    sc.instances = parse_instances(data, base_dir, INTERFACES, where)
-    instances = instance_names(sc.instances) if ssp is None else tuple(c.name for c in ssp.components)
+    geo = _table(data.get("geometry", {}), where("geometry"))
+    _keys(geo, ("preset", "parameters"), where("geometry"))
+    sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
+    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where, robot)
+    loop = INSTANCES + (drivetrain_names(sc.robot.ncables) if sc.robot is not None and sc.robot.elastic else ())
+    sc.instances = parse_instances(data, base_dir, INTERFACES, where, loop)
+    instances = instance_names(sc.instances, loop) if ssp is None else tuple(c.name for c in ssp.components)
     sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
@@ -161,10 +167,6 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     parse_real_time(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
-    geo = _table(data.get("geometry", {}), where("geometry"))
-    _keys(geo, ("preset", "parameters"), where("geometry"))
-    sc.preset = _string(geo.get("preset", sc.preset), where("geometry.preset"), tuple(PRESET_NAMES))
-    _robot(sc, _table(data.get("robot", {}), where("robot")), "preset" in geo, base_dir, where, robot)
     sc.geometry_parameters = checked_model(sc, geo.get("parameters", {}), where("geometry.parameters"))
 
     plant = _table(data.get("plant", {}), where("plant"))
@@ -340,9 +342,9 @@ def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, w
             robot = load_robot(path)
         except ScenarioError as exc:
             raise ScenarioError(f"{where('robot.file')}: {exc}") from None
-    if robot.elastic:
-        raise ScenarioError(f"{where('robot.file')}: {path.name} has elastic cables ([cables] model = \"elastic\"); "
-                            "a scenario cannot run them yet (the elastic plant is on its way)")
+    if robot.elastic and robot.ncables != 4:
+        raise ScenarioError(f"{where('robot.file')}: {path.name} has {robot.ncables} elastic cables; the elastic-cable "
+                            "plant is built for the paper's 4 cables (rigid cables for other robots)")
     sc.robot = robot
     sc.robot_file = path.resolve()
     sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults

@@ -10,8 +10,9 @@
 The Gauss-Seidel order is plant, trajectory, controller, drive1..n, winch1..n. Every start value follows from
 the start equilibrium of the rigid model (tensions T_i, chord lengths L_i): the cables' rest lengths
 l0_i = EA_i L_i / (EA_i + T_i) (the elastic cable then pulls T_i), the winches paid out to them and holding
-them (motor torque r T_i / n), the drives commanding T_i. The drive's friction compensation and drum geometry
-are the winch's values unless the robot file's [drive] says otherwise (nominal copies of the winch's model).
+them (motor torque r T_i / n), the drives commanding T_i. The drive's friction compensation, drum geometry and
+inertia are the winch's values unless the robot file's [drive] says otherwise (nominal copies of the winch's
+model).
 """
 
 from __future__ import annotations
@@ -27,17 +28,11 @@ from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.scenario.drivetrain import Drivetrain
 from cdpr_cosim.system.description import Instance, Link
 
-__all__ = ["DRIVE_COPIES", "ELASTIC_PLANT", "drivetrain_instances", "drivetrain_names", "elastic_plant_parameters",
-           "rest_lengths"]
+__all__ = ["DRIVE_COPIES", "ELASTIC_PLANT", "drivetrain_instances", "elastic_plant_parameters", "rest_lengths"]
 
 ELASTIC_PLANT = "cdpr_plant_elastic"
 #: the drive parameters that copy the winch's (its nominal model of the winch)
 DRIVE_COPIES = ("drum_radius", "gear_ratio", "viscous_friction", "coulomb_friction", "coulomb_speed")
-
-
-def drivetrain_names(ncables: int) -> tuple[str, ...]:
-    """The instances a drivetrain adds to an n-cable robot's loop, in run order."""
-    return tuple(f"drive{i}" for i in range(1, ncables + 1)) + tuple(f"winch{i}" for i in range(1, ncables + 1))
 
 
 @cache
@@ -80,7 +75,8 @@ def drivetrain_instances(geometry: Geometry, drivetrain: Drivetrain, eq: Equilib
         winch = {**_defaults("cdpr_winch"), **drivetrain.winch[i - 1], "rest_length_start": float(l0[i - 1])}
         winch["tension"] = tension
         winch["motor_torque"] = winch["drum_radius"] * tension / winch["gear_ratio"]
-        drive = {**{k: winch[k] for k in DRIVE_COPIES}, **drivetrain.drive[i - 1]}
+        inertia = winch["gear_ratio"] ** 2 * winch["motor_inertia"] + winch["drum_inertia"]
+        drive = {**{k: winch[k] for k in DRIVE_COPIES}, "inertia": inertia, **drivetrain.drive[i - 1]}
         drive.update({"tension_command": tension, "tension": tension})
         drives.append(Instance(f"drive{i}", fmu_path("cdpr_drive"), drive))
         winches.append(Instance(f"winch{i}", fmu_path("cdpr_winch"), winch))

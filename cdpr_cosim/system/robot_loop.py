@@ -37,6 +37,7 @@ from cdpr_cosim.scenario.robot import base_geometry
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.system.description import Instance, Link, NoiseSource, SystemDescription, instantiate
+from cdpr_cosim.system.drivetrain import ELASTIC_PLANT, drivetrain_instances, elastic_plant_parameters
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
            "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
@@ -139,12 +140,14 @@ def robot_setpoint(n: int, start: tuple[float, ...]) -> tuple[float, ...]:
 
 def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
                 eq: Equilibrium) -> dict[str, dict[str, float]]:
-    plant_geo = plant_model.fmu_parameters()
     pose = dict(zip(("x", "y", "z", "alpha", "beta", "gamma"), (float(v) for v in eq.pose), strict=True))
-    plant = dict(plant_geo)
-    plant.update({f"{k}0": v for k, v in pose.items()})
-    plant.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
-    plant["integrator_step"] = sc.integrator_step
+    if sc.robot is not None and sc.robot.elastic:
+        plant = elastic_plant_parameters(plant_model, sc.robot.drivetrain, eq, sc.integrator_step)
+    else:
+        plant = dict(plant_model.fmu_parameters())
+        plant.update({f"{k}0": v for k, v in pose.items()})
+        plant.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
+        plant["integrator_step"] = sc.integrator_step
     controller = dict(controller_model.fmu_parameters())
     controller.update(pose)
     controller.update({"tension_min": sc.tension_min, "tension_max": sc.tension_max,
@@ -194,8 +197,11 @@ def trajectory_extras(sc: Scenario) -> dict[str, float]:
 def fmu_files(sc: Scenario, eq: Equilibrium | None = None) -> dict[str, Path]:
     """The FMU archive of each instance: the scenario's own file, or the project's (built on demand): for a
     robot file with n != 4 cables the plant and controller generated for it (their start values at ``eq``,
-    default the scenario's start equilibrium)."""
+    default the scenario's start equilibrium); for a robot with elastic cables the elastic-cable plant."""
     robot = sc.robot
+    if robot is not None and robot.elastic:
+        files = {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
+        return {**files, "plant": sc.fmus.get("plant") or fmu_path(ELASTIC_PLANT)}
     if robot is None or robot.ncables == 4:
         return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
     from cdpr_cosim.fmu.robot_controller import robot_controller_path
@@ -237,6 +243,14 @@ def describe(sc: Scenario, system: ResolvedSystem | None = None) -> SystemDescri
     instances = [Instance(inst, system.fmu_files[inst], system.parameters.get(inst, {}),
                           interface[inst in sc.model_exchange], f"fmus.{inst}" if inst in sc.fmus else None)
                  for inst in DEFAULT_ORDER]
+    links = [Link(*parse_endpoint(a), *parse_endpoint(b), label=f"connection[{i}]")
+             for i, (a, b) in enumerate(sc.connections)]
+    if sc.robot is not None and sc.robot.elastic:
+        drivetrain, drivetrain_links = drivetrain_instances(system.plant_geometry, sc.robot.drivetrain,
+                                                            system.equilibrium)
+        instances += drivetrain
+        fed = {(link.dst, link.dst_var) for link in links}  # a scenario's own connection replaces the default
+        links = [link for link in drivetrain_links if (link.dst, link.dst_var) not in fed] + links
     kind_fmus = {kind: name for name, kind in SOURCE_DIRS.items()}
     for entry in sc.instances:
         fmu = entry.fmu if entry.fmu is not None else fmu_path(kind_fmus[entry.kind])
@@ -244,9 +258,6 @@ def describe(sc: Scenario, system: ResolvedSystem | None = None) -> SystemDescri
                   for k, name in enumerate(entry.names)]
         at = len(instances) if entry.after is None else [i.name for i in instances].index(entry.after) + 1
         instances[at:at] = family
-    links = []
-    for i, (a, b) in enumerate(sc.connections):
-        links.append(Link(*parse_endpoint(a), *parse_endpoint(b), label=f"connection[{i}]"))
     noise = tuple(NoiseSource(entry.inputs, entry.power, entry.sample_time, seed, f"noise[{i}]")
                   for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)))
     return SystemDescription(tuple(instances), tuple(links), True, noise, str(sc.source or "<scenario>"))

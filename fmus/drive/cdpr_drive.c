@@ -3,9 +3,11 @@
  * turns the commanded cable tension into the motor torque of the winch (fmus/winch/), at the communication
  * step. With r drum_radius, n gear_ratio, T_c the commanded and T the measured tension, w the drum speed
  * (positive paying out), Ldot the chord's length rate and I the tension error's integral:
- *   n tau = (1 + Kp) r T_c - Kp r T + Ki r I + Kd (r w - Ldot) - c w - Cf tanh(w / w_eps)
+ *   n tau = (1 + Kp) r T_c - Kp r T + Ki r I + Kd (r w - Ldot) - J Lddot / r - c w - Cf tanh(w / w_eps)
  * The first term holds the commanded tension (the drum torque that balances it), Kp and Ki feed the measured
  * error back, Kd damps the cable's stretch rate (r w - Ldot: rest length paid out faster than the chord grows),
+ * J Lddot / r accelerates the drum (inertia J, drum side) with the chord, so that following the platform costs
+ * no tension (Lddot: the backward difference of Ldot over the previous communication step, 0 before the first),
  * and the last two cancel the winch's modelled friction. At rest it is the winch's static balance
  * n tau = r T_c. I is integrated over each communication step by the rectangle rule from the inputs at the
  * step's start (a discrete-time integrator, as a drive's firmware sums it). The output is direct feedthrough
@@ -15,11 +17,18 @@
 
 #include "fmu_instance.h"
 
+/* The backward difference of the chord's rate over the previous communication step (0 before the first). */
+static double chord_acceleration(const double *v) {
+    return v[VR_PREVIOUS_STEP] > 0.0 ? (v[VR_CABLE_LENGTH_RATE] - v[VR_PREVIOUS_CABLE_LENGTH_RATE]) / v[VR_PREVIOUS_STEP]
+                                     : 0.0;
+}
+
 static double drum_torque(const double *v) {
     double r = v[VR_DRUM_RADIUS], w = v[VR_DRUM_SPEED], kp = v[VR_TENSION_GAIN];
     return (1.0 + kp) * r * v[VR_TENSION_COMMAND] - kp * r * v[VR_TENSION]
            + v[VR_INTEGRAL_GAIN] * r * v[VR_TENSION_ERROR_INTEGRAL]
            + v[VR_STRETCH_DAMPING] * (r * w - v[VR_CABLE_LENGTH_RATE])
+           - v[VR_INERTIA] * chord_acceleration(v) / r
            - v[VR_VISCOUS_FRICTION] * w - v[VR_COULOMB_FRICTION] * tanh(w / v[VR_COULOMB_SPEED]);
 }
 
@@ -32,9 +41,12 @@ ModelStatus model_initialize(ModelInstance *inst) {
         !fmu_check_parameter(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
         !fmu_check_parameter(inst, "tension_gain", v[VR_TENSION_GAIN], 0.0, 0) ||
         !fmu_check_parameter(inst, "integral_gain", v[VR_INTEGRAL_GAIN], 0.0, 0) ||
-        !fmu_check_parameter(inst, "stretch_damping", v[VR_STRETCH_DAMPING], 0.0, 0))
+        !fmu_check_parameter(inst, "stretch_damping", v[VR_STRETCH_DAMPING], 0.0, 0) ||
+        !fmu_check_parameter(inst, "inertia", v[VR_INERTIA], 0.0, 0))
         return MODEL_ERROR;
     v[VR_TENSION_ERROR_INTEGRAL] = 0.0;
+    v[VR_PREVIOUS_CABLE_LENGTH_RATE] = v[VR_CABLE_LENGTH_RATE];
+    v[VR_PREVIOUS_STEP] = 0.0;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -49,6 +61,7 @@ ModelStatus model_update(ModelInstance *inst) {
         return MODEL_ERROR;
     }
     v[VR_MOTOR_TORQUE] = torque;
+    v[VR_CHORD_ACCELERATION] = chord_acceleration(v);
     return MODEL_OK;
 }
 
@@ -61,6 +74,8 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
         return MODEL_DISCARD;
     }
     v[VR_TENSION_ERROR_INTEGRAL] = next;
+    v[VR_PREVIOUS_CABLE_LENGTH_RATE] = v[VR_CABLE_LENGTH_RATE];
+    v[VR_PREVIOUS_STEP] = h;
     return MODEL_OK;
 }
 
