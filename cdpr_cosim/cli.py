@@ -163,9 +163,27 @@ def _export(args: argparse.Namespace) -> int:
         if args.target != "plant":
             raise UserError(f"export {args.target}: --robot applies to 'export plant' only")
         robot = load_robot(args.robot)
+        if robot.elastic:  # the elastic-cable plant with the robot's geometry and cables baked in
+            return _export_elastic_plant(args, robot)
         spec = plant_spec(robot)
     params = parse_params(args.param, name, spec)
     print(export_fmu(name, Path(args.out), args.fmi, params, robot))
+    return 0
+
+
+def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN001 (a scenario.robot.Robot)
+    """``export plant --robot FILE`` of a robot with elastic cables: cdpr_plant_elastic with its geometry,
+    EA and D (its start values, rest lengths included, at the static equilibrium of its default start)."""
+    from cdpr_cosim.fmu.export import export_fmu, parse_params
+
+    if robot.ncables != 4:
+        raise UserError(f"export plant: --robot {args.robot}: {robot.ncables} elastic cables; the elastic-cable "
+                        "plant is built for 4")
+    params = dict(robot.geometry.fmu_parameters())
+    for i, (ea, d) in enumerate(zip(robot.drivetrain.stiffness, robot.drivetrain.damping, strict=True), start=1):
+        params.update({f"stiffness[{i}]": ea, f"damping[{i}]": d})
+    params.update(parse_params(args.param, "cdpr_plant_elastic"))
+    print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params))
     return 0
 
 

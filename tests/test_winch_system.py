@@ -135,3 +135,28 @@ def test_an_elastic_robot_with_other_than_four_cables_is_refused(tmp_path: Path)
     (tmp_path / "s.toml").write_text('[robot]\nfile = "r.toml"\n')
     with pytest.raises(ScenarioError, match="r.toml has 6 elastic cables"):
         load_scenario(tmp_path / "s.toml")
+
+
+def test_the_exported_elastic_plant_and_winch_run_in_fmpy_and_libcosim(tmp_path: Path) -> None:
+    """`export plant --robot robots/paper_elastic.toml` is the elastic-cable plant with the robot's cables
+    baked in, resting where it starts, in FMPy and in OSP libcosim; `export winch` holds its drum still at its
+    defaults there too."""
+    import fmpy
+    from fmpy.validation import validate_fmu
+    from test_importers import run_libcosim
+
+    from cdpr_cosim.cli import main
+
+    plant, winch = tmp_path / "plant.fmu", tmp_path / "winch.fmu"
+    assert main(["export", "plant", "--robot", str(ROOT / "robots" / "paper_elastic.toml"), "--out", str(plant)]) == 0
+    assert main(["export", "winch", "--out", str(winch)]) == 0
+    for fmu in (plant, winch):
+        assert validate_fmu(str(fmu)) == []
+    assert fmpy.read_model_description(str(plant)).coSimulation.modelIdentifier == "cdpr_plant_elastic"
+    rows = fmpy.simulate_fmu(str(plant), stop_time=2.0, output=["x", "y", "z", "tension[1]"])
+    assert np.abs(np.array([list(r)[1:4] for r in rows]) - 1.0).max() < 1e-12
+    values = run_libcosim({"plant": plant, "winch": winch}, 1.0,
+                          {"plant": ("x", "y", "z"), "winch": ("drum_angle", "rest_length")}, connect=False)
+    for name in ("plant.x", "plant.y", "plant.z"):
+        assert np.abs(values[name] - 1.0).max() < 1e-12
+    assert np.abs(values["winch.drum_angle"]).max() == 0.0 and values["winch.rest_length"][-1] == 2.0

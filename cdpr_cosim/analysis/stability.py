@@ -78,6 +78,10 @@ def stability_main(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
 
     sc = load_scenario(args.scenario)
+    if sc.robot is not None and sc.robot.elastic or sc.instances:
+        raise UserError(f"{args.scenario}: stability linearizes the paper's loop of a rigid plant, trajectory and "
+                        "controller; this scenario has further instances (elastic cables with winches and drives, "
+                        "or [[instance]] entries): the drive loop's own analysis is cdpr_cosim.model.drive")
     steps = list(args.step) if args.step else [sc.step]
     algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
     at = _parse_at(args.at)

@@ -319,6 +319,9 @@ def four_cable_geometry(path: str | Path, what: str) -> Geometry:
     if robot.ncables != 4:
         raise RobotError(f"{path}: {robot.ncables} cables; {what} analyses the paper's 4-cable model (outputs x, y, "
                          "z, gamma): for any robot, cdpr-cosim robot FILE gives its set points' equilibria")
+    if robot.elastic:
+        raise RobotError(f"{path}: elastic cables ([cables] model = \"elastic\"); {what} analyses the rigid model "
+                         "of the paper's robot: name a robot file with rigid cables")
     return robot.geometry
 
 

@@ -274,6 +274,10 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
         if scenario.connections:
             raise StudyError(f"{w('study.reference')}: 'continuous' models the default wiring only, and {sc_path} "
                              "rewires inputs with [[connection]]; use reference = \"finest\"")
+        if scenario.instances or (scenario.robot is not None and scenario.robot.elastic):
+            raise StudyError(f"{w('study.reference')}: 'continuous' models the paper's rigid plant, trajectory and "
+                             f"controller only, and {sc_path} has further instances (elastic cables, winches, "
+                             "[[instance]] entries); use reference = \"finest\"")
         if scenario.robot is not None and scenario.robot.ncables != 4:
             raise StudyError(f"{w('study.reference')}: 'continuous' models the paper's 4-cable robot and controller "
                              f"only, and {sc_path} runs {scenario.robot_file.name}; use reference = \"finest\"")
