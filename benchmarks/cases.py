@@ -114,6 +114,10 @@ def nominal_cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
         "ours_gs_native_identify": ("ours", {**base, "scenario_file": str(SCENARIOS / "identify_wrong_model.toml")},
                                     "our master, Gauss-Seidel, native, the sway-damping law with a wrong model "
                                     "that it identifies at 2 s and 4 s (identify_wrong_model.toml)"),
+        "ours_gs_native_winch": ("ours", {**base, "scenario_file": str(SCENARIOS / "winch_damped.toml"),
+                                          "integrator_step": 5e-4},
+                                 "our master, Gauss-Seidel, native, the robot as it is built: elastic-cable plant, 4 "
+                                 "drives, 4 winches, trajectory, sway-damping controller (winch_damped.toml, 11 FMUs)"),
         "libcosim": ("libcosim", base, "OSP libcosim (libcosimpy), fixed-step, time-series observer"),
         "fmpy_loop": ("fmpy_loop", base, "FMPy FMU2Slave loop, lists, Gauss-Seidel"),
         "floor_python": ("floor_python", base, "floor: 3 ctypes doSteps per step from Python"),
@@ -126,6 +130,10 @@ def nominal_cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
                                 "doStep + GetReal of all outputs read, from C"),
         "numpy_closed_loop": ("numpy_closed_loop", base, "NumPy reference closed loop (simulate_sampled)"),
         "plant_fmu_c": ("plant_fmu", base, "plant FMU alone, constant tension, doSteps from C"),
+        "plant_elastic_fmu_c": ("plant_fmu", {**base, "scenario_file": str(SCENARIOS / "winch_damped.toml"),
+                                              "integrator_step": 5e-4},
+                                "the elastic-cable plant FMU alone, its rest lengths held, doSteps from C (RK4 at "
+                                "0.5 ms, as the winch scenarios)"),
         "plant_fmu_python": ("plant_fmu", {**base, "harness": "python"},
                              "plant FMU alone, ctypes doStep + GetReal(12 states) from Python"),
         "numpy_plant": ("numpy_plant", base, "NumPy rk4_step loop, constant tension"),

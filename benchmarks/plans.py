@@ -113,12 +113,12 @@ def plant_alone(cfg: dict) -> Any:
     CoSimulation of one component (no connections) to run it through the native plan."""
     from cdpr_cosim.cosim.algorithm import CoSimulation
     from cdpr_cosim.cosim.component import Component
-    from cdpr_cosim.fmu.build import fmu_path
     from cdpr_cosim.system import robot_loop
 
     sc = scenario(cfg)
-    params = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))["plant"]
-    plant = Component("plant", fmu_path("cdpr_plant"))
+    eq = robot_loop.start_equilibrium(sc)
+    params = robot_loop.component_parameters(sc, eq)["plant"]
+    plant = Component("plant", robot_loop.fmu_files(sc, eq)["plant"])  # the rigid or the elastic-cable plant
     plant.set_parameters(params)
     cs = CoSimulation({"plant": plant}, [], sc.step, sc.stop_time, engine="native")
     cs.initialize()

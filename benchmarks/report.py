@@ -151,6 +151,8 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
         "ours/floor_python": paired(OURS, "floor_python"), "ours/fmpy_loop": paired(OURS, "fmpy_loop"),
         "numpy_plant/plant_fmu_c": paired("numpy_plant", "plant_fmu_c"),
         "numpy_closed_loop/ours": paired("numpy_closed_loop", OURS),
+        "plant_elastic/plant_fmu_c": paired("plant_elastic_fmu_c", "plant_fmu_c"),
+        "ours_winch/ours": paired("ours_gs_native_winch", OURS),
     }
     ratio_lib = {"gauss-seidel": us(OURS) / us("libcosim"), "jacobi": us("ours_jacobi_native") / us("libcosim"),
                  "gauss-seidel/python": us("ours_gs_python") / us("libcosim"),
@@ -188,6 +190,8 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
         "plant_vs_numpy_speedup": us("numpy_plant") / us("plant_fmu_c"),
         "plant_vs_numpy_speedup_python_harness": us("numpy_plant") / us("plant_fmu_python"),
         "closed_loop_vs_numpy_speedup": us("numpy_closed_loop") / us(OURS),
+        "elastic_plant_over_rigid": us("plant_elastic_fmu_c") / us("plant_fmu_c"),
+        "winch_loop_over_rigid_loop": us("ours_gs_native_winch") / us(OURS),
         "libcosim_check": {"final_xyz": lib.get("final_xyz"), "final_error_m": lib.get("final_error_m"),
                            "max_abs_diff_vs_ours_jacobi_m": lib.get("max_abs_diff_vs_ours_jacobi_m"),
                            "observer": lib.get("observer"), "connections": lib.get("connections")},
@@ -222,6 +226,11 @@ def targets(r: dict, full: bool) -> list[dict]:
          "met": r["speedup_vs_fmpy_loop"] >= 3.0},
         {"target": "plant FMU >= 200x faster than NumPy per simulated second (plant alone)",
          "figure": r["plant_vs_numpy_speedup"], "met": r["plant_vs_numpy_speedup"] >= 200.0},
+        {"target": "elastic-cable plant within 2x of the rigid plant per simulated second (plant alone, RK4 at "
+                   "0.5 ms against 1 ms: the step each needs)", "figure": r.get("elastic_plant_over_rigid"),
+         "met": None if r.get("elastic_plant_over_rigid") is None else r["elastic_plant_over_rigid"] <= 2.0},
+        {"target": "the robot as it is built (11 FMUs) against the rigid loop (3 FMUs), per step (reported, no "
+                   "threshold)", "figure": r.get("winch_loop_over_rigid_loop"), "met": None},
         {"target": "closed loop vs NumPy closed loop (reported, no threshold)",
          "figure": r["closed_loop_vs_numpy_speedup"], "met": None},
         {"target": "cost linear in the number of exchange steps (R^2 of the fit to the wall medians, one RK4 "

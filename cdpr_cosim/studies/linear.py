@@ -83,6 +83,9 @@ class LinearPredictions:
                     raise ValueError("the linearized loop models held inputs only, not extrapolation")
                 if self.scenario.robot is not None and self.scenario.robot.ncables != 4:
                     raise ValueError("the linearized loop models the paper's 4-cable robot and controller only")
+                if self.scenario.instances or (self.scenario.robot is not None and self.scenario.robot.elastic):
+                    raise ValueError("the linearized loop models the paper's rigid plant, trajectory and controller "
+                                     "only, not elastic cables with winches and drives or further instances")
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")
                 H = check_step(self.scenario, key[0])
