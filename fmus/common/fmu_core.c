@@ -47,6 +47,19 @@ const char *fmu_core_state_name(const FmuMachine *m, int state) {
     return "unknown";
 }
 
+long fmu_substeps(const ModelInstance *inst, double h, double integrator_step) {
+    const double max_substeps = 100000000.0;
+    double substeps = ceil(h / integrator_step * (1.0 - 1e-12));
+    if (substeps < 1.0) substeps = 1.0;
+    if (substeps > max_substeps) {
+        fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
+                "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, max_substeps,
+                integrator_step);
+        return 0;
+    }
+    return (long)substeps;
+}
+
 int fmu_check_parameter(const ModelInstance *inst, const char *name, double v, double lo, int strict) {
     if (isfinite(v) && (strict ? v > lo : v >= lo)) return 1;
     fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter '%s' = %g must be finite and %s %g", name, v,

@@ -80,6 +80,11 @@ void fmu_log(const ModelInstance *inst, ModelStatus status, const char *category
  * the parameter and returns 0. Defined in fmu_core.c. */
 int fmu_check_parameter(const ModelInstance *inst, const char *name, double v, double lo, int strict);
 
+/* The number n >= 1 of equal fixed-step substeps of a communication step h, none longer than integrator_step
+ * (but for a relative 1e-12, so that h = k integrator_step takes k); 0, with a logged warning, when that would
+ * be more than 1e8 (the step is then to be discarded). Defined in fmu_core.c. */
+long fmu_substeps(const ModelInstance *inst, double h, double integrator_step);
+
 /* 1 when v is a whole number in [lo, hi]: the check of a Real parameter that counts or selects (NaN: 0). */
 static inline int fmu_whole_number(double v, double lo, double hi) { return v >= lo && v <= hi && v == floor(v); }
 

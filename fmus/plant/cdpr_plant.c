@@ -12,7 +12,6 @@
 #include "fmu_instance.h"
 
 #define NX 12
-#define MAX_SUBSTEPS 100000000.0
 
 static void load_state(const ModelData *d, double s[NX]) {
     int k;
@@ -80,18 +79,11 @@ ModelStatus model_derivatives(ModelInstance *inst) {
 ModelStatus model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
     double s[NX], next[NX], tau[CDPR_NCABLES];
-    double substeps = ceil(h / inst->d.r[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
     double dt;
     long n, step;
     int k;
-    if (substeps < 1.0) substeps = 1.0;
-    if (substeps > MAX_SUBSTEPS) {
-        fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
-                "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, MAX_SUBSTEPS,
-                inst->d.r[VR_INTEGRATOR_STEP]);
-        return MODEL_DISCARD;
-    }
-    n = (long)substeps;
+    n = fmu_substeps(inst, h, inst->d.r[VR_INTEGRATOR_STEP]);
+    if (n == 0) return MODEL_DISCARD;
     dt = h / (double)n;
     cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);

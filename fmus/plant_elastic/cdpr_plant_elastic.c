@@ -21,7 +21,6 @@
 
 #define NX 12
 #define NC CDPR_NCABLES
-#define MAX_SUBSTEPS 100000000.0
 /* private_r layout: base rest length, rate, the time they refer to */
 #define BASE(d, i) ((d)->private_r[(i)])
 #define RATE(d, i) ((d)->private_r[NC + (i)])
@@ -242,18 +241,11 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
     Cables c;
     double s[NX], next[NX];
-    double substeps = ceil(h / inst->d.r[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
     double dt, t0 = inst->d.time; /* for the log lines */
     long n, step;
     int k, status;
-    if (substeps < 1.0) substeps = 1.0;
-    if (substeps > MAX_SUBSTEPS) {
-        fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
-                "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, MAX_SUBSTEPS,
-                inst->d.r[VR_INTEGRATOR_STEP]);
-        return MODEL_DISCARD;
-    }
-    n = (long)substeps;
+    n = fmu_substeps(inst, h, inst->d.r[VR_INTEGRATOR_STEP]);
+    if (n == 0) return MODEL_DISCARD;
     dt = h / (double)n;
     cdpr_params_cached(&inst->d, &p);
     load_cables(&inst->d, &c);

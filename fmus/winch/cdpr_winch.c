@@ -22,7 +22,6 @@
 #include "fmu_instance.h"
 
 #define NX 4
-#define MAX_SUBSTEPS 100000000.0
 
 static const unsigned int STATE_OF[NX] = {VR_DRUM_ANGLE, VR_DRUM_SPEED, VR_MOTOR_WORK, VR_FRICTION_LOSS};
 
@@ -118,18 +117,11 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     double *v = inst->d.r;
     WinchParams p;
     double s[NX], next[NX], tau, T = v[VR_TENSION];
-    double substeps = ceil(h / v[VR_INTEGRATOR_STEP] * (1.0 - 1e-12));
     double dt;
     long n, step;
     int k, saturated;
-    if (substeps < 1.0) substeps = 1.0;
-    if (substeps > MAX_SUBSTEPS) {
-        fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
-                "fmi2DoStep: h = %g would take more than %g RK4 steps of integrator_step = %g", h, MAX_SUBSTEPS,
-                v[VR_INTEGRATOR_STEP]);
-        return MODEL_DISCARD;
-    }
-    n = (long)substeps;
+    n = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
+    if (n == 0) return MODEL_DISCARD;
     dt = h / (double)n;
     load_params(v, &p);
     tau = applied_torque(v, &saturated);
