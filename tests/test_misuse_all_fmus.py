@@ -284,6 +284,8 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
             # every finite input (and its integral of tension_command - tension stays 0: both inputs are equal)
             assert statuses == ([FMI2_OK] * 4 if target.name == "cdpr_drive" else [FMI2_OK])
             inst.set({n: target.starts[n] for n in target.inputs})
+            if target.name == "cdpr_drive":  # its chord acceleration is the difference over the last step:
+                inst.step(inst.last_successful_time(), H)  # one step with sane inputs forgets the huge ones
             fresh = make("fresh").initialize()
             np.testing.assert_array_equal(inst.get(target.outputs), fresh.get(target.outputs))
     else:
