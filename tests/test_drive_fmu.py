@@ -14,7 +14,14 @@ from fmpy.validation import validate_fmu
 
 from cdpr_cosim import cli
 from cdpr_cosim.fmu.build import fmu_path
-from cdpr_cosim.model.drive import DriveParams, coupled_loop, coupled_loop_matrix, motor_torque, sampled_loop
+from cdpr_cosim.model.drive import (
+    DriveParams,
+    coupled_loop,
+    coupled_loop_matrix,
+    delayed_loop_matrix,
+    motor_torque,
+    sampled_loop,
+)
 from cdpr_cosim.model.winch import WinchParams
 
 INPUTS = ("tension_command", "tension", "drum_speed", "cable_length_rate")
@@ -78,10 +85,11 @@ def test_at_rest_it_is_the_winchs_static_balance(make) -> None:
 
 
 def _coupled_run(make, stiffness: float, h: float, steps: int, coulomb: float, command: float, start: float,
-                 drive_values: dict | None = None) -> np.ndarray:
+                 drive_values: dict | None = None, jacobi: bool = False) -> np.ndarray:
     """Drive and winch FMUs closed through a cable of axial stiffness ``stiffness`` [N/m] to a fixed point (in
     Python: T = start + k (l0_start - l0)), exchanging every ``h`` with everything held over the step, as the
-    master does; rows [e, w, I] at each exchange point (e = T - command)."""
+    master does (``jacobi``: the drive's torque read before its inputs are set, one exchange late); rows
+    [e, w, I] at each exchange point (e = T - command)."""
     friction = {"coulomb_friction": coulomb}
     drive = make("cdpr_drive").initialize({**friction, **(drive_values or {})})
     winch = make("cdpr_winch").initialize({**friction, "integrator_step": h / 20})
@@ -90,9 +98,10 @@ def _coupled_run(make, stiffness: float, h: float, steps: int, coulomb: float, c
     for _ in range(steps + 1):
         l0, w = winch.get(["rest_length", "drum_speed"])
         tension = start + stiffness * (l0_start - l0)
+        late = drive.get(["motor_torque"])[0]
         drive.set({"tension_command": command, "tension": tension, "drum_speed": w, "cable_length_rate": 0.0})
         rows.append((tension - command, w, drive.get(["tension_error_integral"])[0]))
-        winch.set({"motor_torque": drive.get(["motor_torque"])[0], "tension": tension})
+        winch.set({"motor_torque": late if jacobi else drive.get(["motor_torque"])[0], "tension": tension})
         drive.step(t, h)
         winch.step(t, h)
         t += h
@@ -118,6 +127,26 @@ def test_the_cosimulated_loop_is_its_exact_linear_map(make, stiffness: float, h:
     assert np.abs(rows - predicted).max(axis=0) / scale == pytest.approx(0.0, abs=1e-6)  # RK4 at h / 20
     radius = np.abs(coupled_loop(drive, winch, stiffness, h)).max()
     assert (np.abs(rows[-1, 0]) > 10 * error) == (radius > 1.0)
+
+
+@pytest.mark.parametrize(("h", "steps"), [(1e-3, 40), (3e-3, 10)])  # stable; unstable (few steps: no saturation)
+def test_the_jacobi_loop_is_its_delayed_linear_map(make, h: float, steps: int) -> None:
+    """With the drive's torque one exchange late (Jacobi), the FMUs' exchange points follow
+    delayed_loop_matrix. The drive starts with the first exchange's inputs as its start values, so the torque
+    before the first exchange is the one of that state (x_-1 = x_0)."""
+    rows = _coupled_run(make, 5e5, h, steps, coulomb=0.0, command=100.001, start=100.0, jacobi=True,
+                        drive_values={"tension_command": 100.001, "tension": 100.0})
+    phi = delayed_loop_matrix(DriveParams(coulomb_friction=0.0), WinchParams(coulomb_friction=0.0), 5e5, h)
+    T = np.array([[-5e5 * 0.05, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # [s, w, I] -> [e, w, I]
+    x = np.zeros(6)
+    x[:3] = x[3:] = np.linalg.solve(T, rows[0])
+    predicted = []
+    for _ in range(len(rows)):
+        predicted.append(T @ x[:3])
+        x = phi @ x
+    predicted = np.array(predicted)
+    scale = np.abs(predicted).max(axis=0)
+    assert np.abs(rows - predicted).max(axis=0) / scale == pytest.approx(0.0, abs=1e-6)
 
 
 def test_cosimulation_destabilizes_the_loop_the_monolithic_sampling_keeps() -> None:

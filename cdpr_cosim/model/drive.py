@@ -29,7 +29,8 @@ from scipy.linalg import expm
 
 from cdpr_cosim.model.winch import WinchParams
 
-__all__ = ["DriveParams", "continuous_loop", "coupled_loop", "coupled_loop_matrix", "motor_torque", "sampled_loop"]
+__all__ = ["DriveParams", "continuous_loop", "coupled_loop", "coupled_loop_matrix", "delayed_loop_matrix",
+           "motor_torque", "sampled_loop"]
 
 
 @dataclass(frozen=True)
@@ -133,9 +134,38 @@ def sampled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step:
 
 
 def coupled_loop(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
-                 damping: float = 0.0) -> np.ndarray:
-    """The eigenvalues (per communication step) of :func:`coupled_loop_matrix`."""
-    return np.linalg.eigvals(coupled_loop_matrix(drive, winch, stiffness, step, damping))
+                 damping: float = 0.0, delayed: bool = False) -> np.ndarray:
+    """The eigenvalues (per communication step) of :func:`coupled_loop_matrix`, or with ``delayed`` of
+    :func:`delayed_loop_matrix` (Jacobi)."""
+    matrix = delayed_loop_matrix if delayed else coupled_loop_matrix
+    return np.linalg.eigvals(matrix(drive, winch, stiffness, step, damping))
+
+
+def delayed_loop_matrix(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
+                        damping: float = 0.0) -> np.ndarray:
+    """:func:`coupled_loop_matrix` with the drive's torque one exchange late, as Jacobi coupling delivers it:
+    the winch applies over [t_k, t_k+1] the torque the drive computed from its inputs of t_k-1 (they are set
+    after its output is read) and its integral of t_k, while it sees the tension of t_k. State ``[s_k, w_k, I_k,
+    s_k-1, w_k-1, I_k-1]`` (drum angle from rest [rad], speed, the drive's integral)."""
+    r = winch.drum_radius
+    T = _to_tension(winch, stiffness, damping)
+    a, b, c, d = _step_maps(winch, step)
+    tension = np.array([r, 0.0, 0.0]) @ T  # r e_k in terms of [s, w, I]
+    u = _feedback(drive) @ T  # u in terms of [s, w, I]: s and w one step late, I current
+    now, late = np.array([0.0, 0.0, u[2]]), np.array([u[0], u[1], 0.0])
+    tension, torque = tension - now, late
+    closed = np.zeros((6, 6))
+    closed[0, :3] = b * tension
+    closed[0, 3:] = -b * torque
+    closed[0, 0] += 1.0
+    closed[0, 1] += a
+    closed[1, :3] = d * tension
+    closed[1, 3:] = -d * torque
+    closed[1, 1] += c
+    closed[2, :3] = -step * T[0]
+    closed[2, 2] += 1.0
+    closed[3:, :3] = np.eye(3)
+    return closed
 
 
 def coupled_loop_matrix(drive: DriveParams, winch: WinchParams, stiffness: float, step: float,
