@@ -15,6 +15,7 @@
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
     cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
     cdpr-cosim catenary --span DX DZ --rest-length L0 ...   one cable's static catenary (analysis.catenary_cli)
+    cdpr-cosim bonds SCENARIO | energy RUN_DIR [--json]      power bonds; a run's energy budget (analysis.energy_cli)
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key, or the option), 3 a run
 that failed (a component error), 4 a run that a [limits] monitor stopped, 130 a run or sweep that was
@@ -337,8 +338,10 @@ def parser() -> argparse.ArgumentParser:
 
     add_viz_parsers(sub)
     from cdpr_cosim.analysis.catenary_cli import add_parsers as add_catenary_parsers  # catenary
+    from cdpr_cosim.analysis.energy_cli import add_parsers as add_energy_parsers  # bonds, energy
 
     add_catenary_parsers(sub)
+    add_energy_parsers(sub)
     return p
 
 

@@ -28,7 +28,8 @@ from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.scenario.drivetrain import Drivetrain
 from cdpr_cosim.system.description import Instance, Link
 
-__all__ = ["DRIVE_COPIES", "ELASTIC_PLANT", "drivetrain_instances", "elastic_plant_parameters", "rest_lengths"]
+__all__ = ["DRIVE_COPIES", "ELASTIC_PLANT", "drivetrain_instances", "elastic_plant_parameters", "fmu_defaults",
+           "rest_lengths", "winch_inertia", "winch_parameters"]
 
 ELASTIC_PLANT = "cdpr_plant_elastic"
 #: the drive parameters that copy the winch's (its nominal model of the winch)
@@ -36,9 +37,20 @@ DRIVE_COPIES = ("drum_radius", "gear_ratio", "viscous_friction", "coulomb_fricti
 
 
 @cache
-def _defaults(fmu_name: str) -> dict[str, float]:
+def fmu_defaults(fmu_name: str) -> dict[str, float]:
+    """The numeric start values of the parameters of the project's FMU ``fmu_name``."""
     return {v.name: float(v.start) for v in load_spec(fmu_name).variables
             if v.causality == "parameter" and isinstance(v.start, (int, float))}
+
+
+def winch_parameters(drivetrain: Drivetrain, cable: int) -> dict[str, float]:
+    """The winch FMU's parameters of cable ``cable`` (0-based): its defaults with the robot file's values."""
+    return {**fmu_defaults("cdpr_winch"), **drivetrain.winch[cable]}
+
+
+def winch_inertia(parameters: dict[str, float]) -> float:
+    """A winch's inertia on the drum side [kg m^2]: gear_ratio^2 motor_inertia + drum_inertia."""
+    return parameters["gear_ratio"] ** 2 * parameters["motor_inertia"] + parameters["drum_inertia"]
 
 
 def rest_lengths(geometry: Geometry, drivetrain: Drivetrain, eq: Equilibrium) -> np.ndarray:
@@ -72,11 +84,10 @@ def drivetrain_instances(geometry: Geometry, drivetrain: Drivetrain, eq: Equilib
     drives, winches, links = [], [], []
     for i in range(1, n + 1):
         tension = float(eq.tensions[i - 1])
-        winch = {**_defaults("cdpr_winch"), **drivetrain.winch[i - 1], "rest_length_start": float(l0[i - 1])}
+        winch = {**winch_parameters(drivetrain, i - 1), "rest_length_start": float(l0[i - 1])}
         winch["tension"] = tension
         winch["motor_torque"] = winch["drum_radius"] * tension / winch["gear_ratio"]
-        inertia = winch["gear_ratio"] ** 2 * winch["motor_inertia"] + winch["drum_inertia"]
-        drive = {**{k: winch[k] for k in DRIVE_COPIES}, "inertia": inertia, **drivetrain.drive[i - 1]}
+        drive = {**{k: winch[k] for k in DRIVE_COPIES}, "inertia": winch_inertia(winch), **drivetrain.drive[i - 1]}
         drive.update({"tension_command": tension, "tension": tension})
         drives.append(Instance(f"drive{i}", fmu_path("cdpr_drive"), drive))
         winches.append(Instance(f"winch{i}", fmu_path("cdpr_winch"), winch))

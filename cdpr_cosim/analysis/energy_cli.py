@@ -1,0 +1,92 @@
+"""The ``bonds`` and ``energy`` verbs of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
+
+    cdpr-cosim bonds SCENARIO                 the power bonds of the scenario's wiring (cdpr_cosim.system.bonds)
+    cdpr-cosim energy RUN_DIR [--json]        the energy budget of a run of the robot as it is built
+
+``energy`` reads a run's directory (run.json and its results file) and prints the budget of
+:mod:`cdpr_cosim.analysis.energy_budget`: the motors' work, their friction, the change of the platform's
+kinetic and gravitational energy, of the drums' kinetic energy and of the cables' strain, the cables' damping
+and paid-out strain, and the residual the coupling and the quadrature leave. A run without elastic cables,
+winches and drives has no such budget: one line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from cdpr_cosim.errors import UserError
+
+#: the budget's terms as printed: (field, label)
+TERMS = (("motor_work", "motor work (the winches' motors)"), ("friction_loss", "friction loss (the winches)"),
+         ("platform_energy_change", "platform: kinetic + gravitational change"),
+         ("drum_kinetic_change", "drums: kinetic change"), ("strain_energy_change", "cables: strain energy change"),
+         ("damper_dissipation", "cables: damping dissipation"), ("paid_out_strain", "cables: paid-out strain"),
+         ("residual", "residual (coupling and quadrature)"))
+
+
+def _cmd_bonds(args: argparse.Namespace) -> int:
+    from cdpr_cosim.scenario.parse import load_scenario
+    from cdpr_cosim.system.bonds import find_bonds
+    from cdpr_cosim.system.robot_loop import build
+
+    cosim = build(load_scenario(args.scenario))
+    try:
+        bonds = find_bonds(cosim.components, cosim.connections)
+    finally:
+        cosim.close()
+    print(f"{args.scenario}: {len(bonds)} power bond(s) (a force one way, a velocity back, by the FMUs' units)")
+    for bond in bonds:
+        print(f"  {bond}")
+    return 0
+
+
+def _cmd_energy(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cdpr_cosim.analysis.energy_budget import budget
+    from cdpr_cosim.runs.record import scenario_from_record
+    from cdpr_cosim.runs.replay import load_record
+    from cdpr_cosim.runs.results_io import read_results, results_file
+    from cdpr_cosim.system.drivetrain import winch_inertia, winch_parameters
+    from cdpr_cosim.system.robot_loop import plant_geometry
+
+    run_dir = Path(args.run_dir)
+    record = load_record(run_dir / "run.json")
+    if "scenario" not in record:
+        raise UserError(f"{run_dir}: an SSP run has no energy budget here (its robot is the package's)")
+    sc = scenario_from_record(record)
+    robot = sc.robot
+    if robot is None or not robot.elastic:
+        raise UserError(f"{run_dir}: the run's robot has rigid cables (an ideal tension source): no motors, drums "
+                        "or cable strain to account for")
+    results = read_results(results_file(record, run_dir))
+    d = robot.drivetrain
+    inertia = [winch_inertia(winch_parameters(d, i)) for i in range(robot.ncables)]
+    try:
+        b = budget(results, plant_geometry(sc), np.array(d.stiffness), np.array(d.damping), np.array(inertia))
+    except (KeyError, ValueError) as exc:
+        raise UserError(f"{run_dir}: the results lack what the budget needs ({exc})") from None
+    values = b.as_dict()
+    if args.json:
+        print(json.dumps({"run": str(run_dir), "start_s": float(results.time[0]), "end_s": float(results.time[-1]),
+                          **values, "residual_relative": b.residual / b.motor_work if b.motor_work else None}))
+        return 0
+    print(f"energy budget of {run_dir} from {results.time[0]:g} s to {results.time[-1]:g} s [J]:")
+    for field, label in TERMS:
+        print(f"  {label:<44} {values[field]: .6g}")
+    if b.motor_work:
+        print(f"  {'residual / motor work':<44} {b.residual / b.motor_work: .3g}")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``bonds`` and ``energy``."""
+    bp = sub.add_parser("bonds", help="list the power bonds of a scenario's wiring (force one way, velocity back)")
+    bp.add_argument("scenario", help="scenario TOML file")
+    bp.set_defaults(func=_cmd_bonds)
+    ep = sub.add_parser("energy", help="the energy budget of a run of the robot as it is built (winches, cables)")
+    ep.add_argument("run_dir", help="a run's output directory (run.json and its results file)")
+    ep.add_argument("--json", action="store_true", help="print the budget as one JSON object")
+    ep.set_defaults(func=_cmd_energy)
