@@ -94,10 +94,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
         extras = {"real_time_factor": args.real_time} if args.real_time is not None else {}
         return _run_ssp(args, Path(args.scenario), args.stop_time, args.step, args.algorithm, args.engine, extras)
-    if args.stop_time is not None:
-        raise UserError(f"{args.scenario}: --stop-time applies to SSP packages; a scenario sets run.stop_time")
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
-                        engine=args.engine, real_time_factor=args.real_time)
+                        engine=args.engine, real_time_factor=args.real_time, stop_time=args.stop_time)
     if sc.system_ssp is not None:  # [system] ssp: an SSP run with the scenario's [run]
         from cdpr_cosim.scenario.coupling import ssp_coupling
 
@@ -272,7 +270,8 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario file")
     r.add_argument("scenario", help="scenario TOML file (see scenarios/), or an SSP package SYSTEM.ssp")
     r.add_argument("--stop-time", type=argument(positive=True, high=MAX_TIME),
-                   help="stop time [s] of an SSP run (default: the package's)")
+                   help="stop time [s]: a scenario's run.stop_time (through the scenario's checks), or an SSP "
+                        "run's (default: the package's)")
     r.add_argument("--out", help="output directory (default results/<scenario name>)")
     r.add_argument("--step", type=argument(positive=True), help="exchange step H [s], overriding the scenario")
     r.add_argument("--seed", type=argument(int, nonneg=True), help="noise seed, overriding the scenario")

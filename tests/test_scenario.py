@@ -92,3 +92,18 @@ def test_command_line_overrides_are_validated() -> None:
         with_overrides(sc, step=0.002)  # Ts = 1 ms is smaller than H = 2 ms
     with pytest.raises(ScenarioError, match="--seed"):
         with_overrides(sc, seed=-1)
+
+
+def test_run_stop_time_overrides_a_scenarios_and_replays(tmp_path: Path, capsys) -> None:
+    """`run --stop-time T` shortens a scenario without copying it (checked like run.stop_time: a stop time that
+    the step does not divide is refused naming the option); the run replays bit for bit."""
+    from cdpr_cosim.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", str(SCENARIOS / "paper_noise.toml"), "--stop-time", "0.25", "--out", str(out), "--quiet",
+                 "--no-plots"]) == 0
+    assert (out / "results.csv").read_text().splitlines()[-1].startswith("0.25,")
+    assert main(["replay", str(out / "run.json"), "--out", str(tmp_path / "again")]) == 0
+    assert main(["run", str(SCENARIOS / "paper_noise.toml"), "--stop-time", "0.2505", "--out", str(tmp_path / "x"),
+                 "--quiet"]) == 2
+    assert "(with --stop-time)" in capsys.readouterr().err
