@@ -259,8 +259,8 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.scenario.validation import argument
     from cdpr_cosim.studies.executors import MAX_WORKERS
 
-    p = Parser(prog="cdpr-cosim", description="FMI co-simulation of a 4-cable-driven parallel "
-                                "robot under input-output feedback linearization")
+    p = Parser(prog="cdpr-cosim", description="FMI co-simulation of cable-driven parallel robots (3 to 12 cables; "
+                                "the paper's 4-cable robot under input-output feedback linearization by default)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", help="compile every FMU into a directory")
