@@ -113,7 +113,9 @@ def load_binary(factory: Callable[[], _LOADED]) -> _LOADED:
 
 
 def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The SHA-256 of a file, streamed (an FMU of any size is never read whole)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 @dataclass(frozen=True)

@@ -73,8 +73,69 @@ class SspSystem:
     step: float | None
 
 
+#: the largest SSP package read [bytes]
+MAX_SSP_BYTES = 4 * 2**30
+#: the most members a package may list
+MAX_MEMBERS = 10_000
+#: the largest SystemStructure.ssd or parameter set (.ssv) read [bytes]
+MAX_XML_BYTES = 16 * 2**20
+#: the largest member extracted, and all the members extracted together [bytes]
+MAX_MEMBER_BYTES = 2**30
+MAX_EXTRACTED_BYTES = 2 * 2**30
+
+
+def _member_name(source: str) -> str | None:
+    """The archive member a ``source`` attribute names (None: not a file inside the package)."""
+    rel = source[len("file:"):] if source.startswith("file:") else source
+    rel = rel[2:] if rel.startswith("./") else rel
+    if "://" in rel or rel.startswith("/") or ".." in PurePosixPath(rel).parts:
+        return None
+    return rel
+
+
+def _used_members(archive: zipfile.ZipFile, path: Path) -> list[zipfile.ZipInfo]:
+    """The members the package uses: its SystemStructure.ssd and every file a ``source`` attribute in it names
+    (components' FMUs, parameter sets), each bounded in size (a member the SSD does not name is never
+    extracted, whatever it holds)."""
+    infos = archive.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise SspError(f"{path}: {len(infos)} members; a package of at most {MAX_MEMBERS} is read")
+    by_name = {}
+    for info in infos:
+        if info.filename.startswith("/") or ".." in PurePosixPath(info.filename).parts:
+            raise SspError(f"{path}: member '{info.filename}' points outside the package")
+        by_name[info.filename] = info
+    ssd = by_name.get("SystemStructure.ssd")
+    if ssd is None:
+        raise SspError(f"{path}: not an SSP package (no SystemStructure.ssd)")
+    if ssd.file_size > MAX_XML_BYTES:
+        raise SspError(f"{path}: SystemStructure.ssd is {ssd.file_size} bytes; at most {MAX_XML_BYTES} are read")
+    try:
+        root = ET.fromstring(archive.read(ssd))
+    except ET.ParseError as exc:
+        raise SspError(f"{path}: SystemStructure.ssd: not XML ({exc})") from None
+    used = [ssd]
+    for element in root.iter():
+        name = _member_name(element.get("source") or "")
+        if name and name in by_name and by_name[name] not in used:
+            used.append(by_name[name])
+    total = 0
+    for info in used:
+        limit = MAX_XML_BYTES if info.filename.endswith((".ssd", ".ssv")) else MAX_MEMBER_BYTES
+        if info.file_size > limit:
+            raise SspError(f"{path}: member '{info.filename}' is {info.file_size} bytes; at most {limit} are "
+                           "read")
+        total += info.file_size
+    if total > MAX_EXTRACTED_BYTES:
+        raise SspError(f"{path}: the members the package uses hold {total} bytes; at most {MAX_EXTRACTED_BYTES} "
+                       "are extracted")
+    return used
+
+
 def _extract(path: Path, sha256: str) -> Path:
-    """The package extracted into the cache (once per content); SspError when it is not a zip archive."""
+    """The members the package uses (:func:`_used_members`), extracted into the cache once per content;
+    SspError when it is not a zip archive or a bound is exceeded. A member's bytes are copied in chunks and
+    never beyond its declared size (zipfile stops there and checks the CRC)."""
     target = cache_dir() / f"ssp-{sha256[:20]}"
     if (target / ".complete").is_file():
         return target
@@ -82,14 +143,15 @@ def _extract(path: Path, sha256: str) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix="ssp-", dir=cache_dir()))
     try:
         with zipfile.ZipFile(path) as archive:
-            for member in archive.namelist():
-                if member.startswith("/") or ".." in PurePosixPath(member).parts:
-                    raise SspError(f"{path}: member '{member}' points outside the package")
-            archive.extractall(tmp)
+            for info in _used_members(archive, path):
+                out = tmp / info.filename
+                out.parent.mkdir(parents=True, exist_ok=True)
+                with archive.open(info) as src, open(out, "wb") as dst:
+                    shutil.copyfileobj(src, dst, 2**20)
         (tmp / ".complete").write_text(sha256)
-    except zipfile.BadZipFile:
+    except zipfile.BadZipFile as exc:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise SspError(f"{path}: not an SSP package (not a zip archive)") from None
+        raise SspError(f"{path}: not an SSP package (not a readable zip archive: {exc})") from None
     except OSError as exc:  # a full disk, say: nothing half-extracted stays in the cache
         shutil.rmtree(tmp, ignore_errors=True)
         raise SspError(f"{path}: cannot extract the package into {cache_dir()} ({exc.strerror or exc})") from None
@@ -101,6 +163,12 @@ def _extract(path: Path, sha256: str) -> Path:
     except OSError:  # another process installed it first
         shutil.rmtree(tmp, ignore_errors=True)
     return target
+
+
+def _file_sha256(path: Path) -> str:
+    """The SHA-256 of a file, streamed (the file is never read whole)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _float(text: str | None, where: str) -> float | None:
@@ -117,9 +185,8 @@ def _float(text: str | None, where: str) -> float | None:
 
 def _resource(root: Path, source: str, where: str) -> Path:
     """A file named by a ``source`` attribute, inside the package (relative to its root)."""
-    rel = source[len("file:"):] if source.startswith("file:") else source
-    rel = rel[2:] if rel.startswith("./") else rel
-    if "://" in rel or rel.startswith("/") or ".." in PurePosixPath(rel).parts:
+    rel = _member_name(source)
+    if rel is None:
         raise SspError(f"{where}: source '{source}' is not a file inside the package")
     path = root / rel
     if not path.is_file():
@@ -168,7 +235,15 @@ def read_ssp(path: Path) -> SspSystem:
     path = Path(path)
     if not path.is_file():
         raise SspError(f"{path}: SSP file does not exist")
-    sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+    size = path.stat().st_size
+    if size > MAX_SSP_BYTES:
+        raise SspError(f"{path}: {size} bytes; an SSP package of at most {MAX_SSP_BYTES} bytes is read")
+    try:
+        if not zipfile.is_zipfile(path):  # read from its end: refused before the whole file is hashed
+            raise SspError(f"{path}: not an SSP package (not a zip archive)")
+        sha256 = _file_sha256(path)
+    except OSError as exc:
+        raise SspError(f"{path}: cannot read the package ({exc.strerror or exc})") from None
     root = _extract(path, sha256)
     ssd_path = root / "SystemStructure.ssd"
     if not ssd_path.is_file():
