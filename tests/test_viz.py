@@ -213,7 +213,7 @@ def test_report_of_a_failed_run_and_the_report_verb(failed: Path, tmp_path: Path
     assert main(["animate", str(failed), "--out", str(failed / "animation.gif"), "--quiet", "--fps", "10"]) == 0
     out = capsys.readouterr().out
     assert "report.html updated" in out
-    assert '<a href="animation.gif">animation.gif</a>' in (failed / "report.html").read_text()
+    assert '<a href="./animation.gif">animation.gif</a>' in (failed / "report.html").read_text()
     assert main(["report", str(failed), "--out", str(tmp_path / "r.html"), "--no-frames"]) == 0
     assert "data:image/png" not in (tmp_path / "r.html").read_text()
 
@@ -426,3 +426,15 @@ def test_a_run_that_diverged_far_out_of_the_room_is_reported(failed: Path, tmp_p
             results.data[-1, j] = value
     path = write_run_report(failed, record, results, path=tmp_path / "r.html")
     assert path.read_text().count("data:image/png") == 2
+
+
+def test_a_file_name_in_the_run_directory_is_never_a_live_scheme(failed: Path, tmp_path: Path) -> None:
+    """A file called ``javascript:alert(1)`` beside the results is linked as the relative file it is (#31)."""
+    from cdpr_cosim.viz.report import write_run_report
+
+    run = tmp_path / "run"
+    shutil.copytree(failed, run)
+    (run / "javascript:alert(1)").write_text("x")
+    text = write_run_report(run, path=tmp_path / "r.html", frames=False).read_text()
+    assert 'href="./javascript%3Aalert%281%29"' in text
+    assert 'href="javascript:' not in text.lower()

@@ -54,6 +54,14 @@ def _e(value: object) -> str:
     return html.escape(str(value))
 
 
+def _file_link(name: str) -> str:
+    """A link to the file ``name`` beside the page: a relative URL whatever the name holds (a name such as
+    ``javascript:alert(1)`` is a file here, never a scheme), its text escaped."""
+    from urllib.parse import quote
+
+    return f'<a href="./{_e(quote(name))}">{_e(name)}</a>'
+
+
 def data_uri(png: bytes, mime: str = "image/png") -> str:
     """``data:`` URI of an image's bytes."""
     return f"data:{mime};base64," + base64.b64encode(png).decode("ascii")
@@ -168,7 +176,7 @@ def _frames_section(data, out_dir: Path, frames: list[tuple[str, bytes]]) -> lis
         out.append("<div class=\"figures\">" + "".join(_img(png, caption, caption) for caption, png in frames)
                    + "</div>")
     if animations:
-        out.append("<p>animation: " + ", ".join(f'<a href="{_e(n)}">{_e(n)}</a>' for n in animations) + "</p>")
+        out.append("<p>animation: " + ", ".join(_file_link(n) for n in animations) + "</p>")
     else:
         out.append(f"<p class=\"muted\">animate it with <code>cdpr-cosim animate {_e(out_dir)} --out "
                    f"{_e(out_dir / 'animation.html')}</code> (or .gif, .mp4; <code>--magnify K</code> enlarges the "
@@ -240,7 +248,7 @@ def write_run_report(out_dir: Path, record: dict | None = None, results: Results
     body += _scenario_section(record)
     body += _provenance(record)
     files = sorted(p.name for p in out_dir.iterdir() if p.is_file() and not p.name.startswith("."))
-    body += ["<h2>Files</h2>", "<p>" + ", ".join(f'<a href="{_e(n)}">{_e(n)}</a>' for n in files) + "</p>"]
+    body += ["<h2>Files</h2>", "<p>" + ", ".join(_file_link(n) for n in files) + "</p>"]
     path = Path(path) if path is not None else out_dir / "report.html"
     atomic_write_text(path, _page(f"cdpr-cosim run {sc.name}", body))
     return path
@@ -357,7 +365,7 @@ def write_sweep_report(result, files: list[Path], frames: bool = True, max_frame
                                  if isinstance(v, int | float)]
                               + [(f"version {k}", v) for k, v in record.get("versions", {}).items()]))
     names = sorted(p.name for p in out.iterdir() if p.is_file() and not p.name.startswith("."))
-    body += ["<h2>Files</h2>", "<p>" + ", ".join(f'<a href="{_e(n)}">{_e(n)}</a>' for n in names) + "</p>"]
+    body += ["<h2>Files</h2>", "<p>" + ", ".join(_file_link(n) for n in names) + "</p>"]
     path = out / "report.html"
     atomic_write_text(path, _page(f"cdpr-cosim sweep {st.name}", body))
     return path
