@@ -271,6 +271,7 @@ def _cmd_sway(args: argparse.Namespace) -> int:
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register the analysis verbs on the main parser's subcommands."""
     from cdpr_cosim.model.geometry import PRESET_NAMES
+    from cdpr_cosim.scenario.bounds import MIN_TIME
 
     w = sub.add_parser("workspace", help="static equilibrium workspace map at a height z (PNG + CSV)")
     w.add_argument("--preset", action="append", choices=list(PRESET_NAMES),
@@ -312,7 +313,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     c.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     c.add_argument("--law", default="both", choices=law_choices, help="control law (default both)")
-    c.add_argument("--step", type=argument(positive=True, high=1e6),
+    c.add_argument("--step", type=argument(positive=True, low=MIN_TIME, high=1e6),
                    help="also the sampled loop with this exchange step [s] (zero-order hold)")
     c.set_defaults(func=_cmd_closed_loop_modes)
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
+from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes, growth_per_second
 from cdpr_cosim.cosim.algorithm import ALGORITHMS
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
@@ -408,9 +408,9 @@ def analyze(sc: Scenario, step: float, algorithm: str, at: float | None = None,
     return Stability(step=H, algorithm=algorithm, time=at, fixed=fp, jacobian=J,
                      jacobian_error=max((float(np.max(np.abs(J - Jo))) for Jo in others), default=math.nan),
                      spectral_radius=rho, spectral_radius_error=max((abs(rho - r) for r in rhos), default=math.nan),
-                     growth_per_second=rho ** (1.0 / H),
-                     growth_per_second_error=max((abs(rho ** (1.0 / H) - r ** (1.0 / H)) for r in rhos),
-                                                 default=math.nan),
+                     growth_per_second=growth_per_second(rho, H),
+                     growth_per_second_error=max((abs(growth_per_second(rho, H) - growth_per_second(r, H))
+                                                  for r in rhos), default=math.nan),
                      modes=describe_modes(lam, V, H, share), fd_step=delta, notes=notes)
 
 
@@ -447,7 +447,7 @@ def asymptotic_boundary(scenario: Scenario, algorithm: str, steps: Sequence[floa
         out["note"] = f"every step up to {grid[-1]:g} s is asymptotically stable"
         return out
     if bad[0] == 0:
-        g = rhos[0] ** (1.0 / grid[0])
+        g = growth_per_second(rhos[0], grid[0])
         out["note"] = (f"no step is asymptotically stable: already at {grid[0]:g} s the spectral radius is "
                        f"{rhos[0]:.10g} (growth x{g:.6g} per second)")
         out["smallest_unstable_step"] = grid[0]

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdpr_cosim.analysis.exact import ExchangeMap
-from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes
+from cdpr_cosim.analysis.modes import STATE_NAMES, describe_modes, growth_per_second
 from cdpr_cosim.model.closed_loop import ClosedLoopError, simulate_sampled
 from cdpr_cosim.scenario.schema import Scenario
 
@@ -232,7 +232,7 @@ def identify_modes(experiment: Callable[[str, float], np.ndarray], channels: Seq
     shapes = _state_shapes(res.output_shapes, outputs)
     modes = describe_modes(res.eigenvalues, shapes, step)
     rho = float(np.abs(res.eigenvalues).max())
-    return Identification(step, rho, rho ** (1.0 / step), modes, res, list(channels), amps, n, nonlinearity)
+    return Identification(step, rho, growth_per_second(rho, step), modes, res, list(channels), amps, n, nonlinearity)
 
 
 def _state_shapes(shapes: np.ndarray, outputs: Sequence[str]) -> np.ndarray | None:

@@ -19,6 +19,15 @@ SWAY_RATIO = 0.05  # [m/rad] a sway mode moves the outputs x, y, z, gamma by at 
 DELAY_SHARE = 0.9  # a Jacobi mode is a delay mode when the held command makes this share of its next state
 
 
+def growth_per_second(modulus: float, step: float) -> float:
+    """|lambda|**(1/H) [1/s], the growth per second of a mode of modulus |lambda| per step H [s]; inf where
+    that overflows (a tiny step with a radius above 1)."""
+    try:
+        return float(modulus) ** (1.0 / step)
+    except OverflowError:
+        return math.inf
+
+
 def describe_modes(eigenvalues: np.ndarray, vectors: np.ndarray | None, step: float,
                    delay_share: np.ndarray | None = None) -> list[dict]:
     """The modes of a discrete map with exchange step H = ``step`` [s], largest |lambda| first.
@@ -43,7 +52,7 @@ def describe_modes(eigenvalues: np.ndarray, vectors: np.ndarray | None, step: fl
             continue  # the conjugate partner is listed
         mod = abs(w)
         m: dict = {"eigenvalue": [float(w.real), float(w.imag)], "modulus": float(mod),
-                   "growth_per_second": float(mod ** (1.0 / step))}
+                   "growth_per_second": growth_per_second(mod, step)}
         if mod > 0.0:
             s = np.log(w) / step
             m["frequency_hz"] = float(abs(s.imag) / (2.0 * math.pi))

@@ -167,12 +167,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     from cdpr_cosim.analysis.identify import EXPERIMENTS
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
+    from cdpr_cosim.scenario.bounds import MIN_TIME
     from cdpr_cosim.scenario.validation import argument
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
     s.add_argument("scenario", help="scenario TOML file")
-    s.add_argument("--step", type=argument(positive=True, high=1e6), nargs="+", metavar="H",
+    s.add_argument("--step", type=argument(positive=True, low=MIN_TIME, high=1e6), nargs="+", metavar="H",
                    help="exchange step(s) [s] (default the scenario's)")
     s.add_argument("--algorithm", action="append", choices=list(ALGORITHMS),
                    help="coupling order (repeatable; default both)")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
+from cdpr_cosim.analysis.modes import growth_per_second
 from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["COLUMNS", "LinearPredictions"]
@@ -93,7 +94,7 @@ class LinearPredictions:
                 if derivatives is None:
                     raise ValueError(self.failure)
                 rho = float(np.abs(np.linalg.eigvals(derivatives.jacobian(H, algorithm))).max())
-                entry = {"spectral_radius": rho, "growth_per_second": rho ** (1.0 / H), "note": ""}
+                entry = {"spectral_radius": rho, "growth_per_second": growth_per_second(rho, H), "note": ""}
             except _FAILURES as exc:
                 entry = {"spectral_radius": math.nan, "growth_per_second": math.nan,
                          "note": " ".join(str(exc).split()) or type(exc).__name__}

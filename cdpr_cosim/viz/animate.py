@@ -294,6 +294,10 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
     if not t1 > t0:
         raise AnimationError(f"--to: {t1:g} s must be after --from {t0:g} s")
     partial = data.status != "completed"
+    frames = math.floor((t1 - t0) * fps / speed + 1e-9) + 1  # counted before any frame grid is allocated
+    if frames > MAX_FRAMES:
+        raise AnimationError(f"{frames:.4g} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
+                             "--speed or shorten --from/--to")
     rows, times = frame_rows(data.time, t0, t1, fps, speed, include_end=partial)
     if len(rows) > MAX_FRAMES:
         raise AnimationError(f"{len(rows)} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
