@@ -58,3 +58,21 @@ def test_the_cli_option_is_checked_and_names_itself(tmp_path: Path, capsys: pyte
     assert main(["run", str(path), "--real-time", "1e9", "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--real-time" in err and not (tmp_path / "o").exists()
+
+
+def test_a_stop_request_ends_a_long_paced_wait_at_once() -> None:
+    """A 0.5 s step at factor 0.01 waits 50 s after each step: a stop request (SIGTERM, Ctrl-C) is seen
+    within the pacer's sleep slice, not when the wait is over (#31)."""
+    import time
+
+    from cdpr_cosim.system.robot_loop import build
+
+    cosim = build(Scenario(stop_time=1.0, step=0.5, integrator_step=0.001, real_time_factor=0.01))
+    cosim.initialize()
+    t0 = time.perf_counter()
+    try:
+        results = cosim.run(should_stop=lambda: time.perf_counter() - t0 > 0.3)
+    finally:
+        cosim.close()
+    assert results.status == "interrupted"
+    assert time.perf_counter() - t0 < 2.0  # not 50 s

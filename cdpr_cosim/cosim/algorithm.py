@@ -172,7 +172,7 @@ class CoSimulation:
             progress_every = max(1, min(progress_every, chunk_steps(self.step, self.real_time_factor)))
         wall = _time.perf_counter()
         if self.real_time_factor is not None:
-            pacer = Pacer(self.real_time_factor, self.step, wall, progress_every)
+            pacer = Pacer(self.real_time_factor, self.step, wall, progress_every, should_stop)
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None

@@ -11,6 +11,7 @@ the run catches up when it can, it is never re-based). Off (factor None), the lo
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 #: the wall time one chunk of exchange steps aims at [s]
 CHUNK_WALL = 0.01
@@ -22,11 +23,19 @@ def chunk_steps(step: float, factor: float) -> int:
     return max(1, round(CHUNK_WALL * factor / step))
 
 
-class Pacer:
-    """Sleeps after each chunk until its wall-clock target (see the module docstring)."""
+#: the longest single sleep [s]: a stop request is seen within it, however long the chunk's wait
+SLEEP_SLICE = 0.05
 
-    def __init__(self, factor: float, step: float, wall0: float, chunk: int) -> None:
+
+class Pacer:
+    """Sleeps after each chunk until its wall-clock target (see the module docstring), in slices of at most
+    :data:`SLEEP_SLICE` between which ``should_stop()`` is polled: a SIGTERM or Ctrl-C ends the wait at once,
+    not when a long step's wait is over."""
+
+    def __init__(self, factor: float, step: float, wall0: float, chunk: int,
+                 should_stop: Callable[[], bool] | None = None) -> None:
         self.factor, self.step, self.wall0, self.chunk = factor, step, wall0, chunk
+        self.should_stop = should_stop
         self.chunks = 0
         self.late = 0
         self.worst_lateness = 0.0
@@ -40,7 +49,11 @@ class Pacer:
             self.late += 1
             self.worst_lateness = max(self.worst_lateness, now - target)
             return
-        time.sleep(target - now)
+        while now < target:
+            if self.should_stop is not None and self.should_stop():
+                return
+            time.sleep(min(target - now, SLEEP_SLICE))
+            now = time.perf_counter()
 
     def record(self, steps_done: int, wall_time: float) -> dict:
         """run.json's ``real_time``: the factor asked for, the one achieved (simulated over wall time), the
