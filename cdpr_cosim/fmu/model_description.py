@@ -19,7 +19,7 @@ UNITS: dict[str, dict[str, int]] = {
     "1": {}, "Hz": {"s": -1}, "rad/m": {"rad": 1, "m": -1}, "N/m": {"kg": 1, "s": -2},
     "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
     "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1}, "N.m": {"kg": 1, "m": 2, "s": -2},
-    "J": {"kg": 1, "m": 2, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "J": {"kg": 1, "m": 2, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "kg/m": {"kg": 1, "m": -1},
 }
 LOG_CATEGORIES = {
     "logEvents": "Informational messages: initialization, parameter summary",

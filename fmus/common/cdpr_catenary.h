@@ -8,7 +8,7 @@
  * arc length s from A is (H, V_lower + w s), pointing towards B; V_upper = V_lower + w L0.
  *
  * Pure functions: no allocation, no global state, thread-safe; every input (NaN, infinities, NULL) gives a status.
- * Not yet part of any FMU.
+ * Compiled into the elastic-cable plant (fmus/plant_elastic) for its catenary cables.
  */
 #ifndef CDPR_CATENARY_H
 #define CDPR_CATENARY_H

@@ -235,6 +235,26 @@ int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double X
     return forward_dynamics_at(p, X, Xd, tau, &t, Xdd);
 }
 
+int cdpr_forward_dynamics_wrench(const CdprParams *p, const double X[6], const double Xd[6],
+                                 const double wrench[CDPR_NDOF], double Xdd[CDPR_NDOF])
+{
+    double N[CDPR_NDOF], rhs[CDPR_NDOF], R[3][3];
+    MinvCtx c;
+    Trig t;
+    int k;
+
+    trig_of(X + 3, &t);
+    rotation_of(&t, R);
+    if (minv_init(p, &R[0][0], &t, &c) != 0) {
+        memset(Xdd, 0, CDPR_NDOF * sizeof(double));
+        return -1;
+    }
+    bias_of(p, &R[0][0], &t, Xd, N);
+    for (k = 0; k < CDPR_NDOF; ++k) rhs[k] = wrench[k] - N[k];
+    minv_apply(&c, rhs, Xdd);
+    return 0;
+}
+
 /* |delta| up to which trig_shifted uses the series below: their first omitted terms, delta^9 / 9! and
  * delta^10 / 10!, are below 1e-20 of the terms kept. Beyond it (fast spin or long steps) the library's sincos. */
 #define CDPR_TRIG_SHIFT_MAX 0.015625

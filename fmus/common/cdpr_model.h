@@ -82,6 +82,13 @@ void cdpr_bias_vector(const CdprParams *p, const double X[6], const double Xd[6]
 int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
                           const double tau[CDPR_NCABLES], double Xdd[CDPR_NDOF]);
 
+/* Forward dynamics under a given platform wrench (6: force [N] and moment about the CoM [N m], base frame)
+ * instead of tensions along the chords: Xdd = M^-1 (wrench - N). Added for the catenary cables of the
+ * elastic-cable plant (their force is not along the chord); it leaves the other functions' arithmetic
+ * untouched. Returns 0, or -1 when M is singular (cos(beta) = 0). */
+int cdpr_forward_dynamics_wrench(const CdprParams *p, const double X[6], const double Xd[6],
+                                 const double wrench[CDPR_NDOF], double Xdd[CDPR_NDOF]);
+
 /* The state's rate ds/dt = [Xd; Xdd] of s = [X; Xd] (12) under the tensions tau: Xdd by
  * cdpr_forward_dynamics (and its return value); ds[6..11] are zero when it fails. */
 int cdpr_state_rate(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double ds[12]);

@@ -11,10 +11,21 @@
  * t_i per cable; setting the rate alone first moves the base to the current extrapolated value, so l0 stays
  * continuous). An importer that sets both at every communication point t_k gets l0 + l0dot (t - t_k) inside
  * the step: exact for a winch at constant speed, and the tensions' outputs agree with the next step's start.
+ *
+ * Catenary cables (linear_density[i] > 0, docs/elastic_cables.md "Catenary cables"): cable i is the quasi-static
+ * elastic catenary (cdpr_catenary.h) from its attachment point (the lower end A) to its anchor (B) with the rest
+ * length l0_i, EA_i and the weight linear_density[i] g per rest length; it pulls the platform with its end force
+ * (H along the chord's horizontal projection, V_lower up), not along the chord, plus the damping force
+ * D_i (dL_i/dt - dl0_i/dt) / l0_i along the chord while the chord is longer than l0_i (as the straight law; cut
+ * so that the total never pushes along the chord). The
+ * platform wrench is the sum of the forces and their moments R b_i x f_i (cdpr_forward_dynamics_wrench). Each
+ * cable's Newton starts from its last accepted solution (H, V_lower), kept in private_r (part of the FMU state),
+ * updated by Co-Simulation steps only. With every linear_density 0 the straight-cable code runs unchanged.
  */
 #include <math.h>
 #include <string.h>
 
+#include "cdpr_catenary.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
 #include "fmu_instance.h"
@@ -25,12 +36,20 @@
 #define BASE(d, i) ((d)->private_r[(i)])
 #define RATE(d, i) ((d)->private_r[NC + (i)])
 #define SINCE(d, i) ((d)->private_r[2 * NC + (i)])
+/* the catenary warm starts: H and V_lower of cable i at warm[i], warm[NC + i] (private_r + 3 NC) */
+#define WARM(d) ((d)->private_r + 3 * NC)
 
-typedef char private_reals_fit[N_PRIVATE_REAL_ALLOC >= 3 * NC ? 1 : -1];
+typedef char private_reals_fit[N_PRIVATE_REAL_ALLOC >= 5 * NC ? 1 : -1];
 
 typedef struct {
-    double EA[NC], D[NC];
+    double EA[NC], D[NC], rho[NC];
+    int catenary; /* 1 when some linear_density > 0 */
 } Cables;
+
+/* A failed catenary: the cable and the solver's status. */
+typedef struct {
+    int cable, status;
+} CatenaryFailure;
 
 static void load_state(const ModelData *d, double s[NX]) {
     int k;
@@ -42,7 +61,10 @@ static void load_cables(const ModelData *d, Cables *c) {
     for (i = 0; i < NC; i++) {
         c->EA[i] = d->r[VRA_STIFFNESS[i]];
         c->D[i] = d->r[VRA_DAMPING[i]];
+        c->rho[i] = d->r[VRA_LINEAR_DENSITY[i]];
     }
+    c->catenary = 0;
+    for (i = 0; i < NC; i++) c->catenary |= c->rho[i] > 0.0;
 }
 
 /* The rest lengths and their rates at the time d->time + offset (see the file comment). */
@@ -72,6 +94,73 @@ static int rest_lengths_valid(const double l0[NC]) {
     return 1;
 }
 
+/* The cables' forces on the platform of the state s: the wrench (6, about the CoM, base frame), the force
+ * magnitudes tau [N] and the sags [m] (0 for a straight cable); warm (2 NC) the catenaries' warm starts, updated.
+ * Returns 0, -1 (a degenerate cable) or -3 (a catenary without solution, *fail says which). */
+static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
+                        const double l0d[NC], double warm[2 * NC], double wrench[6], double tau[NC],
+                        double sag[NC], CatenaryFailure *fail) {
+    double L[NC], Ld[NC], R[3][3], kv[NC];
+    int i, k, bad;
+    bad = cdpr_cable_length_rates(p, s, s + 6, L, Ld);
+    elastic_tensions(c, L, Ld, l0, l0d, kv);
+    cdpr_rotation(s + 3, R);
+    for (k = 0; k < 6; k++) wrench[k] = 0.0;
+    if (bad != 0) return -1;
+    for (i = 0; i < NC; i++) {
+        double r[3], dv[3], u[3], f[3];
+        for (k = 0; k < 3; k++) r[k] = R[k][0] * p->attach[i][0] + R[k][1] * p->attach[i][1] + R[k][2] * p->attach[i][2];
+        for (k = 0; k < 3; k++) dv[k] = p->anchor[i][k] - s[k] - r[k];
+        for (k = 0; k < 3; k++) u[k] = dv[k] / L[i];
+        sag[i] = 0.0;
+        if (c->rho[i] > 0.0) {
+            cdpr_catenary_result cr;
+            double span = sqrt(dv[0] * dv[0] + dv[1] * dv[1]), w0[2], damp, along;
+            int status;
+            w0[0] = warm[i];
+            w0[1] = warm[NC + i];
+            status = cdpr_catenary_solve(span, dv[2], l0[i], c->EA[i], c->rho[i], p->g, w0, &cr);
+            if (status != CDPR_CATENARY_OK) {
+                fail->cable = i;
+                fail->status = status;
+                return -3;
+            }
+            warm[i] = cr.H;
+            warm[NC + i] = cr.V_lower;
+            f[0] = span > 0.0 ? cr.H * dv[0] / span : 0.0;
+            f[1] = span > 0.0 ? cr.H * dv[1] / span : 0.0;
+            f[2] = cr.V_lower;
+            damp = L[i] > l0[i] ? c->D[i] * (Ld[i] - l0d[i]) / l0[i] : 0.0; /* as the straight law: taut only */
+            along = f[0] * u[0] + f[1] * u[1] + f[2] * u[2];
+            if (damp < -along) damp = -along; /* the damping never makes the cable push along its chord */
+            for (k = 0; k < 3; k++) f[k] += damp * u[k];
+            tau[i] = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+            sag[i] = cr.sag;
+        } else {
+            for (k = 0; k < 3; k++) f[k] = kv[i] * u[k];
+            tau[i] = kv[i];
+        }
+        for (k = 0; k < 3; k++) wrench[k] += f[k];
+        wrench[3] += r[1] * f[2] - r[2] * f[1];
+        wrench[4] += r[2] * f[0] - r[0] * f[2];
+        wrench[5] += r[0] * f[1] - r[1] * f[0];
+    }
+    return 0;
+}
+
+/* ds/dt of the state s with catenary cables (cable_wrench's arguments and return values). */
+static int catenary_rate(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
+                         const double l0d[NC], double warm[2 * NC], double ds[NX], CatenaryFailure *fail) {
+    double wrench[6], tau[NC], sag[NC];
+    int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, sag, fail);
+    for (k = 0; k < 6; k++) ds[k] = s[6 + k];
+    if (status != 0) {
+        for (k = 6; k < NX; k++) ds[k] = 0.0;
+        return status;
+    }
+    return cdpr_forward_dynamics_wrench(p, s, s + 6, wrench, ds + 6);
+}
+
 /* ds/dt of the state s under the rest lengths l0, l0d; tau receives the tensions. -1: a degenerate cable or the
  * Euler-angle singularity (as cdpr_state_rate). */
 static int elastic_rate(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
@@ -82,13 +171,33 @@ static int elastic_rate(const CdprParams *p, const Cables *c, const double s[NX]
     return cdpr_state_rate(p, s, tau, ds);
 }
 
+/* rk4_step with catenary cables: -3 when a stage's catenary has no solution (*fail says which). */
+static int rk4_catenary(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
+                        double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
+    static const double at[4] = {0.0, 0.5, 0.5, 1.0};
+    double k[4][NX], tmp[NX], l0[NC], l0d[NC];
+    int stage, j, status, bad = 0;
+    for (stage = 0; stage < 4; stage++) {
+        for (j = 0; j < NX; j++) tmp[j] = stage == 0 ? s[j] : s[j] + at[stage] * dt * k[stage - 1][j];
+        rest_lengths_at(d, t0 + at[stage] * dt, l0, l0d);
+        if (!rest_lengths_valid(l0)) return -2;
+        status = catenary_rate(p, c, tmp, l0, l0d, warm, k[stage], fail);
+        if (status == -3) return -3;
+        bad |= status;
+    }
+    for (j = 0; j < NX; j++) out[j] = s[j] + dt / 6.0 * (k[0][j] + 2.0 * k[1][j] + 2.0 * k[2][j] + k[3][j]);
+    for (j = 0; j < NX; j++) bad |= !isfinite(out[j]);
+    return bad ? -1 : 0;
+}
+
 /* One RK4 step of length dt from the state s at the time d->time + t0: the stages at t0, t0 + dt/2, t0 + dt/2,
  * t0 + dt see the rest lengths of those times. Returns 0, -1 (dynamics undefined or a non-finite result) or -2 (a rest length
  * <= 0 at a stage). */
 static int rk4_step(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
-                    double dt, double out[NX]) {
+                    double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
     double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], l0[NC], l0d[NC], tau[NC];
     int k, bad;
+    if (c->catenary) return rk4_catenary(d, p, c, s, t0, dt, warm, fail, out);
     rest_lengths_at(d, t0, l0, l0d);
     if (!rest_lengths_valid(l0)) return -2;
     bad = elastic_rate(p, c, s, l0, l0d, k1, tau);
@@ -159,6 +268,13 @@ ModelStatus model_initialize(ModelInstance *inst) {
             fmu_log(inst, MODEL_ERROR, "logStatusError", "input 'rest_length[%d]' = %g m must be > 0", i + 1, l0);
             return MODEL_ERROR;
         }
+        if (!(d->r[VRA_LINEAR_DENSITY[i]] >= 0.0 && isfinite(d->r[VRA_LINEAR_DENSITY[i]]))) {
+            fmu_log(inst, MODEL_ERROR, "logStatusError",
+                    "parameter 'linear_density[%d]' = %g kg/m must be >= 0 and finite (0: a straight cable)", i + 1,
+                    d->r[VRA_LINEAR_DENSITY[i]]);
+            return MODEL_ERROR;
+        }
+        WARM(d)[i] = WARM(d)[NC + i] = NAN; /* no warm start yet */
         BASE(d, i) = l0;
         RATE(d, i) = d->r[VRA_REST_LENGTH_RATE[i]];
         SINCE(d, i) = d->time;
@@ -166,6 +282,15 @@ ModelStatus model_initialize(ModelInstance *inst) {
     for (k = 0; k < 6; k++) {
         d->r[STATE_VRS[k]] = d->r[pose0[k]];
         d->r[STATE_VRS[6 + k]] = 0.0;
+    }
+    {   /* the catenaries at the start pose: the first warm starts (a failure is the first step's Discard) */
+        Cables c;
+        CatenaryFailure fail;
+        double s[NX], l0[NC], l0d[NC], wrench[6], tau[NC], sag[NC];
+        load_cables(d, &c);
+        load_state(d, s);
+        rest_lengths_at(d, 0.0, l0, l0d);
+        if (c.catenary) (void)cable_wrench(&p, &c, s, l0, l0d, WARM(d), wrench, tau, sag, &fail);
     }
     {   /* beyond |lambda dt| of about 2.78 RK4 is unstable (docs/elastic_cables.md, "Step size") */
         double X[6], lambda;
@@ -186,7 +311,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
 ModelStatus model_update(ModelInstance *inst) {
     CdprParams p;
     Cables c;
-    double s[NX], L[NC], Ld[NC], l0[NC], l0d[NC], tau[NC];
+    double s[NX], L[NC], Ld[NC], l0[NC], l0d[NC], tau[NC], sag[NC];
     int i, invalid[NC];
     ModelStatus status = MODEL_OK;
     cdpr_params_cached(&inst->d, &p);
@@ -205,10 +330,25 @@ ModelStatus model_update(ModelInstance *inst) {
         }
     }
     elastic_tensions(&c, L, Ld, l0, l0d, tau);
+    for (i = 0; i < NC; i++) sag[i] = 0.0;
+    if (c.catenary) { /* from the warm starts, which only Co-Simulation steps update */
+        double warm[2 * NC], wrench[6];
+        CatenaryFailure fail;
+        memcpy(warm, WARM(&inst->d), sizeof warm);
+        if (cable_wrench(&p, &c, s, l0, l0d, warm, wrench, tau, sag, &fail) != 0) {
+            status = MODEL_WARNING;
+            fmu_log(inst, MODEL_WARNING, "logStatusWarning",
+                    "t = %g: the catenary of cable %d has no solution (%s): the tensions are reported as 0 N and "
+                    "the next step will be discarded", inst->d.time, fail.cable + 1,
+                    cdpr_catenary_status_message(fail.status));
+            for (i = 0; i < NC; i++) tau[i] = sag[i] = 0.0;
+        }
+    }
     for (i = 0; i < NC; i++) {
         inst->d.r[VRA_CABLE_LENGTH[i]] = L[i];
         inst->d.r[VRA_CABLE_LENGTH_RATE[i]] = Ld[i];
         inst->d.r[VRA_TENSION[i]] = invalid[i] ? 0.0 : tau[i];
+        inst->d.r[VRA_SAG[i]] = invalid[i] ? 0.0 : sag[i];
     }
     return status;
 }
@@ -227,11 +367,24 @@ ModelStatus model_derivatives(ModelInstance *inst) {
                 inst->d.time);
         return MODEL_ERROR;
     }
-    if (elastic_rate(&p, &c, s, l0, l0d, ds, tau) != 0) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError",
-                "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
-                inst->d.time, s[4]);
-        return MODEL_ERROR;
+    {
+        double warm[2 * NC];
+        CatenaryFailure fail = {0, 0};
+        int status;
+        memcpy(warm, WARM(&inst->d), sizeof warm); /* read only: Co-Simulation steps update the warm starts */
+        status = c.catenary ? catenary_rate(&p, &c, s, l0, l0d, warm, ds, &fail)
+                            : elastic_rate(&p, &c, s, l0, l0d, ds, tau);
+        if (status == -3) {
+            fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: derivatives undefined: the catenary of cable %d "
+                    "has no solution (%s)", inst->d.time, fail.cable + 1, cdpr_catenary_status_message(fail.status));
+            return MODEL_ERROR;
+        }
+        if (status != 0) {
+            fmu_log(inst, MODEL_ERROR, "logStatusError",
+                    "t = %g: derivatives undefined (beta = %g at the Euler-angle singularity, or a zero-length cable)",
+                    inst->d.time, s[4]);
+            return MODEL_ERROR;
+        }
     }
     for (k = 0; k < NX; k++) inst->d.r[DERIVATIVE_VRS[k]] = ds[k];
     return MODEL_OK;
@@ -240,8 +393,9 @@ ModelStatus model_derivatives(ModelInstance *inst) {
 ModelStatus model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
     Cables c;
-    double s[NX], next[NX];
+    double s[NX], next[NX], warm[2 * NC];
     double dt, t0 = inst->d.time; /* for the log lines */
+    CatenaryFailure fail = {0, 0};
     long n, step;
     int k, status;
     n = fmu_substeps(inst, h, inst->d.r[VR_INTEGRATOR_STEP]);
@@ -250,8 +404,15 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     cdpr_params_cached(&inst->d, &p);
     load_cables(&inst->d, &c);
     load_state(&inst->d, s);
+    memcpy(warm, WARM(&inst->d), sizeof warm);
     for (step = 0; step < n; step++) {
-        status = rk4_step(&inst->d, &p, &c, s, (double)step * dt, dt, next);
+        status = rk4_step(&inst->d, &p, &c, s, (double)step * dt, dt, warm, &fail, next);
+        if (status == -3) {
+            fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
+                    "fmi2DoStep: the step from t = %.17g cannot be taken: the catenary of cable %d has no solution "
+                    "(%s); the state is unchanged", t0, fail.cable + 1, cdpr_catenary_status_message(fail.status));
+            return MODEL_DISCARD;
+        }
         if (status == -2) {
             fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
                     "fmi2DoStep: the step from t = %.17g cannot be taken: a rest length is not > 0 within it "
@@ -268,6 +429,7 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
         memcpy(s, next, sizeof s);
     }
     for (k = 0; k < NX; k++) inst->d.r[STATE_VRS[k]] = s[k];
+    memcpy(WARM(&inst->d), warm, sizeof warm);
     return MODEL_OK;
 }
 
