@@ -182,6 +182,16 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
     params = dict(robot.geometry.fmu_parameters())
     for i, (ea, d) in enumerate(zip(robot.drivetrain.stiffness, robot.drivetrain.damping, strict=True), start=1):
         params.update({f"stiffness[{i}]": ea, f"damping[{i}]": d})
+    if robot.drivetrain.catenary:  # its own static start: rest lengths and alpha, beta (docs/elastic_cables.md)
+        from cdpr_cosim.fmu.build import load_spec
+        from cdpr_cosim.model.equilibrium import require_equilibrium
+        from cdpr_cosim.system.drivetrain import catenary_start
+
+        start = catenary_start(robot.geometry, robot.drivetrain,
+                               require_equilibrium(robot.geometry, *load_spec("cdpr_plant_elastic").equilibrium_at))
+        params.update(dict(zip(("x0", "y0", "z0", "alpha0", "beta0", "gamma0"), map(float, start.pose), strict=True)))
+        for i, (l0, rho) in enumerate(zip(start.rest_lengths, robot.drivetrain.linear_density, strict=True), start=1):
+            params.update({f"rest_length[{i}]": float(l0), f"linear_density[{i}]": float(rho)})
     params.update(parse_params(args.param, "cdpr_plant_elastic"))
     print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params))
     return 0

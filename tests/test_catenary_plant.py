@@ -252,3 +252,82 @@ def test_the_default_is_the_straight_cable(make, elastic: PlantFMU) -> None:
     assert elastic.starts["linear_density[1]"] == 0.0
     out = make().initialize()
     assert out.get(SAG).tolist() == [0.0] * N and not out.warnings()
+
+
+# ---------------------------------------------------------------------------------------------- robot files
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _robot(cables: dict, overrides: dict | None = None):  # noqa: ANN202 (a scenario.robot.Robot)
+    import tomllib
+
+    from cdpr_cosim.scenario.robot import parse_robot
+
+    data = tomllib.loads((ROOT / "robots" / "paper_elastic.toml").read_text())
+    data["cables"] = cables
+    data["cable"] = [{**c, **(overrides or {}).get(i, {})} for i, c in enumerate(data["cable"])]
+    return parse_robot(data, "r.toml")
+
+
+def test_the_catenary_robot_file_and_its_overrides() -> None:
+    from cdpr_cosim.scenario.drivetrain import STEEL_ROPE_DENSITY
+    from cdpr_cosim.scenario.robot import load_robot
+
+    robot = load_robot(ROOT / "robots" / "paper_catenary.toml")
+    d = robot.drivetrain
+    assert robot.elastic and d.catenary and d.linear_density == (0.07,) * N and d.stiffness == (1e6,) * N
+    other = _robot({"model": "catenary"}, {1: {"linear_density": 0.02}}).drivetrain
+    assert other.linear_density == (STEEL_ROPE_DENSITY, 0.02, STEEL_ROPE_DENSITY, STEEL_ROPE_DENSITY)
+    assert _robot({"model": "elastic"}).drivetrain.linear_density == (0.0,) * N
+
+
+@pytest.mark.parametrize(("cables", "overrides", "message"), [
+    ({"model": "catenary", "linear_density": -0.07}, None, "cables.linear_density"),
+    ({"model": "catenary", "linear_density": 0.0}, None, "cables.linear_density"),
+    ({"model": "elastic", "linear_density": 0.07}, None, "a straight elastic cable has no weight"),
+    ({"model": "elastic"}, {2: {"linear_density": 0.07}}, "cable[2].linear_density: only for catenary"),
+])
+def test_catenary_keys_are_refused_where_they_do_not_apply(cables: dict, overrides: dict | None,
+                                                           message: str) -> None:
+    from cdpr_cosim.scenario.robot import RobotError
+    from cdpr_cosim.scenario.validation import ScenarioError
+
+    with pytest.raises((RobotError, ScenarioError), match=message.replace("[", r"\[").replace("]", r"\]")):
+        _robot(cables, overrides)
+
+
+def test_the_system_starts_the_plant_at_the_catenary_equilibrium() -> None:
+    from cdpr_cosim.system.drivetrain import catenary_start, drivetrain_instances, elastic_plant_parameters
+
+    robot = _robot({"model": "catenary", "stiffness": EA, "damping": D, "linear_density": STEEL})
+    eq = require_equilibrium(robot.geometry, 1.0, 1.0, 1.0, 0.0)
+    params = elastic_plant_parameters(robot.geometry, robot.drivetrain, eq, 5e-4)
+    start = catenary_start(robot.geometry, robot.drivetrain, eq)
+    assert [params[k] for k in POSE0] == start.pose.tolist() and params["alpha0"] != float(eq.pose[3])
+    assert [params[k] for k in REST] == start.rest_lengths.tolist() and [params[k] for k in RHO] == [STEEL] * N
+    instances, _ = drivetrain_instances(robot.geometry, robot.drivetrain, eq)
+    winches = {i.name: i.parameters for i in instances if i.name.startswith("winch")}
+    assert [winches[f"winch{i}"]["rest_length_start"] for i in range(1, N + 1)] == start.rest_lengths.tolist()
+    assert [winches[f"winch{i}"]["tension"] for i in range(1, N + 1)] == start.tensions.tolist()
+
+
+def test_export_refuses_a_density_without_its_start_and_exports_the_robot(tmp_path: Path,
+                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from fmpy import read_model_description
+
+    from cdpr_cosim import cli
+
+    assert cli.main(["export", "plant_elastic", "--out", str(tmp_path / "a.fmu"), "--param",
+                     "linear_density[1]=0.07"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "linear_density[1] > 0" in err[0] and "export plant --robot FILE" in err[0], err
+    assert not (tmp_path / "a.fmu").exists()
+    out = tmp_path / "catenary.fmu"
+    assert cli.main(["export", "plant", "--robot", str(ROOT / "robots" / "paper_catenary.toml"), "--out",
+                     str(out)]) == 0
+    starts = {v.name: v.start for v in read_model_description(str(out)).modelVariables}
+    e = _equilibrium(STEEL)
+    assert float(starts["linear_density[3]"]) == STEEL
+    np.testing.assert_allclose([float(starts[k]) for k in POSE0], e.pose, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose([float(starts[k]) for k in REST], e.rest_lengths, rtol=1e-12)

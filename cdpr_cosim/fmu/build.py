@@ -140,10 +140,22 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
         if value is None:
             raise BuildError(f"{spec.model_identifier}: no {var.start} value for '{var.name}'")
         starts[var.name] = float(overrides.get(var.name, value))
+    _refuse_catenary_defaults(spec, starts, overrides)
     for var in spec.variables:  # after the stiffnesses they depend on (overrides included)
         if var.start == "equilibrium_rest_length":
             starts[var.name] = float(overrides.get(var.name, _rest_length(spec, var.name, starts, equilibrium_values)))
     return {var.name: starts[var.name] for var in spec.variables if var.name in starts}
+
+
+def _refuse_catenary_defaults(spec: ModelSpec, starts: Mapping[str, float], overrides: Mapping[str, float]) -> None:
+    """A catenary cable (``linear_density[i]`` > 0) rests at other rest lengths and angles than the straight
+    cables' equilibrium start values: refused unless the rest lengths and the start pose are given too."""
+    dense = [k for k, v in starts.items() if k.startswith("linear_density[") and v > 0.0]
+    needed = [v.name for v in spec.variables if v.start == "equilibrium_rest_length" or
+              (v.start == "equilibrium" and v.name.endswith("0"))]
+    if dense and not all(name in overrides for name in needed):
+        raise BuildError(f"{spec.model_identifier}: {dense[0]} > 0 (a catenary cable) has its own static start; "
+                         "export it with 'cdpr-cosim export plant --robot FILE' ([cables] model = \"catenary\")")
 
 
 def _equilibrium_chords(geometry: Geometry, eq: Equilibrium) -> dict[str, float]:

@@ -4,9 +4,10 @@ tension loop (drive) of every cable (docs/robots.md, "Cables, winches and drives
 ::
 
     [cables]
-    model = "elastic"      # "rigid" (default: the paper's ideal tension source) or "elastic"
-    stiffness = 1.0e6      # EA [N] of every cable (elastic)
-    damping = 50.0         # D [N s] (elastic)
+    model = "elastic"      # "rigid" (default: the paper's ideal tension source), "elastic" or "catenary"
+    stiffness = 1.0e6      # EA [N] of every cable (elastic, catenary)
+    damping = 50.0         # D [N s] (elastic, catenary)
+    linear_density = 0.07  # [kg/m] (catenary only; default STEEL_ROPE_DENSITY)
 
     [winch]                # the winch FMU's parameters (fmus/winch/variables.toml) for every cable
     drum_radius = 0.05
@@ -15,7 +16,7 @@ tension loop (drive) of every cable (docs/robots.md, "Cables, winches and drives
     stretch_damping = 150.0
 
     [[cable]]              # ... and each cable may override any of them:
-    stiffness = 1.2e6
+    stiffness = 1.2e6      # (and linear_density, catenary cables)
     winch = { drum_radius = 0.04 }
 
 A rigid robot has no ``[winch]`` or ``[drive]`` (nothing drives its cables but the ideal tension source). The
@@ -32,14 +33,18 @@ from functools import cache
 
 from cdpr_cosim.scenario.validation import ScenarioError, check_keys, expect_number, expect_string, expect_table
 
-__all__ = ["CABLE_MODELS", "CABLE_OVERRIDES", "DRIVETRAIN_KEYS", "Drivetrain", "cable_defaults", "drivetrain_names",
-           "parse_drivetrain", "settable_parameters"]
+__all__ = ["CABLE_MODELS", "CABLE_OVERRIDES", "DRIVETRAIN_KEYS", "STEEL_ROPE_DENSITY", "Drivetrain", "cable_defaults",
+           "drivetrain_names", "parse_drivetrain", "settable_parameters"]
 
-CABLE_MODELS = ("rigid", "elastic")
+CABLE_MODELS = ("rigid", "elastic", "catenary")
+#: the default linear density of a catenary cable [kg/m]: a 4 mm galvanized steel wire rope of the 7x7 / 7x19
+#: class (about 0.06 .. 0.08 kg/m in manufacturers' tables)
+STEEL_ROPE_DENSITY = 0.07
+MAX_DENSITY = 100.0
 #: the top-level tables of a robot file read here
 DRIVETRAIN_KEYS = ("cables", "winch", "drive")
 #: the keys a [[cable]] entry may give to override them
-CABLE_OVERRIDES = ("stiffness", "damping", "winch", "drive")
+CABLE_OVERRIDES = ("stiffness", "damping", "linear_density", "winch", "drive")
 #: the FMU parameters the system derives from the start pose (not settable in a robot file)
 DERIVED = {"cdpr_winch": ("rest_length_start",), "cdpr_drive": ()}
 MAX_STIFFNESS = 1e12
@@ -54,11 +59,12 @@ class Drivetrain:
     """A robot's cables, winches and drives, per cable (tuples of length n).
 
     Attributes:
-        model: ``"rigid"`` or ``"elastic"``.
+        model: ``"rigid"``, ``"elastic"`` or ``"catenary"`` (elastic cables with weight).
         stiffness: EA of each cable [N] (elastic).
         damping: D of each cable [N s] (elastic).
         winch: each cable's winch FMU parameters given in the file (the FMU's defaults for the rest).
         drive: each cable's drive FMU parameters given in the file.
+        linear_density: each cable's mass per rest length [kg/m] (catenary; 0 for the others).
     """
 
     model: str
@@ -66,10 +72,17 @@ class Drivetrain:
     damping: tuple[float, ...]
     winch: tuple[dict[str, float], ...]
     drive: tuple[dict[str, float], ...]
+    linear_density: tuple[float, ...] = ()
 
     @property
     def elastic(self) -> bool:
-        return self.model == "elastic"
+        """Driven by winches through drives on the elastic-cable plant (elastic and catenary cables)."""
+        return self.model in ("elastic", "catenary")
+
+    @property
+    def catenary(self) -> bool:
+        """Cables with weight: quasi-static catenaries in the elastic-cable plant."""
+        return self.model == "catenary"
 
 
 def drivetrain_names(ncables: int) -> tuple[str, ...]:
@@ -119,11 +132,11 @@ def parse_drivetrain(data: dict, cables: list[dict], where: Callable[[str], str]
     """The ``[cables]``, ``[winch]`` and ``[drive]`` tables of a robot file and its [[cable]] entries'
     overrides (``cables``: the entries, in order), checked."""
     table = expect_table(data.get("cables", {}), where("cables"))
-    check_keys(table, ("model", "stiffness", "damping"), where("cables"))
+    check_keys(table, ("model", "stiffness", "damping", "linear_density"), where("cables"))
     model = expect_string(table.get("model", "rigid"), where("cables.model"), CABLE_MODELS)
     n = len(cables)
     if model == "rigid":
-        for key in ("stiffness", "damping"):
+        for key in ("stiffness", "damping", "linear_density"):
             if key in table:
                 raise ScenarioError(f"{where(f'cables.{key}')}: a rigid cable has no {key} (model = \"elastic\")")
         for key in ("winch", "drive"):
@@ -135,7 +148,7 @@ def parse_drivetrain(data: dict, cables: list[dict], where: Callable[[str], str]
                 if key in cable:
                     raise ScenarioError(f"{where(f'cable[{i}].{key}')}: only for elastic cables ([cables] model = "
                                         "\"elastic\")")
-        return Drivetrain(model, (), (), ({},) * n, ({},) * n)
+        return Drivetrain(model, (), (), ({},) * n, ({},) * n, ())
 
     def stiffness(value: object, key: str) -> float:
         return expect_number(value, where(key), positive=True, high=MAX_STIFFNESS)
@@ -143,15 +156,31 @@ def parse_drivetrain(data: dict, cables: list[dict], where: Callable[[str], str]
     def damping(value: object, key: str) -> float:
         return expect_number(value, where(key), nonneg=True, high=MAX_STIFFNESS)
 
+    if model == "elastic":
+        if "linear_density" in table:
+            raise ScenarioError(f"{where('cables.linear_density')}: a straight elastic cable has no weight; give "
+                                "[cables] model = \"catenary\"")
+        for i, cable in enumerate(cables):
+            if "linear_density" in cable:
+                raise ScenarioError(f"{where(f'cable[{i}].linear_density')}: only for catenary cables ([cables] "
+                                    "model = \"catenary\")")
+
+    def density(value: object, key: str) -> float:
+        return expect_number(value, where(key), positive=True, high=MAX_DENSITY)
+
     default_ea, default_d = cable_defaults()
     ea = stiffness(table.get("stiffness", default_ea), "cables.stiffness")
     d = damping(table.get("damping", default_d), "cables.damping")
     winch = _fmu_values(data.get("winch", {}), "cdpr_winch", where("winch"))
     drive = _fmu_values(data.get("drive", {}), "cdpr_drive", where("drive"))
-    eas, ds, winches, drives = [], [], [], []
+    rho = density(table.get("linear_density", STEEL_ROPE_DENSITY), "cables.linear_density") if model == "catenary" \
+        else 0.0
+    eas, ds, winches, drives, rhos = [], [], [], [], []
     for i, cable in enumerate(cables):
+        rhos.append(density(cable["linear_density"], f"cable[{i}].linear_density") if "linear_density" in cable
+                    else rho)
         eas.append(stiffness(cable["stiffness"], f"cable[{i}].stiffness") if "stiffness" in cable else ea)
         ds.append(damping(cable["damping"], f"cable[{i}].damping") if "damping" in cable else d)
         winches.append({**winch, **_fmu_values(cable.get("winch", {}), "cdpr_winch", where(f"cable[{i}].winch"))})
         drives.append({**drive, **_fmu_values(cable.get("drive", {}), "cdpr_drive", where(f"cable[{i}].drive"))})
-    return Drivetrain(model, tuple(eas), tuple(ds), tuple(winches), tuple(drives))
+    return Drivetrain(model, tuple(eas), tuple(ds), tuple(winches), tuple(drives), tuple(rhos))
