@@ -171,6 +171,26 @@ def test_the_force_is_not_along_the_chord(make) -> None:
     assert abs(along[2] - GEOM.mass * GEOM.g) > 1e-2 or np.abs(along[[0, 1, 3, 4, 5]]).max() > 1e-2
 
 
+def test_model_exchange_derivatives_match_the_numpy_state_rate(make) -> None:
+    import ctypes
+
+    inst = make(kind="ME")
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.set(dict.fromkeys(RHO, STEEL))
+    inst.fmu.enterInitializationMode()
+    inst.fmu.exitInitializationMode()
+    inst.fmu.enterContinuousTimeMode()
+    e = _equilibrium(STEEL)
+    state = e.pose.tolist() + [0.01, -0.02, 0.03, 0.1, -0.05, 0.02]
+    l0, l0d = e.rest_lengths - 2e-4, np.array([0.01, -0.02, 0.0, 0.005])
+    inst.fmu.setContinuousStates((ctypes.c_double * 12)(*state), 12)
+    inst.set({**dict(zip(REST, l0, strict=True)), **dict(zip(RATE, l0d, strict=True))})
+    derivatives = (ctypes.c_double * 12)()
+    assert inst.fmu.getDerivatives(derivatives, 12) == 0
+    want = cp.state_rate(GEOM, cp.CatenaryCables.uniform(N, EA, D, STEEL), state, l0, l0d)
+    np.testing.assert_allclose(np.array(derivatives[:]), want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+
+
 @pytest.mark.parametrize("value", [-0.01, math.inf])
 def test_a_bad_density_is_refused_naming_it(make, value: float) -> None:
     inst = make()
@@ -331,3 +351,24 @@ def test_export_refuses_a_density_without_its_start_and_exports_the_robot(tmp_pa
     assert float(starts["linear_density[3]"]) == STEEL
     np.testing.assert_allclose([float(starts[k]) for k in POSE0], e.pose, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose([float(starts[k]) for k in REST], e.rest_lengths, rtol=1e-12)
+
+
+def test_the_papers_move_through_winches_and_catenary_cables() -> None:
+    """scenarios/catenary_damped.toml: the sway-damping law (its model: straight massless cables) through
+    drives and winches on steel catenaries reaches the end within a millimetre and damps the sway."""
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "catenary_damped.toml")
+    results = simulate(sc)
+    assert results.status == "completed", results.reason
+    error = np.linalg.norm(results.stack(["plant.x", "plant.y", "plant.z"])[-1] - np.array(sc.end[:3]))
+    hold = results.time >= sc.stop_time - 5.0
+    sway = max(np.ptp(results["plant.alpha"][hold]), np.ptp(results["plant.beta"][hold])) / 2
+    sags = results.stack([f"plant.sag[{i}]" for i in range(1, N + 1)])
+    print(f"\ncatenary_damped: final error {error * 1e3:.3f} mm, sway over the last 5 s {np.degrees(sway):.2e} deg, "
+          f"largest sags {np.round(sags.max(axis=0) * 1e3, 1)} mm")
+    assert error < 1e-3 and np.degrees(sway) < 0.05
+    assert sags.max() > 0.01  # the catenaries are in the loop (cable 3 sags by centimetres)
+    tensions = results.stack([f"plant.tension[{i}]" for i in range(1, N + 1)])
+    assert tensions.min() >= 1.0 and tensions.max() <= 500.0
