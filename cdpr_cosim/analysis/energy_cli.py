@@ -61,8 +61,11 @@ def _cmd_energy(args: argparse.Namespace) -> int:
     if robot is None or not robot.elastic:
         raise UserError(f"{run_dir}: the run's robot has rigid cables (an ideal tension source): no motors, drums "
                         "or cable strain to account for")
-    results = read_results(results_file(record, run_dir))
     d = robot.drivetrain
+    if d.catenary:
+        raise UserError(f"{run_dir}: the run's cables sag (catenary): the budget models straight elastic cables "
+                        "(their strain energy EA (L - l0)^2 / 2 l0)")
+    results = read_results(results_file(record, run_dir))
     inertia = [winch_inertia(winch_parameters(d, i)) for i in range(robot.ncables)]
     try:
         b = budget(results, plant_geometry(sc), np.array(d.stiffness), np.array(d.damping), np.array(inertia))
