@@ -243,19 +243,34 @@ def plant(plant_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> PlantFMU
     return PlantFMU(plant_fmu, unzipdir)
 
 
+def extracted_fmu(name: str, tmp: pytest.TempPathFactory) -> PlantFMU:
+    """The project's FMU ``name`` (a model identifier) as ``fmu_path`` builds it, extracted into a fresh
+    temporary directory (the loader works for any of the project's FMI 2.0 Co-Simulation FMUs)."""
+    archive = Path(fmu_path(name))
+    return PlantFMU(archive, Path(fmpy.extract(str(archive), str(tmp.mktemp(name)))))
+
+
 @pytest.fixture
-def make_instance(plant: PlantFMU):
-    """Factory of plant instances, ``make_instance(kind="CS", name="plant", ...)``; all freed at teardown."""
+def instances():
+    """Factory of instances of any extracted FMU, ``instances(fmu, name=..., kind="CS", logging_on=False)``;
+    all freed at teardown."""
     created: list[Instance] = []
 
-    def factory(kind: str = "CS", name: str = "plant", logging_on: bool = False) -> Instance:
-        inst = Instance(plant, kind=kind, name=name, logging_on=logging_on)
+    def factory(fmu: PlantFMU, name: str = "instance", kind: str = "CS", logging_on: bool = False) -> Instance:
+        inst = Instance(fmu, kind=kind, name=name, logging_on=logging_on)
         created.append(inst)
         return inst
 
     yield factory
     for inst in created:
         inst.free()
+
+
+@pytest.fixture
+def make_instance(plant: PlantFMU, instances):  # noqa: ANN001
+    """Factory of plant instances, ``make_instance(kind="CS", name="plant", ...)``; all freed at teardown."""
+    return lambda kind="CS", name="plant", logging_on=False: instances(plant, name=name, kind=kind,
+                                                                       logging_on=logging_on)
 
 
 @pytest.fixture(scope="session")

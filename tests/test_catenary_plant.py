@@ -11,7 +11,7 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
-from conftest import FMI2_DISCARD, FMI2_ERROR, STATE_NAMES, Instance, PlantFMU
+from conftest import FMI2_DISCARD, FMI2_ERROR, STATE_NAMES, Instance, PlantFMU, extracted_fmu
 
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.model import catenary_plant as cp
@@ -35,22 +35,12 @@ STEEL = 0.07  # kg/m, a 4 mm steel wire rope
 
 @pytest.fixture(scope="module")
 def elastic(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    archive = Path(fmu_path("cdpr_plant_elastic"))
-    return PlantFMU(archive, Path(fmpy.extract(str(archive), str(tmp_path_factory.mktemp("catenary")))))
+    return extracted_fmu("cdpr_plant_elastic", tmp_path_factory)
 
 
 @pytest.fixture
-def make(elastic: PlantFMU):
-    created: list[Instance] = []
-
-    def factory(name: str = "catenary", kind: str = "CS") -> Instance:
-        inst = Instance(elastic, kind=kind, name=name)
-        created.append(inst)
-        return inst
-
-    yield factory
-    for inst in created:
-        inst.free()
+def make(elastic: PlantFMU, instances):  # noqa: ANN001
+    return lambda name="catenary", kind="CS": instances(elastic, name=name, kind=kind)
 
 
 def _drive(inst: Instance, l0: np.ndarray, l0d: np.ndarray, h: float, names: tuple[str, ...] = OUTPUTS,

@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import fmpy
 import numpy as np
 import pytest
-from conftest import FMI2_ERROR, FMI2_OK, Instance, PlantFMU
+from conftest import FMI2_ERROR, FMI2_OK, PlantFMU, extracted_fmu
 from fmpy.validation import validate_fmu
 
 from cdpr_cosim import cli
@@ -27,31 +26,14 @@ from cdpr_cosim.model.winch import WinchParams
 INPUTS = ("tension_command", "tension", "drum_speed", "cable_length_rate")
 
 
-class Extracted(PlantFMU):
-    """An extracted FMU (the conftest's loader works for any FMI 2.0 Co-Simulation FMU)."""
-
-
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Extracted]:
-    out = {}
-    for name in ("cdpr_drive", "cdpr_winch"):
-        archive = Path(fmu_path(name))
-        out[name] = Extracted(archive, Path(fmpy.extract(str(archive), str(tmp_path_factory.mktemp(name)))))
-    return out
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantFMU]:
+    return {name: extracted_fmu(name, tmp_path_factory) for name in ("cdpr_drive", "cdpr_winch")}
 
 
 @pytest.fixture
-def make(fmus: dict[str, Extracted]):
-    created: list[Instance] = []
-
-    def factory(name: str) -> Instance:
-        inst = Instance(fmus[name], name=name)
-        created.append(inst)
-        return inst
-
-    yield factory
-    for inst in created:
-        inst.free()
+def make(fmus: dict[str, PlantFMU], instances):  # noqa: ANN001
+    return lambda name: instances(fmus[name], name=name)
 
 
 def test_the_law_matches_the_numpy_reference(make) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
-from conftest import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, STATE_NAMES, Instance, PlantFMU
+from conftest import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, STATE_NAMES, Instance, PlantFMU, extracted_fmu
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -35,33 +35,19 @@ OUTPUTS = STATE_NAMES + TENSION + LENGTH
 GEOM = preset()
 
 
-def _extract(name: str, tmp: pytest.TempPathFactory) -> PlantFMU:
-    archive = Path(fmu_path(name))
-    return PlantFMU(archive, Path(fmpy.extract(str(archive), str(tmp.mktemp(name)))))
-
-
 @pytest.fixture(scope="module")
 def elastic(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return _extract("cdpr_plant_elastic", tmp_path_factory)
+    return extracted_fmu("cdpr_plant_elastic", tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
 def rigid(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return _extract("cdpr_plant", tmp_path_factory)
+    return extracted_fmu("cdpr_plant", tmp_path_factory)
 
 
 @pytest.fixture
-def make(elastic: PlantFMU):
-    created: list[Instance] = []
-
-    def factory(fmu: PlantFMU | None = None, name: str = "elastic", kind: str = "CS") -> Instance:
-        inst = Instance(fmu or elastic, kind=kind, name=name)
-        created.append(inst)
-        return inst
-
-    yield factory
-    for inst in created:
-        inst.free()
+def make(elastic: PlantFMU, instances):  # noqa: ANN001
+    return lambda fmu=None, name="elastic", kind="CS": instances(fmu or elastic, name=name, kind=kind)
 
 
 def _drive(inst: Instance, l0: np.ndarray, l0d: np.ndarray, h: float, names: tuple[str, ...] = OUTPUTS

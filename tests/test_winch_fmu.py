@@ -12,7 +12,7 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
-from conftest import FMI2_ERROR, FMI2_OK, Instance, PlantFMU
+from conftest import FMI2_ERROR, FMI2_OK, Instance, PlantFMU, extracted_fmu
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -26,28 +26,14 @@ STATE = ("drum_angle", "drum_speed", "motor_work", "friction_loss")
 OUTPUTS = STATE + ("rest_length", "rest_length_rate", "applied_torque")
 
 
-class Winch(PlantFMU):
-    """The extracted winch FMU (the conftest's loader works for any FMI 2.0 Co-Simulation FMU)."""
-
-
 @pytest.fixture(scope="module")
-def winch(tmp_path_factory: pytest.TempPathFactory) -> Winch:
-    archive = Path(fmu_path("cdpr_winch"))
-    return Winch(archive, Path(fmpy.extract(str(archive), str(tmp_path_factory.mktemp("winch")))))
+def winch(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
+    return extracted_fmu("cdpr_winch", tmp_path_factory)
 
 
 @pytest.fixture
-def make(winch: Winch):
-    created: list[Instance] = []
-
-    def factory(name: str = "winch") -> Instance:
-        inst = Instance(winch, name=name)
-        created.append(inst)
-        return inst
-
-    yield factory
-    for inst in created:
-        inst.free()
+def make(winch: PlantFMU, instances):  # noqa: ANN001
+    return lambda name="winch": instances(winch, name=name)
 
 
 def _saturated(inst: Instance) -> bool:
@@ -88,7 +74,7 @@ def test_registered_beside_the_closed_loop_not_in_it() -> None:
     assert INSTANCES == ("plant", "controller", "trajectory") and "cdpr_winch" not in FMU_NAMES.values()
 
 
-def test_build_fmu_and_validation(winch: Winch, tmp_path: Path) -> None:
+def test_build_fmu_and_validation(winch: PlantFMU, tmp_path: Path) -> None:
     out = build_fmu("cdpr_winch", tmp_path / "w.fmu")
     for path in (winch.archive, out, fmu_path("cdpr_winch", fmi_version="3.0")):
         assert validate_fmu(str(path)) == [], path
