@@ -260,3 +260,20 @@ def test_a_census_stopped_by_sigterm_keeps_its_runs_and_resumes_to_the_same_rows
     assert resumed.ran == n - kept
     run_census([load_scenario(short)], n, tmp_path / "whole", executor=SerialExecutor(), plots=False)
     assert (out / TABLE).read_bytes() == (tmp_path / "whole" / TABLE).read_bytes()
+
+
+def test_a_census_is_not_resumed_across_a_changed_robot_file(tmp_path: Path) -> None:
+    """The journal names the robot file by its content, not its path (#31): editing the robot file between an
+    interrupted census and its resumption is 'other arguments', not old rows mixed with new ones."""
+    robot = tmp_path / "robot.toml"
+    robot.write_text((ROOT / "robots" / "paper_crossed.toml").read_text())
+    path = _short(tmp_path, name="robot_noise")
+    path.write_text(path.read_text().replace('[geometry]\npreset = "crossed"', '[robot]\nfile = "robot.toml"'))
+    out = tmp_path / "census"
+    first = run_census([load_scenario(path)], 2, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    assert first.ran == 2
+    again = run_census([load_scenario(path)], 2, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    assert again.ran == 0  # the same file: resumed from the journal
+    robot.write_text(robot.read_text().replace("mass = 20.0", "mass = 21.0"))
+    with pytest.raises(CensusError, match="other arguments"):
+        run_census([load_scenario(path)], 2, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)

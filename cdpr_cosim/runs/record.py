@@ -16,6 +16,11 @@ from cdpr_cosim.scenario.parse import noise_seeds, parse_scenario, scenario_to_d
 from cdpr_cosim.scenario.schema import Scenario
 
 
+def _robot_sha256(sc: Scenario) -> str:
+    """The SHA-256 of the robot file the scenario ran: the bytes it read (the file may have changed since)."""
+    return sc.robot.sha256 if sc.robot is not None and sc.robot.sha256 else file_sha256(sc.robot_file)
+
+
 def package_versions() -> dict[str, str]:
     versions = {"python": platform.python_version(), "cdpr-cosim": __version__}
     for name in ("fmpy", "numpy", "scipy", "matplotlib"):
@@ -36,7 +41,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "scenario": {"file": str(sc.source) if sc.source else None, "name": sc.name,
                      "effective": scenario_to_dict(sc)},
         "fmus": {inst: {"path": str(path), "sha256": info.fmu_sha256[inst]} for inst, path in info.fmu_files.items()},
-        **({"robot": {"file": str(sc.robot_file), "sha256": file_sha256(sc.robot_file)}} if sc.robot_file else {}),
+        **({"robot": {"file": str(sc.robot_file), "sha256": _robot_sha256(sc)}} if sc.robot_file else {}),
         "seeds": {"run": sc.seed, "noise": noise_seeds(sc)},
         "versions": package_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor()},

@@ -17,6 +17,7 @@ zero Euler angles). The model's body frame is the platform frame moved to the co
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,6 +99,8 @@ class Robot:
         setpoints: name -> coordinates (:data:`SETPOINT_COORDINATES` of n) [m, rad], in file order.
         drivetrain: the cables' model, winches and drives (:mod:`cdpr_cosim.scenario.drivetrain`; rigid cables
             without them by default).
+        sha256: the SHA-256 of the file's bytes as they were read ("" when parsed from a dict): what every
+            journal and record names the robot by, not its path.
     """
 
     name: str
@@ -110,6 +113,7 @@ class Robot:
     bodies: tuple[Body, ...]
     setpoints: dict[str, tuple[float, ...]]
     drivetrain: Drivetrain | None = None
+    sha256: str = ""
 
     @property
     def elastic(self) -> bool:
@@ -295,7 +299,8 @@ def load_robot(path: str | Path) -> Robot:
     if robot is None:
         parsed = parse_robot(data, str(path))
         robot = Robot(parsed.name, parsed.description, parsed.source, path, parsed.geometry, parsed.tension_min,
-                      parsed.tension_max, parsed.bodies, parsed.setpoints, parsed.drivetrain)
+                      parsed.tension_max, parsed.bodies, parsed.setpoints, parsed.drivetrain,
+                      hashlib.sha256(key[1]).hexdigest())
         for arr in (robot.tension_min, robot.tension_max):
             arr.setflags(write=False)
         _LOADED[key] = robot

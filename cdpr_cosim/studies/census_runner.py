@@ -110,9 +110,12 @@ def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict
 
 
 def scenario_digest(sc: Scenario) -> str:
-    """SHA-256 (16 hex digits) of everything a scenario's runs depend on except its seed (the census varies it)."""
+    """SHA-256 (16 hex digits) of everything a scenario's runs depend on except its seed (the census varies it):
+    its canonical form and its robot file's content (the file as the scenario read it, not only its path)."""
     data = scenario_to_dict(sc)
     data["run"].pop("seed", None)
+    if sc.robot is not None:
+        data["robot_sha256"] = sc.robot.sha256
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
