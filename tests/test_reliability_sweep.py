@@ -36,10 +36,14 @@ def _comparable(row: dict) -> dict:
     return {k: v for k, v in row.items() if k not in (*TIMING_COLUMNS, "fmus_sha256")}
 
 
-def _equal(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(
-        (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y)) or x == y
-        for x, y in ((a[k], b[k]) for k in a))
+def _same(x: object, y: object) -> bool:
+    return (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y)) or x == y
+
+
+def _differences(a: dict, b: dict) -> dict:
+    """The columns where two rows differ, with both values (empty: equal); a column of one only counts too."""
+    return {k: (a.get(k, "<missing>"), b.get(k, "<missing>")) for k in a.keys() | b.keys()
+            if k not in a or k not in b or not _same(a[k], b[k])}
 
 
 def test_a_failing_and_an_interrupted_run_leave_the_other_results_of_a_sweep_intact(tmp_path, monkeypatch) -> None:
@@ -75,5 +79,6 @@ def test_a_failing_and_an_interrupted_run_leave_the_other_results_of_a_sweep_int
     others = [h for h in STEPS if h not in (FAILING, INTERRUPTED)]
     for h in others:
         assert by_step[h]["status"] == "completed"
-        assert _equal(_comparable(by_step[h]), _comparable(reference[h])), h
-        assert _equal(_comparable(on_disk[h]), _comparable(reference[h])), h
+        # the differing columns are named, so that a rare order-dependent failure says what differed
+        assert _differences(_comparable(by_step[h]), _comparable(reference[h])) == {}, h
+        assert _differences(_comparable(on_disk[h]), _comparable(reference[h])) == {}, h
