@@ -17,12 +17,14 @@ from cdpr_cosim.studies.census import run_census
 from cdpr_cosim.studies.census_report import Z95, wilson_interval
 from cdpr_cosim.studies.census_rows import JOURNAL, TABLE, CensusError, parse_line
 from cdpr_cosim.studies.census_runner import (
+    CENSUS_NAMES,
     OUTCOMES,
     SUMMARY_KEYS,
     CensusCriteria,
     CensusSession,
     census_row,
-    hold_sway_deg,
+    final_window_sway_deg,
+    outcome,
 )
 from cdpr_cosim.studies.executors import LocalExecutor, SerialExecutor
 
@@ -30,7 +32,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
 SEEDS = 6
 #: the short scenario's classes are all "completes badly" or "fails" under the default criteria; these mix all three
-LOOSE = CensusCriteria(position_tolerance_m=0.15, sway_tolerance_deg=150.0, sway_window_s=0.5, tilt_limit_deg=800.0)
+LOOSE = CensusCriteria(position_tolerance_m=0.15, sway_tolerance_deg=150.0, sway_window_s=0.5, tilt_limit_deg=800.0,
+                       limit_time_s=100.0)
 
 
 def _short(directory: Path, power: float = 0.02, name: str = "short_noise", extra: str = "") -> Path:
@@ -66,7 +69,7 @@ def test_a_census_row_is_the_metrics_of_the_run_with_that_seed(serial, short):
     assert [r["seed"] for r in serial.rows] == list(range(SEEDS))
     for row in serial.rows:
         fresh = census_row(simulate(with_overrides(sc, seed=row["seed"])), sc, LOOSE)
-        for key in (*SUMMARY_KEYS, "hold_sway_deg", "outcome"):
+        for key in (*(CENSUS_NAMES.get(k, k) for k in SUMMARY_KEYS), "sway_final_window_deg", "outcome"):
             assert _same(row[key], fresh[key]), (row["seed"], key, row[key], fresh[key])
 
 
@@ -78,13 +81,29 @@ def test_the_classes_follow_the_criteria_and_name_their_seeds(serial):
     assert all(s["classes"][o]["count"] > 0 for o in OUTCOMES), s  # the loose criteria mix all three
     for r in serial.rows:
         ok = r["status"] == "completed" and r["final_position_error_m"] <= LOOSE.position_tolerance_m and \
-            r["hold_sway_deg"] < LOOSE.sway_tolerance_deg and r["max_tilt_deg"] <= LOOSE.tilt_limit_deg
+            r["sway_final_window_deg"] < LOOSE.sway_tolerance_deg and r["max_tilt_deg"] <= LOOSE.tilt_limit_deg \
+            and not r["time_at_tension_limit_after_1s_s"] > LOOSE.limit_time_s
         assert r["outcome"] == ("fails" if r["status"] != "completed" else "ends well" if ok else "completes badly")
     failures = [r["failure_time_s"] for r in serial.rows if r["outcome"] == "fails"]
     assert s["failure_time_s"]["count"] == len(failures) and s["failure_time_s"]["max"] == max(failures)
     names = {p.name for p in serial.files}
     assert {"census.csv", "census.json", "census.md", "census_outcomes.png", "census_failure_times.png",
             "census_sway.png"} <= names
+
+
+def test_a_run_chattering_at_the_tension_limits_does_not_end_well():
+    """The time at a tension limit after the first second decides between "ends well" and "completes badly"
+    at the criteria's limit (0.1 s by default); no tension command recorded (nan) does not count."""
+    good = {"status": "completed", "final_position_error_m": 1e-4, "sway_final_window_deg": 0.01,
+            "max_tilt_deg": 1.0, "time_at_tension_limit_after_1s_s": 0.0}
+    criteria = CensusCriteria()
+    assert criteria.limit_time_s == 0.1 and "0.1 s at a tension limit" in criteria.describe()
+    assert outcome(good, criteria) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 0.1}, criteria) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 0.101}, criteria) == "completes badly"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 5.1}, CensusCriteria(limit_time_s=6.0)) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": math.nan}, criteria) == "ends well"
+    assert outcome({**good, "status": "failed"}, criteria) == "fails"
 
 
 def test_rows_are_identical_with_one_and_two_workers(serial, short, tmp_path):
@@ -164,7 +183,7 @@ def test_the_hold_sway_is_that_of_the_last_seconds(serial, short):
 
     window = res.time > res.time[-1] - 0.5
     tilt = np.degrees(res.stack(["plant.alpha", "plant.beta"]))[window]
-    assert hold_sway_deg(res, 0.5) == float(np.ptp(tilt, axis=0).max() / 2)
+    assert final_window_sway_deg(res, 0.5) == float(np.ptp(tilt, axis=0).max() / 2)
 
 
 def test_the_wilson_interval_against_known_values():

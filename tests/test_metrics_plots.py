@@ -114,6 +114,8 @@ def test_summary_known_values():
     assert m["saturation_time_s"] == pytest.approx(0.25, abs=1e-9)
     assert m["max_condition_number"] == pytest.approx(1234.5)
     assert m["time_at_tension_limit_s"] == pytest.approx(0.4, abs=1e-9)
+    # cable 4 at its maximum 0.50 .. 0.79 s is the start transient; cable 2 at its minimum 1.20 .. 1.29 s is not
+    assert m["time_at_tension_limit_after_1s_s"] == pytest.approx(0.1, abs=1e-9)
     assert set(m) == {key for key, *_ in FIELDS}
 
 

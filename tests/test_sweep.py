@@ -445,3 +445,19 @@ def test_noise_seeds_are_an_axis(tmp_path):
     # the noise differs between seeds, so do the runs; each seed is its own group with its own fit
     assert by[(1, 0.01)]["rms_tracking_error_m"] != by[(2, 0.01)]["rms_tracking_error_m"]
     assert [(f["seed"], f["points"]) for f in result.fits] == [(1, 1), (2, 1)]
+
+
+def test_a_run_chattering_at_the_tension_limits_is_not_stable():
+    """The sweep's verdict reads the time at a tension limit after the first second against
+    ``[stability] limit_time`` (0.1 s): a loop that ends near the point while it chatters between the limits
+    is unstable, with that reason."""
+    from cdpr_cosim.studies.metrics import classify
+    from cdpr_cosim.studies.study import Criteria
+
+    row = {"status": "completed", "failure_time_s": math.nan, "run_reason": "", "max_tilt_deg": 1.0,
+           "settle_saturated_rows": 0.0, "settle_position_error_m": 1e-5, "settle_gamma_error_rad": 1e-6,
+           "sway_growth": 1.0, "time_at_tension_limit_after_1s_s": 0.05}
+    assert classify(row, Criteria(), True) == (True, "")
+    stable, reason = classify({**row, "time_at_tension_limit_after_1s_s": 5.1}, Criteria(), True)
+    assert not stable and reason == "5.1 s at a tension limit after the first second (limit 0.1 s)"
+    assert classify({**row, "time_at_tension_limit_after_1s_s": 5.1}, Criteria(limit_time=6.0), True)[0]

@@ -36,6 +36,8 @@ NOISE_TENSIONS = tuple(f"noise.plant.tension[{i}]" for i in CABLES)
 POSITION = ("plant.x", "plant.y", "plant.z")
 #: Tolerance [N] for "a commanded tension is at a limit".
 LIMIT_TOLERANCE_N = 1e-9
+#: Start transient [s] the time at a tension limit after it (``time_at_tension_limit_after_1s_s``) leaves out.
+LIMIT_GRACE_S = 1.0
 
 #: Every key of :func:`summarize`, in display order: (key, label, unit shown, scale from the stored unit).
 FIELDS: tuple[tuple[str, str, str, float], ...] = (
@@ -61,6 +63,7 @@ FIELDS: tuple[tuple[str, str, str, float], ...] = (
     ("max_condition_number", "max condition number", "", 1.0),
     ("saturation_time_s", "time saturated", "s", 1.0),
     ("time_at_tension_limit_s", "time at a tension limit", "s", 1.0),
+    ("time_at_tension_limit_after_1s_s", "time at a tension limit after the first second", "s", 1.0),
 )
 
 NAN = float("nan")
@@ -163,7 +166,9 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
     ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after
     ``t_start + duration`` (nan with fewer than two such rows); ``time_at_tension_limit_s`` (rows where any
-    commanded tension is within 1e-9 N of ``tension_min`` or ``tension_max``).
+    commanded tension is within 1e-9 N of ``tension_min`` or ``tension_max``) and
+    ``time_at_tension_limit_after_1s_s`` (the same over the rows more than :data:`LIMIT_GRACE_S` after the first
+    row: the start transient excluded, what the census's and the sweep's ``limit_time`` criterion reads).
     """
     out: dict[str, float | str] = {key: NAN for key, *_ in FIELDS}
     out["status"] = str(results.status)
@@ -207,6 +212,8 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
         at_limit = ((np.abs(values - scenario.tension_min) <= LIMIT_TOLERANCE_N)
                     | (np.abs(values - scenario.tension_max) <= LIMIT_TOLERANCE_N)).any(axis=1)
         out["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
+        late = time > time[0] + LIMIT_GRACE_S
+        out["time_at_tension_limit_after_1s_s"] = float(intervals[at_limit & late].sum())
 
     # tilt
     tilt = []

@@ -22,7 +22,8 @@ def _cmd_census(args: argparse.Namespace) -> int:
     from cdpr_cosim.studies.executors import make_executor
 
     scenarios = [load_scenario(p) for p in args.scenarios]
-    criteria = CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit)
+    criteria = CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit,
+                              args.limit_time)
     out = Path(args.out) if args.out else Path("results") / ("census_" + "_".join(sc.name for sc in scenarios))
     from cdpr_cosim.studies.census import check_census
 
@@ -79,6 +80,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="the residual sway is measured over the last S seconds of the run (default 5)")
     c.add_argument("--tilt-limit", type=argument(positive=True), default=90.0, metavar="DEG",
                    help="ends well: tilt never beyond this [deg] (default 90)")
+    c.add_argument("--limit-time", type=argument(nonneg=True), default=0.1, metavar="S",
+                   help="ends well: at most S seconds with a commanded tension at a limit after the first "
+                        "second (default 0.1)")
     c.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_census)

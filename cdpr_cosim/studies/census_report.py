@@ -59,9 +59,9 @@ def scenario_summary(rows: list[dict]) -> dict:
         classes[name] = {"count": len(seeds), "probability": len(seeds) / n if n else math.nan,
                          "interval95": [low, high], "seeds": seeds}
     failures = [r["failure_time_s"] for r in rows if r["outcome"] == "fails"]
-    sway = [r["hold_sway_deg"] for r in rows if r["outcome"] != "fails"]
+    sway = [r["sway_final_window_deg"] for r in rows if r["outcome"] != "fails"]
     return {"runs": n, "classes": classes, "failure_time_s": _quantiles(failures),
-            "hold_sway_deg": _quantiles(sway)}
+            "sway_final_window_deg": _quantiles(sway)}
 
 
 def _seeds_text(seeds: list[int]) -> str:
@@ -83,7 +83,7 @@ def markdown(summaries: dict[str, dict], criteria: CensusCriteria, seeds: range,
             cells.append(f"{c['count']} of {s['runs']}: {c['probability']:.3f} [{low:.3f}, {high:.3f}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     for key, label, unit in (("failure_time_s", "failure time (runs that fail)", "s"),
-                             ("hold_sway_deg", f"residual sway over the last {criteria.sway_window_s:g} s "
+                             ("sway_final_window_deg", f"residual sway over the last {criteria.sway_window_s:g} s "
                                                "(runs that complete)", "deg")):
         cells = []
         for s in summaries.values():
@@ -135,14 +135,14 @@ def plot_census(summaries: dict[str, dict], rows: list[dict], criteria: CensusCr
 
     for key, filename, xlabel, where in (
             ("failure_time_s", "census_failure_times.png", "failure time [s]", "fails"),
-            ("hold_sway_deg", "census_sway.png",
+            ("sway_final_window_deg", "census_sway.png",
              f"residual sway over the last {criteria.sway_window_s:g} s [deg] (log scale)", "completes")):
         fig = Figure(figsize=FIGSIZE, dpi=DPI)
         ax = fig.subplots()
         values = {n: np.array([r[key] for r in rows if r["scenario"] == n and (r["outcome"] == "fails") ==
                                (where == "fails") and math.isfinite(r[key])]) for n in names}
         pooled = np.concatenate([v for v in values.values() if v.size] or [np.zeros(0)])
-        if key == "hold_sway_deg":
+        if key == "sway_final_window_deg":
             pooled = pooled[pooled > 0]
             if pooled.size:
                 bins = np.geomspace(pooled.min(), pooled.max() * 1.0001 + 1e-300, 40)
@@ -152,7 +152,7 @@ def plot_census(summaries: dict[str, dict], rows: list[dict], criteria: CensusCr
         else:
             bins = 40
         for i, n in enumerate(names):
-            v = values[n][values[n] > 0] if key == "hold_sway_deg" else values[n]
+            v = values[n][values[n] > 0] if key == "sway_final_window_deg" else values[n]
             if v.size:
                 ax.hist(v, bins=bins, alpha=0.6, color=COLORS[i % len(COLORS)], label=f"{n} ({v.size} runs)")
         if not pooled.size:

@@ -22,13 +22,13 @@ from typing import Any
 
 from cdpr_cosim.cosim.recorder import atomic_write_text
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.studies.census_runner import SUMMARY_KEYS
+from cdpr_cosim.studies.census_runner import CENSUS_NAMES, SUMMARY_KEYS
 
 JOURNAL = "census_rows.csv"
 TABLE = "census.csv"
 MARK = "# census "
 #: the columns of a row, in order
-COLUMNS = ("scenario", "seed", "outcome", *SUMMARY_KEYS, "hold_sway_deg")
+COLUMNS = ("scenario", "seed", "outcome", *(CENSUS_NAMES.get(k, k) for k in SUMMARY_KEYS), "sway_final_window_deg")
 TEXT_COLUMNS = ("scenario", "outcome", "status", "reason")
 
 

@@ -48,7 +48,10 @@ from cdpr_cosim.scenario.schema import Scenario
 SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
                 "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
                 "tension_commanded_min_N", "tension_commanded_max_N", "max_tilt_deg", "residual_sway_deg",
-                "saturation_time_s", "time_at_tension_limit_s", "max_condition_number")
+                "saturation_time_s", "time_at_tension_limit_s", "time_at_tension_limit_after_1s_s",
+                "max_condition_number")
+#: summary keys a census row names otherwise (the two sways say which interval they cover)
+CENSUS_NAMES = {"residual_sway_deg": "sway_after_move_deg"}
 #: outcome classes of a census run, in report order
 OUTCOMES = ("ends well", "completes badly", "fails")
 #: sessions a worker keeps (one per scenario of a census with several)
@@ -60,24 +63,28 @@ class CensusCriteria:
     """What "ends well" means. A run *fails* when it does not complete (an FMU error, a non-finite value, a
     [limits] monitor); a completed run *ends well* when its final position error is at most
     ``position_tolerance_m`` [m], its residual sway over the last ``sway_window_s`` [s] of the run (half the
-    peak-to-peak of alpha and of beta, the larger) is below ``sway_tolerance_deg`` [deg], and its tilt never
-    exceeded ``tilt_limit_deg`` [deg] (a platform that tumbled and came back is no success); otherwise it
-    *completes badly*."""
+    peak-to-peak of alpha and of beta, the larger) is below ``sway_tolerance_deg`` [deg], its tilt never
+    exceeded ``tilt_limit_deg`` [deg] (a platform that tumbled and came back is no success), and it spent at
+    most ``limit_time_s`` [s] with a commanded tension at a limit after the first second (a loop chattering
+    between the tension limits that still ends near the point is no success); otherwise it *completes
+    badly*."""
 
     position_tolerance_m: float = 1e-3
     sway_tolerance_deg: float = 0.05
     sway_window_s: float = 5.0
     tilt_limit_deg: float = 90.0
+    limit_time_s: float = 0.1
 
     def describe(self) -> str:
         """The criteria in one sentence (for reports)."""
         return (f"ends well: completed, final position error <= {self.position_tolerance_m * 1e3:g} mm, residual "
-                f"sway over the last {self.sway_window_s:g} s < {self.sway_tolerance_deg:g} deg and tilt never "
-                f"beyond {self.tilt_limit_deg:g} deg; completes badly: completed otherwise; fails: did not "
+                f"sway over the last {self.sway_window_s:g} s < {self.sway_tolerance_deg:g} deg, tilt never "
+                f"beyond {self.tilt_limit_deg:g} deg and at most {self.limit_time_s:g} s at a tension limit after "
+                "the first second; completes badly: completed otherwise; fails: did not "
                 "complete (an FMU error, a non-finite value, a [limits] monitor)")
 
 
-def hold_sway_deg(results: Results, window: float) -> float:
+def final_window_sway_deg(results: Results, window: float) -> float:
     """Residual sway [deg] over the last ``window`` seconds of a completed run: max over alpha and beta of
     (peak-to-peak) / 2 over the rows with t > t_end - window; nan for a run that did not complete or has
     fewer than two rows in the window."""
@@ -95,16 +102,19 @@ def outcome(row: dict, criteria: CensusCriteria) -> str:
     if row["status"] != "completed":
         return "fails"
     good = (row["final_position_error_m"] <= criteria.position_tolerance_m
-            and row["hold_sway_deg"] < criteria.sway_tolerance_deg and row["max_tilt_deg"] <= criteria.tilt_limit_deg)
+            and row["sway_final_window_deg"] < criteria.sway_tolerance_deg
+            and row["max_tilt_deg"] <= criteria.tilt_limit_deg
+            and not row["time_at_tension_limit_after_1s_s"] > criteria.limit_time_s)  # nan: no tension command
     return "ends well" if good else "completes badly"
 
 
 def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict:
-    """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.runs.metrics.summarize`,
-    ``hold_sway_deg`` (:func:`hold_sway_deg`) and ``outcome``."""
+    """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.runs.metrics.summarize` (the
+    summary's ``residual_sway_deg``, over the whole hold after the move, as ``sway_after_move_deg``),
+    ``sway_final_window_deg`` (:func:`final_window_sway_deg`, over the criteria's last window) and ``outcome``."""
     summary = summarize(results, sc)
-    row = {key: summary[key] for key in SUMMARY_KEYS}
-    row["hold_sway_deg"] = hold_sway_deg(results, criteria.sway_window_s)
+    row = {CENSUS_NAMES.get(key, key): summary[key] for key in SUMMARY_KEYS}
+    row["sway_final_window_deg"] = final_window_sway_deg(results, criteria.sway_window_s)
     row["outcome"] = outcome(row, criteria)
     return row
 

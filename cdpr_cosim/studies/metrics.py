@@ -23,7 +23,8 @@ OUTPUTS = ("x", "y", "z", "gamma")
 #: keys of :func:`summarize` a study row keeps
 SUMMARY_KEYS = ("status", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
                 "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
-                "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s", "saturation_time_s",
+                "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s",
+                "time_at_tension_limit_after_1s_s", "saturation_time_s",
                 "alpha_min_deg", "alpha_max_deg", "beta_min_deg", "beta_max_deg", "max_tilt_deg", "residual_sway_deg",
                 "max_condition_number")
 
@@ -127,6 +128,9 @@ def classify(row: dict, criteria: Criteria, finite: bool) -> tuple[bool, str]:
                            f"{criteria.settle_window:g} s (tolerance {criteria.settle_tolerance * 1e3:g} mm)")
         if not gam <= criteria.gamma_tolerance:
             reasons.append(f"gamma not settled: {gam:.4g} rad off (tolerance {criteria.gamma_tolerance:g} rad)")
+        late = row["time_at_tension_limit_after_1s_s"]
+        if late > criteria.limit_time:  # nan (no tension command recorded) passes
+            reasons.append(f"{late:.4g} s at a tension limit after the first second (limit {criteria.limit_time:g} s)")
         growth = row["sway_growth"]
         if criteria.max_sway_growth is not None and not growth <= criteria.max_sway_growth:
             reasons.append(f"sway growing: x{growth:.3g} over the hold (limit x{criteria.max_sway_growth:g})")

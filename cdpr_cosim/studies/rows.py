@@ -27,8 +27,9 @@ COLUMNS = (
     "max_err_gamma_rad", "rms_err_gamma_rad", "max_tracking_error_m", "rms_tracking_error_m",
     "max_reference_deviation_m", "final_position_error_m", "final_gamma_error_rad", "settle_position_error_m",
     "settle_gamma_error_rad", "settle_saturated_rows", "tension_applied_min_N", "tension_applied_max_N",
-    "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s", "saturation_time_s",
-    "alpha_min_deg", "alpha_max_deg", "beta_min_deg", "beta_max_deg", "max_tilt_deg", "residual_sway_deg",
+    "tension_commanded_min_N", "tension_commanded_max_N", "time_at_tension_limit_s",
+    "time_at_tension_limit_after_1s_s", "saturation_time_s", "alpha_min_deg", "alpha_max_deg", "beta_min_deg",
+    "beta_max_deg", "max_tilt_deg", "residual_sway_deg",
     "sway_growth", "predicted_growth_per_s", "predicted_growth_note", "max_condition_number", "fmus_sha256",
     "wall_time_s",
 )

@@ -25,7 +25,9 @@ tilt stayed within ``tilt_limit_deg`` (30), and it *settled* on the end point: o
 ``settle_window`` [s] (1.0) of the run the position stayed within ``settle_tolerance`` [m] (0.001) of the end
 point, gamma within ``gamma_tolerance`` [rad] (0.001), and the tension commands within their limits (not
 saturated: a diverging loop slams the cables between the limits while the platform's inertia still keeps
-it near the point); saturation during the move alone does not make a run unstable (it is reported);
+it near the point), and after the first second of the run no commanded tension spent more than
+``limit_time`` [s] (0.1) at a limit in all (a loop chattering between the limits during the move is no
+stable loop, even where it ends near the point; the summary's ``time_at_tension_limit_after_1s_s``);
 optionally ``max_sway_growth``: also require the residual sway amplitude in the last quarter of the hold
 to be at most this multiple of the one in its first quarter. ``boundary`` (true): search the largest
 stable step by bisection; ``boundary_tolerance`` (0): stop when the bracket's relative width is at most
@@ -93,6 +95,7 @@ class Criteria:
     settle_window: float = 1.0
     tilt_limit_deg: float = 30.0
     max_sway_growth: float | None = None
+    limit_time: float = 0.1
 
 
 @dataclass
@@ -333,7 +336,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
 
     stab = _table(data.get("stability", {}), w("stability"))
     _keys(stab, ("settle_tolerance", "gamma_tolerance", "settle_window", "tilt_limit_deg", "max_sway_growth",
-                 "boundary", "boundary_tolerance"), w("stability"))
+                 "limit_time", "boundary", "boundary_tolerance"), w("stability"))
     crit = Criteria()
     crit.settle_tolerance = _number(stab.get("settle_tolerance", crit.settle_tolerance),
                                     w("stability.settle_tolerance"), positive=True)
@@ -347,6 +350,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     crit.tilt_limit_deg = _number(stab.get("tilt_limit_deg", crit.tilt_limit_deg), w("stability.tilt_limit_deg"),
                                   positive=True, high=90.0)
     crit.max_sway_growth = _opt_number(stab, "max_sway_growth", w("stability"), positive=True)
+    crit.limit_time = _number(stab.get("limit_time", crit.limit_time), w("stability.limit_time"), nonneg=True)
     boundary = _bool(stab.get("boundary", True), w("stability.boundary"))
     btol = _number(stab.get("boundary_tolerance", 0.0), w("stability.boundary_tolerance"), nonneg=True)
     if btol >= 1:
