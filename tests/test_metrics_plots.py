@@ -269,3 +269,34 @@ def test_plot_comparison(tmp_path):
     empty = Results(np.zeros(0), [], np.zeros((0, 0)), status="interrupted")
     for path in plot_comparison({"empty": empty, "partial": partial(r, 10)}, tmp_path / "odd"):
         assert_png(path)
+
+
+@pytest.mark.filterwarnings("error")
+def test_a_failed_run_is_summarized_up_to_its_last_meaningful_row():
+    """A failed run whose platform tumbled past the Euler angles' singularity (|alpha| >= 90 deg) and then
+    blew up: the summary says when it diverged and computes every metric over the rows before, never the
+    blown-up values; the end and failure times stay the run's own."""
+    r = partial(synthetic(), 180)
+    alpha = r.columns.index("plant.alpha")
+    r.data[170:, alpha] = np.radians(np.linspace(95.0, 3e145, 10))
+    r.data[175, r.columns.index("plant.x")] = np.inf
+    m = summarize(r, SCENARIO)
+    assert m["diverged_after_s"] == pytest.approx(1.69, abs=1e-12)
+    assert m["end_time_s"] == pytest.approx(1.79) and m["failure_time_s"] == pytest.approx(1.80)
+    clean = summarize(partial(synthetic(), 170), SCENARIO)
+    for key in ("max_tilt_deg", "alpha_max_deg", "max_tracking_error_m", "residual_sway_deg", "saturation_time_s"):
+        assert m[key] == clean[key], key
+    assert m["max_tilt_deg"] == pytest.approx(12.0, abs=1e-9)
+    assert "diverged after (metrics up to)" in format_summary(m)
+    # a completed run keeps every row, and its summary has no such line
+    done = summarize(synthetic(), SCENARIO)
+    assert math.isnan(done["diverged_after_s"]) and "diverged" not in format_summary(done)
+
+
+def test_a_failed_run_diverged_from_its_first_row_has_no_metrics():
+    r = partial(synthetic(), 20)
+    r.data[:, r.columns.index("plant.beta")] = np.nan
+    m = summarize(r, SCENARIO)
+    assert m["diverged_after_s"] == 0.0  # the first row's time, and no metric at all
+    assert math.isnan(m["max_tilt_deg"]) and math.isnan(m["max_tracking_error_m"])
+    assert m["status"] == "failed" and m["end_time_s"] == pytest.approx(0.19)

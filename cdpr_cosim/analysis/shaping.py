@@ -23,22 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
-from cdpr_cosim.model.references import ReferenceFunction, shaped_reference, shaper_impulses
+from cdpr_cosim.model.references import ReferenceFunction, shaped_reference
 from cdpr_cosim.runs.output_dir import prepare_directory
 from cdpr_cosim.scenario.schema import Scenario
-from cdpr_cosim.scenario.trajectory import SHAPER_TYPES
+from cdpr_cosim.scenario.trajectory import impulses, move_end_time
 
 __all__ = ["SwayResult", "compare_sway", "impulses", "move_end_time", "reference_function", "residual_sway"]
-
-
-def impulses(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """(amplitudes, delays [s]) of the scenario's input shaper (one impulse 1 at 0 when it has none)."""
-    return shaper_impulses(sc.shaper_frequency, sc.shaper_damping, [SHAPER_TYPES[k] for k in sc.shaper_type])
-
-
-def move_end_time(sc: Scenario) -> float:
-    """When the reference comes to rest [s]: t_start + duration + the shaper's last delay."""
-    return sc.t_start + sc.duration + float(impulses(sc)[1][-1])
 
 
 def reference_function(sc: Scenario) -> tuple[ReferenceFunction, list[float]]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.trajectory import move_end_time
 
 CABLES = (1, 2, 3, 4)
 APPLIED_TENSIONS = tuple(f"plant.tension[{i}]" for i in CABLES)
@@ -36,6 +37,8 @@ NOISE_TENSIONS = tuple(f"noise.plant.tension[{i}]" for i in CABLES)
 POSITION = ("plant.x", "plant.y", "plant.z")
 #: Tolerance [N] for "a commanded tension is at a limit".
 LIMIT_TOLERANCE_N = 1e-9
+#: Tilt [deg] from which a failed run's rows are left out of its summary (:func:`diverged_row`).
+DIVERGED_TILT_DEG = 90.0
 #: Start transient [s] the time at a tension limit after it (``time_at_tension_limit_after_1s_s``) leaves out.
 LIMIT_GRACE_S = 1.0
 
@@ -45,6 +48,7 @@ FIELDS: tuple[tuple[str, str, str, float], ...] = (
     ("reason", "reason", "", 1.0),
     ("end_time_s", "last recorded time", "s", 1.0),
     ("failure_time_s", "failure time", "s", 1.0),
+    ("diverged_after_s", "diverged after (metrics up to)", "s", 1.0),
     ("final_position_error_m", "final position error", "mm", 1e3),
     ("final_gamma_error_rad", "final gamma error", "deg", 180.0 / math.pi),
     ("max_tracking_error_m", "max tracking error", "mm", 1e3),
@@ -152,11 +156,29 @@ def _sway(angle: np.ndarray) -> float:
     return float(np.ptp(angle)) / 2.0 if angle.size >= 2 else NAN
 
 
+def diverged_row(results: Results) -> int | None:
+    """The first row of a run that means nothing physically any more, or None: a non-finite recorded value,
+    or a tilt |alpha| or |beta| of :data:`DIVERGED_TILT_DEG` or more (the Euler angles' singularity: beyond it
+    the angles grow without bound while the platform tumbles)."""
+    bad = np.zeros(len(results.time), dtype=bool)
+    if not results.all_finite():
+        bad |= ~np.isfinite(results.data).all(axis=1)
+    for name in ("alpha", "beta"):
+        column = f"plant.{name}"
+        if column in results:
+            with np.errstate(invalid="ignore"):
+                bad |= np.abs(results[column]) >= math.radians(DIVERGED_TILT_DEG)
+    rows = np.flatnonzero(bad)
+    return int(rows[0]) if rows.size else None
+
+
 def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     """Scalar metrics of a run (see the module docstring for conventions).
 
     Keys: ``status``, ``reason`` (str); ``end_time_s`` (last recorded time), ``failure_time_s`` (nan unless
-    the run failed); ``final_position_error_m`` = |p(t_end) - end[:3]|, ``final_gamma_error_rad`` =
+    the run failed); ``diverged_after_s``: for a failed run whose rows stop meaning anything before it ended
+    (:func:`diverged_row`), the time of the last meaningful row: every metric below is computed up to it
+    (nan otherwise: every row counts); ``final_position_error_m`` = |p(t_end) - end[:3]|, ``final_gamma_error_rad`` =
     |gamma(t_end) - end[3]| (not wrapped), with end ``scenario.end`` or, where a further instance fed the
     controller's reference (``results.info.sources``), that reference's last values; ``max_tracking_error_m``,
     ``rms_tracking_error_m`` (norm of the position error over all rows), ``max_gamma_tracking_error_rad``;
@@ -165,7 +187,8 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     ``alpha_max_deg``, ``beta_min_deg``, ``beta_max_deg``, ``max_tilt_deg`` = max(|alpha|, |beta|);
     ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
     ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after
-    ``t_start + duration`` (nan with fewer than two such rows); ``time_at_tension_limit_s`` (rows where any
+    the end of the move (``t_start + duration`` plus the input shaper's last delay; nan with fewer than two
+    such rows); ``time_at_tension_limit_s`` (rows where any
     commanded tension is within 1e-9 N of ``tension_min`` or ``tension_max``) and
     ``time_at_tension_limit_after_1s_s`` (the same over the rows more than :data:`LIMIT_GRACE_S` after the first
     row: the start transient excluded, what the census's and the sweep's ``limit_time`` criterion reads).
@@ -179,6 +202,15 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     out["failure_time_s"] = float(results.failure_time) if results.failure_time is not None else NAN
     if n == 0:
         return out
+    if results.status == "failed":
+        cut = diverged_row(results)
+        if cut is not None:  # the metrics stop at the last meaningful row
+            out["diverged_after_s"] = float(time[max(cut - 1, 0)])
+            if cut == 0:  # not one meaningful row: no metric
+                return out
+            results = Results(time[:cut], list(results.columns), results.data[:cut], status=results.status,
+                              reason=results.reason, failure_time=results.failure_time, info=results.info)
+            time, n = time[:cut], cut
     intervals = row_intervals(time, scenario.step * scenario.record_every)
 
     # final errors: only when the run got to its end
@@ -227,8 +259,8 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     if tilt:
         out["max_tilt_deg"] = _nanmax(tilt)
 
-    # residual sway after the move
-    after = time > scenario.t_start + scenario.duration
+    # residual sway after the move (a shaped move ends after its shaper's last delay)
+    after = time > move_end_time(scenario)
     sways = [_sway(np.degrees(results[f"plant.{name}"][after])) for name in ("alpha", "beta")
              if f"plant.{name}" in results]
     if sways:
@@ -284,9 +316,9 @@ def format_summary(summary: dict) -> str:
         value = summary[key]
         if key == "reason" and not value:
             continue
-        if key == "failure_time_s" and _format_value(value, 1.0) == "n/a":
+        if key in ("failure_time_s", "diverged_after_s") and _format_value(value, 1.0) == "n/a":
             continue
-        text = _format_value(value, scale, 6 if key in ("end_time_s", "failure_time_s") else 4)
+        text = _format_value(value, scale, 6 if key in ("end_time_s", "failure_time_s", "diverged_after_s") else 4)
         rows.append((label, text, "" if text == "n/a" else unit))
     for key, value in summary.items():
         if key not in known:

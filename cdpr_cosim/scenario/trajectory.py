@@ -17,6 +17,8 @@ from cdpr_cosim.scenario.validation import expect_string as _string
 from cdpr_cosim.scenario.validation import expect_vector as _vector
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from cdpr_cosim.scenario.schema import Scenario
 
 TRAJECTORY_KEYS = ("end", "t_start", "duration", "path", "via", "circle_center", "circle_axis", "circle_turns",
@@ -135,3 +137,15 @@ def check_room(sc: Scenario, where: Callable[[str], str]) -> None:
         for axis, value, size in zip("xyz", point[:3], room, strict=True):
             if not (0.0 < value < size):
                 raise ScenarioError(f"{where(key)}: {axis} = {value:g} m is outside the room (0..{size:g} m)")
+
+
+def impulses(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(amplitudes, delays [s]) of the scenario's input shaper (one impulse 1 at 0 when it has none)."""
+    from cdpr_cosim.model.references import shaper_impulses
+
+    return shaper_impulses(sc.shaper_frequency, sc.shaper_damping, [SHAPER_TYPES[k] for k in sc.shaper_type])
+
+
+def move_end_time(sc: Scenario) -> float:
+    """When the reference comes to rest [s]: t_start + duration + the shaper's last delay."""
+    return sc.t_start + sc.duration + float(impulses(sc)[1][-1])
