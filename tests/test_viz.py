@@ -438,3 +438,62 @@ def test_a_file_name_in_the_run_directory_is_never_a_live_scheme(failed: Path, t
     text = write_run_report(run, path=tmp_path / "r.html", frames=False).read_text()
     assert 'href="./javascript%3Aalert%281%29"' in text
     assert 'href="javascript:' not in text.lower()
+
+
+def test_every_results_format_carries_the_units_the_fmus_declare(tmp_path: Path) -> None:
+    """run.json's units map, results.mat's column_units and results.parquet's field metadata give each column
+    the unit of its variable in the FMU's modelDescription.xml (read here with FMPy, independently)."""
+    from fmpy import read_model_description
+    from scipy.io import loadmat
+
+    sc = replace(load_scenario(SCENARIOS / "paper_nominal.toml"), stop_time=0.05)
+    run_scenario(sc, tmp_path / "mat", plots=False, fmt="mat")
+    record, results = read_run(tmp_path / "mat")
+    declared = {}
+    for inst, info in record["fmus"].items():
+        for v in read_model_description(info["path"]).modelVariables:
+            declared[f"{inst}.{v.name}"] = v.unit or ""
+    units = record["units"]
+    assert units["time"] == "s" and units["plant.alpha"] == "rad" and units["plant.tension[1]"] == "N"
+    assert {c: units[c] for c in results.columns} == {c: declared[c] for c in results.columns}
+    mat = loadmat(tmp_path / "mat" / "results.mat", variable_names=["column_names", "column_units"])
+    names = [str(np.asarray(c).ravel()[0]) for c in mat["column_names"].ravel()]
+    mat_units = [str(np.asarray(c).ravel()[0]) if np.asarray(c).size else "" for c in mat["column_units"].ravel()]
+    assert dict(zip(names, mat_units, strict=True)) == units
+    assert results.info.units == units  # read back
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        return
+    run_scenario(sc, tmp_path / "pq", plots=False, fmt="parquet")
+    schema = pq.read_schema(tmp_path / "pq" / "results.parquet")
+    assert {f.name: f.metadata[b"unit"].decode() for f in schema} == units
+
+
+def test_a_results_mat_is_read_within_bounds(tmp_path: Path) -> None:
+    """Only the table's own variables are loaded (a large unused member costs nothing), and a column longer
+    than a run can record is refused from its header, in one line naming the file."""
+    import tracemalloc
+
+    from scipy.io import savemat
+
+    res = Results(np.arange(5) * 0.1, ["plant.x"], np.arange(5.0).reshape(5, 1))
+    path = write_results(res, tmp_path, "mat")
+    content = {"unused": np.zeros((20_000_000, 1)),  # 160 MB of zeros, about 150 kB compressed, stored first
+               "time": res.time, "plant_x": res.data[:, 0], "column_names": np.array(["time", "plant.x"], dtype=object),
+               "variable_names": np.array(["time", "plant_x"], dtype=object)}
+    savemat(path, content, do_compression=True, oned_as="column")
+    assert path.stat().st_size < 1_000_000
+    tracemalloc.start()
+    table = read_results(path)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert table.columns == ["plant.x"] and np.array_equal(table.data, res.data)
+    assert peak < 20_000_000, peak
+    from cdpr_cosim.cosim.algorithm import MAX_ROWS
+
+    content.pop("unused")
+    content["plant_x"] = np.zeros((MAX_ROWS + 1, 1))  # declared by its header: refused before it is read
+    savemat(path, content, do_compression=True, oned_as="column")
+    with pytest.raises(ResultsFormatError, match=r"results\.mat: variable 'plant_x' is 2000001x1, not a column"):
+        read_results(path)

@@ -74,6 +74,17 @@ def noise_injections(noise: list[NoiseSpec], connections: list[Connection], step
     return injections
 
 
+def column_units(components: dict, columns: list[str]) -> dict[str, str]:
+    """The unit of ``time`` (s) and of every recorded column ``<instance>.<variable>`` (a noise column
+    ``noise.<instance>.<variable>`` has its input's) as the component declares it; "" for none."""
+    units = {"time": "s"}
+    for column in columns:
+        instance, _, name = column.removeprefix("noise.").partition(".")
+        variable = getattr(components.get(instance), "variables", {}).get(name)
+        units[column] = (variable.unit or "") if variable is not None else ""
+    return units
+
+
 @dataclass
 class CoSimulation:
     """A configured co-simulation: components, connections, noise, exchange step, coupling order.
@@ -221,8 +232,10 @@ class CoSimulation:
                        real_time=None if pacer is None else pacer.record(k, wall_time),
                        sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections})
         inputs = self.plan.inputs
-        return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
-                           self.plan.injected_columns, status, reason, failure_time, info)
+        results = rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
+                              self.plan.injected_columns, status, reason, failure_time, info)
+        info.units = column_units(self.components, results.columns)
+        return results
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:
         """A monitor stopped the run at recorded row ``stop.row``: keep the rows up to it (the violating row

@@ -71,6 +71,8 @@ class RunInfo:
     fmu_sha256: dict[str, str] = field(default_factory=dict)
     #: the output column that feeds each connected input column (``"controller.x_des"`` -> ``"trajectory.x_des"``)
     sources: dict[str, str] = field(default_factory=dict)
+    #: the unit of every column (``"time"`` included) as the FMUs declare it ("" for none: a count, a flag)
+    units: dict[str, str] = field(default_factory=dict)
 
 
 class Results:

@@ -51,6 +51,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "wall_time_s": info.wall_time,
         "steps_done": info.steps_done,
         "rows": len(results.time),
+        "units": info.units,
         "command": sys.argv,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

@@ -8,13 +8,20 @@ double) per column, under a valid MATLAB name (:func:`matlab_name`: every run of
 letters, digits and ``_`` becomes ``_``, a trailing ``_`` is dropped, a name not starting with a letter gets
 the prefix ``v_``, at most 63 characters, a clash gets ``_2``, ``_3`` ...). So ``plant.x`` -> ``plant_x``,
 ``plant.tension[1]`` -> ``plant_tension_1``, ``noise.plant.tension[1]`` -> ``noise_plant_tension_1``,
-``time`` -> ``time``. Two cell arrays give the mapping: ``column_names`` (the original names, in the order of
-results.csv, ``time`` first) and ``variable_names`` (the MATLAB variable of each). In MATLAB::
+``time`` -> ``time``. Three cell arrays give the mapping: ``column_names`` (the original names, in the order of
+results.csv, ``time`` first), ``variable_names`` (the MATLAB variable of each) and ``column_units`` (the unit
+of each, as the FMU declares it: ``m``, ``rad``, ``N`` ..., "" for none). In MATLAB::
 
     S = load('results.mat'); plot(S.time, S.plant_x)
 
 ``results.parquet`` (Apache Parquet through pyarrow, the optional extra ``cdpr-cosim[parquet]``): one float64
-column per column under its original name, ``time`` first; ``pandas.read_parquet('results.parquet')``.
+column per column under its original name, ``time`` first, each field's unit in its metadata (key ``unit``);
+``pandas.read_parquet('results.parquet')``, ``pyarrow.parquet.read_schema(path).field('plant.x').metadata``.
+``run.json`` has the same units map (``units``) for every format, results.csv's included.
+
+A results.mat is read within bounds: only the variables its ``variable_names`` lists, each a column of at most
+:data:`~cdpr_cosim.cosim.algorithm.MAX_ROWS` rows, at most :data:`MAX_RESULT_VALUES` values in all, checked
+from the file's headers before anything is loaded.
 
 All three hold the same float64 numbers bit for bit (the CSV's ``repr`` round-trips exactly; the binary
 formats store the doubles themselves). Every writer writes under a temporary name and renames.
@@ -28,17 +35,24 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cosim.recorder import Results, read_csv, write_csv
+from cdpr_cosim.cosim.algorithm import MAX_ROWS
+from cdpr_cosim.cosim.recorder import Results, RunInfo, read_csv, write_csv
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.runs.mat_index import MatFormatError, mat_index, mat_subset
 from cdpr_cosim.scenario.validation import ScenarioError, read_text_file, shown
 
 #: format name -> file name in a run directory
+#: bounds of a results table read from a file: columns, and values in all (about what a run of MAX_ROWS rows
+#: of an 8-cable robot's loop writes)
+MAX_RESULT_COLUMNS = 10_000
+MAX_RESULT_VALUES = 150_000_000
 RESULTS_FILES: dict[str, str] = {"csv": "results.csv", "mat": "results.mat", "parquet": "results.parquet"}
 FORMATS: tuple[str, ...] = tuple(RESULTS_FILES)
 #: the longest variable name MATLAB accepts (namelengthmax)
@@ -108,9 +122,17 @@ def _replace(tmp: Path, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _units(results: Results, names: list[str]) -> list[str]:
+    """The unit of each of ``names`` (``time`` first) as the run recorded it (``results.info.units``; "" for
+    none or unknown)."""
+    units = results.info.units
+    return ["s" if name == "time" else units.get(name, "") for name in names]
+
+
 def write_mat(results: Results, path: Path) -> None:
-    """results.mat: one (n, 1) double per column under :func:`matlab_names`, plus ``column_names`` and
-    ``variable_names`` (cell arrays of strings), written atomically."""
+    """results.mat: one (n, 1) double per column under :func:`matlab_names`, plus ``column_names``,
+    ``variable_names`` and ``column_units`` (cell arrays of strings, one per column, ``time`` first; a unit
+    as the FMU declares it, "" for none), written atomically."""
     from scipy.io import savemat
 
     path = Path(path)
@@ -122,6 +144,7 @@ def write_mat(results: Results, path: Path) -> None:
         content[var] = np.ascontiguousarray(table[:, j], dtype=float)
     content["column_names"] = np.array(names, dtype=object)
     content["variable_names"] = np.array(variables, dtype=object)
+    content["column_units"] = np.array(_units(results, names), dtype=object)
     tmp = _tmp(path)
     try:
         savemat(tmp, content, do_compression=True, oned_as="column")
@@ -143,27 +166,45 @@ def read_mat(path: Path) -> Results:
     """Read a results.mat written by :func:`write_mat` (columns in the order of ``column_names``)."""
     from scipy.io import loadmat
 
-    mat = loadmat(path)
+    try:
+        found = {v.name: v for v in mat_index(path)}  # headers only: nothing is decompressed or allocated yet
+    except MatFormatError as exc:
+        raise ResultsFormatError(f"{path}: not a results.mat of cdpr-cosim ({exc})") from None
+    index = [found[n] for n in ("column_names", "variable_names", "column_units") if n in found]
+    for var in index:
+        if math.prod(var.shape) > MAX_RESULT_COLUMNS + 1:
+            raise ResultsFormatError(f"{path}: {var.name} has {math.prod(var.shape)} entries; a results table "
+                                     f"has at most {MAX_RESULT_COLUMNS} columns")
+    mat = loadmat(mat_subset(path, index))
     try:
         names, variables = _strings(mat["column_names"]), _strings(mat["variable_names"])
     except KeyError as exc:
         raise ResultsFormatError(f"{path}: not a results.mat of cdpr-cosim (no {exc} variable)") from None
     if len(names) != len(variables) or not names or names[0] != "time":
         raise ResultsFormatError(f"{path}: column_names and variable_names do not describe a results table")
-    columns = []
     for var in variables:
-        if var not in mat:
+        if var not in found:
             raise ResultsFormatError(f"{path}: variable '{var}' (of variable_names) is missing")
-        columns.append(np.asarray(mat[var], dtype=float).ravel())
+        shape = found[var].shape
+        if len(shape) != 2 or min(shape) > 1 or math.prod(shape) > MAX_ROWS:
+            raise ResultsFormatError(f"{path}: variable '{var}' is {'x'.join(map(str, shape))}, not a column of "
+                                     f"at most {MAX_ROWS} rows")
+    if sum(math.prod(found[v].shape) for v in variables) > MAX_RESULT_VALUES:
+        raise ResultsFormatError(f"{path}: the table holds more than {MAX_RESULT_VALUES} values")
+    mat.update(loadmat(mat_subset(path, [found[v] for v in dict.fromkeys(variables)])))  # the table alone
+    columns = [np.asarray(mat[var], dtype=float).ravel() for var in variables]
     n = len(columns[0])
     if any(len(c) != n for c in columns):
         raise ResultsFormatError(f"{path}: the columns have different lengths")
     data = np.column_stack(columns[1:]) if len(columns) > 1 else np.empty((n, 0))
-    return Results(columns[0], names[1:], data)
+    units = _strings(mat["column_units"]) if "column_units" in mat else []
+    info = RunInfo(units=dict(zip(names, units, strict=True))) if len(units) == len(names) else None
+    return Results(columns[0], names[1:], data, info=info)
 
 
 def write_parquet(results: Results, path: Path) -> None:
-    """results.parquet: one float64 column per column under its original name, ``time`` first, atomically."""
+    """results.parquet: one float64 column per column under its original name, ``time`` first, each field's
+    metadata ``unit`` its unit (as the FMU declares it, "" for none), atomically."""
     check_format("parquet")
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -172,9 +213,12 @@ def write_parquet(results: Results, path: Path) -> None:
     table = results.data if results.columns else np.empty((len(results.time), 0))
     arrays = [pa.array(np.asarray(results.time, dtype=float))]
     arrays += [pa.array(np.ascontiguousarray(table[:, j], dtype=float)) for j in range(table.shape[1])]
+    names = ["time", *results.columns]
+    schema = pa.schema([pa.field(name, pa.float64(), metadata={"unit": unit})
+                        for name, unit in zip(names, _units(results, names), strict=True)])
     tmp = _tmp(path)
     try:
-        pq.write_table(pa.Table.from_arrays(arrays, names=["time", *results.columns]), tmp)
+        pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp)
         _replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -192,7 +236,8 @@ def read_parquet(path: Path) -> Results:
     columns = [np.asarray(table.column(j).to_numpy(zero_copy_only=False), dtype=float) for j in range(len(names))]
     n = len(columns[0])
     data = np.column_stack(columns[1:]) if len(columns) > 1 else np.empty((n, 0))
-    return Results(columns[0], list(names[1:]), data)
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode("utf-8", "replace") for f in table.schema}
+    return Results(columns[0], list(names[1:]), data, info=RunInfo(units=units))
 
 
 def write_results(results: Results, out_dir: Path, fmt: str = "csv") -> Path:
