@@ -23,6 +23,7 @@ from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
+from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.timegrid import whole_multiple
@@ -129,6 +130,7 @@ class CoSimulation:
         self.order = list(self.order or self.components)
         if sorted(self.order) != sorted(self.components):
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
+        check_premises(self.components, self.connections, self.algorithm, self.extrapolation)
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm, self.rates,

@@ -233,6 +233,7 @@ class FmuComponent:
         self.log: list[LogRecord] = []
         self.time = 0.0
         self.closed = False
+        self.values_set: dict[str, float] = {}
 
     def _check_binary(self, binary: Path) -> None:
         if binary.is_file():  # a missing one is FMPy's to report
@@ -282,6 +283,17 @@ class FmuComponent:
         if reals:
             block = self.io_block(list(reals), "Real", np.array(list(reals.values()), dtype=np.float64))
             self.check(block.set(), block.set_function)
+            self.values_set.update(reals)
+
+    def configured(self, name: str) -> float | None:
+        """The value a parameter or input was set to (:meth:`set_parameters`), else its declared start value
+        (None without one, or when it is no number)."""
+        if name in self.values_set:
+            return self.values_set[name]
+        try:
+            return float(self.variable(name).start)
+        except (TypeError, ValueError):
+            return None
 
     def check(self, status: int, function: str) -> None:
         """Raise :class:`ComponentError` (with the FMU's last log message) unless status is OK or Warning."""

@@ -183,6 +183,10 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
         warnings.append(f"{where}: the scenario's [[noise]] is not in the SSP (SSP 1.0 cannot express it)")
     warnings.append(f"{where}: the coupling ({sc.algorithm}) is the importer's choice; OSP libcosim and FMPy "
                     "couple like our 'jacobi'")
+    if sc.identify.enabled:
+        warnings.append(f"{where}: controller.identify: the on-line identification needs Gauss-Seidel coupling "
+                        "with held inputs; `cdpr-cosim run PACKAGE.ssp` refuses it otherwise (its default is "
+                        "jacobi: add --algorithm gauss-seidel), an importer that couples like 'jacobi' corrupts it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with build_dir(out.parent) as tmp:  # beside out: on its file system, removed whatever happens
