@@ -70,6 +70,21 @@ def _dominant(modes: list[dict]) -> str:
     return f"{kind}, {f:.4g} Hz" if f is not None else kind
 
 
+def unmodelled_coupling(sc: Any) -> str:
+    """What of the scenario's coupling the linearized loop leaves out, in words ("" when nothing): component
+    steps of their own (multi-rate) and input extrapolation."""
+    parts = []
+    rates = {name: step for name, step in sc.component_steps.items() if step != sc.step}
+    if rates:
+        parts.append("[run] component_steps (" + ", ".join(f"{n} {h:g} s" for n, h in rates.items()) + ")")
+    extrapolated = {to: e for to, e in sc.connection_extrapolation.items() if e != "hold"}
+    if sc.extrapolation != "hold":
+        parts.append(f"[run] extrapolation = \"{sc.extrapolation}\"")
+    if extrapolated:
+        parts.append("extrapolated connections (" + ", ".join(f"{to} {e}" for to, e in extrapolated.items()) + ")")
+    return " and ".join(parts)
+
+
 def stability_main(args: argparse.Namespace) -> int:
     """``cdpr-cosim stability``: args.scenario, args.step (list or None), args.algorithm (list or None),
     args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.experiment ('master' or
@@ -82,6 +97,11 @@ def stability_main(args: argparse.Namespace) -> int:
         raise UserError(f"{args.scenario}: stability linearizes the paper's loop of a rigid plant, trajectory and "
                         "controller; this scenario has further instances (elastic cables with winches and drives, "
                         "or [[instance]] entries): the drive loop's own analysis is cdpr_cosim.model.drive")
+    unmodelled = unmodelled_coupling(sc)
+    if unmodelled:
+        raise UserError(f"{args.scenario}: stability linearizes the single-rate loop with held inputs; this "
+                        f"scenario has {unmodelled}, which it does not model (run the scenario, or a step-size "
+                        "sweep of it, to see what they do)")
     steps = list(args.step) if args.step else [sc.step]
     algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
     at = _parse_at(args.at)
