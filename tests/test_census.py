@@ -4,6 +4,7 @@ interruption, the Wilson interval, the classification's criteria, and the refusa
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -138,6 +139,45 @@ def test_a_journal_of_other_arguments_is_refused(serial, short, tmp_path):
         run_census([load_scenario(short)], SEEDS + 1, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
     with pytest.raises(CensusError, match="criteria"):
         run_census([load_scenario(short)], SEEDS, out, executor=SerialExecutor(), plots=False)
+
+
+def _tampered(serial, tmp_path: Path, name: str, edit) -> Path:
+    out = tmp_path / name
+    out.mkdir()
+    lines = (serial.out_dir / JOURNAL).read_text().splitlines(keepends=True)
+    row = lines[3].rstrip("\n").split(",")
+    (out / JOURNAL).write_text("".join(lines[:3]) + ",".join(edit(row)) + "\n" + "".join(lines[4:]))
+    return out
+
+
+@pytest.mark.parametrize("name, edit, words", [
+    ("seed", lambda r: [r[0], "999", *r[2:]], "seed 999 is outside the census's seeds 0..5"),
+    ("twice", lambda r: [r[0], "0", *r[2:]], "seed 0 of short_noise is there twice"),
+    ("unknown", lambda r: [r[0], r[1], "splendid", *r[3:]], "outcome 'splendid' is not one of"),
+    ("flipped", lambda r: [r[0], r[1], "ends well" if r[2] != "ends well" else "fails", *r[3:]],
+     "is not what its metrics give"),
+    ("scenario", lambda r: ["other", *r[1:]], "scenario 'other' is not one of this census"),
+])
+def test_a_journal_row_this_census_did_not_write_is_refused(serial, short, tmp_path, name, edit, words):
+    """A journal is not trusted: a row with a seed outside the census, seen twice, an outcome that is not one
+    or not the one its own metrics give, or another scenario's, refuses the journal naming its line."""
+    out = _tampered(serial, tmp_path, name, edit)
+    with pytest.raises(CensusError, match=re.escape(words)) as info:
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    assert f"{JOURNAL}: line 4: " in str(info.value) and "\n" not in str(info.value)
+    assert not (out / TABLE).exists()
+
+
+def test_a_journal_that_is_not_utf8_or_not_a_file_is_refused(serial, short, tmp_path):
+    out = tmp_path / "bytes"
+    out.mkdir()
+    (out / JOURNAL).write_bytes((serial.out_dir / JOURNAL).read_bytes()[:200] + b"\xff\xfe,\n")
+    with pytest.raises(CensusError, match="is not UTF-8 text"):
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    out = tmp_path / "directory"
+    (out / JOURNAL).mkdir(parents=True)
+    with pytest.raises(CensusError, match="not a regular file"):
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
 
 
 def test_fresh_runs_give_the_rows_of_restored_fmu_states(serial, short):
@@ -296,3 +336,35 @@ def test_a_census_is_not_resumed_across_a_changed_robot_file(tmp_path: Path) -> 
     robot.write_text(robot.read_text().replace("mass = 20.0", "mass = 21.0"))
     with pytest.raises(CensusError, match="other arguments"):
         run_census([load_scenario(path)], 2, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+
+
+def test_no_process_outlives_a_census_killed_with_sigkill(short, tmp_path):
+    """SIGKILL leaves the census no chance to close its pool: its workers notice that it is gone and end, and
+    the forkserver and the resource tracker end with them (#31)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from proc_tree import alive, descendants
+
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "cdpr_cosim.cli", "census", str(short), "--seeds", "300", "--out", str(out),
+               "--workers", "2", "--quiet", "--no-plots"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    journal = out / JOURNAL
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.is_file() and journal.read_text().count("\n") >= 2 + 4:
+            break
+        time.sleep(0.02)
+    children = descendants(proc.pid)
+    assert len(children) >= 3, children  # the forkserver, the resource tracker, the workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(alive(p) for p in children):
+        time.sleep(0.1)
+    assert not [p for p in children if alive(p)]

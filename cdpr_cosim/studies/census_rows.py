@@ -75,12 +75,18 @@ class Journal:
         header = ",".join(COLUMNS) + "\n"
         if self.path.is_file():
             self._resume(head, header)
+        elif self.path.exists() or self.path.is_symlink():
+            raise CensusError(f"{self.path}: not a regular file (a census journal is one); use another --out")
         else:
             atomic_write_text(self.path, head + header)
         self._fh = open(self.path, "a", newline="")
 
     def _resume(self, head: str, header: str) -> None:
-        text = self.path.read_text()
+        try:
+            text = self.path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise CensusError(f"{self.path}: not a census journal (byte {exc.start} is not UTF-8 text); use another "
+                              "--out or remove the file") from None
         lines = text.splitlines(keepends=True)
         if not lines or not lines[0].startswith(MARK):
             raise CensusError(f"{self.path}: not a census journal; use another --out or remove the file")
@@ -103,10 +109,35 @@ class Journal:
                 row = parse_line(line)
             except ValueError:
                 break
+            problem = self._foreign(row)
+            if problem:
+                raise CensusError(f"{self.path}: line {len(kept) + 1}: {problem}: the journal was changed by hand "
+                                  "or damaged; use another --out or remove the file")
             self.lines[(row["scenario"], row["seed"])] = line
             kept.append(line)
         if len(kept) - 2 != len(lines) - 2:
             atomic_write_text(self.path, "".join(kept))
+
+    def _foreign(self, row: dict) -> str:
+        """Why a journal row is not one this census wrote ("" when it is): an unknown scenario, a seed outside
+        the census's range or seen twice, an outcome that is not one, or not the one its metrics give."""
+        from cdpr_cosim.studies.census_runner import OUTCOMES, CensusCriteria, outcome
+
+        args = self.arguments
+        names = [entry["name"] for entry in args["scenarios"]]
+        first, n = args["first"], args["seeds"]
+        if row["scenario"] not in names:
+            return f"scenario '{row['scenario']}' is not one of this census ({', '.join(names)})"
+        if not first <= row["seed"] < first + n:
+            return f"seed {row['seed']} is outside the census's seeds {first}..{first + n - 1}"
+        if (row["scenario"], row["seed"]) in self.lines:
+            return f"seed {row['seed']} of {row['scenario']} is there twice"
+        if row["outcome"] not in OUTCOMES:
+            return f"outcome '{row['outcome']}' is not one of {', '.join(OUTCOMES)}"
+        expected = outcome(row, CensusCriteria(**args["criteria"]))
+        if row["outcome"] != expected:
+            return f"outcome '{row['outcome']}' is not what its metrics give ('{expected}')"
+        return ""
 
     def done(self, name: str, seed: int) -> bool:
         return (name, seed) in self.lines

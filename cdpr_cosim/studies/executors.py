@@ -18,7 +18,8 @@ into the caller's loop, so one bad run cannot stop a sweep.
   SIGTERM (:func:`in_worker`: its runs install no handler of their own), so that a signalled worker is a dead
   worker, never one that returns a half run. :meth:`LocalExecutor.close` with ``cancel`` kills the workers
   of every pool and waits for them, so that an interrupted sweep leaves no process behind (the forkserver
-  and the resource tracker end with this process).
+  and the resource tracker end with this process). A process killed with SIGKILL closes nothing: its
+  workers check every OWNER_POLL seconds that it is still there and end when it is gone.
 - :class:`DaskExecutor`: ``dask.distributed.Client(address)``, given up after CONNECT_TIMEOUT seconds (a
   scheduler that accepts the connection and never replies included); the scheduler retries jobs of a
   worker that died, and reports them failed after its own retry limit.
@@ -31,6 +32,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 import warnings
 from collections import deque
 from collections.abc import Callable
@@ -47,18 +49,47 @@ KILL_GRACE = 2.0
 MAX_WORKERS = 256
 #: the most times a local job is started when the process running it dies (the first run included)
 MAX_ATTEMPTS = 3
+#: [s] how often a local worker checks that the process it works for is still there
+OWNER_POLL = 0.5
 
 _IN_WORKER = False
 
 
-def _worker_init() -> None:
+def _alive(pid: int) -> bool:
+    """Does process ``pid`` still run (a zombie, dead but not yet reaped, does not)?"""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rpartition(b")")[2].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True  # no /proc: os.kill's answer
+
+
+def _watch_owner(owner: int) -> None:
+    """End this worker when the process that started its pool is gone (killed with SIGKILL, say: it could not
+    close the pool), so that no worker, and then no forkserver or resource tracker, outlives it."""
+    while True:
+        time.sleep(OWNER_POLL)
+        if not _alive(owner):
+            os._exit(1)
+
+
+def _worker_init(owner: int | None = None) -> None:
     """The initializer of every local worker process: Ctrl-C is this (the parent) process's business; SIGTERM
-    ends the worker at once (see :func:`in_worker`)."""
+    ends the worker at once (see :func:`in_worker`); the worker ends when ``owner`` (the pid of the process
+    whose pool it serves) is gone."""
     global _IN_WORKER
     _IN_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     warnings.simplefilter("ignore", RuntimeWarning)  # as the command line: a run reports non-finite values itself
+    if owner is not None:
+        threading.Thread(target=_watch_owner, args=(owner,), name="owner-watch", daemon=True).start()
 
 
 def in_worker() -> bool:
@@ -68,7 +99,7 @@ def in_worker() -> bool:
 
 
 def _new_pool(workers: int) -> cf.ProcessPoolExecutor:
-    return cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init)
+    return cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init, initargs=(os.getpid(),))
 
 
 def _kill(pool: cf.ProcessPoolExecutor) -> None:
