@@ -107,6 +107,19 @@ def test_a_singular_or_indefinite_inertia() -> None:
     _refused(data, "body[1].inertia", "symmetric")
 
 
+def test_what_the_bodies_combine_to_has_the_bounds_of_the_same_parameter_anywhere_else() -> None:
+    """#31: each body's mass is within bounds, but their total (or the combined inertia, through the parallel
+    axis terms) need not be; the robot file refuses what `--param mass=...` or [controller.model] refuses."""
+    data = _data()
+    data["body"] = [{"mass": 9e5, "com": [0.0, 0.0, 0.0], "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]},
+                    {"mass": 9e5, "com": [0.0, 0.0, 0.1]}]
+    _refused(data, "body", "the combined bodies give mass = 1.8e+06, outside [1e-06, 1e+06]")
+    data = _data()
+    data["body"] = [{"mass": 1e5, "com": [-5.0, 0.0, 0.0], "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]},
+                    {"mass": 1e5, "com": [5.0, 0.0, 0.0]}]
+    _refused(data, "body", "inertia.yy = 5e+06, outside [-1e+06, 1e+06]")
+
+
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_non_finite_numbers(value: float) -> None:
     data = _data()

@@ -27,7 +27,7 @@ import numpy as np
 
 from cdpr_cosim.model.equilibrium_n import setpoint_indices
 from cdpr_cosim.model.geometry import MAX_CABLES, MIN_CABLES, Geometry
-from cdpr_cosim.scenario.bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION
+from cdpr_cosim.scenario.bounds import MASS_RANGE, MAX_GRAVITY, MAX_INERTIA, MAX_LENGTH, MAX_TENSION, parameter_bounds
 from cdpr_cosim.scenario.bounds import MIN_INERTIA_EIGENVALUE as _MIN_EIG
 from cdpr_cosim.scenario.drivetrain import CABLE_OVERRIDES, DRIVETRAIN_KEYS, Drivetrain, parse_drivetrain
 from cdpr_cosim.scenario.validation import (
@@ -183,6 +183,17 @@ def _combine(bodies: list[Body], where: str) -> tuple[float, np.ndarray, np.ndar
     return m, com, inertia
 
 
+def _check_derived(geometry: Geometry, where: str) -> None:
+    """The model parameters a robot file gives by combining its bodies (total mass, inertia about the combined
+    CoM, attachment points relative to it) within the bounds the same parameters have anywhere else
+    (:func:`~cdpr_cosim.scenario.bounds.parameter_bounds`: a scenario's [controller.model], export --param)."""
+    for name, value in geometry.fmu_parameters().items():
+        low, high = parameter_bounds(name)
+        if not low <= value <= high:
+            raise RobotError(f"{where}: the combined bodies give {name} = {value:g}, outside [{low:g}, {high:g}] "
+                             "(the bounds of that parameter wherever it is given)")
+
+
 def setpoint_pose(robot: Robot, values: tuple[float, ...]) -> np.ndarray:
     """The pose X (6,) [m, rad] of set point coordinates ``values`` (the angles a set point leaves free: 0)."""
     X = np.zeros(6)
@@ -252,6 +263,7 @@ def _parse(data: dict, path: str) -> Robot:
     geometry = Geometry(name=name, anchors=np.array(anchors), attach=np.array(attach) - com, mass=m,
                         inertia=inertia, g=g, tension_min=max(lows), tension_max=min(highs),
                         tilt_max=math.radians(tilt), room=np.array(room))
+    _check_derived(geometry, where("body"))
     if not geometry.tension_min < geometry.tension_max:
         raise RobotError(f"{where('cable')}: no tension lies within every cable's limits (largest minimum "
                          f"{geometry.tension_min:g} N, smallest maximum {geometry.tension_max:g} N)")
