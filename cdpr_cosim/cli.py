@@ -69,6 +69,15 @@ def _report(outcome, sc) -> None:  # noqa: ANN001
         print(f"results in {outcome.out_dir}/ ({', '.join(p.name for p in outcome.files)})")
 
 
+def _ssp_options(args: argparse.Namespace, what: str) -> None:
+    """Refuse the run options an SSP run does not honour (one line each), rather than ignore them."""
+    if args.format != "csv":
+        raise UserError(f"{what}: --format {args.format}: an SSP run writes results.csv only")
+    if args.animate:
+        raise UserError(f"{what}: --animate: an SSP run has no robot the animation could draw (its FMUs are any "
+                        "FMUs); animate a scenario's run")
+
+
 def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step: float | None,
              algorithm: str | None, engine: str | None, extras: dict | None = None, scenario: Path | None = None,
              name: str | None = None) -> int:
@@ -92,6 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp.read)
         if args.seed is not None:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
+        _ssp_options(args, args.scenario)
         extras = {"real_time_factor": args.real_time} if args.real_time is not None else {}
         return _run_ssp(args, Path(args.scenario), args.stop_time, args.step, args.algorithm, args.engine, extras)
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
@@ -99,6 +109,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if sc.system_ssp is not None:  # [system] ssp: an SSP run with the scenario's [run]
         from cdpr_cosim.scenario.coupling import ssp_coupling
 
+        _ssp_options(args, f"{args.scenario} ([system] ssp)")
         return _run_ssp(args, sc.system_ssp, sc.stop_time, sc.step, sc.algorithm, sc.engine, ssp_coupling(sc),
                         sc.source, sc.name)
     out = Path(args.out) if args.out else _default_out(sc.name)

@@ -169,6 +169,13 @@ def _check_starts(name: str, spec: ModelSpec, starts: Mapping[str, float], overr
         except ScenarioError as exc:
             raise ExportError(f"--param {', '.join(given)}: {str(exc).removeprefix('@: ').removeprefix('@.')}"
                               ) from None
+    integers = [v.name for v in spec.variables if v.description.rstrip(". ").endswith("an integer")]
+    for key in integers:
+        if key in overrides and not float(overrides[key]).is_integer():
+            raise ExportError(f"--param {key}={overrides[key]:g}: must be an integer")
+    if starts.get("identify_count", 0.0) > 0 and starts.get("law", 1.0) != 1.0:
+        raise ExportError(f"--param identify_count={starts['identify_count']:g}: the on-line identification is a "
+                          "setting of the sway-damping law (law = 1), not of the paper's law (law = 0)")
     if "tension_min" in starts and "tension_max" in starts and not starts["tension_min"] < starts["tension_max"]:
         raise ExportError(f"--param tension_min: {starts['tension_min']:g} N must be below tension_max = "
                           f"{starts['tension_max']:g} N")

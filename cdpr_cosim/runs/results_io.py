@@ -304,6 +304,10 @@ def read_record(run_dir: Path) -> dict:
     except (json.JSONDecodeError, RecursionError, ValueError) as exc:  # not JSON, nested or numbered beyond reason
         detail = " ".join(str(exc).split())[:160] or type(exc).__name__
         raise ResultsFormatError(f"{path}: not a run.json of cdpr-cosim ({detail})") from None
+    if isinstance(record, dict) and "ssp" in record and "scenario" not in record:
+        raise ResultsFormatError(f"{path}: the run of an SSP package, which has no scenario (robot, reference, "
+                                 "limits) to analyze it with; `cdpr-cosim replay` replays it, and its results.csv "
+                                 "is the table")
     if not isinstance(record, dict) or "scenario" not in record or "status" not in record:
         raise ResultsFormatError(f"{path}: not a run.json of cdpr-cosim (no scenario or status)")
     check_record(record, path)

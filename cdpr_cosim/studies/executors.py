@@ -353,6 +353,9 @@ def _connect(client_class: type, address: str, timeout: float = CONNECT_TIMEOUT)
 def make_executor(workers: int | None = None, scheduler: str | None = None):  # noqa: ANN201
     """A :class:`DaskExecutor` when ``scheduler`` is given, :class:`SerialExecutor` for ``workers == 0``,
     else a :class:`LocalExecutor` with ``workers`` processes (default one per core)."""
+    if scheduler is not None and not scheduler.strip():
+        raise UserError("--scheduler: an empty address (a Dask scheduler's, e.g. tcp://HOST:8786; leave the option "
+                        "out for local worker processes)")
     if scheduler:
         return DaskExecutor(scheduler)
     if workers == 0:

@@ -1,0 +1,62 @@
+"""Issue #31's low families: options an SSP run would ignore, an SSP run given to analyze, an empty scheduler
+address, export values the controller cannot mean. Each a one-line refusal with exit status 2, nothing written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cdpr_cosim.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+NOMINAL = ROOT / "scenarios" / "paper_nominal.toml"
+
+
+def _refused(capsys, argv: list[str], *words: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    for word in words:
+        assert word in err[0], err[0]
+
+
+@pytest.fixture(scope="module")
+def package(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("ssp") / "nominal.ssp"
+    assert main(["export", "ssp", "--scenario", str(NOMINAL), "--out", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize("option, words", [(["--format", "mat"], "--format mat: an SSP run writes results.csv"),
+                                           (["--animate"], "--animate: an SSP run has no robot")])
+def test_an_ssp_run_refuses_the_options_it_would_ignore(package, tmp_path, capsys, option, words):
+    _refused(capsys, ["run", str(package), *option, "--out", str(tmp_path / "o"), "--quiet"], str(package), words)
+    assert not (tmp_path / "o").exists()
+
+
+def test_analyze_of_an_ssp_run_says_what_it_is(package, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(package), "--stop-time", "0.05", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    _refused(capsys, ["analyze", str(out)], "the run of an SSP package", "replay")
+
+
+@pytest.mark.parametrize("address", ["", "  "])
+def test_an_empty_scheduler_address_is_refused(tmp_path, capsys, address):
+    _refused(capsys, ["census", str(ROOT / "scenarios" / "damped_noise.toml"), "--seeds", "2", "--scheduler", address,
+                      "--out", str(tmp_path / "c"), "--quiet"], "--scheduler: an empty address")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("params, words", [
+    (["identify_count=2.5", "law=1"], "--param identify_count=2.5: must be an integer"),
+    (["identify_every=1.5", "law=1"], "'identify_every' = 1.5 (an integer >= 1)"),
+    (["identify_count=2"], "a setting of the sway-damping law (law = 1)"),
+])
+def test_export_refuses_controller_values_it_cannot_mean(tmp_path, capsys, params, words):
+    argv = ["export", "controller", "--out", str(tmp_path / "c.fmu")]
+    for p in params:
+        argv += ["--param", p]
+    _refused(capsys, argv, words)
+    assert not (tmp_path / "c.fmu").exists()
