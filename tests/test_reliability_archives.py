@@ -67,3 +67,38 @@ def test_the_package_is_hashed_streaming(paper_ssp: Path, monkeypatch) -> None:
 
     monkeypatch.setattr(Path, "read_bytes", whole)
     assert ssp_read.read_ssp(paper_ssp).sha256 == ssp_read._file_sha256(paper_ssp)
+
+
+def test_a_refused_package_leaves_nothing_in_the_cache(paper_ssp: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+    """A package extracted and then refused (here: its SSD names a component of an unsupported type) leaves no
+    extraction behind (#31: refused packages stayed in the cache forever)."""
+    monkeypatch.setenv("CDPR_COSIM_CACHE", str(tmp_path / "cache"))
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(paper_ssp) as src, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "SystemStructure.ssd":
+                data = data.replace(b'type="application/x-fmu-sharedlibrary"', b'type="application/x-other"', 1)
+            dst.writestr(info, data)
+    assert main(["run", str(bad), "--out", str(tmp_path / "run")]) == 2
+    assert "only FMUs are supported" in capsys.readouterr().err
+    assert not list((tmp_path / "cache").glob("ssp-*"))
+
+
+def test_only_the_most_recently_used_packages_stay_in_the_cache(paper_ssp: Path, tmp_path: Path,
+                                                                monkeypatch) -> None:
+    """Every distinct package read leaves its extraction, up to MAX_CACHED_PACKAGES: beyond, the least recently
+    used ones older than the grace period go."""
+    import os
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("CDPR_COSIM_CACHE", str(cache))
+    monkeypatch.setattr(ssp_read, "MAX_CACHED_PACKAGES", 3)
+    for k in range(5):
+        variant = _with_member(paper_ssp, tmp_path / f"v{k}.ssp", f"note{k}.txt", k + 1)
+        ssp_read.read_ssp(variant)
+        for old in cache.glob("ssp-*"):  # every extraction so far is old enough to go
+            os.utime(old, (1.0, 1.0))
+    assert len(list(cache.glob("ssp-*"))) == 3
+    ssp_read.read_ssp(tmp_path / "v4.ssp")  # still there: read from the cache again
+    assert len(list(cache.glob("ssp-*"))) == 3

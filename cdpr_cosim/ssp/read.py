@@ -16,7 +16,9 @@ connections as given, Jacobi coupling by default
 the SSD's elements; results.csv and run.json are written like a scenario's (run.json has an ``ssp`` entry:
 the package, its SHA-256 and the settings), and ``cdpr-cosim replay`` reproduces the run.
 
-The package is extracted once per content into the cache directory (``ssp-<sha256 prefix>/``).
+The package is extracted once per content into the cache directory (``ssp-<sha256 prefix>/``); a package that
+is refused leaves nothing there, and only the MAX_CACHED_PACKAGES most recently used extractions are kept
+(with any used in the last CACHE_GRACE_S seconds).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import math
 import os
 import shutil
 import tempfile
+import time
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
@@ -75,6 +78,9 @@ class SspSystem:
 
 #: the largest SSP package read [bytes]
 MAX_SSP_BYTES = 4 * 2**30
+#: extracted packages kept in the cache (the most recently used), and [s] how recent a use protects one more
+MAX_CACHED_PACKAGES = 16
+CACHE_GRACE_S = 3600.0
 #: the most members a package may list
 MAX_MEMBERS = 10_000
 #: the largest SystemStructure.ssd or parameter set (.ssv) read [bytes]
@@ -245,6 +251,31 @@ def read_ssp(path: Path) -> SspSystem:
     except OSError as exc:
         raise SspError(f"{path}: cannot read the package ({exc.strerror or exc})") from None
     root = _extract(path, sha256)
+    try:
+        return _read_extracted(path, sha256, root)
+    except SspError:  # a refused package leaves nothing in the cache
+        shutil.rmtree(root, ignore_errors=True)
+        raise
+
+
+def _prune_cache(keep: Path) -> None:
+    """Keep the :data:`MAX_CACHED_PACKAGES` most recently used extractions (``keep``, just used, among them),
+    and any used within the last :data:`CACHE_GRACE_S` seconds (another process may be reading it)."""
+    now = time.time()
+    try:
+        os.utime(keep)
+        entries = [(p.stat().st_mtime, p) for p in cache_dir().glob("ssp-*") if p.is_dir() and p != keep]
+    except OSError:
+        return
+    entries.sort(reverse=True)
+    for mtime, old in entries[MAX_CACHED_PACKAGES - 1:]:
+        if now - mtime > CACHE_GRACE_S:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _read_extracted(path: Path, sha256: str, root: Path) -> SspSystem:
+    """The package's system from its extraction ``root`` (see :func:`read_ssp`)."""
+    _prune_cache(root)
     ssd_path = root / "SystemStructure.ssd"
     if not ssd_path.is_file():
         raise SspError(f"{path}: not an SSP package (no SystemStructure.ssd)")
