@@ -368,3 +368,20 @@ def test_no_process_outlives_a_census_killed_with_sigkill(short, tmp_path):
     while time.monotonic() < deadline and any(alive(p) for p in children):
         time.sleep(0.1)
     assert not [p for p in children if alive(p)]
+
+
+def test_a_census_does_not_pace_its_runs(tmp_path, capsys):
+    """A scenario paced at 1/100 of real time would take 200 s a seed; the census says it does not pace and runs
+    its seeds as fast as it can, to the rows of the unpaced scenario (#31)."""
+    import time
+
+    unpaced = _short(tmp_path)
+    paced = tmp_path / "paced.toml"
+    paced.write_text(unpaced.read_text().replace("[run]\n", "[run]\nreal_time_factor = 0.01\n", 1))
+    start = time.monotonic()
+    assert main(["census", str(paced), "--seeds", "2", "--out", str(tmp_path / "paced"), "--workers", "0", "--quiet",
+                 "--no-plots"]) == 0
+    assert time.monotonic() - start < 100.0  # paced, the first seed alone would take 200 s
+    assert "real_time_factor = 0.01 is not applied to the census's runs" in capsys.readouterr().err
+    run_census([load_scenario(unpaced)], 2, tmp_path / "unpaced", executor=SerialExecutor(), plots=False)
+    assert (tmp_path / "paced" / TABLE).read_bytes() == (tmp_path / "unpaced" / TABLE).read_bytes()
