@@ -376,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
     (status 141). Without ``argv`` (the process's command line), a ``run`` leaves SIGTERM and Ctrl-C ignored once
     its plots are done, and a ``sweep``, ``build`` or ``export`` SIGTERM once it is over, so that the process
     exits with the command's status and never dies of a late signal."""
+    if argv is None:  # before any heavy import: a SIGTERM from the first instant is an interruption
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
             args = parser().parse_args(argv)
@@ -395,6 +397,11 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _discard_stdout()
         return EXIT_BROKEN_PIPE
+
+
+def _sigterm_as_interrupt(signum: int, frame: object) -> NoReturn:
+    """SIGTERM until a command installs its own handler: the interruption a Ctrl-C is (exit 130, one line)."""
+    raise KeyboardInterrupt("(SIGTERM)")
 
 
 def _discard_stdout() -> None:

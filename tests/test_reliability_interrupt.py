@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from proc_tree import wait_until_fmu_loaded
 
 from cdpr_cosim.cosim.recorder import read_csv
 
@@ -38,17 +39,10 @@ def _start(scenario: Path, out: Path) -> subprocess.Popen:
                             cwd=ROOT)
 
 
-def _wait_until_running(proc: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Wait until the child has installed its SIGTERM handler (run_scenario has started: from then on both
-    signals are answered by a clean stop), read from the caught-signals mask in /proc (Linux)."""
-    deadline = time.monotonic() + timeout
-    status = Path(f"/proc/{proc.pid}/status")
-    while time.monotonic() < deadline and proc.poll() is None:
-        caught = next((line.split()[1] for line in status.read_text().splitlines() if line.startswith("SigCgt:")), "0")
-        if int(caught, 16) & (1 << (signal.SIGTERM - 1)):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"the run never started (exit status {proc.poll()})")
+def _wait_until_running(proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until the child's run has started (it has loaded the FMUs: from then on both signals are answered
+    by a clean stop; before, by an interruption with nothing written)."""
+    wait_until_fmu_loaded(proc, timeout)
 
 
 def _check_interrupted(out: Path, code: int, stderr: str, cause: str) -> None:
@@ -174,3 +168,26 @@ def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(t
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
+
+
+@pytest.mark.parametrize("verb", ["run", "stability", "workspace"])
+def test_a_sigterm_from_the_first_instant_is_an_interruption(tmp_path: Path, verb: str) -> None:
+    """#30: SIGTERM while the command is still importing its packages (the moment its handler is installed,
+    before any FMU is loaded) ends it with exit status 130 and one line, never a bare death by the signal."""
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(LONG)
+    args = {"run": [str(scenario), "--out", str(tmp_path / "out"), "--no-plots", "--quiet"],
+            "stability": [str(scenario)], "workspace": ["--out", str(tmp_path / "ws")]}[verb]
+    proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", verb, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
+    status = Path(f"/proc/{proc.pid}/status")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        caught = next((line.split()[1] for line in status.read_text().splitlines() if line.startswith("SigCgt:")), "0")
+        if int(caught, 16) & (1 << (signal.SIGTERM - 1)):
+            break
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    lines = err.decode().strip().splitlines()
+    assert proc.returncode == 130, err
+    assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in lines[0], lines

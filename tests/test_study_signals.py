@@ -9,10 +9,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from proc_tree import wait_until_fmu_loaded
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,7 +29,7 @@ def test_a_signal_ends_the_whole_command(tmp_path: Path, verb: str, sig: signal.
     proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", verb, *args, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONPATH": str(ROOT)})
-    time.sleep(5.0)  # start-up, the FMU build (cached) and into the first run
+    wait_until_fmu_loaded(proc)  # start-up, the FMU build (cached) and into the first run, however long it takes
     assert proc.poll() is None, proc.communicate()
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=120)
