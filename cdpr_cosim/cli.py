@@ -311,9 +311,9 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_run)
 
     rp = sub.add_parser("replay", help="rerun a recorded run.json and check it is bit-identical")
-    rp.add_argument("run_json")
+    rp.add_argument("run_json", metavar="RUN_JSON", help="the run.json of a run directory (or the directory)")
     rp.add_argument("--out", help="output directory (default <run dir>/replay)")
-    rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_replay)
 
     ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory, winch, drive, "
@@ -380,7 +380,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
-            args = parser().parse_args(argv)
+            cli = parser()
+            _unknown_verb(cli, sys.argv[1:] if argv is None else argv)
+            args = cli.parse_args(argv)
         except SystemExit as exc:  # argparse's own exit: --help (0) or a refused argument (2, its line printed)
             return exc.code if isinstance(exc.code, int) else EXIT_INPUT
         args.exiting = argv is None  # the process's own command line: it ends when this returns
@@ -397,6 +399,17 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _discard_stdout()
         return EXIT_BROKEN_PIPE
+
+
+def _unknown_verb(cli: argparse.ArgumentParser, argv: list[str]) -> None:
+    """Refuse a mistyped command with the one it probably meant (argparse lists them all)."""
+    from cdpr_cosim.scenario.validation import did_you_mean
+
+    verbs = next(a.choices for a in cli._actions if isinstance(a, argparse._SubParsersAction))
+    first = next((a for a in argv if not a.startswith("-")), None)
+    if first is not None and first not in verbs and argv and argv[0] == first:
+        raise UserError(f"unknown command '{first}'{did_you_mean(first, verbs)} (commands: {', '.join(verbs)}; "
+                        "see cdpr-cosim --help)")
 
 
 def _sigterm_as_interrupt(signum: int, frame: object) -> NoReturn:

@@ -25,7 +25,7 @@ import numpy as np
 
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.runs.output_dir import prepare_directory
-from cdpr_cosim.scenario.validation import argument
+from cdpr_cosim.scenario.validation import add_set_point_arguments, angle_argument, argument
 
 #: at most this many grid points in a workspace map (each one an equilibrium solve)
 MAX_WORKSPACE_POINTS = 250_000
@@ -279,7 +279,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--compare", action="store_true", help="radial and crossed side by side")
     w.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     w.add_argument("--z", type=argument(), default=1.25, help="height of the combined CoM [m] (default 1.25)")
-    w.add_argument("--gamma", type=argument(low=-360.0, high=360.0), default=0.0, help="yaw [deg] (default 0)")
+    w.add_argument("--gamma", type=angle_argument("deg"), default=0.0,
+                   help="yaw [deg; or with a suffix: 0.5rad, 30deg] (default 0)")
     w.add_argument("--spacing", type=argument(positive=True), default=0.125, help="grid spacing [m] (default 0.125)")
     w.add_argument("--stability-spacing", type=argument(low=0.0), default=0.25, metavar="S",
                    help="spacing [m] of the layer 'tilt distance from the hold point to the nearest unstable "
@@ -290,11 +291,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.set_defaults(func=_cmd_workspace)
 
     z = sub.add_parser("zero-dynamics", help="sway modes (zero dynamics) at a set point, checked by simulation")
-    coordinate, yaw = argument(low=-1e3, high=1e3), argument(low=-2 * math.pi, high=2 * math.pi)
-    z.add_argument("x", type=coordinate)
-    z.add_argument("y", type=coordinate)
-    z.add_argument("z", type=coordinate)
-    z.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    add_set_point_arguments(z)
     z.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     z.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     z.add_argument("--no-check", action="store_true", help="skip the simulated free sway")
@@ -306,10 +303,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     law_choices = ["paper", "sway-damping", "both"]
     c = sub.add_parser("closed-loop-modes", help="eigenvalues of the linearized closed loop at a set point, per law")
-    c.add_argument("x", type=coordinate)
-    c.add_argument("y", type=coordinate)
-    c.add_argument("z", type=coordinate)
-    c.add_argument("gamma", type=yaw, nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    add_set_point_arguments(c)
     c.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     c.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     c.add_argument("--law", default="both", choices=law_choices, help="control law (default both)")

@@ -188,7 +188,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
     from cdpr_cosim.scenario.bounds import MIN_TIME
-    from cdpr_cosim.scenario.validation import argument
+    from cdpr_cosim.scenario.validation import add_set_point_arguments, argument
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
@@ -210,10 +210,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("equilibria", help="every static equilibrium at a set point, with the stability of the zero "
                        "dynamics there")
-    e.add_argument("x", type=argument(low=-1e3, high=1e3))
-    e.add_argument("y", type=argument(low=-1e3, high=1e3))
-    e.add_argument("z", type=argument(low=-1e3, high=1e3))
-    e.add_argument("gamma", type=argument(low=-7.0, high=7.0), nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    add_set_point_arguments(e)
     e.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     e.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     e.add_argument("--out", help="also write DIR/equilibria.json")

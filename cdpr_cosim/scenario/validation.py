@@ -15,7 +15,7 @@ import math
 import os
 import stat
 import tomllib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +155,16 @@ def check_keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
     for key in table:
         if key not in allowed:
             name = key if key.isprintable() else shown(key)  # a newline or control character: escaped, one line
-            raise ScenarioError(f"{where}.{name}: unknown key (allowed: {', '.join(allowed)})")
+            raise ScenarioError(f"{where}.{name}: unknown key{did_you_mean(str(key), allowed)} (allowed: "
+                                f"{', '.join(allowed)})")
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for the choice closest to a mistyped ``word``, or "" when none is close."""
+    import difflib
+
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 def table_entries(data: dict, section: str, allowed: tuple[str, ...], required: tuple[str, ...],
@@ -204,6 +213,46 @@ def argument(kind: type = float, *, positive: bool = False, nonneg: bool = False
 
     convert.__name__ = kind.__name__  # argparse's "invalid <name> value" messages
     return convert
+
+
+def angle_argument(unit: str, limit_deg: float = 360.0) -> Callable[[str], float]:
+    """An argparse ``type=`` for an angle on the command line, returned in ``unit`` ("rad" or "deg"): a bare
+    number is in ``unit``; a number with the suffix ``deg`` (or ``°``) or ``rad`` is in that unit, whatever the
+    option's own (``--gamma 0.5rad``, ``gamma 30deg``); within +-``limit_deg`` degrees."""
+    import argparse
+
+    def convert(text: str) -> float:
+        body = text.strip().lower()
+        given = unit
+        for suffix, name in (("deg", "deg"), ("\u00b0", "deg"), ("rad", "rad")):
+            if body.endswith(suffix):
+                body, given = body[:-len(suffix)].strip(), name
+                break
+        try:
+            value = float(body)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an angle (a number, optionally with deg or rad), got "
+                                             f"{shown(text)}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        degrees = value if given == "deg" else math.degrees(value)
+        if abs(degrees) > limit_deg:
+            raise argparse.ArgumentTypeError(f"must be within +-{limit_deg:g} deg, got {shown(text)}")
+        return value if given == unit else (math.radians(value) if unit == "rad" else degrees)
+
+    convert.__name__ = "angle"
+    return convert
+
+
+def add_set_point_arguments(parser: Any) -> None:
+    """The positional set point ``x y z [gamma]`` of the analysis verbs: position [m] of the platform's centre
+    of mass in the base frame, yaw gamma [rad, or with a deg suffix] (default 0)."""
+    coordinate = argument(low=-1e3, high=1e3)
+    for name in ("x", "y", "z"):
+        parser.add_argument(name, type=coordinate, help=f"set point {name} of the platform's centre of mass [m], "
+                                                          "base frame")
+    parser.add_argument("gamma", type=angle_argument("rad"), nargs="?", default=0.0,
+                        help="yaw [rad; or with a suffix: 30deg, 0.5rad] (default 0)")
 
 
 def read_text_file(path: Path, what: str, error: type[ScenarioError] = ScenarioError,
