@@ -324,3 +324,20 @@ def test_fmi3_api_arrays_refusals_and_fmu_state(exports: dict, tmp_path: Path) -
         fmu.terminate()
     finally:
         fmu.freeInstance()
+
+
+def test_the_exported_plant_holds_still_over_its_default_experiment(tmp_path):
+    """#30: FMPy's simulate_fmu with the plant's own default experiment (10 s): the open-loop equilibrium is
+    unstable, but over that experiment the platform holds (tilt within 1e-4 deg of its start)."""
+    from fmpy import simulate_fmu
+
+    from cdpr_cosim.cli import main
+
+    path = tmp_path / "plant.fmu"
+    assert main(["export", "plant", "--out", str(path)]) == 0
+    experiment = read_model_description(str(path)).defaultExperiment
+    assert float(experiment.stopTime) == 10.0 and float(experiment.stepSize) == 0.001
+    r = simulate_fmu(str(path), output=["x", "alpha", "beta"])
+    assert r["time"][-1] == 10.0
+    for angle in ("alpha", "beta"):
+        assert np.degrees(np.abs(r[angle] - r[angle][0])).max() < 1e-4

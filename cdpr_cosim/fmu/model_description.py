@@ -162,7 +162,7 @@ def model_description_xml(spec: ModelSpec, starts: dict[str, float], source_file
 {chr(10).join(interfaces)}
 {_unit_definitions(spec)}
 {log_categories_xml()}
-  <DefaultExperiment startTime="0" stopTime="20" stepSize="0.001"/>
+  <DefaultExperiment startTime="0" stopTime="{spec.default_experiment[0]:g}" stepSize="{spec.default_experiment[1]:g}"/>
   <ModelVariables>
 {variables}
   </ModelVariables>

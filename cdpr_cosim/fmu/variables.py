@@ -2,7 +2,8 @@
 
 Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the model (``model_identifier``,
 ``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``,
-``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
+``default_experiment`` (``{ stop_time, step }`` [s] of the modelDescription's DefaultExperiment; 20 and
+0.001), ``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
 controller's identification samples; default 0); each
 ``[[variable]]`` entry declares one variable, or a family of them with ``foreach`` (the cartesian product of
 the listed values, substituted into ``{key}`` placeholders of ``name`` and ``description``; the value
@@ -39,7 +40,7 @@ CABLES = "cables"
 FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
-    "equilibrium_at", "variable", "private_reals",
+    "equilibrium_at", "variable", "private_reals", "default_experiment",
 }
 VARIABLE_KEYS = {
     "name", "foreach", "type", "causality", "variability", "unit", "start", "min", "max",
@@ -84,6 +85,17 @@ class Variable:
         return None
 
 
+def _default_experiment(value: object, path: Path) -> tuple[float, float]:
+    """``default_experiment = { stop_time = T, step = H }`` (seconds; default 20 and 0.001)."""
+    if not isinstance(value, dict) or set(value) - {"stop_time", "step"}:
+        raise VariableTableError(f"{path}: 'default_experiment' must be a table of stop_time and step [s]")
+    stop, step = value.get("stop_time", 20.0), value.get("step", 0.001)
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < 1e9 for v in (stop, step)) \
+            or step > stop:
+        raise VariableTableError(f"{path}: default_experiment: 0 < step <= stop_time, got {value!r}")
+    return float(stop), float(step)
+
+
 def _private_reals(value: object, path: Path) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1_000_000:
         raise VariableTableError(f"{path}: 'private_reals' must be an integer in 0..1000000, got {value!r}")
@@ -106,6 +118,8 @@ class ModelSpec:
     ncables: int = 4
     #: model-private doubles of the instance's state (ModelData.private_r), no variables
     private_reals: int = 0
+    #: the modelDescription's DefaultExperiment: (stop time [s], step size [s])
+    default_experiment: tuple[float, float] = (20.0, 0.001)
 
     def by_name(self) -> dict[str, Variable]:
         return {v.name: v for v in self.variables}
@@ -195,6 +209,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         sources=data.get("sources", []), common_sources=data.get("common_sources", []),
         directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
         private_reals=_private_reals(data.get("private_reals", 0), path),
+        default_experiment=_default_experiment(data.get("default_experiment", {}), path),
     )
     entries = [(e, f"{path}: variable #{n + 1}") for n, e in enumerate(data.get("variable", []))]
     for inc in data.get("include", []):
