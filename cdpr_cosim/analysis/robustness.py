@@ -405,13 +405,20 @@ def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
         axes[0].semilogy(res.time, np.maximum(err, 1e-9) * 1e3, lw=0.9, label=r.name)
     axes[0].set_xlabel("time [s]")
     axes[0].set_ylabel("position tracking error [mm]")
-    if axes[0].get_lines():
-        axes[0].legend(fontsize=7)
+    if axes[0].get_lines():  # outside the curves: below the axes
+        axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
     axes[0].grid(alpha=0.3, which="both")
-    names = [r.name for r in rows]
+    names = [f"{r.name} (failed at {r.failure_time_s:.2f} s)" if r.status == "failed" else r.name for r in rows]
     ypos = np.arange(len(rows))
-    axes[1].barh(ypos, [1e3 * r.max_tracking_error_m for r in rows], color="C0")
-    axes[1].set_xlabel("max tracking error [mm]")
+    errors = np.array([1e3 * r.max_tracking_error_m for r in rows])
+    shown = np.where(np.isfinite(errors) & (errors > 0), errors, np.nan)
+    failed = np.array([r.status != "completed" for r in rows])
+    axes[1].barh(ypos, np.nan_to_num(shown, nan=0.0), color=np.where(failed, "C3", "C0"),
+                 hatch=None, edgecolor="none")
+    for y in ypos[failed]:  # a failed run's error is that of its blown-up rows: marked, not read as a size
+        axes[1].barh(y, np.nan_to_num(shown[y], nan=0.0), color="none", edgecolor="k", hatch="//", lw=0)
+    axes[1].set_xscale("log")  # completed rows (um to mm) beside failed ones (m): a log axis shows both
+    axes[1].set_xlabel("max tracking error [mm], log\n(red, hatched: failed)")
     axes[2].barh(ypos, [r.min_tension_margin_N for r in rows], color=["C2" if r.min_tension_margin_N > 0 else "C3"
                                                                       for r in rows])
     axes[2].set_xlabel("min tension margin [N]")

@@ -359,9 +359,9 @@ def plot_workspace(maps: Sequence[WorkspaceMap], path: Path, path_xy: np.ndarray
                                norm=LogNorm(lo, hi))
                 ax.imshow(np.where(data == 0.0, 1.0, np.nan), origin="lower", extent=ext, cmap="Reds", vmin=0, vmax=1)
             fig.colorbar(im, ax=ax, shrink=0.8, label=label)
-            ax.plot([0, 5], [0, 5], color="w", lw=0.6, ls=":")
-            if path_xy is not None:
-                ax.plot(path_xy[:, 0], path_xy[:, 1], color="red", lw=2.0, label="paper's path")
+            ax.plot([0, 5], [0, 5], color="w", lw=1.0, ls=(0, (1, 2)))  # dotted: x = y
+            if path_xy is not None:  # not the red of the unstable cells
+                ax.plot(path_xy[:, 0], path_xy[:, 1], color="cyan", lw=2.0, label="paper's path")
             ax.set_xlim(0, 5)
             ax.set_ylim(0, 5)
             ax.set_aspect("equal")
