@@ -385,3 +385,22 @@ def test_a_census_does_not_pace_its_runs(tmp_path, capsys):
     assert "real_time_factor = 0.01 is not applied to the census's runs" in capsys.readouterr().err
     run_census([load_scenario(unpaced)], 2, tmp_path / "unpaced", executor=SerialExecutor(), plots=False)
     assert (tmp_path / "paced" / TABLE).read_bytes() == (tmp_path / "unpaced" / TABLE).read_bytes()
+
+
+def test_a_reseeded_plan_runs_the_fresh_run_of_that_seed_bit_for_bit(short):
+    """#30: a census worker keeps its compiled exchange plan and only replaces the injected noise
+    (CoSimulation.reseed); every recorded value equals that of a run built from scratch with the seed."""
+    import numpy as np
+
+    sc = load_scenario(short)
+    session = CensusSession(sc)
+    try:
+        plan = session.cosim.plan
+        for seed in (3, 0, 5):
+            reused = session.run(seed)
+            assert session.cosim.plan is plan  # not rebuilt
+            fresh = simulate(with_overrides(sc, seed=seed))
+            assert reused.columns == fresh.columns and reused.status == fresh.status
+            assert np.array_equal(reused.data.view(np.int64), fresh.data.view(np.int64)), seed
+    finally:
+        session.close()

@@ -10,6 +10,7 @@ libcosim's initialization does).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from collections.abc import Callable
@@ -138,6 +139,16 @@ class CoSimulation:
         check_engine(self.engine, self.on_discard, self.plan)
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
+
+    def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
+        """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected
+        values replaced in place where its operations stay the same (:meth:`ExchangePlan.reseed`), else a new
+        co-simulation of the same components. Either way the same run as a fresh one with that noise."""
+        injections = noise_injections(noise, self.connections, self.step, self.n_steps) + self.injections
+        if self.plan.reseed(injections):
+            self.noise = list(noise)
+            return self
+        return dataclasses.replace(self, noise=list(noise))
 
     @property
     def real_columns(self) -> list[str]:

@@ -80,6 +80,8 @@ class Gather:
     dst: np.ndarray
     src: np.ndarray
     injected: np.ndarray | None  # (n_steps + 1, len(dst)) or None
+    #: the indices of its inputs among the plan's connected inputs (to refill ``injected``, :meth:`ExchangePlan.reseed`)
+    columns: np.ndarray | None = None
 
 
 @dataclass
@@ -98,6 +100,7 @@ class Extrapolator:
     history: np.ndarray
     weights: np.ndarray
     count: np.ndarray
+    columns: np.ndarray | None = None
 
 
 def lagrange_weights(order: int, s: float) -> list[float]:
@@ -152,6 +155,45 @@ class ExchangePlan:
     schedule: list[tuple[int, int]] | None = None
     #: the extrapolating gathers (OP_EXTRAP arguments); none when every connection holds
     extrapolators: list[Extrapolator] = dataclasses.field(default_factory=list)
+    #: per component with connected inputs: (their indices among the connected inputs, whether anything was
+    #: injected into them), the structure :meth:`reseed` keeps
+    injection_groups: list[tuple[np.ndarray, bool]] = dataclasses.field(default_factory=list)
+
+    def reseed(self, injections: list[Injection]) -> bool:
+        """Replace the injected values (another noise seed) in place, where the plan's operations stay what
+        :func:`build_plan` would compile for them: the same inputs injected into. Returns False, changing
+        nothing, when they would not (build a new plan then)."""
+        index = {name: j for j, name in enumerate(self.inputs.names)}
+        columns: dict[str, np.ndarray] = {}
+        sums: dict[int, np.ndarray] = {}  # input index -> the sum of what is injected into it, in build order
+        for injection in injections:
+            if injection.values.shape[0] != self.n_steps + 1:
+                return False
+            for j, (inst, var) in enumerate(injection.targets):
+                if f"{inst}.{var}" not in index:
+                    return False
+                k = index[f"{inst}.{var}"]
+                sums[k] = (np.zeros(self.n_steps + 1) if k not in sums else sums[k]) + injection.values[:, j]
+                columns[f"{injection.label}.{inst}.{var}"] = injection.values[:, j]
+        if set(columns) != set(self.injected_columns) or (not sums) != (self.inputs.injected is None):
+            return False
+        if not sums:
+            return True
+        nonzero = {k for k, v in sums.items() if v.any()}
+        for cols, had in self.injection_groups:
+            if any(int(k) in nonzero for k in cols) != had:
+                return False
+        carriers = [g for g in (*self.gathers, *self.extrapolators) if g.injected is not None]
+        if any(g.columns is None for g in carriers):
+            return False
+        for k, values in sums.items():  # the other columns were zero and stay zero (the same targets)
+            self.inputs.injected[:, k] = values
+        for g in carriers:
+            for j, k in enumerate(g.columns):
+                if int(k) in sums:
+                    g.injected[:, j] = sums[int(k)]
+        self.injected_columns.update(columns)
+        return True
 
     @property
     def order(self) -> list[str]:
@@ -251,11 +293,15 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
             continue
         injected = None if injected_all is None else injected_all[:, cols]
         fresh = [algorithm == "gauss-seidel" and index[source[in_names[j]].src] < index[c.name] for j in cols]
+        n_gathers, n_extrapolators = len(plan.gathers), len(plan.extrapolators)
         if any(orders[j] and not f for j, f in zip(cols, fresh, strict=True)):
             plan.transfers[c.name] = _extrapolating_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
                                                         injected, [orders[j] for j in cols], fresh)
         else:
             plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols], injected)
+        for g in (*plan.gathers[n_gathers:], *plan.extrapolators[n_extrapolators:]):
+            g.columns = np.array(cols, dtype=np.intp)
+        plan.injection_groups.append((np.array(cols, dtype=np.intp), injected is not None and bool(injected.any())))
     plan.ops, plan.schedule = _step_ops(plan)
     return plan
 

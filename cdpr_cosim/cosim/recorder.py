@@ -46,6 +46,20 @@ class _Parts:
         return bool(np.isfinite(self.real).all() and (self.noise is None or np.isfinite(self.noise).all())
                     and all(np.isfinite(e).all() for e in self.extra))
 
+    def finite_rows(self) -> np.ndarray:
+        """(n,) bool: is every value of the row finite? (an input is finite where its source and noise are)"""
+        ok = np.isfinite(self.real).all(axis=1)
+        if self.noise is not None:
+            ok &= np.isfinite(self.noise).all(axis=1)
+        for e in self.extra:
+            ok &= np.isfinite(e)
+        return ok
+
+    def head(self, n: int) -> _Parts:
+        """The first ``n`` rows (views, nothing copied)."""
+        return _Parts(self.real[:n], self.boolean[:n], self.gather, None if self.noise is None else self.noise[:n],
+                      [e[:n] for e in self.extra])
+
 
 @dataclass
 class RunInfo:
@@ -130,6 +144,18 @@ class Results:
         if self._data is None:
             return self._parts.all_finite()
         return bool(np.isfinite(self._data).all())
+
+    def finite_rows(self) -> np.ndarray:
+        """(n,) bool: is every value of the row finite? (without assembling :attr:`data`)"""
+        if self._data is None:
+            return self._parts.finite_rows()
+        return np.isfinite(self._data).all(axis=1)
+
+    def head(self, n: int) -> Results:
+        """The first ``n`` rows as results of their own (same status, reason, info; nothing assembled)."""
+        kwargs = {"parts": self._parts.head(n)} if self._data is None else {"data": self._data[:n]}
+        return Results(self.time[:n], list(self.columns), status=self.status, reason=self.reason,
+                       failure_time=self.failure_time, info=self.info, **kwargs)
 
 
 class Recorder:

@@ -162,7 +162,7 @@ def diverged_row(results: Results) -> int | None:
     the angles grow without bound while the platform tumbles)."""
     bad = np.zeros(len(results.time), dtype=bool)
     if not results.all_finite():
-        bad |= ~np.isfinite(results.data).all(axis=1)
+        bad |= ~results.finite_rows()
     for name in ("alpha", "beta"):
         column = f"plant.{name}"
         if column in results:
@@ -208,8 +208,7 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
             out["diverged_after_s"] = float(time[max(cut - 1, 0)])
             if cut == 0:  # not one meaningful row: no metric
                 return out
-            results = Results(time[:cut], list(results.columns), results.data[:cut], status=results.status,
-                              reason=results.reason, failure_time=results.failure_time, info=results.info)
+            results = results.head(cut)
             time, n = time[:cut], cut
     intervals = row_intervals(time, scenario.step * scenario.record_every)
 

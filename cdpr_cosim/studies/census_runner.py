@@ -168,7 +168,7 @@ class CensusSession:
             return simulate(sc, False, _UnpausedFlag())
         base = self.cosim
         noise = [dataclasses.replace(spec, seed=s) for spec, s in zip(base.noise, noise_seeds(sc), strict=True)]
-        cosim = dataclasses.replace(base, noise=noise)
+        cosim = base.reseed(noise)  # the compiled plan kept: only the injected values change
         for comp, state, log in zip(cosim.components.values(), self.states, self.logs, strict=True):
             comp.set_state(state)
             comp.log[:] = log
