@@ -60,3 +60,14 @@ def test_export_refuses_controller_values_it_cannot_mean(tmp_path, capsys, param
         argv += ["--param", p]
     _refused(capsys, argv, words)
     assert not (tmp_path / "c.fmu").exists()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["robot", str(ROOT / "robots" / "cogiro_8.toml"), "--out", "{tmp}/r.txt"], "a picture file ends in one of"),
+    (["equilibria", "2", "2", "1.5", "--out", "/proc/no/such"], "--out /proc/no/such: cannot create"),
+    (["equilibria", "2", "2", "1.5", "--out", "/dev/null"], "--out /dev/null: exists and is not a directory"),
+    (["stability", str(ROOT / "scenarios" / "damped_nominal.toml"), "--out", "/dev/null"],
+     "--out /dev/null: exists and is not a directory"),
+])
+def test_special_output_paths_are_refused_in_one_line(tmp_path, capsys, argv, words):
+    _refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], words)

@@ -40,10 +40,17 @@ def _finite(obj: Any) -> Any:
 
 
 def _write_json(path: Path, data: dict) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """``data`` as ``path`` (in the ``--out`` directory, checked and created as every verb's), atomically."""
+    from cdpr_cosim.runs.output_dir import prepare_directory
+
+    path = prepare_directory(path.parent) / path.name
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_finite(data), indent=2) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(_finite(data), indent=2) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"--out {path.parent}: cannot write {path.name} ({exc.strerror or exc})") from None
     return path
 
 

@@ -89,6 +89,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the picture formats `robot --out` writes (matplotlib's, by suffix)
+PICTURE_SUFFIXES = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".webp", ".tif", ".tiff", ".eps")
+
+
 def _cmd_robot(args: argparse.Namespace) -> int:
     from cdpr_cosim.model.equilibrium_n import equilibrium_at
     from cdpr_cosim.scenario.robot import load_robot
@@ -110,6 +114,8 @@ def _cmd_robot(args: argparse.Namespace) -> int:
                  f"{', '.join(f'{t:.1f}' for t in eq.tensions)} N" if eq.feasible else f"infeasible: {eq.reason}")
         print(f"  set point {name} ({shown}): {state}")
     out = Path(args.out) if args.out else Path("results") / "robots" / f"{robot.name}.png"
+    if out.suffix.lower() not in PICTURE_SUFFIXES:
+        raise _user_error(f"--out {out}: a picture file ends in one of {', '.join(PICTURE_SUFFIXES)}")
     try:
         print(f"picture: {robot_figure(robot, out, args.setpoint)}")
     except OSError as exc:
