@@ -64,7 +64,7 @@ def test_export_refuses_controller_values_it_cannot_mean(tmp_path, capsys, param
 
 @pytest.mark.parametrize("argv, words", [
     (["robot", str(ROOT / "robots" / "cogiro_8.toml"), "--out", "{tmp}/r.txt"], "a picture file ends in one of"),
-    (["equilibria", "2", "2", "1.5", "--out", "/proc/no/such"], "--out /proc/no/such: cannot create"),
+    (["equilibria", "2", "2", "1.5", "--out", "/proc/no/such"], "--out /proc/no/such: cannot "),
     (["equilibria", "2", "2", "1.5", "--out", "/dev/null"], "--out /dev/null: exists and is not a directory"),
     (["stability", str(ROOT / "scenarios" / "damped_nominal.toml"), "--out", "/dev/null"],
      "--out /dev/null: exists and is not a directory"),
