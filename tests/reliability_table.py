@@ -34,6 +34,10 @@ The families of issue #18 (a category each, every member generated):
   broken stdout pipe; SIGTERM at the commit, while plotting, after it, in bursts; a full disk at every kind of
   write, a compiler that fails or is killed, SIGTERM mid-compile (nothing may be left anywhere, the
   temporary directory a private one); algebraic self-loops; names that become paths.
+The families of issue #31 (round three, :data:`ROUND3`): each a set of pytest cases of hostile inputs (SSP
+packages and results files beyond their bounds, census journals changed by hand, identification under
+couplings it cannot work with, stability of couplings it does not model, derived robot quantities, options
+an SSP run ignored, special output paths, early signals); a case that passes is a member handled cleanly.
 A sixth column counts silent acceptances (nonsense accepted without a word); "-" where none is possible.
 """
 
@@ -316,6 +320,36 @@ def misuse_c() -> Row:
     return ("FMU API misuse, C under ASan + UBSan (calls, 4 FMUs)", tried, tried - failed, crashed, None, None)
 
 
+#: issue #31's families (round three): each a set of pytest cases, every case a hostile input refused in one
+#: line or handled as documented; (category, pytest arguments)
+ROUND3 = (
+    ("SSP packages and results files beyond their bounds, refused ones in the cache (#31)",
+     ["tests/test_reliability_archives.py", "tests/test_viz.py", "-k", "archive or bounds or unused or refused or "
+      "streaming or bound or recently"]),
+    ("census journals changed by hand, not UTF-8, a directory; SIGKILL; a changed robot; pacing (#31)",
+     ["tests/test_census.py", "-k", "journal or sigkill or robot_file or pace or other_arguments"]),
+    ("identification under Jacobi, extrapolation, an SSP package (#31)", ["tests/test_reliability_premises.py"]),
+    ("stability of a coupling it does not model (#31)", ["tests/test_reliability_stability_scope.py"]),
+    ("derived robot quantities beyond a parameter's bounds (#31)", ["tests/test_robots_files.py", "-k", "combine"]),
+    ("options an SSP run ignored, empty scheduler, export values, special --out paths (#31)",
+     ["tests/test_reliability_low_round3.py"]),
+    ("SIGTERM from the first instant (#30)", ["tests/test_reliability_interrupt.py", "-k", "first_instant"]),
+)
+
+
+def round3_rows() -> list[Row]:
+    """One row per family of :data:`ROUND3`: its pytest cases tried, passed (clean), and a crash of pytest."""
+    rows = []
+    for category, args in ROUND3:
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args],
+                              capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=1200)
+        tail = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
+        counted = {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|error|skipped)", tail)}
+        tried = sum(counted.get(k, 0) for k in ("passed", "failed", "error"))
+        rows.append((category, tried, counted.get("passed", 0), int(proc.returncode < 0), None, None))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="bad scenario files in this process, not via the CLI; "
@@ -334,6 +368,7 @@ def main() -> None:
     from reliability_issue18 import issue18_rows  # the families of issue #18
 
     rows += issue18_rows(args.quick)
+    rows += round3_rows()
     width = max(len(r[0]) for r in rows)
     header = (f"| {'category':<{width}} | tried | refused / handled cleanly | crashed | lost results | "
               "accepted silently |")
