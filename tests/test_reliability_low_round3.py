@@ -71,3 +71,28 @@ def test_export_refuses_controller_values_it_cannot_mean(tmp_path, capsys, param
 ])
 def test_special_output_paths_are_refused_in_one_line(tmp_path, capsys, argv, words):
     _refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], words)
+
+
+@pytest.mark.parametrize("edit, words", [("nan", "time of row 0 is nan"), ("back", "time of row 2 (0.0 s) does not "
+                                                                                  "follow row 1's")])
+@pytest.mark.parametrize("verb", ["analyze", "report", "animate"])
+def test_a_results_table_whose_time_is_not_finite_and_increasing_is_refused(tmp_path, capsys, edit, words, verb):
+    """#31: result files with NaN times reached the plots (a traceback in report); every reader now checks the
+    time column where the table is read."""
+    import hashlib
+    import json
+
+    out = tmp_path / "run"
+    assert main(["run", str(NOMINAL), "--stop-time", "0.01", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    capsys.readouterr()
+    lines = (out / "results.csv").read_text().splitlines()
+    rows = [lines[0]] + lines[1:]
+    if edit == "nan":
+        rows[1] = "nan" + rows[1][rows[1].index(","):]
+    else:
+        rows[3] = "0.0" + rows[3][rows[3].index(","):]
+    (out / "results.csv").write_text("\n".join(rows) + "\n")
+    record = json.loads((out / "run.json").read_text())
+    record["results_sha256"] = hashlib.sha256((out / "results.csv").read_bytes()).hexdigest()
+    (out / "run.json").write_text(json.dumps(record))
+    _refused(capsys, [verb, str(out)], "results.csv: ", words)

@@ -257,7 +257,7 @@ def read_results(path: Path) -> Results:
     if fmt == "parquet":
         check_format(fmt)
     try:
-        return reader(path)
+        results = reader(path)
     except ResultsFormatError:
         raise
     except FileNotFoundError:
@@ -266,6 +266,23 @@ def read_results(path: Path) -> Results:
         detail = " ".join(str(exc).split())[:160] or type(exc).__name__
         raise ResultsFormatError(f"{path}: cannot read the results ({detail}): truncated or not a {fmt} "
                                  "results file of cdpr-cosim") from None
+    check_time(results.time, path)
+    return results
+
+
+def check_time(time: np.ndarray, path: Path) -> None:
+    """A results table's ``time`` column must be finite and strictly increasing (ResultsFormatError naming the
+    first row that is not): every reader and plot relies on it."""
+    time = np.asarray(time, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(time))
+    if bad.size:
+        raise ResultsFormatError(f"{path}: time of row {int(bad[0])} is {float(time[bad[0]])!r}: a results "
+                                 "table's time is finite")
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise ResultsFormatError(f"{path}: time of row {k} ({float(time[k])!r} s) does not follow row {k - 1}'s "
+                                 f"({float(time[k - 1])!r} s): a results table's time increases")
 
 
 # ------------------------------------------------------------------------------------------- run directory
