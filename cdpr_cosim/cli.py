@@ -175,9 +175,16 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
     EA and D (its start values, rest lengths included, at the static equilibrium of its default start)."""
     from cdpr_cosim.fmu.export import export_fmu, parse_params
 
-    if robot.ncables != 4:
-        raise UserError(f"export plant: --robot {args.robot}: {robot.ncables} elastic cables; the elastic-cable "
-                        "plant is built for 4")
+    if robot.ncables != 4:  # generated for n cables, resting at the robot's start set point
+        from cdpr_cosim.fmu.robot_plant import elastic_plant_spec, plant_equilibrium
+        from cdpr_cosim.system.drivetrain import elastic_plant_parameters
+
+        spec = elastic_plant_spec(robot.ncables)
+        step = float(spec.by_name()["integrator_step"].start)
+        params = elastic_plant_parameters(robot.geometry, robot.drivetrain, plant_equilibrium(robot), step)
+        params.update(parse_params(args.param, "cdpr_plant_elastic", spec))
+        print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, robot))
+        return 0
     params = dict(robot.geometry.fmu_parameters())
     for i, (ea, d) in enumerate(zip(robot.drivetrain.stiffness, robot.drivetrain.damping, strict=True), start=1):
         params.update({f"stiffness[{i}]": ea, f"damping[{i}]": d})

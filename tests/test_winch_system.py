@@ -129,12 +129,26 @@ def test_the_energy_budget_closes_to_the_couplings_first_order_residual(damped) 
     assert residuals[1] == pytest.approx(residuals[0] / 2, rel=0.2)  # first order in the exchange step
 
 
-def test_an_elastic_robot_with_other_than_four_cables_is_refused(tmp_path: Path) -> None:
+def test_an_elastic_robot_with_other_than_four_cables_gets_its_generated_plant(tmp_path: Path) -> None:
+    """A 6-cable robot with elastic cables (refused before the plant was generated per n): the 6-cable elastic
+    plant, the generated controller and 6 winches and drives, wired per cable."""
+    from fmpy import read_model_description
+
+    from cdpr_cosim.system.robot_loop import describe
+
     robot = (ROOT / "robots" / "robocrane_6.toml").read_text() + '\n[cables]\nmodel = "elastic"\n'
     (tmp_path / "r.toml").write_text(robot)
-    (tmp_path / "s.toml").write_text('[robot]\nfile = "r.toml"\n')
-    with pytest.raises(ScenarioError, match="r.toml has 6 elastic cables"):
-        load_scenario(tmp_path / "s.toml")
+    (tmp_path / "s.toml").write_text('[robot]\nfile = "r.toml"\n[plant]\nstart = [3.5, 3.5, 2.0, 0.0]\n'
+                                     '[trajectory]\nend = [3.5, 3.5, 2.0, 0.0]\n')
+    desc = describe(load_scenario(tmp_path / "s.toml"))
+    names = [i.name for i in desc.instances]
+    assert names[3:] == [f"drive{i}" for i in range(1, 7)] + [f"winch{i}" for i in range(1, 7)]
+    plant = next(i for i in desc.instances if i.name == "plant")
+    md = read_model_description(str(plant.fmu))
+    assert md.coSimulation.modelIdentifier == "cdpr_plant_elastic" and "rest_length[6]" in {
+        v.name for v in md.modelVariables}
+    assert ("winch6", "rest_length", "plant", "rest_length[6]") in {(k.src, k.src_var, k.dst, k.dst_var)
+                                                                    for k in desc.links}
 
 
 def test_the_exported_elastic_plant_and_winch_run_in_fmpy_and_libcosim(tmp_path: Path) -> None:

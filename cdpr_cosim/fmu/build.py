@@ -71,16 +71,19 @@ def fmi_headers_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-#: the one FMU generated per number of cables (the others have the paper's 4)
+#: the rigid plant: generated per number of cables (its table expanded, -DCDPR_NCABLES=n)
 PER_ROBOT = "cdpr_plant"
+#: the FMUs generated per number of cables: the rigid plant and the elastic-cable plant (the others have 4)
+PER_ROBOT_FMUS = (PER_ROBOT, "cdpr_plant_elastic")
 
 
 def load_spec(name: str, ncables: int = 4) -> ModelSpec:
-    """The variable table of FMU ``name``, expanded for ``ncables`` cables (other than 4: the plant only)."""
+    """The variable table of FMU ``name``, expanded for ``ncables`` cables (other than 4: the plants only)."""
     if name not in SOURCE_DIRS:
         raise BuildError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
-    if ncables != 4 and name != PER_ROBOT:
-        raise BuildError(f"{name}: only {PER_ROBOT} is generated for {ncables} cables (the others have 4)")
+    if ncables != 4 and name not in PER_ROBOT_FMUS:
+        raise BuildError(f"{name}: only {' and '.join(PER_ROBOT_FMUS)} are generated for {ncables} cables (the "
+                         "others have 4)")
     return load_table(fmus_root() / SOURCE_DIRS[name] / "variables.toml", ncables)
 
 

@@ -39,7 +39,15 @@ from cdpr_cosim.fmu.build import (
 )
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.docs import documentation_html
-from cdpr_cosim.fmu.robot_plant import plant_spec, plant_starts, robot_note
+from cdpr_cosim.fmu.robot_plant import (
+    ELASTIC_PLANT,
+    elastic_plant_spec,
+    elastic_plant_starts,
+    plant_equilibrium,
+    plant_spec,
+    plant_starts,
+    robot_note,
+)
 from cdpr_cosim.fmu.variables import ModelSpec
 from cdpr_cosim.scenario.robot import Robot, RobotError
 
@@ -203,7 +211,9 @@ def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> No
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None,
                robot: Robot | None = None) -> Path:
     """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``. With
-    ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`)."""
+    ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`); for
+    ``cdpr_plant_elastic`` and a robot the generated n-cable elastic plant, ``overrides`` all its start values
+    but those of the geometry (the robot's) and of the equilibrium at the robot's start set point."""
     if name not in SOURCE_DIRS:
         raise ExportError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if fmi_version not in FMI_VERSIONS:
@@ -211,15 +221,21 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
     out = Path(out)
     if out.suffix != ".fmu":
         raise ExportError(f"--out {out}: an FMU file name must end in .fmu")
-    if robot is not None and name != PER_ROBOT:
+    elastic = robot is not None and name == ELASTIC_PLANT
+    if robot is not None and name != PER_ROBOT and not elastic:
         raise ExportError(f"--robot: applies to the plant only (the {name} FMU has the paper's 4 cables)")
-    spec = load_spec(name) if robot is None else plant_spec(robot)
+    spec = load_spec(name) if robot is None else elastic_plant_spec(robot.ncables) if elastic else plant_spec(robot)
     problems = interface_problems(spec)
     if problems:
         raise ExportError(problems[0])
     overrides = dict(overrides or {})
     try:
-        starts = resolve_starts(spec, overrides) if robot is None else plant_starts(robot, spec, overrides)
+        if robot is None:
+            starts = resolve_starts(spec, overrides)
+        elif elastic:  # overrides: the resting start (drivetrain.elastic_plant_parameters) and --param values
+            starts = elastic_plant_starts(spec, robot.geometry, overrides, plant_equilibrium(robot))
+        else:
+            starts = plant_starts(robot, spec, overrides)
     except (BuildError, RobotError):
         raise
     except ValueError as exc:  # an impossible geometry, or no static equilibrium with it

@@ -5,6 +5,12 @@ The plant's variable table is expanded for the robot's n cables (``tension[1..n]
 they are), and its start values are the robot's geometry and the static equilibrium at its start set point
 (``setpoints.start``, else the first set point): the FMU rests there until its tensions change.
 The archive is cached like the project's own FMUs, by the hash of its contents (so per n and per robot).
+
+The elastic-cable plant (``cdpr_plant_elastic``, a robot file's ``[cables] model = "elastic"`` or
+``"catenary"``) is generated the same way for n != 4 cables: fmus/plant_elastic/variables.toml expanded for n
+(``rest_length[1..n]``, ``stiffness[1..n]`` ...), compiled with ``-DCDPR_NCABLES=n``, its start values given
+by the caller (:func:`elastic_plant_starts`: the system's resting start, rest lengths included). The
+4-cable robot keeps the project's ``cdpr_plant_elastic`` as it is built (no flag, the same sources).
 """
 
 from __future__ import annotations
@@ -16,9 +22,14 @@ from pathlib import Path
 from cdpr_cosim.fmu.build import PER_ROBOT, cached_fmu, load_spec, resolve_starts
 from cdpr_cosim.fmu.variables import ModelSpec
 from cdpr_cosim.model.equilibrium import Equilibrium
+from cdpr_cosim.model.geometry import Geometry
 from cdpr_cosim.scenario.robot import Robot, RobotError
 
-__all__ = ["plant_equilibrium", "plant_setpoint", "plant_spec", "plant_starts", "robot_note", "robot_plant_path"]
+__all__ = ["ELASTIC_PLANT", "elastic_plant_spec", "elastic_plant_starts", "plant_equilibrium", "plant_setpoint",
+           "plant_spec", "plant_starts", "robot_elastic_plant_path", "robot_note", "robot_plant_path"]
+
+#: the elastic-cable plant's model identifier (generated per number of cables, as the rigid plant)
+ELASTIC_PLANT = "cdpr_plant_elastic"
 
 
 def plant_spec(robot: Robot) -> ModelSpec:
@@ -29,6 +40,35 @@ def plant_spec(robot: Robot) -> ModelSpec:
                             "platform on massless rigid cables that can only pull (Newton-Euler with Euler-angle "
                             "rates)")
     return spec
+
+
+def elastic_plant_spec(ncables: int) -> ModelSpec:
+    """The elastic-cable plant's variable table expanded for ``ncables`` cables (3..12)."""
+    spec = load_spec(ELASTIC_PLANT, ncables)
+    if ncables != 4:
+        spec.description = (f"Spatial {ncables}-cable cable-driven parallel robot on straight massless unilateral "
+                            "Kelvin-Voigt cables (or quasi-static elastic catenaries) whose rest lengths are inputs "
+                            "(winches): rigid platform, Newton-Euler with Euler-angle rates")
+    return spec
+
+
+def elastic_plant_starts(spec: ModelSpec, geometry: Geometry, values: Mapping[str, float],
+                         equilibrium: Equilibrium) -> dict[str, float]:
+    """Every start value of the elastic-cable plant ``spec`` with ``geometry`` (n cables): ``values`` (name ->
+    value, e.g. :func:`cdpr_cosim.system.drivetrain.elastic_plant_parameters`: the start pose, EA, D, the linear
+    densities and the resting rest lengths; geometry names among them are ignored, the geometry is
+    ``geometry``'s), the rest from the rigid ``equilibrium`` (n tensions) as :func:`resolve_starts` derives them."""
+    names = set(geometry.parameter_names)
+    return resolve_starts(spec, {k: v for k, v in values.items() if k not in names}, geometry, equilibrium)
+
+
+def robot_elastic_plant_path(geometry: Geometry, values: Mapping[str, float], equilibrium: Equilibrium,
+                             fmi_version: str = "2.0") -> Path:
+    """The cached elastic-cable plant archive for ``geometry``'s n cables with the start values of
+    :func:`elastic_plant_starts` (built on first use)."""
+    spec = elastic_plant_spec(geometry.ncables)
+    return cached_fmu(f"{ELASTIC_PLANT}{geometry.ncables}", spec,
+                      elastic_plant_starts(spec, geometry, values, equilibrium), fmi_version)
 
 
 def plant_setpoint(robot: Robot) -> tuple[str, tuple[float, ...]]:

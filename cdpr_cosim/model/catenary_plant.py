@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 from . import elastic as el
 from .catenary import solve_catenary
 from .dynamics import bias_vector, cable_lengths, mass_matrix, rotation
+from .equilibrium_n import setpoint_indices
 from .geometry import Geometry
 
 __all__ = ["CatenaryCables", "CatenaryEquilibrium", "cable_forces", "forward_dynamics_wrench", "rk4_step",
@@ -148,36 +149,41 @@ class CatenaryEquilibrium:
 
 def static_equilibrium(geom: Geometry, cables: CatenaryCables, pose: ArrayLike, tensions: ArrayLike,
                        iterations: int = 60) -> CatenaryEquilibrium:
-    """The rest lengths l0 (n,) and the angles (alpha, beta) at which the platform rests at (x, y, z, gamma) of
-    ``pose`` (6,) on the catenary cables: the 6 equations w(l0, alpha, beta) = [0, 0, m g, 0, 0, 0] solved by
-    Gauss-Newton (least squares when n > 4) with a central-difference Jacobian, from the rigid equilibrium's
-    ``pose`` and ``tensions`` (n,) [N] and the straight elastic rest lengths EA L / (EA + T).
+    """The rest lengths l0 (n,) and the free angles at which the platform rests at the rest of ``pose`` (6,) on
+    the catenary cables: the 6 equations w(l0, angles) = [0, 0, m g, 0, 0, 0] solved by Gauss-Newton (least
+    squares, the smallest change, where the unknowns outnumber them) with a central-difference Jacobian, from the
+    rigid equilibrium's ``pose`` and ``tensions`` (n,) [N] and the straight elastic rest lengths EA L / (EA + T).
+    The free angles are those the rigid set point of an n-cable robot leaves free (setpoint_indices): alpha, beta
+    for 4 cables (x, y, z, gamma held), alpha, beta, gamma for 3, alpha for 5, none for 6 and more (the whole
+    pose held, n rest lengths for 6 equations).
 
     Raises:
         ValueError: no equilibrium to 1e-9 N within ``iterations`` steps.
     """
     X0 = np.array(pose, dtype=float)
     n = geom.ncables
+    free = [k for k in range(6) if k not in setpoint_indices(n)]
     L = cable_lengths(geom, X0)
-    z = np.concatenate((el.equilibrium_rest_lengths(cables.EA, L, tensions), X0[3:5]))
+    z = np.concatenate((el.equilibrium_rest_lengths(cables.EA, L, tensions), X0[free]))
+    m = len(free)
     target = np.array([0.0, 0.0, geom.mass * geom.g, 0.0, 0.0, 0.0])
     warm = np.full((n, 2), np.nan)
 
     def residual(v: np.ndarray) -> np.ndarray:
         X = X0.copy()
-        X[3:5] = v[n:]
+        X[free] = v[n:]
         state = np.concatenate((X, np.zeros(6)))
         forces, _, _ = cable_forces(geom, cables, state, v[:n], np.zeros(n), warm)
         return platform_wrench(geom, X, forces) - target
 
     f = residual(z)
-    scale = np.concatenate((np.full(n, 1e-7), np.full(2, 1e-7)))
+    scale = np.concatenate((np.full(n, 1e-7), np.full(m, 1e-7)))
     for _ in range(iterations):
         if np.abs(f).max() < 1e-13 * max(1.0, target[2]):
             break
-        J = np.empty((6, n + 2))
-        for k in range(n + 2):
-            e = np.zeros(n + 2)
+        J = np.empty((6, n + m))
+        for k in range(n + m):
+            e = np.zeros(n + m)
             e[k] = scale[k]
             J[:, k] = (residual(z + e) - residual(z - e)) / (2.0 * scale[k])
         step = z - np.linalg.lstsq(J, f, rcond=None)[0]
@@ -189,6 +195,6 @@ def static_equilibrium(geom: Geometry, cables: CatenaryCables, pose: ArrayLike, 
     if not res < 1e-9 * max(1.0, target[2]):
         raise ValueError(f"no static equilibrium of the catenary cables at {X0[:3]} (residual {res:.3g} N)")
     X = X0.copy()
-    X[3:5] = z[n:]
+    X[free] = z[n:]
     _, tau, sag = cable_forces(geom, cables, np.concatenate((X, np.zeros(6))), z[:n], np.zeros(n))
     return CatenaryEquilibrium(X, z[:n].copy(), tau, sag, res)

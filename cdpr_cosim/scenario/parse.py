@@ -342,9 +342,6 @@ def _robot(sc: Scenario, table: dict, has_preset: bool, base_dir: Path | None, w
             robot = load_robot(path)
         except ScenarioError as exc:
             raise ScenarioError(f"{where('robot.file')}: {exc}") from None
-    if robot.elastic and robot.ncables != 4:
-        raise ScenarioError(f"{where('robot.file')}: {path.name} has {robot.ncables} elastic cables; the elastic-cable "
-                            "plant is built for the paper's 4 cables (rigid cables for other robots)")
     sc.robot = robot
     sc.robot_file = path.resolve()
     sc.tension_min, sc.tension_max = robot.geometry.tension_min, robot.geometry.tension_max  # the defaults

@@ -71,7 +71,8 @@ def resolve(sc: Scenario) -> ResolvedSystem:
     plant = plant_geometry(sc)
     controller = _controller_geometry(sc, plant)
     eq = _start_equilibrium(sc, plant)
-    return ResolvedSystem(plant, controller, eq, _parameters(sc, plant, controller, eq), fmu_files(sc, eq))
+    parameters = _parameters(sc, plant, controller, eq)
+    return ResolvedSystem(plant, controller, eq, parameters, fmu_files(sc, eq, parameters["plant"]))
 
 
 def plant_geometry(sc: Scenario) -> Geometry:
@@ -194,21 +195,31 @@ def trajectory_extras(sc: Scenario) -> dict[str, float]:
     return out
 
 
-def fmu_files(sc: Scenario, eq: Equilibrium | None = None) -> dict[str, Path]:
+def fmu_files(sc: Scenario, eq: Equilibrium | None = None,
+              plant_parameters: dict[str, float] | None = None) -> dict[str, Path]:
     """The FMU archive of each instance: the scenario's own file, or the project's (built on demand): for a
     robot file with n != 4 cables the plant and controller generated for it (their start values at ``eq``,
-    default the scenario's start equilibrium); for a robot with elastic cables the elastic-cable plant."""
+    default the scenario's start equilibrium); for a robot with elastic cables the elastic-cable plant (for
+    n != 4 generated for n cables, its start values ``plant_parameters``, default
+    :func:`~cdpr_cosim.system.drivetrain.elastic_plant_parameters` at ``eq``)."""
     robot = sc.robot
-    if robot is not None and robot.elastic:
+    if robot is not None and robot.elastic and robot.ncables == 4:
         files = {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
         return {**files, "plant": sc.fmus.get("plant") or fmu_path(ELASTIC_PLANT)}
     if robot is None or robot.ncables == 4:
         return {inst: sc.fmus.get(inst) or fmu_path(FMU_NAMES[inst]) for inst in DEFAULT_ORDER}
     from cdpr_cosim.fmu.robot_controller import robot_controller_path
-    from cdpr_cosim.fmu.robot_plant import robot_plant_path
+    from cdpr_cosim.fmu.robot_plant import robot_elastic_plant_path, robot_plant_path
 
     eq = eq if eq is not None else start_equilibrium(sc)
-    built = {"plant": lambda: robot_plant_path(robot, equilibrium=eq),
+
+    def elastic_plant() -> Path:
+        geometry = plant_geometry(sc)
+        values = plant_parameters if plant_parameters is not None else elastic_plant_parameters(
+            geometry, robot.drivetrain, eq, sc.integrator_step)
+        return robot_elastic_plant_path(geometry, values, eq)
+
+    built = {"plant": elastic_plant if robot.elastic else lambda: robot_plant_path(robot, equilibrium=eq),
              "controller": lambda: robot_controller_path(robot, eq),
              "trajectory": lambda: fmu_path(FMU_NAMES["trajectory"])}
     return {inst: sc.fmus.get(inst) or built[inst]() for inst in DEFAULT_ORDER}
