@@ -225,3 +225,32 @@ def test_cogiro_catenary_scenario_starts_at_rest_and_runs() -> None:
     assert np.abs(xyz - xyz[0]).max() > 1e-2 and np.linalg.norm(xyz - desired, axis=1).max() < 5e-3
     assert results.stack([f"plant.sag[{i}]" for i in range(1, N + 1)]).min() > 0.01
     assert "winch8.drum_angle" in results and "drive8.motor_torque" in results
+
+
+@pytest.mark.slow
+def test_cogiro_catenary_move_and_the_error_of_ignoring_the_cable_weight() -> None:
+    """scenarios/cogiro_catenary.toml in full (15 s): with the controller's mass raised by half the cables' mass
+    the move ends within 1 mm; without (the controller's model: massless cables) the platform sits low by about
+    the missing weight over the position loop's stiffness, (half the cables' weight) / (m p1 p2)."""
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "cogiro_catenary.toml")
+    start = catenary_start(GEOM, COGIRO.drivetrain, plant_equilibrium(COGIRO))
+    cable_mass = float(np.sum(start.rest_lengths * np.asarray(COGIRO.drivetrain.linear_density)))
+    assert sc.controller_model["mass"] == pytest.approx(GEOM.mass + cable_mass / 2, abs=1e-3)
+    errors = {}
+    for name, case in (("aware", sc), ("unaware", replace(sc, controller_model={}))):
+        results = simulate(case)
+        assert results.status == "completed", results.reason
+        xyz = results.stack(["plant.x", "plant.y", "plant.z"])
+        errors[name] = xyz[-1] - np.array(sc.end[:3])
+        tensions = results.stack([f"plant.tension[{i}]" for i in range(1, N + 1)])
+        assert tensions.min() > 100.0 and tensions.max() < 5000.0
+    p1, p2 = sc.poles["z"]
+    predicted = cable_mass / 2 * GEOM.g / (GEOM.mass * p1 * p2)
+    print(f"\ncogiro_catenary: final error {np.linalg.norm(errors['aware']) * 1e3:.3f} mm (controller mass + half "
+          f"the cables'), {np.linalg.norm(errors['unaware']) * 1e3:.3f} mm without (z {errors['unaware'][2] * 1e3:.3f} "
+          f"mm; half the cables' weight / (m p1 p2) = {predicted * 1e3:.3f} mm)")
+    assert np.linalg.norm(errors["aware"]) < 1e-3
+    assert errors["unaware"][2] == pytest.approx(-predicted, rel=0.2)
