@@ -202,20 +202,21 @@ static CDPR_INLINE int minv_apply(const MinvCtx *c, const double v[6], double ou
     return 0;
 }
 
-/* Forward dynamics with the sines and cosines of X's Euler angles given (t = trig_of(X + 3) or as accurate). */
-static int forward_dynamics_at(const CdprParams *p, const double X[6], const double Xd[6],
-                               const double tau[CDPR_NCABLES], const Trig *t, double Xdd[CDPR_NDOF])
+/* Xdd = M^-1 (J^T tau - N) with R = R(t), t the trig of X's Euler angles and J^T at X given; -1 when M is
+ * singular (Xdd zero). The tail of forward_dynamics_at, and of cdpr_rk4_step_cables's stages. */
+static CDPR_INLINE int dynamics_with_JT(const CdprParams *p, const double Xd[6], const double *R, const Trig *t,
+                                        const double JT[CDPR_NDOF][CDPR_NCABLES], const double tau[CDPR_NCABLES],
+                                        double Xdd[CDPR_NDOF])
 {
-    double JT[CDPR_NDOF][CDPR_NCABLES], N[CDPR_NDOF], rhs[CDPR_NDOF], R[3][3];
+    double N[CDPR_NDOF], rhs[CDPR_NDOF];
     MinvCtx c;
     int i, k;
 
-    rotation_of(t, R); /* the Euler angles' sines and cosines once for J^T, M^-1 and N */
-    if (cdpr_wrench_at(p, X, &R[0][0], JT, NULL) != 0 || minv_init(p, &R[0][0], t, &c) != 0) {
+    if (minv_init(p, R, t, &c) != 0) {
         memset(Xdd, 0, CDPR_NDOF * sizeof(double));
         return -1;
     }
-    bias_of(p, &R[0][0], t, Xd, N);
+    bias_of(p, R, t, Xd, N);
     for (k = 0; k < CDPR_NDOF; ++k) {
         double s = 0.0;
         for (i = 0; i < CDPR_NCABLES; ++i) {
@@ -225,6 +226,20 @@ static int forward_dynamics_at(const CdprParams *p, const double X[6], const dou
     }
     minv_apply(&c, rhs, Xdd);
     return 0;
+}
+
+/* Forward dynamics with the sines and cosines of X's Euler angles given (t = trig_of(X + 3) or as accurate). */
+static int forward_dynamics_at(const CdprParams *p, const double X[6], const double Xd[6],
+                               const double tau[CDPR_NCABLES], const Trig *t, double Xdd[CDPR_NDOF])
+{
+    double JT[CDPR_NDOF][CDPR_NCABLES], R[3][3];
+
+    rotation_of(t, R); /* the Euler angles' sines and cosines once for J^T, M^-1 and N */
+    if (cdpr_wrench_at(p, X, &R[0][0], JT, NULL) != 0) {
+        memset(Xdd, 0, CDPR_NDOF * sizeof(double));
+        return -1;
+    }
+    return dynamics_with_JT(p, Xd, &R[0][0], t, JT, tau, Xdd);
 }
 
 int cdpr_forward_dynamics(const CdprParams *p, const double X[6], const double Xd[6],
@@ -338,6 +353,75 @@ int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR
         bad |= !isfinite(out[k]);
     }
     return bad ? -1 : 0;
+}
+
+/* One stage of cdpr_rk4_step_cables: ds/dt of s with its trig t; the chords and their rates from one J^T (as
+ * cdpr_cable_length_rates computes them), the tensions from the caller, J^T reused by the dynamics. */
+static int cable_stage(const CdprParams *p, const double s[12], const Trig *t, int stage,
+                       CdprStageTensions tensions, void *ctx, double ds[12])
+{
+    double R[3][3], E[3][3], JT[CDPR_NDOF][CDPR_NCABLES], twist[CDPR_NDOF], L[CDPR_NCABLES], Ld[CDPR_NCABLES],
+        tau[CDPR_NCABLES];
+    int i, k, status;
+    rotation_of(t, R);
+    euler_rate_of(t, E);
+    for (k = 0; k < 3; ++k) {
+        twist[k] = s[6 + k];
+        twist[3 + k] = E[k][0] * s[9] + E[k][1] * s[10] + E[k][2] * s[11];
+    }
+    if (cdpr_wrench_at(p, s, &R[0][0], JT, L) != 0) {
+        return -1;
+    }
+    for (i = 0; i < CDPR_NCABLES; ++i) {
+        double sum = 0.0;
+        for (k = 0; k < CDPR_NDOF; ++k) {
+            sum += JT[k][i] * twist[k];
+        }
+        Ld[i] = -sum;
+    }
+    status = tensions(ctx, stage, L, Ld, tau);
+    if (status != 0) {
+        return status;
+    }
+    for (k = 0; k < 6; ++k) {
+        ds[k] = s[6 + k];
+    }
+    return dynamics_with_JT(p, s + 6, &R[0][0], t, JT, tau, ds + 6);
+}
+
+int cdpr_rk4_step_cables(const CdprParams *p, const double s[12], double dt, CdprStageTensions tensions, void *ctx,
+                         double out[12])
+{
+    static const double at[4] = {0.0, 0.5, 0.5, 1.0};
+    double k[4][12], tmp[12];
+    Trig t0, t;
+    int stage, j, status;
+
+    trig_of(s + 3, &t0);
+    for (stage = 0; stage < 4; ++stage) {
+        if (stage == 0) {
+            memcpy(tmp, s, sizeof tmp);
+            t = t0;
+        } else {
+            for (j = 0; j < 12; ++j) {
+                tmp[j] = s[j] + at[stage] * dt * k[stage - 1][j];
+            }
+            trig_shifted(&t0, s + 3, tmp + 3, &t);
+        }
+        status = cable_stage(p, tmp, &t, stage, tensions, ctx, k[stage]);
+        if (status != 0) {
+            return status;
+        }
+    }
+    for (j = 0; j < 12; ++j) {
+        out[j] = s[j] + dt / 6.0 * (k[0][j] + 2.0 * k[1][j] + 2.0 * k[2][j] + k[3][j]);
+    }
+    for (j = 0; j < 12; ++j) {
+        if (!isfinite(out[j])) {
+            return -1;
+        }
+    }
+    return 0;
 }
 
 #if CDPR_NCABLES == 4

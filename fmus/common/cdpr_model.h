@@ -101,6 +101,19 @@ int cdpr_state_rate(const CdprParams *p, const double s[12], const double tau[CD
 int cdpr_rk4_step(const CdprParams *p, const double s[12], const double tau[CDPR_NCABLES], double dt,
                   double out[12]);
 
+/* The cables' tensions tau [N] of an RK4 stage of cdpr_rk4_step_cables from the stage's chord lengths L [m] and
+ * their rates Ld [m/s] (as cdpr_cable_length_rates gives them); stage 0..3 (at 0, dt/2, dt/2, dt). Returns 0,
+ * or a negative status that ends the step (cdpr_rk4_step_cables returns it). */
+typedef int (*CdprStageTensions)(void *ctx, int stage, const double L[CDPR_NCABLES], const double Ld[CDPR_NCABLES],
+                                 double tau[CDPR_NCABLES]);
+
+/* One classical RK4 step of length dt [s] of s = [X; Xd] (12) under tensions that depend on the cables' chords
+ * and rates at every stage (elastic cables): each stage's J^T serves the chords, their rates and the dynamics
+ * (one evaluation, not two), the stages' trig as in cdpr_rk4_step. Returns 0, -1 (a degenerate cable, the
+ * dynamics undefined or a non-finite result) or the callback's negative status; out is then unusable. */
+int cdpr_rk4_step_cables(const CdprParams *p, const double s[12], double dt, CdprStageTensions tensions, void *ctx,
+                         double out[12]);
+
 #if CDPR_NCABLES == 4
 /* Input-output decoupling for the outputs y = (x, y, z, gamma) (paper eqs. 13, 17):
  *   y_ddot = f + A tau,  A = S M^-1 J^T (4 x 4),  f = -S M^-1 N (4),

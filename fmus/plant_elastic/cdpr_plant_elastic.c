@@ -190,30 +190,38 @@ static int rk4_catenary(const ModelData *d, const CdprParams *p, const Cables *c
     return bad ? -1 : 0;
 }
 
+/* The straight cables' tensions of an RK4 stage (cdpr_rk4_step_cables's callback): the rest lengths at the
+ * stage's time d->time + t0 + (0, dt/2, dt/2, dt), -2 when one is not > 0. */
+typedef struct {
+    const ModelData *d;
+    const Cables *c;
+    double t0, dt;
+} StageContext;
+
+static int stage_tensions(void *ctx, int stage, const double L[NC], const double Ld[NC], double tau[NC]) {
+    static const double at[4] = {0.0, 0.5, 0.5, 1.0};
+    const StageContext *x = (const StageContext *)ctx;
+    double l0[NC], l0d[NC];
+    rest_lengths_at(x->d, x->t0 + at[stage] * x->dt, l0, l0d);
+    if (!rest_lengths_valid(l0)) return -2;
+    elastic_tensions(x->c, L, Ld, l0, l0d, tau);
+    return 0;
+}
+
 /* One RK4 step of length dt from the state s at the time d->time + t0: the stages at t0, t0 + dt/2, t0 + dt/2,
- * t0 + dt see the rest lengths of those times. Returns 0, -1 (dynamics undefined or a non-finite result) or -2 (a rest length
- * <= 0 at a stage). */
+ * t0 + dt see the rest lengths of those times (straight cables: cdpr_rk4_step_cables, one J^T per stage for the
+ * chords, their rates and the dynamics, the stages' trig by angle addition). Returns 0, -1 (dynamics undefined,
+ * a degenerate cable or a non-finite result), -2 (a rest length <= 0 at a stage) or -3 (a catenary without
+ * solution, *fail says which). */
 static int rk4_step(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
                     double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
-    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], l0[NC], l0d[NC], tau[NC];
-    int k, bad;
+    StageContext ctx;
     if (c->catenary) return rk4_catenary(d, p, c, s, t0, dt, warm, fail, out);
-    rest_lengths_at(d, t0, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad = elastic_rate(p, c, s, l0, l0d, k1, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k1[k];
-    rest_lengths_at(d, t0 + 0.5 * dt, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k2, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k2[k];
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k3, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + dt * k3[k];
-    rest_lengths_at(d, t0 + dt, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k4, tau);
-    for (k = 0; k < NX; k++) out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
-    for (k = 0; k < NX; k++) bad |= !isfinite(out[k]);
-    return bad ? -1 : 0;
+    ctx.d = d;
+    ctx.c = c;
+    ctx.t0 = t0;
+    ctx.dt = dt;
+    return cdpr_rk4_step_cables(p, s, dt, stage_tensions, &ctx, out);
 }
 
 /* An upper bound of the largest |eigenvalue| of the cables' linearized dynamics at the pose X: omega^2 <= trace(M^-1 K)
