@@ -6,7 +6,8 @@ inputs held, stepped from C by the native plan loop (``benchmarks/run.py``'s ``p
 
 Every measurement runs in a fresh subprocess, the cases interleaved (A B C ... A B C ...) so that machine
 noise hits them alike; the figures are medians over the repeats, the ratios the medians of the per-round
-ratios (each round's cases ran back to back). The exchange step is 1 ms for all; the rigid plants integrate
+ratios (each round's cases ran back to back), in wall time and in the process's cpu time (user + system:
+less disturbed when other jobs share the machine). The exchange step is 1 ms for all; the rigid plants integrate
 with one RK4 step of 1 ms (their default), the elastic and catenary plants with two of 0.5 ms (the step their
 scenarios use: winch_damped.toml, catenary_damped.toml, cogiro_catenary.toml).
 """
@@ -66,9 +67,12 @@ def summarize(raw: dict[str, list[dict]], labels: dict[str, tuple[str, dict, str
                                "per_round_us": [us(r) for r in results]}
     for a, b in RATIOS:
         per_round = [us(x) / us(y) for x, y in zip(raw[a], raw[b], strict=True)]
+        per_round_cpu = [us(x, "cpu_s") / us(y, "cpu_s") for x, y in zip(raw[a], raw[b], strict=True)]
         out["ratios"][f"{a}/{b}"] = {"median_of_per_round_ratios": statistics.median(per_round),
                                      "ratio_of_medians": out["cases"][a]["us_per_step"] /
-                                     out["cases"][b]["us_per_step"], "per_round": per_round}
+                                     out["cases"][b]["us_per_step"], "per_round": per_round,
+                                     "cpu_median_of_per_round_ratios": statistics.median(per_round_cpu),
+                                     "cpu_per_round": per_round_cpu}
     return out
 
 
@@ -76,9 +80,11 @@ def print_summary(summary: dict) -> None:
     print(f"\n{'case':30s} {'us/step':>9s} {'cpu us/step':>12s}  description")
     for label, c in summary["cases"].items():
         print(f"{label:30s} {c['us_per_step']:9.3f} {c['cpu_us_per_step']:12.3f}  {c['description']}")
-    print(f"\n{'ratio (per simulated second)':58s} {'median/round':>12s} {'of medians':>11s}")
+    print(f"\n{'ratio (per simulated second)':50s} {'wall: median/round':>18s} {'of medians':>11s} "
+          f"{'cpu: median/round':>18s}")
     for name, r in summary["ratios"].items():
-        print(f"{name:58s} {r['median_of_per_round_ratios']:12.3f} {r['ratio_of_medians']:11.3f}")
+        print(f"{name:50s} {r['median_of_per_round_ratios']:18.3f} {r['ratio_of_medians']:11.3f} "
+              f"{r['cpu_median_of_per_round_ratios']:18.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -63,6 +63,8 @@ def clib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     lib.cdpr_catenary_solve.argtypes = [ctypes.c_double] * 6 + [ctypes.POINTER(ctypes.c_double),
                                                                  ctypes.POINTER(Result)]
     lib.cdpr_catenary_solve.restype = ctypes.c_int
+    lib.cdpr_catenary_forces.argtypes = lib.cdpr_catenary_solve.argtypes
+    lib.cdpr_catenary_forces.restype = ctypes.c_int
     lib.cdpr_catenary_status_message.restype = ctypes.c_char_p
     return lib
 
@@ -388,6 +390,32 @@ def test_bad_input(clib: ctypes.CDLL, args: tuple[float, ...], parameter: str) -
     assert info.value.parameter == parameter
     status, out = c_solve(clib, *args)
     assert STATUS_PARAMETER[status] == parameter and math.isnan(out.H) and out.iterations == -1
+
+
+def test_c_forces_only_are_the_full_solutions_forces_bit_for_bit(clib: ctypes.CDLL) -> None:
+    """cdpr_catenary_forces (the plant's RK4 stages: no sag, no stretched length) gives cdpr_catenary_solve's
+    forces and status exactly, cold and warm started, over the grid and random or extreme inputs; the shape's
+    fields are NaN where it skipped them (a cable with weight and span)."""
+    rng = np.random.default_rng(11)
+    cases = [(*case, 9.81) for case in grid()]
+    cases += [tuple(10.0 ** rng.uniform(-6, 6) for _ in range(6)) for _ in range(1000)]
+    skipped = 0
+    for case in cases:
+        for warm in (None, (case[0] + 1.0, 0.5)):
+            w1 = (ctypes.c_double * 2)(*warm) if warm is not None else None
+            w2 = (ctypes.c_double * 2)(*warm) if warm is not None else None
+            full, forces = Result(), Result()
+            s1 = clib.cdpr_catenary_solve(*(float(a) for a in case), w1, ctypes.byref(full))
+            s2 = clib.cdpr_catenary_forces(*(float(a) for a in case), w2, ctypes.byref(forces))
+            assert s1 == s2, case
+            for name in ("H", "V_lower", "V_upper", "T_lower", "T_upper"):
+                a, b = getattr(full, name), getattr(forces, name)
+                assert a == b or (math.isnan(a) and math.isnan(b)), (case, name, a, b)
+            assert full.iterations == forces.iterations
+            if s1 == 0 and case[0] > 0 and case[4] * case[5] > 0:
+                assert math.isnan(forces.sag) and math.isnan(forces.stretched_length)
+                skipped += 1
+    assert skipped > 1000
 
 
 def test_c_never_crashes(clib: ctypes.CDLL) -> None:

@@ -202,8 +202,10 @@ static void set(cdpr_catenary_result *out, double H, double Va, double Vb, doubl
     out->iterations = iterations;
 }
 
-int cdpr_catenary_solve(double span, double height, double rest_length, double stiffness, double linear_density,
-                        double gravity, const double *warm, cdpr_catenary_result *out)
+/* cdpr_catenary_solve (shape 1) or cdpr_catenary_forces (shape 0: the sag and the stretched length of a cable
+ * with weight and span are not computed, NaN; the forces are the same, bit for bit). */
+static int solve(double span, double height, double rest_length, double stiffness, double linear_density,
+                 double gravity, const double *warm, int shape, cdpr_catenary_result *out)
 {
     const double DX = span, DZ = height, L0 = rest_length, EA = stiffness;
     double w, c, C, H, Va, Vb, sag, sag_x, integral;
@@ -245,16 +247,32 @@ int cdpr_catenary_solve(double span, double height, double rest_length, double s
         double p[6];
         status = newton(DX, DZ, L0, c, w, warm, &H, &Va, &iterations);
         if (status != CDPR_CATENARY_OK) return fail(status, out);
-        pieces(H, Va, w, L0, p);
-        integral = p[5];
-        sag_of(H, Va, DX, DZ, L0, c, w, &sag, &sag_x);
+        if (shape) {
+            pieces(H, Va, w, L0, p);
+            integral = p[5];
+            sag_of(H, Va, DX, DZ, L0, c, w, &sag, &sag_x);
+        } else {
+            integral = sag = sag_x = NAN;
+        }
     }
     Vb = Va + w * L0;
     set(out, H, Va, Vb, hyp(H, Va), hyp(H, Vb), L0 + c * integral, sag, sag_x, iterations);
-    if (!(finite2(H, Va) && finite2(Vb, out->T_lower) && finite2(out->T_upper, out->stretched_length) &&
-          isfinite(sag)))
+    if (!(finite2(H, Va) && finite2(Vb, out->T_lower) && isfinite(out->T_upper) &&
+          (!(shape || DX == 0.0) || (isfinite(out->stretched_length) && isfinite(sag)))))
         return fail(CDPR_CATENARY_OVERFLOW, out);
     return CDPR_CATENARY_OK;
+}
+
+int cdpr_catenary_solve(double span, double height, double rest_length, double stiffness, double linear_density,
+                        double gravity, const double *warm, cdpr_catenary_result *out)
+{
+    return solve(span, height, rest_length, stiffness, linear_density, gravity, warm, 1, out);
+}
+
+int cdpr_catenary_forces(double span, double height, double rest_length, double stiffness, double linear_density,
+                         double gravity, const double *warm, cdpr_catenary_result *out)
+{
+    return solve(span, height, rest_length, stiffness, linear_density, gravity, warm, 0, out);
 }
 
 const char *cdpr_catenary_status_message(int status)

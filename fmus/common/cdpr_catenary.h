@@ -47,6 +47,12 @@ typedef struct {
 int cdpr_catenary_solve(double span, double height, double rest_length, double stiffness, double linear_density,
                         double gravity, const double *warm, cdpr_catenary_result *out);
 
+/* cdpr_catenary_solve without the shape: H, V_lower, V_upper, T_lower, T_upper and iterations as it gives them
+ * (bit for bit), stretched_length, sag and sag_x NaN where they would need the catenary's shape (a cable with
+ * weight and DX > 0). What a dynamics' stage needs: the end forces, at two thirds of the cost. */
+int cdpr_catenary_forces(double span, double height, double rest_length, double stiffness, double linear_density,
+                         double gravity, const double *warm, cdpr_catenary_result *out);
+
 /* Irvine's closure: the point (x(s), z(s)) [m] at the unstretched arc length s from A of the catenary with forces
  * H > 0, V_lower, rest length L0, compliance c = 1/EA [1/N] (0: inextensible) and weight w [N/m]. */
 void cdpr_catenary_point(double H, double V_lower, double c, double w, double s, double *x, double *z);

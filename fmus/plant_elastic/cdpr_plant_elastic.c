@@ -95,7 +95,8 @@ static int rest_lengths_valid(const double l0[NC]) {
 }
 
 /* The cables' forces on the platform of the state s: the wrench (6, about the CoM, base frame), the force
- * magnitudes tau [N] and the sags [m] (0 for a straight cable); warm (2 NC) the catenaries' warm starts, updated.
+ * magnitudes tau [N] and the sags [m] (0 for a straight cable; sag NULL: not wanted, the catenaries solved for
+ * their end forces only, cdpr_catenary_forces); warm (2 NC) the catenaries' warm starts, updated.
  * Returns 0, -1 (a degenerate cable) or -3 (a catenary without solution, *fail says which). */
 static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
                         const double l0d[NC], double warm[2 * NC], double wrench[6], double tau[NC],
@@ -112,14 +113,15 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
         for (k = 0; k < 3; k++) r[k] = R[k][0] * p->attach[i][0] + R[k][1] * p->attach[i][1] + R[k][2] * p->attach[i][2];
         for (k = 0; k < 3; k++) dv[k] = p->anchor[i][k] - s[k] - r[k];
         for (k = 0; k < 3; k++) u[k] = dv[k] / L[i];
-        sag[i] = 0.0;
+        if (sag != NULL) sag[i] = 0.0;
         if (c->rho[i] > 0.0) {
             cdpr_catenary_result cr;
             double span = sqrt(dv[0] * dv[0] + dv[1] * dv[1]), w0[2], damp, along;
             int status;
             w0[0] = warm[i];
             w0[1] = warm[NC + i];
-            status = cdpr_catenary_solve(span, dv[2], l0[i], c->EA[i], c->rho[i], p->g, w0, &cr);
+            status = (sag != NULL ? cdpr_catenary_solve : cdpr_catenary_forces)(span, dv[2], l0[i], c->EA[i],
+                                                                                c->rho[i], p->g, w0, &cr);
             if (status != CDPR_CATENARY_OK) {
                 fail->cable = i;
                 fail->status = status;
@@ -135,7 +137,7 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
             if (damp < -along) damp = -along; /* the damping never makes the cable push along its chord */
             for (k = 0; k < 3; k++) f[k] += damp * u[k];
             tau[i] = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
-            sag[i] = cr.sag;
+            if (sag != NULL) sag[i] = cr.sag;
         } else {
             for (k = 0; k < 3; k++) f[k] = kv[i] * u[k];
             tau[i] = kv[i];
@@ -151,8 +153,8 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
 /* ds/dt of the state s with catenary cables (cable_wrench's arguments and return values). */
 static int catenary_rate(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
                          const double l0d[NC], double warm[2 * NC], double ds[NX], CatenaryFailure *fail) {
-    double wrench[6], tau[NC], sag[NC];
-    int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, sag, fail);
+    double wrench[6], tau[NC];
+    int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, NULL, fail); /* no sags: forces only */
     for (k = 0; k < 6; k++) ds[k] = s[6 + k];
     if (status != 0) {
         for (k = 6; k < NX; k++) ds[k] = 0.0;
