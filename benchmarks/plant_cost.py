@@ -50,9 +50,29 @@ def cases(stop_time: float) -> dict[str, tuple[str, dict, str]]:
     }
 
 
+def baseline_cases(fmu: Path, stop_time: float) -> dict[str, tuple[str, dict, str]]:
+    """The elastic and catenary cases of the paper's robot with the plant FMU ``fmu`` instead of this tree's."""
+    import tempfile
+
+    out = {}
+    for label, name in (("baseline_elastic_fmu_c", "winch_damped"), ("baseline_catenary_fmu_c", "catenary_damped")):
+        text = (SCENARIOS / f"{name}.toml").read_text().replace('"../robots/', f'"{ROOT / "robots"}/')
+        path = Path(tempfile.mkdtemp()) / f"{name}_baseline.toml"
+        path.write_text(f'{text}\n[fmus]\nplant = "{fmu}"\n')
+        out[label] = ("plant_fmu", {"stop_time": stop_time, "scenario_file": str(path), "integrator_step": 5e-4},
+                      f"{label.split('_')[1]} plant of {fmu.name} (RK4 0.5 ms)")
+    return out
+
+
 #: (numerator, denominator) of the ratios reported
 RATIOS = (("plant_elastic_fmu_c", "plant_fmu_c"), ("plant_catenary_fmu_c", "plant_fmu_c"),
           ("plant_cogiro_catenary_fmu_c", "plant_cogiro_fmu_c"))
+
+
+#: the ratios of a run with --baseline
+BASELINE_RATIOS = (("baseline_elastic_fmu_c", "plant_fmu_c"), ("baseline_catenary_fmu_c", "plant_fmu_c"),
+                   ("plant_elastic_fmu_c", "baseline_elastic_fmu_c"),
+                   ("plant_catenary_fmu_c", "baseline_catenary_fmu_c"))
 
 
 def summarize(raw: dict[str, list[dict]], labels: dict[str, tuple[str, dict, str]]) -> dict:
@@ -65,7 +85,7 @@ def summarize(raw: dict[str, list[dict]], labels: dict[str, tuple[str, dict, str
         out["cases"][label] = {"description": labels[label][2], "us_per_step": statistics.median(map(us, results)),
                                "cpu_us_per_step": statistics.median(us(r, "cpu_s") for r in results),
                                "per_round_us": [us(r) for r in results]}
-    for a, b in RATIOS:
+    for a, b in RATIOS + (BASELINE_RATIOS if "baseline_elastic_fmu_c" in raw else ()):
         per_round = [us(x) / us(y) for x, y in zip(raw[a], raw[b], strict=True)]
         per_round_cpu = [us(x, "cpu_s") / us(y, "cpu_s") for x, y in zip(raw[a], raw[b], strict=True)]
         out["ratios"][f"{a}/{b}"] = {"median_of_per_round_ratios": statistics.median(per_round),
@@ -93,10 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=7, help="rounds of every case (default 7)")
     parser.add_argument("--stop-time", type=float, default=20.0, help="simulated seconds per case (default 20)")
     parser.add_argument("--out", type=Path, help="JSON file to write")
+    parser.add_argument("--baseline", type=Path, metavar="FILE.fmu",
+                        help="an elastic-cable plant FMU to measure beside this tree's (e.g. an older build, for an "
+                             "A/B of the same cases in the same rounds)")
     args = parser.parse_args(argv)
     if args.repeats < 1 or not args.stop_time > 0:
         parser.error("--repeats must be >= 1 and --stop-time > 0")
     labels = cases(args.stop_time)
+    if args.baseline is not None:
+        labels.update(baseline_cases(args.baseline.resolve(), args.stop_time))
     started = datetime.datetime.now().astimezone()
     print(f"plant cost: {len(labels)} cases, {args.stop_time:g} s each, H = 1 ms, {args.repeats} rounds", flush=True)
     raw, _, _ = harness.measure_interleaved(labels, {}, args.repeats, quick=True)

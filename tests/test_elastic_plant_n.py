@@ -254,3 +254,29 @@ def test_cogiro_catenary_move_and_the_error_of_ignoring_the_cable_weight() -> No
           f"mm; half the cables' weight / (m p1 p2) = {predicted * 1e3:.3f} mm)")
     assert np.linalg.norm(errors["aware"]) < 1e-3
     assert errors["unaware"][2] == pytest.approx(-predicted, rel=0.2)
+
+
+def test_cogiro_start_sag_and_tensions_from_the_verbs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`cdpr-cosim robot robots/cogiro_catenary.toml` prints the catenary start at each set point (the one the
+    system starts the plant at), and `cdpr-cosim catenary` on each cable's span, height and rest length there
+    gives the same tension at the platform end and the same sag (the start at rest: no damping force)."""
+    import json
+
+    from cdpr_cosim import cli
+    from cdpr_cosim.model.dynamics import rotation
+
+    assert cli.main(["robot", str(ROOT / "robots" / "cogiro_catenary.toml"), "--out", str(tmp_path / "r.png")]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "catenary cables:" in ln]
+    assert len(lines) == 2  # start and end
+    start = catenary_start(GEOM, COGIRO.drivetrain, plant_equilibrium(COGIRO))
+    shown = lines[0].split("tensions ")[1].split(" N")[0]
+    assert shown == ", ".join(f"{v:.1f}" for v in start.tensions)
+    d = GEOM.anchors - start.pose[:3] - GEOM.attach @ rotation(start.pose[3:]).T
+    for i in range(N):
+        assert cli.main(["catenary", "--span", repr(float(np.hypot(d[i, 0], d[i, 1]))), repr(float(d[i, 2])),
+                         "--rest-length", repr(float(start.rest_lengths[i])), "--stiffness", "7.7e5",
+                         "--linear-density", "0.062", "--json"]) == 0
+        one = json.loads(capsys.readouterr().out)
+        assert one["T_lower"] == pytest.approx(start.tensions[i], rel=1e-9)
+        assert one["sag"] == pytest.approx(start.sags[i], rel=1e-9) and 0.01 < one["sag"] < 0.03
+        assert one["T_upper"] > one["T_lower"]  # the anchor end carries the cable's weight more

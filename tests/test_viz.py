@@ -438,3 +438,30 @@ def test_a_file_name_in_the_run_directory_is_never_a_live_scheme(failed: Path, t
     text = write_run_report(run, path=tmp_path / "r.html", frames=False).read_text()
     assert 'href="./javascript%3Aalert%281%29"' in text
     assert 'href="javascript:' not in text.lower()
+
+
+def test_a_sagging_cable_is_drawn_as_its_curve(tmp_path: Path) -> None:
+    """A catenary run (catenary_damped, 0.05 s): each cable is drawn from its anchor to its attachment point as
+    the parabola whose largest vertical distance below the chord, at mid-span, is the recorded plant.sag[i];
+    a straight cable (sag 0) stays a segment."""
+    from cdpr_cosim.viz.scene import CURVE_POINTS, Scene, cable_curve
+
+    sc = replace(load_scenario(SCENARIOS / "catenary_damped.toml"), stop_time=0.05)
+    run_scenario(sc, tmp_path, plots=False, report=False)
+    _, _, _, data = load(tmp_path)
+    assert data.sags is not None and data.sags.min() > 1e-3  # 1.2 .. 43 mm
+    scene = Scene(data)
+    k = len(data.time) - 1
+    scene.draw(k)
+    for i, line in enumerate(scene.cables):
+        x, y, z = (np.asarray(v) for v in line.get_data_3d())
+        assert len(x) == CURVE_POINTS
+        a = np.asarray(data.geometry.anchors[i])
+        ends = np.array([[x[0], y[0], z[0]], [x[-1], y[-1], z[-1]]])
+        mid = np.array([x[CURVE_POINTS // 2], y[CURVE_POINTS // 2], z[CURVE_POINTS // 2]])
+        np.testing.assert_allclose(ends[0], a, atol=1e-12)
+        chord_mid = ends.mean(axis=0)
+        np.testing.assert_allclose(mid[:2], chord_mid[:2], atol=1e-12)
+        assert chord_mid[2] - mid[2] == pytest.approx(data.sags[k, i], rel=1e-12)
+    straight = cable_curve(np.zeros(3), np.ones(3), 0.0)
+    assert straight.shape == (2, 3) and cable_curve(np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.1).shape == (2, 3)

@@ -109,12 +109,33 @@ def _cmd_robot(args: argparse.Namespace) -> int:
         state = (f"equilibrium, pose ({', '.join(f'{v:.4g}' for v in eq.pose)}), tensions "
                  f"{', '.join(f'{t:.1f}' for t in eq.tensions)} N" if eq.feasible else f"infeasible: {eq.reason}")
         print(f"  set point {name} ({shown}): {state}")
+        if eq.feasible and robot.drivetrain.catenary:
+            print(f"    {_catenary_start_line(robot, eq)}")
     out = Path(args.out) if args.out else Path("results") / "robots" / f"{robot.name}.png"
     try:
         print(f"picture: {robot_figure(robot, out, args.setpoint)}")
     except OSError as exc:
         raise _user_error(f"{out}: cannot write ({exc.strerror or exc})") from None
     return 0
+
+
+def _catenary_start_line(robot, eq) -> str:  # noqa: ANN001 (a scenario.robot.Robot, a model Equilibrium)
+    """The catenary cables' static start at a set point's rigid equilibrium ``eq`` (as the system starts the
+    plant there, cdpr_cosim.model.catenary_plant.static_equilibrium): pose, rest lengths, tensions at the
+    platform, sags; or why there is none."""
+    from cdpr_cosim.model.catenary_plant import CatenaryCables, static_equilibrium
+
+    train = robot.drivetrain
+    cables = CatenaryCables(*(np.asarray(v, dtype=float) for v in (train.stiffness, train.damping,
+                                                                   train.linear_density)))
+    try:
+        start = static_equilibrium(robot.geometry, cables, eq.pose, eq.tensions)
+    except ValueError as exc:
+        return f"catenary cables: no static start ({exc})"
+    return (f"catenary cables: pose ({', '.join(f'{v:.4g}' for v in start.pose)}), rest lengths "
+            f"{', '.join(f'{v:.5f}' for v in start.rest_lengths)} m, tensions "
+            f"{', '.join(f'{v:.1f}' for v in start.tensions)} N, sags "
+            f"{', '.join(f'{v * 1e3:.1f}' for v in start.sags)} mm")
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

@@ -6,9 +6,11 @@ applied tension (``plant.tension[i]``; the colour scale spans the controller's l
 tension at or below ``tension_min``, or its command clipped there) dashed grey and labelled *slack*, a
 saturated one (at ``tension_max``) thick red and labelled *max*; the platform plate (the polygon of the
 attachment points) and the payload (a box on the body z axis below the plate, where the geometry presets put
-the 20 kg point mass) as bodies; the path the reference point (the combined centre of mass, ``plant.x/y/z``)
-has travelled, the reference path (``trajectory.*_des``, dashed) and the current reference point; a clock,
-the current tilt (alpha, beta, true values in degrees), the tensions as bars against their limits, and, for a
+the 20 kg point mass) as bodies; a sagging cable (a catenary plant's ``plant.sag[i]`` > 0) as its curve, the
+parabola through its two ends whose largest vertical distance below the chord is the recorded sag (the
+shallow cable's form of the catenary; the sag is drawn to scale, so centimetres in a room of metres); the
+path the reference point (the combined centre of mass, ``plant.x/y/z``) has travelled, the reference path
+(``trajectory.*_des``, dashed) and the current reference point; a clock, the current tilt (alpha, beta, true values in degrees), the tensions as bars against their limits, and, for a
 run that failed, a red banner with the time and the reason on the frames at its end.
 
 Pose convention: X = [x, y, z, alpha, beta, gamma], R = Rz(gamma) Ry(beta) Rx(alpha). ``magnify`` = k draws the
@@ -95,6 +97,8 @@ class RunData:
     reason: str = ""
     failure_time: float | None = None
     stop_time: float | None = None
+    #: (rows, n) the cables' sags [m] (``plant.sag[i]``, the catenary plant), None when not recorded
+    sags: np.ndarray | None = None
     _baseline: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
@@ -123,7 +127,8 @@ class RunData:
                    desired=None if any(d is None for d in desired) else np.column_stack(desired),
                    geometry=geometry, tension_min=float(tension_min), tension_max=float(tension_max),
                    status=results.status, reason=results.reason or "",
-                   failure_time=None if failure is None else float(failure), stop_time=stop_time)
+                   failure_time=None if failure is None else float(failure), stop_time=stop_time,
+                   sags=stack(tuple(f"plant.sag[{i}]" for i in range(1, n + 1))))
 
     def tilt_baseline(self, window_s: float | None = None) -> np.ndarray:
         """(n, 2) the centred moving average of alpha and beta over ``window_s`` [s] (default
@@ -175,6 +180,24 @@ class RunData:
             else:
                 out.append("taut")
         return out
+
+
+#: the points a sagging cable is drawn with
+CURVE_POINTS = 25
+
+
+def cable_curve(anchor: np.ndarray, attach: np.ndarray, sag: float) -> np.ndarray:
+    """The points (m, 3) [m] a cable is drawn with from its anchor to its attachment point (3,): the chord (2
+    points) when ``sag`` [m] is not > 0 (or not finite, or the chord vertical), else the parabola below the
+    chord whose vertical distance to it is 4 sag t (1 - t), t in [0, 1] along the chord (largest, ``sag``, at
+    mid-span: a shallow catenary's form)."""
+    a, b = np.asarray(anchor, dtype=float), np.asarray(attach, dtype=float)
+    if not (math.isfinite(sag) and sag > 0.0 and math.hypot(*(a[:2] - b[:2])) > 0.0):
+        return np.array([a, b])
+    t = np.linspace(0.0, 1.0, CURVE_POINTS)[:, None]
+    points = a + t * (b - a)
+    points[:, 2] -= 4.0 * sag * t[:, 0] * (1.0 - t[:, 0])
+    return points
 
 
 def _body_points(geometry: Geometry) -> tuple[np.ndarray, list[list[int]], np.ndarray, list[list[int]]]:
@@ -334,7 +357,8 @@ class Scene:
         anchors = np.asarray(d.geometry.anchors, dtype=float)
         for i, (line, label) in enumerate(zip(self.cables, self.cable_labels, strict=True)):
             a, b = anchors[i], attach[i]
-            line.set_data_3d(np.array([a[0], b[0]]), np.array([a[1], b[1]]), np.array([a[2], b[2]]))
+            curve = cable_curve(a, b, 0.0 if d.sags is None else float(d.sags[k, i]))
+            line.set_data_3d(curve[:, 0], curve[:, 1], curve[:, 2])
             state = states[i]
             if state == "slack":
                 line.set_color(SLACK_COLOR)
