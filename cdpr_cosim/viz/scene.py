@@ -10,8 +10,9 @@ the 20 kg point mass) as bodies; a sagging cable (a catenary plant's ``plant.sag
 parabola through its two ends whose largest vertical distance below the chord is the recorded sag (the
 shallow cable's form of the catenary; the sag is drawn to scale, so centimetres in a room of metres); the
 path the reference point (the combined centre of mass, ``plant.x/y/z``) has travelled, the reference path
-(``trajectory.*_des``, dashed) and the current reference point; a clock, the current tilt (alpha, beta, true values in degrees), the tensions as bars against their limits, and, for a
-run that failed, a red banner with the time and the reason on the frames at its end.
+(``trajectory.*_des``, dashed) and the current reference point; a clock, the current tilt (alpha, beta, true
+values in degrees), the tensions as bars against their limits, and, for a run that failed, a red banner with
+the time and the reason on the frames at its end.
 
 Pose convention: X = [x, y, z, alpha, beta, gamma], R = Rz(gamma) Ry(beta) Rx(alpha). ``magnify`` = k draws the
 platform with alpha and beta multiplied by k (gamma and the position as they are) so that a sway of a fraction
