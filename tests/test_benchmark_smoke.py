@@ -71,3 +71,20 @@ def test_quick_benchmark_has_the_scaling_studies(report: dict) -> None:
     assert set(report["per_fmu_breakdown_us"]) == {"plant", "trajectory", "controller"}
     assert {t["target"] for t in report["targets"]} >= {
         "time per exchange step <= libcosim's (ratio <= 1.0)", "at least 3x faster than the FMPy loop"}
+
+
+def test_plant_cost_benchmark_runs_and_reports_its_ratios(tmp_path: Path) -> None:
+    """benchmarks/plant_cost.py on a tiny horizon, one round, with a baseline FMU (this tree's own elastic plant:
+    the A/B ratio of a plant against itself is about 1): the table and the ratios, side by side, and the JSON."""
+    from cdpr_cosim.fmu.build import fmu_path
+
+    out = tmp_path / "plant_cost.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "plant_cost.py"), "--repeats", "1",
+                           "--stop-time", "0.2", "--baseline", str(fmu_path("cdpr_plant_elastic")), "--out",
+                           str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:] + proc.stdout[-3000:]
+    assert "plant_elastic_fmu_c/plant_fmu_c" in proc.stdout and "cpu: median/round" in proc.stdout
+    record = json.loads(out.read_text())
+    for name, ratio in record["ratios"].items():
+        assert math.isfinite(ratio["cpu_median_of_per_round_ratios"]) and ratio["median_of_per_round_ratios"] > 0, name
+    assert set(record["cases"]) >= {"plant_fmu_c", "plant_elastic_fmu_c", "baseline_elastic_fmu_c"}
