@@ -180,10 +180,15 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
         from cdpr_cosim.system.drivetrain import elastic_plant_parameters
 
         spec = elastic_plant_spec(robot.ncables)
-        step = float(spec.by_name()["integrator_step"].start)
+        given = parse_params(args.param, "cdpr_plant_elastic", spec)
+        geometry = [k for k in given if k in robot.geometry.parameter_names]
+        if geometry:
+            raise UserError(f"export plant: --param {geometry[0]}: the geometry comes from the robot file "
+                            f"{args.robot} (edit it instead of giving --param)")
+        step = float(given.get("integrator_step", spec.by_name()["integrator_step"].start))
         params = elastic_plant_parameters(robot.geometry, robot.drivetrain, plant_equilibrium(robot), step)
-        params.update(parse_params(args.param, "cdpr_plant_elastic", spec))
-        print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, robot))
+        params.update(given)
+        print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, robot, shown=given))
         return 0
     params = dict(robot.geometry.fmu_parameters())
     for i, (ea, d) in enumerate(zip(robot.drivetrain.stiffness, robot.drivetrain.damping, strict=True), start=1):
@@ -198,8 +203,9 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
         params.update(dict(zip(("x0", "y0", "z0", "alpha0", "beta0", "gamma0"), map(float, start.pose), strict=True)))
         for i, (l0, rho) in enumerate(zip(start.rest_lengths, robot.drivetrain.linear_density, strict=True), start=1):
             params.update({f"rest_length[{i}]": float(l0), f"linear_density[{i}]": float(rho)})
-    params.update(parse_params(args.param, "cdpr_plant_elastic"))
-    print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params))
+    given = parse_params(args.param, "cdpr_plant_elastic")
+    params.update(given)
+    print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, shown=given))
     return 0
 
 

@@ -280,3 +280,20 @@ def test_cogiro_start_sag_and_tensions_from_the_verbs(tmp_path: Path, capsys: py
         assert one["T_lower"] == pytest.approx(start.tensions[i], rel=1e-9)
         assert one["sag"] == pytest.approx(start.sags[i], rel=1e-9) and 0.01 < one["sag"] < 0.03
         assert one["T_upper"] > one["T_lower"]  # the anchor end carries the cable's weight more
+
+
+@pytest.mark.parametrize(("param", "message"), [
+    ("anchor[1].x=1", "anchor[1].x: the geometry comes from the robot file"),
+    ("rest_length[9]=1", "has no variable 'rest_length[9]'"),
+    ("linear_density[1]=-1", "with linear_density[1]=-1: the FMU refuses to initialize"),
+])
+def test_export_of_an_8_cable_robot_refuses_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                        param: str, message: str) -> None:
+    from cdpr_cosim import cli
+
+    out = tmp_path / "bad.fmu"
+    assert cli.main(["export", "plant", "--robot", str(ROOT / "robots" / "cogiro_catenary.toml"), "--out",
+                     str(out), "--param", param]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and len(err[0]) < 600, err
+    assert not out.exists()

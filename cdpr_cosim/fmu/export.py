@@ -209,11 +209,12 @@ def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> No
 
 
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None,
-               robot: Robot | None = None) -> Path:
+               robot: Robot | None = None, shown: Mapping[str, float] | None = None) -> Path:
     """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``. With
     ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`); for
     ``cdpr_plant_elastic`` and a robot the generated n-cable elastic plant, ``overrides`` all its start values
-    but those of the geometry (the robot's) and of the equilibrium at the robot's start set point."""
+    but those of the geometry (the robot's) and of the equilibrium at the robot's start set point. ``shown``: the
+    values a refusal names (default ``overrides``; e.g. only the user's --param values among the derived ones)."""
     if name not in SOURCE_DIRS:
         raise ExportError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if fmi_version not in FMI_VERSIONS:
@@ -262,7 +263,7 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
             compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version), cable_defines(spec))
             trial = tmp / "trial.fmu"
             zip_dir(unzipped, trial)
-            _initializes(name, trial, overrides)
+            _initializes(name, trial, overrides if shown is None else shown)
             zip_dir(unzipped, out)
     except UserError:
         raise
