@@ -19,26 +19,45 @@ fmi_headers="$(PYTHONPATH=. "$PYTHON" -c 'from cdpr_cosim.fmu.build import fmi_h
 export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
-for name in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic; do
-    dir="$work/$name"
-    PYTHONPATH=. "$PYTHON" - "$name" "$dir" <<'PY'
+# NAME, or NAME:ROBOT for the plant generated for a robot file's n cables (-DCDPR_NCABLES=n)
+for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
+            cdpr_plant_elastic:robots/cogiro_catenary.toml; do
+    name="${item%%:*}"
+    dir="$work/${item//[:\/.]/_}"
+    defines="$(PYTHONPATH=. "$PYTHON" - "$item" "$dir" <<'PY'
 import sys
 from pathlib import Path
 
-from cdpr_cosim.fmu.build import load_spec, resolve_starts, stage
+from cdpr_cosim.fmu.build import cable_defines, load_spec, resolve_starts, stage
 
-spec = load_spec(sys.argv[1])
-stage(spec, resolve_starts(spec), Path(sys.argv[2]))
+name, _, robot_file = sys.argv[1].partition(":")
+if robot_file:  # the elastic plant generated for the robot's n cables, at its resting start
+    from cdpr_cosim.fmu.robot_plant import elastic_plant_spec, elastic_plant_starts, plant_equilibrium
+    from cdpr_cosim.scenario.robot import load_robot
+    from cdpr_cosim.system.drivetrain import elastic_plant_parameters
+
+    robot = load_robot(robot_file)
+    eq = plant_equilibrium(robot)
+    spec = elastic_plant_spec(robot.ncables)
+    starts = elastic_plant_starts(spec, robot.geometry, elastic_plant_parameters(robot.geometry, robot.drivetrain,
+                                                                                 eq, 5e-4), eq)
+else:
+    spec = load_spec(name)
+    starts = resolve_starts(spec)
+stage(spec, starts, Path(sys.argv[2]))
+print(" ".join(cable_defines(spec)))
 PY
+)"
+    # shellcheck disable=SC2086  # $defines: zero or one -D flag
     "$CC" -std=c99 -g -O1 -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all \
-        -Wall -Wextra -Werror -I"$dir/sources" -I"$fmi_headers" "$dir"/sources/*.c tests/c/misuse_driver.c \
+        -Wall -Wextra -Werror $defines -I"$dir/sources" -I"$fmi_headers" "$dir"/sources/*.c tests/c/misuse_driver.c \
         -lm -lpthread -o "$dir/misuse_driver"
     if ! "$dir/misuse_driver" 2> "$dir/stderr.txt"; then
-        echo "sanitize: $name FAILED" >&2
+        echo "sanitize: $item FAILED" >&2
         cat "$dir/stderr.txt" >&2
         status=1
     elif grep -q "runtime error\|ERROR: AddressSanitizer\|ERROR: LeakSanitizer" "$dir/stderr.txt"; then
-        echo "sanitize: $name: sanitizer report" >&2
+        echo "sanitize: $item: sanitizer report" >&2
         cat "$dir/stderr.txt" >&2
         status=1
     fi
