@@ -186,9 +186,21 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
     EA and D (its start values, rest lengths included, at the static equilibrium of its default start)."""
     from cdpr_cosim.fmu.export import export_fmu, parse_params
 
-    if robot.ncables != 4:
-        raise UserError(f"export plant: --robot {args.robot}: {robot.ncables} elastic cables; the elastic-cable "
-                        "plant is built for 4")
+    if robot.ncables != 4:  # generated for n cables, resting at the robot's start set point
+        from cdpr_cosim.fmu.robot_plant import elastic_plant_spec, plant_equilibrium
+        from cdpr_cosim.system.drivetrain import elastic_plant_parameters
+
+        spec = elastic_plant_spec(robot.ncables)
+        given = parse_params(args.param, "cdpr_plant_elastic", spec)
+        geometry = [k for k in given if k in robot.geometry.parameter_names]
+        if geometry:
+            raise UserError(f"export plant: --param {geometry[0]}: the geometry comes from the robot file "
+                            f"{args.robot} (edit it instead of giving --param)")
+        step = float(given.get("integrator_step", spec.by_name()["integrator_step"].start))
+        params = elastic_plant_parameters(robot.geometry, robot.drivetrain, plant_equilibrium(robot), step)
+        params.update(given)
+        print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, robot, shown=given))
+        return 0
     params = dict(robot.geometry.fmu_parameters())
     for i, (ea, d) in enumerate(zip(robot.drivetrain.stiffness, robot.drivetrain.damping, strict=True), start=1):
         params.update({f"stiffness[{i}]": ea, f"damping[{i}]": d})
@@ -202,8 +214,9 @@ def _export_elastic_plant(args: argparse.Namespace, robot) -> int:  # noqa: ANN0
         params.update(dict(zip(("x0", "y0", "z0", "alpha0", "beta0", "gamma0"), map(float, start.pose), strict=True)))
         for i, (l0, rho) in enumerate(zip(start.rest_lengths, robot.drivetrain.linear_density, strict=True), start=1):
             params.update({f"rest_length[{i}]": float(l0), f"linear_density[{i}]": float(rho)})
-    params.update(parse_params(args.param, "cdpr_plant_elastic"))
-    print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params))
+    given = parse_params(args.param, "cdpr_plant_elastic")
+    params.update(given)
+    print(export_fmu("cdpr_plant_elastic", Path(args.out), args.fmi, params, shown=given))
     return 0
 
 
