@@ -96,3 +96,11 @@ def test_a_results_table_whose_time_is_not_finite_and_increasing_is_refused(tmp_
     record["results_sha256"] = hashlib.sha256((out / "results.csv").read_bytes()).hexdigest()
     (out / "run.json").write_text(json.dumps(record))
     _refused(capsys, [verb, str(out)], "results.csv: ", words)
+
+
+@pytest.mark.parametrize("scenario, words", [("winch_damped.toml", "elastic cables with their winches and drives"),
+                                             ("robot_cogiro_8.toml", "this robot has 8 cables")])
+def test_export_ssp_of_a_robot_it_cannot_hold_says_so(tmp_path, capsys, scenario, words):
+    _refused(capsys, ["export", "ssp", "--scenario", str(ROOT / "scenarios" / scenario), "--out",
+                      str(tmp_path / "p.ssp")], "an SSP package of this project holds the rigid 4-cable", words)
+    assert not (tmp_path / "p.ssp").exists()

@@ -177,6 +177,12 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
     if sc.instances:
         raise ExportError(f"{where}: {sc.instances[0].key}: an SSP package of this project holds the closed loop's "
                           "plant, trajectory and controller; further instances are not exported yet")
+    robot = sc.robot
+    if robot is not None and (robot.elastic or robot.ncables != 4):
+        what = "elastic cables with their winches and drives" if robot.elastic else f"{robot.ncables} cables"
+        raise ExportError(f"{where}: robot {robot.name}: an SSP package of this project holds the rigid 4-cable "
+                          f"loop's plant, trajectory and controller; this robot has {what}, not exported yet (its "
+                          "plant exports on its own: cdpr-cosim export plant --robot FILE)")
     params = component_parameters(sc, start_equilibrium(sc))
     warnings = []
     if sc.noise:
