@@ -102,3 +102,21 @@ def test_only_the_most_recently_used_packages_stay_in_the_cache(paper_ssp: Path,
     assert len(list(cache.glob("ssp-*"))) == 3
     ssp_read.read_ssp(tmp_path / "v4.ssp")  # still there: read from the cache again
     assert len(list(cache.glob("ssp-*"))) == 3
+
+
+def test_a_scenario_names_its_ssp_package_by_content(paper_ssp: Path, tmp_path: Path) -> None:
+    """#31: every input a run depends on by content: a scenario whose [system] is an SSP package has a digest
+    (census journals, study.json) that changes with the package's bytes, not only with its path."""
+    import shutil
+
+    from cdpr_cosim.runs.record import scenario_digest
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    package = tmp_path / "system.ssp"
+    shutil.copy(paper_ssp, package)
+    scenario = tmp_path / "system.toml"
+    scenario.write_text('[run]\nstop_time = 0.1\n[system]\nssp = "system.ssp"\n')
+    before = scenario_digest(load_scenario(scenario))
+    assert scenario_digest(load_scenario(scenario)) == before
+    _with_member(paper_ssp, package, "notes.txt", 10)  # the same system, other bytes
+    assert scenario_digest(load_scenario(scenario)) != before

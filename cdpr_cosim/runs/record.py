@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import platform
 import sys
 import time
@@ -19,6 +20,21 @@ from cdpr_cosim.scenario.schema import Scenario
 def _robot_sha256(sc: Scenario) -> str:
     """The SHA-256 of the robot file the scenario ran: the bytes it read (the file may have changed since)."""
     return sc.robot.sha256 if sc.robot is not None and sc.robot.sha256 else file_sha256(sc.robot_file)
+
+
+def scenario_digest(sc: Scenario) -> str:
+    """SHA-256 (16 hex digits) of everything a scenario's runs depend on except its seed (a census varies it):
+    its canonical form, its robot file's content (the file as the scenario read it, not only its path) and the
+    content of the SSP package its [system] names."""
+    import json
+
+    data = scenario_to_dict(sc)
+    data["run"].pop("seed", None)
+    if sc.robot is not None:
+        data["robot_sha256"] = sc.robot.sha256
+    if sc.system_ssp is not None:
+        data["system_ssp_sha256"] = file_sha256(sc.system_ssp)
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def package_versions() -> dict[str, str]:

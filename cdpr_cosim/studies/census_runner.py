@@ -27,8 +27,6 @@ and thread (a Dask worker may run several threads) in a small cache.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import threading
 from collections import OrderedDict
@@ -41,7 +39,8 @@ from cdpr_cosim.cosim.algorithm import CoSimulation
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo
 from cdpr_cosim.runs.metrics import summarize
-from cdpr_cosim.scenario.parse import noise_seeds, scenario_to_dict
+from cdpr_cosim.runs.record import scenario_digest
+from cdpr_cosim.scenario.parse import noise_seeds
 from cdpr_cosim.scenario.schema import Scenario
 
 #: the keys of :func:`cdpr_cosim.runs.metrics.summarize` a census row keeps (the same numbers as a run's summary)
@@ -117,16 +116,6 @@ def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict
     row["sway_final_window_deg"] = final_window_sway_deg(results, criteria.sway_window_s)
     row["outcome"] = outcome(row, criteria)
     return row
-
-
-def scenario_digest(sc: Scenario) -> str:
-    """SHA-256 (16 hex digits) of everything a scenario's runs depend on except its seed (the census varies it):
-    its canonical form and its robot file's content (the file as the scenario read it, not only its path)."""
-    data = scenario_to_dict(sc)
-    data["run"].pop("seed", None)
-    if sc.robot is not None:
-        data["robot_sha256"] = sc.robot.sha256
-    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 class _UnpausedFlag:

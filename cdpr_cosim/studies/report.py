@@ -10,6 +10,7 @@ from pathlib import Path
 from cdpr_cosim.cosim.recorder import atomic_write_text
 from cdpr_cosim.runs.metrics import scaled_or_text
 from cdpr_cosim.studies.rows import SweepResult, write_rows
+from cdpr_cosim.studies.study import Study
 
 
 def _f(value: float, scale: float = 1.0, digits: int = 4) -> str:
@@ -141,6 +142,17 @@ def asymptotic_lines(result: SweepResult) -> list[str]:
     return lines
 
 
+def study_inputs(st: Study) -> dict:
+    """What the study's runs depended on, by content: the base scenario's digest (its canonical form, its robot
+    file's and [system] SSP package's bytes; :func:`~cdpr_cosim.runs.record.scenario_digest`) and its robot
+    file's SHA-256; the FMUs' are in every row (``fmus_sha256``)."""
+    from cdpr_cosim.runs.record import scenario_digest
+
+    sc = st.scenario
+    robot = {"robot": {"file": str(sc.robot_file), "sha256": sc.robot.sha256}} if sc.robot is not None else {}
+    return {"scenario_digest": scenario_digest(sc), **robot}
+
+
 def summary_record(result: SweepResult) -> dict:
     """study.json: the study's settings, the reference, fits, boundaries, timings and notes."""
     from cdpr_cosim.runs.record import package_versions
@@ -151,6 +163,7 @@ def summary_record(result: SweepResult) -> dict:
                   "scenario": str(st.scenario_path), "steps": st.steps, "steps_note": st.steps_note,
                   "algorithms": st.algorithms, "seeds": sorted({r["seed"] for r in result.rows}),
                   "criteria": vars(st.criteria), "boundary_tolerance": st.boundary_tolerance},
+        "inputs": study_inputs(st),
         "reference": result.reference,
         "fits": result.fits,
         "boundaries": result.boundaries,
