@@ -36,7 +36,10 @@ GEOMETRY_PARAMETERS = (
     + tuple(f"attach[{i}].{c}" for i in range(1, 5) for c in "xyz")
     + ("mass",) + tuple(f"inertia.{c}" for c in ("xx", "yy", "zz", "xy", "xz", "yz")) + ("g",)
 )
-PARAMETERS = POSE0 + ("integrator_step",) + GEOMETRY_PARAMETERS
+BROKEN = tuple(f"cable_broken[{i}]" for i in range(1, 5))
+PARAMETERS = POSE0 + ("integrator_step",) + GEOMETRY_PARAMETERS + BROKEN
+#: the parameters a running plant accepts (the payload and the cable faults of scenario events)
+TUNABLE = ("mass",) + tuple(f"inertia.{c}" for c in ("xx", "yy", "zz", "xy", "xz", "yz")) + BROKEN
 
 EXPECTED_UNITS = {
     **{n: "N" for n in TENSIONS},
@@ -53,6 +56,7 @@ EXPECTED_UNITS = {
     **{n: "kg.m2" for n in GEOMETRY_PARAMETERS if n.startswith("inertia")},
     "g": "m/s2",
     "integrator_step": "s",
+    **{n: "1" for n in BROKEN},
 }
 
 
@@ -163,7 +167,7 @@ def test_model_description_interface(plant):
     for v in md.modelVariables:
         assert v.type == "Real", v.name
         if v.causality == "parameter":
-            assert v.variability == "fixed" and v.start is not None, v.name
+            assert v.variability == ("tunable" if v.name in TUNABLE else "fixed") and v.start is not None, v.name
         else:
             assert v.variability == "continuous", v.name
     vrs = [v.valueReference for v in md.modelVariables]

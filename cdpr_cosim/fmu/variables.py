@@ -3,7 +3,9 @@
 Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the model (``model_identifier``,
 ``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``,
 ``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
-controller's identification samples; default 0); each
+controller's identification samples; default 0; ``tunable``: names (shell patterns, ``inertia.*``) of included
+fixed parameters this FMU lets be changed while it runs, variability ``tunable``: the plant's ``mass``, whose
+derived values the model recomputes when it is set); each
 ``[[variable]]`` entry declares one variable, or a family of them with ``foreach`` (the cartesian product of
 the listed values, substituted into ``{key}`` placeholders of ``name`` and ``description``; the value
 ``"cables"`` instead of a list stands for 1..n, the number of cables the table is expanded for: 4, or the n of
@@ -21,6 +23,7 @@ depend on themselves only).
 
 from __future__ import annotations
 
+import fnmatch
 import itertools
 import re
 import tomllib
@@ -39,7 +42,7 @@ CABLES = "cables"
 FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
-    "equilibrium_at", "variable", "private_reals",
+    "equilibrium_at", "variable", "private_reals", "tunable",
 }
 VARIABLE_KEYS = {
     "name", "foreach", "type", "causality", "variability", "unit", "start", "min", "max",
@@ -207,6 +210,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
     for entry, where in entries:
         for item in _expand(entry, where, ncables):
             spec.variables.append(_check_entry(item, where))
+    _make_tunable(spec, data.get("tunable", []), path)
     for var in list(spec.states):
         spec.variables.append(Variable(
             name=f"der({var.name})", type="Real", causality="local", variability="continuous",
@@ -231,6 +235,18 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         for vr, var in enumerate(spec.of_type(type_name)):
             var.vr = vr
     return spec
+
+
+def _make_tunable(spec: ModelSpec, patterns: object, path: Path) -> None:
+    """The ``tunable`` key: every parameter matching one of the patterns becomes variability ``tunable``."""
+    if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
+        raise VariableTableError(f"{path}: 'tunable' must be a list of variable names or patterns")
+    for pattern in patterns:
+        matched = [v for v in spec.variables if fnmatch.fnmatchcase(v.name, pattern)]
+        if not matched or any(v.causality != "parameter" for v in matched):
+            raise VariableTableError(f"{path}: tunable '{pattern}' must name parameters of the table")
+        for v in matched:
+            v.variability = "tunable"
 
 
 def _derivative_unit(unit: str | None) -> str | None:
