@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
+from cdpr_cosim.cosim.events import Event, EventRunner, check_events, event_inputs
 from cdpr_cosim.cosim.interpreter import execute, record_row
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
@@ -107,6 +108,8 @@ class CoSimulation:
     extrapolation: dict[tuple[str, str], int] = field(default_factory=dict)
     #: simulated seconds per wall second (real-time pacing, :mod:`.pacing`); None: as fast as possible
     real_time_factor: float | None = None
+    #: scenario events (:mod:`.events`): applied between exchange steps, in both engines alike
+    events: list[Event] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -121,8 +124,11 @@ class CoSimulation:
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm, self.rates,
-                                             self.extrapolation)
+                                             self.extrapolation, event_inputs(self.events, self.connections))
         check_engine(self.engine, self.on_discard, self.plan)
+        if self.events:
+            check_events(self.events, self.components, self.connections, self.plan)
+            EventRunner(self.events, self.plan, self.components, self.connections)  # the times: refused now
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
 
@@ -176,9 +182,17 @@ class CoSimulation:
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None
+        events = EventRunner(self.events, self.plan, self.components, self.connections) if self.events else None
+        stop_event = False
         try:
             while k < n:
                 k_next = min(n, k + progress_every)
+                if events is not None:  # the events due at t_k act before step k, then the engine runs to the next
+                    engine.k = k
+                    if events.fire(k):
+                        stop_event = True
+                        break
+                    k_next = events.boundary(k, k_next)
                 engine.run(k, k_next)
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
                 checked = rec.rows
@@ -189,8 +203,10 @@ class CoSimulation:
                     progress(k, n)
                 if should_stop is not None and k < n and should_stop():
                     raise RunInterrupted("stop requested")
-            record_row(self.plan, rec, n)
+            record_row(self.plan, rec, k if stop_event else n)
             check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
+            if stop_event:
+                reason = f"stopped by [[event]] {events.fired[-1]['index']} at t = {events.fired[-1]['time']!r} s"
         except MonitorStop as stop:
             status, stopped_by = "failed", "monitor"
             reason, failure_time, k = self._monitor_stop(rec, stop)
@@ -219,10 +235,14 @@ class CoSimulation:
         info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
                        retries=list(getattr(engine, "retries", [])),
                        real_time=None if pacer is None else pacer.record(k, wall_time),
-                       sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections})
+                       sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections},
+                       events=[] if events is None else list(events.fired))
         inputs = self.plan.inputs
+        holds: dict[int, list[tuple[int, int | None, float]]] = {}
+        for h in [] if events is None else events.holds:
+            holds.setdefault(h.input_index, []).append((h.k0, h.k1, h.value))
         return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
-                           self.plan.injected_columns, status, reason, failure_time, info)
+                           self.plan.injected_columns, status, reason, failure_time, info, holds)
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:
         """A monitor stopped the run at recorded row ``stop.row``: keep the rows up to it (the violating row

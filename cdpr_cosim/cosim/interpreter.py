@@ -24,7 +24,7 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
     raises :class:`ComponentError` for any other failed call."""
     if op == OP_GATHER:
         g = plan.gathers[arg]
-        np.take(plan.y, g.src, out=g.dst)
+        np.take(plan.y if plan.y_ext is None else plan.y_ext, g.src, out=g.dst)
         if g.injected is not None:
             g.dst += g.injected[k]
         return 0

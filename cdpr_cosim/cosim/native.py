@@ -149,6 +149,7 @@ class NativeEngine:
         gathers = []
         for g in plan.gathers:
             src = np.ascontiguousarray(g.src, dtype=_LONG)
+            g.src = src  # the array C reads: an event's freeze (cosim.events) redirects an index in it
             self._keep.append(src)
             gathers.append(_Gather(g.dst.ctypes.data, src.ctypes.data, len(g.dst),
                                    g.injected.ctypes.data if g.injected is not None else None))

@@ -30,11 +30,19 @@ step t_jm). Its outputs therefore change only at the exchange points t_jm and ar
 every rate 1 there is no schedule: the plan is the single-rate one, operation for operation. The engines
 (:mod:`~cdpr_cosim.cosim.interpreter`, :mod:`~cdpr_cosim.cosim.native`, :mod:`~cdpr_cosim.cosim.retry`)
 execute a plan; they never build one.
+
+**Event overrides** (``overridden``: inputs whose connection a scenario event may fail, :mod:`.events`): each such
+input is set through a GATHER with an injected matrix (zeros until an event writes a bias or a drift into its
+rows) and has a spare slot after the outputs in ``y_ext`` (the output vector ``y`` is its first part): a freeze
+points the gather's source index at the slot, which holds the frozen value, and a release points it back. Both
+engines read the same arrays, so an override costs nothing per step and is the same bit for bit. Without
+overridden inputs there is no spare slot and every operation is what it was.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,6 +121,19 @@ def lagrange_weights(order: int, s: float) -> list[float]:
 
 
 @dataclass(frozen=True)
+class EventSlot:
+    """Where an overridable input lives in the plan: its ``gather`` and position ``pos`` there, its index
+    ``input_index`` among the connected inputs (:class:`InputColumns`), its ``source`` output (index into
+    ``y``) and its ``spare`` slot (index into ``y_ext``)."""
+
+    gather: Gather
+    pos: int
+    input_index: int
+    source: int
+    spare: int
+
+
+@dataclass(frozen=True)
 class InputColumns:
     """The connected inputs as the recorder derives them: ``names`` (``<instance>.<variable>``), the index
     of each one's source in the output vector, and the values injected over the exchange steps (or None)."""
@@ -152,6 +173,10 @@ class ExchangePlan:
     schedule: list[tuple[int, int]] | None = None
     #: the extrapolating gathers (OP_EXTRAP arguments); none when every connection holds
     extrapolators: list[Extrapolator] = dataclasses.field(default_factory=list)
+    #: ``y`` followed by one spare slot per overridden input (None without any): what a GATHER indexes
+    y_ext: np.ndarray | None = None
+    #: the inputs an event may override, by (instance, variable) (see the module docstring)
+    event_slots: dict[tuple[str, str], EventSlot] = dataclasses.field(default_factory=dict)
 
     @property
     def order(self) -> list[str]:
@@ -202,13 +227,15 @@ class ExchangePlan:
 def build_plan(components: dict[str, FmuComponent], order: list[str], connections: list[Connection],
                injections: list[Injection], step: float, start_time: float, n_steps: int,
                algorithm: str, rates: dict[str, int] | None = None,
-               extrapolation: dict[tuple[str, str], int] | None = None) -> ExchangePlan:
+               extrapolation: dict[tuple[str, str], int] | None = None,
+               overridden: Sequence[tuple[str, str]] = ()) -> ExchangePlan:
     """Compile one exchange step of the components (stepped in ``order``) joined by ``connections``.
 
     ``injections`` add values to connected inputs (every target must be fed by a connection). ``rates``
     gives a component its own step, a whole number of exchange steps (see the module docstring);
     ``extrapolation`` an input (instance, variable) its extrapolation order (0 hold, the default; 1 linear; 2
-    quadratic; not with a component that has its own step). Only Real
+    quadratic; not with a component that has its own step); ``overridden`` inputs (instance, variable) get an
+    :class:`EventSlot` each (events, see the module docstring). Only Real
     connections are supported. Raises ValueError (InjectionError) for what cannot be compiled.
     """
     if algorithm not in ALGORITHMS:
@@ -217,12 +244,14 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
     comps = [components[n] for n in order]
     real_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Real"]
     bool_out = [(c.name, v) for c in comps for v in c.names("output") if c.variables[v].type == "Boolean"]
-    y = np.zeros(len(real_out))
+    overridden = list(dict.fromkeys(overridden))
+    y_ext = np.zeros(len(real_out) + len(overridden)) if overridden else None
+    y = np.zeros(len(real_out)) if y_ext is None else y_ext[:len(real_out)]
     yb = np.zeros(max(len(bool_out), 1), dtype=np.int32)
     plan = ExchangePlan(comps, algorithm, step, start_time, n_steps, y, yb, [f"{i}.{v}" for i, v in real_out],
                         [f"{i}.{v}" for i, v in bool_out], [], [], {c.name: [] for c in comps},
                         {c.name: [] for c in comps}, InputColumns([], np.zeros(0, dtype=np.intp), None), {},
-                        rates=rates)
+                        rates=rates, y_ext=y_ext)
     offset = boffset = 0
     for c in comps:
         names = [v for i, v in real_out if i == c.name]
@@ -242,6 +271,11 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
             raise ValueError(f"connection {conn}: only Real connections are supported")
     gather_all = np.array([position[(source[key].src, source[key].src_var)] for key in in_names], dtype=np.intp)
     injected_all = _injected_matrix(plan, injections, in_names, source, n_steps)
+    for key in overridden:
+        if key not in source:
+            raise ValueError(f"an event on {key[0]}.{key[1]}: that input is not fed by a connection")
+    if overridden and injected_all is None:
+        injected_all = np.zeros((n_steps + 1, len(in_names)))
     plan.inputs = InputColumns([f"{i}.{v}" for i, v in in_names], gather_all, injected_all)
     orders = _orders(extrapolation or {}, in_names, source, rates)
     index = {c.name: k for k, c in enumerate(comps)}
@@ -251,7 +285,18 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
             continue
         injected = None if injected_all is None else injected_all[:, cols]
         fresh = [algorithm == "gauss-seidel" and index[source[in_names[j]].src] < index[c.name] for j in cols]
-        if any(orders[j] and not f for j, f in zip(cols, fresh, strict=True)):
+        events_here = [j for j in cols if in_names[j] in overridden]
+        if events_here:
+            extrapolated = [in_names[j] for j in events_here if orders[j]]
+            if extrapolated:
+                raise ValueError(f"an event on {extrapolated[0][0]}.{extrapolated[0][1]}: not on an extrapolated input")
+            plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols], injected,
+                                                force_gather=True)
+            g = plan.gathers[-1]
+            for j in events_here:
+                plan.event_slots[in_names[j]] = EventSlot(g, cols.index(j), j, int(gather_all[j]),
+                                                          len(real_out) + overridden.index(in_names[j]))
+        elif any(orders[j] and not f for j, f in zip(cols, fresh, strict=True)):
             plan.transfers[c.name] = _extrapolating_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols],
                                                         injected, [orders[j] for j in cols], fresh)
         else:
@@ -337,14 +382,15 @@ def _injected_matrix(plan: ExchangePlan, injections: list[Injection], in_names: 
 
 
 def _input_ops(plan: ExchangePlan, c: FmuComponent, names: list[str], src: np.ndarray,
-               injected: np.ndarray | None) -> list[Op]:
+               injected: np.ndarray | None, force_gather: bool = False) -> list[Op]:
     """The operations that set component ``c``'s connected inputs: SETs straight from the output vector
     for up to three contiguous runs with nothing injected (no copy) when each run can be set on its own (FMI
-    3.0 sets arrays whole), else a GATHER into a buffer and one SET."""
-    if injected is not None and not injected.any():
+    3.0 sets arrays whole), else a GATHER into a buffer and one SET. ``force_gather``: always the GATHER, with
+    its injected matrix even when it is all zeros (events write into it while the run goes)."""
+    if injected is not None and not injected.any() and not force_gather:
         injected = None
     runs = np.split(np.arange(len(src)), np.flatnonzero(np.diff(src) != 1) + 1)
-    if injected is None and len(runs) <= 3 and (len(runs) == 1 or all(
+    if injected is None and not force_gather and len(runs) <= 3 and (len(runs) == 1 or all(
             c.settable_alone([names[j] for j in run]) for run in runs)):
         ops = []
         for run in runs:

@@ -21,9 +21,22 @@ class _Parts:
     """
 
     def __init__(self, real: np.ndarray, boolean: np.ndarray, gather: np.ndarray, noise: np.ndarray | None,
-                 extra: list[np.ndarray]) -> None:
+                 extra: list[np.ndarray], holds: dict[int, list[tuple[int, int | None, float]]] | None = None,
+                 every: int = 1) -> None:
         self.real, self.boolean, self.gather, self.noise, self.extra = real, boolean, gather, noise, extra
         self.n_real, self.n_bool, self.n_in = real.shape[1], boolean.shape[1], len(gather)
+        #: frozen inputs (scenario events): input j's source reads ``value`` over exchange steps [k0, k1)
+        self.holds, self.every = holds or {}, every
+
+    def _source(self, j: int) -> np.ndarray:
+        source = self.real[:, self.gather[j]]
+        if j not in self.holds:
+            return source
+        source = source.copy()
+        k = np.arange(len(source)) * self.every
+        for k0, k1, value in self.holds[j]:
+            source[(k >= k0) & (k < (k1 if k1 is not None else len(source) * self.every + 1))] = value
+        return source
 
     def column(self, j: int) -> np.ndarray:
         if j < self.n_real:
@@ -33,7 +46,7 @@ class _Parts:
             return self.boolean[:, j].astype(float)
         j -= self.n_bool
         if j < self.n_in:
-            source = self.real[:, self.gather[j]]
+            source = self._source(j)
             return source + self.noise[:, j] if self.noise is not None else source.copy()
         return self.extra[j - self.n_in]
 
@@ -71,6 +84,9 @@ class RunInfo:
     fmu_sha256: dict[str, str] = field(default_factory=dict)
     #: the output column that feeds each connected input column (``"controller.x_des"`` -> ``"trajectory.x_des"``)
     sources: dict[str, str] = field(default_factory=dict)
+    #: the scenario events that fired, in order (cosim.events.EventRunner.fired: index, name, time, step,
+    #: trigger, action)
+    events: list[dict] = field(default_factory=list)
 
 
 class Results:
@@ -151,11 +167,13 @@ class Recorder:
 
     def results(self, t0: float, step: float, inputs: tuple[list[str], np.ndarray, np.ndarray | None],
                 extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
-                failure_time: float | None = None, info: RunInfo | None = None) -> Results:
+                failure_time: float | None = None, info: RunInfo | None = None,
+                holds: dict[int, list[tuple[int, int | None, float]]] | None = None) -> Results:
         """The recorded rows as :class:`Results`.
 
         ``inputs`` is (column names, indices of their source outputs, values injected over exchange steps or
-        None); ``extra`` columns are arrays over exchange steps, subsampled like the rest.
+        None); ``extra`` columns are arrays over exchange steps, subsampled like the rest; ``holds``: input j's
+        source held at a value over exchange steps [k0, k1) (a frozen connection, :mod:`.events`).
         """
         n = self.rows
         every = self.every
@@ -166,7 +184,7 @@ class Recorder:
             columns.append(name)
             extras.append(values[::every][:n])
         parts = _Parts(self.real[:n], self.boolean[:n, : len(self.boolean_columns)], np.asarray(gather, dtype=int),
-                       None if noise is None else noise[::every][:n], extras)
+                       None if noise is None else noise[::every][:n], extras, holds, every)
         time = t0 + np.arange(n) * (every * step) if every == 1 else t0 + (np.arange(n) * every) * step
         return Results(time, columns, status=status, reason=reason, failure_time=failure_time, info=info,
                        parts=parts)

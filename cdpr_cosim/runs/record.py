@@ -47,6 +47,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
         "stopped_by": info.stopped_by,
         "retries": [vars(r) for r in info.retries],
+        **({"events": info.events} if sc.events else {}),
         "real_time": info.real_time,
         "wall_time_s": info.wall_time,
         "steps_done": info.steps_done,

@@ -145,6 +145,8 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
         verdict.differences.append(f"status: {outcome.results.status}, recorded {record['status']}")
     if len(outcome.results.time) != record["rows"]:
         verdict.differences.append(f"rows: {len(outcome.results.time)}, recorded {record['rows']}")
+    if record.get("events", []) != outcome.results.info.events:
+        verdict.differences.append(f"events: {outcome.results.info.events}, recorded {record.get('events', [])}")
     if fmt == "csv":
         if _sha256(new) != record["results_sha256"]:
             verdict.differences.append(f"{new}: not the same bytes as the recorded {original.name} (sha256 differs)")

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.component import ComponentError
-from cdpr_cosim.cosim.recorder import Results, RunInfo, write_json
+from cdpr_cosim.cosim.recorder import Results, RunInfo, atomic_write_text, write_json
 from cdpr_cosim.runs.output_dir import RunDirectory
 from cdpr_cosim.runs.record import run_record
 from cdpr_cosim.scenario.schema import Scenario
@@ -35,6 +35,23 @@ from cdpr_cosim.system import robot_loop
 EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
 #: exit status of a run that a [limits] monitor stopped (its status is "failed")
 EXIT_MONITOR = 4
+
+
+#: the columns of events.csv, one row per fired event (time [s], exchange step, the entry's number from 1)
+EVENT_COLUMNS = ("time", "step", "index", "name", "trigger", "action")
+
+
+def write_events_csv(fired: list[dict], path: Path) -> None:
+    """events.csv: one row per fired scenario event, in the order they fired (the time ``repr``-exact)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(EVENT_COLUMNS)
+    for e in fired:
+        writer.writerow([repr(float(e["time"])), e["step"], e["index"], e["name"], e["trigger"], e["action"]])
+    atomic_write_text(path, buf.getvalue())
 
 
 @dataclass
@@ -207,6 +224,8 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             stage = staging.path
             results_path = write_results(results, stage, fmt)
             (stage / "summary.txt").write_text(format_summary(summary) + "\n")
+            if sc.events:
+                write_events_csv(results.info.events, stage / "events.csv")
             record = run_record(sc, results)
             record["results_file"] = results_path.name
             record["results_sha256"] = hashlib.sha256(results_path.read_bytes()).hexdigest()
@@ -216,6 +235,8 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             staging.commit()  # the run is complete and safe from here; the plots and the report follow
             out = staging.target
             outcome.files = [out / results_path.name, out / "run.json", out / "summary.txt"]
+            if sc.events:
+                outcome.files.append(out / "events.csv")
             if not ((plots and len(results.time) > 1) or report or animate):
                 flag.ignore_from_now()  # nothing follows the files: a signal now has nothing left to stop
                 return outcome

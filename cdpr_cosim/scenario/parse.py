@@ -46,6 +46,7 @@ from cdpr_cosim.scenario.coupling import (
     parse_real_time,
 )
 from cdpr_cosim.scenario.drivetrain import drivetrain_names
+from cdpr_cosim.scenario.events import parse_events
 from cdpr_cosim.scenario.identify import parse_identify
 from cdpr_cosim.scenario.instances import (
     InstanceEntry,
@@ -117,7 +118,7 @@ def _endpoint(text: str, where: str, names: tuple[str, ...] = INSTANCES) -> str:
 
 
 SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection",
-            "system", "instance")
+            "system", "instance", "event")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -261,6 +262,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if sc.robot is not None and sc.law != "paper" and sc.robot.ncables != 4:
         raise ScenarioError(f"{where('controller.law')}: \"{sc.law}\" is a law of the paper's 4-cable robot; "
                             f"{sc.robot_file.name} has {sc.robot.ncables} cables (law \"paper\")")
+    if "event" in data and ssp is not None:
+        raise ScenarioError(f"{where('event')}: events are not supported with [system] ssp")
+    parse_events(sc, data, instances, where)
     sc.model_exchange += tuple(n for e in sc.instances if e.interface == "model-exchange" for n in e.names)
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
@@ -458,6 +462,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     }
     if sc.instances:
         data["instance"] = [_instance_to_dict(e) for e in sc.instances]
+    if sc.events:
+        data["event"] = [e.to_dict() for e in sc.events]
     return data
 
 

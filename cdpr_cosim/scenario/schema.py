@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from cdpr_cosim.model.sway_identify import IdentifySettings
 
 if TYPE_CHECKING:
+    from cdpr_cosim.cosim.events import Event
     from cdpr_cosim.scenario.instances import InstanceEntry
     from cdpr_cosim.scenario.robot import Robot
 
@@ -91,5 +92,7 @@ class Scenario:
     connections: list[tuple[str, str]] = field(default_factory=list)
     #: the further instances of ``[[instance]]`` entries (cdpr_cosim.scenario.instances), in file order
     instances: list[InstanceEntry] = field(default_factory=list)
+    #: the ``[[event]]`` entries (cdpr_cosim.cosim.events), in file order
+    events: list[Event] = field(default_factory=list)
     source: Path | None = None
     raw: dict = field(default_factory=dict)
