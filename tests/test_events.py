@@ -76,6 +76,23 @@ def test_every_action_gives_the_same_rows_and_events_in_both_engines(both_engine
     assert all(e["time"] == e["step"] * H for e in native.info.events)
 
 
+def test_conditions_on_outputs_are_checked_in_c_by_the_native_engine_with_the_same_result(monkeypatch):
+    """The native engine checks conditions on Real outputs in C after recording each row and stops at the step
+    where one holds; the Python engine steps one by one: the same rows and events."""
+    from cdpr_cosim.cosim.native import NativeEngine
+
+    calls = []
+    run = NativeEngine.run
+    monkeypatch.setattr(NativeEngine, "run", lambda self, k0, k1: (calls.append((k0, k1)), run(self, k0, k1))[1])
+    events = [{"when": "plant.vx > 0.4", "break_cable": 2}, {"when": "plant.vz > 0.05", "set": {"plant.mass": 33.0}},
+              {"when": "plant.z < 0.5", "stop": True}]
+    native, python = _run(events, "native"), _run(events, "python")
+    assert np.array_equal(_bits(native.data), _bits(python.data)) and native.info.events == python.info.events
+    assert len(native.info.events) == 2 and native.status == "completed"
+    assert len(calls) <= 3000 // 30 + 2  # chunks of 30 steps (split where a condition held), not single steps
+    assert [k for _, k in calls if k in {e["step"] for e in native.info.events}]  # it stopped at the events
+
+
 def test_a_time_event_at_step_k_leaves_rows_0_to_k_as_the_run_without_it():
     k = 1234
     plain = _run([])

@@ -192,8 +192,13 @@ class CoSimulation:
                     if events.fire(k):
                         stop_event = True
                         break
-                    k_next = events.boundary(k, k_next)
+                    conditions = events.native_conditions() if hasattr(engine, "set_conditions") else None
+                    if conditions is not None:
+                        engine.set_conditions(conditions)
+                    k_next = events.boundary(k, k_next, engine_checks=conditions is not None)
                 engine.run(k, k_next)
+                if events is not None and getattr(engine, "stopped_at", None) is not None:
+                    k_next = engine.stopped_at  # a condition holds there: the next turn fires it
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
                 checked = rec.rows
                 k = engine.k = k_next

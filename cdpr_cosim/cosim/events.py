@@ -24,8 +24,10 @@ Semantics (``docs/scenarios.md``, ``[[event]]``):
 
 Both engines run the steps between two event points unchanged; the actions are applied from Python (a set is one
 FMI call, an override writes the plan's arrays, :mod:`.plan`), so events give the same rows bit for bit in both.
-While a condition is armed the master runs one step per engine call to test it (the cost is measured in the
-README). :class:`EventRunner` is the runtime; :func:`check_events` the checks that need the FMUs.
+While a condition is armed the native engine checks it in C after recording each row (a condition on a Real
+output; plan.c stops at the step where one holds and the master fires the event there), the Python engine (or
+a condition on an input or a Boolean) by one step per engine call (the costs are measured in the README).
+:class:`EventRunner` is the runtime; :func:`check_events` the checks that need the FMUs.
 """
 
 from __future__ import annotations
@@ -235,6 +237,10 @@ def _check_settable(e: Event, c: FmuComponent, var: str, fed: set[tuple[str, str
     if v.type != "Real":
         raise EventError(f"{e.label}: {c.name}.{var} is a {v.type}; an event sets Real variables")
     if v.causality == "parameter" and v.variability == "tunable":
+        if c.interface == "model-exchange":
+            raise EventError(f"{e.label}: set {c.name}.{var}: a Model Exchange instance takes a tunable parameter "
+                             "only in event mode, which the master's integrator does not enter; run it as "
+                             "Co-Simulation")
         return
     if v.causality == "input":
         if (c.name, var) in fed:
@@ -287,10 +293,24 @@ class EventRunner:
         """Is a condition still waiting to fire (the master then runs one step at a time)?"""
         return any(e.when is not None for e in self._pending)
 
-    def boundary(self, k: int, k_next: int) -> int:
+    def native_conditions(self) -> list[tuple[int, str, float]] | None:
+        """The armed conditions as (index into the outputs, operator, value) for an engine that checks them
+        itself after recording each row (the native engine); None when one of them is on a column that is not
+        a Real output (an input, a Boolean): the master then runs one step per engine call."""
+        out = []
+        for e in self._pending:
+            if e.when is not None:
+                kind, j = self._column[e.when.column]
+                if kind != "real":
+                    return None
+                out.append((j, e.when.op, e.when.value))
+        return out
+
+    def boundary(self, k: int, k_next: int, engine_checks: bool = False) -> int:
         """The step the engine may run to from ``k`` (at most ``k_next``): the next time an event or a release
-        is due, or k + 1 while a condition is armed."""
-        if self.armed:
+        is due, or k + 1 while a condition is armed that the engine does not check itself (``engine_checks``:
+        it does, and stops at the step where one holds)."""
+        if self.armed and not engine_checks:
             return min(k_next, k + 1)
         dues = [self._time_steps[e.index] for e in self._pending if self._time_steps[e.index] is not None]
         dues += [s for s, _ in self._releases]

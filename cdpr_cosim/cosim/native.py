@@ -54,12 +54,20 @@ class _Op(ctypes.Structure):
     _fields_ = [("op", ctypes.c_int), ("arg", ctypes.c_int), ("every", ctypes.c_int), ("phase", ctypes.c_int)]
 
 
+class _Condition(ctypes.Structure):
+    _fields_ = [("index", ctypes.c_long), ("op", ctypes.c_int), ("value", ctypes.c_double)]
+
+
+#: plan.c's codes of a condition's comparison
+CONDITION_OPS = {"<": 1, "<=": 2, ">": 3, ">=": 4}
+
+
 class _Plan(ctypes.Structure):
     _fields_ = [("components", ctypes.c_void_p), ("blocks", ctypes.c_void_p), ("gathers", ctypes.c_void_p),
                 ("ops", ctypes.c_void_p), ("n_ops", ctypes.c_int), ("t0", ctypes.c_double), ("h", ctypes.c_double),
                 ("y", ctypes.c_void_p), ("n_y", ctypes.c_size_t), ("yb", ctypes.c_void_p), ("n_yb", ctypes.c_size_t),
                 ("rec_y", ctypes.c_void_p), ("rec_yb", ctypes.c_void_p), ("every", ctypes.c_long),
-                ("extraps", ctypes.c_void_p)]
+                ("extraps", ctypes.c_void_p), ("conds", ctypes.c_void_p), ("n_conds", ctypes.c_int)]
 
 
 def _build() -> Path | None:
@@ -177,6 +185,17 @@ class NativeEngine:
         self._k = ctypes.c_long(0)
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)
+        self._conditions = (_Condition * 1)()
+        #: the step at which the last :meth:`run` stopped because a condition held (None: it did not)
+        self.stopped_at: int | None = None
+
+    def set_conditions(self, conditions: list[tuple[int, str, float]]) -> None:
+        """The conditions (index into the outputs ``y``, operator, value) the C loop checks after recording
+        each row of the next runs; when one holds at a step k > k0 it stops there (:attr:`stopped_at`)."""
+        self._conditions = (_Condition * max(len(conditions), 1))(
+            *[_Condition(i, CONDITION_OPS[op], v) for i, op, v in conditions])
+        self._plan.conds = ctypes.addressof(self._conditions)
+        self._plan.n_conds = len(conditions)
 
     @staticmethod
     def _owner(plan: ExchangePlan, op: int, arg: int) -> int:
@@ -186,8 +205,9 @@ class NativeEngine:
         return plan.components.index(plan.blocks[arg].component)
 
     def run_raw(self, k0: int, k1: int) -> tuple[int, int, int] | None:
-        """Steps k0 .. k1 - 1 in C alone; None, or (step, operation index (-1: a non-finite output), FMI status)
-        of the call that failed. Leaves the recorder's row count to the caller (see :meth:`run`)."""
+        """Steps k0 .. k1 - 1 in C alone; None, or (step, operation index (-1: a non-finite output; -2: a
+        condition held, status 0), FMI status) of the call that failed. Leaves the recorder's row count to the
+        caller (see :meth:`run`)."""
         if self._lib.cdpr_plan_run(ctypes.byref(self._plan), k0, k1, ctypes.byref(self._k), ctypes.byref(self._op),
                                    ctypes.byref(self._status)):
             return self._k.value, self._op.value, self._status.value
@@ -195,7 +215,13 @@ class NativeEngine:
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec
+        self.stopped_at = None
         failure = self.run_raw(k0, k1)
+        if failure is not None and failure[1] == -2:  # a condition holds at step k: stop before its operations
+            k = failure[0]
+            self.stopped_at = self.k = k
+            rec.rows = max(rec.rows, k // rec.every + 1)  # the rows of steps 0 .. k
+            return
         if failure is not None:
             k, op_index, status = failure
             self.k = k

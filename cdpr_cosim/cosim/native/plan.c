@@ -78,6 +78,14 @@ typedef struct {
     long *count;           /* values known (0..3) */
 } PlanExtrap;
 
+/* a scenario event's condition "y[index] OP value" (cdpr_cosim.cosim.events.Condition) */
+enum { COND_LT = 1, COND_LE = 2, COND_GT = 3, COND_GE = 4 };
+typedef struct {
+    long index;
+    int op;
+    double value;
+} PlanCondition;
+
 typedef struct {
     int op;
     int arg;    /* gather, block or component index */
@@ -101,7 +109,23 @@ typedef struct {
     int *rec_yb;     /* recorded rows of yb (n_rows x n_yb) */
     long every;
     const PlanExtrap *extraps;
+    /* scenario events (cdpr_cosim.cosim.events): conditions on outputs, checked after row k is recorded */
+    const PlanCondition *conds;
+    int n_conds;
 } Plan;
+
+/* Does one of the conditions hold on the outputs now? */
+static int condition_holds(const Plan *p) {
+    int j;
+    for (j = 0; j < p->n_conds; j++) {
+        const PlanCondition *c = &p->conds[j];
+        double x = p->y[c->index];
+        if ((c->op == COND_LT && x < c->value) || (c->op == COND_LE && x <= c->value) ||
+            (c->op == COND_GT && x > c->value) || (c->op == COND_GE && x >= c->value))
+            return 1;
+    }
+    return 0;
+}
 
 /* Record row k / every when k is a multiple of every; returns -1 if an output is not finite. */
 static int record(const Plan *p, long k) {
@@ -119,7 +143,9 @@ static int record(const Plan *p, long k) {
 /*
  * Run exchange steps k0 .. k1 - 1: record row k (outputs at t_k), then the plan's operations.
  * Returns 0 when all steps completed; otherwise *k_failed is the step, *op_failed the operation index
- * (-1: a non-finite output when recording) and *status the FMI status of the failed call.
+ * (-1: a non-finite output when recording) and *status the FMI status of the failed call. Returns 2 when
+ * one of the conditions holds at a step k > k0 (its row recorded, none of its operations run): *k_failed = k,
+ * the caller applies the event and continues from k (at k0 the caller has checked them itself).
  */
 PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, int *op_failed, int *status) {
     long k;
@@ -132,6 +158,12 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
             *op_failed = -1;
             *status = 3;
             return 1;
+        }
+        if (p->n_conds > 0 && k > k0 && condition_holds(p)) {
+            *k_failed = k;
+            *op_failed = -2;
+            *status = 0;
+            return 2;
         }
         for (j = 0; j < p->n_ops; j++) {
             const PlanOp *op = &p->ops[j];
