@@ -158,7 +158,7 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     controller's reference (``results.info.sources``), that reference's last values; ``max_tracking_error_m``,
     ``rms_tracking_error_m`` (norm of the position error over all rows), ``max_gamma_tracking_error_rad``;
     ``tension_applied_min_N`` / ``_max_N`` (``plant.tension[i]``, after noise, before the plant clips
-    negatives to zero), ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
+    negatives to zero; 0 for a cable from the row where a scenario event broke it), ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
     ``alpha_max_deg``, ``beta_min_deg``, ``beta_max_deg``, ``max_tilt_deg`` = max(|alpha|, |beta|);
     ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
     ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after
@@ -199,6 +199,11 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     applied = _cables(results, APPLIED_TENSIONS)
     if applied:
         values = results.stack(applied)
+        for fired in results.info.events:  # a cable broken by a scenario event applies 0 N from its row on
+            cable = scenario.events[fired["index"] - 1].break_cable if fired["index"] <= len(scenario.events) else None
+            if cable is not None and f"plant.tension[{cable}]" in applied:
+                rows = np.arange(n) * scenario.record_every >= fired["step"]
+                values[rows, applied.index(f"plant.tension[{cable}]")] = 0.0
         out["tension_applied_min_N"], out["tension_applied_max_N"] = _nanmin(values), _nanmax(values)
     commanded = _cables(results, COMMANDED_TENSIONS)
     if commanded:
