@@ -132,6 +132,24 @@ def test_freeze_bias_and_drift_are_what_the_consumer_got(both_engines):
     assert res["plant.x"][k0 + 2] != before["plant.x"][k0 + 2]
 
 
+def test_the_summary_counts_a_broken_cable_as_applying_nothing():
+    from cdpr_cosim.runs.metrics import summarize
+
+    sc = _scenario([{"at": 1.0, "break_cable": 3}])
+    res = simulate(sc)
+    assert res["plant.tension[3]"][1000:].min() >= 1.0  # still commanded
+    assert summarize(res, sc)["tension_applied_min_N"] == 0.0
+    assert summarize(_run([]), _scenario([]))["tension_applied_min_N"] >= 1.0  # the command's floor
+
+
+def test_an_ssp_export_of_a_scenario_with_events_is_refused(tmp_path: Path):
+    from cdpr_cosim.fmu.export import ExportError
+    from cdpr_cosim.ssp.write import export_ssp
+
+    with pytest.raises(ExportError, match=r"ev.toml: \[\[event\]\] 1: an SSP package cannot carry"):
+        export_ssp(_scenario([{"at": 1.0, "break_cable": 3}]), tmp_path / "x.ssp")
+
+
 def test_stop_ends_the_run_at_its_step_with_the_rows_kept():
     res = _run([{"when": "plant.x > 1.1", "stop": True}])
     k = res.info.events[0]["step"]

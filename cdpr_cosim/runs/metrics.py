@@ -158,7 +158,8 @@ def summarize(results: Results, scenario: Scenario) -> dict[str, float | str]:
     controller's reference (``results.info.sources``), that reference's last values; ``max_tracking_error_m``,
     ``rms_tracking_error_m`` (norm of the position error over all rows), ``max_gamma_tracking_error_rad``;
     ``tension_applied_min_N`` / ``_max_N`` (``plant.tension[i]``, after noise, before the plant clips
-    negatives to zero; 0 for a cable from the row where a scenario event broke it), ``tension_commanded_min_N`` / ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
+    negatives to zero; 0 for a cable from the row where a scenario event broke it), ``tension_commanded_min_N`` /
+    ``_max_N`` (``controller.tension[i]``); ``alpha_min_deg``,
     ``alpha_max_deg``, ``beta_min_deg``, ``beta_max_deg``, ``max_tilt_deg`` = max(|alpha|, |beta|);
     ``saturation_time_s`` (rows with ``controller.saturated`` = 1); ``max_condition_number``;
     ``residual_sway_deg`` = max over alpha and beta of (peak-to-peak)/2 over the rows strictly after

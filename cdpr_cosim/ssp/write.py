@@ -177,6 +177,9 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
     if sc.instances:
         raise ExportError(f"{where}: {sc.instances[0].key}: an SSP package of this project holds the closed loop's "
                           "plant, trajectory and controller; further instances are not exported yet")
+    if sc.events:
+        raise ExportError(f"{where}: [[event]] 1: an SSP package cannot carry scenario events; export the scenario "
+                          "without its [[event]] entries")
     params = component_parameters(sc, start_equilibrium(sc))
     warnings = []
     if sc.noise:
