@@ -132,6 +132,21 @@ def test_freeze_bias_and_drift_are_what_the_consumer_got(both_engines):
     assert res["plant.x"][k0 + 2] != before["plant.x"][k0 + 2]
 
 
+def test_two_cables_broken_one_after_the_other_in_an_fmi3_plant_as_in_fmi2():
+    """FMI 3.0 sets the array cable_broken whole: the second break must keep the first (the event reads the
+    other elements first); the FMI 3.0 plant gives the FMI 2.0 plant's rows."""
+    from cdpr_cosim.fmu.build import fmu_path
+
+    events = [{"at": 1.0, "break_cable": 2}, {"at": 1.2, "break_cable": 4}]
+    fmi2 = _run(events)
+    data = _data(events)
+    data["fmus"] = {"plant": str(fmu_path("cdpr_plant", fmi_version="3.0"))}
+    sc = parse_scenario(data, "ev.toml")
+    fmi3 = simulate(sc)
+    assert fmi2.columns == fmi3.columns and np.array_equal(_bits(fmi2.data), _bits(fmi3.data))
+    assert not np.array_equal(fmi2.data, _run(events[1:]).data)  # the first break still acts after the second
+
+
 def test_the_summary_counts_a_broken_cable_as_applying_nothing():
     from cdpr_cosim.runs.metrics import summarize
 

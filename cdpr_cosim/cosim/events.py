@@ -370,7 +370,10 @@ class EventRunner:
 
     def _set(self, inst: str, var: str, value: float) -> None:
         c = self.components[inst]
-        block = c.io_block([var], "Real", np.array([value], dtype=np.float64))
+        block = c.io_block([var], "Real", np.zeros(1))
+        if getattr(block, "raw", None) is not None:  # FMI 3.0 sets an array whole: read the other elements first
+            c.check(block.get(), block.get_function)
+        block.values[0] = value
         c.check(block.set(), block.set_function)
 
     def _freeze(self, key: tuple[str, str], k: int, k1: int | None) -> None:
