@@ -224,6 +224,17 @@ def test_a_bad_event_is_one_line_naming_it(event, message):
     assert "\n" not in str(info.value)
 
 
+def test_a_parameter_set_on_a_model_exchange_plant_is_refused():
+    data = _data([{"at": 1.0, "break_cable": 1}])
+    data["plant"]["interface"] = "model-exchange"
+    data["run"]["engine"] = "python"
+    sc = parse_scenario(data, "ev.toml")
+    sc.source = Path("ev.toml")
+    with pytest.raises(ScenarioError, match=r"^ev.toml: \[\[event\]\] 1: set plant.cable_broken\[1\]: a Model "
+                                            "Exchange instance"):
+        robot_loop.build(sc).close()
+
+
 def test_events_are_numbered_from_1_in_file_order():
     good = {"at": 0.5, "set": {"plant.mass": 36.0}}
     with pytest.raises(ScenarioError, match=r"^ev.toml: \[\[event\]\] 3: plant.nonsense"):
