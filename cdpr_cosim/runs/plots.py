@@ -126,6 +126,26 @@ def _mark_failure(axes, results: Results, label: str = "", note_axis=None, slot:
             bbox={"facecolor": "white", "edgecolor": "red", "alpha": 0.85, "boxstyle": "round,pad=0.3"})
 
 
+def _mark_events(axes, results: Results) -> None:
+    """A dotted grey line at each fired scenario event (results.info.events) on every axes, its number on top."""
+    for e in results.info.events:
+        for k, ax in enumerate(axes):
+            ax.axvline(e["time"], color="0.45", lw=1.0, ls=":", zorder=4)
+            if k == 0:
+                ax.text(e["time"], 1.0, f" {e['index']}", transform=ax.get_xaxis_transform(), ha="left", va="top",
+                        color="0.3", fontsize="x-small")
+
+
+def _broken_from(results: Results, scenario) -> dict[int, float]:
+    """The cables (1-based) a scenario event broke, with the time from which they apply nothing."""
+    out: dict[int, float] = {}
+    events = getattr(scenario, "events", None) or []
+    for e in results.info.events:
+        if e["index"] <= len(events) and events[e["index"] - 1].break_cable is not None:
+            out.setdefault(events[e["index"] - 1].break_cable, e["time"])
+    return out
+
+
 def _clip_ylim(ax, lo: float, hi: float) -> None:
     """Restrict the y range to [lo, hi] when the data goes beyond it, and say so on the axes."""
     y0, y1 = ax.get_ylim()
@@ -198,12 +218,16 @@ def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Pa
     fig, axes = _figure(2 if lower else 1, height_ratios=[3, 1] if lower else None)
     ax = axes[0]
     ax.set_xlim(*span)
+    broken = _broken_from(results, scenario)
     if applied and len(t):
         for i, column in enumerate(applied_all, start=1):
             if column in results:
                 halo = HALO.get(f"cable {i}")
-                ax.plot(t, _finite(results[column]), color=COLORS[i - 1], lw=halo or LINE_WIDTH,
-                        alpha=0.45 if halo else 1.0, label=f"cable {i}" + (" applied" if differs else ""))
+                values = _finite(results[column]).copy()
+                if i in broken:  # a broken cable applies nothing, whatever reaches its input
+                    values[t >= broken[i]] = 0.0
+                ax.plot(t, values, color=COLORS[i - 1], lw=halo or LINE_WIDTH, alpha=0.45 if halo else 1.0,
+                        label=f"cable {i}" + (" applied" if differs else "") + (" (broken)" if i in broken else ""))
         if differs:
             for k, column in enumerate(commanded_all):
                 if column in results:
@@ -236,6 +260,7 @@ def _plot_forces(results: Results, path: Path, title: str, scenario, span) -> Pa
                     ax2.plot(t, _finite(results[column] - results[commanded[key]]), color=COLORS[i - 1], lw=0.6)
             _style(ax2, "appl. - cmd. [N]")
     _mark_failure(axes, results)
+    _mark_events(axes, results)
     _title(fig, title, "cable forces" + (" (applied = commanded + noise)" if noise else ""), results)
     return save_figure(fig, path)
 
@@ -272,6 +297,7 @@ def _plot_position(results: Results, path: Path, title: str, span) -> Path:
         _style(ax2, "error [mm]")
         _legend(ax2, loc="upper left")
     _mark_failure(axes, results)
+    _mark_events(axes, results)
     _title(fig, title, "position of the end effector", results)
     return save_figure(fig, path)
 
@@ -303,6 +329,7 @@ def _plot_orientation(results: Results, path: Path, title: str, span) -> Path:
     _style(ax, "angle [deg]")
     _legend(ax, loc="upper right", ncol=5)
     _mark_failure(axes, results)
+    _mark_events(axes, results)
     _title(fig, title, "orientation of the end effector (\u03b1, \u03b2 not controlled)", results)
     return save_figure(fig, path)
 
@@ -340,6 +367,7 @@ def _plot_diagnostics(results: Results, path: Path, title: str, scenario, span) 
     _style(ax2, "flag")
     _legend(ax2, loc="upper left", ncol=2)
     _mark_failure(axes, results)
+    _mark_events(axes, results)
     _title(fig, title, "controller diagnostics", results)
     return save_figure(fig, path)
 
@@ -352,7 +380,8 @@ def plot_run(results: Results, out_dir: Path, title: str, scenario=None) -> list
     recorded, and the tension limits as dashed lines when ``scenario`` is given. ``position.png``: x, y, z and
     the desired path (dashed), with the tracking error norm below. ``orientation.png``: alpha, beta, gamma
     [deg], gamma desired dashed, the +-30 deg tilt limits dotted. ``diagnostics.png``: the condition number
-    of the decoupling matrix (log axis) and the saturated / singular flags. Returns the four paths.
+    of the decoupling matrix (log axis) and the saturated / singular flags. Fired scenario events are grey
+    dotted lines with their number; a cable an event broke is drawn at 0 N from then on. Returns the four paths.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
