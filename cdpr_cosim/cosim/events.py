@@ -28,6 +28,11 @@ While a condition is armed the native engine checks it in C after recording each
 output; plan.c stops at the step where one holds and the master fires the event there), the Python engine (or
 a condition on an input or a Boolean) by one step per engine call (the costs are measured in the README).
 :class:`EventRunner` is the runtime; :func:`check_events` the checks that need the FMUs.
+
+Branches from a saved state (FMI get/set FMU state, a later step) fit this design: everything an event changes
+on the master's side lives in the plan's arrays (the gathers' ``src`` and ``injected``, ``y_ext``'s spare slots)
+and in the runner (its pending events, holds and releases); a branch from exchange point k restores the FMU
+states and those arrays as they were at k and runs a runner whose events are due at k or later.
 """
 
 from __future__ import annotations
