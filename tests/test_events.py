@@ -212,6 +212,7 @@ def test_the_scenario_round_trips_with_its_events():
     ({"at": 1.0, "break_cable": 0}, r"\[\[event\]\] 1: break_cable: 0 is not a cable"),
     ({"at": 1.0, "set": {"plant.anchor[1].x": 0.5}}, r"\[\[event\]\] 1: set plant.anchor\[1\].x: a fixed parameter"),
     ({"at": 1.0, "set": {"plant.tension[1]": 5.0}}, r"\[\[event\]\] 1: set plant.tension\[1\]: that input is fed"),
+    ({"at": 1.0, "set": {"plant.mass": -1.0}}, r"\[\[event\]\] 1: set plant.mass = -1.0: outside its range \[0"),
     ({"at": 1.0, "freeze": "controller.x"}, r"\[\[event\]\] 1: controller.x is not an output that feeds"),
     ({"at": 1.0, "freeze": "plant.x", "duration": 0.0005}, r"\[\[event\]\] 1: duration: 0.0005 s is not a whole"),
     ({"at": 1.0}, r"\[\[event\]\] 1: no action"),

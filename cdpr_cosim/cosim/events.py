@@ -218,9 +218,10 @@ def check_events(events: Sequence[Event], components: dict[str, FmuComponent], c
         if e.when is not None and e.when.column not in columns:
             raise EventError(f"{e.label}: when: {e.when.column} is not a recorded variable (an output, or an input "
                              "fed by a connection)")
-        for endpoint, _ in e.set:
+        for endpoint, value in e.set:
             inst, var = _split(endpoint)
             _check_settable(e, components[inst], var, fed)
+            _check_range(e, components[inst], var, value)
         for endpoint in (*e.freeze, *(k for k, _ in e.bias), *(k for k, _ in e.drift)):
             inst, var = _split(endpoint)
             if components[inst].variables[var].causality != "output":
@@ -235,6 +236,18 @@ def check_events(events: Sequence[Event], components: dict[str, FmuComponent], c
                 n = sum(1 for v in plant.variables if v.startswith("cable_broken["))
                 raise EventError(f"{e.label}: break_cable = {e.break_cable}: the plant has cables 1..{n}")
             _check_settable(e, plant, name, fed)
+
+
+def _check_range(e: Event, c: FmuComponent, var: str, value: float) -> None:
+    """A set value within the variable's min and max of the model description (EventError)."""
+    md = getattr(c, "model_description", None)
+    for v in getattr(md, "modelVariables", None) or []:
+        if v.name == var:
+            low, high = getattr(v, "min", None), getattr(v, "max", None)
+            if (low is not None and value < float(low)) or (high is not None and value > float(high)):
+                raise EventError(f"{e.label}: set {c.name}.{var} = {value!r}: outside its range [{low}, {high}] "
+                                 f"({c.path.name}'s model description)")
+            return
 
 
 def _check_settable(e: Event, c: FmuComponent, var: str, fed: set[tuple[str, str]]) -> None:
