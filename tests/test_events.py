@@ -171,6 +171,11 @@ def test_stop_ends_the_run_at_its_step_with_the_rows_kept():
     assert res.status == "completed" and "stopped by [[event]] 1" in res.reason
     assert len(res.time) == k + 1 and res["plant.x"][k] > 1.1 >= res["plant.x"][k - 1]
     assert res.info.steps_done == k
+    x0, x1 = res["plant.x"][k - 1], res["plant.x"][k]
+    crossing = res.info.events[0]["crossing"]  # the straight line through rows k-1 and k, at 1.1
+    assert res.time[k - 1] < crossing <= res.time[k]
+    assert crossing == pytest.approx(res.time[k - 1] + H * (1.1 - x0) / (x1 - x0), abs=1e-15)
+    assert _run([{"at": 1.0, "stop": True}]).info.events[0]["crossing"] is None  # a time event has none
 
 
 def _scenario_file(path: Path, events: str) -> Path:
@@ -186,7 +191,9 @@ def test_events_csv_run_json_and_a_bit_identical_replay(tmp_path: Path):
                           '[[event]]\nwhen = "plant.beta > 0.35"\nstop = true\n')
     assert main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-plots"]) == 0
     rows = list(csv.DictReader((tmp_path / "run" / "events.csv").open()))
-    assert [(r["time"], r["step"], r["index"], r["name"]) for r in rows][0] == ("1.0", "1000", "1", "snap")
+    assert [(r["time"], r["step"], r["index"], r["name"], r["crossing"]) for r in rows][0] == (
+        "1.0", "1000", "1", "snap", "")
+    assert float(rows[1]["time"]) - H < float(rows[1]["crossing"]) <= float(rows[1]["time"])
     record = json.loads((tmp_path / "run" / "run.json").read_text())
     assert record["events"][0]["action"] == "break_cable 3"
     assert record["scenario"]["effective"]["event"][0] == {"name": "snap", "at": 1.0, "break_cable": 3}

@@ -182,7 +182,7 @@ class CoSimulation:
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None
-        events = EventRunner(self.events, self.plan, self.components, self.connections) if self.events else None
+        events = EventRunner(self.events, self.plan, self.components, self.connections, rec) if self.events else None
         stop_event = False
         try:
             while k < n:

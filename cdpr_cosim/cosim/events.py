@@ -13,8 +13,9 @@ Semantics (``docs/scenarios.md``, ``[[event]]``):
 - **Condition trigger** ``when = "inst.var OP value"`` (OP one of < <= > >=; var any recorded column: an output,
   a Boolean output as 0/1, or a connected input as its consumer gets it, e.g. ``plant.tension[3]``): evaluated
   at every exchange point k = 0 .. n - 1 on the values of row k; the event fires **once**, at the first k at
-  which the comparison holds (no hysteresis: it never re-arms). The time it records is t_k; the crossing is not
-  located within the step before it (it happened in (t_k-1, t_k]).
+  which the comparison holds (no hysteresis: it never re-arms). It acts at t_k, the time it records; the
+  crossing happened in (t_k-1, t_k] and is located there by linear interpolation of rows k-1 and k where the
+  rows allow it (``crossing``, :class:`EventRunner`): an estimate, not a located FMU event.
 - **Actions** (several in one event are applied in this order): ``set`` a tunable parameter or an unconnected
   input of an instance; ``freeze`` outputs (every connection out of it holds its value at t_k, for ``duration``
   seconds, a whole number of steps, or to the end); ``bias`` (a constant added to an output as its consumers see
@@ -47,6 +48,7 @@ import numpy as np
 from cdpr_cosim.cosim.component import FmuComponent
 from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import ExchangePlan
+from cdpr_cosim.cosim.recorder import Recorder
 from cdpr_cosim.timegrid import RELATIVE_TOLERANCE
 
 #: comparison operators of a condition
@@ -286,13 +288,17 @@ class Hold:
 class EventRunner:
     """The events of one run, bound to its plan and components (:meth:`due` / :meth:`fire` from the master loop).
 
-    ``fired`` is the log: one dict per fired event (index, name, time [s], step, trigger, action).
+    ``fired`` is the log: one dict per fired event (index, name, time [s], step, trigger, action, crossing:
+    for a condition on a Real output or an unfrozen input with every row recorded, the time [s] at which the
+    straight line through its values at t_k-1 and t_k crosses the threshold, in (t_k-1, t_k]; else None).
     """
 
     events: Sequence[Event]
     plan: ExchangePlan
     components: dict[str, FmuComponent]
     connections: Sequence[Connection]
+    #: the run's recorder (optional): with every row recorded, a condition's crossing is located within the step
+    rec: Recorder | None = None
     fired: list[dict] = field(default_factory=list)
     holds: list[Hold] = field(default_factory=list)
 
@@ -365,10 +371,33 @@ class EventRunner:
             self._pending.remove(e)
             t = self.plan.start_time + k * self.plan.step
             self.fired.append({"index": e.index, "name": e.name, "time": t, "step": k, "trigger": e.trigger,
-                               "action": e.action})
+                               "action": e.action, "crossing": self._crossing(e, k)})
             self._apply(e, k)
             stop = stop or e.stop
         return stop
+
+    def _crossing(self, e: Event, k: int) -> float | None:
+        """Where the condition's column crossed its threshold between t_k-1 and t_k, by linear interpolation of
+        rows k-1 and k (None: a time event, k = 0, rows not all recorded, a Boolean or frozen column)."""
+        rec, plan = self.rec, self.plan
+        if e.when is None or rec is None or rec.every != 1 or k == 0:
+            return None
+        kind, j = self._column[e.when.column]
+        if kind == "real":
+            before = float(rec.real[k - 1, j])
+        elif kind == "input" and not any(h.input_index == j for h in self.holds):
+            injected = plan.inputs.injected
+            source = rec.real[k - 1, plan.inputs.sources[j]]
+            before = float(source + injected[k - 1, j]) if injected is not None else float(source)
+        else:
+            return None
+        now = self.value(e.when.column, k)
+        if not (math.isfinite(before) and math.isfinite(now)) or now == before:
+            return None
+        s = (e.when.value - before) / (now - before)
+        if not 0.0 <= s <= 1.0:  # it held without crossing (a jump, an override): no location
+            return None
+        return plan.start_time + (k - 1 + s) * plan.step
 
     def _apply(self, e: Event, k: int) -> None:
         for endpoint, value in e.set:

@@ -37,8 +37,9 @@ EXIT_CODES = {"completed": 0, "failed": 3, "interrupted": 130}
 EXIT_MONITOR = 4
 
 
-#: the columns of events.csv, one row per fired event (time [s], exchange step, the entry's number from 1)
-EVENT_COLUMNS = ("time", "step", "index", "name", "trigger", "action")
+#: the columns of events.csv, one row per fired event (time [s], exchange step, the entry's number from 1; crossing:
+#: a condition's crossing located within the step by linear interpolation [s], empty where there is none)
+EVENT_COLUMNS = ("time", "step", "index", "name", "trigger", "action", "crossing")
 
 
 def write_events_csv(fired: list[dict], path: Path) -> None:
@@ -50,7 +51,8 @@ def write_events_csv(fired: list[dict], path: Path) -> None:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(EVENT_COLUMNS)
     for e in fired:
-        writer.writerow([repr(float(e["time"])), e["step"], e["index"], e["name"], e["trigger"], e["action"]])
+        crossing = "" if e.get("crossing") is None else repr(float(e["crossing"]))
+        writer.writerow([repr(float(e["time"])), e["step"], e["index"], e["name"], e["trigger"], e["action"], crossing])
     atomic_write_text(path, buf.getvalue())
 
 
