@@ -69,6 +69,15 @@ def _report(outcome, sc) -> None:  # noqa: ANN001
         print(f"results in {outcome.out_dir}/ ({', '.join(p.name for p in outcome.files)})")
 
 
+def _ssp_options(args: argparse.Namespace, what: str) -> None:
+    """Refuse the run options an SSP run does not honour (one line each), rather than ignore them."""
+    if args.format != "csv":
+        raise UserError(f"{what}: --format {args.format}: an SSP run writes results.csv only")
+    if args.animate:
+        raise UserError(f"{what}: --animate: an SSP run has no robot the animation could draw (its FMUs are any "
+                        "FMUs); animate a scenario's run")
+
+
 def _run_ssp(args: argparse.Namespace, path: Path, stop_time: float | None, step: float | None,
              algorithm: str | None, engine: str | None, extras: dict | None = None, scenario: Path | None = None,
              name: str | None = None) -> int:
@@ -92,6 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.scenario.endswith(".ssp"):  # an SSP package (cdpr_cosim.ssp.read)
         if args.seed is not None:
             raise UserError(f"{args.scenario}: --seed: an SSP run has no noise")
+        _ssp_options(args, args.scenario)
         extras = {"real_time_factor": args.real_time} if args.real_time is not None else {}
         return _run_ssp(args, Path(args.scenario), args.stop_time, args.step, args.algorithm, args.engine, extras)
     sc = with_overrides(load_scenario(args.scenario), step=args.step, seed=args.seed, algorithm=args.algorithm,
@@ -99,6 +109,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if sc.system_ssp is not None:  # [system] ssp: an SSP run with the scenario's [run]
         from cdpr_cosim.scenario.coupling import ssp_coupling
 
+        _ssp_options(args, f"{args.scenario} ([system] ssp)")
         return _run_ssp(args, sc.system_ssp, sc.stop_time, sc.step, sc.algorithm, sc.engine, ssp_coupling(sc),
                         sc.source, sc.name)
     out = Path(args.out) if args.out else _default_out(sc.name)
@@ -300,9 +311,9 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_run)
 
     rp = sub.add_parser("replay", help="rerun a recorded run.json and check it is bit-identical")
-    rp.add_argument("run_json")
+    rp.add_argument("run_json", metavar="RUN_JSON", help="the run.json of a run directory (or the directory)")
     rp.add_argument("--out", help="output directory (default <run dir>/replay)")
-    rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_replay)
 
     ex = sub.add_parser("export", help="export a standalone FMU (plant, controller, trajectory, winch, drive, "
@@ -365,9 +376,13 @@ def main(argv: list[str] | None = None) -> int:
     (status 141). Without ``argv`` (the process's command line), a ``run`` leaves SIGTERM and Ctrl-C ignored once
     its plots are done, and a ``sweep``, ``build`` or ``export`` SIGTERM once it is over, so that the process
     exits with the command's status and never dies of a late signal."""
+    if argv is None:  # before any heavy import: a SIGTERM from the first instant is an interruption
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         try:  # --help and usage errors write too: a closed stdout is handled below
-            args = parser().parse_args(argv)
+            cli = parser()
+            _unknown_verb(cli, sys.argv[1:] if argv is None else argv)
+            args = cli.parse_args(argv)
         except SystemExit as exc:  # argparse's own exit: --help (0) or a refused argument (2, its line printed)
             return exc.code if isinstance(exc.code, int) else EXIT_INPUT
         args.exiting = argv is None  # the process's own command line: it ends when this returns
@@ -384,6 +399,22 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _discard_stdout()
         return EXIT_BROKEN_PIPE
+
+
+def _unknown_verb(cli: argparse.ArgumentParser, argv: list[str]) -> None:
+    """Refuse a mistyped command with the one it probably meant (argparse lists them all)."""
+    from cdpr_cosim.scenario.validation import did_you_mean
+
+    verbs = next(a.choices for a in cli._actions if isinstance(a, argparse._SubParsersAction))
+    first = next((a for a in argv if not a.startswith("-")), None)
+    if first is not None and first not in verbs and argv and argv[0] == first:
+        raise UserError(f"unknown command '{first}'{did_you_mean(first, verbs)} (commands: {', '.join(verbs)}; "
+                        "see cdpr-cosim --help)")
+
+
+def _sigterm_as_interrupt(signum: int, frame: object) -> NoReturn:
+    """SIGTERM until a command installs its own handler: the interruption a Ctrl-C is (exit 130, one line)."""
+    raise KeyboardInterrupt("(SIGTERM)")
 
 
 def _discard_stdout() -> None:

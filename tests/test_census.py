@@ -4,6 +4,7 @@ interruption, the Wilson interval, the classification's criteria, and the refusa
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -17,12 +18,14 @@ from cdpr_cosim.studies.census import run_census
 from cdpr_cosim.studies.census_report import Z95, wilson_interval
 from cdpr_cosim.studies.census_rows import JOURNAL, TABLE, CensusError, parse_line
 from cdpr_cosim.studies.census_runner import (
+    CENSUS_NAMES,
     OUTCOMES,
     SUMMARY_KEYS,
     CensusCriteria,
     CensusSession,
     census_row,
-    hold_sway_deg,
+    final_window_sway_deg,
+    outcome,
 )
 from cdpr_cosim.studies.executors import LocalExecutor, SerialExecutor
 
@@ -30,7 +33,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
 SEEDS = 6
 #: the short scenario's classes are all "completes badly" or "fails" under the default criteria; these mix all three
-LOOSE = CensusCriteria(position_tolerance_m=0.15, sway_tolerance_deg=150.0, sway_window_s=0.5, tilt_limit_deg=800.0)
+LOOSE = CensusCriteria(position_tolerance_m=0.15, sway_tolerance_deg=150.0, sway_window_s=0.5, tilt_limit_deg=800.0,
+                       limit_time_s=100.0)
 
 
 def _short(directory: Path, power: float = 0.02, name: str = "short_noise", extra: str = "") -> Path:
@@ -66,7 +70,7 @@ def test_a_census_row_is_the_metrics_of_the_run_with_that_seed(serial, short):
     assert [r["seed"] for r in serial.rows] == list(range(SEEDS))
     for row in serial.rows:
         fresh = census_row(simulate(with_overrides(sc, seed=row["seed"])), sc, LOOSE)
-        for key in (*SUMMARY_KEYS, "hold_sway_deg", "outcome"):
+        for key in (*(CENSUS_NAMES.get(k, k) for k in SUMMARY_KEYS), "sway_final_window_deg", "outcome"):
             assert _same(row[key], fresh[key]), (row["seed"], key, row[key], fresh[key])
 
 
@@ -78,13 +82,29 @@ def test_the_classes_follow_the_criteria_and_name_their_seeds(serial):
     assert all(s["classes"][o]["count"] > 0 for o in OUTCOMES), s  # the loose criteria mix all three
     for r in serial.rows:
         ok = r["status"] == "completed" and r["final_position_error_m"] <= LOOSE.position_tolerance_m and \
-            r["hold_sway_deg"] < LOOSE.sway_tolerance_deg and r["max_tilt_deg"] <= LOOSE.tilt_limit_deg
+            r["sway_final_window_deg"] < LOOSE.sway_tolerance_deg and r["max_tilt_deg"] <= LOOSE.tilt_limit_deg \
+            and not r["time_at_tension_limit_after_1s_s"] > LOOSE.limit_time_s
         assert r["outcome"] == ("fails" if r["status"] != "completed" else "ends well" if ok else "completes badly")
     failures = [r["failure_time_s"] for r in serial.rows if r["outcome"] == "fails"]
     assert s["failure_time_s"]["count"] == len(failures) and s["failure_time_s"]["max"] == max(failures)
     names = {p.name for p in serial.files}
     assert {"census.csv", "census.json", "census.md", "census_outcomes.png", "census_failure_times.png",
             "census_sway.png"} <= names
+
+
+def test_a_run_chattering_at_the_tension_limits_does_not_end_well():
+    """The time at a tension limit after the first second decides between "ends well" and "completes badly"
+    at the criteria's limit (0.1 s by default); no tension command recorded (nan) does not count."""
+    good = {"status": "completed", "final_position_error_m": 1e-4, "sway_final_window_deg": 0.01,
+            "max_tilt_deg": 1.0, "time_at_tension_limit_after_1s_s": 0.0}
+    criteria = CensusCriteria()
+    assert criteria.limit_time_s == 0.1 and "0.1 s at a tension limit" in criteria.describe()
+    assert outcome(good, criteria) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 0.1}, criteria) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 0.101}, criteria) == "completes badly"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": 5.1}, CensusCriteria(limit_time_s=6.0)) == "ends well"
+    assert outcome({**good, "time_at_tension_limit_after_1s_s": math.nan}, criteria) == "ends well"
+    assert outcome({**good, "status": "failed"}, criteria) == "fails"
 
 
 def test_rows_are_identical_with_one_and_two_workers(serial, short, tmp_path):
@@ -119,6 +139,45 @@ def test_a_journal_of_other_arguments_is_refused(serial, short, tmp_path):
         run_census([load_scenario(short)], SEEDS + 1, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
     with pytest.raises(CensusError, match="criteria"):
         run_census([load_scenario(short)], SEEDS, out, executor=SerialExecutor(), plots=False)
+
+
+def _tampered(serial, tmp_path: Path, name: str, edit) -> Path:
+    out = tmp_path / name
+    out.mkdir()
+    lines = (serial.out_dir / JOURNAL).read_text().splitlines(keepends=True)
+    row = lines[3].rstrip("\n").split(",")
+    (out / JOURNAL).write_text("".join(lines[:3]) + ",".join(edit(row)) + "\n" + "".join(lines[4:]))
+    return out
+
+
+@pytest.mark.parametrize("name, edit, words", [
+    ("seed", lambda r: [r[0], "999", *r[2:]], "seed 999 is outside the census's seeds 0..5"),
+    ("twice", lambda r: [r[0], "0", *r[2:]], "seed 0 of short_noise is there twice"),
+    ("unknown", lambda r: [r[0], r[1], "splendid", *r[3:]], "outcome 'splendid' is not one of"),
+    ("flipped", lambda r: [r[0], r[1], "ends well" if r[2] != "ends well" else "fails", *r[3:]],
+     "is not what its metrics give"),
+    ("scenario", lambda r: ["other", *r[1:]], "scenario 'other' is not one of this census"),
+])
+def test_a_journal_row_this_census_did_not_write_is_refused(serial, short, tmp_path, name, edit, words):
+    """A journal is not trusted: a row with a seed outside the census, seen twice, an outcome that is not one
+    or not the one its own metrics give, or another scenario's, refuses the journal naming its line."""
+    out = _tampered(serial, tmp_path, name, edit)
+    with pytest.raises(CensusError, match=re.escape(words)) as info:
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    assert f"{JOURNAL}: line 4: " in str(info.value) and "\n" not in str(info.value)
+    assert not (out / TABLE).exists()
+
+
+def test_a_journal_that_is_not_utf8_or_not_a_file_is_refused(serial, short, tmp_path):
+    out = tmp_path / "bytes"
+    out.mkdir()
+    (out / JOURNAL).write_bytes((serial.out_dir / JOURNAL).read_bytes()[:200] + b"\xff\xfe,\n")
+    with pytest.raises(CensusError, match="is not UTF-8 text"):
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+    out = tmp_path / "directory"
+    (out / JOURNAL).mkdir(parents=True)
+    with pytest.raises(CensusError, match="not a regular file"):
+        run_census([load_scenario(short)], SEEDS, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
 
 
 def test_fresh_runs_give_the_rows_of_restored_fmu_states(serial, short):
@@ -164,7 +223,7 @@ def test_the_hold_sway_is_that_of_the_last_seconds(serial, short):
 
     window = res.time > res.time[-1] - 0.5
     tilt = np.degrees(res.stack(["plant.alpha", "plant.beta"]))[window]
-    assert hold_sway_deg(res, 0.5) == float(np.ptp(tilt, axis=0).max() / 2)
+    assert final_window_sway_deg(res, 0.5) == float(np.ptp(tilt, axis=0).max() / 2)
 
 
 def test_the_wilson_interval_against_known_values():
@@ -277,3 +336,52 @@ def test_a_census_is_not_resumed_across_a_changed_robot_file(tmp_path: Path) -> 
     robot.write_text(robot.read_text().replace("mass = 20.0", "mass = 21.0"))
     with pytest.raises(CensusError, match="other arguments"):
         run_census([load_scenario(path)], 2, out, criteria=LOOSE, executor=SerialExecutor(), plots=False)
+
+
+def test_no_process_outlives_a_census_killed_with_sigkill(short, tmp_path):
+    """SIGKILL leaves the census no chance to close its pool: its workers notice that it is gone and end, and
+    the forkserver and the resource tracker end with them (#31)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from proc_tree import alive, descendants
+
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "cdpr_cosim.cli", "census", str(short), "--seeds", "300", "--out", str(out),
+               "--workers", "2", "--quiet", "--no-plots"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    journal = out / JOURNAL
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.is_file() and journal.read_text().count("\n") >= 2 + 4:
+            break
+        time.sleep(0.02)
+    children = descendants(proc.pid)
+    assert len(children) >= 3, children  # the forkserver, the resource tracker, the workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(alive(p) for p in children):
+        time.sleep(0.1)
+    assert not [p for p in children if alive(p)]
+
+
+def test_a_census_does_not_pace_its_runs(tmp_path, capsys):
+    """A scenario paced at 1/100 of real time would take 200 s a seed; the census says it does not pace and runs
+    its seeds as fast as it can, to the rows of the unpaced scenario (#31)."""
+    import time
+
+    unpaced = _short(tmp_path)
+    paced = tmp_path / "paced.toml"
+    paced.write_text(unpaced.read_text().replace("[run]\n", "[run]\nreal_time_factor = 0.01\n", 1))
+    start = time.monotonic()
+    assert main(["census", str(paced), "--seeds", "2", "--out", str(tmp_path / "paced"), "--workers", "0", "--quiet",
+                 "--no-plots"]) == 0
+    assert time.monotonic() - start < 100.0  # paced, the first seed alone would take 200 s
+    assert "real_time_factor = 0.01 is not applied to the census's runs" in capsys.readouterr().err
+    run_census([load_scenario(unpaced)], 2, tmp_path / "unpaced", executor=SerialExecutor(), plots=False)
+    assert (tmp_path / "paced" / TABLE).read_bytes() == (tmp_path / "unpaced" / TABLE).read_bytes()

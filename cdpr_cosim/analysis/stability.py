@@ -70,6 +70,21 @@ def _dominant(modes: list[dict]) -> str:
     return f"{kind}, {f:.4g} Hz" if f is not None else kind
 
 
+def unmodelled_coupling(sc: Any) -> str:
+    """What of the scenario's coupling the linearized loop leaves out, in words ("" when nothing): component
+    steps of their own (multi-rate) and input extrapolation."""
+    parts = []
+    rates = {name: step for name, step in sc.component_steps.items() if step != sc.step}
+    if rates:
+        parts.append("[run] component_steps (" + ", ".join(f"{n} {h:g} s" for n, h in rates.items()) + ")")
+    extrapolated = {to: e for to, e in sc.connection_extrapolation.items() if e != "hold"}
+    if sc.extrapolation != "hold":
+        parts.append(f"[run] extrapolation = \"{sc.extrapolation}\"")
+    if extrapolated:
+        parts.append("extrapolated connections (" + ", ".join(f"{to} {e}" for to, e in extrapolated.items()) + ")")
+    return " and ".join(parts)
+
+
 def stability_main(args: argparse.Namespace) -> int:
     """``cdpr-cosim stability``: args.scenario, args.step (list or None), args.algorithm (list or None),
     args.at ('hold' or a time [s]), args.method ('exact' or 'identify'), args.experiment ('master' or
@@ -82,6 +97,11 @@ def stability_main(args: argparse.Namespace) -> int:
         raise UserError(f"{args.scenario}: stability linearizes the paper's loop of a rigid plant, trajectory and "
                         "controller; this scenario has further instances (elastic cables with winches and drives, "
                         "or [[instance]] entries): the drive loop's own analysis is cdpr_cosim.model.drive")
+    unmodelled = unmodelled_coupling(sc)
+    if unmodelled:
+        raise UserError(f"{args.scenario}: stability linearizes the single-rate loop with held inputs; this "
+                        f"scenario has {unmodelled}, which it does not model (run the scenario, or a step-size "
+                        "sweep of it, to see what they do)")
     steps = list(args.step) if args.step else [sc.step]
     algorithms = list(dict.fromkeys(args.algorithm)) if args.algorithm else list(exact.ALGORITHMS)
     at = _parse_at(args.at)
@@ -168,7 +188,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     from cdpr_cosim.cosim.algorithm import ALGORITHMS
     from cdpr_cosim.model.geometry import PRESET_NAMES
     from cdpr_cosim.scenario.bounds import MIN_TIME
-    from cdpr_cosim.scenario.validation import argument
+    from cdpr_cosim.scenario.validation import add_set_point_arguments, argument
 
     s = sub.add_parser("stability", help="exact linearized stability (modes, growth per second) of the co-simulated "
                        "loop at exchange step H")
@@ -190,10 +210,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     e = sub.add_parser("equilibria", help="every static equilibrium at a set point, with the stability of the zero "
                        "dynamics there")
-    e.add_argument("x", type=argument(low=-1e3, high=1e3))
-    e.add_argument("y", type=argument(low=-1e3, high=1e3))
-    e.add_argument("z", type=argument(low=-1e3, high=1e3))
-    e.add_argument("gamma", type=argument(low=-7.0, high=7.0), nargs="?", default=0.0, help="yaw [rad] (default 0)")
+    add_set_point_arguments(e)
     e.add_argument("--preset", default="crossed", choices=list(PRESET_NAMES))
     e.add_argument("--robot", metavar="FILE", help="a 4-cable robot file (docs/robots.md) instead of a preset")
     e.add_argument("--out", help="also write DIR/equilibria.json")

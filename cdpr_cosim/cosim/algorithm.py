@@ -24,6 +24,7 @@ from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
+from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.timegrid import whole_multiple
@@ -75,6 +76,17 @@ def noise_injections(noise: list[NoiseSpec], connections: list[Connection], step
     return injections
 
 
+def column_units(components: dict, columns: list[str]) -> dict[str, str]:
+    """The unit of ``time`` (s) and of every recorded column ``<instance>.<variable>`` (a noise column
+    ``noise.<instance>.<variable>`` has its input's) as the component declares it; "" for none."""
+    units = {"time": "s"}
+    for column in columns:
+        instance, _, name = column.removeprefix("noise.").partition(".")
+        variable = getattr(components.get(instance), "variables", {}).get(name)
+        units[column] = (variable.unit or "") if variable is not None else ""
+    return units
+
+
 @dataclass
 class CoSimulation:
     """A configured co-simulation: components, connections, noise, exchange step, coupling order.
@@ -121,6 +133,7 @@ class CoSimulation:
         self.order = list(self.order or self.components)
         if sorted(self.order) != sorted(self.components):
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
+        check_premises(self.components, self.connections, self.algorithm, self.extrapolation)
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm, self.rates,
@@ -246,8 +259,10 @@ class CoSimulation:
         holds: dict[int, list[tuple[int, int | None, float]]] = {}
         for h in [] if events is None else events.holds:
             holds.setdefault(h.input_index, []).append((h.k0, h.k1, h.value))
-        return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
-                           self.plan.injected_columns, status, reason, failure_time, info, holds)
+        results = rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
+                              self.plan.injected_columns, status, reason, failure_time, info, holds)
+        info.units = column_units(self.components, results.columns)
+        return results
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:
         """A monitor stopped the run at recorded row ``stop.row``: keep the rows up to it (the violating row

@@ -87,6 +87,8 @@ class RunInfo:
     #: the scenario events that fired, in order (cosim.events.EventRunner.fired: index, name, time, step,
     #: trigger, action)
     events: list[dict] = field(default_factory=list)
+    #: the unit of every column (``"time"`` included) as the FMUs declare it ("" for none: a count, a flag)
+    units: dict[str, str] = field(default_factory=dict)
 
 
 class Results:
