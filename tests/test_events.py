@@ -147,6 +147,28 @@ def test_two_cables_broken_one_after_the_other_in_an_fmi3_plant_as_in_fmi2():
     assert not np.array_equal(fmi2.data, _run(events[1:]).data)  # the first break still acts after the second
 
 
+def test_a_census_session_with_events_runs_each_seed_as_a_fresh_run():
+    """A census keeps its compiled plan and reseeds it (#30); a plan with events is rebuilt instead (its
+    overrides write its arrays), and a second run of one co-simulation starts without the first one's events."""
+    from cdpr_cosim.scenario.parse import with_overrides
+    from cdpr_cosim.studies.census_runner import CensusSession
+
+    data = tomllib.loads((ROOT / "scenarios" / "paper_noise.toml").read_text())
+    data["run"]["stop_time"] = 1.5
+    data["event"] = [{"at": 0.3, "freeze": "plant.x"}, {"at": 0.5, "bias": {"plant.y": 0.001}},
+                     {"when": "plant.vx > 0.01", "break_cable": 2}]
+    sc = parse_scenario(data, "ev.toml")
+    session = CensusSession(sc)
+    try:
+        for seed in (3, 0, 3):
+            reused = session.run(seed)
+            fresh = simulate(with_overrides(sc, seed=seed))
+            assert reused.info.events == fresh.info.events and len(fresh.info.events) == 3
+            assert np.array_equal(_bits(reused.data), _bits(fresh.data)), seed
+    finally:
+        session.close()
+
+
 def test_the_summary_counts_a_broken_cable_as_applying_nothing():
     from cdpr_cosim.runs.metrics import summarize
 

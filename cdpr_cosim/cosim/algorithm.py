@@ -10,6 +10,7 @@ libcosim's initialization does).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from collections.abc import Callable
@@ -145,6 +146,16 @@ class CoSimulation:
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
 
+    def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
+        """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected
+        values replaced in place where its operations stay the same (:meth:`ExchangePlan.reseed`), else a new
+        co-simulation of the same components. Either way the same run as a fresh one with that noise."""
+        injections = noise_injections(noise, self.connections, self.step, self.n_steps) + self.injections
+        if self.plan.reseed(injections):
+            self.noise = list(noise)
+            return self
+        return dataclasses.replace(self, noise=list(noise))
+
     @property
     def real_columns(self) -> list[str]:
         return self.plan.real_columns
@@ -183,6 +194,7 @@ class CoSimulation:
         rec = self.recorder()
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
+        self.plan.reset_events()  # a second run of this co-simulation starts without the first one's events
         engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))

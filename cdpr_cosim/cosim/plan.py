@@ -88,6 +88,8 @@ class Gather:
     dst: np.ndarray
     src: np.ndarray
     injected: np.ndarray | None  # (n_steps + 1, len(dst)) or None
+    #: the indices of its inputs among the plan's connected inputs (to refill ``injected``, :meth:`ExchangePlan.reseed`)
+    columns: np.ndarray | None = None
 
 
 @dataclass
@@ -106,6 +108,7 @@ class Extrapolator:
     history: np.ndarray
     weights: np.ndarray
     count: np.ndarray
+    columns: np.ndarray | None = None
 
 
 def lagrange_weights(order: int, s: float) -> list[float]:
@@ -177,6 +180,58 @@ class ExchangePlan:
     y_ext: np.ndarray | None = None
     #: the inputs an event may override, by (instance, variable) (see the module docstring)
     event_slots: dict[tuple[str, str], EventSlot] = dataclasses.field(default_factory=dict)
+    #: the injected values as built, before any event wrote into them (:meth:`reset_events`)
+    event_pristine: list[tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
+
+    def reset_events(self) -> None:
+        """Undo what the events of a previous run wrote (freezes, biases, drifts), in place (the engines hold
+        the arrays): every overridable input reads its source again, the injected values are those built."""
+        for slot in self.event_slots.values():
+            slot.gather.src[slot.pos] = slot.source
+        for target, pristine in self.event_pristine:
+            np.copyto(target, pristine)
+    #: per component with connected inputs: (their indices among the connected inputs, whether anything was
+    #: injected into them), the structure :meth:`reseed` keeps
+    injection_groups: list[tuple[np.ndarray, bool]] = dataclasses.field(default_factory=list)
+
+    def reseed(self, injections: list[Injection]) -> bool:
+        """Replace the injected values (another noise seed) in place, where the plan's operations stay what
+        :func:`build_plan` would compile for them: the same inputs injected into. Returns False, changing
+        nothing, when they would not (build a new plan then), and for a plan with scenario events (their
+        overrides write its arrays while a run goes: a new plan starts clean)."""
+        if self.event_slots:
+            return False
+        index = {name: j for j, name in enumerate(self.inputs.names)}
+        columns: dict[str, np.ndarray] = {}
+        sums: dict[int, np.ndarray] = {}  # input index -> the sum of what is injected into it, in build order
+        for injection in injections:
+            if injection.values.shape[0] != self.n_steps + 1:
+                return False
+            for j, (inst, var) in enumerate(injection.targets):
+                if f"{inst}.{var}" not in index:
+                    return False
+                k = index[f"{inst}.{var}"]
+                sums[k] = (np.zeros(self.n_steps + 1) if k not in sums else sums[k]) + injection.values[:, j]
+                columns[f"{injection.label}.{inst}.{var}"] = injection.values[:, j]
+        if set(columns) != set(self.injected_columns) or (not sums) != (self.inputs.injected is None):
+            return False
+        if not sums:
+            return True
+        nonzero = {k for k, v in sums.items() if v.any()}
+        for cols, had in self.injection_groups:
+            if any(int(k) in nonzero for k in cols) != had:
+                return False
+        carriers = [g for g in (*self.gathers, *self.extrapolators) if g.injected is not None]
+        if any(g.columns is None for g in carriers):
+            return False
+        for k, values in sums.items():  # the other columns were zero and stay zero (the same targets)
+            self.inputs.injected[:, k] = values
+        for g in carriers:
+            for j, k in enumerate(g.columns):
+                if int(k) in sums:
+                    g.injected[:, j] = sums[int(k)]
+        self.injected_columns.update(columns)
+        return True
 
     @property
     def order(self) -> list[str]:
@@ -285,6 +340,7 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
             continue
         injected = None if injected_all is None else injected_all[:, cols]
         fresh = [algorithm == "gauss-seidel" and index[source[in_names[j]].src] < index[c.name] for j in cols]
+        n_gathers, n_extrapolators = len(plan.gathers), len(plan.extrapolators)
         events_here = [j for j in cols if in_names[j] in overridden]
         if events_here:
             extrapolated = [in_names[j] for j in events_here if orders[j]]
@@ -301,7 +357,13 @@ def build_plan(components: dict[str, FmuComponent], order: list[str], connection
                                                         injected, [orders[j] for j in cols], fresh)
         else:
             plan.transfers[c.name] = _input_ops(plan, c, [in_names[j][1] for j in cols], gather_all[cols], injected)
+        for g in (*plan.gathers[n_gathers:], *plan.extrapolators[n_extrapolators:]):
+            g.columns = np.array(cols, dtype=np.intp)
+        plan.injection_groups.append((np.array(cols, dtype=np.intp), injected is not None and bool(injected.any())))
     plan.ops, plan.schedule = _step_ops(plan)
+    if plan.event_slots:
+        carriers = {id(slot.gather): slot.gather.injected for slot in plan.event_slots.values()}
+        plan.event_pristine = [(a, a.copy()) for a in (plan.inputs.injected, *carriers.values())]
     return plan
 
 
