@@ -183,6 +183,9 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
         raise ExportError(f"{where}: robot {robot.name}: an SSP package of this project holds the rigid 4-cable "
                           f"loop's plant, trajectory and controller; this robot has {what}, not exported yet (its "
                           "plant exports on its own: cdpr-cosim export plant --robot FILE)")
+    if sc.events:
+        raise ExportError(f"{where}: [[event]] 1: an SSP package cannot carry scenario events; export the scenario "
+                          "without its [[event]] entries")
     params = component_parameters(sc, start_equilibrium(sc))
     warnings = []
     if sc.noise:
