@@ -120,7 +120,7 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     for (step = 0; step < n; step++) {
         if (cdpr_rk4_step(&p, s, tau, dt, next) != 0) {
             fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
-                    "fmi2DoStep: the step from t = %.17g cannot be taken (Euler-angle singularity, zero-length "
+                    "fmi2DoStep: the step from t = %.12g cannot be taken (Euler-angle singularity, zero-length "
                     "cable or non-finite state); the state is unchanged", inst->d.time);
             return MODEL_DISCARD;
         }
