@@ -35,11 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.viz.raster import FastScene
 from cdpr_cosim.viz.scene import FAIL_COLOR, MAX_COLOR, SLACK_COLOR, RunData, Scene
 
 FORMATS = {".gif": "gif", ".html": "html", ".htm": "html", ".mp4": "mp4"}
 DEFAULT_FPS = 25
 MAX_FRAMES = 20_000
+RENDERERS = ("fast", "matplotlib")
 
 
 class AnimationError(UserError, ValueError):
@@ -176,6 +178,135 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float) -> None:
         raise AnimationError(f"{path}: ffmpeg failed (exit status {code}): {' '.join(err.split())[:200]}")
 
 
+# ------------------------------------------------------------------------- the fast renderer's writers
+
+TRANSPARENT = 255  # the GIF palette index of "unchanged since the previous frame" (the palette has 255 colours)
+#: frames per job of a parallel GIF (each job also draws the frame before its first, its reference)
+GIF_CHUNK = 48
+
+
+def gif_workers(frames: int) -> int:
+    """How many processes draw a GIF of ``frames`` frames: 1 below 100 frames or where ``fork`` is not
+    available, else up to 2 (the cores this machine has, at most 2)."""
+    import multiprocessing
+
+    if frames < 100 or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def _gif_header(width: int, height: int, palette: list[int]) -> bytes:
+    """GIF89a, a 256-entry global colour table, loop forever."""
+    table = bytes(palette[:768]) + bytes(768 - min(768, len(palette)))
+    return (b"GIF89a" + width.to_bytes(2, "little") + height.to_bytes(2, "little") + bytes([0xF7, 0, 0]) + table
+            + b"!\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00")
+
+
+def _gif_block(frame: np.ndarray, prev: np.ndarray | None, delay_ms: int) -> bytes:
+    """One GIF frame (graphic control extension, image descriptor, LZW data) of the palette indices ``frame``
+    (h, w): the bounding box of what changed since ``prev``, unchanged pixels transparent, left in place."""
+    from PIL import GifImagePlugin, Image
+
+    if prev is None:
+        return b"".join(GifImagePlugin.getdata(Image.fromarray(frame, "L"), (0, 0), duration=delay_ms, disposal=1))
+    changed = frame != prev
+    rows = np.flatnonzero(changed.any(axis=1))
+    if rows.size == 0:  # nothing moved: one transparent pixel keeps the frame (and its duration)
+        x0 = y0 = 0
+        box = np.full((1, 1), TRANSPARENT, dtype=np.uint8)
+    else:
+        y0, y1 = int(rows[0]), int(rows[-1]) + 1
+        cols = np.flatnonzero(changed[y0:y1].any(axis=0))
+        x0, x1 = int(cols[0]), int(cols[-1]) + 1
+        box = np.where(changed[y0:y1, x0:x1], frame[y0:y1, x0:x1], np.uint8(TRANSPARENT))
+    return b"".join(GifImagePlugin.getdata(Image.fromarray(np.ascontiguousarray(box), "L"), (x0, y0),
+                                           duration=delay_ms, disposal=1, transparency=TRANSPARENT))
+
+
+def _indices(scene: FastScene, palette, k: int, failed_here: bool) -> np.ndarray:  # noqa: ANN001
+    from PIL import Image
+
+    return np.asarray(scene.draw(k, failed_here).quantize(palette=palette, dither=Image.Dither.NONE))
+
+
+def _gif_blocks(scene: FastScene, rows: np.ndarray, failed_last: bool, palette, delay_ms: int,  # noqa: ANN001
+                lo: int, hi: int) -> list[bytes]:
+    """The GIF blocks of frames lo .. hi - 1 (frame lo - 1 drawn again as the reference of frame lo)."""
+    last = len(rows) - 1
+    prev = _indices(scene, palette, int(rows[lo - 1]), failed_last and lo - 1 == last) if lo > 0 else None
+    out = []
+    for j in range(lo, hi):
+        frame = _indices(scene, palette, int(rows[j]), failed_last and j == last)
+        out.append(_gif_block(frame, prev, delay_ms))
+        prev = frame
+    return out
+
+
+_FORKED: dict = {}  # what a forked GIF worker draws from (set in the parent before the pool starts)
+
+
+def _worker_init(owner: int) -> None:
+    """A GIF worker: Ctrl-C and SIGTERM are the parent's business (it ends the pool); the worker ends when the
+    parent is gone (killed with SIGKILL, say)."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    def watch() -> None:
+        while os.getppid() == owner:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="owner-watch", daemon=True).start()
+
+
+def _gif_chunk(bounds: tuple[int, int]) -> list[bytes]:
+    f = _FORKED
+    return _gif_blocks(f["scene"], f["rows"], f["failed_last"], f["palette"], f["delay"], *bounds)
+
+
+def _write_fast_gif(scene: FastScene, rows: np.ndarray, failed_last: bool, path: Path, fps: float,
+                    on_frames: Callable[[int], None], workers: int | None = None) -> None:
+    """The GIF, streamed: a palette made from the first frame (as the matplotlib writer makes it), each frame
+    the box of what changed, drawn by ``workers`` forked processes (default :func:`gif_workers`) in order;
+    the file is the same byte for byte whatever the number of workers."""
+    import multiprocessing
+
+    first = scene.rgb(int(rows[0]), failed_last and len(rows) == 1)
+    palette = _palette_image(first, scene.scene)
+    delay = max(10, round(1000.0 / fps))
+    n = len(rows)
+    workers = gif_workers(n) if workers is None else max(1, int(workers))
+    chunks = [(lo, min(n, lo + GIF_CHUNK)) for lo in range(0, n, GIF_CHUNK)]
+    h, w = first.shape[:2]
+    with open(path, "wb") as fh:
+        fh.write(_gif_header(w, h, palette.getpalette() or []))
+        if workers == 1:
+            for lo, hi in chunks:
+                fh.writelines(_gif_blocks(scene, rows, failed_last, palette, delay, lo, hi))
+                on_frames(hi - lo)
+        else:
+            _FORKED.update(scene=scene, rows=rows, failed_last=failed_last, palette=palette, delay=delay)
+            try:
+                ctx = multiprocessing.get_context("fork")
+                with ctx.Pool(workers, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
+                    for (lo, hi), blocks in zip(chunks, pool.imap(_gif_chunk, chunks), strict=True):
+                        fh.writelines(blocks)
+                        on_frames(hi - lo)
+            finally:
+                _FORKED.clear()
+        fh.write(b";")
+
+
+def _fast_rgb_frames(scene: FastScene, rows: np.ndarray, failed_last: bool,
+                     on_frames: Callable[[int], None]) -> Iterator[np.ndarray]:
+    for j, k in enumerate(rows):
+        yield scene.rgb(int(k), failed_last and j == len(rows) - 1)
+        on_frames(1)
+
+
 PLAYER = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title>
 <style>
@@ -261,17 +392,23 @@ def _write_html(frames: Iterator[np.ndarray], path: Path, fps: float, scene: Sce
 
 
 def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1.0, t_from: float | None = None,
-            t_to: float | None = None, magnify: float = 1.0, progress: bool = False) -> AnimationResult:
+            t_to: float | None = None, magnify: float = 1.0, progress: bool = False, renderer: str = "fast",
+            workers: int | None = None) -> AnimationResult:
     """Write the animation of ``data`` to ``out`` (format by suffix, see the module docstring).
 
     ``fps`` frames per second of video (> 0), ``speed`` seconds of the run per second of video (> 0),
     ``t_from`` / ``t_to`` [s] the part of the run (default all of it; ``t_to`` beyond the last recorded time
-    of a failed run ends at the failure, with a note), ``magnify`` the factor on alpha and beta as drawn.
-    Raises :class:`AnimationError` (one line) for a request that cannot be done, before drawing anything.
+    of a failed run ends at the failure, with a note), ``magnify`` the factor on alpha and beta as drawn,
+    ``renderer`` ``"fast"`` (:class:`~cdpr_cosim.viz.raster.FastScene`) or ``"matplotlib"`` (every frame drawn
+    by :class:`~cdpr_cosim.viz.scene.Scene`, the renderer before it), ``workers`` the processes drawing a fast
+    GIF (default :func:`gif_workers`). Raises :class:`AnimationError` (one line) for a request that cannot be
+    done, before drawing anything.
     """
     t_start = time.perf_counter()
     out = Path(out)
     fmt = output_format(out)
+    if renderer not in RENDERERS:
+        raise AnimationError(f"--renderer: unknown renderer '{renderer}' (valid: {', '.join(RENDERERS)})")
     if not (math.isfinite(fps) and fps > 0):
         raise AnimationError(f"--fps: must be > 0, got {fps:g}")
     if not (math.isfinite(speed) and speed > 0):
@@ -304,7 +441,8 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
                              "--speed or shorten --from/--to")
     check_output(out)
     failed_last = partial and int(rows[-1]) == len(data.time) - 1
-    scene = Scene(data, magnify=magnify, speed=speed)
+    fast = renderer == "fast"
+    scene = FastScene(data, magnify=magnify, speed=speed) if fast else Scene(data, magnify=magnify, speed=speed)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -313,14 +451,16 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
     render = [0.0]
     tick = [time.perf_counter()]
 
-    def on_frame() -> None:
+    def on_frames(count: int) -> None:
         now = time.perf_counter()
         render[0] += now - tick[0]
         tick[0] = now
         if bar is not None:
-            bar.update(1)
+            bar.update(count)
 
-    frames = _frames(scene, rows, failed_last, on_frame)
+    def on_frame() -> None:
+        on_frames(1)
+
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
     title = f"{data.name}: {data.status}" + (f" at t = {data.end_time:g} s" if partial else "")
     caption = (f"{len(rows)} frames at {fps:g} fps, t = {t0:g} .. {float(times[-1]):g} s of the run, "
@@ -330,12 +470,17 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
                + ". Cables coloured by tension (limits on the bar panel); slack cables dashed grey, cables at the "
                "upper limit red.")
     try:
-        if fmt == "gif":
-            _write_gif(frames, tmp, fps, scene)
-        elif fmt == "mp4":
-            _write_mp4(frames, tmp, fps)
+        if fast and fmt == "gif":
+            _write_fast_gif(scene, rows, failed_last, tmp, fps, on_frames, workers)
         else:
-            _write_html(frames, tmp, fps, scene, times, title, caption)
+            frames = (_fast_rgb_frames(scene, rows, failed_last, on_frames) if fast
+                      else _frames(scene, rows, failed_last, on_frame))
+            if fmt == "gif":
+                _write_gif(frames, tmp, fps, scene)
+            elif fmt == "mp4":
+                _write_mp4(frames, tmp, fps)
+            else:
+                _write_html(frames, tmp, fps, scene.scene if fast else scene, times, title, caption)
         os.replace(tmp, out)
     except OSError as exc:
         raise AnimationError(f"{out}: cannot write ({exc.strerror or exc})") from None

@@ -1,7 +1,7 @@
 """The ``animate``, ``report`` and ``robot`` verbs of the command line (registered by :func:`add_parsers`):
 
     cdpr-cosim animate RESULTS_DIR [--out FILE.gif|FILE.html|FILE.mp4] [--fps N] [--speed X]
-                       [--from T0] [--to T1] [--magnify K] [--quiet]
+                       [--from T0] [--to T1] [--magnify K] [--renderer fast|matplotlib] [--quiet]
     cdpr-cosim report RESULTS_DIR [--out FILE.html] [--no-frames]
     cdpr-cosim robot ROBOT.toml [--out FILE.png] [--setpoint NAME]   a robot file: summary and 3D picture
 
@@ -59,7 +59,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     record, results, sc, data = load(run_dir)
     try:
         result = animate(data, out, fps=args.fps, speed=args.speed, t_from=args.t_from, t_to=args.t_to,
-                         magnify=args.magnify, progress=not args.quiet)
+                         magnify=args.magnify, progress=not args.quiet, renderer=args.renderer)
     except AnimationError as exc:
         raise _user_error(str(exc)) from None
     for note in result.notes:
@@ -133,6 +133,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--to", dest="t_to", type=argument(), metavar="T1", help="end time [s] (default the last row)")
     a.add_argument("--magnify", type=argument(positive=True, high=1e6), default=1.0, metavar="K",
                    help="draw the sway (alpha, beta) K times larger, stated on every frame (default 1)")
+    a.add_argument("--renderer", choices=("fast", "matplotlib"), default="fast",
+                   help="fast (default: the static scene drawn once, Pillow draws what moves; .html: the robot "
+                   "drawn in the browser) or matplotlib (every frame drawn by matplotlib, ~7x slower; .html: "
+                   "embedded images)")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=_cmd_animate)
 

@@ -96,6 +96,7 @@ class RunData:
     failure_time: float | None = None
     stop_time: float | None = None
     _baseline: np.ndarray | None = field(default=None, repr=False)
+    _sway_half: int = field(default=0, repr=False)
 
     @classmethod
     def from_results(cls, results: Results, geometry: Geometry, tension_min: float, tension_max: float,
@@ -127,7 +128,12 @@ class RunData:
 
     def tilt_baseline(self, window_s: float | None = None) -> np.ndarray:
         """(n, 2) the centred moving average of alpha and beta over ``window_s`` [s] (default
-        :data:`SWAY_WINDOW_S`; shorter at the ends): the tilt without the sway, which the magnifier keeps."""
+        :data:`SWAY_WINDOW_S`): the tilt without the sway, which the magnifier keeps.
+
+        Near the ends of the run the window shrinks symmetrically (row k averages rows k - h .. k + h with
+        h = min(half window, k, n - 1 - k)), so the average stays centred: a slow tilt trend (the quasi-static
+        tilt along the path, linear over the window) leaves no sway, and the first and last rows show a sway of
+        exactly 0 (a one-sided window at the start made a platform at rest show the trend as sway)."""
         if self._baseline is None:
             window = SWAY_WINDOW_S if window_s is None else window_s
             n = len(self.time)
@@ -135,12 +141,29 @@ class RunData:
             half = max(0, int(round(window / dt / 2)))
             angles = self.pose[:, 3:5]
             csum = np.vstack([np.zeros((1, 2)), np.cumsum(np.where(np.isfinite(angles), angles, 0.0), axis=0)])
-            lo = np.clip(np.arange(n) - half, 0, n)
-            hi = np.clip(np.arange(n) + half + 1, 0, n)
+            k = np.arange(n)
+            self._sway_half = half
+            h = np.minimum(half, np.minimum(k, n - 1 - k))
+            lo, hi = k - h, k + h + 1
             with np.errstate(invalid="ignore", over="ignore"):
                 base = (csum[hi] - csum[lo]) / (hi - lo)[:, None]
             self._baseline = np.where(np.isfinite(base), base, angles)
         return self._baseline
+
+    def sway_measured(self, k: int) -> bool:
+        """Does row k have the full centred window of :meth:`tilt_baseline` (not in the first and last half
+        window of the run)? Only there is its sway a measurement, and shown as a number."""
+        self.tilt_baseline()
+        return self._sway_half <= k <= len(self.time) - 1 - self._sway_half
+
+    def tilt_text(self, k: int) -> str:
+        """The two lines of the tilt readout at row k: alpha and beta [deg] and their sway about the 1 s mean
+        (a dash where the window does not fit, see :meth:`sway_measured`)."""
+        alpha, beta = (float(v) for v in self.pose[k, 3:5])
+        base = self.tilt_baseline()[k]
+        measured = self.sway_measured(k)
+        sa, sb = (_deg(v) if measured else f"{'-':>8} " for v in (alpha - base[0], beta - base[1]))
+        return f"tilt \u03b1 = {_deg(alpha)}  sway {sa}\n     \u03b2 = {_deg(beta)}  sway {sb}"
 
     def drawn_pose(self, k: int, magnify: float) -> np.ndarray:
         """The pose drawn at row k: with ``magnify`` = K != 1, alpha and beta are their baseline
@@ -367,9 +390,7 @@ class Scene:
                 text.set_text(f"{value:.1f} N" + {"slack": " slack", "max": " max"}.get(states[i], ""))
         stop = d.stop_time if d.stop_time is not None else d.end_time
         self.clock.set_text(f"t = {d.time[k]:7.3f} s / {stop:g} s")
-        base = d.tilt_baseline()[k]
-        self.tilt.set_text(f"tilt \u03b1 = {_deg(alpha)}  sway {_deg(alpha - base[0])}\n"
-                           f"     \u03b2 = {_deg(beta)}  sway {_deg(beta - base[1])}")
+        self.tilt.set_text(d.tilt_text(k))
         if failed_here:
             t_fail = d.failure_time if d.failure_time is not None else d.end_time
             text = f"{d.status.upper()} at t = {t_fail:.6g} s" + (f": {d.reason}" if d.reason else "")
