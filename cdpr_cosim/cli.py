@@ -294,8 +294,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--format", default="csv", metavar="csv|mat|parquet",
                    help="results file: results.csv (default), results.mat (MATLAB) or results.parquet (pyarrow)")
     r.add_argument("--no-report", action="store_true", help="skip report.html")
-    r.add_argument("--animate", action="store_true", help="also write animation.html (every frame at 25 fps: "
-                   "slower; otherwise the report shows the first frame)")
+    r.add_argument("--animate", action="store_true", help="also write animation.html (a player drawing the robot "
+                   "in the browser from the recorded poses at 25 fps; otherwise the report shows the first frame)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 

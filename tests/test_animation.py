@@ -3,8 +3,12 @@ sway text of the first frame."""
 
 from __future__ import annotations
 
+import base64
+import json
 import math
+import re
 import shutil
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,7 +20,7 @@ from PIL import Image
 from cdpr_cosim.cli import main
 from cdpr_cosim.runs.run import run_scenario
 from cdpr_cosim.scenario.parse import load_scenario
-from cdpr_cosim.viz.animate import _palette_image, animate
+from cdpr_cosim.viz.animate import _palette_image, animate, frame_rows
 from cdpr_cosim.viz.cli import load
 from cdpr_cosim.viz.raster import FastScene
 from cdpr_cosim.viz.scene import RunData, Scene, rotation
@@ -214,3 +218,120 @@ def test_a_slow_tilt_trend_is_no_sway_at_any_row(nominal: Path) -> None:
     assert first.count("sway        - ") == 2 and "\u00b0  sway" in first  # the tilt itself is shown
     sway = np.degrees(data.pose[1500, 3] - base[1500, 0])
     assert f"sway {sway:+8.3f}\u00b0" in middle
+
+
+# ---------------------------------------------------------------------------------------- browser player
+
+CHROMIUM = next((Path(p) for p in (shutil.which("chromium") or "", "/usr/bin/chromium") if p and Path(p).is_file()),
+                None)
+
+
+def _player_json(path: Path) -> dict:
+    text = path.read_text(encoding="utf-8")
+    return json.loads(text.split('<script id="run" type="application/json">', 1)[1].split("</script>", 1)[0])
+
+
+def _decode(data: dict) -> dict:
+    n = data["n"]
+    values = np.frombuffer(base64.b64decode(data["values"]), dtype="<f4").reshape(data["frames"], data["stride"])
+    return {"time": np.frombuffer(base64.b64decode(data["time"]), dtype="<f8"),
+            "row": np.frombuffer(base64.b64decode(data["row"]), dtype="<i4"), "values": values,
+            "states": np.frombuffer(base64.b64decode(data["states"]), dtype=np.uint8).reshape(-1, n + 1)}
+
+
+def _moved(frame: np.ndarray, background: np.ndarray) -> int:
+    """Pixels a frame drew over the static scene (as the player's script counts them)."""
+    return int((np.abs(frame.astype(int) - background.astype(int)).sum(axis=2) > 60).sum())
+
+
+def _body_tag(dom: str) -> str:
+    """The <body ...> tag of a dumped DOM: where the player's script writes data-drawn (or data-error)."""
+    return re.search(r"<body[^>]*>", dom).group(0)
+
+
+def _dom(page: Path, tmp_path: Path, fragment: str = "") -> str:
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--virtual-time-budget=5000", f"--user-data-dir={tmp_path / 'profile'}"]
+    return subprocess.run([str(CHROMIUM), *flags, "--dump-dom", page.resolve().as_uri() + fragment],
+                          capture_output=True, timeout=120, check=True, text=True).stdout
+
+
+def test_the_player_holds_the_recorded_rows(nominal: Path, tmp_path: Path) -> None:
+    """The player's data are the rows frame_rows picks, their drawn pose (the magnifier applied), tilt, sway
+    (NaN where not measured), tensions and reference point, to float32; no script from elsewhere."""
+    _, _, _, data = load(nominal)
+    result = animate(data, tmp_path / "p.html", fps=10, magnify=30.0)
+    assert result.frames == 31 and result.bytes < 1_000_000
+    text = result.path.read_text()
+    assert "<script src" not in text and "http://" not in text and "https://" not in text
+    got = _decode(_player_json(result.path))
+    rows, _ = frame_rows(data.time, 0.0, 3.0, 10.0, 1.0)
+    assert np.array_equal(got["row"], rows) and np.array_equal(got["time"], data.time[rows])
+    v = got["values"]
+    drawn = np.array([data.drawn_pose(int(k), 30.0) for k in rows])
+    np.testing.assert_array_equal(v[:, :6], drawn.astype(np.float32))
+    base = data.tilt_baseline()[rows]
+    sway = (data.pose[rows, 3:5] - base).astype(np.float32)
+    measured = np.array([data.sway_measured(int(k)) for k in rows])
+    assert np.all(np.isnan(v[~measured, 8:10])) and np.array_equal(v[measured, 8:10], sway[measured])
+    np.testing.assert_array_equal(v[:, 10:14], data.applied[rows].astype(np.float32))
+    np.testing.assert_array_equal(v[:, 14:17], data.desired[rows].astype(np.float32))
+    assert np.all(got["states"][:, 4] == 1) and np.all(got["states"][:, :4] == 0)  # finite, every cable taut
+
+
+def test_a_long_player_is_decimated_and_says_so(nominal: Path, tmp_path: Path) -> None:
+    from cdpr_cosim.viz.player import MAX_PLAYER_FRAMES
+
+    _, _, _, data = load(nominal)
+    fps = 2.0 * MAX_PLAYER_FRAMES / 3.0 + 100.0  # 3 s of run: over twice the cap before decimation
+    requested = math.floor(3.0 * fps + 1e-9) + 1
+    result = animate(data, tmp_path / "long.html", fps=fps)
+    m = -(-requested // MAX_PLAYER_FRAMES)
+    assert m == 3 and result.frames == math.floor(3.0 * fps / m + 1e-9) + 1 <= MAX_PLAYER_FRAMES
+    assert any("rows decimated" in n and f"one in every {m}" in n for n in result.notes)
+    assert "rows decimated: one frame in every 3" in result.path.read_text()
+    got = _decode(_player_json(result.path))
+    np.testing.assert_allclose(np.diff(got["time"]), m / fps, atol=0.0011)  # every m-th frame, nearest rows
+    assert result.bytes < 1_000_000
+
+
+def test_run_strings_cannot_inject_markup(failed: Path, tmp_path: Path) -> None:
+    """A name or a failure reason (they come from files) holding markup stays text: two script elements, the
+    page's own; in a browser, no element of theirs and no script error."""
+    _, _, _, data = load(failed)
+    evil = '</script><script>document.body.id="pwned"</script><img src=x onerror="document.title=1">&amp;'
+    bad = replace(data, name=evil, reason=evil)
+    page = animate(bad, tmp_path / "evil.html", fps=25, t_to=5.0).path
+    text = page.read_text()
+    assert text.count("<script") == 2 and text.count("</script>") == 2
+    assert "<img src=x" not in text and "&lt;/script&gt;" in text
+    assert "\\u003c/script\\u003e" in text  # inside the JSON, escaped
+    assert _player_json(page)["bannerText"].startswith("FAILED at t = 0.194 s: </script>")
+    if CHROMIUM is None:
+        pytest.skip("no chromium to load the page in")
+    dom = _dom(page, tmp_path, "#frame=11")
+    body = _body_tag(dom)
+    assert "pwned" not in body and "data-error" not in body and "data-drawn" in body
+    assert '<img src="x"' not in dom and "<title>1</title>" not in dom
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
+def test_the_player_draws_in_a_headless_browser(nominal: Path, failed: Path, tmp_path: Path) -> None:
+    """The page loads without a script error and draws the robot: the pixels its first frame (and a failed
+    run's last, with the banner) drew over the static scene are about as many as the fast renderer's."""
+    for run, fragment in ((nominal, ""), (failed, "#frame=6")):
+        _, _, _, data = load(run)
+        page = animate(data, tmp_path / f"{run.name}.html", fps=25, t_to=5.0).path
+        dom = _dom(page, tmp_path, fragment)
+        body = _body_tag(dom)
+        assert "data-error" not in body, body
+        drawn = int(body.split('data-drawn="', 1)[1].split('"', 1)[0])
+        fast = FastScene(data, speed=1.0)
+        last = fragment != ""
+        k = len(data.time) - 1 if last else 0
+        expected = _moved(fast.rgb(k, failed_here=last), np.asarray(fast.background))
+        assert 0.7 * expected < drawn < 1.4 * expected, (run.name, drawn, expected)
+        frames = 6 if last else 76
+        j = frames if last else 1
+        assert f"frame {j} / {frames}, t = " in dom

@@ -138,14 +138,20 @@ def test_gif_and_html_of_a_short_run(nominal: Path, tmp_path: Path) -> None:
     with Image.open(gif.path) as image:
         assert image.format == "GIF" and image.n_frames == expected and image.info["duration"] == 100
         assert image.size == (720, 450)
-    page = animate(data, tmp_path / "a.html", fps=20, speed=0.5, t_from=0.1, t_to=0.3, magnify=50)
-    assert page.frames == math.floor(0.2 * 20 / 0.5 + 1e-9) + 1 == 9
-    parsed = _parse(page.path)
-    assert parsed.script_sources == [] and not any(s.startswith("http") for s in parsed.images + parsed.links)
-    frames = json.loads(next(s for s in parsed.scripts if s.lstrip().startswith('"data:') or
-                             s.lstrip().startswith("[")))
-    assert len(frames) == 9 and _decode_png(frames[0]).size == (720, 450)
-    assert "sway magnified: alpha, beta drawn x50" in page.path.read_text()
+    for renderer in ("fast", "matplotlib"):  # the robot drawn in the browser, or frames embedded as images
+        page = animate(data, tmp_path / f"{renderer}.html", fps=20, speed=0.5, t_from=0.1, t_to=0.3, magnify=50,
+                       renderer=renderer)
+        assert page.frames == math.floor(0.2 * 20 / 0.5 + 1e-9) + 1 == 9
+        parsed = _parse(page.path)
+        assert parsed.script_sources == [] and not any(s.startswith("http") for s in parsed.images + parsed.links)
+        assert "sway magnified: alpha, beta drawn x50" in page.path.read_text()
+        if renderer == "fast":
+            run = json.loads(next(s for s in parsed.scripts if s.lstrip().startswith("{")))
+            assert run["frames"] == 9 and (run["width"], run["height"]) == (720, 450)
+            assert _decode_png(parsed.images[0]).size == (720, 450)  # the static scene
+        else:
+            frames = json.loads(next(s for s in parsed.scripts if s.lstrip().startswith("[")))
+            assert len(frames) == 9 and _decode_png(frames[0]).size == (720, 450)
 
 
 def test_a_failed_run_ends_at_the_failure(failed: Path, tmp_path: Path) -> None:
@@ -155,8 +161,9 @@ def test_a_failed_run_ends_at_the_failure(failed: Path, tmp_path: Path) -> None:
     assert result.t1 == pytest.approx(0.194) and any("after the last recorded time" in n for n in result.notes)
     assert result.frames == 6  # 0, 0.04 .. 0.16 on the grid, then the failure row at 0.194 s
     text = result.path.read_text()
-    times = json.loads(text.split("const TIMES = ", 1)[1].split(";", 1)[0])
-    assert times[-1] == pytest.approx(0.194) and len(times) == 6
+    run = json.loads(text.split('<script id="run" type="application/json">', 1)[1].split("</script>", 1)[0])
+    times = np.frombuffer(base64.b64decode(run["frameTime"]), dtype="<f8")
+    assert times[-1] == pytest.approx(0.194) and len(times) == 6 and run["failedLast"]
     assert "failed: limits.tilt_max_deg" in text
 
 

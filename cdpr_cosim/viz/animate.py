@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.viz.player import MAX_PLAYER_FRAMES, decimation, write_player
 from cdpr_cosim.viz.raster import FastScene
 from cdpr_cosim.viz.scene import FAIL_COLOR, MAX_COLOR, SLACK_COLOR, RunData, Scene
 
@@ -42,6 +43,8 @@ FORMATS = {".gif": "gif", ".html": "html", ".htm": "html", ".mp4": "mp4"}
 DEFAULT_FPS = 25
 MAX_FRAMES = 20_000
 RENDERERS = ("fast", "matplotlib")
+#: the most frames the matplotlib renderer embeds as images in an HTML player (about 26 kB each)
+MAX_IMAGE_PLAYER_FRAMES = 2000
 
 
 class AnimationError(UserError, ValueError):
@@ -432,10 +435,22 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
         raise AnimationError(f"--to: {t1:g} s must be after --from {t0:g} s")
     partial = data.status != "completed"
     frames = math.floor((t1 - t0) * fps / speed + 1e-9) + 1  # counted before any frame grid is allocated
+    grid_fps = fps
+    player = fmt == "html" and renderer == "fast"
+    if player and frames > MAX_PLAYER_FRAMES:  # the browser player keeps every m-th frame of the grid
+        m = decimation(frames)
+        grid_fps = fps / m
+        kept = math.floor((t1 - t0) * grid_fps / speed + 1e-9) + 1
+        notes.append(f"the player holds {kept} frames, one in every {m} of the {frames} at {fps:g} fps (at most "
+                     f"{MAX_PLAYER_FRAMES}: rows decimated; it plays at the same speed)")
+        frames = kept
+    elif fmt == "html" and frames > MAX_IMAGE_PLAYER_FRAMES:
+        raise AnimationError(f"{frames} frames would be embedded as images (more than {MAX_IMAGE_PLAYER_FRAMES}, "
+                             "about 26 kB each): use the default renderer, which draws the robot in the browser")
     if frames > MAX_FRAMES:
         raise AnimationError(f"{frames:.4g} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
                              "--speed or shorten --from/--to")
-    rows, times = frame_rows(data.time, t0, t1, fps, speed, include_end=partial)
+    rows, times = frame_rows(data.time, t0, t1, grid_fps, speed, include_end=partial)
     if len(rows) > MAX_FRAMES:
         raise AnimationError(f"{len(rows)} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
                              "--speed or shorten --from/--to")
@@ -463,8 +478,10 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
 
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
     title = f"{data.name}: {data.status}" + (f" at t = {data.end_time:g} s" if partial else "")
-    caption = (f"{len(rows)} frames at {fps:g} fps, t = {t0:g} .. {float(times[-1]):g} s of the run, "
+    caption = (f"{len(rows)} frames at {grid_fps:g} fps, t = {t0:g} .. {float(times[-1]):g} s of the run, "
                f"playback x{speed:g}"
+               + (f" (rows decimated: one frame in every {round(fps / grid_fps)} of {fps:g} fps)"
+                  if grid_fps != fps else "")
                + (f"; sway magnified: alpha, beta drawn x{magnify:g}" if magnify != 1.0 else "")
                + (f"; {data.status}: {data.reason}" if partial else "")
                + ". Cables coloured by tension (limits on the bar panel); slack cables dashed grey, cables at the "
@@ -472,6 +489,9 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
     try:
         if fast and fmt == "gif":
             _write_fast_gif(scene, rows, failed_last, tmp, fps, on_frames, workers)
+        elif player:
+            write_player(scene, rows, times, failed_last, tmp, speed, title, caption)
+            on_frames(len(rows))
         else:
             frames = (_fast_rgb_frames(scene, rows, failed_last, on_frames) if fast
                       else _frames(scene, rows, failed_last, on_frame))
@@ -480,7 +500,7 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
             elif fmt == "mp4":
                 _write_mp4(frames, tmp, fps)
             else:
-                _write_html(frames, tmp, fps, scene.scene if fast else scene, times, title, caption)
+                _write_html(frames, tmp, fps, scene, times, title, caption)
         os.replace(tmp, out)
     except OSError as exc:
         raise AnimationError(f"{out}: cannot write ({exc.strerror or exc})") from None
@@ -488,7 +508,7 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
         tmp.unlink(missing_ok=True)
         if bar is not None:
             bar.close()
-    return AnimationResult(out, fmt, len(rows), fps, speed, t0, float(times[-1]), render_s=render[0],
+    return AnimationResult(out, fmt, len(rows), grid_fps, speed, t0, float(times[-1]), render_s=render[0],
                            total_s=time.perf_counter() - t_start, bytes=out.stat().st_size, notes=notes)
 
 
