@@ -145,9 +145,13 @@ def test_a_diverged_row_draws_no_platform(failed: Path, value: float) -> None:
 
 # ------------------------------------------------------------------------------------------------- GIF
 
-def test_the_streamed_gif_holds_the_drawn_frames(failed: Path, tmp_path: Path) -> None:
+def test_the_streamed_gif_holds_the_drawn_frames(failed: Path, tmp_path: Path, monkeypatch) -> None:
     """Each frame of the GIF, decoded by Pillow, is the fast frame mapped to the palette, exactly (the boxes
-    of change, the transparent unchanged pixels); one or two processes write the same bytes."""
+    of change, the transparent unchanged pixels); one or two processes (jobs of 4 frames: each job's first frame
+    is drawn against the frame before it, which the job draws again) write the same bytes."""
+    from cdpr_cosim.viz import animate as anim
+
+    monkeypatch.setattr(anim, "GIF_CHUNK", 4)
     _, _, _, data = load(failed)
     one = animate(data, tmp_path / "one.gif", fps=50, t_to=5.0, workers=1)
     two = animate(data, tmp_path / "two.gif", fps=50, t_to=5.0, workers=2)

@@ -1,20 +1,25 @@
-"""Animations of a recorded run: GIF (Pillow), a self-contained HTML player, MP4 (ffmpeg, where installed).
+"""Animations of a recorded run: GIF, a self-contained HTML player, MP4 (ffmpeg, where installed).
 
-Frames are drawn by :class:`cdpr_cosim.viz.scene.Scene` (matplotlib, off-screen, the static part rendered once).
-Frame j shows the recorded row nearest to t_j = t0 + j * speed / fps, for j = 0 .. floor((t1 - t0) * fps /
-speed) (t0, t1 from ``--from`` / ``--to``, default the whole run); a run that failed or was interrupted ends
-on its last recorded row (one more frame when that row is not on the grid), with the failure marked. Playback
-runs at ``fps`` frames per second, so one second of video shows ``speed`` seconds of the run.
+Frames are drawn by :class:`cdpr_cosim.viz.raster.FastScene` (the default renderer: the static scene rendered
+once by matplotlib, what moves drawn by Pillow) or, with ``renderer="matplotlib"``, by
+:class:`cdpr_cosim.viz.scene.Scene` (every frame through matplotlib, about 7x slower). Frame j shows the
+recorded row nearest to t_j = t0 + j * speed / fps, for j = 0 .. floor((t1 - t0) * fps / speed) (t0, t1 from
+``--from`` / ``--to``, default the whole run); a run that failed or was interrupted ends on its last recorded
+row (one more frame when that row is not on the grid), with the failure marked. Playback runs at ``fps``
+frames per second, so one second of video shows ``speed`` seconds of the run.
 
 Formats, by the output file's suffix:
 
 - ``.gif``: every frame mapped to one 255-colour palette (made once from the first frame, the tension colour
-  map and the marking colours), written by Pillow with the frame duration round(1000 / fps) ms (GIF counts in
-  1/100 s, so 25 fps is exact, 30 fps plays at 1/0.03 s);
-- ``.html``: one file, no network: the frames as palette PNGs in data URIs and a small player (play/pause,
-  step, slider, playback speed, loop) in plain JavaScript;
-- ``.mp4``: H.264 through the ``ffmpeg`` program (matplotlib's ``animation.ffmpeg_path``), refused with a
-  clear message when it is not installed.
+  map and the marking colours), frame duration round(1000 / fps) ms (GIF counts in 1/100 s, so 25 fps is
+  exact, 30 fps plays at 1/0.03 s). The fast renderer streams it: each frame stores the box of what changed,
+  unchanged pixels transparent, drawn by up to two forked processes (the same bytes with one);
+- ``.html``: one file, no network. Default: :mod:`cdpr_cosim.viz.player`, the robot drawn in the browser from
+  the recorded rows (at most :data:`~cdpr_cosim.viz.player.MAX_PLAYER_FRAMES` frames, decimated beyond and
+  stated); with the matplotlib renderer the frames as palette PNGs in data URIs (at most
+  :data:`MAX_IMAGE_PLAYER_FRAMES`) and a small player;
+- ``.mp4``: H.264 through the ``ffmpeg`` program (matplotlib's ``animation.ffmpeg_path``), raw RGB frames piped
+  to it, refused with a clear message when it is not installed.
 """
 
 from __future__ import annotations
