@@ -339,3 +339,25 @@ def test_the_player_draws_in_a_headless_browser(nominal: Path, failed: Path, tmp
         frames = 6 if last else 76
         j = frames if last else 1
         assert f"frame {j} / {frames}, t = " in dom
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
+def test_the_player_plays_at_the_run_clock(nominal: Path, tmp_path: Path) -> None:
+    """Pressing play (a click from a script appended to a copy of the page) and waiting 1.5 s of the browser's
+    virtual time moves the player to about t = 1.5 s of the run at speed 1 (headless virtual time lets the
+    page's clock lag a little), twice as far at speed 2."""
+    _, _, _, data = load(nominal)
+    reached = {}
+    for speed in (1.0, 2.0):
+        page = animate(data, tmp_path / f"s{speed:g}.html", fps=25, speed=speed).path
+        probe = tmp_path / f"probe{speed:g}.html"
+        script = ('document.getElementById("loop").checked = false; document.getElementById("play").click(); '
+                  'setTimeout(function () { document.body.setAttribute("data-after", '
+                  'document.getElementById("label").textContent); }, 1500);')
+        probe.write_text(page.read_text().replace("</body>", f"<script>{script}</script></body>"))
+        body = _body_tag(_dom(probe, tmp_path))
+        assert "data-error" not in body, body
+        t = float(body.split('data-after="', 1)[1].split("t = ", 1)[1].split(" s", 1)[0])
+        reached[speed] = t
+        assert 0.6 * 1.5 * speed <= t <= 1.5 * speed + 0.1, (speed, t)
+    assert 1.6 < reached[2.0] / reached[1.0] < 2.4, reached

@@ -336,7 +336,7 @@ function draw(j) {
 }
 const slider = document.getElementById("slider"), label = document.getElementById("label");
 const playButton = document.getElementById("play"), rateBox = document.getElementById("rate");
-let current = 0, playing = false, clock = 0, lastWall = null;
+let current = 0, playing = false, clock = 0, lastWall = null, timer = null;
 function show(j) {
   current = Math.max(0, Math.min(M - 1, j));
   draw(current);
@@ -348,8 +348,9 @@ function frameAt(t) {  // the last frame whose time is at or before t
   while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (FT[mid] <= t + 1e-9) lo = mid; else hi = mid - 1; }
   return lo;
 }
-function tick(wall) {
+function tick() {  // every 15 ms of wall time while playing: the run's clock advances by speed x rate
   if (!playing) return;
+  const wall = performance.now();
   if (lastWall !== null) clock += (wall - lastWall) / 1000 * D.speed * parseFloat(rateBox.value);
   lastWall = wall;
   if (clock > FT[M - 1]) {
@@ -358,13 +359,16 @@ function tick(wall) {
   }
   const j = frameAt(clock);
   if (j !== current) show(j);
-  requestAnimationFrame(tick);
 }
-function pause() { playing = false; playButton.innerHTML = "&#9654; play"; }
+function pause() {
+  playing = false; playButton.innerHTML = "&#9654; play";
+  if (timer !== null) { clearInterval(timer); timer = null; }
+}
 function play() {
+  pause();
   if (current >= M - 1) show(0);
   clock = FT[current]; lastWall = null; playing = true; playButton.innerHTML = "&#10074;&#10074; pause";
-  requestAnimationFrame(tick);
+  timer = setInterval(tick, 15);
 }
 playButton.onclick = function () { if (playing) pause(); else play(); };
 document.getElementById("prev").onclick = function () { pause(); show(current - 1); };
