@@ -194,11 +194,13 @@ GIF_CHUNK = 48
 
 
 def gif_workers(frames: int) -> int:
-    """How many processes draw a GIF of ``frames`` frames: 1 below 100 frames or where ``fork`` is not
-    available, else up to 2 (the cores this machine has, at most 2)."""
+    """How many processes draw a GIF of ``frames`` frames: 1 below 100 frames, where ``fork`` is not available
+    or in a daemonic process (a pool's worker, which may not start processes), else up to 2 (the cores this
+    machine has, at most 2)."""
     import multiprocessing
 
-    if frames < 100 or "fork" not in multiprocessing.get_all_start_methods():
+    if (frames < 100 or "fork" not in multiprocessing.get_all_start_methods()
+            or multiprocessing.current_process().daemon):
         return 1
     return max(1, min(2, os.cpu_count() or 1))
 
@@ -289,23 +291,31 @@ def _write_fast_gif(scene: FastScene, rows: np.ndarray, failed_last: bool, path:
     workers = gif_workers(n) if workers is None else max(1, int(workers))
     chunks = [(lo, min(n, lo + GIF_CHUNK)) for lo in range(0, n, GIF_CHUNK)]
     h, w = first.shape[:2]
-    with open(path, "wb") as fh:
-        fh.write(_gif_header(w, h, palette.getpalette() or []))
-        if workers == 1:
-            for lo, hi in chunks:
-                fh.writelines(_gif_blocks(scene, rows, failed_last, palette, delay, lo, hi))
-                on_frames(hi - lo)
-        else:
-            _FORKED.update(scene=scene, rows=rows, failed_last=failed_last, palette=palette, delay=delay)
-            try:
-                ctx = multiprocessing.get_context("fork")
-                with ctx.Pool(workers, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
-                    for (lo, hi), blocks in zip(chunks, pool.imap(_gif_chunk, chunks), strict=True):
-                        fh.writelines(blocks)
-                        on_frames(hi - lo)
-            finally:
-                _FORKED.clear()
-        fh.write(b";")
+    pool = None
+    if workers > 1:
+        _FORKED.update(scene=scene, rows=rows, failed_last=failed_last, palette=palette, delay=delay)
+        try:
+            pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init,
+                                                            initargs=(os.getpid(),))
+        except OSError:  # no processes to be had (a limit): one process draws it all
+            _FORKED.clear()
+    try:
+        with open(path, "wb") as fh:
+            fh.write(_gif_header(w, h, palette.getpalette() or []))
+            if pool is None:
+                for lo, hi in chunks:
+                    fh.writelines(_gif_blocks(scene, rows, failed_last, palette, delay, lo, hi))
+                    on_frames(hi - lo)
+            else:
+                for (lo, hi), blocks in zip(chunks, pool.imap(_gif_chunk, chunks), strict=True):
+                    fh.writelines(blocks)
+                    on_frames(hi - lo)
+            fh.write(b";")
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        _FORKED.clear()
 
 
 def _fast_rgb_frames(scene: FastScene, rows: np.ndarray, failed_last: bool,
