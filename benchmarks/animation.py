@@ -87,8 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     f = record["fast"]
     print(f"{f['frames']} frames of {len(data.time)} rows; load average {load_before[0]:.2f} before, "
           f"{load_after[0]:.2f} after ({os.cpu_count()} cores)")
-    print(f"fast renderer, GIF ({record['gif_workers']} processes): {f['wall_s']:.2f} s wall, {f['cpu_s']:.2f} s CPU,"
-          f" {f['bytes'] / 1e6:.2f} MB")
+    procs = f"{record['gif_workers']} process" + ("es" if record["gif_workers"] > 1 else "")
+    print(f"fast renderer, GIF ({procs}): {f['wall_s']:.2f} s wall, {f['cpu_s']:.2f} s CPU, "
+          f"{f['bytes'] / 1e6:.2f} MB")
     f1 = record["fast_one_process"]
     print(f"fast renderer, GIF (1 process):   {f1['wall_s']:.2f} s wall, {f1['cpu_s']:.2f} s CPU")
     if old:
