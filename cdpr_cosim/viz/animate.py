@@ -1,20 +1,25 @@
-"""Animations of a recorded run: GIF (Pillow), a self-contained HTML player, MP4 (ffmpeg, where installed).
+"""Animations of a recorded run: GIF, a self-contained HTML player, MP4 (ffmpeg, where installed).
 
-Frames are drawn by :class:`cdpr_cosim.viz.scene.Scene` (matplotlib, off-screen, the static part rendered once).
-Frame j shows the recorded row nearest to t_j = t0 + j * speed / fps, for j = 0 .. floor((t1 - t0) * fps /
-speed) (t0, t1 from ``--from`` / ``--to``, default the whole run); a run that failed or was interrupted ends
-on its last recorded row (one more frame when that row is not on the grid), with the failure marked. Playback
-runs at ``fps`` frames per second, so one second of video shows ``speed`` seconds of the run.
+Frames are drawn by :class:`cdpr_cosim.viz.raster.FastScene` (the default renderer: the static scene rendered
+once by matplotlib, what moves drawn by Pillow) or, with ``renderer="matplotlib"``, by
+:class:`cdpr_cosim.viz.scene.Scene` (every frame through matplotlib, about 7x slower). Frame j shows the
+recorded row nearest to t_j = t0 + j * speed / fps, for j = 0 .. floor((t1 - t0) * fps / speed) (t0, t1 from
+``--from`` / ``--to``, default the whole run); a run that failed or was interrupted ends on its last recorded
+row (one more frame when that row is not on the grid), with the failure marked. Playback runs at ``fps``
+frames per second, so one second of video shows ``speed`` seconds of the run.
 
 Formats, by the output file's suffix:
 
 - ``.gif``: every frame mapped to one 255-colour palette (made once from the first frame, the tension colour
-  map and the marking colours), written by Pillow with the frame duration round(1000 / fps) ms (GIF counts in
-  1/100 s, so 25 fps is exact, 30 fps plays at 1/0.03 s);
-- ``.html``: one file, no network: the frames as palette PNGs in data URIs and a small player (play/pause,
-  step, slider, playback speed, loop) in plain JavaScript;
-- ``.mp4``: H.264 through the ``ffmpeg`` program (matplotlib's ``animation.ffmpeg_path``), refused with a
-  clear message when it is not installed.
+  map and the marking colours), frame duration round(1000 / fps) ms (GIF counts in 1/100 s, so 25 fps is
+  exact, 30 fps plays at 1/0.03 s). The fast renderer streams it: each frame stores the box of what changed,
+  unchanged pixels transparent, drawn by up to two forked processes (the same bytes with one);
+- ``.html``: one file, no network. Default: :mod:`cdpr_cosim.viz.player`, the robot drawn in the browser from
+  the recorded rows (at most :data:`~cdpr_cosim.viz.player.MAX_PLAYER_FRAMES` frames, decimated beyond and
+  stated); with the matplotlib renderer the frames as palette PNGs in data URIs (at most
+  :data:`MAX_IMAGE_PLAYER_FRAMES`) and a small player;
+- ``.mp4``: H.264 through the ``ffmpeg`` program (matplotlib's ``animation.ffmpeg_path``), raw RGB frames piped
+  to it, refused with a clear message when it is not installed.
 """
 
 from __future__ import annotations
@@ -35,11 +40,16 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.errors import UserError
+from cdpr_cosim.viz.player import MAX_PLAYER_FRAMES, decimation, write_player
+from cdpr_cosim.viz.raster import FastScene
 from cdpr_cosim.viz.scene import FAIL_COLOR, MAX_COLOR, SLACK_COLOR, RunData, Scene
 
 FORMATS = {".gif": "gif", ".html": "html", ".htm": "html", ".mp4": "mp4"}
 DEFAULT_FPS = 25
 MAX_FRAMES = 20_000
+RENDERERS = ("fast", "matplotlib")
+#: the most frames the matplotlib renderer embeds as images in an HTML player (about 26 kB each)
+MAX_IMAGE_PLAYER_FRAMES = 2000
 
 
 class AnimationError(UserError, ValueError):
@@ -176,6 +186,145 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float) -> None:
         raise AnimationError(f"{path}: ffmpeg failed (exit status {code}): {' '.join(err.split())[:200]}")
 
 
+# ------------------------------------------------------------------------- the fast renderer's writers
+
+TRANSPARENT = 255  # the GIF palette index of "unchanged since the previous frame" (the palette has 255 colours)
+#: frames per job of a parallel GIF (each job also draws the frame before its first, its reference)
+GIF_CHUNK = 48
+
+
+def gif_workers(frames: int) -> int:
+    """How many processes draw a GIF of ``frames`` frames: 1 below 100 frames, where ``fork`` is not available
+    or in a daemonic process (a pool's worker, which may not start processes), else up to 2 (the cores this
+    machine has, at most 2)."""
+    import multiprocessing
+
+    if (frames < 100 or "fork" not in multiprocessing.get_all_start_methods()
+            or multiprocessing.current_process().daemon):
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def _gif_header(width: int, height: int, palette: list[int]) -> bytes:
+    """GIF89a, a 256-entry global colour table, loop forever."""
+    table = bytes(palette[:768]) + bytes(768 - min(768, len(palette)))
+    return (b"GIF89a" + width.to_bytes(2, "little") + height.to_bytes(2, "little") + bytes([0xF7, 0, 0]) + table
+            + b"!\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00")
+
+
+def _gif_block(frame: np.ndarray, prev: np.ndarray | None, delay_ms: int) -> bytes:
+    """One GIF frame (graphic control extension, image descriptor, LZW data) of the palette indices ``frame``
+    (h, w): the bounding box of what changed since ``prev``, unchanged pixels transparent, left in place."""
+    from PIL import GifImagePlugin, Image
+
+    if prev is None:
+        return b"".join(GifImagePlugin.getdata(Image.fromarray(frame, "L"), (0, 0), duration=delay_ms, disposal=1))
+    changed = frame != prev
+    rows = np.flatnonzero(changed.any(axis=1))
+    if rows.size == 0:  # nothing moved: one transparent pixel keeps the frame (and its duration)
+        x0 = y0 = 0
+        box = np.full((1, 1), TRANSPARENT, dtype=np.uint8)
+    else:
+        y0, y1 = int(rows[0]), int(rows[-1]) + 1
+        cols = np.flatnonzero(changed[y0:y1].any(axis=0))
+        x0, x1 = int(cols[0]), int(cols[-1]) + 1
+        box = np.where(changed[y0:y1, x0:x1], frame[y0:y1, x0:x1], np.uint8(TRANSPARENT))
+    return b"".join(GifImagePlugin.getdata(Image.fromarray(np.ascontiguousarray(box), "L"), (x0, y0),
+                                           duration=delay_ms, disposal=1, transparency=TRANSPARENT))
+
+
+def _indices(scene: FastScene, palette, k: int, failed_here: bool) -> np.ndarray:  # noqa: ANN001
+    from PIL import Image
+
+    return np.asarray(scene.draw(k, failed_here).quantize(palette=palette, dither=Image.Dither.NONE))
+
+
+def _gif_blocks(scene: FastScene, rows: np.ndarray, failed_last: bool, palette, delay_ms: int,  # noqa: ANN001
+                lo: int, hi: int) -> list[bytes]:
+    """The GIF blocks of frames lo .. hi - 1 (frame lo - 1 drawn again as the reference of frame lo)."""
+    last = len(rows) - 1
+    prev = _indices(scene, palette, int(rows[lo - 1]), failed_last and lo - 1 == last) if lo > 0 else None
+    out = []
+    for j in range(lo, hi):
+        frame = _indices(scene, palette, int(rows[j]), failed_last and j == last)
+        out.append(_gif_block(frame, prev, delay_ms))
+        prev = frame
+    return out
+
+
+_FORKED: dict = {}  # what a forked GIF worker draws from (set in the parent before the pool starts)
+
+
+def _worker_init(owner: int) -> None:
+    """A GIF worker: Ctrl-C and SIGTERM are the parent's business (it ends the pool); the worker ends when the
+    parent is gone (killed with SIGKILL, say)."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    def watch() -> None:
+        while os.getppid() == owner:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="owner-watch", daemon=True).start()
+
+
+def _gif_chunk(bounds: tuple[int, int]) -> list[bytes]:
+    f = _FORKED
+    return _gif_blocks(f["scene"], f["rows"], f["failed_last"], f["palette"], f["delay"], *bounds)
+
+
+def _write_fast_gif(scene: FastScene, rows: np.ndarray, failed_last: bool, path: Path, fps: float,
+                    on_frames: Callable[[int], None], workers: int | None = None) -> None:
+    """The GIF, streamed: a palette made from the first frame (as the matplotlib writer makes it), each frame
+    the box of what changed, drawn by ``workers`` forked processes (default :func:`gif_workers`) in order;
+    the file is the same byte for byte whatever the number of workers."""
+    import multiprocessing
+
+    first = scene.rgb(int(rows[0]), failed_last and len(rows) == 1)
+    palette = _palette_image(first, scene.scene)
+    delay = max(10, round(1000.0 / fps))
+    n = len(rows)
+    workers = gif_workers(n) if workers is None else max(1, int(workers))
+    chunks = [(lo, min(n, lo + GIF_CHUNK)) for lo in range(0, n, GIF_CHUNK)]
+    h, w = first.shape[:2]
+    pool = None
+    if workers > 1:
+        _FORKED.update(scene=scene, rows=rows, failed_last=failed_last, palette=palette, delay=delay)
+        try:
+            pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init,
+                                                            initargs=(os.getpid(),))
+        except OSError:  # no processes to be had (a limit): one process draws it all
+            _FORKED.clear()
+    try:
+        with open(path, "wb") as fh:
+            fh.write(_gif_header(w, h, palette.getpalette() or []))
+            if pool is None:
+                for lo, hi in chunks:
+                    fh.writelines(_gif_blocks(scene, rows, failed_last, palette, delay, lo, hi))
+                    on_frames(hi - lo)
+            else:
+                for (lo, hi), blocks in zip(chunks, pool.imap(_gif_chunk, chunks), strict=True):
+                    fh.writelines(blocks)
+                    on_frames(hi - lo)
+            fh.write(b";")
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        _FORKED.clear()
+
+
+def _fast_rgb_frames(scene: FastScene, rows: np.ndarray, failed_last: bool,
+                     on_frames: Callable[[int], None]) -> Iterator[np.ndarray]:
+    for j, k in enumerate(rows):
+        yield scene.rgb(int(k), failed_last and j == len(rows) - 1)
+        on_frames(1)
+
+
 PLAYER = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title>
 <style>
@@ -261,17 +410,23 @@ def _write_html(frames: Iterator[np.ndarray], path: Path, fps: float, scene: Sce
 
 
 def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1.0, t_from: float | None = None,
-            t_to: float | None = None, magnify: float = 1.0, progress: bool = False) -> AnimationResult:
+            t_to: float | None = None, magnify: float = 1.0, progress: bool = False, renderer: str = "fast",
+            workers: int | None = None) -> AnimationResult:
     """Write the animation of ``data`` to ``out`` (format by suffix, see the module docstring).
 
     ``fps`` frames per second of video (> 0), ``speed`` seconds of the run per second of video (> 0),
     ``t_from`` / ``t_to`` [s] the part of the run (default all of it; ``t_to`` beyond the last recorded time
-    of a failed run ends at the failure, with a note), ``magnify`` the factor on alpha and beta as drawn.
-    Raises :class:`AnimationError` (one line) for a request that cannot be done, before drawing anything.
+    of a failed run ends at the failure, with a note), ``magnify`` the factor on alpha and beta as drawn,
+    ``renderer`` ``"fast"`` (:class:`~cdpr_cosim.viz.raster.FastScene`) or ``"matplotlib"`` (every frame drawn
+    by :class:`~cdpr_cosim.viz.scene.Scene`, the renderer before it), ``workers`` the processes drawing a fast
+    GIF (default :func:`gif_workers`). Raises :class:`AnimationError` (one line) for a request that cannot be
+    done, before drawing anything.
     """
     t_start = time.perf_counter()
     out = Path(out)
     fmt = output_format(out)
+    if renderer not in RENDERERS:
+        raise AnimationError(f"--renderer: unknown renderer '{renderer}' (valid: {', '.join(RENDERERS)})")
     if not (math.isfinite(fps) and fps > 0):
         raise AnimationError(f"--fps: must be > 0, got {fps:g}")
     if not (math.isfinite(speed) and speed > 0):
@@ -295,16 +450,29 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
         raise AnimationError(f"--to: {t1:g} s must be after --from {t0:g} s")
     partial = data.status != "completed"
     frames = math.floor((t1 - t0) * fps / speed + 1e-9) + 1  # counted before any frame grid is allocated
+    grid_fps = fps
+    player = fmt == "html" and renderer == "fast"
+    if player and frames > MAX_PLAYER_FRAMES:  # the browser player keeps every m-th frame of the grid
+        m = decimation(frames)
+        grid_fps = fps / m
+        kept = math.floor((t1 - t0) * grid_fps / speed + 1e-9) + 1
+        notes.append(f"the player holds {kept} frames, one in every {m} of the {frames} at {fps:g} fps (at most "
+                     f"{MAX_PLAYER_FRAMES}: rows decimated; it plays at the same speed)")
+        frames = kept
+    elif fmt == "html" and frames > MAX_IMAGE_PLAYER_FRAMES:
+        raise AnimationError(f"{frames} frames would be embedded as images (more than {MAX_IMAGE_PLAYER_FRAMES}, "
+                             "about 26 kB each): use the default renderer, which draws the robot in the browser")
     if frames > MAX_FRAMES:
         raise AnimationError(f"{frames:.4g} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
                              "--speed or shorten --from/--to")
-    rows, times = frame_rows(data.time, t0, t1, fps, speed, include_end=partial)
+    rows, times = frame_rows(data.time, t0, t1, grid_fps, speed, include_end=partial)
     if len(rows) > MAX_FRAMES:
         raise AnimationError(f"{len(rows)} frames would be drawn (more than {MAX_FRAMES}): lower --fps, raise "
                              "--speed or shorten --from/--to")
     check_output(out)
     failed_last = partial and int(rows[-1]) == len(data.time) - 1
-    scene = Scene(data, magnify=magnify, speed=speed)
+    fast = renderer == "fast"
+    scene = FastScene(data, magnify=magnify, speed=speed) if fast else Scene(data, magnify=magnify, speed=speed)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -313,29 +481,41 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
     render = [0.0]
     tick = [time.perf_counter()]
 
-    def on_frame() -> None:
+    def on_frames(count: int) -> None:
         now = time.perf_counter()
         render[0] += now - tick[0]
         tick[0] = now
         if bar is not None:
-            bar.update(1)
+            bar.update(count)
 
-    frames = _frames(scene, rows, failed_last, on_frame)
+    def on_frame() -> None:
+        on_frames(1)
+
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
     title = f"{data.name}: {data.status}" + (f" at t = {data.end_time:g} s" if partial else "")
-    caption = (f"{len(rows)} frames at {fps:g} fps, t = {t0:g} .. {float(times[-1]):g} s of the run, "
+    caption = (f"{len(rows)} frames at {grid_fps:g} fps, t = {t0:g} .. {float(times[-1]):g} s of the run, "
                f"playback x{speed:g}"
+               + (f" (rows decimated: one frame in every {round(fps / grid_fps)} of {fps:g} fps)"
+                  if grid_fps != fps else "")
                + (f"; sway magnified: alpha, beta drawn x{magnify:g}" if magnify != 1.0 else "")
                + (f"; {data.status}: {data.reason}" if partial else "")
                + ". Cables coloured by tension (limits on the bar panel); slack cables dashed grey, cables at the "
                "upper limit red.")
     try:
-        if fmt == "gif":
-            _write_gif(frames, tmp, fps, scene)
-        elif fmt == "mp4":
-            _write_mp4(frames, tmp, fps)
+        if fast and fmt == "gif":
+            _write_fast_gif(scene, rows, failed_last, tmp, fps, on_frames, workers)
+        elif player:
+            write_player(scene, rows, times, failed_last, tmp, speed, title, caption)
+            on_frames(len(rows))
         else:
-            _write_html(frames, tmp, fps, scene, times, title, caption)
+            frames = (_fast_rgb_frames(scene, rows, failed_last, on_frames) if fast
+                      else _frames(scene, rows, failed_last, on_frame))
+            if fmt == "gif":
+                _write_gif(frames, tmp, fps, scene)
+            elif fmt == "mp4":
+                _write_mp4(frames, tmp, fps)
+            else:
+                _write_html(frames, tmp, fps, scene, times, title, caption)
         os.replace(tmp, out)
     except OSError as exc:
         raise AnimationError(f"{out}: cannot write ({exc.strerror or exc})") from None
@@ -343,7 +523,7 @@ def animate(data: RunData, out: Path, fps: float = DEFAULT_FPS, speed: float = 1
         tmp.unlink(missing_ok=True)
         if bar is not None:
             bar.close()
-    return AnimationResult(out, fmt, len(rows), fps, speed, t0, float(times[-1]), render_s=render[0],
+    return AnimationResult(out, fmt, len(rows), grid_fps, speed, t0, float(times[-1]), render_s=render[0],
                            total_s=time.perf_counter() - t_start, bytes=out.stat().st_size, notes=notes)
 
 
