@@ -26,8 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cdpr_cosim.viz.animate import animate, gif_workers  # noqa: E402
+from cdpr_cosim.viz.animate import animate  # noqa: E402
 from cdpr_cosim.viz.cli import load  # noqa: E402
+from cdpr_cosim.viz.gif import gif_workers  # noqa: E402
 
 
 def _cpu() -> float:

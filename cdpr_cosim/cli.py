@@ -4,6 +4,7 @@
     cdpr-cosim run SCENARIO [--out DIR] [--step H] [--seed N] [--algorithm A]
     cdpr-cosim run SYSTEM.ssp [--out DIR] [--stop-time T] [--step H] [--algorithm A]   (cdpr_cosim.ssp.read)
     cdpr-cosim replay RUN_JSON [--out DIR]        rerun a recorded run and compare bit for bit
+    cdpr-cosim convert RUN_DIR --out FILE [--degrees]   the results in another format (cdpr_cosim.runs.convert)
     cdpr-cosim export plant|controller|trajectory|winch|drive|plant_elastic --out FILE.fmu [--fmi 2.0|3.0]
                                                   [--param NAME=VALUE ...]
     cdpr-cosim export plant --robot ROBOT.toml --out FILE.fmu   the plant of any robot file (n cables)
@@ -135,6 +136,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(f"  differs: {line}")
     print("replay identical to the recorded run: " + ("yes (bit for bit)" if verdict.identical else "NO"))
     return verdict.outcome.exit_code if verdict.identical else 1
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from cdpr_cosim.runs.convert import convert_run
+
+    files = convert_run(Path(args.run_dir), Path(args.out), degrees=args.degrees)
+    print(f"{', '.join(str(p) for p in files)}" + (" (angles in degrees)" if args.degrees else ""))
+    return 0
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -322,6 +331,14 @@ def parser() -> argparse.ArgumentParser:
                    "in the browser from the recorded poses at 25 fps; otherwise the report shows the first frame)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
+
+    cv = sub.add_parser("convert", help="a run's results in another format (.csv, .mat, .parquet), with their "
+                        "units, optionally with the angles in degrees")
+    cv.add_argument("run_dir", metavar="RUN_DIR", help="a run's output directory (run.json + its results file)")
+    cv.add_argument("--out", required=True, help="the file to write; its suffix names the format")
+    cv.add_argument("--degrees", action="store_true", help="every column in rad (rad/s, rad/s2) in deg (deg/s, "
+                    "deg/s2)")
+    cv.set_defaults(func=_cmd_convert)
 
     rp = sub.add_parser("replay", help="rerun a recorded run.json and check it is bit-identical")
     rp.add_argument("run_json", metavar="RUN_JSON", help="the run.json of a run directory (or the directory)")

@@ -20,8 +20,9 @@ from PIL import Image
 from cdpr_cosim.cli import main
 from cdpr_cosim.runs.run import run_scenario
 from cdpr_cosim.scenario.parse import load_scenario
-from cdpr_cosim.viz.animate import _palette_image, animate, frame_rows
+from cdpr_cosim.viz.animate import animate, frame_rows
 from cdpr_cosim.viz.cli import load
+from cdpr_cosim.viz.gif import palette_image
 from cdpr_cosim.viz.raster import FastScene
 from cdpr_cosim.viz.scene import RunData, Scene, rotation
 
@@ -149,7 +150,7 @@ def test_the_streamed_gif_holds_the_drawn_frames(failed: Path, tmp_path: Path, m
     """Each frame of the GIF, decoded by Pillow, is the fast frame mapped to the palette, exactly (the boxes
     of change, the transparent unchanged pixels); one or two processes (jobs of 4 frames: each job's first frame
     is drawn against the frame before it, which the job draws again) write the same bytes."""
-    from cdpr_cosim.viz import animate as anim
+    from cdpr_cosim.viz import gif as anim
 
     monkeypatch.setattr(anim, "GIF_CHUNK", 4)
     _, _, _, data = load(failed)
@@ -159,7 +160,7 @@ def test_the_streamed_gif_holds_the_drawn_frames(failed: Path, tmp_path: Path, m
     assert (tmp_path / "one.gif").read_bytes() == (tmp_path / "two.gif").read_bytes()
     fast = FastScene(data, speed=1.0)
     rows = [int(round(t / 0.001)) for t in np.arange(10) * 0.02] + [len(data.time) - 1]
-    palette = _palette_image(fast.rgb(rows[0]), fast.scene)
+    palette = palette_image(fast.rgb(rows[0]), fast.scene)
     with Image.open(tmp_path / "one.gif") as gif:
         assert gif.n_frames == 11 and gif.info["duration"] == 20 and gif.info["loop"] == 0
         for j, k in enumerate(rows):
