@@ -21,6 +21,13 @@
  * platform wrench is the sum of the forces and their moments R b_i x f_i (cdpr_forward_dynamics_wrench). Each
  * cable's Newton starts from its last accepted solution (H, V_lower), kept in private_r (part of the FMU state),
  * updated by Co-Simulation steps only. With every linear_density 0 the straight-cable code runs unchanged.
+ *
+ * The power bonds (docs/winch.md "Power bonds"): bond_work[i] [J] integrates tension_i (the force magnitude at
+ * the platform, as the output reports it) times the rest_length_rate[i] received, over every RK4 substep with
+ * the RK4 weights (1, 2, 2, 1) / 6 on the four stages' own tensions: RK4 on the added state W_i' = tau_i l0dot_i,
+ * the quadrature of the integrator itself. Positive: energy the plant's cable hands to its winch (paying out
+ * under tension). It feeds nothing back: the platform's states are computed exactly as without it. It is a
+ * Co-Simulation output (a Model Exchange importer integrates tension * rest_length_rate itself): it stays 0 there.
  */
 #include <math.h>
 #include <string.h>
@@ -38,6 +45,9 @@
 #define SINCE(d, i) ((d)->private_r[2 * NC + (i)])
 /* the catenary warm starts: H and V_lower of cable i at warm[i], warm[NC + i] (private_r + 3 NC) */
 #define WARM(d) ((d)->private_r + 3 * NC)
+
+/* the RK4 stages' weights (times dt / 6): the bond work's quadrature */
+static const double RK4_WEIGHT[4] = {1.0, 2.0, 2.0, 1.0};
 
 typedef char private_reals_fit[N_PRIVATE_REAL_ALLOC >= 5 * NC ? 1 : -1];
 
@@ -150,10 +160,12 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
     return 0;
 }
 
-/* ds/dt of the state s with catenary cables (cable_wrench's arguments and return values). */
+/* ds/dt of the state s with catenary cables (cable_wrench's arguments and return values); tau receives the
+ * force magnitudes at the platform. */
 static int catenary_rate(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
-                         const double l0d[NC], double warm[2 * NC], double ds[NX], CatenaryFailure *fail) {
-    double wrench[6], tau[NC];
+                         const double l0d[NC], double warm[2 * NC], double ds[NX], double tau[NC],
+                         CatenaryFailure *fail) {
+    double wrench[6];
     int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, NULL, fail); /* no sags: forces only */
     for (k = 0; k < 6; k++) ds[k] = s[6 + k];
     if (status != 0) {
@@ -173,19 +185,22 @@ static int elastic_rate(const CdprParams *p, const Cables *c, const double s[NX]
     return cdpr_state_rate(p, s, tau, ds);
 }
 
-/* rk4_step with catenary cables: -3 when a stage's catenary has no solution (*fail says which). */
+/* rk4_step with catenary cables: -3 when a stage's catenary has no solution (*fail says which); power as
+ * rk4_step's. */
 static int rk4_catenary(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
-                        double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
+                        double dt, double warm[2 * NC], CatenaryFailure *fail, double power[NC], double out[NX]) {
     static const double at[4] = {0.0, 0.5, 0.5, 1.0};
-    double k[4][NX], tmp[NX], l0[NC], l0d[NC];
-    int stage, j, status, bad = 0;
+    double k[4][NX], tmp[NX], l0[NC], l0d[NC], tau[NC];
+    int stage, i, j, status, bad = 0;
     for (stage = 0; stage < 4; stage++) {
         for (j = 0; j < NX; j++) tmp[j] = stage == 0 ? s[j] : s[j] + at[stage] * dt * k[stage - 1][j];
         rest_lengths_at(d, t0 + at[stage] * dt, l0, l0d);
         if (!rest_lengths_valid(l0)) return -2;
-        status = catenary_rate(p, c, tmp, l0, l0d, warm, k[stage], fail);
+        status = catenary_rate(p, c, tmp, l0, l0d, warm, k[stage], tau, fail);
         if (status == -3) return -3;
         bad |= status;
+        if (status == 0)
+            for (i = 0; i < NC; i++) power[i] += RK4_WEIGHT[stage] * tau[i] * l0d[i];
     }
     for (j = 0; j < NX; j++) out[j] = s[j] + dt / 6.0 * (k[0][j] + 2.0 * k[1][j] + 2.0 * k[2][j] + k[3][j]);
     for (j = 0; j < NX; j++) bad |= !isfinite(out[j]);
@@ -198,15 +213,18 @@ typedef struct {
     const ModelData *d;
     const Cables *c;
     double t0, dt;
+    double *power; /* (NC): the stages' tau_i l0dot_i summed with the RK4 weights 1, 2, 2, 1 */
 } StageContext;
 
 static int stage_tensions(void *ctx, int stage, const double L[NC], const double Ld[NC], double tau[NC]) {
     static const double at[4] = {0.0, 0.5, 0.5, 1.0};
     const StageContext *x = (const StageContext *)ctx;
     double l0[NC], l0d[NC];
+    int i;
     rest_lengths_at(x->d, x->t0 + at[stage] * x->dt, l0, l0d);
     if (!rest_lengths_valid(l0)) return -2;
     elastic_tensions(x->c, L, Ld, l0, l0d, tau);
+    for (i = 0; i < NC; i++) x->power[i] += RK4_WEIGHT[stage] * tau[i] * l0d[i];
     return 0;
 }
 
@@ -214,15 +232,19 @@ static int stage_tensions(void *ctx, int stage, const double L[NC], const double
  * t0 + dt see the rest lengths of those times (straight cables: cdpr_rk4_step_cables, one J^T per stage for the
  * chords, their rates and the dynamics, the stages' trig by angle addition). Returns 0, -1 (dynamics undefined,
  * a degenerate cable or a non-finite result), -2 (a rest length <= 0 at a stage) or -3 (a catenary without
- * solution, *fail says which). */
+ * solution, *fail says which). power (NC) receives the stages' tau_i l0dot_i summed with the RK4 weights
+ * (1, 2, 2, 1): the bond work of the step is dt / 6 times it. */
 static int rk4_step(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
-                    double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
+                    double dt, double warm[2 * NC], CatenaryFailure *fail, double power[NC], double out[NX]) {
     StageContext ctx;
-    if (c->catenary) return rk4_catenary(d, p, c, s, t0, dt, warm, fail, out);
+    int i;
+    for (i = 0; i < NC; i++) power[i] = 0.0;
+    if (c->catenary) return rk4_catenary(d, p, c, s, t0, dt, warm, fail, power, out);
     ctx.d = d;
     ctx.c = c;
     ctx.t0 = t0;
     ctx.dt = dt;
+    ctx.power = power;
     return cdpr_rk4_step_cables(p, s, dt, stage_tensions, &ctx, out);
 }
 
@@ -285,6 +307,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
             return MODEL_ERROR;
         }
         WARM(d)[i] = WARM(d)[NC + i] = NAN; /* no warm start yet */
+        d->r[VRA_BOND_WORK[i]] = 0.0;
         BASE(d, i) = l0;
         RATE(d, i) = d->r[VRA_REST_LENGTH_RATE[i]];
         SINCE(d, i) = d->time;
@@ -382,7 +405,7 @@ ModelStatus model_derivatives(ModelInstance *inst) {
         CatenaryFailure fail = {0, 0};
         int status;
         memcpy(warm, WARM(&inst->d), sizeof warm); /* read only: Co-Simulation steps update the warm starts */
-        status = c.catenary ? catenary_rate(&p, &c, s, l0, l0d, warm, ds, &fail)
+        status = c.catenary ? catenary_rate(&p, &c, s, l0, l0d, warm, ds, tau, &fail)
                             : elastic_rate(&p, &c, s, l0, l0d, ds, tau);
         if (status == -3) {
             fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: derivatives undefined: the catenary of cable %d "
@@ -403,7 +426,7 @@ ModelStatus model_derivatives(ModelInstance *inst) {
 ModelStatus model_do_step(ModelInstance *inst, double h) {
     CdprParams p;
     Cables c;
-    double s[NX], next[NX], warm[2 * NC];
+    double s[NX], next[NX], warm[2 * NC], work[NC], power[NC];
     double dt, t0 = inst->d.time; /* for the log lines */
     CatenaryFailure fail = {0, 0};
     long n, step;
@@ -415,8 +438,9 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     load_cables(&inst->d, &c);
     load_state(&inst->d, s);
     memcpy(warm, WARM(&inst->d), sizeof warm);
+    for (k = 0; k < NC; k++) work[k] = inst->d.r[VRA_BOND_WORK[k]];
     for (step = 0; step < n; step++) {
-        status = rk4_step(&inst->d, &p, &c, s, (double)step * dt, dt, warm, &fail, next);
+        status = rk4_step(&inst->d, &p, &c, s, (double)step * dt, dt, warm, &fail, power, next);
         if (status == -3) {
             fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
                     "fmi2DoStep: the step from t = %.17g cannot be taken: the catenary of cable %d has no solution "
@@ -437,8 +461,10 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
             return MODEL_DISCARD;
         }
         memcpy(s, next, sizeof s);
+        for (k = 0; k < NC; k++) work[k] += dt / 6.0 * power[k];
     }
     for (k = 0; k < NX; k++) inst->d.r[STATE_VRS[k]] = s[k];
+    for (k = 0; k < NC; k++) inst->d.r[VRA_BOND_WORK[k]] = work[k];
     memcpy(WARM(&inst->d), warm, sizeof warm);
     return MODEL_OK;
 }

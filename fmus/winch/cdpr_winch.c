@@ -2,10 +2,17 @@
  * cdpr_winch.c - the winch drive of one cable: drum, gearbox and servo motor on one rigid shaft (docs/winch.md).
  *
  * State (stored in the outputs of the same name): drum angle theta [rad] and speed w [rad/s], both positive
- * paying cable out, 0 at initialization; the energy bookkeeping motor_work and friction_loss [J], 0 there too.
+ * paying cable out, 0 at initialization; the energy bookkeeping motor_work, friction_loss and bond_work [J], 0
+ * there too.
  *   J w' = r T - n tau - c w - Cf tanh(w / w_eps),   J = n^2 J_motor + J_drum,
  *   motor_work'    = -n tau w                     (applied torque times the motor speed -n w, reeling in > 0)
  *   friction_loss' = (c w + Cf tanh(w / w_eps)) w  (>= 0)
+ *   bond_work'     = T r w                         (the tension received times the own rest_length_rate: the
+ *                                                   power the cable delivers into the winch; paying out under
+ *                                                   tension > 0, reeling in against it < 0)
+ * bond_work is a fifth state of the same RK4 (its stages' w, the held T): the winch's own side of the cable's
+ * power bond (the plant integrates its side, docs/winch.md "Power bonds"). It feeds nothing back, so the other
+ * four states are computed exactly as without it.
  * with r drum_radius, n gear_ratio, c viscous_friction, Cf coulomb_friction, w_eps coulomb_speed, T the
  * tension input and tau = clamp(motor_torque, -torque_max, torque_max) (saturated: |motor_torque| > torque_max).
  * Outputs: rest_length = rest_length_start + r theta, rest_length_rate = r w.
@@ -21,9 +28,10 @@
 
 #include "fmu_instance.h"
 
-#define NX 4
+#define NX 5
 
-static const unsigned int STATE_OF[NX] = {VR_DRUM_ANGLE, VR_DRUM_SPEED, VR_MOTOR_WORK, VR_FRICTION_LOSS};
+static const unsigned int STATE_OF[NX] = {VR_DRUM_ANGLE, VR_DRUM_SPEED, VR_MOTOR_WORK, VR_FRICTION_LOSS,
+                                         VR_BOND_WORK};
 
 typedef struct {
     double r, n, J, c, cf, w_eps;
@@ -45,7 +53,8 @@ static double applied_torque(const double *v, int *saturated) {
     return tau > limit ? limit : tau < -limit ? -limit : tau;
 }
 
-/* ds = f(s) for the state s = [theta, w, motor_work, friction_loss] under tension T and applied torque tau. */
+/* ds = f(s) for the state s = [theta, w, motor_work, friction_loss, bond_work] under tension T and applied
+ * torque tau. */
 static void rate(const WinchParams *p, double T, double tau, const double s[NX], double ds[NX]) {
     double w = s[1];
     double friction = p->c * w + p->cf * tanh(w / p->w_eps);
@@ -53,6 +62,7 @@ static void rate(const WinchParams *p, double T, double tau, const double s[NX],
     ds[1] = (p->r * T - p->n * tau - friction) / p->J;
     ds[2] = -p->n * tau * w;
     ds[3] = friction * w;
+    ds[4] = T * p->r * w;
 }
 
 static void rk4_step(const WinchParams *p, double T, double tau, const double s[NX], double dt, double out[NX]) {
