@@ -8,6 +8,13 @@
 kinetic and gravitational energy, of the drums' kinetic energy and of the cables' strain, the cables' damping
 and paid-out strain, and the residual the coupling and the quadrature leave. A run without elastic cables,
 winches and drives has no such budget: one line, exit status 2.
+
+Below the budget, the audit of the run's power bonds (:mod:`cdpr_cosim.analysis.bond_audit`, from run.json's
+``bonds``): per bond the energy each side saw pass (its own ``bond_work``) and the residual, the velocity side's
+minus the force side's, the energy the coupling created (> 0) or destroyed (< 0); their sum and its ratio to the
+motor work. A run with sagging cables has the audit without the budget. ``--json`` adds ``bonds`` (a list of
+``force``, ``velocity``, ``force_side_J``, ``velocity_side_J``, ``residual_J``), ``bond_residual_J`` and
+``bond_residual_over_motor_work``.
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ def _cmd_bonds(args: argparse.Namespace) -> int:
 def _cmd_energy(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from cdpr_cosim.analysis.bond_audit import audit, motor_work
     from cdpr_cosim.analysis.energy_budget import budget
     from cdpr_cosim.runs.record import scenario_from_record
     from cdpr_cosim.runs.replay import load_record
@@ -62,25 +70,49 @@ def _cmd_energy(args: argparse.Namespace) -> int:
         raise UserError(f"{run_dir}: the run's robot has rigid cables (an ideal tension source): no motors, drums "
                         "or cable strain to account for")
     d = robot.drivetrain
-    if d.catenary:
-        raise UserError(f"{run_dir}: the run's cables sag (catenary): the budget models straight elastic cables "
-                        "(their strain energy EA (L - l0)^2 / 2 l0)")
     results = read_results(results_file(record, run_dir))
-    inertia = [winch_inertia(winch_parameters(d, i)) for i in range(robot.ncables)]
-    try:
-        b = budget(results, plant_geometry(sc), np.array(d.stiffness), np.array(d.damping), np.array(inertia))
-    except (KeyError, ValueError) as exc:
-        raise UserError(f"{run_dir}: the results lack what the budget needs ({exc})") from None
-    values = b.as_dict()
+    audited = audit(results, record.get("bonds", []))
+    if d.catenary and not audited:
+        raise UserError(f"{run_dir}: the run's cables sag (catenary): the budget models straight elastic cables "
+                        "(their strain energy EA (L - l0)^2 / 2 l0), and the run has no bond-work columns")
+    values: dict = {}
+    if not d.catenary:
+        inertia = [winch_inertia(winch_parameters(d, i)) for i in range(robot.ncables)]
+        try:
+            b = budget(results, plant_geometry(sc), np.array(d.stiffness), np.array(d.damping), np.array(inertia))
+        except (KeyError, ValueError) as exc:
+            raise UserError(f"{run_dir}: the results lack what the budget needs ({exc})") from None
+        values = {**b.as_dict(), "residual_relative": b.residual / b.motor_work if b.motor_work else None}
+    work = motor_work(results)
+    total = float(sum(a.residual for a in audited)) if audited else None
+    bonds = {"bonds": [a.as_dict() for a in audited], "bond_residual_J": total,
+             "bond_residual_over_motor_work": total / work if total is not None and work else None}
     if args.json:
         print(json.dumps({"run": str(run_dir), "start_s": float(results.time[0]), "end_s": float(results.time[-1]),
-                          **values, "residual_relative": b.residual / b.motor_work if b.motor_work else None}))
+                          **values, **bonds}))
         return 0
-    print(f"energy budget of {run_dir} from {results.time[0]:g} s to {results.time[-1]:g} s [J]:")
-    for field, label in TERMS:
-        print(f"  {label:<44} {values[field]: .6g}")
-    if b.motor_work:
-        print(f"  {'residual / motor work':<44} {b.residual / b.motor_work: .3g}")
+    span = f"from {results.time[0]:g} s to {results.time[-1]:g} s [J]"
+    if values:
+        print(f"energy budget of {run_dir} {span}:")
+        for field, label in TERMS:
+            print(f"  {label:<44} {values[field]: .6g}")
+        if values["residual_relative"] is not None:
+            print(f"  {'residual / motor work':<44} {values['residual_relative']: .3g}")
+    else:
+        print(f"{run_dir}: no energy budget (the cables sag: the budget models straight elastic cables)")
+    if not audited:
+        print("power bonds: none audited (the run recorded no bond-work columns)")
+        return 0
+    print(f"power bonds {span} (each side's own integral of its force times its velocity; residual: the "
+          "velocity side's minus the force side's, the energy the coupling created > 0 or destroyed < 0):")
+    width = max(len(a.force) for a in audited)
+    print(f"  {'force':<{width}} {'force side':>13} {'velocity side':>13} {'residual':>11}")
+    for a in audited:
+        print(f"  {a.force:<{width}} {a.force_side: 13.6g} {a.velocity_side: 13.6g} {a.residual: 11.4g}")
+    print(f"  {'sum of the residuals':<{width}} {'':>13} {'':>13} {total: 11.4g}")
+    if bonds["bond_residual_over_motor_work"] is not None:
+        print(f"  {'residual sum / motor work':<{width}} {'':>13} {'':>13} "
+              f"{bonds['bond_residual_over_motor_work']: 11.3g}")
     return 0
 
 

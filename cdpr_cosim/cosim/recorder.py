@@ -87,6 +87,8 @@ class RunInfo:
     sources: dict[str, str] = field(default_factory=dict)
     #: the unit of every column (``"time"`` included) as the FMUs declare it ("" for none: a count, a flag)
     units: dict[str, str] = field(default_factory=dict)
+    #: the power bonds of the wiring and their sides' bond-work columns (cdpr_cosim.analysis.bond_audit.bond_records)
+    bonds: list[dict] = field(default_factory=list)
 
 
 class Results:

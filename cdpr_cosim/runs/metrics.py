@@ -70,6 +70,13 @@ FIELDS: tuple[tuple[str, str, str, float], ...] = (
     ("time_at_tension_limit_after_1s_s", "time at a tension limit after the first second", "s", 1.0),
 )
 
+#: Keys a run's summary has only where they apply, after :data:`FIELDS` in display order (same layout): the
+#: power bonds' energy audit of a run with bond-work outputs (:func:`cdpr_cosim.analysis.bond_audit.bond_summary`).
+OPTIONAL_FIELDS: tuple[tuple[str, str, str, float], ...] = (
+    ("bond_residual_J", "bond energy residual (sum over bonds)", "J", 1.0),
+    ("bond_residual_over_motor_work", "bond energy residual / motor work", "", 1.0),
+)
+
 NAN = float("nan")
 
 
@@ -308,7 +315,7 @@ def format_summary(summary: dict) -> str:
     """
     rows: list[tuple[str, str, str]] = []
     known = set()
-    for key, label, unit, scale in FIELDS:
+    for key, label, unit, scale in FIELDS + OPTIONAL_FIELDS:
         known.add(key)
         if key not in summary:
             continue

@@ -352,17 +352,42 @@ def plot_run(results: Results, out_dir: Path, title: str, scenario=None) -> list
     recorded, and the tension limits as dashed lines when ``scenario`` is given. ``position.png``: x, y, z and
     the desired path (dashed), with the tracking error norm below. ``orientation.png``: alpha, beta, gamma
     [deg], gamma desired dashed, the +-30 deg tilt limits dotted. ``diagnostics.png``: the condition number
-    of the decoupling matrix (log axis) and the saturated / singular flags. Returns the four paths.
+    of the decoupling matrix (log axis) and the saturated / singular flags. A run whose power bonds have
+    bond-work outputs (``results.info.bonds``) also gets ``energy_bonds.png``: each bond's cumulative energy
+    residual (velocity side's bond work minus the force side's, cdpr_cosim.analysis.bond_audit) against time.
+    Returns the paths.
     """
+    from cdpr_cosim.analysis.bond_audit import audit
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     span = _time_span([results], scenario)
-    return [
+    paths = [
         _plot_forces(results, out_dir / "forces.png", title, scenario, span),
         _plot_position(results, out_dir / "position.png", title, span),
         _plot_orientation(results, out_dir / "orientation.png", title, span),
         _plot_diagnostics(results, out_dir / "diagnostics.png", title, scenario, span),
     ]
+    audited = audit(results, results.info.bonds)
+    if audited:
+        paths.append(_plot_bonds(results, audited, out_dir / "energy_bonds.png", title, span))
+    return paths
+
+
+def _plot_bonds(results: Results, audited: list, path: Path, title: str, span) -> Path:
+    """Each audited bond's cumulative residual [J] against time, and their sum (black)."""
+    fig, (ax,) = _figure()
+    t = np.asarray(results.time, dtype=float)
+    for a in audited:
+        ax.plot(t, a.cumulative, lw=1.0, label=a.force.split(" -> ")[0])
+    if len(audited) > 1:
+        ax.plot(t, np.sum([a.cumulative for a in audited], axis=0), color="black", lw=1.2, label="sum")
+    ax.axhline(0.0, color="grey", lw=0.6)
+    ax.set_xlim(*span)
+    _style(ax, "bond energy residual [J]")
+    _legend(ax, loc="best")
+    _title(fig, title, "power bonds: energy the coupling created (> 0) or destroyed (< 0)", results)
+    return save_figure(fig, path)
 
 
 # ------------------------------------------------------------------------------------------ several runs

@@ -52,6 +52,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "steps_done": info.steps_done,
         "rows": len(results.time),
         "units": info.units,
+        **({"bonds": info.bonds} if info.bonds else {}),
         "command": sys.argv,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

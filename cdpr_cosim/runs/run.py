@@ -119,6 +119,14 @@ def simulate_series(scenarios: Iterable[Scenario], flag: StopFlag) -> Iterator[R
         yield results
 
 
+def _bonds(cosim, columns: list[str]) -> list[dict]:
+    """The wiring's power bonds as run.json stores them (cdpr_cosim.analysis.bond_audit.bond_records)."""
+    from cdpr_cosim.analysis.bond_audit import bond_records
+    from cdpr_cosim.system.bonds import find_bonds
+
+    return bond_records(find_bonds(cosim.components, cosim.connections), columns)
+
+
 def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = None) -> Results:
     """Build, initialize and run the scenario; the results' ``info`` names the FMU files and hashes used.
 
@@ -149,7 +157,8 @@ def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = 
         if results.status == "interrupted" and flag.signal_name and results.reason.startswith("stop requested"):
             results.reason = f"stop requested ({flag.signal_name})"
         results.info = dataclasses.replace(results.info, **fmus,
-                                           log=[vars(r) for c in cosim.components.values() for r in c.log])
+                                           log=[vars(r) for c in cosim.components.values() for r in c.log],
+                                           bonds=_bonds(cosim, results.columns))
         return results
     finally:
         if bar is not None:
@@ -190,6 +199,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     ``exiting``: the caller ends the process once this returns (the command line). SIGTERM and Ctrl-C are then
     left ignored instead of restored to what they were, so that a signal after the work is done cannot kill
     the process on its way out: it exits with the run's own status."""
+    from cdpr_cosim.analysis.bond_audit import bond_summary
     from cdpr_cosim.runs.metrics import format_summary, summarize
     from cdpr_cosim.runs.results_io import check_format, write_results
 
@@ -201,6 +211,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             results = simulate(sc, progress, flag)
             seen = flag.count  # the signals that stopped the run (or came during it); later ones are held off
             summary = summarize(results, sc)
+            summary.update(bond_summary(results))
             outcome = RunOutcome(results, summary, None if staging is None else staging.target)
             if staging is None:
                 return outcome
