@@ -146,18 +146,41 @@ def _residuals(step: float, algorithm: str, stop: float) -> np.ndarray:
     return np.array([(a.residual, a.force_side) for a in audit(results, results.info.bonds)])
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
-def test_the_residual_shrinks_at_the_couplings_first_order(algorithm: str) -> None:
-    """winch_damped over 2 s at H = 2, 1, 0.5 ms: each bond's residual halves with H (zero-order hold: an
-    O(H^2) error per step, O(H) over the run), and at 0.5 ms it is below 1e-3 of what passed (the two sides
-    agree in the limit)."""
-    runs = {h: _residuals(h, algorithm, 2.0) for h in (0.002, 0.001, 0.0005)}
-    sums = {h: np.abs(r[:, 0]).sum() for h, r in runs.items()}
-    for coarse, fine in ((0.002, 0.001), (0.001, 0.0005)):
+def _sum_abs(step: float, algorithm: str) -> float:
+    return float(np.abs(_residuals(step, algorithm, STOP)[:, 0]).sum())
+
+
+STOP = 2.0  # s: the start of winch_damped's move (0.4 s a run)
+
+
+@pytest.mark.parametrize(("algorithm", "steps"), [("gauss-seidel", (0.001, 0.0005, 0.00025)),
+                                                  ("jacobi", (0.0005, 0.00025, 0.000125))])
+def test_the_residual_shrinks_at_the_couplings_first_order_and_vanishes_in_the_limit(
+        algorithm: str, steps: tuple[float, ...]) -> None:
+    """winch_damped over 2 s: each bond's residual halves with H (each side holds the other's value over a step:
+    an O(H^2) energy error per step, O(H) over the run), and the Richardson extrapolation 2 R(H/2) - R(H), the
+    residual's limit H -> 0, is below 10 % of R(H/2) on every bond (Gauss-Seidel: 1.3 .. 7.8 %): the two sides'
+    integrals agree in the limit (the residual is the coupling's, not a quadrature's or a sign's). Jacobi from
+    0.5 ms: at 1 ms its loop is past its stability boundary (0.979 ms, README)."""
+    runs = {h: _residuals(h, algorithm, STOP) for h in steps}
+    sums = {h: float(np.abs(r[:, 0]).sum()) for h, r in runs.items()}
+    for coarse, fine in zip(steps[:-1], steps[1:], strict=True):
         order = np.log2(sums[coarse] / sums[fine])
         print(f"{algorithm}: sum |residual| H = {coarse * 1e3:g} ms {sums[coarse]:.4g} J, {fine * 1e3:g} ms "
               f"{sums[fine]:.4g} J, order {order:.3f}")
-        assert 0.8 < order < 1.3
-    fine = runs[0.0005]
-    assert np.all(np.abs(fine[:, 0]) < 1e-3 * np.abs(fine[:, 1]))
+        assert 0.9 < order < 1.3
+    r_coarse, r_fine = runs[steps[-2]][:, 0], runs[steps[-1]][:, 0]
+    assert np.all(np.abs(2.0 * r_fine - r_coarse) < 0.1 * np.abs(r_fine))
+    assert np.all(np.abs(r_fine) < 1e-3 * np.abs(runs[steps[-1]][:, 1]))
+
+
+def test_jacobi_past_its_stability_boundary_is_a_coupling_that_creates_energy() -> None:
+    """At H = 1 ms Jacobi's drive-winch-cable loop is past its stability boundary (0.979 ms), Gauss-Seidel's not
+    (2.24 ms): the growing oscillation's energy is what the coupling creates, positive and of the order of the
+    work that passed, against Gauss-Seidel's millijoules; below the boundary (0.5 ms) the two residuals are of
+    one size."""
+    jacobi, gs = _residuals(0.001, "jacobi", STOP), _residuals(0.001, "gauss-seidel", STOP)
+    print(f"H = 1 ms, 2 s: residual sum Jacobi {jacobi[:, 0].sum():.4g} J, Gauss-Seidel {gs[:, 0].sum():.4g} J")
+    assert jacobi[:, 0].sum() > 10.0 and np.abs(gs[:, 0]).sum() < 0.1
+    ratio = _sum_abs(0.0005, "jacobi") / _sum_abs(0.0005, "gauss-seidel")
+    assert 0.5 < ratio < 2.0
