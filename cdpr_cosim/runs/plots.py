@@ -27,6 +27,8 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from cdpr_cosim.cosim.recorder import Results  # noqa: E402
+from cdpr_cosim.runs.event_marks import broken_from as _broken_from  # noqa: E402
+from cdpr_cosim.runs.event_marks import mark_events as _mark_events  # noqa: E402
 from cdpr_cosim.runs.metrics import (  # noqa: E402
     APPLIED_TENSIONS,
     CABLES,
@@ -124,26 +126,6 @@ def _mark_failure(axes, results: Results, label: str = "", note_axis=None, slot:
             transform=ax.get_xaxis_transform(), ha="right" if left_side else "left", va="bottom",
             color="red", fontsize="small", zorder=6,
             bbox={"facecolor": "white", "edgecolor": "red", "alpha": 0.85, "boxstyle": "round,pad=0.3"})
-
-
-def _mark_events(axes, results: Results) -> None:
-    """A dotted grey line at each fired scenario event (results.info.events) on every axes, its number on top."""
-    for e in results.info.events:
-        for k, ax in enumerate(axes):
-            ax.axvline(e["time"], color="0.45", lw=1.0, ls=":", zorder=4)
-            if k == 0:
-                ax.text(e["time"], 1.0, f" {e['index']}", transform=ax.get_xaxis_transform(), ha="left", va="top",
-                        color="0.3", fontsize="x-small")
-
-
-def _broken_from(results: Results, scenario) -> dict[int, float]:
-    """The cables (1-based) a scenario event broke, with the time from which they apply nothing."""
-    out: dict[int, float] = {}
-    events = getattr(scenario, "events", None) or []
-    for e in results.info.events:
-        if e["index"] <= len(events) and events[e["index"] - 1].break_cable is not None:
-            out.setdefault(events[e["index"] - 1].break_cable, e["time"])
-    return out
 
 
 def _clip_ylim(ax, lo: float, hi: float) -> None:
