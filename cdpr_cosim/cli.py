@@ -351,6 +351,9 @@ def parser() -> argparse.ArgumentParser:
 
     add_catenary_parsers(sub)
     add_energy_parsers(sub)
+    from cdpr_cosim.analysis.fk_cli import add_parsers as add_fk_parsers  # fk
+
+    add_fk_parsers(sub)
     return p
 
 
