@@ -6,7 +6,8 @@ prefixes of the results' columns, the targets of ``cdpr-cosim export``, and the 
 under ``fmus/``; the FMU name is the model identifier (the binary's and the archive's name).
 
 Further FMUs that are no instance of the default closed loop (:data:`FMU_NAMES` and :data:`INSTANCES` stay the
-FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic"}
+FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic",
+                                "sensors": "cdpr_sensors"}
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ FMU_NAMES: dict[str, str] = {"plant": "cdpr_plant", "controller": "cdpr_controll
 #: the instance names, in the order of :data:`FMU_NAMES`
 INSTANCES: tuple[str, ...] = tuple(FMU_NAMES)
 #: FMUs outside the default closed loop: export target (= source directory) -> FMU name
-FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic"}
+FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic",
+                                "sensors": "cdpr_sensors"}
 #: every ``cdpr-cosim export`` target naming an FMU -> FMU name: the loop's instances, then the further FMUs
 EXPORT_TARGETS: dict[str, str] = {**FMU_NAMES, **FURTHER_FMUS}
 #: FMU name -> its source directory under fmus/ (the instance's or export target's name)
