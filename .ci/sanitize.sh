@@ -19,7 +19,7 @@ fmi_headers="$(PYTHONPATH=. "$PYTHON" -c 'from cdpr_cosim.fmu.build import fmi_h
 export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
-for name in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic cdpr_sensors; do
+for name in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic cdpr_sensors cdpr_estimator; do
     dir="$work/$name"
     PYTHONPATH=. "$PYTHON" - "$name" "$dir" <<'PY'
 import sys

@@ -1,5 +1,6 @@
 """FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory, winch, drive,
-plant_elastic, sensors; the plant's own deeper suite is test_fmu_api_misuse.py): wrong call order, NULL component and
+plant_elastic, sensors,
+estimator; the plant's own deeper suite is test_fmu_api_misuse.py): wrong call order, NULL component and
 arrays, n = 0, unknown value references, a parameter set after initialization, NaN and huge inputs, doStep with
 h <= 0 or a wrong time, reset and reuse, free without terminate, 200 instances, instances used from several
 threads.
@@ -274,9 +275,10 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
                 _one_error(inst, n, "t = ")
                 break
             assert status <= FMI2_WARNING and np.isfinite(out).all(), (status, out, inst.messages())
-        if target.name in ("cdpr_plant", "cdpr_winch", "cdpr_sensors"):
+        if target.name in ("cdpr_plant", "cdpr_winch", "cdpr_sensors", "cdpr_estimator"):
             # 1e300 N on a 30 kg platform, or on a winch drum (its friction power overflows), or a pose 1e300 m
-            # away whose measurements overflow (the sensors): not taken
+            # away whose measurements overflow (the sensors), or 1e300 m readings whose innovation overflows the
+            # filter's update (the estimator): not taken
             assert statuses[0] == FMI2_DISCARD
         elif target.name == "cdpr_plant_elastic":  # 1e300 m rest lengths: slack cables, a free fall; then
             assert statuses == [FMI2_OK, FMI2_DISCARD]  # -1e300 m: no rest length > 0, the step is not taken

@@ -127,6 +127,10 @@ def resolve_starts(spec: ModelSpec, overrides: Mapping[str, float] | None = None
             equilibrium_values[name] = equilibrium_values[f"{name}0"] = float(value)
         equilibrium_values.update({f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)})
         equilibrium_values.update(_equilibrium_chords(geometry, eq))
+        # the cable lengths there, as the sensors' and the estimator's length inputs start
+        for i in range(len(eq.tensions)):
+            chord = equilibrium_values[f"chord[{i + 1}]"]
+            equilibrium_values[f"encoder_length[{i + 1}]"] = equilibrium_values[f"cable_length[{i + 1}]"] = chord
     starts: dict[str, float] = {}
     for var in spec.variables:
         if var.start is None or var.start == "equilibrium_rest_length":

@@ -7,7 +7,7 @@ under ``fmus/``; the FMU name is the model identifier (the binary's and the arch
 
 Further FMUs that are no instance of the default closed loop (:data:`FMU_NAMES` and :data:`INSTANCES` stay the
 FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic",
-                                "sensors": "cdpr_sensors"}
+                                "sensors": "cdpr_sensors", "estimator": "cdpr_estimator"}
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ FMU_NAMES: dict[str, str] = {"plant": "cdpr_plant", "controller": "cdpr_controll
 INSTANCES: tuple[str, ...] = tuple(FMU_NAMES)
 #: FMUs outside the default closed loop: export target (= source directory) -> FMU name
 FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic",
-                                "sensors": "cdpr_sensors"}
+                                "sensors": "cdpr_sensors", "estimator": "cdpr_estimator"}
 #: every ``cdpr-cosim export`` target naming an FMU -> FMU name: the loop's instances, then the further FMUs
 EXPORT_TARGETS: dict[str, str] = {**FMU_NAMES, **FURTHER_FMUS}
 #: FMU name -> its source directory under fmus/ (the instance's or export target's name)

@@ -1,0 +1,169 @@
+"""The state estimator of the CDPR platform (NumPy reference of the estimator FMU fmus/estimator/cdpr_estimator.c,
+docs/sensing.md): an extended Kalman filter on s = [X, Xd, b_g] (15,) [m, rad, m/s, rad/s, rad/s].
+
+Prediction: the rigid-body model (RK4 of :func:`cdpr_cosim.model.dynamics.rk4_step`, ``nsub`` substeps of h) under
+the tension input max(tau, 0), the gyro bias b_g constant; F by forward differences (step 1e-7 (1 + |s_j|)); the
+process noise the tension errors as accelerations G = M^-1 J^T (``tension_sigma`` per cable) plus
+``accel_process_sigma`` on every coordinate, a white acceleration over h; the bias a random walk.
+Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X), R^T E theta_dot + b_g,
+R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and shifted
+by every correction applied since (else the readings still to come of a step apply the same correction again: the
+filter diverges at a latency of 2 samples); H by forward differences at the prediction; Joseph-form covariance
+update; nis = nu^T S^-1 nu.
+Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
+``start``, at rest, bias 0, P0 diagonal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .dynamics import cable_lengths, euler_rate_matrix, forward_dynamics, rk4_step, rotation
+from .forward_kinematics import forward_kinematics
+from .geometry import Geometry
+
+__all__ = ["EstimatorParams", "Ekf", "NS"]
+
+#: the filter's state size: pose, rates, gyro bias
+NS = 15
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """The filter's parameters (the FMU's, same names and defaults; units there and in docs/sensing.md)."""
+
+    integrator_step: float = 0.001
+    encoder_sigma: float = 6e-6
+    gyro_sigma: float = 7.73e-3
+    accel_sigma: float = 0.058
+    use_accel: int = 0
+    tension_sigma: float = 1.5
+    accel_process_sigma: float = 0.01
+    gyro_bias_walk: float = 1e-5
+    sigma0_position: float = 1e-3
+    sigma0_angle: float = 5e-3
+    sigma0_rate: float = 1e-2
+    sigma0_gyro_bias: float = 1e-3
+    encoder_latency: int = 1
+    imu_latency: int = 2
+    nis_max: float = 30.0
+
+    def fmu_parameters(self) -> dict[str, float]:
+        """The FMU's parameter values (name -> value)."""
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+class Ekf:
+    """The filter of one run: :meth:`initialize` from the first readings, then :meth:`step` once per exchange step.
+
+    Attributes: ``s`` (15,) the estimate, ``P`` (15, 15) its covariance, ``nis`` of the last update,
+    ``fk_converged``."""
+
+    def __init__(self, geom: Geometry, params: EstimatorParams | None = None) -> None:
+        self.geom = geom
+        self.p = params or EstimatorParams()
+        self.n = geom.ncables
+        self.nz = self.n + 3 + (3 if self.p.use_accel else 0)
+
+    # ---- the model
+
+    def predict_state(self, s: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
+        """s after h [s] under the tensions tau (n,) [N] held (RK4 substeps no longer than integrator_step)."""
+        nsub = max(1, math.ceil(h / self.p.integrator_step * (1 - 1e-12)))
+        a = s[:12].copy()
+        for _ in range(nsub):
+            a = rk4_step(self.geom, a, tau, h / nsub)
+        return np.concatenate([a, s[12:]])
+
+    def measure(self, s: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """h(s) (nz,): lengths [m], gyro [rad/s], accelerometer [m/s^2] (use_accel)."""
+        L = cable_lengths(self.geom, s[:6])
+        R = rotation(s[3:6])
+        gyro = R.T @ (euler_rate_matrix(s[3:6]) @ s[9:12]) + s[12:15]
+        if not self.p.use_accel:
+            return np.concatenate([L, gyro])
+        Xdd = forward_dynamics(self.geom, s[:6], s[6:12], tau)
+        f = R.T @ (Xdd[:3] + np.array([0.0, 0.0, self.geom.g]))
+        return np.concatenate([L, gyro, f])
+
+    # ---- the filter
+
+    def initialize(self, lengths: ArrayLike, start: ArrayLike, tau: ArrayLike) -> None:
+        """The initial estimate: forward kinematics of ``lengths`` (n,) [m] from ``start`` (6,), at rest."""
+        sols = forward_kinematics(self.geom, lengths, near=start)
+        start = np.asarray(start, dtype=float)
+        self.fk_converged = bool(sols) and float(np.max(np.abs(sols[0].pose - start))) < 0.5
+        X = sols[0].pose if self.fk_converged else start
+        self.s = np.concatenate([X, np.zeros(9)])
+        p = self.p
+        sig = np.array([p.sigma0_position] * 3 + [p.sigma0_angle] * 3 + [p.sigma0_rate] * 6 + [p.sigma0_gyro_bias] * 3)
+        self.P = np.diag(sig ** 2)
+        self.nis = 0.0
+        self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=21)
+        self.history.append((self.s.copy(), np.maximum(np.asarray(tau, dtype=float), 0.0)))
+
+    def _aged(self, latency: int, sp: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if latency == 0:
+            return sp, tau
+        return self.history[-1 - min(latency - 1, len(self.history) - 1)]
+
+    def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
+             accel: ArrayLike | None = None) -> None:
+        """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings."""
+        p, n, nz = self.p, self.n, self.nz
+        tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
+        s = self.s
+        sp = self.predict_state(s, tau, h)
+        F = np.empty((NS, NS))
+        for j in range(NS):
+            st = s.copy()
+            dj = 1e-7 * (1.0 + abs(s[j]))
+            st[j] += dj
+            F[:, j] = (self.predict_state(st, tau, h) - sp) / dj
+        base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
+        G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
+        Qa = p.tension_sigma ** 2 * (G @ G.T) + p.accel_process_sigma ** 2 * np.eye(6)
+        Q = np.zeros((NS, NS))
+        Q[:6, :6] = Qa * h ** 3 / 3.0
+        Q[:6, 6:12] = Q[6:12, :6] = Qa * h ** 2 / 2.0
+        Q[6:12, 6:12] = Qa * h
+        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk ** 2 * h
+        P = F @ self.P @ F.T + Q
+        P = 0.5 * (P + P.T)
+        z = np.concatenate([np.asarray(lengths, dtype=float), np.asarray(gyro, dtype=float)]
+                           + ([np.asarray(accel, dtype=float)] if p.use_accel else []))
+        se, te = self._aged(p.encoder_latency, sp, tau)
+        si, ti = self._aged(p.imu_latency, sp, tau)
+        hz = np.concatenate([self.measure(se, te)[:n], self.measure(si, ti)[n:]])
+        nu = z - hz
+        hp = self.measure(sp, tau)
+        H = np.empty((nz, NS))
+        for j in range(NS):
+            st = sp.copy()
+            dj = 1e-7 * (1.0 + abs(sp[j]))
+            st[j] += dj
+            H[:, j] = (self.measure(st, tau) - hp) / dj
+        Rm = np.array([p.encoder_sigma ** 2] * n + [p.gyro_sigma ** 2] * 3 + ([p.accel_sigma ** 2] * 3 if p.use_accel
+                                                                              else []))
+        S = H @ P @ H.T + np.diag(Rm)
+        S = 0.5 * (S + S.T)
+        K = np.linalg.solve(S, H @ P).T
+        self.nis = float(nu @ np.linalg.solve(S, nu))
+        delta = K @ nu
+        self.s = sp + delta
+        for old, _ in self.history:  # the correction reaches the kept estimates too (the readings still to come
+            old += delta  # of their steps must not apply it again)
+        A = np.eye(NS) - K @ H
+        P = A @ P @ A.T + K @ np.diag(Rm) @ K.T
+        self.P = 0.5 * (P + P.T)
+        self.history.append((self.s.copy(), tau))
+
+    @property
+    def healthy(self) -> bool:
+        """The forward kinematics converged and the last nis was at most nis_max."""
+        return self.fk_converged and self.nis <= self.p.nis_max

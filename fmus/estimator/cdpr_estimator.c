@@ -1,0 +1,447 @@
+/*
+ * cdpr_estimator.c - an extended Kalman filter of the CDPR platform's state (docs/sensing.md); the NumPy
+ * reference is cdpr_cosim/model/estimator.py, which tests/test_estimator.py checks this against to rounding.
+ *
+ * State s (15): the pose X and its rate Xd (the plant's 12 states) and the rate gyro's bias b_g (body frame).
+ * Prediction over a communication step h: the plant's rigid-body model (RK4, substeps no longer than
+ * integrator_step) under the tension inputs max(tension, 0) held over the step, the bias constant;
+ *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)),
+ *   Q: the tension errors (tension_sigma per cable) as accelerations G = M^-1 J^T, plus accel_process_sigma on
+ *      every coordinate: Qa = tension_sigma^2 G G^T + accel_process_sigma^2 I (6 x 6), integrated as a white
+ *      acceleration over h (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk^2 h);
+ *   P <- F P F^T + Q.
+ * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
+ *   h(s) = [L(X), R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
+ *   a reading `latency` samples old is compared with h of the estimate of that step (kept in a ring buffer and
+ *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by forward differences at the current prediction; S = H P H^T + Rm, K = P H^T S^-1 (Cholesky),
+ *   s <- s + K (z - h), P <- (I - K H) P (I - K H)^T + K Rm K^T (Joseph form), nis = nu^T S^-1 nu.
+ * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
+ * from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with those lengths), at rest, bias 0,
+ * P = diag(sigma0_*^2); when it does not converge the estimate starts at x0 .. gamma0 and fk_converged is false.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "cdpr_fk.h"
+#include "cdpr_model.h"
+#include "cdpr_params.h"
+#include "fmu_instance.h"
+
+#define N CDPR_NCABLES
+#define NS 15
+#define NZ_MAX (N + 6)
+#define MAX_LATENCY 20
+#define NSLOT (MAX_LATENCY + 1)
+#define SLOT (NS + N)
+#define P_AT 0
+#define HIST_AT (NS * NS)
+
+typedef char estimator_buffer_fits[HIST_AT + NSLOT * SLOT <= N_PRIVATE_REAL_ALLOC ? 1 : -1];
+
+/* scratch_r[0..14]: the estimate s; scratch_i: [0] stepped, [1] ring head, [2] slots filled, [3] fk_converged,
+ * [4] innovation_ok, [5] initialized; scratch_r[15]: nis */
+enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT };
+
+static const unsigned int OUT_STATE[12] = {VR_X, VR_Y, VR_Z, VR_ALPHA, VR_BETA, VR_GAMMA,
+                                           VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
+static const unsigned int OUT_VAR[12] = {VR_VAR_X, VR_VAR_Y, VR_VAR_Z, VR_VAR_ALPHA, VR_VAR_BETA, VR_VAR_GAMMA,
+                                         VR_VAR_VX, VR_VAR_VY, VR_VAR_VZ, VR_VAR_DALPHA, VR_VAR_DBETA,
+                                         VR_VAR_DGAMMA};
+static const unsigned int OUT_BIAS[3] = {VR_GYRO_BIAS_X, VR_GYRO_BIAS_Y, VR_GYRO_BIAS_Z};
+static const unsigned int IN_GYRO[3] = {VR_GYRO_X, VR_GYRO_Y, VR_GYRO_Z};
+static const unsigned int IN_ACCEL[3] = {VR_ACCEL_X, VR_ACCEL_Y, VR_ACCEL_Z};
+
+static double *cov(ModelData *d) { return &d->private_r[P_AT]; }
+static double *slot(ModelData *d, int k) { return &d->private_r[HIST_AT + ((k % NSLOT + NSLOT) % NSLOT) * SLOT]; }
+
+static int nz_of(const double *v) { return N + 3 + (v[VR_USE_ACCEL] == 1.0 ? 3 : 0); }
+
+/* ---- the model ---- */
+
+/* one prediction step of the pose and rates (s[0..11]) over h in nsub RK4 substeps; the bias is kept */
+static int predict_state(const CdprParams *p, const double s[NS], const double tau[N], double h, long nsub,
+                         double out[NS])
+{
+    double a[12], b[12];
+    long k;
+    int j;
+    memcpy(a, s, sizeof a);
+    for (k = 0; k < nsub; k++) {
+        if (cdpr_rk4_step(p, a, tau, h / (double)nsub, b) != 0) return -1;
+        memcpy(a, b, sizeof a);
+    }
+    for (j = 0; j < 12; j++) out[j] = a[j];
+    for (j = 12; j < NS; j++) out[j] = s[j];
+    return 0;
+}
+
+/* h(s): encoder lengths, gyro, accelerometer (when nz = n + 6) */
+static int measure(const CdprParams *p, const double s[NS], const double tau[N], int nz, double z[NZ_MAX])
+{
+    double R[3][3], E[3][3], w[3], Xdd[6], f[3];
+    int i, k;
+    cdpr_cable_lengths(p, s, z);
+    cdpr_rotation(s + 3, R);
+    cdpr_euler_rate_matrix(s + 3, E);
+    for (k = 0; k < 3; k++) w[k] = E[k][0] * s[9] + E[k][1] * s[10] + E[k][2] * s[11];
+    for (k = 0; k < 3; k++) z[N + k] = R[0][k] * w[0] + R[1][k] * w[1] + R[2][k] * w[2] + s[12 + k];
+    if (nz > N + 3) {
+        if (cdpr_forward_dynamics(p, s, s + 6, tau, Xdd) != 0) return -1;
+        f[0] = Xdd[0];
+        f[1] = Xdd[1];
+        f[2] = Xdd[2] + p->g;
+        for (k = 0; k < 3; k++) z[N + 3 + k] = R[0][k] * f[0] + R[1][k] * f[1] + R[2][k] * f[2];
+    }
+    for (i = 0; i < nz; i++)
+        if (!isfinite(z[i])) return -1;
+    return 0;
+}
+
+/* ---- small dense linear algebra (row-major) ---- */
+
+static int chol(int n, double *A)
+{
+    int i, j, k;
+    for (j = 0; j < n; j++) {
+        double dj = A[j * n + j];
+        for (k = 0; k < j; k++) dj -= A[j * n + k] * A[j * n + k];
+        if (!(dj > 0.0) || !isfinite(dj)) return -1;
+        dj = sqrt(dj);
+        A[j * n + j] = dj;
+        for (i = j + 1; i < n; i++) {
+            double t = A[i * n + j];
+            for (k = 0; k < j; k++) t -= A[i * n + k] * A[j * n + k];
+            A[i * n + j] = t / dj;
+        }
+    }
+    return 0;
+}
+
+static void chol_solve(int n, const double *L, double *b)
+{
+    int i, k;
+    for (i = 0; i < n; i++) {
+        double t = b[i];
+        for (k = 0; k < i; k++) t -= L[i * n + k] * b[k];
+        b[i] = t / L[i * n + i];
+    }
+    for (i = n - 1; i >= 0; i--) {
+        double t = b[i];
+        for (k = i + 1; k < n; k++) t -= L[k * n + i] * b[k];
+        b[i] = t / L[i * n + i];
+    }
+}
+
+/* ---- the filter ---- */
+
+static void tensions_in(const double *v, double tau[N])
+{
+    int i;
+    for (i = 0; i < N; i++) tau[i] = v[VRA_TENSION[i]] > 0.0 ? v[VRA_TENSION[i]] : 0.0;
+}
+
+static void publish(ModelInstance *inst)
+{
+    ModelData *d = &inst->d;
+    double *v = d->r, *P = cov(d);
+    int k;
+    for (k = 0; k < 12; k++) {
+        v[OUT_STATE[k]] = d->scratch_r[k];
+        v[OUT_VAR[k]] = P[k * NS + k];
+    }
+    for (k = 0; k < 3; k++) v[OUT_BIAS[k]] = d->scratch_r[12 + k];
+    v[VR_NIS] = d->scratch_r[15];
+    d->b[VR_FK_CONVERGED] = d->scratch_i[I_FK_OK];
+    d->b[VR_INNOVATION_OK] = d->scratch_i[I_INNOV_OK];
+    d->b[VR_HEALTHY] = d->scratch_i[I_FK_OK] && d->scratch_i[I_INNOV_OK];
+}
+
+/* the initial estimate from the current inputs: forward kinematics, at rest, P0 */
+static void initialize_estimate(ModelInstance *inst)
+{
+    ModelData *d = &inst->d;
+    double *v = d->r, *P = cov(d), L[N], X0[6], X[6], tau[N], *h0;
+    static const unsigned int start[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
+    CdprParams p;
+    CdprFkInfo info;
+    int i, k;
+    double sig[NS];
+    cdpr_params_cached(d, &p);
+    for (i = 0; i < N; i++) L[i] = v[VRA_ENCODER_LENGTH[i]];
+    for (k = 0; k < 6; k++) X0[k] = v[start[k]];
+    if (cdpr_fk_solve(&p, L, X0, 100, 1e-10, X, NULL, &info) == 0) {
+        d->scratch_i[I_FK_OK] = 1;
+    } else {
+        d->scratch_i[I_FK_OK] = 0;
+        memcpy(X, X0, sizeof X);
+    }
+    v[VR_FK_RESIDUAL] = info.residual;
+    for (k = 0; k < 6; k++) {
+        d->scratch_r[k] = X[k];
+        d->scratch_r[6 + k] = 0.0;
+    }
+    for (k = 12; k < NS; k++) d->scratch_r[k] = 0.0;
+    d->scratch_r[15] = 0.0;
+    d->scratch_i[I_INNOV_OK] = 1;
+    for (k = 0; k < 3; k++) {
+        sig[k] = v[VR_SIGMA0_POSITION];
+        sig[3 + k] = v[VR_SIGMA0_ANGLE];
+        sig[6 + k] = sig[9 + k] = v[VR_SIGMA0_RATE];
+        sig[12 + k] = v[VR_SIGMA0_GYRO_BIAS];
+    }
+    memset(P, 0, NS * NS * sizeof *P);
+    for (k = 0; k < NS; k++) P[k * NS + k] = sig[k] * sig[k];
+    tensions_in(v, tau);
+    d->scratch_i[I_HEAD] = 0;
+    d->scratch_i[I_FILLED] = 1;
+    h0 = slot(d, 0);
+    memcpy(h0, d->scratch_r, NS * sizeof *h0);
+    memcpy(h0 + NS, tau, N * sizeof *h0);
+    d->scratch_i[I_INIT] = 1;
+}
+
+ModelStatus model_initialize(ModelInstance *inst)
+{
+    CdprParams p;
+    double *v = inst->d.r;
+    int k;
+    static const char *const positive[] = {"encoder_sigma", "gyro_sigma", "accel_sigma", "sigma0_position",
+                                           "sigma0_angle", "sigma0_rate", "sigma0_gyro_bias", "nis_max",
+                                           "integrator_step"};
+    const unsigned int positive_vr[] = {VR_ENCODER_SIGMA, VR_GYRO_SIGMA, VR_ACCEL_SIGMA, VR_SIGMA0_POSITION,
+                                        VR_SIGMA0_ANGLE, VR_SIGMA0_RATE, VR_SIGMA0_GYRO_BIAS, VR_NIS_MAX,
+                                        VR_INTEGRATOR_STEP};
+    if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
+    for (k = 0; k < (int)(sizeof positive_vr / sizeof positive_vr[0]); k++)
+        if (!fmu_check_parameter(inst, positive[k], v[positive_vr[k]], 0.0, 1)) return MODEL_ERROR;
+    if (!fmu_check_parameter(inst, "tension_sigma", v[VR_TENSION_SIGMA], 0.0, 0) ||
+        !fmu_check_parameter(inst, "accel_process_sigma", v[VR_ACCEL_PROCESS_SIGMA], 0.0, 0) ||
+        !fmu_check_parameter(inst, "gyro_bias_walk", v[VR_GYRO_BIAS_WALK], 0.0, 0))
+        return MODEL_ERROR;
+    if (v[VR_USE_ACCEL] != 0.0 && v[VR_USE_ACCEL] != 1.0) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'use_accel' = %g must be 0 or 1", v[VR_USE_ACCEL]);
+        return MODEL_ERROR;
+    }
+    if (!fmu_whole_number(v[VR_ENCODER_LATENCY], 0.0, MAX_LATENCY) ||
+        !fmu_whole_number(v[VR_IMU_LATENCY], 0.0, MAX_LATENCY)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameters 'encoder_latency' = %g and 'imu_latency' = %g must "
+                "be whole numbers of samples in 0..%d", v[VR_ENCODER_LATENCY], v[VR_IMU_LATENCY], MAX_LATENCY);
+        return MODEL_ERROR;
+    }
+    if (fabs(cos(v[VR_BETA0])) < 1e-6) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameter 'beta0' = %g: cos(beta) = 0 is the Euler-angle singularity", v[VR_BETA0]);
+        return MODEL_ERROR;
+    }
+    memset(inst->d.scratch_i, 0, sizeof inst->d.scratch_i);
+    inst->d.outputs_stale = 1;
+    return MODEL_OK;
+}
+
+ModelStatus model_update(ModelInstance *inst)
+{
+    if (!inst->d.scratch_i[I_STEPPED]) initialize_estimate(inst); /* follows the inputs until the first step */
+    publish(inst);
+    return MODEL_OK;
+}
+
+/* The filter's step; returns -1 (the instance unchanged by the caller) when the model is undefined. */
+static int filter_step(ModelInstance *inst, double h)
+{
+    ModelData *d = &inst->d;
+    double *v = d->r, *P = cov(d);
+    CdprParams p;
+    double s[NS], sp[NS], st[NS], ft[NS], tau[N], F[NS][NS], FP[NS][NS], Q[NS][NS];
+    double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], hp[NZ_MAX], ht[NZ_MAX];
+    double H[NZ_MAX][NS], PHt[NS][NZ_MAX], S[NZ_MAX * NZ_MAX], K[NS][NZ_MAX], nu[NZ_MAX], w[NZ_MAX];
+    double A[NS][NS], AP[NS][NS], Rm[NZ_MAX];
+    double qa, q2, qb, nis;
+    long nsub;
+    int i, j, k, nz = nz_of(v), le, li;
+    nsub = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
+    if (nsub == 0) return -1;
+    cdpr_params_cached(d, &p);
+    memcpy(s, d->scratch_r, sizeof s);
+    tensions_in(v, tau);
+    /* prediction and F */
+    if (predict_state(&p, s, tau, h, nsub, sp) != 0) return -1;
+    for (j = 0; j < NS; j++) {
+        double dj = 1e-7 * (1.0 + fabs(s[j]));
+        memcpy(st, s, sizeof st);
+        st[j] += dj;
+        if (predict_state(&p, st, tau, h, nsub, ft) != 0) return -1;
+        for (i = 0; i < NS; i++) F[i][j] = (ft[i] - sp[i]) / dj;
+    }
+    /* Q: G = M^-1 J^T as the change of Xdd per unit tension */
+    memset(zero, 0, sizeof zero);
+    if (cdpr_forward_dynamics(&p, s, s + 6, zero, base) != 0) return -1;
+    for (i = 0; i < N; i++) {
+        double e[N];
+        memset(e, 0, sizeof e);
+        e[i] = 1.0;
+        if (cdpr_forward_dynamics(&p, s, s + 6, e, acc) != 0) return -1;
+        for (k = 0; k < 6; k++) G[k][i] = acc[k] - base[k];
+    }
+    memset(Q, 0, sizeof Q);
+    q2 = v[VR_ACCEL_PROCESS_SIGMA] * v[VR_ACCEL_PROCESS_SIGMA];
+    for (j = 0; j < 6; j++) {
+        for (k = 0; k < 6; k++) {
+            double g2 = 0.0;
+            for (i = 0; i < N; i++) g2 += G[j][i] * G[k][i];
+            qa = v[VR_TENSION_SIGMA] * v[VR_TENSION_SIGMA] * g2 + (j == k ? q2 : 0.0);
+            Q[j][k] = qa * h * h * h / 3.0;
+            Q[j][6 + k] = Q[6 + k][j] = qa * h * h / 2.0;
+            Q[6 + j][6 + k] = qa * h;
+        }
+    }
+    qb = v[VR_GYRO_BIAS_WALK] * v[VR_GYRO_BIAS_WALK] * h;
+    for (k = 12; k < NS; k++) Q[k][k] = qb;
+    /* P <- F P F^T + Q */
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += F[i][k] * P[k * NS + j];
+            FP[i][j] = t;
+        }
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += FP[i][k] * F[j][k];
+            A[i][j] = t + Q[i][j];
+        }
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) P[i * NS + j] = 0.5 * (A[i][j] + A[j][i]);
+    /* the readings and what the estimate of their step says they are */
+    for (i = 0; i < N; i++) z[i] = v[VRA_ENCODER_LENGTH[i]];
+    for (k = 0; k < 3; k++) {
+        z[N + k] = v[IN_GYRO[k]];
+        z[N + 3 + k] = v[IN_ACCEL[k]];
+    }
+    le = (int)v[VR_ENCODER_LATENCY];
+    li = (int)v[VR_IMU_LATENCY];
+    {
+        const double *se, *si, *te, *ti;
+        int filled = d->scratch_i[I_FILLED], head = d->scratch_i[I_HEAD];
+        if (le == 0) { se = sp; te = tau; }
+        else { const double *e = slot(d, head - ((le - 1) < filled - 1 ? le - 1 : filled - 1)); se = e; te = e + NS; }
+        if (li == 0) { si = sp; ti = tau; }
+        else { const double *e = slot(d, head - ((li - 1) < filled - 1 ? li - 1 : filled - 1)); si = e; ti = e + NS; }
+        if (measure(&p, se, te, nz, hz) != 0 || measure(&p, si, ti, nz, ht) != 0) return -1;
+        for (k = N; k < nz; k++) hz[k] = ht[k];
+    }
+    for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
+    /* H at the prediction */
+    if (measure(&p, sp, tau, nz, hp) != 0) return -1;
+    for (j = 0; j < NS; j++) {
+        double dj = 1e-7 * (1.0 + fabs(sp[j]));
+        memcpy(st, sp, sizeof st);
+        st[j] += dj;
+        if (measure(&p, st, tau, nz, ht) != 0) return -1;
+        for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hp[i]) / dj;
+    }
+    for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
+    for (k = 0; k < 3; k++) {
+        Rm[N + k] = v[VR_GYRO_SIGMA] * v[VR_GYRO_SIGMA];
+        Rm[N + 3 + k] = v[VR_ACCEL_SIGMA] * v[VR_ACCEL_SIGMA];
+    }
+    /* S = H P H^T + Rm, K = P H^T S^-1 */
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < nz; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += P[i * NS + k] * H[j][k];
+            PHt[i][j] = t;
+        }
+    for (i = 0; i < nz; i++)
+        for (j = 0; j < nz; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += H[i][k] * PHt[k][j];
+            S[i * nz + j] = t + (i == j ? Rm[i] : 0.0);
+        }
+    for (i = 0; i < nz; i++)
+        for (j = 0; j < i; j++) S[i * nz + j] = S[j * nz + i] = 0.5 * (S[i * nz + j] + S[j * nz + i]);
+    if (chol(nz, S) != 0) return -1;
+    for (i = 0; i < NS; i++) {
+        for (k = 0; k < nz; k++) w[k] = PHt[i][k];
+        chol_solve(nz, S, w);
+        for (k = 0; k < nz; k++) K[i][k] = w[k];
+    }
+    memcpy(w, nu, sizeof w);
+    chol_solve(nz, S, w);
+    nis = 0.0;
+    for (k = 0; k < nz; k++) nis += nu[k] * w[k];
+    /* s <- s + K nu, Joseph form */
+    for (i = 0; i < NS; i++) {
+        double t = 0.0;
+        for (k = 0; k < nz; k++) t += K[i][k] * nu[k];
+        st[i] = sp[i] + t;
+    }
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.0;
+            for (k = 0; k < nz; k++) t += K[i][k] * H[k][j];
+            A[i][j] = (i == j ? 1.0 : 0.0) - t;
+        }
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += A[i][k] * P[k * NS + j];
+            AP[i][j] = t;
+        }
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.0;
+            for (k = 0; k < NS; k++) t += AP[i][k] * A[j][k];
+            for (k = 0; k < nz; k++) t += K[i][k] * Rm[k] * K[j][k];
+            FP[i][j] = t;
+        }
+    for (i = 0; i < NS; i++)
+        if (!isfinite(st[i])) return -1;
+    for (i = 0; i < NS; i++)
+        for (j = 0; j < NS; j++) {
+            double t = 0.5 * (FP[i][j] + FP[j][i]);
+            if (!isfinite(t)) return -1;
+            P[i * NS + j] = t;
+        }
+    if (fabs(cos(st[4])) < 1e-6) return -1;
+    /* the correction reaches the kept estimates too: the readings still to come of their steps must not apply
+     * it again (without this the filter diverges at a latency of 2 samples) */
+    for (k = 0; k < d->scratch_i[I_FILLED]; k++) {
+        double *e = slot(d, d->scratch_i[I_HEAD] - k);
+        for (i = 0; i < NS; i++) e[i] += st[i] - sp[i];
+    }
+    memcpy(d->scratch_r, st, sizeof st);
+    d->scratch_r[15] = nis;
+    d->scratch_i[I_INNOV_OK] = nis <= v[VR_NIS_MAX];
+    /* the history: this step's estimate and the tension it ran under */
+    d->scratch_i[I_HEAD] = (d->scratch_i[I_HEAD] + 1) % NSLOT;
+    if (d->scratch_i[I_FILLED] < NSLOT) d->scratch_i[I_FILLED]++;
+    memcpy(slot(d, d->scratch_i[I_HEAD]), st, NS * sizeof(double));
+    memcpy(slot(d, d->scratch_i[I_HEAD]) + NS, tau, N * sizeof(double));
+    return 0;
+}
+
+ModelStatus model_do_step(ModelInstance *inst, double h)
+{
+    {
+        ModelData d0;
+        memcpy(&d0, &inst->d, sizeof d0);
+        if (!inst->d.scratch_i[I_INIT]) initialize_estimate(inst);
+        inst->d.scratch_i[I_STEPPED] = 1;
+        if (filter_step(inst, h) != 0) {
+            memcpy(&inst->d, &d0, sizeof d0);
+            fmu_log(inst, MODEL_DISCARD, "logStatusWarning", "fmi2DoStep: the filter's step from t = %.17g cannot be "
+                    "taken (the Euler-angle singularity, a zero-length cable, a covariance that is no longer positive "
+                    "definite, or a non-finite value); the state is unchanged", inst->d.time);
+            return MODEL_DISCARD;
+        }
+    }
+    publish(inst);
+    return MODEL_OK;
+}
+
+void model_input_set(ModelInstance *inst, unsigned int vr, double value)
+{
+    (void)inst;
+    (void)vr;
+    (void)value;
+}

@@ -1,0 +1,163 @@
+"""The state estimator FMU cdpr_estimator (fmus/estimator, docs/sensing.md): the C filter against its NumPy
+reference (cdpr_cosim.model.estimator) step for step on the sensors' readings of a swinging platform; the limit of
+perfect sensors (the filter's model is the plant's: it tracks the truth to rounding); the health flags (forward
+kinematics that cannot converge, an innovation too large); refused parameters; consistency on a short run (the
+50-seed NEES study is in tests/test_sensed_loop.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import FMI2_ERROR, FMI2_OK, STATE_NAMES, Instance, PlantFMU, extracted_fmu
+
+from cdpr_cosim.model.dynamics import rk4_step
+from cdpr_cosim.model.equilibrium import require_equilibrium
+from cdpr_cosim.model.estimator import Ekf, EstimatorParams
+from cdpr_cosim.model.geometry import preset
+from cdpr_cosim.model.sensors import SensorParams, Sensors
+
+H = 1e-3
+N = 4
+INPUTS = ([f"encoder_length[{i}]" for i in range(1, N + 1)] + ["gyro_x", "gyro_y", "gyro_z"]
+          + ["accel_x", "accel_y", "accel_z"] + [f"tension[{i}]" for i in range(1, N + 1)])
+ESTIMATE = list(STATE_NAMES) + ["gyro_bias_x", "gyro_bias_y", "gyro_bias_z"]
+PERFECT = SensorParams(gyro_noise_density=0, gyro_bias_sigma=0, gyro_bias_walk=0, accel_noise_density=0,
+                       accel_bias_sigma=0, accel_bias_walk=0, load_cell_noise=0, load_cell_offset_sigma=0,
+                       encoder_counts_per_turn=0)
+
+
+@pytest.fixture(scope="module")
+def estimator(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
+    return extracted_fmu("cdpr_estimator", tmp_path_factory)
+
+
+def _readings(o: dict[str, np.ndarray]) -> dict[str, float]:
+    return dict(zip(INPUTS, np.concatenate([o["encoder_length"], o["gyro"], o["accel"], o["load_cell"]]), strict=True))
+
+
+def _scenario(n: int, sensors: SensorParams, force_noise: float, seed: int = 0):  # noqa: ANN202
+    """The truth (n + 1, 12) of the platform driven from rest at its equilibrium by tensions varying around the
+    equilibrium's with white force noise, and the sensors' readings of it (n + 1 dicts)."""
+    geom = preset()
+    eq = require_equilibrium(geom, 1.0, 1.0, 1.0, 0.0)
+    rng = np.random.default_rng(seed)
+    s = np.concatenate([eq.pose, np.zeros(6)])
+    t = H * np.arange(n)
+    cmd = eq.tensions[None, :] * (1.0 + 0.05 * np.sin(2.0 * t[:, None] + np.arange(N)[None, :]))
+    sens = Sensors(geom, sensors)
+    sens.sample(s, cmd[0], 1.0, noisy=False)
+    truth, readings = [s], [sens.outputs()]
+    for k in range(n):
+        tau = cmd[k] + rng.normal(0.0, force_noise, N)
+        s = rk4_step(geom, s, tau, H)
+        sens.sample(s, tau, H)
+        truth.append(s)
+        readings.append(sens.outputs())
+    return np.array(truth), readings, eq
+
+
+def _fmu_run(inst: Instance, readings: list, params: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    inst.initialize({**params, **_readings(readings[0])})
+    rows, nis = [inst.get(ESTIMATE)], [0.0]
+    for k in range(1, len(readings)):
+        inst.set(_readings(readings[k]))
+        inst.step((k - 1) * H, H)
+        rows.append(inst.get(ESTIMATE))
+        nis.append(float(inst.get(["nis"])[0]))
+    return np.array(rows), np.array(nis)
+
+
+def _ref_run(readings: list, eq, p: EstimatorParams) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    ekf = Ekf(preset(), p)
+    o = readings[0]
+    ekf.initialize(o["encoder_length"], eq.pose, o["load_cell"])
+    rows, nis = [ekf.s.copy()], [0.0]
+    for o in readings[1:]:
+        ekf.step(H, o["load_cell"], o["encoder_length"], o["gyro"], o["accel"])
+        rows.append(ekf.s.copy())
+        nis.append(ekf.nis)
+    return np.array(rows), np.array(nis)
+
+
+@pytest.mark.parametrize("use_accel", [0, 1])
+def test_c_matches_numpy(estimator: PlantFMU, instances, use_accel: int) -> None:  # noqa: ANN001
+    truth, readings, eq = _scenario(200, SensorParams(seed=3), 1.0)
+    p = EstimatorParams(use_accel=use_accel)
+    got, nis = _fmu_run(instances(estimator), readings, p.fmu_parameters())
+    want, nis_ref = _ref_run(readings, eq, p)
+    scale = np.max(np.abs(want - want[0]), axis=0) + 1e-6
+    # rounding (C and NumPy's dynamics differ in the last bits) amplified by the forward-difference Jacobians
+    # (eps / 1e-7 = 2e-9 relative in F and H), accumulated over 200 steps
+    assert np.max(np.abs(got - want) / scale) < 5e-5
+    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 1e-7
+    np.testing.assert_allclose(nis[1:], nis_ref[1:], rtol=1e-4, atol=1e-6)
+    assert np.max(np.abs(got[:, :3] - truth[:, :3])) < 2e-3  # and it estimates: within 2 mm of the truth
+
+
+def test_perfect_sensors_track_the_truth(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """No noise, no bias, no quantization, no latency and no force noise: the filter's prediction is the plant's
+    own model under the true tensions, so the estimate stays on the truth to rounding."""
+    zero = dataclasses.replace(PERFECT, encoder_latency=0, imu_latency=0, load_cell_latency=0)
+    truth, readings, _ = _scenario(300, zero, 0.0)
+    got, _ = _fmu_run(instances(estimator), readings, {"encoder_latency": 0.0, "imu_latency": 0.0})
+    assert np.max(np.abs(got[:, :6] - truth[:, :6])) < 1e-8
+    assert np.max(np.abs(got[:, 6:12] - truth[:, 6:12])) < 1e-6
+
+
+def test_health_flags(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    _, readings, eq = _scenario(20, SensorParams(seed=1), 1.0)
+    inst = instances(estimator)
+    _fmu_run(inst, readings, {})
+    assert inst.fmu.getBoolean([inst.vr["healthy"], inst.vr["fk_converged"], inst.vr["innovation_ok"]]) == [True] * 3
+    # a cable reading 5 cm long: no pose has these lengths; the filter starts at x0 .. gamma0, flagged
+    bad = dict(readings[0])
+    bad["encoder_length"] = bad["encoder_length"].copy()
+    bad["encoder_length"][0] = 0.05
+    inst2 = instances(estimator, name="bad")
+    inst2.initialize(_readings(bad))
+    assert inst2.fmu.getBoolean([inst2.vr["fk_converged"], inst2.vr["healthy"]]) == [False, False]
+    np.testing.assert_allclose(inst2.get(["x", "y", "z"]), eq.pose[:3], atol=1e-12)
+    assert inst2.get(["fk_residual"])[0] > 1e-3
+    # a 2 cm jump of one encoder: an innovation far beyond nis_max
+    jump = _readings(readings[-1])
+    jump["encoder_length[2]"] += 0.02
+    inst.set(jump)
+    inst.step(20 * H, H)
+    assert inst.get(["nis"])[0] > 1e3
+    assert inst.fmu.getBoolean([inst.vr["innovation_ok"], inst.vr["healthy"]]) == [False, False]
+
+
+@pytest.mark.parametrize("name, value", [("encoder_sigma", 0.0), ("nis_max", -1.0), ("use_accel", 0.5),
+                                         ("imu_latency", 21.0), ("tension_sigma", -1.0), ("beta0", 1.5707963267948966)])
+def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
+    inst = instances(estimator)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.set({name: value})
+    assert inst.raw("fmi2EnterInitializationMode") == FMI2_OK
+    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert any(name in m for m in inst.messages(FMI2_ERROR)), inst.messages()
+
+
+def test_consistent_on_a_short_run(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """With the default sensors and the paper's force noise (1 N per cable per ms): over the last second of a
+    1.5 s run the mean nis is that of chi-square with 7 degrees of freedom within a factor 2.5 (quantization is
+    no Gaussian noise), the errors squared over the variances the filter reports average between 0.2 and 2 for
+    every coordinate (a filter that is neither blind to its errors nor uselessly pessimistic), and nis_max is
+    exceeded in under 1 % of the steps."""
+    truth, readings, _ = _scenario(1500, SensorParams(seed=5), 1.0, seed=5)
+    inst = instances(estimator)
+    inst.initialize(_readings(readings[0]))
+    err2, nis = [], []
+    var_names = [f"var_{n}" for n in STATE_NAMES]
+    for k in range(1, len(readings)):
+        inst.set(_readings(readings[k]))
+        inst.step((k - 1) * H, H)
+        if k > 500:
+            err2.append((inst.get(STATE_NAMES) - truth[k]) ** 2 / inst.get(var_names))
+            nis.append(float(inst.get(["nis"])[0]))
+    ratio = np.mean(err2, axis=0)
+    assert np.all((ratio > 0.2) & (ratio < 2.0)), ratio.round(2)
+    assert 7.0 / 2.5 < np.mean(nis) < 7.0 * 2.5
+    assert np.mean(np.array(nis) > EstimatorParams().nis_max) < 0.01
