@@ -15,6 +15,8 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
@@ -67,10 +69,14 @@ def noise_injections(noise: list[NoiseSpec], connections: list[Connection], step
     fed = {(k.dst, k.dst_var) for k in connections}
     injections = []
     for stream, spec in enumerate(noise):
-        for inst, var in spec.targets:
+        mirrored = tuple((inst, var) for _, inst, var in spec.mirrors)
+        for inst, var in spec.targets + mirrored:
             if (inst, var) not in fed:
                 raise NoiseSpecError(f"noise on {inst}.{var}: that input is not fed by a connection")
-        injections.append(Injection("noise", tuple(spec.targets), generate(spec, step, n_steps + 1, stream)))
+        values = generate(spec, step, n_steps + 1, stream)
+        if spec.mirrors:
+            values = np.hstack([values, values[:, [j for j, _, _ in spec.mirrors]]])
+        injections.append(Injection("noise", tuple(spec.targets) + mirrored, values))
     return injections
 
 

@@ -29,6 +29,9 @@ class NoiseSpec:
     power: float
     sample_time: float
     seed: int = 0
+    #: further inputs that get the very values of a target: (index into targets, instance, variable); e.g. the
+    #: sensors' tension inputs, which measure the force noise the plant is driven by (docs/sensing.md)
+    mirrors: tuple[tuple[int, str, str], ...] = ()
 
     @property
     def sigma(self) -> float:

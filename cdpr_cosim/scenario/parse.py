@@ -54,6 +54,7 @@ from cdpr_cosim.scenario.instances import (
     parse_instances,
 )
 from cdpr_cosim.scenario.robot import Robot, load_robot
+from cdpr_cosim.scenario.sensing import SENSING_INSTANCES, check_sensing, parse_sensing, sensing_to_dict
 from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 from cdpr_cosim.scenario.ssp_section import parse_system
 from cdpr_cosim.scenario.trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
@@ -117,7 +118,7 @@ def _endpoint(text: str, where: str, names: tuple[str, ...] = INSTANCES) -> str:
 
 
 SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection",
-            "system", "instance")
+            "system", "instance", "sensing")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -148,6 +149,18 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     loop = INSTANCES + (drivetrain_names(sc.robot.ncables) if sc.robot is not None and sc.robot.elastic else ())
     sc.instances = parse_instances(data, base_dir, INTERFACES, where, loop)
     instances = instance_names(sc.instances, loop) if ssp is None else tuple(c.name for c in ssp.components)
+    if "sensing" in data:
+        sc.sensing = parse_sensing(data["sensing"], where("sensing"))
+        check_sensing(sc.sensing, sc.robot.ncables if sc.robot is not None else 4,
+                      sc.robot is not None and sc.robot.elastic, where("sensing"))
+        if sc.sensing.enabled:
+            if ssp is not None:
+                raise ScenarioError(f"{where('sensing')}: an SSP system has its own instances; [sensing] wires the "
+                                    "project's robot")
+            clash = [n for n in SENSING_INSTANCES if n in instances]
+            if clash:
+                raise ScenarioError(f"{where('sensing')}: an [[instance]] is already called {clash[0]}")
+            instances = instances + SENSING_INSTANCES
     sc.name = _name(run.get("name", _stem(path)), where("run.name"))
     sc.description = _string(run.get("description", ""), where("run.description"))
     sc.stop_time = _number(run.get("stop_time", sc.stop_time), where("run.stop_time"), positive=True,
@@ -458,6 +471,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     }
     if sc.instances:
         data["instance"] = [_instance_to_dict(e) for e in sc.instances]
+    if sc.sensing.enabled:  # absent otherwise: a scenario without sensing has the dict it always had
+        data["sensing"] = sensing_to_dict(sc.sensing)
     return data
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cdpr_cosim.model.sway_identify import IdentifySettings
+from cdpr_cosim.scenario.sensing import SensingSettings
 
 if TYPE_CHECKING:
     from cdpr_cosim.scenario.instances import InstanceEntry
@@ -86,6 +87,8 @@ class Scenario:
     controller_model: dict[str, float] = field(default_factory=dict)
     law: str = "paper"
     identify: IdentifySettings = field(default_factory=IdentifySettings)
+    #: ``[sensing]``: sensors and an estimator between plant and controller (off: the loop as it was)
+    sensing: SensingSettings = field(default_factory=SensingSettings)
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)
     connections: list[tuple[str, str]] = field(default_factory=list)

@@ -88,6 +88,9 @@ class NoiseSource:
     sample_time: float
     seed: int
     label: str = "noise"
+    #: (from, to) instance pairs: every target input of ``from`` that ``to`` has as an input too gets the same
+    #: values there (the sensors' tension inputs measure the plant's force noise)
+    mirror: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -208,8 +211,12 @@ def instantiate(desc: SystemDescription, integrator: Integrator | None = None) -
         connections = apply_overrides(defaults, explicit)
         for conn, text in algebraic_self_loops(components, explicit):  # a warning, in run.json's log
             components[conn.src].log.append(LogRecord(conn.src, 1, "wiring", f"{where}: {text}"))
-        noise = [NoiseSpec(_expand_inputs(n.inputs, components, f"{where}: {n.label}.inputs"), n.power,
-                           n.sample_time, n.seed) for n in desc.noise]
+        noise = []
+        for n in desc.noise:
+            targets = _expand_inputs(n.inputs, components, f"{where}: {n.label}.inputs")
+            mirrors = tuple((j, dst, var) for src, dst in n.mirror for j, (inst, var) in enumerate(targets)
+                            if inst == src and var in components[dst].names("input"))
+            noise.append(NoiseSpec(targets, n.power, n.sample_time, n.seed, mirrors))
         return WiredSystem(components, connections, noise)
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         for comp in components.values():

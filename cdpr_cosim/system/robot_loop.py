@@ -258,9 +258,55 @@ def describe(sc: Scenario, system: ResolvedSystem | None = None) -> SystemDescri
                   for k, name in enumerate(entry.names)]
         at = len(instances) if entry.after is None else [i.name for i in instances].index(entry.after) + 1
         instances[at:at] = family
-    noise = tuple(NoiseSource(entry.inputs, entry.power, entry.sample_time, seed, f"noise[{i}]")
+    mirror: tuple[tuple[str, str], ...] = ()
+    if sc.sensing.enabled:
+        instances, links = _with_sensing(sc, system, instances, links)
+        mirror = (("plant", "sensors"),)  # the load cells and the accelerometer feel the plant's force noise
+    noise = tuple(NoiseSource(entry.inputs, entry.power, entry.sample_time, seed, f"noise[{i}]", mirror)
                   for i, (entry, seed) in enumerate(zip(sc.noise, noise_seeds(sc), strict=True)))
     return SystemDescription(tuple(instances), tuple(links), True, noise, str(sc.source or "<scenario>"))
+
+
+#: the 12 pose and rate signals: the plant's outputs, the sensors' inputs, the estimator's outputs, the
+#: controller's inputs
+STATE_SIGNALS = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
+
+
+def sensing_parameters(sc: Scenario, system: ResolvedSystem) -> dict[str, dict[str, float]]:
+    """The start values of ``[sensing]``'s sensors (the plant's geometry: they measure the real robot; the noise
+    seed) and estimator (the controller's model: what the robot's software believes; its forward kinematics
+    starts at the plant's start pose), the scenario's overrides last."""
+    eq = system.equilibrium
+    pose = dict(zip(STATE_SIGNALS[:6], (float(v) for v in eq.pose), strict=True))
+    tensions = {f"tension[{i + 1}]": float(t) for i, t in enumerate(eq.tensions)}
+    sensors = {**system.plant_geometry.fmu_parameters(), **pose, **tensions,
+               "seed": float(sc.sensing.seed if sc.sensing.seed is not None else sc.seed), **sc.sensing.sensors}
+    estimator = {**system.controller_geometry.fmu_parameters(), **{f"{k}0": v for k, v in pose.items()},
+                 **tensions, **sc.sensing.estimator}
+    return {"sensors": sensors, "estimator": estimator}
+
+
+def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance],
+                  links: list[Link]) -> tuple[list[Instance], list[Link]]:
+    """``[sensing]``: the sensors and the estimator right after the plant; the plant's state into the sensors,
+    the estimator's state into the controller, the load cells into the estimator's tensions when
+    ``model_input = "load_cell"`` (the rest by name: the controller's tensions into the sensors and, by default,
+    into the estimator; the readings into the estimator)."""
+    params = sensing_parameters(sc, system)
+    at = [i.name for i in instances].index("plant") + 1
+    instances[at:at] = [Instance(name, fmu_path(SENSING_FMUS[name]), params[name], "co-simulation",
+                                 f"sensing.{name}") for name in SENSING_FMUS]
+    fed = {(link.dst, link.dst_var) for link in links}
+    wiring = ([Link("plant", v, "sensors", v, "sensing") for v in STATE_SIGNALS]
+              + [Link("estimator", v, "controller", v, "sensing") for v in STATE_SIGNALS])
+    if sc.sensing.model_input == "load_cell":  # else by name: the controller's command
+        wiring += [Link("sensors", f"load_cell[{i}]", "estimator", f"tension[{i}]", "sensing")
+                   for i in range(1, system.plant_geometry.ncables + 1)]
+    return instances, [link for link in wiring if (link.dst, link.dst_var) not in fed] + links
+
+
+#: the FMUs of ``[sensing]``, by instance
+SENSING_FMUS = {"sensors": "cdpr_sensors", "estimator": "cdpr_estimator"}
 
 
 def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | None = None) -> CoSimulation:

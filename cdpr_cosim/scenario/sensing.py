@@ -1,0 +1,85 @@
+"""The scenario section ``[sensing]``: sensors and a state estimator between the plant and the controller
+(docs/sensing.md).
+
+    [sensing]
+    enabled = true              # default false: the loop as it always was, bit for bit
+    seed = 3                    # the sensors' noise seed (default: the run's seed)
+    sensors = { imu_latency = 1, encoder_counts_per_turn = 4096 }   # cdpr_sensors parameters
+    estimator = { use_accel = 1 }                                    # cdpr_estimator parameters
+    model_input = "command"     # what drives the estimator's model: "command" (default) or "load_cell"
+
+With it the loop is plant -> sensors -> estimator -> controller: the sensors read the plant's true state and the
+tensions it applies (the controller's command plus the force noise of any ``[[noise]]`` on ``plant.tension``,
+mirrored), the estimator fuses their readings with its model driven by the controller's commanded tensions (or the
+load cells'), and the controller reads the estimator's 12 pose and rate signals
+instead of the plant's. The rigid 4-cable robot only (the paper's and any 4-cable robot file without elastic
+cables).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from cdpr_cosim.scenario.validation import (
+    ScenarioError,
+    check_keys,
+    expect_boolean,
+    expect_integer,
+    expect_number,
+    expect_string,
+    expect_table,
+)
+
+__all__ = ["SENSING_INSTANCES", "SensingSettings", "parse_sensing", "sensing_to_dict"]
+
+#: the instances ``[sensing]`` adds, in their Gauss-Seidel places after the plant
+SENSING_INSTANCES = ("sensors", "estimator")
+#: what drives the estimator's model: the controller's commanded tensions (known at once, exactly) or the load
+#: cells' readings (offset, noise, a sample late)
+MODEL_INPUTS = ("command", "load_cell")
+#: a seed is a whole number the FMU's double holds exactly
+MAX_SENSOR_SEED = 2 ** 53
+
+
+@dataclass(frozen=True)
+class SensingSettings:
+    """``[sensing]``: on or off, the sensors' seed (None: the run's), parameter overrides of the two FMUs."""
+
+    enabled: bool = False
+    seed: int | None = None
+    sensors: dict[str, float] = field(default_factory=dict)
+    estimator: dict[str, float] = field(default_factory=dict)
+    model_input: str = "command"
+
+
+def _parameters(value: Any, where: str) -> dict[str, float]:
+    table = expect_table(value, where)
+    return {str(k): expect_number(v, f"{where}.{k}") for k, v in table.items()}
+
+
+def parse_sensing(value: Any, where: str) -> SensingSettings:
+    """The ``[sensing]`` table; ScenarioError naming ``where`` and the key otherwise. The FMUs' parameter names
+    are checked when the loop is built (an unknown one: one line naming it)."""
+    table = expect_table(value, where)
+    check_keys(table, ("enabled", "seed", "sensors", "estimator", "model_input"), where)
+    seed = table.get("seed")
+    return SensingSettings(
+        enabled=expect_boolean(table.get("enabled", False), f"{where}.enabled"),
+        seed=None if seed is None else expect_integer(seed, f"{where}.seed", 0, MAX_SENSOR_SEED),
+        sensors=_parameters(table.get("sensors", {}), f"{where}.sensors"),
+        estimator=_parameters(table.get("estimator", {}), f"{where}.estimator"),
+        model_input=expect_string(table.get("model_input", "command"), f"{where}.model_input", MODEL_INPUTS))
+
+
+def sensing_to_dict(s: SensingSettings) -> dict[str, Any]:
+    """The section in the form :func:`parse_sensing` reads back to equal settings."""
+    return {"enabled": s.enabled, **({"seed": s.seed} if s.seed is not None else {}), "sensors": dict(s.sensors),
+            "estimator": dict(s.estimator), "model_input": s.model_input}
+
+
+def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str) -> None:
+    """Sensing is built for the rigid 4-cable robot: ScenarioError naming ``where`` otherwise."""
+    if s.enabled and (ncables != 4 or elastic):
+        raise ScenarioError(f"{where}: the sensors and the estimator are built for the rigid 4-cable robot (this "
+                            f"one has {ncables} cables{', elastic' if elastic else ''})")
