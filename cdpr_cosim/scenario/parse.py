@@ -54,8 +54,8 @@ from cdpr_cosim.scenario.instances import (
     parse_instances,
 )
 from cdpr_cosim.scenario.robot import Robot, load_robot
-from cdpr_cosim.scenario.sensing import SENSING_INSTANCES, check_sensing, parse_sensing, sensing_to_dict
 from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
+from cdpr_cosim.scenario.sensing import SENSING_INSTANCES, check_sensing, parse_sensing, sensing_to_dict
 from cdpr_cosim.scenario.ssp_section import parse_system
 from cdpr_cosim.scenario.trajectory import TRAJECTORY_KEYS, check_room, trajectory_extras
 from cdpr_cosim.scenario.validation import ScenarioError, read_toml, shown, table_entries
