@@ -42,8 +42,8 @@ class EstimatorParams:
     gyro_sigma: float = 7.73e-3
     accel_sigma: float = 0.058
     use_accel: int = 0
-    tension_sigma: float = 1.5
-    accel_process_sigma: float = 0.01
+    tension_sigma: float = 1.0
+    accel_process_sigma: float = 1e-4
     gyro_bias_walk: float = 1e-5
     sigma0_position: float = 1e-3
     sigma0_angle: float = 5e-3

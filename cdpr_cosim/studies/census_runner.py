@@ -136,7 +136,8 @@ class CensusSession:
 
         self.sc = sc
         self.cosim: CoSimulation | None = None
-        self.fast = not sc.model_exchange
+        # a seed also seeds [sensing]'s sensors (a parameter, set before initialization): a fresh run per seed
+        self.fast = not sc.model_exchange and not (sc.sensing.enabled and sc.sensing.seed is None)
         if not self.fast:
             return
         cosim = robot_loop.build(sc)

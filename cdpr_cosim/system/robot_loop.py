@@ -298,7 +298,8 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
                                  f"sensing.{name}") for name in SENSING_FMUS]
     fed = {(link.dst, link.dst_var) for link in links}
     wiring = ([Link("plant", v, "sensors", v, "sensing") for v in STATE_SIGNALS]
-              + [Link("estimator", v, "controller", v, "sensing") for v in STATE_SIGNALS])
+              + [Link("estimator", v, "controller", v, "sensing") for v in STATE_SIGNALS]
+              + [Link("plant", v, "estimator", f"true_{v}", "sensing") for v in STATE_SIGNALS])  # its nees only
     if sc.sensing.model_input == "load_cell":  # else by name: the controller's command
         wiring += [Link("sensors", f"load_cell[{i}]", "estimator", f"tension[{i}]", "sensing")
                    for i in range(1, system.plant_geometry.ncables + 1)]

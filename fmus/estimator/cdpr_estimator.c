@@ -140,6 +140,26 @@ static void tensions_in(const double *v, double tau[N])
     for (i = 0; i < N; i++) tau[i] = v[VRA_TENSION[i]] > 0.0 ? v[VRA_TENSION[i]] : 0.0;
 }
 
+/* e^T P^-1 e over the 12 pose and rate states, e = estimate - true_* (diagnostics); NaN when P is not positive
+ * definite */
+static double nees_of(ModelData *d)
+{
+    static const unsigned int truth[12] = {VR_TRUE_X, VR_TRUE_Y, VR_TRUE_Z, VR_TRUE_ALPHA, VR_TRUE_BETA,
+                                           VR_TRUE_GAMMA, VR_TRUE_VX, VR_TRUE_VY, VR_TRUE_VZ, VR_TRUE_DALPHA,
+                                           VR_TRUE_DBETA, VR_TRUE_DGAMMA};
+    double L[12 * 12], e[12], w[12], out = 0.0;
+    const double *P = cov(d);
+    int i, j;
+    for (i = 0; i < 12; i++) {
+        for (j = 0; j < 12; j++) L[i * 12 + j] = P[i * NS + j];
+        e[i] = w[i] = d->scratch_r[i] - d->r[truth[i]];
+    }
+    if (chol(12, L) != 0) return NAN;
+    chol_solve(12, L, w);
+    for (i = 0; i < 12; i++) out += e[i] * w[i];
+    return out;
+}
+
 static void publish(ModelInstance *inst)
 {
     ModelData *d = &inst->d;
@@ -151,6 +171,7 @@ static void publish(ModelInstance *inst)
     }
     for (k = 0; k < 3; k++) v[OUT_BIAS[k]] = d->scratch_r[12 + k];
     v[VR_NIS] = d->scratch_r[15];
+    v[VR_NEES] = nees_of(d);
     d->b[VR_FK_CONVERGED] = d->scratch_i[I_FK_OK];
     d->b[VR_INNOVATION_OK] = d->scratch_i[I_INNOV_OK];
     d->b[VR_HEALTHY] = d->scratch_i[I_FK_OK] && d->scratch_i[I_INNOV_OK];

@@ -1,0 +1,98 @@
+"""The sensed loop over noise seeds (issue #29): how often the move ends well, and whether the estimator's
+uncertainty is honest (NEES within its chi-square bounds).
+
+    PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.sensing_study [SCENARIO ...] [--seeds 50] [--first 0]
+
+For each scenario (default scenarios/sensed_damped.toml) and seed (the run's seed: the force noise's and the
+sensors'): the census criteria (cdpr_cosim.studies.census_runner: final position error <= 1 mm, residual sway over
+the last 5 s < 0.05 deg) and no time at a tension limit; the estimator's error against the plant's true state
+(rms over the run after its first second, position [mm] and angles [deg]); the fraction of rows where every one
+of the 12 errors is within 3 sigma of the filter's own variance; and the NEES (estimator.nees: e^T P^-1 e of the
+12 states, chi-square with 12 degrees of freedom for a consistent filter) averaged over the seeds at every row
+after the first second, with the fraction of those rows inside the two-sided 95 % bounds of that average,
+chi2(0.025 / 0.975, 12 N) / N. A consistent filter has about 95 % of the rows inside.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
+
+
+def run_seeds(path: Path, seeds: range) -> dict:
+    """The study's figures for one scenario over ``seeds``."""
+    from scipy.stats import chi2
+
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import load_scenario
+    from cdpr_cosim.studies.census_runner import CensusCriteria, census_row
+
+    base = load_scenario(path)
+    criteria = CensusCriteria()
+    good, pos_rms, ang_rms, within3, nees_rows, statuses = 0, [], [], [], [], []
+    for seed in seeds:
+        sc = dataclasses.replace(base, seed=seed)
+        res = simulate(sc, stop_flag=_Never())
+        row = census_row(res, sc, criteria)
+        statuses.append(row["status"])
+        if row["outcome"] == "ends well" and not row["time_at_tension_limit_s"] > 0.0:
+            good += 1
+        if row["status"] != "completed" or "estimator.x" not in res.columns:
+            continue
+        t = np.asarray(res.time)
+        keep = t >= 1.0
+        E = np.column_stack([np.asarray(res[f"estimator.{n}"]) - np.asarray(res[f"plant.{n}"]) for n in STATES])[keep]
+        V = np.column_stack([np.asarray(res[f"estimator.var_{n}"]) for n in STATES])[keep]
+        pos_rms.append(float(np.sqrt(np.mean(np.sum(E[:, :3] ** 2, axis=1)))))
+        ang_rms.append(float(np.sqrt(np.mean(E[:, 3:6] ** 2))))
+        within3.append(float(np.mean(np.all(np.abs(E) <= 3.0 * np.sqrt(V), axis=1))))
+        nees_rows.append(np.asarray(res["estimator.nees"])[keep])
+    out = {"scenario": str(path), "seeds": len(seeds), "first": seeds.start, "ends_well": good,
+           "failed": sum(s != "completed" for s in statuses)}
+    if nees_rows:
+        n = len(nees_rows)
+        mean = np.mean(np.array(nees_rows), axis=0)
+        lo, hi = chi2.ppf(0.025, 12 * n) / n, chi2.ppf(0.975, 12 * n) / n
+        out.update({"pos_err_rms_mm": 1e3 * float(np.mean(pos_rms)), "ang_err_rms_deg": math.degrees(np.mean(ang_rms)),
+                    "within_3_sigma": float(np.mean(within3)), "nees_mean": float(np.mean(mean)),
+                    "nees_bounds": (float(lo), float(hi)),
+                    "nees_rows_inside": float(np.mean((mean >= lo) & (mean <= hi)))})
+    return out
+
+
+class _Never:
+    """A stop flag that is never set and installs no signal handler."""
+
+    stop = False
+    signal_name = None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scenarios", nargs="*", default=[str(ROOT / "scenarios" / "sensed_damped.toml")])
+    p.add_argument("--seeds", type=int, default=50)
+    p.add_argument("--first", type=int, default=0)
+    args = p.parse_args(argv)
+    for path in args.scenarios:
+        r = run_seeds(Path(path), range(args.first, args.first + args.seeds))
+        print(f"{Path(path).name}: seeds {r['first']}..{r['first'] + r['seeds'] - 1}: {r['ends_well']} of "
+              f"{r['seeds']} end well (final error <= 1 mm, residual sway over the last 5 s < 0.05 deg, no time at "
+              f"a tension limit); {r['failed']} failed")
+        if "nees_mean" in r:
+            lo, hi = r["nees_bounds"]
+            print(f"  estimator: position error {r['pos_err_rms_mm']:.3f} mm rms, angles {r['ang_err_rms_deg']:.4f} "
+                  f"deg rms; all 12 errors within 3 sigma in {100 * r['within_3_sigma']:.1f} % of the rows")
+            print(f"  NEES (12 states) averaged over {r['seeds'] - r['failed']} seeds: mean {r['nees_mean']:.2f}; "
+                  f"inside the 95 % bounds [{lo:.2f}, {hi:.2f}] in {100 * r['nees_rows_inside']:.1f} % of the rows")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
