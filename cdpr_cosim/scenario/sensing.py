@@ -53,22 +53,37 @@ class SensingSettings:
     model_input: str = "command"
 
 
-def _parameters(value: Any, where: str) -> dict[str, float]:
+def _parameters(value: Any, where: str, fmu: str) -> dict[str, float]:
+    """Parameter overrides of the FMU ``fmu``: each a parameter of it (not a geometry one: those are the robot's)
+    within its declared min and max."""
+    from cdpr_cosim.fmu.build import load_spec
+    from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES
+
     table = expect_table(value, where)
-    return {str(k): expect_number(v, f"{where}.{k}") for k, v in table.items()}
+    variables = {v.name: v for v in load_spec(fmu).variables if v.causality == "parameter"}
+    out = {}
+    for key, raw in table.items():
+        var = variables.get(str(key))
+        if var is None or var.name in FMU_PARAMETER_NAMES:
+            own = sorted(n for n in variables if n not in FMU_PARAMETER_NAMES)
+            raise ScenarioError(f"{where}.{key}: not a parameter of {fmu} (its own: {', '.join(own)})")
+        low = var.min if var.min is not None else -1e300
+        high = var.max if var.max is not None else 1e300
+        out[var.name] = expect_number(raw, f"{where}.{key}", low=low, high=high)
+    return out
 
 
 def parse_sensing(value: Any, where: str) -> SensingSettings:
-    """The ``[sensing]`` table; ScenarioError naming ``where`` and the key otherwise. The FMUs' parameter names
-    are checked when the loop is built (an unknown one: one line naming it)."""
+    """The ``[sensing]`` table; ScenarioError naming ``where`` and the key otherwise (an unknown FMU parameter,
+    or one outside its declared range, too; whole-number and positivity checks are the FMUs', at initialization)."""
     table = expect_table(value, where)
     check_keys(table, ("enabled", "seed", "sensors", "estimator", "model_input"), where)
     seed = table.get("seed")
     return SensingSettings(
         enabled=expect_boolean(table.get("enabled", False), f"{where}.enabled"),
         seed=None if seed is None else expect_integer(seed, f"{where}.seed", 0, MAX_SENSOR_SEED),
-        sensors=_parameters(table.get("sensors", {}), f"{where}.sensors"),
-        estimator=_parameters(table.get("estimator", {}), f"{where}.estimator"),
+        sensors=_parameters(table.get("sensors", {}), f"{where}.sensors", "cdpr_sensors"),
+        estimator=_parameters(table.get("estimator", {}), f"{where}.estimator", "cdpr_estimator"),
         model_input=expect_string(table.get("model_input", "command"), f"{where}.model_input", MODEL_INPUTS))
 
 

@@ -1,0 +1,121 @@
+"""[sensing] (cdpr_cosim.scenario.sensing, docs/sensing.md): the sensed loop's wiring (plant -> sensors ->
+estimator -> controller), the force noise mirrored into the sensors, a short sensed run against the truth, the
+scenario round trip, the refusals; without [sensing] the description is the one it always was. The 50-seed NEES
+study is marked slow."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdpr_cosim import cli
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.system.robot_loop import STATE_SIGNALS, describe
+
+ROOT = Path(__file__).resolve().parent.parent
+SENSED = ROOT / "scenarios" / "sensed_damped.toml"
+PLAIN = ROOT / "scenarios" / "damped_noise.toml"
+
+
+def test_without_sensing_the_loop_is_unchanged() -> None:
+    sc = load_scenario(PLAIN)
+    assert not sc.sensing.enabled and "sensing" not in scenario_to_dict(sc)
+    desc = describe(sc)
+    assert desc.order == ["plant", "trajectory", "controller"]
+    assert all(n.mirror == () for n in desc.noise)
+
+
+def test_sensed_wiring() -> None:
+    sc = load_scenario(SENSED)
+    desc = describe(sc)
+    assert desc.order == ["plant", "sensors", "estimator", "trajectory", "controller"]
+    links = {(k.src, k.src_var, k.dst, k.dst_var) for k in desc.links}
+    for v in STATE_SIGNALS:
+        assert ("plant", v, "sensors", v) in links and ("estimator", v, "controller", v) in links
+    assert desc.noise[0].mirror == (("plant", "sensors"),)
+    # the scenario's canonical form reads back to the same settings (run.json, replay)
+    again = parse_scenario(scenario_to_dict(sc), "again")
+    assert again.sensing == sc.sensing
+
+
+def test_short_sensed_run() -> None:
+    """3 s of the sensed move: the controller reads the estimator, the sensors feel the very force noise the plant
+    gets, and the estimate stays within a millimetre and a few hundredths of a degree of the truth."""
+    sc = dataclasses.replace(load_scenario(SENSED), stop_time=3.0)
+    res = simulate(sc)
+    assert res.status == "completed", res.reason
+    for i in range(1, 5):
+        np.testing.assert_array_equal(res[f"sensors.tension[{i}]"], res[f"plant.tension[{i}]"])
+    for v in STATE_SIGNALS:
+        np.testing.assert_array_equal(res[f"controller.{v}"][1:], res[f"estimator.{v}"][1:])
+    pos = np.column_stack([res[f"estimator.{v}"] - res[f"plant.{v}"] for v in ("x", "y", "z")])
+    ang = np.column_stack([res[f"estimator.{v}"] - res[f"plant.{v}"] for v in ("alpha", "beta", "gamma")])
+    late = np.asarray(res.time) >= 0.05  # (the first 10 ms: the filter settles from its forward kinematics)
+    assert np.max(np.abs(pos)) < 1e-3 and np.degrees(np.max(np.abs(ang[late]))) < 0.05
+    assert np.all(res["estimator.healthy"] > 0.5)
+    assert 3.0 < np.mean(res["estimator.nees"][500:]) < 40.0  # (12 states: the slow study pins it down)
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"enabled": True, "color": 1}, "sensing.color: unknown key"),
+    ({"enabled": "yes"}, "sensing.enabled: expected true or false"),
+    ({"enabled": True, "model_input": "camera"}, "sensing.model_input"),
+    ({"enabled": True, "sensors": {"no_such_parameter": 1.0}}, "sensing.sensors.no_such_parameter: not a parameter"),
+    ({"enabled": True, "estimator": {"mass": 3.0}}, "sensing.estimator.mass: not a parameter"),
+    ({"enabled": True, "sensors": {"imu_latency": 50.0}}, "imu_latency"),
+])
+def test_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], section: dict, message: str) -> None:
+    data = tomllib.loads(SENSED.read_text())
+    data["sensing"] = section
+    data["run"]["stop_time"] = 0.01
+    path = tmp_path / "bad.toml"
+    lines = []
+    for name, table in data.items():
+        if isinstance(table, list):
+            for entry in table:
+                lines.append(f"[[{name}]]")
+                lines += [f"{k} = {_toml(v)}" for k, v in entry.items()]
+        else:
+            lines.append(f"[{name}]")
+            lines += [f"{k} = {_toml(v)}" for k, v in table.items()]
+    path.write_text("\n".join(lines) + "\n")
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots", "--no-report", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_refused_for_other_robots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "six.toml"
+    path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "robocrane_6.toml"}"\n[sensing]\nenabled = true\n')
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "rigid 4-cable robot" in capsys.readouterr().err
+
+
+def _toml(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+@pytest.mark.slow
+def test_nees_over_50_seeds() -> None:
+    """The estimator's NEES averaged over 50 seeds of sensed_damped.toml lies inside its two-sided 95 % chi-square
+    bounds in most rows (a consistent filter: about 95 %), and its mean is within 20 % of the 12 degrees of
+    freedom."""
+    from benchmarks.sensing_study import run_seeds
+
+    r = run_seeds(SENSED, range(50))
+    assert r["failed"] == 0
+    assert abs(r["nees_mean"] / 12.0 - 1.0) < 0.2
+    assert r["nees_rows_inside"] > 0.8
