@@ -60,7 +60,11 @@ def run_seeds(path: Path, seeds: range) -> dict:
         n = len(nees_rows)
         mean = np.mean(np.array(nees_rows), axis=0)
         lo, hi = chi2.ppf(0.025, 12 * n) / n, chi2.ppf(0.975, 12 * n) / n
+        t_kept = t[keep]
+        windows = [float(np.mean(mean[(t_kept >= a) & (t_kept < a + 2.0)])) for a in np.arange(0.0, t_kept[-1], 2.0)
+                   if np.any((t_kept >= a) & (t_kept < a + 2.0))]
         out.update({"pos_err_rms_mm": 1e3 * float(np.mean(pos_rms)), "ang_err_rms_deg": math.degrees(np.mean(ang_rms)),
+                    "nees_windows": windows,
                     "within_3_sigma": float(np.mean(within3)), "nees_mean": float(np.mean(mean)),
                     "nees_bounds": (float(lo), float(hi)),
                     "nees_rows_inside": float(np.mean((mean >= lo) & (mean <= hi)))})
@@ -91,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"deg rms; all 12 errors within 3 sigma in {100 * r['within_3_sigma']:.1f} % of the rows")
             print(f"  NEES (12 states) averaged over {r['seeds'] - r['failed']} seeds: mean {r['nees_mean']:.2f}; "
                   f"inside the 95 % bounds [{lo:.2f}, {hi:.2f}] in {100 * r['nees_rows_inside']:.1f} % of the rows")
+            print("  NEES mean per 2 s window from 1 s: " + ", ".join(f"{w:.1f}" for w in r["nees_windows"]))
     return 0
 
 

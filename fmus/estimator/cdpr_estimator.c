@@ -140,8 +140,8 @@ static void tensions_in(const double *v, double tau[N])
     for (i = 0; i < N; i++) tau[i] = v[VRA_TENSION[i]] > 0.0 ? v[VRA_TENSION[i]] : 0.0;
 }
 
-/* e^T P^-1 e over the 12 pose and rate states, e = estimate - true_* (diagnostics); NaN when P is not positive
- * definite */
+/* e^T P^-1 e over the 12 pose and rate states, e = estimate - true_* (diagnostics); -1 when P's pose and rate
+ * block is not positive definite to working precision (an output must stay finite) */
 static double nees_of(ModelData *d)
 {
     static const unsigned int truth[12] = {VR_TRUE_X, VR_TRUE_Y, VR_TRUE_Z, VR_TRUE_ALPHA, VR_TRUE_BETA,
@@ -154,7 +154,7 @@ static double nees_of(ModelData *d)
         for (j = 0; j < 12; j++) L[i * 12 + j] = P[i * NS + j];
         e[i] = w[i] = d->scratch_r[i] - d->r[truth[i]];
     }
-    if (chol(12, L) != 0) return NAN;
+    if (chol(12, L) != 0) return -1.0;
     chol_solve(12, L, w);
     for (i = 0; i < 12; i++) out += e[i] * w[i];
     return out;
