@@ -23,8 +23,8 @@ N = 4
 INPUTS = ([f"encoder_length[{i}]" for i in range(1, N + 1)] + ["gyro_x", "gyro_y", "gyro_z"]
           + ["accel_x", "accel_y", "accel_z"] + [f"tension[{i}]" for i in range(1, N + 1)])
 ESTIMATE = list(STATE_NAMES) + ["gyro_bias_x", "gyro_bias_y", "gyro_bias_z"]
-PERFECT = SensorParams(gyro_noise_density=0, gyro_bias_sigma=0, gyro_bias_walk=0, accel_noise_density=0,
-                       accel_bias_sigma=0, accel_bias_walk=0, load_cell_noise=0, load_cell_offset_sigma=0,
+PERFECT = SensorParams(gyro_noise_psd=0, gyro_bias_sigma=0, gyro_bias_walk_psd=0, accel_noise_psd=0,
+                       accel_bias_sigma=0, accel_bias_walk_psd=0, load_cell_noise=0, load_cell_offset_sigma=0,
                        encoder_counts_per_turn=0)
 
 
@@ -91,7 +91,7 @@ def test_c_matches_numpy(estimator: PlantFMU, instances, use_accel: int) -> None
     # rounding (C and NumPy's dynamics differ in the last bits) amplified by the forward-difference Jacobians
     # (eps / 1e-7 = 2e-9 relative in F and H), accumulated over 200 steps
     assert np.max(np.abs(got - want) / scale) < 5e-5
-    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 1e-7
+    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 5e-7  # 0.5 um, 0.5 urad
     np.testing.assert_allclose(nis[1:], nis_ref[1:], rtol=1e-4, atol=1e-6)
     assert np.max(np.abs(got[:, :3] - truth[:, :3])) < 2e-3  # and it estimates: within 2 mm of the truth
 

@@ -87,8 +87,8 @@ def test_noise_free_readings_are_the_physics(sensors: PlantFMU, instances) -> No
     (computed independently from the rotation's derivative), the accelerometer R^T (p'' + g e_z); at rest g
     along the body's vertical."""
     states, tau = _motion(50)
-    zero = {k: 0.0 for k in ("gyro_noise_density", "gyro_bias_sigma", "gyro_bias_walk", "accel_noise_density",
-                             "accel_bias_sigma", "accel_bias_walk", "load_cell_noise", "load_cell_offset_sigma",
+    zero = {k: 0.0 for k in ("gyro_noise_psd", "gyro_bias_sigma", "gyro_bias_walk_psd", "accel_noise_psd",
+                             "accel_bias_sigma", "accel_bias_walk_psd", "load_cell_noise", "load_cell_offset_sigma",
                              "encoder_latency", "imu_latency", "load_cell_latency")}
     got = _run(instances(sensors), states, tau, zero)
     geom = preset()
@@ -111,22 +111,22 @@ def test_noise_free_readings_are_the_physics(sensors: PlantFMU, instances) -> No
 
 
 def test_noise_statistics(sensors: PlantFMU, instances) -> None:  # noqa: ANN001
-    """At rest, no bias: the per-sample standard deviations are density / sqrt(h) (gyro, accelerometer) and
+    """At rest, no bias: the per-sample standard deviations are sqrt(noise_psd / h) (gyro, accelerometer) and
     load_cell_noise, within the sampling error of 2000 samples (5 %)."""
     geom = preset()
     eq = require_equilibrium(geom, 1.0, 1.0, 1.0, 0.0)
     n = 2000
     states = np.tile(np.concatenate([eq.pose, np.zeros(6)]), (n + 1, 1))
     tau = np.tile(eq.tensions, (n, 1))
-    p = {"gyro_bias_sigma": 0.0, "gyro_bias_walk": 0.0, "accel_bias_sigma": 0.0, "accel_bias_walk": 0.0,
+    p = {"gyro_bias_sigma": 0.0, "gyro_bias_walk_psd": 0.0, "accel_bias_sigma": 0.0, "accel_bias_walk_psd": 0.0,
          "load_cell_offset_sigma": 0.0, "seed": 3.0}
     got = _run(instances(sensors), states, tau, p)[1:]
     d = SensorParams()
     _, f = true_imu(geom, states[0], tau[0])
-    assert np.all(np.abs(np.std(got[:, N:N + 3], axis=0) / (d.gyro_noise_density / math.sqrt(H)) - 1) < 0.05)
-    assert np.all(np.abs(np.std(got[:, N + 3:N + 6] - f, axis=0) / (d.accel_noise_density / math.sqrt(H)) - 1) < 0.05)
+    assert np.all(np.abs(np.std(got[:, N:N + 3], axis=0) / math.sqrt(d.gyro_noise_psd / H) - 1) < 0.05)
+    assert np.all(np.abs(np.std(got[:, N + 3:N + 6] - f, axis=0) / math.sqrt(d.accel_noise_psd / H) - 1) < 0.05)
     assert np.all(np.abs(np.std(got[:, N + 6:], axis=0) / d.load_cell_noise - 1) < 0.05)
-    assert np.all(np.abs(np.mean(got[:, N:N + 3], axis=0)) < 4 * d.gyro_noise_density / math.sqrt(H * n))
+    assert np.all(np.abs(np.mean(got[:, N:N + 3], axis=0)) < 4 * math.sqrt(d.gyro_noise_psd / H / n))
     # different seeds, different noise; the same seed, the same bits
     again = _run(instances(sensors), states[:11], tau[:10], p)[1:]
     np.testing.assert_array_equal(again, got[:10])
@@ -135,7 +135,7 @@ def test_noise_statistics(sensors: PlantFMU, instances) -> None:  # noqa: ANN001
 
 
 @pytest.mark.parametrize("name, value", [("seed", -1.0), ("seed", 0.5), ("encoder_latency", 21.0),
-                                         ("imu_latency", 1.5), ("drum_radius", 0.0), ("gyro_noise_density", -1e-3),
+                                         ("imu_latency", 1.5), ("drum_radius", 0.0), ("gyro_noise_psd", -1e-3),
                                          ("length_source", 2.0), ("mass", 0.0)])
 def test_refused_parameters(sensors: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(sensors)

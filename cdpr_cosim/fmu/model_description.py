@@ -20,6 +20,10 @@ UNITS: dict[str, dict[str, int]] = {
     "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
     "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "kg/m": {"kg": 1, "m": -1},
+    # variances and power spectral densities (the sensors' noise, the estimator's covariance)
+    "m2": {"m": 2}, "rad2": {"rad": 2}, "m2/s2": {"m": 2, "s": -2}, "rad2/s2": {"rad": 2, "s": -2},
+    "rad2/s": {"rad": 2, "s": -1}, "rad2/s3": {"rad": 2, "s": -3}, "m2/s3": {"m": 2, "s": -3},
+    "m2/s5": {"m": 2, "s": -5},
 }
 LOG_CATEGORIES = {
     "logEvents": "Informational messages: initialization, parameter summary",

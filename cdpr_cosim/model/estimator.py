@@ -44,10 +44,11 @@ class EstimatorParams:
     use_accel: int = 0
     tension_sigma: float = 1.0
     accel_process_sigma: float = 1e-4
-    gyro_bias_walk: float = 1e-5
+    gyro_bias_walk_psd: float = 1e-10
     sigma0_position: float = 1e-3
     sigma0_angle: float = 5e-3
-    sigma0_rate: float = 1e-2
+    sigma0_velocity: float = 1e-2
+    sigma0_angle_rate: float = 1e-2
     sigma0_gyro_bias: float = 1e-3
     encoder_latency: int = 1
     imu_latency: int = 2
@@ -101,7 +102,8 @@ class Ekf:
         X = sols[0].pose if self.fk_converged else start
         self.s = np.concatenate([X, np.zeros(9)])
         p = self.p
-        sig = np.array([p.sigma0_position] * 3 + [p.sigma0_angle] * 3 + [p.sigma0_rate] * 6 + [p.sigma0_gyro_bias] * 3)
+        sig = np.array([p.sigma0_position] * 3 + [p.sigma0_angle] * 3 + [p.sigma0_velocity] * 3
+                       + [p.sigma0_angle_rate] * 3 + [p.sigma0_gyro_bias] * 3)
         self.P = np.diag(sig ** 2)
         self.nis = 0.0
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=21)
@@ -132,7 +134,7 @@ class Ekf:
         Q[:6, :6] = Qa * h ** 3 / 3.0
         Q[:6, 6:12] = Q[6:12, :6] = Qa * h ** 2 / 2.0
         Q[6:12, 6:12] = Qa * h
-        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk ** 2 * h
+        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk_psd * h
         P = F @ self.P @ F.T + Q
         P = 0.5 * (P + P.T)
         z = np.concatenate([np.asarray(lengths, dtype=float), np.asarray(gyro, dtype=float)]

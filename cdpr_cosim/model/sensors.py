@@ -4,8 +4,8 @@ Measurements of the true state s = [X, Xd] (12,) [m, rad, m/s, rad/s] under the 
 
 * encoders: the cable lengths quantized to q = 2 pi drum_radius / encoder_counts_per_turn [m];
 * IMU at the centre of mass: gyro = R^T E(theta) theta_dot + b_g + n_g [rad/s], accel = R^T (p'' + g e_z) + b_a +
-  n_a [m/s^2] (p'' of the rigid-body model), n ~ N(0, density^2 / h) per sample, turn-on biases b(0) ~
-  N(0, bias_sigma^2), random walks b <- b + walk sqrt(h) N(0, 1);
+  n_a [m/s^2] (p'' of the rigid-body model), n ~ N(0, noise_psd / h) per sample, turn-on biases b(0) ~
+  N(0, bias_sigma^2), random walks b <- b + sqrt(bias_walk_psd h) N(0, 1);
 * load cells: max(tau, 0) + offset + N(0, load_cell_noise^2) [N];
 
 each read with a latency of whole samples. The random numbers are the FMU's: one splitmix64 stream seeded by
@@ -57,12 +57,12 @@ class SensorParams:
     drum_radius: float = 0.05
     encoder_counts_per_turn: float = 16384.0
     encoder_latency: int = 1
-    gyro_noise_density: float = 2.443e-4
+    gyro_noise_psd: float = 5.968e-8
     gyro_bias_sigma: float = 1e-3
-    gyro_bias_walk: float = 1e-5
-    accel_noise_density: float = 1.716e-3
+    gyro_bias_walk_psd: float = 1e-10
+    accel_noise_psd: float = 2.945e-6
     accel_bias_sigma: float = 0.02
-    accel_bias_walk: float = 1e-4
+    accel_bias_walk_psd: float = 1e-8
     imu_latency: int = 2
     load_cell_noise: float = 0.25
     load_cell_offset_sigma: float = 1.0
@@ -118,11 +118,11 @@ class Sensors:
         if noisy:
             rh = math.sqrt(h)
             for k in range(3):
-                self.gyro_bias[k] += self.p.gyro_bias_walk * rh * self.rng.normal()
-                self.accel_bias[k] += self.p.accel_bias_walk * rh * self.rng.normal()
+                self.gyro_bias[k] += math.sqrt(self.p.gyro_bias_walk_psd) * rh * self.rng.normal()
+                self.accel_bias[k] += math.sqrt(self.p.accel_bias_walk_psd) * rh * self.rng.normal()
             for k in range(3):
-                w[k] += self.p.gyro_noise_density / rh * self.rng.normal()
-                f[k] += self.p.accel_noise_density / rh * self.rng.normal()
+                w[k] += math.sqrt(self.p.gyro_noise_psd) / rh * self.rng.normal()
+                f[k] += math.sqrt(self.p.accel_noise_psd) / rh * self.rng.normal()
             for i in range(n):
                 cells[i] += self.p.load_cell_noise * self.rng.normal()
         self.history.append(np.concatenate([L, w + self.gyro_bias, f + self.accel_bias, cells + self.offset]))

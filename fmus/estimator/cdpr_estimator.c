@@ -8,7 +8,7 @@
  *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)),
  *   Q: the tension errors (tension_sigma per cable) as accelerations G = M^-1 J^T, plus accel_process_sigma on
  *      every coordinate: Qa = tension_sigma^2 G G^T + accel_process_sigma^2 I (6 x 6), integrated as a white
- *      acceleration over h (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk^2 h);
+ *      acceleration over h (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk_psd h);
  *   P <- F P F^T + Q.
  * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
  *   h(s) = [L(X), R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
@@ -207,7 +207,8 @@ static void initialize_estimate(ModelInstance *inst)
     for (k = 0; k < 3; k++) {
         sig[k] = v[VR_SIGMA0_POSITION];
         sig[3 + k] = v[VR_SIGMA0_ANGLE];
-        sig[6 + k] = sig[9 + k] = v[VR_SIGMA0_RATE];
+        sig[6 + k] = v[VR_SIGMA0_VELOCITY];
+        sig[9 + k] = v[VR_SIGMA0_ANGLE_RATE];
         sig[12 + k] = v[VR_SIGMA0_GYRO_BIAS];
     }
     memset(P, 0, NS * NS * sizeof *P);
@@ -227,17 +228,17 @@ ModelStatus model_initialize(ModelInstance *inst)
     double *v = inst->d.r;
     int k;
     static const char *const positive[] = {"encoder_sigma", "gyro_sigma", "accel_sigma", "sigma0_position",
-                                           "sigma0_angle", "sigma0_rate", "sigma0_gyro_bias", "nis_max",
+                                           "sigma0_angle", "sigma0_velocity", "sigma0_angle_rate", "sigma0_gyro_bias", "nis_max",
                                            "integrator_step"};
     const unsigned int positive_vr[] = {VR_ENCODER_SIGMA, VR_GYRO_SIGMA, VR_ACCEL_SIGMA, VR_SIGMA0_POSITION,
-                                        VR_SIGMA0_ANGLE, VR_SIGMA0_RATE, VR_SIGMA0_GYRO_BIAS, VR_NIS_MAX,
+                                        VR_SIGMA0_ANGLE, VR_SIGMA0_VELOCITY, VR_SIGMA0_ANGLE_RATE, VR_SIGMA0_GYRO_BIAS, VR_NIS_MAX,
                                         VR_INTEGRATOR_STEP};
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     for (k = 0; k < (int)(sizeof positive_vr / sizeof positive_vr[0]); k++)
         if (!fmu_check_parameter(inst, positive[k], v[positive_vr[k]], 0.0, 1)) return MODEL_ERROR;
     if (!fmu_check_parameter(inst, "tension_sigma", v[VR_TENSION_SIGMA], 0.0, 0) ||
         !fmu_check_parameter(inst, "accel_process_sigma", v[VR_ACCEL_PROCESS_SIGMA], 0.0, 0) ||
-        !fmu_check_parameter(inst, "gyro_bias_walk", v[VR_GYRO_BIAS_WALK], 0.0, 0))
+        !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0))
         return MODEL_ERROR;
     if (v[VR_USE_ACCEL] != 0.0 && v[VR_USE_ACCEL] != 1.0) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'use_accel' = %g must be 0 or 1", v[VR_USE_ACCEL]);
@@ -315,7 +316,7 @@ static int filter_step(ModelInstance *inst, double h)
             Q[6 + j][6 + k] = qa * h;
         }
     }
-    qb = v[VR_GYRO_BIAS_WALK] * v[VR_GYRO_BIAS_WALK] * h;
+    qb = v[VR_GYRO_BIAS_WALK_PSD] * h;
     for (k = 12; k < NS; k++) Q[k][k] = qb;
     /* P <- F P F^T + Q */
     for (i = 0; i < NS; i++)

@@ -8,8 +8,8 @@
  *       L_i = |a_i - p - R b_i| of the input pose (length_source 0) or the input cable_length[i] (1);
  *   gyro  = R^T E(theta) theta_dot + b_g + n_g,   accel = R^T (p'' + g e_z) + b_a + n_a,
  *       p'' from the rigid-body model (cdpr_forward_dynamics, the plant's own, under the applied tensions
- *       max(tension, 0)); n ~ N(0, density^2 / h) per sample; b(0) ~ N(0, bias_sigma^2) per axis, and
- *       b <- b + walk sqrt(h) N(0, 1) every sample;
+ *       max(tension, 0)); n ~ N(0, noise_psd / h) per sample; b(0) ~ N(0, bias_sigma^2) per axis, and
+ *       b <- b + sqrt(bias_walk_psd h) N(0, 1) every sample;
  *   load_cell[i] = max(tension_i, 0) + o_i + N(0, load_cell_noise^2), o_i ~ N(0, load_cell_offset_sigma^2).
  * Each group is read through a ring buffer of its latency (0..20 samples): its outputs are the sample that many
  * steps old (before that many steps have been taken: the first sample). The random numbers come from one
@@ -162,12 +162,12 @@ ModelStatus model_initialize(ModelInstance *inst)
     }
     if (!fmu_check_parameter(inst, "drum_radius", v[VR_DRUM_RADIUS], 0.0, 1) ||
         !fmu_check_parameter(inst, "encoder_counts_per_turn", v[VR_ENCODER_COUNTS_PER_TURN], 0.0, 0) ||
-        !fmu_check_parameter(inst, "gyro_noise_density", v[VR_GYRO_NOISE_DENSITY], 0.0, 0) ||
+        !fmu_check_parameter(inst, "gyro_noise_psd", v[VR_GYRO_NOISE_PSD], 0.0, 0) ||
         !fmu_check_parameter(inst, "gyro_bias_sigma", v[VR_GYRO_BIAS_SIGMA], 0.0, 0) ||
-        !fmu_check_parameter(inst, "gyro_bias_walk", v[VR_GYRO_BIAS_WALK], 0.0, 0) ||
-        !fmu_check_parameter(inst, "accel_noise_density", v[VR_ACCEL_NOISE_DENSITY], 0.0, 0) ||
+        !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0) ||
+        !fmu_check_parameter(inst, "accel_noise_psd", v[VR_ACCEL_NOISE_PSD], 0.0, 0) ||
         !fmu_check_parameter(inst, "accel_bias_sigma", v[VR_ACCEL_BIAS_SIGMA], 0.0, 0) ||
-        !fmu_check_parameter(inst, "accel_bias_walk", v[VR_ACCEL_BIAS_WALK], 0.0, 0) ||
+        !fmu_check_parameter(inst, "accel_bias_walk_psd", v[VR_ACCEL_BIAS_WALK_PSD], 0.0, 0) ||
         !fmu_check_parameter(inst, "load_cell_noise", v[VR_LOAD_CELL_NOISE], 0.0, 0) ||
         !fmu_check_parameter(inst, "load_cell_offset_sigma", v[VR_LOAD_CELL_OFFSET_SIGMA], 0.0, 0))
         return MODEL_ERROR;
@@ -202,12 +202,12 @@ static int sample(ModelInstance *inst, double h, int noisy)
     if (noisy) {
         double rh = sqrt(h);
         for (k = 0; k < 3; k++) {
-            d->scratch_r[1 + k] += v[VR_GYRO_BIAS_WALK] * rh * normal(&s);
-            d->scratch_r[4 + k] += v[VR_ACCEL_BIAS_WALK] * rh * normal(&s);
+            d->scratch_r[1 + k] += sqrt(v[VR_GYRO_BIAS_WALK_PSD]) * rh * normal(&s);
+            d->scratch_r[4 + k] += sqrt(v[VR_ACCEL_BIAS_WALK_PSD]) * rh * normal(&s);
         }
         for (k = 0; k < 3; k++) {
-            m[N + k] += v[VR_GYRO_NOISE_DENSITY] / rh * normal(&s);
-            m[N + 3 + k] += v[VR_ACCEL_NOISE_DENSITY] / rh * normal(&s);
+            m[N + k] += sqrt(v[VR_GYRO_NOISE_PSD]) / rh * normal(&s);
+            m[N + 3 + k] += sqrt(v[VR_ACCEL_NOISE_PSD]) / rh * normal(&s);
         }
         for (k = 0; k < N; k++) m[N + 6 + k] += v[VR_LOAD_CELL_NOISE] * normal(&s);
     }
