@@ -1,8 +1,8 @@
 """FMI 2.0 API misuse, for every FMU the project builds (plant, controller, trajectory, winch, drive,
 plant_elastic, sensors, estimator; the plant's own deeper suite is test_fmu_api_misuse.py): wrong call order,
 NULL component and arrays, n = 0, unknown value references, a parameter set after initialization, NaN and huge
-inputs, doStep with h <= 0 or a wrong time, reset and reuse, free without terminate, 200 instances, instances used from several
-threads.
+inputs, doStep with h <= 0 or a wrong time, reset and reuse, free without terminate, 200 instances, instances used
+from several threads.
 
 Every misuse is answered with fmi2Error and one error log line naming the function, never a crash; the
 instance keeps working and continues bit-identically to a twin that never saw the misuse.
