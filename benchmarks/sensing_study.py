@@ -36,12 +36,15 @@ def run_seeds(path: Path, seeds: range) -> dict:
 
     base = load_scenario(path)
     criteria = CensusCriteria()
-    good, pos_rms, ang_rms, within3, nees_rows, statuses = 0, [], [], [], [], []
+    good, pos_rms, ang_rms, within3, nees_rows, statuses, sways, finals = 0, [], [], [], [], [], [], []
     for seed in seeds:
         sc = dataclasses.replace(base, seed=seed)
         res = simulate(sc, stop_flag=_Never())
         row = census_row(res, sc, criteria)
         statuses.append(row["status"])
+        if row["status"] == "completed":
+            sways.append(row["hold_sway_deg"])
+            finals.append(row["final_position_error_m"])
         if row["outcome"] == "ends well" and not row["time_at_tension_limit_s"] > 0.0:
             good += 1
         if row["status"] != "completed" or "estimator.x" not in res.columns:
@@ -55,7 +58,9 @@ def run_seeds(path: Path, seeds: range) -> dict:
         within3.append(float(np.mean(np.all(np.abs(E) <= 3.0 * np.sqrt(V), axis=1))))
         nees_rows.append(np.asarray(res["estimator.nees"])[keep])
     out = {"scenario": str(path), "seeds": len(seeds), "first": seeds.start, "ends_well": good,
-           "failed": sum(s != "completed" for s in statuses)}
+           "failed": sum(s != "completed" for s in statuses),
+           "hold_sway_deg": (float(np.min(sways)), float(np.median(sways)), float(np.max(sways))) if sways else None,
+           "final_error_mm": (1e3 * float(np.median(finals)), 1e3 * float(np.max(finals))) if finals else None}
     if nees_rows:
         n = len(nees_rows)
         mean = np.mean(np.array(nees_rows), axis=0)
@@ -89,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{Path(path).name}: seeds {r['first']}..{r['first'] + r['seeds'] - 1}: {r['ends_well']} of "
               f"{r['seeds']} end well (final error <= 1 mm, residual sway over the last 5 s < 0.05 deg, no time at "
               f"a tension limit); {r['failed']} failed")
+        if r["hold_sway_deg"] is not None:
+            lo_s, med_s, hi_s = r["hold_sway_deg"]
+            print(f"  completed runs: residual sway over the last 5 s {lo_s:.4f} .. {hi_s:.4f} deg (median "
+                  f"{med_s:.4f}); final error median {r['final_error_mm'][0]:.4f} mm, "
+                  f"max {r['final_error_mm'][1]:.4f} mm")
         if "nees_mean" in r:
             lo, hi = r["nees_bounds"]
             print(f"  estimator: position error {r['pos_err_rms_mm']:.3f} mm rms, angles {r['ang_err_rms_deg']:.4f} "

@@ -92,3 +92,14 @@ def test_fk_verb(capsys: pytest.CaptureFixture[str]) -> None:
     assert "6 cables, got 2" in capsys.readouterr().err
     assert cli.main(["fk", ROBOTS[6]]) == 2
     assert cli.main(["fk", ROBOTS[6], "--lengths", *(["-1"] * 6)]) == 2
+
+
+def test_grid_table(capsys: pytest.CaptureFixture[str]) -> None:
+    """The error table: exact lengths give the poses back; coarser counts give larger errors, within half a count
+    times the pose's sensitivity (well under a millimetre at 1024 counts on a 0.05 m drum)."""
+    assert cli.main(["fk", ROBOTS[6], "--grid", "--counts-per-turn", "0", "16384", "1024", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    exact, fine, coarse = rows
+    assert exact["found"] == exact["poses"] > 10 and exact["pos_err_max_mm"] < 1e-6
+    assert 0.0 < fine["pos_err_rms_mm"] < coarse["pos_err_rms_mm"] < 1.0
+    assert cli.main(["fk", ROBOTS[6], "--grid", "--grid-size", "0"]) == 2

@@ -23,16 +23,16 @@ import numpy as np
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.scenario.validation import argument
 
-#: the grid's fractions of the anchors' box along x and y, and of the height below the lowest anchor along z
-GRID_XY = (0.3, 0.5, 0.7)
-GRID_Z = (0.35, 0.55, 0.75)
+#: the grid's span as fractions of the anchors' box along x and y, and of the height below the lowest anchor along z
+GRID_XY = (0.3, 0.7)
+GRID_Z = (0.35, 0.75)
 #: the orientations of the grid's poses of a robot with 6 cables or more [rad] (fewer: set by the statics)
 GRID_ANGLES = ((0.0, 0.0, 0.0), (0.05, -0.05, 0.1))
 
 
-def grid_poses(geom) -> list[np.ndarray]:  # noqa: ANN001 (a Geometry)
-    """The workspace poses of the error table (6,) each [m, rad]: positions on a 3 x 3 x 3 grid inside the anchors'
-    box below the lowest anchor; for n < 6 the static equilibrium there (gamma = 0 where the set point gives it),
+def grid_poses(geom, size: int = 3) -> list[np.ndarray]:  # noqa: ANN001 (a Geometry)
+    """The workspace poses of the error table (6,) each [m, rad]: positions on a size^3 grid inside the anchors'
+    box below the lowest anchor (:data:`GRID_XY`, :data:`GRID_Z`); for n < 6 the static equilibrium there (gamma = 0 where the set point gives it),
     for n >= 6 the orientations :data:`GRID_ANGLES`; only poses with a feasible static equilibrium."""
     from cdpr_cosim.model.equilibrium_n import equilibrium_at, setpoint_indices
 
@@ -40,9 +40,11 @@ def grid_poses(geom) -> list[np.ndarray]:  # noqa: ANN001 (a Geometry)
     lo, hi = geom.anchors.min(axis=0), geom.anchors.max(axis=0)
     top = min(float(lo[2]), float(geom.room[2]))
     out = []
-    for fx in GRID_XY:
-        for fy in GRID_XY:
-            for fz in GRID_Z:
+    fxy = np.linspace(*GRID_XY, size)
+    fzs = np.linspace(*GRID_Z, size)
+    for fx in fxy:
+        for fy in fxy:
+            for fz in fzs:
                 p = [lo[0] + fx * (hi[0] - lo[0]), lo[1] + fy * (hi[1] - lo[1]), fz * top]
                 if n < 6:
                     given = setpoint_indices(n)
@@ -97,7 +99,7 @@ def _grid(args: argparse.Namespace, robot) -> int:  # noqa: ANN001 (a Robot)
     from cdpr_cosim.model.forward_kinematics import encoder_quantum, forward_kinematics, quantize
 
     geom = robot.geometry
-    poses = grid_poses(geom)
+    poses = grid_poses(geom, args.grid_size)
     if not poses:
         raise UserError(f"{args.robot}: no grid pose has a feasible static equilibrium")
     rows = []
@@ -145,6 +147,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--counts-per-turn", nargs="+", type=argument(nonneg=True), default=[0.0, 16384.0, 4096.0, 1024.0],
                    metavar="N", help="--grid: encoder resolutions [counts per drum turn] (0: exact lengths; "
                    "default 0 16384 4096 1024)")
+    p.add_argument("--grid-size", type=argument(int, positive=True, high=9), default=3, metavar="N",
+                   help="--grid: N x N x N positions (default 3)")
     p.add_argument("--drum-radius", type=argument(positive=True), default=0.05, metavar="R",
                    help="--grid: drum radius [m] (default 0.05, the winch model's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
