@@ -33,8 +33,9 @@ GRID_ANGLES = ((0.0, 0.0, 0.0), (0.05, -0.05, 0.1))
 def grid_poses(geom, size: int = 3) -> list[np.ndarray]:  # noqa: ANN001 (a Geometry)
     """The workspace poses of the error table (6,) each [m, rad]: positions on a size^3 grid inside the anchors'
     box below the lowest anchor (:data:`GRID_XY`, :data:`GRID_Z`); for n < 6 the static equilibrium there (gamma =
-    0 where the set point gives it),
-    for n >= 6 the orientations :data:`GRID_ANGLES`; only poses with a feasible static equilibrium."""
+    0 where the set point gives it), except where its tensions are not unique (the level platform at the room's
+    centre: the statics cannot tell its pose from the lengths); for n >= 6 the orientations :data:`GRID_ANGLES`;
+    only poses with a feasible static equilibrium."""
     from cdpr_cosim.model.equilibrium_n import equilibrium_at, setpoint_indices
 
     n = geom.ncables
