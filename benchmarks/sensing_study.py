@@ -76,6 +76,39 @@ def run_seeds(path: Path, seeds: range) -> dict:
     return out
 
 
+def plot_errors(path: Path, seed: int, out: Path) -> None:
+    """The estimator's errors against the truth over one run of ``path`` with ``seed``, and its +-3 sigma bounds:
+    position x, angles alpha and gamma, rate dalpha; written to ``out`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    sc = dataclasses.replace(load_scenario(path), seed=seed)
+    res = simulate(sc, stop_flag=_Never())
+    t = np.asarray(res.time)
+    panels = (("x", 1e3, "mm"), ("alpha", math.degrees(1.0), "deg"), ("gamma", math.degrees(1.0), "deg"),
+              ("dalpha", math.degrees(1.0), "deg/s"))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 8), sharex=True)
+    for ax, (name, scale, unit) in zip(axes, panels, strict=True):
+        e = (np.asarray(res[f"estimator.{name}"]) - np.asarray(res[f"plant.{name}"])) * scale
+        s3 = 3.0 * np.sqrt(np.asarray(res[f"estimator.var_{name}"])) * scale
+        ax.fill_between(t, -s3, s3, color="0.85", label="+-3 sigma (the filter's)")
+        ax.plot(t, e, lw=0.5, color="C0", label="estimate - truth")
+        ax.set_ylabel(f"{name} [{unit}]")
+        inside = float(np.mean(np.abs(e[t >= 1.0]) <= s3[t >= 1.0]))
+        ax.set_title(f"{name}: error within 3 sigma in {100 * inside:.1f} % of the rows after 1 s", fontsize=9)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{path.name}, seed {seed}: the estimator against the plant's true state", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 class _Never:
     """A stop flag that is never set and installs no signal handler."""
 
@@ -88,7 +121,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenarios", nargs="*", default=[str(ROOT / "scenarios" / "sensed_damped.toml")])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--first", type=int, default=0)
+    p.add_argument("--plot", metavar="PNG", help="instead: plot the estimator's errors of seed --first of the first "
+                   "scenario with their 3-sigma bounds into PNG")
     args = p.parse_args(argv)
+    if args.plot:
+        plot_errors(Path(args.scenarios[0]), args.first, Path(args.plot))
+        print(f"wrote {args.plot}")
+        return 0
     for path in args.scenarios:
         r = run_seeds(Path(path), range(args.first, args.first + args.seeds))
         print(f"{Path(path).name}: seeds {r['first']}..{r['first'] + r['seeds'] - 1}: {r['ends_well']} of "
