@@ -21,7 +21,7 @@ export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
 # NAME, or NAME:ROBOT for the plant generated for a robot file's n cables (-DCDPR_NCABLES=n)
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
-            cdpr_plant_elastic:robots/cogiro_catenary.toml; do
+            cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator; do
     name="${item%%:*}"
     dir="$work/${item//[:\/.]/_}"
     defines="$(PYTHONPATH=. "$PYTHON" - "$item" "$dir" <<'PY'
