@@ -78,9 +78,19 @@ class ExchangeMap:
         """12 (Gauss-Seidel) or 16 (Jacobi: the held command is a state)."""
         return 12 if self.algorithm == "gauss-seidel" else 16
 
-    def command(self, s: Sequence[float]) -> tuple[np.ndarray, bool, bool]:
-        """(tau (4,) [N], saturated, singular) of the control law at the plant state s (12,)."""
-        tau, _, sat, sing = self.controller(list(s), self.pos, self.vel, self.acc)
+    @property
+    def held_input(self) -> bool:
+        """The control law also reads the command held over the step (the Jacobi sampled design)."""
+        return bool(getattr(self.controller, "delayed", False))
+
+    def command(self, s: Sequence[float], held: Sequence[float] | None = None) -> tuple[np.ndarray, bool, bool]:
+        """(tau (4,) [N], saturated, singular) of the control law at the plant state s (12,); for a law with a
+        :attr:`held_input`, ``held`` (4,) [N] is the command held over the step (None: the command that
+        holds itself at s, the rest value)."""
+        if self.held_input:
+            tau, _, sat, sing = self.controller(list(s), self.pos, self.vel, self.acc, held)
+        else:
+            tau, _, sat, sing = self.controller(list(s), self.pos, self.vel, self.acc)
         return tau, bool(sat), bool(sing)
 
     def plant(self, s: Sequence[float], u: Sequence[float]) -> list[float]:
@@ -97,7 +107,7 @@ class ExchangeMap:
         if self.algorithm == "gauss-seidel":
             return np.array(self.plant(z, self.command(z)[0]))
         s, u = z[:12], z[12:]
-        return np.concatenate((self.plant(s, u), self.command(s)[0]))
+        return np.concatenate((self.plant(s, u), self.command(s, u if self.held_input else None)[0]))
 
 
 def _substeps(step: float, integrator_step: float) -> int:
@@ -123,26 +133,38 @@ class HeldSwayDamping:
     """The sway-damping law (``[controller] law = "sway-damping"``) while the reference holds at ``pos``: its
     schedule (gains, set point) computed once at ``pos``, as the controller FMU computes it when the reference
     comes to rest there (from the static equilibrium's tilt of the controller's model), then a fixed state
-    feedback. Called like :class:`~cdpr_cosim.model.control_law.FusedController`."""
+    feedback. Called like :class:`~cdpr_cosim.model.control_law.FusedController`; with the Jacobi sampled
+    design (``settings``, :attr:`delayed`) also with the command held over the step."""
 
-    def __init__(self, geometry: Geometry, pos: Sequence[float], tension_min: float, tension_max: float) -> None:
+    def __init__(self, geometry: Geometry, pos: Sequence[float], tension_min: float, tension_max: float,
+                 settings: object | None = None) -> None:
         from cdpr_cosim.model.sway_damping import SwayDampingLaw
 
-        self.law = SwayDampingLaw(geometry, None, tension_min, tension_max)
+        self.law = SwayDampingLaw(geometry, settings, tension_min, tension_max)  # type: ignore[arg-type]
+        self.delayed = self.law.settings.delayed
         eq = require_equilibrium(geometry, *[float(v) for v in pos])
         self.law.start([*eq.pose.tolist(), *([0.0] * 6)], pos)
 
     def __call__(self, s: Sequence[float], pos: Sequence[float], vel: Sequence[float],
-                 acc: Sequence[float]) -> tuple[np.ndarray, float, bool, bool]:
-        return self.law.output(s, pos, vel, acc)
+                 acc: Sequence[float], held: Sequence[float] | None = None) -> tuple[np.ndarray, float, bool, bool]:
+        if not self.delayed:
+            return self.law.output(s, pos, vel, acc)
+        if held is None:  # the command u that holds itself: u = c - K_u (u - tau_ff), affine in u
+            c, _, _ = self.law.unclipped(s, pos, vel, acc)
+            ff = self.law.unclipped(s, pos, vel, acc, c)[0] - c  # = -K_u (c - tau_ff)
+            Ku = self.law.schedule.held_gain
+            held = c + np.linalg.solve(np.eye(4) + Ku, ff)  # u - c = -K_u (u - c) - K_u (c - tau_ff)
+        return self.law.output(s, pos, vel, acc, held)
 
 
 def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], vel: Sequence[float] = (0.0,) * 4,
-             acc: Sequence[float] = (0.0,) * 4) -> ExchangeMap:
+             acc: Sequence[float] = (0.0,) * 4, design_step: float | None = None) -> ExchangeMap:
     """The :class:`ExchangeMap` of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm``,
     the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits,
-    control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`)."""
-    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
+    control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`; a sampled
+    design (``[controller] design``) is made for ``algorithm`` and ``design_step`` [s], default H: the run
+    steps at the step it is designed for)."""
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry, sway_settings
 
     if algorithm not in ALGORITHMS:
         raise StabilityError(f"--algorithm: unknown coupling order {algorithm!r} (valid: {', '.join(ALGORITHMS)})")
@@ -152,7 +174,8 @@ def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], ve
                                sc.max_condition_number)
     else:
         try:
-            ctrl = HeldSwayDamping(controller_geometry(sc), pos, sc.tension_min, sc.tension_max)
+            ctrl = HeldSwayDamping(controller_geometry(sc), pos, sc.tension_min, sc.tension_max,
+                                   sway_settings(sc, H if design_step is None else design_step, algorithm))
         except ValueError as exc:  # ScheduleError, EquilibriumError
             raise StabilityError(f"the {sc.law} law has no gains at the reference {_fmt(np.asarray(pos))}: "
                                  f"{exc}") from None

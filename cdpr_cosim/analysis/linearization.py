@@ -48,6 +48,9 @@ class LoopDerivatives:
     B: np.ndarray
     K: np.ndarray
     integrator_step: float
+    #: (4, 4) d kappa / d u_held of a law that reads the command held over the step (the Jacobi sampled design
+    #: of the sway-damping law); None: the law reads the state only
+    K_held: np.ndarray | None = None
 
     def jacobian(self, step: float, algorithm: str) -> np.ndarray:
         """(12, 12) (Gauss-Seidel) or (16, 16) (Jacobi) Jacobian of the exchange step H = ``step`` [s]."""
@@ -63,7 +66,7 @@ class LoopDerivatives:
             Phi, Gam = P @ Phi, P @ Gam + G1
         if algorithm == "gauss-seidel":
             return Phi + Gam @ self.K
-        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4))]])
+        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4)) if self.K_held is None else self.K_held]])
 
 
 def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
@@ -75,6 +78,7 @@ def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
     s0 = np.asarray(z, dtype=float)[:12]
     u0 = np.asarray(emap.command(s0.tolist())[0], dtype=float)
     u0c = np.maximum(u0, 0.0)
+    held = u0.tolist() if emap.held_input else None
 
     def f(s: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.array(emap.rhs(s.tolist(), np.maximum(u, 0.0).tolist()))
@@ -84,9 +88,15 @@ def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
         e = np.zeros(12)
         e[j] = delta
         A[:, j] = (f(s0 + e, u0c) - f(s0 - e, u0c)) / (2.0 * delta)
-        K[:, j] = (emap.command((s0 + e).tolist())[0] - emap.command((s0 - e).tolist())[0]) / (2.0 * delta)
+        K[:, j] = (emap.command((s0 + e).tolist(), held)[0] - emap.command((s0 - e).tolist(), held)[0]) / (2.0 * delta)
+    K_held = None
+    if held is not None:
+        K_held = np.empty((4, 4))
     for j in range(4):
         e = np.zeros(4)
         e[j] = delta * max(1.0, abs(u0[j]))
         B[:, j] = (f(s0, u0 + e) - f(s0, u0 - e)) / (2.0 * e[j])
-    return LoopDerivatives(A, B, K, float(integrator_step))
+        if K_held is not None:
+            K_held[:, j] = (emap.command(s0.tolist(), (u0 + e).tolist())[0]
+                            - emap.command(s0.tolist(), (u0 - e).tolist())[0]) / (2.0 * e[j])
+    return LoopDerivatives(A, B, K, float(integrator_step), K_held)

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -53,6 +53,8 @@ from .geometry import Geometry
 from .sway_identify import IdentifySettings, ModelIdentifier, corrected_geometry
 
 __all__ = [
+    "DESIGNS",
+    "DESIGN_COUPLINGS",
     "LAWS",
     "LAW_CODES",
     "MAX_TILT_JUMP",
@@ -64,6 +66,7 @@ __all__ = [
     "equilibrium",
     "feedforward",
     "lqr_gain",
+    "lqr_gain_sampled",
     "plant_linearization",
     "reference_state",
     "tilt_gradient",
@@ -73,6 +76,10 @@ __all__ = [
 LAWS = ("paper", "sway-damping")
 #: scenario name -> value of the FMU parameter ``law``
 LAW_CODES = {name: float(code) for code, name in enumerate(LAWS)}
+#: the designs of the sway-damping law's gains (``[controller] design``); the FMU parameter ``design`` is the index
+DESIGNS = ("continuous", "sampled")
+#: the couplings a sampled design is made for; the FMU parameter ``design_coupling`` is the index
+DESIGN_COUPLINGS = ("gauss-seidel", "jacobi")
 
 _NEWTON_ITERATIONS = 50
 _NEWTON_TILT_STEP = 0.1  # largest Newton step of alpha, beta [rad]
@@ -104,6 +111,11 @@ class SwayDampingSettings:
         decay: sigma [1/s] >= 0, every closed-loop eigenvalue of the design has real part < -sigma.
         schedule_distance [m], schedule_angle [rad]: how far the reference moves before the gains are
             recomputed (see the module docstring).
+        design: ``"continuous"`` (the continuous-time LQR, :func:`lqr_gain`) or ``"sampled"`` (the discrete LQR
+            of the loop sampled at ``design_step``, :func:`lqr_gain_sampled`).
+        design_step: the exchange step H [s] of the sampled design (> 0 with design = "sampled", else unused).
+        design_coupling: ``"gauss-seidel"`` (zero-order hold) or ``"jacobi"`` (the one-step delay of the command
+            as a state of the design; the law then holds its last command, see :class:`SwayDampingLaw`).
     """
 
     position_scale: float = 3e-4
@@ -117,9 +129,23 @@ class SwayDampingSettings:
     decay: float = 0.3
     schedule_distance: float = 0.01
     schedule_angle: float = 0.01
+    design: str = "continuous"
+    design_step: float = 0.0
+    design_coupling: str = "gauss-seidel"
 
     def __post_init__(self) -> None:
+        if self.design not in DESIGNS:
+            raise ValueError(f"sway-damping setting design must be one of {', '.join(DESIGNS)}, got {self.design!r}")
+        if self.design_coupling not in DESIGN_COUPLINGS:
+            raise ValueError(f"sway-damping setting design_coupling must be one of {', '.join(DESIGN_COUPLINGS)}, "
+                             f"got {self.design_coupling!r}")
+        step = float(self.design_step)
+        if self.design == "sampled" and not (0.0 < step <= 10.0):
+            raise ValueError(f"sway-damping setting design_step must be in (0, 10] s for the sampled design, "
+                             f"got {step}")
         for f in fields(self):
+            if f.name.startswith("design"):
+                continue
             value = float(getattr(self, f.name))
             nonneg = f.name in ("decay", "internal_penalty")
             if not ((value >= 0.0 if nonneg else value > 0.0) and math.isfinite(value)):
@@ -137,9 +163,19 @@ class SwayDampingSettings:
         """The controller FMU's parameters for these settings (``law`` = 1 included)."""
         out = {"law": LAW_CODES["sway-damping"]}
         for f in fields(self):
+            if f.name.startswith("design"):
+                continue
             name = f.name if f.name.startswith("schedule_") else f"lqr_{f.name}"
             out[name] = float(getattr(self, f.name))
+        if self.design != "continuous":  # the continuous design's parameters stay the FMU's defaults
+            out.update(design=float(DESIGNS.index(self.design)), design_step=float(self.design_step),
+                       design_coupling=float(DESIGN_COUPLINGS.index(self.design_coupling)))
         return out
+
+    @property
+    def delayed(self) -> bool:
+        """The sampled design of the Jacobi coupling (the held command is a state of the design)."""
+        return self.design == "sampled" and self.design_coupling == "jacobi"
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,6 +189,8 @@ class Schedule:
         gradient: (2, 4) d(alpha, beta) / d(x, y, z, gamma) along the equilibria [rad/m, 1].
         gain: (4, 12) the LQR gain K [N per unit of state].
         plant_a, plant_b: (12, 12), (12, 4) the plant's linearization there (tension inputs).
+        held_gain: (4, 4) K_u, the gain on the held command's deviation from the feedforward [-] (the sampled
+            design of the Jacobi coupling; zeros otherwise).
     """
 
     point: np.ndarray
@@ -162,6 +200,7 @@ class Schedule:
     gain: np.ndarray
     plant_a: np.ndarray
     plant_b: np.ndarray
+    held_gain: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)))
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:
@@ -288,6 +327,59 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, settings: SwayDampingSettings) -> np.
     return ts * (L @ (Bs.T @ Xs)) / T[None, :]
 
 
+def _scaled_input(B: np.ndarray, settings: SwayDampingSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(L (4, 4), L^-1) of :func:`lqr_gain`: dtau = tension_scale L u~."""
+    _, V = np.linalg.eigh(B[6:].T @ B[6:])
+    d = np.ones(4)
+    d[0] += settings.internal_penalty
+    return V / np.sqrt(d)[None, :], np.sqrt(d)[:, None] * V.T
+
+
+def lqr_gain_sampled(A: np.ndarray, B: np.ndarray, settings: SwayDampingSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(K (4, 12), K_u (4, 4)): the sampled design for the exchange step H = ``settings.design_step`` [s].
+
+    On the scaled plant of :func:`lqr_gain` (x = T x~, dtau = tension_scale L u~; no decay shift):
+    [Phi Gam] = the first 12 rows of expm([[A~ B~], [0 0]] H) (zero-order hold). Gauss-Seidel:
+    x_k+1 = Phi x_k + Gam u_k. Jacobi (``design_coupling``): z = [x; u_h] (u_h the command held over the step,
+    computed one step earlier), z_k+1 = [[Phi Gam], [0 0]] z_k + [0; I] u_k. Cost sum_k H (|x_k|^2 + |u_k|^2)
+    (the continuous cost's integrand, scaled, times H: its rectangle rule; the held command is not weighted
+    again); the decay sigma by designing on e^(sigma H) (Phi_a, Gam_a), so that every eigenvalue mu of the
+    design's closed loop has |mu| < e^(-sigma H). Solved by :func:`scipy.linalg.solve_discrete_are`, gain
+    K~ = (H I + Gam_a^T X Gam_a)^-1 Gam_a^T X Phi_a, then K = tension_scale L K~_x T^-1, K_u = L K~_u L^-1
+    (zeros for Gauss-Seidel). As H -> 0, K tends to :func:`lqr_gain`'s. Raises :class:`ScheduleError`."""
+    import scipy.linalg
+
+    H = float(settings.design_step)
+    T = settings.state_scales
+    ts = settings.tension_scale
+    L, Li = _scaled_input(B, settings)
+    M = np.zeros((16, 16))
+    M[:12, :12] = A * T[None, :] / T[:, None]
+    M[:12, 12:] = (B @ L) * ts / T[:, None]
+    E = scipy.linalg.expm(M * H)
+    alpha = math.exp(settings.decay * H)
+    if settings.delayed:
+        Ad = np.zeros((16, 16))
+        Ad[:12] = alpha * E[:12]
+        Bd = np.zeros((16, 4))
+        Bd[12:] = alpha * np.eye(4)
+        Q = np.zeros((16, 16))
+        Q[:12, :12] = H * np.eye(12)
+    else:
+        Ad, Bd, Q = alpha * E[:12, :12], alpha * E[:12, 12:], H * np.eye(12)
+    R = H * np.eye(4)
+    try:
+        X = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ScheduleError(f"the sampled LQR has no stabilizing solution: {exc}") from None
+    if not np.all(np.isfinite(X)):
+        raise ScheduleError("the sampled LQR has no stabilizing solution")
+    Kt = np.linalg.solve(R + Bd.T @ X @ Bd, Bd.T @ X @ Ad)
+    K = ts * (L @ Kt[:, :12]) / T[None, :]
+    Ku = L @ Kt[:, 12:] @ Li if settings.delayed else np.zeros((4, 4))
+    return K, Ku
+
+
 def compute_schedule(geom: Geometry, point: ArrayLike, guess: ArrayLike, settings: SwayDampingSettings) -> Schedule:
     """The law's :class:`Schedule` at the set point ``point`` (x, y, z, gamma), its equilibrium found from the
     tilt ``guess`` (alpha, beta). Raises :class:`ScheduleError`."""
@@ -299,8 +391,12 @@ def compute_schedule(geom: Geometry, point: ArrayLike, guess: ArrayLike, setting
         A, B = plant_linearization(geom, X, tension)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise ScheduleError(f"the model is undefined at the set point {p.tolist()}: {exc}") from None
-    K = lqr_gain(A, B, settings)
-    return Schedule(point=p.copy(), tilt=tilt, tension=tension, gradient=G, gain=K, plant_a=A, plant_b=B)
+    if settings.design == "sampled":
+        K, Ku = lqr_gain_sampled(A, B, settings)
+    else:
+        K, Ku = lqr_gain(A, B, settings), np.zeros((4, 4))
+    return Schedule(point=p.copy(), tilt=tilt, tension=tension, gradient=G, gain=K, plant_a=A, plant_b=B,
+                    held_gain=Ku)
 
 
 def reference_state(schedule: Schedule, pos: ArrayLike, vel: ArrayLike) -> np.ndarray:
@@ -374,6 +470,10 @@ class SwayDampingLaw:
             self.identifier = ModelIdentifier(geom, identify)
         self.step = step
         self._calls = 0
+        #: the Jacobi sampled design's held command (its last output; None before the first call)
+        self._held: np.ndarray | None = None
+        if identify is not None and identify.enabled and self.settings.delayed:
+            raise ValueError("identification needs the Gauss-Seidel design (the Jacobi design's delay breaks it)")
 
     def start(self, s: ArrayLike, pos: ArrayLike) -> None:
         """Initialization: the schedule at the reference ``pos`` from the measured tilt s[3:5]."""
@@ -405,10 +505,20 @@ class SwayDampingLaw:
             self.schedule = new
             self.count += 1
 
-    def output(self, s: ArrayLike, pos: ArrayLike, vel: ArrayLike, acc: ArrayLike) -> tuple[np.ndarray, float, bool,
-                                                                                                  bool]:
+    def output(self, s: ArrayLike, pos: ArrayLike, vel: ArrayLike, acc: ArrayLike,
+               held: ArrayLike | None = None) -> tuple[np.ndarray, float, bool, bool]:
         """Tensions at a communication point: (tau (4,) [N] clipped to the limits, condition number of the
-        decoupling matrix at s_ref (a diagnostic, capped at 1e16), saturated, singular)."""
+        decoupling matrix at s_ref (a diagnostic, capped at 1e16), saturated, singular). ``held`` (4,) [N]: the
+        command the plant holds over the current step, for the Jacobi sampled design (minus K_u (held -
+        tau_ff) is added; None: nothing)."""
+        tau, cond, singular = self.unclipped(s, pos, vel, acc, held)
+        clipped = bool(np.any(~(tau >= self.tension_min)) or np.any(tau > self.tension_max))
+        tau = np.where(tau >= self.tension_min, np.minimum(tau, self.tension_max), self.tension_min)
+        return tau, cond, singular or clipped, singular
+
+    def unclipped(self, s: ArrayLike, pos: ArrayLike, vel: ArrayLike, acc: ArrayLike,
+                  held: ArrayLike | None = None) -> tuple[np.ndarray, float, bool]:
+        """(tau (4,) [N] before the limits, condition number, singular) of :meth:`output`."""
         assert self.schedule is not None, "start() first"
         sc = self.schedule
         s = np.asarray(s, dtype=float)
@@ -418,9 +528,9 @@ class SwayDampingLaw:
         if tau_ff is None:
             tau_ff = sc.tension.copy()
         tau = tau_ff - sc.gain @ (s - s_ref)
-        clipped = bool(np.any(~(tau >= self.tension_min)) or np.any(tau > self.tension_max))
-        tau = np.where(tau >= self.tension_min, np.minimum(tau, self.tension_max), self.tension_min)
-        return tau, cond, singular or clipped, singular
+        if held is not None:
+            tau = tau - sc.held_gain @ (np.asarray(held, dtype=float) - tau_ff)
+        return tau, cond, singular
 
     def refit(self, t: float, pos: ArrayLike) -> None:
         """Identification due at t [s]: fit the model to the samples so far and, when the fit is admissible and
@@ -452,7 +562,11 @@ class SwayDampingLaw:
             self.start(s, pos)
         else:
             self.advance(pos, vel)
-        out = self.output(s, pos, vel, acc)
+        if self.settings.delayed:  # the Jacobi design: the command held over this step is the previous output
+            out = self.output(s, pos, vel, acc, self._held)
+            self._held = out[0].copy()
+        else:
+            out = self.output(s, pos, vel, acc)
         if ident is not None:
             ident.commanded(np.asarray(s, dtype=float), out[0])
         return out

@@ -21,7 +21,7 @@ from typing import Any
 from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
-from cdpr_cosim.model.sway_damping import LAWS
+from cdpr_cosim.model.sway_damping import DESIGNS, LAWS
 from cdpr_cosim.scenario.bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
@@ -193,9 +193,13 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
-    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify"),
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify", "design"),
           where("controller"))
     sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
+    sc.design = _string(ctrl.get("design", sc.design), where("controller.design"), DESIGNS)
+    if sc.design != "continuous" and sc.law != "sway-damping":
+        raise ScenarioError(f"{where('controller.design')}: \"{sc.design}\" is a design of law = \"sway-damping\", "
+                            f"not of \"{sc.law}\"")
     if "identify" in ctrl:
         sc.identify = parse_identify(ctrl["identify"], where("controller.identify"))
         if sc.identify.enabled and sc.law != "sway-damping":
@@ -447,6 +451,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
         "controller": {"poles": {k: list(v) for k, v in sc.poles.items()}, "tension_min": sc.tension_min,
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
                        "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {}),
+                       **({"design": sc.design} if sc.design != "continuous" else {}),
                        **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {})},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},

@@ -85,6 +85,8 @@ class Scenario:
     max_condition_number: float = 1e6
     controller_model: dict[str, float] = field(default_factory=dict)
     law: str = "paper"
+    #: the sway-damping law's design: "continuous" or "sampled" (for the run's step and coupling)
+    design: str = "continuous"
     identify: IdentifySettings = field(default_factory=IdentifySettings)
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)

@@ -30,7 +30,7 @@ from cdpr_cosim.fmu.catalog import FMU_NAMES, SOURCE_DIRS
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
 from cdpr_cosim.model.geometry import Geometry
-from cdpr_cosim.model.sway_damping import LAW_CODES
+from cdpr_cosim.model.sway_damping import LAW_CODES, SwayDampingSettings
 from cdpr_cosim.scenario.coupling import component_rates, extrapolation_orders
 from cdpr_cosim.scenario.parse import noise_seeds
 from cdpr_cosim.scenario.robot import base_geometry
@@ -40,7 +40,8 @@ from cdpr_cosim.system.description import Instance, Link, NoiseSource, SystemDes
 from cdpr_cosim.system.drivetrain import ELASTIC_PLANT, drivetrain_instances, elastic_plant_parameters
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
-           "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "trajectory_extras"]
+           "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "sway_settings",
+           "trajectory_extras"]
 
 #: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
 DEFAULT_ORDER = ["plant", "trajectory", "controller"]
@@ -161,6 +162,9 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
             controller[f"pole1_{out}"], controller[f"pole2_{out}"] = sc.poles["gamma"]
     if sc.law != "paper":
         controller["law"] = LAW_CODES[sc.law]
+    if sc.design != "continuous":
+        controller.update({k: v for k, v in sway_settings(sc).fmu_parameters().items()
+                           if k.startswith("design")})
     if sc.identify.enabled:
         controller.update({"identify_count": float(sc.identify.count), "identify_start": sc.identify.start,
                            "identify_interval": sc.identify.interval, "identify_every": float(sc.identify.every)})
@@ -171,6 +175,16 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
     trajectory.update({"t_start": sc.t_start, "duration": sc.duration})
     trajectory.update(trajectory_extras(sc))
     return {"plant": plant, "controller": controller, "trajectory": trajectory}
+
+
+def sway_settings(sc: Scenario, step: float | None = None, algorithm: str | None = None) -> SwayDampingSettings:
+    """The sway-damping law's settings of a scenario: the FMU's default weights, and ``[controller] design``;
+    a sampled design is made for the exchange step ``step`` [s] and coupling ``algorithm`` (default the
+    scenario's own, ``run.step`` and ``run.algorithm``)."""
+    if sc.design == "continuous":
+        return SwayDampingSettings()
+    return SwayDampingSettings(design=sc.design, design_step=float(sc.step if step is None else step),
+                               design_coupling=sc.algorithm if algorithm is None else algorithm)
 
 
 def trajectory_extras(sc: Scenario) -> dict[str, float]:

@@ -35,6 +35,7 @@ static const unsigned int WEIGHT_VRS[9] = {VR_LQR_POSITION_SCALE, VR_LQR_YAW_SCA
  * scratch_i[SCRATCH_STEPS]: the communication points whose command the identification has seen */
 #define SCRATCH_FAILING 0
 #define SCRATCH_STEPS 1
+#define SCRATCH_STEP_WARNED 2 /* 1 once a doStep of a length other than design_step has been logged */
 
 /* the identified correction theta, in the order of sway_identify.h */
 static const unsigned int THETA_VRS[SWAY_ID_NTHETA] = {
@@ -85,7 +86,13 @@ static void weights_of(const double *r, SwayWeights *w)
     w->tension_scale = r[VR_LQR_TENSION_SCALE];
     w->internal_penalty = r[VR_LQR_INTERNAL_PENALTY];
     w->decay = r[VR_LQR_DECAY];
+    w->design_step = r[VR_DESIGN] == 1.0 ? r[VR_DESIGN_STEP] : 0.0;
+    w->delayed = r[VR_DESIGN] == 1.0 && r[VR_DESIGN_COUPLING] == 1.0;
 }
+
+/* 1 for the sampled design of the Jacobi coupling: the outputs at t_k are the command computed in the doStep
+ * from t_k-1 (from the inputs of that step and the command held over it), kept in the delayed_* locals. */
+static int delayed_design(const double *r) { return r[VR_DESIGN] == 1.0 && r[VR_DESIGN_COUPLING] == 1.0; }
 
 static void store(ModelData *d, const SwaySchedule *sc)
 {
@@ -95,6 +102,7 @@ static void store(ModelData *d, const SwaySchedule *sc)
         d->r[VRA_SCHEDULE_TENSION[k]] = sc->tension[k];
         for (i = 0; i < 2; i++) d->r[VRA_TILT_GRADIENT[i][k]] = sc->gradient[i][k];
         for (i = 0; i < SWAY_NX; i++) d->r[VRA_GAIN[k][i]] = sc->gain[k][i];
+        for (i = 0; i < SWAY_NU; i++) d->r[VRA_HELD_GAIN[k][i]] = sc->held_gain[k][i];
     }
     d->r[VR_SCHEDULE_ALPHA] = sc->tilt[0];
     d->r[VR_SCHEDULE_BETA] = sc->tilt[1];
@@ -109,6 +117,7 @@ static void load(const ModelData *d, SwaySchedule *sc)
         sc->tension[k] = d->r[VRA_SCHEDULE_TENSION[k]];
         for (i = 0; i < 2; i++) sc->gradient[i][k] = d->r[VRA_TILT_GRADIENT[i][k]];
         for (i = 0; i < SWAY_NX; i++) sc->gain[k][i] = d->r[VRA_GAIN[k][i]];
+        for (i = 0; i < SWAY_NU; i++) sc->held_gain[k][i] = d->r[VRA_HELD_GAIN[k][i]];
     }
     sc->tilt[0] = d->r[VR_SCHEDULE_ALPHA];
     sc->tilt[1] = d->r[VR_SCHEDULE_BETA];
@@ -201,6 +210,20 @@ static void refit(ModelInstance *inst, double t, const double pos[4], SwaySchedu
             before, after);
 }
 
+/* The delayed design's next output: the command for the inputs (s, reference) and the held command (NULL: none
+ * held yet), clipped, kept in the delayed_* locals with its condition number and flags. */
+static void delayed_command(ModelInstance *inst, const CdprParams *p, const SwaySchedule *sc, const double s[12],
+                            const double pos[4], const double vel[4], const double acc[4], const double *held)
+{
+    double *r = inst->d.r, tau[4], cond;
+    int singular, clipped, k;
+    sway_tensions_held(p, sc, s, pos, vel, acc, held, tau, &cond, &singular);
+    clipped = controller_clip(tau, 4, r[VR_TENSION_MIN], r[VR_TENSION_MAX]);
+    for (k = 0; k < 4; k++) r[VRA_DELAYED_TENSION[k]] = tau[k];
+    r[VR_DELAYED_CONDITION_NUMBER] = cond;
+    r[VR_DELAYED_FLAGS] = (double)((singular ? 1 : 0) + (clipped ? 2 : 0));
+}
+
 int sway_law_initialize(ModelInstance *inst)
 {
     CdprParams p;
@@ -227,6 +250,26 @@ int sway_law_initialize(ModelInstance *inst)
                 r[VR_SCHEDULE_ANGLE]);
         return -1;
     }
+    if ((r[VR_DESIGN] != 0.0 && r[VR_DESIGN] != 1.0) || (r[VR_DESIGN_COUPLING] != 0.0 && r[VR_DESIGN_COUPLING] != 1.0)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameters 'design' = %g (0 continuous, 1 sampled) and 'design_coupling' = %g (0 Gauss-Seidel, 1 "
+                "Jacobi) must be 0 or 1", r[VR_DESIGN], r[VR_DESIGN_COUPLING]);
+        return -1;
+    }
+    if (r[VR_DESIGN] == 1.0 && !(r[VR_DESIGN_STEP] > 0.0 && r[VR_DESIGN_STEP] <= 10.0)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameter 'design_step' = %g s: the sampled design (design = 1) needs the exchange step it is designed "
+                "for, in (0, 10] s (the FMU learns its communication step only at the first doStep, after the outputs "
+                "at the start time are due)", r[VR_DESIGN_STEP]);
+        return -1;
+    }
+    if (delayed_design(r) && r[VR_IDENTIFY_COUNT] != 0.0) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameters 'identify_count' = %g and 'design_coupling' = 1: the identification takes the command "
+                "computed for a state to act over the step from it, which the Jacobi design's delay breaks",
+                r[VR_IDENTIFY_COUNT]);
+        return -1;
+    }
     if (!fmu_whole_number(r[VR_IDENTIFY_COUNT], 0.0, 100.0) || !fmu_whole_number(r[VR_IDENTIFY_EVERY], 1.0, 1e9) ||
         !(r[VR_IDENTIFY_START] > 0.0 && isfinite(r[VR_IDENTIFY_START])) ||
         !(r[VR_IDENTIFY_INTERVAL] > 0.0 && isfinite(r[VR_IDENTIFY_INTERVAL]))) {
@@ -242,6 +285,9 @@ int sway_law_initialize(ModelInstance *inst)
     r[VR_SCHEDULE_COUNT] = 0.0;
     inst->d.scratch_i[SCRATCH_FAILING] = 0;
     inst->d.scratch_i[SCRATCH_STEPS] = 0;
+    inst->d.scratch_i[SCRATCH_STEP_WARNED] = 0;
+    r[VR_HELD_VALID] = 0.0;
+    r[VR_DELAYED_FLAGS] = -1.0;
     for (k = 0; k < SWAY_ID_NTHETA; k++) r[THETA_VRS[k]] = 0.0;
     r[VR_IDENTIFY_FITS] = r[VR_IDENTIFY_ACCEPTED] = r[VR_IDENTIFY_SAMPLES] = 0.0;
     code = sway_schedule(&p, pos, s + 3, &w, &sc);
@@ -263,7 +309,7 @@ int sway_law_update(ModelInstance *inst)
     SwaySchedule sc;
     double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], tau[4], cond, lo = r[VR_TENSION_MIN],
            hi = r[VR_TENSION_MAX];
-    int singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    int k, singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
     model_of(inst, &p);
     inputs_of(r, s, pos, vel, acc);
     if (r[VR_SCHEDULE_COUNT] > 0.0) {
@@ -279,8 +325,16 @@ int sway_law_update(ModelInstance *inst)
             return -1;
         }
     }
-    sway_tensions(&p, &sc, s, pos, vel, acc, tau, &cond, &singular);
-    clipped = controller_clip_tensions(inst, tau, 4, lo, hi);
+    if (delayed_design(r) && r[VR_SCHEDULE_COUNT] > 0.0) {
+        if (r[VR_DELAYED_FLAGS] < 0.0) delayed_command(inst, &p, &sc, s, pos, vel, acc, NULL);
+        for (k = 0; k < 4; k++) tau[k] = r[VRA_DELAYED_TENSION[k]];
+        cond = r[VR_DELAYED_CONDITION_NUMBER];
+        singular = ((int)r[VR_DELAYED_FLAGS]) & 1;
+        clipped = controller_clip_tensions(inst, tau, 4, lo, hi) || (((int)r[VR_DELAYED_FLAGS]) & 2) != 0;
+    } else {
+        sway_tensions(&p, &sc, s, pos, vel, acc, tau, &cond, &singular);
+        clipped = controller_clip_tensions(inst, tau, 4, lo, hi);
+    }
     r[VR_CONDITION_NUMBER] = cond;
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
@@ -302,6 +356,13 @@ void sway_law_step(ModelInstance *inst, double h)
     double *r = inst->d.r, s[12], pos[4], vel[4], acc[4], guess[2], t = inst->d.time + h;
     int code, ident = identifying(inst);
     if (!(r[VR_SCHEDULE_COUNT] > 0.0)) return;
+    if (r[VR_DESIGN] == 1.0 && !inst->d.scratch_i[SCRATCH_STEP_WARNED] &&
+        fabs(h - r[VR_DESIGN_STEP]) > 1e-9 * r[VR_DESIGN_STEP]) {
+        fmu_log(inst, MODEL_WARNING, "logStatusWarning",
+                "t = %g: a communication step of %g s, but the sway-damping gains are designed for design_step = %g s "
+                "(logged once)", inst->d.time, h, r[VR_DESIGN_STEP]);
+        inst->d.scratch_i[SCRATCH_STEP_WARNED] = 1;
+    }
     inputs_of(r, s, pos, vel, acc);
     load(&inst->d, &sc);
     if (ident) {
@@ -337,5 +398,15 @@ void sway_law_step(ModelInstance *inst, double h)
     if (ident) {
         model_of(inst, &p);
         remember_command(inst, &p, &sc, s, pos, vel, acc);
+    }
+    if (delayed_design(r)) { /* the output until the next doStep, and the command held over the next step */
+        double held[4];
+        int k;
+        for (k = 0; k < 4; k++) held[k] = r[VRA_HELD_COMMAND[k]];
+        model_of(inst, &p);
+        delayed_command(inst, &p, &sc, s, pos, vel, acc, r[VR_HELD_VALID] > 0.0 ? held : NULL);
+        for (k = 0; k < 4; k++) r[VRA_HELD_COMMAND[k]] = r[VRA_DELAYED_TENSION[k]];
+        r[VR_HELD_VALID] = 1.0;
+        inst->d.outputs_stale = 1;
     }
 }

@@ -377,6 +377,251 @@ static int lqr_gain(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SW
     return 0;
 }
 
+/* ------------------------------------------------------------------------------------ the sampled design */
+
+#define NA (SWAY_NX + SWAY_NU) /* the augmented size: ZOH block matrix, and the delayed design's state */
+#define DARE_ITERATIONS 60
+#define DARE_TOL 1e-13 /* SDA stops when |H_k+1 - H_k|_1 <= DARE_TOL |H_k+1|_1 */
+
+/* C = A B for A (n x k), B (k x m), all row-major flat; C may not alias A or B. */
+static void matmul(int n, int k, int m, const double *A, const double *B, double *C)
+{
+    int i, j, l;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < m; j++) {
+            double t = 0.0;
+            for (l = 0; l < k; l++) t += A[i * k + l] * B[l * m + j];
+            C[i * m + j] = t;
+        }
+}
+
+int sway_expm(int n, const double *M, double *E)
+{
+    /* [6/6] Pade coefficients c_k = (12 - k)! 6! / (12! k! (6 - k)!) */
+    static const double c[7] = {1.0, 0.5, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15840.0, 1.0 / 665280.0};
+    double X[N2 * N2], P[N2 * N2], Nm[N2 * N2], D[N2 * N2], Di[N2 * N2], T[N2 * N2], nrm, scale, logdet;
+    int i, k, s = 0, nn = n * n;
+    if (n < 1 || n > N2) return -1;
+    for (i = 0; i < nn; i++)
+        if (!isfinite(M[i])) return -1;
+    nrm = norm1(n, M);
+    while (nrm > 0.5 && s < 1000) {
+        nrm *= 0.5;
+        s++;
+    }
+    scale = ldexp(1.0, -s);
+    for (i = 0; i < nn; i++) {
+        X[i] = M[i] * scale;
+        P[i] = (i % (n + 1) == 0) ? 1.0 : 0.0; /* X^0 */
+        Nm[i] = D[i] = P[i];
+    }
+    for (k = 1; k <= 6; k++) {
+        matmul(n, n, n, P, X, T);
+        for (i = 0; i < nn; i++) {
+            P[i] = T[i];
+            Nm[i] += c[k] * P[i];
+            D[i] += ((k % 2) ? -c[k] : c[k]) * P[i];
+        }
+    }
+    if (invert(n, D, Di, &logdet) != 0) return -1;
+    matmul(n, n, n, Di, Nm, E);
+    for (k = 0; k < s; k++) {
+        matmul(n, n, n, E, E, T);
+        for (i = 0; i < nn; i++) E[i] = T[i];
+    }
+    for (i = 0; i < nn; i++)
+        if (!isfinite(E[i])) return -1;
+    return 0;
+}
+
+int sway_dare(int n, int m, const double *A, const double *B, const double *Q, double r, double *X)
+{
+    double Ak[N2 * N2], Gk[N2 * N2], Hk[N2 * N2], W[N2 * N2], Wi[N2 * N2], T1[N2 * N2], T2[N2 * N2], T3[N2 * N2];
+    double BtXB[SWAY_NU * SWAY_NU], BtXA[SWAY_NU * N2], S[SWAY_NU * SWAY_NU], Si[SWAY_NU * SWAY_NU];
+    double logdet, diff, size, res, xn, t;
+    int i, j, k, it, nn = n * n, converged = 0;
+    if (n < 1 || n > N2 || m < 1 || m > SWAY_NU || !(r > 0.0) || !isfinite(r)) return -1;
+    /* A_0 = A, G_0 = B B^T / r, H_0 = Q */
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            t = 0.0;
+            for (k = 0; k < m; k++) t += B[i * m + k] * B[j * m + k];
+            Gk[i * n + j] = t / r;
+            Ak[i * n + j] = A[i * n + j];
+            Hk[i * n + j] = Q[i * n + j];
+        }
+    for (it = 0; it < DARE_ITERATIONS && !converged; it++) {
+        /* W = (I + G_k H_k)^-1 */
+        matmul(n, n, n, Gk, Hk, T1);
+        for (i = 0; i < nn; i++) T1[i] += (i % (n + 1) == 0) ? 1.0 : 0.0;
+        if (invert(n, T1, Wi, &logdet) != 0) return -1;
+        /* T1 = W A_k, T2 = W G_k */
+        matmul(n, n, n, Wi, Ak, T1);
+        matmul(n, n, n, Wi, Gk, T2);
+        /* H_k+1 = H_k + A_k^T H_k W A_k: T3 = H_k T1, then A_k^T T3 */
+        matmul(n, n, n, Hk, T1, T3);
+        diff = 0.0;
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++) {
+                t = 0.0;
+                for (k = 0; k < n; k++) t += Ak[k * n + i] * T3[k * n + j];
+                W[i * n + j] = t; /* the change of H */
+            }
+        for (i = 0; i < nn; i++) Hk[i] += W[i];
+        diff = norm1(n, W);
+        size = norm1(n, Hk);
+        /* G_k+1 = G_k + A_k W G_k A_k^T: T3 = A_k T2, then T3 A_k^T */
+        matmul(n, n, n, Ak, T2, T3);
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++) {
+                t = 0.0;
+                for (k = 0; k < n; k++) t += T3[i * n + k] * Ak[j * n + k];
+                W[i * n + j] = t;
+            }
+        for (i = 0; i < nn; i++) Gk[i] += W[i];
+        /* A_k+1 = A_k W A_k */
+        matmul(n, n, n, Ak, T1, T3);
+        for (i = 0; i < nn; i++) Ak[i] = T3[i];
+        if (!isfinite(diff) || !isfinite(size)) return -1;
+        converged = diff <= DARE_TOL * size;
+    }
+    if (!converged) return -1;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) X[i * n + j] = 0.5 * (Hk[i * n + j] + Hk[j * n + i]);
+    /* residual check: A^T X A - A^T X B (r I + B^T X B)^-1 B^T X A + Q - X */
+    matmul(n, n, n, X, A, T1);         /* X A */
+    matmul(n, n, m, X, B, T2);         /* X B (n x m) */
+    for (i = 0; i < m; i++)
+        for (j = 0; j < m; j++) {
+            t = (i == j) ? r : 0.0;
+            for (k = 0; k < n; k++) t += B[k * m + i] * T2[k * m + j];
+            BtXB[i * m + j] = t;
+        }
+    for (i = 0; i < m; i++)
+        for (j = 0; j < n; j++) {
+            t = 0.0;
+            for (k = 0; k < n; k++) t += B[k * m + i] * T1[k * n + j];
+            BtXA[i * n + j] = t;
+        }
+    for (i = 0; i < m * m; i++) S[i] = BtXB[i];
+    if (invert(m, S, Si, &logdet) != 0) return -1;
+    res = xn = 0.0;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            int a, b;
+            t = Q[i * n + j] - X[i * n + j];
+            for (k = 0; k < n; k++) t += A[k * n + i] * T1[k * n + j];
+            for (a = 0; a < m; a++)
+                for (b = 0; b < m; b++) t -= BtXA[a * n + i] * Si[a * m + b] * BtXA[b * n + j];
+            res += t * t;
+            xn += X[i * n + j] * X[i * n + j];
+        }
+    for (i = 0; i < n; i++)
+        if (!(X[i * n + i] >= 0.0)) return -1;
+    if (!(sqrt(res) <= RICCATI_TOL * (1.0 + sqrt(xn)))) return -1;
+    return 0;
+}
+
+/* The sampled design: K (4 x 12) and, delayed, K_u (4 x 4) for the plant (A, B) and the weights, with the
+ * scales, tension cost and L of lqr_gain. On the scaled plant (A~, B~) (x = T x~, dtau = tension_scale L u~):
+ *   [Phi Gam] = the first 12 rows of exp([[A~ B~], [0 0]] H)      (zero-order hold over H = design_step)
+ *   Gauss-Seidel: x_k+1 = Phi x_k + Gam u_k;
+ *   Jacobi: z = [x; u_h], z_k+1 = [[Phi Gam], [0 0]] z_k + [0; I] u_k (u_h: the command held over the step,
+ *           computed one step before).
+ * Cost: sum_k H (|x_k|^2 + |u_k|^2) in the scaled variables (the continuous cost's integrand times H, its
+ * rectangle rule; the held command is not weighted again), decay sigma by designing on e^(sigma H) (Phi_a,
+ * Gam_a), so every closed-loop eigenvalue mu of the design has |mu| < e^(-sigma H). As H -> 0 the discrete
+ * Riccati equation tends to the continuous one and the gain K to lqr_gain's. */
+static int lqr_gain_sampled(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SWAY_NU],
+                            const SwayWeights *w, double K[SWAY_NU][SWAY_NX], double Ku[SWAY_NU][SWAY_NU])
+{
+    double T[SWAY_NX], ts = w->tension_scale, H = w->design_step, alpha;
+    double BtB[SWAY_NU][SWAY_NU], ev[SWAY_NU], V[SWAY_NU][SWAY_NU], L[SWAY_NU][SWAY_NU], Li[SWAY_NU][SWAY_NU];
+    double M[NA * NA], E[NA * NA], Ad[NA * NA], Bd[NA * SWAY_NU], Q[NA * NA], X[NA * NA];
+    double XA[NA * NA], XB[NA * SWAY_NU], S[SWAY_NU * SWAY_NU], Si[SWAY_NU * SWAY_NU], Kt[SWAY_NU * NA], logdet;
+    int i, j, k, n = w->delayed ? NA : SWAY_NX;
+    if (!(H > 0.0) || !isfinite(H)) return -1;
+    T[0] = T[1] = T[2] = w->position_scale;
+    T[3] = T[4] = w->tilt_scale;
+    T[5] = w->yaw_scale;
+    T[6] = T[7] = T[8] = w->velocity_scale;
+    T[9] = T[10] = w->tilt_rate_scale;
+    T[11] = w->yaw_rate_scale;
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < SWAY_NU; j++) {
+            BtB[i][j] = 0.0;
+            for (k = 6; k < SWAY_NX; k++) BtB[i][j] += B[k][i] * B[k][j];
+        }
+    cdpr_symmetric_eigen(SWAY_NU, &BtB[0][0], ev, &V[0][0]);
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < SWAY_NU; j++) {
+            L[i][j] = V[i][j] / sqrt(j == 0 ? 1.0 + w->internal_penalty : 1.0);
+            Li[i][j] = V[j][i] * sqrt(i == 0 ? 1.0 + w->internal_penalty : 1.0); /* L^-1 = D^1/2 V^T */
+        }
+    /* M = [[A~ B~], [0 0]] H */
+    for (i = 0; i < NA * NA; i++) M[i] = 0.0;
+    for (i = 0; i < SWAY_NX; i++) {
+        for (j = 0; j < SWAY_NX; j++) M[i * NA + j] = A[i][j] * T[j] / T[i] * H;
+        for (k = 0; k < SWAY_NU; k++) {
+            double s = 0.0;
+            for (j = 0; j < SWAY_NU; j++) s += B[i][j] * L[j][k];
+            M[i * NA + SWAY_NX + k] = s * ts / T[i] * H;
+        }
+    }
+    if (sway_expm(NA, M, E) != 0) return -1;
+    alpha = exp(w->decay * H);
+    for (i = 0; i < n * n; i++) Ad[i] = Q[i] = 0.0;
+    for (i = 0; i < n * SWAY_NU; i++) Bd[i] = 0.0;
+    for (i = 0; i < SWAY_NX; i++) {
+        Q[i * n + i] = H;
+        for (j = 0; j < SWAY_NX; j++) Ad[i * n + j] = alpha * E[i * NA + j];
+        for (k = 0; k < SWAY_NU; k++) {
+            if (w->delayed) Ad[i * n + SWAY_NX + k] = alpha * E[i * NA + SWAY_NX + k];
+            else Bd[i * SWAY_NU + k] = alpha * E[i * NA + SWAY_NX + k];
+        }
+    }
+    if (w->delayed)
+        for (k = 0; k < SWAY_NU; k++) Bd[(SWAY_NX + k) * SWAY_NU + k] = alpha;
+    if (sway_dare(n, SWAY_NU, Ad, Bd, Q, H, X) != 0) return -1;
+    /* K~ = (H I + Bd^T X Bd)^-1 Bd^T X Ad */
+    matmul(n, n, n, X, Ad, XA);
+    matmul(n, n, SWAY_NU, X, Bd, XB);
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < SWAY_NU; j++) {
+            double s = (i == j) ? H : 0.0;
+            for (k = 0; k < n; k++) s += Bd[k * SWAY_NU + i] * XB[k * SWAY_NU + j];
+            S[i * SWAY_NU + j] = s;
+        }
+    if (invert(SWAY_NU, S, Si, &logdet) != 0) return -1;
+    for (i = 0; i < SWAY_NU; i++)
+        for (j = 0; j < n; j++) {
+            double s = 0.0;
+            for (k = 0; k < n; k++) s += Bd[k * SWAY_NU + i] * XA[k * n + j];
+            M[i * n + j] = s; /* Bd^T X Ad, reusing M */
+        }
+    matmul(SWAY_NU, SWAY_NU, n, Si, M, Kt);
+    for (i = 0; i < SWAY_NU * n; i++)
+        if (!isfinite(Kt[i])) return -1;
+    /* back to physical units: K = ts L K~_x T^-1, K_u = L K~_u L^-1 */
+    for (k = 0; k < SWAY_NU; k++) {
+        for (j = 0; j < SWAY_NX; j++) {
+            double s = 0.0;
+            for (i = 0; i < SWAY_NU; i++) s += L[k][i] * Kt[i * n + j];
+            K[k][j] = ts * s / T[j];
+        }
+        for (j = 0; j < SWAY_NU; j++) {
+            double s = 0.0;
+            if (w->delayed)
+                for (i = 0; i < SWAY_NU; i++) {
+                    int l;
+                    for (l = 0; l < SWAY_NU; l++) s += L[k][i] * Kt[i * n + SWAY_NX + l] * Li[l][j];
+                }
+            Ku[k][j] = s;
+        }
+    }
+    return 0;
+}
+
 int sway_schedule(const CdprParams *p, const double point[4], const double guess[2], const SwayWeights *w,
                   SwaySchedule *out)
 {
@@ -396,7 +641,12 @@ int sway_schedule(const CdprParams *p, const double point[4], const double guess
     X[5] = point[3];
     if (tilt_gradient(p, point, u, sc.gradient) != 0 || plant_linearization(p, X, sc.tension, A, B) != 0)
         return SWAY_MODEL_UNDEFINED;
-    if (lqr_gain(A, B, w, sc.gain) != 0) return SWAY_NO_LQR;
+    if (w->design_step > 0.0) {
+        if (lqr_gain_sampled(A, B, w, sc.gain, sc.held_gain) != 0) return SWAY_NO_LQR;
+    } else {
+        if (lqr_gain(A, B, w, sc.gain) != 0) return SWAY_NO_LQR;
+        memset(sc.held_gain, 0, sizeof sc.held_gain);
+    }
     *out = sc;
     return SWAY_OK;
 }
@@ -436,6 +686,14 @@ void sway_reference_state(const SwaySchedule *sc, const double pos[4], const dou
 int sway_tensions(const CdprParams *p, const SwaySchedule *sc, const double s[12], const double pos[4],
                   const double vel[4], const double acc[4], double tau[4], double *cond, int *singular)
 {
+    return sway_tensions_held(p, sc, s, pos, vel, acc, NULL, tau, cond, singular);
+}
+
+int sway_tensions_held(const CdprParams *p, const SwaySchedule *sc, const double s[12], const double pos[4],
+                       const double vel[4], const double acc[4], const double *held, double tau[4], double *cond,
+                       int *singular)
+{
+    double du[4];
     double s_ref[12], xdd_ref[6], phi[6], col[6], Phi[6][4], PtP[4][4], rhs[4], A[4][4], e[12], unit[4];
     static const int OUT[4] = {0, 1, 2, 5};
     int i, j, k;
@@ -477,8 +735,13 @@ int sway_tensions(const CdprParams *p, const SwaySchedule *sc, const double s[12
     if (*singular)
         for (k = 0; k < 4; k++) tau[k] = sc->tension[k];
     for (i = 0; i < 12; i++) e[i] = s[i] - s_ref[i];
+    if (held != NULL)
+        for (k = 0; k < 4; k++) du[k] = held[k] - tau[k];
     for (k = 0; k < 4; k++)
         for (i = 0; i < 12; i++) tau[k] -= sc->gain[k][i] * e[i];
+    if (held != NULL)
+        for (k = 0; k < 4; k++)
+            for (i = 0; i < 4; i++) tau[k] -= sc->held_gain[k][i] * du[i];
     return 0;
 }
 

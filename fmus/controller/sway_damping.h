@@ -8,7 +8,11 @@
  * (the equilibrium tilt to first order about the set point), its rate G vel. tau_ff: the least-squares
  * tensions for the reference state's accelerations (see sway_tensions). K: LQR of the plant
  * linearized with the tensions as inputs, weights 1 / scale^2 per state and per tension (and an extra cost
- * on the cables' internal force, see lqr_gain in sway_damping.c), designed on A + decay I. NumPy reference:
+ * on the cables' internal force, see lqr_gain in sway_damping.c), designed on A + decay I. With
+ * design_step > 0 the sampled design instead (lqr_gain_sampled): the same scaled plant discretized with
+ * zero-order hold over design_step, for the Jacobi coupling augmented by the held command u_h (the command the
+ * plant applies over the current step, computed one step earlier), and the discrete LQR of the discrete
+ * algebraic Riccati equation; then tau = tau_ff - K (s - s_ref) - K_u (u_h - tau_ff). NumPy reference:
  * cdpr_cosim/model/sway_damping.py (same algorithm and steps; SciPy's Riccati solver).
  *
  * Plain C99 on doubles and CdprParams: no FMI types, no global state, no allocation.
@@ -28,6 +32,9 @@ typedef struct {
     double tension_scale;                                    /* [N] */
     double internal_penalty;                                 /* kappa >= 0: extra cost of the internal force */
     double decay;                                            /* sigma >= 0 [1/s] */
+    double design_step; /* 0: the continuous design (today's); > 0: the sampled design for this exchange step [s] */
+    int delayed;        /* sampled design only: 1 with the Jacobi coupling's one-step delay of the command as a
+                         * state (the held command, see sway_tensions), 0 for Gauss-Seidel (zero-order hold) */
 } SwayWeights;
 
 /* The law's data for one set point. */
@@ -37,6 +44,7 @@ typedef struct {
     double tension[4];         /* its equilibrium tensions [N] */
     double gradient[2][4];     /* d(alpha, beta) / d(x, y, z, gamma) along the equilibria */
     double gain[SWAY_NU][SWAY_NX]; /* K */
+    double held_gain[SWAY_NU][SWAY_NU]; /* K_u on the held command (the delayed design; else zero) */
 } SwaySchedule;
 
 /* Results of sway_schedule. */
@@ -72,6 +80,23 @@ void sway_tilt_guess(const SwaySchedule *sc, const double pos[4], double guess[2
  * decoupling matrix at s_ref (a diagnostic; CDPR_COND_CAP when undefined). Returns 0. */
 int sway_tensions(const CdprParams *p, const SwaySchedule *sc, const double s[12], const double pos[4],
                   const double vel[4], const double acc[4], double tau[4], double *cond, int *singular);
+
+/* sway_tensions with the held command u_h (4) of the delayed design: minus K_u (u_h - tau_ff) added; held NULL
+ * (no command held yet) adds nothing. */
+int sway_tensions_held(const CdprParams *p, const SwaySchedule *sc, const double s[12], const double pos[4],
+                       const double vel[4], const double acc[4], const double *held, double tau[4], double *cond,
+                       int *singular);
+
+/* exp(M) of the n x n matrix M (row-major, n <= 24) by scaling and squaring with the [6/6] Pade approximant
+ * (|M|_1 / 2^s <= 1/2: relative truncation error below 1e-16). Returns 0, or -1 when M is not finite or the
+ * Pade denominator is singular. */
+int sway_expm(int n, const double *M, double *E);
+
+/* The stabilizing solution X (n x n, n <= 24) of the discrete algebraic Riccati equation
+ *   X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q,   R = r I (r > 0), B n x m (m <= 4),
+ * by the structured doubling algorithm; returns 0, or -1 when it does not converge within 60 doublings, a
+ * matrix to invert is singular, or the residual check fails (|residual|_F > 1e-6 (1 + |X|_F)). */
+int sway_dare(int n, int m, const double *A, const double *B, const double *Q, double r, double *X);
 
 /* 1 when the schedule must be recomputed for this reference: moved by more than distance [m] in x, y or z
  * or angle [rad] in gamma, or at rest (all velocities zero) anywhere but the schedule's point. */
