@@ -181,3 +181,30 @@ def test_identification_works_with_the_sampled_design() -> None:
     assert counts.values[0] == 4.0 and counts.values[1] >= 1.0
     p = res.stack([f"plant.{c}" for c in "xyz"])
     assert np.linalg.norm(p[-1] - np.array([2.0, 2.0, 1.5])) < 1e-3
+
+
+def test_doubling_equals_scipy_where_scipy_solves() -> None:
+    """The NumPy structured doubling (the C algorithm, the fallback where SciPy's Schur reordering fails)
+    against scipy.linalg.solve_discrete_are on the design's own matrices."""
+    eq = static_equilibrium(GEOM, 1.0, 1.0, 1.0, 0.0)
+    A, B = sd.plant_linearization(GEOM, eq.pose, eq.tensions)
+    M = np.zeros((16, 16))
+    M[:12, :12], M[:12, 12:] = A, B
+    for step in (0.002, 0.02):
+        E = scipy.linalg.expm(M * step)
+        Ad, Bd = E[:12, :12], E[:12, 12:] * 1e-2  # tensions in units of 100 N: a better-conditioned input
+        Q = np.diag(np.r_[np.full(6, 1e4), np.ones(6)]) * step
+        X = sd.dare_doubling(Ad, Bd, Q, step)
+        ref = scipy.linalg.solve_discrete_are(Ad, Bd, Q, step * np.eye(4))
+        np.testing.assert_allclose(X, ref, rtol=0, atol=1e-8 * np.abs(ref).max())
+
+
+def test_scenario_design_step_key_fixes_the_design() -> None:
+    base = {"run": {"name": "d", "stop_time": 1.0, "step": 0.004},
+            "controller": {"law": "sway-damping", "design": "sampled", "design_step": 0.01}}
+    sc = parse_scenario(base, "d.toml")
+    assert robot_loop.sway_settings(sc).design_step == 0.01
+    params = robot_loop.component_parameters(sc, robot_loop.start_equilibrium(sc))["controller"]
+    assert params["design_step"] == 0.01
+    with pytest.raises(ScenarioError, match="controller.design_step"):
+        parse_scenario({**base, "controller": {"law": "sway-damping", "design_step": 0.01}}, "d.toml")

@@ -162,8 +162,8 @@ def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], ve
     """The :class:`ExchangeMap` of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm``,
     the reference frozen at pos, vel, acc (4,) [m, rad; per s; per s^2] (scenario geometry, poles, limits,
     control law: the paper's, or the sway-damping law held at ``pos``, :class:`HeldSwayDamping`; a sampled
-    design (``[controller] design``) is made for ``algorithm`` and ``design_step`` [s], default H: the run
-    steps at the step it is designed for)."""
+    design (``[controller] design``) is made for ``algorithm`` and ``design_step`` [s], default the scenario's
+    ``[controller] design_step``, else H: the run steps at the step it is designed for)."""
     from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry, sway_settings
 
     if algorithm not in ALGORITHMS:
@@ -175,7 +175,8 @@ def loop_map(sc: Scenario, step: float, algorithm: str, pos: Sequence[float], ve
     else:
         try:
             ctrl = HeldSwayDamping(controller_geometry(sc), pos, sc.tension_min, sc.tension_max,
-                                   sway_settings(sc, H if design_step is None else design_step, algorithm))
+                                   sway_settings(sc, design_step if design_step is not None else
+                                                 sc.design_step if sc.design_step is not None else H, algorithm))
         except ValueError as exc:  # ScheduleError, EquilibriumError
             raise StabilityError(f"the {sc.law} law has no gains at the reference {_fmt(np.asarray(pos))}: "
                                  f"{exc}") from None
@@ -365,18 +366,18 @@ def hold_reference(sc: Scenario) -> np.ndarray:
 
 
 def operating_point(sc: Scenario, step: float, algorithm: str,
-                    at: float | None = None) -> tuple[ExchangeMap, FixedPoint]:
+                    at: float | None = None, design_step: float | None = None) -> tuple[ExchangeMap, FixedPoint]:
     """The map of scenario ``sc`` at step H = ``step`` [s] and coupling ``algorithm`` (:func:`loop_map`, the
     reference frozen) and its fixed point: at the hold point (``at`` None), or the one Newton reaches from
     the state of the reference loop (:func:`simulate_sampled`, same step and coupling) at the last exchange
     point at or before ``at`` [s]. StabilityError for a time outside the run, a reference still moving
-    there, or no fixed point."""
+    there, or no fixed point. ``design_step`` [s]: the step a sampled design is made for (default H)."""
     from cdpr_cosim.analysis.shaping import reference_function
     from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
 
     if at is None:
         pos = hold_reference(sc)
-        emap = loop_map(sc, step, algorithm, pos)
+        emap = loop_map(sc, step, algorithm, pos, design_step=design_step)
         eq = require_equilibrium(plant_geometry(sc), *pos.tolist())
         return emap, fixed_point(emap, eq.pose)
     if not (math.isfinite(at) and 0.0 <= at <= sc.stop_time):
@@ -388,7 +389,7 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
     if max(np.abs(vel).max(), np.abs(acc).max()) > 1e-12:
         raise StabilityError(f"--at: the reference is still moving at t = {t:g} s, so the loop has no fixed point "
                              "there; choose a time where it holds (before the move starts or after it ends)")
-    emap = loop_map(sc, step, algorithm, pos)
+    emap = loop_map(sc, step, algorithm, pos, design_step=design_step)
     if k == 0:
         from cdpr_cosim.model.closed_loop import initial_equilibrium_state
 
@@ -408,12 +409,13 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
 
 
 def analyze(sc: Scenario, step: float, algorithm: str, at: float | None = None,
-            delta: float = FD_STEP, check: bool = True) -> Stability:
+            delta: float = FD_STEP, check: bool = True, design_step: float | None = None) -> Stability:
     """Exact linearized stability of scenario ``sc`` at step H = ``step`` [s], coupling ``algorithm``, at the
-    hold point (``at`` None) or at the time ``at`` [s] (see :func:`operating_point`). Without ``check`` the
+    hold point (``at`` None) or at the time ``at`` [s] (see :func:`operating_point`; ``design_step`` [s]: the
+    step a sampled design is made for, default H). Without ``check`` the
     Jacobian is taken once (a third of the cost) and the errors are NaN."""
     H = check_step(sc, step)
-    emap, fp = operating_point(sc, H, algorithm, at)
+    emap, fp = operating_point(sc, H, algorithm, at, design_step)
     J, others = jacobian(emap, fp.z, delta, check)
     lam, V = np.linalg.eig(J)
     share = None

@@ -54,6 +54,14 @@ class LoopDerivatives:
 
     def jacobian(self, step: float, algorithm: str) -> np.ndarray:
         """(12, 12) (Gauss-Seidel) or (16, 16) (Jacobi) Jacobian of the exchange step H = ``step`` [s]."""
+        Phi, Gam = self.plant_map(step)
+        if algorithm == "gauss-seidel":
+            return Phi + Gam @ self.K
+        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4)) if self.K_held is None else self.K_held]])
+
+    def plant_map(self, step: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi (12, 12), Gam (12, 4)): the plant's exchange step H = ``step`` [s] linearized, the RK4 substeps
+        composed, s_k+1 = Phi s_k + Gam u_k."""
         n = rk4_substeps(step, self.integrator_step)
         Z = (step / n) * self.A
         eye = np.eye(12)
@@ -64,9 +72,29 @@ class LoopDerivatives:
         Phi, Gam = eye, np.zeros((12, 4))
         for _ in range(n):  # s_j+1 = P s_j + G1 u
             Phi, Gam = P @ Phi, P @ Gam + G1
-        if algorithm == "gauss-seidel":
-            return Phi + Gam @ self.K
-        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4)) if self.K_held is None else self.K_held]])
+        return Phi, Gam
+
+    def delayed_jacobian(self, step: float, algorithm: str, delay: int) -> np.ndarray:
+        """The exchange-step Jacobian with the law reading the plant state ``delay`` >= 0 exchange steps late
+        (a measurement delay, on top of the coupling's own): z = [s_k, s_k-1, ..., s_k-delay] (Gauss-Seidel,
+        u_k = K s_k-delay) or [s_k, ..., s_k-delay, u_k] (Jacobi, u_k+1 = K s_k-delay + K_held u_k); delay = 0
+        is :meth:`jacobian`."""
+        if delay == 0:
+            return self.jacobian(step, algorithm)
+        Phi, Gam = self.plant_map(step)
+        n = 12 * (delay + 1)
+        jac = algorithm != "gauss-seidel"
+        J = np.zeros((n + 4 * jac, n + 4 * jac))
+        J[:12, :12] = Phi
+        J[12:n, :n - 12] = np.eye(n - 12)  # the shift register of past states
+        if jac:
+            J[:12, n:] = Gam
+            J[n:, n - 12:n] = self.K
+            if self.K_held is not None:
+                J[n:, n:] = self.K_held
+        else:
+            J[:12, n - 12:n] = Gam @ self.K
+        return J
 
 
 def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,

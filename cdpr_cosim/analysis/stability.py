@@ -2,14 +2,16 @@
 
     cdpr-cosim stability SCENARIO [--step H ...] [--algorithm gauss-seidel|jacobi ...] [--at hold|TIME]
                          [--method exact|identify] [--experiment master|reference] [--out DIR]
+                         [--along-path [--points N] [--max-step H]] [--delay-margin [--max-delay D]]
     cdpr-cosim equilibria X Y Z [GAMMA] [--preset NAME | --robot FILE] [--out DIR]
 
 ``stability`` writes ``DIR/stability.json`` (default DIR results/stability_<scenario>): one entry per step
 and coupling order (both orders unless --algorithm is given; the scenario's step unless --step is) with
 ``spectral_radius``, ``growth_per_second`` and ``modes`` (:mod:`cdpr_cosim.analysis.exact`, or
 :mod:`cdpr_cosim.analysis.identify` on impulse responses of the scenario's FMUs run by the master, by default,
-or of the NumPy reference loop with ``--experiment reference``), and prints a table. ``equilibria``
-prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
+or of the NumPy reference loop with ``--experiment reference``), and prints a table; with ``--along-path``
+and/or ``--delay-margin`` ``DIR/stability_along_path.json`` and ``.png`` (:mod:`cdpr_cosim.analysis.along_path`).
+``equilibria`` prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
 writes ``DIR/equilibria.json``. Bad input (a non-positive step, a time outside the run, no fixed point
 there, a non-finite set point) raises :class:`cdpr_cosim.errors.UserError`: one line, exit status 2.
 """
@@ -78,6 +80,7 @@ def stability_main(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
 
     sc = load_scenario(args.scenario)
+    along = getattr(args, "along_path", False) or getattr(args, "delay_margin", False)
     if sc.robot is not None and sc.robot.elastic or sc.instances:
         raise UserError(f"{args.scenario}: stability linearizes the paper's loop of a rigid plant, trajectory and "
                         "controller; this scenario has further instances (elastic cables with winches and drives, "
@@ -91,6 +94,15 @@ def stability_main(args: argparse.Namespace) -> int:
         if step / sc.integrator_step > MAX_SUBSTEPS_PER_STEP:
             raise UserError(f"{args.scenario}: --step {step:g} s: more than {MAX_SUBSTEPS_PER_STEP} RK4 steps of "
                             f"plant.integrator_step = {sc.integrator_step:g} s per exchange step")
+    design_step = getattr(args, "design_step", None)
+    if design_step is not None and args.method != "exact":
+        raise UserError(f"{args.scenario}: --design-step is for the exact linearization (--method identify runs "
+                        "the FMUs, whose design follows their step)")
+    if design_step is not None and not (sc.law == "sway-damping" and sc.design == "sampled"):
+        raise UserError(f"{args.scenario}: --design-step is a setting of the sampled design ([controller] design = "
+                        "\"sampled\")")
+    if along:
+        return _along_path_main(args, sc, steps, algorithms)
     try:
         for step in steps:
             exact.check_step(sc, step)
@@ -98,7 +110,7 @@ def stability_main(args: argparse.Namespace) -> int:
         for step in steps:
             for alg in algorithms:
                 if args.method == "exact":
-                    entry = exact.analyze(sc, step, alg, at).to_dict()
+                    entry = exact.analyze(sc, step, alg, at, design_step=design_step).to_dict()
                 else:
                     entry = identify.analyze(sc, step, alg, at, experiment=args.experiment).to_dict()
                     entry.update(algorithm=alg, at="hold" if at is None else at)
@@ -112,6 +124,9 @@ def stability_main(args: argparse.Namespace) -> int:
                                                    else {}),
                                                 "at": "hold" if at is None else at, "results": results})
     where = "the hold point" if at is None else f"t = {at:g} s"
+    if sc.law == "sway-damping" and sc.design == "sampled":
+        method += (f", sampled design for {design_step * 1e3:g} ms" if design_step is not None else
+                   ", sampled design for each step")
     print(f"scenario {sc.name}: linearized loop at {where}, method {method}")
     print(f"{'step [ms]':>10} {'coupling':>13} {'spectral radius':>17} {'growth/s':>10} {'error':>9}  dominant mode")
     for r in results:
@@ -120,6 +135,75 @@ def stability_main(args: argparse.Namespace) -> int:
         print(f"{r['step'] * 1e3:>10.6g} {r['algorithm']:>13} {r['spectral_radius']:>17.10f} "
               f"{r['growth_per_second']:>10.6g} {err_text:>9}  {_dominant(r['modes'])}")
     print(f"results in {path}")
+    return 0
+
+
+def _along_path_main(args: argparse.Namespace, sc: Any, steps: list[float], algorithms: list[str]) -> int:
+    """``stability --along-path`` / ``--delay-margin``: DIR/stability_along_path.json and
+    DIR/stability_along_path.png (:mod:`cdpr_cosim.analysis.along_path`), and a table."""
+    from cdpr_cosim.analysis.along_path import along_path, plot_along_path
+    from cdpr_cosim.analysis.exact import StabilityError
+
+    if len(steps) != 1:
+        raise UserError(f"{args.scenario}: --along-path takes one --step (the step analyzed), got {len(steps)}")
+    if args.at != "hold":
+        raise UserError(f"{args.scenario}: --along-path analyzes every point of the path; --at {args.at} is for "
+                        "one point")
+    if args.method != "exact":
+        raise UserError(f"{args.scenario}: --along-path uses the exact linearization, not --method {args.method}")
+    if sc.robot is not None and sc.robot.ncables != 4:
+        raise UserError(f"{args.scenario}: --along-path linearizes the paper's 4-cable loop; this robot has "
+                        f"{sc.robot.ncables} cables")
+    try:
+        res = along_path(sc, args.points, steps[0], algorithms, max_step=args.max_step,
+                         delay_margin=args.delay_margin, max_delay=args.max_delay, boundary=args.along_path,
+                         design_step=getattr(args, "design_step", None))
+    except StabilityError as exc:
+        raise UserError(f"{args.scenario}: {exc}") from None
+    out = Path(args.out) if args.out else Path("results") / f"stability_{sc.name}"
+    path = _write_json(out / "stability_along_path.json", {"source": str(sc.source), **res.to_dict()})
+    figure = plot_along_path(res, out / "stability_along_path.png") if args.along_path or args.delay_margin else None
+    design = f", design {res.design}" if res.design != "-" else ""
+    print(f"scenario {sc.name}: the linearized loop at {len(res.points)} points of the path (law {sc.law}{design}), "
+          f"step {res.step * 1e3:g} ms")
+    head = f"{'t [s]':>7} {'position':>24}"
+    for alg in algorithms:
+        head += f" | {alg + ' growth/s':>21}"
+        if args.along_path:
+            head += f" {'boundary [ms]':>13}"
+        if args.delay_margin:
+            head += f" {'delay [steps]':>13}"
+    print(head)
+    for p in res.points:
+        line = f"{p['time']:>7.3f} {'(' + ', '.join(f'{v:.3f}' for v in p['position'][:3]) + ')':>24}"
+        for alg in algorithms:
+            r = p[alg]
+            if "error" in r:
+                line += f" | error: {r['error']}"
+                continue
+            line += f" | {r['growth_per_second']:>21.6g}"
+            if args.along_path:
+                b = r["boundary"]
+                text = (f"> {res.max_step * 1e3:g}" if b["stable_to_max"] else
+                        f"{b['largest_stable_step'] * 1e3:.4g}" if b["largest_stable_step"] is not None else
+                        f"< {b['smallest_unstable_step'] * 1e3:g}")
+                line += f" {text:>13}"
+            if args.delay_margin:
+                line += f" {r['delay_margin_steps']:>13d}"
+        print(line)
+    for alg in algorithms:
+        w = res.worst[alg]
+        if "error" in w:
+            print(f"worst over the path, {alg}: {w['error']}")
+            continue
+        text = f"worst over the path, {alg}: growth {w['growth_per_second']:.6g}/s at t = {w['growth_time']:g} s"
+        if args.along_path:
+            text += (f"; every point stable to {res.max_step * 1e3:g} ms" if w["stable_to_max"] else
+                     f"; boundary {w['boundary_step'] * 1e3:.4g} ms at t = {w['boundary_time']:g} s")
+        if args.delay_margin:
+            text += f"; delay margin {w['delay_margin_steps']} steps at t = {w['delay_margin_time']:g} s"
+        print(text)
+    print(f"results in {path}" + (f", figure {figure}" if figure else ""))
     return 0
 
 
@@ -185,6 +269,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--experiment", choices=list(EXPERIMENTS), default="master",
                    help="with --method identify: impulses into the connections of the scenario's FMUs run by the "
                    "co-simulation master (default), or into the NumPy reference loop")
+    s.add_argument("--along-path", action="store_true",
+                   help="the frozen-time linearization at --points points of the reference path: growth per second "
+                   "at the step and the stability boundary at each, the worst over the path, a figure")
+    s.add_argument("--points", type=int, default=21, metavar="N", help="points of the path (default 21)")
+    s.add_argument("--max-step", type=argument(positive=True, low=MIN_TIME, high=10.0), default=0.1, metavar="H",
+                   help="with --along-path: the largest step [s] the boundary search tries (default 0.1)")
+    s.add_argument("--delay-margin", action="store_true",
+                   help="at the points of the path: the largest measurement delay (whole exchange steps) the loop "
+                   "tolerates")
+    s.add_argument("--max-delay", type=int, default=200, metavar="D",
+                   help="with --delay-margin: the largest delay tried [steps] (default 200)")
+    s.add_argument("--design-step", type=argument(positive=True, low=MIN_TIME, high=10.0), metavar="H",
+                   help="a sampled design made for this step [s] whatever the step analyzed (default: for each "
+                   "step analyzed, as a run at that step designs it)")
     s.add_argument("--out", help="output directory (default results/stability_<scenario name>)")
     s.set_defaults(func=stability_main)
 

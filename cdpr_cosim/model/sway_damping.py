@@ -65,6 +65,7 @@ __all__ = [
     "compute_schedule",
     "equilibrium",
     "feedforward",
+    "dare_doubling",
     "lqr_gain",
     "lqr_gain_sampled",
     "plant_linearization",
@@ -335,6 +336,37 @@ def _scaled_input(B: np.ndarray, settings: SwayDampingSettings) -> tuple[np.ndar
     return V / np.sqrt(d)[None, :], np.sqrt(d)[:, None] * V.T
 
 
+def _dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, r: float, X: np.ndarray) -> float:
+    """Frobenius norm of A^T X A - A^T X B (r I + B^T X B)^-1 B^T X A + Q - X."""
+    BtXA = B.T @ X @ A
+    res = A.T @ X @ A - BtXA.T @ np.linalg.solve(r * np.eye(B.shape[1]) + B.T @ X @ B, BtXA) + Q - X
+    return float(np.linalg.norm(res))
+
+
+def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, r: float, *, iterations: int = 60,
+                  tol: float = 1e-13) -> np.ndarray:
+    """The stabilizing solution X (n, n) of X = A^T X A - A^T X B (r I + B^T X B)^-1 B^T X A + Q by the
+    structured doubling algorithm (the C code's ``sway_dare``): A_0 = A, G_0 = B B^T / r, H_0 = Q,
+    W = (I + G_k H_k)^-1, A_k+1 = A_k W A_k, G_k+1 = G_k + A_k W G_k A_k^T, H_k+1 = H_k + A_k^T H_k W A_k,
+    until |H_k+1 - H_k|_1 <= tol |H_k+1|_1 (quadratic convergence; A need not be invertible). Raises
+    :class:`ScheduleError` without convergence."""
+    n = A.shape[0]
+    Ak, Gk, Hk = A.copy(), B @ B.T / r, Q.copy()
+    for _ in range(iterations):
+        W = np.linalg.inv(np.eye(n) + Gk @ Hk)
+        WA, WG = W @ Ak, W @ Gk
+        dH = Ak.T @ (Hk @ WA)
+        Hk = Hk + dH
+        Gk = Gk + (Ak @ WG) @ Ak.T
+        Ak = Ak @ WA
+        size = np.abs(Hk).sum(axis=0).max()
+        if not np.isfinite(size):
+            break
+        if np.abs(dH).sum(axis=0).max() <= tol * size:
+            return 0.5 * (Hk + Hk.T)
+    raise ScheduleError("the sampled LQR has no stabilizing solution (the doubling did not converge)")
+
+
 def lqr_gain_sampled(A: np.ndarray, B: np.ndarray, settings: SwayDampingSettings) -> tuple[np.ndarray, np.ndarray]:
     """(K (4, 12), K_u (4, 4)): the sampled design for the exchange step H = ``settings.design_step`` [s].
 
@@ -370,10 +402,12 @@ def lqr_gain_sampled(A: np.ndarray, B: np.ndarray, settings: SwayDampingSettings
     R = H * np.eye(4)
     try:
         X = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise ScheduleError(f"the sampled LQR has no stabilizing solution: {exc}") from None
-    if not np.all(np.isfinite(X)):
-        raise ScheduleError("the sampled LQR has no stabilizing solution")
+    except (ValueError, np.linalg.LinAlgError):
+        # SciPy's generalized Schur reordering can fail on the delayed design's singular Ad (its held-command
+        # block has eigenvalue 0); the structured doubling of the C code does not need Ad invertible
+        X = dare_doubling(Ad, Bd, Q, H)
+    if not np.all(np.isfinite(X)) or _dare_residual(Ad, Bd, Q, H, X) > 1e-6 * (1.0 + np.linalg.norm(X)):
+        raise ScheduleError("the sampled LQR has no stabilizing solution (the discrete Riccati residual is too large)")
     Kt = np.linalg.solve(R + Bd.T @ X @ Bd, Bd.T @ X @ Ad)
     K = ts * (L @ Kt[:, :12]) / T[None, :]
     Ku = L @ Kt[:, 12:] @ Li if settings.delayed else np.zeros((4, 4))

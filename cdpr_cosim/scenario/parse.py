@@ -193,13 +193,19 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     trajectory_extras(sc, traj, where)
 
     ctrl = _table(data.get("controller", {}), where("controller"))
-    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify", "design"),
+    _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify", "design",
+                 "design_step"),
           where("controller"))
     sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
     sc.design = _string(ctrl.get("design", sc.design), where("controller.design"), DESIGNS)
     if sc.design != "continuous" and sc.law != "sway-damping":
         raise ScenarioError(f"{where('controller.design')}: \"{sc.design}\" is a design of law = \"sway-damping\", "
                             f"not of \"{sc.law}\"")
+    if "design_step" in ctrl:
+        if sc.design != "sampled":
+            raise ScenarioError(f"{where('controller.design_step')}: a setting of design = \"sampled\"")
+        sc.design_step = _number(ctrl["design_step"], where("controller.design_step"), positive=True, low=MIN_TIME,
+                                 high=10.0)
     if "identify" in ctrl:
         sc.identify = parse_identify(ctrl["identify"], where("controller.identify"))
         if sc.identify.enabled and sc.law != "sway-damping":
@@ -452,6 +458,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "tension_max": sc.tension_max, "max_condition_number": sc.max_condition_number,
                        "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {}),
                        **({"design": sc.design} if sc.design != "continuous" else {}),
+                       **({"design_step": sc.design_step} if sc.design_step is not None else {}),
                        **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {})},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},

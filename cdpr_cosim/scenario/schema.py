@@ -87,6 +87,8 @@ class Scenario:
     law: str = "paper"
     #: the sway-damping law's design: "continuous" or "sampled" (for the run's step and coupling)
     design: str = "continuous"
+    #: the step [s] a sampled design is made for (None: the run's step, also under --step)
+    design_step: float | None = None
     identify: IdentifySettings = field(default_factory=IdentifySettings)
     fmus: dict[str, Path] = field(default_factory=dict)
     noise: list[NoiseEntry] = field(default_factory=list)

@@ -43,7 +43,8 @@ class LinearPredictions:
 
     ``entries`` maps (step [s], algorithm) to {"spectral_radius", "growth_per_second", "note"}; ``seconds``
     is the time spent computing them [s]; ``derivatives`` the loop's derivatives at the fixed point (None
-    before the first entry, or where there is no fixed point: ``failure`` says why).
+    before the first entry, or where there is no fixed point: ``failure`` says why; a sampled design of the
+    sway-damping law has its own per (step, coupling), as each run designs its gains for its step).
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -66,6 +67,22 @@ class LinearPredictions:
             except _FAILURES as exc:
                 self.failure = " ".join(str(exc).split()) or type(exc).__name__
         return self.derivatives
+
+    def _sampled(self) -> bool:
+        return self.scenario.law == "sway-damping" and self.scenario.design == "sampled"
+
+    def _sampled_derivatives(self, step: float, algorithm: str):  # noqa: ANN202
+        """A sampled design's derivatives: its gains depend on the step it is designed for (each run's own step,
+        or ``[controller] design_step``) and on the coupling, so they are taken per (step, coupling)."""
+        from cdpr_cosim.analysis.exact import operating_point
+        from cdpr_cosim.analysis.linearization import loop_derivatives
+
+        key = (step if self.scenario.design_step is None else None, algorithm)
+        cache = self.__dict__.setdefault("_per_design", {})
+        if key not in cache:
+            emap, fp = operating_point(self.scenario, step, algorithm)
+            cache[key] = loop_derivatives(emap, fp.z, self.scenario.integrator_step)
+        return cache[key]
 
     def get(self, step: float, algorithm: str) -> dict:
         """The entry of (step, algorithm), computed on first use."""
@@ -90,7 +107,7 @@ class LinearPredictions:
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")
                 H = check_step(self.scenario, key[0])
-                derivatives = self._derivatives(H)
+                derivatives = self._sampled_derivatives(H, algorithm) if self._sampled() else self._derivatives(H)
                 if derivatives is None:
                     raise ValueError(self.failure)
                 rho = float(np.abs(np.linalg.eigvals(derivatives.jacobian(H, algorithm))).max())

@@ -180,10 +180,12 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
 def sway_settings(sc: Scenario, step: float | None = None, algorithm: str | None = None) -> SwayDampingSettings:
     """The sway-damping law's settings of a scenario: the FMU's default weights, and ``[controller] design``;
     a sampled design is made for the exchange step ``step`` [s] and coupling ``algorithm`` (default the
-    scenario's own, ``run.step`` and ``run.algorithm``)."""
+    scenario's own: ``[controller] design_step``, else ``run.step``, and ``run.algorithm``)."""
     if sc.design == "continuous":
         return SwayDampingSettings()
-    return SwayDampingSettings(design=sc.design, design_step=float(sc.step if step is None else step),
+    if step is None:
+        step = sc.step if sc.design_step is None else sc.design_step
+    return SwayDampingSettings(design=sc.design, design_step=float(step),
                                design_coupling=sc.algorithm if algorithm is None else algorithm)
 
 

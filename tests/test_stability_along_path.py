@@ -1,0 +1,80 @@
+"""``cdpr-cosim stability --along-path / --delay-margin`` (cdpr_cosim.analysis.along_path): the frozen-time
+linearization along the path against the hold-point analysis of cdpr_cosim.analysis.exact, the delay chain's
+structure, the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdpr_cosim.analysis import exact
+from cdpr_cosim.analysis.along_path import FrozenLoop, along_path, path_points
+from cdpr_cosim.scenario.parse import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def test_the_path_ends_agree_with_the_exact_hold_analysis() -> None:
+    """The first and last points of the path are where the reference rests (before the move, at the hold
+    point): their composed-derivative spectral radius equals the exact analysis's (central differences of the
+    whole exchange map) within its stated error, for both designs and couplings."""
+    for name in ("damped_noise.toml", "damped_sampled.toml"):
+        sc = load_scenario(SCENARIOS / name)
+        times, positions = path_points(sc, 3)
+        assert times[0] == sc.t_start and np.allclose(positions[-1], exact.hold_reference(sc))
+        for at, pos in ((0.0, positions[0]), (None, positions[-1])):
+            loop = FrozenLoop(sc, pos)
+            for alg in exact.ALGORITHMS:
+                ref = exact.analyze(sc, 0.005, alg, at)
+                assert abs(loop.radius(0.005, alg) - ref.spectral_radius) <= max(3 * ref.spectral_radius_error, 1e-9)
+
+
+def test_jacobi_is_gauss_seidel_with_one_step_of_delay() -> None:
+    """For a law that reads the state only (the continuous design), Jacobi's loop is Gauss-Seidel's with one
+    step of measurement delay: the same spectral radius at every delay, so the margins differ by one."""
+    sc = load_scenario(SCENARIOS / "damped_noise.toml")
+    loop = FrozenLoop(sc, path_points(sc, 2)[1][0])
+    for d in range(4):
+        assert loop.radius(0.001, "jacobi", d) == pytest.approx(loop.radius(0.001, "gauss-seidel", d + 1), abs=1e-12)
+    assert loop.delay_margin(0.001, "gauss-seidel") == loop.delay_margin(0.001, "jacobi") + 1
+
+
+def test_boundary_brackets_the_spectral_radius() -> None:
+    sc = load_scenario(SCENARIOS / "damped_noise.toml")
+    res = along_path(sc, 2, 0.001, ["gauss-seidel"], max_step=0.02)
+    for p in res.points:
+        b = p["gauss-seidel"]["boundary"]
+        loop = FrozenLoop(sc, np.array(p["position"]))
+        assert loop.radius(b["largest_stable_step"], "gauss-seidel") <= 1.0
+        assert loop.radius(b["smallest_unstable_step"], "gauss-seidel") > 1.0
+        assert b["smallest_unstable_step"] / b["largest_stable_step"] <= 1.001
+    w = res.worst["gauss-seidel"]
+    assert w["boundary_step"] == min(p["gauss-seidel"]["boundary"]["largest_stable_step"] for p in res.points)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cdpr_cosim.cli", "stability", *args], capture_output=True, text=True,
+                          cwd=ROOT)
+
+
+def test_command_line(tmp_path: Path) -> None:
+    proc = _cli(str(SCENARIOS / "damped_noise.toml"), "--along-path", "--delay-margin", "--points", "3",
+                "--algorithm", "gauss-seidel", "--max-step", "0.02", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "stability_along_path.json").read_text())
+    assert len(data["points"]) == 3 and "delay_margin_steps" in data["worst"]["gauss-seidel"]
+    assert (tmp_path / "stability_along_path.png").stat().st_size > 1000
+    assert "worst over the path, gauss-seidel" in proc.stdout
+    for args, text in ((["--along-path", "--points", "1"], "--points"), (["--along-path", "--at", "5"], "--at"),
+                       (["--along-path", "--step", "0.001", "0.002"], "one --step"),
+                       (["--design-step", "0.01"], "--design-step"),
+                       (["--along-path", "--method", "identify"], "--method")):
+        proc = _cli(str(SCENARIOS / "damped_noise.toml"), *args, "--out", str(tmp_path / "bad"))
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert text in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
