@@ -78,3 +78,17 @@ def test_command_line(tmp_path: Path) -> None:
         proc = _cli(str(SCENARIOS / "damped_noise.toml"), *args, "--out", str(tmp_path / "bad"))
         assert proc.returncode == 2, (args, proc.stderr)
         assert text in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_fixed_sampled_design_is_stable_on_an_interval_around_its_step() -> None:
+    """The Jacobi design for 10 ms (damped_sampled_fixed.toml) at the hold point: stable at its step, unstable
+    well below it (its gain on the held command is meant for 10 ms) and above; the search brackets both ends."""
+    sc = load_scenario(SCENARIOS / "damped_sampled_fixed.toml")
+    assert sc.design_step == 0.01
+    loop = FrozenLoop(sc, exact.hold_reference(sc))
+    b = loop.boundary("jacobi", 0.1)
+    lo, hi = b["smallest_stable_step"], b["largest_stable_step"]
+    assert lo < 0.01 < hi
+    assert loop.radius(lo, "jacobi") <= 1.0 < loop.radius(lo / 1.01, "jacobi")
+    assert loop.radius(hi, "jacobi") <= 1.0 < loop.radius(hi * 1.01, "jacobi")
+    assert loop.radius(0.00025, "jacobi") > 1.0

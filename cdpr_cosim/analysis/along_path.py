@@ -18,6 +18,8 @@ Per point and coupling order:
 * the stability boundary: the largest H with spectral radius <= 1, on the grid :data:`BOUNDARY_GRID` up to
   ``max_step`` (the first unstable grid step, then geometric bisection to a relative width ``rel_tol``);
   ``None`` with ``stable_to_max`` True where every grid step is stable (the boundary lies beyond max_step);
+  for a sampled design fixed at one step (``--design-step``) the search starts there and also gives the
+  smallest stable step below it (such a design is stable on an interval around its step);
 * with ``delay_margin``: the largest measurement delay d (whole exchange steps, the law reading the plant
   state d steps late on top of the coupling's own delay) with spectral radius <= 1 for every delay up to d
   (:meth:`~cdpr_cosim.analysis.linearization.LoopDerivatives.delayed_jacobian`); -1 when the loop is unstable
@@ -106,25 +108,55 @@ class FrozenLoop:
         return float(np.abs(np.linalg.eigvals(J)).max())
 
     def boundary(self, algorithm: str, max_step: float, rel_tol: float = 1e-3) -> dict:
-        """{"largest_stable_step", "smallest_unstable_step" [s] or None, "stable_to_max", "note"} (see the module
-        docstring)."""
-        grid = [h for h in BOUNDARY_GRID if h < max_step * (1.0 - 1e-12)] + [float(max_step)]
-        lo = None
-        for h in grid:
+        """{"largest_stable_step", "smallest_unstable_step" [s] or None, "stable_to_max", "smallest_stable_step",
+        "note"} (see the module docstring). The search starts at the smallest grid step, or, for a sampled
+        design fixed at one step, at that step: such a design is stable on an interval around its step (the
+        Jacobi design's gain on the held command, meant for its step, destabilizes the loop at much smaller
+        steps), and then ``smallest_stable_step`` is that interval's lower end (bisected likewise; None where
+        every grid step below is stable), else None."""
+        fixed = self.sampled and self.design_step is not None
+        h0 = float(self.design_step) if fixed else BOUNDARY_GRID[0]
+        out: dict = {"largest_stable_step": None, "smallest_unstable_step": None, "stable_to_max": False,
+                     "smallest_stable_step": None, "note": ""}
+        if self.radius(h0, algorithm) > 1.0:
+            out.update(smallest_unstable_step=h0, note=(f"unstable at its own design step {h0 * 1e3:g} ms" if fixed
+                                                        else f"unstable already at {h0 * 1e3:g} ms"))
+            return out
+        lo, hi = h0, None
+        for h in [h for h in BOUNDARY_GRID if h0 < h < max_step * (1.0 - 1e-12)] + [float(max_step)]:
             if self.radius(h, algorithm) > 1.0:
+                hi = h
                 break
             lo = h
+        if hi is None:
+            out.update(stable_to_max=True, note=f"stable at every step up to {max_step * 1e3:g} ms")
         else:
-            return {"largest_stable_step": None, "smallest_unstable_step": None, "stable_to_max": True,
-                    "note": f"stable at every step up to {max_step * 1e3:g} ms"}
-        if lo is None:
-            return {"largest_stable_step": None, "smallest_unstable_step": h, "stable_to_max": False,
-                    "note": f"unstable already at {h * 1e3:g} ms"}
-        hi = h
-        while hi / lo > 1.0 + rel_tol:
-            mid = math.sqrt(lo * hi)
-            lo, hi = (mid, hi) if self.radius(mid, algorithm) <= 1.0 else (lo, mid)
-        return {"largest_stable_step": lo, "smallest_unstable_step": hi, "stable_to_max": False, "note": ""}
+            lo, hi = self._bisect(algorithm, lo, hi, rel_tol)
+            out.update(largest_stable_step=lo, smallest_unstable_step=hi)
+        if fixed:
+            stable, unstable = h0, None
+            for h in sorted((h for h in BOUNDARY_GRID if h < h0), reverse=True):
+                if self.radius(h, algorithm) > 1.0:
+                    unstable = h
+                    break
+                stable = h
+            if unstable is not None:
+                out["smallest_stable_step"] = self._bisect(algorithm, unstable, stable, rel_tol, upward=False)[1]
+            else:
+                out["note"] += f"{'; ' if out['note'] else ''}stable down to {stable * 1e3:g} ms"
+        return out
+
+    def _bisect(self, algorithm: str, a: float, b: float, rel_tol: float, upward: bool = True) -> tuple[float, float]:
+        """Geometric bisection of [a, b] to a relative width rel_tol: upward, a stable and b unstable (returns
+        the last stable and first unstable); else a unstable and b stable (returns the last unstable and the
+        first stable)."""
+        while b / a > 1.0 + rel_tol:
+            mid = math.sqrt(a * b)
+            if (self.radius(mid, algorithm) <= 1.0) == upward:
+                a = mid
+            else:
+                b = mid
+        return a, b
 
     def delay_margin(self, step: float, algorithm: str, max_delay: int = 200) -> int:
         """The largest measurement delay d <= max_delay [steps] with spectral radius <= 1 for every delay 0..d;
@@ -224,6 +256,10 @@ def _worst(points: list[dict], alg: str, max_step: float, boundary: bool, delay_
         b = min(points, key=key)
         w.update(boundary_step=key(b) if not b[alg]["boundary"]["stable_to_max"] else None,
                  boundary_time=b["time"], stable_to_max=bool(b[alg]["boundary"]["stable_to_max"]))
+        lows = [p for p in points if p[alg]["boundary"].get("smallest_stable_step") is not None]
+        if lows:
+            low = max(lows, key=lambda p: p[alg]["boundary"]["smallest_stable_step"])
+            w.update(lower_boundary_step=low[alg]["boundary"]["smallest_stable_step"], lower_boundary_time=low["time"])
     if delay_margin:
         d = min(points, key=lambda p: p[alg]["delay_margin_steps"])
         w.update(delay_margin_steps=d[alg]["delay_margin_steps"], delay_margin_time=d["time"])
@@ -258,6 +294,10 @@ def plot_along_path(res: PathStability, path: Path) -> Path:
         v = np.array(vals)
         c = np.array(capped)
         ax.plot(t, v, "-o", color=color, ms=3, label=alg)
+        lows = [p[alg].get("boundary", {}).get("smallest_stable_step") for p in res.points]
+        if any(x is not None for x in lows):
+            ax.plot(t, [np.nan if x is None else x * 1e3 for x in lows], "--", color=color, lw=1,
+                    label=f"{alg}: smallest stable step")
         if c.any():
             ax.plot(t[c], v[c], "^", color=color, ms=7, label=f"{alg}: stable to {res.max_step * 1e3:g} ms")
     ax.axhline(res.step * 1e3, color="k", ls="--", lw=1, label=f"analyzed step {res.step * 1e3:g} ms")

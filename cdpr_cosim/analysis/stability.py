@@ -170,7 +170,7 @@ def _along_path_main(args: argparse.Namespace, sc: Any, steps: list[float], algo
     for alg in algorithms:
         head += f" | {alg + ' growth/s':>21}"
         if args.along_path:
-            head += f" {'boundary [ms]':>13}"
+            head += f" {'boundary [ms]':>15}"
         if args.delay_margin:
             head += f" {'delay [steps]':>13}"
     print(head)
@@ -186,8 +186,10 @@ def _along_path_main(args: argparse.Namespace, sc: Any, steps: list[float], algo
                 b = r["boundary"]
                 text = (f"> {res.max_step * 1e3:g}" if b["stable_to_max"] else
                         f"{b['largest_stable_step'] * 1e3:.4g}" if b["largest_stable_step"] is not None else
-                        f"< {b['smallest_unstable_step'] * 1e3:g}")
-                line += f" {text:>13}"
+                        f"unstable at {b['smallest_unstable_step'] * 1e3:g}")
+                if b.get("smallest_stable_step") is not None:
+                    text = f"{b['smallest_stable_step'] * 1e3:.4g}..{text}"
+                line += f" {text:>15}"
             if args.delay_margin:
                 line += f" {r['delay_margin_steps']:>13d}"
         print(line)
@@ -200,6 +202,9 @@ def _along_path_main(args: argparse.Namespace, sc: Any, steps: list[float], algo
         if args.along_path:
             text += (f"; every point stable to {res.max_step * 1e3:g} ms" if w["stable_to_max"] else
                      f"; boundary {w['boundary_step'] * 1e3:.4g} ms at t = {w['boundary_time']:g} s")
+            if "lower_boundary_step" in w:
+                text += (f", stable only from {w['lower_boundary_step'] * 1e3:.4g} ms (at t = "
+                         f"{w['lower_boundary_time']:g} s)")
         if args.delay_margin:
             text += f"; delay margin {w['delay_margin_steps']} steps at t = {w['delay_margin_time']:g} s"
         print(text)
