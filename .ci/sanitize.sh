@@ -19,26 +19,33 @@ fmi_headers="$(PYTHONPATH=. "$PYTHON" -c 'from cdpr_cosim.fmu.build import fmi_h
 export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
-for name in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic; do
-    dir="$work/$name"
-    PYTHONPATH=. "$PYTHON" - "$name" "$dir" <<'PY'
+# an FMU name, or NAME:KEY=VALUE,... for a variant staged with those start values (the controller's sway-damping
+# law with the sampled design, Gauss-Seidel and Jacobi: the expm, the doubling and the held command)
+for variant in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
+        "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
+        "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1"; do
+    name="${variant%%:*}"
+    dir="$work/$(echo "$variant" | tr ':,=.' '____')"
+    PYTHONPATH=. "$PYTHON" - "$variant" "$dir" <<'PY'
 import sys
 from pathlib import Path
 
 from cdpr_cosim.fmu.build import load_spec, resolve_starts, stage
 
-spec = load_spec(sys.argv[1])
-stage(spec, resolve_starts(spec), Path(sys.argv[2]))
+name, _, extra = sys.argv[1].partition(":")
+spec = load_spec(name)
+overrides = {k: float(v) for k, v in (item.split("=") for item in filter(None, extra.split(",")))}
+stage(spec, resolve_starts(spec, overrides), Path(sys.argv[2]))
 PY
     "$CC" -std=c99 -g -O1 -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all \
         -Wall -Wextra -Werror -I"$dir/sources" -I"$fmi_headers" "$dir"/sources/*.c tests/c/misuse_driver.c \
         -lm -lpthread -o "$dir/misuse_driver"
     if ! "$dir/misuse_driver" 2> "$dir/stderr.txt"; then
-        echo "sanitize: $name FAILED" >&2
+        echo "sanitize: $variant FAILED" >&2
         cat "$dir/stderr.txt" >&2
         status=1
     elif grep -q "runtime error\|ERROR: AddressSanitizer\|ERROR: LeakSanitizer" "$dir/stderr.txt"; then
-        echo "sanitize: $name: sanitizer report" >&2
+        echo "sanitize: $variant: sanitizer report" >&2
         cat "$dir/stderr.txt" >&2
         status=1
     fi
