@@ -92,3 +92,20 @@ def test_a_fixed_sampled_design_is_stable_on_an_interval_around_its_step() -> No
     assert loop.radius(lo, "jacobi") <= 1.0 < loop.radius(lo / 1.01, "jacobi")
     assert loop.radius(hi, "jacobi") <= 1.0 < loop.radius(hi * 1.01, "jacobi")
     assert loop.radius(0.00025, "jacobi") > 1.0
+
+
+def test_the_sweep_reports_the_boundary_along_the_path() -> None:
+    """[stability] along_path_points: LinearPredictions.along_path is along_path's worst boundary; the key is
+    checked."""
+    from cdpr_cosim.studies.linear import LinearPredictions
+    from cdpr_cosim.studies.study import StudyError, parse_study
+
+    sc = load_scenario(SCENARIOS / "damped_noise.toml")
+    entry = LinearPredictions(sc).along_path("gauss-seidel", [0.001, 0.02], 2)
+    worst = along_path(sc, 2, 0.001, ["gauss-seidel"], max_step=0.02).worst["gauss-seidel"]
+    assert entry["largest_stable_step"] == worst["boundary_step"] and entry["time"] == 0.0
+    study = {"study": {"name": "s", "scenario": str(SCENARIOS / "damped_nominal.toml")},
+             "steps": {"values": [0.001, 0.002]}, "stability": {"along_path_points": 5}}
+    assert parse_study(study).along_path_points == 5
+    with pytest.raises(StudyError, match="along_path_points"):
+        parse_study({**study, "stability": {"along_path_points": 1}})

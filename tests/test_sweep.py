@@ -207,6 +207,14 @@ def test_fit_order_recovers_a_power_law(order):
     assert math.isnan(fit_order([0.01], [1e-3])["order"])
 
 
+def test_fit_order_of_errors_that_do_not_shrink_with_the_step():
+    """Deviations that fall as H grows (a controller redesigned for each step) give a line of negative slope:
+    the fit against the finest run starts inside its bounds and ends at the smallest order allowed."""
+    steps = [0.002, 0.004, 0.008, 0.016]
+    fit = fit_order(steps, [4e-3, 3e-3, 2e-3, 1e-3], reference_step=0.001)
+    assert fit["points"] == 4 and fit["order"] == pytest.approx(0.05)
+
+
 # ------------------------------------------------------------------------------------------ executors
 
 def test_local_executor_survives_a_worker_that_dies():

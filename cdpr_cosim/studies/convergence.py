@@ -47,7 +47,9 @@ def fit_order(steps: list[float], errors: list[float], reference_step: float = 0
             gap = np.maximum(H**q - h**q, 1e-300)
             return lc + np.log(gap) - np.log(E)
 
-        sol = least_squares(resid, x0=[p, logc], bounds=([0.05, -np.inf], [10.0, np.inf]))
+        # the straight line's slope starts the fit, moved into the bounds (errors that do not shrink with H, as
+        # a design made for each step gives, have a slope <= 0: least_squares refuses a start outside them)
+        sol = least_squares(resid, x0=[min(max(p, 0.05), 10.0), logc], bounds=([0.05, -np.inf], [10.0, np.inf]))
         p, logc = float(sol.x[0]), float(sol.x[1])
         model = np.exp(logc) * (H**p - h**p)
     else:

@@ -162,6 +162,27 @@ class LinearPredictions:
                            f"relative width {rel_tol:g})")
         return out
 
+    def along_path(self, algorithm: str, steps: Iterable[float], points: int) -> dict:
+        """The worst boundary over ``points`` points of the path (:func:`cdpr_cosim.analysis.along_path.
+        along_path`, searched up to the largest of ``steps``): {"points", "largest_stable_step" [s] or None,
+        "time" [s] where it is smallest, "stable_to_max", "note"}."""
+        from cdpr_cosim.analysis.along_path import along_path
+
+        grid = sorted({float(h) for h in steps})
+        try:
+            res = along_path(self.scenario, points, grid[0], [algorithm], max_step=grid[-1])
+        except _FAILURES as exc:
+            return {"points": points, "largest_stable_step": None, "time": None, "stable_to_max": False,
+                    "note": f"no linearization: {' '.join(str(exc).split())}"}
+        w = res.worst[algorithm]
+        if "error" in w:
+            return {"points": points, "largest_stable_step": None, "time": None, "stable_to_max": False,
+                    "note": w["error"]}
+        note = (f"stable at every point up to {grid[-1] * 1e3:g} ms" if w["stable_to_max"] else
+                f"smallest at t = {w['boundary_time']:g} s")
+        return {"points": points, "largest_stable_step": w["boundary_step"], "time": w["boundary_time"],
+                "stable_to_max": w["stable_to_max"], "note": note}
+
     def describe(self) -> dict:
         """study.json's description of the predicted growth (the sweep's ``linearization``)."""
         out = {"how": "the Jacobian of one exchange step of the sampled loop at its fixed point, the hold point at "

@@ -140,6 +140,7 @@ def plot_growth_vs_step(rows: list[dict], boundaries: list[dict], asymptotic: li
     multi = len({g[1] for g in groups}) > 1
     fig, axes = _figure(1, right=0.7)
     ax = axes[0]
+    positive = False  # any growth rate > 0 to draw (a log axis needs one)
     for k, algorithm in enumerate(dict.fromkeys(g[0] for g in groups)):
         color = COLORS[k % len(COLORS)]
         pred = sorted({(r["step"], r.get("predicted_growth_per_s", math.nan)) for r in rows
@@ -148,6 +149,7 @@ def plot_growth_vs_step(rows: list[dict], boundaries: list[dict], asymptotic: li
         with np.errstate(divide="ignore", invalid="ignore"):
             rate = _finite_positive(np.log(np.array([p[1] for p in pred], dtype=float)))
         ax.plot(h, rate, color=color, lw=1.4, label=f"{algorithm}: linearized loop (predicted)")
+        positive = positive or bool(np.isfinite(rate).any())
         for j, group in enumerate(g for g in groups if g[0] == algorithm):
             g = sorted((r for r in rows if (r["algorithm"], r["seed"]) == group), key=lambda r: r["step"])
             hs = np.array([r["step"] for r in g])
@@ -155,6 +157,7 @@ def plot_growth_vs_step(rows: list[dict], boundaries: list[dict], asymptotic: li
             with np.errstate(divide="ignore", invalid="ignore"):
                 measured = _finite_positive(np.log(np.array([r["sway_growth"] for r in g], dtype=float)) / hold_span)
             marker = MARKERS[j % len(MARKERS)]
+            positive = positive or bool(np.isfinite(measured).any())
             ax.plot(hs[stable], measured[stable], marker, color=color, ms=5,
                     label=f"{_label(group, multi)}: measured sway growth")
             if (~stable).any():
@@ -169,7 +172,11 @@ def plot_growth_vs_step(rows: list[dict], boundaries: list[dict], asymptotic: li
                 ax.axvline(a["largest_stable_step"], color=color, ls="--", lw=1.2,
                            label=f"{algorithm}: asymptotic boundary {a['largest_stable_step'] * 1e3:.4g} ms")
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    if positive:
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no positive growth rate: every perturbation decays at every step", ha="center",
+                va="center", transform=ax.transAxes, fontsize="small")
     ax.set_xlabel("exchange step H [s] (open markers: unstable runs)")
     ax.set_ylabel("growth rate ln(growth per second) [1/s]")
     ax.grid(True, which="both", alpha=0.3)

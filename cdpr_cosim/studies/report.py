@@ -138,6 +138,19 @@ def asymptotic_lines(result: SweepResult) -> list[str]:
         stable = _ms(a["largest_stable_step"]) if a["found"] else "none" if a["smallest_unstable_step"] else "-"
         unstable = _ms(a["smallest_unstable_step"]) if a["smallest_unstable_step"] else "-"
         lines.append(f"| {a['algorithm']} | {horizon} | {stable} | {unstable} | {_escape(a['note'])} |")
+    along = [a for a in result.asymptotic_boundaries if "along_path" in a]
+    if along:
+        lines += ["", f"Along the path (`[stability] along_path_points`): the same linearization at "
+                  f"{along[0]['along_path']['points']} points of the reference path, the law scheduled at each "
+                  "(`cdpr-cosim stability --along-path`); the worst over the path beside the hold point's.",
+                  "", "| coupling | hold point: largest stable step [ms] | along the path, worst: largest stable "
+                  "step [ms] | note |", "|---|---|---|---|"]
+        for a in along:
+            p = a["along_path"]
+            hold = _ms(a["largest_stable_step"]) if a["found"] else "-"
+            worst = (f"> {_ms(max(result.study.steps))}" if p["stable_to_max"] else
+                     _ms(p["largest_stable_step"]) if p["largest_stable_step"] is not None else "-")
+            lines.append(f"| {a['algorithm']} | {hold} | {worst} | {_escape(p['note'])} |")
     return lines
 
 

@@ -29,7 +29,9 @@ it near the point); saturation during the move alone does not make a run unstabl
 optionally ``max_sway_growth``: also require the residual sway amplitude in the last quarter of the hold
 to be at most this multiple of the one in its first quarter. ``boundary`` (true): search the largest
 stable step by bisection; ``boundary_tolerance`` (0): stop when the bracket's relative width is at most
-this (0: bisect until the two steps are adjacent on the grid H = T / n).
+this (0: bisect until the two steps are adjacent on the grid H = T / n). ``along_path_points`` (0: off): also
+the linearized loop's boundary along the path, the worst over this many points of the reference path
+(:mod:`cdpr_cosim.analysis.along_path`, searched up to the sweep's largest step), beside the hold point's.
 ``[fit]``: ``min_step``, ``max_step`` [s]: the range of stable steps used to fit the convergence order
 (default: the stable steps at most a quarter of the smallest unstable step of the sweep, all stable steps
 when none is unstable).
@@ -116,6 +118,7 @@ class Study:
     criteria: Criteria = field(default_factory=Criteria)
     boundary: bool = True
     boundary_tolerance: float = 0.0
+    along_path_points: int = 0
     fit_min_step: float | None = None
     fit_max_step: float | None = None
     plots: bool = True
@@ -333,7 +336,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
 
     stab = _table(data.get("stability", {}), w("stability"))
     _keys(stab, ("settle_tolerance", "gamma_tolerance", "settle_window", "tilt_limit_deg", "max_sway_growth",
-                 "boundary", "boundary_tolerance"), w("stability"))
+                 "boundary", "boundary_tolerance", "along_path_points"), w("stability"))
     crit = Criteria()
     crit.settle_tolerance = _number(stab.get("settle_tolerance", crit.settle_tolerance),
                                     w("stability.settle_tolerance"), positive=True)
@@ -349,6 +352,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
     crit.max_sway_growth = _opt_number(stab, "max_sway_growth", w("stability"), positive=True)
     boundary = _bool(stab.get("boundary", True), w("stability.boundary"))
     btol = _number(stab.get("boundary_tolerance", 0.0), w("stability.boundary_tolerance"), nonneg=True)
+    along = _integer(stab.get("along_path_points", 0), w("stability.along_path_points"), 0, 1000)
+    if along == 1:
+        raise StudyError(f"{w('stability.along_path_points')}: 0 (off) or at least 2 points, got 1")
     if btol >= 1:
         raise StudyError(f"{w('stability.boundary_tolerance')}: a relative width, must be < 1, got {btol:g}")
 
@@ -371,7 +377,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
                                                                           w("study.description")),
                  reference=reference, reference_rtol=rtol, reference_atol=atol, scheduler=scheduler,
                  workers=workers, keep_runs=keep_runs, criteria=crit, boundary=boundary, boundary_tolerance=btol,
-                 fit_min_step=fmin, fit_max_step=fmax, plots=plots, trajectory_steps=traj)
+                 along_path_points=along, fit_min_step=fmin, fit_max_step=fmax, plots=plots, trajectory_steps=traj)
 
 
 def load_study(path: str | Path) -> Study:

@@ -298,6 +298,9 @@ def run_sweep(study: Study, out_dir: Path | None = None, executor=None, progress
         # while the workers run: the linearized loop's growth per (step, coupling order), its boundary
         state.linear.compute((job.step, job.algorithm) for job in jobs)
         asymptotic = [state.linear.boundary(alg, study.steps) for alg in study.algorithms] if boundary else []
+        if boundary and study.along_path_points:
+            for a in asymptotic:
+                a["along_path"] = state.linear.along_path(a["algorithm"], study.steps, study.along_path_points)
         while executor.pending:
             state.collect()
         timings["sweep_s"] = time.perf_counter() - t_start
