@@ -47,7 +47,8 @@ def bases() -> dict[str, dict]:
         "trajectory": {"end": [2.0, 2.0, 1.5, 0.0], "t_start": 0.0, "duration": 10.0, "shaper_frequency": [0.5],
                        "shaper_damping": [0.1], "shaper_type": "zv"},
         "controller": {"poles": {k: [-10.0, -10.0] for k in ("x", "y", "z", "gamma")}, "tension_min": 1.0,
-                       "tension_max": 500.0, "max_condition_number": 1e6, "model": {"mass": 30.0}, "law": "paper"},
+                       "tension_max": 500.0, "max_condition_number": 1e6, "model": {"mass": 30.0}, "law": "paper",
+                       "design": "continuous"},
         "noise": [{"inputs": "plant.tension", "power": 1e-3, "sample_time": 0.002, "seed": 3}],
         "connection": [{"from": "plant.x", "to": "controller.x"}],
     }
