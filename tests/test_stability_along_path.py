@@ -109,3 +109,24 @@ def test_the_sweep_reports_the_boundary_along_the_path() -> None:
     assert parse_study(study).along_path_points == 5
     with pytest.raises(StudyError, match="along_path_points"):
         parse_study({**study, "stability": {"along_path_points": 1}})
+
+
+def test_the_runs_agree_with_the_boundary_along_the_path() -> None:
+    """damped_sampled_fixed.toml (Gauss-Seidel gains for 10 ms): the worst linearized boundary along the path is
+    at the start of the move; a run 3 % below it never touches a tension limit, one 5 % above it (unstable at
+    the start only) chatters at the limits there."""
+    from cdpr_cosim.runs.metrics import summarize
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import with_overrides
+
+    sc = load_scenario(SCENARIOS / "damped_sampled_fixed.toml")
+    res = along_path(sc, 3, 0.01, ["gauss-seidel"], max_step=0.05)
+    w = res.worst["gauss-seidel"]
+    assert w["boundary_time"] == 0.0 and 0.015 < w["boundary_step"] < 0.02
+    at_limit = []
+    for factor in (0.97, 1.05):
+        h = round(w["boundary_step"] * factor, 4)
+        n = round(12.0 / h)
+        run = with_overrides(sc, step=h, stop_time=round(n * h, 9))
+        at_limit.append(summarize(simulate(run), run)["time_at_tension_limit_s"])
+    assert at_limit[0] == 0.0 and at_limit[1] > 0.5
