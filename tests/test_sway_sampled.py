@@ -208,3 +208,15 @@ def test_scenario_design_step_key_fixes_the_design() -> None:
     assert params["design_step"] == 0.01
     with pytest.raises(ScenarioError, match="controller.design_step"):
         parse_scenario({**base, "controller": {"law": "sway-damping", "design_step": 0.01}}, "d.toml")
+
+
+def test_the_fmus_loop_identified_equals_the_exact_linearization() -> None:
+    """The co-simulated FMUs with the Jacobi sampled design (delayed outputs), identified from impulse
+    responses through the master (ERA), have the growth per second of the NumPy reference's exact
+    linearization at the hold point."""
+    from cdpr_cosim.analysis import exact, identify
+
+    sc = load_scenario(SCENARIOS / "damped_sampled_jacobi.toml")
+    ident = identify.analyze(sc, sc.step, "jacobi", None, experiment="master").to_dict()
+    ref = exact.analyze(sc, sc.step, "jacobi")
+    assert ident["growth_per_second"] == pytest.approx(ref.growth_per_second, abs=1e-4)

@@ -373,7 +373,7 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
     point at or before ``at`` [s]. StabilityError for a time outside the run, a reference still moving
     there, or no fixed point. ``design_step`` [s]: the step a sampled design is made for (default H)."""
     from cdpr_cosim.analysis.shaping import reference_function
-    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry
+    from cdpr_cosim.system.robot_loop import controller_geometry, plant_geometry, sway_settings
 
     if at is None:
         pos = hold_reference(sc)
@@ -401,7 +401,10 @@ def operating_point(sc: Scenario, step: float, algorithm: str,
                                    integrator_step=sc.integrator_step, poles=_poles(sc), tension_min=sc.tension_min,
                                    tension_max=sc.tension_max, max_condition_number=sc.max_condition_number,
                                    controller_geometry=controller_geometry(sc),
-                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f, law=sc.law)
+                                   delay_steps=0 if algorithm == "gauss-seidel" else 1, reference=f, law=sc.law,
+                                   law_settings=None if sc.law == "paper" else
+                                   sway_settings(sc, design_step if design_step is not None else
+                                                 sc.design_step if sc.design_step is not None else step, algorithm))
         except ClosedLoopError as exc:
             raise StabilityError(f"--at {at:g}: the reference loop fails before that time: {exc}") from None
         guess = res.state[-1]
