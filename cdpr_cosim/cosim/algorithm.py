@@ -10,6 +10,7 @@ libcosim's initialization does).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from collections.abc import Callable
@@ -18,11 +19,13 @@ from dataclasses import dataclass, field
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
+from cdpr_cosim.cosim.events import Event, EventRunner, check_events, event_inputs
 from cdpr_cosim.cosim.interpreter import execute, record_row
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
 from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_plan
+from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.timegrid import whole_multiple
@@ -74,6 +77,17 @@ def noise_injections(noise: list[NoiseSpec], connections: list[Connection], step
     return injections
 
 
+def column_units(components: dict, columns: list[str]) -> dict[str, str]:
+    """The unit of ``time`` (s) and of every recorded column ``<instance>.<variable>`` (a noise column
+    ``noise.<instance>.<variable>`` has its input's) as the component declares it; "" for none."""
+    units = {"time": "s"}
+    for column in columns:
+        instance, _, name = column.removeprefix("noise.").partition(".")
+        variable = getattr(components.get(instance), "variables", {}).get(name)
+        units[column] = (variable.unit or "") if variable is not None else ""
+    return units
+
+
 @dataclass
 class CoSimulation:
     """A configured co-simulation: components, connections, noise, exchange step, coupling order.
@@ -107,6 +121,8 @@ class CoSimulation:
     extrapolation: dict[tuple[str, str], int] = field(default_factory=dict)
     #: simulated seconds per wall second (real-time pacing, :mod:`.pacing`); None: as fast as possible
     real_time_factor: float | None = None
+    #: scenario events (:mod:`.events`): applied between exchange steps, in both engines alike
+    events: list[Event] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -118,13 +134,27 @@ class CoSimulation:
         self.order = list(self.order or self.components)
         if sorted(self.order) != sorted(self.components):
             raise ValueError(f"order {self.order} must list each component once: {list(self.components)}")
+        check_premises(self.components, self.connections, self.algorithm, self.extrapolation)
         injections = noise_injections(self.noise, self.connections, self.step, self.n_steps) + self.injections
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm, self.rates,
-                                             self.extrapolation)
+                                             self.extrapolation, event_inputs(self.events, self.connections))
         check_engine(self.engine, self.on_discard, self.plan)
+        if self.events:
+            check_events(self.events, self.components, self.connections, self.plan)
+            EventRunner(self.events, self.plan, self.components, self.connections)  # the times: refused now
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
+
+    def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
+        """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected
+        values replaced in place where its operations stay the same (:meth:`ExchangePlan.reseed`), else a new
+        co-simulation of the same components. Either way the same run as a fresh one with that noise."""
+        injections = noise_injections(noise, self.connections, self.step, self.n_steps) + self.injections
+        if self.plan.reseed(injections):
+            self.noise = list(noise)
+            return self
+        return dataclasses.replace(self, noise=list(noise))
 
     @property
     def real_columns(self) -> list[str]:
@@ -164,6 +194,7 @@ class CoSimulation:
         rec = self.recorder()
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
+        self.plan.reset_events()  # a second run of this co-simulation starts without the first one's events
         engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
@@ -176,10 +207,23 @@ class CoSimulation:
         k = 0
         checked = 0  # recorded rows the monitors have seen
         stopped_by = None
+        events = EventRunner(self.events, self.plan, self.components, self.connections, rec) if self.events else None
+        stop_event = False
         try:
             while k < n:
                 k_next = min(n, k + progress_every)
+                if events is not None:  # the events due at t_k act before step k, then the engine runs to the next
+                    engine.k = k
+                    if events.fire(k):
+                        stop_event = True
+                        break
+                    conditions = events.native_conditions() if hasattr(engine, "set_conditions") else None
+                    if conditions is not None:
+                        engine.set_conditions(conditions)
+                    k_next = events.boundary(k, k_next, engine_checks=conditions is not None)
                 engine.run(k, k_next)
+                if events is not None and getattr(engine, "stopped_at", None) is not None:
+                    k_next = engine.stopped_at  # a condition holds there: the next turn fires it
                 check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
                 checked = rec.rows
                 k = engine.k = k_next
@@ -189,8 +233,10 @@ class CoSimulation:
                     progress(k, n)
                 if should_stop is not None and k < n and should_stop():
                     raise RunInterrupted("stop requested")
-            record_row(self.plan, rec, n)
+            record_row(self.plan, rec, k if stop_event else n)
             check_rows(self.monitors, rec.real, rec.boolean, checked, rec.rows)
+            if stop_event:
+                reason = f"stopped by [[event]] {events.fired[-1]['index']} at t = {events.fired[-1]['time']!r} s"
         except MonitorStop as stop:
             status, stopped_by = "failed", "monitor"
             reason, failure_time, k = self._monitor_stop(rec, stop)
@@ -219,10 +265,16 @@ class CoSimulation:
         info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
                        retries=list(getattr(engine, "retries", [])),
                        real_time=None if pacer is None else pacer.record(k, wall_time),
-                       sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections})
+                       sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections},
+                       events=[] if events is None else list(events.fired))
         inputs = self.plan.inputs
-        return rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
-                           self.plan.injected_columns, status, reason, failure_time, info)
+        holds: dict[int, list[tuple[int, int | None, float]]] = {}
+        for h in [] if events is None else events.holds:
+            holds.setdefault(h.input_index, []).append((h.k0, h.k1, h.value))
+        results = rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
+                              self.plan.injected_columns, status, reason, failure_time, info, holds)
+        info.units = column_units(self.components, results.columns)
+        return results
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:
         """A monitor stopped the run at recorded row ``stop.row``: keep the rows up to it (the violating row

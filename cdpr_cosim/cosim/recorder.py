@@ -21,9 +21,22 @@ class _Parts:
     """
 
     def __init__(self, real: np.ndarray, boolean: np.ndarray, gather: np.ndarray, noise: np.ndarray | None,
-                 extra: list[np.ndarray]) -> None:
+                 extra: list[np.ndarray], holds: dict[int, list[tuple[int, int | None, float]]] | None = None,
+                 every: int = 1) -> None:
         self.real, self.boolean, self.gather, self.noise, self.extra = real, boolean, gather, noise, extra
         self.n_real, self.n_bool, self.n_in = real.shape[1], boolean.shape[1], len(gather)
+        #: frozen inputs (scenario events): input j's source reads ``value`` over exchange steps [k0, k1)
+        self.holds, self.every = holds or {}, every
+
+    def _source(self, j: int) -> np.ndarray:
+        source = self.real[:, self.gather[j]]
+        if j not in self.holds:
+            return source
+        source = source.copy()
+        k = np.arange(len(source)) * self.every
+        for k0, k1, value in self.holds[j]:
+            source[(k >= k0) & (k < (k1 if k1 is not None else len(source) * self.every + 1))] = value
+        return source
 
     def column(self, j: int) -> np.ndarray:
         if j < self.n_real:
@@ -33,7 +46,7 @@ class _Parts:
             return self.boolean[:, j].astype(float)
         j -= self.n_bool
         if j < self.n_in:
-            source = self.real[:, self.gather[j]]
+            source = self._source(j)
             return source + self.noise[:, j] if self.noise is not None else source.copy()
         return self.extra[j - self.n_in]
 
@@ -45,6 +58,20 @@ class _Parts:
     def all_finite(self) -> bool:
         return bool(np.isfinite(self.real).all() and (self.noise is None or np.isfinite(self.noise).all())
                     and all(np.isfinite(e).all() for e in self.extra))
+
+    def finite_rows(self) -> np.ndarray:
+        """(n,) bool: is every value of the row finite? (an input is finite where its source and noise are)"""
+        ok = np.isfinite(self.real).all(axis=1)
+        if self.noise is not None:
+            ok &= np.isfinite(self.noise).all(axis=1)
+        for e in self.extra:
+            ok &= np.isfinite(e)
+        return ok
+
+    def head(self, n: int) -> _Parts:
+        """The first ``n`` rows (views, nothing copied)."""
+        return _Parts(self.real[:n], self.boolean[:n], self.gather, None if self.noise is None else self.noise[:n],
+                      [e[:n] for e in self.extra])
 
 
 @dataclass
@@ -71,6 +98,11 @@ class RunInfo:
     fmu_sha256: dict[str, str] = field(default_factory=dict)
     #: the output column that feeds each connected input column (``"controller.x_des"`` -> ``"trajectory.x_des"``)
     sources: dict[str, str] = field(default_factory=dict)
+    #: the scenario events that fired, in order (cosim.events.EventRunner.fired: index, name, time, step,
+    #: trigger, action)
+    events: list[dict] = field(default_factory=list)
+    #: the unit of every column (``"time"`` included) as the FMUs declare it ("" for none: a count, a flag)
+    units: dict[str, str] = field(default_factory=dict)
 
 
 class Results:
@@ -129,6 +161,18 @@ class Results:
             return self._parts.all_finite()
         return bool(np.isfinite(self._data).all())
 
+    def finite_rows(self) -> np.ndarray:
+        """(n,) bool: is every value of the row finite? (without assembling :attr:`data`)"""
+        if self._data is None:
+            return self._parts.finite_rows()
+        return np.isfinite(self._data).all(axis=1)
+
+    def head(self, n: int) -> Results:
+        """The first ``n`` rows as results of their own (same status, reason, info; nothing assembled)."""
+        kwargs = {"parts": self._parts.head(n)} if self._data is None else {"data": self._data[:n]}
+        return Results(self.time[:n], list(self.columns), status=self.status, reason=self.reason,
+                       failure_time=self.failure_time, info=self.info, **kwargs)
+
 
 class Recorder:
     """Preallocated storage for the outputs at every ``every``-th exchange point of a run of ``n_steps`` steps.
@@ -151,11 +195,13 @@ class Recorder:
 
     def results(self, t0: float, step: float, inputs: tuple[list[str], np.ndarray, np.ndarray | None],
                 extra: dict[str, np.ndarray] | None = None, status: str = "completed", reason: str = "",
-                failure_time: float | None = None, info: RunInfo | None = None) -> Results:
+                failure_time: float | None = None, info: RunInfo | None = None,
+                holds: dict[int, list[tuple[int, int | None, float]]] | None = None) -> Results:
         """The recorded rows as :class:`Results`.
 
         ``inputs`` is (column names, indices of their source outputs, values injected over exchange steps or
-        None); ``extra`` columns are arrays over exchange steps, subsampled like the rest.
+        None); ``extra`` columns are arrays over exchange steps, subsampled like the rest; ``holds``: input j's
+        source held at a value over exchange steps [k0, k1) (a frozen connection, :mod:`.events`).
         """
         n = self.rows
         every = self.every
@@ -166,7 +212,7 @@ class Recorder:
             columns.append(name)
             extras.append(values[::every][:n])
         parts = _Parts(self.real[:n], self.boolean[:n, : len(self.boolean_columns)], np.asarray(gather, dtype=int),
-                       None if noise is None else noise[::every][:n], extras)
+                       None if noise is None else noise[::every][:n], extras, holds, every)
         time = t0 + np.arange(n) * (every * step) if every == 1 else t0 + (np.arange(n) * every) * step
         return Results(time, columns, status=status, reason=reason, failure_time=failure_time, info=info,
                        parts=parts)

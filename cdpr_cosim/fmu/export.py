@@ -39,7 +39,15 @@ from cdpr_cosim.fmu.build import (
 )
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.docs import documentation_html
-from cdpr_cosim.fmu.robot_plant import plant_spec, plant_starts, robot_note
+from cdpr_cosim.fmu.robot_plant import (
+    ELASTIC_PLANT,
+    elastic_plant_spec,
+    elastic_plant_starts,
+    plant_equilibrium,
+    plant_spec,
+    plant_starts,
+    robot_note,
+)
 from cdpr_cosim.fmu.variables import ModelSpec
 from cdpr_cosim.scenario.robot import Robot, RobotError
 
@@ -169,6 +177,13 @@ def _check_starts(name: str, spec: ModelSpec, starts: Mapping[str, float], overr
         except ScenarioError as exc:
             raise ExportError(f"--param {', '.join(given)}: {str(exc).removeprefix('@: ').removeprefix('@.')}"
                               ) from None
+    integers = [v.name for v in spec.variables if v.description.rstrip(". ").endswith("an integer")]
+    for key in integers:
+        if key in overrides and not float(overrides[key]).is_integer():
+            raise ExportError(f"--param {key}={overrides[key]:g}: must be an integer")
+    if starts.get("identify_count", 0.0) > 0 and starts.get("law", 1.0) != 1.0:
+        raise ExportError(f"--param identify_count={starts['identify_count']:g}: the on-line identification is a "
+                          "setting of the sway-damping law (law = 1), not of the paper's law (law = 0)")
     if "tension_min" in starts and "tension_max" in starts and not starts["tension_min"] < starts["tension_max"]:
         raise ExportError(f"--param tension_min: {starts['tension_min']:g} N must be below tension_max = "
                           f"{starts['tension_max']:g} N")
@@ -201,9 +216,12 @@ def _initializes(name: str, archive: Path, overrides: Mapping[str, float]) -> No
 
 
 def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mapping[str, float] | None = None,
-               robot: Robot | None = None) -> Path:
+               robot: Robot | None = None, shown: Mapping[str, float] | None = None) -> Path:
     """Build FMU ``name`` as a standalone archive ``out`` (see the module docstring); returns ``out``. With
-    ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`)."""
+    ``robot`` (the plant only) the FMU is generated for that robot file (:mod:`cdpr_cosim.fmu.robot_plant`); for
+    ``cdpr_plant_elastic`` and a robot the generated n-cable elastic plant, ``overrides`` all its start values
+    but those of the geometry (the robot's) and of the equilibrium at the robot's start set point. ``shown``: the
+    values a refusal names (default ``overrides``; e.g. only the user's --param values among the derived ones)."""
     if name not in SOURCE_DIRS:
         raise ExportError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if fmi_version not in FMI_VERSIONS:
@@ -211,15 +229,21 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
     out = Path(out)
     if out.suffix != ".fmu":
         raise ExportError(f"--out {out}: an FMU file name must end in .fmu")
-    if robot is not None and name != PER_ROBOT:
+    elastic = robot is not None and name == ELASTIC_PLANT
+    if robot is not None and name != PER_ROBOT and not elastic:
         raise ExportError(f"--robot: applies to the plant only (the {name} FMU has the paper's 4 cables)")
-    spec = load_spec(name) if robot is None else plant_spec(robot)
+    spec = load_spec(name) if robot is None else elastic_plant_spec(robot.ncables) if elastic else plant_spec(robot)
     problems = interface_problems(spec)
     if problems:
         raise ExportError(problems[0])
     overrides = dict(overrides or {})
     try:
-        starts = resolve_starts(spec, overrides) if robot is None else plant_starts(robot, spec, overrides)
+        if robot is None:
+            starts = resolve_starts(spec, overrides)
+        elif elastic:  # overrides: the resting start (drivetrain.elastic_plant_parameters) and --param values
+            starts = elastic_plant_starts(spec, robot.geometry, overrides, plant_equilibrium(robot))
+        else:
+            starts = plant_starts(robot, spec, overrides)
     except (BuildError, RobotError):
         raise
     except ValueError as exc:  # an impossible geometry, or no static equilibrium with it
@@ -246,7 +270,7 @@ def export_fmu(name: str, out: Path, fmi_version: str = "2.0", overrides: Mappin
             compile_binary(unzipped, spec.model_identifier, binary_platform(fmi_version), cable_defines(spec))
             trial = tmp / "trial.fmu"
             zip_dir(unzipped, trial)
-            _initializes(name, trial, overrides)
+            _initializes(name, trial, overrides if shown is None else shown)
             zip_dir(unzipped, out)
     except UserError:
         raise

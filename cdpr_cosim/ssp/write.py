@@ -177,12 +177,25 @@ def export_ssp(sc, out: Path) -> tuple[Path, list[str]]:  # noqa: ANN001 (a cdpr
     if sc.instances:
         raise ExportError(f"{where}: {sc.instances[0].key}: an SSP package of this project holds the closed loop's "
                           "plant, trajectory and controller; further instances are not exported yet")
+    robot = sc.robot
+    if robot is not None and (robot.elastic or robot.ncables != 4):
+        what = "elastic cables with their winches and drives" if robot.elastic else f"{robot.ncables} cables"
+        raise ExportError(f"{where}: robot {robot.name}: an SSP package of this project holds the rigid 4-cable "
+                          f"loop's plant, trajectory and controller; this robot has {what}, not exported yet (its "
+                          "plant exports on its own: cdpr-cosim export plant --robot FILE)")
+    if sc.events:
+        raise ExportError(f"{where}: [[event]] 1: an SSP package cannot carry scenario events; export the scenario "
+                          "without its [[event]] entries")
     params = component_parameters(sc, start_equilibrium(sc))
     warnings = []
     if sc.noise:
         warnings.append(f"{where}: the scenario's [[noise]] is not in the SSP (SSP 1.0 cannot express it)")
     warnings.append(f"{where}: the coupling ({sc.algorithm}) is the importer's choice; OSP libcosim and FMPy "
                     "couple like our 'jacobi'")
+    if sc.identify.enabled:
+        warnings.append(f"{where}: controller.identify: the on-line identification needs Gauss-Seidel coupling "
+                        "with held inputs; `cdpr-cosim run PACKAGE.ssp` refuses it otherwise (its default is "
+                        "jacobi: add --algorithm gauss-seidel), an importer that couples like 'jacobi' corrupts it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with build_dir(out.parent) as tmp:  # beside out: on its file system, removed whatever happens

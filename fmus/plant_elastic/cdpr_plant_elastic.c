@@ -95,7 +95,8 @@ static int rest_lengths_valid(const double l0[NC]) {
 }
 
 /* The cables' forces on the platform of the state s: the wrench (6, about the CoM, base frame), the force
- * magnitudes tau [N] and the sags [m] (0 for a straight cable); warm (2 NC) the catenaries' warm starts, updated.
+ * magnitudes tau [N] and the sags [m] (0 for a straight cable; sag NULL: not wanted, the catenaries solved for
+ * their end forces only, cdpr_catenary_forces); warm (2 NC) the catenaries' warm starts, updated.
  * Returns 0, -1 (a degenerate cable) or -3 (a catenary without solution, *fail says which). */
 static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
                         const double l0d[NC], double warm[2 * NC], double wrench[6], double tau[NC],
@@ -112,14 +113,15 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
         for (k = 0; k < 3; k++) r[k] = R[k][0] * p->attach[i][0] + R[k][1] * p->attach[i][1] + R[k][2] * p->attach[i][2];
         for (k = 0; k < 3; k++) dv[k] = p->anchor[i][k] - s[k] - r[k];
         for (k = 0; k < 3; k++) u[k] = dv[k] / L[i];
-        sag[i] = 0.0;
+        if (sag != NULL) sag[i] = 0.0;
         if (c->rho[i] > 0.0) {
             cdpr_catenary_result cr;
             double span = sqrt(dv[0] * dv[0] + dv[1] * dv[1]), w0[2], damp, along;
             int status;
             w0[0] = warm[i];
             w0[1] = warm[NC + i];
-            status = cdpr_catenary_solve(span, dv[2], l0[i], c->EA[i], c->rho[i], p->g, w0, &cr);
+            status = (sag != NULL ? cdpr_catenary_solve : cdpr_catenary_forces)(span, dv[2], l0[i], c->EA[i],
+                                                                                c->rho[i], p->g, w0, &cr);
             if (status != CDPR_CATENARY_OK) {
                 fail->cable = i;
                 fail->status = status;
@@ -135,7 +137,7 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
             if (damp < -along) damp = -along; /* the damping never makes the cable push along its chord */
             for (k = 0; k < 3; k++) f[k] += damp * u[k];
             tau[i] = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
-            sag[i] = cr.sag;
+            if (sag != NULL) sag[i] = cr.sag;
         } else {
             for (k = 0; k < 3; k++) f[k] = kv[i] * u[k];
             tau[i] = kv[i];
@@ -151,8 +153,8 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
 /* ds/dt of the state s with catenary cables (cable_wrench's arguments and return values). */
 static int catenary_rate(const CdprParams *p, const Cables *c, const double s[NX], const double l0[NC],
                          const double l0d[NC], double warm[2 * NC], double ds[NX], CatenaryFailure *fail) {
-    double wrench[6], tau[NC], sag[NC];
-    int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, sag, fail);
+    double wrench[6], tau[NC];
+    int k, status = cable_wrench(p, c, s, l0, l0d, warm, wrench, tau, NULL, fail); /* no sags: forces only */
     for (k = 0; k < 6; k++) ds[k] = s[6 + k];
     if (status != 0) {
         for (k = 6; k < NX; k++) ds[k] = 0.0;
@@ -190,30 +192,38 @@ static int rk4_catenary(const ModelData *d, const CdprParams *p, const Cables *c
     return bad ? -1 : 0;
 }
 
+/* The straight cables' tensions of an RK4 stage (cdpr_rk4_step_cables's callback): the rest lengths at the
+ * stage's time d->time + t0 + (0, dt/2, dt/2, dt), -2 when one is not > 0. */
+typedef struct {
+    const ModelData *d;
+    const Cables *c;
+    double t0, dt;
+} StageContext;
+
+static int stage_tensions(void *ctx, int stage, const double L[NC], const double Ld[NC], double tau[NC]) {
+    static const double at[4] = {0.0, 0.5, 0.5, 1.0};
+    const StageContext *x = (const StageContext *)ctx;
+    double l0[NC], l0d[NC];
+    rest_lengths_at(x->d, x->t0 + at[stage] * x->dt, l0, l0d);
+    if (!rest_lengths_valid(l0)) return -2;
+    elastic_tensions(x->c, L, Ld, l0, l0d, tau);
+    return 0;
+}
+
 /* One RK4 step of length dt from the state s at the time d->time + t0: the stages at t0, t0 + dt/2, t0 + dt/2,
- * t0 + dt see the rest lengths of those times. Returns 0, -1 (dynamics undefined or a non-finite result) or -2 (a rest length
- * <= 0 at a stage). */
+ * t0 + dt see the rest lengths of those times (straight cables: cdpr_rk4_step_cables, one J^T per stage for the
+ * chords, their rates and the dynamics, the stages' trig by angle addition). Returns 0, -1 (dynamics undefined,
+ * a degenerate cable or a non-finite result), -2 (a rest length <= 0 at a stage) or -3 (a catenary without
+ * solution, *fail says which). */
 static int rk4_step(const ModelData *d, const CdprParams *p, const Cables *c, const double s[NX], double t0,
                     double dt, double warm[2 * NC], CatenaryFailure *fail, double out[NX]) {
-    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], l0[NC], l0d[NC], tau[NC];
-    int k, bad;
+    StageContext ctx;
     if (c->catenary) return rk4_catenary(d, p, c, s, t0, dt, warm, fail, out);
-    rest_lengths_at(d, t0, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad = elastic_rate(p, c, s, l0, l0d, k1, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k1[k];
-    rest_lengths_at(d, t0 + 0.5 * dt, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k2, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + 0.5 * dt * k2[k];
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k3, tau);
-    for (k = 0; k < NX; k++) tmp[k] = s[k] + dt * k3[k];
-    rest_lengths_at(d, t0 + dt, l0, l0d);
-    if (!rest_lengths_valid(l0)) return -2;
-    bad |= elastic_rate(p, c, tmp, l0, l0d, k4, tau);
-    for (k = 0; k < NX; k++) out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
-    for (k = 0; k < NX; k++) bad |= !isfinite(out[k]);
-    return bad ? -1 : 0;
+    ctx.d = d;
+    ctx.c = c;
+    ctx.t0 = t0;
+    ctx.dt = dt;
+    return cdpr_rk4_step_cables(p, s, dt, stage_tensions, &ctx, out);
 }
 
 /* An upper bound of the largest |eigenvalue| of the cables' linearized dynamics at the pose X: omega^2 <= trace(M^-1 K)
