@@ -48,9 +48,20 @@ class LoopDerivatives:
     B: np.ndarray
     K: np.ndarray
     integrator_step: float
+    #: (4, 4) d kappa / d u_held of a law that reads the command held over the step (the Jacobi sampled design
+    #: of the sway-damping law); None: the law reads the state only
+    K_held: np.ndarray | None = None
 
     def jacobian(self, step: float, algorithm: str) -> np.ndarray:
         """(12, 12) (Gauss-Seidel) or (16, 16) (Jacobi) Jacobian of the exchange step H = ``step`` [s]."""
+        Phi, Gam = self.plant_map(step)
+        if algorithm == "gauss-seidel":
+            return Phi + Gam @ self.K
+        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4)) if self.K_held is None else self.K_held]])
+
+    def plant_map(self, step: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi (12, 12), Gam (12, 4)): the plant's exchange step H = ``step`` [s] linearized, the RK4 substeps
+        composed, s_k+1 = Phi s_k + Gam u_k."""
         n = rk4_substeps(step, self.integrator_step)
         Z = (step / n) * self.A
         eye = np.eye(12)
@@ -61,9 +72,29 @@ class LoopDerivatives:
         Phi, Gam = eye, np.zeros((12, 4))
         for _ in range(n):  # s_j+1 = P s_j + G1 u
             Phi, Gam = P @ Phi, P @ Gam + G1
-        if algorithm == "gauss-seidel":
-            return Phi + Gam @ self.K
-        return np.block([[Phi, Gam], [self.K, np.zeros((4, 4))]])
+        return Phi, Gam
+
+    def delayed_jacobian(self, step: float, algorithm: str, delay: int) -> np.ndarray:
+        """The exchange-step Jacobian with the law reading the plant state ``delay`` >= 0 exchange steps late
+        (a measurement delay, on top of the coupling's own): z = [s_k, s_k-1, ..., s_k-delay] (Gauss-Seidel,
+        u_k = K s_k-delay) or [s_k, ..., s_k-delay, u_k] (Jacobi, u_k+1 = K s_k-delay + K_held u_k); delay = 0
+        is :meth:`jacobian`."""
+        if delay == 0:
+            return self.jacobian(step, algorithm)
+        Phi, Gam = self.plant_map(step)
+        n = 12 * (delay + 1)
+        jac = algorithm != "gauss-seidel"
+        J = np.zeros((n + 4 * jac, n + 4 * jac))
+        J[:12, :12] = Phi
+        J[12:n, :n - 12] = np.eye(n - 12)  # the shift register of past states
+        if jac:
+            J[:12, n:] = Gam
+            J[n:, n - 12:n] = self.K
+            if self.K_held is not None:
+                J[n:, n:] = self.K_held
+        else:
+            J[:12, n - 12:n] = Gam @ self.K
+        return J
 
 
 def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
@@ -75,6 +106,7 @@ def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
     s0 = np.asarray(z, dtype=float)[:12]
     u0 = np.asarray(emap.command(s0.tolist())[0], dtype=float)
     u0c = np.maximum(u0, 0.0)
+    held = u0.tolist() if emap.held_input else None
 
     def f(s: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.array(emap.rhs(s.tolist(), np.maximum(u, 0.0).tolist()))
@@ -84,9 +116,15 @@ def loop_derivatives(emap: ExchangeMap, z: np.ndarray, integrator_step: float,
         e = np.zeros(12)
         e[j] = delta
         A[:, j] = (f(s0 + e, u0c) - f(s0 - e, u0c)) / (2.0 * delta)
-        K[:, j] = (emap.command((s0 + e).tolist())[0] - emap.command((s0 - e).tolist())[0]) / (2.0 * delta)
+        K[:, j] = (emap.command((s0 + e).tolist(), held)[0] - emap.command((s0 - e).tolist(), held)[0]) / (2.0 * delta)
+    K_held = None
+    if held is not None:
+        K_held = np.empty((4, 4))
     for j in range(4):
         e = np.zeros(4)
         e[j] = delta * max(1.0, abs(u0[j]))
         B[:, j] = (f(s0, u0 + e) - f(s0, u0 - e)) / (2.0 * e[j])
-    return LoopDerivatives(A, B, K, float(integrator_step))
+        if K_held is not None:
+            K_held[:, j] = (emap.command(s0.tolist(), (u0 + e).tolist())[0]
+                            - emap.command(s0.tolist(), (u0 - e).tolist())[0]) / (2.0 * e[j])
+    return LoopDerivatives(A, B, K, float(integrator_step), K_held)

@@ -87,6 +87,10 @@ class Scenario:
     max_condition_number: float = 1e6
     controller_model: dict[str, float] = field(default_factory=dict)
     law: str = "paper"
+    #: the sway-damping law's design: "continuous" or "sampled" (for the run's step and coupling)
+    design: str = "continuous"
+    #: the step [s] a sampled design is made for (None: the run's step, also under --step)
+    design_step: float | None = None
     identify: IdentifySettings = field(default_factory=IdentifySettings)
     #: ``[sensing]``: sensors and an estimator between plant and controller (off: the loop as it was)
     sensing: SensingSettings = field(default_factory=SensingSettings)

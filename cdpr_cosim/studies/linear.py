@@ -43,7 +43,8 @@ class LinearPredictions:
 
     ``entries`` maps (step [s], algorithm) to {"spectral_radius", "growth_per_second", "note"}; ``seconds``
     is the time spent computing them [s]; ``derivatives`` the loop's derivatives at the fixed point (None
-    before the first entry, or where there is no fixed point: ``failure`` says why).
+    before the first entry, or where there is no fixed point: ``failure`` says why; a sampled design of the
+    sway-damping law has its own per (step, coupling), as each run designs its gains for its step).
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -66,6 +67,22 @@ class LinearPredictions:
             except _FAILURES as exc:
                 self.failure = " ".join(str(exc).split()) or type(exc).__name__
         return self.derivatives
+
+    def _sampled(self) -> bool:
+        return self.scenario.law == "sway-damping" and self.scenario.design == "sampled"
+
+    def _sampled_derivatives(self, step: float, algorithm: str):  # noqa: ANN202
+        """A sampled design's derivatives: its gains depend on the step it is designed for (each run's own step,
+        or ``[controller] design_step``) and on the coupling, so they are taken per (step, coupling)."""
+        from cdpr_cosim.analysis.exact import operating_point
+        from cdpr_cosim.analysis.linearization import loop_derivatives
+
+        key = (step if self.scenario.design_step is None else None, algorithm)
+        cache = self.__dict__.setdefault("_per_design", {})
+        if key not in cache:
+            emap, fp = operating_point(self.scenario, step, algorithm)
+            cache[key] = loop_derivatives(emap, fp.z, self.scenario.integrator_step)
+        return cache[key]
 
     def get(self, step: float, algorithm: str) -> dict:
         """The entry of (step, algorithm), computed on first use."""
@@ -90,7 +107,7 @@ class LinearPredictions:
                 if algorithm not in ALGORITHMS:
                     raise ValueError(f"unknown coupling order {algorithm!r}")
                 H = check_step(self.scenario, key[0])
-                derivatives = self._derivatives(H)
+                derivatives = self._sampled_derivatives(H, algorithm) if self._sampled() else self._derivatives(H)
                 if derivatives is None:
                     raise ValueError(self.failure)
                 rho = float(np.abs(np.linalg.eigvals(derivatives.jacobian(H, algorithm))).max())
@@ -144,6 +161,27 @@ class LinearPredictions:
                            f"{out['smallest_unstable_step'] * 1e3:.6g} ms (bisection on the linearization, "
                            f"relative width {rel_tol:g})")
         return out
+
+    def along_path(self, algorithm: str, steps: Iterable[float], points: int) -> dict:
+        """The worst boundary over ``points`` points of the path (:func:`cdpr_cosim.analysis.along_path.
+        along_path`, searched up to the largest of ``steps``): {"points", "largest_stable_step" [s] or None,
+        "time" [s] where it is smallest, "stable_to_max", "note"}."""
+        from cdpr_cosim.analysis.along_path import along_path
+
+        grid = sorted({float(h) for h in steps})
+        try:
+            res = along_path(self.scenario, points, grid[0], [algorithm], max_step=grid[-1])
+        except _FAILURES as exc:
+            return {"points": points, "largest_stable_step": None, "time": None, "stable_to_max": False,
+                    "note": f"no linearization: {' '.join(str(exc).split())}"}
+        w = res.worst[algorithm]
+        if "error" in w:
+            return {"points": points, "largest_stable_step": None, "time": None, "stable_to_max": False,
+                    "note": w["error"]}
+        note = (f"stable at every point up to {grid[-1] * 1e3:g} ms" if w["stable_to_max"] else
+                f"smallest at t = {w['boundary_time']:g} s")
+        return {"points": points, "largest_stable_step": w["boundary_step"], "time": w["boundary_time"],
+                "stable_to_max": w["stable_to_max"], "note": note}
 
     def describe(self) -> dict:
         """study.json's description of the predicted growth (the sweep's ``linearization``)."""
