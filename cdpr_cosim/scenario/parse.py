@@ -21,7 +21,6 @@ from typing import Any
 from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
-from cdpr_cosim.model.sway_damping import DESIGNS, LAWS
 from cdpr_cosim.scenario.bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
@@ -47,13 +46,13 @@ from cdpr_cosim.scenario.coupling import (
 )
 from cdpr_cosim.scenario.drivetrain import drivetrain_names
 from cdpr_cosim.scenario.events import parse_events
-from cdpr_cosim.scenario.identify import parse_identify
 from cdpr_cosim.scenario.instances import (
     InstanceEntry,
     expand_template,
     instance_names,
     parse_instances,
 )
+from cdpr_cosim.scenario.law import parse_law
 from cdpr_cosim.scenario.robot import Robot, load_robot
 from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 from cdpr_cosim.scenario.sensing import SENSING_INSTANCES, check_sensing, parse_sensing, sensing_to_dict
@@ -210,25 +209,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify", "design",
                  "design_step"),
           where("controller"))
-    sc.law = _string(ctrl.get("law", sc.law), where("controller.law"), LAWS)
-    sc.design = _string(ctrl.get("design", sc.design), where("controller.design"), DESIGNS)
-    if sc.design != "continuous" and sc.law != "sway-damping":
-        raise ScenarioError(f"{where('controller.design')}: \"{sc.design}\" is a design of law = \"sway-damping\", "
-                            f"not of \"{sc.law}\"")
-    if "design_step" in ctrl:
-        if sc.design != "sampled":
-            raise ScenarioError(f"{where('controller.design_step')}: a setting of design = \"sampled\"")
-        sc.design_step = _number(ctrl["design_step"], where("controller.design_step"), positive=True, low=MIN_TIME,
-                                 high=10.0)
-    if "identify" in ctrl:
-        sc.identify = parse_identify(ctrl["identify"], where("controller.identify"))
-        if sc.identify.enabled and sc.law != "sway-damping":
-            raise ScenarioError(f"{where('controller.identify')}: identification is a setting of law = "
-                                f"\"sway-damping\", not of \"{sc.law}\"")
-        if sc.identify.enabled and sc.algorithm != "gauss-seidel":
-            raise ScenarioError(f"{where('controller.identify')}: identification needs algorithm = "
-                                f"\"gauss-seidel\" (it takes the command it computes for a state to act over the "
-                                f"step from it; {sc.algorithm}'s one-step delay breaks that)")
+    parse_law(sc, ctrl, where)
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
     sc.tension_min = _number(ctrl.get("tension_min", sc.tension_min), where("controller.tension_min"), nonneg=True,
                              high=MAX_TENSION)
