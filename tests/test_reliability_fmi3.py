@@ -76,9 +76,15 @@ def test_calculated_variables_are_refused_in_state_instantiated_then_readable(in
 
 @pytest.mark.parametrize("name", FMUS)
 def test_array_descriptions_name_the_coordinate_index(name: str) -> None:
+    """Every 2-D array's description says what its two indices are (no template left in it): the element
+    [i][j] with the range and meaning of each, and a coordinate array names j as x, y, z."""
+    import re
+
     md = read_model_description(str(fmu_path(name, fmi_version="3.0")))
     arrays = [v for v in md.modelVariables if len(v.dimensions) == 2]
     for var in arrays:
         assert "c coordinate" not in var.description and "{" not in var.description, var.description
-        assert "coordinate j (x, y, z)" in var.description, var.description
+        assert re.search(r"element \[i\]\[j\]: i = 1\.\.\d+, j = 1\.\.\d+ for \S", var.description), var.description
+        if "coordinate" in var.description:
+            assert "coordinate j (x, y, z)" in var.description, var.description
     assert not any("{" in v.description for v in md.modelVariables)

@@ -23,12 +23,17 @@ from proc_tree import wait_until_fmu_loaded
 from cdpr_cosim.cosim.recorder import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
-#: long enough that the signal always finds the loop running (the native engine steps 600 s in about a second)
+#: long enough that the signal always finds the loop running (the native engine steps a few hundred seconds of
+#: it in a second), with the law that holds the platform (the paper's law tumbles after 1040 s: a run that has
+#: failed before the signal arrives is no interrupted run)
 LONG = """[run]
 name = "long"
 stop_time = 6000.0
 step = 0.001
 record_every = 100
+
+[controller]
+law = "sway-damping"
 """
 
 

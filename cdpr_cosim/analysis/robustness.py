@@ -417,7 +417,8 @@ def _plot(study: Study, rows: list[CaseResult], path: Path) -> Path:
                  hatch=None, edgecolor="none")
     for y in ypos[failed]:  # a failed run's error is that of its blown-up rows: marked, not read as a size
         axes[1].barh(y, np.nan_to_num(shown[y], nan=0.0), color="none", edgecolor="k", hatch="//", lw=0)
-    axes[1].set_xscale("log")  # completed rows (um to mm) beside failed ones (m): a log axis shows both
+    if np.nanmax(shown, initial=0.0) > 0:  # completed rows (um to mm) beside failed ones (m): a log axis shows both
+        axes[1].set_xscale("log")
     axes[1].set_xlabel("max tracking error [mm], log\n(red, hatched: failed)")
     axes[2].barh(ypos, [r.min_tension_margin_N for r in rows], color=["C2" if r.min_tension_margin_N > 0 else "C3"
                                                                       for r in rows])
