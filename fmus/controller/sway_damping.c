@@ -328,16 +328,12 @@ static int riccati_unit(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX
     return 0;
 }
 
-/* K (4 x 12) for the plant (A, B) and the weights. The tension cost is |dtau|^2 / tension_scale^2 plus
- * internal_penalty times the square of dtau's component along the weakest input direction v (the eigenvector of
- * the smallest eigenvalue of B_r^T B_r, B_r rows 6..11 of B: the cables' internal force, which barely moves
- * the platform): R = (I + kappa v v^T) / tension_scale^2 = L^-T L^-1 with L = V D^-1/2 (V the eigenvectors,
- * D = diag(1 + kappa, 1, 1, 1)). With x = T x~ and dtau = tension_scale L u~ the cost has unit weights. */
-static int lqr_gain(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SWAY_NU], const SwayWeights *w,
-                    double K[SWAY_NU][SWAY_NX])
+/* The scales of the design's unit-weight problem (see lqr_gain): T (12) of the states, and L = V D^-1/2 of the
+ * inputs with, where Li is not NULL, L^-1 = D^1/2 V^T. */
+static void design_scales(const double B[SWAY_NX][SWAY_NU], const SwayWeights *w, double T[SWAY_NX],
+                          double L[SWAY_NU][SWAY_NU], double Li[SWAY_NU][SWAY_NU])
 {
-    double T[SWAY_NX], As[SWAY_NX][SWAY_NX], Bs[SWAY_NX][SWAY_NU], X[SWAY_NX][SWAY_NX], ts = w->tension_scale;
-    double BtB[SWAY_NU][SWAY_NU], ev[SWAY_NU], V[SWAY_NU][SWAY_NU], L[SWAY_NU][SWAY_NU], Kt[SWAY_NU][SWAY_NX];
+    double BtB[SWAY_NU][SWAY_NU], ev[SWAY_NU], V[SWAY_NU][SWAY_NU];
     int i, j, k;
     T[0] = T[1] = T[2] = w->position_scale;
     T[3] = T[4] = w->tilt_scale;
@@ -352,7 +348,24 @@ static int lqr_gain(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SW
         }
     cdpr_symmetric_eigen(SWAY_NU, &BtB[0][0], ev, &V[0][0]); /* ascending: column 0 is the weakest direction */
     for (i = 0; i < SWAY_NU; i++)
-        for (j = 0; j < SWAY_NU; j++) L[i][j] = V[i][j] / sqrt(j == 0 ? 1.0 + w->internal_penalty : 1.0);
+        for (j = 0; j < SWAY_NU; j++) {
+            L[i][j] = V[i][j] / sqrt(j == 0 ? 1.0 + w->internal_penalty : 1.0);
+            if (Li) Li[i][j] = V[j][i] * sqrt(i == 0 ? 1.0 + w->internal_penalty : 1.0);
+        }
+}
+
+/* K (4 x 12) for the plant (A, B) and the weights. The tension cost is |dtau|^2 / tension_scale^2 plus
+ * internal_penalty times the square of dtau's component along the weakest input direction v (the eigenvector of
+ * the smallest eigenvalue of B_r^T B_r, B_r rows 6..11 of B: the cables' internal force, which barely moves
+ * the platform): R = (I + kappa v v^T) / tension_scale^2 = L^-T L^-1 with L = V D^-1/2 (V the eigenvectors,
+ * D = diag(1 + kappa, 1, 1, 1)). With x = T x~ and dtau = tension_scale L u~ the cost has unit weights. */
+static int lqr_gain(const double A[SWAY_NX][SWAY_NX], const double B[SWAY_NX][SWAY_NU], const SwayWeights *w,
+                    double K[SWAY_NU][SWAY_NX])
+{
+    double T[SWAY_NX], As[SWAY_NX][SWAY_NX], Bs[SWAY_NX][SWAY_NU], X[SWAY_NX][SWAY_NX], ts = w->tension_scale;
+    double L[SWAY_NU][SWAY_NU], Kt[SWAY_NU][SWAY_NX];
+    int i, j, k;
+    design_scales(B, w, T, L, NULL);
     for (i = 0; i < SWAY_NX; i++) {
         for (j = 0; j < SWAY_NX; j++) As[i][j] = (A[i][j] + (i == j ? w->decay : 0.0)) * T[j] / T[i];
         for (k = 0; k < SWAY_NU; k++) {
@@ -536,28 +549,12 @@ static int lqr_gain_sampled(const double A[SWAY_NX][SWAY_NX], const double B[SWA
                             const SwayWeights *w, double K[SWAY_NU][SWAY_NX], double Ku[SWAY_NU][SWAY_NU])
 {
     double T[SWAY_NX], ts = w->tension_scale, H = w->design_step, alpha;
-    double BtB[SWAY_NU][SWAY_NU], ev[SWAY_NU], V[SWAY_NU][SWAY_NU], L[SWAY_NU][SWAY_NU], Li[SWAY_NU][SWAY_NU];
+    double L[SWAY_NU][SWAY_NU], Li[SWAY_NU][SWAY_NU];
     double M[NA * NA], E[NA * NA], Ad[NA * NA], Bd[NA * SWAY_NU], Q[NA * NA], X[NA * NA];
     double XA[NA * NA], XB[NA * SWAY_NU], S[SWAY_NU * SWAY_NU], Si[SWAY_NU * SWAY_NU], Kt[SWAY_NU * NA], logdet;
     int i, j, k, n = w->delayed ? NA : SWAY_NX;
     if (!(H > 0.0) || !isfinite(H)) return -1;
-    T[0] = T[1] = T[2] = w->position_scale;
-    T[3] = T[4] = w->tilt_scale;
-    T[5] = w->yaw_scale;
-    T[6] = T[7] = T[8] = w->velocity_scale;
-    T[9] = T[10] = w->tilt_rate_scale;
-    T[11] = w->yaw_rate_scale;
-    for (i = 0; i < SWAY_NU; i++)
-        for (j = 0; j < SWAY_NU; j++) {
-            BtB[i][j] = 0.0;
-            for (k = 6; k < SWAY_NX; k++) BtB[i][j] += B[k][i] * B[k][j];
-        }
-    cdpr_symmetric_eigen(SWAY_NU, &BtB[0][0], ev, &V[0][0]);
-    for (i = 0; i < SWAY_NU; i++)
-        for (j = 0; j < SWAY_NU; j++) {
-            L[i][j] = V[i][j] / sqrt(j == 0 ? 1.0 + w->internal_penalty : 1.0);
-            Li[i][j] = V[j][i] * sqrt(i == 0 ? 1.0 + w->internal_penalty : 1.0); /* L^-1 = D^1/2 V^T */
-        }
+    design_scales(B, w, T, L, Li);
     /* M = [[A~ B~], [0 0]] H */
     for (i = 0; i < NA * NA; i++) M[i] = 0.0;
     for (i = 0; i < SWAY_NX; i++) {
