@@ -331,7 +331,7 @@ ROUND3 = (
     ("identification under Jacobi, extrapolation, an SSP package (#31)", ["tests/test_reliability_premises.py"]),
     ("stability of a coupling it does not model (#31)", ["tests/test_reliability_stability_scope.py"]),
     ("derived robot quantities beyond a parameter's bounds (#31)", ["tests/test_robots_files.py", "-k", "combine"]),
-    ("options an SSP run ignored, empty scheduler, export values, special --out paths (#31)",
+    ("options an SSP run ignored, empty scheduler, export values, special --out paths, NaN times (#31)",
      ["tests/test_reliability_low_round3.py"]),
     ("SIGTERM from the first instant (#30)", ["tests/test_reliability_interrupt.py", "-k", "first_instant"]),
 )
