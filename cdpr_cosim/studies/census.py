@@ -133,11 +133,13 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     census.json, census.md and, with ``plots``, the figures into ``out_dir``.
 
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
-    only when made here; Ctrl-C cancels it and re-raises."""
+    only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
     from cdpr_cosim.studies.executors import make_executor
 
     criteria = criteria or CensusCriteria()
     check_census(scenarios, n_seeds, first)
+    # pacing changes no row, only the wall time of every seed: the census runs as fast as it can
+    scenarios = [dataclasses.replace(sc, real_time_factor=None) for sc in scenarios]
     for sc in scenarios:  # the first and last seed through the run's own checks (--seed)
         for seed in (first, first + n_seeds - 1):
             try:

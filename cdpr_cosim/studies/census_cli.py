@@ -11,7 +11,6 @@ Exit status: 0, 2 for a refused input (one line), 3 when some runs produced no r
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -23,11 +22,10 @@ def _cmd_census(args: argparse.Namespace) -> int:
     from cdpr_cosim.studies.executors import make_executor
 
     scenarios = [load_scenario(p) for p in args.scenarios]
-    for k, sc in enumerate(scenarios):
-        if sc.real_time_factor is not None:  # pacing changes no result, only the wall time of every seed
+    for sc in scenarios:  # run_census does not pace (the rows are the same): say so
+        if sc.real_time_factor is not None:
             print(f"cdpr-cosim: note: {sc.source}: [run] real_time_factor = {sc.real_time_factor:g} is not applied "
                   "to the census's runs (they run as fast as they can; the rows are the same)", file=sys.stderr)
-            scenarios[k] = dataclasses.replace(sc, real_time_factor=None)
     criteria = CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit,
                               args.limit_time)
     out = Path(args.out) if args.out else Path("results") / ("census_" + "_".join(sc.name for sc in scenarios))

@@ -70,13 +70,19 @@ def _alive(pid: int) -> bool:
         return True  # no /proc: os.kill's answer
 
 
-def _watch_owner(owner: int) -> None:
-    """End this worker when the process that started its pool is gone (killed with SIGKILL, say: it could not
-    close the pool), so that no worker, and then no forkserver or resource tracker, outlives it."""
-    while True:
-        time.sleep(OWNER_POLL)
-        if not _alive(owner):
-            os._exit(1)
+def watch_owner(owner: int) -> None:
+    """In a worker process: end it when process ``owner`` (the one that started its pool) is gone, killed with
+    SIGKILL say, so that it could not close the pool. A daemon thread checks every OWNER_POLL seconds; no worker,
+    and then no forkserver or resource tracker, outlives its owner. Serves every pool of the package (the local
+    executor's, the GIF writer's)."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(OWNER_POLL)
+            if not _alive(owner):
+                os._exit(1)
+
+    threading.Thread(target=watch, name="owner-watch", daemon=True).start()
 
 
 def _worker_init(owner: int | None = None) -> None:
@@ -89,7 +95,7 @@ def _worker_init(owner: int | None = None) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     warnings.simplefilter("ignore", RuntimeWarning)  # as the command line: a run reports non-finite values itself
     if owner is not None:
-        threading.Thread(target=_watch_owner, args=(owner,), name="owner-watch", daemon=True).start()
+        watch_owner(owner)
 
 
 def in_worker() -> bool:

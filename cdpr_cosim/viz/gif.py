@@ -5,7 +5,6 @@ Used by :func:`cdpr_cosim.viz.animate.animate`."""
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -98,19 +97,14 @@ _FORKED: dict = {}  # what a forked GIF worker draws from (set in the parent bef
 
 def _worker_init(owner: int) -> None:
     """A GIF worker: Ctrl-C and SIGTERM are the parent's business (it ends the pool); the worker ends when the
-    parent is gone (killed with SIGKILL, say)."""
+    parent is gone (killed with SIGKILL, say: :func:`~cdpr_cosim.studies.executors.watch_owner`)."""
     import signal
-    import threading
+
+    from cdpr_cosim.studies.executors import watch_owner
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-    def watch() -> None:
-        while os.getppid() == owner:
-            time.sleep(0.5)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="owner-watch", daemon=True).start()
+    watch_owner(owner)
 
 
 def _gif_chunk(bounds: tuple[int, int]) -> list[bytes]:
