@@ -1,7 +1,7 @@
 """The sway-damping law's gains: today's continuous LQR (:func:`lqr_gain`) and the sampled design
 (:func:`lqr_gain_sampled`), the discrete LQR for the exchange step the co-simulation closes.
 
-NumPy reference of the controller FMU's ``design = 0`` and ``design = 1`` (``fmus/controller/sway_damping.c``).
+NumPy reference of the controller FMU's ``design = 0`` and ``design = 1`` (``fmus/controller/sway_gains.c``).
 The sampled design: the plant's linearization discretized with zero-order hold over the step H (matrix
 exponential), for Jacobi coupling the command held over the step as an extra state, the discrete algebraic
 Riccati equation solved by SciPy (or by the structured doubling of the C code where SciPy's reordering fails).

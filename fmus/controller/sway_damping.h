@@ -87,17 +87,6 @@ int sway_tensions_held(const CdprParams *p, const SwaySchedule *sc, const double
                        const double vel[4], const double acc[4], const double *held, double tau[4], double *cond,
                        int *singular);
 
-/* exp(M) of the n x n matrix M (row-major, n <= 24) by scaling and squaring with the [6/6] Pade approximant
- * (|M|_1 / 2^s <= 1/2: relative truncation error below 1e-16). Returns 0, or -1 when M is not finite or the
- * Pade denominator is singular. */
-int sway_expm(int n, const double *M, double *E);
-
-/* The stabilizing solution X (n x n, n <= 24) of the discrete algebraic Riccati equation
- *   X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q,   R = r I (r > 0), B n x m (m <= 4),
- * by the structured doubling algorithm; returns 0, or -1 when it does not converge within 60 doublings, a
- * matrix to invert is singular, or the residual check fails (|residual|_F > 1e-6 (1 + |X|_F)). */
-int sway_dare(int n, int m, const double *A, const double *B, const double *Q, double r, double *X);
-
 /* 1 when the schedule must be recomputed for this reference: moved by more than distance [m] in x, y or z
  * or angle [rad] in gamma, or at rest (all velocities zero) anywhere but the schedule's point. */
 int sway_needs_update(const SwaySchedule *sc, const double pos[4], const double vel[4], double distance,
