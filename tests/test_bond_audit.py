@@ -62,7 +62,8 @@ def test_the_plants_bond_work_integrates_its_own_tension_times_the_rate_received
         tmp_path_factory: pytest.TempPathFactory, instances) -> None:  # noqa: ANN001
     """Rest lengths wound in and out by a few mm (rates of both signs): each step's bond work against the
     trapezoid of the NumPy reference's tensions (cdpr_cosim.model.elastic) at the step's two ends times the
-    rate held over it: the trapezoid's own error dominates (the cables' fast modes; measured 1.7e-4 of the work's
+    rate held over it, plus the strain energy each set's jump of the rest length gives up (the set value against
+    the extrapolated one): the trapezoid's own error dominates (the cables' fast modes; measured 1.7e-4 of the work's
     range at h = 1 ms, 3.4e-5 at 0.2 ms): at 0.2 ms the totals agree to 1e-4 of the range; a wrong sign, rate,
     step length or stage tension would not (they are off by the order of the range)."""
     plant = extracted_fmu("cdpr_plant_elastic", tmp_path_factory)
@@ -87,9 +88,17 @@ def test_the_plants_bond_work_integrates_its_own_tension_times_the_rate_received
         L, Ld = el.cable_length_rates(geom, s[:6], s[6:])
         return el.tensions(cables, np.asarray(L)[None], np.asarray(Ld)[None], rest[None], rate[None])[0]
 
+    def strain(s: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        L = np.asarray(el.cable_length_rates(geom, s[:6], s[6:])[0])
+        return np.where(L > rest, cables.EA * (L - rest) ** 2 / (2.0 * rest), 0.0)
+
     start = np.array([tau(states[k], l0[k], l0d[k]) for k in range(n)])
     end = np.array([tau(states[k + 1], l0[k] + l0d[k] * h, l0d[k]) for k in range(n)])
-    expected = np.vstack([np.zeros(N), np.cumsum(0.5 * h * (start + end) * l0d, axis=0)])
+    # each set moves the rest length from its extrapolation to the new value: the strain energy given up
+    extrapolated = np.vstack([plant.start(REST), l0[:-1] + l0d[:-1] * h])
+    jumps = np.array([strain(states[k], extrapolated[k]) - strain(states[k], l0[k]) for k in range(n)])
+    assert np.abs(jumps).max() > 0.0
+    expected = np.vstack([np.zeros(N), np.cumsum(0.5 * h * (start + end) * l0d + jumps, axis=0)])
     assert np.all(work[0] == 0.0) and np.all(np.ptp(work, axis=0) > 0.01)
     err = np.abs(work - expected).max() / np.ptp(work, axis=0).max()
     print(f"plant bond work against the trapezoid of the reference's tensions: {err:.3g} of its range")
@@ -125,6 +134,11 @@ def test_a_runs_audit_in_its_files_and_the_energy_command(winch_run: Path, capsy
         assert abs(bond["residual_J"]) < 1e-2 * abs(bond["force_side_J"])
     assert b["bond_residual_J"] == pytest.approx(sum(x["residual_J"] for x in b["bonds"]), rel=1e-12)
     assert record["summary"]["bond_residual_J"] == pytest.approx(b["bond_residual_J"], rel=1e-12)
+    # the budget (its own terms from the recorded rows) closes to the bonds' residual: what the bonds do not
+    # explain is the trapezoids' O(H^2), against the coupling's O(H) (measured 1.0e-5 against 21 mJ over 20 s)
+    beyond = b["budget_residual_beyond_bonds_J"]
+    print(f"budget residual {b['residual']:.4g} J, bonds' sum {b['bond_residual_J']:.4g} J, beyond {beyond:.3g} J")
+    assert abs(beyond) < 0.05 * abs(b["bond_residual_J"])
     assert main(["energy", str(winch_run)]) == 0
     text = capsys.readouterr().out
     assert "sum of the residuals" in text and "plant.tension[4] -> winch4.tension" in text
@@ -153,25 +167,31 @@ def _sum_abs(step: float, algorithm: str) -> float:
 STOP = 2.0  # s: the start of winch_damped's move (0.4 s a run)
 
 
-@pytest.mark.parametrize(("algorithm", "steps"), [("gauss-seidel", (0.001, 0.0005, 0.00025)),
-                                                  ("jacobi", (0.0005, 0.00025, 0.000125))])
-def test_the_residual_shrinks_at_the_couplings_first_order_and_vanishes_in_the_limit(
-        algorithm: str, steps: tuple[float, ...]) -> None:
-    """winch_damped over 2 s: each bond's residual halves with H (each side holds the other's value over a step:
-    an O(H^2) energy error per step, O(H) over the run), and the Richardson extrapolation 2 R(H/2) - R(H), the
-    residual's limit H -> 0, is below 10 % of R(H/2) on every bond (Gauss-Seidel: 1.3 .. 7.8 %): the two sides'
-    integrals agree in the limit (the residual is the coupling's, not a quadrature's or a sign's). Jacobi from
-    0.5 ms: at 1 ms its loop is past its stability boundary (0.979 ms, README)."""
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_residual_shrinks_at_the_couplings_first_order_and_vanishes_in_the_limit(algorithm: str) -> None:
+    """winch_damped over 2 s at H = 0.5, 0.25, 0.125 ms: each bond's residual halves with H (each side holds the
+    other's value over a step, and the plant's rest length jumps to the winch's at each exchange: an O(H^2)
+    energy error per step, O(H) over the run; measured orders 1.05 .. 1.13). What the first-order term leaves,
+    the Richardson extrapolation 2 R(H/2) - R(H) (the residual's limit H -> 0), is below 15 % of R(H/2) at the
+    finer pair on every bond and itself halves with H (the pairs' ratio 0.35 .. 0.7; measured 7.4 .. 11.5 % and
+    0.52 .. 0.53 with Gauss-Seidel): the two sides' integrals agree in the limit (the residual is the coupling's,
+    not a quadrature's or a sign's). Not at 1 ms: Jacobi's loop is past its stability boundary there (0.979 ms,
+    README)."""
+    steps = (0.0005, 0.00025, 0.000125)
     runs = {h: _residuals(h, algorithm, STOP) for h in steps}
     sums = {h: float(np.abs(r[:, 0]).sum()) for h, r in runs.items()}
+    richardson = []
     for coarse, fine in zip(steps[:-1], steps[1:], strict=True):
         order = np.log2(sums[coarse] / sums[fine])
         print(f"{algorithm}: sum |residual| H = {coarse * 1e3:g} ms {sums[coarse]:.4g} J, {fine * 1e3:g} ms "
               f"{sums[fine]:.4g} J, order {order:.3f}")
         assert 0.9 < order < 1.3
-    r_coarse, r_fine = runs[steps[-2]][:, 0], runs[steps[-1]][:, 0]
-    assert np.all(np.abs(2.0 * r_fine - r_coarse) < 0.1 * np.abs(r_fine))
-    assert np.all(np.abs(r_fine) < 1e-3 * np.abs(runs[steps[-1]][:, 1]))
+        r_coarse, r_fine = runs[coarse][:, 0], runs[fine][:, 0]
+        richardson.append(np.abs(2.0 * r_fine - r_coarse) / np.abs(r_fine))
+    print(f"{algorithm}: Richardson remainders {richardson[0]} then {richardson[1]} of R(H/2)")
+    assert np.all(richardson[1] < 0.15)
+    assert np.all((0.35 < richardson[1] / richardson[0]) & (richardson[1] / richardson[0] < 0.7))
+    assert np.all(np.abs(runs[steps[-1]][:, 0]) < 1e-3 * np.abs(runs[steps[-1]][:, 1]))
 
 
 def test_jacobi_past_its_stability_boundary_is_a_coupling_that_creates_energy() -> None:

@@ -14,7 +14,8 @@ Below the budget, the audit of the run's power bonds (:mod:`cdpr_cosim.analysis.
 minus the force side's, the energy the coupling created (> 0) or destroyed (< 0); their sum and its ratio to the
 motor work. A run with sagging cables has the audit without the budget. ``--json`` adds ``bonds`` (a list of
 ``force``, ``velocity``, ``force_side_J``, ``velocity_side_J``, ``residual_J``), ``bond_residual_J`` and
-``bond_residual_over_motor_work``.
+``bond_residual_over_motor_work`` and, with the budget, ``budget_residual_beyond_bonds_J``: the budget's residual
+plus the bonds' residual sum, what the coupling does not explain of it (the trapezoids of the recorded rows).
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ def _cmd_energy(args: argparse.Namespace) -> int:
     total = float(sum(a.residual for a in audited)) if audited else None
     bonds = {"bonds": [a.as_dict() for a in audited], "bond_residual_J": total,
              "bond_residual_over_motor_work": total / work if total is not None and work else None}
+    if values and total is not None:  # what the coupling leaves of the budget's residual: the rows' quadrature
+        bonds["budget_residual_beyond_bonds_J"] = values["residual"] + total
     if args.json:
         print(json.dumps({"run": str(run_dir), "start_s": float(results.time[0]), "end_s": float(results.time[-1]),
                           **values, **bonds}))
@@ -113,6 +116,9 @@ def _cmd_energy(args: argparse.Namespace) -> int:
     if bonds["bond_residual_over_motor_work"] is not None:
         print(f"  {'residual sum / motor work':<{width}} {'':>13} {'':>13} "
               f"{bonds['bond_residual_over_motor_work']: 11.3g}")
+    if "budget_residual_beyond_bonds_J" in bonds:
+        print(f"the budget's residual is the coupling's (minus the bonds' sum) but for "
+              f"{bonds['budget_residual_beyond_bonds_J']:.3g} J (the quadrature of the recorded rows)")
     return 0
 
 

@@ -28,6 +28,9 @@
  * the quadrature of the integrator itself. Positive: energy the plant's cable hands to its winch (paying out
  * under tension). It feeds nothing back: the platform's states are computed exactly as without it. It is a
  * Co-Simulation output (a Model Exchange importer integrates tension * rest_length_rate itself): it stays 0 there.
+ * A rest length set to a value other than its extrapolation (every exchange of a winch whose rest length is not
+ * exactly linear over the step) is a jump of l0 at a fixed chord; the strain energy the cable gives up in it is
+ * added to bond_work[i] (jump_work): the plant's own velocity, jumps included, times its own force.
  */
 #include <math.h>
 #include <string.h>
@@ -469,12 +472,32 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     return MODEL_OK;
 }
 
-/* Keep each cable's rest length continuous in time (see the file comment); log a rest length <= 0. */
+/* The work [J] cable i hands to its winch when its rest length is set from l0_before to l0_after at the
+ * current state (a jump: the importer's new value against the extrapolated one): the strain energy it gives up,
+ * EA (L - l0)^2 / 2 l0 before minus after (0 when slack) for a straight cable; for a catenary, to first order,
+ * the last reported tension times the jump. 0 when the chord cannot be computed. */
+static double jump_work(ModelInstance *inst, int i, double l0_before, double l0_after) {
+    CdprParams p;
+    double s[NX], L[NC], Ld[NC], EA = inst->d.r[VRA_STIFFNESS[i]], before, after;
+    if (inst->d.r[VRA_LINEAR_DENSITY[i]] > 0.0) return inst->d.r[VRA_TENSION[i]] * (l0_after - l0_before);
+    cdpr_params_cached(&inst->d, &p);
+    load_state(&inst->d, s);
+    if (cdpr_cable_length_rates(&p, s, s + 6, L, Ld) != 0 || !isfinite(L[i])) return 0.0;
+    before = L[i] > l0_before ? EA * (L[i] - l0_before) * (L[i] - l0_before) / (2.0 * l0_before) : 0.0;
+    after = L[i] > l0_after ? EA * (L[i] - l0_after) * (L[i] - l0_after) / (2.0 * l0_after) : 0.0;
+    return before - after;
+}
+
+/* Keep each cable's rest length continuous in time (see the file comment); log a rest length <= 0. A rest length
+ * set to another value than the extrapolated one is a jump: its work goes into bond_work[i] (Co-Simulation). */
 void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
     ModelData *d = &inst->d;
     int i;
     for (i = 0; i < NC; i++) {
         if (vr == VRA_REST_LENGTH[i]) {
+            double before = BASE(d, i) + RATE(d, i) * (d->time - SINCE(d, i));
+            if (inst->type == MODEL_CS && value != before && value > 0.0 && before > 0.0 && isfinite(before))
+                d->r[VRA_BOND_WORK[i]] += jump_work(inst, i, before, value);
             BASE(d, i) = value;
             SINCE(d, i) = d->time;
             if (!(value > 0.0))
