@@ -41,7 +41,8 @@ COMBINED = "payload +20%, depth +20%, anchors off"
 def _case(name: str, **changes: object):  # noqa: ANN202
     """The robustness study's base scenario with the sway-damping law, identification (fits at 2, 4, 6, 8 s)
     and the controller model of case ``name``."""
-    return dataclasses.replace(STUDY.scenario, law="sway-damping", identify=IdentifySettings(count=DEFAULT_COUNT),
+    changes.setdefault("identify", IdentifySettings(count=DEFAULT_COUNT))
+    return dataclasses.replace(STUDY.scenario, law="sway-damping",
                                controller_model=controller_model(STUDY.scenario.preset, CASES[name]), **changes)
 
 
@@ -110,6 +111,59 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     np.testing.assert_allclose(np.diag(fitted.inertia), np.diag(plant.inertia), rtol=1e-3)
     assert abs(fitted.anchors[0, 0] - plant.anchors[0, 0]) < 1e-4
     assert abs(fitted.anchors[2, 1] - plant.anchors[2, 1]) < 5e-3 < abs(model.anchors[2, 1] - plant.anchors[2, 1])
+
+
+def test_samples_from_a_given_time_in_c_and_numpy() -> None:
+    """``identify_sample_from`` = 1 s, one fit at 2 s on the combined row: the FMU and the NumPy reference keep
+    the same 50 samples (every 20th step of those starting at or after 1 s) and fit the same corrections (1e-8),
+    which differ from the fit on all 100 samples from the start."""
+    settings = IdentifySettings(count=1, start=2.0, every=20, sample_from=1.0)
+    sc = _case(COMBINED, stop_time=2.5, identify=settings)
+    res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_accepted", "identify_samples"])
+    assert res.status == "completed" and theta[N_THETA] == 1.0 and theta[N_THETA + 2] == 75.0
+    laws = []
+    make = closed_loop._sway_law
+
+    def keep(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        laws.append(make(*args, **kwargs))
+        return laws[-1]
+
+    closed_loop._sway_law = keep
+    try:
+        simulate_sampled(robot_loop.plant_geometry(sc), controller_geometry=robot_loop.controller_geometry(sc),
+                         start=sc.start, end=sc.end, duration=sc.duration, stop_time=2.0, law="sway-damping",
+                         reference=trajectory_reference(res, sc.step), identify=settings)
+    finally:
+        closed_loop._sway_law = make
+    ident = laws[0].identifier
+    assert ident.n_samples == 50 and len(ident.log) == 1
+    first = ident.samples[0]
+    assert first[0] != 0.0  # the state at the start of the step from 1.0 s
+    _, all_samples = _run(_case(COMBINED, stop_time=2.0, identify=dataclasses.replace(settings, sample_from=0.0)),
+                          THETA_NAMES)
+    _, late = _run(_case(COMBINED, stop_time=2.0, identify=settings), THETA_NAMES)
+    np.testing.assert_allclose(late, ident.theta, rtol=0, atol=1e-8)
+    assert np.abs(late - all_samples).max() > 1e-6
+
+
+def test_a_dropped_payload_identified_from_the_drop_on() -> None:
+    """scenarios/damped_payload_drop_identify.toml, to 13.5 s: half the payload dropped at 12 s; the fits on the
+    samples from 12 s find the mass change (-50 %) and the platform holds (tilt below 10 deg after the drop),
+    where the scenario without identification tumbles at 13.275 s and the fits on the first samples of the run
+    (identify without sample_from) change nothing (the same rows)."""
+    sc = dataclasses.replace(load_scenario(SCENARIOS / "damped_payload_drop_identify.toml"), stop_time=13.5)
+    res, values = _run(sc, ["identified_mass_change", "identify_accepted"])
+    assert res.status == "completed" and res.time[-1] == pytest.approx(13.5)
+    assert values[0] == pytest.approx(-0.5, abs=1e-4) and values[1] >= 1.0
+    after = res.time >= 12.0  # the hold's tilt is 2.7 deg; the drop kicks it to 5.4 deg (the start's 12 deg)
+    assert np.degrees(np.abs(res.stack(["plant.alpha", "plant.beta"])[after])).max() < 10.0
+    blind = dataclasses.replace(sc, identify=IdentifySettings())
+    res_blind, _ = _run(blind)
+    assert res_blind.time[-1] < 13.4  # stopped by the tumble event
+    early = dataclasses.replace(sc, identify=dataclasses.replace(sc.identify, sample_from=0.0))
+    res_early, _ = _run(early)
+    np.testing.assert_array_equal(res_early.stack(["plant.x", "plant.alpha"]),
+                                  res_blind.stack(["plant.x", "plant.alpha"]))
 
 
 def test_exact_model_stays_exact() -> None:
@@ -194,9 +248,10 @@ def test_fmu_state_includes_the_samples_and_the_fit() -> None:
 
 @pytest.mark.parametrize("name, value", [("identify_count", 1.5), ("identify_count", -1.0),
                                          ("identify_every", 0.0), ("identify_start", 0.0),
-                                         ("identify_interval", -2.0)])
+                                         ("identify_interval", -2.0), ("identify_sample_from", -1.0)])
 def test_bad_identification_parameters_are_refused(name: str, value: float) -> None:
-    with pytest.raises(ComponentError, match="identify_count"):
+    with pytest.raises(ComponentError, match="identify_sample_from" if name == "identify_sample_from" else
+                       "identify_count"):
         _controller({"identify_count": 2.0, name: value}).close()
 
 
@@ -216,9 +271,12 @@ def test_scenario_key(tmp_path: Path) -> None:
     assert parsed("identify = false").identify == IdentifySettings()
     assert parsed("identify = { count = 3, start = 1.5, interval = 1.0, every = 5 }").identify == IdentifySettings(
         count=3, start=1.5, interval=1.0, every=5)
+    assert parsed("identify = { count = 1, sample_from = 12.0 }").identify == IdentifySettings(count=1,
+                                                                                              sample_from=12.0)
     for extra, match in [("identify = { count = 1.5 }", "controller.identify.count"),
                          ("identify = { start = 0 }", "controller.identify.start"),
                          ("identify = { when = 2 }", "when"),
+                         ("identify = { sample_from = -1.0 }", "controller.identify.sample_from"),
                          ("identify = 2", "controller.identify"),
                          ('identify = true\nlaw = "paper"', "sway-damping")]:
         text = base.replace("[controller]", "[controller]\n" + extra, 1).replace('law = "sway-damping"\n', "", 1) \

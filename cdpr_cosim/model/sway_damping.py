@@ -469,8 +469,8 @@ class SwayDampingLaw:
         ident = self.identifier
         if ident is not None and self.schedule is not None:
             assert self.step is not None
-            ident.record(np.asarray(s, dtype=float), self.step)
             t = self._calls * self.step
+            ident.record(np.asarray(s, dtype=float), self.step, t)
             if ident.due(t):
                 self.refit(t, pos)
         self._calls += 1

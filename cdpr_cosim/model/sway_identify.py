@@ -72,13 +72,15 @@ BOUNDS = (0.1, 0.5, 0.2)
 @dataclass(frozen=True)
 class IdentifySettings:
     """When the controller identifies its model (the controller FMU's ``identify_count``, ``identify_start``,
-    ``identify_interval``, ``identify_every``): ``count`` fits (0: off) at t = start + j interval [s],
-    j = 0..count-1, from a sample of every ``every``-th exchange step."""
+    ``identify_interval``, ``identify_every``, ``identify_sample_from``): ``count`` fits (0: off) at
+    t = start + j interval [s], j = 0..count-1, from a sample of every ``every``-th exchange step among those that
+    start at or after ``sample_from`` [s] (0: from the start)."""
 
     count: int = 0
     start: float = 2.0
     interval: float = 2.0
     every: int = 20
+    sample_from: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.count, int) and 0 <= self.count <= 100):
@@ -89,6 +91,8 @@ class IdentifySettings:
             raise ValueError(f"identify start must be finite and > 0 [s], got {self.start!r}")
         if not (math.isfinite(self.interval) and self.interval > 0.0):
             raise ValueError(f"identify interval must be finite and > 0 [s], got {self.interval!r}")
+        if not (math.isfinite(self.sample_from) and self.sample_from >= 0.0):
+            raise ValueError(f"identify sample_from must be finite and >= 0 [s], got {self.sample_from!r}")
 
     @property
     def enabled(self) -> bool:
@@ -211,12 +215,14 @@ class ModelIdentifier:
         self._prev: np.ndarray | None = None  # [s (12), tau (4)] of the current step's start
         self._steps = 0  # steps commanded so far
 
-    def record(self, s: np.ndarray, h: float) -> None:
-        """The step of length h [s] that ended with the measured state s (12): a sample when it is the first of
-        ``every`` steps. One step, not a window's average: the command of a step is computed before the step's
-        noise acts, so it is uncorrelated with it (a window's later commands react to its earlier noise through
-        the feedback, which biases the fit)."""
-        if self._prev is not None and (self._steps - 1) % self.settings.every == 0 and self.n_samples < MAX_SAMPLES:
+    def record(self, s: np.ndarray, h: float, t: float = 0.0) -> None:
+        """The step of length h [s] that ended at t [s] with the measured state s (12): a sample when it is the first
+        of ``every`` steps and started at or after ``sample_from``. One step, not a window's average: the command of a
+        step is computed before the step's noise acts, so it is uncorrelated with it (a window's later commands react
+        to its earlier noise through the feedback, which biases the fit)."""
+        late = self.settings.sample_from > 0.0 and t - h < self.settings.sample_from - 1e-9
+        if (self._prev is not None and (self._steps - 1) % self.settings.every == 0 and self.n_samples < MAX_SAMPLES
+                and not late):
             p = self._prev
             row = self.samples[self.n_samples]
             row[0:12] = p[0:12]

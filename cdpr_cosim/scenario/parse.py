@@ -454,7 +454,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {}),
                        **({"design": sc.design} if sc.design != "continuous" else {}),
                        **({"design_step": sc.design_step} if sc.design_step is not None else {}),
-                       **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {})},
+                       **({"identify": {k: v for k, v in dataclasses.asdict(sc.identify).items()
+                                       if k != "sample_from" or v}} if sc.identify.enabled else {})},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,

@@ -168,7 +168,8 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
                            if k.startswith("design")})
     if sc.identify.enabled:
         controller.update({"identify_count": float(sc.identify.count), "identify_start": sc.identify.start,
-                           "identify_interval": sc.identify.interval, "identify_every": float(sc.identify.every)})
+                           "identify_interval": sc.identify.interval, "identify_every": float(sc.identify.every),
+                           "identify_sample_from": sc.identify.sample_from})
     trajectory = {}
     for k, name in enumerate(("x", "y", "z", "gamma")):
         trajectory[f"{name}_start"] = sc.start[k]

@@ -159,14 +159,16 @@ static void remember_command(ModelInstance *inst, const CdprParams *p, const Swa
         inst->d.scratch_i[SCRATCH_STEPS] += 1;
 }
 
-/* The sample of the step of length h that ended with the measured state s, when one is due. */
-static void record_sample(ModelInstance *inst, const double s[12], double h)
+/* The sample of the step of length h that ended at t with the measured state s, when one is due (and the step
+ * started at or after identify_sample_from). */
+static void record_sample(ModelInstance *inst, const double s[12], double h, double t)
 {
     double *r = inst->d.r, *prev = inst->d.private_r + SWAY_ID_MAX_SAMPLES * SWAY_ID_ROW, *row;
     int n = (int)r[VR_IDENTIFY_SAMPLES], every = (int)r[VR_IDENTIFY_EVERY], k;
     if (inst->d.scratch_i[SCRATCH_STEPS] < 1 || (inst->d.scratch_i[SCRATCH_STEPS] - 1) % every != 0 ||
         n >= SWAY_ID_MAX_SAMPLES)
         return;
+    if (r[VR_IDENTIFY_SAMPLE_FROM] > 0.0 && t - h < r[VR_IDENTIFY_SAMPLE_FROM] - 1e-9) return;
     row = inst->d.private_r + (long)n * SWAY_ID_ROW;
     for (k = 0; k < 12; k++) row[k] = prev[k];
     for (k = 0; k < 6; k++) row[12 + k] = s[6 + k];
@@ -279,6 +281,11 @@ int sway_law_initialize(ModelInstance *inst)
                 r[VR_IDENTIFY_EVERY], r[VR_IDENTIFY_START], r[VR_IDENTIFY_INTERVAL]);
         return -1;
     }
+    if (!(r[VR_IDENTIFY_SAMPLE_FROM] >= 0.0 && isfinite(r[VR_IDENTIFY_SAMPLE_FROM]))) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'identify_sample_from' = %g s must be >= 0 and finite",
+                r[VR_IDENTIFY_SAMPLE_FROM]);
+        return -1;
+    }
     cdpr_params_cached(&inst->d, &p);
     weights_of(r, &w);
     inputs_of(r, s, pos, vel, acc);
@@ -366,7 +373,7 @@ void sway_law_step(ModelInstance *inst, double h)
     inputs_of(r, s, pos, vel, acc);
     load(&inst->d, &sc);
     if (ident) {
-        record_sample(inst, s, h);
+        record_sample(inst, s, h, t);
         if (r[VR_IDENTIFY_FITS] < r[VR_IDENTIFY_COUNT] &&
             t >= r[VR_IDENTIFY_START] + r[VR_IDENTIFY_FITS] * r[VR_IDENTIFY_INTERVAL] - 1e-9)
             refit(inst, t, pos, &sc);
