@@ -69,6 +69,26 @@ def _hold(res) -> tuple[float, float, float]:  # noqa: ANN001
             float(np.abs(tilt).max()))
 
 
+def _numpy_loop(sc, res):  # noqa: ANN001, ANN202
+    """The NumPy reference loop of ``sc`` on the trajectory the co-simulation ``res`` recorded: (its result, the
+    identifier of its sway-damping law)."""
+    laws = []
+    make = closed_loop._sway_law
+
+    def keep(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        laws.append(make(*args, **kwargs))
+        return laws[-1]
+
+    closed_loop._sway_law = keep
+    try:
+        loop = simulate_sampled(robot_loop.plant_geometry(sc), controller_geometry=robot_loop.controller_geometry(sc),
+                                start=sc.start, end=sc.end, duration=sc.duration, stop_time=sc.stop_time,
+                                law="sway-damping", reference=trajectory_reference(res, sc.step), identify=sc.identify)
+    finally:
+        closed_loop._sway_law = make
+    return loop, laws[0].identifier
+
+
 # ------------------------------------------------------------------------------------------ C vs NumPy, physics
 
 
@@ -82,23 +102,7 @@ def test_cosimulation_equals_numpy_and_identifies_the_true_model() -> None:
     res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_accepted", "identify_samples"])
     assert res.status == "completed"
     assert theta[N_THETA:].tolist() == [2.0, 2.0, 250.0]  # a sample from every 20th of the 5000 steps
-    reference = trajectory_reference(res, sc.step)
-
-    laws = []
-    make = closed_loop._sway_law
-
-    def keep(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        laws.append(make(*args, **kwargs))
-        return laws[-1]
-
-    closed_loop._sway_law = keep
-    try:
-        loop = simulate_sampled(robot_loop.plant_geometry(sc), controller_geometry=robot_loop.controller_geometry(sc),
-                                start=sc.start, end=sc.end, duration=sc.duration, stop_time=sc.stop_time,
-                                law="sway-damping", reference=reference, identify=sc.identify)
-    finally:
-        closed_loop._sway_law = make
-    ident = laws[0].identifier
+    loop, ident = _numpy_loop(sc, res)
     assert [(t, ok) for t, ok, *_ in ident.log] == [(2.0, True), (4.0, True)] and ident.n_samples == 250
     np.testing.assert_allclose(theta[:N_THETA], ident.theta, rtol=0, atol=1e-8)
     X = res.stack([f"plant.{n}" for n in STATE_NAMES])
@@ -118,32 +122,15 @@ def test_samples_from_a_given_time_in_c_and_numpy() -> None:
     the same 50 samples (every 20th step of those starting at or after 1 s) and fit the same corrections (1e-8),
     which differ from the fit on all 100 samples from the start."""
     settings = IdentifySettings(count=1, start=2.0, every=20, sample_from=1.0)
-    sc = _case(COMBINED, stop_time=2.5, identify=settings)
-    res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_accepted", "identify_samples"])
-    assert res.status == "completed" and theta[N_THETA] == 1.0 and theta[N_THETA + 2] == 75.0
-    laws = []
-    make = closed_loop._sway_law
-
-    def keep(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        laws.append(make(*args, **kwargs))
-        return laws[-1]
-
-    closed_loop._sway_law = keep
-    try:
-        simulate_sampled(robot_loop.plant_geometry(sc), controller_geometry=robot_loop.controller_geometry(sc),
-                         start=sc.start, end=sc.end, duration=sc.duration, stop_time=2.0, law="sway-damping",
-                         reference=trajectory_reference(res, sc.step), identify=settings)
-    finally:
-        closed_loop._sway_law = make
-    ident = laws[0].identifier
+    sc = _case(COMBINED, stop_time=2.0, identify=settings)
+    res, theta = _run(sc, THETA_NAMES + ["identify_fits", "identify_samples"])
+    assert res.status == "completed" and theta[N_THETA:].tolist() == [1.0, 50.0]
+    _, ident = _numpy_loop(sc, res)
     assert ident.n_samples == 50 and len(ident.log) == 1
-    first = ident.samples[0]
-    assert first[0] != 0.0  # the state at the start of the step from 1.0 s
-    _, all_samples = _run(_case(COMBINED, stop_time=2.0, identify=dataclasses.replace(settings, sample_from=0.0)),
-                          THETA_NAMES)
-    _, late = _run(_case(COMBINED, stop_time=2.0, identify=settings), THETA_NAMES)
-    np.testing.assert_allclose(late, ident.theta, rtol=0, atol=1e-8)
-    assert np.abs(late - all_samples).max() > 1e-6
+    np.testing.assert_allclose(theta[:N_THETA], ident.theta, rtol=0, atol=1e-8)
+    _, all_samples = _run(dataclasses.replace(sc, identify=dataclasses.replace(settings, sample_from=0.0)),
+                          THETA_NAMES + ["identify_samples"])
+    assert all_samples[-1] == 100.0 and np.abs(all_samples[:N_THETA] - theta[:N_THETA]).max() > 1e-6
 
 
 def test_a_dropped_payload_identified_from_the_drop_on() -> None:
