@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdpr_cosim.cosim.branching import Pauses, RunStart
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
@@ -190,17 +191,23 @@ class CoSimulation:
                         self.record_every if every is None else every)
 
     def run(self, progress: Callable[[int, int], None] | None = None, progress_every: int = 1000,
-            should_stop: Callable[[], bool] | None = None) -> Results:
+            should_stop: Callable[[], bool] | None = None, start: RunStart | None = None,
+            pauses: Pauses | None = None) -> Results:
         """Run from start_time to stop_time; always returns the results recorded so far, with a status.
 
         The steps run in chunks of ``progress_every``; after each chunk ``progress(k, n_steps)`` is called and
         ``should_stop()`` polled. A component failure, a non-finite output, or an interruption ends the run
         with status ``failed`` or ``interrupted`` instead of raising; the rows recorded up to then are kept.
+
+        Branches (:mod:`.branching`): ``start`` resumes a run at exchange point ``start.k`` with its recorder,
+        event runner and monitor count (the plan's arrays and the FMUs as they were there: the caller's job);
+        ``pauses`` calls its callback at each of its exchange points, before the events due there act.
         """
-        rec = self.recorder()
+        rec = self.recorder() if start is None else start.rec
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
-        self.plan.reset_events()  # a second run of this co-simulation starts without the first one's events
+        if start is None:
+            self.plan.reset_events()  # a second run of this co-simulation starts without the first one's events
         engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
@@ -210,14 +217,18 @@ class CoSimulation:
         wall = _time.perf_counter()
         if self.real_time_factor is not None:
             pacer = Pacer(self.real_time_factor, self.step, wall, progress_every, should_stop)
-        k = 0
-        checked = 0  # recorded rows the monitors have seen
+        k = 0 if start is None else start.k
+        checked = 0 if start is None else start.checked  # recorded rows the monitors have seen
         stopped_by = None
         events = EventRunner(self.events, self.plan, self.components, self.connections, rec) if self.events else None
+        if start is not None:
+            events = start.events
         stop_event = False
         try:
             while k < n:
                 k_next = min(n, k + progress_every)
+                if pauses is not None:
+                    k_next = pauses.visit(RunStart(k, rec, events, checked), k_next)
                 if events is not None:  # the events due at t_k act before step k, then the engine runs to the next
                     engine.k = k
                     if events.fire(k):

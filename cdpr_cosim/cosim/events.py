@@ -312,6 +312,18 @@ class EventRunner:
         self._column.update({c: ("bool", j) for j, c in enumerate(plan.boolean_columns)})
         self._column.update({c: ("input", j) for j, c in enumerate(plan.inputs.names)})
 
+    def branch(self, extra: Sequence[Event], rec: Recorder | None = None) -> EventRunner:
+        """A runner for a branch from here (:mod:`.branching`): this one's state (pending events, holds,
+        releases, log) copied, plus the ``extra`` events pending (file order kept: by index); recording into
+        ``rec`` (default: this runner's)."""
+        events = sorted([*self.events, *extra], key=lambda e: e.index)
+        out = EventRunner(events, self.plan, self.components, self.connections, self.rec if rec is None else rec)
+        out.fired = [dict(f) for f in self.fired]
+        out.holds = list(self.holds)
+        out._pending = sorted([*self._pending, *extra], key=lambda e: e.index)
+        out._releases = list(self._releases)
+        return out
+
     @property
     def armed(self) -> bool:
         """Is a condition still waiting to fire (the master then runs one step at a time)?"""

@@ -87,7 +87,7 @@ def check_census(scenarios: list[Scenario], n_seeds: int, first: int) -> None:
                               f"would get seed {last}, beyond {MAX_SEED}")
 
 
-def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
+def prepared_scenario(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
     """The scenario with its FMU files named (built once here), the project FMUs among them by name, and every
     file's SHA-256; refuses an infeasible start before anything runs."""
     from cdpr_cosim.fmu.catalog import FMU_NAMES
@@ -101,7 +101,7 @@ def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
 
 
 @contextlib.contextmanager
-def _sigterm_is_ctrl_c() -> Iterator[None]:
+def sigterm_is_ctrl_c() -> Iterator[None]:
     """Within the block a SIGTERM raises KeyboardInterrupt (in the main thread), so that the census kills and
     reaps its workers and keeps its journal, as for Ctrl-C."""
 
@@ -146,7 +146,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
                 with_overrides(sc, seed=seed)
             except ScenarioError as exc:
                 raise CensusError(str(exc)) from None
-    prepared = [_prepared(sc) for sc in scenarios]
+    prepared = [prepared_scenario(sc) for sc in scenarios]
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
     shown = out_dir
@@ -164,7 +164,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     ran = 0
     signals = contextlib.ExitStack()
     signals.callback(lock.release)
-    signals.enter_context(_sigterm_is_ctrl_c())
+    signals.enter_context(sigterm_is_ctrl_c())
     try:
         todo = [(i, s) for i in range(len(scenarios)) for s in range(first, first + n_seeds)
                 if not journal.done(names[i], s)]

@@ -65,10 +65,13 @@ def parse_line(line: str) -> dict:
 class Journal:
     """The append-only journal of a census in ``out_dir`` (see the module docstring).
 
-    ``lines`` holds the finished rows' lines by (scenario name, seed)."""
+    ``lines`` holds the finished rows' lines by (scenario name, seed); ``file_name`` is the journal's name in
+    ``out_dir`` (another study reusing the journal gives its own)."""
+
+    file_name = JOURNAL
 
     def __init__(self, out_dir: Path, arguments: dict) -> None:
-        self.path = Path(out_dir) / JOURNAL
+        self.path = Path(out_dir) / self.file_name
         self.arguments = arguments
         self.lines: dict[tuple[str, int], str] = {}
         head = MARK + json.dumps(arguments, sort_keys=True) + "\n"

@@ -118,7 +118,7 @@ def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict
     return row
 
 
-class _UnpausedFlag:
+class UnpausedFlag:
     """A stop flag that is never set and installs no signal handler (the census decides about signals)."""
 
     stop = False
@@ -155,7 +155,7 @@ class CensusSession:
         if not self.fast:
             from cdpr_cosim.runs.run import simulate
 
-            return simulate(sc, False, _UnpausedFlag())
+            return simulate(sc, False, UnpausedFlag())
         base = self.cosim
         noise = [dataclasses.replace(spec, seed=s) for spec, s in zip(base.noise, noise_seeds(sc), strict=True)]
         cosim = base.reseed(noise)  # the compiled plan kept: only the injected values change
