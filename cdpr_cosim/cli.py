@@ -11,6 +11,7 @@
     cdpr-cosim export ssp --scenario SCENARIO --out FILE.ssp
     cdpr-cosim sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS]   step-size study (studies.run_sweep)
     cdpr-cosim census SCENARIO ... --seeds N [--first S] [--workers N]   noise census (studies.census)
+    cdpr-cosim branch SCENARIO --at-times T0:T1:N [--event SPEC]       branching study (studies.branch)
     cdpr-cosim multirate [SCENARIO] [--steps MS,...]   controller at m H against single rate (studies.multirate)
     cdpr-cosim workspace | zero-dynamics | analyze | robustness | sway ...   analysis tools (cdpr_cosim.analysis.cli)
     cdpr-cosim stability SCENARIO [--step H ...] | equilibria X Y Z [GAMMA]   (cdpr_cosim.analysis.stability)
@@ -374,6 +375,9 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.studies.census_cli import add_parsers as add_census_parsers  # census
 
     add_census_parsers(sub)
+    from cdpr_cosim.studies.branch_cli import add_parsers as add_branch_parsers  # branch
+
+    add_branch_parsers(sub)
     from cdpr_cosim.studies.multirate import add_parsers as add_multirate_parsers  # multirate
 
     add_multirate_parsers(sub)
