@@ -190,7 +190,8 @@ def study_arguments(study: BranchStudy, criteria: CensusCriteria) -> dict:
 @dataclass
 class BranchResult:
     """What :func:`run_study` found: the rows sorted by branch index, the runs done now, the errors per
-    branch index, how the jobs ran (``modes``), the wall time, the executor and the files written."""
+    branch index, how the jobs ran (``modes``), the wall time, the executor, the CPU time [s] the jobs took
+    in their processes (``cpu_s``: what the wall time would be on one free core) and the files written."""
 
     rows: list[dict]
     ran: int
@@ -199,6 +200,7 @@ class BranchResult:
     wall_time_s: float
     executor: str
     out_dir: Path
+    cpu_s: float = 0.0
     summary: dict = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
 
@@ -237,6 +239,7 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
     errors: dict[int, str] = {}
     modes: list[str] = []
     ran = 0
+    cpu = 0.0
     signals = contextlib.ExitStack()
     signals.callback(lock.release)
     signals.enter_context(sigterm_is_ctrl_c())
@@ -260,6 +263,7 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
             else:
                 journal.append([(name, row) for row in value["rows"]])
                 ran += len(value["rows"])
+                cpu += value["cpu_s"]
                 if value["mode"] not in modes:
                     modes.append(value["mode"])
             if bar is not None:
@@ -277,6 +281,6 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
     executor_name = "none (every branch was in the journal)" if executor is None else executor.name
     if own and executor is not None:
         executor.close()
-    result = BranchResult(journal.rows([name]), ran, errors, modes, wall, executor_name, out_dir)
+    result = BranchResult(journal.rows([name]), ran, errors, modes, wall, executor_name, out_dir, cpu_s=cpu)
     write_report(result, study, arguments, criteria, journal, plots)
     return result

@@ -45,7 +45,8 @@ def _cmd_branch(args: argparse.Namespace) -> int:
     t0, t1, n = study.requested
     print(f"branching study of {sc.name}: {n} branch times in {t0:g}..{t1:g} s ("
           f"{'; '.join(e.action for e in study.events)}), {result.ran} run on {result.executor} in "
-          f"{result.wall_time_s:.1f} s ({len(result.rows) - result.ran} from the journal; {', '.join(result.modes)})")
+          f"{result.wall_time_s:.1f} s, {result.cpu_s:.1f} s of CPU in the jobs ({len(result.rows) - result.ran} from "
+          f"the journal; {', '.join(result.modes)})")
     print(f"  survives (runs to {sc.stop_time:g} s): {s['count']} of {result.summary['branches']} = "
           f"{s['fraction']:.3f} [{s['interval95'][0]:.3f}, {s['interval95'][1]:.3f}] (95 % Wilson)")
     for name, c in result.summary["outcomes"].items():

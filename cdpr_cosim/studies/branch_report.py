@@ -75,6 +75,7 @@ def write_report(result, study, arguments: dict, criteria: CensusCriteria, journ
             "mode": result.modes,
             "timing": {"branches_run": result.ran, "from_journal": len(result.rows) - result.ran,
                        "wall_time_s": result.wall_time_s, "per_branch_ms": per_branch * 1e3,
+                       "worker_cpu_s": result.cpu_s,
                        "executor": result.executor},
             "errors": [{"index": i, "time_s": times[i], "error": e} for i, e in sorted(result.errors.items())]}
     atomic_write_text(out / "study.json", json.dumps(data, indent=2, default=str) + "\n")

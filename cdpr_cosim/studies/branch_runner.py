@@ -25,6 +25,7 @@ bit (tests/test_branch.py compares the rows).
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -90,7 +91,15 @@ def _row(results: Results, sc: Scenario, index: int, criteria: CensusCriteria) -
 def run_branches(job: BranchJob, keep: Callable[[int, Results], None] | None = None) -> dict:
     """Run the job's branches; returns ``{"rows": [...], "mode": RESTORED or FRESH + why}``, one row per branch
     (:func:`~cdpr_cosim.studies.census_runner.census_row`'s keys, ``index`` and ``seed`` = the branch index).
-    ``keep(index, results)`` sees each branch's results while they are valid (tests: the rows)."""
+    ``keep(index, results)`` sees each branch's results while they are valid (tests: the rows); ``cpu_s``: the
+    CPU time [s] the job took in its process."""
+    cpu = time.process_time()
+    out = _run_branches(job, keep)
+    out["cpu_s"] = time.process_time() - cpu  # this process's CPU time for the job (the study adds them up)
+    return out
+
+
+def _run_branches(job: BranchJob, keep: Callable[[int, Results], None] | None) -> dict:
     from cdpr_cosim.system import robot_loop
 
     sc = _worker_scenario(job)
