@@ -41,12 +41,11 @@ from pathlib import Path
 
 from cdpr_cosim.cosim.events import Event
 from cdpr_cosim.errors import UserError
-from cdpr_cosim.runs.output_dir import DirectoryLock, prepare_directory
 from cdpr_cosim.scenario.parse import parse_scenario, scenario_to_dict
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.studies.branch_runner import BranchJob, direct_scenario, run_branches
-from cdpr_cosim.studies.census import census_arguments, prepared_scenario, sigterm_is_ctrl_c
+from cdpr_cosim.studies.census import census_arguments, locked_journal, prepared_scenario, sigterm_is_ctrl_c
 from cdpr_cosim.studies.census_rows import Journal
 from cdpr_cosim.studies.census_runner import CensusCriteria
 
@@ -220,19 +219,12 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C (or SIGTERM) cancels it and re-raises KeyboardInterrupt."""
     from cdpr_cosim.studies.branch_report import write_report
-    from cdpr_cosim.studies.executors import make_executor
+    from cdpr_cosim.studies.executors import drain, make_executor
 
     criteria = criteria or CensusCriteria()
     arguments = study_arguments(study, criteria)
     name = study.scenario.name
-    shown = out_dir
-    out_dir = prepare_directory(Path(out_dir))
-    lock = DirectoryLock(out_dir, shown)
-    try:
-        journal = BranchJournal(out_dir, arguments)
-    except BaseException:
-        lock.release()
-        raise
+    out_dir, lock, journal = locked_journal(out_dir, arguments, BranchJournal)
     t0 = time.perf_counter()
     own = executor is None
     bar = None
@@ -243,6 +235,7 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
     signals = contextlib.ExitStack()
     signals.callback(lock.release)
     signals.enter_context(sigterm_is_ctrl_c())
+    signals.callback(journal.close)
     try:
         todo = [i for i in range(len(study.steps)) if not journal.done(name, i)]
         if todo and own:
@@ -253,30 +246,26 @@ def run_study(study: BranchStudy, out_dir: Path, criteria: CensusCriteria | None
             from tqdm import tqdm
 
             bar = tqdm(total=len(todo), unit="branch", desc="branch", leave=False)
-        while tickets:
-            ticket, value, error = executor.next_done()
-            job = tickets.pop(ticket)
+            signals.callback(bar.close)
+
+        def done(job: BranchJob, value: dict, error: BaseException | None) -> None:
+            nonlocal ran, cpu
             if error is not None:
-                if isinstance(error, KeyboardInterrupt):
-                    raise error
                 errors.update({i: f"{type(error).__name__}: {error}" for i, _ in job.branches})
-            else:
-                journal.append([(name, row) for row in value["rows"]])
-                ran += len(value["rows"])
-                cpu += value["cpu_s"]
-                if value["mode"] not in modes:
-                    modes.append(value["mode"])
-            if bar is not None:
-                bar.update(len(job.branches))
+                return
+            journal.append([(name, row) for row in value["rows"]])
+            ran += len(value["rows"])
+            cpu += value["cpu_s"]
+            if value["mode"] not in modes:
+                modes.append(value["mode"])
+
+        drain(executor, tickets, done, None if bar is None else lambda job: bar.update(len(job.branches)))
     except KeyboardInterrupt:
         if executor is not None:
             executor.close(cancel=True)
         raise
     finally:
-        signals.close()
-        if bar is not None:
-            bar.close()
-        journal.close()
+        signals.close()  # the bar, the journal, the SIGTERM handler, the lock
     wall = time.perf_counter() - t0
     executor_name = "none (every branch was in the journal)" if executor is None else executor.name
     if own and executor is not None:

@@ -20,7 +20,7 @@ EXIT_SOME_FAILED = 3
 def _cmd_branch(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
     from cdpr_cosim.studies.branch import BranchError, check_study, run_study
-    from cdpr_cosim.studies.census_runner import CensusCriteria
+    from cdpr_cosim.studies.census_cli import criteria_from_args
     from cdpr_cosim.studies.executors import make_executor
 
     sc = load_scenario(args.scenario)
@@ -28,8 +28,7 @@ def _cmd_branch(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("results") / f"branch_{sc.name}"
     if (out / "branch_rows.csv").exists() and not args.resume:
         raise BranchError(f"{out}: holds a branching study already: give --resume to go on with it, or another --out")
-    criteria = CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit,
-                              args.limit_time)
+    criteria = criteria_from_args(args)
     executor = make_executor(args.workers, args.scheduler)
     try:
         result = run_study(study, out, criteria, executor, progress=not args.quiet, plots=not args.no_plots)
@@ -61,6 +60,7 @@ def _cmd_branch(args: argparse.Namespace) -> int:
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``branch`` on the command line's subparsers."""
     from cdpr_cosim.scenario.validation import argument
+    from cdpr_cosim.studies.census_cli import add_criteria_arguments
     from cdpr_cosim.studies.executors import MAX_WORKERS
 
     c = sub.add_parser("branch", help="branching study: an event at N times, each branch run from the trunk's "
@@ -76,17 +76,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--scheduler", metavar="ADDRESS", help="run on the dask.distributed cluster at ADDRESS")
     c.add_argument("--out", help="output directory (default results/branch_<scenario name>)")
     c.add_argument("--resume", action="store_true", help="go on with the study in --out (its journal)")
-    c.add_argument("--position-tolerance", type=argument(positive=True), default=1.0, metavar="MM",
-                   help="ends well: final position error at most this [mm] (default 1)")
-    c.add_argument("--sway-tolerance", type=argument(positive=True), default=0.05, metavar="DEG",
-                   help="ends well: residual sway over the window below this [deg] (default 0.05)")
-    c.add_argument("--sway-window", type=argument(positive=True), default=5.0, metavar="S",
-                   help="the residual sway is measured over the last S seconds of the run (default 5)")
-    c.add_argument("--tilt-limit", type=argument(positive=True), default=90.0, metavar="DEG",
-                   help="ends well: tilt never beyond this [deg] (default 90)")
-    c.add_argument("--limit-time", type=argument(nonneg=True), default=0.1, metavar="S",
-                   help="ends well: at most S seconds with a commanded tension at a limit after the first "
-                        "second (default 0.1)")
+    add_criteria_arguments(c)
     c.add_argument("--no-plots", action="store_true", help="skip the PNG figure")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_branch)

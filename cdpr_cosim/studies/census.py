@@ -118,6 +118,20 @@ def sigterm_is_ctrl_c() -> Iterator[None]:
             signal.signal(signal.SIGTERM, previous)
 
 
+def locked_journal(out_dir: Path, arguments: dict, journal: type[Journal] = Journal) -> tuple[Path, DirectoryLock,
+                                                                                           Journal]:
+    """(the output directory made ready, its lock, the journal of ``arguments`` opened or resumed in it): a
+    second study into the same journal at once is refused; the lock is released when the journal is refused."""
+    shown = out_dir
+    out_dir = prepare_directory(Path(out_dir))
+    lock = DirectoryLock(out_dir, shown)
+    try:
+        return out_dir, lock, journal(out_dir, arguments)
+    except BaseException:
+        lock.release()
+        raise
+
+
 def census_arguments(scenarios: list[Scenario], n_seeds: int, first: int, criteria: CensusCriteria,
                      hashes: list[dict[str, str]]) -> dict:
     """What the rows of a census depend on (the journal's first line): scenarios, seeds, criteria, FMUs."""
@@ -134,7 +148,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
 
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
-    from cdpr_cosim.studies.executors import make_executor
+    from cdpr_cosim.studies.executors import drain, make_executor
 
     criteria = criteria or CensusCriteria()
     check_census(scenarios, n_seeds, first)
@@ -149,14 +163,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     prepared = [prepared_scenario(sc) for sc in scenarios]
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
-    shown = out_dir
-    out_dir = prepare_directory(Path(out_dir))
-    lock = DirectoryLock(out_dir, shown)  # a second census into the same journal at once is refused
-    try:
-        journal = Journal(out_dir, arguments)
-    except BaseException:
-        lock.release()
-        raise
+    out_dir, lock, journal = locked_journal(out_dir, arguments)
     t0 = time.perf_counter()
     own = executor is None
     bar = None
@@ -181,18 +188,16 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
             from tqdm import tqdm
 
             bar = tqdm(total=len(todo), unit="run", desc="census", leave=False)
-        while tickets:
-            ticket, rows, error = executor.next_done()
-            job = tickets.pop(ticket)
+
+        def done(job: CensusJob, rows: list[dict], error: BaseException | None) -> None:
+            nonlocal ran
             if error is not None:
-                if isinstance(error, KeyboardInterrupt):
-                    raise error
                 errors.update({(names[job.index], s): f"{type(error).__name__}: {error}" for s in job.seeds})
             else:
                 journal.append([(names[job.index], row) for row in rows])
                 ran += len(rows)
-            if bar is not None:
-                bar.update(len(job.seeds))
+
+        drain(executor, tickets, done, None if bar is None else lambda job: bar.update(len(job.seeds)))
     except KeyboardInterrupt:
         if executor is not None:
             executor.close(cancel=True)

@@ -18,7 +18,7 @@ from pathlib import Path
 def _cmd_census(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
     from cdpr_cosim.studies.census import run_census
-    from cdpr_cosim.studies.census_runner import OUTCOMES, CensusCriteria
+    from cdpr_cosim.studies.census_runner import OUTCOMES
     from cdpr_cosim.studies.executors import make_executor
 
     scenarios = [load_scenario(p) for p in args.scenarios]
@@ -26,8 +26,7 @@ def _cmd_census(args: argparse.Namespace) -> int:
         if sc.real_time_factor is not None:
             print(f"cdpr-cosim: note: {sc.source}: [run] real_time_factor = {sc.real_time_factor:g} is not applied "
                   "to the census's runs (they run as fast as they can; the rows are the same)", file=sys.stderr)
-    criteria = CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit,
-                              args.limit_time)
+    criteria = criteria_from_args(args)
     out = Path(args.out) if args.out else Path("results") / ("census_" + "_".join(sc.name for sc in scenarios))
     from cdpr_cosim.studies.census import check_census
 
@@ -76,6 +75,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="local worker processes (default one per core; 0 runs in this process)")
     c.add_argument("--scheduler", metavar="ADDRESS", help="run on the dask.distributed cluster at ADDRESS")
     c.add_argument("--out", help="output directory (default results/census_<scenario names>)")
+    add_criteria_arguments(c)
+    c.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_cmd_census)
+
+
+def add_criteria_arguments(c: argparse.ArgumentParser) -> None:
+    """The options of :class:`~cdpr_cosim.studies.census_runner.CensusCriteria` (``census``, ``branch``)."""
+    from cdpr_cosim.scenario.validation import argument
+
     c.add_argument("--position-tolerance", type=argument(positive=True), default=1.0, metavar="MM",
                    help="ends well: final position error at most this [mm] (default 1)")
     c.add_argument("--sway-tolerance", type=argument(positive=True), default=0.05, metavar="DEG",
@@ -87,6 +96,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--limit-time", type=argument(nonneg=True), default=0.1, metavar="S",
                    help="ends well: at most S seconds with a commanded tension at a limit after the first "
                         "second (default 0.1)")
-    c.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.set_defaults(func=_cmd_census)
+
+
+def criteria_from_args(args: argparse.Namespace):  # noqa: ANN201
+    """The :class:`~cdpr_cosim.studies.census_runner.CensusCriteria` of the options (tolerances in mm)."""
+    from cdpr_cosim.studies.census_runner import CensusCriteria
+
+    return CensusCriteria(args.position_tolerance * 1e-3, args.sway_tolerance, args.sway_window, args.tilt_limit,
+                          args.limit_time)

@@ -367,3 +367,18 @@ def make_executor(workers: int | None = None, scheduler: str | None = None):  # 
     if workers == 0:
         return SerialExecutor()
     return LocalExecutor(workers)
+
+
+def drain(executor, tickets: dict[Ticket, Any], on_done: Callable[[Any, Any, BaseException | None], None],  # noqa: ANN001
+          advance: Callable[[Any], None] | None = None) -> None:
+    """Collect the submitted jobs (``tickets``: ticket -> job) as they finish: ``on_done(job, value, error)``
+    for each, then ``advance(job)`` (a progress bar). A job that came back interrupted (KeyboardInterrupt: a
+    Ctrl-C in a worker) is re-raised here; the caller cancels the executor."""
+    while tickets:
+        ticket, value, error = executor.next_done()
+        job = tickets.pop(ticket)
+        if isinstance(error, KeyboardInterrupt):
+            raise error
+        on_done(job, value, error)
+        if advance is not None:
+            advance(job)
