@@ -7,9 +7,9 @@
 - ``study.json``: the inputs (the journal's arguments, the criteria in words), the summary (per outcome class
   and for *survives*: count, fraction, 95 % Wilson interval; the earliest and latest branch time that
   survives), how the branches ran (from the trunk's restored states or as fresh runs), the timing, the errors.
-- ``branch.png``: against the branch time, (a) the outcome (survives / ends well / completes badly / fails),
-  (b) the largest tilt [deg], (c) the largest deviation from the path [mm] and the time the branch ran after
-  the event [s].
+- ``branch.png``: against the branch time t, (a) the outcome (survives / ends well / completes badly / fails),
+  (b) how long the branch ran after t [s] (to its stop event, its failure or the end), (c) the largest tilt
+  [deg], (d) the largest deviation from the path [mm].
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def plot_branches(rows: list[dict], times: list[float], sc, events, out: Path) -
     rows = sorted(rows, key=lambda r: r["seed"])
     t = np.array([times[r["seed"]] for r in rows])
     alive = np.array([survives(r, sc.stop_time, sc.step) for r in rows])
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
     levels = {"fails": 0, "completes badly": 1, "ends well": 2}
     colors = {"fails": "tab:red", "completes badly": "tab:orange", "ends well": "tab:green"}
     ax = axes[0]
@@ -113,14 +113,13 @@ def plot_branches(rows: list[dict], times: list[float], sc, events, out: Path) -
     ax.set_title(f"{sc.name}: {what} at t (branch time); survives {alive.sum()}/{n} "
                  f"= {alive.mean():.3f} [{low:.3f}, {high:.3f}] (95 %)", fontsize=9)
     ax.legend(fontsize=7, loc="center right")
-    axes[1].plot(t, [r["max_tilt_deg"] for r in rows], ".", ms=3)
-    axes[1].set_ylabel("max tilt [deg]")
-    axes[2].plot(t, [r["max_tracking_error_m"] * 1e3 for r in rows], ".", ms=3, label="max deviation from path [mm]")
-    axes[2].set_ylabel("max deviation [mm]")
-    ran = axes[2].twinx()
-    ran.plot(t, [r["end_time_s"] - ti for r, ti in zip(rows, t, strict=True)], ".", ms=2, color="tab:gray")
-    ran.set_ylabel("run after t [s] (gray)")
-    axes[2].set_xlabel("branch time t [s]")
+    axes[1].plot(t, [r["end_time_s"] - ti for r, ti in zip(rows, t, strict=True)], ".", ms=3, color="tab:gray")
+    axes[1].set_ylabel("ran after t [s]")
+    axes[2].plot(t, [r["max_tilt_deg"] for r in rows], ".", ms=3)
+    axes[2].set_ylabel("max tilt [deg]")
+    axes[3].plot(t, [r["max_tracking_error_m"] * 1e3 for r in rows], ".", ms=3, color="tab:purple")
+    axes[3].set_ylabel("max deviation\nfrom the path [mm]")
+    axes[3].set_xlabel("branch time t [s]")
     for a in axes:
         a.grid(alpha=0.3)
     fig.tight_layout()
