@@ -95,9 +95,13 @@ def _branch_results(path: Path, at_times: str, specs: list[str]) -> tuple[dict, 
 
 
 @pytest.mark.parametrize("engine", ["native", "python"])
-@pytest.mark.parametrize("case", ["break", "freeze_and_bias", "trunk_stops"])
+@pytest.mark.parametrize("case", ["break", "freeze_and_bias", "trunk_stops", "fmi3_plant"])
 def test_a_branch_is_the_direct_run_with_the_event_at_that_time(tmp_path, engine, case):
     data = _short_data(engine=engine)
+    if case == "fmi3_plant":  # FMI 3.0 get/set FMU state, and cable_broken set as a whole array
+        from cdpr_cosim.fmu.build import fmu_path
+
+        data["fmus"] = {"plant": str(fmu_path("cdpr_plant", fmi_version="3.0"))}
     specs: list[str] = []
     extra: list[dict] = []
     times = "0:2.9:4"  # 0, 0.9667 -> 0.967, 1.933, 2.9: a snapped time among them
@@ -122,6 +126,26 @@ def test_a_branch_is_the_direct_run_with_the_event_at_that_time(tmp_path, engine
         assert [repr(v) for v in rows[i].values()][2:] == [repr(v) for v in expected.values()]
     if case == "trunk_stops":
         assert any(not r["reason"] or "[[event]] 6" in r["reason"] for r in rows.values())
+
+
+def test_without_fmu_states_every_branch_is_a_fresh_run(tmp_path):
+    """A Model Exchange plant (its state integrated by the master in Python): fresh runs, the same rows."""
+    data = _short_data(stop=1.5)
+    data["plant"]["interface"] = "model-exchange"
+    data["event"] = data["event"][1:]  # a Model Exchange plant takes no set of cable_broken: a bias instead
+    path = _write(tmp_path, data, "me_bias")
+    study = check_study(load_scenario(path), "0.5:1:2", ['bias = { "plant.y" = 0.002 }'])
+    from cdpr_cosim.studies.branch import jobs
+
+    kept: dict[int, np.ndarray] = {}
+    out = {}
+    for job in jobs(study, [0, 1], CensusCriteria(), 1):
+        out = run_branches(job, lambda i, r: kept.__setitem__(i, r.data.copy()))
+        assert out["mode"].startswith("fresh runs (Model Exchange")
+    assert sorted(kept) == [0, 1]
+    for i, t in enumerate(study.times):
+        direct = _direct(data, path, [{"bias": {"plant.y": 0.002}}], t, replace_first=False)
+        assert np.array_equal(_bits(kept[i]), _bits(direct.data))
 
 
 def test_the_scenarios_cable_break_branches_equal_direct_runs_of_cogiro(tmp_path):
