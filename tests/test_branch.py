@@ -95,9 +95,14 @@ def _branch_results(path: Path, at_times: str, specs: list[str]) -> tuple[dict, 
 
 
 @pytest.mark.parametrize("engine", ["native", "python"])
-@pytest.mark.parametrize("case", ["break", "freeze_and_bias", "trunk_stops", "fmi3_plant"])
+@pytest.mark.parametrize("case", ["break", "freeze_and_bias", "trunk_stops", "fmi3_plant", "extrapolated",
+                                  "multirate"])
 def test_a_branch_is_the_direct_run_with_the_event_at_that_time(tmp_path, engine, case):
     data = _short_data(engine=engine)
+    if case == "extrapolated":  # the extrapolators' histories saved and restored; every 7th row recorded
+        data["run"].update({"algorithm": "jacobi", "extrapolation": "quadratic", "record_every": 7})
+    if case == "multirate":  # the controller steps every 2 exchange steps: branch times at either phase
+        data["run"]["component_steps"] = {"controller": 0.002}
     if case == "fmi3_plant":  # FMI 3.0 get/set FMU state, and cable_broken set as a whole array
         from cdpr_cosim.fmu.build import fmu_path
 
