@@ -129,8 +129,9 @@ def test_a_branch_is_the_direct_run_with_the_event_at_that_time(tmp_path, engine
         assert (status, reason, events) == (direct.status, direct.reason, list(direct.info.events))
         expected = census_row(direct, study.scenario, CensusCriteria())
         assert [repr(v) for v in rows[i].values()][2:] == [repr(v) for v in expected.values()]
-    if case == "trunk_stops":
-        assert any(not r["reason"] or "[[event]] 6" in r["reason"] for r in rows.values())
+    if case == "trunk_stops":  # x passes 1.5 near 1 s: the trunk ends there, before the last two branch times
+        assert all(rows[i]["reason"].startswith("stopped by [[event]] 6 at t = 1.") for i in (2, 3))
+        assert rows[2]["end_time_s"] == rows[3]["end_time_s"] < study.times[2]
 
 
 def test_without_fmu_states_every_branch_is_a_fresh_run(tmp_path):
@@ -269,6 +270,7 @@ def test_a_study_stopped_by_sigterm_keeps_its_journal_and_resumes(tmp_path):
     assert (out / "branch.csv").read_bytes() == (tmp_path / "whole" / "branch.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_dask_rows_equal_serial_rows(study_dir, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     from cdpr_cosim.studies.executors import DaskExecutor
