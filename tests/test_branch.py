@@ -236,31 +236,36 @@ def test_a_scenario_without_one_time_event_needs_an_event(tmp_path, capsys):
     assert err.count("\n") == 1 and "no time-triggered [[event]]" in err and "--event" in err
 
 
+def _terminated(command: list[str], ready) -> tuple[int, str]:  # noqa: ANN001
+    """Start ``command``, send it SIGTERM once ``ready()`` (or after 120 s); (exit status, stderr)."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and not ready() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err
+
+
 @pytest.mark.slow
 def test_a_study_stopped_by_sigterm_keeps_its_journal_and_resumes(tmp_path):
     """SIGTERM to `cdpr-cosim branch` with 2 workers: exit 130, finished jobs in the journal; --resume
     completes them to the table of a study never interrupted."""
-    import os
-    import signal
-    import subprocess
     import sys
-    import time
 
     path = _write(tmp_path, _short_data())
     out = tmp_path / "stopped"
-    args = ["branch", str(path), "--at-times", "0:2.9:600", "--out", str(out), "--quiet", "--no-plots"]
-    proc = subprocess.Popen([sys.executable, "-m", "cdpr_cosim.cli", *args, "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
     journal = out / "branch_rows.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.is_file() and journal.read_text().count("\n") >= 2 + 1:
-            break
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    args = ["branch", str(path), "--at-times", "0:2.9:600", "--out", str(out), "--quiet", "--no-plots"]
+    status, err = _terminated([sys.executable, "-m", "cdpr_cosim.cli", *args, "--workers", "2"],
+                              lambda: journal.is_file() and journal.read_text().count("\n") >= 2 + 1)
+    assert status == 130, err
     assert "interrupted" in err and "Traceback" not in err
     kept = journal.read_text().count("\n") - 2
     assert 1 <= kept < 600
