@@ -19,7 +19,7 @@ bit (tests/test_branch.py compares the rows).
   at t_k (:func:`cdpr_cosim.runs.run.simulate`): the same rows, at the cost of running the trunk again each
   time; the job says so (``mode``).
 - Each branch runs to its end (or to where the scenario's own events or monitors stop it): no branch is cut
-  short by the study.
+  short by the study. The trunk is: it stops at the job's last branch point, where nothing after is needed.
 """
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ FRESH = "fresh runs"
 
 class BranchAborted(Exception):
     """What a branch raised inside the trunk's pause (kept apart from the trunk's own failures)."""
+
+
+class TrunkDone(Exception):
+    """Raised by the last branch point's callback: the trunk is not run beyond it."""
 
 
 @dataclass(frozen=True)
@@ -146,16 +150,23 @@ def _trunk(job: BranchJob, sc: Scenario, cosim, state: MasterState,  # noqa: ANN
                     here.rec.rows = rows_before
         except BaseException as exc:  # noqa: BLE001 - out of the trunk's loop, whatever it was
             raise BranchAborted(exc) from exc
+        if here.k == last:
+            raise TrunkDone  # nothing after the last branch point is needed: the trunk stops there
+
+    last = max(by_step)
 
     trunk_events = [e for e in sc.events]
     rec = cosim.recorder()
     runner = EventRunner(trunk_events, cosim.plan, cosim.components, cosim.connections, rec)
     cosim.plan.reset_events()
     pauses = Pauses(list(by_step), branch)
+    trunk = None
     try:
         trunk = cosim.run(start=RunStart(0, rec, runner, 0), pauses=pauses)
     except BranchAborted as exc:
         raise exc.args[0] from None
+    except TrunkDone:
+        pass
     seen = set(pauses.visited)
     for k, indices in by_step.items():
         if k not in seen:  # the trunk ended before k: the branch events never act, the run is the trunk's
