@@ -87,7 +87,7 @@ def check_census(scenarios: list[Scenario], n_seeds: int, first: int) -> None:
                               f"would get seed {last}, beyond {MAX_SEED}")
 
 
-def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
+def prepared_scenario(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
     """The scenario with its FMU files named (built once here), the project FMUs among them by name, and every
     file's SHA-256; refuses an infeasible start before anything runs."""
     from cdpr_cosim.fmu.catalog import FMU_NAMES
@@ -101,7 +101,7 @@ def _prepared(sc: Scenario) -> tuple[Scenario, dict[str, str], dict[str, str]]:
 
 
 @contextlib.contextmanager
-def _sigterm_is_ctrl_c() -> Iterator[None]:
+def sigterm_is_ctrl_c() -> Iterator[None]:
     """Within the block a SIGTERM raises KeyboardInterrupt (in the main thread), so that the census kills and
     reaps its workers and keeps its journal, as for Ctrl-C."""
 
@@ -116,6 +116,20 @@ def _sigterm_is_ctrl_c() -> Iterator[None]:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def locked_journal(out_dir: Path, arguments: dict, journal: type[Journal] = Journal) -> tuple[Path, DirectoryLock,
+                                                                                           Journal]:
+    """(the output directory made ready, its lock, the journal of ``arguments`` opened or resumed in it): a
+    second study into the same journal at once is refused; the lock is released when the journal is refused."""
+    shown = out_dir
+    out_dir = prepare_directory(Path(out_dir))
+    lock = DirectoryLock(out_dir, shown)
+    try:
+        return out_dir, lock, journal(out_dir, arguments)
+    except BaseException:
+        lock.release()
+        raise
 
 
 def census_arguments(scenarios: list[Scenario], n_seeds: int, first: int, criteria: CensusCriteria,
@@ -134,7 +148,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
 
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
-    from cdpr_cosim.studies.executors import make_executor
+    from cdpr_cosim.studies.executors import drain, make_executor
 
     criteria = criteria or CensusCriteria()
     check_census(scenarios, n_seeds, first)
@@ -146,17 +160,10 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
                 with_overrides(sc, seed=seed)
             except ScenarioError as exc:
                 raise CensusError(str(exc)) from None
-    prepared = [_prepared(sc) for sc in scenarios]
+    prepared = [prepared_scenario(sc) for sc in scenarios]
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
-    shown = out_dir
-    out_dir = prepare_directory(Path(out_dir))
-    lock = DirectoryLock(out_dir, shown)  # a second census into the same journal at once is refused
-    try:
-        journal = Journal(out_dir, arguments)
-    except BaseException:
-        lock.release()
-        raise
+    out_dir, lock, journal = locked_journal(out_dir, arguments)
     t0 = time.perf_counter()
     own = executor is None
     bar = None
@@ -164,7 +171,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     ran = 0
     signals = contextlib.ExitStack()
     signals.callback(lock.release)
-    signals.enter_context(_sigterm_is_ctrl_c())
+    signals.enter_context(sigterm_is_ctrl_c())
     try:
         todo = [(i, s) for i in range(len(scenarios)) for s in range(first, first + n_seeds)
                 if not journal.done(names[i], s)]
@@ -181,18 +188,16 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
             from tqdm import tqdm
 
             bar = tqdm(total=len(todo), unit="run", desc="census", leave=False)
-        while tickets:
-            ticket, rows, error = executor.next_done()
-            job = tickets.pop(ticket)
+
+        def done(job: CensusJob, rows: list[dict], error: BaseException | None) -> None:
+            nonlocal ran
             if error is not None:
-                if isinstance(error, KeyboardInterrupt):
-                    raise error
                 errors.update({(names[job.index], s): f"{type(error).__name__}: {error}" for s in job.seeds})
             else:
                 journal.append([(names[job.index], row) for row in rows])
                 ran += len(rows)
-            if bar is not None:
-                bar.update(len(job.seeds))
+
+        drain(executor, tickets, done, None if bar is None else lambda job: bar.update(len(job.seeds)))
     except KeyboardInterrupt:
         if executor is not None:
             executor.close(cancel=True)
