@@ -25,7 +25,8 @@ status=0
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
             cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
-            "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1"; do
+            "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1" \
+            "cdpr_controller:on_cable_loss=1,cable_loss_delay=0.002"; do
     name="${item%%:*}"
     dir="$work/$(echo "$item" | tr ':/.,=' '_____')"
     defines="$(PYTHONPATH=. "$PYTHON" - "$item" "$dir" <<'PY'

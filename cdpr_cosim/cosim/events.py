@@ -21,7 +21,9 @@ Semantics (``docs/scenarios.md``, ``[[event]]``):
   seconds, a whole number of steps, or to the end); ``bias`` (a constant added to an output as its consumers see
   it, from t_k on) and ``drift`` (a ramp rate [unit/s]: rate * (t_j - t_k) added at t_j >= t_k); ``break_cable
   = i`` (the plant's ``cable_broken[i]`` = 1, cables numbered 1..n as a robot file's ``[[cable]]`` entries and
-  the ``tension[i]`` inputs); ``stop`` (the run ends at t_k with rows 0..k, status completed).
+  the ``tension[i]`` inputs; and the controller's ``cable_lost[i]`` input = 1 where it has one, at the same
+  point: its ``cable_loss_delay`` parameter is the detection delay, docs/recovery.md); ``stop`` (the run ends
+  at t_k with rows 0..k, status completed).
 
 Both engines run the steps between two event points unchanged; the actions are applied from Python (a set is one
 FMI call, an override writes the plan's arrays, :mod:`.plan`), so events give the same rows bit for bit in both.
@@ -238,6 +240,9 @@ def check_events(events: Sequence[Event], components: dict[str, FmuComponent], c
                 n = sum(1 for v in plant.variables if v.startswith("cable_broken["))
                 raise EventError(f"{e.label}: break_cable = {e.break_cable}: the plant has cables 1..{n}")
             _check_settable(e, plant, name, fed)
+            told = components.get("controller")
+            if told is not None and f"cable_lost[{e.break_cable}]" in told.variables:
+                _check_settable(e, told, f"cable_lost[{e.break_cable}]", fed)
 
 
 def _check_range(e: Event, c: FmuComponent, var: str, value: float) -> None:
@@ -414,6 +419,9 @@ class EventRunner:
                 self._add(key, k, rate * (np.arange(self.n + 1 - k) * self.plan.step))
         if e.break_cable is not None:
             self._set("plant", f"cable_broken[{e.break_cable}]", 1.0)
+            told = self.components.get("controller")
+            if told is not None and f"cable_lost[{e.break_cable}]" in told.variables:
+                self._set("controller", f"cable_lost[{e.break_cable}]", 1.0)  # it acts after its cable_loss_delay
 
     def _set(self, inst: str, var: str, value: float) -> None:
         c = self.components[inst]

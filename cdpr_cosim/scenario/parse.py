@@ -53,6 +53,7 @@ from cdpr_cosim.scenario.instances import (
     parse_instances,
 )
 from cdpr_cosim.scenario.law import parse_law
+from cdpr_cosim.scenario.recovery import RECOVERY_KEYS, parse_recovery
 from cdpr_cosim.scenario.robot import Robot, load_robot
 from cdpr_cosim.scenario.schema import NoiseEntry, Scenario
 from cdpr_cosim.scenario.sensing import SENSING_INSTANCES, check_sensing, parse_sensing, sensing_to_dict
@@ -207,7 +208,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
 
     ctrl = _table(data.get("controller", {}), where("controller"))
     _keys(ctrl, ("poles", "tension_min", "tension_max", "max_condition_number", "model", "law", "identify", "design",
-                 "design_step"),
+                 "design_step", *RECOVERY_KEYS),
           where("controller"))
     parse_law(sc, ctrl, where)
     sc.poles = _poles(ctrl.get("poles", [-10.0, -10.0]), where("controller.poles"))
@@ -221,6 +222,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     sc.max_condition_number = _number(ctrl.get("max_condition_number", sc.max_condition_number),
                                       where("controller.max_condition_number"), low=1.0, high=MAX_CONDITION)
     sc.controller_model = checked_model(sc, ctrl.get("model", {}), where("controller.model"), sc.geometry_parameters)
+    sc.recovery = parse_recovery(ctrl, where, 4 if sc.robot is None else sc.robot.ncables, sc.law)
 
     fmus = _table(data.get("fmus", {}), where("fmus"))
     _keys(fmus, INSTANCES, where("fmus"))
@@ -454,7 +456,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                        "model": dict(sc.controller_model), **({"law": sc.law} if sc.law != "paper" else {}),
                        **({"design": sc.design} if sc.design != "continuous" else {}),
                        **({"design_step": sc.design_step} if sc.design_step is not None else {}),
-                       **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {})},
+                       **({"identify": dataclasses.asdict(sc.identify)} if sc.identify.enabled else {}),
+                       **sc.recovery.to_dict()},
         "fmus": {k: {"path": str(v), "interface": "model-exchange"} if k in sc.model_exchange and k != "plant"
                  else str(v) for k, v in sc.fmus.items()},
         "noise": [{"inputs": list(e.inputs), "power": e.power, "sample_time": e.sample_time,

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cdpr_cosim.model.sway_identify import IdentifySettings
+from cdpr_cosim.scenario.recovery import RecoverySettings
 from cdpr_cosim.scenario.sensing import SensingSettings
 
 if TYPE_CHECKING:
@@ -92,6 +93,8 @@ class Scenario:
     #: the step [s] a sampled design is made for (None: the run's step, also under --step)
     design_step: float | None = None
     identify: IdentifySettings = field(default_factory=IdentifySettings)
+    #: ``[controller] on_cable_loss`` and its settings: what the controller does on a lost cable
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
     #: ``[sensing]``: sensors and an estimator between plant and controller (off: the loop as it was)
     sensing: SensingSettings = field(default_factory=SensingSettings)
     fmus: dict[str, Path] = field(default_factory=dict)

@@ -166,6 +166,7 @@ def _parameters(sc: Scenario, plant_model: Geometry, controller_model: Geometry,
     if sc.design != "continuous":
         controller.update({k: v for k, v in sway_settings(sc).fmu_parameters().items()
                            if k.startswith("design")})
+    controller.update(sc.recovery.fmu_parameters())
     if sc.identify.enabled:
         controller.update({"identify_count": float(sc.identify.count), "identify_start": sc.identify.start,
                            "identify_interval": sc.identify.interval, "identify_every": float(sc.identify.every)})

@@ -4,6 +4,8 @@
  */
 #include "controller_common.h"
 
+#include <math.h>
+
 int controller_check_settings(ModelInstance *inst, const unsigned int (*pole_vrs)[2], int n_outputs)
 {
     const double *r = inst->d.r;
@@ -57,4 +59,59 @@ void controller_log_saturation(ModelInstance *inst, int was_saturated, double lo
                 inst->d.time, lo, hi);
     else if (!inst->d.b[VR_SATURATED] && was_saturated)
         fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
+}
+
+int controller_check_cable_loss(ModelInstance *inst, int max_mode)
+{
+    const double *r = inst->d.r;
+    int i;
+    if (!fmu_whole_number(r[VR_ON_CABLE_LOSS], 0.0, (double)max_mode)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'on_cable_loss' = %g must be a whole number in 0..%d",
+                r[VR_ON_CABLE_LOSS], max_mode);
+        return -1;
+    }
+    if (!(r[VR_CABLE_LOSS_DELAY] >= 0.0) || !isfinite(r[VR_CABLE_LOSS_DELAY])) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'cable_loss_delay' = %g s must be finite and >= 0",
+                r[VR_CABLE_LOSS_DELAY]);
+        return -1;
+    }
+    for (i = 0; i < MODEL_SCRATCH; i++) {
+        inst->d.scratch_i[i] = 0;
+        inst->d.scratch_r[i] = 0.0;
+    }
+    return 0;
+}
+
+int controller_lost_cables(ModelInstance *inst, int n, int lost[])
+{
+    ModelData *d = &inst->d;
+    double now = d->time, tol = 1e-9 * (fabs(now) > 1.0 ? fabs(now) : 1.0);
+    int i, count = 0;
+    for (i = 0; i < n; i++) {
+        double v = d->r[VRA_CABLE_LOST[i]];
+        lost[i] = 0;
+        if (v != 0.0 && v != 1.0) {
+            fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: input 'cable_lost[%d]' = %g must be 0 or 1", now,
+                    i + 1, v);
+            return -1;
+        }
+        if (v == 0.0) {
+            d->scratch_i[i] = 0;
+            continue;
+        }
+        if (!d->scratch_i[i]) {
+            d->scratch_i[i] = 1;
+            d->scratch_r[i] = now;
+        }
+        if (d->r[VR_ON_CABLE_LOSS] != 0.0 && now >= d->scratch_r[i] + d->r[VR_CABLE_LOSS_DELAY] - tol) {
+            lost[i] = 1;
+            count++;
+            if (d->scratch_i[i] == 1) {
+                d->scratch_i[i] = 2;
+                fmu_log(inst, MODEL_OK, "logEvents", "t = %g: cable %d lost (read at t = %g): no longer commanded",
+                        now, i + 1, d->scratch_r[i]);
+            }
+        }
+    }
+    return count;
 }

@@ -7,6 +7,8 @@
  * solve uses a truncated pseudo-inverse instead, and `singular` and `saturated` are raised.
  * The controller is stateless: its outputs follow its inputs at once (direct feedthrough).
  * Parameter law = 1 selects the sway-damping law instead (sway_controller.c, sway_damping.c).
+ * A lost cable (on_cable_loss = 1, law paper, the input cable_lost[i] = 1 after cable_loss_delay:
+ * controller_common.c) switches to the controlled descent on the remaining cables (cable_descent.c).
  */
 #include <math.h>
 
@@ -15,6 +17,7 @@
 #include "cdpr_params.h"
 #include "controller_common.h"
 #include "fmu_instance.h"
+#include "cable_descent.h"
 #include "sway_controller.h"
 
 static const unsigned int OUT_VRS[4] = {VR_X, VR_Y, VR_Z, VR_GAMMA};
@@ -27,11 +30,20 @@ static const unsigned int POLE_VRS[4][2] = {{VR_POLE1_X, VR_POLE2_X}, {VR_POLE1_
 static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
                                                  VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
 
+static int r_on_cable_loss(const ModelInstance *inst) { return inst->d.r[VR_ON_CABLE_LOSS] != 0.0; }
+
 ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (controller_check_settings(inst, POLE_VRS, 4) != 0) return MODEL_ERROR;
     if (sway_law_initialize(inst) != 0) return MODEL_ERROR;
+    if (controller_check_cable_loss(inst, 1) != 0) return MODEL_ERROR;
+    if (r_on_cable_loss(inst) && sway_law_selected(inst)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError",
+                "parameter 'on_cable_loss' = 1 (controlled descent) is a setting of law = 0 (the paper's), not of law = 1");
+        return MODEL_ERROR;
+    }
+    if (r_on_cable_loss(inst) && cable_descent_check(inst) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -41,7 +53,10 @@ ModelStatus model_update(ModelInstance *inst) {
     double *r = inst->d.r;
     double s[12], A[4][4], f[4], b[4], tau[4], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
-    int k, singular, clipped, was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    int k, singular, clipped, lost[4], nlost;
+    int was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
+    nlost = controller_lost_cables(inst, 4, lost); /* validates the inputs; never > 0 under the sway law */
+    if (nlost < 0) return MODEL_ERROR;
     if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? MODEL_OK : MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
@@ -51,6 +66,12 @@ ModelStatus model_update(ModelInstance *inst) {
                 "zero-length cable)", inst->d.time, s[4]);
         return MODEL_ERROR;
     }
+    if (nlost > 0 && cable_descent_update(inst, &p, s, lost) != 0) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: the controlled descent: the model is undefined at this "
+                "pose (beta = %g)", inst->d.time, s[4]);
+        return MODEL_ERROR;
+    }
+    if (nlost > 0) return MODEL_OK;
     for (k = 0; k < 4; k++) {
         double p1 = r[POLE_VRS[k][0]], p2 = r[POLE_VRS[k][1]];
         double v = r[DES_ACC_VRS[k]] - (p1 + p2) * (r[DES_RATE_VRS[k]] - r[RATE_VRS[k]]) +

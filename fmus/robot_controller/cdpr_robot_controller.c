@@ -13,6 +13,11 @@
  *     middle tau_m of the tension range, tau = tau_m + A^T (A A^T)^-1 (v - f - A tau_m); a cable outside its
  *     limits is fixed at the limit it violates most and the rest recomputed, until all are inside (feasible) or
  *     fewer than 6 free cables remain (`infeasible` is raised and the last distribution clipped).
+ * A lost cable (on_cable_loss = 1 and the input cable_lost[i] = 1, after cable_loss_delay: controller_common.c)
+ * is commanded 0 N and its column removed: the same distribution runs over the remaining cables (fixed at 0 from
+ * the start, so A tau = b is solved by the others), the condition number is that of the remaining columns, and
+ * `infeasible` is raised where no distribution within the limits exists (fewer free cables than outputs
+ * included). Without a lost cable every operation is the one it always was.
  * A and f come from the model's forward dynamics (Xdd under tensions 0 and T e_i, T = m g): no matrix is
  * inverted but the m x m ones. When cond(A) > max_condition_number, a truncated pseudo-inverse is used and
  * `singular` and `saturated` are raised. Stateless: outputs follow inputs at once (direct feedthrough).
@@ -86,11 +91,12 @@ static void gram(const double A[NOUT][NC], const int free_[NC], double G[NOUT][N
         }
 }
 
-/* 2-norm condition number of A (NOUT x NC, full row rank expected): sqrt of the eigenvalue ratio of A A^T. */
-static double condition(const double A[NOUT][NC]) {
+/* 2-norm condition number of A over the cables not lost (NOUT x NC, full row rank expected): sqrt of the
+ * eigenvalue ratio of A A^T. */
+static double condition(const double A[NOUT][NC], const int lost[NC]) {
     double G[NOUT][NOUT], w[NOUT], V[NOUT * NOUT];
     int free_[NC], i;
-    for (i = 0; i < NC; i++) free_[i] = 1;
+    for (i = 0; i < NC; i++) free_[i] = !lost[i];
     gram(A, free_, G);
     cdpr_symmetric_eigen(NOUT, &G[0][0], w, V);
     if (!(w[0] > 0.0) || !isfinite(w[NOUT - 1])) return CDPR_COND_CAP;
@@ -120,15 +126,16 @@ static void min_norm(const double A[NOUT][NC], const int free_[NC], const double
     }
 }
 
-/* The tensions for A tau = b within [lo, hi] (see the file comment). Returns 1 when they are inside the limits
- * (feasible), 0 otherwise (then tau is the last distribution, not yet clipped). */
+/* The tensions for A tau = b within [lo, hi] over the cables not lost (see the file comment; a lost cable is
+ * fixed at 0 N). Returns 1 when they are inside the limits (feasible), 0 otherwise (then tau is the last
+ * distribution, not yet clipped). */
 static int distribute(const double A[NOUT][NC], const double b[NOUT], double lo, double hi, double cond_max,
-                      int singular, double tau[NC]) {
-    int free_[NC], nfree = NC, i, a;
+                      int singular, const int lost[NC], int nlost, double tau[NC]) {
+    int free_[NC], nfree = NC - nlost, i, a;
     double mid = 0.5 * (lo + hi);
     for (i = 0; i < NC; i++) {
-        free_[i] = 1;
-        tau[i] = mid;
+        free_[i] = !lost[i];
+        tau[i] = lost[i] ? 0.0 : mid;
     }
     for (;;) {
         double rhs[NOUT], dx[NC], worst = 0.0;
@@ -137,7 +144,7 @@ static int distribute(const double A[NOUT][NC], const double b[NOUT], double lo,
             rhs[a] = b[a];
             for (i = 0; i < NC; i++) rhs[a] -= A[a][i] * (free_[i] ? mid : tau[i]);
         }
-        if (NOUT == NC && !singular) {
+        if (NOUT == NC && !singular && nlost == 0) {
             double sq[NOUT][NOUT];
             int k;
             for (a = 0; a < NOUT; a++)
@@ -157,8 +164,8 @@ static int distribute(const double A[NOUT][NC], const double b[NOUT], double lo,
                 bad = i;
             }
         }
-        if (bad < 0) return 1;
-        if (NOUT == NC || nfree <= NOUT) return 0;
+        if (bad < 0) return nfree >= NOUT; /* fewer cables than outputs: the wrench is not realized */
+        if ((NOUT == NC && nlost == 0) || nfree <= NOUT) return 0;
         tau[bad] = tau[bad] < lo || !isfinite(tau[bad]) ? lo : hi;
         free_[bad] = 0;
         nfree--;
@@ -169,6 +176,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (controller_check_settings(inst, POLE_VRS, 6) != 0) return MODEL_ERROR;
+    if (controller_check_cable_loss(inst, 1) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -178,10 +186,12 @@ ModelStatus model_update(ModelInstance *inst) {
     double *r = inst->d.r;
     double s[12], A[NOUT][NC], f[NOUT], b[NOUT], tau[NC], cond;
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
-    int k, singular, feasible, clipped = 0;
+    int k, singular, feasible, clipped = 0, lost[NC], nlost;
     int was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
     int was_infeasible = inst->d.b[VR_INFEASIBLE];
     cdpr_params_cached(&inst->d, &p);
+    nlost = controller_lost_cables(inst, NC, lost);
+    if (nlost < 0) return MODEL_ERROR;
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (decoupling(&p, s, A, f) != 0) {
         fmu_log(inst, MODEL_ERROR, "logStatusError",
@@ -194,14 +204,18 @@ ModelStatus model_update(ModelInstance *inst) {
         reference(r, SEL[k], ref);
         b[k] = ref[2] - (p1 + p2) * (ref[1] - s[6 + SEL[k]]) + p1 * p2 * (ref[0] - s[SEL[k]]) - f[k];
     }
-    cond = condition(A);
+    cond = condition(A, lost);
     singular = !(cond <= r[VR_MAX_CONDITION_NUMBER]);
-    feasible = distribute(A, b, lo, hi, r[VR_MAX_CONDITION_NUMBER], singular, tau);
+    feasible = distribute(A, b, lo, hi, r[VR_MAX_CONDITION_NUMBER], singular, lost, nlost, tau);
+    for (k = 0; k < NC; k++)
+        if (lost[k]) tau[k] = lo; /* not clipped: it is not commanded */
     clipped = controller_clip_tensions(inst, tau, NC, lo, hi);
+    for (k = 0; k < NC; k++)
+        if (lost[k]) r[VRA_TENSION[k]] = 0.0;
     r[VR_CONDITION_NUMBER] = cond;
     inst->d.b[VR_SINGULAR] = singular;
     inst->d.b[VR_SATURATED] = singular || clipped;
-    inst->d.b[VR_INFEASIBLE] = NC > NOUT && !feasible;
+    inst->d.b[VR_INFEASIBLE] = (NC > NOUT || nlost > 0) && !feasible;
     if (singular && !was_singular)
         fmu_log(inst, MODEL_WARNING, "logStatusWarning",
                 "t = %g: decoupling matrix near-singular (condition number %.3g > %g): truncated pseudo-inverse used",
