@@ -123,3 +123,23 @@ def wrench_feasible(geom: Geometry, X: ArrayLike, lost: ArrayLike, lo: float, hi
     res = linprog(np.zeros(int(keep.sum())), A_eq=W, b_eq=bias_vector(geom, X, np.zeros(6)),
                   bounds=[(lo, hi)] * int(keep.sum()), method="highs")
     return bool(res.status == 0)
+
+
+def descent_tensions(geom: Geometry, state: ArrayLike, ref: ArrayLike, poles: ArrayLike, lost: ArrayLike,
+                     lo: float, hi: float, rows: Sequence[int] = (0, 1, 2)) -> np.ndarray:
+    """NumPy reference of the 4-cable controller's controlled descent (``fmus/controller/cable_descent.c``): the
+    tensions [N] (4; a lost cable 0) that give the coordinates ``rows`` (x, y, z by default; 2, 3, 4 for
+    "level") the accelerations of the outer loop, ``ref`` (3 x 3: value, rate, acceleration of each) with the
+    poles (3 x 2), solved over the remaining cables by least squares (exactly for three), clipped to [lo, hi]."""
+    s = np.asarray(state, dtype=float)
+    ref = np.asarray(ref, dtype=float)
+    poles = np.asarray(poles, dtype=float)
+    A, f = decoupling_rows(geom, s[:6], s[6:], rows)
+    q = list(rows)
+    p1, p2 = poles[:, 0], poles[:, 1]
+    b = ref[:, 2] - (p1 + p2) * (ref[:, 1] - s[6:][q]) + p1 * p2 * (ref[:, 0] - s[:6][q]) - f
+    keep = ~np.asarray(lost, dtype=bool)
+    x = np.linalg.lstsq(A[:, keep], b, rcond=None)[0]
+    tau = np.zeros(4)
+    tau[keep] = np.clip(x, lo, hi)
+    return tau

@@ -61,7 +61,7 @@ void controller_log_saturation(ModelInstance *inst, int was_saturated, double lo
         fmu_log(inst, MODEL_OK, "logEvents", "t = %g: tensions within limits again", inst->d.time);
 }
 
-int controller_check_cable_loss(ModelInstance *inst, int max_mode)
+int controller_check_cable_loss(ModelInstance *inst, int max_mode, int n, int base)
 {
     const double *r = inst->d.r;
     int i;
@@ -75,14 +75,14 @@ int controller_check_cable_loss(ModelInstance *inst, int max_mode)
                 r[VR_CABLE_LOSS_DELAY]);
         return -1;
     }
-    for (i = 0; i < MODEL_SCRATCH; i++) {
+    for (i = base; i < base + n && i < MODEL_SCRATCH; i++) {
         inst->d.scratch_i[i] = 0;
         inst->d.scratch_r[i] = 0.0;
     }
     return 0;
 }
 
-int controller_lost_cables(ModelInstance *inst, int n, int lost[])
+int controller_lost_cables(ModelInstance *inst, int n, int base, int lost[])
 {
     ModelData *d = &inst->d;
     double now = d->time, tol = 1e-9 * (fabs(now) > 1.0 ? fabs(now) : 1.0);
@@ -96,20 +96,20 @@ int controller_lost_cables(ModelInstance *inst, int n, int lost[])
             return -1;
         }
         if (v == 0.0) {
-            d->scratch_i[i] = 0;
+            d->scratch_i[base + i] = 0;
             continue;
         }
-        if (!d->scratch_i[i]) {
-            d->scratch_i[i] = 1;
-            d->scratch_r[i] = now;
+        if (!d->scratch_i[base + i]) {
+            d->scratch_i[base + i] = 1;
+            d->scratch_r[base + i] = now;
         }
-        if (d->r[VR_ON_CABLE_LOSS] != 0.0 && now >= d->scratch_r[i] + d->r[VR_CABLE_LOSS_DELAY] - tol) {
+        if (d->r[VR_ON_CABLE_LOSS] != 0.0 && now >= d->scratch_r[base + i] + d->r[VR_CABLE_LOSS_DELAY] - tol) {
             lost[i] = 1;
             count++;
-            if (d->scratch_i[i] == 1) {
-                d->scratch_i[i] = 2;
+            if (d->scratch_i[base + i] == 1) {
+                d->scratch_i[base + i] = 2;
                 fmu_log(inst, MODEL_OK, "logEvents", "t = %g: cable %d lost (read at t = %g): no longer commanded",
-                        now, i + 1, d->scratch_r[i]);
+                        now, i + 1, d->scratch_r[base + i]);
             }
         }
     }

@@ -24,14 +24,16 @@ int controller_clip_tensions(ModelInstance *inst, double *tau, int n, double lo,
 void controller_log_saturation(ModelInstance *inst, int was_saturated, double lo, double hi);
 
 /* The check of the lost-cable settings at initialization: on_cable_loss in 0..max_mode (a whole number) and
- * cable_loss_delay >= 0 and finite (else an error is logged and -1 returned); the detection clocks reset. */
-int controller_check_cable_loss(ModelInstance *inst, int max_mode);
+ * cable_loss_delay >= 0 and finite (else an error is logged and -1 returned); the detection clocks of the n
+ * cables (scratch_i, scratch_r [base, base + n)) reset. */
+int controller_check_cable_loss(ModelInstance *inst, int max_mode, int n, int base);
 
 /* Which of the n cables the controller treats as lost at the current time: lost[i] = 1 when on_cable_loss != 0
  * and the input cable_lost[i] has read 1 since a time t_i with t_i + cable_loss_delay <= now (t_i: the first
- * update that read it 1, kept in scratch_r[i], scratch_i[i] = 1; a 0 resets the clock). Returns the number lost,
- * or -1 (an error logged) when a cable_lost input is neither 0 nor 1. Logs an event when a cable first counts as
- * lost. Uses scratch_i[0..n-1], scratch_r[0..n-1]. */
-int controller_lost_cables(ModelInstance *inst, int n, int lost[]);
+ * update that read it 1, kept in scratch_r[base + i], scratch_i[base + i] = 1, 2 once acted on; a 0 resets the
+ * clock). Returns the number lost, or -1 (an error logged) when a cable_lost input is neither 0 nor 1. Logs an
+ * event when a cable first counts as lost. Uses scratch_i and scratch_r [base, base + n) only (the sway law
+ * has scratch_i[0..2]). */
+int controller_lost_cables(ModelInstance *inst, int n, int base, int lost[]);
 
 #endif

@@ -23,6 +23,9 @@ enum { S_X = 12, S_Y = 13, S_Z = 14, S_T = 15, S_ENGAGED = 12 };
 
 int cable_descent_check(ModelInstance *inst) {
     const double *r = inst->d.r;
+    int k;
+    inst->d.scratch_i[S_ENGAGED] = 0;
+    for (k = S_X; k <= S_T; k++) inst->d.scratch_r[k] = 0.0;
     if (!(r[VR_DESCENT_SPEED] > 0.0) || !isfinite(r[VR_DESCENT_SPEED])) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'descent_speed' = %g m/s must be finite and > 0",
                 r[VR_DESCENT_SPEED]);

@@ -30,6 +30,10 @@ static const unsigned int POLE_VRS[4][2] = {{VR_POLE1_X, VR_POLE2_X}, {VR_POLE1_
 static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
                                                  VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
 
+/* the lost-cable clocks' scratch slots (controller_common.h): 4..7, after the sway law's 0..2, before the
+ * descent's 12..15 (cable_descent.c) */
+#define LOSS_SCRATCH 4
+
 static int r_on_cable_loss(const ModelInstance *inst) { return inst->d.r[VR_ON_CABLE_LOSS] != 0.0; }
 
 ModelStatus model_initialize(ModelInstance *inst) {
@@ -37,7 +41,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (controller_check_settings(inst, POLE_VRS, 4) != 0) return MODEL_ERROR;
     if (sway_law_initialize(inst) != 0) return MODEL_ERROR;
-    if (controller_check_cable_loss(inst, 1) != 0) return MODEL_ERROR;
+    if (controller_check_cable_loss(inst, 1, 4, LOSS_SCRATCH) != 0) return MODEL_ERROR;
     if (r_on_cable_loss(inst) && sway_law_selected(inst)) {
         fmu_log(inst, MODEL_ERROR, "logStatusError",
                 "parameter 'on_cable_loss' = 1 (controlled descent) is a setting of law = 0 (the paper's), not of law = 1");
@@ -55,7 +59,7 @@ ModelStatus model_update(ModelInstance *inst) {
     double lo = r[VR_TENSION_MIN], hi = r[VR_TENSION_MAX];
     int k, singular, clipped, lost[4], nlost;
     int was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
-    nlost = controller_lost_cables(inst, 4, lost); /* validates the inputs; never > 0 under the sway law */
+    nlost = controller_lost_cables(inst, 4, LOSS_SCRATCH, lost); /* validates the inputs; never > 0 under the sway law */
     if (nlost < 0) return MODEL_ERROR;
     if (sway_law_selected(inst)) return sway_law_update(inst) == 0 ? MODEL_OK : MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);

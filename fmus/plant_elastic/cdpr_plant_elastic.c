@@ -28,6 +28,10 @@
  * the quadrature of the integrator itself. Positive: energy the plant's cable hands to its winch (paying out
  * under tension). It feeds nothing back: the platform's states are computed exactly as without it. It is a
  * Co-Simulation output (a Model Exchange importer integrates tension * rest_length_rate itself): it stays 0 there.
+ *
+ * A broken cable (cable_broken[i] = 1, a tunable parameter as the rigid plant's: settable while the plant runs)
+ * pulls nothing from then on, whatever its rest length: tension 0, no catenary solved, no bond work; any other
+ * value than 0 or 1 fails the next call that evaluates the model.
  */
 #include <math.h>
 #include <string.h>
@@ -53,7 +57,8 @@ typedef char private_reals_fit[N_PRIVATE_REAL_ALLOC >= 5 * NC ? 1 : -1];
 
 typedef struct {
     double EA[NC], D[NC], rho[NC];
-    int catenary; /* 1 when some linear_density > 0 */
+    int catenary;   /* 1 when some linear_density > 0 */
+    int broken[NC]; /* cable_broken[i] != 0: the cable pulls nothing */
 } Cables;
 
 /* A failed catenary: the cable and the solver's status. */
@@ -72,6 +77,7 @@ static void load_cables(const ModelData *d, Cables *c) {
         c->EA[i] = d->r[VRA_STIFFNESS[i]];
         c->D[i] = d->r[VRA_DAMPING[i]];
         c->rho[i] = d->r[VRA_LINEAR_DENSITY[i]];
+        c->broken[i] = d->r[VRA_CABLE_BROKEN[i]] != 0.0;
     }
     c->catenary = 0;
     for (i = 0; i < NC; i++) c->catenary |= c->rho[i] > 0.0;
@@ -92,7 +98,7 @@ static void elastic_tensions(const Cables *c, const double L[NC], const double L
     int i;
     for (i = 0; i < NC; i++) {
         double T = (c->EA[i] * (L[i] - l0[i]) + c->D[i] * (Ld[i] - l0d[i])) / l0[i];
-        tau[i] = (L[i] > l0[i] && T > 0.0) ? T : 0.0;
+        tau[i] = (L[i] > l0[i] && T > 0.0 && !c->broken[i]) ? T : 0.0;
     }
 }
 
@@ -124,7 +130,7 @@ static int cable_wrench(const CdprParams *p, const Cables *c, const double s[NX]
         for (k = 0; k < 3; k++) dv[k] = p->anchor[i][k] - s[k] - r[k];
         for (k = 0; k < 3; k++) u[k] = dv[k] / L[i];
         if (sag != NULL) sag[i] = 0.0;
-        if (c->rho[i] > 0.0) {
+        if (c->rho[i] > 0.0 && !c->broken[i]) {
             cdpr_catenary_result cr;
             double span = sqrt(dv[0] * dv[0] + dv[1] * dv[1]), w0[2], damp, along;
             int status;
@@ -268,12 +274,27 @@ static double stiffest_rate(const CdprParams *p, const ModelData *d, const doubl
     return w * (w * ratio > 1.0 ? w * ratio : 1.0);
 }
 
+/* cable_broken[i] is 0 or 1 (else an error logged and MODEL_ERROR). */
+static ModelStatus check_broken(ModelInstance *inst) {
+    int i;
+    for (i = 0; i < NC; i++) {
+        double v = inst->d.r[VRA_CABLE_BROKEN[i]];
+        if (!(v == 0.0 || v == 1.0)) {
+            fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %g: parameter 'cable_broken[%d]' = %g must be 0 or 1",
+                    inst->d.time, i + 1, v);
+            return MODEL_ERROR;
+        }
+    }
+    return MODEL_OK;
+}
+
 ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     ModelData *d = &inst->d;
     static const unsigned int pose0[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
     int i, k;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
+    if (check_broken(inst) != MODEL_OK) return MODEL_ERROR;
     if (!(d->r[VR_INTEGRATOR_STEP] > 0.0)) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'integrator_step' = %g must be > 0",
                 d->r[VR_INTEGRATOR_STEP]);
@@ -347,6 +368,7 @@ ModelStatus model_update(ModelInstance *inst) {
     double s[NX], L[NC], Ld[NC], l0[NC], l0d[NC], tau[NC], sag[NC];
     int i, invalid[NC];
     ModelStatus status = MODEL_OK;
+    if (check_broken(inst) != MODEL_OK) return MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);
     load_cables(&inst->d, &c);
     load_state(&inst->d, s);
@@ -391,6 +413,7 @@ ModelStatus model_derivatives(ModelInstance *inst) {
     Cables c;
     double s[NX], ds[NX], l0[NC], l0d[NC], tau[NC];
     int k;
+    if (check_broken(inst) != MODEL_OK) return MODEL_ERROR;
     cdpr_params_cached(&inst->d, &p);
     load_cables(&inst->d, &c);
     load_state(&inst->d, s);
@@ -431,6 +454,7 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     CatenaryFailure fail = {0, 0};
     long n, step;
     int k, status;
+    if (check_broken(inst) != MODEL_OK) return MODEL_ERROR;
     n = fmu_substeps(inst, h, inst->d.r[VR_INTEGRATOR_STEP]);
     if (n == 0) return MODEL_DISCARD;
     dt = h / (double)n;

@@ -46,6 +46,8 @@ static const int SEL[NOUT] = {0, 1, 2, 4, 5};
 static const int SEL[NOUT] = {0, 1, 2, 3, 4, 5};
 #endif
 #define NC CDPR_NCABLES
+/* the lost-cable clocks fit the scratch slots (controller_common.h; C99: a negative array size is an error) */
+typedef char lost_cable_clocks_fit[NC <= MODEL_SCRATCH ? 1 : -1];
 
 static const unsigned int STATE_INPUT_VRS[12] = {VR_X,  VR_Y,  VR_Z,  VR_ALPHA,  VR_BETA,  VR_GAMMA,
                                                  VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
@@ -176,7 +178,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
     CdprParams p;
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     if (controller_check_settings(inst, POLE_VRS, 6) != 0) return MODEL_ERROR;
-    if (controller_check_cable_loss(inst, 1) != 0) return MODEL_ERROR;
+    if (controller_check_cable_loss(inst, 1, NC, 0) != 0) return MODEL_ERROR;
     inst->d.outputs_stale = 1;
     return MODEL_OK;
 }
@@ -190,7 +192,7 @@ ModelStatus model_update(ModelInstance *inst) {
     int was_singular = inst->d.b[VR_SINGULAR], was_saturated = inst->d.b[VR_SATURATED];
     int was_infeasible = inst->d.b[VR_INFEASIBLE];
     cdpr_params_cached(&inst->d, &p);
-    nlost = controller_lost_cables(inst, NC, lost);
+    nlost = controller_lost_cables(inst, NC, 0, lost);
     if (nlost < 0) return MODEL_ERROR;
     for (k = 0; k < 12; k++) s[k] = r[STATE_INPUT_VRS[k]];
     if (decoupling(&p, s, A, f) != 0) {

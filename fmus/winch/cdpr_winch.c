@@ -22,6 +22,14 @@
  * to the integrator's order.
  * Co-Simulation integrates with fixed-step RK4 (the four states together), never longer than integrator_step,
  * ending exactly at t + h, the inputs held over the communication step (zero-order hold), as the plant does.
+ *
+ * The brake (input brake in [0, 1], the fraction applied; parameter brake_torque B, at the drum): a dry friction
+ * of at most Bb = brake * B N m, stick-slip (Karnopp). While the drum is at rest (w = 0) and the torque on it,
+ * |r T - n tau|, is at most Bb, it stays at rest exactly (a substep changes nothing: the drum is held). Else it
+ * slips with the brake's torque -Bb sgn added to the friction, sgn the sign of w (of the torque at breakaway)
+ * held over the substep; a substep at whose end w has changed sign ends at rest (w = 0, the kinetic energy
+ * 0.5 J w^2 it had added to friction_loss: the brake took it). A brake outside [0, 1] is not taken (discard). friction_loss includes the brake's dissipation
+ * Bb |w|, so the energy balance is the one without the brake. brake = 0: every operation as without it.
  */
 #include <math.h>
 #include <string.h>
@@ -34,7 +42,7 @@ static const unsigned int STATE_OF[NX] = {VR_DRUM_ANGLE, VR_DRUM_SPEED, VR_MOTOR
                                          VR_BOND_WORK};
 
 typedef struct {
-    double r, n, J, c, cf, w_eps;
+    double r, n, J, c, cf, w_eps, brake; /* brake: the applied brake's torque sign(w) * Bb over a slipping substep */
 } WinchParams;
 
 static void load_params(const double *v, WinchParams *p) {
@@ -44,6 +52,7 @@ static void load_params(const double *v, WinchParams *p) {
     p->c = v[VR_VISCOUS_FRICTION];
     p->cf = v[VR_COULOMB_FRICTION];
     p->w_eps = v[VR_COULOMB_SPEED];
+    p->brake = 0.0;
 }
 
 /* motor_torque clipped to [-torque_max, torque_max] (NaN cannot reach here: the wrapper refuses it). */
@@ -58,6 +67,7 @@ static double applied_torque(const double *v, int *saturated) {
 static void rate(const WinchParams *p, double T, double tau, const double s[NX], double ds[NX]) {
     double w = s[1];
     double friction = p->c * w + p->cf * tanh(w / p->w_eps);
+    if (p->brake != 0.0) friction += p->brake;
     ds[0] = w;
     ds[1] = (p->r * T - p->n * tau - friction) / p->J;
     ds[2] = -p->n * tau * w;
@@ -92,7 +102,8 @@ ModelStatus model_initialize(ModelInstance *inst) {
         !fmu_check_parameter(inst, "coulomb_speed", v[VR_COULOMB_SPEED], 0.0, 1) ||
         !fmu_check_parameter(inst, "torque_max", v[VR_TORQUE_MAX], 0.0, 1) ||
         !fmu_check_parameter(inst, "rest_length_start", v[VR_REST_LENGTH_START], 0.0, 1) ||
-        !fmu_check_parameter(inst, "integrator_step", v[VR_INTEGRATOR_STEP], 0.0, 1))
+        !fmu_check_parameter(inst, "integrator_step", v[VR_INTEGRATOR_STEP], 0.0, 1) ||
+        !fmu_check_parameter(inst, "brake_torque", v[VR_BRAKE_TORQUE], 0.0, 0))
         return MODEL_ERROR;
     load_params(v, &p);
     if (!(p.J > 0.0) || !isfinite(p.J)) {
@@ -126,7 +137,7 @@ ModelStatus model_update(ModelInstance *inst) {
 ModelStatus model_do_step(ModelInstance *inst, double h) {
     double *v = inst->d.r;
     WinchParams p;
-    double s[NX], next[NX], tau, T = v[VR_TENSION];
+    double s[NX], next[NX], tau, T = v[VR_TENSION], brake;
     double dt;
     long n, step;
     int k, saturated;
@@ -136,8 +147,25 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     load_params(v, &p);
     tau = applied_torque(v, &saturated);
     for (k = 0; k < NX; k++) s[k] = v[STATE_OF[k]];
+    brake = v[VR_BRAKE] * v[VR_BRAKE_TORQUE];
+    if (!(v[VR_BRAKE] >= 0.0 && v[VR_BRAKE] <= 1.0)) {
+        fmu_log(inst, MODEL_DISCARD, "logStatusWarning", "fmi2DoStep: the step from t = %.17g: input 'brake' = %g "
+                "must be in [0, 1]; the state is unchanged", inst->d.time, v[VR_BRAKE]);
+        return MODEL_DISCARD;
+    }
     for (step = 0; step < n; step++) {
+        double sgn = 0.0;
+        if (brake > 0.0) {
+            double drive = p.r * T - p.n * tau;
+            if (s[1] == 0.0 && fabs(drive) <= brake) continue; /* stuck: held, nothing changes */
+            sgn = s[1] > 0.0 ? 1.0 : s[1] < 0.0 ? -1.0 : drive > 0.0 ? 1.0 : -1.0;
+            p.brake = sgn * brake;
+        }
         rk4_step(&p, T, tau, s, dt, next);
+        if (sgn != 0.0 && next[1] * sgn <= 0.0) { /* it stopped within the substep: held from here */
+            next[3] += 0.5 * p.J * next[1] * next[1];
+            next[1] = 0.0;
+        }
         for (k = 0; k < NX; k++) {
             if (!isfinite(next[k])) {
                 fmu_log(inst, MODEL_DISCARD, "logStatusWarning",
