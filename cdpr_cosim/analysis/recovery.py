@@ -8,7 +8,7 @@ largest deviation from the path (the trajectory's x_des, y_des, z_des), the appl
 left, and, when the CoM gets down to ``height`` [m], the time it does, its speed and kinetic energy there. A
 failed run counts up to the row where it diverged (:func:`cdpr_cosim.runs.metrics.diverged_row`).
 
-    python -m cdpr_cosim.analysis.recovery SCENARIO RUN_DIR [--height Z]
+    python -m cdpr_cosim.analysis.recovery SCENARIO RUN_DIR [SCENARIO RUN_DIR ...] [--height Z] [--plot PNG]
 """
 
 from __future__ import annotations
@@ -112,19 +112,29 @@ def run_figures(scenario: Path, run_dir: Path, height: float | None = None) -> R
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line (see the module); exit 2 with one line for a missing run or event."""
+    """The command line (see the module): one column per (scenario, run) pair; exit 2 with one line for a
+    missing run or event, or an odd number of paths."""
     ap = argparse.ArgumentParser(prog="python -m cdpr_cosim.analysis.recovery", description=__doc__.split("\n")[0])
-    ap.add_argument("scenario", type=Path)
-    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("pairs", type=Path, nargs="+", metavar="SCENARIO RUN_DIR")
     ap.add_argument("--height", type=float, default=None, help="time the CoM's way down to this height [m]")
+    ap.add_argument("--plot", type=Path, default=None, help="a PNG of height, speed and tilt against time")
     args = ap.parse_args(argv)
+    if len(args.pairs) % 2:
+        print("recovery: give SCENARIO RUN_DIR pairs (an odd number of paths was given)", file=sys.stderr)
+        return 2
+    pairs = list(zip(args.pairs[::2], args.pairs[1::2], strict=True))
     try:
-        figures = run_figures(args.scenario, args.run_dir, args.height)
+        figures = [run_figures(sc, run, args.height) for sc, run in pairs]
     except (OSError, ValueError) as exc:
         print(f"recovery: {exc}", file=sys.stderr)
         return 2
-    for label, value in figures.rows():
-        print(f"{label:40s} {value}")
+    print(f"{'':40s} " + " | ".join(run.name for _, run in pairs))
+    for j, (label, _) in enumerate(figures[0].rows()):
+        print(f"{label:40s} " + " | ".join(f.rows()[j][1] for f in figures))
+    if args.plot is not None:
+        from cdpr_cosim.analysis.recovery_plot import plot_runs
+
+        print(f"plot: {plot_runs(pairs, args.plot, args.height)}")
     return 0
 
 
