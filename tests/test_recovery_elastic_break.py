@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FMI2_ERROR, STATE_NAMES, PlantFMU, extracted_fmu
+from conftest import FMI2_ERROR, STATE_NAMES, extracted_fmu
 
 from cdpr_cosim.model import elastic as el
 from cdpr_cosim.model.dynamics import cable_lengths
@@ -21,17 +21,14 @@ BROKEN = tuple(f"cable_broken[{i}]" for i in range(1, N + 1))
 GEOM = preset()
 
 
-@pytest.fixture(scope="module")
-def elastic(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return extracted_fmu("cdpr_plant_elastic", tmp_path_factory)
-
-
 @pytest.fixture
-def make(elastic: PlantFMU, instances):  # noqa: ANN001
-    return lambda name="elastic": instances(elastic, name=name)
+def make(tmp_path_factory: pytest.TempPathFactory, instances):  # noqa: ANN001
+    """Instances of cdpr_plant_elastic (one archive extracted per test)."""
+    fmu = extracted_fmu("cdpr_plant_elastic", tmp_path_factory)
+    return lambda name="elastic": instances(fmu, name=name)
 
 
-def test_every_cable_broken_is_a_free_fall(make, elastic: PlantFMU) -> None:
+def test_every_cable_broken_is_a_free_fall(make) -> None:
     h = 1e-3
     inst = make().initialize(dict.fromkeys(BROKEN, 1.0))
     z0 = inst.get(["z"])[0]

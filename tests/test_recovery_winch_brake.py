@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FMI2_DISCARD, PlantFMU, extracted_fmu
+from conftest import FMI2_DISCARD, extracted_fmu
 
 from cdpr_cosim.model.winch import WinchParams
 
@@ -16,14 +16,11 @@ SUB = 1e-4  # the winch's default integrator_step
 OUT = ("drum_angle", "drum_speed", "motor_work", "friction_loss")
 
 
-@pytest.fixture(scope="module")
-def winch(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return extracted_fmu("cdpr_winch", tmp_path_factory)
-
-
 @pytest.fixture
-def make(winch: PlantFMU, instances):  # noqa: ANN001
-    return lambda name="winch": instances(winch, name=name)
+def make(tmp_path_factory: pytest.TempPathFactory, instances):  # noqa: ANN001
+    """Instances of cdpr_winch (one archive extracted per test)."""
+    fmu = extracted_fmu("cdpr_winch", tmp_path_factory)
+    return lambda name="winch": instances(fmu, name=name)
 
 
 def _run(inst, tension: np.ndarray, brake: np.ndarray, t0: float = 0.0) -> np.ndarray:  # noqa: ANN001

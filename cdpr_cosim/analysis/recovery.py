@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.model.dynamics import kinetic_energy, rotation
+from cdpr_cosim.model.dynamics import kinetic_energy, tilt_angle
 from cdpr_cosim.model.geometry import Geometry
+
+__all__ = ["RecoveryFigures", "main", "recovery_figures", "run_figures", "tilt_angle"]
 
 
 @dataclass(frozen=True)
@@ -54,11 +56,6 @@ class RecoveryFigures:
                 ("down to the height at", opt(self.height_time, ".3f")),
                 ("speed there", opt(self.height_speed, ".3f")),
                 ("kinetic energy there", opt(self.height_kinetic_energy, ".2f"))]
-
-
-def tilt_angle(pose: np.ndarray) -> np.ndarray:
-    """Angle [rad] between the platform's z axis and the vertical for each row of ``pose`` (k x 6)."""
-    return np.array([np.arccos(np.clip(rotation(X[3:])[2, 2], -1.0, 1.0)) for X in pose])
 
 
 def recovery_figures(geom: Geometry, time: np.ndarray, columns: dict[str, np.ndarray], break_time: float,

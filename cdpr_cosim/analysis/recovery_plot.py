@@ -16,7 +16,7 @@ if "matplotlib.pyplot" not in sys.modules:  # never switch the backend of a sess
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from cdpr_cosim.analysis.recovery import tilt_angle  # noqa: E402
+from cdpr_cosim.model.dynamics import tilt_angle  # noqa: E402
 
 
 def plot_runs(pairs: Sequence[tuple[Path, Path]], out: Path, height: float | None = None) -> Path:

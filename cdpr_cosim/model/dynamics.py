@@ -80,6 +80,12 @@ def rotation(theta: ArrayLike) -> np.ndarray:
     )
 
 
+def tilt_angle(pose: ArrayLike) -> np.ndarray:
+    """Angle [rad] between the platform's z axis and the vertical, 0..pi, for each row of ``pose`` (k x 6): what
+    Euler angles that wrap around do not say (a spinning platform)."""
+    return np.array([np.arccos(np.clip(rotation(X[3:])[2, 2], -1.0, 1.0)) for X in np.atleast_2d(pose)])
+
+
 def euler_rate_matrix(theta: ArrayLike) -> np.ndarray:
     """E(theta) of paper eq. 5, shape (3, 3): omega (base frame, rad/s) = E theta_dot.
 
