@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdpr_cosim.cosim.adaptive import bond_indices, run_adaptive
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
@@ -30,6 +31,7 @@ from cdpr_cosim.cosim.plan import ALGORITHMS, ExchangePlan, Injection, build_pla
 from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
+from cdpr_cosim.cosim.step_control import StepControl, check_plan
 from cdpr_cosim.timegrid import whole_multiple
 
 __all__ = ["ALGORITHMS", "ENGINES", "CoSimulation", "RunInterrupted", "whole_steps"]
@@ -129,6 +131,8 @@ class CoSimulation:
     real_time_factor: float | None = None
     #: scenario events (:mod:`.events`): applied between exchange steps, in both engines alike
     events: list[Event] = field(default_factory=list)
+    #: an adaptive exchange step (:mod:`.step_control`, run by :mod:`.adaptive`); None: the fixed step ``step``
+    step_control: StepControl | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -151,6 +155,12 @@ class CoSimulation:
             EventRunner(self.events, self.plan, self.components, self.connections)  # the times: refused now
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
+        if self.step_control is not None:
+            self.bonds = bond_indices(self.components, self.connections, self.real_columns)
+            check_plan(self.step_control, rates=self.rates, extrapolation=self.extrapolation, events=self.events,
+                       injections=injections, record_every=self.record_every, on_discard=self.on_discard,
+                       real_time_factor=self.real_time_factor, engine=self.engine, n_bonds=len(self.bonds),
+                       states=all(hasattr(c, "get_state") for c in self.components.values()))
 
     def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
         """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected
@@ -197,6 +207,8 @@ class CoSimulation:
         ``should_stop()`` polled. A component failure, a non-finite output, or an interruption ends the run
         with status ``failed`` or ``interrupted`` instead of raising; the rows recorded up to then are kept.
         """
+        if self.step_control is not None:
+            return self._run_adaptive(should_stop)
         rec = self.recorder()
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
@@ -280,6 +292,15 @@ class CoSimulation:
         results = rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
                               self.plan.injected_columns, status, reason, failure_time, info, holds)
         info.units = column_units(self.components, results.columns)
+        return results
+
+    def _run_adaptive(self, should_stop: Callable[[], bool] | None) -> Results:
+        """The run with an adaptive exchange step (:func:`.adaptive.run_adaptive`)."""
+        sources = {f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections}
+        results = run_adaptive(self.plan, self.step_control, self.stop_time, self.bonds, self.monitors, should_stop,
+                               {"sources": sources})
+        results.info.units = column_units(self.components, results.columns)
+        results.info.units["step"] = "s"
         return results
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:

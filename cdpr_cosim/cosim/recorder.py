@@ -105,6 +105,8 @@ class RunInfo:
     units: dict[str, str] = field(default_factory=dict)
     #: the power bonds of the wiring and their sides' bond-work columns (cdpr_cosim.analysis.bond_audit.bond_records)
     bonds: list[dict] = field(default_factory=list)
+    #: an adaptive run's step control (cosim.adaptive.StepRecord.as_dict); None for a fixed step
+    step_control: dict | None = None
 
 
 class Results:

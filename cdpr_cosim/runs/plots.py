@@ -382,6 +382,10 @@ def plot_run(results: Results, out_dir: Path, title: str, scenario=None) -> list
     audited = audit(results, results.info.bonds)
     if audited:
         paths.append(_plot_bonds(results, audited, out_dir / "energy_bonds.png", title, span))
+    if "step" in results and results.info.step_control:
+        from cdpr_cosim.runs.step_plot import plot_steps
+
+        paths.append(plot_steps(results, out_dir / "step.png", title))
     return paths
 
 

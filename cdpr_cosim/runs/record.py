@@ -70,6 +70,7 @@ def run_record(sc: Scenario, results: Results) -> dict:
         "rows": len(results.time),
         "units": info.units,
         **({"bonds": info.bonds} if info.bonds else {}),
+        **({"step_control": info.step_control} if info.step_control else {}),
         "command": sys.argv,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

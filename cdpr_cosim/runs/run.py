@@ -219,6 +219,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
     left ignored instead of restored to what they were, so that a signal after the work is done cannot kill
     the process on its way out: it exits with the run's own status."""
     from cdpr_cosim.analysis.bond_audit import bond_summary
+    from cdpr_cosim.cosim.adaptive import step_summary
     from cdpr_cosim.runs.metrics import format_summary, summarize
     from cdpr_cosim.runs.results_io import check_format, write_results
 
@@ -231,6 +232,7 @@ def run_scenario(sc: Scenario, out_dir: Path | None, progress: bool = False, plo
             seen = flag.count  # the signals that stopped the run (or came during it); later ones are held off
             summary = summarize(results, sc)
             summary.update(bond_summary(results))
+            summary.update(step_summary(results))
             outcome = RunOutcome(results, summary, None if staging is None else staging.target)
             if staging is None:
                 return outcome

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import EXTRAPOLATIONS, MAX_RATE
+from cdpr_cosim.cosim.step_control import StepControlError, step_control_from_table
 from cdpr_cosim.scenario.bounds import MAX_TIME, MIN_TIME
 from cdpr_cosim.scenario.validation import ScenarioError, check_keys, shown
 from cdpr_cosim.scenario.validation import expect_number as _number
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
     from cdpr_cosim.scenario.schema import Scenario
 
 #: the keys of [run] parsed here
-COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor")
+COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor", "step_control")
 #: the range of a real-time factor (simulated seconds per wall second)
 REAL_TIME_RANGE = (1e-3, 1e6)
 
@@ -105,6 +106,23 @@ def parse_real_time(sc: Scenario, run: dict, where: Callable[[str], str]) -> Non
                                       low=REAL_TIME_RANGE[0], high=REAL_TIME_RANGE[1])
 
 
+def parse_step_control(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] step_control = { method = "ecco" | "error", ... }``: an adaptive exchange step
+    (:mod:`cdpr_cosim.cosim.step_control`: the keys, defaults and what it is not combined with); sets
+    ``sc.step_control``. Needs sc.step, sc.engine and sc.system_ssp; the rest is checked when the run is built."""
+    if "step_control" not in run:
+        return
+    try:
+        sc.step_control = step_control_from_table(run["step_control"], sc.step, where("run.step_control"))
+    except StepControlError as exc:
+        raise ScenarioError(str(exc)) from None
+    if sc.engine == "native":
+        raise ScenarioError(f"{where('run.engine')}: 'native' cannot run run.step_control (the adaptive loop "
+                            "runs in Python): use --engine python")
+    if sc.system_ssp is not None:
+        raise ScenarioError(f"{where('run.step_control')}: not for an SSP system ([system] ssp)")
+
+
 def component_rates(sc: Scenario) -> dict[str, int]:
     """Each component's own step as a whole number of exchange steps (only those > 1)."""
     rates = {name: whole_multiple(h, sc.step) for name, h in sc.component_steps.items()}
@@ -118,6 +136,8 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
         out["extrapolation"] = sc.extrapolation
     if sc.real_time_factor is not None:
         out["real_time_factor"] = sc.real_time_factor
+    if sc.step_control is not None:
+        out["step_control"] = sc.step_control.as_dict()
     return out
 
 

@@ -43,6 +43,7 @@ from cdpr_cosim.scenario.coupling import (
     parse_component_steps,
     parse_extrapolation,
     parse_real_time,
+    parse_step_control,
 )
 from cdpr_cosim.scenario.drivetrain import drivetrain_names
 from cdpr_cosim.scenario.events import parse_events
@@ -178,6 +179,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     parse_component_steps(sc, run, instances, where)
     parse_extrapolation(sc, run, where)
     parse_real_time(sc, run, where)
+    parse_step_control(sc, run, where)
     _limits(sc, _table(data.get("limits", {}), where("limits")), where)
 
     sc.geometry_parameters = checked_model(sc, geo.get("parameters", {}), where("geometry.parameters"))

@@ -16,6 +16,7 @@ from cdpr_cosim.scenario.sensing import SensingSettings
 
 if TYPE_CHECKING:
     from cdpr_cosim.cosim.events import Event
+    from cdpr_cosim.cosim.step_control import StepControl
     from cdpr_cosim.scenario.instances import InstanceEntry
     from cdpr_cosim.scenario.robot import Robot
 
@@ -50,6 +51,8 @@ class Scenario:
     connection_extrapolation: dict[str, str] = field(default_factory=dict)
     #: real-time pacing: simulated seconds per wall second (None: off)
     real_time_factor: float | None = None
+    #: an adaptive exchange step (``[run] step_control``, cdpr_cosim.cosim.step_control.StepControl); None: fixed
+    step_control: StepControl | None = None
     #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
     system_ssp: Path | None = None
     tilt_max_deg: float | None = None

@@ -1,0 +1,229 @@
+"""Adaptive exchange steps: what a scenario's ``[run] step_control`` asks for, and the step-size laws.
+
+Two methods choose the exchange step H_n of every macro step t_n -> t_n + H_n (the loop is in
+:mod:`cdpr_cosim.cosim.adaptive`):
+
+- ``ecco``: the energy-conservation-based co-simulation of Sadjina et al. (2017), "Energy conservation in
+  co-simulation of non-linear mechanical systems", as OSP libcosim's ``ecco_algorithm`` implements it. After
+  every step, for every power bond b (:mod:`cdpr_cosim.system.bonds`) with its two sides' own energy over
+  the step, dW_A (the force side's ``bond_work`` increment) and dW_B (the velocity side's) [J]:
+
+      e_b = |dW_B - dW_A| / (atol + rtol * max(|dW_A|, |dW_B|)),    eps = sqrt(mean_b e_b**2)
+
+  (libcosim forms dW from the two sides' power at the step's end times H; here each side's own integral over
+  the step is used, as the bond audit does). The PI law then gives the next step
+
+      H_{n+1} = clip(clip(safety * eps_n**-(i_gain + p_gain) * eps_{n-1}**p_gain, min_change_rate,
+                          max_change_rate) * H_n, min_step, max_step)
+
+  and keeps H_n unchanged while eps_n or eps_{n-1} is zero (libcosim's rule). As in ECCO, no step is
+  rejected: the residual steers the next step, it does not redo this one.
+- ``error``: a local error estimate of the exchanged inputs. An input held over the step (zero-order hold)
+  differs from the value received at its end by e_i = |u_i(t_n + H_n) - u_i(t_n)| (the hold's error, first order
+  in H); eps = sqrt(mean_i (e_i / (atol + rtol * max(|u_i(t_n)|, |u_i(t_n + H_n)|)))**2) over every connected
+  Real input. A step with eps > 1 is rejected: every FMU goes back to its state saved at t_n (get/set FMU
+  state) and the step is retaken with H_n * max(min_change_rate, safety / eps). An accepted step sets the next
+  one with the same PI law as ``ecco``.
+
+Bounds: a step is never above ``max_step``; it is never below ``min_step`` except the last one, which ends the
+run exactly at ``stop_time`` (as libcosim: "the remainder can be below the minimum"). A step at ``min_step``
+that still fails the tolerance (``error``) is accepted and counted (``at_min_step = "accept"``, the default),
+or fails the run with a reason naming the time and the estimate (``at_min_step = "fail"``).
+
+Parameters and defaults (:class:`StepControl`); the controller's values are libcosim's (its ECCO tests:
+safety 0.99, change rates 0.2 .. 1.5, p_gain 0.2, i_gain 0.15); the tolerances are ours (libcosim's 1e-6 are
+for its test models' energies; a cable robot's bond moves about 1e-3 J per millisecond):
+
+======================  ==============  =====================================================================
+key                     default         meaning
+======================  ==============  =====================================================================
+``method``              (required)      ``"ecco"`` or ``"error"``
+``initial_step``        ``run.step``    the first exchange step [s]
+``min_step``            run.step / 10   the smallest step [s] (> 0, <= initial_step)
+``max_step``            run.step * 10   the largest step [s] (>= initial_step)
+``rtol``                1e-3            relative tolerance (> 0)
+``atol``                1e-6            absolute tolerance [J for ecco; the inputs' units for error] (> 0)
+``safety``              0.99            safety factor in (0, 1]
+``p_gain``              0.2             proportional exponent of the PI law (>= 0)
+``i_gain``              0.15            integral exponent of the PI law (> 0)
+``min_change_rate``     0.2             smallest step ratio H_{n+1} / H_n (in (0, 1])
+``max_change_rate``     1.5             largest step ratio (>= 1)
+``at_min_step``         ``"accept"``    ``"accept"`` (counted) or ``"fail"`` a step at min_step over tolerance
+======================  ==============  =====================================================================
+
+Not combined (refused in one line by :func:`check_plan`): component steps of their own (multi-rate), input
+extrapolation other than hold, scenario events, noise or other injections, ``record_every`` > 1,
+``on_discard = "retry"``, real-time pacing, the native engine (the loop runs in Python; ``--engine python``).
+The stability boundary of ``cdpr-cosim stability`` does not cap the step (not built; ``max_step`` is the cap).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+__all__ = ["METHODS", "StepControl", "StepControlError", "check_plan", "error_estimate", "input_error",
+           "pi_step", "residual_error", "step_control_from_table"]
+
+#: the step-control methods of ``[run] step_control``
+METHODS = ("ecco", "error")
+#: what happens to a step at min_step that fails the tolerance
+AT_MIN_STEP = ("accept", "fail")
+
+
+class StepControlError(ValueError):
+    """A step-control setting that cannot be used; the message names the key."""
+
+
+@dataclass(frozen=True)
+class StepControl:
+    """The settings of an adaptive exchange step (see the module docstring for each, its unit and default)."""
+
+    method: str
+    initial_step: float
+    min_step: float
+    max_step: float
+    rtol: float = 1e-3
+    atol: float = 1e-6
+    safety: float = 0.99
+    p_gain: float = 0.2
+    i_gain: float = 0.15
+    min_change_rate: float = 0.2
+    max_change_rate: float = 1.5
+    at_min_step: str = "accept"
+
+    def as_dict(self) -> dict:
+        """The settings as ``[run] step_control`` reads them back."""
+        return asdict(self)
+
+
+_RANGES = {  # key: (low, high, low inclusive)
+    "rtol": (0.0, 1.0, False), "atol": (0.0, 1e6, False), "safety": (0.0, 1.0, False),
+    "p_gain": (0.0, 10.0, True), "i_gain": (0.0, 10.0, False), "min_change_rate": (0.0, 1.0, False),
+    "max_change_rate": (1.0, 1e3, True),
+}
+
+
+def _number(value: object, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise StepControlError(f"{key}: expected a finite number, got {value!r:.40}")
+    return float(value)
+
+
+def step_control_from_table(table: object, step: float, where: str = "run.step_control") -> StepControl:
+    """``[run] step_control`` (a TOML table) as :class:`StepControl`, with ``step`` [s] the run's step (the
+    default initial step; min_step and max_step default to step / 10 and step * 10). Raises
+    :class:`StepControlError` naming ``where.<key>`` for an unknown key, a value of the wrong type or range,
+    min_step > max_step, or an initial step outside [min_step, max_step]."""
+    if not isinstance(table, dict):
+        raise StepControlError(f"{where}: expected a table {{ method = \"ecco\" | \"error\", ... }}, got "
+                               f"{table!r:.40}")
+    known = [f.name for f in fields(StepControl)]
+    for key in table:
+        if key not in known:
+            raise StepControlError(f"{where}.{key}: unknown key (allowed: {', '.join(known)})")
+    if "method" not in table:
+        raise StepControlError(f"{where}.method: missing (one of {', '.join(METHODS)})")
+    if table["method"] not in METHODS:
+        raise StepControlError(f"{where}.method: {table['method']!r:.40} is not one of {', '.join(METHODS)}")
+    if table.get("at_min_step", "accept") not in AT_MIN_STEP:
+        raise StepControlError(f"{where}.at_min_step: {table['at_min_step']!r:.40} is not one of "
+                               f"{', '.join(AT_MIN_STEP)}")
+    values: dict = {"method": table["method"], "at_min_step": table.get("at_min_step", "accept")}
+    for key in ("initial_step", "min_step", "max_step"):
+        if key in table:
+            values[key] = _number(table[key], f"{where}.{key}")
+            if values[key] <= 0:
+                raise StepControlError(f"{where}.{key}: {values[key]:g} s must be > 0")
+    values.setdefault("initial_step", float(step))
+    values.setdefault("min_step", float(step) / 10)
+    values.setdefault("max_step", float(step) * 10)
+    if values["min_step"] > values["max_step"]:
+        raise StepControlError(f"{where}.min_step: {values['min_step']:g} s is above max_step = "
+                               f"{values['max_step']:g} s")
+    if not values["min_step"] <= values["initial_step"] <= values["max_step"]:
+        key = "initial_step" if "initial_step" in table else "min_step" if values["min_step"] > step else "max_step"
+        raise StepControlError(f"{where}.{key}: the initial step {values['initial_step']:g} s must lie in "
+                               f"[min_step, max_step] = [{values['min_step']:g}, {values['max_step']:g}] s")
+    for key, (low, high, inclusive) in _RANGES.items():
+        if key in table:
+            v = _number(table[key], f"{where}.{key}")
+            if not ((v >= low) if inclusive else (v > low)) or v > high:
+                raise StepControlError(f"{where}.{key}: {v:g} is out of range ({'[' if inclusive else '('}"
+                                       f"{low:g}, {high:g}])")
+            values[key] = v
+    return StepControl(**values)
+
+
+def pi_step(control: StepControl, h: float, eps: float, eps_prev: float) -> float:
+    """The next step [s] after a step of ``h`` [s] with error estimate ``eps`` (1 is the tolerance) and the
+    previous accepted step's ``eps_prev`` (libcosim's ECCO law, module docstring): h itself while either is 0."""
+    if eps == 0.0 or eps_prev == 0.0:
+        return h
+    gain = control.safety * eps ** (-control.i_gain - control.p_gain) * eps_prev ** control.p_gain
+    gain = min(max(gain, control.min_change_rate), control.max_change_rate)
+    return min(max(gain * h, control.min_step), control.max_step)
+
+
+def rejected_step(control: StepControl, h: float, eps: float) -> float:
+    """The step [s] to retake a rejected step of ``h`` [s] with estimate ``eps`` > 1: h * max(min_change_rate,
+    safety / eps), not below min_step."""
+    return max(h * max(control.min_change_rate, control.safety / eps), control.min_step)
+
+
+def residual_error(control: StepControl, d_force: np.ndarray, d_velocity: np.ndarray) -> float:
+    """ECCO's estimate eps over the bonds: ``d_force`` and ``d_velocity`` (bonds,) are the force and the velocity
+    side's own energy over the step [J] (module docstring)."""
+    level = np.maximum(np.abs(d_force), np.abs(d_velocity))
+    e = np.abs(d_velocity - d_force) / (control.atol + control.rtol * level)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def input_error(control: StepControl, held: np.ndarray, received: np.ndarray) -> float:
+    """The ``error`` method's eps: the inputs ``held`` over the step against those ``received`` at its end
+    (both (inputs,), any units; module docstring)."""
+    scale = control.atol + control.rtol * np.maximum(np.abs(held), np.abs(received))
+    e = (received - held) / scale
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: np.ndarray,
+                   sources: np.ndarray) -> float:
+    """eps of a step that took the outputs from ``y0`` to ``y1`` (the master's output vectors): for ``ecco``
+    over the bond-work index pairs ``bonds`` (bonds, 2) [force side, velocity side]; for ``error`` over the
+    output indices ``sources`` that feed Real inputs."""
+    if control.method == "ecco":
+        return residual_error(control, y1[bonds[:, 0]] - y0[bonds[:, 0]], y1[bonds[:, 1]] - y0[bonds[:, 1]])
+    return input_error(control, y0[sources], y1[sources])
+
+
+def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,
+               record_every: int, on_discard: str, real_time_factor: float | None, engine: str,
+               n_bonds: int, states: bool) -> None:
+    """Refuse (StepControlError, one line naming the key) what adaptive steps are not combined with (module
+    docstring); ``n_bonds``: the audited power bonds (ecco needs one); ``states``: can every component save
+    and restore its state (error needs it)?"""
+    where = "run.step_control"
+    refusals = [
+        (bool(rates), "run.component_steps", "components with their own step (multi-rate)"),
+        (bool(extrapolation), "run.extrapolation", "extrapolated inputs (the weights assume equal steps)"),
+        (bool(events), "[[event]]", "scenario events (they are placed on the fixed grid)"),
+        (bool(injections), "[[noise]]", "noise or injected inputs (generated on the fixed grid)"),
+        (record_every != 1, "run.record_every", "record_every > 1 (every accepted step is recorded)"),
+        (on_discard != "stop", "run.on_discard", "on_discard = \"retry\""),
+        (real_time_factor is not None, "run.real_time_factor", "real-time pacing"),
+        (engine == "native", "run.engine", "the native engine (the adaptive loop runs in Python): use "
+                                           "--engine python"),
+    ]
+    for refused, key, what in refusals:
+        if refused:
+            raise StepControlError(f"{where}: not combined with {what} ({key})")
+    if control.method == "ecco" and n_bonds == 0:
+        raise StepControlError(f"{where}.method: \"ecco\" needs a power bond whose two sides report bond_work "
+                               "(cdpr-cosim bonds lists them); this scenario has none")
+    if control.method == "error" and not states:
+        raise StepControlError(f"{where}.method: \"error\" rolls steps back from saved FMU states; a component "
+                               "here cannot save its state (Model Exchange): use \"ecco\"")
