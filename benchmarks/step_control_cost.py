@@ -1,0 +1,61 @@
+"""What an adaptive exchange step costs per step (issue 26): ``[run] step_control`` against the fixed step.
+
+    python benchmarks/step_control_cost.py [--repeats N] [--stop-time T]
+
+Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default) at the fixed H = 1 ms in the
+native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms; the adaptive
+loop runs in Python), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step
+(``RunInfo.wall_time`` over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step
+Python engine's and the native engine's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from pathlib import Path
+
+from cdpr_cosim.runs.run import simulate
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "winch_paper.toml"
+VARIANTS = {
+    "fixed, native": ("native", None),
+    "fixed, python": ("python", None),
+    "ecco, python": ("python", {"method": "ecco", "rtol": 1e-3, "max_step": 0.001}),
+    "error, python": ("python", {"method": "error", "rtol": 1e-3, "max_step": 0.001}),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--stop-time", type=float, default=2.0)
+    args = parser.parse_args()
+    scenarios = {}
+    for label, (engine, control) in VARIANTS.items():
+        data = scenario_to_dict(load_scenario(SCENARIO))
+        data["run"].update(engine=engine, stop_time=args.stop_time)
+        if control is not None:
+            data["run"]["step_control"] = control
+        scenarios[label] = parse_scenario(data, str(SCENARIO), SCENARIO.parent)
+    simulate(scenarios["fixed, native"])  # warm-up: FMUs built and loaded, the native loop compiled
+    times: dict[str, list[float]] = {key: [] for key in scenarios}
+    steps: dict[str, int] = {}
+    for _ in range(args.repeats):  # interleaved, so that the machine's load hits every variant alike
+        for key, sc in scenarios.items():
+            res = simulate(sc)
+            record = res.info.step_control or {}
+            n = res.info.steps_done + int(record.get("rejected", 0))
+            steps[key] = n
+            times[key].append(res.info.wall_time / n)
+    median = {key: statistics.median(v) for key, v in times.items()}
+    print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s}")
+    for key in scenarios:
+        print(f"{key:16s} {steps[key]:11d} {median[key] * 1e6:9.1f} {median[key] / median['fixed, python']:15.2f} "
+              f"{median[key] / median['fixed, native']:15.2f}")
+
+
+if __name__ == "__main__":
+    main()
