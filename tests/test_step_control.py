@@ -192,3 +192,19 @@ def test_the_sweeps_step_control_variants() -> None:
     err = variant_scenario(base, 0.001, None, "jacobi+error")
     assert (err.algorithm, err.step_control.method, err.step_control.max_step) == ("jacobi", "error", 0.01)
     assert variant_scenario(base, 0.001, None, "gauss-seidel").step_control is None
+
+
+def test_the_loops_estimate_is_the_numpy_formula() -> None:
+    """error_estimate (Python floats, in the loop) against residual_error and input_error (NumPy) on random
+    output vectors: the same estimate to rounding, for both methods."""
+    from cdpr_cosim.cosim.step_control import error_estimate, input_error, residual_error
+
+    rng = np.random.default_rng(3)
+    y0, y1 = rng.normal(size=40), rng.normal(size=40)
+    bonds, sources = np.array([[3, 7], [11, 2], [30, 31]]), np.array([0, 5, 9, 17, 39])
+    for method, expected in (
+            ("ecco", lambda c: residual_error(c, y1[bonds[:, 0]] - y0[bonds[:, 0]], y1[bonds[:, 1]] - y0[bonds[:, 1]])),
+            ("error", lambda c: input_error(c, y0[sources], y1[sources]))):
+        c = step_control_from_table({"method": method, "rtol": 1e-2, "atol": 1e-3}, 0.001)
+        assert error_estimate(c, y0, y1, bonds, sources) == pytest.approx(expected(c), rel=1e-13)
+        assert expected(c) > 1.0  # not a trivial value

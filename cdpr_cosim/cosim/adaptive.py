@@ -73,7 +73,7 @@ class _Rows:
         self.boolean = np.zeros((capacity, max(n_bool, 1)), dtype=np.int32)
         self.time = np.empty(capacity)
         self.step = np.empty(capacity)
-        self.n = 0
+        self.n, self.n_bool = 0, n_bool
 
     def add(self, y: np.ndarray, yb: np.ndarray, t: float, h: float) -> None:
         if self.n == len(self.time):
@@ -84,9 +84,10 @@ class _Rows:
             self.step = np.concatenate([self.step, np.empty(grow)])
         n = self.n
         self.real[n] = y
-        if len(yb):
-            self.boolean[n, : len(yb)] = yb
-        self.time[n], self.step[n] = t, h
+        if self.n_bool:
+            self.boolean[n, : self.n_bool] = yb
+        self.time[n] = t
+        self.step[n] = h
         self.n = n + 1
 
 

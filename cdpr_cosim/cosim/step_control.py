@@ -194,10 +194,22 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
                    sources: np.ndarray) -> float:
     """eps of a step that took the outputs from ``y0`` to ``y1`` (the master's output vectors): for ``ecco``
     over the bond-work index pairs ``bonds`` (bonds, 2) [force side, velocity side]; for ``error`` over the
-    output indices ``sources`` that feed Real inputs."""
+    output indices ``sources`` that feed Real inputs. The same sums as :func:`residual_error` and
+    :func:`input_error`, in Python floats (a few values: cheaper than NumPy's per-call cost)."""
+    atol, rtol = control.atol, control.rtol
+    total = 0.0
     if control.method == "ecco":
-        return residual_error(control, y1[bonds[:, 0]] - y0[bonds[:, 0]], y1[bonds[:, 1]] - y0[bonds[:, 1]])
-    return input_error(control, y0[sources], y1[sources])
+        f, v = bonds[:, 0], bonds[:, 1]
+        for f0, f1, v0, v1 in zip(y0.take(f).tolist(), y1.take(f).tolist(), y0.take(v).tolist(),
+                                  y1.take(v).tolist(), strict=True):
+            d_force, d_velocity = f1 - f0, v1 - v0
+            e = abs(d_velocity - d_force) / (atol + rtol * max(abs(d_force), abs(d_velocity)))
+            total += e * e
+        return math.sqrt(total / len(f)) if len(f) else 0.0
+    for held, received in zip(y0.take(sources).tolist(), y1.take(sources).tolist(), strict=True):
+        e = (received - held) / (atol + rtol * max(abs(held), abs(received)))
+        total += e * e
+    return math.sqrt(total / len(sources)) if len(sources) else 0.0
 
 
 def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,

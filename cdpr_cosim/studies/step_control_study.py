@@ -42,7 +42,7 @@ class StudySettings:
     and min_step [s], the reference step [s], the stop time [s] (None: the scenario's) and the engine of the
     fixed-step runs (``auto``: native where it can be built)."""
 
-    gauss_seidel: tuple[float, ...] = (0.002, 0.001, 0.0005, 0.00025)
+    gauss_seidel: tuple[float, ...] = (0.002, 0.0016, 0.00125, 0.001, 0.0005, 0.00025)
     jacobi: tuple[float, ...] = (0.0005, 0.00025, 0.000125)
     ecco: tuple[float, ...] = (3e-2, 1e-2, 3e-3, 1e-3)
     error: tuple[float, ...] = (3e-2, 1e-2, 3e-3, 1e-3)
