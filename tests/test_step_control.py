@@ -161,6 +161,7 @@ def _scenario_file(tmp_path: Path, run_extra: str, base: Path = WINCH) -> Path:
     ('engine = "native"\nstep_control = { method = "ecco" }', "--engine python"),
     ('extrapolation = "linear"\nstep_control = { method = "ecco" }', "run.extrapolation"),
     ('record_every = 2\nstep_control = { method = "ecco" }', "run.record_every"),
+    ('component_steps = { controller = 0.002 }\nstep_control = { method = "ecco" }', "run.component_steps"),
 ])
 def test_the_command_line_refuses_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture, extra: str,
                                               words: str) -> None:
@@ -208,3 +209,11 @@ def test_the_loops_estimate_is_the_numpy_formula() -> None:
         c = step_control_from_table({"method": method, "rtol": 1e-2, "atol": 1e-3}, 0.001)
         assert error_estimate(c, y0, y1, bonds, sources) == pytest.approx(expected(c), rel=1e-13)
         assert expected(c) > 1.0  # not a trivial value
+
+
+def test_events_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = _scenario_file(tmp_path, 'step_control = { method = "ecco" }')
+    path.write_text(path.read_text() + '\n[[event]]\nat = 0.5\nbias = { "plant.x" = 0.0 }\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "[[event]]" in err and "run.step_control" in err, err
