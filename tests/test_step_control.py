@@ -217,3 +217,13 @@ def test_events_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "[[event]]" in err and "run.step_control" in err, err
+
+
+def test_error_control_refuses_a_model_exchange_component(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A Model Exchange plant is integrated by the master: its FMU state alone cannot take a step back."""
+    path = tmp_path / "me.toml"
+    path.write_text('[run]\nstop_time = 0.2\nstep = 0.001\nstep_control = { method = "error" }\n'
+                    '[plant]\ninterface = "model-exchange"\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Model Exchange" in err and "run.step_control.method" in err, err

@@ -24,6 +24,7 @@ from cdpr_cosim.cosim.connections import Connection, check_connections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
 from cdpr_cosim.cosim.events import Event, EventRunner, check_events, event_inputs
 from cdpr_cosim.cosim.interpreter import execute, record_row
+from cdpr_cosim.cosim.model_exchange import ModelExchangeComponent
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.noise import NoiseSpec, NoiseSpecError, generate
 from cdpr_cosim.cosim.pacing import Pacer, chunk_steps
@@ -160,7 +161,7 @@ class CoSimulation:
             check_plan(self.step_control, rates=self.rates, extrapolation=self.extrapolation, events=self.events,
                        injections=injections, record_every=self.record_every, on_discard=self.on_discard,
                        real_time_factor=self.real_time_factor, engine=self.engine, n_bonds=len(self.bonds),
-                       states=all(hasattr(c, "get_state") for c in self.components.values()))
+                       states=not any(isinstance(c, ModelExchangeComponent) for c in self.components.values()))
 
     def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
         """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected

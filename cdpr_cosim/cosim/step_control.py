@@ -216,8 +216,9 @@ def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events
                record_every: int, on_discard: str, real_time_factor: float | None, engine: str,
                n_bonds: int, states: bool) -> None:
     """Refuse (StepControlError, one line naming the key) what adaptive steps are not combined with (module
-    docstring); ``n_bonds``: the audited power bonds (ecco needs one); ``states``: can every component save
-    and restore its state (error needs it)?"""
+    docstring); ``n_bonds``: the audited power bonds (ecco needs one); ``states``: can every component's state
+    be saved and restored whole (error needs it; not a Model Exchange component, whose integrator lives in the
+    master)?"""
     where = "run.step_control"
     refusals = [
         (bool(rates), "run.component_steps", "components with their own step (multi-rate)"),
