@@ -227,3 +227,15 @@ def test_error_control_refuses_a_model_exchange_component(tmp_path: Path, capsys
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Model Exchange" in err and "run.step_control.method" in err, err
+
+
+def test_a_step_override_moves_the_default_bounds_but_not_the_given_ones() -> None:
+    """``--step`` (with_overrides) re-derives the defaults (initial step, min_step = H / 10) from the new step;
+    a bound the file gave stays."""
+    from cdpr_cosim.scenario.parse import with_overrides
+
+    sc = winch_scenario(0.4, method="ecco", max_step=0.004)
+    moved = with_overrides(sc, step=0.0005)
+    c = moved.step_control
+    assert (c.initial_step, c.min_step, c.max_step) == (0.0005, 0.00005, 0.004)
+    assert parse_scenario(scenario_to_dict(sc), str(WINCH), WINCH.parent).step_control == sc.step_control

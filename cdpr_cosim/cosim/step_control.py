@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -94,10 +94,19 @@ class StepControl:
     min_change_rate: float = 0.2
     max_change_rate: float = 1.5
     at_min_step: str = "accept"
+    #: the keys the table gave (the others are defaults, min_step and max_step from the run's step)
+    given: tuple[str, ...] = field(default=(), compare=False)
 
     def as_dict(self) -> dict:
-        """The settings as ``[run] step_control`` reads them back."""
-        return asdict(self)
+        """Every setting, resolved (run.json's record of what the controller used)."""
+        out = asdict(self)
+        del out["given"]
+        return out
+
+    def table(self) -> dict:
+        """The settings as ``[run] step_control`` gave them (read back with the same run step, the same
+        settings; with another step, as the file would give at that step)."""
+        return {k: v for k, v in self.as_dict().items() if k == "method" or k in self.given}
 
 
 _RANGES = {  # key: (low, high, low inclusive)
@@ -121,7 +130,7 @@ def step_control_from_table(table: object, step: float, where: str = "run.step_c
     if not isinstance(table, dict):
         raise StepControlError(f"{where}: expected a table {{ method = \"ecco\" | \"error\", ... }}, got "
                                f"{table!r:.40}")
-    known = [f.name for f in fields(StepControl)]
+    known = [f.name for f in fields(StepControl) if f.name != "given"]
     for key in table:
         if key not in known:
             raise StepControlError(f"{where}.{key}: unknown key (allowed: {', '.join(known)})")
@@ -155,7 +164,7 @@ def step_control_from_table(table: object, step: float, where: str = "run.step_c
                 raise StepControlError(f"{where}.{key}: {v:g} is out of range ({'[' if inclusive else '('}"
                                        f"{low:g}, {high:g}])")
             values[key] = v
-    return StepControl(**values)
+    return StepControl(**values, given=tuple(k for k in known if k in table))
 
 
 def pi_step(control: StepControl, h: float, eps: float, eps_prev: float) -> float:

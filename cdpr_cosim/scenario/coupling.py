@@ -137,7 +137,7 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
     if sc.real_time_factor is not None:
         out["real_time_factor"] = sc.real_time_factor
     if sc.step_control is not None:
-        out["step_control"] = sc.step_control.as_dict()
+        out["step_control"] = sc.step_control.table()
     return out
 
 

@@ -50,7 +50,7 @@ def variant_scenario(sc: Scenario, step: float, seed: int | None, variant: str) 
     if method is None:
         out.step_control = None
         return out
-    own = {} if sc.step_control is None else {k: v for k, v in sc.step_control.as_dict().items()
+    own = {} if sc.step_control is None else {k: v for k, v in sc.step_control.table().items()
                                               if k not in ("initial_step", "min_step", "max_step")}
     try:
         out.step_control = step_control_from_table({**own, "method": method}, step,
