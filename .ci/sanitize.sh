@@ -24,6 +24,7 @@ status=0
 # Gauss-Seidel and Jacobi: the expm, the doubling and the held command)
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
             cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator \
+            cdpr_quarter_chassis cdpr_quarter_wheel \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
             "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1"; do
     name="${item%%:*}"

@@ -274,8 +274,10 @@ def test_huge_inputs_never_crash_and_leave_a_finite_state_or_a_refusal(make, tar
                 _one_error(inst, n, "t = ")
                 break
             assert status <= FMI2_WARNING and np.isfinite(out).all(), (status, out, inst.messages())
-        if target.name in ("cdpr_plant", "cdpr_winch", "cdpr_sensors", "cdpr_estimator"):
-            # 1e300 N on a 30 kg platform, or on a winch drum (its friction power overflows), or a pose 1e300 m
+        if target.name in ("cdpr_plant", "cdpr_winch", "cdpr_sensors", "cdpr_estimator", "cdpr_quarter_chassis",
+                           "cdpr_quarter_wheel"):
+            # 1e300 N on a 30 kg platform, or on a winch drum (its friction power overflows), or on a quarter-car's
+            # mass (1e300 m/s or N: its bond power overflows), or a pose 1e300 m
             # away whose measurements overflow (the sensors), or 1e300 m readings whose innovation overflows the
             # filter's update (the estimator): not taken
             assert statuses[0] == FMI2_DISCARD
@@ -335,7 +337,7 @@ def test_two_hundred_instances_are_independent(target) -> None:
         for k, inst in enumerate(instances):
             inst.initialize()
             if target.inputs and k % 2:
-                inst.set({n: target.starts[n] * 1.01 for n in target.inputs})
+                inst.set({n: target.starts[n] * 1.01 or 1e-3 for n in target.inputs})  # (a start of 0: 1e-3)
         results = []
         for inst in instances:
             inst.step(0.0, H)

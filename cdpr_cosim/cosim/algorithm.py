@@ -20,6 +20,7 @@ import numpy as np
 
 from cdpr_cosim.cosim.component import ComponentError, FmuComponent
 from cdpr_cosim.cosim.connections import Connection, check_connections
+from cdpr_cosim.cosim.correction import CORRECTIONS, add_energy_correction, reset_corrections
 from cdpr_cosim.cosim.engines import ENGINES, Engine, check_engine, make_engine, prepare
 from cdpr_cosim.cosim.events import Event, EventRunner, check_events, event_inputs
 from cdpr_cosim.cosim.interpreter import execute, record_row
@@ -129,6 +130,8 @@ class CoSimulation:
     real_time_factor: float | None = None
     #: scenario events (:mod:`.events`): applied between exchange steps, in both engines alike
     events: list[Event] = field(default_factory=list)
+    #: "none" or "energy": the power bonds' energy-conserving input correction (:mod:`.correction`)
+    correction: str = "none"
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -145,6 +148,10 @@ class CoSimulation:
         self.plan: ExchangePlan = build_plan(self.components, self.order, self.connections, injections, self.step,
                                              self.start_time, self.n_steps, self.algorithm, self.rates,
                                              self.extrapolation, event_inputs(self.events, self.connections))
+        if self.correction not in CORRECTIONS:
+            raise ValueError(f"correction '{self.correction}' is not one of {CORRECTIONS}")
+        if self.correction == "energy":
+            add_energy_correction(self.plan, self.components, self.connections, self.extrapolation)
         check_engine(self.engine, self.on_discard, self.plan)
         if self.events:
             check_events(self.events, self.components, self.connections, self.plan)
@@ -182,6 +189,7 @@ class CoSimulation:
             for op, arg in transfers + reads:
                 execute(plan, op, arg, 0, self.start_time)
         plan.reset_history()  # the propagation is not an exchange: extrapolation starts from the first step
+        reset_corrections(plan)  # the bonds' residuals count from here
         prepare(self.engine, self.on_discard)  # build and load the native executor now, not inside run()
 
     def recorder(self, every: int | None = None) -> Recorder:

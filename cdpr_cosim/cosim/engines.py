@@ -43,6 +43,9 @@ def check_engine(engine: str, on_discard: str, plan: ExchangePlan | None = None)
                          "(multi-rate): use on_discard \"stop\"")
     if plan is not None and on_discard == "retry" and plan.extrapolators:
         raise ValueError("on_discard \"retry\" cannot redo steps with extrapolated inputs: use on_discard \"stop\"")
+    if plan is not None and plan.corrections and (engine == "native" or on_discard == "retry"):
+        raise NativeUnsupported("run.correction = \"energy\" runs in the Python engine only: use engine \"auto\" "
+                                "or \"python\" and on_discard \"stop\"")
     if plan is not None and engine == "native" and not native_supported(plan):
         names = [c.name for c in plan.components if c.native_calls() is None]
         raise NativeUnsupported(f"engine 'native' cannot run {', '.join(names)} (Model Exchange, integrated by "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.correction import OP_CORRECT, correct
 from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_EXTRAP, OP_GATHER, OP_SET, ExchangePlan, Extrapolator
 from cdpr_cosim.cosim.recorder import Recorder
 
@@ -30,6 +31,9 @@ def execute(plan: ExchangePlan, op: int, arg: int, k: int, t: float, h: float | 
         return 0
     if op == OP_EXTRAP:
         extrapolate(plan, plan.extrapolators[arg], k)
+        return 0
+    if op == OP_CORRECT:
+        correct(plan, arg)
         return 0
     if op == OP_DOSTEP:
         c = plan.components[arg]

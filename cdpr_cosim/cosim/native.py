@@ -114,8 +114,8 @@ class NativeUnsupported(ValueError):
 
 
 def native_supported(plan: ExchangePlan) -> bool:
-    """Can the native engine run every component of the plan?"""
-    return all(c.native_calls() is not None for c in plan.components)
+    """Can the native engine run every component and operation of the plan (not an energy correction)?"""
+    return not plan.corrections and all(c.native_calls() is not None for c in plan.components)
 
 
 class NativeEngine:

@@ -178,6 +178,8 @@ class ExchangePlan:
     extrapolators: list[Extrapolator] = dataclasses.field(default_factory=list)
     #: ``y`` followed by one spare slot per overridden input (None without any): what a GATHER indexes
     y_ext: np.ndarray | None = None
+    #: the energy corrections of power bonds (OP_CORRECT arguments, :mod:`.correction`); none by default
+    corrections: list = dataclasses.field(default_factory=list)
     #: the inputs an event may override, by (instance, variable) (see the module docstring)
     event_slots: dict[tuple[str, str], EventSlot] = dataclasses.field(default_factory=dict)
     #: the injected values as built, before any event wrote into them (:meth:`reset_events`)

@@ -20,7 +20,9 @@ FMU_NAMES: dict[str, str] = {"plant": "cdpr_plant", "controller": "cdpr_controll
 INSTANCES: tuple[str, ...] = tuple(FMU_NAMES)
 #: FMUs outside the default closed loop: export target (= source directory) -> FMU name
 FURTHER_FMUS: dict[str, str] = {"winch": "cdpr_winch", "drive": "cdpr_drive", "plant_elastic": "cdpr_plant_elastic",
-                                "sensors": "cdpr_sensors", "estimator": "cdpr_estimator"}
+                                "sensors": "cdpr_sensors", "estimator": "cdpr_estimator",
+                                # the quarter-car's two masses (a two-FMU oscillator with a closed form)
+                                "quarter_chassis": "cdpr_quarter_chassis", "quarter_wheel": "cdpr_quarter_wheel"}
 #: every ``cdpr-cosim export`` target naming an FMU -> FMU name: the loop's instances, then the further FMUs
 EXPORT_TARGETS: dict[str, str] = {**FMU_NAMES, **FURTHER_FMUS}
 #: FMU name -> its source directory under fmus/ (the instance's or export target's name)

@@ -1,5 +1,6 @@
-"""The coupling keys of a scenario's ``[run]``: component steps (multi-rate), input extrapolation and real-time
-pacing; parsed here so that :mod:`cdpr_cosim.scenario` stays short. The semantics are in docs/scenarios.md
+"""The coupling keys of a scenario's ``[run]``: component steps (multi-rate), input extrapolation, the power
+bonds' energy correction (``correction = "energy"``, :mod:`cdpr_cosim.cosim.correction`) and real-time pacing;
+parsed here so that :mod:`cdpr_cosim.scenario` stays short. The semantics are in docs/scenarios.md
 ("Multi-rate, extrapolation, real time") and :mod:`cdpr_cosim.cosim.plan`.
 
 Each check raises :class:`~cdpr_cosim.scenario.validation.ScenarioError` with a one-line message naming the file and
@@ -24,7 +25,9 @@ if TYPE_CHECKING:
     from cdpr_cosim.scenario.schema import Scenario
 
 #: the keys of [run] parsed here
-COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor")
+COUPLING_RUN_KEYS = ("component_steps", "extrapolation", "real_time_factor", "correction")
+#: the choices of ``[run] correction`` (cosim.correction.CORRECTIONS)
+CORRECTIONS = ("none", "energy")
 #: the range of a real-time factor (simulated seconds per wall second)
 REAL_TIME_RANGE = (1e-3, 1e6)
 
@@ -72,6 +75,24 @@ def parse_extrapolation(sc: Scenario, run: dict, where: Callable[[str], str]) ->
     sc.on_discard and sc.component_steps."""
     sc.extrapolation = extrapolation_name(run.get("extrapolation", "hold"), where("run.extrapolation"))
     check_extrapolation(sc, sc.extrapolation, where("run.extrapolation"))
+    parse_correction(sc, run, where)
+
+
+def parse_correction(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
+    """``[run] correction``: "none" (default) or "energy", the power bonds' energy-conserving input correction
+    (the Python engine; refused with engine = "native", on_discard = "retry" and component steps; a wiring
+    without a power bond is refused when the run is built); sets ``sc.correction``."""
+    key = where("run.correction")
+    sc.correction = _string(run.get("correction", "none"), key, CORRECTIONS)
+    if sc.correction == "none":
+        return
+    if sc.engine == "native":
+        raise ScenarioError(f"{key}: \"{sc.correction}\" runs in the Python engine: use engine = \"auto\" or "
+                            "\"python\"")
+    if sc.on_discard == "retry":
+        raise ScenarioError(f"{key}: on_discard = \"retry\" cannot redo corrected steps: use on_discard = \"stop\"")
+    if sc.component_steps:
+        raise ScenarioError(f"{key}: \"{sc.correction}\" is not combined with run.component_steps (multi-rate)")
 
 
 def check_extrapolation(sc: Scenario, name: str, where: str) -> None:
@@ -118,12 +139,18 @@ def coupling_to_dict(sc: Scenario) -> dict[str, Any]:
         out["extrapolation"] = sc.extrapolation
     if sc.real_time_factor is not None:
         out["real_time_factor"] = sc.real_time_factor
+    if sc.correction != "none":
+        out["correction"] = sc.correction
     return out
 
 
 def ssp_coupling(sc: Scenario) -> dict[str, Any]:
     """The coupling keys of an SSP scenario for :func:`~cdpr_cosim.ssp.run.run_ssp` (its ``extras``, recorded
-    in run.json's settings); only those that differ from the defaults."""
+    in run.json's settings); only those that differ from the defaults. ``correction`` is refused (ScenarioError):
+    an SSP run has no power-bond correction."""
+    if sc.correction != "none":
+        raise ScenarioError(f"{sc.source or '<scenario>'}: run.correction: not for an SSP system (the master's "
+                            "power-bond correction needs the bonds of the project's own wiring)")
     out: dict[str, Any] = {}
     if sc.component_steps:
         out["component_steps"] = dict(sc.component_steps)

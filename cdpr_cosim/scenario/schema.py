@@ -50,6 +50,8 @@ class Scenario:
     connection_extrapolation: dict[str, str] = field(default_factory=dict)
     #: real-time pacing: simulated seconds per wall second (None: off)
     real_time_factor: float | None = None
+    #: the power bonds' energy correction: "none" or "energy" (cosim.correction)
+    correction: str = "none"
     #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
     system_ssp: Path | None = None
     tilt_max_deg: float | None = None

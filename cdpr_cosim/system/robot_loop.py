@@ -349,7 +349,8 @@ def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | N
                             wired.noise, sc.record_every, engine=engine, monitors=monitors, on_discard=sc.on_discard,
                             min_step=sc.min_step, injections=injections or [], rates=component_rates(sc),
                             extrapolation=extrapolation_orders(sc, wired.connections),
-                            real_time_factor=sc.real_time_factor, events=list(sc.events))
+                            real_time_factor=sc.real_time_factor, events=list(sc.events),
+                            correction=sc.correction)
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         wired.close()
         if isinstance(exc, ScenarioError):
