@@ -17,6 +17,7 @@
     cdpr-cosim animate RESULTS_DIR | report RESULTS_DIR   3D animation, report.html (cdpr_cosim.viz.cli)
     cdpr-cosim catenary --span DX DZ --rest-length L0 ...   one cable's static catenary (analysis.catenary_cli)
     cdpr-cosim bonds SCENARIO | energy RUN_DIR [--json]      power bonds; a run's energy budget (analysis.energy_cli)
+    cdpr-cosim quarter-car CASE [--steps H ...] [--json]     the two-FMU quarter-car vs its closed form
 
 Exit status: 0 success, 2 refused input (one-line message naming the file and key, or the option), 3 a run
 that failed (a component error), 4 a run that a [limits] monitor stopped, 130 a run or sweep that was
@@ -395,6 +396,9 @@ def parser() -> argparse.ArgumentParser:
     from cdpr_cosim.analysis.fk_cli import add_parsers as add_fk_parsers  # fk
 
     add_fk_parsers(sub)
+    from cdpr_cosim.analysis.quarter_car_cli import add_parsers as add_quarter_car_parsers  # quarter-car
+
+    add_quarter_car_parsers(sub)
     return p
 
 

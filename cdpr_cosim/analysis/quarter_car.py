@@ -8,13 +8,14 @@ bond: the chassis sends the suspension force F [N] to the wheel, the wheel sends
     x_c' = v_c,   m_c v_c' = -F,   x_w' = v_w,   m_w v_w' = F - k_t x_w - d_t v_w,
     F = k_s (x_c - x_w) + d_s (v_c - v_w),
 
-the monolithic system is X' = A X and its exact solution X(t) = expm(A t) X(0) (:func:`closed_form`). The
-co-simulation holds F and v_w over each exchange step H; its error against the closed form and the bond's
-energy residual (the wheel's ``bond_work`` minus the chassis', :mod:`cdpr_cosim.analysis.bond_audit`) are what
+the monolithic system is X' = A X and its exact solution X(t) = expm(A t) X(0) (:func:`closed_form`). The co-
+simulation holds F and v_w over each exchange step H; its error against the closed form and the bond's energy
+residual (the wheel's ``bond_work`` minus the chassis', :mod:`cdpr_cosim.analysis.bond_audit`) are what
 :func:`run_case` measures, for Jacobi and Gauss-Seidel, with and without the energy correction
-(:mod:`cdpr_cosim.cosim.correction`). The total energy E = E_c + E_w + dissipated_c + dissipated_w is constant
-in the monolithic system; in co-simulation E(t) - E(0) equals the bond residual (each side's own balance closes
-to its RK4's order), which :func:`run_case` reports as ``energy_drift_J``.
+(:mod:`cdpr_cosim.cosim.correction`). The total energy E = E_c + E_w + dissipated_c + dissipated_w is constant in
+the monolithic system; in co-simulation E(t) - E(0), from the FMUs' own ``energy`` outputs (the chassis' spring
+stretched to the lower end it integrated), equals the bond residual (each side's own balance closes to its RK4's
+order), which :func:`run_case` reports as ``energy_drift_J``.
 
 A case file (scenarios/quarter_car.toml) has ``[run]`` (stop_time, step, algorithm, correction, order, fmi,
 step_control) and ``[chassis]`` / ``[wheel]`` (the FMUs' parameters by name); :func:`load_case` checks it.
@@ -204,7 +205,8 @@ def run_case(case: QuarterCar) -> dict[str, Any]:
                               res["wheel.wheel_position"], res["wheel.wheel_velocity"]])
     exact = closed_form(t - t[0], p)
     residual = np.asarray(res["wheel.bond_work"]) - np.asarray(res["chassis.bond_work"])
-    stored = total_energy(states, p) + np.asarray(res["chassis.dissipated"]) + np.asarray(res["wheel.dissipated"])
+    # the sides' own energies (the chassis' spring as it sees it: stretched to the end it integrated)
+    stored = sum(np.asarray(res[f"{inst}.{name}"]) for inst in INSTANCES for name in ("energy", "dissipated"))
     error = np.abs(states[:, [0, 2]] - exact[:, [0, 2]]).max()
     return {"algorithm": case.algorithm, "correction": case.correction, "step": case.step,
             "steps": int(res.info.steps_done), "status": res.status, "error_m": float(error),

@@ -13,16 +13,19 @@ bond's residual up to now is measured, not estimated:
 Before B steps over [t_k, t_k+1) the force it receives is replaced by
 
     g_k = f + delta_k,   delta_k = -GAIN (R_k + [A stepped first] f v H) v / (H (v^2 + eps_k^2))   [N or N m]
+    then clipped to |delta_k| <= CAP max |f| (the largest |f| of the steps so far)
 
-with f the force as exchanged (held), v B's own velocity at t_k (B will receive about g v H over the step, so
-the correction moves GAIN R_k into the next step), eps_k = EPS_FRACTION times the largest |v| of the steps so
-far (the correction fades where the bond carries no power instead of dividing by zero: |delta_k| <=
-GAIN |R_k| / (2 H eps_k)), and the bracket for Gauss-Seidel with A stepped before B, where W_A is already at
-t_k+1 (then g_k, for |v| >> eps_k, is the mean force A applied over the same step). Feeding back the whole
-measured residual, which includes the corrections' own energy, is NEPCE's "residual of the last step, added to
-the next" with the correction counted: R stays of the size of a few steps' coupling error instead of
-accumulating. GAIN = 0.5 and EPS_FRACTION = 0.5 were chosen on the quarter-car (docs/quarter_car.md): with
-GAIN = 1 and EPS_FRACTION = 0.1 the correction loop itself goes unstable at H = 5 ms there.
+with f the force as exchanged (held), v B's own velocity at t_k (B will receive about g v H over the step, so the
+correction moves GAIN R_k into the next step), eps_k = EPS_FRACTION times the largest |v| of the steps so far (the
+correction fades where the bond carries no power instead of dividing by zero: |delta_k| <= GAIN |R_k| / (2 H
+eps_k)), and the bracket for Gauss-Seidel with A stepped before B, where W_A is already at t_k+1 (then g_k, for |v|
+>> eps_k, is the mean force A applied over the same step). Feeding back the whole measured residual, which includes
+the corrections' own energy, is NEPCE's "residual of the last step, added to the next" with the correction counted:
+R stays of the size of a few steps' coupling error instead of accumulating. GAIN = 1, EPS_FRACTION = 0.25 and CAP =
+0.01 were chosen on the quarter-car and winch_damped (docs/quarter_car.md): with EPS_FRACTION = 0.1 the correction
+loop itself goes unstable at H = 5 ms on the quarter-car; without the clip, or with CAP = 0.05, the winches' stiff
+drum-and-cable loop turns the correction into an energy source (the residual grows 20 .. 1000 times over 0.5 s). The
+clip makes the correction a slow one: it removes a residual of R over about R / (CAP max|f| |v| H) steps.
 
 Only the velocity side's force input is corrected; the force side, the recorded input columns (they show the
 exchanged value f) and every other input are as without correction. The correction is an operation of the
@@ -50,16 +53,18 @@ CORRECTIONS = ("none", "energy")
 #: the operation code of a bond correction (Python engine only; native/plan.c has no such operation)
 OP_CORRECT = 9
 #: the share of the residual fed back per step
-GAIN = 0.5
+GAIN = 1.0
+#: |delta| <= CAP * the largest |f| so far
+CAP = 0.01
 #: eps = EPS_FRACTION * max |v| so far: the velocity below which the correction fades
-EPS_FRACTION = 0.5
+EPS_FRACTION = 0.25
 
 
 @dataclass
 class BondCorrection:
     """One corrected bond: indices into the plan's output vector of the force ``f`` (A's), the velocity ``v``
     (B's) and the two sides' bond work; ``block`` sets B's force input ``g`` alone from ``value`` (1,);
-    ``offset`` (2,): W_A, W_B at the start; ``vmax`` (1,): the largest |v| so far;
+    ``offset`` (2,): W_A, W_B at the start; ``vmax`` (2,): the largest |v| and |f| so far;
     ``label``: the bond as text."""
 
     label: str
@@ -105,7 +110,7 @@ def add_energy_correction(plan: ExchangePlan, components: dict[str, FmuComponent
         value = np.zeros(1)
         c = BondCorrection(f"{f} / {v}", position[f"{f.src}.{f.src_var}"], position[f"{v.src}.{v.src_var}"],
                            position[wa], position[wb], components[f.dst].io_block([f.dst_var], "Real", value),
-                           value, np.zeros(2), np.zeros(1),
+                           value, np.zeros(2), np.zeros(2),
                            plan.algorithm == "gauss-seidel" and index[f.src] < index[f.dst])
         plan.corrections.append(c)
         at = plan.ops.index((OP_DOSTEP, index[f.dst]))
@@ -131,7 +136,7 @@ def reset_corrections(plan: ExchangePlan) -> None:
     """Start the bonds' residuals from the outputs as they are now (after initialization)."""
     for c in plan.corrections:
         c.offset[0], c.offset[1] = plan.y[c.work_a], plan.y[c.work_b]
-        c.vmax[0] = 0.0
+        c.vmax[:] = 0.0
 
 
 def correct(plan: ExchangePlan, arg: int) -> float:
@@ -142,11 +147,14 @@ def correct(plan: ExchangePlan, arg: int) -> float:
     residual = (y[c.work_b] - c.offset[1]) - (y[c.work_a] - c.offset[0])
     v = y[c.velocity]
     c.vmax[0] = max(c.vmax[0], abs(v))
+    c.vmax[1] = max(c.vmax[1], abs(y[c.force]))
     eps = EPS_FRACTION * c.vmax[0]
     den = plan.step * (v * v + eps * eps)
     if c.fresh:  # W_A is at t_k+1 already: the held force's own energy f v H is part of the prediction
         residual += y[c.force] * v * plan.step
     delta = -GAIN * residual * v / den if den > 0.0 else 0.0
+    cap = CAP * c.vmax[1]
+    delta = min(max(delta, -cap), cap)
     c.value[0] = y[c.force] + delta
     status = c.block.set()
     if status > 1:

@@ -1,0 +1,149 @@
+"""The quarter-car in OSP libcosim (fixed step and ECCO) beside our master, against the closed form.
+
+    PYTHONPATH=. python benchmarks/ecco_libcosim.py [--case scenarios/quarter_car.toml] [--steps 0.001 0.005]
+        [--tolerance 1e-4] [--out FILE.json]
+
+The same two FMUs (``cdpr_quarter_chassis``, ``cdpr_quarter_wheel``, the case's parameters), the same bond
+(the suspension force chassis -> wheel, the wheel velocity back), the same stop time:
+
+- libcosim's fixed-step algorithm (``CosimExecution.from_step_size``: Jacobi) at every step of ``--steps``;
+- libcosim's ECCO (``CosimAlgorithm.create_ecco_algorithm`` with ``EccoParams``: the initial step the first of
+  ``--steps``, absolute and relative tolerance ``--tolerance``, the other parameters libcosimpy's defaults, the
+  step bounded to [1e-5, 0.05] s) with the bond declared by ``add_power_bond``;
+- our master: Jacobi and Gauss-Seidel, fixed step, without and with ``correction = "energy"``
+  (:mod:`cdpr_cosim.analysis.quarter_car`), and ECCO with the case's ``step_control`` where the master has
+  step control (else the row says so).
+
+Per run: the exchange steps taken, the error (the largest |x - x_exact| of both masses' positions at the
+run's exchange points [m]), the bond's energy residual at the end (the wheel's bond_work minus the chassis',
+both the FMUs' own integrals [J]), the wall time of the stepping loop. Printed as a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import fmpy
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from cdpr_cosim.analysis.quarter_car import INSTANCES, QuarterCar, closed_form, load_case, run_case  # noqa: E402
+from cdpr_cosim.errors import UserError  # noqa: E402
+from cdpr_cosim.fmu.build import fmu_path  # noqa: E402
+
+OBSERVED = {"chassis": ("chassis_position", "bond_work"), "wheel": ("wheel_position", "bond_work")}
+#: the bond: (force side, its force output, its velocity input), (velocity side, its velocity output, its force input)
+BOND = (("chassis", "suspension_force", "wheel_velocity"), ("wheel", "wheel_velocity", "suspension_force"))
+
+
+def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dict:
+    """The case in libcosim: fixed step ``step`` [s], or ECCO with ``ecco`` (EccoParams' fields) from ``step``."""
+    from libcosimpy.CosimAlgorithm import CosimAlgorithm, EccoParams
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    p = case.parameters()
+    if ecco is None:
+        ex = CosimExecution.from_step_size(step_size=round(step * 1e9))
+        algorithm = None
+    else:
+        algorithm = CosimAlgorithm.create_ecco_algorithm(EccoParams(step_size=step, **ecco))
+        ex = CosimExecution.from_algorithm(algorithm)
+    index, vr = {}, {}
+    for inst, name in INSTANCES.items():
+        path = fmu_path(name)
+        index[inst] = ex.add_local_slave(CosimLocalSlave(fmu_path=str(path), instance_name=inst))
+        vr[inst] = {v.name: v.valueReference for v in fmpy.read_model_description(str(path)).modelVariables}
+        for key, value in getattr(case, inst).items():
+            assert ex.real_initial_value(index[inst], vr[inst][key], float(value))
+    (a, fa, wa), (b, vb, gb) = BOND
+    assert ex.connect_real_variables(index[a], vr[a][fa], index[b], vr[b][gb]) == 0
+    assert ex.connect_real_variables(index[b], vr[b][vb], index[a], vr[a][wa]) == 0
+    if algorithm is not None:
+        status = algorithm.add_power_bond(index[a], vr[a][fa], vr[a][wa], index[b], vr[b][vb], vr[b][gb])
+        assert status == 0, "libcosim refused the power bond"
+    n_max = int(case.stop_time / 1e-5) + 10
+    observer = CosimObserver.create_time_series(buffer_size=n_max)
+    ex.add_observer(observer)
+    for inst, names in OBSERVED.items():
+        for name in names:
+            assert observer.start_time_series(index[inst], vr[inst][name], CosimVariableType.REAL)
+    wall = time.perf_counter()
+    assert ex.simulate_until(target_time=round(case.stop_time * 1e9))
+    wall = time.perf_counter() - wall
+    series = {}
+    for inst, names in OBSERVED.items():
+        for name in names:
+            # libcosimpy trims at step numbers equal to 0: read step 0 and the rest apart (tests/test_importers.py)
+            _, _, first = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=0, sample_count=1)
+            _, steps, rest = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=1,
+                                                               sample_count=n_max)
+            series[f"{inst}.{name}"] = np.array(list(first) + list(rest))
+    _, _, times = observer.time_series_real_samples(index["chassis"], vr["chassis"]["chassis_position"],
+                                                    from_step=1, sample_count=n_max)
+    t = np.array([0.0] + [x * 1e-9 if isinstance(x, int) else float(x) for x in times])
+    exact = closed_form(t, p)
+    error = max(np.abs(series["chassis.chassis_position"] - exact[:, 0]).max(),
+                np.abs(series["wheel.wheel_position"] - exact[:, 2]).max())
+    return {"steps": len(t) - 1, "error_m": float(error), "wall_time_s": wall, "final_time": float(t[-1]),
+            "bond_residual_J": float(series["wheel.bond_work"][-1] - series["chassis.bond_work"][-1])}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", type=Path, default=ROOT / "scenarios" / "quarter_car.toml")
+    ap.add_argument("--steps", nargs="+", type=float, default=[0.001, 0.005])
+    ap.add_argument("--tolerance", type=float, default=1e-4)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    case = load_case(args.case)
+    ecco = {"abs_tolerance": args.tolerance, "rel_tolerance": args.tolerance, "min_step_size": 1e-5,
+            "max_step_size": 0.05}
+    rows = []
+
+    def emit(tool: str, method: str, h: float | str, r: dict | None, note: str = "") -> None:
+        kept = {k: v for k, v in (r or {}).items() if not isinstance(v, np.ndarray)}
+        row = {"tool": tool, "method": method, "step": h, **kept, "note": note}
+        rows.append(row)
+        if r is None:
+            print(f"| {tool} | {method} | {h} | - | - | - | - | {note} |", flush=True)
+        else:
+            print(f"| {tool} | {method} | {h} | {r['steps']} | {r['error_m']:.3e} | {r['bond_residual_J']:+.3e} | "
+                  f"{r['wall_time_s']:.3f} | {note} |", flush=True)
+
+    print(f"quarter-car {args.case}, {case.stop_time:g} s; error against the closed form")
+    print("| tool | method | H [s] | steps | error [m] | bond residual [J] | wall [s] | note |")
+    print("|---|---|---|---|---|---|---|---|")
+    for h in args.steps:
+        emit("libcosim", "fixed (Jacobi)", h, libcosim_run(case, h))
+        for algorithm in ("jacobi", "gauss-seidel"):
+            for correction in ("none", "energy"):
+                r = run_case(dataclasses.replace(case, step=h, algorithm=algorithm, correction=correction,
+                                                 step_control=None))
+                emit("cdpr-cosim", f"{algorithm}" + (" + energy correction" if correction == "energy" else ""), h,
+                     r, "" if r["status"] == "completed" else r["status"])
+    emit("libcosim", "ECCO", f"{args.steps[0]} (initial)", libcosim_run(case, args.steps[0], ecco),
+         f"tolerance {args.tolerance:g}")
+    control = case.step_control or {"method": "ecco", "tolerance": args.tolerance}
+    try:
+        r = run_case(dataclasses.replace(case, step=args.steps[0], step_control=control))
+        emit("cdpr-cosim", "ECCO (step_control)", f"{args.steps[0]} (initial)", r, json.dumps(control))
+    except UserError as exc:
+        emit("cdpr-cosim", "ECCO (step_control)", "-", None, str(exc))
+    if args.out:
+        args.out.write_text(json.dumps({"case": str(args.case), "rows": rows}, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
