@@ -9,7 +9,7 @@ The same two FMUs (``cdpr_quarter_chassis``, ``cdpr_quarter_wheel``, the case's 
 - libcosim's fixed-step algorithm (``CosimExecution.from_step_size``: Jacobi) at every step of ``--steps``;
 - libcosim's ECCO (``CosimAlgorithm.create_ecco_algorithm`` with ``EccoParams``: the initial step the first of
   ``--steps``, absolute and relative tolerance ``--tolerance``, the other parameters libcosimpy's defaults, the
-  step bounded to [1e-5, 0.05] s) with the bond declared by ``add_power_bond``;
+  step bounded to [1e-4, 0.05] s) with the bond declared by ``add_power_bond``;
 - our master: Jacobi and Gauss-Seidel, fixed step, without and with ``correction = "energy"``
   (:mod:`cdpr_cosim.analysis.quarter_car`), and ECCO with the case's ``step_control`` where the master has
   step control (else the row says so).
@@ -38,7 +38,9 @@ from cdpr_cosim.analysis.quarter_car import INSTANCES, QuarterCar, closed_form, 
 from cdpr_cosim.errors import UserError  # noqa: E402
 from cdpr_cosim.fmu.build import fmu_path  # noqa: E402
 
-OBSERVED = {"chassis": ("chassis_position", "bond_work"), "wheel": ("wheel_position", "bond_work")}
+#: observed (and so exposed for getting: ECCO reads the bond's inputs too, which a connection does not expose)
+OBSERVED = {"chassis": ("chassis_position", "bond_work", "suspension_force", "wheel_velocity"),
+            "wheel": ("wheel_position", "bond_work", "wheel_velocity", "suspension_force")}
 #: the bond: (force side, its force output, its velocity input), (velocity side, its velocity output, its force input)
 BOND = (("chassis", "suspension_force", "wheel_velocity"), ("wheel", "wheel_velocity", "suspension_force"))
 
@@ -73,7 +75,7 @@ def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dic
     if algorithm is not None:
         status = algorithm.add_power_bond(index[a], vr[a][fa], vr[a][wa], index[b], vr[b][vb], vr[b][gb])
         assert status == 0, "libcosim refused the power bond"
-    n_max = int(case.stop_time / 1e-5) + 10
+    n_max = int(case.stop_time / 1e-4) + 10  # the smallest step ECCO may take (main: min_step_size)
     observer = CosimObserver.create_time_series(buffer_size=n_max)
     ex.add_observer(observer)
     for inst, names in OBSERVED.items():
@@ -86,12 +88,12 @@ def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dic
     for inst, names in OBSERVED.items():
         for name in names:
             # libcosimpy trims at step numbers equal to 0: read step 0 and the rest apart (tests/test_importers.py)
-            _, _, first = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=0, sample_count=1)
-            _, steps, rest = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=1,
-                                                               sample_count=n_max)
+            _, steps0, first = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=0,
+                                                                 sample_count=2)
+            times, steps, rest = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=1,
+                                                                   sample_count=n_max)
+            assert list(steps0) == [0] and list(steps) == list(range(1, len(steps) + 1))
             series[f"{inst}.{name}"] = np.array(list(first) + list(rest))
-    _, _, times = observer.time_series_real_samples(index["chassis"], vr["chassis"]["chassis_position"],
-                                                    from_step=1, sample_count=n_max)
     t = np.array([0.0] + [x * 1e-9 if isinstance(x, int) else float(x) for x in times])
     exact = closed_form(t, p)
     error = max(np.abs(series["chassis.chassis_position"] - exact[:, 0]).max(),
@@ -108,7 +110,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     case = load_case(args.case)
-    ecco = {"abs_tolerance": args.tolerance, "rel_tolerance": args.tolerance, "min_step_size": 1e-5,
+    ecco = {"abs_tolerance": args.tolerance, "rel_tolerance": args.tolerance, "min_step_size": 1e-4,
             "max_step_size": 0.05}
     rows = []
 

@@ -1,7 +1,7 @@
 """The power bonds' energy correction on the robot as it is built: bond residual and error against a fine reference.
 
     PYTHONPATH=. python benchmarks/energy_correction.py [--scenario scenarios/winch_paper.toml ...]
-        [--steps 0.00025 0.0005 0.001] [--stop-time 4] [--reference-step 0.0001] [--out FILE.json]
+        [--steps 0.0002 0.0005 0.001] [--stop-time 4] [--reference-step 0.0001] [--out FILE.json]
 
 For each scenario: a reference run at ``--reference-step`` (Gauss-Seidel, no correction), then every step of
 ``--steps`` with Jacobi and Gauss-Seidel, each without and with ``[run] correction = "energy"``
@@ -74,7 +74,7 @@ def error_mm(r: dict, ref: dict, ratio: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", nargs="+", default=["scenarios/winch_paper.toml", "scenarios/winch_damped.toml"])
-    ap.add_argument("--steps", nargs="+", type=float, default=[0.00025, 0.0005, 0.001])
+    ap.add_argument("--steps", nargs="+", type=float, default=[0.0002, 0.0005, 0.001])
     ap.add_argument("--stop-time", type=float, default=4.0)
     ap.add_argument("--reference-step", type=float, default=1e-4)
     ap.add_argument("--out", type=Path)
@@ -88,6 +88,9 @@ def main() -> None:
         ref = run(path, args.reference_step, args.stop_time, "gauss-seidel", "none")
         for h in args.steps:
             ratio = int(round(h / args.reference_step))
+            if abs(ratio * args.reference_step - h) > 1e-9 * h:
+                raise SystemExit(f"--steps: {h:g} s is not a whole multiple of the reference step "
+                                 f"{args.reference_step:g} s")
             for algorithm in ("gauss-seidel", "jacobi"):
                 for correction in ("none", "energy"):
                     r = run(path, h, args.stop_time, algorithm, correction)
