@@ -11,12 +11,12 @@
  * with m chassis_mass, k suspension_stiffness, d suspension_damping, vw the wheel_velocity input held over the
  * communication step. Energy: d/dt (m v^2 / 2 + k (x - xw)^2 / 2) = -bond_work' - dissipated'.
  * Co-Simulation integrates with fixed-step RK4 (the five states together), never longer than integrator_step,
- * ending exactly at t + h.
+ * ending exactly at t + h (held_rk4.c, which also has the model_input_set: nothing to note).
  */
 #include <math.h>
-#include <string.h>
 
 #include "fmu_instance.h"
+#include "held_rk4.h"
 
 #define NX 5
 
@@ -38,26 +38,14 @@ static double force(const ChassisParams *p, double vw, const double s[NX]) {
 }
 
 /* ds = f(s) for s = [x, v, xw, bond_work, dissipated] under the held wheel velocity vw. */
-static void rate(const ChassisParams *p, double vw, const double s[NX], double ds[NX]) {
+static void rate(const void *params, double vw, const double *s, double *ds) {
+    const ChassisParams *p = params;
     double f = force(p, vw, s), dv = s[1] - vw;
     ds[0] = s[1];
     ds[1] = -f / p->m;
     ds[2] = vw;
     ds[3] = f * vw;
     ds[4] = p->d * dv * dv;
-}
-
-static void rk4_step(const ChassisParams *p, double vw, const double s[NX], double dt, double out[NX]) {
-    double k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
-    int k;
-    rate(p, vw, s, k1);
-    for (k = 0; k < NX; k++) y[k] = s[k] + 0.5 * dt * k1[k];
-    rate(p, vw, y, k2);
-    for (k = 0; k < NX; k++) y[k] = s[k] + 0.5 * dt * k2[k];
-    rate(p, vw, y, k3);
-    for (k = 0; k < NX; k++) y[k] = s[k] + dt * k3[k];
-    rate(p, vw, y, k4);
-    for (k = 0; k < NX; k++) out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
 }
 
 ModelStatus model_initialize(ModelInstance *inst) {
@@ -97,34 +85,8 @@ ModelStatus model_update(ModelInstance *inst) {
 }
 
 ModelStatus model_do_step(ModelInstance *inst, double h) {
-    double *v = inst->d.r;
     ChassisParams p;
-    double s[NX], next[NX], vw = v[VR_WHEEL_VELOCITY], dt;
-    long n, step;
-    int k;
-    n = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
-    if (n == 0) return MODEL_DISCARD;
-    dt = h / (double)n;
-    load_params(v, &p);
-    for (k = 0; k < NX; k++) s[k] = v[STATE_OF[k]];
-    for (step = 0; step < n; step++) {
-        rk4_step(&p, vw, s, dt, next);
-        for (k = 0; k < NX; k++) {
-            if (!isfinite(next[k])) {
-                fmu_log(inst, MODEL_DISCARD, "logStatusWarning", "fmi2DoStep: the step from t = %.17g gives a "
-                        "non-finite chassis state (wheel_velocity = %g m/s); the state is unchanged",
-                        inst->d.time, vw);
-                return MODEL_DISCARD;
-            }
-        }
-        memcpy(s, next, sizeof s);
-    }
-    for (k = 0; k < NX; k++) v[STATE_OF[k]] = s[k];
-    return MODEL_OK;
-}
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
+    load_params(inst->d.r, &p);
+    return held_rk4_step(inst, STATE_OF, NX, rate, &p, inst->d.r[VR_WHEEL_VELOCITY], h, VR_INTEGRATOR_STEP,
+                         "chassis");
 }

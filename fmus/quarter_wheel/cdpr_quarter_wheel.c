@@ -10,12 +10,12 @@
  * with m wheel_mass, k tire_stiffness, d tire_damping, F the suspension_force input held over the
  * communication step. Energy: d/dt (m v^2 / 2 + k x^2 / 2) = bond_work' - dissipated'.
  * Co-Simulation integrates with fixed-step RK4 (the four states together), never longer than integrator_step,
- * ending exactly at t + h.
+ * ending exactly at t + h (held_rk4.c, which also has the model_input_set: nothing to note).
  */
 #include <math.h>
-#include <string.h>
 
 #include "fmu_instance.h"
+#include "held_rk4.h"
 
 #define NX 4
 
@@ -32,24 +32,12 @@ static void load_params(const double *v, WheelParams *p) {
 }
 
 /* ds = f(s) for s = [x, v, bond_work, dissipated] under the held suspension force f. */
-static void rate(const WheelParams *p, double f, const double s[NX], double ds[NX]) {
+static void rate(const void *params, double f, const double *s, double *ds) {
+    const WheelParams *p = params;
     ds[0] = s[1];
     ds[1] = (f - p->k * s[0] - p->d * s[1]) / p->m;
     ds[2] = f * s[1];
     ds[3] = p->d * s[1] * s[1];
-}
-
-static void rk4_step(const WheelParams *p, double f, const double s[NX], double dt, double out[NX]) {
-    double k1[NX], k2[NX], k3[NX], k4[NX], y[NX];
-    int k;
-    rate(p, f, s, k1);
-    for (k = 0; k < NX; k++) y[k] = s[k] + 0.5 * dt * k1[k];
-    rate(p, f, y, k2);
-    for (k = 0; k < NX; k++) y[k] = s[k] + 0.5 * dt * k2[k];
-    rate(p, f, y, k3);
-    for (k = 0; k < NX; k++) y[k] = s[k] + dt * k3[k];
-    rate(p, f, y, k4);
-    for (k = 0; k < NX; k++) out[k] = s[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
 }
 
 ModelStatus model_initialize(ModelInstance *inst) {
@@ -81,34 +69,8 @@ ModelStatus model_update(ModelInstance *inst) {
 }
 
 ModelStatus model_do_step(ModelInstance *inst, double h) {
-    double *v = inst->d.r;
     WheelParams p;
-    double s[NX], next[NX], f = v[VR_SUSPENSION_FORCE], dt;
-    long n, step;
-    int k;
-    n = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
-    if (n == 0) return MODEL_DISCARD;
-    dt = h / (double)n;
-    load_params(v, &p);
-    for (k = 0; k < NX; k++) s[k] = v[STATE_OF[k]];
-    for (step = 0; step < n; step++) {
-        rk4_step(&p, f, s, dt, next);
-        for (k = 0; k < NX; k++) {
-            if (!isfinite(next[k])) {
-                fmu_log(inst, MODEL_DISCARD, "logStatusWarning", "fmi2DoStep: the step from t = %.17g gives a "
-                        "non-finite wheel state (suspension_force = %g N); the state is unchanged",
-                        inst->d.time, f);
-                return MODEL_DISCARD;
-            }
-        }
-        memcpy(s, next, sizeof s);
-    }
-    for (k = 0; k < NX; k++) v[STATE_OF[k]] = s[k];
-    return MODEL_OK;
-}
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
+    load_params(inst->d.r, &p);
+    return held_rk4_step(inst, STATE_OF, NX, rate, &p, inst->d.r[VR_SUSPENSION_FORCE], h, VR_INTEGRATOR_STEP,
+                         "wheel");
 }
