@@ -223,7 +223,7 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
 
 def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,
                record_every: int, on_discard: str, real_time_factor: float | None, engine: str,
-               n_bonds: int, states: bool) -> None:
+               n_bonds: int, states: bool, correction: str = "none") -> None:
     """Refuse (StepControlError, one line naming the key) what adaptive steps are not combined with (module
     docstring); ``n_bonds``: the audited power bonds (ecco needs one); ``states``: can every component's state
     be saved and restored whole (error needs it; not a Model Exchange component, whose integrator lives in the
@@ -237,6 +237,7 @@ def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events
         (record_every != 1, "run.record_every", "record_every > 1 (every accepted step is recorded)"),
         (on_discard != "stop", "run.on_discard", "on_discard = \"retry\""),
         (real_time_factor is not None, "run.real_time_factor", "real-time pacing"),
+        (correction != "none", "run.correction", "the energy correction (it corrects over a fixed step)"),
         (engine == "native", "run.engine", "the native engine (the adaptive loop runs in Python): use "
                                            "--engine python"),
     ]

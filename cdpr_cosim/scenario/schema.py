@@ -54,6 +54,8 @@ class Scenario:
     real_time_factor: float | None = None
     #: an adaptive exchange step (``[run] step_control``, cdpr_cosim.cosim.step_control.StepControl); None: fixed
     step_control: StepControl | None = None
+    #: the power bonds' energy correction: "none" or "energy" (cosim.correction)
+    correction: str = "none"
     #: the SSP package that is the system (``[system] ssp``, absolute), None: the project's robot
     system_ssp: Path | None = None
     tilt_max_deg: float | None = None
