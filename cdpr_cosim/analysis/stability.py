@@ -103,10 +103,24 @@ def stability_main(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     along = getattr(args, "along_path", False) or getattr(args, "delay_margin", False)
-    if sc.robot is not None and sc.robot.elastic or sc.instances:
+    winch = sc.robot is not None and sc.robot.elastic
+    if winch:
+        if along:
+            raise UserError(f"{args.scenario}: --along-path / --delay-margin use the exact linearization of the rigid "
+                            "loop; the winch loop (elastic cables, winches, drives) is identified at one point")
+        from cdpr_cosim.analysis.winch_loop import check_supported
+
+        try:
+            check_supported(sc, args.method if args.method is not None else "identify", args.experiment)
+        except exact.StabilityError as exc:
+            raise UserError(f"{args.scenario}: {exc}") from None
+        args.method = "identify"
+    elif sc.instances:
         raise UserError(f"{args.scenario}: stability linearizes the paper's loop of a rigid plant, trajectory and "
-                        "controller; this scenario has further instances (elastic cables with winches and drives, "
-                        "or [[instance]] entries): the drive loop's own analysis is cdpr_cosim.model.drive")
+                        "controller; this scenario has further instances ([[instance]] entries), which it does not "
+                        "model")
+    if args.method is None:
+        args.method = "exact"
     unmodelled = unmodelled_coupling(sc)
     if unmodelled:
         raise UserError(f"{args.scenario}: stability linearizes the single-rate loop with held inputs; this "
@@ -138,6 +152,11 @@ def stability_main(args: argparse.Namespace) -> int:
             for alg in algorithms:
                 if args.method == "exact":
                     entry = exact.analyze(sc, step, alg, at, design_step=design_step).to_dict()
+                elif winch:
+                    from cdpr_cosim.analysis import winch_loop
+
+                    entry = winch_loop.analyze(sc, step, alg, at).to_dict()
+                    entry.update(algorithm=alg, at="hold" if at is None else at)
                 else:
                     entry = identify.analyze(sc, step, alg, at, experiment=args.experiment).to_dict()
                     entry.update(algorithm=alg, at="hold" if at is None else at)
@@ -146,10 +165,18 @@ def stability_main(args: argparse.Namespace) -> int:
         raise UserError(f"{args.scenario}: {exc}") from None
     out = Path(args.out) if args.out else Path("results") / f"stability_{sc.name}"
     method = args.method if args.method == "exact" else f"identify ({args.experiment} experiment)"
+    extra = {}
+    if winch:
+        from cdpr_cosim.analysis.winch_loop import cable_modes
+
+        modes = cable_modes(sc, exact.hold_reference(sc) if at is None else exact.operating_point(
+            sc, steps[0], algorithms[0], at)[0].pos)
+        extra["cable_modes"] = modes.to_dict()
+        method += ", the winch loop: impulses into winch<i>.tension"
     path = _write_json(out / "stability.json", {"scenario": sc.name, "source": str(sc.source), "method": args.method,
                                                 **({"experiment": args.experiment} if args.method == "identify"
                                                    else {}),
-                                                "at": "hold" if at is None else at, "results": results})
+                                                "at": "hold" if at is None else at, "results": results, **extra})
     where = "the hold point" if at is None else f"t = {at:g} s"
     if sc.law == "sway-damping" and sc.design == "sampled":
         method += (f", sampled design for {design_step * 1e3:g} ms" if design_step is not None else
@@ -161,8 +188,22 @@ def stability_main(args: argparse.Namespace) -> int:
         err_text = f"{err:.1e}" if err is not None else "-"
         print(f"{r['step'] * 1e3:>10.6g} {r['algorithm']:>13} {r['spectral_radius']:>17.10f} "
               f"{r['growth_per_second']:>10.6g} {err_text:>9}  {_dominant(r['modes'])}")
+    if winch:
+        _print_cable_modes(extra["cable_modes"])
     print(f"results in {path}")
     return 0
+
+
+def _print_cable_modes(m: dict) -> None:
+    """The winch loop's cable modes (:func:`cdpr_cosim.analysis.winch_loop.cable_modes`) as lines."""
+    ms = ", ".join(f"{1e3 * v:.3g}" for v in m["one_cable_boundary_s"]["gauss-seidel"])
+    mj = ", ".join(f"{1e3 * v:.3g}" for v in m["one_cable_boundary_s"]["jacobi"])
+    print(f"platform on its cables (drums locked): modes {', '.join(f'{f:.3g}' for f in m['platform_modes_hz'])} Hz; "
+          f"first axial cable mode {m['first_axial_mode_hz']:.4g} Hz")
+    print(f"each drum on its cable (platform held): {', '.join(f'{f:.4g}' for f in m['drum_mode_hz'])} Hz "
+          f"(EA / l0 = {', '.join(f'{k:.3g}' for k in m['stiffness_EA_over_l0_N_per_m'])} N/m)")
+    print(f"one cable's exchange map (cdpr_cosim.model.drive.coupled_loop, chord held): first unstable step "
+          f"{ms} ms (Gauss-Seidel), {mj} ms (Jacobi)")
 
 
 def _along_path_main(args: argparse.Namespace, sc: Any, steps: list[float], algorithms: list[str]) -> int:
@@ -296,8 +337,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--at", default="hold", metavar="hold|TIME",
                    help="linearize at the hold point at the end of the path (default) or at the fixed point near "
                    "the loop's state at TIME [s]")
-    s.add_argument("--method", choices=["exact", "identify"], default="exact",
-                   help="exact: Jacobian of the exchange-step map; identify: ERA on impulse responses")
+    s.add_argument("--method", choices=["exact", "identify"], default=None,
+                   help="exact: Jacobian of the exchange-step map (default); identify: ERA on impulse responses "
+                   "(the only method, and the default, for a winch loop: elastic cables, winches, drives)")
     s.add_argument("--experiment", choices=list(EXPERIMENTS), default="master",
                    help="with --method identify: impulses into the connections of the scenario's FMUs run by the "
                    "co-simulation master (default), or into the NumPy reference loop")
