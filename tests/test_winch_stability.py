@@ -132,3 +132,17 @@ def test_the_cli_writes_the_winch_loops_stability(tmp_path: Path, capsys: pytest
     L, _ = elastic.cable_length_rates(geom, eq.pose, np.zeros(6))
     l0 = elastic.equilibrium_rest_lengths(np.asarray(sc.robot.drivetrain.stiffness), L, eq.tensions)
     assert data["cable_modes"]["rest_lengths_m"] == pytest.approx(l0.tolist(), rel=1e-12)  # the start pose
+
+
+@pytest.mark.slow
+def test_the_identified_boundary_at_the_start_is_where_the_fmus_leave_their_rest(damped) -> None:
+    """Jacobi at the start pose: the identified boundary (bisection to 2 %) against the FMUs' own runs from the
+    fixed point without impulse (2 s): 10 % below it they rest (drift < 1e-9), 10 % above they leave (> 1e-4)."""
+    from cdpr_cosim.analysis.experiment import master_experiment
+
+    lo, hi = winch_loop.largest_stable_step(damped, "jacobi", 0.0, lo=5e-4, hi=2e-3, rel_tol=2e-2)
+    for step, leaves in ((0.9 * lo, False), (1.1 * hi, True)):
+        emap, fp = operating_point(damped, step, "jacobi", 0.0)
+        y = master_experiment(damped, step, "jacobi", emap.pos, fp.z, 2.0)(winch_loop.winch_channels(damped)[0], 0.0)
+        dev = float(np.abs(y - y[0]).max())
+        assert (dev > 1e-4) if leaves else (dev < 1e-9), (step, dev)

@@ -35,7 +35,7 @@ from cdpr_cosim.analysis.identify import Identification
 from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["CableModes", "analyze", "boundary_step", "cable_modes", "check_supported", "drive_and_winch",
-           "envelope_radius", "is_winch_system", "winch_channels"]
+           "envelope_radius", "is_winch_system", "largest_stable_step", "winch_channels"]
 
 #: the fixed point's drift (max |output(t_k) - output(t_0)|, m and rad) above which a stable loop's
 #: identification is not trusted: the FMUs do not rest at the fixed point
@@ -132,6 +132,31 @@ def envelope_radius(responses: np.ndarray) -> float:
     env = np.maximum.accumulate(Y[k], axis=0).reshape(k.size, -1)
     rates = [math.exp(np.polyfit(k, np.log(col), 1)[0]) for col in env.T if col[0] > 0.0]
     return float(np.median(rates)) if rates else math.nan
+
+
+def largest_stable_step(sc: Scenario, algorithm: str, at: float | None = None, lo: float = 2.5e-4,
+                        hi: float | None = None, rel_tol: float = 1e-2, limit: float = 0.05) -> tuple[float, float]:
+    """(largest stable, smallest unstable) exchange step [s] of the winch loop (:func:`analyze`'s spectral
+    radius <= 1 or not) at the hold point (``at`` None) or time ``at`` [s]: from ``lo`` doubling (or the
+    bracket [lo, hi] given), then geometric bisection until their ratio is within 1 + ``rel_tol``. Assumes
+    one transition. StabilityError when ``lo`` is already unstable or no step up to ``limit`` is."""
+    def stable(h: float) -> bool:
+        return analyze(sc, h, algorithm, at).spectral_radius <= 1.0
+
+    if not stable(lo):
+        raise StabilityError(f"{algorithm}: the winch loop is already unstable at {lo:g} s")
+    if hi is None:
+        hi = 2.0 * lo
+        while stable(hi):
+            if hi > limit:
+                raise StabilityError(f"{algorithm}: the winch loop is stable at every step up to {limit:g} s")
+            lo, hi = hi, 2.0 * hi
+    elif stable(hi):
+        raise StabilityError(f"{algorithm}: the winch loop is stable at {hi:g} s (the bracket's top)")
+    while hi / lo > 1.0 + rel_tol:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo, hi
 
 
 @dataclass
