@@ -34,6 +34,7 @@ def main() -> None:
     ap.add_argument("--algorithm", action="append", choices=["gauss-seidel", "jacobi"])
     ap.add_argument("--ea", type=float, nargs="+", help="every cable's EA [N] (default the robot file's)")
     ap.add_argument("--rel-tol", type=float, default=1e-2)
+    ap.add_argument("--lo", type=float, default=2.5e-4, help="the bisection's first step [s], doubled until unstable")
     args = ap.parse_args()
     base = load_scenario(args.scenario)
     at = None if args.at == "hold" else float(args.at)
@@ -51,7 +52,7 @@ def main() -> None:
         m = cable_modes(sc, sc.start if at == 0.0 else hold_reference(sc))
         i = int(np.argmax(m.stiffness))
         for alg in args.algorithm or ["gauss-seidel", "jacobi"]:
-            lo, hi = largest_stable_step(sc, alg, at, rel_tol=args.rel_tol)
+            lo, hi = largest_stable_step(sc, alg, at, lo=args.lo, rel_tol=args.rel_tol)
             one = (m.boundary_gs if alg == "gauss-seidel" else m.boundary_jacobi)[i]
             print(f"| {sc.robot.drivetrain.stiffness[0]:.3g} | {alg} | {lo * 1e3:.4g} | {hi * 1e3:.4g} | "
                   f"{m.stiffness[i]:.3g} | {m.first_axial_hz:.3g} | {m.platform_hz[-1]:.3g} | {m.drum_hz[i]:.3g} | "
