@@ -62,15 +62,17 @@ def test_the_cable_modes_are_the_plants_own_free_vibration(damped) -> None:
 
 
 def test_the_one_cable_boundary_is_the_first_unstable_step_of_a_scan(damped) -> None:
-    """boundary_step's bisection against a dense scan (20 us) of coupled_loop for cable 1 at the start."""
+    """boundary_step's bisection against a dense scan (200 steps below it) of coupled_loop for cable 1 at the
+    start: stable everywhere below, unstable at it."""
     m = winch_loop.cable_modes(damped, damped.start)
     dp, wp = winch_loop.drive_and_winch(damped, 0)
     k, c = float(m.stiffness[0]), float(damped.robot.drivetrain.damping[0] / m.rest_lengths[0])
     for b, delayed in ((m.boundary_gs[0], False), (m.boundary_jacobi[0], True)):
-        grid = np.arange(2e-5, 6e-3, 2e-5)
-        rho = np.array([np.abs(drive_model.coupled_loop(dp, wp, k, h, c, delayed=delayed)).max() for h in grid])
-        first = grid[np.argmax(rho > 1.0)]
-        assert first - 2e-5 <= b <= first * (1 + 1e-4)
+        def rho(h: float, delayed: bool = delayed) -> float:
+            return float(np.abs(drive_model.coupled_loop(dp, wp, k, h, c, delayed=delayed)).max())
+
+        assert rho(b) > 1.0 >= rho(b / (1 + 1e-4))
+        assert all(rho(h) <= 1.0 for h in np.linspace(2e-5, b / (1 + 1e-4), 200))  # nothing unstable below
     assert m.boundary_jacobi[0] < m.boundary_gs[0]  # the late torque costs step
 
 

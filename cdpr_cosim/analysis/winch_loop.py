@@ -25,13 +25,15 @@ with weight) and the controller's model does not know it. There is no exact line
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from cdpr_cosim.analysis.exact import StabilityError
 from cdpr_cosim.analysis.identify import Identification
+from cdpr_cosim.model.drive import DriveParams
+from cdpr_cosim.model.winch import WinchParams
 from cdpr_cosim.scenario.schema import Scenario
 
 __all__ = ["CableModes", "analyze", "boundary_step", "cable_modes", "check_supported", "drive_and_winch",
@@ -199,16 +201,14 @@ class CableModes:
                                          "jacobi": self.boundary_jacobi.tolist()}}
 
 
-def _params(cls: type, values: dict) -> object:
+def _params(cls: type, values: dict[str, float]) -> DriveParams | WinchParams:
     names = {f.name for f in fields(cls)}
     return cls(**{k: float(v) for k, v in values.items() if k in names})
 
 
-def drive_and_winch(sc: Scenario, cable: int) -> tuple[object, object]:
+def drive_and_winch(sc: Scenario, cable: int) -> tuple[DriveParams, WinchParams]:
     """The :class:`~cdpr_cosim.model.drive.DriveParams` and :class:`~cdpr_cosim.model.winch.WinchParams` of
     cable ``cable`` (0-based), as the scenario's instances get them."""
-    from cdpr_cosim.model.drive import DriveParams
-    from cdpr_cosim.model.winch import WinchParams
     from cdpr_cosim.system.drivetrain import DRIVE_COPIES, fmu_defaults, winch_inertia, winch_parameters
 
     dt = sc.robot.drivetrain
@@ -218,7 +218,7 @@ def drive_and_winch(sc: Scenario, cable: int) -> tuple[object, object]:
     return _params(DriveParams, drive), _params(WinchParams, winch)
 
 
-def boundary_step(matrix_eigs: object, lo: float = 2e-5, hi: float = 0.05, points: int = 400,
+def boundary_step(matrix_eigs: Callable[[float], np.ndarray], lo: float = 2e-5, hi: float = 0.05, points: int = 120,
                   rel_tol: float = 1e-4) -> float:
     """The first step [s] at which ``matrix_eigs(H)`` (eigenvalues per step) has a modulus above 1: a
     geometric scan of ``points`` steps over [lo, hi], then bisection to ``rel_tol``; NaN when none is."""
@@ -240,7 +240,7 @@ def boundary_step(matrix_eigs: object, lo: float = 2e-5, hi: float = 0.05, point
     return math.nan
 
 
-def _rate_jacobian(f: object, x: np.ndarray) -> np.ndarray:
+def _rate_jacobian(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
     """Central-difference Jacobian of f at x (steps scaled to x)."""
     cols = []
     for j in range(x.size):
