@@ -121,13 +121,18 @@ def test_what_cannot_be_analysed_is_refused_in_one_line(scenario: str, args: lis
 
 @pytest.mark.slow
 def test_the_cli_writes_the_winch_loops_stability(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """One step, both couplings, at the start: stability.json has both results and the cable modes."""
+    """One step, both couplings, at the start: stability.json has both results (Gauss-Seidel stable, Jacobi
+    not, as the sweep measured at 1 ms) and the cable modes at the start pose."""
     rc = main(["stability", str(DAMPED), "--step", "0.001", "--at", "0", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "first axial cable mode" in out
     data = json.loads((tmp_path / "stability.json").read_text())
     assert [r["algorithm"] for r in data["results"]] == ["gauss-seidel", "jacobi"]
-    assert all(r["spectral_radius"] < 1.0 for r in data["results"])
+    # 1 ms lies between the sweep's measured boundaries (Jacobi 0.979 ms, Gauss-Seidel 2.237 ms): at the start the
+    # Gauss-Seidel loop is stable there and the Jacobi loop is not
+    gs, jac = data["results"]
+    assert gs["spectral_radius"] < 1.0 < jac["spectral_radius"]
+    assert jac["identification"]["experiment"]["radius_from"] in ("ERA", "response envelope")
     sc = load_scenario(DAMPED)
     geom = plant_geometry(sc)
     eq = require_equilibrium(geom, *sc.start)

@@ -11,6 +11,8 @@ and coupling order (both orders unless --algorithm is given; the scenario's step
 :mod:`cdpr_cosim.analysis.identify` on impulse responses of the scenario's FMUs run by the master, by default,
 or of the NumPy reference loop with ``--experiment reference``), and prints a table; with ``--along-path``
 and/or ``--delay-margin`` ``DIR/stability_along_path.json`` and ``.png`` (:mod:`cdpr_cosim.analysis.along_path`).
+For a robot with elastic cables, winches and drives the whole loop of its FMUs is identified
+(:mod:`cdpr_cosim.analysis.winch_loop`, ``--method identify`` only) and stability.json gains ``cable_modes``.
 ``equilibria`` prints every static equilibrium at the set point (:mod:`cdpr_cosim.analysis.equilibria`) and, with --out,
 writes ``DIR/equilibria.json``. Bad input (a non-positive step, a time outside the run, no fixed point
 there, a non-finite set point) raises :class:`cdpr_cosim.errors.UserError`: one line, exit status 2.
@@ -169,8 +171,11 @@ def stability_main(args: argparse.Namespace) -> int:
     if winch:
         from cdpr_cosim.analysis.winch_loop import cable_modes
 
-        modes = cable_modes(sc, exact.hold_reference(sc) if at is None else exact.operating_point(
-            sc, steps[0], algorithms[0], at)[0].pos)
+        try:
+            modes = cable_modes(sc, exact.hold_reference(sc) if at is None else exact.operating_point(
+                sc, steps[0], algorithms[0], at)[0].pos)
+        except ValueError as exc:  # StabilityError, EquilibriumError
+            raise UserError(f"{args.scenario}: the cable modes: {exc}") from None
         extra["cable_modes"] = modes.to_dict()
         method += ", the winch loop: impulses into winch<i>.tension"
     path = _write_json(out / "stability.json", {"scenario": sc.name, "source": str(sc.source), "method": args.method,
@@ -199,7 +204,8 @@ def _print_cable_modes(m: dict) -> None:
     ms = ", ".join(f"{1e3 * v:.3g}" for v in m["one_cable_boundary_s"]["gauss-seidel"])
     mj = ", ".join(f"{1e3 * v:.3g}" for v in m["one_cable_boundary_s"]["jacobi"])
     print(f"platform on its cables (drums locked): modes {', '.join(f'{f:.3g}' for f in m['platform_modes_hz'])} Hz; "
-          f"first axial cable mode {m['first_axial_mode_hz']:.4g} Hz")
+          f"the axial (stiffness) modes from {m['first_axial_mode_hz']:.4g} Hz (the first axial cable mode) to "
+          f"{m['platform_modes_hz'][-1]:.4g} Hz (the stiffest cable's)")
     print(f"each drum on its cable (platform held): {', '.join(f'{f:.4g}' for f in m['drum_mode_hz'])} Hz "
           f"(EA / l0 = {', '.join(f'{k:.3g}' for k in m['stiffness_EA_over_l0_N_per_m'])} N/m)")
     print(f"one cable's exchange map (cdpr_cosim.model.drive.coupled_loop, chord held): first unstable step "
