@@ -2,7 +2,7 @@
 controller and the trajectory, as the master couples them (``cdpr-cosim stability`` on a scenario whose robot
 file has ``[cables] model = "elastic"``).
 
-Two views, checked against each other in README ("How stable is the winch system at step H?"):
+Two views, compared in README ("The robot as it is built", "The whole loop's stability"):
 
 * :func:`analyze` - the whole loop, identified: impulses into every winch's tension input (the tension as the
   winch receives it, held over an exchange step) of the scenario's own FMUs run by the master at a fixed point
