@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import subprocess
@@ -53,26 +54,77 @@ def worker_hwm(_: object) -> tuple[int, int, float]:
     return os.getpid(), _hwm_kb(), ru.ru_utime + ru.ru_stime
 
 
+def _forkserver_pid() -> int | None:
+    """The pid of this process's multiprocessing forkserver (a child whose command line runs forkserver.main)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rpartition(")")[2].split()[1])
+            cmdline = (entry / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"forkserver" in cmdline:
+            return int(entry.name)
+    return None
+
+
+def _cpu_ticks(pid: int) -> tuple[float, float]:
+    """(own CPU, reaped children's CPU) [s] of process ``pid`` (utime + stime, cutime + cstime)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    tick = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / tick, (int(fields[13]) + int(fields[14])) / tick
+
+
 def child(scenario: str, seeds: int, workers: int) -> dict:
-    """One census in this (fresh) process: wall time, and the peak RSS of this process and of each worker."""
+    """One census in this (fresh) process: wall time, the peak RSS of this process and of each worker, the CPU
+    of every process of the census, and the stepping time of its runs (as the runs measured it).
+
+    The workers' CPU is counted twice over: each worker's own CPU when the census ends (``getrusage`` in the
+    worker: start-up included, from its fork on), and, after the pool is shut down, what the forkserver reaped
+    (their whole lives, exit included) plus the forkserver's own CPU (the imports it preloads for them once)."""
     from cdpr_cosim.studies.census import run_census
     from cdpr_cosim.studies.executors import LocalExecutor
 
-    executor = LocalExecutor(workers)
+    class Counting(LocalExecutor):
+        """A local executor that adds up the stepping time of the rows coming back."""
+
+        stepping_s = stepping_cpu_s = 0.0
+        runs = 0
+
+        def next_done(self):  # noqa: ANN202
+            ticket, value, error = super().next_done()
+            for row in value if isinstance(value, list) else ():
+                self.stepping_s += row["stepping_s"] or 0.0
+                self.stepping_cpu_s += row["stepping_cpu_s"] or 0.0
+                self.runs += 1
+            return ticket, value, error
+
+    executor = Counting(workers)
+    t_cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         result = run_census([load_scenario(scenario)], seeds, Path(tmp), executor=executor, plots=False)
         wall = time.perf_counter() - t0
+        parent_cpu = time.process_time() - t_cpu
         for _ in range(workers):
             executor.submit(worker_hwm, None)
         peaks, cpu = {}, {}
         while executor.pending:
             _, (pid, kb, seconds), error = executor.next_done()
             peaks[pid], cpu[pid] = kb, seconds
+        server = _forkserver_pid()
         executor.close()
+    fs_own = fs_children = math.nan
+    if server is not None:
+        time.sleep(0.5)  # the forkserver reaps its workers on SIGCHLD
+        fs_own, fs_children = _cpu_ticks(server)
     counts = {o: c["count"] for o, c in next(iter(result.summaries.values()))["classes"].items()}
     return {"seeds": seeds, "wall_s": wall, "census_wall_s": result.wall_time_s, "outcomes": counts,
-            "workers_cpu_s": sum(cpu.values()), "parent_peak_rss_mb": _hwm_kb() / 1024,
+            "workers_cpu_s": sum(cpu.values()), "parent_cpu_s": parent_cpu, "forkserver_cpu_s": fs_own,
+            "workers_lifetime_cpu_s": fs_children, "stepping_s": executor.stepping_s,
+            "stepping_cpu_s": executor.stepping_cpu_s, "runs_counted": executor.runs,
+            "parent_peak_rss_mb": _hwm_kb() / 1024,
             "worker_peak_rss_mb": sorted(v / 1024 for v in peaks.values())}
 
 
@@ -83,7 +135,7 @@ def per_run(scenario: str, seeds: int = 50) -> dict:
     sc = load_scenario(scenario)
     session = CensusSession(sc)
     session.run(0)  # warm-up: the native executor loaded
-    run_s = step_s = metrics_s = 0.0
+    run_s = step_s = step_cpu_s = metrics_s = 0.0
     with Measure() as m:
         for seed in range(seeds):
             t0 = time.perf_counter()
@@ -93,8 +145,10 @@ def per_run(scenario: str, seeds: int = 50) -> dict:
             metrics_s += time.perf_counter() - t1
             run_s += t1 - t0
             step_s += res.info.wall_time or 0.0
+            step_cpu_s += res.info.cpu_time or 0.0
     session.close()
     return {"runs": seeds, "run_ms": 1e3 * run_s / seeds, "stepping_ms": 1e3 * step_s / seeds,
+            "stepping_cpu_ms": 1e3 * step_cpu_s / seeds,
             "metrics_ms": 1e3 * metrics_s / seeds, "wall_ms": 1e3 * m.wall / seeds, "cpu_ms": 1e3 * m.cpu / seeds}
 
 
@@ -160,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     load_before = os.getloadavg()
     single = per_run(args.scenario)
     print(f"per run in one process ({single['runs']} seeds of {Path(args.scenario).name}): {single['run_ms']:.1f} ms "
-          f"(stepping {single['stepping_ms']:.1f} ms), metrics {single['metrics_ms']:.1f} ms; CPU "
-          f"{single['cpu_ms']:.1f} ms per run")
+          f"(stepping {single['stepping_ms']:.1f} ms, CPU {single['stepping_cpu_ms']:.1f} ms), metrics "
+          f"{single['metrics_ms']:.1f} ms; CPU {single['cpu_ms']:.1f} ms per run")
     censuses = []
     for n in (args.small, args.seeds):
         out = subprocess.run([sys.executable, __file__, "--child", str(n), "--workers", str(args.workers),
@@ -175,6 +229,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{record['workers_cpu_s']:.1f} s ({1e3 * record['workers_cpu_s'] / n:.1f} ms per run, start-up "
               f"included: {record['workers_cpu_s'] / args.workers:.1f} s on {args.workers} idle cores); "
               f"{record['outcomes']}")
+        total = record["workers_lifetime_cpu_s"] + record["forkserver_cpu_s"]
+        print(f"  the runs' own stepping: {1e3 * record['stepping_cpu_s'] / n:.1f} ms CPU per run "
+              f"({1e3 * record['stepping_s'] / n:.1f} ms wall); the workers' whole lives (fork to exit, as the "
+              f"forkserver reaped them) {record['workers_lifetime_cpu_s']:.2f} s + the forkserver's preload "
+              f"{record['forkserver_cpu_s']:.2f} s = {1e3 * total / n:.1f} ms per run: "
+              f"{total / record['stepping_cpu_s']:.3f}x the stepping CPU "
+              f"({record['workers_cpu_s'] / record['stepping_cpu_s']:.3f}x counting the workers' "
+              f"own CPU at the end only; {total / record['stepping_s']:.3f}x the stepping wall); parent "
+              f"{record['parent_cpu_s']:.1f} s CPU")
     old = old_path(args.scenario, args.old_runs, args.workers)
     big = censuses[-1]
     ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])

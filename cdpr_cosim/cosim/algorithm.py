@@ -214,7 +214,7 @@ class CoSimulation:
         pacer = None
         if self.real_time_factor is not None:
             progress_every = max(1, min(progress_every, chunk_steps(self.step, self.real_time_factor)))
-        wall = _time.perf_counter()
+        wall, cpu = _time.perf_counter(), _time.thread_time()
         if self.real_time_factor is not None:
             pacer = Pacer(self.real_time_factor, self.step, wall, progress_every, should_stop)
         k = 0 if start is None else start.k
@@ -279,7 +279,8 @@ class CoSimulation:
             # no extra row (the state may be mid-step): the failure time is that of the last recorded row
             failure_time = self.start_time + max(rec.rows - 1, 0) * rec.every * self.step
         wall_time = _time.perf_counter() - wall
-        info = RunInfo(engine=engine.name, wall_time=wall_time, steps_done=k, stopped_by=stopped_by,
+        info = RunInfo(engine=engine.name, wall_time=wall_time, cpu_time=_time.thread_time() - cpu, steps_done=k,
+                       stopped_by=stopped_by,
                        retries=list(getattr(engine, "retries", [])),
                        real_time=None if pacer is None else pacer.record(k, wall_time),
                        sources={f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections},

@@ -50,17 +50,22 @@ def samples_per_hold(sample_time: float, step: float, where: str = "noise") -> i
 
 
 def generate(spec: NoiseSpec, step: float, n_steps: int, stream: int) -> np.ndarray:
-    """The noise applied over each exchange step, shape (n_steps, len(spec.targets)).
+    """The noise applied over each exchange step, shape (n_steps, len(spec.targets)) (a transposed view: each
+    channel's values are contiguous).
 
     ``stream`` distinguishes several noise specs of one run; channel ``j`` draws from its own generator
-    spawned from ``SeedSequence([seed, stream])``.
+    spawned from ``SeedSequence([seed, stream])``: its samples are ``Generator.normal(0.0, sigma, n_samples)``
+    of that generator, bit for bit, drawn as standard normals straight into the output (NumPy's ``normal`` is
+    ``loc + scale * z`` of the same draws ``z``) and scaled in place, without a temporary per channel.
     """
     m = samples_per_hold(spec.sample_time, step)
     n_samples = -(-n_steps // m)
     children = np.random.SeedSequence([spec.seed, stream]).spawn(len(spec.targets))
-    out = np.empty((n_steps, len(spec.targets)))
-    sample_of_step = np.arange(n_steps) // m  # memory follows the run, not the sample time
+    held = np.empty((len(spec.targets), n_samples))
     for j, child in enumerate(children):
-        held = np.random.default_rng(child).normal(0.0, spec.sigma, n_samples)
-        out[:, j] = held[sample_of_step]
-    return out
+        np.random.default_rng(child).standard_normal(out=held[j])
+    held *= spec.sigma
+    held += 0.0  # normal()'s loc: turns a -0.0 into +0.0 as loc + scale * z does
+    if m == 1:
+        return held.T
+    return np.repeat(held, m, axis=1)[:, :n_steps].T  # memory follows the run, not the sample time

@@ -50,6 +50,31 @@ class _Parts:
             return source + self.noise[:, j] if self.noise is not None else source.copy()
         return self.extra[j - self.n_in]
 
+    def take(self, js: list[int]) -> np.ndarray:
+        """Columns ``js`` as rows of one (len(js), n) C-contiguous array, row i bit for bit :meth:`column`
+        ``(js[i])``: the real sources and the noise read in one pass over the recorded rows each (a column of a
+        wide row-major table is one cache line per row), not one pass per column."""
+        inputs = {j: j - self.n_real - self.n_bool for j in js if 0 <= j - self.n_real - self.n_bool < self.n_in
+                  and j - self.n_real - self.n_bool not in self.holds}
+        sources = sorted({j for j in js if j < self.n_real} | {int(self.gather[i]) for i in inputs.values()})
+        where = {j: k for k, j in enumerate(sources)}
+        real = np.ascontiguousarray(self.real[:, sources].T)
+        noised = sorted(set(inputs.values())) if self.noise is not None else []
+        noise = np.ascontiguousarray(self.noise[:, noised].T) if noised else None
+        out = np.empty((len(js), len(self.real)))
+        for i, j in enumerate(js):
+            if j in where:
+                out[i] = real[where[j]]
+            elif j in inputs:
+                source = real[where[int(self.gather[inputs[j]])]]
+                if noise is None:
+                    out[i] = source
+                else:
+                    np.add(source, noise[noised.index(inputs[j])], out=out[i])
+            else:
+                out[i] = self.column(j)
+        return out
+
     def table(self) -> np.ndarray:
         n_columns = self.n_real + self.n_bool + self.n_in + len(self.extra)
         return np.column_stack([self.column(j) for j in range(n_columns)]) if n_columns else \
@@ -83,6 +108,8 @@ class RunInfo:
     engine: str = ""
     #: wall-clock time of the stepping loop [s]
     wall_time: float | None = None
+    #: CPU time of the stepping loop in the thread that ran it [s] (what it cost, whatever else the machine ran)
+    cpu_time: float | None = None
     #: exchange steps done
     steps_done: int | None = None
     #: what ended a failed run: "component" (an FMU call or a non-finite output) or "monitor" ([limits])
@@ -156,6 +183,18 @@ class Results:
     def stack(self, columns: list[str]) -> np.ndarray:
         """Several columns as an (n, len(columns)) array."""
         return np.column_stack([self[c] for c in columns])
+
+    def gather(self, columns: list[str]) -> np.ndarray:
+        """Several columns as the rows of one (len(columns), n) C-contiguous array (row i bit for bit
+        ``self[columns[i]]``), read in one pass over the recorded rows rather than one per column."""
+        js = []
+        for column in columns:
+            if column not in self._index:
+                raise KeyError(f"no recorded column '{column}'")
+            js.append(self._index[column])
+        if self._data is not None:
+            return np.ascontiguousarray(self._data[:, js].T)
+        return self._parts.take(js)
 
     def all_finite(self) -> bool:
         """Is every recorded value finite?"""

@@ -41,6 +41,8 @@ from cdpr_cosim.studies.census_runner import CensusCriteria, CensusJob, run_chun
 
 #: the most seeds of one census (per scenario; the parent keeps one line of text, about 0.3 kB, per run)
 MAX_CENSUS_SEEDS = 1_000_000
+#: what a census worker imports (preloaded into the local workers' forkserver: :func:`.executors.preload_workers`)
+WORKER_MODULES = ("cdpr_cosim.studies.census_runner", "cdpr_cosim.system.robot_loop")
 #: the most seeds a job carries (fewer when there are few seeds per worker, so that all workers get some)
 MAX_CHUNK = 8
 
@@ -148,10 +150,11 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
 
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
-    from cdpr_cosim.studies.executors import drain, make_executor
+    from cdpr_cosim.studies.executors import drain, make_executor, preload_workers
 
     criteria = criteria or CensusCriteria()
     check_census(scenarios, n_seeds, first)
+    preload_workers(WORKER_MODULES)  # local workers start with the runner imported (once, in the forkserver)
     # pacing changes no row, only the wall time of every seed: the census runs as fast as it can
     scenarios = [dataclasses.replace(sc, real_time_factor=None) for sc in scenarios]
     for sc in scenarios:  # the first and last seed through the run's own checks (--seed)

@@ -12,8 +12,9 @@ in the stepping itself, so that each census row is what that run's metrics are, 
   construction, so the noise and the plan are those of a fresh run), initializes and runs. What is saved per
   run: loading and instantiating three FMUs, solving the start equilibrium, building the native executor.
 - Nothing is written per run, and the full results table is never assembled: the metrics
-  (:func:`cdpr_cosim.runs.metrics.summarize`, the same function a run uses, plus the hold window's sway) read
-  the recorder's columns directly (every exchange point, as in the run: no strided record, so no rule is
+  (:mod:`~cdpr_cosim.studies.census_metrics`: the numbers of :func:`cdpr_cosim.runs.metrics.summarize`, the
+  function a run's summary comes from, bit for bit, plus the hold window's sway) read only the recorder's
+  columns they need (every exchange point, as in the run: no strided record, so no rule is
   needed for when a subsampled record would classify a run the same way). The recorder of a run is freed
   with it: a worker's memory does not grow with the number of runs.
 - Where the FMU states cannot be saved and restored (an FMU without that capability, a Model Exchange
@@ -38,17 +39,11 @@ import numpy as np
 from cdpr_cosim.cosim.algorithm import CoSimulation
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo
-from cdpr_cosim.runs.metrics import summarize
 from cdpr_cosim.runs.record import scenario_digest
 from cdpr_cosim.scenario.parse import noise_seeds
 from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.studies.census_metrics import SUMMARY_KEYS, census_metrics
 
-#: the keys of :func:`cdpr_cosim.runs.metrics.summarize` a census row keeps (the same numbers as a run's summary)
-SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
-                "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
-                "tension_commanded_min_N", "tension_commanded_max_N", "max_tilt_deg", "residual_sway_deg",
-                "saturation_time_s", "time_at_tension_limit_s", "time_at_tension_limit_after_1s_s",
-                "max_condition_number")
 #: summary keys a census row names otherwise (the two sways say which interval they cover)
 CENSUS_NAMES = {"residual_sway_deg": "sway_after_move_deg"}
 #: outcome classes of a census run, in report order
@@ -110,10 +105,12 @@ def outcome(row: dict, criteria: CensusCriteria) -> str:
 def census_row(results: Results, sc: Scenario, criteria: CensusCriteria) -> dict:
     """The census metrics of one run: :data:`SUMMARY_KEYS` of :func:`~cdpr_cosim.runs.metrics.summarize` (the
     summary's ``residual_sway_deg``, over the whole hold after the move, as ``sway_after_move_deg``),
-    ``sway_final_window_deg`` (:func:`final_window_sway_deg`, over the criteria's last window) and ``outcome``."""
-    summary = summarize(results, sc)
-    row = {CENSUS_NAMES.get(key, key): summary[key] for key in SUMMARY_KEYS}
-    row["sway_final_window_deg"] = final_window_sway_deg(results, criteria.sway_window_s)
+    ``sway_final_window_deg`` (:func:`final_window_sway_deg`, over the criteria's last window) and ``outcome``;
+    computed by :func:`~cdpr_cosim.studies.census_metrics.census_metrics` from only the columns they need, the
+    same numbers bit for bit."""
+    metrics = census_metrics(results, sc, criteria.sway_window_s)
+    row = {CENSUS_NAMES.get(key, key): metrics[key] for key in SUMMARY_KEYS}
+    row["sway_final_window_deg"] = metrics["sway_final_window_deg"]
     row["outcome"] = outcome(row, criteria)
     return row
 
@@ -194,10 +191,10 @@ class CensusJob:
 _LOCAL = threading.local()
 
 
-def _session(job: CensusJob) -> CensusSession:
+def _session(job: CensusJob, key: str) -> CensusSession:
+    """This thread's session of the job's scenario (``key``: its :func:`scenario_digest`), built when missing."""
     sessions: OrderedDict = getattr(_LOCAL, "sessions", None) or OrderedDict()
     _LOCAL.sessions = sessions
-    key = scenario_digest(job.scenario)
     if key not in sessions:
         sc = dataclasses.replace(job.scenario, fmus=dict(job.scenario.fmus))
         for inst, name in job.built.items():
@@ -220,20 +217,24 @@ def drop_sessions() -> None:
 
 
 def run_chunk(job: CensusJob) -> list[dict]:
-    """Run the job's seeds; one row per seed (``seed`` and ``index`` added to :func:`census_row`'s keys).
+    """Run the job's seeds; one row per seed (``seed`` and ``index`` added to :func:`census_row`'s keys, and the
+    run's stepping time, ``stepping_s`` wall and ``stepping_cpu_s`` CPU [s], for benchmarks: not census columns).
 
     A run stopped from outside (status ``interrupted``: a Ctrl-C in this process) is no result: it raises
     KeyboardInterrupt. A session whose FMUs cannot be restored is built again once."""
     rows = []
+    key = scenario_digest(job.scenario)  # once per job, not per seed
     for seed in job.seeds:
-        session = _session(job)
+        session = _session(job, key)
         try:
             results = session.run(seed)
         except ComponentError:  # an instance that refuses its saved state: start from new instances
             drop_sessions()
-            results = _session(job).run(seed)
+            session = _session(job, key)
+            results = session.run(seed)
         if results.status == "interrupted":
             raise KeyboardInterrupt(f"seed {seed}: {results.reason}")
         row = census_row(results, session.sc, job.criteria)
-        rows.append({"index": job.index, "seed": seed, **row})
+        rows.append({"index": job.index, "seed": seed, **row, "stepping_s": results.info.wall_time,
+                     "stepping_cpu_s": results.info.cpu_time})
     return rows

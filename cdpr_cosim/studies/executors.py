@@ -104,6 +104,17 @@ def in_worker() -> bool:
     return _IN_WORKER
 
 
+def preload_workers(modules: tuple[str, ...]) -> None:
+    """Have the local worker processes started from now on find ``modules`` imported already: with the
+    ``forkserver`` start method the forkserver imports them once and every worker is a fork of it, so that two
+    workers do not each spend a second of CPU importing NumPy, SciPy and the package (an import that fails
+    there is left to the worker, as without it). Acts only before this process's forkserver has started, and
+    only with that start method; the workers still start from a process that holds no FMU library."""
+    context = _context()
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["__main__", *modules])
+
+
 def _new_pool(workers: int) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init, initargs=(os.getpid(),))
 

@@ -1,0 +1,194 @@
+"""A census row's metrics, computed from only the columns the row needs: the numbers of
+:func:`cdpr_cosim.runs.metrics.summarize`, bit for bit, at a fraction of its cost.
+
+A census keeps 18 of a summary's keys (:data:`SUMMARY_KEYS`) and the sway over the criteria's last window.
+:func:`census_metrics` computes exactly those, with the same array operations as ``summarize`` where the order
+of a floating-point reduction matters (norms, sums, means), and otherwise from the extremes: the tilt and the
+sways are maxima and minima of the angles, taken in radians and converted to degrees once (``np.degrees`` is
+a correctly rounded multiplication, so it is monotone and odd: the degrees of the extreme are the extreme of
+the degrees, bit for bit), and a time window ``t > T`` of the increasing time axis is a slice found by
+bisection instead of a mask. Nothing here assembles the results table or converts whole columns to degrees.
+
+Where a run is not of the plain shape these shortcuts assume (scenario events fired, a missing column, fewer
+than 4 cables), the row comes from ``summarize`` itself. ``tests/test_census_metrics.py`` checks the row
+against ``summarize`` key by key, bit for bit, over completed, failed and diverged runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.runs.metrics import (
+    APPLIED_TENSIONS,
+    COMMANDED_TENSIONS,
+    LIMIT_GRACE_S,
+    LIMIT_TOLERANCE_N,
+    POSITION,
+    diverged_row,
+    row_intervals,
+    summarize,
+    tension_columns,
+)
+from cdpr_cosim.scenario.schema import Scenario
+from cdpr_cosim.scenario.trajectory import move_end_time
+
+#: the keys of :func:`cdpr_cosim.runs.metrics.summarize` a census row keeps (the same numbers as a run's summary)
+SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
+                "max_tracking_error_m", "rms_tracking_error_m", "tension_applied_min_N", "tension_applied_max_N",
+                "tension_commanded_min_N", "tension_commanded_max_N", "max_tilt_deg", "residual_sway_deg",
+                "saturation_time_s", "time_at_tension_limit_s", "time_at_tension_limit_after_1s_s",
+                "max_condition_number")
+NAN = math.nan
+ANGLES = ("plant.alpha", "plant.beta")
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    """``values`` without its nan samples (the array itself when it has none: no copy)."""
+    nan = np.isnan(values)
+    return values[~nan] if nan.any() else values
+
+
+def _extreme(values: np.ndarray, reduce: str) -> float:
+    """``values.max()`` or ``.min()`` over the non-nan samples, nan when there are none (as summarize's)."""
+    values = _finite(values)
+    return float(getattr(values, reduce)()) if values.size else NAN
+
+
+def _tail(time: np.ndarray, after: float) -> int:
+    """The first row with ``time > after`` (time increasing): the rows of ``time > after`` are ``[i:]``."""
+    return int(np.searchsorted(time, after, side="right"))
+
+
+def sway_deg(angles: list[np.ndarray], first: int) -> float:
+    """Half the peak-to-peak [deg] of each angle [rad] (alpha and beta, (n,) each), the larger, over the rows
+    ``first:``, nan samples left out (nan for an angle with fewer than two): summarize's residual sway."""
+    sways = []
+    for angle in angles:
+        angle = _finite(angle[first:])
+        if angle.size >= 2:
+            sways.append(float(np.degrees(angle.max()) - np.degrees(angle.min())) / 2.0)
+    sways = [s for s in sways if not math.isnan(s)]
+    return max(sways) if sways else NAN
+
+
+def window_sway_deg(angles: list[np.ndarray], first: int) -> float:
+    """:func:`cdpr_cosim.studies.census_runner.final_window_sway_deg` over the rows ``first:`` of a completed
+    run, bit for bit: half the peak-to-peak [deg] of each angle [rad] (nan samples kept), the larger; nan with
+    fewer than two rows."""
+    if not len(angles) or len(angles[0]) - first < 2:
+        return NAN
+    sways = [float(np.degrees(a[first:].max()) - np.degrees(a[first:].min())) / 2.0 for a in angles]
+    return max(sways)
+
+
+def _distance(p: list[np.ndarray], q: list[np.ndarray]) -> np.ndarray:
+    """|p - q| per row [m] for the coordinates ``p``, ``q`` ((n,) each, 3 of each): ``np.linalg.norm(P - Q,
+    axis=1)`` of the stacked (n, 3) arrays bit for bit (that reduction over a C-contiguous array's rows adds the
+    squares left to right: (dx^2 + dy^2) + dz^2), without its (n, 3) temporaries."""
+    d = p[0] - q[0]
+    total = d * d
+    for a, b in zip(p[1:], q[1:], strict=True):
+        d = a - b
+        total += d * d
+    return np.sqrt(total)
+
+
+def _at_limit(tensions: list[np.ndarray], limits: tuple[float, float]) -> np.ndarray:
+    """(n,) bool: is any of ``tensions`` [N] ((n,) each) within LIMIT_TOLERANCE_N of a limit (as summarize's
+    ``|T - limit| <= tol``)? A cable whose whole range stays clear of both limits (by far more than the
+    tolerance) is skipped."""
+    at = np.zeros(len(tensions[0]), dtype=bool)
+    margin = 2.0 * LIMIT_TOLERANCE_N + 1e-12 * max(1.0, *(abs(x) for x in limits))
+    for tension in tensions:
+        low, high = _finite(tension).min(initial=np.inf), _finite(tension).max(initial=-np.inf)
+        for limit in limits:
+            if low - margin <= limit <= high + margin:  # may touch it: the exact test
+                at |= np.abs(tension - limit) <= LIMIT_TOLERANCE_N
+    return at
+
+
+DESIRED = ("trajectory.x_des", "trajectory.y_des", "trajectory.z_des")
+#: the columns a plain run's metrics read, gathered in one pass (:meth:`~cdpr_cosim.cosim.recorder.Results.gather`)
+COLUMNS = (*POSITION, *DESIRED, "plant.gamma", *ANGLES, *APPLIED_TENSIONS, *COMMANDED_TENSIONS)
+
+
+def plain(results: Results) -> bool:
+    """Does the run have the shape :func:`census_metrics` computes directly? No scenario event fired; the
+    loop's trajectory feeds the controller's reference; the position, the angles and the paper's 4 applied and
+    commanded tensions are recorded, and no further cable."""
+    sources = results.info.sources
+    return (not results.info.events and all(c in results for c in COLUMNS)
+            and all(sources.get(f"controller.{n}") == f"trajectory.{n}" for n in ("x_des", "y_des", "z_des",
+                                                                                 "gamma_des"))
+            and tension_columns(results, APPLIED_TENSIONS) == APPLIED_TENSIONS
+            and tension_columns(results, COMMANDED_TENSIONS) == COMMANDED_TENSIONS)
+
+
+def census_metrics(results: Results, sc: Scenario, window_s: float) -> dict[str, float | str]:
+    """:data:`SUMMARY_KEYS` of ``summarize(results, sc)`` (bit for bit) and ``sway_final_window_deg``: the
+    sway over the rows with t > t_end - ``window_s`` [s] of a completed run (:func:`window_sway_deg`; nan
+    otherwise)."""
+    time = np.asarray(results.time, dtype=float)
+    if not plain(results):
+        summary = summarize(results, sc)
+        out = {key: summary[key] for key in SUMMARY_KEYS}
+        angles = None
+    else:
+        table = results.gather(list(COLUMNS))
+        out = _plain_metrics(results, sc, time, dict(zip(COLUMNS, table, strict=True)))
+        angles = table[7:9]
+    completed = results.status == "completed" and time.size
+    if completed and angles is None:
+        angles = [results[c] for c in ANGLES if c in results]
+    out["sway_final_window_deg"] = window_sway_deg(angles, _tail(time, time[-1] - window_s)) if completed else NAN
+    return out
+
+
+def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, col: dict[str, np.ndarray]
+                   ) -> dict[str, float | str]:
+    """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its columns ``col`` (n,) each."""
+    out: dict[str, float | str] = dict.fromkeys(SUMMARY_KEYS, NAN)
+    out["status"] = str(results.status)
+    out["reason"] = str(results.reason or "")
+    n = time.size
+    out["end_time_s"] = float(time[-1]) if n else NAN
+    out["failure_time_s"] = float(results.failure_time) if results.failure_time is not None else NAN
+    if n == 0:
+        return out
+    if results.status == "failed":
+        cut = diverged_row(results)
+        if cut is not None:  # the metrics stop at the last meaningful row
+            if cut == 0:
+                return out
+            results, time = results.head(cut), time[:cut]
+            col = {c: v[:cut] for c, v in col.items()}
+    intervals = row_intervals(time, sc.step * sc.record_every)
+    if results.status == "completed":
+        end = np.asarray(sc.end, dtype=float)
+        out["final_position_error_m"] = float(np.linalg.norm(np.array([col[c][-1] for c in POSITION]) - end[:3]))
+        out["final_gamma_error_rad"] = float(abs(col["plant.gamma"][-1] - end[3]))
+    err = _distance([col[c] for c in POSITION], [col[c] for c in DESIRED])
+    finite = err[~np.isnan(err)]
+    out["max_tracking_error_m"] = float(finite.max()) if finite.size else NAN
+    out["rms_tracking_error_m"] = float(np.sqrt(np.mean(finite**2))) if finite.size else NAN
+    applied = np.column_stack([col[c] for c in APPLIED_TENSIONS])
+    out["tension_applied_min_N"], out["tension_applied_max_N"] = _extreme(applied, "min"), _extreme(applied, "max")
+    commanded = np.column_stack([col[c] for c in COMMANDED_TENSIONS])
+    out["tension_commanded_min_N"] = _extreme(commanded, "min")
+    out["tension_commanded_max_N"] = _extreme(commanded, "max")
+    at_limit = _at_limit([col[c] for c in COMMANDED_TENSIONS], (sc.tension_min, sc.tension_max))
+    out["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
+    late = time > time[0] + LIMIT_GRACE_S
+    out["time_at_tension_limit_after_1s_s"] = float(intervals[at_limit & late].sum())
+    tilts = [_extreme(np.abs(col[c]), "max") for c in ANGLES]
+    tilts = [t for t in tilts if not math.isnan(t)]
+    out["max_tilt_deg"] = float(np.degrees(max(tilts))) if tilts else NAN
+    out["residual_sway_deg"] = sway_deg([col[c] for c in ANGLES], _tail(time, move_end_time(sc)))
+    if "controller.saturated" in results:
+        out["saturation_time_s"] = float(intervals[results["controller.saturated"] > 0.5].sum())
+    if "controller.condition_number" in results:
+        out["max_condition_number"] = _extreme(results["controller.condition_number"], "max")
+    return out
