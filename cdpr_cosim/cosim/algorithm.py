@@ -291,7 +291,10 @@ class CoSimulation:
             holds.setdefault(h.input_index, []).append((h.k0, h.k1, h.value))
         results = rec.results(self.start_time, self.step, (inputs.names, inputs.sources, inputs.injected),
                               self.plan.injected_columns, status, reason, failure_time, info, holds)
-        info.units = column_units(self.components, results.columns)
+        key = tuple(results.columns)
+        if getattr(self, "_units", (None,))[0] != key:  # the same columns run after run (a census): looked up once
+            self._units = (key, column_units(self.components, results.columns))
+        info.units = dict(self._units[1])
         return results
 
     def _monitor_stop(self, rec: Recorder, stop: MonitorStop) -> tuple[str, float, int]:

@@ -51,26 +51,24 @@ class _Parts:
         return self.extra[j - self.n_in]
 
     def take(self, js: list[int]) -> np.ndarray:
-        """Columns ``js`` as rows of one (len(js), n) C-contiguous array, row i bit for bit :meth:`column`
-        ``(js[i])``: the real sources and the noise read in one pass over the recorded rows each (a column of a
-        wide row-major table is one cache line per row), not one pass per column."""
+        """Columns ``js`` as the rows of one (len(js), n) C-contiguous array, row i bit for bit :meth:`column`
+        ``(js[i])``: the real sources and the noise are each gathered in one pass over the recorded rows (a
+        column of a wide row-major table costs a cache line per row: one pass for all, not one per column)."""
         inputs = {j: j - self.n_real - self.n_bool for j in js if 0 <= j - self.n_real - self.n_bool < self.n_in
                   and j - self.n_real - self.n_bool not in self.holds}
-        sources = sorted({j for j in js if j < self.n_real} | {int(self.gather[i]) for i in inputs.values()})
-        where = {j: k for k, j in enumerate(sources)}
-        real = np.ascontiguousarray(self.real[:, sources].T)
+        sources = sorted({j for j in js if j < self.n_real} | {int(self.gather[k]) for k in inputs.values()})
+        real = np.ascontiguousarray(self.real[:, sources].T)  # fancy indexing gives (n, k) in F order: no copy
+        where = {j: r for r, j in enumerate(sources)}
         noised = sorted(set(inputs.values())) if self.noise is not None else []
         noise = np.ascontiguousarray(self.noise[:, noised].T) if noised else None
         out = np.empty((len(js), len(self.real)))
         for i, j in enumerate(js):
             if j in where:
                 out[i] = real[where[j]]
+            elif j in inputs and noise is not None:
+                np.add(real[where[int(self.gather[inputs[j]])]], noise[noised.index(inputs[j])], out=out[i])
             elif j in inputs:
-                source = real[where[int(self.gather[inputs[j]])]]
-                if noise is None:
-                    out[i] = source
-                else:
-                    np.add(source, noise[noised.index(inputs[j])], out=out[i])
+                out[i] = real[where[int(self.gather[inputs[j]])]]
             else:
                 out[i] = self.column(j)
         return out
