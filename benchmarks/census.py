@@ -152,6 +152,86 @@ def per_run(scenario: str, seeds: int = 50) -> dict:
             "metrics_ms": 1e3 * metrics_s / seeds, "wall_ms": 1e3 * m.wall / seeds, "cpu_ms": 1e3 * m.cpu / seeds}
 
 
+def worker_life(scenario: str, runs: int) -> dict:
+    """One census worker's whole life in this fresh process, as a local worker lives it but with timers: the
+    interpreter's start and the imports (a forked worker finds them done by the forkserver, once per census),
+    the session (FMUs loaded and instantiated, start equilibrium, saved states, native executor), then ``runs``
+    seeds through :func:`~cdpr_cosim.studies.census_runner.run_chunk` in jobs of 8; every phase's CPU time of
+    this thread [ms per run]: noise, plan reseed, state restore, initialization, stepping (the loop's own
+    clock), the rest of ``run()`` (recorder, engine, results), metrics, the job's own work."""
+    t_start = time.thread_time() - time.process_time()  # the process's CPU so far: its start and module imports
+    import dataclasses
+
+    from cdpr_cosim.cosim import algorithm
+    from cdpr_cosim.studies import census_runner as runner
+    from cdpr_cosim.studies.census import _prepared
+
+    t_imports = time.thread_time()
+    sc, built, _ = _prepared(dataclasses.replace(load_scenario(scenario), real_time_factor=None))
+    t_parent = time.thread_time()  # what the census's parent does (not a worker's): parse, build, equilibrium
+    spent = dict.fromkeys(("noise", "reseed", "session_run", "initialize", "run", "stepping", "metrics"), 0.0)
+
+    def timed(key, fn):  # noqa: ANN001, ANN202
+        def wrapper(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            t0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.thread_time() - t0
+        return wrapper
+
+    algorithm.noise_injections = timed("noise", algorithm.noise_injections)
+    algorithm.CoSimulation.reseed = timed("reseed", algorithm.CoSimulation.reseed)
+    algorithm.CoSimulation.initialize = timed("initialize", algorithm.CoSimulation.initialize)
+    plain_run = algorithm.CoSimulation.run
+
+    def run(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        t0 = time.thread_time()
+        results = plain_run(self, *args, **kwargs)
+        spent["run"] += time.thread_time() - t0
+        spent["stepping"] += results.info.cpu_time or 0.0
+        return results
+
+    algorithm.CoSimulation.run = run
+    runner.CensusSession.run = timed("session_run", runner.CensusSession.run)
+    runner.census_row = timed("metrics", runner.census_row)
+    criteria = runner.CensusCriteria()
+    t0 = time.thread_time()
+    runner.run_chunk(runner.CensusJob(0, sc, (0,), criteria, built))  # the session is built for this first seed
+    first = time.thread_time() - t0
+    spent_first = dict(spent)
+    spent = dict.fromkeys(spent, 0.0)
+    t0 = time.thread_time()
+    for k in range(1, runs + 1, 8):
+        runner.run_chunk(runner.CensusJob(0, sc, tuple(range(k, min(runs + 1, k + 8))), criteria, built))
+    total = time.thread_time() - t0
+    session_build = first - spent_first["session_run"] - spent_first["metrics"]
+    ms = {"noise": spent["noise"], "plan_reseed": spent["reseed"] - spent["noise"],
+          "state_restore_and_log": spent["session_run"] - spent["reseed"] - spent["initialize"] - spent["run"],
+          "initialize": spent["initialize"], "stepping": spent["stepping"],
+          "run_rest": spent["run"] - spent["stepping"], "metrics": spent["metrics"],
+          "job_rest": total - spent["session_run"] - spent["metrics"]}
+    ms = {k: 1e3 * v / runs for k, v in ms.items()}
+    return {"runs": runs, "imports_ms": 1e3 * (t_imports - t_start), "parent_prepare_ms": 1e3 * (t_parent - t_imports),
+            "session_build_ms": 1e3 * session_build, "first_run_ms": 1e3 * (first - session_build),
+            "per_run_ms": ms, "per_run_total_ms": 1e3 * total / runs}
+
+
+def print_breakdown(life: dict, workers: int, seeds: int) -> None:
+    """The worker's life as a table: start-up once, then every ms per run beside the stepping."""
+    per = life["per_run_ms"]
+    step = per["stepping"]
+    print(f"one worker's life ({life['runs']} runs of CPU, this thread): imports {life['imports_ms']:.0f} ms (in the "
+          f"forkserver, once per census), session {life['session_build_ms']:.0f} ms, first run "
+          f"{life['first_run_ms']:.0f} ms; per run {life['per_run_total_ms']:.2f} ms:")
+    for key, value in per.items():
+        print(f"  {key:22s} {value:7.3f} ms  ({100 * value / step:5.1f} % of the stepping)")
+    startup = (life["imports_ms"] + workers * life["session_build_ms"]) / seeds
+    total = life["per_run_total_ms"] + startup
+    print(f"  start-up per run for {seeds} seeds on {workers} workers: {startup:.3f} ms; in all {total:.2f} ms per "
+          f"run, {total / step:.3f}x the stepping")
+
+
 def old_path(scenario: str, runs: int, workers: int) -> dict:
     """The sweep path: one fresh run per seed (run_job) on ``workers`` local processes, pool start included."""
     from cdpr_cosim.studies.executors import LocalExecutor
@@ -205,10 +285,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--scenario", default=str(PAPER_NOISE))
     p.add_argument("--out", help="write the figures as JSON to this file")
+    p.add_argument("--breakdown", type=int, metavar="RUNS",
+                   help="only profile one worker's life over RUNS runs (a fresh process) and print where its CPU goes")
     p.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--life", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:
         print(json.dumps(child(args.scenario, args.child, args.workers)))
+        return 0
+    if args.life:
+        print(json.dumps(worker_life(args.scenario, args.life)))
+        return 0
+    if args.breakdown:
+        out = subprocess.run([sys.executable, __file__, "--life", str(args.breakdown), "--scenario", args.scenario],
+                             capture_output=True, text=True, check=True, cwd=ROOT)
+        life = json.loads(out.stdout.strip().splitlines()[-1])
+        print_breakdown(life, args.workers, args.seeds)
+        if args.out:
+            Path(args.out).write_text(json.dumps({"benchmark": "census worker life", "scenario": args.scenario,
+                                                  "life": life, "load_average": os.getloadavg()}, indent=2) + "\n")
         return 0
     machine = machine_info()
     load_before = os.getloadavg()

@@ -151,20 +151,15 @@ def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, col: dict[s
                    ) -> dict[str, float | str]:
     """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its columns ``col`` (n,) each."""
     out: dict[str, float | str] = dict.fromkeys(SUMMARY_KEYS, NAN)
-    out["status"] = str(results.status)
-    out["reason"] = str(results.reason or "")
-    n = time.size
-    out["end_time_s"] = float(time[-1]) if n else NAN
-    out["failure_time_s"] = float(results.failure_time) if results.failure_time is not None else NAN
-    if n == 0:
+    out.update(status=str(results.status), reason=str(results.reason or ""),
+               end_time_s=float(time[-1]) if time.size else NAN,
+               failure_time_s=NAN if results.failure_time is None else float(results.failure_time))
+    cut = diverged_row(results) if results.status == "failed" and time.size else None
+    if not time.size or cut == 0:  # no row, or not one meaningful row: no metric
         return out
-    if results.status == "failed":
-        cut = diverged_row(results)
-        if cut is not None:  # the metrics stop at the last meaningful row
-            if cut == 0:
-                return out
-            results, time = results.head(cut), time[:cut]
-            col = {c: v[:cut] for c, v in col.items()}
+    if cut is not None:  # a failed run's metrics stop at its last meaningful row
+        results, time = results.head(cut), time[:cut]
+        col = {c: v[:cut] for c, v in col.items()}
     intervals = row_intervals(time, sc.step * sc.record_every)
     if results.status == "completed":
         end = np.asarray(sc.end, dtype=float)
