@@ -164,10 +164,10 @@ def worker_life(scenario: str, runs: int) -> dict:
 
     from cdpr_cosim.cosim import algorithm
     from cdpr_cosim.studies import census_runner as runner
-    from cdpr_cosim.studies.census import _prepared
+    from cdpr_cosim.studies.census import prepared_scenario
 
     t_imports = time.thread_time()
-    sc, built, _ = _prepared(dataclasses.replace(load_scenario(scenario), real_time_factor=None))
+    sc, built, _ = prepared_scenario(dataclasses.replace(load_scenario(scenario), real_time_factor=None))
     t_parent = time.thread_time()  # what the census's parent does (not a worker's): parse, build, equilibrium
     spent = dict.fromkeys(("noise", "reseed", "session_run", "initialize", "run", "stepping", "metrics"), 0.0)
 
