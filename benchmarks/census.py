@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import subprocess
@@ -53,26 +54,77 @@ def worker_hwm(_: object) -> tuple[int, int, float]:
     return os.getpid(), _hwm_kb(), ru.ru_utime + ru.ru_stime
 
 
+def _forkserver_pid() -> int | None:
+    """The pid of this process's multiprocessing forkserver (a child whose command line runs forkserver.main)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rpartition(")")[2].split()[1])
+            cmdline = (entry / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"forkserver" in cmdline:
+            return int(entry.name)
+    return None
+
+
+def _cpu_ticks(pid: int) -> tuple[float, float]:
+    """(own CPU, reaped children's CPU) [s] of process ``pid`` (utime + stime, cutime + cstime)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    tick = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / tick, (int(fields[13]) + int(fields[14])) / tick
+
+
 def child(scenario: str, seeds: int, workers: int) -> dict:
-    """One census in this (fresh) process: wall time, and the peak RSS of this process and of each worker."""
+    """One census in this (fresh) process: wall time, the peak RSS of this process and of each worker, the CPU
+    of every process of the census, and the stepping time of its runs (as the runs measured it).
+
+    The workers' CPU is counted twice over: each worker's own CPU when the census ends (``getrusage`` in the
+    worker: start-up included, from its fork on), and, after the pool is shut down, what the forkserver reaped
+    (their whole lives, exit included) plus the forkserver's own CPU (the imports it preloads for them once)."""
     from cdpr_cosim.studies.census import run_census
     from cdpr_cosim.studies.executors import LocalExecutor
 
-    executor = LocalExecutor(workers)
+    class Counting(LocalExecutor):
+        """A local executor that adds up the stepping time of the rows coming back."""
+
+        stepping_s = stepping_cpu_s = 0.0
+        runs = 0
+
+        def next_done(self):  # noqa: ANN202
+            ticket, value, error = super().next_done()
+            for row in value if isinstance(value, list) else ():
+                self.stepping_s += row["stepping_s"] or 0.0
+                self.stepping_cpu_s += row["stepping_cpu_s"] or 0.0
+                self.runs += 1
+            return ticket, value, error
+
+    executor = Counting(workers)
+    t_cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         result = run_census([load_scenario(scenario)], seeds, Path(tmp), executor=executor, plots=False)
         wall = time.perf_counter() - t0
+        parent_cpu = time.process_time() - t_cpu
         for _ in range(workers):
             executor.submit(worker_hwm, None)
         peaks, cpu = {}, {}
         while executor.pending:
             _, (pid, kb, seconds), error = executor.next_done()
             peaks[pid], cpu[pid] = kb, seconds
+        server = _forkserver_pid()
         executor.close()
+    fs_own = fs_children = math.nan
+    if server is not None:
+        time.sleep(0.5)  # the forkserver reaps its workers on SIGCHLD
+        fs_own, fs_children = _cpu_ticks(server)
     counts = {o: c["count"] for o, c in next(iter(result.summaries.values()))["classes"].items()}
     return {"seeds": seeds, "wall_s": wall, "census_wall_s": result.wall_time_s, "outcomes": counts,
-            "workers_cpu_s": sum(cpu.values()), "parent_peak_rss_mb": _hwm_kb() / 1024,
+            "workers_cpu_s": sum(cpu.values()), "parent_cpu_s": parent_cpu, "forkserver_cpu_s": fs_own,
+            "workers_lifetime_cpu_s": fs_children, "stepping_s": executor.stepping_s,
+            "stepping_cpu_s": executor.stepping_cpu_s, "runs_counted": executor.runs,
+            "parent_peak_rss_mb": _hwm_kb() / 1024,
             "worker_peak_rss_mb": sorted(v / 1024 for v in peaks.values())}
 
 
@@ -83,7 +135,7 @@ def per_run(scenario: str, seeds: int = 50) -> dict:
     sc = load_scenario(scenario)
     session = CensusSession(sc)
     session.run(0)  # warm-up: the native executor loaded
-    run_s = step_s = metrics_s = 0.0
+    run_s = step_s = step_cpu_s = metrics_s = 0.0
     with Measure() as m:
         for seed in range(seeds):
             t0 = time.perf_counter()
@@ -93,9 +145,91 @@ def per_run(scenario: str, seeds: int = 50) -> dict:
             metrics_s += time.perf_counter() - t1
             run_s += t1 - t0
             step_s += res.info.wall_time or 0.0
+            step_cpu_s += res.info.cpu_time or 0.0
     session.close()
     return {"runs": seeds, "run_ms": 1e3 * run_s / seeds, "stepping_ms": 1e3 * step_s / seeds,
+            "stepping_cpu_ms": 1e3 * step_cpu_s / seeds,
             "metrics_ms": 1e3 * metrics_s / seeds, "wall_ms": 1e3 * m.wall / seeds, "cpu_ms": 1e3 * m.cpu / seeds}
+
+
+def worker_life(scenario: str, runs: int) -> dict:
+    """One census worker's whole life in this fresh process, as a local worker lives it but with timers: the
+    interpreter's start and the imports (a forked worker finds them done by the forkserver, once per census),
+    the session (FMUs loaded and instantiated, start equilibrium, saved states, native executor), then ``runs``
+    seeds through :func:`~cdpr_cosim.studies.census_runner.run_chunk` in jobs of 8; every phase's CPU time of
+    this thread [ms per run]: noise, plan reseed, state restore, initialization, stepping (the loop's own
+    clock), the rest of ``run()`` (recorder, engine, results), metrics, the job's own work."""
+    t_start = time.thread_time() - time.process_time()  # the process's CPU so far: its start and module imports
+    import dataclasses
+
+    from cdpr_cosim.cosim import algorithm
+    from cdpr_cosim.studies import census_runner as runner
+    from cdpr_cosim.studies.census import prepared_scenario
+
+    t_imports = time.thread_time()
+    sc, built, _ = prepared_scenario(dataclasses.replace(load_scenario(scenario), real_time_factor=None))
+    t_parent = time.thread_time()  # what the census's parent does (not a worker's): parse, build, equilibrium
+    spent = dict.fromkeys(("noise", "reseed", "session_run", "initialize", "run", "stepping", "metrics"), 0.0)
+
+    def timed(key, fn):  # noqa: ANN001, ANN202
+        def wrapper(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            t0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.thread_time() - t0
+        return wrapper
+
+    algorithm.noise_injections = timed("noise", algorithm.noise_injections)
+    algorithm.CoSimulation.reseed = timed("reseed", algorithm.CoSimulation.reseed)
+    algorithm.CoSimulation.initialize = timed("initialize", algorithm.CoSimulation.initialize)
+    plain_run = algorithm.CoSimulation.run
+
+    def run(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        t0 = time.thread_time()
+        results = plain_run(self, *args, **kwargs)
+        spent["run"] += time.thread_time() - t0
+        spent["stepping"] += results.info.cpu_time or 0.0
+        return results
+
+    algorithm.CoSimulation.run = run
+    runner.CensusSession.run = timed("session_run", runner.CensusSession.run)
+    runner.census_row = timed("metrics", runner.census_row)
+    criteria = runner.CensusCriteria()
+    t0 = time.thread_time()
+    runner.run_chunk(runner.CensusJob(0, sc, (0,), criteria, built))  # the session is built for this first seed
+    first = time.thread_time() - t0
+    spent_first = dict(spent)
+    spent = dict.fromkeys(spent, 0.0)
+    t0 = time.thread_time()
+    for k in range(1, runs + 1, 8):
+        runner.run_chunk(runner.CensusJob(0, sc, tuple(range(k, min(runs + 1, k + 8))), criteria, built))
+    total = time.thread_time() - t0
+    session_build = first - spent_first["session_run"] - spent_first["metrics"]
+    ms = {"noise": spent["noise"], "plan_reseed": spent["reseed"] - spent["noise"],
+          "state_restore_and_log": spent["session_run"] - spent["reseed"] - spent["initialize"] - spent["run"],
+          "initialize": spent["initialize"], "stepping": spent["stepping"],
+          "run_rest": spent["run"] - spent["stepping"], "metrics": spent["metrics"],
+          "job_rest": total - spent["session_run"] - spent["metrics"]}
+    ms = {k: 1e3 * v / runs for k, v in ms.items()}
+    return {"runs": runs, "imports_ms": 1e3 * (t_imports - t_start), "parent_prepare_ms": 1e3 * (t_parent - t_imports),
+            "session_build_ms": 1e3 * session_build, "first_run_ms": 1e3 * (first - session_build),
+            "per_run_ms": ms, "per_run_total_ms": 1e3 * total / runs}
+
+
+def print_breakdown(life: dict, workers: int, seeds: int) -> None:
+    """The worker's life as a table: start-up once, then every ms per run beside the stepping."""
+    per = life["per_run_ms"]
+    step = per["stepping"]
+    print(f"one worker's life ({life['runs']} runs of CPU, this thread): imports {life['imports_ms']:.0f} ms (in the "
+          f"forkserver, once per census), session {life['session_build_ms']:.0f} ms, first run "
+          f"{life['first_run_ms']:.0f} ms; per run {life['per_run_total_ms']:.2f} ms:")
+    for key, value in per.items():
+        print(f"  {key:22s} {value:7.3f} ms  ({100 * value / step:5.1f} % of the stepping)")
+    startup = (life["imports_ms"] + workers * life["session_build_ms"]) / seeds
+    total = life["per_run_total_ms"] + startup
+    print(f"  start-up per run for {seeds} seeds on {workers} workers: {startup:.3f} ms; in all {total:.2f} ms per "
+          f"run, {total / step:.3f}x the stepping")
 
 
 def old_path(scenario: str, runs: int, workers: int) -> dict:
@@ -151,17 +285,32 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--scenario", default=str(PAPER_NOISE))
     p.add_argument("--out", help="write the figures as JSON to this file")
+    p.add_argument("--breakdown", type=int, metavar="RUNS",
+                   help="only profile one worker's life over RUNS runs (a fresh process) and print where its CPU goes")
     p.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--life", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:
         print(json.dumps(child(args.scenario, args.child, args.workers)))
+        return 0
+    if args.life:
+        print(json.dumps(worker_life(args.scenario, args.life)))
+        return 0
+    if args.breakdown:
+        out = subprocess.run([sys.executable, __file__, "--life", str(args.breakdown), "--scenario", args.scenario],
+                             capture_output=True, text=True, check=True, cwd=ROOT)
+        life = json.loads(out.stdout.strip().splitlines()[-1])
+        print_breakdown(life, args.workers, args.seeds)
+        if args.out:
+            Path(args.out).write_text(json.dumps({"benchmark": "census worker life", "scenario": args.scenario,
+                                                  "life": life, "load_average": os.getloadavg()}, indent=2) + "\n")
         return 0
     machine = machine_info()
     load_before = os.getloadavg()
     single = per_run(args.scenario)
     print(f"per run in one process ({single['runs']} seeds of {Path(args.scenario).name}): {single['run_ms']:.1f} ms "
-          f"(stepping {single['stepping_ms']:.1f} ms), metrics {single['metrics_ms']:.1f} ms; CPU "
-          f"{single['cpu_ms']:.1f} ms per run")
+          f"(stepping {single['stepping_ms']:.1f} ms, CPU {single['stepping_cpu_ms']:.1f} ms), metrics "
+          f"{single['metrics_ms']:.1f} ms; CPU {single['cpu_ms']:.1f} ms per run")
     censuses = []
     for n in (args.small, args.seeds):
         out = subprocess.run([sys.executable, __file__, "--child", str(n), "--workers", str(args.workers),
@@ -175,6 +324,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{record['workers_cpu_s']:.1f} s ({1e3 * record['workers_cpu_s'] / n:.1f} ms per run, start-up "
               f"included: {record['workers_cpu_s'] / args.workers:.1f} s on {args.workers} idle cores); "
               f"{record['outcomes']}")
+        total = record["workers_lifetime_cpu_s"] + record["forkserver_cpu_s"]
+        print(f"  the runs' own stepping: {1e3 * record['stepping_cpu_s'] / n:.1f} ms CPU per run "
+              f"({1e3 * record['stepping_s'] / n:.1f} ms wall); the workers' whole lives (fork to exit, as the "
+              f"forkserver reaped them) {record['workers_lifetime_cpu_s']:.2f} s + the forkserver's preload "
+              f"{record['forkserver_cpu_s']:.2f} s = {1e3 * total / n:.1f} ms per run: "
+              f"{total / record['stepping_cpu_s']:.3f}x the stepping CPU "
+              f"({record['workers_cpu_s'] / record['stepping_cpu_s']:.3f}x counting the workers' "
+              f"own CPU at the end only; {total / record['stepping_s']:.3f}x the stepping wall); parent "
+              f"{record['parent_cpu_s']:.1f} s CPU")
     old = old_path(args.scenario, args.old_runs, args.workers)
     big = censuses[-1]
     ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])
