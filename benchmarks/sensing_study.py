@@ -43,7 +43,7 @@ def run_seeds(path: Path, seeds: range) -> dict:
         row = census_row(res, sc, criteria)
         statuses.append(row["status"])
         if row["status"] == "completed":
-            sways.append(row["hold_sway_deg"])
+            sways.append(row["sway_final_window_deg"])
             finals.append(row["final_position_error_m"])
         if row["outcome"] == "ends well" and not row["time_at_tension_limit_s"] > 0.0:
             good += 1
@@ -66,13 +66,15 @@ def run_seeds(path: Path, seeds: range) -> dict:
         mean = np.mean(np.array(nees_rows), axis=0)
         lo, hi = chi2.ppf(0.025, 12 * n) / n, chi2.ppf(0.975, 12 * n) / n
         t_kept = t[keep]
-        windows = [float(np.mean(mean[(t_kept >= a) & (t_kept < a + 2.0)])) for a in np.arange(0.0, t_kept[-1], 2.0)
-                   if np.any((t_kept >= a) & (t_kept < a + 2.0))]
+        inside = (mean >= lo) & (mean <= hi)
+        spans = [(t_kept >= a) & (t_kept < a + 2.0) for a in np.arange(1.0, t_kept[-1], 2.0)]
+        windows = [float(np.mean(mean[w])) for w in spans if np.any(w)]
+        windows_inside = [float(np.mean(inside[w])) for w in spans if np.any(w)]
         out.update({"pos_err_rms_mm": 1e3 * float(np.mean(pos_rms)), "ang_err_rms_deg": math.degrees(np.mean(ang_rms)),
-                    "nees_windows": windows,
+                    "nees_windows": windows, "nees_windows_inside": windows_inside,
                     "within_3_sigma": float(np.mean(within3)), "nees_mean": float(np.mean(mean)),
                     "nees_bounds": (float(lo), float(hi)),
-                    "nees_rows_inside": float(np.mean((mean >= lo) & (mean <= hi)))})
+                    "nees_rows_inside": float(np.mean(inside))})
     return out
 
 
@@ -117,6 +119,8 @@ class _Never:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from cdpr_cosim.studies.census_report import wilson_interval
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("scenarios", nargs="*", default=[str(ROOT / "scenarios" / "sensed_damped.toml")])
     p.add_argument("--seeds", type=int, default=50)
@@ -130,9 +134,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for path in args.scenarios:
         r = run_seeds(Path(path), range(args.first, args.first + args.seeds))
+        lo_w, hi_w = wilson_interval(r["ends_well"], r["seeds"])
         print(f"{Path(path).name}: seeds {r['first']}..{r['first'] + r['seeds'] - 1}: {r['ends_well']} of "
-              f"{r['seeds']} end well (final error <= 1 mm, residual sway over the last 5 s < 0.05 deg, no time at "
-              f"a tension limit); {r['failed']} failed")
+              f"{r['seeds']} end well (95 % Wilson interval {100 * lo_w:.1f} .. {100 * hi_w:.1f} %; final error "
+              f"<= 1 mm, residual sway over the last 5 s < 0.05 deg, no time at a tension limit); "
+              f"{r['failed']} failed")
         if r["hold_sway_deg"] is not None:
             lo_s, med_s, hi_s = r["hold_sway_deg"]
             print(f"  completed runs: residual sway over the last 5 s {lo_s:.4f} .. {hi_s:.4f} deg (median "
@@ -145,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  NEES (12 states) averaged over {r['seeds'] - r['failed']} seeds: mean {r['nees_mean']:.2f}; "
                   f"inside the 95 % bounds [{lo:.2f}, {hi:.2f}] in {100 * r['nees_rows_inside']:.1f} % of the rows")
             print("  NEES mean per 2 s window from 1 s: " + ", ".join(f"{w:.1f}" for w in r["nees_windows"]))
+            print("  rows inside the bounds per 2 s window: "
+                  + ", ".join(f"{100 * w:.0f} %" for w in r["nees_windows_inside"]))
     return 0
 
 

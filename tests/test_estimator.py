@@ -34,12 +34,14 @@ def estimator(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
 
 
 def _readings(o: dict[str, np.ndarray]) -> dict[str, float]:
-    return dict(zip(INPUTS, np.concatenate([o["encoder_length"], o["gyro"], o["accel"], o["load_cell"]]), strict=True))
+    return dict(zip(INPUTS, np.concatenate([o["encoder_length"], o["gyro"], o["accel"], o["command"]]), strict=True))
 
 
 def _scenario(n: int, sensors: SensorParams, force_noise: float, seed: int = 0):  # noqa: ANN202
     """The truth (n + 1, 12) of the platform driven from rest at its equilibrium by tensions varying around the
-    equilibrium's with white force noise, and the sensors' readings of it (n + 1 dicts)."""
+    equilibrium's with white force noise, and the sensors' readings of it (n + 1 dicts), each with the "command"
+    of the step before it: the filter's model is driven by the commanded tensions (the scenarios' default
+    model_input), whose error is the force noise, one value per cable held over each step."""
     geom = preset()
     eq = require_equilibrium(geom, 1.0, 1.0, 1.0, 0.0)
     rng = np.random.default_rng(seed)
@@ -48,13 +50,13 @@ def _scenario(n: int, sensors: SensorParams, force_noise: float, seed: int = 0):
     cmd = eq.tensions[None, :] * (1.0 + 0.05 * np.sin(2.0 * t[:, None] + np.arange(N)[None, :]))
     sens = Sensors(geom, sensors)
     sens.sample(s, cmd[0], 1.0, noisy=False)
-    truth, readings = [s], [sens.outputs()]
+    truth, readings = [s], [{**sens.outputs(), "command": cmd[0]}]
     for k in range(n):
         tau = cmd[k] + rng.normal(0.0, force_noise, N)
         s = rk4_step(geom, s, tau, H)
         sens.sample(s, tau, H)
         truth.append(s)
-        readings.append(sens.outputs())
+        readings.append({**sens.outputs(), "command": cmd[k]})
     return np.array(truth), readings, eq
 
 
@@ -72,11 +74,11 @@ def _fmu_run(inst: Instance, readings: list, params: dict[str, float]) -> tuple[
 def _ref_run(readings: list, eq, p: EstimatorParams) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
     ekf = Ekf(preset(), p)
     o = readings[0]
-    ekf.initialize(o["encoder_length"], eq.pose, o["load_cell"])
-    rows, nis = [ekf.s.copy()], [0.0]
+    ekf.initialize(o["encoder_length"], eq.pose, o["command"])
+    rows, nis = [ekf.s[:15].copy()], [0.0]
     for o in readings[1:]:
-        ekf.step(H, o["load_cell"], o["encoder_length"], o["gyro"], o["accel"])
-        rows.append(ekf.s.copy())
+        ekf.step(H, o["command"], o["encoder_length"], o["gyro"], o["accel"])
+        rows.append(ekf.s[:15].copy())  # the FMU outputs pose, rates, bias (not the quantization errors)
         nis.append(ekf.nis)
     return np.array(rows), np.array(nis)
 
@@ -89,9 +91,11 @@ def test_c_matches_numpy(estimator: PlantFMU, instances, use_accel: int) -> None
     want, nis_ref = _ref_run(readings, eq, p)
     scale = np.max(np.abs(want - want[0]), axis=0) + 1e-6
     # rounding (C and NumPy's dynamics differ in the last bits) amplified by the forward-difference Jacobians
-    # (eps / 1e-7 = 2e-9 relative in F and H), accumulated over 200 steps
-    assert np.max(np.abs(got - want) / scale) < 5e-5
-    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 5e-7  # 0.5 um, 0.5 urad
+    # (eps / 1e-7 = 2e-9 relative in F and H) and by the first steps from rest, where the quantization errors and
+    # the pose are nearly indistinguishable: readings changed by 4e-16 m (an ulp of the lengths) move the NumPy
+    # filter itself by 6.5e-5 of the range after 5 steps (measured), the C filter differs from it by as much
+    assert np.max(np.abs(got - want) / scale) < 2e-4
+    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 2e-6  # 2 um, 2 urad (the estimate's error: 0.1 mm)
     np.testing.assert_allclose(nis[1:], nis_ref[1:], rtol=1e-4, atol=1e-6)
     assert np.max(np.abs(got[:, :3] - truth[:, :3])) < 2e-3  # and it estimates: within 2 mm of the truth
 
@@ -141,23 +145,24 @@ def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: fl
 
 
 def test_consistent_on_a_short_run(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
-    """With the default sensors and the paper's force noise (1 N per cable per ms): over the last second of a
-    1.5 s run the mean nis is that of chi-square with 7 degrees of freedom within a factor 2.5 (quantization is
-    no Gaussian noise), the errors squared over the variances the filter reports average between 0.2 and 2 for
-    every coordinate (a filter that is neither blind to its errors nor uselessly pessimistic), and nis_max is
-    exceeded in under 1 % of the steps."""
-    truth, readings, _ = _scenario(1500, SensorParams(seed=5), 1.0, seed=5)
-    inst = instances(estimator)
-    inst.initialize(_readings(readings[0]))
+    """With the default sensors and the paper's force noise (1 N per cable per ms), over the last second of six
+    1.5 s runs (six seeds: one run's errors are correlated over a second): the mean nis is that of chi-square with
+    7 degrees of freedom within 20 % (the innovations are as large as the filter says), the errors squared over
+    the variances the filter reports average between 0.25 and 2 for every coordinate (a filter that is neither
+    blind to its errors nor uselessly pessimistic), and nis_max is exceeded in under 1 % of the steps."""
     err2, nis = [], []
     var_names = [f"var_{n}" for n in STATE_NAMES]
-    for k in range(1, len(readings)):
-        inst.set(_readings(readings[k]))
-        inst.step((k - 1) * H, H)
-        if k > 500:
-            err2.append((inst.get(STATE_NAMES) - truth[k]) ** 2 / inst.get(var_names))
-            nis.append(float(inst.get(["nis"])[0]))
+    for seed in range(6):
+        truth, readings, _ = _scenario(1500, SensorParams(seed=seed), 1.0, seed=seed)
+        inst = instances(estimator, name=f"seed{seed}")
+        inst.initialize(_readings(readings[0]))
+        for k in range(1, len(readings)):
+            inst.set(_readings(readings[k]))
+            inst.step((k - 1) * H, H)
+            if k > 500:
+                err2.append((inst.get(STATE_NAMES) - truth[k]) ** 2 / inst.get(var_names))
+                nis.append(float(inst.get(["nis"])[0]))
     ratio = np.mean(err2, axis=0)
-    assert np.all((ratio > 0.2) & (ratio < 2.0)), ratio.round(2)
-    assert 7.0 / 2.5 < np.mean(nis) < 7.0 * 2.5
+    assert np.all((ratio > 0.25) & (ratio < 2.0)), ratio.round(2)
+    assert 7.0 / 1.2 < np.mean(nis) < 7.0 * 1.2, np.mean(nis)
     assert np.mean(np.array(nis) > EstimatorParams().nis_max) < 0.01

@@ -1,14 +1,18 @@
 """The state estimator of the CDPR platform (NumPy reference of the estimator FMU fmus/estimator/cdpr_estimator.c,
-docs/sensing.md): an extended Kalman filter on s = [X, Xd, b_g] (15,) [m, rad, m/s, rad/s, rad/s].
+docs/sensing.md): an extended Kalman filter on s = [X, Xd, b_g, e_q] (15 + n,) [m, rad, m/s, rad/s, rad/s, m].
 
 Prediction: the rigid-body model (RK4 of :func:`cdpr_cosim.model.dynamics.rk4_step`, ``nsub`` substeps of h) under
-the tension input max(tau, 0), the gyro bias b_g constant; F by forward differences (step 1e-7 (1 + |s_j|)); the
-process noise the tension errors as accelerations G = M^-1 J^T (``tension_sigma`` per cable) plus
-``accel_process_sigma`` on every coordinate, a white acceleration over h; the bias a random walk.
-Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X), R^T E theta_dot + b_g,
-R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and shifted
+the tension input max(tau, 0), the gyro bias b_g constant; F by forward differences (step 1e-7 (1 + |s_j|)) in the
+first 15 columns; the process noise the tension errors as accelerations G = M^-1 J^T (``tension_sigma`` per cable,
+held over the step: h^4/4, h^3/2, h^2) plus ``accel_process_sigma`` on every coordinate, a white acceleration over
+h; the bias a random walk. The encoders' quantization errors e_q: a first-order Markov process of variance q^2/12
+(q = ``encoder_quantum``), e_q <- phi e_q + w with phi = exp(-6 |L(X') - L(X)| / q) over the step (the initial
+slope of the quantization error's autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
+Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q,
+R^T E theta_dot + b_g, R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and shifted
 by every correction applied since (else the readings still to come of a step apply the same correction again: the
-filter diverges at a latency of 2 samples); H by forward differences at the prediction; Joseph-form covariance
+filter diverges at a latency of 2 samples), the covariance of its error with the current one (P - d Q) H^T (the
+process noise of the d steps since is not in it); H by forward differences at the prediction; Joseph-form covariance
 update; nis = nu^T S^-1 nu.
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
@@ -29,7 +33,7 @@ from .geometry import Geometry
 
 __all__ = ["EstimatorParams", "Ekf", "NS"]
 
-#: the filter's state size: pose, rates, gyro bias
+#: the filter's state size without the quantization errors: pose, rates, gyro bias (the first e_q's index)
 NS = 15
 
 
@@ -38,7 +42,8 @@ class EstimatorParams:
     """The filter's parameters (the FMU's, same names and defaults; units there and in docs/sensing.md)."""
 
     integrator_step: float = 0.001
-    encoder_sigma: float = 6e-6
+    encoder_sigma: float = 1e-6
+    encoder_quantum: float = 2.0 * math.pi * 0.05 / 16384.0
     gyro_sigma: float = 7.73e-3
     accel_sigma: float = 0.058
     use_accel: int = 0
@@ -52,7 +57,7 @@ class EstimatorParams:
     sigma0_gyro_bias: float = 1e-3
     encoder_latency: int = 1
     imu_latency: int = 2
-    nis_max: float = 30.0
+    nis_max: float = 100.0
 
     def fmu_parameters(self) -> dict[str, float]:
         """The FMU's parameter values (name -> value)."""
@@ -70,6 +75,7 @@ class Ekf:
         self.p = params or EstimatorParams()
         self.n = geom.ncables
         self.nz = self.n + 3 + (3 if self.p.use_accel else 0)
+        self.ns = NS + self.n
 
     # ---- the model
 
@@ -81,9 +87,10 @@ class Ekf:
             a = rk4_step(self.geom, a, tau, h / nsub)
         return np.concatenate([a, s[12:]])
 
-    def measure(self, s: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """h(s) (nz,): lengths [m], gyro [rad/s], accelerometer [m/s^2] (use_accel)."""
-        L = cable_lengths(self.geom, s[:6])
+    def measure(self, s: np.ndarray, tau: np.ndarray, eq: np.ndarray | None = None) -> np.ndarray:
+        """h(s) (nz,): lengths plus the quantization errors ``eq`` (n,; default s's) [m], gyro [rad/s],
+        accelerometer [m/s^2] (use_accel)."""
+        L = cable_lengths(self.geom, s[:6]) + (s[NS:] if eq is None else eq)
         R = rotation(s[3:6])
         gyro = R.T @ (euler_rate_matrix(s[3:6]) @ s[9:12]) + s[12:15]
         if not self.p.use_accel:
@@ -100,10 +107,11 @@ class Ekf:
         start = np.asarray(start, dtype=float)
         self.fk_converged = bool(sols) and float(np.max(np.abs(sols[0].pose - start))) < 0.5
         X = sols[0].pose if self.fk_converged else start
-        self.s = np.concatenate([X, np.zeros(9)])
+        self.s = np.concatenate([X, np.zeros(9 + self.n)])
         p = self.p
         sig = np.array([p.sigma0_position] * 3 + [p.sigma0_angle] * 3 + [p.sigma0_velocity] * 3
-                       + [p.sigma0_angle_rate] * 3 + [p.sigma0_gyro_bias] * 3)
+                       + [p.sigma0_angle_rate] * 3 + [p.sigma0_gyro_bias] * 3
+                       + [p.encoder_quantum / math.sqrt(12.0)] * self.n)
         self.P = np.diag(sig ** 2)
         self.nis = 0.0
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=21)
@@ -117,51 +125,71 @@ class Ekf:
     def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
              accel: ArrayLike | None = None) -> None:
         """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings."""
-        p, n, nz = self.p, self.n, self.nz
+        p, n, nz, ns = self.p, self.n, self.nz, self.ns
         tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
         s = self.s
         sp = self.predict_state(s, tau, h)
-        F = np.empty((NS, NS))
+        F = np.zeros((ns, ns))
         for j in range(NS):
             st = s.copy()
             dj = 1e-7 * (1.0 + abs(s[j]))
             st[j] += dj
-            F[:, j] = (self.predict_state(st, tau, h) - sp) / dj
+            F[:NS, j] = (self.predict_state(st, tau, h) - sp)[:NS] / dj
+        q = p.encoder_quantum
+        dL = cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6])
+        phi = np.exp(-6.0 * np.abs(dL) / q) if q > 0 else np.zeros(n)
+        sp[NS:] = phi * s[NS:]
+        F[NS:, NS:] = np.diag(phi)
         base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
         G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
-        Qa = p.tension_sigma ** 2 * (G @ G.T) + p.accel_process_sigma ** 2 * np.eye(6)
-        Q = np.zeros((NS, NS))
-        Q[:6, :6] = Qa * h ** 3 / 3.0
-        Q[:6, 6:12] = Q[6:12, :6] = Qa * h ** 2 / 2.0
-        Q[6:12, 6:12] = Qa * h
-        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk_psd * h
+        Qt = p.tension_sigma ** 2 * (G @ G.T)
+        Qa = p.accel_process_sigma ** 2 * np.eye(6)
+        Q = np.zeros((ns, ns))
+        Q[:6, :6] = Qt * h ** 4 / 4.0 + Qa * h ** 3 / 3.0
+        Q[:6, 6:12] = Q[6:12, :6] = Qt * h ** 3 / 2.0 + Qa * h ** 2 / 2.0
+        Q[6:12, 6:12] = Qt * h ** 2 + Qa * h
+        Q[12:NS, 12:NS] = np.eye(3) * p.gyro_bias_walk_psd * h
+        Q[NS:, NS:] = np.diag((1.0 - phi ** 2) * q ** 2 / 12.0)
         P = F @ self.P @ F.T + Q
         P = 0.5 * (P + P.T)
         z = np.concatenate([np.asarray(lengths, dtype=float), np.asarray(gyro, dtype=float)]
                            + ([np.asarray(accel, dtype=float)] if p.use_accel else []))
         se, te = self._aged(p.encoder_latency, sp, tau)
         si, ti = self._aged(p.imu_latency, sp, tau)
-        hz = np.concatenate([self.measure(se, te)[:n], self.measure(si, ti)[n:]])
+        hz = np.concatenate([self.measure(se, te, sp[NS:])[:n], self.measure(si, ti, sp[NS:])[n:]])
         nu = z - hz
         hp = self.measure(sp, tau)
-        H = np.empty((nz, NS))
-        for j in range(NS):
+        H = np.empty((nz, ns))
+        for j in range(ns):
             st = sp.copy()
             dj = 1e-7 * (1.0 + abs(sp[j]))
             st[j] += dj
             H[:, j] = (self.measure(st, tau) - hp) / dj
         Rm = np.array([p.encoder_sigma ** 2] * n + [p.gyro_sigma ** 2] * 3 + ([p.accel_sigma ** 2] * 3 if p.use_accel
                                                                               else []))
-        S = H @ P @ H.T + np.diag(Rm)
-        S = 0.5 * (S + S.T)
-        K = np.linalg.solve(S, H @ P).T
+        # a reading d samples old: its error's covariance with the current one (P - d Q) H^T, two readings'
+        # H_i (P - max(d_i, d_j) Q) H_j^T (Q of the dynamic states only; the C filter's comment)
+        filled = len(self.history)
+        lat = np.array([min(p.encoder_latency, filled)] * n + [min(p.imu_latency, filled)] * (nz - n), dtype=float)
+        Qd = np.zeros_like(Q)
+        Qd[:NS, :NS] = Q[:NS, :NS]
+        PHt, QHt = P @ H.T, Qd @ H.T
+        for _ in range(2):
+            C = PHt - QHt * lat[None, :]
+            S = H @ PHt - (H @ QHt) * np.maximum.outer(lat, lat) + np.diag(Rm)
+            S = 0.5 * (S + S.T)
+            try:
+                np.linalg.cholesky(S)
+                break
+            except np.linalg.LinAlgError:  # not positive definite: the readings taken as current
+                lat[:] = 0.0
+        K = np.linalg.solve(S, C.T).T
         self.nis = float(nu @ np.linalg.solve(S, nu))
         delta = K @ nu
         self.s = sp + delta
         for old, _ in self.history:  # the correction reaches the kept estimates too (the readings still to come
             old += delta  # of their steps must not apply it again)
-        A = np.eye(NS) - K @ H
-        P = A @ P @ A.T + K @ np.diag(Rm) @ K.T
+        P = P - K @ C.T - C @ K.T + K @ S @ K.T  # the Joseph form (I - KH) P (I - KH)^T + K R K^T at latency 0
         self.P = 0.5 * (P + P.T)
         self.history.append((self.s.copy(), tau))
 

@@ -13,6 +13,7 @@ once (:class:`ResolvedSystem`); :func:`describe` makes it a
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from cdpr_cosim.cosim.connections import WiringError, parse_endpoint
 from cdpr_cosim.cosim.model_exchange import Integrator
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.plan import Injection
-from cdpr_cosim.fmu.build import fmu_path
+from cdpr_cosim.fmu.build import fmu_path, load_spec
 from cdpr_cosim.fmu.catalog import FMU_NAMES, SOURCE_DIRS
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
@@ -309,8 +310,17 @@ def sensing_parameters(sc: Scenario, system: ResolvedSystem) -> dict[str, dict[s
     sensors = {**system.plant_geometry.fmu_parameters(), **pose, **tensions,
                "seed": float(sc.sensing.seed if sc.sensing.seed is not None else sc.seed), **sc.sensing.sensors}
     estimator = {**system.controller_geometry.fmu_parameters(), **{f"{k}0": v for k, v in pose.items()},
-                 **tensions, **sc.sensing.estimator}
+                 **tensions, "encoder_quantum": sensor_quantum(sensors), **sc.sensing.estimator}
     return {"sensors": sensors, "estimator": estimator}
+
+
+def sensor_quantum(sensors: dict[str, float]) -> float:
+    """The encoders' count [m] of the sensors' parameters ``sensors`` (their FMU's defaults where not given):
+    2 pi drum_radius / encoder_counts_per_turn, 0 for unquantized encoders (counts 0)."""
+    start = {v.name: v.start for v in load_spec("cdpr_sensors").variables}
+    counts = float(sensors.get("encoder_counts_per_turn", start["encoder_counts_per_turn"]))
+    radius = float(sensors.get("drum_radius", start["drum_radius"]))
+    return 2.0 * math.pi * radius / counts if counts > 0 else 0.0
 
 
 def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance],

@@ -28,18 +28,20 @@
 #include "fmu_instance.h"
 
 #define N CDPR_NCABLES
-#define NS 15
+#define NQ 15          /* the first encoder quantization error state */
+#define NS (NQ + N)
 #define NZ_MAX (N + 6)
 #define MAX_LATENCY 20
 #define NSLOT (MAX_LATENCY + 1)
 #define SLOT (NS + N)
-#define P_AT 0
-#define HIST_AT (NS * NS)
+#define S_AT 0
+#define P_AT NS
+#define HIST_AT (NS + NS * NS)
 
 typedef char estimator_buffer_fits[HIST_AT + NSLOT * SLOT <= N_PRIVATE_REAL_ALLOC ? 1 : -1];
 
-/* scratch_r[0..14]: the estimate s; scratch_i: [0] stepped, [1] ring head, [2] slots filled, [3] fk_converged,
- * [4] innovation_ok, [5] initialized; scratch_r[15]: nis */
+/* private_r: the estimate s (NS), its covariance P (NS x NS), the history; scratch_i: [0] stepped, [1] ring head,
+ * [2] slots filled, [3] fk_converged, [4] innovation_ok, [5] initialized; scratch_r[0]: nis */
 enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT };
 
 static const unsigned int OUT_STATE[12] = {VR_X, VR_Y, VR_Z, VR_ALPHA, VR_BETA, VR_GAMMA,
@@ -51,6 +53,7 @@ static const unsigned int OUT_BIAS[3] = {VR_GYRO_BIAS_X, VR_GYRO_BIAS_Y, VR_GYRO
 static const unsigned int IN_GYRO[3] = {VR_GYRO_X, VR_GYRO_Y, VR_GYRO_Z};
 static const unsigned int IN_ACCEL[3] = {VR_ACCEL_X, VR_ACCEL_Y, VR_ACCEL_Z};
 
+static double *est(ModelData *d) { return &d->private_r[S_AT]; }
 static double *cov(ModelData *d) { return &d->private_r[P_AT]; }
 static double *slot(ModelData *d, int k) { return &d->private_r[HIST_AT + ((k % NSLOT + NSLOT) % NSLOT) * SLOT]; }
 
@@ -75,12 +78,14 @@ static int predict_state(const CdprParams *p, const double s[NS], const double t
     return 0;
 }
 
-/* h(s): encoder lengths, gyro, accelerometer (when nz = n + 6) */
-static int measure(const CdprParams *p, const double s[NS], const double tau[N], int nz, double z[NZ_MAX])
+/* h(s): encoder lengths plus their quantization errors eq (N), gyro, accelerometer (when nz = n + 6) */
+static int measure(const CdprParams *p, const double s[NS], const double eq[N], const double tau[N], int nz,
+                   double z[NZ_MAX])
 {
     double R[3][3], E[3][3], w[3], Xdd[6], f[3];
     int i, k;
     cdpr_cable_lengths(p, s, z);
+    for (i = 0; i < N; i++) z[i] += eq[i];
     cdpr_rotation(s + 3, R);
     cdpr_euler_rate_matrix(s + 3, E);
     for (k = 0; k < 3; k++) w[k] = E[k][0] * s[9] + E[k][1] * s[10] + E[k][2] * s[11];
@@ -152,7 +157,7 @@ static double nees_of(ModelData *d)
     int i, j;
     for (i = 0; i < 12; i++) {
         for (j = 0; j < 12; j++) L[i * 12 + j] = P[i * NS + j];
-        e[i] = w[i] = d->scratch_r[i] - d->r[truth[i]];
+        e[i] = w[i] = est(d)[i] - d->r[truth[i]];
     }
     if (chol(12, L) != 0) return -1.0;
     chol_solve(12, L, w);
@@ -166,11 +171,11 @@ static void publish(ModelInstance *inst)
     double *v = d->r, *P = cov(d);
     int k;
     for (k = 0; k < 12; k++) {
-        v[OUT_STATE[k]] = d->scratch_r[k];
+        v[OUT_STATE[k]] = est(d)[k];
         v[OUT_VAR[k]] = P[k * NS + k];
     }
-    for (k = 0; k < 3; k++) v[OUT_BIAS[k]] = d->scratch_r[12 + k];
-    v[VR_NIS] = d->scratch_r[15];
+    for (k = 0; k < 3; k++) v[OUT_BIAS[k]] = est(d)[12 + k];
+    v[VR_NIS] = d->scratch_r[0];
     v[VR_NEES] = nees_of(d);
     d->b[VR_FK_CONVERGED] = d->scratch_i[I_FK_OK];
     d->b[VR_INNOVATION_OK] = d->scratch_i[I_INNOV_OK];
@@ -181,7 +186,7 @@ static void publish(ModelInstance *inst)
 static void initialize_estimate(ModelInstance *inst)
 {
     ModelData *d = &inst->d;
-    double *v = d->r, *P = cov(d), L[N], X0[6], X[6], tau[N], *h0;
+    double *v = d->r, *P = cov(d), *s = est(d), L[N], X0[6], X[6], tau[N], *h0;
     static const unsigned int start[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
     CdprParams p;
     CdprFkInfo info;
@@ -198,11 +203,11 @@ static void initialize_estimate(ModelInstance *inst)
     }
     v[VR_FK_RESIDUAL] = info.residual;
     for (k = 0; k < 6; k++) {
-        d->scratch_r[k] = X[k];
-        d->scratch_r[6 + k] = 0.0;
+        s[k] = X[k];
+        s[6 + k] = 0.0;
     }
-    for (k = 12; k < NS; k++) d->scratch_r[k] = 0.0;
-    d->scratch_r[15] = 0.0;
+    for (k = 12; k < NS; k++) s[k] = 0.0;
+    d->scratch_r[0] = 0.0;
     d->scratch_i[I_INNOV_OK] = 1;
     for (k = 0; k < 3; k++) {
         sig[k] = v[VR_SIGMA0_POSITION];
@@ -211,13 +216,14 @@ static void initialize_estimate(ModelInstance *inst)
         sig[9 + k] = v[VR_SIGMA0_ANGLE_RATE];
         sig[12 + k] = v[VR_SIGMA0_GYRO_BIAS];
     }
+    for (k = NQ; k < NS; k++) sig[k] = v[VR_ENCODER_QUANTUM] / sqrt(12.0); /* uniform over one count */
     memset(P, 0, NS * NS * sizeof *P);
     for (k = 0; k < NS; k++) P[k * NS + k] = sig[k] * sig[k];
     tensions_in(v, tau);
     d->scratch_i[I_HEAD] = 0;
     d->scratch_i[I_FILLED] = 1;
     h0 = slot(d, 0);
-    memcpy(h0, d->scratch_r, NS * sizeof *h0);
+    memcpy(h0, s, NS * sizeof *h0);
     memcpy(h0 + NS, tau, N * sizeof *h0);
     d->scratch_i[I_INIT] = 1;
 }
@@ -237,6 +243,7 @@ ModelStatus model_initialize(ModelInstance *inst)
     for (k = 0; k < (int)(sizeof positive_vr / sizeof positive_vr[0]); k++)
         if (!fmu_check_parameter(inst, positive[k], v[positive_vr[k]], 0.0, 1)) return MODEL_ERROR;
     if (!fmu_check_parameter(inst, "tension_sigma", v[VR_TENSION_SIGMA], 0.0, 0) ||
+        !fmu_check_parameter(inst, "encoder_quantum", v[VR_ENCODER_QUANTUM], 0.0, 0) ||
         !fmu_check_parameter(inst, "accel_process_sigma", v[VR_ACCEL_PROCESS_SIGMA], 0.0, 0) ||
         !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0))
         return MODEL_ERROR;
@@ -276,25 +283,40 @@ static int filter_step(ModelInstance *inst, double h)
     double s[NS], sp[NS], st[NS], ft[NS], tau[N], F[NS][NS], FP[NS][NS], Q[NS][NS];
     double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], hp[NZ_MAX], ht[NZ_MAX];
     double H[NZ_MAX][NS], PHt[NS][NZ_MAX], S[NZ_MAX * NZ_MAX], K[NS][NZ_MAX], nu[NZ_MAX], w[NZ_MAX];
-    double A[NS][NS], AP[NS][NS], Rm[NZ_MAX];
-    double qa, q2, qb, nis;
+    double Rm[NZ_MAX], L0[N], L1[N], phi[N], lat[NZ_MAX], QHt[NS][NZ_MAX], C[NS][NZ_MAX], KS[NS][NZ_MAX];
+    double S0[NZ_MAX * NZ_MAX], A[NS][NS];
+    double qa, qt, q2, qb, qq, nis;
     long nsub;
-    int i, j, k, nz = nz_of(v), le, li;
+    int i, j, k, nz = nz_of(v), le, li, attempt;
     nsub = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
     if (nsub == 0) return -1;
     cdpr_params_cached(d, &p);
-    memcpy(s, d->scratch_r, sizeof s);
+    memcpy(s, est(d), sizeof s);
     tensions_in(v, tau);
-    /* prediction and F */
+    /* prediction and F (the dynamics' columns by forward differences; the bias constant) */
     if (predict_state(&p, s, tau, h, nsub, sp) != 0) return -1;
-    for (j = 0; j < NS; j++) {
+    memset(F, 0, sizeof F);
+    for (j = 0; j < NQ; j++) {
         double dj = 1e-7 * (1.0 + fabs(s[j]));
         memcpy(st, s, sizeof st);
         st[j] += dj;
         if (predict_state(&p, st, tau, h, nsub, ft) != 0) return -1;
-        for (i = 0; i < NS; i++) F[i][j] = (ft[i] - sp[i]) / dj;
+        for (i = 0; i < NQ; i++) F[i][j] = (ft[i] - sp[i]) / dj;
     }
-    /* Q: G = M^-1 J^T as the change of Xdd per unit tension */
+    /* the encoders' quantization errors: a first-order Markov process of variance q^2/12 whose correlation
+     * over the step, phi = exp(-6 |dL| / q), has the initial slope of the autocorrelation of the quantization
+     * error of a length moving by dL (the sawtooth's 1 - 6 d/q + 6 d^2/q^2): white while a cable moves more
+     * than a count per step, constant while it rests */
+    cdpr_cable_lengths(&p, s, L0);
+    cdpr_cable_lengths(&p, sp, L1);
+    qq = v[VR_ENCODER_QUANTUM] * v[VR_ENCODER_QUANTUM] / 12.0;
+    for (i = 0; i < N; i++) {
+        phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(L1[i] - L0[i]) / v[VR_ENCODER_QUANTUM]) : 0.0;
+        sp[NQ + i] = phi[i] * s[NQ + i];
+        F[NQ + i][NQ + i] = phi[i];
+    }
+    /* Q: G = M^-1 J^T as the change of Xdd per unit tension; a tension error of tension_sigma held over the
+     * step (h^4/4, h^3/2, h^2: the force noise's own sampling) and a white acceleration (h^3/3, h^2/2, h) */
     memset(zero, 0, sizeof zero);
     if (cdpr_forward_dynamics(&p, s, s + 6, zero, base) != 0) return -1;
     for (i = 0; i < N; i++) {
@@ -310,14 +332,16 @@ static int filter_step(ModelInstance *inst, double h)
         for (k = 0; k < 6; k++) {
             double g2 = 0.0;
             for (i = 0; i < N; i++) g2 += G[j][i] * G[k][i];
-            qa = v[VR_TENSION_SIGMA] * v[VR_TENSION_SIGMA] * g2 + (j == k ? q2 : 0.0);
-            Q[j][k] = qa * h * h * h / 3.0;
-            Q[j][6 + k] = Q[6 + k][j] = qa * h * h / 2.0;
-            Q[6 + j][6 + k] = qa * h;
+            qt = v[VR_TENSION_SIGMA] * v[VR_TENSION_SIGMA] * g2;
+            qa = j == k ? q2 : 0.0;
+            Q[j][k] = qt * h * h * h * h / 4.0 + qa * h * h * h / 3.0;
+            Q[j][6 + k] = Q[6 + k][j] = qt * h * h * h / 2.0 + qa * h * h / 2.0;
+            Q[6 + j][6 + k] = qt * h * h + qa * h;
         }
     }
     qb = v[VR_GYRO_BIAS_WALK_PSD] * h;
-    for (k = 12; k < NS; k++) Q[k][k] = qb;
+    for (k = 12; k < NQ; k++) Q[k][k] = qb;
+    for (i = 0; i < N; i++) Q[NQ + i][NQ + i] = (1.0 - phi[i] * phi[i]) * qq;
     /* P <- F P F^T + Q */
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) {
@@ -333,7 +357,8 @@ static int filter_step(ModelInstance *inst, double h)
         }
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) P[i * NS + j] = 0.5 * (A[i][j] + A[j][i]);
-    /* the readings and what the estimate of their step says they are */
+    /* the readings and what the estimate of their step says they are (the quantization errors: the current
+     * ones, those of the readings now arriving) */
     for (i = 0; i < N; i++) z[i] = v[VRA_ENCODER_LENGTH[i]];
     for (k = 0; k < 3; k++) {
         z[N + k] = v[IN_GYRO[k]];
@@ -348,17 +373,17 @@ static int filter_step(ModelInstance *inst, double h)
         else { const double *e = slot(d, head - ((le - 1) < filled - 1 ? le - 1 : filled - 1)); se = e; te = e + NS; }
         if (li == 0) { si = sp; ti = tau; }
         else { const double *e = slot(d, head - ((li - 1) < filled - 1 ? li - 1 : filled - 1)); si = e; ti = e + NS; }
-        if (measure(&p, se, te, nz, hz) != 0 || measure(&p, si, ti, nz, ht) != 0) return -1;
+        if (measure(&p, se, sp + NQ, te, nz, hz) != 0 || measure(&p, si, sp + NQ, ti, nz, ht) != 0) return -1;
         for (k = N; k < nz; k++) hz[k] = ht[k];
     }
     for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
     /* H at the prediction */
-    if (measure(&p, sp, tau, nz, hp) != 0) return -1;
+    if (measure(&p, sp, sp + NQ, tau, nz, hp) != 0) return -1;
     for (j = 0; j < NS; j++) {
         double dj = 1e-7 * (1.0 + fabs(sp[j]));
         memcpy(st, sp, sizeof st);
         st[j] += dj;
-        if (measure(&p, st, tau, nz, ht) != 0) return -1;
+        if (measure(&p, st, st + NQ, tau, nz, ht) != 0) return -1;
         for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hp[i]) / dj;
     }
     for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
@@ -366,24 +391,46 @@ static int filter_step(ModelInstance *inst, double h)
         Rm[N + k] = v[VR_GYRO_SIGMA] * v[VR_GYRO_SIGMA];
         Rm[N + 3 + k] = v[VR_ACCEL_SIGMA] * v[VR_ACCEL_SIGMA];
     }
-    /* S = H P H^T + Rm, K = P H^T S^-1 */
-    for (i = 0; i < NS; i++)
-        for (j = 0; j < nz; j++) {
-            double t = 0.0;
-            for (k = 0; k < NS; k++) t += P[i * NS + k] * H[j][k];
-            PHt[i][j] = t;
-        }
-    for (i = 0; i < nz; i++)
-        for (j = 0; j < nz; j++) {
-            double t = 0.0;
-            for (k = 0; k < NS; k++) t += H[i][k] * PHt[k][j];
-            S[i * nz + j] = t + (i == j ? Rm[i] : 0.0);
-        }
-    for (i = 0; i < nz; i++)
-        for (j = 0; j < i; j++) S[i * nz + j] = S[j * nz + i] = 0.5 * (S[i * nz + j] + S[j * nz + i]);
-    if (chol(nz, S) != 0) return -1;
+    /* a reading d samples old measures the state of d steps ago, whose error is the current one less the process
+     * noise of the d steps since (estimated as d times this step's Q of the dynamic states; the quantization
+     * errors are those of the readings now arriving): its covariance with the current error is (P - d Q) H^T,
+     * and that of two readings d_i and d_j old is H_i (P - max(d_i, d_j) Q) H_j^T.
+     * C = P H^T - d Q H^T, S = H P H^T - max(d_i, d_j) H Q H^T + Rm, K = C S^-1 (Cholesky); should S not be
+     * positive definite (d Q, an estimate, larger than P allows), the readings are taken as current (d = 0) */
+    {
+        int filled = d->scratch_i[I_FILLED];
+        for (i = 0; i < nz; i++) lat[i] = (double)(i < N ? (le < filled ? le : filled) : (li < filled ? li : filled));
+    }
+    for (attempt = 0; attempt < 2; attempt++) {
+        if (attempt == 1)
+            for (i = 0; i < nz; i++) lat[i] = 0.0;
+        for (i = 0; i < NS; i++)
+            for (j = 0; j < nz; j++) {
+                double t = 0.0, u = 0.0;
+                for (k = 0; k < NS; k++) t += P[i * NS + k] * H[j][k];
+                if (i < NQ)
+                    for (k = 0; k < NQ; k++) u += Q[i][k] * H[j][k];
+                PHt[i][j] = t;
+                QHt[i][j] = u;
+                C[i][j] = t - lat[j] * u;
+            }
+        for (i = 0; i < nz; i++)
+            for (j = 0; j < nz; j++) {
+                double t = 0.0, u = 0.0;
+                for (k = 0; k < NS; k++) {
+                    t += H[i][k] * PHt[k][j];
+                    u += H[i][k] * QHt[k][j];
+                }
+                S[i * nz + j] = t - (lat[i] > lat[j] ? lat[i] : lat[j]) * u + (i == j ? Rm[i] : 0.0);
+            }
+        for (i = 0; i < nz; i++)
+            for (j = 0; j < i; j++) S[i * nz + j] = S[j * nz + i] = 0.5 * (S[i * nz + j] + S[j * nz + i]);
+        memcpy(S0, S, sizeof S0);
+        if (chol(nz, S) == 0) break;
+        if (attempt == 1) return -1;
+    }
     for (i = 0; i < NS; i++) {
-        for (k = 0; k < nz; k++) w[k] = PHt[i][k];
+        for (k = 0; k < nz; k++) w[k] = C[i][k];
         chol_solve(nz, S, w);
         for (k = 0; k < nz; k++) K[i][k] = w[k];
     }
@@ -391,29 +438,23 @@ static int filter_step(ModelInstance *inst, double h)
     chol_solve(nz, S, w);
     nis = 0.0;
     for (k = 0; k < nz; k++) nis += nu[k] * w[k];
-    /* s <- s + K nu, Joseph form */
+    /* s <- s + K nu; P <- P - K C^T - C K^T + K S K^T (the Joseph form, (I - K H) P (I - K H)^T + K Rm K^T when
+     * no reading is late: symmetric and positive semi-definite for any gain) */
     for (i = 0; i < NS; i++) {
         double t = 0.0;
         for (k = 0; k < nz; k++) t += K[i][k] * nu[k];
         st[i] = sp[i] + t;
     }
     for (i = 0; i < NS; i++)
-        for (j = 0; j < NS; j++) {
+        for (j = 0; j < nz; j++) {
             double t = 0.0;
-            for (k = 0; k < nz; k++) t += K[i][k] * H[k][j];
-            A[i][j] = (i == j ? 1.0 : 0.0) - t;
+            for (k = 0; k < nz; k++) t += K[i][k] * S0[k * nz + j];
+            KS[i][j] = t;
         }
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) {
-            double t = 0.0;
-            for (k = 0; k < NS; k++) t += A[i][k] * P[k * NS + j];
-            AP[i][j] = t;
-        }
-    for (i = 0; i < NS; i++)
-        for (j = 0; j < NS; j++) {
-            double t = 0.0;
-            for (k = 0; k < NS; k++) t += AP[i][k] * A[j][k];
-            for (k = 0; k < nz; k++) t += K[i][k] * Rm[k] * K[j][k];
+            double t = P[i * NS + j];
+            for (k = 0; k < nz; k++) t += -K[i][k] * C[j][k] - C[i][k] * K[j][k] + KS[i][k] * K[j][k];
             FP[i][j] = t;
         }
     for (i = 0; i < NS; i++)
@@ -431,8 +472,8 @@ static int filter_step(ModelInstance *inst, double h)
         double *e = slot(d, d->scratch_i[I_HEAD] - k);
         for (i = 0; i < NS; i++) e[i] += st[i] - sp[i];
     }
-    memcpy(d->scratch_r, st, sizeof st);
-    d->scratch_r[15] = nis;
+    memcpy(est(d), st, sizeof st);
+    d->scratch_r[0] = nis;
     d->scratch_i[I_INNOV_OK] = nis <= v[VR_NIS_MAX];
     /* the history: this step's estimate and the tension it ran under */
     d->scratch_i[I_HEAD] = (d->scratch_i[I_HEAD] + 1) % NSLOT;
