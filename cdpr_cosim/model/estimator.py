@@ -8,12 +8,12 @@ held over the step: h^4/4, h^3/2, h^2) plus ``accel_process_sigma`` on every coo
 h; the bias a random walk. The encoders' quantization errors e_q: a first-order Markov process of variance q^2/12
 (q = ``encoder_quantum``), e_q <- phi e_q + w with phi = exp(-6 |L(X') - L(X)| / q) over the step (the initial
 slope of the quantization error's autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
-Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q,
-R^T E theta_dot + b_g, R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of
-that step, kept and shifted by every correction applied since (else the readings still to come of a step apply the same correction again: the
-filter diverges at a latency of 2 samples), the covariance of its error with the current one (P - d Q) H^T (the
-process noise of the d steps since is not in it); H by forward differences at the prediction; Joseph-form covariance
-update; nis = nu^T S^-1 nu.
+Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q, R^T E theta_dot +
+b_g, R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and
+shifted by every correction applied since (else the readings still to come of a step apply the same correction
+again: the filter diverges at a latency of 2 samples), the covariance of its error with the current one (P - d Q)
+H^T (the process noise of the d steps since is not in it); H by forward differences at the prediction; Joseph-form
+covariance update; nis = nu^T S^-1 nu.
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
 """
