@@ -110,14 +110,19 @@ def _toml(v: object) -> str:
 
 @pytest.mark.slow
 def test_nees_over_50_seeds() -> None:
-    """The estimator's NEES (12 states) averaged over 50 seeds of sensed_damped.toml: its mean over the run within
-    10 % of the 12 degrees of freedom, and every 2 s window's mean within [0.6, 1.5] x 12. (Not inside the
-    two-sided 95 % bounds of the 50-seed average at most rows: the filter is conservative during the move, NEES
-    about 9.5, and optimistic in the hold, about 15; README, docs/sensing.md.)"""
+    """The estimator's NEES (12 states) averaged over 50 seeds of sensed_damped.toml (benchmarks.sensing_study):
+    its mean over the run within 10 % of the 12 degrees of freedom, every 2 s window's mean within
+    [0.8, 1.15] x 12, the 50-seed average inside the two-sided 95 % bounds of chi2(50 * 12) / 50 in more than half
+    of the rows (measured: 59.9 %; 81 to 91 % in the hold, 21 to 34 % during the move, where the filter is still
+    conservative, NEES 10.3 to 11.0; the issue asks for about 95 %: README, docs/sensing.md), and all 12 errors
+    within 3 sigma in more than 90 % of the rows. (Before the quantization states: 9.5 % of the rows, the move at
+    9.5 and the hold at 15.)"""
     from benchmarks.sensing_study import run_seeds
 
     r = run_seeds(SENSED, range(50))
     assert r["failed"] == 0
     assert abs(r["nees_mean"] / 12.0 - 1.0) < 0.1
     windows = np.array(r["nees_windows"])
-    assert np.all((windows > 0.6 * 12.0) & (windows < 1.5 * 12.0)), windows
+    assert np.all((windows > 0.8 * 12.0) & (windows < 1.15 * 12.0)), windows
+    assert r["nees_rows_inside"] > 0.5, r["nees_rows_inside"]
+    assert r["within_3_sigma"] > 0.9
