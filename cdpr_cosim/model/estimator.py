@@ -51,7 +51,7 @@ class EstimatorParams:
     accel_process_sigma: float = 1e-4
     gyro_bias_walk_psd: float = 1e-10
     sigma0_position: float = 1e-3
-    sigma0_angle: float = 5e-3
+    sigma0_angle: float = 2e-3
     sigma0_velocity: float = 1e-2
     sigma0_angle_rate: float = 1e-2
     sigma0_gyro_bias: float = 1e-3
