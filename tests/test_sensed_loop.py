@@ -43,6 +43,20 @@ def test_sensed_wiring() -> None:
     assert again.sensing == sc.sensing
 
 
+@pytest.mark.parametrize("sensors, quantum", [({}, 2 * np.pi * 0.05 / 16384),
+                                               ({"encoder_counts_per_turn": 4096.0, "drum_radius": 0.1},
+                                                2 * np.pi * 0.1 / 4096), ({"encoder_counts_per_turn": 0.0}, 0.0)])
+def test_estimator_knows_the_encoders_count(sensors: dict, quantum: float) -> None:
+    """The estimator's quantization states use the sensors' count 2 pi drum_radius / counts (0: none), unless the
+    scenario sets the estimator's encoder_quantum itself."""
+    sc = load_scenario(SENSED)
+    sc = dataclasses.replace(sc, sensing=dataclasses.replace(sc.sensing, sensors=sensors))
+    est = {i.name: i for i in describe(sc).instances}["estimator"].parameters
+    assert est["encoder_quantum"] == pytest.approx(quantum, rel=1e-15, abs=0.0)
+    sc = dataclasses.replace(sc, sensing=dataclasses.replace(sc.sensing, estimator={"encoder_quantum": 1e-5}))
+    assert {i.name: i for i in describe(sc).instances}["estimator"].parameters["encoder_quantum"] == 1e-5
+
+
 def test_short_sensed_run() -> None:
     """3 s of the sensed move: the controller reads the estimator, the sensors feel the very force noise the plant
     gets, and the estimate stays within a millimetre and a few hundredths of a degree of the truth."""
