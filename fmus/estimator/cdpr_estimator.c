@@ -2,19 +2,24 @@
  * cdpr_estimator.c - an extended Kalman filter of the CDPR platform's state (docs/sensing.md); the NumPy
  * reference is cdpr_cosim/model/estimator.py, which tests/test_estimator.py checks this against to rounding.
  *
- * State s (15): the pose X and its rate Xd (the plant's 12 states) and the rate gyro's bias b_g (body frame).
+ * State s (15 + n): the pose X and its rate Xd (the plant's 12 states), the rate gyro's bias b_g (body frame) and
+ * each encoder's quantization error e_q.
  * Prediction over a communication step h: the plant's rigid-body model (RK4, substeps no longer than
- * integrator_step) under the tension inputs max(tension, 0) held over the step, the bias constant;
- *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)),
- *   Q: the tension errors (tension_sigma per cable) as accelerations G = M^-1 J^T, plus accel_process_sigma on
- *      every coordinate: Qa = tension_sigma^2 G G^T + accel_process_sigma^2 I (6 x 6), integrated as a white
- *      acceleration over h (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk_psd h);
+ * integrator_step) under the tension inputs max(tension, 0) held over the step, the bias constant,
+ * e_q <- phi e_q with phi = exp(-6 |dL| / q) for a cable length change dL over the step (q = encoder_quantum);
+ *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)) in the 15 dynamic columns, phi exactly,
+ *   Q: the tension errors (tension_sigma per cable, held over the step) as accelerations G = M^-1 J^T
+ *      (Qt = tension_sigma^2 G G^T: Qt h^4/4, Qt h^3/2, Qt h^2) plus a white acceleration accel_process_sigma on
+ *      every coordinate (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk_psd h); e_q
+ *      (1 - phi^2) q^2/12;
  *   P <- F P F^T + Q.
  * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
- *   h(s) = [L(X), R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
+ *   h(s) = [L(X) + e_q, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
  *   a reading `latency` samples old is compared with h of the estimate of that step (kept in a ring buffer and
- *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by forward differences at the current prediction; S = H P H^T + Rm, K = P H^T S^-1 (Cholesky),
- *   s <- s + K (z - h), P <- (I - K H) P (I - K H)^T + K Rm K^T (Joseph form), nis = nu^T S^-1 nu.
+ *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by
+ *   forward differences at the current prediction; with d the readings' ages, C = (P - d Q) H^T,
+ *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h),
+ *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
  * from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with those lengths), at rest, bias 0,
  * P = diag(sigma0_*^2); when it does not converge the estimate starts at x0 .. gamma0 and fk_converged is false.
