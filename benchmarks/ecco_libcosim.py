@@ -137,7 +137,8 @@ def main() -> None:
                      r, "" if r["status"] == "completed" else r["status"])
     emit("libcosim", "ECCO", f"{args.steps[0]} (initial)", libcosim_run(case, args.steps[0], ecco),
          f"tolerance {args.tolerance:g}")
-    control = case.step_control or {"method": "ecco", "tolerance": args.tolerance}
+    control = case.step_control or {"method": "ecco", "rtol": args.tolerance, "atol": args.tolerance,
+                                    "min_step": 1e-4, "max_step": 0.05}
     try:
         r = run_case(dataclasses.replace(case, step=args.steps[0], step_control=control))
         emit("cdpr-cosim", "ECCO (step_control)", f"{args.steps[0]} (initial)", r, json.dumps(control))

@@ -133,7 +133,9 @@ def test_energy_correction_shrinks_the_residual(algorithm: str) -> None:
 
 
 def test_energy_correction_on_the_winches_shrinks_the_residual(tmp_path: Path) -> None:
-    """winch_damped, 0.5 s: the four cable bonds' residuals (sum of magnitudes) smaller with the correction."""
+    """winch_damped, 2 s: the four cable bonds' residuals (sum of magnitudes) 20 times smaller with the
+    correction (measured 2.45 -> 0.0121 mJ; over the first 0.5 s only 3.9 times: the correction feeds a step's
+    residual, rest-length jumps included, into the next step and catches up over the move)."""
     from cdpr_cosim.scenario.parse import parse_scenario
     from cdpr_cosim.system.robot_loop import build
 
@@ -141,7 +143,7 @@ def test_energy_correction_on_the_winches_shrinks_the_residual(tmp_path: Path) -
     out = {}
     for correction in ("none", "energy"):
         data = tomllib.loads(path.read_text())
-        data["run"].update(stop_time=0.5, correction=correction)
+        data["run"].update(stop_time=2.0, correction=correction)
         sc = parse_scenario(data, str(path), path.parent)
         cosim = build(sc)
         try:
@@ -155,7 +157,7 @@ def test_energy_correction_on_the_winches_shrinks_the_residual(tmp_path: Path) -
 
         res.info.bonds = bond_records(find_bonds(cosim.components, cosim.connections), res.columns)
         out[correction] = sum(abs(a.residual) for a in audit(res, res.info.bonds))
-    assert out["energy"] < 0.2 * out["none"]
+    assert out["energy"] < 0.05 * out["none"]
 
 
 def _scenario_with(tmp_path: Path, name: str, extra: str) -> Path:

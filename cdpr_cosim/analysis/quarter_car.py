@@ -158,6 +158,7 @@ def build(case: QuarterCar):  # noqa: ANN201 (a CoSimulation; imported late)
     from cdpr_cosim.cosim.algorithm import CoSimulation
     from cdpr_cosim.cosim.connections import Connection
     from cdpr_cosim.cosim.loading import open_component
+    from cdpr_cosim.cosim.step_control import step_control_from_table
     from cdpr_cosim.fmu.build import fmu_path
 
     if case.wheel.get("wheel_position_start", 0.0) != case.chassis.get("wheel_position_start", 0.0):
@@ -168,18 +169,11 @@ def build(case: QuarterCar):  # noqa: ANN201 (a CoSimulation; imported late)
         components[inst].set_parameters(getattr(case, inst))
     connections = [Connection("chassis", "suspension_force", "wheel", "suspension_force"),
                    Connection("wheel", "wheel_velocity", "chassis", "wheel_velocity")]
-    extra: dict[str, Any] = {}
-    if case.step_control is not None:
-        if "step_control" not in {f.name for f in dataclasses.fields(CoSimulation)}:
-            for c in components.values():
-                c.close()
-            raise UserError("quarter car: run.step_control needs the adaptive master (step control), which this "
-                            "build does not have")
-        extra["step_control"] = case.step_control
     try:
+        control = None if case.step_control is None else step_control_from_table(case.step_control, case.step)
         return CoSimulation(components, connections, case.step, case.stop_time, case.algorithm, list(case.order),
-                            engine=case.engine, correction=case.correction, **extra)
-    except ValueError as exc:
+                            engine=case.engine, correction=case.correction, step_control=control)
+    except ValueError as exc:  # a StepControlError too
         for c in components.values():
             c.close()
         raise UserError(f"quarter car: {exc}") from None
