@@ -1,4 +1,4 @@
-"""What a run does after it loses a cable (issue 27, "Recovery"; docs/recovery.md): the figures the README
+"""What a run does after it loses a cable (docs/recovery.md): the figures the README
 compares with and without a recovery strategy, from a run's results and its scenario.
 
 From the first ``break_cable`` event on (its time from the run's events): the peak speed of the CoM and the peak

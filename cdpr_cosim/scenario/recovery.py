@@ -1,4 +1,4 @@
-"""What the controller does when it learns that a cable is lost (issue 27, "Recovery"): the ``[controller]`` keys
+"""What the controller does when it learns that a cable is lost (docs/recovery.md): the ``[controller]`` keys
 ``on_cable_loss`` ("ignore" | "redistribute" | "descend"), ``cable_loss_delay`` and the descent's
 ``descent_speed`` / ``descent_z``, and the controller FMU parameters they give (docs/recovery.md).
 
