@@ -132,6 +132,15 @@ def test_freeze_bias_and_drift_are_what_the_consumer_got(both_engines):
     assert res["plant.x"][k0 + 2] != before["plant.x"][k0 + 2]
 
 
+def test_the_first_rows_keep_a_frozen_input(both_engines):
+    """Results.head (a failed run's summary stops at its last meaningful row with it) keeps what a frozen
+    connection held: its columns are the whole table's first rows."""
+    for res in both_engines.values():
+        head = res.head(1000)
+        assert np.array_equal(head["controller.x"], res["controller.x"][:1000])
+        assert np.array_equal(head.data, res.data[:1000], equal_nan=True)
+
+
 def test_two_cables_broken_one_after_the_other_in_an_fmi3_plant_as_in_fmi2():
     """FMI 3.0 sets the array cable_broken whole: the second break must keep the first (the event reads the
     other elements first); the FMI 3.0 plant gives the FMI 2.0 plant's rows."""

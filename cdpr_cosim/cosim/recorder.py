@@ -92,9 +92,9 @@ class _Parts:
         return ok
 
     def head(self, n: int) -> _Parts:
-        """The first ``n`` rows (views, nothing copied)."""
+        """The first ``n`` rows (views, nothing copied; the held inputs of frozen connections kept)."""
         return _Parts(self.real[:n], self.boolean[:n], self.gather, None if self.noise is None else self.noise[:n],
-                      [e[:n] for e in self.extra])
+                      [e[:n] for e in self.extra], self.holds, self.every)
 
 
 @dataclass
