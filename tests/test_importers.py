@@ -81,6 +81,8 @@ def run_libcosim(fmus: dict[str, Path], stop_time: float, names: dict[str, tuple
                     continue
                 src = [s for s in fmus if s != dst and variables[s].get(name) is not None
                        and variables[s][name].causality == "output"]
+                if not src and name.startswith("cable_lost["):
+                    continue  # a fault input no FMU drives (a scenario event sets it): at its start, as in ours
                 assert len(src) == 1, f"{dst}.{name} has {len(src)} sources"
                 status = ex.connect_real_variables(index[src[0]], variables[src[0]][name].valueReference,
                                                    index[dst], var.valueReference)

@@ -42,6 +42,14 @@ class Target(PlantFMU):
         self.outputs = [v.name for v in real if v.causality == "output"]
         self.n_real = len(real)
         self.booleans = [v.name for v in self.md.modelVariables if v.type == "Boolean"]
+        #: declared upper bounds of the Real inputs
+        self.maxima = {v.name: float(v.max) for v in real if v.causality == "input" and v.max is not None}
+
+    def changed_input(self, name: str) -> float:
+        """Another valid value of input ``name`` than its start: 1 % more; for a start of 0, 1e-3, or the
+        declared max where it is 1 (a flag or a fraction in [0, 1]: cable_lost[i] takes 0 or 1 only)."""
+        start = self.starts[name]
+        return start * 1.01 if start else (1.0 if self.maxima.get(name) == 1.0 else 1e-3)
 
 
 @pytest.fixture(scope="module", params=FMUS)
@@ -337,7 +345,7 @@ def test_two_hundred_instances_are_independent(target) -> None:
         for k, inst in enumerate(instances):
             inst.initialize()
             if target.inputs and k % 2:
-                inst.set({n: target.starts[n] * 1.01 or 1e-3 for n in target.inputs})  # (a start of 0: 1e-3)
+                inst.set({n: target.changed_input(n) for n in target.inputs})
         results = []
         for inst in instances:
             inst.step(0.0, H)
