@@ -36,15 +36,16 @@ TERMS = (("motor_work", "motor work (the winches' motors)"), ("friction_loss", "
 
 def _cmd_bonds(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
-    from cdpr_cosim.system.bonds import find_bonds
+    from cdpr_cosim.system.bonds import power_bonds
     from cdpr_cosim.system.robot_loop import build
 
     cosim = build(load_scenario(args.scenario))
     try:
-        bonds = find_bonds(cosim.components, cosim.connections)
+        bonds = power_bonds(cosim.components, cosim.connections, cosim.declared_bonds)
     finally:
         cosim.close()
-    print(f"{args.scenario}: {len(bonds)} power bond(s) (a force one way, a velocity back, by the FMUs' units)")
+    how = "declared by its [[bond]] tables" if cosim.declared_bonds else "by the FMUs' units"
+    print(f"{args.scenario}: {len(bonds)} power bond(s) (a force one way, a velocity back, {how})")
     for bond in bonds:
         print(f"  {bond}")
     return 0

@@ -35,6 +35,7 @@ from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.cosim.step_control import StepControl, check_plan
+from cdpr_cosim.system.bonds import declared_bonds
 from cdpr_cosim.timegrid import whole_multiple
 
 __all__ = ["ALGORITHMS", "ENGINES", "CoSimulation", "RunInterrupted", "whole_steps"]
@@ -138,6 +139,9 @@ class CoSimulation:
     step_control: StepControl | None = None
     #: "none" or "energy": the power bonds' energy-conserving input correction (:mod:`.correction`)
     correction: str = "none"
+    #: the scenario's ``[[bond]]`` declarations, (force output, velocity output) pairs; empty: the bonds the
+    #: units give (:func:`cdpr_cosim.system.bonds.power_bonds`)
+    declared_bonds: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -156,8 +160,11 @@ class CoSimulation:
                                              self.extrapolation, event_inputs(self.events, self.connections))
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction '{self.correction}' is not one of {CORRECTIONS}")
+        if self.declared_bonds:
+            declared_bonds(self.components, self.connections, self.declared_bonds)  # checked now: ValueError
         if self.correction == "energy":
-            add_energy_correction(self.plan, self.components, self.connections, self.extrapolation)
+            add_energy_correction(self.plan, self.components, self.connections, self.extrapolation,
+                                  self.declared_bonds)
         check_engine(self.engine, self.on_discard, self.plan)
         if self.events:
             check_events(self.events, self.components, self.connections, self.plan)
@@ -165,7 +172,7 @@ class CoSimulation:
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
         if self.step_control is not None:
-            self.bonds = bond_indices(self.components, self.connections, self.real_columns)
+            self.bonds = bond_indices(self.components, self.connections, self.real_columns, self.declared_bonds)
             check_plan(self.step_control, rates=self.rates, extrapolation=self.extrapolation, events=self.events,
                        injections=injections, record_every=self.record_every, on_discard=self.on_discard,
                        real_time_factor=self.real_time_factor, engine=self.engine, n_bonds=len(self.bonds),

@@ -43,7 +43,7 @@ from cdpr_cosim.analysis.bond_audit import work_column
 from cdpr_cosim.cosim.component import FmuComponent, IOBlock
 from cdpr_cosim.cosim.connections import Connection
 from cdpr_cosim.cosim.plan import OP_DOSTEP, ExchangePlan
-from cdpr_cosim.system.bonds import find_bonds
+from cdpr_cosim.system.bonds import power_bonds
 
 __all__ = ["CORRECTIONS", "EPS_FRACTION", "OP_CORRECT", "BondCorrection", "add_energy_correction", "correct",
            "reset_corrections"]
@@ -82,12 +82,13 @@ class BondCorrection:
 
 
 def add_energy_correction(plan: ExchangePlan, components: dict[str, FmuComponent], connections: list[Connection],
-                          extrapolation: dict[tuple[str, str], int] | None = None) -> list[str]:
+                          extrapolation: dict[tuple[str, str], int] | None = None,
+                          declared: tuple[tuple[str, str], ...] = ()) -> list[str]:
     """Add a correction of every power bond of the wiring whose two sides have a ``bond_work`` output to
     ``plan`` (an OP_CORRECT before the velocity side's doStep); returns the corrected bonds as text.
     ValueError (one line) when there is none, or for a multi-rate plan or a bond input that is extrapolated
     (``extrapolation``: the plan's orders by input) or injected into."""
-    bonds = find_bonds(components, connections)
+    bonds = power_bonds(components, connections, declared)
     if not bonds:
         raise ValueError("run.correction = \"energy\": the wiring has no power bond (a force in N or N.m one way, "
                          "its velocity in m/s or rad/s back)")

@@ -21,6 +21,7 @@ from typing import Any
 from cdpr_cosim.cosim.algorithm import ALGORITHMS, ENGINES, MAX_ROWS, MAX_STEPS
 from cdpr_cosim.fmu.catalog import INSTANCES
 from cdpr_cosim.model.geometry import PRESET_NAMES
+from cdpr_cosim.scenario.bonds import bonds_to_dict, parse_bonds
 from cdpr_cosim.scenario.bounds import (
     ATOL_RANGE,
     MAX_CONDITION,
@@ -120,7 +121,7 @@ def _endpoint(text: str, where: str, names: tuple[str, ...] = INSTANCES) -> str:
 
 
 SECTIONS = ("run", "geometry", "robot", "plant", "trajectory", "controller", "limits", "fmus", "noise", "connection",
-            "system", "instance", "event", "sensing")
+            "system", "instance", "event", "sensing", "bond")
 RUN_KEYS = ("name", "description", "stop_time", "step", "algorithm", "record_every", "seed", "engine", "on_discard",
             "min_step", *COUPLING_RUN_KEYS)
 
@@ -273,6 +274,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if "event" in data and ssp is not None:
         raise ScenarioError(f"{where('event')}: events are not supported with [system] ssp")
     parse_events(sc, data, instances, where)
+    parse_bonds(sc, data, instances, where)
     sc.model_exchange += tuple(n for e in sc.instances if e.interface == "model-exchange" for n in e.names)
     if sc.model_exchange:
         check_run_size(sc, where)  # again, now that the interfaces are known
@@ -473,6 +475,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
         data["instance"] = [_instance_to_dict(e) for e in sc.instances]
     if sc.events:
         data["event"] = [e.to_dict() for e in sc.events]
+    if sc.bonds:
+        data["bond"] = bonds_to_dict(sc)
     if sc.sensing.enabled:  # absent otherwise: a scenario without sensing has the dict it always had
         data["sensing"] = sensing_to_dict(sc.sensing)
     return data

@@ -109,5 +109,8 @@ class Scenario:
     instances: list[InstanceEntry] = field(default_factory=list)
     #: the ``[[event]]`` entries (cdpr_cosim.cosim.events), in file order
     events: list[Event] = field(default_factory=list)
+    #: the ``[[bond]]`` entries (cdpr_cosim.scenario.bonds): (force output, velocity output) pairs declared by
+    #: hand; empty: the bonds the FMUs' units give
+    bonds: tuple[tuple[str, str], ...] = ()
     source: Path | None = None
     raw: dict = field(default_factory=dict)

@@ -362,7 +362,8 @@ def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | N
                             min_step=sc.min_step, injections=injections or [], rates=component_rates(sc),
                             extrapolation=extrapolation_orders(sc, wired.connections),
                             real_time_factor=sc.real_time_factor, events=list(sc.events),
-                            step_control=sc.step_control, correction=sc.correction)
+                            step_control=sc.step_control, correction=sc.correction,
+                            declared_bonds=sc.bonds)
     except (WiringError, KeyError, ValueError, ComponentError) as exc:
         wired.close()
         if isinstance(exc, ScenarioError):
