@@ -469,3 +469,40 @@ def test_a_run_chattering_at_the_tension_limits_is_not_stable():
     stable, reason = classify({**row, "time_at_tension_limit_after_1s_s": 5.1}, Criteria(), True)
     assert not stable and reason == "5.1 s at a tension limit after the first second (limit 0.1 s)"
     assert classify({**row, "time_at_tension_limit_after_1s_s": 5.1}, Criteria(limit_time=6.0), True)[0]
+
+
+# ------------------------------------------------------------------------------ every cable taut ([stability] taut)
+
+def test_the_taut_criterion_refuses_a_run_whose_cables_chatter() -> None:
+    """winch_damped (winch_step_sweep.toml's scenario, 16 s) at H = 2 ms with Gauss-Seidel: past the whole loop's
+    linear boundary (1.51 ms at the start) the cables chatter between slack and high tension, while the platform
+    still ends within the sweep's 1 mm: settled by position alone, refused with ``taut``; at 1.6 ms, below the
+    sweep's taut boundary (1.805 ms), the cables stay taut and the run passes both."""
+    from dataclasses import replace
+
+    from cdpr_cosim.studies.metrics import run_metrics
+
+    study = load_study(ROOT / "scenarios" / "winch_step_sweep.toml")
+    assert study.criteria.taut
+    loose = replace(study.criteria, taut=False)
+    chatter = with_overrides(study.scenario, step=0.002)
+    row_taut, row_loose = (run_metrics(simulate(chatter), chatter, c) for c in (study.criteria, loose))
+    assert row_loose["stable"], row_loose["reason"]
+    assert not row_taut["stable"] and "a cable went slack in the last 1 s" in row_taut["reason"]
+    assert row_taut["settle_min_tension_N"] == 0.0
+    calm = with_overrides(study.scenario, step=0.0016)
+    row = run_metrics(simulate(calm), calm, study.criteria)
+    assert row["stable"], row["reason"]
+    assert row["settle_min_tension_N"] > 10.0
+
+
+def test_the_taut_key_is_a_boolean(tmp_path: Path) -> None:
+    text = (ROOT / "scenarios" / "winch_step_sweep.toml").read_text()
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace("taut = true", "taut = 2").replace('scenario = "winch_damped.toml"',
+                                                                    f'scenario = "{ROOT}/scenarios/winch_damped.toml"'))
+    with pytest.raises(StudyError, match="stability.taut"):
+        load_study(path)
+    path.write_text(text.replace("taut = true", "").replace('scenario = "winch_damped.toml"',
+                                                            f'scenario = "{ROOT}/scenarios/winch_damped.toml"'))
+    assert not load_study(path).criteria.taut  # off by default: every other study as it was

@@ -77,6 +77,17 @@ def settle_errors(results: Results, scenario: Scenario, window: float) -> tuple[
     return pos, gam, sat
 
 
+def settle_min_tension(results: Results, scenario: Scenario, window: float) -> float:
+    """The smallest tension [N] the plant reports (its ``tension[i]`` outputs: an elastic-cable plant's) over the
+    rows with t >= stop_time - window; nan without such outputs or rows."""
+    columns = [c for c in results.columns if c.startswith("plant.tension[")]
+    t = np.asarray(results.time, dtype=float)
+    rows = t >= scenario.stop_time - window - 1e-9 * max(1.0, scenario.stop_time)
+    if not columns or not rows.any():
+        return NAN
+    return float(np.min(results.stack(columns)[rows]))
+
+
 def sway_growth(results: Results, scenario: Scenario) -> float:
     """Residual sway amplitude in the last quarter of the hold over the one in its first quarter [-].
 
@@ -131,6 +142,10 @@ def classify(row: dict, criteria: Criteria, finite: bool) -> tuple[bool, str]:
         late = row["time_at_tension_limit_after_1s_s"]
         if late > criteria.limit_time:  # nan (no tension command recorded) passes
             reasons.append(f"{late:.4g} s at a tension limit after the first second (limit {criteria.limit_time:g} s)")
+        slack = row.get("settle_min_tension_N", NAN)
+        if criteria.taut and not slack > 0.0:  # nan: no tension output recorded
+            reasons.append(f"not settled: a cable went slack in the last {criteria.settle_window:g} s (its tension "
+                           f"down to {slack:.4g} N)")
         growth = row["sway_growth"]
         if criteria.max_sway_growth is not None and not growth <= criteria.max_sway_growth:
             reasons.append(f"sway growing: x{growth:.3g} over the hold (limit x{criteria.max_sway_growth:g})")
@@ -147,6 +162,8 @@ def run_metrics(results: Results, scenario: Scenario, criteria: Criteria) -> dic
     pos, gam, sat = settle_errors(results, scenario, criteria.settle_window)
     row["settle_position_error_m"], row["settle_gamma_error_rad"], row["settle_saturated_rows"] = pos, gam, sat
     row["sway_growth"] = sway_growth(results, scenario)
+    if criteria.taut:
+        row["settle_min_tension_N"] = settle_min_tension(results, scenario, criteria.settle_window)
     finite = results.all_finite() if len(results.time) and results.columns else results.status == "completed"
     row["stable"], row["reason"] = classify(row, criteria, finite)
     return row

@@ -37,6 +37,8 @@ def criteria_text(result: SweepResult) -> str:
             f"and settled: over the last {c.settle_window:g} s the position within {c.settle_tolerance * 1e3:g} mm "
             f"of the end point {tuple(result.study.scenario.end[:3])} m, gamma within {c.gamma_tolerance:g} rad, "
             "and no tension command saturated")
+    if c.taut:
+        text += f"; every cable taut (tension > 0 N) over the last {c.settle_window:g} s"
     if c.max_sway_growth is not None:
         text += f"; the residual sway may grow at most x{c.max_sway_growth:g} over the hold"
     return text

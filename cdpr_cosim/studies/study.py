@@ -28,12 +28,14 @@ saturated: a diverging loop slams the cables between the limits while the platfo
 it near the point), and after the first second of the run no commanded tension spent more than
 ``limit_time`` [s] (0.1) at a limit in all (a loop chattering between the limits during the move is no
 stable loop, even where it ends near the point; the summary's ``time_at_tension_limit_after_1s_s``);
-optionally ``max_sway_growth``: also require the residual sway amplitude in the last quarter of the hold
-to be at most this multiple of the one in its first quarter. ``boundary`` (true): search the largest
-stable step by bisection; ``boundary_tolerance`` (0): stop when the bracket's relative width is at most
-this (0: bisect until the two steps are adjacent on the grid H = T / n). ``along_path_points`` (0: off): also
-the linearized loop's boundary along the path, the worst over this many points of the reference path
-(:mod:`cdpr_cosim.analysis.along_path`, searched up to the sweep's largest step), beside the hold point's.
+optionally ``taut`` (false): also require every cable taut over the settle window (the plant's
+``tension[i]`` outputs of an elastic-cable robot above 0 N), and ``max_sway_growth``: also require the residual
+sway amplitude in the last quarter of the hold to be at most this multiple of the one in its first quarter.
+``boundary`` (true): search the largest stable step by bisection; ``boundary_tolerance`` (0): stop when the
+bracket's relative width is at most this (0: bisect until the two steps are adjacent on the grid H = T / n).
+``along_path_points`` (0: off): also the linearized loop's boundary along the path, the worst over this many
+points of the reference path (:mod:`cdpr_cosim.analysis.along_path`, searched up to the sweep's largest step),
+beside the hold point's.
 ``[fit]``: ``min_step``, ``max_step`` [s]: the range of stable steps used to fit the convergence order
 (default: the stable steps at most a quarter of the smallest unstable step of the sweep, all stable steps
 when none is unstable).
@@ -98,6 +100,9 @@ class Criteria:
     tilt_limit_deg: float = 30.0
     max_sway_growth: float | None = None
     limit_time: float = 0.1
+    #: also require every cable taut over the settle window (an elastic cable's tension > 0 N): a loop past its
+    #: boundary chatters its cables between slack and high tension while the platform still ends near the point
+    taut: bool = False
 
 
 @dataclass
@@ -339,7 +344,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
 
     stab = _table(data.get("stability", {}), w("stability"))
     _keys(stab, ("settle_tolerance", "gamma_tolerance", "settle_window", "tilt_limit_deg", "max_sway_growth",
-                 "limit_time", "boundary", "boundary_tolerance", "along_path_points"), w("stability"))
+                 "limit_time", "taut", "boundary", "boundary_tolerance", "along_path_points"), w("stability"))
     crit = Criteria()
     crit.settle_tolerance = _number(stab.get("settle_tolerance", crit.settle_tolerance),
                                     w("stability.settle_tolerance"), positive=True)
@@ -354,6 +359,7 @@ def _parse(data: dict, path: str, base_dir: Path | None, scenario: Scenario | No
                                   positive=True, high=90.0)
     crit.max_sway_growth = _opt_number(stab, "max_sway_growth", w("stability"), positive=True)
     crit.limit_time = _number(stab.get("limit_time", crit.limit_time), w("stability.limit_time"), nonneg=True)
+    crit.taut = _bool(stab.get("taut", False), w("stability.taut"))
     boundary = _bool(stab.get("boundary", True), w("stability.boundary"))
     btol = _number(stab.get("boundary_tolerance", 0.0), w("stability.boundary_tolerance"), nonneg=True)
     along = _integer(stab.get("along_path_points", 0), w("stability.along_path_points"), 0, 1000)
