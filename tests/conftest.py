@@ -82,6 +82,14 @@ class Instance:
             f = _c_function(self.fmu.dll, function)
         return f(self.fmu.component, *args)
 
+    def exit_initialization_status(self, values: Mapping[str, float]) -> int:
+        """Set up the experiment at t = 0, set ``values`` (start values of parameters), enter initialization
+        mode (which must succeed) and return the status of leaving it: where a model checks its parameters."""
+        self.fmu.setupExperiment(startTime=0.0)
+        self.set(values)
+        assert self.raw("fmi2EnterInitializationMode") == FMI2_OK
+        return self.raw("fmi2ExitInitializationMode")
+
     def vrs(self, names: Iterable[str]):
         names = list(names)
         return (ctypes.c_uint * len(names))(*(self.vr[n] for n in names))

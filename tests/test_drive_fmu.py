@@ -158,10 +158,7 @@ BAD = [("drum_radius", 0.0), ("gear_ratio", -1.0), ("viscous_friction", -0.1), (
 @pytest.mark.parametrize(("name", "value"), BAD)
 def test_bad_parameter_is_refused_naming_it(make, name: str, value: float) -> None:
     inst = make("cdpr_drive")
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({name: value})
-    inst.fmu.enterInitializationMode()
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({name: value}) == FMI2_ERROR
     errors = inst.errors()
     assert len(errors) == 1 and f"'{name}'" in errors[0].message, inst.messages()
     inst.set({name: getattr(DriveParams(), name)})

@@ -328,10 +328,7 @@ BAD = [("stiffness[2]", 0.0), ("stiffness[1]", -1e6), ("damping[3]", -1.0), ("re
 @pytest.mark.parametrize(("name", "value"), BAD)
 def test_bad_parameter_is_refused_naming_it(make, elastic: PlantFMU, name: str, value: float) -> None:
     inst = make()
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({name: value})
-    inst.fmu.enterInitializationMode()
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({name: value}) == FMI2_ERROR
     errors = inst.errors()
     assert len(errors) == 1 and f"'{name}'" in errors[0].message, inst.messages()
     inst.set({name: elastic.starts[name]})  # corrected, the same instance initializes

@@ -10,7 +10,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import FMI2_ERROR, FMI2_OK, STATE_NAMES, Instance, PlantFMU, extracted_fmu
+from conftest import FMI2_ERROR, STATE_NAMES, Instance, PlantFMU, extracted_fmu
 
 from cdpr_cosim.model.dynamics import rk4_step
 from cdpr_cosim.model.equilibrium import require_equilibrium
@@ -137,10 +137,7 @@ def test_health_flags(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
                                          ("imu_latency", 21.0), ("tension_sigma", -1.0), ("beta0", 1.5707963267948966)])
 def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(estimator)
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({name: value})
-    assert inst.raw("fmi2EnterInitializationMode") == FMI2_OK
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({name: value}) == FMI2_ERROR
     assert any(name in m for m in inst.messages(FMI2_ERROR)), inst.messages()
 
 

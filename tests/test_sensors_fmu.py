@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FMI2_ERROR, FMI2_OK, STATE_NAMES, PlantFMU, extracted_fmu
+from conftest import FMI2_ERROR, STATE_NAMES, PlantFMU, extracted_fmu
 
 from cdpr_cosim.model.dynamics import cable_lengths, rk4_step, rotation
 from cdpr_cosim.model.equilibrium import require_equilibrium
@@ -139,10 +139,7 @@ def test_noise_statistics(sensors: PlantFMU, instances) -> None:  # noqa: ANN001
                                          ("length_source", 2.0), ("mass", 0.0)])
 def test_refused_parameters(sensors: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(sensors)
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({name: value})
-    assert inst.raw("fmi2EnterInitializationMode") == FMI2_OK
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({name: value}) == FMI2_ERROR
     assert any(name in m for m in inst.messages(FMI2_ERROR)), inst.messages()
 
 

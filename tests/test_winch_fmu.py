@@ -186,10 +186,7 @@ BAD = [("drum_radius", 0.0), ("drum_radius", -1.0), ("gear_ratio", 0.0), ("motor
 @pytest.mark.parametrize(("name", "value"), BAD)
 def test_bad_parameter_is_refused_naming_it(make, name: str, value: float) -> None:
     inst = make()
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({name: value})
-    inst.fmu.enterInitializationMode()
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({name: value}) == FMI2_ERROR
     errors = inst.errors()
     assert len(errors) == 1 and f"'{name}'" in errors[0].message, inst.messages()
     inst.set({name: getattr(WinchParams(), name)})  # corrected, the same instance initializes
@@ -199,10 +196,7 @@ def test_bad_parameter_is_refused_naming_it(make, name: str, value: float) -> No
 
 def test_zero_inertia_and_non_finite_values_are_refused(make) -> None:
     inst = make()
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({"motor_inertia": 0.0, "drum_inertia": 0.0})
-    inst.fmu.enterInitializationMode()
-    assert inst.raw("fmi2ExitInitializationMode") == FMI2_ERROR
+    assert inst.exit_initialization_status({"motor_inertia": 0.0, "drum_inertia": 0.0}) == FMI2_ERROR
     assert len(inst.errors()) == 1 and "'drum_inertia'" in inst.errors()[0].message
     for value in (math.inf, math.nan):  # never stored: the wrapper refuses a non-finite Real
         assert inst.set_real_status({"drum_radius": value}) == FMI2_ERROR
