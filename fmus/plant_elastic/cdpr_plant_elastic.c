@@ -502,12 +502,13 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
  * the last reported tension times the jump. 0 when the chord cannot be computed. */
 static double jump_work(ModelInstance *inst, int i, double l0_before, double l0_after) {
     CdprParams p;
-    double s[NX], L[NC], Ld[NC], EA = inst->d.r[VRA_STIFFNESS[i]], before, after;
+    double s[NX], L[NC], EA = inst->d.r[VRA_STIFFNESS[i]], before, after;
     if (inst->d.r[VRA_CABLE_BROKEN[i]] != 0.0) return 0.0; /* a broken cable stores nothing */
     if (inst->d.r[VRA_LINEAR_DENSITY[i]] > 0.0) return inst->d.r[VRA_TENSION[i]] * (l0_after - l0_before);
     cdpr_params_cached(&inst->d, &p);
     load_state(&inst->d, s);
-    if (cdpr_cable_length_rates(&p, s, s + 6, L, Ld) != 0 || !isfinite(L[i])) return 0.0;
+    cdpr_cable_lengths(&p, s, L); /* the chords only: no rates, no wrench matrix */
+    if (!isfinite(L[i])) return 0.0;
     before = L[i] > l0_before ? EA * (L[i] - l0_before) * (L[i] - l0_before) / (2.0 * l0_before) : 0.0;
     after = L[i] > l0_after ? EA * (L[i] - l0_after) * (L[i] - l0_after) / (2.0 * l0_after) : 0.0;
     return before - after;
