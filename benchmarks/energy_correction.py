@@ -29,7 +29,6 @@ sys.path.insert(0, str(ROOT))
 
 from cdpr_cosim.analysis.bond_audit import audit, bond_records  # noqa: E402
 from cdpr_cosim.scenario.parse import parse_scenario  # noqa: E402
-from cdpr_cosim.system.bonds import find_bonds  # noqa: E402
 from cdpr_cosim.system.robot_loop import build  # noqa: E402
 
 POSITION = ("plant.x", "plant.y", "plant.z")
@@ -52,7 +51,7 @@ def run(path: Path, step: float, stop_time: float, algorithm: str, correction: s
         wall = time.perf_counter()
         res = cosim.run()
         wall = time.perf_counter() - wall
-        records = bond_records(find_bonds(cosim.components, cosim.connections), res.columns)
+        records = bond_records(cosim.wiring_bonds, res.columns)
     finally:
         cosim.close()
     audited = audit(res, records)

@@ -153,9 +153,8 @@ def test_energy_correction_on_the_winches_shrinks_the_residual(tmp_path: Path) -
             cosim.close()
         assert res.status == "completed"
         from cdpr_cosim.analysis.bond_audit import audit, bond_records
-        from cdpr_cosim.system.bonds import find_bonds
 
-        res.info.bonds = bond_records(find_bonds(cosim.components, cosim.connections), res.columns)
+        res.info.bonds = bond_records(cosim.wiring_bonds, res.columns)
         out[correction] = sum(abs(a.residual) for a in audit(res, res.info.bonds))
     assert out["energy"] < 0.05 * out["none"]
 

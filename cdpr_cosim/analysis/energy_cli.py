@@ -36,12 +36,11 @@ TERMS = (("motor_work", "motor work (the winches' motors)"), ("friction_loss", "
 
 def _cmd_bonds(args: argparse.Namespace) -> int:
     from cdpr_cosim.scenario.parse import load_scenario
-    from cdpr_cosim.system.bonds import power_bonds
     from cdpr_cosim.system.robot_loop import build
 
     cosim = build(load_scenario(args.scenario))
     try:
-        bonds = power_bonds(cosim.components, cosim.connections, cosim.declared_bonds)
+        bonds = cosim.wiring_bonds
     finally:
         cosim.close()
     how = "declared by its [[bond]] tables" if cosim.declared_bonds else "by the FMUs' units"

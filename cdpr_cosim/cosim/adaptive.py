@@ -25,7 +25,7 @@ from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.step_control import StepControl, error_estimate, pi_step, rejected_step
-from cdpr_cosim.system.bonds import power_bonds
+from cdpr_cosim.system.bonds import PowerBond
 
 __all__ = ["AdaptiveRun", "StepRecord", "bond_indices", "run_adaptive", "step_summary"]
 
@@ -33,14 +33,13 @@ __all__ = ["AdaptiveRun", "StepRecord", "bond_indices", "run_adaptive", "step_su
 MAX_ADAPTIVE_STEPS = 10_000_000
 
 
-def bond_indices(components: dict, connections: list, real_columns: list[str],
-                 declared: tuple[tuple[str, str], ...] = ()) -> np.ndarray:
+def bond_indices(bonds: list[PowerBond], real_columns: list[str]) -> np.ndarray:
     """(bonds, 2) indices into the output vector of every power bond's [force side, velocity side]
-    ``bond_work`` outputs (:mod:`cdpr_cosim.analysis.bond_audit`; the ``declared`` bonds when there are any:
-    :func:`~cdpr_cosim.system.bonds.power_bonds`); bonds without both are left out."""
+    ``bond_work`` outputs (:mod:`cdpr_cosim.analysis.bond_audit`; ``bonds``: the wiring's,
+    :attr:`~cdpr_cosim.cosim.algorithm.CoSimulation.wiring_bonds`); bonds without both are left out."""
     index = {c: i for i, c in enumerate(real_columns)}
     pairs = []
-    for b in power_bonds(components, connections, declared):
+    for b in bonds:
         fw, vw = work_column(b.force.src, b.force.src_var), work_column(b.velocity.src, b.velocity.src_var)
         if fw in index and vw in index:
             pairs.append((index[fw], index[vw]))

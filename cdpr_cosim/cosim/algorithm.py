@@ -11,6 +11,7 @@ libcosim's initialization does).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time as _time
 from collections.abc import Callable
@@ -35,7 +36,7 @@ from cdpr_cosim.cosim.premises import check_premises
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.retry import StepInterrupted
 from cdpr_cosim.cosim.step_control import StepControl, check_plan
-from cdpr_cosim.system.bonds import declared_bonds
+from cdpr_cosim.system.bonds import PowerBond, power_bonds
 from cdpr_cosim.timegrid import whole_multiple
 
 __all__ = ["ALGORITHMS", "ENGINES", "CoSimulation", "RunInterrupted", "whole_steps"]
@@ -161,10 +162,9 @@ class CoSimulation:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction '{self.correction}' is not one of {CORRECTIONS}")
         if self.declared_bonds:
-            declared_bonds(self.components, self.connections, self.declared_bonds)  # checked now: ValueError
+            _ = self.wiring_bonds  # the declarations checked now: ValueError
         if self.correction == "energy":
-            add_energy_correction(self.plan, self.components, self.connections, self.extrapolation,
-                                  self.declared_bonds)
+            add_energy_correction(self.plan, self.wiring_bonds, self.extrapolation)
         check_engine(self.engine, self.on_discard, self.plan)
         if self.events:
             check_events(self.events, self.components, self.connections, self.plan)
@@ -172,12 +172,19 @@ class CoSimulation:
         for monitor in self.monitors:
             monitor.bind(self.real_columns, self.boolean_columns)
         if self.step_control is not None:
-            self.bonds = bond_indices(self.components, self.connections, self.real_columns, self.declared_bonds)
+            self.bonds = bond_indices(self.wiring_bonds, self.real_columns)
             check_plan(self.step_control, rates=self.rates, extrapolation=self.extrapolation, events=self.events,
                        injections=injections, record_every=self.record_every, on_discard=self.on_discard,
                        real_time_factor=self.real_time_factor, engine=self.engine, n_bonds=len(self.bonds),
                        states=not any(isinstance(c, ModelExchangeComponent) for c in self.components.values()),
                        correction=self.correction)
+
+    @functools.cached_property
+    def wiring_bonds(self) -> list[PowerBond]:
+        """The wiring's power bonds, found once: the declared ones (checked against the wiring and the units,
+        ValueError naming ``[[bond]] k``) or, without declarations, those the FMUs' units give
+        (:func:`cdpr_cosim.system.bonds.power_bonds`)."""
+        return power_bonds(self.components, self.connections, self.declared_bonds)
 
     def reseed(self, noise: list[NoiseSpec]) -> CoSimulation:
         """This co-simulation with ``noise`` instead of its own (another seed, say): the compiled plan's injected

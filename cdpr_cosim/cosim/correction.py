@@ -40,10 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import work_column
-from cdpr_cosim.cosim.component import FmuComponent, IOBlock
-from cdpr_cosim.cosim.connections import Connection
+from cdpr_cosim.cosim.component import IOBlock
 from cdpr_cosim.cosim.plan import OP_DOSTEP, ExchangePlan
-from cdpr_cosim.system.bonds import power_bonds
+from cdpr_cosim.system.bonds import PowerBond
 
 __all__ = ["CORRECTIONS", "EPS_FRACTION", "OP_CORRECT", "BondCorrection", "add_energy_correction", "correct",
            "reset_corrections"]
@@ -81,14 +80,13 @@ class BondCorrection:
     fresh: bool = False
 
 
-def add_energy_correction(plan: ExchangePlan, components: dict[str, FmuComponent], connections: list[Connection],
-                          extrapolation: dict[tuple[str, str], int] | None = None,
-                          declared: tuple[tuple[str, str], ...] = ()) -> list[str]:
-    """Add a correction of every power bond of the wiring whose two sides have a ``bond_work`` output to
+def add_energy_correction(plan: ExchangePlan, bonds: list[PowerBond],
+                          extrapolation: dict[tuple[str, str], int] | None = None) -> list[str]:
+    """Add a correction of every power bond of the wiring (``bonds``:
+    :attr:`~cdpr_cosim.cosim.algorithm.CoSimulation.wiring_bonds`) whose two sides have a ``bond_work`` output to
     ``plan`` (an OP_CORRECT before the velocity side's doStep); returns the corrected bonds as text.
     ValueError (one line) when there is none, or for a multi-rate plan or a bond input that is extrapolated
     (``extrapolation``: the plan's orders by input) or injected into."""
-    bonds = power_bonds(components, connections, declared)
     if not bonds:
         raise ValueError("run.correction = \"energy\": the wiring has no power bond (a force in N or N.m one way, "
                          "its velocity in m/s or rad/s back)")
@@ -96,6 +94,7 @@ def add_energy_correction(plan: ExchangePlan, components: dict[str, FmuComponent
         raise ValueError("run.correction = \"energy\" is not combined with run.component_steps (multi-rate)")
     position = {name: j for j, name in enumerate(plan.real_columns)}
     index = {c.name: k for k, c in enumerate(plan.components)}
+    components = {c.name: c for c in plan.components}
     labels = []
     for b in bonds:
         f, v = b.force, b.velocity

@@ -141,9 +141,8 @@ def simulate_series(scenarios: Iterable[Scenario], flag: StopFlag) -> Iterator[R
 def _bonds(cosim, columns: list[str]) -> list[dict]:
     """The wiring's power bonds as run.json stores them (cdpr_cosim.analysis.bond_audit.bond_records)."""
     from cdpr_cosim.analysis.bond_audit import bond_records
-    from cdpr_cosim.system.bonds import power_bonds
 
-    return bond_records(power_bonds(cosim.components, cosim.connections, cosim.declared_bonds), columns)
+    return bond_records(cosim.wiring_bonds, columns)
 
 
 def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = None) -> Results:
