@@ -55,15 +55,19 @@ def tracking_errors(results: Results) -> dict[str, float]:
     return out
 
 
+def _settle_rows(results: Results, scenario: Scenario, window: float) -> np.ndarray:
+    """(n,) bool: the rows with t >= stop_time - window (a relative 1e-9 below it counts: the grid's rounding)."""
+    t = np.asarray(results.time, dtype=float)
+    return t >= scenario.stop_time - window - 1e-9 * max(1.0, scenario.stop_time)
+
+
 def settle_errors(results: Results, scenario: Scenario, window: float) -> tuple[float, float, float]:
     """(position error [m], |gamma error| [rad], rows saturated) over the rows with t >= stop_time - window.
 
     The errors are maxima over the window, from the scenario's end point; ``nan`` when the run did not
     reach the window's start or the columns are missing.
     """
-    t = np.asarray(results.time, dtype=float)
-    start = scenario.stop_time - window - 1e-9 * max(1.0, scenario.stop_time)
-    rows = t >= start
+    rows = _settle_rows(results, scenario, window)
     if not rows.any() or not all(c in results for c in POSITION):
         return NAN, NAN, NAN
     p = results.stack(list(POSITION))[rows]
@@ -81,8 +85,7 @@ def settle_min_tension(results: Results, scenario: Scenario, window: float) -> f
     """The smallest tension [N] the plant reports (its ``tension[i]`` outputs: an elastic-cable plant's) over the
     rows with t >= stop_time - window; nan without such outputs or rows."""
     columns = [c for c in results.columns if c.startswith("plant.tension[")]
-    t = np.asarray(results.time, dtype=float)
-    rows = t >= scenario.stop_time - window - 1e-9 * max(1.0, scenario.stop_time)
+    rows = _settle_rows(results, scenario, window)
     if not columns or not rows.any():
         return NAN
     return float(np.min(results.stack(columns)[rows]))
