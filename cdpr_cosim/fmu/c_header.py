@@ -68,6 +68,7 @@ def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
         f"#define MODEL_GUID {_c_string(guid)}",
         f"#define MODEL_HAS_CS {int('CoSimulation' in spec.interfaces)}",
         f"#define MODEL_HAS_ME {int(spec.has_me)}",
+        f"#define MODEL_HAS_INPUT_HOOK {int(spec.input_hook)}",
     ]
     for type_name, short in (("Real", "REAL"), ("Integer", "INTEGER"), ("Boolean", "BOOLEAN")):
         count = len(spec.of_type(type_name))

@@ -4,7 +4,10 @@ Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the mo
 ``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``,
 ``default_experiment`` (``{ stop_time, step }`` [s] of the modelDescription's DefaultExperiment; 20 and
 0.001), ``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
-controller's identification samples; default 0; ``tunable``: names (shell patterns, ``inertia.*``) of included
+controller's identification samples; default 0; ``input_hook`` (true: the model file defines
+``model_input_set``, which the shared wrapper calls after every Real input is set, e.g. the plant's warning on a
+negative tension; default false: no such function, the wrapper calls nothing); ``tunable``: names (shell
+patterns, ``inertia.*``) of included
 fixed parameters this FMU lets be changed while it runs, variability ``tunable``: the plant's ``mass``, whose
 derived values the model recomputes when it is set); each
 ``[[variable]]`` entry declares one variable, or a family of them with ``foreach`` (the cartesian product of
@@ -43,7 +46,7 @@ CABLES = "cables"
 FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
-    "equilibrium_at", "variable", "private_reals", "default_experiment", "tunable",
+    "equilibrium_at", "variable", "private_reals", "default_experiment", "tunable", "input_hook",
 }
 VARIABLE_KEYS = {
     "name", "foreach", "type", "causality", "variability", "unit", "start", "min", "max",
@@ -105,6 +108,12 @@ def _private_reals(value: object, path: Path) -> int:
     return value
 
 
+def _input_hook(value: object, path: Path) -> bool:
+    if not isinstance(value, bool):
+        raise VariableTableError(f"{path}: 'input_hook' must be true or false, got {value!r}")
+    return value
+
+
 @dataclass
 class ModelSpec:
     """A whole variable table, expanded: what the generators need."""
@@ -123,6 +132,8 @@ class ModelSpec:
     private_reals: int = 0
     #: the modelDescription's DefaultExperiment: (stop time [s], step size [s])
     default_experiment: tuple[float, float] = (20.0, 0.001)
+    #: the model file defines model_input_set (the wrapper calls it after each Real input set)
+    input_hook: bool = False
 
     def by_name(self) -> dict[str, Variable]:
         return {v.name: v for v in self.variables}
@@ -213,6 +224,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
         private_reals=_private_reals(data.get("private_reals", 0), path),
         default_experiment=_default_experiment(data.get("default_experiment", {}), path),
+        input_hook=_input_hook(data.get("input_hook", False), path),
     )
     entries = [(e, f"{path}: variable #{n + 1}") for n, e in enumerate(data.get("variable", []))]
     for inc in data.get("include", []):

@@ -111,10 +111,13 @@ static inline int fmu_core_check_set(ModelInstance *inst, const FmuMachine *m, c
 static inline void fmu_core_note_set(ModelInstance *inst, const VarInfo *var) {
     if (var->causality != CAUS_INPUT) inst->d.cache_valid = 0;
 }
-/* Store Real variable `index` (after fmu_core_check_set); an input is also reported to model_input_set. */
+/* Store Real variable `index` (after fmu_core_check_set); an input is also reported to model_input_set
+ * where the model has one (MODEL_HAS_INPUT_HOOK: variables.toml's input_hook). */
 static inline void fmu_core_set_real(ModelInstance *inst, unsigned int index, double value) {
     inst->d.r[index] = value;
+#if MODEL_HAS_INPUT_HOOK
     if (REAL_VARS[index].causality == CAUS_INPUT) model_input_set(inst, index, value);
+#endif
     fmu_core_note_set(inst, &REAL_VARS[index]);
 }
 

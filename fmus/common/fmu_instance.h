@@ -111,8 +111,11 @@ ModelStatus model_do_step(ModelInstance *inst, double h);
 ModelStatus model_derivatives(ModelInstance *inst);
 #endif
 
-/* Called when a Real input is set (after the finite-value check): a model may log a value it will treat
- * specially (the plant clamps negative tensions). vr is the value reference. */
+#if MODEL_HAS_INPUT_HOOK
+/* Called when a Real input is set (after the finite-value check), only in a model whose variables.toml has
+ * input_hook = true: it may log a value it will treat specially (the plant clamps negative tensions) or keep
+ * an input continuous (the elastic plant's rest lengths). vr is the value reference. */
 void model_input_set(ModelInstance *inst, unsigned int vr, double value);
+#endif
 
 #endif

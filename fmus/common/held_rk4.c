@@ -43,10 +43,3 @@ ModelStatus held_rk4_step(ModelInstance *inst, const unsigned int *state_of, int
     for (k = 0; k < nx; k++) v[state_of[k]] = s[k];
     return MODEL_OK;
 }
-
-/* The models that step with held_rk4 treat no input value specially. */
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
-}

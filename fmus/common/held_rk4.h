@@ -1,7 +1,6 @@
 /*
  * held_rk4.h - one communication step of a small ODE whose single input is held over the step: fixed-step RK4
  * in equal substeps of at most integrator_step (the quarter-car FMUs, fmus/quarter_chassis, fmus/quarter_wheel).
- * held_rk4.c also defines the model contract's model_input_set for them (a no-op: no input value is special).
  */
 #ifndef HELD_RK4_H
 #define HELD_RK4_H

@@ -104,9 +104,3 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     if (sway_law_selected(inst)) sway_law_step(inst, h);
     return MODEL_OK;
 }
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
-}

@@ -506,10 +506,3 @@ ModelStatus model_do_step(ModelInstance *inst, double h)
     publish(inst);
     return MODEL_OK;
 }
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value)
-{
-    (void)inst;
-    (void)vr;
-    (void)value;
-}

@@ -11,7 +11,7 @@
  * with m chassis_mass, k suspension_stiffness, d suspension_damping, vw the wheel_velocity input held over the
  * communication step. Energy: d/dt (m v^2 / 2 + k (x - xw)^2 / 2) = -bond_work' - dissipated'.
  * Co-Simulation integrates with fixed-step RK4 (the five states together), never longer than integrator_step,
- * ending exactly at t + h (held_rk4.c, which also has the model_input_set: nothing to note).
+ * ending exactly at t + h (held_rk4.c).
  */
 #include <math.h>
 

@@ -10,7 +10,7 @@
  * with m wheel_mass, k tire_stiffness, d tire_damping, F the suspension_force input held over the
  * communication step. Energy: d/dt (m v^2 / 2 + k x^2 / 2) = bond_work' - dissipated'.
  * Co-Simulation integrates with fixed-step RK4 (the four states together), never longer than integrator_step,
- * ending exactly at t + h (held_rk4.c, which also has the model_input_set: nothing to note).
+ * ending exactly at t + h (held_rk4.c).
  */
 #include <math.h>
 

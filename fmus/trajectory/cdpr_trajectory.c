@@ -314,9 +314,3 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     (void)h;
     return MODEL_OK;
 }
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
-}

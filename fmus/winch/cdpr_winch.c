@@ -184,9 +184,3 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     for (k = 0; k < NX; k++) v[STATE_OF[k]] = s[k];
     return MODEL_OK;
 }
-
-void model_input_set(ModelInstance *inst, unsigned int vr, double value) {
-    (void)inst;
-    (void)vr;
-    (void)value;
-}
