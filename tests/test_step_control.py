@@ -6,6 +6,7 @@ exit 2)."""
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from cdpr_cosim.runs.replay import replay
 from cdpr_cosim.runs.run import run_scenario, simulate
 from cdpr_cosim.runs.step_plot import plot_steps
 from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.system import robot_loop
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -195,6 +197,32 @@ def test_the_sweeps_step_control_variants() -> None:
     assert variant_scenario(base, 0.001, None, "gauss-seidel").step_control is None
 
 
+def test_the_sweeps_energy_correction_variant() -> None:
+    """``"gauss-seidel+energy"``: the fixed step with the bonds' energy correction (no step control); the plain
+    variant keeps the scenario's own correction; the native engine is refused in one line naming the variant.
+    Run over 0.3 s of winch_paper, the corrected variant's bond residual is smaller than the plain one's."""
+    from cdpr_cosim.analysis.bond_audit import audit
+    from cdpr_cosim.studies.variants import VARIANTS, variant_correction, variant_scenario
+
+    assert {"gauss-seidel+energy", "jacobi+energy"} <= set(VARIANTS)
+    assert variant_correction("jacobi+energy") == "energy" and variant_correction("jacobi+ecco") is None
+    base = winch_scenario(0.3, method="ecco")
+    corrected = variant_scenario(base, 0.001, None, "gauss-seidel+energy")
+    assert (corrected.correction, corrected.step_control, corrected.step) == ("energy", None, 0.001)
+    plain = variant_scenario(base, 0.001, None, "gauss-seidel")
+    assert (plain.correction, plain.step_control) == ("none", None)
+    residual = {}
+    for name, sc in (("plain", plain), ("energy", corrected)):
+        res = simulate(sc)
+        assert res.status == "completed"
+        residual[name] = sum(abs(a.residual) for a in audit(res, res.info.bonds))
+    assert 0.0 < residual["energy"] < 0.8 * residual["plain"], residual  # measured 0.59 (2 s: 0.005)
+    native = copy.deepcopy(base)
+    native.engine = "native"
+    with pytest.raises(ScenarioError, match=r"^[^\n]*'native' cannot run the variant jacobi\+energy"):
+        variant_scenario(native, 0.001, None, "jacobi+energy")
+
+
 def test_the_loops_estimate_is_the_numpy_formula() -> None:
     """error_estimate (Python floats, in the loop) against residual_error and input_error (NumPy) on random
     output vectors: the same estimate to rounding, for both methods."""
@@ -239,3 +267,22 @@ def test_a_step_override_moves_the_default_bounds_but_not_the_given_ones() -> No
     c = moved.step_control
     assert (c.initial_step, c.min_step, c.max_step) == (0.0005, 0.00005, 0.004)
     assert parse_scenario(scenario_to_dict(sc), str(WINCH), WINCH.parent).step_control == sc.step_control
+
+
+def test_the_step_control_study_compares_every_coupling(tmp_path: Path) -> None:
+    """The study's rows (cdpr_cosim.studies.step_control_study) on 0.3 s of winch_paper: one row per variant and
+    setting, each measured against the reference; at the same step the energy-corrected row has less bond
+    residual than the plain one, and the table and the three-panel figure are written."""
+    from cdpr_cosim.studies.step_control_study import StudySettings, plot_study, run_study, write_table
+
+    s = StudySettings(gauss_seidel=(0.001,), jacobi=(), corrected_gauss_seidel=(0.001,), corrected_jacobi=(),
+                      ecco=(1e-3,), error=(), stop_time=0.3, reference_step=2.5e-4, fixed_engine="python")
+    rows = run_study(WINCH, s, progress=False)
+    by = {r["variant"]: r for r in rows}
+    assert list(by) == ["fixed gauss-seidel", "corrected gauss-seidel", "ecco (gauss-seidel)"]
+    assert all(r["status"] == "completed" and r["cpu_s"] > 0 and 0 < r["max_deviation_m"] < 1e-3 for r in rows)
+    assert by["fixed gauss-seidel"]["steps"] == by["corrected gauss-seidel"]["steps"] == 300
+    assert by["corrected gauss-seidel"]["bond_residual_abs_J"] < by["fixed gauss-seidel"]["bond_residual_abs_J"]
+    write_table(rows, tmp_path)
+    assert (tmp_path / "step_control.md").read_text().count("\n") == 2 + len(rows)
+    assert plot_study(rows, tmp_path / "step_control.png", "test").stat().st_size > 10_000

@@ -199,7 +199,7 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...)."""
     run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop)
     status, reason, failure_time, stopped_by = "completed", "", None, None
-    wall = _time.perf_counter()
+    wall, cpu = _time.perf_counter(), _time.thread_time()
     try:
         run.run()
     except MonitorStop as stop:
@@ -210,7 +210,7 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
         status, reason, failure_time, stopped_by = "failed", str(exc), run.t, "component"
     except (InterruptedError, KeyboardInterrupt):
         status, reason, failure_time = "interrupted", "stop requested", run.t
-    wall_time = _time.perf_counter() - wall
+    wall_time, cpu_time = _time.perf_counter() - wall, _time.thread_time() - cpu
     rows = run.rows
     n = rows.n
     rec = Recorder(plan.real_columns, plan.boolean_columns, max(n - 1, 0))
@@ -218,8 +218,8 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     rec.boolean[:n] = rows.boolean[:n]
     rec.rows = n
     inputs = plan.inputs
-    info = RunInfo(engine="python", wall_time=wall_time, steps_done=run.record.accepted, stopped_by=stopped_by,
-                   step_control=run.record.as_dict(), **info)
+    info = RunInfo(engine="python", wall_time=wall_time, cpu_time=cpu_time, steps_done=run.record.accepted,
+                   stopped_by=stopped_by, step_control=run.record.as_dict(), **info)
     results = rec.results(plan.start_time, plan.step, (inputs.names, inputs.sources, inputs.injected),
                           {"step": rows.step[:n].copy()}, status, reason, failure_time, info)
     results.time = rows.time[:n].copy()

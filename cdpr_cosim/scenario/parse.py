@@ -398,7 +398,7 @@ def load_scenario(path: str | Path) -> Scenario:
 def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = None,
                    algorithm: str | None = None, engine: str | None = None,
                    extrapolation: str | None = None, real_time_factor: float | None = None,
-                   stop_time: float | None = None) -> Scenario:
+                   stop_time: float | None = None, correction: str | None = None) -> Scenario:
     """A copy of the scenario with the command line's overrides of ``[run]`` applied, validated by
     :func:`parse_scenario`'s own checks: a message names the option (``--step``), or the key that conflicts
     with it (``noise[0].sample_time (with --step)``)."""
@@ -406,7 +406,8 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
 
     given = {key: value for key, value in (("step", step), ("seed", seed), ("algorithm", algorithm),
                                            ("engine", engine), ("extrapolation", extrapolation),
-                                           ("real_time_factor", real_time_factor), ("stop_time", stop_time))
+                                           ("real_time_factor", real_time_factor), ("stop_time", stop_time),
+                                           ("correction", correction))
              if value is not None}
     path = str(sc.source or "<scenario>")
     option = {"real_time_factor": "real-time", "stop_time": "stop-time"}

@@ -98,7 +98,8 @@ class LinearPredictions:
             t0 = time.perf_counter()
             try:
                 if "+" in algorithm:
-                    raise ValueError("the linearized loop models held inputs only, not extrapolation")
+                    raise ValueError("the linearized loop models held inputs at a fixed step only, not the "
+                                     f"variant's {algorithm.partition('+')[2]}")
                 if self.scenario.robot is not None and self.scenario.robot.ncables != 4:
                     raise ValueError("the linearized loop models the paper's 4-cable robot and controller only")
                 if self.scenario.instances or (self.scenario.robot is not None and self.scenario.robot.elastic):

@@ -2,17 +2,23 @@
 exchange steps (``[run] step_control``, :mod:`cdpr_cosim.cosim.step_control`).
 
 Every run is measured against a fine fixed-step reference (Gauss-Seidel, H = ``reference_step``, 0.1 ms by
-default): ``max_deviation_m``, the largest distance of the platform's position from the reference's over the
-run's rows (:func:`~cdpr_cosim.studies.metrics.reference_deviation`), and ``bond_residual_abs_J``, the sum over
-the power bonds of |velocity side's work - force side's| at the end (:mod:`cdpr_cosim.analysis.bond_audit`).
-The variants: fixed Gauss-Seidel and fixed Jacobi at the given steps, ``ecco`` and ``error`` (Gauss-Seidel)
-at the given relative tolerances with the given ``max_step``. ``steps`` counts the exchange steps accepted
-(the rows after the first); ``rejected`` those retaken; ``wall_s`` the stepping loop's wall time and
-``us_per_step`` that over the steps taken (accepted + rejected), in the engine named.
+default): ``max_deviation_m``, the largest distance of the platform's position from the reference's over the run's
+rows (:func:`~cdpr_cosim.studies.metrics.reference_deviation`), and ``bond_residual_abs_J``, the sum over the power
+bonds of |velocity side's work - force side's| at the end (:mod:`cdpr_cosim.analysis.bond_audit`). The variants:
+fixed Gauss-Seidel and fixed Jacobi at the given steps, the same with the power bonds' energy correction (``[run]
+correction = "energy"``, :mod:`cdpr_cosim.cosim.correction`; Python engine) at the given steps, ``ecco`` and
+``error`` (Gauss-Seidel) at the given relative tolerances with the given ``max_step``. ``steps`` counts the
+exchange steps accepted (the rows after the first); ``rejected`` those retaken; ``wall_s`` and ``cpu_s`` the
+stepping loop's wall and CPU (thread) time and ``us_per_step`` the CPU time over the steps taken (accepted +
+rejected), in the engine named (CPU time: on a shared machine less disturbed by the other processes than the wall
+time).
 
     python -m cdpr_cosim.studies.step_control_study scenarios/winch_paper.toml --stop-time 2 --out DIR
 
-writes DIR/step_control.csv, DIR/step_control.md (the table) and DIR/step_control.png (the two curves).
+writes DIR/step_control.csv, DIR/step_control.md (the table) and DIR/step_control.png: deviation and residual
+against the number of exchange steps (equal steps), and deviation against the CPU time (equal cost; each run in the
+engine its row names: ``--fixed-engine python`` runs the fixed steps in Python too, as the adaptive and corrected
+runs are).
 """
 
 from __future__ import annotations
@@ -33,17 +39,20 @@ from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to
 from cdpr_cosim.studies.metrics import reference_deviation
 
 COLUMNS = ("variant", "setting", "steps", "rejected", "status", "max_deviation_m", "bond_residual_abs_J",
-           "wall_s", "us_per_step", "engine")
+           "wall_s", "cpu_s", "us_per_step", "engine")
 
 
 @dataclass
 class StudySettings:
-    """The study's grid: fixed steps [s] per coupling order, tolerances per method, the adaptive max_step [s]
+    """The study's grid: fixed steps [s] per coupling order, without and with the energy correction, tolerances
+    per method, the adaptive max_step [s]
     and min_step [s], the reference step [s], the stop time [s] (None: the scenario's) and the engine of the
     fixed-step runs (``auto``: native where it can be built)."""
 
     gauss_seidel: tuple[float, ...] = (0.002, 0.0016, 0.00125, 0.001, 0.0005, 0.00025)
     jacobi: tuple[float, ...] = (0.0005, 0.00025, 0.000125)
+    corrected_gauss_seidel: tuple[float, ...] = (0.00125, 0.001, 0.0005, 0.00025)
+    corrected_jacobi: tuple[float, ...] = (0.0005, 0.00025)
     ecco: tuple[float, ...] = (3e-2, 1e-2, 3e-3, 1e-3)
     error: tuple[float, ...] = (3e-2, 1e-2, 3e-3, 1e-3)
     max_step: float = 0.002
@@ -54,10 +63,10 @@ class StudySettings:
 
 
 def _scenario(path: Path, stop_time: float | None, step: float, algorithm: str, engine: str,
-              control: dict | None = None):  # noqa: ANN202
+              control: dict | None = None, correction: str = "none"):  # noqa: ANN202
     data = scenario_to_dict(load_scenario(path))
     run = data["run"]
-    run.update(step=step, algorithm=algorithm, engine=engine)
+    run.update(step=step, algorithm=algorithm, engine=engine, correction=correction)
     if stop_time is not None:
         run["stop_time"] = stop_time
     run.pop("step_control", None)
@@ -80,9 +89,10 @@ def measure(results: Results, reference: Results, variant: str, setting: float) 
     pos = results.stack(list(POSITION)) if all(c in results for c in POSITION) else np.empty((0, 3))
     deviation = reference_deviation(results.time, pos, reference.time, reference.stack(list(POSITION)))
     wall = results.info.wall_time or math.nan
+    cpu = results.info.cpu_time or math.nan
     return {"variant": variant, "setting": setting, "steps": steps, "rejected": rejected, "status": results.status,
             "max_deviation_m": deviation, "bond_residual_abs_J": bond_residual_abs(results), "wall_s": wall,
-            "us_per_step": 1e6 * wall / max(steps + rejected, 1), "engine": results.info.engine}
+            "cpu_s": cpu, "us_per_step": 1e6 * cpu / max(steps + rejected, 1), "engine": results.info.engine}
 
 
 def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]:
@@ -90,16 +100,19 @@ def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]
     reference = simulate(_scenario(path, s.stop_time, s.reference_step, "gauss-seidel", s.fixed_engine))
     if reference.status != "completed":
         raise RuntimeError(f"the reference at H = {s.reference_step:g} s did not complete: {reference.reason}")
-    jobs: list[tuple[str, float, str, float, str, dict | None]] = []
-    jobs += [("fixed gauss-seidel", h, "gauss-seidel", h, s.fixed_engine, None) for h in s.gauss_seidel]
-    jobs += [("fixed jacobi", h, "jacobi", h, s.fixed_engine, None) for h in s.jacobi]
+    jobs: list[tuple[str, float, str, float, str, dict | None, str]] = []
+    jobs += [("fixed gauss-seidel", h, "gauss-seidel", h, s.fixed_engine, None, "none") for h in s.gauss_seidel]
+    jobs += [("fixed jacobi", h, "jacobi", h, s.fixed_engine, None, "none") for h in s.jacobi]
+    jobs += [("corrected gauss-seidel", h, "gauss-seidel", h, "python", None, "energy")
+             for h in s.corrected_gauss_seidel]
+    jobs += [("corrected jacobi", h, "jacobi", h, "python", None, "energy") for h in s.corrected_jacobi]
     for method, tolerances in (("ecco", s.ecco), ("error", s.error)):
         jobs += [(f"{method} (gauss-seidel)", tol, "gauss-seidel", s.max_step / 2, "python",
-                  {"method": method, "rtol": tol, "max_step": s.max_step, "min_step": s.min_step})
+                  {"method": method, "rtol": tol, "max_step": s.max_step, "min_step": s.min_step}, "none")
                  for tol in tolerances]
     rows = []
-    for variant, setting, algorithm, step, engine, control in jobs:
-        results = simulate(_scenario(path, s.stop_time, step, algorithm, engine, control))
+    for variant, setting, algorithm, step, engine, control, correction in jobs:
+        results = simulate(_scenario(path, s.stop_time, step, algorithm, engine, control, correction))
         rows.append(measure(results, reference, variant, setting))
         if progress:
             r = rows[-1]
@@ -117,9 +130,10 @@ def write_table(rows: list[dict], out: Path) -> None:
         for r in rows:
             w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in COLUMNS])
     lines = ["| variant | H or rtol | steps | rejected | max deviation [mm] | sum abs bond residual [mJ] | "
-             "us/step (engine) | status |", "|---|---|---|---|---|---|---|---|"]
+             "CPU us/step (engine) | status |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        setting = f"{r['setting'] * 1e3:g} ms" if r["variant"].startswith("fixed") else f"{r['setting']:g}"
+        fixed = r["variant"].startswith(("fixed", "corrected"))
+        setting = f"{r['setting'] * 1e3:g} ms" if fixed else f"{r['setting']:g}"
         lines.append(f"| {r['variant']} | {setting} | {r['steps']} | {r['rejected']} | "
                      f"{r['max_deviation_m'] * 1e3:.4g} | {r['bond_residual_abs_J'] * 1e3:.4g} | "
                      f"{r['us_per_step']:.1f} ({r['engine']}) | {r['status']} |")
@@ -127,17 +141,18 @@ def write_table(rows: list[dict], out: Path) -> None:
 
 
 def plot_study(rows: list[dict], path: Path, title: str) -> Path:
-    """Deviation and bond residual against the number of exchange steps, one curve per variant (log-log)."""
+    """Deviation and bond residual against the number of exchange steps, and deviation against the CPU time,
+    one curve per variant (log-log)."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10.0, 4.2), dpi=110)
-    axes = fig.subplots(1, 2, gridspec_kw={"left": 0.08, "right": 0.98, "bottom": 0.13, "top": 0.88,
-                                           "wspace": 0.25})
-    markers = {"fixed gauss-seidel": "o-", "fixed jacobi": "s-", "ecco (gauss-seidel)": "^-",
-               "error (gauss-seidel)": "v-"}
+    fig = Figure(figsize=(14.0, 4.4), dpi=110)
+    axes = fig.subplots(1, 3, gridspec_kw={"left": 0.06, "right": 0.99, "bottom": 0.13, "top": 0.88,
+                                           "wspace": 0.28})
+    markers = {"fixed gauss-seidel": "o-", "fixed jacobi": "s-", "corrected gauss-seidel": "o--",
+               "corrected jacobi": "s--", "ecco (gauss-seidel)": "^-", "error (gauss-seidel)": "v-"}
     for variant in dict.fromkeys(r["variant"] for r in rows):
         sel = sorted((r for r in rows if r["variant"] == variant and r["status"] == "completed"),
                      key=lambda r: r["steps"])
@@ -145,11 +160,18 @@ def plot_study(rows: list[dict], path: Path, title: str) -> Path:
         axes[0].loglog(n, [r["max_deviation_m"] * 1e3 for r in sel], markers.get(variant, "x-"), label=variant)
         axes[1].loglog(n, [r["bond_residual_abs_J"] * 1e3 for r in sel], markers.get(variant, "x-"),
                        label=variant)
+        engines = "/".join(sorted({r["engine"] for r in sel}))
+        timed = sorted(sel, key=lambda r: r["cpu_s"])
+        axes[2].loglog([r["cpu_s"] for r in timed], [r["max_deviation_m"] * 1e3 for r in timed],
+                       markers.get(variant, "x-"), label=f"{variant} ({engines})")
     axes[0].set_ylabel("max position deviation from the reference [mm]")
     axes[1].set_ylabel("sum over bonds of |energy residual| [mJ]")
+    axes[2].set_ylabel("max position deviation from the reference [mm]")
     for ax in axes:
         ax.set_xlabel("exchange steps")
         ax.grid(True, which="both", alpha=0.3)
+    axes[2].set_xlabel("CPU time of the stepping loop [s] (engine in the legend)")
+    axes[2].legend(fontsize=7)
     axes[0].legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.savefig(path)
@@ -163,8 +185,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stop-time", type=float, default=None)
     ap.add_argument("--max-step", type=float, default=StudySettings.max_step)
+    ap.add_argument("--fixed-engine", choices=("auto", "python"), default="auto",
+                    help="the engine of the fixed-step rows without correction (auto: native where it builds; python: "
+                         "the same engine as the adaptive and corrected rows, for the comparison at equal cost)")
     args = ap.parse_args(argv)
-    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step)
+    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step, fixed_engine=args.fixed_engine)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = run_study(args.scenario, s)
     write_table(rows, args.out)
