@@ -26,6 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from cdpr_cosim.errors import run_command  # noqa: E402
 from cdpr_cosim.viz.animate import animate  # noqa: E402
 from cdpr_cosim.viz.cli import load  # noqa: E402
 from cdpr_cosim.viz.gif import gif_workers  # noqa: E402
@@ -108,4 +109,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_command(main, "python benchmarks/animation.py"))

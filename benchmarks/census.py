@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.harness import Measure, machine_info  # noqa: E402
+from cdpr_cosim.errors import run_command  # noqa: E402
 from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
@@ -360,4 +361,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python benchmarks/census.py"))

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from cdpr_cosim.analysis.quarter_car import INSTANCES, QuarterCar, closed_form, load_case, run_case  # noqa: E402
-from cdpr_cosim.errors import UserError  # noqa: E402
+from cdpr_cosim.errors import UserError, run_command  # noqa: E402
 from cdpr_cosim.fmu.build import fmu_path  # noqa: E402
 
 #: observed (and so exposed for getting: ECCO reads the bond's inputs too, which a connection does not expose)
@@ -149,4 +149,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/ecco_libcosim.py"))

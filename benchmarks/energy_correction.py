@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from cdpr_cosim.analysis.bond_audit import audit, bond_records  # noqa: E402
+from cdpr_cosim.errors import run_command  # noqa: E402
 from cdpr_cosim.scenario.parse import parse_scenario  # noqa: E402
 from cdpr_cosim.system.robot_loop import build  # noqa: E402
 
@@ -107,4 +108,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/energy_correction.py"))

@@ -1,4 +1,4 @@
-"""What scenario events cost the master loop (issue 27).
+"""What scenario events cost the master loop.
 
     python benchmarks/events_cost.py [--repeats N]
 
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import parse_scenario
 
@@ -62,4 +63,4 @@ def main() -> None:
         print(f"{engine:6s}  {label:32s} {statistics.median(t) * 1e6:6.2f} us per exchange step")
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/events_cost.py"))

@@ -168,11 +168,11 @@ def measure_interleaved(labels: dict[str, tuple[str, dict, str]], studies: dict[
 
 
 def sweep_efficiency(quick: bool) -> dict:
-    """Issue 4's benchmarks/sweep_efficiency.py with its defaults, when it exists (not in --quick mode)."""
+    """benchmarks/sweep_efficiency.py with its defaults, when it exists (not in --quick mode)."""
     script = ROOT / "benchmarks" / "sweep_efficiency.py"
     if not script.is_file():
         return {"available": False, "efficiency": None,
-                "note": "benchmarks/sweep_efficiency.py (issue 4) does not exist yet"}
+                "note": "benchmarks/sweep_efficiency.py does not exist yet"}
     if quick:
         return {"available": True, "efficiency": None, "note": "not run in --quick mode"}
     with tempfile.TemporaryDirectory() as tmp:

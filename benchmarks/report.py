@@ -1,5 +1,5 @@
 """The benchmark's report: the summaries of the raw results (medians per case, the studies' fits), the
-record written as JSON (:func:`assemble`), the targets of issue 6 and the printed report.
+record written as JSON (:func:`assemble`), the performance targets and the printed report.
 
 Conventions: ``us_per_step`` is microseconds per exchange step (median over the repeats); the real-time factor
 is simulated time over wall time (> 1: faster than real time); ``ratio_vs_X`` is our time over X's time.
@@ -158,7 +158,7 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
                  "gauss-seidel/python": us("ours_gs_python") / us("libcosim"),
                  "jacobi/python": us("ours_jacobi_python") / us("libcosim")}
     result = {
-        "benchmark": "cdpr-cosim issue 6: master vs libcosim vs FMPy loop vs floors vs NumPy",
+        "benchmark": "cdpr-cosim performance: master vs libcosim vs FMPy loop vs floors vs NumPy",
         "command": command,
         "date": date,
         "quick": quick,
@@ -208,7 +208,7 @@ def assemble(raw: dict[str, list[dict]], extra_raw: dict[str, list[dict]], trace
 
 
 def targets(r: dict, full: bool) -> list[dict]:
-    """Each target of issue 6 with its figure and whether it is met (final-position checks only for 20 s)."""
+    """Each performance target with its figure and whether it is met (final-position checks only for 20 s)."""
     c = r["cases"]
     lin = r["scaling"]["one_rk4_per_step"]["fit_vs_steps"]["r2"]
     out = [
@@ -250,7 +250,7 @@ def targets(r: dict, full: bool) -> list[dict]:
     note = sweep.get("note")
     if sweep.get("cpu_bound_efficiency") is not None:
         note = f"{note}; its CPU-bound efficiency {sweep['cpu_bound_efficiency']:.3f}"
-    out.append({"target": "sweep of 16 runs on 2 cores at >= 85% parallel efficiency (issue 4's script)",
+    out.append({"target": "sweep of 16 runs on 2 cores at >= 85% parallel efficiency (benchmarks/sweep_efficiency.py)",
                 "figure": eff, "met": None if eff is None else eff >= 0.85, "note": note})
     return out
 

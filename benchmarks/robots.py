@@ -7,7 +7,7 @@ For each scenario (default: the paper's nominal move and the library robots' sce
 ``benchmarks/run.py``: our master's ``run()`` (native engine, every step recorded) and the floor of the same
 system (each FMU's doStep and one GetReal of one output per step from the C plan loop, nothing exchanged or
 recorded: ``benchmarks/plans.py``). Prints microseconds per exchange step (medians) and the ratio
-ours / floor, the figure the issue-6 target is about, for every robot: the n-cable plant and controller cost
+ours / floor, the figure the performance target is about, for every robot: the n-cable plant and controller cost
 more per step than the paper's, and the master's share should not grow with them.
 """
 
@@ -24,6 +24,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks import harness  # noqa: E402
+from cdpr_cosim.errors import run_command  # noqa: E402
 
 DEFAULT_SCENARIOS = [ROOT / "scenarios" / "paper_nominal.toml", *sorted((ROOT / "scenarios").glob("robot_*.toml"))]
 
@@ -69,4 +70,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python benchmarks/robots.py"))

@@ -1,4 +1,4 @@
-"""Side-by-side performance benchmark of the co-simulation master (issue 6).
+"""Side-by-side performance benchmark of the co-simulation master.
 
     python benchmarks/run.py --out FILE.json [--repeats N] [--quick]
 
@@ -55,6 +55,7 @@ if str(ROOT) not in sys.path:
 from benchmarks import harness  # noqa: E402
 from benchmarks.cases import child, nominal_cases, studies  # noqa: E402
 from benchmarks.report import assemble, print_report, targets  # noqa: E402
+from cdpr_cosim.errors import run_command  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,4 +104,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python benchmarks/run.py"))

@@ -1,4 +1,4 @@
-"""The cost of the sensing chain per exchange step (issue #29): each FMU's fmi2DoStep alone and the whole loop,
+"""The cost of the sensing chain per exchange step: each FMU's fmi2DoStep alone and the whole loop,
 from the native plan loop (C), on scenarios/sensed_damped.toml and, for the loop without sensing,
 scenarios/damped_noise.toml (the same move, law and force noise; the controller reads the plant).
 
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from cdpr_cosim.errors import run_command
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -80,4 +82,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_command(main, "python -m benchmarks.sensing_cost"))

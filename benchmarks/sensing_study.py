@@ -1,4 +1,4 @@
-"""The sensed loop over noise seeds (issue #29): how often the move ends well, and whether the estimator's
+"""The sensed loop over noise seeds: how often the move ends well, and whether the estimator's
 uncertainty is honest (NEES within its chi-square bounds).
 
     PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.sensing_study [SCENARIO ...] [--seeds 50] [--first 0]
@@ -21,6 +21,8 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+from cdpr_cosim.errors import run_command
 
 ROOT = Path(__file__).resolve().parent.parent
 STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
@@ -157,4 +159,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_command(main, "python -m benchmarks.sensing_study"))

@@ -1,4 +1,4 @@
-"""What an adaptive exchange step costs per step (issue 26): ``[run] step_control`` against the fixed step.
+"""What an adaptive exchange step costs per step: ``[run] step_control`` against the fixed step.
 
     python benchmarks/step_control_cost.py [--repeats N] [--stop-time T]
 
@@ -15,6 +15,7 @@ import argparse
 import statistics
 from pathlib import Path
 
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
 
@@ -58,4 +59,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/step_control_cost.py"))

@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.harness import SCENARIO, Measure, machine_info  # noqa: E402
+from cdpr_cosim.errors import run_command  # noqa: E402
 from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 from cdpr_cosim.studies.executors import LocalExecutor  # noqa: E402
 from cdpr_cosim.studies.study import parse_study  # noqa: E402
@@ -142,4 +143,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python benchmarks/sweep_efficiency.py"))

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.scenario.schema import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -84,4 +85,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/winch_paper_robustness.py"))

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.errors import run_command
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -60,4 +62,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python -m benchmarks.winch_stability"))

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.model.dynamics import kinetic_energy, tilt_angle
 from cdpr_cosim.model.geometry import Geometry
 
@@ -136,4 +137,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python -m cdpr_cosim.analysis.recovery"))

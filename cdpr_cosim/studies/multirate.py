@@ -16,7 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cdpr_cosim.errors import UserError
+from cdpr_cosim.errors import UserError, run_command
 
 if TYPE_CHECKING:
     from cdpr_cosim.scenario.schema import Scenario
@@ -130,4 +130,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run_command(main, "python -m cdpr_cosim.studies.multirate"))

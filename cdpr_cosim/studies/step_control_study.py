@@ -33,9 +33,11 @@ import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import audit
 from cdpr_cosim.cosim.recorder import Results
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.runs.metrics import POSITION
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.studies.metrics import reference_deviation
 
 COLUMNS = ("variant", "setting", "steps", "rejected", "status", "max_deviation_m", "bond_residual_abs_J",
@@ -99,7 +101,8 @@ def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]
     """The rows of the study on the scenario at ``path`` (module docstring), in the order run."""
     reference = simulate(_scenario(path, s.stop_time, s.reference_step, "gauss-seidel", s.fixed_engine))
     if reference.status != "completed":
-        raise RuntimeError(f"the reference at H = {s.reference_step:g} s did not complete: {reference.reason}")
+        raise ScenarioError(f"{path}: the reference at H = {s.reference_step:g} s did not complete: "
+                            f"{reference.reason}")
     jobs: list[tuple[str, float, str, float, str, dict | None, str]] = []
     jobs += [("fixed gauss-seidel", h, "gauss-seidel", h, s.fixed_engine, None, "none") for h in s.gauss_seidel]
     jobs += [("fixed jacobi", h, "jacobi", h, s.fixed_engine, None, "none") for h in s.jacobi]
@@ -200,4 +203,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_command(main, "python -m cdpr_cosim.studies.step_control_study"))
