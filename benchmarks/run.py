@@ -1,6 +1,6 @@
 """Side-by-side performance benchmark of the co-simulation master.
 
-    python benchmarks/run.py --out FILE.json [--repeats N] [--quick]
+    python benchmarks/run.py [--out FILE.json] [--repeats N] [--quick]
 
 Measures, in one run and on the same three FMUs (``cdpr_cosim.fmu.build.fmu_path``), the paper's nominal
 scenario (``scenarios/paper_nominal.toml``: 20 s, H = 1 ms, every exchange step recorded) run by
@@ -61,7 +61,7 @@ from cdpr_cosim.errors import run_command  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     """The command line (see the module's docstring); 0 on success."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, help="JSON file to write (required unless --child)")
+    parser.add_argument("--out", type=Path, help="JSON file to write the result to (default: print the report only)")
     parser.add_argument("--repeats", type=int, default=5, help="repeats of every case (default 5)")
     parser.add_argument("--quick", action="store_true", help="a tiny horizon and 1 repeat: checks the machinery")
     parser.add_argument("--report", type=Path, metavar="FILE.json",
@@ -73,12 +73,13 @@ def main(argv: list[str] | None = None) -> int:
         print("RESULT " + json.dumps(result), flush=True)
         return 0
     if args.report:
-        saved = json.loads(args.report.read_text())
+        try:
+            saved = json.loads(args.report.read_text())
+        except (OSError, ValueError) as exc:
+            parser.error(f"--report {args.report}: cannot read the saved result ({exc})")
         saved["targets"] = targets(saved, not saved["quick"])
         print_report(saved)
         return 0
-    if args.out is None:
-        parser.error("--out FILE.json is required")
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     repeats = 1 if args.quick else args.repeats
@@ -96,10 +97,11 @@ def main(argv: list[str] | None = None) -> int:
         date=started.isoformat(timespec="seconds"), quick=args.quick, repeats=repeats, stop_time=stop_time,
         machine=machine | {"load_average_at_end": list(os.getloadavg())}, versions=harness.versions(),
         fmu_hashes=harness.fmu_hashes(), sweep=sweep)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print_report(result)
-    print(f"wrote {args.out}")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.out}")
     return 0
 
 
