@@ -59,23 +59,39 @@ OURS = {"safety_factor": "safety", "min_change_rate": "min_change_rate", "max_ch
 BOND = (("chassis", "suspension_force", "wheel_velocity"), ("wheel", "wheel_velocity", "suspension_force"))
 
 
-def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dict:
-    """The case in libcosim: fixed step ``step`` [s], or ECCO with ``ecco`` (EccoParams' fields) from ``step``."""
+def libcosim_execution(step: float, ecco: dict | None = None) -> tuple:
+    """A libcosim execution (its log at errors only) and its algorithm: fixed step ``step`` [s] (algorithm None),
+    or ECCO with ``ecco`` (EccoParams' fields, the rest libcosimpy's defaults) from ``step``."""
     from libcosimpy.CosimAlgorithm import CosimAlgorithm, EccoParams
-    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    if ecco is None:
+        return CosimExecution.from_step_size(step_size=round(step * 1e9)), None
+    algorithm = CosimAlgorithm.create_ecco_algorithm(EccoParams(step_size=step, **ecco))
+    return CosimExecution.from_algorithm(algorithm), algorithm
+
+
+def read_series(observer: object, slave: int, ref: int, n_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """The times [s] and values of a Real variable that a time-series ``observer`` recorded for ``slave``, from
+    step 0 (at most ``n_max`` samples)."""
+    # libcosimpy trims at step numbers equal to 0: read step 0 and the rest apart (tests/test_importers.py)
+    _, steps0, first = observer.time_series_real_samples(slave, ref, from_step=0, sample_count=2)
+    times, steps, rest = observer.time_series_real_samples(slave, ref, from_step=1, sample_count=n_max)
+    assert list(steps0) == [0] and list(steps) == list(range(1, len(steps) + 1))
+    t = np.array([0.0] + [x * 1e-9 if isinstance(x, int) else float(x) for x in times])
+    return t, np.array(list(first) + list(rest))
+
+
+def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dict:
+    """The case in libcosim: fixed step ``step`` [s], or ECCO with ``ecco`` (EccoParams' fields) from ``step``."""
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    log_output_level(CosimLogLevel.ERROR)
     p = case.parameters()
-    if ecco is None:
-        ex = CosimExecution.from_step_size(step_size=round(step * 1e9))
-        algorithm = None
-    else:
-        algorithm = CosimAlgorithm.create_ecco_algorithm(EccoParams(step_size=step, **ecco))
-        ex = CosimExecution.from_algorithm(algorithm)
+    ex, algorithm = libcosim_execution(step, ecco)
     index, vr = {}, {}
     for inst, name in INSTANCES.items():
         path = fmu_path(name)
@@ -101,14 +117,7 @@ def libcosim_run(case: QuarterCar, step: float, ecco: dict | None = None) -> dic
     series = {}
     for inst, names in OBSERVED.items():
         for name in names:
-            # libcosimpy trims at step numbers equal to 0: read step 0 and the rest apart (tests/test_importers.py)
-            _, steps0, first = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=0,
-                                                                 sample_count=2)
-            times, steps, rest = observer.time_series_real_samples(index[inst], vr[inst][name], from_step=1,
-                                                                   sample_count=n_max)
-            assert list(steps0) == [0] and list(steps) == list(range(1, len(steps) + 1))
-            series[f"{inst}.{name}"] = np.array(list(first) + list(rest))
-    t = np.array([0.0] + [x * 1e-9 if isinstance(x, int) else float(x) for x in times])
+            t, series[f"{inst}.{name}"] = read_series(observer, index[inst], vr[inst][name], n_max)
     exact = closed_form(t, p)
     error = max(np.abs(series["chassis.chassis_position"] - exact[:, 0]).max(),
                 np.abs(series["wheel.wheel_position"] - exact[:, 2]).max())

@@ -56,3 +56,24 @@ def test_libcosim_ecco_with_its_test_values_adapts_like_ours(case) -> None:
     ratio = (theirs["error_m"] * theirs["steps"]) / (ours["error_m"] * ours["steps"])
     assert 0.5 < ratio < 2.0, ratio
     assert np.isfinite(theirs["bond_residual_J"]) and np.isfinite(ours["bond_residual_J"])
+
+
+@pytest.mark.slow  # the robot as it is built, 0.5 s in both tools: ~10 s
+def test_winch_system_in_libcosim_agrees_with_our_jacobi() -> None:
+    """winch_paper (elastic plant, 4 winches, 4 drives, controller, trajectory) built in libcosim from our own
+    description and connections: its fixed step is our Jacobi to rounding, on every row, and both see the
+    same energy residual on the four cable bonds."""
+    from benchmarks.ecco_libcosim_winch import fixed_agreement, system_of
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    sc = dataclasses.replace(load_scenario(ROOT / "scenarios" / "winch_paper.toml"), stop_time=0.5, step=5e-4,
+                             step_control=None)
+    instances, connections, bonds = system_of(sc)
+    assert len(instances) == 11 and len(bonds) == 4
+    assert {b.force.src for b in bonds} == {"plant"}
+    r = fixed_agreement(sc)
+    assert r["rows"] == 1001
+    moved = float(np.abs(r["ours"]["position"] - r["ours"]["position"][0]).max())
+    assert moved > 1e-3  # the platform moves (the comparison is not of two resting robots)
+    assert r["max_abs_diff_m"] < 1e-8  # rounding (libcosim counts time in ns): 6.5e-11 m measured
+    assert r["libcosim"]["residual_J"] == pytest.approx(r["ours"]["residual_J"], rel=1e-6, abs=1e-9)
