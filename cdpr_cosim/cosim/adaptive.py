@@ -12,6 +12,7 @@ sequence is a deterministic function of the run, so a replay of the scenario tak
 from __future__ import annotations
 
 import ctypes
+import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,12 +20,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import work_column
-from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.component import ComponentError, Fmi2Instance
+from cdpr_cosim.cosim.component3 import Fmi3Variables
 from cdpr_cosim.cosim.interpreter import execute
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
-from cdpr_cosim.cosim.step_control import StepControl, error_estimate, pi_step, rejected_step
+from cdpr_cosim.cosim.step_control import InputErrorEstimate, StepControl, error_estimate, pi_step, rejected_step
 from cdpr_cosim.system.bonds import PowerBond
 
 __all__ = ["AdaptiveRun", "StepRecord", "bond_indices", "run_adaptive", "step_summary"]
@@ -92,6 +94,46 @@ class _Rows:
         self.n = n + 1
 
 
+#: the FMI function behind each standard get_state (bound once per component by :class:`SavedStates`)
+_GET_STATE = {Fmi2Instance.get_state: "fmi2GetFMUstate", Fmi3Variables.get_state: "fmi3GetFMUState"}
+
+
+class SavedStates:
+    """Every component's FMU state in one buffer each, reused over the run (``error``: saved before every step,
+    restored after a rejected one). A component whose ``get_state`` is the standard FMI 2.0 or 3.0 one is
+    saved by its fmi2GetFMUstate / fmi3GetFMUState bound once (the function, the instance handle, the buffer's
+    pointer), the same call without the wrapper's per-call work; any other through its ``get_state``."""
+
+    def __init__(self, components: list) -> None:
+        self.states = [(c, ctypes.c_void_p()) for c in components]
+        self.bound = []
+        self.other = []
+        for c, state in self.states:
+            name = _GET_STATE.get(type(c).get_state)
+            if name is None:
+                self.other.append((c, state))
+            else:
+                self.bound.append((getattr(c.dll, name), c.handle, ctypes.byref(state), c, name))
+
+    def save(self) -> None:
+        """Every component's state into its buffer; ComponentError when one refuses."""
+        for function, handle, ref, c, name in self.bound:
+            status = function(handle, ref)
+            if status > 1:
+                c.check(status, name)
+        for c, state in self.other:
+            c.get_state(state)
+
+    def restore(self) -> None:
+        """Every component back to its saved state."""
+        for c, state in self.states:
+            c.set_state(state)
+
+    def free(self) -> None:
+        for c, state in self.states:
+            c.free_state(state)
+
+
 class AdaptiveRun:
     """The adaptive loop over ``plan`` from its start time to ``stop_time`` [s] (module docstring).
 
@@ -134,8 +176,8 @@ class AdaptiveRun:
         requested)."""
         plan, control, rows, rec = self.plan, self.control, self.rows, self.record
         rollback = control.method == "error"
-        saved = list(zip(plan.components, [ctypes.c_void_p() for _ in plan.components], strict=True)) if rollback \
-            else []
+        saved = SavedStates(plan.components) if rollback else None
+        estimate = InputErrorEstimate(control, self.sources) if rollback else None
         y0 = plan.y.copy()
         yb0 = plan.yb.copy()
         rows.add(plan.y, plan.yb, self.t, 0.0)
@@ -145,16 +187,19 @@ class AdaptiveRun:
                 h_try, last = self._next_h(self.t, h)
                 np.copyto(y0, plan.y)
                 np.copyto(yb0, plan.yb)
-                for c, state in saved:
-                    c.get_state(state)
+                if saved is not None:
+                    saved.save()
                 while True:
                     taken += 1
                     if taken > MAX_ADAPTIVE_STEPS:
                         raise ComponentError("master", "step_control", 3,
                                              f"more than {MAX_ADAPTIVE_STEPS} macro steps (raise min_step)")
                     self._macro_step(self.t, h_try)
-                    eps = error_estimate(control, y0, plan.y, self.bonds, self.sources)
-                    if not rollback or eps <= 1.0 or not np.isfinite(eps):
+                    if estimate is None:
+                        eps = error_estimate(control, y0, plan.y, self.bonds, self.sources)
+                        break
+                    eps = estimate(y0, plan.y)
+                    if eps <= 1.0 or not math.isfinite(eps):
                         break
                     if h_try <= control.min_step * (1 + 1e-12):
                         if control.at_min_step == "fail":
@@ -165,8 +210,7 @@ class AdaptiveRun:
                         rec.at_min_step += 1
                         break
                     rec.rejected += 1
-                    for c, state in saved:
-                        c.set_state(state)
+                    saved.restore()
                     plan.y[:], plan.yb[:] = y0, yb0
                     h_try, last = rejected_step(control, h_try, eps), False
                 self.t = self.stop_time if last else self.t + h_try
@@ -175,7 +219,7 @@ class AdaptiveRun:
                 if not np.isfinite(plan.y).all():
                     bad = plan.nonfinite_outputs()
                     raise ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
-                h = pi_step(control, h_try, eps, eps_prev) if np.isfinite(eps) else control.min_step
+                h = pi_step(control, h_try, eps, eps_prev) if math.isfinite(eps) else control.min_step
                 eps_prev = eps
                 if rec.accepted % self.check_every == 0:
                     check_rows(self.monitors, rows.real, rows.boolean, checked, rows.n)
@@ -184,8 +228,8 @@ class AdaptiveRun:
                         raise InterruptedError("stop requested")
             check_rows(self.monitors, rows.real, rows.boolean, checked, rows.n)
         finally:
-            for c, state in saved:
-                c.free_state(state)
+            if saved is not None:
+                saved.free()
             steps = rows.step[1: rows.n]
             if len(steps):
                 rec.min_h, rec.max_h, rec.mean_h = float(steps.min()), float(steps.max()), float(steps.mean())

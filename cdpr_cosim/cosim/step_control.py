@@ -65,8 +65,8 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["METHODS", "StepControl", "StepControlError", "check_plan", "error_estimate", "input_error",
-           "pi_step", "residual_error", "step_control_from_table"]
+__all__ = ["METHODS", "InputErrorEstimate", "StepControl", "StepControlError", "check_plan", "error_estimate",
+           "input_error", "pi_step", "residual_error", "step_control_from_table"]
 
 #: the step-control methods of ``[run] step_control``
 METHODS = ("ecco", "error")
@@ -219,6 +219,41 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
         e = (received - held) / (atol + rtol * max(abs(held), abs(received)))
         total += e * e
     return math.sqrt(total / len(sources)) if len(sources) else 0.0
+
+
+class InputErrorEstimate:
+    """The ``error`` method's eps of :func:`error_estimate`, bit for bit, over preallocated buffers: ``sources``
+    (inputs,) are the output indices that feed Real inputs. Each call gathers the held and the received values
+    and forms e_i and the sum of e_i**2 in NumPy calls with ``out=`` (no allocation per step); the sum is
+    ``np.add.accumulate``, left to right as the Python loop adds, so eps is the same float."""
+
+    def __init__(self, control: StepControl, sources: np.ndarray) -> None:
+        self.atol, self.rtol = control.atol, control.rtol
+        self.sources = np.ascontiguousarray(sources, dtype=np.intp)
+        n = len(self.sources)
+        self.n = n
+        self.values = np.empty((2, n))  # held, received
+        self.held, self.received = self.values[0], self.values[1]
+        self.magnitude = np.empty((2, n))
+        self.magnitude_held, self.magnitude_received = self.magnitude[0], self.magnitude[1]
+        self.scale = np.empty(n)
+        self.e = np.empty(n)
+
+    def __call__(self, y0: np.ndarray, y1: np.ndarray) -> float:
+        """eps of a step that took the master's outputs from ``y0`` to ``y1`` (both (outputs,))."""
+        if not self.n:
+            return 0.0
+        held, received, scale, e = self.held, self.received, self.scale, self.e
+        np.take(y0, self.sources, out=held)
+        np.take(y1, self.sources, out=received)
+        np.abs(self.values, out=self.magnitude)
+        np.maximum(self.magnitude_held, self.magnitude_received, out=scale)
+        np.multiply(scale, self.rtol, out=scale)
+        np.add(scale, self.atol, out=scale)
+        np.subtract(received, held, out=e)
+        np.divide(e, scale, out=e)
+        np.multiply(e, e, out=e)
+        return math.sqrt(float(np.add.accumulate(e, out=e)[-1]) / self.n)
 
 
 def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,
