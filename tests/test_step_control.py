@@ -211,6 +211,24 @@ def test_the_loops_estimate_is_the_numpy_formula() -> None:
         assert expected(c) > 1.0  # not a trivial value
 
 
+def test_the_buffered_input_estimate_is_the_loops_float_for_float() -> None:
+    """InputErrorEstimate (NumPy over reused buffers, what the error loop calls) gives error_estimate's eps bit for
+    bit, call after call on the same buffers, over values of many magnitudes (the order of the sum matters at
+    the last bit: it must add left to right as the Python loop does); no sources: 0."""
+    from cdpr_cosim.cosim.step_control import InputErrorEstimate, error_estimate
+
+    rng = np.random.default_rng(5)
+    sources = np.unique(rng.integers(0, 90, 70))
+    c = step_control_from_table({"method": "error", "rtol": 1e-3, "atol": 1e-6}, 0.001)
+    estimate = InputErrorEstimate(c, sources)
+    no_bonds = np.zeros((0, 2), dtype=int)
+    for _ in range(200):
+        y0 = rng.normal(size=90) * 10.0 ** rng.integers(-6, 6, 90)
+        y1 = y0 * (1 + rng.normal(size=90) * 10.0 ** rng.integers(-8, 0))
+        assert estimate(y0, y1) == error_estimate(c, y0, y1, no_bonds, sources)
+    assert InputErrorEstimate(c, np.zeros(0, dtype=int))(y0, y1) == 0.0
+
+
 def test_events_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     path = _scenario_file(tmp_path, 'step_control = { method = "ecco" }')
     path.write_text(path.read_text() + '\n[[event]]\nat = 0.5\nbias = { "plant.x" = 0.0 }\n')
