@@ -6,17 +6,21 @@ Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default)
 native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms; the adaptive
 loop runs in Python), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step
 (``RunInfo.wall_time`` over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step
-Python engine's and the native engine's.
+Python engine's and the native engine's, and the process's CPU time per macro step of the same loop (the
+smallest of the repeats, and its ratio to the fixed-step Python engine's): on a machine shared with other work
+the wall time is mostly waiting for a core, the CPU time is the loop's own.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import time
 from pathlib import Path
 
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.system import robot_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "winch_paper.toml"
@@ -42,20 +46,31 @@ def main() -> None:
         scenarios[label] = parse_scenario(data, str(SCENARIO), SCENARIO.parent)
     simulate(scenarios["fixed, native"])  # warm-up: FMUs built and loaded, the native loop compiled
     times: dict[str, list[float]] = {key: [] for key in scenarios}
+    cpu: dict[str, list[float]] = {key: [] for key in scenarios}
     steps: dict[str, int] = {}
     for _ in range(args.repeats):  # interleaved, so that the machine's load hits every variant alike
         for key, sc in scenarios.items():
-            res = simulate(sc)
+            cs = robot_loop.build(sc)
+            try:
+                cs.initialize()
+                start = time.process_time()
+                res = cs.run()
+                used = time.process_time() - start
+            finally:
+                cs.close()
             record = res.info.step_control or {}
             n = res.info.steps_done + int(record.get("rejected", 0))
             steps[key] = n
             times[key].append(res.info.wall_time / n)
+            cpu[key].append(used / n)
     median = {key: statistics.median(v) for key, v in times.items()}
-    print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s}")
+    least = {key: min(v) for key, v in cpu.items()}
+    print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s} "
+          f"{'cpu us/step':>12s} {'cpu / python':>13s}")
     for key in scenarios:
         print(f"{key:16s} {steps[key]:11d} {median[key] * 1e6:9.1f} {median[key] / median['fixed, python']:15.2f} "
-              f"{median[key] / median['fixed, native']:15.2f}")
-
+              f"{median[key] / median['fixed, native']:15.2f} {least[key] * 1e6:12.1f} "
+              f"{least[key] / least['fixed, python']:13.2f}")
 
 if __name__ == "__main__":
     main()

@@ -204,7 +204,9 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
     """eps of a step that took the outputs from ``y0`` to ``y1`` (the master's output vectors): for ``ecco``
     over the bond-work index pairs ``bonds`` (bonds, 2) [force side, velocity side]; for ``error`` over the
     output indices ``sources`` that feed Real inputs. The same sums as :func:`residual_error` and
-    :func:`input_error`, in Python floats (a few values: cheaper than NumPy's per-call cost)."""
+    :func:`input_error`, in Python floats (a few values: cheaper than NumPy's per-call cost). The adaptive
+    loop calls it for ``ecco``; for ``error`` (every connected input, some 50 on the robot) it calls
+    :class:`InputErrorEstimate`, which gives the same float."""
     atol, rtol = control.atol, control.rtol
     total = 0.0
     if control.method == "ecco":
