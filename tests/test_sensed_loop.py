@@ -103,11 +103,12 @@ def test_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], section: d
     assert message in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_refused_for_other_robots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = tmp_path / "six.toml"
-    path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "robocrane_6.toml"}"\n[sensing]\nenabled = true\n')
+def test_refused_for_elastic_cables(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "elastic.toml"
+    path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "paper_elastic.toml"}"\n[sensing]\nenabled = true\n')
     assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    assert "rigid 4-cable robot" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "built for rigid cables" in err and len(err.strip().splitlines()) == 1, err
 
 
 def _toml(v: object) -> str:

@@ -73,16 +73,18 @@ def fmi_headers_dir() -> Path:
 
 #: the rigid plant: generated per number of cables (its table expanded, -DCDPR_NCABLES=n)
 PER_ROBOT = "cdpr_plant"
-#: the FMUs generated per number of cables: the rigid plant and the elastic-cable plant (the others have 4)
-PER_ROBOT_FMUS = (PER_ROBOT, "cdpr_plant_elastic")
+#: the FMUs generated per number of cables: the rigid plant, the elastic-cable plant, the sensors and the
+#: estimator (the others have 4)
+PER_ROBOT_FMUS = (PER_ROBOT, "cdpr_plant_elastic", "cdpr_sensors", "cdpr_estimator")
 
 
 def load_spec(name: str, ncables: int = 4) -> ModelSpec:
-    """The variable table of FMU ``name``, expanded for ``ncables`` cables (other than 4: the plants only)."""
+    """The variable table of FMU ``name``, expanded for ``ncables`` cables (other than 4: those of
+    :data:`PER_ROBOT_FMUS` only)."""
     if name not in SOURCE_DIRS:
         raise BuildError(f"unknown FMU '{name}'; known: {', '.join(SOURCE_DIRS)}")
     if ncables != 4 and name not in PER_ROBOT_FMUS:
-        raise BuildError(f"{name}: only {' and '.join(PER_ROBOT_FMUS)} are generated for {ncables} cables (the "
+        raise BuildError(f"{name}: only {', '.join(PER_ROBOT_FMUS)} are generated for {ncables} cables (the "
                          "others have 4)")
     return load_table(fmus_root() / SOURCE_DIRS[name] / "variables.toml", ncables)
 

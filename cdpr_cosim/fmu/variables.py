@@ -4,7 +4,9 @@ Each FMU has ``fmus/<model>/variables.toml``. Its top-level keys describe the mo
 ``description``, ``interfaces``, ``sources``, ``common_sources``, ``include``, ``equilibrium_at``,
 ``default_experiment`` (``{ stop_time, step }`` [s] of the modelDescription's DefaultExperiment; 20 and
 0.001), ``private_reals``: the number of model-private doubles of an instance's state that are no variable, e.g. the
-controller's identification samples; default 0; ``input_hook`` (true: the model file defines
+controller's identification samples; default 0; a number, or for a table expanded per number of cables n
+``{ base = a, per_cable = b, per_cable_squared = c }``: a + b n + c n^2 (the estimator's covariance);
+``input_hook`` (true: the model file defines
 ``model_input_set``, which the shared wrapper calls after every Real input is set, e.g. the plant's warning on a
 negative tension; default false: no such function, the wrapper calls nothing); ``tunable``: names (shell
 patterns, ``inertia.*``) of included
@@ -102,10 +104,21 @@ def _default_experiment(value: object, path: Path) -> tuple[float, float]:
     return float(stop), float(step)
 
 
-def _private_reals(value: object, path: Path) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1_000_000:
-        raise VariableTableError(f"{path}: 'private_reals' must be an integer in 0..1000000, got {value!r}")
-    return value
+#: the keys of a ``private_reals`` table: the coefficients of 1, n and n^2
+PRIVATE_REALS_TERMS = ("base", "per_cable", "per_cable_squared")
+
+
+def _private_reals(value: object, path: Path, ncables: int = 4) -> int:
+    """``private_reals``: an integer, or the table of :data:`PRIVATE_REALS_TERMS` evaluated at ``ncables``."""
+    terms = value if isinstance(value, dict) else {"base": value}
+    if set(terms) - set(PRIVATE_REALS_TERMS) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 1_000_000 for v in terms.values()):
+        raise VariableTableError(f"{path}: 'private_reals' must be an integer in 0..1000000 or a table of such "
+                                 f"terms {PRIVATE_REALS_TERMS} (a + b n + c n^2), got {value!r}")
+    total = sum(int(terms.get(k, 0)) * ncables ** e for e, k in enumerate(PRIVATE_REALS_TERMS))
+    if total > 1_000_000:
+        raise VariableTableError(f"{path}: 'private_reals' = {total} for {ncables} cables exceeds 1000000")
+    return total
 
 
 def _input_hook(value: object, path: Path) -> bool:
@@ -222,7 +235,7 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         model_identifier=data["model_identifier"], description=data["description"], interfaces=interfaces,
         sources=data.get("sources", []), common_sources=data.get("common_sources", []),
         directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
-        private_reals=_private_reals(data.get("private_reals", 0), path),
+        private_reals=_private_reals(data.get("private_reals", 0), path, ncables),
         default_experiment=_default_experiment(data.get("default_experiment", {}), path),
         input_hook=_input_hook(data.get("input_hook", False), path),
     )

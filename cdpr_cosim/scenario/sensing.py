@@ -12,8 +12,8 @@ With it the loop is plant -> sensors -> estimator -> controller: the sensors rea
 tensions it applies (the controller's command plus the force noise of any ``[[noise]]`` on ``plant.tension``,
 mirrored), the estimator fuses their readings with its model driven by the controller's commanded tensions (or the
 load cells'), and the controller reads the estimator's 12 pose and rate signals
-instead of the plant's. The rigid 4-cable robot only (the paper's and any 4-cable robot file without elastic
-cables).
+instead of the plant's. Any rigid robot (the paper's, any robot file of 3 to 12 cables without elastic cables:
+for n != 4 both FMUs are generated for its n cables, cdpr_cosim.fmu.robot_sensing).
 """
 
 from __future__ import annotations
@@ -94,7 +94,9 @@ def sensing_to_dict(s: SensingSettings) -> dict[str, Any]:
 
 
 def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str) -> None:
-    """Sensing is built for the rigid 4-cable robot: ScenarioError naming ``where`` otherwise."""
-    if s.enabled and (ncables != 4 or elastic):
-        raise ScenarioError(f"{where}: the sensors and the estimator are built for the rigid 4-cable robot (this "
-                            f"one has {ncables} cables{', elastic' if elastic else ''})")
+    """Sensing is built for the rigid robots (any number of cables the plant has, 3..12): ScenarioError naming
+    ``where`` for elastic cables (neither the encoders on the winch drums nor the cables' stretch in the
+    estimator's measurement model are built)."""
+    if s.enabled and elastic:
+        raise ScenarioError(f"{where}: the sensors and the estimator are built for rigid cables (this robot's "
+                            f"{ncables} cables are elastic: encoders on its winch drums are not built)")

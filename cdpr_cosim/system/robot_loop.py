@@ -333,7 +333,7 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
     into the estimator; the readings into the estimator)."""
     params = sensing_parameters(sc, system)
     at = [i.name for i in instances].index("plant") + 1
-    instances[at:at] = [Instance(name, fmu_path(SENSING_FMUS[name]), params[name], "co-simulation",
+    instances[at:at] = [Instance(name, sensing_fmu(SENSING_FMUS[name], system), params[name], "co-simulation",
                                  f"sensing.{name}") for name in SENSING_FMUS]
     fed = {(link.dst, link.dst_var) for link in links}
     wiring = ([Link("plant", v, "sensors", v, "sensing") for v in STATE_SIGNALS]
@@ -347,6 +347,16 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
 
 #: the FMUs of ``[sensing]``, by instance
 SENSING_FMUS = {"sensors": "cdpr_sensors", "estimator": "cdpr_estimator"}
+
+
+def sensing_fmu(model: str, system: ResolvedSystem) -> Path:
+    """The archive of ``[sensing]``'s FMU ``model``: the project's for 4 cables, else generated for the robot's n
+    cables (:mod:`cdpr_cosim.fmu.robot_sensing`, its start values at the system's start equilibrium)."""
+    if system.plant_geometry.ncables == 4:
+        return fmu_path(model)
+    from cdpr_cosim.fmu.robot_sensing import robot_sensing_path
+
+    return robot_sensing_path(model, system.plant_geometry, system.equilibrium)
 
 
 def _build(sc: Scenario, system: ResolvedSystem, injections: list[Injection] | None = None) -> CoSimulation:

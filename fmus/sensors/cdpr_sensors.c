@@ -30,10 +30,10 @@
 #define PI_ 3.14159265358979323846
 
 /* scratch_i: [0] ring head (slot of the newest sample), [1] samples taken (capped at NSLOT)
- * scratch_r: [0] the RNG state (a uint64 in a double's bytes), [1..3] gyro bias, [4..6] accel bias,
- *            [7..7+N) load-cell offsets (N <= 8 fits MODEL_SCRATCH = 16 for the 4-cable build) */
-typedef char sensors_scratch_fits[7 + N <= MODEL_SCRATCH ? 1 : -1];
-typedef char sensors_buffer_fits[NSLOT * NMEAS <= N_PRIVATE_REAL_ALLOC ? 1 : -1];
+ * scratch_r: [0] the RNG state (a uint64 in a double's bytes), [1..3] gyro bias, [4..6] accel bias
+ * private_r: the latency buffer (NSLOT samples of NMEAS), then the N load-cell offsets (OFFSET_AT) */
+#define OFFSET_AT (NSLOT * NMEAS)
+typedef char sensors_buffer_fits[OFFSET_AT + N <= N_PRIVATE_REAL_ALLOC ? 1 : -1];
 
 static uint64_t rng_get(const ModelData *d)
 {
@@ -181,7 +181,7 @@ ModelStatus model_initialize(ModelInstance *inst)
     (void)splitmix(&s);
     for (k = 0; k < 3; k++) d->scratch_r[1 + k] = v[VR_GYRO_BIAS_SIGMA] * normal(&s);
     for (k = 0; k < 3; k++) d->scratch_r[4 + k] = v[VR_ACCEL_BIAS_SIGMA] * normal(&s);
-    for (k = 0; k < N; k++) d->scratch_r[7 + k] = v[VR_LOAD_CELL_OFFSET_SIGMA] * normal(&s);
+    for (k = 0; k < N; k++) d->private_r[OFFSET_AT + k] = v[VR_LOAD_CELL_OFFSET_SIGMA] * normal(&s);
     rng_put(d, s);
     d->scratch_i[0] = 0;
     d->scratch_i[1] = 0; /* the first sample is taken by model_update from the inputs then set */
@@ -215,7 +215,7 @@ static int sample(ModelInstance *inst, double h, int noisy)
         m[N + k] += d->scratch_r[1 + k];
         m[N + 3 + k] += d->scratch_r[4 + k];
     }
-    for (k = 0; k < N; k++) m[N + 6 + k] += d->scratch_r[7 + k];
+    for (k = 0; k < N; k++) m[N + 6 + k] += d->private_r[OFFSET_AT + k];
     rng_put(d, s);
     if (d->scratch_i[1] > 0) d->scratch_i[0] = (d->scratch_i[0] + 1) % NSLOT;
     memcpy(slot(d, d->scratch_i[0]), m, sizeof m);
