@@ -102,3 +102,27 @@ def test_c_says_when_it_is_stuck(libs: dict[int, ctypes.CDLL]) -> None:
     start = X + 0.03 * np.array([1.0, -0.7, 0.7, 0.7, -0.3, 0.7])
     status, Xc, _, res = _c_fk(libs[4], geom, cable_lengths(geom, X), start)
     assert status == -1 and res > 1e-6
+
+
+@pytest.mark.parametrize("n, size", [pytest.param(4, 5, marks=pytest.mark.slow), (6, 3), (8, 3)])
+def test_c_matches_numpy_on_the_grid(libs: dict[int, ctypes.CDLL], n: int, size: int) -> None:
+    """The README's forward-kinematics table, through the C path: on every pose of its grid
+    (cdpr_cosim.analysis.fk_cli.grid_poses, the sizes the table uses), exact and quantized lengths (16384 and 1024
+    counts per turn of a 0.05 m drum), started at the true pose as the table's NumPy solver is: the C pose is
+    NumPy's to 1e-8 (so its error against the true pose is the table's), and exact lengths give the true pose.
+    The 4-cable grid (132 static-equilibrium solutions in NumPy, about 80 s of CPU) is slow."""
+    from cdpr_cosim.analysis.fk_cli import grid_poses
+
+    geom = load_robot(ROBOTS[n]).geometry
+    poses = grid_poses(geom, size)
+    assert len(poses) == {4: 44, 6: 36, 8: 44}[n]  # the table's pose counts
+    for counts in (0, 16384, 1024):
+        q = 0.0 if counts == 0 else encoder_quantum(counts, 0.05)
+        for X in poses:
+            L = quantize(cable_lengths(geom, X), q)
+            status, Xc, _, res = _c_fk(libs[n], geom, L, X)
+            assert status == 0, (n, counts, X, res)
+            ref = forward_kinematics(geom, L, near=X)[0]
+            assert np.max(np.abs(Xc - ref.pose)) < 1e-8, (n, counts, X, Xc - ref.pose)
+            if counts == 0:
+                assert np.max(np.abs(Xc - X)) < 1e-8
