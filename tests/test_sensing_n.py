@@ -62,9 +62,9 @@ def _names(n: int) -> dict[str, list[str]]:
 
 def _scenario(r: Robot, steps: int, sensors: SensorParams, force_noise: float, seed: int = 0,  # noqa: ANN202
               push: float = 1.0):
-    """The truth (steps + 1, 12) of the platform pushed off its equilibrium (the rates times ``push``), driven by tensions varying around the
-    equilibrium's plus white force noise (the NumPy plant, RK4 at H), the commands, the applied tensions, and the
-    NumPy sensors' readings of it (steps + 1 dicts)."""
+    """The truth (steps + 1, 12) of the platform pushed off its equilibrium (the rates times ``push``), driven by
+    tensions varying around the equilibrium's plus white force noise (the NumPy plant, RK4 at H), the commands,
+    the applied tensions, and the NumPy sensors' readings of it (steps + 1 dicts)."""
     n = r.geom.ncables
     rng = np.random.default_rng(seed)
     s = np.concatenate([r.eq.pose, push * np.array([0.004, -0.003, 0.002, 0.002, -0.003, 0.001])])
