@@ -19,11 +19,13 @@ fmi_headers="$(PYTHONPATH=. "$PYTHON" -c 'from cdpr_cosim.fmu.build import fmi_h
 export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
-# NAME; NAME:ROBOT for the plant generated for a robot file's n cables (-DCDPR_NCABLES=n); or NAME:KEY=VALUE,...
+# NAME; NAME:ROBOT for the elastic plant, the sensors or the estimator generated for a robot file's n cables
+# (-DCDPR_NCABLES=n); or NAME:KEY=VALUE,...
 # for a variant staged with those start values (the controller's sway-damping law with the sampled design,
 # Gauss-Seidel and Jacobi: the expm, the doubling and the held command)
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
             cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator \
+            cdpr_sensors:robots/cogiro_8.toml cdpr_estimator:robots/cogiro_8.toml \
             cdpr_quarter_chassis cdpr_quarter_wheel \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
             "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1" \
@@ -40,6 +42,14 @@ name, _, extra = sys.argv[1].partition(":")
 if extra and "=" in extra:  # start values for a variant of the FMU
     spec = load_spec(name)
     starts = resolve_starts(spec, {k: float(v) for k, v in (kv.split("=") for kv in extra.split(","))})
+elif extra and name in ("cdpr_sensors", "cdpr_estimator"):  # generated for the robot's n cables
+    from cdpr_cosim.fmu.robot_plant import plant_equilibrium
+    from cdpr_cosim.fmu.robot_sensing import sensing_spec
+    from cdpr_cosim.scenario.robot import load_robot
+
+    robot = load_robot(extra)
+    spec = sensing_spec(name, robot.ncables)
+    starts = resolve_starts(spec, None, robot.geometry, plant_equilibrium(robot))
 elif extra:  # the elastic plant generated for the robot's n cables, at its resting start
     from cdpr_cosim.fmu.robot_plant import elastic_plant_spec, elastic_plant_starts, plant_equilibrium
     from cdpr_cosim.scenario.robot import load_robot

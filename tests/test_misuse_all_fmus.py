@@ -26,7 +26,9 @@ from conftest import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, FMI2_WARNING, Instance, 
 from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 
-FMUS = tuple(SOURCE_DIRS)
+#: the FMUs generated for a robot's n cables, as "model:robot file" (the sensors and the estimator of [sensing])
+GENERATED = ("cdpr_sensors:robots/cogiro_8.toml", "cdpr_estimator:robots/cogiro_8.toml")
+FMUS = tuple(SOURCE_DIRS) + GENERATED
 H = 1e-3
 
 
@@ -54,9 +56,20 @@ class Target(PlantFMU):
 
 @pytest.fixture(scope="module", params=FMUS)
 def target(request, tmp_path_factory) -> Target:
-    archive = Path(fmu_path(request.param))
-    unzipdir = Path(fmpy.extract(str(archive), str(tmp_path_factory.mktemp(request.param))))
-    return Target(request.param, archive, unzipdir)
+    name, _, robot_file = request.param.partition(":")
+    archive = Path(fmu_path(name) if not robot_file else _generated(name, robot_file))
+    unzipdir = Path(fmpy.extract(str(archive), str(tmp_path_factory.mktemp(name))))
+    return Target(name, archive, unzipdir)
+
+
+def _generated(model: str, robot_file: str) -> Path:
+    """The archive of ``model`` generated for the robot file's n cables, at its start equilibrium."""
+    from cdpr_cosim.fmu.robot_plant import plant_equilibrium
+    from cdpr_cosim.fmu.robot_sensing import robot_sensing_path
+    from cdpr_cosim.scenario.robot import load_robot
+
+    robot = load_robot(Path(__file__).resolve().parent.parent / robot_file)
+    return robot_sensing_path(model, robot.geometry, plant_equilibrium(robot))
 
 
 @pytest.fixture
