@@ -3,6 +3,7 @@ from the native plan loop (C), on scenarios/sensed_damped.toml and, for the loop
 scenarios/damped_noise.toml (the same move, law and force noise; the controller reads the plant).
 
     PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.sensing_cost [--stop-time 5] [--repeats 3]
+        [--sensed scenarios/sensed_cogiro.toml --plain scenarios/robot_cogiro_8.toml]   (another robot's loops)
 
 Prints microseconds per exchange step (the best of the repeats, CPU time of the process) and the ratios against
 the plant's own doStep. The estimator's step is one EKF step (prediction with a 15-column forward-difference
@@ -59,9 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--stop-time", type=float, default=5.0, help="simulated seconds per measurement (default 5)")
     p.add_argument("--repeats", type=int, default=3, help="repeats, the best kept (default 3)")
+    p.add_argument("--sensed", type=Path, default=ROOT / "scenarios" / "sensed_damped.toml",
+                   help="the sensed scenario (default scenarios/sensed_damped.toml)")
+    p.add_argument("--plain", type=Path, default=ROOT / "scenarios" / "damped_noise.toml",
+                   help="the loop without sensing (default scenarios/damped_noise.toml)")
     args = p.parse_args(argv)
-    sensed = ROOT / "scenarios" / "sensed_damped.toml"
-    plain = ROOT / "scenarios" / "damped_noise.toml"
+    sensed, plain = args.sensed, args.plain
     cs = _loop(sensed, 0.01)
     order = list(cs.plan.order)
     cs.close()
@@ -69,15 +73,15 @@ def main(argv: list[str] | None = None) -> int:
     for name in order:
         k = order.index(name)
         rows[f"{name} doStep"] = _per_step(sensed, args.stop_time, lambda cs, k=k: [(OP_DOSTEP, k)], args.repeats)
-    rows["sensed loop (sensed_damped)"] = _per_step(sensed, args.stop_time, None, args.repeats)
-    rows["loop without sensing (damped_noise)"] = _per_step(plain, args.stop_time, None, args.repeats)
+    loops = (f"sensed loop ({sensed.stem})", f"loop without sensing ({plain.stem})")
+    rows[loops[0]] = _per_step(sensed, args.stop_time, None, args.repeats)
+    rows[loops[1]] = _per_step(plain, args.stop_time, None, args.repeats)
     plant = rows["plant doStep"]
     print(f"cost per exchange step (1 ms), CPU us, best of {args.repeats} x {args.stop_time:g} s; ratio to the "
           "plant's doStep")
     for label, us in rows.items():
         print(f"  {label:<38} {us:9.2f} us   {us / plant:7.2f} x")
-    print(f"  sensed loop / loop without sensing: "
-          f"{rows['sensed loop (sensed_damped)'] / rows['loop without sensing (damped_noise)']:.2f} x")
+    print(f"  sensed loop / loop without sensing: {rows[loops[0]] / rows[loops[1]]:.2f} x")
     return 0
 
 
