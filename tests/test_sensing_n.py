@@ -193,3 +193,45 @@ def test_model_description_per_robot(robot: Robot) -> None:
     for model, fmu in (("cdpr_sensors", robot.sensors), ("cdpr_estimator", robot.estimator)):
         assert fmu.md.description == sensing_spec(model, n).description
         assert f"{n}-cable" in fmu.md.description
+
+
+@pytest.mark.parametrize("scenario", ["sensed_robocrane.toml", "sensed_cogiro.toml"])
+def test_sensed_scenario_runs(scenario: str) -> None:
+    """The first 2 s of the 6- and 8-cable sensed scenarios: the generated FMUs wired in (n encoders, n load
+    cells), the controller reading the estimate, which stays within 0.1 mm and 0.01 deg of the plant's true pose
+    after the first 0.2 s; the forward kinematics converged, the innovation within nis_max in at least 97 % of the
+    steps (nis > 100 in 1.3 and 1.5 % of the steps of the whole 15 s runs: counts that flip while a cable barely
+    moves, as for 4 cables in 0.2 %, README)."""
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.scenario.parse import load_scenario
+
+    class Never:
+        stop = False
+        signal_name = None
+
+    sc = dataclasses.replace(load_scenario(ROOT / "scenarios" / scenario), stop_time=2.0)
+    n = sc.robot.ncables
+    res = simulate(sc, stop_flag=Never())
+    assert f"sensors.load_cell[{n}]" in res.columns and f"estimator.tension[{n + 1}]" not in res.columns
+    t = np.asarray(res.time)
+    keep = t >= 0.2
+    pos = np.column_stack([np.asarray(res[f"estimator.{c}"]) - np.asarray(res[f"plant.{c}"]) for c in "xyz"])
+    ang = np.column_stack([np.asarray(res[f"estimator.{c}"]) - np.asarray(res[f"plant.{c}"])
+                           for c in ("alpha", "beta", "gamma")])
+    assert np.max(np.linalg.norm(pos[keep], axis=1)) < 1e-4
+    assert np.degrees(np.max(np.abs(ang[keep]))) < 0.01
+    assert np.all(np.asarray(res["estimator.fk_converged"]) == 1)
+    assert np.mean(np.asarray(res["estimator.innovation_ok"]) == 1) > 0.97
+
+
+def test_private_reals_table_refused_when_malformed(tmp_path: Path) -> None:
+    """A variable table's ``private_reals`` polynomial: evaluated per number of cables, a bad term named."""
+    from cdpr_cosim.fmu.variables import VariableTableError, load_table
+
+    base = (ROOT / "fmus" / "estimator" / "variables.toml").read_text()
+    assert load_table(ROOT / "fmus" / "estimator" / "variables.toml", 8).private_reals == 555 + 73 * 8 + 64
+    table = tmp_path / "variables.toml"
+    table.write_text(base.replace("per_cable_squared = 1", "per_cable_cubed = 1").replace(
+        '"../common/model_parameters.toml"', f'"{ROOT / "fmus" / "common" / "model_parameters.toml"}"'))
+    with pytest.raises(VariableTableError, match="private_reals"):
+        load_table(table, 6)
