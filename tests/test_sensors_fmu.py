@@ -136,7 +136,7 @@ def test_noise_statistics(sensors: PlantFMU, instances) -> None:  # noqa: ANN001
 
 @pytest.mark.parametrize("name, value", [("seed", -1.0), ("seed", 0.5), ("encoder_latency", 21.0),
                                          ("imu_latency", 1.5), ("drum_radius", 0.0), ("gyro_noise_psd", -1e-3),
-                                         ("length_source", 2.0), ("mass", 0.0)])
+                                         ("length_source", 3.0), ("mass", 0.0)])
 def test_refused_parameters(sensors: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(sensors)
     assert inst.exit_initialization_status({name: value}) == FMI2_ERROR

@@ -16,6 +16,11 @@ H^T (the process noise of the d steps since is not in it); H by forward differen
 covariance update; nis = nu^T S^-1 nu.
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
+
+Encoders on the winch drums of elastic cables (``stiffness`` EA_i > 0): the encoder reads the rest length, the chord
+is stretched by the load cell's tension T_i: h_i = kappa_i L_i(X) + e_q,i, kappa_i = EA_i / (EA_i + max(T_i, 0))
+(the elastic plant's straight cable without its damping term), the forward kinematics of the chords z_i / kappa_i,
+and the load cell's error ``load_cell_sigma`` propagated into R: (kappa_i L_i / (EA_i + T_i))^2 sigma^2.
 """
 
 from __future__ import annotations
@@ -58,10 +63,22 @@ class EstimatorParams:
     encoder_latency: int = 1
     imu_latency: int = 2
     nis_max: float = 100.0
+    load_cell_sigma: float = 0.0
+    #: EA_i [N] of each cable read on its drum (n,); empty (default) or 0: inextensible, the encoder reads the chord
+    stiffness: tuple[float, ...] = ()
 
     def fmu_parameters(self) -> dict[str, float]:
-        """The FMU's parameter values (name -> value)."""
-        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+        """The FMU's parameter values (name -> value; ``stiffness`` as stiffness[i])."""
+        out = {k: float(getattr(self, k)) for k in self.__dataclass_fields__ if k != "stiffness"}
+        out.update({f"stiffness[{i}]": float(ea) for i, ea in enumerate(self.stiffness, start=1)})
+        return out
+
+    def kappa(self, tension: ArrayLike | None, n: int) -> np.ndarray:
+        """The stretch factors (n,): rest length over chord, EA / (EA + max(T, 0)) for an elastic cable under the
+        tensions ``tension`` (n,) [N] (None: 0), 1 for an inextensible one."""
+        ea = np.zeros(n) if not self.stiffness else np.asarray(self.stiffness, dtype=float)
+        t = np.zeros(n) if tension is None else np.maximum(np.asarray(tension, dtype=float), 0.0)
+        return np.where(ea > 0.0, ea / np.where(ea > 0.0, ea + t, 1.0), 1.0)
 
 
 class Ekf:
@@ -87,10 +104,14 @@ class Ekf:
             a = rk4_step(self.geom, a, tau, h / nsub)
         return np.concatenate([a, s[12:]])
 
-    def measure(self, s: np.ndarray, tau: np.ndarray, eq: np.ndarray | None = None) -> np.ndarray:
-        """h(s) (nz,): lengths plus the quantization errors ``eq`` (n,; default s's) [m], gyro [rad/s],
-        accelerometer [m/s^2] (use_accel)."""
-        L = cable_lengths(self.geom, s[:6]) + (s[NS:] if eq is None else eq)
+    def measure(self, s: np.ndarray, tau: np.ndarray, eq: np.ndarray | None = None,
+                kappa: np.ndarray | None = None) -> np.ndarray:
+        """h(s) (nz,): lengths (times the stretch factors ``kappa`` (n,), default 1: the rest lengths) plus the
+        quantization errors ``eq`` (n,; default s's) [m], gyro [rad/s], accelerometer [m/s^2] (use_accel)."""
+        L = cable_lengths(self.geom, s[:6])
+        if kappa is not None:
+            L = kappa * L
+        L = L + (s[NS:] if eq is None else eq)
         R = rotation(s[3:6])
         gyro = R.T @ (euler_rate_matrix(s[3:6]) @ s[9:12]) + s[12:15]
         if not self.p.use_accel:
@@ -101,9 +122,12 @@ class Ekf:
 
     # ---- the filter
 
-    def initialize(self, lengths: ArrayLike, start: ArrayLike, tau: ArrayLike) -> None:
-        """The initial estimate: forward kinematics of ``lengths`` (n,) [m] from ``start`` (6,), at rest."""
-        sols = forward_kinematics(self.geom, lengths, near=start)
+    def initialize(self, lengths: ArrayLike, start: ArrayLike, tau: ArrayLike,
+                   stretch_tension: ArrayLike | None = None) -> None:
+        """The initial estimate: forward kinematics of ``lengths`` (n,) [m] (divided by the stretch factors of
+        ``stretch_tension`` (n,) [N]: the chords) from ``start`` (6,), at rest."""
+        chords = np.asarray(lengths, dtype=float) / self.p.kappa(stretch_tension, self.n)
+        sols = forward_kinematics(self.geom, chords, near=start)
         start = np.asarray(start, dtype=float)
         self.fk_converged = bool(sols) and float(np.max(np.abs(sols[0].pose - start))) < 0.5
         X = sols[0].pose if self.fk_converged else start
@@ -123,10 +147,12 @@ class Ekf:
         return self.history[-1 - min(latency - 1, len(self.history) - 1)]
 
     def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
-             accel: ArrayLike | None = None) -> None:
-        """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings."""
+             accel: ArrayLike | None = None, stretch_tension: ArrayLike | None = None) -> None:
+        """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings (the encoders'
+        of elastic cables stretched by ``stretch_tension`` (n,) [N])."""
         p, n, nz, ns = self.p, self.n, self.nz, self.ns
         tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
+        kappa = p.kappa(stretch_tension, n)
         s = self.s
         sp = self.predict_state(s, tau, h)
         F = np.zeros((ns, ns))
@@ -156,17 +182,22 @@ class Ekf:
                            + ([np.asarray(accel, dtype=float)] if p.use_accel else []))
         se, te = self._aged(p.encoder_latency, sp, tau)
         si, ti = self._aged(p.imu_latency, sp, tau)
-        hz = np.concatenate([self.measure(se, te, sp[NS:])[:n], self.measure(si, ti, sp[NS:])[n:]])
+        hz = np.concatenate([self.measure(se, te, sp[NS:], kappa)[:n], self.measure(si, ti, sp[NS:], kappa)[n:]])
         nu = z - hz
-        hp = self.measure(sp, tau)
+        hp = self.measure(sp, tau, kappa=kappa)
         H = np.empty((nz, ns))
         for j in range(ns):
             st = sp.copy()
             dj = 1e-7 * (1.0 + abs(sp[j]))
             st[j] += dj
-            H[:, j] = (self.measure(st, tau) - hp) / dj
+            H[:, j] = (self.measure(st, tau, kappa=kappa) - hp) / dj
         Rm = np.array([p.encoder_sigma ** 2] * n + [p.gyro_sigma ** 2] * 3 + ([p.accel_sigma ** 2] * 3 if p.use_accel
                                                                               else []))
+        if p.stiffness:  # the load cell's error through the stretch: d(kappa L)/dT = -kappa L / (EA + T)
+            ea = np.asarray(p.stiffness, dtype=float)
+            t = np.zeros(n) if stretch_tension is None else np.maximum(np.asarray(stretch_tension, dtype=float), 0.0)
+            g = np.where(ea > 0.0, kappa * cable_lengths(self.geom, sp[:6]) / (ea + t) * p.load_cell_sigma, 0.0)
+            Rm[:n] += g ** 2
         # a reading d samples old: its error's covariance with the current one (P - d Q) H^T, two readings'
         # H_i (P - max(d_i, d_j) Q) H_j^T (Q of the dynamic states only; the C filter's comment)
         filled = len(self.history)

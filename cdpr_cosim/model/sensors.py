@@ -2,7 +2,9 @@
 
 Measurements of the true state s = [X, Xd] (12,) [m, rad, m/s, rad/s] under the applied tensions tau (n,) [N]:
 
-* encoders: the cable lengths quantized to q = 2 pi drum_radius / encoder_counts_per_turn [m];
+* encoders: the cable lengths quantized to q = 2 pi drum_radius / encoder_counts_per_turn [m]; or, on the winch
+  drums (``length_source = 2``), the drum angles theta_i quantized to 2 pi / encoder_counts_per_turn [rad] and read
+  as the rest lengths rest_length_start_i + drum_radius theta_i [m];
 * IMU at the centre of mass: gyro = R^T E(theta) theta_dot + b_g + n_g [rad/s], accel = R^T (p'' + g e_z) + b_a +
   n_a [m/s^2] (p'' of the rigid-body model), n ~ N(0, noise_psd / h) per sample, turn-on biases b(0) ~
   N(0, bias_sigma^2), random walks b <- b + sqrt(bias_walk_psd h) N(0, 1);
@@ -67,6 +69,10 @@ class SensorParams:
     load_cell_noise: float = 0.25
     load_cell_offset_sigma: float = 1.0
     load_cell_latency: int = 1
+    #: 0: the chords of the pose; 2: the drum angles given to :meth:`Sensors.sample` (the FMU's length_source)
+    length_source: int = 0
+    #: each drum's rest length at angle 0 [m] (n,; length_source 2)
+    rest_length_start: tuple[float, ...] = ()
 
     @property
     def quantum(self) -> float:
@@ -75,8 +81,10 @@ class SensorParams:
         return 2.0 * math.pi * self.drum_radius / c if c > 0 else 0.0
 
     def fmu_parameters(self) -> dict[str, float]:
-        """The FMU's parameter values (name -> value)."""
-        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+        """The FMU's parameter values (name -> value; ``rest_length_start`` as rest_length_start[i])."""
+        out = {k: float(getattr(self, k)) for k in self.__dataclass_fields__ if k != "rest_length_start"}
+        out.update({f"rest_length_start[{i}]": float(v) for i, v in enumerate(self.rest_length_start, start=1)})
+        return out
 
 
 def true_imu(geom: Geometry, state: ArrayLike, tau: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -105,14 +113,24 @@ class Sensors:
         self.offset = np.array([self.p.load_cell_offset_sigma * self.rng.normal() for _ in range(n)])
         self.history: deque[np.ndarray] = deque(maxlen=21)
 
-    def sample(self, state: ArrayLike, tau: ArrayLike, h: float, noisy: bool = True) -> None:
-        """Take one sample of the state (12,) under the tensions (n,) [N] after a step of h [s]."""
+    def sample(self, state: ArrayLike, tau: ArrayLike, h: float, noisy: bool = True,
+               drum_angle: ArrayLike | None = None) -> None:
+        """Take one sample of the state (12,) under the tensions (n,) [N] after a step of h [s] (and of the drum
+        angles (n,) [rad] with length_source 2)."""
         n = self.geom.ncables
         s = np.asarray(state, dtype=float)
         q = self.p.quantum
-        L = cable_lengths(self.geom, s[:6])
-        if q > 0:
-            L = q * np.floor(L / q + 0.5)
+        if self.p.length_source == 2:
+            c = self.p.encoder_counts_per_turn
+            th = np.asarray(drum_angle, dtype=float)
+            if c > 0:
+                qa = 2.0 * math.pi / c
+                th = qa * np.floor(th / qa + 0.5)
+            L = np.asarray(self.p.rest_length_start, dtype=float) + self.p.drum_radius * th
+        else:
+            L = cable_lengths(self.geom, s[:6])
+            if q > 0:
+                L = q * np.floor(L / q + 0.5)
         w, f = true_imu(self.geom, s, tau)
         cells = np.maximum(np.asarray(tau, dtype=float), 0.0).copy()
         if noisy:

@@ -14,17 +14,21 @@
  *      (1 - phi^2) q^2/12;
  *   P <- F P F^T + Q.
  * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
- *   h(s) = [L(X) + e_q, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
+ *   h(s) = [kappa L(X) + e_q, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
+ *   kappa_i = EA_i / (EA_i + T_i) for an elastic cable on a drum encoder (stiffness[i] > 0: the encoder reads the
+ *   rest length, the chord is stretched by the load cell's tension T_i = stretch_tension[i]; Rm_i gets the load
+ *   cell's error load_cell_sigma through d(kappa L)/dT), 1 otherwise;
  *   a reading `latency` samples old is compared with h of the estimate of that step (kept in a ring buffer and
  *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by
  *   forward differences at the current prediction; with d the readings' ages, C = (P - d Q) H^T,
  *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h),
  *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
- * from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with those lengths), at rest, bias 0,
+ * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with those lengths), at rest, bias 0,
  * P = diag(sigma0_*^2); when it does not converge the estimate starts at x0 .. gamma0 and fk_converged is false.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "cdpr_fk.h"
@@ -83,14 +87,28 @@ static int predict_state(const CdprParams *p, const double s[NS], const double t
     return 0;
 }
 
-/* h(s): encoder lengths plus their quantization errors eq (N), gyro, accelerometer (when nz = n + 6) */
-static int measure(const CdprParams *p, const double s[NS], const double eq[N], const double tau[N], int nz,
-                   double z[NZ_MAX])
+/* The elastic cables' stretch (stiffness[i] = EA_i > 0; docs/sensing.md "Encoders on the winch drums"): the
+ * encoder reads the rest length l0_i, the chord is l0_i (1 + T_i / EA_i) (the elastic plant's straight cable, its
+ * damping term D (dL/dt - dl0/dt) / EA left out), T_i = max(stretch_tension[i], 0) the load cells' tension; so
+ * l0_i = kappa_i L_i, kappa_i = EA_i / (EA_i + T_i). kappa_i = 1 exactly for an inextensible cable (EA_i = 0). */
+static void stretch_factors(const double *v, double kappa[N])
+{
+    int i;
+    for (i = 0; i < N; i++) {
+        double ea = v[VRA_STIFFNESS[i]], t = v[VRA_STRETCH_TENSION[i]] > 0.0 ? v[VRA_STRETCH_TENSION[i]] : 0.0;
+        kappa[i] = ea > 0.0 ? ea / (ea + t) : 1.0;
+    }
+}
+
+/* h(s): encoder lengths (the chords times the stretch factors kappa: the rest lengths) plus their quantization
+ * errors eq (N), gyro, accelerometer (when nz = n + 6) */
+static int measure(const CdprParams *p, const double s[NS], const double eq[N], const double kappa[N],
+                   const double tau[N], int nz, double z[NZ_MAX])
 {
     double R[3][3], E[3][3], w[3], Xdd[6], f[3];
     int i, k;
     cdpr_cable_lengths(p, s, z);
-    for (i = 0; i < N; i++) z[i] += eq[i];
+    for (i = 0; i < N; i++) z[i] = kappa[i] * z[i] + eq[i];
     cdpr_rotation(s + 3, R);
     cdpr_euler_rate_matrix(s + 3, E);
     for (k = 0; k < 3; k++) w[k] = E[k][0] * s[9] + E[k][1] * s[10] + E[k][2] * s[11];
@@ -191,14 +209,15 @@ static void publish(ModelInstance *inst)
 static void initialize_estimate(ModelInstance *inst)
 {
     ModelData *d = &inst->d;
-    double *v = d->r, *P = cov(d), *s = est(d), L[N], X0[6], X[6], tau[N], *h0;
+    double *v = d->r, *P = cov(d), *s = est(d), L[N], X0[6], X[6], tau[N], kappa[N], *h0;
     static const unsigned int start[6] = {VR_X0, VR_Y0, VR_Z0, VR_ALPHA0, VR_BETA0, VR_GAMMA0};
     CdprParams p;
     CdprFkInfo info;
     int i, k;
     double sig[NS];
     cdpr_params_cached(d, &p);
-    for (i = 0; i < N; i++) L[i] = v[VRA_ENCODER_LENGTH[i]];
+    stretch_factors(v, kappa);
+    for (i = 0; i < N; i++) L[i] = v[VRA_ENCODER_LENGTH[i]] / kappa[i]; /* the chords: the rest lengths stretched */
     for (k = 0; k < 6; k++) X0[k] = v[start[k]];
     if (cdpr_fk_solve(&p, L, X0, 100, 1e-10, X, NULL, &info) == 0) {
         d->scratch_i[I_FK_OK] = 1;
@@ -250,8 +269,14 @@ ModelStatus model_initialize(ModelInstance *inst)
     if (!fmu_check_parameter(inst, "tension_sigma", v[VR_TENSION_SIGMA], 0.0, 0) ||
         !fmu_check_parameter(inst, "encoder_quantum", v[VR_ENCODER_QUANTUM], 0.0, 0) ||
         !fmu_check_parameter(inst, "accel_process_sigma", v[VR_ACCEL_PROCESS_SIGMA], 0.0, 0) ||
-        !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0))
+        !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0) ||
+        !fmu_check_parameter(inst, "load_cell_sigma", v[VR_LOAD_CELL_SIGMA], 0.0, 0))
         return MODEL_ERROR;
+    for (k = 0; k < N; k++) {
+        char name[24];
+        snprintf(name, sizeof name, "stiffness[%d]", k + 1);
+        if (!fmu_check_parameter(inst, name, v[VRA_STIFFNESS[k]], 0.0, 0)) return MODEL_ERROR;
+    }
     if (v[VR_USE_ACCEL] != 0.0 && v[VR_USE_ACCEL] != 1.0) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'use_accel' = %g must be 0 or 1", v[VR_USE_ACCEL]);
         return MODEL_ERROR;
@@ -289,7 +314,7 @@ static int filter_step(ModelInstance *inst, double h)
     double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], hp[NZ_MAX], ht[NZ_MAX];
     double H[NZ_MAX][NS], PHt[NS][NZ_MAX], S[NZ_MAX * NZ_MAX], K[NS][NZ_MAX], nu[NZ_MAX], w[NZ_MAX];
     double Rm[NZ_MAX], L0[N], L1[N], phi[N], lat[NZ_MAX], QHt[NS][NZ_MAX], C[NS][NZ_MAX], KS[NS][NZ_MAX];
-    double S0[NZ_MAX * NZ_MAX], A[NS][NS];
+    double S0[NZ_MAX * NZ_MAX], A[NS][NS], kappa[N];
     double qa, qt, q2, qb, qq, nis;
     long nsub;
     int i, j, k, nz = nz_of(v), le, li, attempt;
@@ -298,6 +323,7 @@ static int filter_step(ModelInstance *inst, double h)
     cdpr_params_cached(d, &p);
     memcpy(s, est(d), sizeof s);
     tensions_in(v, tau);
+    stretch_factors(v, kappa);
     /* prediction and F (the dynamics' columns by forward differences; the bias constant) */
     if (predict_state(&p, s, tau, h, nsub, sp) != 0) return -1;
     memset(F, 0, sizeof F);
@@ -378,20 +404,29 @@ static int filter_step(ModelInstance *inst, double h)
         else { const double *e = slot(d, head - ((le - 1) < filled - 1 ? le - 1 : filled - 1)); se = e; te = e + NS; }
         if (li == 0) { si = sp; ti = tau; }
         else { const double *e = slot(d, head - ((li - 1) < filled - 1 ? li - 1 : filled - 1)); si = e; ti = e + NS; }
-        if (measure(&p, se, sp + NQ, te, nz, hz) != 0 || measure(&p, si, sp + NQ, ti, nz, ht) != 0) return -1;
+        if (measure(&p, se, sp + NQ, kappa, te, nz, hz) != 0 || measure(&p, si, sp + NQ, kappa, ti, nz, ht) != 0)
+            return -1;
         for (k = N; k < nz; k++) hz[k] = ht[k];
     }
     for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
     /* H at the prediction */
-    if (measure(&p, sp, sp + NQ, tau, nz, hp) != 0) return -1;
+    if (measure(&p, sp, sp + NQ, kappa, tau, nz, hp) != 0) return -1;
     for (j = 0; j < NS; j++) {
         double dj = 1e-7 * (1.0 + fabs(sp[j]));
         memcpy(st, sp, sizeof st);
         st[j] += dj;
-        if (measure(&p, st, st + NQ, tau, nz, ht) != 0) return -1;
+        if (measure(&p, st, st + NQ, kappa, tau, nz, ht) != 0) return -1;
         for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hp[i]) / dj;
     }
     for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
+    /* an elastic cable's reading through the load cell's tension: d(kappa L)/dT = -kappa L / (EA + T), its error
+     * load_cell_sigma propagated (a white error: the load cell's offset is taken as noise) */
+    for (i = 0; i < N; i++)
+        if (v[VRA_STIFFNESS[i]] > 0.0) {
+            double t = v[VRA_STRETCH_TENSION[i]] > 0.0 ? v[VRA_STRETCH_TENSION[i]] : 0.0;
+            double g = kappa[i] * L1[i] / (v[VRA_STIFFNESS[i]] + t) * v[VR_LOAD_CELL_SIGMA];
+            Rm[i] += g * g;
+        }
     for (k = 0; k < 3; k++) {
         Rm[N + k] = v[VR_GYRO_SIGMA] * v[VR_GYRO_SIGMA];
         Rm[N + 3 + k] = v[VR_ACCEL_SIGMA] * v[VR_ACCEL_SIGMA];

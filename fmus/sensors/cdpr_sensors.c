@@ -6,6 +6,8 @@
  * Gauss-Seidel order plant, sensors, ... the plant's state at t + h) and at initialization (noise-free):
  *   encoder_length[i] = q round(L_i / q),  q = 2 pi drum_radius / encoder_counts_per_turn (q = 0: L_i),
  *       L_i = |a_i - p - R b_i| of the input pose (length_source 0) or the input cable_length[i] (1);
+ *   or the drum encoder (length_source 2): encoder_length[i] = rest_length_start[i] + drum_radius qa round(theta_i
+ *       / qa), qa = 2 pi / encoder_counts_per_turn, theta_i the input drum_angle[i] (a winch's rest length counted);
  *   gyro  = R^T E(theta) theta_dot + b_g + n_g,   accel = R^T (p'' + g e_z) + b_a + n_a,
  *       p'' from the rigid-body model (cdpr_forward_dynamics, the plant's own, under the applied tensions
  *       max(tension, 0)); n ~ N(0, noise_psd / h) per sample; b(0) ~ N(0, bias_sigma^2) per axis, and
@@ -17,6 +19,7 @@
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "cdpr_model.h"
@@ -82,12 +85,22 @@ static int measure(ModelInstance *inst, double m[NMEAS])
     cdpr_params_cached(&inst->d, &p);
     load_state(v, X, Xd);
     for (i = 0; i < N; i++) tau[i] = v[VRA_TENSION[i]] > 0.0 ? v[VRA_TENSION[i]] : 0.0;
-    if (v[VR_LENGTH_SOURCE] == 0.0) cdpr_cable_lengths(&p, X, m);
-    else
-        for (i = 0; i < N; i++) m[i] = v[VRA_CABLE_LENGTH[i]];
-    q = v[VR_ENCODER_COUNTS_PER_TURN] > 0.0 ? 2.0 * PI_ * v[VR_DRUM_RADIUS] / v[VR_ENCODER_COUNTS_PER_TURN] : 0.0;
-    if (q > 0.0)
-        for (i = 0; i < N; i++) m[i] = q * floor(m[i] / q + 0.5);
+    if (v[VR_LENGTH_SOURCE] == 2.0) {
+        /* the drum encoder: the drum angle counted (a count 2 pi / counts), the rest length it pays out */
+        double qa = v[VR_ENCODER_COUNTS_PER_TURN] > 0.0 ? 2.0 * PI_ / v[VR_ENCODER_COUNTS_PER_TURN] : 0.0;
+        for (i = 0; i < N; i++) {
+            double th = v[VRA_DRUM_ANGLE[i]];
+            if (qa > 0.0) th = qa * floor(th / qa + 0.5);
+            m[i] = v[VRA_REST_LENGTH_START[i]] + v[VR_DRUM_RADIUS] * th;
+        }
+    } else {
+        if (v[VR_LENGTH_SOURCE] == 0.0) cdpr_cable_lengths(&p, X, m);
+        else
+            for (i = 0; i < N; i++) m[i] = v[VRA_CABLE_LENGTH[i]];
+        q = v[VR_ENCODER_COUNTS_PER_TURN] > 0.0 ? 2.0 * PI_ * v[VR_DRUM_RADIUS] / v[VR_ENCODER_COUNTS_PER_TURN] : 0.0;
+        if (q > 0.0)
+            for (i = 0; i < N; i++) m[i] = q * floor(m[i] / q + 0.5);
+    }
     if (cdpr_forward_dynamics(&p, X, Xd, tau, Xdd) != 0) return -1;
     cdpr_rotation(X + 3, R);
     cdpr_euler_rate_matrix(X + 3, E);
@@ -148,11 +161,17 @@ ModelStatus model_initialize(ModelInstance *inst)
                 v[VR_SEED]);
         return MODEL_ERROR;
     }
-    if (v[VR_LENGTH_SOURCE] != 0.0 && v[VR_LENGTH_SOURCE] != 1.0) {
-        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'length_source' = %g must be 0 (from the pose) or 1 "
-                "(the cable_length inputs)", v[VR_LENGTH_SOURCE]);
+    if (v[VR_LENGTH_SOURCE] != 0.0 && v[VR_LENGTH_SOURCE] != 1.0 && v[VR_LENGTH_SOURCE] != 2.0) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'length_source' = %g must be 0 (from the pose), 1 "
+                "(the cable_length inputs) or 2 (the drum_angle inputs)", v[VR_LENGTH_SOURCE]);
         return MODEL_ERROR;
     }
+    if (v[VR_LENGTH_SOURCE] == 2.0)
+        for (k = 0; k < N; k++) {
+            char name[32];
+            snprintf(name, sizeof name, "rest_length_start[%d]", k + 1);
+            if (!fmu_check_parameter(inst, name, v[VRA_REST_LENGTH_START[k]], 0.0, 1)) return MODEL_ERROR;
+        }
     for (k = 0; k < 3; k++) {
         if (!fmu_whole_number(v[whole_vr[k]], 0.0, MAX_LATENCY)) {
             fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter '%s' = %g must be a whole number of samples in "
