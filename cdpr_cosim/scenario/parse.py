@@ -155,7 +155,8 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     if "sensing" in data:
         sc.sensing = parse_sensing(data["sensing"], where("sensing"))
         check_sensing(sc.sensing, sc.robot.ncables if sc.robot is not None else 4,
-                      sc.robot is not None and sc.robot.elastic, where("sensing"))
+                      sc.robot is not None and sc.robot.elastic, where("sensing"),
+                      sc.robot is not None and sc.robot.elastic and sc.robot.drivetrain.catenary)
         if sc.sensing.enabled:
             if ssp is not None:
                 raise ScenarioError(f"{where('sensing')}: an SSP system has its own instances; [sensing] wires the "

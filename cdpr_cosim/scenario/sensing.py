@@ -12,8 +12,9 @@ With it the loop is plant -> sensors -> estimator -> controller: the sensors rea
 tensions it applies (the controller's command plus the force noise of any ``[[noise]]`` on ``plant.tension``,
 mirrored), the estimator fuses their readings with its model driven by the controller's commanded tensions (or the
 load cells'), and the controller reads the estimator's 12 pose and rate signals
-instead of the plant's. The rigid 4-cable robot only (the paper's and any 4-cable robot file without elastic
-cables).
+instead of the plant's. The 4-cable robot only: rigid (the encoders read the chords), or on straight elastic
+cables with winches (the encoders count the drums' angles, the estimator stretches the rest lengths they read by
+the load cells' tension: :func:`cdpr_cosim.system.robot_loop.describe`); catenary cables are refused.
 """
 
 from __future__ import annotations
@@ -93,8 +94,10 @@ def sensing_to_dict(s: SensingSettings) -> dict[str, Any]:
             "estimator": dict(s.estimator), "model_input": s.model_input}
 
 
-def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str) -> None:
-    """Sensing is built for the rigid 4-cable robot: ScenarioError naming ``where`` otherwise."""
-    if s.enabled and (ncables != 4 or elastic):
-        raise ScenarioError(f"{where}: the sensors and the estimator are built for the rigid 4-cable robot (this "
-                            f"one has {ncables} cables{', elastic' if elastic else ''})")
+def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str, catenary: bool = False) -> None:
+    """Sensing is built for the 4-cable robot, rigid or on straight elastic cables with winches (the encoders on
+    the drums): ScenarioError naming ``where`` otherwise."""
+    if s.enabled and (ncables != 4 or catenary):
+        raise ScenarioError(f"{where}: the sensors and the estimator are built for the 4-cable robot, rigid or on "
+                            f"straight elastic cables with winches (this one has {ncables} cables"
+                            f"{', catenary' if catenary else ', elastic' if elastic else ''})")

@@ -332,6 +332,9 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
     ``model_input = "load_cell"`` (the rest by name: the controller's tensions into the sensors and, by default,
     into the estimator; the readings into the estimator)."""
     params = sensing_parameters(sc, system)
+    elastic = sc.robot is not None and sc.robot.elastic
+    if elastic:
+        _drum_encoders(sc, params, {i.name: i for i in instances})
     at = [i.name for i in instances].index("plant") + 1
     instances[at:at] = [Instance(name, fmu_path(SENSING_FMUS[name]), params[name], "co-simulation",
                                  f"sensing.{name}") for name in SENSING_FMUS]
@@ -339,10 +342,54 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
     wiring = ([Link("plant", v, "sensors", v, "sensing") for v in STATE_SIGNALS]
               + [Link("estimator", v, "controller", v, "sensing") for v in STATE_SIGNALS]
               + [Link("plant", v, "estimator", f"true_{v}", "sensing") for v in STATE_SIGNALS])  # its nees only
+    cables = range(1, system.plant_geometry.ncables + 1)
     if sc.sensing.model_input == "load_cell":  # else by name: the controller's command
-        wiring += [Link("sensors", f"load_cell[{i}]", "estimator", f"tension[{i}]", "sensing")
-                   for i in range(1, system.plant_geometry.ncables + 1)]
+        wiring += [Link("sensors", f"load_cell[{i}]", "estimator", f"tension[{i}]", "sensing") for i in cables]
+    if elastic:  # (the plant's tension and the controller's command: two outputs of that name, wired here)
+        wiring += [link for i in cables for link in (
+            Link("plant", f"tension[{i}]", "sensors", f"tension[{i}]", "sensing"),
+            Link(f"winch{i}", "drum_angle", "sensors", f"drum_angle[{i}]", "sensing"),
+            Link("sensors", f"load_cell[{i}]", "estimator", f"stretch_tension[{i}]", "sensing"))]
+        if sc.sensing.model_input == "command":
+            wiring += [Link("controller", f"tension[{i}]", "estimator", f"tension[{i}]", "sensing") for i in cables]
     return instances, [link for link in wiring if (link.dst, link.dst_var) not in fed] + links
+
+
+#: the estimator's initial standard deviations on drum encoders [m, rad, m/s, rad/s]: the platform rests at its
+#: start and the homed drums read the start's rest lengths with no count error (drum angle 0), the load cells'
+#: 1 N offsets making 3 um of stretch error per cable. With the rigid robot's defaults (1 mm, 2e-3 rad, 1e-2 m/s,
+#: 1e-2 rad/s) the filter's first, high-gain updates set the drives' tension loops swinging: the move's first
+#: 0.2 s reached 11 mm of estimation error and a slack cable (docs/sensing.md)
+DRUM_START_SIGMAS = {"sigma0_position": 1e-4, "sigma0_angle": 1e-4, "sigma0_velocity": 1e-4,
+                     "sigma0_angle_rate": 1e-4}
+
+
+def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances: dict[str, Instance]) -> None:
+    """The robot as it is built (elastic cables on winches): the encoders count the drums' angles and read the rest
+    lengths they pay out (the sensors' length_source 2, each winch's rest_length_start and drum radius); the
+    estimator stretches them to chords by the load cells' tension (its stiffness[i], the cables' EA, and
+    load_cell_sigma, the load cells' noise and offset), and takes them as one sample older than the sensors'
+    encoder_latency says: the winches step after the sensors, whose drum angle input is the one of the step before;
+    its initial uncertainty :data:`DRUM_START_SIGMAS` (the scenario's own estimator parameters last)."""
+    n = len(sc.robot.drivetrain.stiffness)
+    winches = [instances[f"winch{i}"].parameters for i in range(1, n + 1)]
+    radii = {w["drum_radius"] for w in winches}
+    if len(radii) != 1:
+        raise ScenarioError(f"{sc.source or '<scenario>'}: sensing: the drum encoders read one drum_radius; the "
+                            f"winches have {', '.join(f'{r:g}' for r in sorted(radii))} m")
+    sensors = params["sensors"]
+    sensors.update({"length_source": 2.0, "drum_radius": radii.pop(),
+                    **{f"rest_length_start[{i}]": w["rest_length_start"] for i, w in enumerate(winches, start=1)},
+                    **sc.sensing.sensors})
+    start = {v.name: v.start for v in load_spec("cdpr_sensors").variables}
+    own = {k: float(sensors.get(k, start[k])) for k in ("encoder_latency", "load_cell_noise",
+                                                        "load_cell_offset_sigma")}
+    params["estimator"].update({
+        **DRUM_START_SIGMAS,
+        "encoder_quantum": sensor_quantum(sensors), "encoder_latency": own["encoder_latency"] + 1.0,
+        "load_cell_sigma": math.hypot(own["load_cell_noise"], own["load_cell_offset_sigma"]),
+        **{f"stiffness[{i}]": float(ea) for i, ea in enumerate(sc.robot.drivetrain.stiffness, start=1)},
+        **sc.sensing.estimator})
 
 
 #: the FMUs of ``[sensing]``, by instance
