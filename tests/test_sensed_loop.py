@@ -107,7 +107,7 @@ def test_refused_for_other_robots(tmp_path: Path, capsys: pytest.CaptureFixture[
     path = tmp_path / "six.toml"
     path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "robocrane_6.toml"}"\n[sensing]\nenabled = true\n')
     assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    assert "rigid 4-cable robot" in capsys.readouterr().err
+    assert "built for the 4-cable robot" in capsys.readouterr().err
 
 
 def _toml(v: object) -> str:
