@@ -31,13 +31,13 @@ ESTIMATE = list(STATE_NAMES) + ["gyro_bias_x", "gyro_bias_y", "gyro_bias_z"]
 
 
 @pytest.fixture(scope="module")
-def estimator(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return extracted_fmu("cdpr_estimator", tmp_path_factory)
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantFMU]:
+    return {name: extracted_fmu(f"cdpr_{name}", tmp_path_factory) for name in ("estimator", "sensors")}
 
 
 @pytest.fixture(scope="module")
-def sensors_fmu(tmp_path_factory: pytest.TempPathFactory) -> PlantFMU:
-    return extracted_fmu("cdpr_sensors", tmp_path_factory)
+def estimator(fmus: dict[str, PlantFMU]) -> PlantFMU:
+    return fmus["estimator"]
 
 
 def _truth(n: int, ea: float, force_noise: float, seed: int = 0):  # noqa: ANN202
@@ -111,13 +111,13 @@ def _elastic(**kw: float) -> EstimatorParams:
     return EstimatorParams(stiffness=(EA,) * N, load_cell_sigma=float(np.hypot(0.25, 1.0)), encoder_latency=1, **kw)
 
 
-def test_drum_encoder_matches_numpy(sensors_fmu: PlantFMU, instances) -> None:  # noqa: ANN001
+def test_drum_encoder_matches_numpy(fmus: dict[str, PlantFMU], instances) -> None:  # noqa: ANN001
     """The FMU's drum encoder (length_source 2) reads rest_length_start + r times the counted angle, as the NumPy
     sensors do, and its quantum in length is 2 pi r / counts."""
     states, applied, _, angles, rest0, _ = _truth(50, EA, 1.0)
     p = _drum_sensors(rest0, encoder_latency=0)
     sens = Sensors(preset(), p)
-    inst = instances(sensors_fmu)
+    inst = instances(fmus["sensors"])
     names = [f"encoder_length[{i}]" for i in range(1, N + 1)]
 
     def inputs(k: int) -> dict[str, float]:
@@ -141,8 +141,8 @@ def test_drum_encoder_matches_numpy(sensors_fmu: PlantFMU, instances) -> None:  
         np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)  # a whole number of counts from the start
 
 
-def test_refused_rest_length_start(sensors_fmu: PlantFMU, instances) -> None:  # noqa: ANN001
-    inst = instances(sensors_fmu)
+def test_refused_rest_length_start(fmus: dict[str, PlantFMU], instances) -> None:  # noqa: ANN001
+    inst = instances(fmus["sensors"])
     assert inst.exit_initialization_status({"length_source": 2.0, "rest_length_start[3]": 0.0}) == FMI2_ERROR
     assert any("rest_length_start[3]" in m for m in inst.messages(FMI2_ERROR)), inst.messages()
 
