@@ -27,7 +27,9 @@ for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdp
             cdpr_quarter_chassis cdpr_quarter_wheel \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
             "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1" \
-            "cdpr_controller:on_cable_loss=1,cable_loss_delay=0.002"; do
+            "cdpr_controller:on_cable_loss=1,cable_loss_delay=0.002" \
+            "cdpr_sensors:length_source=2" \
+            "cdpr_estimator:stiffness[1]=1000000,stiffness[3]=1000000,stretch_tension_sigma=1"; do
     name="${item%%:*}"
     dir="$work/$(echo "$item" | tr ':/.,=' '_____')"
     defines="$(PYTHONPATH=. "$PYTHON" - "$item" "$dir" <<'PY'

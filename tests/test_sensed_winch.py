@@ -36,14 +36,14 @@ def test_drum_encoder_wiring() -> None:
     for i in range(1, 5):
         assert (f"winch{i}", "drum_angle", "sensors", f"drum_angle[{i}]") in links
         assert ("plant", f"tension[{i}]", "sensors", f"tension[{i}]") in links
-        assert ("sensors", f"load_cell[{i}]", "estimator", f"stretch_tension[{i}]") in links
+        assert ("controller", f"tension[{i}]", "estimator", f"stretch_tension[{i}]") in links
         assert ("controller", f"tension[{i}]", "estimator", f"tension[{i}]") in links
         assert params["sensors"][f"rest_length_start[{i}]"] == params[f"winch{i}"]["rest_length_start"]
         assert params["estimator"][f"stiffness[{i}]"] == sc.robot.drivetrain.stiffness[i - 1]
     assert params["sensors"]["length_source"] == 2.0
     assert params["sensors"]["drum_radius"] == params["winch1"]["drum_radius"]
     assert params["estimator"]["encoder_latency"] == 2.0  # the sensors' 1, and the drum angle a step old
-    assert params["estimator"]["load_cell_sigma"] == pytest.approx(math.hypot(0.25, 1.0), rel=1e-15)
+    assert params["estimator"]["stretch_tension_sigma"] == params["estimator"].get("tension_sigma", 1.0) == 1.0
     assert params["estimator"]["encoder_quantum"] == pytest.approx(2 * np.pi * 0.05 / 16384, rel=1e-15)
 
 
@@ -54,8 +54,10 @@ def test_load_cell_model_input_and_overrides() -> None:
     links, params = _links_and_parameters(sc)
     for i in range(1, 5):
         assert ("sensors", f"load_cell[{i}]", "estimator", f"tension[{i}]") in links
+        assert ("sensors", f"load_cell[{i}]", "estimator", f"stretch_tension[{i}]") in links
         assert ("controller", f"tension[{i}]", "estimator", f"tension[{i}]") not in links
     assert params["estimator"]["encoder_latency"] == 4.0
+    assert params["estimator"]["stretch_tension_sigma"] == pytest.approx(math.hypot(0.25, 1.0), rel=1e-15)
     assert params["estimator"]["sigma0_position"] == 1e-3
 
 

@@ -20,7 +20,7 @@ Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) 
 Encoders on the winch drums of elastic cables (``stiffness`` EA_i > 0): the encoder reads the rest length, the chord
 is stretched by the load cell's tension T_i: h_i = kappa_i L_i(X) + e_q,i, kappa_i = EA_i / (EA_i + max(T_i, 0))
 (the elastic plant's straight cable without its damping term), the forward kinematics of the chords z_i / kappa_i,
-and the load cell's error ``load_cell_sigma`` propagated into R: (kappa_i L_i / (EA_i + T_i))^2 sigma^2.
+and the load cell's error ``stretch_tension_sigma`` propagated into R: (kappa_i L_i / (EA_i + T_i))^2 sigma^2.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ class EstimatorParams:
     encoder_latency: int = 1
     imu_latency: int = 2
     nis_max: float = 100.0
-    load_cell_sigma: float = 0.0
+    stretch_tension_sigma: float = 0.0
     #: EA_i [N] of each cable read on its drum (n,); empty (default) or 0: inextensible, the encoder reads the chord
     stiffness: tuple[float, ...] = ()
 
@@ -196,7 +196,7 @@ class Ekf:
         if p.stiffness:  # the load cell's error through the stretch: d(kappa L)/dT = -kappa L / (EA + T)
             ea = np.asarray(p.stiffness, dtype=float)
             t = np.zeros(n) if stretch_tension is None else np.maximum(np.asarray(stretch_tension, dtype=float), 0.0)
-            g = np.where(ea > 0.0, kappa * cable_lengths(self.geom, sp[:6]) / (ea + t) * p.load_cell_sigma, 0.0)
+            g = np.where(ea > 0.0, kappa * cable_lengths(self.geom, sp[:6]) / (ea + t) * p.stretch_tension_sigma, 0.0)
             Rm[:n] += g ** 2
         # a reading d samples old: its error's covariance with the current one (P - d Q) H^T, two readings'
         # H_i (P - max(d_i, d_j) Q) H_j^T (Q of the dynamic states only; the C filter's comment)

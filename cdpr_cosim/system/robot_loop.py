@@ -38,7 +38,7 @@ from cdpr_cosim.scenario.robot import base_geometry
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.validation import ScenarioError
 from cdpr_cosim.system.description import Instance, Link, NoiseSource, SystemDescription, instantiate
-from cdpr_cosim.system.drivetrain import ELASTIC_PLANT, drivetrain_instances, elastic_plant_parameters
+from cdpr_cosim.system.drivetrain import ELASTIC_PLANT, drivetrain_instances, elastic_plant_parameters, fmu_defaults
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
            "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "sway_settings",
@@ -348,18 +348,19 @@ def _with_sensing(sc: Scenario, system: ResolvedSystem, instances: list[Instance
     if elastic:  # (the plant's tension and the controller's command: two outputs of that name, wired here)
         wiring += [link for i in cables for link in (
             Link("plant", f"tension[{i}]", "sensors", f"tension[{i}]", "sensing"),
-            Link(f"winch{i}", "drum_angle", "sensors", f"drum_angle[{i}]", "sensing"),
-            Link("sensors", f"load_cell[{i}]", "estimator", f"stretch_tension[{i}]", "sensing"))]
-        if sc.sensing.model_input == "command":
-            wiring += [Link("controller", f"tension[{i}]", "estimator", f"tension[{i}]", "sensing") for i in cables]
+            Link(f"winch{i}", "drum_angle", "sensors", f"drum_angle[{i}]", "sensing"))]
+        # the tension the estimator believes, in its model and in the stretch: the command or the load cells'
+        believed = ("controller", "tension") if sc.sensing.model_input == "command" else ("sensors", "load_cell")
+        wiring += [Link(believed[0], f"{believed[1]}[{i}]", "estimator", f"{dst}[{i}]", "sensing")
+                   for i in cables for dst in ("tension", "stretch_tension")]
     return instances, [link for link in wiring if (link.dst, link.dst_var) not in fed] + links
 
 
 #: the estimator's initial standard deviations on drum encoders [m, rad, m/s, rad/s]: the platform rests at its
-#: start and the homed drums read the start's rest lengths with no count error (drum angle 0), the load cells'
-#: 1 N offsets making 3 um of stretch error per cable. With the rigid robot's defaults (1 mm, 2e-3 rad, 1e-2 m/s,
-#: 1e-2 rad/s) the filter's first, high-gain updates set the drives' tension loops swinging: the move's first
-#: 0.2 s reached 11 mm of estimation error and a slack cable (docs/sensing.md)
+#: start and the homed drums read the start's rest lengths with no count error (drum angle 0). With the rigid
+#: robot's defaults (1 mm, 2e-3 rad, 1e-2 m/s, 1e-2 rad/s) the filter's first, high-gain updates set the drives'
+#: tension loops swinging: the move's first 0.2 s reached 11 mm of estimation error and a slack cable
+#: (docs/sensing.md)
 DRUM_START_SIGMAS = {"sigma0_position": 1e-4, "sigma0_angle": 1e-4, "sigma0_velocity": 1e-4,
                      "sigma0_angle_rate": 1e-4}
 
@@ -367,10 +368,11 @@ DRUM_START_SIGMAS = {"sigma0_position": 1e-4, "sigma0_angle": 1e-4, "sigma0_velo
 def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances: dict[str, Instance]) -> None:
     """The robot as it is built (elastic cables on winches): the encoders count the drums' angles and read the rest
     lengths they pay out (the sensors' length_source 2, each winch's rest_length_start and drum radius); the
-    estimator stretches them to chords by the load cells' tension (its stiffness[i], the cables' EA, and
-    load_cell_sigma, the load cells' noise and offset), and takes them as one sample older than the sensors'
-    encoder_latency says: the winches step after the sensors, whose drum angle input is the one of the step before;
-    its initial uncertainty :data:`DRUM_START_SIGMAS` (the scenario's own estimator parameters last)."""
+    estimator stretches them to chords by the tension it believes (its stiffness[i], the cables' EA; the command,
+    stretch_tension_sigma its own tension_sigma, or with model_input "load_cell" the load cells', their noise and
+    offset), and takes them as one sample older than the sensors' encoder_latency says: the winches step after
+    the sensors, whose drum angle input is the one of the step before; its initial uncertainty
+    :data:`DRUM_START_SIGMAS` (the scenario's own estimator parameters last)."""
     n = len(sc.robot.drivetrain.stiffness)
     winches = [instances[f"winch{i}"].parameters for i in range(1, n + 1)]
     radii = {w["drum_radius"] for w in winches}
@@ -384,10 +386,14 @@ def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances:
     start = {v.name: v.start for v in load_spec("cdpr_sensors").variables}
     own = {k: float(sensors.get(k, start[k])) for k in ("encoder_latency", "load_cell_noise",
                                                         "load_cell_offset_sigma")}
+    if sc.sensing.model_input == "command":
+        sigma = float(sc.sensing.estimator.get("tension_sigma", fmu_defaults("cdpr_estimator")["tension_sigma"]))
+    else:
+        sigma = math.hypot(own["load_cell_noise"], own["load_cell_offset_sigma"])
     params["estimator"].update({
         **DRUM_START_SIGMAS,
         "encoder_quantum": sensor_quantum(sensors), "encoder_latency": own["encoder_latency"] + 1.0,
-        "load_cell_sigma": math.hypot(own["load_cell_noise"], own["load_cell_offset_sigma"]),
+        "stretch_tension_sigma": sigma,
         **{f"stiffness[{i}]": float(ea) for i, ea in enumerate(sc.robot.drivetrain.stiffness, start=1)},
         **sc.sensing.estimator})
 

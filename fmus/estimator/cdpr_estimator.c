@@ -17,14 +17,15 @@
  *   h(s) = [kappa L(X) + e_q, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
  *   kappa_i = EA_i / (EA_i + T_i) for an elastic cable on a drum encoder (stiffness[i] > 0: the encoder reads the
  *   rest length, the chord is stretched by the load cell's tension T_i = stretch_tension[i]; Rm_i gets the load
- *   cell's error load_cell_sigma through d(kappa L)/dT), 1 otherwise;
+ *   cell's error stretch_tension_sigma through d(kappa L)/dT), 1 otherwise;
  *   a reading `latency` samples old is compared with h of the estimate of that step (kept in a ring buffer and
  *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by
  *   forward differences at the current prediction; with d the readings' ages, C = (P - d Q) H^T,
  *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h),
  *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
- * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with those lengths), at rest, bias 0,
+ * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with
+ * those lengths), at rest, bias 0,
  * P = diag(sigma0_*^2); when it does not converge the estimate starts at x0 .. gamma0 and fk_converged is false.
  */
 #include <math.h>
@@ -270,7 +271,7 @@ ModelStatus model_initialize(ModelInstance *inst)
         !fmu_check_parameter(inst, "encoder_quantum", v[VR_ENCODER_QUANTUM], 0.0, 0) ||
         !fmu_check_parameter(inst, "accel_process_sigma", v[VR_ACCEL_PROCESS_SIGMA], 0.0, 0) ||
         !fmu_check_parameter(inst, "gyro_bias_walk_psd", v[VR_GYRO_BIAS_WALK_PSD], 0.0, 0) ||
-        !fmu_check_parameter(inst, "load_cell_sigma", v[VR_LOAD_CELL_SIGMA], 0.0, 0))
+        !fmu_check_parameter(inst, "stretch_tension_sigma", v[VR_STRETCH_TENSION_SIGMA], 0.0, 0))
         return MODEL_ERROR;
     for (k = 0; k < N; k++) {
         char name[24];
@@ -420,11 +421,11 @@ static int filter_step(ModelInstance *inst, double h)
     }
     for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
     /* an elastic cable's reading through the load cell's tension: d(kappa L)/dT = -kappa L / (EA + T), its error
-     * load_cell_sigma propagated (a white error: the load cell's offset is taken as noise) */
+     * stretch_tension_sigma propagated (a white error: the load cell's offset is taken as noise) */
     for (i = 0; i < N; i++)
         if (v[VRA_STIFFNESS[i]] > 0.0) {
             double t = v[VRA_STRETCH_TENSION[i]] > 0.0 ? v[VRA_STRETCH_TENSION[i]] : 0.0;
-            double g = kappa[i] * L1[i] / (v[VRA_STIFFNESS[i]] + t) * v[VR_LOAD_CELL_SIGMA];
+            double g = kappa[i] * L1[i] / (v[VRA_STIFFNESS[i]] + t) * v[VR_STRETCH_TENSION_SIGMA];
             Rm[i] += g * g;
         }
     for (k = 0; k < 3; k++) {
