@@ -103,12 +103,13 @@ def test_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], section: d
     assert message in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_refused_for_elastic_cables(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = tmp_path / "elastic.toml"
-    path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "paper_elastic.toml"}"\n[sensing]\nenabled = true\n')
+def test_refused_for_catenary_cables_of_the_8_cable_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "catenary8.toml"
+    path.write_text(f'[robot]\nfile = "{ROOT / "robots" / "cogiro_catenary.toml"}"\n[sensing]\nenabled = true\n')
     assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "built for rigid cables" in err and len(err.strip().splitlines()) == 1, err
+    assert "rigid robots of 3 to 12 cables" in err and "8 catenary cables" in err, err
+    assert len(err.strip().splitlines()) == 1, err
 
 
 def _toml(v: object) -> str:

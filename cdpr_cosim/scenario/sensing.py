@@ -13,7 +13,10 @@ tensions it applies (the controller's command plus the force noise of any ``[[no
 mirrored), the estimator fuses their readings with its model driven by the controller's commanded tensions (or the
 load cells'), and the controller reads the estimator's 12 pose and rate signals
 instead of the plant's. Any rigid robot (the paper's, any robot file of 3 to 12 cables without elastic cables:
-for n != 4 both FMUs are generated for its n cables, cdpr_cosim.fmu.robot_sensing).
+for n != 4 both FMUs are generated for its n cables, cdpr_cosim.fmu.robot_sensing), and the 4-cable robot on
+straight elastic cables with winches (the encoders count the drums' angles, the estimator stretches the rest
+lengths they read by the cables' tension: :func:`cdpr_cosim.system.robot_loop.describe`); catenary cables and
+elastic robots of other than 4 cables are refused.
 """
 
 from __future__ import annotations
@@ -93,10 +96,11 @@ def sensing_to_dict(s: SensingSettings) -> dict[str, Any]:
             "estimator": dict(s.estimator), "model_input": s.model_input}
 
 
-def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str) -> None:
-    """Sensing is built for the rigid robots (any number of cables the plant has, 3..12): ScenarioError naming
-    ``where`` for elastic cables (neither the encoders on the winch drums nor the cables' stretch in the
-    estimator's measurement model are built)."""
-    if s.enabled and elastic:
-        raise ScenarioError(f"{where}: the sensors and the estimator are built for rigid cables (this robot's "
-                            f"{ncables} cables are elastic: encoders on its winch drums are not built)")
+def check_sensing(s: SensingSettings, ncables: int, elastic: bool, where: str, catenary: bool = False) -> None:
+    """Sensing is built for the rigid robots (any number of cables the plant has, 3..12) and for the 4-cable robot
+    on straight elastic cables with winches (the encoders on the drums): ScenarioError naming ``where`` otherwise
+    (catenary cables; elastic cables of another robot)."""
+    if s.enabled and (catenary or (elastic and ncables != 4)):
+        raise ScenarioError(f"{where}: the sensors and the estimator are built for rigid robots of 3 to 12 cables "
+                            "and for the 4-cable robot on straight elastic cables with winches (this one has "
+                            f"{ncables} {'catenary' if catenary else 'elastic'} cables)")
