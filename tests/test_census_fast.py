@@ -200,3 +200,44 @@ def test_the_census_rows_equal_fresh_runs_with_the_new_metrics(tmp_path):
             assert _bits(row) == _bits(_reference(fresh, dataclasses.replace(sc, seed=seed), 0.5))
     finally:
         session.close()
+
+
+def test_finite_rows_is_isfinite_all_of_each_row():
+    """recorder.finite_rows (the rows of the non-finite values marked) against np.isfinite(...).all(axis=1)."""
+    from cdpr_cosim.cosim.recorder import finite_rows
+
+    rng = np.random.default_rng(7)
+    for n, m in ((0, 3), (5, 0), (1, 1), (200, 33), (31, 4)):
+        table = rng.standard_normal((n, m))
+        if table.size:
+            for value in (np.nan, np.inf, -np.inf):
+                table.flat[rng.choice(table.size, max(1, table.size // 50), replace=False)] = value
+        for t in (table, table[::2], table[:, ::-1]):  # C-contiguous, strided, reversed columns
+            assert np.array_equal(finite_rows(t), np.isfinite(t).all(axis=1))
+
+
+def test_runs_that_reuse_their_buffers_are_fresh_runs(tmp_path):
+    """run_chunk's runs reuse one recorder and engine (stale rows of a longer run beneath a shorter one): every
+    row equals that of a run with new buffers, and the reused run's results are those of a fresh one."""
+    from cdpr_cosim.studies.census_runner import CensusCriteria, CensusJob, census_row, drop_sessions, run_chunk
+
+    sc = load_scenario(_short(tmp_path, 0.2))
+    seeds = (6, 7, 8, 9, 10)  # seed 8 fails before the end, between runs that complete
+    try:
+        rows = run_chunk(CensusJob(0, sc, seeds, CensusCriteria()))
+    finally:
+        drop_sessions()
+    session = CensusSession(sc)
+    try:
+        statuses = set()
+        for seed, row in zip(seeds, rows, strict=True):
+            fresh = session.run(seed)
+            statuses.add(fresh.status)
+            expected = census_row(fresh, sc, CensusCriteria())
+            assert _bits({k: row[k] for k in expected}) == _bits(expected), seed
+        assert statuses == {"completed", "failed"}  # both kinds, one after the other
+        reused = [session.run(seed, reuse=True) for seed in (0, 0)][1]
+        fresh = session.run(0)
+        assert np.array_equal(reused.data.view(np.int64), fresh.data.view(np.int64))
+    finally:
+        session.close()

@@ -226,7 +226,7 @@ class CoSimulation:
 
     def run(self, progress: Callable[[int, int], None] | None = None, progress_every: int = 1000,
             should_stop: Callable[[], bool] | None = None, start: RunStart | None = None,
-            pauses: Pauses | None = None) -> Results:
+            pauses: Pauses | None = None, reuse: bool = False) -> Results:
         """Run from start_time to stop_time; always returns the results recorded so far, with a status.
 
         The steps run in chunks of ``progress_every``; after each chunk ``progress(k, n_steps)`` is called and
@@ -236,18 +236,23 @@ class CoSimulation:
         Branches (:mod:`.branching`): ``start`` resumes a run at exchange point ``start.k`` with its recorder,
         event runner and monitor count (the plan's arrays and the FMUs as they were there: the caller's job);
         ``pauses`` calls its callback at each of its exchange points, before the events due there act.
+
+        ``reuse``: the recorder and the native engine of the previous run with ``reuse`` serve again (a census
+        runs seed after seed: no new arrays to allocate and fill, no engine to build); that run's
+        :class:`Results` are then overwritten, so read them before the next run.
         """
         if self.step_control is not None:
             if start is not None or pauses is not None:
                 raise ValueError("a run with step control cannot be resumed or paused (branching studies need a "
                                  "fixed step)")
             return self._run_adaptive(should_stop)
-        rec = self.recorder() if start is None else start.rec
         n = self.n_steps
         status, reason, failure_time = "completed", "", None
         if start is None:
             self.plan.reset_events()  # a second run of this co-simulation starts without the first one's events
-        engine: Engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
+        rec, engine = self._buffers(should_stop, reuse) if start is None else (start.rec, None)
+        if engine is None:
+            engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
         if self.monitors:  # a violation is found at most one chunk late: keep chunks short
             progress_every = max(1, min(progress_every, 100))
         pacer = None
@@ -335,6 +340,21 @@ class CoSimulation:
             self._units = (key, column_units(self.components, results.columns))
         info.units = dict(self._units[1])
         return results
+
+    def _buffers(self, should_stop: Callable[[], bool] | None, reuse: bool) -> tuple[Recorder, Engine | None]:
+        """A recorder for a run from the start, and its engine where the last run with ``reuse`` left one (the
+        native engine, whose only state is its step, pointing at that recorder's rows; None: make one)."""
+        kept = getattr(self, "_kept", None)
+        if reuse and kept is not None and kept[1].plan is self.plan and should_stop is None:
+            rec, engine = kept
+            rec.rows, engine.k = 0, 0
+            return rec, engine
+        rec = self.recorder()
+        if not reuse:
+            return rec, None
+        engine = make_engine(self.plan, rec, self.engine, self.on_discard, self.min_step, should_stop)
+        self._kept = (rec, engine) if engine.name == "native" and should_stop is None else None
+        return rec, engine
 
     def _run_adaptive(self, should_stop: Callable[[], bool] | None) -> Results:
         """The run with an adaptive exchange step (:func:`.adaptive.run_adaptive`)."""

@@ -205,20 +205,25 @@ class ExchangePlan:
             return False
         index = {name: j for j, name in enumerate(self.inputs.names)}
         columns: dict[str, np.ndarray] = {}
-        sums: dict[int, np.ndarray] = {}  # input index -> the sum of what is injected into it, in build order
+        parts: dict[int, list[np.ndarray]] = {}  # input index -> what is injected into it, in build order
         for injection in injections:
             if injection.values.shape[0] != self.n_steps + 1:
                 return False
             for j, (inst, var) in enumerate(injection.targets):
                 if f"{inst}.{var}" not in index:
                     return False
-                k = index[f"{inst}.{var}"]
-                sums[k] = (np.zeros(self.n_steps + 1) if k not in sums else sums[k]) + injection.values[:, j]
+                parts.setdefault(index[f"{inst}.{var}"], []).append(injection.values[:, j])
                 columns[f"{injection.label}.{inst}.{var}"] = injection.values[:, j]
-        if set(columns) != set(self.injected_columns) or (not sums) != (self.inputs.injected is None):
+        if set(columns) != set(self.injected_columns) or (not parts) != (self.inputs.injected is None):
             return False
-        if not sums:
+        if not parts:
             return True
+        sums = {}  # input index -> the sum of what is injected into it: ((0.0 + v1) + v2) ..., as build_plan adds
+        for k, values in parts.items():
+            total = np.add(values[0], 0.0)  # 0.0 + v bit for bit (IEEE addition commutes): -0.0 becomes +0.0
+            for v in values[1:]:
+                total += v
+            sums[k] = total
         nonzero = {k for k, v in sums.items() if v.any()}
         for cols, had in self.injection_groups:
             if any(int(k) in nonzero for k in cols) != had:

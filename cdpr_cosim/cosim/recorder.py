@@ -12,6 +12,15 @@ from pathlib import Path
 import numpy as np
 
 
+def finite_rows(table: np.ndarray) -> np.ndarray:
+    """(n,) bool of an (n, m) table: is every value of the row finite? (``np.isfinite(table).all(axis=1)``, bit
+    for bit, without its slow reduction over short rows: the rows of the non-finite values marked instead)"""
+    ok = np.ones(len(table), dtype=bool)
+    if table.ndim == 2 and table.shape[1]:
+        ok[np.flatnonzero(~np.isfinite(table)) // table.shape[1]] = False
+    return ok
+
+
 class _Parts:
     """The columns of a run's table as the recorder holds them, assembled into one array only on demand.
 
@@ -84,9 +93,9 @@ class _Parts:
 
     def finite_rows(self) -> np.ndarray:
         """(n,) bool: is every value of the row finite? (an input is finite where its source and noise are)"""
-        ok = np.isfinite(self.real).all(axis=1)
+        ok = finite_rows(self.real)
         if self.noise is not None:
-            ok &= np.isfinite(self.noise).all(axis=1)
+            ok &= finite_rows(self.noise)
         for e in self.extra:
             ok &= np.isfinite(e)
         return ok
@@ -206,7 +215,7 @@ class Results:
         """(n,) bool: is every value of the row finite? (without assembling :attr:`data`)"""
         if self._data is None:
             return self._parts.finite_rows()
-        return np.isfinite(self._data).all(axis=1)
+        return finite_rows(self._data)
 
     def head(self, n: int) -> Results:
         """The first ``n`` rows as results of their own (same status, reason, info; nothing assembled)."""

@@ -146,8 +146,11 @@ class CensusSession:
         self.logs = [list(c.log) for c in cosim.components.values()]
         self.cosim = cosim
 
-    def run(self, seed: int) -> Results:
-        """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed)."""
+    def run(self, seed: int, reuse: bool = False) -> Results:
+        """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed).
+
+        ``reuse``: the recorder and engine of the previous such run serve again (:meth:`CoSimulation.run`): the
+        results are valid until the next run (what :func:`run_chunk` needs: it reads them at once)."""
         sc = dataclasses.replace(self.sc, seed=seed)
         if not self.fast:
             from cdpr_cosim.runs.run import simulate
@@ -164,7 +167,7 @@ class CensusSession:
         except ComponentError as exc:  # as cdpr_cosim.runs.run.simulate reports it
             return Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
                            reason=f"initialization: {exc}", failure_time=0.0, info=RunInfo())
-        return cosim.run()
+        return cosim.run(reuse=reuse)
 
     def close(self) -> None:
         if self.cosim is not None:
@@ -227,11 +230,11 @@ def run_chunk(job: CensusJob) -> list[dict]:
     for seed in job.seeds:
         session = _session(job, key)
         try:
-            results = session.run(seed)
+            results = session.run(seed, reuse=True)
         except ComponentError:  # an instance that refuses its saved state: start from new instances
             drop_sessions()
             session = _session(job, key)
-            results = session.run(seed)
+            results = session.run(seed, reuse=True)
         if results.status == "interrupted":
             raise KeyboardInterrupt(f"seed {seed}: {results.reason}")
         row = census_row(results, session.sc, job.criteria)
