@@ -52,9 +52,33 @@ def _finite(values: np.ndarray) -> np.ndarray:
 
 
 def _extreme(values: np.ndarray, reduce: str) -> float:
-    """``values.max()`` or ``.min()`` over the non-nan samples, nan when there are none (as summarize's)."""
+    """``values.max()`` or ``.min()`` over the non-nan samples, nan when there are none (as summarize's): one
+    pass where there is no nan (``np.max`` and ``np.min`` propagate nan, so a number means there was none and
+    it is the extreme of them all), the nan samples left out otherwise."""
+    if values.size:
+        value = getattr(values, reduce)()
+        if not math.isnan(value):
+            return float(value)
     values = _finite(values)
     return float(getattr(values, reduce)()) if values.size else NAN
+
+
+def _columns_extreme(block: np.ndarray, reduce: str) -> float:
+    """:func:`_extreme` of ``np.column_stack(block)`` for the columns that are the rows of ``block`` (k, n),
+    bit for bit, without the stacked copy: the extreme of a set of floats is one number whatever the order,
+    except a zero, whose sign may depend on which zero came first: then the stacked order decides."""
+    value = _extreme(block, reduce)
+    return _extreme(np.column_stack(list(block)), reduce) if value == 0.0 else value
+
+
+def _range(values: np.ndarray) -> tuple[float, float]:
+    """(min, max) of the non-nan ``values`` ((inf, -inf) when there are none)."""
+    if values.size:
+        low, high = values.min(), values.max()
+        if not math.isnan(low):
+            return float(low), float(high)
+    values = _finite(values)
+    return float(values.min(initial=np.inf)), float(values.max(initial=-np.inf))
 
 
 def _tail(time: np.ndarray, after: float) -> int:
@@ -67,9 +91,13 @@ def sway_deg(angles: list[np.ndarray], first: int) -> float:
     ``first:``, nan samples left out (nan for an angle with fewer than two): summarize's residual sway."""
     sways = []
     for angle in angles:
-        angle = _finite(angle[first:])
+        angle = angle[first:]
+        high = angle.max() if angle.size else NAN
+        if math.isnan(high):  # nan samples (or none): leave them out
+            angle = _finite(angle)
+            high = angle.max() if angle.size else NAN
         if angle.size >= 2:
-            sways.append(float(np.degrees(angle.max()) - np.degrees(angle.min())) / 2.0)
+            sways.append(float(np.degrees(high) - np.degrees(angle.min())) / 2.0)
     sways = [s for s in sways if not math.isnan(s)]
     return max(sways) if sways else NAN
 
@@ -103,7 +131,7 @@ def _at_limit(tensions: list[np.ndarray], limits: tuple[float, float]) -> np.nda
     at = np.zeros(len(tensions[0]), dtype=bool)
     margin = 2.0 * LIMIT_TOLERANCE_N + 1e-12 * max(1.0, *(abs(x) for x in limits))
     for tension in tensions:
-        low, high = _finite(tension).min(initial=np.inf), _finite(tension).max(initial=-np.inf)
+        low, high = _range(tension)
         for limit in limits:
             if low - margin <= limit <= high + margin:  # may touch it: the exact test
                 at |= np.abs(tension - limit) <= LIMIT_TOLERANCE_N
@@ -113,6 +141,9 @@ def _at_limit(tensions: list[np.ndarray], limits: tuple[float, float]) -> np.nda
 DESIRED = ("trajectory.x_des", "trajectory.y_des", "trajectory.z_des")
 #: the columns a plain run's metrics read, gathered in one pass (:meth:`~cdpr_cosim.cosim.recorder.Results.gather`)
 COLUMNS = (*POSITION, *DESIRED, "plant.gamma", *ANGLES, *APPLIED_TENSIONS, *COMMANDED_TENSIONS)
+#: the rows of the applied and of the commanded tensions in a :data:`COLUMNS` table
+_APPLIED = slice(COLUMNS.index(APPLIED_TENSIONS[0]), COLUMNS.index(APPLIED_TENSIONS[-1]) + 1)
+_COMMANDED = slice(COLUMNS.index(COMMANDED_TENSIONS[0]), COLUMNS.index(COMMANDED_TENSIONS[-1]) + 1)
 
 
 def plain(results: Results) -> bool:
@@ -138,7 +169,7 @@ def census_metrics(results: Results, sc: Scenario, window_s: float) -> dict[str,
         angles = None
     else:
         table = results.gather(list(COLUMNS))
-        out = _plain_metrics(results, sc, time, dict(zip(COLUMNS, table, strict=True)))
+        out = _plain_metrics(results, sc, time, table)
         angles = table[7:9]
     completed = results.status == "completed" and time.size
     if completed and angles is None:
@@ -147,9 +178,9 @@ def census_metrics(results: Results, sc: Scenario, window_s: float) -> dict[str,
     return out
 
 
-def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, col: dict[str, np.ndarray]
-                   ) -> dict[str, float | str]:
-    """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its columns ``col`` (n,) each."""
+def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.ndarray) -> dict[str, float | str]:
+    """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its :data:`COLUMNS` ``table``
+    (len(COLUMNS), n)."""
     out: dict[str, float | str] = dict.fromkeys(SUMMARY_KEYS, NAN)
     out.update(status=str(results.status), reason=str(results.reason or ""),
                end_time_s=float(time[-1]) if time.size else NAN,
@@ -158,22 +189,23 @@ def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, col: dict[s
     if not time.size or cut == 0:  # no row, or not one meaningful row: no metric
         return out
     if cut is not None:  # a failed run's metrics stop at its last meaningful row
-        results, time = results.head(cut), time[:cut]
-        col = {c: v[:cut] for c, v in col.items()}
+        results, time, table = results.head(cut), time[:cut], table[:, :cut]
+    col = dict(zip(COLUMNS, table, strict=True))
+    blocks = {"applied": table[_APPLIED], "commanded": table[_COMMANDED]}
     intervals = row_intervals(time, sc.step * sc.record_every)
     if results.status == "completed":
         end = np.asarray(sc.end, dtype=float)
         out["final_position_error_m"] = float(np.linalg.norm(np.array([col[c][-1] for c in POSITION]) - end[:3]))
         out["final_gamma_error_rad"] = float(abs(col["plant.gamma"][-1] - end[3]))
     err = _distance([col[c] for c in POSITION], [col[c] for c in DESIRED])
-    finite = err[~np.isnan(err)]
+    finite = err if err.size and not math.isnan(err.max()) else err[~np.isnan(err)]
     out["max_tracking_error_m"] = float(finite.max()) if finite.size else NAN
     out["rms_tracking_error_m"] = float(np.sqrt(np.mean(finite**2))) if finite.size else NAN
-    applied = np.column_stack([col[c] for c in APPLIED_TENSIONS])
-    out["tension_applied_min_N"], out["tension_applied_max_N"] = _extreme(applied, "min"), _extreme(applied, "max")
-    commanded = np.column_stack([col[c] for c in COMMANDED_TENSIONS])
-    out["tension_commanded_min_N"] = _extreme(commanded, "min")
-    out["tension_commanded_max_N"] = _extreme(commanded, "max")
+    applied, commanded = blocks["applied"], blocks["commanded"]
+    out["tension_applied_min_N"] = _columns_extreme(applied, "min")
+    out["tension_applied_max_N"] = _columns_extreme(applied, "max")
+    out["tension_commanded_min_N"] = _columns_extreme(commanded, "min")
+    out["tension_commanded_max_N"] = _columns_extreme(commanded, "max")
     at_limit = _at_limit([col[c] for c in COMMANDED_TENSIONS], (sc.tension_min, sc.tension_max))
     out["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
     late = time > time[0] + LIMIT_GRACE_S
