@@ -12,6 +12,10 @@ from pathlib import Path
 import numpy as np
 
 
+#: rows per block of :meth:`_Parts.take` (2048 rows of 33 columns: 0.5 MB)
+TAKE_BLOCK = 2048
+
+
 def finite_rows(table: np.ndarray) -> np.ndarray:
     """(n,) bool of an (n, m) table: is every value of the row finite? (``np.isfinite(table).all(axis=1)``, bit
     for bit, without its slow reduction over short rows: the rows of the non-finite values marked instead)"""
@@ -61,25 +65,27 @@ class _Parts:
 
     def take(self, js: list[int]) -> np.ndarray:
         """Columns ``js`` as the rows of one (len(js), n) C-contiguous array, row i bit for bit :meth:`column`
-        ``(js[i])``: the real sources and the noise are each gathered in one pass over the recorded rows (a
-        column of a wide row-major table costs a cache line per row: one pass for all, not one per column)."""
-        inputs = {j: j - self.n_real - self.n_bool for j in js if 0 <= j - self.n_real - self.n_bool < self.n_in
-                  and j - self.n_real - self.n_bool not in self.holds}
-        sources = sorted({j for j in js if j < self.n_real} | {int(self.gather[k]) for k in inputs.values()})
-        real = np.ascontiguousarray(self.real[:, sources].T)  # fancy indexing gives (n, k) in F order: no copy
-        where = {j: r for r, j in enumerate(sources)}
-        noised = sorted(set(inputs.values())) if self.noise is not None else []
-        noise = np.ascontiguousarray(self.noise[:, noised].T) if noised else None
+        ``(js[i])``: the real columns and the noised inputs (source plus noise) are gathered block of rows by
+        block (a column of a wide row-major table costs a cache line per row: one pass for all, not one per
+        column; a block small enough to stay in the cache while it is transposed into the rows)."""
         out = np.empty((len(js), len(self.real)))
-        for i, j in enumerate(js):
-            if j in where:
-                out[i] = real[where[j]]
-            elif j in inputs and noise is not None:
-                np.add(real[where[int(self.gather[inputs[j]])]], noise[noised.index(inputs[j])], out=out[i])
-            elif j in inputs:
-                out[i] = real[where[int(self.gather[inputs[j]])]]
-            else:
+        first = self.n_real + self.n_bool
+        reals = [(i, j) for i, j in enumerate(js) if j < self.n_real]
+        noised = [(i, j - first) for i, j in enumerate(js) if self.noise is not None and 0 <= j - first < self.n_in
+                  and j - first not in self.holds]
+        for i, j in enumerate(js):  # the other kinds (Boolean, an input without noise or held, extra) one by one
+            if j >= self.n_real and (i, j - first) not in noised:
                 out[i] = self.column(j)
+        real_rows, real_cols = [i for i, _ in reals], [j for _, j in reals]
+        in_rows = [i for i, _ in noised]
+        in_sources, in_noise = [int(self.gather[k]) for _, k in noised], [k for _, k in noised]
+        for r0 in range(0, len(self.real), TAKE_BLOCK):
+            rows = slice(r0, r0 + TAKE_BLOCK)
+            block = self.real[rows]
+            if real_rows:
+                out[real_rows, rows] = block[:, real_cols].T
+            if in_rows:
+                out[in_rows, rows] = block[:, in_sources].T + self.noise[rows][:, in_noise].T
         return out
 
     def table(self) -> np.ndarray:
