@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 #: rows per block of :meth:`_Parts.take` (2048 rows of 33 columns: 0.5 MB)
 TAKE_BLOCK = 2048
 

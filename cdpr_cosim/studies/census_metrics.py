@@ -24,10 +24,10 @@ from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.runs.metrics import (
     APPLIED_TENSIONS,
     COMMANDED_TENSIONS,
+    DIVERGED_TILT_DEG,
     LIMIT_GRACE_S,
     LIMIT_TOLERANCE_N,
     POSITION,
-    diverged_row,
     row_intervals,
     summarize,
     tension_columns,
@@ -141,8 +141,11 @@ def _at_limit(tensions: list[np.ndarray], limits: tuple[float, float]) -> np.nda
 DESIRED = ("trajectory.x_des", "trajectory.y_des", "trajectory.z_des")
 #: the columns a plain run's metrics read, gathered in one pass (:meth:`~cdpr_cosim.cosim.recorder.Results.gather`)
 COLUMNS = (*POSITION, *DESIRED, "plant.gamma", *ANGLES, *APPLIED_TENSIONS, *COMMANDED_TENSIONS)
+#: a column the metrics read where it was recorded, gathered with :data:`COLUMNS` (a row of the table after them)
+CONDITION = "controller.condition_number"
 #: the rows of the applied and of the commanded tensions in a :data:`COLUMNS` table
 _APPLIED = slice(COLUMNS.index(APPLIED_TENSIONS[0]), COLUMNS.index(APPLIED_TENSIONS[-1]) + 1)
+_ANGLES = slice(COLUMNS.index(ANGLES[0]), COLUMNS.index(ANGLES[-1]) + 1)
 _COMMANDED = slice(COLUMNS.index(COMMANDED_TENSIONS[0]), COLUMNS.index(COMMANDED_TENSIONS[-1]) + 1)
 
 
@@ -168,14 +171,28 @@ def census_metrics(results: Results, sc: Scenario, window_s: float) -> dict[str,
         out = {key: summary[key] for key in SUMMARY_KEYS}
         angles = None
     else:
-        table = results.gather(list(COLUMNS))
+        table = results.gather([*COLUMNS, *([CONDITION] if CONDITION in results else [])])
         out = _plain_metrics(results, sc, time, table)
-        angles = table[7:9]
+        angles = table[_ANGLES]
     completed = results.status == "completed" and time.size
     if completed and angles is None:
         angles = [results[c] for c in ANGLES if c in results]
     out["sway_final_window_deg"] = window_sway_deg(angles, _tail(time, time[-1] - window_s)) if completed else NAN
     return out
+
+
+def _diverged_row(results: Results, angles: np.ndarray) -> int | None:
+    """:func:`cdpr_cosim.runs.metrics.diverged_row` of a :func:`plain` run, bit for bit, with its angles [rad]
+    (alpha and beta, (2, n)) from the gathered table instead of two more passes over the recorded rows: the
+    first row with a non-finite value or a tilt of ``DIVERGED_TILT_DEG`` or more, None when there is none."""
+    bad = np.zeros(len(results.time), dtype=bool)
+    if not results.all_finite():
+        bad |= ~results.finite_rows()
+    with np.errstate(invalid="ignore"):
+        for angle in angles:
+            bad |= np.abs(angle) >= math.radians(DIVERGED_TILT_DEG)
+    rows = np.flatnonzero(bad)
+    return int(rows[0]) if rows.size else None
 
 
 def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.ndarray) -> dict[str, float | str]:
@@ -185,12 +202,12 @@ def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.n
     out.update(status=str(results.status), reason=str(results.reason or ""),
                end_time_s=float(time[-1]) if time.size else NAN,
                failure_time_s=NAN if results.failure_time is None else float(results.failure_time))
-    cut = diverged_row(results) if results.status == "failed" and time.size else None
+    cut = _diverged_row(results, table[_ANGLES]) if results.status == "failed" and time.size else None
     if not time.size or cut == 0:  # no row, or not one meaningful row: no metric
         return out
     if cut is not None:  # a failed run's metrics stop at its last meaningful row
         results, time, table = results.head(cut), time[:cut], table[:, :cut]
-    col = dict(zip(COLUMNS, table, strict=True))
+    col = dict(zip(COLUMNS, table[:len(COLUMNS)], strict=True))
     blocks = {"applied": table[_APPLIED], "commanded": table[_COMMANDED]}
     intervals = row_intervals(time, sc.step * sc.record_every)
     if results.status == "completed":
@@ -216,6 +233,6 @@ def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.n
     out["residual_sway_deg"] = sway_deg([col[c] for c in ANGLES], _tail(time, move_end_time(sc)))
     if "controller.saturated" in results:
         out["saturation_time_s"] = float(intervals[results["controller.saturated"] > 0.5].sum())
-    if "controller.condition_number" in results:
-        out["max_condition_number"] = _extreme(results["controller.condition_number"], "max")
+    if CONDITION in results:
+        out["max_condition_number"] = _extreme(table[len(COLUMNS)], "max")
     return out
