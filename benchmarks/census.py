@@ -38,6 +38,8 @@ from benchmarks.harness import Measure, machine_info  # noqa: E402
 from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
+#: issue #30's bound on the census's CPU over its runs' stepping CPU (1000 seeds of paper_noise.toml, 2 cores)
+TARGET_RATIO = 1.15
 
 
 def _hwm_kb() -> int:
@@ -333,8 +335,16 @@ def main(argv: list[str] | None = None) -> int:
               f"({record['workers_cpu_s'] / record['stepping_cpu_s']:.3f}x counting the workers' "
               f"own CPU at the end only; {total / record['stepping_s']:.3f}x the stepping wall); parent "
               f"{record['parent_cpu_s']:.1f} s CPU")
-    old = old_path(args.scenario, args.old_runs, args.workers)
     big = censuses[-1]
+    whole = (big["workers_lifetime_cpu_s"] + big["forkserver_cpu_s"]) / big["stepping_cpu_s"]
+    print(f"RATIO census/stepping for {big['seeds']} seeds on {args.workers} workers: {whole:.3f} (target <= "
+          f"{TARGET_RATIO}; {big['workers_cpu_s'] / big['stepping_cpu_s']:.3f} counting the workers' own CPU at the "
+          f"end only), load average {os.getloadavg()[0]:.2f} on {machine['cores']} cores. Numerator: every CPU second "
+          "of the census's worker processes from fork to exit (as the forkserver reaped them) plus the forkserver's "
+          "own (the imports it preloads for them). Denominator: the same runs' stepping, each run's CPU time of its "
+          "stepping loop as the engine clocks it (RunInfo.cpu_time: thread CPU time around the exchange steps, "
+          "recording every row included), summed over the rows that came back.")
+    old = old_path(args.scenario, args.old_runs, args.workers)
     ratio = old["per_run_s"] / (big["wall_s"] / big["seeds"])
     cpu_ratio = old["cpu_per_run_s"] / (big["workers_cpu_s"] / big["seeds"])
     print(f"sweep path ({old['runs']} seeds, fresh run each, {args.workers} workers): {old['per_run_s'] * 1e3:.1f} ms "
