@@ -15,8 +15,10 @@ in the stepping itself, so that each census row is what that run's metrics are, 
   (:mod:`~cdpr_cosim.studies.census_metrics`: the numbers of :func:`cdpr_cosim.runs.metrics.summarize`, the
   function a run's summary comes from, bit for bit, plus the hold window's sway) read only the recorder's
   columns they need (every exchange point, as in the run: no strided record, so no rule is
-  needed for when a subsampled record would classify a run the same way). The recorder of a run is freed
-  with it: a worker's memory does not grow with the number of runs.
+  needed for when a subsampled record would classify a run the same way). The runs of a job reuse one
+  recorder and one native engine (``CoSimulation.run(reuse=True)``: nothing allocated, filled or built per
+  run; each run's results are read before the next overwrites them): a worker's memory does not grow with
+  the number of runs.
 - Where the FMU states cannot be saved and restored (an FMU without that capability, a Model Exchange
   component whose state the master integrates in Python), each seed is a fresh
   :func:`cdpr_cosim.runs.run.simulate` (slower, the same rows).
