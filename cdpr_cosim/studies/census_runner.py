@@ -15,8 +15,10 @@ in the stepping itself, so that each census row is what that run's metrics are, 
   (:mod:`~cdpr_cosim.studies.census_metrics`: the numbers of :func:`cdpr_cosim.runs.metrics.summarize`, the
   function a run's summary comes from, bit for bit, plus the hold window's sway) read only the recorder's
   columns they need (every exchange point, as in the run: no strided record, so no rule is
-  needed for when a subsampled record would classify a run the same way). The recorder of a run is freed
-  with it: a worker's memory does not grow with the number of runs.
+  needed for when a subsampled record would classify a run the same way). The runs of a job reuse one
+  recorder and one native engine (``CoSimulation.run(reuse=True)``: nothing allocated, filled or built per
+  run; each run's results are read before the next overwrites them): a worker's memory does not grow with
+  the number of runs.
 - Where the FMU states cannot be saved and restored (an FMU without that capability, a Model Exchange
   component whose state the master integrates in Python), each seed is a fresh
   :func:`cdpr_cosim.runs.run.simulate` (slower, the same rows).
@@ -146,8 +148,11 @@ class CensusSession:
         self.logs = [list(c.log) for c in cosim.components.values()]
         self.cosim = cosim
 
-    def run(self, seed: int) -> Results:
-        """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed)."""
+    def run(self, seed: int, reuse: bool = False) -> Results:
+        """The run of the scenario with ``seed`` (the same results as ``simulate`` of the scenario with that seed).
+
+        ``reuse``: the recorder and engine of the previous such run serve again (:meth:`CoSimulation.run`): the
+        results are valid until the next run (what :func:`run_chunk` needs: it reads them at once)."""
         sc = dataclasses.replace(self.sc, seed=seed)
         if not self.fast:
             from cdpr_cosim.runs.run import simulate
@@ -164,7 +169,7 @@ class CensusSession:
         except ComponentError as exc:  # as cdpr_cosim.runs.run.simulate reports it
             return Results(time=np.empty(0), columns=[], data=np.empty((0, 0)), status="failed",
                            reason=f"initialization: {exc}", failure_time=0.0, info=RunInfo())
-        return cosim.run()
+        return cosim.run(reuse=reuse)
 
     def close(self) -> None:
         if self.cosim is not None:
@@ -227,11 +232,11 @@ def run_chunk(job: CensusJob) -> list[dict]:
     for seed in job.seeds:
         session = _session(job, key)
         try:
-            results = session.run(seed)
+            results = session.run(seed, reuse=True)
         except ComponentError:  # an instance that refuses its saved state: start from new instances
             drop_sessions()
             session = _session(job, key)
-            results = session.run(seed)
+            results = session.run(seed, reuse=True)
         if results.status == "interrupted":
             raise KeyboardInterrupt(f"seed {seed}: {results.reason}")
         row = census_row(results, session.sc, job.criteria)
