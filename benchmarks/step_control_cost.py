@@ -3,10 +3,10 @@
     python benchmarks/step_control_cost.py [--repeats N] [--stop-time T]
 
 Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default) at the fixed H = 1 ms in the
-native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms; the adaptive
-loop runs in Python), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step
-(``RunInfo.wall_time`` over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step
-Python engine's and the native engine's.
+native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms) in both
+engines (the adaptive loop in Python, each macro step's plan in C or in Python), interleaved, ``N`` = 3 times.
+Prints the stepping loop's wall time per macro step (``RunInfo.wall_time`` over accepted + rejected steps;
+median of the repeats) and its ratio to the fixed-step Python engine's and the native engine's.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ VARIANTS = {
     "fixed, python": ("python", None),
     "ecco, python": ("python", {"method": "ecco", "rtol": 1e-3, "max_step": 0.001}),
     "error, python": ("python", {"method": "error", "rtol": 1e-3, "max_step": 0.001}),
+    "ecco, native": ("native", {"method": "ecco", "rtol": 1e-3, "max_step": 0.001}),
+    "error, native": ("native", {"method": "error", "rtol": 1e-3, "max_step": 0.001}),
 }
 
 

@@ -158,7 +158,6 @@ def _scenario_file(tmp_path: Path, run_extra: str, base: Path = WINCH) -> Path:
     ('step_control = { method = "ecco", min_step = 0.01, max_step = 0.001 }', "run.step_control.min_step"),
     ('step_control = { method = "error", rtol = 0 }', "run.step_control.rtol"),
     ('step_control = { method = "error", speed = 1 }', "run.step_control.speed"),
-    ('engine = "native"\nstep_control = { method = "ecco" }', "--engine python"),
     ('extrapolation = "linear"\nstep_control = { method = "ecco" }', "run.extrapolation"),
     ('record_every = 2\nstep_control = { method = "ecco" }', "run.record_every"),
     ('component_steps = { controller = 0.002 }\nstep_control = { method = "ecco" }', "run.component_steps"),

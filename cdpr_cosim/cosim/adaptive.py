@@ -22,6 +22,7 @@ from cdpr_cosim.analysis.bond_audit import work_column
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.interpreter import execute
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
+from cdpr_cosim.cosim.native_adaptive import adaptive_engine
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.step_control import StepControl, error_estimate, pi_step, rejected_step
@@ -96,13 +97,16 @@ class AdaptiveRun:
     """The adaptive loop over ``plan`` from its start time to ``stop_time`` [s] (module docstring).
 
     ``bonds`` (bonds, 2): :func:`bond_indices` (ecco); ``monitors`` are checked on the recorded rows every
-    ``check_every`` accepted steps; ``should_stop()`` is polled as often. After :meth:`run`, ``rows`` holds the
-    accepted rows and ``record`` what the controller did; ``t`` is the time reached."""
+    ``check_every`` accepted steps; ``should_stop()`` is polled as often. ``macro_step(t, h)`` runs the plan once
+    from t over h [s] (raising ComponentError): the native engine's :meth:`~.native.NativeEngine.step`, or None
+    for the Python engine's operations. After :meth:`run`, ``rows`` holds the accepted rows and ``record`` what
+    the controller did; ``t`` is the time reached."""
 
     def __init__(self, plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor] | None = None, should_stop: Callable[[], bool] | None = None,
-                 check_every: int = 100) -> None:
+                 check_every: int = 100, macro_step: Callable[[float, float], None] | None = None) -> None:
         self.plan, self.control, self.stop_time = plan, control, float(stop_time)
+        self.macro_step = self._macro_step if macro_step is None else macro_step
         self.bonds = bonds
         self.sources = np.unique(np.asarray(plan.inputs.sources, dtype=int))
         self.monitors, self.should_stop, self.check_every = monitors or [], should_stop, check_every
@@ -132,7 +136,7 @@ class AdaptiveRun:
         """Step to stop_time; raises ComponentError (a failed FMU call, a non-finite output, or a step at
         min_step over the tolerance with at_min_step = "fail"), MonitorStop, or InterruptedError (stop
         requested)."""
-        plan, control, rows, rec = self.plan, self.control, self.rows, self.record
+        plan, control, rows, rec, macro_step = self.plan, self.control, self.rows, self.record, self.macro_step
         rollback = control.method == "error"
         saved = list(zip(plan.components, [ctypes.c_void_p() for _ in plan.components], strict=True)) if rollback \
             else []
@@ -152,7 +156,7 @@ class AdaptiveRun:
                     if taken > MAX_ADAPTIVE_STEPS:
                         raise ComponentError("master", "step_control", 3,
                                              f"more than {MAX_ADAPTIVE_STEPS} macro steps (raise min_step)")
-                    self._macro_step(self.t, h_try)
+                    macro_step(self.t, h_try)
                     eps = error_estimate(control, y0, plan.y, self.bonds, self.sources)
                     if not rollback or eps <= 1.0 or not np.isfinite(eps):
                         break
@@ -193,11 +197,13 @@ class AdaptiveRun:
 
 def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor], should_stop: Callable[[], bool] | None,
-                 info: dict) -> Results:
+                 info: dict, engine: str = "python") -> Results:
     """Run ``plan`` adaptively (:class:`AdaptiveRun`) and return its results with the ``step`` column; a failure,
     a monitor or a stop request ends the run with its status as in a fixed-step run. ``info``: further
-    :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...)."""
-    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop)
+    :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...); ``engine``: who runs the macro steps,
+    ``"python"``, ``"native"`` or ``"auto"`` (:func:`~.native_adaptive.adaptive_engine`; bit-identical)."""
+    engine, macro_step = adaptive_engine(plan, engine)
+    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop, macro_step=macro_step)
     status, reason, failure_time, stopped_by = "completed", "", None, None
     wall = _time.perf_counter()
     try:
@@ -218,7 +224,7 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     rec.boolean[:n] = rows.boolean[:n]
     rec.rows = n
     inputs = plan.inputs
-    info = RunInfo(engine="python", wall_time=wall_time, steps_done=run.record.accepted, stopped_by=stopped_by,
+    info = RunInfo(engine=engine, wall_time=wall_time, steps_done=run.record.accepted, stopped_by=stopped_by,
                    step_control=run.record.as_dict(), **info)
     results = rec.results(plan.start_time, plan.step, (inputs.names, inputs.sources, inputs.injected),
                           {"step": rows.step[:n].copy()}, status, reason, failure_time, info)

@@ -340,7 +340,7 @@ class CoSimulation:
         """The run with an adaptive exchange step (:func:`.adaptive.run_adaptive`)."""
         sources = {f"{c.dst}.{c.dst_var}": f"{c.src}.{c.src_var}" for c in self.connections}
         results = run_adaptive(self.plan, self.step_control, self.stop_time, self.bonds, self.monitors, should_stop,
-                               {"sources": sources})
+                               {"sources": sources}, self.engine)
         results.info.units = column_units(self.components, results.columns)
         results.info.units["step"] = "s"
         return results

@@ -100,6 +100,9 @@ def _library() -> ctypes.CDLL | None:
     lib.cdpr_plan_run.argtypes = [ctypes.POINTER(_Plan), ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long),
                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
     lib.cdpr_plan_run.restype = ctypes.c_int
+    lib.cdpr_plan_step.argtypes = [ctypes.POINTER(_Plan), ctypes.c_double, ctypes.c_double,
+                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    lib.cdpr_plan_step.restype = ctypes.c_int
     return lib
 
 
@@ -186,6 +189,8 @@ class NativeEngine:
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)
         self._conditions = (_Condition * 1)()
+        self._plan_ref, self._op_ref, self._status_ref = (ctypes.byref(self._plan), ctypes.byref(self._op),
+                                                          ctypes.byref(self._status))
         #: the step at which the last :meth:`run` stopped because a condition held (None: it did not)
         self.stopped_at: int | None = None
 
@@ -212,6 +217,15 @@ class NativeEngine:
                                    ctypes.byref(self._status)):
             return self._k.value, self._op.value, self._status.value
         return None
+
+    def step(self, t: float, h: float) -> None:
+        """One macro step of an adaptive run (:mod:`.adaptive`): the plan's operations once from ``t`` over
+        ``h`` [s] in C, nothing recorded; raises ComponentError for a failed call (a discarded doStep too), as
+        the Python engine's macro step does. Only for a plan without component steps, extrapolation, noise or
+        events (:func:`~.step_control.check_plan` refuses those)."""
+        if self._lib.cdpr_plan_step(self._plan_ref, t, h, self._op_ref, self._status_ref):
+            component, function = self.plan.call_of(self._op.value)
+            component.check(self._status.value, function)
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec

@@ -53,7 +53,7 @@ key                     default         meaning
 
 Not combined (refused in one line by :func:`check_plan`): component steps of their own (multi-rate), input
 extrapolation other than hold, scenario events, noise or other injections, ``record_every`` > 1,
-``on_discard = "retry"``, real-time pacing, the native engine (the loop runs in Python; ``--engine python``).
+``on_discard = "retry"``, real-time pacing. Both engines run it (:mod:`cdpr_cosim.cosim.native_adaptive`).
 The stability boundary of ``cdpr-cosim stability`` does not cap the step (not built; ``max_step`` is the cap).
 """
 
@@ -238,8 +238,6 @@ def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events
         (on_discard != "stop", "run.on_discard", "on_discard = \"retry\""),
         (real_time_factor is not None, "run.real_time_factor", "real-time pacing"),
         (correction != "none", "run.correction", "the energy correction (it corrects over a fixed step)"),
-        (engine == "native", "run.engine", "the native engine (the adaptive loop runs in Python): use "
-                                           "--engine python"),
     ]
     for refused, key, what in refusals:
         if refused:

@@ -137,9 +137,6 @@ def parse_step_control(sc: Scenario, run: dict, where: Callable[[str], str]) -> 
         sc.step_control = step_control_from_table(run["step_control"], sc.step, where("run.step_control"))
     except StepControlError as exc:
         raise ScenarioError(str(exc)) from None
-    if sc.engine == "native":
-        raise ScenarioError(f"{where('run.engine')}: 'native' cannot run run.step_control (the adaptive loop "
-                            "runs in Python): use --engine python")
     if sc.system_ssp is not None:
         raise ScenarioError(f"{where('run.step_control')}: not for an SSP system ([system] ssp)")
 

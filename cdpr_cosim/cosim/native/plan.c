@@ -141,6 +141,121 @@ static int record(const Plan *p, long k) {
 }
 
 /*
+ * The plan's operations once: exchange step k from t over h [s] (a component with its own step of every base
+ * steps only in the steps its period and phase name, over every base steps of the plan's h). Returns 0, or 1
+ * with *op_failed the operation index and *status the FMI status of the failed call.
+ */
+static inline int run_ops(const Plan *p, long k, double t, double h, int *op_failed, int *status) {
+    int j;
+    size_t i;
+    for (j = 0; j < p->n_ops; j++) {
+        const PlanOp *op = &p->ops[j];
+        int st = 0;
+        /* a component with its own step of every base steps: DOSTEP from t_(k+1-every) over every h */
+        double tc = t, hc = h;
+        if (op->every > 1) {
+            if (k % op->every != op->phase) continue;
+            tc = p->t0 + (double)(k + 1 - op->every) * p->h;
+            hc = p->h * (double)op->every;
+        }
+        switch (op->op) {
+        case OP_GATHER: {
+            const PlanGather *g = &p->gathers[op->arg];
+            if (g->noise) {
+                const double *row = g->noise + (size_t)k * g->n;
+                for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]] + row[i];
+            } else {
+                for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]];
+            }
+            break;
+        }
+        case OP_EXTRAP: {
+            const PlanExtrap *e = &p->extraps[op->arg];
+            size_t n = e->n;
+            double *h0 = e->history, *h1 = e->history + n, *h2 = e->history + 2 * n;
+            const double *w;
+            if (*e->count == 0) {
+                for (i = 0; i < n; i++) h0[i] = h1[i] = h2[i] = p->y[e->src[i]];
+            } else {
+                for (i = 0; i < n; i++) {
+                    h2[i] = h1[i];
+                    h1[i] = h0[i];
+                    h0[i] = p->y[e->src[i]];
+                }
+            }
+            if (*e->count < 3) (*e->count)++;
+            w = e->weights + (size_t)(*e->count - 1) * n * 3;
+            for (i = 0; i < n; i++) {
+                double v = w[3 * i] * h0[i] + w[3 * i + 1] * h1[i] + w[3 * i + 2] * h2[i];
+                if (e->noise) v += e->noise[(size_t)k * n + i];
+                e->dst[i] = v;
+            }
+            break;
+        }
+        case OP_SET: {
+            const PlanBlock *b = &p->blocks[op->arg];
+            st = p->components[b->component].set_real(p->components[b->component].handle, b->vr, b->n,
+                                                      (const double *)b->values);
+            break;
+        }
+        case OP_GET: {
+            const PlanBlock *b = &p->blocks[op->arg];
+            const PlanComponent *c = &p->components[b->component];
+            st = b->is_boolean ? c->get_boolean(c->handle, b->vr, b->n, (int *)b->values)
+                               : c->get_real(c->handle, b->vr, b->n, (double *)b->values);
+            break;
+        }
+        case OP_DOSTEP: {
+            const PlanComponent *c = &p->components[op->arg];
+            st = c->do_step(c->handle, tc, hc, 1);
+            break;
+        }
+        case OP_SET3: {
+            const PlanBlock *b = &p->blocks[op->arg];
+            const PlanComponent *c = &p->components[b->component];
+            if (b->raw) {
+                for (i = 0; i < b->n; i++) ((double *)b->raw)[b->index[i]] = ((const double *)b->values)[i];
+                st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->raw, b->n_raw);
+            } else {
+                st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->values, b->n);
+            }
+            break;
+        }
+        case OP_GET3: {
+            const PlanBlock *b = &p->blocks[op->arg];
+            const PlanComponent *c = &p->components[b->component];
+            if (b->is_boolean) {
+                st = c->get_boolean3(c->handle, b->vr, b->n_vr, (bool *)b->raw, b->n_raw);
+                for (i = 0; i < b->n; i++) ((int *)b->values)[i] = ((const bool *)b->raw)[b->index[i]];
+            } else if (b->raw) {
+                st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->raw, b->n_raw);
+                for (i = 0; i < b->n; i++) ((double *)b->values)[i] = ((const double *)b->raw)[b->index[i]];
+            } else {
+                st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->values, b->n);
+            }
+            break;
+        }
+        case OP_DOSTEP3: {
+            const PlanComponent *c = &p->components[op->arg];
+            bool event = false, terminate = false, early = false;
+            double last = 0.0;
+            st = c->do_step3(c->handle, tc, hc, true, &event, &terminate, &early, &last);
+            if (terminate && st < 3) st = 3; /* the FMU asked to end the simulation */
+            break;
+        }
+        default:
+            st = 4;
+        }
+        if (st > 1) {
+            *op_failed = j;
+            *status = st;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/*
  * Run exchange steps k0 .. k1 - 1: record row k (outputs at t_k), then the plan's operations.
  * Returns 0 when all steps completed; otherwise *k_failed is the step, *op_failed the operation index
  * (-1: a non-finite output when recording) and *status the FMI status of the failed call. Returns 2 when
@@ -149,8 +264,6 @@ static int record(const Plan *p, long k) {
  */
 PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, int *op_failed, int *status) {
     long k;
-    int j;
-    size_t i;
     for (k = k0; k < k1; k++) {
         double t = p->t0 + (double)k * p->h;
         if (record(p, k) != 0) {
@@ -165,111 +278,20 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
             *status = 0;
             return 2;
         }
-        for (j = 0; j < p->n_ops; j++) {
-            const PlanOp *op = &p->ops[j];
-            int st = 0;
-            /* a component with its own step of every base steps: DOSTEP from t_(k+1-every) over every h */
-            double tc = t, hc = p->h;
-            if (op->every > 1) {
-                if (k % op->every != op->phase) continue;
-                tc = p->t0 + (double)(k + 1 - op->every) * p->h;
-                hc = p->h * (double)op->every;
-            }
-            switch (op->op) {
-            case OP_GATHER: {
-                const PlanGather *g = &p->gathers[op->arg];
-                if (g->noise) {
-                    const double *row = g->noise + (size_t)k * g->n;
-                    for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]] + row[i];
-                } else {
-                    for (i = 0; i < g->n; i++) g->dst[i] = p->y[g->src[i]];
-                }
-                break;
-            }
-            case OP_EXTRAP: {
-                const PlanExtrap *e = &p->extraps[op->arg];
-                size_t n = e->n;
-                double *h0 = e->history, *h1 = e->history + n, *h2 = e->history + 2 * n;
-                const double *w;
-                if (*e->count == 0) {
-                    for (i = 0; i < n; i++) h0[i] = h1[i] = h2[i] = p->y[e->src[i]];
-                } else {
-                    for (i = 0; i < n; i++) {
-                        h2[i] = h1[i];
-                        h1[i] = h0[i];
-                        h0[i] = p->y[e->src[i]];
-                    }
-                }
-                if (*e->count < 3) (*e->count)++;
-                w = e->weights + (size_t)(*e->count - 1) * n * 3;
-                for (i = 0; i < n; i++) {
-                    double v = w[3 * i] * h0[i] + w[3 * i + 1] * h1[i] + w[3 * i + 2] * h2[i];
-                    if (e->noise) v += e->noise[(size_t)k * n + i];
-                    e->dst[i] = v;
-                }
-                break;
-            }
-            case OP_SET: {
-                const PlanBlock *b = &p->blocks[op->arg];
-                st = p->components[b->component].set_real(p->components[b->component].handle, b->vr, b->n,
-                                                          (const double *)b->values);
-                break;
-            }
-            case OP_GET: {
-                const PlanBlock *b = &p->blocks[op->arg];
-                const PlanComponent *c = &p->components[b->component];
-                st = b->is_boolean ? c->get_boolean(c->handle, b->vr, b->n, (int *)b->values)
-                                   : c->get_real(c->handle, b->vr, b->n, (double *)b->values);
-                break;
-            }
-            case OP_DOSTEP: {
-                const PlanComponent *c = &p->components[op->arg];
-                st = c->do_step(c->handle, tc, hc, 1);
-                break;
-            }
-            case OP_SET3: {
-                const PlanBlock *b = &p->blocks[op->arg];
-                const PlanComponent *c = &p->components[b->component];
-                if (b->raw) {
-                    for (i = 0; i < b->n; i++) ((double *)b->raw)[b->index[i]] = ((const double *)b->values)[i];
-                    st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->raw, b->n_raw);
-                } else {
-                    st = c->set_float64(c->handle, b->vr, b->n_vr, (const double *)b->values, b->n);
-                }
-                break;
-            }
-            case OP_GET3: {
-                const PlanBlock *b = &p->blocks[op->arg];
-                const PlanComponent *c = &p->components[b->component];
-                if (b->is_boolean) {
-                    st = c->get_boolean3(c->handle, b->vr, b->n_vr, (bool *)b->raw, b->n_raw);
-                    for (i = 0; i < b->n; i++) ((int *)b->values)[i] = ((const bool *)b->raw)[b->index[i]];
-                } else if (b->raw) {
-                    st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->raw, b->n_raw);
-                    for (i = 0; i < b->n; i++) ((double *)b->values)[i] = ((const double *)b->raw)[b->index[i]];
-                } else {
-                    st = c->get_float64(c->handle, b->vr, b->n_vr, (double *)b->values, b->n);
-                }
-                break;
-            }
-            case OP_DOSTEP3: {
-                const PlanComponent *c = &p->components[op->arg];
-                bool event = false, terminate = false, early = false;
-                double last = 0.0;
-                st = c->do_step3(c->handle, tc, hc, true, &event, &terminate, &early, &last);
-                if (terminate && st < 3) st = 3; /* the FMU asked to end the simulation */
-                break;
-            }
-            default:
-                st = 4;
-            }
-            if (st > 1) {
-                *k_failed = k;
-                *op_failed = j;
-                *status = st;
-                return 1;
-            }
+        if (run_ops(p, k, t, p->h, op_failed, status) != 0) {
+            *k_failed = k;
+            return 1;
         }
     }
     return 0;
+}
+
+/*
+ * One macro step of an adaptive run (cdpr_cosim.cosim.native_adaptive): the plan's operations once from t
+ * over h [s], nothing recorded, no condition checked (step control refuses multi-rate plans, extrapolation,
+ * noise and events, so every operation runs and no injected row is read). Returns 0, or 1 with *op_failed
+ * the operation index and *status the FMI status of the failed call.
+ */
+PLAN_EXPORT int cdpr_plan_step(const Plan *p, double t, double h, int *op_failed, int *status) {
+    return run_ops(p, 0, t, h, op_failed, status);
 }

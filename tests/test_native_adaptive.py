@@ -1,0 +1,67 @@
+"""Adaptive exchange steps in the native engine (cdpr_cosim.cosim.native_adaptive, plan.c's cdpr_plan_step): the
+same step law and rollback as the Python engine, each macro step's plan in C, so results.csv of an ecco and an
+error run is byte for byte the Python engine's (as for the fixed-step engines); ``auto`` picks native; a plan
+with a Model Exchange component is still refused for ``native`` in one line."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from cdpr_cosim.cosim.native import native_available
+from cdpr_cosim.runs.run import run_scenario
+from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+WINCH = SCENARIOS / "winch_paper.toml"
+
+pytestmark = pytest.mark.skipif(not native_available(), reason="no C compiler for the native engine")
+
+
+def _run(tmp_path: Path, engine: str, control: dict, stop_time: float) -> tuple[str, object]:
+    data = scenario_to_dict(load_scenario(WINCH))
+    data["run"].update(stop_time=stop_time, engine=engine, step_control=control)
+    sc = parse_scenario(data, str(WINCH), WINCH.parent)
+    out = tmp_path / f"{engine}-{control['method']}"
+    outcome = run_scenario(sc, out, plots=False)
+    assert outcome.exit_code == 0, outcome.results.reason
+    return hashlib.sha256((out / "results.csv").read_bytes()).hexdigest(), outcome.results
+
+
+@pytest.mark.parametrize("control, stop_time", [
+    ({"method": "ecco", "rtol": 1e-3, "max_step": 0.004}, 0.4),
+    # 4 ms first steps over the tolerance: rejected and retaken from the saved FMU states
+    ({"method": "error", "rtol": 1e-3, "initial_step": 0.004, "max_step": 0.004, "min_step": 1e-4}, 0.2),
+])
+def test_native_and_python_engines_write_the_same_results(tmp_path: Path, control: dict, stop_time: float) -> None:
+    native_hash, native = _run(tmp_path, "native", control, stop_time)
+    python_hash, python = _run(tmp_path, "python", control, stop_time)
+    assert (native.info.engine, python.info.engine) == ("native", "python")
+    record = native.info.step_control
+    assert record == python.info.step_control
+    assert record["accepted"] > 50 and len(set(native["step"][1:-1])) > 10  # the law did move the step
+    if control["method"] == "error":
+        assert record["rejected"] >= 1  # the rollback was exercised
+    assert native_hash == python_hash
+
+
+def test_auto_runs_an_adaptive_run_in_the_native_engine() -> None:
+    from cdpr_cosim.runs.run import simulate
+
+    data = scenario_to_dict(load_scenario(WINCH))
+    data["run"].update(stop_time=0.05, engine="auto", step_control={"method": "ecco"})
+    r = simulate(parse_scenario(data, str(WINCH), WINCH.parent))
+    assert r.status == "completed" and r.info.engine == "native"
+
+
+def test_native_with_a_model_exchange_component_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from cdpr_cosim.cli import main
+
+    path = tmp_path / "me.toml"
+    path.write_text('[run]\nstop_time = 0.2\nstep = 0.001\nengine = "native"\nstep_control = { method = "ecco" }\n'
+                    '[plant]\ninterface = "model-exchange"\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "run.engine" in err and "Model Exchange" in err, err
