@@ -122,6 +122,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_format(args.format)
     except ResultsFormatError as exc:
         raise UserError(str(exc)) from None
+    from cdpr_cosim.analysis.step_cap import apply_stability_cap
+
+    sc = apply_stability_cap(sc)  # step_control.cap = "stability": the loop's boundary, once, before the run
     outcome = run_scenario(sc, out, progress=not args.quiet, plots=not args.no_plots, fmt=args.format,
                            report=not args.no_report, animate=args.animate, exiting=args.exiting)
     _report(outcome, sc)

@@ -238,7 +238,11 @@ def step_summary(results: Results) -> dict[str, float]:
     record = getattr(results.info, "step_control", None)
     if not record:
         return {}
-    return {"step_control_method": record["method"], "steps_accepted": record["accepted"],
-            "steps_rejected": record["rejected"], "steps_at_min_step": record["at_min_step"],
-            "min_step_taken_s": record["min_step_taken_s"], "max_step_taken_s": record["max_step_taken_s"],
-            "mean_step_s": record["mean_step_s"]}
+    out = {"step_control_method": record["method"], "steps_accepted": record["accepted"],
+           "steps_rejected": record["rejected"], "steps_at_min_step": record["at_min_step"],
+           "min_step_taken_s": record["min_step_taken_s"], "max_step_taken_s": record["max_step_taken_s"],
+           "mean_step_s": record["mean_step_s"]}
+    cap = record["settings"].get("cap_record")
+    if cap:  # cap = "stability": the loop's boundary and the cap it set
+        out.update(stability_boundary_s=cap["boundary_s"], step_cap_s=cap["cap_s"])
+    return out

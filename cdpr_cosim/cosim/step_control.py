@@ -49,19 +49,24 @@ key                     default         meaning
 ``min_change_rate``     0.2             smallest step ratio H_{n+1} / H_n (in (0, 1])
 ``max_change_rate``     1.5             largest step ratio (>= 1)
 ``at_min_step``         ``"accept"``    ``"accept"`` (counted) or ``"fail"`` a step at min_step over tolerance
+``cap``                 ``"none"``      ``"stability"``: max_step capped at cap_safety x the loop's stability
+                                        boundary (:mod:`cdpr_cosim.analysis.step_cap`, computed once before the
+                                        run; initial_step lowered to the cap too)
+``cap_safety``          0.8             the cap's fraction of the boundary (in (0, 1])
 ======================  ==============  =====================================================================
 
 Not combined (refused in one line by :func:`check_plan`): component steps of their own (multi-rate), input
 extrapolation other than hold, scenario events, noise or other injections, ``record_every`` > 1,
 ``on_discard = "retry"``, real-time pacing. Both engines run it (:mod:`cdpr_cosim.cosim.native_adaptive`).
-The stability boundary of ``cdpr-cosim stability`` does not cap the step (not built; ``max_step`` is the cap).
+With ``cap = "stability"`` the step never exceeds cap_safety times the boundary ``cdpr-cosim stability`` computes
+for the loop (where that analysis applies; refused in one line elsewhere).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -72,6 +77,8 @@ __all__ = ["METHODS", "StepControl", "StepControlError", "check_plan", "error_es
 METHODS = ("ecco", "error")
 #: what happens to a step at min_step that fails the tolerance
 AT_MIN_STEP = ("accept", "fail")
+#: what caps max_step besides the key itself: nothing, or the loop's stability boundary
+CAPS = ("none", "stability")
 
 
 class StepControlError(ValueError):
@@ -94,6 +101,11 @@ class StepControl:
     min_change_rate: float = 0.2
     max_change_rate: float = 1.5
     at_min_step: str = "accept"
+    cap: str = "none"
+    cap_safety: float = 0.8
+    #: with cap = "stability", after :meth:`capped`: the boundary [s], where and how it was found, the cap [s],
+    #: and the max_step / initial_step before the cap (None: not capped yet)
+    cap_record: dict | None = field(default=None, compare=False)
     #: the keys the table gave (the others are defaults, min_step and max_step from the run's step)
     given: tuple[str, ...] = field(default=(), compare=False)
 
@@ -101,18 +113,36 @@ class StepControl:
         """Every setting, resolved (run.json's record of what the controller used)."""
         out = asdict(self)
         del out["given"]
+        if out["cap_record"] is None:
+            del out["cap_record"]
         return out
 
     def table(self) -> dict:
         """The settings as ``[run] step_control`` gave them (read back with the same run step, the same
         settings; with another step, as the file would give at that step)."""
-        return {k: v for k, v in self.as_dict().items() if k == "method" or k in self.given}
+        uncapped = {**self.as_dict(), **(self.cap_record or {}).get("uncapped", {})}
+        return {k: v for k, v in uncapped.items() if k == "method" or k in self.given}
+
+    def capped(self, boundary: dict) -> StepControl:
+        """These settings with max_step (and initial_step, where above it) lowered to cap_safety x
+        ``boundary["boundary_s"]`` [s]; ``boundary`` (the analysis' record, :mod:`cdpr_cosim.analysis.step_cap`)
+        is kept in :attr:`cap_record` with the cap and the settings before it. StepControlError when the cap
+        falls below min_step."""
+        cap = self.cap_safety * float(boundary["boundary_s"])
+        if cap < self.min_step:
+            raise StepControlError(f"run.step_control.cap: cap_safety x the stability boundary = {self.cap_safety:g} x "
+                                   f"{boundary['boundary_s']:.4g} s = {cap:.4g} s is below min_step = "
+                                   f"{self.min_step:g} s")
+        record = {**boundary, "cap_safety": self.cap_safety, "cap_s": cap,
+                  "uncapped": {"max_step": self.max_step, "initial_step": self.initial_step}}
+        return replace(self, max_step=min(self.max_step, cap), initial_step=min(self.initial_step, cap),
+                       cap_record=record)
 
 
 _RANGES = {  # key: (low, high, low inclusive)
     "rtol": (0.0, 1.0, False), "atol": (0.0, 1e6, False), "safety": (0.0, 1.0, False),
     "p_gain": (0.0, 10.0, True), "i_gain": (0.0, 10.0, False), "min_change_rate": (0.0, 1.0, False),
-    "max_change_rate": (1.0, 1e3, True),
+    "max_change_rate": (1.0, 1e3, True), "cap_safety": (0.0, 1.0, False),
 }
 
 
@@ -130,7 +160,7 @@ def step_control_from_table(table: object, step: float, where: str = "run.step_c
     if not isinstance(table, dict):
         raise StepControlError(f"{where}: expected a table {{ method = \"ecco\" | \"error\", ... }}, got "
                                f"{table!r:.40}")
-    known = [f.name for f in fields(StepControl) if f.name != "given"]
+    known = [f.name for f in fields(StepControl) if f.name not in ("given", "cap_record")]
     for key in table:
         if key not in known:
             raise StepControlError(f"{where}.{key}: unknown key (allowed: {', '.join(known)})")
@@ -141,7 +171,10 @@ def step_control_from_table(table: object, step: float, where: str = "run.step_c
     if table.get("at_min_step", "accept") not in AT_MIN_STEP:
         raise StepControlError(f"{where}.at_min_step: {table['at_min_step']!r:.40} is not one of "
                                f"{', '.join(AT_MIN_STEP)}")
-    values: dict = {"method": table["method"], "at_min_step": table.get("at_min_step", "accept")}
+    if table.get("cap", "none") not in CAPS:
+        raise StepControlError(f"{where}.cap: {table['cap']!r:.40} is not one of {', '.join(CAPS)}")
+    values: dict = {"method": table["method"], "at_min_step": table.get("at_min_step", "accept"),
+                    "cap": table.get("cap", "none")}
     for key in ("initial_step", "min_step", "max_step"):
         if key in table:
             values[key] = _number(table[key], f"{where}.{key}")
@@ -242,6 +275,10 @@ def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events
     for refused, key, what in refusals:
         if refused:
             raise StepControlError(f"{where}: not combined with {what} ({key})")
+    if control.cap == "stability" and control.cap_record is None:
+        raise StepControlError(f"{where}.cap: \"stability\" needs the loop's boundary computed before the run "
+                               "(cdpr-cosim run, replay and the step-control study do it: cdpr_cosim.analysis."
+                               "step_cap.apply_stability_cap); this run was built without it")
     if control.method == "ecco" and n_bonds == 0:
         raise StepControlError(f"{where}.method: \"ecco\" needs a power bond whose two sides report bond_work "
                                "(cdpr-cosim bonds lists them); this scenario has none")

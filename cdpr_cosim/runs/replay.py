@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr_cosim.analysis.step_cap import apply_stability_cap
 from cdpr_cosim.cosim.component import file_sha256
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.errors import UserError
@@ -138,7 +139,7 @@ def replay(run_json: Path, out: Path | None = None, progress: bool = False) -> R
     verdict = ReplayVerdict(problems, scenario=sc)
     original = results_file(record, run_json.parent)
     fmt = format_of(original)
-    outcome = run_scenario(sc, out, progress=progress, plots=False, fmt=fmt)
+    outcome = run_scenario(apply_stability_cap(sc), out, progress=progress, plots=False, fmt=fmt)
     verdict.outcome = outcome
     new = outcome.files[0]
     if outcome.results.status != record["status"]:

@@ -148,7 +148,9 @@ def _bonds(cosim, columns: list[str]) -> list[dict]:
 def simulate(sc: Scenario, progress: bool = False, stop_flag: StopFlag | None = None) -> Results:
     """Build, initialize and run the scenario; the results' ``info`` names the FMU files and hashes used.
 
-    ``stop_flag``: an installed :class:`StopFlag` to poll (default: one installed for the run)."""
+    ``stop_flag``: an installed :class:`StopFlag` to poll (default: one installed for the run). A step control
+    with ``cap = "stability"`` must have its cap already (the caller's
+    :func:`cdpr_cosim.analysis.step_cap.apply_stability_cap`; the build refuses it otherwise)."""
     cosim = robot_loop.build(sc)
     bar = None
     try:

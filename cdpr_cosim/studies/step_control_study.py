@@ -11,6 +11,7 @@ at the given relative tolerances with the given ``max_step``. ``steps`` counts t
 ``us_per_step`` that over the steps taken (accepted + rejected), in the engine named.
 
     python -m cdpr_cosim.studies.step_control_study scenarios/winch_paper.toml --stop-time 2 --out DIR
+                                                   [--max-step H] [--cap] [--ecco RTOL ...] [--error RTOL ...]
 
 writes DIR/step_control.csv, DIR/step_control.md (the table) and DIR/step_control.png (the two curves).
 """
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import audit
+from cdpr_cosim.analysis.step_cap import apply_stability_cap
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.runs.metrics import POSITION
 from cdpr_cosim.runs.run import simulate
@@ -39,8 +41,9 @@ COLUMNS = ("variant", "setting", "steps", "rejected", "status", "max_deviation_m
 @dataclass
 class StudySettings:
     """The study's grid: fixed steps [s] per coupling order, tolerances per method, the adaptive max_step [s]
-    and min_step [s], the reference step [s], the stop time [s] (None: the scenario's) and the engine of the
-    fixed-step runs (``auto``: native where it can be built)."""
+    and min_step [s], the reference step [s], the stop time [s] (None: the scenario's), the engine of the
+    fixed-step runs (``auto``: native where it can be built) and whether the adaptive runs are capped at the
+    loop's stability boundary (``cap``)."""
 
     gauss_seidel: tuple[float, ...] = (0.002, 0.0016, 0.00125, 0.001, 0.0005, 0.00025)
     jacobi: tuple[float, ...] = (0.0005, 0.00025, 0.000125)
@@ -51,6 +54,8 @@ class StudySettings:
     reference_step: float = 1e-4
     stop_time: float | None = None
     fixed_engine: str = "auto"
+    #: the adaptive runs with ``cap = "stability"`` (max_step capped at 0.8 x the loop's boundary)
+    cap: bool = False
 
 
 def _scenario(path: Path, stop_time: float | None, step: float, algorithm: str, engine: str,
@@ -63,7 +68,7 @@ def _scenario(path: Path, stop_time: float | None, step: float, algorithm: str, 
     run.pop("step_control", None)
     if control is not None:
         run["step_control"] = control
-    return parse_scenario(data, str(path), Path(path).parent)
+    return apply_stability_cap(parse_scenario(data, str(path), Path(path).parent))
 
 
 def bond_residual_abs(results: Results) -> float:
@@ -94,8 +99,9 @@ def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]
     jobs += [("fixed gauss-seidel", h, "gauss-seidel", h, s.fixed_engine, None) for h in s.gauss_seidel]
     jobs += [("fixed jacobi", h, "jacobi", h, s.fixed_engine, None) for h in s.jacobi]
     for method, tolerances in (("ecco", s.ecco), ("error", s.error)):
-        jobs += [(f"{method} (gauss-seidel)", tol, "gauss-seidel", s.max_step / 2, "python",
-                  {"method": method, "rtol": tol, "max_step": s.max_step, "min_step": s.min_step})
+        jobs += [(f"{method} (gauss-seidel{', stability cap' if s.cap else ''})", tol, "gauss-seidel",
+                  s.max_step / 2, "python", {"method": method, "rtol": tol, "max_step": s.max_step,
+                                             "min_step": s.min_step, **({"cap": "stability"} if s.cap else {})})
                  for tol in tolerances]
     rows = []
     for variant, setting, algorithm, step, engine, control in jobs:
@@ -163,8 +169,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stop-time", type=float, default=None)
     ap.add_argument("--max-step", type=float, default=StudySettings.max_step)
+    ap.add_argument("--cap", action="store_true", help="the adaptive runs with step_control.cap = \"stability\"")
+    ap.add_argument("--ecco", type=float, nargs="*", default=StudySettings.ecco, help="ecco's rtol values")
+    ap.add_argument("--error", type=float, nargs="*", default=StudySettings.error, help="error's rtol values")
     args = ap.parse_args(argv)
-    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step)
+    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step, cap=args.cap, ecco=tuple(args.ecco),
+                      error=tuple(args.error))
     args.out.mkdir(parents=True, exist_ok=True)
     rows = run_study(args.scenario, s)
     write_table(rows, args.out)
