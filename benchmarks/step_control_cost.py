@@ -6,7 +6,9 @@ Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default)
 native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms) in both
 engines (the adaptive loop in Python, each macro step's plan in C or in Python), interleaved, ``N`` = 3 times.
 Prints the stepping loop's wall time per macro step (``RunInfo.wall_time`` over accepted + rejected steps;
-median of the repeats) and its ratio to the fixed-step Python engine's and the native engine's.
+median of the repeats) and its ratio to the fixed-step Python engine's and the native engine's, and the
+thread's CPU time per macro step (``RunInfo.cpu_time``, less sensitive to a shared machine's load) with its ratio
+to the fixed-step run of the same engine (the issue's "within 1.5x").
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ def main() -> None:
         scenarios[label] = parse_scenario(data, str(SCENARIO), SCENARIO.parent)
     simulate(scenarios["fixed, native"])  # warm-up: FMUs built and loaded, the native loop compiled
     times: dict[str, list[float]] = {key: [] for key in scenarios}
+    cpu: dict[str, list[float]] = {key: [] for key in scenarios}
     steps: dict[str, int] = {}
     for _ in range(args.repeats):  # interleaved, so that the machine's load hits every variant alike
         for key, sc in scenarios.items():
@@ -52,11 +55,15 @@ def main() -> None:
             n = res.info.steps_done + int(record.get("rejected", 0))
             steps[key] = n
             times[key].append(res.info.wall_time / n)
+            cpu[key].append(res.info.cpu_time / n)
     median = {key: statistics.median(v) for key, v in times.items()}
-    print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s}")
+    mcpu = {key: statistics.median(v) for key, v in cpu.items()}
+    print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s} "
+          f"{'cpu us/step':>12s} {'cpu / fixed same engine':>24s}")
     for key in scenarios:
+        same = "fixed, native" if key.endswith("native") else "fixed, python"
         print(f"{key:16s} {steps[key]:11d} {median[key] * 1e6:9.1f} {median[key] / median['fixed, python']:15.2f} "
-              f"{median[key] / median['fixed, native']:15.2f}")
+              f"{median[key] / median['fixed, native']:15.2f} {mcpu[key] * 1e6:12.1f} {mcpu[key] / mcpu[same]:24.2f}")
 
 
 if __name__ == "__main__":

@@ -65,3 +65,24 @@ def test_native_with_a_model_exchange_component_is_refused(tmp_path: Path, capsy
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "run.engine" in err and "Model Exchange" in err, err
+
+
+def test_a_monitor_stops_ecco_in_c_where_it_stops_the_python_loop() -> None:
+    """ECCO's loop in C returns to Python every 100 accepted steps for the monitors (as the Python loop checks
+    them): a tilt limit that the winch robot's start (about 12 deg) crosses ends both engines' runs at the same
+    row, with the same rows."""
+    import numpy as np
+
+    from cdpr_cosim.runs.run import simulate
+
+    out = {}
+    for engine in ("native", "python"):
+        data = scenario_to_dict(load_scenario(WINCH))
+        data["run"].update(stop_time=1.0, engine=engine, step_control={"method": "ecco", "max_step": 0.004})
+        data["limits"] = {"tilt_max_deg": 11.99}
+        out[engine] = simulate(parse_scenario(data, str(WINCH), WINCH.parent))
+    native, python = out["native"], out["python"]
+    assert native.status == python.status == "failed" and native.info.stopped_by == "monitor"
+    assert native.reason == python.reason and native.failure_time == python.failure_time
+    assert 1 < len(native.time) == len(python.time)
+    assert np.array_equal(native.data.view(np.uint64), python.data.view(np.uint64))

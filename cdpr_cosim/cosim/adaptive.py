@@ -77,13 +77,17 @@ class _Rows:
         self.step = np.empty(capacity)
         self.n, self.n_bool = 0, n_bool
 
-    def add(self, y: np.ndarray, yb: np.ndarray, t: float, h: float) -> None:
+    def reserve(self) -> None:
+        """Room for at least one more row (the capacity doubled when full; the arrays may be new ones)."""
         if self.n == len(self.time):
             grow = len(self.time)
             self.real = np.vstack([self.real, np.empty_like(self.real[:grow])])
             self.boolean = np.vstack([self.boolean, np.zeros_like(self.boolean[:grow])])
             self.time = np.concatenate([self.time, np.empty(grow)])
             self.step = np.concatenate([self.step, np.empty(grow)])
+
+    def add(self, y: np.ndarray, yb: np.ndarray, t: float, h: float) -> None:
+        self.reserve()
         n = self.n
         self.real[n] = y
         if self.n_bool:
@@ -99,14 +103,18 @@ class AdaptiveRun:
     ``bonds`` (bonds, 2): :func:`bond_indices` (ecco); ``monitors`` are checked on the recorded rows every
     ``check_every`` accepted steps; ``should_stop()`` is polled as often. ``macro_step(t, h)`` runs the plan once
     from t over h [s] (raising ComponentError): the native engine's :meth:`~.native.NativeEngine.step`, or None
-    for the Python engine's operations. After :meth:`run`, ``rows`` holds the accepted rows and ``record`` what
+    for the Python engine's operations; ``loop(run)``, where given, takes the whole run of a method without
+    rollback (ecco) instead of the loop below, bit for bit the same (:mod:`.native_adaptive`'s C loop), and
+    returns the rows the monitors have checked. After :meth:`run`, ``rows`` holds the accepted rows and ``record`` what
     the controller did; ``t`` is the time reached."""
 
     def __init__(self, plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor] | None = None, should_stop: Callable[[], bool] | None = None,
-                 check_every: int = 100, macro_step: Callable[[float, float], None] | None = None) -> None:
+                 check_every: int = 100, macro_step: Callable[[float, float], None] | None = None,
+                 loop: Callable[[AdaptiveRun], int] | None = None) -> None:
         self.plan, self.control, self.stop_time = plan, control, float(stop_time)
         self.macro_step = self._macro_step if macro_step is None else macro_step
+        self.loop = loop
         self.bonds = bonds
         self.sources = np.unique(np.asarray(plan.inputs.sources, dtype=int))
         self.monitors, self.should_stop, self.check_every = monitors or [], should_stop, check_every
@@ -114,6 +122,18 @@ class AdaptiveRun:
         self.rows = _Rows(len(plan.y), len(plan.yb), int(min(span / control.initial_step, 1e5)) + 2)
         self.record = StepRecord(control.method, settings=control.as_dict())
         self.t = plan.start_time
+
+    #: at most this many macro steps (accepted + rejected)
+    max_steps = MAX_ADAPTIVE_STEPS
+
+    def too_many_steps(self) -> ComponentError:
+        """The failure of a run over :attr:`max_steps` macro steps."""
+        return ComponentError("master", "step_control", 3, f"more than {self.max_steps} macro steps (raise min_step)")
+
+    def nonfinite(self) -> ComponentError:
+        """The failure of a step whose outputs are not all finite, naming them."""
+        bad = self.plan.nonfinite_outputs()
+        return ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
 
     def _macro_step(self, t: float, h: float) -> None:
         """The exchange plan once from t over h [s]; ComponentError for a failed or discarded doStep."""
@@ -145,6 +165,8 @@ class AdaptiveRun:
         rows.add(plan.y, plan.yb, self.t, 0.0)
         h, eps_prev, checked, taken = control.initial_step, 0.0, 0, 0
         try:
+            if self.loop is not None and not rollback:  # the whole run in C: the loop below then has nothing left
+                checked = self.loop(self)
             while self.t < self.stop_time:
                 h_try, last = self._next_h(self.t, h)
                 np.copyto(y0, plan.y)
@@ -153,9 +175,8 @@ class AdaptiveRun:
                     c.get_state(state)
                 while True:
                     taken += 1
-                    if taken > MAX_ADAPTIVE_STEPS:
-                        raise ComponentError("master", "step_control", 3,
-                                             f"more than {MAX_ADAPTIVE_STEPS} macro steps (raise min_step)")
+                    if taken > self.max_steps:
+                        raise self.too_many_steps()
                     macro_step(self.t, h_try)
                     eps = error_estimate(control, y0, plan.y, self.bonds, self.sources)
                     if not rollback or eps <= 1.0 or not np.isfinite(eps):
@@ -177,8 +198,7 @@ class AdaptiveRun:
                 rec.accepted += 1
                 rows.add(plan.y, plan.yb, self.t, h_try)
                 if not np.isfinite(plan.y).all():
-                    bad = plan.nonfinite_outputs()
-                    raise ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
+                    raise self.nonfinite()
                 h = pi_step(control, h_try, eps, eps_prev) if np.isfinite(eps) else control.min_step
                 eps_prev = eps
                 if rec.accepted % self.check_every == 0:
@@ -202,10 +222,10 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     a monitor or a stop request ends the run with its status as in a fixed-step run. ``info``: further
     :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...); ``engine``: who runs the macro steps,
     ``"python"``, ``"native"`` or ``"auto"`` (:func:`~.native_adaptive.adaptive_engine`; bit-identical)."""
-    engine, macro_step = adaptive_engine(plan, engine)
-    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop, macro_step=macro_step)
+    engine, macro_step, loop = adaptive_engine(plan, engine, bonds)
+    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop, macro_step=macro_step, loop=loop)
     status, reason, failure_time, stopped_by = "completed", "", None, None
-    wall = _time.perf_counter()
+    wall, cpu = _time.perf_counter(), _time.thread_time()
     try:
         run.run()
     except MonitorStop as stop:
@@ -224,8 +244,8 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     rec.boolean[:n] = rows.boolean[:n]
     rec.rows = n
     inputs = plan.inputs
-    info = RunInfo(engine=engine, wall_time=wall_time, steps_done=run.record.accepted, stopped_by=stopped_by,
-                   step_control=run.record.as_dict(), **info)
+    info = RunInfo(engine=engine, wall_time=wall_time, cpu_time=_time.thread_time() - cpu,
+                   steps_done=run.record.accepted, stopped_by=stopped_by, step_control=run.record.as_dict(), **info)
     results = rec.results(plan.start_time, plan.step, (inputs.names, inputs.sources, inputs.injected),
                           {"step": rows.step[:n].copy()}, status, reason, failure_time, info)
     results.time = rows.time[:n].copy()

@@ -70,6 +70,19 @@ class _Plan(ctypes.Structure):
                 ("extraps", ctypes.c_void_p), ("conds", ctypes.c_void_p), ("n_conds", ctypes.c_int)]
 
 
+class AdaptiveState(ctypes.Structure):
+    """plan.c's AdaptiveState: ECCO's loop in C (:mod:`.native_adaptive`): its settings, its state in and out,
+    the rows it fills."""
+
+    _fields_ = [(name, ctypes.c_double) for name in ("stop_time", "min_step", "max_step", "atol", "rtol", "safety",
+                                                      "p_gain", "i_gain", "min_rate", "max_rate")] + [
+        ("bonds", ctypes.c_void_p), ("n_bonds", ctypes.c_long), ("y0", ctypes.c_void_p), ("t", ctypes.c_double),
+        ("h", ctypes.c_double), ("eps_prev", ctypes.c_double), ("accepted", ctypes.c_long),
+        ("taken", ctypes.c_long), ("max_taken", ctypes.c_long), ("rows_y", ctypes.c_void_p),
+        ("rows_yb", ctypes.c_void_p), ("yb_width", ctypes.c_long), ("rows_t", ctypes.c_void_p),
+        ("rows_h", ctypes.c_void_p), ("n_rows", ctypes.c_long)]
+
+
 def _build() -> Path | None:
     """The cached executor library, compiled first where no verified entry exists; None without a compiler."""
     cc = os.environ.get("CC", "cc")
@@ -103,6 +116,9 @@ def _library() -> ctypes.CDLL | None:
     lib.cdpr_plan_step.argtypes = [ctypes.POINTER(_Plan), ctypes.c_double, ctypes.c_double,
                                    ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
     lib.cdpr_plan_step.restype = ctypes.c_int
+    lib.cdpr_plan_ecco.argtypes = [ctypes.POINTER(_Plan), ctypes.POINTER(AdaptiveState), ctypes.c_long,
+                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    lib.cdpr_plan_ecco.restype = ctypes.c_int
     return lib
 
 
@@ -226,6 +242,17 @@ class NativeEngine:
         if self._lib.cdpr_plan_step(self._plan_ref, t, h, self._op_ref, self._status_ref):
             component, function = self.plan.call_of(self._op.value)
             component.check(self._status.value, function)
+
+    def ecco(self, state: AdaptiveState, max_accept: int) -> int:
+        """At most ``max_accept`` accepted steps of ECCO's loop in C (plan.c's cdpr_plan_ecco, ``state`` in and
+        out): 0 (done or the steps taken), 3 (a non-finite output, its row recorded), 4 (too many macro steps);
+        raises ComponentError for a failed FMU call."""
+        code = self._lib.cdpr_plan_ecco(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref,
+                                        self._status_ref)
+        if code == 1:
+            component, function = self.plan.call_of(self._op.value)
+            component.check(self._status.value, function)
+        return code
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec

@@ -295,3 +295,86 @@ PLAN_EXPORT int cdpr_plan_run(const Plan *p, long k0, long k1, long *k_failed, i
 PLAN_EXPORT int cdpr_plan_step(const Plan *p, double t, double h, int *op_failed, int *status) {
     return run_ops(p, 0, t, h, op_failed, status);
 }
+
+/*
+ * ECCO's adaptive loop (cdpr_cosim.cosim.adaptive.AdaptiveRun with method "ecco": no rollback) in C, the same
+ * arithmetic in the same order as the Python loop (cdpr_cosim.cosim.step_control.error_estimate and pi_step,
+ * AdaptiveRun._next_h; Python's max(a, b) and min(a, b) as PY_MAX and PY_MIN), so that the steps and the rows
+ * are bit-identical. The caller (cdpr_cosim.cosim.native_adaptive) runs it in chunks and checks the monitors
+ * between them.
+ */
+typedef struct {
+    double stop_time, min_step, max_step, atol, rtol, safety, p_gain, i_gain, min_rate, max_rate;
+    const long *bonds;  /* n_bonds x 2: indices into y of each bond's force side and velocity side bond work */
+    long n_bonds;
+    double *y0;         /* 2 x n_bonds scratch: the bond works at the step's start */
+    double t, h, eps_prev;  /* in/out: the time reached, the next step to try, the last estimate */
+    long accepted, taken, max_taken;  /* in/out */
+    double *rows_y;     /* capacity x n_y */
+    int *rows_yb;       /* capacity x yb_width */
+    long yb_width;
+    double *rows_t, *rows_h;
+    long n_rows;        /* in/out: the rows filled */
+} AdaptiveState;
+
+#define PY_MAX(a, b) ((b) > (a) ? (b) : (a))
+#define PY_MIN(a, b) ((b) < (a) ? (b) : (a))
+
+static double pi_step(const AdaptiveState *s, double h, double eps, double eps_prev) {
+    double gain;
+    if (eps == 0.0 || eps_prev == 0.0) return h;
+    gain = s->safety * pow(eps, -s->i_gain - s->p_gain) * pow(eps_prev, s->p_gain);
+    gain = PY_MIN(PY_MAX(gain, s->min_rate), s->max_rate);
+    return PY_MIN(PY_MAX(gain * h, s->min_step), s->max_step);
+}
+
+/*
+ * At most max_accept accepted steps while t < stop_time (the caller leaves room for that many rows). Returns 0
+ * (t reached stop_time or the steps were taken), 1 a failed FMU call (*op_failed, *status), 3 a non-finite
+ * output (its row recorded), 4 more than max_taken macro steps.
+ */
+PLAN_EXPORT int cdpr_plan_ecco(const Plan *p, AdaptiveState *s, long max_accept, int *op_failed, int *status) {
+    long n, b;
+    size_t i;
+    for (n = 0; n < max_accept && s->t < s->stop_time; n++) {
+        double remaining = s->stop_time - s->t, h_try, eps, total = 0.0;
+        int last;
+        if (s->h < remaining && remaining - s->h >= s->min_step) {
+            h_try = s->h;
+            last = 0;
+        } else if (remaining <= s->max_step) {
+            h_try = remaining;
+            last = 1;
+        } else {
+            h_try = remaining / 2;
+            last = 0;
+        }
+        for (b = 0; b < s->n_bonds; b++) {
+            s->y0[2 * b] = p->y[s->bonds[2 * b]];
+            s->y0[2 * b + 1] = p->y[s->bonds[2 * b + 1]];
+        }
+        s->taken++;
+        if (s->taken > s->max_taken) return 4;
+        if (run_ops(p, 0, s->t, h_try, op_failed, status) != 0) return 1;
+        for (b = 0; b < s->n_bonds; b++) {
+            double d_force = p->y[s->bonds[2 * b]] - s->y0[2 * b];
+            double d_velocity = p->y[s->bonds[2 * b + 1]] - s->y0[2 * b + 1];
+            double level = PY_MAX(fabs(d_force), fabs(d_velocity));
+            double e = fabs(d_velocity - d_force) / (s->atol + s->rtol * level);
+            total += e * e;
+        }
+        eps = s->n_bonds ? sqrt(total / (double)s->n_bonds) : 0.0;
+        s->t = last ? s->stop_time : s->t + h_try;
+        s->accepted++;
+        memcpy(s->rows_y + (size_t)s->n_rows * p->n_y, p->y, p->n_y * sizeof(double));
+        if (p->n_yb) memcpy(s->rows_yb + (size_t)s->n_rows * (size_t)s->yb_width, p->yb, p->n_yb * sizeof(int));
+        s->rows_t[s->n_rows] = s->t;
+        s->rows_h[s->n_rows] = h_try;
+        s->n_rows++;
+        for (i = 0; i < p->n_y; i++)
+            if (!isfinite(p->y[i])) return 3;
+        s->h = isfinite(eps) ? pi_step(s, h_try, eps, s->eps_prev) : s->min_step;
+        s->eps_prev = eps;
+    }
+    return 0;
+}
