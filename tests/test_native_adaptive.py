@@ -31,7 +31,8 @@ def _run(tmp_path: Path, engine: str, control: dict, stop_time: float) -> tuple[
 
 
 @pytest.mark.parametrize("control, stop_time", [
-    ({"method": "ecco", "rtol": 1e-3, "max_step": 0.004}, 0.4),
+    # from 4 ms: the rows' first capacity (stop_time / initial_step) is outgrown, in C
+    ({"method": "ecco", "rtol": 1e-3, "initial_step": 0.004, "max_step": 0.004}, 0.4),
     # 4 ms first steps over the tolerance: rejected and retaken from the saved FMU states
     ({"method": "error", "rtol": 1e-3, "initial_step": 0.004, "max_step": 0.004, "min_step": 1e-4}, 0.2),
 ])
@@ -42,6 +43,7 @@ def test_native_and_python_engines_write_the_same_results(tmp_path: Path, contro
     record = native.info.step_control
     assert record == python.info.step_control
     assert record["accepted"] > 50 and len(set(native["step"][1:-1])) > 10  # the law did move the step
+    assert record["accepted"] > stop_time / control["initial_step"] + 2  # more rows than first reserved
     if control["method"] == "error":
         assert record["rejected"] >= 1  # the rollback was exercised
     assert native_hash == python_hash
