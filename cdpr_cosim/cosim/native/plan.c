@@ -22,6 +22,13 @@
 #define PLAN_EXPORT __attribute__((visibility("default")))
 #endif
 
+/* run_ops is inlined into each loop, so that the fixed-step loop compiles as it did before it was shared */
+#if defined(__GNUC__)
+#define PLAN_INLINE static inline __attribute__((always_inline))
+#else
+#define PLAN_INLINE static inline
+#endif
+
 typedef int (*GetRealFn)(void *, const unsigned int *, size_t, double *);
 typedef int (*SetRealFn)(void *, const unsigned int *, size_t, const double *);
 typedef int (*GetBooleanFn)(void *, const unsigned int *, size_t, int *);
@@ -145,7 +152,7 @@ static int record(const Plan *p, long k) {
  * steps only in the steps its period and phase name, over every base steps of the plan's h). Returns 0, or 1
  * with *op_failed the operation index and *status the FMI status of the failed call.
  */
-static inline int run_ops(const Plan *p, long k, double t, double h, int *op_failed, int *status) {
+PLAN_INLINE int run_ops(const Plan *p, long k, double t, double h, int *op_failed, int *status) {
     int j;
     size_t i;
     for (j = 0; j < p->n_ops; j++) {
