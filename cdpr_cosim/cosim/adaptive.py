@@ -1,7 +1,8 @@
 """The adaptive exchange loop: an exchange plan run with a step chosen per macro step (``[run] step_control``).
 
 The laws and the settings are in :mod:`cdpr_cosim.cosim.step_control`. Every macro step runs the same exchange
-plan as a fixed-step run (Jacobi or Gauss-Seidel, same order, the Python engine's operations) from t_n over H_n;
+plan as a fixed-step run (Jacobi or Gauss-Seidel, same order; the Python engine's operations, or the native
+engine's in C, :mod:`cdpr_cosim.cosim.native_adaptive`, which also runs ECCO's whole loop in C) from t_n over H_n;
 with ``method = "error"`` the FMU states are saved before it (one reused buffer per component) and a rejected
 step is retaken from them, with the master's output vector restored too, so that a retaken step is exactly
 the step a run would have taken with that H from that state. Every accepted step is recorded: its row holds
