@@ -52,7 +52,7 @@ def test_capped_lowers_max_and_initial_step_and_reads_back_uncapped() -> None:
 def test_the_rigid_loops_cap_is_the_worst_boundary_along_the_path(tmp_path: Path) -> None:
     """damped_nominal (sway-damping law) with error control: the boundary is the along-path analysis' worst
     (the README's 3.87 ms at the start, Gauss-Seidel); every step the run takes is within 0.8 of it; run.json and
-    summary.txt record both."""
+    summary.txt record both; a replay computes the cap again and reproduces the run bit for bit."""
     from cdpr_cosim.analysis.along_path import along_path
 
     sc = _scenario("damped_nominal.toml", 1.0, method="error", rtol=1e-2, max_step=0.01, cap="stability")
@@ -68,6 +68,10 @@ def test_the_rigid_loops_cap_is_the_worst_boundary_along_the_path(tmp_path: Path
     assert steps.max() <= cap["cap_s"] and steps.max() > 0.9 * cap["cap_s"]  # the cap bound the steps
     summary = (tmp_path / "run" / "summary.txt").read_text()
     assert "stability_boundary_s" in summary and "step_cap_s" in summary
+    from cdpr_cosim.runs.replay import replay
+
+    verdict = replay(tmp_path / "run" / "run.json", tmp_path / "replay")  # the cap computed again, the same
+    assert verdict.identical, verdict.differences
 
 
 def test_the_paper_law_has_no_boundary_to_cap_at(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

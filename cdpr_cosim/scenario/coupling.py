@@ -130,7 +130,7 @@ def parse_real_time(sc: Scenario, run: dict, where: Callable[[str], str]) -> Non
 def parse_step_control(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
     """``[run] step_control = { method = "ecco" | "error", ... }``: an adaptive exchange step
     (:mod:`cdpr_cosim.cosim.step_control`: the keys, defaults and what it is not combined with); sets
-    ``sc.step_control``. Needs sc.step, sc.engine and sc.system_ssp; the rest is checked when the run is built."""
+    ``sc.step_control``. Needs sc.step and sc.system_ssp; the rest is checked when the run is built."""
     if "step_control" not in run:
         return
     try:
