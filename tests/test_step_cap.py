@@ -49,6 +49,31 @@ def test_capped_lowers_max_and_initial_step_and_reads_back_uncapped() -> None:
         c.capped({"boundary_s": c.min_step})
 
 
+def test_a_capped_run_steps_under_the_cap_records_it_and_replays(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                                                  ) -> None:
+    """The cap's plumbing with a given boundary (the analysis itself in the slow tests below): winch_paper with
+    ECCO up to 4 ms and a boundary of 2 ms: no step above 1.6 ms, some at it; run.json and summary.txt record
+    it; a replay (the cap applied again) is bit for bit the run."""
+    from cdpr_cosim.runs.replay import replay
+
+    record = {"boundary_s": 0.002, "loop": "winch", "algorithm": "gauss-seidel", "where": "given", "how": "test"}
+    monkeypatch.setattr(step_cap, "stability_boundary", lambda sc: dict(record))
+    sc = _scenario("winch_paper.toml", 0.3, method="ecco", rtol=3e-2, initial_step=0.004, max_step=0.004,
+                   cap="stability")
+    outcome = run_scenario(step_cap.apply_stability_cap(sc), tmp_path / "run", plots=False)
+    assert outcome.exit_code == 0, outcome.results.reason
+    steps = outcome.results["step"][1:-1]
+    assert steps.max() == 0.8 * 0.002 and steps[0] == 0.8 * 0.002  # the initial step lowered to the cap too
+    saved = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert saved["step_control"]["settings"]["cap_record"]["cap_s"] == 0.8 * 0.002
+    assert saved["scenario"]["effective"]["run"]["step_control"]["max_step"] == 0.004  # as given
+    summary = (tmp_path / "run" / "summary.txt").read_text()
+    assert "stability_boundary_s" in summary and "step_cap_s" in summary
+    verdict = replay(tmp_path / "run" / "run.json", tmp_path / "replay")
+    assert verdict.identical, verdict.differences
+
+
+@pytest.mark.slow
 def test_the_rigid_loops_cap_is_the_worst_boundary_along_the_path(tmp_path: Path) -> None:
     """damped_nominal (sway-damping law) with error control: the boundary is the along-path analysis' worst
     (the README's 3.87 ms at the start, Gauss-Seidel); every step the run takes is within 0.8 of it; run.json and
