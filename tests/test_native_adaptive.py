@@ -1,7 +1,8 @@
 """Adaptive exchange steps in the native engine (cdpr_cosim.cosim.native_adaptive, plan.c's cdpr_plan_step): the
 same step law and rollback as the Python engine, each macro step's plan in C, so results.csv of an ecco and an
-error run is byte for byte the Python engine's (as for the fixed-step engines); ``auto`` picks native; a plan
-with a Model Exchange component is still refused for ``native`` in one line."""
+error run is byte for byte the Python engine's (as for the fixed-step engines); ``auto`` picks native; a monitor
+stops ECCO's C loop where it stops the Python one. (A Model Exchange component refused for ``native``:
+tests/test_step_control.py.)"""
 
 from __future__ import annotations
 
@@ -56,17 +57,6 @@ def test_auto_runs_an_adaptive_run_in_the_native_engine() -> None:
     data["run"].update(stop_time=0.05, engine="auto", step_control={"method": "ecco"})
     r = simulate(parse_scenario(data, str(WINCH), WINCH.parent))
     assert r.status == "completed" and r.info.engine == "native"
-
-
-def test_native_with_a_model_exchange_component_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from cdpr_cosim.cli import main
-
-    path = tmp_path / "me.toml"
-    path.write_text('[run]\nstop_time = 0.2\nstep = 0.001\nengine = "native"\nstep_control = { method = "ecco" }\n'
-                    '[plant]\ninterface = "model-exchange"\n')
-    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "run.engine" in err and "Model Exchange" in err, err
 
 
 def test_a_monitor_stops_ecco_in_c_where_it_stops_the_python_loop() -> None:

@@ -218,14 +218,19 @@ def test_events_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert len(err.splitlines()) == 1 and "[[event]]" in err and "run.step_control" in err, err
 
 
-def test_error_control_refuses_a_model_exchange_component(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+@pytest.mark.parametrize("run_extra, key", [
+    ('step_control = { method = "error" }', "run.step_control.method"),
+    # the native engine (tests/test_native_adaptive.py) cannot call a component the master integrates
+    ('engine = "native"\nstep_control = { method = "ecco" }', "run.engine"),
+])
+def test_error_control_refuses_a_model_exchange_component(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                          run_extra: str, key: str) -> None:
     """A Model Exchange plant is integrated by the master: its FMU state alone cannot take a step back."""
     path = tmp_path / "me.toml"
-    path.write_text('[run]\nstop_time = 0.2\nstep = 0.001\nstep_control = { method = "error" }\n'
-                    '[plant]\ninterface = "model-exchange"\n')
+    path.write_text(f'[run]\nstop_time = 0.2\nstep = 0.001\n{run_extra}\n[plant]\ninterface = "model-exchange"\n')
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Model Exchange" in err and "run.step_control.method" in err, err
+    assert len(err.splitlines()) == 1 and "Model Exchange" in err and key in err, err
 
 
 def test_a_step_override_moves_the_default_bounds_but_not_the_given_ones() -> None:
