@@ -1,24 +1,29 @@
-"""What an adaptive exchange step costs per step (issue 26): ``[run] step_control`` against the fixed step.
+"""What an adaptive exchange step costs per step: ``[run] step_control`` against the fixed step.
 
     python benchmarks/step_control_cost.py [--repeats N] [--stop-time T]
 
 Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default) at the fixed H = 1 ms in the
 native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms) in both
-engines (the adaptive loop in Python, each macro step's plan in C or in Python), interleaved, ``N`` = 3 times.
-Prints the stepping loop's wall time per macro step (``RunInfo.wall_time`` over accepted + rejected steps;
-median of the repeats) and its ratio to the fixed-step Python engine's and the native engine's, and the
-thread's CPU time per macro step (``RunInfo.cpu_time``, less sensitive to a shared machine's load) with its ratio
-to the fixed-step run of the same engine (the issue's "within 1.5x").
+engines (the native one runs ECCO's whole loop in C and error control's loop in Python with each macro step in
+C), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step (``RunInfo.wall_time``
+over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step Python engine's and the
+native engine's, and the process's CPU time per macro step of the same loop (the smallest of the repeats, and
+its ratio to the fixed-step Python engine's and to the fixed-step run of the same engine, the issue's "within
+1.5x"): on a machine shared with other work the wall time is mostly waiting for a core, the CPU time is the
+loop's own.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import time
 from pathlib import Path
 
+from cdpr_cosim.errors import run_command
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, parse_scenario, scenario_to_dict
+from cdpr_cosim.system import robot_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "winch_paper.toml"
@@ -50,21 +55,29 @@ def main() -> None:
     steps: dict[str, int] = {}
     for _ in range(args.repeats):  # interleaved, so that the machine's load hits every variant alike
         for key, sc in scenarios.items():
-            res = simulate(sc)
+            cs = robot_loop.build(sc)
+            try:
+                cs.initialize()
+                start = time.process_time()
+                res = cs.run()
+                used = time.process_time() - start
+            finally:
+                cs.close()
             record = res.info.step_control or {}
             n = res.info.steps_done + int(record.get("rejected", 0))
             steps[key] = n
             times[key].append(res.info.wall_time / n)
-            cpu[key].append(res.info.cpu_time / n)
+            cpu[key].append(used / n)
     median = {key: statistics.median(v) for key, v in times.items()}
-    mcpu = {key: statistics.median(v) for key, v in cpu.items()}
+    least = {key: min(v) for key, v in cpu.items()}
     print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s} "
-          f"{'cpu us/step':>12s} {'cpu / fixed same engine':>24s}")
+          f"{'cpu us/step':>12s} {'cpu / python':>13s} {'cpu / fixed same engine':>24s}")
     for key in scenarios:
         same = "fixed, native" if key.endswith("native") else "fixed, python"
         print(f"{key:16s} {steps[key]:11d} {median[key] * 1e6:9.1f} {median[key] / median['fixed, python']:15.2f} "
-              f"{median[key] / median['fixed, native']:15.2f} {mcpu[key] * 1e6:12.1f} {mcpu[key] / mcpu[same]:24.2f}")
+              f"{median[key] / median['fixed, native']:15.2f} {least[key] * 1e6:12.1f} "
+              f"{least[key] / least['fixed, python']:13.2f} {least[key] / least[same]:24.2f}")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(main, "python benchmarks/step_control_cost.py"))

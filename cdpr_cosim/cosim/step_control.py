@@ -70,8 +70,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-__all__ = ["METHODS", "StepControl", "StepControlError", "check_plan", "error_estimate", "input_error",
-           "pi_step", "residual_error", "step_control_from_table"]
+__all__ = ["METHODS", "InputErrorEstimate", "StepControl", "StepControlError", "check_plan", "error_estimate",
+           "input_error", "pi_step", "residual_error", "step_control_from_table"]
 
 #: the step-control methods of ``[run] step_control``
 METHODS = ("ecco", "error")
@@ -237,7 +237,9 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
     """eps of a step that took the outputs from ``y0`` to ``y1`` (the master's output vectors): for ``ecco``
     over the bond-work index pairs ``bonds`` (bonds, 2) [force side, velocity side]; for ``error`` over the
     output indices ``sources`` that feed Real inputs. The same sums as :func:`residual_error` and
-    :func:`input_error`, in Python floats (a few values: cheaper than NumPy's per-call cost)."""
+    :func:`input_error`, in Python floats (a few values: cheaper than NumPy's per-call cost). The adaptive
+    loop calls it for ``ecco``; for ``error`` (every connected input, some 50 on the robot) it calls
+    :class:`InputErrorEstimate`, which gives the same float."""
     atol, rtol = control.atol, control.rtol
     total = 0.0
     if control.method == "ecco":
@@ -252,6 +254,41 @@ def error_estimate(control: StepControl, y0: np.ndarray, y1: np.ndarray, bonds: 
         e = (received - held) / (atol + rtol * max(abs(held), abs(received)))
         total += e * e
     return math.sqrt(total / len(sources)) if len(sources) else 0.0
+
+
+class InputErrorEstimate:
+    """The ``error`` method's eps of :func:`error_estimate`, bit for bit, over preallocated buffers: ``sources``
+    (inputs,) are the output indices that feed Real inputs. Each call gathers the held and the received values
+    and forms e_i and the sum of e_i**2 in NumPy calls with ``out=`` (no allocation per step); the sum is
+    ``np.add.accumulate``, left to right as the Python loop adds, so eps is the same float."""
+
+    def __init__(self, control: StepControl, sources: np.ndarray) -> None:
+        self.atol, self.rtol = control.atol, control.rtol
+        self.sources = np.ascontiguousarray(sources, dtype=np.intp)
+        n = len(self.sources)
+        self.n = n
+        self.values = np.empty((2, n))  # held, received
+        self.held, self.received = self.values[0], self.values[1]
+        self.magnitude = np.empty((2, n))
+        self.magnitude_held, self.magnitude_received = self.magnitude[0], self.magnitude[1]
+        self.scale = np.empty(n)
+        self.e = np.empty(n)
+
+    def __call__(self, y0: np.ndarray, y1: np.ndarray) -> float:
+        """eps of a step that took the master's outputs from ``y0`` to ``y1`` (both (outputs,))."""
+        if not self.n:
+            return 0.0
+        held, received, scale, e = self.held, self.received, self.scale, self.e
+        np.take(y0, self.sources, out=held)
+        np.take(y1, self.sources, out=received)
+        np.abs(self.values, out=self.magnitude)
+        np.maximum(self.magnitude_held, self.magnitude_received, out=scale)
+        np.multiply(scale, self.rtol, out=scale)
+        np.add(scale, self.atol, out=scale)
+        np.subtract(received, held, out=e)
+        np.divide(e, scale, out=e)
+        np.multiply(e, e, out=e)
+        return math.sqrt(float(np.add.accumulate(e, out=e)[-1]) / self.n)
 
 
 def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,
