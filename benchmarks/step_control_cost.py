@@ -3,12 +3,14 @@
     python benchmarks/step_control_cost.py [--repeats N] [--stop-time T]
 
 Runs scenarios/winch_paper.toml (Gauss-Seidel, the first ``T`` = 2 s by default) at the fixed H = 1 ms in the
-native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms; the adaptive
-loop runs in Python), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step
-(``RunInfo.wall_time`` over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step
-Python engine's and the native engine's, and the process's CPU time per macro step of the same loop (the
-smallest of the repeats, and its ratio to the fixed-step Python engine's): on a machine shared with other work
-the wall time is mostly waiting for a core, the CPU time is the loop's own.
+native and the Python engine, and with ``step_control`` ecco and error (rtol 1e-3, max_step 1 ms) in both
+engines (the native one runs ECCO's whole loop in C and error control's loop in Python with each macro step in
+C), interleaved, ``N`` = 3 times. Prints the stepping loop's wall time per macro step (``RunInfo.wall_time``
+over accepted + rejected steps; median of the repeats) and its ratio to the fixed-step Python engine's and the
+native engine's, and the process's CPU time per macro step of the same loop (the smallest of the repeats, and
+its ratio to the fixed-step Python engine's and to the fixed-step run of the same engine, the issue's "within
+1.5x"): on a machine shared with other work the wall time is mostly waiting for a core, the CPU time is the
+loop's own.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ VARIANTS = {
     "fixed, python": ("python", None),
     "ecco, python": ("python", {"method": "ecco", "rtol": 1e-3, "max_step": 0.001}),
     "error, python": ("python", {"method": "error", "rtol": 1e-3, "max_step": 0.001}),
+    "ecco, native": ("native", {"method": "ecco", "rtol": 1e-3, "max_step": 0.001}),
+    "error, native": ("native", {"method": "error", "rtol": 1e-3, "max_step": 0.001}),
 }
 
 
@@ -67,11 +71,13 @@ def main() -> None:
     median = {key: statistics.median(v) for key, v in times.items()}
     least = {key: min(v) for key, v in cpu.items()}
     print(f"{'variant':16s} {'macro steps':>11s} {'us/step':>9s} {'/ fixed python':>15s} {'/ fixed native':>15s} "
-          f"{'cpu us/step':>12s} {'cpu / python':>13s}")
+          f"{'cpu us/step':>12s} {'cpu / python':>13s} {'cpu / fixed same engine':>24s}")
     for key in scenarios:
+        same = "fixed, native" if key.endswith("native") else "fixed, python"
         print(f"{key:16s} {steps[key]:11d} {median[key] * 1e6:9.1f} {median[key] / median['fixed, python']:15.2f} "
               f"{median[key] / median['fixed, native']:15.2f} {least[key] * 1e6:12.1f} "
-              f"{least[key] / least['fixed, python']:13.2f}")
+              f"{least[key] / least['fixed, python']:13.2f} {least[key] / least[same]:24.2f}")
+
 
 if __name__ == "__main__":
     raise SystemExit(run_command(main, "python benchmarks/step_control_cost.py"))

@@ -1,7 +1,8 @@
 """The adaptive exchange loop: an exchange plan run with a step chosen per macro step (``[run] step_control``).
 
 The laws and the settings are in :mod:`cdpr_cosim.cosim.step_control`. Every macro step runs the same exchange
-plan as a fixed-step run (Jacobi or Gauss-Seidel, same order, the Python engine's operations) from t_n over H_n;
+plan as a fixed-step run (Jacobi or Gauss-Seidel, same order; the Python engine's operations, or the native
+engine's in C, :mod:`cdpr_cosim.cosim.native_adaptive`, which also runs ECCO's whole loop in C) from t_n over H_n;
 with ``method = "error"`` the FMU states are saved before it (one reused buffer per component) and a rejected
 step is retaken from them, with the master's output vector restored too, so that a retaken step is exactly
 the step a run would have taken with that H from that state. Every accepted step is recorded: its row holds
@@ -24,6 +25,7 @@ from cdpr_cosim.cosim.component import ComponentError, Fmi2Instance
 from cdpr_cosim.cosim.component3 import Fmi3Variables
 from cdpr_cosim.cosim.interpreter import execute
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
+from cdpr_cosim.cosim.native_adaptive import adaptive_engine
 from cdpr_cosim.cosim.plan import ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder, Results, RunInfo
 from cdpr_cosim.cosim.step_control import InputErrorEstimate, StepControl, error_estimate, pi_step, rejected_step
@@ -78,13 +80,17 @@ class _Rows:
         self.step = np.empty(capacity)
         self.n, self.n_bool = 0, n_bool
 
-    def add(self, y: np.ndarray, yb: np.ndarray, t: float, h: float) -> None:
+    def reserve(self) -> None:
+        """Room for at least one more row (the capacity doubled when full; the arrays may be new ones)."""
         if self.n == len(self.time):
             grow = len(self.time)
             self.real = np.vstack([self.real, np.empty_like(self.real[:grow])])
             self.boolean = np.vstack([self.boolean, np.zeros_like(self.boolean[:grow])])
             self.time = np.concatenate([self.time, np.empty(grow)])
             self.step = np.concatenate([self.step, np.empty(grow)])
+
+    def add(self, y: np.ndarray, yb: np.ndarray, t: float, h: float) -> None:
+        self.reserve()
         n = self.n
         self.real[n] = y
         if self.n_bool:
@@ -138,13 +144,20 @@ class AdaptiveRun:
     """The adaptive loop over ``plan`` from its start time to ``stop_time`` [s] (module docstring).
 
     ``bonds`` (bonds, 2): :func:`bond_indices` (ecco); ``monitors`` are checked on the recorded rows every
-    ``check_every`` accepted steps; ``should_stop()`` is polled as often. After :meth:`run`, ``rows`` holds the
-    accepted rows and ``record`` what the controller did; ``t`` is the time reached."""
+    ``check_every`` accepted steps; ``should_stop()`` is polled as often. ``macro_step(t, h)`` runs the plan once
+    from t over h [s] (raising ComponentError): the native engine's :meth:`~.native.NativeEngine.step`, or None
+    for the Python engine's operations; ``loop(run)``, where given, takes the whole run of a method without
+    rollback (ecco) instead of the loop below, bit for bit the same (:mod:`.native_adaptive`'s C loop), and
+    returns the rows the monitors have checked. After :meth:`run`, ``rows`` holds the accepted rows and ``record`` what
+    the controller did; ``t`` is the time reached."""
 
     def __init__(self, plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor] | None = None, should_stop: Callable[[], bool] | None = None,
-                 check_every: int = 100) -> None:
+                 check_every: int = 100, macro_step: Callable[[float, float], None] | None = None,
+                 loop: Callable[[AdaptiveRun], int] | None = None) -> None:
         self.plan, self.control, self.stop_time = plan, control, float(stop_time)
+        self.macro_step = self._macro_step if macro_step is None else macro_step
+        self.loop = loop
         self.bonds = bonds
         self.sources = np.unique(np.asarray(plan.inputs.sources, dtype=int))
         self.monitors, self.should_stop, self.check_every = monitors or [], should_stop, check_every
@@ -152,6 +165,18 @@ class AdaptiveRun:
         self.rows = _Rows(len(plan.y), len(plan.yb), int(min(span / control.initial_step, 1e5)) + 2)
         self.record = StepRecord(control.method, settings=control.as_dict())
         self.t = plan.start_time
+
+    #: at most this many macro steps (accepted + rejected)
+    max_steps = MAX_ADAPTIVE_STEPS
+
+    def too_many_steps(self) -> ComponentError:
+        """The failure of a run over :attr:`max_steps` macro steps."""
+        return ComponentError("master", "step_control", 3, f"more than {self.max_steps} macro steps (raise min_step)")
+
+    def nonfinite(self) -> ComponentError:
+        """The failure of a step whose outputs are not all finite, naming them."""
+        bad = self.plan.nonfinite_outputs()
+        return ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
 
     def _macro_step(self, t: float, h: float) -> None:
         """The exchange plan once from t over h [s]; ComponentError for a failed or discarded doStep."""
@@ -174,7 +199,7 @@ class AdaptiveRun:
         """Step to stop_time; raises ComponentError (a failed FMU call, a non-finite output, or a step at
         min_step over the tolerance with at_min_step = "fail"), MonitorStop, or InterruptedError (stop
         requested)."""
-        plan, control, rows, rec = self.plan, self.control, self.rows, self.record
+        plan, control, rows, rec, macro_step = self.plan, self.control, self.rows, self.record, self.macro_step
         rollback = control.method == "error"
         saved = SavedStates(plan.components) if rollback else None
         estimate = InputErrorEstimate(control, self.sources) if rollback else None
@@ -183,6 +208,8 @@ class AdaptiveRun:
         rows.add(plan.y, plan.yb, self.t, 0.0)
         h, eps_prev, checked, taken = control.initial_step, 0.0, 0, 0
         try:
+            if self.loop is not None and not rollback:  # the whole run in C: the loop below then has nothing left
+                checked = self.loop(self)
             while self.t < self.stop_time:
                 h_try, last = self._next_h(self.t, h)
                 np.copyto(y0, plan.y)
@@ -191,10 +218,9 @@ class AdaptiveRun:
                     saved.save()
                 while True:
                     taken += 1
-                    if taken > MAX_ADAPTIVE_STEPS:
-                        raise ComponentError("master", "step_control", 3,
-                                             f"more than {MAX_ADAPTIVE_STEPS} macro steps (raise min_step)")
-                    self._macro_step(self.t, h_try)
+                    if taken > self.max_steps:
+                        raise self.too_many_steps()
+                    macro_step(self.t, h_try)
                     if estimate is None:
                         eps = error_estimate(control, y0, plan.y, self.bonds, self.sources)
                         break
@@ -217,8 +243,7 @@ class AdaptiveRun:
                 rec.accepted += 1
                 rows.add(plan.y, plan.yb, self.t, h_try)
                 if not np.isfinite(plan.y).all():
-                    bad = plan.nonfinite_outputs()
-                    raise ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
+                    raise self.nonfinite()
                 h = pi_step(control, h_try, eps, eps_prev) if math.isfinite(eps) else control.min_step
                 eps_prev = eps
                 if rec.accepted % self.check_every == 0:
@@ -237,11 +262,13 @@ class AdaptiveRun:
 
 def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor], should_stop: Callable[[], bool] | None,
-                 info: dict) -> Results:
+                 info: dict, engine: str = "python") -> Results:
     """Run ``plan`` adaptively (:class:`AdaptiveRun`) and return its results with the ``step`` column; a failure,
     a monitor or a stop request ends the run with its status as in a fixed-step run. ``info``: further
-    :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...)."""
-    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop)
+    :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...); ``engine``: who runs the macro steps,
+    ``"python"``, ``"native"`` or ``"auto"`` (:func:`~.native_adaptive.adaptive_engine`; bit-identical)."""
+    engine, macro_step, loop = adaptive_engine(plan, engine, bonds)
+    run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop, macro_step=macro_step, loop=loop)
     status, reason, failure_time, stopped_by = "completed", "", None, None
     wall, cpu = _time.perf_counter(), _time.thread_time()
     try:
@@ -262,7 +289,7 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     rec.boolean[:n] = rows.boolean[:n]
     rec.rows = n
     inputs = plan.inputs
-    info = RunInfo(engine="python", wall_time=wall_time, cpu_time=cpu_time, steps_done=run.record.accepted,
+    info = RunInfo(engine=engine, wall_time=wall_time, cpu_time=cpu_time, steps_done=run.record.accepted,
                    stopped_by=stopped_by, step_control=run.record.as_dict(), **info)
     results = rec.results(plan.start_time, plan.step, (inputs.names, inputs.sources, inputs.injected),
                           {"step": rows.step[:n].copy()}, status, reason, failure_time, info)
@@ -276,7 +303,11 @@ def step_summary(results: Results) -> dict[str, float]:
     record = getattr(results.info, "step_control", None)
     if not record:
         return {}
-    return {"step_control_method": record["method"], "steps_accepted": record["accepted"],
-            "steps_rejected": record["rejected"], "steps_at_min_step": record["at_min_step"],
-            "min_step_taken_s": record["min_step_taken_s"], "max_step_taken_s": record["max_step_taken_s"],
-            "mean_step_s": record["mean_step_s"]}
+    out = {"step_control_method": record["method"], "steps_accepted": record["accepted"],
+           "steps_rejected": record["rejected"], "steps_at_min_step": record["at_min_step"],
+           "min_step_taken_s": record["min_step_taken_s"], "max_step_taken_s": record["max_step_taken_s"],
+           "mean_step_s": record["mean_step_s"]}
+    cap = record["settings"].get("cap_record")
+    if cap:  # cap = "stability": the loop's boundary and the cap it set
+        out.update(stability_boundary_s=cap["boundary_s"], step_cap_s=cap["cap_s"])
+    return out

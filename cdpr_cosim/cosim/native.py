@@ -70,6 +70,19 @@ class _Plan(ctypes.Structure):
                 ("extraps", ctypes.c_void_p), ("conds", ctypes.c_void_p), ("n_conds", ctypes.c_int)]
 
 
+class AdaptiveState(ctypes.Structure):
+    """plan.c's AdaptiveState: ECCO's loop in C (:mod:`.native_adaptive`): its settings, its state in and out,
+    the rows it fills."""
+
+    _fields_ = [(name, ctypes.c_double) for name in ("stop_time", "min_step", "max_step", "atol", "rtol", "safety",
+                                                      "p_gain", "i_gain", "min_rate", "max_rate")] + [
+        ("bonds", ctypes.c_void_p), ("n_bonds", ctypes.c_long), ("y0", ctypes.c_void_p), ("t", ctypes.c_double),
+        ("h", ctypes.c_double), ("eps_prev", ctypes.c_double), ("accepted", ctypes.c_long),
+        ("taken", ctypes.c_long), ("max_taken", ctypes.c_long), ("rows_y", ctypes.c_void_p),
+        ("rows_yb", ctypes.c_void_p), ("yb_width", ctypes.c_long), ("rows_t", ctypes.c_void_p),
+        ("rows_h", ctypes.c_void_p), ("n_rows", ctypes.c_long)]
+
+
 def _build() -> Path | None:
     """The cached executor library, compiled first where no verified entry exists; None without a compiler."""
     cc = os.environ.get("CC", "cc")
@@ -100,6 +113,12 @@ def _library() -> ctypes.CDLL | None:
     lib.cdpr_plan_run.argtypes = [ctypes.POINTER(_Plan), ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long),
                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
     lib.cdpr_plan_run.restype = ctypes.c_int
+    lib.cdpr_plan_step.argtypes = [ctypes.POINTER(_Plan), ctypes.c_double, ctypes.c_double,
+                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    lib.cdpr_plan_step.restype = ctypes.c_int
+    lib.cdpr_plan_ecco.argtypes = [ctypes.POINTER(_Plan), ctypes.POINTER(AdaptiveState), ctypes.c_long,
+                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    lib.cdpr_plan_ecco.restype = ctypes.c_int
     return lib
 
 
@@ -186,6 +205,8 @@ class NativeEngine:
         self._op = ctypes.c_int(0)
         self._status = ctypes.c_int(0)
         self._conditions = (_Condition * 1)()
+        self._plan_ref, self._op_ref, self._status_ref = (ctypes.byref(self._plan), ctypes.byref(self._op),
+                                                          ctypes.byref(self._status))
         #: the step at which the last :meth:`run` stopped because a condition held (None: it did not)
         self.stopped_at: int | None = None
 
@@ -212,6 +233,26 @@ class NativeEngine:
                                    ctypes.byref(self._status)):
             return self._k.value, self._op.value, self._status.value
         return None
+
+    def step(self, t: float, h: float) -> None:
+        """One macro step of an adaptive run (:mod:`.adaptive`): the plan's operations once from ``t`` over
+        ``h`` [s] in C, nothing recorded; raises ComponentError for a failed call (a discarded doStep too), as
+        the Python engine's macro step does. Only for a plan without component steps, extrapolation, noise or
+        events (:func:`~.step_control.check_plan` refuses those)."""
+        if self._lib.cdpr_plan_step(self._plan_ref, t, h, self._op_ref, self._status_ref):
+            component, function = self.plan.call_of(self._op.value)
+            component.check(self._status.value, function)
+
+    def ecco(self, state: AdaptiveState, max_accept: int) -> int:
+        """At most ``max_accept`` accepted steps of ECCO's loop in C (plan.c's cdpr_plan_ecco, ``state`` in and
+        out): 0 (done or the steps taken), 3 (a non-finite output, its row recorded), 4 (too many macro steps);
+        raises ComponentError for a failed FMU call."""
+        code = self._lib.cdpr_plan_ecco(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref,
+                                        self._status_ref)
+        if code == 1:
+            component, function = self.plan.call_of(self._op.value)
+            component.check(self._status.value, function)
+        return code
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec

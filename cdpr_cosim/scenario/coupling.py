@@ -130,16 +130,13 @@ def parse_real_time(sc: Scenario, run: dict, where: Callable[[str], str]) -> Non
 def parse_step_control(sc: Scenario, run: dict, where: Callable[[str], str]) -> None:
     """``[run] step_control = { method = "ecco" | "error", ... }``: an adaptive exchange step
     (:mod:`cdpr_cosim.cosim.step_control`: the keys, defaults and what it is not combined with); sets
-    ``sc.step_control``. Needs sc.step, sc.engine and sc.system_ssp; the rest is checked when the run is built."""
+    ``sc.step_control``. Needs sc.step and sc.system_ssp; the rest is checked when the run is built."""
     if "step_control" not in run:
         return
     try:
         sc.step_control = step_control_from_table(run["step_control"], sc.step, where("run.step_control"))
     except StepControlError as exc:
         raise ScenarioError(str(exc)) from None
-    if sc.engine == "native":
-        raise ScenarioError(f"{where('run.engine')}: 'native' cannot run run.step_control (the adaptive loop "
-                            "runs in Python): use --engine python")
     if sc.system_ssp is not None:
         raise ScenarioError(f"{where('run.step_control')}: not for an SSP system ([system] ssp)")
 

@@ -14,6 +14,7 @@ rejected), in the engine named (CPU time: on a shared machine less disturbed by 
 time).
 
     python -m cdpr_cosim.studies.step_control_study scenarios/winch_paper.toml --stop-time 2 --out DIR
+                                                   [--max-step H] [--cap] [--ecco RTOL ...] [--error RTOL ...]
 
 writes DIR/step_control.csv, DIR/step_control.md (the table) and DIR/step_control.png: deviation and residual
 against the number of exchange steps (equal steps), and deviation against the CPU time (equal cost; each run in the
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import audit
+from cdpr_cosim.analysis.step_cap import apply_stability_cap
 from cdpr_cosim.cosim.recorder import Results
 from cdpr_cosim.errors import run_command
 from cdpr_cosim.runs.metrics import POSITION
@@ -47,9 +49,9 @@ COLUMNS = ("variant", "setting", "steps", "rejected", "status", "max_deviation_m
 @dataclass
 class StudySettings:
     """The study's grid: fixed steps [s] per coupling order, without and with the energy correction, tolerances
-    per method, the adaptive max_step [s]
-    and min_step [s], the reference step [s], the stop time [s] (None: the scenario's) and the engine of the
-    fixed-step runs (``auto``: native where it can be built)."""
+    per method, the adaptive max_step [s] and min_step [s], the reference step [s], the stop time [s] (None: the
+    scenario's), the engine of the fixed-step runs (``auto``: native where it can be built) and whether the
+    adaptive runs are capped at the loop's stability boundary (``cap``)."""
 
     gauss_seidel: tuple[float, ...] = (0.002, 0.0016, 0.00125, 0.001, 0.0005, 0.00025)
     jacobi: tuple[float, ...] = (0.0005, 0.00025, 0.000125)
@@ -62,6 +64,8 @@ class StudySettings:
     reference_step: float = 1e-4
     stop_time: float | None = None
     fixed_engine: str = "auto"
+    #: the adaptive runs with ``cap = "stability"`` (max_step capped at 0.8 x the loop's boundary)
+    cap: bool = False
 
 
 def _scenario(path: Path, stop_time: float | None, step: float, algorithm: str, engine: str,
@@ -74,7 +78,7 @@ def _scenario(path: Path, stop_time: float | None, step: float, algorithm: str, 
     run.pop("step_control", None)
     if control is not None:
         run["step_control"] = control
-    return parse_scenario(data, str(path), Path(path).parent)
+    return apply_stability_cap(parse_scenario(data, str(path), Path(path).parent))
 
 
 def bond_residual_abs(results: Results) -> float:
@@ -110,8 +114,10 @@ def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]
              for h in s.corrected_gauss_seidel]
     jobs += [("corrected jacobi", h, "jacobi", h, "python", None, "energy") for h in s.corrected_jacobi]
     for method, tolerances in (("ecco", s.ecco), ("error", s.error)):
-        jobs += [(f"{method} (gauss-seidel)", tol, "gauss-seidel", s.max_step / 2, "python",
-                  {"method": method, "rtol": tol, "max_step": s.max_step, "min_step": s.min_step}, "none")
+        jobs += [(f"{method} (gauss-seidel{', stability cap' if s.cap else ''})", tol, "gauss-seidel",
+                  s.max_step / 2, "python", {"method": method, "rtol": tol, "max_step": s.max_step,
+                                             "min_step": s.min_step, **({"cap": "stability"} if s.cap else {})},
+                  "none")
                  for tol in tolerances]
     rows = []
     for variant, setting, algorithm, step, engine, control, correction in jobs:
@@ -191,8 +197,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fixed-engine", choices=("auto", "python"), default="auto",
                     help="the engine of the fixed-step rows without correction (auto: native where it builds; python: "
                          "the same engine as the adaptive and corrected rows, for the comparison at equal cost)")
+    ap.add_argument("--cap", action="store_true", help="the adaptive runs with step_control.cap = \"stability\"")
+    ap.add_argument("--ecco", type=float, nargs="*", default=StudySettings.ecco, help="ecco's rtol values")
+    ap.add_argument("--error", type=float, nargs="*", default=StudySettings.error, help="error's rtol values")
     args = ap.parse_args(argv)
-    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step, fixed_engine=args.fixed_engine)
+    s = StudySettings(stop_time=args.stop_time, max_step=args.max_step, fixed_engine=args.fixed_engine, cap=args.cap,
+                      ecco=tuple(args.ecco), error=tuple(args.error))
     args.out.mkdir(parents=True, exist_ok=True)
     rows = run_study(args.scenario, s)
     write_table(rows, args.out)
