@@ -45,6 +45,9 @@ def run_seeds(path: Path, seeds: range) -> dict:
         if row["status"] == "completed":
             sways.append(row["sway_final_window_deg"])
             finals.append(row["final_position_error_m"])
+        if row["outcome"] != "ends well" or row["time_at_tension_limit_s"] > 0.0:  # which seeds, and why
+            print(f"  seed {seed} does not end well: {row['outcome']}, {row['time_at_tension_limit_s']} s at a "
+                  f"tension limit", flush=True)
         if row["outcome"] == "ends well" and not row["time_at_tension_limit_s"] > 0.0:
             good += 1
         if row["status"] != "completed" or "estimator.x" not in res.columns:

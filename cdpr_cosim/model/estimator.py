@@ -48,7 +48,7 @@ class EstimatorParams:
     accel_sigma: float = 0.058
     use_accel: int = 0
     tension_sigma: float = 1.0
-    accel_process_sigma: float = 1e-4
+    accel_process_sigma: float = 0.0
     gyro_bias_walk_psd: float = 1e-10
     sigma0_position: float = 1e-3
     sigma0_angle: float = 2e-3
@@ -129,17 +129,20 @@ class Ekf:
         tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
         s = self.s
         sp = self.predict_state(s, tau, h)
-        F = np.zeros((ns, ns))
-        for j in range(NS):
-            st = s.copy()
-            dj = 1e-7 * (1.0 + abs(s[j]))
-            st[j] += dj
-            F[:NS, j] = (self.predict_state(st, tau, h) - sp)[:NS] / dj
         q = p.encoder_quantum
         dL = cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6])
         phi = np.exp(-6.0 * np.abs(dL) / q) if q > 0 else np.zeros(n)
         sp[NS:] = phi * s[NS:]
+        F = np.zeros((ns, ns))
         F[NS:, NS:] = np.diag(phi)
+        for j in range(NS):
+            st = s.copy()
+            dj = 1e-7 * (1.0 + abs(s[j]))
+            st[j] += dj
+            ft = self.predict_state(st, tau, h)
+            F[:NS, j] = (ft - sp)[:NS] / dj
+            # e_q <- phi (e_q - (dL(s) - dL)): the reading stays within its count (the C filter's comment)
+            F[NS:, j] = -phi * ((cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6])) - dL) / dj
         base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
         G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
         Qt = p.tension_sigma ** 2 * (G @ G.T)

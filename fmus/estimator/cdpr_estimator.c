@@ -301,17 +301,13 @@ static int filter_step(ModelInstance *inst, double h)
     /* prediction and F (the dynamics' columns by forward differences; the bias constant) */
     if (predict_state(&p, s, tau, h, nsub, sp) != 0) return -1;
     memset(F, 0, sizeof F);
-    for (j = 0; j < NQ; j++) {
-        double dj = 1e-7 * (1.0 + fabs(s[j]));
-        memcpy(st, s, sizeof st);
-        st[j] += dj;
-        if (predict_state(&p, st, tau, h, nsub, ft) != 0) return -1;
-        for (i = 0; i < NQ; i++) F[i][j] = (ft[i] - sp[i]) / dj;
-    }
     /* the encoders' quantization errors: a first-order Markov process of variance q^2/12 whose correlation
      * over the step, phi = exp(-6 |dL| / q), has the initial slope of the autocorrelation of the quantization
      * error of a length moving by dL (the sawtooth's 1 - 6 d/q + 6 d^2/q^2): white while a cable moves more
-     * than a count per step, constant while it rests */
+     * than a count per step (the measured spectrum of the error during the move is white), constant while it
+     * rests; e_q <- phi (e_q - (dL(s) - dL)): a reading stays within its count while its cable moves, its error
+     * takes up the length change's deviation from the predicted one dL (the sawtooth's slope -1; times phi, the
+     * flips' average when the phase within the count is unknown) */
     cdpr_cable_lengths(&p, s, L0);
     cdpr_cable_lengths(&p, sp, L1);
     qq = v[VR_ENCODER_QUANTUM] * v[VR_ENCODER_QUANTUM] / 12.0;
@@ -319,6 +315,16 @@ static int filter_step(ModelInstance *inst, double h)
         phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(L1[i] - L0[i]) / v[VR_ENCODER_QUANTUM]) : 0.0;
         sp[NQ + i] = phi[i] * s[NQ + i];
         F[NQ + i][NQ + i] = phi[i];
+    }
+    for (j = 0; j < NQ; j++) {
+        double dj = 1e-7 * (1.0 + fabs(s[j])), Ls[N], Lf[N];
+        memcpy(st, s, sizeof st);
+        st[j] += dj;
+        if (predict_state(&p, st, tau, h, nsub, ft) != 0) return -1;
+        for (i = 0; i < NQ; i++) F[i][j] = (ft[i] - sp[i]) / dj;
+        cdpr_cable_lengths(&p, st, Ls);
+        cdpr_cable_lengths(&p, ft, Lf);
+        for (i = 0; i < N; i++) F[NQ + i][j] = -phi[i] * ((Lf[i] - Ls[i]) - (L1[i] - L0[i])) / dj;
     }
     /* Q: G = M^-1 J^T as the change of Xdd per unit tension; a tension error of tension_sigma held over the
      * step (h^4/4, h^3/2, h^2: the force noise's own sampling) and a white acceleration (h^3/3, h^2/2, h) */
