@@ -163,3 +163,46 @@ def test_consistent_on_a_short_run(estimator: PlantFMU, instances) -> None:  # n
     assert np.all((ratio > 0.25) & (ratio < 2.0)), ratio.round(2)
     assert 7.0 / 1.2 < np.mean(nis) < 7.0 * 1.2, np.mean(nis)
     assert np.mean(np.array(nis) > EstimatorParams().nis_max) < 0.01
+
+
+def _white_encoder_nees(estimator: PlantFMU, instances, params: dict[str, float], seeds: range,  # noqa: ANN001
+                        n: int = 1500) -> np.ndarray:
+    """The NEES (12 states) of the filter after its first 0.5 s, each run's row mean over ``seeds`` (rows,), on
+    readings without latency whose encoder lengths carry a white Gaussian error of exactly the encoder_sigma the
+    filter is given (no quantization): the filter's noise model is the truth's."""
+    zero = dataclasses.replace(PERFECT, gyro_noise_psd=SensorParams().gyro_noise_psd, encoder_latency=0,
+                               imu_latency=0, load_cell_latency=0)
+    sigma = params["encoder_sigma"]
+    rows = []
+    for seed in seeds:
+        truth, readings, _ = _scenario(n, dataclasses.replace(zero, seed=seed), 1.0, seed=seed)
+        rng = np.random.default_rng(100 + seed)
+        inst = instances(estimator, name=f"white{seed}")
+        inst.initialize({**params, **_readings(readings[0])})
+        nees = []
+        for k in range(1, len(readings)):
+            o = dict(readings[k])
+            o["encoder_length"] = o["encoder_length"] + rng.normal(0.0, sigma, N)
+            inst.set({**_readings(o), **{f"true_{v}": x for v, x in zip(STATE_NAMES, truth[k], strict=True)}})
+            inst.step((k - 1) * H, H)
+            if k > 500:
+                nees.append(float(inst.get(["nees"])[0]))
+        rows.append(nees)
+    return np.mean(rows, axis=0)
+
+
+@pytest.mark.slow
+def test_consistent_with_the_noise_it_assumes(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """Encoder errors white of exactly encoder_sigma (5.5 um: q / sqrt(12) of the 16384-count encoder), the gyro's
+    white noise, the tension error of tension_sigma, no latency: the filter's model is the truth's, and the NEES of
+    its 12 pose and rate states, averaged over 8 seeds and the last second of 1.5 s, is that of chi-square with 12
+    degrees of freedom within 10 % (measured: 11.62). With the former default accel_process_sigma = 1e-4, a white
+    acceleration of every coordinate that puts process noise into the directions no cable tension reaches, it is
+    more than 10 % too low, conservative (measured: 10.39). Slow: 16 runs of 1.5 s, about 25 s."""
+    params = {"encoder_quantum": 0.0, "encoder_sigma": 2 * np.pi * 0.05 / 16384 / np.sqrt(12.0),
+              "encoder_latency": 0.0, "imu_latency": 0.0}
+    mean = float(np.mean(_white_encoder_nees(estimator, instances, params, range(8))))
+    assert abs(mean / 12.0 - 1.0) < 0.1, mean
+    former = float(np.mean(_white_encoder_nees(estimator, instances, {**params, "accel_process_sigma": 1e-4},
+                                               range(8))))
+    assert former < 0.9 * 12.0, former

@@ -125,18 +125,22 @@ def _toml(v: object) -> str:
 @pytest.mark.slow
 def test_nees_over_50_seeds() -> None:
     """The estimator's NEES (12 states) averaged over 50 seeds of sensed_damped.toml (benchmarks.sensing_study):
-    its mean over the run within 10 % of the 12 degrees of freedom, every 2 s window's mean within
-    [0.8, 1.15] x 12, the 50-seed average inside the two-sided 95 % bounds of chi2(50 * 12) / 50 in more than half
-    of the rows (measured: 59.9 %; 81 to 91 % in the hold, 21 to 34 % during the move, where the filter is still
-    conservative, NEES 10.3 to 11.0; the issue asks for about 95 %: README, docs/sensing.md), and all 12 errors
-    within 3 sigma in more than 90 % of the rows. (Before the quantization states: 9.5 % of the rows, the move at
-    9.5 and the hold at 15.)"""
+    every seed ends well; the mean over the run within 5 % of the 12 degrees of freedom, every 2 s window's mean
+    within [0.9, 1.15] x 12; the 50-seed average inside the two-sided 95 % bounds of chi2(50 * 12) / 50 in more
+    than 70 % of the rows and in more than 85 % of the rows of every 2 s window of the hold (from 11 s); all 12
+    errors within 3 sigma in more than 95 % of the rows. Measured: mean 12.10, windows 11.0 .. 13.5, 73.4 % of
+    the rows inside, 90 to 100 % per window of the hold, 44 to 57 % per window of the move, where the filter is
+    still optimistic by up to 12 % (the issue asks for about 95 %: README, docs/sensing.md); 97.2 % within 3
+    sigma. (Before the quantization states: 9.5 % of the rows inside, the move at 9.5 and the hold at 15; before
+    accel_process_sigma = 0 and the quantization error's coupling to the motion: 58.2 %.)"""
     from benchmarks.sensing_study import run_seeds
 
     r = run_seeds(SENSED, range(50))
-    assert r["failed"] == 0
-    assert abs(r["nees_mean"] / 12.0 - 1.0) < 0.1
+    assert r["failed"] == 0 and r["ends_well"] == 50
+    assert abs(r["nees_mean"] / 12.0 - 1.0) < 0.05
     windows = np.array(r["nees_windows"])
-    assert np.all((windows > 0.8 * 12.0) & (windows < 1.15 * 12.0)), windows
-    assert r["nees_rows_inside"] > 0.5, r["nees_rows_inside"]
-    assert r["within_3_sigma"] > 0.9
+    assert np.all((windows > 0.9 * 12.0) & (windows < 1.15 * 12.0)), windows
+    assert r["nees_rows_inside"] > 0.7, r["nees_rows_inside"]
+    hold = np.array(r["nees_windows_inside"])[5:]  # the windows from 11 s: the move ends at 10 s
+    assert hold.size == 5 and np.all(hold > 0.85), hold
+    assert r["within_3_sigma"] > 0.95

@@ -5,9 +5,11 @@ Prediction: the rigid-body model (RK4 of :func:`cdpr_cosim.model.dynamics.rk4_st
 the tension input max(tau, 0), the gyro bias b_g constant; F by forward differences (step 1e-7 (1 + |s_j|)) in the
 first 15 columns; the process noise the tension errors as accelerations G = M^-1 J^T (``tension_sigma`` per cable,
 held over the step: h^4/4, h^3/2, h^2) plus ``accel_process_sigma`` on every coordinate, a white acceleration over
-h; the bias a random walk. The encoders' quantization errors e_q: a first-order Markov process of variance q^2/12
-(q = ``encoder_quantum``), e_q <- phi e_q + w with phi = exp(-6 |L(X') - L(X)| / q) over the step (the initial
-slope of the quantization error's autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
+h (default 0); the bias a random walk. The encoders' quantization errors e_q: a first-order Markov process of
+variance q^2/12 (q = ``encoder_quantum``), e_q <- phi (e_q - (dL(s) - dL)) + w with dL = L(X') - L(X) the predicted
+length change over the step and dL(s) that of the state s (a reading stays within its count while its cable
+moves: its error takes up the deviation), phi = exp(-6 |dL| / q) (the initial slope of the quantization error's
+autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
 Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q, R^T E theta_dot +
 b_g, R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and
 shifted by every correction applied since (else the readings still to come of a step apply the same correction
@@ -52,8 +54,8 @@ class EstimatorParams:
     gyro_bias_walk_psd: float = 1e-10
     sigma0_position: float = 1e-3
     sigma0_angle: float = 2e-3
-    sigma0_velocity: float = 1e-2
-    sigma0_angle_rate: float = 1e-2
+    sigma0_velocity: float = 1e-3
+    sigma0_angle_rate: float = 1e-3
     sigma0_gyro_bias: float = 1e-3
     encoder_latency: int = 1
     imu_latency: int = 2

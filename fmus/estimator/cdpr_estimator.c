@@ -6,11 +6,12 @@
  * each encoder's quantization error e_q.
  * Prediction over a communication step h: the plant's rigid-body model (RK4, substeps no longer than
  * integrator_step) under the tension inputs max(tension, 0) held over the step, the bias constant,
- * e_q <- phi e_q with phi = exp(-6 |dL| / q) for a cable length change dL over the step (q = encoder_quantum);
+ * e_q <- phi (e_q - (dL(s) - dL)) with phi = exp(-6 |dL| / q) for the predicted cable length change dL over the
+ * step (q = encoder_quantum; dL(s) that of the state s: a reading stays within its count while its cable moves);
  *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)) in the 15 dynamic columns, phi exactly,
  *   Q: the tension errors (tension_sigma per cable, held over the step) as accelerations G = M^-1 J^T
  *      (Qt = tension_sigma^2 G G^T: Qt h^4/4, Qt h^3/2, Qt h^2) plus a white acceleration accel_process_sigma on
- *      every coordinate (Qa h^3/3, Qa h^2/2, Qa h); the bias a random walk (gyro_bias_walk_psd h); e_q
+ *      every coordinate (Qa h^3/3, Qa h^2/2, Qa h; default 0); the bias a random walk (gyro_bias_walk_psd h); e_q
  *      (1 - phi^2) q^2/12;
  *   P <- F P F^T + Q.
  * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
