@@ -41,7 +41,6 @@ def measure(path: Path, seeds: range) -> dict:
     ``low_ratio``, ``markov_low_ratio``, ``sawtooth_low_ratio`` (their means below 10 Hz)."""
     from scipy.signal import welch
 
-    from benchmarks.sensing_study import _Never
     from cdpr_cosim.runs.run import simulate
     from cdpr_cosim.scenario.parse import load_scenario
     from cdpr_cosim.system.robot_loop import describe
@@ -58,7 +57,7 @@ def measure(path: Path, seeds: range) -> dict:
     h = base.step
     freq = None
     for seed in seeds:
-        res = simulate(dataclasses.replace(base, seed=seed), stop_flag=_Never())
+        res = simulate(dataclasses.replace(base, seed=seed))
         t = np.asarray(res.time)
         L = np.column_stack([np.asarray(res[f"plant.cable_length[{i}]"]) for i in range(1, n + 1)])
         Z = np.column_stack([np.asarray(res[f"sensors.encoder_length[{i}]"]) for i in range(1, n + 1)])
@@ -123,7 +122,7 @@ def plot(r: dict, out: Path) -> None:
                    label=f"the model, phi = exp(-6|dL|/q), {name}")
         ax2.loglog(fr[1:], r[name]["sawtooth_ratio"][1:], color=c, lw=0.8, ls=":",
                    label=f"Markov with phi = 1 - 6f + 6f^2, {name}")
-    ax2.axhline(1.0, color="k", lw=0.8, label="white, q^2/12 (the former model in the move)")
+    ax2.axhline(1.0, color="k", lw=0.8, label="white noise of variance q^2/12")
     ax2.set_xlabel("frequency [Hz]")
     ax2.set_ylabel("PSD / white PSD of variance q^2/12")
     ax2.legend(fontsize=7)
