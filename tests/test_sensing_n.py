@@ -167,13 +167,16 @@ def test_estimator_matches_reference(robot: Robot, use_accel: int) -> None:
     got, nis = _fmu_run(robot, readings, cmd, p.fmu_parameters())
     want, nis_ref = _ref_run(robot, readings, cmd, p)
     ulp = [{**o, **{k: np.nextafter(o[k], np.inf) for k in ("encoder_length", "gyro", "accel")}} for o in readings]
-    moved, _ = _ref_run(robot, ulp, cmd, p)
+    moved, nis_moved = _ref_run(robot, ulp, cmd, p)
     scale = np.max(np.abs(want - want[0]), axis=0) + 1e-6
     rounding = np.max(np.abs(moved - want) / scale)
     assert 0.0 < rounding < 1e-3  # (the readings do reach the filter; it is not chaotic)
     assert np.max(np.abs(got - want) / scale) < max(2e-4, 10.0 * rounding)
     assert np.max(np.abs(got[:, :6] - want[:, :6])) < 2e-6  # 2 um, 2 urad (the estimate's error: 0.02 mm)
-    np.testing.assert_allclose(nis[1:], nis_ref[1:], rtol=1e-4, atol=1e-6)
+    # the innovations' nis to rounding as well: 1e-4, or 10 times the NumPy filter's own relative change on readings
+    # one ulp larger where that is more (12 cables, 4 of them copies: 8.1e-4 measured, the C filter 7.7e-4 off)
+    nis_rounding = np.max(np.abs(nis_moved[1:] - nis_ref[1:]) / np.maximum(np.abs(nis_ref[1:]), 1e-6))
+    np.testing.assert_allclose(nis[1:], nis_ref[1:], rtol=max(1e-4, 10.0 * nis_rounding), atol=1e-6)
     assert np.max(np.abs(got[:, :3] - truth[:, :3])) < 2e-3  # and it estimates: within 2 mm of the truth
 
 

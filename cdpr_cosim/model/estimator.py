@@ -159,7 +159,7 @@ class Ekf:
         sp = self.predict_state(s, tau, h)
         q = p.encoder_quantum
         dL = cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6])
-        phi = np.exp(-6.0 * np.abs(dL) / q) if q > 0 else np.zeros(n)
+        phi = np.exp(-6.0 * np.abs(kappa * dL) / q) if q > 0 else np.zeros(n)  # the reading moves by kappa dL
         sp[NS:] = phi * s[NS:]
         F = np.zeros((ns, ns))
         F[NS:, NS:] = np.diag(phi)
@@ -170,7 +170,8 @@ class Ekf:
             ft = self.predict_state(st, tau, h)
             F[:NS, j] = (ft - sp)[:NS] / dj
             # e_q <- phi (e_q - (dL(s) - dL)): the reading stays within its count (the C filter's comment)
-            F[NS:, j] = -phi * ((cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6])) - dL) / dj
+            moved = cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6])
+            F[NS:, j] = -phi * (kappa * (moved - dL)) / dj
         base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
         G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
         Qt = p.tension_sigma ** 2 * (G @ G.T)

@@ -340,7 +340,9 @@ static int filter_step(ModelInstance *inst, double h)
     cdpr_cable_lengths(&p, sp, L1);
     qq = v[VR_ENCODER_QUANTUM] * v[VR_ENCODER_QUANTUM] / 12.0;
     for (i = 0; i < N; i++) {
-        phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(L1[i] - L0[i]) / v[VR_ENCODER_QUANTUM]) : 0.0;
+        /* the reading moves by kappa dL (a drum encoder reads the rest length; kappa = 1 exactly when rigid) */
+        phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(kappa[i] * (L1[i] - L0[i])) / v[VR_ENCODER_QUANTUM])
+                                             : 0.0;
         sp[NQ + i] = phi[i] * s[NQ + i];
         F[NQ + i][NQ + i] = phi[i];
     }
@@ -352,7 +354,7 @@ static int filter_step(ModelInstance *inst, double h)
         for (i = 0; i < NQ; i++) F[i][j] = (ft[i] - sp[i]) / dj;
         cdpr_cable_lengths(&p, st, Ls);
         cdpr_cable_lengths(&p, ft, Lf);
-        for (i = 0; i < N; i++) F[NQ + i][j] = -phi[i] * ((Lf[i] - Ls[i]) - (L1[i] - L0[i])) / dj;
+        for (i = 0; i < N; i++) F[NQ + i][j] = -phi[i] * (kappa[i] * ((Lf[i] - Ls[i]) - (L1[i] - L0[i]))) / dj;
     }
     /* Q: G = M^-1 J^T as the change of Xdd per unit tension; a tension error of tension_sigma held over the
      * step (h^4/4, h^3/2, h^2: the force noise's own sampling) and a white acceleration (h^3/3, h^2/2, h) */
