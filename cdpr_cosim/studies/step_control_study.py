@@ -15,11 +15,12 @@ time).
 
     python -m cdpr_cosim.studies.step_control_study scenarios/winch_paper.toml --stop-time 2 --out DIR
                                                    [--max-step H] [--cap] [--ecco RTOL ...] [--error RTOL ...]
+                                                   [--engine auto|python]
 
 writes DIR/step_control.csv, DIR/step_control.md (the table) and DIR/step_control.png: deviation and residual
 against the number of exchange steps (equal steps), and deviation against the CPU time (equal cost; each run in the
-engine its row names: ``--fixed-engine python`` runs the fixed steps in Python too, as the adaptive and corrected
-runs are).
+engine its row names: ``--engine python`` runs the fixed and adaptive rows in Python too, as the corrected rows
+are).
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ COLUMNS = ("variant", "setting", "steps", "rejected", "status", "max_deviation_m
 class StudySettings:
     """The study's grid: fixed steps [s] per coupling order, without and with the energy correction, tolerances
     per method, the adaptive max_step [s] and min_step [s], the reference step [s], the stop time [s] (None: the
-    scenario's), the engine of the fixed-step runs (``auto``: native where it can be built) and whether the
+    scenario's), the engine of the fixed-step and adaptive runs (``auto``: native where it can be built; the
+    corrected runs are Python's) and whether the
     adaptive runs are capped at the loop's stability boundary (``cap``)."""
 
     gauss_seidel: tuple[float, ...] = (0.002, 0.0016, 0.00125, 0.001, 0.0005, 0.00025)
@@ -115,7 +117,7 @@ def run_study(path: Path, s: StudySettings, progress: bool = True) -> list[dict]
     jobs += [("corrected jacobi", h, "jacobi", h, "python", None, "energy") for h in s.corrected_jacobi]
     for method, tolerances in (("ecco", s.ecco), ("error", s.error)):
         jobs += [(f"{method} (gauss-seidel{', stability cap' if s.cap else ''})", tol, "gauss-seidel",
-                  s.max_step / 2, "python", {"method": method, "rtol": tol, "max_step": s.max_step,
+                  s.max_step / 2, s.fixed_engine, {"method": method, "rtol": tol, "max_step": s.max_step,
                                              "min_step": s.min_step, **({"cap": "stability"} if s.cap else {})},
                   "none")
                  for tol in tolerances]
@@ -194,9 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stop-time", type=float, default=None)
     ap.add_argument("--max-step", type=float, default=StudySettings.max_step)
-    ap.add_argument("--fixed-engine", choices=("auto", "python"), default="auto",
-                    help="the engine of the fixed-step rows without correction (auto: native where it builds; python: "
-                         "the same engine as the adaptive and corrected rows, for the comparison at equal cost)")
+    ap.add_argument("--engine", dest="fixed_engine", choices=("auto", "python"), default="auto",
+                    help="the engine of the fixed-step and adaptive rows (auto: native where it builds; python: the "
+                         "engine of the corrected rows, which run in Python, for the comparison at equal cost)")
     ap.add_argument("--cap", action="store_true", help="the adaptive runs with step_control.cap = \"stability\"")
     ap.add_argument("--ecco", type=float, nargs="*", default=StudySettings.ecco, help="ecco's rtol values")
     ap.add_argument("--error", type=float, nargs="*", default=StudySettings.error, help="error's rtol values")
