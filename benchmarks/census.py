@@ -39,7 +39,7 @@ from cdpr_cosim.errors import run_command  # noqa: E402
 from cdpr_cosim.scenario.parse import load_scenario  # noqa: E402
 
 PAPER_NOISE = ROOT / "scenarios" / "paper_noise.toml"
-#: issue #30's bound on the census's CPU over its runs' stepping CPU (1000 seeds of paper_noise.toml, 2 cores)
+#: the target bound on the census's CPU over its runs' stepping CPU (1000 seeds of paper_noise.toml, 2 cores)
 TARGET_RATIO = 1.15
 
 

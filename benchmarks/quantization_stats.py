@@ -1,4 +1,4 @@
-"""The measured statistics of the encoders' quantization error in the sensed loop (issue #29, docs/sensing.md):
+"""The measured statistics of the encoders' quantization error in the sensed loop (docs/sensing.md):
 what the estimator's model of it (cdpr_estimator.c: quantization_correlation) rests on.
 
     PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.quantization_stats [SCENARIO] [--seeds 5]

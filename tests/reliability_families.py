@@ -1,4 +1,4 @@
-"""The families of hostile inputs of issue #18, each with many generated members, for
+"""The families of hostile inputs (round two), each with many generated members, for
 tests/test_reliability_low.py (a sample of every family; all of them under ``-m slow``) and
 tests/reliability_table.py (all of them).
 

@@ -1,4 +1,4 @@
-"""Regenerate the reliability table of issue #7: bad inputs tried per category, how many were refused (or
+"""Regenerate the reliability table: bad inputs tried per category, how many were refused (or
 handled) cleanly, how many crashed, how many lost results.
 
     PYTHONPATH=. python tests/reliability_table.py [--quick] [--mutations N]
@@ -19,7 +19,7 @@ Categories:
 - FMU API misuse, Python (pytest: test_misuse_all_fmus.py, test_fmu_api_misuse.py, the call-sequence
   properties) and C under AddressSanitizer + UBSan (.ci/sanitize.sh): clean = the expected status and log line.
 
-The families of issue #18 (a category each, every member generated):
+The families of round two (a category each, every member generated):
 - every scenario key x integers near 2**31, 2**63, 2**64, huge, tiny, subnormal floats, NaN, infinities,
   booleans, strings, nested tables (tests/fuzz_cases.py): parsed (clean = a one-line refusal naming the key,
   or accepted within the documented bounds; silent = accepted out of bounds), every accepted one run in both
@@ -34,7 +34,7 @@ The families of issue #18 (a category each, every member generated):
   broken stdout pipe; SIGTERM at the commit, while plotting, after it, in bursts; a full disk at every kind of
   write, a compiler that fails or is killed, SIGTERM mid-compile (nothing may be left anywhere, the
   temporary directory a private one); algebraic self-loops; names that become paths.
-The families of issue #31 (round three, :data:`ROUND3`): each a set of pytest cases of hostile inputs (SSP
+The families of round three (:data:`ROUND3`): each a set of pytest cases of hostile inputs (SSP
 packages and results files beyond their bounds, census journals changed by hand, identification under
 couplings it cannot work with, stability of couplings it does not model, derived robot quantities, options
 an SSP run ignored, special output paths, early signals); a case that passes is a member handled cleanly.
@@ -320,20 +320,20 @@ def misuse_c() -> Row:
     return ("FMU API misuse, C under ASan + UBSan (calls, 4 FMUs)", tried, tried - failed, crashed, None, None)
 
 
-#: issue #31's families (round three): each a set of pytest cases, every case a hostile input refused in one
+#: the families of round three: each a set of pytest cases, every case a hostile input refused in one
 #: line or handled as documented; (category, pytest arguments)
 ROUND3 = (
-    ("SSP packages and results files beyond their bounds, refused ones in the cache (#31)",
+    ("SSP packages and results files beyond their bounds, refused ones in the cache",
      ["tests/test_reliability_archives.py", "tests/test_viz.py", "-k", "archive or bounds or unused or refused or "
       "streaming or bound or recently"]),
-    ("census journals changed by hand, not UTF-8, a directory; SIGKILL; a changed robot; pacing (#31)",
+    ("census journals changed by hand, not UTF-8, a directory; SIGKILL; a changed robot; pacing",
      ["tests/test_census.py", "-k", "journal or sigkill or robot_file or pace or other_arguments"]),
-    ("identification under Jacobi, extrapolation, an SSP package (#31)", ["tests/test_reliability_premises.py"]),
-    ("stability of a coupling it does not model (#31)", ["tests/test_reliability_stability_scope.py"]),
-    ("derived robot quantities beyond a parameter's bounds (#31)", ["tests/test_robots_files.py", "-k", "combine"]),
-    ("options an SSP run ignored, empty scheduler, export values, special --out paths, NaN times (#31)",
+    ("identification under Jacobi, extrapolation, an SSP package", ["tests/test_reliability_premises.py"]),
+    ("stability of a coupling it does not model", ["tests/test_reliability_stability_scope.py"]),
+    ("derived robot quantities beyond a parameter's bounds", ["tests/test_robots_files.py", "-k", "combine"]),
+    ("options an SSP run ignored, empty scheduler, export values, special --out paths, NaN times",
      ["tests/test_reliability_low_round3.py"]),
-    ("SIGTERM from the first instant (#30)", ["tests/test_reliability_interrupt.py", "-k", "first_instant"]),
+    ("SIGTERM from the first instant", ["tests/test_reliability_interrupt.py", "-k", "first_instant"]),
 )
 
 
@@ -353,7 +353,7 @@ def round3_rows() -> list[Row]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="bad scenario files in this process, not via the CLI; "
-                        "the families of issue #18 sampled")
+                        "the families of round two sampled")
     parser.add_argument("--mutations", type=int, default=500, help="generated scenario mutations (default 500)")
     args = parser.parse_args()
     rows: list[Row] = []
@@ -365,9 +365,9 @@ def main() -> None:
     rows.append(sweep())
     rows.append(misuse_python())
     rows.append(misuse_c())
-    from reliability_issue18 import issue18_rows  # the families of issue #18
+    from reliability_round2 import round2_rows  # the families of round two
 
-    rows += issue18_rows(args.quick)
+    rows += round2_rows(args.quick)
     rows += round3_rows()
     width = max(len(r[0]) for r in rows)
     header = (f"| {'category':<{width}} | tried | refused / handled cleanly | crashed | lost results | "

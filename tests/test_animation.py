@@ -200,7 +200,7 @@ def _synthetic(data: RunData, alpha: np.ndarray, dt: float = 0.001) -> RunData:
 
 def test_a_slow_tilt_trend_is_no_sway_at_any_row(nominal: Path) -> None:
     """The quasi-static tilt along a path changes linearly over a window: its centred mean is itself, so the
-    sway (tilt minus its 1 s mean) is 0 at every row, the first included (#30: the one-sided window at the
+    sway (tilt minus its 1 s mean) is 0 at every row, the first included (the one-sided window at the
     start made the nominal run's first frame, the platform at rest, show "sway +0.025 deg")."""
     _, _, _, data = load(nominal)
     t = np.arange(3001) * 0.001

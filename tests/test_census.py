@@ -322,7 +322,7 @@ def test_a_census_stopped_by_sigterm_keeps_its_runs_and_resumes_to_the_same_rows
 
 
 def test_a_census_is_not_resumed_across_a_changed_robot_file(tmp_path: Path) -> None:
-    """The journal names the robot file by its content, not its path (#31): editing the robot file between an
+    """The journal names the robot file by its content, not its path: editing the robot file between an
     interrupted census and its resumption is 'other arguments', not old rows mixed with new ones."""
     robot = tmp_path / "robot.toml"
     robot.write_text((ROOT / "robots" / "paper_crossed.toml").read_text())
@@ -340,7 +340,7 @@ def test_a_census_is_not_resumed_across_a_changed_robot_file(tmp_path: Path) -> 
 
 def test_no_process_outlives_a_census_killed_with_sigkill(short, tmp_path):
     """SIGKILL leaves the census no chance to close its pool: its workers notice that it is gone and end, and
-    the forkserver and the resource tracker end with them (#31)."""
+    the forkserver and the resource tracker end with them."""
     import os
     import signal
     import subprocess
@@ -372,7 +372,7 @@ def test_no_process_outlives_a_census_killed_with_sigkill(short, tmp_path):
 
 def test_a_census_does_not_pace_its_runs(tmp_path, capsys):
     """A scenario paced at 1/100 of real time would take 200 s a seed; the census says it does not pace and runs
-    its seeds as fast as it can, to the rows of the unpaced scenario (#31)."""
+    its seeds as fast as it can, to the rows of the unpaced scenario."""
     import time
 
     unpaced = _short(tmp_path)
@@ -388,7 +388,7 @@ def test_a_census_does_not_pace_its_runs(tmp_path, capsys):
 
 
 def test_a_reseeded_plan_runs_the_fresh_run_of_that_seed_bit_for_bit(short):
-    """#30: a census worker keeps its compiled exchange plan and only replaces the injected noise
+    """A census worker keeps its compiled exchange plan and only replaces the injected noise
     (CoSimulation.reseed); every recorded value equals that of a run built from scratch with the seed."""
     import numpy as np
 

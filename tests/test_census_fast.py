@@ -1,4 +1,4 @@
-"""#30, the census's cost: what was cut beside the stepping gives the same numbers, bit for bit.
+"""The census's cost: what was cut beside the stepping gives the same numbers, bit for bit.
 
 - A census row's metrics (:mod:`cdpr_cosim.studies.census_metrics`) against ``summarize`` and the hold
   window's sway, key by key, over completed, failed and diverged runs, and over synthetic tables built to

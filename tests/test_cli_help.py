@@ -1,4 +1,4 @@
-"""#30's help and naming: did-you-mean for mistyped commands and scenario keys, help texts with units for the
+"""Help and naming: did-you-mean for mistyped commands and scenario keys, help texts with units for the
 set point arguments, one angle convention (the verb's unit, or a deg/rad suffix)."""
 
 from __future__ import annotations

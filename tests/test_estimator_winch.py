@@ -1,4 +1,4 @@
-"""Encoders on the winch drums of elastic cables (issue #29, docs/sensing.md "Encoders on the winch drums"): the
+"""Encoders on the winch drums of elastic cables (docs/sensing.md "Encoders on the winch drums"): the
 sensors FMU counting drum angles against its NumPy reference; the estimator FMU whose encoder readings are rest
 lengths, stretched to chords by the load cells' tension (L = l0 (1 + T / EA)), against its NumPy reference
 step for step; the limit of a very stiff cable, in which it equals the rigid estimator on the same lengths; and

@@ -157,7 +157,7 @@ def test_two_cables_broken_one_after_the_other_in_an_fmi3_plant_as_in_fmi2():
 
 
 def test_a_census_session_with_events_runs_each_seed_as_a_fresh_run():
-    """A census keeps its compiled plan and reseeds it (#30); a plan with events is rebuilt instead (its
+    """A census keeps its compiled plan and reseeds it; a plan with events is rebuilt instead (its
     overrides write its arrays), and a second run of one co-simulation starts without the first one's events."""
     from cdpr_cosim.scenario.parse import with_overrides
     from cdpr_cosim.studies.census_runner import CensusSession

@@ -327,7 +327,7 @@ def test_fmi3_api_arrays_refusals_and_fmu_state(exports: dict, tmp_path: Path) -
 
 
 def test_the_exported_plant_holds_still_over_its_default_experiment(tmp_path):
-    """#30: FMPy's simulate_fmu with the plant's own default experiment (10 s): the open-loop equilibrium is
+    """FMPy's simulate_fmu with the plant's own default experiment (10 s): the open-loop equilibrium is
     unstable, but over that experiment the platform holds (tilt within 1e-4 deg of its start)."""
     from fmpy import simulate_fmu
 

@@ -62,7 +62,7 @@ def test_the_cli_option_is_checked_and_names_itself(tmp_path: Path, capsys: pyte
 
 def test_a_stop_request_ends_a_long_paced_wait_at_once() -> None:
     """A 0.5 s step at factor 0.01 waits 50 s after each step: a stop request (SIGTERM, Ctrl-C) is seen
-    within the pacer's sleep slice, not when the wait is over (#31)."""
+    within the pacer's sleep slice, not when the wait is over."""
     import time
 
     from cdpr_cosim.system.robot_loop import build

@@ -1,4 +1,4 @@
-"""Issue 27, "Recovery" for the paper's 4-cable robot: the controller told that a cable is lost (cable_lost[i],
+"""Recovery for the paper's 4-cable robot: the controller told that a cable is lost (cable_lost[i],
 on_cable_loss = 1) lowers the platform on the remaining three (fmus/controller/cable_descent.c). The C descent
 against its NumPy reference at random states, the reference it follows in a run (x, y held, z down at
 descent_speed), the recovery figures, and the scenario keys' errors (docs/recovery.md)."""

@@ -1,4 +1,4 @@
-"""Issue 27: cable_broken[i] on the elastic-cable plant (fmus/plant_elastic), like the rigid plant's: all four
+"""cable_broken[i] on the elastic-cable plant (fmus/plant_elastic), like the rigid plant's: all four
 broken at rest is a free fall z0 - g t^2 / 2 (exact under RK4); one broken while running keeps the energy of the
 platform and the remaining cables (the NumPy reference's, without cable i) to RK4's order, and it pulls nothing
 from the break on; a tunable set while running; a value other than 0 or 1 refused with a message."""

@@ -1,4 +1,4 @@
-"""Issue 27, "Recovery" for the 8-cable CoGiRo robot: the generalized controller told that a cable is lost
+"""Recovery for the 8-cable CoGiRo robot: the generalized controller told that a cable is lost
 (input cable_lost[i], on_cable_loss = 1) distributes the tensions over the remaining cables. The C controller
 against its NumPy reference (cdpr_cosim.model.redistribution) at random states, the ignored input (on_cable_loss
 = 0) changing nothing, the detection delay, the flag against a linear program, and the scenario (docs/recovery.md)."""

@@ -1,4 +1,4 @@
-"""Issue 27, "the winch can brake": cdpr_winch's brake (input brake, parameter brake_torque; fmus/winch/cdpr_winch.c,
+"""The winch can brake: cdpr_winch's brake (input brake, parameter brake_torque; fmus/winch/cdpr_winch.c,
 docs/recovery.md) against its closed forms (a spinning drum stopped at the constant deceleration (B - r T) / J and
 then held; a load beyond the brake's torque slipping at (r T - B) / J), held exactly under a varying load within
 its limit, the energy balance through an engagement, and a refused brake value."""

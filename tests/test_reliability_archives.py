@@ -1,4 +1,4 @@
-"""Archives and files without a size bound (#31): an SSP package is read within bounds. Only the members its
+"""Archives and files without a size bound: an SSP package is read within bounds. Only the members its
 SystemStructure.ssd uses are extracted (an unused member of any size never reaches the cache); a used member,
 the members together, the package file, the XML files and the member count are bounded; the package is
 hashed streaming (never read whole). Each refusal is one line naming the package, exit status 2."""
@@ -71,7 +71,7 @@ def test_the_package_is_hashed_streaming(paper_ssp: Path, monkeypatch) -> None:
 
 def test_a_refused_package_leaves_nothing_in_the_cache(paper_ssp: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     """A package extracted and then refused (here: its SSD names a component of an unsupported type) leaves no
-    extraction behind (#31: refused packages stayed in the cache forever)."""
+    extraction behind (refused packages stayed in the cache forever)."""
     monkeypatch.setenv("CDPR_COSIM_CACHE", str(tmp_path / "cache"))
     bad = tmp_path / "bad.ssp"
     with zipfile.ZipFile(paper_ssp) as src, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as dst:
@@ -105,7 +105,7 @@ def test_only_the_most_recently_used_packages_stay_in_the_cache(paper_ssp: Path,
 
 
 def test_a_scenario_names_its_ssp_package_by_content(paper_ssp: Path, tmp_path: Path) -> None:
-    """#31: every input a run depends on by content: a scenario whose [system] is an SSP package has a digest
+    """Every input a run depends on by content: a scenario whose [system] is an SSP package has a digest
     (census journals, study.json) that changes with the package's bytes, not only with its path."""
     import shutil
 

@@ -1,4 +1,4 @@
-"""The FMU cache (issue #18, high 3): an entry is installed atomically and sealed, and used only while its seal
+"""The FMU cache: an entry is installed atomically and sealed, and used only while its seal
 matches; a truncated or garbage cached FMU is rebuilt (on the main of be58caf: BadZipFile in every later run),
 a cache variable that names a file is a one-line error, and no temporary file outlives a failed write."""
 

@@ -1,4 +1,4 @@
-"""``export`` refuses what a scenario refuses (issue #18, medium 10): every ``--param`` goes through the checks
+"""``export`` refuses what a scenario refuses: every ``--param`` goes through the checks
 of the scenario's key for the same quantity, the model must be physical, and the built FMU is initialized once
 before it is written, so that no exported FMU fails its own ExitInitializationMode. ``export ssp`` refuses a
 broken FMU of the scenario with one line."""

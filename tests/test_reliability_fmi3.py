@@ -1,4 +1,4 @@
-"""FMI 3.0 details of issue #18 (medium 11): the start values can be read in state Instantiated, as the FMI 3.0
+"""FMI 3.0 details: the start values can be read in state Instantiated, as the FMI 3.0
 state table allows (and PyFMI does right after loading), while calculated variables are refused there with a
 message; the array descriptions name the coordinate index, not a template's placeholder."""
 

@@ -1,4 +1,4 @@
-"""Fuzzing every scenario key (issue #18, high 1): nothing a scenario or an edited run.json gives may crash or
+"""Fuzzing every scenario key: nothing a scenario or an edited run.json gives may crash or
 corrupt either engine.
 
 Every key of the base scenarios of tests/fuzz_cases.py is set to integers near 2**31, 2**63 and 2**64, huge,

@@ -133,7 +133,7 @@ def _signal_self_at(monkeypatch: pytest.MonkeyPatch, owner: object, name: str, a
 @pytest.mark.parametrize("where", ["right after the commit", "while run.json is written", "while plotting"])
 def test_a_sigterm_at_the_commit_ends_the_plots_with_a_message_and_keeps_the_run(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, where: str) -> None:
-    """The instant between the committed results and the plots (issue #18): the signal is never met by the
+    """The instant between the committed results and the plots: the signal is never met by the
     default action (the process would die of it); it ends the plots with a KeyboardInterrupt saying the results
     are complete, the run's files are whole, and the previous SIGTERM handler is back afterwards."""
     import cdpr_cosim.runs.plots as plots_module
@@ -177,7 +177,7 @@ def test_the_command_line_ignores_a_signal_once_the_run_and_its_plots_are_done(t
 
 @pytest.mark.parametrize("verb", ["run", "stability", "workspace"])
 def test_a_sigterm_from_the_first_instant_is_an_interruption(tmp_path: Path, verb: str) -> None:
-    """#30: SIGTERM while the command is still importing its packages (the moment its handler is installed,
+    """SIGTERM while the command is still importing its packages (the moment its handler is installed,
     before any FMU is loaded) ends it with exit status 130 and one line, never a bare death by the signal."""
     scenario = tmp_path / "long.toml"
     scenario.write_text(LONG)

@@ -1,4 +1,4 @@
-"""The low-priority families of issue #18 (tests/reliability_families.py): non-UTF-8 and deeply nested user
+"""The low-priority families of round two (tests/reliability_families.py): non-UTF-8 and deeply nested user
 files, FIFOs and devices, malformed run.json and results files, bad numbers and huge requests on the command
 line, a broken stdout pipe, SIGTERM while plotting, a full disk, algebraic self-loops, names that become paths.
 The default suite tries an evenly spread sample of every family; ``-m slow`` tries every member."""

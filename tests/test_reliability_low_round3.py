@@ -1,4 +1,4 @@
-"""Issue #31's low families: options an SSP run would ignore, an SSP run given to analyze, an empty scheduler
+"""The low families of round three: options an SSP run would ignore, an SSP run given to analyze, an empty scheduler
 address, export values the controller cannot mean. Each a one-line refusal with exit status 2, nothing written."""
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def test_special_output_paths_are_refused_in_one_line(tmp_path, capsys, argv, wo
                                                                                   "follow row 1's")])
 @pytest.mark.parametrize("verb", ["analyze", "report", "animate"])
 def test_a_results_table_whose_time_is_not_finite_and_increasing_is_refused(tmp_path, capsys, edit, words, verb):
-    """#31: result files with NaN times reached the plots (a traceback in report); every reader now checks the
+    """Result files with NaN times reached the plots (a traceback in report); every reader now checks the
     time column where the table is read."""
     import hashlib
     import json

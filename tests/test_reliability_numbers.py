@@ -1,4 +1,4 @@
-"""Tiny and huge numbers on the newer verbs (#31): one set of bounds where the number enters, and no overflow
+"""Tiny and huge numbers on the newer verbs: one set of bounds where the number enters, and no overflow
 where a growth per second is computed. Each was a traceback before."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue #31's identification family: one rule for the couplings the on-line identification accepts, checked
+"""The identification family: one rule for the couplings the on-line identification accepts, checked
 where every co-simulation is assembled (cdpr_cosim.cosim.premises), whichever way the run was described."""
 
 from __future__ import annotations

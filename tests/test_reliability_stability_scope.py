@@ -1,4 +1,4 @@
-"""Issue #31's stability family: `stability` linearizes the single-rate loop with held inputs, and says so in
+"""The stability family: `stability` linearizes the single-rate loop with held inputs, and says so in
 one line for a scenario whose coupling it does not model (multi-rate components, input extrapolation) instead
 of printing the single-rate hold figures as if they were that scenario's."""
 

@@ -1,4 +1,4 @@
-"""Sweeps under signals and bad schedulers (issue #18, medium 7): a SIGTERM to one worker loses no result, a
+"""Sweeps under signals and bad schedulers: a SIGTERM to one worker loses no result, a
 SIGTERM to the sweep leaves no process behind and no stale summary beside the partial sweep.csv, a scheduler
 that accepts and never answers is given up after its timeout, an interrupted finest run is no KeyError, and a
 study that would run away is refused."""

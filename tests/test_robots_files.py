@@ -108,7 +108,7 @@ def test_a_singular_or_indefinite_inertia() -> None:
 
 
 def test_what_the_bodies_combine_to_has_the_bounds_of_the_same_parameter_anywhere_else() -> None:
-    """#31: each body's mass is within bounds, but their total (or the combined inertia, through the parallel
+    """Each body's mass is within bounds, but their total (or the combined inertia, through the parallel
     axis terms) need not be; the robot file refuses what `--param mass=...` or [controller.model] refuses."""
     data = _data()
     data["body"] = [{"mass": 9e5, "com": [0.0, 0.0, 0.0], "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]},

@@ -436,7 +436,7 @@ def test_a_run_that_diverged_far_out_of_the_room_is_reported(failed: Path, tmp_p
 
 
 def test_a_file_name_in_the_run_directory_is_never_a_live_scheme(failed: Path, tmp_path: Path) -> None:
-    """A file called ``javascript:alert(1)`` beside the results is linked as the relative file it is (#31)."""
+    """A file called ``javascript:alert(1)`` beside the results is linked as the relative file it is."""
     from cdpr_cosim.viz.report import write_run_report
 
     run = tmp_path / "run"

@@ -1,4 +1,4 @@
-"""The rows of tests/reliability_table.py for the families of issue #18 (see its docstring): every member
+"""The rows of tests/reliability_table.py for the families of round two (see its docstring): every member
 generated, each tried in a forked child or in this process, and counted as clean, crashed, lost or silently
 accepted. ``quick`` samples every family (a minute or two) instead of trying every member."""
 
@@ -374,8 +374,8 @@ def low_families(quick: bool) -> list[Row]:
     return rows
 
 
-def issue18_rows(quick: bool) -> list[Row]:
-    """Every row of the families of issue #18."""
+def round2_rows(quick: bool) -> list[Row]:
+    """Every row of the families of round two."""
     prepare_parent()
     rows: list[Row] = []
     for part in (scenario_keys, fmu_cache, sweeps, exports, fmi3_instantiated, low_families):
