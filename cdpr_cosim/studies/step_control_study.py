@@ -158,6 +158,7 @@ def plot_study(rows: list[dict], path: Path, title: str) -> Path:
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     fig = Figure(figsize=(14.0, 4.4), dpi=110)
     axes = fig.subplots(1, 3, gridspec_kw={"left": 0.06, "right": 0.99, "bottom": 0.13, "top": 0.88,
@@ -182,6 +183,7 @@ def plot_study(rows: list[dict], path: Path, title: str) -> Path:
         ax.set_xlabel("exchange steps")
         ax.grid(True, which="both", alpha=0.3)
     axes[2].set_xlabel("CPU time of the stepping loop [s] (engine in the legend)")
+    axes[2].xaxis.set_minor_formatter(NullFormatter())
     axes[2].legend(fontsize=7)
     axes[0].legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
