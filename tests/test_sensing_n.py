@@ -246,3 +246,23 @@ def test_private_reals_table_refused_when_malformed(tmp_path: Path) -> None:
         '"../common/model_parameters.toml"', f'"{ROOT / "fmus" / "common" / "model_parameters.toml"}"'))
     with pytest.raises(VariableTableError, match="private_reals"):
         load_table(table, 6)
+
+
+def test_per_cable_parameters_follow_the_robots_cables() -> None:
+    """``[sensing] estimator`` / ``sensors`` overrides are checked against the FMUs as generated for the robot's n
+    cables: stiffness[6] is a parameter of the 6-cable estimator, stiffness[7] is not (and the refusal lists the
+    robot's own names, not the 4-cable FMU's nor the geometry's)."""
+    import tomllib
+
+    from cdpr_cosim.scenario.parse import parse_scenario
+    from cdpr_cosim.scenario.validation import ScenarioError
+
+    path = ROOT / "scenarios" / "sensed_robocrane.toml"
+    data = tomllib.loads(path.read_text())
+    data["sensing"]["estimator"] = {"stiffness[6]": 0.0}
+    sc = parse_scenario(data, str(path), path.parent)
+    assert sc.sensing.estimator == {"stiffness[6]": 0.0}
+    data["sensing"]["estimator"] = {"stiffness[7]": 0.0}
+    with pytest.raises(ScenarioError, match=r"sensing\.estimator\.stiffness\[7\]: not a parameter") as err:
+        parse_scenario(data, str(path), path.parent)
+    assert "stiffness[6]" in str(err.value) and "anchor[" not in str(err.value)

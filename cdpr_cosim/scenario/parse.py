@@ -153,8 +153,9 @@ def _parse(data: dict, path: str, base_dir: Path | None, where: Callable[[str], 
     sc.instances = parse_instances(data, base_dir, INTERFACES, where, loop)
     instances = instance_names(sc.instances, loop) if ssp is None else tuple(c.name for c in ssp.components)
     if "sensing" in data:
-        sc.sensing = parse_sensing(data["sensing"], where("sensing"))
-        check_sensing(sc.sensing, sc.robot.ncables if sc.robot is not None else 4,
+        ncables = sc.robot.ncables if sc.robot is not None else 4
+        sc.sensing = parse_sensing(data["sensing"], where("sensing"), ncables)
+        check_sensing(sc.sensing, ncables,
                       sc.robot is not None and sc.robot.elastic, where("sensing"),
                       sc.robot is not None and sc.robot.elastic and sc.robot.drivetrain.catenary)
         if sc.sensing.enabled:

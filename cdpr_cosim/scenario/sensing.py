@@ -56,19 +56,20 @@ class SensingSettings:
     model_input: str = "command"
 
 
-def _parameters(value: Any, where: str, fmu: str) -> dict[str, float]:
-    """Parameter overrides of the FMU ``fmu``: each a parameter of it (not a geometry one: those are the robot's)
-    within its declared min and max."""
+def _parameters(value: Any, where: str, fmu: str, ncables: int) -> dict[str, float]:
+    """Parameter overrides of the FMU ``fmu`` as generated for ``ncables`` cables: each a parameter of it (not a
+    geometry one: those are the robot's) within its declared min and max."""
     from cdpr_cosim.fmu.build import load_spec
-    from cdpr_cosim.model.geometry import FMU_PARAMETER_NAMES
+    from cdpr_cosim.model.geometry import fmu_parameter_names
 
+    geometry = set(fmu_parameter_names(ncables))
     table = expect_table(value, where)
-    variables = {v.name: v for v in load_spec(fmu).variables if v.causality == "parameter"}
+    variables = {v.name: v for v in load_spec(fmu, ncables).variables if v.causality == "parameter"}
     out = {}
     for key, raw in table.items():
         var = variables.get(str(key))
-        if var is None or var.name in FMU_PARAMETER_NAMES:
-            own = sorted(n for n in variables if n not in FMU_PARAMETER_NAMES)
+        if var is None or var.name in geometry:
+            own = sorted(n for n in variables if n not in geometry)
             raise ScenarioError(f"{where}.{key}: not a parameter of {fmu} (its own: {', '.join(own)})")
         low = var.min if var.min is not None else -1e300
         high = var.max if var.max is not None else 1e300
@@ -76,17 +77,18 @@ def _parameters(value: Any, where: str, fmu: str) -> dict[str, float]:
     return out
 
 
-def parse_sensing(value: Any, where: str) -> SensingSettings:
-    """The ``[sensing]`` table; ScenarioError naming ``where`` and the key otherwise (an unknown FMU parameter,
-    or one outside its declared range, too; whole-number and positivity checks are the FMUs', at initialization)."""
+def parse_sensing(value: Any, where: str, ncables: int = 4) -> SensingSettings:
+    """The ``[sensing]`` table of a robot with ``ncables`` cables (its per-cable parameters ``stiffness[1..n]``, ...);
+    ScenarioError naming ``where`` and the key otherwise (an unknown FMU parameter, or one outside its declared
+    range, too; whole-number and positivity checks are the FMUs', at initialization)."""
     table = expect_table(value, where)
     check_keys(table, ("enabled", "seed", "sensors", "estimator", "model_input"), where)
     seed = table.get("seed")
     return SensingSettings(
         enabled=expect_boolean(table.get("enabled", False), f"{where}.enabled"),
         seed=None if seed is None else expect_integer(seed, f"{where}.seed", 0, MAX_SENSOR_SEED),
-        sensors=_parameters(table.get("sensors", {}), f"{where}.sensors", "cdpr_sensors"),
-        estimator=_parameters(table.get("estimator", {}), f"{where}.estimator", "cdpr_estimator"),
+        sensors=_parameters(table.get("sensors", {}), f"{where}.sensors", "cdpr_sensors", ncables),
+        estimator=_parameters(table.get("estimator", {}), f"{where}.estimator", "cdpr_estimator", ncables),
         model_input=expect_string(table.get("model_input", "command"), f"{where}.model_input", MODEL_INPUTS))
 
 
