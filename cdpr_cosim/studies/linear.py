@@ -98,7 +98,7 @@ class LinearPredictions:
             t0 = time.perf_counter()
             try:
                 if "+" in algorithm:
-                    raise ValueError("the linearized loop models held inputs at a fixed step only, not the "
+                    raise ValueError("the linearized loop models held inputs only, at a fixed step, not the "
                                      f"variant's {algorithm.partition('+')[2]}")
                 if self.scenario.robot is not None and self.scenario.robot.ncables != 4:
                     raise ValueError("the linearized loop models the paper's 4-cable robot and controller only")
