@@ -21,6 +21,7 @@ from pathlib import Path
 from fuzz_cases import NASTY, classify, key_name, key_paths, mutate, prepare_parent, run_in_child, write_toml
 from proc_tree import alive, descendants
 from reliability_families import ENV, FAMILIES, ROOT, Verdict, counts
+from silent_server import silent_server
 
 Row = tuple[str, int, int, int, int | None, int | None]
 
@@ -181,7 +182,7 @@ def sweeps(quick: bool) -> list[Row]:
             quick_delays = {"worker": [1.0], "every worker": [0.0], "sweep": [1.0]}
             for delay in (quick_delays.get(target, []) if quick else [0.0, 0.5, 1.5, 3.0]):
                 out.append(_signal_sweep(t, study, target, delay, reference))
-        _, port = _silent(t)
+        _, port = silent_server()
         t0 = time.monotonic()
         code, err = run_in_child(["sweep", str(study), "--out", str(t / "dask"), "--scheduler",
                                   f"tcp://127.0.0.1:{port}"], timeout=60)
@@ -204,26 +205,6 @@ def sweeps(quick: bool) -> list[Row]:
             out.append(Verdict(f"study {steps[:30]}", "clean" if ok else ("silent" if code == 0 else "crashed"),
                                err[-200:]))
     return [_row("sweeps: SIGTERM to a worker / the sweep, a silent scheduler, runaway studies", out)]
-
-
-def _silent(tmp: Path) -> tuple[object, int]:
-    import socket
-    import threading
-
-    server = socket.socket()
-    server.bind(("127.0.0.1", 0))
-    server.listen(8)
-    held: list = []
-
-    def accept() -> None:
-        while True:
-            try:
-                held.append(server.accept()[0])
-            except OSError:
-                return
-
-    threading.Thread(target=accept, daemon=True).start()
-    return server, server.getsockname()[1]
 
 
 def _same_row(a: dict, b: dict) -> bool:

@@ -7,15 +7,14 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 from proc_tree import alive, descendants
+from silent_server import silent_server
 from sweep_jobs_for_tests import die_first, slow_square
 
 import cdpr_cosim.runs.run as run_module
@@ -89,27 +88,9 @@ def test_closing_with_cancel_kills_running_workers_at_once() -> None:
     assert workers and not any(alive(pid) for pid in workers)
 
 
-def _silent_server() -> tuple[socket.socket, int]:
-    """A TCP server that accepts connections and never says a word."""
-    server = socket.socket()
-    server.bind(("127.0.0.1", 0))
-    server.listen(8)
-    held = []
-
-    def accept() -> None:
-        while True:
-            try:
-                held.append(server.accept()[0])
-            except OSError:
-                return
-
-    threading.Thread(target=accept, daemon=True).start()
-    return server, server.getsockname()[1]
-
-
 def test_a_scheduler_that_accepts_and_never_answers_is_given_up() -> None:
     distributed = pytest.importorskip("dask.distributed")
-    server, port = _silent_server()
+    server, port = silent_server()
     t0 = time.monotonic()
     try:
         with pytest.raises(ExecutorError, match=f"tcp://127.0.0.1:{port}.*no answer within 1 s"):
