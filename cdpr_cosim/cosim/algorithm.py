@@ -175,7 +175,7 @@ class CoSimulation:
             self.bonds = bond_indices(self.wiring_bonds, self.real_columns)
             check_plan(self.step_control, rates=self.rates, extrapolation=self.extrapolation, events=self.events,
                        injections=injections, record_every=self.record_every, on_discard=self.on_discard,
-                       real_time_factor=self.real_time_factor, engine=self.engine, n_bonds=len(self.bonds),
+                       real_time_factor=self.real_time_factor, n_bonds=len(self.bonds),
                        states=not any(isinstance(c, ModelExchangeComponent) for c in self.components.values()),
                        correction=self.correction)
 

@@ -292,7 +292,7 @@ class InputErrorEstimate:
 
 
 def check_plan(control: StepControl, *, rates: dict, extrapolation: dict, events: Sequence, injections: Sequence,
-               record_every: int, on_discard: str, real_time_factor: float | None, engine: str,
+               record_every: int, on_discard: str, real_time_factor: float | None,
                n_bonds: int, states: bool, correction: str = "none") -> None:
     """Refuse (StepControlError, one line naming the key) what adaptive steps are not combined with (module
     docstring); ``n_bonds``: the audited power bonds (ecco needs one); ``states``: can every component's state

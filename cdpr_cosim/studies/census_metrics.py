@@ -10,7 +10,7 @@ the degrees, bit for bit), and a time window ``t > T`` of the increasing time ax
 bisection instead of a mask. Nothing here assembles the results table or converts whole columns to degrees.
 
 Where a run is not of the plain shape these shortcuts assume (scenario events fired, a missing column, fewer
-than 4 cables), the row comes from ``summarize`` itself. ``tests/test_census_metrics.py`` checks the row
+than 4 cables), the row comes from ``summarize`` itself. ``tests/test_census_fast.py`` checks the row
 against ``summarize`` key by key, bit for bit, over completed, failed and diverged runs.
 """
 

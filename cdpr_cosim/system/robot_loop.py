@@ -26,7 +26,7 @@ from cdpr_cosim.cosim.connections import WiringError, parse_endpoint
 from cdpr_cosim.cosim.model_exchange import Integrator
 from cdpr_cosim.cosim.monitors import scenario_monitors
 from cdpr_cosim.cosim.plan import Injection
-from cdpr_cosim.fmu.build import fmu_path, load_spec
+from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import FMU_NAMES, SOURCE_DIRS
 from cdpr_cosim.model.equilibrium import Equilibrium, require_equilibrium
 from cdpr_cosim.model.equilibrium_n import require_equilibrium_at
@@ -319,7 +319,7 @@ def sensing_parameters(sc: Scenario, system: ResolvedSystem) -> dict[str, dict[s
 def sensor_quantum(sensors: dict[str, float]) -> float:
     """The encoders' count [m] of the sensors' parameters ``sensors`` (their FMU's defaults where not given):
     2 pi drum_radius / encoder_counts_per_turn, 0 for unquantized encoders (counts 0)."""
-    start = {v.name: v.start for v in load_spec("cdpr_sensors").variables}
+    start = fmu_defaults("cdpr_sensors")
     counts = float(sensors.get("encoder_counts_per_turn", start["encoder_counts_per_turn"]))
     radius = float(sensors.get("drum_radius", start["drum_radius"]))
     return 2.0 * math.pi * radius / counts if counts > 0 else 0.0
@@ -383,7 +383,7 @@ def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances:
     sensors.update({"length_source": 2.0, "drum_radius": radii.pop(),
                     **{f"rest_length_start[{i}]": w["rest_length_start"] for i, w in enumerate(winches, start=1)},
                     **sc.sensing.sensors})
-    start = {v.name: v.start for v in load_spec("cdpr_sensors").variables}
+    start = fmu_defaults("cdpr_sensors")
     own = {k: float(sensors.get(k, start[k])) for k in ("encoder_latency", "load_cell_noise",
                                                         "load_cell_offset_sigma")}
     if sc.sensing.model_input == "command":
