@@ -94,6 +94,29 @@ def test_fk_verb(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["fk", ROBOTS[6], "--lengths", *(["-1"] * 6)]) == 2
 
 
+def test_fk_verb_lengths_no_pose_has(capsys: pytest.CaptureFixture[str]) -> None:
+    """8 cables: lengths a pose has (quantized to 1024 counts on a 0.05 m drum) give it back within the quantum's
+    reach; lengths no pose has (every cable 3 m in CoGiRo's hall) are no solution but one least-squares hint whose
+    residual, recomputed from its pose, is the metres it says, and exit 1; a --tolerance above it accepts it."""
+    geom = load_robot(ROBOTS[8]).geometry
+    X = _pose(8, "start")
+    L = quantize(cable_lengths(geom, X), encoder_quantum(1024, 0.05))
+    assert cli.main(["fk", ROBOTS[8], "--lengths", *map(repr, L.tolist()), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["solutions"]) >= 1 and out["nearest_inconsistent"] is None
+    assert abs(out["solutions"][0]["pose"]["z"] - X[2]) < 1e-3
+    assert cli.main(["fk", ROBOTS[8], "--lengths", *(["3"] * 8)]) == 1
+    text = capsys.readouterr().out
+    assert "0 solution(s)" in text and "no pose has these lengths within --tolerance 0.001 m" in text
+    assert cli.main(["fk", ROBOTS[8], "--lengths", *(["3"] * 8), "--json"]) == 1
+    hint = json.loads(capsys.readouterr().out)["nearest_inconsistent"]
+    pose = np.array([hint["pose"][k] for k in ("x", "y", "z", "alpha", "beta", "gamma")])
+    resid = float(np.max(np.abs(cable_lengths(geom, pose) - 3.0)))
+    assert resid > 1.0 and abs(resid - hint["residual_m"]) < 1e-9
+    assert cli.main(["fk", ROBOTS[8], "--lengths", *(["3"] * 8), "--tolerance", str(2 * resid)]) == 0
+    assert "no pose has" not in capsys.readouterr().out
+
+
 def test_grid_table(capsys: pytest.CaptureFixture[str]) -> None:
     """The error table: exact lengths give the poses back; coarser counts give larger errors, within half a count
     times the pose's sensitivity (well under a millimetre at 1024 counts on a 0.05 m drum)."""

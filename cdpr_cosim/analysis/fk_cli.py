@@ -1,14 +1,17 @@
 """The ``fk`` verb of the ``cdpr-cosim`` command line (registered by :func:`add_parsers`):
 
-    cdpr-cosim fk ROBOT.toml --lengths L1 L2 ... [--near x y z a b g] [--json]
+    cdpr-cosim fk ROBOT.toml --lengths L1 L2 ... [--near x y z a b g] [--tolerance M] [--json]
     cdpr-cosim fk ROBOT.toml --grid [--counts-per-turn N ...] [--drum-radius R] [--json]
 
 The first form prints every forward-kinematics solution found for the cable lengths [m]
 (:func:`cdpr_cosim.model.forward_kinematics.forward_kinematics`; for a robot with fewer than 6 cables the
 static-equilibrium pose with those lengths), or with ``--near`` the solutions sorted by their distance from that
-pose (the nearest first). The second prints the table of the forward kinematics' error against the true pose over
-a grid of workspace poses, the lengths quantized by an encoder of ``--counts-per-turn`` counts per drum turn on a
-drum of ``--drum-radius`` (0 counts: exact lengths). Bad input: one line naming the option, exit status 2.
+pose (the nearest first). With more than 6 cables the lengths may admit no pose (a least-squares minimum whose
+residual exceeds ``--tolerance``, default 1 mm): then no solution is printed, only that minimum as a hint, and the
+exit status is 1, as where nothing is found. The second prints the table of the forward kinematics' error
+against the true pose over a grid of workspace poses, the lengths quantized by an encoder of ``--counts-per-turn``
+counts per drum turn on a drum of ``--drum-radius`` (0 counts: exact lengths).
+Bad input: one line naming the option, exit status 2.
 """
 
 from __future__ import annotations
@@ -76,24 +79,32 @@ def _cmd_fk(args: argparse.Namespace) -> int:
     n = geom.ncables
     if len(args.lengths) != n:
         raise UserError(f"--lengths: {args.robot} has {n} cables, got {len(args.lengths)} lengths")
-    sols = forward_kinematics(geom, args.lengths, near=args.near)
+    found = forward_kinematics(geom, args.lengths, near=args.near)
+    sols = [s for s in found if s.residual <= args.tolerance]
+    # n > 6: lengths no pose has (a flat least-squares minimum, found from several starts): the best one, as a hint
+    nearest = min(found, key=lambda s: s.residual) if found and not sols else None
     names = ("x", "y", "z", "alpha", "beta", "gamma")
+
+    def row(s) -> dict:  # noqa: ANN001 (an FkSolution)
+        return {"pose": dict(zip(names, s.pose.tolist(), strict=True)), "residual_m": s.residual,
+                "tensions_N": None if s.tensions is None else s.tensions.tolist()}
+
     if args.json:
         print(json.dumps({"robot": str(args.robot), "lengths": list(args.lengths), "near": args.near,
-                          "solutions": [{"pose": dict(zip(names, s.pose.tolist(), strict=True)),
-                                         "residual_m": s.residual,
-                                         "tensions_N": None if s.tensions is None else s.tensions.tolist()}
-                                        for s in sols]}))
-        return 0
+                          "tolerance_m": args.tolerance, "solutions": [row(s) for s in sols],
+                          "nearest_inconsistent": None if nearest is None else row(nearest)}))
+        return 0 if sols else 1
     kind = "static equilibrium with these lengths" if n < 6 else "pose with these lengths"
     print(f"{args.robot}: {len(sols)} solution(s) ({kind}{', nearest first' if args.near else ''})")
     for k, s in enumerate(sols, 1):
         pose = ", ".join(f"{nm} = {v:.6f}" for nm, v in zip(names, s.pose, strict=True))
         extra = "" if s.tensions is None else "; tensions " + ", ".join(f"{t:.2f}" for t in s.tensions) + " N"
         print(f"  {k}: {pose} (m, rad); residual {s.residual:.2e} m{extra}")
-    if not sols:
-        return 1
-    return 0
+    if nearest is not None:
+        pose = ", ".join(f"{nm} = {v:.6f}" for nm, v in zip(names, nearest.pose, strict=True))
+        print(f"  no pose has these lengths within --tolerance {args.tolerance:g} m: the least-squares pose nearest "
+              f"them ({pose} (m, rad)) leaves {nearest.residual:.3g} m on a cable")
+    return 0 if sols else 1
 
 
 def _grid(args: argparse.Namespace, robot) -> int:  # noqa: ANN001 (a Robot)
@@ -144,6 +155,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="the measured cable lengths [m], one per cable")
     p.add_argument("--near", nargs=6, type=argument(), metavar=("x", "y", "z", "a", "b", "g"),
                    help="sort the solutions by their distance from this pose [m, rad] (the nearest first)")
+    p.add_argument("--tolerance", type=argument(positive=True), default=1e-3, metavar="M",
+                   help="more than 6 cables: a least-squares pose counts as a solution when no cable's length is "
+                   "further than this from the measured one [m] (default 0.001; quantized lengths leave about the "
+                   "encoder's quantum)")
     p.add_argument("--grid", action="store_true",
                    help="print the error table over a grid of workspace poses instead")
     p.add_argument("--counts-per-turn", nargs="+", type=argument(nonneg=True), default=[0.0, 16384.0, 4096.0, 1024.0],
