@@ -58,6 +58,8 @@ REFUSED = [
     ({"cables": {"stiffness": 1e6}}, "cables.stiffness: a rigid cable has no stiffness"),
     ({"winch": {"drum_radius": 0.05}}, "winch: a robot with rigid cables takes no [winch] table"),
     ({"cables": {"model": "elastic"}, "winch": {"drum_size": 0.05}}, "winch.drum_size: not a parameter of cdpr_winch"),
+    ({"cables": {"model": "elastic"}, "winch": {"drum_radus": 0.05}},
+     "winch.drum_radus: not a parameter of cdpr_winch (did you mean 'drum_radius'?)"),
     ({"cables": {"model": "elastic"}, "winch": {"rest_length_start": 2.0}}, "winch.rest_length_start: derived"),
     ({"cables": {"model": "elastic"}, "winch": {"drum_radius": 0.0}}, "winch.drum_radius: 0 must be > 0"),
     ({"cables": {"model": "elastic"}, "winch": {"viscous_friction": -1.0}}, "winch.viscous_friction: -1 must be >= 0"),

@@ -81,6 +81,8 @@ def test_short_sensed_run() -> None:
     ({"enabled": True, "model_input": "camera"}, "sensing.model_input"),
     ({"enabled": True, "sensors": {"no_such_parameter": 1.0}}, "sensing.sensors.no_such_parameter: not a parameter"),
     ({"enabled": True, "estimator": {"mass": 3.0}}, "sensing.estimator.mass: not a parameter"),
+    ({"enabled": True, "sensors": {"counts_per_turn": 4096.0}},
+     "not a parameter of cdpr_sensors (did you mean 'encoder_counts_per_turn'?)"),
     ({"enabled": True, "sensors": {"imu_latency": 50.0}}, "imu_latency"),
 ])
 def test_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], section: dict, message: str) -> None:

@@ -31,7 +31,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
-from cdpr_cosim.scenario.validation import ScenarioError, check_keys, expect_number, expect_string, expect_table
+from cdpr_cosim.scenario.validation import (
+    ScenarioError,
+    check_keys,
+    did_you_mean,
+    expect_number,
+    expect_string,
+    expect_table,
+)
 
 __all__ = ["CABLE_MODELS", "CABLE_OVERRIDES", "DRIVETRAIN_KEYS", "STEEL_ROPE_DENSITY", "Drivetrain", "cable_defaults",
            "drivetrain_names", "parse_drivetrain", "settable_parameters"]
@@ -118,7 +125,8 @@ def _fmu_values(value: object, fmu_name: str, where: str) -> dict[str, float]:
         if key in DERIVED[fmu_name]:
             raise ScenarioError(f"{where}.{key}: derived from the start pose (the rest length there), not set here")
         if key not in allowed:
-            raise ScenarioError(f"{where}.{key}: not a parameter of {fmu_name} (allowed: {', '.join(allowed)})")
+            raise ScenarioError(f"{where}.{key}: not a parameter of {fmu_name}{did_you_mean(str(key), allowed)} "
+                                f"(allowed: {', '.join(allowed)})")
         number = expect_number(v, f"{where}.{key}", high=MAX_PARAMETER)
         low = allowed[key]
         strict = key in STRICTLY_POSITIVE

@@ -27,6 +27,7 @@ from typing import Any
 from cdpr_cosim.scenario.validation import (
     ScenarioError,
     check_keys,
+    did_you_mean,
     expect_boolean,
     expect_integer,
     expect_number,
@@ -70,7 +71,8 @@ def _parameters(value: Any, where: str, fmu: str, ncables: int) -> dict[str, flo
         var = variables.get(str(key))
         if var is None or var.name in geometry:
             own = sorted(n for n in variables if n not in geometry)
-            raise ScenarioError(f"{where}.{key}: not a parameter of {fmu} (its own: {', '.join(own)})")
+            raise ScenarioError(f"{where}.{key}: not a parameter of {fmu}{did_you_mean(str(key), own)} "
+                                f"(its own: {', '.join(own)})")
         low = var.min if var.min is not None else -1e300
         high = var.max if var.max is not None else 1e300
         out[var.name] = expect_number(raw, f"{where}.{key}", low=low, high=high)
