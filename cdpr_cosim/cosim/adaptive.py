@@ -2,8 +2,9 @@
 
 The laws and the settings are in :mod:`cdpr_cosim.cosim.step_control`. Every macro step runs the same exchange
 plan as a fixed-step run (Jacobi or Gauss-Seidel, same order; the Python engine's operations, or the native
-engine's in C, :mod:`cdpr_cosim.cosim.native_adaptive`, which also runs ECCO's whole loop in C) from t_n over H_n;
-with ``method = "error"`` the FMU states are saved before it (one reused buffer per component) and a rejected
+engine's in C, :mod:`cdpr_cosim.cosim.native_adaptive`, which runs the whole loop in C where it can) from t_n over
+H_n; with ``method = "error"`` the FMU states are saved before it (one reused buffer per component,
+:mod:`cdpr_cosim.cosim.fmu_states`) and a rejected
 step is retaken from them, with the master's output vector restored too, so that a retaken step is exactly
 the step a run would have taken with that H from that state. Every accepted step is recorded: its row holds
 the outputs at t_{n+1} = t_n + H_n, and the extra column ``step`` holds H_n (0 in the first row). The step
@@ -12,7 +13,6 @@ sequence is a deterministic function of the run, so a replay of the scenario tak
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time as _time
 from collections.abc import Callable
@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdpr_cosim.analysis.bond_audit import work_column
-from cdpr_cosim.cosim.component import ComponentError, Fmi2Instance
-from cdpr_cosim.cosim.component3 import Fmi3Variables
+from cdpr_cosim.cosim.component import ComponentError
+from cdpr_cosim.cosim.fmu_states import SavedStates
 from cdpr_cosim.cosim.interpreter import execute
 from cdpr_cosim.cosim.monitors import Monitor, MonitorStop, check_rows
 from cdpr_cosim.cosim.native_adaptive import adaptive_engine
@@ -100,56 +100,16 @@ class _Rows:
         self.n = n + 1
 
 
-#: the FMI function behind each standard get_state (bound once per component by :class:`SavedStates`)
-_GET_STATE = {Fmi2Instance.get_state: "fmi2GetFMUstate", Fmi3Variables.get_state: "fmi3GetFMUState"}
-
-
-class SavedStates:
-    """Every component's FMU state in one buffer each, reused over the run (``error``: saved before every step,
-    restored after a rejected one). A component whose ``get_state`` is the standard FMI 2.0 or 3.0 one is
-    saved by its fmi2GetFMUstate / fmi3GetFMUState bound once (the function, the instance handle, the buffer's
-    pointer), the same call without the wrapper's per-call work; any other through its ``get_state``."""
-
-    def __init__(self, components: list) -> None:
-        self.states = [(c, ctypes.c_void_p()) for c in components]
-        self.bound = []
-        self.other = []
-        for c, state in self.states:
-            name = _GET_STATE.get(type(c).get_state)
-            if name is None:
-                self.other.append((c, state))
-            else:
-                self.bound.append((getattr(c.dll, name), c.handle, ctypes.byref(state), c, name))
-
-    def save(self) -> None:
-        """Every component's state into its buffer; ComponentError when one refuses."""
-        for function, handle, ref, c, name in self.bound:
-            status = function(handle, ref)
-            if status > 1:
-                c.check(status, name)
-        for c, state in self.other:
-            c.get_state(state)
-
-    def restore(self) -> None:
-        """Every component back to its saved state."""
-        for c, state in self.states:
-            c.set_state(state)
-
-    def free(self) -> None:
-        for c, state in self.states:
-            c.free_state(state)
-
-
 class AdaptiveRun:
     """The adaptive loop over ``plan`` from its start time to ``stop_time`` [s] (module docstring).
 
     ``bonds`` (bonds, 2): :func:`bond_indices` (ecco); ``monitors`` are checked on the recorded rows every
     ``check_every`` accepted steps; ``should_stop()`` is polled as often. ``macro_step(t, h)`` runs the plan once
     from t over h [s] (raising ComponentError): the native engine's :meth:`~.native.NativeEngine.step`, or None
-    for the Python engine's operations; ``loop(run)``, where given, takes the whole run of a method without
-    rollback (ecco) instead of the loop below, bit for bit the same (:mod:`.native_adaptive`'s C loop), and
-    returns the rows the monitors have checked. After :meth:`run`, ``rows`` holds the accepted rows and ``record`` what
-    the controller did; ``t`` is the time reached."""
+    for the Python engine's operations; ``loop(run)``, where given, takes the whole run instead of the loop
+    below, bit for bit the same (:mod:`.native_adaptive`'s C loops, ecco's and error control's with its
+    rollback), and returns the rows the monitors have checked. After :meth:`run`, ``rows`` holds the accepted
+    rows and ``record`` what the controller did; ``t`` is the time reached."""
 
     def __init__(self, plan: ExchangePlan, control: StepControl, stop_time: float, bonds: np.ndarray,
                  monitors: list[Monitor] | None = None, should_stop: Callable[[], bool] | None = None,
@@ -178,6 +138,12 @@ class AdaptiveRun:
         bad = self.plan.nonfinite_outputs()
         return ComponentError(bad[0].split(".")[0], "output", 3, f"non-finite output(s) {', '.join(bad)}")
 
+    def at_min_step_failure(self, eps: float) -> ComponentError:
+        """The failure of a step at min_step whose estimate ``eps`` is over the tolerance (at_min_step = "fail")."""
+        return ComponentError("master", "step_control", 3,
+                              f"at t = {self.t!r} s the input error {eps:.3g} exceeds the tolerance at min_step = "
+                              f"{self.control.min_step:g} s (step_control.at_min_step = \"fail\")")
+
     def _macro_step(self, t: float, h: float) -> None:
         """The exchange plan once from t over h [s]; ComponentError for a failed or discarded doStep."""
         plan = self.plan
@@ -201,14 +167,14 @@ class AdaptiveRun:
         requested)."""
         plan, control, rows, rec, macro_step = self.plan, self.control, self.rows, self.record, self.macro_step
         rollback = control.method == "error"
-        saved = SavedStates(plan.components) if rollback else None
+        saved = SavedStates(plan.components) if rollback and self.loop is None else None
         estimate = InputErrorEstimate(control, self.sources) if rollback else None
         y0 = plan.y.copy()
         yb0 = plan.yb.copy()
         rows.add(plan.y, plan.yb, self.t, 0.0)
         h, eps_prev, checked, taken = control.initial_step, 0.0, 0, 0
         try:
-            if self.loop is not None and not rollback:  # the whole run in C: the loop below then has nothing left
+            if self.loop is not None:  # the whole run in C: the loop below then has nothing left
                 checked = self.loop(self)
             while self.t < self.stop_time:
                 h_try, last = self._next_h(self.t, h)
@@ -229,10 +195,7 @@ class AdaptiveRun:
                         break
                     if h_try <= control.min_step * (1 + 1e-12):
                         if control.at_min_step == "fail":
-                            raise ComponentError("master", "step_control", 3,
-                                                 f"at t = {self.t!r} s the input error {eps:.3g} exceeds the "
-                                                 f"tolerance at min_step = {control.min_step:g} s "
-                                                 "(step_control.at_min_step = \"fail\")")
+                            raise self.at_min_step_failure(eps)
                         rec.at_min_step += 1
                         break
                     rec.rejected += 1
@@ -267,7 +230,7 @@ def run_adaptive(plan: ExchangePlan, control: StepControl, stop_time: float, bon
     a monitor or a stop request ends the run with its status as in a fixed-step run. ``info``: further
     :class:`~cdpr_cosim.cosim.recorder.RunInfo` fields (sources, ...); ``engine``: who runs the macro steps,
     ``"python"``, ``"native"`` or ``"auto"`` (:func:`~.native_adaptive.adaptive_engine`; bit-identical)."""
-    engine, macro_step, loop = adaptive_engine(plan, engine, bonds)
+    engine, macro_step, loop = adaptive_engine(plan, engine, bonds, control.method)
     run = AdaptiveRun(plan, control, stop_time, bonds, monitors, should_stop, macro_step=macro_step, loop=loop)
     status, reason, failure_time, stopped_by = "completed", "", None, None
     wall, cpu = _time.perf_counter(), _time.thread_time()

@@ -71,8 +71,9 @@ class _Plan(ctypes.Structure):
 
 
 class AdaptiveState(ctypes.Structure):
-    """plan.c's AdaptiveState: ECCO's loop in C (:mod:`.native_adaptive`): its settings, its state in and out,
-    the rows it fills."""
+    """plan.c's AdaptiveState: the adaptive loops in C (:mod:`.native_adaptive`, ECCO's and error control's):
+    their settings, their state in and out, the rows they fill; the fields after ``n_rows`` are error
+    control's (the outputs feeding inputs, the saved outputs, the FMU states and their functions)."""
 
     _fields_ = [(name, ctypes.c_double) for name in ("stop_time", "min_step", "max_step", "atol", "rtol", "safety",
                                                       "p_gain", "i_gain", "min_rate", "max_rate")] + [
@@ -80,7 +81,12 @@ class AdaptiveState(ctypes.Structure):
         ("h", ctypes.c_double), ("eps_prev", ctypes.c_double), ("accepted", ctypes.c_long),
         ("taken", ctypes.c_long), ("max_taken", ctypes.c_long), ("rows_y", ctypes.c_void_p),
         ("rows_yb", ctypes.c_void_p), ("yb_width", ctypes.c_long), ("rows_t", ctypes.c_void_p),
-        ("rows_h", ctypes.c_void_p), ("n_rows", ctypes.c_long)]
+        ("rows_h", ctypes.c_void_p), ("n_rows", ctypes.c_long),
+        ("sources", ctypes.c_void_p), ("n_sources", ctypes.c_long), ("y_start", ctypes.c_void_p),
+        ("yb_start", ctypes.c_void_p), ("y", ctypes.c_void_p), ("yb", ctypes.c_void_p), ("states", ctypes.c_void_p),
+        ("get_state", ctypes.c_void_p), ("set_state", ctypes.c_void_p), ("n_components", ctypes.c_long),
+        ("rejected", ctypes.c_long), ("at_min_step", ctypes.c_long), ("fail_at_min", ctypes.c_long),
+        ("eps", ctypes.c_double)]
 
 
 def _build() -> Path | None:
@@ -116,9 +122,10 @@ def _library() -> ctypes.CDLL | None:
     lib.cdpr_plan_step.argtypes = [ctypes.POINTER(_Plan), ctypes.c_double, ctypes.c_double,
                                    ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
     lib.cdpr_plan_step.restype = ctypes.c_int
-    lib.cdpr_plan_ecco.argtypes = [ctypes.POINTER(_Plan), ctypes.POINTER(AdaptiveState), ctypes.c_long,
-                                   ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
-    lib.cdpr_plan_ecco.restype = ctypes.c_int
+    for loop in (lib.cdpr_plan_ecco, lib.cdpr_plan_error):
+        loop.argtypes = [ctypes.POINTER(_Plan), ctypes.POINTER(AdaptiveState), ctypes.c_long,
+                         ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+        loop.restype = ctypes.c_int
     return lib
 
 
@@ -243,16 +250,22 @@ class NativeEngine:
             component, function = self.plan.call_of(self._op.value)
             component.check(self._status.value, function)
 
-    def ecco(self, state: AdaptiveState, max_accept: int) -> int:
-        """At most ``max_accept`` accepted steps of ECCO's loop in C (plan.c's cdpr_plan_ecco, ``state`` in and
-        out): 0 (done or the steps taken), 3 (a non-finite output, its row recorded), 4 (too many macro steps);
-        raises ComponentError for a failed FMU call."""
-        code = self._lib.cdpr_plan_ecco(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref,
-                                        self._status_ref)
+    def adaptive(self, method: str, state: AdaptiveState, max_accept: int) -> int:
+        """At most ``max_accept`` accepted steps of ``method``'s loop in C (plan.c's cdpr_plan_ecco or
+        cdpr_plan_error, ``state`` in and out): 0 (done or the steps taken), 3 (a non-finite output, its row
+        recorded), 4 (too many macro steps), 5 (error: a step at min_step over the tolerance, ``state.eps``), 6
+        and 7 (error: component ``failed_call()[0]`` refused to get or set its FMU state, with FMI status
+        ``failed_call()[1]``); raises ComponentError for a failed FMU call in a macro step."""
+        loop = self._lib.cdpr_plan_ecco if method == "ecco" else self._lib.cdpr_plan_error
+        code = loop(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref, self._status_ref)
         if code == 1:
             component, function = self.plan.call_of(self._op.value)
             component.check(self._status.value, function)
         return code
+
+    def failed_call(self) -> tuple[int, int]:
+        """(the operation or component index, the FMI status) of the last failed call in C."""
+        return self._op.value, self._status.value
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec

@@ -304,17 +304,23 @@ PLAN_EXPORT int cdpr_plan_step(const Plan *p, double t, double h, int *op_failed
 }
 
 /*
- * ECCO's adaptive loop (cdpr_cosim.cosim.adaptive.AdaptiveRun with method "ecco": no rollback) in C, the same
- * arithmetic in the same order as the Python loop (cdpr_cosim.cosim.step_control.error_estimate and pi_step,
- * AdaptiveRun._next_h; Python's max(a, b) and min(a, b) as PY_MAX and PY_MIN), so that the steps and the rows
- * are bit-identical. The caller (cdpr_cosim.cosim.native_adaptive) runs it in chunks and checks the monitors
- * between them.
+ * The adaptive loops (cdpr_cosim.cosim.adaptive.AdaptiveRun) in C: ECCO's (no rollback, cdpr_plan_ecco) and
+ * error control's (a rejected step retaken from the saved FMU states, cdpr_plan_error), the same arithmetic in
+ * the same order as the Python loop (cdpr_cosim.cosim.step_control.error_estimate, InputErrorEstimate,
+ * pi_step and rejected_step, AdaptiveRun._next_h; Python's max(a, b) and min(a, b) as PY_MAX and PY_MIN,
+ * NumPy's maximum as NP_MAX), so that the steps and the rows are bit-identical. The caller
+ * (cdpr_cosim.cosim.native_adaptive) runs them in chunks and checks the monitors between them.
  */
+
+/* FMI 2.0 fmi2GetFMUstate / fmi3GetFMUState and fmi2SetFMUstate / fmi3SetFMUState: the same signatures */
+typedef int (*GetStateFn)(void *, void **);
+typedef int (*SetStateFn)(void *, void *);
+
 typedef struct {
     double stop_time, min_step, max_step, atol, rtol, safety, p_gain, i_gain, min_rate, max_rate;
-    const long *bonds;  /* n_bonds x 2: indices into y of each bond's force side and velocity side bond work */
+    const long *bonds;  /* ecco: n_bonds x 2 indices into y of each bond's force side and velocity side bond work */
     long n_bonds;
-    double *y0;         /* 2 x n_bonds scratch: the bond works at the step's start */
+    double *y0;         /* ecco: 2 x n_bonds scratch, the bond works at the step's start */
     double t, h, eps_prev;  /* in/out: the time reached, the next step to try, the last estimate */
     long accepted, taken, max_taken;  /* in/out */
     double *rows_y;     /* capacity x n_y */
@@ -322,10 +328,25 @@ typedef struct {
     long yb_width;
     double *rows_t, *rows_h;
     long n_rows;        /* in/out: the rows filled */
+    /* error control only */
+    const long *sources;  /* n_sources indices into y of the outputs that feed Real inputs */
+    long n_sources;
+    double *y_start;      /* n_y: y at the step's start */
+    int *yb_start;        /* n_yb: yb at the step's start */
+    double *y;            /* the plan's y and yb (written back after a rejection) */
+    int *yb;
+    void **states;        /* n_components FMU states, one buffer each reused over the run (NULL before) */
+    const GetStateFn *get_state;
+    const SetStateFn *set_state;
+    long n_components;
+    long rejected, at_min_step;  /* in/out */
+    long fail_at_min;     /* 1: a step at min_step over the tolerance ends the run (code 5) */
+    double eps;           /* out: with code 5, the estimate over the tolerance */
 } AdaptiveState;
 
 #define PY_MAX(a, b) ((b) > (a) ? (b) : (a))
 #define PY_MIN(a, b) ((b) < (a) ? (b) : (a))
+#define NP_MAX(a, b) (isnan(a) || (a) >= (b) ? (a) : (b))
 
 static double pi_step(const AdaptiveState *s, double h, double eps, double eps_prev) {
     double gain;
@@ -335,6 +356,36 @@ static double pi_step(const AdaptiveState *s, double h, double eps, double eps_p
     return PY_MIN(PY_MAX(gain * h, s->min_step), s->max_step);
 }
 
+/* The step to try from s->t with the proposed s->h (*h_try); returns whether it ends the run. */
+static int next_step(const AdaptiveState *s, double *h_try) {
+    double remaining = s->stop_time - s->t;
+    if (s->h < remaining && remaining - s->h >= s->min_step) {
+        *h_try = s->h;
+        return 0;
+    }
+    if (remaining <= s->max_step) {
+        *h_try = remaining;
+        return 1;
+    }
+    *h_try = remaining / 2;
+    return 0;
+}
+
+/* An accepted step of h_try: t advanced, its row recorded; returns -1 if an output is not finite. */
+static int accept_step(const Plan *p, AdaptiveState *s, double h_try, int last) {
+    size_t i;
+    s->t = last ? s->stop_time : s->t + h_try;
+    s->accepted++;
+    memcpy(s->rows_y + (size_t)s->n_rows * p->n_y, p->y, p->n_y * sizeof(double));
+    if (p->n_yb) memcpy(s->rows_yb + (size_t)s->n_rows * (size_t)s->yb_width, p->yb, p->n_yb * sizeof(int));
+    s->rows_t[s->n_rows] = s->t;
+    s->rows_h[s->n_rows] = h_try;
+    s->n_rows++;
+    for (i = 0; i < p->n_y; i++)
+        if (!isfinite(p->y[i])) return -1;
+    return 0;
+}
+
 /*
  * At most max_accept accepted steps while t < stop_time (the caller leaves room for that many rows). Returns 0
  * (t reached stop_time or the steps were taken), 1 a failed FMU call (*op_failed, *status), 3 a non-finite
@@ -342,20 +393,9 @@ static double pi_step(const AdaptiveState *s, double h, double eps, double eps_p
  */
 PLAN_EXPORT int cdpr_plan_ecco(const Plan *p, AdaptiveState *s, long max_accept, int *op_failed, int *status) {
     long n, b;
-    size_t i;
     for (n = 0; n < max_accept && s->t < s->stop_time; n++) {
-        double remaining = s->stop_time - s->t, h_try, eps, total = 0.0;
-        int last;
-        if (s->h < remaining && remaining - s->h >= s->min_step) {
-            h_try = s->h;
-            last = 0;
-        } else if (remaining <= s->max_step) {
-            h_try = remaining;
-            last = 1;
-        } else {
-            h_try = remaining / 2;
-            last = 0;
-        }
+        double h_try, eps, total = 0.0;
+        int last = next_step(s, &h_try);
         for (b = 0; b < s->n_bonds; b++) {
             s->y0[2 * b] = p->y[s->bonds[2 * b]];
             s->y0[2 * b + 1] = p->y[s->bonds[2 * b + 1]];
@@ -371,15 +411,85 @@ PLAN_EXPORT int cdpr_plan_ecco(const Plan *p, AdaptiveState *s, long max_accept,
             total += e * e;
         }
         eps = s->n_bonds ? sqrt(total / (double)s->n_bonds) : 0.0;
-        s->t = last ? s->stop_time : s->t + h_try;
-        s->accepted++;
-        memcpy(s->rows_y + (size_t)s->n_rows * p->n_y, p->y, p->n_y * sizeof(double));
-        if (p->n_yb) memcpy(s->rows_yb + (size_t)s->n_rows * (size_t)s->yb_width, p->yb, p->n_yb * sizeof(int));
-        s->rows_t[s->n_rows] = s->t;
-        s->rows_h[s->n_rows] = h_try;
-        s->n_rows++;
-        for (i = 0; i < p->n_y; i++)
-            if (!isfinite(p->y[i])) return 3;
+        if (accept_step(p, s, h_try, last) != 0) return 3;
+        s->h = isfinite(eps) ? pi_step(s, h_try, eps, s->eps_prev) : s->min_step;
+        s->eps_prev = eps;
+    }
+    return 0;
+}
+
+/*
+ * Error control's eps of a step that took the outputs from s->y_start to p->y, as InputErrorEstimate forms it:
+ * scale = max(|held|, |received|) * rtol + atol, e = (received - held) / scale, the e**2 summed left to right.
+ */
+static double input_error(const Plan *p, const AdaptiveState *s) {
+    long i;
+    double total = 0.0;
+    if (!s->n_sources) return 0.0;
+    for (i = 0; i < s->n_sources; i++) {
+        double held = s->y_start[s->sources[i]], received = p->y[s->sources[i]];
+        double magnitude_held = fabs(held), magnitude_received = fabs(received);
+        double scale = NP_MAX(magnitude_held, magnitude_received) * s->rtol + s->atol;
+        double e = (received - held) / scale;
+        total += e * e;
+    }
+    return sqrt(total / (double)s->n_sources);
+}
+
+/*
+ * Error control's loop: at most max_accept accepted steps while t < stop_time (the caller leaves room for that
+ * many rows). Before every step y and yb are kept and every component's FMU state is saved into its buffer
+ * (states[i], allocated by the FMU on the first save and passed back after, as FMI allows); a step over the
+ * tolerance is rejected: every component set back to its saved state, y and yb restored, and the step retaken
+ * shorter (rejected_step). Returns 0 (t reached stop_time or the steps were taken), 1 a failed FMU call in the
+ * step (*op_failed, *status), 3 a non-finite output (its row recorded), 4 more than max_taken macro steps, 5 a
+ * step at min_step over the tolerance with fail_at_min (s->eps), 6 a refused get-state and 7 a refused set-state
+ * (*op_failed the component, *status its FMI status).
+ */
+PLAN_EXPORT int cdpr_plan_error(const Plan *p, AdaptiveState *s, long max_accept, int *op_failed, int *status) {
+    long n, c;
+    for (n = 0; n < max_accept && s->t < s->stop_time; n++) {
+        double h_try, eps;
+        int last = next_step(s, &h_try);
+        memcpy(s->y_start, p->y, p->n_y * sizeof(double));
+        if (p->n_yb) memcpy(s->yb_start, p->yb, p->n_yb * sizeof(int));
+        for (c = 0; c < s->n_components; c++) {
+            int st = s->get_state[c](p->components[c].handle, &s->states[c]);
+            if (st > 1) {
+                *op_failed = (int)c;
+                *status = st;
+                return 6;
+            }
+        }
+        for (;;) {
+            s->taken++;
+            if (s->taken > s->max_taken) return 4;
+            if (run_ops(p, 0, s->t, h_try, op_failed, status) != 0) return 1;
+            eps = input_error(p, s);
+            if (eps <= 1.0 || !isfinite(eps)) break;
+            if (h_try <= s->min_step * (1 + 1e-12)) {
+                if (s->fail_at_min) {
+                    s->eps = eps;
+                    return 5;
+                }
+                s->at_min_step++;
+                break;
+            }
+            s->rejected++;
+            for (c = 0; c < s->n_components; c++) {
+                int st = s->set_state[c](p->components[c].handle, s->states[c]);
+                if (st > 1) {
+                    *op_failed = (int)c;
+                    *status = st;
+                    return 7;
+                }
+            }
+            memcpy(s->y, s->y_start, p->n_y * sizeof(double));
+            if (p->n_yb) memcpy(s->yb, s->yb_start, p->n_yb * sizeof(int));
+            h_try = PY_MAX(h_try * PY_MAX(s->min_rate, s->safety / eps), s->min_step);
+            last = 0;
+        }
+        if (accept_step(p, s, h_try, last) != 0) return 3;
         s->h = isfinite(eps) ? pi_step(s, h_try, eps, s->eps_prev) : s->min_step;
         s->eps_prev = eps;
     }
