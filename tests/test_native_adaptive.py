@@ -1,8 +1,10 @@
-"""Adaptive exchange steps in the native engine (cdpr_cosim.cosim.native_adaptive, plan.c's cdpr_plan_step): the
-same step law and rollback as the Python engine, each macro step's plan in C, so results.csv of an ecco and an
-error run is byte for byte the Python engine's (as for the fixed-step engines); ``auto`` picks native; a monitor
-stops ECCO's C loop where it stops the Python one. (A Model Exchange component refused for ``native``:
-tests/test_step_control.py.)"""
+"""Adaptive exchange steps in the native engine (cdpr_cosim.cosim.native_adaptive, plan.c's cdpr_plan_ecco and
+cdpr_plan_error): the same step law, estimate and rollback as the Python engine, the whole loop in C, so
+results.csv of an ecco and an error run is byte for byte the Python engine's (as for the fixed-step engines),
+and so are the ends of a run: a step at min_step over the tolerance (accepted and counted, or failing the run),
+a failed FMU call, too many macro steps, a monitor, a stop request; with FMI 3.0 components too; a component
+whose FMU state the C loop cannot save keeps the Python loop, with the same results; ``auto`` picks native.
+(A Model Exchange component refused for ``native``: tests/test_step_control.py.)"""
 
 from __future__ import annotations
 
@@ -78,3 +80,148 @@ def test_a_monitor_stops_ecco_in_c_where_it_stops_the_python_loop() -> None:
     assert native.reason == python.reason and native.failure_time == python.failure_time
     assert 1 < len(native.time) == len(python.time)
     assert np.array_equal(native.data.view(np.uint64), python.data.view(np.uint64))
+
+
+def _outcome(tmp_path: Path, engine: str, control: dict, stop_time: float, fmus: dict | None = None,
+             label: str = "") -> tuple[bytes, object]:
+    """results.csv and the results of a winch_paper run over ``stop_time`` [s] with ``control``, whatever its
+    status (``fmus``: the scenario's [fmus] table)."""
+    data = scenario_to_dict(load_scenario(WINCH))
+    data["run"].update(stop_time=stop_time, engine=engine, step_control=control)
+    if fmus:
+        data["fmus"] = fmus
+    out = tmp_path / f"{engine}-{control['method']}{label}"
+    outcome = run_scenario(parse_scenario(data, str(WINCH), WINCH.parent), out, plots=False)
+    return (out / "results.csv").read_bytes(), outcome.results
+
+
+def _same_run(native: tuple[bytes, object], python: tuple[bytes, object]) -> None:
+    """Both engines' runs are the same: results.csv byte for byte, the rows bit for bit, status, reason,
+    failure time and what the controller did."""
+    (native_csv, n), (python_csv, p) = native, python
+    assert (n.info.engine, p.info.engine) == ("native", "python")
+    assert native_csv == python_csv
+    assert n.data.tobytes() == p.data.tobytes() and n.time.tobytes() == p.time.tobytes()
+    assert (n.status, n.reason, n.failure_time) == (p.status, p.reason, p.failure_time)
+    assert n.info.step_control == p.info.step_control
+
+
+def _fmi3() -> dict:
+    from cdpr_cosim.fmu.build import fmu_path
+
+    return {"plant": str(fmu_path("cdpr_plant_elastic", fmi_version="3.0")),
+            "controller": str(fmu_path("cdpr_controller", fmi_version="3.0"))}
+
+
+# tight tolerances at min_step 0.25 ms: the input error stays over the tolerance at min_step from t = 0.045 s
+AT_MIN = {"method": "error", "rtol": 1e-4, "atol": 1e-5, "min_step": 2.5e-4}
+# tolerances no step fails and 50 ms steps: the elastic plant refuses a step at about 1.3 s (fmi2Discard)
+COARSE = {"rtol": 1.0, "atol": 1e6, "max_step": 0.05, "initial_step": 0.05}
+
+
+@pytest.mark.parametrize("case", ["at_min_accept", "at_min_fail", "fmi3", "discard_error", "discard_ecco",
+                                  "too_many_steps"])
+def test_error_control_ends_a_run_in_c_as_in_python(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                    case: str) -> None:
+    from cdpr_cosim.cosim.adaptive import AdaptiveRun
+
+    control, stop_time, fmus = {**AT_MIN}, 0.2, None
+    if case == "at_min_fail":
+        control["at_min_step"] = "fail"
+    if case == "fmi3":  # the FMI 3.0 plant's and controller's fmi3Get/SetFMUState in C, with rejections
+        control, fmus = {"method": "error", "rtol": 1e-3, "initial_step": 0.004, "max_step": 0.004,
+                         "min_step": 1e-4}, _fmi3()
+    if case.startswith("discard"):
+        control, stop_time = {"method": case.split("_")[1], **COARSE}, 6.0
+    if case == "too_many_steps":
+        monkeypatch.setattr(AdaptiveRun, "max_steps", 300)
+    native = _outcome(tmp_path, "native", control, stop_time, fmus)
+    python = _outcome(tmp_path, "python", control, stop_time, fmus)
+    _same_run(native, python)
+    r, record = native[1], native[1].info.step_control
+    if case == "at_min_accept":
+        assert r.status == "completed" and record["at_min_step"] > 10 and record["rejected"] >= 1
+    if case == "at_min_fail":  # the step at t = 0.045 s: the rows before it kept
+        assert r.status == "failed" and 0 < r.failure_time < stop_time and "at_min_step" in r.reason
+        assert len(r.time) == record["accepted"] + 1 > 10
+    if case == "fmi3":
+        assert r.status == "completed" and record["rejected"] >= 1
+        fmi2 = _outcome(tmp_path, "native", control, stop_time, label="-fmi2")
+        assert fmi2[0] == native[0]  # the FMI 2.0 FMUs' run, byte for byte
+    if case.startswith("discard"):  # a failed doStep mid-run: its time and the rows before it
+        assert r.status == "failed" and "fmi2DoStep" in r.reason and r.failure_time > 1.0
+        assert len(r.time) == record["accepted"] + 1 > 20
+    if case == "too_many_steps":
+        assert r.status == "failed" and "more than 300 macro steps" in r.reason
+        assert record["accepted"] + record["rejected"] == 300
+
+
+def test_error_control_runs_its_whole_loop_in_c(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The native engine's error control never goes through Python per macro step (NativeEngine.step); with a
+    component whose class overrides get_state it does (the Python loop, each macro step in C), with the same
+    results."""
+    import numpy as np
+
+    from cdpr_cosim.cosim.component import Component, Fmi2Instance
+    from cdpr_cosim.cosim.fmu_states import state_functions
+    from cdpr_cosim.cosim.native import NativeEngine
+    from cdpr_cosim.runs.run import simulate
+
+    data = scenario_to_dict(load_scenario(WINCH))
+    data["run"].update(stop_time=0.1, engine="native", step_control={**AT_MIN, "min_step": 1e-4})
+    sc = parse_scenario(data, str(WINCH), WINCH.parent)
+    calls = []
+    step = NativeEngine.step
+    monkeypatch.setattr(NativeEngine, "step", lambda self, t, h: calls.append(h) or step(self, t, h))
+    in_c = simulate(sc)
+    assert in_c.status == "completed" and in_c.info.engine == "native" and in_c.info.step_control["rejected"] >= 1
+    assert calls == []
+
+    def get_state(self, state=None):  # noqa: ANN001, ANN202 (the same call, through an override)
+        return Fmi2Instance.get_state(self, state)
+
+    monkeypatch.setattr(Component, "get_state", get_state)
+    assert state_functions(Component.__new__(Component)) is None
+    in_python = simulate(sc)
+    assert in_python.info.engine == "native" and len(calls) == sum(in_python.info.step_control[k]
+                                                                  for k in ("accepted", "rejected"))
+    assert np.array_equal(in_c.data.view(np.uint64), in_python.data.view(np.uint64))
+    assert in_c.info.step_control == in_python.info.step_control
+
+
+def test_a_monitor_and_a_stop_request_end_error_control_in_c_where_they_end_the_python_loop() -> None:
+    """Error control's loop in C returns to Python every 100 accepted steps for the monitors and a stop request
+    (as the Python loop checks them): a tilt limit the winch robot's start crosses, and a stop requested at the
+    third poll, end both engines' runs at the same row, with the same rows."""
+    import numpy as np
+
+    from cdpr_cosim.runs.run import simulate
+    from cdpr_cosim.system import robot_loop
+
+    control = {"method": "error", "rtol": 1e-3, "max_step": 0.004}
+    for end in ("monitor", "stop"):
+        out = {}
+        for engine in ("native", "python"):
+            data = scenario_to_dict(load_scenario(WINCH))
+            data["run"].update(stop_time=1.0, engine=engine, step_control=control)
+            if end == "monitor":
+                data["limits"] = {"tilt_max_deg": 11.99}
+                out[engine] = simulate(parse_scenario(data, str(WINCH), WINCH.parent))
+                continue
+            polls = []
+            cosim = robot_loop.build(parse_scenario(data, str(WINCH), WINCH.parent))
+            try:
+                cosim.initialize()
+                out[engine] = cosim.run(should_stop=lambda polls=polls: polls.append(1) or len(polls) == 3)
+            finally:
+                cosim.close()
+        native, python = out["native"], out["python"]
+        assert native.info.engine == "native"
+        assert (native.status, native.reason, native.failure_time) == (python.status, python.reason,
+                                                                        python.failure_time)
+        if end == "monitor":
+            assert native.status == "failed" and native.info.stopped_by == "monitor" and 1 < len(native.time)
+        else:
+            assert native.status == "interrupted" and len(native.time) == 301  # 3 x 100 accepted steps
+        assert len(native.time) == len(python.time)
+        assert np.array_equal(native.data.view(np.uint64), python.data.view(np.uint64))

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
+from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.interpreter import record_row
 from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET, OP_SET, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
@@ -252,20 +253,24 @@ class NativeEngine:
 
     def adaptive(self, method: str, state: AdaptiveState, max_accept: int) -> int:
         """At most ``max_accept`` accepted steps of ``method``'s loop in C (plan.c's cdpr_plan_ecco or
-        cdpr_plan_error, ``state`` in and out): 0 (done or the steps taken), 3 (a non-finite output, its row
-        recorded), 4 (too many macro steps), 5 (error: a step at min_step over the tolerance, ``state.eps``), 6
-        and 7 (error: component ``failed_call()[0]`` refused to get or set its FMU state, with FMI status
-        ``failed_call()[1]``); raises ComponentError for a failed FMU call in a macro step."""
+        cdpr_plan_error, ``state`` in and out): 0 (done or the steps taken), 1 (a failed FMU call in a macro step),
+        3 (a non-finite output, its row recorded), 4 (too many macro steps), 5 (error: a step at min_step over
+        the tolerance, ``state.eps``), 6 and 7 (error: a component refused to get or set its FMU state); with 1,
+        6 and 7 :meth:`raise_failed_call` raises the failure (the caller first takes over the state)."""
         loop = self._lib.cdpr_plan_ecco if method == "ecco" else self._lib.cdpr_plan_error
-        code = loop(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref, self._status_ref)
+        return loop(self._plan_ref, ctypes.byref(state), max_accept, self._op_ref, self._status_ref)
+
+    def raise_failed_call(self, code: int, state_functions: list[tuple[str, str]]) -> None:
+        """Raise ComponentError for the call that failed in the last :meth:`adaptive` with ``code`` 1 (a
+        macro step's operation), 6 or 7 (component i's get-state or set-state function, ``state_functions[i]``
+        their names), with the component's last log message, as the Python engine raises it."""
         if code == 1:
             component, function = self.plan.call_of(self._op.value)
-            component.check(self._status.value, function)
-        return code
-
-    def failed_call(self) -> tuple[int, int]:
-        """(the operation or component index, the FMI status) of the last failed call in C."""
-        return self._op.value, self._status.value
+        else:
+            component = self.plan.components[self._op.value]
+            function = state_functions[self._op.value][0 if code == 6 else 1]
+        component.check(self._status.value, function)
+        raise ComponentError(component.name, function, self._status.value, "the C loop's failed call")
 
     def run(self, k0: int, k1: int) -> None:
         rec = self.rec

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_cosim.cosim.component import ComponentError, function_address
+from cdpr_cosim.cosim.component import function_address
 from cdpr_cosim.cosim.fmu_states import state_functions
 from cdpr_cosim.cosim.monitors import check_rows
 from cdpr_cosim.cosim.native import AdaptiveState, NativeEngine, native_available, native_supported
@@ -115,7 +115,7 @@ class AdaptiveLoop:
             if self.method == "error":
                 rec.rejected, rec.at_min_step = s.rejected, s.at_min_step
             if code:
-                raise self._failure(run, code, s)
+                self._fail(run, code, s)
             if rec.accepted % run.check_every == 0:
                 check_rows(run.monitors, rows.real, rows.boolean, checked, rows.n)
                 checked = rows.n
@@ -123,19 +123,13 @@ class AdaptiveLoop:
                     raise InterruptedError("stop requested")
         return checked
 
-    def _failure(self, run: AdaptiveRun, code: int, s: AdaptiveState) -> ComponentError:
-        """The failure the C loop's ``code`` (> 1, :meth:`.native.NativeEngine.adaptive`) stands for, as the
+    def _fail(self, run: AdaptiveRun, code: int, s: AdaptiveState) -> None:
+        """Raise the failure the C loop's ``code`` (:meth:`.native.NativeEngine.adaptive`) stands for, as the
         Python loop raises it."""
         if code == 3:
-            return run.nonfinite()
+            raise run.nonfinite()
         if code == 4:
-            return run.too_many_steps()
+            raise run.too_many_steps()
         if code == 5:
-            return run.at_min_step_failure(s.eps)
-        index, status = self.native.failed_call()
-        c = self.native.plan.components[index]
-        try:
-            c.check(status, self.functions[index][0 if code == 6 else 1])
-        except ComponentError as exc:
-            return exc
-        return ComponentError(c.name, "step_control", status, f"unexpected code {code} of the C loop")
+            raise run.at_min_step_failure(s.eps)
+        self.native.raise_failed_call(code, self.functions)
