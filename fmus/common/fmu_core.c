@@ -7,6 +7,7 @@
  */
 #include <math.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -188,13 +189,15 @@ int fmu_core_refuse_set(ModelInstance *inst, const FmuMachine *m, const char *fn
 /* ---------------------------------------------------------------- FMU state */
 
 static void save(const ModelInstance *inst, const FmuMachine *m, SavedState *s) {
-    memset(s, 0, sizeof *s);
+    /* the header zeroed (the guid's tail); the data is copied byte for byte below, its padding too, so that
+     * zeroing it first (a controller's state is some 95 kB) would only double the work of every save */
+    memset(s, 0, offsetof(SavedState, d));
     s->magic = m->state_magic;
     s->size = (unsigned int)sizeof *s;
     strncpy(s->guid, MODEL_GUID, sizeof s->guid - 1);
     s->type = (int)inst->type;
     s->machine_state = inst->machine_state;
-    s->d = inst->d;
+    memcpy(&s->d, &inst->d, sizeof s->d);
 }
 
 /* Does this FMU state belong to this FMU and this interface type, and is it intact? */
