@@ -67,7 +67,6 @@ class AdaptiveLoop:
         self.bonds = np.ascontiguousarray(bonds, dtype=_LONG)
         self.y0 = np.empty(2 * len(self.bonds))
         plan = native.plan
-        self.sources = np.ascontiguousarray(np.unique(np.asarray(plan.inputs.sources, dtype=int)), dtype=_LONG)
         self.y_start, self.yb_start = plan.y.copy(), plan.yb.copy()
         n = len(plan.components)
         #: error: every component's (get-state, set-state) function names and their addresses (C arrays)
@@ -83,6 +82,7 @@ class AdaptiveLoop:
                           c.min_change_rate, c.max_change_rate, self.bonds.ctypes.data, len(self.bonds),
                           self.y0.ctypes.data, run.t, c.initial_step, 0.0, rec.accepted, 0, run.max_steps)
         if self.method == "error":
+            self.sources = np.ascontiguousarray(run.sources, dtype=_LONG)  # the outputs that feed Real inputs
             s.sources, s.n_sources = self.sources.ctypes.data, len(self.sources)
             s.y_start, s.yb_start = self.y_start.ctypes.data, self.yb_start.ctypes.data
             s.y, s.yb = plan.y.ctypes.data, plan.yb.ctypes.data
