@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdpr_cosim.cosim.normals import fill_normal
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.timegrid import whole_multiple
 
@@ -55,17 +56,15 @@ def generate(spec: NoiseSpec, step: float, n_steps: int, stream: int) -> np.ndar
 
     ``stream`` distinguishes several noise specs of one run; channel ``j`` draws from its own generator
     spawned from ``SeedSequence([seed, stream])``: its samples are ``Generator.normal(0.0, sigma, n_samples)``
-    of that generator, bit for bit, drawn as standard normals straight into the output (NumPy's ``normal`` is
-    ``loc + scale * z`` of the same draws ``z``) and scaled in place, without a temporary per channel.
+    of that generator, bit for bit, drawn straight into the output (:func:`.normals.fill_normal`: NumPy's
+    ``loc + scale * z`` of the same draws ``z``), without a temporary per channel.
     """
     m = samples_per_hold(spec.sample_time, step)
     n_samples = -(-n_steps // m)
     children = np.random.SeedSequence([spec.seed, stream]).spawn(len(spec.targets))
     held = np.empty((len(spec.targets), n_samples))
     for j, child in enumerate(children):
-        np.random.default_rng(child).standard_normal(out=held[j])
-    held *= spec.sigma
-    held += 0.0  # normal()'s loc: turns a -0.0 into +0.0 as loc + scale * z does
+        fill_normal(child, held[j], spec.sigma)
     if m == 1:
         return held.T
     return np.repeat(held, m, axis=1)[:, :n_steps].T  # memory follows the run, not the sample time
