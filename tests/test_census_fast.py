@@ -174,7 +174,7 @@ print(usage.ru_utime + usage.ru_stime)
 
 
 def test_a_local_worker_starts_with_the_preloaded_modules():
-    """With preload_workers the forkserver imports the census runner (NumPy, SciPy, the package) once and a
+    """With preload_workers the forkserver imports the census runner (NumPy, the package) once and a
     worker is a fork of it: the CPU a worker has spent by its first job is a fraction of a worker's that
     imports them itself (its initializer's module pulls in the package)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

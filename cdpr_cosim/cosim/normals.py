@@ -30,6 +30,8 @@ CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-co
 #: the samples of the load-time check (about 50 of them take NumPy's rejection path)
 CHECK_SAMPLES = 8192
 _MASK = (1 << 64) - 1
+#: False: always NumPy's own draws (the same numbers; for tests and comparisons)
+USE_KERNEL = True
 _LOCK = threading.Lock()
 
 
@@ -114,7 +116,7 @@ def fill_normal(seed: np.random.SeedSequence, out: np.ndarray, scale: float = 1.
     ``default_rng(seed).standard_normal(out=out)`` draws, scaled in place and plus 0.0."""
     if out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
         raise ValueError("fill_normal: out must be a writeable C-contiguous float64 array")
-    lib = _kernel()
+    lib = _kernel() if USE_KERNEL else None
     if lib is None:
         _numpy_fill(seed, out, scale)
     else:

@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from cdpr_cosim.errors import UserError
 
@@ -143,6 +142,8 @@ def find_root(geom: Geometry, p: np.ndarray, gamma: float, start: tuple[float, f
 
     def jac(u: np.ndarray) -> np.ndarray:
         return _residual_and_jacobian(geom, p, gamma, u, True)[1]  # type: ignore[return-value]
+
+    from scipy.optimize import least_squares  # here: a census worker handed its start never imports SciPy
 
     try:
         sol = least_squares(fun, u0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=50)

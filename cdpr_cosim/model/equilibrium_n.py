@@ -26,7 +26,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .dynamics import wrench_matrix
 from .equilibrium import Equilibrium, EquilibriumError, static_equilibrium
@@ -90,6 +89,8 @@ def _underconstrained(geom: Geometry, setpoint: Sequence[float]) -> Equilibrium:
 
     roots: list[np.ndarray] = []
     starts = [np.array(a) for a in np.array(np.meshgrid(*([_STARTS] * k))).reshape(k, -1).T]
+    from scipy.optimize import least_squares  # here: a census worker handed its start never imports SciPy
+
     for start in starts:
         u0 = np.concatenate([start, np.full(n, 1.0 / n)])
         try:

@@ -151,6 +151,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
     from cdpr_cosim.studies.executors import drain, make_executor, preload_workers
+    from cdpr_cosim.system.robot_loop import start_equilibrium
 
     criteria = criteria or CensusCriteria()
     check_census(scenarios, n_seeds, first)
@@ -164,6 +165,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
             except ScenarioError as exc:
                 raise CensusError(str(exc)) from None
     prepared = [prepared_scenario(sc) for sc in scenarios]
+    starts = [start_equilibrium(sc) for sc, _, _ in prepared]  # solved once, here: the workers import no solver
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
     out_dir, lock, journal = locked_journal(out_dir, arguments)
@@ -185,7 +187,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
         for i, (sc, built, _) in enumerate(prepared):
             seeds = [s for j, s in todo if j == i]
             for k in range(0, len(seeds), chunk):
-                job = CensusJob(i, sc, tuple(seeds[k:k + chunk]), criteria, built)
+                job = CensusJob(i, sc, tuple(seeds[k:k + chunk]), criteria, built, starts[i])
                 tickets[executor.submit(run_chunk, job)] = job
         if progress and todo:
             from tqdm import tqdm

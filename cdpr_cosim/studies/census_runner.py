@@ -41,6 +41,7 @@ import numpy as np
 from cdpr_cosim.cosim.algorithm import CoSimulation
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.recorder import Results, RunInfo
+from cdpr_cosim.model.equilibrium import Equilibrium
 from cdpr_cosim.runs.record import scenario_digest
 from cdpr_cosim.scenario.parse import noise_seeds
 from cdpr_cosim.scenario.schema import Scenario
@@ -184,13 +185,17 @@ class CensusJob:
     """A few seeds of one scenario of a census (what a worker receives; picklable).
 
     ``index`` is the scenario's place in the census; ``scenario`` names the FMU files to use and ``built``
-    the project FMUs among them by name, so that a worker that cannot see a file builds the same one."""
+    the project FMUs among them by name, so that a worker that cannot see a file builds the same one; ``start``
+    is the start equilibrium (:func:`cdpr_cosim.system.robot_loop.start_equilibrium`, the same numbers)."""
 
     index: int
     scenario: Scenario
     seeds: tuple[int, ...]
     criteria: CensusCriteria
     built: dict[str, str] = field(default_factory=dict)
+    #: the scenario's start equilibrium as the census's parent solved it (None: the worker solves it); handed
+    #: to the worker's session so that the workers need not import SciPy's solver at all
+    start: Equilibrium | None = None
 
 
 _LOCAL = threading.local()
@@ -207,6 +212,10 @@ def _session(job: CensusJob, key: str) -> CensusSession:
                 from cdpr_cosim.fmu.build import fmu_path
 
                 sc.fmus[inst] = fmu_path(name)
+        if job.start is not None:
+            from cdpr_cosim.system.robot_loop import remember_start_equilibrium
+
+            remember_start_equilibrium(sc, job.start)
         sessions[key] = CensusSession(sc)
         while len(sessions) > MAX_SESSIONS:
             sessions.popitem(last=False)[1].close()

@@ -41,8 +41,8 @@ from cdpr_cosim.system.description import Instance, Link, NoiseSource, SystemDes
 from cdpr_cosim.system.drivetrain import ELASTIC_PLANT, drivetrain_instances, elastic_plant_parameters, fmu_defaults
 
 __all__ = ["DEFAULT_ORDER", "FMU_NAMES", "ResolvedSystem", "build", "component_parameters", "controller_geometry",
-           "describe", "fmu_files", "plant_geometry", "resolve", "start_equilibrium", "sway_settings",
-           "trajectory_extras"]
+           "describe", "fmu_files", "plant_geometry", "remember_start_equilibrium", "resolve", "start_equilibrium",
+           "sway_settings", "trajectory_extras"]
 
 #: Gauss-Seidel order that gives the zero-delay sampled controller (see cosim.algorithm)
 DEFAULT_ORDER = ["plant", "trajectory", "controller"]
@@ -110,8 +110,21 @@ def start_equilibrium(sc: Scenario) -> Equilibrium:
     return _start_equilibrium(sc, plant_geometry(sc))
 
 
+def remember_start_equilibrium(sc: Scenario, eq: Equilibrium) -> None:
+    """Take ``eq`` as the start equilibrium of ``sc`` in this process, solved elsewhere (by a census's parent
+    with :func:`start_equilibrium`, the same numbers after pickling): this process then neither solves it again
+    nor imports the solver (SciPy's, imported on first use)."""
+    for array in (eq.pose, eq.tensions):
+        array.setflags(write=False)
+    _EQUILIBRIA.setdefault(_equilibrium_key(sc, plant_geometry(sc)), eq)
+
+
+def _equilibrium_key(sc: Scenario, geometry: Geometry) -> tuple:
+    return _geometry_key(geometry), tuple(float(v) for v in sc.start)
+
+
 def _start_equilibrium(sc: Scenario, geometry: Geometry) -> Equilibrium:
-    key = (_geometry_key(geometry), tuple(float(v) for v in sc.start))
+    key = _equilibrium_key(sc, geometry)
     eq = _EQUILIBRIA.get(key)
     if eq is None:
         x, y, z, gamma = sc.start
