@@ -4,6 +4,9 @@
   worker's rows equal the per-run ``simulate()`` path's metrics of the same seeds, bit for bit.
 - A census's rows equal ``simulate()`` of each seed whether the noise comes from the normals kernel or from
   NumPy's Generator (the kernel switched off in the worker).
+- The one-pass scan of a row's metrics (:mod:`cdpr_cosim.studies.census_scan`) against their NumPy path and
+  ``summarize``, bit for bit, over real runs edited to its edges (nan and inf samples, tensions at the limits,
+  signed zeros).
 """
 
 from __future__ import annotations
@@ -11,14 +14,22 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cdpr_cosim.runs.metrics import summarize
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, with_overrides
 from cdpr_cosim.studies.census import WORKER_MODULES, prepared_scenario
-from cdpr_cosim.studies.census_metrics import SUMMARY_KEYS
-from cdpr_cosim.studies.census_runner import CENSUS_NAMES, CensusCriteria, CensusJob, final_window_sway_deg, run_chunk
+from cdpr_cosim.studies.census_metrics import COLUMNS, CONDITION, SUMMARY_KEYS, census_metrics
+from cdpr_cosim.studies.census_runner import (
+    CENSUS_NAMES,
+    CensusCriteria,
+    CensusJob,
+    CensusSession,
+    final_window_sway_deg,
+    run_chunk,
+)
 from cdpr_cosim.studies.executors import LocalExecutor, preload_workers
 from cdpr_cosim.system.robot_loop import start_equilibrium
 
@@ -112,3 +123,83 @@ def test_the_rows_are_the_same_with_numpys_noise(census_job):
     assert error is None
     keys = [k for k in kernel_rows[0] if not k.startswith("stepping")]
     assert [_bits(r, keys) for r in kernel_rows] == [_bits(r, keys) for r in numpy_rows]
+
+
+def _edited(results, rng: np.random.Generator, sc, zeros: bool) -> None:
+    """The recorded rows of ``results`` edited in place to the scan's edges: tensions at a limit, within and just
+    beyond the tolerance; nan samples in every metric column and in the noise; an inf in an unused column;
+    with ``zeros``, signed zeros among the tensions (an extreme that is a zero: NumPy's path decides)."""
+    real, noise, where, _ = results.recorded_rows()
+    n = len(results.time)
+    tol = 1e-9
+    edges = [sc.tension_min, sc.tension_max, sc.tension_min + tol, sc.tension_max - tol, sc.tension_min - 2 * tol,
+             np.nextafter(sc.tension_min + tol, 2.0)] + ([0.0, -0.0] if zeros else [])
+    for i in range(1, 5):
+        for name in (f"controller.tension[{i}]", f"plant.tension[{i}]"):
+            rows = rng.choice(n, 40, replace=False)
+            real[rows, where[name][0]] = rng.choice(edges, 40)
+            if where[name][1] >= 0:
+                noise[rows, where[name][1]] = 0.0
+    for name in (*COLUMNS, CONDITION):
+        src, nz = where[name]
+        real[rng.choice(n, 3, replace=False), src] = np.nan
+        if nz >= 0:
+            noise[rng.choice(n, 2, replace=False), nz] = np.nan
+    unused = next(j for j in range(real.shape[1]) if j not in {where[c][0] for c in (*COLUMNS, CONDITION)})
+    real[rng.integers(n // 2, n), unused] = np.inf
+
+
+@pytest.mark.parametrize("zeros", [False, True])
+def test_the_one_pass_scan_is_numpys_path_at_its_edges(tmp_path, zeros):
+    """census_metrics with the scan kernel against its NumPy path and against summarize, bit for bit, over real
+    runs (completed, failed, diverged) whose recorded rows were edited to the edges of the scan's shortcuts."""
+    from cdpr_cosim.studies import census_scan
+
+    if not census_scan.kernel_available():
+        pytest.skip("no C compiler: no scan kernel")
+    sc = load_scenario(_short(tmp_path))
+    session = CensusSession(sc)
+    rng = np.random.default_rng(31)
+    kinds = set()
+    try:
+        for seed in (6, 7, 8):
+            for status in ("completed", "failed"):
+                results = session.run(seed)
+                if status == "failed" and results.status == "completed":
+                    results.status = "failed"  # its nan and inf rows now cut its metrics
+                _edited(results, rng, sc, zeros)
+                kinds.add(results.status)
+                for window in (0.5, 5.0):
+                    fast = census_metrics(results, sc, window)
+                    census_scan.USE_KERNEL = False
+                    try:
+                        slow = census_metrics(results, sc, window)
+                    finally:
+                        census_scan.USE_KERNEL = True
+                    reference = {k: summarize(results, sc)[k] for k in SUMMARY_KEYS}
+                    reference["sway_final_window_deg"] = final_window_sway_deg(results, window)
+                    assert _bits(fast, fast) == _bits(slow, fast) == _bits(reference, fast), (seed, status)
+    finally:
+        session.close()
+    assert kinds == {"completed", "failed"}
+
+
+def test_the_scan_refuses_what_it_cannot_read():
+    from cdpr_cosim.studies import census_scan
+
+    if not census_scan.kernel_available():
+        pytest.skip("no C compiler: no scan kernel")
+    lib = census_scan._library()  # noqa: SLF001 - the C entry point itself
+    real = np.zeros((4, 3))
+    cols = np.zeros(2 * (len(COLUMNS) + 1), dtype=np.int64)
+    cols[1::2] = -1  # every metric column in Real column 0, no noise
+    par, err, at, out = np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.uint8), np.zeros(len(census_scan.OUT))
+    args = [real.ctypes.data, 4, 3, 3, None, 0, 0, cols.ctypes.data, par.ctypes.data, 0, 0, 0, err.ctypes.data,
+            at.ctypes.data, out.ctypes.data]
+    assert lib.cdpr_census_scan(*args) == 0
+    cols[0] = 3  # a column beyond the row
+    assert lib.cdpr_census_scan(*args) == -1
+    cols[0], cols[1] = 0, 0  # a noise column without noise
+    assert lib.cdpr_census_scan(*args) == -1
+    cols[1] = -1
+    assert lib.cdpr_census_scan(*[a if k != 1 else -1 for k, a in enumerate(args)]) == -1  # a negative row count

@@ -14,19 +14,13 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shutil
 import threading
 from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
+from cdpr_cosim.cosim.kernel_build import build_kernel, load_kernel
 
-SOURCE = Path(__file__).resolve().parent / "kernels" / "normals.c"
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off", "-Wall", "-Wextra",
-          "-Werror")
 #: the samples of the load-time check (about 50 of them take NumPy's rejection path)
 CHECK_SAMPLES = 8192
 _MASK = (1 << 64) - 1
@@ -40,27 +34,15 @@ def npyrandom_archive() -> Path:
     return Path(np.__file__).resolve().parent / "random" / "lib" / "libnpyrandom.a"
 
 
-def build_library() -> Path | None:
-    """The cached kernel library, compiled first where no verified entry exists; None without a compiler, the
-    source or NumPy's archive."""
-    cc = os.environ.get("CC", "cc")
+def _inputs() -> tuple[list[Path], str]:
     archive = npyrandom_archive()
-    if shutil.which(cc) is None or not SOURCE.is_file() or not archive.is_file():
-        return None
-    stamp = f"{np.__version__} {archive} {archive.stat().st_size} {cc} {' '.join(CFLAGS)}"
-    key = hashlib.sha256(SOURCE.read_bytes() + stamp.encode()).hexdigest()[:20]
-    target = cache_dir() / f"normals-{key}.so"
-    if verified(target):
-        return target
-    try:  # compiled in a private directory in the cache, removed after
-        with build_dir(ensure_cache_dir()) as tmp:
-            out = tmp / "normals.so"
-            result = run_compiler([cc, *CFLAGS, str(SOURCE), str(archive), "-lm", "-o", str(out)], tmp)
-            if result.returncode != 0:
-                return None
-            return install(out.read_bytes(), target)
-    except OSError:  # an unusable cache, a full disk: NumPy's own draws
-        return None
+    return [archive], f"numpy {np.__version__} {archive.stat().st_size if archive.is_file() else 0}"
+
+
+def build_library() -> Path | None:
+    """The cached kernel library (:func:`.kernel_build.build_kernel`, linked with NumPy's archive); None where
+    it cannot be built."""
+    return build_kernel("normals", *_inputs())
 
 
 def _numpy_fill(seed: np.random.SeedSequence, out: np.ndarray, scale: float) -> None:
@@ -80,12 +62,8 @@ def _kernel_fill(lib: ctypes.CDLL, seed: np.random.SeedSequence, out: np.ndarray
 @functools.cache
 def _library() -> ctypes.CDLL | None:
     """The kernel, loaded, initialized and checked against NumPy once per process; None where it cannot be."""
-    path = build_library()
-    if path is None:
-        return None
-    try:
-        lib = ctypes.CDLL(str(path))
-    except OSError:
+    lib = load_kernel("normals", *_inputs())
+    if lib is None:
         return None
     lib.cdpr_normals_init.restype = ctypes.c_int
     lib.cdpr_normals_fill.argtypes = [ctypes.c_uint64] * 4 + [ctypes.c_double, ctypes.c_void_p, ctypes.c_long,

@@ -210,6 +210,23 @@ class Results:
             return np.ascontiguousarray(self._data[:, js].T)
         return self._parts.take(js)
 
+    def recorded_rows(self) -> tuple[np.ndarray, np.ndarray | None, dict[str, tuple[int, int]],
+                                     list[np.ndarray]] | None:
+        """The rows as the recorder holds them, for a reader that takes its columns in one pass of its own (a
+        census row's metrics): (``real`` (n, a), ``noise`` (n, inputs) or None, where each Real output and each
+        noised input lives, ``column -> (column of real, column of noise or -1)``: an input is its source plus
+        its noise, and the extra columns, (n,) each); None once :attr:`data` is assembled. Boolean columns
+        and held inputs (scenario events) are not in the map."""
+        parts = self._parts
+        if parts is None:
+            return None
+        where = {c: (j, -1) for j, c in enumerate(self.columns[:parts.n_real])}
+        first = parts.n_real + parts.n_bool
+        for k, column in enumerate(self.columns[first:first + parts.n_in]):
+            if k not in parts.holds:
+                where[column] = (int(parts.gather[k]), -1 if parts.noise is None else k)
+        return parts.real, parts.noise, where, parts.extra
+
     def all_finite(self) -> bool:
         """Is every recorded value finite?"""
         if self._data is None:

@@ -34,6 +34,7 @@ from cdpr_cosim.runs.metrics import (
 )
 from cdpr_cosim.scenario.schema import Scenario
 from cdpr_cosim.scenario.trajectory import move_end_time
+from cdpr_cosim.studies.census_scan import scan_metrics
 
 #: the keys of :func:`cdpr_cosim.runs.metrics.summarize` a census row keeps (the same numbers as a run's summary)
 SUMMARY_KEYS = ("status", "reason", "end_time_s", "failure_time_s", "final_position_error_m", "final_gamma_error_rad",
@@ -171,6 +172,9 @@ def census_metrics(results: Results, sc: Scenario, window_s: float) -> dict[str,
         out = {key: summary[key] for key in SUMMARY_KEYS}
         angles = None
     else:
+        scanned = scan_metrics(results, sc, time, (*COLUMNS, CONDITION), _head(results, time), window_s)
+        if scanned is not None:  # the same numbers from one pass over the rows (census_scan)
+            return scanned
         table = results.gather([*COLUMNS, *([CONDITION] if CONDITION in results else [])])
         out = _plain_metrics(results, sc, time, table)
         angles = table[_ANGLES]
@@ -195,13 +199,19 @@ def _diverged_row(results: Results, angles: np.ndarray) -> int | None:
     return int(rows[0]) if rows.size else None
 
 
-def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.ndarray) -> dict[str, float | str]:
-    """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its :data:`COLUMNS` ``table``
-    (len(COLUMNS), n)."""
+def _head(results: Results, time: np.ndarray) -> dict[str, float | str]:
+    """:data:`SUMMARY_KEYS` with the run's status, reason, end and failure time [s], the others nan."""
     out: dict[str, float | str] = dict.fromkeys(SUMMARY_KEYS, NAN)
     out.update(status=str(results.status), reason=str(results.reason or ""),
                end_time_s=float(time[-1]) if time.size else NAN,
                failure_time_s=NAN if results.failure_time is None else float(results.failure_time))
+    return out
+
+
+def _plain_metrics(results: Results, sc: Scenario, time: np.ndarray, table: np.ndarray) -> dict[str, float | str]:
+    """:data:`SUMMARY_KEYS` of ``summarize`` for a :func:`plain` run, from its :data:`COLUMNS` ``table``
+    (len(COLUMNS), n)."""
+    out = _head(results, time)
     cut = _diverged_row(results, table[_ANGLES]) if results.status == "failed" and time.size else None
     if not time.size or cut == 0:  # no row, or not one meaningful row: no metric
         return out
