@@ -427,9 +427,11 @@ def with_overrides(sc: Scenario, step: float | None = None, seed: int | None = N
     return out
 
 
-def noise_seeds(sc: Scenario) -> list[int]:
-    """The seed of each ``[[noise]]`` entry, in order: its own ``seed``, else the run's seed + its index."""
-    return [e.seed if e.seed is not None else sc.seed + i for i, e in enumerate(sc.noise)]
+def noise_seeds(sc: Scenario, seed: int | None = None) -> list[int]:
+    """The seed of each ``[[noise]]`` entry, in order: its own ``seed``, else the run's seed (``seed`` when
+    given, as for the scenario with that seed) + its index."""
+    run_seed = sc.seed if seed is None else seed
+    return [e.seed if e.seed is not None else run_seed + i for i, e in enumerate(sc.noise)]
 
 
 def scenario_to_dict(sc: Scenario) -> dict:

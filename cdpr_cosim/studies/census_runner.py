@@ -154,13 +154,13 @@ class CensusSession:
 
         ``reuse``: the recorder and engine of the previous such run serve again (:meth:`CoSimulation.run`): the
         results are valid until the next run (what :func:`run_chunk` needs: it reads them at once)."""
-        sc = dataclasses.replace(self.sc, seed=seed)
         if not self.fast:
             from cdpr_cosim.runs.run import simulate
 
-            return simulate(sc, False, UnpausedFlag())
+            return simulate(dataclasses.replace(self.sc, seed=seed), False, UnpausedFlag())
         base = self.cosim
-        noise = [dataclasses.replace(spec, seed=s) for spec, s in zip(base.noise, noise_seeds(sc), strict=True)]
+        noise = [dataclasses.replace(spec, seed=s) for spec, s in zip(base.noise, noise_seeds(self.sc, seed),
+                                                                      strict=True)]
         cosim = base.reseed(noise)  # the compiled plan kept: only the injected values change
         for comp, state, log in zip(cosim.components.values(), self.states, self.logs, strict=True):
             comp.set_state(state)

@@ -54,6 +54,18 @@ def kernel_available() -> bool:
         return _library() is not None
 
 
+#: the last scenario asked about and its move_end_time (a census asks about one scenario, run after run)
+_MOVE_END: tuple = (None, math.nan)
+
+
+def _move_end(sc: Scenario) -> float:
+    global _MOVE_END
+    cached = _MOVE_END  # one read: another thread may replace it meanwhile
+    if cached[0] is not sc:
+        cached = _MOVE_END = (sc, move_end_time(sc))
+    return cached[1]
+
+
 def _rows_of(array: np.ndarray) -> int | None:
     """The row stride [values] of a float64 table whose rows are contiguous (None otherwise)."""
     if array.dtype != np.float64 or array.ndim != 2 or array.strides[1] != 8 or array.strides[0] % 8:
@@ -89,7 +101,7 @@ def scan_metrics(results: Results, sc: Scenario, time: np.ndarray, columns: tupl
         for extra in extras:
             bad = np.flatnonzero(~np.isfinite(extra[:n_scan]))
             n_scan = int(bad[0]) if bad.size else n_scan
-    first_sway = int(np.searchsorted(time, move_end_time(sc), side="right"))
+    first_sway = int(np.searchsorted(time, _move_end(sc), side="right"))
     first_window = int(np.searchsorted(time, time[-1] - window_s, side="right")) if completed else n
     par = np.array([sc.tension_min, sc.tension_max, LIMIT_TOLERANCE_N, math.radians(DIVERGED_TILT_DEG)])
     err, at_limit, out = np.empty(n_scan), np.empty(n_scan, dtype=np.uint8), np.empty(len(OUT))
@@ -117,7 +129,7 @@ def _fill(metrics: dict, results: Results, sc: Scenario, time: np.ndarray, err: 
           o: dict[str, np.float64], completed: bool) -> None:
     """The metrics of the rows used from the kernel's results ``o``, the tracking errors ``err`` [m] and the rows
     at a tension limit, with NumPy's sums (as census_metrics' NumPy path takes them)."""
-    intervals = row_intervals(time, sc.step * sc.record_every)
+    intervals = None if not at_limit.any() else row_intervals(time, sc.step * sc.record_every)
     if completed:
         end = np.asarray(sc.end, dtype=float)
         metrics["final_position_error_m"] = float(np.linalg.norm(np.array([results[c][-1] for c in POSITION])
@@ -129,9 +141,12 @@ def _fill(metrics: dict, results: Results, sc: Scenario, time: np.ndarray, err: 
     for key, name in (("applied", "app"), ("commanded", "cmd")):
         metrics[f"tension_{key}_min_N"] = float(o[f"{name}_min"])
         metrics[f"tension_{key}_max_N"] = float(o[f"{name}_max"])
-    metrics["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
-    late = time > time[0] + LIMIT_GRACE_S
-    metrics["time_at_tension_limit_after_1s_s"] = float(intervals[at_limit & late].sum())
+    if intervals is None:  # no row at a limit: the sums of no intervals
+        metrics["time_at_tension_limit_s"] = metrics["time_at_tension_limit_after_1s_s"] = 0.0
+    else:
+        metrics["time_at_tension_limit_s"] = float(intervals[at_limit].sum())
+        late = time > time[0] + LIMIT_GRACE_S
+        metrics["time_at_tension_limit_after_1s_s"] = float(intervals[at_limit & late].sum())
     tilts = [t for t in (o["tilt_a"], o["tilt_b"]) if not math.isnan(t)]
     metrics["max_tilt_deg"] = float(np.degrees(max(tilts))) if tilts else NAN
     sways = [float(np.degrees(o[f"sw_{a}_max"]) - np.degrees(o[f"sw_{a}_min"])) / 2.0 for a in "ab"
@@ -139,6 +154,8 @@ def _fill(metrics: dict, results: Results, sc: Scenario, time: np.ndarray, err: 
     sways = [s for s in sways if not math.isnan(s)]
     metrics["residual_sway_deg"] = max(sways) if sways else NAN
     if "controller.saturated" in results:
-        metrics["saturation_time_s"] = float(intervals[results["controller.saturated"][:len(time)] > 0.5].sum())
+        saturated = results["controller.saturated"][:len(time)] > 0.5
+        metrics["saturation_time_s"] = 0.0 if not saturated.any() else float(
+            row_intervals(time, sc.step * sc.record_every)[saturated].sum())
     if "controller.condition_number" in results:
         metrics["max_condition_number"] = float(o["cond_max"])
