@@ -20,16 +20,10 @@ import pytest
 from cdpr_cosim.runs.metrics import summarize
 from cdpr_cosim.runs.run import simulate
 from cdpr_cosim.scenario.parse import load_scenario, with_overrides
+from cdpr_cosim.studies import census_runner
 from cdpr_cosim.studies.census import WORKER_MODULES, prepared_scenario
 from cdpr_cosim.studies.census_metrics import COLUMNS, CONDITION, SUMMARY_KEYS, census_metrics
-from cdpr_cosim.studies.census_runner import (
-    CENSUS_NAMES,
-    CensusCriteria,
-    CensusJob,
-    CensusSession,
-    final_window_sway_deg,
-    run_chunk,
-)
+from cdpr_cosim.studies.census_runner import CENSUS_NAMES, CensusCriteria, CensusJob, CensusSession
 from cdpr_cosim.studies.executors import LocalExecutor, preload_workers
 from cdpr_cosim.system.robot_loop import start_equilibrium
 
@@ -50,7 +44,7 @@ def worker_probe(job: CensusJob) -> tuple[list[dict], list[str]]:
     """In a worker: the job's rows and the SciPy modules imported by then."""
     import sys
 
-    rows = run_chunk(job)
+    rows = census_runner.run_chunk(job)
     return rows, sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
 
 
@@ -62,7 +56,7 @@ def worker_probe_numpy_noise(job: CensusJob) -> list[dict]:
     drop_sessions()
     normals.USE_KERNEL = False
     try:
-        return run_chunk(job)
+        return census_runner.run_chunk(job)
     finally:
         normals.USE_KERNEL = True
         drop_sessions()
@@ -74,7 +68,7 @@ def _expected(sc, seed: int, criteria: CensusCriteria) -> dict:
     results = simulate(run_sc)
     summary = summarize(results, dataclasses.replace(sc, seed=seed))
     row = {CENSUS_NAMES.get(k, k): summary[k] for k in SUMMARY_KEYS}
-    row["sway_final_window_deg"] = final_window_sway_deg(results, criteria.sway_window_s)
+    row["sway_final_window_deg"] = census_runner.final_window_sway_deg(results, criteria.sway_window_s)
     return row
 
 
@@ -90,16 +84,25 @@ def census_job(tmp_path_factory) -> tuple:
     return sc, CensusJob(0, sc, (6, 7, 8, 9), criteria, built, start_equilibrium(sc))
 
 
-def test_a_worker_handed_the_start_imports_no_scipy_and_gives_the_per_run_rows(census_job):
-    sc, job = census_job
+def _in_a_worker(job: CensusJob, *probes) -> list:  # noqa: ANN002
+    """What each probe returns for the job, run one after the other in one local census worker."""
     preload_workers(WORKER_MODULES)
     executor = LocalExecutor(1)
+    answers = []
     try:
-        executor.submit(worker_probe, job)
-        _, (rows, scipy_modules), error = executor.next_done()
+        for probe in probes:
+            executor.submit(probe, job)
+            _, value, error = executor.next_done()
+            assert error is None
+            answers.append(value)
     finally:
         executor.close()
-    assert error is None
+    return answers
+
+
+def test_a_worker_handed_the_start_imports_no_scipy_and_gives_the_per_run_rows(census_job):
+    sc, job = census_job
+    [(rows, scipy_modules)] = _in_a_worker(job, worker_probe)
     assert scipy_modules == []
     statuses = set()
     for seed, row in zip(job.seeds, rows, strict=True):
@@ -111,16 +114,7 @@ def test_a_worker_handed_the_start_imports_no_scipy_and_gives_the_per_run_rows(c
 
 def test_the_rows_are_the_same_with_numpys_noise(census_job):
     _, job = census_job
-    preload_workers(WORKER_MODULES)
-    executor = LocalExecutor(1)
-    try:
-        executor.submit(worker_probe, job)
-        _, (kernel_rows, _), _ = executor.next_done()
-        executor.submit(worker_probe_numpy_noise, job)
-        _, numpy_rows, error = executor.next_done()
-    finally:
-        executor.close()
-    assert error is None
+    (kernel_rows, _), numpy_rows = _in_a_worker(job, worker_probe, worker_probe_numpy_noise)
     keys = [k for k in kernel_rows[0] if not k.startswith("stepping")]
     assert [_bits(r, keys) for r in kernel_rows] == [_bits(r, keys) for r in numpy_rows]
 
@@ -177,7 +171,7 @@ def test_the_one_pass_scan_is_numpys_path_at_its_edges(tmp_path, zeros):
                     finally:
                         census_scan.USE_KERNEL = True
                     reference = {k: summarize(results, sc)[k] for k in SUMMARY_KEYS}
-                    reference["sway_final_window_deg"] = final_window_sway_deg(results, window)
+                    reference["sway_final_window_deg"] = census_runner.final_window_sway_deg(results, window)
                     assert _bits(fast, fast) == _bits(slow, fast) == _bits(reference, fast), (seed, status)
     finally:
         session.close()
