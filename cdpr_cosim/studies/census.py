@@ -150,6 +150,8 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
 
     ``executor``: one of :mod:`cdpr_cosim.studies.executors` (default: local processes, one per core), closed
     only when made here; Ctrl-C cancels it and re-raises. A scenario's ``real_time_factor`` is not applied."""
+    from cdpr_cosim.cosim.normals import kernel_available as normals_kernel
+    from cdpr_cosim.studies.census_scan import kernel_available as scan_kernel
     from cdpr_cosim.studies.executors import drain, make_executor, preload_workers
     from cdpr_cosim.system.robot_loop import start_equilibrium
 
@@ -166,6 +168,7 @@ def run_census(scenarios: list[Scenario], n_seeds: int, out_dir: Path, first: in
                 raise CensusError(str(exc)) from None
     prepared = [prepared_scenario(sc) for sc in scenarios]
     starts = [start_equilibrium(sc) for sc, _, _ in prepared]  # solved once, here: the workers import no solver
+    normals_kernel(), scan_kernel()  # the C kernels built here (cached) rather than by every worker at once
     names = [sc.name for sc in scenarios]
     arguments = census_arguments(scenarios, n_seeds, first, criteria, [h for _, _, h in prepared])
     out_dir, lock, journal = locked_journal(out_dir, arguments)
