@@ -88,3 +88,13 @@ def test_the_kernel_refuses_to_draw_before_its_tables_are_read(tmp_path):
     assert lib.cdpr_normals_fill(1, 2, 3, 5, 1.0, out.ctypes.data, -1, None) == -1
     assert lib.cdpr_normals_fill(1, 2, 3, 5, 1.0, out.ctypes.data, 4, None) == 0
     assert np.all(np.isfinite(out)) and np.any(out != 0.0)
+
+
+def test_without_a_compiler_or_source_there_is_no_kernel(monkeypatch):
+    """kernel_build gives None (the callers then draw with NumPy) without a C compiler or without the source."""
+    from cdpr_cosim.cosim.kernel_build import build_kernel, load_kernel
+
+    assert build_kernel("no_such_kernel") is None
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    assert build_kernel("normals", [normals.npyrandom_archive()]) is None
+    assert load_kernel("census_scan") is None
