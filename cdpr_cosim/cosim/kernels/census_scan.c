@@ -19,6 +19,12 @@
 #include <string.h>
 
 #define EXPORT __attribute__((visibility("default")))
+/* GCC: this loop at -O3 (vectorized); clang knows no optimize attribute (and would warn: -Werror) */
+#if defined(__GNUC__) && !defined(__clang__)
+#define VECTORIZE __attribute__((optimize("O3")))
+#else
+#define VECTORIZE
+#endif
 /* rows read ahead of the one in hand */
 #define AHEAD 8
 
@@ -53,7 +59,7 @@ static const uint64_t EXPONENT = 0x7ff0000000000000ULL, EXPONENT_ONE = 0x0010000
 
 /* does any of values[0..n) have an all-ones exponent (inf or nan)? Adding one to a value's exponent field
  * carries into bit 63 exactly then: an or over the values, no compare, which the compiler vectorizes */
-__attribute__((optimize("O3"))) static int any_nonfinite(const double *values, long n) {
+VECTORIZE static int any_nonfinite(const double *values, long n) {
     uint64_t carry = 0;
     for (long j = 0; j < n; j++) {
         uint64_t u;
