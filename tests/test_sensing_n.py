@@ -240,7 +240,7 @@ def test_private_reals_table_refused_when_malformed(tmp_path: Path) -> None:
     from cdpr_cosim.fmu.variables import VariableTableError, load_table
 
     base = (ROOT / "fmus" / "estimator" / "variables.toml").read_text()
-    assert load_table(ROOT / "fmus" / "estimator" / "variables.toml", 8).private_reals == 555 + 73 * 8 + 64
+    assert load_table(ROOT / "fmus" / "estimator" / "variables.toml", 8).private_reals == 261 + 52 * 8 + 64
     table = tmp_path / "variables.toml"
     table.write_text(base.replace("per_cable_squared = 1", "per_cable_cubed = 1").replace(
         '"../common/model_parameters.toml"', f'"{ROOT / "fmus" / "common" / "model_parameters.toml"}"'))

@@ -11,11 +11,13 @@ length change over the step and dL(s) that of the state s (a reading stays withi
 moves: its error takes up the deviation), phi = exp(-6 |dL| / q) (the initial slope of the quantization error's
 autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
 Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q, R^T E theta_dot +
-b_g, R^T (p'' + g e_z)]; a reading ``latency`` samples old compared with h of the estimate of that step, kept and
-shifted by every correction applied since (else the readings still to come of a step apply the same correction
-again: the filter diverges at a latency of 2 samples), the covariance of its error with the current one (P - d Q)
-H^T (the process noise of the d steps since is not in it); H by forward differences at the prediction; Joseph-form
-covariance update; nis = nu^T S^-1 nu.
+b_g, R^T (p'' + g e_z)]; a reading d = ``latency`` samples old (at most the steps taken) is one of the state d steps
+back, which the model gives from the current one: h_d(s) = h(f^-d(s)), f^-d the rigid-body model run backward over
+the d steps since (RK4 substeps of -h_k under each step's tensions; the accelerometer's p'' under the tensions of
+the step that ended there), the quantization errors those of the readings now arriving; H = dh_d/ds (a length read
+a sample late depends on the rates too, -h dL/dX per sample) by forward differences at the prediction; the
+covariance of a reading's error with the current one (P - d Q) H^T (the process noise of the d steps since is not
+in it); Joseph-form covariance update; nis = nu^T S^-1 nu.
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
 
@@ -140,13 +142,34 @@ class Ekf:
                        + [p.encoder_quantum / math.sqrt(12.0)] * self.n)
         self.P = np.diag(sig ** 2)
         self.nis = 0.0
-        self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=21)
-        self.history.append((self.s.copy(), np.maximum(np.asarray(tau, dtype=float), 0.0)))
+        #: the steps' records, the newest last: their tensions (n,) [N] and length h [s] (the initialization's: the
+        #: initial tensions, h = 0)
+        self.history: deque[tuple[np.ndarray, float]] = deque(maxlen=21)
+        self.history.append((np.maximum(np.asarray(tau, dtype=float), 0.0), 0.0))
 
-    def _aged(self, latency: int, sp: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if latency == 0:
-            return sp, tau
-        return self.history[-1 - min(latency - 1, len(self.history) - 1)]
+    def _age(self, latency: int) -> int:
+        """The age of a reading ``latency`` samples old: at most the steps taken (the sensors' first sample)."""
+        return min(latency, len(self.history) - 1)
+
+    def _back(self, s: np.ndarray, depth: int) -> np.ndarray:
+        """The state ``depth`` steps back from s, the state now (the newest record the step being taken): the
+        rigid-body model run backward, RK4 substeps of -h_k under each step's tensions, the newest first."""
+        a = s[:12].copy()
+        for j in range(depth):
+            tau, h = self.history[-1 - j]
+            nsub = max(1, math.ceil(h / self.p.integrator_step * (1 - 1e-12)))
+            for _ in range(nsub):
+                a = rk4_step(self.geom, a, tau, -h / nsub)
+        return np.concatenate([a, s[12:]])
+
+    def readings_of(self, s: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+        """What the state s (now) says the readings arriving now are (nz,): the encoders' those of the state
+        encoder_latency steps back, the IMU's those of the state imu_latency steps back (:meth:`_back`; the
+        accelerometer's under the tensions of the step that ended there), the quantization errors s's."""
+        n, de, di = self.n, self._age(self.p.encoder_latency), self._age(self.p.imu_latency)
+        he = self.measure(self._back(s, de), self.history[-1 - de][0], s[NS:], kappa)
+        hi = self.measure(self._back(s, di), self.history[-1 - di][0], s[NS:], kappa)
+        return np.concatenate([he[:n], hi[n:]])
 
     def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
              accel: ArrayLike | None = None, stretch_tension: ArrayLike | None = None) -> None:
@@ -156,6 +179,7 @@ class Ekf:
         tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
         kappa = p.kappa(stretch_tension, n)
         s = self.s
+        self.history.append((tau, float(h)))  # this step's record, the newest
         sp = self.predict_state(s, tau, h)
         q = p.encoder_quantum
         dL = cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6])
@@ -186,17 +210,14 @@ class Ekf:
         P = 0.5 * (P + P.T)
         z = np.concatenate([np.asarray(lengths, dtype=float), np.asarray(gyro, dtype=float)]
                            + ([np.asarray(accel, dtype=float)] if p.use_accel else []))
-        se, te = self._aged(p.encoder_latency, sp, tau)
-        si, ti = self._aged(p.imu_latency, sp, tau)
-        hz = np.concatenate([self.measure(se, te, sp[NS:], kappa)[:n], self.measure(si, ti, sp[NS:], kappa)[n:]])
+        hz = self.readings_of(sp, kappa)
         nu = z - hz
-        hp = self.measure(sp, tau, kappa=kappa)
         H = np.empty((nz, ns))
         for j in range(ns):
             st = sp.copy()
             dj = 1e-7 * (1.0 + abs(sp[j]))
             st[j] += dj
-            H[:, j] = (self.measure(st, tau, kappa=kappa) - hp) / dj
+            H[:, j] = (self.readings_of(st, kappa) - hz) / dj
         Rm = np.array([p.encoder_sigma ** 2] * n + [p.gyro_sigma ** 2] * 3 + ([p.accel_sigma ** 2] * 3 if p.use_accel
                                                                               else []))
         if p.stiffness:  # the load cell's error through the stretch: d(kappa L)/dT = -kappa L / (EA + T)
@@ -206,8 +227,7 @@ class Ekf:
             Rm[:n] += g ** 2
         # a reading d samples old: its error's covariance with the current one (P - d Q) H^T, two readings'
         # H_i (P - max(d_i, d_j) Q) H_j^T (Q of the dynamic states only; the C filter's comment)
-        filled = len(self.history)
-        lat = np.array([min(p.encoder_latency, filled)] * n + [min(p.imu_latency, filled)] * (nz - n), dtype=float)
+        lat = np.array([self._age(p.encoder_latency)] * n + [self._age(p.imu_latency)] * (nz - n), dtype=float)
         Qd = np.zeros_like(Q)
         Qd[:NS, :NS] = Q[:NS, :NS]
         PHt, QHt = P @ H.T, Qd @ H.T
@@ -222,13 +242,9 @@ class Ekf:
                 lat[:] = 0.0
         K = np.linalg.solve(S, C.T).T
         self.nis = float(nu @ np.linalg.solve(S, nu))
-        delta = K @ nu
-        self.s = sp + delta
-        for old, _ in self.history:  # the correction reaches the kept estimates too (the readings still to come
-            old += delta  # of their steps must not apply it again)
+        self.s = sp + K @ nu
         P = P - K @ C.T - C @ K.T + K @ S @ K.T  # the Joseph form (I - KH) P (I - KH)^T + K R K^T at latency 0
         self.P = 0.5 * (P + P.T)
-        self.history.append((self.s.copy(), tau))
 
     @property
     def healthy(self) -> bool:

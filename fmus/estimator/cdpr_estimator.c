@@ -19,10 +19,13 @@
  *   kappa_i = EA_i / (EA_i + T_i) for an elastic cable on a drum encoder (stiffness[i] > 0: the encoder reads the
  *   rest length, the chord is stretched by the load cell's tension T_i = stretch_tension[i]; Rm_i gets the load
  *   cell's error stretch_tension_sigma through d(kappa L)/dT), 1 otherwise;
- *   a reading `latency` samples old is compared with h of the estimate of that step (kept in a ring buffer and
- *   shifted by every correction applied since, so that a correction is not applied again), the Jacobian H by
- *   forward differences at the current prediction; with d the readings' ages, C = (P - d Q) H^T,
- *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h),
+ *   a reading d = `latency` samples old (fewer at the start: the sensors' first sample) is one of the state d steps
+ *   back, which the model gives from the current one: h_d(s) = h(f^-d(s)), f^-d the rigid-body model run backward
+ *   over the d steps since (RK4 substeps of -h_k under each step's tension tau_k, both kept in a ring buffer; the
+ *   accelerometer's p'' under the tension of the step that ended there), the quantization errors those of the
+ *   readings now arriving; its Jacobian H = dh_d/ds (= H_old F^-d: a length read a sample late also depends on the
+ *   rates, by -h dL/dX per sample) by forward differences at the prediction; C = (P - d Q) H^T,
+ *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h_d(s)),
  *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
  * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with
@@ -44,15 +47,16 @@
 #define NZ_MAX (N + 6)
 #define MAX_LATENCY 20
 #define NSLOT (MAX_LATENCY + 1)
-#define SLOT (NS + N)
+#define SLOT (N + 1)
 #define S_AT 0
 #define P_AT NS
 #define HIST_AT (NS + NS * NS)
 
 typedef char estimator_buffer_fits[HIST_AT + NSLOT * SLOT <= N_PRIVATE_REAL_ALLOC ? 1 : -1];
 
-/* private_r: the estimate s (NS), its covariance P (NS x NS), the history; scratch_i: [0] stepped, [1] ring head,
- * [2] slots filled, [3] fk_converged, [4] innovation_ok, [5] initialized; scratch_r[0]: nis */
+/* private_r: the estimate s (NS), its covariance P (NS x NS), the history: per step its tensions (N) and length h
+ * (the initialization's record: the initial tensions, h = 0); scratch_i: [0] stepped, [1] ring head (the newest
+ * record), [2] records kept, [3] fk_converged, [4] innovation_ok, [5] initialized; scratch_r[0]: nis */
 enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT };
 
 static const unsigned int OUT_STATE[12] = {VR_X, VR_Y, VR_Z, VR_ALPHA, VR_BETA, VR_GAMMA,
@@ -124,6 +128,56 @@ static int measure(const CdprParams *p, const double s[NS], const double eq[N], 
     }
     for (i = 0; i < nz; i++)
         if (!isfinite(z[i])) return -1;
+    return 0;
+}
+
+/* The record of the step j steps before the newest (j = 0: the step being taken), its tensions and length h. */
+static const double *record(ModelData *d, int j) { return slot(d, d->scratch_i[I_HEAD] - j); }
+
+/* The age of a reading `latency` samples old: at most the steps taken (before that the sensors give their first
+ * sample, that of the initialization). */
+static int age_of(ModelData *d, int latency)
+{
+    int taken = d->scratch_i[I_FILLED] - 1;
+    return latency < taken ? latency : taken;
+}
+
+/* What the state s (now, after the step being taken) says the readings arriving now are (nz): the encoders' those
+ * of the state de steps back, the IMU's those of the state di steps back, the model run backward from s over the
+ * steps since (RK4 substeps of -h_k / nsub_k under the tensions tau_k of each step, the newest first), the
+ * quantization errors eq those of the readings now arriving. back_e, back_i: those two states (NS). -1 when the
+ * model is undefined on the way. */
+static int readings_of(ModelInstance *inst, const CdprParams *p, const double s[NS], const double eq[N],
+                       const double kappa[N], int de, int di, int nz, double z[NZ_MAX], double back_e[NS],
+                       double back_i[NS])
+{
+    ModelData *d = &inst->d;
+    double a[12], b[12], zi[NZ_MAX];
+    int j, k, deepest = de > di ? de : di;
+    memcpy(a, s, sizeof a);
+    for (j = 0; j <= deepest; j++) {
+        if (j == de) {
+            memcpy(back_e, s, NS * sizeof *back_e);
+            memcpy(back_e, a, sizeof a);
+        }
+        if (j == di) {
+            memcpy(back_i, s, NS * sizeof *back_i);
+            memcpy(back_i, a, sizeof a);
+        }
+        if (j < deepest) {
+            const double *r = record(d, j);
+            long sub, nsub = fmu_substeps(inst, r[N], d->r[VR_INTEGRATOR_STEP]);
+            if (nsub == 0) return -1;
+            for (sub = 0; sub < nsub; sub++) {
+                if (cdpr_rk4_step(p, a, r, -r[N] / (double)nsub, b) != 0) return -1;
+                memcpy(a, b, sizeof a);
+            }
+        }
+    }
+    if (measure(p, back_e, eq, kappa, record(d, de), nz, z) != 0 ||
+        measure(p, back_i, eq, kappa, record(d, di), nz, zi) != 0)
+        return -1;
+    for (k = N; k < nz; k++) z[k] = zi[k];
     return 0;
 }
 
@@ -249,8 +303,8 @@ static void initialize_estimate(ModelInstance *inst)
     d->scratch_i[I_HEAD] = 0;
     d->scratch_i[I_FILLED] = 1;
     h0 = slot(d, 0);
-    memcpy(h0, s, NS * sizeof *h0);
-    memcpy(h0 + NS, tau, N * sizeof *h0);
+    memcpy(h0, tau, N * sizeof *h0);
+    h0[N] = 0.0;
     d->scratch_i[I_INIT] = 1;
 }
 
@@ -313,10 +367,10 @@ static int filter_step(ModelInstance *inst, double h)
     double *v = d->r, *P = cov(d);
     CdprParams p;
     double s[NS], sp[NS], st[NS], ft[NS], tau[N], F[NS][NS], FP[NS][NS], Q[NS][NS];
-    double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], hp[NZ_MAX], ht[NZ_MAX];
+    double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], ht[NZ_MAX], be[NS], bi[NS], bt[NS], bu[NS];
     double H[NZ_MAX][NS], PHt[NS][NZ_MAX], S[NZ_MAX * NZ_MAX], K[NS][NZ_MAX], nu[NZ_MAX], w[NZ_MAX];
     double Rm[NZ_MAX], L0[N], L1[N], phi[N], lat[NZ_MAX], QHt[NS][NZ_MAX], C[NS][NZ_MAX], KS[NS][NZ_MAX];
-    double S0[NZ_MAX * NZ_MAX], A[NS][NS], kappa[N];
+    double S0[NZ_MAX * NZ_MAX], A[NS][NS], kappa[N], *rec;
     double qa, qt, q2, qb, qq, nis;
     long nsub;
     int i, j, k, nz = nz_of(v), le, li, attempt;
@@ -326,6 +380,13 @@ static int filter_step(ModelInstance *inst, double h)
     memcpy(s, est(d), sizeof s);
     tensions_in(v, tau);
     stretch_factors(v, kappa);
+    /* the history: this step's tensions and length, the newest record (the caller restores the instance when the
+     * step fails) */
+    d->scratch_i[I_HEAD] = (d->scratch_i[I_HEAD] + 1) % NSLOT;
+    if (d->scratch_i[I_FILLED] < NSLOT) d->scratch_i[I_FILLED]++;
+    rec = slot(d, d->scratch_i[I_HEAD]);
+    memcpy(rec, tau, N * sizeof *rec);
+    rec[N] = h;
     /* prediction and F (the dynamics' columns by forward differences; the bias constant) */
     if (predict_state(&p, s, tau, h, nsub, sp) != 0) return -1;
     memset(F, 0, sizeof F);
@@ -398,35 +459,36 @@ static int filter_step(ModelInstance *inst, double h)
         }
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) P[i * NS + j] = 0.5 * (A[i][j] + A[j][i]);
-    /* the readings and what the estimate of their step says they are (the quantization errors: the current
-     * ones, those of the readings now arriving) */
+    /* the readings, what the prediction says they are (the states they were taken of: the model run backward over
+     * the steps since) and H = dh_d/ds at the prediction (the bias and quantization columns do not reach the
+     * dynamics: only the readings of the states back move) */
     for (i = 0; i < N; i++) z[i] = v[VRA_ENCODER_LENGTH[i]];
     for (k = 0; k < 3; k++) {
         z[N + k] = v[IN_GYRO[k]];
         z[N + 3 + k] = v[IN_ACCEL[k]];
     }
-    le = (int)v[VR_ENCODER_LATENCY];
-    li = (int)v[VR_IMU_LATENCY];
-    {
-        const double *se, *si, *te, *ti;
-        int filled = d->scratch_i[I_FILLED], head = d->scratch_i[I_HEAD];
-        if (le == 0) { se = sp; te = tau; }
-        else { const double *e = slot(d, head - ((le - 1) < filled - 1 ? le - 1 : filled - 1)); se = e; te = e + NS; }
-        if (li == 0) { si = sp; ti = tau; }
-        else { const double *e = slot(d, head - ((li - 1) < filled - 1 ? li - 1 : filled - 1)); si = e; ti = e + NS; }
-        if (measure(&p, se, sp + NQ, kappa, te, nz, hz) != 0 || measure(&p, si, sp + NQ, kappa, ti, nz, ht) != 0)
-            return -1;
-        for (k = N; k < nz; k++) hz[k] = ht[k];
-    }
+    le = age_of(d, (int)v[VR_ENCODER_LATENCY]);
+    li = age_of(d, (int)v[VR_IMU_LATENCY]);
+    if (readings_of(inst, &p, sp, sp + NQ, kappa, le, li, nz, hz, be, bi) != 0) return -1;
     for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
-    /* H at the prediction */
-    if (measure(&p, sp, sp + NQ, kappa, tau, nz, hp) != 0) return -1;
     for (j = 0; j < NS; j++) {
         double dj = 1e-7 * (1.0 + fabs(sp[j]));
         memcpy(st, sp, sizeof st);
         st[j] += dj;
-        if (measure(&p, st, st + NQ, kappa, tau, nz, ht) != 0) return -1;
-        for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hp[i]) / dj;
+        if (j < 12) {
+            if (readings_of(inst, &p, st, st + NQ, kappa, le, li, nz, ht, bt, bu) != 0) return -1;
+        } else {
+            double zi[NZ_MAX];
+            memcpy(bt, be, sizeof bt);
+            memcpy(bu, bi, sizeof bu);
+            bt[j] += dj;
+            bu[j] += dj;
+            if (measure(&p, bt, st + NQ, kappa, record(d, le), nz, ht) != 0 ||
+                measure(&p, bu, st + NQ, kappa, record(d, li), nz, zi) != 0)
+                return -1;
+            for (k = N; k < nz; k++) ht[k] = zi[k];
+        }
+        for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hz[i]) / dj;
     }
     for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
     /* an elastic cable's reading through the load cell's tension: d(kappa L)/dT = -kappa L / (EA + T), its error
@@ -447,10 +509,7 @@ static int filter_step(ModelInstance *inst, double h)
      * and that of two readings d_i and d_j old is H_i (P - max(d_i, d_j) Q) H_j^T.
      * C = P H^T - d Q H^T, S = H P H^T - max(d_i, d_j) H Q H^T + Rm, K = C S^-1 (Cholesky); should S not be
      * positive definite (d Q, an estimate, larger than P allows), the readings are taken as current (d = 0) */
-    {
-        int filled = d->scratch_i[I_FILLED];
-        for (i = 0; i < nz; i++) lat[i] = (double)(i < N ? (le < filled ? le : filled) : (li < filled ? li : filled));
-    }
+    for (i = 0; i < nz; i++) lat[i] = (double)(i < N ? le : li);
     for (attempt = 0; attempt < 2; attempt++) {
         if (attempt == 1)
             for (i = 0; i < nz; i++) lat[i] = 0.0;
@@ -516,20 +575,9 @@ static int filter_step(ModelInstance *inst, double h)
             P[i * NS + j] = t;
         }
     if (fabs(cos(st[4])) < 1e-6) return -1;
-    /* the correction reaches the kept estimates too: the readings still to come of their steps must not apply
-     * it again (without this the filter diverges at a latency of 2 samples) */
-    for (k = 0; k < d->scratch_i[I_FILLED]; k++) {
-        double *e = slot(d, d->scratch_i[I_HEAD] - k);
-        for (i = 0; i < NS; i++) e[i] += st[i] - sp[i];
-    }
     memcpy(est(d), st, sizeof st);
     d->scratch_r[0] = nis;
     d->scratch_i[I_INNOV_OK] = nis <= v[VR_NIS_MAX];
-    /* the history: this step's estimate and the tension it ran under */
-    d->scratch_i[I_HEAD] = (d->scratch_i[I_HEAD] + 1) % NSLOT;
-    if (d->scratch_i[I_FILLED] < NSLOT) d->scratch_i[I_FILLED]++;
-    memcpy(slot(d, d->scratch_i[I_HEAD]), st, NS * sizeof(double));
-    memcpy(slot(d, d->scratch_i[I_HEAD]) + NS, tau, N * sizeof(double));
     return 0;
 }
 
