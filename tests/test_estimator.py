@@ -110,6 +110,44 @@ def test_perfect_sensors_track_the_truth(estimator: PlantFMU, instances) -> None
     assert np.max(np.abs(got[:, 6:12] - truth[:, 6:12])) < 1e-6
 
 
+def test_perfect_late_sensors_track_the_truth(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """As above with the default latencies (encoders 1, IMU 2 samples): the readings are of the states 1 and 2 steps
+    back, which the filter gets by running its model backward from the current one; it stays on the truth."""
+    late = dataclasses.replace(PERFECT, encoder_latency=1, imu_latency=2)
+    truth, readings, _ = _scenario(300, late, 0.0)
+    got, _ = _fmu_run(instances(estimator), readings, {"encoder_latency": 1.0, "imu_latency": 2.0})
+    assert np.max(np.abs(got[:, :6] - truth[:, :6])) < 1e-8
+    assert np.max(np.abs(got[:, 6:12] - truth[:, 6:12])) < 1e-6
+
+
+@pytest.mark.parametrize("latencies", [(1, 2), (3, 0), (0, 5)])
+def test_a_late_reading_is_of_the_state_back(latencies: tuple[int, int]) -> None:
+    """The reference's readings of a state now (Ekf.readings_of: the model run backward over the steps since,
+    under each step's tensions) are the noise-free readings of the true states encoder_latency and imu_latency
+    steps back, the accelerometer's under the tensions of the step that ended there, to the backward RK4's
+    truncation (the forward and backward RK4 steps are inverse to O(h^5)); in the first steps the ages are the
+    steps taken. A filter that compared a late reading with the current state would be off by the motion since,
+    here 1e-5 .. 1e-4 m per sample."""
+    le, li = latencies
+    truth, readings, eq = _scenario(40, PERFECT, 0.0)
+    ekf = Ekf(preset(), EstimatorParams(use_accel=1, encoder_latency=le, imu_latency=li))
+    ekf.initialize(readings[0]["encoder_length"], eq.pose, readings[0]["command"])
+    ones, zero = np.ones(N), np.zeros(N)
+    worst = 0.0
+    for k in range(1, len(readings)):
+        ekf.history.append((readings[k]["command"], H))  # the step to k, under the command of the step before it
+        got = ekf.readings_of(np.concatenate([truth[k], np.zeros(3), zero]), ones)
+        de, di = min(le, k), min(li, k)
+        want_e = ekf.measure(np.concatenate([truth[k - de], np.zeros(3 + N)]), readings[k - de]["command"])
+        want_i = ekf.measure(np.concatenate([truth[k - di], np.zeros(3 + N)]), readings[k - di]["command"])
+        np.testing.assert_allclose(got[:N], want_e[:N], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[N:], want_i[N:], rtol=0, atol=1e-9)
+        moved = np.max(np.abs(ekf.measure(np.concatenate([truth[k], np.zeros(3 + N)]), readings[k]["command"])[:N]
+                              - want_e[:N]))
+        worst = max(worst, moved if de > 0 else 0.0)
+    assert worst > 1e-6 or le == 0  # the lengths did move over the latency: the test can tell
+
+
 def test_health_flags(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
     _, readings, eq = _scenario(20, SensorParams(seed=1), 1.0)
     inst = instances(estimator)
@@ -166,12 +204,13 @@ def test_consistent_on_a_short_run(estimator: PlantFMU, instances) -> None:  # n
 
 
 def _white_encoder_nees(estimator: PlantFMU, instances, params: dict[str, float], seeds: range,  # noqa: ANN001
-                        n: int = 1500) -> np.ndarray:
+                        n: int = 1500, latency: tuple[int, int] = (0, 0)) -> np.ndarray:
     """The NEES (12 states) of the filter after its first 0.5 s, each run's row mean over ``seeds`` (rows,), on
-    readings without latency whose encoder lengths carry a white Gaussian error of exactly the encoder_sigma the
-    filter is given (no quantization): the filter's noise model is the truth's."""
-    zero = dataclasses.replace(PERFECT, gyro_noise_psd=SensorParams().gyro_noise_psd, encoder_latency=0,
-                               imu_latency=0, load_cell_latency=0)
+    readings ``latency`` (encoders, IMU) samples old (default none) whose encoder lengths carry a white Gaussian
+    error of exactly the encoder_sigma the filter is given (no quantization): the filter's noise model is the
+    truth's."""
+    zero = dataclasses.replace(PERFECT, gyro_noise_psd=SensorParams().gyro_noise_psd, encoder_latency=latency[0],
+                               imu_latency=latency[1], load_cell_latency=0)
     sigma = params["encoder_sigma"]
     rows = []
     for seed in seeds:
@@ -206,3 +245,17 @@ def test_consistent_with_the_noise_it_assumes(estimator: PlantFMU, instances) ->
     former = float(np.mean(_white_encoder_nees(estimator, instances, {**params, "accel_process_sigma": 1e-4},
                                                range(8))))
     assert former < 0.9 * 12.0, former
+
+
+@pytest.mark.slow
+def test_consistent_with_late_readings(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """As test_consistent_with_the_noise_it_assumes, with the default latencies (encoders 1, IMU 2 samples) in the
+    sensors and the filter, 24 seeds: the NEES is that of chi-square with 12 degrees of freedom within 7 %. A length
+    read a sample late also depends on the rates (by -h dL/dX): the filter's model of it is h(f^-d(s)), the model
+    run backward from the current state, and its Jacobian; the former one, h at the kept estimate of that step
+    with the current state's Jacobian, was optimistic here by more than 7 % (measured: 13.14 against 11.73 now).
+    Slow: 24 runs of 1.5 s, about 15 s."""
+    params = {"encoder_quantum": 0.0, "encoder_sigma": 2 * np.pi * 0.05 / 16384 / np.sqrt(12.0),
+              "encoder_latency": 1.0, "imu_latency": 2.0}
+    mean = float(np.mean(_white_encoder_nees(estimator, instances, params, range(24), latency=(1, 2))))
+    assert abs(mean / 12.0 - 1.0) < 0.07, mean
