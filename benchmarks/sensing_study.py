@@ -2,6 +2,7 @@
 uncertainty is honest (NEES within its chi-square bounds).
 
     PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.sensing_study [SCENARIO ...] [--seeds 50] [--first 0]
+        [--set sensors.KEY=VALUE ...] [--set estimator.KEY=VALUE ...]
 
 For each scenario (default scenarios/sensed_damped.toml) and seed (the run's seed: the force noise's and the
 sensors'): the census criteria (cdpr_cosim.studies.census_runner: final position error <= 1 mm, residual sway over
@@ -10,7 +11,12 @@ the last 5 s < 0.05 deg) and no time at a tension limit; the estimator's error a
 of the 12 errors is within 3 sigma of the filter's own variance; and the NEES (estimator.nees: e^T P^-1 e of the
 12 states, chi-square with 12 degrees of freedom for a consistent filter) averaged over the seeds at every row
 after the first second, with the fraction of those rows inside the two-sided 95 % bounds of that average,
-chi2(0.025 / 0.975, 12 N) / N. A consistent filter has about 95 % of the rows inside.
+chi2(0.025 / 0.975, 12 N) / N. A consistent filter has about 95 % of the rows inside. Also the move's NEES (1 s to
+the end of the trajectory) binned by the encoders' counts per step: f, the distance of the cable nearest to a whole
+number of counts per step from it (the true lengths of the first seed's run, the count 2 pi drum_radius /
+encoder_counts_per_turn), a cable moving a whole number of counts per step keeping its quantization error nearly
+constant. ``--set`` overrides a ``[sensing]`` parameter of the sensors or the estimator (e.g. the latencies, to
+switch an error source off).
 """
 
 from __future__ import annotations
@@ -28,17 +34,30 @@ ROOT = Path(__file__).resolve().parent.parent
 STATES = ("x", "y", "z", "alpha", "beta", "gamma", "vx", "vy", "vz", "dalpha", "dbeta", "dgamma")
 
 
-def run_seeds(path: Path, seeds: range) -> dict:
-    """The study's figures for one scenario over ``seeds``."""
+#: the bins of the counts-per-step fraction f (0 .. 0.5) of the move's NEES
+COUNT_BINS = (0.0, 0.02, 0.05, 0.1, 0.2, 0.5)
+
+
+def run_seeds(path: Path, seeds: range, overrides: dict[str, dict[str, float]] | None = None) -> dict:
+    """The study's figures for one scenario over ``seeds``; ``overrides``: ``{"sensors": {...}, "estimator":
+    {...}}``, parameters of the ``[sensing]`` FMUs over the scenario's own."""
     from scipy.stats import chi2
 
     from cdpr_cosim.runs.run import simulate
     from cdpr_cosim.scenario.parse import load_scenario
+    from cdpr_cosim.scenario.sensing import parse_sensing, sensing_to_dict
     from cdpr_cosim.studies.census_runner import CensusCriteria, census_row
+    from cdpr_cosim.system.robot_loop import plant_geometry
 
     base = load_scenario(path)
+    if overrides:  # checked as the scenario's own [sensing] would be: each a parameter of that FMU, in its range
+        table = sensing_to_dict(base.sensing)
+        for fmu in ("sensors", "estimator"):
+            table[fmu].update(overrides.get(fmu, {}))
+        base = dataclasses.replace(base, sensing=parse_sensing(table, f"{path}: --set", plant_geometry(base).ncables))
     criteria = CensusCriteria()
     good, pos_rms, ang_rms, within3, nees_rows, statuses, sways, finals = 0, [], [], [], [], [], [], []
+    fraction = None
     for seed in seeds:
         sc = dataclasses.replace(base, seed=seed)
         res = simulate(sc, stop_flag=_Never())
@@ -62,6 +81,8 @@ def run_seeds(path: Path, seeds: range) -> dict:
         ang_rms.append(float(np.sqrt(np.mean(E[:, 3:6] ** 2))))
         within3.append(float(np.mean(np.all(np.abs(E) <= 3.0 * np.sqrt(V), axis=1))))
         nees_rows.append(np.asarray(res["estimator.nees"])[keep])
+        if fraction is None:
+            fraction = _counts_fraction(res, sc)
     out = {"scenario": str(path), "seeds": len(seeds), "first": seeds.start, "ends_well": good,
            "failed": sum(s != "completed" for s in statuses),
            "hold_sway_deg": (float(np.min(sways)), float(np.median(sways)), float(np.max(sways))) if sways else None,
@@ -80,7 +101,30 @@ def run_seeds(path: Path, seeds: range) -> dict:
                     "within_3_sigma": float(np.mean(within3)), "nees_mean": float(np.mean(mean)),
                     "nees_bounds": (float(lo), float(hi)),
                     "nees_rows_inside": float(np.mean(inside))})
+        move = (t_kept < base.t_start + base.duration) & (fraction[keep] >= 0.0)
+        out["nees_by_counts"] = [(a, b, float(np.mean(mean[move & (fraction[keep] >= a) & (fraction[keep] < b)])),
+                                  float(np.mean(move & (fraction[keep] >= a) & (fraction[keep] < b))
+                                        / max(np.mean(move), 1e-300)))
+                                 for a, b in zip(COUNT_BINS[:-1], COUNT_BINS[1:], strict=True)
+                                 if np.any(move & (fraction[keep] >= a) & (fraction[keep] < b))]
     return out
+
+
+def _counts_fraction(res, sc) -> np.ndarray:  # noqa: ANN001
+    """Per row (the first: -1) the distance of the cable nearest to a whole number of encoder counts per step from
+    it, 0 .. 0.5, from the plant's true pose (rows,); -1 for a robot read on its drums or without quantization."""
+    from cdpr_cosim.model.dynamics import cable_lengths
+    from cdpr_cosim.system.robot_loop import plant_geometry, resolve, sensing_parameters, sensor_quantum
+
+    system = resolve(sc)
+    sensors = sensing_parameters(sc, system)["sensors"]
+    q = sensor_quantum(sensors)
+    X = np.column_stack([np.asarray(res[f"plant.{n}"]) for n in STATES[:6]])
+    if q <= 0.0 or sensors.get("length_source", 0.0) != 0.0:
+        return np.full(len(X), -1.0)
+    geom = plant_geometry(sc)
+    counts = np.diff(np.array([cable_lengths(geom, x) for x in X]), axis=0) / q
+    return np.concatenate([[-1.0], np.min(np.abs(counts - np.round(counts)), axis=1)])
 
 
 def plot_errors(path: Path, seed: int, out: Path) -> None:
@@ -130,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenarios", nargs="*", default=[str(ROOT / "scenarios" / "sensed_damped.toml")])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--first", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="FMU.KEY=VALUE",
+                   help="a [sensing] parameter of the sensors or the estimator over the scenario's (repeatable)")
     p.add_argument("--plot", metavar="PNG", help="instead: plot the estimator's errors of seed --first of the first "
                    "scenario with their 3-sigma bounds into PNG")
     args = p.parse_args(argv)
@@ -137,8 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         plot_errors(Path(args.scenarios[0]), args.first, Path(args.plot))
         print(f"wrote {args.plot}")
         return 0
+    overrides = _overrides(args.set)
     for path in args.scenarios:
-        r = run_seeds(Path(path), range(args.first, args.first + args.seeds))
+        r = run_seeds(Path(path), range(args.first, args.first + args.seeds), overrides)
         lo_w, hi_w = wilson_interval(r["ends_well"], r["seeds"])
         print(f"{Path(path).name}: seeds {r['first']}..{r['first'] + r['seeds'] - 1}: {r['ends_well']} of "
               f"{r['seeds']} end well (95 % Wilson interval {100 * lo_w:.1f} .. {100 * hi_w:.1f} %; final error "
@@ -158,7 +205,28 @@ def main(argv: list[str] | None = None) -> int:
             print("  NEES mean per 2 s window from 1 s: " + ", ".join(f"{w:.1f}" for w in r["nees_windows"]))
             print("  rows inside the bounds per 2 s window: "
                   + ", ".join(f"{100 * w:.0f} %" for w in r["nees_windows_inside"]))
+            if r["nees_by_counts"]:
+                print("  the move's NEES by the counts per step f of the cable nearest a whole number: " + ", ".join(
+                    f"f {a:g} .. {b:g}: {m:.2f} ({100 * w:.0f} % of the rows)" for a, b, m, w in r["nees_by_counts"]))
     return 0
+
+
+def _overrides(items: list[str]) -> dict[str, dict[str, float]]:
+    """``--set FMU.KEY=VALUE`` items as run_seeds' overrides; a malformed one is a UserError (one line, exit 2)."""
+    from cdpr_cosim.errors import UserError
+
+    out: dict[str, dict[str, float]] = {"sensors": {}, "estimator": {}}
+    for item in items:
+        key, sep, value = item.partition("=")
+        fmu, dot, name = key.partition(".")
+        try:
+            number = float(value)
+        except ValueError:
+            number = None
+        if not sep or not dot or fmu not in out or not name or number is None:
+            raise UserError(f"--set {item}: expected sensors.KEY=NUMBER or estimator.KEY=NUMBER")
+        out[fmu][name] = number
+    return out
 
 
 if __name__ == "__main__":

@@ -52,3 +52,16 @@ def test_a_missing_scenario_is_one_line_and_status_2(tmp_path: Path, argv: list[
     assert proc.returncode == 2, (proc.returncode, err)
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert str(missing) in err and "cannot read the scenario file" in err, err
+
+
+@pytest.mark.parametrize("override, says", [("estimator.bogus=1", "not a parameter of cdpr_estimator"),
+                                             ("estimator.encoder_latency=21", "estimator.encoder_latency"),
+                                             ("estimator.latency", "expected sensors.KEY=NUMBER")])
+def test_sensing_study_refuses_a_bad_override(override: str, says: str) -> None:
+    """``--set`` is checked as the scenario's own [sensing] would be, before anything runs."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.sensing_study", "--seeds", "1", "--set", override],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2, (proc.returncode, err)
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and says in err, err

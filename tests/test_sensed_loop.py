@@ -128,12 +128,15 @@ def _toml(v: object) -> str:
 def test_nees_over_50_seeds() -> None:
     """The estimator's NEES (12 states) averaged over 50 seeds of sensed_damped.toml (benchmarks.sensing_study):
     every seed ends well; the mean over the run within 5 % of the 12 degrees of freedom, every 2 s window's mean
-    within [0.9, 1.15] x 12; the 50-seed average inside the two-sided 95 % bounds of chi2(50 * 12) / 50 in more
-    than 70 % of the rows and in more than 85 % of the rows of every 2 s window of the hold (from 11 s); all 12
-    errors within 3 sigma in more than 95 % of the rows. Measured: mean 12.10, windows 11.0 .. 13.5, 73.4 % of
-    the rows inside, 90 to 100 % per window of the hold, 44 to 57 % per window of the move, where the filter is
-    still optimistic by up to 12 % (the issue asks for about 95 %: README, docs/sensing.md); 97.2 % within 3
-    sigma. (Before the quantization states: 9.5 % of the rows inside, the move at 9.5 and the hold at 15; before
+    within [0.9, 1.05] x 12 (no longer optimistic in the move); the 50-seed average inside the two-sided 95 % bounds
+    of chi2(50 * 12) / 50 in more than 68 % of the rows and in more than 95 % of the rows of every 2 s window of the
+    hold (from 11 s); all 12 errors within 3 sigma in more than 97 % of the rows. Measured: mean 11.82, windows
+    11.0 .. 12.3, 70.2 % of the rows inside, 98 % per window of the hold, 31 to 59 % per window of the move (the
+    issue asks for about 95 %: the move's NEES follows the encoders' counts per step, 13.1 where a cable moves a
+    whole number of counts per step and its quantization error barely changes, 10.2 .. 10.4 where it does not:
+    README, docs/sensing.md); 98.2 % within 3 sigma. (With the late readings compared with the kept estimates of
+    their steps, the previous filter: mean 12.10, the move's windows up to 13.5, 73.4 % of the rows inside, 90 to
+    100 % per window of the hold; before the quantization states: 9.5 % of the rows inside; before
     accel_process_sigma = 0 and the quantization error's coupling to the motion: 58.2 %.)"""
     from benchmarks.sensing_study import run_seeds
 
@@ -141,8 +144,8 @@ def test_nees_over_50_seeds() -> None:
     assert r["failed"] == 0 and r["ends_well"] == 50
     assert abs(r["nees_mean"] / 12.0 - 1.0) < 0.05
     windows = np.array(r["nees_windows"])
-    assert np.all((windows > 0.9 * 12.0) & (windows < 1.15 * 12.0)), windows
-    assert r["nees_rows_inside"] > 0.7, r["nees_rows_inside"]
+    assert np.all((windows > 0.9 * 12.0) & (windows < 1.05 * 12.0)), windows
+    assert r["nees_rows_inside"] > 0.68, r["nees_rows_inside"]
     hold = np.array(r["nees_windows_inside"])[5:]  # the windows from 11 s: the move ends at 10 s
-    assert hold.size == 5 and np.all(hold > 0.85), hold
-    assert r["within_3_sigma"] > 0.95
+    assert hold.size == 5 and np.all(hold > 0.95), hold
+    assert r["within_3_sigma"] > 0.97

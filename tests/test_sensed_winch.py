@@ -95,9 +95,9 @@ def test_refused_for_catenary_cables(tmp_path: Path, capsys: pytest.CaptureFixtu
 @pytest.mark.slow
 def test_sensed_winch_over_50_seeds() -> None:
     """50 seeds of sensed_winch_damped.toml (benchmarks.sensing_study; measured: README, "Sensing", 50 of 50 end
-    well, 0.045 mm rms, NEES 6.89): every run completes, at least 45 end well, the position estimate within 0.1 mm
-    rms, and the filter conservative, not optimistic: the NEES mean between 0.4 and 1 times its 12 degrees of
-    freedom, all 12 errors within 3 sigma in more than 99 % of the rows."""
+    well, 0.018 mm rms, NEES 6.40; 7.36 with the former model of the late readings): every run completes, at least
+    45 end well, the position estimate within 0.1 mm rms, and the filter conservative, not optimistic: the NEES mean
+    between 0.4 and 1 times its 12 degrees of freedom, all 12 errors within 3 sigma in more than 99 % of the rows."""
     from benchmarks.sensing_study import run_seeds
 
     r = run_seeds(SENSED_WINCH, range(50))
