@@ -12,7 +12,8 @@ What is built (an FMU, the native loop, an exported archive) is built in a priva
 never the system's temporary directory; the compiler's own temporary files (.s, .o) go there too
 (:func:`run_compiler` sets TMPDIR). The directory is removed on the way out, whatever the way: an error (a full
 disk), Ctrl-C, SIGTERM (:func:`sigterm_as_interrupt`, for the command line), and one left by a process that was
-killed outright is removed by the next build beside it.
+killed outright is removed by the next build beside it. ``$CDPR_COSIM_EXTRA_CFLAGS`` (:func:`extra_cflags`) adds
+compiler flags to every such build and to its entry's hash (the sanitizer check .ci/sanitize_native.sh).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -48,6 +50,21 @@ class CacheError(UserError, OSError):
 def cache_dir() -> Path:
     """The cache directory (not created here)."""
     return Path(os.environ.get("CDPR_COSIM_CACHE", Path.home() / ".cache" / "cdpr-cosim"))
+
+
+#: the environment variable of :func:`extra_cflags`
+EXTRA_CFLAGS = "CDPR_COSIM_EXTRA_CFLAGS"
+
+
+def extra_cflags() -> tuple[str, ...]:
+    """The flags in ``$CDPR_COSIM_EXTRA_CFLAGS`` (shell words; none when it is unset or empty), appended to the
+    compiler's default flags of every library built at run time, the FMUs and the native plan executor, and part
+    of every cache key: e.g. ``-fsanitize=address,undefined`` for .ci/sanitize_native.sh (a library built so
+    needs the sanitizer's runtime loaded first). CacheError when the value cannot be split into words."""
+    try:
+        return tuple(shlex.split(os.environ.get(EXTRA_CFLAGS, "")))
+    except ValueError as exc:
+        raise CacheError(f"{EXTRA_CFLAGS}: {exc}") from None
 
 
 def ensure_cache_dir() -> Path:

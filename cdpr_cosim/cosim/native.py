@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
+from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, extra_cflags, install, run_compiler, verified
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.interpreter import record_row
 from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET, OP_SET, ExchangePlan
@@ -96,14 +96,15 @@ def _build() -> Path | None:
     if shutil.which(cc) is None or not SOURCE.is_file():
         return None
     source = SOURCE.read_bytes()
-    key = hashlib.sha256(source + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:20]
+    flags = (*CFLAGS, *extra_cflags())  # $CDPR_COSIM_EXTRA_CFLAGS: the sanitizers of .ci/sanitize_native.sh
+    key = hashlib.sha256(source + " ".join((cc, *flags)).encode()).hexdigest()[:20]
     target = cache_dir() / f"plan-{key}.so"
     if verified(target):
         return target
     try:  # compiled in a private directory in the cache (the compiler's temporary files too), removed after
         with build_dir(ensure_cache_dir()) as tmp:
             out = tmp / "plan.so"
-            result = run_compiler([cc, *CFLAGS, str(SOURCE), "-lm", "-o", str(out)], tmp)
+            result = run_compiler([cc, *flags, str(SOURCE), "-lm", "-o", str(out)], tmp)
             if result.returncode != 0:
                 return None
             return install(out.read_bytes(), target)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import fmpy
 
-from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
+from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, extra_cflags, install, run_compiler, verified
 from cdpr_cosim.errors import UserError
 from cdpr_cosim.fmu.c_header import c_header, c_header3
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
@@ -258,8 +258,8 @@ def compile_binary(directory: Path, model_identifier: str, platform: str | None 
     target = directory / "binaries" / (platform or fmpy.platform) / f"{model_identifier}{fmpy.sharedLibraryExtension}"
     target.parent.mkdir(parents=True, exist_ok=True)
     c_files = sorted(str(p) for p in sources.glob("*.c"))
-    command = [compiler(), *CFLAGS, *defines, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files, "-lm", "-o",
-               str(target)]
+    command = [compiler(), *CFLAGS, *extra_cflags(), *defines, f"-I{sources}", f"-I{fmi_headers_dir()}", *c_files,
+               "-lm", "-o", str(target)]
     with build_dir(directory.parent) as scratch:
         result = run_compiler(command, scratch)
     if result.returncode != 0:
@@ -339,7 +339,7 @@ def _content_hash(directory: Path, defines: tuple[str, ...] = ()) -> str:
         if path.is_file():
             digest.update(path.relative_to(directory).as_posix().encode())
             digest.update(path.read_bytes())
-    digest.update(" ".join((compiler(), *CFLAGS, *defines)).encode())
+    digest.update(" ".join((compiler(), *CFLAGS, *extra_cflags(), *defines)).encode())
     return digest.hexdigest()
 
 
