@@ -167,7 +167,7 @@ def fmu_dir_for_cases() -> Path:
 #: the test double's variable table (tests/fmus/faulty/)
 FAULTY_TABLE = Path(__file__).resolve().parent / "fmus" / "faulty" / "variables.toml"
 FAULT_MODES = {"none": 0, "discard": 1, "error": 2, "fatal": 3, "nan": 4, "inf": 5, "offset": 6, "discard_large": 7,
-               "get_error": 8}
+               "get_error": 8, "get_state_error": 9, "set_state_error": 10}
 
 
 def faulty_fmu(mode: str, fault_time: float = 0.0, value: float = 0.0, max_step: float = 0.0) -> Path:

@@ -2,7 +2,8 @@
 cdpr_plan_error): the same step law, estimate and rollback as the Python engine, the whole loop in C, so
 results.csv of an ecco and an error run is byte for byte the Python engine's (as for the fixed-step engines),
 and so are the ends of a run: a step at min_step over the tolerance (accepted and counted, or failing the run),
-a failed FMU call, too many macro steps, a monitor, a stop request; with FMI 3.0 components too; a component
+a failed FMU call, too many macro steps, a monitor, a stop request, a non-finite output, an FMU state that a
+component refuses to save or to restore (the test double tests/fmus/faulty); with FMI 3.0 components too; a component
 whose FMU state the C loop cannot save keeps the Python loop, with the same results; ``auto`` picks native.
 (A Model Exchange component refused for ``native``: tests/test_step_control.py.)"""
 
@@ -225,3 +226,56 @@ def test_a_monitor_and_a_stop_request_end_error_control_in_c_where_they_end_the_
             assert native.status == "interrupted" and len(native.time) == 301  # 3 x 100 accepted steps
         assert len(native.time) == len(python.time)
         assert np.array_equal(native.data.view(np.uint64), python.data.view(np.uint64))
+
+
+#: error control, Jacobi: a non-finite output reaches the step's input error (NaN, the step accepted) before any
+#: downstream setter could refuse it, as Gauss-Seidel's next call would
+FAULT_RUN = {"stop_time": 0.5, "algorithm": "jacobi",
+             "step_control": {"method": "error", "rtol": 1e-3, "max_step": 0.004}}
+T_FAULT = 0.25
+
+
+def _faulty_run(tmp_path: Path, engine: str, mode: str) -> tuple[bytes, object]:
+    """results.csv and the results of error control over the default robot with the trajectory replaced by the
+    test double tests/fmus/faulty in fault ``mode`` from T_FAULT on ("none": the undisturbed run)."""
+    from reliability_cases import faulty_fmu
+
+    data = {"run": {**FAULT_RUN, "engine": engine}, "fmus": {"trajectory": str(faulty_fmu(mode, T_FAULT))}}
+    out = tmp_path / f"{engine}-{mode}"
+    outcome = run_scenario(parse_scenario(data, "faulty.toml", tmp_path), out, plots=False)
+    return (out / "results.csv").read_bytes(), outcome.results
+
+
+@pytest.mark.parametrize("mode, reason", [
+    ("nan", "trajectory: output returned fmi2Error: non-finite output(s) trajectory.x_des"),  # plan.c code 3
+    ("get_state_error", "trajectory: fmi2GetFMUstate returned fmi2Error: t = 0.25"),  # code 6
+    ("set_state_error", "trajectory: fmi2SetFMUstate returned fmi2Error: t = "),  # code 7
+])
+def test_error_control_in_c_fails_on_a_nonfinite_output_or_a_refused_fmu_state_as_python(
+        tmp_path: Path, mode: str, reason: str) -> None:
+    """The error loop's ends no real run had reached: a non-finite output (plan.c's cdpr_plan_error code 3) and
+    an FMU that refuses to save (code 6) or to restore (code 7) its state, from T_FAULT on (the test double's
+    fault modes 4, 9 and 10, through the project's FMI wrapper): the same status, reason, failure time, rows and
+    step record in both engines, and up to the fault the rows of the undisturbed run."""
+    import numpy as np
+
+    native = _faulty_run(tmp_path, "native", mode)
+    python = _faulty_run(tmp_path, "python", mode)
+    _same_run(native, python)
+    r, record = native[1], native[1].info.step_control
+    assert r.status == "failed" and r.reason.startswith(reason), r.reason
+    assert r.failure_time == r.time[-1] and len(r.time) == record["accepted"] + 1
+    healthy = _faulty_run(tmp_path, "native", "none")[1]
+    assert healthy.status == "completed" and healthy.time[-1] == FAULT_RUN["stop_time"]
+    n = len(r.time) - 1  # the rows before the last, the undisturbed run's
+    assert np.array_equal(r.data[:n].view(np.uint64), healthy.data[:n].view(np.uint64))
+    x_des = r.columns.index("trajectory.x_des")
+    if mode == "nan":  # the step that first reaches T_FAULT: accepted (its input error NaN), its row kept
+        assert r.time[-2] < T_FAULT <= r.time[-1] and np.isnan(r.data[-1, x_des])
+        assert np.isfinite(r.data[-2]).all()
+    if mode == "get_state_error":  # the save before the first step from t >= T_FAULT
+        assert r.time[-2] < T_FAULT <= r.time[-1]
+        assert r.data[-1].tobytes() == healthy.data[n].tobytes()
+    if mode == "set_state_error":  # the first rejected step after T_FAULT: its restore refused
+        assert r.time[-1] >= T_FAULT and record["rejected"] >= 1
+        assert r.data[-1].tobytes() == healthy.data[n].tobytes()

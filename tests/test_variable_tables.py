@@ -1,4 +1,5 @@
-"""The variable tables' model keys: ``input_hook`` says whether a model file defines ``model_input_set``."""
+"""The variable tables' model keys: ``input_hook`` says whether a model file defines ``model_input_set``,
+``state_hook`` whether it defines ``model_state_hook`` (only the test double tests/fmus/faulty)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 from cdpr_cosim.fmu.variables import VariableTableError, load_table
 
 DEFINITION = re.compile(r"^void model_input_set\(", re.MULTILINE)
+STATE_HOOK = re.compile(r"^ModelStatus model_state_hook\(", re.MULTILINE)
+FAULTY = Path(__file__).resolve().parent / "fmus" / "faulty" / "variables.toml"
 
 
 def _model_files(name: str) -> list[Path]:
@@ -31,6 +34,17 @@ def test_input_hook_matches_the_model_files(name: str) -> None:
     assert definitions == int(spec.input_hook), (name, definitions, spec.input_hook)
     header = c_header(spec, {}, "{guid}")
     assert f"#define MODEL_HAS_INPUT_HOOK {int(spec.input_hook)}" in header
+    hooks = sum(len(STATE_HOOK.findall(f.read_text())) for f in _model_files(name) if f.suffix == ".c")
+    assert hooks == 0 and not spec.state_hook and "#define MODEL_HAS_STATE_HOOK 0" in header
+
+
+def test_only_the_test_double_has_the_state_hook() -> None:
+    """tests/fmus/faulty refuses its FMU state through model_state_hook (fault modes 9 and 10): its table says
+    so, its model file defines the function once, its header tells the wrapper to call it."""
+    spec = load_table(FAULTY)
+    source = (FAULTY.parent / "cdpr_faulty.c").read_text()
+    assert spec.state_hook and len(STATE_HOOK.findall(source)) == 1
+    assert "#define MODEL_HAS_STATE_HOOK 1" in c_header(spec, {}, "{guid}")
 
 
 def test_the_plants_have_the_hook() -> None:
@@ -38,11 +52,12 @@ def test_the_plants_have_the_hook() -> None:
     assert not load_spec("cdpr_winch").input_hook
 
 
-def test_input_hook_must_be_a_boolean(tmp_path: Path) -> None:
+@pytest.mark.parametrize("key", ["input_hook", "state_hook"])
+def test_a_hook_key_must_be_a_boolean(tmp_path: Path, key: str) -> None:
     source = fmus_root() / SOURCE_DIRS["cdpr_winch"] / "variables.toml"
     text = source.read_text().replace('model_identifier = "cdpr_winch"',
-                                      'model_identifier = "cdpr_winch"\ninput_hook = "yes"', 1)
+                                      f'model_identifier = "cdpr_winch"\n{key} = "yes"', 1)
     table = tmp_path / "variables.toml"
     table.write_text(text)
-    with pytest.raises(VariableTableError, match=r"variables.toml: 'input_hook' must be true or false, got 'yes'"):
+    with pytest.raises(VariableTableError, match=rf"variables.toml: '{key}' must be true or false, got 'yes'"):
         load_table(table)

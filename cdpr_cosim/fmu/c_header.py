@@ -69,6 +69,7 @@ def c_header(spec: ModelSpec, starts: dict[str, float], guid: str) -> str:
         f"#define MODEL_HAS_CS {int('CoSimulation' in spec.interfaces)}",
         f"#define MODEL_HAS_ME {int(spec.has_me)}",
         f"#define MODEL_HAS_INPUT_HOOK {int(spec.input_hook)}",
+        f"#define MODEL_HAS_STATE_HOOK {int(spec.state_hook)}",
     ]
     for type_name, short in (("Real", "REAL"), ("Integer", "INTEGER"), ("Boolean", "BOOLEAN")):
         count = len(spec.of_type(type_name))

@@ -8,7 +8,9 @@ controller's identification samples; default 0; a number, or for a table expande
 ``{ base = a, per_cable = b, per_cable_squared = c }``: a + b n + c n^2 (the estimator's covariance);
 ``input_hook`` (true: the model file defines
 ``model_input_set``, which the shared wrapper calls after every Real input is set, e.g. the plant's warning on a
-negative tension; default false: no such function, the wrapper calls nothing); ``tunable``: names (shell
+negative tension; default false: no such function, the wrapper calls nothing); ``state_hook`` (true: the model
+file defines ``model_state_hook``, which the wrapper calls before an FMU state is taken or restored, and which
+may refuse it: the test double tests/fmus/faulty; default false); ``tunable``: names (shell
 patterns, ``inertia.*``) of included
 fixed parameters this FMU lets be changed while it runs, variability ``tunable``: the plant's ``mass``, whose
 derived values the model recomputes when it is set); each
@@ -49,6 +51,7 @@ FAMILY_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\](?:\.([A-Za-z_]\w*))?$")
 MODEL_KEYS = {
     "model_identifier", "description", "interfaces", "sources", "common_sources", "include",
     "equilibrium_at", "variable", "private_reals", "default_experiment", "tunable", "input_hook",
+    "state_hook",
 }
 VARIABLE_KEYS = {
     "name", "foreach", "type", "causality", "variability", "unit", "start", "min", "max",
@@ -121,9 +124,11 @@ def _private_reals(value: object, path: Path, ncables: int = 4) -> int:
     return total
 
 
-def _input_hook(value: object, path: Path) -> bool:
+def _flag(data: dict, key: str, path: Path) -> bool:
+    """The top-level Boolean ``key`` of a table (false when absent)."""
+    value = data.get(key, False)
     if not isinstance(value, bool):
-        raise VariableTableError(f"{path}: 'input_hook' must be true or false, got {value!r}")
+        raise VariableTableError(f"{path}: '{key}' must be true or false, got {value!r}")
     return value
 
 
@@ -147,6 +152,8 @@ class ModelSpec:
     default_experiment: tuple[float, float] = (20.0, 0.001)
     #: the model file defines model_input_set (the wrapper calls it after each Real input set)
     input_hook: bool = False
+    #: the model file defines model_state_hook (the wrapper calls it before an FMU state is taken or restored)
+    state_hook: bool = False
 
     def by_name(self) -> dict[str, Variable]:
         return {v.name: v for v in self.variables}
@@ -237,7 +244,8 @@ def load_table(path: Path, ncables: int = 4) -> ModelSpec:
         directory=path.parent, equilibrium_at=data.get("equilibrium_at"), ncables=ncables,
         private_reals=_private_reals(data.get("private_reals", 0), path, ncables),
         default_experiment=_default_experiment(data.get("default_experiment", {}), path),
-        input_hook=_input_hook(data.get("input_hook", False), path),
+        input_hook=_flag(data, "input_hook", path),
+        state_hook=_flag(data, "state_hook", path),
     )
     entries = [(e, f"{path}: variable #{n + 1}") for n, e in enumerate(data.get("variable", []))]
     for inc in data.get("include", []):

@@ -223,6 +223,9 @@ static int valid_saved(ModelInstance *inst, const FmuMachine *m, const char *fn,
 ModelStatus fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const char *fn, void **state) {
     SavedState *s;
     if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg)) return MODEL_ERROR;
+#if MODEL_HAS_STATE_HOOK
+    if (model_state_hook(inst, 0) > MODEL_WARNING) return MODEL_ERROR;
+#endif
     s = (SavedState *)*state;
     if (!s) {
         s = (SavedState *)malloc(sizeof *s);
@@ -241,6 +244,9 @@ ModelStatus fmu_core_get_state(ModelInstance *inst, const FmuMachine *m, const c
 ModelStatus fmu_core_set_state(ModelInstance *inst, const FmuMachine *m, const char *fn, const void *state) {
     const SavedState *s = (const SavedState *)state;
     if (!fmu_core_not_null(inst, fn, state, 1, m->state_arg) || !valid_saved(inst, m, fn, s)) return MODEL_ERROR;
+#if MODEL_HAS_STATE_HOOK
+    if (model_state_hook(inst, 1) > MODEL_WARNING) return MODEL_ERROR;
+#endif
     inst->d = s->d;
     inst->d.cache_valid = 0; /* rebuilt from the restored parameters, never trusted from outside */
     inst->d.derivatives_fresh = 0;

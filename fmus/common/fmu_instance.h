@@ -118,4 +118,12 @@ ModelStatus model_derivatives(ModelInstance *inst);
 void model_input_set(ModelInstance *inst, unsigned int vr, double value);
 #endif
 
+#if MODEL_HAS_STATE_HOOK
+/* Called before an FMU state is taken (restore = 0: fmi2GetFMUstate, fmi3GetFMUState) or restored (restore = 1:
+ * fmi2SetFMUstate, fmi3SetFMUState), only in a model whose variables.toml has state_hook = true (the test
+ * double tests/fmus/faulty): a status over MODEL_WARNING refuses the call (the hook logs why), the instance
+ * left unchanged. */
+ModelStatus model_state_hook(ModelInstance *inst, int restore);
+#endif
+
 #endif

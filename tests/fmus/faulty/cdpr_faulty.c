@@ -7,7 +7,8 @@
 
 #include "fmu_instance.h"
 
-enum { F_NONE, F_DISCARD, F_ERROR, F_FATAL, F_NAN, F_INF, F_OFFSET, F_DISCARD_LARGE, F_GET_ERROR, F_LAST = F_GET_ERROR };
+enum { F_NONE, F_DISCARD, F_ERROR, F_FATAL, F_NAN, F_INF, F_OFFSET, F_DISCARD_LARGE, F_GET_ERROR, F_GET_STATE_ERROR,
+       F_SET_STATE_ERROR, F_LAST = F_SET_STATE_ERROR };
 
 static const unsigned int START_VRS[4] = {VR_X_START, VR_Y_START, VR_Z_START, VR_GAMMA_START};
 static const unsigned int END_VRS[4] = {VR_X_END, VR_Y_END, VR_Z_END, VR_GAMMA_END};
@@ -88,4 +89,14 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
         return m == F_ERROR ? MODEL_ERROR : MODEL_FATAL;
     }
     return MODEL_OK;
+}
+
+/* fault_mode 9 and 10: fmi2GetFMUstate, or fmi2SetFMUstate, refused from fault_time on (the instance's time:
+ * for a restore, the time the step being retaken reached) */
+ModelStatus model_state_hook(ModelInstance *inst, int restore) {
+    int m = mode(inst);
+    if (!faulty_now(inst) || m != (restore ? F_SET_STATE_ERROR : F_GET_STATE_ERROR)) return MODEL_OK;
+    fmu_log(inst, MODEL_ERROR, "logStatusError", "t = %.17g: injected fault: FMU state %s refused", inst->d.time,
+            restore ? "restore" : "save");
+    return MODEL_ERROR;
 }
