@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # The native engine (cdpr_cosim/cosim/native/plan.c) and the FMUs it drives under AddressSanitizer and
 # UndefinedBehaviorSanitizer, called from Python as in every run: CDPR_COSIM_EXTRA_CFLAGS adds the sanitizers to
-# the flags of every library the package builds at run time (plan.c, each FMU; a cache of their own, fresh
+# the flags of every library the package builds at run time (plan.c, each FMU, the census's kernels in
+# cdpr_cosim/cosim/kernels; a cache of their own, fresh
 # each time), the sanitizer runtime is preloaded into Python (libstdc++ too, so that ASan can intercept C++
 # exceptions of the extension modules), and the tests of the native engine's loops run: the fixed-step loop,
 # the macro step, ECCO's and error control's loops in C (state save, rollback, every way a run ends), events,
 # extrapolation, multi-rate, FMI 3.0, branching, the elastic robot with winches and drives, the fuzzed inputs
-# that reach C. Any ASan or UBSan report or a failed test fails the script (pytest
+# that reach C, the normals and census-scan kernels against NumPy. Any ASan or UBSan report or a failed test fails the script (pytest
 # captures only Python's sys.stderr, so that a report on fd 2 survives a process the sanitizer ends; ASan's
 # own go to files too, a test's subprocess's among them); first a deliberate overflow in a small library called
 # through ctypes proves that a report is seen and fails.
@@ -72,20 +73,25 @@ LD_PRELOAD="$preload" "$PYTHON" - <<'PY'
 import zipfile
 
 from cdpr_cosim.cosim import native
+from cdpr_cosim.cosim.kernel_build import build_kernel
+from cdpr_cosim.cosim.normals import build_library
 from cdpr_cosim.fmu.build import fmu_path
 
 path = native._build()
 assert path is not None and native.native_available(), "the sanitized native executor could not be built"
 with zipfile.ZipFile(fmu_path("cdpr_plant")) as z:
     plant = next(z.read(n) for n in z.namelist() if n.endswith(".so"))
-for name, binary in ((path, path.read_bytes()), ("cdpr_plant", plant)):
+kernels = [build_library(), build_kernel("census_scan")]  # the census's kernels (cosim/kernels/*.c)
+assert all(k is not None for k in kernels), "a sanitized kernel could not be built"
+for name, binary in ((path, path.read_bytes()), ("cdpr_plant", plant), *((k, k.read_bytes()) for k in kernels)):
     assert b"__asan_init" in binary and b"__ubsan_handle" in binary, f"{name}: not built with the sanitizers"
 PY
 
 if [ "$#" -eq 0 ]; then
     set -- tests/test_native_adaptive.py tests/test_step_control.py tests/test_events.py tests/test_cosim.py \
         tests/test_extrapolation.py tests/test_multirate.py tests/test_any_fmu.py tests/test_reliability_failures.py \
-        tests/test_reliability_fuzz.py tests/test_branch.py tests/test_winch_system.py tests/test_system_description.py
+        tests/test_reliability_fuzz.py tests/test_branch.py tests/test_winch_system.py tests/test_system_description.py \
+        tests/test_normals.py tests/test_census_overhead.py
 fi
 status=0
 LD_PRELOAD="$preload" "$PYTHON" -m pytest -q -p no:cacheprovider --capture=sys "$@" \

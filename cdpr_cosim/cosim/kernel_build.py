@@ -1,7 +1,8 @@
 """Small C kernels beside the native engine (cdpr_cosim/cosim/kernels/*.c): built on first use, cached, loaded.
 
-A kernel is built like the native engine (:mod:`.native`): the machine's C compiler, the library cached by the
-hash of its source, flags and further inputs in the cache directory, compiled in a private directory there.
+A kernel is built like the native engine (:mod:`.native`): the machine's C compiler (with
+``$CDPR_COSIM_EXTRA_CFLAGS`` after its own flags), the library cached by the hash of its source, flags and further
+inputs in the cache directory, compiled in a private directory there.
 Without a compiler (or with an unusable cache) there is no kernel, and its caller computes the same numbers
 in NumPy.
 """
@@ -15,7 +16,7 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, install, run_compiler, verified
+from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, extra_cflags, install, run_compiler, verified
 
 KERNELS = Path(__file__).resolve().parent / "kernels"
 #: -ffp-contract=off: every product and sum rounded on its own, as NumPy's separate operations round them
@@ -31,7 +32,8 @@ def build_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> Pat
     source = KERNELS / f"{name}.c"
     if shutil.which(cc) is None or not source.is_file() or not all(Path(p).is_file() for p in inputs):
         return None
-    extra = " ".join([cc, *CFLAGS, *map(str, inputs), stamp])
+    flags = (*CFLAGS, *extra_cflags())  # $CDPR_COSIM_EXTRA_CFLAGS: the sanitizers of .ci/sanitize_native.sh
+    extra = " ".join([cc, *flags, *map(str, inputs), stamp])
     key = hashlib.sha256(source.read_bytes() + extra.encode()).hexdigest()[:20]
     target = cache_dir() / f"{name}-{key}.so"
     if verified(target):
@@ -39,7 +41,7 @@ def build_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> Pat
     try:  # compiled in a private directory in the cache (the compiler's temporary files too), removed after
         with build_dir(ensure_cache_dir()) as tmp:
             out = tmp / f"{name}.so"
-            result = run_compiler([cc, *CFLAGS, str(source), *map(str, inputs), "-lm", "-o", str(out)], tmp)
+            result = run_compiler([cc, *flags, str(source), *map(str, inputs), "-lm", "-o", str(out)], tmp)
             if result.returncode != 0:
                 return None
             return install(out.read_bytes(), target)
