@@ -26,6 +26,8 @@ status=0
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
             cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator \
             cdpr_sensors:robots/cogiro_8.toml cdpr_estimator:robots/cogiro_8.toml \
+            cdpr_sensors:robots/suspended_3.toml cdpr_estimator:robots/suspended_3.toml \
+            cdpr_sensors:robots/robocrane_6.toml cdpr_estimator:robots/robocrane_6.toml \
             cdpr_quarter_chassis cdpr_quarter_wheel \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
             "cdpr_controller:law=1,design=1,design_step=0.01,design_coupling=1" \

@@ -17,7 +17,8 @@ the d steps since (RK4 substeps of -h_k under each step's tensions; the accelero
 the step that ended there), the quantization errors those of the readings now arriving; H = dh_d/ds (a length read
 a sample late depends on the rates too, -h dL/dX per sample) by forward differences at the prediction; the
 covariance of a reading's error with the current one (P - d Q) H^T (the process noise of the d steps since is not
-in it); Joseph-form covariance update; nis = nu^T S^-1 nu.
+in it); Joseph-form covariance update; nis = nu^T S^-1 nu. Outlier gating: an update whose nis exceeds ``nis_gate``
+is not applied (the estimate and its covariance the prediction's, ``rejected`` true, ``rejected_updates`` counts it).
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
 
@@ -67,6 +68,7 @@ class EstimatorParams:
     encoder_latency: int = 1
     imu_latency: int = 2
     nis_max: float = 100.0
+    nis_gate: float = 1e4
     stretch_tension_sigma: float = 0.0
     #: EA_i [N] of each cable read on its drum (n,); empty (default) or 0: inextensible, the encoder reads the chord
     stiffness: tuple[float, ...] = ()
@@ -88,7 +90,8 @@ class EstimatorParams:
 class Ekf:
     """The filter of one run: :meth:`initialize` from the first readings, then :meth:`step` once per exchange step.
 
-    Attributes: ``s`` (15,) the estimate, ``P`` (15, 15) its covariance, ``nis`` of the last update,
+    Attributes: ``s`` (15 + n,) the estimate, ``P`` (15 + n, 15 + n) its covariance, ``nis`` of the last update,
+    ``rejected`` whether the last update was rejected by ``nis_gate``, ``rejected_updates`` how many were,
     ``fk_converged``."""
 
     def __init__(self, geom: Geometry, params: EstimatorParams | None = None) -> None:
@@ -142,6 +145,8 @@ class Ekf:
                        + [p.encoder_quantum / math.sqrt(12.0)] * self.n)
         self.P = np.diag(sig ** 2)
         self.nis = 0.0
+        self.rejected = False
+        self.rejected_updates = 0
         #: the steps' records, the newest last: their tensions (n,) [N] and length h [s] (the initialization's: the
         #: initial tensions, h = 0)
         self.history: deque[tuple[np.ndarray, float]] = deque(maxlen=21)
@@ -242,11 +247,16 @@ class Ekf:
                 lat[:] = 0.0
         K = np.linalg.solve(S, C.T).T
         self.nis = float(nu @ np.linalg.solve(S, nu))
+        self.rejected = self.nis > p.nis_gate
+        if self.rejected:  # an outlier: the readings of this step not applied, the estimate is the prediction
+            self.rejected_updates += 1
+            self.s, self.P = sp, P
+            return
         self.s = sp + K @ nu
         P = P - K @ C.T - C @ K.T + K @ S @ K.T  # the Joseph form (I - KH) P (I - KH)^T + K R K^T at latency 0
         self.P = 0.5 * (P + P.T)
 
     @property
     def healthy(self) -> bool:
-        """The forward kinematics converged and the last nis was at most nis_max."""
-        return self.fk_converged and self.nis <= self.p.nis_max
+        """The forward kinematics converged and the last update was applied with a nis of at most nis_max."""
+        return self.fk_converged and not self.rejected and self.nis <= self.p.nis_max

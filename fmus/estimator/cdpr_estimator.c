@@ -27,11 +27,15 @@
  *   rates, by -h dL/dX per sample) by forward differences at the prediction; C = (P - d Q) H^T,
  *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h_d(s)),
  *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
+ * Outlier gating: an update whose nis exceeds nis_gate is not applied (the readings of that step rejected as an
+ * outlier: a glitch of a sensor, or readings inconsistent with the model): the estimate and its covariance are the
+ * prediction's, innovation_ok is false for that step, rejected_updates counts it.
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
  * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with
  * those lengths), at rest, bias 0,
  * P = diag(sigma0_*^2); when it does not converge the estimate starts at x0 .. gamma0 and fk_converged is false.
  */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -56,8 +60,9 @@ typedef char estimator_buffer_fits[HIST_AT + NSLOT * SLOT <= N_PRIVATE_REAL_ALLO
 
 /* private_r: the estimate s (NS), its covariance P (NS x NS), the history: per step its tensions (N) and length h
  * (the initialization's record: the initial tensions, h = 0); scratch_i: [0] stepped, [1] ring head (the newest
- * record), [2] records kept, [3] fk_converged, [4] innovation_ok, [5] initialized; scratch_r[0]: nis */
-enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT };
+ * record), [2] records kept, [3] fk_converged, [4] innovation_ok, [5] initialized, [6] the updates rejected by
+ * nis_gate; scratch_r[0]: nis */
+enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT, I_REJECTED };
 
 static const unsigned int OUT_STATE[12] = {VR_X, VR_Y, VR_Z, VR_ALPHA, VR_BETA, VR_GAMMA,
                                            VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
@@ -255,6 +260,7 @@ static void publish(ModelInstance *inst)
     }
     for (k = 0; k < 3; k++) v[OUT_BIAS[k]] = est(d)[12 + k];
     v[VR_NIS] = d->scratch_r[0];
+    v[VR_REJECTED_UPDATES] = (double)d->scratch_i[I_REJECTED];
     v[VR_NEES] = nees_of(d);
     d->b[VR_FK_CONVERGED] = d->scratch_i[I_FK_OK];
     d->b[VR_INNOVATION_OK] = d->scratch_i[I_INNOV_OK];
@@ -315,10 +321,10 @@ ModelStatus model_initialize(ModelInstance *inst)
     int k;
     static const char *const positive[] = {"encoder_sigma", "gyro_sigma", "accel_sigma", "sigma0_position",
                                            "sigma0_angle", "sigma0_velocity", "sigma0_angle_rate", "sigma0_gyro_bias", "nis_max",
-                                           "integrator_step"};
+                                           "integrator_step", "nis_gate"};
     const unsigned int positive_vr[] = {VR_ENCODER_SIGMA, VR_GYRO_SIGMA, VR_ACCEL_SIGMA, VR_SIGMA0_POSITION,
                                         VR_SIGMA0_ANGLE, VR_SIGMA0_VELOCITY, VR_SIGMA0_ANGLE_RATE, VR_SIGMA0_GYRO_BIAS, VR_NIS_MAX,
-                                        VR_INTEGRATOR_STEP};
+                                        VR_INTEGRATOR_STEP, VR_NIS_GATE};
     if (cdpr_params_check(inst, &p) != MODEL_OK) return MODEL_ERROR;
     for (k = 0; k < (int)(sizeof positive_vr / sizeof positive_vr[0]); k++)
         if (!fmu_check_parameter(inst, positive[k], v[positive_vr[k]], 0.0, 1)) return MODEL_ERROR;
@@ -547,6 +553,18 @@ static int filter_step(ModelInstance *inst, double h)
     chol_solve(nz, S, w);
     nis = 0.0;
     for (k = 0; k < nz; k++) nis += nu[k] * w[k];
+    if (nis > v[VR_NIS_GATE]) { /* an outlier: the update is not applied, the estimate is the prediction (P is) */
+        for (i = 0; i < NS; i++)
+            if (!isfinite(sp[i])) return -1;
+        for (i = 0; i < NS * NS; i++)
+            if (!isfinite(P[i])) return -1;
+        if (fabs(cos(sp[4])) < 1e-6) return -1;
+        memcpy(est(d), sp, sizeof sp);
+        d->scratch_r[0] = nis;
+        d->scratch_i[I_INNOV_OK] = 0;
+        if (d->scratch_i[I_REJECTED] < INT_MAX) d->scratch_i[I_REJECTED]++;
+        return 0;
+    }
     /* s <- s + K nu; P <- P - K C^T - C K^T + K S K^T (the Joseph form, (I - K H) P (I - K H)^T + K Rm K^T when
      * no reading is late: symmetric and positive semi-definite for any gain) */
     for (i = 0; i < NS; i++) {
