@@ -1,12 +1,13 @@
 """The state estimator FMU cdpr_estimator (fmus/estimator, docs/sensing.md): the C filter against its NumPy
 reference (cdpr_cosim.model.estimator) step for step on the sensors' readings of a swinging platform; the limit of
 perfect sensors (the filter's model is the plant's: it tracks the truth to rounding); the health flags (forward
-kinematics that cannot converge, an innovation too large); refused parameters; consistency on a short run (the
-50-seed NEES study is in tests/test_sensed_loop.py)."""
+kinematics that cannot converge, an innovation too large); the outlier gate (nis_gate) on an encoder glitch;
+refused parameters; consistency on a short run (the 50-seed NEES study is in tests/test_sensed_loop.py)."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -171,7 +172,79 @@ def test_health_flags(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
     assert inst.fmu.getBoolean([inst.vr["innovation_ok"], inst.vr["healthy"]]) == [False, False]
 
 
-@pytest.mark.parametrize("name, value", [("encoder_sigma", 0.0), ("nis_max", -1.0), ("use_accel", 0.5),
+GLITCH_STEP = 150
+
+
+def _glitched(readings: list, size: float) -> list:
+    """The readings with encoder 1 reading ``size`` [m] long for the one step GLITCH_STEP (a sensor glitch)."""
+    out = [dict(o) for o in readings]
+    out[GLITCH_STEP]["encoder_length"] = out[GLITCH_STEP]["encoder_length"] + size * np.eye(N)[0]
+    return out
+
+
+def _ref_glitch_run(readings: list, eq, gate: float) -> tuple[np.ndarray, list[bool], Ekf]:  # noqa: ANN001
+    """The NumPy filter (default parameters but nis_gate) on the readings: its estimates (steps + 1, 15 + n), its
+    health flag of every step and the filter."""
+    ekf = Ekf(preset(), EstimatorParams(nis_gate=gate))
+    ekf.initialize(readings[0]["encoder_length"], eq.pose, readings[0]["command"])
+    rows, health = [ekf.s.copy()], [True]
+    for o in readings[1:]:
+        ekf.step(H, o["command"], o["encoder_length"], o["gyro"], o["accel"])
+        rows.append(ekf.s.copy())
+        health.append(ekf.healthy)
+    return np.array(rows), health, ekf
+
+
+def test_gate_rejects_an_encoder_glitch() -> None:
+    """One encoder reading 5 cm long for one step (nis ~1e8): with the default gate the update is rejected, the
+    estimate of that step is the prediction, healthy is false for that step only, and the position stays within
+    1 mm of the truth throughout (as without the glitch: 0.47 mm here); without a gate (nis_gate = inf) the
+    update throws the estimate off by more than 5 cm and it is still more than 1 cm off 150 steps later."""
+    truth, readings, eq = _scenario(300, SensorParams(seed=1), 1.0)
+    glitch = _glitched(readings, 0.05)
+    clean, _, _ = _ref_glitch_run(readings, eq, EstimatorParams().nis_gate)
+    gated, health, ekf = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate)
+    err = np.max(np.abs(gated[:, :3] - truth[:, :3]), axis=1)
+    assert ekf.rejected_updates == 1 and ekf.nis < EstimatorParams().nis_max
+    assert [k for k, ok in enumerate(health) if not ok] == [GLITCH_STEP]
+    assert np.max(err) < 1e-3
+    # the rejected step is the prediction from the step before: the clean run differs from it by one update only
+    assert np.max(np.abs(gated[:GLITCH_STEP] - clean[:GLITCH_STEP])) == 0.0
+    ref = Ekf(preset(), EstimatorParams())
+    ref.initialize(readings[0]["encoder_length"], eq.pose, readings[0]["command"])
+    assert np.max(np.abs(gated[GLITCH_STEP, :12] - ref.predict_state(gated[GLITCH_STEP - 1], np.maximum(
+        glitch[GLITCH_STEP]["command"], 0.0), H)[:12])) == 0.0
+    ungated, health_u, ekf_u = _ref_glitch_run(glitch, eq, math.inf)
+    err_u = np.max(np.abs(ungated[:, :3] - truth[:, :3]), axis=1)
+    assert ekf_u.rejected_updates == 0 and not health_u[GLITCH_STEP]
+    assert err_u[GLITCH_STEP] > 0.05 and err_u[-1] > 0.01
+
+
+def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
+    """The C filter on the glitched readings: the same rejected step (innovation_ok false there, rejected_updates
+    1 from there on) and the same estimates as the NumPy reference, to the rounding of test_c_matches_numpy."""
+    _, readings, eq = _scenario(GLITCH_STEP + 20, SensorParams(seed=1), 1.0)
+    glitch = _glitched(readings, 0.05)
+    inst = instances(estimator)
+    inst.initialize(_readings(glitch[0]))
+    rows, rejected, ok = [inst.get(ESTIMATE)], [0.0], [True]
+    for k in range(1, len(glitch)):
+        inst.set(_readings(glitch[k]))
+        inst.step((k - 1) * H, H)
+        rows.append(inst.get(ESTIMATE))
+        rejected.append(float(inst.get(["rejected_updates"])[0]))
+        ok.append(inst.fmu.getBoolean([inst.vr["innovation_ok"]])[0])
+    want, health, _ = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate)
+    assert rejected == [0.0] * GLITCH_STEP + [1.0] * (len(glitch) - GLITCH_STEP)
+    assert [k for k, good in enumerate(ok) if not good] == [GLITCH_STEP] == [k for k, h in enumerate(health) if not h]
+    got, want = np.array(rows), want[:, :15]
+    scale = np.max(np.abs(want - want[0]), axis=0) + 1e-6
+    assert np.max(np.abs(got - want) / scale) < 2e-4
+    assert np.max(np.abs(got[:, :6] - want[:, :6])) < 2e-6
+
+
+@pytest.mark.parametrize("name, value", [("encoder_sigma", 0.0), ("nis_max", -1.0), ("nis_gate", 0.0),
+                                         ("nis_gate", -1.0), ("use_accel", 0.5),
                                          ("imu_latency", 21.0), ("tension_sigma", -1.0), ("beta0", 1.5707963267948966)])
 def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(estimator)
