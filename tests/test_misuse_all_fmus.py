@@ -27,7 +27,8 @@ from cdpr_cosim.fmu.build import fmu_path
 from cdpr_cosim.fmu.catalog import SOURCE_DIRS
 
 #: the FMUs generated for a robot's n cables, as "model:robot file" (the sensors and the estimator of [sensing])
-GENERATED = ("cdpr_sensors:robots/cogiro_8.toml", "cdpr_estimator:robots/cogiro_8.toml")
+GENERATED = ("cdpr_sensors:robots/cogiro_8.toml", "cdpr_estimator:robots/cogiro_8.toml",
+             "cdpr_estimator:robots/suspended_3.toml")
 FMUS = tuple(SOURCE_DIRS) + GENERATED
 H = 1e-3
 
