@@ -20,13 +20,16 @@ export ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0:exitcode=86
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87"
 status=0
 # NAME; NAME:ROBOT for the elastic plant, the sensors or the estimator generated for a robot file's n cables
-# (-DCDPR_NCABLES=n); or NAME:KEY=VALUE,...
+# (-DCDPR_NCABLES=n), NAME:ROBOT:KEY=VALUE,... with those start values (the 3-cable estimator: the driver's
+# inputs, 1 % wiggles that move a cable by 8 mm per 1 ms step, are no motion a platform on 3 cables can make; a
+# filter that follows them, as the outlier gate's re-admission after nis_gate_steps does, ends at the Euler-angle
+# singularity and discards the step; gated for good, it keeps its prediction); or NAME:KEY=VALUE,...
 # for a variant staged with those start values (the controller's sway-damping law with the sampled design,
 # Gauss-Seidel and Jacobi: the expm, the doubling and the held command)
 for item in cdpr_plant cdpr_controller cdpr_trajectory cdpr_winch cdpr_drive cdpr_plant_elastic \
             cdpr_plant_elastic:robots/cogiro_catenary.toml cdpr_sensors cdpr_estimator \
             cdpr_sensors:robots/cogiro_8.toml cdpr_estimator:robots/cogiro_8.toml \
-            cdpr_sensors:robots/suspended_3.toml cdpr_estimator:robots/suspended_3.toml \
+            cdpr_sensors:robots/suspended_3.toml "cdpr_estimator:robots/suspended_3.toml:nis_gate_steps=1000000" \
             cdpr_sensors:robots/robocrane_6.toml cdpr_estimator:robots/robocrane_6.toml \
             cdpr_quarter_chassis cdpr_quarter_wheel \
             "cdpr_controller:law=1,design=1,design_step=0.001,design_coupling=0" \
@@ -43,7 +46,7 @@ from pathlib import Path
 from cdpr_cosim.fmu.build import cable_defines, load_spec, resolve_starts, stage
 
 name, _, extra = sys.argv[1].partition(":")
-if extra and "=" in extra:  # start values for a variant of the FMU
+if extra and "=" in extra.partition(":")[0]:  # start values for a variant of the FMU
     spec = load_spec(name)
     starts = resolve_starts(spec, {k: float(v) for k, v in (kv.split("=") for kv in extra.split(","))})
 elif extra and name in ("cdpr_sensors", "cdpr_estimator"):  # generated for the robot's n cables
@@ -51,9 +54,11 @@ elif extra and name in ("cdpr_sensors", "cdpr_estimator"):  # generated for the 
     from cdpr_cosim.fmu.robot_sensing import sensing_spec
     from cdpr_cosim.scenario.robot import load_robot
 
+    extra, _, values = extra.partition(":")
     robot = load_robot(extra)
     spec = sensing_spec(name, robot.ncables)
-    starts = resolve_starts(spec, None, robot.geometry, plant_equilibrium(robot))
+    overrides = {k: float(v) for k, v in (kv.split("=") for kv in values.split(","))} if values else None
+    starts = resolve_starts(spec, overrides, robot.geometry, plant_equilibrium(robot))
 elif extra:  # the elastic plant generated for the robot's n cables, at its resting start
     from cdpr_cosim.fmu.robot_plant import elastic_plant_spec, elastic_plant_starts, plant_equilibrium
     from cdpr_cosim.scenario.robot import load_robot

@@ -220,11 +220,48 @@ def test_gate_rejects_an_encoder_glitch() -> None:
     assert err_u[GLITCH_STEP] > 0.05 and err_u[-1] > 0.01
 
 
-def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances) -> None:  # noqa: ANN001
-    """The C filter on the glitched readings: the same rejected step (innovation_ok false there, rejected_updates
-    1 from there on) and the same estimates as the NumPy reference, to the rounding of test_c_matches_numpy."""
+def _offset_from_glitch(readings: list, size: float) -> list:
+    """The readings with encoder 1 reading ``size`` [m] long from GLITCH_STEP on (a lasting disagreement)."""
+    out = [dict(o) for o in readings]
+    for o in out[GLITCH_STEP:]:
+        o["encoder_length"] = o["encoder_length"] + size * np.eye(N)[0]
+    return out
+
+
+def test_gate_admits_a_lasting_disagreement() -> None:
+    """Encoder 1 reading 5 cm long from GLITCH_STEP on: the gate rejects nis_gate_steps (5) updates in a row, then
+    applies the next ones whatever their nis, as the filter without a gate does, until one is within the gate (and
+    rejects no more here): it does not lock itself out of its sensors
+    (the estimate's cable-1 length then follows the reading to within 1 mm); with nis_gate_steps = 0 nothing is
+    rejected and the run is the ungated one, bit for bit."""
+    from cdpr_cosim.model.dynamics import cable_lengths
+
+    _, readings, eq = _scenario(300, SensorParams(seed=1), 1.0)
+    offset = _offset_from_glitch(readings, 0.05)
+    rows, health, ekf = _ref_glitch_run(offset, eq, EstimatorParams().nis_gate)
+    assert ekf.rejected_updates == EstimatorParams().nis_gate_steps == 5
+    assert [k for k, ok in enumerate(health) if not ok][:5] == list(range(GLITCH_STEP, GLITCH_STEP + 5))
+    np.testing.assert_array_equal(rows[GLITCH_STEP + 4, :12], ekf.predict_state(rows[GLITCH_STEP + 3], np.maximum(
+        offset[GLITCH_STEP + 4]["command"], 0.0), H)[:12])
+    assert not np.array_equal(rows[GLITCH_STEP + 5, :12], ekf.predict_state(rows[GLITCH_STEP + 4], np.maximum(
+        offset[GLITCH_STEP + 5]["command"], 0.0), H)[:12])  # the sixth applied
+    geom = preset()
+    assert abs(cable_lengths(geom, rows[-1, :6])[0] - offset[-1]["encoder_length"][0]) < 1e-3
+    never = Ekf(preset(), EstimatorParams(nis_gate_steps=0))
+    ungated, _, _ = _ref_glitch_run(offset, eq, math.inf)
+    never.initialize(offset[0]["encoder_length"], eq.pose, offset[0]["command"])
+    for o in offset[1:]:
+        never.step(H, o["command"], o["encoder_length"], o["gyro"], o["accel"])
+    assert never.rejected_updates == 0 and np.array_equal(never.s, ungated[-1])
+
+
+@pytest.mark.parametrize("lasting", [False, True])
+def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances, lasting: bool) -> None:  # noqa: ANN001
+    """The C filter on the glitched readings (one step; or lasting: 5 rejected in a row, then applied): the same
+    rejected steps (innovation_ok false there, rejected_updates counting them) and the same estimates as the NumPy
+    reference, to the rounding of test_c_matches_numpy."""
     _, readings, eq = _scenario(GLITCH_STEP + 20, SensorParams(seed=1), 1.0)
-    glitch = _glitched(readings, 0.05)
+    glitch = (_offset_from_glitch if lasting else _glitched)(readings, 0.05)
     inst = instances(estimator)
     inst.initialize(_readings(glitch[0]))
     rows, rejected, ok = [inst.get(ESTIMATE)], [0.0], [True]
@@ -234,9 +271,15 @@ def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances) -> None
         rows.append(inst.get(ESTIMATE))
         rejected.append(float(inst.get(["rejected_updates"])[0]))
         ok.append(inst.fmu.getBoolean([inst.vr["innovation_ok"]])[0])
-    want, health, _ = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate)
-    assert rejected == [0.0] * GLITCH_STEP + [1.0] * (len(glitch) - GLITCH_STEP)
-    assert [k for k, good in enumerate(ok) if not good] == [GLITCH_STEP] == [k for k, h in enumerate(health) if not h]
+    want, health, ref = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate)
+    if lasting:
+        assert rejected == [0.0] * GLITCH_STEP + [1.0, 2.0, 3.0, 4.0] + [5.0] * (len(glitch) - GLITCH_STEP - 4)
+        assert ref.rejected_updates == 5
+        assert [k for k, good in enumerate(ok) if not good] == [k for k, h in enumerate(health) if not h]
+    else:
+        assert rejected == [0.0] * GLITCH_STEP + [1.0] * (len(glitch) - GLITCH_STEP)
+        assert [k for k, good in enumerate(ok) if not good] == [GLITCH_STEP] == [k for k, h in enumerate(health)
+                                                                                  if not h]
     got, want = np.array(rows), want[:, :15]
     scale = np.max(np.abs(want - want[0]), axis=0) + 1e-6
     assert np.max(np.abs(got - want) / scale) < 2e-4
@@ -244,7 +287,8 @@ def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances) -> None
 
 
 @pytest.mark.parametrize("name, value", [("encoder_sigma", 0.0), ("nis_max", -1.0), ("nis_gate", 0.0),
-                                         ("nis_gate", -1.0), ("use_accel", 0.5),
+                                         ("nis_gate", -1.0), ("nis_gate_steps", 2.5), ("nis_gate_steps", -1.0),
+                                         ("use_accel", 0.5),
                                          ("imu_latency", 21.0), ("tension_sigma", -1.0), ("beta0", 1.5707963267948966)])
 def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(estimator)

@@ -18,7 +18,9 @@ the step that ended there), the quantization errors those of the readings now ar
 a sample late depends on the rates too, -h dL/dX per sample) by forward differences at the prediction; the
 covariance of a reading's error with the current one (P - d Q) H^T (the process noise of the d steps since is not
 in it); Joseph-form covariance update; nis = nu^T S^-1 nu. Outlier gating: an update whose nis exceeds ``nis_gate``
-is not applied (the estimate and its covariance the prediction's, ``rejected`` true, ``rejected_updates`` counts it).
+is not applied (the estimate and its covariance the prediction's, ``rejected`` true, ``rejected_updates`` counts it),
+unless ``nis_gate_steps`` updates in a row were rejected before it: then the updates are applied whatever their nis
+until one is within the gate again (a lasting disagreement is the estimate's error, not a glitch).
 Initialization: forward kinematics (:mod:`cdpr_cosim.model.forward_kinematics`) of the first encoder lengths from
 ``start``, at rest, bias 0, P0 diagonal.
 
@@ -69,6 +71,7 @@ class EstimatorParams:
     imu_latency: int = 2
     nis_max: float = 100.0
     nis_gate: float = 1e4
+    nis_gate_steps: int = 5
     stretch_tension_sigma: float = 0.0
     #: EA_i [N] of each cable read on its drum (n,); empty (default) or 0: inextensible, the encoder reads the chord
     stiffness: tuple[float, ...] = ()
@@ -147,6 +150,7 @@ class Ekf:
         self.nis = 0.0
         self.rejected = False
         self.rejected_updates = 0
+        self.rejected_in_a_row = 0
         #: the steps' records, the newest last: their tensions (n,) [N] and length h [s] (the initialization's: the
         #: initial tensions, h = 0)
         self.history: deque[tuple[np.ndarray, float]] = deque(maxlen=21)
@@ -247,11 +251,14 @@ class Ekf:
                 lat[:] = 0.0
         K = np.linalg.solve(S, C.T).T
         self.nis = float(nu @ np.linalg.solve(S, nu))
-        self.rejected = self.nis > p.nis_gate
+        self.rejected = self.nis > p.nis_gate and self.rejected_in_a_row < p.nis_gate_steps
         if self.rejected:  # an outlier: the readings of this step not applied, the estimate is the prediction
             self.rejected_updates += 1
+            self.rejected_in_a_row += 1
             self.s, self.P = sp, P
             return
+        if self.nis <= p.nis_gate:  # admitted over the gate (after nis_gate_steps): until one is within it
+            self.rejected_in_a_row = 0
         self.s = sp + K @ nu
         P = P - K @ C.T - C @ K.T + K @ S @ K.T  # the Joseph form (I - KH) P (I - KH)^T + K R K^T at latency 0
         self.P = 0.5 * (P + P.T)

@@ -29,7 +29,9 @@
  *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
  * Outlier gating: an update whose nis exceeds nis_gate is not applied (the readings of that step rejected as an
  * outlier: a glitch of a sensor, or readings inconsistent with the model): the estimate and its covariance are the
- * prediction's, innovation_ok is false for that step, rejected_updates counts it.
+ * prediction's, innovation_ok is false for that step, rejected_updates counts it; after nis_gate_steps rejected
+ * updates in a row the updates are applied whatever their nis until one is within the gate again (a lasting
+ * disagreement is the estimate's error, not a glitch).
  * Initialization (before the first step, from the inputs then set): forward kinematics of the encoder lengths
  * (divided by kappa: the chords) from x0 .. gamma0 (cdpr_fk.c: for 4 cables the static-equilibrium pose with
  * those lengths), at rest, bias 0,
@@ -61,8 +63,8 @@ typedef char estimator_buffer_fits[HIST_AT + NSLOT * SLOT <= N_PRIVATE_REAL_ALLO
 /* private_r: the estimate s (NS), its covariance P (NS x NS), the history: per step its tensions (N) and length h
  * (the initialization's record: the initial tensions, h = 0); scratch_i: [0] stepped, [1] ring head (the newest
  * record), [2] records kept, [3] fk_converged, [4] innovation_ok, [5] initialized, [6] the updates rejected by
- * nis_gate; scratch_r[0]: nis */
-enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT, I_REJECTED };
+ * nis_gate, [7] those of them in a row up to the last step; scratch_r[0]: nis */
+enum { I_STEPPED, I_HEAD, I_FILLED, I_FK_OK, I_INNOV_OK, I_INIT, I_REJECTED, I_IN_A_ROW };
 
 static const unsigned int OUT_STATE[12] = {VR_X, VR_Y, VR_Z, VR_ALPHA, VR_BETA, VR_GAMMA,
                                            VR_VX, VR_VY, VR_VZ, VR_DALPHA, VR_DBETA, VR_DGAMMA};
@@ -339,6 +341,11 @@ ModelStatus model_initialize(ModelInstance *inst)
         snprintf(name, sizeof name, "stiffness[%d]", k + 1);
         if (!fmu_check_parameter(inst, name, v[VRA_STIFFNESS[k]], 0.0, 0)) return MODEL_ERROR;
     }
+    if (!(v[VR_NIS_GATE_STEPS] >= 0.0 && v[VR_NIS_GATE_STEPS] <= 1e6 && v[VR_NIS_GATE_STEPS] == floor(v[VR_NIS_GATE_STEPS]))) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'nis_gate_steps' = %g must be a whole number in "
+                "0..1e6", v[VR_NIS_GATE_STEPS]);
+        return MODEL_ERROR;
+    }
     if (v[VR_USE_ACCEL] != 0.0 && v[VR_USE_ACCEL] != 1.0) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'use_accel' = %g must be 0 or 1", v[VR_USE_ACCEL]);
         return MODEL_ERROR;
@@ -553,7 +560,8 @@ static int filter_step(ModelInstance *inst, double h)
     chol_solve(nz, S, w);
     nis = 0.0;
     for (k = 0; k < nz; k++) nis += nu[k] * w[k];
-    if (nis > v[VR_NIS_GATE]) { /* an outlier: the update is not applied, the estimate is the prediction (P is) */
+    if (nis > v[VR_NIS_GATE] && d->scratch_i[I_IN_A_ROW] < (int)v[VR_NIS_GATE_STEPS]) {
+        /* an outlier: the update is not applied, the estimate is the prediction (P is) */
         for (i = 0; i < NS; i++)
             if (!isfinite(sp[i])) return -1;
         for (i = 0; i < NS * NS; i++)
@@ -563,8 +571,10 @@ static int filter_step(ModelInstance *inst, double h)
         d->scratch_r[0] = nis;
         d->scratch_i[I_INNOV_OK] = 0;
         if (d->scratch_i[I_REJECTED] < INT_MAX) d->scratch_i[I_REJECTED]++;
+        d->scratch_i[I_IN_A_ROW]++;
         return 0;
     }
+    if (nis <= v[VR_NIS_GATE]) d->scratch_i[I_IN_A_ROW] = 0; /* admitted over the gate: until one is within it */
     /* s <- s + K nu; P <- P - K C^T - C K^T + K S K^T (the Joseph form, (I - K H) P (I - K H)^T + K Rm K^T when
      * no reading is late: symmetric and positive semi-definite for any gain) */
     for (i = 0; i < NS; i++) {
