@@ -13,6 +13,11 @@ Gaussian), then on each encoder in turn by truncating its reading's marginal N(m
 (Simon & Simon 2010, density truncation: the truncated normal's mean m' and variance v', the rest of the joint
 Gaussian conditioned linearly on it: mu += A[:, i] (m' - m) / v, A -= A[:, i] A[i, :] (1 - v' / v) / v). With
 ``sigma`` > 0 the reading is that of the length plus a white N(0, sigma^2) (the interval of L + w truncated).
+With ``floor`` (``--floor``) v' is at least w^2 / 12, w the overlap of the reading's count with the previous
+reading's count moved by the step's predicted length change (what the two readings together leave open): the
+moment-matched Gaussian, truncated again to the same count at the next step, loses its tails again, and a count
+that stays (the hold, or a cable moving a whole number of counts per step) would shrink the variance step after
+step although it says nothing new (a heuristic bound, not a derivation).
 
 For each seed of SCENARIO (default scenarios/sensed_damped.toml) the run is simulated once (the C filter in the
 closed loop) and the prototype replays the estimator FMU's recorded inputs (encoder lengths, gyro, tensions) up to
@@ -33,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import erfcx, ndtr
 
-from cdpr_cosim.model.dynamics import forward_dynamics
+from cdpr_cosim.model.dynamics import cable_lengths, forward_dynamics
 from cdpr_cosim.model.estimator import NS, Ekf
 
 from .sensing_study import COUNT_BINS
@@ -69,9 +74,11 @@ class IntervalEkf(Ekf):
     quantization-error states s[NS:] stay 0 with zero variance. ``sigma`` [m]: a white noise on the length read
     inside the quantizer (0: none, the sensors' model)."""
 
-    def __init__(self, geom, params=None, sigma: float = 0.0) -> None:  # noqa: ANN001
+    def __init__(self, geom, params=None, sigma: float = 0.0, floor: bool = False) -> None:  # noqa: ANN001
         super().__init__(geom, params)
         self.sigma = float(sigma)
+        self.floor = bool(floor)
+        self.last: np.ndarray | None = None
 
     def initialize(self, lengths, start, tau, stretch_tension=None) -> None:  # noqa: ANN001
         """As the Ekf's, without the quantization errors' variance."""
@@ -134,6 +141,13 @@ class IntervalEkf(Ekf):
         # each encoder: its reading in the count's interval [y - q/2, y + q/2)
         half = 0.5 * p.encoder_quantum
         y = np.asarray(lengths, dtype=float)
+        # floor: the reading's variance after its truncation at least that of a uniform over the overlap of its
+        # count with the previous reading's count moved by the predicted length change (what the two readings
+        # together leave open): a Gaussian truncated again to the same count loses its tails again each step
+        dL = kappa * (cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6]))
+        width = (np.full(n, 0.0) if self.last is None
+                 else np.maximum(0.0, 2.0 * half - np.abs(y - self.last - dL)))
+        self.last = y.copy()
         for i in range(n):
             k = NS + i
             m, v = mu[k], A[k, k] + self.sigma ** 2
@@ -142,6 +156,8 @@ class IntervalEkf(Ekf):
             sd = math.sqrt(v)
             mt, vt = truncated_moments((y[i] - half - m) / sd, (y[i] + half - m) / sd)
             self.nis += (mt * sd) ** 2 / v  # the shift of the mean in its own sigmas (a diagnostic, not chi-square)
+            if self.floor:
+                vt = max(vt, min(1.0, width[i] ** 2 / 12.0 / v))
             col = A[:, k].copy()
             mu = mu + col * (mt * sd) / v
             A = A - np.outer(col, col) * (1.0 - vt) / v
@@ -200,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--stop", type=float, default=14.0, help="replay up to this time [s]")
     ap.add_argument("--sigma", type=float, default=0.0, help="white noise inside the quantizer [m]")
+    ap.add_argument("--floor", action="store_true", help="floor each truncated variance at the uniform one of "
+                    "the overlap of the count with the previous reading's moved by the predicted change")
     ap.add_argument("--check", type=int, default=0, help="first replay the Ekf over this many steps")
     ap.add_argument("--save", help="write the per-row NEES of both filters to this .npz")
     ap.add_argument("--cache", default="/tmp/quantization_interval", help="the recorded runs' directory")
@@ -226,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         t = run["time"]
         rows = int(np.searchsorted(t, args.stop + 1e-9))
         c0 = time.process_time()
-        est, cov = replay(IntervalEkf(geom, params, args.sigma), run, rows)
+        est, cov = replay(IntervalEkf(geom, params, args.sigma, args.floor), run, rows)
         cpu.append((time.process_time() - c0) / (rows - 1))
         truth = np.column_stack([run[f"plant.{s}"][:rows] for s in STATES])
         e = est - truth

@@ -81,14 +81,15 @@ def _run(ekf: IntervalEkf, readings: list, cmd: np.ndarray, eq) -> np.ndarray:  
     return np.array(rows)
 
 
-def test_the_interval_filter_tracks_the_truth() -> None:
+@pytest.mark.parametrize("floor", [False, True])
+def test_the_interval_filter_tracks_the_truth(floor: bool) -> None:
     """Quantized encoders (16384 counts on a 0.05 m drum, a sample late), the gyro (two late): after 0.1 s the
     position error rms no more than 1.5 times the Ekf's on the same readings, and a count as wide as 1 m (the
     interval far wider than the filter's uncertainty of the lengths, 1 mm at the start) gives the estimate of the
     filter without encoders (the readings said nothing)."""
     truth, readings, cmd, eq = _readings(250, SensorParams(seed=3))
     geom = preset()
-    got = _run(IntervalEkf(geom, EstimatorParams()), readings, cmd, eq)
+    got = _run(IntervalEkf(geom, EstimatorParams(), floor=floor), readings, cmd, eq)
     ekf = Ekf(geom, EstimatorParams())  # the estimator's filter (quantization-error states) on the same readings
     ekf.initialize(readings[0]["encoder_length"], eq.pose, cmd[0])
     ref = [ekf.s[:12].copy()]
@@ -99,7 +100,8 @@ def test_the_interval_filter_tracks_the_truth() -> None:
     err_ref = np.linalg.norm(np.array(ref)[100:, :3] - truth[100:, :3], axis=1)
     assert np.sqrt(np.mean(err ** 2)) < 1.5 * np.sqrt(np.mean(err_ref ** 2)) and np.max(err) < 1e-3
     wide = dataclasses.replace(EstimatorParams(), encoder_quantum=1.0)  # [y - 0.5 m, y + 0.5 m): 500 sigmas
-    no_info = _run(IntervalEkf(geom, wide), readings, cmd, eq)
-    gyro_only = _run(IntervalEkf(geom, dataclasses.replace(wide, encoder_quantum=math.inf)), readings, cmd, eq)
+    no_info = _run(IntervalEkf(geom, wide, floor=floor), readings, cmd, eq)
+    gyro_only = _run(IntervalEkf(geom, dataclasses.replace(wide, encoder_quantum=math.inf), floor=floor), readings,
+                     cmd, eq)
     np.testing.assert_allclose(no_info, gyro_only, rtol=0.0, atol=1e-12)
     assert np.max(np.abs(gyro_only[:, :3] - got[:, :3])) > 1e-5  # where the counts are 19 um, they do say something
