@@ -2,7 +2,7 @@
 the estimator FMU's own figures on recorded runs (docs/sensing.md, "What is left").
 
     PYTHONPATH=. CDPR_COSIM_CACHE=... python -m benchmarks.quantization_interval [SCENARIO] [--seeds 20] [--first 0]
-        [--stop 14] [--sigma 0] [--check 300] [--cache DIR]
+        [--stop 14] [--sigma 0] [--floor] [--check 300] [--cache DIR] [--cached] [--save NPZ]
 
 A quantized reading y = q round(L / q) (fmus/sensors/cdpr_sensors.c: floor(L / q + 0.5)) says exactly that the
 length read is in [y - q/2, y + q/2). :class:`IntervalEkf` is :class:`cdpr_cosim.model.estimator.Ekf` without the
@@ -24,7 +24,9 @@ closed loop) and the prototype replays the estimator FMU's recorded inputs (enco
 ``--stop`` s; printed, over 1 s .. stop: the seed-averaged NEES of the 12 pose and rate states (the prototype's and
 the FMU's, on the same rows), per 2 s window, the rows inside the two-sided 95 % chi-square bounds, and the estimate
 error rms; the prototype's CPU per step. ``--check N`` first replays the reference Ekf over N steps of the first
-seed and prints its largest difference from the FMU's estimate (the replay's inputs are the FMU's).
+seed and prints its largest difference from the FMU's estimate (the replay's inputs are the FMU's). The recorded
+runs and each variant's replays are kept in ``--cache`` (default /tmp/quantization_interval); ``--cached`` sums up
+only the seeds already replayed (a study cut short).
 """
 
 from __future__ import annotations
@@ -203,6 +205,11 @@ def replay(ekf: Ekf, run: dict[str, np.ndarray], rows: int) -> np.ndarray:
     return est, cov
 
 
+def _tag(args: argparse.Namespace) -> str:
+    """The name of a variant's kept replays: its options."""
+    return f"stop{args.stop:g}_sigma{args.sigma:g}_floor{int(args.floor)}"
+
+
 def main(argv: list[str] | None = None) -> int:
     from scipy.stats import chi2
 
@@ -219,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--floor", action="store_true", help="floor each truncated variance at the uniform one of "
                     "the overlap of the count with the previous reading's moved by the predicted change")
     ap.add_argument("--check", type=int, default=0, help="first replay the Ekf over this many steps")
+    ap.add_argument("--cached", action="store_true", help="only the seeds whose replay of this variant is kept "
+                    "in --cache (a study cut short)")
     ap.add_argument("--save", help="write the per-row NEES of both filters to this .npz")
     ap.add_argument("--cache", default="/tmp/quantization_interval", help="the recorded runs' directory")
     args = ap.parse_args(argv)
@@ -239,13 +248,21 @@ def main(argv: list[str] | None = None) -> int:
               f"{np.max(np.abs(est[:, :6] - fmu[:, :6])):.3g} (pose), {np.max(np.abs(est[:, 6:] - fmu[:, 6:])):.3g}"
               f" (rates); its CPU per step (NumPy) {1e6 * c1:.0f} us", flush=True)
     nees_p, nees_f, err_p, err_f, cpu, frac = [], [], [], [], [], None
-    for seed in range(args.first, args.first + args.seeds):
+    seeds = range(args.first, args.first + args.seeds)
+    if args.cached:  # only the seeds whose replay is kept
+        seeds = [k for k in seeds if (cache / f"{path.stem}_seed{k}_{_tag(args)}.npz").exists()]
+    for seed in seeds:
         run = record(path, seed, cache)
         t = run["time"]
         rows = int(np.searchsorted(t, args.stop + 1e-9))
-        c0 = time.process_time()
-        est, cov = replay(IntervalEkf(geom, params, args.sigma, args.floor), run, rows)
-        cpu.append((time.process_time() - c0) / (rows - 1))
+        kept = cache / f"{path.stem}_seed{seed}_{_tag(args)}.npz"  # the replay of this variant, kept
+        if not kept.exists():
+            c0 = time.process_time()
+            est, cov = replay(IntervalEkf(geom, params, args.sigma, args.floor), run, rows)
+            np.savez(kept, est=est, cov=cov, cpu=(time.process_time() - c0) / (rows - 1))
+        with np.load(kept) as d:
+            est, cov = d["est"], d["cov"]
+            cpu.append(float(d["cpu"]))
         truth = np.column_stack([run[f"plant.{s}"][:rows] for s in STATES])
         e = est - truth
         keep = t[:rows] >= 1.0
@@ -267,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     tk = t[:rows][keep]
     end = base.t_start + base.duration
     spans = [(tk >= a) & (tk < a + 2.0) for a in np.arange(1.0, tk[-1], 2.0)]
-    print(f"{path.name}, seeds {args.first}..{args.first + ns - 1}, 1 .. {args.stop:g} s (the move to {end:g} s); "
+    print(f"{path.name}, seeds {', '.join(map(str, seeds))}, 1 .. {args.stop:g} s (the move to {end:g} s); "
           f"bounds [{lo:.2f}, {hi:.2f}]")
     for name, rows_, errs in (("prototype (interval)", nees_p, err_p), ("FMU (Markov states)", nees_f, err_f)):
         mean = np.mean(np.array(rows_), axis=0)
