@@ -27,6 +27,18 @@ error rms; the prototype's CPU per step. ``--check N`` first replays the referen
 seed and prints its largest difference from the FMU's estimate (the replay's inputs are the FMU's). The recorded
 runs and each variant's replays are kept in ``--cache`` (default /tmp/quantization_interval); ``--cached`` sums up
 only the seeds already replayed (a study cut short).
+
+Measured (sensed_damped.toml; not a product change: the estimator FMU is as it was):
+
+* pure truncation (``--stop 14``, seeds 0..4, each seed's move 1 .. 10 s / hold 10 .. 14 s NEES): 10.8 / 13.3,
+  13.4 / 19.5, 16.2 / 26.0, 28.2 / 21.6, 17.3 / 18.2 against the FMU's 10.5 / 11.2, 12.0 / 16.1, 10.9 / 11.7,
+  12.8 / 17.9, 16.0 / 9.6: optimistic (the same count cut again every step).
+* ``--floor --stop 13``, seeds 0..10 (cut short; bounds of 11 seeds [9.28, 15.06]): NEES mean 12.16 (move 11.51,
+  hold 14.11), rows inside 81.5 % (move 86.2 %, hold 67.4 %), per 2 s window 9.7, 12.0, 12.8, 11.9, 11.5, 14.9;
+  the move's NEES by the counts per step f flat, 11.4 .. 11.7 (the FMU's 13.9 for f < 0.02 .. 10.8 above 0.2);
+  error 0.0368 mm, 0.00213 deg rms. The FMU on the same rows: 12.34 (move 12.24, hold 12.64), rows inside 83.1 %
+  (move 78.9 %, hold 95.5 %), windows 11.0, 13.0, 13.7, 11.9, 11.5, 13.0; 0.0378 mm, 0.00217 deg. The swing with
+  the counts per step is gone, the hold is optimistic: not better overall, not ported.
 """
 
 from __future__ import annotations
