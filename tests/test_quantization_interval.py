@@ -81,6 +81,7 @@ def _run(ekf: IntervalEkf, readings: list, cmd: np.ndarray, eq) -> np.ndarray:  
     return np.array(rows)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("floor", [False, True])
 def test_the_interval_filter_tracks_the_truth(floor: bool) -> None:
     """Quantized encoders (16384 counts on a 0.05 m drum, a sample late), the gyro (two late): after 0.1 s the
