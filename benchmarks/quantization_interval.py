@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import erfcx, ndtr
 
-from cdpr_cosim.model.dynamics import cable_lengths, forward_dynamics
+from cdpr_cosim.model.dynamics import cable_lengths
 from cdpr_cosim.model.estimator import NS, Ekf
 
 from .sensing_study import COUNT_BINS
@@ -116,15 +116,7 @@ class IntervalEkf(Ekf):
             dj = 1e-7 * (1.0 + abs(s[j]))
             st[j] += dj
             F[:, j] = (self.predict_state(st, tau, h) - sp)[:NS] / dj
-        base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
-        G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
-        Qt = p.tension_sigma ** 2 * (G @ G.T)
-        Qa = p.accel_process_sigma ** 2 * np.eye(6)
-        Q = np.zeros((NS, NS))
-        Q[:6, :6] = Qt * h ** 4 / 4.0 + Qa * h ** 3 / 3.0
-        Q[:6, 6:12] = Q[6:12, :6] = Qt * h ** 3 / 2.0 + Qa * h ** 2 / 2.0
-        Q[6:12, 6:12] = Qt * h ** 2 + Qa * h
-        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk_psd * h
+        Q = self.process_noise(s, h)
         P = F @ self.P[:NS, :NS] @ F.T + Q
         P = 0.5 * (P + P.T)
         hz = self.readings_of(sp, kappa)

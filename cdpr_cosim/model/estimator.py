@@ -180,6 +180,22 @@ class Ekf:
         hi = self.measure(self._back(s, di), self.history[-1 - di][0], s[NS:], kappa)
         return np.concatenate([he[:n], hi[n:]])
 
+    def process_noise(self, s: np.ndarray, h: float) -> np.ndarray:
+        """The process noise over a step of h [s] from s of the dynamic states and the gyro bias (NS, NS): the
+        tension noise (tension_sigma, held over the step) through the forward dynamics' input matrix at s, the
+        white acceleration accel_process_sigma on every coordinate, the bias random walk."""
+        p, n = self.p, self.n
+        base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
+        G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
+        Qt = p.tension_sigma ** 2 * (G @ G.T)
+        Qa = p.accel_process_sigma ** 2 * np.eye(6)
+        Q = np.zeros((NS, NS))
+        Q[:6, :6] = Qt * h ** 4 / 4.0 + Qa * h ** 3 / 3.0
+        Q[:6, 6:12] = Q[6:12, :6] = Qt * h ** 3 / 2.0 + Qa * h ** 2 / 2.0
+        Q[6:12, 6:12] = Qt * h ** 2 + Qa * h
+        Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk_psd * h
+        return Q
+
     def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
              accel: ArrayLike | None = None, stretch_tension: ArrayLike | None = None) -> None:
         """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings (the encoders'
@@ -205,15 +221,8 @@ class Ekf:
             # e_q <- phi (e_q - (dL(s) - dL)): the reading stays within its count (the C filter's comment)
             moved = cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6])
             F[NS:, j] = -phi * (kappa * (moved - dL)) / dj
-        base = forward_dynamics(self.geom, s[:6], s[6:12], np.zeros(n))
-        G = np.column_stack([forward_dynamics(self.geom, s[:6], s[6:12], e) - base for e in np.eye(n)])
-        Qt = p.tension_sigma ** 2 * (G @ G.T)
-        Qa = p.accel_process_sigma ** 2 * np.eye(6)
         Q = np.zeros((ns, ns))
-        Q[:6, :6] = Qt * h ** 4 / 4.0 + Qa * h ** 3 / 3.0
-        Q[:6, 6:12] = Q[6:12, :6] = Qt * h ** 3 / 2.0 + Qa * h ** 2 / 2.0
-        Q[6:12, 6:12] = Qt * h ** 2 + Qa * h
-        Q[12:NS, 12:NS] = np.eye(3) * p.gyro_bias_walk_psd * h
+        Q[:NS, :NS] = self.process_noise(s, h)
         Q[NS:, NS:] = np.diag((1.0 - phi ** 2) * q ** 2 / 12.0)
         P = F @ self.P @ F.T + Q
         P = 0.5 * (P + P.T)
