@@ -1,6 +1,7 @@
 /*
  * cdpr_linalg.c - small dense linear algebra of the model core (see cdpr_linalg.h): Gaussian elimination with
- * partial pivoting, the cyclic Jacobi eigen-decomposition of a symmetric matrix and the truncated
+ * partial pivoting, the Cholesky factorization of a symmetric positive definite matrix, the cyclic Jacobi
+ * eigen-decomposition of a symmetric matrix and the truncated
  * least-squares solve built on it. The condition number of a 4 x 4 matrix is in cdpr_condition.c.
  *
  * Strict C99, no global or static mutable state, no allocation, no I/O: every function is pure and
@@ -280,5 +281,39 @@ void cdpr_truncated_solve4(const double A[4][4], const double b[4], double cond_
         for (i = 0; i < 4; i++) coef += V[i][j] * Atb[i];
         coef /= w[j];
         for (i = 0; i < 4; i++) x[i] += coef * V[i][j];
+    }
+}
+
+/* Cholesky factorization and solve (cdpr_linalg.h): the lower triangle, row by row, no pivoting. */
+int cdpr_cholesky(int n, double *A)
+{
+    int i, j, k;
+    for (j = 0; j < n; j++) {
+        double dj = A[j * n + j];
+        for (k = 0; k < j; k++) dj -= A[j * n + k] * A[j * n + k];
+        if (!(dj > 0.0) || !isfinite(dj)) return -1;
+        dj = sqrt(dj);
+        A[j * n + j] = dj;
+        for (i = j + 1; i < n; i++) {
+            double t = A[i * n + j];
+            for (k = 0; k < j; k++) t -= A[i * n + k] * A[j * n + k];
+            A[i * n + j] = t / dj;
+        }
+    }
+    return 0;
+}
+
+void cdpr_cholesky_solve(int n, const double *L, double *b)
+{
+    int i, k;
+    for (i = 0; i < n; i++) {
+        double t = b[i];
+        for (k = 0; k < i; k++) t -= L[i * n + k] * b[k];
+        b[i] = t / L[i * n + i];
+    }
+    for (i = n - 1; i >= 0; i--) {
+        double t = b[i];
+        for (k = i + 1; k < n; k++) t -= L[k * n + i] * b[k];
+        b[i] = t / L[i * n + i];
     }
 }

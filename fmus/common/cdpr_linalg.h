@@ -40,4 +40,12 @@ double cdpr_condition_number4(const double A[4][4]);
  * within a factor cond_max of the largest. */
 void cdpr_truncated_solve4(const double A[4][4], const double b[4], double cond_max, double x[4]);
 
+/* Cholesky factorization in place of the symmetric n x n matrix A (row-major; its lower triangle read): A's lower
+ * triangle becomes L with A = L L^T (the upper triangle is left as it was). Returns 0, or -1 when A is not positive
+ * definite to working precision (a pivot <= 0 or not finite). */
+int cdpr_cholesky(int n, double *A);
+
+/* Solves L L^T x = b in place of b (n) with the factor L of cdpr_cholesky. */
+void cdpr_cholesky_solve(int n, const double *L, double *b);
+
 #endif

@@ -43,6 +43,7 @@
 #include <string.h>
 
 #include "cdpr_fk.h"
+#include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
 #include "fmu_instance.h"
@@ -188,41 +189,6 @@ static int readings_of(ModelInstance *inst, const CdprParams *p, const double s[
     return 0;
 }
 
-/* ---- small dense linear algebra (row-major) ---- */
-
-static int chol(int n, double *A)
-{
-    int i, j, k;
-    for (j = 0; j < n; j++) {
-        double dj = A[j * n + j];
-        for (k = 0; k < j; k++) dj -= A[j * n + k] * A[j * n + k];
-        if (!(dj > 0.0) || !isfinite(dj)) return -1;
-        dj = sqrt(dj);
-        A[j * n + j] = dj;
-        for (i = j + 1; i < n; i++) {
-            double t = A[i * n + j];
-            for (k = 0; k < j; k++) t -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = t / dj;
-        }
-    }
-    return 0;
-}
-
-static void chol_solve(int n, const double *L, double *b)
-{
-    int i, k;
-    for (i = 0; i < n; i++) {
-        double t = b[i];
-        for (k = 0; k < i; k++) t -= L[i * n + k] * b[k];
-        b[i] = t / L[i * n + i];
-    }
-    for (i = n - 1; i >= 0; i--) {
-        double t = b[i];
-        for (k = i + 1; k < n; k++) t -= L[k * n + i] * b[k];
-        b[i] = t / L[i * n + i];
-    }
-}
-
 /* ---- the filter ---- */
 
 static void tensions_in(const double *v, double tau[N])
@@ -245,8 +211,8 @@ static double nees_of(ModelData *d)
         for (j = 0; j < 12; j++) L[i * 12 + j] = P[i * NS + j];
         e[i] = w[i] = est(d)[i] - d->r[truth[i]];
     }
-    if (chol(12, L) != 0) return -1.0;
-    chol_solve(12, L, w);
+    if (cdpr_cholesky(12, L) != 0) return -1.0;
+    cdpr_cholesky_solve(12, L, w);
     for (i = 0; i < 12; i++) out += e[i] * w[i];
     return out;
 }
@@ -548,16 +514,16 @@ static int filter_step(ModelInstance *inst, double h)
         for (i = 0; i < nz; i++)
             for (j = 0; j < i; j++) S[i * nz + j] = S[j * nz + i] = 0.5 * (S[i * nz + j] + S[j * nz + i]);
         memcpy(S0, S, sizeof S0);
-        if (chol(nz, S) == 0) break;
+        if (cdpr_cholesky(nz, S) == 0) break;
         if (attempt == 1) return -1;
     }
     for (i = 0; i < NS; i++) {
         for (k = 0; k < nz; k++) w[k] = C[i][k];
-        chol_solve(nz, S, w);
+        cdpr_cholesky_solve(nz, S, w);
         for (k = 0; k < nz; k++) K[i][k] = w[k];
     }
     memcpy(w, nu, sizeof w);
-    chol_solve(nz, S, w);
+    cdpr_cholesky_solve(nz, S, w);
     nis = 0.0;
     for (k = 0; k < nz; k++) nis += nu[k] * w[k];
     if (nis > v[VR_NIS_GATE] && d->scratch_i[I_IN_A_ROW] < (int)v[VR_NIS_GATE_STEPS]) {
