@@ -24,15 +24,18 @@ CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-co
           "-Werror")
 
 
-def build_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> Path | None:
-    """The cached library of ``kernels/<name>.c`` (linked with the files ``inputs``, e.g. a static library;
-    ``stamp`` names what else the build depends on), compiled first where no verified entry exists; None
-    without a compiler, the source or an input."""
+def build_library(source: Path, name: str, cflags: Sequence[str], inputs: Sequence[Path] = (),
+                  stamp: str = "") -> Path | None:
+    """The cached shared library ``<name>-<key>.so`` of the C file ``source`` compiled with ``cflags`` (then
+    ``$CDPR_COSIM_EXTRA_CFLAGS``) and linked with the files ``inputs`` (e.g. a static library; ``stamp`` names
+    what else the build depends on), the key the hash of all of these; compiled first where no verified entry
+    exists. None without a compiler, the source or an input, when the compiler fails, or with an unusable cache
+    (a full disk): the caller then computes without it. The native engine's executor (:mod:`.native`) and the
+    kernels (:func:`build_kernel`) are built by it."""
     cc = os.environ.get("CC", "cc")
-    source = KERNELS / f"{name}.c"
     if shutil.which(cc) is None or not source.is_file() or not all(Path(p).is_file() for p in inputs):
         return None
-    flags = (*CFLAGS, *extra_cflags())  # $CDPR_COSIM_EXTRA_CFLAGS: the sanitizers of .ci/sanitize_native.sh
+    flags = (*cflags, *extra_cflags())  # $CDPR_COSIM_EXTRA_CFLAGS: the sanitizers of .ci/sanitize_native.sh
     extra = " ".join([cc, *flags, *map(str, inputs), stamp])
     key = hashlib.sha256(source.read_bytes() + extra.encode()).hexdigest()[:20]
     target = cache_dir() / f"{name}-{key}.so"
@@ -45,8 +48,13 @@ def build_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> Pat
             if result.returncode != 0:
                 return None
             return install(out.read_bytes(), target)
-    except OSError:  # an unusable cache, a full disk: no kernel
+    except OSError:
         return None
+
+
+def build_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> Path | None:
+    """The cached library of ``kernels/<name>.c`` (:func:`build_library` with :data:`CFLAGS`)."""
+    return build_library(KERNELS / f"{name}.c", name, CFLAGS, inputs, stamp)
 
 
 def load_kernel(name: str, inputs: Sequence[Path] = (), stamp: str = "") -> ctypes.CDLL | None:

@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from cdpr_cosim.cache import build_dir, cache_dir, ensure_cache_dir, extra_cflags, install, run_compiler, verified
 from cdpr_cosim.cosim.component import ComponentError
 from cdpr_cosim.cosim.interpreter import record_row
+from cdpr_cosim.cosim.kernel_build import build_library
 from cdpr_cosim.cosim.plan import OP_DOSTEP, OP_GET, OP_SET, ExchangePlan
 from cdpr_cosim.cosim.recorder import Recorder
 
@@ -91,25 +88,8 @@ class AdaptiveState(ctypes.Structure):
 
 
 def _build() -> Path | None:
-    """The cached executor library, compiled first where no verified entry exists; None without a compiler."""
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None or not SOURCE.is_file():
-        return None
-    source = SOURCE.read_bytes()
-    flags = (*CFLAGS, *extra_cflags())  # $CDPR_COSIM_EXTRA_CFLAGS: the sanitizers of .ci/sanitize_native.sh
-    key = hashlib.sha256(source + " ".join((cc, *flags)).encode()).hexdigest()[:20]
-    target = cache_dir() / f"plan-{key}.so"
-    if verified(target):
-        return target
-    try:  # compiled in a private directory in the cache (the compiler's temporary files too), removed after
-        with build_dir(ensure_cache_dir()) as tmp:
-            out = tmp / "plan.so"
-            result = run_compiler([cc, *flags, str(SOURCE), "-lm", "-o", str(out)], tmp)
-            if result.returncode != 0:
-                return None
-            return install(out.read_bytes(), target)
-    except OSError:  # an unusable cache, a full disk: no native engine (auto falls back to Python)
-        return None
+    """The cached executor library (:func:`.kernel_build.build_library`); None without a compiler."""
+    return build_library(SOURCE, "plan", CFLAGS)
 
 
 @functools.cache
