@@ -53,7 +53,7 @@ import numpy as np
 from scipy.special import erfcx, ndtr
 
 from cdpr_cosim.model.dynamics import cable_lengths
-from cdpr_cosim.model.estimator import NS, Ekf
+from cdpr_cosim.model.estimator import NS, Ekf, EstimatorParams
 
 from .sensing_study import COUNT_BINS
 
@@ -89,7 +89,8 @@ class IntervalEkf(Ekf):
     inside the quantizer (0: none, the sensors' model)."""
 
     def __init__(self, geom, params=None, sigma: float = 0.0, floor: bool = False) -> None:  # noqa: ANN001
-        super().__init__(geom, params)
+        # no quantization states of its own: the Ekf's without the phasor (quantization_harmonics = 0)
+        super().__init__(geom, dataclasses.replace(params or EstimatorParams(), quantization_harmonics=0))
         self.sigma = float(sigma)
         self.floor = bool(floor)
         self.last: np.ndarray | None = None
@@ -217,7 +218,6 @@ def _tag(args: argparse.Namespace) -> str:
 def main(argv: list[str] | None = None) -> int:
     from scipy.stats import chi2
 
-    from cdpr_cosim.model.estimator import EstimatorParams
     from cdpr_cosim.scenario.parse import load_scenario
     from cdpr_cosim.system.robot_loop import describe, plant_geometry
 

@@ -133,17 +133,17 @@ def test_a_late_reading_is_of_the_state_back(latencies: tuple[int, int]) -> None
     truth, readings, eq = _scenario(40, PERFECT, 0.0)
     ekf = Ekf(preset(), EstimatorParams(use_accel=1, encoder_latency=le, imu_latency=li))
     ekf.initialize(readings[0]["encoder_length"], eq.pose, readings[0]["command"])
-    ones, zero = np.ones(N), np.zeros(N)
+    ones = np.ones(N)
     worst = 0.0
     for k in range(1, len(readings)):
         ekf.history.append((readings[k]["command"], H))  # the step to k, under the command of the step before it
-        got = ekf.readings_of(np.concatenate([truth[k], np.zeros(3), zero]), ones)
+        got = ekf.readings_of(np.concatenate([truth[k], np.zeros(ekf.ns - 12)]), ones)
         de, di = min(le, k), min(li, k)
-        want_e = ekf.measure(np.concatenate([truth[k - de], np.zeros(3 + N)]), readings[k - de]["command"])
-        want_i = ekf.measure(np.concatenate([truth[k - di], np.zeros(3 + N)]), readings[k - di]["command"])
+        want_e = ekf.measure(np.concatenate([truth[k - de], np.zeros(ekf.ns - 12)]), readings[k - de]["command"])
+        want_i = ekf.measure(np.concatenate([truth[k - di], np.zeros(ekf.ns - 12)]), readings[k - di]["command"])
         np.testing.assert_allclose(got[:N], want_e[:N], rtol=0, atol=1e-12)
         np.testing.assert_allclose(got[N:], want_i[N:], rtol=0, atol=1e-9)
-        moved = np.max(np.abs(ekf.measure(np.concatenate([truth[k], np.zeros(3 + N)]), readings[k]["command"])[:N]
+        moved = np.max(np.abs(ekf.measure(np.concatenate([truth[k], np.zeros(ekf.ns - 12)]), readings[k]["command"])[:N]
                               - want_e[:N]))
         worst = max(worst, moved if de > 0 else 0.0)
     assert worst > 1e-6 or le == 0  # the lengths did move over the latency: the test can tell
@@ -182,10 +182,10 @@ def _glitched(readings: list, size: float) -> list:
     return out
 
 
-def _ref_glitch_run(readings: list, eq, gate: float) -> tuple[np.ndarray, list[bool], Ekf]:  # noqa: ANN001
-    """The NumPy filter (default parameters but nis_gate) on the readings: its estimates (steps + 1, 15 + n), its
-    health flag of every step and the filter."""
-    ekf = Ekf(preset(), EstimatorParams(nis_gate=gate))
+def _ref_glitch_run(readings: list, eq, gate: float, harmonics: int = 1) -> tuple[np.ndarray, list[bool], Ekf]:  # noqa: ANN001
+    """The NumPy filter (default parameters but nis_gate and quantization_harmonics) on the readings: its estimates
+    (steps + 1, ns), its health flag of every step and the filter."""
+    ekf = Ekf(preset(), EstimatorParams(nis_gate=gate, quantization_harmonics=harmonics))
     ekf.initialize(readings[0]["encoder_length"], eq.pose, readings[0]["command"])
     rows, health = [ekf.s.copy()], [True]
     for o in readings[1:]:
@@ -198,7 +198,7 @@ def _ref_glitch_run(readings: list, eq, gate: float) -> tuple[np.ndarray, list[b
 def test_gate_rejects_an_encoder_glitch() -> None:
     """One encoder reading 5 cm long for one step (nis ~1e8): with the default gate the update is rejected, the
     estimate of that step is the prediction, healthy is false for that step only, and the position stays within
-    1 mm of the truth throughout (as without the glitch: 0.47 mm here); without a gate (nis_gate = inf) the
+    1 mm of the truth throughout (as without the glitch: 0.58 mm here); without a gate (nis_gate = inf) the
     update throws the estimate off by more than 5 cm and it is still more than 1 cm off 150 steps later."""
     truth, readings, eq = _scenario(300, SensorParams(seed=1), 1.0)
     glitch = _glitched(readings, 0.05)
@@ -259,11 +259,16 @@ def test_gate_admits_a_lasting_disagreement() -> None:
 def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances, lasting: bool) -> None:  # noqa: ANN001
     """The C filter on the glitched readings (one step; or lasting: 5 rejected in a row, then applied): the same
     rejected steps (innovation_ok false there, rejected_updates counting them) and the same estimates as the NumPy
-    reference, to the rounding of test_c_matches_numpy."""
+    reference, to the rounding of test_c_matches_numpy. The lasting disagreement without the quantization error's
+    phasor (quantization_harmonics = 0): with it, the re-admitted 5 cm innovation throws the estimate by centimetres
+    per step, the phasor turns by thousands of radians per step, and the transient is chaotic (in the NumPy filter
+    alone a 1e-13 m change of one reading 50 steps before is 8e-2 of the range 10 steps after the re-admission):
+    the two agree to rounding up to it, then part (both recover: test_gate_admits_a_lasting_disagreement)."""
     _, readings, eq = _scenario(GLITCH_STEP + 20, SensorParams(seed=1), 1.0)
     glitch = (_offset_from_glitch if lasting else _glitched)(readings, 0.05)
+    harmonics = 0 if lasting else 1
     inst = instances(estimator)
-    inst.initialize(_readings(glitch[0]))
+    inst.initialize({"quantization_harmonics": float(harmonics), **_readings(glitch[0])})
     rows, rejected, ok = [inst.get(ESTIMATE)], [0.0], [True]
     for k in range(1, len(glitch)):
         inst.set(_readings(glitch[k]))
@@ -271,7 +276,7 @@ def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances, lasting
         rows.append(inst.get(ESTIMATE))
         rejected.append(float(inst.get(["rejected_updates"])[0]))
         ok.append(inst.fmu.getBoolean([inst.vr["innovation_ok"]])[0])
-    want, health, ref = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate)
+    want, health, ref = _ref_glitch_run(glitch, eq, EstimatorParams().nis_gate, harmonics)
     if lasting:
         assert rejected == [0.0] * GLITCH_STEP + [1.0, 2.0, 3.0, 4.0] + [5.0] * (len(glitch) - GLITCH_STEP - 4)
         assert ref.rejected_updates == 5
@@ -288,7 +293,8 @@ def test_c_matches_numpy_on_a_gated_step(estimator: PlantFMU, instances, lasting
 
 @pytest.mark.parametrize("name, value", [("encoder_sigma", 0.0), ("nis_max", -1.0), ("nis_gate", 0.0),
                                          ("nis_gate", -1.0), ("nis_gate_steps", 2.5), ("nis_gate_steps", -1.0),
-                                         ("use_accel", 0.5),
+                                         ("use_accel", 0.5), ("quantization_harmonics", 0.5),
+                                         ("quantization_harmonics", 2.0), ("phase_diffusion", -1.0),
                                          ("imu_latency", 21.0), ("tension_sigma", -1.0), ("beta0", 1.5707963267948966)])
 def test_refused_parameters(estimator: PlantFMU, instances, name: str, value: float) -> None:  # noqa: ANN001
     inst = instances(estimator)

@@ -107,9 +107,10 @@ def _drum_sensors(rest0: np.ndarray, **kw: float) -> SensorParams:
 
 
 def _elastic(**kw: float) -> EstimatorParams:
-    # the load cell's error: its noise and offset (the sensors' defaults, 0.25 N and 1 N)
+    # the load cell's error: its noise and offset (the sensors' defaults, 0.25 N and 1 N); no phasor of the
+    # quantization error, as the [sensing] wiring of drum encoders (robot_loop._drum_encoders)
     return EstimatorParams(stiffness=(EA,) * N, stretch_tension_sigma=float(np.hypot(0.25, 1.0)), encoder_latency=1,
-                           **kw)
+                           **{"quantization_harmonics": 0, **kw})
 
 
 def test_drum_encoder_matches_numpy(fmus: dict[str, PlantFMU], instances) -> None:  # noqa: ANN001

@@ -1,6 +1,6 @@
 """The sensors and estimator FMUs generated for n-cable robots (cdpr_cosim.fmu.robot_sensing, ``[sensing]`` with a
 robot file of n != 4 cables): the C sensors against their NumPy reference sample for sample, the C filter against
-its NumPy reference step for step (cdpr_cosim.model.estimator: 15 + n states) on the readings of a swinging
+its NumPy reference step for step (cdpr_cosim.model.estimator: 15 + 3 n states) on the readings of a swinging
 platform of the 3-, 6- and 8-cable library robots and a 12-cable one (their forward kinematics: the
 static-equilibrium pose, the square root-finding, the least squares), the limit of perfect sensors (the filter's
 model is the plant's: it tracks the truth to rounding), each FMU's modelDescription per robot, the 6- and 8-cable
@@ -155,7 +155,7 @@ def _ref_run(r: Robot, readings: list, cmd: np.ndarray, p: EstimatorParams) -> t
 
 @pytest.mark.parametrize("use_accel", [0, 1])
 def test_estimator_matches_reference(robot: Robot, use_accel: int) -> None:
-    """The C filter of 15 + n states and its NumPy reference on the same readings (default sensors: quantized
+    """The C filter of 15 + 3 n states and its NumPy reference on the same readings (default sensors: quantized
     encoders, latencies, IMU noise and bias; the paper's force noise): the same estimate to rounding, within the
     4-cable test's 2e-4 of each state's range (tests/test_estimator.py::test_c_matches_numpy: rounding amplified
     by the forward-difference Jacobians and by the first steps from rest, where the pose and the quantization
@@ -240,9 +240,9 @@ def test_private_reals_table_refused_when_malformed(tmp_path: Path) -> None:
     from cdpr_cosim.fmu.variables import VariableTableError, load_table
 
     base = (ROOT / "fmus" / "estimator" / "variables.toml").read_text()
-    assert load_table(ROOT / "fmus" / "estimator" / "variables.toml", 8).private_reals == 261 + 52 * 8 + 64
+    assert load_table(ROOT / "fmus" / "estimator" / "variables.toml", 8).private_reals == 261 + 114 * 8 + 9 * 64
     table = tmp_path / "variables.toml"
-    table.write_text(base.replace("per_cable_squared = 1", "per_cable_cubed = 1").replace(
+    table.write_text(base.replace("per_cable_squared = 9", "per_cable_cubed = 9").replace(
         '"../common/model_parameters.toml"', f'"{ROOT / "fmus" / "common" / "model_parameters.toml"}"'))
     with pytest.raises(VariableTableError, match="private_reals"):
         load_table(table, 6)

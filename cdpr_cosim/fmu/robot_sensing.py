@@ -3,9 +3,10 @@
 As the plant (:mod:`cdpr_cosim.fmu.robot_plant`): ``fmus/sensors/variables.toml`` and
 ``fmus/estimator/variables.toml`` expanded for the robot's n cables (``encoder_length[1..n]``,
 ``tension[1..n]``, ``load_cell[1..n]``, the geometry ``anchor[i].*``, ``attach[i].*``), their ``private_reals``
-evaluated for n (the estimator's state is 15 + n: pose, rates, gyro bias and the n encoders' quantization
-errors), compiled with ``-DCDPR_NCABLES=n``, their start values the robot's geometry and the static equilibrium
-they are given. The 4-cable robot keeps the project's ``cdpr_sensors`` and ``cdpr_estimator`` as they are built.
+evaluated for n (the estimator's state is 15 + 3 n: pose, rates, gyro bias, the n encoders' quantization
+errors and their fundamentals' phasors), compiled with ``-DCDPR_NCABLES=n``, their start values the robot's
+geometry and the static equilibrium they are given. The 4-cable robot keeps the project's ``cdpr_sensors`` and
+``cdpr_estimator`` as they are built.
 The estimator's forward kinematics (fmus/common/cdpr_fk.c) is for 6 cables a square root-finding, for more a
 least-squares fit of the n lengths, for fewer than 6 the static-equilibrium pose with those lengths.
 """

@@ -1,5 +1,6 @@
 """The state estimator of the CDPR platform (NumPy reference of the estimator FMU fmus/estimator/cdpr_estimator.c,
-docs/sensing.md): an extended Kalman filter on s = [X, Xd, b_g, e_q] (15 + n,) [m, rad, m/s, rad/s, rad/s, m].
+docs/sensing.md): an extended Kalman filter on s = [X, Xd, b_g, e_q, c] (15 + n + 2 K n,) [m, rad, m/s, rad/s,
+rad/s, m, m]; c the phasors of the quantization error's fundamental (K = ``quantization_harmonics``, 1 by default).
 
 Prediction: the rigid-body model (RK4 of :func:`cdpr_cosim.model.dynamics.rk4_step`, ``nsub`` substeps of h) under
 the tension input max(tau, 0), the gyro bias b_g constant; F by forward differences (step 1e-7 (1 + |s_j|)) in the
@@ -9,7 +10,13 @@ h (default 0); the bias a random walk. The encoders' quantization errors e_q: a 
 variance q^2/12 (q = ``encoder_quantum``), e_q <- phi (e_q - (dL(s) - dL)) + w with dL = L(X') - L(X) the predicted
 length change over the step and dL(s) that of the state s (a reading stays within its count while its cable
 moves: its error takes up the deviation), phi = exp(-6 |dL| / q) (the initial slope of the quantization error's
-autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12.
+autocorrelation for a length moving by dL), Var w = (1 - phi^2) q^2/12. With the phasor (K = 1) the error read is
+e_q + c_1: the sawtooth q round(L / q) - L = -(q / pi) sum_k (-1)^(k+1) sin(2 pi k L / q) / k has its fundamental
+in c (variance q^2 / (2 pi^2) per component, 6 / pi^2 of q^2 / 12), e_q the rest (r = 1 - 6 / pi^2 of it: the
+variances and e_q's deviation term times r, c_1's times 6 / pi^2); over a step c turns by omega = 2 pi dr / q, dr
+the change of the length read (the states encoder_latency and one more steps back), times
+rho = exp(-phase_diffusion omega_sigma^2 / 2), omega_sigma^2 = (2 pi / q)^2 h^2 j P_vv j^T the filter's own
+variance of the turn, with the process noise (1 - rho^2) q^2 / (2 pi^2); its mean kept within its circle (q / pi).
 Update: z = [encoder lengths (n), gyro (3), accelerometer (3, ``use_accel``)], h(s) = [L(X) + e_q, R^T E theta_dot +
 b_g, R^T (p'' + g e_z)]; a reading d = ``latency`` samples old (at most the steps taken) is one of the state d steps
 back, which the model gives from the current one: h_d(s) = h(f^-d(s)), f^-d the rigid-body model run backward over
@@ -73,6 +80,8 @@ class EstimatorParams:
     nis_gate: float = 1e4
     nis_gate_steps: int = 5
     stretch_tension_sigma: float = 0.0
+    quantization_harmonics: int = 1
+    phase_diffusion: float = 2.0
     #: EA_i [N] of each cable read on its drum (n,); empty (default) or 0: inextensible, the encoder reads the chord
     stiffness: tuple[float, ...] = ()
 
@@ -93,8 +102,8 @@ class EstimatorParams:
 class Ekf:
     """The filter of one run: :meth:`initialize` from the first readings, then :meth:`step` once per exchange step.
 
-    Attributes: ``s`` (15 + n,) the estimate, ``P`` (15 + n, 15 + n) its covariance, ``nis`` of the last update,
-    ``rejected`` whether the last update was rejected by ``nis_gate``, ``rejected_updates`` how many were,
+    Attributes: ``s`` (ns,) the estimate (ns = 15 + n + 2 K n), ``P`` (ns, ns) its covariance, ``nis`` of the last
+    update, ``rejected`` whether the last update was rejected by ``nis_gate``, ``rejected_updates`` how many were,
     ``fk_converged``."""
 
     def __init__(self, geom: Geometry, params: EstimatorParams | None = None) -> None:
@@ -102,7 +111,25 @@ class Ekf:
         self.p = params or EstimatorParams()
         self.n = geom.ncables
         self.nz = self.n + 3 + (3 if self.p.use_accel else 0)
-        self.ns = NS + self.n
+        q = self.p.encoder_quantum
+        #: the quantization error's harmonics carried as phasors (none without quantization), e_q's share of q^2 / 12
+        #: and each phasor component's variance (K,) [m^2]
+        self.K = int(self.p.quantization_harmonics) if q > 0 else 0
+        self.rest = 1.0 if self.K == 0 else 1.0 - 6.0 / (math.pi * math.pi) * sum(1.0 / (k * k)
+                                                                                 for k in range(1, self.K + 1))
+        self.cvar = np.array([q * q / (2.0 * math.pi * math.pi * (k * k)) for k in range(1, self.K + 1)])
+        self.ns = NS + self.n + 2 * self.K * self.n
+
+    def phasor(self, i: int, k: int) -> int:
+        """The index of encoder i's harmonic k (0-based) phasor's first component in s."""
+        return NS + self.n + 2 * (i * self.K + k)
+
+    def reading_errors(self, s: np.ndarray) -> np.ndarray:
+        """The readings' quantization errors of the state s (n,) [m]: e_q plus the phasors' first components."""
+        e = s[NS:NS + self.n].copy()
+        for k in range(self.K):
+            e = e + s[[self.phasor(i, k) for i in range(self.n)]]
+        return e
 
     # ---- the model
 
@@ -121,7 +148,7 @@ class Ekf:
         L = cable_lengths(self.geom, s[:6])
         if kappa is not None:
             L = kappa * L
-        L = L + (s[NS:] if eq is None else eq)
+        L = L + (self.reading_errors(s) if eq is None else eq)
         R = rotation(s[3:6])
         gyro = R.T @ (euler_rate_matrix(s[3:6]) @ s[9:12]) + s[12:15]
         if not self.p.use_accel:
@@ -141,11 +168,12 @@ class Ekf:
         start = np.asarray(start, dtype=float)
         self.fk_converged = bool(sols) and float(np.max(np.abs(sols[0].pose - start))) < 0.5
         X = sols[0].pose if self.fk_converged else start
-        self.s = np.concatenate([X, np.zeros(9 + self.n)])
+        self.s = np.concatenate([X, np.zeros(self.ns - 6)])
         p = self.p
         sig = np.array([p.sigma0_position] * 3 + [p.sigma0_angle] * 3 + [p.sigma0_velocity] * 3
                        + [p.sigma0_angle_rate] * 3 + [p.sigma0_gyro_bias] * 3
-                       + [p.encoder_quantum / math.sqrt(12.0)] * self.n)
+                       + [p.encoder_quantum / math.sqrt(12.0) * math.sqrt(self.rest)] * self.n
+                       + [math.sqrt(c) for _ in range(self.n) for c in self.cvar for _ in range(2)])
         self.P = np.diag(sig ** 2)
         self.nis = 0.0
         self.rejected = False
@@ -176,8 +204,9 @@ class Ekf:
         encoder_latency steps back, the IMU's those of the state imu_latency steps back (:meth:`_back`; the
         accelerometer's under the tensions of the step that ended there), the quantization errors s's."""
         n, de, di = self.n, self._age(self.p.encoder_latency), self._age(self.p.imu_latency)
-        he = self.measure(self._back(s, de), self.history[-1 - de][0], s[NS:], kappa)
-        hi = self.measure(self._back(s, di), self.history[-1 - di][0], s[NS:], kappa)
+        eq = self.reading_errors(s)
+        he = self.measure(self._back(s, de), self.history[-1 - de][0], eq, kappa)
+        hi = self.measure(self._back(s, di), self.history[-1 - di][0], eq, kappa)
         return np.concatenate([he[:n], hi[n:]])
 
     def process_noise(self, s: np.ndarray, h: float) -> np.ndarray:
@@ -196,6 +225,34 @@ class Ekf:
         Q[12:, 12:] = np.eye(3) * p.gyro_bias_walk_psd * h
         return Q
 
+    def _turn_phasors(self, s: np.ndarray, sp: np.ndarray, kappa: np.ndarray, h: float, F: np.ndarray,
+                      Q: np.ndarray) -> None:
+        """The phasors' turn over the step into sp, F and Q (the C filter's quantization_turns): harmonic k turns by
+        omega = 2 pi k dr / q, dr the change of the length read from the last step's readings to those arriving now
+        (the states encoder_latency and one more steps back from sp; 0 while the sensors give their first sample),
+        times rho = exp(-phase_diffusion (2 pi k / q)^2 h^2 kappa^2 j P_vv j^T / 2), process noise (1 - rho^2) cvar."""
+        n, q = self.n, self.p.encoder_quantum
+        now, before = self._age(self.p.encoder_latency), self._age(self.p.encoder_latency + 1)
+        dr = np.zeros(n) if now == before else kappa * (cable_lengths(self.geom, self._back(sp, now)[:6])
+                                                        - cable_lengths(self.geom, self._back(sp, before)[:6]))
+        L0 = cable_lengths(self.geom, s[:6])
+        J = np.empty((n, 6))
+        for j in range(6):
+            x = s[:6].copy()
+            x[j] += 1e-7
+            J[:, j] = (cable_lengths(self.geom, x) - L0) / 1e-7
+        var = h * h * np.einsum("ij,jk,ik->i", J, self.P[6:12, 6:12], J) * kappa * kappa
+        for i in range(n):
+            for k in range(self.K):
+                a = self.phasor(i, k)
+                g = 2.0 * math.pi * (k + 1) / q
+                w = g * dr[i]
+                rho = math.exp(-0.5 * g * g * var[i] * self.p.phase_diffusion)
+                c, sn = math.cos(w), math.sin(w)
+                F[a:a + 2, a:a + 2] = rho * np.array([[c, sn], [-sn, c]])
+                sp[a:a + 2] = F[a:a + 2, a:a + 2] @ s[a:a + 2]
+                Q[a, a] = Q[a + 1, a + 1] = (1.0 - rho * rho) * self.cvar[k]
+
     def step(self, h: float, tau: ArrayLike, lengths: ArrayLike, gyro: ArrayLike,
              accel: ArrayLike | None = None, stretch_tension: ArrayLike | None = None) -> None:
         """One exchange step of h [s]: predict under ``tau`` (n,) [N], update with the readings (the encoders'
@@ -209,33 +266,43 @@ class Ekf:
         q = p.encoder_quantum
         dL = cable_lengths(self.geom, sp[:6]) - cable_lengths(self.geom, s[:6])
         phi = np.exp(-6.0 * np.abs(kappa * dL) / q) if q > 0 else np.zeros(n)  # the reading moves by kappa dL
-        sp[NS:] = phi * s[NS:]
+        eq = slice(NS, NS + n)
+        sp[eq] = phi * s[eq]
         F = np.zeros((ns, ns))
-        F[NS:, NS:] = np.diag(phi)
+        F[eq, eq] = np.diag(phi)
         for j in range(NS):
             st = s.copy()
             dj = 1e-7 * (1.0 + abs(s[j]))
             st[j] += dj
             ft = self.predict_state(st, tau, h)
             F[:NS, j] = (ft - sp)[:NS] / dj
-            # e_q <- phi (e_q - (dL(s) - dL)): the reading stays within its count (the C filter's comment)
-            moved = cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6])
-            F[NS:, j] = -phi * (kappa * (moved - dL)) / dj
+            # e_q <- phi (e_q - (dL(s) - dL)): the reading stays within its count (the C filter's comment); the whole
+            # error takes up the deviation, e_q and the phasors each their share of the variance
+            dev = kappa * (cable_lengths(self.geom, ft[:6]) - cable_lengths(self.geom, st[:6]) - dL)
+            F[eq, j] = -phi * self.rest * dev / dj
+            for k in range(self.K):
+                share = 6.0 / (math.pi * math.pi) / ((k + 1) * (k + 1))
+                F[[self.phasor(i, k) for i in range(n)], j] = -phi * share * dev / dj
         Q = np.zeros((ns, ns))
         Q[:NS, :NS] = self.process_noise(s, h)
-        Q[NS:, NS:] = np.diag((1.0 - phi ** 2) * q ** 2 / 12.0)
+        Q[eq, eq] = np.diag((1.0 - phi ** 2) * q ** 2 / 12.0 * self.rest)
+        if self.K:
+            self._turn_phasors(s, sp, kappa, h, F, Q)
         P = F @ self.P @ F.T + Q
         P = 0.5 * (P + P.T)
         z = np.concatenate([np.asarray(lengths, dtype=float), np.asarray(gyro, dtype=float)]
                            + ([np.asarray(accel, dtype=float)] if p.use_accel else []))
         hz = self.readings_of(sp, kappa)
         nu = z - hz
-        H = np.empty((nz, ns))
-        for j in range(ns):
+        H = np.zeros((nz, ns))
+        for j in range(NS + n):
             st = sp.copy()
             dj = 1e-7 * (1.0 + abs(sp[j]))
             st[j] += dj
             H[:, j] = (self.readings_of(st, kappa) - hz) / dj
+        for i in range(n):  # the phasors' first components add to their encoder's reading
+            for k in range(self.K):
+                H[i, self.phasor(i, k)] = 1.0
         Rm = np.array([p.encoder_sigma ** 2] * n + [p.gyro_sigma ** 2] * 3 + ([p.accel_sigma ** 2] * 3 if p.use_accel
                                                                               else []))
         if p.stiffness:  # the load cell's error through the stretch: d(kappa L)/dT = -kappa L / (EA + T)
@@ -269,6 +336,13 @@ class Ekf:
         if self.nis <= p.nis_gate:  # admitted over the gate (after nis_gate_steps): until one is within it
             self.rejected_in_a_row = 0
         self.s = sp + K @ nu
+        for i in range(n):  # a phasor's mean within its circle, of radius q / (pi k) (the C filter's comment)
+            for k in range(self.K):
+                a = self.phasor(i, k)
+                r = math.sqrt(self.s[a] * self.s[a] + self.s[a + 1] * self.s[a + 1])
+                amp = p.encoder_quantum / (math.pi * (k + 1))
+                if r > amp:
+                    self.s[a:a + 2] *= amp / r
         P = P - K @ C.T - C @ K.T + K @ S @ K.T  # the Joseph form (I - KH) P (I - KH)^T + K R K^T at latency 0
         self.P = 0.5 * (P + P.T)
 

@@ -385,7 +385,9 @@ def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances:
     stretch_tension_sigma its own tension_sigma, or with model_input "load_cell" the load cells', their noise and
     offset), and takes them as one sample older than the sensors' encoder_latency says: the winches step after
     the sensors, whose drum angle input is the one of the step before; its initial uncertainty
-    :data:`DRUM_START_SIGMAS` (the scenario's own estimator parameters last)."""
+    :data:`DRUM_START_SIGMAS`; no phasor of the quantization error (quantization_harmonics 0: its turn would need the
+    change of the stretch over the step, which the filter does not carry; docs/sensing.md) (the scenario's own
+    estimator parameters last)."""
     n = len(sc.robot.drivetrain.stiffness)
     winches = [instances[f"winch{i}"].parameters for i in range(1, n + 1)]
     radii = {w["drum_radius"] for w in winches}
@@ -406,7 +408,7 @@ def _drum_encoders(sc: Scenario, params: dict[str, dict[str, float]], instances:
     params["estimator"].update({
         **DRUM_START_SIGMAS,
         "encoder_quantum": sensor_quantum(sensors), "encoder_latency": own["encoder_latency"] + 1.0,
-        "stretch_tension_sigma": sigma,
+        "stretch_tension_sigma": sigma, "quantization_harmonics": 0.0,
         **{f"stiffness[{i}]": float(ea) for i, ea in enumerate(sc.robot.drivetrain.stiffness, start=1)},
         **sc.sensing.estimator})
 

@@ -2,20 +2,23 @@
  * cdpr_estimator.c - an extended Kalman filter of the CDPR platform's state (docs/sensing.md); the NumPy
  * reference is cdpr_cosim/model/estimator.py, which tests/test_estimator.py checks this against to rounding.
  *
- * State s (15 + n): the pose X and its rate Xd (the plant's 12 states), the rate gyro's bias b_g (body frame) and
- * each encoder's quantization error e_q.
+ * State s (15 + 3 n): the pose X and its rate Xd (the plant's 12 states), the rate gyro's bias b_g (body frame),
+ * each encoder's quantization error e_q (a Markov state) and the error's fundamental, a phasor c (2 per encoder;
+ * quantization_harmonics = 1, the default; with 0 it stays 0 and e_q carries the whole error).
  * Prediction over a communication step h: the plant's rigid-body model (RK4, substeps no longer than
  * integrator_step) under the tension inputs max(tension, 0) held over the step, the bias constant,
- * e_q <- phi (e_q - (dL(s) - dL)) with phi = exp(-6 |dL| / q) for the predicted cable length change dL over the
- * step (q = encoder_quantum; dL(s) that of the state s: a reading stays within its count while its cable moves);
- *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)) in the 15 dynamic columns, phi exactly,
+ * e_q <- phi (e_q - r (dL(s) - dL)) with phi = exp(-6 |dL| / q) for the predicted cable length change dL over the
+ * step (q = encoder_quantum; dL(s) that of the state s: a reading stays within its count while its cable moves),
+ * r = 1 - 6 / pi^2 e_q's share of the error's variance (1 without the phasor); the phasor turned by the change of
+ * the length read, c <- rho R(2 pi dr / q) c - phi (6 / pi^2) (dL(s) - dL) e_1 (quantization_turns);
+ *   F = ds(h)/ds(0) by forward differences (step 1e-7 (1 + |s_j|)) in the 15 dynamic columns, phi and rho R exactly,
  *   Q: the tension errors (tension_sigma per cable, held over the step) as accelerations G = M^-1 J^T
  *      (Qt = tension_sigma^2 G G^T: Qt h^4/4, Qt h^3/2, Qt h^2) plus a white acceleration accel_process_sigma on
  *      every coordinate (Qa h^3/3, Qa h^2/2, Qa h; default 0); the bias a random walk (gyro_bias_walk_psd h); e_q
- *      (1 - phi^2) q^2/12;
+ *      (1 - phi^2) r q^2/12; each phasor component (1 - rho^2) q^2 / (2 pi^2);
  *   P <- F P F^T + Q.
  * Update with the measurements z = [encoder lengths (n), gyro (3), accelerometer (3, use_accel = 1)]:
- *   h(s) = [kappa L(X) + e_q, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
+ *   h(s) = [kappa L(X) + e_q + c_1, R^T E(theta) theta_dot + b_g, R^T (p''(X, Xd, tension) + g e_z)],
  *   kappa_i = EA_i / (EA_i + T_i) for an elastic cable on a drum encoder (stiffness[i] > 0: the encoder reads the
  *   rest length, the chord is stretched by the load cell's tension T_i = stretch_tension[i]; Rm_i gets the load
  *   cell's error stretch_tension_sigma through d(kappa L)/dT), 1 otherwise;
@@ -26,7 +29,8 @@
  *   readings now arriving; its Jacobian H = dh_d/ds (= H_old F^-d: a length read a sample late also depends on the
  *   rates, by -h dL/dX per sample) by forward differences at the prediction; C = (P - d Q) H^T,
  *   S = H (P - max(d_i, d_j) Q) H^T + Rm, K = C S^-1 (Cholesky), s <- s + K (z - h_d(s)),
- *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu.
+ *   P <- P - K C^T - C K^T + K S K^T (the Joseph form when d = 0), nis = nu^T S^-1 nu; a phasor's mean is kept
+ *   within its circle, of radius q / pi.
  * Outlier gating: an update whose nis exceeds nis_gate is not applied (the readings of that step rejected as an
  * outlier: a glitch of a sensor, or readings inconsistent with the model): the estimate and its covariance are the
  * prediction's, innovation_ok is false for that step, rejected_updates counts it; after nis_gate_steps rejected
@@ -50,7 +54,10 @@
 
 #define N CDPR_NCABLES
 #define NQ 15          /* the first encoder quantization error state */
-#define NS (NQ + N)
+#define NH 1           /* the most harmonics of the quantization error carried (quantization_harmonics) */
+#define NP (NQ + N)    /* encoder i's harmonic k (1..NH) phasor: the 2 states at NP + 2 (i NH + k - 1) */
+#define NS (NP + 2 * NH * N)
+#define PI 3.14159265358979323846
 #define NZ_MAX (N + 6)
 #define MAX_LATENCY 20
 #define NSLOT (MAX_LATENCY + 1)
@@ -81,6 +88,41 @@ static double *cov(ModelData *d) { return &d->private_r[P_AT]; }
 static double *slot(ModelData *d, int k) { return &d->private_r[HIST_AT + ((k % NSLOT + NSLOT) % NSLOT) * SLOT]; }
 
 static int nz_of(const double *v) { return N + 3 + (v[VR_USE_ACCEL] == 1.0 ? 3 : 0); }
+
+/* ---- the quantization error: e_q (a Markov process) plus K harmonics of the sawtooth, each a rotating phasor ----
+ * The reading's error q round(L / q) - L = -(q / pi) sum_k (-1)^(k+1) sin(2 pi k L / q) / k: harmonic k is the first
+ * component of a phasor that a length change dL turns by 2 pi k dL / q; with its phase unknown each component has
+ * the variance q^2 / (2 pi^2 k^2), and e_q carries the rest, 1 - (6 / pi^2) sum_k<=K 1 / k^2 of q^2 / 12. */
+
+/* K, the harmonics carried: quantization_harmonics, none without quantization (q = 0) */
+static int harmonics_of(const double *v)
+{
+    return v[VR_ENCODER_QUANTUM] > 0.0 ? (int)v[VR_QUANTIZATION_HARMONICS] : 0;
+}
+
+/* e_q's share of q^2 / 12 with K harmonics carried (1 exactly for K = 0) */
+static double rest_share(int K)
+{
+    double sum = 0.0;
+    int k;
+    if (K == 0) return 1.0;
+    for (k = 1; k <= K; k++) sum += 1.0 / (double)(k * k);
+    return 1.0 - 6.0 / (PI * PI) * sum;
+}
+
+/* the variance of each component of harmonic k's phasor [m^2] */
+static double phasor_variance(double q, int k) { return q * q / (2.0 * PI * PI * (double)(k * k)); }
+
+/* the reading errors of the state s (N): e_q plus the first components of the K phasors */
+static void reading_errors(const double s[NS], int K, double eq[N])
+{
+    int i, k;
+    for (i = 0; i < N; i++) {
+        double e = s[NQ + i];
+        for (k = 0; k < K; k++) e += s[NP + 2 * (i * NH + k)];
+        eq[i] = e;
+    }
+}
 
 /* ---- the model ---- */
 
@@ -150,18 +192,15 @@ static int age_of(ModelData *d, int latency)
     return latency < taken ? latency : taken;
 }
 
-/* What the state s (now, after the step being taken) says the readings arriving now are (nz): the encoders' those
- * of the state de steps back, the IMU's those of the state di steps back, the model run backward from s over the
- * steps since (RK4 substeps of -h_k / nsub_k under the tensions tau_k of each step, the newest first), the
- * quantization errors eq those of the readings now arriving. back_e, back_i: those two states (NS). -1 when the
- * model is undefined on the way. */
-static int readings_of(ModelInstance *inst, const CdprParams *p, const double s[NS], const double eq[N],
-                       const double kappa[N], int de, int di, int nz, double z[NZ_MAX], double back_e[NS],
-                       double back_i[NS])
+/* The states de and di steps back from s (NS each: s's but for the pose and rates), the model run backward from s
+ * over the steps since (RK4 substeps of -h_k / nsub_k under the tensions tau_k of each step, the newest first);
+ * -1 when the model is undefined on the way. */
+static int back_states(ModelInstance *inst, const CdprParams *p, const double s[NS], int de, int di,
+                       double back_e[NS], double back_i[NS])
 {
     ModelData *d = &inst->d;
-    double a[12], b[12], zi[NZ_MAX];
-    int j, k, deepest = de > di ? de : di;
+    double a[12], b[12];
+    int j, deepest = de > di ? de : di;
     memcpy(a, s, sizeof a);
     for (j = 0; j <= deepest; j++) {
         if (j == de) {
@@ -182,6 +221,22 @@ static int readings_of(ModelInstance *inst, const CdprParams *p, const double s[
             }
         }
     }
+    return 0;
+}
+
+/* What the state s (now, after the step being taken) says the readings arriving now are (nz): the encoders' those
+ * of the state de steps back, the IMU's those of the state di steps back, the model run backward from s over the
+ * steps since (back_states), the
+ * quantization errors eq those of the readings now arriving. back_e, back_i: those two states (NS). -1 when the
+ * model is undefined on the way. */
+static int readings_of(ModelInstance *inst, const CdprParams *p, const double s[NS], const double eq[N],
+                       const double kappa[N], int de, int di, int nz, double z[NZ_MAX], double back_e[NS],
+                       double back_i[NS])
+{
+    ModelData *d = &inst->d;
+    double zi[NZ_MAX];
+    int k;
+    if (back_states(inst, p, s, de, di, back_e, back_i) != 0) return -1;
     if (measure(p, back_e, eq, kappa, record(d, de), nz, z) != 0 ||
         measure(p, back_i, eq, kappa, record(d, di), nz, zi) != 0)
         return -1;
@@ -270,7 +325,12 @@ static void initialize_estimate(ModelInstance *inst)
         sig[9 + k] = v[VR_SIGMA0_ANGLE_RATE];
         sig[12 + k] = v[VR_SIGMA0_GYRO_BIAS];
     }
-    for (k = NQ; k < NS; k++) sig[k] = v[VR_ENCODER_QUANTUM] / sqrt(12.0); /* uniform over one count */
+    for (k = 0; k < N; k++) /* uniform over one count: e_q its share, each carried harmonic's phasor its own */
+        sig[NQ + k] = v[VR_ENCODER_QUANTUM] / sqrt(12.0) * sqrt(rest_share(harmonics_of(v)));
+    for (k = NP; k < NS; k++) {
+        int harmonic = (k - NP) / 2 % NH + 1;
+        sig[k] = harmonic <= harmonics_of(v) ? sqrt(phasor_variance(v[VR_ENCODER_QUANTUM], harmonic)) : 0.0;
+    }
     memset(P, 0, NS * NS * sizeof *P);
     for (k = 0; k < NS; k++) P[k * NS + k] = sig[k] * sig[k];
     tensions_in(v, tau);
@@ -312,6 +372,12 @@ ModelStatus model_initialize(ModelInstance *inst)
                 "0..1e6", v[VR_NIS_GATE_STEPS]);
         return MODEL_ERROR;
     }
+    if (!fmu_check_parameter(inst, "phase_diffusion", v[VR_PHASE_DIFFUSION], 0.0, 0)) return MODEL_ERROR;
+    if (!fmu_whole_number(v[VR_QUANTIZATION_HARMONICS], 0.0, NH)) {
+        fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'quantization_harmonics' = %g must be a whole number "
+                "in 0..%d", v[VR_QUANTIZATION_HARMONICS], NH);
+        return MODEL_ERROR;
+    }
     if (v[VR_USE_ACCEL] != 0.0 && v[VR_USE_ACCEL] != 1.0) {
         fmu_log(inst, MODEL_ERROR, "logStatusError", "parameter 'use_accel' = %g must be 0 or 1", v[VR_USE_ACCEL]);
         return MODEL_ERROR;
@@ -339,6 +405,54 @@ ModelStatus model_update(ModelInstance *inst)
     return MODEL_OK;
 }
 
+/* The phasors' turn over the step (K > 0): harmonic k of encoder i turns by omega = 2 pi k dr_i / q, dr_i the change
+ * of the length read from the readings of the last step to those arriving now (the states encoder_latency and one
+ * more steps back from the prediction sp; 0 while the sensors still give their first sample), times
+ * rho = exp(-sigma^2 / 2), sigma = 2 pi k sigma_dL / q, sigma_dL^2 = h^2 kappa_i^2 j_i P_vv j_i^T the filter's
+ * variance of the step's length change (j_i = dL_i / dX by forward differences at s, P_vv its rates' block of P):
+ * sp's phasors and their block of F (rho R(omega)), rho per encoder and harmonic. -1 when the model is undefined. */
+static int quantization_turns(ModelInstance *inst, const CdprParams *p, const double s[NS], const double *P,
+                              const double kappa[N], double h, int K, double sp[NS], double F[NS][NS],
+                              double rho[N][NH])
+{
+    ModelData *d = &inst->d;
+    double q = d->r[VR_ENCODER_QUANTUM], dr[N], var[N], J[N][6], L0[N], Lx[N], x[6], b1[NS], b2[NS];
+    int i, j, k, lat = (int)d->r[VR_ENCODER_LATENCY], now = age_of(d, lat), before = age_of(d, lat + 1);
+    if (now == before) {
+        for (i = 0; i < N; i++) dr[i] = 0.0;
+    } else {
+        if (back_states(inst, p, sp, now, before, b1, b2) != 0) return -1;
+        cdpr_cable_lengths(p, b1, L0);
+        cdpr_cable_lengths(p, b2, Lx);
+        for (i = 0; i < N; i++) dr[i] = kappa[i] * (L0[i] - Lx[i]);
+    }
+    cdpr_cable_lengths(p, s, L0);
+    for (j = 0; j < 6; j++) {
+        memcpy(x, s, sizeof x);
+        x[j] += 1e-7;
+        cdpr_cable_lengths(p, x, Lx);
+        for (i = 0; i < N; i++) J[i][j] = (Lx[i] - L0[i]) / 1e-7;
+    }
+    for (i = 0; i < N; i++) {
+        double t = 0.0;
+        for (j = 0; j < 6; j++)
+            for (k = 0; k < 6; k++) t += J[i][j] * P[(6 + j) * NS + 6 + k] * J[i][k];
+        var[i] = h * h * t * kappa[i] * kappa[i];
+    }
+    for (i = 0; i < N; i++)
+        for (k = 0; k < K; k++) {
+            int a = NP + 2 * (i * NH + k);
+            double g = 2.0 * PI * (double)(k + 1) / q, w = g * dr[i], c = cos(w), sn = sin(w), m = sp[a], n = sp[a + 1];
+            rho[i][k] = exp(-0.5 * g * g * var[i] * d->r[VR_PHASE_DIFFUSION]);
+            F[a][a] = F[a + 1][a + 1] = rho[i][k] * c;
+            F[a][a + 1] = rho[i][k] * sn;
+            F[a + 1][a] = -rho[i][k] * sn;
+            sp[a] = F[a][a] * m + F[a][a + 1] * n;
+            sp[a + 1] = F[a + 1][a] * m + F[a + 1][a + 1] * n;
+        }
+    return 0;
+}
+
 /* The filter's step; returns -1 (the instance unchanged by the caller) when the model is undefined. */
 static int filter_step(ModelInstance *inst, double h)
 {
@@ -349,10 +463,10 @@ static int filter_step(ModelInstance *inst, double h)
     double G[6][N], base[6], acc[6], zero[N], z[NZ_MAX], hz[NZ_MAX], ht[NZ_MAX], be[NS], bi[NS], bt[NS], bu[NS];
     double H[NZ_MAX][NS], PHt[NS][NZ_MAX], S[NZ_MAX * NZ_MAX], K[NS][NZ_MAX], nu[NZ_MAX], w[NZ_MAX];
     double Rm[NZ_MAX], L0[N], L1[N], phi[N], lat[NZ_MAX], QHt[NS][NZ_MAX], C[NS][NZ_MAX], KS[NS][NZ_MAX];
-    double S0[NZ_MAX * NZ_MAX], A[NS][NS], kappa[N], *rec;
-    double qa, qt, q2, qb, qq, nis;
+    double S0[NZ_MAX * NZ_MAX], kappa[N], eq[N], row[NS], rho[N][NH], *rec;
+    double qa, qt, q2, qb, qq, nis, rest;
     long nsub;
-    int i, j, k, nz = nz_of(v), le, li, attempt;
+    int i, j, k, nz = nz_of(v), le, li, attempt, nh = harmonics_of(v);
     nsub = fmu_substeps(inst, h, v[VR_INTEGRATOR_STEP]);
     if (nsub == 0) return -1;
     cdpr_params_cached(d, &p);
@@ -379,6 +493,7 @@ static int filter_step(ModelInstance *inst, double h)
     cdpr_cable_lengths(&p, s, L0);
     cdpr_cable_lengths(&p, sp, L1);
     qq = v[VR_ENCODER_QUANTUM] * v[VR_ENCODER_QUANTUM] / 12.0;
+    rest = rest_share(nh);
     for (i = 0; i < N; i++) {
         /* the reading moves by kappa dL (a drum encoder reads the rest length; kappa = 1 exactly when rigid) */
         phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(kappa[i] * (L1[i] - L0[i])) / v[VR_ENCODER_QUANTUM])
@@ -394,8 +509,15 @@ static int filter_step(ModelInstance *inst, double h)
         for (i = 0; i < NQ; i++) F[i][j] = (ft[i] - sp[i]) / dj;
         cdpr_cable_lengths(&p, st, Ls);
         cdpr_cable_lengths(&p, ft, Lf);
-        for (i = 0; i < N; i++) F[NQ + i][j] = -phi[i] * (kappa[i] * ((Lf[i] - Ls[i]) - (L1[i] - L0[i]))) / dj;
+        for (i = 0; i < N; i++) {
+            /* the whole error takes up the deviation, e_q and the phasors each their share of the variance */
+            double dev = kappa[i] * ((Lf[i] - Ls[i]) - (L1[i] - L0[i]));
+            F[NQ + i][j] = -phi[i] * rest * dev / dj;
+            for (k = 0; k < nh; k++)
+                F[NP + 2 * (i * NH + k)][j] = -phi[i] * (6.0 / (PI * PI) / (double)((k + 1) * (k + 1))) * dev / dj;
+        }
     }
+    if (nh > 0 && quantization_turns(inst, &p, s, P, kappa, h, nh, sp, F, rho) != 0) return -1;
     /* Q: G = M^-1 J^T as the change of Xdd per unit tension; a tension error of tension_sigma held over the
      * step (h^4/4, h^3/2, h^2: the force noise's own sampling) and a white acceleration (h^3/3, h^2/2, h) */
     memset(zero, 0, sizeof zero);
@@ -422,7 +544,12 @@ static int filter_step(ModelInstance *inst, double h)
     }
     qb = v[VR_GYRO_BIAS_WALK_PSD] * h;
     for (k = 12; k < NQ; k++) Q[k][k] = qb;
-    for (i = 0; i < N; i++) Q[NQ + i][NQ + i] = (1.0 - phi[i] * phi[i]) * qq;
+    for (i = 0; i < N; i++) Q[NQ + i][NQ + i] = (1.0 - phi[i] * phi[i]) * qq * rest;
+    for (i = 0; i < N; i++)
+        for (k = 0; k < nh; k++) {
+            int a = NP + 2 * (i * NH + k);
+            Q[a][a] = Q[a + 1][a + 1] = (1.0 - rho[i][k] * rho[i][k]) * phasor_variance(v[VR_ENCODER_QUANTUM], k + 1);
+        }
     /* P <- F P F^T + Q */
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) {
@@ -430,14 +557,16 @@ static int filter_step(ModelInstance *inst, double h)
             for (k = 0; k < NS; k++) t += F[i][k] * P[k * NS + j];
             FP[i][j] = t;
         }
-    for (i = 0; i < NS; i++)
+    for (i = 0; i < NS; i++) { /* FP <- F P F^T + Q, row by row */
         for (j = 0; j < NS; j++) {
             double t = 0.0;
             for (k = 0; k < NS; k++) t += FP[i][k] * F[j][k];
-            A[i][j] = t + Q[i][j];
+            row[j] = t + Q[i][j];
         }
+        memcpy(FP[i], row, sizeof row);
+    }
     for (i = 0; i < NS; i++)
-        for (j = 0; j < NS; j++) P[i * NS + j] = 0.5 * (A[i][j] + A[j][i]);
+        for (j = 0; j < NS; j++) P[i * NS + j] = 0.5 * (FP[i][j] + FP[j][i]);
     /* the readings, what the prediction says they are (the states they were taken of: the model run backward over
      * the steps since) and H = dh_d/ds at the prediction (the bias and quantization columns do not reach the
      * dynamics: only the readings of the states back move) */
@@ -448,27 +577,34 @@ static int filter_step(ModelInstance *inst, double h)
     }
     le = age_of(d, (int)v[VR_ENCODER_LATENCY]);
     li = age_of(d, (int)v[VR_IMU_LATENCY]);
-    if (readings_of(inst, &p, sp, sp + NQ, kappa, le, li, nz, hz, be, bi) != 0) return -1;
+    reading_errors(sp, nh, eq);
+    if (readings_of(inst, &p, sp, eq, kappa, le, li, nz, hz, be, bi) != 0) return -1;
     for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
-    for (j = 0; j < NS; j++) {
+    for (j = 0; j < NP; j++) {
         double dj = 1e-7 * (1.0 + fabs(sp[j]));
         memcpy(st, sp, sizeof st);
         st[j] += dj;
         if (j < 12) {
-            if (readings_of(inst, &p, st, st + NQ, kappa, le, li, nz, ht, bt, bu) != 0) return -1;
+            if (readings_of(inst, &p, st, eq, kappa, le, li, nz, ht, bt, bu) != 0) return -1;
         } else {
             double zi[NZ_MAX];
             memcpy(bt, be, sizeof bt);
             memcpy(bu, bi, sizeof bu);
             bt[j] += dj;
             bu[j] += dj;
-            if (measure(&p, bt, st + NQ, kappa, record(d, le), nz, ht) != 0 ||
-                measure(&p, bu, st + NQ, kappa, record(d, li), nz, zi) != 0)
+            double et[N];
+            reading_errors(st, nh, et);
+            if (measure(&p, bt, et, kappa, record(d, le), nz, ht) != 0 ||
+                measure(&p, bu, et, kappa, record(d, li), nz, zi) != 0)
                 return -1;
             for (k = N; k < nz; k++) ht[k] = zi[k];
         }
         for (i = 0; i < nz; i++) H[i][j] = (ht[i] - hz[i]) / dj;
     }
+    for (j = NP; j < NS; j++) /* the phasors' first components add to their encoder's reading */
+        for (i = 0; i < nz; i++) H[i][j] = 0.0;
+    for (i = 0; i < N; i++)
+        for (k = 0; k < nh; k++) H[i][NP + 2 * (i * NH + k)] = 1.0;
     for (i = 0; i < N; i++) Rm[i] = v[VR_ENCODER_SIGMA] * v[VR_ENCODER_SIGMA];
     /* an elastic cable's reading through the load cell's tension: d(kappa L)/dT = -kappa L / (EA + T), its error
      * stretch_tension_sigma propagated (a white error: the load cell's offset is taken as noise) */
@@ -562,6 +698,17 @@ static int filter_step(ModelInstance *inst, double h)
         }
     for (i = 0; i < NS; i++)
         if (!isfinite(st[i])) return -1;
+    /* a phasor's mean lies within its circle: harmonic k's amplitude is q / (pi k) (after a disagreement the
+     * update may take it far beyond, where its turn would amplify any error by 2 pi / q) */
+    for (i = 0; i < N; i++)
+        for (k = 0; k < nh; k++) {
+            int a = NP + 2 * (i * NH + k);
+            double r = sqrt(st[a] * st[a] + st[a + 1] * st[a + 1]), amp = v[VR_ENCODER_QUANTUM] / (PI * (k + 1));
+            if (r > amp) {
+                st[a] *= amp / r;
+                st[a + 1] *= amp / r;
+            }
+        }
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) {
             double t = 0.5 * (FP[i][j] + FP[j][i]);
