@@ -50,14 +50,9 @@
 #include "cdpr_linalg.h"
 #include "cdpr_model.h"
 #include "cdpr_params.h"
+#include "estimator_quantization.h"
 #include "fmu_instance.h"
 
-#define N CDPR_NCABLES
-#define NQ 15          /* the first encoder quantization error state */
-#define NH 1           /* the most harmonics of the quantization error carried (quantization_harmonics) */
-#define NP (NQ + N)    /* encoder i's harmonic k (1..NH) phasor: the 2 states at NP + 2 (i NH + k - 1) */
-#define NS (NP + 2 * NH * N)
-#define PI 3.14159265358979323846
 #define NZ_MAX (N + 6)
 #define MAX_LATENCY 20
 #define NSLOT (MAX_LATENCY + 1)
@@ -89,39 +84,10 @@ static double *slot(ModelData *d, int k) { return &d->private_r[HIST_AT + ((k % 
 
 static int nz_of(const double *v) { return N + 3 + (v[VR_USE_ACCEL] == 1.0 ? 3 : 0); }
 
-/* ---- the quantization error: e_q (a Markov process) plus K harmonics of the sawtooth, each a rotating phasor ----
- * The reading's error q round(L / q) - L = -(q / pi) sum_k (-1)^(k+1) sin(2 pi k L / q) / k: harmonic k is the first
- * component of a phasor that a length change dL turns by 2 pi k dL / q; with its phase unknown each component has
- * the variance q^2 / (2 pi^2 k^2), and e_q carries the rest, 1 - (6 / pi^2) sum_k<=K 1 / k^2 of q^2 / 12. */
-
 /* K, the harmonics carried: quantization_harmonics, none without quantization (q = 0) */
 static int harmonics_of(const double *v)
 {
     return v[VR_ENCODER_QUANTUM] > 0.0 ? (int)v[VR_QUANTIZATION_HARMONICS] : 0;
-}
-
-/* e_q's share of q^2 / 12 with K harmonics carried (1 exactly for K = 0) */
-static double rest_share(int K)
-{
-    double sum = 0.0;
-    int k;
-    if (K == 0) return 1.0;
-    for (k = 1; k <= K; k++) sum += 1.0 / (double)(k * k);
-    return 1.0 - 6.0 / (PI * PI) * sum;
-}
-
-/* the variance of each component of harmonic k's phasor [m^2] */
-static double phasor_variance(double q, int k) { return q * q / (2.0 * PI * PI * (double)(k * k)); }
-
-/* the reading errors of the state s (N): e_q plus the first components of the K phasors */
-static void reading_errors(const double s[NS], int K, double eq[N])
-{
-    int i, k;
-    for (i = 0; i < N; i++) {
-        double e = s[NQ + i];
-        for (k = 0; k < K; k++) e += s[NP + 2 * (i * NH + k)];
-        eq[i] = e;
-    }
 }
 
 /* ---- the model ---- */
@@ -326,10 +292,10 @@ static void initialize_estimate(ModelInstance *inst)
         sig[12 + k] = v[VR_SIGMA0_GYRO_BIAS];
     }
     for (k = 0; k < N; k++) /* uniform over one count: e_q its share, each carried harmonic's phasor its own */
-        sig[NQ + k] = v[VR_ENCODER_QUANTUM] / sqrt(12.0) * sqrt(rest_share(harmonics_of(v)));
+        sig[NQ + k] = v[VR_ENCODER_QUANTUM] / sqrt(12.0) * sqrt(estimator_rest_share(harmonics_of(v)));
     for (k = NP; k < NS; k++) {
         int harmonic = (k - NP) / 2 % NH + 1;
-        sig[k] = harmonic <= harmonics_of(v) ? sqrt(phasor_variance(v[VR_ENCODER_QUANTUM], harmonic)) : 0.0;
+        sig[k] = harmonic <= harmonics_of(v) ? sqrt(estimator_phasor_variance(v[VR_ENCODER_QUANTUM], harmonic)) : 0.0;
     }
     memset(P, 0, NS * NS * sizeof *P);
     for (k = 0; k < NS; k++) P[k * NS + k] = sig[k] * sig[k];
@@ -405,51 +371,27 @@ ModelStatus model_update(ModelInstance *inst)
     return MODEL_OK;
 }
 
-/* The phasors' turn over the step (K > 0): harmonic k of encoder i turns by omega = 2 pi k dr_i / q, dr_i the change
- * of the length read from the readings of the last step to those arriving now (the states encoder_latency and one
- * more steps back from the prediction sp; 0 while the sensors still give their first sample), times
- * rho = exp(-sigma^2 / 2), sigma = 2 pi k sigma_dL / q, sigma_dL^2 = h^2 kappa_i^2 j_i P_vv j_i^T the filter's
- * variance of the step's length change (j_i = dL_i / dX by forward differences at s, P_vv its rates' block of P):
- * sp's phasors and their block of F (rho R(omega)), rho per encoder and harmonic. -1 when the model is undefined. */
+/* The phasors' turn over the step (K > 0; estimator_turn_phasors): dr_i the change of the length read from the
+ * readings of the last step to those arriving now (the states encoder_latency and one more steps back from the
+ * prediction sp; 0 while the sensors still give their first sample), the turn's variance from s and P. -1 when the
+ * model is undefined. */
 static int quantization_turns(ModelInstance *inst, const CdprParams *p, const double s[NS], const double *P,
                               const double kappa[N], double h, int K, double sp[NS], double F[NS][NS],
                               double rho[N][NH])
 {
     ModelData *d = &inst->d;
-    double q = d->r[VR_ENCODER_QUANTUM], dr[N], var[N], J[N][6], L0[N], Lx[N], x[6], b1[NS], b2[NS];
-    int i, j, k, lat = (int)d->r[VR_ENCODER_LATENCY], now = age_of(d, lat), before = age_of(d, lat + 1);
+    double dr[N], var[N], L0[N], L1[N], b1[NS], b2[NS];
+    int i, lat = (int)d->r[VR_ENCODER_LATENCY], now = age_of(d, lat), before = age_of(d, lat + 1);
     if (now == before) {
         for (i = 0; i < N; i++) dr[i] = 0.0;
     } else {
         if (back_states(inst, p, sp, now, before, b1, b2) != 0) return -1;
         cdpr_cable_lengths(p, b1, L0);
-        cdpr_cable_lengths(p, b2, Lx);
-        for (i = 0; i < N; i++) dr[i] = kappa[i] * (L0[i] - Lx[i]);
+        cdpr_cable_lengths(p, b2, L1);
+        for (i = 0; i < N; i++) dr[i] = kappa[i] * (L0[i] - L1[i]);
     }
-    cdpr_cable_lengths(p, s, L0);
-    for (j = 0; j < 6; j++) {
-        memcpy(x, s, sizeof x);
-        x[j] += 1e-7;
-        cdpr_cable_lengths(p, x, Lx);
-        for (i = 0; i < N; i++) J[i][j] = (Lx[i] - L0[i]) / 1e-7;
-    }
-    for (i = 0; i < N; i++) {
-        double t = 0.0;
-        for (j = 0; j < 6; j++)
-            for (k = 0; k < 6; k++) t += J[i][j] * P[(6 + j) * NS + 6 + k] * J[i][k];
-        var[i] = h * h * t * kappa[i] * kappa[i];
-    }
-    for (i = 0; i < N; i++)
-        for (k = 0; k < K; k++) {
-            int a = NP + 2 * (i * NH + k);
-            double g = 2.0 * PI * (double)(k + 1) / q, w = g * dr[i], c = cos(w), sn = sin(w), m = sp[a], n = sp[a + 1];
-            rho[i][k] = exp(-0.5 * g * g * var[i] * d->r[VR_PHASE_DIFFUSION]);
-            F[a][a] = F[a + 1][a + 1] = rho[i][k] * c;
-            F[a][a + 1] = rho[i][k] * sn;
-            F[a + 1][a] = -rho[i][k] * sn;
-            sp[a] = F[a][a] * m + F[a][a + 1] * n;
-            sp[a + 1] = F[a + 1][a] * m + F[a + 1][a + 1] * n;
-        }
+    estimator_turn_variance(p, s, P, kappa, h, var);
+    estimator_turn_phasors(d->r[VR_ENCODER_QUANTUM], K, d->r[VR_PHASE_DIFFUSION], dr, var, sp, F, rho);
     return 0;
 }
 
@@ -493,7 +435,7 @@ static int filter_step(ModelInstance *inst, double h)
     cdpr_cable_lengths(&p, s, L0);
     cdpr_cable_lengths(&p, sp, L1);
     qq = v[VR_ENCODER_QUANTUM] * v[VR_ENCODER_QUANTUM] / 12.0;
-    rest = rest_share(nh);
+    rest = estimator_rest_share(nh);
     for (i = 0; i < N; i++) {
         /* the reading moves by kappa dL (a drum encoder reads the rest length; kappa = 1 exactly when rigid) */
         phi[i] = v[VR_ENCODER_QUANTUM] > 0.0 ? exp(-6.0 * fabs(kappa[i] * (L1[i] - L0[i])) / v[VR_ENCODER_QUANTUM])
@@ -548,7 +490,7 @@ static int filter_step(ModelInstance *inst, double h)
     for (i = 0; i < N; i++)
         for (k = 0; k < nh; k++) {
             int a = NP + 2 * (i * NH + k);
-            Q[a][a] = Q[a + 1][a + 1] = (1.0 - rho[i][k] * rho[i][k]) * phasor_variance(v[VR_ENCODER_QUANTUM], k + 1);
+            Q[a][a] = Q[a + 1][a + 1] = (1.0 - rho[i][k] * rho[i][k]) * estimator_phasor_variance(v[VR_ENCODER_QUANTUM], k + 1);
         }
     /* P <- F P F^T + Q */
     for (i = 0; i < NS; i++)
@@ -577,7 +519,7 @@ static int filter_step(ModelInstance *inst, double h)
     }
     le = age_of(d, (int)v[VR_ENCODER_LATENCY]);
     li = age_of(d, (int)v[VR_IMU_LATENCY]);
-    reading_errors(sp, nh, eq);
+    estimator_reading_errors(sp, nh, eq);
     if (readings_of(inst, &p, sp, eq, kappa, le, li, nz, hz, be, bi) != 0) return -1;
     for (k = 0; k < nz; k++) nu[k] = z[k] - hz[k];
     for (j = 0; j < NP; j++) {
@@ -593,7 +535,7 @@ static int filter_step(ModelInstance *inst, double h)
             bt[j] += dj;
             bu[j] += dj;
             double et[N];
-            reading_errors(st, nh, et);
+            estimator_reading_errors(st, nh, et);
             if (measure(&p, bt, et, kappa, record(d, le), nz, ht) != 0 ||
                 measure(&p, bu, et, kappa, record(d, li), nz, zi) != 0)
                 return -1;
@@ -698,17 +640,7 @@ static int filter_step(ModelInstance *inst, double h)
         }
     for (i = 0; i < NS; i++)
         if (!isfinite(st[i])) return -1;
-    /* a phasor's mean lies within its circle: harmonic k's amplitude is q / (pi k) (after a disagreement the
-     * update may take it far beyond, where its turn would amplify any error by 2 pi / q) */
-    for (i = 0; i < N; i++)
-        for (k = 0; k < nh; k++) {
-            int a = NP + 2 * (i * NH + k);
-            double r = sqrt(st[a] * st[a] + st[a + 1] * st[a + 1]), amp = v[VR_ENCODER_QUANTUM] / (PI * (k + 1));
-            if (r > amp) {
-                st[a] *= amp / r;
-                st[a + 1] *= amp / r;
-            }
-        }
+    estimator_keep_in_circle(v[VR_ENCODER_QUANTUM], nh, st);
     for (i = 0; i < NS; i++)
         for (j = 0; j < NS; j++) {
             double t = 0.5 * (FP[i][j] + FP[j][i]);
