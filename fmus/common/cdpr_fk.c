@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "cdpr_fk.h"
+#include "cdpr_linalg.h"
 
 #define PI_ 3.14159265358979323846
 
@@ -82,29 +83,8 @@ static double sum_sq(const double *v, int n)
 
 int cdpr_spd_solve(int n, double *A, double *b)
 {
-    int i, j, k;
-    for (j = 0; j < n; j++) {
-        double d = A[j * n + j];
-        for (k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
-        if (!(d > 0.0) || !isfinite(d)) return -1;
-        d = sqrt(d);
-        A[j * n + j] = d;
-        for (i = j + 1; i < n; i++) {
-            double s = A[i * n + j];
-            for (k = 0; k < j; k++) s -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = s / d;
-        }
-    }
-    for (i = 0; i < n; i++) { /* L y = b */
-        double s = b[i];
-        for (k = 0; k < i; k++) s -= A[i * n + k] * b[k];
-        b[i] = s / A[i * n + i];
-    }
-    for (i = n - 1; i >= 0; i--) { /* L^T x = y */
-        double s = b[i];
-        for (k = i + 1; k < n; k++) s -= A[k * n + i] * b[k];
-        b[i] = s / A[i * n + i];
-    }
+    if (cdpr_cholesky(n, A) != 0) return -1;
+    cdpr_cholesky_solve(n, A, b);
     return 0;
 }
 
