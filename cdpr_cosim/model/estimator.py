@@ -188,16 +188,21 @@ class Ekf:
         """The age of a reading ``latency`` samples old: at most the steps taken (the sensors' first sample)."""
         return min(latency, len(self.history) - 1)
 
-    def _back(self, s: np.ndarray, depth: int) -> np.ndarray:
-        """The state ``depth`` steps back from s, the state now (the newest record the step being taken): the
-        rigid-body model run backward, RK4 substeps of -h_k under each step's tensions, the newest first."""
-        a = s[:12].copy()
-        for j in range(depth):
+    def _back(self, s: np.ndarray, *depths: int) -> list[np.ndarray]:
+        """The states ``depths`` steps back from s, the state now (the newest record the step being taken), in the
+        order given, from one backward run (the C filter's back_states): the rigid-body model run backward, RK4
+        substeps of -h_k under each step's tensions, the newest first."""
+        a, out = s[:12].copy(), {}
+        for j in range(max(depths) + 1):
+            if j in depths:
+                out[j] = np.concatenate([a, s[12:]])
+            if j == max(depths):
+                break
             tau, h = self.history[-1 - j]
             nsub = max(1, math.ceil(h / self.p.integrator_step * (1 - 1e-12)))
             for _ in range(nsub):
                 a = rk4_step(self.geom, a, tau, -h / nsub)
-        return np.concatenate([a, s[12:]])
+        return [out[d] for d in depths]
 
     def readings_of(self, s: np.ndarray, kappa: np.ndarray) -> np.ndarray:
         """What the state s (now) says the readings arriving now are (nz,): the encoders' those of the state
@@ -205,8 +210,9 @@ class Ekf:
         accelerometer's under the tensions of the step that ended there), the quantization errors s's."""
         n, de, di = self.n, self._age(self.p.encoder_latency), self._age(self.p.imu_latency)
         eq = self.reading_errors(s)
-        he = self.measure(self._back(s, de), self.history[-1 - de][0], eq, kappa)
-        hi = self.measure(self._back(s, di), self.history[-1 - di][0], eq, kappa)
+        back_e, back_i = self._back(s, de, di)
+        he = self.measure(back_e, self.history[-1 - de][0], eq, kappa)
+        hi = self.measure(back_i, self.history[-1 - di][0], eq, kappa)
         return np.concatenate([he[:n], hi[n:]])
 
     def process_noise(self, s: np.ndarray, h: float) -> np.ndarray:
@@ -233,8 +239,11 @@ class Ekf:
         times rho = exp(-phase_diffusion (2 pi k / q)^2 h^2 kappa^2 j P_vv j^T / 2), process noise (1 - rho^2) cvar."""
         n, q = self.n, self.p.encoder_quantum
         now, before = self._age(self.p.encoder_latency), self._age(self.p.encoder_latency + 1)
-        dr = np.zeros(n) if now == before else kappa * (cable_lengths(self.geom, self._back(sp, now)[:6])
-                                                        - cable_lengths(self.geom, self._back(sp, before)[:6]))
+        if now == before:
+            dr = np.zeros(n)
+        else:
+            b_now, b_before = self._back(sp, now, before)
+            dr = kappa * (cable_lengths(self.geom, b_now[:6]) - cable_lengths(self.geom, b_before[:6]))
         L0 = cable_lengths(self.geom, s[:6])
         J = np.empty((n, 6))
         for j in range(6):
